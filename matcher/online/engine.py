@@ -122,6 +122,10 @@ _MAX_PROFILE_JUMP_M = 15.0
 _SIMILARITY_STEP_M = 5.0
 _MIN_SIMILARITY_M = 80.0
 _SIMILARITY_MARGIN_M = 40.0
+#: prior σ of the profile fit's arclength scale m: the odometer after GNSS calibration (§4) and
+#: before it (tyre tolerance)
+_CALIBRATED_SCALE_SIGMA = 0.006
+_UNCALIBRATED_SCALE_SIGMA = 0.02
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -713,7 +717,9 @@ class OnlineMatcher:
             if not np.isfinite(rv).any():
                 return None
             b0 = float(np.nanmean(f1 - rv))
-        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0)
+        scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
+            _UNCALIBRATED_SCALE_SIGMA
+        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, scale_sigma=scale_sigma)
         if fit.n < 30:
             return None
         plausible = (fit.converged and abs(fit.scale - 1.0) <= _MAX_ARCLENGTH_SCALE_ERROR
@@ -765,7 +771,9 @@ class OnlineMatcher:
         edge, offset = best.locate(s)
         x, y, heading = self._geometry.position(edge, offset)
         lon, lat = self._plane.to_lonlat(x, y)
-        rivals = [a for a in alts[1:] if a.link.edge != best.link.edge]
+        # a rival is an alternative somewhere else *now*: branches that share this edge and
+        # differ only in the junctions looked ahead are one position, not a doubt about it
+        rivals = [a for a in alts[1:] if a.locate(a.s)[0] != edge]
         if used in ("coordinates", "similarity"):
             sigma_min = max(best.sigma0, self._sigma_floor)
             threshold = cfg.coordinate_exclusion_p if self._has_can else \

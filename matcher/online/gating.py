@@ -268,7 +268,8 @@ class GnssGate:
                         {"port": fix.port}))
                     self.rejected -= 1  # counted by _check_dr, but accepted after all
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
-                    self._calibrate(d_step, abs(step.distance) * _sinc_half(step.dphi))
+                    self._calibrate(self._debiased_increment(d_step),
+                                    abs(step.distance) * _sinc_half(step.dphi))
             else:
                 if d_gnss / dt > cfg.max_speed_mps:
                     self._reject(fix, "gnss_jump", f"jump of {d_gnss:.0f} m in {dt:.1f} s",
@@ -330,6 +331,17 @@ class GnssGate:
         self._scale_den = keep * self._scale_den + d_wheel
         if self.scale_calibrated:  # enough road for a meaningful ratio
             self.wheel_scale = self._scale_num / self._scale_den
+
+    def _debiased_increment(self, norm: float) -> float:
+        """The GNSS increment's length without its noise bias. Cross-track noise only ever
+        lengthens |Δp| (by σ²/2d: 0.4 % at DGPS noise and 1 Hz in town), and that bias would
+        go straight into the wheel scale; E|Δp|² = d² + σ², with σ the increments' robust
+        scatter against the odometer (the increment test's own statistic)."""
+        noise = self._increment_noise
+        if len(noise) < 10:
+            return norm
+        sigma = 1.4826 * statistics.median(noise)
+        return math.sqrt(max(norm * norm - sigma * sigma, 0.0))
 
     @staticmethod
     def _sigma(fix: GnssFix) -> float:

@@ -111,6 +111,7 @@ def fit_profile(
     offset: float = 0.0,
     fix_amplitude: bool = False,
     fix_scale: bool = False,
+    scale_sigma: float | None = None,
     max_iterations: int = 20,
     tolerance: float = 1e-3,
     min_points: int = 8,
@@ -120,11 +121,16 @@ def fit_profile(
     ``reference`` supplies f2 and f2'. Samples whose mapped abscissa leaves the reference profile
     drop out of that iteration. ``fix_amplitude`` keeps a fixed — needed when the measured
     profile has almost no signal variation and a and b would not separate; ``fix_scale`` keeps
-    m fixed, for stretches too short to separate scale from shift.
+    m fixed, for stretches too short to separate scale from shift. ``scale_sigma`` makes the
+    start ``scale`` a prior of that σ instead (a pseudo-observation weighted by the residual
+    σ0): the odometer's calibrated scale is known to a few tenths of a percent, and without
+    the prior a window whose curves all lie at its far end extrapolates the shift to the
+    vehicle with a poorly determined m (metres over a long straight).
     """
     x = np.asarray(x, dtype=float)
     f1 = np.asarray(f1, dtype=float)
     p = np.array([amplitude, offset, scale, shift], dtype=float)
+    prior_m = scale
     free = np.array([not fix_amplitude, True, not fix_scale, True])
     converged = False
     it = 0
@@ -143,11 +149,18 @@ def fit_profile(
         design = np.column_stack((f2a, np.ones_like(xa), p[0] * d2a * xa, -p[0] * d2a))[:, free]
         v = f1[ok] - (p[0] * f2a + p[1])
         normal = design.T @ design
+        rhs = design.T @ v
+        if scale_sigma is not None and free[2]:
+            # prior row w·dm = w·(m_prior − m), w = σ0/σ_m keeps it on the residuals' scale
+            k = int(free[:2].sum())
+            w2 = max(float(v @ v) / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
+            normal[k, k] += w2
+            rhs[k] += w2 * (prior_m - p[2])
         try:
             inv = np.linalg.inv(normal)
         except np.linalg.LinAlgError:
             return _failed("singular normal matrix (profile without signal?)", p, n_used)
-        dp = inv @ (design.T @ v)
+        dp = inv @ rhs
         step = np.zeros(4)
         step[free] = dp
         p = p + step
