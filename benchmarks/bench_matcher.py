@@ -1,18 +1,27 @@
-"""Online matcher (issue 8): accuracy and speed on simulated drives and the Kubicka tracks.
+"""Online matcher (issue 8): its targets measured as the issue states them.
 
-Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (a few minutes; ``--quick`` runs 10
-Kubicka tracks and one simulated drive). Reports
+Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 5 minutes on an idle core;
+``--quick``: one real map, one seed, 5 Kubicka tracks, under a minute). Reports
 
-* simulated drives (``trasse simulate`` city scenario on the bundled town: cheap sensors, 1 %
-  left/right wheel scale difference, gyro bias 0.5 °/s, DGPS 1 Hz), matched through the full
-  pipeline (MCAP → CAN decoding through the bench profile → engine): along-track error RMS of
-  the profile-image epochs (two curves in the window), correct road of decided epochs, speed
-  (× real time), per-epoch time p50/p99, resident memory;
+* simulated drives on real OSM networks (``../shared/data/osm``: Krems, Monaco, north Bayreuth,
+  Andorra; a map the simulator cannot drive is skipped with its reason) and on the bundled
+  synthetic town, 3 seeds × 300 s each, simulator scenario ``city`` (cheap sensors: 1 %
+  left/right wheel scale difference, gyro bias 0.5 °/s; DGPS 1 Hz), written as MCAP and matched:
+  along-track error RMS over the epochs whose *true* path has at least two curves in the last
+  300 m (curves counted on the ground truth, :func:`benchmarks.matcher_drives.truth_curves`,
+  not by the engine's method label) and over all epochs, correct road of decided epochs,
+  distance after each junction until the wrong branch is excluded (median; never resolved = ∞),
+  speed of the matcher alone (records read beforehand) and of the whole ``match_records``
+  pipeline from the file, per-epoch time p50/p99; pooled lines PASS/FAIL against issue 8;
+* the speed case 50 Hz wheel pulses + 10 Hz GNSS (the simulator's receiver re-run at 10 Hz,
+  :func:`benchmarks.matcher_drives.with_gnss_rate`);
 * CAN decoding through the bench profile: µs per frame of ``ProfileDecoder.decode_all`` with
   the fast extractor (``vehicle.can_fastpath``) against cantools for every signal, same process;
 * Kubicka (GNSS only, ``../shared/data/kubicka``): length-weighted route accuracy
   1 − (added + missed length) / ground-truth length over all tracks, and fixes per second of
   the engine alone. Published best: 98.7 % (Wöltche 2023, all 100 tracks; 51 are here).
+
+Simulated recordings are cached in a temporary directory for the run.
 """
 
 from __future__ import annotations
@@ -31,13 +40,32 @@ import psutil
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from benchmarks.matcher_drives import (  # noqa: E402
+    OSM,
+    REAL_MAPS,
+    SPARE_MAPS,
+    TOWN,
+    DriveCache,
+    DriveCase,
+    curves_in_window,
+    exclusion_median,
+    longest_wrong_stretch,
+    truth_curves,
+)
+from matcher.evaluation.drives import drive_from_recording  # noqa: E402
+from matcher.evaluation.metrics import (  # noqa: E402
+    correct_road_rate,
+    exclusion_distances,
+    track_errors,
+)
+from matcher.evaluation.scenarios import junctions  # noqa: E402
 from matcher.online.engine import EngineConfig, OnlineMatcher  # noqa: E402
 from matcher.online.inputs import MeasurementDecoder  # noqa: E402
-from matcher.online.source import profile_for  # noqa: E402
+from matcher.online.pipeline import match_records  # noqa: E402
+from matcher.online.source import iter_recording, profile_for  # noqa: E402
 from matcher.roadmap import load_map  # noqa: E402
 from matcher.roadmap.kubicka import load_kubicka_track  # noqa: E402
-from vehicle.recording import read_records  # noqa: E402
-from vehicle.records import FixQuality, GnssFix, TruthPose  # noqa: E402
+from vehicle.records import FixQuality, GnssFix  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
 
@@ -74,10 +102,12 @@ def bench_kubicka(limit: int | None) -> dict:
     wall = sum(r["wall_s"] for r in rows)
     worst = sorted(rows, key=lambda r: r["accuracy"])[:5]
     print(f"Kubicka GNSS-only, {len(rows)} tracks, {truth / 1000:.0f} km of ground truth:")
-    print(f"  length-weighted route accuracy {100 * (1 - wrong / truth):.2f} % "
-          f"(published best 98.7 %), mean per track "
-          f"{100 * statistics.mean(r['accuracy'] for r in rows):.2f} %")
-    print(f"  engine speed {fixes / wall:,.0f} fixes/s (target ≥ 10,000)")
+    accuracy = 1 - wrong / truth
+    print(f"  length-weighted route accuracy {100 * accuracy:.2f} % (published best 98.7 %; "
+          f"mean per track {100 * statistics.mean(r['accuracy'] for r in rows):.2f} %) "
+          f"target ≥ {100 * TARGET_KUBICKA:.0f} % {verdict(accuracy >= TARGET_KUBICKA)}")
+    print(f"  engine speed {fixes / wall:,.0f} fixes/s target ≥ {TARGET_GNSS_FIXES_S:,.0f} "
+          f"{verdict(fixes / wall >= TARGET_GNSS_FIXES_S)}")
     print("  worst: " + ", ".join(f"{r['track']} {100 * r['accuracy']:.1f} %" for r in worst))
     return {"tracks": len(rows), "weighted_accuracy": 1 - wrong / truth,
             "fixes_per_s": fixes / wall, "per_track": rows}
@@ -119,97 +149,288 @@ def bench_can_decoding(duration_s: float = 60.0, repeats: int = 5) -> dict:
 
 # --------------------------------------------------------------------------- simulated
 
+#: issue 8's targets on simulated drives and for speed
+TARGET_ALONG_RMS_M = 0.5
+TARGET_CORRECT_ROAD = 0.99
+TARGET_EXCLUSION_M = 75.0
+TARGET_REALTIME = 1000.0
+TARGET_EPOCH_P99_MS = 5.0
+TARGET_KUBICKA = 0.98
+TARGET_GNSS_FIXES_S = 10_000.0
+TARGET_RSS_MB = 300.0
+CURVE_WINDOW_M = 300.0
+#: an along-track error beyond this is a gross error (wrong place on the route, not noise)
+GROSS_M = 10.0
 
-def simulated_drive(seed: int, duration_s: float, workdir: Path) -> dict:
-    from vehicle.simulator.simulate import simulate, write_mcap
-    from vehicle.town import write_town
 
-    town = write_town(workdir / "town.osm")
-    net = load_map(town)
-    sim = simulate(net, "city", seed=seed, duration_s=duration_s, map_path=town)
-    rec = write_mcap(sim, workdir / f"city-{seed}.mcap")
-    records = list(read_records(rec))
-    truth = [r for r in records if isinstance(r, TruthPose)]
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def rms(values: np.ndarray) -> float:
+    v = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(v * v))) if v.size else math.nan
+
+
+def run_matcher(records: list, net, profile) -> tuple[list, list[float], float]:
+    """Decode and match records already in memory: (epochs, seconds per epoch, wall s).
+    An epoch's time is that of the ``feed`` call that produced it (its latency)."""
     engine = OnlineMatcher(net, EngineConfig())
-    decoder = MeasurementDecoder(profile_for(rec, None))
-    epoch_times: list[float] = []
-    outs = []
-    t0 = time.perf_counter()
+    decoder = MeasurementDecoder(profile)
+    outs: list = []
+    epoch_s: list[float] = []
+    clock = time.perf_counter
+    t0 = clock()
     for record in records:
         for m in decoder.decode(record):
-            e0 = time.perf_counter()
+            e0 = clock()
             produced = engine.feed(m)
             if produced:
-                epoch_times.append(time.perf_counter() - e0)
+                epoch_s.append(clock() - e0)
                 outs.extend(produced)
-    wall = time.perf_counter() - t0
-    stamps = [r.t_ns for r in records if hasattr(r, "t_ns")]
-    span = (max(stamps) - min(stamps)) * 1e-9
-
-    tt = np.array([p.t_ns for p in truth], dtype=np.int64)
-    tx, ty = net.projection.to_xy(np.array([p.lon for p in truth]),
-                                  np.array([p.lat for p in truth]))
-    th = np.radians(90.0 - np.array([p.heading_deg for p in truth]))
-    tway = np.array([p.way_id for p in truth])
-    along, right, decided = [], 0, 0
-    by_method: dict[str, list[float]] = {}
-    for m in outs:
-        k = int(np.clip(np.searchsorted(tt, m.t_ns), 1, tt.size - 1))
-        k = k if abs(tt[k] - m.t_ns) < abs(tt[k - 1] - m.t_ns) else k - 1
-        x, y = net.projection.to_xy(m.lon, m.lat)
-        if m.decided:
-            decided += 1
-            right += int(m.way_id == tway[k])
-        a = (x - tx[k]) * math.cos(th[k]) + (y - ty[k]) * math.sin(th[k])
-        by_method.setdefault(m.method, []).append(a)
-        if m.method.endswith("_image"):
-            along.append(a)
-    along = np.array(along)
-    return {"seed": seed, "epochs": len(outs), "profile_epochs": int(along.size),
-            "along_rms_m": float(np.sqrt(np.mean(along ** 2))) if along.size else float("nan"),
-            "along_p95_m": float(np.percentile(np.abs(along), 95)) if along.size else math.nan,
-            "correct_road": right / decided if decided else float("nan"),
-            "decided_share": decided / len(outs) if outs else 0.0,
-            "realtime_factor": span / wall,
-            "epoch_p50_ms": 1e3 * float(np.percentile(epoch_times, 50)),
-            "epoch_p99_ms": 1e3 * float(np.percentile(epoch_times, 99)),
-            "fixes_accepted": engine.gate.accepted, "fixes_rejected": engine.gate.rejected,
-            "along_rms_by_method": {k: float(np.sqrt(np.mean(np.square(v))))
-                                    for k, v in by_method.items()},
-            "along_median_all_m": float(np.median(np.abs(np.concatenate(
-                [np.asarray(v) for v in by_method.values()])))) if by_method else math.nan}
+    return outs, epoch_s, clock() - t0
 
 
-def bench_simulated(seeds: list[int], duration_s: float) -> dict:
+def drive_accuracy(d, outs: list) -> dict:
+    """Issue 8's accuracy measures of one drive's epochs against its ground truth (the same
+    measures as ``matcher.evaluation.scenarios.online_run``; curves counted on the truth)."""
+    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
+    err = track_errors(truth_t_ns, d.truth_lat, d.truth_lon, d.truth_heading_deg, t_ns,
+                       np.array([m.lat for m in outs]), np.array([m.lon for m in outs]),
+                       truth_s_m=d.truth_s)
+    curves = truth_curves(d.truth_s, d.truth_heading)
+    two = curves_in_window(curves, err.s_true_m, CURVE_WINDOW_M) >= 2
+    ways = [m.way_id for m in outs]
+    decided = np.array([m.decided for m in outs], dtype=bool)
+    road = correct_road_rate(truth_t_ns, d.truth_way, t_ns[decided],
+                             [w for w, k in zip(ways, decided, strict=True) if k],
+                             near_change_s=1.0)
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
+    right_way = np.array([w is not None and w == d.truth_way[i]
+                          for w, i in zip(ways, idx, strict=True)])
+    js = np.array(sorted({s for s, _r, _w in junctions(d, 0.0, 0.0)}), dtype=float)
+    excl = exclusion_distances(err.s_true_m, decided & right_way, js)
+    clearance = np.diff(np.append(js, np.nanmax(d.truth_s)))
+    image = np.array([m.method.endswith("_image") for m in outs], dtype=bool)
+    wrong_m, wrong_at = longest_wrong_stretch(err.s_true_m, decided, right_way)
+    return {"epochs": len(outs), "length_m": d.length_m, "curves": len(curves),
+            "along_two": err.along_m[two], "along_all": err.along_m,
+            "along_two_decided": err.along_m[two & decided],
+            "cross_rms_m": rms(err.cross_m), "decided": int(decided.sum()),
+            "correct_road": road, "excl": excl, "junction_s": js, "clearance": clearance,
+            "two_share": float(two.mean()), "image_share": float(image.mean()),
+            "image_rms_m": rms(err.along_m[image]), "wrong_m": wrong_m, "wrong_at": wrong_at}
+
+
+def simulated_drive(case: DriveCase, cache: DriveCache) -> dict:
+    """One drive: matcher alone on records read beforehand, then the whole pipeline
+    (``match_records`` from the MCAP file, through the replay reader)."""
+    net = cache.network(case.map_path)
+    path = cache.recording(case)
+    d = drive_from_recording(path, net, case.label)
+    profile = profile_for(path, None)
+    records = list(iter_recording(path))
+    outs, epoch_s, wall = run_matcher(records, net, profile)
+    span = (records[-1].t_ns - records[0].t_ns) * 1e-9
+    del records
+    t0 = time.perf_counter()
+    summary = match_records(iter_recording(path), net, profile)
+    pipeline_wall = time.perf_counter() - t0
+    row = {"case": case, "span_s": span, "wall_s": wall, "pipeline_wall_s": pipeline_wall,
+           "pipeline_epochs": summary.epochs, "epoch_ms": 1e3 * np.asarray(epoch_s)}
+    if outs:
+        row.update(drive_accuracy(d, outs))
+    return row
+
+
+def print_drive(r: dict) -> None:
+    c: DriveCase = r["case"]
+    ms = r["epoch_ms"]
+    speed = (f"matcher {r['span_s'] / r['wall_s']:.0f}x, pipeline "
+             f"{r['span_s'] / r['pipeline_wall_s']:.0f}x real time; epoch p50 "
+             f"{np.percentile(ms, 50):.2f} ms p99 {np.percentile(ms, 99):.2f} ms"
+             if ms.size else "no epochs")
+    if "along_all" not in r:
+        print(f"  {c.label}: no matched epochs; {speed}")
+        return
+    excl = r["excl"]
+    med, n = exclusion_median(excl, r["clearance"], TARGET_EXCLUSION_M)
+    fin = excl[np.isfinite(excl)]
+    print(f"  {c.label}: {r['length_m'] / 1000:.1f} km, {r['curves']} true curves, "
+          f"{r['epochs']} epochs ({100 * r['decided'] / r['epochs']:.0f} % decided); "
+          f"along RMS ≥2 curves {rms(r['along_two']):.2f} m (n {r['along_two'].size}, mean "
+          f"{np.nanmean(r['along_two']) if r['along_two'].size else math.nan:+.2f}), all "
+          f"{rms(r['along_all']):.2f} m (mean {np.nanmean(r['along_all']):+.2f}); cross RMS "
+          f"{r['cross_rms_m']:.2f} m; correct road {100 * r['correct_road']:.1f} % of decided")
+    two = r["along_two"]
+    med_two = np.nanmedian(np.abs(two)) if two.size else math.nan
+    gross = 100 * np.mean(np.abs(two) > GROSS_M) if two.size else math.nan
+    print(f"      ≥2 curves: median |along| {med_two:.2f} m, {gross:.0f} % beyond "
+          f"{GROSS_M:.0f} m, RMS of decided {rms(r['along_two_decided']):.2f} m "
+          f"(n {r['along_two_decided'].size})")
+    print(f"      junctions {excl.size}: {fin.size} resolved, median of resolved "
+          f"{np.median(fin) if fin.size else math.nan:.0f} m, median with unresolved as ∞ "
+          f"{med:.0f} m over {n} with ≥ {TARGET_EXCLUSION_M:.0f} m room; profile-image "
+          f"epochs {100 * r['image_share']:.0f} % (truth ≥2 curves {100 * r['two_share']:.0f}"
+          f" %, their RMS {r['image_rms_m']:.2f} m); longest decided wrong-road stretch "
+          f"{r['wrong_m']:.0f} m at s={r['wrong_at']:.0f} m; {speed}")
+
+
+def pooled(rows: list[dict]) -> dict:
+    ok = [r for r in rows if "along_all" in r]
+    if not ok:
+        return {}
+    two = np.concatenate([r["along_two"] for r in ok])
+    two_decided = np.concatenate([r["along_two_decided"] for r in ok])
+    every = np.concatenate([r["along_all"] for r in ok])
+    decided = sum(r["decided"] for r in ok)
+    road = sum(r["correct_road"] * r["decided"] for r in ok if math.isfinite(r["correct_road"]))
+    excl = np.concatenate([r["excl"] for r in ok])
+    clearance = np.concatenate([r["clearance"] for r in ok])
+    med, n = exclusion_median(excl, clearance, TARGET_EXCLUSION_M)
+    ms = np.concatenate([r["epoch_ms"] for r in rows])
+    return {"drives": len(ok), "along_rms_two_curves_m": rms(two), "along_n": int(two.size),
+            "along_mean_two_curves_m": float(np.nanmean(two)) if two.size else math.nan,
+            "along_rms_all_m": rms(every), "along_rms_two_decided_m": rms(two_decided),
+            "along_median_two_m": float(np.nanmedian(np.abs(two))) if two.size else math.nan,
+            "along_gross_two": float(np.mean(np.abs(two) > GROSS_M)) if two.size else math.nan,
+            "correct_road": road / decided if decided else math.nan,
+            "exclusion_median_m": med, "exclusion_junctions": n,
+            "exclusion_resolved": int(np.isfinite(excl).sum()), "junctions": int(excl.size),
+            "realtime_matcher": sum(r["span_s"] for r in rows) / sum(r["wall_s"] for r in rows),
+            "realtime_pipeline": sum(r["span_s"] for r in rows)
+            / sum(r["pipeline_wall_s"] for r in rows),
+            "epoch_p50_ms": float(np.percentile(ms, 50)),
+            "epoch_p99_ms": float(np.percentile(ms, 99))}
+
+
+def print_targets(title: str, p: dict) -> None:
+    print(f"  {title} ({p['drives']} drives):")
+    print(f"    along-track RMS, ≥2 true curves in the last {CURVE_WINDOW_M:.0f} m: "
+          f"{p['along_rms_two_curves_m']:.2f} m over {p['along_n']} epochs (mean "
+          f"{p['along_mean_two_curves_m']:+.2f} m, median |e| {p['along_median_two_m']:.2f} m, "
+          f"{100 * p['along_gross_two']:.1f} % beyond {GROSS_M:.0f} m, decided epochs only "
+          f"{p['along_rms_two_decided_m']:.2f} m; all epochs {p['along_rms_all_m']:.2f} m) "
+          f"target ≤ {TARGET_ALONG_RMS_M} m "
+          f"{verdict(p['along_rms_two_curves_m'] <= TARGET_ALONG_RMS_M)}")
+    print(f"    correct road of decided epochs: {100 * p['correct_road']:.2f} % target ≥ "
+          f"{100 * TARGET_CORRECT_ROAD:.0f} % {verdict(p['correct_road'] >= TARGET_CORRECT_ROAD)}")
+    print(f"    wrong branch excluded after (median, unresolved = ∞, {p['exclusion_junctions']} "
+          f"junctions with ≥ {TARGET_EXCLUSION_M:.0f} m room; {p['exclusion_resolved']}/"
+          f"{p['junctions']} junctions resolved at all): {p['exclusion_median_m']:.0f} m "
+          f"target ≤ {TARGET_EXCLUSION_M:.0f} m "
+          f"{verdict(p['exclusion_median_m'] <= TARGET_EXCLUSION_M)}")
+    print(f"    speed (1 Hz GNSS): matcher {p['realtime_matcher']:.0f}x, pipeline "
+          f"{p['realtime_pipeline']:.0f}x real time; epoch p50 {p['epoch_p50_ms']:.2f} ms p99 "
+          f"{p['epoch_p99_ms']:.2f} ms target ≤ {TARGET_EPOCH_P99_MS} ms "
+          f"{verdict(p['epoch_p99_ms'] <= TARGET_EPOCH_P99_MS)}")
+
+
+def drive_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
+                town: bool) -> list[DriveCase]:
+    """The drives on ``n_maps`` real maps (a map that cannot be simulated is skipped with
+    its reason, the next one taken) and, with ``town``, on the synthetic town."""
+    cases: list[DriveCase] = []
+    maps = 0
+    for name in (*REAL_MAPS, *SPARE_MAPS):
+        if maps == n_maps:
+            break
+        path = OSM / name
+        if not path.is_file():
+            print(f"  skipping {name}: not in {OSM}")
+            continue
+        mine = [DriveCase(name.split(".")[0], path, seed, duration_s) for seed in seeds]
+        try:
+            cache.recording(mine[0])
+        except Exception as exc:  # a map the simulator cannot drive: say why, take the next
+            print(f"  skipping {name}: {exc}")
+            continue
+        cases += mine
+        maps += 1
+    if town:
+        cases += [DriveCase(TOWN, cache.town_path(), seed, duration_s) for seed in seeds]
+    return cases
+
+
+def bench_simulated(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
+                    town: bool) -> dict:
+    print(f"Simulated drives ({duration_s:.0f} s each; simulator 'city' scenario: cheap wheels "
+          f"and gyro, DGPS 1 Hz), MCAP → matcher:")
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            rows.append(simulated_drive(seed, duration_s, Path(tmp)))
-    print(f"Simulated city drives ({duration_s:.0f} s each, cheap sensors, DGPS 1 Hz):")
-    for r in rows:
-        print(f"  seed {r['seed']}: along-track RMS {r['along_rms_m']:.2f} m (p95 "
-              f"{r['along_p95_m']:.2f} m) over {r['profile_epochs']} profile-image epochs of "
-              f"{r['epochs']}; correct road {100 * r['correct_road']:.1f} % of decided "
-              f"({100 * r['decided_share']:.0f} % decided); {r['realtime_factor']:.0f}x real "
-              f"time; epoch p50 {r['epoch_p50_ms']:.2f} ms p99 {r['epoch_p99_ms']:.2f} ms; "
-              f"fixes {r['fixes_accepted']} accepted {r['fixes_rejected']} rejected")
-        print("    along-track RMS by method: " + ", ".join(
-            f"{k} {v:.2f} m" for k, v in sorted(r["along_rms_by_method"].items()))
-            + f"; median |error| of all epochs {r['along_median_all_m']:.2f} m")
-    rss = psutil.Process().memory_info().rss / 2 ** 20
-    print(f"  resident memory after the runs: {rss:.0f} MB")
-    return {"drives": rows, "rss_mb": rss}
+    for case in drive_cases(cache, n_maps, seeds, duration_s, town):
+        row = simulated_drive(case, cache)
+        print_drive(row)
+        rows.append(row)
+    real = pooled([r for r in rows if r["case"].map_label != TOWN])
+    if real:
+        print_targets("pooled over the real OSM maps, issue 8 targets", real)
+    town_rows = [r for r in rows if r["case"].map_label == TOWN]
+    town_pool = pooled(town_rows)
+    if town_pool:
+        print_targets("synthetic town (continuity with earlier runs)", town_pool)
+    return {"pooled_real": real, "pooled_town": town_pool,
+            "drives": [scalar_row(r) for r in rows]}
+
+
+def scalar_row(r: dict) -> dict:
+    """A drive's row without its arrays (for the JSON the benchmark runner writes)."""
+    c: DriveCase = r["case"]
+    out = {"map": c.map_label, "seed": c.seed, "duration_s": c.duration_s,
+           "gnss_rate_hz": c.gnss_rate_hz, "realtime_matcher": r["span_s"] / r["wall_s"],
+           "realtime_pipeline": r["span_s"] / r["pipeline_wall_s"]}
+    if r["epoch_ms"].size:
+        out |= {"epoch_p50_ms": float(np.percentile(r["epoch_ms"], 50)),
+                "epoch_p99_ms": float(np.percentile(r["epoch_ms"], 99))}
+    if "along_all" in r:
+        med, n = exclusion_median(r["excl"], r["clearance"], TARGET_EXCLUSION_M)
+        out |= {"epochs": r["epochs"], "length_m": r["length_m"],
+                "along_rms_two_curves_m": rms(r["along_two"]),
+                "along_rms_all_m": rms(r["along_all"]), "correct_road": r["correct_road"],
+                "exclusion_median_m": med, "exclusion_junctions": n,
+                "wrong_stretch_m": r["wrong_m"]}
+    return out
+
+
+def bench_gnss_10hz(cache: DriveCache, map_name: str, duration_s: float) -> dict:
+    """Issue 8's speed case: 50 Hz wheel pulses and yaw rate with 10 Hz GNSS."""
+    case = DriveCase(map_name.split(".")[0], OSM / map_name, 0, duration_s, gnss_rate_hz=10.0)
+    r = simulated_drive(case, cache)
+    print(f"Speed, 50 Hz wheel pulses + 10 Hz DGPS ({case.label}):")
+    print_drive(r)
+    rt = r["span_s"] / r["pipeline_wall_s"]
+    p99 = float(np.percentile(r["epoch_ms"], 99)) if r["epoch_ms"].size else math.nan
+    print(f"    pipeline from file {rt:.0f}x real time (matcher alone "
+          f"{r['span_s'] / r['wall_s']:.0f}x) target ≥ {TARGET_REALTIME:,.0f}x "
+          f"{verdict(rt >= TARGET_REALTIME)}; epoch p99 {p99:.2f} ms target ≤ "
+          f"{TARGET_EPOCH_P99_MS} ms {verdict(p99 <= TARGET_EPOCH_P99_MS)}")
+    return scalar_row(r)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true")
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true",
+                        help="one real map, one seed, a 60 s 10 Hz drive, 5 Kubicka tracks")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
+    t0 = time.perf_counter()
     decode = bench_can_decoding()
-    sim = bench_simulated([0] if args.quick else [0, 1, 2], 300.0)
-    kub = bench_kubicka(10 if args.quick else None) if (DATA / "kubicka").is_dir() else {}
-    return {"can_decoding": decode, "simulated": sim, "kubicka": kub}
+    with tempfile.TemporaryDirectory(prefix="bench_matcher-") as tmp:
+        cache = DriveCache(Path(tmp))
+        if args.quick:
+            sim = bench_simulated(cache, 1, [0], 300.0, town=False)
+        else:
+            sim = bench_simulated(cache, 4, [0, 1, 2], 300.0, town=True)
+        fast = bench_gnss_10hz(cache, REAL_MAPS[0], 60.0 if args.quick else 300.0)
+    kub = bench_kubicka(5 if args.quick else None) if (DATA / "kubicka").is_dir() else {}
+    rss = psutil.Process().memory_info().rss / 2 ** 20
+    print(f"Resident memory after all runs: {rss:.0f} MB (issue 8's ≤ {TARGET_RSS_MB:.0f} MB "
+          f"is for a 3-hour drive on a city map; not measured here)")
+    print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
+          f"{time.perf_counter() - t0:.0f} s)")
+    return {"can_decoding": decode, "simulated": sim, "gnss_10hz": fast, "kubicka": kub,
+            "rss_mb": rss}
 
 
 if __name__ == "__main__":

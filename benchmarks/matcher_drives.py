@@ -1,0 +1,216 @@
+"""Simulated drives for the matcher benchmark (issue 8) and the truth-side measures it needs.
+
+The benchmark judges the online matcher by issue 8's targets, stated on the *true* drive: the
+along-track error "once two curves are in the window" counts curves on the ground-truth path
+(:func:`truth_curves`, :func:`curves_in_window`), not the engine's own method label, and the
+exclusion distance after junctions is pooled with unresolved junctions counted as failures
+(:func:`exclusion_median`). Drives come from the simulator (``city`` scenario: cheap wheels and
+gyro, DGPS) on real OSM extracts in ``../shared/data/osm`` and are written once per run as MCAP
+files (:class:`DriveCache`), so every stage reads what the logger would have written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import savgol_filter
+
+REPO = Path(__file__).resolve().parent.parent
+DATA = REPO.parent / "shared" / "data"
+OSM = DATA / "osm"
+
+#: city-size real networks, in order of preference; the spares are small (87 and 39 edges)
+REAL_MAPS = ("krems.osm.gz", "monaco.osm.gz", "north-bayreuth.osm.gz", "andorra.osm.pbf")
+SPARE_MAPS = ("bautzen.osm", "berlin-siegessaeule.osm.gz")
+TOWN = "town"
+
+#: a curve: a run of |κ| above this on the ±30 m local cubic of the heading (§3, §6; the same
+#: threshold as the engine's ``_curves``)
+CURVE_MIN_CURVATURE = 1.0 / 300.0
+CURVE_HALF_WINDOW_M = 30.0
+CURVE_STEP_M = 0.5
+
+
+# ------------------------------------------------------------------------------ truth measures
+
+def truth_curves(s_m: ArrayLike, heading_rad: ArrayLike, step_m: float = CURVE_STEP_M,
+                 half_window_m: float = CURVE_HALF_WINDOW_M,
+                 min_curvature: float = CURVE_MIN_CURVATURE) -> NDArray[np.float64]:
+    """Curves of a driven path as rows (s_start, s_end) in metres of arclength.
+
+    The heading (unwrapped radians) over arclength is resampled on a uniform grid and
+    differentiated with the local cubic of §3 (a Savitzky–Golay filter is exactly that on a
+    uniform grid); a curve is a run of grid points with |κ| > ``min_curvature``. Standstill
+    samples (s not increasing) are dropped first.
+    """
+    s = np.asarray(s_m, float)
+    h = np.asarray(heading_rad, float)
+    ok = np.isfinite(s) & np.isfinite(h)
+    s, h = s[ok], h[ok]
+    if s.size < 2:
+        return np.empty((0, 2))
+    forward = np.concatenate([[True], s[1:] > np.maximum.accumulate(s)[:-1]])
+    s, h = s[forward], h[forward]
+    window = 2 * round(half_window_m / step_m) + 1
+    if s.size < 2 or s[-1] - s[0] < window * step_m:
+        return np.empty((0, 2))
+    grid = np.arange(s[0], s[-1], step_m)
+    kappa = savgol_filter(np.interp(grid, s, h), window, 3, deriv=1, delta=step_m,
+                          mode="interp")
+    bent = np.concatenate([[0], (np.abs(kappa) > min_curvature).astype(np.int8), [0]])
+    edges = np.diff(bent)
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return np.column_stack([grid[starts], grid[ends]])
+
+
+def curves_in_window(curves: NDArray[np.float64], s_query: ArrayLike,
+                     window_m: float = 300.0) -> NDArray[np.int64]:
+    """How many curves overlap the last ``window_m`` metres [s − window, s] behind each query
+    position (a curve being driven counts, as in the engine's window)."""
+    s = np.asarray(s_query, float)
+    if curves.size == 0:
+        return np.zeros(s.shape, np.int64)
+    begun = np.searchsorted(curves[:, 0], s, side="right")  # curves starting at or before s
+    gone = np.searchsorted(curves[:, 1], s - window_m, side="left")  # ended before the window
+    out = (begun - gone).astype(np.int64)
+    out[~np.isfinite(s)] = 0
+    return out
+
+
+def exclusion_median(distances_m: ArrayLike, clearance_m: ArrayLike,
+                     horizon_m: float = 75.0) -> tuple[float, int]:
+    """Median exclusion distance over the junctions that leave room to exclude within
+    ``horizon_m``: those with at least that much drive before the next junction (or the end).
+
+    ``distances_m`` come from :func:`matcher.evaluation.metrics.exclusion_distances` (NaN:
+    never resolved before the next junction); such a junction counts as excluded beyond any
+    distance, since dropping it would flatter the matcher. Returns (median, junctions used);
+    the median is ∞ when more than half were never resolved, NaN when no junction qualifies.
+    """
+    d = np.asarray(distances_m, float)
+    room = np.asarray(clearance_m, float) >= horizon_m
+    if not room.any():
+        return float("nan"), 0
+    used = np.where(np.isfinite(d[room]), d[room], np.inf)
+    return float(np.median(used)), int(used.size)
+
+
+def longest_wrong_stretch(s_m: ArrayLike, decided: ArrayLike, right_way: ArrayLike
+                          ) -> tuple[float, float]:
+    """Longest run of consecutive decided epochs on a wrong road: (length m, true s where it
+    starts); (0, NaN) when there is none. Undecided epochs neither break nor extend a run."""
+    s = np.asarray(s_m, float)
+    dec = np.asarray(decided, bool)
+    wrong = ~np.asarray(right_way, bool)
+    s, wrong = s[dec], wrong[dec]
+    best, where, start = 0.0, float("nan"), None
+    for k in range(s.size + 1):
+        if k < s.size and wrong[k]:
+            start = k if start is None else start
+            continue
+        if start is not None:
+            end = s[k] if k < s.size else s[k - 1]  # until the next right epoch
+            if np.isfinite(end - s[start]) and end - s[start] > best:
+                best, where = float(end - s[start]), float(s[start])
+            start = None
+    return best, where
+
+
+# ------------------------------------------------------------------------------ drives
+
+@dataclass(frozen=True)
+class DriveCase:
+    """One simulated drive: a map, a seed, a duration and the receiver's output rate."""
+
+    map_label: str
+    map_path: Path
+    seed: int
+    duration_s: float = 300.0
+    gnss_rate_hz: float = 1.0
+
+    @property
+    def label(self) -> str:
+        rate = "" if self.gnss_rate_hz == 1.0 else f"-gnss{self.gnss_rate_hz:g}hz"
+        return f"{self.map_label}-seed{self.seed}-{self.duration_s:.0f}s{rate}"
+
+
+def with_gnss_rate(sim, net, rate_hz: float):
+    """The simulation with its receiver re-run at ``rate_hz`` on the same trajectory.
+
+    The simulator's scenarios name a GNSS *preset* (all 1 Hz) and take no rate, so this redoes
+    what ``vehicle.simulator.simulate`` does for GNSS with public pieces: the scenario's preset
+    with ``rate_hz`` (``vehicle.sensors.gnss.simulate_gnss``), NMEA per epoch
+    (``vehicle.nmea_out.epoch_records``) at 115200 baud and the logger's own decoder. The
+    output latency is 20–30 ms (the preset's 80–300 ms is longer than a 10 Hz period, so the
+    epochs' sentences would overtake each other on one serial line). CAN and truth are kept.
+    """
+    from logger.nmea_decode import decode_sentences
+    from vehicle.nmea_out import epoch_records
+    from vehicle.sensors.gnss import GnssModel, simulate_gnss
+
+    scenario = sim.scenario
+    model = replace(GnssModel.preset(scenario.gnss), rate_hz=rate_hz, latency_s=(0.02, 0.03))
+    traj = sim.trajectory
+    epochs = simulate_gnss(traj.t_s, traj.x, traj.y, traj.v, traj.theta, traj.in_tunnel, model,
+                           np.random.default_rng([sim.seed, 2]), start_host_ns=sim.start_ns,
+                           host_minus_utc_s=scenario.host_minus_utc_s,
+                           host_drift_ppm=scenario.host_drift_ppm)
+    port = sim.nmea[0].port if sim.nmea else "/dev/ttyUSB0"
+    valid = np.array([e.valid for e in epochs])
+    xs = np.where(valid, [e.x for e in epochs], 0.0)
+    ys = np.where(valid, [e.y for e in epochs], 0.0)
+    lon, lat = net.projection.to_lonlat(xs, ys)
+    sentences = []
+    for e, lo, la in zip(epochs, lon, lat, strict=True):
+        sentences += epoch_records(e, float(lo) if e.valid else float("nan"),
+                                   float(la) if e.valid else float("nan"), port, 115200)
+    if any(b.t_ns < a.t_ns for a, b in pairwise(sentences)):
+        raise RuntimeError(f"{rate_hz} Hz GNSS: epochs overlap on the serial line")
+    sim.gnss_epochs, sim.nmea = epochs, sentences
+    sim.fixes = sorted(decode_sentences(sentences, port), key=lambda f: f.t_ns)
+    return sim
+
+
+class DriveCache:
+    """Road networks and simulated recordings of one benchmark run, made once each.
+
+    Recordings go to ``workdir`` (a temporary directory per run) as MCAP files named by the
+    drive case; asking again for the same case returns the file already written.
+    """
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = Path(workdir)
+        self._nets: dict[Path, object] = {}
+        self._files: dict[DriveCase, Path] = {}
+
+    def town_path(self) -> Path:
+        from vehicle.town import write_town
+
+        path = self.workdir / "town.osm"
+        if not path.is_file():
+            write_town(path)
+        return path
+
+    def network(self, map_path: Path):
+        from matcher.roadmap import load_map
+
+        if map_path not in self._nets:
+            self._nets[map_path] = load_map(map_path)
+        return self._nets[map_path]
+
+    def recording(self, case: DriveCase) -> Path:
+        """The drive's MCAP file (simulated and written on first use)."""
+        if case not in self._files:
+            from vehicle.simulator.simulate import simulate, write_mcap
+
+            net = self.network(case.map_path)
+            sim = simulate(net, "city", seed=case.seed, duration_s=case.duration_s,
+                           map_path=case.map_path)
+            if case.gnss_rate_hz != 1.0:
+                sim = with_gnss_rate(sim, net, case.gnss_rate_hz)
+            self._files[case] = write_mcap(sim, self.workdir / f"{case.label}.mcap")
+        return self._files[case]

@@ -1,0 +1,100 @@
+"""The matcher benchmark's truth-side measures (benchmarks.matcher_drives) on hand-made paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks.matcher_drives import (
+    curves_in_window,
+    exclusion_median,
+    longest_wrong_stretch,
+    truth_curves,
+    with_gnss_rate,
+)
+
+
+def _path(parts: list[tuple[float, float]], step: float = 0.2) -> tuple[np.ndarray, ...]:
+    """Arclength and heading of a path made of (length m, curvature 1/m) pieces."""
+    s, h = [0.0], [0.0]
+    for length, kappa in parts:
+        n = round(length / step)
+        for _ in range(n):
+            s.append(s[-1] + step)
+            h.append(h[-1] + kappa * step)
+    return np.array(s), np.array(h)
+
+
+def test_two_arcs_between_straights_are_two_curves_where_the_arcs_are():
+    # straight 200 m, left R 100 m quarter circle, straight 200 m, right R 50 m, straight
+    arc1, arc2 = 0.5 * math.pi * 100, 0.5 * math.pi * 50
+    s, h = _path([(200, 0), (arc1, 1 / 100), (200, 0), (arc2, -1 / 50), (200, 0)])
+    curves = truth_curves(s, h)
+    assert curves.shape == (2, 2)
+    starts = np.array([200.0, 400.0 + arc1])
+    ends = starts + np.array([arc1, arc2])
+    # the ±30 m local cubic spreads each curvature step over ±30 m around it
+    assert np.all(np.abs(curves[:, 0] - starts) < 30.0)
+    assert np.all(np.abs(curves[:, 1] - ends) < 30.0)
+
+
+def test_gentle_bend_below_one_over_300_m_is_no_curve():
+    s, h = _path([(200, 0), (600, 1 / 500), (200, 0)])
+    assert truth_curves(s, h).shape == (0, 2)
+
+
+def test_standstill_samples_do_not_break_the_curve_count():
+    s, h = _path([(200, 0), (150, 1 / 80), (200, 0)])
+    stop = np.searchsorted(s, 100.0)
+    s = np.insert(s, stop, np.full(500, s[stop]))  # 500 samples standing at s = 100 m
+    h = np.insert(h, stop, np.full(500, h[stop]))
+    assert truth_curves(s, h).shape == (1, 2)
+
+
+def test_short_path_has_no_curves():
+    s, h = _path([(40, 1 / 20)])
+    assert truth_curves(s, h).shape == (0, 2)
+
+
+def test_curves_in_window_counts_runs_overlapping_the_last_300_m():
+    curves = np.array([[100.0, 150.0], [400.0, 450.0]])
+    got = curves_in_window(curves, np.array([50.0, 120.0, 420.0, 449.0, 460.0, np.nan]))
+    assert got.tolist() == [0, 1, 2, 2, 1, 0]
+    assert curves_in_window(np.empty((0, 2)), np.array([10.0])).tolist() == [0]
+
+
+def test_exclusion_median_counts_unresolved_junctions_as_never_excluded():
+    # the third junction has only 50 m to the next one: it cannot count against 75 m
+    med, n = exclusion_median([30.0, np.nan, 60.0, 200.0], [100.0, 100.0, 50.0, 100.0])
+    assert (med, n) == (200.0, 3)
+    assert exclusion_median([30.0, np.nan, 60.0], [100.0] * 3) == (60.0, 3)
+    assert exclusion_median([np.nan, np.nan], [100.0, 100.0]) == (math.inf, 2)
+    med, n = exclusion_median([10.0], [20.0])
+    assert math.isnan(med) and n == 0
+
+
+def test_longest_wrong_stretch_in_metres_and_where_it_starts():
+    s = np.arange(6) * 10.0
+    assert longest_wrong_stretch(s, [True] * 6, [1, 0, 0, 1, 0, 1]) == (20.0, 10.0)
+    # an undecided epoch inside a wrong stretch neither ends nor starts one
+    assert longest_wrong_stretch(s, [1, 1, 0, 1, 1, 1], [1, 0, 1, 0, 1, 1]) == (30.0, 10.0)
+    length, where = longest_wrong_stretch(s, [True] * 6, [True] * 6)
+    assert length == 0.0 and math.isnan(where)
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 5.0])
+def test_receiver_rerun_at_a_higher_rate_gives_fixes_at_that_rate(town, rate_hz):
+    from vehicle.simulator.simulate import simulate
+
+    path, net = town
+    sim = simulate(net, "city", seed=3, duration_s=30.0, map_path=path)
+    frames = list(sim.can_frames)
+    fast = with_gnss_rate(sim, net, rate_hz)
+    assert fast.can_frames == frames  # wheel pulses and gyro stay as simulated
+    utc = np.array([f.utc_ns for f in fast.fixes if f.utc_ns is not None])
+    assert utc.size > 0.8 * 30 * rate_hz
+    assert np.median(np.diff(utc)) == pytest.approx(1e9 / rate_hz)
+    t = [n.t_ns for n in fast.nmea]
+    assert t == sorted(t)  # the logger sees the sentences in order on one serial line
