@@ -172,13 +172,33 @@ def rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(v * v))) if v.size else math.nan
 
 
-def run_matcher(records: list, net, profile) -> tuple[list, list[float], float]:
-    """Decode and match records already in memory: (epochs, seconds per epoch, wall s).
-    An epoch's time is that of the ``feed`` call that produced it (its latency)."""
+def resolved_behind(engine: OnlineMatcher) -> bool:
+    """No rival of the best alternative branched at or behind the vehicle.
+
+    ``MatchedPosition.decided`` is False while any rival exists, including the branches of
+    the junction *ahead* that the engine adds ``_LOOKAHEAD_M`` early (§6.3: online, every
+    branch ahead is an alternative); measured by that flag, a junction followed by another
+    within about 55 m + the exclusion distance never counts as resolved. A rival whose
+    ``evidence_m`` is still negative has not reached its junction yet and says nothing about
+    the junction just passed. (Reads the engine's alternatives; it does not change them.)
+    """
+    alts = engine.alternatives
+    if not alts:
+        return False
+    best = alts[0].link.edge
+    return all(a.evidence_m < 0 for a in alts[1:] if a.link.edge != best)
+
+
+def run_matcher(records: list, net, profile) -> tuple[list, list[float], list[bool], float]:
+    """Decode and match records already in memory: (epochs, seconds per epoch, resolved
+    behind the vehicle per epoch, wall s). An epoch's time is that of the ``feed`` call that
+    produced it (its latency); the look at the alternatives is not timed."""
     engine = OnlineMatcher(net, EngineConfig())
     decoder = MeasurementDecoder(profile)
     outs: list = []
     epoch_s: list[float] = []
+    behind: list[bool] = []
+    untimed = 0.0
     clock = time.perf_counter
     t0 = clock()
     for record in records:
@@ -186,12 +206,15 @@ def run_matcher(records: list, net, profile) -> tuple[list, list[float], float]:
             e0 = clock()
             produced = engine.feed(m)
             if produced:
-                epoch_s.append(clock() - e0)
+                e1 = clock()
+                epoch_s.append(e1 - e0)
                 outs.extend(produced)
-    return outs, epoch_s, clock() - t0
+                behind.extend([resolved_behind(engine)] * len(produced))
+                untimed += clock() - e1
+    return outs, epoch_s, behind, clock() - t0 - untimed
 
 
-def drive_accuracy(d, outs: list) -> dict:
+def drive_accuracy(d, outs: list, behind: list[bool]) -> dict:
     """Issue 8's accuracy measures of one drive's epochs against its ground truth (the same
     measures as ``matcher.evaluation.scenarios.online_run``; curves counted on the truth)."""
     truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
@@ -210,7 +233,8 @@ def drive_accuracy(d, outs: list) -> dict:
     right_way = np.array([w is not None and w == d.truth_way[i]
                           for w, i in zip(ways, idx, strict=True)])
     js = np.array(sorted({s for s, _r, _w in junctions(d, 0.0, 0.0)}), dtype=float)
-    excl = exclusion_distances(err.s_true_m, decided & right_way, js)
+    excl_flag = exclusion_distances(err.s_true_m, decided & right_way, js)
+    excl = exclusion_distances(err.s_true_m, np.asarray(behind, bool) & right_way, js)
     clearance = np.diff(np.append(js, np.nanmax(d.truth_s)))
     image = np.array([m.method.endswith("_image") for m in outs], dtype=bool)
     wrong_m, wrong_at = longest_wrong_stretch(err.s_true_m, decided, right_way)
@@ -218,7 +242,9 @@ def drive_accuracy(d, outs: list) -> dict:
             "along_two": err.along_m[two], "along_all": err.along_m,
             "along_two_decided": err.along_m[two & decided],
             "cross_rms_m": rms(err.cross_m), "decided": int(decided.sum()),
-            "correct_road": road, "excl": excl, "junction_s": js, "clearance": clearance,
+            "correct_road": road, "excl": excl, "excl_flag": excl_flag, "junction_s": js,
+            "correct_road_all": correct_road_rate(truth_t_ns, d.truth_way, t_ns, ways,
+                                                  near_change_s=1.0), "clearance": clearance,
             "two_share": float(two.mean()), "image_share": float(image.mean()),
             "image_rms_m": rms(err.along_m[image]), "wrong_m": wrong_m, "wrong_at": wrong_at}
 
@@ -231,7 +257,7 @@ def simulated_drive(case: DriveCase, cache: DriveCache) -> dict:
     d = drive_from_recording(path, net, case.label)
     profile = profile_for(path, None)
     records = list(iter_recording(path))
-    outs, epoch_s, wall = run_matcher(records, net, profile)
+    outs, epoch_s, behind, wall = run_matcher(records, net, profile)
     span = (records[-1].t_ns - records[0].t_ns) * 1e-9
     del records
     t0 = time.perf_counter()
@@ -240,8 +266,16 @@ def simulated_drive(case: DriveCase, cache: DriveCache) -> dict:
     row = {"case": case, "span_s": span, "wall_s": wall, "pipeline_wall_s": pipeline_wall,
            "pipeline_epochs": summary.epochs, "epoch_ms": 1e3 * np.asarray(epoch_s)}
     if outs:
-        row.update(drive_accuracy(d, outs))
+        row.update(drive_accuracy(d, outs, behind))
     return row
+
+
+def _exclusion_text(excl: np.ndarray, clearance: np.ndarray) -> str:
+    med, n = exclusion_median(excl, clearance, TARGET_EXCLUSION_M)
+    fin = excl[np.isfinite(excl)]
+    return (f"{med:.0f} m over {n} junctions with ≥ {TARGET_EXCLUSION_M:.0f} m room "
+            f"({fin.size}/{excl.size} junctions resolved at all, median of those "
+            f"{np.median(fin) if fin.size else math.nan:.0f} m)")
 
 
 def print_drive(r: dict) -> None:
@@ -254,50 +288,50 @@ def print_drive(r: dict) -> None:
     if "along_all" not in r:
         print(f"  {c.label}: no matched epochs; {speed}")
         return
-    excl = r["excl"]
-    med, n = exclusion_median(excl, r["clearance"], TARGET_EXCLUSION_M)
-    fin = excl[np.isfinite(excl)]
-    print(f"  {c.label}: {r['length_m'] / 1000:.1f} km, {r['curves']} true curves, "
-          f"{r['epochs']} epochs ({100 * r['decided'] / r['epochs']:.0f} % decided); "
-          f"along RMS ≥2 curves {rms(r['along_two']):.2f} m (n {r['along_two'].size}, mean "
-          f"{np.nanmean(r['along_two']) if r['along_two'].size else math.nan:+.2f}), all "
-          f"{rms(r['along_all']):.2f} m (mean {np.nanmean(r['along_all']):+.2f}); cross RMS "
-          f"{r['cross_rms_m']:.2f} m; correct road {100 * r['correct_road']:.1f} % of decided")
     two = r["along_two"]
-    med_two = np.nanmedian(np.abs(two)) if two.size else math.nan
-    gross = 100 * np.mean(np.abs(two) > GROSS_M) if two.size else math.nan
-    print(f"      ≥2 curves: median |along| {med_two:.2f} m, {gross:.0f} % beyond "
-          f"{GROSS_M:.0f} m, RMS of decided {rms(r['along_two_decided']):.2f} m "
-          f"(n {r['along_two_decided'].size})")
-    print(f"      junctions {excl.size}: {fin.size} resolved, median of resolved "
-          f"{np.median(fin) if fin.size else math.nan:.0f} m, median with unresolved as ∞ "
-          f"{med:.0f} m over {n} with ≥ {TARGET_EXCLUSION_M:.0f} m room; profile-image "
-          f"epochs {100 * r['image_share']:.0f} % (truth ≥2 curves {100 * r['two_share']:.0f}"
-          f" %, their RMS {r['image_rms_m']:.2f} m); longest decided wrong-road stretch "
-          f"{r['wrong_m']:.0f} m at s={r['wrong_at']:.0f} m; {speed}")
+    print(f"  {c.label}: {r['length_m'] / 1000:.1f} km, {r['curves']} true curves, "
+          f"{r['epochs']} epochs ({100 * r['decided'] / r['epochs']:.0f} % decided, "
+          f"{100 * r['image_share']:.0f} % labelled *_image, truth has ≥2 curves in "
+          f"{100 * r['two_share']:.0f} %)")
+    print(f"      along-track RMS ≥2 curves {rms(two):.2f} m (n {two.size}, mean "
+          f"{np.nanmean(two) if two.size else math.nan:+.2f}, median |e| "
+          f"{np.nanmedian(np.abs(two)) if two.size else math.nan:.2f}, "
+          f"{100 * np.mean(np.abs(two) > GROSS_M) if two.size else math.nan:.0f} % beyond "
+          f"{GROSS_M:.0f} m, decided only {rms(r['along_two_decided']):.2f}); all epochs "
+          f"{rms(r['along_all']):.2f} m; *_image epochs {r['image_rms_m']:.2f} m; cross RMS "
+          f"{r['cross_rms_m']:.2f} m")
+    print(f"      correct road {100 * r['correct_road']:.1f} % of decided "
+          f"({100 * r['correct_road_all']:.1f} % of all epochs), longest decided wrong-road "
+          f"stretch {r['wrong_m']:.0f} m at s = {r['wrong_at']:.0f} m")
+    print(f"      exclusion median {_exclusion_text(r['excl'], r['clearance'])}; by the "
+          f"decided flag {_exclusion_text(r['excl_flag'], r['clearance'])}")
+    print(f"      {speed}")
 
 
 def pooled(rows: list[dict]) -> dict:
     ok = [r for r in rows if "along_all" in r]
     if not ok:
         return {}
-    two = np.concatenate([r["along_two"] for r in ok])
-    two_decided = np.concatenate([r["along_two_decided"] for r in ok])
-    every = np.concatenate([r["along_all"] for r in ok])
+
+    def cat(key: str) -> np.ndarray:
+        return np.concatenate([r[key] for r in ok])
+
+    two = cat("along_two")
     decided = sum(r["decided"] for r in ok)
     road = sum(r["correct_road"] * r["decided"] for r in ok if math.isfinite(r["correct_road"]))
-    excl = np.concatenate([r["excl"] for r in ok])
-    clearance = np.concatenate([r["clearance"] for r in ok])
+    excl, clearance = cat("excl"), cat("clearance")
     med, n = exclusion_median(excl, clearance, TARGET_EXCLUSION_M)
     ms = np.concatenate([r["epoch_ms"] for r in rows])
     return {"drives": len(ok), "along_rms_two_curves_m": rms(two), "along_n": int(two.size),
             "along_mean_two_curves_m": float(np.nanmean(two)) if two.size else math.nan,
-            "along_rms_all_m": rms(every), "along_rms_two_decided_m": rms(two_decided),
             "along_median_two_m": float(np.nanmedian(np.abs(two))) if two.size else math.nan,
             "along_gross_two": float(np.mean(np.abs(two) > GROSS_M)) if two.size else math.nan,
+            "along_rms_two_decided_m": rms(cat("along_two_decided")),
+            "along_rms_all_m": rms(cat("along_all")),
             "correct_road": road / decided if decided else math.nan,
             "exclusion_median_m": med, "exclusion_junctions": n,
-            "exclusion_resolved": int(np.isfinite(excl).sum()), "junctions": int(excl.size),
+            "exclusion_text": _exclusion_text(excl, clearance),
+            "exclusion_flag_text": _exclusion_text(cat("excl_flag"), clearance),
             "realtime_matcher": sum(r["span_s"] for r in rows) / sum(r["wall_s"] for r in rows),
             "realtime_pipeline": sum(r["span_s"] for r in rows)
             / sum(r["pipeline_wall_s"] for r in rows),
@@ -308,19 +342,18 @@ def pooled(rows: list[dict]) -> dict:
 def print_targets(title: str, p: dict) -> None:
     print(f"  {title} ({p['drives']} drives):")
     print(f"    along-track RMS, ≥2 true curves in the last {CURVE_WINDOW_M:.0f} m: "
-          f"{p['along_rms_two_curves_m']:.2f} m over {p['along_n']} epochs (mean "
-          f"{p['along_mean_two_curves_m']:+.2f} m, median |e| {p['along_median_two_m']:.2f} m, "
-          f"{100 * p['along_gross_two']:.1f} % beyond {GROSS_M:.0f} m, decided epochs only "
-          f"{p['along_rms_two_decided_m']:.2f} m; all epochs {p['along_rms_all_m']:.2f} m) "
-          f"target ≤ {TARGET_ALONG_RMS_M} m "
-          f"{verdict(p['along_rms_two_curves_m'] <= TARGET_ALONG_RMS_M)}")
+          f"{p['along_rms_two_curves_m']:.2f} m over {p['along_n']} epochs target ≤ "
+          f"{TARGET_ALONG_RMS_M} m {verdict(p['along_rms_two_curves_m'] <= TARGET_ALONG_RMS_M)}"
+          f" (mean {p['along_mean_two_curves_m']:+.2f} m, median |e| "
+          f"{p['along_median_two_m']:.2f} m, {100 * p['along_gross_two']:.1f} % beyond "
+          f"{GROSS_M:.0f} m; decided epochs only {p['along_rms_two_decided_m']:.2f} m; all "
+          f"epochs {p['along_rms_all_m']:.2f} m)")
     print(f"    correct road of decided epochs: {100 * p['correct_road']:.2f} % target ≥ "
           f"{100 * TARGET_CORRECT_ROAD:.0f} % {verdict(p['correct_road'] >= TARGET_CORRECT_ROAD)}")
-    print(f"    wrong branch excluded after (median, unresolved = ∞, {p['exclusion_junctions']} "
-          f"junctions with ≥ {TARGET_EXCLUSION_M:.0f} m room; {p['exclusion_resolved']}/"
-          f"{p['junctions']} junctions resolved at all): {p['exclusion_median_m']:.0f} m "
-          f"target ≤ {TARGET_EXCLUSION_M:.0f} m "
-          f"{verdict(p['exclusion_median_m'] <= TARGET_EXCLUSION_M)}")
+    print(f"    wrong branch excluded after (median, never resolved = ∞): "
+          f"{p['exclusion_text']} target ≤ {TARGET_EXCLUSION_M:.0f} m "
+          f"{verdict(p['exclusion_median_m'] <= TARGET_EXCLUSION_M)}; by the engine's decided "
+          f"flag: {p['exclusion_flag_text']}")
     print(f"    speed (1 Hz GNSS): matcher {p['realtime_matcher']:.0f}x, pipeline "
           f"{p['realtime_pipeline']:.0f}x real time; epoch p50 {p['epoch_p50_ms']:.2f} ms p99 "
           f"{p['epoch_p99_ms']:.2f} ms target ≤ {TARGET_EPOCH_P99_MS} ms "
