@@ -98,3 +98,19 @@ def test_receiver_rerun_at_a_higher_rate_gives_fixes_at_that_rate(town, rate_hz)
     assert np.median(np.diff(utc)) == pytest.approx(1e9 / rate_hz)
     t = [n.t_ns for n in fast.nmea]
     assert t == sorted(t)  # the logger sees the sentences in order on one serial line
+
+
+def test_resolved_behind_follows_from_decided_and_ignores_branches_ahead(town):
+    """The benchmark's exclusion measure: every decided epoch is resolved, and epochs whose
+    only rivals are branches of the junction ahead are resolved although not decided."""
+    from benchmarks.bench_matcher import run_matcher
+    from vehicle.simulator.simulate import simulate
+
+    path, net = town
+    sim = simulate(net, "city", seed=1, duration_s=120.0, map_path=path)
+    outs, epoch_s, behind, wall = run_matcher(list(sim.records()), net, sim.profile)
+    decided = np.array([m.decided for m in outs])
+    behind = np.array(behind)
+    assert len(outs) == len(behind) == len(epoch_s) > 50 and wall > 0
+    assert behind[decided].all()
+    assert behind.sum() > decided.sum()
