@@ -1,7 +1,8 @@
 """Online matcher (issue 8): its targets measured as the issue states them.
 
-Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 5 minutes on an idle core;
-``--quick``: one real map, one seed, 5 Kubicka tracks, under a minute). Reports
+Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 3 minutes on an idle core;
+``--quick``: one real map, one seed, 5 Kubicka tracks, about 15 s; ``--memory 3`` adds the
+3-hour drive, about 3 minutes more). Reports
 
 * simulated drives on real OSM networks (``../shared/data/osm``: Krems, Monaco, north Bayreuth,
   Andorra; a map the simulator cannot drive is skipped with its reason) and on the bundled
@@ -10,11 +11,15 @@ Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 5 minutes on an idl
   along-track error RMS over the epochs whose *true* path has at least two curves in the last
   300 m (curves counted on the ground truth, :func:`benchmarks.matcher_drives.truth_curves`,
   not by the engine's method label) and over all epochs, correct road of decided epochs,
-  distance after each junction until the wrong branch is excluded (median; never resolved = ∞),
+  distance after each junction until the wrong branch is excluded (median; never resolved = ∞;
+  resolved = no rival that branched at or behind the car, :func:`resolved_behind`, beside the
+  same measure on the engine's ``decided`` flag, which also counts the branches ahead),
   speed of the matcher alone (records read beforehand) and of the whole ``match_records``
   pipeline from the file, per-epoch time p50/p99; pooled lines PASS/FAIL against issue 8;
 * the speed case 50 Hz wheel pulses + 10 Hz GNSS (the simulator's receiver re-run at 10 Hz,
   :func:`benchmarks.matcher_drives.with_gnss_rate`);
+* with ``--memory H``: peak resident memory of a fresh process matching an H-hour drive
+  (Krems) from its file (issue 8: ≤ 300 MB for 3 hours on a city-size map);
 * CAN decoding through the bench profile: µs per frame of ``ProfileDecoder.decode_all`` with
   the fast extractor (``vehicle.can_fastpath``) against cantools for every signal, same process;
 * Kubicka (GNSS only, ``../shared/data/kubicka``): length-weighted route accuracy
@@ -440,11 +445,64 @@ def bench_gnss_10hz(cache: DriveCache, map_name: str, duration_s: float) -> dict
     return scalar_row(r)
 
 
+# --------------------------------------------------------------------------- memory
+
+
+def _write_long_drive(map_path: str, hours: float, out: str) -> float:
+    """(In a child process: the simulator holds the whole drive in memory.) Simulate and
+    write the long drive; its duration in seconds."""
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    sim = simulate(load_map(map_path), "city", seed=0, duration_s=3600.0 * hours,
+                   map_path=map_path)
+    write_mcap(sim, out)
+    return float(sim.trajectory.t_s[-1])
+
+
+def _match_file_memory(path: str, map_path: str) -> dict:
+    """(In a fresh process.) The pipeline on the file: resident memory with the map loaded,
+    and the process's peak."""
+    import resource
+
+    net = load_map(map_path)
+    loaded = psutil.Process().memory_info().rss / 2 ** 20
+    t0 = time.perf_counter()
+    summary = match_records(iter_recording(path), net, profile_for(path, None))
+    return {"map_loaded_mb": loaded, "wall_s": time.perf_counter() - t0,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "span_s": summary.span_s, "epochs": summary.epochs}
+
+
+def bench_memory(workdir: Path, map_name: str, hours: float) -> dict:
+    """Issue 8's memory target: a long drive matched from its file in a fresh process."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    spawn = multiprocessing.get_context("spawn")
+
+    def fresh(fn, *args):
+        with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+            return pool.submit(fn, *args).result()
+
+    map_path = str(OSM / map_name)
+    path = str(workdir / f"{map_name.split('.')[0]}-{hours:g}h.mcap")
+    duration = fresh(_write_long_drive, map_path, hours, path)
+    r = fresh(_match_file_memory, path, map_path)
+    print(f"Memory, {duration / 3600:.1f} h drive on {map_name} ({r['epochs']} epochs, "
+          f"pipeline {r['span_s'] / r['wall_s']:.0f}x real time): peak resident "
+          f"{r['peak_mb']:.0f} MB (map loaded: {r['map_loaded_mb']:.0f} MB) target ≤ "
+          f"{TARGET_RSS_MB:.0f} MB {verdict(r['peak_mb'] <= TARGET_RSS_MB)}")
+    return r | {"hours": duration / 3600}
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true",
                         help="one real map, one seed, a 60 s 10 Hz drive, 5 Kubicka tracks")
+    parser.add_argument("--memory", type=float, default=0.0, metavar="HOURS",
+                        help="also match a drive this long (issue 8: 3) in a fresh process and "
+                             "report its peak resident memory (3 h: about 3 minutes more)")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
     t0 = time.perf_counter()
@@ -456,14 +514,16 @@ def main(argv: list[str] | None = None) -> dict:
         else:
             sim = bench_simulated(cache, 4, [0, 1, 2], 300.0, town=True)
         fast = bench_gnss_10hz(cache, REAL_MAPS[0], 60.0 if args.quick else 300.0)
+        memory = bench_memory(Path(tmp), REAL_MAPS[0], args.memory) if args.memory > 0 else {}
     kub = bench_kubicka(5 if args.quick else None) if (DATA / "kubicka").is_dir() else {}
     rss = psutil.Process().memory_info().rss / 2 ** 20
-    print(f"Resident memory after all runs: {rss:.0f} MB (issue 8's ≤ {TARGET_RSS_MB:.0f} MB "
-          f"is for a 3-hour drive on a city map; not measured here)")
+    print(f"Resident memory of this process after all runs: {rss:.0f} MB"
+          + ("" if memory else f" (issue 8's ≤ {TARGET_RSS_MB:.0f} MB is for a 3-hour drive: "
+             f"--memory 3)"))
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
           f"{time.perf_counter() - t0:.0f} s)")
     return {"can_decoding": decode, "simulated": sim, "gnss_10hz": fast, "kubicka": kub,
-            "rss_mb": rss}
+            "memory": memory, "rss_mb": rss}
 
 
 if __name__ == "__main__":
