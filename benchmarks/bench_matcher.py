@@ -269,7 +269,8 @@ def simulated_drive(case: DriveCase, cache: DriveCache) -> dict:
     summary = match_records(iter_recording(path), net, profile)
     pipeline_wall = time.perf_counter() - t0
     row = {"case": case, "span_s": span, "wall_s": wall, "pipeline_wall_s": pipeline_wall,
-           "pipeline_epochs": summary.epochs, "epoch_ms": 1e3 * np.asarray(epoch_s)}
+           "pipeline_epochs": summary.epochs, "epoch_ms": 1e3 * np.asarray(epoch_s),
+           "fixes_accepted": summary.fixes_accepted, "fixes_rejected": summary.fixes_rejected}
     if outs:
         row.update(drive_accuracy(d, outs, behind))
     return row
@@ -297,7 +298,8 @@ def print_drive(r: dict) -> None:
     print(f"  {c.label}: {r['length_m'] / 1000:.1f} km, {r['curves']} true curves, "
           f"{r['epochs']} epochs ({100 * r['decided'] / r['epochs']:.0f} % decided, "
           f"{100 * r['image_share']:.0f} % labelled *_image, truth has ≥2 curves in "
-          f"{100 * r['two_share']:.0f} %)")
+          f"{100 * r['two_share']:.0f} %); GNSS gate accepted {r['fixes_accepted']} fixes, "
+          f"rejected {r['fixes_rejected']}")
     print(f"      along-track RMS ≥2 curves {rms(two):.2f} m (n {two.size}, mean "
           f"{np.nanmean(two) if two.size else math.nan:+.2f}, median |e| "
           f"{np.nanmedian(np.abs(two)) if two.size else math.nan:.2f}, "
@@ -327,7 +329,10 @@ def pooled(rows: list[dict]) -> dict:
     excl, clearance = cat("excl"), cat("clearance")
     med, n = exclusion_median(excl, clearance, TARGET_EXCLUSION_M)
     ms = np.concatenate([r["epoch_ms"] for r in rows])
+    accepted = sum(r["fixes_accepted"] for r in rows)
+    rejected = sum(r["fixes_rejected"] for r in rows)
     return {"drives": len(ok), "along_rms_two_curves_m": rms(two), "along_n": int(two.size),
+            "fixes_rejected_share": rejected / max(accepted + rejected, 1),
             "along_mean_two_curves_m": float(np.nanmean(two)) if two.size else math.nan,
             "along_median_two_m": float(np.nanmedian(np.abs(two))) if two.size else math.nan,
             "along_gross_two": float(np.mean(np.abs(two) > GROSS_M)) if two.size else math.nan,
@@ -363,6 +368,7 @@ def print_targets(title: str, p: dict) -> None:
           f"{p['realtime_pipeline']:.0f}x real time; epoch p50 {p['epoch_p50_ms']:.2f} ms p99 "
           f"{p['epoch_p99_ms']:.2f} ms target ≤ {TARGET_EPOCH_P99_MS} ms "
           f"{verdict(p['epoch_p99_ms'] <= TARGET_EPOCH_P99_MS)}")
+    print(f"    (GNSS gate rejected {100 * p['fixes_rejected_share']:.0f} % of the fixes)")
 
 
 def drive_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
@@ -416,7 +422,8 @@ def scalar_row(r: dict) -> dict:
     c: DriveCase = r["case"]
     out = {"map": c.map_label, "seed": c.seed, "duration_s": c.duration_s,
            "gnss_rate_hz": c.gnss_rate_hz, "realtime_matcher": r["span_s"] / r["wall_s"],
-           "realtime_pipeline": r["span_s"] / r["pipeline_wall_s"]}
+           "realtime_pipeline": r["span_s"] / r["pipeline_wall_s"],
+           "fixes_accepted": r["fixes_accepted"], "fixes_rejected": r["fixes_rejected"]}
     if r["epoch_ms"].size:
         out |= {"epoch_p50_ms": float(np.percentile(r["epoch_ms"], 50)),
                 "epoch_p99_ms": float(np.percentile(r["epoch_ms"], 99))}
