@@ -101,21 +101,20 @@ def exclusion_median(distances_m: ArrayLike, clearance_m: ArrayLike,
 
 def longest_wrong_stretch(s_m: ArrayLike, decided: ArrayLike, right_way: ArrayLike
                           ) -> tuple[float, float]:
-    """Longest run of consecutive decided epochs on a wrong road: (length m, true s where it
-    starts); (0, NaN) when there is none. Undecided epochs neither break nor extend a run."""
+    """Longest run of consecutive epochs decided on a wrong road: (length m, true s where it
+    starts); (0, NaN) when there is none. A run ends at the next epoch that is undecided or
+    on the right road; its length runs to that epoch (or to the last epoch of the drive)."""
     s = np.asarray(s_m, float)
-    dec = np.asarray(decided, bool)
-    wrong = ~np.asarray(right_way, bool)
-    s, wrong = s[dec], wrong[dec]
+    bad = np.asarray(decided, bool) & ~np.asarray(right_way, bool)
     best, where, start = 0.0, float("nan"), None
     for k in range(s.size + 1):
-        if k < s.size and wrong[k]:
+        if k < s.size and bad[k]:
             start = k if start is None else start
             continue
         if start is not None:
-            end = s[k] if k < s.size else s[k - 1]  # until the next right epoch
-            if np.isfinite(end - s[start]) and end - s[start] > best:
-                best, where = float(end - s[start]), float(s[start])
+            length = (s[k] if k < s.size else s[k - 1]) - s[start]
+            if np.isfinite(length) and length > best:
+                best, where = float(length), float(s[start])
             start = None
     return best, where
 

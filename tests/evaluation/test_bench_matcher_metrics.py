@@ -78,8 +78,10 @@ def test_exclusion_median_counts_unresolved_junctions_as_never_excluded():
 def test_longest_wrong_stretch_in_metres_and_where_it_starts():
     s = np.arange(6) * 10.0
     assert longest_wrong_stretch(s, [True] * 6, [1, 0, 0, 1, 0, 1]) == (20.0, 10.0)
-    # an undecided epoch inside a wrong stretch neither ends nor starts one
-    assert longest_wrong_stretch(s, [1, 1, 0, 1, 1, 1], [1, 0, 1, 0, 1, 1]) == (30.0, 10.0)
+    # an undecided epoch ends a wrong stretch (its road is no decision)
+    assert longest_wrong_stretch(s, [1, 1, 0, 1, 1, 1], [1, 0, 0, 0, 0, 1]) == (20.0, 30.0)
+    # a stretch still wrong at the end of the drive runs to the last epoch
+    assert longest_wrong_stretch(s, [True] * 6, [1, 1, 1, 1, 0, 0]) == (10.0, 40.0)
     length, where = longest_wrong_stretch(s, [True] * 6, [True] * 6)
     assert length == 0.0 and math.isnan(where)
 
