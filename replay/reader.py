@@ -34,12 +34,14 @@ from dataclasses import dataclass, field
 from operator import itemgetter
 from pathlib import Path
 
+import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 
+from replay.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle import layout
 from vehicle.recording import decode_message
 from vehicle.records import CanFrame
@@ -370,26 +372,195 @@ class McapFile:
                     f.seek(off)
                     self._parse_records(f.read(ln), decoders, wanted, lo, hi, out)
                 yield _sorted(out)
-            chunks = sorted(self.chunks, key=lambda c: (c.start, c.offset))
-            i = 0
-            while i < len(chunks):
-                group = [chunks[i]]
-                group_end = chunks[i].end
-                i += 1
-                while i < len(chunks) and chunks[i].start < group_end:
-                    group.append(chunks[i])
-                    group_end = max(group_end, chunks[i].end)
-                    i += 1
-                if group_end < lo or group[0].start > hi:
-                    continue
+            for group in self._chunk_groups(lo, hi):
                 out = []
                 for chunk in group:
                     self._read_chunk(f, chunk, decoders, wanted, lo, hi, out)
                 if out:
                     yield _sorted(out)
 
+    def _chunk_groups(self, lo: int, hi: int) -> Iterator[list[_ChunkRef]]:
+        """Chunks by start time, those with overlapping time ranges together, within lo..hi."""
+        chunks = sorted(self.chunks, key=lambda c: (c.start, c.offset))
+        i = 0
+        while i < len(chunks):
+            group = [chunks[i]]
+            group_end = chunks[i].end
+            i += 1
+            while i < len(chunks) and chunks[i].start < group_end:
+                group.append(chunks[i])
+                group_end = max(group_end, chunks[i].end)
+                i += 1
+            if group_end < lo or group[0].start > hi:
+                continue
+            yield group
+
+    def column_batches(self, wanted: Callable[[str], bool], start_ns: int | None = None,
+                       end_ns: int | None = None) -> Iterator[ColumnBatch]:
+        """:meth:`batches` with the CAN frames as columns (:mod:`replay.can_columns`): the
+        same messages, the same order (by ``pos``), the same report, no object per frame."""
+        lo = -1 if start_ns is None else start_ns
+        hi = 1 << 64 if end_ns is None else end_ns
+        kinds: dict[int, tuple | None] = {}
+        with open(self.path, "rb") as f:
+            if self.loose:
+                pieces = []
+                for off, ln in self.loose:
+                    f.seek(off)
+                    pieces.append((None, f.read(ln)))
+                batch = self._columns(pieces, kinds, wanted, lo, hi)
+                if batch is not None:
+                    yield batch
+            for group in self._chunk_groups(lo, hi):
+                pieces = [(chunk, self._chunk_data(f, chunk)) for chunk in group]
+                batch = self._columns([p for p in pieces if p[1] is not None], kinds, wanted,
+                                      lo, hi)
+                if batch is not None:
+                    yield batch
+
+    def _column_kind(self, cid: int, wanted) -> tuple | None:
+        """("can", topic, bus index) or ("other", topic, decoder) of a channel; None: skip."""
+        dec = self._decoder(cid, wanted)
+        if dec is None:
+            return None
+        topic, fn = dec
+        if isinstance(fn, functools.partial) and fn.func is decode_can_payload:
+            return "can", topic, fn.keywords["bus"]
+        return "other", topic, fn
+
+    def _columns(self, pieces: list[tuple[_ChunkRef | None, bytes]], kinds: dict, wanted,
+                 lo: int, hi: int) -> ColumnBatch | None:
+        """Walk the records of the pieces (chunks or loose messages) for the wanted messages'
+        offsets, then decode the CAN ones as columns; None if there is nothing."""
+        data = b"".join(d for _c, d in pieces)
+        can_offs: list[int] = []
+        other_offs: list[int] = []
+        base = 0
+        for chunk, piece in pieces:
+            stop = base + len(piece)
+            found, off = self._scan(data, base, stop, kinds, wanted, lo, hi, can_offs,
+                                    other_offs)
+            if chunk is not None and off != stop:
+                self._problem(f"chunk at byte {chunk.offset}: records cut off after "
+                              f"{found} messages")
+            base = stop
+        if not can_offs and not other_offs:
+            return None
+        buf = np.frombuffer(data + bytes(64), np.uint8)
+        can_at = np.array(can_offs, np.int64)
+        other_at = np.array(other_offs, np.int64)
+        every = np.concatenate([can_at, other_at])
+        log_time = _u64_at(buf, every + 15).astype(np.int64)  # after op, length, channel, sequence
+        order = np.lexsort((every, log_time))
+        pos = np.empty(len(every), np.int64)
+        pos[order] = np.arange(len(every))
+        others: list[tuple[int, Timed]] = []
+        decoded = 0
+        for k, off in enumerate(other_offs, start=len(can_offs)):
+            _op, ln, cid, _seq, t = _MESSAGE_RECORD_HEAD.unpack_from(data, off)
+            _kind, topic, fn = kinds[cid]
+            try:
+                others.append((int(pos[k]), (t, topic, fn(data[off + 31:off + 9 + ln], t))))
+                decoded += 1
+            except (ValueError, KeyError, TypeError) as exc:
+                self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
+                self.report.messages_lost += 1
+        can = None
+        if can_offs:
+            can, fallback = self._can_columns(data, buf, can_at, log_time[:len(can_offs)],
+                                              pos[:len(can_offs)], kinds)
+            decoded += len(can)
+            for k in fallback:  # unusual payloads: the record decoder, one by one
+                off = can_offs[k]
+                _op, ln, cid, _seq, t = _MESSAGE_RECORD_HEAD.unpack_from(data, off)
+                _kind, topic, bus = kinds[cid]
+                try:
+                    frame = decode_can_payload(data[off + 31:off + 9 + ln], t, bus)
+                except (ValueError, KeyError, TypeError) as exc:
+                    self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
+                    self.report.messages_lost += 1
+                    continue
+                others.append((int(pos[k]), (t, topic, frame)))
+                decoded += 1
+            if not len(can):
+                can = None
+        self.report.messages += decoded
+        if can is None and not others:
+            return None
+        return ColumnBatch(can, others)
+
+    def _can_columns(self, data: bytes, buf: np.ndarray, at: np.ndarray, log_time: np.ndarray,
+                     pos: np.ndarray, kinds: dict) -> tuple[CanColumns, list[int]]:
+        """Columns of the CAN messages whose records start at ``at``, and the indexes of the
+        unusual ones (left out of the columns)."""
+        cid = buf[at + 9].astype(np.int64) | (buf[at + 10].astype(np.int64) << 8)
+        end = at + 9 + _u64_at(buf, at + 1).astype(np.int64)
+        cols, unusual = parse_can_payloads(buf, at + 31, end)
+        cids = sorted(set(cid.tolist()))
+        buses: list[str] = []
+        topics: list[str] = []
+        lut = np.zeros(max(cids) + 1, np.int64)
+        for c in cids:
+            _kind, topic, bus = kinds[c]
+            lut[c] = len(buses)
+            buses.append(bus)
+            topics.append(topic)
+        keep = np.flatnonzero(~unusual)
+        length = cols["length"][keep]
+        start = cols["data_start"][keep]
+        data8 = buf[start[:, None] + np.arange(8)]
+        data8[np.arange(8) >= length[:, None]] = 0
+        columns = CanColumns(buses, topics, lut[cid[keep]], log_time[keep], cols["id"][keep],
+                             cols["flags"][keep], cols["dlc"][keep], length, start, data8,
+                             cols["src"][keep], pos[keep], data)
+        return columns, np.flatnonzero(unusual).tolist()
+
+    def _scan(self, data: bytes, off: int, stop: int, kinds: dict, wanted, lo: int, hi: int,
+              can_offs: list[int], other_offs: list[int]) -> tuple[int, int]:
+        """Offsets of the wanted message records in ``data[off:stop]``: (how many, where the
+        walk stopped; short of ``stop`` if the run ends mid-record)."""
+        head = _RECORD_HEAD.unpack_from
+        record_and_message_head = _MESSAGE_RECORD_HEAD.unpack_from
+        can_append, other_append = can_offs.append, other_offs.append
+        found = len(can_offs) + len(other_offs)
+        while off + 9 <= stop:
+            if off + _MESSAGE_RECORD_HEAD.size <= stop:
+                op, ln, cid, _seq, log_time = record_and_message_head(data, off)
+            else:
+                op, ln = head(data, off)
+            end = off + 9 + ln
+            if end > stop:
+                break
+            if op == OP_MESSAGE:
+                if lo <= log_time <= hi:
+                    kind = kinds.get(cid, False)
+                    if kind is False:
+                        kind = kinds[cid] = self._column_kind(cid, wanted)
+                    if kind is not None:
+                        if kind[0] == "can":
+                            can_append(off)
+                        else:
+                            other_append(off)
+            elif op == OP_CHANNEL:
+                channel = Channel.read(ReadDataStream(io.BytesIO(data[off + 9:end])))
+                self.channels[channel.id] = channel
+                kinds.pop(channel.id, None)
+            off = end
+        return len(can_offs) + len(other_offs) - found, off
+
     def _read_chunk(self, f: io.BufferedReader, chunk: _ChunkRef, decoders: dict, wanted,
                     lo: int, hi: int, out: list[Timed]) -> None:
+        data = self._chunk_data(f, chunk)
+        if data is None:
+            return
+        before = len(out)
+        complete = self._parse_records(data, decoders, wanted, lo, hi, out)
+        if not complete:
+            self._problem(f"chunk at byte {chunk.offset}: records cut off after "
+                          f"{len(out) - before} messages")
+
+    def _chunk_data(self, f: io.BufferedReader, chunk: _ChunkRef) -> bytes | None:
+        """The chunk's records, decompressed; ``None`` (reported) if it is unreadable."""
         f.seek(chunk.offset)
         raw = f.read(chunk.length)
         where = f"chunk at byte {chunk.offset}"
@@ -417,11 +588,8 @@ class McapFile:
             self._problem(f"{where} unreadable ({exc}); skipped"
                           + (f" {chunk.expected_messages} messages"
                              if chunk.expected_messages else ""))
-            return
-        before = len(out)
-        complete = self._parse_records(data, decoders, wanted, lo, hi, out)
-        if not complete:
-            self._problem(f"{where}: records cut off after {len(out) - before} messages")
+            return None
+        return data
 
     def _parse_records(self, data: bytes, decoders: dict, wanted, lo: int, hi: int,
                        out: list[Timed]) -> bool:
@@ -479,6 +647,11 @@ class McapFile:
                                                   publish_time=t, sequence=0))
 
         return channel.topic, decode_other
+
+
+def _u64_at(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Little-endian u64 at each (unaligned) offset of ``buf``."""
+    return np.ascontiguousarray(buf[at[:, None] + np.arange(8)]).view("<u8").ravel()
 
 
 def _sorted(batch: list[Timed]) -> list[Timed]:
@@ -544,8 +717,39 @@ def iter_batches(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
     time spans do not overlap (a rotated set) are played one after the other, still chunk by
     chunk; files that overlap in time (say one per device) are merged batch by batch.
     """
-    report = report if report is not None else ReplayReport()
     wanted = topic_matcher(topics)
+    for group in _overlapping_groups(_open(paths, report)):
+        streams = [f.batches(wanted, start_ns, end_ns) for f in group]
+        if len(streams) == 1:
+            yield from streams[0]
+            continue
+        yield from _merge_batches(streams)
+
+
+def iter_column_batches(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+                        topics: Iterable[str] | None = None, start_ns: int | None = None,
+                        end_ns: int | None = None, report: ReplayReport | None = None
+                        ) -> Iterator[ColumnBatch]:
+    """:func:`iter_batches` with the CAN frames as numpy columns (:class:`ColumnBatch`).
+
+    The same messages in the same order (``ColumnBatch.timed()`` is the batch
+    :func:`iter_batches` yields) and the same report, several times faster for files of mostly
+    CAN, since no object is built per frame. Files that overlap in time are merged through
+    :func:`iter_batches` and converted.
+    """
+    wanted = topic_matcher(topics)
+    for group in _overlapping_groups(_open(paths, report)):
+        if len(group) == 1:
+            yield from group[0].column_batches(wanted, start_ns, end_ns)
+            continue
+        streams = [f.batches(wanted, start_ns, end_ns) for f in group]
+        for batch in _merge_batches(streams):
+            yield ColumnBatch.from_timed(batch)
+
+
+def _open(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+          report: ReplayReport | None) -> list[McapFile]:
+    report = report if report is not None else ReplayReport()
     files = []
     for path in _as_paths(paths):
         file_report = FileReport(str(path))
@@ -554,12 +758,7 @@ def iter_batches(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
             files.append(McapFile(path, file_report))
         except OSError as exc:
             file_report.problems.append(f"cannot read: {exc}")
-    for group in _overlapping_groups(files):
-        streams = [f.batches(wanted, start_ns, end_ns) for f in group]
-        if len(streams) == 1:
-            yield from streams[0]
-            continue
-        yield from _merge_batches(streams)
+    return files
 
 
 def _file_span(f: McapFile) -> tuple[int, int]:
@@ -643,6 +842,7 @@ def recording_span(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[st
 
 
 __all__ = [
-    "FileReport", "McapFile", "ReplayReport", "Span", "Timed", "decode_can_payload",
-    "iter_batches", "iter_messages", "iter_timed", "recording_span", "topic_matcher",
+    "ColumnBatch", "FileReport", "McapFile", "ReplayReport", "Span", "Timed",
+    "decode_can_payload", "iter_batches", "iter_column_batches", "iter_messages", "iter_timed",
+    "recording_span", "topic_matcher",
 ]
