@@ -41,8 +41,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 
-from replay.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle import layout
+from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle.recording import decode_message
 from vehicle.records import CanFrame
 
@@ -397,7 +397,7 @@ class McapFile:
 
     def column_batches(self, wanted: Callable[[str], bool], start_ns: int | None = None,
                        end_ns: int | None = None) -> Iterator[ColumnBatch]:
-        """:meth:`batches` with the CAN frames as columns (:mod:`replay.can_columns`): the
+        """:meth:`batches` with the CAN frames as columns (:mod:`vehicle.can_columns`): the
         same messages, the same order (by ``pos``), the same report, no object per frame."""
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if end_ns is None else end_ns

@@ -27,6 +27,9 @@ import random
 from collections.abc import Iterable
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = ["SignalExtractor", "compile_extractor"]
 
 _SELF_CHECK_PAYLOADS = 64  # random payloads compared against cantools per compiled message
@@ -42,12 +45,32 @@ class SignalExtractor:
     length in bytes (the caller checks it; excess bytes are ignored, as cantools does).
     """
 
-    __slots__ = ("_big", "_little", "length")
+    __slots__ = ("_big", "_little", "length", "vectorised")
 
     def __init__(self, length: int, little: list[_Field], big: list[_Field]) -> None:
         self.length = length
         self._little = tuple(little)
         self._big = tuple(big)
+        # the column form needs the payload in one u64 and raw values that fit an int64
+        self.vectorised = length <= 8 and all(f[2] < 1 << 62 for f in (*little, *big))
+
+    def columns(self, data8: NDArray[np.uint8]) -> dict[str, NDArray[np.float64]]:
+        """The signals of many payloads at once: ``data8`` is (frames, 8) bytes, each row a
+        payload's first 8 bytes zero-padded. Values are those of :meth:`__call__` as float64
+        (the callers convert with ``float``/``round``/``int``, all exact below 2**53).
+        Only when :attr:`vectorised`."""
+        rows = np.ascontiguousarray(data8[:, :8])
+        out: dict[str, NDArray[np.float64]] = {}
+        if self._little:
+            word = rows.view("<u8").ravel()
+            for name, shift, mask, sign_bit, scale, offset in self._little:
+                out[name] = _scaled(word, shift, mask, sign_bit, scale, offset)
+        if self._big:
+            # the payload's first ``length`` bytes as a big-endian integer
+            word = rows.view(">u8").ravel() >> np.uint64(8 * (8 - self.length))
+            for name, shift, mask, sign_bit, scale, offset in self._big:
+                out[name] = _scaled(word, shift, mask, sign_bit, scale, offset)
+        return out
 
     def __call__(self, data: bytes) -> dict[str, Any]:
         payload = data[:self.length]
@@ -63,6 +86,18 @@ class SignalExtractor:
                 raw = ((word >> shift) & mask ^ sign_bit) - sign_bit
                 out[name] = raw * scale + offset
         return out
+
+
+def _scaled(word: NDArray[np.uint64], shift: int, mask: int, sign_bit: int, scale: Any,
+            offset: Any) -> NDArray[np.float64]:
+    """One signal of every word: the integer steps of :meth:`SignalExtractor.__call__`, then
+    ``raw * scale + offset`` in float64 (the same IEEE operations as on Python floats)."""
+    raw = ((word >> np.uint64(shift)) & np.uint64(mask)).astype(np.int64)
+    if sign_bit:
+        raw = (raw ^ sign_bit) - sign_bit  # two's complement
+    if isinstance(scale, int) and isinstance(offset, int):
+        return (raw * scale + offset).astype(np.float64)
+    return raw.astype(np.float64) * scale + offset
 
 
 def _field(signal: Any, length_bytes: int) -> tuple[bool, _Field] | None:
@@ -121,7 +156,8 @@ def compile_extractor(message: Any, names: Iterable[str]) -> SignalExtractor | N
             return None
         (big if spec[0] else little).append(spec[1])
     extractor = SignalExtractor(message.length, little, big)
-    for data in _payloads(message.length):
+    payloads = _payloads(message.length)
+    for data in payloads:
         try:
             reference = message.decode(data, decode_choices=False, scaling=True)
         except Exception:  # cantools cannot decode it either: let cantools report such frames
@@ -129,4 +165,14 @@ def compile_extractor(message: Any, names: Iterable[str]) -> SignalExtractor | N
         got = extractor(data)
         if any(not _same(got[n], reference.get(n)) for n in got):
             return None
+    if extractor.vectorised:  # the column form must agree with the checked scalar one
+        rows = np.zeros((len(payloads), 8), np.uint8)
+        for k, data in enumerate(payloads):
+            rows[k, :len(data)] = np.frombuffer(data, np.uint8)
+        columns = extractor.columns(rows)
+        for k, data in enumerate(payloads):
+            got = extractor(data)
+            if any(float(got[n]) != columns[n][k] for n in got):
+                extractor.vectorised = False
+                break
     return extractor

@@ -26,6 +26,12 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from vehicle.can_columns import ERROR_FRAME as ERROR_FLAG
+from vehicle.can_columns import EXTENDED as EXTENDED_FLAG
+from vehicle.can_columns import REMOTE as REMOTE_FLAG
+from vehicle.can_columns import CanColumns
 from vehicle.can_fastpath import SignalExtractor, compile_extractor
 from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile
@@ -82,6 +88,26 @@ class VehicleSpeed:
 
 
 Decoded = WheelPulses | WheelSpeeds | YawRate | VehicleSpeed
+
+
+@dataclass(frozen=True, slots=True)
+class DecodedColumns:
+    """One quantity of many frames of one message (:meth:`ProfileDecoder.decode_columns`).
+
+    ``kind`` is ``pulses``, ``speeds``, ``yaw`` or ``speed``; ``index`` its place among the
+    quantities of the message (the order :meth:`ProfileDecoder.decode_all` returns them in);
+    ``rows`` the frames' rows in the columns; ``values`` the arrays the fields of the
+    per-frame type hold (``t_ns`` plus e.g. ``counts``/``directions`` per wheel).
+    """
+
+    kind: str
+    index: int
+    rows: np.ndarray
+    values: dict[str, Any]
+
+
+_KIND_OF = {"_pulses_columns": "pulses", "_wheel_speeds_columns": "speeds",
+            "_yaw_columns": "yaw", "_speed_columns": "speed"}
 
 
 class UndecodableFrame(TrasseError):
@@ -333,6 +359,9 @@ class ProfileDecoder:
             self._speed_fields = (can.vehicle_speed.signal, can.vehicle_speed.unit_factor)
         convert = {"pulses": self._pulses, "speeds": self._wheel_speeds, "yaw": self._yaw,
                    "speed": self._speed}
+        convert_columns = {"pulses": self._pulses_columns, "speeds": self._wheel_speeds_columns,
+                           "yaw": self._yaw_columns, "speed": self._speed_columns}
+        self._columns_by_id: dict[tuple[int, bool], tuple[Any, ...]] = {}
         # per mapped id: (converters, codec, message name, DBC length, XOR checksum?, fast
         # extractor of the signals the mapping reads or None for cantools)
         self._by_id: dict[tuple[int, bool], tuple[tuple[Any, ...], _MessageCodec, str, int,
@@ -346,6 +375,9 @@ class ProfileDecoder:
             self._by_id[key] = (tuple(convert[k] for k in kind_list), codec, msg.name,
                                 msg.length, codec.xor_checksum,
                                 None if use_cantools else compile_extractor(msg, names))
+            self._columns_by_id[key] = (tuple(convert_columns[k] for k in kind_list), codec,
+                                        msg.name, msg.length, codec.xor_checksum,
+                                        self._by_id[key][5])
 
     def _signal_names(self, kind: str) -> list[str]:
         """The DBC signals the mapping of ``kind`` reads (see the converters below)."""
@@ -395,6 +427,101 @@ class ProfileDecoder:
                 raise UndecodableFrame(frame, name, f"cantools: {exc}") from exc
         counter = int(sig["COUNTER"]) if "COUNTER" in sig else None
         return [convert(frame, sig, counter) for convert in converters]
+
+    def decode_columns(self, cols: CanColumns) -> tuple[list[DecodedColumns],
+                                                       list[tuple[int, UndecodableFrame]]]:
+        """:meth:`decode_all` for many frames at once (the matcher's file path, issue 8).
+
+        Returns one :class:`DecodedColumns` per quantity and mapped message (rows in the
+        columns' order) and the undecodable frames as (row, error), the same errors
+        :meth:`decode_all` raises: rows that fail the vectorised checks (error or remote
+        frame, too short, XOR checksum) are decoded one by one to raise them.
+        """
+        decoded: list[DecodedColumns] = []
+        errors: list[tuple[int, UndecodableFrame]] = []
+        ids, flags = cols.arbitration_id, cols.flags
+        extended = (flags & EXTENDED_FLAG) != 0
+        wanted_bus = None
+        if self.bus is not None:
+            wanted_bus = np.array([b == self.bus for b in cols.buses], bool)[cols.bus]
+        for (fid, ext), entry in self._columns_by_id.items():
+            kinds, codec, _name, length, has_xor, extract = entry
+            sel = (ids == fid) & (extended == ext)
+            if wanted_bus is not None:
+                sel &= wanted_bus
+            rows = np.flatnonzero(sel)
+            if not len(rows):
+                continue
+            data8 = cols.data8[rows]
+            bad = ((flags[rows] & (ERROR_FLAG | REMOTE_FLAG)) != 0) | (cols.length[rows] < length)
+            if has_xor:
+                bad |= data8[:, 0] != np.bitwise_xor.reduce(data8[:, 1:8], axis=1)
+            if extract is not None and extract.vectorised:
+                good = rows[~bad]
+                signals = extract.columns(data8[~bad])
+            else:  # cantools, frame by frame (multiplexed messages and the like)
+                good, signals = self._cantools_columns(cols, rows, bad, codec)
+            for k in np.flatnonzero(bad):
+                try:
+                    self.decode_all(cols.frame(int(rows[k])))
+                except UndecodableFrame as exc:
+                    errors.append((int(rows[k]), exc))
+                else:  # the vectorised checks and decode_all disagree: impossible by design
+                    raise AssertionError(f"frame 0x{fid:X} passed decode_all's checks")
+            for index, convert in enumerate(kinds):
+                decoded.append(DecodedColumns(_KIND_OF[convert.__name__], index, good,
+                                              convert(cols, good, signals)))
+        return decoded, errors
+
+    def _cantools_columns(self, cols: CanColumns, rows: np.ndarray, bad: np.ndarray,
+                          codec: _MessageCodec) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        good, values = [], []
+        for k in np.flatnonzero(~bad):
+            try:
+                values.append(codec.message.decode(cols.payload(int(rows[k])),
+                                                   decode_choices=False, scaling=True))
+                good.append(int(rows[k]))
+            except Exception:  # cantools raises several types: decode_all names the error
+                bad[k] = True
+        names = values[0].keys() if values else ()
+        return (np.array(good, np.int64),
+                {n: np.array([float(v[n]) for v in values]) for n in names})
+
+    # the column converters: (columns, rows, signals of those rows) -> arrays of the quantity
+
+    def _pulses_columns(self, cols: CanColumns, rows: np.ndarray, sig: dict[str, np.ndarray]
+                        ) -> dict[str, Any]:
+        codes = self._directions
+        counts = {w: np.rint(sig[s]).astype(np.int64) for w, s in self._pulse_signals}
+        dirs = {}
+        for w, s in self._direction_signals:
+            code = np.trunc(sig[s])
+            out = np.zeros(len(code), np.int64)
+            for raw, normalised in codes.items():
+                out[code == raw] = normalised
+            dirs[w] = out
+        return {"t_ns": cols.t_ns[rows], "counts": counts, "directions": dirs}
+
+    def _wheel_speeds_columns(self, cols: CanColumns, rows: np.ndarray,
+                              sig: dict[str, np.ndarray]) -> dict[str, Any]:
+        factor = self.profile.can.wheel_speeds.unit_factor
+        return {"t_ns": cols.t_ns[rows],
+                "speeds_mps": {w: sig[s] * factor for w, s in self._speed_signals}}
+
+    def _yaw_columns(self, cols: CanColumns, rows: np.ndarray, sig: dict[str, np.ndarray]
+                     ) -> dict[str, Any]:
+        signal, sign_signal, negative, sign, factor = self._yaw_fields
+        value = sig[signal]
+        if sign_signal:
+            value = np.where(np.trunc(sig[sign_signal]) == negative, -np.abs(value),
+                             np.abs(value))
+        rate = value * sign * factor
+        return {"t_ns": cols.t_ns[rows], "rate_rad_s": np.where(np.isfinite(rate), rate, 0.0)}
+
+    def _speed_columns(self, cols: CanColumns, rows: np.ndarray, sig: dict[str, np.ndarray]
+                       ) -> dict[str, Any]:
+        signal, factor = self._speed_fields
+        return {"t_ns": cols.t_ns[rows], "speed_mps": sig[signal] * factor}
 
     # one converter per quantity: (frame, decoded signals, COUNTER) -> value; the mapping's
     # fields are read from attributes bound in __init__, since these run for every frame

@@ -107,6 +107,28 @@ def _front_core_scalar(left: float, right: float, a: float, b: float
     return ds, kappa * ds, kappa
 
 
+def _front_kappa(left: Array, right: Array, a: float, b: float) -> Array:
+    """κ of :func:`_front_core_scalar` for arrays, operation for operation (bit-identical)."""
+    total = left + right
+    s = left * left + right * right
+    d = (left - right) * total
+    w = np.sqrt(np.maximum(a * a * s * s - d * d * (a * a + b * b), 0.0))
+    denom = a * s + w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(denom > 0.0, -d / denom, 0.0)
+
+
+def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
+                 ) -> tuple[Array, Array]:
+    """:meth:`_FrontSettler._exact` for arrays. ``math.hypot`` (not ``np.hypot``, which
+    differs in the last bit) keeps it bit-identical with the per-frame odometer."""
+    ak, bk = (a * kappa).tolist(), (b * kappa).tolist()
+    f_l = np.fromiter(map(math.hypot, [1.0 - x for x in ak], bk), float, len(ak))
+    f_r = np.fromiter(map(math.hypot, [1.0 + x for x in ak], bk), float, len(ak))
+    gain = f_l + f_r
+    return (dl + dr) / gain, (dr - dl) * gain / (4.0 * a)
+
+
 def front_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
                           wheelbase: float, sigma_wheel: float) -> Increments:
     """Steered front-wheel differential odometer (Czommer 2000 §4.2, L672–678).
@@ -280,6 +302,69 @@ class _FrontSettler:
         self.total_s, self.total_phi = new_s, new_phi
         return out
 
+    def add_batch(self, dl: Array, dr: Array, trailing_kappa: Array) -> tuple[Array, Array]:
+        """:meth:`add` for many intervals: the same (Δs, Δφ) to the last bit.
+
+        Everything that does not depend on the order of floating-point additions is computed
+        with numpy (cumulative travel, centred windows, κ and the exact increments); the running
+        totals, whose rounding does, are replayed in that order in one tight loop.
+        """
+        a, b, half = self.a, self.b, self.half
+        n = len(dl)
+        first = len(self.mid)  # list index of the first new frame
+        left = np.concatenate([self.left, np.cumsum(np.concatenate([[self.left[-1]], dl]))[1:]])
+        right = np.concatenate([self.right,
+                                np.cumsum(np.concatenate([[self.right[-1]], dr]))[1:]])
+        mid = np.concatenate([self.mid, np.cumsum(
+            np.concatenate([[self.mid[-1]], 0.5 * np.abs(dl + dr)]))[1:]])
+        last = len(mid) - 1
+        prov_s, prov_phi = _exact_steps(dl, dr, trailing_kappa, a, b)
+        # the pending intervals (list indexes i, from frame i-1 to i) and where each settles
+        i = np.arange(self.settled - self.base + 1, last + 1)
+        centre = 0.5 * (mid[i - 1] + mid[i])
+        reach = np.searchsorted(mid, centre + half, side="left")
+        settle_at = np.maximum.accumulate(np.maximum(np.maximum(reach, i), first))
+        done = settle_at <= last
+        i_done = i[done]
+        c_done = centre[done]
+        lo = np.clip(np.searchsorted(mid, c_done - half, side="right") - 1, 0, i_done - 1)
+        hi = np.minimum(np.maximum(reach[done], i_done), settle_at[done])
+        kappa = _front_kappa(left[hi] - left[lo], right[hi] - right[lo], a, b)
+        set_s, set_phi = _exact_steps(left[i_done] - left[i_done - 1],
+                                      right[i_done] - right[i_done - 1], kappa, a, b)
+        # replay the running sums of add() in its order (their rounding is path dependent)
+        pending_s = [p[0] for p in self.provisional] + prov_s.tolist()
+        pending_phi = [p[1] for p in self.provisional] + prov_phi.tolist()
+        n_old = len(self.provisional)
+        settles_per_frame = np.bincount(settle_at[done] - first, minlength=n).tolist()
+        set_s_list, set_phi_list = set_s.tolist(), set_phi.tolist()
+        out_s, out_phi = [0.0] * n, [0.0] * n
+        ss, sp = self.settled_s, self.settled_phi
+        ps, pp = self.prov_s, self.prov_phi
+        ts, tp = self.total_s, self.total_phi
+        q = 0  # settled pending intervals so far
+        for j in range(n):
+            ps += pending_s[n_old + j]
+            pp += pending_phi[n_old + j]
+            for _ in range(settles_per_frame[j]):
+                ss += set_s_list[q]
+                sp += set_phi_list[q]
+                ps -= pending_s[q]
+                pp -= pending_phi[q]
+                q += 1
+            if q == n_old + j + 1:  # nothing provisional left
+                ps = pp = 0.0
+            new_s, new_phi = ss + ps, sp + pp
+            out_s[j], out_phi[j] = new_s - ts, new_phi - tp
+            ts, tp = new_s, new_phi
+        self.settled_s, self.settled_phi, self.prov_s, self.prov_phi = ss, sp, ps, pp
+        self.total_s, self.total_phi = ts, tp
+        self.provisional = deque(zip(pending_s[q:], pending_phi[q:], strict=True))
+        self.settled += q
+        self.left, self.right, self.mid = left.tolist(), right.tolist(), mid.tolist()
+        self._trim()
+        return np.array(out_s), np.array(out_phi)
+
     def _trim(self) -> None:
         """Drop frames no window can reach any more (keeps memory bounded on long drives)."""
         keep_from = self.settled - self.base
@@ -378,6 +463,83 @@ class DifferentialOdometer:
         direction = (REVERSE if REVERSE in dirs else FORWARD if moving else 0)
         return OdometryStep(t, (t - last_t) * 1e-9, ds, dphi, kappa, sigma_ds, sigma_dphi,
                             sigma_kappa, standstill, direction)
+
+    def update_batch(self, t_ns: NDArray[np.int64], counts: dict[str, NDArray[np.int64]],
+                     directions: dict[str, NDArray[np.int64]]
+                     ) -> tuple[int, NDArray[np.int64], Array, Array, Array]:
+        """:meth:`update` for many frames (the matcher's file path): ``(first, t_ns, dt_s, ds,
+        dphi)`` of the steps ending at frames ``first..`` (``first`` 1 when the batch begins
+        the drive), bit-identical to calling :meth:`update` frame by frame. The state moves on
+        the same way, so per-frame and batch calls can be mixed; σ's, standstill and
+        direction are not computed (the matcher takes Δs, Δφ and Δt).
+        """
+        n = len(t_ns)
+        uw = self.unwrapper
+        steps: dict[str, NDArray[np.int64]] = {}
+        for wheel, raw in counts.items():
+            if not n:
+                break
+            last = uw._last.get(wheel)
+            if last is None:
+                uw.totals[wheel] = 0
+                last = int(raw[0])
+            step = np.diff(raw, prepend=last) % uw.modulus
+            uw.ambiguous += int(np.count_nonzero(step > uw.modulus // 2))
+            direction = directions.get(wheel)
+            if direction is not None:
+                step = np.where(direction == REVERSE, -step, step)
+            uw.totals[wheel] += int(step.sum())
+            uw._last[wheel] = int(raw[-1])
+            steps[wheel] = step
+        first = 0
+        if n and self._last_t is None:
+            first = 1
+            self._last_motion_t = int(t_ns[0])
+            self._last_t = int(t_ns[0])
+        t = t_ns[first:]
+        if not len(t):
+            empty = np.zeros(0)
+            return first, t, empty, empty, empty
+        dt = np.diff(t, prepend=self._last_t) * 1e-9
+        zero = np.zeros(n, np.int64)
+        ds_l = steps.get(self.left_wheel, zero)[first:] * self.metres_per_pulse[self.left_wheel]
+        ds_r = steps.get(self.right_wheel, zero)[first:] * self.metres_per_pulse[self.right_wheel]
+        moving = (ds_l != 0.0) | (ds_r != 0.0)
+        if self.front:
+            kappa = np.zeros(len(t))
+            kappa[moving] = self._window_kappas(ds_l[moving], ds_r[moving])
+            ds, dphi = self._settler.add_batch(ds_l, ds_r, kappa)
+        else:
+            ds, dphi = 0.5 * (ds_l + ds_r), (ds_r - ds_l) / (2 * self.a)
+        self._last_t = int(t[-1])
+        if moving.any():
+            self._last_motion_t = int(t[np.flatnonzero(moving)[-1]])
+        return first, t, dt, ds, dphi
+
+    def _window_kappas(self, ds_l: Array, ds_r: Array) -> Array:
+        """:meth:`_window_kappa` for many moving intervals: the window's running sums replayed
+        in their order (rounding is path dependent), κ of each window with numpy."""
+        old = len(self._window)
+        lefts = [w[0] for w in self._window] + ds_l.tolist()
+        rights = [w[1] for w in self._window] + ds_r.tolist()
+        sl, sr = self._window_sum
+        window_m = self.window_m
+        head = 0
+        sums_l, sums_r = [0.0] * len(ds_l), [0.0] * len(ds_l)
+        for j in range(old, len(lefts)):
+            sl += lefts[j]
+            sr += rights[j]
+            while head < j:
+                old_l, old_r = lefts[head], rights[head]
+                if abs(sl - old_l + sr - old_r) / 2 < window_m:
+                    break
+                head += 1
+                sl -= old_l
+                sr -= old_r
+            sums_l[j - old], sums_r[j - old] = sl, sr
+        self._window = deque(zip(lefts[head:], rights[head:], strict=True))
+        self._window_sum = [sl, sr]
+        return _front_kappa(np.array(sums_l), np.array(sums_r), self.a, self.b)
 
     def _sigmas(self, ds_l: float, ds_r: float) -> tuple[float, float, float]:
         """σ of Δs, Δφ, κ of one interval (the formulas of :meth:`increments`, in floats)."""

@@ -17,6 +17,9 @@ import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
+import numpy as np
+
+from vehicle.can_columns import CanColumns, ColumnBatch
 from vehicle.can_mapping import (
     ProfileDecoder,
     UndecodableFrame,
@@ -127,6 +130,106 @@ class MeasurementDecoder:
     def decode_all(self, records: Iterable[object]) -> Iterator[object]:
         for record in records:
             yield from self.decode(record)
+
+    def decode_batch(self, batch: ColumnBatch | Iterable[object]) -> list[object]:
+        """The measurements of a whole batch (a :class:`ColumnBatch` of
+        :func:`replay.reader.iter_column_batches`, or records), in order, vectorised.
+
+        Exactly what :meth:`decode` gives record by record (same values to the last bit, same
+        order, same decoder state afterwards), except that each undecodable frame's
+        :class:`Diagnostic` comes *in* the list at the frame's place instead of in
+        :attr:`diagnostics`, so a consumer can keep them in stream order.
+        """
+        if not isinstance(batch, ColumnBatch):
+            batch = ColumnBatch.from_records(batch)
+        keys: list[np.ndarray] = []
+        items: list[object] = []
+        others = batch.others
+        if self._decoder is not None and any(
+                isinstance(r, CanFrame) and r.arbitration_id in self._ids
+                for _p, (_t, _topic, r) in others):
+            # frames the column reader left as records must update the odometer in their
+            # place: decode this (rare) batch record by record
+            return self._decode_records([r for _t, _topic, r in batch.timed()])
+        fixes = [(p, r) for p, (_t, _topic, r) in others if isinstance(r, GnssFix)]
+        if fixes:
+            keys.append(np.array([4 * p for p, _r in fixes], np.int64))
+            items.extend(r for _p, r in fixes)
+        if batch.can is not None and self._decoder is not None:
+            self._decode_columns(batch.can, keys, items)
+        if not keys:
+            return []
+        order = np.argsort(np.concatenate(keys), kind="stable")
+        return [items[k] for k in order.tolist()]
+
+    def _decode_records(self, records: Iterable[object]) -> list[object]:
+        out: list[object] = []
+        for record in records:
+            out.extend(self.decode(record))
+            if self.diagnostics:
+                out.extend(self.diagnostics)
+                self.diagnostics.clear()
+        return out
+
+    def _decode_columns(self, cols: CanColumns, keys: list[np.ndarray], items: list[object]
+                        ) -> None:
+        """Append the measurements of the CAN columns to ``items`` with their sort keys
+        (4 × the frame's place + the quantity's index within the frame)."""
+        decoded, errors = self._decoder.decode_columns(cols)
+        if errors:
+            keys.append(np.array([4 * int(cols.pos[row]) for row, _e in errors], np.int64))
+            items.extend(e.to_diagnostic() for _row, e in errors)
+        for d in decoded:
+            v = d.values
+            key = 4 * cols.pos[d.rows] + d.index
+            if d.kind == "yaw":
+                made = list(map(YawRateSample, v["t_ns"].tolist(), v["rate_rad_s"].tolist()))
+            elif d.kind == "speed":
+                made = list(map(SpeedSample, v["t_ns"].tolist(), v["speed_mps"].tolist()))
+            elif d.kind == "pulses" and self._odometer is not None:
+                first, t, dt, ds, dphi = self._odometer.update_batch(
+                    v["t_ns"], v["counts"], v["directions"])
+                key = key[first:]
+                made = list(map(OdometryStep, t.tolist(), ds.tolist(), dphi.tolist(),
+                                dt.tolist()))
+            elif d.kind == "speeds":
+                key, made = self._speeds_batch(key, v)
+            else:
+                continue
+            keys.append(key)
+            items.extend(made)
+
+    def _speeds_batch(self, key: np.ndarray, v: dict) -> tuple[np.ndarray, list[object]]:
+        """:meth:`_speeds` for many frames (same arithmetic, element by element)."""
+        t = v["t_ns"]
+        if not len(t):
+            return key, []
+        geo = self.profile.geometry
+        first = 0
+        if self._last_speeds_t is None:
+            first, self._last_speeds_t = 1, int(t[0])
+        t = t[first:]
+        dt = np.diff(t, prepend=self._last_speeds_t) * 1e-9
+        if len(t):
+            self._last_speeds_t = int(t[-1])
+        sp = v["speeds_mps"]
+        axle = "rear" if "rear_left" in sp and "rear_right" in sp else "front"
+        left, right = sp[f"{axle}_left"][first:] * dt, sp[f"{axle}_right"][first:] * dt
+        a = geo.half_track_m
+        if axle == "front" and geo.wheelbase_m > 0.0:
+            steps = [differential_step(dl, dr, a, geo.wheelbase_m)
+                     for dl, dr in zip(left.tolist(), right.tolist(), strict=True)]
+            ds = np.array([x[0] for x in steps])
+            dphi = np.array([x[1] for x in steps])
+        else:  # differential_step's rear-wheel branch
+            total = left + right
+            moving = total != 0.0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                kappa = (right - left) / (a * total)
+            ds = np.where(moving, 0.5 * total, 0.0)
+            dphi = np.where(moving, kappa * (0.5 * total), 0.0)
+        made = list(map(OdometryStep, t.tolist(), ds.tolist(), dphi.tolist(), dt.tolist()))
+        return key[first:], made
 
     def _decode_can(self, frame: CanFrame) -> list[object]:
         try:
