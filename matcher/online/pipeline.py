@@ -13,7 +13,10 @@ from dataclasses import dataclass, field
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder
 from matcher.online.outputs import MatchSink
+from matcher.online.source import RecordingStream
+from vehicle.can_columns import ColumnBatch
 from vehicle.profile import VehicleProfile
+from vehicle.records import Diagnostic
 
 __all__ = ["MatchSummary", "match_records"]
 
@@ -38,14 +41,94 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
                   progress: Callable[[int], None] | None = None) -> MatchSummary:
     """Match every record; write each epoch and diagnostic to the sinks (not closed here).
 
-    ``progress(t_ns)`` is called about every 0.5 s of wall time with the current host time.
+    A :class:`~matcher.online.source.RecordingStream` (``iter_recording``) is read and decoded
+    a batch at a time (same measurements, several times faster); any other iterable record
+    by record. ``progress(t_ns)`` is called about every 0.5 s of wall time with the current
+    host time.
     """
     sinks = list(sinks)
     engine = OnlineMatcher(net, config)
     decoder = MeasurementDecoder(profile)
     summary = MatchSummary()
     start = time.perf_counter()
-    next_progress = start + 0.5
+    if isinstance(records, RecordingStream):
+        first_t, last_t, n_diag = _match_batches(records.batches(), engine, decoder, summary,
+                                                 sinks, progress)
+    else:
+        first_t, last_t, n_diag = _match_each(records, engine, decoder, summary, sinks,
+                                              progress)
+    summary.wall_s = time.perf_counter() - start
+    summary.span_s = (last_t - first_t) * 1e-9 if first_t is not None else 0.0
+    summary.route = engine.route()
+    summary.fixes_accepted = engine.gate.accepted
+    summary.fixes_rejected = engine.gate.rejected
+    summary.diagnostics = n_diag
+    summary.wheel_scale = engine.gate.wheel_scale
+    bias = engine.yaw_bias_rad_s
+    summary.yaw_bias_deg_s = None if bias is None else bias * 57.29577951308232
+    return summary
+
+
+def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
+                   decoder: MeasurementDecoder, summary: MatchSummary, sinks: list[MatchSink],
+                   progress: Callable[[int], None] | None) -> tuple[int | None, int | None, int]:
+    """The file path: whole batches decoded at once (:meth:`MeasurementDecoder.decode_batch`).
+
+    Sinks see what :func:`_match_each` writes, in the same order, with one exception that
+    needs a frame carrying two mapped quantities: the engine's diagnostics are written after
+    each measurement here, after each record there.
+    """
+    next_progress = time.perf_counter() + 0.5
+    first_t = last_t = None
+    n_diag = 0
+    feed = engine.feed
+    methods = summary.methods
+    for batch in batches:
+        lo, hi = _batch_span(batch)
+        if lo is not None:
+            first_t = lo if first_t is None else first_t
+            last_t = hi
+        for m in decoder.decode_batch(batch):
+            if type(m) is Diagnostic:
+                n_diag += 1
+                for sink in sinks:
+                    sink.diagnostic(m)
+                continue
+            for out in feed(m):
+                summary.epochs += 1
+                summary.decided += out.decided
+                methods[out.method] = methods.get(out.method, 0) + 1
+                for sink in sinks:
+                    sink.write(out)
+            diags = engine.diagnostics
+            if diags:
+                n_diag += len(diags)
+                pending = list(diags)
+                diags.clear()
+                for d in pending:
+                    for sink in sinks:
+                        sink.diagnostic(d)
+        if progress is not None and last_t is not None:
+            now = time.perf_counter()
+            if now >= next_progress:
+                progress(last_t)
+                next_progress = now + 0.5
+    return first_t, last_t, n_diag
+
+
+def _batch_span(batch: ColumnBatch) -> tuple[int | None, int | None]:
+    """(first, last) host time of a batch's records (they are in time order)."""
+    times = [t for _p, (t, _topic, _r) in batch.others if t is not None]
+    if batch.can is not None and len(batch.can):
+        times += [int(batch.can.t_ns.min()), int(batch.can.t_ns.max())]
+    return (min(times), max(times)) if times else (None, None)
+
+
+def _match_each(records: Iterable[object], engine: OnlineMatcher, decoder: MeasurementDecoder,
+                summary: MatchSummary, sinks: list[MatchSink],
+                progress: Callable[[int], None] | None) -> tuple[int | None, int | None, int]:
+    """Record by record (live streams and plain iterables)."""
+    next_progress = time.perf_counter() + 0.5
     first_t = last_t = None
     n_diag = 0
     for record in records:
@@ -74,13 +157,4 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
             if now >= next_progress:
                 progress(t)
                 next_progress = now + 0.5
-    summary.wall_s = time.perf_counter() - start
-    summary.span_s = (last_t - first_t) * 1e-9 if first_t is not None else 0.0
-    summary.route = engine.route()
-    summary.fixes_accepted = engine.gate.accepted
-    summary.fixes_rejected = engine.gate.rejected
-    summary.diagnostics = n_diag
-    summary.wheel_scale = engine.gate.wheel_scale
-    bias = engine.yaw_bias_rad_s
-    summary.yaw_bias_deg_s = None if bias is None else bias * 57.29577951308232
-    return summary
+    return first_t, last_t, n_diag

@@ -1,6 +1,7 @@
 """Where the matcher's records come from: a recording, in host-time order, with its profile.
 
-Records come through the replay engine's reader (``replay.reader.iter_messages``, issue 5):
+Records come through the replay engine's reader (``replay.reader.iter_timed``, issue 5, or
+``iter_column_batches`` for whole batches with CAN as numpy columns):
 time-ordered, tolerant of damage, and restricted to the topics the matcher uses (raw CAN and
 decoded fixes), which skips decoding ground truth and NMEA text.
 """
@@ -12,13 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from replay.reader import ReplayReport, iter_timed
+from replay.reader import ReplayReport, iter_column_batches, iter_timed
+from vehicle.can_columns import ColumnBatch
 from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile, load_profile, parse_profile
 from vehicle.recording import read_metadata
 
-__all__ = ["MATCHER_TOPICS", "TIMEREF_TOPICS", "SignalMessage", "iter_recording",
-           "profile_for", "recording_span"]
+__all__ = ["MATCHER_TOPICS", "TIMEREF_TOPICS", "RecordingStream", "SignalMessage",
+           "iter_recording", "profile_for", "recording_span"]
 
 @dataclass(frozen=True, slots=True)
 class SignalMessage:
@@ -35,16 +37,47 @@ MATCHER_TOPICS = ("/can/*/raw", "/gnss/*/fix")
 TIMEREF_TOPICS = (*MATCHER_TOPICS, "/vehicle/*/signals")
 
 
+class RecordingStream:
+    """The records of one recording in host-time order: an iterator, and :meth:`batches`
+    for consumers that decode whole batches (the matcher's file path, issue 8).
+
+    Either way is read once; use one or the other (they share the report).
+    """
+
+    def __init__(self, path: str | Path, report: ReplayReport | None = None,
+                 topics: tuple[str, ...] = MATCHER_TOPICS) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise TrasseError(f"{self.path}: no such file")
+        self.report = report
+        self.topics = topics
+        self._records: Iterator[object] | None = None
+
+    def __iter__(self) -> RecordingStream:
+        return self
+
+    def __next__(self) -> object:
+        if self._records is None:
+            self._records = self._iter_records()
+        return next(self._records)
+
+    def _iter_records(self) -> Iterator[object]:
+        for t_ns, topic, record in iter_timed([self.path], topics=self.topics,
+                                              report=self.report):
+            # decoded JSON outside the record types (vehicle signals) keeps its time here
+            yield SignalMessage(t_ns, topic, record[1]) if isinstance(record, tuple) else record
+
+    def batches(self) -> Iterator[ColumnBatch]:
+        """The same records a chunk at a time, CAN frames as numpy columns (records outside
+        the record types stay ``(topic, payload)`` tuples here)."""
+        return iter_column_batches([self.path], topics=self.topics, report=self.report)
+
+
 def iter_recording(path: str | Path, report: ReplayReport | None = None,
-                   topics: tuple[str, ...] = MATCHER_TOPICS) -> Iterator[object]:
+                   topics: tuple[str, ...] = MATCHER_TOPICS) -> RecordingStream:
     """CAN frames and GNSS fixes (or ``topics``) of one recording in host-time order (damage
-    tolerated: read ``report.summary()`` afterwards)."""
-    path = Path(path)
-    if not path.is_file():
-        raise TrasseError(f"{path}: no such file")
-    for t_ns, topic, record in iter_timed([path], topics=topics, report=report):
-        # decoded JSON outside the record types (vehicle signals) keeps its time here
-        yield SignalMessage(t_ns, topic, record[1]) if isinstance(record, tuple) else record
+    tolerated: read ``report.summary()`` afterwards); ``.batches()`` gives them batch-wise."""
+    return RecordingStream(path, report, topics)
 
 
 def profile_for(recording: str | Path, profile_path: str | Path | None) -> VehicleProfile | None:
