@@ -107,6 +107,35 @@ def _front_core_scalar(left: float, right: float, a: float, b: float
     return ds, kappa * ds, kappa
 
 
+def _provisional_sums(pending: Array, settle_frame: NDArray[np.int64],
+                      settled_by: NDArray[np.int64], n_old: int, start: float) -> Array:
+    """The provisional total of :class:`_FrontSettler` after each new frame, as ``add`` keeps
+    it: per frame j, ``+= pending[n_old + j]``, then ``-= pending[q]`` for each interval q
+    settling at j, reset to 0.0 when nothing is provisional any more. One ``np.cumsum`` (it
+    adds in order, like the loop) over those events, restarted at each reset."""
+    n = len(settled_by)
+    q = len(settle_frame)
+    events = np.empty(n + q)
+    before = np.concatenate([[0], settled_by[:-1]]) if n else settled_by
+    events[np.arange(n) + before] = pending[n_old:n_old + n]
+    events[settle_frame + 1 + np.arange(q)] = -pending[:q]
+    last_event = np.arange(n) + settled_by  # index of each frame's last event
+    resets = np.flatnonzero(settled_by == n_old + np.arange(n) + 1)
+    out = np.empty(n)
+    lo_frame, value = 0, start
+    for r in [*resets.tolist(), None]:
+        hi_frame = n if r is None else r + 1
+        if hi_frame > lo_frame:
+            lo_event = 0 if lo_frame == 0 else last_event[lo_frame - 1] + 1
+            segment = events[lo_event:last_event[hi_frame - 1] + 1]
+            sums = np.cumsum(np.concatenate([[value], segment]))
+            out[lo_frame:hi_frame] = sums[last_event[lo_frame:hi_frame] - lo_event + 1]
+        if r is not None:
+            out[r] = 0.0
+        lo_frame, value = hi_frame, 0.0
+    return out
+
+
 def _front_kappa(left: Array, right: Array, a: float, b: float) -> Array:
     """κ of :func:`_front_core_scalar` for arrays, operation for operation (bit-identical)."""
     total = left + right
@@ -332,38 +361,30 @@ class _FrontSettler:
         kappa = _front_kappa(left[hi] - left[lo], right[hi] - right[lo], a, b)
         set_s, set_phi = _exact_steps(left[i_done] - left[i_done - 1],
                                       right[i_done] - right[i_done - 1], kappa, a, b)
-        # replay the running sums of add() in its order (their rounding is path dependent)
-        pending_s = [p[0] for p in self.provisional] + prov_s.tolist()
-        pending_phi = [p[1] for p in self.provisional] + prov_phi.tolist()
+        # the running sums of add(), in its order (their rounding is path dependent)
         n_old = len(self.provisional)
-        settles_per_frame = np.bincount(settle_at[done] - first, minlength=n).tolist()
-        set_s_list, set_phi_list = set_s.tolist(), set_phi.tolist()
-        out_s, out_phi = [0.0] * n, [0.0] * n
-        ss, sp = self.settled_s, self.settled_phi
-        ps, pp = self.prov_s, self.prov_phi
-        ts, tp = self.total_s, self.total_phi
-        q = 0  # settled pending intervals so far
-        for j in range(n):
-            ps += pending_s[n_old + j]
-            pp += pending_phi[n_old + j]
-            for _ in range(settles_per_frame[j]):
-                ss += set_s_list[q]
-                sp += set_phi_list[q]
-                ps -= pending_s[q]
-                pp -= pending_phi[q]
-                q += 1
-            if q == n_old + j + 1:  # nothing provisional left
-                ps = pp = 0.0
-            new_s, new_phi = ss + ps, sp + pp
-            out_s[j], out_phi[j] = new_s - ts, new_phi - tp
-            ts, tp = new_s, new_phi
-        self.settled_s, self.settled_phi, self.prov_s, self.prov_phi = ss, sp, ps, pp
-        self.total_s, self.total_phi = ts, tp
-        self.provisional = deque(zip(pending_s[q:], pending_phi[q:], strict=True))
+        pending_s = np.concatenate([[p[0] for p in self.provisional], prov_s])
+        pending_phi = np.concatenate([[p[1] for p in self.provisional], prov_phi])
+        settle_frame = settle_at[done] - first  # new frame (0..n-1) of each settling
+        q = len(settle_frame)
+        settled_by = np.cumsum(np.bincount(settle_frame, minlength=n))  # after each frame
+        ss = np.cumsum(np.concatenate([[self.settled_s], set_s]))[settled_by]
+        sp = np.cumsum(np.concatenate([[self.settled_phi], set_phi]))[settled_by]
+        ps = _provisional_sums(pending_s, settle_frame, settled_by, n_old, self.prov_s)
+        pp = _provisional_sums(pending_phi, settle_frame, settled_by, n_old, self.prov_phi)
+        new_s, new_phi = ss + ps, sp + pp
+        out_s = np.diff(new_s, prepend=self.total_s)
+        out_phi = np.diff(new_phi, prepend=self.total_phi)
+        if n:
+            self.settled_s, self.settled_phi = float(ss[-1]), float(sp[-1])
+            self.prov_s, self.prov_phi = float(ps[-1]), float(pp[-1])
+            self.total_s, self.total_phi = float(new_s[-1]), float(new_phi[-1])
+        self.provisional = deque(zip(pending_s[q:].tolist(), pending_phi[q:].tolist(),
+                                     strict=True))
         self.settled += q
         self.left, self.right, self.mid = left.tolist(), right.tolist(), mid.tolist()
         self._trim()
-        return np.array(out_s), np.array(out_phi)
+        return out_s, out_phi
 
     def _trim(self) -> None:
         """Drop frames no window can reach any more (keeps memory bounded on long drives)."""

@@ -14,6 +14,7 @@ else in ``matcher.online`` touches CAN.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
@@ -56,6 +57,20 @@ class YawRateSample:
 class SpeedSample:
     t_ns: int
     speed_mps: float
+
+
+def _build(cls: type, *columns: np.ndarray) -> list[object]:
+    """``[cls(*row) for row in zip(*columns)]`` for the frozen measurement dataclasses, with
+    the columns as Python ints and floats, about four times faster: the objects are made with
+    ``object.__new__`` and their slots filled by the slot descriptors (a frozen dataclass's
+    ``__init__`` goes through ``object.__setattr__`` per field). The result is equal in every
+    respect to a normally built one."""
+    n = len(columns[0])
+    new = object.__new__
+    out = [new(cls) for _ in range(n)]
+    for name, column in zip(cls.__slots__, columns, strict=True):
+        deque(map(cls.__dict__[name].__set__, out, column.tolist()), maxlen=0)
+    return out
 
 
 def differential_step(ds_left: float, ds_right: float, half_track_m: float,
@@ -183,15 +198,14 @@ class MeasurementDecoder:
             v = d.values
             key = 4 * cols.pos[d.rows] + d.index
             if d.kind == "yaw":
-                made = list(map(YawRateSample, v["t_ns"].tolist(), v["rate_rad_s"].tolist()))
+                made = _build(YawRateSample, v["t_ns"], v["rate_rad_s"])
             elif d.kind == "speed":
-                made = list(map(SpeedSample, v["t_ns"].tolist(), v["speed_mps"].tolist()))
+                made = _build(SpeedSample, v["t_ns"], v["speed_mps"])
             elif d.kind == "pulses" and self._odometer is not None:
                 first, t, dt, ds, dphi = self._odometer.update_batch(
                     v["t_ns"], v["counts"], v["directions"])
                 key = key[first:]
-                made = list(map(OdometryStep, t.tolist(), ds.tolist(), dphi.tolist(),
-                                dt.tolist()))
+                made = _build(OdometryStep, t, ds, dphi, dt)
             elif d.kind == "speeds":
                 key, made = self._speeds_batch(key, v)
             else:
@@ -228,8 +242,7 @@ class MeasurementDecoder:
                 kappa = (right - left) / (a * total)
             ds = np.where(moving, 0.5 * total, 0.0)
             dphi = np.where(moving, kappa * (0.5 * total), 0.0)
-        made = list(map(OdometryStep, t.tolist(), ds.tolist(), dphi.tolist(), dt.tolist()))
-        return key[first:], made
+        return key[first:], _build(OdometryStep, t, ds, dphi, dt)
 
     def _decode_can(self, frame: CanFrame) -> list[object]:
         try:
