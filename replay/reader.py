@@ -48,7 +48,7 @@ from vehicle.records import CanFrame
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-OP_FOOTER, OP_DATA_END = 0x02, 0x0F
+OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END = 0x07, 0x02, 0x0F
 _RECORD_HEAD = struct.Struct("<BQ")
 # a message record's header and the fixed part of its body: opcode, length, channel id,
 # sequence, log time (publish time follows, then the payload at offset 31)
@@ -241,6 +241,8 @@ class _ChunkRef:
     end: int
     expected_messages: int | None = None
     truncated: bool = False
+    index_at: int | None = None  # file offset of its message index records
+    index_length: int = 0
 
 
 def _decompress(compression: str, data: bytes, size: int, partial: bool) -> bytes:
@@ -271,6 +273,8 @@ class McapFile:
         self.loose: list[tuple[int, int]] = []  # (offset, length) of messages outside chunks
         self.start_ns: int | None = None
         self.end_ns: int | None = None
+        self.channel_counts: dict[int, int] | None = None  # from the statistics, if any
+        self._indexes: dict[int, dict[int, np.ndarray]] | bool | None = False
         with open(self.path, "rb") as f:
             if not self._scan_summary(f):
                 self._scan_records(f)
@@ -295,8 +299,13 @@ class McapFile:
         for ci in summary.chunk_indexes:
             n_index = len(ci.message_index_offsets)
             expected = (ci.message_index_length - 15 * n_index) // 16 if n_index else None
-            self.chunks.append(_ChunkRef(ci.chunk_start_offset, ci.chunk_length,
-                                         ci.message_start_time, ci.message_end_time, expected))
+            self.chunks.append(_ChunkRef(
+                ci.chunk_start_offset, ci.chunk_length, ci.message_start_time,
+                ci.message_end_time, expected,
+                index_at=min(ci.message_index_offsets.values()) if n_index else None,
+                index_length=ci.message_index_length))
+        if summary.statistics is not None:
+            self.channel_counts = dict(summary.statistics.channel_message_counts)
         return True
 
     def _scan_records(self, f: io.BufferedReader) -> None:
@@ -411,12 +420,78 @@ class McapFile:
                 batch = self._columns(pieces, kinds, wanted, lo, hi)
                 if batch is not None:
                     yield batch
+            indexes = self._message_indexes(f)
             for group in self._chunk_groups(lo, hi):
                 pieces = [(chunk, self._chunk_data(f, chunk)) for chunk in group]
                 batch = self._columns([p for p in pieces if p[1] is not None], kinds, wanted,
-                                      lo, hi)
+                                      lo, hi, indexes)
                 if batch is not None:
                     yield batch
+
+    def _message_indexes(self, f: io.BufferedReader) -> dict[int, dict[int, np.ndarray]] | None:
+        """Per chunk (by offset) and channel: the (log time, offset) pairs of its message
+        index, or None when the file has none to trust: they must account for every message
+        the statistics count, else the records are walked."""
+        if self._indexes is not False:
+            return self._indexes
+        self._indexes = None
+        if not self.report.indexed or self.channel_counts is None or self.loose:
+            return None
+        out: dict[int, dict[int, np.ndarray]] = {}
+        totals: dict[int, int] = {}
+        try:
+            for chunk in self.chunks:
+                if chunk.index_at is None:
+                    return None
+                f.seek(chunk.index_at)
+                raw = f.read(chunk.index_length)
+                per_channel: dict[int, np.ndarray] = {}
+                off = 0
+                while off < len(raw):
+                    op, ln = _RECORD_HEAD.unpack_from(raw, off)
+                    if op == OP_MESSAGE_INDEX:
+                        cid, size = struct.unpack_from("<HI", raw, off + 9)
+                        if size % 16 or 15 + size > 9 + ln:
+                            return None
+                        entries = np.frombuffer(raw, "<u8", size // 8, off + 15).reshape(-1, 2)
+                        per_channel[cid] = entries
+                        totals[cid] = totals.get(cid, 0) + len(entries)
+                    off += 9 + ln
+                out[chunk.offset] = per_channel
+        except (struct.error, ValueError):
+            return None
+        if any(totals.get(cid, 0) != n for cid, n in self.channel_counts.items() if n):
+            return None
+        self._indexes = out
+        return out
+
+    def _indexed(self, data: bytes, base: int, stop: int, index: dict[int, np.ndarray],
+                 kinds: dict, wanted, lo: int, hi: int, can_offs: list[int],
+                 other_offs: list[int]) -> int | None:
+        """The wanted messages' offsets from the chunk's message index (checked against the
+        records: opcode, channel, log time, length); None if the index does not fit."""
+        buf = np.frombuffer(data, np.uint8)
+        found = 0
+        for cid, entries in index.items():
+            kind = kinds.get(cid, False)
+            if kind is False:
+                kind = kinds[cid] = self._column_kind(cid, wanted)
+            if kind is None or not len(entries):
+                continue
+            t = entries[:, 0]
+            at = entries[:, 1][(t >= lo) & (t <= hi)].astype(np.int64) + base
+            if len(at) and (at.min() < base or at.max() + _MESSAGE_RECORD_HEAD.size > stop):
+                return None
+            length = _u64_at(buf, at + 1).astype(np.int64)
+            ok = ((buf[at] == OP_MESSAGE) & (buf[at + 9].astype(np.int64)
+                                             | buf[at + 10].astype(np.int64) << 8 == cid)
+                  & (_u64_at(buf, at + 15) == entries[:, 0][(t >= lo) & (t <= hi)])
+                  & (length >= 22) & (at + 9 + length <= stop))
+            if not ok.all():
+                return None
+            (can_offs if kind[0] == "can" else other_offs).extend(at.tolist())
+            found += len(at)
+        return found
 
     def _column_kind(self, cid: int, wanted) -> tuple | None:
         """("can", topic, bus index) or ("other", topic, decoder) of a channel; None: skip."""
@@ -429,7 +504,8 @@ class McapFile:
         return "other", topic, fn
 
     def _columns(self, pieces: list[tuple[_ChunkRef | None, bytes]], kinds: dict, wanted,
-                 lo: int, hi: int) -> ColumnBatch | None:
+                 lo: int, hi: int, indexes: dict[int, dict[int, np.ndarray]] | None = None
+                 ) -> ColumnBatch | None:
         """Walk the records of the pieces (chunks or loose messages) for the wanted messages'
         offsets, then decode the CAN ones as columns; None if there is nothing."""
         data = b"".join(d for _c, d in pieces)
@@ -438,6 +514,14 @@ class McapFile:
         base = 0
         for chunk, piece in pieces:
             stop = base + len(piece)
+            index = indexes.get(chunk.offset) if indexes and chunk is not None else None
+            if index is not None:
+                n_can, n_other = len(can_offs), len(other_offs)
+                if self._indexed(data, base, stop, index, kinds, wanted, lo, hi, can_offs,
+                                 other_offs) is not None:
+                    base = stop
+                    continue
+                del can_offs[n_can:], other_offs[n_other:]
             found, off = self._scan(data, base, stop, kinds, wanted, lo, hi, can_offs,
                                     other_offs)
             if chunk is not None and off != stop:
@@ -493,6 +577,8 @@ class McapFile:
                      pos: np.ndarray, kinds: dict) -> tuple[CanColumns, list[int]]:
         """Columns of the CAN messages whose records start at ``at``, and the indexes of the
         unusual ones (left out of the columns)."""
+        by_time = np.argsort(pos, kind="stable")  # rows in batch order: the decoder's state
+        at, log_time, pos = at[by_time], log_time[by_time], pos[by_time]  # needs time order
         cid = buf[at + 9].astype(np.int64) | (buf[at + 10].astype(np.int64) << 8)
         end = at + 9 + _u64_at(buf, at + 1).astype(np.int64)
         cols, unusual = parse_can_payloads(buf, at + 31, end)
@@ -513,7 +599,7 @@ class McapFile:
         columns = CanColumns(buses, topics, lut[cid[keep]], log_time[keep], cols["id"][keep],
                              cols["flags"][keep], cols["dlc"][keep], length, start, data8,
                              cols["src"][keep], pos[keep], data)
-        return columns, np.flatnonzero(unusual).tolist()
+        return columns, by_time[np.flatnonzero(unusual)].tolist()
 
     def _scan(self, data: bytes, off: int, stop: int, kinds: dict, wanted, lo: int, hi: int,
               can_offs: list[int], other_offs: list[int]) -> tuple[int, int]:
