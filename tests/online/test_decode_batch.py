@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import random
 import struct
 from dataclasses import fields, replace
 from pathlib import Path
@@ -164,6 +165,26 @@ def test_batch_path_is_the_per_record_path_bit_for_bit(parking_drive, which):
     _assert_same_stream(reference, got)
     _assert_same_state(ref_decoder, decoder)
     assert not decoder.diagnostics  # they came in the stream, at their places
+
+
+def test_written_out_of_time_order(parking_drive, tmp_path):
+    """Chunks whose messages are not in time order (a logger with several writer threads):
+    both paths play them in host-time order."""
+    sim, _small, _big = parking_drive
+    records = sorted([*sim.can_frames[:20_000], *sim.fixes[:100]], key=lambda r: r.t_ns)
+    rng = random.Random(3)
+    for k in range(0, len(records) - 8, 8):  # shuffle within runs of 8 (about 50 ms)
+        run = records[k:k + 8]
+        rng.shuffle(run)
+        records[k:k + 8] = run
+    path = tmp_path / "shuffled.mcap"
+    with RecordingWriter(path, sim.metadata(), chunk_size=50_000,
+                         flush_interval_s=None) as writer:
+        for record in records:
+            writer.write(record)
+    reference, _ = _per_record(path, sim.profile)
+    got, _, _ = _batched(path, sim.profile)
+    _assert_same_stream(reference, got)
 
 
 def test_records_and_batches_mix_on_one_decoder(parking_drive):
