@@ -540,24 +540,29 @@ class DifferentialOdometer:
     def _window_kappas(self, ds_l: Array, ds_r: Array) -> Array:
         """:meth:`_window_kappa` for many moving intervals: the window's running sums replayed
         in their order (rounding is path dependent), κ of each window with numpy."""
-        old = len(self._window)
-        lefts = [w[0] for w in self._window] + ds_l.tolist()
-        rights = [w[1] for w in self._window] + ds_r.tolist()
+        new_l, new_r = ds_l.tolist(), ds_r.tolist()
+        lefts = [w[0] for w in self._window] + new_l
+        rights = [w[1] for w in self._window] + new_r
         sl, sr = self._window_sum
-        window_m = self.window_m
-        head = 0
-        sums_l, sums_r = [0.0] * len(ds_l), [0.0] * len(ds_l)
-        for j in range(old, len(lefts)):
-            sl += lefts[j]
-            sr += rights[j]
+        limit = 2.0 * self.window_m  # |rest|/2 < w  <=>  |rest| < 2w: both halvings exact
+        head, j = 0, len(self._window)
+        sums_l: list[float] = []
+        sums_r: list[float] = []
+        append_l, append_r = sums_l.append, sums_r.append
+        for dl, dr in zip(new_l, new_r, strict=True):
+            sl += dl
+            sr += dr
             while head < j:
-                old_l, old_r = lefts[head], rights[head]
-                if abs(sl - old_l + sr - old_r) / 2 < window_m:
+                old_l = lefts[head]
+                old_r = rights[head]
+                if abs(sl - old_l + sr - old_r) < limit:
                     break
                 head += 1
                 sl -= old_l
                 sr -= old_r
-            sums_l[j - old], sums_r[j - old] = sl, sr
+            append_l(sl)
+            append_r(sr)
+            j += 1
         self._window = deque(zip(lefts[head:], rights[head:], strict=True))
         self._window_sum = [sl, sr]
         return _front_kappa(np.array(sums_l), np.array(sums_r), self.a, self.b)
