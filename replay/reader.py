@@ -736,8 +736,10 @@ class McapFile:
 
 
 def _u64_at(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Little-endian u64 at each (unaligned) offset of ``buf``."""
-    return np.ascontiguousarray(buf[at[:, None] + np.arange(8)]).view("<u8").ravel()
+    """Little-endian u64 at each (unaligned) offset of ``buf`` (uint8; must extend 7 bytes
+    past the last offset): one gather through a view with a stride of one byte."""
+    every_offset = np.ndarray((len(buf) - 7,), "<u8", buffer=buf, strides=(1,))
+    return every_offset[at]
 
 
 def _sorted(batch: list[Timed]) -> list[Timed]:
