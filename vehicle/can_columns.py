@@ -101,12 +101,6 @@ class CanColumns:
             source_ts_ns=np.fromiter((f.source_ts_ns or 0 for f in frames), np.uint64, n),
             pos=np.fromiter(pos, np.int64, n), buf=data)
 
-    def take(self, rows: I64) -> CanColumns:
-        """The given rows (same buffer)."""
-        return CanColumns(self.buses, self.topics, self.bus[rows], self.t_ns[rows],
-                          self.arbitration_id[rows], self.flags[rows], self.dlc[rows],
-                          self.length[rows], self.data_start[rows], self.data8[rows],
-                          self.source_ts_ns[rows], self.pos[rows], self.buf)
 
 
 def _first8(buf: NDArray[np.uint8], starts: I64, lengths: I64) -> NDArray[np.uint8]:

@@ -106,9 +106,6 @@ class DecodedColumns:
     values: dict[str, Any]
 
 
-_KIND_OF = {"_pulses_columns": "pulses", "_wheel_speeds_columns": "speeds",
-            "_yaw_columns": "yaw", "_speed_columns": "speed"}
-
 
 class UndecodableFrame(TrasseError):
     """A frame with a mapped id whose payload cannot be decoded (length, checksum, remote...)."""
@@ -375,8 +372,8 @@ class ProfileDecoder:
             self._by_id[key] = (tuple(convert[k] for k in kind_list), codec, msg.name,
                                 msg.length, codec.xor_checksum,
                                 None if use_cantools else compile_extractor(msg, names))
-            self._columns_by_id[key] = (tuple(convert_columns[k] for k in kind_list), codec,
-                                        msg.name, msg.length, codec.xor_checksum,
+            self._columns_by_id[key] = (tuple((k, convert_columns[k]) for k in kind_list),
+                                        codec, msg.name, msg.length, codec.xor_checksum,
                                         self._by_id[key][5])
 
     def _signal_names(self, kind: str) -> list[str]:
@@ -468,9 +465,8 @@ class ProfileDecoder:
                     errors.append((int(rows[k]), exc))
                 else:  # the vectorised checks and decode_all disagree: impossible by design
                     raise AssertionError(f"frame 0x{fid:X} passed decode_all's checks")
-            for index, convert in enumerate(kinds):
-                decoded.append(DecodedColumns(_KIND_OF[convert.__name__], index, good,
-                                              convert(cols, good, signals)))
+            for index, (kind, convert) in enumerate(kinds):
+                decoded.append(DecodedColumns(kind, index, good, convert(cols, good, signals)))
         return decoded, errors
 
     def _cantools_columns(self, cols: CanColumns, rows: np.ndarray, bad: np.ndarray,
