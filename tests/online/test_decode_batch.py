@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from matcher.online.inputs import MeasurementDecoder
+from matcher.online.pipeline import match_records
 from matcher.online.source import iter_recording
 from matcher.roadmap import load_map
 from replay.importers import import_log
@@ -257,3 +258,32 @@ def _every_fifth_broken(frames: list[CanFrame]) -> list[CanFrame]:
 
 def test_float_keys_see_signed_zero():
     assert _bits(0.0) != _bits(-0.0) and _bits(math.pi) == _bits(math.pi)
+
+
+class _Collect:
+    """A match sink that keeps everything in the order it arrives."""
+
+    def __init__(self) -> None:
+        self.items: list[object] = []
+
+    def write(self, match) -> None:
+        self.items.append(match)
+
+    def diagnostic(self, diag) -> None:
+        self.items.append(diag)
+
+    def close(self) -> None:
+        pass
+
+
+def test_match_records_batch_by_batch_writes_what_record_by_record_writes(town, parking_drive):
+    """The pipeline on a recording (batches) and on the same records as a plain iterable."""
+    sim, small, _big = parking_drive
+    by_batch, by_record = _Collect(), _Collect()
+    fast = match_records(iter_recording(small), town, sim.profile, sinks=[by_batch])
+    slow = match_records(list(iter_recording(small)), town, sim.profile, sinks=[by_record])
+    assert by_batch.items == by_record.items
+    assert sum(isinstance(d, Diagnostic) and d.kind == "undecodable_frame"
+               for d in by_batch.items) == 4
+    assert fast.epochs == slow.epochs > 100 and fast.diagnostics == slow.diagnostics
+    assert (fast.span_s, fast.route, fast.methods) == (slow.span_s, slow.route, slow.methods)
