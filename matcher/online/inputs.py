@@ -8,7 +8,10 @@ straight-line limit Δs_L = Δs_R is numerically stable.
 
 Decoding and odometry are issue 3's (``vehicle.can_mapping``, ``vehicle.odometry``); this
 module only maps their results onto the few measurement types the engine consumes, and nothing
-else in ``matcher.online`` touches CAN.
+else in ``matcher.online`` touches CAN. Live records go through :meth:`MeasurementDecoder.decode`
+one at a time; a file's batches through :meth:`MeasurementDecoder.decode_batch`, which gives the
+same stream bit for bit about ten times faster (issue 8: file to measurements in a few µs per
+CAN frame, see ``benchmarks/bench_inputs.py``).
 """
 
 from __future__ import annotations
