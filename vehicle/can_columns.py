@@ -102,7 +102,6 @@ class CanColumns:
             pos=np.fromiter(pos, np.int64, n), buf=data)
 
 
-
 def _first8(buf: NDArray[np.uint8], starts: I64, lengths: I64) -> NDArray[np.uint8]:
     """(rows, 8): the first 8 bytes of each payload, zero beyond its length (``buf`` must
     extend 8 bytes past the last payload)."""
@@ -153,7 +152,8 @@ def parse_can_payloads(buf: NDArray[np.uint8], start: I64, end: I64
         tag = buf[p]
         value, size = _varints(buf, p + 1)
         after = p + 1 + size
-        bad = (size > 10) | (after > end[live])
+        # a 10-byte varint may exceed 64 bits (the record decoder keeps Python's big int)
+        bad = (size >= 10) | (after > end[live])
         is_data = tag == 0x22
         # a length-delimited data field: the varint is its length
         data_end = after + value.astype(np.int64)
