@@ -132,6 +132,9 @@ def test_vectorised_protobuf_decoder_reads_every_field(frame):
     payload = layout.encode_can_frame(frame)
     buf = np.frombuffer(b"\x00" * 3 + payload + bytes(64), np.uint8)
     cols, unusual = parse_can_payloads(buf, np.array([3]), np.array([3 + len(payload)]))
+    if (frame.source_ts_ns or 0) >= 1 << 63:  # a 10-byte varint: left to the record decoder
+        assert unusual[0]
+        return
     assert not unusual[0]
     start, length = int(cols["data_start"][0]), int(cols["length"][0])
     assert buf[start:start + length].tobytes() == frame.data
