@@ -107,6 +107,57 @@ def _front_core_scalar(left: float, right: float, a: float, b: float
     return ds, kappa * ds, kappa
 
 
+def _provisional_sums(pending: Array, settle_frame: NDArray[np.int64],
+                      settled_by: NDArray[np.int64], n_old: int, start: float) -> Array:
+    """The provisional total of :class:`_FrontSettler` after each new frame, as ``add`` keeps
+    it: per frame j, ``+= pending[n_old + j]``, then ``-= pending[q]`` for each interval q
+    settling at j, reset to 0.0 when nothing is provisional any more. One ``np.cumsum`` (it
+    adds in order, like the loop) over those events, restarted at each reset."""
+    n = len(settled_by)
+    q = len(settle_frame)
+    events = np.empty(n + q)
+    before = np.concatenate([[0], settled_by[:-1]]) if n else settled_by
+    events[np.arange(n) + before] = pending[n_old:n_old + n]
+    events[settle_frame + 1 + np.arange(q)] = -pending[:q]
+    last_event = np.arange(n) + settled_by  # index of each frame's last event
+    resets = np.flatnonzero(settled_by == n_old + np.arange(n) + 1)
+    out = np.empty(n)
+    lo_frame, value = 0, start
+    for r in [*resets.tolist(), None]:
+        hi_frame = n if r is None else r + 1
+        if hi_frame > lo_frame:
+            lo_event = 0 if lo_frame == 0 else last_event[lo_frame - 1] + 1
+            segment = events[lo_event:last_event[hi_frame - 1] + 1]
+            sums = np.cumsum(np.concatenate([[value], segment]))
+            out[lo_frame:hi_frame] = sums[last_event[lo_frame:hi_frame] - lo_event + 1]
+        if r is not None:
+            out[r] = 0.0
+        lo_frame, value = hi_frame, 0.0
+    return out
+
+
+def _front_kappa(left: Array, right: Array, a: float, b: float) -> Array:
+    """κ of :func:`_front_core_scalar` for arrays, operation for operation (bit-identical)."""
+    total = left + right
+    s = left * left + right * right
+    d = (left - right) * total
+    w = np.sqrt(np.maximum(a * a * s * s - d * d * (a * a + b * b), 0.0))
+    denom = a * s + w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(denom > 0.0, -d / denom, 0.0)
+
+
+def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
+                 ) -> tuple[Array, Array]:
+    """:meth:`_FrontSettler._exact` for arrays. ``math.hypot`` (not ``np.hypot``, which
+    differs in the last bit) keeps it bit-identical with the per-frame odometer."""
+    ak, bk = (a * kappa).tolist(), (b * kappa).tolist()
+    f_l = np.fromiter(map(math.hypot, [1.0 - x for x in ak], bk), float, len(ak))
+    f_r = np.fromiter(map(math.hypot, [1.0 + x for x in ak], bk), float, len(ak))
+    gain = f_l + f_r
+    return (dl + dr) / gain, (dr - dl) * gain / (4.0 * a)
+
+
 def front_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
                           wheelbase: float, sigma_wheel: float) -> Increments:
     """Steered front-wheel differential odometer (Czommer 2000 §4.2, L672–678).
@@ -280,6 +331,61 @@ class _FrontSettler:
         self.total_s, self.total_phi = new_s, new_phi
         return out
 
+    def add_batch(self, dl: Array, dr: Array, trailing_kappa: Array) -> tuple[Array, Array]:
+        """:meth:`add` for many intervals: the same (Δs, Δφ) to the last bit.
+
+        Everything that does not depend on the order of floating-point additions is computed
+        with numpy (cumulative travel, centred windows, κ and the exact increments); the running
+        totals, whose rounding does, are replayed in that order in one tight loop.
+        """
+        a, b, half = self.a, self.b, self.half
+        n = len(dl)
+        first = len(self.mid)  # list index of the first new frame
+        left = np.concatenate([self.left, np.cumsum(np.concatenate([[self.left[-1]], dl]))[1:]])
+        right = np.concatenate([self.right,
+                                np.cumsum(np.concatenate([[self.right[-1]], dr]))[1:]])
+        mid = np.concatenate([self.mid, np.cumsum(
+            np.concatenate([[self.mid[-1]], 0.5 * np.abs(dl + dr)]))[1:]])
+        last = len(mid) - 1
+        prov_s, prov_phi = _exact_steps(dl, dr, trailing_kappa, a, b)
+        # the pending intervals (list indexes i, from frame i-1 to i) and where each settles
+        i = np.arange(self.settled - self.base + 1, last + 1)
+        centre = 0.5 * (mid[i - 1] + mid[i])
+        reach = np.searchsorted(mid, centre + half, side="left")
+        settle_at = np.maximum.accumulate(np.maximum(np.maximum(reach, i), first))
+        done = settle_at <= last
+        i_done = i[done]
+        c_done = centre[done]
+        lo = np.clip(np.searchsorted(mid, c_done - half, side="right") - 1, 0, i_done - 1)
+        hi = np.minimum(np.maximum(reach[done], i_done), settle_at[done])
+        kappa = _front_kappa(left[hi] - left[lo], right[hi] - right[lo], a, b)
+        set_s, set_phi = _exact_steps(left[i_done] - left[i_done - 1],
+                                      right[i_done] - right[i_done - 1], kappa, a, b)
+        # the running sums of add(), in its order (their rounding is path dependent)
+        n_old = len(self.provisional)
+        pending_s = np.concatenate([[p[0] for p in self.provisional], prov_s])
+        pending_phi = np.concatenate([[p[1] for p in self.provisional], prov_phi])
+        settle_frame = settle_at[done] - first  # new frame (0..n-1) of each settling
+        q = len(settle_frame)
+        settled_by = np.cumsum(np.bincount(settle_frame, minlength=n))  # after each frame
+        ss = np.cumsum(np.concatenate([[self.settled_s], set_s]))[settled_by]
+        sp = np.cumsum(np.concatenate([[self.settled_phi], set_phi]))[settled_by]
+        ps = _provisional_sums(pending_s, settle_frame, settled_by, n_old, self.prov_s)
+        pp = _provisional_sums(pending_phi, settle_frame, settled_by, n_old, self.prov_phi)
+        new_s, new_phi = ss + ps, sp + pp
+        out_s = np.diff(new_s, prepend=self.total_s)
+        out_phi = np.diff(new_phi, prepend=self.total_phi)
+        if n:
+            self.settled_s, self.settled_phi = float(ss[-1]), float(sp[-1])
+            self.prov_s, self.prov_phi = float(ps[-1]), float(pp[-1])
+            self.total_s, self.total_phi = float(new_s[-1]), float(new_phi[-1])
+        self.provisional = deque(zip(pending_s[q:].tolist(), pending_phi[q:].tolist(),
+                                     strict=True))
+        self.settled += q
+        self.left, self.right, self.mid = left.tolist(), right.tolist(), mid.tolist()
+        self._trim()
+        return out_s, out_phi
+
     def _trim(self) -> None:
         """Drop frames no window can reach any more (keeps memory bounded on long drives)."""
         keep_from = self.settled - self.base
@@ -378,6 +484,88 @@ class DifferentialOdometer:
         direction = (REVERSE if REVERSE in dirs else FORWARD if moving else 0)
         return OdometryStep(t, (t - last_t) * 1e-9, ds, dphi, kappa, sigma_ds, sigma_dphi,
                             sigma_kappa, standstill, direction)
+
+    def update_batch(self, t_ns: NDArray[np.int64], counts: dict[str, NDArray[np.int64]],
+                     directions: dict[str, NDArray[np.int64]]
+                     ) -> tuple[int, NDArray[np.int64], Array, Array, Array]:
+        """:meth:`update` for many frames (the matcher's file path): ``(first, t_ns, dt_s, ds,
+        dphi)`` of the steps ending at frames ``first..`` (``first`` 1 when the batch begins
+        the drive), bit-identical to calling :meth:`update` frame by frame. The state moves on
+        the same way, so per-frame and batch calls can be mixed; σ's, standstill and
+        direction are not computed (the matcher takes Δs, Δφ and Δt).
+        """
+        n = len(t_ns)
+        uw = self.unwrapper
+        steps: dict[str, NDArray[np.int64]] = {}
+        for wheel, raw in counts.items():
+            if not n:
+                break
+            last = uw._last.get(wheel)
+            if last is None:
+                uw.totals[wheel] = 0
+                last = int(raw[0])
+            step = np.diff(raw, prepend=last) % uw.modulus
+            uw.ambiguous += int(np.count_nonzero(step > uw.modulus // 2))
+            direction = directions.get(wheel)
+            if direction is not None:
+                step = np.where(direction == REVERSE, -step, step)
+            uw.totals[wheel] += int(step.sum())
+            uw._last[wheel] = int(raw[-1])
+            steps[wheel] = step
+        first = 0
+        if n and self._last_t is None:
+            first = 1
+            self._last_motion_t = int(t_ns[0])
+            self._last_t = int(t_ns[0])
+        t = t_ns[first:]
+        if not len(t):
+            empty = np.zeros(0)
+            return first, t, empty, empty, empty
+        dt = np.diff(t, prepend=self._last_t) * 1e-9
+        zero = np.zeros(n, np.int64)
+        ds_l = steps.get(self.left_wheel, zero)[first:] * self.metres_per_pulse[self.left_wheel]
+        ds_r = steps.get(self.right_wheel, zero)[first:] * self.metres_per_pulse[self.right_wheel]
+        moving = (ds_l != 0.0) | (ds_r != 0.0)
+        if self.front:
+            kappa = np.zeros(len(t))
+            kappa[moving] = self._window_kappas(ds_l[moving], ds_r[moving])
+            ds, dphi = self._settler.add_batch(ds_l, ds_r, kappa)
+        else:
+            ds, dphi = 0.5 * (ds_l + ds_r), (ds_r - ds_l) / (2 * self.a)
+        self._last_t = int(t[-1])
+        if moving.any():
+            self._last_motion_t = int(t[np.flatnonzero(moving)[-1]])
+        return first, t, dt, ds, dphi
+
+    def _window_kappas(self, ds_l: Array, ds_r: Array) -> Array:
+        """:meth:`_window_kappa` for many moving intervals: the window's running sums replayed
+        in their order (rounding is path dependent), κ of each window with numpy."""
+        new_l, new_r = ds_l.tolist(), ds_r.tolist()
+        lefts = [w[0] for w in self._window] + new_l
+        rights = [w[1] for w in self._window] + new_r
+        sl, sr = self._window_sum
+        limit = 2.0 * self.window_m  # |rest|/2 < w  <=>  |rest| < 2w: both halvings exact
+        head, j = 0, len(self._window)
+        sums_l: list[float] = []
+        sums_r: list[float] = []
+        append_l, append_r = sums_l.append, sums_r.append
+        for dl, dr in zip(new_l, new_r, strict=True):
+            sl += dl
+            sr += dr
+            while head < j:
+                old_l = lefts[head]
+                old_r = rights[head]
+                if abs(sl - old_l + sr - old_r) < limit:
+                    break
+                head += 1
+                sl -= old_l
+                sr -= old_r
+            append_l(sl)
+            append_r(sr)
+            j += 1
+        self._window = deque(zip(lefts[head:], rights[head:], strict=True))
+        self._window_sum = [sl, sr]
+        return _front_kappa(np.array(sums_l), np.array(sums_r), self.a, self.b)
 
     def _sigmas(self, ds_l: float, ds_r: float) -> tuple[float, float, float]:
         """σ of Δs, Δφ, κ of one interval (the formulas of :meth:`increments`, in floats)."""
