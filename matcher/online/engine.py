@@ -73,8 +73,12 @@ class EngineConfig:
     gnss_only_hard_gate_m: float = 100.0  # urban-canyon GNSS wanders tens of metres
     gnss_only_lost_gate_m: float = 120.0
     displacement_weight: float = 0.5  # weight of the fix-to-fix displacement residual
-    hard_gate_m: float = 45.0  # a fix this far from the route excludes the alternative
-    lost_gate_m: float = 60.0  # best alternative this far: re-initialise from the fix
+    # a fix this far from the route excludes the alternative, and if every alternative is
+    # that far the matcher re-initialises from the fix: at least this many metres, or
+    # ``gate_sigmas`` of the fix's σ (DGPS about 20 m, uncorrected GPS 30–60 m)
+    hard_gate_m: float = 20.0
+    gate_sigmas: float = 6.0
+    lost_gate_m: float = 25.0  # best alternative's σ0 above this: re-initialise from the fix
     dr_epoch_m: float = 10.0  # epoch spacing while GNSS is out (dead-reckoning bridging)
     min_speed_mps: float = 0.7  # curvature from gyro/speed unusable below (§2: 2.5 km/h)
     # driven lane right of the digitised centreline on two-way roads (half a 3.5 m lane,
@@ -126,6 +130,10 @@ _SIMILARITY_MARGIN_M = 40.0
 #: before it (tyre tolerance)
 _CALIBRATED_SCALE_SIGMA = 0.006
 _UNCALIBRATED_SCALE_SIGMA = 0.02
+#: heading-rate σ of the dead reckoning the gate checks fixes against: gyro bias unknown
+#: (automotive 0.5 °/s) and measured at standstill (its drift)
+_UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
+_KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -136,6 +144,7 @@ class _ProfileResult:
     sigma_s: float
     sigma0: float
     plausible: bool
+    converged: bool  # an unconverged fit says nothing about the route
 
 
 @dataclass
@@ -268,6 +277,8 @@ class OnlineMatcher:
         # late arrival
         bias = self.yaw_bias_rad_s
         dphi_dr = dphi_gyro - bias * m.dt_s if bias is not None and gyro_fresh else dphi_gyro
+        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if bias is not None else \
+            _UNKNOWN_BIAS_RATE_SIGMA
         self._gate_queue.append((m.t_ns, m.ds_m, dphi_dr))
         while self._gate_queue and self._gate_queue[0][0] < m.t_ns - _GATE_QUEUE_NS:
             _t, q_ds, q_dphi = self._gate_queue.popleft()
@@ -406,8 +417,12 @@ class OnlineMatcher:
         d = self._s_meas - self._s_epoch
         self._s_epoch = self._s_meas
         self.epochs += 1
-        hard_gate = cfg.hard_gate_m if self._has_can else cfg.gnss_only_hard_gate_m
-        lost_gate = cfg.lost_gate_m if self._has_can else cfg.gnss_only_lost_gate_m
+        if self._has_can:
+            widen = cfg.gate_sigmas * g.sigma_m if g is not None else 0.0
+            hard_gate = max(cfg.hard_gate_m, widen)
+            lost_gate = max(cfg.lost_gate_m, widen + cfg.lost_gate_m - cfg.hard_gate_m)
+        else:
+            hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
         if g is not None and not self._near_any_alternative(g, hard_gate) and \
                 self.net.index.query(g.x, g.y, hard_gate).edge.size == 0:
             # off the road network (car park, map border, undetected outlier): no evidence
@@ -549,6 +564,9 @@ class OnlineMatcher:
         """Match every plausible alternative's profile; exclude at p ≥ 50 % of the profile σ0
         or on implausible parameters (§8.4.3); order by profile σ0."""
         cfg = self.config
+        # the measured profile ends a half window behind the car (two-sided smoothing), so a
+        # branch's own evidence in it starts that much later than on the coordinates
+        evidence = cfg.min_evidence_m + cfg.half_window_m
         measured = self._measured_profile(method)
         # alternatives hopeless on coordinates are not worth a profile fit
         cand = self._coordinate_decide(alts)[: _MAX_PROFILE_FITS]
@@ -556,11 +574,11 @@ class OnlineMatcher:
         unfitted: list[Alternative] = []
         for a in cand:
             a.profile = self._profile_fit(a, method, measured) if measured is not None else None
-            if a.profile is None:
-                unfitted.append(a)
-            elif a.profile.plausible:
+            if a.profile is not None and a.profile.plausible:
                 fitted.append(a)
-            elif a.evidence_m < cfg.min_evidence_m:
+            elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
+                # no verdict from the profile (too short, no convergence, or a young
+                # branch): the coordinates, which it passed, decide alone
                 unfitted.append(a)
         if not fitted:
             return cand
@@ -568,12 +586,10 @@ class OnlineMatcher:
         floor = _PROFILE_SIGMA_FLOOR[method]
         s_min = max(fitted[0].profile.sigma0, floor)
         keep = [a for a in fitted
-                if a.evidence_m < cfg.min_evidence_m
+                if a.evidence_m < evidence
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
-        # unfitted young branches stay until they can be judged
-        keep += [a for a in unfitted if a.evidence_m < cfg.min_evidence_m]
-        return keep
+        return keep + unfitted
 
     # ------------------------------------------------------------------ profile match
 
@@ -722,13 +738,18 @@ class OnlineMatcher:
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, scale_sigma=scale_sigma)
         if fit.n < 30:
             return None
-        plausible = (fit.converged and abs(fit.scale - 1.0) <= _MAX_ARCLENGTH_SCALE_ERROR
-                     and abs(fit.amplitude - 1.0) <= _MAX_VALUE_SCALE_ERROR)
+        # implausible only where the parameter is determined well enough to say so: on a
+        # window with little heading change a and m are loose, and their scatter is no
+        # evidence against the route
+        sig_a, sig_m = float(fit.sigma[0]), float(fit.sigma[2])
+        plausible = (fit.converged
+                     and abs(fit.scale - 1.0) <= _MAX_ARCLENGTH_SCALE_ERROR + 3.0 * sig_m
+                     and abs(fit.amplitude - 1.0) <= _MAX_VALUE_SCALE_ERROR + 3.0 * sig_a)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * self.config.half_window_m / self.config.profile_step_m)
         return _ProfileResult(-fit.shift, float(fit.sigma[3]) * inflation, fit.sigma0,
-                              plausible)
+                              plausible, fit.converged)
 
     @staticmethod
     def _curves(route: LocalCubicFit, s_now: float) -> int:

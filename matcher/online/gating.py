@@ -36,7 +36,12 @@ class GateConfig:
     dr_tolerance_m: float = 3.0  # continuous check against dead reckoning …
     dr_tolerance_per_m: float = 0.03  # … growing with the distance bridged
     standstill_distance_m: float = 0.02  # wheel distance per interval below which we stand
-    reanchor_after: int = 30  # consecutive fixes with good increments but DR disagreement
+    # consecutive fixes with good increments that disagree with the dead reckoning before
+    # the gate re-anchors on them: many after a rejected jump (the solution jumped and kept
+    # good increments), few when the disagreement grew gradually (the dead reckoning
+    # drifted: unknown gyro bias, a poor start heading)
+    reanchor_after: int = 10
+    reanchor_after_drift: int = 5
     scale_min_increment_m: float = 2.0  # calibrate the wheel scale only on real motion
     scale_memory_m: float = 5_000.0  # exponential memory of the scale estimate
 
@@ -128,6 +133,10 @@ class GnssGate:
         self._consecutive = False  # no fix rejected since the last accepted one
         self._agreeing = 0  # consecutive fixes passing the increment test
         self._dr_heading_known = False  # no DR check before the first fused heading
+        self._jump_seen = False  # a jump was rejected since the last accepted fix
+        #: σ of the heading rate fed with the odometry (rad/s): the owner lowers it once the
+        #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
+        self.heading_rate_sigma = math.radians(0.5)
         self._increment_noise: deque[float] = deque(maxlen=self.config.increment_memory)
         self._last_accepted: GatedFix | None = None
         self._dr = DeadReckoning()
@@ -171,7 +180,12 @@ class GnssGate:
         cfg = self.config
         bridged = self._dr.distance
         off = math.hypot(x - self._dr.x, y - self._dr.y)
-        tol = max(cfg.dr_tolerance_m, 2.0 * self._sigma(fix)) + cfg.dr_tolerance_per_m * bridged
+        last = self._last_accepted
+        elapsed = (fix.t_ns - last.t_ns) * 1e-9 if last is not None else 0.0
+        # a heading-rate error ε turns the dead reckoning by ε·t, which puts it ½·ε·t·d off
+        # after d metres: with an unknown gyro bias that soon exceeds any fixed bound
+        tol = (max(cfg.dr_tolerance_m, 2.0 * self._sigma(fix)) + cfg.dr_tolerance_per_m * bridged
+               + 0.5 * self.heading_rate_sigma * elapsed * bridged)
         if off > tol:
             self._reject(fix, "gnss_dr_inconsistent", f"{off:.1f} m from the dead-reckoned "
                          f"position (tolerance {tol:.1f} m)", offset_m=off, bridged_m=bridged)
@@ -246,6 +260,7 @@ class GnssGate:
                     self._increment_noise.append(abs(d_step - d_odo))
                 if prev is not None and not standstill and \
                         abs(d_step - d_odo) > self.increment_tolerance_m:
+                    self._jump_seen = True
                     self._reject(fix, "gnss_increment", f"increment {d_step:.2f} m vs odometer "
                                  f"{d_odo:.2f} m", gnss_m=d_step, odometer_m=d_odo)
                     return None
@@ -260,7 +275,9 @@ class GnssGate:
                     # never re-anchor an uncorrected solution against a corrected past: a
                     # DGPS correction drop-out jumps 45–70 m and stays (§2)
                     downgrade = last.fix.quality.is_corrected and not corrected
-                    if self._agreeing < cfg.reanchor_after or downgrade:
+                    needed = cfg.reanchor_after if self._jump_seen else \
+                        cfg.reanchor_after_drift
+                    if self._agreeing < needed or downgrade:
                         return None
                     self.diagnostics.append(Diagnostic(
                         fix.t_ns, self.source, "gnss_reanchor", f"{self._agreeing} consistent "
@@ -292,6 +309,7 @@ class GnssGate:
         gated = GatedFix(fix.t_ns, x, y, fix, standstill, heading, sigma)
         self._consecutive = True
         self._agreeing = 0
+        self._jump_seen = False
         self._since = _Interval()
         self._last_accepted = gated
         self._dr.reset(x, y, heading)

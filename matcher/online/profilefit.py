@@ -137,7 +137,7 @@ def fit_profile(
     normal_inv = np.full((4, 4), np.nan)
     v = np.empty(0)
     n_used = 0
-    for it in range(1, max_iterations + 1):  # noqa: B007 - it is reported
+    for it in range(1, max_iterations + 1):
         y = p[2] * x - p[3]
         f2 = reference.value(y)
         d2 = reference.derivative(y)
@@ -151,9 +151,12 @@ def fit_profile(
         normal = design.T @ design
         rhs = design.T @ v
         if scale_sigma is not None and free[2]:
-            # prior row w·dm = w·(m_prior − m), w = σ0/σ_m keeps it on the residuals' scale
+            # prior row w·dm = w·(m_prior − m), w = σ0/σ_m keeps it on the residuals' scale;
+            # σ0 is taken from the first two iterations and then frozen (re-weighting every
+            # iteration would keep the iteration from converging)
             k = int(free[:2].sum())
-            w2 = max(float(v @ v) / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
+            if it <= 2:
+                w2 = max(float(v @ v) / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
             normal[k, k] += w2
             rhs[k] += w2 * (prior_m - p[2])
         try:

@@ -134,3 +134,29 @@ def test_persistent_offset_reanchors_after_consistent_fixes():
     assert accepted_again == 25
     assert any(d.kind == "gnss_reanchor" for d in gate.diagnostics)
     assert all(v is not None for v in verdicts[25:])
+
+
+def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
+    """A gyro bias nobody knows yet turns the dead reckoning away from the road while the
+    gate bridges a multipath episode; the tolerance grows with ½·ε·t·d, so once the fixes
+    are good again they are taken back, while with a known bias (ε small) the same drifted
+    dead reckoning keeps rejecting them (until re-anchoring, disabled here)."""
+    bias = math.radians(2.0)  # rad/s of heading drift in the odometry
+
+    def run(rate_sigma: float) -> list[bool]:
+        gate = GnssGate(to_xy, GateConfig(reanchor_after=100, reanchor_after_drift=100))
+        gate.heading_rate_sigma = rate_sigma
+        accepted = []
+        for k in range(40):
+            if k:
+                for _ in range(10):
+                    gate.odometry(1.0, bias * 0.1)
+            # fixes 5…10: a 40 m multipath excursion; the gate bridges from fix 4 on
+            offset = 40.0 if 5 <= k <= 10 else 0.0
+            accepted.append(gate.fix(fix_at(k, 10.0 * k, offset)) is not None)
+        return accepted
+
+    unknown = run(bias)
+    assert not any(unknown[5:11]) and all(unknown[13:])
+    known = run(math.radians(0.01))
+    assert not any(known[13:])
