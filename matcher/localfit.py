@@ -137,6 +137,13 @@ class LocalCubicFit:
         out = (3.0 * c[:, 3] * d + 2.0 * c[:, 2]) * d + c[:, 1]
         return float(out[0]) if scalar else out
 
+    def value_and_derivative(self, s: NDArray[np.float64]
+                             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """y(s) and dy/ds together: one grid lookup for both (the profile fit's inner loop)."""
+        c, d, _scalar = self._nearest(s)
+        c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+        return ((c3 * d + c2) * d + c1) * d + c0, (3.0 * c3 * d + 2.0 * c2) * d + c1
+
     def second_derivative(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """d²y/ds² at s from the nearest grid point's polynomial."""
         c, d, scalar = self._nearest(s)

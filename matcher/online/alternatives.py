@@ -56,8 +56,8 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("evidence_m", "link", "origin_s", "profile", "residuals", "route_cache", "s",
-                 "sum_r2")
+    __slots__ = ("evidence_m", "fit_start", "link", "origin_s", "profile", "residuals",
+                 "route_cache", "s", "sum_r2")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -68,6 +68,7 @@ class Alternative:
         self.evidence_m = 0.0  # measured distance since this alternative branched off
         self.profile = None  # the engine's latest profile-fit result for this alternative
         self.route_cache = None  # the engine's cached route profile
+        self.fit_start = None  # the engine's last profile-fit parameters (warm start)
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -75,6 +76,7 @@ class Alternative:
         child.sum_r2 = self.sum_r2
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
+        child.fit_start = self.fit_start
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

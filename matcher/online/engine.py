@@ -134,6 +134,8 @@ _UNCALIBRATED_SCALE_SIGMA = 0.02
 #: (automotive 0.5 °/s) and measured at standstill (its drift)
 _UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
 _KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
+#: the profile fit has converged when the shift moves less than this (and m a tenth of it)
+_FIT_TOLERANCE_M = 0.005
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -735,9 +737,18 @@ class OnlineMatcher:
             b0 = float(np.nanmean(f1 - rv))
         scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
             _UNCALIBRATED_SCALE_SIGMA
-        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, scale_sigma=scale_sigma)
+        # start where this alternative's previous fit ended (the window moved by one epoch):
+        # two or three iterations instead of eight
+        start = alt.fit_start
+        a0, m0 = 1.0, 1.0
+        if start is not None and start[0] == method:
+            _method, a0, b0, m0 = start
+        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
+                          scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
         if fit.n < 30:
             return None
+        alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
+            else None
         # implausible only where the parameter is determined well enough to say so: on a
         # window with little heading change a and m are loose, and their scatter is no
         # evidence against the route

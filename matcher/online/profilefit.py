@@ -112,6 +112,7 @@ def fit_profile(
     fix_amplitude: bool = False,
     fix_scale: bool = False,
     scale_sigma: float | None = None,
+    scale_prior: float = 1.0,
     max_iterations: int = 20,
     tolerance: float = 1e-3,
     min_points: int = 8,
@@ -121,16 +122,16 @@ def fit_profile(
     ``reference`` supplies f2 and f2'. Samples whose mapped abscissa leaves the reference profile
     drop out of that iteration. ``fix_amplitude`` keeps a fixed — needed when the measured
     profile has almost no signal variation and a and b would not separate; ``fix_scale`` keeps
-    m fixed, for stretches too short to separate scale from shift. ``scale_sigma`` makes the
-    start ``scale`` a prior of that σ instead (a pseudo-observation weighted by the residual
-    σ0): the odometer's calibrated scale is known to a few tenths of a percent, and without
-    the prior a window whose curves all lie at its far end extrapolates the shift to the
+    m fixed, for stretches too short to separate scale from shift. ``scale_sigma`` adds a
+    prior ``scale_prior`` ± ``scale_sigma`` on m (a pseudo-observation weighted by the
+    residual σ0): the odometer's calibrated scale is known to a few tenths of a percent, and
+    without the prior a window whose curves all lie at its far end extrapolates the shift to the
     vehicle with a poorly determined m (metres over a long straight).
     """
     x = np.asarray(x, dtype=float)
     f1 = np.asarray(f1, dtype=float)
     p = np.array([amplitude, offset, scale, shift], dtype=float)
-    prior_m = scale
+    prior_m = scale_prior
     free = np.array([not fix_amplitude, True, not fix_scale, True])
     converged = False
     it = 0
@@ -139,8 +140,7 @@ def fit_profile(
     n_used = 0
     for it in range(1, max_iterations + 1):
         y = p[2] * x - p[3]
-        f2 = reference.value(y)
-        d2 = reference.derivative(y)
+        f2, d2 = reference.value_and_derivative(y)
         ok = np.isfinite(f2) & np.isfinite(d2) & np.isfinite(f1)
         n_used = int(ok.sum())
         if n_used < min_points:
