@@ -127,6 +127,8 @@ class MatchedPosition:
     method: str
     p: float  # relative accuracy to the best alternative (§8.4.3); 0 for the best
     confidence: float  # 0..1
+    # no surviving alternative puts the vehicle on another edge now (branches that differ only
+    # in the junctions looked ahead do not count)
     decided: bool
     edge_id: int | None = None
     heading_deg: float | None = None

@@ -96,6 +96,21 @@ def test_cheap_sensors_bias_from_standstill_heading_image(tmp_path):
     assert early.count("similarity") >= 0.5 * len(early)
 
 
+@pytest.mark.slow
+def test_decided_before_the_junction_undecided_just_after(tmp_path):
+    """``decided`` speaks about where the car is now: the branches the engine already looks
+    ahead into (55 m before the junction) are one position, not a doubt; just past the
+    junction both roads are possible until the side road is excluded."""
+    net, _engine, outs, truth, _forward = _run(tmp_path)
+    err = _errors(net, outs, truth)
+    before = [m.decided for (s, _, _), m in zip(err, outs, strict=True)
+              if JUNCTION_S - 50.0 < s < JUNCTION_S - 5.0]
+    just_after = [m.decided for (s, _, _), m in zip(err, outs, strict=True)
+                  if JUNCTION_S + 5.0 < s < JUNCTION_S + 20.0]
+    assert before and all(before)
+    assert just_after and not any(just_after)
+
+
 def test_gnss_only_follows_the_road(tmp_path):
     net, engine, outs, truth, forward = _run(tmp_path, can=False)
     err = _errors(net, outs, truth)
