@@ -180,18 +180,18 @@ def rms(values: np.ndarray) -> float:
 def resolved_behind(engine: OnlineMatcher) -> bool:
     """No rival of the best alternative branched at or behind the vehicle.
 
-    ``MatchedPosition.decided`` is False while any rival exists, including the branches of
-    the junction *ahead* that the engine adds ``_LOOKAHEAD_M`` early (§6.3: online, every
-    branch ahead is an alternative); measured by that flag, a junction followed by another
-    within about 55 m + the exclusion distance never counts as resolved. A rival whose
-    ``evidence_m`` is still negative has not reached its junction yet and says nothing about
-    the junction just passed. (Reads the engine's alternatives; it does not change them.)
+    The exclusion measure beside ``MatchedPosition.decided`` (no surviving alternative on
+    another edge now): a rival whose ``evidence_m`` is still negative has not reached its
+    junction yet and says nothing about the junction just passed, and neither does one on
+    the vehicle's current edge. (Reads the engine's alternatives; it does not change them.)
     """
     alts = engine.alternatives
     if not alts:
         return False
-    best = alts[0].link.edge
-    return all(a.evidence_m < 0 for a in alts[1:] if a.link.edge != best)
+    best = alts[0]
+    here = best.locate(best.s)[0]
+    return all(a.evidence_m < 0 for a in alts[1:]
+               if a.link.edge != best.link.edge and a.locate(a.s)[0] != here)
 
 
 def run_matcher(records: list, net, profile) -> tuple[list, list[float], list[bool], float]:

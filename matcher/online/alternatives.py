@@ -56,8 +56,8 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("evidence_m", "fit_start", "link", "origin_s", "profile", "residuals",
-                 "route_cache", "s", "sum_r2")
+    __slots__ = ("evidence_m", "fit_start", "last_fit", "link", "origin_s", "profile",
+                 "residuals", "route_cache", "s", "sum_r2")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -69,6 +69,7 @@ class Alternative:
         self.profile = None  # the engine's latest profile-fit result for this alternative
         self.route_cache = None  # the engine's cached route profile
         self.fit_start = None  # the engine's last profile-fit parameters (warm start)
+        self.last_fit = None  # the engine's last profile fit (method, at arclength, result)
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -77,6 +78,7 @@ class Alternative:
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
         child.fit_start = self.fit_start
+        child.last_fit = None  # a new route: its own fit
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -136,6 +136,9 @@ _UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
 _KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
+#: an alternative's profile is refitted after the vehicle moved this far (10 Hz GNSS: every
+#: few fixes), and carried forward by the driven distance in between
+_PROFILE_REFIT_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -237,6 +240,8 @@ class OnlineMatcher:
         self._min_delay_ns: int | None = None
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
+        self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
+            = None
         self._last_t: int | None = None
         self.epochs = 0
 
@@ -569,13 +574,25 @@ class OnlineMatcher:
         # the measured profile ends a half window behind the car (two-sided smoothing), so a
         # branch's own evidence in it starts that much later than on the coordinates
         evidence = cfg.min_evidence_m + cfg.half_window_m
-        measured = self._measured_profile(method)
         # alternatives hopeless on coordinates are not worth a profile fit
         cand = self._coordinate_decide(alts)[: _MAX_PROFILE_FITS]
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
+        measured: tuple[np.ndarray, np.ndarray] | None = None
         for a in cand:
-            a.profile = self._profile_fit(a, method, measured) if measured is not None else None
+            recent = a.last_fit
+            if recent is not None and recent[0] == method and \
+                    self._s_meas - recent[1] < _PROFILE_REFIT_M:
+                # the window moved by less than a few metres since this alternative's last
+                # fit (high-rate GNSS): carry that fit forward instead of refitting
+                a.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
+            else:
+                if measured is None:
+                    measured = self._measured_profile(method)
+                a.profile = self._profile_fit(a, method, measured) \
+                    if measured is not None else None
+                a.last_fit = (method, self._s_meas, a.profile) if a.profile is not None \
+                    else None
             if a.profile is not None and a.profile.plausible:
                 fitted.append(a)
             elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
@@ -594,6 +611,19 @@ class OnlineMatcher:
         return keep + unfitted
 
     # ------------------------------------------------------------------ profile match
+
+    def _similarity_carried(self, alt: Alternative) -> tuple[float, float] | None:
+        """:meth:`_similarity`, recomputed only after the vehicle moved ``_PROFILE_REFIT_M``
+        on the same alternative and carried forward by the driven distance in between."""
+        cached = self._similarity_cache
+        if cached is not None and cached[0] is alt and \
+                self._s_meas - cached[1] < _PROFILE_REFIT_M:
+            result = cached[2]
+            return None if result is None else (result[0] + self._s_meas - cached[1],
+                                                result[1])
+        result = self._similarity(alt)
+        self._similarity_cache = (alt, self._s_meas, result)
+        return result
 
     def _similarity(self, alt: Alternative) -> tuple[float, float] | None:
         """Helmert similarity (§6 coordinates, 6.2.2) of the dead-reckoned window onto the
@@ -780,7 +810,7 @@ class OnlineMatcher:
             cfg.search_radius_m
         used = "coordinates"
         if method == "coordinates" and self.config.similarity:
-            sim = self._similarity(best)
+            sim = self._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
                     _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
                 w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
