@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vehicle import layout
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame, FixQuality, GnssFix, NmeaSentence
 
@@ -21,6 +22,24 @@ def write_recording(path: Path, records, chunk_size: int = 1 << 20) -> Path:
                          flush_interval_s=None) as writer:
         for record in records:
             writer.write(record)
+    return path
+
+
+def write_unchunked(path: Path, frames: list[CanFrame]) -> Path:
+    """Raw CAN in an MCAP file without chunks or index (the stock writer, unchunked), as
+    other tools may write it: readers must not rely on chunk indexes."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f, use_chunking=False)
+        writer.start()
+        sid = writer.register_schema(layout.CAN_FRAME_SCHEMA_NAME, "protobuf",
+                                     layout.can_frame_schema_data())
+        cid = writer.register_channel("/can/chassis/raw", "protobuf", sid, {"bus": "chassis"})
+        for frame in frames:
+            writer.add_message(cid, log_time=frame.t_ns, data=layout.encode_can_frame(frame),
+                               publish_time=frame.t_ns)
+        writer.finish()
     return path
 
 

@@ -13,7 +13,7 @@ import random
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from replay_fixtures import T0, can_frames, drive_records, write_recording
+from replay_fixtures import T0, can_frames, drive_records, write_recording, write_unchunked
 from test_reader import ODD_FRAMES
 
 from replay.reader import McapFile, ReplayReport, iter_batches, iter_column_batches
@@ -104,20 +104,8 @@ def test_a_message_index_that_does_not_fit_the_records_is_not_trusted(tmp_path):
 
 
 def test_unchunked_and_other_compressions(tmp_path):
-    from mcap.writer import Writer
-
     frames = can_frames(500)
-    flat = tmp_path / "flat.mcap"
-    with open(flat, "wb") as f:
-        writer = Writer(f, use_chunking=False)
-        writer.start()
-        sid = writer.register_schema(layout.CAN_FRAME_SCHEMA_NAME, "protobuf",
-                                     layout.can_frame_schema_data())
-        cid = writer.register_channel("/can/chassis/raw", "protobuf", sid, {"bus": "chassis"})
-        for frame in frames:
-            writer.add_message(cid, log_time=frame.t_ns, data=layout.encode_can_frame(frame),
-                               publish_time=frame.t_ns)
-        writer.finish()
+    flat = write_unchunked(tmp_path / "flat.mcap", frames)
     assert [r for _t, _topic, r in _assert_same(flat)] == frames
     for compression in ("lz4", ""):
         path = tmp_path / f"c{compression}.mcap"

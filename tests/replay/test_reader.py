@@ -6,7 +6,7 @@ import random
 
 import pytest
 from mcap.reader import make_reader
-from replay_fixtures import T0, can_frames, drive_records, write_recording
+from replay_fixtures import T0, can_frames, drive_records, write_recording, write_unchunked
 
 from replay.reader import (
     ReplayReport,
@@ -126,20 +126,8 @@ def test_not_an_mcap_file(tmp_path):
 
 
 def test_unchunked_file_is_read_too(tmp_path):
-    from mcap.writer import Writer
-
     frames = can_frames(50)
-    path = tmp_path / "flat.mcap"
-    with open(path, "wb") as f:
-        writer = Writer(f, use_chunking=False)
-        writer.start()
-        sid = writer.register_schema(layout.CAN_FRAME_SCHEMA_NAME, "protobuf",
-                                     layout.can_frame_schema_data())
-        cid = writer.register_channel("/can/chassis/raw", "protobuf", sid, {"bus": "chassis"})
-        for frame in frames:
-            writer.add_message(cid, log_time=frame.t_ns, data=layout.encode_can_frame(frame),
-                               publish_time=frame.t_ns)
-        writer.finish()
+    path = write_unchunked(tmp_path / "flat.mcap", frames)
     report = ReplayReport()
     assert list(iter_messages(path, report=report)) == frames
     assert not report.damaged
