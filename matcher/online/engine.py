@@ -48,6 +48,7 @@ from matcher.online.alternatives import (
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
 from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
 from matcher.online.profilefit import fit_profile, uniform_local_cubic
+from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
 __all__ = ["METHODS", "EngineConfig", "OnlineMatcher"]
@@ -149,14 +150,6 @@ class _ProfileResult:
     converged: bool  # an unconverged fit says nothing about the route
 
 
-@dataclass
-class _Sample:
-    s: float  # measured (scaled odometer) arclength
-    t_s: float  # host time (for removing a gyro bias learnt later)
-    phi_gyro: float  # integrated raw gyro
-    phi_wheel: float
-
-
 class LinearisedProjection:
     """The map projection linearised around a reference point that follows the vehicle.
 
@@ -228,7 +221,9 @@ class OnlineMatcher:
         self._bias_num = 0.0  # Σ gyro Δφ and Σ Δt at standstill: the bias estimate
         self._bias_den = 0.0
         self._still_s = 0.0  # how long the wheels have been still
-        self._samples: deque[_Sample] = deque()
+        # measured arclength, host time (for removing a gyro bias learnt later), integrated
+        # raw gyro and wheel heading every half profile step over the window
+        self._samples = SampleWindow()
         self._next_sample_s = 0.0
         self._last_xy: tuple[float, float] | None = None
         self._displacement: tuple[float, float] | None = None  # between the last two fixes
@@ -296,11 +291,9 @@ class OnlineMatcher:
         while self._s_hist and self._s_hist[0][0] < m.t_ns - _GATE_QUEUE_NS:
             self._s_hist.popleft()
         if self._s_meas >= self._next_sample_s:
-            self._samples.append(_Sample(self._s_meas, m.t_ns * 1e-9, self._phi_gyro,
-                                         self._phi_wheel))
+            self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
-            while self._samples and self._samples[0].s < self._s_meas - self.config.window_m:
-                self._samples.popleft()
+            self._samples.drop_before(self._s_meas - self.config.window_m)
         if self.alternatives and self._s_meas - self._s_epoch >= self.config.dr_epoch_m:
             return self._epoch(m.t_ns, None)
         return []
@@ -501,15 +494,15 @@ class OnlineMatcher:
         works between fixes, e.g. against a U-turn branch at a dead end or the reverse lane."""
         samples = self._samples
         if not self._has_can or len(alts) < 2 or len(samples) < 2 or \
-                samples[-1].s - samples[0].s < _TURN_BASE_M:
+                samples.span() < _TURN_BASE_M:
             return alts
-        k = len(samples) - 1
-        while k > 0 and samples[k].s > self._s_meas - _TURN_BASE_M:
-            k -= 1
+        sv = samples.s
+        # the last sample at least the base behind (the first one if none is)
+        k = max(int(np.searchsorted(sv, self._s_meas - _TURN_BASE_M, side="right")) - 1, 0)
+        phi, t = samples.phi_gyro, samples.t_s
         bias = self.yaw_bias_rad_s or 0.0
-        turned = (samples[-1].phi_gyro - samples[k].phi_gyro) - bias * (
-            samples[-1].t_s - samples[k].t_s)
-        base = self._s_meas - samples[k].s
+        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
+        base = self._s_meas - float(sv[k])
         dr_heading = self.gate.dead_reckoned[2] if self.gate.heading_known else None
         keep = []
         for a in alts:
@@ -604,15 +597,14 @@ class OnlineMatcher:
         from matcher.algorithms.coordinates import match_similarity, resample_polyline
 
         samples = self._samples
-        n = len(samples)
-        if not self._has_can or n < 20 or samples[-1].s - samples[0].s < _MIN_SIMILARITY_M:
+        if not self._has_can or len(samples) < 20 or samples.span() < _MIN_SIMILARITY_M:
             return None
-        sv = np.fromiter((p.s for p in samples), float, n)
-        phi = np.fromiter((p.phi_gyro for p in samples), float, n)
+        sv = samples.s
+        phi = samples.phi_gyro
         bias = self.yaw_bias_rad_s
         if bias is None:  # an unknown gyro bias bends the dead-reckoned track: no Helmert
             return None
-        t = np.fromiter((p.t_s for p in samples), float, n)
+        t = samples.t_s
         phi = phi - bias * (t - t[-1])
         ds = np.diff(sv)
         mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (§3)
@@ -641,7 +633,7 @@ class OnlineMatcher:
         """§6 / issue 8: curvature image when the yaw sensor has a bias, heading image
         otherwise, coordinates while the window holds fewer than two curves or no CAN."""
         if not self._has_can or len(self._samples) < 20 or \
-                self._samples[-1].s - self._samples[0].s < 3 * self.config.half_window_m:
+                self._samples.span() < 3 * self.config.half_window_m:
             return "coordinates"
         forced = self.config.method
         if forced == "coordinates":
@@ -661,12 +653,11 @@ class OnlineMatcher:
         relative to the current position, interior points only (two-sided windows)."""
         cfg = self.config
         samples = self._samples
-        n = len(samples)
-        xs = np.fromiter((p.s for p in samples), float, n) - self._s_meas
-        phi = np.fromiter((p.phi_gyro for p in samples), float, n)
+        xs = samples.s - self._s_meas
+        phi = samples.phi_gyro
         bias = self.yaw_bias_rad_s
         if bias is not None:  # remove the standstill-estimated bias (§4 ZUPT)
-            t = np.fromiter((p.t_s for p in samples), float, n)
+            t = samples.t_s
             phi = phi - bias * (t - t[-1])
         step = _FINE_STEP_M
         fine = np.arange(xs[0], xs[-1], step)

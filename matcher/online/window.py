@@ -1,0 +1,87 @@
+"""The online engine's measured-profile window as numpy arrays (issue 8: per-epoch cost).
+
+Every epoch slices the window (measured heading profile, Helmert similarity, turn test); a
+deque of sample objects costs an ``np.fromiter`` per column per epoch instead. The samples
+arrive in arclength order, so trimming the window is one ``searchsorted``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SampleWindow"]
+
+_S, _T, _PHI_GYRO, _PHI_WHEEL = range(4)
+
+
+class SampleWindow:
+    """Samples (measured arclength s, host time t_s, integrated gyro and wheel heading) in a
+    growable array with a moving start: appends are amortised O(1), the live part is a view.
+
+    The views returned by :attr:`s`, :attr:`t_s`, :attr:`phi_gyro` are valid until the next
+    append or trim (callers compute new arrays from them, never keep them)."""
+
+    __slots__ = ("_buf", "_hi", "_lo")
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self._buf = np.empty((4, capacity))
+        self._lo = 0
+        self._hi = 0
+
+    def __len__(self) -> int:
+        return self._hi - self._lo
+
+    def _make_room(self, k: int) -> None:
+        n = self._hi - self._lo
+        cap = self._buf.shape[1]
+        if self._hi + k <= cap:
+            return
+        buf = self._buf if n + k <= cap // 2 else np.empty((4, max(2 * cap, 2 * (n + k))))
+        buf[:, :n] = self._buf[:, self._lo:self._hi]
+        self._buf, self._lo, self._hi = buf, 0, n
+
+    def append(self, s: float, t_s: float, phi_gyro: float, phi_wheel: float) -> None:
+        self._make_room(1)
+        self._buf[:, self._hi] = (s, t_s, phi_gyro, phi_wheel)
+        self._hi += 1
+
+    def extend(self, s: NDArray[np.float64], t_s: NDArray[np.float64],
+               phi_gyro: NDArray[np.float64], phi_wheel: NDArray[np.float64]) -> None:
+        k = s.size
+        if k == 0:
+            return
+        self._make_room(k)
+        hi = self._hi
+        buf = self._buf
+        buf[_S, hi:hi + k] = s
+        buf[_T, hi:hi + k] = t_s
+        buf[_PHI_GYRO, hi:hi + k] = phi_gyro
+        buf[_PHI_WHEEL, hi:hi + k] = phi_wheel
+        self._hi = hi + k
+
+    def drop_before(self, s_min: float) -> None:
+        """Forget the samples with s < s_min (they are in arclength order)."""
+        self._lo += int(np.searchsorted(self._buf[_S, self._lo:self._hi], s_min, side="left"))
+
+    @property
+    def s(self) -> NDArray[np.float64]:
+        return self._buf[_S, self._lo:self._hi]
+
+    @property
+    def t_s(self) -> NDArray[np.float64]:
+        return self._buf[_T, self._lo:self._hi]
+
+    @property
+    def phi_gyro(self) -> NDArray[np.float64]:
+        return self._buf[_PHI_GYRO, self._lo:self._hi]
+
+    @property
+    def phi_wheel(self) -> NDArray[np.float64]:
+        return self._buf[_PHI_WHEEL, self._lo:self._hi]
+
+    def span(self) -> float:
+        """Arclength covered, s[-1] − s[0] (0 when fewer than two samples)."""
+        if self._hi - self._lo < 2:
+            return 0.0
+        return float(self._buf[_S, self._hi - 1] - self._buf[_S, self._lo])
