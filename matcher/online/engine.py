@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -297,6 +298,138 @@ class OnlineMatcher:
         if self.alternatives and self._s_meas - self._s_epoch >= self.config.dr_epoch_m:
             return self._epoch(m.t_ns, None)
         return []
+
+    def feed_batch(self, measurements: Sequence[object]) -> list[MatchedPosition]:
+        """:meth:`feed` for a list of measurements in host-time order: the same outputs and
+        the same state as feeding them one by one, several times cheaper.
+
+        Runs of wheel odometry and yaw rate between fixes go through numpy at once
+        (:meth:`_odometry_run`); everything else, and runs whose times go backwards or
+        carry non-finite values, through :meth:`feed`."""
+        out: list[MatchedPosition] = []
+        n = len(measurements)
+        i = 0
+        while i < n:
+            if isinstance(measurements[i], _RUN_TYPES):
+                j = i + 1
+                while j < n and isinstance(measurements[j], _RUN_TYPES):
+                    j += 1
+                out.extend(self._odometry_run(measurements[i:j]))
+                i = j
+            else:
+                out.extend(self.feed(measurements[i]))
+                i += 1
+        return out
+
+    def _odometry_run(self, run: Sequence[object]) -> list[MatchedPosition]:
+        """A run of :class:`OdometryStep` / :class:`YawRateSample` (/ ignored
+        :class:`SpeedSample`) as :meth:`_odometry` would process it step by step: the
+        recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
+        sums in the same order, so the floats are bit-identical; the run is cut at every
+        dead-reckoning epoch, which sees exactly the state it would have seen."""
+        cols = _OdometryColumns.of(run, self._yaw_rate, self._yaw_t)
+        last_t = self._s_hist[-1][0] if self._s_hist else None
+        if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
+            out: list[MatchedPosition] = []
+            for m in run:
+                out.extend(self.feed(m))
+            return out
+        out = []
+        lo = 0
+        while lo < cols.n:
+            lo = self._odometry_chunk(cols, lo, out)
+        self._yaw_rate, self._yaw_t = cols.yaw_last
+        return out
+
+    def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
+                        out: list[MatchedPosition]) -> int:
+        """Steps lo.. of the run up to and including the first one that makes a
+        dead-reckoning epoch (which is run and appended to ``out``); returns the next step."""
+        cfg = self.config
+        t = cols.t_ns[lo:]
+        ds_m, dt, dphi = cols.ds_m[lo:], cols.dt_s[lo:], cols.dphi_rad[lo:]
+        n = t.size
+        fresh = cols.yaw_valid[lo:] & (t - cols.yaw_t[lo:] < 200_000_000)
+        dphi_gyro = np.where(fresh, cols.yaw_rate[lo:] * dt, dphi)
+        # standstill time before each step: sums restart at every moving step (ZUPT, §4)
+        zero = ds_m == 0.0
+        still_before = np.zeros(n)
+        if zero.any():
+            edges = np.flatnonzero(np.diff(np.concatenate(([0], zero.view(np.int8), [0]))))
+            for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+                v0 = self._still_s if a == 0 else 0.0
+                still_before[a:b] = np.add.accumulate(np.concatenate(([v0], dt[a:b - 1])))
+        still_after = np.where(zero, still_before + dt, 0.0)
+        settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
+        # the bias sums after each step (only the settled standstill steps add)
+        taken = np.cumsum(settled)
+        num = np.add.accumulate(np.concatenate(([self._bias_num], dphi_gyro[settled])))[taken]
+        den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
+        known = den >= _MIN_STILL_S
+        bias = np.where(known, num / np.where(known, den, 1.0), 0.0)
+        dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
+        ds = ds_m * self.gate.wheel_scale
+        offset = cfg.lane_offset_m if self._on_two_way else 0.0
+        if offset:  # lane offset: see _odometry
+            lane = np.abs(ds) > 0.01
+            d = ds[lane]
+            ds[lane] = d / np.minimum(np.maximum(1.0 + offset * (dphi_dr[lane] / d), 0.5), 1.5)
+        s_after = np.add.accumulate(np.concatenate(([self._s_meas], np.abs(ds))))[1:]
+        k = n - 1
+        epoch = False
+        if self.alternatives:
+            hits = np.flatnonzero(s_after - self._s_epoch >= cfg.dr_epoch_m)
+            if hits.size:
+                k, epoch = int(hits[0]), True
+        end = k + 1
+        # commit steps lo .. lo+k
+        self._has_can = True
+        t_list = cols.t_list[lo:lo + end]
+        horizon = t_list[-1] - _GATE_QUEUE_NS
+        q = self._gate_queue
+        q.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(), strict=True))
+        while q and q[0][0] < horizon:
+            _t, q_ds, q_dphi = q.popleft()
+            self.gate.odometry(q_ds, q_dphi)
+        hist = self._s_hist
+        hist.extend(zip(t_list, s_after[:end].tolist(), strict=True))
+        while hist and hist[0][0] < horizon:
+            hist.popleft()
+        phi_gyro = np.add.accumulate(np.concatenate(([self._phi_gyro], dphi_gyro[:end])))[1:]
+        phi_wheel = np.add.accumulate(np.concatenate(([self._phi_wheel], dphi[:end])))[1:]
+        self._add_samples(s_after[:end], t[:end], phi_gyro, phi_wheel)
+        self._phi_gyro, self._phi_wheel = float(phi_gyro[k]), float(phi_wheel[k])
+        self._still_s = float(still_after[k])
+        self._bias_num, self._bias_den = float(num[k]), float(den[k])
+        self._s_meas = float(s_after[k])
+        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if known[k] else \
+            _UNKNOWN_BIAS_RATE_SIGMA
+        self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
+        if epoch:
+            out.extend(self._epoch(t_list[-1], None))
+        return lo + end
+
+    def _add_samples(self, s: np.ndarray, t_ns: np.ndarray, phi_gyro: np.ndarray,
+                     phi_wheel: np.ndarray) -> None:
+        """The window samples :meth:`_odometry` takes from these steps: the first step at
+        or beyond half a profile step after the previous sample, and so on."""
+        half = 0.5 * self.config.profile_step_m
+        nxt = self._next_sample_s
+        picks = []
+        j = 0
+        n = s.size
+        while True:
+            j += int(np.searchsorted(s[j:], nxt, side="left"))
+            if j >= n:
+                break
+            picks.append(j)
+            nxt = float(s[j]) + half
+            j += 1
+        if not picks:
+            return
+        self._samples.extend(s[picks], t_ns[picks] * 1e-9, phi_gyro[picks], phi_wheel[picks])
+        self._next_sample_s = nxt
+        self._samples.drop_before(float(s[picks[-1]]) - self.config.window_m)
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
         """Host time at which the fix's position was true (§5 time referencing): the
@@ -839,6 +972,74 @@ class OnlineMatcher:
                 if not out or out[-1] != e:
                     out.append(e)
         return out
+
+
+_RUN_TYPES = (OdometryStep, YawRateSample, SpeedSample)
+
+
+@dataclass
+class _OdometryColumns:
+    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before it
+    (index 0 of the yaw list: the engine's state before the run)."""
+
+    t_list: list[int]
+    ds_list: list[float]
+    t_ns: np.ndarray
+    ds_m: np.ndarray
+    dphi_rad: np.ndarray
+    dt_s: np.ndarray
+    yaw_rate: np.ndarray  # per step; 0 where no sample yet
+    yaw_t: np.ndarray
+    yaw_valid: np.ndarray
+    yaw_src: list[int]
+    yaws: list[tuple[float | None, int | None]]
+
+    @property
+    def n(self) -> int:
+        return len(self.t_list)
+
+    @property
+    def yaw_last(self) -> tuple[float | None, int | None]:
+        return self.yaws[-1]
+
+    def yaw_at(self, step: int) -> tuple[float | None, int | None]:
+        return self.yaws[self.yaw_src[step]]
+
+    @classmethod
+    def of(cls, run: Sequence[object], yaw_rate: float | None,
+           yaw_t: int | None) -> _OdometryColumns | None:
+        """None when the run needs the one-by-one path: host times going backwards, not
+        integers, or non-finite values (the vectorised recursions assume neither)."""
+        t_list: list[int] = []
+        ds_list: list[float] = []
+        dphi: list[float] = []
+        dt: list[float] = []
+        src: list[int] = []
+        yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
+        for m in run:
+            if isinstance(m, OdometryStep):
+                t_list.append(m.t_ns)
+                ds_list.append(m.ds_m)
+                dphi.append(m.dphi_rad)
+                dt.append(m.dt_s)
+                src.append(len(yaws) - 1)
+            elif isinstance(m, YawRateSample):
+                yaws.append((m.rate_rad_s, m.t_ns))
+        valid = [r is not None and y is not None for r, y in yaws]
+        rates = np.array([r if ok else 0.0 for (r, _y), ok in zip(yaws, valid, strict=True)],
+                         dtype=float)
+        times = np.array([y if ok else 0 for (_r, y), ok in zip(yaws, valid, strict=True)])
+        t = np.array(t_list)
+        cols = (np.array(ds_list, dtype=float), np.array(dphi, dtype=float),
+                np.array(dt, dtype=float))
+        if t_list and (t.dtype.kind != "i" or times.dtype.kind != "i"
+                       or np.any(np.diff(t) < 0)
+                       or not all(np.isfinite(c).all() for c in cols)
+                       or not np.isfinite(rates).all()):
+            return None
+        index = np.array(src, dtype=np.intp)
+        return cls(t_list, ds_list, t, *cols, rates[index], times[index],
+                   np.array(valid)[index], src, yaws)
 
 
 def _driven_edges(alt: Alternative) -> list[int]:

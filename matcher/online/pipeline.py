@@ -7,7 +7,7 @@ runs in the daemon on live records.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 from matcher.online.engine import EngineConfig, OnlineMatcher
@@ -16,7 +16,7 @@ from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
 from vehicle.can_columns import ColumnBatch
 from vehicle.profile import VehicleProfile
-from vehicle.records import Diagnostic
+from vehicle.records import Diagnostic, GnssFix
 
 __all__ = ["MatchSummary", "match_records"]
 
@@ -81,20 +81,19 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
     next_progress = time.perf_counter() + 0.5
     first_t = last_t = None
     n_diag = 0
-    feed = engine.feed
     methods = summary.methods
     for batch in batches:
         lo, hi = _batch_span(batch)
         if lo is not None:
             first_t = lo if first_t is None else first_t
             last_t = hi
-        for m in decoder.decode_batch(batch):
+        for m in _runs(decoder.decode_batch(batch)):
             if type(m) is Diagnostic:
                 n_diag += 1
                 for sink in sinks:
                     sink.diagnostic(m)
                 continue
-            for out in feed(m):
+            for out in engine.feed_batch(m) if type(m) is list else engine.feed(m):
                 summary.epochs += 1
                 summary.decided += out.decided
                 methods[out.method] = methods.get(out.method, 0) + 1
@@ -114,6 +113,23 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
                 progress(last_t)
                 next_progress = now + 0.5
     return first_t, last_t, n_diag
+
+
+def _runs(measurements: list[object]) -> Iterator[object]:
+    """The decoded measurements with every run between fixes and decoder diagnostics as one
+    list (for :meth:`OnlineMatcher.feed_batch`); fixes and diagnostics one by one, so the
+    sinks see outputs and diagnostics in the order the one-by-one path writes them."""
+    run: list[object] = []
+    for m in measurements:
+        if type(m) is Diagnostic or type(m) is GnssFix:
+            if run:
+                yield run
+                run = []
+            yield m
+        else:
+            run.append(m)
+    if run:
+        yield run
 
 
 def _batch_span(batch: ColumnBatch) -> tuple[int | None, int | None]:
