@@ -15,6 +15,7 @@ from linear interpolation. The abscissa may be arclength (matching) or time (tim
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -130,54 +131,174 @@ def fit_profile(
     """
     x = np.asarray(x, dtype=float)
     f1 = np.asarray(f1, dtype=float)
-    p = np.array([amplitude, offset, scale, shift], dtype=float)
-    prior_m = scale_prior
-    free = np.array([not fix_amplitude, True, not fix_scale, True])
+    # parameters as Python floats: scalar arithmetic is the same IEEE arithmetic, without
+    # numpy's per-operation overhead (the loop runs ~6 times per fit, ~600 fits a drive)
+    a, b, m, u = float(amplitude), float(offset), float(scale), float(shift)
+    free = (not fix_amplitude, True, not fix_scale, True)
+    which = [i for i in range(4) if free[i]]
+    k = len(which)
+    k_scale = int(free[0]) + 1  # row of m in the reduced system
+    columns = [*which, 4]  # the free parameters' design columns, then v
+    rows, cols, where = _PAIRS[k]
+    lookup = _ReferenceLookup(reference)
+    f1_ok = np.isfinite(f1)
     converged = False
     it = 0
-    normal_inv = np.full((4, 4), np.nan)
+    factor: list[list[float]] | None = None
     v = np.empty(0)
+    vv = w2 = 0.0
     n_used = 0
     for it in range(1, max_iterations + 1):
-        y = p[2] * x - p[3]
-        f2, d2 = reference.value_and_derivative(y)
-        ok = np.isfinite(f2) & np.isfinite(d2) & np.isfinite(f1)
-        n_used = int(ok.sum())
+        y = m * x - u
+        f2, d2, ok = lookup.value_and_derivative(y)
+        ok &= f1_ok
+        n_used = int(np.count_nonzero(ok))
         if n_used < min_points:
-            return _failed(f"only {n_used} samples overlap the reference", p, n_used)
-        xa, f2a, d2a = x[ok], f2[ok], d2[ok]
-        design = np.column_stack((f2a, np.ones_like(xa), p[0] * d2a * xa, -p[0] * d2a))[:, free]
-        v = f1[ok] - (p[0] * f2a + p[1])
-        normal = design.T @ design
-        rhs = design.T @ v
+            return _failed(f"only {n_used} samples overlap the reference",
+                           np.array([a, b, m, u]), n_used)
+        if n_used == x.size:
+            xa, f2a, d2a, f1a = x, f2, d2, f1
+        else:
+            xa, f2a, d2a, f1a = x[ok], f2[ok], d2[ok], f1[ok]
+        # design (f2, 1, a0·f2'·x, −a0·f2') and residual v side by side; the normal
+        # equations are its column products summed down the rows, in a fixed order (BLAS
+        # products of the same numbers vary in the last bits with the arrays' alignment)
+        aug = np.empty((5, n_used))
+        aug[0] = f2a
+        aug[1] = 1.0
+        np.multiply(a * d2a, xa, out=aug[2])
+        np.multiply(-a, d2a, out=aug[3])
+        np.subtract(f1a, a * f2a + b, out=aug[4])
+        if k < 4:
+            aug = aug[columns]
+        sums = (aug[rows] * aug[cols]).sum(axis=1).tolist()
+        normal = [[sums[j] for j in row[:k]] for row in where[:k]]
+        rhs = [sums[row[k]] for row in where[:k]]
+        vv = sums[where[k][k]]
+        v = aug[k]
         if scale_sigma is not None and free[2]:
             # prior row w·dm = w·(m_prior − m), w = σ0/σ_m keeps it on the residuals' scale;
             # σ0 is taken from the first two iterations and then frozen (re-weighting every
             # iteration would keep the iteration from converging)
-            k = int(free[:2].sum())
             if it <= 2:
-                w2 = max(float(v @ v) / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
-            normal[k, k] += w2
-            rhs[k] += w2 * (prior_m - p[2])
-        try:
-            inv = np.linalg.inv(normal)
-        except np.linalg.LinAlgError:
-            return _failed("singular normal matrix (profile without signal?)", p, n_used)
-        dp = inv @ rhs
-        step = np.zeros(4)
-        step[free] = dp
-        p = p + step
-        normal_inv = np.zeros((4, 4))
-        normal_inv[np.ix_(free, free)] = inv
-        if not np.all(np.isfinite(p)):
-            return _failed("diverged", p, n_used)
+                w2 = max(vv / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
+            normal[k_scale][k_scale] += w2
+            rhs[k_scale] += w2 * (scale_prior - m)
+        factor = _cholesky(normal)
+        if factor is None:
+            return _failed("singular normal matrix (profile without signal?)",
+                           np.array([a, b, m, u]), n_used)
+        step = [0.0] * 4
+        for i, d in zip(which, _solve(factor, rhs), strict=True):
+            step[i] = d
+        a, b, m, u = a + step[0], b + step[1], m + step[2], u + step[3]
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(m)
+                and math.isfinite(u)):
+            return _failed("diverged", np.array([a, b, m, u]), n_used)
         if abs(step[3]) < tolerance and abs(step[2]) < tolerance * 0.1:
             converged = True
             break
-    dof = max(n_used - int(free.sum()), 1)
-    sigma0 = float(np.sqrt(v @ v / dof))
-    return ProfileFit(p, sigma0 ** 2 * normal_inv, sigma0, converged, it, n_used,
-                      "" if converged else "no convergence", v)
+    normal_inv = np.full((4, 4), np.nan)
+    if factor is not None:
+        inverse = [_solve(factor, [1.0 if r == c else 0.0 for r in range(k)])
+                   for c in range(k)]
+        normal_inv = np.zeros((4, 4))
+        normal_inv[np.ix_(which, which)] = np.array(inverse).T
+    dof = max(n_used - k, 1)
+    sigma0 = math.sqrt(vv / dof)
+    return ProfileFit(np.array([a, b, m, u]), sigma0 ** 2 * normal_inv, sigma0, converged, it,
+                      n_used, "" if converged else "no convergence", v)
+
+
+def _pairs(k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], list[list[int]]]:
+    """Column index pairs (i ≤ j) of k design columns plus the residual column k, and for
+    every (i, j) of the full (k+1)×(k+1) product matrix the pair's position."""
+    rows, cols = np.triu_indices(k + 1)
+    position = {(int(i), int(j)): n for n, (i, j) in enumerate(zip(rows, cols, strict=True))}
+    where = [[position[min(i, j), max(i, j)] for j in range(k + 1)] for i in range(k + 1)]
+    return rows, cols, where
+
+
+#: for 2, 3 and 4 free parameters
+_PAIRS = {k: _pairs(k) for k in (2, 3, 4)}
+
+
+def _cholesky(a: list[list[float]]) -> list[list[float]] | None:
+    """Lower Cholesky factor of a small symmetric positive definite matrix (None if it is
+    not: a profile without signal). By hand: for a 4×4 a LAPACK call costs far more than the
+    arithmetic, and the result is the same on every machine."""
+    n = len(a)
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        li = low[i]
+        for j in range(i + 1):
+            lj = low[j]
+            acc = a[i][j]
+            for q in range(j):
+                acc -= li[q] * lj[q]
+            if i == j:
+                if not acc > 0.0:  # also NaN
+                    return None
+                li[i] = math.sqrt(acc)
+            else:
+                li[j] = acc / lj[j]
+    return low
+
+
+def _solve(low: list[list[float]], rhs: list[float]) -> list[float]:
+    """x with L·Lᵀ·x = rhs (forward, then backward substitution)."""
+    n = len(rhs)
+    z = [0.0] * n
+    for i in range(n):
+        acc = rhs[i]
+        li = low[i]
+        for q in range(i):
+            acc -= li[q] * z[q]
+        z[i] = acc / li[i]
+    out = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        acc = z[i]
+        for q in range(i + 1, n):
+            acc -= low[q][i] * out[q]
+        out[i] = acc / low[i][i]
+    return out
+
+
+class _ReferenceLookup:
+    """f2 and f2' of the reference at many abscissae, as ``LocalCubicFit.value_and_derivative``
+    computes them (nearest grid point's cubic, same arithmetic, so the same bits), with what
+    does not change between Gauss-Newton iterations taken out of the loop: the grid origin
+    and step and the coefficient columns as contiguous arrays. Also says which abscissae hit
+    a usable grid point (inside the grid, finite coefficients)."""
+
+    def __init__(self, reference: LocalCubicFit) -> None:
+        self.reference = reference
+        g = reference.grid
+        # the uniform-grid fast path of LocalCubicFit._nearest; any other grid goes through it
+        self.step = reference._uniform_step if g.size else 0.0
+        if self.step > 0:
+            self.g0 = float(g[0])
+            self.grid = g
+            self.last = g.size - 1
+            coeffs = reference.coeffs
+            self.c0, self.c1, self.c2, self.c3 = np.ascontiguousarray(coeffs.T)
+            # a row with finite coefficients gives finite f2, f2' (|d| ≤ step/2)
+            self.row_ok = np.isfinite(coeffs).all(axis=1)
+
+    def value_and_derivative(self, y: NDArray[np.float64]
+                             ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                        NDArray[np.bool_]]:
+        if self.step <= 0:
+            f2, d2 = self.reference.value_and_derivative(y)
+            return f2, d2, np.isfinite(f2) & np.isfinite(d2)
+        pos = np.rint((y - self.g0) / self.step)
+        inside = (pos >= 0) & (pos <= self.last)  # also False for NaN
+        j = np.where(inside, pos, 0).astype(np.intp)
+        d = y - self.grid[j]
+        c1, c2, c3 = self.c1[j], self.c2[j], self.c3[j]
+        f2 = ((c3 * d + c2) * d + c1) * d + self.c0[j]
+        d2 = (3.0 * c3 * d + 2.0 * c2) * d + c1
+        return f2, d2, inside & self.row_ok[j]
 
 
 def correlation_shifts(

@@ -111,7 +111,7 @@ def test_gnss_only_follows_the_road(tmp_path):
 def test_memory_is_bounded_by_the_window(tmp_path):
     _net, engine, outs, _truth, _forward = _run(tmp_path)
     window = engine.config.window_m
-    assert engine._samples[-1].s - engine._samples[0].s <= window + 1.0
+    assert engine._samples.span() <= window + 1.0
     for alt in engine.alternatives:
         assert alt.residuals[-1][0] - alt.residuals[0][0] <= window
     assert max(m.alternatives for m in outs) <= engine.config.max_alternatives
