@@ -975,6 +975,7 @@ class OnlineMatcher:
 
 
 _RUN_TYPES = (OdometryStep, YawRateSample, SpeedSample)
+_RUN_SET = frozenset(_RUN_TYPES)
 
 
 @dataclass
@@ -1010,25 +1011,25 @@ class _OdometryColumns:
            yaw_t: int | None) -> _OdometryColumns | None:
         """None when the run needs the one-by-one path: host times going backwards, not
         integers, or non-finite values (the vectorised recursions assume neither)."""
-        t_list: list[int] = []
-        ds_list: list[float] = []
-        dphi: list[float] = []
-        dt: list[float] = []
-        src: list[int] = []
+        kinds = [type(m) for m in run]
+        if not set(kinds) <= _RUN_SET:  # subclasses: leave them to feed()
+            return None
+        odometry = [m for m in run if type(m) is OdometryStep]
+        t_list = [m.t_ns for m in odometry]
+        ds_list = [m.ds_m for m in odometry]
+        dphi = [m.dphi_rad for m in odometry]
+        dt = [m.dt_s for m in odometry]
         yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
-        for m in run:
-            if isinstance(m, OdometryStep):
-                t_list.append(m.t_ns)
-                ds_list.append(m.ds_m)
-                dphi.append(m.dphi_rad)
-                dt.append(m.dt_s)
-                src.append(len(yaws) - 1)
-            elif isinstance(m, YawRateSample):
-                yaws.append((m.rate_rad_s, m.t_ns))
-        valid = [r is not None and y is not None for r, y in yaws]
-        rates = np.array([r if ok else 0.0 for (r, _y), ok in zip(yaws, valid, strict=True)],
+        yaws += [(m.rate_rad_s, m.t_ns) for m in run if type(m) is YawRateSample]
+        # the yaw sample before each step: how many came before it in the run
+        is_yaw = np.array([k is YawRateSample for k in kinds])
+        is_odo = np.array([k is OdometryStep for k in kinds])
+        src = np.cumsum(is_yaw)[is_odo].tolist() if odometry else []
+        # only the state before the run may have no sample yet
+        valid = [yaw_rate is not None and yaw_t is not None] + [True] * (len(yaws) - 1)
+        rates = np.array([yaw_rate if valid[0] else 0.0, *(r for r, _y in yaws[1:])],
                          dtype=float)
-        times = np.array([y if ok else 0 for (_r, y), ok in zip(yaws, valid, strict=True)])
+        times = np.array([yaw_t if valid[0] else 0, *(y for _r, y in yaws[1:])])
         t = np.array(t_list)
         cols = (np.array(ds_list, dtype=float), np.array(dphi, dtype=float),
                 np.array(dt, dtype=float))

@@ -140,8 +140,14 @@ def fit_profile(
     k_scale = int(free[0]) + 1  # row of m in the reduced system
     columns = [*which, 4]  # the free parameters' design columns, then v
     rows, cols, where = _PAIRS[k]
-    lookup = _ReferenceLookup(reference)
+    lookup = _ReferenceLookup.of(reference)
     f1_ok = np.isfinite(f1)
+    n = x.size
+    # the engine's case: x ascending, every f1 finite — then y = m·x − u is ascending and
+    # whether all samples hit usable grid points is decided by the two ends
+    dense = n >= max(min_points, 1) and bool(f1_ok.all()) and bool(np.all(x[1:] >= x[:-1]))
+    full = np.empty((5, n))
+    full[1] = 1.0
     converged = False
     it = 0
     factor: list[list[float]] | None = None
@@ -150,22 +156,27 @@ def fit_profile(
     n_used = 0
     for it in range(1, max_iterations + 1):
         y = m * x - u
-        f2, d2, ok = lookup.value_and_derivative(y)
-        ok &= f1_ok
-        n_used = int(np.count_nonzero(ok))
-        if n_used < min_points:
-            return _failed(f"only {n_used} samples overlap the reference",
-                           np.array([a, b, m, u]), n_used)
-        if n_used == x.size:
-            xa, f2a, d2a, f1a = x, f2, d2, f1
-        else:
-            xa, f2a, d2a, f1a = x[ok], f2[ok], d2[ok], f1[ok]
         # design (f2, 1, a0·f2'·x, −a0·f2') and residual v side by side; the normal
         # equations are its column products summed down the rows, in a fixed order (BLAS
         # products of the same numbers vary in the last bits with the arrays' alignment)
-        aug = np.empty((5, n_used))
-        aug[0] = f2a
-        aug[1] = 1.0
+        d2a = lookup.dense(y, full[0]) if dense and m > 0.0 else None
+        if d2a is not None:
+            n_used = n
+            aug, xa, f2a, f1a = full, x, full[0], f1
+        else:
+            f2, d2, ok = lookup.value_and_derivative(y)
+            ok &= f1_ok
+            n_used = int(np.count_nonzero(ok))
+            if n_used < min_points:
+                return _failed(f"only {n_used} samples overlap the reference",
+                               np.array([a, b, m, u]), n_used)
+            if n_used == n:
+                xa, f2a, d2a, f1a = x, f2, d2, f1
+            else:
+                xa, f2a, d2a, f1a = x[ok], f2[ok], d2[ok], f1[ok]
+            aug = np.empty((5, n_used))
+            aug[0] = f2a
+            aug[1] = 1.0
         np.multiply(a * d2a, xa, out=aug[2])
         np.multiply(-a, d2a, out=aug[3])
         np.subtract(f1a, a * f2a + b, out=aug[4])
@@ -184,7 +195,7 @@ def fit_profile(
                 w2 = max(vv / max(n_used - 4, 1), 1e-12) / scale_sigma ** 2
             normal[k_scale][k_scale] += w2
             rhs[k_scale] += w2 * (scale_prior - m)
-        factor = _cholesky(normal)
+        factor = _cholesky4(normal) if k == 4 else _cholesky(normal)
         if factor is None:
             return _failed("singular normal matrix (profile without signal?)",
                            np.array([a, b, m, u]), n_used)
@@ -208,6 +219,10 @@ def fit_profile(
     sigma0 = math.sqrt(vv / dof)
     return ProfileFit(np.array([a, b, m, u]), sigma0 ** 2 * normal_inv, sigma0, converged, it,
                       n_used, "" if converged else "no convergence", v)
+
+
+#: recently used lookups by id of their reference (see _ReferenceLookup.of)
+_LOOKUPS: dict[int, _ReferenceLookup] = {}
 
 
 def _pairs(k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], list[list[int]]]:
@@ -245,6 +260,34 @@ def _cholesky(a: list[list[float]]) -> list[list[float]] | None:
     return low
 
 
+def _cholesky4(a: list[list[float]]) -> list[list[float]] | None:
+    """:func:`_cholesky` unrolled for 4×4 (the same operations in the same order)."""
+    a0, a1, a2, a3 = a
+    acc = a0[0]
+    if not acc > 0.0:
+        return None
+    l00 = math.sqrt(acc)
+    l10 = a1[0] / l00
+    acc = a1[1] - l10 * l10
+    if not acc > 0.0:
+        return None
+    l11 = math.sqrt(acc)
+    l20 = a2[0] / l00
+    l21 = (a2[1] - l20 * l10) / l11
+    acc = a2[2] - l20 * l20 - l21 * l21
+    if not acc > 0.0:
+        return None
+    l22 = math.sqrt(acc)
+    l30 = a3[0] / l00
+    l31 = (a3[1] - l30 * l10) / l11
+    l32 = (a3[2] - l30 * l20 - l31 * l21) / l22
+    acc = a3[3] - l30 * l30 - l31 * l31 - l32 * l32
+    if not acc > 0.0:
+        return None
+    return [[l00, 0.0, 0.0, 0.0], [l10, l11, 0.0, 0.0], [l20, l21, l22, 0.0],
+            [l30, l31, l32, math.sqrt(acc)]]
+
+
 def _solve(low: list[list[float]], rhs: list[float]) -> list[float]:
     """x with L·Lᵀ·x = rhs (forward, then backward substitution)."""
     n = len(rhs)
@@ -262,6 +305,9 @@ def _solve(low: list[list[float]], rhs: list[float]) -> list[float]:
             acc -= low[q][i] * out[q]
         out[i] = acc / low[i][i]
     return out
+
+
+_MAX_LOOKUPS = 16
 
 
 class _ReferenceLookup:
@@ -282,8 +328,51 @@ class _ReferenceLookup:
             self.last = g.size - 1
             coeffs = reference.coeffs
             self.c0, self.c1, self.c2, self.c3 = np.ascontiguousarray(coeffs.T)
-            # a row with finite coefficients gives finite f2, f2' (|d| ≤ step/2)
+            # a row with finite coefficients gives finite f2, f2' (|d| ≤ step/2); the count
+            # of unusable rows before each row tells whether a range of rows is all usable
             self.row_ok = np.isfinite(coeffs).all(axis=1)
+            self.bad_before = np.concatenate(([0], np.cumsum(~self.row_ok)))
+
+    @classmethod
+    def of(cls, reference: LocalCubicFit) -> _ReferenceLookup:
+        """The lookup of ``reference``, kept for the few most recent references: the engine
+        refits against an alternative's cached route profile for several epochs."""
+        key = id(reference)
+        hit = _LOOKUPS.pop(key, None)
+        if hit is None or hit.reference is not reference:
+            hit = cls(reference)
+        _LOOKUPS[key] = hit  # most recent last; the held reference keeps its id unique
+        if len(_LOOKUPS) > _MAX_LOOKUPS:
+            del _LOOKUPS[next(iter(_LOOKUPS))]
+        return hit
+
+    def dense(self, y: NDArray[np.float64], f2_out: NDArray[np.float64]
+              ) -> NDArray[np.float64] | None:
+        """For ascending y that all hit usable grid points: f2 written into ``f2_out`` and
+        f2' returned (same arithmetic as :meth:`value_and_derivative`); else None."""
+        if self.step <= 0:
+            return None
+        pos = np.rint((y - self.g0) / self.step)
+        first, last = float(pos[0]), float(pos[-1])
+        if not (first >= 0 and last <= self.last):  # also NaN
+            return None
+        if self.bad_before[int(last) + 1] != self.bad_before[int(first)]:
+            return None
+        j = pos.astype(np.intp)
+        d = y - self.grid[j]
+        c1, c2, c3 = self.c1[j], self.c2[j], self.c3[j]
+        f2 = np.multiply(c3, d, out=f2_out)
+        f2 += c2
+        f2 *= d
+        f2 += c1
+        f2 *= d
+        f2 += self.c0[j]
+        d2 = 3.0 * c3
+        d2 *= d
+        d2 += 2.0 * c2
+        d2 *= d
+        d2 += c1
+        return d2
 
     def value_and_derivative(self, y: NDArray[np.float64]
                              ) -> tuple[NDArray[np.float64], NDArray[np.float64],
