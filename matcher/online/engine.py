@@ -33,6 +33,8 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import compress
+from operator import attrgetter
 
 import numpy as np
 
@@ -307,27 +309,24 @@ class OnlineMatcher:
         (:meth:`_odometry_run`); everything else, and runs whose times go backwards or
         carry non-finite values, through :meth:`feed`."""
         out: list[MatchedPosition] = []
-        n = len(measurements)
-        i = 0
-        while i < n:
-            if isinstance(measurements[i], _RUN_TYPES):
-                j = i + 1
-                while j < n and isinstance(measurements[j], _RUN_TYPES):
-                    j += 1
-                out.extend(self._odometry_run(measurements[i:j]))
-                i = j
-            else:
+        kinds = list(map(type, measurements))
+        breaks = [i for i, kind in enumerate(kinds) if kind not in _RUN_SET]
+        lo = 0
+        for i in [*breaks, len(kinds)]:
+            if i > lo:
+                out.extend(self._odometry_run(measurements[lo:i], kinds[lo:i]))
+            if i < len(kinds):
                 out.extend(self.feed(measurements[i]))
-                i += 1
+            lo = i + 1
         return out
 
-    def _odometry_run(self, run: Sequence[object]) -> list[MatchedPosition]:
+    def _odometry_run(self, run: Sequence[object], kinds: list[type]) -> list[MatchedPosition]:
         """A run of :class:`OdometryStep` / :class:`YawRateSample` (/ ignored
         :class:`SpeedSample`) as :meth:`_odometry` would process it step by step: the
         recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
         sums in the same order, so the floats are bit-identical; the run is cut at every
         dead-reckoning epoch, which sees exactly the state it would have seen."""
-        cols = _OdometryColumns.of(run, self._yaw_rate, self._yaw_t)
+        cols = _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
         last_t = self._s_hist[-1][0] if self._s_hist else None
         if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
             out: list[MatchedPosition] = []
@@ -344,7 +343,8 @@ class OnlineMatcher:
     def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
                         out: list[MatchedPosition]) -> int:
         """Steps lo.. of the run up to and including the first one that makes a
-        dead-reckoning epoch (which is run and appended to ``out``); returns the next step."""
+        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
+        Same operations as :meth:`_odometry`, elementwise or as sequential sums."""
         cfg = self.config
         t = cols.t_ns[lo:]
         ds_m, dt, dphi = cols.ds_m[lo:], cols.dt_s[lo:], cols.dphi_rad[lo:]
@@ -353,34 +353,48 @@ class OnlineMatcher:
         dphi_gyro = np.where(fresh, cols.yaw_rate[lo:] * dt, dphi)
         # standstill time before each step: sums restart at every moving step (ZUPT, §4)
         zero = ds_m == 0.0
-        still_before = np.zeros(n)
+        still_before = None
+        settled = None
         if zero.any():
+            still_before = np.zeros(n)
             edges = np.flatnonzero(np.diff(np.concatenate(([0], zero.view(np.int8), [0]))))
             for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
                 v0 = self._still_s if a == 0 else 0.0
                 still_before[a:b] = np.add.accumulate(np.concatenate(([v0], dt[a:b - 1])))
-        still_after = np.where(zero, still_before + dt, 0.0)
-        settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
-        # the bias sums after each step (only the settled standstill steps add)
-        taken = np.cumsum(settled)
-        num = np.add.accumulate(np.concatenate(([self._bias_num], dphi_gyro[settled])))[taken]
-        den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
-        known = den >= _MIN_STILL_S
-        bias = np.where(known, num / np.where(known, den, 1.0), 0.0)
-        dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
+            settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
+            if not settled.any():
+                settled = None
+        if settled is None:  # the bias sums do not change in these steps
+            num = den = None
+            known_all = self._bias_den >= _MIN_STILL_S
+            dphi_dr = np.where(fresh, dphi_gyro - (self._bias_num / self._bias_den) * dt,
+                               dphi_gyro) if known_all else dphi_gyro
+        else:  # the bias sums after each step (only the settled standstill steps add)
+            taken = np.cumsum(settled)
+            num = np.add.accumulate(np.concatenate(([self._bias_num],
+                                                    dphi_gyro[settled])))[taken]
+            den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
+            known = den >= _MIN_STILL_S
+            bias = np.divide(num, den, out=np.zeros(n), where=known)
+            dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
         ds = ds_m * self.gate.wheel_scale
         offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        if offset:  # lane offset: see _odometry
-            lane = np.abs(ds) > 0.01
-            d = ds[lane]
-            ds[lane] = d / np.minimum(np.maximum(1.0 + offset * (dphi_dr[lane] / d), 0.5), 1.5)
-        s_after = np.add.accumulate(np.concatenate(([self._s_meas], np.abs(ds))))[1:]
+        if offset:  # lane offset (see _odometry); elsewhere the factor is exactly 1
+            ratio = np.divide(dphi_dr, ds, out=np.zeros(n), where=np.abs(ds) > 0.01)
+            ds = ds / np.minimum(np.maximum(1.0 + offset * ratio, 0.5), 1.5)
+        # measured arclength and both integrated headings after each step, in one sweep
+        sums = np.empty((3, n + 1))
+        sums[:, 0] = (self._s_meas, self._phi_gyro, self._phi_wheel)
+        np.abs(ds, out=sums[0, 1:])
+        sums[1, 1:] = dphi_gyro
+        sums[2, 1:] = dphi
+        np.add.accumulate(sums, axis=1, out=sums)
+        s_list = sums[0, 1:].tolist()
         k = n - 1
         epoch = False
-        if self.alternatives:
-            hits = np.flatnonzero(s_after - self._s_epoch >= cfg.dr_epoch_m)
-            if hits.size:
-                k, epoch = int(hits[0]), True
+        if self.alternatives and s_list[-1] - self._s_epoch >= cfg.dr_epoch_m:
+            k = int(np.argmax(sums[0, 1:] - self._s_epoch >= cfg.dr_epoch_m))
+            epoch = True
         end = k + 1
         # commit steps lo .. lo+k
         self._has_can = True
@@ -388,48 +402,46 @@ class OnlineMatcher:
         horizon = t_list[-1] - _GATE_QUEUE_NS
         q = self._gate_queue
         q.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(), strict=True))
+        gate = self.gate
         while q and q[0][0] < horizon:
             _t, q_ds, q_dphi = q.popleft()
-            self.gate.odometry(q_ds, q_dphi)
+            gate.odometry(q_ds, q_dphi)
         hist = self._s_hist
-        hist.extend(zip(t_list, s_after[:end].tolist(), strict=True))
+        hist.extend(zip(t_list, s_list[:end], strict=True))
         while hist and hist[0][0] < horizon:
             hist.popleft()
-        phi_gyro = np.add.accumulate(np.concatenate(([self._phi_gyro], dphi_gyro[:end])))[1:]
-        phi_wheel = np.add.accumulate(np.concatenate(([self._phi_wheel], dphi[:end])))[1:]
-        self._add_samples(s_after[:end], t[:end], phi_gyro, phi_wheel)
-        self._phi_gyro, self._phi_wheel = float(phi_gyro[k]), float(phi_wheel[k])
-        self._still_s = float(still_after[k])
-        self._bias_num, self._bias_den = float(num[k]), float(den[k])
-        self._s_meas = float(s_after[k])
-        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if known[k] else \
-            _UNKNOWN_BIAS_RATE_SIGMA
+        self._add_samples(s_list[:end], t[:end], sums[:, 1:end + 1])
+        self._s_meas, self._phi_gyro, self._phi_wheel = sums[:, end].tolist()
+        if still_before is None:
+            self._still_s = 0.0
+        else:
+            self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
+        if num is not None:
+            self._bias_num, self._bias_den = float(num[k]), float(den[k])
+        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if \
+            self._bias_den >= _MIN_STILL_S else _UNKNOWN_BIAS_RATE_SIGMA
         self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
         if epoch:
             out.extend(self._epoch(t_list[-1], None))
         return lo + end
 
-    def _add_samples(self, s: np.ndarray, t_ns: np.ndarray, phi_gyro: np.ndarray,
-                     phi_wheel: np.ndarray) -> None:
-        """The window samples :meth:`_odometry` takes from these steps: the first step at
-        or beyond half a profile step after the previous sample, and so on."""
+    def _add_samples(self, s: list[float], t_ns: np.ndarray, sums: np.ndarray) -> None:
+        """The window samples :meth:`_odometry` takes from these steps (s, phi_gyro,
+        phi_wheel after each step in ``sums``): the first step at or beyond half a profile
+        step after the previous sample, and so on."""
         half = 0.5 * self.config.profile_step_m
         nxt = self._next_sample_s
         picks = []
-        j = 0
-        n = s.size
-        while True:
-            j += int(np.searchsorted(s[j:], nxt, side="left"))
-            if j >= n:
-                break
-            picks.append(j)
-            nxt = float(s[j]) + half
-            j += 1
+        for j, s_j in enumerate(s):
+            if s_j >= nxt:
+                picks.append(j)
+                nxt = s_j + half
         if not picks:
             return
-        self._samples.extend(s[picks], t_ns[picks] * 1e-9, phi_gyro[picks], phi_wheel[picks])
+        taken = sums[:, picks]
+        self._samples.extend(taken[0], t_ns[picks] * 1e-9, taken[1], taken[2])
         self._next_sample_s = nxt
-        self._samples.drop_before(float(s[picks[-1]]) - self.config.window_m)
+        self._samples.drop_before(s[picks[-1]] - self.config.window_m)
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
         """Host time at which the fix's position was true (§5 time referencing): the
@@ -974,8 +986,8 @@ class OnlineMatcher:
         return out
 
 
-_RUN_TYPES = (OdometryStep, YawRateSample, SpeedSample)
-_RUN_SET = frozenset(_RUN_TYPES)
+#: measurements whose runs feed_batch vectorises (exact types; SpeedSample is ignored)
+_RUN_SET = frozenset((OdometryStep, YawRateSample, SpeedSample))
 
 
 @dataclass
@@ -1007,40 +1019,40 @@ class _OdometryColumns:
         return self.yaws[self.yaw_src[step]]
 
     @classmethod
-    def of(cls, run: Sequence[object], yaw_rate: float | None,
+    def of(cls, run: Sequence[object], kinds: list[type], yaw_rate: float | None,
            yaw_t: int | None) -> _OdometryColumns | None:
-        """None when the run needs the one-by-one path: host times going backwards, not
-        integers, or non-finite values (the vectorised recursions assume neither)."""
-        kinds = [type(m) for m in run]
-        if not set(kinds) <= _RUN_SET:  # subclasses: leave them to feed()
-            return None
-        odometry = [m for m in run if type(m) is OdometryStep]
-        t_list = [m.t_ns for m in odometry]
-        ds_list = [m.ds_m for m in odometry]
-        dphi = [m.dphi_rad for m in odometry]
-        dt = [m.dt_s for m in odometry]
+        """``kinds``: the type of each measurement. None when the run needs the one-by-one
+        path: host times going backwards or not integers, or non-finite values (the
+        vectorised recursions assume neither)."""
+        is_odo = [k is OdometryStep for k in kinds]
+        is_yaw = [k is YawRateSample for k in kinds]
+        odometry = list(map(_ODOMETRY_FIELDS, compress(run, is_odo)))
         yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
-        yaws += [(m.rate_rad_s, m.t_ns) for m in run if type(m) is YawRateSample]
+        yaws += map(_YAW_FIELDS, compress(run, is_yaw))
+        if not odometry:
+            return cls([], [], *(np.empty(0),) * 7, [], yaws)
+        t_list, ds_list, dphi, dt = (list(c) for c in zip(*odometry, strict=True))
         # the yaw sample before each step: how many came before it in the run
-        is_yaw = np.array([k is YawRateSample for k in kinds])
-        is_odo = np.array([k is OdometryStep for k in kinds])
-        src = np.cumsum(is_yaw)[is_odo].tolist() if odometry else []
-        # only the state before the run may have no sample yet
-        valid = [yaw_rate is not None and yaw_t is not None] + [True] * (len(yaws) - 1)
-        rates = np.array([yaw_rate if valid[0] else 0.0, *(r for r, _y in yaws[1:])],
-                         dtype=float)
-        times = np.array([yaw_t if valid[0] else 0, *(y for _r, y in yaws[1:])])
+        before = np.cumsum(np.frombuffer(bytes(is_yaw), dtype=np.bool_))
+        src = before[np.frombuffer(bytes(is_odo), dtype=np.bool_)].tolist()
+        valid0 = yaw_rate is not None and yaw_t is not None  # later samples always are
+        rates_times = list(zip(*yaws[1:], strict=True)) or [(), ()]
+        rates = np.array([yaw_rate if valid0 else 0.0, *rates_times[0]], dtype=float)
+        times = np.array([yaw_t if valid0 else 0, *rates_times[1]])
         t = np.array(t_list)
-        cols = (np.array(ds_list, dtype=float), np.array(dphi, dtype=float),
-                np.array(dt, dtype=float))
-        if t_list and (t.dtype.kind != "i" or times.dtype.kind != "i"
-                       or np.any(np.diff(t) < 0)
-                       or not all(np.isfinite(c).all() for c in cols)
-                       or not np.isfinite(rates).all()):
+        values = np.array([ds_list, dphi, dt], dtype=float)
+        if t.dtype.kind != "i" or times.dtype.kind != "i" or np.any(t[1:] < t[:-1]) \
+                or not np.isfinite(values).all() or not np.isfinite(rates).all():
             return None
         index = np.array(src, dtype=np.intp)
-        return cls(t_list, ds_list, t, *cols, rates[index], times[index],
-                   np.array(valid)[index], src, yaws)
+        valid = np.ones(len(yaws), dtype=bool)
+        valid[0] = valid0
+        return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
+                   yaws)
+
+
+_ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
+_YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 
 def _driven_edges(alt: Alternative) -> list[int]:
