@@ -326,7 +326,8 @@ class OnlineMatcher:
         recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
         sums in the same order, so the floats are bit-identical; the run is cut at every
         dead-reckoning epoch, which sees exactly the state it would have seen."""
-        cols = _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
+        cols = None if len(run) < _MIN_VECTOR_RUN else \
+            _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
         last_t = self._s_hist[-1][0] if self._s_hist else None
         if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
             out: list[MatchedPosition] = []
@@ -862,6 +863,10 @@ class OnlineMatcher:
         if route is None:
             return None
         x, f1 = measured
+        # start where this alternative's previous fit ended (the window moved by one epoch):
+        # two or three iterations instead of eight
+        start = alt.fit_start
+        warm = start is not None and start[0] == method
         if method == "curvature":
             ref = self._route_curvature(alt, route)
             b0 = 0.0
@@ -870,14 +875,11 @@ class OnlineMatcher:
             rv = ref.value(alt.s + x)
             if not np.isfinite(rv).any():
                 return None
-            b0 = float(np.nanmean(f1 - rv))
+            b0 = 0.0 if warm else float(np.nanmean(f1 - rv))
         scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
             _UNCALIBRATED_SCALE_SIGMA
-        # start where this alternative's previous fit ended (the window moved by one epoch):
-        # two or three iterations instead of eight
-        start = alt.fit_start
         a0, m0 = 1.0, 1.0
-        if start is not None and start[0] == method:
+        if warm:
             _method, a0, b0, m0 = start
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
@@ -986,6 +988,10 @@ class OnlineMatcher:
         return out
 
 
+#: shorter runs go through feed() one by one: numpy's fixed cost per run (~0.1 ms) beats
+#: the loop's (~1 µs a measurement) from about 200 measurements (50 Hz wheels, yaw rate and
+#: speed: 1.3 s, longer than the 1 Hz fix interval; outages and slow receivers gain)
+_MIN_VECTOR_RUN = 300
 #: measurements whose runs feed_batch vectorises (exact types; SpeedSample is ignored)
 _RUN_SET = frozenset((OdometryStep, YawRateSample, SpeedSample))
 
