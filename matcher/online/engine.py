@@ -303,11 +303,13 @@ class OnlineMatcher:
 
     def feed_batch(self, measurements: Sequence[object]) -> list[MatchedPosition]:
         """:meth:`feed` for a list of measurements in host-time order: the same outputs and
-        the same state as feeding them one by one, several times cheaper.
+        the same state as feeding them one by one (floats bit for bit).
 
-        Runs of wheel odometry and yaw rate between fixes go through numpy at once
-        (:meth:`_odometry_run`); everything else, and runs whose times go backwards or
-        carry non-finite values, through :meth:`feed`."""
+        Long runs of wheel odometry and yaw rate between fixes (GNSS outages, slow
+        receivers, CAN before the first fix) go through numpy at once
+        (:meth:`_odometry_run`, about 1.5× cheaper from ~400 measurements); everything
+        else — fixes, short runs, runs whose times go backwards or carry non-finite
+        values — through :meth:`feed`."""
         out: list[MatchedPosition] = []
         kinds = list(map(type, measurements))
         breaks = [i for i, kind in enumerate(kinds) if kind not in _RUN_SET]
