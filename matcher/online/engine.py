@@ -50,7 +50,7 @@ from matcher.online.alternatives import (
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
 from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
-from matcher.online.profilefit import fit_profile, uniform_local_cubic
+from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
@@ -874,10 +874,15 @@ class OnlineMatcher:
             b0 = 0.0
         else:
             ref = route
-            rv = ref.value(alt.s + x)
-            if not np.isfinite(rv).any():
-                return None
-            b0 = 0.0 if warm else float(np.nanmean(f1 - rv))
+            if warm:  # the start is known: only whether the window meets the route at all
+                if not overlaps(ref, alt.s + x):
+                    return None
+                b0 = 0.0
+            else:
+                rv = ref.value(alt.s + x)
+                if not np.isfinite(rv).any():
+                    return None
+                b0 = float(np.nanmean(f1 - rv))
         scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
             _UNCALIBRATED_SCALE_SIGMA
         a0, m0 = 1.0, 1.0

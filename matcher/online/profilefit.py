@@ -25,7 +25,7 @@ from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
 
-__all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "uniform_local_cubic"]
+__all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]
 
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
@@ -388,6 +388,17 @@ class _ReferenceLookup:
         f2 = ((c3 * d + c2) * d + c1) * d + self.c0[j]
         d2 = (3.0 * c3 * d + 2.0 * c2) * d + c1
         return f2, d2, inside & self.row_ok[j]
+
+
+def overlaps(reference: LocalCubicFit, y: NDArray[np.float64]) -> bool:
+    """True when ``reference`` has a finite value at some of ``y`` (``np.isfinite(
+    reference.value(y)).any()`` without evaluating the polynomials)."""
+    lookup = _ReferenceLookup.of(reference)
+    if lookup.step <= 0:
+        return bool(np.isfinite(reference.value(y)).any())
+    pos = np.rint((np.asarray(y, dtype=float) - lookup.g0) / lookup.step)
+    inside = (pos >= 0) & (pos <= lookup.last)
+    return bool(lookup.row_ok[np.where(inside, pos, 0).astype(np.intp)][inside].any())
 
 
 def correlation_shifts(

@@ -9,10 +9,12 @@ memory alignment); the tolerance says how far that may go.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from matcher.online.profilefit import fit_profile, uniform_local_cubic
+from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 
 
 def _textbook(x, f1, reference, *, shift, scale=1.0, amplitude=1.0, offset=0.0,
@@ -112,3 +114,16 @@ def test_no_overlap_and_no_signal_fail_clearly():
     flat = uniform_local_cubic(0.0, 0.5, np.full(2400, 0.3), 30.0)
     none = fit_profile(x, np.full_like(x, 0.3), flat, shift=-600.0)
     assert not none.converged and "singular" in none.message
+
+
+def test_overlaps_is_any_finite_value():
+    route = uniform_local_cubic(100.0, 0.5, _route_heading(), 30.0)
+    holes = replace(route, coeffs=route.coeffs.copy())
+    holes.coeffs[:1500] = np.nan  # no usable polynomial before s = 850 m
+    rng = np.random.default_rng(5)
+    for reference in (route, holes):
+        for lo in (-400.0, 0.0, 600.0, 840.0, 1300.0, 5000.0):
+            y = lo + np.sort(rng.uniform(0.0, 60.0, 40))
+            expected = bool(np.isfinite(reference.value(y)).any())
+            assert overlaps(reference, y) is expected, (lo, expected)
+    assert overlaps(holes, np.array([851.0])) and not overlaps(holes, np.array([849.0]))
