@@ -31,7 +31,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from itertools import compress
+from operator import attrgetter
 
 import numpy as np
 
@@ -47,7 +50,8 @@ from matcher.online.alternatives import (
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
 from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
-from matcher.online.profilefit import fit_profile, uniform_local_cubic
+from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
+from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
 __all__ = ["METHODS", "EngineConfig", "OnlineMatcher"]
@@ -152,14 +156,6 @@ class _ProfileResult:
     converged: bool  # an unconverged fit says nothing about the route
 
 
-@dataclass
-class _Sample:
-    s: float  # measured (scaled odometer) arclength
-    t_s: float  # host time (for removing a gyro bias learnt later)
-    phi_gyro: float  # integrated raw gyro
-    phi_wheel: float
-
-
 class LinearisedProjection:
     """The map projection linearised around a reference point that follows the vehicle.
 
@@ -231,7 +227,9 @@ class OnlineMatcher:
         self._bias_num = 0.0  # Σ gyro Δφ and Σ Δt at standstill: the bias estimate
         self._bias_den = 0.0
         self._still_s = 0.0  # how long the wheels have been still
-        self._samples: deque[_Sample] = deque()
+        # measured arclength, host time (for removing a gyro bias learnt later), integrated
+        # raw gyro and wheel heading every half profile step over the window
+        self._samples = SampleWindow()
         self._next_sample_s = 0.0
         self._last_xy: tuple[float, float] | None = None
         self._displacement: tuple[float, float] | None = None  # between the last two fixes
@@ -301,14 +299,157 @@ class OnlineMatcher:
         while self._s_hist and self._s_hist[0][0] < m.t_ns - _GATE_QUEUE_NS:
             self._s_hist.popleft()
         if self._s_meas >= self._next_sample_s:
-            self._samples.append(_Sample(self._s_meas, m.t_ns * 1e-9, self._phi_gyro,
-                                         self._phi_wheel))
+            self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
-            while self._samples and self._samples[0].s < self._s_meas - self.config.window_m:
-                self._samples.popleft()
+            self._samples.drop_before(self._s_meas - self.config.window_m)
         if self.alternatives and self._s_meas - self._s_epoch >= self.config.dr_epoch_m:
             return self._epoch(m.t_ns, None)
         return []
+
+    def feed_batch(self, measurements: Sequence[object]) -> list[MatchedPosition]:
+        """:meth:`feed` for a list of measurements in host-time order: the same outputs and
+        the same state as feeding them one by one (floats bit for bit).
+
+        Long runs of wheel odometry and yaw rate between fixes (GNSS outages, slow
+        receivers, CAN before the first fix) go through numpy at once
+        (:meth:`_odometry_run`, about 1.5× cheaper from ~400 measurements); everything
+        else — fixes, short runs, runs whose times go backwards or carry non-finite
+        values — through :meth:`feed`."""
+        out: list[MatchedPosition] = []
+        kinds = list(map(type, measurements))
+        breaks = [i for i, kind in enumerate(kinds) if kind not in _RUN_SET]
+        lo = 0
+        for i in [*breaks, len(kinds)]:
+            if i > lo:
+                out.extend(self._odometry_run(measurements[lo:i], kinds[lo:i]))
+            if i < len(kinds):
+                out.extend(self.feed(measurements[i]))
+            lo = i + 1
+        return out
+
+    def _odometry_run(self, run: Sequence[object], kinds: list[type]) -> list[MatchedPosition]:
+        """A run of :class:`OdometryStep` / :class:`YawRateSample` (/ ignored
+        :class:`SpeedSample`) as :meth:`_odometry` would process it step by step: the
+        recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
+        sums in the same order, so the floats are bit-identical; the run is cut at every
+        dead-reckoning epoch, which sees exactly the state it would have seen."""
+        cols = None if len(run) < _MIN_VECTOR_RUN else \
+            _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
+        last_t = self._s_hist[-1][0] if self._s_hist else None
+        if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
+            out: list[MatchedPosition] = []
+            for m in run:
+                out.extend(self.feed(m))
+            return out
+        out = []
+        lo = 0
+        while lo < cols.n:
+            lo = self._odometry_chunk(cols, lo, out)
+        self._yaw_rate, self._yaw_t = cols.yaw_last
+        return out
+
+    def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
+                        out: list[MatchedPosition]) -> int:
+        """Steps lo.. of the run up to and including the first one that makes a
+        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
+        Same operations as :meth:`_odometry`, elementwise or as sequential sums."""
+        cfg = self.config
+        t = cols.t_ns[lo:]
+        ds_m, dt, dphi = cols.ds_m[lo:], cols.dt_s[lo:], cols.dphi_rad[lo:]
+        n = t.size
+        fresh = cols.yaw_valid[lo:] & (t - cols.yaw_t[lo:] < 200_000_000)
+        dphi_gyro = np.where(fresh, cols.yaw_rate[lo:] * dt, dphi)
+        # standstill time before each step: sums restart at every moving step (ZUPT, §4)
+        zero = ds_m == 0.0
+        still_before = None
+        settled = None
+        if zero.any():
+            still_before = np.zeros(n)
+            edges = np.flatnonzero(np.diff(np.concatenate(([0], zero.view(np.int8), [0]))))
+            for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+                v0 = self._still_s if a == 0 else 0.0
+                still_before[a:b] = np.add.accumulate(np.concatenate(([v0], dt[a:b - 1])))
+            settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
+            if not settled.any():
+                settled = None
+        if settled is None:  # the bias sums do not change in these steps
+            num = den = None
+            known_all = self._bias_den >= _MIN_STILL_S
+            dphi_dr = np.where(fresh, dphi_gyro - (self._bias_num / self._bias_den) * dt,
+                               dphi_gyro) if known_all else dphi_gyro
+        else:  # the bias sums after each step (only the settled standstill steps add)
+            taken = np.cumsum(settled)
+            num = np.add.accumulate(np.concatenate(([self._bias_num],
+                                                    dphi_gyro[settled])))[taken]
+            den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
+            known = den >= _MIN_STILL_S
+            bias = np.divide(num, den, out=np.zeros(n), where=known)
+            dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
+        ds = ds_m * self.gate.wheel_scale
+        offset = cfg.lane_offset_m if self._on_two_way else 0.0
+        if offset:  # lane offset (see _odometry); elsewhere the factor is exactly 1
+            ratio = np.divide(dphi_dr, ds, out=np.zeros(n), where=np.abs(ds) > 0.01)
+            ds = ds / np.minimum(np.maximum(1.0 + offset * ratio, 0.5), 1.5)
+        # measured arclength and both integrated headings after each step, in one sweep
+        sums = np.empty((3, n + 1))
+        sums[:, 0] = (self._s_meas, self._phi_gyro, self._phi_wheel)
+        np.abs(ds, out=sums[0, 1:])
+        sums[1, 1:] = dphi_gyro
+        sums[2, 1:] = dphi
+        np.add.accumulate(sums, axis=1, out=sums)
+        s_list = sums[0, 1:].tolist()
+        k = n - 1
+        epoch = False
+        if self.alternatives and s_list[-1] - self._s_epoch >= cfg.dr_epoch_m:
+            k = int(np.argmax(sums[0, 1:] - self._s_epoch >= cfg.dr_epoch_m))
+            epoch = True
+        end = k + 1
+        # commit steps lo .. lo+k
+        self._has_can = True
+        t_list = cols.t_list[lo:lo + end]
+        horizon = t_list[-1] - _GATE_QUEUE_NS
+        q = self._gate_queue
+        q.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(), strict=True))
+        gate = self.gate
+        while q and q[0][0] < horizon:
+            _t, q_ds, q_dphi = q.popleft()
+            gate.odometry(q_ds, q_dphi)
+        hist = self._s_hist
+        hist.extend(zip(t_list, s_list[:end], strict=True))
+        while hist and hist[0][0] < horizon:
+            hist.popleft()
+        self._add_samples(s_list[:end], t[:end], sums[:, 1:end + 1])
+        self._s_meas, self._phi_gyro, self._phi_wheel = sums[:, end].tolist()
+        if still_before is None:
+            self._still_s = 0.0
+        else:
+            self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
+        if num is not None:
+            self._bias_num, self._bias_den = float(num[k]), float(den[k])
+        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if \
+            self._bias_den >= _MIN_STILL_S else _UNKNOWN_BIAS_RATE_SIGMA
+        self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
+        if epoch:
+            out.extend(self._epoch(t_list[-1], None))
+        return lo + end
+
+    def _add_samples(self, s: list[float], t_ns: np.ndarray, sums: np.ndarray) -> None:
+        """The window samples :meth:`_odometry` takes from these steps (s, phi_gyro,
+        phi_wheel after each step in ``sums``): the first step at or beyond half a profile
+        step after the previous sample, and so on."""
+        half = 0.5 * self.config.profile_step_m
+        nxt = self._next_sample_s
+        picks = []
+        for j, s_j in enumerate(s):
+            if s_j >= nxt:
+                picks.append(j)
+                nxt = s_j + half
+        if not picks:
+            return
+        taken = sums[:, picks]
+        self._samples.extend(taken[0], t_ns[picks] * 1e-9, taken[1], taken[2])
+        self._next_sample_s = nxt
+        self._samples.drop_before(s[picks[-1]] - self.config.window_m)
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
         """Host time at which the fix's position was true (§5 time referencing): the
@@ -506,15 +647,15 @@ class OnlineMatcher:
         works between fixes, e.g. against a U-turn branch at a dead end or the reverse lane."""
         samples = self._samples
         if not self._has_can or len(alts) < 2 or len(samples) < 2 or \
-                samples[-1].s - samples[0].s < _TURN_BASE_M:
+                samples.span() < _TURN_BASE_M:
             return alts
-        k = len(samples) - 1
-        while k > 0 and samples[k].s > self._s_meas - _TURN_BASE_M:
-            k -= 1
+        sv = samples.s
+        # the last sample at least the base behind (the first one if none is)
+        k = max(int(np.searchsorted(sv, self._s_meas - _TURN_BASE_M, side="right")) - 1, 0)
+        phi, t = samples.phi_gyro, samples.t_s
         bias = self.yaw_bias_rad_s or 0.0
-        turned = (samples[-1].phi_gyro - samples[k].phi_gyro) - bias * (
-            samples[-1].t_s - samples[k].t_s)
-        base = self._s_meas - samples[k].s
+        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
+        base = self._s_meas - float(sv[k])
         dr_heading = self.gate.dead_reckoned[2] if self.gate.heading_known else None
         keep = []
         for a in alts:
@@ -634,15 +775,14 @@ class OnlineMatcher:
         from matcher.algorithms.coordinates import match_similarity, resample_polyline
 
         samples = self._samples
-        n = len(samples)
-        if not self._has_can or n < 20 or samples[-1].s - samples[0].s < _MIN_SIMILARITY_M:
+        if not self._has_can or len(samples) < 20 or samples.span() < _MIN_SIMILARITY_M:
             return None
-        sv = np.fromiter((p.s for p in samples), float, n)
-        phi = np.fromiter((p.phi_gyro for p in samples), float, n)
+        sv = samples.s
+        phi = samples.phi_gyro
         bias = self.yaw_bias_rad_s
         if bias is None:  # an unknown gyro bias bends the dead-reckoned track: no Helmert
             return None
-        t = np.fromiter((p.t_s for p in samples), float, n)
+        t = samples.t_s
         phi = phi - bias * (t - t[-1])
         ds = np.diff(sv)
         mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (§3)
@@ -671,7 +811,7 @@ class OnlineMatcher:
         """§6 / issue 8: curvature image when the yaw sensor has a bias, heading image
         otherwise, coordinates while the window holds fewer than two curves or no CAN."""
         if not self._has_can or len(self._samples) < 20 or \
-                self._samples[-1].s - self._samples[0].s < 3 * self.config.half_window_m:
+                self._samples.span() < 3 * self.config.half_window_m:
             return "coordinates"
         forced = self.config.method
         if forced == "coordinates":
@@ -691,12 +831,11 @@ class OnlineMatcher:
         relative to the current position, interior points only (two-sided windows)."""
         cfg = self.config
         samples = self._samples
-        n = len(samples)
-        xs = np.fromiter((p.s for p in samples), float, n) - self._s_meas
-        phi = np.fromiter((p.phi_gyro for p in samples), float, n)
+        xs = samples.s - self._s_meas
+        phi = samples.phi_gyro
         bias = self.yaw_bias_rad_s
         if bias is not None:  # remove the standstill-estimated bias (§4 ZUPT)
-            t = np.fromiter((p.t_s for p in samples), float, n)
+            t = samples.t_s
             phi = phi - bias * (t - t[-1])
         step = _FINE_STEP_M
         fine = np.arange(xs[0], xs[-1], step)
@@ -756,22 +895,28 @@ class OnlineMatcher:
         if route is None:
             return None
         x, f1 = measured
+        # start where this alternative's previous fit ended (the window moved by one epoch):
+        # two or three iterations instead of eight
+        start = alt.fit_start
+        warm = start is not None and start[0] == method
         if method == "curvature":
             ref = self._route_curvature(alt, route)
             b0 = 0.0
         else:
             ref = route
-            rv = ref.value(alt.s + x)
-            if not np.isfinite(rv).any():
-                return None
-            b0 = float(np.nanmean(f1 - rv))
+            if warm:  # the start is known: only whether the window meets the route at all
+                if not overlaps(ref, alt.s + x):
+                    return None
+                b0 = 0.0
+            else:
+                rv = ref.value(alt.s + x)
+                if not np.isfinite(rv).any():
+                    return None
+                b0 = float(np.nanmean(f1 - rv))
         scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
             _UNCALIBRATED_SCALE_SIGMA
-        # start where this alternative's previous fit ended (the window moved by one epoch):
-        # two or three iterations instead of eight
-        start = alt.fit_start
         a0, m0 = 1.0, 1.0
-        if start is not None and start[0] == method:
+        if warm:
             _method, a0, b0, m0 = start
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
@@ -878,6 +1023,79 @@ class OnlineMatcher:
                 if not out or out[-1] != e:
                     out.append(e)
         return out
+
+
+#: shorter runs go through feed() one by one: numpy's fixed cost per run (~0.1 ms) beats
+#: the loop's (~1 µs a measurement) from about 200 measurements (50 Hz wheels, yaw rate and
+#: speed: 1.3 s, longer than the 1 Hz fix interval; outages and slow receivers gain)
+_MIN_VECTOR_RUN = 300
+#: measurements whose runs feed_batch vectorises (exact types; SpeedSample is ignored)
+_RUN_SET = frozenset((OdometryStep, YawRateSample, SpeedSample))
+
+
+@dataclass
+class _OdometryColumns:
+    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before it
+    (index 0 of the yaw list: the engine's state before the run)."""
+
+    t_list: list[int]
+    ds_list: list[float]
+    t_ns: np.ndarray
+    ds_m: np.ndarray
+    dphi_rad: np.ndarray
+    dt_s: np.ndarray
+    yaw_rate: np.ndarray  # per step; 0 where no sample yet
+    yaw_t: np.ndarray
+    yaw_valid: np.ndarray
+    yaw_src: list[int]
+    yaws: list[tuple[float | None, int | None]]
+
+    @property
+    def n(self) -> int:
+        return len(self.t_list)
+
+    @property
+    def yaw_last(self) -> tuple[float | None, int | None]:
+        return self.yaws[-1]
+
+    def yaw_at(self, step: int) -> tuple[float | None, int | None]:
+        return self.yaws[self.yaw_src[step]]
+
+    @classmethod
+    def of(cls, run: Sequence[object], kinds: list[type], yaw_rate: float | None,
+           yaw_t: int | None) -> _OdometryColumns | None:
+        """``kinds``: the type of each measurement. None when the run needs the one-by-one
+        path: host times going backwards or not integers, or non-finite values (the
+        vectorised recursions assume neither)."""
+        is_odo = [k is OdometryStep for k in kinds]
+        is_yaw = [k is YawRateSample for k in kinds]
+        odometry = list(map(_ODOMETRY_FIELDS, compress(run, is_odo)))
+        yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
+        yaws += map(_YAW_FIELDS, compress(run, is_yaw))
+        if not odometry:
+            return cls([], [], *(np.empty(0),) * 7, [], yaws)
+        t_list, ds_list, dphi, dt = (list(c) for c in zip(*odometry, strict=True))
+        # the yaw sample before each step: how many came before it in the run
+        before = np.cumsum(np.frombuffer(bytes(is_yaw), dtype=np.bool_))
+        src = before[np.frombuffer(bytes(is_odo), dtype=np.bool_)].tolist()
+        valid0 = yaw_rate is not None and yaw_t is not None  # later samples always are
+        rates_times = list(zip(*yaws[1:], strict=True)) or [(), ()]
+        rates = np.array([yaw_rate if valid0 else 0.0, *rates_times[0]], dtype=float)
+        times = np.array([yaw_t if valid0 else 0, *rates_times[1]])
+        t = np.array(t_list)
+        values = np.array([ds_list, dphi, dt], dtype=float)
+        if t.dtype.kind != "i" or times.dtype.kind != "i" or np.any(t[1:] < t[:-1]) \
+                or not np.isfinite(values).all() or not np.isfinite(rates).all():
+            return None
+        index = np.array(src, dtype=np.intp)
+        valid = np.ones(len(yaws), dtype=bool)
+        valid[0] = valid0
+        return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
+                   yaws)
+
+
+_ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
+_YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 
 def _driven_edges(alt: Alternative) -> list[int]:
