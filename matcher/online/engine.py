@@ -140,9 +140,10 @@ _UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
 _KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
-#: an alternative's profile is refitted after the vehicle moved this far (10 Hz GNSS: every
-#: few fixes), and carried forward by the driven distance in between
-_PROFILE_REFIT_M = 5.0
+#: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
+#: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
+#: distance in between
+_PROFILE_REFIT_M = 10.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -238,6 +239,7 @@ class OnlineMatcher:
         self._min_delay_ns: int | None = None
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
+        self._curve_memo: tuple[LocalCubicFit, np.ndarray] | None = None
         self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
             = None
         self._last_t: int | None = None
@@ -937,12 +939,17 @@ class OnlineMatcher:
         return _ProfileResult(-fit.shift, float(fit.sigma[3]) * inflation, fit.sigma0,
                               plausible, fit.converged)
 
-    @staticmethod
-    def _curves(route: LocalCubicFit, s_now: float) -> int:
-        """Curves in the window behind s_now: runs of |κ| > 1/300 m (§6: ≥ 2 needed)."""
-        sel = route.grid <= s_now
-        k = np.abs(np.nan_to_num(route.coeffs[sel, 1])) > 1.0 / 300.0
-        return int(np.count_nonzero(k[1:] & ~k[:-1]) + (1 if k.size and k[0] else 0))
+    def _curves(self, route: LocalCubicFit, s_now: float) -> int:
+        """Curves in the window behind s_now: runs of |κ| > 1/300 m (§6: ≥ 2 needed).
+        The running count of curve starts is made once per route profile (it is asked at
+        every epoch, the profile changes every ``_ROUTE_CACHE_M``)."""
+        memo = self._curve_memo
+        if memo is None or memo[0] is not route:
+            k = np.abs(np.nan_to_num(route.coeffs[:, 1])) > 1.0 / 300.0
+            starts = np.concatenate((k[:1], k[1:] & ~k[:-1]))
+            memo = self._curve_memo = (route, np.cumsum(starts))
+        i = int(np.searchsorted(route.grid, s_now, side="right"))
+        return int(memo[1][i - 1]) if i else 0
 
     # ------------------------------------------------------------------ output
 
