@@ -144,6 +144,10 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
+#: an output this close past a branching junction (σ multiples, and at least metres) is not
+#: decided: which road the car is on depends on which side of the junction it is
+_JUNCTION_SIGMAS = 3.0
+_JUNCTION_MIN_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 
@@ -1000,7 +1004,7 @@ class OnlineMatcher:
                   if getattr(a, "profile", None) is not None]
         ps = [v for v in ps if math.isfinite(v)]  # rivals without residuals yet say nothing
         p = float(min(min(ps, default=_P_NO_RIVAL), _P_NO_RIVAL))
-        decided = not rivals
+        decided = not rivals and not self._just_past_junction(best, s, offset, sigma_along)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(
@@ -1011,6 +1015,20 @@ class OnlineMatcher:
             heading_deg=float((90.0 - math.degrees(heading)) % 360.0),
             alternatives=len(alts),
         )
+
+    def _just_past_junction(self, alt: Alternative, s: float, offset: float,
+                            sigma_along: float) -> bool:
+        """Within the along-track uncertainty past a junction where the route could have
+        branched, the road itself is in doubt (the car may not have reached the junction
+        yet), whatever the alternatives say."""
+        if offset >= max(_JUNCTION_SIGMAS * sigma_along, _JUNCTION_MIN_M):
+            return False
+        link = alt.link
+        while link.parent is not None and link.start_s > s:
+            link = link.parent
+        parent = link.parent
+        return parent is not None and len(self.net.successors(parent.edge,
+                                                              u_turn=self.config.u_turns)) > 1
 
     # ------------------------------------------------------------------ results
 

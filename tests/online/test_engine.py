@@ -136,3 +136,24 @@ def test_unknown_method_is_refused(tmp_path):
     _main, _ = branch_scenario(tmp_path / "map")
     with pytest.raises(ValueError, match="unknown method"):
         OnlineMatcher(load_map(tmp_path / "map"), EngineConfig(method="magic"))
+
+
+def test_not_decided_within_the_along_uncertainty_past_a_branching_junction(tmp_path):
+    """Just past a junction the car may not have reached it yet: the road is in doubt there
+    (3 σ of the along-track position, at least 5 m), but not past a node that only
+    continues the road."""
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    _main, forward = branch_scenario(tmp_path / "map")
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+    before, first, second = forward[0][-1], forward[1][0], forward[1][1]
+    alt = Alternative(RouteLink(before, 0.0, float(net.edge_length[before]), None), 1.0)
+    alt = alt.branch(first, float(net.edge_length[first]))
+    alt = alt.branch(second, float(net.edge_length[second]))
+    junction = alt.link.parent.start_s  # start of the first edge past the junction
+    assert engine._just_past_junction(alt, junction + 1.0, 1.0, sigma_along=0.5)
+    assert engine._just_past_junction(alt, junction + 4.0, 4.0, sigma_along=1.0)
+    assert engine._just_past_junction(alt, junction + 1.0, 1.0, sigma_along=0.0)  # 5 m floor
+    node = alt.link.start_s  # the node between the first and second edge: no branching
+    assert not engine._just_past_junction(alt, node + 1.0, 1.0, sigma_along=0.5)
