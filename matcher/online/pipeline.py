@@ -16,7 +16,7 @@ from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
 from vehicle.can_columns import ColumnBatch
 from vehicle.profile import VehicleProfile
-from vehicle.records import Diagnostic, GnssFix
+from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
 __all__ = ["MatchSummary", "match_records"]
 
@@ -81,7 +81,6 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
     next_progress = time.perf_counter() + 0.5
     first_t = last_t = None
     n_diag = 0
-    methods = summary.methods
     for batch in batches:
         lo, hi = _batch_span(batch)
         if lo is not None:
@@ -93,26 +92,38 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
                 for sink in sinks:
                     sink.diagnostic(m)
                 continue
-            for out in engine.feed_batch(m) if type(m) is list else engine.feed(m):
-                summary.epochs += 1
-                summary.decided += out.decided
-                methods[out.method] = methods.get(out.method, 0) + 1
-                for sink in sinks:
-                    sink.write(out)
-            diags = engine.diagnostics
-            if diags:
-                n_diag += len(diags)
-                pending = list(diags)
-                diags.clear()
-                for d in pending:
-                    for sink in sinks:
-                        sink.diagnostic(d)
+            _emit(engine.feed_batch(m) if type(m) is list else engine.feed(m), summary, sinks)
+            n_diag += _drain(engine.diagnostics, sinks)
         if progress is not None and last_t is not None:
             now = time.perf_counter()
             if now >= next_progress:
                 progress(last_t)
                 next_progress = now + 0.5
     return first_t, last_t, n_diag
+
+
+def _emit(outputs: list[MatchedPosition], summary: MatchSummary, sinks: list[MatchSink]
+          ) -> None:
+    """Count the epochs and hand them to every sink."""
+    methods = summary.methods
+    for out in outputs:
+        summary.epochs += 1
+        summary.decided += out.decided
+        methods[out.method] = methods.get(out.method, 0) + 1
+        for sink in sinks:
+            sink.write(out)
+
+
+def _drain(diagnostics: list[Diagnostic], sinks: list[MatchSink]) -> int:
+    """Hand pending diagnostics to every sink and empty the list; returns how many."""
+    if not diagnostics:
+        return 0
+    pending = list(diagnostics)
+    diagnostics.clear()
+    for d in pending:
+        for sink in sinks:
+            sink.diagnostic(d)
+    return len(pending)
 
 
 def _runs(measurements: list[object]) -> Iterator[object]:
@@ -153,21 +164,8 @@ def _match_each(records: Iterable[object], engine: OnlineMatcher, decoder: Measu
             first_t = t if first_t is None else first_t
             last_t = t
         for m in decoder.decode(record):
-            for out in engine.feed(m):
-                summary.epochs += 1
-                summary.decided += out.decided
-                summary.methods[out.method] = summary.methods.get(out.method, 0) + 1
-                for sink in sinks:
-                    sink.write(out)
-        diags = engine.diagnostics
-        if diags or decoder.diagnostics:
-            pending = [*decoder.diagnostics, *diags]
-            decoder.diagnostics.clear()
-            diags.clear()
-            n_diag += len(pending)
-            for d in pending:
-                for sink in sinks:
-                    sink.diagnostic(d)
+            _emit(engine.feed(m), summary, sinks)
+        n_diag += _drain(decoder.diagnostics, sinks) + _drain(engine.diagnostics, sinks)
         if progress is not None and t is not None:
             now = time.perf_counter()
             if now >= next_progress:
