@@ -40,20 +40,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vehicle.netns import only_loopback
+
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 NICE: list[str] = []  # ["nice", "-n", "-10"] with --nice: same priority for every process
 PROFILE_ARGS = ["--profile", str(REPO / "vehicle" / "profiles" / "bench.toml")]
 GROUP = "239.74.163.31"
 PORT = 43131
-
-
-def in_private_netns() -> bool:
-    try:
-        lines = Path("/proc/net/dev").read_text().splitlines()[2:]
-    except OSError:
-        return False
-    return {line.split(":", 1)[0].strip() for line in lines} == {"lo"}
 
 
 # --------------------------------------------------------------------------- receivers
@@ -280,7 +274,7 @@ def main(argv: list[str] | None = None) -> dict:
     NICE[:] = ["nice", "-n", str(args.nice)] if args.nice else []
     if args.no_profile:
         PROFILE_ARGS.clear()
-    if not in_private_netns():
+    if not only_loopback():
         print("bench_logger: needs a private network namespace (./dev bench logger); skipped")
         return {"skipped": "not in a private network namespace"}
     print(f"  load average before: {os.getloadavg()}, {os.cpu_count()} CPUs, nice "

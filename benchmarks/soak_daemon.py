@@ -32,16 +32,10 @@ import tty
 from datetime import UTC, datetime
 from pathlib import Path
 
+from vehicle.netns import only_loopback
+
 REPO = Path(__file__).resolve().parent.parent
 GROUP, PORT = "239.74.163.20", 43320
-
-
-def in_private_netns() -> bool:
-    try:
-        lines = Path("/proc/net/dev").read_text().splitlines()[2:]
-    except OSError:
-        return False
-    return {line.split(":", 1)[0].strip() for line in lines} == {"lo"}
 
 
 def reexec_in_netns(argv: list[str]) -> int:
@@ -209,7 +203,7 @@ def main(argv: list[str] | None = None) -> dict | int:
     parser.add_argument("--keep", action="store_true", help="keep the recordings and logs")
     argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
-    if not in_private_netns():
+    if not only_loopback():
         if shutil.which("unshare") is None:
             parser.error("needs a private network namespace (unshare -n) for CAN multicast")
         return reexec_in_netns(argv)

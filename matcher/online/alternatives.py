@@ -103,11 +103,16 @@ class Alternative:
             link = link.parent
         return out[::-1]
 
-    def locate(self, s: float) -> tuple[int, float]:
-        """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
-        link: RouteLink | None = self.link
+    def link_at(self, s: float) -> RouteLink:
+        """The link of the route that holds arclength s (the first one for s before it)."""
+        link = self.link
         while link.parent is not None and link.start_s > s:
             link = link.parent
+        return link
+
+    def locate(self, s: float) -> tuple[int, float]:
+        """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
+        link = self.link_at(s)
         return link.edge, min(max(s - link.start_s, 0.0), link.length)
 
 

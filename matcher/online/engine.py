@@ -288,8 +288,6 @@ class OnlineMatcher:
         # late arrival
         bias = self.yaw_bias_rad_s
         dphi_dr = dphi_gyro - bias * m.dt_s if bias is not None and gyro_fresh else dphi_gyro
-        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if bias is not None else \
-            _UNKNOWN_BIAS_RATE_SIGMA
         self._gate_queue.append((m.t_ns, m.ds_m, dphi_dr))
         while self._gate_queue and self._gate_queue[0][0] < m.t_ns - _GATE_QUEUE_NS:
             _t, q_ds, q_dphi = self._gate_queue.popleft()
@@ -432,8 +430,6 @@ class OnlineMatcher:
             self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
         if num is not None:
             self._bias_num, self._bias_den = float(num[k]), float(den[k])
-        self.gate.heading_rate_sigma = _KNOWN_BIAS_RATE_SIGMA if \
-            self._bias_den >= _MIN_STILL_S else _UNKNOWN_BIAS_RATE_SIGMA
         self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
         if epoch:
             out.extend(self._epoch(t_list[-1], None))
@@ -498,6 +494,9 @@ class OnlineMatcher:
         epoch = self.fix_epoch_ns(fix) if self._has_can else fix.t_ns
         self._flush_gate_queue(epoch)
         self._lag_m = self._s_meas - self._s_at(epoch) if self._has_can else 0.0
+        # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
+        self.gate.heading_rate_sigma = _UNKNOWN_BIAS_RATE_SIGMA if \
+            self.yaw_bias_rad_s is None else _KNOWN_BIAS_RATE_SIGMA
         gated = self.gate.fix(fix)
         self.diagnostics.extend(self.gate.drain_diagnostics())
         if gated is None:
@@ -1023,10 +1022,7 @@ class OnlineMatcher:
         yet), whatever the alternatives say."""
         if offset >= max(_JUNCTION_SIGMAS * sigma_along, _JUNCTION_MIN_M):
             return False
-        link = alt.link
-        while link.parent is not None and link.start_s > s:
-            link = link.parent
-        parent = link.parent
+        parent = alt.link_at(s).parent
         return parent is not None and len(self.net.successors(parent.edge,
                                                               u_turn=self.config.u_turns)) > 1
 
@@ -1125,7 +1121,4 @@ _YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 def _driven_edges(alt: Alternative) -> list[int]:
     """The alternative's edges up to its current position (not the branches looked ahead)."""
-    link = alt.link
-    while link.parent is not None and link.start_s > alt.s:
-        link = link.parent
-    return route_edges(link, alt.origin_s)
+    return route_edges(alt.link_at(alt.s), alt.origin_s)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -102,6 +103,11 @@ class Daemon:
         if not self.stderr.closed:
             self.stderr.flush()
         return (self.tmp / "daemon.stderr").read_text()
+
+    def terminate(self, timeout: float = 30.0) -> int:
+        """SIGTERM, as systemd stops the service; the daemon's exit code."""
+        self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout=timeout)
 
     def close(self) -> None:
         if self.proc.poll() is None:

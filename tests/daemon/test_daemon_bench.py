@@ -141,8 +141,7 @@ def test_daemon_on_the_bench(tmp_path, private_netns):
         assert "restarting the recorder" in daemon.log()
 
         # SIGTERM: clean stop, every file finalised
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
         daemon.wait_note("STOPPING=1", timeout=2, alive=False)
         log = daemon.log()
         assert "<6>" in log and "Traceback" not in log  # journald priorities, no crash
@@ -195,8 +194,7 @@ def test_moving_trigger_keeps_only_the_drive(tmp_path, private_netns):
         assert daemon.status()["trigger"]["active"] is True
         speed_frames(0.0, 2.0)  # parked again: lapses after hold_s
         daemon.wait("trigger lapsed", lambda s: not s["trigger"]["active"])
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
     finally:
         sender.shutdown()
         daemon.close()
@@ -235,8 +233,7 @@ def test_retention_deletes_oldest_closed_files_while_recording(tmp_path, private
         status = daemon.wait("retention", lambda s: bus_frames(s) >= seq
                              and s["disk"]["deleted_files"] >= 3)
         written = status["recorder"]["files"]
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
     finally:
         sender.shutdown()
         daemon.close()

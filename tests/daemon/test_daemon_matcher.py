@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import signal
 import socket
 import threading
 import time
@@ -117,8 +116,7 @@ def test_daemon_matches_live_gnss(tmp_path):
         assert last["way_id"] == 1001  # Querstraße 1
         assert first["way_id"] == 1001 and first["t_ns"] <= last["t_ns"]
 
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
         stop.set()
         reader.join(2)
     finally:
@@ -173,8 +171,7 @@ def test_matcher_crash_never_stops_the_recording(tmp_path, monkeypatch):
         assert status["matcher"]["restarts"] >= 1
         assert "matcher bug" in status["matcher"]["last_error"]
         assert status["daemon"]["state"] == "running"
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
     finally:
         daemon.close()
         with contextlib.suppress(OSError):

@@ -41,8 +41,7 @@ socket = "run/status.sock"
         for sentence in sentences:
             gps.write(sentence)
         daemon.wait("recorded", lambda s: port(s).get("sentences", 0) >= 10)
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
     finally:
         daemon.close()
         if gps is not None:
@@ -90,8 +89,7 @@ socket = "run/status.sock"
         for sentence in more:
             gps.write(sentence)
         daemon.wait("recorded after reload", lambda s: port(s).get("sentences", 0) >= 5)
-        daemon.proc.send_signal(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=30) == 0, daemon.log()
+        assert daemon.terminate() == 0, daemon.log()
     finally:
         daemon.close()
         with contextlib.suppress(OSError):
