@@ -57,7 +57,7 @@ class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
     __slots__ = ("evidence_m", "fit_start", "last_fit", "link", "origin_s", "profile",
-                 "residuals", "route_cache", "s", "sum_r2")
+                 "profile_rank", "residuals", "route_cache", "s", "sum_r2")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -70,6 +70,9 @@ class Alternative:
         self.route_cache = None  # the engine's cached route profile
         self.fit_start = None  # the engine's last profile-fit parameters (warm start)
         self.last_fit = None  # the engine's last profile fit (method, at arclength, result)
+        # the last profile σ0 of this route or, for a new branch, of the route it branched
+        # from: which alternatives the engine fits first (∞: never fitted)
+        self.profile_rank = math.inf
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -79,6 +82,7 @@ class Alternative:
         child.origin_s = self.origin_s
         child.fit_start = self.fit_start
         child.last_fit = None  # a new route: its own fit
+        child.profile_rank = self.profile_rank
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

@@ -620,6 +620,8 @@ class OnlineMatcher:
             alt.add_residual(self._s_meas, r2, cfg.window_m)
         if g is not None:  # a fix this far from a route excludes it at once
             alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
+        else:
+            alts = self._dead_reckoning_consistent(alts, t_ns, hard_gate)
         if g is not None and (not alts or min(a.sigma0 for a in alts) > lost_gate):
             self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
                                                "no route alternative fits the fix: "
@@ -638,6 +640,29 @@ class OnlineMatcher:
         self.alternatives = alts
         self._on_two_way = bool(self.net.edge_reverse[alts[0].link.edge] >= 0)
         return [self._output(t_ns, alts, method)]
+
+    def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
+                                   gate_m: float) -> list[Alternative]:
+        """Between accepted fixes (an outage, or fixes the gate refuses) the GNSS-anchored
+        dead reckoning stands in for them (§4: bridging): a route whose position is further
+        from it than the dead reckoning can have drifted, or than the hard gate, is not
+        where the car is. Without this the coordinate residuals, frozen at the last fix,
+        cannot tell the branches passed during the bridge apart. (Keeps all when none
+        passes: the dead reckoning is not evidence against every route at once.)"""
+        gate = self.gate
+        if not gate.heading_known or len(alts) < 2:
+            return alts
+        x, y, _phi = gate.dead_reckoned
+        # the gate's dead reckoning runs the queue's length behind the wheels
+        queued = self._gate_queue[0][0] if self._gate_queue else t_ns
+        lag = self._s_meas - self._s_at(queued)
+        limit = max(gate_m, gate.dead_reckoning_tolerance_m(queued))
+        keep = []
+        for a in alts:
+            px, py, _h = self._geometry.position(*a.locate(a.s - lag))
+            if math.hypot(px - x, py - y) <= limit:
+                keep.append(a)
+        return keep or alts
 
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
@@ -720,8 +745,17 @@ class OnlineMatcher:
         # the measured profile ends a half window behind the car (two-sided smoothing), so a
         # branch's own evidence in it starts that much later than on the coordinates
         evidence = cfg.min_evidence_m + cfg.half_window_m
-        # alternatives hopeless on coordinates are not worth a profile fit
-        cand = self._coordinate_decide(alts)[: _MAX_PROFILE_FITS]
+        # alternatives hopeless on coordinates are not worth a profile fit; of the others,
+        # fit those whose route (or the route they branched from) matched best last time:
+        # routes that share their fixes, behind a junction or while the fixes are refused,
+        # have equal coordinate residuals, and that order would pick among them blindly
+        survivors = sorted(self._coordinate_decide(alts),
+                           key=lambda a: (a.profile_rank, a.sigma0))
+        cand = survivors[:_MAX_PROFILE_FITS]
+        # a branch not fitted yet has no verdict against it: it waits for its turn
+        waiting = [a for a in survivors[_MAX_PROFILE_FITS:] if a.evidence_m < evidence]
+        for a in waiting:
+            a.profile = None
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
         measured: tuple[np.ndarray, np.ndarray] | None = None
@@ -739,6 +773,8 @@ class OnlineMatcher:
                     if measured is not None else None
                 a.last_fit = (method, self._s_meas, a.profile) if a.profile is not None \
                     else None
+            if a.profile is not None:
+                a.profile_rank = a.profile.sigma0
             if a.profile is not None and a.profile.plausible:
                 fitted.append(a)
             elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
@@ -746,7 +782,7 @@ class OnlineMatcher:
                 # branch): the coordinates, which it passed, decide alone
                 unfitted.append(a)
         if not fitted:
-            return cand
+            return cand + waiting
         fitted.sort(key=lambda a: a.profile.sigma0)
         floor = _PROFILE_SIGMA_FLOOR[method]
         s_min = max(fitted[0].profile.sigma0, floor)
@@ -754,7 +790,7 @@ class OnlineMatcher:
                 if a.evidence_m < evidence
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
-        return keep + unfitted
+        return keep + unfitted + waiting
 
     # ------------------------------------------------------------------ profile match
 

@@ -175,17 +175,25 @@ class GnssGate:
             return cfg.increment_tolerance_m
         return max(cfg.increment_tolerance_m, 3.0 * 1.4826 * statistics.median(noise))
 
-    def _check_dr(self, fix: GnssFix, x: float, y: float) -> bool:
-        """Continuous plausibility check against the dead reckoning (§4, for integrity)."""
+    def dead_reckoning_tolerance_m(self, t_ns: int, floor_m: float | None = None) -> float:
+        """How far the dead-reckoned position may be from the truth at host time ``t_ns``:
+        ``floor_m`` (default ``dr_tolerance_m``) plus the growth with the distance bridged
+        since the last accepted fix and, for a heading-rate error ε, ½·ε·t·d."""
         cfg = self.config
         bridged = self._dr.distance
-        off = math.hypot(x - self._dr.x, y - self._dr.y)
         last = self._last_accepted
-        elapsed = (fix.t_ns - last.t_ns) * 1e-9 if last is not None else 0.0
+        elapsed = (t_ns - last.t_ns) * 1e-9 if last is not None else 0.0
         # a heading-rate error ε turns the dead reckoning by ε·t, which puts it ½·ε·t·d off
         # after d metres: with an unknown gyro bias that soon exceeds any fixed bound
-        tol = (max(cfg.dr_tolerance_m, 2.0 * self._sigma(fix)) + cfg.dr_tolerance_per_m * bridged
-               + 0.5 * self.heading_rate_sigma * elapsed * bridged)
+        floor = cfg.dr_tolerance_m if floor_m is None else max(cfg.dr_tolerance_m, floor_m)
+        return (floor + cfg.dr_tolerance_per_m * bridged
+                + 0.5 * self.heading_rate_sigma * elapsed * bridged)
+
+    def _check_dr(self, fix: GnssFix, x: float, y: float) -> bool:
+        """Continuous plausibility check against the dead reckoning (§4, for integrity)."""
+        off = math.hypot(x - self._dr.x, y - self._dr.y)
+        bridged = self._dr.distance
+        tol = self.dead_reckoning_tolerance_m(fix.t_ns, 2.0 * self._sigma(fix))
         if off > tol:
             self._reject(fix, "gnss_dr_inconsistent", f"{off:.1f} m from the dead-reckoned "
                          f"position (tolerance {tol:.1f} m)", offset_m=off, bridged_m=bridged)

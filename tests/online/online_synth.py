@@ -59,9 +59,11 @@ def path_from_curvature(segments: list[tuple[float, float]], step: float = 0.05,
 def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: float = 0.0,
                 wheel_scale: float = 1.0, gnss_sigma: float = 0.0, gnss_latency_s: float = 0.0,
                 utc_minus_host_s: float = 0.0, gnss_hz: float = 10.0, can: bool = True,
-                seed: int = 1, with_course: bool = True, stand_s: float = 0.0) -> dict:
+                seed: int = 1, with_course: bool = True, stand_s: float = 0.0,
+                outage_s: tuple[float, float] | None = None) -> dict:
     """Drive ``p`` at constant ``speed`` after standing ``stand_s`` seconds at its start;
-    returns the truth (t, s, x, y, phi) at the CAN rate."""
+    no fixes in the ``outage_s`` interval (a tunnel); returns the truth (t, s, x, y, phi) at
+    the CAN rate."""
     rng = np.random.default_rng(seed)
     # GNSS error: slowly varying (AR(1), τ = 30 s) as real receivers show, plus small white
     # noise; increments between fixes stay good (§2), positions wander by ``gnss_sigma``
@@ -112,6 +114,8 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
             white = rng.normal(0, 0.05 if gnss_sigma else 0.0, 2)
             xf = float(np.interp(sf, p.s, p.x)) + err[0] + white[0]
             yf = float(np.interp(sf, p.s, p.y)) + err[1] + white[1]
+            if outage_s is not None and outage_s[0] <= tf < outage_s[1]:
+                continue
             lon, lat = to_lonlat(np.array(xf), np.array(yf))
             ph = float(np.interp(sf, p.s, p.phi))
             course = (90.0 - math.degrees(ph)) % 360.0

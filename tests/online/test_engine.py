@@ -20,11 +20,12 @@ from matcher.roadmap import load_map
 
 
 def _run(tmp_path, *, can=True, gyro_bias=0.5, method="auto", seed=1, window=300.0,
-         stand_s=0.0):
+         stand_s=0.0, outage_s=None):
     main, forward = branch_scenario(tmp_path / "map")
     rec = tmp_path / "drive.mcap"
     truth = write_drive(rec, main, speed=10.0, gyro_bias_dps=gyro_bias, wheel_scale=1.01,
-                        gnss_sigma=1.5, gnss_hz=1.0, can=can, seed=seed, stand_s=stand_s)
+                        gnss_sigma=1.5, gnss_hz=1.0, can=can, seed=seed, stand_s=stand_s,
+                        outage_s=outage_s)
     net = load_map(tmp_path / "map")
     # the synthetic car drives the centreline itself: no lane offset
     engine = OnlineMatcher(net, EngineConfig(method=method, window_m=window, lane_offset_m=0.0))
@@ -97,6 +98,63 @@ def test_cheap_sensors_bias_from_standstill_heading_image(tmp_path):
 
 
 @pytest.mark.slow
+def test_outage_through_the_junction_is_bridged_by_dead_reckoning(tmp_path):
+    """No fixes from 60 m before the junction to 170 m past it: the GNSS-anchored dead
+    reckoning stands in for them and excludes the side road once it has left the car's
+    dead-reckoned position, so the car stays on the main road through the outage."""
+    stand_s = 5.0
+    outage = (stand_s + (JUNCTION_S - 60.0) / 10.0, stand_s + (JUNCTION_S + 170.0) / 10.0)
+    net, _engine, outs, truth, forward = _run(tmp_path, stand_s=stand_s, outage_s=outage)
+    err = _errors(net, outs, truth)
+    side = set(forward[2])
+    in_outage = [(s, m) for (s, _, _), m in zip(err, outs, strict=True)
+                 if JUNCTION_S < s < JUNCTION_S + 170.0]
+    assert len(in_outage) >= 15  # dead-reckoning epochs every 10 m
+    assert all(m.edge_id not in side for _s, m in in_outage)
+    # the side road has gone before the outage ends
+    first_decided = next(s for s, m in in_outage if m.decided)
+    assert first_decided - JUNCTION_S <= 100.0
+    assert float(np.max(np.abs(err[(err[:, 0] > JUNCTION_S) & (err[:, 0] < JUNCTION_S + 170.0),
+                                  1]))) <= 3.0
+
+
+@pytest.mark.slow
+def test_dead_reckoning_excludes_a_route_far_from_it(tmp_path):
+    """The bridging test itself: 100 m into an outage past the junction, a route placed on
+    the side road (which left the main road there) is refused, the main road kept."""
+    from matcher.online.alternatives import Alternative
+
+    main, forward = branch_scenario(tmp_path / "map")
+    rec = tmp_path / "drive.mcap"
+    stand_s = 5.0
+    outage = (stand_s + (JUNCTION_S - 60.0) / 10.0, stand_s + (JUNCTION_S + 170.0) / 10.0)
+    write_drive(rec, main, speed=10.0, gyro_bias_dps=0.5, wheel_scale=1.01, gnss_sigma=1.5,
+                gnss_hz=1.0, seed=1, stand_s=stand_s, outage_s=outage)
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net, EngineConfig(lane_offset_m=0.0))
+    decoder = MeasurementDecoder(profile_for(rec, None))
+    stop_ns = T0_NS + round((stand_s + (JUNCTION_S + 100.0) / 10.0) * 1e9)
+    t_ns = T0_NS
+    for record in iter_recording(rec):
+        if record.t_ns > stop_ns:
+            break
+        for m in decoder.decode(record):
+            engine.feed(m)
+        t_ns = record.t_ns
+    on_main = engine.alternatives[0]
+    link = on_main.link
+    while link.edge != forward[0][-1]:  # back to the last edge before the junction
+        link = link.parent
+    on_side = Alternative(link, on_main.s)
+    for arc in forward[2]:
+        on_side = on_side.branch(arc, float(net.edge_length[arc]))
+    on_side.s = on_main.s
+    assert on_side.locate(on_side.s)[0] in forward[2]
+    kept = engine._dead_reckoning_consistent([on_main, on_side], t_ns, 20.0)
+    assert kept == [on_main]
+
+
+@pytest.mark.slow
 def test_decided_before_the_junction_undecided_just_after(tmp_path):
     """``decided`` speaks about where the car is now: the branches the engine already looks
     ahead into (55 m before the junction) are one position, not a doubt; just past the
@@ -157,3 +215,26 @@ def test_not_decided_within_the_along_uncertainty_past_a_branching_junction(tmp_
     assert engine._just_past_junction(alt, junction + 1.0, 1.0, sigma_along=0.0)  # 5 m floor
     node = alt.link.start_s  # the node between the first and second edge: no branching
     assert not engine._just_past_junction(alt, node + 1.0, 1.0, sigma_along=0.5)
+
+
+@pytest.mark.slow
+def test_young_branches_beyond_the_fit_budget_wait_for_their_turn(tmp_path):
+    """Only a few alternatives get a profile fit per epoch; the others are not dropped for
+    want of one while they are too young to judge, and a new branch is ranked for fitting
+    by the route it branched from."""
+    from matcher.online.alternatives import Alternative
+
+    _net, engine, _outs, _truth, _forward = _run(tmp_path, stand_s=5.0)
+    best = engine.alternatives[0]
+    assert math.isfinite(best.profile_rank)
+    young = []
+    for _ in range(7):
+        parent = Alternative(best.link.parent, best.s)
+        parent.residuals, parent.sum_r2 = best.residuals.copy(), best.sum_r2
+        parent.profile_rank = best.profile_rank
+        child = parent.branch(best.link.edge, best.link.length)
+        child.s = best.s
+        assert child.profile_rank == best.profile_rank
+        young.append(child)
+    kept = engine._profile_decide(young, "heading")
+    assert len(kept) == len(young)
