@@ -751,36 +751,36 @@ class OnlineMatcher:
         # have equal coordinate residuals, and that order would pick among them blindly
         survivors = sorted(self._coordinate_decide(alts),
                            key=lambda a: (a.profile_rank, a.sigma0))
-        cand = survivors[:_MAX_PROFILE_FITS]
+        # routes that are one up to the car and differ only in the junctions looked ahead
+        # match the window alike (it lies behind the car): one fit serves them all
+        groups: dict[int, list[Alternative]] = {}
+        for a in survivors:
+            groups.setdefault(id(a.link_at(a.s)), []).append(a)
+        ordered = list(groups.values())
+        cand = [a for group in ordered[:_MAX_PROFILE_FITS] for a in group]
         # a branch not fitted yet has no verdict against it: it waits for its turn
-        waiting = [a for a in survivors[_MAX_PROFILE_FITS:] if a.evidence_m < evidence]
+        waiting = [a for group in ordered[_MAX_PROFILE_FITS:] for a in group
+                   if a.evidence_m < evidence]
         for a in waiting:
             a.profile = None
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
-        measured: tuple[np.ndarray, np.ndarray] | None = None
-        for a in cand:
-            recent = a.last_fit
-            if recent is not None and recent[0] == method and \
-                    self._s_meas - recent[1] < _PROFILE_REFIT_M:
-                # the window moved by less than a few metres since this alternative's last
-                # fit (high-rate GNSS): carry that fit forward instead of refitting
-                a.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
-            else:
-                if measured is None:
-                    measured = self._measured_profile(method)
-                a.profile = self._profile_fit(a, method, measured) \
-                    if measured is not None else None
-                a.last_fit = (method, self._s_meas, a.profile) if a.profile is not None \
-                    else None
-            if a.profile is not None:
-                a.profile_rank = a.profile.sigma0
-            if a.profile is not None and a.profile.plausible:
-                fitted.append(a)
-            elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
-                # no verdict from the profile (too short, no convergence, or a young
-                # branch): the coordinates, which it passed, decide alone
-                unfitted.append(a)
+        measured: list[tuple[np.ndarray, np.ndarray] | None] = []  # made on first need
+        for group in ordered[:_MAX_PROFILE_FITS]:
+            head = group[0]
+            self._fit_or_carry(head, method, measured)
+            for a in group:
+                if a is not head:
+                    a.profile, a.last_fit, a.fit_start = head.profile, head.last_fit, \
+                        head.fit_start
+                if a.profile is not None:
+                    a.profile_rank = a.profile.sigma0
+                if a.profile is not None and a.profile.plausible:
+                    fitted.append(a)
+                elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
+                    # no verdict from the profile (too short, no convergence, or a young
+                    # branch): the coordinates, which it passed, decide alone
+                    unfitted.append(a)
         if not fitted:
             return cand + waiting
         fitted.sort(key=lambda a: a.profile.sigma0)
@@ -791,6 +791,22 @@ class OnlineMatcher:
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
         return keep + unfitted + waiting
+
+    def _fit_or_carry(self, alt: Alternative, method: str,
+                      measured: list[tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Set ``alt.profile``: its last fit carried forward when the window moved by less
+        than ``_PROFILE_REFIT_M`` since (high-rate GNSS), else a new fit against the
+        measured profile (made once per epoch into ``measured``)."""
+        recent = alt.last_fit
+        if recent is not None and recent[0] == method and \
+                self._s_meas - recent[1] < _PROFILE_REFIT_M:
+            alt.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
+            return
+        if not measured:
+            measured.append(self._measured_profile(method))
+        alt.profile = self._profile_fit(alt, method, measured[0]) \
+            if measured[0] is not None else None
+        alt.last_fit = (method, self._s_meas, alt.profile) if alt.profile is not None else None
 
     # ------------------------------------------------------------------ profile match
 

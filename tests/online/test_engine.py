@@ -238,3 +238,19 @@ def test_young_branches_beyond_the_fit_budget_wait_for_their_turn(tmp_path):
         young.append(child)
     kept = engine._profile_decide(young, "heading")
     assert len(kept) == len(young)
+
+
+@pytest.mark.slow
+def test_routes_differing_only_ahead_share_one_profile_fit(tmp_path):
+    """Branches looked ahead into are one route up to the car: the window behind it matches
+    them alike, so they get the same fit and spend one of the epoch's fits, not two."""
+    net, engine, _outs, _truth, _forward = _run(tmp_path, stand_s=5.0)
+    best = engine.alternatives[0]
+    successors = [int(e) for e in net.successors(best.link.edge, u_turn=True)]
+    assert len(successors) >= 2
+    ahead = [best.branch(e, float(net.edge_length[e])) for e in successors[:2]]
+    for a in ahead:
+        a.last_fit = None  # force a fit this epoch
+    kept = engine._profile_decide(ahead, "heading")
+    assert len(kept) == 2
+    assert ahead[0].profile is not None and ahead[0].profile is ahead[1].profile
