@@ -110,6 +110,10 @@ _SYNCED_CLOCK_NS = 1_000_000_000
 _TURN_BASE_M = 40.0
 _MAX_TURN_MISMATCH = math.radians(60.0)
 _MAX_HEADING_MISMATCH = math.radians(60.0)
+#: where along the route the turn test looks, around the alternative's position: in a
+#: hairpin the polygon turns 180° within metres where the car, cutting the corner, has
+#: turned 90°, so a position a few metres off must not fail the test
+_TURN_SLACKS_M = (0.0, -5.0, 5.0, -10.0, 10.0)
 #: a shorter fix-to-fix displacement has no usable direction
 _MIN_DISPLACEMENT_M = 3.0
 #: fine uniform grid of the profiles (Savitzky–Golay local cubic, §3)
@@ -689,20 +693,29 @@ class OnlineMatcher:
         dr_heading = self.gate.dead_reckoned[2] if self.gate.heading_known else None
         keep = []
         for a in alts:
-            if a.evidence_m < base:
-                keep.append(a)
-                continue
-            h1 = self._geometry.position(*a.locate(a.s))[2]
-            h0 = self._geometry.position(*a.locate(a.s - base))[2]
-            # the route's turn, unwrapped by the measured one (turns above 180° are rare)
-            miss = math.remainder((h1 - h0) - turned, math.tau)
-            # and the absolute direction against the GNSS-anchored dead reckoning: the
-            # reverse lane turns like the right one but points the other way
-            wrong_way = dr_heading is not None and abs(
-                math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
-            if abs(miss) <= _MAX_TURN_MISMATCH and not wrong_way:
+            if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                 keep.append(a)
         return keep or alts
+
+    def _turns_like_near(self, alt: Alternative, base: float, turned: float,
+                         dr_heading: float | None) -> bool:
+        """:meth:`_turns_like` at the alternative's position or a few metres off it."""
+        return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
+                   for slack in _TURN_SLACKS_M)
+
+    def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
+                    dr_heading: float | None) -> bool:
+        """The route at arclength s turned by ``turned`` (rad) over the last ``base`` metres,
+        as the vehicle did, and points the way the dead reckoning does."""
+        h1 = self._geometry.position(*alt.locate(s))[2]
+        h0 = self._geometry.position(*alt.locate(s - base))[2]
+        # the route's turn, unwrapped by the measured one (turns above 180° are rare)
+        miss = math.remainder((h1 - h0) - turned, math.tau)
+        # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
+        # lane turns like the right one but points the other way
+        wrong_way = dr_heading is not None and abs(
+            math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
+        return abs(miss) <= _MAX_TURN_MISMATCH and not wrong_way
 
     def _merge(self, alts: list[Alternative]) -> list[Alternative]:
         """One alternative per position: routes reaching the same edge and offset by different

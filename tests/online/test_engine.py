@@ -254,3 +254,37 @@ def test_routes_differing_only_ahead_share_one_profile_fit(tmp_path):
     kept = engine._profile_decide(ahead, "heading")
     assert len(kept) == 2
     assert ahead[0].profile is not None and ahead[0].profile is ahead[1].profile
+
+
+def test_turn_test_allows_a_few_metres_of_position_error_in_a_hairpin(tmp_path):
+    """In a hairpin the map's polygon turns 180° within a few metres while the car, cutting
+    the corner, has turned about 90° there: the turn test looks a few metres around the
+    route position before it calls the route inconsistent; a straight road still fails."""
+    from online_synth import path_from_curvature, write_network
+
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    hairpin = path_from_curvature([(100, 0), (math.pi * 12.0, 1 / 12.0), (100, 0)])
+    straight = path_from_curvature([(100, 0), (150, 0)], x0=0.0, y0=-200.0)
+    forward = write_network(tmp_path / "map", [np.column_stack((p.x, p.y))
+                                               for p in (hairpin, straight)], node_step=20.0)
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+
+    def route(arcs):
+        link = None
+        for arc in arcs:
+            start = 0.0 if link is None else link.start_s + link.length
+            link = RouteLink(arc, start, float(net.edge_length[arc]), link)
+        return Alternative(link, 0.0)
+
+    on_hairpin, on_straight = route(forward[0]), route(forward[1])
+    # the car is 3 m before the apex, so it has turned 76°; the route position is 6 m ahead,
+    # where the 20 m polygon already heads 143°
+    car_s = 100.0 + math.pi * 6.0 - 3.0
+    turned = (car_s - 100.0) / 12.0
+    base = 40.0
+    on_hairpin.s = on_straight.s = car_s + 6.0
+    assert not engine._turns_like(on_hairpin, on_hairpin.s, base, turned, turned)
+    assert engine._turns_like_near(on_hairpin, base, turned, turned)
+    assert not engine._turns_like_near(on_straight, base, turned, turned)
