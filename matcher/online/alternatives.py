@@ -91,6 +91,16 @@ class Alternative:
         while self.residuals and self.residuals[0][0] < s_measured - window_m:
             self.sum_r2 -= self.residuals.popleft()[1]
 
+    def recent_rms(self, s_from: float) -> float:
+        """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
+        total, n = 0.0, 0
+        for s_measured, r2 in reversed(self.residuals):
+            if s_measured < s_from:
+                break
+            total += r2
+            n += 1
+        return math.sqrt(total / n) if n else math.inf
+
     @property
     def sigma0(self) -> float:
         n = len(self.residuals)

@@ -148,6 +148,11 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
+#: the fixes over this distance decide between the profile's best and a rival when they
+#: fit the rival this many times better, and by more than these metres RMS
+_RECENT_M = 20.0
+_RECENT_RATIO = 1.5
+_RECENT_MIN_M = 2.0
 #: an output this close past a branching junction (σ multiples, and at least metres) is not
 #: decided: which road the car is on depends on which side of the junction it is
 _JUNCTION_SIGMAS = 3.0
@@ -803,7 +808,20 @@ class OnlineMatcher:
                 if a.evidence_m < evidence
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
-        return keep + unfitted + waiting
+        return self._recent_fit_first(keep + unfitted + waiting)
+
+    def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
+        """Put first an alternative whose fixes over the last ``_RECENT_M`` fit far better
+        than the profile's best. Just past a junction the branches share their window and
+        the profile still sees only the shared part (it ends a half window behind the car),
+        while the latest fixes already tell the branches apart."""
+        if len(alts) < 2:
+            return alts
+        recent = [a.recent_rms(self._s_meas - _RECENT_M) for a in alts]
+        k = int(np.argmin(recent))
+        if k and recent[k] * _RECENT_RATIO < recent[0] and recent[0] - recent[k] > _RECENT_MIN_M:
+            alts.insert(0, alts.pop(k))
+        return alts
 
     def _fit_or_carry(self, alt: Alternative, method: str,
                       measured: list[tuple[np.ndarray, np.ndarray] | None]) -> None:

@@ -288,3 +288,29 @@ def test_turn_test_allows_a_few_metres_of_position_error_in_a_hairpin(tmp_path):
     assert not engine._turns_like(on_hairpin, on_hairpin.s, base, turned, turned)
     assert engine._turns_like_near(on_hairpin, base, turned, turned)
     assert not engine._turns_like_near(on_straight, base, turned, turned)
+
+
+def test_the_latest_fixes_decide_between_branches_the_profile_cannot_see_yet(tmp_path):
+    """Past a junction both branches share the window the profile sees; when the fixes of
+    the last 20 m fit a rival clearly better than the profile's best, the rival goes first."""
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    _main, forward = branch_scenario(tmp_path / "map")
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+    engine._s_meas = 400.0
+
+    def alternative(edge, recent_m):
+        a = Alternative(RouteLink(edge, 0.0, float(net.edge_length[edge]), None), 10.0)
+        for s in np.arange(100.0, 380.0, 10.0):  # the shared history: a metre off
+            a.add_residual(float(s), 1.0, 300.0)
+        for s in (385.0, 392.0, 399.0):
+            a.add_residual(s, recent_m ** 2, 300.0)
+        return a
+
+    profile_best, rival = alternative(forward[2][0], 6.0), alternative(forward[1][0], 1.0)
+    assert engine._recent_fit_first([profile_best, rival]) == [rival, profile_best]
+    close = alternative(forward[1][0], 5.0)  # not clearly better: the profile's order stays
+    assert engine._recent_fit_first([profile_best, close]) == [profile_best, close]
+    assert rival.recent_rms(380.0) == pytest.approx(1.0)
+    assert math.isinf(rival.recent_rms(401.0))
