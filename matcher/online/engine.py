@@ -148,6 +148,8 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
+#: accepted fixes before the dead reckoning alone may re-initialise the candidate set
+_DR_RELOCALISE_AFTER_FIXES = 10
 #: the fixes over this distance decide between the profile's best and a rival when they
 #: fit the rival this many times better, and by more than these metres RMS
 _RECENT_M = 20.0
@@ -522,21 +524,30 @@ class OnlineMatcher:
     # ------------------------------------------------------------------ epoch
 
     def _init_alternatives(self, g: GatedFix) -> None:
+        moving = self._displacement is not None and \
+            math.hypot(*self._displacement) >= _MIN_DISPLACEMENT_M
+        self._place_alternatives(g.x, g.y, g.heading if moving else None)
+
+    def _place_alternatives(self, x: float, y: float, heading: float | None,
+                            ahead_m: float = 0.0) -> None:
+        """A fresh candidate set on the roads around (x, y), pointing within 75° of
+        ``heading`` when it is known, ``ahead_m`` further along than (x, y); the best
+        alternative's route so far is kept for :meth:`route`."""
         cfg = self.config
-        hits = self.net.index.query(g.x, g.y, cfg.search_radius_m)
+        hits = self.net.index.query(x, y, cfg.search_radius_m)
         if hits.edge.size == 0:
-            hits = self.net.index.query(g.x, g.y, 3 * cfg.search_radius_m)
+            hits = self.net.index.query(x, y, 3 * cfg.search_radius_m)
         order = np.argsort(hits.distance)
         alts = []
         for k in order[: cfg.max_alternatives]:
             e = int(hits.edge[k])
-            if g.heading is not None and self._displacement is not None and \
-                    math.hypot(*self._displacement) >= _MIN_DISPLACEMENT_M:
-                dh = abs(math.remainder(float(hits.heading[k]) - g.heading, math.tau))
+            if heading is not None:
+                dh = abs(math.remainder(float(hits.heading[k]) - heading, math.tau))
                 if dh > math.radians(75):
                     continue
-            alt = Alternative(RouteLink(e, 0.0, float(self.net.edge_length[e]), None),
-                              float(hits.offset[k]))
+            length = float(self.net.edge_length[e])
+            alt = Alternative(RouteLink(e, 0.0, length, None),
+                              min(float(hits.offset[k]) + ahead_m, length))
             alts.append(alt)
         if self.alternatives:
             best = min(self.alternatives, key=lambda a: a.sigma0)
@@ -631,6 +642,8 @@ class OnlineMatcher:
             alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
         else:
             alts = self._dead_reckoning_consistent(alts, t_ns, hard_gate)
+            if not alts:
+                return []
         if g is not None and (not alts or min(a.sigma0 for a in alts) > lost_gate):
             self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
                                                "no route alternative fits the fix: "
@@ -656,12 +669,13 @@ class OnlineMatcher:
         dead reckoning stands in for them (§4: bridging): a route whose position is further
         from it than the dead reckoning can have drifted, or than the hard gate, is not
         where the car is. Without this the coordinate residuals, frozen at the last fix,
-        cannot tell the branches passed during the bridge apart. (Keeps all when none
-        passes: the dead reckoning is not evidence against every route at once.)"""
+        cannot tell the branches passed during the bridge apart. When no route passes, the
+        candidate set starts afresh around the dead-reckoned position (and the epoch has
+        no output)."""
         gate = self.gate
-        if not gate.heading_known or len(alts) < 2:
+        if not gate.heading_known:
             return alts
-        x, y, _phi = gate.dead_reckoned
+        x, y, phi = gate.dead_reckoned
         # the gate's dead reckoning runs the queue's length behind the wheels
         queued = self._gate_queue[0][0] if self._gate_queue else t_ns
         lag = self._s_meas - self._s_at(queued)
@@ -671,7 +685,16 @@ class OnlineMatcher:
             px, py, _h = self._geometry.position(*a.locate(a.s - lag))
             if math.hypot(px - x, py - y) <= limit:
                 keep.append(a)
-        return keep or alts
+        if keep:
+            return keep
+        if gate.accepted < _DR_RELOCALISE_AFTER_FIXES:
+            return alts  # a dead reckoning anchored on a handful of fixes is no evidence
+        # no route is where the dead reckoning is: start afresh there, as on a fix
+        self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                           "no route alternative near the dead-reckoned "
+                                           "position: re-initialising the candidate set"))
+        self._place_alternatives(x, y, phi, ahead_m=lag)
+        return []
 
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's

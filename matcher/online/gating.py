@@ -36,14 +36,27 @@ class GateConfig:
     dr_tolerance_m: float = 3.0  # continuous check against dead reckoning …
     dr_tolerance_per_m: float = 0.03  # … growing with the distance bridged
     standstill_distance_m: float = 0.02  # wheel distance per interval below which we stand
-    # consecutive fixes with good increments that disagree with the dead reckoning before
-    # the gate re-anchors on them: many after a rejected jump (the solution jumped and kept
-    # good increments), few when the disagreement grew gradually (the dead reckoning
-    # drifted: unknown gyro bias, a poor start heading)
-    reanchor_after: int = 10
-    reanchor_after_drift: int = 5
+    # how long fixes with good increments must disagree with the dead reckoning before the
+    # gate re-anchors on them: long after a rejected jump (the solution jumped and kept good
+    # increments), short when the disagreement grew gradually (the dead reckoning drifted:
+    # unknown gyro bias, a poor start heading). Seconds, not fixes: at 10 Hz ten fixes are
+    # one second, shorter than a multipath or correction glitch lasts
+    reanchor_after_s: float = 9.0
+    reanchor_after_drift_s: float = 4.0
     scale_min_increment_m: float = 2.0  # calibrate the wheel scale only on real motion
     scale_memory_m: float = 5_000.0  # exponential memory of the scale estimate
+
+
+#: heading sources (§4): a chord between fixes shorter than this is no direction (m); its
+#: σ is the increment noise over its length (this noise until the noise is measured, and at
+#: least the floor, m); a course over ground below this speed is none (m/s); its σ is
+#: a floor plus the speed noise over the speed (rad, m/s)
+_MIN_CHORD_M = 1.0
+_DEFAULT_CHORD_NOISE_M = 0.5
+_MIN_CHORD_NOISE_M = 0.05
+_MIN_COURSE_SPEED_MPS = 3.0
+_COURSE_SIGMA_RAD = math.radians(1.0)
+_COURSE_SIGMA_MPS = 0.2
 
 
 @dataclass(frozen=True)
@@ -131,8 +144,10 @@ class GnssGate:
         self._step = _Interval()  # odometry since the previous valid fix
         self._prev_fix: tuple[int, float, float] | None = None
         self._consecutive = False  # no fix rejected since the last accepted one
-        self._agreeing = 0  # consecutive fixes passing the increment test
+        self._agreeing = 0  # consecutive fixes passing the increment test …
+        self._agreeing_since: int | None = None  # … since this fix time (ns)
         self._dr_heading_known = False  # no DR check before the first fused heading
+        self._heading_sigma = math.pi  # σ of the fused heading at the last accepted fix
         self._jump_seen = False  # a jump was rejected since the last accepted fix
         #: σ of the heading rate fed with the odometry (rad/s): the owner lowers it once the
         #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
@@ -278,19 +293,23 @@ class GnssGate:
                 # dead reckoning disagrees, it is the dead reckoning (gyro bias, heading) that
                 # drifted: re-anchor on GNSS rather than bridge forever
                 if prev is not None and not standstill:
+                    if not self._agreeing:
+                        self._agreeing_since = fix.t_ns
                     self._agreeing += 1
                 if not standstill and self._dr_heading_known and not self._check_dr(fix, x, y):
                     # never re-anchor an uncorrected solution against a corrected past: a
                     # DGPS correction drop-out jumps 45–70 m and stays (§2)
                     downgrade = last.fix.quality.is_corrected and not corrected
-                    needed = cfg.reanchor_after if self._jump_seen else \
-                        cfg.reanchor_after_drift
-                    if self._agreeing < needed or downgrade:
+                    needed = cfg.reanchor_after_s if self._jump_seen else \
+                        cfg.reanchor_after_drift_s
+                    agreed_s = 0.0 if not self._agreeing else \
+                        (fix.t_ns - self._agreeing_since) * 1e-9
+                    if agreed_s < needed or downgrade:
                         return None
                     self.diagnostics.append(Diagnostic(
                         fix.t_ns, self.source, "gnss_reanchor", f"{self._agreeing} consistent "
-                        "fixes disagree with dead reckoning: re-anchored on GNSS",
-                        {"port": fix.port}))
+                        f"fixes over {agreed_s:.1f} s disagree with dead reckoning: "
+                        "re-anchored on GNSS", {"port": fix.port}))
                     self.rejected -= 1  # counted by _check_dr, but accepted after all
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
                     self._calibrate(self._debiased_increment(d_step),
@@ -327,23 +346,51 @@ class GnssGate:
 
     def _heading(self, fix: GnssFix, x: float, y: float, prev: tuple[int, float, float] | None,
                  step: _Interval, standstill: bool) -> float | None:
-        """Fused tangent heading (§4): the chord from the previous fix plus α/2 of the wheels'
-        or gyro's turn over that interval; the receiver's course when the chord is too short;
-        the last heading while standing."""
+        """Fused tangent heading (§4): the dead-reckoned heading, the chord from the previous
+        fix plus α/2 of the wheels' or gyro's turn over that interval, and the receiver's
+        course, each weighted by its variance; the last heading while standing.
+
+        Weighting, not picking the first usable one, because at a high fix rate the chord is
+        a few decimetres, as long as the position noise, and points anywhere (its error is
+        about noise/length), while the gyro-propagated heading drifts only by the heading-rate
+        error since the last fix."""
         last = self._last_accepted
         if standstill:
             return None if last is None else last.heading
+        measured: list[tuple[float, float]] = []  # (heading, σ) in rad
+        noise = self._increment_noise
+        chord_noise = 1.4826 * statistics.median(noise) if len(noise) >= 3 else \
+            _DEFAULT_CHORD_NOISE_M
+        chord_noise = max(chord_noise, _MIN_CHORD_NOISE_M)
         if prev is not None and step.steps > 0:
             dx, dy = x - prev[1], y - prev[2]
-            if math.hypot(dx, dy) >= 1.0:  # long enough a base for a direction
-                return tangent_heading(math.atan2(dy, dx), step.dphi)
-        if fix.course_deg is not None and (fix.speed_mps or 0.0) > 3.0:
-            return math.radians(90.0 - fix.course_deg)
-        if last is not None and prev is not None and prev[0] == last.t_ns:
+            chord = math.hypot(dx, dy)
+            if chord >= _MIN_CHORD_M:
+                measured.append((tangent_heading(math.atan2(dy, dx), step.dphi),
+                                 chord_noise / chord))
+        elif last is not None and prev is not None and prev[0] == last.t_ns:
             dx, dy = x - last.x, y - last.y
-            if math.hypot(dx, dy) >= 1.0:
-                return math.atan2(dy, dx)
-        return None
+            chord = math.hypot(dx, dy)
+            if chord >= _MIN_CHORD_M:
+                measured.append((math.atan2(dy, dx), chord_noise / chord))
+        speed = fix.speed_mps or 0.0
+        if fix.course_deg is not None and speed > _MIN_COURSE_SPEED_MPS:
+            measured.append((math.radians(90.0 - fix.course_deg),
+                             _COURSE_SIGMA_RAD + _COURSE_SIGMA_MPS / speed))
+        if not measured:
+            return None
+        if self._dr_heading_known and last is not None:
+            elapsed = (fix.t_ns - last.t_ns) * 1e-9
+            heading = self._dr.phi
+            sigma = self._heading_sigma + self.heading_rate_sigma * elapsed
+        else:
+            heading, sigma = measured.pop(0)
+        for h, sig in measured:  # sequential variance-weighted update on the circle
+            gain = sigma * sigma / (sigma * sigma + sig * sig)
+            heading += gain * math.remainder(h - heading, math.tau)
+            sigma = sigma * sig / math.hypot(sigma, sig)
+        self._heading_sigma = sigma
+        return math.remainder(heading, math.tau)
 
     @property
     def scale_calibrated(self) -> bool:

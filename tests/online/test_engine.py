@@ -152,6 +152,12 @@ def test_dead_reckoning_excludes_a_route_far_from_it(tmp_path):
     assert on_side.locate(on_side.s)[0] in forward[2]
     kept = engine._dead_reckoning_consistent([on_main, on_side], t_ns, 20.0)
     assert kept == [on_main]
+    # with no route near the dead reckoning the candidate set starts afresh around it
+    assert engine._dead_reckoning_consistent([on_side], t_ns, 20.0) == []
+    assert engine.diagnostics[-1].kind == "relocalise"
+    main_edges = set(forward[0]) | set(forward[1])
+    assert engine.alternatives and engine.alternatives[0].locate(
+        engine.alternatives[0].s)[0] in main_edges
 
 
 @pytest.mark.slow

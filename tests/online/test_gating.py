@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from matcher.online.gating import DeadReckoning, GateConfig, GnssGate, tangent_heading
@@ -126,14 +127,49 @@ def test_gnss_only_jump_test():
 
 
 def test_persistent_offset_reanchors_after_consistent_fixes():
-    gate = GnssGate(to_xy, GateConfig(reanchor_after=15))
+    gate = GnssGate(to_xy, GateConfig(reanchor_after_s=14.0))
     verdicts = drive_east(gate, 60, jump_at=10)  # 20 m offset from fix 10 on
     accepted_again = next(k for k in range(11, 60) if verdicts[k] is not None)
     # fix 10 fails the increment test; 11… agree with each other and the odometer but not
-    # with dead reckoning; the 15th such fix re-anchors
+    # with dead reckoning; the one 14 s after the first of them (the 15th) re-anchors
     assert accepted_again == 25
     assert any(d.kind == "gnss_reanchor" for d in gate.diagnostics)
     assert all(v is not None for v in verdicts[25:])
+
+
+def test_reanchoring_waits_seconds_not_fixes_at_a_high_fix_rate():
+    """A 15 m glitch lasting 5 s at 10 Hz is 50 consistent fixes, but shorter than the 9 s
+    the gate waits after a jump: all of them are refused, and the good fixes after it taken."""
+    gate = GnssGate(to_xy)
+    verdicts = []
+    for k in range(300):  # 30 s at 10 Hz, 10 m/s east
+        if k:
+            gate.odometry(1.0, 0.0)
+        glitch = 15.0 if 100 <= k < 150 else 0.0
+        verdicts.append(gate.fix(fix_at(k / 10, k * 1.0 + glitch, 0.0)) is not None)
+    assert not any(verdicts[100:150])
+    assert all(verdicts[152:])
+    assert not any(d.kind == "gnss_reanchor" for d in gate.diagnostics)
+
+
+def test_short_noisy_chords_do_not_swing_the_fused_heading():
+    """10 Hz fixes at 3.5 m/s: the chord between fixes is 0.35 m against 0.4 m of position
+    noise and points anywhere; weighted against the gyro-propagated heading and the course
+    over ground, the fused heading stays within a few degrees of the true one."""
+    rng = np.random.default_rng(3)
+    gate = GnssGate(to_xy)
+    errors = []
+    for k in range(200):
+        if k:
+            gate.odometry(0.35, 0.0)
+        noise = rng.normal(0.0, 0.4, 2)
+        course = 90.0 + rng.normal(0.0, 2.0)
+        gated = gate.fix(fix_at(k / 10, 0.35 * k + noise[0], noise[1], speed_mps=3.5,
+                                course_deg=course))
+        if gated is not None and gated.heading is not None and k >= 20:
+            errors.append(abs(math.degrees(math.remainder(gated.heading, math.tau))))
+    assert len(errors) >= 150
+    assert max(errors) < 5.0
 
 
 def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
@@ -144,7 +180,7 @@ def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
     bias = math.radians(2.0)  # rad/s of heading drift in the odometry
 
     def run(rate_sigma: float) -> list[bool]:
-        gate = GnssGate(to_xy, GateConfig(reanchor_after=100, reanchor_after_drift=100))
+        gate = GnssGate(to_xy, GateConfig(reanchor_after_s=1e3, reanchor_after_drift_s=1e3))
         gate.heading_rate_sigma = rate_sigma
         accepted = []
         for k in range(40):
