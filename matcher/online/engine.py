@@ -144,6 +144,9 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
+#: carried results kept for at most this many alternatives (the best one alternates among a
+#: few while their residuals are close: each keeps its own result for ``_PROFILE_REFIT_M``)
+_MAX_CARRIED = 120
 #: an output this close past a branching junction (σ multiples, and at least metres) is not
 #: decided: which road the car is on depends on which side of the junction it is
 _JUNCTION_SIGMAS = 3.0
@@ -244,8 +247,9 @@ class OnlineMatcher:
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
         self._curve_memo: tuple[LocalCubicFit, np.ndarray] | None = None
-        self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
-            = None
+        # per alternative (by id, the object kept to check it): (it, at s_meas, result)
+        self._similarity_cache: dict[int, tuple[Alternative, float, tuple[float, float] | None]
+                                     ] = {}
         self._last_t: int | None = None
         self.epochs = 0
 
@@ -730,8 +734,10 @@ class OnlineMatcher:
             if recent is not None and recent[0] == method and \
                     self._s_meas - recent[1] < _PROFILE_REFIT_M:
                 # the window moved by less than a few metres since this alternative's last
-                # fit (high-rate GNSS): carry that fit forward instead of refitting
-                a.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
+                # fit (high-rate GNSS): carry that fit forward instead of refitting, a failed
+                # one too (a fit that found no match finds none a metre later either)
+                a.profile = None if recent[2] is None else \
+                    replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
             else:
                 if measured is None:
                     measured = self._measured_profile(method)
@@ -761,14 +767,17 @@ class OnlineMatcher:
     def _similarity_carried(self, alt: Alternative) -> tuple[float, float] | None:
         """:meth:`_similarity`, recomputed only after the vehicle moved ``_PROFILE_REFIT_M``
         on the same alternative and carried forward by the driven distance in between."""
-        cached = self._similarity_cache
+        cache = self._similarity_cache
+        cached = cache.get(id(alt))
         if cached is not None and cached[0] is alt and \
                 self._s_meas - cached[1] < _PROFILE_REFIT_M:
             result = cached[2]
             return None if result is None else (result[0] + self._s_meas - cached[1],
                                                 result[1])
         result = self._similarity(alt)
-        self._similarity_cache = (alt, self._s_meas, result)
+        if len(cache) >= _MAX_CARRIED:
+            cache.clear()
+        cache[id(alt)] = (alt, self._s_meas, result)
         return result
 
     def _similarity(self, alt: Alternative) -> tuple[float, float] | None:
