@@ -743,8 +743,7 @@ class OnlineMatcher:
                     measured = self._measured_profile(method)
                 a.profile = self._profile_fit(a, method, measured) \
                     if measured is not None else None
-                a.last_fit = (method, self._s_meas, a.profile) if a.profile is not None \
-                    else None
+                a.last_fit = (method, self._s_meas, a.profile)
             if a.profile is not None and a.profile.plausible:
                 fitted.append(a)
             elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
