@@ -153,6 +153,12 @@ _JUNCTION_SIGMAS = 3.0
 _JUNCTION_MIN_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
+#: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
+#: after the last full epoch gets a light one, that epoch's result carried forward by the
+#: odometer (decimetres over a few metres, §4); consecutive fixes this close share most of
+#: their error, so matching each of them adds little evidence and costs the most time
+_LIGHT_EPOCH_M = 2.0
+_LIGHT_EPOCH_NS = 500_000_000
 
 
 @dataclass(frozen=True)
@@ -251,6 +257,7 @@ class OnlineMatcher:
         self._similarity_cache: dict[int, tuple[Alternative, float, tuple[float, float] | None]
                                      ] = {}
         self._last_t: int | None = None
+        self._full_epoch: tuple[int, float, MatchedPosition] | None = None  # t_ns, s, output
         self.epochs = 0
 
     # ------------------------------------------------------------------ inputs
@@ -512,6 +519,9 @@ class OnlineMatcher:
             self._s_meas += math.hypot(gated.x - self._last_xy[0], gated.y - self._last_xy[1])
         self._last_xy = (gated.x, gated.y)
         self._last_t = gated.t_ns
+        light = self._light_epoch(fix.t_ns)
+        if light is not None:
+            return [light]
         return self._epoch(fix.t_ns, gated)
 
     # ------------------------------------------------------------------ epoch
@@ -566,6 +576,7 @@ class OnlineMatcher:
 
     def _epoch(self, t_ns: int, g: GatedFix | None) -> list[MatchedPosition]:
         cfg = self.config
+        self._full_epoch = None
         if g is not None and not self.alternatives:
             self._init_alternatives(g)
             self._s_epoch = self._s_meas
@@ -641,7 +652,34 @@ class OnlineMatcher:
             alts = self._coordinate_decide(alts)
         self.alternatives = alts
         self._on_two_way = bool(self.net.edge_reverse[alts[0].link.edge] >= 0)
-        return [self._output(t_ns, alts, method)]
+        out = self._output(t_ns, alts, method)
+        self._full_epoch = (t_ns, self._s_meas, out) if g is not None else None
+        return [out]
+
+    def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
+        """The last full epoch carried forward by the odometer, or None when this fix needs a
+        full one (``_LIGHT_EPOCH_M``): every alternative advanced by the driven distance,
+        the output moved along the best route, its verdict (σ, p, decided) kept. Never
+        across an edge end (the rivals and the junction test depend on the edge)."""
+        full = self._full_epoch
+        if full is None or not self._has_can or t_ns - full[0] >= _LIGHT_EPOCH_NS or \
+                self._s_meas - full[1] >= _LIGHT_EPOCH_M:
+            return None
+        last = full[2]
+        d = self._s_meas - self._s_epoch
+        best = self.alternatives[0]
+        edge, offset = best.locate(best.s + d)
+        if edge != last.edge_id or best.s + d > best.link.end_s:
+            return None
+        self._s_epoch = self._s_meas
+        self.epochs += 1
+        for alt in self.alternatives:
+            alt.evidence_m += d
+            alt.s = min(alt.s + d, alt.link.end_s)
+        x, y, heading = self._geometry.position(edge, offset)
+        lon, lat = self._plane.to_lonlat(x, y)
+        return replace(last, t_ns=t_ns, lat=float(lat), lon=float(lon), s_m=float(best.s),
+                       heading_deg=_compass_deg(heading))
 
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
@@ -1019,7 +1057,7 @@ class OnlineMatcher:
             way_id=int(self.net.edge_way_id[edge]), s_m=float(s),
             along_sigma_m=float(sigma_along), method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
-            heading_deg=float((90.0 - math.degrees(heading)) % 360.0),
+            heading_deg=_compass_deg(heading),
             alternatives=len(alts),
         )
 
@@ -1121,6 +1159,11 @@ class _OdometryColumns:
         valid[0] = valid0
         return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
                    yaws)
+
+
+def _compass_deg(heading: float) -> float:
+    """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
+    return float((90.0 - math.degrees(heading)) % 360.0)
 
 
 _ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
