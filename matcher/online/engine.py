@@ -352,15 +352,28 @@ class OnlineMatcher:
             _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
         last_t = self._s_hist[-1][0] if self._s_hist else None
         if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
-            out: list[MatchedPosition] = []
-            for m in run:
-                out.extend(self.feed(m))
-            return out
+            return self._odometry_steps(run, kinds)
         out = []
         lo = 0
         while lo < cols.n:
             lo = self._odometry_chunk(cols, lo, out)
         self._yaw_rate, self._yaw_t = cols.yaw_last
+        return out
+
+    def _odometry_steps(self, run: Sequence[object], kinds: list[type]
+                        ) -> list[MatchedPosition]:
+        """:meth:`feed` for each measurement of a run, dispatched on the exact types already
+        known (at 10 Hz GNSS every run between fixes is this short path: 48,000 calls in a
+        five-minute drive)."""
+        out: list[MatchedPosition] = []
+        odometry = self._odometry
+        for m, kind in zip(run, kinds, strict=True):
+            if kind is OdometryStep:
+                produced = odometry(m)
+                if produced:
+                    out.extend(produced)
+            elif kind is YawRateSample:
+                self._yaw_rate, self._yaw_t = m.rate_rad_s, m.t_ns
         return out
 
     def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
