@@ -14,6 +14,10 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    ``min_evidence_m``; "undecided" while rivals on other edges survive;
 4. emit one :class:`MatchedPosition`.
 
+At high GNSS rates a fix within ``_LIGHT_EPOCH_M`` (2 m, 0.5 s) of the last full epoch gets a
+light epoch instead: gated as every fix, then that epoch's result carried forward by the
+odometer (one output per fix all the same).
+
 Memory is bounded however long the drive: residual windows and the measured profile are
 trimmed to ``window_m``; the alternatives are capped at ``max_alternatives``; only the edge
 history (one int per driven edge) grows.
@@ -155,8 +159,8 @@ _JUNCTION_MIN_M = 5.0
 _P_NO_RIVAL = 99.0
 #: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
-#: odometer (decimetres over a few metres, §4); consecutive fixes this close share most of
-#: their error, so matching each of them adds little evidence and costs the most time
+#: odometer (ALGORITHMS.md §3–§4: dead reckoning is good to decimetres over a few metres);
+#: fixes this close share most of their error (§2), so matching each adds little evidence
 _LIGHT_EPOCH_M = 2.0
 _LIGHT_EPOCH_NS = 500_000_000
 

@@ -7,6 +7,7 @@ the real map loader); the recording is bench CAN through the bench DBC plus fixe
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -20,11 +21,11 @@ from matcher.roadmap import load_map
 
 
 def _run(tmp_path, *, can=True, gyro_bias=0.5, method="auto", seed=1, window=300.0,
-         stand_s=0.0):
+         stand_s=0.0, gnss_hz=1.0):
     main, forward = branch_scenario(tmp_path / "map")
     rec = tmp_path / "drive.mcap"
     truth = write_drive(rec, main, speed=10.0, gyro_bias_dps=gyro_bias, wheel_scale=1.01,
-                        gnss_sigma=1.5, gnss_hz=1.0, can=can, seed=seed, stand_s=stand_s)
+                        gnss_sigma=1.5, gnss_hz=gnss_hz, can=can, seed=seed, stand_s=stand_s)
     net = load_map(tmp_path / "map")
     # the synthetic car drives the centreline itself: no lane offset
     engine = OnlineMatcher(net, EngineConfig(method=method, window_m=window, lane_offset_m=0.0))
@@ -157,3 +158,31 @@ def test_not_decided_within_the_along_uncertainty_past_a_branching_junction(tmp_
     assert engine._just_past_junction(alt, junction + 1.0, 1.0, sigma_along=0.0)  # 5 m floor
     node = alt.link.start_s  # the node between the first and second edge: no branching
     assert not engine._just_past_junction(alt, node + 1.0, 1.0, sigma_along=0.5)
+
+
+def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
+    """10 Hz GNSS at 36 km/h puts the fixes a metre apart: about every second one gets a full
+    epoch, the ones in between carry it forward by the odometer (one output per fix all the
+    same, with the full epoch's verdict, moved along the road by the driven distance)."""
+    full: list[int] = []
+    epoch = OnlineMatcher._epoch
+
+    def counted(self, t_ns, g):
+        full.append(t_ns)
+        return epoch(self, t_ns, g)
+
+    monkeypatch.setattr(OnlineMatcher, "_epoch", counted)
+    net, engine, outs, truth, forward = _run(tmp_path, gnss_hz=10.0)
+    assert len(outs) == engine.gate.accepted  # no fix without its output
+    full_t = set(full)
+    light = [(a, b) for a, b in itertools.pairwise(outs) if b.t_ns not in full_t]
+    assert 0.3 * len(outs) < len(light) < 0.7 * len(outs)
+    for a, b in light:
+        assert (b.method, b.p, b.decided, b.along_sigma_m, b.edge_id) == \
+            (a.method, a.p, a.decided, a.along_sigma_m, a.edge_id)
+        assert 0.5 < b.s_m - a.s_m < 1.5  # 1 m between fixes
+    err = _errors(net, outs, truth)
+    later = err[:, 0] > 320.0  # two curves in the window: the curvature image runs
+    assert "curvature_image" in {m.method for m, keep in zip(outs, later, strict=True) if keep}
+    assert float(np.sqrt(np.mean(err[later, 1] ** 2))) <= 0.5
+    assert engine.route()[: len(forward[0])] == forward[0]
