@@ -114,6 +114,10 @@ _SYNCED_CLOCK_NS = 1_000_000_000
 _TURN_BASE_M = 40.0
 _MAX_TURN_MISMATCH = math.radians(60.0)
 _MAX_HEADING_MISMATCH = math.radians(60.0)
+#: where along the route the turn test looks, around the alternative's position: in a
+#: hairpin the polygon turns 180° within metres where the car, cutting the corner, has
+#: turned 90°, so a position a few metres off must not fail the test
+_TURN_SLACKS_M = (0.0, -5.0, 5.0, -10.0, 10.0)
 #: a shorter fix-to-fix displacement has no usable direction
 _MIN_DISPLACEMENT_M = 3.0
 #: fine uniform grid of the profiles (Savitzky–Golay local cubic, §3)
@@ -151,6 +155,11 @@ _PROFILE_REFIT_M = 10.0
 #: carried results kept for at most this many alternatives (the best one alternates among a
 #: few while their residuals are close: each keeps its own result for ``_PROFILE_REFIT_M``)
 _MAX_CARRIED = 120
+#: the fixes over this distance decide between the profile's best and a rival when they
+#: fit the rival this many times better, and by more than these metres RMS
+_RECENT_M = 20.0
+_RECENT_RATIO = 1.5
+_RECENT_MIN_M = 2.0
 #: an output this close past a branching junction (σ multiples, and at least metres) is not
 #: decided: which road the car is on depends on which side of the junction it is
 _JUNCTION_SIGMAS = 3.0
@@ -652,6 +661,8 @@ class OnlineMatcher:
             alt.add_residual(self._s_meas, r2, cfg.window_m)
         if g is not None:  # a fix this far from a route excludes it at once
             alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
+        else:
+            alts = self._dead_reckoning_consistent(alts, t_ns, hard_gate)
         if g is not None and (not alts or min(a.sigma0 for a in alts) > lost_gate):
             self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
                                                "no route alternative fits the fix: "
@@ -698,6 +709,29 @@ class OnlineMatcher:
         return replace(last, t_ns=t_ns, lat=float(lat), lon=float(lon), s_m=float(best.s),
                        heading_deg=_compass_deg(heading))
 
+    def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
+                                   gate_m: float) -> list[Alternative]:
+        """Between accepted fixes (an outage, or fixes the gate refuses) the GNSS-anchored
+        dead reckoning stands in for them (§4: bridging): a route whose position is further
+        from it than the dead reckoning can have drifted, or than the hard gate, is not
+        where the car is. Without this the coordinate residuals, frozen at the last fix,
+        cannot tell the branches passed during the bridge apart. (Keeps all when none
+        passes: the dead reckoning is not evidence against every route at once.)"""
+        gate = self.gate
+        if not gate.heading_known or len(alts) < 2:
+            return alts
+        x, y, _phi = gate.dead_reckoned
+        # the gate's dead reckoning runs the queue's length behind the wheels
+        queued = self._gate_queue[0][0] if self._gate_queue else t_ns
+        lag = self._s_meas - self._s_at(queued)
+        limit = max(gate_m, gate.dead_reckoning_tolerance_m(queued))
+        keep = []
+        for a in alts:
+            px, py, _h = self._geometry.position(*a.locate(a.s - lag))
+            if math.hypot(px - x, py - y) <= limit:
+                keep.append(a)
+        return keep or alts
+
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
         current position (then it is certainly near a road)."""
@@ -723,20 +757,29 @@ class OnlineMatcher:
         dr_heading = self.gate.dead_reckoned[2] if self.gate.heading_known else None
         keep = []
         for a in alts:
-            if a.evidence_m < base:
-                keep.append(a)
-                continue
-            h1 = self._geometry.position(*a.locate(a.s))[2]
-            h0 = self._geometry.position(*a.locate(a.s - base))[2]
-            # the route's turn, unwrapped by the measured one (turns above 180° are rare)
-            miss = math.remainder((h1 - h0) - turned, math.tau)
-            # and the absolute direction against the GNSS-anchored dead reckoning: the
-            # reverse lane turns like the right one but points the other way
-            wrong_way = dr_heading is not None and abs(
-                math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
-            if abs(miss) <= _MAX_TURN_MISMATCH and not wrong_way:
+            if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                 keep.append(a)
         return keep or alts
+
+    def _turns_like_near(self, alt: Alternative, base: float, turned: float,
+                         dr_heading: float | None) -> bool:
+        """:meth:`_turns_like` at the alternative's position or a few metres off it."""
+        return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
+                   for slack in _TURN_SLACKS_M)
+
+    def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
+                    dr_heading: float | None) -> bool:
+        """The route at arclength s turned by ``turned`` (rad) over the last ``base`` metres,
+        as the vehicle did, and points the way the dead reckoning does."""
+        h1 = self._geometry.position(*alt.locate(s))[2]
+        h0 = self._geometry.position(*alt.locate(s - base))[2]
+        # the route's turn, unwrapped by the measured one (turns above 180° are rare)
+        miss = math.remainder((h1 - h0) - turned, math.tau)
+        # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
+        # lane turns like the right one but points the other way
+        wrong_way = dr_heading is not None and abs(
+            math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
+        return abs(miss) <= _MAX_TURN_MISMATCH and not wrong_way
 
     def _merge(self, alts: list[Alternative]) -> list[Alternative]:
         """One alternative per position: routes reaching the same edge and offset by different
@@ -779,34 +822,44 @@ class OnlineMatcher:
         # the measured profile ends a half window behind the car (two-sided smoothing), so a
         # branch's own evidence in it starts that much later than on the coordinates
         evidence = cfg.min_evidence_m + cfg.half_window_m
-        # alternatives hopeless on coordinates are not worth a profile fit
-        cand = self._coordinate_decide(alts)[: _MAX_PROFILE_FITS]
+        # alternatives hopeless on coordinates are not worth a profile fit; of the others,
+        # fit those whose route (or the route they branched from) matched best last time:
+        # routes that share their fixes, behind a junction or while the fixes are refused,
+        # have equal coordinate residuals, and that order would pick among them blindly
+        survivors = sorted(self._coordinate_decide(alts),
+                           key=lambda a: (a.profile_rank, a.sigma0))
+        # routes that are one up to the car and differ only in the junctions looked ahead
+        # match the window alike (it lies behind the car): one fit serves them all
+        groups: dict[int, list[Alternative]] = {}
+        for a in survivors:
+            groups.setdefault(id(a.link_at(a.s)), []).append(a)
+        ordered = list(groups.values())
+        cand = [a for group in ordered[:_MAX_PROFILE_FITS] for a in group]
+        # a branch not fitted yet has no verdict against it: it waits for its turn
+        waiting = [a for group in ordered[_MAX_PROFILE_FITS:] for a in group
+                   if a.evidence_m < evidence]
+        for a in waiting:
+            a.profile = None
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
-        measured: tuple[np.ndarray, np.ndarray] | None = None
-        for a in cand:
-            recent = a.last_fit
-            if recent is not None and recent[0] == method and \
-                    self._s_meas - recent[1] < _PROFILE_REFIT_M:
-                # the window moved by less than a few metres since this alternative's last
-                # fit (high-rate GNSS): carry that fit forward instead of refitting, a failed
-                # one too (a fit that found no match finds none a metre later either)
-                a.profile = None if recent[2] is None else \
-                    replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
-            else:
-                if measured is None:
-                    measured = self._measured_profile(method)
-                a.profile = self._profile_fit(a, method, measured) \
-                    if measured is not None else None
-                a.last_fit = (method, self._s_meas, a.profile)
-            if a.profile is not None and a.profile.plausible:
-                fitted.append(a)
-            elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
-                # no verdict from the profile (too short, no convergence, or a young
-                # branch): the coordinates, which it passed, decide alone
-                unfitted.append(a)
+        measured: list[tuple[np.ndarray, np.ndarray] | None] = []  # made on first need
+        for group in ordered[:_MAX_PROFILE_FITS]:
+            head = group[0]
+            self._fit_or_carry(head, method, measured)
+            for a in group:
+                if a is not head:
+                    a.profile, a.last_fit, a.fit_start = head.profile, head.last_fit, \
+                        head.fit_start
+                if a.profile is not None:
+                    a.profile_rank = a.profile.sigma0
+                if a.profile is not None and a.profile.plausible:
+                    fitted.append(a)
+                elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
+                    # no verdict from the profile (too short, no convergence, or a young
+                    # branch): the coordinates, which it passed, decide alone
+                    unfitted.append(a)
         if not fitted:
-            return cand
+            return cand + waiting
         fitted.sort(key=lambda a: a.profile.sigma0)
         floor = _PROFILE_SIGMA_FLOOR[method]
         s_min = max(fitted[0].profile.sigma0, floor)
@@ -814,7 +867,38 @@ class OnlineMatcher:
                 if a.evidence_m < evidence
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
-        return keep + unfitted
+        return self._recent_fit_first(keep + unfitted + waiting)
+
+    def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
+        """Put first an alternative whose fixes over the last ``_RECENT_M`` fit far better
+        than the profile's best. Just past a junction the branches share their window and
+        the profile still sees only the shared part (it ends a half window behind the car),
+        while the latest fixes already tell the branches apart."""
+        if len(alts) < 2:
+            return alts
+        recent = [a.recent_rms(self._s_meas - _RECENT_M) for a in alts]
+        k = int(np.argmin(recent))
+        if k and recent[k] * _RECENT_RATIO < recent[0] and recent[0] - recent[k] > _RECENT_MIN_M:
+            alts.insert(0, alts.pop(k))
+        return alts
+
+    def _fit_or_carry(self, alt: Alternative, method: str,
+                      measured: list[tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Set ``alt.profile``: its last fit carried forward when the window moved by less
+        than ``_PROFILE_REFIT_M`` since (high-rate GNSS), else a new fit against the
+        measured profile (made once per epoch into ``measured``)."""
+        recent = alt.last_fit
+        if recent is not None and recent[0] == method and \
+                self._s_meas - recent[1] < _PROFILE_REFIT_M:
+            # a failed fit too: one that found no match finds none a metre later either
+            alt.profile = None if recent[2] is None else \
+                replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
+            return
+        if not measured:
+            measured.append(self._measured_profile(method))
+        alt.profile = self._profile_fit(alt, method, measured[0]) \
+            if measured[0] is not None else None
+        alt.last_fit = (method, self._s_meas, alt.profile)
 
     # ------------------------------------------------------------------ profile match
 

@@ -21,11 +21,12 @@ from matcher.roadmap import load_map
 
 
 def _run(tmp_path, *, can=True, gyro_bias=0.5, method="auto", seed=1, window=300.0,
-         stand_s=0.0, gnss_hz=1.0):
+         stand_s=0.0, outage_s=None, gnss_hz=1.0):
     main, forward = branch_scenario(tmp_path / "map")
     rec = tmp_path / "drive.mcap"
     truth = write_drive(rec, main, speed=10.0, gyro_bias_dps=gyro_bias, wheel_scale=1.01,
-                        gnss_sigma=1.5, gnss_hz=gnss_hz, can=can, seed=seed, stand_s=stand_s)
+                        gnss_sigma=1.5, gnss_hz=gnss_hz, can=can, seed=seed, stand_s=stand_s,
+                        outage_s=outage_s)
     net = load_map(tmp_path / "map")
     # the synthetic car drives the centreline itself: no lane offset
     engine = OnlineMatcher(net, EngineConfig(method=method, window_m=window, lane_offset_m=0.0))
@@ -98,6 +99,63 @@ def test_cheap_sensors_bias_from_standstill_heading_image(tmp_path):
 
 
 @pytest.mark.slow
+def test_outage_through_the_junction_is_bridged_by_dead_reckoning(tmp_path):
+    """No fixes from 60 m before the junction to 170 m past it: the GNSS-anchored dead
+    reckoning stands in for them and excludes the side road once it has left the car's
+    dead-reckoned position, so the car stays on the main road through the outage."""
+    stand_s = 5.0
+    outage = (stand_s + (JUNCTION_S - 60.0) / 10.0, stand_s + (JUNCTION_S + 170.0) / 10.0)
+    net, _engine, outs, truth, forward = _run(tmp_path, stand_s=stand_s, outage_s=outage)
+    err = _errors(net, outs, truth)
+    side = set(forward[2])
+    in_outage = [(s, m) for (s, _, _), m in zip(err, outs, strict=True)
+                 if JUNCTION_S < s < JUNCTION_S + 170.0]
+    assert len(in_outage) >= 15  # dead-reckoning epochs every 10 m
+    assert all(m.edge_id not in side for _s, m in in_outage)
+    # the side road has gone before the outage ends
+    first_decided = next(s for s, m in in_outage if m.decided)
+    assert first_decided - JUNCTION_S <= 100.0
+    assert float(np.max(np.abs(err[(err[:, 0] > JUNCTION_S) & (err[:, 0] < JUNCTION_S + 170.0),
+                                  1]))) <= 3.0
+
+
+@pytest.mark.slow
+def test_dead_reckoning_excludes_a_route_far_from_it(tmp_path):
+    """The bridging test itself: 100 m into an outage past the junction, a route placed on
+    the side road (which left the main road there) is refused, the main road kept."""
+    from matcher.online.alternatives import Alternative
+
+    main, forward = branch_scenario(tmp_path / "map")
+    rec = tmp_path / "drive.mcap"
+    stand_s = 5.0
+    outage = (stand_s + (JUNCTION_S - 60.0) / 10.0, stand_s + (JUNCTION_S + 170.0) / 10.0)
+    write_drive(rec, main, speed=10.0, gyro_bias_dps=0.5, wheel_scale=1.01, gnss_sigma=1.5,
+                gnss_hz=1.0, seed=1, stand_s=stand_s, outage_s=outage)
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net, EngineConfig(lane_offset_m=0.0))
+    decoder = MeasurementDecoder(profile_for(rec, None))
+    stop_ns = T0_NS + round((stand_s + (JUNCTION_S + 100.0) / 10.0) * 1e9)
+    t_ns = T0_NS
+    for record in iter_recording(rec):
+        if record.t_ns > stop_ns:
+            break
+        for m in decoder.decode(record):
+            engine.feed(m)
+        t_ns = record.t_ns
+    on_main = engine.alternatives[0]
+    link = on_main.link
+    while link.edge != forward[0][-1]:  # back to the last edge before the junction
+        link = link.parent
+    on_side = Alternative(link, on_main.s)
+    for arc in forward[2]:
+        on_side = on_side.branch(arc, float(net.edge_length[arc]))
+    on_side.s = on_main.s
+    assert on_side.locate(on_side.s)[0] in forward[2]
+    kept = engine._dead_reckoning_consistent([on_main, on_side], t_ns, 20.0)
+    assert kept == [on_main]
+
+
+@pytest.mark.slow
 def test_decided_before_the_junction_undecided_just_after(tmp_path):
     """``decided`` speaks about where the car is now: the branches the engine already looks
     ahead into (55 m before the junction) are one position, not a doubt; just past the
@@ -158,6 +216,105 @@ def test_not_decided_within_the_along_uncertainty_past_a_branching_junction(tmp_
     assert engine._just_past_junction(alt, junction + 1.0, 1.0, sigma_along=0.0)  # 5 m floor
     node = alt.link.start_s  # the node between the first and second edge: no branching
     assert not engine._just_past_junction(alt, node + 1.0, 1.0, sigma_along=0.5)
+
+
+@pytest.mark.slow
+def test_young_branches_beyond_the_fit_budget_wait_for_their_turn(tmp_path):
+    """Only a few alternatives get a profile fit per epoch; the others are not dropped for
+    want of one while they are too young to judge, and a new branch is ranked for fitting
+    by the route it branched from."""
+    from matcher.online.alternatives import Alternative
+
+    _net, engine, _outs, _truth, _forward = _run(tmp_path, stand_s=5.0)
+    best = engine.alternatives[0]
+    assert math.isfinite(best.profile_rank)
+    young = []
+    for _ in range(7):
+        parent = Alternative(best.link.parent, best.s)
+        parent.residuals, parent.sum_r2 = best.residuals.copy(), best.sum_r2
+        parent.profile_rank = best.profile_rank
+        child = parent.branch(best.link.edge, best.link.length)
+        child.s = best.s
+        assert child.profile_rank == best.profile_rank
+        young.append(child)
+    kept = engine._profile_decide(young, "heading")
+    assert len(kept) == len(young)
+
+
+@pytest.mark.slow
+def test_routes_differing_only_ahead_share_one_profile_fit(tmp_path):
+    """Branches looked ahead into are one route up to the car: the window behind it matches
+    them alike, so they get the same fit and spend one of the epoch's fits, not two."""
+    net, engine, _outs, _truth, _forward = _run(tmp_path, stand_s=5.0)
+    best = engine.alternatives[0]
+    successors = [int(e) for e in net.successors(best.link.edge, u_turn=True)]
+    assert len(successors) >= 2
+    ahead = [best.branch(e, float(net.edge_length[e])) for e in successors[:2]]
+    for a in ahead:
+        a.last_fit = None  # force a fit this epoch
+    kept = engine._profile_decide(ahead, "heading")
+    assert len(kept) == 2
+    assert ahead[0].profile is not None and ahead[0].profile is ahead[1].profile
+
+
+def test_turn_test_allows_a_few_metres_of_position_error_in_a_hairpin(tmp_path):
+    """In a hairpin the map's polygon turns 180° within a few metres while the car, cutting
+    the corner, has turned about 90° there: the turn test looks a few metres around the
+    route position before it calls the route inconsistent; a straight road still fails."""
+    from online_synth import path_from_curvature, write_network
+
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    hairpin = path_from_curvature([(100, 0), (math.pi * 12.0, 1 / 12.0), (100, 0)])
+    straight = path_from_curvature([(100, 0), (150, 0)], x0=0.0, y0=-200.0)
+    forward = write_network(tmp_path / "map", [np.column_stack((p.x, p.y))
+                                               for p in (hairpin, straight)], node_step=20.0)
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+
+    def route(arcs):
+        link = None
+        for arc in arcs:
+            start = 0.0 if link is None else link.start_s + link.length
+            link = RouteLink(arc, start, float(net.edge_length[arc]), link)
+        return Alternative(link, 0.0)
+
+    on_hairpin, on_straight = route(forward[0]), route(forward[1])
+    # the car is 3 m before the apex, so it has turned 76°; the route position is 6 m ahead,
+    # where the 20 m polygon already heads 143°
+    car_s = 100.0 + math.pi * 6.0 - 3.0
+    turned = (car_s - 100.0) / 12.0
+    base = 40.0
+    on_hairpin.s = on_straight.s = car_s + 6.0
+    assert not engine._turns_like(on_hairpin, on_hairpin.s, base, turned, turned)
+    assert engine._turns_like_near(on_hairpin, base, turned, turned)
+    assert not engine._turns_like_near(on_straight, base, turned, turned)
+
+
+def test_the_latest_fixes_decide_between_branches_the_profile_cannot_see_yet(tmp_path):
+    """Past a junction both branches share the window the profile sees; when the fixes of
+    the last 20 m fit a rival clearly better than the profile's best, the rival goes first."""
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    _main, forward = branch_scenario(tmp_path / "map")
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+    engine._s_meas = 400.0
+
+    def alternative(edge, recent_m):
+        a = Alternative(RouteLink(edge, 0.0, float(net.edge_length[edge]), None), 10.0)
+        for s in np.arange(100.0, 380.0, 10.0):  # the shared history: a metre off
+            a.add_residual(float(s), 1.0, 300.0)
+        for s in (385.0, 392.0, 399.0):
+            a.add_residual(s, recent_m ** 2, 300.0)
+        return a
+
+    profile_best, rival = alternative(forward[2][0], 6.0), alternative(forward[1][0], 1.0)
+    assert engine._recent_fit_first([profile_best, rival]) == [rival, profile_best]
+    close = alternative(forward[1][0], 5.0)  # not clearly better: the profile's order stays
+    assert engine._recent_fit_first([profile_best, close]) == [profile_best, close]
+    assert rival.recent_rms(380.0) == pytest.approx(1.0)
+    assert math.isinf(rival.recent_rms(401.0))
 
 
 def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
