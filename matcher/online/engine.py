@@ -890,15 +890,13 @@ class OnlineMatcher:
         recent = alt.last_fit
         if recent is not None and recent[0] == method and \
                 self._s_meas - recent[1] < _PROFILE_REFIT_M:
-            # a failed fit too: one that found no match finds none a metre later either
-            alt.profile = None if recent[2] is None else \
-                replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
+            alt.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
             return
         if not measured:
             measured.append(self._measured_profile(method))
         alt.profile = self._profile_fit(alt, method, measured[0]) \
             if measured[0] is not None else None
-        alt.last_fit = (method, self._s_meas, alt.profile)
+        alt.last_fit = (method, self._s_meas, alt.profile) if alt.profile is not None else None
 
     # ------------------------------------------------------------------ profile match
 

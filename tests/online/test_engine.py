@@ -373,19 +373,3 @@ def test_similarity_carried_per_alternative_while_the_best_alternates(tmp_path, 
     engine._s_meas = 10.0
     engine._similarity_carried(a)
     assert computed == [a, b, a]  # refitted after 10 m
-
-
-def test_failed_profile_fit_carried_for_the_refit_distance(tmp_path, monkeypatch):
-    """A fit that found no match is not retried at every 10 Hz fix: like a good one it stands
-    for the refit distance (the window moved a metre, the answer would not change)."""
-    engine, alts = _two_alternatives(tmp_path)
-    fits = []
-    monkeypatch.setattr(engine, "_measured_profile", lambda method: (np.zeros(1), np.zeros(1)))
-    monkeypatch.setattr(engine, "_profile_fit", lambda alt, method, measured: fits.append(alt))
-    for step in range(3):
-        engine._s_meas = float(step)
-        assert engine._profile_decide(list(alts), "heading") == alts  # no verdict: both kept
-    assert fits == alts
-    engine._s_meas = 10.0
-    engine._profile_decide(list(alts), "heading")
-    assert fits == alts + alts
