@@ -152,9 +152,6 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
-#: carried results kept for at most this many alternatives (the best one alternates among a
-#: few while their residuals are close: each keeps its own result for ``_PROFILE_REFIT_M``)
-_MAX_CARRIED = 120
 #: the fixes over this distance decide between the profile's best and a rival when they
 #: fit the rival this many times better, and by more than these metres RMS
 _RECENT_M = 20.0
@@ -266,9 +263,8 @@ class OnlineMatcher:
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
         self._curve_memo: tuple[LocalCubicFit, np.ndarray] | None = None
-        # per alternative (by id, the object kept to check it): (it, at s_meas, result)
-        self._similarity_cache: dict[int, tuple[Alternative, float, tuple[float, float] | None]
-                                     ] = {}
+        self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
+            = None
         self._last_t: int | None = None
         self._full_epoch: tuple[int, float, MatchedPosition] | None = None  # t_ns, s, output
         self.epochs = 0
@@ -903,17 +899,14 @@ class OnlineMatcher:
     def _similarity_carried(self, alt: Alternative) -> tuple[float, float] | None:
         """:meth:`_similarity`, recomputed only after the vehicle moved ``_PROFILE_REFIT_M``
         on the same alternative and carried forward by the driven distance in between."""
-        cache = self._similarity_cache
-        cached = cache.get(id(alt))
+        cached = self._similarity_cache
         if cached is not None and cached[0] is alt and \
                 self._s_meas - cached[1] < _PROFILE_REFIT_M:
             result = cached[2]
             return None if result is None else (result[0] + self._s_meas - cached[1],
                                                 result[1])
         result = self._similarity(alt)
-        if len(cache) >= _MAX_CARRIED:
-            cache.clear()
-        cache[id(alt)] = (alt, self._s_meas, result)
+        self._similarity_cache = (alt, self._s_meas, result)
         return result
 
     def _similarity(self, alt: Alternative) -> tuple[float, float] | None:

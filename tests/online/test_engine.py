@@ -343,33 +343,3 @@ def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
     assert "curvature_image" in {m.method for m, keep in zip(outs, later, strict=True) if keep}
     assert float(np.sqrt(np.mean(err[later, 1] ** 2))) <= 0.5
     assert engine.route()[: len(forward[0])] == forward[0]
-
-
-def _two_alternatives(tmp_path):
-    from matcher.online.alternatives import Alternative, RouteLink
-
-    _main, forward = branch_scenario(tmp_path / "map")
-    net = load_map(tmp_path / "map")
-    alts = []
-    for e in forward[0][:2]:
-        alt = Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None), 1.0)
-        alt.add_residual(0.0, 1.0, 300.0)
-        alts.append(alt)
-    return OnlineMatcher(net), alts
-
-
-def test_similarity_carried_per_alternative_while_the_best_alternates(tmp_path, monkeypatch):
-    """At 10 Hz the best alternative flips between close rivals: each keeps its own Helmert
-    result for the refit distance instead of the last one computed only."""
-    engine, (a, b) = _two_alternatives(tmp_path)
-    computed = []
-    monkeypatch.setattr(engine, "_similarity", lambda alt: computed.append(alt) or (5.0, 0.3))
-    for step in range(6):  # 1 m per epoch, best alternating a, b, a, ...; b first at 1 m
-        engine._s_meas = float(step)
-        best, first_at = (a, 0) if step % 2 == 0 else (b, 1)
-        # carried forward by the distance driven since it was computed
-        assert engine._similarity_carried(best) == (5.0 + step - first_at, 0.3)
-    assert computed == [a, b]
-    engine._s_meas = 10.0
-    engine._similarity_carried(a)
-    assert computed == [a, b, a]  # refitted after 10 m
