@@ -14,6 +14,10 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    ``min_evidence_m``; "undecided" while rivals on other edges survive;
 4. emit one :class:`MatchedPosition`.
 
+At high GNSS rates a fix within ``_LIGHT_EPOCH_M`` (2 m, 0.5 s) of the last full epoch gets a
+light epoch instead: gated as every fix, then that epoch's result carried forward by the
+odometer (one output per fix all the same).
+
 Memory is bounded however long the drive: residual windows and the measured profile are
 trimmed to ``window_m``; the alternatives are capped at ``max_alternatives``; only the edge
 history (one int per driven edge) grows.
@@ -161,6 +165,12 @@ _JUNCTION_SIGMAS = 3.0
 _JUNCTION_MIN_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
+#: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
+#: after the last full epoch gets a light one, that epoch's result carried forward by the
+#: odometer (ALGORITHMS.md §3–§4: dead reckoning is good to decimetres over a few metres);
+#: fixes this close share most of their error (§2), so matching each adds little evidence
+_LIGHT_EPOCH_M = 2.0
+_LIGHT_EPOCH_NS = 500_000_000
 
 
 @dataclass(frozen=True)
@@ -258,6 +268,7 @@ class OnlineMatcher:
         self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
             = None
         self._last_t: int | None = None
+        self._full_epoch: tuple[int, float, MatchedPosition] | None = None  # t_ns, s, output
         self.epochs = 0
 
     # ------------------------------------------------------------------ inputs
@@ -352,15 +363,28 @@ class OnlineMatcher:
             _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
         last_t = self._s_hist[-1][0] if self._s_hist else None
         if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
-            out: list[MatchedPosition] = []
-            for m in run:
-                out.extend(self.feed(m))
-            return out
+            return self._odometry_steps(run, kinds)
         out = []
         lo = 0
         while lo < cols.n:
             lo = self._odometry_chunk(cols, lo, out)
         self._yaw_rate, self._yaw_t = cols.yaw_last
+        return out
+
+    def _odometry_steps(self, run: Sequence[object], kinds: list[type]
+                        ) -> list[MatchedPosition]:
+        """:meth:`feed` for each measurement of a run, dispatched on the exact types already
+        known (at 10 Hz GNSS every run between fixes is this short path: 48,000 calls in a
+        five-minute drive)."""
+        out: list[MatchedPosition] = []
+        odometry = self._odometry
+        for m, kind in zip(run, kinds, strict=True):
+            if kind is OdometryStep:
+                produced = odometry(m)
+                if produced:
+                    out.extend(produced)
+            elif kind is YawRateSample:
+                self._yaw_rate, self._yaw_t = m.rate_rad_s, m.t_ns
         return out
 
     def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
@@ -519,6 +543,9 @@ class OnlineMatcher:
             self._s_meas += math.hypot(gated.x - self._last_xy[0], gated.y - self._last_xy[1])
         self._last_xy = (gated.x, gated.y)
         self._last_t = gated.t_ns
+        light = self._light_epoch(fix.t_ns)
+        if light is not None:
+            return [light]
         return self._epoch(fix.t_ns, gated)
 
     # ------------------------------------------------------------------ epoch
@@ -582,6 +609,7 @@ class OnlineMatcher:
 
     def _epoch(self, t_ns: int, g: GatedFix | None) -> list[MatchedPosition]:
         cfg = self.config
+        self._full_epoch = None
         if g is not None and not self.alternatives:
             self._init_alternatives(g)
             self._s_epoch = self._s_meas
@@ -661,7 +689,34 @@ class OnlineMatcher:
             alts = self._coordinate_decide(alts)
         self.alternatives = alts
         self._on_two_way = bool(self.net.edge_reverse[alts[0].link.edge] >= 0)
-        return [self._output(t_ns, alts, method)]
+        out = self._output(t_ns, alts, method)
+        self._full_epoch = (t_ns, self._s_meas, out) if g is not None else None
+        return [out]
+
+    def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
+        """The last full epoch carried forward by the odometer, or None when this fix needs a
+        full one (``_LIGHT_EPOCH_M``): every alternative advanced by the driven distance,
+        the output moved along the best route, its verdict (σ, p, decided) kept. Never
+        across an edge end (the rivals and the junction test depend on the edge)."""
+        full = self._full_epoch
+        if full is None or not self._has_can or t_ns - full[0] >= _LIGHT_EPOCH_NS or \
+                self._s_meas - full[1] >= _LIGHT_EPOCH_M:
+            return None
+        last = full[2]
+        d = self._s_meas - self._s_epoch
+        best = self.alternatives[0]
+        edge, offset = best.locate(best.s + d)
+        if edge != last.edge_id or best.s + d > best.link.end_s:
+            return None
+        self._s_epoch = self._s_meas
+        self.epochs += 1
+        for alt in self.alternatives:
+            alt.evidence_m += d
+            alt.s = min(alt.s + d, alt.link.end_s)
+        x, y, heading = self._geometry.position(edge, offset)
+        lon, lat = self._plane.to_lonlat(x, y)
+        return replace(last, t_ns=t_ns, lat=float(lat), lon=float(lon), s_m=float(best.s),
+                       heading_deg=_compass_deg(heading))
 
     def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
                                    gate_m: float) -> list[Alternative]:
@@ -1117,7 +1172,7 @@ class OnlineMatcher:
             way_id=int(self.net.edge_way_id[edge]), s_m=float(s),
             along_sigma_m=float(sigma_along), method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
-            heading_deg=float((90.0 - math.degrees(heading)) % 360.0),
+            heading_deg=_compass_deg(heading),
             alternatives=len(alts),
         )
 
@@ -1219,6 +1274,11 @@ class _OdometryColumns:
         valid[0] = valid0
         return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
                    yaws)
+
+
+def _compass_deg(heading: float) -> float:
+    """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
+    return float((90.0 - math.degrees(heading)) % 360.0)
 
 
 _ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
