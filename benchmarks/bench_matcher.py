@@ -52,6 +52,7 @@ from benchmarks.matcher_drives import (  # noqa: E402
     TOWN,
     DriveCache,
     DriveCase,
+    centreline_feet,
     curves_in_window,
     exclusion_median,
     longest_wrong_stretch,
@@ -219,7 +220,7 @@ def run_matcher(records: list, net, profile) -> tuple[list, list[float], list[bo
     return outs, epoch_s, behind, clock() - t0 - untimed
 
 
-def drive_accuracy(d, outs: list, behind: list[bool]) -> dict:
+def drive_accuracy(d, outs: list, behind: list[bool], net) -> dict:
     """Issue 8's accuracy measures of one drive's epochs against its ground truth (the same
     measures as ``matcher.evaluation.scenarios.online_run``; curves counted on the truth)."""
     truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
@@ -229,12 +230,16 @@ def drive_accuracy(d, outs: list, behind: list[bool]) -> dict:
                        truth_s_m=d.truth_s)
     curves = truth_curves(d.truth_s, d.truth_heading)
     two = curves_in_window(curves, err.s_true_m, CURVE_WINDOW_M) >= 2
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
+    foot_lat, foot_lon = centreline_feet(net, d.truth_lat[idx], d.truth_lon[idx],
+                                         np.asarray(d.truth_way)[idx])
+    floor = track_errors(truth_t_ns, d.truth_lat, d.truth_lon, d.truth_heading_deg, t_ns,
+                         foot_lat, foot_lon, truth_s_m=d.truth_s)
     ways = [m.way_id for m in outs]
     decided = np.array([m.decided for m in outs], dtype=bool)
     road = correct_road_rate(truth_t_ns, d.truth_way, t_ns[decided],
                              [w for w, k in zip(ways, decided, strict=True) if k],
                              near_change_s=1.0)
-    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
     right_way = np.array([w is not None and w == d.truth_way[i]
                           for w, i in zip(ways, idx, strict=True)])
     js = np.array(sorted({s for s, _r, _w in junctions(d, 0.0, 0.0)}), dtype=float)
@@ -245,6 +250,7 @@ def drive_accuracy(d, outs: list, behind: list[bool]) -> dict:
     wrong_m, wrong_at = longest_wrong_stretch(err.s_true_m, decided, right_way)
     return {"epochs": len(outs), "length_m": d.length_m, "curves": len(curves),
             "along_two": err.along_m[two], "along_all": err.along_m,
+            "along_floor_two": floor.along_m[two],
             "along_two_decided": err.along_m[two & decided],
             "cross_rms_m": rms(err.cross_m), "decided": int(decided.sum()),
             "correct_road": road, "excl": excl, "excl_flag": excl_flag, "junction_s": js,
@@ -272,7 +278,7 @@ def simulated_drive(case: DriveCase, cache: DriveCache) -> dict:
            "pipeline_epochs": summary.epochs, "epoch_ms": 1e3 * np.asarray(epoch_s),
            "fixes_accepted": summary.fixes_accepted, "fixes_rejected": summary.fixes_rejected}
     if outs:
-        row.update(drive_accuracy(d, outs, behind))
+        row.update(drive_accuracy(d, outs, behind, net))
     return row
 
 
@@ -338,6 +344,7 @@ def pooled(rows: list[dict]) -> dict:
             "along_gross_two": float(np.mean(np.abs(two) > GROSS_M)) if two.size else math.nan,
             "along_rms_two_decided_m": rms(cat("along_two_decided")),
             "along_rms_all_m": rms(cat("along_all")),
+            "along_floor_rms_two_m": rms(cat("along_floor_two")),
             "correct_road": road / decided if decided else math.nan,
             "exclusion_median_m": med, "exclusion_junctions": n,
             "exclusion_text": _exclusion_text(excl, clearance),
@@ -358,6 +365,8 @@ def print_targets(title: str, p: dict) -> None:
           f"{p['along_median_two_m']:.2f} m, {100 * p['along_gross_two']:.1f} % beyond "
           f"{GROSS_M:.0f} m; decided epochs only {p['along_rms_two_decided_m']:.2f} m; all "
           f"epochs {p['along_rms_all_m']:.2f} m)")
+    print(f"      floor of this measure for any output on the map's centreline (the true road, "
+          f"at the foot of the true position): {p['along_floor_rms_two_m']:.2f} m RMS")
     print(f"    correct road of decided epochs: {100 * p['correct_road']:.2f} % target ≥ "
           f"{100 * TARGET_CORRECT_ROAD:.0f} % {verdict(p['correct_road'] >= TARGET_CORRECT_ROAD)}")
     print(f"    wrong branch excluded after (median, never resolved = ∞): "

@@ -119,6 +119,27 @@ def longest_wrong_stretch(s_m: ArrayLike, decided: ArrayLike, right_way: ArrayLi
     return best, where
 
 
+def centreline_feet(net, lat: ArrayLike, lon: ArrayLike, way: ArrayLike,
+                    radius_m: float = 30.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(lat, lon) of the nearest point on the true way to each true position: what a matcher
+    would output that always knows the road and places the car at its foot on the map's
+    centreline (NaN where the way is not within ``radius_m``). Its along-track error is the
+    floor of that measure for any output on the centreline: the simulated car keeps its
+    lane and rounds corners, the map is the digitised centreline."""
+    x, y = net.projection.to_xy(np.asarray(lon, float), np.asarray(lat, float))
+    out_x = np.full(x.size, np.nan)
+    out_y = np.full(x.size, np.nan)
+    for k, (px, py, w) in enumerate(zip(x, y, np.asarray(way), strict=True)):
+        hits = net.index.query(float(px), float(py), radius_m)
+        on_way = np.flatnonzero(net.edge_way_id[hits.edge] == w)
+        if on_way.size:
+            j = on_way[np.argmin(hits.distance[on_way])]
+            fx, fy, _h = net.position(int(hits.edge[j]), float(hits.offset[j]))
+            out_x[k], out_y[k] = fx[0], fy[0]
+    flon, flat = net.projection.to_lonlat(out_x, out_y)
+    return np.asarray(flat, float), np.asarray(flon, float)
+
+
 # ------------------------------------------------------------------------------ drives
 
 @dataclass(frozen=True)

@@ -116,3 +116,24 @@ def test_resolved_behind_follows_from_decided_and_ignores_branches_ahead(town):
     assert len(outs) == len(behind) == len(epoch_s) > 50 and wall > 0
     assert behind[decided].all()
     assert behind.sum() > decided.sum()
+
+
+def test_centreline_feet_lie_on_the_true_way_beside_the_position(tmp_path):
+    """The floor measure's output: the foot of each true position on its own way's
+    centreline, NaN when that way is not near."""
+    from benchmarks.matcher_drives import centreline_feet
+    from matcher.roadmap import load_map
+    from vehicle.town import write_town
+
+    net = load_map(write_town(tmp_path / "town.osm"))
+    e = int(np.argmax(net.edge_length))  # a long edge: its middle is far from its ends
+    mx, my, heading = (float(v[0]) for v in net.position(e, 0.5 * float(net.edge_length[e])))
+    # 2.5 m to the right of the centreline (a lane), and the same point on a way not there
+    px, py = mx + 2.5 * math.sin(heading), my - 2.5 * math.cos(heading)
+    lon, lat = net.projection.to_lonlat(np.array([px, px]), np.array([py, py]))
+    way = int(net.edge_way_id[e])
+    missing = int(net.edge_way_id.max()) + 1
+    foot_lat, foot_lon = centreline_feet(net, lat, lon, np.array([way, missing]))
+    fx, fy = net.projection.to_xy(foot_lon[:1], foot_lat[:1])
+    assert math.hypot(float(fx[0]) - mx, float(fy[0]) - my) < 0.05
+    assert math.isnan(foot_lat[1]) and math.isnan(foot_lon[1])
