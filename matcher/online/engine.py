@@ -689,7 +689,7 @@ class OnlineMatcher:
             alts = self._coordinate_decide(alts)
         self.alternatives = alts
         self._on_two_way = bool(self.net.edge_reverse[alts[0].link.edge] >= 0)
-        out = self._output(t_ns, alts, method)
+        out = self._output(t_ns, alts, method, standing=g is not None and g.standstill)
         self._full_epoch = (t_ns, self._s_meas, out) if g is not None else None
         return [out]
 
@@ -1117,7 +1117,8 @@ class OnlineMatcher:
 
     # ------------------------------------------------------------------ output
 
-    def _output(self, t_ns: int, alts: list[Alternative], method: str) -> MatchedPosition:
+    def _output(self, t_ns: int, alts: list[Alternative], method: str,
+                standing: bool = False) -> MatchedPosition:
         cfg = self.config
         best = alts[0]
         s = best.s
@@ -1135,7 +1136,7 @@ class OnlineMatcher:
                 best.s = s
                 used = "similarity"
         prof = getattr(best, "profile", None)
-        if prof is not None and prof.plausible and abs(prof.s - best.s) < min(
+        if not standing and prof is not None and prof.plausible and abs(prof.s - best.s) < min(
                 _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
             # the profile shift and the coordinate position are independent estimates of the
             # same arclength: combine them by their variances (the profile wins once two

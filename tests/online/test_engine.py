@@ -349,3 +349,24 @@ def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
     assert "curvature_image" in {m.method for m, keep in zip(outs, later, strict=True) if keep}
     assert float(np.sqrt(np.mean(err[later, 1] ** 2))) <= 0.5
     assert engine.route()[: len(forward[0])] == forward[0]
+
+
+def test_standing_still_the_profile_is_not_fused_again(tmp_path):
+    """While the car stands the window does not change: the profile's shift is the one it
+    had when the car stopped, no new evidence, so the output follows the averaged fixes."""
+    from matcher.online.alternatives import Alternative, RouteLink
+    from matcher.online.engine import _ProfileResult
+
+    _main, forward = branch_scenario(tmp_path / "map")
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+    edge = forward[0][0]
+    alt = Alternative(RouteLink(edge, 0.0, float(net.edge_length[edge]), None), 20.0)
+    alt.add_residual(0.0, 1.0, 300.0)
+    alt.profile = _ProfileResult(s=24.0, sigma_s=0.3, sigma0=0.01, plausible=True,
+                                 converged=True)
+    moving = engine._output(T0_NS, [alt], "heading")
+    assert moving.method == "heading_image" and moving.s_m > 23.0
+    alt.s = 20.0
+    standing = engine._output(T0_NS, [alt], "heading", standing=True)
+    assert standing.method == "coordinates" and standing.s_m == pytest.approx(20.0)
