@@ -9,8 +9,8 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    the measured heading or curvature profile of the last ``window_m`` metres against the
    route's profile (4-parameter fit, §6), which fixes the along-track position once the
    window holds two curves (to decimetres where the car follows the digitised line; a car
-   that keeps its lane and rounds corners departs from it by metres, see
-   ``_profile_decide``); between accepted fixes (an outage, or fixes the gate refuses) the
+   that keeps its lane and rounds corners departs from it by metres at every junction
+   turn); between accepted fixes (an outage, or fixes the gate refuses) the
    GNSS-anchored dead reckoning stands in for them (§4): routes far from it are excluded,
    and when none is near it the candidate set starts afresh around it;
 3. decide (§8.4.3): relative accuracy p = (σ0(i) − σ0(min)) / σ0(min); exclude an alternative
