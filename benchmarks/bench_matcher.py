@@ -62,6 +62,7 @@ from matcher.evaluation.drives import drive_from_recording  # noqa: E402
 from matcher.evaluation.metrics import (  # noqa: E402
     correct_road_rate,
     exclusion_distances,
+    route_accuracy,
     track_errors,
 )
 from matcher.evaluation.scenarios import junctions  # noqa: E402
@@ -89,14 +90,12 @@ def kubicka_track(folder: Path) -> dict:
     for fix in fixes:
         engine.feed(fix)
     wall = time.perf_counter() - t0
-    route = engine.route()
-    length = net.edge_length
-    truth, got = set(track.route.tolist()), set(route)
-    truth_m = float(length[list(truth)].sum())
-    added = float(length[list(got - truth)].sum()) if got - truth else 0.0
-    missed = float(length[list(truth - got)].sum()) if truth - got else 0.0
-    return {"track": folder.name, "fixes": len(fixes), "wall_s": wall, "truth_m": truth_m,
-            "added_m": added, "missed_m": missed, "accuracy": 1 - (added + missed) / truth_m}
+    # arcs as multisets, as the benchmark defines it: a loop driven twice counts twice
+    acc = route_accuracy(track.route.tolist(), engine.route(),
+                         dict(enumerate(net.edge_length.tolist())))
+    return {"track": folder.name, "fixes": len(fixes), "wall_s": wall,
+            "truth_m": acc.true_length_m, "added_m": acc.added_m, "missed_m": acc.removed_m,
+            "accuracy": acc.accuracy}
 
 
 def bench_kubicka(limit: int | None) -> dict:
