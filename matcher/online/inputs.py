@@ -118,8 +118,12 @@ class MeasurementDecoder:
     :class:`Diagnostic` records instead of exceptions, so one bad frame never loses the drive.
     """
 
-    def __init__(self, profile: VehicleProfile | None) -> None:
+    def __init__(self, profile: VehicleProfile | None, *, speeds: bool = True) -> None:
+        """``speeds=False`` leaves out the :class:`SpeedSample` of the vehicle-speed signal:
+        the online matcher ignores them (the wheel pulses are its odometer), and at 50 Hz
+        they would be most of the objects made for it."""
         self.profile = profile
+        self.speeds = speeds
         self.diagnostics: list[Diagnostic] = []
         self._decoder = None
         self._odometer = None
@@ -202,7 +206,7 @@ class MeasurementDecoder:
             key = 4 * cols.pos[d.rows] + d.index
             if d.kind == "yaw":
                 made = _build(YawRateSample, v["t_ns"], v["rate_rad_s"])
-            elif d.kind == "speed":
+            elif d.kind == "speed" and self.speeds:
                 made = _build(SpeedSample, v["t_ns"], v["speed_mps"])
             elif d.kind == "pulses" and self._odometer is not None:
                 first, t, dt, ds, dphi = self._odometer.update_batch(
@@ -262,7 +266,7 @@ class MeasurementDecoder:
                     out.append(OdometryStep(step.t_ns, step.ds, step.dphi, step.dt_s))
             elif isinstance(v, DecodedYaw):
                 out.append(YawRateSample(v.t_ns, v.rate_rad_s))
-            elif isinstance(v, VehicleSpeed):
+            elif isinstance(v, VehicleSpeed) and self.speeds:
                 out.append(SpeedSample(v.t_ns, v.speed_mps))
             elif isinstance(v, WheelSpeeds):
                 step = self._speeds(v)

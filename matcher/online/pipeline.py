@@ -48,7 +48,7 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     """
     sinks = list(sinks)
     engine = OnlineMatcher(net, config)
-    decoder = MeasurementDecoder(profile)
+    decoder = MeasurementDecoder(profile, speeds=False)  # the engine ignores them
     summary = MatchSummary()
     start = time.perf_counter()
     if isinstance(records, RecordingStream):

@@ -225,6 +225,22 @@ def test_no_profile_passes_fixes_only(parking_drive):
     _assert_same_stream(reference, got)
 
 
+def test_without_speeds_only_the_speed_samples_are_missing(parking_drive):
+    """``speeds=False`` (the matcher pipeline's) drops the vehicle-speed samples on both
+    paths and nothing else: same other measurements, same odometer state."""
+    sim, small, _big = parking_drive
+    reference, ref_decoder = _per_record(small, sim.profile)
+    kept = [m for m in reference if type(m).__name__ != "SpeedSample"]
+    assert len(reference) - len(kept) > 1000
+    decoder = MeasurementDecoder(sim.profile, speeds=False)
+    _assert_same_stream(kept, _decode_each(decoder, iter_recording(small)))
+    _assert_same_state(ref_decoder, decoder)
+    decoder = MeasurementDecoder(sim.profile, speeds=False)
+    got = [m for batch in iter_recording(small).batches() for m in decoder.decode_batch(batch)]
+    _assert_same_stream(kept, got)
+    _assert_same_state(ref_decoder, decoder)
+
+
 @pytest.mark.shared
 def test_vw_mqb_rear_pulses_and_signed_yaw(town, tmp_path, shared_data):
     profile = load_profile(REPO / "vehicle/profiles/vw_mqb.toml")
