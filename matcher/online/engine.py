@@ -156,6 +156,10 @@ _FIT_TOLERANCE_M = 0.005
 #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
 #: distance in between
 _PROFILE_REFIT_M = 10.0
+#: floor of the Helmert similarity's along-track σ (m): its point error measures the shape
+#: fit, not the slide along a window with fewer than two curves (point errors of 0.1 m came
+#: with along-track errors of 7 m on the benchmark drives)
+_SIMILARITY_SIGMA_FLOOR_M = 1.0
 #: accepted fixes before the dead reckoning alone may re-initialise the candidate set
 _DR_RELOCALISE_AFTER_FIXES = 10
 #: the fixes over this distance decide between the profile's best and a rival when they
@@ -975,7 +979,7 @@ class OnlineMatcher:
         x_now, y_now = fit.transform(xy[-1:])[0]
         s_now, _d, _h = project_on_links(self._geometry, links, float(x_now), float(y_now),
                                          alt.s - _MAX_PROFILE_JUMP_M, alt.s + _MAX_PROFILE_JUMP_M)
-        return s_now, max(fit.point_error, 0.1)
+        return s_now, max(fit.point_error, _SIMILARITY_SIGMA_FLOOR_M)
 
     def _choose_method(self, best: Alternative) -> str:
         """§6 / issue 8: curvature image when the yaw sensor has a bias, heading image
