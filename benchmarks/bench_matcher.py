@@ -250,6 +250,7 @@ def drive_accuracy(d, outs: list, behind: list[bool], net) -> dict:
     return {"epochs": len(outs), "length_m": d.length_m, "curves": len(curves),
             "along_two": err.along_m[two], "along_all": err.along_m,
             "along_floor_two": floor.along_m[two],
+            "along_z": (err.along_m / np.array([m.along_sigma_m for m in outs]))[right_way],
             "along_two_decided": err.along_m[two & decided],
             "cross_rms_m": rms(err.cross_m), "decided": int(decided.sum()),
             "correct_road": road, "excl": excl, "excl_flag": excl_flag, "junction_s": js,
@@ -320,6 +321,11 @@ def print_drive(r: dict) -> None:
     print(f"      {speed}")
 
 
+def _share_within(z: np.ndarray, k: float) -> float:
+    z = z[np.isfinite(z)]
+    return float(np.mean(np.abs(z) <= k)) if z.size else math.nan
+
+
 def pooled(rows: list[dict]) -> dict:
     ok = [r for r in rows if "along_all" in r]
     if not ok:
@@ -344,6 +350,8 @@ def pooled(rows: list[dict]) -> dict:
             "along_rms_two_decided_m": rms(cat("along_two_decided")),
             "along_rms_all_m": rms(cat("along_all")),
             "along_floor_rms_two_m": rms(cat("along_floor_two")),
+            "along_within_1_sigma": _share_within(cat("along_z"), 1.0),
+            "along_within_2_sigma": _share_within(cat("along_z"), 2.0),
             "correct_road": road / decided if decided else math.nan,
             "exclusion_median_m": med, "exclusion_junctions": n,
             "exclusion_text": _exclusion_text(excl, clearance),
@@ -366,6 +374,9 @@ def print_targets(title: str, p: dict) -> None:
           f"epochs {p['along_rms_all_m']:.2f} m)")
     print(f"      floor of this measure for any output on the map's centreline (the true road, "
           f"at the foot of the true position): {p['along_floor_rms_two_m']:.2f} m RMS")
+    print(f"      along_sigma_m on the right road: the error within 1 σ on "
+          f"{100 * p['along_within_1_sigma']:.0f} %, within 2 σ on "
+          f"{100 * p['along_within_2_sigma']:.0f} % of the epochs (68 % and 95 % if calibrated)")
     print(f"    correct road of decided epochs: {100 * p['correct_road']:.2f} % target ≥ "
           f"{100 * TARGET_CORRECT_ROAD:.0f} % {verdict(p['correct_road'] >= TARGET_CORRECT_ROAD)}")
     print(f"    wrong branch excluded after (median, never resolved = ∞): "
