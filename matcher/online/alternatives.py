@@ -56,13 +56,16 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("evidence_m", "fit_start", "last_fit", "link", "origin_s", "profile",
-                 "profile_rank", "residuals", "route_cache", "s", "sum_r2")
+    __slots__ = ("evidence_m", "fit_start", "fitted_s", "last_fit", "link", "origin_s",
+                 "profile", "profile_rank", "residuals", "route_cache", "s", "sum_r2")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
         self.s = s
         self.origin_s = s  # where on the route the vehicle was first placed
+        # route arclength at the last fix that lay on the route (the engine's fit gate):
+        # past it the route may be one the fixes had already left
+        self.fitted_s = s
         self.residuals: deque[tuple[float, float]] = deque()  # (measured arclength, r²)
         self.sum_r2 = 0.0
         self.evidence_m = 0.0  # measured distance since this alternative branched off
@@ -80,6 +83,7 @@ class Alternative:
         child.sum_r2 = self.sum_r2
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
+        child.fitted_s = self.fitted_s
         child.fit_start = self.fit_start
         child.last_fit = None  # a new route: its own fit
         child.profile_rank = self.profile_rank

@@ -160,6 +160,13 @@ _PROFILE_REFIT_M = 10.0
 #: fit, not the slide along a window with fewer than two curves (point errors of 0.1 m came
 #: with along-track errors of 7 m on the benchmark drives)
 _SIMILARITY_SIGMA_FLOOR_M = 1.0
+#: GNSS only: a fix this close to an alternative's route lay on it (GNSS noise on the right
+#: road); when the candidate set is re-initialised the route kept is cut back to the last
+#: such fix and :meth:`OnlineMatcher.route` bridges from there by the shortest connection,
+#: because past it the alternative may have followed a road the fixes had left (GNSS-only
+#: gates are wide, so a wrong road survives for minutes before the lost gate fires).
+#: Kubicka, 51 tracks: 2 m 98.21 %, 4 m 98.20 %, 8 m 98.13 %, 30 m 98.09 %, none 98.08 %
+_GNSS_ONLY_FIT_GATE_M = 4.0
 #: accepted fixes before the dead reckoning alone may re-initialise the candidate set
 _DR_RELOCALISE_AFTER_FIXES = 10
 #: the fixes over this distance decide between the profile's best and a rival when they
@@ -586,7 +593,8 @@ class OnlineMatcher:
             alts.append(alt)
         if self.alternatives:
             best = min(self.alternatives, key=lambda a: a.sigma0)
-            self._finished_routes.append(_driven_edges(best))
+            self._finished_routes.append(_driven_edges(best) if self._has_can else
+                                         _fitted_edges(best))
         self.alternatives = alts
 
     def _extend(self, alts: list[Alternative], reach: float) -> list[Alternative]:
@@ -673,6 +681,8 @@ class OnlineMatcher:
                 ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
             alt.s = s_new + self._lag_m  # the fix is where the car was at its epoch
+            if not self._has_can and dist <= _GNSS_ONLY_FIT_GATE_M:
+                alt.fitted_s = alt.s
             alt.add_residual(self._s_meas, r2, cfg.window_m)
         if g is not None:  # a fix this far from a route excludes it at once
             alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
@@ -1292,6 +1302,12 @@ def _compass_deg(heading: float) -> float:
 
 _ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
 _YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
+
+
+def _fitted_edges(alt: Alternative) -> list[int]:
+    """The alternative's edges up to the last fix that fitted its route (GNSS only: the
+    road it followed after the fixes had left it is not driven route)."""
+    return route_edges(alt.link_at(alt.fitted_s), alt.origin_s)
 
 
 def _driven_edges(alt: Alternative) -> list[int]:
