@@ -574,7 +574,8 @@ class OnlineMatcher:
                             ahead_m: float = 0.0) -> None:
         """A fresh candidate set on the roads around (x, y), pointing within 75° of
         ``heading`` when it is known, ``ahead_m`` further along than (x, y); the best
-        alternative's route so far is kept for :meth:`route`."""
+        alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
+        fitting fix, ``_GNSS_ONLY_FIT_GATE_M``)."""
         cfg = self.config
         hits = self.net.index.query(x, y, cfg.search_radius_m)
         if hits.edge.size == 0:
