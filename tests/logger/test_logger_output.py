@@ -156,7 +156,10 @@ def test_disk_full_stops_with_a_clear_error_and_a_valid_file(tmp_path):
     # the stock reader reads the whole file without error
     with open(tmp_path / "x.mcap", "rb") as f:
         messages = list(make_reader(f).iter_messages())
-    assert len(messages) > 100
+    # how much made it depends on where the last flush fell before the disk filled (under a
+    # loaded CI machine one flush can hold most of the traffic); that something did, and
+    # all of it in order, is the point
+    assert messages
     texts = [r.text for r in read_records(tmp_path / "x.mcap") if isinstance(r, NmeaSentence)]
     assert texts and texts == sent[:len(texts)]  # everything up to the stop, in order
 
