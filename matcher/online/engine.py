@@ -594,8 +594,9 @@ class OnlineMatcher:
             alts.append(alt)
         if self.alternatives:
             best = min(self.alternatives, key=lambda a: a.sigma0)
-            self._finished_routes.append(_driven_edges(best) if self._has_can else
-                                         _fitted_edges(best))
+            # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
+            self._finished_routes.append(
+                _edges_up_to(best, best.s if self._has_can else best.fitted_s))
         self.alternatives = alts
 
     def _extend(self, alts: list[Alternative], reach: float) -> list[Alternative]:
@@ -1214,7 +1215,7 @@ class OnlineMatcher:
         re-initialisation first), consecutive duplicates removed."""
         pieces = [*self._finished_routes]
         if self.alternatives:
-            pieces.append(_driven_edges(self.alternatives[0]))
+            pieces.append(_edges_up_to(self.alternatives[0], self.alternatives[0].s))
         out: list[int] = []
         for piece in pieces:
             if out and piece and int(self.net.edge_to[out[-1]]) != int(
@@ -1305,12 +1306,7 @@ _ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
 _YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 
-def _fitted_edges(alt: Alternative) -> list[int]:
-    """The alternative's edges up to the last fix that fitted its route (GNSS only: the
-    road it followed after the fixes had left it is not driven route)."""
-    return route_edges(alt.link_at(alt.fitted_s), alt.origin_s)
-
-
-def _driven_edges(alt: Alternative) -> list[int]:
-    """The alternative's edges up to its current position (not the branches looked ahead)."""
-    return route_edges(alt.link_at(alt.s), alt.origin_s)
+def _edges_up_to(alt: Alternative, s: float) -> list[int]:
+    """The alternative's edges from where it was placed up to route arclength s (its
+    current position: not the branches looked ahead)."""
+    return route_edges(alt.link_at(s), alt.origin_s)

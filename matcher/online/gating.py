@@ -153,6 +153,7 @@ class GnssGate:
         #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
         self.heading_rate_sigma = math.radians(0.5)
         self._increment_noise: deque[float] = deque(maxlen=self.config.increment_memory)
+        self._increment_sigma_cache: float | None = None  # see _increment_sigma
         self._last_accepted: GatedFix | None = None
         self._dr = DeadReckoning()
         self._scale_num = 0.0
@@ -185,10 +186,17 @@ class GnssGate:
         lose nearly every fix at 0.5 m, so the bound widens to three robust σ of the recent
         increment differences — jumps of tens of metres are still caught."""
         cfg = self.config
-        noise = self._increment_noise
-        if not cfg.adaptive_increment or len(noise) < 3:
+        if not cfg.adaptive_increment or len(self._increment_noise) < 3:
             return cfg.increment_tolerance_m
-        return max(cfg.increment_tolerance_m, 3.0 * 1.4826 * statistics.median(noise))
+        return max(cfg.increment_tolerance_m, 3.0 * self._increment_sigma())
+
+    def _increment_sigma(self) -> float:
+        """Robust σ (1.4826 × median) of the recent increment differences |Δp| − odometer:
+        the increment test's bound, the chord headings' σ and the wheel-scale debiasing all
+        use it, up to three times a fix, so it is computed once per new difference."""
+        if self._increment_sigma_cache is None:
+            self._increment_sigma_cache = 1.4826 * statistics.median(self._increment_noise)
+        return self._increment_sigma_cache
 
     def dead_reckoning_tolerance_m(self, t_ns: int, floor_m: float | None = None) -> float:
         """How far the dead-reckoned position may be from the truth at host time ``t_ns``:
@@ -281,6 +289,7 @@ class GnssGate:
                 d_odo = abs(step.distance) * self.wheel_scale * _sinc_half(step.dphi)
                 if prev is not None and not standstill:
                     self._increment_noise.append(abs(d_step - d_odo))
+                    self._increment_sigma_cache = None
                 if prev is not None and not standstill and \
                         abs(d_step - d_odo) > self.increment_tolerance_m:
                     self._jump_seen = True
@@ -358,8 +367,7 @@ class GnssGate:
         if standstill:
             return None if last is None else last.heading
         measured: list[tuple[float, float]] = []  # (heading, σ) in rad
-        noise = self._increment_noise
-        chord_noise = 1.4826 * statistics.median(noise) if len(noise) >= 3 else \
+        chord_noise = self._increment_sigma() if len(self._increment_noise) >= 3 else \
             _DEFAULT_CHORD_NOISE_M
         chord_noise = max(chord_noise, _MIN_CHORD_NOISE_M)
         if prev is not None and step.steps > 0:
@@ -410,10 +418,9 @@ class GnssGate:
         lengthens |Δp| (by σ²/2d: 0.4 % at DGPS noise and 1 Hz in town), and that bias would
         go straight into the wheel scale; E|Δp|² = d² + σ², with σ the increments' robust
         scatter against the odometer (the increment test's own statistic)."""
-        noise = self._increment_noise
-        if len(noise) < 10:
+        if len(self._increment_noise) < 10:
             return norm
-        sigma = 1.4826 * statistics.median(noise)
+        sigma = self._increment_sigma()
         return math.sqrt(max(norm * norm - sigma * sigma, 0.0))
 
     @staticmethod

@@ -78,7 +78,7 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
     needs a frame carrying two mapped quantities: the engine's diagnostics are written after
     each measurement here, after each record there.
     """
-    next_progress = time.perf_counter() + 0.5
+    report = _Progress(progress)
     first_t = last_t = None
     n_diag = 0
     for batch in batches:
@@ -94,12 +94,24 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
                 continue
             _emit(engine.feed_batch(m) if type(m) is list else engine.feed(m), summary, sinks)
             n_diag += _drain(engine.diagnostics, sinks)
-        if progress is not None and last_t is not None:
-            now = time.perf_counter()
-            if now >= next_progress:
-                progress(last_t)
-                next_progress = now + 0.5
+        report(last_t)
     return first_t, last_t, n_diag
+
+
+class _Progress:
+    """Calls ``progress`` with the latest host time at most every half second (wall)."""
+
+    def __init__(self, progress: Callable[[int], None] | None) -> None:
+        self._progress = progress
+        self._next = time.perf_counter() + 0.5
+
+    def __call__(self, t_ns: int | None) -> None:
+        if self._progress is None or t_ns is None:
+            return
+        now = time.perf_counter()
+        if now >= self._next:
+            self._progress(t_ns)
+            self._next = now + 0.5
 
 
 def _emit(outputs: list[MatchedPosition], summary: MatchSummary, sinks: list[MatchSink]
@@ -155,7 +167,7 @@ def _match_each(records: Iterable[object], engine: OnlineMatcher, decoder: Measu
                 summary: MatchSummary, sinks: list[MatchSink],
                 progress: Callable[[int], None] | None) -> tuple[int | None, int | None, int]:
     """Record by record (live streams and plain iterables)."""
-    next_progress = time.perf_counter() + 0.5
+    report = _Progress(progress)
     first_t = last_t = None
     n_diag = 0
     for record in records:
@@ -166,9 +178,5 @@ def _match_each(records: Iterable[object], engine: OnlineMatcher, decoder: Measu
         for m in decoder.decode(record):
             _emit(engine.feed(m), summary, sinks)
         n_diag += _drain(decoder.diagnostics, sinks) + _drain(engine.diagnostics, sinks)
-        if progress is not None and t is not None:
-            now = time.perf_counter()
-            if now >= next_progress:
-                progress(t)
-                next_progress = now + 0.5
+        report(t)
     return first_t, last_t, n_diag
