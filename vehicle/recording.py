@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -283,6 +284,16 @@ def _channel_source(channel: Channel) -> str:
     return meta.get("bus") or meta.get("port") or channel.topic.split("/")[2]
 
 
+def _loads(data: bytes) -> Any:
+    """JSON through orjson (the fix topic is most of the replay's per-message cost), falling
+    back to the standard library for what orjson refuses and our writers never write
+    (NaN/Infinity literals, integers beyond 64 bits) from other tools' files."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
+
+
 def decode_message(channel: Channel, message: Message) -> object:
     """Turn one MCAP message of the trasse layout into its record type.
 
@@ -294,7 +305,7 @@ def decode_message(channel: Channel, message: Message) -> object:
         return layout.decode_can_frame(message.data, t, _channel_source(channel))
     if kind == "other" or channel.message_encoding != "json":
         return (channel.topic, message.data)
-    obj = json.loads(message.data)
+    obj = _loads(message.data)
     if kind == "nmea":
         return layout.nmea_from_json(obj, t, (channel.metadata or {}).get("port")
                                      or _channel_source(channel))

@@ -18,9 +18,9 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    ``min_evidence_m``; "undecided" while rivals on other edges survive;
 4. emit one :class:`MatchedPosition`.
 
-At high GNSS rates a fix within ``_LIGHT_EPOCH_M`` (2 m, 0.5 s) of the last full epoch gets a
-light epoch instead: gated as every fix, then that epoch's result carried forward by the
-odometer (one output per fix all the same).
+At high GNSS rates a fix within ``_LIGHT_EPOCH_M`` (10 m, 0.9 s of fix epochs) of the last full
+epoch gets a light epoch instead: gated as every fix, then that epoch's result carried forward
+by the odometer (one output per fix all the same); at 1 Hz every fix gets a full epoch.
 
 Memory is bounded however long the drive: residual windows and the measured profile are
 trimmed to ``window_m``; the alternatives are capped at ``max_alternatives``; only the edge
@@ -181,11 +181,14 @@ _JUNCTION_MIN_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
 #: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
+#: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
-#: odometer (ALGORITHMS.md §3–§4: dead reckoning is good to decimetres over a few metres);
-#: fixes this close share most of their error (§2), so matching each adds little evidence
-_LIGHT_EPOCH_M = 2.0
-_LIGHT_EPOCH_NS = 500_000_000
+#: odometer (ALGORITHMS.md §3–§4: dead reckoning is good to decimetres over ten metres);
+#: fixes this close share most of their error (DGPS: τ = 60 s, §2), so matching each adds
+#: little evidence. Five 10 Hz drives: 2 m / 0.5 s 2.36 m RMS, 10 m / 0.9 s 2.27 m, 1.4×
+#: faster; at 1 Hz nothing changes
+_LIGHT_EPOCH_M = 10.0
+_LIGHT_EPOCH_NS = 900_000_000
 
 
 @dataclass(frozen=True)
@@ -283,7 +286,9 @@ class OnlineMatcher:
         self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
             = None
         self._last_t: int | None = None
-        self._full_epoch: tuple[int, float, MatchedPosition] | None = None  # t_ns, s, output
+        #: the last full epoch with a fix: its fix's epoch (fix_epoch_ns), s, output
+        self._full_epoch: tuple[int, float, MatchedPosition] | None = None
+        self._fix_epoch_ns = 0  # the current fix's epoch, for _full_epoch
         self.epochs = 0
 
     # ------------------------------------------------------------------ inputs
@@ -558,6 +563,7 @@ class OnlineMatcher:
             self._s_meas += math.hypot(gated.x - self._last_xy[0], gated.y - self._last_xy[1])
         self._last_xy = (gated.x, gated.y)
         self._last_t = gated.t_ns
+        self._fix_epoch_ns = epoch
         light = self._light_epoch(fix.t_ns)
         if light is not None:
             return [light]
@@ -710,7 +716,7 @@ class OnlineMatcher:
         self.alternatives = alts
         self._on_two_way = bool(self.net.edge_reverse[alts[0].link.edge] >= 0)
         out = self._output(t_ns, alts, method, standing=g is not None and g.standstill)
-        self._full_epoch = (t_ns, self._s_meas, out) if g is not None else None
+        self._full_epoch = (self._fix_epoch_ns, self._s_meas, out) if g is not None else None
         return [out]
 
     def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
@@ -719,7 +725,8 @@ class OnlineMatcher:
         the output moved along the best route, its verdict (σ, p, decided) kept. Never
         across an edge end (the rivals and the junction test depend on the edge)."""
         full = self._full_epoch
-        if full is None or not self._has_can or t_ns - full[0] >= _LIGHT_EPOCH_NS or \
+        if full is None or not self._has_can or \
+                self._fix_epoch_ns - full[0] >= _LIGHT_EPOCH_NS or \
                 self._s_meas - full[1] >= _LIGHT_EPOCH_M:
             return None
         last = full[2]

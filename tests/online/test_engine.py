@@ -324,9 +324,10 @@ def test_the_latest_fixes_decide_between_branches_the_profile_cannot_see_yet(tmp
 
 
 def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
-    """10 Hz GNSS at 36 km/h puts the fixes a metre apart: about every second one gets a full
-    epoch, the ones in between carry it forward by the odometer (one output per fix all the
-    same, with the full epoch's verdict, moved along the road by the driven distance)."""
+    """10 Hz GNSS at 36 km/h puts the fixes a metre apart: a full epoch every 0.9 s of fix
+    epochs (and at every edge end), the fixes in between carry it forward by the odometer (one
+    output per fix all the same, with the full epoch's verdict, moved along the road by the
+    driven distance)."""
     full: list[int] = []
     epoch = OnlineMatcher._epoch
 
@@ -339,7 +340,7 @@ def test_10hz_gnss_light_epochs_carry_the_full_one(tmp_path, monkeypatch):
     assert len(outs) == engine.gate.accepted  # no fix without its output
     full_t = set(full)
     light = [(a, b) for a, b in itertools.pairwise(outs) if b.t_ns not in full_t]
-    assert 0.3 * len(outs) < len(light) < 0.7 * len(outs)
+    assert 0.7 * len(outs) < len(light) < 0.92 * len(outs)
     for a, b in light:
         assert (b.method, b.p, b.decided, b.along_sigma_m, b.edge_id) == \
             (a.method, a.p, a.decided, a.along_sigma_m, a.edge_id)

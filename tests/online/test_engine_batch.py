@@ -15,6 +15,7 @@ import random
 import struct
 from dataclasses import fields
 
+import numpy as np
 import pytest
 
 import matcher.online.engine as engine_module
@@ -164,3 +165,24 @@ def test_yaw_rate_only_and_stale_gyro(town):
                                             and t0 <= m.t_ns < t0 + 2_000_000_000)]
     assert len(kept) < len(measurements)
     _check(town, kept)
+
+
+def test_1hz_gnss_every_fix_gets_a_full_epoch(town, monkeypatch):
+    """The light-epoch clock runs on the fixes' epochs, not on their arrival: at 1 Hz with
+    the simulated receiver's latency varying by 80–300 ms per fix, a fix arriving 0.8 s after
+    the last still gets a full epoch (a light one would not use its position)."""
+    full: list[int] = []
+    epoch = OnlineMatcher._epoch
+
+    def counted(self, t_ns, g):
+        if g is not None:
+            full.append(t_ns)
+        return epoch(self, t_ns, g)
+
+    monkeypatch.setattr(OnlineMatcher, "_epoch", counted)
+    sim = simulate(town, "city", seed=2, duration_s=120)
+    measurements = _measurements(sim, can=True)
+    arrivals = np.diff([m.t_ns for m in measurements if isinstance(m, GnssFix)]) * 1e-9
+    assert np.sum(arrivals < 0.9) > 10  # the clock that must not be used
+    engine, _outs = _one_by_one(town, measurements)
+    assert len(full) == engine.gate.accepted > 80

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 
 import pytest
@@ -156,3 +157,24 @@ def test_other_chunk_compressions(tmp_path, compression):
     cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     played = list(iter_messages(cut))
     assert 0 < len(played) < len(frames) and played == frames[: len(played)]
+
+
+def test_json_from_other_tools_with_nan_literals_is_still_decoded(tmp_path):
+    """Our writers never write NaN (``allow_nan=False``), other tools' JSON encoders do; the
+    fast JSON parser refuses such literals, so they go through the standard library's."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("foxglove.LocationFix", "jsonschema", b"{}")
+        channel = w.register_channel("/gnss/ttyUSB0/fix", "json", schema)
+        for k, hdop in enumerate(("1.5", "NaN", "0.9")):
+            text = ('{"frame_id":"ttyUSB0","latitude":48.1,"longitude":11.5,'
+                    f'"gnss":{{"quality":2,"hdop":{hdop}}}}}')
+            w.add_message(channel, log_time=T0 + k, publish_time=T0 + k, data=text.encode())
+        w.finish()
+    fixes = [r for r in read_records(path) if isinstance(r, GnssFix)]
+    assert [f.t_ns - T0 for f in fixes] == [0, 1, 2]
+    assert fixes[0].hdop == 1.5 and math.isnan(fixes[1].hdop) and fixes[2].hdop == 0.9
