@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
+from matcher.online.profilefit_dense import DIVERGED, SINGULAR, TOO_FEW, gauss_newton
 
 __all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]
 
@@ -131,23 +132,18 @@ def fit_profile(
     """
     x = np.asarray(x, dtype=float)
     f1 = np.asarray(f1, dtype=float)
-    # parameters as Python floats: scalar arithmetic is the same IEEE arithmetic, without
-    # numpy's per-operation overhead (the loop runs ~6 times per fit, ~600 fits a drive)
     a, b, m, u = float(amplitude), float(offset), float(scale), float(shift)
     free = (not fix_amplitude, True, not fix_scale, True)
+    lookup = _ReferenceLookup.of(reference)
+    if lookup.step > 0:  # a uniform grid (the engine's and time referencing's case)
+        return _fit_compiled(x, f1, lookup, (a, b, m, u), free, scale_sigma, scale_prior,
+                             max_iterations, tolerance, min_points)
     which = [i for i in range(4) if free[i]]
     k = len(which)
     k_scale = int(free[0]) + 1  # row of m in the reduced system
     columns = [*which, 4]  # the free parameters' design columns, then v
     rows, cols, where = _PAIRS[k]
-    lookup = _ReferenceLookup.of(reference)
     f1_ok = np.isfinite(f1)
-    n = x.size
-    # the engine's case: x ascending, every f1 finite — then y = m·x − u is ascending and
-    # whether all samples hit usable grid points is decided by the two ends
-    dense = n >= max(min_points, 1) and bool(f1_ok.all()) and bool(np.all(x[1:] >= x[:-1]))
-    full = np.empty((5, n))
-    full[1] = 1.0
     converged = False
     it = 0
     factor: list[list[float]] | None = None
@@ -159,24 +155,16 @@ def fit_profile(
         # design (f2, 1, a0·f2'·x, −a0·f2') and residual v side by side; the normal
         # equations are its column products summed down the rows, in a fixed order (BLAS
         # products of the same numbers vary in the last bits with the arrays' alignment)
-        d2a = lookup.dense(y, full[0]) if dense and m > 0.0 else None
-        if d2a is not None:
-            n_used = n
-            aug, xa, f2a, f1a = full, x, full[0], f1
-        else:
-            f2, d2, ok = lookup.value_and_derivative(y)
-            ok &= f1_ok
-            n_used = int(np.count_nonzero(ok))
-            if n_used < min_points:
-                return _failed(f"only {n_used} samples overlap the reference",
-                               np.array([a, b, m, u]), n_used)
-            if n_used == n:
-                xa, f2a, d2a, f1a = x, f2, d2, f1
-            else:
-                xa, f2a, d2a, f1a = x[ok], f2[ok], d2[ok], f1[ok]
-            aug = np.empty((5, n_used))
-            aug[0] = f2a
-            aug[1] = 1.0
+        f2, d2 = reference.value_and_derivative(y)
+        ok = np.isfinite(f2) & np.isfinite(d2) & f1_ok
+        n_used = int(np.count_nonzero(ok))
+        if n_used < min_points:
+            return _failed(f"only {n_used} samples overlap the reference",
+                           np.array([a, b, m, u]), n_used)
+        xa, f2a, d2a, f1a = x[ok], f2[ok], d2[ok], f1[ok]
+        aug = np.empty((5, n_used))
+        aug[0] = f2a
+        aug[1] = 1.0
         np.multiply(a * d2a, xa, out=aug[2])
         np.multiply(-a, d2a, out=aug[3])
         np.subtract(f1a, a * f2a + b, out=aug[4])
@@ -219,6 +207,31 @@ def fit_profile(
     sigma0 = math.sqrt(vv / dof)
     return ProfileFit(np.array([a, b, m, u]), sigma0 ** 2 * normal_inv, sigma0, converged, it,
                       n_used, "" if converged else "no convergence", v)
+
+
+def _fit_compiled(x: NDArray[np.float64], f1: NDArray[np.float64], lookup: _ReferenceLookup,
+                  start: tuple[float, float, float, float], free: tuple[bool, ...],
+                  scale_sigma: float | None, scale_prior: float, max_iterations: int,
+                  tolerance: float, min_points: int) -> ProfileFit:
+    """:func:`fit_profile` on a uniform reference grid, through the compiled loop
+    (:func:`.profilefit_dense.gauss_newton`: the same iteration, a sample at a time)."""
+    params = np.array(start, dtype=float)
+    inverse = np.empty((4, 4))
+    residuals = np.empty(x.size)
+    status, it, converged, vv, used = gauss_newton(
+        x, f1, lookup.g0, lookup.step, lookup.row_ok, lookup.grid, lookup.c0, lookup.c1,
+        lookup.c2, lookup.c3, params, free[0], free[2],
+        math.nan if scale_sigma is None else float(scale_sigma), float(scale_prior),
+        max_iterations, tolerance, max(min_points, 1), inverse, residuals)
+    if status == TOO_FEW:
+        return _failed(f"only {used} samples overlap the reference", params, used)
+    if status == SINGULAR:
+        return _failed("singular normal matrix (profile without signal?)", params, used)
+    if status == DIVERGED:
+        return _failed("diverged", params, used)
+    sigma0 = math.sqrt(vv / max(used - sum(free), 1))
+    return ProfileFit(params, sigma0 ** 2 * inverse, sigma0, converged, it, used,
+                      "" if converged else "no convergence", residuals[:used])
 
 
 #: recently used lookups by id of their reference (see _ReferenceLookup.of)
@@ -311,11 +324,10 @@ _MAX_LOOKUPS = 16
 
 
 class _ReferenceLookup:
-    """f2 and f2' of the reference at many abscissae, as ``LocalCubicFit.value_and_derivative``
-    computes them (nearest grid point's cubic, same arithmetic, so the same bits), with what
-    does not change between Gauss-Newton iterations taken out of the loop: the grid origin
-    and step and the coefficient columns as contiguous arrays. Also says which abscissae hit
-    a usable grid point (inside the grid, finite coefficients)."""
+    """What the compiled fit needs of a reference on a uniform grid, made once per reference
+    rather than once per fit: the grid origin and step, the coefficient columns as contiguous
+    arrays (f2, f2' of the nearest grid point's cubic, as ``LocalCubicFit`` evaluates them)
+    and which rows are usable (finite coefficients)."""
 
     def __init__(self, reference: LocalCubicFit) -> None:
         self.reference = reference
@@ -328,10 +340,8 @@ class _ReferenceLookup:
             self.last = g.size - 1
             coeffs = reference.coeffs
             self.c0, self.c1, self.c2, self.c3 = np.ascontiguousarray(coeffs.T)
-            # a row with finite coefficients gives finite f2, f2' (|d| ≤ step/2); the count
-            # of unusable rows before each row tells whether a range of rows is all usable
+            # a row with finite coefficients gives finite f2, f2' (|d| ≤ step/2)
             self.row_ok = np.isfinite(coeffs).all(axis=1)
-            self.bad_before = np.concatenate(([0], np.cumsum(~self.row_ok)))
 
     @classmethod
     def of(cls, reference: LocalCubicFit) -> _ReferenceLookup:
@@ -345,49 +355,6 @@ class _ReferenceLookup:
         if len(_LOOKUPS) > _MAX_LOOKUPS:
             del _LOOKUPS[next(iter(_LOOKUPS))]
         return hit
-
-    def dense(self, y: NDArray[np.float64], f2_out: NDArray[np.float64]
-              ) -> NDArray[np.float64] | None:
-        """For ascending y that all hit usable grid points: f2 written into ``f2_out`` and
-        f2' returned (same arithmetic as :meth:`value_and_derivative`); else None."""
-        if self.step <= 0:
-            return None
-        pos = np.rint((y - self.g0) / self.step)
-        first, last = float(pos[0]), float(pos[-1])
-        if not (first >= 0 and last <= self.last):  # also NaN
-            return None
-        if self.bad_before[int(last) + 1] != self.bad_before[int(first)]:
-            return None
-        j = pos.astype(np.intp)
-        d = y - self.grid[j]
-        c1, c2, c3 = self.c1[j], self.c2[j], self.c3[j]
-        f2 = np.multiply(c3, d, out=f2_out)
-        f2 += c2
-        f2 *= d
-        f2 += c1
-        f2 *= d
-        f2 += self.c0[j]
-        d2 = 3.0 * c3
-        d2 *= d
-        d2 += 2.0 * c2
-        d2 *= d
-        d2 += c1
-        return d2
-
-    def value_and_derivative(self, y: NDArray[np.float64]
-                             ) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                        NDArray[np.bool_]]:
-        if self.step <= 0:
-            f2, d2 = self.reference.value_and_derivative(y)
-            return f2, d2, np.isfinite(f2) & np.isfinite(d2)
-        pos = np.rint((y - self.g0) / self.step)
-        inside = (pos >= 0) & (pos <= self.last)  # also False for NaN
-        j = np.where(inside, pos, 0).astype(np.intp)
-        d = y - self.grid[j]
-        c1, c2, c3 = self.c1[j], self.c2[j], self.c3[j]
-        f2 = ((c3 * d + c2) * d + c1) * d + self.c0[j]
-        d2 = (3.0 * c3 * d + 2.0 * c2) * d + c1
-        return f2, d2, inside & self.row_ok[j]
 
 
 def overlaps(reference: LocalCubicFit, y: NDArray[np.float64]) -> bool:

@@ -2,9 +2,10 @@
 the plain textbook Gauss-Newton it replaces (design matrix, normal equations, LAPACK inverse):
 same iterations, same verdicts, estimates to 1e-9.
 
-The fast version sums the normal equations in a fixed order and solves them by a 4×4 Cholesky,
-so its last bits differ from a BLAS/LAPACK solution (whose own last bits depend on the arrays'
-memory alignment); the tolerance says how far that may go.
+On uniform reference grids the fit runs compiled (``profilefit_dense``), on any other grid
+through numpy; both are checked here. Both sum the normal equations in a fixed order and solve
+them by a small Cholesky, so their last bits differ from a BLAS/LAPACK solution (whose own
+last bits depend on the arrays' memory alignment); the tolerance says how far that may go.
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ CASES = {
     "fixed_scale": {"fit": {"fix_scale": True}},
     "both_fixed": {"fit": {"fix_amplitude": True, "fix_scale": True}},
     "no_prior": {"fit": {"scale_sigma": None}},
+    "nonuniform_grid": {"nonuniform": True},  # the numpy loop, not the compiled one
 }
 
 
@@ -84,6 +86,9 @@ def test_same_as_textbook_gauss_newton(case):
     rng = np.random.default_rng(len(case))
     heading = _route_heading()
     route = uniform_local_cubic(0.0, 0.5, heading, 30.0)
+    if opts.get("nonuniform"):  # the same cubics, the grid points moved by a micrometre
+        route = replace(route, grid=route.grid + 1e-6 * (np.arange(route.grid.size) % 2))
+        assert route._uniform_step == 0.0
     x = np.arange(opts.get("x_lo", -240.0), 0.0, 1.0)
     true_shift, true_scale = -1005.3, 1.012
     f1 = 0.97 * route.value(true_scale * x - true_shift) + 0.2 + rng.normal(0, 0.003, x.size)
