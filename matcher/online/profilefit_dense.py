@@ -150,3 +150,15 @@ def gauss_newton(x: NDArray[np.float64], f1: NDArray[np.float64], g0: float, ste
         for r in range(k):
             inverse[which[r], which[c]] = unit[r]
     return OK, it, converged, vv, used
+
+
+def compile_now() -> None:
+    """Load (or compile) :func:`gauss_newton` now, with the argument types the fit passes: a
+    live engine calls this at start, so its first fit does not stall an epoch by the JIT's
+    0.2 s from the on-disk cache (seconds where there is no cache yet). Idempotent."""
+    x = np.arange(8.0)
+    grid = np.arange(-1.0, 10.0)
+    coeffs = np.zeros(grid.size)
+    gauss_newton(x, np.sin(x), float(grid[0]), 1.0, np.ones(grid.size, np.bool_), grid,
+                 np.sin(grid), np.cos(grid), coeffs, coeffs, np.array([1.0, 0.0, 1.0, 0.0]),
+                 True, True, math.nan, 1.0, 1, 1e-3, 1, np.empty((4, 4)), np.empty(x.size))
