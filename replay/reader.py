@@ -48,7 +48,7 @@ from mcap.records import Channel, Message
 
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
-from vehicle.recording import decode_message
+from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import CanFrame
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -729,9 +729,12 @@ class McapFile:
             return None
         if not wanted(channel.topic):
             return None
-        if layout.topic_kind(channel.topic) == "can" and channel.message_encoding == "protobuf":
+        kind = layout.topic_kind(channel.topic)
+        if kind == "can" and channel.message_encoding == "protobuf":
             bus = (channel.metadata or {}).get("bus") or channel.topic.split("/")[2]
             return channel.topic, functools.partial(decode_can_payload, bus=bus)
+        if kind == "fix" and channel.message_encoding == "json":
+            return channel.topic, decode_fix_message
 
         def decode_other(data: bytes, t: int, channel: Channel = channel) -> object:
             return decode_message(channel, Message(channel_id=channel.id, log_time=t, data=data,

@@ -294,6 +294,12 @@ def _loads(data: bytes) -> Any:
         return json.loads(data)
 
 
+def decode_fix_message(data: bytes, t_ns: int) -> GnssFix:
+    """:func:`decode_message` for a JSON message on a fix topic, without the message object
+    and the dispatch (the replay's column reader: one fix every 0.1 s at 10 Hz)."""
+    return layout.fix_from_json(_loads(data), t_ns)
+
+
 def decode_message(channel: Channel, message: Message) -> object:
     """Turn one MCAP message of the trasse layout into its record type.
 
@@ -310,7 +316,7 @@ def decode_message(channel: Channel, message: Message) -> object:
         return layout.nmea_from_json(obj, t, (channel.metadata or {}).get("port")
                                      or _channel_source(channel))
     if kind == "fix":
-        return layout.fix_from_json(obj, t)
+        return layout.fix_from_json(obj, t)  # as decode_fix_message
     if kind == "diagnostic":
         return layout.diagnostic_from_json(obj, t)
     if kind == "truth_pose":

@@ -555,7 +555,8 @@ class OnlineMatcher:
         self.gate.heading_rate_sigma = _UNKNOWN_BIAS_RATE_SIGMA if \
             self.yaw_bias_rad_s is None else _KNOWN_BIAS_RATE_SIGMA
         gated = self.gate.fix(fix)
-        self.diagnostics.extend(self.gate.drain_diagnostics())
+        if self.gate.diagnostics:
+            self.diagnostics.extend(self.gate.drain_diagnostics())
         if gated is None:
             return []
         self._displacement = None if self._last_xy is None else (
@@ -744,8 +745,11 @@ class OnlineMatcher:
             alt.s = min(alt.s + d, alt.link.end_s)
         x, y, heading = self._geometry.position(edge, offset)
         lon, lat = self._plane.to_lonlat(x, y)
-        return replace(last, t_ns=t_ns, lat=float(lat), lon=float(lon), s_m=float(best.s),
-                       heading_deg=_compass_deg(heading))
+        # (dataclasses.replace would cost twice this: most fixes at 10 Hz come here)
+        return MatchedPosition(t_ns, float(lat), float(lon), last.way_id, float(best.s),
+                               last.along_sigma_m, last.method, last.p, last.confidence,
+                               last.decided, last.edge_id, _compass_deg(heading),
+                               last.alternatives)
 
     def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
                                    gate_m: float) -> list[Alternative]:

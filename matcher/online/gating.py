@@ -112,7 +112,7 @@ class DeadReckoning:
         self.distance = 0.0
 
 
-@dataclass
+@dataclass(slots=True)
 class _Interval:
     """Odometer motion since the previous fix."""
 
@@ -256,7 +256,8 @@ class GnssGate:
                 not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
             self._reject(fix, "gnss_invalid", "receiver reports no fix")
             return None
-        x, y = (float(v) for v in self.to_xy(fix.lon, fix.lat))
+        x, y = self.to_xy(fix.lon, fix.lat)
+        x, y = float(x), float(y)
         if fix.satellites is not None and fix.satellites < cfg.min_satellites:
             self._reject(fix, "gnss_satellites", f"{fix.satellites} satellites < "
                          f"{cfg.min_satellites}", satellites=fix.satellites)
