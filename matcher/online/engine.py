@@ -59,7 +59,6 @@ from matcher.online.alternatives import (
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
 from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
-from matcher.online.profilefit_dense import compile_now
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
@@ -256,7 +255,6 @@ class OnlineMatcher:
         self.config = config or EngineConfig()
         if self.config.method not in METHODS:
             raise ValueError(f"unknown method {self.config.method!r}; choose from {METHODS}")
-        compile_now()  # the compiled profile fit, before the first epoch needs it
         self._plane = LinearisedProjection(net.projection)
         self._geometry = EdgeGeometryCache(net)
         self.gate = GnssGate(self._plane.to_xy, self.config.gate)

@@ -24,7 +24,11 @@ from numpy.typing import NDArray
 from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
-from matcher.online.profilefit_dense import DIVERGED, SINGULAR, TOO_FEW, gauss_newton
+
+try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
+    from matcher.online._gauss_newton import gauss_newton
+except ImportError:  # a source tree never built: the numpy loop, about six times slower
+    gauss_newton = None
 
 __all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]
 
@@ -135,7 +139,7 @@ def fit_profile(
     a, b, m, u = float(amplitude), float(offset), float(scale), float(shift)
     free = (not fix_amplitude, True, not fix_scale, True)
     lookup = _ReferenceLookup.of(reference)
-    if lookup.step > 0:  # a uniform grid (the engine's and time referencing's case)
+    if lookup.step > 0 and gauss_newton is not None:  # a uniform grid: the engine's case
         return _fit_compiled(x, f1, lookup, (a, b, m, u), free, scale_sigma, scale_prior,
                              max_iterations, tolerance, min_points)
     which = [i for i in range(4) if free[i]]
@@ -213,21 +217,23 @@ def _fit_compiled(x: NDArray[np.float64], f1: NDArray[np.float64], lookup: _Refe
                   start: tuple[float, float, float, float], free: tuple[bool, ...],
                   scale_sigma: float | None, scale_prior: float, max_iterations: int,
                   tolerance: float, min_points: int) -> ProfileFit:
-    """:func:`fit_profile` on a uniform reference grid, through the compiled loop
-    (:func:`.profilefit_dense.gauss_newton`: the same iteration, a sample at a time)."""
+    """:func:`fit_profile` on a uniform reference grid through the compiled loop
+    (``_gauss_newton.c``: the same iteration, summed a sample at a time, so the last bits
+    differ from the numpy loop's pairwise sums)."""
     params = np.array(start, dtype=float)
     inverse = np.empty((4, 4))
     residuals = np.empty(x.size)
-    status, it, converged, vv, used = gauss_newton(
-        x, f1, lookup.g0, lookup.step, lookup.row_ok, lookup.grid, lookup.c0, lookup.c1,
-        lookup.c2, lookup.c3, params, free[0], free[2],
+    status, it, converged, vv, used = gauss_newton(  # status as in _gauss_newton.c
+        np.ascontiguousarray(x), np.ascontiguousarray(f1), lookup.g0, lookup.step,
+        lookup.row_ok, lookup.grid, lookup.c0, lookup.c1, lookup.c2, lookup.c3, params,
+        free[0], free[2],
         math.nan if scale_sigma is None else float(scale_sigma), float(scale_prior),
         max_iterations, tolerance, max(min_points, 1), inverse, residuals)
-    if status == TOO_FEW:
+    if status == 1:
         return _failed(f"only {used} samples overlap the reference", params, used)
-    if status == SINGULAR:
+    if status == 2:
         return _failed("singular normal matrix (profile without signal?)", params, used)
-    if status == DIVERGED:
+    if status == 3:
         return _failed("diverged", params, used)
     sigma0 = math.sqrt(vv / max(used - sum(free), 1))
     return ProfileFit(params, sigma0 ** 2 * inverse, sigma0, converged, it, used,
@@ -336,7 +342,7 @@ class _ReferenceLookup:
         self.step = reference._uniform_step if g.size else 0.0
         if self.step > 0:
             self.g0 = float(g[0])
-            self.grid = g
+            self.grid = np.ascontiguousarray(g, dtype=float)
             self.last = g.size - 1
             coeffs = reference.coeffs
             self.c0, self.c1, self.c2, self.c3 = np.ascontiguousarray(coeffs.T)

@@ -2,7 +2,7 @@
 the plain textbook Gauss-Newton it replaces (design matrix, normal equations, LAPACK inverse):
 same iterations, same verdicts, estimates to 1e-9.
 
-On uniform reference grids the fit runs compiled (``profilefit_dense``), on any other grid
+On uniform reference grids the fit runs compiled (``_gauss_newton.c``), on any other grid
 through numpy; both are checked here. Both sum the normal equations in a fixed order and solve
 them by a small Cholesky, so their last bits differ from a BLAS/LAPACK solution (whose own
 last bits depend on the arrays' memory alignment); the tolerance says how far that may go.
@@ -109,6 +109,14 @@ def test_same_as_textbook_gauss_newton(case):
     if "fit" not in opts:  # the fit finds the true parameters (within the noise)
         assert abs(fit.shift - true_shift) < 0.5
         assert abs(fit.scale - true_scale) < 0.01
+
+
+def test_the_compiled_loop_is_built():
+    """``pip install -e .`` builds it; without it every fit would quietly take the numpy
+    loop, six times slower (issue 8's speed target)."""
+    import matcher.online.profilefit as profilefit
+
+    assert profilefit.gauss_newton is not None
 
 
 def test_no_overlap_and_no_signal_fail_clearly():

@@ -1,0 +1,239 @@
+/*
+ * The profile fit's Gauss-Newton loop on a uniform reference grid (ALGORITHMS.md §6,
+ * dissertation 6.1.2), compiled: see matcher/online/profilefit.py, _fit_compiled.
+ *
+ * Why by hand: in numpy each iteration is some fifteen array operations on a few hundred
+ * samples whose call overhead, not the arithmetic, was a sixth of the 10 Hz pipeline's time
+ * (issue 8); scipy's least-squares solvers call back into Python for every iteration, and a
+ * JIT (numba) costs 140 MB of resident memory for LLVM, half the embedded box's budget.
+ * Plain C through the buffer protocol needs neither numpy's headers nor a runtime.
+ *
+ * gauss_newton(x, f1, g0, step, row_ok, grid, c0, c1, c2, c3, params, free_amplitude,
+ *              free_scale, scale_sigma, scale_prior, max_iterations, tolerance, min_points,
+ *              inverse, residuals) -> (status, iterations, converged, vv, used)
+ *
+ * Arrays are C-contiguous float64 (row_ok: uint8/bool); params [a, b, m, u] is updated in
+ * place; inverse (16 doubles) receives N^-1 in the free parameters' rows and columns, zero
+ * elsewhere; residuals[:used] receives v of the last iteration. scale_sigma NaN: no prior.
+ * Status: 0 ok, 1 too few samples on the reference, 2 singular, 3 diverged.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+enum { OK = 0, TOO_FEW = 1, SINGULAR = 2, DIVERGED = 3 };
+
+/* Lower Cholesky factor of a[:k][:k] in place; 0 when not positive definite. */
+static int cholesky(double a[4][4], int k)
+{
+    for (int i = 0; i < k; i++) {
+        for (int j = 0; j <= i; j++) {
+            double acc = a[i][j];
+            for (int q = 0; q < j; q++)
+                acc -= a[i][q] * a[j][q];
+            if (i == j) {
+                if (!(acc > 0.0)) /* also NaN */
+                    return 0;
+                a[i][i] = sqrt(acc);
+            } else {
+                a[i][j] = acc / a[j][j];
+            }
+        }
+    }
+    return 1;
+}
+
+/* rhs <- x with L L^T x = rhs (forward, then backward substitution). */
+static void solve(double low[4][4], double rhs[4], int k)
+{
+    for (int i = 0; i < k; i++) {
+        double acc = rhs[i];
+        for (int q = 0; q < i; q++)
+            acc -= low[i][q] * rhs[q];
+        rhs[i] = acc / low[i][i];
+    }
+    for (int i = k - 1; i >= 0; i--) {
+        double acc = rhs[i];
+        for (int q = i + 1; q < k; q++)
+            acc -= low[q][i] * rhs[q];
+        rhs[i] = acc / low[i][i];
+    }
+}
+
+/* One read-only or writable float64 buffer of the expected length (-1: any). */
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
+                       const char *name)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
+        return 0;
+    if (view->itemsize != 8 || !view->format || strcmp(view->format, "d") != 0 ||
+        (n >= 0 && view->len / 8 != n)) {
+        PyErr_Format(PyExc_TypeError, "%s: a contiguous float64 array of %zd values expected",
+                     name, n);
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *gauss_newton(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ox, *of1, *orow, *ogrid, *oc0, *oc1, *oc2, *oc3, *oparams, *oinv, *ores;
+    double g0, step, scale_sigma, scale_prior, tolerance;
+    int free_amplitude, free_scale, max_iterations, min_points;
+    if (!PyArg_ParseTuple(args, "OOddOOOOOOOppddidiOO", &ox, &of1, &g0, &step, &orow, &ogrid,
+                          &oc0, &oc1, &oc2, &oc3, &oparams, &free_amplitude, &free_scale,
+                          &scale_sigma, &scale_prior, &max_iterations, &tolerance,
+                          &min_points, &oinv, &ores))
+        return NULL;
+    Py_buffer bx, bf1, brow, bgrid, bc0, bc1, bc2, bc3, bparams, binv, bres;
+    Py_buffer *all[] = {&bx, &bf1, &brow, &bgrid, &bc0, &bc1, &bc2, &bc3, &bparams, &binv, &bres};
+    int got = 0;
+    PyObject *result = NULL;
+    if (!get_doubles(ox, &bx, -1, 0, "x")) goto done;
+    got++;
+    Py_ssize_t n = bx.len / 8;
+    if (!get_doubles(of1, &bf1, n, 0, "f1")) goto done;
+    got++;
+    if (PyObject_GetBuffer(orow, &brow, PyBUF_C_CONTIGUOUS) < 0) goto done;
+    got++;
+    Py_ssize_t size = brow.len; /* one byte per grid row */
+    if (!get_doubles(ogrid, &bgrid, size, 0, "grid")) goto done;
+    got++;
+    if (!get_doubles(oc0, &bc0, size, 0, "c0")) goto done;
+    got++;
+    if (!get_doubles(oc1, &bc1, size, 0, "c1")) goto done;
+    got++;
+    if (!get_doubles(oc2, &bc2, size, 0, "c2")) goto done;
+    got++;
+    if (!get_doubles(oc3, &bc3, size, 0, "c3")) goto done;
+    got++;
+    if (!get_doubles(oparams, &bparams, 4, 1, "params")) goto done;
+    got++;
+    if (!get_doubles(oinv, &binv, 16, 1, "inverse")) goto done;
+    got++;
+    if (!get_doubles(ores, &bres, n, 1, "residuals")) goto done;
+    got++;
+
+    const double *x = bx.buf, *f1 = bf1.buf, *grid = bgrid.buf;
+    const double *c0 = bc0.buf, *c1 = bc1.buf, *c2 = bc2.buf, *c3 = bc3.buf;
+    const unsigned char *row_ok = brow.buf;
+    double *params = bparams.buf, *inverse = binv.buf, *residuals = bres.buf;
+    const Py_ssize_t last = size - 1;
+    int which[4], k = 0;
+    const int free_[4] = {free_amplitude, 1, free_scale, 1};
+    for (int i = 0; i < 4; i++)
+        if (free_[i])
+            which[k++] = i;
+    const int k_scale = free_amplitude ? 2 : 1; /* row of m among the free parameters */
+    double a = params[0], b = params[1], m = params[2], u = params[3];
+    double normal[4][4], rhs[4], col[4], delta[4];
+    double vv = 0.0, w2 = 0.0;
+    Py_ssize_t used = 0;
+    int converged = 0, it = 0, status = OK;
+    for (it = 1; it <= max_iterations; it++) {
+        memset(normal, 0, sizeof normal);
+        memset(rhs, 0, sizeof rhs);
+        vv = 0.0;
+        used = 0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double y = m * x[i] - u;
+            double pos = nearbyint((y - g0) / step); /* round half to even, as np.rint */
+            if (!(pos >= 0 && pos <= (double)last)) /* also NaN */
+                continue;
+            Py_ssize_t j = (Py_ssize_t)pos;
+            if (!row_ok[j] || !isfinite(f1[i]))
+                continue;
+            double d = y - grid[j];
+            double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
+            double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
+            col[0] = f2;
+            col[1] = 1.0;
+            col[2] = a * d2 * x[i];
+            col[3] = -a * d2;
+            double v = f1[i] - (a * f2 + b);
+            residuals[used++] = v;
+            vv += v * v;
+            for (int p = 0; p < k; p++) {
+                double cp = col[which[p]];
+                rhs[p] += cp * v;
+                for (int q = 0; q <= p; q++)
+                    normal[p][q] += cp * col[which[q]];
+            }
+        }
+        if (used < min_points) {
+            status = TOO_FEW;
+            break;
+        }
+        if (free_scale && !isnan(scale_sigma)) {
+            /* the prior row w dm = w (m_prior - m), sigma0 frozen after two iterations */
+            if (it <= 2) {
+                double s0 = vv / (double)(used - 4 > 1 ? used - 4 : 1);
+                w2 = (s0 > 1e-12 ? s0 : 1e-12) / (scale_sigma * scale_sigma);
+            }
+            normal[k_scale][k_scale] += w2;
+            rhs[k_scale] += w2 * (scale_prior - m);
+        }
+        if (!cholesky(normal, k)) {
+            status = SINGULAR;
+            break;
+        }
+        solve(normal, rhs, k);
+        memset(delta, 0, sizeof delta);
+        for (int p = 0; p < k; p++)
+            delta[which[p]] = rhs[p];
+        a += delta[0];
+        b += delta[1];
+        m += delta[2];
+        u += delta[3];
+        params[0] = a;
+        params[1] = b;
+        params[2] = m;
+        params[3] = u;
+        if (!(isfinite(a) && isfinite(b) && isfinite(m) && isfinite(u))) {
+            status = DIVERGED;
+            break;
+        }
+        if (fabs(delta[3]) < tolerance && fabs(delta[2]) < tolerance * 0.1) {
+            converged = 1;
+            break;
+        }
+    }
+    if (it > max_iterations)
+        it = max_iterations;
+    if (status == OK) { /* N^-1 from the last factor, column by column */
+        memset(inverse, 0, 16 * sizeof(double));
+        for (int c = 0; c < k; c++) {
+            double unit[4] = {0.0, 0.0, 0.0, 0.0};
+            unit[c] = 1.0;
+            solve(normal, unit, k);
+            for (int r = 0; r < k; r++)
+                inverse[4 * which[r] + which[c]] = unit[r];
+        }
+    }
+    result = Py_BuildValue("iiOdn", status, it, converged ? Py_True : Py_False, vv, used);
+done:
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(all[i]);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"gauss_newton", gauss_newton, METH_VARARGS,
+     "The profile fit's Gauss-Newton loop on a uniform reference grid (see the source)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_gauss_newton",
+    "The profile fit's compiled Gauss-Newton loop (matcher.online.profilefit).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__gauss_newton(void)
+{
+    return PyModule_Create(&module);
+}
