@@ -361,25 +361,19 @@ def fix_to_json(fix: GnssFix) -> dict[str, Any]:
     }
 
 
+#: FixQuality by value without the enum's lookup call (a fix every 0.1 s at 10 Hz)
+_QUALITY_BY_VALUE = {int(q): q for q in FixQuality}
+
+
 def fix_from_json(obj: dict[str, Any], t_ns: int) -> GnssFix:
     g = obj.get("gnss", {})
-    return GnssFix(
-        t_ns=t_ns,
-        port=obj.get("frame_id", ""),
-        lat=obj["latitude"],
-        lon=obj["longitude"],
-        quality=FixQuality(g.get("quality", 1)),
-        utc_ns=g.get("utc_ns"),
-        utc_has_date=g.get("utc_has_date", False),
-        altitude_m=g.get("altitude_m"),
-        satellites=g.get("satellites"),
-        hdop=g.get("hdop"),
-        correction_age_s=g.get("correction_age_s"),
-        station_id=g.get("station_id"),
-        speed_mps=g.get("speed_mps"),
-        course_deg=g.get("course_deg"),
-        mode=g.get("mode"),
-    )
+    quality = g.get("quality", 1)
+    # positional: GnssFix's field order (keywords cost a third of the decode)
+    return GnssFix(t_ns, obj.get("frame_id", ""), obj["latitude"], obj["longitude"],
+                   _QUALITY_BY_VALUE.get(quality) or FixQuality(quality), g.get("utc_ns"),
+                   g.get("utc_has_date", False), g.get("altitude_m"), g.get("satellites"),
+                   g.get("hdop"), g.get("correction_age_s"), g.get("station_id"),
+                   g.get("speed_mps"), g.get("course_deg"), g.get("mode"))
 
 
 def diagnostic_to_json(d: Diagnostic) -> dict[str, Any]:
