@@ -1,12 +1,13 @@
 """Online engine per-measurement cost (issue 8: ≥ 1000× real time): ``feed`` one by one
-against ``feed_batch`` on the same decoded measurements, same process, alternating runs.
+against ``feed_run`` (the runs between fixes as columns, the file path) on the same decoded
+measurements, same process, alternating runs.
 
 Run: ``.venv/bin/python benchmarks/bench_engine.py`` (simulates the Krems 300 s ``city``
 drive, seed 1, from ``../shared/data/osm/krems.osm.gz``, or the synthetic town when the shared
 data is absent; ``--recording FILE --map MAP`` matches a recording instead). Reports engine
 seconds (min and median of ``--repeat`` runs), the ratio, times real time, and the epoch time
 p50/p99 (one-by-one: the ``feed`` call that produced the epoch; batched: the ``feed`` or
-``feed_batch`` call per fix-to-fix run, shared by the epochs it produced). The outputs of both
+``feed_run`` call per fix-to-fix run, shared by the epochs it produced). The outputs of both
 paths are compared field by field as a check. Expect noise on a shared machine.
 """
 
@@ -26,8 +27,7 @@ sys.path.insert(0, str(REPO))
 
 from benchmarks.matcher_drives import DriveCache, DriveCase  # noqa: E402
 from matcher.online.engine import EngineConfig, OnlineMatcher  # noqa: E402
-from matcher.online.inputs import MeasurementDecoder  # noqa: E402
-from matcher.online.pipeline import _runs  # noqa: E402
+from matcher.online.inputs import MeasurementDecoder, OdometryRun, split_runs  # noqa: E402
 from matcher.online.source import iter_recording, profile_for  # noqa: E402
 from matcher.roadmap import load_map  # noqa: E402
 from vehicle.records import Diagnostic  # noqa: E402
@@ -64,7 +64,7 @@ def _batched(net, groups) -> tuple[float, list[float], list]:
     start = clock()
     for g in groups:
         t0 = clock()
-        produced = engine.feed_batch(g) if type(g) is list else engine.feed(g)
+        produced = engine.feed_run(g) if type(g) is OdometryRun else engine.feed(g)
         if produced:
             epochs.extend([(clock() - t0) / len(produced)] * len(produced))
             outs.extend(produced)
@@ -89,20 +89,20 @@ def main(argv: list[str] | None = None) -> dict:
             case = DriveCase("krems" if KREMS.is_file() else "town", map_path, seed=1)
             net, recording, label = cache.network(map_path), cache.recording(case), case.label
         measurements = _measurements(recording)
-    groups = list(_runs(measurements))
+    groups = split_runs(measurements)
     span_s = (measurements[-1].t_ns - measurements[0].t_ns) * 1e-9
-    times: dict[str, list[float]] = {"feed": [], "feed_batch": []}
-    p99: dict[str, list[float]] = {"feed": [], "feed_batch": []}
-    p50: dict[str, list[float]] = {"feed": [], "feed_batch": []}
+    times: dict[str, list[float]] = {"feed": [], "feed_run": []}
+    p99: dict[str, list[float]] = {"feed": [], "feed_run": []}
+    p50: dict[str, list[float]] = {"feed": [], "feed_run": []}
     outs = {}
     for _ in range(args.repeat):
         for name, run in (("feed", lambda: _one_by_one(net, measurements)),
-                          ("feed_batch", lambda: _batched(net, groups))):
+                          ("feed_run", lambda: _batched(net, groups))):
             wall, epochs, outs[name] = run()
             times[name].append(wall)
             p50[name].append(float(np.percentile(epochs, 50)))
             p99[name].append(float(np.percentile(epochs, 99)))
-    same = outs["feed"] == outs["feed_batch"]
+    same = outs["feed"] == outs["feed_run"]
     print(f"{label}: {len(measurements)} measurements, {len(outs['feed'])} epochs, "
           f"{span_s:.0f} s of driving; outputs identical: {same}")
     result: dict = {"drive": label, "epochs": len(outs["feed"]), "identical": same}
@@ -113,8 +113,8 @@ def main(argv: list[str] | None = None) -> dict:
               f"p99 {min(p99[name]) * 1e3:.2f} ms")
         result[name] = {"engine_s": best, "median_s": median, "realtime_x": span_s / best,
                         "epoch_p99_ms": min(p99[name]) * 1e3}
-    ratio = min(times["feed"]) / min(times["feed_batch"])
-    print(f"  feed / feed_batch: {ratio:.2f}")
+    ratio = min(times["feed"]) / min(times["feed_run"])
+    print(f"  feed / feed_run: {ratio:.2f}")
     result["ratio"] = ratio
     return result
 

@@ -41,8 +41,6 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from itertools import compress
-from operator import attrgetter
 
 import numpy as np
 
@@ -57,7 +55,13 @@ from matcher.online.alternatives import (
     shortest_connection,
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
-from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
+from matcher.online.inputs import (
+    OdometryRun,
+    OdometryStep,
+    SpeedSample,
+    YawRateSample,
+    split_runs,
+)
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
@@ -349,58 +353,126 @@ class OnlineMatcher:
 
     def feed_batch(self, measurements: Sequence[object]) -> list[MatchedPosition]:
         """:meth:`feed` for a list of measurements in host-time order: the same outputs and
-        the same state as feeding them one by one (floats bit for bit).
-
-        Long runs of wheel odometry and yaw rate between fixes (GNSS outages, slow
-        receivers, CAN before the first fix) go through numpy at once
-        (:meth:`_odometry_run`, about 1.5× cheaper from ~400 measurements); everything
-        else — fixes, short runs, runs whose times go backwards or carry non-finite
-        values — through :meth:`feed`."""
+        the same state as feeding them one by one (floats bit for bit); every stretch of
+        odometry and yaw rate between fixes goes through :meth:`feed_run`."""
         out: list[MatchedPosition] = []
-        kinds = list(map(type, measurements))
-        breaks = [i for i, kind in enumerate(kinds) if kind not in _RUN_SET]
-        lo = 0
-        for i in [*breaks, len(kinds)]:
-            if i > lo:
-                out.extend(self._odometry_run(measurements[lo:i], kinds[lo:i]))
-            if i < len(kinds):
-                out.extend(self.feed(measurements[i]))
-            lo = i + 1
+        for item in split_runs(measurements):
+            out.extend(self.feed_run(item) if type(item) is OdometryRun else self.feed(item))
         return out
 
-    def _odometry_run(self, run: Sequence[object], kinds: list[type]) -> list[MatchedPosition]:
-        """A run of :class:`OdometryStep` / :class:`YawRateSample` (/ ignored
-        :class:`SpeedSample`) as :meth:`_odometry` would process it step by step: the
-        recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
-        sums in the same order, so the floats are bit-identical; the run is cut at every
-        dead-reckoning epoch, which sees exactly the state it would have seen."""
-        cols = None if len(run) < _MIN_VECTOR_RUN else \
-            _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
-        last_t = self._s_hist[-1][0] if self._s_hist else None
-        if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
-            return self._odometry_steps(run, kinds)
-        out = []
-        lo = 0
-        while lo < cols.n:
-            lo = self._odometry_chunk(cols, lo, out)
-        self._yaw_rate, self._yaw_t = cols.yaw_last
-        return out
+    def feed_run(self, run: OdometryRun) -> list[MatchedPosition]:
+        """The odometry steps and yaw-rate samples of a run (the file path:
+        :meth:`MeasurementDecoder.decode_runs`) as :meth:`feed` processes them one by one:
+        the same outputs and the same state, floats bit for bit.
 
-    def _odometry_steps(self, run: Sequence[object], kinds: list[type]
-                        ) -> list[MatchedPosition]:
-        """:meth:`feed` for each measurement of a run, dispatched on the exact types already
-        known (at 10 Hz GNSS every run between fixes is this short path: 48,000 calls in a
-        five-minute drive)."""
+        Runs of a few steps (every run at 10 Hz GNSS, and at 1 Hz) go through one loop over
+        the columns (:meth:`_odometry_loop`); long ones (GNSS outages, CAN before the first
+        fix) through numpy (:meth:`_odometry_chunk`); runs whose host times go backwards
+        or carry values numpy cannot take step by step through :meth:`_odometry`."""
+        rates, times = run.yaw_rate, run.yaw_t
+        if times and times[0] is None and self._yaw_t is not None:
+            own = times.count(None)  # the steps before the batch's first yaw sample
+            rates = [self._yaw_rate] * own + rates[own:]
+            times = [self._yaw_t] * own + times[own:]
         out: list[MatchedPosition] = []
-        odometry = self._odometry
-        for m, kind in zip(run, kinds, strict=True):
-            if kind is OdometryStep:
-                produced = odometry(m)
-                if produced:
-                    out.extend(produced)
-            elif kind is YawRateSample:
-                self._yaw_rate, self._yaw_t = m.rate_rad_s, m.t_ns
+        n = len(run.t_ns)
+        if not run.ordered:
+            self._odometry_objects(run, rates, times, out)
+        elif n < _MIN_VECTOR_RUN:
+            lo = 0
+            while lo < n:
+                lo = self._odometry_loop(run, rates, times, lo, out)
+        elif (cols := _OdometryColumns.of(run, rates, times)) is not None:
+            lo = 0
+            while lo < n:
+                lo = self._odometry_chunk(cols, lo, out)
+        else:
+            self._odometry_objects(run, rates, times, out)
+        if run.last_yaw is not None:
+            self._yaw_rate, self._yaw_t = run.last_yaw
         return out
+
+    def _odometry_objects(self, run: OdometryRun, rates: list[float | None],
+                          times: list[int | None], out: list[MatchedPosition]) -> None:
+        """The run through :meth:`_odometry` (the live path) step by step."""
+        for step in zip(run.t_ns, run.ds_m, run.dphi_rad, run.dt_s, rates, times,
+                        strict=True):
+            if step[5] is not None:
+                self._yaw_rate, self._yaw_t = step[4], step[5]
+            out.extend(self._odometry(OdometryStep(*step[:4])))
+
+    def _odometry_loop(self, run: OdometryRun, rates: list[float | None],
+                       times: list[int | None], lo: int, out: list[MatchedPosition]) -> int:
+        """Steps lo.. of the run up to and including the first that makes a dead-reckoning
+        epoch (which is run and appended to ``out``); returns the next step.
+
+        :meth:`_odometry`'s float operations in its order on local variables. What it does
+        per step to the gate queue, the arclength history and the sample window is done
+        once at the end: with host times in order every step's trim bound is at most the
+        last one's, so trimming once against the last gives the same queues (and the gate
+        the same steps in the same order)."""
+        cfg = self.config
+        scale = self.gate.wheel_scale
+        offset = cfg.lane_offset_m if self._on_two_way else 0.0
+        half, window = 0.5 * cfg.profile_step_m, cfg.window_m
+        dr_epoch, s_epoch, epochs = cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives)
+        s_meas, phi_gyro, phi_wheel = self._s_meas, self._phi_gyro, self._phi_wheel
+        still, num, den = self._still_s, self._bias_num, self._bias_den
+        bias = num / den if den >= _MIN_STILL_S else None
+        nxt = self._next_sample_s
+        queued: list[tuple[int, float, float]] = []
+        hist: list[tuple[int, float]] = []
+        samples: list[tuple[float, float, float, float]] = []
+        columns = (run.t_ns, run.ds_m, run.dphi_rad, run.dt_s, rates, times)
+        if lo:
+            columns = tuple(c[lo:] for c in columns)
+        k = lo
+        epoch = False
+        t = 0
+        for t, d, dphi, dt, rate, yaw_t in zip(*columns, strict=True):
+            k += 1
+            fresh = yaw_t is not None and t - yaw_t < 200_000_000
+            dphi_gyro = rate * dt if fresh else dphi
+            if d == 0.0:
+                if fresh and still >= _STILL_SETTLE_S:  # ZUPT (§4), see _odometry
+                    num += dphi_gyro
+                    den += dt
+                    bias = num / den if den >= _MIN_STILL_S else None
+                still += dt
+            else:
+                still = 0.0
+            phi_gyro += dphi_gyro
+            phi_wheel += dphi
+            dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
+            queued.append((t, d, dphi_dr))
+            ds = d * scale
+            if offset and abs(ds) > 0.01:
+                ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
+            s_meas += abs(ds)
+            hist.append((t, s_meas))
+            if s_meas >= nxt:
+                samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
+                nxt = s_meas + half
+            if epochs and s_meas - s_epoch >= dr_epoch:
+                epoch = True
+                break
+        self._has_can = True
+        self._s_meas, self._phi_gyro, self._phi_wheel = s_meas, phi_gyro, phi_wheel
+        self._still_s, self._bias_num, self._bias_den = still, num, den
+        self._next_sample_s = nxt
+        horizon = t - _GATE_QUEUE_NS
+        self._gate_queue.extend(queued)
+        self._flush_gate_queue(horizon, inclusive=False)
+        h = self._s_hist
+        h.extend(hist)
+        while h[0][0] < horizon:
+            h.popleft()
+        if samples:
+            self._samples.extend_rows(samples)
+            self._samples.drop_before(samples[-1][0] - window)
+        if epoch:
+            out.extend(self._epoch(t, None))
+        return k
 
     def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
                         out: list[MatchedPosition]) -> int:
@@ -462,12 +534,9 @@ class OnlineMatcher:
         self._has_can = True
         t_list = cols.t_list[lo:lo + end]
         horizon = t_list[-1] - _GATE_QUEUE_NS
-        q = self._gate_queue
-        q.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(), strict=True))
-        gate = self.gate
-        while q and q[0][0] < horizon:
-            _t, q_ds, q_dphi = q.popleft()
-            gate.odometry(q_ds, q_dphi)
+        self._gate_queue.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(),
+                                    strict=True))
+        self._flush_gate_queue(horizon, inclusive=False)
         hist = self._s_hist
         hist.extend(zip(t_list, s_list[:end], strict=True))
         while hist and hist[0][0] < horizon:
@@ -480,7 +549,6 @@ class OnlineMatcher:
             self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
         if num is not None:
             self._bias_num, self._bias_den = float(num[k]), float(den[k])
-        self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
         if epoch:
             out.extend(self._epoch(t_list[-1], None))
         return lo + end
@@ -521,12 +589,18 @@ class OnlineMatcher:
         epoch = fix.utc_ns + round(offset * 1e9)
         return min(max(epoch, fix.t_ns - _GATE_QUEUE_NS), fix.t_ns)
 
-    def _flush_gate_queue(self, until_ns: int) -> None:
-        """Hand the gate the odometry up to ``until_ns`` (to within one 20 ms CAN frame)."""
+    def _flush_gate_queue(self, until_ns: int, *, inclusive: bool = True) -> None:
+        """Hand the gate the queued odometry up to ``until_ns`` (to within one 20 ms CAN
+        frame; ``inclusive=False``: before it) in one :meth:`GnssGate.odometry_many`."""
         q = self._gate_queue
-        while q and q[0][0] <= until_ns:
-            _t, ds, dphi = q.popleft()
-            self.gate.odometry(ds, dphi)
+        n = 0
+        for t, _ds, _dphi in q:
+            if t > until_ns or (t == until_ns and not inclusive):
+                break
+            n += 1
+        if n:
+            _t, ds, dphi = zip(*[q.popleft() for _ in range(n)], strict=True)
+            self.gate.odometry_many(ds, dphi)
 
     def _s_at(self, t_ns: int) -> float:
         """Measured arclength at host time t_ns (interpolated in the recent history)."""
@@ -1228,18 +1302,16 @@ class OnlineMatcher:
         return out
 
 
-#: shorter runs go through feed() one by one: numpy's fixed cost per run (~0.1 ms) beats
-#: the loop's (~1 µs a measurement) from about 200 measurements (50 Hz wheels, yaw rate and
-#: speed: 1.3 s, longer than the 1 Hz fix interval; outages and slow receivers gain)
+#: shorter runs go through the loop over the columns (_odometry_loop, ~1 µs a step):
+#: numpy's fixed cost per run (~0.1 ms) pays from a few hundred steps (50 Hz wheels: several
+#: seconds, longer than the 1 Hz fix interval; outages and slow receivers gain)
 _MIN_VECTOR_RUN = 300
-#: measurements whose runs feed_batch vectorises (exact types; SpeedSample is ignored)
-_RUN_SET = frozenset((OdometryStep, YawRateSample, SpeedSample))
 
 
 @dataclass
 class _OdometryColumns:
-    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before it
-    (index 0 of the yaw list: the engine's state before the run)."""
+    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before
+    it."""
 
     t_list: list[int]
     ds_list: list[float]
@@ -1250,60 +1322,31 @@ class _OdometryColumns:
     yaw_rate: np.ndarray  # per step; 0 where no sample yet
     yaw_t: np.ndarray
     yaw_valid: np.ndarray
-    yaw_src: list[int]
-    yaws: list[tuple[float | None, int | None]]
 
     @property
     def n(self) -> int:
         return len(self.t_list)
 
-    @property
-    def yaw_last(self) -> tuple[float | None, int | None]:
-        return self.yaws[-1]
-
-    def yaw_at(self, step: int) -> tuple[float | None, int | None]:
-        return self.yaws[self.yaw_src[step]]
-
     @classmethod
-    def of(cls, run: Sequence[object], kinds: list[type], yaw_rate: float | None,
-           yaw_t: int | None) -> _OdometryColumns | None:
-        """``kinds``: the type of each measurement. None when the run needs the one-by-one
-        path: host times going backwards or not integers, or non-finite values (the
+    def of(cls, run: OdometryRun, rates: list[float | None], times: list[int | None]
+           ) -> _OdometryColumns | None:
+        """``rates``, ``times``: the yaw sample of each step (None: none yet). None when the
+        run needs the one-by-one path: host times not integers, or non-finite values (the
         vectorised recursions assume neither)."""
-        is_odo = [k is OdometryStep for k in kinds]
-        is_yaw = [k is YawRateSample for k in kinds]
-        odometry = list(map(_ODOMETRY_FIELDS, compress(run, is_odo)))
-        yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
-        yaws += map(_YAW_FIELDS, compress(run, is_yaw))
-        if not odometry:
-            return cls([], [], *(np.empty(0),) * 7, [], yaws)
-        t_list, ds_list, dphi, dt = (list(c) for c in zip(*odometry, strict=True))
-        # the yaw sample before each step: how many came before it in the run
-        before = np.cumsum(np.frombuffer(bytes(is_yaw), dtype=np.bool_))
-        src = before[np.frombuffer(bytes(is_odo), dtype=np.bool_)].tolist()
-        valid0 = yaw_rate is not None and yaw_t is not None  # later samples always are
-        rates_times = list(zip(*yaws[1:], strict=True)) or [(), ()]
-        rates = np.array([yaw_rate if valid0 else 0.0, *rates_times[0]], dtype=float)
-        times = np.array([yaw_t if valid0 else 0, *rates_times[1]])
-        t = np.array(t_list)
-        values = np.array([ds_list, dphi, dt], dtype=float)
-        if t.dtype.kind != "i" or times.dtype.kind != "i" or np.any(t[1:] < t[:-1]) \
-                or not np.isfinite(values).all() or not np.isfinite(rates).all():
+        valid = np.array([yaw_t is not None for yaw_t in times], dtype=bool)
+        rate = np.array([0.0 if r is None else r for r in rates], dtype=float)
+        yaw_t = np.array([0 if y is None else y for y in times])
+        t = np.array(run.t_ns)
+        values = np.array([run.ds_m, run.dphi_rad, run.dt_s], dtype=float)
+        if t.dtype.kind != "i" or yaw_t.dtype.kind != "i" or not np.isfinite(values).all() \
+                or not np.isfinite(rate).all():
             return None
-        index = np.array(src, dtype=np.intp)
-        valid = np.ones(len(yaws), dtype=bool)
-        valid[0] = valid0
-        return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
-                   yaws)
+        return cls(run.t_ns, run.ds_m, t, *values, rate, yaw_t, valid)
 
 
 def _compass_deg(heading: float) -> float:
     """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
     return float((90.0 - math.degrees(heading)) % 360.0)
-
-
-_ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
-_YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 
 def _edges_up_to(alt: Alternative, s: float) -> list[int]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from vehicle.records import Diagnostic, FixQuality, GnssFix
@@ -168,6 +169,32 @@ class GnssGate:
         self._interval.dphi += dphi
         self._interval.steps += 1
         self._dr.step(ds * self.wheel_scale, dphi)
+
+    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float]) -> None:
+        """:meth:`odometry` for each (ds, dphi) in turn, the same float operations in the same
+        order (bit-identical), with the sums and the dead-reckoning step (ALGORITHMS.md §3,
+        chord headings) in local variables: the engine hands the gate every wheel step
+        (issue 8: 15,000 in a five-minute drive)."""
+        if not ds:
+            return
+        self._have_odometry = True
+        interval, dr = self._interval, self._dr
+        distance, turn = interval.distance, interval.dphi
+        x, y, phi, driven = dr.x, dr.y, dr.phi, dr.distance
+        scale = self.wheel_scale
+        cos, sin = math.cos, math.sin
+        for d, a in zip(ds, dphi, strict=True):
+            distance += d
+            turn += a
+            scaled = d * scale
+            mid = phi + 0.5 * a
+            x += scaled * cos(mid)
+            y += scaled * sin(mid)
+            phi += a
+            driven += abs(scaled)
+        interval.distance, interval.dphi = distance, turn
+        interval.steps += len(ds)
+        dr.x, dr.y, dr.phi, dr.distance = x, y, phi, driven
 
     @property
     def heading_known(self) -> bool:

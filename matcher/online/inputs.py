@@ -20,6 +20,7 @@ import math
 from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -36,8 +37,8 @@ from vehicle.odometry import DifferentialOdometer
 from vehicle.profile import VehicleProfile
 from vehicle.records import CanFrame, Diagnostic, GnssFix
 
-__all__ = ["MeasurementDecoder", "OdometryStep", "SpeedSample", "YawRateSample",
-           "differential_step"]
+__all__ = ["MeasurementDecoder", "OdometryRun", "OdometryStep", "SpeedSample",
+           "YawRateSample", "differential_step", "split_runs"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,6 +63,77 @@ class SpeedSample:
     speed_mps: float
 
 
+@dataclass(frozen=True, slots=True)
+class OdometryRun:
+    """The odometry steps and yaw-rate samples between two fixes as columns of plain lists.
+
+    The file path's unit of work for the engine (issue 8: at 10 Hz GNSS a run is five steps
+    and five yaw samples; one object per run instead of one per measurement). Each step
+    carries the latest yaw sample before it (``None``: none yet in this decoded batch, so the
+    engine's own latest applies); ``last_yaw`` is the latest of the run, the state it leaves.
+    """
+
+    t_ns: list[int]
+    ds_m: list[float]
+    dphi_rad: list[float]
+    dt_s: list[float]
+    yaw_rate: list[float | None]
+    yaw_t: list[int | None]
+    last_yaw: tuple[float, int] | None
+    ordered: bool  # host times never go backwards from step to step
+
+    @classmethod
+    def of(cls, measurements: Iterable[object]) -> OdometryRun:
+        """The run of these :class:`OdometryStep` and :class:`YawRateSample` objects in this
+        order (anything else is ignored, as the engine ignores a :class:`SpeedSample`)."""
+        t_ns: list[int] = []
+        ds: list[float] = []
+        dphi: list[float] = []
+        dt: list[float] = []
+        rates: list[float | None] = []
+        times: list[int | None] = []
+        rate = yaw_t = None
+        for m in measurements:
+            kind = type(m)
+            if kind is OdometryStep:
+                t_ns.append(m.t_ns)
+                ds.append(m.ds_m)
+                dphi.append(m.dphi_rad)
+                dt.append(m.dt_s)
+                rates.append(rate)
+                times.append(yaw_t)
+            elif kind is YawRateSample:
+                rate, yaw_t = m.rate_rad_s, m.t_ns
+        ordered = _nondecreasing(t_ns)
+        return cls(t_ns, ds, dphi, dt, rates, times,
+                   None if yaw_t is None else (rate, yaw_t), ordered)
+
+
+def _nondecreasing(values: list[int]) -> bool:
+    return all(a <= b for a, b in pairwise(values))
+
+
+_RUN_KINDS = (OdometryStep, YawRateSample, SpeedSample)
+
+
+def split_runs(measurements: Iterable[object]) -> list[object]:
+    """The measurements with every stretch of odometry, yaw rate and (dropped) speed samples
+    as one :class:`OdometryRun`; everything else (fixes, diagnostics) one by one, in place."""
+    out: list[object] = []
+    run: list[object] = []
+    for m in measurements:
+        if type(m) in _RUN_KINDS:
+            run.append(m)
+            continue
+        if run:
+            out.append(OdometryRun.of(run))
+            run = []
+        out.append(m)
+    if run:
+        out.append(OdometryRun.of(run))
+    return out
+
+
 def _build(cls: type, *columns: np.ndarray) -> list[object]:
     """``[cls(*row) for row in zip(*columns)]`` for the frozen measurement dataclasses, with
     the columns as Python ints and floats, about four times faster: the objects are made with
@@ -74,6 +146,21 @@ def _build(cls: type, *columns: np.ndarray) -> list[object]:
     for name, column in zip(cls.__slots__, columns, strict=True):
         deque(map(cls.__dict__[name].__set__, out, column.tolist()), maxlen=0)
     return out
+
+
+#: one kind of measurement of a batch: (dataclass, sort keys, its columns), or (None, sort
+#: keys, finished objects: fixes, diagnostics)
+_Piece = tuple[type | None, np.ndarray, tuple[np.ndarray, ...] | list[object]]
+
+
+def _in_stream_order(pieces: list[tuple[np.ndarray, ...]], index: np.ndarray, width: int
+             ) -> list[np.ndarray]:
+    """The columns of one kind's pieces joined and taken in stream order (``index``)."""
+    if not pieces:
+        return [np.empty(0)] * width
+    joined = [np.concatenate(c) for c in zip(*pieces, strict=True)] if len(pieces) > 1 \
+        else list(pieces[0])
+    return [c[index] for c in joined]
 
 
 def differential_step(ds_left: float, ds_right: float, half_track_m: float,
@@ -164,25 +251,84 @@ class MeasurementDecoder:
         """
         if not isinstance(batch, ColumnBatch):
             batch = ColumnBatch.from_records(batch)
+        decoded = self._decode_pieces(batch)
+        if decoded is None:
+            return self._decode_records(r for _t, _topic, r in batch.timed())
         keys: list[np.ndarray] = []
         items: list[object] = []
-        others = batch.others
-        if self._decoder is not None and any(
-                isinstance(r, CanFrame) and r.arbitration_id in self._ids
-                for _p, (_t, _topic, r) in others):
-            # frames the column reader left as records must update the odometer in their
-            # place: decode this (rare) batch record by record
-            return self._decode_records([r for _t, _topic, r in batch.timed()])
-        fixes = [(p, r) for p, (_t, _topic, r) in others if isinstance(r, GnssFix)]
-        if fixes:
-            keys.append(np.array([4 * p for p, _r in fixes], np.int64))
-            items.extend(r for _p, r in fixes)
-        if batch.can is not None and self._decoder is not None:
-            self._decode_columns(batch.can, keys, items)
+        for kind, key, values in decoded:
+            keys.append(key)
+            items.extend(values if kind is None else _build(kind, *values))
         if not keys:
             return []
         order = np.argsort(np.concatenate(keys), kind="stable")
         return [items[k] for k in order.tolist()]
+
+    def decode_runs(self, batch: ColumnBatch | Iterable[object]) -> list[object]:
+        """:meth:`decode_batch` for the engine (:meth:`OnlineMatcher.feed_run`): the fixes
+        and diagnostics as there, every stretch of odometry steps and yaw-rate samples
+        between them as one :class:`OdometryRun` (speed samples left out: the engine
+        ignores them). No object is built per step or sample (issue 8: 30,000 of them in a
+        five-minute drive at 50 Hz)."""
+        if not isinstance(batch, ColumnBatch):
+            batch = ColumnBatch.from_records(batch)
+        decoded = self._decode_pieces(batch)
+        if decoded is None:
+            return split_runs(self._decode_records(r for _t, _topic, r in batch.timed()))
+        objects: list[object] = []
+        object_keys, step_keys, yaw_keys = [], [], []
+        steps: list[tuple[np.ndarray, ...]] = []
+        yaws: list[tuple[np.ndarray, ...]] = []
+        for kind, key, values in decoded:
+            if kind is None:
+                object_keys.append(key)
+                objects.extend(values)
+            elif kind is OdometryStep:
+                step_keys.append(key)
+                steps.append(values)
+            elif kind is YawRateSample:
+                yaw_keys.append(key)
+                yaws.append(values)
+        groups = (object_keys, step_keys, yaw_keys)
+        sizes = [sum(len(k) for k in keys) for keys in groups]
+        if not sum(sizes):
+            return []
+        # stream order of all three; which of them each place holds (0, 1, 2)
+        order = np.argsort(np.concatenate([k for keys in groups for k in keys]),
+                           kind="stable")
+        code = np.repeat(np.arange(3, dtype=np.int8), sizes)[order]
+        is_step, is_yaw = code == 1, code == 2
+        step_cols = [c.tolist() for c in _in_stream_order(steps, order[is_step] - sizes[0], 4)]
+        yaw_t, yaw_rate = _in_stream_order(yaws, order[is_yaw] - sizes[0] - sizes[1], 2)
+        # per step the latest yaw sample before it in the batch (-1: none yet)
+        n_yaw = np.cumsum(is_yaw)
+        yaw_of_step = n_yaw[is_step] - 1
+        own = int(np.searchsorted(yaw_of_step, 0))  # the steps before the batch's first yaw
+        pick = yaw_of_step[own:]
+        step_rate = [None] * own + yaw_rate[pick].tolist()
+        step_yaw_t = [None] * own + yaw_t[pick].tolist()
+        yaw_rate_l, yaw_t_l = yaw_rate.tolist(), yaw_t.tolist()
+        t_steps = step_cols[0]
+        backwards = bool(len(t_steps) > 1 and np.any(np.diff(t_steps) < 0))
+        # cut before every fix and diagnostic: the steps and yaw samples before each
+        breaks = np.flatnonzero(code == 0)
+        step_cut = (np.cumsum(is_step)[breaks] if len(breaks) else breaks).tolist()
+        yaw_cut = (n_yaw[breaks] if len(breaks) else breaks).tolist()
+        out: list[object] = []
+        s0 = y0 = 0
+        for obj, s1, y1 in zip([*order[breaks].tolist(), None],
+                               [*step_cut, sizes[1]], [*yaw_cut, sizes[2]], strict=True):
+            if s1 > s0 or y1 > y0:
+                t = t_steps[s0:s1]
+                out.append(OdometryRun(
+                    t, step_cols[1][s0:s1], step_cols[2][s0:s1], step_cols[3][s0:s1],
+                    step_rate[s0:s1], step_yaw_t[s0:s1],
+                    (yaw_rate_l[y1 - 1], yaw_t_l[y1 - 1]) if y1 > y0 else None,
+                    not backwards or _nondecreasing(t)))
+            if obj is not None:
+                out.append(objects[obj])
+            s0, y0 = s1, y1
+        return out
 
     def _decode_records(self, records: Iterable[object]) -> list[object]:
         out: list[object] = []
@@ -193,38 +339,51 @@ class MeasurementDecoder:
                 self.diagnostics.clear()
         return out
 
-    def _decode_columns(self, cols: CanColumns, keys: list[np.ndarray], items: list[object]
-                        ) -> None:
-        """Append the measurements of the CAN columns to ``items`` with their sort keys
+    def _decode_pieces(self, batch: ColumnBatch) -> list[_Piece] | None:
+        """The batch's measurements as pieces (kind, sort keys, columns); None for the rare
+        batch whose mapped frames the column reader left as records: they must update the
+        odometer in their place, so that batch is decoded record by record."""
+        others = batch.others
+        if self._decoder is not None and any(
+                isinstance(r, CanFrame) and r.arbitration_id in self._ids
+                for _p, (_t, _topic, r) in others):
+            return None
+        pieces: list[_Piece] = []
+        fixes = [(p, r) for p, (_t, _topic, r) in others if isinstance(r, GnssFix)]
+        if fixes:
+            pieces.append((None, np.array([4 * p for p, _r in fixes], np.int64),
+                           [r for _p, r in fixes]))
+        if batch.can is not None and self._decoder is not None:
+            self._decode_columns(batch.can, pieces)
+        return pieces
+
+    def _decode_columns(self, cols: CanColumns, pieces: list[_Piece]) -> None:
+        """Append the measurements of the CAN columns to ``pieces`` with their sort keys
         (4 × the frame's place + the quantity's index within the frame)."""
         decoded, errors = self._decoder.decode_columns(cols)
         if errors:
-            keys.append(np.array([4 * int(cols.pos[row]) for row, _e in errors], np.int64))
-            items.extend(e.to_diagnostic() for _row, e in errors)
+            pieces.append((None, np.array([4 * int(cols.pos[row]) for row, _e in errors],
+                                          np.int64),
+                           [e.to_diagnostic() for _row, e in errors]))
         for d in decoded:
             v = d.values
             key = 4 * cols.pos[d.rows] + d.index
             if d.kind == "yaw":
-                made = _build(YawRateSample, v["t_ns"], v["rate_rad_s"])
+                pieces.append((YawRateSample, key, (v["t_ns"], v["rate_rad_s"])))
             elif d.kind == "speed" and self.speeds:
-                made = _build(SpeedSample, v["t_ns"], v["speed_mps"])
+                pieces.append((SpeedSample, key, (v["t_ns"], v["speed_mps"])))
             elif d.kind == "pulses" and self._odometer is not None:
                 first, t, dt, ds, dphi = self._odometer.update_batch(
                     v["t_ns"], v["counts"], v["directions"])
-                key = key[first:]
-                made = _build(OdometryStep, t, ds, dphi, dt)
+                pieces.append((OdometryStep, key[first:], (t, ds, dphi, dt)))
             elif d.kind == "speeds":
-                key, made = self._speeds_batch(key, v)
-            else:
-                continue
-            keys.append(key)
-            items.extend(made)
+                pieces.append(self._speeds_batch(key, v))
 
-    def _speeds_batch(self, key: np.ndarray, v: dict) -> tuple[np.ndarray, list[object]]:
+    def _speeds_batch(self, key: np.ndarray, v: dict) -> _Piece:
         """:meth:`_speeds` for many frames (same arithmetic, element by element)."""
         t = v["t_ns"]
         if not len(t):
-            return key, []
+            return OdometryStep, key, (t, np.empty(0), np.empty(0), np.empty(0))
         geo = self.profile.geometry
         first = 0
         if self._last_speeds_t is None:
@@ -249,7 +408,7 @@ class MeasurementDecoder:
                 kappa = (right - left) / (a * total)
             ds = np.where(moving, 0.5 * total, 0.0)
             dphi = np.where(moving, kappa * (0.5 * total), 0.0)
-        return key[first:], _build(OdometryStep, t, ds, dphi, dt)
+        return OdometryStep, key[first:], (t, ds, dphi, dt)
 
     def _decode_can(self, frame: CanFrame) -> list[object]:
         try:

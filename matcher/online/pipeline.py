@@ -7,16 +7,16 @@ runs in the daemon on live records.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.inputs import MeasurementDecoder
+from matcher.online.inputs import MeasurementDecoder, OdometryRun
 from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
 from vehicle.can_columns import ColumnBatch
 from vehicle.profile import VehicleProfile
-from vehicle.records import Diagnostic, GnssFix, MatchedPosition
+from vehicle.records import Diagnostic, MatchedPosition
 
 __all__ = ["MatchSummary", "match_records"]
 
@@ -72,7 +72,8 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
 def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
                    decoder: MeasurementDecoder, summary: MatchSummary, sinks: list[MatchSink],
                    progress: Callable[[int], None] | None) -> tuple[int | None, int | None, int]:
-    """The file path: whole batches decoded at once (:meth:`MeasurementDecoder.decode_batch`).
+    """The file path: whole batches decoded at once into fixes, diagnostics and the runs of
+    odometry between them (:meth:`MeasurementDecoder.decode_runs`, :meth:`OnlineMatcher.feed_run`).
 
     Sinks see what :func:`_match_each` writes, in the same order, with one exception that
     needs a frame carrying two mapped quantities: the engine's diagnostics are written after
@@ -86,13 +87,14 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
         if lo is not None:
             first_t = lo if first_t is None else first_t
             last_t = hi
-        for m in _runs(decoder.decode_batch(batch)):
-            if type(m) is Diagnostic:
+        for m in decoder.decode_runs(batch):
+            kind = type(m)
+            if kind is Diagnostic:
                 n_diag += 1
                 for sink in sinks:
                     sink.diagnostic(m)
                 continue
-            _emit(engine.feed_batch(m) if type(m) is list else engine.feed(m), summary, sinks)
+            _emit(engine.feed_run(m) if kind is OdometryRun else engine.feed(m), summary, sinks)
             n_diag += _drain(engine.diagnostics, sinks)
         report(last_t)
     return first_t, last_t, n_diag
@@ -136,23 +138,6 @@ def _drain(diagnostics: list[Diagnostic], sinks: list[MatchSink]) -> int:
         for sink in sinks:
             sink.diagnostic(d)
     return len(pending)
-
-
-def _runs(measurements: list[object]) -> Iterator[object]:
-    """The decoded measurements with every run between fixes and decoder diagnostics as one
-    list (for :meth:`OnlineMatcher.feed_batch`); fixes and diagnostics one by one, so the
-    sinks see outputs and diagnostics in the order the one-by-one path writes them."""
-    run: list[object] = []
-    for m in measurements:
-        if type(m) is Diagnostic or type(m) is GnssFix:
-            if run:
-                yield run
-                run = []
-            yield m
-        else:
-            run.append(m)
-    if run:
-        yield run
 
 
 def _batch_span(batch: ColumnBatch) -> tuple[int | None, int | None]:

@@ -7,6 +7,8 @@ arrive in arclength order, so trimming the window is one ``searchsorted``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -59,6 +61,13 @@ class SampleWindow:
         buf[_PHI_GYRO, hi:hi + k] = phi_gyro
         buf[_PHI_WHEEL, hi:hi + k] = phi_wheel
         self._hi = hi + k
+
+    def extend_rows(self, rows: Sequence[tuple[float, float, float, float]]) -> None:
+        """:meth:`append` for each (s, t_s, phi_gyro, phi_wheel) row, in one numpy copy."""
+        k = len(rows)
+        self._make_room(k)
+        self._buf[:, self._hi:self._hi + k].T[:] = rows
+        self._hi += k
 
     def drop_before(self, s_min: float) -> None:
         """Forget the samples with s < s_min (they are in arclength order)."""

@@ -19,8 +19,11 @@ import pytest
 
 import matcher.online.engine as engine_module
 from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.inputs import MeasurementDecoder, OdometryStep, YawRateSample
-from matcher.online.pipeline import _runs
+from matcher.online.inputs import (
+    MeasurementDecoder,
+    OdometryStep,
+    YawRateSample,
+)
 from matcher.roadmap import load_map
 from vehicle.records import Diagnostic, GnssFix
 from vehicle.simulator.simulate import simulate
@@ -67,9 +70,10 @@ def _batched(net, measurements, cuts):
 def _pipeline_cuts(measurements) -> list[int]:
     """Cut where the file pipeline cuts: around every fix."""
     cuts = [0]
-    for item in _runs(measurements):
-        cuts.append(cuts[-1] + (len(item) if type(item) is list else 1))
-    return cuts
+    for k, m in enumerate(measurements):
+        if type(m) is GnssFix:
+            cuts += [k, k + 1]
+    return sorted({*cuts, len(measurements)})
 
 
 def _random_cuts(n: int, seed: int) -> list[int]:
