@@ -56,6 +56,7 @@ from matcher.online.alternatives import (
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
 from matcher.online.inputs import (
+    OdometryColumns,
     OdometryRun,
     OdometryStep,
     SpeedSample,
@@ -369,42 +370,35 @@ class OnlineMatcher:
         the columns (:meth:`_odometry_loop`); long ones (GNSS outages, CAN before the first
         fix) through numpy (:meth:`_odometry_chunk`); runs whose host times go backwards
         or carry values numpy cannot take step by step through :meth:`_odometry`."""
-        rates, times = run.yaw_rate, run.yaw_t
-        if times and times[0] is None and self._yaw_t is not None:
-            own = times.count(None)  # the steps before the batch's first yaw sample
-            rates = [self._yaw_rate] * own + rates[own:]
-            times = [self._yaw_t] * own + times[own:]
         out: list[MatchedPosition] = []
-        n = len(run.t_ns)
-        if not run.ordered:
-            self._odometry_objects(run, rates, times, out)
-        elif n < _MIN_VECTOR_RUN:
-            lo = 0
-            while lo < n:
-                lo = self._odometry_loop(run, rates, times, lo, out)
-        elif (cols := _OdometryColumns.of(run, rates, times)) is not None:
-            lo = 0
-            while lo < n:
-                lo = self._odometry_chunk(cols, lo, out)
+        lo, hi = run.lo, run.hi
+        if hi - lo < _MIN_VECTOR_RUN and run.ordered:
+            while lo < hi:
+                lo = self._odometry_loop(run.steps, lo, hi, out)
+        elif not run.ordered or (arrays := _OdometryArrays.of(run, self._yaw_rate,
+                                                              self._yaw_t)) is None:
+            self._odometry_objects(run, out)
         else:
-            self._odometry_objects(run, rates, times, out)
+            lo = 0
+            while lo < arrays.n:
+                lo = self._odometry_chunk(arrays, lo, out)
         if run.last_yaw is not None:
             self._yaw_rate, self._yaw_t = run.last_yaw
         return out
 
-    def _odometry_objects(self, run: OdometryRun, rates: list[float | None],
-                          times: list[int | None], out: list[MatchedPosition]) -> None:
+    def _odometry_objects(self, run: OdometryRun, out: list[MatchedPosition]) -> None:
         """The run through :meth:`_odometry` (the live path) step by step."""
-        for step in zip(run.t_ns, run.ds_m, run.dphi_rad, run.dt_s, rates, times,
-                        strict=True):
-            if step[5] is not None:
-                self._yaw_rate, self._yaw_t = step[4], step[5]
-            out.extend(self._odometry(OdometryStep(*step[:4])))
+        c = run.steps
+        for k in range(run.lo, run.hi):
+            if c.yaw_t[k] is not None:
+                self._yaw_rate, self._yaw_t = c.yaw_rate[k], c.yaw_t[k]
+            out.extend(self._odometry(OdometryStep(c.t_ns[k], c.ds_m[k], c.dphi_rad[k],
+                                                   c.dt_s[k])))
 
-    def _odometry_loop(self, run: OdometryRun, rates: list[float | None],
-                       times: list[int | None], lo: int, out: list[MatchedPosition]) -> int:
-        """Steps lo.. of the run up to and including the first that makes a dead-reckoning
-        epoch (which is run and appended to ``out``); returns the next step.
+    def _odometry_loop(self, steps: OdometryColumns, lo: int, hi: int,
+                       out: list[MatchedPosition]) -> int:
+        """Steps lo..hi of the columns up to and including the first that makes a
+        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
 
         :meth:`_odometry`'s float operations in its order on local variables. What it does
         per step to the gate queue, the arclength history and the sample window is done
@@ -414,22 +408,26 @@ class OnlineMatcher:
         cfg = self.config
         scale = self.gate.wheel_scale
         offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        half, window = 0.5 * cfg.profile_step_m, cfg.window_m
+        half = 0.5 * cfg.profile_step_m
         dr_epoch, s_epoch, epochs = cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives)
         s_meas, phi_gyro, phi_wheel = self._s_meas, self._phi_gyro, self._phi_wheel
         still, num, den = self._still_s, self._bias_num, self._bias_den
         bias = num / den if den >= _MIN_STILL_S else None
         nxt = self._next_sample_s
+        t_ns, ds_m, dphi_rad, dt_s = steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s
+        rates, times = steps.yaw_rate, steps.yaw_t
+        own_rate, own_t = self._yaw_rate, self._yaw_t  # before the batch's first yaw sample
         queued: list[tuple[int, float, float]] = []
         hist: list[tuple[int, float]] = []
         samples: list[tuple[float, float, float, float]] = []
-        columns = (run.t_ns, run.ds_m, run.dphi_rad, run.dt_s, rates, times)
-        if lo:
-            columns = tuple(c[lo:] for c in columns)
         k = lo
-        epoch = False
         t = 0
-        for t, d, dphi, dt, rate, yaw_t in zip(*columns, strict=True):
+        while k < hi:
+            t, d, dphi, dt, yaw_t = t_ns[k], ds_m[k], dphi_rad[k], dt_s[k], times[k]
+            if yaw_t is None:
+                rate, yaw_t = own_rate, own_t
+            else:
+                rate = rates[k]
             k += 1
             fresh = yaw_t is not None and t - yaw_t < 200_000_000
             dphi_gyro = rate * dt if fresh else dphi
@@ -454,27 +452,27 @@ class OnlineMatcher:
                 samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
                 nxt = s_meas + half
             if epochs and s_meas - s_epoch >= dr_epoch:
-                epoch = True
                 break
         self._has_can = True
         self._s_meas, self._phi_gyro, self._phi_wheel = s_meas, phi_gyro, phi_wheel
         self._still_s, self._bias_num, self._bias_den = still, num, den
         self._next_sample_s = nxt
         horizon = t - _GATE_QUEUE_NS
-        self._gate_queue.extend(queued)
-        self._flush_gate_queue(horizon, inclusive=False)
+        q = self._gate_queue
+        q.extend(queued)
+        if q[0][0] < horizon:
+            self._flush_gate_queue(horizon, inclusive=False)
         h = self._s_hist
         h.extend(hist)
         while h[0][0] < horizon:
             h.popleft()
         if samples:
-            self._samples.extend_rows(samples)
-            self._samples.drop_before(samples[-1][0] - window)
-        if epoch:
+            self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
+        if epochs and s_meas - s_epoch >= dr_epoch:
             out.extend(self._epoch(t, None))
         return k
 
-    def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
+    def _odometry_chunk(self, cols: _OdometryArrays, lo: int,
                         out: list[MatchedPosition]) -> int:
         """Steps lo.. of the run up to and including the first one that makes a
         dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
@@ -1309,7 +1307,7 @@ _MIN_VECTOR_RUN = 300
 
 
 @dataclass
-class _OdometryColumns:
+class _OdometryArrays:
     """The odometry steps of a run as arrays, each with the latest yaw-rate sample before
     it."""
 
@@ -1328,20 +1326,26 @@ class _OdometryColumns:
         return len(self.t_list)
 
     @classmethod
-    def of(cls, run: OdometryRun, rates: list[float | None], times: list[int | None]
-           ) -> _OdometryColumns | None:
-        """``rates``, ``times``: the yaw sample of each step (None: none yet). None when the
-        run needs the one-by-one path: host times not integers, or non-finite values (the
-        vectorised recursions assume neither)."""
-        valid = np.array([yaw_t is not None for yaw_t in times], dtype=bool)
+    def of(cls, run: OdometryRun, yaw_rate: float | None, yaw_t: int | None
+           ) -> _OdometryArrays | None:
+        """``yaw_rate``, ``yaw_t``: the engine's latest yaw sample (for the steps before the
+        batch's first). None when the run needs the one-by-one path: host times not
+        integers, or non-finite values (the vectorised recursions assume neither)."""
+        c, lo, hi = run.steps, run.lo, run.hi
+        t_list = c.t_ns[lo:hi]
+        ds_list = c.ds_m[lo:hi]
+        times = [yaw_t if y is None else y for y in c.yaw_t[lo:hi]]
+        rates = [yaw_rate if y is None else r
+                 for r, y in zip(c.yaw_rate[lo:hi], c.yaw_t[lo:hi], strict=True)]
+        valid = np.array([y is not None for y in times], dtype=bool)
         rate = np.array([0.0 if r is None else r for r in rates], dtype=float)
-        yaw_t = np.array([0 if y is None else y for y in times])
-        t = np.array(run.t_ns)
-        values = np.array([run.ds_m, run.dphi_rad, run.dt_s], dtype=float)
-        if t.dtype.kind != "i" or yaw_t.dtype.kind != "i" or not np.isfinite(values).all() \
+        yaw = np.array([0 if y is None else y for y in times])
+        t = np.array(t_list)
+        values = np.array([ds_list, c.dphi_rad[lo:hi], c.dt_s[lo:hi]], dtype=float)
+        if t.dtype.kind != "i" or yaw.dtype.kind != "i" or not np.isfinite(values).all() \
                 or not np.isfinite(rate).all():
             return None
-        return cls(run.t_ns, run.ds_m, t, *values, rate, yaw_t, valid)
+        return cls(t_list, ds_list, t, *values, rate, yaw, valid)
 
 
 def _compass_deg(heading: float) -> float:

@@ -37,7 +37,7 @@ from vehicle.odometry import DifferentialOdometer
 from vehicle.profile import VehicleProfile
 from vehicle.records import CanFrame, Diagnostic, GnssFix
 
-__all__ = ["MeasurementDecoder", "OdometryRun", "OdometryStep", "SpeedSample",
+__all__ = ["MeasurementDecoder", "OdometryColumns", "OdometryRun", "OdometryStep", "SpeedSample",
            "YawRateSample", "differential_step", "split_runs"]
 
 
@@ -64,14 +64,9 @@ class SpeedSample:
 
 
 @dataclass(frozen=True, slots=True)
-class OdometryRun:
-    """The odometry steps and yaw-rate samples between two fixes as columns of plain lists.
-
-    The file path's unit of work for the engine (issue 8: at 10 Hz GNSS a run is five steps
-    and five yaw samples; one object per run instead of one per measurement). Each step
-    carries the latest yaw sample before it (``None``: none yet in this decoded batch, so the
-    engine's own latest applies); ``last_yaw`` is the latest of the run, the state it leaves.
-    """
+class OdometryColumns:
+    """Odometry steps as columns of plain lists, each step with the latest yaw-rate sample
+    before it (``None``: none yet in these columns, so the engine's own latest applies)."""
 
     t_ns: list[int]
     ds_m: list[float]
@@ -79,8 +74,28 @@ class OdometryRun:
     dt_s: list[float]
     yaw_rate: list[float | None]
     yaw_t: list[int | None]
-    last_yaw: tuple[float, int] | None
     ordered: bool  # host times never go backwards from step to step
+
+
+@dataclass(slots=True)
+class OdometryRun:
+    """The odometry steps and yaw-rate samples between two fixes: steps ``lo:hi`` of a
+    decoded batch's columns, and the run's last yaw sample (the yaw state it leaves).
+
+    The file path's unit of work for the engine (issue 8: at 10 Hz GNSS a run is five steps
+    and five yaw samples; one small object per run instead of one per measurement, and the
+    batch's columns shared by its runs)."""
+
+    steps: OdometryColumns
+    lo: int
+    hi: int
+    last_yaw: tuple[float, int] | None
+
+    @property
+    def ordered(self) -> bool:
+        """Host times never go backwards within the run."""
+        steps = self.steps
+        return steps.ordered or _nondecreasing(steps.t_ns[self.lo:self.hi])
 
     @classmethod
     def of(cls, measurements: Iterable[object]) -> OdometryRun:
@@ -104,9 +119,8 @@ class OdometryRun:
                 times.append(yaw_t)
             elif kind is YawRateSample:
                 rate, yaw_t = m.rate_rad_s, m.t_ns
-        ordered = _nondecreasing(t_ns)
-        return cls(t_ns, ds, dphi, dt, rates, times,
-                   None if yaw_t is None else (rate, yaw_t), ordered)
+        steps = OdometryColumns(t_ns, ds, dphi, dt, rates, times, _nondecreasing(t_ns))
+        return cls(steps, 0, len(t_ns), None if yaw_t is None else (rate, yaw_t))
 
 
 def _nondecreasing(values: list[int]) -> bool:
@@ -298,33 +312,32 @@ class MeasurementDecoder:
                            kind="stable")
         code = np.repeat(np.arange(3, dtype=np.int8), sizes)[order]
         is_step, is_yaw = code == 1, code == 2
-        step_cols = [c.tolist() for c in _in_stream_order(steps, order[is_step] - sizes[0], 4)]
+        t, ds, dphi, dt = (c.tolist() for c in _in_stream_order(steps, order[is_step] - sizes[0],
+                                                                  4))
         yaw_t, yaw_rate = _in_stream_order(yaws, order[is_yaw] - sizes[0] - sizes[1], 2)
         # per step the latest yaw sample before it in the batch (-1: none yet)
         n_yaw = np.cumsum(is_yaw)
         yaw_of_step = n_yaw[is_step] - 1
         own = int(np.searchsorted(yaw_of_step, 0))  # the steps before the batch's first yaw
         pick = yaw_of_step[own:]
-        step_rate = [None] * own + yaw_rate[pick].tolist()
-        step_yaw_t = [None] * own + yaw_t[pick].tolist()
-        yaw_rate_l, yaw_t_l = yaw_rate.tolist(), yaw_t.tolist()
-        t_steps = step_cols[0]
-        backwards = bool(len(t_steps) > 1 and np.any(np.diff(t_steps) < 0))
+        columns = OdometryColumns(
+            t, ds, dphi, dt, [None] * own + yaw_rate[pick].tolist(),
+            [None] * own + yaw_t[pick].tolist(),
+            not (len(t) > 1 and bool(np.any(np.diff(t) < 0))))
         # cut before every fix and diagnostic: the steps and yaw samples before each
         breaks = np.flatnonzero(code == 0)
-        step_cut = (np.cumsum(is_step)[breaks] if len(breaks) else breaks).tolist()
-        yaw_cut = (n_yaw[breaks] if len(breaks) else breaks).tolist()
+        step_cut = [*np.cumsum(is_step)[breaks].tolist(), sizes[1]]
+        yaw_cut = [*n_yaw[breaks].tolist(), sizes[2]]
+        # each run's last yaw sample (the batch's last before the cut; unused without one)
+        last = np.maximum(np.array(yaw_cut) - 1, 0)
+        last_rate = yaw_rate[last].tolist() if sizes[2] else [None] * len(yaw_cut)
+        last_t = yaw_t[last].tolist() if sizes[2] else [None] * len(yaw_cut)
         out: list[object] = []
         s0 = y0 = 0
-        for obj, s1, y1 in zip([*order[breaks].tolist(), None],
-                               [*step_cut, sizes[1]], [*yaw_cut, sizes[2]], strict=True):
+        for obj, s1, y1, rate, rate_t in zip([*order[breaks].tolist(), None], step_cut,
+                                             yaw_cut, last_rate, last_t, strict=True):
             if s1 > s0 or y1 > y0:
-                t = t_steps[s0:s1]
-                out.append(OdometryRun(
-                    t, step_cols[1][s0:s1], step_cols[2][s0:s1], step_cols[3][s0:s1],
-                    step_rate[s0:s1], step_yaw_t[s0:s1],
-                    (yaw_rate_l[y1 - 1], yaw_t_l[y1 - 1]) if y1 > y0 else None,
-                    not backwards or _nondecreasing(t)))
+                out.append(OdometryRun(columns, s0, s1, (rate, rate_t) if y1 > y0 else None))
             if obj is not None:
                 out.append(objects[obj])
             s0, y0 = s1, y1
