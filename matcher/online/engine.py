@@ -366,22 +366,17 @@ class OnlineMatcher:
         :meth:`MeasurementDecoder.decode_runs`) as :meth:`feed` processes them one by one:
         the same outputs and the same state, floats bit for bit.
 
-        Runs of a few steps (every run at 10 Hz GNSS, and at 1 Hz) go through one loop over
-        the columns (:meth:`_odometry_loop`); long ones (GNSS outages, CAN before the first
-        fix) through numpy (:meth:`_odometry_chunk`); runs whose host times go backwards
-        or carry values numpy cannot take step by step through :meth:`_odometry`."""
+        One loop over the columns (:meth:`_odometry_loop`; at 10 Hz GNSS a run is five
+        steps, where numpy's fixed cost per call would exceed the loop's, and even runs of
+        thousands of steps are no faster in numpy); runs whose host times go backwards
+        step by step through :meth:`_odometry`."""
         out: list[MatchedPosition] = []
         lo, hi = run.lo, run.hi
-        if hi - lo < _MIN_VECTOR_RUN and run.ordered:
+        if run.ordered:
             while lo < hi:
                 lo = self._odometry_loop(run.steps, lo, hi, out)
-        elif not run.ordered or (arrays := _OdometryArrays.of(run, self._yaw_rate,
-                                                              self._yaw_t)) is None:
-            self._odometry_objects(run, out)
         else:
-            lo = 0
-            while lo < arrays.n:
-                lo = self._odometry_chunk(arrays, lo, out)
+            self._odometry_objects(run, out)
         if run.last_yaw is not None:
             self._yaw_rate, self._yaw_t = run.last_yaw
         return out
@@ -417,20 +412,18 @@ class OnlineMatcher:
         t_ns, ds_m, dphi_rad, dt_s = steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s
         rates, times = steps.yaw_rate, steps.yaw_t
         own_rate, own_t = self._yaw_rate, self._yaw_t  # before the batch's first yaw sample
-        queued: list[tuple[int, float, float]] = []
-        hist: list[tuple[int, float]] = []
+        dphi_drs: list[float] = []  # per step: for the gate queue
+        s_after: list[float] = []  # per step: for the arclength history
         samples: list[tuple[float, float, float, float]] = []
-        k = lo
-        t = 0
-        while k < hi:
-            t, d, dphi, dt, yaw_t = t_ns[k], ds_m[k], dphi_rad[k], dt_s[k], times[k]
+        end, epoch = hi, False
+        for k in range(lo, hi):
+            t, d, dt, yaw_t = t_ns[k], ds_m[k], dt_s[k], times[k]
             if yaw_t is None:
                 rate, yaw_t = own_rate, own_t
             else:
                 rate = rates[k]
-            k += 1
             fresh = yaw_t is not None and t - yaw_t < 200_000_000
-            dphi_gyro = rate * dt if fresh else dphi
+            dphi_gyro = rate * dt if fresh else dphi_rad[k]
             if d == 0.0:
                 if fresh and still >= _STILL_SETTLE_S:  # ZUPT (§4), see _odometry
                     num += dphi_gyro
@@ -440,134 +433,41 @@ class OnlineMatcher:
             else:
                 still = 0.0
             phi_gyro += dphi_gyro
-            phi_wheel += dphi
+            phi_wheel += dphi_rad[k]
             dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
-            queued.append((t, d, dphi_dr))
+            dphi_drs.append(dphi_dr)
             ds = d * scale
             if offset and abs(ds) > 0.01:
-                ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
+                # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
+                f = 1.0 + offset * (dphi_dr / ds)
+                ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
             s_meas += abs(ds)
-            hist.append((t, s_meas))
+            s_after.append(s_meas)
             if s_meas >= nxt:
                 samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
                 nxt = s_meas + half
             if epochs and s_meas - s_epoch >= dr_epoch:
+                end, epoch = k + 1, True
                 break
         self._has_can = True
         self._s_meas, self._phi_gyro, self._phi_wheel = s_meas, phi_gyro, phi_wheel
         self._still_s, self._bias_num, self._bias_den = still, num, den
         self._next_sample_s = nxt
+        t = t_ns[end - 1]
         horizon = t - _GATE_QUEUE_NS
         q = self._gate_queue
-        q.extend(queued)
+        q.extend(zip(t_ns[lo:end], ds_m[lo:end], dphi_drs, strict=True))
         if q[0][0] < horizon:
             self._flush_gate_queue(horizon, inclusive=False)
         h = self._s_hist
-        h.extend(hist)
+        h.extend(zip(t_ns[lo:end], s_after, strict=True))
         while h[0][0] < horizon:
             h.popleft()
         if samples:
             self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
-        if epochs and s_meas - s_epoch >= dr_epoch:
-            out.extend(self._epoch(t, None))
-        return k
-
-    def _odometry_chunk(self, cols: _OdometryArrays, lo: int,
-                        out: list[MatchedPosition]) -> int:
-        """Steps lo.. of the run up to and including the first one that makes a
-        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
-        Same operations as :meth:`_odometry`, elementwise or as sequential sums."""
-        cfg = self.config
-        t = cols.t_ns[lo:]
-        ds_m, dt, dphi = cols.ds_m[lo:], cols.dt_s[lo:], cols.dphi_rad[lo:]
-        n = t.size
-        fresh = cols.yaw_valid[lo:] & (t - cols.yaw_t[lo:] < 200_000_000)
-        dphi_gyro = np.where(fresh, cols.yaw_rate[lo:] * dt, dphi)
-        # standstill time before each step: sums restart at every moving step (ZUPT, §4)
-        zero = ds_m == 0.0
-        still_before = None
-        settled = None
-        if zero.any():
-            still_before = np.zeros(n)
-            edges = np.flatnonzero(np.diff(np.concatenate(([0], zero.view(np.int8), [0]))))
-            for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
-                v0 = self._still_s if a == 0 else 0.0
-                still_before[a:b] = np.add.accumulate(np.concatenate(([v0], dt[a:b - 1])))
-            settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
-            if not settled.any():
-                settled = None
-        if settled is None:  # the bias sums do not change in these steps
-            num = den = None
-            known_all = self._bias_den >= _MIN_STILL_S
-            dphi_dr = np.where(fresh, dphi_gyro - (self._bias_num / self._bias_den) * dt,
-                               dphi_gyro) if known_all else dphi_gyro
-        else:  # the bias sums after each step (only the settled standstill steps add)
-            taken = np.cumsum(settled)
-            num = np.add.accumulate(np.concatenate(([self._bias_num],
-                                                    dphi_gyro[settled])))[taken]
-            den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
-            known = den >= _MIN_STILL_S
-            bias = np.divide(num, den, out=np.zeros(n), where=known)
-            dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
-        ds = ds_m * self.gate.wheel_scale
-        offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        if offset:  # lane offset (see _odometry); elsewhere the factor is exactly 1
-            ratio = np.divide(dphi_dr, ds, out=np.zeros(n), where=np.abs(ds) > 0.01)
-            ds = ds / np.minimum(np.maximum(1.0 + offset * ratio, 0.5), 1.5)
-        # measured arclength and both integrated headings after each step, in one sweep
-        sums = np.empty((3, n + 1))
-        sums[:, 0] = (self._s_meas, self._phi_gyro, self._phi_wheel)
-        np.abs(ds, out=sums[0, 1:])
-        sums[1, 1:] = dphi_gyro
-        sums[2, 1:] = dphi
-        np.add.accumulate(sums, axis=1, out=sums)
-        s_list = sums[0, 1:].tolist()
-        k = n - 1
-        epoch = False
-        if self.alternatives and s_list[-1] - self._s_epoch >= cfg.dr_epoch_m:
-            k = int(np.argmax(sums[0, 1:] - self._s_epoch >= cfg.dr_epoch_m))
-            epoch = True
-        end = k + 1
-        # commit steps lo .. lo+k
-        self._has_can = True
-        t_list = cols.t_list[lo:lo + end]
-        horizon = t_list[-1] - _GATE_QUEUE_NS
-        self._gate_queue.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(),
-                                    strict=True))
-        self._flush_gate_queue(horizon, inclusive=False)
-        hist = self._s_hist
-        hist.extend(zip(t_list, s_list[:end], strict=True))
-        while hist and hist[0][0] < horizon:
-            hist.popleft()
-        self._add_samples(s_list[:end], t[:end], sums[:, 1:end + 1])
-        self._s_meas, self._phi_gyro, self._phi_wheel = sums[:, end].tolist()
-        if still_before is None:
-            self._still_s = 0.0
-        else:
-            self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
-        if num is not None:
-            self._bias_num, self._bias_den = float(num[k]), float(den[k])
         if epoch:
-            out.extend(self._epoch(t_list[-1], None))
-        return lo + end
-
-    def _add_samples(self, s: list[float], t_ns: np.ndarray, sums: np.ndarray) -> None:
-        """The window samples :meth:`_odometry` takes from these steps (s, phi_gyro,
-        phi_wheel after each step in ``sums``): the first step at or beyond half a profile
-        step after the previous sample, and so on."""
-        half = 0.5 * self.config.profile_step_m
-        nxt = self._next_sample_s
-        picks = []
-        for j, s_j in enumerate(s):
-            if s_j >= nxt:
-                picks.append(j)
-                nxt = s_j + half
-        if not picks:
-            return
-        taken = sums[:, picks]
-        self._samples.extend(taken[0], t_ns[picks] * 1e-9, taken[1], taken[2])
-        self._next_sample_s = nxt
-        self._samples.drop_before(s[picks[-1]] - self.config.window_m)
+            out.extend(self._epoch(t, None))
+        return end
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
         """Host time at which the fix's position was true (§5 time referencing): the
@@ -591,14 +491,13 @@ class OnlineMatcher:
         """Hand the gate the queued odometry up to ``until_ns`` (to within one 20 ms CAN
         frame; ``inclusive=False``: before it) in one :meth:`GnssGate.odometry_many`."""
         q = self._gate_queue
-        n = 0
-        for t, _ds, _dphi in q:
-            if t > until_ns or (t == until_ns and not inclusive):
-                break
-            n += 1
-        if n:
-            _t, ds, dphi = zip(*[q.popleft() for _ in range(n)], strict=True)
-            self.gate.odometry_many(ds, dphi)
+        ds: list[float] = []
+        dphi: list[float] = []
+        while q and (q[0][0] <= until_ns if inclusive else q[0][0] < until_ns):
+            _t, step_ds, step_dphi = q.popleft()
+            ds.append(step_ds)
+            dphi.append(step_dphi)
+        self.gate.odometry_many(ds, dphi)
 
     def _s_at(self, t_ns: int) -> float:
         """Measured arclength at host time t_ns (interpolated in the recent history)."""
@@ -1298,54 +1197,6 @@ class OnlineMatcher:
                 if not out or out[-1] != e:
                     out.append(e)
         return out
-
-
-#: shorter runs go through the loop over the columns (_odometry_loop, ~1 µs a step):
-#: numpy's fixed cost per run (~0.1 ms) pays from a few hundred steps (50 Hz wheels: several
-#: seconds, longer than the 1 Hz fix interval; outages and slow receivers gain)
-_MIN_VECTOR_RUN = 300
-
-
-@dataclass
-class _OdometryArrays:
-    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before
-    it."""
-
-    t_list: list[int]
-    ds_list: list[float]
-    t_ns: np.ndarray
-    ds_m: np.ndarray
-    dphi_rad: np.ndarray
-    dt_s: np.ndarray
-    yaw_rate: np.ndarray  # per step; 0 where no sample yet
-    yaw_t: np.ndarray
-    yaw_valid: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return len(self.t_list)
-
-    @classmethod
-    def of(cls, run: OdometryRun, yaw_rate: float | None, yaw_t: int | None
-           ) -> _OdometryArrays | None:
-        """``yaw_rate``, ``yaw_t``: the engine's latest yaw sample (for the steps before the
-        batch's first). None when the run needs the one-by-one path: host times not
-        integers, or non-finite values (the vectorised recursions assume neither)."""
-        c, lo, hi = run.steps, run.lo, run.hi
-        t_list = c.t_ns[lo:hi]
-        ds_list = c.ds_m[lo:hi]
-        times = [yaw_t if y is None else y for y in c.yaw_t[lo:hi]]
-        rates = [yaw_rate if y is None else r
-                 for r, y in zip(c.yaw_rate[lo:hi], c.yaw_t[lo:hi], strict=True)]
-        valid = np.array([y is not None for y in times], dtype=bool)
-        rate = np.array([0.0 if r is None else r for r in rates], dtype=float)
-        yaw = np.array([0 if y is None else y for y in times])
-        t = np.array(t_list)
-        values = np.array([ds_list, c.dphi_rad[lo:hi], c.dt_s[lo:hi]], dtype=float)
-        if t.dtype.kind != "i" or yaw.dtype.kind != "i" or not np.isfinite(values).all() \
-                or not np.isfinite(rate).all():
-            return None
-        return cls(t_list, ds_list, t, *values, rate, yaw, valid)
 
 
 def _compass_deg(heading: float) -> float:

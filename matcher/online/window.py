@@ -60,22 +60,6 @@ class SampleWindow:
         self._buf[:, self._hi] = (s, t_s, phi_gyro, phi_wheel)
         self._hi += 1
 
-    def extend(self, s: NDArray[np.float64], t_s: NDArray[np.float64],
-               phi_gyro: NDArray[np.float64], phi_wheel: NDArray[np.float64]) -> None:
-        k = s.size
-        if k == 0:
-            return
-        if self._pending:
-            self._settle()
-        self._make_room(k)
-        hi = self._hi
-        buf = self._buf
-        buf[_S, hi:hi + k] = s
-        buf[_T, hi:hi + k] = t_s
-        buf[_PHI_GYRO, hi:hi + k] = phi_gyro
-        buf[_PHI_WHEEL, hi:hi + k] = phi_wheel
-        self._hi = hi + k
-
     def extend_rows(self, rows: Sequence[tuple[float, float, float, float]],
                     s_min: float) -> None:
         """:meth:`append` for each (s, t_s, phi_gyro, phi_wheel) row, then

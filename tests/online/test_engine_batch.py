@@ -17,7 +17,6 @@ from dataclasses import fields
 
 import pytest
 
-import matcher.online.engine as engine_module
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import (
     MeasurementDecoder,
@@ -105,18 +104,10 @@ def _assert_same(ref_engine, ref_outs, engine, outs) -> None:
 def _check(net, measurements) -> tuple[OnlineMatcher, list]:
     ref_engine, ref_outs = _one_by_one(net, measurements)
     assert ref_outs, "the drive must be matched at all"
-    default = engine_module._MIN_VECTOR_RUN
-    try:
-        # every run vectorised (the default leaves runs shorter than 1–2 s to feed()), and
-        # the default
-        for min_run in (0, default):
-            engine_module._MIN_VECTOR_RUN = min_run
-            for cuts in (_pipeline_cuts(measurements), _random_cuts(len(measurements), 7),
-                         [0, len(measurements)]):
-                engine, outs = _batched(net, measurements, cuts)
-                _assert_same(ref_engine, ref_outs, engine, outs)
-    finally:
-        engine_module._MIN_VECTOR_RUN = default
+    for cuts in (_pipeline_cuts(measurements), _random_cuts(len(measurements), 7),
+                 [0, len(measurements)]):
+        engine, outs = _batched(net, measurements, cuts)
+        _assert_same(ref_engine, ref_outs, engine, outs)
     return ref_engine, ref_outs
 
 
