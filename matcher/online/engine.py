@@ -38,7 +38,6 @@ Without CAN (GNSS only) the coordinate match is the method.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -55,6 +54,7 @@ from matcher.online.alternatives import (
     shortest_connection,
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
+from matcher.online.history import OdometryHistory
 from matcher.online.inputs import (
     OdometryColumns,
     OdometryRun,
@@ -279,8 +279,8 @@ class OnlineMatcher:
         self._next_sample_s = 0.0
         self._last_xy: tuple[float, float] | None = None
         self._displacement: tuple[float, float] | None = None  # between the last two fixes
-        self._gate_queue: deque[tuple[int, float, float]] = deque()
-        self._s_hist: deque[tuple[int, float]] = deque()
+        # the last seconds of steps: the gate's queue and the arclength history
+        self._history = OdometryHistory()
         self._min_delay_ns: int | None = None
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
@@ -326,14 +326,9 @@ class OnlineMatcher:
         self._phi_wheel += m.dphi_rad
         # dead reckoning for the gate with the gyro bias removed once it is known (a 0.5 °/s
         # bias turns the DR heading by 30° a minute and the integrity check would then
-        # reject every fix); the gate sees odometry up to each fix's *epoch*, not up to its
-        # late arrival
+        # reject every fix)
         bias = self.yaw_bias_rad_s
         dphi_dr = dphi_gyro - bias * m.dt_s if bias is not None and gyro_fresh else dphi_gyro
-        self._gate_queue.append((m.t_ns, m.ds_m, dphi_dr))
-        while self._gate_queue and self._gate_queue[0][0] < m.t_ns - _GATE_QUEUE_NS:
-            _t, q_ds, q_dphi = self._gate_queue.popleft()
-            self.gate.odometry(q_ds, q_dphi)
         # the wheels measure the driven lane, the map its road's centreline: a lane offset o
         # (right of the centreline positive) makes the lane o·κ longer per metre in a left
         # turn and shorter in a right one (metres per junction turn in town)
@@ -341,9 +336,14 @@ class OnlineMatcher:
         if offset and abs(ds) > 0.01:
             ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
         self._s_meas += abs(ds)
-        self._s_hist.append((m.t_ns, self._s_meas))
-        while self._s_hist and self._s_hist[0][0] < m.t_ns - _GATE_QUEUE_NS:
-            self._s_hist.popleft()
+        # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
+        # not up to its late arrival), or once it is older than any receiver latency
+        history = self._history
+        history.append(m.t_ns, m.ds_m, dphi_dr, self._s_meas)
+        horizon = m.t_ns - _GATE_QUEUE_NS
+        if history.first_queued_t(horizon) < horizon:
+            self._flush_gate_queue(horizon, inclusive=False)
+        history.forget_before(horizon)
         if self._s_meas >= self._next_sample_s:
             self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
@@ -412,8 +412,8 @@ class OnlineMatcher:
         t_ns, ds_m, dphi_rad, dt_s = steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s
         rates, times = steps.yaw_rate, steps.yaw_t
         own_rate, own_t = self._yaw_rate, self._yaw_t  # before the batch's first yaw sample
-        dphi_drs: list[float] = []  # per step: for the gate queue
-        s_after: list[float] = []  # per step: for the arclength history
+        dphi_drs: list[float] = []  # per step: for the gate queue …
+        s_after: list[float] = []  # … and the arclength history
         samples: list[tuple[float, float, float, float]] = []
         end, epoch = hi, False
         for k in range(lo, hi):
@@ -455,14 +455,11 @@ class OnlineMatcher:
         self._next_sample_s = nxt
         t = t_ns[end - 1]
         horizon = t - _GATE_QUEUE_NS
-        q = self._gate_queue
-        q.extend(zip(t_ns[lo:end], ds_m[lo:end], dphi_drs, strict=True))
-        if q[0][0] < horizon:
+        history = self._history
+        history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
+        if history.first_queued_t(horizon) < horizon:
             self._flush_gate_queue(horizon, inclusive=False)
-        h = self._s_hist
-        h.extend(zip(t_ns[lo:end], s_after, strict=True))
-        while h[0][0] < horizon:
-            h.popleft()
+        history.forget_before(horizon)
         if samples:
             self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
         if epoch:
@@ -490,26 +487,14 @@ class OnlineMatcher:
     def _flush_gate_queue(self, until_ns: int, *, inclusive: bool = True) -> None:
         """Hand the gate the queued odometry up to ``until_ns`` (to within one 20 ms CAN
         frame; ``inclusive=False``: before it) in one :meth:`GnssGate.odometry_many`."""
-        q = self._gate_queue
-        ds: list[float] = []
-        dphi: list[float] = []
-        while q and (q[0][0] <= until_ns if inclusive else q[0][0] < until_ns):
-            _t, step_ds, step_dphi = q.popleft()
-            ds.append(step_ds)
-            dphi.append(step_dphi)
-        self.gate.odometry_many(ds, dphi)
+        history = self._history
+        lo, hi = history.take_for_gate(until_ns, inclusive)
+        if hi > lo:
+            self.gate.odometry_many(history.ds, history.dphi, lo, hi)
 
     def _s_at(self, t_ns: int) -> float:
         """Measured arclength at host time t_ns (interpolated in the recent history)."""
-        hist = self._s_hist
-        if not hist or t_ns >= hist[-1][0]:
-            return self._s_meas
-        for k in range(len(hist) - 1, 0, -1):
-            t0, s0 = hist[k - 1]
-            if t0 <= t_ns:
-                t1, s1 = hist[k]
-                return s0 + (s1 - s0) * (t_ns - t0) / max(t1 - t0, 1)
-        return hist[0][1]
+        return self._history.s_at(t_ns, self._s_meas)
 
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         epoch = self.fix_epoch_ns(fix) if self._has_can else fix.t_ns
@@ -723,7 +708,7 @@ class OnlineMatcher:
             return alts
         x, y, phi = gate.dead_reckoned
         # the gate's dead reckoning runs the queue's length behind the wheels
-        queued = self._gate_queue[0][0] if self._gate_queue else t_ns
+        queued = self._history.first_queued_t(t_ns)
         lag = self._s_meas - self._s_at(queued)
         limit = max(gate_m, gate.dead_reckoning_tolerance_m(queued))
         keep = []

@@ -170,20 +170,22 @@ class GnssGate:
         self._interval.steps += 1
         self._dr.step(ds * self.wheel_scale, dphi)
 
-    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float]) -> None:
-        """:meth:`odometry` for each (ds, dphi) in turn, the same float operations in the same
-        order (bit-identical), with the sums and the dead-reckoning step (ALGORITHMS.md §3,
-        chord headings) in local variables: the engine hands the gate every wheel step
-        (issue 8: 15,000 in a five-minute drive)."""
-        if not ds:
+    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float], lo: int = 0,
+                      hi: int | None = None) -> None:
+        """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn, the same float
+        operations in the same order (bit-identical), with the sums and the dead-reckoning
+        step (ALGORITHMS.md §3, chord headings) in local variables: the engine hands the
+        gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix."""
+        hi = len(ds) if hi is None else hi
+        if hi <= lo:
             return
-        self._have_odometry = True
         interval, dr = self._interval, self._dr
         distance, turn = interval.distance, interval.dphi
         x, y, phi, driven = dr.x, dr.y, dr.phi, dr.distance
         scale = self.wheel_scale
         cos, sin = math.cos, math.sin
-        for d, a in zip(ds, dphi, strict=True):
+        for k in range(lo, hi):
+            d, a = ds[k], dphi[k]
             distance += d
             turn += a
             scaled = d * scale
@@ -192,8 +194,9 @@ class GnssGate:
             y += scaled * sin(mid)
             phi += a
             driven += abs(scaled)
+        self._have_odometry = True
         interval.distance, interval.dphi = distance, turn
-        interval.steps += len(ds)
+        interval.steps += hi - lo
         dr.x, dr.y, dr.phi, dr.distance = x, y, phi, driven
 
     @property

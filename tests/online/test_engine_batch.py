@@ -94,8 +94,8 @@ def _assert_same(ref_engine, ref_outs, engine, outs) -> None:
     for name in ("_s_meas", "_s_epoch", "_phi_gyro", "_phi_wheel", "_still_s", "_bias_num",
                  "_bias_den", "_yaw_rate", "_yaw_t", "_next_sample_s"):
         assert _bits(getattr(engine, name)) == _bits(getattr(ref_engine, name)), name
-    assert list(engine._gate_queue) == list(ref_engine._gate_queue)
-    assert list(engine._s_hist) == list(ref_engine._s_hist)
+    assert engine._history.queued() == ref_engine._history.queued()
+    assert engine._history.recent() == ref_engine._history.recent()
     a, b = ref_engine._samples, engine._samples
     for column in ("s", "t_s", "phi_gyro", "phi_wheel"):
         assert getattr(a, column).tobytes() == getattr(b, column).tobytes(), column
