@@ -415,9 +415,13 @@ class OnlineMatcher:
         dphi_drs: list[float] = []  # per step: for the gate queue …
         s_after: list[float] = []  # … and the arclength history
         samples: list[tuple[float, float, float, float]] = []
+        append_dr, append_s = dphi_drs.append, s_after.append
         end, epoch = hi, False
         for k in range(lo, hi):
-            t, d, dt, yaw_t = t_ns[k], ds_m[k], dt_s[k], times[k]
+            t = t_ns[k]
+            d = ds_m[k]
+            dt = dt_s[k]
+            yaw_t = times[k]
             if yaw_t is None:
                 rate, yaw_t = own_rate, own_t
             else:
@@ -435,14 +439,14 @@ class OnlineMatcher:
             phi_gyro += dphi_gyro
             phi_wheel += dphi_rad[k]
             dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
-            dphi_drs.append(dphi_dr)
+            append_dr(dphi_dr)
             ds = d * scale
-            if offset and abs(ds) > 0.01:
+            if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
                 # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
                 f = 1.0 + offset * (dphi_dr / ds)
                 ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
             s_meas += abs(ds)
-            s_after.append(s_meas)
+            append_s(s_meas)
             if s_meas >= nxt:
                 samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
                 nxt = s_meas + half

@@ -94,8 +94,11 @@ def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,
                 for sink in sinks:
                     sink.diagnostic(m)
                 continue
-            _emit(engine.feed_run(m) if kind is OdometryRun else engine.feed(m), summary, sinks)
-            n_diag += _drain(engine.diagnostics, sinks)
+            outputs = engine.feed_run(m) if kind is OdometryRun else engine.feed(m)
+            if outputs:  # most runs (10 Hz: five wheel steps) have none
+                _emit(outputs, summary, sinks)
+            if engine.diagnostics:
+                n_diag += _drain(engine.diagnostics, sinks)
         report(last_t)
     return first_t, last_t, n_diag
 
