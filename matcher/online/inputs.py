@@ -11,7 +11,9 @@ module only maps their results onto the few measurement types the engine consume
 else in ``matcher.online`` touches CAN. Live records go through :meth:`MeasurementDecoder.decode`
 one at a time; a file's batches through :meth:`MeasurementDecoder.decode_batch`, which gives the
 same stream bit for bit about ten times faster (issue 8: file to measurements in a few µs per
-CAN frame, see ``benchmarks/bench_inputs.py``).
+CAN frame, see ``benchmarks/bench_inputs.py``), or, for the engine's file path, through
+:meth:`MeasurementDecoder.decode_runs`: the same stream with the odometry steps and yaw-rate
+samples between fixes as :class:`OdometryRun` columns instead of one object each.
 """
 
 from __future__ import annotations
