@@ -170,13 +170,13 @@ class GnssGate:
         self._interval.steps += 1
         self._dr.step(ds * self.wheel_scale, dphi)
 
-    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float], lo: int = 0,
-                      hi: int | None = None) -> None:
+    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float], lo: int, hi: int
+                      ) -> None:
         """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn, the same float
         operations in the same order (bit-identical), with the sums and the dead-reckoning
         step (ALGORITHMS.md §3, chord headings) in local variables: the engine hands the
-        gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix."""
-        hi = len(ds) if hi is None else hi
+        gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix, as
+        a row range of its history (no copies)."""
         if hi <= lo:
             return
         interval, dr = self._interval, self._dr

@@ -196,3 +196,25 @@ def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
     assert not any(unknown[5:11]) and all(unknown[13:])
     known = run(math.radians(0.01))
     assert not any(known[13:])
+
+
+def test_odometry_many_is_odometry_step_by_step_bit_for_bit():
+    """The engine's batched form (a row range of its history) leaves the gate exactly as one
+    ``odometry`` call per step: the same interval sums and dead reckoning, to the last bit."""
+    rng = np.random.default_rng(4)
+    ds = (rng.normal(0.2, 0.1, 400) * (rng.random(400) > 0.1)).tolist()  # some still steps
+    dphi = rng.normal(0.0, 0.01, 400).tolist()
+    one, many = GnssGate(to_xy), GnssGate(to_xy)
+    for gate in (one, many):
+        gate.wheel_scale = 1.0137
+    for d, a in zip(ds, dphi, strict=True):
+        one.odometry(d, a)
+    many.odometry_many(ds, dphi, 0, 0)  # an empty range changes nothing
+    assert not many._have_odometry
+    for lo, hi in ((0, 7), (7, 150), (150, 151), (151, 400)):
+        many.odometry_many(ds, dphi, lo, hi)
+    assert many.dead_reckoned == one.dead_reckoned
+    assert many._dr.distance == one._dr.distance
+    assert (many._interval.distance, many._interval.dphi, many._interval.steps) == \
+        (one._interval.distance, one._interval.dphi, one._interval.steps)
+    assert many._have_odometry
