@@ -18,8 +18,9 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
+from test_feed_run import _steps
 
-from matcher.online.inputs import MeasurementDecoder
+from matcher.online.inputs import MeasurementDecoder, split_runs
 from matcher.online.pipeline import match_records
 from matcher.online.source import iter_recording
 from matcher.roadmap import load_map
@@ -303,3 +304,21 @@ def test_match_records_batch_by_batch_writes_what_record_by_record_writes(town, 
                for d in by_batch.items) == 4
     assert fast.epochs == slow.epochs > 100 and fast.diagnostics == slow.diagnostics
     assert (fast.span_s, fast.route, fast.methods) == (slow.span_s, slow.route, slow.methods)
+
+
+@pytest.mark.parametrize("which", ["small", "big"])
+def test_decode_runs_is_decode_batch_in_runs(parking_drive, which):
+    """The engine's file path (``decode_runs``: odometry between fixes and diagnostics as
+    column runs) on the damaged drive: the same steps with the same yaw samples, the same
+    fixes and diagnostics at the same places, the same odometer state."""
+    sim, small, big = parking_drive
+    path = small if which == "small" else big
+    ref = MeasurementDecoder(sim.profile, speeds=False)
+    new = MeasurementDecoder(sim.profile, speeds=False)
+    ref_items, new_items = [], []
+    for batch in iter_recording(path).batches():
+        ref_items += split_runs(ref.decode_batch(batch))
+        new_items += new.decode_runs(batch)
+    assert sum(isinstance(m, Diagnostic) for m in new_items) == 4
+    assert _steps(new_items) == _steps(ref_items)
+    _assert_same_state(ref, new)
