@@ -169,8 +169,8 @@ def _build(cls: type, *columns: np.ndarray) -> list[object]:
 _Piece = tuple[type | None, np.ndarray, tuple[np.ndarray, ...] | list[object]]
 
 
-def _in_stream_order(pieces: list[tuple[np.ndarray, ...]], index: np.ndarray, width: int
-             ) -> list[np.ndarray]:
+def _in_stream_order(pieces: list[tuple[np.ndarray, ...]], index: np.ndarray,
+                     width: int) -> list[np.ndarray]:
     """The columns of one kind's pieces joined and taken in stream order (``index``)."""
     if not pieces:
         return [np.empty(0)] * width
@@ -314,8 +314,8 @@ class MeasurementDecoder:
                            kind="stable")
         code = np.repeat(np.arange(3, dtype=np.int8), sizes)[order]
         is_step, is_yaw = code == 1, code == 2
-        t, ds, dphi, dt = (c.tolist() for c in _in_stream_order(steps, order[is_step] - sizes[0],
-                                                                  4))
+        step_index = order[is_step] - sizes[0]
+        t, ds, dphi, dt = (c.tolist() for c in _in_stream_order(steps, step_index, 4))
         yaw_t, yaw_rate = _in_stream_order(yaws, order[is_yaw] - sizes[0] - sizes[1], 2)
         # per step the latest yaw sample before it in the batch (-1: none yet)
         n_yaw = np.cumsum(is_yaw)
