@@ -338,12 +338,8 @@ class OnlineMatcher:
         self._s_meas += abs(ds)
         # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
         # not up to its late arrival), or once it is older than any receiver latency
-        history = self._history
-        history.append(m.t_ns, m.ds_m, dphi_dr, self._s_meas)
-        horizon = m.t_ns - _GATE_QUEUE_NS
-        if history.first_queued_t(horizon) < horizon:
-            self._flush_gate_queue(horizon, inclusive=False)
-        history.forget_before(horizon)
+        self._history.append(m.t_ns, m.ds_m, dphi_dr, self._s_meas)
+        self._history.age(self.gate, m.t_ns - _GATE_QUEUE_NS)
         if self._s_meas >= self._next_sample_s:
             self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
@@ -458,12 +454,8 @@ class OnlineMatcher:
         self._still_s, self._bias_num, self._bias_den = still, num, den
         self._next_sample_s = nxt
         t = t_ns[end - 1]
-        horizon = t - _GATE_QUEUE_NS
-        history = self._history
-        history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
-        if history.first_queued_t(horizon) < horizon:
-            self._flush_gate_queue(horizon, inclusive=False)
-        history.forget_before(horizon)
+        self._history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
+        self._history.age(self.gate, t - _GATE_QUEUE_NS)
         if samples:
             self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
         if epoch:
@@ -488,13 +480,9 @@ class OnlineMatcher:
         epoch = fix.utc_ns + round(offset * 1e9)
         return min(max(epoch, fix.t_ns - _GATE_QUEUE_NS), fix.t_ns)
 
-    def _flush_gate_queue(self, until_ns: int, *, inclusive: bool = True) -> None:
-        """Hand the gate the queued odometry up to ``until_ns`` (to within one 20 ms CAN
-        frame; ``inclusive=False``: before it) in one :meth:`GnssGate.odometry_many`."""
-        history = self._history
-        lo, hi = history.take_for_gate(until_ns, inclusive)
-        if hi > lo:
-            self.gate.odometry_many(history.ds, history.dphi, lo, hi)
+    def _flush_gate_queue(self, until_ns: int) -> None:
+        """Hand the gate the odometry up to ``until_ns`` (to within one 20 ms CAN frame)."""
+        self._history.release(self.gate, until_ns)
 
     def _s_at(self, t_ns: int) -> float:
         """Measured arclength at host time t_ns (interpolated in the recent history)."""

@@ -6,10 +6,15 @@ once the fix it precedes has come (a fix is checked against the odometry up to i
 arclength at a fix's epoch. Both keep a suffix of the step sequence, the gate's never longer
 than the arclength history's, so one set of plain lists with two start indices holds both:
 a step costs four list appends instead of two tuples in two deques, and the gate gets its
-steps as a row range of two lists.
+steps as a row range of two lists, handed over by the history itself.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matcher.online.gating import GnssGate
 
 __all__ = ["OdometryHistory"]
 
@@ -45,10 +50,10 @@ class OdometryHistory:
         self.dphi.extend(dphi)
         self.s.extend(s)
 
-    def take_for_gate(self, until_ns: int, inclusive: bool) -> tuple[int, int]:
-        """Rows ``lo:hi`` of the queued steps up to ``until_ns`` (``inclusive=False``: before
-        it), taken off the queue: from its start while the times qualify (a step after a
-        later one stays, as in a FIFO)."""
+    def release(self, gate: GnssGate, until_ns: int, inclusive: bool = True) -> None:
+        """Hand the gate the queued steps up to ``until_ns`` (``inclusive=False``: before
+        it), in order, in one :meth:`GnssGate.odometry_many`: the queue is taken from its
+        start while the times qualify (a step after a later one stays, as in a FIFO)."""
         t, g, n = self.t, self.gate_head, len(self.t)
         start = g
         if inclusive:
@@ -57,25 +62,28 @@ class OdometryHistory:
         else:
             while g < n and t[g] < until_ns:
                 g += 1
-        self.gate_head = g
-        return start, g
+        if g > start:
+            self.gate_head = g
+            gate.odometry_many(self.ds, self.dphi, start, g)
 
-    def first_queued_t(self, default: int) -> int:
-        """Host time of the oldest step the gate has not taken yet (``default`` if none)."""
-        return self.t[self.gate_head] if self.gate_head < len(self.t) else default
-
-    def forget_before(self, t_ns: int) -> None:
-        """Drop steps from the arclength history's start while they are older than ``t_ns``
-        (the gate has taken them by then: its queue is trimmed at the same bound first)."""
-        t, h = self.t, self.head
-        n = len(t)
-        while h < n and t[h] < t_ns:
+    def age(self, gate: GnssGate, horizon_ns: int) -> None:
+        """The steps older than ``horizon_ns`` leave: the gate gets those still queued, the
+        arclength history forgets them."""
+        t = self.t
+        if self.gate_head < len(t) and t[self.gate_head] < horizon_ns:
+            self.release(gate, horizon_ns, inclusive=False)
+        h, n = self.head, len(t)
+        while h < n and t[h] < horizon_ns:
             h += 1
         self.head = h
         if h >= _COMPACT_ROWS:
             del self.t[:h], self.ds[:h], self.dphi[:h], self.s[:h]
             self.gate_head -= h
             self.head = 0
+
+    def first_queued_t(self, default: int) -> int:
+        """Host time of the oldest step the gate has not taken yet (``default`` if none)."""
+        return self.t[self.gate_head] if self.gate_head < len(self.t) else default
 
     def s_at(self, t_ns: int, s_now: float) -> float:
         """Measured arclength at host time ``t_ns``, interpolated between the steps around

@@ -92,12 +92,7 @@ class OdometryRun:
     lo: int
     hi: int
     last_yaw: tuple[float, int] | None
-
-    @property
-    def ordered(self) -> bool:
-        """Host times never go backwards within the run."""
-        steps = self.steps
-        return steps.ordered or _nondecreasing(steps.t_ns[self.lo:self.hi])
+    ordered: bool  # host times never go backwards within the run
 
     @classmethod
     def of(cls, measurements: Iterable[object]) -> OdometryRun:
@@ -121,8 +116,9 @@ class OdometryRun:
                 times.append(yaw_t)
             elif kind is YawRateSample:
                 rate, yaw_t = m.rate_rad_s, m.t_ns
-        steps = OdometryColumns(t_ns, ds, dphi, dt, rates, times, _nondecreasing(t_ns))
-        return cls(steps, 0, len(t_ns), None if yaw_t is None else (rate, yaw_t))
+        ordered = _nondecreasing(t_ns)
+        steps = OdometryColumns(t_ns, ds, dphi, dt, rates, times, ordered)
+        return cls(steps, 0, len(t_ns), None if yaw_t is None else (rate, yaw_t), ordered)
 
 
 def _nondecreasing(values: list[int]) -> bool:
@@ -339,7 +335,8 @@ class MeasurementDecoder:
         for obj, s1, y1, rate, rate_t in zip([*order[breaks].tolist(), None], step_cut,
                                              yaw_cut, last_rate, last_t, strict=True):
             if s1 > s0 or y1 > y0:
-                out.append(OdometryRun(columns, s0, s1, (rate, rate_t) if y1 > y0 else None))
+                out.append(OdometryRun(columns, s0, s1, (rate, rate_t) if y1 > y0 else None,
+                                       columns.ordered or _nondecreasing(t[s0:s1])))
             if obj is not None:
                 out.append(objects[obj])
             s0, y0 = s1, y1
