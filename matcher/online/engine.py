@@ -38,11 +38,8 @@ Without CAN (GNSS only) the coordinate match is the method.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from itertools import compress
-from operator import attrgetter
 
 import numpy as np
 
@@ -57,7 +54,15 @@ from matcher.online.alternatives import (
     shortest_connection,
 )
 from matcher.online.gating import GateConfig, GatedFix, GnssGate
-from matcher.online.inputs import OdometryStep, SpeedSample, YawRateSample
+from matcher.online.history import OdometryHistory
+from matcher.online.inputs import (
+    OdometryColumns,
+    OdometryRun,
+    OdometryStep,
+    SpeedSample,
+    YawRateSample,
+    split_runs,
+)
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
@@ -277,8 +282,8 @@ class OnlineMatcher:
         self._next_sample_s = 0.0
         self._last_xy: tuple[float, float] | None = None
         self._displacement: tuple[float, float] | None = None  # between the last two fixes
-        self._gate_queue: deque[tuple[int, float, float]] = deque()
-        self._s_hist: deque[tuple[int, float]] = deque()
+        # the last seconds of steps: the gate's queue and the arclength history
+        self._history = OdometryHistory()
         self._min_delay_ns: int | None = None
         self._lag_m = 0.0  # distance driven between the current fix's epoch and now
         self._on_two_way = True  # the best alternative's current road has both directions
@@ -326,14 +331,9 @@ class OnlineMatcher:
         self._phi_wheel += m.dphi_rad
         # dead reckoning for the gate with the gyro bias removed once it is known (a 0.5 °/s
         # bias turns the DR heading by 30° a minute and the integrity check would then
-        # reject every fix); the gate sees odometry up to each fix's *epoch*, not up to its
-        # late arrival
+        # reject every fix)
         bias = self.yaw_bias_rad_s
         dphi_dr = dphi_gyro - bias * m.dt_s if bias is not None and gyro_fresh else dphi_gyro
-        self._gate_queue.append((m.t_ns, m.ds_m, dphi_dr))
-        while self._gate_queue and self._gate_queue[0][0] < m.t_ns - _GATE_QUEUE_NS:
-            _t, q_ds, q_dphi = self._gate_queue.popleft()
-            self.gate.odometry(q_ds, q_dphi)
         # the wheels measure the driven lane, the map its road's centreline: a lane offset o
         # (right of the centreline positive) makes the lane o·κ longer per metre in a left
         # turn and shorter in a right one (metres per junction turn in town)
@@ -341,9 +341,10 @@ class OnlineMatcher:
         if offset and abs(ds) > 0.01:
             ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
         self._s_meas += abs(ds)
-        self._s_hist.append((m.t_ns, self._s_meas))
-        while self._s_hist and self._s_hist[0][0] < m.t_ns - _GATE_QUEUE_NS:
-            self._s_hist.popleft()
+        # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
+        # not up to its late arrival), or once it is older than any receiver latency
+        self._history.append(m.t_ns, m.ds_m, dphi_dr, self._s_meas)
+        self._history.age(self.gate, m.t_ns - _GATE_QUEUE_NS)
         if self._s_meas >= self._next_sample_s:
             self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
@@ -354,159 +355,117 @@ class OnlineMatcher:
 
     def feed_batch(self, measurements: Sequence[object]) -> list[MatchedPosition]:
         """:meth:`feed` for a list of measurements in host-time order: the same outputs and
-        the same state as feeding them one by one (floats bit for bit).
-
-        Long runs of wheel odometry and yaw rate between fixes (GNSS outages, slow
-        receivers, CAN before the first fix) go through numpy at once
-        (:meth:`_odometry_run`, about 1.5× cheaper from ~400 measurements); everything
-        else — fixes, short runs, runs whose times go backwards or carry non-finite
-        values — through :meth:`feed`."""
+        the same state as feeding them one by one (floats bit for bit); every stretch of
+        odometry and yaw rate between fixes goes through :meth:`feed_run`."""
         out: list[MatchedPosition] = []
-        kinds = list(map(type, measurements))
-        breaks = [i for i, kind in enumerate(kinds) if kind not in _RUN_SET]
-        lo = 0
-        for i in [*breaks, len(kinds)]:
-            if i > lo:
-                out.extend(self._odometry_run(measurements[lo:i], kinds[lo:i]))
-            if i < len(kinds):
-                out.extend(self.feed(measurements[i]))
-            lo = i + 1
+        for item in split_runs(measurements):
+            out.extend(self.feed_run(item) if type(item) is OdometryRun else self.feed(item))
         return out
 
-    def _odometry_run(self, run: Sequence[object], kinds: list[type]) -> list[MatchedPosition]:
-        """A run of :class:`OdometryStep` / :class:`YawRateSample` (/ ignored
-        :class:`SpeedSample`) as :meth:`_odometry` would process it step by step: the
-        recursions (sums, the gyro-bias estimate, the measured arclength) are cumulative
-        sums in the same order, so the floats are bit-identical; the run is cut at every
-        dead-reckoning epoch, which sees exactly the state it would have seen."""
-        cols = None if len(run) < _MIN_VECTOR_RUN else \
-            _OdometryColumns.of(run, kinds, self._yaw_rate, self._yaw_t)
-        last_t = self._s_hist[-1][0] if self._s_hist else None
-        if cols is None or (last_t is not None and cols.t_list and cols.t_list[0] < last_t):
-            return self._odometry_steps(run, kinds)
-        out = []
-        lo = 0
-        while lo < cols.n:
-            lo = self._odometry_chunk(cols, lo, out)
-        self._yaw_rate, self._yaw_t = cols.yaw_last
-        return out
+    def feed_run(self, run: OdometryRun) -> list[MatchedPosition]:
+        """The odometry steps and yaw-rate samples of a run (the file path:
+        :meth:`MeasurementDecoder.decode_runs`) as :meth:`feed` processes them one by one:
+        the same outputs and the same state, floats bit for bit.
 
-    def _odometry_steps(self, run: Sequence[object], kinds: list[type]
-                        ) -> list[MatchedPosition]:
-        """:meth:`feed` for each measurement of a run, dispatched on the exact types already
-        known (at 10 Hz GNSS every run between fixes is this short path: 48,000 calls in a
-        five-minute drive)."""
+        One loop over the columns (:meth:`_odometry_loop`; at 10 Hz GNSS a run is five
+        steps, where numpy's fixed cost per call would exceed the loop's, and even runs of
+        thousands of steps are no faster in numpy); runs whose host times go backwards
+        step by step through :meth:`_odometry`."""
         out: list[MatchedPosition] = []
-        odometry = self._odometry
-        for m, kind in zip(run, kinds, strict=True):
-            if kind is OdometryStep:
-                produced = odometry(m)
-                if produced:
-                    out.extend(produced)
-            elif kind is YawRateSample:
-                self._yaw_rate, self._yaw_t = m.rate_rad_s, m.t_ns
-        return out
-
-    def _odometry_chunk(self, cols: _OdometryColumns, lo: int,
-                        out: list[MatchedPosition]) -> int:
-        """Steps lo.. of the run up to and including the first one that makes a
-        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
-        Same operations as :meth:`_odometry`, elementwise or as sequential sums."""
-        cfg = self.config
-        t = cols.t_ns[lo:]
-        ds_m, dt, dphi = cols.ds_m[lo:], cols.dt_s[lo:], cols.dphi_rad[lo:]
-        n = t.size
-        fresh = cols.yaw_valid[lo:] & (t - cols.yaw_t[lo:] < 200_000_000)
-        dphi_gyro = np.where(fresh, cols.yaw_rate[lo:] * dt, dphi)
-        # standstill time before each step: sums restart at every moving step (ZUPT, §4)
-        zero = ds_m == 0.0
-        still_before = None
-        settled = None
-        if zero.any():
-            still_before = np.zeros(n)
-            edges = np.flatnonzero(np.diff(np.concatenate(([0], zero.view(np.int8), [0]))))
-            for a, b in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
-                v0 = self._still_s if a == 0 else 0.0
-                still_before[a:b] = np.add.accumulate(np.concatenate(([v0], dt[a:b - 1])))
-            settled = fresh & zero & (still_before >= _STILL_SETTLE_S)
-            if not settled.any():
-                settled = None
-        if settled is None:  # the bias sums do not change in these steps
-            num = den = None
-            known_all = self._bias_den >= _MIN_STILL_S
-            dphi_dr = np.where(fresh, dphi_gyro - (self._bias_num / self._bias_den) * dt,
-                               dphi_gyro) if known_all else dphi_gyro
-        else:  # the bias sums after each step (only the settled standstill steps add)
-            taken = np.cumsum(settled)
-            num = np.add.accumulate(np.concatenate(([self._bias_num],
-                                                    dphi_gyro[settled])))[taken]
-            den = np.add.accumulate(np.concatenate(([self._bias_den], dt[settled])))[taken]
-            known = den >= _MIN_STILL_S
-            bias = np.divide(num, den, out=np.zeros(n), where=known)
-            dphi_dr = np.where(known & fresh, dphi_gyro - bias * dt, dphi_gyro)
-        ds = ds_m * self.gate.wheel_scale
-        offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        if offset:  # lane offset (see _odometry); elsewhere the factor is exactly 1
-            ratio = np.divide(dphi_dr, ds, out=np.zeros(n), where=np.abs(ds) > 0.01)
-            ds = ds / np.minimum(np.maximum(1.0 + offset * ratio, 0.5), 1.5)
-        # measured arclength and both integrated headings after each step, in one sweep
-        sums = np.empty((3, n + 1))
-        sums[:, 0] = (self._s_meas, self._phi_gyro, self._phi_wheel)
-        np.abs(ds, out=sums[0, 1:])
-        sums[1, 1:] = dphi_gyro
-        sums[2, 1:] = dphi
-        np.add.accumulate(sums, axis=1, out=sums)
-        s_list = sums[0, 1:].tolist()
-        k = n - 1
-        epoch = False
-        if self.alternatives and s_list[-1] - self._s_epoch >= cfg.dr_epoch_m:
-            k = int(np.argmax(sums[0, 1:] - self._s_epoch >= cfg.dr_epoch_m))
-            epoch = True
-        end = k + 1
-        # commit steps lo .. lo+k
-        self._has_can = True
-        t_list = cols.t_list[lo:lo + end]
-        horizon = t_list[-1] - _GATE_QUEUE_NS
-        q = self._gate_queue
-        q.extend(zip(t_list, cols.ds_list[lo:lo + end], dphi_dr[:end].tolist(), strict=True))
-        gate = self.gate
-        while q and q[0][0] < horizon:
-            _t, q_ds, q_dphi = q.popleft()
-            gate.odometry(q_ds, q_dphi)
-        hist = self._s_hist
-        hist.extend(zip(t_list, s_list[:end], strict=True))
-        while hist and hist[0][0] < horizon:
-            hist.popleft()
-        self._add_samples(s_list[:end], t[:end], sums[:, 1:end + 1])
-        self._s_meas, self._phi_gyro, self._phi_wheel = sums[:, end].tolist()
-        if still_before is None:
-            self._still_s = 0.0
+        lo, hi = run.lo, run.hi
+        if run.ordered:
+            while lo < hi:
+                lo = self._odometry_loop(run.steps, lo, hi, out)
         else:
-            self._still_s = float(still_before[k] + dt[k]) if zero[k] else 0.0
-        if num is not None:
-            self._bias_num, self._bias_den = float(num[k]), float(den[k])
-        self._yaw_rate, self._yaw_t = cols.yaw_at(lo + k)
-        if epoch:
-            out.extend(self._epoch(t_list[-1], None))
-        return lo + end
+            self._odometry_objects(run, out)
+        if run.last_yaw is not None:
+            self._yaw_rate, self._yaw_t = run.last_yaw
+        return out
 
-    def _add_samples(self, s: list[float], t_ns: np.ndarray, sums: np.ndarray) -> None:
-        """The window samples :meth:`_odometry` takes from these steps (s, phi_gyro,
-        phi_wheel after each step in ``sums``): the first step at or beyond half a profile
-        step after the previous sample, and so on."""
-        half = 0.5 * self.config.profile_step_m
+    def _odometry_objects(self, run: OdometryRun, out: list[MatchedPosition]) -> None:
+        """The run through :meth:`_odometry` (the live path) step by step."""
+        c = run.steps
+        for k in range(run.lo, run.hi):
+            if c.yaw_t[k] is not None:
+                self._yaw_rate, self._yaw_t = c.yaw_rate[k], c.yaw_t[k]
+            out.extend(self._odometry(OdometryStep(c.t_ns[k], c.ds_m[k], c.dphi_rad[k],
+                                                   c.dt_s[k])))
+
+    def _odometry_loop(self, steps: OdometryColumns, lo: int, hi: int,
+                       out: list[MatchedPosition]) -> int:
+        """Steps lo..hi of the columns up to and including the first that makes a
+        dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
+
+        :meth:`_odometry`'s float operations in its order on local variables. What it does
+        per step to the gate queue, the arclength history and the sample window is done
+        once at the end: with host times in order every step's trim bound is at most the
+        last one's, so trimming once against the last gives the same queues (and the gate
+        the same steps in the same order)."""
+        cfg = self.config
+        scale = self.gate.wheel_scale
+        offset = cfg.lane_offset_m if self._on_two_way else 0.0
+        half = 0.5 * cfg.profile_step_m
+        dr_epoch, s_epoch, epochs = cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives)
+        s_meas, phi_gyro, phi_wheel = self._s_meas, self._phi_gyro, self._phi_wheel
+        still, num, den = self._still_s, self._bias_num, self._bias_den
+        bias = num / den if den >= _MIN_STILL_S else None
         nxt = self._next_sample_s
-        picks = []
-        for j, s_j in enumerate(s):
-            if s_j >= nxt:
-                picks.append(j)
-                nxt = s_j + half
-        if not picks:
-            return
-        taken = sums[:, picks]
-        self._samples.extend(taken[0], t_ns[picks] * 1e-9, taken[1], taken[2])
+        t_ns, ds_m, dphi_rad, dt_s = steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s
+        rates, times = steps.yaw_rate, steps.yaw_t
+        own_rate, own_t = self._yaw_rate, self._yaw_t  # before the batch's first yaw sample
+        dphi_drs: list[float] = []  # per step: for the gate queue …
+        s_after: list[float] = []  # … and the arclength history
+        samples: list[tuple[float, float, float, float]] = []
+        append_dr, append_s = dphi_drs.append, s_after.append
+        end, epoch = hi, False
+        for k in range(lo, hi):
+            t = t_ns[k]
+            d = ds_m[k]
+            dt = dt_s[k]
+            yaw_t = times[k]
+            if yaw_t is None:
+                rate, yaw_t = own_rate, own_t
+            else:
+                rate = rates[k]
+            fresh = yaw_t is not None and t - yaw_t < 200_000_000
+            dphi_gyro = rate * dt if fresh else dphi_rad[k]
+            if d == 0.0:
+                if fresh and still >= _STILL_SETTLE_S:  # ZUPT (§4), see _odometry
+                    num += dphi_gyro
+                    den += dt
+                    bias = num / den if den >= _MIN_STILL_S else None
+                still += dt
+            else:
+                still = 0.0
+            phi_gyro += dphi_gyro
+            phi_wheel += dphi_rad[k]
+            dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
+            append_dr(dphi_dr)
+            ds = d * scale
+            if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
+                # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
+                f = 1.0 + offset * (dphi_dr / ds)
+                ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
+            s_meas += abs(ds)
+            append_s(s_meas)
+            if s_meas >= nxt:
+                samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
+                nxt = s_meas + half
+            if epochs and s_meas - s_epoch >= dr_epoch:
+                end, epoch = k + 1, True
+                break
+        self._has_can = True
+        self._s_meas, self._phi_gyro, self._phi_wheel = s_meas, phi_gyro, phi_wheel
+        self._still_s, self._bias_num, self._bias_den = still, num, den
         self._next_sample_s = nxt
-        self._samples.drop_before(s[picks[-1]] - self.config.window_m)
+        t = t_ns[end - 1]
+        self._history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
+        self._history.age(self.gate, t - _GATE_QUEUE_NS)
+        if samples:
+            self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
+        if epoch:
+            out.extend(self._epoch(t, None))
+        return end
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
         """Host time at which the fix's position was true (§5 time referencing): the
@@ -528,22 +487,11 @@ class OnlineMatcher:
 
     def _flush_gate_queue(self, until_ns: int) -> None:
         """Hand the gate the odometry up to ``until_ns`` (to within one 20 ms CAN frame)."""
-        q = self._gate_queue
-        while q and q[0][0] <= until_ns:
-            _t, ds, dphi = q.popleft()
-            self.gate.odometry(ds, dphi)
+        self._history.release(self.gate, until_ns)
 
     def _s_at(self, t_ns: int) -> float:
         """Measured arclength at host time t_ns (interpolated in the recent history)."""
-        hist = self._s_hist
-        if not hist or t_ns >= hist[-1][0]:
-            return self._s_meas
-        for k in range(len(hist) - 1, 0, -1):
-            t0, s0 = hist[k - 1]
-            if t0 <= t_ns:
-                t1, s1 = hist[k]
-                return s0 + (s1 - s0) * (t_ns - t0) / max(t1 - t0, 1)
-        return hist[0][1]
+        return self._history.s_at(t_ns, self._s_meas)
 
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         epoch = self.fix_epoch_ns(fix) if self._has_can else fix.t_ns
@@ -763,7 +711,7 @@ class OnlineMatcher:
             return alts
         x, y, phi = gate.dead_reckoned
         # the gate's dead reckoning runs the queue's length behind the wheels
-        queued = self._gate_queue[0][0] if self._gate_queue else t_ns
+        queued = self._history.first_queued_t(t_ns)
         lag = self._s_meas - self._s_at(queued)
         limit = max(gate_m, gate.dead_reckoning_tolerance_m(queued))
         keep = []
@@ -1239,82 +1187,9 @@ class OnlineMatcher:
         return out
 
 
-#: shorter runs go through feed() one by one: numpy's fixed cost per run (~0.1 ms) beats
-#: the loop's (~1 µs a measurement) from about 200 measurements (50 Hz wheels, yaw rate and
-#: speed: 1.3 s, longer than the 1 Hz fix interval; outages and slow receivers gain)
-_MIN_VECTOR_RUN = 300
-#: measurements whose runs feed_batch vectorises (exact types; SpeedSample is ignored)
-_RUN_SET = frozenset((OdometryStep, YawRateSample, SpeedSample))
-
-
-@dataclass
-class _OdometryColumns:
-    """The odometry steps of a run as arrays, each with the latest yaw-rate sample before it
-    (index 0 of the yaw list: the engine's state before the run)."""
-
-    t_list: list[int]
-    ds_list: list[float]
-    t_ns: np.ndarray
-    ds_m: np.ndarray
-    dphi_rad: np.ndarray
-    dt_s: np.ndarray
-    yaw_rate: np.ndarray  # per step; 0 where no sample yet
-    yaw_t: np.ndarray
-    yaw_valid: np.ndarray
-    yaw_src: list[int]
-    yaws: list[tuple[float | None, int | None]]
-
-    @property
-    def n(self) -> int:
-        return len(self.t_list)
-
-    @property
-    def yaw_last(self) -> tuple[float | None, int | None]:
-        return self.yaws[-1]
-
-    def yaw_at(self, step: int) -> tuple[float | None, int | None]:
-        return self.yaws[self.yaw_src[step]]
-
-    @classmethod
-    def of(cls, run: Sequence[object], kinds: list[type], yaw_rate: float | None,
-           yaw_t: int | None) -> _OdometryColumns | None:
-        """``kinds``: the type of each measurement. None when the run needs the one-by-one
-        path: host times going backwards or not integers, or non-finite values (the
-        vectorised recursions assume neither)."""
-        is_odo = [k is OdometryStep for k in kinds]
-        is_yaw = [k is YawRateSample for k in kinds]
-        odometry = list(map(_ODOMETRY_FIELDS, compress(run, is_odo)))
-        yaws: list[tuple[float | None, int | None]] = [(yaw_rate, yaw_t)]
-        yaws += map(_YAW_FIELDS, compress(run, is_yaw))
-        if not odometry:
-            return cls([], [], *(np.empty(0),) * 7, [], yaws)
-        t_list, ds_list, dphi, dt = (list(c) for c in zip(*odometry, strict=True))
-        # the yaw sample before each step: how many came before it in the run
-        before = np.cumsum(np.frombuffer(bytes(is_yaw), dtype=np.bool_))
-        src = before[np.frombuffer(bytes(is_odo), dtype=np.bool_)].tolist()
-        valid0 = yaw_rate is not None and yaw_t is not None  # later samples always are
-        rates_times = list(zip(*yaws[1:], strict=True)) or [(), ()]
-        rates = np.array([yaw_rate if valid0 else 0.0, *rates_times[0]], dtype=float)
-        times = np.array([yaw_t if valid0 else 0, *rates_times[1]])
-        t = np.array(t_list)
-        values = np.array([ds_list, dphi, dt], dtype=float)
-        if t.dtype.kind != "i" or times.dtype.kind != "i" or np.any(t[1:] < t[:-1]) \
-                or not np.isfinite(values).all() or not np.isfinite(rates).all():
-            return None
-        index = np.array(src, dtype=np.intp)
-        valid = np.ones(len(yaws), dtype=bool)
-        valid[0] = valid0
-        return cls(t_list, ds_list, t, *values, rates[index], times[index], valid[index], src,
-                   yaws)
-
-
 def _compass_deg(heading: float) -> float:
     """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
     return float((90.0 - math.degrees(heading)) % 360.0)
-
-
-_ODOMETRY_FIELDS = attrgetter("t_ns", "ds_m", "dphi_rad", "dt_s")
-_YAW_FIELDS = attrgetter("rate_rad_s", "t_ns")
 
 
 def _edges_up_to(alt: Alternative, s: float) -> list[int]:

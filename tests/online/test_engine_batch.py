@@ -18,10 +18,12 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-import matcher.online.engine as engine_module
 from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.inputs import MeasurementDecoder, OdometryStep, YawRateSample
-from matcher.online.pipeline import _runs
+from matcher.online.inputs import (
+    MeasurementDecoder,
+    OdometryStep,
+    YawRateSample,
+)
 from matcher.roadmap import load_map
 from vehicle.records import Diagnostic, GnssFix
 from vehicle.simulator.simulate import simulate
@@ -68,9 +70,10 @@ def _batched(net, measurements, cuts):
 def _pipeline_cuts(measurements) -> list[int]:
     """Cut where the file pipeline cuts: around every fix."""
     cuts = [0]
-    for item in _runs(measurements):
-        cuts.append(cuts[-1] + (len(item) if type(item) is list else 1))
-    return cuts
+    for k, m in enumerate(measurements):
+        if type(m) is GnssFix:
+            cuts += [k, k + 1]
+    return sorted({*cuts, len(measurements)})
 
 
 def _random_cuts(n: int, seed: int) -> list[int]:
@@ -92,8 +95,8 @@ def _assert_same(ref_engine, ref_outs, engine, outs) -> None:
     for name in ("_s_meas", "_s_epoch", "_phi_gyro", "_phi_wheel", "_still_s", "_bias_num",
                  "_bias_den", "_yaw_rate", "_yaw_t", "_next_sample_s"):
         assert _bits(getattr(engine, name)) == _bits(getattr(ref_engine, name)), name
-    assert list(engine._gate_queue) == list(ref_engine._gate_queue)
-    assert list(engine._s_hist) == list(ref_engine._s_hist)
+    assert engine._history.queued() == ref_engine._history.queued()
+    assert engine._history.recent() == ref_engine._history.recent()
     a, b = ref_engine._samples, engine._samples
     for column in ("s", "t_s", "phi_gyro", "phi_wheel"):
         assert getattr(a, column).tobytes() == getattr(b, column).tobytes(), column
@@ -102,18 +105,10 @@ def _assert_same(ref_engine, ref_outs, engine, outs) -> None:
 def _check(net, measurements) -> tuple[OnlineMatcher, list]:
     ref_engine, ref_outs = _one_by_one(net, measurements)
     assert ref_outs, "the drive must be matched at all"
-    default = engine_module._MIN_VECTOR_RUN
-    try:
-        # every run vectorised (the default leaves runs shorter than 1–2 s to feed()), and
-        # the default
-        for min_run in (0, default):
-            engine_module._MIN_VECTOR_RUN = min_run
-            for cuts in (_pipeline_cuts(measurements), _random_cuts(len(measurements), 7),
-                         [0, len(measurements)]):
-                engine, outs = _batched(net, measurements, cuts)
-                _assert_same(ref_engine, ref_outs, engine, outs)
-    finally:
-        engine_module._MIN_VECTOR_RUN = default
+    for cuts in (_pipeline_cuts(measurements), _random_cuts(len(measurements), 7),
+                 [0, len(measurements)]):
+        engine, outs = _batched(net, measurements, cuts)
+        _assert_same(ref_engine, ref_outs, engine, outs)
     return ref_engine, ref_outs
 
 
