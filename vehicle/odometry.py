@@ -29,6 +29,11 @@ from numpy.typing import ArrayLike, NDArray
 from vehicle.can_mapping import FORWARD, REVERSE, WheelPulses
 from vehicle.profile import VehicleProfile
 
+try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
+    from vehicle._odometer import window_sums
+except ImportError:  # a source tree never built: the same loop in Python, ~1 µs per frame
+    window_sums = None
+
 Array = NDArray[np.float64]
 
 
@@ -145,6 +150,35 @@ def _front_kappa(left: Array, right: Array, a: float, b: float) -> Array:
     denom = a * s + w
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(denom > 0.0, -d / denom, 0.0)
+
+
+def _window_sums_python(left: Array, right: Array, start: int, sum_left: float,
+                        sum_right: float, limit: float, out_left: Array, out_right: Array
+                        ) -> tuple[int, float, float]:
+    """``window_sums`` of ``vehicle/_odometer.c`` (its comment has the contract) in Python:
+    the trailing window's running sums after each new increment ``left/right[start:]``, in
+    :meth:`DifferentialOdometer._window_kappa`'s order. Returns (first item kept, sums)."""
+    lefts, rights = left.tolist(), right.tolist()
+    sl, sr = sum_left, sum_right
+    head = 0
+    sums_l: list[float] = []
+    sums_r: list[float] = []
+    for j in range(start, len(lefts)):
+        sl += lefts[j]
+        sr += rights[j]
+        while head < j:
+            old_l = lefts[head]
+            old_r = rights[head]
+            if abs(sl - old_l + sr - old_r) < limit:
+                break
+            head += 1
+            sl -= old_l
+            sr -= old_r
+        sums_l.append(sl)
+        sums_r.append(sr)
+    out_left[:] = sums_l
+    out_right[:] = sums_r
+    return head, sl, sr
 
 
 def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
@@ -539,33 +573,18 @@ class DifferentialOdometer:
 
     def _window_kappas(self, ds_l: Array, ds_r: Array) -> Array:
         """:meth:`_window_kappa` for many moving intervals: the window's running sums replayed
-        in their order (rounding is path dependent), κ of each window with numpy."""
-        new_l, new_r = ds_l.tolist(), ds_r.tolist()
-        lefts = [w[0] for w in self._window] + new_l
-        rights = [w[1] for w in self._window] + new_r
-        sl, sr = self._window_sum
+        in their order (rounding is path dependent) by ``_odometer.c`` (or
+        :func:`_window_sums_python` where it is not built), κ of each window with numpy."""
+        kept = len(self._window)
+        lefts = np.concatenate([[w[0] for w in self._window], ds_l])
+        rights = np.concatenate([[w[1] for w in self._window], ds_r])
+        sums_l, sums_r = np.empty(len(ds_l)), np.empty(len(ds_l))
+        replay = window_sums if window_sums is not None else _window_sums_python
         limit = 2.0 * self.window_m  # |rest|/2 < w  <=>  |rest| < 2w: both halvings exact
-        head, j = 0, len(self._window)
-        sums_l: list[float] = []
-        sums_r: list[float] = []
-        append_l, append_r = sums_l.append, sums_r.append
-        for dl, dr in zip(new_l, new_r, strict=True):
-            sl += dl
-            sr += dr
-            while head < j:
-                old_l = lefts[head]
-                old_r = rights[head]
-                if abs(sl - old_l + sr - old_r) < limit:
-                    break
-                head += 1
-                sl -= old_l
-                sr -= old_r
-            append_l(sl)
-            append_r(sr)
-            j += 1
-        self._window = deque(zip(lefts[head:], rights[head:], strict=True))
+        head, sl, sr = replay(lefts, rights, kept, *self._window_sum, limit, sums_l, sums_r)
+        self._window = deque(zip(lefts[head:].tolist(), rights[head:].tolist(), strict=True))
         self._window_sum = [sl, sr]
-        return _front_kappa(np.array(sums_l), np.array(sums_r), self.a, self.b)
+        return _front_kappa(sums_l, sums_r, self.a, self.b)
 
     def _sigmas(self, ds_l: float, ds_r: float) -> tuple[float, float, float]:
         """σ of Δs, Δφ, κ of one interval (the formulas of :meth:`increments`, in floats)."""
