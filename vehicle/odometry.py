@@ -30,9 +30,9 @@ from vehicle.can_mapping import FORWARD, REVERSE, WheelPulses
 from vehicle.profile import VehicleProfile
 
 try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from vehicle._odometer import window_sums
-except ImportError:  # a source tree never built: the same loop in Python, ~1 µs per frame
-    window_sums = None
+    from vehicle._odometer import exact_steps, window_sums
+except ImportError:  # a source tree never built: the same loops in Python, ~0.6 µs per frame
+    exact_steps = window_sums = None
 
 Array = NDArray[np.float64]
 
@@ -184,7 +184,12 @@ def _window_sums_python(left: Array, right: Array, start: int, sum_left: float,
 def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
                  ) -> tuple[Array, Array]:
     """:meth:`_FrontSettler._exact` for arrays. ``math.hypot`` (not ``np.hypot``, which
-    differs in the last bit) keeps it bit-identical with the per-frame odometer."""
+    differs in the last bit) keeps it bit-identical with the per-frame odometer: computed as
+    CPython does by ``_odometer.c``, else called per interval."""
+    if exact_steps is not None:
+        out_s, out_phi = np.empty(len(dl)), np.empty(len(dl))
+        exact_steps(dl, dr, kappa, a, b, out_s, out_phi)
+        return out_s, out_phi
     ak, bk = (a * kappa).tolist(), (b * kappa).tolist()
     f_l = np.fromiter(map(math.hypot, [1.0 - x for x in ak], bk), float, len(ak))
     f_r = np.fromiter(map(math.hypot, [1.0 + x for x in ak], bk), float, len(ak))
