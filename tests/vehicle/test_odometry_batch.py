@@ -4,7 +4,8 @@ Random but reproducible wheel pulse streams (curves, standstill, reversing, 10-b
 wraps, a jump beyond half the counter range) are fed once frame by frame and once in batches of
 random sizes; Δs, Δφ, Δt and the odometer's state afterwards must be identical. Curvature
 windows from 1 cm (every interval settles at once, the provisional sum resets each frame) to
-5 m cover the settler's bookkeeping.
+5 m cover the settler's bookkeeping. The front wheels' batch loops run compiled
+(``vehicle/_odometer.c``) and, forced, in Python: both must be the per-frame floats.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import vehicle.odometry as odometry
 from vehicle.can_mapping import FORWARD, REVERSE, STANDSTILL, WheelPulses
 from vehicle.odometry import DifferentialOdometer
 from vehicle.profile import load_profile
@@ -55,10 +57,15 @@ def _state(odo: DifferentialOdometer, from_frame: int) -> tuple:
             _bits(s.prov_s), _bits(s.settled_s))
 
 
-@pytest.mark.parametrize("axle", ["front", "rear"])
+@pytest.mark.parametrize(("axle", "python_loops"), [("front", False), ("front", True),
+                                                    ("rear", False)],
+                         ids=["front", "front-python", "rear"])
 @pytest.mark.parametrize("window_m", [0.01, 1.0, 5.0])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_batches_equal_frames(axle, window_m, seed):
+def test_batches_equal_frames(axle, python_loops, window_m, seed, monkeypatch):
+    if python_loops:  # as in a source tree whose _odometer.c was never built
+        monkeypatch.setattr(odometry, "window_sums", None)
+        monkeypatch.setattr(odometry, "exact_steps", None)
     profile = load_profile()
     if axle == "rear":
         profile = replace(profile, geometry=replace(profile.geometry, instrumented_axle="rear"))
