@@ -64,6 +64,11 @@ from matcher.online.inputs import (
     split_runs,
 )
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
+
+try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
+    from matcher.online._kernels import odometry_loop as _odometry_loop_compiled
+except ImportError:  # a source tree never built: the same loop in Python
+    _odometry_loop_compiled = None
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
@@ -396,68 +401,23 @@ class OnlineMatcher:
         """Steps lo..hi of the columns up to and including the first that makes a
         dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
 
-        :meth:`_odometry`'s float operations in its order on local variables. What it does
-        per step to the gate queue, the arclength history and the sample window is done
-        once at the end: with host times in order every step's trim bound is at most the
-        last one's, so trimming once against the last gives the same queues (and the gate
-        the same steps in the same order)."""
+        :meth:`_odometry`'s float operations in its order (:func:`_odometry_steps`). What it
+        does per step to the gate queue, the arclength history and the sample window is
+        done once at the end: with host times in order every step's trim bound is at most
+        the last one's, so trimming once against the last gives the same queues (and the
+        gate the same steps in the same order)."""
         cfg = self.config
-        scale = self.gate.wheel_scale
         offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        half = 0.5 * cfg.profile_step_m
-        dr_epoch, s_epoch, epochs = cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives)
-        s_meas, phi_gyro, phi_wheel = self._s_meas, self._phi_gyro, self._phi_wheel
-        still, num, den = self._still_s, self._bias_num, self._bias_den
-        bias = num / den if den >= _MIN_STILL_S else None
-        nxt = self._next_sample_s
-        t_ns, ds_m, dphi_rad, dt_s = steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s
-        rates, times = steps.yaw_rate, steps.yaw_t
-        own_rate, own_t = self._yaw_rate, self._yaw_t  # before the batch's first yaw sample
-        dphi_drs: list[float] = []  # per step: for the gate queue …
-        s_after: list[float] = []  # … and the arclength history
-        samples: list[tuple[float, float, float, float]] = []
-        append_dr, append_s = dphi_drs.append, s_after.append
-        end, epoch = hi, False
-        for k in range(lo, hi):
-            t = t_ns[k]
-            d = ds_m[k]
-            dt = dt_s[k]
-            yaw_t = times[k]
-            if yaw_t is None:
-                rate, yaw_t = own_rate, own_t
-            else:
-                rate = rates[k]
-            fresh = yaw_t is not None and t - yaw_t < 200_000_000
-            dphi_gyro = rate * dt if fresh else dphi_rad[k]
-            if d == 0.0:
-                if fresh and still >= _STILL_SETTLE_S:  # ZUPT (§4), see _odometry
-                    num += dphi_gyro
-                    den += dt
-                    bias = num / den if den >= _MIN_STILL_S else None
-                still += dt
-            else:
-                still = 0.0
-            phi_gyro += dphi_gyro
-            phi_wheel += dphi_rad[k]
-            dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
-            append_dr(dphi_dr)
-            ds = d * scale
-            if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
-                # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
-                f = 1.0 + offset * (dphi_dr / ds)
-                ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
-            s_meas += abs(ds)
-            append_s(s_meas)
-            if s_meas >= nxt:
-                samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
-                nxt = s_meas + half
-            if epochs and s_meas - s_epoch >= dr_epoch:
-                end, epoch = k + 1, True
-                break
+        end, epoch, state, dphi_drs, s_after, samples = _odometry_steps(
+            steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s, steps.yaw_rate, steps.yaw_t,
+            lo, hi, self._yaw_rate, self._yaw_t, self.gate.wheel_scale, offset,
+            0.5 * cfg.profile_step_m, cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives),
+            (self._s_meas, self._phi_gyro, self._phi_wheel, self._still_s, self._bias_num,
+             self._bias_den, self._next_sample_s), _STILL_SETTLE_S, _MIN_STILL_S)
         self._has_can = True
-        self._s_meas, self._phi_gyro, self._phi_wheel = s_meas, phi_gyro, phi_wheel
-        self._still_s, self._bias_num, self._bias_den = still, num, den
-        self._next_sample_s = nxt
+        (self._s_meas, self._phi_gyro, self._phi_wheel, self._still_s, self._bias_num,
+         self._bias_den, self._next_sample_s) = state
+        t_ns, ds_m = steps.t_ns, steps.ds_m
         t = t_ns[end - 1]
         self._history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
         self._history.age(self.gate, t - _GATE_QUEUE_NS)
@@ -1186,6 +1146,69 @@ class OnlineMatcher:
                     out.append(e)
         return out
 
+
+
+def _odometry_steps_py(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
+                       dt_s: list[float], rates: list[float | None], times: list[int | None],
+                       lo: int, hi: int, own_rate: float | None, own_t: int | None,
+                       scale: float, offset: float, half: float, dr_epoch: float,
+                       s_epoch: float, epochs: bool,
+                       state: tuple[float, float, float, float, float, float, float],
+                       settle_s: float, min_still_s: float):
+    """The per-step arithmetic of :meth:`OnlineMatcher._odometry` over steps lo..hi, on
+    local variables, up to and including the first step that makes a dead-reckoning epoch:
+    (end, epoch, state, dphi_drs, s_after, samples) as ``_kernels.odometry_loop`` (its
+    compiled twin, used when built) documents. ``state`` = (s_meas, phi_gyro, phi_wheel,
+    still_s, bias_num, bias_den, next_sample)."""
+    s_meas, phi_gyro, phi_wheel, still, num, den, nxt = state
+    bias = num / den if den >= min_still_s else None
+    dphi_drs: list[float] = []  # per step: for the gate queue …
+    s_after: list[float] = []  # … and the arclength history
+    samples: list[tuple[float, float, float, float]] = []
+    append_dr, append_s = dphi_drs.append, s_after.append
+    end, epoch = hi, False
+    for k in range(lo, hi):
+        t = t_ns[k]
+        d = ds_m[k]
+        dt = dt_s[k]
+        yaw_t = times[k]
+        if yaw_t is None:
+            rate, yaw_t = own_rate, own_t
+        else:
+            rate = rates[k]
+        fresh = yaw_t is not None and t - yaw_t < 200_000_000
+        dphi_gyro = rate * dt if fresh else dphi_rad[k]
+        if d == 0.0:
+            if fresh and still >= settle_s:  # ZUPT (§4), see OnlineMatcher._odometry
+                num += dphi_gyro
+                den += dt
+                bias = num / den if den >= min_still_s else None
+            still += dt
+        else:
+            still = 0.0
+        phi_gyro += dphi_gyro
+        phi_wheel += dphi_rad[k]
+        dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
+        append_dr(dphi_dr)
+        ds = d * scale
+        if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
+            # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
+            f = 1.0 + offset * (dphi_dr / ds)
+            ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
+        s_meas += abs(ds)
+        append_s(s_meas)
+        if s_meas >= nxt:
+            samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
+            nxt = s_meas + half
+        if epochs and s_meas - s_epoch >= dr_epoch:
+            end, epoch = k + 1, True
+            break
+    return end, epoch, (s_meas, phi_gyro, phi_wheel, still, num, den, nxt), dphi_drs, \
+        s_after, samples
+
+
+#: the per-step loop of the file path: compiled where built (``pip install -e .``)
+_odometry_steps = _odometry_loop_compiled or _odometry_steps_py
 
 def _compass_deg(heading: float) -> float:
     """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""

@@ -26,7 +26,7 @@ from scipy.signal import correlate, find_peaks, savgol_coeffs
 from matcher.localfit import LocalCubicFit
 
 try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from matcher.online._gauss_newton import gauss_newton
+    from matcher.online._kernels import gauss_newton
 except ImportError:  # a source tree never built: the numpy loop, about six times slower
     gauss_newton = None
 
@@ -218,12 +218,12 @@ def _fit_compiled(x: NDArray[np.float64], f1: NDArray[np.float64], lookup: _Refe
                   scale_sigma: float | None, scale_prior: float, max_iterations: int,
                   tolerance: float, min_points: int) -> ProfileFit:
     """:func:`fit_profile` on a uniform reference grid through the compiled loop
-    (``_gauss_newton.c``: the same iteration, summed a sample at a time, so the last bits
+    (``_kernels.c``: the same iteration, summed a sample at a time, so the last bits
     differ from the numpy loop's pairwise sums)."""
     params = np.array(start, dtype=float)
     inverse = np.empty((4, 4))
     residuals = np.empty(x.size)
-    status, it, converged, vv, used = gauss_newton(  # status as in _gauss_newton.c
+    status, it, converged, vv, used = gauss_newton(  # status as in _kernels.c
         np.ascontiguousarray(x), np.ascontiguousarray(f1), lookup.g0, lookup.step,
         lookup.row_ok, lookup.grid, lookup.c0, lookup.c1, lookup.c2, lookup.c3, params,
         free[0], free[2],

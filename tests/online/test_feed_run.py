@@ -20,6 +20,7 @@ import struct
 import pytest
 from test_engine_batch import _assert_same, _fields
 
+import matcher.online.engine as engine_module
 from benchmarks.matcher_drives import with_gnss_rate
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder, OdometryRun, split_runs
@@ -92,8 +93,15 @@ def _steps(items) -> list[tuple]:
     return out
 
 
+@pytest.mark.parametrize("loop", ["compiled", "python"])
 @pytest.mark.parametrize("name", ["city_10hz", "tunnel_1hz"])
-def test_runs_are_the_live_path_bit_for_bit(town, drives, name):
+def test_runs_are_the_live_path_bit_for_bit(town, drives, name, loop, monkeypatch):
+    """Both per-step loops (``_kernels.odometry_loop`` where built, and its Python twin)."""
+    if loop == "python":
+        monkeypatch.setattr(engine_module, "_odometry_steps", engine_module._odometry_steps_py)
+    else:
+        assert engine_module._odometry_steps is engine_module._odometry_loop_compiled, \
+            "matcher/online/_kernels.c is not built: pip install -e ."
     path, profile = drives[name]
     ref_engine, ref_outs = _live(town, path, profile)
     decoder = MeasurementDecoder(profile, speeds=False)

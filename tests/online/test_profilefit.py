@@ -2,7 +2,7 @@
 the plain textbook Gauss-Newton it replaces (design matrix, normal equations, LAPACK inverse):
 same iterations, same verdicts, estimates to 1e-9.
 
-On uniform reference grids the fit runs compiled (``_gauss_newton.c``), on any other grid
+On uniform reference grids the fit runs compiled (``_kernels.c``), on any other grid
 through numpy; both are checked here. Both sum the normal equations in a fixed order and solve
 them by a small Cholesky, so their last bits differ from a BLAS/LAPACK solution (whose own
 last bits depend on the arrays' memory alignment); the tolerance says how far that may go.

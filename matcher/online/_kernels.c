@@ -1,12 +1,17 @@
 /*
- * The profile fit's Gauss-Newton loop on a uniform reference grid (ALGORITHMS.md §6,
- * dissertation 6.1.2), compiled: see matcher/online/profilefit.py, _fit_compiled.
+ * The online matcher's two innermost loops, compiled (issue 8's speed target: 1,000x real
+ * time for 50 Hz wheel pulses and 10 Hz GNSS, where Python's per-operation cost dominates).
  *
- * Why by hand: in numpy each iteration is some fifteen array operations on a few hundred
- * samples whose call overhead, not the arithmetic, was a sixth of the 10 Hz pipeline's time
- * (issue 8); scipy's least-squares solvers call back into Python for every iteration, and a
- * JIT (numba) costs 140 MB of resident memory for LLVM, half the embedded box's budget.
- * Plain C through the buffer protocol needs neither numpy's headers nor a runtime.
+ * Why by hand: no library does either loop. numpy costs more per call than these loops do
+ * per sample (a few hundred samples per fit, five steps per odometry run); scipy's
+ * least-squares solvers call back into Python every iteration; a JIT (numba) costs 140 MB of
+ * resident memory for LLVM, half the embedded box's budget. Plain C on Python objects and
+ * the buffer protocol needs neither numpy's headers nor a runtime. Both do the same IEEE
+ * double operations in the same order as their Python counterparts (built with
+ * -ffp-contract=off: no fused multiply-add may change a bit).
+ *
+ * 1. The profile fit's Gauss-Newton loop on a uniform reference grid (ALGORITHMS.md §6,
+ *    dissertation 6.1.2): matcher/online/profilefit.py, _fit_compiled.
  *
  * gauss_newton(x, f1, g0, step, row_ok, grid, c0, c1, c2, c3, params, free_amplitude,
  *              free_scale, scale_sigma, scale_prior, max_iterations, tolerance, min_points,
@@ -23,6 +28,8 @@
 #include <string.h>
 
 enum { OK = 0, TOO_FEW = 1, SINGULAR = 2, DIVERGED = 3 };
+
+/* ----------------------------------------------------------------- 1. Gauss-Newton */
 
 /* Lower Cholesky factor of a[:k][:k] in place; 0 when not positive definite. */
 static int cholesky(double a[4][4], int k)
@@ -221,19 +228,163 @@ done:
     return result;
 }
 
+
+/* ----------------------------------------------------------------- 2. odometry run */
+
+/*
+ * OnlineMatcher._odometry_loop's per-step arithmetic (matcher/online/engine.py: the same
+ * operations in the same order as OnlineMatcher._odometry, the live path):
+ *
+ * odometry_loop(t_ns, ds_m, dphi_rad, dt_s, yaw_rate, yaw_t, lo, hi, own_rate, own_t,
+ *               scale, offset, half, dr_epoch, s_epoch, epochs, state, settle_s, min_still_s)
+ *   -> (end, epoch, state, dphi_drs, s_after, samples)
+ *
+ * The columns are lists (t_ns, yaw_t: int or None; the others float, yaw_rate None where
+ * yaw_t is); state = (s_meas, phi_gyro, phi_wheel, still_s, bias_num, bias_den, next_sample)
+ * in and out; dphi_drs and s_after have one float per step taken, samples one
+ * (s, t_s, phi_gyro, phi_wheel) tuple per window sample; end is the next step, epoch whether
+ * steps[end - 1] made a dead-reckoning epoch.
+ */
+static int as_double(PyObject *obj, double *out)
+{
+    *out = PyFloat_AsDouble(obj);
+    return !(*out == -1.0 && PyErr_Occurred());
+}
+
+static PyObject *odometry_loop(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *lt, *lds, *ldphi, *ldt, *lrate, *lyawt, *oown_rate, *oown_t;
+    Py_ssize_t lo, hi;
+    double scale, offset, half, dr_epoch, s_epoch, settle_s, min_still_s;
+    int epochs;
+    double s_meas, phi_gyro, phi_wheel, still, num, den, nxt;
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!nnOOdddddp(ddddddd)dd", &PyList_Type, &lt,
+                          &PyList_Type, &lds, &PyList_Type, &ldphi, &PyList_Type, &ldt,
+                          &PyList_Type, &lrate, &PyList_Type, &lyawt, &lo, &hi, &oown_rate,
+                          &oown_t, &scale, &offset, &half, &dr_epoch, &s_epoch, &epochs,
+                          &s_meas, &phi_gyro, &phi_wheel, &still, &num, &den, &nxt,
+                          &settle_s, &min_still_s))
+        return NULL;
+    Py_ssize_t size = PyList_GET_SIZE(lt);
+    if (lo < 0 || hi > size || lo > hi || PyList_GET_SIZE(lds) < hi ||
+        PyList_GET_SIZE(ldphi) < hi || PyList_GET_SIZE(ldt) < hi ||
+        PyList_GET_SIZE(lrate) < hi || PyList_GET_SIZE(lyawt) < hi) {
+        PyErr_SetString(PyExc_IndexError, "odometry_loop: rows lo:hi outside the columns");
+        return NULL;
+    }
+    double own_rate = 0.0;
+    int own_known = oown_t != Py_None;
+    long long own_t = 0;
+    if (own_known) {
+        own_t = PyLong_AsLongLong(oown_t);
+        if (own_t == -1 && PyErr_Occurred())
+            return NULL;
+        if (!as_double(oown_rate, &own_rate))
+            return NULL;
+    }
+    PyObject *dphi_drs = PyList_New(0), *s_after = PyList_New(0), *samples = PyList_New(0);
+    if (!dphi_drs || !s_after || !samples)
+        goto fail;
+    int have_bias = den >= min_still_s;
+    double bias = have_bias ? num / den : 0.0;
+    Py_ssize_t end = hi;
+    int epoch = 0;
+    for (Py_ssize_t k = lo; k < hi; k++) {
+        long long t = PyLong_AsLongLong(PyList_GET_ITEM(lt, k));
+        if (t == -1 && PyErr_Occurred())
+            goto fail;
+        double d, dt, dphi_wheel, rate = 0.0;
+        if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldt, k), &dt) ||
+            !as_double(PyList_GET_ITEM(ldphi, k), &dphi_wheel))
+            goto fail;
+        PyObject *oyaw_t = PyList_GET_ITEM(lyawt, k);
+        int known;
+        long long yaw_t = 0;
+        if (oyaw_t == Py_None) {
+            known = own_known;
+            yaw_t = own_t;
+            rate = own_rate;
+        } else {
+            known = 1;
+            yaw_t = PyLong_AsLongLong(oyaw_t);
+            if ((yaw_t == -1 && PyErr_Occurred()) || !as_double(PyList_GET_ITEM(lrate, k), &rate))
+                goto fail;
+        }
+        int fresh = known && t - yaw_t < 200000000LL;
+        double dphi_gyro = fresh ? rate * dt : dphi_wheel;
+        if (d == 0.0) {
+            if (fresh && still >= settle_s) { /* ZUPT (§4), see _odometry */
+                num += dphi_gyro;
+                den += dt;
+                have_bias = den >= min_still_s;
+                bias = have_bias ? num / den : 0.0;
+            }
+            still += dt;
+        } else {
+            still = 0.0;
+        }
+        phi_gyro += dphi_gyro;
+        phi_wheel += dphi_wheel;
+        double dphi_dr = have_bias && fresh ? dphi_gyro - bias * dt : dphi_gyro;
+        PyObject *item = PyFloat_FromDouble(dphi_dr);
+        if (!item || PyList_Append(dphi_drs, item) < 0) {
+            Py_XDECREF(item);
+            goto fail;
+        }
+        Py_DECREF(item);
+        double ds = d * scale;
+        if (offset != 0.0 && (ds > 0.01 || ds < -0.01)) { /* NaN offset counts, as in Python */
+            double f = 1.0 + offset * (dphi_dr / ds);
+            ds /= f < 0.5 ? 0.5 : f > 1.5 ? 1.5 : f;
+        }
+        s_meas += fabs(ds);
+        item = PyFloat_FromDouble(s_meas);
+        if (!item || PyList_Append(s_after, item) < 0) {
+            Py_XDECREF(item);
+            goto fail;
+        }
+        Py_DECREF(item);
+        if (s_meas >= nxt) {
+            PyObject *row = Py_BuildValue("(dddd)", s_meas, (double)t * 1e-9, phi_gyro,
+                                          phi_wheel);
+            if (!row || PyList_Append(samples, row) < 0) {
+                Py_XDECREF(row);
+                goto fail;
+            }
+            Py_DECREF(row);
+            nxt = s_meas + half;
+        }
+        if (epochs && s_meas - s_epoch >= dr_epoch) {
+            end = k + 1;
+            epoch = 1;
+            break;
+        }
+    }
+    return Py_BuildValue("nO(ddddddd)NNN", end, epoch ? Py_True : Py_False, s_meas, phi_gyro,
+                         phi_wheel, still, num, den, nxt, dphi_drs, s_after, samples);
+fail:
+    Py_XDECREF(dphi_drs);
+    Py_XDECREF(s_after);
+    Py_XDECREF(samples);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"gauss_newton", gauss_newton, METH_VARARGS,
      "The profile fit's Gauss-Newton loop on a uniform reference grid (see the source)."},
+    {"odometry_loop", odometry_loop, METH_VARARGS,
+     "OnlineMatcher._odometry_loop's per-step arithmetic (see the source)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_gauss_newton",
-    "The profile fit's compiled Gauss-Newton loop (matcher.online.profilefit).", -1, methods,
+    PyModuleDef_HEAD_INIT, "_kernels",
+    "The online matcher's compiled inner loops (see the source).", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__gauss_newton(void)
+PyMODINIT_FUNC PyInit__kernels(void)
 {
     return PyModule_Create(&module);
 }
