@@ -31,7 +31,7 @@ from vehicle.profile import VehicleProfile
 
 try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
     from vehicle._odometer import exact_steps, window_sums
-except ImportError:  # a source tree never built: the same loops in Python, ~0.6 µs per frame
+except ImportError:  # a source tree never built: the same loops in Python, +0.5 µs a frame
     exact_steps = window_sums = None
 
 Array = NDArray[np.float64]
