@@ -84,6 +84,7 @@ def test_compiled_equals_python_on_recorded_drives(recordings, drive, monkeypatc
 def test_hypot_is_cpythons():
     """``_odometer.c`` computes the exact increments with its own copy of CPython's hypot;
     numpy's (libm's) differs in the last bit now and then, which would show here."""
+    compiled = pytest.importorskip("vehicle._odometer")  # not built: the test above fails
     rng = np.random.default_rng(8)
     n = 200_000
     kappa = np.concatenate([
@@ -94,7 +95,7 @@ def test_hypot_is_cpythons():
     dr = dl + rng.normal(0.0, 0.01, len(kappa))
     for a, b in ((0.78, 2.65), (1.0, 1e-310)):  # b·κ subnormal: CPython's rescaling branch
         s, phi = np.empty(len(kappa)), np.empty(len(kappa))
-        odometry.exact_steps(dl, dr, kappa, a, b, s, phi)
+        compiled.exact_steps(dl, dr, kappa, a, b, s, phi)
         f_l = [math.hypot(1.0 - a * k, b * k) for k in kappa.tolist()]
         f_r = [math.hypot(1.0 + a * k, b * k) for k in kappa.tolist()]
         gain = np.add(f_l, f_r)
@@ -107,10 +108,11 @@ def test_hypot_is_cpythons():
 
 
 def test_wrong_arrays_fail_clearly():
+    compiled = pytest.importorskip("vehicle._odometer")
     out = np.empty(3)
     with pytest.raises(TypeError, match="kappa: a contiguous float64 array of 3"):
-        odometry.exact_steps(np.zeros(3), np.zeros(3), np.zeros(2), 0.8, 2.6, out, out)
+        compiled.exact_steps(np.zeros(3), np.zeros(3), np.zeros(2), 0.8, 2.6, out, out)
     with pytest.raises(TypeError, match="left"):
-        odometry.window_sums(np.zeros(4, np.float32), np.zeros(4), 0, 0.0, 0.0, 2.0, out, out)
+        compiled.window_sums(np.zeros(4, np.float32), np.zeros(4), 0, 0.0, 0.0, 2.0, out, out)
     with pytest.raises(ValueError, match=r"start 5 outside 0\.\.4"):
-        odometry.window_sums(np.zeros(4), np.zeros(4), 5, 0.0, 0.0, 2.0, out, out)
+        compiled.window_sums(np.zeros(4), np.zeros(4), 5, 0.0, 0.0, 2.0, out, out)
