@@ -1,5 +1,5 @@
 /*
- * The online matcher's two innermost loops, compiled (issue 8's speed target: 1,000x real
+ * The online matcher's innermost loops, compiled (issue 8's speed target: 1,000x real
  * time for 50 Hz wheel pulses and 10 Hz GNSS, where Python's per-operation cost dominates).
  *
  * Why by hand: no library does either loop. numpy costs more per call than these loops do
@@ -370,11 +370,52 @@ fail:
     return NULL;
 }
 
+/* ----------------------------------------------------------------- 3. dead reckoning */
+
+/*
+ * GnssGate.odometry_many's loop (matcher/online/gating.py): the odometer interval's sums and
+ * the dead-reckoning step with chord headings (ALGORITHMS.md §3) for rows lo:hi of the lists
+ * ds and dphi; cos and sin are the C library's, as Python's math module calls them.
+ *
+ * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)
+ *   -> (distance, turn, x, y, phi, driven)
+ */
+static PyObject *dead_reckoning(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *lds, *ldphi;
+    Py_ssize_t lo, hi;
+    double distance, turn, x, y, phi, driven, scale;
+    if (!PyArg_ParseTuple(args, "O!O!nn(dddddd)d", &PyList_Type, &lds, &PyList_Type, &ldphi,
+                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &scale))
+        return NULL;
+    if (lo < 0 || hi > PyList_GET_SIZE(lds) || hi > PyList_GET_SIZE(ldphi)) {
+        PyErr_SetString(PyExc_IndexError, "dead_reckoning: rows lo:hi outside the lists");
+        return NULL;
+    }
+    for (Py_ssize_t k = lo; k < hi; k++) {
+        double d, a;
+        if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldphi, k), &a))
+            return NULL;
+        distance += d;
+        turn += a;
+        double scaled = d * scale;
+        double mid = phi + 0.5 * a;
+        x += scaled * cos(mid);
+        y += scaled * sin(mid);
+        phi += a;
+        driven += fabs(scaled);
+    }
+    return Py_BuildValue("(dddddd)", distance, turn, x, y, phi, driven);
+}
+
 static PyMethodDef methods[] = {
     {"gauss_newton", gauss_newton, METH_VARARGS,
      "The profile fit's Gauss-Newton loop on a uniform reference grid (see the source)."},
     {"odometry_loop", odometry_loop, METH_VARARGS,
      "OnlineMatcher._odometry_loop's per-step arithmetic (see the source)."},
+    {"dead_reckoning", dead_reckoning, METH_VARARGS,
+     "GnssGate.odometry_many's sums and dead-reckoning steps (see the source)."},
     {NULL, NULL, 0, NULL},
 };
 

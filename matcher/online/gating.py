@@ -60,6 +60,33 @@ _COURSE_SIGMA_RAD = math.radians(1.0)
 _COURSE_SIGMA_MPS = 0.2
 
 
+def _dead_reckoning_py(ds: Sequence[float], dphi: Sequence[float], lo: int, hi: int,
+                       state: tuple[float, float, float, float, float, float], scale: float
+                       ) -> tuple[float, float, float, float, float, float]:
+    """The odometer interval's sums and the dead-reckoning steps (ALGORITHMS.md §3, chord
+    headings) over rows lo:hi: (distance, turn, x, y, phi, driven) in and out, as
+    ``_kernels.dead_reckoning`` (its compiled twin, used when built) computes them."""
+    distance, turn, x, y, phi, driven = state
+    cos, sin = math.cos, math.sin
+    for k in range(lo, hi):
+        d, a = ds[k], dphi[k]
+        distance += d
+        turn += a
+        scaled = d * scale
+        mid = phi + 0.5 * a
+        x += scaled * cos(mid)
+        y += scaled * sin(mid)
+        phi += a
+        driven += abs(scaled)
+    return distance, turn, x, y, phi, driven
+
+
+try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
+    from matcher.online._kernels import dead_reckoning as _dead_reckoning
+except ImportError:  # a source tree never built
+    _dead_reckoning = _dead_reckoning_py
+
+
 @dataclass(frozen=True)
 class GatedFix:
     """A fix that passed the gate, in the map plane, with what the gate learned about it."""
@@ -180,20 +207,9 @@ class GnssGate:
         if hi <= lo:
             return
         interval, dr = self._interval, self._dr
-        distance, turn = interval.distance, interval.dphi
-        x, y, phi, driven = dr.x, dr.y, dr.phi, dr.distance
-        scale = self.wheel_scale
-        cos, sin = math.cos, math.sin
-        for k in range(lo, hi):
-            d, a = ds[k], dphi[k]
-            distance += d
-            turn += a
-            scaled = d * scale
-            mid = phi + 0.5 * a
-            x += scaled * cos(mid)
-            y += scaled * sin(mid)
-            phi += a
-            driven += abs(scaled)
+        distance, turn, x, y, phi, driven = _dead_reckoning(
+            ds, dphi, lo, hi, (interval.distance, interval.dphi, dr.x, dr.y, dr.phi,
+                               dr.distance), self.wheel_scale)
         self._have_odometry = True
         interval.distance, interval.dphi = distance, turn
         interval.steps += hi - lo

@@ -198,9 +198,18 @@ def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
     assert not any(known[13:])
 
 
-def test_odometry_many_is_odometry_step_by_step_bit_for_bit():
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_odometry_many_is_odometry_step_by_step_bit_for_bit(loop, monkeypatch):
     """The engine's batched form (a row range of its history) leaves the gate exactly as one
-    ``odometry`` call per step: the same interval sums and dead reckoning, to the last bit."""
+    ``odometry`` call per step: the same interval sums and dead reckoning, to the last bit,
+    through ``_kernels.dead_reckoning`` and through its Python twin."""
+    import matcher.online.gating as gating
+
+    if loop == "python":
+        monkeypatch.setattr(gating, "_dead_reckoning", gating._dead_reckoning_py)
+    else:
+        assert gating._dead_reckoning is not gating._dead_reckoning_py, \
+            "matcher/online/_kernels.c is not built: pip install -e ."
     rng = np.random.default_rng(4)
     ds = (rng.normal(0.2, 0.1, 400) * (rng.random(400) > 0.1)).tolist()  # some still steps
     dphi = rng.normal(0.0, 0.01, 400).tolist()
