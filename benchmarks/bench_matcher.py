@@ -161,7 +161,7 @@ TARGET_EXCLUSION_M = 75.0
 TARGET_REALTIME = 1000.0
 #: the 10 Hz speed case runs the file pipeline this often (in a fresh process) and reports the
 #: fastest run, the one least disturbed by whatever else the machine runs
-PIPELINE_RUNS = 5
+PIPELINE_RUNS = 9
 TARGET_EPOCH_P99_MS = 5.0
 TARGET_KUBICKA = 0.98
 TARGET_GNSS_FIXES_S = 10_000.0
