@@ -27,6 +27,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "../../vehicle/_buffers.h"
+
 enum { OK = 0, TOO_FEW = 1, SINGULAR = 2, DIVERGED = 3 };
 
 /* ----------------------------------------------------------------- 1. Gauss-Newton */
@@ -66,23 +68,6 @@ static void solve(double low[4][4], double rhs[4], int k)
             acc -= low[q][i] * rhs[q];
         rhs[i] = acc / low[i][i];
     }
-}
-
-/* One read-only or writable float64 buffer of the expected length (-1: any). */
-static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
-                       const char *name)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return 0;
-    if (view->itemsize != 8 || !view->format || strcmp(view->format, "d") != 0 ||
-        (n >= 0 && view->len / 8 != n)) {
-        PyErr_Format(PyExc_TypeError, "%s: a contiguous float64 array of %zd values expected",
-                     name, n);
-        PyBuffer_Release(view);
-        return 0;
-    }
-    return 1;
 }
 
 static PyObject *gauss_newton(PyObject *self, PyObject *args)

@@ -1,0 +1,28 @@
+/*
+ * The buffer check shared by the C extensions (vehicle/_odometer.c,
+ * matcher/online/_kernels.c): one read-only or writable, C-contiguous float64 buffer of the
+ * expected length (-1: any), or a TypeError naming the argument.
+ */
+#ifndef TRASSE_BUFFERS_H
+#define TRASSE_BUFFERS_H
+
+#include <Python.h>
+#include <string.h>
+
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable,
+                       const char *name)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0)
+        return 0;
+    if (view->itemsize != 8 || !view->format || strcmp(view->format, "d") != 0 ||
+        (n >= 0 && view->len / 8 != n)) {
+        PyErr_Format(PyExc_TypeError, "%s: a contiguous float64 array of %zd values expected",
+                     name, n);
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+#endif
