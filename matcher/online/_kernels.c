@@ -217,8 +217,8 @@ done:
 /* ----------------------------------------------------------------- 2. odometry run */
 
 /*
- * OnlineMatcher._odometry_loop's per-step arithmetic (matcher/online/engine.py: the same
- * operations in the same order as OnlineMatcher._odometry, the live path):
+ * matcher/online/odometry_steps.py run_python's per-step arithmetic: the same operations in
+ * the same order as OnlineMatcher._odometry, the live path:
  *
  * odometry_loop(t_ns, ds_m, dphi_rad, dt_s, yaw_rate, yaw_t, lo, hi, own_rate, own_t,
  *               scale, offset, half, dr_epoch, s_epoch, epochs, state, settle_s, min_still_s)

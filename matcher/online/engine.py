@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from matcher.localfit import LocalCubicFit, grid_over
+from matcher.online import odometry_steps
 from matcher.online.alternatives import (
     Alternative,
     EdgeGeometryCache,
@@ -64,11 +65,6 @@ from matcher.online.inputs import (
     split_runs,
 )
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
-
-try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from matcher.online._kernels import odometry_loop as _odometry_loop_compiled
-except ImportError:  # a source tree never built: the same loop in Python
-    _odometry_loop_compiled = None
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
@@ -401,14 +397,14 @@ class OnlineMatcher:
         """Steps lo..hi of the columns up to and including the first that makes a
         dead-reckoning epoch (which is run and appended to ``out``); returns the next step.
 
-        :meth:`_odometry`'s float operations in its order (:func:`_odometry_steps`). What it
+        :meth:`_odometry`'s float operations in its order (:func:`odometry_steps.run`). What it
         does per step to the gate queue, the arclength history and the sample window is
         done once at the end: with host times in order every step's trim bound is at most
         the last one's, so trimming once against the last gives the same queues (and the
         gate the same steps in the same order)."""
         cfg = self.config
         offset = cfg.lane_offset_m if self._on_two_way else 0.0
-        end, epoch, state, dphi_drs, s_after, samples = _odometry_steps(
+        end, epoch, state, dphi_drs, s_after, samples = odometry_steps.run(
             steps.t_ns, steps.ds_m, steps.dphi_rad, steps.dt_s, steps.yaw_rate, steps.yaw_t,
             lo, hi, self._yaw_rate, self._yaw_t, self.gate.wheel_scale, offset,
             0.5 * cfg.profile_step_m, cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives),
@@ -1147,68 +1143,6 @@ class OnlineMatcher:
         return out
 
 
-
-def _odometry_steps_py(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
-                       dt_s: list[float], rates: list[float | None], times: list[int | None],
-                       lo: int, hi: int, own_rate: float | None, own_t: int | None,
-                       scale: float, offset: float, half: float, dr_epoch: float,
-                       s_epoch: float, epochs: bool,
-                       state: tuple[float, float, float, float, float, float, float],
-                       settle_s: float, min_still_s: float):
-    """The per-step arithmetic of :meth:`OnlineMatcher._odometry` over steps lo..hi, on
-    local variables, up to and including the first step that makes a dead-reckoning epoch:
-    (end, epoch, state, dphi_drs, s_after, samples) as ``_kernels.odometry_loop`` (its
-    compiled twin, used when built) documents. ``state`` = (s_meas, phi_gyro, phi_wheel,
-    still_s, bias_num, bias_den, next_sample)."""
-    s_meas, phi_gyro, phi_wheel, still, num, den, nxt = state
-    bias = num / den if den >= min_still_s else None
-    dphi_drs: list[float] = []  # per step: for the gate queue …
-    s_after: list[float] = []  # … and the arclength history
-    samples: list[tuple[float, float, float, float]] = []
-    append_dr, append_s = dphi_drs.append, s_after.append
-    end, epoch = hi, False
-    for k in range(lo, hi):
-        t = t_ns[k]
-        d = ds_m[k]
-        dt = dt_s[k]
-        yaw_t = times[k]
-        if yaw_t is None:
-            rate, yaw_t = own_rate, own_t
-        else:
-            rate = rates[k]
-        fresh = yaw_t is not None and t - yaw_t < 200_000_000
-        dphi_gyro = rate * dt if fresh else dphi_rad[k]
-        if d == 0.0:
-            if fresh and still >= settle_s:  # ZUPT (§4), see OnlineMatcher._odometry
-                num += dphi_gyro
-                den += dt
-                bias = num / den if den >= min_still_s else None
-            still += dt
-        else:
-            still = 0.0
-        phi_gyro += dphi_gyro
-        phi_wheel += dphi_rad[k]
-        dphi_dr = dphi_gyro - bias * dt if bias is not None and fresh else dphi_gyro
-        append_dr(dphi_dr)
-        ds = d * scale
-        if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
-            # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
-            f = 1.0 + offset * (dphi_dr / ds)
-            ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
-        s_meas += abs(ds)
-        append_s(s_meas)
-        if s_meas >= nxt:
-            samples.append((s_meas, t * 1e-9, phi_gyro, phi_wheel))
-            nxt = s_meas + half
-        if epochs and s_meas - s_epoch >= dr_epoch:
-            end, epoch = k + 1, True
-            break
-    return end, epoch, (s_meas, phi_gyro, phi_wheel, still, num, den, nxt), dphi_drs, \
-        s_after, samples
-
-
-#: the per-step loop of the file path: compiled where built (``pip install -e .``)
-_odometry_steps = _odometry_loop_compiled or _odometry_steps_py
 
 def _compass_deg(heading: float) -> float:
     """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""

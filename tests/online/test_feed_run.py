@@ -20,8 +20,8 @@ import struct
 import pytest
 from test_engine_batch import _assert_same, _fields
 
-import matcher.online.engine as engine_module
 from benchmarks.matcher_drives import with_gnss_rate
+from matcher.online import odometry_steps
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder, OdometryRun, split_runs
 from matcher.online.pipeline import match_records
@@ -98,9 +98,9 @@ def _steps(items) -> list[tuple]:
 def test_runs_are_the_live_path_bit_for_bit(town, drives, name, loop, monkeypatch):
     """Both per-step loops (``_kernels.odometry_loop`` where built, and its Python twin)."""
     if loop == "python":
-        monkeypatch.setattr(engine_module, "_odometry_steps", engine_module._odometry_steps_py)
+        monkeypatch.setattr(odometry_steps, "run", odometry_steps.run_python)
     else:
-        assert engine_module._odometry_steps is engine_module._odometry_loop_compiled, \
+        assert odometry_steps.run is not odometry_steps.run_python, \
             "matcher/online/_kernels.c is not built: pip install -e ."
     path, profile = drives[name]
     ref_engine, ref_outs = _live(town, path, profile)
