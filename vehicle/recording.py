@@ -311,12 +311,12 @@ def decode_message(channel: Channel, message: Message) -> object:
         return layout.decode_can_frame(message.data, t, _channel_source(channel))
     if kind == "other" or channel.message_encoding != "json":
         return (channel.topic, message.data)
+    if kind == "fix":
+        return decode_fix_message(message.data, t)
     obj = _loads(message.data)
     if kind == "nmea":
         return layout.nmea_from_json(obj, t, (channel.metadata or {}).get("port")
                                      or _channel_source(channel))
-    if kind == "fix":
-        return layout.fix_from_json(obj, t)  # as decode_fix_message
     if kind == "diagnostic":
         return layout.diagnostic_from_json(obj, t)
     if kind == "truth_pose":

@@ -87,27 +87,25 @@ class SampleWindow:
 
     @property
     def s(self) -> NDArray[np.float64]:
-        if self._pending:
-            self._settle()
-        return self._buf[_S, self._lo:self._hi]
+        return self._column(_S)
 
     @property
     def t_s(self) -> NDArray[np.float64]:
-        if self._pending:
-            self._settle()
-        return self._buf[_T, self._lo:self._hi]
+        return self._column(_T)
 
     @property
     def phi_gyro(self) -> NDArray[np.float64]:
-        if self._pending:
-            self._settle()
-        return self._buf[_PHI_GYRO, self._lo:self._hi]
+        return self._column(_PHI_GYRO)
 
     @property
     def phi_wheel(self) -> NDArray[np.float64]:
+        return self._column(_PHI_WHEEL)
+
+    def _column(self, row: int) -> NDArray[np.float64]:
+        """The live part of one row, the queued rows written first."""
         if self._pending:
             self._settle()
-        return self._buf[_PHI_WHEEL, self._lo:self._hi]
+        return self._buf[row, self._lo:self._hi]
 
     def span(self) -> float:
         """Arclength covered, s[-1] − s[0] (0 when fewer than two samples)."""
