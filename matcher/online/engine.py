@@ -139,6 +139,14 @@ _ROUTE_CACHE_M = 25.0
 _MAX_PROFILE_FITS = 4
 #: noise floor of the profile σ0 (rad, rad/m): p is relative to at least this
 _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
+#: the profile shift moves the position only when its σ is below this (m). A looser fit's
+#: shift is not a Gaussian estimate: the odometer and the map centreline differ by metres
+#: over a window of junction turns (corner cutting), and on the benchmark drives those shifts
+#: erred by 1.4–2.5 m median with tails of tens of metres, while the coordinates' σ (their
+#: residual RMS, cross-track included) overstates their along-track error (about 1 m with
+#: DGPS), so variance weighting let the worse estimate pull. 12 drives at 1 Hz: fused always
+#: 2.62 m RMS, never 2.38 m, below 1.5 m σ 2.35 m, below 1.0 m 2.33 m, below 0.7 m 2.32 m
+_PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
 _MAX_ARCLENGTH_SCALE_ERROR = 0.05
 _MAX_VALUE_SCALE_ERROR = 0.3
@@ -1027,15 +1035,15 @@ class OnlineMatcher:
         prof = getattr(best, "profile", None)
         if not standing and prof is not None and prof.plausible and abs(prof.s - best.s) < min(
                 _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
-            # the profile shift and the coordinate position are independent estimates of the
-            # same arclength: combine them by their variances (the profile wins once two
-            # curves make it sharp; on gentle roads the fixes keep it honest)
-            w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
-            w_c = 1.0 / max(sigma_along, 0.01) ** 2
-            s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
-            sigma_along = 1.0 / math.sqrt(w_p + w_c)
-            best.s = s
-            used = f"{method}_image"
+            used = f"{method}_image"  # the profile decided the road (p below is its)
+            if prof.sigma_s < _PROFILE_POSITION_SIGMA_M:
+                # the profile shift and the coordinate position are independent estimates
+                # of the same arclength: combine them by their variances
+                w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
+                w_c = 1.0 / max(sigma_along, 0.01) ** 2
+                s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
+                sigma_along = 1.0 / math.sqrt(w_p + w_c)
+                best.s = s
         edge, offset = best.locate(s)
         x, y, heading = self._geometry.position(edge, offset)
         lon, lat = self._plane.to_lonlat(x, y)
