@@ -144,8 +144,10 @@ _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
 #: over a window of junction turns (corner cutting), and on the benchmark drives those shifts
 #: erred by 1.4–2.5 m median with tails of tens of metres, while the coordinates' σ (their
 #: residual RMS, cross-track included) overstates their along-track error (about 1 m with
-#: DGPS), so variance weighting let the worse estimate pull. 12 drives at 1 Hz: fused always
-#: 2.62 m RMS, never 2.38 m, below 1.5 m σ 2.35 m, below 1.0 m 2.33 m, below 0.7 m 2.32 m
+#: DGPS), so variance weighting let the worse estimate pull. 12 drives at 1 Hz, along RMS:
+#: fused always 2.62 m, never 2.38 m, below 1.5 m σ 2.35 m, below 1.0 m 2.33 m; five 10 Hz
+#: drives 2.27 → 2.16 m at 1.5 m. Not lower: where the car drives the centreline itself
+#: (tests/online/test_engine.py) the profile is sharp and 1.0 m already costs accuracy
 _PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
 _MAX_ARCLENGTH_SCALE_ERROR = 0.05
