@@ -367,10 +367,11 @@ _QUALITY_BY_VALUE = {int(q): q for q in FixQuality}
 
 def fix_from_json(obj: dict[str, Any], t_ns: int) -> GnssFix:
     g = obj.get("gnss", {})
-    quality = g.get("quality", 1)
+    value = g.get("quality", 1)
+    quality = _QUALITY_BY_VALUE[value] if value in _QUALITY_BY_VALUE else FixQuality(value)
     # positional: GnssFix's field order (keywords cost a third of the decode)
     return GnssFix(t_ns, obj.get("frame_id", ""), obj["latitude"], obj["longitude"],
-                   _QUALITY_BY_VALUE.get(quality) or FixQuality(quality), g.get("utc_ns"),
+                   quality, g.get("utc_ns"),
                    g.get("utc_has_date", False), g.get("altitude_m"), g.get("satellites"),
                    g.get("hdop"), g.get("correction_age_s"), g.get("station_id"),
                    g.get("speed_mps"), g.get("course_deg"), g.get("mode"))

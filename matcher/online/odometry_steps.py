@@ -12,13 +12,12 @@ from __future__ import annotations
 __all__ = ["run", "run_python"]
 
 
-def run_python(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
-                       dt_s: list[float], rates: list[float | None], times: list[int | None],
-                       lo: int, hi: int, own_rate: float | None, own_t: int | None,
-                       scale: float, offset: float, half: float, dr_epoch: float,
-                       s_epoch: float, epochs: bool,
-                       state: tuple[float, float, float, float, float, float, float],
-                       settle_s: float, min_still_s: float):
+def run_python(t_ns: list[int], ds_m: list[float], dphi_rad: list[float], dt_s: list[float],
+               rates: list[float | None], times: list[int | None], lo: int, hi: int,
+               own_rate: float | None, own_t: int | None, scale: float, offset: float,
+               half: float, dr_epoch: float, s_epoch: float, epochs: bool,
+               state: tuple[float, float, float, float, float, float, float],
+               settle_s: float, min_still_s: float):
     """The per-step arithmetic of ``OnlineMatcher._odometry`` over steps lo..hi, on local
     variables, up to and including the first step that makes a dead-reckoning epoch:
     (end, epoch, state, dphi_drs, s_after, samples) as ``_kernels.odometry_loop`` (its
