@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -68,8 +69,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except TrasseError as exc:
         print(f"trasse {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return exc.exit_code
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
         return 0
+    except OSError as exc:
+        # a file the command could not open, read or write: name it, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"trasse {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # the last line of defence: one line, never a traceback
+        if os.environ.get("TRASSE_DEBUG"):
+            raise
+        print(f"trasse {args.command}: error: internal error ({type(exc).__name__}: {exc}); "
+              "run with TRASSE_DEBUG=1 for the traceback and please report it", file=sys.stderr)
+        return 1

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vehicle.errors import TrasseError
+from vehicle.errors import TrasseError, UsageError
 
 TRIGGER_MODES = ("always", "moving", "signal")
 SPEED_SOURCES = ("auto", "can", "gnss")
@@ -23,7 +23,7 @@ MATCH_METHODS = ("auto", "heading", "curvature", "coordinates")  # matcher.onlin
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
-class ConfigError(TrasseError):
+class ConfigError(UsageError):
     """The daemon configuration is invalid; the message names the file and the key."""
 
 
