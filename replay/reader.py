@@ -34,6 +34,7 @@ import io
 import os
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter
@@ -52,6 +53,11 @@ from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import CanFrame
 
 MAGIC = b"\x89MCAP0\r\n"
+#: what a payload decoder raises for a foreign or corrupt message (layout.UndecodablePayload
+#: is a ValueError; KeyError/TypeError from a generated class or a record's constructor)
+_UNDECODABLE = (ValueError, KeyError, TypeError)
+#: layout kinds that decode_message hands back as (topic, obj) without a record type
+_UNCHECKED_BY_DECODE = frozenset({"can_signals", "vehicle_signals", "truth_route"})
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END = 0x07, 0x02, 0x0F
 _RECORD_HEAD = struct.Struct("<BQ")
@@ -83,10 +89,21 @@ class FileReport:
     messages_lost: int = 0  # known losses (counted from indexes); unknown ones only in problems
     bytes_unreadable: int = 0
     problems: list[str] = field(default_factory=list)
+    #: topic -> messages skipped because their payload is not what the layout defines
+    undecodable: Counter[str] = field(default_factory=Counter)
+    first_undecodable: str = ""  # what was wrong with the first of them
 
     @property
     def damaged(self) -> bool:
-        return bool(self.problems)
+        return bool(self.problems) or bool(self.undecodable)
+
+    def skipped_line(self) -> str:
+        """One line: how many undecodable messages were skipped, per topic ("" if none)."""
+        if not self.undecodable:
+            return ""
+        per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(self.undecodable.items()))
+        return (f"{self.path}: skipped {self.undecodable.total()} undecodable messages "
+                f"({per_topic}); the first: {self.first_undecodable}")
 
 
 @dataclass
@@ -103,16 +120,25 @@ class ReplayReport:
     def damaged(self) -> bool:
         return any(f.damaged for f in self.files)
 
+    @property
+    def undecodable(self) -> int:
+        """Messages skipped in all files because their payload was foreign or corrupt."""
+        return sum(f.undecodable.total() for f in self.files)
+
     def summary(self) -> str:
         lines = []
         for f in self.files:
             if not f.damaged:
                 continue
-            lost = f"{f.messages_lost} messages lost" if f.messages_lost else "losses unknown"
-            lines.append(f"{f.path}: played {f.messages} messages; {f.chunks_lost} of "
-                         f"{f.chunks} chunks unreadable, {lost}, "
-                         f"{f.bytes_unreadable} bytes unreadable")
-            lines.extend(f"  {p}" for p in f.problems)
+            if f.problems:
+                lost = (f"{f.messages_lost} messages lost" if f.messages_lost
+                        else "losses unknown")
+                lines.append(f"{f.path}: played {f.messages} messages; {f.chunks_lost} of "
+                             f"{f.chunks} chunks unreadable, {lost}, "
+                             f"{f.bytes_unreadable} bytes unreadable")
+                lines.extend(f"  {p}" for p in f.problems)
+            if f.undecodable:
+                lines.append(f.skipped_line())
         return "\n".join(lines) if lines else "all files read completely"
 
 
@@ -370,6 +396,15 @@ class McapFile:
         self.report.problems.append(text)
         self.report.bytes_unreadable += unreadable
 
+    def _undecodable(self, topic: str, log_time: int, exc: Exception) -> None:
+        """Skip and count a message whose payload is foreign or corrupt; only the first is
+        described (a file of garbage must not make a report of a million lines)."""
+        report = self.report
+        if not report.undecodable:
+            report.first_undecodable = f"{topic} at log time {log_time}: {exc}"
+        report.undecodable[topic] += 1
+        report.messages_lost += 1
+
     # -------------------------------------------------------------- decoding
 
     def batches(self, wanted: Callable[[str], bool], start_ns: int | None = None,
@@ -551,9 +586,8 @@ class McapFile:
             try:
                 others.append((int(pos[k]), (t, topic, fn(data[off + 31:off + 9 + ln], t))))
                 decoded += 1
-            except (ValueError, KeyError, TypeError) as exc:
-                self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
-                self.report.messages_lost += 1
+            except _UNDECODABLE as exc:
+                self._undecodable(topic, t, exc)
         can = None
         if can_offs:
             can, fallback = self._can_columns(data, buf, can_at, log_time[:len(can_offs)],
@@ -565,9 +599,8 @@ class McapFile:
                 _kind, topic, bus = kinds[cid]
                 try:
                     frame = decode_can_payload(data[off + 31:off + 9 + ln], t, bus)
-                except (ValueError, KeyError, TypeError) as exc:
-                    self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
-                    self.report.messages_lost += 1
+                except _UNDECODABLE as exc:
+                    self._undecodable(topic, t, exc)
                     continue
                 others.append((int(pos[k]), (t, topic, frame)))
                 decoded += 1
@@ -710,10 +743,8 @@ class McapFile:
                         topic, fn = dec
                         try:
                             append((log_time, topic, fn(data[body + 22:end], log_time)))
-                        except (ValueError, KeyError, TypeError) as exc:
-                            self._problem(f"message on {topic} at log time {log_time} "
-                                          f"undecodable: {exc}")
-                            self.report.messages_lost += 1
+                        except _UNDECODABLE as exc:
+                            self._undecodable(topic, log_time, exc)
             elif op == OP_CHANNEL:
                 channel = Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
                 channels[channel.id] = channel
@@ -730,15 +761,26 @@ class McapFile:
         if not wanted(channel.topic):
             return None
         kind = layout.topic_kind(channel.topic)
-        if kind == "can" and channel.message_encoding == "protobuf":
+        encoding = channel.message_encoding
+        if kind == "can" and encoding == "protobuf":
             bus = (channel.metadata or {}).get("bus") or channel.topic.split("/")[2]
             return channel.topic, functools.partial(decode_can_payload, bus=bus)
-        if kind == "fix" and channel.message_encoding == "json":
+        if kind == "fix" and encoding == "json":
             return channel.topic, decode_fix_message
+        if kind != "other" and encoding != ("protobuf" if kind == "can" else "json"):
+            def foreign(data: bytes, t: int, encoding: str = encoding) -> object:
+                raise layout.UndecodablePayload(f"encoding {encoding!r} where the layout "
+                                                "defines another")
+
+            return channel.topic, foreign
+        checked = kind in _UNCHECKED_BY_DECODE
 
         def decode_other(data: bytes, t: int, channel: Channel = channel) -> object:
-            return decode_message(channel, Message(channel_id=channel.id, log_time=t, data=data,
-                                                  publish_time=t, sequence=0))
+            record = decode_message(channel, Message(channel_id=channel.id, log_time=t,
+                                                    data=data, publish_time=t, sequence=0))
+            if checked:  # decoded as (topic, obj): check obj against the layout's schema
+                layout.check_payload(kind, record[1])
+            return record
 
         return channel.topic, decode_other
 

@@ -29,6 +29,7 @@ from functools import cache
 from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import DecodeError
 
 from vehicle.records import (
     CanFrame,
@@ -50,6 +51,12 @@ TRUTH_ROUTE_TOPIC = "/truth/route"
 MATCH_POSITION_TOPIC = "/match/position"
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+class UndecodablePayload(ValueError):
+    """A message on a layout topic whose payload is not what the layout defines (foreign or
+    corrupt bytes, JSON of the wrong shape or types). Readers skip and count it: one bad
+    message is never the end of a run."""
 
 
 def stream_name(name: str) -> str:
@@ -180,7 +187,10 @@ def encode_can_frame(frame: CanFrame) -> bytes:
 
 
 def decode_can_frame(data: bytes, t_ns: int, bus: str) -> CanFrame:
-    msg = can_frame_message_class().FromString(data)
+    try:
+        msg = can_frame_message_class().FromString(data)
+    except DecodeError as exc:
+        raise UndecodablePayload(f"not a {CAN_FRAME_SCHEMA_NAME}: {exc}") from None
     payload = bytes(msg.data)
     return CanFrame(
         t_ns=t_ns,
@@ -307,6 +317,56 @@ SCHEMA_OF_KIND = {
 }
 
 
+_JSON_TYPES: dict[str, type | tuple[type, ...]] = {
+    "number": (int, float), "integer": int, "string": str, "boolean": bool, "object": dict,
+    "array": list, "null": type(None)}
+
+
+def _json_type_ok(value: object, types: tuple[str, ...]) -> bool:
+    for t in types:
+        if isinstance(value, bool) and t in ("number", "integer"):
+            continue  # JSON true is not a number, although Python's bool is an int
+        if isinstance(value, _JSON_TYPES[t]):
+            return True
+    return False
+
+
+def check_json(schema: dict[str, Any], value: object, where: str = "payload") -> None:
+    """Raise :class:`UndecodablePayload` unless ``value`` has the types, required keys and
+    item types of ``schema`` (one of :data:`JSON_SCHEMAS` or a part of one).
+
+    Only the keywords the layout's schemas use (``type``, ``properties``, ``required``,
+    ``additionalProperties``, ``items``), checked by hand: a full JSON Schema validator costs
+    tens of microseconds per message on the replay path, this a few."""
+    t = schema.get("type")
+    if t is not None:
+        types = (t,) if isinstance(t, str) else tuple(t)
+        if not _json_type_ok(value, types):
+            raise UndecodablePayload(f"{where}: expected {' or '.join(types)}, found "
+                                     f"{type(value).__name__}")
+    if isinstance(value, dict):
+        for key in schema.get("required", ()):
+            if key not in value:
+                raise UndecodablePayload(f"{where}: {key!r} missing")
+        props = schema.get("properties", {})
+        extra = schema.get("additionalProperties")
+        for key, v in value.items():
+            sub = props.get(key, extra)
+            if isinstance(sub, dict):
+                check_json(sub, v, f"{where}.{key}")
+    elif isinstance(value, list) and "items" in schema:
+        for k, v in enumerate(value):
+            check_json(schema["items"], v, f"{where}[{k}]")
+
+
+def check_payload(kind: str, obj: object) -> None:
+    """Check a decoded JSON message of a layout topic kind (see :func:`topic_kind`) against
+    its schema; kinds without a JSON schema pass."""
+    name = SCHEMA_OF_KIND.get(kind)
+    if name in JSON_SCHEMAS:
+        check_json(JSON_SCHEMAS[name], obj, name)
+
+
 @cache
 def json_schema_data(name: str) -> bytes:
     return json.dumps(JSON_SCHEMAS[name], separators=(",", ":")).encode()
@@ -365,12 +425,51 @@ def fix_to_json(fix: GnssFix) -> dict[str, Any]:
 _QUALITY_BY_VALUE = {int(q): q for q in FixQuality}
 
 
+#: the receiver fields of a fix: name -> the JSON types its value may have
+_GNSS_TYPES = {key: (sub["type"],) if isinstance(sub["type"], str) else tuple(sub["type"])
+               for key, sub in
+               JSON_SCHEMAS["foxglove.LocationFix"]["properties"]["gnss"]["properties"].items()}
+
+
+def _coordinate(obj: dict[str, Any], key: str) -> float:
+    value = obj[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not math.isfinite(value):
+        raise UndecodablePayload(f"foxglove.LocationFix.{key}: not a finite number: "
+                                 f"{value!r:.40}")
+    return value
+
+
 def fix_from_json(obj: dict[str, Any], t_ns: int) -> GnssFix:
+    """A fix from its ``foxglove.LocationFix`` JSON; :class:`UndecodablePayload` for anything
+    that is not one (foreign or corrupt messages: skipped and counted by the readers)."""
+    if not isinstance(obj, dict):
+        raise UndecodablePayload(f"foxglove.LocationFix: expected object, found "
+                                 f"{type(obj).__name__}")
+    try:
+        lat, lon = _coordinate(obj, "latitude"), _coordinate(obj, "longitude")
+    except KeyError as exc:
+        raise UndecodablePayload(f"foxglove.LocationFix: {exc} missing") from None
     g = obj.get("gnss", {})
+    if not isinstance(g, dict):
+        raise UndecodablePayload(f"foxglove.LocationFix.gnss: expected object, found "
+                                 f"{type(g).__name__}")
+    for key, value in g.items():
+        types = _GNSS_TYPES.get(key)
+        if types is not None and not _json_type_ok(value, types):
+            raise UndecodablePayload(f"foxglove.LocationFix.gnss.{key}: expected "
+                                     f"{' or '.join(types)}, found {type(value).__name__}")
+    frame_id = obj.get("frame_id", "")
+    if not isinstance(frame_id, str):
+        raise UndecodablePayload("foxglove.LocationFix.frame_id: expected string")
     value = g.get("quality", 1)
-    quality = _QUALITY_BY_VALUE[value] if value in _QUALITY_BY_VALUE else FixQuality(value)
+    try:
+        quality = _QUALITY_BY_VALUE[value] if value in _QUALITY_BY_VALUE else FixQuality(value)
+    except ValueError:
+        raise UndecodablePayload(f"foxglove.LocationFix.gnss.quality: unknown fix quality "
+                                 f"{value!r}") from None
     # positional: GnssFix's field order (keywords cost a third of the decode)
-    return GnssFix(t_ns, obj.get("frame_id", ""), obj["latitude"], obj["longitude"],
+    return GnssFix(t_ns, frame_id, lat, lon,
                    quality, g.get("utc_ns"),
                    g.get("utc_has_date", False), g.get("altitude_m"), g.get("satellites"),
                    g.get("hdop"), g.get("correction_age_s"), g.get("station_id"),
@@ -382,6 +481,7 @@ def diagnostic_to_json(d: Diagnostic) -> dict[str, Any]:
 
 
 def diagnostic_from_json(obj: dict[str, Any], t_ns: int) -> Diagnostic:
+    check_payload("diagnostic", obj)
     return Diagnostic(t_ns, obj["source"], obj["kind"], obj["message"], obj.get("detail", {}))
 
 
@@ -389,8 +489,16 @@ def truth_pose_to_json(pose: TruthPose) -> dict[str, Any]:
     return asdict(pose)
 
 
+def _from_json(cls: type, kind: str, obj: dict[str, Any]) -> Any:
+    check_payload(kind, obj)
+    try:
+        return cls(**obj)
+    except TypeError as exc:  # a key the record does not have
+        raise UndecodablePayload(f"{SCHEMA_OF_KIND[kind]}: {exc}") from None
+
+
 def truth_pose_from_json(obj: dict[str, Any], t_ns: int) -> TruthPose:
-    return TruthPose(**obj)
+    return _from_json(TruthPose, "truth_pose", obj)
 
 
 def match_to_json(m: MatchedPosition) -> dict[str, Any]:
@@ -398,8 +506,9 @@ def match_to_json(m: MatchedPosition) -> dict[str, Any]:
 
 
 def match_from_json(obj: dict[str, Any], t_ns: int) -> MatchedPosition:
-    return MatchedPosition(**obj)
+    return _from_json(MatchedPosition, "match", obj)
 
 
 def nmea_from_json(obj: dict[str, Any], t_ns: int, port: str) -> NmeaSentence:
+    check_payload("nmea", obj)
     return NmeaSentence(t_ns, port, obj["text"])
