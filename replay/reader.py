@@ -295,7 +295,10 @@ def _decompress(compression: str, data: bytes, size: int, partial: bool) -> byte
 class McapFile:
     """One MCAP file opened for fast, tolerant, time-ordered reading."""
 
-    def __init__(self, path: str | os.PathLike[str], report: FileReport | None = None) -> None:
+    def __init__(self, path: str | os.PathLike[str], report: FileReport | None = None,
+                 use_summary: bool = True) -> None:
+        """``use_summary=False`` walks the records even when the file has a summary (to
+        check a file against what its summary claims)."""
         self.path = Path(path)
         self.report = report if report is not None else FileReport(str(path))
         self.report.size_bytes = self.path.stat().st_size
@@ -307,7 +310,7 @@ class McapFile:
         self.channel_counts: dict[int, int] | None = None  # from the statistics, if any
         self._indexes: dict[int, dict[int, np.ndarray]] | bool | None = False
         with open(self.path, "rb") as f:
-            if not self._scan_summary(f):
+            if not (use_summary and self._scan_summary(f)):
                 self._scan_records(f)
         self.report.chunks = len(self.chunks)
 
@@ -404,6 +407,53 @@ class McapFile:
             report.first_undecodable = f"{topic} at log time {log_time}: {exc}"
         report.undecodable[topic] += 1
         report.messages_lost += 1
+
+    # -------------------------------------------------------------- counting
+
+    def message_counts(self) -> dict[int, list[int]]:
+        """Channel id -> [messages, first log time, last log time] of every readable message,
+        payloads not decoded (``trasse info --scan``); damage goes to the report."""
+        out: dict[int, list[int]] = {}
+        head = _MESSAGE_RECORD_HEAD.unpack_from
+
+        def count(data: bytes, where: str) -> None:
+            off, n = 0, len(data)
+            while off + 9 <= n:
+                if off + _MESSAGE_RECORD_HEAD.size <= n:
+                    op, ln, cid, _seq, log_time = head(data, off)
+                else:
+                    op, ln = _RECORD_HEAD.unpack_from(data, off)
+                end = off + 9 + ln
+                if end > n:
+                    break
+                if op == OP_MESSAGE and ln >= 22:
+                    c = out.get(cid)
+                    if c is None:
+                        out[cid] = [1, log_time, log_time]
+                    else:
+                        c[0] += 1
+                        c[1] = min(c[1], log_time)
+                        c[2] = max(c[2], log_time)
+                elif op == OP_CHANNEL:
+                    try:
+                        channel = Channel.read(ReadDataStream(io.BytesIO(data[off + 9:end])))
+                    except (struct.error, UnicodeDecodeError, ValueError, McapError):
+                        self._problem(f"{where}: unreadable channel record at byte {off}")
+                    else:
+                        self.channels[channel.id] = channel
+                off = end
+            if off != n:
+                self._problem(f"{where}: records cut off at byte {off} of {n}")
+
+        with open(self.path, "rb") as f:
+            for off, ln in self.loose:
+                f.seek(off)
+                count(f.read(ln), f"message at byte {off}")
+            for chunk in sorted(self.chunks, key=lambda c: c.offset):
+                data = self._chunk_data(f, chunk)
+                if data is not None:
+                    count(data, f"chunk at byte {chunk.offset}")
+        return out
 
     # -------------------------------------------------------------- decoding
 
@@ -709,7 +759,8 @@ class McapFile:
             if chunk.expected_messages:
                 self.report.messages_lost += chunk.expected_messages
             self.report.bytes_unreadable += chunk.length
-            self._problem(f"{where} unreadable ({exc}); skipped"
+            why = "cut short" if isinstance(exc, struct.error) else exc
+            self._problem(f"{where} unreadable ({why}); skipped"
                           + (f" {chunk.expected_messages} messages"
                              if chunk.expected_messages else ""))
             return None
