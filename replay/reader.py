@@ -28,10 +28,12 @@ afterwards what was lost, per file.
 from __future__ import annotations
 
 import bisect
+import errno
 import fnmatch
 import functools
 import io
 import os
+import stat
 import struct
 import zlib
 from collections import Counter
@@ -301,7 +303,12 @@ class McapFile:
         check a file against what its summary claims)."""
         self.path = Path(path)
         self.report = report if report is not None else FileReport(str(path))
-        self.report.size_bytes = self.path.stat().st_size
+        st = self.path.stat()
+        if not stat.S_ISREG(st.st_mode):  # opening a FIFO would block, a directory fail later
+            raise IsADirectoryError(errno.EISDIR, "is a directory", str(path)) \
+                if stat.S_ISDIR(st.st_mode) else \
+                OSError(errno.EINVAL, "not a regular file", str(path))
+        self.report.size_bytes = st.st_size
         self.channels: dict[int, Channel] = {}
         self.chunks: list[_ChunkRef] = []
         self.loose: list[tuple[int, int]] = []  # (offset, length) of messages outside chunks

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import stat
 import struct
 import sys
 import zlib
@@ -27,6 +25,7 @@ from mcap.summary import Summary
 
 from vehicle import layout
 from vehicle.errors import TrasseError
+from vehicle.input_file import check_input_file
 from vehicle.recording import RecordingMetadata
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -56,22 +55,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scan", action="store_true",
                         help="read every message: check every chunk's CRC and count the "
                              "messages instead of trusting the summary")
-
-
-def _check_file(path: Path) -> int:
-    """The file's size; one-line errors for what is not a regular, readable file."""
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise TrasseError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise TrasseError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise TrasseError(f"{path}: is a directory, not an MCAP file")
-    if not stat.S_ISREG(st.st_mode):
-        raise TrasseError(f"{path}: not a regular file (a device, pipe or socket); "
-                          "give an MCAP file")
-    return st.st_size
 
 
 def read_summary(f: IO[bytes], size: int) -> tuple[SeekingReader | None, str | None]:
@@ -195,7 +178,7 @@ def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str], int]:
 def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
     """Channels with message counts and time span, plus the trasse metadata, of one file;
     ``damaged`` says in one line what is wrong, or None."""
-    size = _check_file(path)
+    size = check_input_file(path, "recording (MCAP file)")
     with open(path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise TrasseError(f"{path}: not an MCAP file (no MCAP magic at the start)")

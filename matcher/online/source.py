@@ -15,7 +15,7 @@ from typing import Any
 
 from replay.reader import ReplayReport, iter_column_batches, iter_timed
 from vehicle.can_columns import ColumnBatch
-from vehicle.errors import TrasseError
+from vehicle.input_file import check_input_file
 from vehicle.profile import VehicleProfile, load_profile, parse_profile
 from vehicle.recording import read_metadata
 
@@ -47,8 +47,7 @@ class RecordingStream:
     def __init__(self, path: str | Path, report: ReplayReport | None = None,
                  topics: tuple[str, ...] = MATCHER_TOPICS) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise TrasseError(f"{self.path}: no such file")
+        check_input_file(self.path, "recording (MCAP file)")
         self.report = report
         self.topics = topics
         self._records: Iterator[object] | None = None

@@ -275,8 +275,8 @@ def _collect_signals(records: Iterable[object], out: dict[str, list[tuple[float,
     for r in records:
         if isinstance(r, SignalMessage):
             sig = r.obj.get("signals", {}) if isinstance(r.obj, dict) else {}
-            value = sig.get("yaw_rate_dps")
-            if value is not None:
+            value = sig.get("yaw_rate_dps") if isinstance(sig, dict) else None
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
                 out.setdefault(r.topic.split("/")[2], []).append(
                     (r.t_ns * 1e-9, math.radians(value)))
             continue
