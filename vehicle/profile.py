@@ -328,6 +328,9 @@ def load_profile(path: str | Path | None = None, *, check_dbc: bool = True) -> V
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProfileError(f"{path}: cannot read profile: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"{path}: not UTF-8 text (byte {exc.start}); TOML must be "
+                           "UTF-8") from None
     profile = _parse(str(path), text, path.resolve().parent)
     profile = VehicleProfile(profile.name, path, text, profile.geometry, profile.can,
                              profile.gnss)

@@ -43,6 +43,13 @@ def run(args: argparse.Namespace) -> int:
 
             RecordingTrigger(config.trigger, load_profile(config.recording.profile),
                              where=f"{config.path}: [trigger]")
+            if config.matcher.enabled and config.matcher.map is not None:
+                from matcher.roadmap import MapError, load_map
+
+                try:  # the map the matcher would load: a garbage map is a config error
+                    load_map(config.matcher.map, build_index=False)
+                except MapError as exc:
+                    raise ConfigError(f"{config.path}: [matcher].map: {exc}") from None
             print(f"{config.path}: OK")
             return 0
         from logger.daemon.service import Daemon

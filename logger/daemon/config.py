@@ -375,4 +375,7 @@ def load_config(path: str | os.PathLike[str]) -> DaemonConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read configuration: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); TOML must be "
+                          "UTF-8") from None
     return parse_config(text, path)

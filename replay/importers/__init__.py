@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from vehicle.errors import TrasseError
+from vehicle.input_file import check_input_file
 from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
@@ -34,6 +35,10 @@ IMPORTERS: dict[str, tuple[str, str]] = {
     "genivi": ("replay.importers.genivi", "GENIVI positioning log: .gvsl (v1) or v4 .log"),
     "kubicka": ("replay.importers.kubicka", "Kubicka et al. map-matching track (N.track)"),
 }
+
+
+#: formats whose source may be a folder rather than a file
+FOLDER_FORMATS = frozenset({"comma2k19", "kubicka"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,8 +112,11 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
     if fmt not in IMPORTERS:
         raise TrasseError(f"unknown import format {fmt!r}; known: {', '.join(IMPORTERS)}")
     source, output = Path(source), Path(output)
-    if not source.exists():
-        raise TrasseError(f"{source}: no such file or folder")
+    if fmt in FOLDER_FORMATS:
+        if not source.exists():
+            raise TrasseError(f"{source}: no such file or folder")
+    else:
+        check_input_file(source, f"{fmt} log file")
     options = options or ImportOptions(fmt)
     options.fmt = fmt
     module = importlib.import_module(IMPORTERS[fmt][0])
@@ -134,6 +142,15 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
                 result.start_ns = t
             if result.end_ns is None or t > result.end_ns:
                 result.end_ns = t
+        if not any(n for kind, n in result.counts.items() if kind != "diagnostics"):
+            # nothing but rejections: no recording to trust, so not a success
+            if source.is_file() and source.stat().st_size == 0:
+                why = "the file is empty"
+            elif result.problems:
+                why = f"{len(result.problems)} input problems, the first: {result.problems[0]}"
+            else:
+                why = (result.notes or ["nothing in it is a record"])[0]
+            raise TrasseError(f"{source}: no {fmt} data could be read ({why})")
     return result
 
 

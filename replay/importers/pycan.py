@@ -9,6 +9,8 @@ python-can numbers them; ``--bus`` overrides.
 
 from __future__ import annotations
 
+import struct
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -46,8 +48,10 @@ def read(source: Path, options: ImportOptions) -> Iterator[CanFrame | Diagnostic
                 yield rejected(last_t, source, None,
                                f"BLF truncated: {size} of {announced} bytes present; "
                                f"kept the {count} frames before the cut")
-    except (can.CanError, ValueError, IndexError, KeyError, EOFError, OSError,
-            can.io.blf.BLFParseError) as exc:
+    except (can.CanError, ValueError, IndexError, KeyError, EOFError, OSError, struct.error,
+            zlib.error, can.io.blf.BLFParseError) as exc:
         # python-can's readers cannot resume inside a file: keep what came before
+        # struct.error: the file ends inside a header (an empty or cut-off BLF)
+        why = "cut short" if isinstance(exc, struct.error) else exc
         yield rejected(last_t, source, None,
-                       f"{options.fmt.upper()} unreadable after {count} frames: {exc}")
+                       f"{options.fmt.upper()} unreadable after {count} frames: {why}")
