@@ -20,11 +20,13 @@ from pathlib import Path
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from vehicle.errors import RecordingError
+from vehicle.input_file import check_input_file
 
 _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
@@ -47,7 +49,36 @@ class RecoveryReport:
     complete: bool = False  # the input had its footer: nothing was missing
     lost_start_ns: int | None = None  # time span of the cut-off chunk, when readable
     lost_end_ns: int | None = None
+    #: messages seen in the readable part of the cut-off chunk (it held at least these)
+    cut_off_messages: int = 0
+    cut_off_length: int = 0  # the cut-off chunk's record length as its header declares it
+    #: messages of the damaged chunks, counted from the message indexes after them
+    damaged_messages: int = 0
+    damaged_spans: list[tuple[int, int]] = field(default_factory=list)  # their time spans
+    #: the input's own message count (its statistics, when the summary survived)
+    expected_messages: int | None = None
+    file_written_ns: int | None = None  # the input's modification time
     problems: list[str] = field(default_factory=list)
+
+    @property
+    def lost_messages(self) -> int:
+        """Messages known not to be saved: exact when the input's statistics survived,
+        else a lower bound (what the damaged chunks' indexes and the cut-off chunk show)."""
+        known = self.damaged_messages + self.cut_off_messages + self.orphaned_messages
+        if self.expected_messages is not None:
+            return max(known, self.expected_messages - self.messages)
+        return known
+
+    @property
+    def lost_exactly(self) -> bool:
+        """Whether :attr:`lost_messages` is the exact number (else: at least)."""
+        return self.expected_messages is not None or (
+            self.complete and not self.cut_off_messages and self.lost_start_ns is None)
+
+    @property
+    def nothing_lost(self) -> bool:
+        return (self.complete and not self.damaged_chunks and not self.orphaned_messages
+                and self.lost_messages == 0)
 
     @property
     def lost_bytes(self) -> int:
@@ -62,24 +93,56 @@ class RecoveryReport:
         return max(0.0, (self.lost_end_ns - (start or self.lost_end_ns)) / 1e9)
 
     def describe(self) -> str:
+        """The account for the user: what was saved, and what was not, as exactly as the
+        file allows (counts from indexes and statistics; "at least" where they are gone)."""
         span = ""
         if self.first_ns is not None and self.last_ns is not None:
             span = f", {(self.last_ns - self.first_ns) / 1e9:.3f} s of data"
         lines = [f"{self.source} -> {self.output}: recovered {self.messages} messages in "
                  f"{self.chunks} chunks{span}"]
-        if self.complete:
+        if self.nothing_lost:
             lines.append("the input was complete (footer present): nothing was lost")
-        else:
-            lost = f"lost: the last {self.lost_bytes} bytes (an unfinished record)"
-            if self.lost_seconds is not None:
-                lost += (f", a chunk with messages up to {self.lost_seconds:.3f} s after the "
-                         f"last recovered one")
-            lines.append(lost if self.lost_bytes else "lost: nothing but the missing summary")
+            return "\n".join(lines + self.problems)
+        if self.lost_messages:
+            how = "" if self.lost_exactly else "at least "
+            lines.append(f"NOT saved: {how}{self.lost_messages} messages")
         if self.damaged_chunks:
-            lines.append(f"skipped {self.damaged_chunks} damaged chunks")
+            spans = ""
+            if self.damaged_spans:
+                lo = min(a for a, _b in self.damaged_spans)
+                hi = max(b for _a, b in self.damaged_spans)
+                spans = (f" spanning {sum(b - a for a, b in self.damaged_spans) / 1e9:.3f} s "
+                         f"of recording (log times {lo} to {hi})")
+            held = (f" holding {self.damaged_messages} messages" if self.damaged_messages
+                    else " (message count unknown: their indexes are gone)")
+            lines.append(f"skipped {self.damaged_chunks} damaged chunks{held}{spans}")
         if self.orphaned_messages:
             lines.append(f"dropped {self.orphaned_messages} messages whose channel definition "
                          f"was in a damaged chunk")
+        if not self.complete:
+            if self.lost_end_ns is not None:
+                held = (f"at least {self.cut_off_messages} messages" if self.cut_off_messages
+                        else "messages (how many is unknown: the readable part holds no "
+                             "complete one)")
+                lines.append(
+                    f"lost: the cut-off last chunk ({self.lost_bytes} bytes in the file of "
+                    f"{self.cut_off_length}), which held {held} up to "
+                    f"{self.lost_seconds:.3f} s after the last recovered one")
+            elif self.lost_bytes:
+                lines.append(f"lost: the last {self.lost_bytes} bytes (an unfinished record)")
+            tail = ("not closed: anything its writer had not yet written when it stopped "
+                    "(for `trasse record`, at most its flush interval, 0.5 s by default) is "
+                    "not in the file and cannot be counted")
+            if self.file_written_ns is not None and self.last_ns is not None and \
+                    -1e9 <= self.file_written_ns - self.last_ns <= 3600e9:
+                # a live recording (host time is the wall clock): the gap is meaningful (the
+                # file system's clock is coarse, so the stamp may be a few ms early)
+                gap = max(0, self.file_written_ns - self.last_ns) / 1e9
+                tail += f"; the file was last written {gap:.3f} s after the last saved message"
+            lines.append(tail)
+        elif self.expected_messages is not None and self.lost_messages and \
+                not (self.damaged_chunks or self.orphaned_messages):
+            lines.append(f"the input's statistics count {self.expected_messages} messages")
         lines += self.problems
         return "\n".join(lines)
 
@@ -136,11 +199,12 @@ class _Copier:
 def recover(source: str | Path, output: str | Path) -> RecoveryReport:
     """Copy every complete chunk of ``source`` into a new, complete MCAP file ``output``."""
     source, output = Path(source), Path(output)
-    if not source.is_file():
-        raise RecordingError(f"{source}: no such file")
+    check_input_file(source, "recording (MCAP file)")
     if output.resolve() == source.resolve():
         raise RecordingError(f"{output}: the output must not be the damaged input itself")
-    report = RecoveryReport(source, output, file_bytes=source.stat().st_size)
+    st = source.stat()
+    report = RecoveryReport(source, output, file_bytes=st.st_size,
+                            file_written_ns=st.st_mtime_ns)
     with open(source, "rb") as f:
         if f.read(len(_MAGIC)) != _MAGIC:
             raise RecordingError(f"{source}: not an MCAP file (no MCAP magic at the start)")
@@ -166,9 +230,52 @@ def _read_record(f: io.BufferedReader, report: RecoveryReport) -> tuple[int, byt
     if len(body) < length:
         if opcode == Opcode.CHUNK and len(body) >= 16:
             report.lost_start_ns, report.lost_end_ns = struct.unpack_from("<QQ", body)
+            report.cut_off_messages = _cut_off_messages(body)
+            report.cut_off_length = _RECORD_HEAD.size + length
         return None
     report.good_bytes += _RECORD_HEAD.size + length
     return opcode, body
+
+
+def _expected_messages(f: io.BufferedReader) -> int | None:
+    """The input's own message count from its statistics, if its summary is readable."""
+    try:
+        f.seek(0)
+        summary = make_reader(f).get_summary()
+    except Exception:  # a damaged summary: the losses are then counted as far as possible
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    return summary.statistics.message_count
+
+
+def _cut_off_messages(body: bytes) -> int:
+    """Complete message records in the readable part of a cut-off chunk's body (it held at
+    least that many); 0 when its compression cannot be read incrementally."""
+    try:
+        _start, _end, _usize, _crc, clen = struct.unpack_from("<QQQII", body)
+        compression = body[32:32 + clen].decode()
+        data = body[32 + clen + 8:]
+        if compression == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        elif compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        elif compression:
+            return 0
+    except Exception:  # the readable part is itself unreadable: nothing can be counted
+        return 0
+    count = off = 0
+    while off + _RECORD_HEAD.size <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(data, off)
+        off += _RECORD_HEAD.size + length
+        if off > len(data):
+            break
+        count += opcode == Opcode.MESSAGE
+    return count
 
 
 def _read_header(f: io.BufferedReader, report: RecoveryReport) -> Header | None:
@@ -182,19 +289,30 @@ def _read_header(f: io.BufferedReader, report: RecoveryReport) -> Header | None:
 
 
 def _walk(f: io.BufferedReader, copier: _Copier, report: RecoveryReport) -> None:
+    after_damaged = False  # the message indexes that follow a damaged chunk count its loss
     while (record := _read_record(f, report)) is not None:
         opcode, body = record
         stream = ReadDataStream(io.BytesIO(body))
+        if opcode != Opcode.MESSAGE_INDEX:
+            after_damaged = False
         if opcode == Opcode.CHUNK:
             try:
                 records = breakup_chunk(Chunk.read(stream), validate_crc=True)
             except Exception as exc:  # CRC mismatch, bad compression, cut inside: skip it
                 report.damaged_chunks += 1
+                if len(body) >= 16:  # the chunk's own time span, in its fixed header
+                    report.damaged_spans.append(struct.unpack_from("<QQ", body))
+                why = "cut short" if isinstance(exc, struct.error) else exc
                 report.problems.append(f"chunk ending at byte {report.good_bytes} is "
-                                       f"damaged ({exc}); skipped")
+                                       f"damaged ({why}); skipped")
+                after_damaged = True
                 continue
             report.chunks += 1
             copier.records(records)
+        elif opcode == Opcode.MESSAGE_INDEX and after_damaged and len(body) >= 6:
+            # channel id u16, entries' byte length u32, then (log time, offset) u64 pairs
+            (size,) = struct.unpack_from("<I", body, 2)
+            report.damaged_messages += min(size, len(body) - 6) // 16
         elif opcode == Opcode.SCHEMA:
             copier.schema(Schema.read(stream))
         elif opcode == Opcode.CHANNEL:
@@ -211,5 +329,6 @@ def _walk(f: io.BufferedReader, copier: _Copier, report: RecoveryReport) -> None
         elif opcode == Opcode.DATA_END:
             report.complete = True  # the summary that follows is rebuilt by the writer
             report.good_bytes = report.file_bytes
+            report.expected_messages = _expected_messages(f)
             return
         # message indexes, chunk indexes, statistics: rebuilt by the writer
