@@ -324,6 +324,9 @@ def _parse(where: str, text: str, base: Path) -> VehicleProfile:
 def load_profile(path: str | Path | None = None, *, check_dbc: bool = True) -> VehicleProfile:
     """Load and validate a profile; ``None`` gives the bundled bench profile."""
     path = Path(path) if path is not None else BENCH_PROFILE
+    if path.exists() and not path.is_file() and not path.is_dir():  # reading a FIFO blocks
+        raise ProfileError(f"{path}: not a regular file (a pipe, device or socket); give a "
+                           "profile TOML file")
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:

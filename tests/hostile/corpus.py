@@ -214,3 +214,24 @@ def build(root: Path, good: Path, town: Path) -> dict[str, Path]:
     put("empty.nmea", b"")
     put("good_town.osm", town.read_bytes())
     return out
+
+
+def daemon_configs(files: dict[str, Path]) -> dict[str, bytes]:
+    """Daemon configurations: name -> TOML bytes (a garbage map, a map that is a directory,
+    a profile that is not UTF-8, a config that is not UTF-8, and a good one to compare)."""
+    base = '[recording]\noutput = "rec"\n{profile}[sources]\nnmea = ["/dev/ttyUSB0"]\n'
+
+    def config(matcher_map: Path | None = None, profile: Path | None = None) -> bytes:
+        text = base.format(profile=f'profile = "{profile}"\n' if profile else "")
+        if matcher_map is not None:
+            text += f'[matcher]\nenabled = true\nmap = "{matcher_map}"\n'
+        return text.encode()
+
+    return {
+        "daemon_good.toml": config(files["town.osm"]),
+        "daemon_garbage_map.toml": config(files["garbage_map.osm"]),
+        "daemon_random_pbf_map.toml": config(files["random_map.osm.pbf"]),
+        "daemon_empty_map.toml": config(files["empty_map.osm"]),
+        "daemon_non_utf8_profile.toml": config(profile=files["non_utf8_profile.toml"]),
+        "daemon_non_utf8.toml": NON_UTF8_TOML.replace(b"[geometry]", b"[recording]"),
+    }
