@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
@@ -30,6 +31,9 @@ from vehicle.input_file import check_input_file
 
 _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
+#: what mcap's record classes raise on garbage (a length field that lies, text not UTF-8)
+_RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError,
+                  KeyError, IndexError, TypeError)
 
 
 @dataclass
@@ -285,7 +289,27 @@ def _read_header(f: io.BufferedReader, report: RecoveryReport) -> Header | None:
         f.seek(len(_MAGIC))
         report.good_bytes = len(_MAGIC)
         return None
-    return Header.read(ReadDataStream(io.BytesIO(record[1])))
+    try:
+        return Header.read(ReadDataStream(io.BytesIO(record[1])))
+    except _RECORD_ERRORS:
+        report.problems.append("the header record is damaged; continuing without it")
+        return None
+
+
+def _copy_record(opcode: int, stream: ReadDataStream, length: int, copier: _Copier) -> None:
+    if opcode == Opcode.SCHEMA:
+        copier.schema(Schema.read(stream))
+    elif opcode == Opcode.CHANNEL:
+        copier.channel(Channel.read(stream))
+    elif opcode == Opcode.MESSAGE:
+        copier.message(Message.read(stream, length))
+    elif opcode == Opcode.METADATA:
+        meta = Metadata.read(stream)
+        copier.writer.add_metadata(meta.name, dict(meta.metadata))
+    elif opcode == Opcode.ATTACHMENT:
+        att = Attachment.read(stream)
+        copier.writer.add_attachment(att.create_time, att.log_time, att.name,
+                                     att.media_type, att.data)
 
 
 def _walk(f: io.BufferedReader, copier: _Copier, report: RecoveryReport) -> None:
@@ -307,25 +331,27 @@ def _walk(f: io.BufferedReader, copier: _Copier, report: RecoveryReport) -> None
                                        f"damaged ({why}); skipped")
                 after_damaged = True
                 continue
+            try:
+                copier.records(records)
+            except _RECORD_ERRORS:  # a chunk whose CRC was not written: records garbage
+                report.damaged_chunks += 1
+                report.problems.append(f"chunk ending at byte {report.good_bytes} holds "
+                                       "damaged records; kept those before the damage")
+                continue
             report.chunks += 1
-            copier.records(records)
         elif opcode == Opcode.MESSAGE_INDEX and after_damaged and len(body) >= 6:
             # channel id u16, entries' byte length u32, then (log time, offset) u64 pairs
             (size,) = struct.unpack_from("<I", body, 2)
             report.damaged_messages += min(size, len(body) - 6) // 16
-        elif opcode == Opcode.SCHEMA:
-            copier.schema(Schema.read(stream))
-        elif opcode == Opcode.CHANNEL:
-            copier.channel(Channel.read(stream))
-        elif opcode == Opcode.MESSAGE:
-            copier.message(Message.read(stream, len(body)))
-        elif opcode == Opcode.METADATA:
-            meta = Metadata.read(stream)
-            copier.writer.add_metadata(meta.name, dict(meta.metadata))
-        elif opcode == Opcode.ATTACHMENT:
-            att = Attachment.read(stream)
-            copier.writer.add_attachment(att.create_time, att.log_time, att.name,
-                                         att.media_type, att.data)
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.METADATA,
+                        Opcode.ATTACHMENT):
+            try:
+                _copy_record(opcode, stream, len(body), copier)
+            except _RECORD_ERRORS:  # a damaged record outside any chunk: skip it, go on
+                if opcode == Opcode.MESSAGE:
+                    report.damaged_messages += 1
+                report.problems.append(f"{Opcode(opcode).name.lower()} record ending at "
+                                       f"byte {report.good_bytes} is damaged; skipped")
         elif opcode == Opcode.DATA_END:
             report.complete = True  # the summary that follows is rebuilt by the writer
             report.good_bytes = report.file_bytes

@@ -47,7 +47,7 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Metadata
 
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
@@ -61,7 +61,9 @@ _UNDECODABLE = (ValueError, KeyError, TypeError)
 #: layout kinds that decode_message hands back as (topic, obj) without a record type
 _UNCHECKED_BY_DECODE = frozenset({"can_signals", "vehicle_signals", "truth_route"})
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END = 0x07, 0x02, 0x0F
+OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x07, 0x02, 0x0F, 0x0C
+#: what mcap's record classes raise on a garbage record (lengths that lie, text not UTF-8)
+_RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError)
 _RECORD_HEAD = struct.Struct("<BQ")
 # a message record's header and the fixed part of its body: opcode, length, channel id,
 # sequence, log time (publish time follows, then the payload at offset 31)
@@ -310,6 +312,7 @@ class McapFile:
                 OSError(errno.EINVAL, "not a regular file", str(path))
         self.report.size_bytes = st.st_size
         self.channels: dict[int, Channel] = {}
+        self.metadata: dict[str, dict[str, str]] = {}  # by name; only when scanned
         self.chunks: list[_ChunkRef] = []
         self.loose: list[tuple[int, int]] = []  # (offset, length) of messages outside chunks
         self.start_ns: int | None = None
@@ -379,14 +382,21 @@ class McapFile:
                 start, end, _usize, _crc, _clen = _CHUNK_HEAD.unpack(fixed)
                 self.chunks.append(_ChunkRef(off, 9 + available, start, end,
                                              truncated=available < ln))
-            elif op in (OP_CHANNEL, OP_SCHEMA, OP_MESSAGE):
+            elif op in (OP_CHANNEL, OP_SCHEMA, OP_MESSAGE, OP_METADATA):
                 content = f.read(available)
                 if available == ln:
-                    if op == OP_CHANNEL:
-                        channel = Channel.read(ReadDataStream(io.BytesIO(content)))
-                        self.channels[channel.id] = channel
-                    elif op == OP_MESSAGE:
-                        self.loose.append((off, 9 + ln))
+                    try:
+                        if op == OP_CHANNEL:
+                            channel = Channel.read(ReadDataStream(io.BytesIO(content)))
+                            self.channels[channel.id] = channel
+                        elif op == OP_METADATA:
+                            meta = Metadata.read(ReadDataStream(io.BytesIO(content)))
+                            self.metadata[meta.name] = dict(meta.metadata)
+                        elif op == OP_MESSAGE:
+                            self.loose.append((off, 9 + ln))
+                    except _RECORD_ERRORS:
+                        self._problem(f"unreadable record (opcode {op:#x}) at byte {off}; "
+                                      "skipped")
             elif op in (OP_DATA_END, OP_FOOTER):
                 return
             if available < ln:
@@ -405,6 +415,17 @@ class McapFile:
     def _problem(self, text: str, unreadable: int = 0) -> None:
         self.report.problems.append(text)
         self.report.bytes_unreadable += unreadable
+
+    def _channel(self, body: bytes) -> Channel | None:
+        """Register a channel record found in a chunk; None (reported) if it is garbage."""
+        try:
+            channel = Channel.read(ReadDataStream(io.BytesIO(body)))
+        except _RECORD_ERRORS:
+            self._problem("an unreadable channel record skipped (its messages are skipped as "
+                          "on an unknown channel)")
+            return None
+        self.channels[channel.id] = channel
+        return channel
 
     def _undecodable(self, topic: str, log_time: int, exc: Exception) -> None:
         """Skip and count a message whose payload is foreign or corrupt; only the first is
@@ -442,12 +463,7 @@ class McapFile:
                         c[1] = min(c[1], log_time)
                         c[2] = max(c[2], log_time)
                 elif op == OP_CHANNEL:
-                    try:
-                        channel = Channel.read(ReadDataStream(io.BytesIO(data[off + 9:end])))
-                    except (struct.error, UnicodeDecodeError, ValueError, McapError):
-                        self._problem(f"{where}: unreadable channel record at byte {off}")
-                    else:
-                        self.channels[channel.id] = channel
+                    self._channel(data[off + 9:end])
                 off = end
             if off != n:
                 self._problem(f"{where}: records cut off at byte {off} of {n}")
@@ -723,9 +739,9 @@ class McapFile:
                         else:
                             other_append(off)
             elif op == OP_CHANNEL:
-                channel = Channel.read(ReadDataStream(io.BytesIO(data[off + 9:end])))
-                self.channels[channel.id] = channel
-                kinds.pop(channel.id, None)
+                channel = self._channel(data[off + 9:end])
+                if channel is not None:
+                    kinds.pop(channel.id, None)
             off = end
         return len(can_offs) + len(other_offs) - found, off
 
@@ -779,7 +795,6 @@ class McapFile:
         head = _RECORD_HEAD.unpack_from
         record_and_message_head = _MESSAGE_RECORD_HEAD.unpack_from  # one call, not two
         append = out.append
-        channels = self.channels
         before = len(out)
         off = 0
         n = len(data)
@@ -804,9 +819,9 @@ class McapFile:
                         except _UNDECODABLE as exc:
                             self._undecodable(topic, log_time, exc)
             elif op == OP_CHANNEL:
-                channel = Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
-                channels[channel.id] = channel
-                decoders.pop(channel.id, None)
+                channel = self._channel(data[body:end])
+                if channel is not None:
+                    decoders.pop(channel.id, None)
             off = end
         self.report.messages += len(out) - before
         return off == n

@@ -157,13 +157,15 @@ def _add(channels: dict[str, dict[str, Any]], topic: str, n: int, start: int, en
     c["end_ns"] = max(c["end_ns"], end)
 
 
-def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str], int]:
+def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str],
+                              RecordingMetadata | None]:
     """Every message counted by walking the records (the tolerant replay reader's walk)."""
     from replay.reader import FileReport, McapFile  # only when the messages must be read
 
     report = FileReport(str(path))
     mf = McapFile(path, report, use_summary=False)
     counts = mf.message_counts()
+    meta = mf.metadata.get(layout.METADATA_NAME)
     channels: dict[str, dict[str, Any]] = {}
     for cid, (n, first, last) in counts.items():
         channel = mf.channels.get(cid)
@@ -172,7 +174,11 @@ def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str], int]:
     total = sum(c[0] for c in counts.values())
     start = min((c[1] for c in counts.values()), default=0)
     end = max((c[2] for c in counts.values()), default=0)
-    return channels, total, start, end, list(report.problems), report.chunks_lost
+    try:
+        metadata = RecordingMetadata.from_mcap(meta) if meta is not None else None
+    except (KeyError, ValueError, TypeError):  # damaged metadata: nothing to show
+        metadata = None
+    return channels, total, start, end, list(report.problems), metadata
 
 
 def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
@@ -191,7 +197,7 @@ def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
         channels, total, start, end = _from_summary(summary)
         source = "summary"
     else:
-        channels, total, start, end, problems, _lost = _scan(path)
+        channels, total, start, end, problems, scanned_meta = _scan(path)
         source = "scan"
         expected = summary.statistics.message_count if summary and summary.statistics else None
         if expected is not None and expected != total:
@@ -201,10 +207,7 @@ def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
         if problems:
             damaged = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more problems"
                                                  if len(problems) > 3 else "")
-        if meta is None:
-            from vehicle.recording import read_metadata
-
-            meta = read_metadata(path)
+        meta = meta or scanned_meta
     chunks = summary.chunk_indexes if summary is not None else []
     return {
         "file": str(path),
