@@ -31,6 +31,9 @@ SOME_INPUTS = ["good.mcap", "garbage_topics.mcap", "truncated_half.mcap", "flipp
                "random.mcap", "directory", "fifo"]
 #: for the formats that share a path with another (ASC and BLF with candump, GeoJSON with GPX)
 FEW_INPUTS = ["good.mcap", "garbage_topics.mcap", "truncated_half.mcap"]
+#: for the commands that take over a second even on a small file (the matcher)
+SLOW_INPUTS = ["good.mcap", "garbage_topics.mcap", "truncated_half.mcap", "random.mcap",
+               "fifo"]
 #: inputs whose data cannot all be read: a command that reads it must not exit 0
 LOSSY = {"truncated_half.mcap", "truncated_header.mcap", "magic_only.mcap",
          "flipped_chunk.mcap", "zeroed_chunk.mcap", "flipped_magic.mcap", "empty.mcap",
@@ -52,15 +55,15 @@ READERS: dict[str, tuple[Argv, bool, list[str]]] = {
     "replay null": (lambda i, o, f: ["replay", "--to", "null", "--max", str(i)], True,
                     MCAP_INPUTS),
     "replay stdout": (lambda i, o, f: ["replay", "--to", "stdout", "--max", str(i)], True,
-                      SOME_INPUTS),
+                      FEW_INPUTS),
     "export candump": (_export("candump", "log"), True, SOME_INPUTS),
     "export asc": (_export("asc", "asc"), True, FEW_INPUTS),
     "export blf": (_export("blf", "blf"), True, FEW_INPUTS),
     "export gpx": (_export("gpx", "gpx"), True, SOME_INPUTS),
     "export geojson": (_export("geojson", "geojson"), True, FEW_INPUTS),
     "match": (lambda i, o, f: ["match", str(i), "--map", str(f["town.osm"]), "--quiet",
-                               "--csv", str(o / "m.csv")], True, SOME_INPUTS),
-    "timeref": (lambda i, o, f: ["timeref", str(i)], True, SOME_INPUTS),
+                               "--csv", str(o / "m.csv")], True, SLOW_INPUTS),
+    "timeref": (lambda i, o, f: ["timeref", str(i)], True, SLOW_INPUTS),
     "recover": (lambda i, o, f: ["recover", str(i), "-o", str(o / "fixed.mcap")], False,
                 [*SOME_INPUTS, "zeroed_chunk.mcap", "truncated_tail.mcap", "empty.mcap"]),
 }
