@@ -16,7 +16,8 @@ from operator import itemgetter
 
 from replay.reader import ReplayReport, iter_batches
 from replay.scheduler import Controls, Scheduler, ScheduleStats, realtime_priority
-from replay.sinks import Sink
+from replay.sinks import McapSink, Sink
+from vehicle import layout
 
 
 @dataclass
@@ -143,6 +144,10 @@ class Player:
                 if controls.quitting:
                     break
             stats.report = report
+            if report.damaged and last_t is not None and isinstance(self.sink, McapSink):
+                # a recording written from damaged input keeps the account of what was lost
+                for diag in report.diagnostics(last_t):
+                    send(layout.DIAGNOSTICS_TOPIC, diag, last_t)
             if controls.quitting:
                 stats.quit_early = True
                 break

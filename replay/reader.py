@@ -52,7 +52,7 @@ from mcap.records import Channel, Message, Metadata
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle.recording import decode_fix_message, decode_message
-from vehicle.records import CanFrame
+from vehicle.records import CanFrame, Diagnostic
 
 MAGIC = b"\x89MCAP0\r\n"
 #: what a payload decoder raises for a foreign or corrupt message (layout.UndecodablePayload
@@ -128,6 +128,22 @@ class ReplayReport:
     def undecodable(self) -> int:
         """Messages skipped in all files because their payload was foreign or corrupt."""
         return sum(f.undecodable.total() for f in self.files)
+
+    def diagnostics(self, t_ns: int) -> list[Diagnostic]:
+        """One ``/diagnostics`` record per damaged file (stamped ``t_ns``, e.g. the last time
+        read), for commands that write a recording: what was skipped stays with the data."""
+        out = []
+        for f in self.files:
+            if not f.damaged:
+                continue
+            message = f.skipped_line() or f"{f.path}: {'; '.join(f.problems[:3])}"
+            out.append(Diagnostic(t_ns, f"input:{Path(f.path).name}", "input_damaged",
+                                  message, {"file": f.path, "messages_read": f.messages,
+                                            "messages_lost": f.messages_lost,
+                                            "chunks_lost": f.chunks_lost,
+                                            "undecodable": dict(f.undecodable),
+                                            "problems": f.problems[:20]}))
+        return out
 
     def summary(self) -> str:
         lines = []

@@ -429,12 +429,18 @@ _QUALITY_BY_VALUE = {int(q): q for q in FixQuality}
 _GNSS_TYPES = {key: (sub["type"],) if isinstance(sub["type"], str) else tuple(sub["type"])
                for key, sub in
                JSON_SCHEMAS["foxglove.LocationFix"]["properties"]["gnss"]["properties"].items()}
+_PYTHON_TYPES = {"number": (int, float), "integer": (int,), "string": (str,),
+                 "boolean": (bool,), "null": (type(None),)}
+#: the same as exact Python types (``type(v) in``: a bool is no number, and it is a quarter of
+#: the cost of isinstance checks on the replay path, a fix every 0.1 s at 10 Hz)
+_GNSS_PYTHON_TYPES = {key: frozenset(t for name in types for t in _PYTHON_TYPES[name])
+                      for key, types in _GNSS_TYPES.items()}
+_NUMBER_TYPES = frozenset((int, float))
 
 
 def _coordinate(obj: dict[str, Any], key: str) -> float:
     value = obj[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-            not math.isfinite(value):
+    if type(value) not in _NUMBER_TYPES or not math.isfinite(value):
         raise UndecodablePayload(f"foxglove.LocationFix.{key}: not a finite number: "
                                  f"{value!r:.40}")
     return value
@@ -454,13 +460,14 @@ def fix_from_json(obj: dict[str, Any], t_ns: int) -> GnssFix:
     if not isinstance(g, dict):
         raise UndecodablePayload(f"foxglove.LocationFix.gnss: expected object, found "
                                  f"{type(g).__name__}")
+    allowed = _GNSS_PYTHON_TYPES
     for key, value in g.items():
-        types = _GNSS_TYPES.get(key)
-        if types is not None and not _json_type_ok(value, types):
+        if key in allowed and type(value) not in allowed[key]:
             raise UndecodablePayload(f"foxglove.LocationFix.gnss.{key}: expected "
-                                     f"{' or '.join(types)}, found {type(value).__name__}")
+                                     f"{' or '.join(_GNSS_TYPES[key])}, found "
+                                     f"{type(value).__name__}")
     frame_id = obj.get("frame_id", "")
-    if not isinstance(frame_id, str):
+    if type(frame_id) is not str:
         raise UndecodablePayload("foxglove.LocationFix.frame_id: expected string")
     value = g.get("quality", 1)
     try:

@@ -75,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = match_records(iter_recording(args.file, report), net, profile, config, sinks,
                                 progress)
+        for diag in report.diagnostics(span[1] if span is not None else 0):
+            for sink in sinks:  # the outputs keep the account of what was skipped
+                sink.diagnostic(diag)
     finally:
         for sink in sinks:
             sink.close()

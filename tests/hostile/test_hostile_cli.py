@@ -217,3 +217,33 @@ def test_configuration_errors_are_exit_2_and_maps_exit_1(hostile, tmp_path, args
     check_contract(proc, named, {status})
     assert snapshot([hostile["good.mcap"].parent]) == before
     assert not (tmp_path / "rec.mcap").exists()
+
+
+# --------------------------------------------------------------------------- the account
+
+
+def _diagnostics(path: Path) -> list[dict]:
+    import json
+
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [json.loads(m.data) for _s, _c, m in
+                make_reader(f).iter_messages(topics=["/diagnostics"])]
+
+
+@pytest.mark.parametrize("command", ["replay", "match"])
+def test_a_recording_written_from_damaged_input_says_what_was_skipped(hostile, tmp_path,
+                                                                      command):
+    out = tmp_path / "out.mcap"
+    src = hostile["garbage_topics.mcap"]
+    args = (["replay", "--max", str(src), "--to", f"mcap:{out}"] if command == "replay" else
+            ["match", str(src), "--map", str(hostile["town.osm"]), "--quiet", "-o", str(out)])
+    proc = run_trasse(args)
+    check_contract(proc, src.name, {1})
+    [diag] = [d for d in _diagnostics(out) if d["kind"] == "input_damaged"]
+    assert diag["detail"]["file"] == str(src)
+    # every garbage message on the topics the command reads, counted per topic
+    counted = diag["detail"]["undecodable"]
+    assert counted["/can/chassis/raw"] == counted["/gnss/gps/fix"] == 40
+    assert f"skipped {sum(counted.values())} undecodable messages" in diag["message"]
