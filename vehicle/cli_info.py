@@ -20,7 +20,6 @@ from typing import IO, Any
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
-from mcap.records import Statistics
 from mcap.summary import Summary
 
 from vehicle import layout
@@ -36,6 +35,7 @@ _CHUNK_HEAD = struct.Struct("<BQQQQII")
 #: their texts reaches the user, who learns that the summary is damaged and what was done
 #: a closed file whose writer chose not to write a summary: read in full, but not damage
 NO_SUMMARY = "the writer wrote no summary section"
+NO_STATISTICS = "the summary has no statistics"
 _SUMMARY_ERRORS = (McapError, ValueError, struct.error, EOFError, AssertionError, KeyError,
                    IndexError, UnicodeDecodeError, OSError)
 
@@ -85,6 +85,8 @@ def read_summary(f: IO[bytes], size: int) -> tuple[SeekingReader | None, str | N
         return None, "the summary section is unreadable (damaged)"
     if summary is None:
         return None, NO_SUMMARY
+    if summary.statistics is None:
+        return None, NO_STATISTICS
     for ci in summary.chunk_indexes:  # one small read per chunk: truncated or overwritten?
         end = ci.chunk_start_offset + ci.chunk_length
         if ci.chunk_start_offset < len(MAGIC) or end > summary_start:
@@ -128,7 +130,7 @@ def _metadata(reader: SeekingReader | None) -> RecordingMetadata | None:
 
 def _from_summary(summary: Summary) -> tuple[dict[str, Any], int, int, int]:
     """Per-topic counts and spans (chunk-bounded), total, start, end from the summary."""
-    stats = summary.statistics or Statistics(0, 0, 0, 0, 0, 0, 0, 0, {})
+    stats = summary.statistics  # read_summary returns only summaries that have them
     spans: dict[int, list[int]] = {}
     for ci in summary.chunk_indexes:
         for cid in ci.message_index_offsets:
@@ -202,7 +204,7 @@ def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
         expected = summary.statistics.message_count if summary and summary.statistics else None
         if expected is not None and expected != total:
             problems.insert(0, f"the summary counts {expected} messages, {total} are readable")
-        if why is not None and why != NO_SUMMARY:
+        if why is not None and why not in (NO_SUMMARY, NO_STATISTICS):
             problems.insert(0, why)
         if problems:
             damaged = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more problems"
@@ -240,7 +242,8 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(info))
             continue
-        how = ("from its summary" if info["read_from"] == "summary"
+        how = ("from its summary (chunks not read: --scan checks them)"
+               if info["read_from"] == "summary"
                else f"by reading every message ({info['summary_missing']})"
                if info["summary_missing"] else "by reading every message")
         print(f"{info['file']}: {info['messages']} messages over {info['duration_s']:.3f} s, "
