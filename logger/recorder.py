@@ -113,6 +113,7 @@ class Recorder:
                 "file_index": str(index),
                 "can_sources": "\n".join(s.spec.text for s in self.can_sources),
                 "nmea_sources": "\n".join(s.spec.text for s in self.serial_sources),
+                "flush_interval_s": str(self.flush_interval_s),  # bounds a kill's loss
             },
         )
 

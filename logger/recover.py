@@ -13,6 +13,7 @@ saying where it was; record parsing itself is mcap's (``mcap.records``).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import struct
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from vehicle import layout
 from vehicle.errors import RecordingError
 from vehicle.input_file import check_input_file
 
@@ -62,6 +64,7 @@ class RecoveryReport:
     #: the input's own message count (its statistics, when the summary survived)
     expected_messages: int | None = None
     file_written_ns: int | None = None  # the input's modification time
+    flush_interval_s: float | None = None  # the logger's, from the recording's metadata
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -134,9 +137,12 @@ class RecoveryReport:
                     f"{self.lost_seconds:.3f} s after the last recovered one")
             elif self.lost_bytes:
                 lines.append(f"lost: the last {self.lost_bytes} bytes (an unfinished record)")
+            bound = (f"this recording's logger flushed every {self.flush_interval_s:.3f} s, "
+                     "so at most that much"
+                     if self.flush_interval_s is not None else
+                     "for `trasse record`, at most its flush interval, 0.5 s by default")
             tail = ("not closed: anything its writer had not yet written when it stopped "
-                    "(for `trasse record`, at most its flush interval, 0.5 s by default) is "
-                    "not in the file and cannot be counted")
+                    f"({bound}) is not in the file and cannot be counted")
             if self.file_written_ns is not None and self.last_ns is not None and \
                     -1e9 <= self.file_written_ns - self.last_ns <= 3600e9:
                 # a live recording (host time is the wall clock): the gap is meaningful (the
@@ -306,6 +312,9 @@ def _copy_record(opcode: int, stream: ReadDataStream, length: int, copier: _Copi
     elif opcode == Opcode.METADATA:
         meta = Metadata.read(stream)
         copier.writer.add_metadata(meta.name, dict(meta.metadata))
+        if meta.name == layout.METADATA_NAME and "flush_interval_s" in meta.metadata:
+            with contextlib.suppress(ValueError):  # the logger's own promise, if it made one
+                copier.report.flush_interval_s = float(meta.metadata["flush_interval_s"])
     elif opcode == Opcode.ATTACHMENT:
         att = Attachment.read(stream)
         copier.writer.add_attachment(att.create_time, att.log_time, att.name,

@@ -93,6 +93,10 @@ def test_kill_9_recover_reports_a_loss_of_at_most_half_a_second(private_netns, t
     assert f"recovered {report.messages} messages" in cli.stderr
     assert "nothing was lost" not in cli.stderr
     assert "not closed" in cli.stderr and "cannot be counted" in cli.stderr
+    # the bound it reports is the logger's own flush interval, stored in the recording
+    assert report.flush_interval_s == 0.5
+    assert "flushed every 0.500 s, so at most that much" in cli.stderr
+    assert lost_s <= report.flush_interval_s
     gap = re.search(r"last written (\d+\.\d+) s after the last saved message", cli.stderr)
     assert gap is not None, cli.stderr
     assert float(gap.group(1)) <= 0.5
