@@ -4,12 +4,18 @@ A daemon that starts with a half-understood configuration records the wrong thin
 so every key is checked at start (and again on SIGHUP, where a bad file keeps the old
 configuration running): unknown keys and sections are errors (typos), every error names the
 file and the key (``daemon.toml: [retention].min_free_bytes: must be an integer ≥ 0``).
-Relative paths are relative to the configuration file. ``example.toml`` documents every key.
+Relative paths are relative to the configuration file's directory and are never resolved
+through symlinks: the daemon acts on the path as written (and refuses to follow a link where it
+creates a file), so a link someone plants later cannot redirect it. Run as root, the daemon
+also refuses a configuration or vehicle profile that group or others could write
+(:func:`check_trusted_file`): whoever can edit the file decides what a root process writes
+where. ``example.toml`` documents every key.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +26,12 @@ from vehicle.errors import TrasseError, UsageError
 TRIGGER_MODES = ("always", "moving", "signal")
 SPEED_SOURCES = ("auto", "can", "gnss")
 MATCH_METHODS = ("auto", "heading", "curvature", "coordinates")  # matcher.online.engine.METHODS
+#: the project's own matcher engines, by name (``logger.daemon.matching.ENGINES`` builds them):
+#: a fixed table, so a configuration can never make the daemon import and run other code
+MATCH_ENGINES = ("online",)
+#: umask of the daemon's files unless ``[recording].umask`` says otherwise: recordings and
+#: match outputs tell where the car was, so they are owner-only (files 0600, directories 0700)
+DEFAULT_UMASK = 0o077
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
@@ -27,16 +39,22 @@ class ConfigError(UsageError):
     """The daemon configuration is invalid; the message names the file and the key."""
 
 
+SYSTEM_RUNTIME_DIR = Path("/run/trasse")  # the unit's RuntimeDirectory=trasse
+
+
 def default_runtime_dir() -> Path:
     """Where the status socket lives when the configuration does not say.
 
     systemd's ``RuntimeDirectory=`` sets ``$RUNTIME_DIRECTORY``; a login session has
-    ``$XDG_RUNTIME_DIR``; otherwise a per-user directory under /tmp.
+    ``$XDG_RUNTIME_DIR``; root has /run/trasse; anyone else a per-user directory under /tmp
+    (which the daemon only uses when it is its own and private, see ``private_dir``).
     """
     if os.environ.get("RUNTIME_DIRECTORY"):
         return Path(os.environ["RUNTIME_DIRECTORY"].split(":")[0])
     if os.environ.get("XDG_RUNTIME_DIR"):
         return Path(os.environ["XDG_RUNTIME_DIR"]) / "trasse"
+    if os.geteuid() == 0:
+        return SYSTEM_RUNTIME_DIR
     return Path(f"/tmp/trasse-{os.getuid()}")
 
 
@@ -44,14 +62,117 @@ def default_status_socket() -> Path:
     return default_runtime_dir() / "status.sock"
 
 
-def find_status_socket() -> Path:
-    """The socket ``trasse status`` asks when not told: the first that exists of this
-    process's default, the systemd unit's ``/run/trasse/status.sock`` and the per-user ones."""
-    candidates = [default_status_socket(), Path("/run/trasse/status.sock")]
+def status_socket_candidates() -> list[Path]:
+    """Where ``trasse status`` looks, in order: directories only their owner can create come
+    first, and a /tmp path (which any local user could create first) only after
+    /run/trasse."""
+    candidates = []
+    if os.environ.get("RUNTIME_DIRECTORY"):
+        candidates.append(Path(os.environ["RUNTIME_DIRECTORY"].split(":")[0]) / "status.sock")
     if os.environ.get("XDG_RUNTIME_DIR"):
         candidates.append(Path(os.environ["XDG_RUNTIME_DIR"]) / "trasse" / "status.sock")
+    candidates.append(SYSTEM_RUNTIME_DIR / "status.sock")
     candidates.append(Path(f"/tmp/trasse-{os.getuid()}") / "status.sock")
-    return next((p for p in candidates if p.exists()), candidates[0])
+    return candidates
+
+
+def _own_private_dir(directory: Path) -> bool:
+    try:
+        st = os.lstat(directory)
+    except OSError:
+        return False
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o077
+
+
+def find_status_socket() -> Path:
+    """The socket ``trasse status`` asks when not told: the first that exists of
+    :func:`status_socket_candidates`; the /tmp one only in a private directory of our own."""
+    for path in status_socket_candidates():
+        if path.parent.parent == Path("/tmp") and not _own_private_dir(path.parent):
+            continue  # someone else's /tmp/trasse-UID: not ours, whatever it holds
+        if path.exists():
+            return path
+    return SYSTEM_RUNTIME_DIR / "status.sock"
+
+
+def check_trusted_file(path: Path, what: str, st: os.stat_result | None = None, *,
+                       euid: int | None = None) -> None:
+    """Refuse, when running as root, a file that someone other than root could change.
+
+    Whoever can write the daemon's configuration or vehicle profile decides what a root
+    process writes where, so (as OpenSSH's StrictModes and sudo do for theirs) the file must
+    belong to root and be writable by nobody else, and so must every directory above it
+    (a sticky directory such as /tmp counts as safe: nobody else can rename our file in it).
+    ``st`` is the ``fstat`` of the file already opened (no swap between check and read);
+    ``euid`` is injectable for tests.
+    """
+    euid = os.geteuid() if euid is None else euid
+    if euid != 0:
+        return  # an unprivileged daemon can only hurt its own user
+    st = st if st is not None else os.stat(path)
+    if st.st_uid != 0:
+        raise ConfigError(f"{path}: {what} belongs to uid {st.st_uid}; running as root, the "
+                          "daemon only reads one owned by root (chown root)")
+    if st.st_mode & 0o022:
+        raise ConfigError(f"{path}: {what} has mode {stat.S_IMODE(st.st_mode):04o}, writable by "
+                          "group or others; running as root the daemon refuses it "
+                          f"(chmod go-w {path})")
+    for directory in Path(os.path.realpath(path)).parents:
+        try:
+            dst = os.stat(directory)
+        except OSError:
+            continue
+        if dst.st_uid != 0 or (dst.st_mode & 0o022 and not dst.st_mode & stat.S_ISVTX):
+            raise ConfigError(f"{path}: {what} is in {directory}, which someone other than "
+                              "root can change (owner uid "
+                              f"{dst.st_uid}, mode {stat.S_IMODE(dst.st_mode):04o}); running "
+                              "as root the daemon refuses it")
+
+
+def _read_trusted(path: Path, what: str, error: type[Exception]) -> bytes:
+    """A file's bytes, opened once and checked (:func:`check_trusted_file`) on the open file,
+    so it cannot be swapped between the check and the read."""
+    try:
+        with open(path, "rb") as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise error(f"{path}: {what} is not a regular file")
+            check_trusted_file(path, what, st)
+            return f.read()
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    except ConfigError as exc:
+        if isinstance(exc, error):
+            raise
+        raise error(str(exc)) from None
+
+
+def read_trusted_text(path: Path, what: str, error: type[Exception] = ConfigError) -> str:
+    """A configuration file's text (see :func:`_read_trusted`), decoded as UTF-8; every
+    failure is one ``error`` naming the file."""
+    data = _read_trusted(path, what, error)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: {what} is not UTF-8 text (byte {exc.start}: "
+                    f"{data[exc.start:exc.start + 1]!r})") from None
+
+
+def load_trusted_profile(path: Path | None) -> Any:
+    """The vehicle profile (and its DBC) checked as the configuration is, then loaded.
+
+    ``None``: the bundled bench profile (part of the installation, not checked).
+    """
+    from vehicle.errors import ProfileError
+    from vehicle.profile import load_profile
+
+    if path is None:
+        return load_profile(None)
+    read_trusted_text(path, "vehicle profile", ProfileError)
+    profile = load_profile(path)
+    if profile.can is not None and os.geteuid() == 0:
+        _read_trusted(Path(profile.can.dbc_path), "DBC of the vehicle profile", ProfileError)
+    return profile
 
 
 @dataclass(frozen=True)
@@ -61,6 +182,7 @@ class RecordingConfig:
     rotate_bytes: int | None
     rotate_seconds: float | None
     flush_interval_s: float
+    umask: int = DEFAULT_UMASK  # of every file and directory the daemon creates
 
 
 @dataclass(frozen=True)
@@ -101,8 +223,10 @@ class MatcherConfig:
     enabled: bool = False
     map: Path | None = None
     method: str = "auto"
+    window_m: float = 300.0  # EngineConfig.window_m, ``trasse match --window``
+    lane_offset_m: float = 1.75  # EngineConfig.lane_offset_m, ``trasse match --lane-offset``
     queue_size: int = 2000
-    engine: str | None = None  # "module:callable" building the engine; None: the default
+    engine: str = "online"  # one of MATCH_ENGINES
 
 
 @dataclass(frozen=True)
@@ -188,11 +312,28 @@ class _Table:
         return value
 
     def path(self, key: str, default: Any = None) -> Path | None:
-        """A path; relative ones are taken from the configuration file's directory."""
+        """A path; relative ones are taken from the configuration file's directory.
+
+        Made absolute and normalised by spelling only, never resolved: resolving would follow
+        a symlink that sits where the daemon creates a file (the pty link, a socket, a file it
+        appends to) and make it act on the link's target.
+        """
         value = self.string(key, default, allow_empty=True)
         if not value:
             return None
-        return (self.base / Path(value).expanduser()).resolve()
+        return Path(os.path.normpath(self.base / Path(value).expanduser()))
+
+    def umask(self, key: str, default: int) -> int:
+        """An octal umask, as a TOML octal integer (``0o027``) or a string (``"0027"``)."""
+        value = self._get(key, default)
+        if isinstance(value, str) and value and all(c in "01234567" for c in value):
+            value = int(value, 8)
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0o777:
+            raise self.err(key, f'must be an octal umask such as "0077" or "0027", not {value!r}')
+        if value & 0o022 != 0o022:
+            raise self.err(key, f"{value:04o} would let group or others write the recordings; "
+                           "it must mask 022 (e.g. \"0077\", or \"0027\" for a reading group)")
+        return value
 
     def strings(self, key: str) -> tuple[str, ...]:
         value = self._get(key, [])
@@ -250,7 +391,7 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from None
-    base = path.resolve().parent
+    base = Path(os.path.abspath(path)).parent  # the directory as named, links not followed
     known = ("recording", "sources", "retention", "trigger", "status", "matcher", "outputs",
              "log", "service")
     for name in data:
@@ -274,6 +415,7 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
     recording = RecordingConfig(
         output=output, profile=profile, rotate_bytes=rotate_bytes, rotate_seconds=rotate_seconds,
         flush_interval_s=t.number("flush_interval_s", 0.5, lo=0, strict_lo=True, hi=60),
+        umask=t.umask("umask", DEFAULT_UMASK),
     )
     if rotate_bytes is not None and rotate_bytes < 1024:
         raise t.err("rotate_bytes", f"must be ≥ 1024 (or 0 for no size limit), not {rotate_bytes}")
@@ -335,12 +477,13 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         raise t.err("map", "is required when enabled = true (an OSM file or Kubicka folder)")
     if enabled and not map_path.exists():
         raise t.err("map", f"not found: {map_path}")
-    engine = t.string("engine", None)
-    if engine is not None and ":" not in engine:
-        raise t.err("engine", f"must be module:callable, not {engine!r}")
     matcher = MatcherConfig(
         enabled=enabled, map=map_path, method=t.string("method", "auto", MATCH_METHODS),
-        queue_size=t.integer("queue_size", 2000, lo=1), engine=engine,
+        # the profile fit needs 3 × its ±30 m local-fit window of samples (§3)
+        window_m=t.number("window_m", 300.0, lo=100.0, hi=5000.0),
+        lane_offset_m=t.number("lane_offset_m", 1.75, lo=-10.0, hi=10.0),
+        queue_size=t.integer("queue_size", 2000, lo=1),
+        engine=t.string("engine", "online", MATCH_ENGINES),
     )
     t.finish()
 
@@ -369,10 +512,6 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
 
 
 def load_config(path: str | os.PathLike[str]) -> DaemonConfig:
-    """Read and validate the configuration file at ``path``."""
+    """Read (UTF-8, and as root only a file nobody else can write) and validate ``path``."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read configuration: {exc.strerror or exc}") from None
-    return parse_config(text, path)
+    return parse_config(read_trusted_text(path, "configuration"), path)

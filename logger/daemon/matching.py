@@ -10,10 +10,11 @@ e.g. rejected fixes) to ``on_output`` (the daemon writes them to ``/match/positi
 and counted; after ``MAX_CONSECUTIVE_ERRORS`` in a row the engine is rebuilt (with a growing
 pause), and the recording goes on regardless.
 
-The engine interface is deliberately small, so the matcher of issue 8 (``matcher/``) or any
-other can be plugged in by ``[matcher].engine = "module:callable"``::
+The engine interface is deliberately small; ``[matcher].engine`` names one of the project's
+own engines in :data:`ENGINES` (a fixed table: a configuration file that could name any
+``module:callable`` would let whoever edits it run code as the daemon's user)::
 
-    factory(map_path: Path, method: str, profile: VehicleProfile) -> engine
+    factory(config: MatcherConfig, profile: VehicleProfile | None) -> engine
     engine.feed(record) -> Iterable[MatchedPosition | Diagnostic]  # CanFrame or GnssFix
     engine.close() -> None                             # optional
 """
@@ -21,13 +22,11 @@ other can be plugged in by ``[matcher].engine = "module:callable"``::
 from __future__ import annotations
 
 import contextlib
-import importlib
 import logging
 import queue
 import threading
 import time
 from collections.abc import Callable, Iterable
-from pathlib import Path
 from typing import Any, Protocol
 
 from logger.daemon.config import MatcherConfig
@@ -37,7 +36,6 @@ from vehicle.records import CanFrame, Diagnostic, GnssFix, MatchedPosition
 
 log = logging.getLogger("trasse.matcher")
 
-DEFAULT_ENGINE = "logger.daemon.matching:online_engine"
 MAX_CONSECUTIVE_ERRORS = 10
 MAX_RESTART_PAUSE_S = 60.0
 _STOP = object()
@@ -47,17 +45,7 @@ class MatcherEngine(Protocol):
     def feed(self, record: object) -> Iterable[MatchedPosition | Diagnostic]: ...
 
 
-EngineFactory = Callable[[Path | None, str, VehicleProfile | None], MatcherEngine]
-
-
-def resolve_factory(spec: str) -> EngineFactory:
-    """``"package.module:callable"`` → the callable."""
-    module_name, _, name = spec.partition(":")
-    module = importlib.import_module(module_name)
-    try:
-        return getattr(module, name)
-    except AttributeError:
-        raise ImportError(f"{module_name} has no {name!r}") from None
+EngineFactory = Callable[[MatcherConfig, VehicleProfile | None], MatcherEngine]
 
 
 class OnlineEngine:
@@ -70,18 +58,18 @@ class OnlineEngine:
     with the positions and cleared, so they cannot pile up over weeks.
     """
 
-    def __init__(self, map_path: Path | None, method: str, profile: VehicleProfile | None
-                 ) -> None:
-        from matcher.online.engine import EngineConfig, OnlineMatcher
+    def __init__(self, config: MatcherConfig, profile: VehicleProfile | None) -> None:
+        from matcher.online.engine import OnlineMatcher
         from matcher.online.inputs import MeasurementDecoder
         from matcher.roadmap import load_map
 
-        if map_path is None:
+        if config.map is None:
             raise ValueError("the online matcher needs [matcher].map")
         t0 = time.perf_counter()
-        self.net = load_map(map_path)
-        log.info("matcher: map %s loaded in %.1f s", map_path, time.perf_counter() - t0)
-        self.engine = OnlineMatcher(self.net, EngineConfig(method=method))
+        self.net = load_map(config.map)
+        log.info("matcher: map %s loaded in %.1f s", config.map, time.perf_counter() - t0)
+        self.engine_config = engine_config(config)
+        self.engine = OnlineMatcher(self.net, self.engine_config)
         self.decoder = MeasurementDecoder(profile)
 
     def feed(self, record: object) -> list[MatchedPosition | Diagnostic]:
@@ -95,10 +83,17 @@ class OnlineEngine:
         return out
 
 
-def online_engine(map_path: Path | None, method: str, profile: VehicleProfile | None
-                  ) -> MatcherEngine:
-    """Default ``[matcher].engine``: :class:`OnlineEngine`."""
-    return OnlineEngine(map_path, method, profile)
+def engine_config(config: MatcherConfig) -> Any:
+    """The matcher settings ``trasse match`` takes as flags, from ``[matcher]``: the same
+    engine with the same numbers, whether it runs on a file or in the car."""
+    from matcher.online.engine import EngineConfig
+
+    return EngineConfig(method=config.method, window_m=config.window_m,
+                        lane_offset_m=config.lane_offset_m)
+
+
+#: ``[matcher].engine`` → factory; its keys are exactly ``config.MATCH_ENGINES`` (tested)
+ENGINES: dict[str, EngineFactory] = {"online": OnlineEngine}
 
 
 class MatcherWorker:
@@ -150,8 +145,7 @@ class MatcherWorker:
     # ---------------------------------------------------------------- worker thread
 
     def _build(self) -> MatcherEngine:
-        factory = resolve_factory(self.config.engine or DEFAULT_ENGINE)
-        return factory(self.config.map, self.config.method, self.profile)
+        return ENGINES[self.config.engine](self.config, self.profile)
 
     def _run(self) -> None:
         pause = 1.0
@@ -239,7 +233,9 @@ class MatcherWorker:
     def status(self) -> dict[str, Any]:
         last = self.last_position
         return {
-            "enabled": True, "state": self.state, "method": self.config.method,
+            "enabled": True, "state": self.state, "engine": self.config.engine,
+            "method": self.config.method, "window_m": self.config.window_m,
+            "lane_offset_m": self.config.lane_offset_m,
             "map": str(self.config.map) if self.config.map else None,
             "fed": self.fed, "matched": self.matched, "diagnostics": self.diagnostics,
             "dropped": self.dropped,

@@ -2,18 +2,22 @@
 
 * **NMEA on a pseudo-terminal**: navigation programs and gpsd read a serial port, so the
   daemon opens a pty and points a symlink (``[outputs].nmea_pty``) at its slave side; it
-  writes GGA + RMC for every matched epoch (``gpsd -n /run/trasse/gnss-matched``; a reader
-  running as another user needs the link in a directory it may enter, and the pty's group
-  ``tty`` mode 0620 to allow it, so run it as the daemon's user or root). GGA fix
+  writes GGA + RMC for every matched epoch (``gpsd -n /run/trasse/gnss-matched``). The link
+  is made only in a directory of the daemon's own that nobody else may write (created 0700;
+  an existing one may be 0750 so a reader in the daemon's group can enter it), and it never
+  replaces anything but a symlink. GGA fix
   quality is 1 (GPS) when the matcher has decided the road and 6 (estimated) while it has
   not; RMC's mode indicator says the same (A / E).
 * **JSON lines**: one :func:`vehicle.layout.match_to_json` object per line, to every client
   of a Unix socket (``[outputs].json_socket``, owner-only like the status socket) and/or
-  appended to a file (``[outputs].json_file``).
+  appended to a file (``[outputs].json_file``, opened with ``O_NOFOLLOW`` and refused unless
+  it is a plain file of our own with no other hard link: a link planted there cannot make
+  the daemon append to someone else's file).
 
 Neither may slow the daemon down: writes never block; a reader that falls behind loses the
 oldest data (pty: unread input is flushed; socket: a client whose backlog exceeds a bound is
-disconnected), and every loss is counted in the status.
+disconnected), and every loss is counted in the status. An output that cannot be opened is
+logged and left off; the others run.
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ import contextlib
 import json
 import logging
 import os
+import secrets
 import socket
+import stat
 import termios
 import threading
 import tty
@@ -35,12 +41,17 @@ import pynmea2
 from logger.daemon.config import OutputsConfig
 from logger.daemon.status_server import private_dir, remove_stale_socket
 from vehicle import layout
+from vehicle.errors import TrasseError
 from vehicle.records import MatchedPosition
 
 log = logging.getLogger("trasse.outputs")
 
 MAX_CLIENT_BACKLOG_BYTES = 256 * 1024
 MPS_PER_KNOT = 1852.0 / 3600.0
+
+
+class OutputError(TrasseError):
+    """An output cannot be created safely (a planted link, a foreign file, a shared folder)."""
 
 
 def _degrees_minutes(value: float, width: int) -> str:
@@ -82,16 +93,31 @@ class NmeaPty:
         tty.setraw(self._slave)
         os.set_blocking(self.master, False)
         self.slave_name = os.ttyname(self._slave)
-        if not link.parent.exists():
-            private_dir(link.parent)  # an existing directory is the user's choice (gpsd's user)
-        tmp = link.with_name(f".{link.name}.{os.getpid()}")
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        tmp.symlink_to(self.slave_name)
-        os.replace(tmp, link)  # atomic: a reader never sees the link missing
+        try:
+            self._make_link()
+        except BaseException:
+            self.close()
+            raise
         self.sentences = 0
         self.flushed = 0
         self._last: MatchedPosition | None = None
+
+    def _make_link(self) -> None:
+        link = self.link
+        private_dir(link.parent, group_may_read=True)
+        with contextlib.suppress(FileNotFoundError):
+            if not stat.S_ISLNK(os.lstat(link).st_mode):
+                raise OutputError(f"{link} exists and is not a symlink; not replacing it")
+        # symlink() never follows or reuses an existing name, rename() replaces the link
+        # itself, not what it points to; atomic: a reader never sees the link missing
+        tmp = link.with_name(f".{link.name}.{os.getpid()}.{secrets.token_hex(4)}")
+        os.symlink(self.slave_name, tmp)
+        try:
+            os.replace(tmp, link)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
 
     def _speed(self, match: MatchedPosition) -> float | None:
         last, self._last = self._last, match
@@ -196,7 +222,23 @@ class JsonLineFile:
     def __init__(self, path: Path) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(path, "ab")  # noqa: SIM115 - closed in close()
+        flags = (os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+                 | os.O_NONBLOCK)  # non-blocking: a FIFO planted there must not hang us
+        try:
+            fd = os.open(path, flags, 0o666)  # the umask makes it 0600 by default
+        except OSError as exc:
+            if os.path.islink(path):
+                raise OutputError(f"{path} is a symlink; the daemon does not follow it") from None
+            raise OutputError(f"{path}: cannot open: {exc.strerror or exc}") from None
+        st = os.fstat(fd)
+        problem = ("is not a regular file" if not stat.S_ISREG(st.st_mode) else
+                   f"belongs to uid {st.st_uid}, not to us" if st.st_uid != os.geteuid() else
+                   "has another hard link" if st.st_nlink != 1 else None)
+        if problem:
+            os.close(fd)
+            raise OutputError(f"{path} {problem}; not appending to it")
+        os.set_blocking(fd, True)
+        self._file: IO[bytes] = os.fdopen(fd, "ab")
         self.lines = 0
 
     def publish(self, line: bytes) -> None:
@@ -217,14 +259,27 @@ class MatchOutputs:
     the supervisor polls and reads the status."""
 
     def __init__(self, config: OutputsConfig) -> None:
-        self._nmea = NmeaPty(config.nmea_pty, config.nmea_talker) if config.nmea_pty else None
-        self._sinks: list[JsonLineSocket | JsonLineFile] = []
-        if config.json_socket:
-            self._sinks.append(JsonLineSocket(config.json_socket))
-        if config.json_file:
-            self._sinks.append(JsonLineFile(config.json_file))
         self.errors = 0
+        self.failed: dict[str, str] = {}  # output key -> why it could not be opened
         self._lock = threading.Lock()
+        self._nmea = self._open("nmea_pty", lambda p: NmeaPty(p, config.nmea_talker),
+                                config.nmea_pty)
+        self._sinks: list[JsonLineSocket | JsonLineFile] = [
+            sink for sink in (self._open("json_socket", JsonLineSocket, config.json_socket),
+                              self._open("json_file", JsonLineFile, config.json_file))
+            if sink is not None]
+
+    def _open(self, key: str, make: Any, path: Path | None) -> Any:
+        if path is None:
+            return None
+        try:
+            return make(path)
+        except (TrasseError, OSError) as exc:
+            message = str(exc) if isinstance(exc, TrasseError) else f"{path}: {exc}"
+            self.failed[key] = message
+            self.errors += 1
+            log.error("output [outputs].%s off: %s", key, message)
+            return None
 
     def publish(self, match: MatchedPosition) -> None:
         line = json.dumps(layout.match_to_json(match), separators=(",", ":")).encode() + b"\n"
@@ -262,6 +317,8 @@ class MatchOutputs:
 
     def _status(self) -> dict[str, Any]:
         out: dict[str, Any] = {"errors": self.errors}
+        if self.failed:
+            out["failed"] = dict(self.failed)
         if self._nmea is not None:
             out["nmea_pty"] = self._nmea.status()
         for sink in self._sinks:

@@ -18,6 +18,14 @@ hook (its thread, every record) does only cheap work and can never raise into th
 Matched positions are written to ``/match/position`` of a companion file ``<recording>.match
 .mcap`` beside each recording (the recorder's API has no way to inject records into its own
 file; replay merges the pair by host time).
+
+The host is protected from the daemon's own files, as gpsd and systemd services are: the
+process umask (``[recording].umask``, default 077) makes every recording, companion and
+output owner-only; the recording directory must be one nobody else can write (so nobody can
+plant a link where the next file will be created); the companion is created with
+``O_EXCL | O_NOFOLLOW``; retention never deletes a file of the current drive. A SIGHUP with
+any bad file, or a failure while applying it, is logged and the daemon runs on: it never
+exits 1 on a reload (systemd would restart it), and stops only on SIGTERM/SIGINT.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import contextlib
 import logging
 import os
 import signal
+import stat
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -35,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from logger.daemon import journal
-from logger.daemon.config import DaemonConfig, load_config
+from logger.daemon.config import ConfigError, DaemonConfig, load_config, load_trusted_profile
 from logger.daemon.matching import MatcherWorker
 from logger.daemon.outputs import MatchOutputs
 from logger.daemon.retention import Retention
@@ -43,7 +52,7 @@ from logger.daemon.status_server import StatusServer
 from logger.daemon.systemd import Notifier, watchdog_interval_s
 from logger.daemon.triggers import RecordingTrigger, trim_recording
 from vehicle.errors import TrasseError
-from vehicle.profile import VehicleProfile, load_profile
+from vehicle.profile import VehicleProfile
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import Diagnostic, MatchedPosition
 
@@ -56,6 +65,27 @@ MAX_HEALTHY_BACKLOG = 200_000
 STATUS_NOTE_INTERVAL_S = 10.0
 MATCH_SUFFIX = ".match.mcap"
 NEVER_BYTES = 1 << 62  # a size limit no file reaches
+#: a file the daemon creates beside the recordings: new (never an existing file) and never
+#: through a symlink someone planted where it is about to be created
+NEW_FILE_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+
+
+def check_recording_dir(directory: Path, where: str) -> None:
+    """Refuse a recording directory that someone else could write: they could plant a link
+    where the next file or companion is created, or swap a closed recording retention deletes.
+    The directory itself may be a symlink (e.g. to a data partition): that is the
+    configuration's choice, made by its owner."""
+    st = os.stat(directory)
+    if not stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"{where}: [recording].output: {directory} is not a directory")
+    if st.st_uid not in (os.geteuid(), 0) or st.st_mode & 0o022:
+        raise ConfigError(
+            f"{where}: [recording].output: {directory} (owner uid {st.st_uid}, mode "
+            f"{stat.S_IMODE(st.st_mode):04o}) can be written by someone other than the daemon's "
+            "user; give it a directory of its own (chmod go-w)")
+    if not os.access(directory, os.W_OK):
+        raise TrasseError(f"{where}: [recording].output: {directory} is not writable by this "
+                          "user")
 
 
 class MatchFile:
@@ -65,6 +95,7 @@ class MatchFile:
         self._profile = profile
         self._lock = threading.Lock()
         self._writer: RecordingWriter | None = None
+        self._stream: Any = None  # the file the writer writes (opened here, closed here)
         self._target: Path | None = None  # companion of the recorder's current file
         self.path: Path | None = None  # the file open now, if any
         self.written = 0
@@ -87,18 +118,35 @@ class MatchFile:
             if self._writer is None:
                 if self._target is None:
                     return
-                metadata = RecordingMetadata(vehicle_profile=self._profile.text,
-                                             vehicle_profile_name=self._profile.name,
-                                             source="matcher")
-                self._writer = RecordingWriter(self._target, metadata)
-                self.path = self._target
+                self._open_locked(self._target)
             self._writer.write(record)
             self.written += 1
 
+    def _open_locked(self, target: Path) -> None:
+        metadata = RecordingMetadata(vehicle_profile=self._profile.text,
+                                     vehicle_profile_name=self._profile.name, source="matcher")
+        try:
+            fd = os.open(target, NEW_FILE_FLAGS, 0o666)  # the umask makes it 0600 by default
+        except FileExistsError:
+            self._target = None  # never replace a file that is there, whatever it is
+            raise TrasseError(f"{target} exists already; matched positions of this file are "
+                              "not written") from None
+        self._stream = os.fdopen(fd, "wb")
+        try:
+            self._writer = RecordingWriter(self._stream, metadata)
+        except BaseException:
+            self._stream.close()
+            raise
+        self.path = target
+
     def _close_locked(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-        self._writer, self.path = None, None
+        try:
+            if self._writer is not None:
+                self._writer.close()
+        finally:
+            if self._stream is not None:
+                self._stream.close()
+            self._writer, self._stream, self.path = None, None, None
 
     def close(self) -> None:
         with self._lock:
@@ -137,6 +185,11 @@ class Daemon:
         self._trigger_was_active = False
         self._rotation_from: str | None = None
         self._pre_roll: dict[str, int] = {}  # idle file -> keep from this host time (pre_s)
+        # The current drive: its files are never deleted by retention. A drive begins when the
+        # daemon starts recording (mode "always": the daemon's run) or when the trigger's
+        # condition begins; it stays protected until the next one begins.
+        self._drive: set[str] = set()
+        self._drive_open = config.trigger.mode == "always"
         self._trimmer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trim")
         self._watchdog_s = watchdog_interval_s() if config.watchdog else None
 
@@ -144,6 +197,7 @@ class Daemon:
 
     def run(self) -> int:
         """Start, supervise until SIGTERM/SIGINT, stop with every file finalised; exit code."""
+        os.umask(self.config.recording.umask)  # before the first file or directory
         self._install_signal_handlers()
         try:
             self._start()
@@ -165,16 +219,14 @@ class Daemon:
 
     def _start(self) -> None:
         c = self.config
-        self._profile = load_profile(c.recording.profile)
+        self._profile = load_trusted_profile(c.recording.profile)
         self._trigger = RecordingTrigger(c.trigger, self._profile, where=f"{c.path}: [trigger]")
         c.recording.output.mkdir(parents=True, exist_ok=True)
-        if not os.access(c.recording.output, os.W_OK):
-            raise TrasseError(f"{c.path}: [recording].output: {c.recording.output} is not "
-                              "writable by this user")
+        check_recording_dir(c.recording.output, str(c.path))
         self._retention = Retention(c.retention, c.recording.output)
         self._retention.enforce()  # make room before the first byte
         self._status_server = StatusServer(c.status.socket, self.status, c.status.listen)
-        self._start_matcher(c)
+        self._start_matcher_or_log(c)
         self._start_recorder(c)
         self.state = "running"
         self._tick()
@@ -214,6 +266,15 @@ class Daemon:
         self._match_file = MatchFile(self._profile)
         self._match_file.follow(self._current_file)
         self._matcher = MatcherWorker(c.matcher, self._profile, self._on_match_output)
+
+    def _start_matcher_or_log(self, c: DaemonConfig) -> None:
+        """The matcher is a bonus: when it cannot start, the recording goes on without it."""
+        try:
+            self._start_matcher(c)
+        except (TrasseError, OSError) as exc:
+            self._stop_matcher()
+            self.matcher_error = f"cannot start: {exc}"
+            log.error("matcher and outputs off: %s (recording continues)", exc)
 
     def _stop_matcher(self) -> None:
         matcher, self._matcher = self._matcher, None
@@ -289,10 +350,8 @@ class Daemon:
         self._apply_trigger()
         if now >= self._next_retention and self._retention is not None:
             self._next_retention = now + self.config.retention.check_interval_s
-            open_files = [self._current_file,
-                          self._match_file.path if self._match_file else None]
             try:
-                self._retention.enforce(open_files)
+                self._retention.enforce(self._protected_files())
             except OSError as exc:
                 log.error("retention check failed: %s", exc)
         if self._outputs is not None:
@@ -344,7 +403,7 @@ class Daemon:
         self._stop_recorder()
         if self._retention is not None:
             with contextlib.suppress(OSError):
-                self._retention.enforce()
+                self._retention.enforce(self._protected_files())
         try:
             self._start_recorder(self.config)
             self._restart_pause_s = 1.0
@@ -356,6 +415,14 @@ class Daemon:
         self._restart_pause_s = min(2 * self._restart_pause_s, 60.0)
         self.recorder_restarts += 1
 
+    def _protected_files(self) -> list[str]:
+        """What retention must never delete: the open files and every file of the current
+        drive (with their companions), e.g. the file a full disk just sealed."""
+        files = {self._current_file, *self._drive}
+        if self._match_file is not None and self._match_file.path is not None:
+            files.add(str(self._match_file.path))
+        return [str(p) for f in files if f for p in (f, MatchFile.companion(f))]
+
     def _follow_files(self, status: dict[str, Any], final: bool = False) -> None:
         """Notice files the recorder closed (rotation, new_file, stop)."""
         current = status.get("current_file")
@@ -365,6 +432,10 @@ class Daemon:
             files, (list, tuple)) else []
         if self._current_file and self._current_file != current:
             closed.append(self._current_file)
+        if self._drive_open:
+            self._drive.update(closed)
+            if current:
+                self._drive.add(current)
         for path in closed:
             if path != current and path not in self._closed_seen:
                 self._closed_seen.add(path)
@@ -411,6 +482,9 @@ class Daemon:
             why = "condition holds" if active else f"lapsed for {trigger.config.hold_s} s"
             log.info("trigger: %s, starting a new file", why)
             self._rotation_from = self._current_file
+            if active:  # a new drive: the file open now (its pre-roll) and those to come
+                self._drive = {self._current_file} if self._current_file else set()
+            self._drive_open = active
             if active and self._current_file and trigger.activated_t_ns is not None:
                 self._pre_roll[self._current_file] = (trigger.activated_t_ns
                                                       - int(trigger.config.pre_s * 1e9))
@@ -429,35 +503,48 @@ class Daemon:
     # ------------------------------------------------------------------ SIGHUP
 
     def _reload(self) -> None:
+        """SIGHUP. Whatever is wrong with the new files (syntax, a key, an encoding, a profile
+        or DBC, a file others may write), the running configuration stays; whatever fails
+        while applying a valid one is logged, and the daemon records on. It never exits here."""
         log.info("SIGHUP: re-reading %s", self.config.path)
         try:
             new = load_config(self.config.path)
-            profile = load_profile(new.recording.profile)
+            profile = load_trusted_profile(new.recording.profile)
             trigger = RecordingTrigger(new.trigger, profile, where=f"{new.path}: [trigger]")
-        except TrasseError as exc:
-            log.error("reload refused, the running configuration stays: %s", exc)
-            self.notifier.status(f"reload refused: {exc}")
+        except Exception as exc:  # any bad file: refused, never the end of the daemon
+            why = str(exc) if isinstance(exc, TrasseError) else f"{type(exc).__name__}: {exc}"
+            log.error("reload refused, the running configuration stays: %s", why)
+            self.notifier.status(f"reload refused: {why}")
             return
         self.notifier.reloading()
         self.state = "reloading"
+        try:
+            self._apply(new, profile, trigger)
+        except Exception:
+            log.exception("reload: applying the new configuration failed part-way; the "
+                          "daemon runs on (the recorder is restarted if it is down)")
+        self.reloads += 1
+        self.state = "running"
+        self._tick()
+        self.notifier.ready(self._summary())
+        log.info("configuration reloaded; new file started")
+
+    def _apply(self, new: DaemonConfig, profile: VehicleProfile, trigger: RecordingTrigger
+               ) -> None:
         old, self.config = self.config, new
+        os.umask(new.recording.umask)
         journal.set_level(new.log_level)
         self._watchdog_s = watchdog_interval_s() if new.watchdog else None
-        retention = Retention(new.retention, new.recording.output)
-        if self._retention is not None:
-            retention.deleted_total = self._retention.deleted_total
-            retention.freed_total = self._retention.freed_total
-        self._retention = retention
-        self._next_retention = 0.0
-        if new.status != old.status:
-            self._restart_status_server(old)
         recorder_changed = (new.recording != old.recording or new.sources != old.sources
                             or profile.text != self._profile.text)
         matcher_changed = (new.matcher != old.matcher or new.outputs != old.outputs
                            or profile.text != self._profile.text)
         if new.trigger != old.trigger or profile.text != self._profile.text:
             self._trigger, self._trigger_was_active = trigger, False
+            self._drive_open = new.trigger.mode == "always"
         self._profile = profile
+        if new.status != old.status:
+            self._restart_status_server(old)
         if matcher_changed:
             self._stop_matcher()
         if recorder_changed:
@@ -465,29 +552,27 @@ class Daemon:
             self._stop_recorder()
             try:
                 new.recording.output.mkdir(parents=True, exist_ok=True)
+                check_recording_dir(new.recording.output, str(new.path))
                 self._start_recorder(new)
             except (TrasseError, OSError) as exc:
                 log.error("recorder cannot start with the new settings (%s); recording on "
                           "with the previous [recording] and [sources]", exc)
                 self.config = replace(new, recording=old.recording, sources=old.sources)
+                os.umask(old.recording.umask)
                 self._start_recorder(self.config)
         else:
             try:
                 self._recorder.new_file()
             except Exception:
                 log.exception("recorder could not start a new file")
+        retention = Retention(self.config.retention, self.config.recording.output)
+        if self._retention is not None:
+            retention.deleted_total = self._retention.deleted_total
+            retention.freed_total = self._retention.freed_total
+        self._retention = retention
+        self._next_retention = 0.0
         if matcher_changed:
-            try:
-                self._start_matcher(new)
-            except (TrasseError, OSError) as exc:
-                self._stop_matcher()
-                self.matcher_error = f"cannot start after reload: {exc}"
-                log.error("matcher and outputs off: %s (recording continues)", exc)
-        self.reloads += 1
-        self.state = "running"
-        self._tick()
-        self.notifier.ready(self._summary())
-        log.info("configuration reloaded; new file started")
+            self._start_matcher_or_log(self.config)
 
     def _restart_status_server(self, old: DaemonConfig) -> None:
         if self._status_server is not None:
@@ -498,7 +583,12 @@ class Daemon:
                                                self.config.status.listen)
         except (TrasseError, OSError) as exc:
             log.error("new status socket failed (%s); keeping %s", exc, old.status.socket)
-            self._status_server = StatusServer(old.status.socket, self.status, old.status.listen)
+            self.config = replace(self.config, status=old.status)
+            try:
+                self._status_server = StatusServer(old.status.socket, self.status,
+                                                   old.status.listen)
+            except (TrasseError, OSError) as exc2:
+                log.error("status socket off: %s (recording continues)", exc2)
 
     # ------------------------------------------------------------------ status
 

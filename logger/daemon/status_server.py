@@ -36,25 +36,37 @@ class StatusSocketError(TrasseError):
     """The status socket cannot be created safely."""
 
 
-def private_dir(directory: Path) -> None:
-    """Create ``directory`` with mode 0700, or check an existing one is private to us."""
-    if not directory.exists():
+def private_dir(directory: Path, *, group_may_read: bool = False) -> None:
+    """Create ``directory`` with mode 0700, or check that an existing one is ours and private.
+
+    Private means: a real directory (not a symlink to one), owned by this user, that nobody
+    else may write (so nobody can plant or swap a link or socket in it) and, unless
+    ``group_may_read`` (a reader such as gpsd in the daemon's group), nobody else may enter.
+    The check runs after creating too: a directory someone made first in between is caught.
+    """
+    if not os.path.lexists(directory):
         old = os.umask(0o077)
         try:
             directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StatusSocketError(f"cannot create {directory}: {exc.strerror or exc}"
+                                    ) from None
         finally:
             os.umask(old)
-        return
-    st = directory.stat()
+    st = os.lstat(directory)
+    if stat.S_ISLNK(st.st_mode):
+        raise StatusSocketError(f"{directory} is a symlink; the daemon only creates its "
+                                "sockets and links in a real directory of its own")
     if not stat.S_ISDIR(st.st_mode):
-        raise StatusSocketError(f"status socket directory {directory} is not a directory")
-    if st.st_uid != os.getuid():
-        raise StatusSocketError(f"status socket directory {directory} belongs to uid "
-                                f"{st.st_uid}, not to us (uid {os.getuid()})")
-    if st.st_mode & 0o077:
+        raise StatusSocketError(f"{directory} is not a directory")
+    if st.st_uid != os.geteuid():
+        raise StatusSocketError(f"{directory} belongs to uid {st.st_uid}, not to us "
+                                f"(uid {os.geteuid()})")
+    if st.st_mode & (0o022 if group_may_read else 0o077):
         raise StatusSocketError(
-            f"status socket directory {directory} has mode {stat.S_IMODE(st.st_mode):04o}; "
-            "it must be private (0700): use a directory of its own, e.g. /run/trasse")
+            f"{directory} has mode {stat.S_IMODE(st.st_mode):04o}; it must be private "
+            f"({'0750' if group_may_read else '0700'}): use a directory of its own, e.g. "
+            "/run/trasse")
 
 
 def remove_stale_socket(path: Path) -> None:

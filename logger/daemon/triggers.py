@@ -21,7 +21,6 @@ either); ``signal`` (``message``/``signal`` of the profile's DBC within ``min``.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -36,6 +35,7 @@ from vehicle.can_mapping import ProfileDecoder, UndecodableFrame, VehicleSpeed, 
 from vehicle.profile import VehicleProfile
 from vehicle.recording import RecordingMetadata, RecordingWriter, iter_raw, read_metadata
 from vehicle.records import CanFrame, GnssFix
+from vehicle.safe_output import atomic_path
 
 log = logging.getLogger("trasse.trigger")
 
@@ -179,23 +179,28 @@ def _messages_from(path: Path, from_ns: int) -> Iterator[tuple[Channel, Message]
 def trim_recording(path: Path, from_ns: int) -> int:
     """Cut a closed recording down to the messages logged at or after ``from_ns``.
 
-    The pre-roll of a trigger: rewritten through a temporary file and renamed over the
-    original, so a crash leaves either the old or the new file, never half of one. Metadata
-    is kept (plus ``trigger_trimmed_from_ns``). Returns the messages kept; with none kept the
-    file is deleted.
+    The pre-roll of a trigger: rewritten through a new temporary file (``safe_output``:
+    created exclusively, so never through a link planted under a predictable name) and
+    renamed over the original, so a crash leaves either the old or the new file, never half
+    of one. Metadata is kept (plus ``trigger_trimmed_from_ns``). Returns the messages kept;
+    with none kept the file is deleted.
     """
     metadata = read_metadata(path) or RecordingMetadata()
     metadata.extra["trigger_trimmed_from_ns"] = str(from_ns)
-    tmp = path.with_name(f".{path.name}.trim")
     kept = 0
-    with RecordingWriter(tmp, metadata, flush_interval_s=None) as writer:
-        for channel, message in _messages_from(path, from_ns):
-            writer.write_raw(channel.topic, message.data, message.log_time,
-                             message.publish_time, message.sequence, channel.metadata)
-            kept += 1
-    if kept:
-        os.replace(tmp, path)
-    else:
-        tmp.unlink()
+    try:
+        with atomic_path(path, what="trimmed recording") as tmp, open(tmp, "wb") as f:
+            with RecordingWriter(f, metadata, flush_interval_s=None) as writer:
+                for channel, message in _messages_from(path, from_ns):
+                    writer.write_raw(channel.topic, message.data, message.log_time,
+                                     message.publish_time, message.sequence, channel.metadata)
+                    kept += 1
+            if not kept:
+                raise _NothingKept  # atomic_path removes the temporary file
+    except _NothingKept:
         path.unlink()
     return kept
+
+
+class _NothingKept(Exception):
+    """Nothing of the file is wanted: its temporary copy goes, then the file."""

@@ -47,7 +47,7 @@ def test_quota_deletes_oldest_closed_files(tmp_path):
     paths = _recordings(tmp_path, 5)
     size = paths[0].stat().st_size
     retention = Retention(_config(max_total_bytes=int(2.5 * size)), tmp_path)
-    report = retention.enforce(open_files=[paths[1]])  # pretend file 1 is still being written
+    report = retention.enforce(protected_files=[paths[1]])  # pretend file 1 is still being written
     # 5 files, quota 2.5 files: three must go, oldest first, skipping the open one
     assert report.deleted == [paths[0].resolve(), paths[2].resolve(), paths[3].resolve()]
     assert sorted(p.name for p in tmp_path.iterdir()) == [paths[1].name, paths[4].name]
@@ -60,7 +60,7 @@ def test_free_space_threshold_never_deletes_open_or_newest_file(tmp_path):
     paths = _recordings(tmp_path, 4)
     # a threshold no disk can meet: everything closed goes, the open and newest stay
     retention = Retention(_config(min_free_bytes=1 << 62), tmp_path)
-    report = retention.enforce(open_files=[str(paths[0])])
+    report = retention.enforce(protected_files=[str(paths[0])])
     assert {p.name for p in tmp_path.iterdir()} == {paths[0].name, paths[3].name}
     assert report.short_bytes > 0  # and it says the disk is still short
 

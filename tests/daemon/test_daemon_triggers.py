@@ -95,12 +95,21 @@ class FlakyEngine:
                                   0.0, 1.0, True)
 
 
-def flaky_factory(map_path, method, profile):
+def flaky_factory(config, profile):
     return FlakyEngine()
 
 
-def broken_factory(map_path, method, profile):
+def broken_factory(config, profile):
     raise FileNotFoundError("map.osm.pbf")
+
+
+@pytest.fixture
+def test_engines(monkeypatch):
+    """Two test engines in the daemon's fixed engine table, for this test only."""
+    from logger.daemon import matching
+
+    monkeypatch.setitem(matching.ENGINES, "flaky", flaky_factory)
+    monkeypatch.setitem(matching.ENGINES, "broken", broken_factory)
 
 
 def _wait(cond, timeout=5.0):
@@ -114,10 +123,9 @@ def _fix(i: int, lat: float) -> GnssFix:
     return GnssFix(i, "gps", lat, 11.0, FixQuality.GPS)
 
 
-def test_matcher_failures_are_contained_and_counted(bench):
+def test_matcher_failures_are_contained_and_counted(bench, test_engines):
     got: list[MatchedPosition] = []
-    config = MatcherConfig(enabled=True, queue_size=100,
-                           engine=f"{__name__}:flaky_factory")
+    config = MatcherConfig(enabled=True, queue_size=100, engine="flaky")
     worker = MatcherWorker(config, bench, got.append)
     try:
         worker.submit(_fix(1, 48.0))
@@ -139,8 +147,8 @@ def test_matcher_failures_are_contained_and_counted(bench):
     assert worker.state == "stopped"
 
 
-def test_matcher_overload_drops_instead_of_blocking(bench):
-    config = MatcherConfig(enabled=True, queue_size=10, engine=f"{__name__}:flaky_factory")
+def test_matcher_overload_drops_instead_of_blocking(bench, test_engines):
+    config = MatcherConfig(enabled=True, queue_size=10, engine="flaky")
 
     def slow(_match):
         time.sleep(0.05)
@@ -156,8 +164,8 @@ def test_matcher_overload_drops_instead_of_blocking(bench):
         worker.stop(timeout_s=1)
 
 
-def test_matcher_that_cannot_start_reports_it(bench):
-    worker = MatcherWorker(MatcherConfig(enabled=True, engine=f"{__name__}:broken_factory"),
+def test_matcher_that_cannot_start_reports_it(bench, test_engines):
+    worker = MatcherWorker(MatcherConfig(enabled=True, engine="broken"),
                            bench, lambda m: None)
     try:
         _wait(lambda: worker.errors >= 1)
