@@ -7,9 +7,9 @@ import logging
 import sys
 from pathlib import Path
 
-from logger.daemon.config import ConfigError, load_config
+from logger.daemon.config import load_config, load_trusted_profile
 from logger.daemon.journal import setup_logging
-from vehicle.errors import ProfileError, TrasseError
+from vehicle.errors import TrasseError
 
 #: exit code of a configuration the daemon refuses (the unit's RestartPreventExitStatus=)
 EXIT_CONFIG = 2
@@ -39,19 +39,18 @@ def run(args: argparse.Namespace) -> int:
             setup_logging(config.log_level)
         if args.check:
             from logger.daemon.triggers import RecordingTrigger
-            from vehicle.profile import load_profile
 
-            RecordingTrigger(config.trigger, load_profile(config.recording.profile),
+            RecordingTrigger(config.trigger, load_trusted_profile(config.recording.profile),
                              where=f"{config.path}: [trigger]")
             print(f"{config.path}: OK")
             return 0
         from logger.daemon.service import Daemon
 
         return Daemon(config).run()
-    except (ConfigError, ProfileError) as exc:
-        log.error("refusing to start: %s", exc)
-        return EXIT_CONFIG
     except TrasseError as exc:
+        if exc.exit_code == EXIT_CONFIG:  # ConfigError, ProfileError, any UsageError
+            log.error("refusing to start: %s", exc)
+            return EXIT_CONFIG
         log.error("cannot run: %s", exc)
         return 1
 

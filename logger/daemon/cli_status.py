@@ -15,16 +15,30 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Print the running daemon's state: uptime, per-bus frame rates, drops and errors, GNSS "
         "fix quality (DGPS), the file being written, free disk, trigger, matcher state and its "
-        "last position. Exit code 1 when no daemon answers.")
+        "last position. Exit code 1 when no daemon answers, or when the socket is served by "
+        "anyone but root or you (checked with SO_PEERCRED). Examples: `trasse status`, "
+        "`trasse status --json --socket /run/trasse/status.sock --timeout 2`.")
     parser.add_argument("--json", action="store_true",
                         help="print the full status object as JSON (for scripts)")
     parser.add_argument("--socket", type=Path, default=None, metavar="PATH",
                         help="the daemon's status socket ([status].socket; default: the "
                              "first that exists of $RUNTIME_DIRECTORY/status.sock, "
-                             "/run/trasse/status.sock, $XDG_RUNTIME_DIR/trasse/status.sock, "
-                             "/tmp/trasse-UID/status.sock)")
-    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                        help="seconds to wait for an answer (default 5)")
+                             "$XDG_RUNTIME_DIR/trasse/status.sock, /run/trasse/status.sock, "
+                             "and only then /tmp/trasse-UID/status.sock, if that directory "
+                             "is yours and private)")
+    parser.add_argument("--timeout", type=_positive_seconds, default=5.0, metavar="S",
+                        help="seconds the whole exchange may take, connect to the last byte "
+                             "(default 5)")
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < 3600:  # also refuses nan and inf
+        raise argparse.ArgumentTypeError(f"must be seconds > 0 (and < 3600), not {text!r}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:

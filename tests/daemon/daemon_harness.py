@@ -54,7 +54,13 @@ def gga(i: int) -> str:
 
 
 class Daemon:
-    def __init__(self, tmp: Path, config_text: str) -> None:
+    """``trasse daemon`` as systemd runs it. ``prelude``: Python run in the daemon process
+    first (e.g. to put a test engine in its engine table); ``wrap``: a command line the
+    daemon is exec'd from (e.g. a shell that mounts a small tmpfs in a mount namespace; it
+    must end with ``exec "$@"``)."""
+
+    def __init__(self, tmp: Path, config_text: str, *, prelude: str | None = None,
+                 wrap: list[str] | None = None) -> None:
         self.tmp = tmp
         self.config = tmp / "daemon.toml"
         self.config.write_text(config_text)
@@ -67,8 +73,11 @@ class Daemon:
                    JOURNAL_STREAM="8:12345", PYTHONUNBUFFERED="1")
         env.pop("WATCHDOG_PID", None)
         self.stderr = open(tmp / "daemon.stderr", "w+")  # noqa: SIM115 - closed in close()
+        python = [sys.executable, "-m", "trasse"] if prelude is None else [
+            sys.executable, "-c", prelude + "\nimport runpy\n"
+            "runpy.run_module('trasse', run_name='__main__', alter_sys=True)"]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "trasse", "daemon", "--config", str(self.config)],
+            [*(wrap or []), *python, "daemon", "--config", str(self.config)],
             cwd=REPO, env=env, stderr=self.stderr, stdout=subprocess.DEVNULL)
 
     def wait_note(self, prefix: str, timeout: float = 20.0, alive: bool = True) -> str:

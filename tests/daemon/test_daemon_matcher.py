@@ -50,7 +50,8 @@ def fixes() -> list[list[str]]:
     return out
 
 
-def config(tmp: Path, town: Path, engine: str | None = None) -> str:
+def config(tmp: Path, town: Path, engine: str | None = None, method: str = "auto",
+           json_file: str = "match.jsonl") -> str:
     engine_line = f'engine = "{engine}"' if engine else ""
     return f"""
 [recording]
@@ -65,12 +66,12 @@ socket = "run/status.sock"
 [matcher]
 enabled = true
 map = "{town}"
-method = "auto"
+method = "{method}"
 {engine_line}
 [outputs]
 nmea_pty = "out/gnss-matched"
 json_socket = "run/match.sock"
-json_file = "match.jsonl"
+json_file = "{json_file}"
 """
 
 
@@ -141,22 +142,25 @@ def test_daemon_matches_live_gnss(tmp_path):
     assert len(texts) == 2 * EPOCHS  # the recording itself is complete
 
 
+# A test-only engine, put into the daemon's fixed engine table inside the daemon process (no
+# configuration can name code to import).
 CRASHING_ENGINE = '''
+from logger.daemon import config, matching
+
 class Crashing:
     def feed(self, record):
         raise RuntimeError("matcher bug")
 
-def build(map_path, method, profile):
-    return Crashing()
+matching.ENGINES["crashing"] = lambda matcher_config, profile: Crashing()
+config.MATCH_ENGINES = (*config.MATCH_ENGINES, "crashing")
 '''
 
 
-def test_matcher_crash_never_stops_the_recording(tmp_path, monkeypatch):
-    (tmp_path / "crashing_engine.py").write_text(CRASHING_ENGINE)
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+def test_matcher_crash_never_stops_the_recording(tmp_path):
     town = write_town(tmp_path / "town.osm")
     gps = Pty(tmp_path / "gps0")
-    daemon = Daemon(tmp_path, config(tmp_path, town, engine="crashing_engine:build"))
+    daemon = Daemon(tmp_path, config(tmp_path, town, engine="crashing"),
+                    prelude=CRASHING_ENGINE)
     try:
         daemon.wait_note("READY=1")
         daemon.wait("port connected", lambda s: port(s).get("connected"))
