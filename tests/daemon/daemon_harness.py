@@ -66,6 +66,8 @@ class Daemon:
         self.config.write_text(config_text)
         self.socket = tmp / "run" / "status.sock"
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        with contextlib.suppress(FileNotFoundError):  # an earlier run's, in this directory
+            (tmp / "notify.sock").unlink()
         self.notify.bind(str(tmp / "notify.sock"))
         self.notify.settimeout(0.2)
         self.notes: list[str] = []

@@ -220,29 +220,41 @@ RETENTION_CONFIG = CONFIG.replace("rotate_bytes = 0", "rotate_bytes = 20000").re
 
 
 def test_retention_deletes_oldest_closed_files_while_recording(tmp_path, private_netns):
-    gps = Pty(tmp_path / "gps0")
-    daemon = Daemon(tmp_path, RETENTION_CONFIG.format(group=GROUP, gps=tmp_path / "gps0"))
-    sender = can.Bus(interface="udp_multicast", channel=GROUP, port=43321)
-    try:
-        daemon.wait_note("READY=1")
-        daemon.wait("bus connected", lambda s: all(
-            b.get("connected") for _n, b in recorder_streams(s["recorder"], "can")))
-        seq = 0
-        for _ in range(6):
-            seq = send(sender, seq, 2000, rate_hz=4000)
-        status = daemon.wait("retention", lambda s: bus_frames(s) >= seq
-                             and s["disk"]["deleted_files"] >= 3)
-        written = status["recorder"]["files"]
-        assert daemon.terminate() == 0, daemon.log()
-    finally:
-        sender.shutdown()
-        daemon.close()
-        with contextlib.suppress(OSError):
-            gps.unplug()
-    left = sorted((tmp_path / "rec").glob("*.mcap"))
-    # the oldest went, the newest stayed: what is left is the tail of the written sequence
-    assert [str(p) for p in left] == written[-len(left):]
-    assert sum(p.stat().st_size for p in left) <= 100000 + max(p.stat().st_size for p in left)
+    """The quota is met by deleting the earlier drive's files, oldest first, while the new
+    drive records; the current drive's files are never deleted."""
+    drives: list[list[str]] = []
+    seq = 0
+    for drive in range(2):  # each daemon run is one drive (mode "always")
+        gps = Pty(tmp_path / "gps0")
+        text = CONFIG if drive == 0 else RETENTION_CONFIG
+        daemon = Daemon(tmp_path, text.replace("rotate_bytes = 0", "rotate_bytes = 20000")
+                        .format(group=GROUP, gps=tmp_path / "gps0"))
+        sender = can.Bus(interface="udp_multicast", channel=GROUP, port=43321)
+        try:
+            daemon.wait_note("READY=1")
+            daemon.wait("bus connected", lambda s: all(
+                b.get("connected") for _n, b in recorder_streams(s["recorder"], "can")))
+            for _ in range(3):
+                seq = send(sender, seq, 2000, rate_hz=4000)
+            wanted_deletions = 3 if drive else 0
+            status = daemon.wait("recorded", lambda s, n=6000, d=wanted_deletions:
+                                 bus_frames(s) >= n and s["disk"]["deleted_files"] >= d)
+            assert daemon.terminate() == 0, daemon.log()
+            drives.append([str(p) for p in status["recorder"]["files"]])
+        finally:
+            sender.shutdown()
+            daemon.close()
+            with contextlib.suppress(OSError):
+                gps.unplug()
+        if drive == 1:
+            assert "retention: deleted" in daemon.log()
+    first, second = drives
+    left = sorted(str(p) for p in (tmp_path / "rec").glob("*.mcap"))
+    # the first drive's oldest files went, its newest stayed; the second drive is whole
+    assert len(first) >= 5 and len(second) >= 4
+    kept_first = [p for p in left if p in first]
+    assert kept_first == first[len(first) - len(kept_first):] and len(kept_first) < len(first)
+    assert all(p in left for p in second)
     seqs, _texts, _speeds, _files = read_all(tmp_path / "rec")
     assert seqs == list(range(seqs[0], seq))  # contiguous up to the last frame sent
-    assert "retention: deleted" in daemon.log()
+    assert seqs[0] > 0

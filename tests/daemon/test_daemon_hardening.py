@@ -221,7 +221,8 @@ def test_retention_never_deletes_the_current_drive(tmp_path):
             for i in range(5):
                 sent.append(gga(part * 5 + i))
                 gps.write(sent[-1])
-            daemon.wait("recorded", lambda s, n=len(sent): port(s).get("sentences", 0) >= n)
+            n = len(sent)
+            daemon.wait("recorded", lambda s, n=n: port(s).get("sentences", 0) >= n)
             if part < 2:
                 sighup(daemon)
                 daemon.wait_note("READY=1")
