@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 import tty
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -126,6 +127,22 @@ class Daemon:
             self.proc.wait()
         self.notify.close()
         self.stderr.close()
+
+
+@contextlib.contextmanager
+def gnss_daemon(tmp: Path, config_text: str, **kw) -> Iterator[tuple[Daemon, Pty]]:
+    """A daemon recording the pty GNSS receiver ``tmp/gps0``, ready and connected; killed
+    and the receiver unplugged afterwards, however the test ends."""
+    gps = Pty(tmp / "gps0")
+    daemon = Daemon(tmp, config_text, **kw)
+    try:
+        daemon.wait_note("READY=1")
+        daemon.wait("port connected", lambda s: port(s).get("connected"))
+        yield daemon, gps
+    finally:
+        daemon.close()
+        with contextlib.suppress(OSError):
+            gps.unplug()
 
 
 def bus_frames(status: dict) -> int:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 import serial
-from daemon_harness import Daemon, Pty, gga, port, read_all
+from daemon_harness import Daemon, Pty, gga, gnss_daemon, port, read_all
 from mcap.reader import make_reader
 from test_daemon_matcher import config as matcher_config
 from test_daemon_matcher import fixes
@@ -61,13 +61,9 @@ def refused(daemon: Daemon, why: str) -> None:
 
 
 def test_sighup_with_any_bad_file_keeps_the_running_config(tmp_path):
-    gps = Pty(tmp_path / "gps0")
     good = config(tmp_path)
-    daemon = Daemon(tmp_path, good)
     profile = tmp_path / "car.toml"
-    try:
-        daemon.wait_note("READY=1")
-        daemon.wait("port", lambda s: port(s).get("connected"))
+    with gnss_daemon(tmp_path, good) as (daemon, gps):
         first = daemon.status()["recorder"]["current_file"]
         daemon.config.write_bytes(good.encode() + b"# caf\xe9 (Latin-1)\n")
         refused(daemon, "configuration is not UTF-8 text")
@@ -94,10 +90,6 @@ def test_sighup_with_any_bad_file_keeps_the_running_config(tmp_path):
         daemon.wait_note("READY=1")
         daemon.wait("reloaded", lambda s: s["daemon"]["reloads"] == 1)
         assert daemon.terminate() == 0, daemon.log()
-    finally:
-        daemon.close()
-        with contextlib.suppress(OSError):
-            gps.unplug()
     assert "Traceback" not in daemon.log()
     _seqs, texts, _speeds, _files = read_all(tmp_path / "rec")
     assert texts == [gga(i) for i in range(5)]
@@ -159,18 +151,10 @@ def test_sighup_changing_matcher_and_outputs_keeps_matching(tmp_path):
 
 
 def test_umask_key_lets_a_group_read(tmp_path):
-    gps = Pty(tmp_path / "gps0")
-    daemon = Daemon(tmp_path, config(tmp_path, recording='umask = "0027"'))
-    try:
-        daemon.wait_note("READY=1")
-        daemon.wait("port", lambda s: port(s).get("connected"))
+    with gnss_daemon(tmp_path, config(tmp_path, recording='umask = "0027"')) as (daemon, gps):
         gps.write(gga(1))
         daemon.wait("recorded", lambda s: port(s).get("sentences", 0) >= 1)
         assert daemon.terminate() == 0, daemon.log()
-    finally:
-        daemon.close()
-        with contextlib.suppress(OSError):
-            gps.unplug()
     rec = tmp_path / "rec"
     assert stat.S_IMODE(rec.stat().st_mode) == 0o750
     assert {stat.S_IMODE(p.stat().st_mode) for p in rec.iterdir()} == {0o640}
@@ -211,12 +195,8 @@ def test_retention_never_deletes_the_current_drive(tmp_path):
     rec = tmp_path / "rec"
     rec.mkdir()
     old = _old_drive_file(rec / "trasse-old-drive.mcap")
-    gps = Pty(tmp_path / "gps0")
-    daemon = Daemon(tmp_path, config(tmp_path, min_free=1 << 62))
     sent = []
-    try:
-        daemon.wait_note("READY=1")
-        daemon.wait("port", lambda s: port(s).get("connected"))
+    with gnss_daemon(tmp_path, config(tmp_path, min_free=1 << 62)) as (daemon, gps):
         for part in range(3):  # three files of one drive: two sealed by SIGHUP, one open
             for i in range(5):
                 sent.append(gga(part * 5 + i))
@@ -231,10 +211,6 @@ def test_retention_never_deletes_the_current_drive(tmp_path):
         assert status["disk"]["deleted_files"] == 1, status["disk"]  # the earlier drive's
         assert status["disk"]["short_bytes"] > 0 and status["disk"]["protected_files"] == 3
         assert daemon.terminate() == 0, daemon.log()
-    finally:
-        daemon.close()
-        with contextlib.suppress(OSError):
-            gps.unplug()
     assert not old.exists()
     _seqs, texts, _speeds, files = read_all(rec)
     assert files == 3 and texts == sent  # the whole drive is there
@@ -257,11 +233,8 @@ def test_full_disk_never_deletes_the_file_it_just_sealed(tmp_path):
     # one file of an earlier drive; the test sees it through /proc/PID/root
     wrap = ["unshare", "-m", "sh", "-c", 'mount -t tmpfs -o size=256k,mode=0700 tmpfs "$0" '
             '&& cp -p "$1" "$0"/ && shift && exec "$@"', str(rec), str(old)]
-    gps = Pty(tmp_path / "gps0")
-    daemon = Daemon(tmp_path, config(tmp_path, min_free=48 * 1024), wrap=wrap)
-    try:
-        daemon.wait_note("READY=1")
-        daemon.wait("port", lambda s: port(s).get("connected"))
+    with gnss_daemon(tmp_path, config(tmp_path, min_free=48 * 1024), wrap=wrap) as (daemon,
+                                                                                     gps):
         view = Path(f"/proc/{daemon.proc.pid}/root") / str(rec).lstrip("/")
         first = daemon.status()["recorder"]["current_file"]
         assert {p.name for p in view.iterdir()} == {old.name, Path(first).name}
@@ -283,7 +256,3 @@ def test_full_disk_never_deletes_the_file_it_just_sealed(tmp_path):
         assert count > 100
         assert daemon.status()["daemon"]["state"] == "running"
         assert daemon.terminate() == 0, daemon.log()
-    finally:
-        daemon.close()
-        with contextlib.suppress(OSError):
-            gps.unplug()

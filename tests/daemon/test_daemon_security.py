@@ -79,6 +79,12 @@ def shared_dir(path: Path) -> Path:
     return path
 
 
+def with_outputs(map_path: Path, **outputs: str) -> str:
+    """A configuration with the matcher on and these ``[outputs]`` keys."""
+    lines = "".join(f'{key} = "{value}"\n' for key, value in outputs.items())
+    return MINIMAL + f'[matcher]\nenabled = true\nmap = "{map_path}"\n[outputs]\n{lines}'
+
+
 def _match(i: int) -> MatchedPosition:
     return MatchedPosition(t_ns=1_767_225_600_000_000_000 + i * 10**8, lat=48.1, lon=11.5,
                            way_id=1, s_m=float(i), along_sigma_m=0.5, method="heading", p=0.0,
@@ -92,14 +98,7 @@ def test_config_paths_are_not_resolved_through_links(tmp_path, victim):
     shared = shared_dir(tmp_path / "shared")
     (shared / "gnss").symlink_to(victim)
     (shared / "m.jsonl").symlink_to(victim)
-    text = MINIMAL + f"""
-[matcher]
-enabled = true
-map = "{victim}"
-[outputs]
-nmea_pty = "shared/gnss"
-json_file = "shared/m.jsonl"
-"""
+    text = with_outputs(victim, nmea_pty="shared/gnss", json_file="shared/m.jsonl")
     (tmp_path / "cfg").mkdir()
     (tmp_path / "cfg" / "daemon.toml").symlink_to(tmp_path / "daemon.toml")
     config = parse_config(text, tmp_path / "cfg" / "daemon.toml")
@@ -114,15 +113,8 @@ def test_planted_links_never_redirect_an_output(tmp_path, victim):
     shared = shared_dir(tmp_path / "shared")
     (shared / "gnss").symlink_to(victim)
     (shared / "m.jsonl").symlink_to(victim)
-    config = parse_config(MINIMAL + f"""
-[matcher]
-enabled = true
-map = "{victim}"
-[outputs]
-nmea_pty = "shared/gnss"
-json_file = "shared/m.jsonl"
-json_socket = "run/m.sock"
-""", tmp_path / "daemon.toml")
+    config = parse_config(with_outputs(victim, nmea_pty="shared/gnss", json_file="shared/m.jsonl",
+                                       json_socket="run/m.sock"), tmp_path / "daemon.toml")
     outputs = MatchOutputs(config.outputs)
     try:
         for i in range(3):
@@ -146,13 +138,8 @@ def test_json_file_refuses_hard_links_and_foreign_files(tmp_path, victim):
     foreign.write_bytes(b"")
     os.chown(foreign, NOBODY, NOBODY)
     for name, why in (("hard.jsonl", "another hard link"), ("foreign.jsonl", "uid 65534")):
-        outputs = MatchOutputs(parse_config(MINIMAL + f"""
-[matcher]
-enabled = true
-map = "{victim}"
-[outputs]
-json_file = "out/{name}"
-""", tmp_path / "daemon.toml").outputs)
+        outputs = MatchOutputs(parse_config(with_outputs(victim, json_file=f"out/{name}"),
+                                            tmp_path / "daemon.toml").outputs)
         outputs.publish(_match(0))
         assert why in outputs.status()["failed"]["json_file"]
         outputs.close()
@@ -163,21 +150,14 @@ def test_nmea_link_never_replaces_a_file(tmp_path, victim):
     run = tmp_path / "run"
     run.mkdir(mode=0o700)
     (run / "gnss").write_bytes(b"not a link")
-    outputs = MatchOutputs(parse_config(MINIMAL + f"""
-[matcher]
-enabled = true
-map = "{victim}"
-[outputs]
-nmea_pty = "run/gnss"
-""", tmp_path / "daemon.toml").outputs)
+    config = parse_config(with_outputs(victim, nmea_pty="run/gnss"), tmp_path / "daemon.toml")
+    outputs = MatchOutputs(config.outputs)
     outputs.close()
     assert "not a symlink" in outputs.failed["nmea_pty"]
     assert (run / "gnss").read_bytes() == b"not a link"
     # an old link of ours is replaced (atomically), and removed on close
     (run / "gnss").unlink()
     (run / "gnss").symlink_to("/dev/null")
-    config = parse_config(MINIMAL + f'[matcher]\nenabled = true\nmap = "{victim}"\n'
-                          '[outputs]\nnmea_pty = "run/gnss"\n', tmp_path / "daemon.toml")
     outputs = MatchOutputs(config.outputs)
     assert os.readlink(run / "gnss").startswith("/dev/pts/")
     outputs.close()
