@@ -92,7 +92,7 @@ class MatchFile:
     """``/match/position`` into a companion file of the recorder's current file."""
 
     def __init__(self, profile: VehicleProfile) -> None:
-        self._profile = profile
+        self.profile = profile  # stored in the next companion opened
         self._lock = threading.Lock()
         self._writer: RecordingWriter | None = None
         self._stream: Any = None  # the file the writer writes (opened here, closed here)
@@ -123,8 +123,8 @@ class MatchFile:
             self.written += 1
 
     def _open_locked(self, target: Path) -> None:
-        metadata = RecordingMetadata(vehicle_profile=self._profile.text,
-                                     vehicle_profile_name=self._profile.name, source="matcher")
+        metadata = RecordingMetadata(vehicle_profile=self.profile.text,
+                                     vehicle_profile_name=self.profile.name, source="matcher")
         try:
             fd = os.open(target, NEW_FILE_FLAGS, 0o666)  # the umask makes it 0600 by default
         except FileExistsError:
@@ -263,8 +263,11 @@ class Daemon:
         if not c.matcher.enabled:
             return
         self._outputs = MatchOutputs(c.outputs)
-        self._match_file = MatchFile(self._profile)
-        self._match_file.follow(self._current_file)
+        if self._match_file is None:
+            self._match_file = MatchFile(self._profile)
+            self._match_file.follow(self._current_file)
+        else:  # kept over a reload: the companion open now goes on, the next has the profile
+            self._match_file.profile = self._profile
         self._matcher = MatcherWorker(c.matcher, self._profile, self._on_match_output)
 
     def _start_matcher_or_log(self, c: DaemonConfig) -> None:
@@ -276,15 +279,21 @@ class Daemon:
             self.matcher_error = f"cannot start: {exc}"
             log.error("matcher and outputs off: %s (recording continues)", exc)
 
-    def _stop_matcher(self) -> None:
+    def _stop_matcher(self, keep_match_file: bool = False) -> None:
+        """Stop the matcher and its outputs; ``keep_match_file`` (a reload that keeps the
+        matcher on) leaves the companion of the current recording open, so the restarted
+        matcher appends to it rather than finding it there and starting no file."""
         matcher, self._matcher = self._matcher, None
         if matcher is not None:
             matcher.stop()
-        for part in (self._match_file, self._outputs):
+        parts = [self._outputs] if keep_match_file else [self._match_file, self._outputs]
+        for part in parts:
             if part is not None:
                 with contextlib.suppress(Exception):
                     part.close()
-        self._match_file, self._outputs = None, None
+        self._outputs = None
+        if not keep_match_file:
+            self._match_file = None
 
     def _loop(self) -> None:
         while True:
@@ -330,10 +339,12 @@ class Daemon:
     def _on_match_output(self, record: MatchedPosition | Diagnostic) -> None:
         """Matcher thread: a matched epoch (or diagnostic) to the companion MCAP, positions
         also to the outputs."""
-        if self._match_file is not None:
-            self._match_file.write(record)
-        if self._outputs is not None and isinstance(record, MatchedPosition):
-            self._outputs.publish(record)
+        try:
+            if self._match_file is not None:
+                self._match_file.write(record)
+        finally:  # a companion that cannot be written must not silence the outputs
+            if self._outputs is not None and isinstance(record, MatchedPosition):
+                self._outputs.publish(record)
 
     # ------------------------------------------------------------------ supervisor tick
 
@@ -546,7 +557,7 @@ class Daemon:
         if new.status != old.status:
             self._restart_status_server(old)
         if matcher_changed:
-            self._stop_matcher()
+            self._stop_matcher(keep_match_file=new.matcher.enabled and not recorder_changed)
         if recorder_changed:
             log.info("sources or recording settings changed: restarting the recorder")
             self._stop_recorder()
