@@ -42,6 +42,10 @@ def run(args: argparse.Namespace) -> int:
 
             RecordingTrigger(config.trigger, load_trusted_profile(config.recording.profile),
                              where=f"{config.path}: [trigger]")
+            if config.recording.output.exists():  # as the daemon would refuse it at start
+                from logger.daemon.service import check_recording_dir
+
+                check_recording_dir(config.recording.output, str(config.path))
             print(f"{config.path}: OK")
             return 0
         from logger.daemon.service import Daemon

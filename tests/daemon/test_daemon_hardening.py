@@ -13,12 +13,13 @@ import shutil
 import signal
 import stat
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
 import serial
-from daemon_harness import Daemon, Pty, gga, gnss_daemon, port, read_all
+from daemon_harness import REPO, Daemon, Pty, gga, gnss_daemon, port, read_all
 from mcap.reader import make_reader
 from test_daemon_matcher import config as matcher_config
 from test_daemon_matcher import fixes
@@ -171,6 +172,10 @@ def test_daemon_refuses_a_recording_directory_others_can_write(tmp_path):
         daemon.close()
     assert "[recording].output" in daemon.log() and "chmod go-w" in daemon.log()
     assert list(rec.iterdir()) == []
+    check = subprocess.run([sys.executable, "-m", "trasse", "daemon", "--check", "--config",
+                            str(daemon.config)], cwd=REPO, capture_output=True, text=True,
+                           timeout=60)
+    assert check.returncode == 2 and "chmod go-w" in check.stderr
 
 
 def _old_drive_file(path: Path) -> Path:
