@@ -19,9 +19,12 @@ import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vehicle.errors import TrasseError, UsageError
+
+if TYPE_CHECKING:
+    from vehicle.profile import VehicleProfile
 
 TRIGGER_MODES = ("always", "moving", "signal")
 SPEED_SOURCES = ("auto", "can", "gnss")
@@ -133,7 +136,9 @@ def _read_trusted(path: Path, what: str, error: type[Exception]) -> bytes:
     """A file's bytes, opened once and checked (:func:`check_trusted_file`) on the open file,
     so it cannot be swapped between the check and the read."""
     try:
-        with open(path, "rb") as f:
+        # non-blocking: a FIFO (or device) put there must not hang the daemon on SIGHUP
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        with open(fd, "rb") as f:
             st = os.fstat(f.fileno())
             if not stat.S_ISREG(st.st_mode):
                 raise error(f"{path}: {what} is not a regular file")
@@ -158,7 +163,7 @@ def read_trusted_text(path: Path, what: str, error: type[Exception] = ConfigErro
                     f"{data[exc.start:exc.start + 1]!r})") from None
 
 
-def load_trusted_profile(path: Path | None) -> Any:
+def load_trusted_profile(path: Path | None) -> VehicleProfile:
     """The vehicle profile (and its DBC) checked as the configuration is, then loaded.
 
     ``None``: the bundled bench profile (part of the installation, not checked).

@@ -302,7 +302,7 @@ def test_check_refuses_writable_config_or_profile_as_root(tmp_path):
     assert result.stderr.count("\n") == 1
 
 
-def test_non_utf8_configuration_is_a_config_error(tmp_path):
+def test_non_utf8_or_fifo_configuration_is_a_config_error(tmp_path):
     config = tmp_path / "daemon.toml"
     config.write_bytes(MINIMAL.encode() + b"# caf\xe9\n")
     with pytest.raises(ConfigError, match=r"daemon.toml: configuration is not UTF-8 text"):
@@ -310,6 +310,10 @@ def test_non_utf8_configuration_is_a_config_error(tmp_path):
     result = trasse("daemon", "--check", "--config", str(config))
     assert result.returncode == 2 and "not UTF-8" in result.stderr
     assert "Traceback" not in result.stderr
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)  # opening it for reading would block a daemon for ever
+    with pytest.raises(ConfigError, match="fifo.toml: configuration is not a regular file"):
+        load_config(fifo)
 
 
 # ------------------------------------------------------------------ engine, umask, matcher
