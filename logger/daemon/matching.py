@@ -49,7 +49,7 @@ EngineFactory = Callable[[MatcherConfig, VehicleProfile | None], MatcherEngine]
 
 
 class OnlineEngine:
-    """The project's online matcher (issue 8) behind this interface.
+    """The project's online matcher behind this interface.
 
     Records are decoded into measurements through the vehicle profile
     (:class:`matcher.online.inputs.MeasurementDecoder`) and fed to
