@@ -312,7 +312,7 @@ def test_non_utf8_or_fifo_configuration_is_a_config_error(tmp_path):
     assert "Traceback" not in result.stderr
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)  # opening it for reading would block a daemon for ever
-    with pytest.raises(ConfigError, match="fifo.toml: configuration is not a regular file"):
+    with pytest.raises(ConfigError, match=r"fifo\.toml: configuration is not a regular file"):
         load_config(fifo)
 
 
