@@ -112,6 +112,10 @@ def format_status(status: dict[str, Any]) -> list[str]:
     lines.append(f"disk     {_bytes(disk.get('free_bytes'))} free in {disk.get('directory')} "
                  f"(keeps ≥ {_bytes(disk.get('threshold_bytes'))}; retention deleted "
                  f"{disk.get('deleted_files', 0)} files)")
+    if disk.get("short_bytes"):
+        lines.append(f"WARNING  disk {_bytes(disk['short_bytes'])} short and nothing left to "
+                     f"delete but the current drive ({disk.get('protected_files')} files, "
+                     "kept): recording stops when the disk is full")
     for name, bus in recorder_streams(rec, "can"):
         lines.append(f"CAN      {name:<12} {bus.get('state', '?'):<10} "
                      f"{_num(bus.get('frames_per_s'), '{:.1f}')} frames/s  "
