@@ -192,6 +192,10 @@ def build(root: Path, good: Path, town: Path) -> dict[str, Path]:
     if not fifo.exists():
         os.mkfifo(fifo)
     out["fifo"] = fifo
+    fifo_map = root / "fifo_map.osm"
+    if not fifo_map.exists():
+        os.mkfifo(fifo_map)
+    out["fifo_map.osm"] = fifo_map
     out["dev_null"] = Path("/dev/null")
     # configuration and maps
     put("non_utf8_profile.toml", NON_UTF8_TOML)

@@ -194,6 +194,7 @@ CONFIG_CASES = [
     (["daemon", "--check", "--config", "{daemon_empty_map.toml}"], "empty_map.osm", 2),
     (["daemon", "--check", "--config", "{directory}"], "a_directory.mcap", 2),
     (["daemon", "--check", "--config", "{missing}"], "no_such_file.mcap", 2),
+    (["daemon", "--check", "--config", "{fifo}"], "fifo.mcap", 2),
     (["daemon", "--check", "--config", "{daemon_good.toml}"], "daemon_good.toml", 0),
     (["map", "info", "{garbage_map.osm}"], "garbage_map.osm", 1),
     (["map", "info", "{random_map.osm.pbf}"], "random_map.osm.pbf", 1),
@@ -201,6 +202,8 @@ CONFIG_CASES = [
     (["map", "info", "{binary_map.osm.gz}"], "binary_map.osm.gz", 1),
     (["map", "info", "{directory}"], "a_directory.mcap", 1),
     (["map", "info", "{missing}"], "no_such_file.mcap", 1),
+    (["map", "info", "{fifo_map.osm}"], "fifo_map.osm", 1),
+    (["match", "{good.mcap}", "--map", "{fifo_map.osm}", "--quiet"], "fifo_map.osm", 1),
     (["map", "info", "{town.osm}"], "town.osm", 0),
 ]
 
