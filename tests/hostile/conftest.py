@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import corpus
@@ -27,13 +26,3 @@ def hostile(tmp_path_factory) -> dict[str, Path]:
         (configs / name).write_bytes(text)
         files[name] = configs / name
     return files
-
-
-def snapshot(paths: list[Path]) -> dict[Path, str]:
-    """SHA-256 of every regular file under ``paths`` (inputs, configs, earlier outputs)."""
-    out = {}
-    for root in paths:
-        for p in [root] if root.is_file() else sorted(root.rglob("*")):
-            if p.is_file() and not p.is_symlink():
-                out[p] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out

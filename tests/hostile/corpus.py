@@ -8,6 +8,7 @@ paths as a user's files.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import struct
@@ -239,3 +240,13 @@ def daemon_configs(files: dict[str, Path]) -> dict[str, bytes]:
         "daemon_non_utf8_profile.toml": config(profile=files["non_utf8_profile.toml"]),
         "daemon_non_utf8.toml": NON_UTF8_TOML.replace(b"[geometry]", b"[recording]"),
     }
+
+
+def snapshot(paths: list[Path]) -> dict[Path, str]:
+    """SHA-256 of every regular file under ``paths`` (inputs, configs, earlier outputs)."""
+    out = {}
+    for root in paths:
+        for p in [root] if root.is_file() else sorted(root.rglob("*")):
+            if p.is_file() and not p.is_symlink():
+                out[p] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out

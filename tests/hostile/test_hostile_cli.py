@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import snapshot
+from corpus import snapshot
 
 REPO = Path(__file__).resolve().parents[2]
 
