@@ -56,8 +56,9 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("evidence_m", "fit_start", "fitted_s", "last_fit", "link", "origin_s",
-                 "profile", "profile_rank", "residuals", "route_cache", "s", "sum_r2")
+    __slots__ = ("along_sigma", "evidence_m", "fit_start", "fitted_s", "last_fit", "link",
+                 "origin_s", "profile", "profile_rank", "residuals", "route_cache", "s",
+                 "sum_r2")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -76,6 +77,9 @@ class Alternative:
         # the last profile σ0 of this route or, for a new branch, of the route it branched
         # from: which alternatives the engine fits first (∞: never fitted)
         self.profile_rank = math.inf
+        #: along-track σ of ``s`` when only dead reckoning and profiles place the car (∞: the
+        #: start's capture circle is all that is known)
+        self.along_sigma = math.inf
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -87,6 +91,7 @@ class Alternative:
         child.fit_start = self.fit_start
         child.last_fit = None  # a new route: its own fit
         child.profile_rank = self.profile_rank
+        child.along_sigma = self.along_sigma
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

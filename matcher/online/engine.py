@@ -66,6 +66,7 @@ from matcher.online.inputs import (
 )
 from matcher.online.plane import LinearisedProjection
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
+from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
@@ -107,6 +108,17 @@ class EngineConfig:
     u_turns: bool = False  # branch into U-turns at every edge end (not only dead ends)
     gnss_clock_offset_s: float | None = None  # host − receiver UTC clock (§5); None: auto
     gate: GateConfig = field(default_factory=GateConfig)
+    # autonomous start (§6.3): (lat, lon, capture radius m) where the drive begins; the
+    # candidate start positions lie every ``start_step_m`` on the roads inside the circle and
+    # the car is matched by dead reckoning and profiles alone until a fix comes (if ever)
+    start: tuple[float, float, float] | None = None
+    start_heading_deg: float | None = None  # compass heading at the start, when known
+    start_step_m: float = START_STEP_M  # §6.3: start positions every 5 m
+    # alternatives kept while no fix has been accepted (a 50 m circle in a town holds a few
+    # hundred start positions), and profile fits per epoch then (every hypothesis needs its
+    # own: there are no coordinate residuals to rank them)
+    start_max_alternatives: int = 400
+    start_profile_fits: int = 400
 
 
 #: how far ahead of the vehicle every alternative's route is kept extended
@@ -151,6 +163,7 @@ _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
 _PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
 _MAX_ARCLENGTH_SCALE_ERROR = 0.05
+_MAX_ARCLENGTH_SCALE_ERROR_DR = 0.10
 _MAX_VALUE_SCALE_ERROR = 0.3
 #: a profile position further than this (or than 3σ of both) from the coordinate one is not
 #: trusted at this epoch
@@ -167,6 +180,10 @@ _UNCALIBRATED_SCALE_SIGMA = 0.02
 #: (automotive 0.5 °/s) and measured at standstill (its drift)
 _UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
 _KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
+#: along-track σ a turn adds to the dead-reckoned arclength (m per rad turned): the car
+#: rounds a junction corner of radius R (8–20 m in town) 0.43·R shorter than the map's polygon
+#: turns it, 3–9 m per right angle
+_CORNER_SIGMA_M_PER_RAD = 4.0
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
 #: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
@@ -260,6 +277,46 @@ class OnlineMatcher:
         self._full_epoch: tuple[int, float, MatchedPosition] | None = None
         self._fix_epoch_ns = 0  # the current fix's epoch, for _full_epoch
         self.epochs = 0
+        #: epochs at which no alternative turned as the car did (dead reckoning only): the
+        #: start, or the map, does not fit the drive
+        self.lost_epochs = 0
+        self._last_epoch_t = 0
+        self._phi_epoch = 0.0  # integrated heading at the previous epoch
+        if self.config.start is not None:
+            self._place_start(*self.config.start)
+
+    def _place_start(self, lat: float, lon: float, radius_m: float) -> None:
+        """The candidate start positions of §6.3 around (lat, lon)."""
+        cfg = self.config
+        x, y = self._plane.to_xy(lon, lat)
+        heading = None if cfg.start_heading_deg is None else \
+            math.radians(90.0 - cfg.start_heading_deg)
+        self.alternatives = start_alternatives(self.net, x, y, radius_m, heading,
+                                               cfg.start_step_m, cfg.start_max_alternatives)
+        if not self.alternatives:
+            self.diagnostics.append(Diagnostic(0, "matcher", "start_off_map",
+                                               f"no road within {radius_m:.0f} m of the start "
+                                               f"{lat:.6f},{lon:.6f}: nothing to match from"))
+
+    @property
+    def dead_reckoning_only(self) -> bool:
+        """True while the candidates come from the given start and no fix has been accepted:
+        the car is matched by its own sensors and the profiles alone."""
+        return self.config.start is not None and self.gate.accepted == 0
+
+    @property
+    def _max_scale_error(self) -> float:
+        """Arclength-scale bound of the plausibility test: without GNSS the odometer is not
+        calibrated and the map's polygon is longer than the path the car rounds through
+        junction corners (7 % over a 240 m window with two right-angle turns, measured), so
+        the batch decision's 10 % (:class:`matcher.algorithms.decision.DecisionConfig`)."""
+        return _MAX_ARCLENGTH_SCALE_ERROR_DR if self.dead_reckoning_only else \
+            _MAX_ARCLENGTH_SCALE_ERROR
+
+    @property
+    def _cap(self) -> int:
+        cfg = self.config
+        return cfg.start_max_alternatives if self.dead_reckoning_only else cfg.max_alternatives
 
     # ------------------------------------------------------------------ inputs
 
@@ -495,7 +552,7 @@ class OnlineMatcher:
                     # passes the junction, which is still ahead (negative distance)
                     child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
                 todo.append(child)
-            if len(todo) + len(out) > 4 * self.config.max_alternatives:
+            if len(todo) + len(out) > 4 * self._cap:
                 out.extend(todo)  # bound the branching in dense networks
                 break
         return out
@@ -511,6 +568,7 @@ class OnlineMatcher:
         d = self._s_meas - self._s_epoch
         self._s_epoch = self._s_meas
         self.epochs += 1
+        self._last_epoch_t = t_ns
         if self._has_can:
             widen = cfg.gate_sigmas * g.sigma_m if g is not None else 0.0
             hard_gate = max(cfg.hard_gate_m, widen)
@@ -533,10 +591,18 @@ class OnlineMatcher:
         disp_len = math.hypot(*disp) if disp is not None else 0.0
         if disp_len < _MIN_DISPLACEMENT_M:
             disp = None
+        # the dead-reckoned arclength's error since the last epoch: the odometer's scale, and
+        # the corners the car rounds where the map's polygon turns sharply (a 90° turn of
+        # radius R is 0.43·R shorter than the corner it cuts)
+        turned = abs(self._phi_gyro - self._phi_epoch)
+        self._phi_epoch = self._phi_gyro
+        growth = math.hypot(_UNCALIBRATED_SCALE_SIGMA * max(d, 0.0),
+                            _CORNER_SIGMA_M_PER_RAD * turned)
         for alt in alts:
             alt.evidence_m += d
             if g is None:  # dead reckoning only: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
+                alt.along_sigma = math.hypot(alt.along_sigma, growth)
                 continue
             # odometry predicts the arclength to decimetres; GNSS increments do not (chords,
             # noise, slow crawling), so without CAN search generously ahead but never back:
@@ -662,8 +728,8 @@ class OnlineMatcher:
         ``_TURN_BASE_M`` (gyro heading change vs the route's): a cheap plausibility test that
         works between fixes, e.g. against a U-turn branch at a dead end or the reverse lane."""
         samples = self._samples
-        if not self._has_can or len(alts) < 2 or len(samples) < 2 or \
-                samples.span() < _TURN_BASE_M:
+        if not self._has_can or (len(alts) < 2 and not self.dead_reckoning_only) or \
+                len(samples) < 2 or samples.span() < _TURN_BASE_M:
             return alts
         sv = samples.s
         # the last sample at least the base behind (the first one if none is)
@@ -674,9 +740,27 @@ class OnlineMatcher:
         base = self._s_meas - float(sv[k])
         dr_heading = self.gate.dead_reckoned[2] if self.gate.heading_known else None
         keep = []
-        for a in alts:
-            if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
-                keep.append(a)
+        if self.dead_reckoning_only:
+            # every route is known behind the car from where it was placed (a branch's from
+            # its parent's): test each once it has been driven for the base, not only once
+            # it has been driven for the base since its last junction (in a town that is
+            # hardly ever), since nothing else prunes the start positions' branches
+            for a in alts:
+                if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
+                    keep.append(a)
+        else:
+            for a in alts:
+                if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
+                    keep.append(a)
+        if not keep and self.dead_reckoning_only:
+            # no road near the start turns as the car does: the start (or the map) is wrong
+            self.lost_epochs += 1
+            if self.lost_epochs == 1 or self.lost_epochs % 100 == 0:
+                self.diagnostics.append(Diagnostic(
+                    self._last_epoch_t, "matcher", "start_mismatch",
+                    f"no road near the start turned as the car did over the last {base:.0f} m "
+                    f"({self.lost_epochs} epochs so far): the start position is wrong or the "
+                    "map is missing the road"))
         return keep or alts
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
@@ -703,6 +787,14 @@ class OnlineMatcher:
         """One alternative per position: routes reaching the same edge and offset by different
         paths are the same hypothesis from here on; keep the better one."""
         best_at: dict[tuple[int, int], Alternative] = {}
+        if self.dead_reckoning_only:
+            # no coordinate residuals (σ0 = ∞ for all): the profile's σ0 ranks them
+            for a in alts:
+                key = (a.link.edge, round(a.s - a.link.start_s))
+                other = best_at.get(key)
+                if other is None or a.profile_rank < other.profile_rank:
+                    best_at[key] = a
+            return sorted(best_at.values(), key=lambda a: a.profile_rank)
         for a in alts:
             key = (a.link.edge, round(a.s - a.link.start_s))
             other = best_at.get(key)
@@ -722,7 +814,7 @@ class OnlineMatcher:
             a.profile = None
         best = alts[0].sigma0  # sorted: finite σ0 first
         if not math.isfinite(best):
-            return alts[: cfg.max_alternatives]  # nothing measured yet: nothing to exclude
+            return alts[: self._cap]  # nothing measured yet: nothing to exclude
         sigma_min = max(best, self._sigma_floor)
         if self._has_can:
             threshold, evidence = cfg.coordinate_exclusion_p, cfg.min_evidence_m
@@ -731,7 +823,7 @@ class OnlineMatcher:
         # alternatives without residuals yet (σ0 = ∞) have no evidence against them
         keep = [a for a in alts if a.evidence_m < evidence or not math.isfinite(a.sigma0)
                 or (a.sigma0 - best) / sigma_min < threshold]
-        return keep[: cfg.max_alternatives]
+        return keep[: self._cap]
 
     def _profile_decide(self, alts: list[Alternative], method: str) -> list[Alternative]:
         """Match every plausible alternative's profile; exclude at p ≥ 50 % of the profile σ0
@@ -752,16 +844,17 @@ class OnlineMatcher:
         for a in survivors:
             groups.setdefault(id(a.link_at(a.s)), []).append(a)
         ordered = list(groups.values())
-        cand = [a for group in ordered[:_MAX_PROFILE_FITS] for a in group]
+        budget = cfg.start_profile_fits if self.dead_reckoning_only else _MAX_PROFILE_FITS
+        cand = [a for group in ordered[:budget] for a in group]
         # a branch not fitted yet has no verdict against it: it waits for its turn
-        waiting = [a for group in ordered[_MAX_PROFILE_FITS:] for a in group
+        waiting = [a for group in ordered[budget:] for a in group
                    if a.evidence_m < evidence]
         for a in waiting:
             a.profile = None
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
         measured: list[tuple[np.ndarray, np.ndarray] | None] = []  # made on first need
-        for group in ordered[:_MAX_PROFILE_FITS]:
+        for group in ordered[:budget]:
             head = group[0]
             self._fit_or_carry(head, method, measured)
             for a in group:
@@ -778,6 +871,8 @@ class OnlineMatcher:
                     unfitted.append(a)
         if not fitted:
             return cand + waiting
+        if self.dead_reckoning_only:
+            self._place_by_profile(fitted)
         fitted.sort(key=lambda a: a.profile.sigma0)
         floor = _PROFILE_SIGMA_FLOOR[method]
         s_min = max(fitted[0].profile.sigma0, floor)
@@ -786,6 +881,28 @@ class OnlineMatcher:
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
         return self._recent_fit_first(keep + unfitted + waiting)
+
+    def _place_by_profile(self, alts: list[Alternative]) -> None:
+        """Dead reckoning only: each hypothesis's own profile fit places the car along its
+        route (the arclength shift u of §6.1 is the position on the road); there is no
+        coordinate estimate to weigh it against. However far the fit moved it: its σ0 is that
+        of the position it converged to, so a hypothesis left behind would keep the σ0 of a
+        place it is not at (the start positions 5 m apart converge to the same curves, and
+        :meth:`_merge` then keeps one of them)."""
+        for a in alts:
+            prof = a.profile
+            if not prof.converged or not a.link_at(prof.s).start_s <= prof.s <= a.link.end_s:
+                continue
+            s_m, sig_m = prof.s, max(prof.sigma_s, 0.05)
+            s_p, sig_p = a.s, a.along_sigma
+            if math.isfinite(sig_p) and abs(s_m - s_p) <= 3.0 * math.hypot(sig_p, sig_m):
+                # the dead-reckoned position and the fit's agree: combine by their variances
+                # (one-dimensional Kalman update of the along-track position)
+                w_p, w_m = 1.0 / sig_p ** 2, 1.0 / sig_m ** 2
+                a.s = (w_p * s_p + w_m * s_m) / (w_p + w_m)
+                a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
+            elif not math.isfinite(sig_p) or sig_m < sig_p:
+                a.s, a.along_sigma = s_m, sig_m  # the fit knows better: re-placed
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
         """Put first an alternative whose fixes over the last ``_RECENT_M`` fit far better
@@ -883,7 +1000,11 @@ class OnlineMatcher:
             return forced
         if forced == "auto":
             route = self._route_profile(best)
-            if route is None or self._curves(route, best.s) < 2:
+            # dead reckoning only, one curve will do: the hypotheses are placed already (the
+            # ambiguity two curves resolve is among them), the scale's prior holds m, and
+            # nothing else corrects the odometer's along-track drift
+            need = 1 if self.dead_reckoning_only else 2
+            if route is None or self._curves(route, best.s) < need:
                 return "coordinates"
         if forced != "auto":
             return forced
@@ -963,7 +1084,10 @@ class OnlineMatcher:
         # start where this alternative's previous fit ended (the window moved by one epoch):
         # two or three iterations instead of eight
         start = alt.fit_start
-        warm = start is not None and start[0] == method
+        # (an amplitude far from 1 is no start to keep: on a straight window a collapses
+        # towards 0 with b taking the heading, and from there the shift is unconstrained)
+        warm = start is not None and start[0] == method and \
+            abs(start[1] - 1.0) <= _MAX_VALUE_SCALE_ERROR
         if method == "curvature":
             ref = self._route_curvature(alt, route)
             b0 = 0.0
@@ -986,6 +1110,10 @@ class OnlineMatcher:
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
         if fit.n < 30:
+            # a start that led the fit off the route is no start for the next one (on a
+            # straight window a collapses towards 0 with b taking the heading, and from
+            # there the shift is unconstrained)
+            alt.fit_start = None
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
@@ -994,7 +1122,7 @@ class OnlineMatcher:
         # evidence against the route
         sig_a, sig_m = float(fit.sigma[0]), float(fit.sigma[2])
         plausible = (fit.converged
-                     and abs(fit.scale - 1.0) <= _MAX_ARCLENGTH_SCALE_ERROR + 3.0 * sig_m
+                     and abs(fit.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
                      and abs(fit.amplitude - 1.0) <= _MAX_VALUE_SCALE_ERROR + 3.0 * sig_a)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
@@ -1025,7 +1153,12 @@ class OnlineMatcher:
         sigma_along = max(best.sigma0, 0.1) if math.isfinite(best.sigma0) else \
             cfg.search_radius_m
         used = "coordinates"
-        if method == "coordinates" and self.config.similarity:
+        dr_only = self.dead_reckoning_only
+        if dr_only:  # no coordinates: the last profile placement, grown since, or the circle
+            sigma_along = best.along_sigma if math.isfinite(best.along_sigma) else \
+                cfg.start[2]
+            used = "dead_reckoning"
+        if method == "coordinates" and self.config.similarity and not dr_only:
             sim = self._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
                     _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
@@ -1038,7 +1171,9 @@ class OnlineMatcher:
         if not standing and prof is not None and prof.plausible and abs(prof.s - best.s) < min(
                 _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
             used = f"{method}_image"  # the profile decided the road (p below is its)
-            if prof.sigma_s < _PROFILE_POSITION_SIGMA_M:
+            if dr_only:
+                pass  # already placed by its own fit (_place_by_profile)
+            elif prof.sigma_s < _PROFILE_POSITION_SIGMA_M:
                 # the profile shift and the coordinate position are independent estimates
                 # of the same arclength: combine them by their variances
                 w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
@@ -1052,7 +1187,7 @@ class OnlineMatcher:
         # a rival is an alternative somewhere else *now*: branches that share this edge and
         # differ only in the junctions looked ahead are one position, not a doubt about it
         rivals = [a for a in alts[1:] if a.locate(a.s)[0] != edge]
-        if used in ("coordinates", "similarity"):
+        if used in ("coordinates", "similarity", "dead_reckoning"):
             sigma_min = max(best.sigma0, self._sigma_floor)
             threshold = cfg.coordinate_exclusion_p if self._has_can else \
                 cfg.gnss_only_exclusion_p

@@ -1,0 +1,86 @@
+"""The autonomous start: candidate start positions around a given point (Czommer 2000, §6.3).
+
+§6.3 (the candidate routes): every road element inside the capture circle ("Fangkreis") around
+the initial position whose direction fits the initial heading is a start element; each is
+segmented every 5 m and every segment point is a possible start position. Without GNSS the
+car's own sensors give no absolute heading, so without a known heading every direction of
+every element in the circle is a start; the measured turns and the profile fit (§6.1) then
+tell them apart as the car drives.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from matcher.online.alternatives import Alternative, RouteLink
+from vehicle.errors import UsageError
+
+__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "parse_start", "start_alternatives"]
+
+#: capture circle when none is given: a position remembered from the last drive or typed in
+#: from a map is good to a few tens of metres
+DEFAULT_START_RADIUS_M = 50.0
+#: spacing of the start positions along each start element (§6.3: 5 m)
+START_STEP_M = 5.0
+#: a start element's direction fits a known initial heading within this (the same tolerance
+#: as the candidate set placed around a fix)
+START_HEADING_TOLERANCE = math.radians(75.0)
+
+
+def parse_start(text: str) -> tuple[float, float, float]:
+    """``LAT,LON[,RADIUS_M]`` → (lat, lon, radius); a :class:`UsageError` names what is wrong."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (2, 3):
+        raise UsageError(f"--start {text!r}: expected LAT,LON or LAT,LON,RADIUS_M")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"--start {text!r}: LAT, LON and RADIUS_M must be numbers") from None
+    lat, lon = values[0], values[1]
+    radius = values[2] if len(values) == 3 else DEFAULT_START_RADIUS_M
+    if not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--start {text!r}: not a finite number")
+    if not -90.0 <= lat <= 90.0 or not -180.0 <= lon <= 180.0:
+        raise UsageError(f"--start {text!r}: latitude must lie in [-90, 90] and longitude in "
+                         "[-180, 180] (LAT first)")
+    if not 1.0 <= radius <= 5000.0:
+        raise UsageError(f"--start {text!r}: RADIUS_M must lie between 1 and 5000 m")
+    return lat, lon, radius
+
+
+def start_alternatives(net, x: float, y: float, radius_m: float,
+                       heading: float | None = None, step_m: float = START_STEP_M,
+                       limit: int = 400) -> list[Alternative]:
+    """One :class:`Alternative` per start position: every ``step_m`` along every directed edge
+    inside the circle of ``radius_m`` around (x, y) (the edge's nearest point always, so a
+    circle smaller than the spacing still holds one), pointing within
+    ``START_HEADING_TOLERANCE`` of ``heading`` when it is known. The ``limit`` nearest are kept.
+    """
+    hits = net.index.query(x, y, radius_m)
+    edges: list[int] = []
+    offsets: list[float] = []
+    for e, off in zip(hits.edge.tolist(), hits.offset.tolist(), strict=True):
+        length = float(net.edge_length[e])
+        grid = np.arange(off % step_m, length + 1e-9, step_m)
+        grid = np.union1d(grid, [off])
+        edges.extend([e] * grid.size)
+        offsets.extend(grid.tolist())
+    if not edges:
+        return []
+    e_arr = np.asarray(edges, np.int64)
+    o_arr = np.asarray(offsets)
+    px, py, ph = net.positions(e_arr, o_arr)
+    dist = np.hypot(px - x, py - y)
+    keep = dist <= radius_m + 1e-6
+    if heading is not None:
+        keep &= np.abs(np.remainder(ph - heading + math.pi, math.tau) - math.pi) \
+            <= START_HEADING_TOLERANCE
+    order = np.flatnonzero(keep)[np.argsort(dist[keep], kind="stable")][:limit]
+    out = []
+    for k in order.tolist():
+        e = int(e_arr[k])
+        out.append(Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None),
+                               float(o_arr[k])))
+    return out
