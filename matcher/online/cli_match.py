@@ -10,6 +10,8 @@ from matcher.online.engine import METHODS, EngineConfig
 from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, write_route
 from matcher.online.pipeline import match_records
 from matcher.online.source import iter_recording, profile_for, recording_span
+from matcher.online.start import parse_start
+from matcher.online.verdict import require_gnss_or_start
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.recording import RecordingMetadata
@@ -40,6 +42,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="write matched positions as GeoJSON points")
     parser.add_argument("--route-out", type=Path, default=None, metavar="FILE",
                         help="write the matched edge ids in driving order, one per line")
+    parser.add_argument("--start", default=None, metavar="LAT,LON[,RADIUS_M]",
+                        help="where the drive begins (radius default 50 m): the car is then "
+                             "matched by its own wheels and gyro against the map, with or "
+                             "without GNSS; needed when the recording has no GNSS fixes, "
+                             "e.g. --start 48.2095,15.6002,30")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 when the output cannot be trusted: the track lies "
+                             "outside the map, nothing was matched, most epochs are "
+                             "undecided, or the start does not fit the drive")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -48,10 +59,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.file.is_file():
         raise TrasseError(f"{args.file}: no such file")
+    start = parse_start(args.start) if args.start is not None else None
+    require_gnss_or_start(args.file, start)
     net = load_map(args.map)
     profile = profile_for(args.file, args.profile)
     config = EngineConfig(method=args.method, window_m=args.window,
-                          lane_offset_m=args.lane_offset)
+                          lane_offset_m=args.lane_offset, start=start)
     sinks = []
     if args.output:
         sinks.append(McapSink(args.output, RecordingMetadata(
@@ -87,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
           f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
           f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
           f"{speed:.0f}x real time", file=sys.stderr)
+    for warning in summary.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     if any(f.damaged for f in report.files):
         print(f"warning: {report.summary()}", file=sys.stderr)
         return 1
-    return 0
+    return 1 if args.strict and summary.warnings else 0

@@ -136,6 +136,10 @@ _SYNCED_CLOCK_NS = 1_000_000_000
 #: base and tolerance of the turn-consistency test between gyro and route
 _TURN_BASE_M = 40.0
 _MAX_TURN_MISMATCH = math.radians(60.0)
+#: the same without GNSS: the turn test is then the only absolute check against a wrong
+#: branch (no dead reckoning anchored on fixes), and a 90° junction turn against a straight
+#: branch must fail it within the base (the gyro's error over 40 m is a few degrees)
+_MAX_TURN_MISMATCH_DR = math.radians(45.0)
 _MAX_HEADING_MISMATCH = math.radians(60.0)
 #: where along the route the turn test looks, around the alternative's position: in a
 #: hairpin the polygon turns 180° within metres where the car, cutting the corner, has
@@ -184,6 +188,11 @@ _KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
 #: rounds a junction corner of radius R (8–20 m in town) 0.43·R shorter than the map's polygon
 #: turns it, 3–9 m per right angle
 _CORNER_SIGMA_M_PER_RAD = 4.0
+#: dead reckoning only: the road counts as known while the best hypothesis's along-track σ
+#: is below this (it was placed by a profile fit), and this many profile epochs in a row
+#: without a plausible fit mean it is lost
+_DR_DECIDED_SIGMA_M = 10.0
+_DR_LOST_FITS = 5
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
 #: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
@@ -280,7 +289,11 @@ class OnlineMatcher:
         #: epochs at which no alternative turned as the car did (dead reckoning only): the
         #: start, or the map, does not fit the drive
         self.lost_epochs = 0
-        self._last_epoch_t = 0
+        self._dr_bad_fits = 0  # consecutive epochs the best's profile did not fit (DR only)
+        #: accepted fixes far from every road (not matched), and whether the given start had
+        #: no road within its radius: the run's verdict (matcher.online.verdict) needs both
+        self.off_road_fixes = 0
+        self.start_off_map = False
         self._phi_epoch = 0.0  # integrated heading at the previous epoch
         if self.config.start is not None:
             self._place_start(*self.config.start)
@@ -294,6 +307,7 @@ class OnlineMatcher:
         self.alternatives = start_alternatives(self.net, x, y, radius_m, heading,
                                                cfg.start_step_m, cfg.start_max_alternatives)
         if not self.alternatives:
+            self.start_off_map = True
             self.diagnostics.append(Diagnostic(0, "matcher", "start_off_map",
                                                f"no road within {radius_m:.0f} m of the start "
                                                f"{lat:.6f},{lon:.6f}: nothing to match from"))
@@ -568,7 +582,6 @@ class OnlineMatcher:
         d = self._s_meas - self._s_epoch
         self._s_epoch = self._s_meas
         self.epochs += 1
-        self._last_epoch_t = t_ns
         if self._has_can:
             widen = cfg.gate_sigmas * g.sigma_m if g is not None else 0.0
             hard_gate = max(cfg.hard_gate_m, widen)
@@ -581,6 +594,7 @@ class OnlineMatcher:
             # about any route; hold the alternatives instead of re-initialising on it
             self._s_epoch -= d
             self.epochs -= 1
+            self.off_road_fixes += 1
             if len(self.diagnostics) < 100_000:
                 self.diagnostics.append(Diagnostic(t_ns, "matcher", "off_road",
                                                    f"fix {hard_gate:.0f} m or more from "
@@ -752,15 +766,6 @@ class OnlineMatcher:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                     keep.append(a)
-        if not keep and self.dead_reckoning_only:
-            # no road near the start turns as the car does: the start (or the map) is wrong
-            self.lost_epochs += 1
-            if self.lost_epochs == 1 or self.lost_epochs % 100 == 0:
-                self.diagnostics.append(Diagnostic(
-                    self._last_epoch_t, "matcher", "start_mismatch",
-                    f"no road near the start turned as the car did over the last {base:.0f} m "
-                    f"({self.lost_epochs} epochs so far): the start position is wrong or the "
-                    "map is missing the road"))
         return keep or alts
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
@@ -781,7 +786,8 @@ class OnlineMatcher:
         # lane turns like the right one but points the other way
         wrong_way = dr_heading is not None and abs(
             math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
-        return abs(miss) <= _MAX_TURN_MISMATCH and not wrong_way
+        limit = _MAX_TURN_MISMATCH_DR if self.dead_reckoning_only else _MAX_TURN_MISMATCH
+        return abs(miss) <= limit and not wrong_way
 
     def _merge(self, alts: list[Alternative]) -> list[Alternative]:
         """One alternative per position: routes reaching the same edge and offset by different
@@ -901,8 +907,11 @@ class OnlineMatcher:
                 w_p, w_m = 1.0 / sig_p ** 2, 1.0 / sig_m ** 2
                 a.s = (w_p * s_p + w_m * s_m) / (w_p + w_m)
                 a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
-            elif not math.isfinite(sig_p) or sig_m < sig_p:
-                a.s, a.along_sigma = s_m, sig_m  # the fit knows better: re-placed
+            elif not math.isfinite(sig_p) or (
+                    sig_m < sig_p and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
+                # the fit knows better: re-placed (but a fit that slid to another curve
+                # further off than the dead reckoning can have drifted is no correction)
+                a.s, a.along_sigma = s_m, sig_m
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
         """Put first an alternative whose fixes over the last ``_RECENT_M`` fit far better
@@ -1084,10 +1093,12 @@ class OnlineMatcher:
         # start where this alternative's previous fit ended (the window moved by one epoch):
         # two or three iterations instead of eight
         start = alt.fit_start
-        # (an amplitude far from 1 is no start to keep: on a straight window a collapses
-        # towards 0 with b taking the heading, and from there the shift is unconstrained)
-        warm = start is not None and start[0] == method and \
-            abs(start[1] - 1.0) <= _MAX_VALUE_SCALE_ERROR
+        dr_only = self.dead_reckoning_only
+        # (dead reckoning only, an amplitude far from 1 is no start to keep: on a straight
+        # window a collapses towards 0 with b taking the heading, and from there the shift
+        # is unconstrained)
+        warm = start is not None and start[0] == method and (
+            not dr_only or abs(start[1] - 1.0) <= _MAX_VALUE_SCALE_ERROR)
         if method == "curvature":
             ref = self._route_curvature(alt, route)
             b0 = 0.0
@@ -1110,10 +1121,13 @@ class OnlineMatcher:
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
         if fit.n < 30:
-            # a start that led the fit off the route is no start for the next one (on a
-            # straight window a collapses towards 0 with b taking the heading, and from
-            # there the shift is unconstrained)
-            alt.fit_start = None
+            if dr_only:
+                # a start that led the fit off the route is no start for the next one (on
+                # a straight window a collapses towards 0 with b taking the heading, and
+                # from there the shift is unconstrained). With GNSS the coordinates carry
+                # the position meanwhile, and there resetting measured worse (1 Hz DGPS,
+                # Krems: along RMS 2.82 → 3.00 m)
+                alt.fit_start = None
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
@@ -1199,7 +1213,16 @@ class OnlineMatcher:
                   if getattr(a, "profile", None) is not None]
         ps = [v for v in ps if math.isfinite(v)]  # rivals without residuals yet say nothing
         p = float(min(min(ps, default=_P_NO_RIVAL), _P_NO_RIVAL))
+        if dr_only and used.endswith("_image"):
+            # a rival whose own profile fits far worse (p at the exclusion threshold) or not
+            # plausibly is no doubt about the road, only not old enough to be excluded
+            floor = _PROFILE_SIGMA_FLOOR[method]
+            rivals = [a for a in rivals if a.profile is None or (
+                a.profile.plausible and (a.profile.sigma0 - prof.sigma0)
+                / max(prof.sigma0, floor) < threshold)]
         decided = not rivals and not self._just_past_junction(best, s, offset, sigma_along)
+        if dr_only:
+            decided = decided and self._dr_fits(best, method, prof, t_ns)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(
@@ -1210,6 +1233,28 @@ class OnlineMatcher:
             heading_deg=_compass_deg(heading),
             alternatives=len(alts),
         )
+
+    def _dr_fits(self, best: Alternative, method: str, prof: _ProfileResult | None,
+                 t_ns: int) -> bool:
+        """Dead reckoning only: does the best hypothesis still fit the drive? Its profile
+        must be plausible whenever one is matched and its position must have been placed by
+        a fit to within ``_DR_DECIDED_SIGMA_M``; ``_DR_LOST_FITS`` implausible fits in a row
+        mean no road near the start fits the drive (counted in ``lost_epochs``)."""
+        if method in ("heading", "curvature"):
+            if prof is not None and prof.plausible:
+                self._dr_bad_fits = 0
+            else:
+                self._dr_bad_fits += 1
+        if self._dr_bad_fits >= _DR_LOST_FITS:
+            self.lost_epochs += 1
+            if self.lost_epochs == 1 or self.lost_epochs % 100 == 0:
+                self.diagnostics.append(Diagnostic(
+                    t_ns, "matcher", "start_mismatch",
+                    f"the best road near the start has not fitted the measured profile for "
+                    f"{self._dr_bad_fits} epochs ({self.lost_epochs} epochs so far): the start "
+                    "position is wrong or the map is missing the road"))
+            return False
+        return best.along_sigma <= _DR_DECIDED_SIGMA_M
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

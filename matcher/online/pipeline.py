@@ -14,7 +14,9 @@ from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder, OdometryRun
 from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
+from matcher.online.verdict import NO_START_MESSAGE, match_warnings, warning_diagnostics
 from vehicle.can_columns import ColumnBatch
+from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile
 from vehicle.records import Diagnostic, MatchedPosition
 
@@ -34,6 +36,9 @@ class MatchSummary:
     wheel_scale: float = 1.0
     yaw_bias_deg_s: float | None = None
     methods: dict[str, int] = field(default_factory=dict)
+    #: reasons not to trust the output (:func:`matcher.online.verdict.match_warnings`); also
+    #: written to the sinks as ``/diagnostics`` of kind ``untrusted``
+    warnings: list[str] = field(default_factory=list)
 
 
 def match_records(records: Iterable[object], net, profile: VehicleProfile | None,
@@ -58,6 +63,8 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
         first_t, last_t, n_diag = _match_each(records, engine, decoder, summary, sinks,
                                               progress)
     summary.wall_s = time.perf_counter() - start
+    if engine.gate.accepted + engine.gate.rejected == 0 and engine.config.start is None:
+        raise TrasseError(NO_START_MESSAGE)
     summary.span_s = (last_t - first_t) * 1e-9 if first_t is not None else 0.0
     summary.route = engine.route()
     summary.fixes_accepted = engine.gate.accepted
@@ -66,6 +73,12 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     summary.wheel_scale = engine.gate.wheel_scale
     bias = engine.yaw_bias_rad_s
     summary.yaw_bias_deg_s = None if bias is None else bias * 57.29577951308232
+    summary.warnings = match_warnings(
+        epochs=summary.epochs, decided=summary.decided, fixes_accepted=engine.gate.accepted,
+        fixes_seen=engine.gate.accepted + engine.gate.rejected, off_road=engine.off_road_fixes,
+        lost_epochs=engine.lost_epochs, start_off_map=engine.start_off_map)
+    if summary.warnings:
+        summary.diagnostics += _drain(warning_diagnostics(last_t or 0, summary.warnings), sinks)
     return summary
 
 

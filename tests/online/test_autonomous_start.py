@@ -1,0 +1,202 @@
+"""The autonomous start: drives without GNSS matched from a given start (§6.3), and the
+verdict a run ends with (warnings, ``--strict``, the no-GNSS-no-start error).
+
+Drives come from the simulator on a real OSM extract (cheap wheels and gyro, no GNSS) and
+go through ``trasse match`` from their MCAP file; the outputs are scored against the
+simulator's ``/truth/pose`` along the driven path.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from matcher.online.engine import EngineConfig, OnlineMatcher
+from matcher.online.start import parse_start, start_alternatives
+from trasse.cli import main
+from vehicle.errors import UsageError
+
+MAP = "monaco.osm.gz"
+
+
+@pytest.fixture(scope="module")
+def monaco(shared_data):
+    from matcher.roadmap import load_map
+
+    path = shared_data / "osm" / MAP
+    return path, load_map(path)
+
+
+@pytest.fixture(scope="module")
+def gyro_wheel_drive(monaco, tmp_path_factory):
+    """A 200 s gyro + wheel drive without GNSS on Monaco, its truth and a start 15 m off."""
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    path, net = monaco
+    sim = simulate(net, "gyro-wheel", seed=1, duration_s=200.0, map_path=path)
+    rec = write_mcap(sim, tmp_path_factory.mktemp("gw") / "drive.mcap")
+    t0 = sim.truth[0]
+    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
+    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)  # 15 m off the true start
+    start = (float(np.ravel(lat)[0]), float(np.ravel(lon)[0]))
+    return rec, sim, start
+
+
+def _truth(sim, net):
+    tr = sim.truth
+    t = np.array([p.t_ns for p in tr], np.int64)
+    x, y = net.projection.to_xy(np.array([p.lon for p in tr]), np.array([p.lat for p in tr]))
+    xy = np.column_stack([x, y])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return t, xy, s, np.array([p.way_id for p in tr])
+
+
+def _along(t_out, xy_out, truth) -> tuple[np.ndarray, np.ndarray]:
+    """Along-path error of each output (foot on the true driven path within ±100 m of the
+    true arclength, minus that arclength) and the true way at its time."""
+    t, xy, s, way = truth
+    k = np.clip(np.searchsorted(t, t_out), 0, t.size - 1)
+    a, d = xy[:-1], np.diff(xy, axis=0)
+    length = np.hypot(d[:, 0], d[:, 1])
+    along = np.full(t_out.size, np.nan)
+    for i, kk in enumerate(k):
+        idx = np.flatnonzero((np.abs(s[:-1] - s[kk]) <= 100.0) & (length > 1e-3))
+        if idx.size == 0:
+            continue
+        u = np.clip(((xy_out[i] - a[idx]) * d[idx]).sum(1) / length[idx] ** 2, 0.0, 1.0)
+        foot = a[idx] + u[:, None] * d[idx]
+        j = int(np.argmin(np.hypot(*(foot - xy_out[i]).T)))
+        along[i] = s[idx[j]] + u[j] * length[idx[j]] - s[kk]
+    return along, way[k]
+
+
+def _read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# ------------------------------------------------------------------------------ start values
+
+def test_parse_start_accepts_two_or_three_numbers():
+    assert parse_start("48.2,15.6") == (48.2, 15.6, 50.0)
+    assert parse_start(" 48.2 , 15.6 , 30 ") == (48.2, 15.6, 30.0)
+
+
+@pytest.mark.parametrize("text", ["48.2", "a,b", "91,10", "48,200", "48,15,0", "48,15,nan",
+                                  "1,2,3,4"])
+def test_parse_start_refuses_bad_values(text):
+    with pytest.raises(UsageError, match="--start"):
+        parse_start(text)
+
+
+def test_start_positions_every_5_m_inside_the_circle(monaco):
+    _path, net = monaco
+    x, y = float(net.node_xy[100, 0]), float(net.node_xy[100, 1])
+    alts = start_alternatives(net, x, y, 50.0)
+    assert alts
+    pos = [net.position(a.link.edge, a.s) for a in alts]
+    assert all(math.hypot(float(px[0]) - x, float(py[0]) - y) <= 50.0 + 1e-6
+               for px, py, _h in pos)
+    # per edge the start positions lie 5 m apart (the nearest point of the edge besides)
+    by_edge: dict[int, list[float]] = {}
+    for a in alts:
+        by_edge.setdefault(a.link.edge, []).append(a.s)
+    gaps = np.concatenate([np.diff(sorted(v)) for v in by_edge.values() if len(v) > 2])
+    assert np.median(gaps) == pytest.approx(5.0, abs=0.01)
+    # a known heading keeps only the elements pointing within 75° of it
+    north = start_alternatives(net, x, y, 50.0, heading=math.pi / 2)
+    assert 0 < len(north) < len(alts)
+    for a in north:
+        h = float(net.position(a.link.edge, a.s)[2][0])
+        assert abs(math.remainder(h - math.pi / 2, math.tau)) <= math.radians(75.0) + 1e-9
+
+
+def test_a_start_off_the_map_says_so(monaco):
+    _path, net = monaco
+    engine = OnlineMatcher(net, EngineConfig(start=(10.0, 10.0, 50.0)))
+    assert engine.alternatives == [] and engine.start_off_map
+    assert [d.kind for d in engine.diagnostics] == ["start_off_map"]
+
+
+# ------------------------------------------------------------------------------ drives
+
+def test_gyro_wheel_without_gnss_from_a_start_15_m_off(gyro_wheel_drive, monaco, tmp_path,
+                                                         capsys):
+    """Measured on this drive (Monaco, seed 1, 200 s, start 15 m off): 62 % of the epochs
+    decided, 98.8 % of those after the first quarter on the right road, their along-path
+    error median 0.76 m, RMS 0.81 m. The bounds leave room for floating-point drift, not
+    for a regression."""
+    rec, sim, (lat, lon) = gyro_wheel_drive
+    _path, net = monaco
+    out = tmp_path / "m.csv"
+    assert main(["match", str(rec), "--map", str(_path), "--start", f"{lat},{lon}", "--csv",
+                 str(out), "--quiet"]) == 0
+    rows = _read_csv(out)
+    assert len(rows) >= 120  # an epoch every 10 m of the 1.4 km drive, no fix needed
+    t = np.array([int(r["t_ns"]) for r in rows], np.int64)
+    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
+                                np.array([float(r["lat"]) for r in rows]))
+    truth = _truth(sim, net)
+    along, true_way = _along(t, np.column_stack([x, y]), truth)
+    decided = np.array([r["decided"] == "1" for r in rows])
+    late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
+    use = decided & late
+    assert decided.mean() >= 0.55
+    right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
+    assert right.mean() >= 0.97
+    a = along[use][np.isfinite(along[use])]
+    assert np.median(np.abs(a)) <= 1.0
+    assert math.sqrt(np.mean(a ** 2)) <= 1.2
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_no_gnss_and_no_start_is_a_clear_error(gyro_wheel_drive, monaco, capsys):
+    rec, _sim, _start = gyro_wheel_drive
+    assert main(["match", str(rec), "--map", str(monaco[0]), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"trasse match: error: {rec}: no GNSS fixes and no --start: give --start "
+                   "LAT,LON[,RADIUS_M]"]
+
+
+def test_bad_start_is_a_one_line_usage_error(gyro_wheel_drive, monaco, capsys):
+    rec, _sim, _start = gyro_wheel_drive
+    assert main(["match", str(rec), "--map", str(monaco[0]), "--start", "43.7,"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--start '43.7,'" in err[0]
+
+
+def test_a_wrong_start_says_so_and_strict_fails(gyro_wheel_drive, monaco, tmp_path, capsys):
+    """Started 1.3 km from where the car is: the roads there do not fit the drive."""
+    rec, _sim, _start = gyro_wheel_drive
+    args = ["match", str(rec), "--map", str(monaco[0]), "--start", "43.7400,7.4300,30",
+            "--quiet", "-o", str(tmp_path / "m.mcap")]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "warning: the start does not fit the drive" in err
+    assert main([*args[:-2], "--strict"]) == 1
+    assert "warning: the start does not fit the drive" in capsys.readouterr().err
+    from vehicle.recording import read_records
+    from vehicle.records import Diagnostic
+
+    untrusted = [r for r in read_records(tmp_path / "m.mcap")
+                 if isinstance(r, Diagnostic) and r.kind == "untrusted"]
+    assert any("start does not fit" in d.message for d in untrusted)
+
+
+def test_strict_passes_a_trusted_run(gyro_wheel_drive, monaco, capsys):
+    rec, _sim, (lat, lon) = gyro_wheel_drive
+    assert main(["match", str(rec), "--map", str(monaco[0]), "--start", f"{lat},{lon},30",
+                 "--strict", "--quiet"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_start_outside_the_map_fails_strict(gyro_wheel_drive, monaco, capsys):
+    rec, _sim, _start = gyro_wheel_drive
+    assert main(["match", str(rec), "--map", str(monaco[0]), "--start", "10,10",
+                 "--strict", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "warning: the start lies outside the map" in err
+    assert "warning: nothing was matched" in err
