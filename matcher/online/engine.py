@@ -193,6 +193,8 @@ _CORNER_SIGMA_M_PER_RAD = 4.0
 #: without a plausible fit mean it is lost
 _DR_DECIDED_SIGMA_M = 10.0
 _DR_LOST_FITS = 5
+#: the widest circle the candidates are placed afresh in when the best one is lost
+_DR_RELOCALISE_MAX_M = 150.0
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
 #: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
@@ -293,6 +295,7 @@ class OnlineMatcher:
         #: accepted fixes far from every road (not matched), and whether the given start had
         #: no road within its radius: the run's verdict (matcher.online.verdict) needs both
         self.off_road_fixes = 0
+        self.relocalisations = 0  # dead reckoning only: times the best route was lost
         self.start_off_map = False
         self._phi_epoch = 0.0  # integrated heading at the previous epoch
         if self.config.start is not None:
@@ -792,21 +795,17 @@ class OnlineMatcher:
     def _merge(self, alts: list[Alternative]) -> list[Alternative]:
         """One alternative per position: routes reaching the same edge and offset by different
         paths are the same hypothesis from here on; keep the better one."""
+        # dead reckoning only there are no coordinate residuals (σ0 = ∞ for all): the
+        # profile's σ0 ranks them
+        rank = (lambda a: a.profile_rank) if self.dead_reckoning_only else \
+            (lambda a: a.sigma0)
         best_at: dict[tuple[int, int], Alternative] = {}
-        if self.dead_reckoning_only:
-            # no coordinate residuals (σ0 = ∞ for all): the profile's σ0 ranks them
-            for a in alts:
-                key = (a.link.edge, round(a.s - a.link.start_s))
-                other = best_at.get(key)
-                if other is None or a.profile_rank < other.profile_rank:
-                    best_at[key] = a
-            return sorted(best_at.values(), key=lambda a: a.profile_rank)
         for a in alts:
             key = (a.link.edge, round(a.s - a.link.start_s))
             other = best_at.get(key)
-            if other is None or a.sigma0 < other.sigma0:
+            if other is None or rank(a) < rank(other):
                 best_at[key] = a
-        return sorted(best_at.values(), key=lambda a: a.sigma0)
+        return sorted(best_at.values(), key=rank)
 
     @property
     def _sigma_floor(self) -> float:
@@ -1247,6 +1246,8 @@ class OnlineMatcher:
                 self._dr_bad_fits += 1
         if self._dr_bad_fits >= _DR_LOST_FITS:
             self.lost_epochs += 1
+            if (self._dr_bad_fits - _DR_LOST_FITS) % (4 * _DR_LOST_FITS) == 0:
+                self._relocalise_dead_reckoning(best, t_ns)
             if self.lost_epochs == 1 or self.lost_epochs % 100 == 0:
                 self.diagnostics.append(Diagnostic(
                     t_ns, "matcher", "start_mismatch",
@@ -1255,6 +1256,27 @@ class OnlineMatcher:
                     "position is wrong or the map is missing the road"))
             return False
         return best.along_sigma <= _DR_DECIDED_SIGMA_M
+
+    def _relocalise_dead_reckoning(self, best: Alternative, t_ns: int) -> None:
+        """Dead reckoning only, the best hypothesis lost (its profile no longer fits): new
+        candidates (§6.3) around where it puts the car, the circle widened by its along-track
+        σ, in every direction; the measured profile window is kept, so they are tested
+        against the drive so far as soon as their routes are long enough."""
+        x, y, _h = self._geometry.position(*best.locate(best.s))
+        sigma = best.along_sigma if math.isfinite(best.along_sigma) else 0.0
+        radius = min(self.config.start[2] + 3.0 * sigma, _DR_RELOCALISE_MAX_M)
+        fresh = start_alternatives(self.net, x, y, radius, None, self.config.start_step_m,
+                                   self.config.start_max_alternatives)
+        if not fresh:
+            return
+        self.relocalisations += 1
+        # the hypotheses held so far stay (an implausible run on the right road, through
+        # corners the car rounds, must not cost it its position); the fresh ones join them
+        self.alternatives = (self.alternatives + fresh)[: self.config.start_max_alternatives]
+        self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                           "dead reckoning only: the best route no longer fits "
+                                           "the measured profile; candidates placed afresh "
+                                           f"within {radius:.0f} m"))
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

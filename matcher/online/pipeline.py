@@ -76,7 +76,8 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     summary.warnings = match_warnings(
         epochs=summary.epochs, decided=summary.decided, fixes_accepted=engine.gate.accepted,
         fixes_seen=engine.gate.accepted + engine.gate.rejected, off_road=engine.off_road_fixes,
-        lost_epochs=engine.lost_epochs, start_off_map=engine.start_off_map)
+        lost_epochs=engine.lost_epochs, start_off_map=engine.start_off_map,
+        relocalisations=engine.relocalisations)
     if summary.warnings:
         summary.diagnostics += _drain(warning_diagnostics(last_t or 0, summary.warnings), sinks)
     return summary

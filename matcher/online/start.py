@@ -17,7 +17,8 @@ import numpy as np
 from matcher.online.alternatives import Alternative, RouteLink
 from vehicle.errors import UsageError
 
-__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "parse_start", "start_alternatives"]
+__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "parse_start", "resume_start",
+           "start_alternatives"]
 
 #: capture circle when none is given: a position remembered from the last drive or typed in
 #: from a map is good to a few tens of metres
@@ -84,3 +85,21 @@ def start_alternatives(net, x: float, y: float, radius_m: float,
         out.append(Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None),
                                float(o_arr[k])))
     return out
+
+
+#: a car parked where the matcher last placed it can have rolled or been moved a little: the
+#: capture circle around a remembered position is at least this wide
+RESUME_MIN_RADIUS_M = 20.0
+
+
+def resume_start(lat: float, lon: float, heading_deg: float | None,
+                 along_sigma_m: float | None) -> dict[str, object]:
+    """The :class:`~matcher.online.engine.EngineConfig` fields that start the next drive
+    where the last one's matched position was (a daemon persisting its last
+    :class:`~vehicle.records.MatchedPosition` at stop): the circle 3σ wide and at least
+    ``RESUME_MIN_RADIUS_M``, the start elements filtered by the remembered heading."""
+    sigma = along_sigma_m if along_sigma_m is not None and math.isfinite(along_sigma_m) \
+        else DEFAULT_START_RADIUS_M
+    radius = min(max(3.0 * sigma, RESUME_MIN_RADIUS_M), DEFAULT_START_RADIUS_M * 4)
+    return {"start": (float(lat), float(lon), radius),
+            "start_heading_deg": None if heading_deg is None else float(heading_deg)}

@@ -49,7 +49,8 @@ def require_gnss_or_start(path: str | Path, start: object | None) -> None:
 
 
 def match_warnings(*, epochs: int, decided: int, fixes_accepted: int, fixes_seen: int,
-                   off_road: int, lost_epochs: int, start_off_map: bool) -> list[str]:
+                   off_road: int, lost_epochs: int, start_off_map: bool,
+                   relocalisations: int = 0) -> list[str]:
     """One sentence per reason not to trust the run's output (empty: none)."""
     out = []
     if start_off_map:
@@ -64,6 +65,10 @@ def match_warnings(*, epochs: int, decided: int, fixes_accepted: int, fixes_seen
     elif decided < MIN_DECIDED_SHARE * epochs:
         out.append(f"most epochs are undecided: {decided} of {epochs} decided "
                    "(the road is known only for those)")
+    if relocalisations:
+        out.append(f"the matcher lost the road {relocalisations} time(s) without GNSS (no "
+                   "route from the start fitted the measured heading profile) and searched "
+                   "again around its last position: positions after that may be wrong")
     if epochs and lost_epochs > MAX_LOST_SHARE * epochs:
         out.append(f"the start does not fit the drive: at {lost_epochs} of {epochs} epochs no "
                    "road from it fitted the measured heading profile (wrong --start, or a "

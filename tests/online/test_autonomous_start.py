@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.start import parse_start, start_alternatives
+from matcher.online.start import parse_start, resume_start, start_alternatives
 from trasse.cli import main
 from vehicle.errors import UsageError
 
@@ -114,6 +114,20 @@ def test_start_positions_every_5_m_inside_the_circle(monaco):
         assert abs(math.remainder(h - math.pi / 2, math.tau)) <= math.radians(75.0) + 1e-9
 
 
+def test_resume_start_from_the_last_matched_position(monaco):
+    """What a daemon passes at wake-up: the last matched position, its heading and σ."""
+    _path, net = monaco
+    x, y = float(net.node_xy[100, 0]), float(net.node_xy[100, 1])
+    lon, lat = (float(np.ravel(v)[0]) for v in net.projection.to_lonlat(x, y))
+    kw = resume_start(lat, lon, 90.0, 2.0)
+    assert kw == {"start": (lat, lon, 20.0), "start_heading_deg": 90.0}
+    assert resume_start(lat, lon, None, 30.0)["start"][2] == 90.0
+    engine = OnlineMatcher(net, EngineConfig(**kw))
+    east = [float(net.position(a.link.edge, a.s)[2][0]) for a in engine.alternatives]
+    assert east and all(abs(math.remainder(h, math.tau)) <= math.radians(75.0) + 1e-9
+                        for h in east)
+
+
 def test_a_start_off_the_map_says_so(monaco):
     _path, net = monaco
     engine = OnlineMatcher(net, EngineConfig(start=(10.0, 10.0, 50.0)))
@@ -175,15 +189,16 @@ def test_a_wrong_start_says_so_and_strict_fails(gyro_wheel_drive, monaco, tmp_pa
             "--quiet", "-o", str(tmp_path / "m.mcap")]
     assert main(args) == 0
     err = capsys.readouterr().err
-    assert "warning: the start does not fit the drive" in err
+    assert "warning: the matcher lost the road" in err
+    assert "warning: most epochs are undecided" in err
     assert main([*args[:-2], "--strict"]) == 1
-    assert "warning: the start does not fit the drive" in capsys.readouterr().err
+    assert "warning: the matcher lost the road" in capsys.readouterr().err
     from vehicle.recording import read_records
     from vehicle.records import Diagnostic
 
     untrusted = [r for r in read_records(tmp_path / "m.mcap")
                  if isinstance(r, Diagnostic) and r.kind == "untrusted"]
-    assert any("start does not fit" in d.message for d in untrusted)
+    assert any("lost the road" in d.message for d in untrusted)
 
 
 def test_strict_passes_a_trusted_run(gyro_wheel_drive, monaco, capsys):
