@@ -33,6 +33,14 @@ still (ZUPT, §4) and then removed from the heading, so "has a bias" means "has 
 know yet": until the first standstill the curvature image runs (its offset b absorbs the bias
 and a left/right wheel scale difference alike).
 Without CAN (GNSS only) the coordinate match is the method.
+
+Autonomous start (``EngineConfig.start``, §6.3): the candidate set is placed at construction,
+one start position every 5 m on every road element in the capture circle (both directions:
+the car's own sensors give no absolute heading), and epochs come every ``dr_epoch_m`` of
+travel with no fix at all. Until a fix is accepted (:attr:`OnlineMatcher.dead_reckoning_only`)
+the hypotheses are told apart by the turn test and each one's own profile fit, which also
+places it along its road (a one-dimensional Kalman update of the dead-reckoned arclength);
+the first accepted fix hands over to the GNSS-aided matching above.
 """
 
 from __future__ import annotations
@@ -193,6 +201,11 @@ _CORNER_SIGMA_M_PER_RAD = 4.0
 #: without a plausible fit mean it is lost
 _DR_DECIDED_SIGMA_M = 10.0
 _DR_LOST_FITS = 5
+#: dead reckoning only, the reported along-track σ is the filter's times this: the fits'
+#: σ are those of independent residuals, and on the twelve benchmark drives (gyro + wheels,
+#: start 15 m off) only 29–61 % of the errors of the drives that kept their road lay within
+#: it (68 % if calibrated); the filter itself keeps its own
+_DR_SIGMA_INFLATION = 2.0
 #: the widest circle the candidates are placed afresh in when the best one is lost
 _DR_RELOCALISE_MAX_M = 150.0
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
@@ -1227,7 +1240,8 @@ class OnlineMatcher:
         return MatchedPosition(
             t_ns=t_ns, lat=float(lat), lon=float(lon),
             way_id=int(self.net.edge_way_id[edge]), s_m=float(s),
-            along_sigma_m=float(sigma_along), method=used, p=p,
+            along_sigma_m=float(sigma_along * _DR_SIGMA_INFLATION if dr_only else sigma_along),
+            method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
             heading_deg=_compass_deg(heading),
             alternatives=len(alts),
