@@ -51,6 +51,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from matcher.algorithms.decision import DecisionConfig
 from matcher.localfit import LocalCubicFit, grid_over
 from matcher.online import odometry_steps
 from matcher.online.alternatives import (
@@ -175,7 +176,8 @@ _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
 _PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
 _MAX_ARCLENGTH_SCALE_ERROR = 0.05
-_MAX_ARCLENGTH_SCALE_ERROR_DR = 0.10
+#: the same without GNSS: the batch decision's bound (one number for both, §8.4.3)
+_MAX_ARCLENGTH_SCALE_ERROR_DR = DecisionConfig().max_arclength_scale_deviation
 _MAX_VALUE_SCALE_ERROR = 0.3
 #: a profile position further than this (or than 3σ of both) from the coordinate one is not
 #: trusted at this epoch
@@ -339,7 +341,8 @@ class OnlineMatcher:
         """Arclength-scale bound of the plausibility test: without GNSS the odometer is not
         calibrated and the map's polygon is longer than the path the car rounds through
         junction corners (7 % over a 240 m window with two right-angle turns, measured), so
-        the batch decision's 10 % (:class:`matcher.algorithms.decision.DecisionConfig`)."""
+        the batch decision's bound (:class:`matcher.algorithms.decision.DecisionConfig`,
+        10 %)."""
         return _MAX_ARCLENGTH_SCALE_ERROR_DR if self.dead_reckoning_only else \
             _MAX_ARCLENGTH_SCALE_ERROR
 
