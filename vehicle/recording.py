@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from vehicle import layout
-from vehicle.errors import RecordingError
+from vehicle.errors import RecordingError, UsageError
 from vehicle.records import (
     CanFrame,
     Diagnostic,
@@ -100,11 +100,32 @@ class RecordingMetadata:
         )
 
 
+def _open_new(path: Path, replace: bool) -> IO[bytes]:
+    """Create ``path`` exclusively (``O_EXCL``: no race, no writing through a link).
+
+    With ``replace`` an existing file or symlink is unlinked first, so the new recording takes
+    the name and never writes through a hard link or symlink into another file; a device or
+    FIFO (``/dev/null``) is opened as it is.
+    """
+    if replace and (path.is_symlink() or path.is_file()):
+        path.unlink()
+    elif replace and path.exists():
+        return open(path, "wb")  # noqa: SIM115 - closed in RecordingWriter.close()
+    try:
+        return open(path, "xb")  # noqa: SIM115 - closed in RecordingWriter.close()
+    except FileExistsError:
+        raise UsageError(f"{path}: the recording exists; pass --force to replace it") from None
+
+
 class RecordingWriter:
     """Append records to one MCAP file in the trasse layout.
 
     Use as a context manager, or call :meth:`close`. ``close`` writes the summary and indexes;
     until then every chunk already flushed is recoverable (``trasse recover``).
+
+    An existing file is never replaced unless ``replace`` is given, so no code path can
+    silently clobber a recording; a command that replaces one also goes through
+    :mod:`vehicle.safe_output` first (refusing its inputs, ``--force``).
     """
 
     def __init__(
@@ -115,10 +136,11 @@ class RecordingWriter:
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         flush_interval_s: float | None = DEFAULT_FLUSH_INTERVAL_S,
         compression: str = "zstd",
+        replace: bool = False,
     ) -> None:
         if isinstance(target, (str, os.PathLike)):
             self.path: Path | None = Path(target)
-            self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            self._stream: IO[bytes] = _open_new(self.path, replace)
             self._owns_stream = True
         else:
             self.path = None

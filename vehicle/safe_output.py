@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -67,11 +68,129 @@ def check_output(
     return out
 
 
+def output_key(path: PathLike) -> tuple[int, int, str]:
+    """Identity of the file ``path`` names, or would create: ``(device, inode, "")`` of an
+    existing file, else ``(device, inode, name)`` of its directory and its name. Two outputs
+    with one key are one file, whatever their spelling."""
+    p = Path(path)
+    try:
+        st = p.stat()
+        return (st.st_dev, st.st_ino, "")
+    except OSError:
+        pass
+    try:
+        st = p.parent.stat()
+        return (st.st_dev, st.st_ino, p.name)
+    except OSError:  # the directory does not exist yet: compare the normalised spelling
+        return (-1, -1, os.path.abspath(p))
+
+
+def check_distinct(outputs: Iterable[tuple[str, PathLike]]) -> None:
+    """Refuse two outputs of one run that are one file (``[("--csv", a), ("-o", b)]``)."""
+    seen: dict[tuple[int, int, str], tuple[str, PathLike]] = {}
+    for flag, path in outputs:
+        key = output_key(path)
+        if key in seen:
+            other_flag, other = seen[key]
+            raise UsageError(f"{path}: {flag} and {other_flag} {other} are the same file; "
+                             "give each output its own path")
+        seen[key] = (flag, path)
+
+
 def _default_mode() -> int:
     """The mode a plain ``open()`` would give a new file under the current umask."""
     mask = os.umask(0)
     os.umask(mask)
     return 0o666 & ~mask
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Make a rename durable: the directory entry is on disk, not only the data."""
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+class PendingOutput:
+    """An output being written under a temporary name; :meth:`commit` puts it in place.
+
+    The streaming form of :func:`atomic_path`, for writers that live longer than one
+    ``with`` block (a sink opened before the run and closed after it). :attr:`path` is a
+    name that does not exist yet, inside a private ``.NAME.XXXX.part`` directory beside the
+    target, with the target's own file name (so writers that look at the suffix see the
+    right one, and a writer that refuses an existing file can create it). :meth:`commit`
+    renames it onto the target (a rename never writes through a link, so a hard-linked or
+    symlinked earlier file is replaced, not modified); :meth:`discard` removes it and leaves
+    the target as it was. An existing target that is not a regular file (``/dev/stdout``, a
+    FIFO) has no earlier content to protect and cannot be renamed over: it is written directly.
+    """
+
+    def __init__(
+        self,
+        output: PathLike,
+        *,
+        inputs: Iterable[PathLike] = (),
+        replace: bool = True,
+        what: str = "output",
+        flag: str = "--force",
+        mode: int | None = None,
+    ) -> None:
+        self.target = check_output(output, inputs=inputs, replace=replace, what=what, flag=flag)
+        self.replace, self.what, self.flag, self.mode = replace, what, flag, mode
+        self.done = False
+        self._dir: Path | None = None
+        if self.target.exists() and not self.target.is_file():
+            self.path = self.target  # a device or FIFO: nothing to rename, nothing to keep
+            return
+        try:
+            self._dir = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", suffix=".part",
+                                              dir=self.target.parent))
+        except OSError as exc:
+            raise TrasseError(f"{self.target}: cannot write the {what}: "
+                              f"{exc.strerror or exc}") from None
+        self.path = self._dir / self.target.name
+
+    def commit(self) -> Path:
+        """Rename the finished file onto the target (an empty file if nothing was written)."""
+        if self.done:
+            return self.target
+        if self._dir is None:
+            self.done = True
+            return self.target
+        try:
+            with open(self.path, "ab") as done:
+                os.fsync(done.fileno())  # the data is on disk before the name points at it
+            os.chmod(self.path, _default_mode() if self.mode is None else self.mode)
+            if not self.replace and (self.target.exists() or self.target.is_symlink()):
+                # appeared while we wrote: still never replace a recording without the flag
+                raise UsageError(f"{self.target}: the {self.what} appeared while writing; "
+                                 f"pass {self.flag} to replace it")
+            os.replace(self.path, self.target)
+        except BaseException:
+            self.discard()
+            raise
+        self.done = True
+        shutil.rmtree(self._dir, ignore_errors=True)
+        _fsync_dir(self.target.parent)
+        return self.target
+
+    def discard(self) -> None:
+        """Remove the temporary file; the target keeps its earlier content (or stays absent)."""
+        self.done = True
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+    def __enter__(self) -> PendingOutput:
+        return self
+
+    def __exit__(self, exc_type: object, *_exc: object) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
 
 
 @contextlib.contextmanager
@@ -84,31 +203,15 @@ def atomic_path(
     flag: str = "--force",
     mode: int | None = None,
 ) -> Iterator[Path]:
-    """Yield a temporary path beside ``output``; rename it onto ``output`` only on success.
+    """Yield a temporary path (not yet existing) for ``output``; rename it onto ``output``
+    only on success.
 
     On any exception (or Ctrl-C) the temporary file is removed and ``output`` is untouched.
     The file gets the mode a plain ``open()`` would give it under the umask, or ``mode``.
     """
-    out = check_output(output, inputs=inputs, replace=replace, what=what, flag=flag)
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
-    except OSError as exc:
-        raise TrasseError(f"{out}: cannot write the {what}: {exc.strerror or exc}") from None
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        with open(tmp, "rb") as done:
-            os.fsync(done.fileno())  # the data is on disk before the name points at it
-        os.chmod(tmp, _default_mode() if mode is None else mode)
-        if not replace and (out.exists() or out.is_symlink()):
-            # appeared while we wrote: still never replace a recording without the flag
-            raise UsageError(f"{out}: the {what} appeared while writing; pass {flag} to replace it")
-        os.replace(tmp, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+    with PendingOutput(output, inputs=inputs, replace=replace, what=what, flag=flag,
+                       mode=mode) as pending:
+        yield pending.path
 
 
 @contextlib.contextmanager
