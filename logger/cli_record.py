@@ -11,10 +11,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from logger.output import is_directory_target
 from logger.recorder import Recorder
 from logger.status import format_status, parse_duration, parse_size
-from vehicle.errors import TrasseError
-from vehicle.profile import load_profile
+from vehicle.errors import TrasseError, UsageError
+from vehicle.profile import VehicleProfile, load_profile
+from vehicle.safe_output import check_output
 
 
 def _size(text: str) -> int:
@@ -32,13 +34,16 @@ def _duration(text: str) -> float:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
         "examples:\n"
         "  trasse record --can socketcan:can0 --nmea /dev/ttyUSB0:38400 -o drive.mcap\n"
         "  trasse record --can udp_multicast:239.74.163.2,name=chassis --profile car.toml "
         "-o recordings/\n"
         "SIGINT/SIGTERM finish the current file and exit 0; SIGHUP starts a new file "
-        "(directory output)."
+        "(directory output).\n"
+        "An existing FILE.mcap is refused unless --force is given. The file is written in\n"
+        "place as it records, so a crash leaves everything flushed (see trasse recover)."
     )
     parser.add_argument("--can", action="append", default=[], metavar="INTERFACE:CHANNEL",
                         help="a python-can bus, INTERFACE:CHANNEL[,key=value...] (repeat for "
@@ -53,6 +58,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="PATH",
                         help="FILE.mcap for one file, or a directory for rotated files named "
                              "by start time")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing FILE.mcap (without it an existing file is "
+                             "refused, exit 2); a directory output never replaces a file in it")
     parser.add_argument("--rotate-size", type=_size, metavar="SIZE",
                         help="directory output: start a new file after SIZE (e.g. 512M; "
                              "default 256M when neither limit is given)")
@@ -70,12 +78,13 @@ def run(args: argparse.Namespace) -> int:
     if not args.can and not args.nmea:
         raise TrasseError("nothing to record: give at least one --can or --nmea source")
     profile = load_profile(args.profile) if args.profile else None
+    _check_target(args.output, profile, args.force)
     nmea = args.nmea
     if profile is not None and profile.gnss.baud:
         nmea = [s if _has_baud(s) else f"{s}:{profile.gnss.baud}" for s in nmea]
     recorder = Recorder(args.can, nmea, args.output, profile=profile,
                         rotate_bytes=args.rotate_size, rotate_seconds=args.rotate_duration,
-                        flush_interval_s=args.flush_interval)
+                        flush_interval_s=args.flush_interval, replace=args.force)
     interactive = sys.stderr.isatty()
 
     def show(status: dict[str, Any]) -> None:
@@ -96,6 +105,25 @@ def run(args: argparse.Namespace) -> int:
     if recorder.error:
         print(f"trasse record: error: {recorder.error}", file=sys.stderr)
     return code
+
+
+def _check_target(target: Path, profile: VehicleProfile | None, force: bool) -> None:
+    """One file: never an input (profile, DBC), an existing one only with ``--force``. A
+    directory: made now, so a bad path is one line before any bus is opened."""
+    if not is_directory_target(target):
+        inputs = [profile.path] if profile is not None and profile.path else []
+        if profile is not None and profile.can is not None:
+            inputs.append(profile.can.dbc_path)
+        check_output(target, inputs=inputs, replace=force, what="recording")
+        return
+    if target.exists() and not target.is_dir():
+        raise UsageError(f"{target}: exists and is not a directory; give FILE.mcap for one "
+                         "file or a directory for rotated files")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TrasseError(f"{target}: cannot create the output directory: "
+                          f"{exc.strerror or exc}") from None
 
 
 def _has_baud(spec: str) -> bool:

@@ -7,19 +7,30 @@ import sys
 from pathlib import Path
 
 from logger.recover import recover
+from vehicle.safe_output import PendingOutput
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.epilog = ("A logger killed mid-recording (power loss, kill -9) leaves a file without "
                      "summary and usually a cut-off last chunk; the output holds every "
-                     "complete chunk, indexed, and the report says what was lost.")
+                     "complete chunk, indexed, and the report says what was lost. The output "
+                     "appears only when something was recovered; an existing one is refused "
+                     "unless --force is given.")
     parser.add_argument("broken", type=Path, metavar="BROKEN.mcap", help="the damaged file")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="FIXED.mcap",
-                        help="where to write the recovered recording (must differ from the "
-                             "input)")
+                        help="where to write the recovered recording (never the input, "
+                             "whatever its spelling, symlink or hard link)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing output recording (without it: refused, "
+                             "exit 2)")
 
 
 def run(args: argparse.Namespace) -> int:
-    report = recover(args.broken, args.output)
+    with PendingOutput(args.output, inputs=[args.broken], replace=args.force,
+                       what="recovered recording") as pending:
+        report = recover(args.broken, pending.path)
+        report.output = args.output
+        if not report.messages:  # nothing saved: no empty file, an earlier one stays
+            pending.discard()
     print(report.describe(), file=sys.stderr)
     return 0 if report.messages else 1

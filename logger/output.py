@@ -74,8 +74,10 @@ class RecordingOutput:
         rotate_bytes: int | None = None,
         rotate_seconds: float | None = None,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
+        replace: bool = False,
     ) -> None:
         self.target = Path(target)
+        self.replace = replace  # single file: an existing one only with --force
         self.rotating = is_directory_target(self.target)
         if not self.rotating and (rotate_bytes or rotate_seconds):
             raise RecordingError(f"{self.target}: rotation needs a directory as output "
@@ -115,10 +117,12 @@ class RecordingOutput:
     def open_next(self, start_ns: int) -> Path:
         """Finish the current file (if any) and start the next one at host time ``start_ns``."""
         self._finish_current()
+        replace = False
         if self.rotating:
             self.target.mkdir(parents=True, exist_ok=True)
-            path = self.target / file_name(start_ns, len(self.files) + 1)
+            path = self._free_name(start_ns, len(self.files) + 1)
         else:
+            replace = self.replace
             if self.files:
                 raise RecordingError(f"{self.target}: a single-file output cannot start a new "
                                      f"file; give a directory to rotate")
@@ -127,7 +131,7 @@ class RecordingOutput:
         try:
             self.writer = RecordingWriter(path, self._metadata_for(len(self.files)),
                                           chunk_size=self.chunk_size,
-                                          flush_interval_s=None)
+                                          flush_interval_s=None, replace=replace)
             self.writer.flush()
         except OSError as exc:
             raise self._os_error(exc, path) from exc
@@ -138,6 +142,17 @@ class RecordingOutput:
         self._good_offset = self._tell()
         self._dirty = False
         self._size_check_countdown = _SIZE_CHECK_EVERY
+        return path
+
+    def _free_name(self, start_ns: int, sequence: int) -> Path:
+        """The file's name in the directory; never an existing file's (another run's file
+        that started in the same millisecond gets ``-2``, ``-3``… after its sequence)."""
+        path = self.target / file_name(start_ns, sequence)
+        n = 1
+        while path.exists() or path.is_symlink():
+            n += 1
+            path = path.with_name(f"{file_name(start_ns, sequence).removesuffix(FILE_SUFFIX)}"
+                                  f"-{n}{FILE_SUFFIX}")
         return path
 
     def _due(self, t_ns: int) -> bool:

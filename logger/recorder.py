@@ -63,6 +63,7 @@ class Recorder:
         rotate_seconds: float | None = None,
         flush_interval_s: float = 0.5,
         on_record: Callable[[object], None] | None = None,
+        replace: bool = False,
     ) -> None:
         can_parsed = [parse_can_spec(s) for s in can_specs]
         for spec in can_parsed:
@@ -83,7 +84,7 @@ class Recorder:
                             for s in can_parsed]
         self.serial_sources = [SerialSource(s, self.clock, sink) for s in nmea_parsed]
         self.output = RecordingOutput(output, self._metadata_for, rotate_bytes=rotate_bytes,
-                                      rotate_seconds=rotate_seconds)
+                                      rotate_seconds=rotate_seconds, replace=replace)
         self.signals = (SignalDecoder(profile, [s.name for s in can_parsed])
                         if profile is not None and profile.can is not None else None)
         self.messages = 0

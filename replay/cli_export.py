@@ -20,7 +20,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap",
                         help="recording(s); a rotated set is exported as one, in time order")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT",
-                        help="file to write (overwritten)")
+                        help="file to write; it replaces an earlier OUT only when the "
+                             "export succeeded (never one of the input recordings)")
     parser.add_argument("--topics", nargs="+", metavar="PATTERN",
                         help="topics to export (globs); default: all CAN for candump/ASC/BLF, "
                              "all fixes and /match/position for GPX/GeoJSON")

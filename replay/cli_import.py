@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from replay.importers import IMPORTERS, ImportOptions, import_log
+from vehicle.safe_output import atomic_path
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +19,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", type=Path, metavar="SOURCE",
                         help="the log file (the segment folder for comma2k19)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.mcap",
-                        help="recording to write (overwritten)")
+                        help="recording to write; it appears only when the import "
+                             "succeeded")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing output recording (without it: refused, "
+                             "exit 2)")
     parser.add_argument("--bus", help="CAN bus name to use instead of the log's channel names")
     parser.add_argument("--port", help="GNSS port name for NMEA and fixes (default: the "
                                        "source's name)")
@@ -34,6 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     options = ImportOptions(args.format, bus=args.bus, port=args.port, date=args.date,
                             dbc=args.dbc)
-    result = import_log(args.format, args.source, args.output, options)
+    inputs = [p for p in (args.source, args.dbc) if p is not None]
+    with atomic_path(args.output, inputs=inputs, replace=args.force, what="recording") as tmp:
+        result = import_log(args.format, args.source, tmp, options)
+    result.output = args.output
     print(result.summary(), file=sys.stderr)
     return 0

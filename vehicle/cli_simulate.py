@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from vehicle.errors import TrasseError
+from vehicle.safe_output import atomic_path, check_distinct, check_output
 
 _EPILOG = """\
 examples:
@@ -20,6 +21,9 @@ examples:
   trasse simulate --write-town town.osm               # write the synthetic town and stop
   trasse simulate --live --can udp_multicast:239.74.163.2 --nmea-pty --rate 1
                                                       # the bench: what the logger records
+
+An existing -o file is refused unless --force is given; the recording appears only when it
+is complete (a failed or interrupted run leaves an earlier file as it was).
 
 The output is a trasse recording in the logger's layout (raw CAN per the vehicle profile's DBC,
 raw NMEA, the decoded fixes) plus /truth/pose (50 Hz) and /truth/route. The same seed gives
@@ -45,6 +49,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="length of the drive; hard-case routes may end earlier "
                              "(default 300)")
     parser.add_argument("-o", "--output", metavar="FILE.mcap", help="write the recording here")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing -o recording (without it: refused, exit 2)")
     parser.add_argument("--profile", metavar="TOML",
                         help="vehicle profile (default: the bundled bench profile)")
     parser.add_argument("--start", metavar="ISO8601",
@@ -88,9 +94,16 @@ def _start_ns(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     from vehicle.town import write_town
 
+    inputs = [p for p in (args.map, args.profile) if p]
+    if args.output:  # refused before minutes of simulation, not after
+        check_output(args.output, inputs=inputs, replace=args.force, what="recording")
+        if args.write_town:
+            check_distinct([("--write-town", args.write_town), ("-o", args.output)])
     if args.write_town:
-        path = write_town(args.write_town)
-        print(f"wrote synthetic town {path}")
+        with atomic_path(args.write_town, inputs=[p for p in (args.profile,) if p],
+                         what="town map") as tmp:
+            write_town(tmp)
+        print(f"wrote synthetic town {args.write_town}")
         if not args.output and not args.live:
             return 0
     if not args.output and not args.live:
@@ -117,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
               f"{len(sim.can_frames)} CAN frames, {len(sim.nmea)} NMEA sentences, "
               f"{len(sim.truth)} truth poses", file=sys.stderr)
         if args.output:
-            write_mcap(sim, args.output)
+            with atomic_path(args.output, inputs=inputs, replace=args.force,
+                             what="recording") as tmp:
+                write_mcap(sim, tmp)
             print(f"wrote {args.output}")
     if args.live:
         return _run_live(args, sim)

@@ -110,9 +110,9 @@ def _open_new(path: Path, replace: bool) -> IO[bytes]:
     if replace and (path.is_symlink() or path.is_file()):
         path.unlink()
     elif replace and path.exists():
-        return open(path, "wb")  # noqa: SIM115 - closed in RecordingWriter.close()
+        return open(path, "wb")  # closed in RecordingWriter.close()
     try:
-        return open(path, "xb")  # noqa: SIM115 - closed in RecordingWriter.close()
+        return open(path, "xb")  # closed in RecordingWriter.close()
     except FileExistsError:
         raise UsageError(f"{path}: the recording exists; pass --force to replace it") from None
 

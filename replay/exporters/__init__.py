@@ -14,6 +14,7 @@ from pathlib import Path
 
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
+from vehicle.safe_output import atomic_path
 
 #: format -> (module, one-line help)
 EXPORTERS: dict[str, tuple[str, str]] = {
@@ -48,5 +49,9 @@ def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output:
         raise TrasseError(f"unknown export format {fmt!r}; known: {', '.join(EXPORTERS)}")
     module = importlib.import_module(EXPORTERS[fmt][0])
     result = ExportResult(fmt, Path(output))
-    module.export(fmt, paths, Path(output), result, list(topics) if topics else None)
+    inputs = [paths] if isinstance(paths, str | Path) else list(paths)
+    # written under a temporary name and renamed when complete: an export that fails (or is
+    # interrupted) leaves an earlier file as it was, and never truncates one of its inputs
+    with atomic_path(output, inputs=inputs, what=f"{fmt} export") as tmp:
+        module.export(fmt, paths, tmp, result, list(topics) if topics else None)
     return result
