@@ -281,6 +281,14 @@ class RecordingWriter:
         if self._owns_stream:
             self._stream.close()
 
+    def abandon(self) -> None:
+        """Close the file without finishing it (a failed run whose output is discarded)."""
+        if self.closed:
+            return
+        self.closed = True
+        if self._owns_stream:
+            self._stream.close()
+
     def __enter__(self) -> RecordingWriter:
         return self
 

@@ -26,12 +26,39 @@ from typing import IO, Any
 from vehicle.errors import TrasseError, UsageError
 
 PathLike = str | os.PathLike[str]
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def same_file(a: PathLike, b: PathLike) -> bool:
     """Whether two paths name one file (device and inode), so no spelling gets around the check."""
     try:
         return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _in_folder(out: Path, folder: PathLike) -> bool:
+    """Whether the existing file ``out`` is one of the files of the input folder ``folder``
+    (a Kubicka map, a log segment): compared by identity, so a hard link is caught too."""
+    try:
+        st = out.stat()
+    except OSError:
+        return False
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            with contextlib.suppress(OSError):
+                other = os.stat(os.path.join(root, name))
+                if (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino):
+                    return True
+    return False
+
+
+def is_recording(path: PathLike) -> bool:
+    """Whether ``path`` is an existing MCAP file (its magic), i.e. data no text output may
+    silently replace."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
     except OSError:
         return False
 
@@ -43,8 +70,13 @@ def check_output(
     replace: bool = True,
     what: str = "output",
     flag: str = "--force",
+    replace_recordings: bool = True,
 ) -> Path:
     """Refuse an output that is an input or (unless ``replace``) exists; create its parents.
+
+    An input may be a folder: then none of the files in it may be the output. With
+    ``replace_recordings=False`` an output that may replace an earlier file of its own kind
+    (a CSV) still refuses to replace an MCAP recording without ``flag``.
 
     Returns the output as a ``Path``. Raises :class:`UsageError` (exit 2) with one line naming
     the file, or :class:`TrasseError` when the parent directory cannot be made.
@@ -54,10 +86,16 @@ def check_output(
         if same_file(out, source):
             raise UsageError(f"{out}: the {what} is the same file as the input {source}; "
                              "choose another output path")
+        if os.path.isdir(source) and _in_folder(out, source):
+            raise UsageError(f"{out}: the {what} is a file of the input folder {source}; "
+                             "choose another output path")
     if out.is_dir():
         raise UsageError(f"{out}: the {what} is a directory; give a file name")
     if not replace and (out.exists() or out.is_symlink()):
         raise UsageError(f"{out}: the {what} exists; pass {flag} to replace it")
+    if not replace_recordings and out.is_file() and is_recording(out):
+        raise UsageError(f"{out}: exists and is an MCAP recording; pass {flag} to replace it "
+                         f"with the {what}")
     parent = out.parent
     if not parent.is_dir():
         try:
@@ -137,8 +175,10 @@ class PendingOutput:
         what: str = "output",
         flag: str = "--force",
         mode: int | None = None,
+        replace_recordings: bool = True,
     ) -> None:
-        self.target = check_output(output, inputs=inputs, replace=replace, what=what, flag=flag)
+        self.target = check_output(output, inputs=inputs, replace=replace, what=what, flag=flag,
+                                   replace_recordings=replace_recordings)
         self.replace, self.what, self.flag, self.mode = replace, what, flag, mode
         self.done = False
         self._dir: Path | None = None
@@ -202,6 +242,7 @@ def atomic_path(
     what: str = "output",
     flag: str = "--force",
     mode: int | None = None,
+    replace_recordings: bool = True,
 ) -> Iterator[Path]:
     """Yield a temporary path (not yet existing) for ``output``; rename it onto ``output``
     only on success.
@@ -210,7 +251,7 @@ def atomic_path(
     The file gets the mode a plain ``open()`` would give it under the umask, or ``mode``.
     """
     with PendingOutput(output, inputs=inputs, replace=replace, what=what, flag=flag,
-                       mode=mode) as pending:
+                       mode=mode, replace_recordings=replace_recordings) as pending:
         yield pending.path
 
 
@@ -224,11 +265,13 @@ def atomic_open(
     what: str = "output",
     flag: str = "--force",
     mode: int | None = None,
+    replace_recordings: bool = True,
     **open_kwargs: Any,
 ) -> Iterator[IO[Any]]:
     """``open()`` for writing, through :func:`atomic_path`: the file appears only on success."""
     if "r" in file_mode or "a" in file_mode or "+" in file_mode:
         raise ValueError(f"atomic_open writes a new file; mode {file_mode!r} is not one")
-    with atomic_path(output, inputs=inputs, replace=replace, what=what, flag=flag,
-                     mode=mode) as tmp, open(tmp, file_mode, **open_kwargs) as handle:
+    with atomic_path(output, inputs=inputs, replace=replace, what=what, flag=flag, mode=mode,
+                     replace_recordings=replace_recordings) as tmp, \
+            open(tmp, file_mode, **open_kwargs) as handle:
         yield handle

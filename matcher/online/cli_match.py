@@ -7,12 +7,13 @@ import sys
 from pathlib import Path
 
 from matcher.online.engine import METHODS, EngineConfig
-from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, write_route
-from matcher.online.pipeline import match_records
+from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
+from matcher.online.pipeline import MatchSummary, match_records
 from matcher.online.source import iter_recording, profile_for, recording_span
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.recording import RecordingMetadata
+from vehicle.safe_output import check_distinct, check_output
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -40,6 +41,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="write matched positions as GeoJSON points")
     parser.add_argument("--route-out", type=Path, default=None, metavar="FILE",
                         help="write the matched edge ids in driving order, one per line")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing -o recording, or an MCAP recording where "
+                             "--csv/--geojson/--route-out point (outputs are never an input)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -48,19 +52,66 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.file.is_file():
         raise TrasseError(f"{args.file}: no such file")
+    inputs = [p for p in (args.file, args.map, args.profile) if p is not None]
+    _check_outputs(args, inputs)  # refused before the map loads, not after the run
     net = load_map(args.map)
     profile = profile_for(args.file, args.profile)
     config = EngineConfig(method=args.method, window_m=args.window,
                           lane_offset_m=args.lane_offset)
-    sinks = []
-    if args.output:
-        sinks.append(McapSink(args.output, RecordingMetadata(
-            source="matcher", extra={"input": str(args.file), "map": str(args.map),
-                                     "method": args.method})))
-    if args.csv:
-        sinks.append(CsvSink(args.csv))
-    if args.geojson:
-        sinks.append(GeoJsonSink(args.geojson))
+    sinks: list[McapSink | CsvSink | GeoJsonSink | RouteFile] = []
+    try:  # every output is written under a temporary name and committed together at the end
+        if args.output:
+            sinks.append(McapSink(args.output, RecordingMetadata(
+                source="matcher", extra={"input": str(args.file), "map": str(args.map),
+                                         "method": args.method}),
+                inputs=inputs, replace=args.force))
+        if args.csv:
+            sinks.append(CsvSink(args.csv, inputs=inputs, replace_recordings=args.force))
+        if args.geojson:
+            sinks.append(GeoJsonSink(args.geojson, inputs=inputs,
+                                     replace_recordings=args.force))
+        route = RouteFile(args.route_out, inputs=inputs, replace_recordings=args.force) \
+            if args.route_out else None
+        sinks += [route] if route else []
+        summary, report = _match(args, net, profile, config, sinks)
+        if route is not None:
+            route.set_route(summary.route)
+        for sink in sinks:
+            sink.finish()
+    except BaseException as exc:  # a failed or interrupted run: earlier outputs stay as they were
+        for sink in sinks:
+            sink.abort()
+        if isinstance(exc, OSError) and not exc.filename and sinks:  # a write failed
+            raise TrasseError(f"cannot write {', '.join(str(s.path) for s in sinks)}: "
+                              f"{exc.strerror or exc}; no earlier output was changed") from None
+        raise
+    for sink in sinks:
+        sink.commit()
+    speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
+    print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
+          f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
+          f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
+          f"{speed:.0f}x real time", file=sys.stderr)
+    if any(f.damaged for f in report.files):
+        print(f"warning: {report.summary()}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
+    """No output is the recording, the map or the profile, and no two outputs are one file."""
+    named = [(flag, path) for flag, path in (("-o", args.output), ("--csv", args.csv),
+                                             ("--geojson", args.geojson),
+                                             ("--route-out", args.route_out)) if path]
+    check_distinct(named)
+    for flag, path in named:
+        check_output(path, inputs=inputs, replace=flag != "-o" or args.force,
+                     replace_recordings=args.force, what=f"{flag} output")
+
+
+def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
+           sinks: list) -> tuple[MatchSummary, ReplayReport]:
+    """Run the engine over the recording into the sinks, with progress on stderr."""
     span = recording_span(args.file)
     progress = None
     if not args.quiet and span is not None:
@@ -76,18 +127,6 @@ def run(args: argparse.Namespace) -> int:
         summary = match_records(iter_recording(args.file, report), net, profile, config, sinks,
                                 progress)
     finally:
-        for sink in sinks:
-            sink.close()
-    if progress is not None:
-        print("", file=sys.stderr)
-    if args.route_out:
-        write_route(args.route_out, summary.route)
-    speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
-    print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
-          f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
-          f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
-          f"{speed:.0f}x real time", file=sys.stderr)
-    if any(f.damaged for f in report.files):
-        print(f"warning: {report.summary()}", file=sys.stderr)
-        return 1
-    return 0
+        if progress is not None:
+            print("", file=sys.stderr)
+    return summary, report

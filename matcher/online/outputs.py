@@ -1,13 +1,16 @@
 """Where matched positions go: ``/match/position`` in MCAP, CSV, GeoJSON, the route list.
 
-Each sink streams (constant memory however long the drive) and is closed once. The CSV columns
-are fixed by issue 8: ``t_ns,lat,lon,way_id,s_m,along_sigma_m,method,p,confidence,decided``.
+Each sink streams (constant memory however long the drive) into a temporary file beside its
+target, renamed into place only when the run succeeded (``close``/``commit``); after a failure
+``abort`` leaves an earlier output byte-identical (:mod:`vehicle.safe_output`). The CSV columns
+are fixed: ``t_ns,lat,lon,way_id,s_m,along_sigma_m,method,p,confidence,decided``.
 The route file lists the matched edge ids in driving order, one per line — for a Kubicka map
 the arc line numbers, directly comparable with ``N.route``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from collections.abc import Iterable
@@ -16,8 +19,9 @@ from typing import IO, Protocol
 
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import Diagnostic, MatchedPosition
+from vehicle.safe_output import PendingOutput
 
-__all__ = ["CSV_COLUMNS", "CsvSink", "GeoJsonSink", "MatchSink", "McapSink", "write_route"]
+__all__ = ["CSV_COLUMNS", "CsvSink", "GeoJsonSink", "MatchSink", "McapSink", "RouteFile"]
 
 CSV_COLUMNS = ("t_ns", "lat", "lon", "way_id", "s_m", "along_sigma_m", "method", "p",
                "confidence", "decided")
@@ -29,11 +33,61 @@ class MatchSink(Protocol):
     def close(self) -> None: ...
 
 
-class McapSink:
+class _FileSink:
+    """A sink's file life cycle: written under a temporary name (:class:`PendingOutput`),
+    completed by :meth:`finish`, renamed onto its name by :meth:`commit`; :meth:`abort` after
+    a failed run leaves an earlier file byte-identical. ``close`` = finish + commit."""
+
+    what = "output"
+
+    def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
+                 replace: bool = True, replace_recordings: bool = True) -> None:
+        self._pending = PendingOutput(path, inputs=inputs, replace=replace, what=self.what,
+                                      replace_recordings=replace_recordings)
+        self._finished = False
+
+    @property
+    def path(self) -> Path:
+        """Where the output goes (it appears there on :meth:`commit`)."""
+        return self._pending.target
+
+    def _finish(self) -> None:
+        raise NotImplementedError
+
+    def _drop(self) -> None:
+        """Close the temporary file without finishing it (after a failure)."""
+
+    def finish(self) -> None:
+        if not self._finished:
+            self._finished = True
+            self._finish()
+
+    def commit(self) -> Path:
+        self.finish()
+        return self._pending.commit()
+
+    def close(self) -> None:
+        self.commit()
+
+    def abort(self) -> None:
+        if not self._finished:
+            self._finished = True
+            with contextlib.suppress(Exception):
+                self._drop()
+        self._pending.discard()
+
+
+class McapSink(_FileSink):
     """``/match/position`` and ``/diagnostics`` (rejected fixes, relocalisations) in MCAP."""
 
-    def __init__(self, path: str | Path, metadata: RecordingMetadata | None = None) -> None:
-        self._writer = RecordingWriter(path, metadata or RecordingMetadata(source="matcher"))
+    what = "match recording"
+
+    def __init__(self, path: str | Path, metadata: RecordingMetadata | None = None, *,
+                 inputs: Iterable[str | Path] = (), replace: bool = False) -> None:
+        super().__init__(path, inputs=inputs, replace=replace)
+        self._writer = RecordingWriter(self._pending.path,
+                                       metadata or RecordingMetadata(source="matcher"),
+                                       replace=True)  # its own fresh temporary name
 
     def write(self, match: MatchedPosition) -> None:
         self._writer.write_match(match)
@@ -41,13 +95,21 @@ class McapSink:
     def diagnostic(self, diag: Diagnostic) -> None:
         self._writer.write_diagnostic(diag)
 
-    def close(self) -> None:
+    def _finish(self) -> None:
         self._writer.close()
 
+    def _drop(self) -> None:
+        self._writer.abandon()
 
-class CsvSink:
-    def __init__(self, path: str | Path) -> None:
-        self._file: IO[str] = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+
+class CsvSink(_FileSink):
+    what = "CSV"
+
+    def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
+                 replace_recordings: bool = True) -> None:
+        super().__init__(path, inputs=inputs, replace_recordings=replace_recordings)
+        self._file: IO[str] = open(self._pending.path, "w", newline="",  # noqa: SIM115
+                                   encoding="utf-8")
         self._csv = csv.writer(self._file)
         self._csv.writerow(CSV_COLUMNS)
 
@@ -60,15 +122,22 @@ class CsvSink:
     def diagnostic(self, diag: Diagnostic) -> None:
         pass
 
-    def close(self) -> None:
+    def _finish(self) -> None:
+        self._file.close()
+
+    def _drop(self) -> None:
         self._file.close()
 
 
-class GeoJsonSink:
+class GeoJsonSink(_FileSink):
     """A FeatureCollection of Point features, one per epoch, written as it goes."""
 
-    def __init__(self, path: str | Path) -> None:
-        self._file: IO[str] = open(path, "w", encoding="utf-8")  # noqa: SIM115
+    what = "GeoJSON"
+
+    def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
+                 replace_recordings: bool = True) -> None:
+        super().__init__(path, inputs=inputs, replace_recordings=replace_recordings)
+        self._file: IO[str] = open(self._pending.path, "w", encoding="utf-8")  # noqa: SIM115
         self._file.write('{"type":"FeatureCollection","features":[\n')
         self._first = True
 
@@ -88,11 +157,33 @@ class GeoJsonSink:
     def diagnostic(self, diag: Diagnostic) -> None:
         pass
 
-    def close(self) -> None:
+    def _finish(self) -> None:
         self._file.write("\n]}\n")
         self._file.close()
 
+    def _drop(self) -> None:
+        self._file.close()
 
-def write_route(path: str | Path, edges: Iterable[int]) -> None:
-    """Matched edge ids in driving order, one per line."""
-    Path(path).write_text("".join(f"{e}\n" for e in edges), encoding="utf-8")
+
+class RouteFile(_FileSink):
+    """The matched edge ids in driving order, one per line; known only at the end, so it is
+    written by :meth:`set_route` before :meth:`commit`."""
+
+    what = "route list"
+
+    def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
+                 replace_recordings: bool = True) -> None:
+        super().__init__(path, inputs=inputs, replace_recordings=replace_recordings)
+        self._edges: list[int] = []
+
+    def set_route(self, edges: Iterable[int]) -> None:
+        self._edges = list(edges)
+
+    def write(self, match: MatchedPosition) -> None:
+        pass
+
+    def diagnostic(self, diag: Diagnostic) -> None:
+        pass
+
+    def _finish(self) -> None:
+        self._pending.path.write_text("".join(f"{e}\n" for e in self._edges), encoding="utf-8")
