@@ -15,6 +15,7 @@ from replay.scheduler import Controls
 from replay.sinks import McapSink, open_sink
 from vehicle.errors import TrasseError
 from vehicle.recording import RecordingMetadata, read_metadata
+from vehicle.safe_output import check_output
 
 
 def parse_time(text: str, recording_start_ns: int | None) -> int:
@@ -42,15 +43,14 @@ def parse_time(text: str, recording_start_ns: int | None) -> int:
     return recording_start_ns + round(offset * 1e9)
 
 
-def _mcap_sink(target: str, inputs: list[Path]) -> McapSink:
+def _mcap_sink(target: str, inputs: list[Path], force: bool = False) -> McapSink:
     """A recording that keeps the input's metadata (vehicle profile, DBCs) and says where it
-    came from."""
+    came from; never one of the inputs, an existing file only with ``--force``."""
     out = Path(target)
-    if any(out.resolve() == p.resolve() for p in inputs):
-        raise TrasseError(f"{out}: refusing to overwrite an input recording")
+    check_output(out, inputs=inputs, replace=force, what="recording")
     meta = read_metadata(inputs[0]) or RecordingMetadata()
     meta.extra = {**meta.extra, "replayed_from": ",".join(p.name for p in inputs)}
-    return McapSink(out, meta)
+    return McapSink(out, meta, inputs=inputs, replace=force)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -63,7 +63,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "                         to can.Bus as in trasse record --can; name= sends one bus\n"
         "  pty                    NMEA to a new pseudo-terminal (its path is printed)\n"
         "  serial:PORT[:BAUD]     NMEA to a serial port\n"
-        "  mcap:FILE              a new recording (cut, filter, merge; with --max)\n"
+        "  mcap:FILE              a new recording (cut, filter, merge; with --max); it\n"
+        "                         appears when the replay ends (not after Ctrl-C or an error),\n"
+        "                         never over an input, over an existing file only with --force\n"
         "  null                   discard (measure speed)\n"
         "keys while playing (terminal): space pause/resume, s step, q quit\n"
         "exit status 1 when part of a file was unreadable (everything readable is played)")
@@ -85,6 +87,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "'/gnss/*/fix'")
     parser.add_argument("--to", default="stdout", metavar="SINK",
                         help="where messages go (default stdout; see below)")
+    parser.add_argument("--force", action="store_true",
+                        help="--to mcap:FILE: replace an existing FILE (without it: refused, "
+                             "exit 2)")
     parser.add_argument("--realtime", action="store_true",
                         help="play with SCHED_FIFO priority where permitted: keeps the "
                              "schedule error low on a busy machine")
@@ -109,8 +114,8 @@ def run(args: argparse.Namespace) -> int:
                            end_ns if end_ns is not None else span.end_ns,
                            rate) if show_progress else None
     controls = Controls()
-    sink = _mcap_sink(args.to[5:], args.files) if args.to.startswith("mcap:") else \
-        open_sink(args.to)
+    sink = _mcap_sink(args.to[5:], args.files, args.force) if args.to.startswith("mcap:") \
+        else open_sink(args.to)
     try:
         with KeyboardControls(controls):
             player = Player(args.files, sink, rate, topics=args.topics, start_ns=start_ns,
@@ -121,9 +126,14 @@ def run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 controls.quit()
                 raise
-    finally:
+    except BaseException:
         if progress is not None:
             progress.close()
-        sink.close()
+        # a file sink drops its unfinished output (an earlier file stays); others just close
+        getattr(sink, "abort", sink.close)()
+        raise
+    if progress is not None:
+        progress.close()
+    sink.close()
     print(stats.summary(), file=sys.stderr)
     return 1 if stats.report.damaged else 0

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import IO, Protocol
 
 import can
@@ -37,6 +37,7 @@ from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame, Diagnostic, GnssFix, MatchedPosition, NmeaSentence
+from vehicle.safe_output import PendingOutput
 
 
 class Sink(Protocol):
@@ -190,11 +191,23 @@ class McapSink:
     Records of the layout are written with their own writer methods; plain ``(topic, dict)``
     tuples (CAN signals, vehicle signals, truth route) as JSON on their topic. Topics outside
     the layout cannot be written and are counted in ``skipped``.
+
+    The file is written under a temporary name and renamed into place by :meth:`close`;
+    :meth:`abort` (a failed or interrupted replay) leaves an earlier file as it was. It is
+    never one of ``inputs`` and replaces an existing recording only with ``replace``.
     """
 
     def __init__(self, path: str | os.PathLike[str],
-                 metadata: RecordingMetadata | None = None) -> None:
-        self.writer = RecordingWriter(path, metadata or RecordingMetadata(source="replay"))
+                 metadata: RecordingMetadata | None = None, *,
+                 inputs: Iterable[str | os.PathLike[str]] = (), replace: bool = False) -> None:
+        self._pending = PendingOutput(path, inputs=inputs, replace=replace, what="recording")
+        try:
+            self.writer = RecordingWriter(self._pending.path,
+                                          metadata or RecordingMetadata(source="replay"),
+                                          replace=True)  # its own fresh temporary name
+        except BaseException:
+            self._pending.discard()
+            raise
         self.skipped = 0
 
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
@@ -210,7 +223,18 @@ class McapSink:
         return True
 
     def close(self) -> None:
-        self.writer.close()
+        """Finish the recording and put it in place."""
+        try:
+            self.writer.close()
+        except BaseException:
+            self._pending.discard()
+            raise
+        self._pending.commit()
+
+    def abort(self) -> None:
+        """Drop the unfinished recording; an earlier file at the path stays as it was."""
+        self.writer.abandon()
+        self._pending.discard()
 
 
 def _stamp(t_ns: int) -> str:

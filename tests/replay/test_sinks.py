@@ -183,7 +183,7 @@ def test_mcap_sink_cuts_filters_and_merges_into_a_new_recording(tmp_path):
     meta = read_metadata(out)
     assert meta.vehicle_profile_name == "bench" and meta.extra["replayed_from"] == \
         "seg0.mcap,seg1.mcap"
-    with pytest.raises(TrasseError, match="refusing to overwrite"):
+    with pytest.raises(TrasseError, match="same file as the input"):
         from replay.cli_replay import _mcap_sink
 
         _mcap_sink(str(parts[0]), parts)
