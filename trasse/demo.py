@@ -22,10 +22,12 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from vehicle.errors import TrasseError
+from vehicle.errors import TrasseError, UsageError
+from vehicle.safe_output import atomic_path
 
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_GROUP = "239.74.163.9"
+MARKER = ".trasse-demo"  # this folder is a demo's: its files may be replaced
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -44,6 +46,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "namespace, as ./dev demo arranges)")
     parser.add_argument("--no-report", action="store_true",
                         help="skip the evaluation report (trasse eval --quick)")
+    parser.add_argument("--force", action="store_true",
+                        help="write into an --out folder that holds other files than an "
+                             "earlier demo's (its files of the demo's names are replaced)")
 
 
 def _trasse(*args: str) -> list[str]:
@@ -98,7 +103,7 @@ def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> 
     recorder = subprocess.Popen(
         _trasse("record", "--can", f"{args.can},name=chassis", "--nmea",
                 f"{port.path}:{profile.gnss.baud}", "--profile", str(profile.path),
-                "-o", str(bench), "--status-interval", "0"),
+                "-o", str(bench), "--force", "--status-interval", "0"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(2.0)  # let the recorder open the bus and the port before the car drives
@@ -136,15 +141,17 @@ def run(args: argparse.Namespace) -> int:
 
     refuse_multicast_off_loopback(args.can.partition(":")[0], f"--can {args.can}")
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    _claim_folder(out, args.force)
     steps = _Steps()
-    town = write_town(out / "town.osm")
+    town = out / "town.osm"
+    with atomic_path(town, what="town map") as tmp:
+        write_town(tmp)
     steps.say("town", f"{town}: synthetic town with every hard case (OSM XML)")
 
     drive = out / "drive.mcap"
     steps.check(_trasse("simulate", "--map", str(town), "--scenario", args.scenario,
                         "--seed", str(args.seed), "--duration", str(args.duration),
-                        "-o", str(drive)), "simulate")
+                        "-o", str(drive), "--force"), "simulate")
     steps.say("simulate", f"{drive}: the same drive offline, with /truth/pose and /truth/route")
 
     bench = out / "bench.mcap"
@@ -154,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     matched = out / "matched.mcap"
     summary = steps.check(_trasse("match", str(bench), "--map", str(town), "-o", str(matched),
                                   "--csv", str(csv), "--geojson", str(geojson),
-                                  "--route-out", str(route), "--quiet"), "match")
+                                  "--route-out", str(route), "--quiet", "--force"), "match")
     steps.say("match", summary.strip().splitlines()[-1] if summary.strip() else str(csv))
     _accuracy(steps, drive, town)
 
@@ -164,6 +171,24 @@ def run(args: argparse.Namespace) -> int:
         steps.say("report", f"{report / 'report.md'}")
     steps.say("done", f"everything is in {out}{os.sep}")
     return 0
+
+
+def _claim_folder(out: Path, force: bool) -> None:
+    """The demo replaces its own files (a marker says the folder is a demo's), never a
+    folder of other files without ``--force``."""
+    marker = out / MARKER
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: --out must be a folder, and this is a file")
+    if out.is_dir() and not marker.exists() and any(out.iterdir()) and not force:
+        raise UsageError(f"{out}: the folder holds files the demo did not write; give an "
+                         "empty or new --out folder, or pass --force to write into it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        marker.write_text("written by `trasse demo`; its files here are replaced on the "
+                          "next run\n")
+    except OSError as exc:
+        raise TrasseError(f"{out}: cannot write the demo folder: {exc.strerror or exc}"
+                          ) from None
 
 
 def _accuracy(steps: _Steps, drive: Path, town: Path) -> None:

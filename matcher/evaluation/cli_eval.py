@@ -25,6 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from vehicle.errors import TrasseError, UsageError
+from vehicle.safe_output import atomic_open, atomic_path, check_distinct, check_output
+
 REPO = Path(__file__).resolve().parents[2]
 SHARED_DATA = REPO.parent / "shared" / "data"
 QUICK_KUBICKA = ("00000005", "00000046", "00000052")
@@ -283,6 +286,26 @@ def _guarded(results: dict[str, Any], name: str, fn, *fn_args) -> None:
         results["meta"]["notes"].append(f"part '{name}' failed: {exc!r} (see stderr)")
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """The report folder is a folder (made here); --json is none of the report's own files and
+    not a file of the data folder."""
+    from matcher.evaluation.report import FIGURES
+
+    out: Path = args.report
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: --report must be a folder, and this is a file")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TrasseError(f"{out}: cannot create the report folder: {exc.strerror or exc}"
+                          ) from None
+    if args.json:
+        check_output(args.json, inputs=[args.data], what="JSON results")
+        check_distinct([("--json", args.json), ("--report", out / "report.md"),
+                        *(("--report", out / f) for f in FIGURES),
+                        ("--report", out / "town.osm")])
+
+
 def run(args: argparse.Namespace) -> int:
     from matcher.evaluation.findings import check_findings
     from matcher.evaluation.report import write_report
@@ -290,9 +313,11 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out: Path = args.report
-    out.mkdir(parents=True, exist_ok=True)
+    _check_outputs(args)  # before minutes of work, not after
     (out / "drives").mkdir(exist_ok=True)
-    town = write_town(out / "town.osm")
+    with atomic_path(out / "town.osm", what="town map") as tmp:
+        write_town(tmp)
+    town = out / "town.osm"
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     results: dict[str, Any] = {"meta": {
         "created_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
@@ -316,8 +341,8 @@ def run(args: argparse.Namespace) -> int:
     results["meta"]["seconds"] = time.perf_counter() - t0
     files = write_report(_plain(results), series, out)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_plain(results), indent=1))
+        with atomic_open(args.json, "w", inputs=[args.data], what="JSON results") as f:
+            f.write(json.dumps(_plain(results), indent=1))
     print(f"report: {files[0]}  ({len(files) - 1} figures, {results['meta']['seconds']:.0f} s)")
     for f in results["findings"]:
         mark = {True: "yes", False: "NO", None: "n/a"}[f["reproduced"]]

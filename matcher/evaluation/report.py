@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from vehicle.safe_output import atomic_open, atomic_path
+
 __all__ = ["FIGURES", "markdown_table", "write_report"]
 
 FIGURES = ("profiles_heading.png", "profiles_curvature.png", "error_vs_distance.png",
@@ -66,8 +68,11 @@ def _plt():
 
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _plt().close(fig)
+    try:
+        with atomic_path(path, what="figure") as tmp:  # an earlier figure stays if this fails
+            fig.savefig(tmp, dpi=110)
+    finally:
+        _plt().close(fig)
 
 
 def _empty(path: Path, title: str, why: str) -> None:
@@ -407,5 +412,6 @@ def write_report(results: dict[str, Any], series: dict[str, Any], out_dir: str |
     lines += [f"![{f}]({f})" for f in FIGURES]
     lines.append("")
     report = out / "report.md"
-    report.write_text("\n".join(lines))
+    with atomic_open(report, "w", encoding="utf-8", what="report") as f:
+        f.write("\n".join(lines))
     return [report, *(out / f for f in FIGURES)]

@@ -133,9 +133,11 @@ def _drive(spec: DriveSpec, config: str, route=None, wheels=None,
     sim = simulate_drive(spec, config, route, wheels)
     net = network(spec.map_path)
     if via_mcap is not None:
+        from vehicle.safe_output import atomic_path
         from vehicle.simulator.simulate import write_mcap
 
-        write_mcap(sim, via_mcap)
+        with atomic_path(via_mcap, what="evaluation drive") as tmp:  # eval's own, rewritten
+            write_mcap(sim, tmp)
         return drive_from_recording(via_mcap, net, f"{spec.label}:{config}"), sim
     return drive_from_simulation(sim, net, f"{spec.label}:{config}"), sim
 

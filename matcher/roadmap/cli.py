@@ -7,12 +7,14 @@ import csv
 import json
 import sys
 import time
+from typing import IO
 
 import numpy as np
 
 from matcher.roadmap import load_map
 from matcher.roadmap.errors import MapError
 from matcher.roadmap.route_profile import RouteProfile
+from vehicle.safe_output import atomic_open, check_output
 
 MAP_HELP = ("road map: .osm, .osm.gz, .osm.bz2, .osm.pbf, or a Kubicka folder holding "
             "N.nodes and N.arcs")
@@ -37,7 +39,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     profile.add_argument("file", metavar="FILE", help=MAP_HELP)
     profile.add_argument("--route", required=True, metavar="EDGE_IDS",
                          help="comma-separated consecutive edge ids, e.g. 12928,12926,75974")
-    profile.add_argument("-o", "--output", metavar="CSV", help="output file (default: stdout)")
+    profile.add_argument("-o", "--output", metavar="CSV",
+                         help="output file (default: stdout); written whole or not at all, "
+                              "never over the map")
+    profile.add_argument("--force", action="store_true",
+                         help="let -o replace an existing MCAP recording")
     profile.add_argument("--step", type=float, default=1.0, metavar="M",
                          help="arclength step Δs in metres (default 1)")
     profile.add_argument("--half-window", type=float, default=30.0, metavar="M",
@@ -103,6 +109,9 @@ def _run_profile(args: argparse.Namespace) -> int:
         edge_ids = [int(tok) for tok in args.route.replace(" ", "").split(",") if tok]
     except ValueError as exc:
         raise MapError(f"--route: expected comma-separated edge ids, got {args.route!r}") from exc
+    if args.output:  # refused before the map loads
+        check_output(args.output, inputs=[args.file], what="route profile",
+                     replace_recordings=args.force)
     net = load_map(args.file, respect_oneway=not args.ignore_oneway, build_index=False)
     bad = [e for e in edge_ids if not 0 <= e < net.num_edges]
     if bad or not edge_ids:
@@ -111,15 +120,18 @@ def _run_profile(args: argparse.Namespace) -> int:
         profile = RouteProfile.from_edges(net, edge_ids, args.step, args.half_window)
     except ValueError as exc:
         raise MapError(f"{args.file}: {exc}") from exc
-    out = open(args.output, "w", newline="") if args.output else sys.stdout  # noqa: SIM115
-    try:
-        writer = csv.writer(out)
-        writer.writerow(["arclength_m", "heading_rad", "curvature_per_m", "x_m", "y_m"])
-        xy = profile.xy_at(profile.s)
-        for s, h, k, (x, y) in zip(profile.s, profile.heading, profile.curvature, xy,
-                                   strict=True):
-            writer.writerow([f"{s:.3f}", f"{h:.6f}", f"{k:.7f}", f"{x:.3f}", f"{y:.3f}"])
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    if not args.output:
+        _write_profile(profile, sys.stdout)
+        return 0
+    with atomic_open(args.output, "w", newline="", inputs=[args.file], what="route profile",
+                     replace_recordings=args.force) as out:
+        _write_profile(profile, out)
     return 0
+
+
+def _write_profile(profile: RouteProfile, out: IO[str]) -> None:
+    writer = csv.writer(out)
+    writer.writerow(["arclength_m", "heading_rad", "curvature_per_m", "x_m", "y_m"])
+    xy = profile.xy_at(profile.s)
+    for s, h, k, (x, y) in zip(profile.s, profile.heading, profile.curvature, xy, strict=True):
+        writer.writerow([f"{s:.3f}", f"{h:.6f}", f"{k:.7f}", f"{x:.3f}", f"{y:.3f}"])
