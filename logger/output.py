@@ -146,13 +146,14 @@ class RecordingOutput:
 
     def _free_name(self, start_ns: int, sequence: int) -> Path:
         """The file's name in the directory; never an existing file's (another run's file
-        that started in the same millisecond gets ``-2``, ``-3``… after its sequence)."""
-        path = self.target / file_name(start_ns, sequence)
+        that started in the same millisecond gets ``_2``, ``_3``… after its sequence, which
+        sort after it: ``_`` sorts after ``.``)."""
+        name = file_name(start_ns, sequence)
+        path = self.target / name
         n = 1
         while path.exists() or path.is_symlink():
             n += 1
-            path = path.with_name(f"{file_name(start_ns, sequence).removesuffix(FILE_SUFFIX)}"
-                                  f"-{n}{FILE_SUFFIX}")
+            path = self.target / f"{name.removesuffix(FILE_SUFFIX)}_{n}{FILE_SUFFIX}"
         return path
 
     def _due(self, t_ns: int) -> bool:

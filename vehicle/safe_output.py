@@ -4,13 +4,20 @@ Data is sacred: no command may overwrite one of its own inputs (whatever the spe
 symlink or hard link), replace an existing recording unless asked to, or leave a failed run's
 stub where a good earlier output was. So every output is
 
-1. checked against the inputs by identity (``os.path.samefile``: device and inode), not by name;
+1. checked against the inputs by identity (``os.path.samefile``: device and inode), not by
+   name; an input folder (a Kubicka map, a log segment) protects every file in it;
 2. refused when it exists and the caller does not allow replacing it (recordings without
-   ``--force``, as rosbag2 refuses an existing output folder);
-3. written to a temporary file in the target directory and renamed into place only when the
-   run succeeded, so an interrupted or failed run leaves the earlier file as it was.
+   ``--force``, as rosbag2 refuses an existing output folder); a text output that may replace
+   its own earlier file still refuses to replace an MCAP recording (``replace_recordings``);
+3. checked against the run's other outputs (:func:`check_distinct`): two flags, one file;
+4. written under a temporary name in a private ``.NAME.XXXX.part`` folder beside the target
+   and renamed into place only when the run succeeded, so an interrupted or failed run leaves
+   the earlier file as it was (:func:`atomic_path`, :func:`atomic_open`, and
+   :class:`PendingOutput` for writers that outlive one ``with`` block).
 
 Missing parent directories are created; where that is impossible the error names the path.
+The recording writer itself (:class:`vehicle.recording.RecordingWriter`) creates its file
+with ``O_EXCL`` unless told to replace, so no code path clobbers a recording by accident.
 """
 
 from __future__ import annotations
