@@ -22,6 +22,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT",
                         help="file to write; it replaces an earlier OUT only when the "
                              "export succeeded (never one of the input recordings)")
+    parser.add_argument("--force", action="store_true",
+                        help="let OUT replace an existing MCAP recording")
     parser.add_argument("--topics", nargs="+", metavar="PATTERN",
                         help="topics to export (globs); default: all CAN for candump/ASC/BLF, "
                              "all fixes and /match/position for GPX/GeoJSON")
@@ -31,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     for path in args.files:
         if not path.is_file():
             raise TrasseError(f"{path}: no such file")
-    result = export_recording(args.format, args.files, args.output, args.topics)
+    result = export_recording(args.format, args.files, args.output, args.topics,
+                              replace_recordings=args.force)
     print(result.summary(), file=sys.stderr)
     return 1 if result.report.damaged else 0

@@ -50,7 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(default 300)")
     parser.add_argument("-o", "--output", metavar="FILE.mcap", help="write the recording here")
     parser.add_argument("--force", action="store_true",
-                        help="replace an existing -o recording (without it: refused, exit 2)")
+                        help="replace an existing -o recording (without it: refused, exit 2), "
+                             "or let --write-town replace one")
     parser.add_argument("--profile", metavar="TOML",
                         help="vehicle profile (default: the bundled bench profile)")
     parser.add_argument("--start", metavar="ISO8601",
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
             check_distinct([("--write-town", args.write_town), ("-o", args.output)])
     if args.write_town:
         with atomic_path(args.write_town, inputs=[p for p in (args.profile,) if p],
-                         what="town map") as tmp:
+                         what="town map", replace_recordings=args.force) as tmp:
             write_town(tmp)
         print(f"wrote synthetic town {args.write_town}")
         if not args.output and not args.live:

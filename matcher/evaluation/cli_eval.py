@@ -49,6 +49,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, default=SHARED_DATA, metavar="DIR",
                         help="real data folder (default: ../shared/data beside the repo)")
     parser.add_argument("--seed", type=int, default=1, help="first simulation seed (default 1)")
+    parser.add_argument("--force", action="store_true",
+                        help="let --json replace an existing MCAP recording")
 
 
 def _log(msg: str) -> None:
@@ -300,7 +302,8 @@ def _check_outputs(args: argparse.Namespace) -> None:
         raise TrasseError(f"{out}: cannot create the report folder: {exc.strerror or exc}"
                           ) from None
     if args.json:
-        check_output(args.json, inputs=[args.data], what="JSON results")
+        check_output(args.json, inputs=[args.data], what="JSON results",
+                     replace_recordings=args.force)
         check_distinct([("--json", args.json), ("--report", out / "report.md"),
                         *(("--report", out / f) for f in FIGURES),
                         ("--report", out / "town.osm")])
@@ -341,7 +344,8 @@ def run(args: argparse.Namespace) -> int:
     results["meta"]["seconds"] = time.perf_counter() - t0
     files = write_report(_plain(results), series, out)
     if args.json:
-        with atomic_open(args.json, "w", inputs=[args.data], what="JSON results") as f:
+        with atomic_open(args.json, "w", inputs=[args.data], what="JSON results",
+                         replace_recordings=args.force) as f:
             f.write(json.dumps(_plain(results), indent=1))
     print(f"report: {files[0]}  ({len(files) - 1} figures, {results['meta']['seconds']:.0f} s)")
     for f in results["findings"]:

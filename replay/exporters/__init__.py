@@ -43,8 +43,10 @@ class ExportResult:
 
 
 def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output: str | Path,
-                     topics: Iterable[str] | None = None) -> ExportResult:
-    """Write the recordings ``paths`` as ``fmt`` (see :data:`EXPORTERS`) to ``output``."""
+                     topics: Iterable[str] | None = None, *,
+                     replace_recordings: bool = False) -> ExportResult:
+    """Write the recordings ``paths`` as ``fmt`` (see :data:`EXPORTERS`) to ``output``
+    (an earlier export is replaced, an MCAP recording only with ``replace_recordings``)."""
     if fmt not in EXPORTERS:
         raise TrasseError(f"unknown export format {fmt!r}; known: {', '.join(EXPORTERS)}")
     module = importlib.import_module(EXPORTERS[fmt][0])
@@ -52,6 +54,7 @@ def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output:
     inputs = [paths] if isinstance(paths, str | Path) else list(paths)
     # written under a temporary name and renamed when complete: an export that fails (or is
     # interrupted) leaves an earlier file as it was, and never truncates one of its inputs
-    with atomic_path(output, inputs=inputs, what=f"{fmt} export") as tmp:
+    with atomic_path(output, inputs=inputs, what=f"{fmt} export",
+                     replace_recordings=replace_recordings) as tmp:
         module.export(fmt, paths, tmp, result, list(topics) if topics else None)
     return result

@@ -291,18 +291,18 @@ def test_match_refuses_two_outputs_that_are_one_file(ws):
     assert not (ws / "a.csv").exists() and not (ws / "new" / "a.csv").exists()
 
 
-def test_a_text_output_does_not_replace_a_recording_without_force(ws):
-    shutil.copy(ws / "drive.mcap", ws / "another-drive.mcap")
-    before = _sha(ws / "another-drive.mcap")
-    proc = _trasse(ws, "match", "drive.mcap", "--map", "map.osm", "--quiet", "--csv",
-                   "another-drive.mcap")
+@pytest.mark.parametrize("writer", [w for w in RUNS if not w.recording], ids=lambda w: w.name)
+def test_a_text_output_does_not_replace_a_recording_without_force(ws, writer):
+    out = ws / f"another-drive{Path(writer.out).suffix}"
+    shutil.copy(ws / "drive.mcap", out)
+    before = _sha(out)
+    proc = _run(ws, writer, out.name)
     assert proc.returncode == 2
-    assert "--force" in _one_error_line(proc, "another-drive.mcap")
-    assert _sha(ws / "another-drive.mcap") == before
-    proc = _trasse(ws, "match", "drive.mcap", "--map", "map.osm", "--quiet", "--csv",
-                   "another-drive.mcap", "--force")
+    assert "--force" in _one_error_line(proc, out.name)
+    assert _sha(out) == before
+    proc = _run(ws, writer, out.name, force=True)
     assert proc.returncode == 0, proc.stderr
-    assert (ws / "another-drive.mcap").read_text().startswith("t_ns,lat,lon")
+    assert out.read_bytes()[:8] != MCAP_MAGIC
 
 
 def test_recover_that_saves_nothing_writes_nothing(ws):
