@@ -126,12 +126,16 @@ def run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 controls.quit()
                 raise
-    except BaseException:
+    except BaseException as exc:
         if progress is not None:
             progress.close()
-        # a file sink drops its unfinished output (an earlier file stays); others just close
-        getattr(sink, "abort", sink.close)()
-        raise
+        if not isinstance(sink, McapSink):
+            sink.close()
+            raise
+        explained = sink.abort(exc)  # the unfinished output goes, an earlier file stays
+        if explained is exc:
+            raise
+        raise explained from None
     if progress is not None:
         progress.close()
     sink.close()

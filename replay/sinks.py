@@ -27,6 +27,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import IO, Protocol
 
 import can
@@ -222,19 +223,29 @@ class McapSink:
         self.writer.write(record)
         return True
 
+    @property
+    def path(self) -> Path:
+        """Where the recording goes (it appears there on :meth:`close`)."""
+        return self._pending.target
+
     def close(self) -> None:
         """Finish the recording and put it in place."""
         try:
             self.writer.close()
-        except BaseException:
+        except BaseException as exc:
             self._pending.discard()
-            raise
+            explained = self._pending.explain(exc)
+            if explained is exc:
+                raise
+            raise explained from None
         self._pending.commit()
 
-    def abort(self) -> None:
-        """Drop the unfinished recording; an earlier file at the path stays as it was."""
+    def abort(self, exc: BaseException | None = None) -> BaseException | None:
+        """Drop the unfinished recording (an earlier file at the path stays as it was);
+        returns ``exc`` explained (a failed write named after the file)."""
         self.writer.abandon()
         self._pending.discard()
+        return self._pending.explain(exc)
 
 
 def _stamp(t_ns: int) -> str:

@@ -23,6 +23,7 @@ with ``O_EXCL`` unless told to replace, so no code path clobbers a recording by 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -34,6 +35,8 @@ from vehicle.errors import TrasseError, UsageError
 
 PathLike = str | os.PathLike[str]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: errors of a write without a file name attached: disk full, quota, size limit, I/O, read-only
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS}
 
 
 def same_file(a: PathLike, b: PathLike) -> bool:
@@ -233,11 +236,29 @@ class PendingOutput:
     def __enter__(self) -> PendingOutput:
         return self
 
-    def __exit__(self, exc_type: object, *_exc: object) -> None:
+    def __exit__(self, exc_type: object, exc: BaseException | None, _tb: object) -> None:
         if exc_type is None:
             self.commit()
-        else:
-            self.discard()
+            return
+        self.discard()
+        explained = self.explain(exc)
+        if explained is not exc:
+            raise explained from None
+
+    def explain(self, exc: BaseException | None) -> BaseException | None:
+        """A failed write of the temporary file (a full disk, a size limit) as a one-line
+        error named after the target (the temporary name means nothing to a user); any other
+        exception as it is. Call after :meth:`discard`."""
+        if not isinstance(exc, OSError) or self._dir is None:
+            return exc
+        if exc.filename is not None and not str(exc.filename).startswith(str(self._dir)):
+            return exc
+        if exc.filename is None and exc.errno not in _WRITE_ERRNOS:
+            return exc
+        earlier = "the earlier file is unchanged" if self.target.exists() else \
+            "nothing was written"
+        return TrasseError(f"{self.target}: cannot write the {self.what}: "
+                           f"{exc.strerror or exc}; {earlier}")
 
 
 @contextlib.contextmanager

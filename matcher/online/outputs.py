@@ -63,18 +63,27 @@ class _FileSink:
             self._finish()
 
     def commit(self) -> Path:
-        self.finish()
         return self._pending.commit()
 
     def close(self) -> None:
+        try:
+            self.finish()
+        except BaseException as exc:
+            explained = self.abort(exc)
+            if explained is exc:
+                raise
+            raise explained from None
         self.commit()
 
-    def abort(self) -> None:
+    def abort(self, exc: BaseException | None = None) -> BaseException | None:
+        """Drop the unfinished output (an earlier file stays as it was); returns ``exc``
+        explained (a failed write of this sink's file named after the file)."""
         if not self._finished:
             self._finished = True
             with contextlib.suppress(Exception):
                 self._drop()
         self._pending.discard()
+        return self._pending.explain(exc)
 
 
 class McapSink(_FileSink):

@@ -247,7 +247,7 @@ def test_a_run_that_fails_midway_leaves_the_earlier_output(ws, writer):
     out.write_bytes(EARLIER)
     proc = _run(ws, writer, writer.out, force=writer.recording, fsize=writer.fsize)
     assert proc.returncode == 1, proc.stderr
-    _one_error_line(proc)
+    _one_error_line(proc, writer.out)  # named after the output, not its temporary name
     assert out.read_bytes() == EARLIER
     assert _leftovers(ws) == []
     assert not (ws / "side.csv").exists()  # match-route: no output of a failed run appears
