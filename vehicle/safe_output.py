@@ -29,7 +29,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TypedDict, Unpack
 
 from vehicle.errors import TrasseError, UsageError
 
@@ -261,45 +261,37 @@ class PendingOutput:
                            f"{exc.strerror or exc}; {earlier}")
 
 
+class OutputOptions(TypedDict, total=False):
+    """The keywords of :class:`PendingOutput`, shared by :func:`atomic_path` and
+    :func:`atomic_open`."""
+
+    inputs: Iterable[PathLike]
+    replace: bool
+    what: str
+    flag: str
+    mode: int | None
+    replace_recordings: bool
+
+
 @contextlib.contextmanager
-def atomic_path(
-    output: PathLike,
-    *,
-    inputs: Iterable[PathLike] = (),
-    replace: bool = True,
-    what: str = "output",
-    flag: str = "--force",
-    mode: int | None = None,
-    replace_recordings: bool = True,
-) -> Iterator[Path]:
+def atomic_path(output: PathLike, **options: Unpack[OutputOptions]) -> Iterator[Path]:
     """Yield a temporary path (not yet existing) for ``output``; rename it onto ``output``
-    only on success.
+    only on success (keywords as :class:`PendingOutput`).
 
     On any exception (or Ctrl-C) the temporary file is removed and ``output`` is untouched.
     The file gets the mode a plain ``open()`` would give it under the umask, or ``mode``.
     """
-    with PendingOutput(output, inputs=inputs, replace=replace, what=what, flag=flag,
-                       mode=mode, replace_recordings=replace_recordings) as pending:
+    with PendingOutput(output, **options) as pending:
         yield pending.path
 
 
 @contextlib.contextmanager
-def atomic_open(
-    output: PathLike,
-    file_mode: str = "w",
-    *,
-    inputs: Iterable[PathLike] = (),
-    replace: bool = True,
-    what: str = "output",
-    flag: str = "--force",
-    mode: int | None = None,
-    replace_recordings: bool = True,
-    **open_kwargs: Any,
-) -> Iterator[IO[Any]]:
+def atomic_open(output: PathLike, file_mode: str = "w", *, encoding: str | None = None,
+                newline: str | None = None, **options: Unpack[OutputOptions]
+                ) -> Iterator[IO[Any]]:
     """``open()`` for writing, through :func:`atomic_path`: the file appears only on success."""
     if "r" in file_mode or "a" in file_mode or "+" in file_mode:
         raise ValueError(f"atomic_open writes a new file; mode {file_mode!r} is not one")
-    with atomic_path(output, inputs=inputs, replace=replace, what=what, flag=flag, mode=mode,
-                     replace_recordings=replace_recordings) as tmp, \
-            open(tmp, file_mode, **open_kwargs) as handle:
+    with atomic_path(output, **options) as tmp, \
+            open(tmp, file_mode, encoding=encoding, newline=newline) as handle:
         yield handle

@@ -15,7 +15,7 @@ import csv
 import json
 from collections.abc import Iterable
 from pathlib import Path
-from typing import IO, Protocol
+from typing import IO, Any, Protocol
 
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import Diagnostic, MatchedPosition
@@ -111,22 +111,14 @@ class McapSink(_FileSink):
         self._writer.abandon()
 
 
-class CsvSink(_FileSink):
-    what = "CSV"
+class _TextSink(_FileSink):
+    """A text file of matched positions (no diagnostics), opened under its temporary name."""
 
     def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
                  replace_recordings: bool = True) -> None:
         super().__init__(path, inputs=inputs, replace_recordings=replace_recordings)
         self._file: IO[str] = open(self._pending.path, "w", newline="",  # noqa: SIM115
                                    encoding="utf-8")
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(CSV_COLUMNS)
-
-    def write(self, m: MatchedPosition) -> None:
-        self._csv.writerow((m.t_ns, f"{m.lat:.8f}", f"{m.lon:.8f}",
-                            "" if m.way_id is None else m.way_id, f"{m.s_m:.3f}",
-                            f"{m.along_sigma_m:.3f}", m.method, f"{m.p:.4f}",
-                            f"{m.confidence:.3f}", int(m.decided)))
 
     def diagnostic(self, diag: Diagnostic) -> None:
         pass
@@ -138,15 +130,28 @@ class CsvSink(_FileSink):
         self._file.close()
 
 
-class GeoJsonSink(_FileSink):
+class CsvSink(_TextSink):
+    what = "CSV"
+
+    def __init__(self, path: str | Path, **options: Any) -> None:
+        super().__init__(path, **options)
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(CSV_COLUMNS)
+
+    def write(self, m: MatchedPosition) -> None:
+        self._csv.writerow((m.t_ns, f"{m.lat:.8f}", f"{m.lon:.8f}",
+                            "" if m.way_id is None else m.way_id, f"{m.s_m:.3f}",
+                            f"{m.along_sigma_m:.3f}", m.method, f"{m.p:.4f}",
+                            f"{m.confidence:.3f}", int(m.decided)))
+
+
+class GeoJsonSink(_TextSink):
     """A FeatureCollection of Point features, one per epoch, written as it goes."""
 
     what = "GeoJSON"
 
-    def __init__(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
-                 replace_recordings: bool = True) -> None:
-        super().__init__(path, inputs=inputs, replace_recordings=replace_recordings)
-        self._file: IO[str] = open(self._pending.path, "w", encoding="utf-8")  # noqa: SIM115
+    def __init__(self, path: str | Path, **options: Any) -> None:
+        super().__init__(path, **options)
         self._file.write('{"type":"FeatureCollection","features":[\n')
         self._first = True
 
@@ -163,14 +168,8 @@ class GeoJsonSink(_FileSink):
                                                                      separators=(",", ":")))
         self._first = False
 
-    def diagnostic(self, diag: Diagnostic) -> None:
-        pass
-
     def _finish(self) -> None:
         self._file.write("\n]}\n")
-        self._file.close()
-
-    def _drop(self) -> None:
         self._file.close()
 
 
