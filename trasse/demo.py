@@ -28,6 +28,8 @@ from vehicle.safe_output import atomic_path
 DEFAULT_OUT = Path("out") / "demo"
 DEFAULT_GROUP = "239.74.163.9"
 MARKER = ".trasse-demo"  # this folder is a demo's: its files may be replaced
+DEMO_FILES = {MARKER, "town.osm", "drive.mcap", "drive.matched.csv", "bench.mcap",
+              "matched.mcap", "matched.csv", "matched.geojson", "route.txt", "report"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -179,7 +181,9 @@ def _claim_folder(out: Path, force: bool) -> None:
     marker = out / MARKER
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: --out must be a folder, and this is a file")
-    if out.is_dir() and not marker.exists() and any(out.iterdir()) and not force:
+    foreign = out.is_dir() and not marker.exists() and any(
+        entry.name not in DEMO_FILES for entry in out.iterdir())  # an earlier demo's are fine
+    if foreign and not force:
         raise UsageError(f"{out}: the folder holds files the demo did not write; give an "
                          "empty or new --out folder, or pass --force to write into it")
     try:

@@ -346,9 +346,10 @@ def _start_ns_of(name: str) -> int:
 
 def test_demo_refuses_a_folder_of_other_files(ws, private_netns):
     (ws / "mine").mkdir()
-    (ws / "mine" / "drive.mcap").write_bytes(EARLIER)
+    (ws / "mine" / "my-own-drive.mcap").write_bytes(EARLIER)
     proc = _trasse(ws, "demo", "--out", "mine", "--no-report", "--duration", "5",
                    "--can", "udp_multicast:239.74.163.78")
     assert proc.returncode == 2
     assert "--force" in _one_error_line(proc, "mine")
-    assert (ws / "mine" / "drive.mcap").read_bytes() == EARLIER
+    assert sorted(p.name for p in (ws / "mine").iterdir()) == ["my-own-drive.mcap"]
+    assert (ws / "mine" / "my-own-drive.mcap").read_bytes() == EARLIER
