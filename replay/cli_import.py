@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from replay.importers import IMPORTERS, ImportOptions, import_log
-from vehicle.safe_output import atomic_path
+from vehicle.errors import TrasseError
+from vehicle.safe_output import PendingOutput
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -40,8 +41,14 @@ def run(args: argparse.Namespace) -> int:
     options = ImportOptions(args.format, bus=args.bus, port=args.port, date=args.date,
                             dbc=args.dbc)
     inputs = [p for p in (args.source, args.dbc) if p is not None]
-    with atomic_path(args.output, inputs=inputs, replace=args.force, what="recording") as tmp:
-        result = import_log(args.format, args.source, tmp, options)
-    result.output = args.output
+    with PendingOutput(args.output, inputs=inputs, replace=args.force,
+                       what="recording") as pending:
+        result = import_log(args.format, args.source, pending.path, options)
+        result.output = args.output
+        if not any(n for kind, n in result.counts.items() if kind != "diagnostics"):
+            pending.discard()  # a recording of nothing is no recording: no stub, none replaced
+            print(result.summary(), file=sys.stderr)
+            raise TrasseError(f"{args.source}: nothing could be imported as {args.format}; "
+                              f"{args.output} was not written")
     print(result.summary(), file=sys.stderr)
     return 0

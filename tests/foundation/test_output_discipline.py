@@ -353,3 +353,12 @@ def test_demo_refuses_a_folder_of_other_files(ws, private_netns):
     assert "--force" in _one_error_line(proc, "mine")
     assert sorted(p.name for p in (ws / "mine").iterdir()) == ["my-own-drive.mcap"]
     assert (ws / "mine" / "my-own-drive.mcap").read_bytes() == EARLIER
+
+
+def test_an_import_that_reads_nothing_writes_nothing(ws):
+    (ws / "imported.mcap").write_bytes(EARLIER)
+    (ws / "garbage.asc").write_text("this is not a Vector ASC log\n")
+    proc = _trasse(ws, "import", "asc", "garbage.asc", "-o", "imported.mcap", "--force")
+    assert proc.returncode == 1
+    _one_error_line(proc, "garbage.asc")
+    assert (ws / "imported.mcap").read_bytes() == EARLIER and _leftovers(ws) == []
