@@ -49,7 +49,7 @@ def best_rate(n: int, run, repeats: int = 3) -> tuple[float, float]:
 
 
 def write_trasse(path: Path, data: list[CanFrame]) -> None:
-    with RecordingWriter(path, RecordingMetadata(source="bench")) as writer:
+    with RecordingWriter(path, RecordingMetadata(source="bench"), replace=True) as writer:
         for frame in data:
             writer.write_can(frame)
 

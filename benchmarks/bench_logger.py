@@ -79,7 +79,7 @@ def start_trasse(out: Path, tty: str, extra: list[str] | None = None) -> Receive
     proc = subprocess.Popen(
         [*NICE, PY, "-m", "trasse", "record", "--can",
          f"udp_multicast:{GROUP},port={PORT},name=bench", "--nmea", f"{tty}:115200",
-         *PROFILE_ARGS, "-o", str(out),
+         *PROFILE_ARGS, "-o", str(out), "--force",  # each run of the ramp replaces it
          "--status-interval", "1", *(extra or [])],
         cwd=REPO, stderr=subprocess.PIPE, text=True)
     rec = Receiver("trasse record (MCAP)", proc, out)
