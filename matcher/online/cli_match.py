@@ -15,6 +15,8 @@ from vehicle.errors import TrasseError
 from vehicle.recording import RecordingMetadata
 from vehicle.safe_output import check_distinct, check_output
 
+Sink = McapSink | CsvSink | GeoJsonSink | RouteFile
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, metavar="FILE.mcap", help="a trasse recording")
@@ -58,34 +60,16 @@ def run(args: argparse.Namespace) -> int:
     profile = profile_for(args.file, args.profile)
     config = EngineConfig(method=args.method, window_m=args.window,
                           lane_offset_m=args.lane_offset)
-    sinks: list[McapSink | CsvSink | GeoJsonSink | RouteFile] = []
-    try:  # every output is written under a temporary name and committed together at the end
-        if args.output:
-            sinks.append(McapSink(args.output, RecordingMetadata(
-                source="matcher", extra={"input": str(args.file), "map": str(args.map),
-                                         "method": args.method}),
-                inputs=inputs, replace=args.force))
-        if args.csv:
-            sinks.append(CsvSink(args.csv, inputs=inputs, replace_recordings=args.force))
-        if args.geojson:
-            sinks.append(GeoJsonSink(args.geojson, inputs=inputs,
-                                     replace_recordings=args.force))
-        route = RouteFile(args.route_out, inputs=inputs, replace_recordings=args.force) \
-            if args.route_out else None
-        sinks += [route] if route else []
+    sinks = _open_sinks(args, inputs)
+    try:
         summary, report = _match(args, net, profile, config, sinks)
-        if route is not None:
-            route.set_route(summary.route)
         for sink in sinks:
+            if isinstance(sink, RouteFile):
+                sink.set_route(summary.route)
             sink.finish()
     except BaseException as exc:  # a failed or interrupted run: earlier outputs stay as they were
-        for sink in sinks:
-            sink.abort()
-        if isinstance(exc, OSError) and not exc.filename and sinks:  # a write failed
-            raise TrasseError(f"cannot write {', '.join(str(s.path) for s in sinks)}: "
-                              f"{exc.strerror or exc}; no earlier output was changed") from None
-        raise
-    for sink in sinks:
+        raise _abort(sinks, exc) from None
+    for sink in sinks:  # only now does any output appear or replace an earlier one
         sink.commit()
     speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
     print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
@@ -107,6 +91,36 @@ def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
     for flag, path in named:
         check_output(path, inputs=inputs, replace=flag != "-o" or args.force,
                      replace_recordings=args.force, what=f"{flag} output")
+
+
+def _open_sinks(args: argparse.Namespace, inputs: list[Path]) -> list[Sink]:
+    """Every requested output, each under its temporary name until :meth:`commit`."""
+    sinks: list[Sink] = []
+    try:
+        if args.output:
+            sinks.append(McapSink(args.output, RecordingMetadata(
+                source="matcher", extra={"input": str(args.file), "map": str(args.map),
+                                         "method": args.method}),
+                inputs=inputs, replace=args.force))
+        for path, sink in ((args.csv, CsvSink), (args.geojson, GeoJsonSink),
+                           (args.route_out, RouteFile)):
+            if path:
+                sinks.append(sink(path, inputs=inputs, replace_recordings=args.force))
+    except BaseException as exc:
+        raise _abort(sinks, exc) from None
+    return sinks
+
+
+def _abort(sinks: list[Sink], exc: BaseException) -> BaseException:
+    """Drop every unfinished output; ``exc`` as the user should see it: a failed write named
+    after the output(s) it may have been (a full disk does not say which file it stopped)."""
+    claims = [(sink, mine) for sink in sinks if (mine := sink.abort(exc)) is not exc]
+    if len(claims) == 1:
+        return claims[0][1]
+    if claims and isinstance(exc, OSError):
+        return TrasseError(f"cannot write {', '.join(str(s.path) for s, _ in claims)}: "
+                           f"{exc.strerror or exc}; no earlier output was changed")
+    return exc
 
 
 def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
