@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import IO, Protocol
 
 import can
@@ -37,6 +38,7 @@ from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame, Diagnostic, GnssFix, MatchedPosition, NmeaSentence
+from vehicle.safe_output import PendingOutput
 
 
 class Sink(Protocol):
@@ -190,11 +192,23 @@ class McapSink:
     Records of the layout are written with their own writer methods; plain ``(topic, dict)``
     tuples (CAN signals, vehicle signals, truth route) as JSON on their topic. Topics outside
     the layout cannot be written and are counted in ``skipped``.
+
+    The file is written under a temporary name and renamed into place by :meth:`close`;
+    :meth:`abort` (a failed or interrupted replay) leaves an earlier file as it was. It is
+    never one of ``inputs`` and replaces an existing recording only with ``replace``.
     """
 
     def __init__(self, path: str | os.PathLike[str],
-                 metadata: RecordingMetadata | None = None) -> None:
-        self.writer = RecordingWriter(path, metadata or RecordingMetadata(source="replay"))
+                 metadata: RecordingMetadata | None = None, *,
+                 inputs: Iterable[str | os.PathLike[str]] = (), replace: bool = False) -> None:
+        self._pending = PendingOutput(path, inputs=inputs, replace=replace, what="recording")
+        try:
+            self.writer = RecordingWriter(self._pending.path,
+                                          metadata or RecordingMetadata(source="replay"),
+                                          replace=True)  # its own fresh temporary name
+        except BaseException:
+            self._pending.discard()
+            raise
         self.skipped = 0
 
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
@@ -209,8 +223,29 @@ class McapSink:
         self.writer.write(record)
         return True
 
+    @property
+    def path(self) -> Path:
+        """Where the recording goes (it appears there on :meth:`close`)."""
+        return self._pending.target
+
     def close(self) -> None:
-        self.writer.close()
+        """Finish the recording and put it in place."""
+        try:
+            self.writer.close()
+        except BaseException as exc:
+            self._pending.discard()
+            explained = self._pending.explain(exc)
+            if explained is exc:
+                raise
+            raise explained from None
+        self._pending.commit()
+
+    def abort(self, exc: BaseException | None = None) -> BaseException | None:
+        """Drop the unfinished recording (an earlier file at the path stays as it was);
+        returns ``exc`` explained (a failed write named after the file)."""
+        self.writer.abandon()
+        self._pending.discard()
+        return self._pending.explain(exc)
 
 
 def _stamp(t_ns: int) -> str:
