@@ -57,4 +57,9 @@ def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output:
     with atomic_path(output, inputs=inputs, what=f"{fmt} export",
                      replace_recordings=replace_recordings) as tmp:
         module.export(fmt, paths, tmp, result, list(topics) if topics else None)
+        if result.written == 0:
+            # nothing to show for the run: never let an empty file replace an earlier export
+            why = f" ({result.report.summary()})" if result.report.damaged else ""
+            names = ", ".join(str(p) for p in inputs)
+            raise TrasseError(f"{names}: nothing to export as {fmt}{why}")
     return result

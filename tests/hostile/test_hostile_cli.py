@@ -140,13 +140,10 @@ def test_import_that_reads_nothing_fails_in_one_line(hostile, tmp_path, fmt, nam
     assert snapshot([hostile["good.mcap"].parent]) == before
 
 
-_STUB = pytest.mark.xfail(strict=True, reason="output discipline: other branch")
-
-
 @pytest.mark.parametrize(("fmt", "name"), [
-    pytest.param("blf", "empty.blf", marks=_STUB),
-    pytest.param("asc", "garbage.asc", marks=_STUB),
-    pytest.param("trc", "garbage.trc", marks=_STUB),
+    ("blf", "empty.blf"),
+    ("asc", "garbage.asc"),
+    ("trc", "garbage.trc"),
     ("blf", "directory"),
     ("asc", "missing"),
 ])
@@ -158,10 +155,10 @@ def test_failed_import_leaves_no_stub(hostile, tmp_path, fmt, name):
 
 
 @pytest.mark.parametrize("args", [
-    pytest.param(["export", "candump", "{random}", "-o", "{out}"], marks=_STUB),
-    pytest.param(["recover", "{random}", "-o", "{out}"], id="recover"),
+    pytest.param(["export", "candump", "{random}", "-o", "{out}"], id="export"),
+    pytest.param(["recover", "{random}", "-o", "{out}", "--force"], id="recover"),
     pytest.param(["match", "{random}", "--map", "{town}", "--quiet", "--csv", "{out}"],
-                 id="match-csv", marks=_STUB),
+                 id="match-csv"),
 ], ids=lambda a: a[0] if isinstance(a, list) else None)
 def test_failed_run_keeps_an_earlier_output(hostile, tmp_path, args):
     out = tmp_path / "earlier_output"
