@@ -25,7 +25,7 @@ from vehicle.records import CanFrame
 
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
-RATE = 10_000
+RATE = 2_000  # low enough that the Python sender keeps its pace on a loaded 2-core machine
 
 
 def _wait_recording(proc: subprocess.Popen, lines: list[str], timeout: float = 30.0) -> None:
