@@ -33,6 +33,8 @@ IMPORTERS: dict[str, tuple[str, str]] = {
     "comma2k19": ("replay.importers.comma2k19", "comma2k19 segment folder (raw CAN + GNSS)"),
     "genivi": ("replay.importers.genivi", "GENIVI positioning log: .gvsl (v1) or v4 .log"),
     "kubicka": ("replay.importers.kubicka", "Kubicka et al. map-matching track (N.track)"),
+    "gpx": ("replay.importers.gpx", "GPX 1.0/1.1 tracks (gpxpy): times, elevation, segments"),
+    "mdf4": ("replay.importers.mdf4", "ASAM MDF4 (.mf4) CAN bus logging (python-can, asammdf)"),
 }
 
 

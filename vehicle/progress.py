@@ -1,0 +1,78 @@
+"""The one progress display every long-running command uses (tqdm, on stderr).
+
+Progress is for a person watching a terminal: it goes to stderr (stdout stays the command's
+output or ``--json`` summary), it is silent when stderr is not a terminal (a pipe, a log
+file, systemd's journal) or with ``-q``, and it appears only once the work has taken
+:data:`DELAY_S`, so quick runs print nothing at all.
+"""
+
+from __future__ import annotations
+
+import sys
+from types import TracebackType
+from typing import IO
+
+from tqdm import tqdm
+
+#: seconds of work before a bar appears (commands that finish sooner show none)
+DELAY_S = 2.0
+
+
+def wanted(quiet: bool = False, stream: IO[str] | None = None) -> bool:
+    """Whether progress should be shown: not ``quiet`` and the stream is a terminal."""
+    stream = sys.stderr if stream is None else stream
+    if quiet:
+        return False
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # closed or a stream without isatty
+        return False
+
+
+class Progress:
+    """A progress bar over ``total`` units (``None``: a counter without an end).
+
+    Use as a context manager; :meth:`update` adds, :meth:`advance_to` sets the position (e.g.
+    bytes read so far). When not :func:`wanted` every call is a no-op.
+    """
+
+    def __init__(self, total: float | None, desc: str, *, unit: str = "it",
+                 quiet: bool = False, stream: IO[str] | None = None,
+                 unit_scale: bool = False, force: bool = False) -> None:
+        stream = sys.stderr if stream is None else stream
+        self.enabled = force or wanted(quiet, stream)
+        self._bar: tqdm | None = None
+        self._n = 0.0
+        if self.enabled:
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
+                             delay=0.0 if force else DELAY_S, unit_scale=unit_scale,
+                             dynamic_ncols=True)
+
+    def update(self, n: float = 1) -> None:
+        if self._bar is not None:
+            self._bar.update(n)
+            self._n += n
+
+    def advance_to(self, position: float) -> None:
+        """Move the bar to ``position`` (never backwards)."""
+        if self._bar is not None and position > self._n:
+            self._bar.update(position - self._n)
+            self._n = position
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def progress(total: float | None, desc: str, *, unit: str = "it", quiet: bool = False,
+             stream: IO[str] | None = None, unit_scale: bool = False) -> Progress:
+    """A :class:`Progress` (the usual way to make one)."""
+    return Progress(total, desc, unit=unit, quiet=quiet, stream=stream, unit_scale=unit_scale)
