@@ -20,6 +20,7 @@ EXPORTERS: dict[str, tuple[str, str]] = {
     "candump": ("replay.exporters.can_logs", "can-utils candump -l log"),
     "asc": ("replay.exporters.can_logs", "Vector ASC log (python-can writer)"),
     "blf": ("replay.exporters.can_logs", "Vector BLF binary log (python-can writer)"),
+    "mdf4": ("replay.exporters.mdf4", "ASAM MDF4 (.mf4) CAN bus logging (python-can, asammdf)"),
     "gpx": ("replay.exporters.tracks", "GPX 1.1 tracks: GNSS fixes and matched positions"),
     "geojson": ("replay.exporters.tracks", "GeoJSON LineStrings: fixes and matched positions"),
 }

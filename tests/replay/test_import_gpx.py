@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 from datetime import UTC, datetime
+from itertools import pairwise
 from pathlib import Path
 
 import gpxpy.gpx
@@ -91,7 +92,7 @@ def test_gpx_speed_and_course_extensions(tmp_path):
 def test_broken_gpx_is_one_error(tmp_path):
     source = tmp_path / "broken.gpx"
     source.write_text("<gpx><trk><trkseg><trkpt lat='1' lon=")
-    with pytest.raises(TrasseError, match="broken.gpx: not a readable GPX file"):
+    with pytest.raises(TrasseError, match=r"broken\.gpx: not a readable GPX file"):
         import_log("gpx", source, tmp_path / "out.mcap")
 
 
@@ -122,7 +123,7 @@ def test_graphhopper_issue70_matches_the_streets_graphhopper_expects(shared_data
     fixes = [r for _t, _tp, r in _records(mcap) if isinstance(r, GnssFix)]
     assert len(fixes) == 17 and all(f.altitude_m == 382.0 for f in fixes)
     assert fixes[0].t_ns == 1262307653 * 10**9  # 2010-01-01T01:00:53Z
-    assert {b.t_ns - a.t_ns for a, b in zip(fixes, fixes[1:], strict=False)} == {60 * 10**9}
+    assert {b.t_ns - a.t_ns for a, b in pairwise(fixes)} == {60 * 10**9}
     out = tmp_path / "matched.csv"
     assert main(["match", str(mcap), "--map", str(osm), "--csv", str(out)]) == 0
     names = _way_names(osm)
