@@ -48,6 +48,12 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 TRUTH_POSE_TOPIC = "/truth/pose"
 TRUTH_ROUTE_TOPIC = "/truth/route"
 MATCH_POSITION_TOPIC = "/match/position"
+# Foxglove's well-known map messages (builders: vehicle.foxglove_messages)
+MATCH_FIX_TOPIC = "/match/fix"  # foxglove.LocationFix of the matched position
+TRUTH_FIX_TOPIC = "/truth/fix"  # foxglove.LocationFix of the simulated truth
+MATCH_ROUTE_TOPIC = "/match/route"  # foxglove.GeoJSON: matched route and candidate roads
+_FOXGLOVE_KINDS = {MATCH_FIX_TOPIC: "location_fix", TRUTH_FIX_TOPIC: "location_fix",
+                   MATCH_ROUTE_TOPIC: "geojson"}
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -106,6 +112,8 @@ def topic_kind(topic: str) -> str:
         return "truth_route"
     if topic == MATCH_POSITION_TOPIC:
         return "match"
+    if topic in _FOXGLOVE_KINDS:
+        return _FOXGLOVE_KINDS[topic]
     parts = topic.split("/")
     if len(parts) == 4 and parts[0] == "":
         kind = {("can", "raw"): "can", ("can", "signals"): "can_signals",
@@ -252,6 +260,14 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
             "position_covariance": {"type": "array", "items": _NUM, "minItems": 9,
                                     "maxItems": 9},
             "position_covariance_type": {"type": "integer", "minimum": 0, "maximum": 3},
+            "heading": _NUM | {"description": "radians clockwise from north"},
+            "velocity": {"type": "object", "properties": {"x": _NUM, "y": _NUM, "z": _NUM},
+                         "required": ["x", "y", "z"], "description": "ENU m/s"},
+            "color": {"type": "object", "properties": {c: _NUM for c in "rgba"},
+                      "required": list("rgba")},
+            "metadata": {"type": "array", "items": {
+                "type": "object", "properties": {"key": _STR, "value": _STR},
+                "required": ["key", "value"]}},
             "gnss": {
                 "type": "object",
                 "description": "trasse: receiver quality fields (GGA/RMC/VTG/GSA)",
@@ -266,6 +282,9 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
         ["timestamp", "frame_id", "latitude", "longitude", "altitude",
          "position_covariance", "position_covariance_type"],
     ),
+    "foxglove.GeoJSON": _object(
+        "foxglove.GeoJSON", {"geojson": _STR | {"description": "GeoJSON as a UTF-8 string"}},
+        ["geojson"]),
     "trasse.Diagnostic": _object(
         "trasse.Diagnostic",
         {"source": _STR, "kind": _STR, "message": _STR, "detail": {"type": "object"}},
@@ -304,6 +323,8 @@ SCHEMA_OF_KIND = {
     "truth_route": "trasse.TruthRoute",
     "match": "trasse.MatchedPosition",
     "vehicle_signals": "trasse.VehicleSignals",
+    "location_fix": "foxglove.LocationFix",
+    "geojson": "foxglove.GeoJSON",
 }
 
 
