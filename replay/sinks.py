@@ -298,6 +298,7 @@ SINK_SCHEMES: dict[str, Callable[[str], Sink]] = {
     "pty": lambda rest: NmeaStreamSink.pty(),
     "serial": _serial_sink,
     "mcap": lambda rest: McapSink(rest),
+    "foxglove": lambda rest: __import__("replay.foxglove_live").foxglove_live.FoxgloveLiveSink.from_spec(rest),  # noqa: E501  (lazy: the SDK loads only when used)
 }
 
 
