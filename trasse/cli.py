@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay.cli_replay", "play recordings in time order, in real time or faster, into a sink"),
     "import": ("replay.cli_import", "convert another tool's log into a trasse MCAP recording"),
     "export": ("replay.cli_export", "write a recording as candump, ASC, BLF, GPX or GeoJSON"),
+    "decode": ("replay.cli_decode", "add DBC-decoded /can/<bus>/signals to a recording (new file)"),
     "match": ("matcher.online.cli_match", "match a recording to the road network (offline; same engine as online)"),
     "timeref": ("matcher.online.cli_timeref", "estimate clock offset and scale between a recording's streams"),
     "daemon": ("logger.daemon.cli_daemon", "run the logger (and optionally the matcher) unattended as a service"),
