@@ -98,6 +98,17 @@ VEHICLE_SIGNAL_UNITS = {
     "odometer_m": "odometer reading [m] (wraps as the source's counter does)",
     "direction": "driving direction: 1 forward, -1 reverse, 0 standstill or unknown",
     "temperature_c": "sensor temperature [°C]",
+    # wheel ticks that did not come as CAN pulse counters (GENIVI logs); vehicle.wheel_ticks
+    # turns them into the odometer's wheel pulses
+    **{f"wheel_ticks_{w}": f"{w} wheel ticks in the message's interval [1], negative reversing"
+       for w in ("front_left", "front_right", "rear_left", "rear_right")},
+    **{f"wheel_counter_{w}": f"{w} running wheel tick counter [1] (wraps at a vehicle-specific"
+       " value; no direction)" for w in ("front_left", "front_right", "rear_left", "rear_right",
+                                          "average")},
+    "wheel_ticks_per_revolution": "wheel ticks per revolution [1]",
+    "wheel_circumference_m": "tyre rolling circumference [m]",
+    "measurement_interval_s": "interval the wheel ticks were counted over [s]",
+    "wheel_gap": "1: wheel ticks were lost before this message (GENIVI WHEEL_STATUS_GAP)",
 }
 
 

@@ -128,7 +128,8 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
             else:
                 writer.write(item)
             if isinstance(item, Diagnostic):
-                (result.notes if item.kind == "import_skipped" else result.problems).append(
+                (result.notes if item.kind in ("import_skipped", "import_note")
+                 else result.problems).append(
                     item.message)
             result.counts[_kind(item)] += 1
             t = item.t_ns

@@ -2,8 +2,10 @@
 
 Lines are tab separated ``lon lat t`` — longitude first — with ``t`` in seconds from the
 track's start (1 Hz, with gaps). The source is a folder ``N`` or the ``N.track`` file itself.
-Host time is ``t`` (kept to the microsecond) after ``--start`` (``ImportOptions.date``, an ISO
-time; default the Unix epoch), since the benchmark publishes no absolute time.
+Host time is ``t`` (kept to the microsecond) after ``--date`` (``ImportOptions.date``, an ISO
+time), since the benchmark publishes no absolute time: neither the track nor the dataset's
+README has a date, so without ``--date`` the track starts at the Unix epoch and the import
+says so.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ def read(source: Path, options: ImportOptions) -> Iterator[GnssFix | Diagnostic]
     anchor = anchor_ns(options)
     port = options.port or f"kubicka-{path.stem}"
     last_t = anchor
+    undated = not options.date  # said once, at the first fix
     with open(path, encoding="ascii", errors="replace") as f:
         for number, raw in enumerate(f, 1):
             line = raw.strip()
@@ -54,4 +57,10 @@ def read(source: Path, options: ImportOptions) -> Iterator[GnssFix | Diagnostic]
                 yield rejected(last_t, path, number, "coordinates out of range", line)
                 continue
             last_t = t_ns
+            if undated:
+                undated = False
+                yield Diagnostic(t_ns, f"import:{path.name}", "import_note",
+                                 f"{path}: Kubicka tracks carry no date: times start at the Unix "
+                                 "epoch (1970-01-01); give --date YYYY-MM-DDTHH:MM:SSZ to place "
+                                 "the track", {"anchor": "unix epoch"})
             yield GnssFix(t_ns, port, lat, lon, FixQuality.GPS)
