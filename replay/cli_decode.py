@@ -9,15 +9,15 @@ import sys
 from pathlib import Path
 
 EXAMPLES = """\
+Every message of FILE is copied unchanged; signals FILE already had are replaced; the output
+stores the profile, so `trasse match` on it decodes CAN with that profile by default.
+
 examples:
   trasse decode sim.mcap --profile vehicle/profiles/bench.toml -o sim-signals.mcap
   trasse import comma2k19 ../shared/data/comma2k19/rav4_2018-08-02_segment40 -o rav4.mcap
   trasse decode rav4.mcap --profile vehicle/profiles/toyota_rav4.toml -o rav4-signals.mcap
   trasse decode drive.mcap --profile car.toml -o drive.mcap --force   # refused: the input
   trasse decode drive.mcap --profile car.toml -o out.mcap --json | jq .messages
-
-Every message of FILE is copied unchanged; signals FILE already had are replaced; the output
-stores the profile, so `trasse match` on it decodes CAN with that profile by default.
 """
 
 

@@ -38,15 +38,15 @@ class Progress:
 
     def __init__(self, total: float | None, desc: str, *, unit: str = "it",
                  quiet: bool = False, stream: IO[str] | None = None,
-                 unit_scale: bool = False, force: bool = False) -> None:
+                 unit_scale: bool = False, delay_s: float = DELAY_S) -> None:
         stream = sys.stderr if stream is None else stream
-        self.enabled = force or wanted(quiet, stream)
+        self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
         self._n = 0.0
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
-                             delay=0.0 if force else DELAY_S, unit_scale=unit_scale,
-                             dynamic_ncols=True)
+                             delay=delay_s, unit_scale=unit_scale, dynamic_ncols=True,
+                             mininterval=0.2)
 
     def update(self, n: float = 1) -> None:
         if self._bar is not None:
