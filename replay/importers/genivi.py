@@ -396,8 +396,9 @@ def _read_v4(source: Path, options: ImportOptions) -> Iterator[object]:
     shift = v4_clock_offset_ns(source)  # the whole log moves to UTC, also before the first fix
     if not shift:
         shift, why = start_anchor(source, options)
-        yield _anchor_note(shift, source, "no GVGNSTIM with a valid date and time; "
-                           + why if not why.startswith("nothing") else why)
+        if not why.startswith("nothing"):
+            why += " (the log has no GVGNSTIM with a valid date and time)"
+        yield _anchor_note(shift, source, why)
     if wheel_config.default_used:
         yield Diagnostic(last_t + shift, f"import:{source.name}", "import_note",
                          f"{source}: no $GVSNSWHECNF: GVSNSWHE values 0 and 1 taken as the rear "

@@ -131,3 +131,16 @@ def test_logs_without_a_date_say_so(shared_data, tmp_path):
                         ImportOptions("kubicka", date="2015-06-28T08:00:00Z"))
     assert not any("no date" in n for n in placed.notes)
     assert placed.start_ns == 1435478400_000_000_000 + 1_000_000_000
+
+
+def test_v4_without_gnss_time_takes_date_or_says_it_has_none(tmp_path):
+    log = tmp_path / "imu-only.log"
+    log.write_text("0,0$GVGNSVER,4,0,0\n"
+                   "7010,0,$GVSNSGYR,7008, 1.44, -2.88, -4.97,  7.2,0X0000000F\n")
+    undated = import_log("genivi", log, tmp_path / "a.mcap")
+    assert any("the log has no date" in n for n in undated.notes)
+    assert undated.start_ns == 7010 * 1_000_000
+    dated = import_log("genivi", log, tmp_path / "b.mcap",
+                       ImportOptions("genivi", date="2016-02-09T10:00:00Z"))
+    assert any("--date 2016-02-09T10:00:00Z (the log has no GVGNSTIM" in n for n in dated.notes)
+    assert dated.start_ns == 1455012000_000_000_000 + 7010 * 1_000_000
