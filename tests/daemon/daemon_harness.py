@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 import tty
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -54,12 +55,20 @@ def gga(i: int) -> str:
 
 
 class Daemon:
-    def __init__(self, tmp: Path, config_text: str) -> None:
+    """``trasse daemon`` as systemd runs it. ``prelude``: Python run in the daemon process
+    first (e.g. to put a test engine in its engine table); ``wrap``: a command line the
+    daemon is exec'd from (e.g. a shell that mounts a small tmpfs in a mount namespace; it
+    must end with ``exec "$@"``)."""
+
+    def __init__(self, tmp: Path, config_text: str, *, prelude: str | None = None,
+                 wrap: list[str] | None = None) -> None:
         self.tmp = tmp
         self.config = tmp / "daemon.toml"
         self.config.write_text(config_text)
         self.socket = tmp / "run" / "status.sock"
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        with contextlib.suppress(FileNotFoundError):  # an earlier run's, in this directory
+            (tmp / "notify.sock").unlink()
         self.notify.bind(str(tmp / "notify.sock"))
         self.notify.settimeout(0.2)
         self.notes: list[str] = []
@@ -67,8 +76,11 @@ class Daemon:
                    JOURNAL_STREAM="8:12345", PYTHONUNBUFFERED="1")
         env.pop("WATCHDOG_PID", None)
         self.stderr = open(tmp / "daemon.stderr", "w+")  # noqa: SIM115 - closed in close()
+        python = [sys.executable, "-m", "trasse"] if prelude is None else [
+            sys.executable, "-c", prelude + "\nimport runpy\n"
+            "runpy.run_module('trasse', run_name='__main__', alter_sys=True)"]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "trasse", "daemon", "--config", str(self.config)],
+            [*(wrap or []), *python, "daemon", "--config", str(self.config)],
             cwd=REPO, env=env, stderr=self.stderr, stdout=subprocess.DEVNULL)
 
     def wait_note(self, prefix: str, timeout: float = 20.0, alive: bool = True) -> str:
@@ -115,6 +127,22 @@ class Daemon:
             self.proc.wait()
         self.notify.close()
         self.stderr.close()
+
+
+@contextlib.contextmanager
+def gnss_daemon(tmp: Path, config_text: str, **kw) -> Iterator[tuple[Daemon, Pty]]:
+    """A daemon recording the pty GNSS receiver ``tmp/gps0``, ready and connected; killed
+    and the receiver unplugged afterwards, however the test ends."""
+    gps = Pty(tmp / "gps0")
+    daemon = Daemon(tmp, config_text, **kw)
+    try:
+        daemon.wait_note("READY=1")
+        daemon.wait("port connected", lambda s: port(s).get("connected"))
+        yield daemon, gps
+    finally:
+        daemon.close()
+        with contextlib.suppress(OSError):
+            gps.unplug()
 
 
 def bus_frames(status: dict) -> int:
