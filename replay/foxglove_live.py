@@ -103,9 +103,22 @@ def _json_of(record: object) -> tuple[str, dict[str, Any]] | None:
     return None
 
 
+def record_topic(record: object) -> str | None:
+    """The layout topic a record is written on (None for anything else)."""
+    if isinstance(record, CanFrame):
+        return layout.can_raw_topic(record.bus)
+    if isinstance(record, GnssFix):
+        return layout.gnss_fix_topic(record.port)
+    if isinstance(record, NmeaSentence):
+        return layout.nmea_raw_topic(record.port)
+    return {Diagnostic: layout.DIAGNOSTICS_TOPIC, TruthPose: layout.TRUTH_POSE_TOPIC,
+            MatchedPosition: layout.MATCH_POSITION_TOPIC}.get(type(record))
+
+
 class FoxgloveLiveSink:
     """Serve every record sent to it on a Foxglove WebSocket server (a replay sink:
-    ``send(topic, record, t_ns)`` / ``close()``, as :mod:`replay.sinks`).
+    ``send(topic, record, t_ns)`` / ``close()``, as :mod:`replay.sinks`; :meth:`write` takes a
+    bare record).
 
     ``port=0`` picks a free port (:attr:`port` tells which). Records that are neither layout
     records nor ``(topic, dict)`` pairs are counted in :attr:`skipped`.
@@ -216,6 +229,15 @@ class FoxgloveLiveSink:
         self._channel(topic, schema_name).log(layout.encode_json(obj), log_time=log_time)
         self.sent += 1
         return True
+
+    def write(self, record: object) -> bool:
+        """:meth:`send` for a caller that holds records, not topics (the daemon): the record
+        goes on its layout topic. ``(topic, dict)`` pairs need :meth:`send` with their time."""
+        topic = record_topic(record)
+        if topic is None:
+            self.skipped += 1
+            return False
+        return self.send(topic, record)
 
     def close(self) -> None:
         for channel in self._channels.values():

@@ -148,5 +148,7 @@ def test_send_without_a_client_never_blocks():
         for k in range(20_000):
             assert sink.send("/can/a/raw", CanFrame(T0 + k, "a", 0x100, bytes(8)))
         assert not sink.send("/x", object()) and sink.skipped == 1
+        assert sink.write(GnssFix(T0, "/dev/ttyUSB0", 48.0, 9.0, FixQuality.GPS))
+        assert "/gnss/ttyUSB0/fix" in sink._channels and not sink.write(object())
     finally:
         sink.close()
