@@ -2,6 +2,10 @@
 
 from importlib.metadata import PackageNotFoundError, version
 
+from vehicle.mdf_support import defer as _defer_asammdf
+
+_defer_asammdf()  # a second of start-up otherwise: see vehicle/mdf_support.py
+
 try:
     __version__ = version("trasse")
 except PackageNotFoundError:  # running from a source tree that was never installed

@@ -29,6 +29,7 @@ import numpy as np
 from replay.exporters import ExportResult
 from replay.reader import iter_timed
 from vehicle.can_message import frame_to_message
+from vehicle.mdf_support import mf4
 from vehicle.records import CanFrame
 
 _NS = 1_000_000_000
@@ -78,7 +79,7 @@ class _BatchedExtend:
 
 def export(fmt: str, paths: str | Path | Sequence[str | Path], output: Path,
            result: ExportResult, topics: list[str] | None) -> None:
-    from can.io.mf4 import MF4Writer
+    MF4Writer = mf4().MF4Writer
 
     frames = (record for _t, _topic, record in iter_timed(paths, topics or ["/can/*/raw"],
                                                           report=result.report)

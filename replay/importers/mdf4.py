@@ -21,6 +21,7 @@ from pathlib import Path
 from replay.importers import ImportOptions, rejected
 from vehicle.can_message import bus_of_channel, message_to_frame
 from vehicle.errors import TrasseError
+from vehicle.mdf_support import mf4
 from vehicle.records import CanFrame, Diagnostic
 
 
@@ -43,7 +44,7 @@ def _quiet_half_built_mdf() -> Iterator[None]:
 
 
 def _open(source: Path):
-    from can.io.mf4 import MF4Reader
+    MF4Reader = mf4().MF4Reader
 
     why = None
     with _quiet_half_built_mdf():
@@ -60,7 +61,7 @@ def _open(source: Path):
 
 def metadata(source: Path, options: ImportOptions) -> dict[str, str]:
     _open(source).stop()  # one clear error for a file that is not MDF4
-    from asammdf import MDF
+    from asammdf import MDF  # loaded by mf4() in _open
 
     with MDF(source) as mdf:
         return {"clock": "MDF4 header start_time + relative frame times",

@@ -10,15 +10,17 @@ from datetime import UTC, datetime
 import can
 import numpy as np
 import pytest
-from asammdf import MDF
-from can.io.mf4 import MF4Writer
 
 from replay.exporters import export_recording
 from replay.importers import import_log
 from replay.reader import iter_messages
 from trasse.cli import main
 from vehicle.errors import TrasseError
+from vehicle.mdf_support import mf4
 from vehicle.recording import read_metadata
+
+MF4Writer = mf4().MF4Writer  # asammdf is held back until something asks for MDF4
+from asammdf import MDF  # noqa: E402  (after mf4(): see vehicle/mdf_support.py)
 
 T0 = 1_700_000_000
 
@@ -124,3 +126,18 @@ def test_not_an_mdf_file_is_one_error(tmp_path):
     bad.write_bytes(b"MDF     4.10    " + b"\x00" * 30)
     with pytest.raises(TrasseError, match=r"bad\.mf4: not a readable MDF4 file"):
         import_log("mdf4", bad, tmp_path / "x.mcap")
+
+
+def test_commands_start_without_asammdf():
+    """``import can`` pulls in asammdf and pandas (a second) unless the trasse package holds
+    them back; MDF4 still works afterwards in the same process."""
+    import subprocess
+    import sys
+
+    code = ("import sys, trasse, can, replay.sinks; "
+            "print('asammdf' in sys.modules and sys.modules['asammdf'] is not None, "
+            "'pandas' in sys.modules); "
+            "from vehicle.mdf_support import mf4; print(mf4().asammdf is not None)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "False", "True"]
