@@ -8,3 +8,7 @@ library code that importers and the simulator use too; ``gpsd_compare`` checks t
 gpsd, and ``bench_traffic`` makes checkable bench traffic. ``cli_record``/``cli_recover`` are
 ``trasse record`` and ``trasse recover``; ``daemon`` runs the recorder as a service.
 """
+
+from vehicle.mdf_support import defer as _defer_asammdf
+
+_defer_asammdf()  # before anything imports can (a second of start-up): vehicle/mdf_support.py

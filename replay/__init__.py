@@ -5,3 +5,7 @@ schedules (real time, ``rate``, or as fast as possible), ``replay.sinks`` delive
 callback, python-can bus, serial/pty, stdout), ``replay.importers`` and ``replay.exporters``
 convert from and to other formats.
 """
+
+from vehicle.mdf_support import defer as _defer_asammdf
+
+_defer_asammdf()  # before anything imports can (a second of start-up): vehicle/mdf_support.py

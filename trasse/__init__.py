@@ -2,9 +2,7 @@
 
 from importlib.metadata import PackageNotFoundError, version
 
-from vehicle.mdf_support import defer as _defer_asammdf
-
-_defer_asammdf()  # a second of start-up otherwise: see vehicle/mdf_support.py
+import vehicle  # noqa: F401  (holds asammdf back: vehicle/mdf_support.py)
 
 try:
     __version__ = version("trasse")

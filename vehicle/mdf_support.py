@@ -3,9 +3,9 @@
 python-can's table of log formats (``can.io``) imports its MDF4 module, and that imports asammdf
 and, through it, pandas: ``import can`` went from 0.22 s to 1.2 s on the project machine
 (loaded), for every command that touches CAN, and numexpr put an INFO line on the daemon's log.
-:func:`defer` (called by the ``trasse`` package) holds asammdf back, so python-can treats it as
-absent; :func:`mf4` brings it in for the MDF4 importer and exporter and reloads python-can's
-MDF4 module with it.
+:func:`defer` (called by each trasse package's ``__init__``) holds asammdf back, so
+python-can treats it as absent; :func:`mf4` brings it in for the MDF4 importer and exporter and
+reloads python-can's MDF4 module with it.
 """
 
 from __future__ import annotations

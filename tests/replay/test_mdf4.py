@@ -134,10 +134,10 @@ def test_commands_start_without_asammdf():
     import subprocess
     import sys
 
-    code = ("import sys, trasse, can, replay.sinks; "
-            "print('asammdf' in sys.modules and sys.modules['asammdf'] is not None, "
-            "'pandas' in sys.modules); "
-            "from vehicle.mdf_support import mf4; print(mf4().asammdf is not None)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert out == ["False", "False", "True"]
+    for first in ("trasse.cli", "logger.bench_traffic", "replay.sinks", "matcher.online.inputs"):
+        code = (f"import sys, {first}, can; "
+                "print(sys.modules.get('asammdf') is not None, 'pandas' in sys.modules); "
+                "from vehicle.mdf_support import mf4; print(mf4().asammdf is not None)")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True).stdout.split()
+        assert out == ["False", "False", "True"], first
