@@ -34,6 +34,8 @@ IMPORTERS: dict[str, tuple[str, str]] = {
     "comma2k19": ("replay.importers.comma2k19", "comma2k19 segment folder (raw CAN + GNSS)"),
     "genivi": ("replay.importers.genivi", "GENIVI positioning log: .gvsl (v1) or v4 .log"),
     "kubicka": ("replay.importers.kubicka", "Kubicka et al. map-matching track (N.track)"),
+    "gpx": ("replay.importers.gpx", "GPX 1.0/1.1 tracks (gpxpy): times, elevation, segments"),
+    "mdf4": ("replay.importers.mdf4", "ASAM MDF4 (.mf4) CAN bus logging (python-can, asammdf)"),
 }
 
 
@@ -134,7 +136,8 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
             else:
                 writer.write(item)
             if isinstance(item, Diagnostic):
-                (result.notes if item.kind == "import_skipped" else result.problems).append(
+                (result.notes if item.kind in ("import_skipped", "import_note")
+                 else result.problems).append(
                     item.message)
             result.counts[_kind(item)] += 1
             t = item.t_ns
