@@ -1,12 +1,15 @@
-"""Accuracy measures against ground truth: the numbers the matcher is judged by (issue 9).
+"""Accuracy measures against ground truth: the numbers the matcher is judged by.
 
 The dissertation can only report *estimated* accuracies (σ0 of the coordinate fits, σ of the
-arclength shift u_b, ALGORITHMS.md §7, Table 8-1) because it had no ground truth better than the
+arclength shift u_b, Table 8-1) because it had no ground truth better than the
 method itself. With a simulator we have the truth, so every number here is a *true* error, and
 the estimated σ is reported next to it to show whether the matcher's confidence is honest.
 
 - :func:`track_errors`: along-track and cross-track error of estimated positions against the
   true trajectory at the same instant (true heading gives the along/cross axes).
+- :func:`path_errors`: the along-path error: the estimate projected onto the true *driven*
+  path, so an output at the true position scores 0 whatever the map's centreline does.
+- :func:`sigma_calibration`: share of true errors within 1σ and 2σ of the estimated σ.
 - :func:`correct_road_rate`: share of output epochs on the true road (OSM way).
 - :func:`exclusion_distances`: distance driven after each junction until the matcher has
   excluded the wrong branches (§8.4.3: 75–110 m heading image, 95–130 m coordinate methods).
@@ -16,6 +19,7 @@ the estimated σ is reported next to it to show whether the matcher's confidence
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Hashable, Iterable, Mapping
 from dataclasses import dataclass
@@ -27,11 +31,14 @@ from pyproj import Transformer
 __all__ = [
     "ErrorSummary",
     "LocalFrame",
+    "PathErrors",
     "RouteAccuracy",
     "TrackErrors",
     "correct_road_rate",
     "exclusion_distances",
+    "path_errors",
     "route_accuracy",
+    "sigma_calibration",
     "summarize",
     "track_errors",
 ]
@@ -146,6 +153,137 @@ def track_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLi
     along = dx * np.sin(h) + dy * np.cos(h)
     cross = -dx * np.cos(h) + dy * np.sin(h)
     return TrackErrors(et, _interp_truth(et, tt, s_truth), along, cross)
+
+
+@dataclass(frozen=True)
+class PathErrors:
+    """Per-epoch along-path errors (see :func:`path_errors`), metres; NaN where no piece of the
+    driven path qualifies (outside the truth's time span, or nothing within the window)."""
+
+    t_ns: NDArray[np.int64]
+    s_true_m: NDArray[np.float64]  # true driven arclength at the epoch
+    s_foot_m: NDArray[np.float64]  # driven arclength of the estimate's foot on the path
+    along_m: NDArray[np.float64]  # s_foot − s_true: positive = estimate ahead
+    cross_m: NDArray[np.float64]  # signed distance to the foot: positive = left of the piece
+
+    def along(self) -> ErrorSummary:
+        return summarize(self.along_m)
+
+    def cross(self) -> ErrorSummary:
+        return summarize(self.cross_m)
+
+    def select(self, keep: ArrayLike) -> PathErrors:
+        """The epochs where ``keep`` is true (e.g. decided epochs after the first quarter)."""
+        k = np.asarray(keep, bool)
+        return PathErrors(self.t_ns[k], self.s_true_m[k], self.s_foot_m[k], self.along_m[k],
+                          self.cross_m[k])
+
+
+#: epochs × candidate pieces evaluated at once by :func:`path_errors` (bounds its memory)
+_PATH_CHUNK = 2_000_000
+
+
+def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLike,
+                est_t_ns: ArrayLike, est_lat: ArrayLike, est_lon: ArrayLike, *,
+                window_m: float = 100.0, max_angle_deg: float = 90.0) -> PathErrors:
+    """Along-path error of estimated positions against the true *driven* path.
+
+    The truth poses form a polyline whose arclength is the distance driven. Each estimate is
+    projected onto the pieces of that polyline that lie within ``window_m`` of driven arclength
+    of the true position at the estimate's time and whose direction is within ``max_angle_deg``
+    of the direction of travel at that moment (so the way back after a U-turn, or the other
+    half of an out-and-back drive, is never chosen). ``along`` = driven arclength of the nearest
+    such foot minus the true arclength, ``cross`` = the signed distance to it (|cross| is the
+    distance). An estimate at the true position scores 0 whatever the map's centreline does
+    (lane offset, rounded corners), unlike :func:`track_errors`' heading projection.
+
+    Vectorised over epochs and candidate pieces (in chunks of :data:`_PATH_CHUNK` pairs): the
+    simulator's 50 Hz truth gives a few hundred pieces per ±100 m.
+    """
+    tt = np.asarray(truth_t_ns, np.int64)
+    if tt.size < 2:
+        raise ValueError("ground truth needs at least two poses")
+    order = np.argsort(tt, kind="stable")
+    tt = tt[order]
+    tlat = np.asarray(truth_lat, float)[order]
+    tlon = np.asarray(truth_lon, float)[order]
+    frame = LocalFrame(float(tlat[0]), float(tlon[0]))
+    tx, ty = frame.to_xy(tlat, tlon)
+    seg_dx, seg_dy = np.diff(tx), np.diff(ty)
+    seg_len = np.hypot(seg_dx, seg_dy)
+    s_truth = np.concatenate([[0.0], np.cumsum(seg_len)])
+    moving = seg_len > 1e-6
+    # direction of travel per piece; a standing piece takes the direction of the last motion
+    # (the first motion before any): the car keeps facing where it went
+    idx = np.where(moving, np.arange(seg_len.size), -1)
+    idx = np.maximum.accumulate(idx)
+    first = int(np.argmax(moving)) if moving.any() else 0
+    idx = np.where(idx < 0, first, idx)
+    ux = np.where(seg_len > 0, seg_dx / np.maximum(seg_len, 1e-12), 1.0)[idx]
+    uy = np.where(seg_len > 0, seg_dy / np.maximum(seg_len, 1e-12), 0.0)[idx]
+
+    et = np.asarray(est_t_ns, np.int64)
+    ex, ey = frame.to_xy(np.asarray(est_lat, float), np.asarray(est_lon, float))
+    ex, ey = np.atleast_1d(ex), np.atleast_1d(ey)
+    n = et.size
+    s_true = _interp_truth(et, tt, s_truth)
+    # the piece being driven at each epoch gives the direction of travel
+    k_now = np.clip(np.searchsorted(tt, et, side="right") - 1, 0, seg_len.size - 1)
+    dir_x, dir_y = ux[k_now], uy[k_now]
+    lo = np.searchsorted(s_truth, s_true - window_m, side="left") - 1
+    hi = np.searchsorted(s_truth, s_true + window_m, side="right")
+    ok = np.isfinite(s_true) & np.isfinite(ex) & np.isfinite(ey)
+    lo = np.where(ok, np.clip(lo, 0, seg_len.size - 1), 0)
+    hi = np.where(ok, np.clip(hi, 1, seg_len.size), 0)
+    width = hi - lo
+    cos_max = math.cos(math.radians(max_angle_deg))
+    s_foot = np.full(n, np.nan)
+    cross = np.full(n, np.nan)
+    w_max = int(width.max()) if n else 0
+    step = max(1, _PATH_CHUNK // max(w_max, 1))
+    for a in range(0, n, step):
+        b = min(n, a + step)
+        w = int(width[a:b].max()) if b > a else 0
+        if w <= 0:
+            continue
+        k = lo[a:b, None] + np.arange(w)[None, :]
+        valid = k < hi[a:b, None]
+        k = np.minimum(k, seg_len.size - 1)
+        px, py = tx[k], ty[k]
+        dx, dy, length = seg_dx[k], seg_dy[k], seg_len[k]
+        rx, ry = ex[a:b, None] - px, ey[a:b, None] - py
+        u = np.clip((rx * dx + ry * dy) / np.maximum(length * length, 1e-12), 0.0, 1.0)
+        fx, fy = rx - u * dx, ry - u * dy  # from the foot to the estimate
+        dist = np.hypot(fx, fy)
+        s_k = s_truth[k] + u * length
+        s_lo = s_true[a:b, None] - window_m
+        s_hi = s_true[a:b, None] + window_m
+        same_way = ux[k] * dir_x[a:b, None] + uy[k] * dir_y[a:b, None] >= cos_max - 1e-12
+        valid &= same_way & moving[k] & (s_k >= s_lo) & (s_k <= s_hi)
+        # nearest foot; among equally near ones (a path crossing itself) the one closest in
+        # arclength to the truth
+        key = np.where(valid, dist + 1e-9 * np.abs(s_k - s_true[a:b, None]), np.inf)
+        j = np.argmin(key, axis=1)
+        rows = np.arange(b - a)
+        found = np.isfinite(key[rows, j])
+        side = dx[rows, j] * fy[rows, j] - dy[rows, j] * fx[rows, j]  # > 0: estimate left
+        s_foot[a:b] = np.where(found, s_k[rows, j], np.nan)
+        c = np.copysign(dist[rows, j], np.where(side == 0, 1.0, side))
+        cross[a:b] = np.where(found, c, np.nan)
+    return PathErrors(et, s_true, s_foot, s_foot - s_true, cross)
+
+
+def sigma_calibration(errors_m: ArrayLike, sigma_m: ArrayLike) -> dict[str, float]:
+    """How honest an estimated σ is: the share of true errors within 1σ and within 2σ (68 % and
+    95 % for a calibrated Gaussian σ), over epochs where both are finite and σ > 0."""
+    e = np.asarray(errors_m, float)
+    s = np.asarray(sigma_m, float)
+    ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+    if not ok.any():
+        return {"n": 0, "within_1_sigma": float("nan"), "within_2_sigma": float("nan")}
+    z = np.abs(e[ok]) / s[ok]
+    return {"n": int(ok.sum()), "within_1_sigma": float(np.mean(z <= 1.0)),
+            "within_2_sigma": float(np.mean(z <= 2.0))}
 
 
 def correct_road_rate(truth_t_ns: ArrayLike, truth_way: ArrayLike, est_t_ns: ArrayLike,
