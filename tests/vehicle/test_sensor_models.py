@@ -131,3 +131,102 @@ def test_gnss_epochs_follow_the_receiver_clock():
         elapsed = e.utc_ns - (start - 350_000_000)
         expected = e.utc_ns + 350_000_000 + elapsed * 50e-6 + 100_000_000
         assert e.host_ns == pytest.approx(expected, abs=1_000)
+
+
+# ------------------------------------------------------------------ GNSS model calibration
+# Statistics of the receiver presets over long seeded runs on a city-like trajectory (stops,
+# 5–14 m/s, turning): the published figures the presets are calibrated against (sources in
+# vehicle/sensors/gnss.py). The 0.5 m increment gate is the dissertation's (8.2.3): the fix
+# increment against the distance driven between the two fixes' host times, here the true
+# distance (perfect wheels; the evaluation's drives add cheap wheels and tunnels).
+
+
+def _city_trajectory(hours: float, seed: int, dt: float = 0.02):
+    rng = np.random.default_rng(seed)
+    n = int(hours * 3600 / dt)
+    per = int(20 / dt)  # a new target speed and turn rate every 20 s, smoothed over 5 s
+    smooth = np.ones(int(5 / dt)) / int(5 / dt)
+    v = np.convolve(np.repeat(rng.choice([0.0, 5.0, 8.0, 11.0, 14.0], n // per + 2,
+                                         p=[0.15, 0.15, 0.25, 0.25, 0.2]), per)[:n],
+                    smooth, "same")
+    yaw = np.convolve(np.repeat(rng.normal(0.0, 0.05, n // per + 2), per)[:n], smooth, "same")
+    theta = np.cumsum(yaw * dt)
+    return (np.arange(n) * dt, np.cumsum(v * np.cos(theta) * dt),
+            np.cumsum(v * np.sin(theta) * dt), v, theta, np.cumsum(v * dt))
+
+
+def _receiver_run(preset: str, hours: float, seed: int):
+    from vehicle.sensors.gnss import GnssModel, simulate_gnss
+
+    t, x, y, v, theta, s = _city_trajectory(hours, seed)
+    model = GnssModel.preset(preset)
+    start = 10 ** 18
+    epochs = simulate_gnss(t, x, y, v, theta, np.zeros(t.size, bool), model,
+                           np.random.default_rng([seed, 7]), start_host_ns=start)
+    valid = np.array([e.valid for e in epochs])
+    good = valid & (np.array([int(e.quality) for e in epochs]) >= (2 if model.dgps else 1))
+    error = np.array([e.error_m for e in epochs])
+    ex = np.array([e.x for e in epochs]) - np.interp([e.utc_ns for e in epochs],
+                                                    start + t * 1e9, x)
+    host_s = np.array([(e.host_ns - start) / 1e9 for e in epochs])
+    fx, fy = np.array([e.x for e in epochs])[good], np.array([e.y for e in epochs])[good]
+    increment = np.hypot(np.diff(fx), np.diff(fy))
+    driven = np.diff(np.interp(host_s[good], t, s))
+    passed = 1 + int(np.sum(np.abs(increment - driven) <= 0.5))  # the first fix has no pair
+    return {"valid": valid, "good": good, "error": error[good], "error_x": ex,
+            "gate_pass": passed / valid.sum()}
+
+
+def _autocorrelation(v: np.ndarray, lag: int) -> float:
+    ok = np.isfinite(v[:-lag]) & np.isfinite(v[lag:])
+    a, b = v[:-lag][ok], v[lag:][ok]
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@pytest.fixture(scope="module")
+def sa_run():
+    return _receiver_run("gps2000", 24.0, 11)
+
+
+@pytest.fixture(scope="module")
+def dgps_run():
+    return _receiver_run("dgps", 8.0, 12)
+
+
+def test_gps_with_sa_is_100_m_horizontal_at_95_percent(sa_run):
+    # US DoD SPS Signal Specification 1995: ≤ 100 m 95 %, ≤ 300 m 99.99 % with SA on
+    err = sa_run["error"]
+    assert 85.0 <= np.percentile(err, 95) <= 115.0
+    assert 35.0 <= np.median(err) <= 60.0  # a 2-D Gaussian with that R95 has its median at 47
+    assert np.percentile(err, 99.99) <= 300.0
+
+
+def test_gps_with_sa_is_correlated_over_minutes_with_good_increments(sa_run):
+    ex = sa_run["error_x"]  # 1 Hz: lags in seconds
+    assert _autocorrelation(ex, 60) >= 0.7
+    assert _autocorrelation(ex, 120) >= 0.45
+    assert _autocorrelation(ex, 900) <= 0.3
+    # the dissertation's urban gate rate is 40 % (8.2.3); its drives also had the wheels' own
+    # errors, so a perfect odometer passes a few per cent more or less
+    assert 0.30 <= sa_run["gate_pass"] <= 0.45
+
+
+def test_dgps_is_1_to_3_m_and_passes_the_gate_as_the_dissertation_found(dgps_run):
+    err = dgps_run["error"]  # corrected fixes only (quality 2)
+    assert 0.8 <= np.median(err) <= 1.8
+    assert 2.0 <= np.percentile(err, 95) <= 3.0
+    assert 0.55 <= dgps_run["gate_pass"] <= 0.80  # 62 % in the city (8.2.4)
+    assert dgps_run["valid"].mean() >= 0.95
+
+
+def test_receiver_latency_is_a_constant_with_a_small_jitter():
+    from vehicle.sensors.gnss import GnssModel, simulate_gnss
+
+    t = np.arange(0, 600, DT)
+    zeros = np.zeros_like(t)
+    epochs = simulate_gnss(t, zeros, zeros, zeros, zeros, zeros.astype(bool),
+                           GnssModel.preset("dgps"), np.random.default_rng(5),
+                           start_host_ns=10 ** 18)
+    lag = np.array([e.host_ns - e.utc_ns for e in epochs]) / 1e9
+    assert 0.08 <= lag.min() and lag.max() <= 0.30
+    assert np.ptp(lag) <= 0.03 and 0.005 <= np.std(lag) <= 0.012  # comma2k19 u-blox: σ 9 ms

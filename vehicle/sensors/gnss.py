@@ -1,20 +1,34 @@
-"""GNSS receiver models: 2000-era GPS with SA, DGPS over RDS/RTCM, modern GNSS (ALGORITHMS.md §2).
+"""GNSS receiver models: 2000-era GPS with SA, DGPS over RDS/RTCM, modern GNSS.
 
-What the dissertation reports and these models reproduce:
+Calibrated against published behaviour (the numbers each preset meets are asserted by
+``tests/vehicle/test_sensor_models.py`` over long seeded runs):
 
-* GPS (2000, Selective Availability on): a slowly wandering error of tens of metres, constant
-  "parallel offsets" that change at constellation changes — urban jumps up to hundreds of metres
-  — and outages; consecutive increments are nevertheless good (the error is slow).
-* DGPS (SAPOS EPS corrections over RDS radio, RTCM): 1–3 m while corrections arrive; when they
-  drop out (radio shadow, tunnels) the receiver falls back to GPS and the position jumps by
-  45–70 m. HDOP and the "correction received" flag do not catch all of this: multipath
-  outliers of 8–25 m keep quality 2 and a normal HDOP.
-* Modern multi-constellation GNSS: ~1–2 m, rare multipath jumps, no fix in tunnels.
+* **GPS with Selective Availability on** (``gps2000``): the US DoD *GPS Standard Positioning
+  Service Signal Specification* (2nd ed., June 1995) specifies SPS accuracy with SA as
+  ≤ 100 m horizontal 95 % of the time (≤ 300 m 99.99 %); its successor, the *SPS Performance
+  Standard* (October 2001, after SA was set to zero in May 2000), specifies ≤ 13 m instead.
+  SA is a slow dither of the satellite clocks: a smooth error correlated over minutes, commonly
+  modelled as a second-order Gauss–Markov process. Here: that process per axis (σ 38 m,
+  ω = 1/100 s, so the autocorrelation falls to 1/e after about 3.6 minutes), plus parallel
+  offsets at constellation changes (dissertation 8.2.3: "Sprünge", with good increments before
+  and after) and receiver noise. Because the dither is smooth, the increments between 1 s fixes stay good:
+  the dissertation found the GPS increment within 0.5 m of the odometer's in 40 % of the urban
+  1 s epochs (8.2.3, Abb. 8-3/8-4), which the white noise and the offsets here reproduce.
+* **DGPS** (``dgps``; SAPOS EPS corrections over RDS radio, RTCM): 1–3 m while corrections
+  arrive (dissertation 2 and 8.2.4, after Rosenthal 1999 and Derenbach 1998); when they drop out
+  (radio shadow, tunnels) the receiver falls back to GPS and the position jumps by 45–70 m.
+  HDOP and the "correction received" flag do not catch all of this: multipath outliers of
+  8–25 m keep quality 2 and a normal HDOP. With the wheels as control, 62 % of the urban DGPS
+  fixes were usable (8.2.4); the model's 0.5 m increment gate pass rate matches that.
+* **Modern multi-constellation GNSS** (``modern``): ~1–2 m, rare multipath jumps, no fix in
+  tunnels.
 
 HDOP follows the satellite count, and the per-epoch noise follows HDOP, so the quality fields are
 consistent with the error state. Each epoch's sentences leave the receiver's port a latency after
-the fix time (80–300 ms by default); fix times are on the receiver's UTC grid, while host time
-may differ from UTC by an offset and drift (``host_minus_utc_s``, ``host_drift_ppm``).
+the fix time: a constant of the receiver (80–300 ms by default) plus a small jitter (30 ms wide,
+σ 9 ms: the real u-blox of the comma2k19 RAV4 drive in ``../shared/data`` shows σ 9 ms around
+its mean lag). Fix times are on the receiver's UTC grid, while host time may differ from UTC by
+an offset and drift (``host_minus_utc_s``, ``host_drift_ppm``).
 """
 
 from __future__ import annotations
@@ -32,8 +46,10 @@ from vehicle.records import FixQuality
 class GnssModel:
     name: str
     rate_hz: float = 1.0
-    bias_sigma_m: float = 0.0  # σ per axis of the slowly varying error
+    bias_sigma_m: float = 0.0  # σ per axis of the slowly varying error (first-order GM)
     bias_time_s: float = 120.0  # its correlation time
+    sa_sigma_m: float = 0.0  # σ per axis of Selective Availability (second-order GM)
+    sa_omega_s: float = 100.0  # 1/ω of that process: 1/e correlation after about 2.15/ω
     noise_m: float = 0.0  # σ per axis of the white error at HDOP 1.5
     jump_rate_per_min: float = 0.0  # constellation changes (new parallel offset)
     jump_max_m: float = 0.0
@@ -50,7 +66,8 @@ class GnssModel:
     dropout_jump_m: tuple[float, float] = (45.0, 70.0)
     station_id: int = 120
     reacquire_s: tuple[float, float] = (2.0, 6.0)  # no fix after leaving a tunnel
-    latency_s: tuple[float, float] = (0.08, 0.30)
+    latency_s: tuple[float, float] = (0.08, 0.30)  # range of the receiver's output latency
+    latency_jitter_s: float = 0.03  # width of its epoch-to-epoch jitter (within latency_s)
     speed_noise_mps: float = 0.1
     altitude_m: float = 250.0
 
@@ -63,13 +80,23 @@ class GnssModel:
                              ) from None
 
 
+#: white receiver noise per axis at HDOP 1.5 (m): the knob that sets the increment gate rates
+#: (GPS ≈ 40 %, 8.2.3; DGPS ≈ 62 %, 8.2.4); the positions' 95 % figures hardly depend on it
+GPS2000_NOISE_M = 0.55
+DGPS_NOISE_M = 0.2
+
 _PRESETS = {
     "perfect": GnssModel("perfect", sats=(12, 12), latency_s=(0.1, 0.1), reacquire_s=(0, 0),
                          speed_noise_mps=0.0),
-    "gps2000": GnssModel("gps2000", bias_sigma_m=25.0, bias_time_s=180.0, noise_m=3.0,
-                         jump_rate_per_min=0.6, jump_max_m=250.0, outage_rate_per_min=0.3,
-                         sats=(4, 9), speed_noise_mps=0.3),
-    "dgps": GnssModel("dgps", bias_sigma_m=1.0, bias_time_s=60.0, noise_m=0.5,
+    # SA on: 100 m horizontal 95 % (SPS Signal Specification 1995); offsets at constellation
+    # changes of ≤ 40 m, 0.3 per minute (8.2.3). Tuning log: benchmarks/README.md
+    "gps2000": GnssModel("gps2000", bias_sigma_m=3.0, bias_time_s=600.0, sa_sigma_m=38.0,
+                         sa_omega_s=100.0, noise_m=GPS2000_NOISE_M, jump_rate_per_min=0.3,
+                         jump_max_m=40.0, outage_rate_per_min=0.3, sats=(4, 9),
+                         speed_noise_mps=0.3),
+    # SAPOS EPS over RDS: 1–3 m corrected (dissertation 2, 8.2.4); drop-outs 45–70 m.
+    # Tuning log: benchmarks/README.md
+    "dgps": GnssModel("dgps", bias_sigma_m=0.6, bias_time_s=60.0, noise_m=DGPS_NOISE_M,
                       jump_rate_per_min=0.3, jump_max_m=2.0, outage_rate_per_min=0.1,
                       sats=(5, 10), dgps=True, dropout_rate_per_min=0.4, speed_noise_mps=0.1,
                       outlier_rate_per_min=0.2),
@@ -132,6 +159,11 @@ def simulate_gnss(t_s: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[n
 
     phi = math.exp(-dt / model.bias_time_s)
     bias = rng.normal(0.0, model.bias_sigma_m, 2)
+    sa_step, sa_chol = _second_order_gauss_markov(model.sa_sigma_m, model.sa_omega_s, dt)
+    sa = _stationary_draw(model.sa_sigma_m, model.sa_omega_s, rng)  # rows (position, rate)
+    lat_lo, lat_hi = model.latency_s
+    jitter = min(model.latency_jitter_s, lat_hi - lat_lo)
+    latency0 = float(rng.uniform(lat_lo, lat_hi - jitter))  # this receiver's own latency
     offset = np.zeros(2)
     sats = int(rng.integers(model.sats[0], model.sats[1] + 1))
     no_fix_until = -1.0
@@ -147,6 +179,8 @@ def simulate_gnss(t_s: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[n
         t = te[k]
         # slow error (SA, ionosphere, DGPS residual): Gauss-Markov per axis
         bias = phi * bias + rng.normal(0.0, model.bias_sigma_m * math.sqrt(1 - phi * phi), 2)
+        if model.sa_sigma_m > 0:  # Selective Availability: smooth, correlated over minutes
+            sa = sa_step @ sa + sa_chol @ rng.normal(0.0, 1.0, (2, 2))
         if rng.random() < model.jump_rate_per_min * dt / 60.0:  # constellation change
             sats = int(np.clip(sats + rng.choice([-2, -1, 1, 2]), *model.sats))
             if rng.random() < 0.3:
@@ -180,7 +214,7 @@ def simulate_gnss(t_s: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[n
         shown_sats = 0 if tunnel[k] else max(3, sats - (0 if valid else 2))
         hdop = hdop_for(shown_sats) if valid else 99.9
         hdop = round(hdop * float(rng.uniform(0.95, 1.05)), 1) if valid else 99.9
-        err = bias + offset + rng.normal(0.0, model.noise_m * hdop / 1.5, 2)
+        err = bias + sa[0] + offset + rng.normal(0.0, model.noise_m * hdop / 1.5, 2)
         if t < outlier_until:
             err = err + outlier
         if model.dgps and not corrected:
@@ -201,19 +235,47 @@ def simulate_gnss(t_s: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[n
         age = None
         if corrected and valid:
             age = round((t + age_phase) % model.correction_interval_s + 0.5, 1)
-        latency = float(rng.uniform(*model.latency_s))
+        latency = latency0 + float(rng.uniform(0.0, jitter))
         host_ns = start_host_ns + round((t + latency) * 1e9)
         epochs.append(GnssEpoch(
             utc_ns=int(utc), host_ns=host_ns, valid=valid, quality=quality,
             x=float(ex[k] + err[0]) if valid else math.nan,
             y=float(ey[k] + err[1]) if valid else math.nan,
-            altitude_m=model.altitude_m + 1.5 * float(bias[0]),
+            altitude_m=model.altitude_m + 1.5 * float(bias[0] + sa[0, 0]),
             satellites=shown_sats, hdop=hdop, pdop=round(hdop * 1.6, 1) if valid else 99.9,
             vdop=round(hdop * 1.3, 1) if valid else 99.9,
             correction_age_s=age, station_id=model.station_id if age is not None else None,
             speed_mps=speed_meas, course_deg=course,
             error_m=float(np.hypot(*err)) if valid else math.nan))
     return epochs
+
+
+def _second_order_gauss_markov(sigma_m: float, inv_omega_s: float, dt: float
+                                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Exact discrete step of the critically damped second-order Gauss–Markov process
+    p̈ = −2ω ṗ − ω² p + w (stationary σ_p = ``sigma_m``, σ_ṗ = ω σ_p): transition matrix and
+    the Cholesky factor of its noise covariance over ``dt`` (Van Loan's method with
+    :func:`scipy.linalg.expm`). Zero matrices when σ is 0."""
+    if sigma_m <= 0:
+        return np.eye(2), np.zeros((2, 2))
+    from scipy.linalg import expm
+
+    w = 1.0 / inv_omega_s
+    a = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
+    q = np.array([[0.0, 0.0], [0.0, 4.0 * w ** 3 * sigma_m ** 2]])  # white-noise intensity
+    m = expm(np.block([[-a, q], [np.zeros((2, 2)), a.T]]) * dt)
+    step = m[2:, 2:].T
+    cov = step @ m[:2, 2:]
+    return step, np.linalg.cholesky(0.5 * (cov + cov.T) + 1e-15 * np.eye(2))
+
+
+def _stationary_draw(sigma_m: float, inv_omega_s: float, rng: np.random.Generator
+                     ) -> NDArray[np.float64]:
+    """A start of the second-order process from its stationary distribution: rows (position,
+    rate), columns the two axes (position and rate are uncorrelated when stationary)."""
+    if sigma_m <= 0:
+        return np.zeros((2, 2))
+    return rng.normal(0.0, 1.0, (2, 2)) * np.array([[sigma_m], [sigma_m / inv_omega_s]])
 
 
 def _random_vector(rng: np.random.Generator, magnitude: tuple[float, float]
