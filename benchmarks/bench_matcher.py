@@ -54,15 +54,20 @@ from benchmarks.matcher_drives import (  # noqa: E402
     DriveCase,
     centreline_feet,
     curves_in_window,
+    dual_carriageways,
     exclusion_median,
     longest_wrong_stretch,
+    offset_start,
+    route_through,
     truth_curves,
 )
 from matcher.evaluation.drives import drive_from_recording  # noqa: E402
 from matcher.evaluation.metrics import (  # noqa: E402
     correct_road_rate,
     exclusion_distances,
+    path_errors,
     route_accuracy,
+    sigma_calibration,
     track_errors,
 )
 from matcher.evaluation.scenarios import junctions  # noqa: E402
@@ -188,7 +193,7 @@ def resolved_behind(engine: OnlineMatcher) -> bool:
     junction yet and says nothing about the junction just passed, and neither does one on
     the vehicle's current edge. (Reads the engine's alternatives; it does not change them.)
     """
-    alts = engine.alternatives
+    alts = getattr(engine, "alternatives", None)
     if not alts:
         return False
     best = alts[0]
@@ -197,11 +202,12 @@ def resolved_behind(engine: OnlineMatcher) -> bool:
                if a.link.edge != best.link.edge and a.locate(a.s)[0] != here)
 
 
-def run_matcher(records: list, net, profile) -> tuple[list, list[float], list[bool], float]:
+def run_matcher(records: list, net, profile, config: EngineConfig | None = None
+                ) -> tuple[list, list[float], list[bool], float]:
     """Decode and match records already in memory: (epochs, seconds per epoch, resolved
     behind the vehicle per epoch, wall s). An epoch's time is that of the ``feed`` call that
     produced it (its latency); the look at the alternatives is not timed."""
-    engine = OnlineMatcher(net, EngineConfig())
+    engine = OnlineMatcher(net, config or EngineConfig())
     decoder = MeasurementDecoder(profile)
     outs: list = []
     epoch_s: list[float] = []
@@ -239,6 +245,9 @@ def drive_accuracy(d, outs: list, behind: list[bool], net) -> dict:
                          foot_lat, foot_lon, truth_s_m=d.truth_s)
     ways = [m.way_id for m in outs]
     decided = np.array([m.decided for m in outs], dtype=bool)
+    path = path_errors(truth_t_ns, d.truth_lat, d.truth_lon, t_ns,
+                       np.array([m.lat for m in outs]), np.array([m.lon for m in outs]))
+    late = t_ns >= truth_t_ns[0] + 0.25 * (truth_t_ns[-1] - truth_t_ns[0])
     road = correct_road_rate(truth_t_ns, d.truth_way, t_ns[decided],
                              [w for w, k in zip(ways, decided, strict=True) if k],
                              near_change_s=1.0)
@@ -255,6 +264,8 @@ def drive_accuracy(d, outs: list, behind: list[bool], net) -> dict:
             "along_floor_two": floor.along_m[two],
             "along_z": (err.along_m / np.array([m.along_sigma_m for m in outs]))[right_way],
             "along_two_decided": err.along_m[two & decided],
+            "path_late_decided": path.along_m[late & decided],
+            "heading_late_decided": err.along_m[late & decided],
             "cross_rms_m": rms(err.cross_m), "decided": int(decided.sum()),
             "correct_road": road, "excl": excl, "excl_flag": excl_flag, "junction_s": js,
             "correct_road_all": correct_road_rate(truth_t_ns, d.truth_way, t_ns, ways,
@@ -351,6 +362,8 @@ def pooled(rows: list[dict]) -> dict:
             "along_median_two_m": float(np.nanmedian(np.abs(two))) if two.size else math.nan,
             "along_gross_two": float(np.mean(np.abs(two) > GROSS_M)) if two.size else math.nan,
             "along_rms_two_decided_m": rms(cat("along_two_decided")),
+            "along_path_rms_m": rms(cat("path_late_decided")),
+            "along_heading_late_rms_m": rms(cat("heading_late_decided")),
             "along_rms_all_m": rms(cat("along_all")),
             "along_floor_rms_two_m": rms(cat("along_floor_two")),
             "along_within_1_sigma": _share_within(cat("along_z"), 1.0),
@@ -375,6 +388,9 @@ def print_targets(title: str, p: dict) -> None:
           f"{p['along_median_two_m']:.2f} m, {100 * p['along_gross_two']:.1f} % beyond "
           f"{GROSS_M:.0f} m; decided epochs only {p['along_rms_two_decided_m']:.2f} m; all "
           f"epochs {p['along_rms_all_m']:.2f} m)")
+    print(f"      along-path RMS (foot on the driven path), decided epochs after the first quarter "
+          f"of each drive: {p['along_path_rms_m']:.2f} m (heading projection on the same epochs "
+          f"{p['along_heading_late_rms_m']:.2f} m)")
     print(f"      floor of this measure for any output on the map's centreline (the true road, "
           f"at the foot of the true position): {p['along_floor_rms_two_m']:.2f} m RMS")
     print(f"      along_sigma_m on the right road: the error within 1 σ on "
@@ -457,6 +473,249 @@ def scalar_row(r: dict) -> dict:
                 "exclusion_median_m": med, "exclusion_junctions": n,
                 "wrong_stretch_m": r["wrong_m"]}
     return out
+
+
+# --------------------------------------------------------------------------- sensor scenarios
+
+#: the vehicle-autonomous targets, per sensor scenario (along-path RMS m, correct road of
+#: decided epochs, decided epochs; GNSS or a given start)
+SCENARIO_TARGETS: dict[str, dict[str, float | bool]] = {
+    "gyro-wheel": {"along_rms_m": 1.0, "correct_road": 0.995, "decided": 0.80, "gnss": False},
+    "odometer": {"along_rms_m": 2.0, "correct_road": 0.99, "decided": 0.80, "gnss": False},
+    "wheel-dgps": {"along_rms_m": 0.5, "correct_road": 0.995, "decided": 0.80, "gnss": True},
+    "wheel-gps": {"along_rms_m": 3.0, "correct_road": 0.99, "decided": 0.80, "gnss": True},
+}
+#: a wrong branch excluded this soon after the junction (median), vehicle-autonomous targets
+TARGET_SCENARIO_EXCLUSION_M = 50.0
+#: the along-path measure skips the first quarter of each drive (the start is being found)
+SETTLE_SHARE = 0.25
+NO_START_SUPPORT = "no start support in the engine"
+#: each scenario drive's length (the targets ask for 300–900 s)
+SCENARIO_DURATION_S = 450.0
+
+
+def engine_has_start() -> bool:
+    """Whether ``EngineConfig`` takes a start position (``start=(lat, lon, radius_m)``)."""
+    import dataclasses
+
+    return any(f.name == "start" for f in dataclasses.fields(EngineConfig))
+
+
+def scenario_accuracy(d, outs: list) -> dict:
+    """One scenario drive's measures: the along-path error (foot on the true driven path) and
+    the heading projection, both on decided epochs after the first quarter of the drive; the
+    correct road of decided epochs; the decided share; exclusion after junctions by the
+    ``decided`` flag; σ calibration on the right road."""
+    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    n_truth = len(truth_t_ns)
+    if not outs:
+        return {"epochs": 0, "decided": 0, "length_m": d.length_m, "path": np.empty(0),
+                "heading": np.empty(0), "path_cross": np.empty(0), "unscored": 0, "road_ok": 0,
+                "road_n": 0, "excl": np.empty(0),
+                "clearance": np.empty(0), "z_path": np.empty(0), "sigma": np.empty(0)}
+    t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
+    lat = np.array([m.lat for m in outs])
+    lon = np.array([m.lon for m in outs])
+    decided = np.array([m.decided for m in outs], dtype=bool)
+    path = path_errors(truth_t_ns, d.truth_lat, d.truth_lon, t_ns, lat, lon)
+    head = track_errors(truth_t_ns, d.truth_lat, d.truth_lon, d.truth_heading_deg, t_ns, lat,
+                        lon, truth_s_m=d.truth_s)
+    late = t_ns >= truth_t_ns[0] + SETTLE_SHARE * (truth_t_ns[-1] - truth_t_ns[0])
+    ways = [m.way_id for m in outs]
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, n_truth - 1)
+    right_way = np.array([w is not None and w == d.truth_way[i]
+                          for w, i in zip(ways, idx, strict=True)])
+    road = correct_road_rate(truth_t_ns, d.truth_way, t_ns[decided],
+                             [w for w, k in zip(ways, decided, strict=True) if k],
+                             near_change_s=1.0)
+    n_dec = int(decided.sum())
+    js = np.array(sorted({s for s, _r, _w in junctions(d, 0.0, 0.0)}), dtype=float)
+    excl = exclusion_distances(head.s_true_m, decided & right_way, js)
+    clearance = np.diff(np.append(js, np.nanmax(d.truth_s)))
+    sigma = np.array([m.along_sigma_m for m in outs], dtype=float)
+    keep = late & decided & right_way
+    scored = late & decided
+    return {"epochs": len(outs), "decided": n_dec, "length_m": d.length_m,
+            "path": path.along_m[scored], "heading": head.along_m[scored],
+            "path_cross": path.cross_m[scored],
+            "unscored": int(np.sum(scored & ~np.isfinite(path.along_m))),
+            "road_ok": round(road * n_dec) if math.isfinite(road) else 0, "road_n": n_dec
+            if math.isfinite(road) else 0, "excl": excl, "clearance": clearance,
+            "z_path": path.along_m[keep], "sigma": sigma[keep]}
+
+
+def scenario_drive(case: DriveCase, cache: DriveCache) -> dict:
+    """Simulate (cached), decode and match one scenario drive; a drive without GNSS gets its
+    start 10–20 m off the true one (``EngineConfig.start``)."""
+    net = cache.network(case.map_path)
+    path = cache.recording(case)
+    d = drive_from_recording(path, net, case.label)
+    config = EngineConfig()
+    start = None
+    if not SCENARIO_TARGETS.get(case.scenario, {"gnss": True})["gnss"]:
+        start = offset_start(float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed)
+        config = EngineConfig(start=start)  # type: ignore[call-arg]
+    outs, _epoch_s, _behind, wall = run_matcher(list(iter_recording(path)), net,
+                                                profile_for(path, None), config)
+    return {"case": case, "start": start, "wall_s": wall, **scenario_accuracy(d, outs)}
+
+
+def pooled_scenario(rows: list[dict]) -> dict:
+    """Pooled over drives: along-path RMS (all decided late epochs together), correct road
+    (decided epochs together), decided share (mean over drives; a drive without output counts
+    0), exclusion median (unresolved junctions count as ∞)."""
+    def cat(key: str) -> np.ndarray:
+        parts = [r[key] for r in rows if np.size(r[key])]
+        return np.concatenate(parts) if parts else np.empty(0)
+
+    road_n = sum(r["road_n"] for r in rows)
+    decided = [r["decided"] / r["epochs"] if r["epochs"] else 0.0 for r in rows]
+    med, n_j = exclusion_median(cat("excl"), cat("clearance"), TARGET_SCENARIO_EXCLUSION_M)
+    cal = sigma_calibration(cat("z_path"), cat("sigma"))
+    km = sum(r["length_m"] for r in rows) / 1000.0
+    return {"drives": len(rows), "silent": sum(1 for r in rows if not r["epochs"]),
+            "along_path_rms_m": rms(cat("path")), "along_heading_rms_m": rms(cat("heading")),
+            "cross_path_rms_m": rms(cat("path_cross")),
+            "along_n": int(np.isfinite(cat("path")).sum()),
+            "unscored": sum(r["unscored"] for r in rows),
+            "correct_road": sum(r["road_ok"] for r in rows) / road_n if road_n else math.nan,
+            "decided": float(np.mean(decided)) if decided else math.nan,
+            "epochs_per_km": sum(r["epochs"] for r in rows) / km if km else math.nan,
+            "exclusion_median_m": med, "exclusion_junctions": n_j,
+            "within_1_sigma": cal["within_1_sigma"], "within_2_sigma": cal["within_2_sigma"]}
+
+
+def scenario_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float
+                   ) -> list[DriveCase]:
+    """The base drives (map × seed) on ``n_maps`` real maps that the simulator can drive."""
+    cases: list[DriveCase] = []
+    maps = 0
+    for name in (*REAL_MAPS, *SPARE_MAPS):
+        if maps == n_maps:
+            break
+        path = OSM / name
+        if not path.is_file():
+            print(f"  skipping {name}: not in {OSM}")
+            continue
+        mine = [DriveCase(name.split(".")[0], path, seed, duration_s, scenario="wheel-dgps")
+                for seed in seeds]
+        try:
+            cache.recording(mine[0])
+        except Exception as exc:  # a map the simulator cannot drive: say why, take the next
+            print(f"  skipping {name}: {exc}")
+            continue
+        cases += mine
+        maps += 1
+    return cases
+
+
+def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float
+                    ) -> dict:
+    """The sensor-scenario table: every base drive with each scenario's sensors (same route),
+    scored with the along-path measure, PASS/FAIL against :data:`SCENARIO_TARGETS`."""
+    base = scenario_cases(cache, n_maps, seeds, duration_s)
+    if not base:
+        print(f"Sensor scenarios: no OSM extract in {OSM} could be driven: not measured")
+        return {}
+    maps = sorted({c.map_label for c in base})
+    has_start = engine_has_start()
+    print(f"Sensor scenarios: {len(base)} drives of {duration_s:.0f} s on {len(maps)} OSM "
+          f"extracts ({', '.join(maps)}), cheap sensors (1 % left/right wheel scale, gyro bias "
+          f"0.5 °/s); no-GNSS drives start from a given position 10–20 m off the true one "
+          f"(radius 50 m). Along-path error: decided epochs after the first quarter of each "
+          f"drive (heading projection of the same epochs in brackets).")
+    out: dict[str, dict] = {}
+    head = (f"  {'scenario':<11} {'drives':>6}  {'along-path RMS':<30} {'correct road':<24} "
+            f"{'decided':<20} {'exclusion median':<26} σ calibration")
+    print(head)
+    for scenario, target in SCENARIO_TARGETS.items():
+        if not target["gnss"] and not has_start:
+            print(f"  {scenario:<11} {len(base):>6}  {NO_START_SUPPORT}")
+            out[scenario] = {"note": NO_START_SUPPORT}
+            continue
+        rows = [scenario_drive(DriveCase(c.map_label, c.map_path, c.seed, c.duration_s,
+                                         scenario=scenario), cache) for c in base]
+        p = pooled_scenario(rows)
+        ok_along = p["along_path_rms_m"] <= target["along_rms_m"]
+        ok_road = p["correct_road"] >= target["correct_road"]
+        ok_dec = p["decided"] >= target["decided"]
+        ok_excl = p["exclusion_median_m"] <= TARGET_SCENARIO_EXCLUSION_M
+        print(f"  {scenario:<11} {p['drives']:>6}  "
+              f"{p['along_path_rms_m']:6.2f} m ({p['along_heading_rms_m']:.2f}) ≤ "
+              f"{target['along_rms_m']:.1f} {verdict(ok_along):<4}  "
+              f"{100 * p['correct_road']:6.2f} % ≥ {100 * target['correct_road']:.1f} "
+              f"{verdict(ok_road):<4}  "
+              f"{100 * p['decided']:4.0f} % ≥ {100 * target['decided']:.0f} "
+              f"{verdict(ok_dec):<4}  "
+              f"{p['exclusion_median_m']:5.0f} m ({p['exclusion_junctions']} j.) ≤ "
+              f"{TARGET_SCENARIO_EXCLUSION_M:.0f} {verdict(ok_excl):<4}  "
+              f"1σ {100 * p['within_1_sigma']:.0f} %, 2σ {100 * p['within_2_sigma']:.0f} %")
+        worst = sorted(rows, key=lambda r: -rms(r["path"]) if r["path"].size else -math.inf)
+        print(f"  {'':<11} {'':>6}  {p['along_n']} epochs scored ({p['unscored']} without a "
+              f"same-direction piece within ±100 m), cross RMS {p['cross_path_rms_m']:.2f} m, "
+              f"{p['epochs_per_km']:.0f} epochs/km, {p['silent']} drive(s) without output; "
+              f"worst along-path RMS: "
+              + ", ".join(f"{r['case'].map_label}-seed{r['case'].seed} "
+                          f"{rms(r['path']):.2f} m" for r in worst[:3]))
+        out[scenario] = p | {"pass": {"along": ok_along, "road": ok_road, "decided": ok_dec,
+                                      "exclusion": ok_excl}}
+    return out
+
+
+def bench_dual_carriageway(cache: DriveCache, maps: tuple[str, ...], duration_s: float = 240.0
+                           ) -> list[dict]:
+    """The dual carriageway: a drive along the longest oneway pair of each map (carriageways
+    10–20 m apart), ``gyro-wheel`` from a given start and ``wheel-dgps``. Separated when at
+    least 80 % of the epochs on the carriageway are decided and none of the decided ones is on
+    the opposite carriageway (or any other way)."""
+    print("Dual carriageway (oneway pairs 10–20 m apart in the extracts):")
+    rows = []
+    for name in maps:
+        net = cache.network(OSM / name)
+        pairs = dual_carriageways(net)
+        if not pairs:
+            print(f"  {name}: no dual carriageway found")
+            continue
+        edge, length, gap = pairs[0]
+        edges = route_through(net, edge)
+        for scenario in ("gyro-wheel", "wheel-dgps"):
+            if scenario == "gyro-wheel" and not engine_has_start():
+                print(f"  {name} edge {edge}: {scenario} {NO_START_SUPPORT}")
+                continue
+            case = DriveCase(name.split(".")[0], OSM / name, 0, duration_s, scenario=scenario,
+                             edges=edges)
+            r = _carriageway_drive(case, cache, edge)
+            ok = r["on_carriageway"] > 0 and r["decided_share"] >= 0.8 and r["wrong"] == 0
+            print(f"  {name} way {int(net.edge_way_id[edge])} ({length:.0f} m, carriageways "
+                  f"{gap:.1f} m apart), {scenario}: {r['on_carriageway']} epochs on it, "
+                  f"{100 * r['decided_share']:.0f} % decided, {r['wrong']} decided on another "
+                  f"way → separated {verdict(ok)}")
+            rows.append({"map": name, "edge": edge, "gap_m": gap, "scenario": scenario,
+                         **r, "separated": ok})
+    if not rows:
+        print("  no dual carriageway in the extracts: not checked")
+    return rows
+
+
+def _carriageway_drive(case: DriveCase, cache: DriveCache, edge: int) -> dict:
+    net = cache.network(case.map_path)
+    path = cache.recording(case)
+    d = drive_from_recording(path, net, case.label)
+    config = EngineConfig()
+    if case.scenario == "gyro-wheel":
+        config = EngineConfig(start=offset_start(  # type: ignore[call-arg]
+            float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed))
+    outs, *_ = run_matcher(list(iter_recording(path)), net, profile_for(path, None), config)
+    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    way = int(net.edge_way_id[edge])
+    t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
+    on = np.asarray(d.truth_way)[idx] == way if outs else np.zeros(0, bool)
+    decided = np.array([m.decided for m in outs], dtype=bool)
+    wrong = sum(1 for m, k, o in zip(outs, decided, on, strict=True)
+                if o and k and m.way_id != way)
+    return {"on_carriageway": int(on.sum()),
+            "decided_share": float(decided[on].mean()) if on.any() else 0.0, "wrong": wrong}
 
 
 def bench_gnss_10hz(cache: DriveCache, map_name: str, duration_s: float) -> dict:
@@ -559,9 +818,13 @@ def main(argv: list[str] | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_matcher-") as tmp:
         cache = DriveCache(Path(tmp))
         if args.quick:
+            scen = bench_scenarios(cache, 1, [0], 300.0)
             sim = bench_simulated(cache, 1, [0], 300.0, town=False)
+            dual = bench_dual_carriageway(cache, REAL_MAPS[:1])
         else:
+            scen = bench_scenarios(cache, 4, [0, 1, 2], SCENARIO_DURATION_S)
             sim = bench_simulated(cache, 4, [0, 1, 2], 300.0, town=True)
+            dual = bench_dual_carriageway(cache, REAL_MAPS[:3])
         fast = bench_gnss_10hz(cache, REAL_MAPS[0], 60.0 if args.quick else 300.0)
         memory = bench_memory(Path(tmp), REAL_MAPS[0], args.memory) if args.memory > 0 else {}
     kub = bench_kubicka(5 if args.quick else None) if (DATA / "kubicka").is_dir() else {}
@@ -571,7 +834,8 @@ def main(argv: list[str] | None = None) -> dict:
              f"--memory 3)"))
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
           f"{time.perf_counter() - t0:.0f} s)")
-    return {"can_decoding": decode, "simulated": sim, "gnss_10hz": fast, "kubicka": kub,
+    return {"can_decoding": decode, "scenarios": scen, "dual_carriageway": dual,
+            "simulated": sim, "gnss_10hz": fast, "kubicka": kub,
             "memory": memory, "rss_mb": rss}
 
 

@@ -1,12 +1,15 @@
-"""Simulated drives for the matcher benchmark (issue 8) and the truth-side measures it needs.
+"""Simulated drives for the matcher benchmark and the truth-side measures it needs.
 
-The benchmark judges the online matcher by issue 8's targets, stated on the *true* drive: the
+The benchmark judges the online matcher by targets stated on the *true* drive: the
 along-track error "once two curves are in the window" counts curves on the ground-truth path
 (:func:`truth_curves`, :func:`curves_in_window`), not the engine's own method label, and the
 exclusion distance after junctions is pooled with unresolved junctions counted as failures
-(:func:`exclusion_median`). Drives come from the simulator (``city`` scenario: cheap wheels and
-gyro, DGPS) on real OSM extracts in ``../shared/data/osm`` and are written once per run as MCAP
-files (:class:`DriveCache`), so every stage reads what the logger would have written.
+(:func:`exclusion_median`). Drives come from the simulator (the sensor scenarios of
+:mod:`vehicle.simulator.scenarios`: cheap wheels and gyro, DGPS or SA-era GPS or none) on real
+OSM extracts in ``../shared/data/osm`` and are written once per run as MCAP files
+(:class:`DriveCache`), so every stage reads what the logger would have written. Every scenario
+of one map and seed drives the same route. Drives without GNSS get a start position 10–20 m
+off the true one (:func:`offset_start`); :func:`dual_carriageways` finds oneway pairs in a map.
 """
 
 from __future__ import annotations
@@ -144,18 +147,104 @@ def centreline_feet(net, lat: ArrayLike, lon: ArrayLike, way: ArrayLike,
 
 @dataclass(frozen=True)
 class DriveCase:
-    """One simulated drive: a map, a seed, a duration and the receiver's output rate."""
+    """One simulated drive: a map, a seed, a duration, the receiver's output rate, the sensor
+    scenario (:mod:`vehicle.simulator.scenarios`) and optionally a fixed route (edge ids)."""
 
     map_label: str
     map_path: Path
     seed: int
     duration_s: float = 300.0
     gnss_rate_hz: float = 1.0
+    scenario: str = "city"
+    edges: tuple[int, ...] | None = None
 
     @property
     def label(self) -> str:
         rate = "" if self.gnss_rate_hz == 1.0 else f"-gnss{self.gnss_rate_hz:g}hz"
-        return f"{self.map_label}-seed{self.seed}-{self.duration_s:.0f}s{rate}"
+        what = "" if self.scenario == "city" else f"-{self.scenario}"
+        fixed = "" if self.edges is None else f"-edge{self.edges[len(self.edges) // 2]}"
+        return f"{self.map_label}-seed{self.seed}-{self.duration_s:.0f}s{rate}{what}{fixed}"
+
+
+#: a no-GNSS drive's given start lies this far from the true one (m): issue's 10–20 m
+START_OFFSET_M = (10.0, 20.0)
+START_RADIUS_M = 50.0
+
+
+def offset_start(lat: float, lon: float, seed: int,
+                 offset_m: tuple[float, float] = START_OFFSET_M,
+                 radius_m: float = START_RADIUS_M) -> tuple[float, float, float]:
+    """(lat, lon, radius) of a start position given ``offset_m`` metres (uniform in that range,
+    seeded) in a random direction from the true start (lat, lon): what a user types when the
+    car has no GNSS."""
+    from matcher.evaluation.metrics import LocalFrame
+
+    rng = np.random.default_rng([seed, 17])
+    dist = float(rng.uniform(*offset_m))
+    ang = float(rng.uniform(0.0, 2 * np.pi))
+    frame = LocalFrame(lat, lon)
+    la, lo = frame.to_latlon([dist * np.cos(ang)], [dist * np.sin(ang)])
+    return float(la[0]), float(lo[0]), radius_m
+
+
+def dual_carriageways(net, gap_m: tuple[float, float] = (10.0, 20.0), min_length_m: float = 300.0,
+                      step_m: float = 10.0) -> list[tuple[int, float, float]]:
+    """Oneway edges with a carriageway of another way beside them, driven the other way:
+    (edge, length m, median gap m), longest first. A point of the edge counts when a oneway
+    edge of another way lies ``gap_m`` away with a heading more than 160° off; the edge
+    qualifies when at least 80 % of its points (every ``step_m``) do."""
+    out = []
+    for e in np.flatnonzero(net.edge_reverse < 0):
+        length = float(net.edge_length[e])
+        if length < min_length_m:
+            continue
+        x, y, h = net.position(int(e), np.arange(5.0, length - 5.0, step_m))
+        gaps = []
+        for px, py, ph in zip(x, y, h, strict=True):
+            hits = net.index.query(float(px), float(py), gap_m[1])
+            best = np.inf
+            for he, hd, ho in zip(hits.edge, hits.distance, hits.offset, strict=True):
+                if net.edge_way_id[he] == net.edge_way_id[e] or net.edge_reverse[he] >= 0 \
+                        or not gap_m[0] <= hd <= gap_m[1]:
+                    continue
+                other = float(np.atleast_1d(net.position(int(he), float(ho))[2])[0])
+                if abs((other - ph + np.pi) % (2 * np.pi) - np.pi) > np.radians(160.0):
+                    best = min(best, float(hd))
+            gaps.append(best)
+        g = np.array(gaps)
+        if g.size and np.isfinite(g).mean() >= 0.8:
+            out.append((int(e), length, float(np.median(g[np.isfinite(g)]))))
+    return sorted(out, key=lambda r: -r[1])
+
+
+def route_through(net, edge: int, before_m: float = 400.0, after_m: float = 400.0
+                  ) -> tuple[int, ...]:
+    """Edge ids of a route that drives ``before_m`` up to ``edge``, the edge, and ``after_m``
+    beyond it (straightest continuation at each junction, no U-turns)."""
+
+    def straightest(options: list[int], ref: int, forward: bool) -> int | None:
+        options = [o for o in options if o not in chosen and net.reverse_edge(o) != ref]
+        if not options:
+            return None
+        return min(options, key=lambda o: abs(net.turn_angle(ref, o) if forward
+                                              else net.turn_angle(o, ref)))
+
+    chosen = [int(edge)]
+    back = 0.0
+    while back < before_m:
+        prev = straightest(list(net.predecessors(chosen[0])), chosen[0], False)
+        if prev is None:
+            break
+        chosen.insert(0, int(prev))
+        back += float(net.edge_length[prev])
+    ahead = 0.0
+    while ahead < after_m:
+        nxt = straightest(list(net.successors(chosen[-1])), chosen[-1], True)
+        if nxt is None:
+            break
+        chosen.append(int(nxt))
+        ahead += float(net.edge_length[nxt])
+    return tuple(chosen)
 
 
 def with_gnss_rate(sim, net, rate_hz: float):
@@ -206,6 +295,7 @@ class DriveCache:
         self.workdir = Path(workdir)
         self._nets: dict[Path, object] = {}
         self._files: dict[DriveCase, Path] = {}
+        self._routes: dict[tuple[Path, int, float], object] = {}
 
     def town_path(self) -> Path:
         from vehicle.town import write_town
@@ -223,13 +313,20 @@ class DriveCache:
         return self._nets[map_path]
 
     def recording(self, case: DriveCase) -> Path:
-        """The drive's MCAP file (simulated and written on first use)."""
+        """The drive's MCAP file (simulated and written on first use). Every scenario of one
+        map, seed and duration drives the route of the first one simulated."""
         if case not in self._files:
+            from vehicle.simulator.route import route_polyline
             from vehicle.simulator.simulate import simulate, write_mcap
 
             net = self.network(case.map_path)
-            sim = simulate(net, "city", seed=case.seed, duration_s=case.duration_s,
-                           map_path=case.map_path)
+            key = (case.map_path, case.seed, case.duration_s)
+            route = (route_polyline(net, list(case.edges)) if case.edges is not None
+                     else self._routes.get(key))
+            sim = simulate(net, case.scenario, seed=case.seed, duration_s=case.duration_s,
+                           route=route, map_path=case.map_path)
+            if case.edges is None:
+                self._routes.setdefault(key, sim.route)
             if case.gnss_rate_hz != 1.0:
                 sim = with_gnss_rate(sim, net, case.gnss_rate_hz)
             self._files[case] = write_mcap(sim, self.workdir / f"{case.label}.mcap")
