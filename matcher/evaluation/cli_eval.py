@@ -199,7 +199,7 @@ def _gate_pass(drives: dict[str, Any]) -> dict[str, float | None]:
 
 def _real(results: dict[str, Any], data: Path, quick: bool, peers: bool) -> None:
     from matcher.evaluation.kubicka import list_tracks, run_kubicka, run_trasse
-    from matcher.evaluation.peers import PEERS, available_peers, run_peer
+    from matcher.evaluation.peers import FASTMM_SETTINGS, PEERS, available_peers, run_peer
     root = data / "kubicka"
     names = list_tracks(root)
     if quick:
@@ -216,11 +216,16 @@ def _real(results: dict[str, Any], data: Path, quick: bool, peers: bool) -> None
         notes.append("FMM proper (cyang-kth/fmm) has no wheel on PyPI (`pip download fmm` "
                      "fetches an unrelated 2012 package); fastmm, a maintained FMM fork with "
                      "wheels, stands in for it.")
-        notes.append("One setting for every track, none tuned per track: leuvenmapmatching "
-                     "DistanceMatcher with obs_noise 15 m, max_dist 100 m, non-emitting states, "
-                     "lattice width 5 (widened to 50 when it dies); fastmm SHORTEST mode, "
-                     "GPS error 15 m, radius 60 m, UBODT delta 300 m; trasse the online engine "
-                     "with its defaults. A peer that stops early is scored on what it matched.")
+        fmm = FASTMM_SETTINGS
+        notes.append("One setting for every track, none tuned per track, each peer as its own "
+                     "documentation advises: leuvenmapmatching DistanceMatcher with obs_noise "
+                     "15 m, max_dist 100 m, non-emitting states, lattice width 5 (widened to 50 "
+                     "when it dies); fastmm SHORTEST mode, UBODT delta "
+                     f"{fmm['delta_m']:.0f} m, k {fmm['max_candidates']:.0f}, radius "
+                     f"{fmm['radius_m']:.0f} m, GPS error {fmm['gps_error_m']:.0f} m, reverse "
+                     f"tolerance {fmm['reverse_tolerance_m']:.0f} m (with 0 the tracks' jitter "
+                     "breaks its paths); trasse the online engine with its defaults. A peer "
+                     "that stops early is scored on what it matched.")
         k = run_kubicka(names, matchers, root, progress=_log)
         caps = {name: info for name, info in PEERS.items()}
         caps["trasse (GNSS only)"] = {"dead_reckoning": "yes (wheels, gyro; not in this "

@@ -1,4 +1,4 @@
-"""Peer map matchers run on the same Kubicka tracks, same machine, same metric (issue 9 item 3).
+"""Peer map matchers run on the same Kubicka tracks, same machine, same metric.
 
 Both peers are GNSS-only HMM matchers (Newson & Krumm 2009 family); they are benchmark-only
 dependencies (pyproject extra ``bench``), imported lazily so the rest of the evaluation runs
@@ -29,7 +29,8 @@ from pathlib import Path
 
 from matcher.evaluation.kubicka import KubickaTrack, TrackResult
 
-__all__ = ["PEERS", "available_peers", "run_fastmm", "run_leuven", "run_peer"]
+__all__ = ["FASTMM_SETTINGS", "PEERS", "available_peers", "run_fastmm", "run_leuven",
+           "run_peer"]
 
 #: What each peer cannot do, for the report's side-by-side table.
 PEERS: dict[str, dict[str, str]] = {
@@ -101,18 +102,34 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def run_fastmm(track: KubickaTrack, gps_error_m: float = 15.0, radius_m: float = 60.0,
-               delta_m: float = 300.0, cache_dir: Path | None = None) -> TrackResult:
-    """fastmm (FMM) with its documented SHORTEST mode; time includes building the network and
-    the UBODT (FMM's precomputation), which its cache would save on a second run."""
+#: fastmm (FMM) tuned as its documentation advises for 1 Hz consumer GPS in cities: the
+#: ``match`` docstring's typical ranges (k 4–16, radius 30–100 m, gps_error 10–100 m, its
+#: defaults radius 50 m and gps_error 50 m) and FMM's UBODT delta of a few hundred metres; a
+#: reverse tolerance lets a fix that falls a little behind the previous one on the same edge
+#: stay there (with 0 the Kubicka tracks' jitter breaks the path: 86.2 % pooled instead)
+FASTMM_SETTINGS = {"delta_m": 300.0, "max_candidates": 16, "radius_m": 50.0,
+                   "gps_error_m": 50.0, "reverse_tolerance_m": 20.0}
+
+
+def run_fastmm(track: KubickaTrack, gps_error_m: float = FASTMM_SETTINGS["gps_error_m"],
+               radius_m: float = FASTMM_SETTINGS["radius_m"],
+               delta_m: float = FASTMM_SETTINGS["delta_m"],
+               max_candidates: int = int(FASTMM_SETTINGS["max_candidates"]),
+               reverse_tolerance_m: float = FASTMM_SETTINGS["reverse_tolerance_m"],
+               cache_dir: Path | None = None) -> TrackResult:
+    """fastmm (FMM) in its SHORTEST mode with :data:`FASTMM_SETTINGS`; time includes building
+    the network and the UBODT (FMM's precomputation), which its cache would save on a second
+    run."""
     import fastmm
 
     with _quiet_stdout():
-        return _run_fastmm(fastmm, track, gps_error_m, radius_m, delta_m, cache_dir)
+        return _run_fastmm(fastmm, track, gps_error_m, radius_m, delta_m, max_candidates,
+                           reverse_tolerance_m, cache_dir)
 
 
 def _run_fastmm(fastmm, track: KubickaTrack, gps_error_m: float, radius_m: float,
-                delta_m: float, cache_dir: Path | None) -> TrackResult:
+                delta_m: float, max_candidates: int, reverse_tolerance_m: float,
+                cache_dir: Path | None) -> TrackResult:
     t0 = time.perf_counter()
     net = fastmm.Network()
     for i, (a, b) in enumerate(track.arcs.tolist()):
@@ -128,8 +145,9 @@ def _run_fastmm(fastmm, track: KubickaTrack, gps_error_m: float, radius_m: float
                                  cache_dir=str(cache_dir or tmp))
         traj = fastmm.Trajectory.from_xyt_tuples(
             list(zip(track.x.tolist(), track.y.tolist(), track.t_s.tolist(), strict=True)))
-        result = mm.match(traj, max_candidates=8, candidate_search_radius=radius_m,
-                          gps_error=gps_error_m)
+        result = mm.match(traj, max_candidates=max_candidates,
+                          candidate_search_radius=radius_m, gps_error=gps_error_m,
+                          reverse_tolerance=reverse_tolerance_m)
     seconds = time.perf_counter() - t0
     arcs: list[int] = []
     matched = 0

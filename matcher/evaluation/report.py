@@ -232,14 +232,18 @@ def _section_matrix(results: dict[str, Any]) -> list[str]:
     if any(v is not None for v in gate.values()):
         out += ["GNSS fixes passing the 0.5 m increment gate (§4): " + ", ".join(
             f"{k} {100 * v:.0f} %" for k, v in gate.items() if v is not None)
-            + " (dissertation, urban: DGPS ≈ 62 %, GPS ≈ 40 %). Fewer fixes pass when the "
-            "simulated receiver's epoch-to-epoch error is larger than the real one's.", ""]
+            + " (dissertation, urban: DGPS ≈ 62 %, GPS ≈ 40 %; the simulated receivers are "
+            "calibrated to these rates and to 100 m 95 % for SA on, 1–3 m for DGPS).", ""]
     out.append(markdown_table(
-        ["config", "method", "est. σ [m]", "true shift error [m]", "true along RMS [m]",
-         "true cross RMS [m]", "Table 8-1 [m]", "drives", "fitted", "plausible (§8.4.3)"],
+        ["config", "method", "est. σ [m]", "true shift error [m]", "true ≤ 1σ", "true ≤ 2σ",
+         "true along RMS [m]", "true cross RMS [m]", "Table 8-1 [m]", "drives", "fitted",
+         "plausible (§8.4.3)"],
         [[r["config"], r["method"], r.get("sigma_est_m"), r.get("shift_error_m"),
-          r.get("along_rms_m"), r.get("cross_rms_m"), r.get("dissertation_m"), r.get("drives"),
-          r.get("success"), r.get("plausible")] for r in rows]))
+          r.get("within_1_sigma"), r.get("within_2_sigma"), r.get("along_rms_m"),
+          r.get("cross_rms_m"), r.get("dissertation_m"), r.get("drives"), r.get("success"),
+          r.get("plausible")] for r in rows]))
+    out += ["", "*true ≤ 1σ / 2σ*: share of the drives whose true shift error lies within the "
+            "estimated σ and within twice it (68 % and 95 % if the σ is honest)."]
     return [*out, ""]
 
 
@@ -251,13 +255,18 @@ def _section_decision(results: dict[str, Any]) -> list[str]:
     out += [d.get("description", ""), ""]
     if d.get("online"):
         out.append(markdown_table(
-            ["drive", "config", "epochs", "correct road", "decided", "along RMS [m]",
-             "cross RMS [m]", "median est. σ [m]", "exclusion after junction: median [m]",
-             "junctions resolved"],
+            ["drive", "config", "epochs", "correct road", "decided", "along-path RMS [m]",
+             "along RMS (heading) [m]", "cross RMS [m]", "median est. σ [m]", "true ≤ 1σ",
+             "true ≤ 2σ", "exclusion after junction: median [m]", "junctions resolved"],
             [[r["drive"], r["config"], r["epochs"], r["correct_road_rate"], r["decided_rate"],
-              r["along_rms_m"], r["cross_rms_m"], r["sigma_median_m"],
+              r.get("along_path_rms_m"), r["along_rms_m"], r["cross_rms_m"],
+              r["sigma_median_m"], r.get("sigma_within_1"), r.get("sigma_within_2"),
               r["exclusion_median_m"], r["junctions_resolved"]] for r in d["online"]]))
-        out.append("")
+        out += ["", "*along-path*: the output projected onto the true driven path (same "
+                "direction, ±100 m of arclength), decided epochs after the first quarter of the "
+                "drive; *heading*: along the true heading at the same instant, all epochs. "
+                "*true ≤ 1σ / 2σ*: share of decided epochs on the right road whose along-path "
+                "error lies within along_sigma_m and twice it (68 % / 95 % if honest).", ""]
     if d.get("junctions"):
         out.append(markdown_table(
             ["junction case", "method", "threshold p", "excluded after [m]", "dissertation [m]"],

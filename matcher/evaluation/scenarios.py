@@ -1,4 +1,4 @@
-"""The scenario matrix on simulated drives (issue 9 item 1; dissertation ch. 7 and 8.4).
+"""The scenario matrix on simulated drives (dissertation ch. 7 and 8.4).
 
 Drives come from the simulator (:func:`vehicle.simulator.simulate.simulate`) on real OSM
 extracts (``../shared/data/osm``) and on the bundled synthetic town (:mod:`vehicle.town`), whose
@@ -42,7 +42,13 @@ from matcher.evaluation.batch import (
     measured_for,
 )
 from matcher.evaluation.drives import DriveData, drive_from_recording, drive_from_simulation
-from matcher.evaluation.metrics import correct_road_rate, exclusion_distances, track_errors
+from matcher.evaluation.metrics import (
+    correct_road_rate,
+    exclusion_distances,
+    path_errors,
+    sigma_calibration,
+    track_errors,
+)
 from matcher.roadmap.route_profile import RouteProfile
 
 __all__ = [
@@ -177,7 +183,9 @@ def run_matrix(specs: list[DriveSpec], configs: list[str], methods: tuple[str, .
 
 def summarize_matrix(results: list[BatchResult], configs: list[str],
                      methods: tuple[str, ...] = METHODS) -> list[dict[str, object]]:
-    """Per (config, method): medians over drives of σ, |shift error|, along and cross RMS."""
+    """Per (config, method): medians over drives of σ, |shift error|, along and cross RMS, and
+    how honest the estimated σ is: the share of drives whose true shift error is within 1σ and
+    2σ of it (68 % and 95 % for a calibrated σ)."""
     rows = []
     for config in configs:
         for method in methods:
@@ -190,8 +198,13 @@ def summarize_matrix(results: list[BatchResult], configs: list[str],
                 v = v[np.isfinite(v)]
                 return float(np.median(v)) if v.size else None
 
+            err = np.array([abs(r.shift_error_m) for r in ok], float)
+            sig = np.array([r.sigma_est_m for r in ok], float)
+            cal = sigma_calibration(err, sig)
             rows.append({"config": config, "method": method, "drives": len(mine),
                          "success": f"{len(ok)}/{len(mine)}",
+                         "within_1_sigma": cal["within_1_sigma"] if cal["n"] else None,
+                         "within_2_sigma": cal["within_2_sigma"] if cal["n"] else None,
                          "plausible": f"{sum(r.plausible for r in ok)}/{len(ok)}",
                          "sigma_est_m": med("sigma_est_m"),
                          "shift_error_m": med("shift_error_m", True),
@@ -526,7 +539,15 @@ def online_run(spec: DriveSpec, config: str, method: str = "auto"
     js = [s for s, _r, _w in junctions(d, 0.0, 0.0)]
     excl = exclusion_distances(err.s_true_m, decided & right_way, sorted(set(js)))
     sigma = np.array([m.along_sigma_m for m in out])
+    path = path_errors(truth_t_ns, d.truth_lat, d.truth_lon, t_ns,
+                       np.array([m.lat for m in out]), np.array([m.lon for m in out]))
+    late = t_ns >= truth_t_ns[0] + 0.25 * (truth_t_ns[-1] - truth_t_ns[0])
+    scored = late & decided
+    cal = sigma_calibration(path.along_m[scored & right_way], sigma[scored & right_way])
     row.update({"correct_road_rate": rate, "decided_rate": float(decided.mean()),
+                "along_path_rms_m": path.select(scored).along().rms,
+                "sigma_within_1": cal["within_1_sigma"] if cal["n"] else None,
+                "sigma_within_2": cal["within_2_sigma"] if cal["n"] else None,
                 "along_rms_m": err.along().rms, "cross_rms_m": err.cross().rms,
                 "along_p95_m": err.along().p95_abs, "sigma_median_m": float(np.median(sigma)),
                 "junctions": int(np.size(excl)),
@@ -534,7 +555,7 @@ def online_run(spec: DriveSpec, config: str, method: str = "auto"
                 "exclusion_median_m": float(np.nanmedian(excl)) if np.isfinite(excl).any()
                 else None,
                 "methods_used": sorted({m.method for m in out})})
-    series = {"s_m": err.s_true_m, "along_m": err.along_m, "cross_m": err.cross_m,
+    series = {"s_m": err.s_true_m, "along_m": path.along_m, "cross_m": path.cross_m,
               "sigma_m": sigma}
     return row, series
 
