@@ -139,3 +139,76 @@ def test_centreline_feet_lie_on_the_true_way_beside_the_position(tmp_path):
     fx, fy = net.projection.to_xy(foot_lon[:1], foot_lat[:1])
     assert math.hypot(float(fx[0]) - mx, float(fy[0]) - my) < 0.05
     assert math.isnan(foot_lat[1]) and math.isnan(foot_lon[1])
+
+
+def test_a_no_gnss_start_is_given_10_to_20_m_off_the_true_one():
+    from benchmarks.matcher_drives import offset_start
+    from matcher.evaluation.metrics import LocalFrame
+
+    frame = LocalFrame(48.41, 15.6)
+    dist = []
+    for seed in range(40):
+        lat, lon, radius = offset_start(48.41, 15.6, seed)
+        x, y = frame.to_xy([lat], [lon])
+        dist.append(math.hypot(x[0], y[0]))
+        assert radius == 50.0
+    assert min(dist) >= 10.0 and max(dist) <= 20.0 and np.ptp(dist) > 5.0
+    assert offset_start(48.41, 15.6, 3) == offset_start(48.41, 15.6, 3)  # seeded
+
+
+def test_dual_carriageways_are_found_in_krems_and_a_route_drives_through_one():
+    """The Krems extract's motorway: two oneway carriageways about 12 m apart (OSM data)."""
+    from benchmarks.matcher_drives import OSM, dual_carriageways, route_through
+    from matcher.roadmap import load_map
+
+    path = OSM / "krems.osm.gz"
+    if not path.is_file():
+        pytest.skip(f"{path} absent")
+    net = load_map(path)
+    pairs = dual_carriageways(net)
+    assert pairs
+    edge, length, gap = pairs[0]
+    assert length >= 300.0 and 10.0 <= gap <= 20.0
+    assert net.edge_reverse[edge] < 0  # oneway
+    edges = route_through(net, edge)
+    assert edge in edges and net.route_is_connected(list(edges))
+    assert len(set(edges)) == len(edges)
+
+
+def test_pooled_scenario_counts_a_drive_without_output_as_undecided():
+    from benchmarks.bench_matcher import pooled_scenario
+
+    empty = np.empty(0)
+    drive = {"epochs": 100, "decided": 90, "length_m": 1000.0, "path": np.array([0.3, -0.4]),
+             "heading": np.array([1.0, 1.0]), "path_cross": np.array([0.1, 0.1]), "unscored": 0,
+             "road_ok": 89, "road_n": 90, "excl": np.array([20.0, 40.0, np.nan]),
+             "clearance": np.array([100.0, 100.0, 100.0]), "z_path": np.array([0.3, -0.4]),
+             "sigma": np.array([0.5, 0.15])}
+    silent = {"epochs": 0, "decided": 0, "length_m": 1000.0, "path": empty, "heading": empty,
+              "path_cross": empty, "unscored": 0, "road_ok": 0, "road_n": 0, "excl": empty,
+              "clearance": empty, "z_path": empty, "sigma": empty}
+    p = pooled_scenario([drive, silent])
+    assert p["decided"] == pytest.approx(0.45)  # (0.9 + 0) / 2
+    assert p["silent"] == 1
+    assert p["along_path_rms_m"] == pytest.approx(math.sqrt((0.09 + 0.16) / 2))
+    assert p["correct_road"] == pytest.approx(89 / 90)
+    assert p["exclusion_median_m"] == 40.0  # the unresolved junction counts as ∞
+    assert p["within_1_sigma"] == 0.5 and p["within_2_sigma"] == 0.5
+
+
+def test_the_scenario_table_says_when_the_engine_takes_no_start(tmp_path, monkeypatch, capsys):
+    import benchmarks.bench_matcher as bench
+    from benchmarks.matcher_drives import OSM, DriveCache
+
+    if not (OSM / "krems.osm.gz").is_file():
+        pytest.skip("no OSM extracts")
+    monkeypatch.setattr(bench, "engine_has_start", lambda: False)
+    out = bench.bench_scenarios(DriveCache(tmp_path), 1, [0], 90.0)
+    text = capsys.readouterr().out
+    assert out["gyro-wheel"] == out["odometer"] == {"note": bench.NO_START_SUPPORT}
+    assert text.count(bench.NO_START_SUPPORT) == 2
+    for scenario in ("wheel-dgps", "wheel-gps"):
+        p = out[scenario]
+        assert p["drives"] == 1 and p["along_n"] > 0 and math.isfinite(p["along_path_rms_m"])
+        assert set(p["pass"]) == {"along", "road", "decided", "exclusion"}
+    assert "PASS" in text or "FAIL" in text

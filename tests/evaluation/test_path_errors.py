@@ -42,7 +42,7 @@ def _at(frame, xy):
 
 
 def test_an_output_exactly_at_the_truth_scores_zero_even_in_a_curve() -> None:
-    frame, t, lat, lon, s = _drive(_arc(30.0, -90, 90))  # a tight half circle, R 30 m
+    _frame, t, lat, lon, s = _drive(_arc(30.0, -90, 90))  # a tight half circle, R 30 m
     pick = np.arange(10, t.size - 10, 37)
     err = path_errors(t, lat, lon, t[pick], lat[pick], lon[pick])
     np.testing.assert_allclose(err.along_m, 0.0, atol=1e-3)
@@ -72,7 +72,7 @@ def test_an_output_two_metres_ahead_along_a_curve_scores_plus_two() -> None:
 def test_the_way_back_after_a_u_turn_is_never_the_foot() -> None:
     # east 150 m, a U-turn of radius 4 m, west 150 m 8 m further north
     out = np.column_stack([np.linspace(0, 150, 301), np.zeros(301)])
-    turn = _arc(4.0, -90, 90) + [150.0, 4.0]
+    turn = _arc(4.0, -90, 90) + np.array([150.0, 4.0])
     back = np.column_stack([np.linspace(150, 0, 301), np.full(301, 8.0)])
     frame, t, lat, lon, s = _drive(np.vstack([out, turn, back]))
     k = int(np.searchsorted(s, 120.0))  # on the way out at x = 120, heading east

@@ -228,5 +228,5 @@ def test_receiver_latency_is_a_constant_with_a_small_jitter():
                            GnssModel.preset("dgps"), np.random.default_rng(5),
                            start_host_ns=10 ** 18)
     lag = np.array([e.host_ns - e.utc_ns for e in epochs]) / 1e9
-    assert 0.08 <= lag.min() and lag.max() <= 0.30
+    assert lag.min() >= 0.08 and lag.max() <= 0.30
     assert np.ptp(lag) <= 0.03 and 0.005 <= np.std(lag) <= 0.012  # comma2k19 u-blox: σ 9 ms

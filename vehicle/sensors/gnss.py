@@ -11,9 +11,10 @@ Calibrated against published behaviour (the numbers each preset meets are assert
   modelled as a second-order Gauss–Markov process. Here: that process per axis (σ 38 m,
   ω = 1/100 s, so the autocorrelation falls to 1/e after about 3.6 minutes), plus parallel
   offsets at constellation changes (dissertation 8.2.3: "Sprünge", with good increments before
-  and after) and receiver noise. Because the dither is smooth, the increments between 1 s fixes stay good:
-  the dissertation found the GPS increment within 0.5 m of the odometer's in 40 % of the urban
-  1 s epochs (8.2.3, Abb. 8-3/8-4), which the white noise and the offsets here reproduce.
+  and after) and receiver noise. Because the dither is smooth, the increments between 1 s fixes
+  stay good: the dissertation found the GPS increment within 0.5 m of the odometer's in 40 % of
+  the urban 1 s epochs (8.2.3, Abb. 8-3/8-4), which the white noise and the offsets here
+  reproduce.
 * **DGPS** (``dgps``; SAPOS EPS corrections over RDS radio, RTCM): 1–3 m while corrections
   arrive (dissertation 2 and 8.2.4, after Rosenthal 1999 and Derenbach 1998); when they drop out
   (radio shadow, tunnels) the receiver falls back to GPS and the position jumps by 45–70 m.
