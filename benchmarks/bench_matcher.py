@@ -1,9 +1,22 @@
-"""Online matcher (issue 8): its targets measured as the issue states them.
+"""Online matcher: its targets measured as stated, on the true drive.
 
-Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 3 minutes on an idle core;
-``--quick``: one real map, one seed, 5 Kubicka tracks, about 15 s; ``--memory 3`` adds the
+Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 10 minutes on an idle core;
+``--quick``: one real map, one seed, 5 Kubicka tracks, about a minute; ``--memory 3`` adds the
 3-hour drive, about 3 minutes more). Reports
 
+* the vehicle-autonomous target table, per sensor scenario (``gyro-wheel`` and ``odometer``
+  without GNSS, ``wheel-dgps``, ``wheel-gps`` with SA on): 12 drives of 450 s on four OSM
+  extracts (3 seeds each), every scenario on the same routes with the same cheap sensors; the
+  no-GNSS drives start from a position given 10–20 m off the true one with a 50 m radius
+  (``EngineConfig(start=...)``; an engine without that field gets a "no start support" row).
+  Scored: along-path RMS (:func:`matcher.evaluation.metrics.path_errors`: the output's foot
+  on the true driven path, same direction, ±100 m) on decided epochs after each drive's first
+  quarter, with the heading projection of the same epochs beside it; correct road of decided
+  epochs; decided share (mean over drives, a silent drive counts 0); wrong branch excluded
+  after (median, by the decided flag); σ calibration. PASS/FAIL per target;
+* the dual carriageway: a drive along the longest oneway pair (10–20 m apart) of the first
+  three extracts, ``gyro-wheel`` from a given start and ``wheel-dgps``: separated when ≥ 80 %
+  of its epochs on the carriageway are decided and none decided on another way;
 * simulated drives on real OSM networks (``../shared/data/osm``: Krems, Monaco, north Bayreuth,
   Andorra; a map the simulator cannot drive is skipped with its reason) and on the bundled
   synthetic town, 3 seeds × 300 s each, simulator scenario ``city`` (cheap sensors: 1 %
@@ -25,6 +38,7 @@ Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 3 minutes on an idl
 * Kubicka (GNSS only, ``../shared/data/kubicka``): length-weighted route accuracy
   1 − (added + missed length) / ground-truth length over all tracks, and fixes per second of
   the engine alone. Published best: 98.7 % (Wöltche 2023, all 100 tracks; 51 are here).
+  Beside it FMM (fastmm) tuned as its docs advise, and trasse, through the evaluation's runner.
 
 Simulated recordings are cached in a temporary directory for the run.
 """
@@ -119,8 +133,33 @@ def bench_kubicka(limit: int | None) -> dict:
     print(f"  engine speed {fixes / wall:,.0f} fixes/s target ≥ {TARGET_GNSS_FIXES_S:,.0f} "
           f"{verdict(fixes / wall >= TARGET_GNSS_FIXES_S)}")
     print("  worst: " + ", ".join(f"{r['track']} {100 * r['accuracy']:.1f} %" for r in worst))
+    peer = bench_kubicka_peer([f.name for f in folders])
     return {"tracks": len(rows), "weighted_accuracy": 1 - wrong / truth,
-            "fixes_per_s": fixes / wall, "per_track": rows}
+            "fixes_per_s": fixes / wall, "per_track": rows, "peer": peer}
+
+
+def bench_kubicka_peer(names: list[str]) -> dict:
+    """FMM (fastmm, tuned as its docs advise: :data:`matcher.evaluation.peers.FASTMM_SETTINGS`)
+    and trasse on the same tracks through the evaluation's runner and scoring (duplicate arcs
+    with the same end nodes merged; time includes each matcher's map building per track)."""
+    import importlib.util
+
+    if importlib.util.find_spec("fastmm") is None:
+        print("  FMM peer: fastmm not installed (pip install -e .[bench]): not compared")
+        return {}
+    from matcher.evaluation.kubicka import run_kubicka, run_trasse
+    from matcher.evaluation.peers import FASTMM_SETTINGS, run_fastmm
+
+    root = DATA / "kubicka"
+    k = run_kubicka(names, {"trasse": lambda tr: run_trasse(tr, root), "FMM": run_fastmm}, root)
+    s = k["summary"]
+    settings = ", ".join(f"{key} {value:g}" for key, value in FASTMM_SETTINGS.items())
+    print(f"  peer, same tracks and scoring (matcher.evaluation, duplicate arcs merged; map "
+          f"building included): trasse {100 * s['trasse']['pooled_accuracy']:.2f} % pooled, "
+          f"{s['trasse']['points_per_s']:,.0f} fixes/s; FMM (fastmm: {settings}) "
+          f"{100 * s['FMM']['pooled_accuracy']:.2f} % pooled, {s['FMM']['points_per_s']:,.0f} "
+          f"fixes/s")
+    return s
 
 
 # --------------------------------------------------------------------------- CAN decoding
