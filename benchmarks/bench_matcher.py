@@ -449,9 +449,10 @@ def print_targets(title: str, p: dict) -> None:
 
 
 def drive_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
-                town: bool) -> list[DriveCase]:
+                town: bool, scenario: str = "city") -> list[DriveCase]:
     """The drives on ``n_maps`` real maps (a map that cannot be simulated is skipped with
-    its reason, the next one taken) and, with ``town``, on the synthetic town."""
+    its reason, the next one taken) and, with ``town``, on the synthetic town; ``scenario``
+    names the simulator scenario of the drives."""
     cases: list[DriveCase] = []
     maps = 0
     for name in (*REAL_MAPS, *SPARE_MAPS):
@@ -461,7 +462,8 @@ def drive_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: fl
         if not path.is_file():
             print(f"  skipping {name}: not in {OSM}")
             continue
-        mine = [DriveCase(name.split(".")[0], path, seed, duration_s) for seed in seeds]
+        mine = [DriveCase(name.split(".")[0], path, seed, duration_s, scenario=scenario)
+                for seed in seeds]
         try:
             cache.recording(mine[0])
         except Exception as exc:  # a map the simulator cannot drive: say why, take the next
@@ -624,35 +626,11 @@ def pooled_scenario(rows: list[dict]) -> dict:
             "within_1_sigma": cal["within_1_sigma"], "within_2_sigma": cal["within_2_sigma"]}
 
 
-def scenario_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float
-                   ) -> list[DriveCase]:
-    """The base drives (map × seed) on ``n_maps`` real maps that the simulator can drive."""
-    cases: list[DriveCase] = []
-    maps = 0
-    for name in (*REAL_MAPS, *SPARE_MAPS):
-        if maps == n_maps:
-            break
-        path = OSM / name
-        if not path.is_file():
-            print(f"  skipping {name}: not in {OSM}")
-            continue
-        mine = [DriveCase(name.split(".")[0], path, seed, duration_s, scenario="wheel-dgps")
-                for seed in seeds]
-        try:
-            cache.recording(mine[0])
-        except Exception as exc:  # a map the simulator cannot drive: say why, take the next
-            print(f"  skipping {name}: {exc}")
-            continue
-        cases += mine
-        maps += 1
-    return cases
-
-
 def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float
                     ) -> dict:
     """The sensor-scenario table: every base drive with each scenario's sensors (same route),
     scored with the along-path measure, PASS/FAIL against :data:`SCENARIO_TARGETS`."""
-    base = scenario_cases(cache, n_maps, seeds, duration_s)
+    base = drive_cases(cache, n_maps, seeds, duration_s, town=False, scenario="wheel-dgps")
     if not base:
         print(f"Sensor scenarios: no OSM extract in {OSM} could be driven: not measured")
         return {}
