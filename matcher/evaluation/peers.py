@@ -106,7 +106,9 @@ def _quiet_stdout():
 #: ``match`` docstring's typical ranges (k 4–16, radius 30–100 m, gps_error 10–100 m, its
 #: defaults radius 50 m and gps_error 50 m) and FMM's UBODT delta of a few hundred metres; a
 #: reverse tolerance lets a fix that falls a little behind the previous one on the same edge
-#: stay there (with 0 the Kubicka tracks' jitter breaks the path: 86.2 % pooled instead)
+#: stay there. Pooled on the 51 Kubicka tracks: 98.53 % with these; 92.96 % with reverse
+#: tolerance 0 and the rest as here; 86.15 % with the earlier GPS error 15 m, radius 60 m,
+#: k 8, reverse tolerance 0 (tuning log: benchmarks/README.md)
 FASTMM_SETTINGS = {"delta_m": 300.0, "max_candidates": 16, "radius_m": 50.0,
                    "gps_error_m": 50.0, "reverse_tolerance_m": 20.0}
 
