@@ -230,12 +230,14 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
     # the piece being driven at each epoch gives the direction of travel
     k_now = np.clip(np.searchsorted(tt, et, side="right") - 1, 0, seg_len.size - 1)
     dir_x, dir_y = ux[k_now], uy[k_now]
-    lo = np.searchsorted(s_truth, s_true - window_m, side="left") - 1
-    hi = np.searchsorted(s_truth, s_true + window_m, side="right")
-    ok = np.isfinite(s_true) & np.isfinite(ex) & np.isfinite(ey)
-    lo = np.where(ok, np.clip(lo, 0, seg_len.size - 1), 0)
-    hi = np.where(ok, np.clip(hi, 1, seg_len.size), 0)
-    width = hi - lo
+    # candidates: the moving pieces only (standstill adds zero-length pieces at one arclength)
+    mv = np.flatnonzero(moving)
+    px, py, pdx, pdy, plen = tx[mv], ty[mv], seg_dx[mv], seg_dy[mv], seg_len[mv]
+    pux, puy, ps0 = ux[mv], uy[mv], s_truth[mv]
+    ok = np.isfinite(s_true) & np.isfinite(ex) & np.isfinite(ey) & (mv.size > 0)
+    lo = np.where(ok, np.searchsorted(ps0 + plen, s_true - window_m, side="left"), 0)
+    hi = np.where(ok, np.searchsorted(ps0, s_true + window_m, side="right"), 0)
+    width = np.maximum(hi - lo, 0)
     cos_max = math.cos(math.radians(max_angle_deg))
     s_foot = np.full(n, np.nan)
     cross = np.full(n, np.nan)
@@ -243,23 +245,20 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
     step = max(1, _PATH_CHUNK // max(w_max, 1))
     for a in range(0, n, step):
         b = min(n, a + step)
-        w = int(width[a:b].max()) if b > a else 0
+        w = int(width[a:b].max())
         if w <= 0:
             continue
         k = lo[a:b, None] + np.arange(w)[None, :]
         valid = k < hi[a:b, None]
-        k = np.minimum(k, seg_len.size - 1)
-        px, py = tx[k], ty[k]
-        dx, dy, length = seg_dx[k], seg_dy[k], seg_len[k]
-        rx, ry = ex[a:b, None] - px, ey[a:b, None] - py
-        u = np.clip((rx * dx + ry * dy) / np.maximum(length * length, 1e-12), 0.0, 1.0)
+        k = np.minimum(k, mv.size - 1)
+        dx, dy, length = pdx[k], pdy[k], plen[k]
+        rx, ry = ex[a:b, None] - px[k], ey[a:b, None] - py[k]
+        u = np.clip((rx * dx + ry * dy) / (length * length), 0.0, 1.0)
         fx, fy = rx - u * dx, ry - u * dy  # from the foot to the estimate
         dist = np.hypot(fx, fy)
-        s_k = s_truth[k] + u * length
-        s_lo = s_true[a:b, None] - window_m
-        s_hi = s_true[a:b, None] + window_m
-        same_way = ux[k] * dir_x[a:b, None] + uy[k] * dir_y[a:b, None] >= cos_max - 1e-12
-        valid &= same_way & moving[k] & (s_k >= s_lo) & (s_k <= s_hi)
+        s_k = ps0[k] + u * length
+        same_way = pux[k] * dir_x[a:b, None] + puy[k] * dir_y[a:b, None] >= cos_max - 1e-12
+        valid &= same_way & (np.abs(s_k - s_true[a:b, None]) <= window_m)
         # nearest foot; among equally near ones (a path crossing itself) the one closest in
         # arclength to the truth
         key = np.where(valid, dist + 1e-9 * np.abs(s_k - s_true[a:b, None]), np.inf)

@@ -121,3 +121,20 @@ def test_sigma_calibration_of_a_gaussian_is_68_and_95_percent() -> None:
     assert cal["within_1_sigma"] == pytest.approx(0.683, abs=0.005)
     assert cal["within_2_sigma"] == pytest.approx(0.954, abs=0.005)
     assert sigma_calibration([1.0], [0.0])["n"] == 0
+
+
+def test_at_a_standstill_the_direction_of_the_last_motion_counts() -> None:
+    # east 100 m, stand 30 s, then back west 100 m on the same line (reversing out)
+    frame = LocalFrame(LAT0, LON0)
+    x = np.concatenate([np.arange(0.0, 100.0, 0.2), np.full(30 * HZ, 100.0),
+                        np.arange(100.0, 0.0, -0.2)])
+    t = np.arange(x.size) * (10 ** 9 // HZ)
+    lat, lon = frame.to_latlon(x, np.zeros(x.size))
+    stop = 500 + 15 * HZ  # in the middle of the standstill, facing east
+    elat, elon = frame.to_latlon([98.0], [0.0])  # 2 m behind the standing car
+    err = path_errors(t, lat, lon, t[[stop]], elat, elon)
+    assert err.along_m[0] == pytest.approx(-2.0, abs=0.01)  # on the way east, not the way back
+    assert err.cross_m[0] == pytest.approx(0.0, abs=0.01)
+    back = 500 + 30 * HZ + 10  # 2 m into the way back, at x = 98: the point is the truth
+    err = path_errors(t, lat, lon, t[[back]], elat, elon)
+    assert err.along_m[0] == pytest.approx(0.0, abs=0.01)
