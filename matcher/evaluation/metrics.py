@@ -192,10 +192,13 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
     projected onto the pieces of that polyline that lie within ``window_m`` of driven arclength
     of the true position at the estimate's time and whose direction is within ``max_angle_deg``
     of the direction of travel at that moment (so the way back after a U-turn, or the other
-    half of an out-and-back drive, is never chosen). ``along`` = driven arclength of the nearest
-    such foot minus the true arclength, ``cross`` = the signed distance to it (|cross| is the
-    distance). An estimate at the true position scores 0 whatever the map's centreline does
-    (lane offset, rounded corners), unlike :func:`track_errors`' heading projection.
+    half of an out-and-back drive, is never chosen). ``along`` = driven arclength of the foot
+    minus the true arclength, ``cross`` = the signed distance to it (|cross| is the distance).
+    The foot is the nearest point when the path passes the estimate once; where it passes
+    near it more than once within the window (a loop), it is the orthogonal projection that
+    lies nearest the truth in (along, cross). An estimate at the true position scores 0
+    whatever the map's centreline does (lane offset, rounded corners), unlike
+    :func:`track_errors`' heading projection.
 
     Vectorised over epochs and candidate pieces (in chunks of :data:`_PATH_CHUNK` pairs): the
     simulator's 50 Hz truth gives a few hundred pieces per ±100 m.
@@ -259,9 +262,17 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
         s_k = ps0[k] + u * length
         same_way = pux[k] * dir_x[a:b, None] + puy[k] * dir_y[a:b, None] >= cos_max - 1e-12
         valid &= same_way & (np.abs(s_k - s_true[a:b, None]) <= window_m)
-        # nearest foot; among equally near ones (a path crossing itself) the one closest in
-        # arclength to the truth
-        key = np.where(valid, dist + 1e-9 * np.abs(s_k - s_true[a:b, None]), np.inf)
+        # the feet: local minima of the distance along the path (orthogonal projections, or
+        # a window edge the distance falls towards). Where the path comes back near the same
+        # place (a loop, a roundabout) there are several; the one nearest the truth in
+        # (along, cross) is the error, not the one that merely lies a little closer to the
+        # estimate 60 m further on
+        d_ok = np.where(valid, dist, np.inf)
+        inf = np.full((b - a, 1), np.inf)
+        local = valid & (d_ok <= np.hstack([inf, d_ok[:, :-1]])) & (
+            d_ok <= np.hstack([d_ok[:, 1:], inf]))
+        along = s_k - s_true[a:b, None]
+        key = np.where(local, along * along + dist * dist, np.inf)
         j = np.argmin(key, axis=1)
         rows = np.arange(b - a)
         found = np.isfinite(key[rows, j])

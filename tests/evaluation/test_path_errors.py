@@ -100,9 +100,11 @@ def test_only_pieces_within_the_arclength_window_count() -> None:
     # an output 150 m ahead along the path is beyond the ±100 m window: NaN, never a near lap
     far = path_errors(t, lat, lon, t[[int(np.searchsorted(s, 50.0))]], *_at(frame, [[0, 50]]))
     assert math.isnan(far.along_m[0]) or abs(far.along_m[0]) <= 100.0
+    # with a 400 m window the estimate lies on the path 300 m ahead, and 50 m beside the
+    # path's start: a gross error either way (the interpretation nearest the truth counts)
     wide = path_errors(t, lat, lon, t[[int(np.searchsorted(s, 50.0))]], *_at(frame, [[0, 50]]),
                        window_m=400.0)
-    assert wide.along_m[0] == pytest.approx(300.0, abs=0.05)
+    assert math.hypot(wide.along_m[0], wide.cross_m[0]) >= 50.0
 
 
 def test_epochs_outside_the_truth_span_are_nan_and_select_keeps_the_rest() -> None:
@@ -138,3 +140,20 @@ def test_at_a_standstill_the_direction_of_the_last_motion_counts() -> None:
     back = 500 + 30 * HZ + 10  # 2 m into the way back, at x = 98: the point is the truth
     err = path_errors(t, lat, lon, t[[back]], elat, elon)
     assert err.along_m[0] == pytest.approx(0.0, abs=0.01)
+
+
+def test_where_the_path_comes_back_the_foot_nearest_the_truth_counts() -> None:
+    # east 50 m, a full left circle of 60 m back to the same point heading east, east 50 m
+    radius = 60.0 / (2 * math.pi)
+    a = np.linspace(0.0, 2 * math.pi, 3000)
+    loop = np.column_stack([50.0 + radius * np.sin(a), radius - radius * np.cos(a)])
+    path = np.vstack([np.column_stack([np.linspace(0, 50, 251), np.zeros(251)]), loop[1:],
+                      np.column_stack([np.linspace(50, 100, 251)[1:], np.zeros(250)])])
+    frame, t, lat, lon, s = _drive(path)
+    k = int(np.searchsorted(s, 50.0))  # the first pass of the loop's entry
+    # 1 m behind the truth and 0.3 m left of it: the end of the loop passes 0.25 m from here,
+    # 59 m of driving later; the error is −1 m along, 0.3 m across
+    elat, elon = _at(frame, [[s[k] - 1.0, 0.3]])
+    err = path_errors(t, lat, lon, t[[k]], elat, elon)
+    assert err.along_m[0] == pytest.approx(-1.0, abs=0.02)
+    assert err.cross_m[0] == pytest.approx(0.3, abs=0.02)
