@@ -175,6 +175,14 @@ def test_1hz_gnss_every_fix_gets_a_full_epoch(town, monkeypatch):
         return epoch(self, t_ns, g)
 
     monkeypatch.setattr(OnlineMatcher, "_epoch", counted)
+    # a receiver whose latency varies over the whole 80–300 ms from fix to fix (the presets'
+    # latency is a constant of the receiver with 30 ms of jitter)
+    from dataclasses import replace
+
+    import vehicle.sensors.gnss as gnss
+
+    monkeypatch.setitem(gnss._PRESETS, "dgps", replace(gnss._PRESETS["dgps"],
+                                                       latency_jitter_s=0.22))
     sim = simulate(town, "city", seed=2, duration_s=120)
     measurements = _measurements(sim, can=True)
     arrivals = np.diff([m.t_ns for m in measurements if isinstance(m, GnssFix)]) * 1e-9
