@@ -22,7 +22,7 @@ import time
 import can
 
 from logger.can_source import parse_can_spec
-from logger.nmea_framing import nmea_checksum
+from vehicle.nmea_framing import nmea_checksum
 
 #: ids cycle through the bench DBC's messages and some unmapped ones
 FRAME_IDS = (0x1A0, 0x1B0, 0x1C0, 0x300, 0x301, 0x302, 0x303, 0x304)

@@ -3,7 +3,7 @@
 gpsd's test suite ships receiver captures (``*.log``) with gpsd's decoded output (``*.chk``,
 one JSON report per line). gpsd reports a TPV after *every* sentence, so one receiver epoch
 gives several TPVs with the same time; the last one of a time is gpsd's complete view of that
-epoch. We compare it with our one fix per epoch (:class:`~logger.nmea_decode.FixAssembler`):
+epoch. We compare it with our one fix per epoch (:class:`~vehicle.nmea_decode.FixAssembler`):
 latitude/longitude, speed, track and mode. gpsd rewrites dates in regression mode, so epochs
 are matched by UTC time of day, never by date.
 
@@ -27,8 +27,8 @@ from typing import Any
 
 import pynmea2
 
-from logger.nmea_decode import KNOT_MPS, FixAssembler
-from logger.nmea_framing import frame_bytes
+from vehicle.nmea_decode import KNOT_MPS, FixAssembler
+from vehicle.nmea_framing import frame_bytes
 from vehicle.records import Diagnostic, FixQuality, GnssFix, NmeaSentence
 
 DEFAULT_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gpsd"

@@ -2,8 +2,8 @@
 
 The thread reads whatever bytes are waiting (at least one, so a burst is stamped when its first
 byte arrives), back-dates the first byte of a read by the wire time of the bytes after it, and
-hands them to :class:`~logger.nmea_framing.NmeaFramer` and
-:class:`~logger.nmea_decode.FixAssembler`. When the port vanishes (USB unplug: the read raises)
+hands them to :class:`~vehicle.nmea_framing.NmeaFramer` and
+:class:`~vehicle.nmea_decode.FixAssembler`. When the port vanishes (USB unplug: the read raises)
 the cut-off line and the pending epoch are flushed, the port is reopened every ``retry_s``
 by its path (udev symlinks such as ``/dev/serial/by-id/…`` come back under the same name),
 and the gap goes to ``/diagnostics``. A port missing at start is retried the same way.
@@ -18,11 +18,11 @@ from typing import Any
 
 import serial
 
-from logger.nmea_decode import FixAssembler
-from logger.nmea_framing import NmeaFramer
 from logger.source_thread import SourceThread
 from vehicle.clock import HostClock
 from vehicle.errors import TrasseError
+from vehicle.nmea_decode import FixAssembler
+from vehicle.nmea_framing import NmeaFramer
 from vehicle.records import Diagnostic, NmeaSentence
 
 DEFAULT_BAUD = 9600

@@ -1,7 +1,7 @@
 """NMEA 0183 text logs → raw sentences and decoded fixes, with or without time prefixes.
 
-Framing is :class:`logger.nmea_framing.NmeaFramer` (NUL bytes, CR/LF variants, binary frames
-and bad checksums handled as in live logging) and decoding :class:`logger.nmea_decode.
+Framing is :class:`vehicle.nmea_framing.NmeaFramer` (NUL bytes, CR/LF variants, binary frames
+and bad checksums handled as in live logging) and decoding :class:`vehicle.nmea_decode.
 FixAssembler`, so an imported log decodes exactly like a recorded one.
 
 Host time:
@@ -26,9 +26,9 @@ from dataclasses import replace
 from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
 
-from logger.nmea_decode import FixAssembler
-from logger.nmea_framing import NmeaFramer
 from replay.importers import ImportOptions, anchor_ns, rejected
+from vehicle.nmea_decode import FixAssembler
+from vehicle.nmea_framing import NmeaFramer
 from vehicle.records import Diagnostic, NmeaSentence
 
 _NS = 1_000_000_000

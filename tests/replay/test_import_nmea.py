@@ -9,9 +9,9 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 
-from logger.nmea_framing import nmea_checksum
 from replay.importers import import_log
 from replay.reader import iter_messages
+from vehicle.nmea_framing import nmea_checksum
 from vehicle.records import GnssFix, NmeaSentence
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from vehicle.can_mapping import CanEncoder, CanSample
+from vehicle.nmea_decode import FixAssembler
+from vehicle.nmea_out import epoch_records
 from vehicle.profile import VehicleProfile, load_profile
 from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, GnssFix, NmeaSentence, TruthPose
@@ -196,8 +198,6 @@ def _can(profile: VehicleProfile, scenario: Scenario, traj: Trajectory, start_ns
 def _gnss(net, traj: Trajectory, scenario: Scenario, port: str, baud: int, start_ns: int,
           rng: np.random.Generator
           ) -> tuple[list[GnssEpoch], list[NmeaSentence], list[GnssFix]]:
-    from vehicle.nmea_out import epoch_records
-
     model = GnssModel.preset(scenario.gnss)
     epochs = simulate_gnss(traj.t_s, traj.x, traj.y, traj.v, traj.theta, traj.in_tunnel, model,
                            rng, start_host_ns=start_ns,
@@ -214,11 +214,10 @@ def _gnss(net, traj: Trajectory, scenario: Scenario, port: str, baud: int, start
 
 
 def _decode_fixes(sentences: list[NmeaSentence], port: str) -> list[GnssFix]:
-    """The fixes the logger writes on ``/gnss/<port>/fix``, made by the logger's own decoder."""
-    try:
-        from logger.nmea_decode import FixAssembler
-    except ImportError:  # logger not installed: record raw NMEA only
-        return []
+    """The fixes the logger writes on ``/gnss/<port>/fix``, made by the logger's own decoder.
+
+    The decoder lives in ``vehicle`` with the records, so there is no "logger missing" case:
+    a recording never goes out without its fixes."""
     assembler = FixAssembler(port)
     fixes: list[GnssFix] = []
     for sentence in sentences:

@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from logger.nmea_framing import NmeaFramer, check_sentence, frame_bytes, nmea_checksum
+from vehicle.nmea_framing import NmeaFramer, check_sentence, frame_bytes, nmea_checksum
 from vehicle.records import Diagnostic, NmeaSentence
 
 GGA = "$GPGGA,202640.000,4404.1306,N,12118.8515,W,2,10,0.98,1127.7,M,-19.6,M,0000,0000*6C"

@@ -6,8 +6,8 @@ import datetime as dt
 
 import pytest
 
-from logger.nmea_decode import KNOT_MPS, FixAssembler, decode_sentences
-from logger.nmea_framing import frame_bytes, nmea_checksum
+from vehicle.nmea_decode import KNOT_MPS, FixAssembler, decode_sentences
+from vehicle.nmea_framing import frame_bytes, nmea_checksum
 from vehicle.records import FixQuality, NmeaSentence
 
 
