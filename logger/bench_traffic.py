@@ -22,7 +22,7 @@ import time
 import can
 
 from logger.can_source import parse_can_spec
-from vehicle.nmea_framing import nmea_checksum
+from vehicle.nmea_out import lat_field, lon_field, sentence
 
 #: ids cycle through the bench DBC's messages and some unmapped ones
 FRAME_IDS = (0x1A0, 0x1B0, 0x1C0, 0x300, 0x301, 0x302, 0x303, 0x304)
@@ -40,30 +40,19 @@ def frame_sequence(data: bytes) -> int:
     return high << 32 | low
 
 
-def _nmea(body: str) -> str:
-    return f"${body}*{nmea_checksum(body):02X}"
-
-
-def _coord(value: float, lat: bool) -> str:
-    deg = int(abs(value))
-    minutes = (abs(value) - deg) * 60
-    hemi = ("N" if value >= 0 else "S") if lat else ("E" if value >= 0 else "W")
-    return (f"{deg:02d}{minutes:09.6f},{hemi}" if lat else f"{deg:03d}{minutes:09.6f},{hemi}")
-
-
 def nmea_epoch(index: int, hz: float = 10.0) -> list[str]:
     """GGA (DGPS, correction age, station) + RMC of epoch ``index``: 10 m/s due east."""
     t = index / hz
     day_s = 10 * 3600 + t
     hh, mm, ss = int(day_s // 3600), int(day_s // 60 % 60), day_s % 60
     stamp = f"{hh:02d}{mm:02d}{ss:05.2f}"
-    lat = _ORIGIN[0]
-    lon = _ORIGIN[1] + 10.0 * t / 67_800.0  # ≈ 10 m/s at 52.5° N
+    lat = lat_field(_ORIGIN[0], decimals=6)
+    lon = lon_field(_ORIGIN[1] + 10.0 * t / 67_800.0, decimals=6)  # ≈ 10 m/s at 52.5° N
     age = f"{index % 10 / 10 + 1:.1f}"
-    gga = _nmea(f"GPGGA,{stamp},{_coord(lat, True)},{_coord(lon, False)},2,09,0.9,35.0,M,"
-                f"39.0,M,{age},0042")
-    rmc = _nmea(f"GPRMC,{stamp},A,{_coord(lat, True)},{_coord(lon, False)},19.438,90.0,"
-                f"131226,,,D")
+    gga = sentence("GP", "GGA", (stamp, *lat, *lon, "2", "09", "0.9", "35.0", "M", "39.0", "M",
+                                 age, "0042"))
+    rmc = sentence("GP", "RMC", (stamp, "A", *lat, *lon, "19.438", "90.0", "131226", "", "",
+                                 "D"))
     return [gga, rmc]
 
 

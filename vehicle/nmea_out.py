@@ -1,5 +1,9 @@
 """NMEA 0183 output of a simulated receiver: GGA, GSA, RMC, VTG per epoch, DGPS fields included.
 
+The one NMEA sentence writer: the daemon's matched-position output and the bench traffic
+format their fields with :func:`lat_field`, :func:`lon_field`, :func:`utc_fields` and
+:func:`sentence` too.
+
 pynmea2 renders the sentences (and their checksums); this module only formats the fields the
 way receivers do: ``ddmm.mmmmm`` coordinates, UTC ``hhmmss.ss``, GGA fix quality 2 with the age
 of the differential corrections and the reference station id while DGPS is on, RMC/VTG FAA mode
@@ -25,39 +29,43 @@ SENTENCES = ("GGA", "GSA", "RMC", "VTG")
 _FAA = {FixQuality.GPS: "A", FixQuality.DGPS: "D", FixQuality.INVALID: "N"}
 
 
-def _lat(value: float) -> tuple[str, str]:
-    hemi = "N" if value >= 0 else "S"
-    value = abs(value)
-    deg = int(value)
-    minutes = (value - deg) * 60.0
-    if round(minutes, 5) >= 60.0:
-        deg, minutes = deg + 1, 0.0
-    return f"{deg:02d}{minutes:08.5f}", hemi
+def _degrees_minutes(value: float, width: int, decimals: int) -> str:
+    degrees = int(abs(value))
+    minutes = (abs(value) - degrees) * 60.0
+    if round(minutes, decimals) >= 60.0:  # 59.999996' must not print as 60.00000'
+        degrees, minutes = degrees + 1, 0.0
+    return f"{degrees:0{width}d}{minutes:0{decimals + 3}.{decimals}f}"
 
 
-def _lon(value: float) -> tuple[str, str]:
-    hemi = "E" if value >= 0 else "W"
-    value = abs(value)
-    deg = int(value)
-    minutes = (value - deg) * 60.0
-    if round(minutes, 5) >= 60.0:
-        deg, minutes = deg + 1, 0.0
-    return f"{deg:03d}{minutes:08.5f}", hemi
+def lat_field(value: float, decimals: int = 5) -> tuple[str, str]:
+    """``ddmm.mmmmm`` and ``N``/``S``: the two latitude fields of GGA, RMC, GLL."""
+    return _degrees_minutes(value, 2, decimals), "N" if value >= 0 else "S"
 
 
-def _utc(utc_ns: int) -> tuple[str, str]:
+def lon_field(value: float, decimals: int = 5) -> tuple[str, str]:
+    """``dddmm.mmmmm`` and ``E``/``W``: the two longitude fields."""
+    return _degrees_minutes(value, 3, decimals), "E" if value >= 0 else "W"
+
+
+def utc_fields(utc_ns: int) -> tuple[str, str]:
+    """``hhmmss.ss`` and ``ddmmyy`` of a UTC time (truncated to centiseconds, as receivers do)."""
     stamp = dt.datetime.fromtimestamp(utc_ns // 1_000_000_000, tz=dt.UTC)
     centis = (utc_ns % 1_000_000_000) // 10_000_000
     return f"{stamp:%H%M%S}.{centis:02d}", f"{stamp:%d%m%y}"
 
 
+def sentence(talker: str, kind: str, fields: tuple[str, ...]) -> str:
+    """One sentence with ``$`` and ``*hh`` (pynmea2 renders it and computes the checksum)."""
+    return str(getattr(pynmea2, kind)(talker, kind, tuple(fields)))
+
+
 def epoch_sentences(epoch: GnssEpoch, lon: float, lat: float, talker: str = "GP",
                     kinds: tuple[str, ...] = SENTENCES) -> list[str]:
     """The sentences of one epoch (with ``$`` and ``*hh``, without CR LF)."""
-    time_s, date_s = _utc(epoch.utc_ns)
+    time_s, date_s = utc_fields(epoch.utc_ns)
     valid = epoch.valid and math.isfinite(lat) and math.isfinite(lon)
-    lat_s, lat_h = _lat(lat) if valid else ("", "")
-    lon_s, lon_h = _lon(lon) if valid else ("", "")
+    lat_s, lat_h = lat_field(lat) if valid else ("", "")
+    lon_s, lon_h = lon_field(lon) if valid else ("", "")
     mode = _FAA.get(epoch.quality, "A") if valid else "N"
     knots = f"{epoch.speed_mps / KNOT_MPS:.2f}" if valid else ""
     kmh = f"{epoch.speed_mps * 3.6:.2f}" if valid else ""
@@ -84,7 +92,7 @@ def epoch_sentences(epoch: GnssEpoch, lon: float, lat: float, talker: str = "GP"
             fields = (course, "T" if course else "", "", "M", knots, "N", kmh, "K", mode)
         else:
             raise ValueError(f"cannot write NMEA sentence type {kind!r}")
-        out.append(str(getattr(pynmea2, kind)(talker, kind, tuple(fields))))
+        out.append(sentence(talker, kind, fields))
     return out
 
 

@@ -29,56 +29,40 @@ import os
 import secrets
 import socket
 import stat
-import termios
 import threading
-import tty
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
-import pynmea2
-
 from logger.daemon.config import OutputsConfig
 from logger.daemon.status_server import private_dir, remove_stale_socket
-from vehicle import layout
+from vehicle import layout, nmea_out
 from vehicle.errors import TrasseError
+from vehicle.pty_port import RawPty
 from vehicle.records import MatchedPosition
 
 log = logging.getLogger("trasse.outputs")
 
 MAX_CLIENT_BACKLOG_BYTES = 256 * 1024
-MPS_PER_KNOT = 1852.0 / 3600.0
 
 
 class OutputError(TrasseError):
     """An output cannot be created safely (a planted link, a foreign file, a shared folder)."""
 
 
-def _degrees_minutes(value: float, width: int) -> str:
-    degrees = int(abs(value))
-    minutes = (abs(value) - degrees) * 60.0
-    if round(minutes, 5) >= 60.0:  # 59.999996' must not print as 60.00000'
-        degrees, minutes = degrees + 1, 0.0
-    return f"{degrees:0{width}d}{minutes:08.5f}"
-
-
 def nmea_sentences(match: MatchedPosition, talker: str = "GP",
                    speed_mps: float | None = None) -> list[str]:
     """GGA and RMC sentences (with checksums) for one matched epoch."""
-    t = datetime.fromtimestamp(match.t_ns / 1e9, tz=UTC)
-    hms = t.strftime("%H%M%S") + f".{t.microsecond // 10000:02d}"
-    lat = _degrees_minutes(match.lat, 2)
-    lon = _degrees_minutes(match.lon, 3)
-    ns = "N" if match.lat >= 0 else "S"
-    ew = "E" if match.lon >= 0 else "W"
+    hms, date = nmea_out.utc_fields(match.t_ns)
+    lat, ns = nmea_out.lat_field(match.lat)
+    lon, ew = nmea_out.lon_field(match.lon)
     quality, mode = ("1", "A") if match.decided else ("6", "E")
-    gga = pynmea2.GGA(talker, "GGA", (hms, lat, ns, lon, ew, quality, "", "", "", "M", "",
-                                      "M", "", ""))
-    speed = "" if speed_mps is None else f"{speed_mps / MPS_PER_KNOT:.2f}"
+    gga = nmea_out.sentence(talker, "GGA", (hms, lat, ns, lon, ew, quality, "", "", "", "M",
+                                            "", "M", "", ""))
+    speed = "" if speed_mps is None else f"{speed_mps / nmea_out.KNOT_MPS:.2f}"
     course = "" if match.heading_deg is None else f"{match.heading_deg % 360.0:.1f}"
-    rmc = pynmea2.RMC(talker, "RMC", (hms, "A", lat, ns, lon, ew, speed, course,
-                                      t.strftime("%d%m%y"), "", "", mode))
-    return [str(gga), str(rmc)]
+    rmc = nmea_out.sentence(talker, "RMC", (hms, "A", lat, ns, lon, ew, speed, course, date,
+                                            "", "", mode))
+    return [gga, rmc]
 
 
 class NmeaPty:
@@ -87,12 +71,10 @@ class NmeaPty:
     def __init__(self, link: Path, talker: str = "GP") -> None:
         self.link = link
         self.talker = talker
-        self.master, self._slave = os.openpty()
-        # We hold the slave open ourselves: readers may come and go without the master
-        # seeing a hang-up, and we can flush what nobody read (tcflush below).
-        tty.setraw(self._slave)
-        os.set_blocking(self.master, False)
-        self.slave_name = os.ttyname(self._slave)
+        # The pty holds its slave open itself: readers may come and go without the master
+        # seeing a hang-up, and we can flush what nobody read (publish below).
+        self._pty = RawPty()
+        self.slave_name = self._pty.path
         try:
             self._make_link()
         except BaseException:
@@ -129,14 +111,11 @@ class NmeaPty:
     def publish(self, match: MatchedPosition) -> None:
         data = "".join(s + "\r\n" for s in nmea_sentences(match, self.talker,
                                                           self._speed(match))).encode()
-        try:
-            os.write(self.master, data)
-        except BlockingIOError:
+        if not self._pty.write(data):
             # Nobody reads: drop the stale backlog so a reader that comes later gets now.
-            termios.tcflush(self._slave, termios.TCIFLUSH)
+            self._pty.flush_unread()
             self.flushed += 1
-            with contextlib.suppress(BlockingIOError):
-                os.write(self.master, data)
+            self._pty.write(data)
         self.sentences += 2
 
     def status(self) -> dict[str, Any]:
@@ -147,9 +126,7 @@ class NmeaPty:
         with contextlib.suppress(OSError):
             if os.readlink(self.link) == self.slave_name:
                 self.link.unlink()
-        for fd in (self.master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        self._pty.close()
 
 
 class JsonLineSocket:

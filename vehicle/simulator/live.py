@@ -9,9 +9,6 @@ their host times divided by ``rate``.
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import os
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -21,6 +18,7 @@ import can
 
 from vehicle.can_message import frame_to_message
 from vehicle.errors import TrasseError
+from vehicle.pty_port import RawPty
 from vehicle.records import CanFrame, NmeaSentence
 
 
@@ -41,26 +39,16 @@ class PtyPort:
     """
 
     def __init__(self) -> None:
-        import tty
-
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)  # no echo or line editing: a byte pipe like a USB receiver
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self.slave)
+        self._pty = RawPty()
+        self.path = self._pty.path
         self.dropped = 0
 
     def write(self, data: bytes) -> None:
-        try:
-            os.write(self.master, data)
-        except OSError as exc:
-            if exc.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EIO):
-                raise
+        if not self._pty.write(data):
             self.dropped += 1
 
     def close(self) -> None:
-        for fd in (self.master, self.slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        self._pty.close()
 
 
 class SerialPort:
