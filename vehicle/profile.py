@@ -9,15 +9,14 @@ the key (``bench.toml: [geometry].half_track_m: must be > 0``) so a user can fix
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
 
 from vehicle.errors import ProfileError
+from vehicle.toml_tables import Table
 
 WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
@@ -160,73 +159,10 @@ class VehicleProfile:
 # --------------------------------------------------------------------------- parsing
 
 
-class _Section:
-    """A TOML table that knows its own dotted name, so errors can say which key is wrong."""
-
-    def __init__(self, where: str, name: str, data: Any) -> None:
-        if not isinstance(data, dict):
-            raise ProfileError(f"{where}: [{name}]: must be a table")
-        self.where, self.name, self.data = where, name, data
-        self.used: set[str] = set()
-
-    def _err(self, key: str, msg: str) -> ProfileError:
-        return ProfileError(f"{self.where}: [{self.name}].{key}: {msg}")
-
-    def get(self, key: str, default: Any = ...) -> Any:
-        self.used.add(key)
-        if key not in self.data:
-            if default is ...:
-                near = difflib.get_close_matches(key, [str(k) for k in self.data], n=1)
-                hint = f" (found {near[0]!r}: a typo?)" if near else ""
-                raise self._err(key, "is required" + hint)
-            return default
-        return self.data[key]
-
-    def number(self, key: str, default: Any = ..., *, positive: bool = True) -> float:
-        value = self.get(key, default)
-        if value is None:
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self._err(key, f"must be a number, not {value!r}")
-        if positive and not value > 0:
-            raise self._err(key, f"must be > 0, not {value!r}")
-        return float(value)
-
-    def string(self, key: str, default: Any = ..., choices: tuple[str, ...] | None = None
-               ) -> str:
-        value = self.get(key, default)
-        if value is None:
-            return value
-        if not isinstance(value, str) or not value:
-            raise self._err(key, f"must be a non-empty string, not {value!r}")
-        if choices and value not in choices:
-            raise self._err(key, f"must be one of {', '.join(choices)}, not {value!r}")
-        return value
-
-    def integer(self, key: str, default: Any = ..., lo: int = 0, hi: int = 1 << 31) -> int:
-        value = self.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise self._err(key, f"must be an integer in {lo}..{hi}, not {value!r}")
-        return value
-
-    def sub(self, key: str, required: bool = False) -> _Section | None:
-        if key not in self.data:
-            if required:
-                raise self._err(key, "is required")
-            return None
-        self.used.add(key)
-        return _Section(self.where, f"{self.name}.{key}" if self.name else key, self.data[key])
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            raise self._err(unknown[0], "unknown key (a typo?)")
-
-
-def _wheel_signals(sec: _Section, allowed: tuple[str, ...] = WHEELS) -> dict[str, str]:
+def _wheel_signals(sec: Table, allowed: tuple[str, ...] = WHEELS) -> dict[str, str]:
     signals = {w: sec.string(w) for w in allowed if w in sec.data}
     if not signals:
-        raise sec._err(allowed[0], "name at least one wheel's signal")
+        raise sec.err(allowed[0], "name at least one wheel's signal")
     return signals
 
 
@@ -235,24 +171,23 @@ def _parse(where: str, text: str, base: Path) -> VehicleProfile:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{where}: not valid TOML: {exc}") from None
-    root = _Section(where, "", data)
-    root._err = lambda key, msg: ProfileError(f"{where}: {key}: {msg}")  # type: ignore[method-assign]
+    root = Table(where, "", data, ProfileError, suggest_typos=True)
     vehicle = root.sub("vehicle", required=True)
     name = vehicle.string("name")
     vehicle.finish()
 
     geo = root.sub("geometry", required=True)
-    circumference = geo.number("tyre_circumference_m")
+    circumference = geo.positive("tyre_circumference_m")
     if "pulses_per_metre" in geo.data and "pulses_per_revolution" in geo.data:
-        raise geo._err("pulses_per_metre", "give pulses_per_metre or pulses_per_revolution, "
+        raise geo.err("pulses_per_metre", "give pulses_per_metre or pulses_per_revolution, "
                                            "not both")
     if "pulses_per_metre" in geo.data:
-        ppr = geo.number("pulses_per_metre") * circumference
+        ppr = geo.positive("pulses_per_metre") * circumference
     else:
-        ppr = geo.number("pulses_per_revolution")
+        ppr = geo.positive("pulses_per_revolution")
     geometry = Geometry(
-        half_track_m=geo.number("half_track_m"),
-        wheelbase_m=geo.number("wheelbase_m"),
+        half_track_m=geo.positive("half_track_m"),
+        wheelbase_m=geo.positive("wheelbase_m"),
         instrumented_axle=geo.string("instrumented_axle", "rear", ("front", "rear")),
         tyre_circumference_m=circumference,
         pulses_per_revolution=ppr,
@@ -265,7 +200,7 @@ def _parse(where: str, text: str, base: Path) -> VehicleProfile:
         dbc_name = can_sec.string("dbc")
         dbc_path = (base / dbc_name).resolve()
         if not dbc_path.is_file():
-            raise can_sec._err("dbc", f"file not found: {dbc_path}")
+            raise can_sec.err("dbc", f"file not found: {dbc_path}")
         wheel_pulses = wheel_speeds = yaw = speed = None
         if (s := can_sec.sub("wheel_pulses")) is not None:
             directions = {}
@@ -290,7 +225,7 @@ def _parse(where: str, text: str, base: Path) -> VehicleProfile:
             )
             s.finish()
         if wheel_pulses is None and wheel_speeds is None:
-            raise can_sec._err("wheel_pulses", "give [can.wheel_pulses] or [can.wheel_speeds]")
+            raise can_sec.err("wheel_pulses", "give [can.wheel_pulses] or [can.wheel_speeds]")
         if (s := can_sec.sub("yaw_rate")) is not None:
             positive = s.string("positive", "left", ("left", "right"))
             yaw = YawRateMapping(

@@ -19,9 +19,10 @@ import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from vehicle.errors import TrasseError, UsageError
+from vehicle.toml_tables import Table
 
 if TYPE_CHECKING:
     from vehicle.profile import VehicleProfile
@@ -257,107 +258,20 @@ class DaemonConfig:
     text: str = field(default="", repr=False, compare=False)
 
 
-class _Table:
-    """A TOML table that knows its name, records which keys were read, and rejects the rest."""
-
-    def __init__(self, where: str, name: str, data: Any, base: Path) -> None:
-        self.where, self.name, self.base = where, name, base
-        if not isinstance(data, dict):
-            raise ConfigError(f"{where}: [{name}]: must be a table")
-        self.data: dict[str, Any] = data
-        self.used: set[str] = set()
-
-    def err(self, key: str, msg: str) -> ConfigError:
-        return ConfigError(f"{self.where}: [{self.name}].{key}: {msg}")
-
-    def _get(self, key: str, default: Any) -> Any:
-        self.used.add(key)
-        if key not in self.data:
-            if default is ...:
-                raise self.err(key, "is required")
-            return default
-        return self.data[key]
-
-    def boolean(self, key: str, default: Any = ...) -> bool:
-        value = self._get(key, default)
-        if not isinstance(value, bool):
-            raise self.err(key, f"must be true or false, not {value!r}")
-        return value
-
-    def number(self, key: str, default: Any = ..., *, lo: float | None = None,
-               hi: float | None = None, strict_lo: bool = False) -> float | None:
-        value = self._get(key, default)
-        if value is None:
-            return None
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.err(key, f"must be a number, not {value!r}")
-        if lo is not None and (value <= lo if strict_lo else value < lo):
-            raise self.err(key, f"must be {'>' if strict_lo else '≥'} {lo}, not {value!r}")
-        if hi is not None and value > hi:
-            raise self.err(key, f"must be ≤ {hi}, not {value!r}")
-        return float(value)
-
-    def integer(self, key: str, default: Any = ..., *, lo: int = 0) -> int | None:
-        value = self._get(key, default)
-        if value is None:
-            return None
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise self.err(key, f"must be an integer ≥ {lo}, not {value!r}")
-        return value
-
-    def string(self, key: str, default: Any = ..., choices: tuple[str, ...] | None = None,
-               *, allow_empty: bool = False) -> str | None:
-        value = self._get(key, default)
-        if value is None:
-            return None
-        if not isinstance(value, str) or (not value and not allow_empty):
-            raise self.err(key, f"must be a non-empty string, not {value!r}")
-        if choices and value not in choices:
-            raise self.err(key, f"must be one of {', '.join(choices)}, not {value!r}")
-        return value
-
-    def path(self, key: str, default: Any = None) -> Path | None:
-        """A path; relative ones are taken from the configuration file's directory.
-
-        Made absolute and normalised by spelling only, never resolved: resolving would follow
-        a symlink that sits where the daemon creates a file (the pty link, a socket, a file it
-        appends to) and make it act on the link's target.
-        """
-        value = self.string(key, default, allow_empty=True)
-        if not value:
-            return None
-        return Path(os.path.normpath(self.base / Path(value).expanduser()))
-
-    def umask(self, key: str, default: int) -> int:
-        """An octal umask, as a TOML octal integer (``0o027``) or a string (``"0027"``)."""
-        value = self._get(key, default)
-        if isinstance(value, str) and value and all(c in "01234567" for c in value):
-            value = int(value, 8)
-        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0o777:
-            raise self.err(key, f'must be an octal umask such as "0077" or "0027", not {value!r}')
-        if value & 0o022 != 0o022:
-            raise self.err(key, f"{value:04o} would let group or others write the recordings; "
-                           "it must mask 022 (e.g. \"0077\", or \"0027\" for a reading group)")
-        return value
-
-    def strings(self, key: str) -> tuple[str, ...]:
-        value = self._get(key, [])
-        if isinstance(value, str):
-            value = [value]
-        if not isinstance(value, list):
-            raise self.err(key, f"must be a list of strings, not {value!r}")
-        for i, item in enumerate(value):
-            if not isinstance(item, str) or not item:
-                raise self.err(f"{key}[{i}]", f"must be a non-empty string, not {item!r}")
-        return tuple(value)
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            raise self.err(unknown[0], "unknown key (a typo?)")
+def _umask(table: Table, key: str, default: int) -> int:
+    """An octal umask, as a TOML octal integer (``0o027``) or a string (``"0027"``)."""
+    value = table.get(key, default)
+    if isinstance(value, str) and value and all(c in "01234567" for c in value):
+        value = int(value, 8)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0o777:
+        raise table.err(key, f'must be an octal umask such as "0077" or "0027", not {value!r}')
+    if value & 0o022 != 0o022:
+        raise table.err(key, f"{value:04o} would let group or others write the recordings; "
+                        "it must mask 022 (e.g. \"0077\", or \"0027\" for a reading group)")
+    return value
 
 
-def _spec_errors(key: str, specs: tuple[str, ...], table: _Table) -> None:
+def _spec_errors(key: str, specs: tuple[str, ...], table: Table) -> None:
     """Check specs with the recorder's own parsers, so both accept exactly the same syntax."""
     from logger.can_source import parse_can_spec
     from logger.serial_source import parse_nmea_spec
@@ -379,7 +293,7 @@ def _spec_errors(key: str, specs: tuple[str, ...], table: _Table) -> None:
         topics[topic] = i
 
 
-def _parse_listen(table: _Table) -> tuple[str, int] | None:
+def _parse_listen(table: Table) -> tuple[str, int] | None:
     value = table.string("listen", "", allow_empty=True)
     if not value:
         return None
@@ -403,8 +317,8 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         if name not in known:
             raise ConfigError(f"{where}: [{name}]: unknown section (one of {', '.join(known)})")
 
-    def table(name: str) -> _Table:
-        return _Table(where, name, data.get(name, {}), base)
+    def table(name: str) -> Table:
+        return Table(where, name, data.get(name, {}), ConfigError, base=base)
 
     t = table("recording")
     output = t.path("output", ...)
@@ -420,7 +334,7 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
     recording = RecordingConfig(
         output=output, profile=profile, rotate_bytes=rotate_bytes, rotate_seconds=rotate_seconds,
         flush_interval_s=t.number("flush_interval_s", 0.5, lo=0, strict_lo=True, hi=60),
-        umask=t.umask("umask", DEFAULT_UMASK),
+        umask=_umask(t, "umask", DEFAULT_UMASK),
     )
     if rotate_bytes is not None and rotate_bytes < 1024:
         raise t.err("rotate_bytes", f"must be ≥ 1024 (or 0 for no size limit), not {rotate_bytes}")
