@@ -13,14 +13,18 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
+from importlib import resources
 from pathlib import Path
 
 from vehicle.errors import ProfileError
 from vehicle.toml_tables import Table
 
 WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
-PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
-DBC_DIR = Path(__file__).resolve().parent.parent / "dbc"
+# The bundled profiles and DBC are package data (found through importlib.resources, so they are
+# found wherever the package is installed); the profile loader reads plain files, and a wheel
+# installs as plain files, so the Traversable is a real directory.
+PROFILES_DIR = Path(str(resources.files("vehicle") / "profiles"))
+DBC_DIR = Path(str(resources.files("vehicle") / "dbc"))
 BENCH_PROFILE = PROFILES_DIR / "bench.toml"
 
 _YAW_UNITS = {"deg/s": math.pi / 180.0, "rad/s": 1.0}

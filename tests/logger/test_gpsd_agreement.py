@@ -1,14 +1,14 @@
 """Our NMEA decoding agrees with gpsd on its own regression captures (gpsd project, BSD-2).
 
-``logger.gpsd_compare`` matches our fixes to gpsd's ``.chk`` TPV reports by UTC time of day
-and classifies every difference; ``python -m logger.gpsd_compare`` prints the full report.
+``tools.gpsd_compare`` matches our fixes to gpsd's ``.chk`` TPV reports by UTC time of day
+and classifies every difference; ``python -m tools.gpsd_compare`` prints the full report.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from logger.gpsd_compare import EXPLANATIONS, compare_directory, compare_file
+from tools.gpsd_compare import EXPLANATIONS, compare_directory, compare_file
 
 
 @pytest.fixture(scope="module")

@@ -18,13 +18,12 @@ from vehicle.can_mapping import (
     encode_frames,
     xor_checksum,
 )
-from vehicle.profile import PROFILES_DIR, load_profile
+from vehicle.profile import DBC_DIR, PROFILES_DIR, load_profile
 from vehicle.records import CanFrame
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_can_mapping import _samples, _toyota_profile
 
-REPO = Path(__file__).resolve().parents[2]
 SHARED_DBCS = ("vw_mqb.dbc", "_toyota_2017.dbc", "hyundai_2015_ccan.dbc",
                "tesla_model3_party.dbc")
 
@@ -51,7 +50,7 @@ def _assert_all_signals_match(db, payloads_per_message: int = 200) -> tuple[int,
 
 
 def test_bench_dbc_every_signal_equals_cantools():
-    db = cantools.database.load_file(REPO / "dbc" / "trasse_bench.dbc")
+    db = cantools.database.load_file(DBC_DIR / "trasse_bench.dbc")
     compiled, total = _assert_all_signals_match(db, 2000)
     assert compiled == total == 3
 
@@ -88,7 +87,7 @@ BO_ 256 ODD: 8 ECU
 
 
 def test_excess_bytes_are_ignored_like_cantools():
-    db = cantools.database.load_file(REPO / "dbc" / "trasse_bench.dbc")
+    db = cantools.database.load_file(DBC_DIR / "trasse_bench.dbc")
     message = db.get_message_by_name("YAW_RATE")
     extractor = compile_extractor(message, ["YAW_RATE"])
     data = bytes(range(1, message.length + 1))

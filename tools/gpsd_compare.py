@@ -8,7 +8,7 @@ latitude/longitude, speed, track and mode. gpsd rewrites dates in regression mod
 are matched by UTC time of day, never by date.
 
 Every difference is classified (:data:`EXPLANATIONS`), so the report explains all of them.
-Run ``python -m logger.gpsd_compare [DIR]`` (default ``../shared/data/gpsd``).
+Run ``python -m tools.gpsd_compare [DIR]`` (default ``../shared/data/gpsd``).
 """
 
 from __future__ import annotations

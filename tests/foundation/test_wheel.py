@@ -1,0 +1,43 @@
+"""What the wheel ships: the product packages and their data, no developer code.
+
+Builds the real wheel (``pip wheel``, no build isolation so it needs no network) and reads its
+file list: the bench DBC and the profiles must be in it (the bundled bench profile points at
+the DBC by a relative path, so both must travel), and nothing from ``tools/``, ``benchmarks/``,
+``tests/`` or the developer-only modules."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DEV_ONLY = ("tools/", "benchmarks/", "tests/", "gpsd_compare")
+# Still shipped, to be removed: logger/bench_traffic.py leaves for tools/ once the tests and the
+# benchmark that import it from logger/ are free to change.
+NOT_YET = ("bench_traffic",)
+
+
+@pytest.mark.slow
+def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
+    import setuptools
+
+    if int(setuptools.__version__.split(".")[0]) < 74:  # the ext-modules table needs 74.1
+        pytest.skip(f"setuptools {setuptools.__version__} in the venv cannot build trasse "
+                    "without network (needs >= 74.1, as [build-system] says)")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps",
+                    "--no-build-isolation", "-q", "-w", str(tmp_path)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    (wheel,) = tmp_path.glob("trasse-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for data in ("vehicle/dbc/trasse_bench.dbc", "vehicle/profiles/bench.toml",
+                 "vehicle/profiles/vw_mqb.toml"):
+        assert data in names
+    assert {n.split("/")[0] for n in names if not n.startswith("trasse-")} <= {
+        "trasse", "vehicle", "logger", "replay", "matcher"}
+    dev = [n for n in names if any(d in n for d in DEV_ONLY)]
+    assert dev == []
+    assert [n for n in names if any(d in n for d in NOT_YET)] == ["logger/bench_traffic.py"]
