@@ -30,9 +30,9 @@ from mcap.writer import CompressionType, Writer
 from vehicle import layout
 from vehicle.errors import RecordingError
 from vehicle.input_file import check_input_file
+from vehicle.mcap_walk import RECORD_HEAD, count_messages
 
 _MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEAD = struct.Struct("<BQ")
 #: what mcap's record classes raise on garbage (a length field that lies, text not UTF-8)
 _RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError,
                   KeyError, IndexError, TypeError)
@@ -232,18 +232,18 @@ def recover(source: str | Path, output: str | Path) -> RecoveryReport:
 
 def _read_record(f: io.BufferedReader, report: RecoveryReport) -> tuple[int, bytes] | None:
     """The next complete record (opcode, body), or None at the end or at a cut-off record."""
-    head = f.read(_RECORD_HEAD.size)
-    if len(head) < _RECORD_HEAD.size:
+    head = f.read(RECORD_HEAD.size)
+    if len(head) < RECORD_HEAD.size:
         return None
-    opcode, length = _RECORD_HEAD.unpack(head)
+    opcode, length = RECORD_HEAD.unpack(head)
     body = f.read(length) if length <= report.file_bytes else b""
     if len(body) < length:
         if opcode == Opcode.CHUNK and len(body) >= 16:
             report.lost_start_ns, report.lost_end_ns = struct.unpack_from("<QQ", body)
             report.cut_off_messages = _cut_off_messages(body)
-            report.cut_off_length = _RECORD_HEAD.size + length
+            report.cut_off_length = RECORD_HEAD.size + length
         return None
-    report.good_bytes += _RECORD_HEAD.size + length
+    report.good_bytes += RECORD_HEAD.size + length
     return opcode, body
 
 
@@ -278,14 +278,7 @@ def _cut_off_messages(body: bytes) -> int:
             return 0
     except Exception:  # the readable part is itself unreadable: nothing can be counted
         return 0
-    count = off = 0
-    while off + _RECORD_HEAD.size <= len(data):
-        opcode, length = _RECORD_HEAD.unpack_from(data, off)
-        off += _RECORD_HEAD.size + length
-        if off > len(data):
-            break
-        count += opcode == Opcode.MESSAGE
-    return count
+    return count_messages(data)
 
 
 def _read_header(f: io.BufferedReader, report: RecoveryReport) -> Header | None:

@@ -51,6 +51,7 @@ from mcap.records import Channel, Message, Metadata
 
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
+from vehicle.mcap_walk import MESSAGE_RECORD_HEAD, RECORD_HEAD, RecordWalk
 from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import CanFrame, Diagnostic
 
@@ -64,10 +65,8 @@ OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x07, 0x02, 0x0F, 0x0C
 #: what mcap's record classes raise on a garbage record (lengths that lie, text not UTF-8)
 _RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError)
-_RECORD_HEAD = struct.Struct("<BQ")
-# a message record's header and the fixed part of its body: opcode, length, channel id,
-# sequence, log time (publish time follows, then the payload at offset 31)
-_MESSAGE_RECORD_HEAD = struct.Struct("<BQHIQ")
+_RECORD_HEAD = RECORD_HEAD
+_MESSAGE_RECORD_HEAD = MESSAGE_RECORD_HEAD  # payload at offset 9 + MESSAGE_PAYLOAD_AT = 31
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _MAX_RECORD = 1 << 34  # anything larger is garbage, not a record
 
@@ -458,19 +457,11 @@ class McapFile:
         """Channel id -> [messages, first log time, last log time] of every readable message,
         payloads not decoded (``trasse info --scan``); damage goes to the report."""
         out: dict[int, list[int]] = {}
-        head = _MESSAGE_RECORD_HEAD.unpack_from
 
         def count(data: bytes, where: str) -> None:
-            off, n = 0, len(data)
-            while off + 9 <= n:
-                if off + _MESSAGE_RECORD_HEAD.size <= n:
-                    op, ln, cid, _seq, log_time = head(data, off)
-                else:
-                    op, ln = _RECORD_HEAD.unpack_from(data, off)
-                end = off + 9 + ln
-                if end > n:
-                    break
-                if op == OP_MESSAGE and ln >= 22:
+            walk = RecordWalk(data)
+            for op, off, end, cid, log_time in walk:
+                if op == OP_MESSAGE and end - off >= 9 + 22:
                     c = out.get(cid)
                     if c is None:
                         out[cid] = [1, log_time, log_time]
@@ -480,7 +471,7 @@ class McapFile:
                         c[2] = max(c[2], log_time)
                 elif op == OP_CHANNEL:
                     self._channel(data[off + 9:end])
-                off = end
+            off, n = walk.stopped_at, len(data)
             if off != n:
                 self._problem(f"{where}: records cut off at byte {off} of {n}")
 
@@ -732,18 +723,10 @@ class McapFile:
               can_offs: list[int], other_offs: list[int]) -> tuple[int, int]:
         """Offsets of the wanted message records in ``data[off:stop]``: (how many, where the
         walk stopped; short of ``stop`` if the run ends mid-record)."""
-        head = _RECORD_HEAD.unpack_from
-        record_and_message_head = _MESSAGE_RECORD_HEAD.unpack_from
         can_append, other_append = can_offs.append, other_offs.append
         found = len(can_offs) + len(other_offs)
-        while off + 9 <= stop:
-            if off + _MESSAGE_RECORD_HEAD.size <= stop:
-                op, ln, cid, _seq, log_time = record_and_message_head(data, off)
-            else:
-                op, ln = head(data, off)
-            end = off + 9 + ln
-            if end > stop:
-                break
+        walk = RecordWalk(data, off, stop)
+        for op, off, end, cid, log_time in walk:
             if op == OP_MESSAGE:
                 if lo <= log_time <= hi:
                     kind = kinds.get(cid, False)
@@ -758,7 +741,7 @@ class McapFile:
                 channel = self._channel(data[off + 9:end])
                 if channel is not None:
                     kinds.pop(channel.id, None)
-            off = end
+        off = walk.stopped_at
         return len(can_offs) + len(other_offs) - found, off
 
     def _read_chunk(self, f: io.BufferedReader, chunk: _ChunkRef, decoders: dict, wanted,
@@ -808,21 +791,10 @@ class McapFile:
     def _parse_records(self, data: bytes, decoders: dict, wanted, lo: int, hi: int,
                        out: list[Timed]) -> bool:
         """Append the messages of a run of records; False if the run ends mid-record."""
-        head = _RECORD_HEAD.unpack_from
-        record_and_message_head = _MESSAGE_RECORD_HEAD.unpack_from  # one call, not two
         append = out.append
         before = len(out)
-        off = 0
-        n = len(data)
-        while off + 9 <= n:
-            if off + _MESSAGE_RECORD_HEAD.size <= n:
-                op, ln, cid, _seq, log_time = record_and_message_head(data, off)
-            else:
-                op, ln = head(data, off)
-            body = off + 9
-            end = body + ln
-            if end > n:
-                break
+        walk = RecordWalk(data)
+        for op, off, end, cid, log_time in walk:
             if op == OP_MESSAGE:
                 if lo <= log_time <= hi:
                     dec = decoders.get(cid, False)
@@ -831,16 +803,15 @@ class McapFile:
                     if dec is not None:
                         topic, fn = dec
                         try:
-                            append((log_time, topic, fn(data[body + 22:end], log_time)))
+                            append((log_time, topic, fn(data[off + 31:end], log_time)))
                         except _UNDECODABLE as exc:
                             self._undecodable(topic, log_time, exc)
             elif op == OP_CHANNEL:
-                channel = self._channel(data[body:end])
+                channel = self._channel(data[off + 9:end])
                 if channel is not None:
                     decoders.pop(channel.id, None)
-            off = end
         self.report.messages += len(out) - before
-        return off == n
+        return walk.complete
 
     def _decoder(self, cid: int, wanted) -> tuple[str, Callable[[bytes, int], object]] | None:
         channel = self.channels.get(cid)
