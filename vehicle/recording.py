@@ -17,6 +17,7 @@ import struct
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
@@ -45,9 +46,12 @@ DEFAULT_FLUSH_INTERVAL_S = 0.5
 
 
 def software_version() -> str:
-    from trasse import __version__
-
-    return __version__
+    """The installed trasse's version, from the package metadata (``trasse --version`` too);
+    read here, not from the ``trasse`` package, which sits above this layer."""
+    try:
+        return version("trasse")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "0.0.0+unknown"
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:

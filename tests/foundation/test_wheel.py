@@ -7,6 +7,7 @@ the DBC by a relative path, so both must travel), and nothing from ``tools/``, `
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -28,7 +29,11 @@ def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
     if int(setuptools.__version__.split(".")[0]) < 74:  # the ext-modules table needs 74.1
         pytest.skip(f"setuptools {setuptools.__version__} in the venv cannot build trasse "
                     "without network (needs >= 74.1, as [build-system] says)")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps",
+    # from a copy: an in-tree build would leave build/ and *.egg-info in the checkout
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "*.egg-info", ".hypothesis", "__pycache__", "*.so", "out"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps",
                     "--no-build-isolation", "-q", "-w", str(tmp_path)],
                    check=True, capture_output=True, cwd=tmp_path)
     (wheel,) = tmp_path.glob("trasse-*.whl")
