@@ -24,7 +24,7 @@ WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 # found wherever the package is installed); the profile loader reads plain files, and a wheel
 # installs as plain files, so the Traversable is a real directory.
 PROFILES_DIR = Path(str(resources.files("vehicle") / "profiles"))
-DBC_DIR = Path(str(resources.files("vehicle") / "dbc"))
+DBC_DIR = Path(str(resources.files("dbc")))
 BENCH_PROFILE = PROFILES_DIR / "bench.toml"
 
 _YAW_UNITS = {"deg/s": math.pi / 180.0, "rad/s": 1.0}

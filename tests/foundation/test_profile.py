@@ -16,8 +16,8 @@ BENCH_TEXT = BENCH_PROFILE.read_text()
 def write(tmp_path: Path, text: str) -> Path:
     path = tmp_path / "car.toml"
     # keep the DBC reachable from the temporary folder
-    dbc = (PROFILES_DIR / "../dbc/trasse_bench.dbc").resolve()
-    path.write_text(text.replace('"../dbc/trasse_bench.dbc"', f'"{dbc}"'))
+    dbc = (PROFILES_DIR / "../../dbc/trasse_bench.dbc").resolve()
+    path.write_text(text.replace('"../../dbc/trasse_bench.dbc"', f'"{dbc}"'))
     return path
 
 
@@ -72,7 +72,7 @@ def test_missing_section_and_bad_toml(tmp_path):
 
 def test_missing_dbc_file(tmp_path):
     path = tmp_path / "car.toml"
-    path.write_text(BENCH_TEXT.replace("../dbc/trasse_bench.dbc", "nowhere.dbc"))
+    path.write_text(BENCH_TEXT.replace("../../dbc/trasse_bench.dbc", "nowhere.dbc"))
     with pytest.raises(ProfileError, match=r"\[can\]\.dbc: file not found: .*nowhere\.dbc"):
         load_profile(path)
 

@@ -26,9 +26,9 @@ NOT_YET = ("bench_traffic",)
 def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
     import setuptools
 
-    if int(setuptools.__version__.split(".")[0]) < 74:  # the ext-modules table needs 74.1
+    if int(setuptools.__version__.split(".")[0]) < 77:  # SPDX license string needs 77
         pytest.skip(f"setuptools {setuptools.__version__} in the venv cannot build trasse "
-                    "without network (needs >= 74.1, as [build-system] says)")
+                    "without network (needs >= 77, as [build-system] says)")
     # from a copy: an in-tree build would leave build/ and *.egg-info in the checkout
     src = tmp_path / "src"
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
@@ -38,7 +38,7 @@ def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
                    check=True, capture_output=True, cwd=tmp_path)
     (wheel,) = tmp_path.glob("trasse-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for data in ("vehicle/dbc/trasse_bench.dbc", "vehicle/profiles/bench.toml",
+    for data in ("dbc/trasse_bench.dbc", "vehicle/profiles/bench.toml",
                  "vehicle/profiles/vw_mqb.toml"):
         assert data in names
     assert {n.split("/")[0] for n in names if not n.startswith("trasse-")} <= {
