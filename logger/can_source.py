@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,10 +26,19 @@ from pathlib import Path
 from typing import Any
 
 import can
+import msgpack
 
 from logger.source_thread import SourceThread
 from vehicle.clock import HostClock
 from vehicle.errors import TrasseError
+from vehicle.layout import (
+    CAN_BRS,
+    CAN_ERROR_FRAME,
+    CAN_ESI,
+    CAN_EXTENDED,
+    CAN_FD,
+    CAN_REMOTE,
+)
 from vehicle.records import CanFrame
 
 #: socket receive buffer asked for (bytes): absorbs scheduling hiccups of the writer at
@@ -36,6 +46,7 @@ from vehicle.records import CanFrame
 #: the process may force it (CAP_NET_ADMIN).
 DEFAULT_RCVBUF = 8 * 1024 * 1024
 _OWN_KEYS = ("name", "rcvbuf")
+_SO_TIMESTAMPNS = 35  # linux/socket.h; what python-can's udp_multicast socket asks for
 
 # SocketCAN error classes (linux/can/error.h), in the error frame's CAN id
 CAN_ERR_TX_TIMEOUT = 0x001
@@ -57,6 +68,34 @@ _ERR_CLASS_NAMES = {
 _CRTL_PASSIVE = 0x10 | 0x20
 _CRTL_WARNING = 0x04 | 0x08
 _CRTL_ACTIVE = 0x40
+
+
+#: one received frame as the writer takes it: (host time ns, CAN id, payload, flag bits of
+#: :mod:`vehicle.layout`, the protobuf dlc (payload bytes for FD), interface time ns or 0)
+CanRow = tuple[int, int, bytes, int, int, int]
+
+
+class CanBatch:
+    """The frames one bus received since the last hand-off, oldest first.
+
+    One queue item per batch instead of per frame: the receive thread only appends to a
+    list, and the writer encodes and decodes signals per batch (vectorised where it can).
+    """
+
+    __slots__ = ("bus", "rows")
+
+    def __init__(self, bus: str, rows: list[CanRow]) -> None:
+        self.bus = bus
+        self.rows = rows
+
+    def frames(self) -> list[CanFrame]:
+        """The rows as records (for consumers of records; the recorder's hook)."""
+        bus = self.bus
+        return [CanFrame(t, bus, arb, data, bool(flags & CAN_EXTENDED),
+                         None if dlc == len(data) else dlc, bool(flags & CAN_FD),
+                         bool(flags & CAN_BRS), bool(flags & CAN_ESI),
+                         bool(flags & CAN_ERROR_FRAME), bool(flags & CAN_REMOTE), src or None)
+                for t, arb, data, flags, dlc, src in self.rows]
 
 
 def _value(text: str) -> Any:
@@ -163,6 +202,23 @@ def _grow_receive_buffer(sock: socket.socket, size: int) -> int:
     return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
+def _is_udp_multicast(bus: can.BusABC) -> bool:
+    from can.interfaces.udp_multicast import UdpMulticastBus
+
+    return type(bus) is UdpMulticastBus and getattr(
+        getattr(bus, "_multicast", None), "timestamp_nanosecond", False)
+
+
+def _kernel_time_ns(ancillary: list[tuple[int, int, bytes]],
+                    unpack: Callable[[bytes], tuple[int, ...]]) -> int:
+    """The SO_TIMESTAMPNS receive time (python-can asks the socket for it), 0 if absent."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+            seconds, nanoseconds = unpack(data)
+            return seconds * 1_000_000_000 + nanoseconds
+    return 0
+
+
 # --------------------------------------------------------------------------- source
 
 
@@ -189,6 +245,9 @@ class CanSource(SourceThread):
         self.frames = 0
         self.errors = 0
         self.drops = 0
+        self.undecodable = 0
+        self.handoff_s = 0.005  # a batch at least this often: the writer's latency
+        self.handoff_rows = 256
         self.frames_per_s = 0.0
         self.state = "connecting"
         self.rcvbuf: int | None = None
@@ -250,67 +309,152 @@ class CanSource(SourceThread):
         if sock is not None:
             if self.spec.rcvbuf:
                 self.rcvbuf = _grow_receive_buffer(sock, self.spec.rcvbuf)
+            else:
+                self.rcvbuf = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
             if sock.family in (socket.AF_INET, socket.AF_INET6):
                 inode = os.fstat(sock.fileno()).st_ino
                 drops_read = lambda: _udp_socket_drops(inode)  # noqa: E731
             elif self.spec.interface == "socketcan":
                 drops_read = lambda: _interface_drops(self.spec.channel)  # noqa: E731
         drops_base = drops_read()
+        receive = self._generic_receiver(bus)
+        if sock is not None and _is_udp_multicast(bus) and "can_filters" not in self.spec.kwargs:
+            receive = self._udp_receiver(bus, sock)
         try:
-            self._loop(bus, drops_read, drops_base)
+            self._loop(receive, bus, drops_read, drops_base)
         finally:
             if sock is not None:
                 sock.close()
 
-    def _loop(self, bus: can.BusABC, drops_read: Callable[[], int | None],
-              drops_base: int | None) -> None:
-        recv, now_ns, sink, name = bus.recv, self.clock.now_ns, self.sink, self.name
-        timeout = self.recv_timeout_s
+    def _generic_receiver(self, bus: can.BusABC) -> Callable[[list[CanRow]], bool]:
+        """Any python-can bus: ``bus.recv``, one :class:`can.Message` a frame."""
+        recv, now_ns, timeout = bus.recv, self.clock.now_ns, self.recv_timeout_s
+
+        def receive(rows: list[CanRow]) -> bool:
+            msg = recv(timeout)
+            if msg is None:
+                return False
+            t_ns = now_ns()
+            flags = ((CAN_EXTENDED if msg.is_extended_id else 0) | (CAN_FD if msg.is_fd else 0)
+                     | (CAN_BRS if msg.bitrate_switch else 0)
+                     | (CAN_ESI if msg.error_state_indicator else 0)
+                     | (CAN_ERROR_FRAME if msg.is_error_frame else 0)
+                     | (CAN_REMOTE if msg.is_remote_frame else 0))
+            rows.append((t_ns, msg.arbitration_id, bytes(msg.data), flags, msg.dlc,
+                         round(msg.timestamp * 1e9) if msg.timestamp else 0))
+            return True
+
+        return receive
+
+    def _udp_receiver(self, bus: can.BusABC, sock: socket.socket
+                      ) -> Callable[[list[CanRow]], bool]:
+        """python-can's udp_multicast datagrams read from its socket directly.
+
+        ``bus.recv`` waits in ``select``, then builds a validated :class:`can.Message` from
+        keyword arguments: 9.8 µs a frame here against 5.4 µs for ``recvmsg`` plus msgpack
+        (``benchmarks/README.md``); python-can has no cheaper receive. The datagram format is
+        python-can's own (:func:`can.interfaces.udp_multicast.utils.pack_message`, decoded by
+        msgpack as it does); the wait is the socket's kernel timeout, not ``select``.
+        """
+        sock.settimeout(None)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                        struct.pack("@ll", int(self.recv_timeout_s),
+                                    int(self.recv_timeout_s % 1 * 1e6)))
+        recvmsg, unpackb, now_ns = sock.recvmsg, msgpack.unpackb, self.clock.now_ns
+        size = getattr(getattr(bus, "_multicast", None), "max_buffer", 4096)
+        ts_unpack = struct.Struct("@ll").unpack
+        anc_size = socket.CMSG_SPACE(struct.calcsize("@ll"))
+        fd_allowed = bus.protocol == can.CanProtocol.CAN_FD
+        k_id, k_data, k_ext, k_dlc = b"arbitration_id", b"data", b"is_extended_id", b"dlc"
+        k_fd, k_brs, k_esi = b"is_fd", b"bitrate_switch", b"error_state_indicator"
+        k_err, k_rtr = b"is_error_frame", b"is_remote_frame"
+
+        def receive(rows: list[CanRow]) -> bool:
+            try:
+                datagram, ancillary, _flags, _address = recvmsg(size, anc_size)
+            except (BlockingIOError, TimeoutError, InterruptedError):
+                return False
+            t_ns = now_ns()
+            try:
+                m = unpackb(datagram, raw=True)
+                flags = (m[k_ext] | m[k_fd] << 1 | m[k_brs] << 2 | m[k_esi] << 3
+                         | m[k_err] << 4 | m[k_rtr] << 5)
+                row = (t_ns, m[k_id], m[k_data], flags, m[k_dlc],
+                       _kernel_time_ns(ancillary, ts_unpack))
+                if type(row[1]) is not int or type(row[2]) is not bytes:
+                    raise TypeError("arbitration_id or data of the wrong type")
+            except Exception as exc:
+                self._undecodable(datagram, exc)
+                return True
+            if flags & CAN_FD and not fd_allowed:
+                return True  # as python-can: FD frames on a classic bus are not delivered
+            rows.append(row)
+            return True
+
+        return receive
+
+    def _undecodable(self, datagram: bytes, exc: BaseException) -> None:
+        self.undecodable += 1
+        if self.undecodable == 1:
+            self._diag("undecodable_datagram", f"a datagram is not a python-can frame "
+                       f"({exc}); skipped, later ones only counted", error=str(exc),
+                       data=datagram[:64].hex())
+
+    def _loop(self, receive: Callable[[list[CanRow]], bool], bus: can.BusABC,
+              drops_read: Callable[[], int | None], drops_base: int | None) -> None:
+        """Receive into a list of rows, handed to the sink as one :class:`CanBatch` every
+        ``handoff_s`` or ``handoff_rows``: per frame nothing but receive and append."""
+        sink, name = self.sink, self.name
         stop = self._stop.is_set
         monotonic = time.monotonic
+        handoff_s, handoff_rows = self.handoff_s, self.handoff_rows
         next_poll = monotonic() + self.poll_s
+        next_handoff = monotonic() + handoff_s
         rate_t, rate_n = monotonic(), self.frames
-        frames = self.frames
         pending_errors: dict[str, int] = {}
         confirmed = False
+        rows: list[CanRow] = []
         try:
             while not stop():
                 try:
-                    msg = recv(timeout)
+                    got = receive(rows)
                 except (can.CanError, OSError, ValueError) as exc:
                     self._lost(exc)
                     return
                 if not confirmed:
                     self._confirm()
                     confirmed = True
-                if msg is not None:
-                    t_ns = now_ns()
-                    data = bytes(msg.data)
-                    frame = CanFrame(
-                        t_ns, name, msg.arbitration_id, data, msg.is_extended_id,
-                        None if msg.dlc == len(data) else msg.dlc, msg.is_fd,
-                        msg.bitrate_switch, msg.error_state_indicator, msg.is_error_frame,
-                        msg.is_remote_frame,
-                        round(msg.timestamp * 1e9) if msg.timestamp else None,
-                    )
-                    frames += 1
-                    sink(frame)
-                    if msg.is_error_frame:
-                        self._error_frame(frame, pending_errors)
-                    if not frames & 0xFF and self.backlog is not None:
-                        while self.backlog() > self.max_backlog and not stop():
-                            time.sleep(0.005)
                 now = monotonic()
+                if rows and (now >= next_handoff or len(rows) >= handoff_rows or not got):
+                    rows = self._hand_off(rows, sink, name, pending_errors)
+                    next_handoff = now + handoff_s
                 if now >= next_poll:
-                    self.frames = frames
                     next_poll = now + self.poll_s
                     if now - rate_t >= 1.0:
-                        self.frames_per_s = (frames - rate_n) / (now - rate_t)
-                        rate_t, rate_n = now, frames
+                        self.frames_per_s = (self.frames - rate_n) / (now - rate_t)
+                        rate_t, rate_n = now, self.frames
                     drops_base = self._poll(bus, drops_read, drops_base, pending_errors)
         finally:
-            self.frames = frames
+            if rows:
+                self._hand_off(rows, sink, name, pending_errors)
             self._poll(bus, drops_read, drops_base, pending_errors)
+
+    def _hand_off(self, rows: list[CanRow], sink: Callable[[object], None], name: str,
+                  pending_errors: dict[str, int]) -> list[CanRow]:
+        """Give ``rows`` to the writer (after its back-pressure wait); a new empty list."""
+        for row in rows:
+            if row[3] & CAN_ERROR_FRAME:
+                self._error_frame(row[1], row[2], pending_errors)
+        backlog = self.backlog
+        if backlog is not None:
+            # Back-pressure: when the writer falls this far behind, stop receiving for a
+            # moment so that the kernel buffer fills and drops are counted there, instead
+            # of memory growing without bound.
+            while backlog() > self.max_backlog and not self._stop.is_set():
+                time.sleep(0.005)
+        self.frames += len(rows)
+        sink(CanBatch(name, rows))
+        return []
 
     def _lost(self, exc: BaseException) -> None:
         self.connected = False
@@ -338,10 +482,10 @@ class CanSource(SourceThread):
             pending_errors.clear()
         return count if count is not None else drops_base
 
-    def _error_frame(self, frame: CanFrame, pending: dict[str, int]) -> None:
-        """Classify a SocketCAN error frame; state changes are reported at once."""
+    def _error_frame(self, classes: int, data: bytes, pending: dict[str, int]) -> None:
+        """Classify a SocketCAN error frame (``classes``: its CAN id); state changes are
+        reported at once."""
         self.errors += 1
-        classes = frame.arbitration_id
         for bit, label in _ERR_CLASS_NAMES.items():
             if classes & bit:
                 pending[label] = pending.get(label, 0) + 1
@@ -350,8 +494,8 @@ class CanSource(SourceThread):
             new_state = "bus_off"
         elif classes & CAN_ERR_RESTARTED:
             new_state = "active"
-        elif classes & CAN_ERR_CRTL and len(frame.data) > 1:
-            ctrl = frame.data[1]
+        elif classes & CAN_ERR_CRTL and len(data) > 1:
+            ctrl = data[1]
             if ctrl & _CRTL_PASSIVE:
                 new_state = "error_passive"
             elif ctrl & _CRTL_WARNING:
@@ -362,4 +506,4 @@ class CanSource(SourceThread):
             old, self.state = self.state, new_state
             self._diag(new_state if new_state != "active" else "bus_recovered",
                        f"bus state {old} -> {new_state}", previous=old, state=new_state,
-                       error_class=classes, data=frame.data.hex())
+                       error_class=classes, data=data.hex())

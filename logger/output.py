@@ -23,13 +23,18 @@ import os
 import struct
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 
 from vehicle import layout
 from vehicle.errors import RecordingError
 from vehicle.recording import DEFAULT_CHUNK_SIZE, RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame
+
+if TYPE_CHECKING:
+    from logger.can_source import CanRow
 
 #: directory mode without explicit limits
 DEFAULT_ROTATE_BYTES = 256 * 1024 * 1024
@@ -40,6 +45,63 @@ _NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 _SIZE_CHECK_EVERY = 64  # records between file size checks
 # layout.encode_json's settings; json.dumps with options builds an encoder per call
 _JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # MCAP Message record: opcode, length, channel,
+_MESSAGE_FIXED = 22  # sequence, log time, publish time; then the data (2+4+8+8 = 22 bytes)
+
+
+class _BatchAppender:
+    """Many messages of one channel into the open chunk of mcap's ``Writer`` at once.
+
+    mcap's ``add_message`` builds a record object and makes five small writes per message,
+    which was a third of the logger's per-frame CPU (``benchmarks/README.md``); the library
+    has no batch form. This appends the records of a batch as one write to the same chunk
+    builder and updates the same message index and statistics, so the file is exactly
+    what ``add_message`` would have written. Without those internals (another mcap
+    version) it falls back to ``add_message``.
+    """
+
+    def __init__(self, writer: Any) -> None:
+        self._writer = writer
+        self._chunk = getattr(writer, "_Writer__chunk_builder", None)
+        self._stats = getattr(writer, "_Writer__statistics", None)
+        self._maybe_finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+        self.fast = (self._chunk is not None and self._stats is not None
+                     and self._maybe_finalize is not None
+                     and hasattr(self._chunk, "record_writer")
+                     and hasattr(self._chunk, "message_indices"))
+
+    def append(self, channel_id: int, records: list[bytes], index: list[tuple[int, int]],
+               t_min: int, t_max: int) -> None:
+        """``records``: the Message records' bytes, back to back; ``index``: (log time,
+        offset of the record from the first one) per message."""
+        chunk, stats = self._chunk, self._stats
+        n = len(index)
+        if stats.message_count == 0:
+            stats.message_start_time = t_min
+        else:
+            stats.message_start_time = min(t_min, stats.message_start_time)
+        stats.message_end_time = max(t_max, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += n
+        stats.message_count += n
+        if chunk.num_messages == 0:
+            chunk.message_start_time = t_min
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, t_min)
+        chunk.message_end_time = max(chunk.message_end_time, t_max)
+        entry = chunk.message_indices.get(channel_id)
+        if not entry:
+            entry = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                     records=[])
+        base = chunk.record_writer.count
+        entry.records.extend([(t, base + offset) for t, offset in index])
+        chunk.num_messages += n
+        chunk.record_writer.write(b"".join(records))
+        self._maybe_finalize()
+
+    def append_slow(self, channel_id: int, messages: list[tuple[int, int, bytes]]) -> None:
+        add = self._writer.add_message
+        for t_ns, publish_ns, data in messages:
+            add(channel_id, log_time=t_ns, data=data, publish_time=publish_ns)
 
 
 class DiskFullError(RecordingError):
@@ -134,18 +196,21 @@ class RecordingOutput:
         self.files.append(path)
         self._can_topics: dict[str, str] = {}  # channels are registered per file
         self._signal_topics: dict[str, str] = {}
+        self._raw_channels: dict[str, int] = {}
+        self._signal_channels: dict[str, int] = {}
+        self._appender = _BatchAppender(self.writer._writer)
         self._file_start_ns = start_ns
         self._good_offset = self._tell()
         self._dirty = False
         self._size_check_countdown = _SIZE_CHECK_EVERY
         return path
 
-    def _due(self, t_ns: int) -> bool:
+    def _due(self, t_ns: int, records: int = 1) -> bool:
         if self.rotate_ns is not None and t_ns - self._file_start_ns >= self.rotate_ns:
             return True
         if self.rotate_bytes is None:
             return False
-        self._size_check_countdown -= 1
+        self._size_check_countdown -= records
         if self._size_check_countdown > 0:
             return False
         self._size_check_countdown = _SIZE_CHECK_EVERY  # tell() is a system call
@@ -172,6 +237,94 @@ class RecordingOutput:
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._dirty = True
+
+    def write_can_rows(self, bus: str, rows: list[CanRow]) -> None:
+        """A batch of received frames of one bus to ``/can/<bus>/raw`` (the hot path).
+
+        Per frame only the ``trasse.CanFrame`` bytes (:func:`vehicle.layout.encode_can_fields`
+        inlined: cached head and tail of the frame's shape around the payload) and the
+        Message record's header; the records go into the chunk as one write.
+        """
+        if not rows:
+            return
+        t_first = rows[0][0]
+        if self.writer is None or (self.rotating and self._due(t_first, len(rows))):
+            self.open_next(t_first)
+        try:
+            channel_id = self._raw_channels.get(bus)
+            if channel_id is None:
+                channel_id = self._raw_channels[bus] = self.writer.channel_id(  # type: ignore
+                    layout.can_raw_topic(bus), {"bus": bus})
+            parts_cache, make_parts = layout._CAN_PARTS, layout.can_frame_parts
+            ts_field, head_pack = layout.source_time_field, _MESSAGE_HEAD
+            records: list[bytes] = []
+            index: list[tuple[int, int]] = []
+            add, mark = records.extend, index.append
+            offset = 0
+            t_min = t_max = t_first
+            for t_ns, arbitration_id, data, flags, dlc, source_ts in rows:
+                parts = parts_cache.get((arbitration_id, flags, dlc, len(data)))
+                if parts is None:
+                    parts = make_parts(arbitration_id, flags, dlc, len(data))
+                head, tail = parts
+                ts = ts_field(source_ts)
+                size = len(head) + len(data) + len(tail) + len(ts)
+                add((head_pack(5, _MESSAGE_FIXED + size, channel_id, 0, t_ns,
+                               source_ts or t_ns), head, data, tail, ts))
+                mark((t_ns, offset))
+                offset += 9 + _MESSAGE_FIXED + size
+                if t_ns < t_min:
+                    t_min = t_ns
+                elif t_ns > t_max:
+                    t_max = t_ns
+            self._append(channel_id, records, index, t_min, t_max)
+        except OSError as exc:
+            raise self._disk_error(exc) from exc
+        self._dirty = True
+
+    def write_signal_rows(self, bus: str, messages: list[tuple[int, int, bytes]]) -> None:
+        """Encoded ``/can/<bus>/signals`` messages ((log time, publish time, JSON bytes)) of
+        one batch, in one append like :meth:`write_can_rows`."""
+        if not messages:
+            return
+        if self.writer is None:
+            self.open_next(messages[0][0])
+        try:
+            channel_id = self._signal_channels.get(bus)
+            if channel_id is None:
+                channel_id = self._signal_channels[bus] = self.writer.channel_id(  # type: ignore
+                    layout.can_signals_topic(bus), {"bus": bus})
+            head_pack = _MESSAGE_HEAD
+            records: list[bytes] = []
+            index: list[tuple[int, int]] = []
+            add, mark = records.extend, index.append
+            offset = 0
+            for t_ns, publish_ns, data in messages:
+                add((head_pack(5, _MESSAGE_FIXED + len(data), channel_id, 0, t_ns, publish_ns),
+                     data))
+                mark((t_ns, offset))
+                offset += 9 + _MESSAGE_FIXED + len(data)
+            times = [m[0] for m in messages]
+            self._append(channel_id, records, index, min(times), max(times))
+        except OSError as exc:
+            raise self._disk_error(exc) from exc
+        self._dirty = True
+
+    def _append(self, channel_id: int, records: list[bytes], index: list[tuple[int, int]],
+                t_min: int, t_max: int) -> None:
+        appender = self._appender
+        writer = self.writer
+        writer.message_count += len(index)  # type: ignore[union-attr]
+        if appender.fast:
+            appender.append(channel_id, records, index, t_min, t_max)
+            return
+        blob = b"".join(records)  # the slow way: split the records again
+        messages = []
+        for (t_ns, offset) in index:
+            size = struct.unpack_from("<Q", blob, offset + 1)[0]
+            publish = struct.unpack_from("<Q", blob, offset + 23)[0]
+            messages.append((t_ns, publish, blob[offset + 9 + _MESSAGE_FIXED:offset + 9 + size]))
+        appender.append_slow(channel_id, messages)
 
     def write_signals(self, frame: CanFrame, message: str, signals: dict) -> None:
         """``/can/<bus>/signals`` as ``write_can_signals`` writes it, with a reused encoder."""

@@ -4,7 +4,7 @@ Data flows one way: each source thread (:class:`~logger.can_source.CanSource`,
 :class:`~logger.serial_source.SerialSource`) stamps host time and puts records on one
 ``queue.SimpleQueue``; the writer thread takes them in arrival order, writes them through
 :class:`~logger.output.RecordingOutput` (rotation, crash-safe flushing, disk-full handling),
-decodes DBC signals of mapped frames (cantools), and shows every written record to the
+decodes DBC signals of mapped frames (a batch at a time), and shows every written record to the
 ``on_record`` hook (the online matcher). Per source the order is the order of arrival, so
 every bus and port is in the file in order.
 
@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from logger.can_source import CanSource, parse_can_spec
+from logger.can_source import CanBatch, CanSource, parse_can_spec
 from logger.output import RecordingOutput
 from logger.serial_source import SerialSource, parse_nmea_spec
 from logger.signals import SignalDecoder
@@ -79,7 +79,8 @@ class Recorder:
         self.on_record = on_record
         self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
         sink = self._queue.put
-        self.can_sources = [CanSource(s, self.clock, sink, backlog=self._queue.qsize)
+        self._frames_written = 0
+        self.can_sources = [CanSource(s, self.clock, sink, backlog=self._backlog)
                             for s in can_parsed]
         self.serial_sources = [SerialSource(s, self.clock, sink) for s in nmea_parsed]
         self.output = RecordingOutput(output, self._metadata_for, rotate_bytes=rotate_bytes,
@@ -218,8 +219,12 @@ class Recorder:
             "bytes_written": out.bytes_written,
             "files": [str(p) for p in out.files],
             "messages": self.messages,
-            "backlog": self._queue.qsize(),
+            "backlog": self._backlog(),
         }
+
+    def _backlog(self) -> int:
+        """Frames received but not yet written (the receive threads' back-pressure)."""
+        return sum(s.frames for s in self.can_sources) - self._frames_written
 
     def _summary(self) -> dict[str, Any]:
         return {"buses": {s.name: s.status() for s in self.can_sources},
@@ -267,6 +272,9 @@ class Recorder:
             raise
 
     def _write(self, record: object) -> None:
+        if type(record) is CanBatch:
+            self._write_batch(record)
+            return
         t_ns = record.t_ns  # type: ignore[attr-defined]
         output = self.output
         output.write(record, t_ns)
@@ -284,6 +292,28 @@ class Recorder:
                 else:
                     output.write_signals(record, decoded[0], decoded[1])
                 self.messages += 1
+
+    def _write_batch(self, batch: CanBatch) -> None:
+        """One bus's frames: raw first, then their signals decoded together, then the
+        diagnostics of frames that did not decode; the hook sees the frames in order."""
+        output, rows = self.output, batch.rows
+        output.write_can_rows(batch.bus, rows)
+        self.messages += len(rows)
+        self._frames_written += len(rows)
+        diagnostics: list[Diagnostic] = []
+        if self.signals is not None:
+            signals, diagnostics = self.signals.decode_rows(batch.bus, rows)
+            output.write_signal_rows(batch.bus, signals)
+            self.messages += len(signals)
+            for diag in diagnostics:
+                output.write(diag, diag.t_ns)
+            self.messages += len(diagnostics)
+        hook = self.on_record
+        if hook is not None:
+            for frame in batch.frames():
+                self._call_hook(hook, frame)
+            for diag in diagnostics:
+                self._call_hook(hook, diag)
 
     def _call_hook(self, hook: Callable[[object], None], record: object) -> None:
         try:

@@ -163,7 +163,93 @@ def can_frame_message_class() -> type:
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(CAN_FRAME_SCHEMA_NAME))
 
 
+#: bit flags of a frame's booleans, as :mod:`vehicle.can_columns` numbers them
+CAN_EXTENDED, CAN_FD, CAN_BRS, CAN_ESI, CAN_ERROR_FRAME, CAN_REMOTE = 1, 2, 4, 8, 16, 32
+_CAN_AFTER_DATA = ((CAN_FD, b"\x28\x01"), (CAN_BRS, b"\x30\x01"), (CAN_ESI, b"\x38\x01"),
+                   (CAN_ERROR_FRAME, b"\x40\x01"), (CAN_REMOTE, b"\x48\x01"))
+_CAN_PARTS: dict[tuple[int, int, int, int], tuple[bytes, bytes]] = {}
+_TS_HIGH: dict[int, bytes] = {}
+
+
+def varint(value: int) -> bytes:
+    """Protobuf base-128 varint of a non-negative integer."""
+    out = bytearray()
+    while value > 0x7F:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def can_frame_parts(arbitration_id: int, flags: int, dlc: int, length: int
+                    ) -> tuple[bytes, bytes]:
+    """The ``trasse.CanFrame`` bytes before and after the payload of a frame of this shape
+    (fields 1-4 without the payload itself, then fields 5-9); cached, since a bus has few
+    shapes. proto3 omits zero/false/empty fields and upb writes fields in number order."""
+    key = (arbitration_id, flags, dlc, length)
+    parts = _CAN_PARTS.get(key)
+    if parts is None:
+        head = b"\x08" + varint(arbitration_id) if arbitration_id else b""
+        if flags & CAN_EXTENDED:
+            head += b"\x10\x01"
+        if dlc:
+            head += b"\x18" + varint(dlc)
+        if length:
+            head += b"\x22" + varint(length)
+        tail = b"".join(field for bit, field in _CAN_AFTER_DATA if flags & bit)
+        parts = (head, tail)
+        if len(_CAN_PARTS) < 65536:  # a flood of distinct ids must not grow it forever
+            _CAN_PARTS[key] = parts
+    return parts
+
+
+def source_time_field(source_ts_ns: int) -> bytes:
+    """Field 10 (``source_time_ns``) of a CAN frame, empty for 0.
+
+    Nanosecond times are 9-byte varints whose upper five bytes change every 2**28 ns
+    (0.27 s): those are cached, the lower four are one integer spread 7 bits a byte.
+    """
+    high = source_ts_ns >> 28
+    if not high:
+        return b"\x50" + varint(source_ts_ns) if source_ts_ns else b""
+    upper = _TS_HIGH.get(high)
+    if upper is None:
+        if len(_TS_HIGH) > 64:
+            _TS_HIGH.clear()
+        upper = _TS_HIGH[high] = varint(high)
+    low = source_ts_ns & 0xFFFFFFF
+    spread = (low & 0x7F | low << 1 & 0x7F00 | low << 2 & 0x7F0000 | low << 3 & 0x7F000000
+              | 0x80808080)
+    return b"\x50" + spread.to_bytes(4, "little") + upper
+
+
+def encode_can_fields(arbitration_id: int, data: bytes, flags: int, dlc: int,
+                      source_ts_ns: int) -> bytes:
+    """``trasse.CanFrame`` protobuf bytes, exactly as ``SerializeToString`` writes them.
+
+    Written by hand because building a protobuf message object per frame cost more than the
+    rest of the logger's per-frame work (measured in ``benchmarks/README.md``); the tests
+    compare the bytes with the protobuf library's on many random frames.
+    """
+    head, tail = can_frame_parts(arbitration_id, flags, dlc, len(data))
+    return head + data + tail + source_time_field(source_ts_ns)
+
+
+def can_frame_flags(frame: CanFrame) -> int:
+    return ((CAN_EXTENDED if frame.is_extended else 0) | (CAN_FD if frame.is_fd else 0)
+            | (CAN_BRS if frame.bitrate_switch else 0)
+            | (CAN_ESI if frame.error_state_indicator else 0)
+            | (CAN_ERROR_FRAME if frame.is_error_frame else 0)
+            | (CAN_REMOTE if frame.is_remote else 0))
+
+
 def encode_can_frame(frame: CanFrame) -> bytes:
+    return encode_can_fields(frame.arbitration_id, frame.data, can_frame_flags(frame),
+                             frame.length, frame.source_ts_ns or 0)
+
+
+def encode_can_frame_protobuf(frame: CanFrame) -> bytes:
+    """The same bytes through the protobuf library (the reference the tests compare with)."""
     msg = can_frame_message_class()(
         id=frame.arbitration_id,
         extended=frame.is_extended,
