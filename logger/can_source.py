@@ -361,7 +361,9 @@ class CanSource(SourceThread):
                         struct.pack("@ll", int(self.recv_timeout_s),
                                     int(self.recv_timeout_s % 1 * 1e6)))
         recvmsg, unpackb, now_ns = sock.recvmsg, msgpack.unpackb, self.clock.now_ns
-        size = getattr(getattr(bus, "_multicast", None), "max_buffer", 4096)
+        # python-can's datagrams are under 300 bytes (64-byte FD payload); a longer one is
+        # cut (MSG_TRUNC) and counted as undecodable, as python-can's 4096 would not
+        size = min(1024, getattr(getattr(bus, "_multicast", None), "max_buffer", 4096))
         ts_unpack = struct.Struct("@ll").unpack
         anc_size = socket.CMSG_SPACE(struct.calcsize("@ll"))
         fd_allowed = bus.protocol == can.CanProtocol.CAN_FD
@@ -371,11 +373,13 @@ class CanSource(SourceThread):
 
         def receive(rows: list[CanRow]) -> bool:
             try:
-                datagram, ancillary, _flags, _address = recvmsg(size, anc_size)
+                datagram, ancillary, msg_flags, _address = recvmsg(size, anc_size)
             except (BlockingIOError, TimeoutError, InterruptedError):
                 return False
             t_ns = now_ns()
             try:
+                if msg_flags & socket.MSG_TRUNC:
+                    raise ValueError(f"longer than {size} bytes")
                 m = unpackb(datagram, raw=True)
                 flags = (m[k_ext] | m[k_fd] << 1 | m[k_brs] << 2 | m[k_esi] << 3
                          | m[k_err] << 4 | m[k_rtr] << 5)

@@ -21,7 +21,10 @@ import json
 import math
 import os
 import struct
+import sys
+from array import array
 from collections.abc import Callable
+from itertools import accumulate
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -49,6 +52,35 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # MCAP Message record: opcode, le
 _MESSAGE_FIXED = 22  # sequence, log time, publish time; then the data (2+4+8+8 = 22 bytes)
 
 
+class _PackedMessageIndex(MessageIndex):
+    """A chunk's message index of one channel kept as two arrays and written in one piece
+    (mcap's ``MessageIndex.write`` makes two writes per message: 6 % of the logger's CPU)."""
+
+    def __init__(self, previous: MessageIndex | None, channel_id: int) -> None:
+        super().__init__(channel_id=channel_id,
+                         records=list(previous.records) if previous is not None else [])
+        self.times = array("Q")
+        self.offsets = array("Q")
+
+    def add(self, times: list[int], base: int, sizes: list[int]) -> None:
+        self.times.extend(times)
+        self.offsets.extend(accumulate(sizes[:-1], initial=base))
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4((len(self.records) + len(self.times)) * 16)
+        for timestamp, offset in self.records:
+            stream.write8(timestamp)
+            stream.write8(offset)
+        pairs = array("Q", [0]) * (2 * len(self.times))
+        pairs[0::2], pairs[1::2] = self.times, self.offsets
+        if sys.byteorder != "little":
+            pairs.byteswap()
+        stream.write(pairs.tobytes())
+        stream.finish_record()
+
+
 class _BatchAppender:
     """Many messages of one channel into the open chunk of mcap's ``Writer`` at once.
 
@@ -70,12 +102,13 @@ class _BatchAppender:
                      and hasattr(self._chunk, "record_writer")
                      and hasattr(self._chunk, "message_indices"))
 
-    def append(self, channel_id: int, records: list[bytes], index: list[tuple[int, int]],
-               t_min: int, t_max: int) -> None:
-        """``records``: the Message records' bytes, back to back; ``index``: (log time,
-        offset of the record from the first one) per message."""
+    def append(self, channel_id: int, records: list[bytes], times: list[int],
+               sizes: list[int]) -> None:
+        """``records``: the Message records' bytes in order; ``times``: their log times;
+        ``sizes``: their sizes in bytes."""
         chunk, stats = self._chunk, self._stats
-        n = len(index)
+        n = len(times)
+        t_min, t_max = min(times), max(times)
         if stats.message_count == 0:
             stats.message_start_time = t_min
         else:
@@ -89,11 +122,9 @@ class _BatchAppender:
             chunk.message_start_time = min(chunk.message_start_time, t_min)
         chunk.message_end_time = max(chunk.message_end_time, t_max)
         entry = chunk.message_indices.get(channel_id)
-        if not entry:
-            entry = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
-                                                                     records=[])
-        base = chunk.record_writer.count
-        entry.records.extend([(t, base + offset) for t, offset in index])
+        if not isinstance(entry, _PackedMessageIndex):
+            entry = chunk.message_indices[channel_id] = _PackedMessageIndex(entry, channel_id)
+        entry.add(times, chunk.record_writer.count, sizes)
         chunk.num_messages += n
         chunk.record_writer.write(b"".join(records))
         self._maybe_finalize()
@@ -158,6 +189,9 @@ class RecordingOutput:
         self._good_offset = 0  # end of the last complete chunk of the current file
         self._bytes_closed = 0  # bytes of files already finished
         self.closed = False
+        #: called before a file is finished (rotation, close): the recorder writes the
+        #: signals it still holds, so they land in the file of their frames
+        self.before_finish: Callable[[], None] | None = None
 
     # ----------------------------------------------------------------- files
 
@@ -176,6 +210,8 @@ class RecordingOutput:
 
     def open_next(self, start_ns: int) -> Path:
         """Finish the current file (if any) and start the next one at host time ``start_ns``."""
+        if self.writer is not None and self.before_finish is not None:
+            self.before_finish()
         self._finish_current()
         if self.rotating:
             self.target.mkdir(parents=True, exist_ok=True)
@@ -258,26 +294,19 @@ class RecordingOutput:
             parts_cache, make_parts = layout._CAN_PARTS, layout.can_frame_parts
             ts_field, head_pack = layout.source_time_field, _MESSAGE_HEAD
             records: list[bytes] = []
-            index: list[tuple[int, int]] = []
-            add, mark = records.extend, index.append
-            offset = 0
-            t_min = t_max = t_first
+            sizes: list[int] = []
+            add, size_of = records.extend, sizes.append
             for t_ns, arbitration_id, data, flags, dlc, source_ts in rows:
                 parts = parts_cache.get((arbitration_id, flags, dlc, len(data)))
                 if parts is None:
                     parts = make_parts(arbitration_id, flags, dlc, len(data))
                 head, tail = parts
                 ts = ts_field(source_ts)
-                size = len(head) + len(data) + len(tail) + len(ts)
-                add((head_pack(5, _MESSAGE_FIXED + size, channel_id, 0, t_ns,
-                               source_ts or t_ns), head, data, tail, ts))
-                mark((t_ns, offset))
-                offset += 9 + _MESSAGE_FIXED + size
-                if t_ns < t_min:
-                    t_min = t_ns
-                elif t_ns > t_max:
-                    t_max = t_ns
-            self._append(channel_id, records, index, t_min, t_max)
+                size = _MESSAGE_FIXED + len(head) + len(data) + len(tail) + len(ts)
+                add((head_pack(5, size, channel_id, 0, t_ns, source_ts or t_ns), head, data,
+                     tail, ts))
+                size_of(9 + size)
+            self._append(channel_id, records, [row[0] for row in rows], sizes)
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._dirty = True
@@ -296,35 +325,29 @@ class RecordingOutput:
                     layout.can_signals_topic(bus), {"bus": bus})
             head_pack = _MESSAGE_HEAD
             records: list[bytes] = []
-            index: list[tuple[int, int]] = []
-            add, mark = records.extend, index.append
-            offset = 0
+            sizes: list[int] = []
+            add, size_of = records.extend, sizes.append
             for t_ns, publish_ns, data in messages:
-                add((head_pack(5, _MESSAGE_FIXED + len(data), channel_id, 0, t_ns, publish_ns),
-                     data))
-                mark((t_ns, offset))
-                offset += 9 + _MESSAGE_FIXED + len(data)
-            times = [m[0] for m in messages]
-            self._append(channel_id, records, index, min(times), max(times))
+                size = _MESSAGE_FIXED + len(data)
+                add((head_pack(5, size, channel_id, 0, t_ns, publish_ns), data))
+                size_of(9 + size)
+            self._append(channel_id, records, [m[0] for m in messages], sizes)
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._dirty = True
 
-    def _append(self, channel_id: int, records: list[bytes], index: list[tuple[int, int]],
-                t_min: int, t_max: int) -> None:
-        appender = self._appender
-        writer = self.writer
-        writer.message_count += len(index)  # type: ignore[union-attr]
-        if appender.fast:
-            appender.append(channel_id, records, index, t_min, t_max)
+    def _append(self, channel_id: int, records: list[bytes], times: list[int],
+                sizes: list[int]) -> None:
+        self.writer.message_count += len(times)  # type: ignore[union-attr]
+        if self._appender.fast:
+            self._appender.append(channel_id, records, times, sizes)
             return
-        blob = b"".join(records)  # the slow way: split the records again
-        messages = []
-        for (t_ns, offset) in index:
-            size = struct.unpack_from("<Q", blob, offset + 1)[0]
+        blob, offset, messages = b"".join(records), 0, []  # the slow way: split them again
+        for t_ns, size in zip(times, sizes, strict=True):
             publish = struct.unpack_from("<Q", blob, offset + 23)[0]
-            messages.append((t_ns, publish, blob[offset + 9 + _MESSAGE_FIXED:offset + 9 + size]))
-        appender.append_slow(channel_id, messages)
+            messages.append((t_ns, publish, blob[offset + 9 + _MESSAGE_FIXED:offset + size]))
+            offset += size
+        self._appender.append_slow(channel_id, messages)
 
     def write_signals(self, frame: CanFrame, message: str, signals: dict) -> None:
         """``/can/<bus>/signals`` as ``write_can_signals`` writes it, with a reused encoder."""
@@ -358,6 +381,8 @@ class RecordingOutput:
     def close(self) -> None:
         if self.closed:
             return
+        if self.writer is not None and self.before_finish is not None:
+            self.before_finish()
         self.closed = True
         self._finish_current()
 

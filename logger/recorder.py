@@ -40,6 +40,7 @@ from vehicle.records import CanFrame, Diagnostic
 _STOP = object()
 _ROTATE = object()
 _BATCH_INTERVAL_S = 0.01  # writer wake-up period: the queue's latency, not a limit
+_SIGNAL_ROWS = 2048  # mapped frames kept before their signals are decoded together
 
 
 class Recorder:
@@ -87,6 +88,7 @@ class Recorder:
                                       rotate_seconds=rotate_seconds)
         self.signals = (SignalDecoder(profile, [s.name for s in can_parsed])
                         if profile is not None and profile.can is not None else None)
+        self.output.before_finish = self._write_signals
         self.messages = 0
         self.error: str | None = None
         self._started_mono = 0.0
@@ -260,6 +262,7 @@ class Recorder:
                         self._write(item)
                 now = time.monotonic_ns()
                 if now - last_flush >= interval_ns:
+                    self._write_signals()
                     self.output.flush()
                     last_flush = now
         except (RecordingError, OSError) as exc:
@@ -300,20 +303,29 @@ class Recorder:
         output.write_can_rows(batch.bus, rows)
         self.messages += len(rows)
         self._frames_written += len(rows)
-        diagnostics: list[Diagnostic] = []
-        if self.signals is not None:
-            signals, diagnostics = self.signals.decode_rows(batch.bus, rows)
-            output.write_signal_rows(batch.bus, signals)
-            self.messages += len(signals)
-            for diag in diagnostics:
-                output.write(diag, diag.t_ns)
-            self.messages += len(diagnostics)
         hook = self.on_record
         if hook is not None:
             for frame in batch.frames():
                 self._call_hook(hook, frame)
+        if self.signals is not None:
+            self.signals.add_rows(batch.bus, rows)
+            if self.signals.pending_rows >= _SIGNAL_ROWS:
+                self._write_signals()
+
+    def _write_signals(self) -> None:
+        """Decode and write the signals of the frames written so far (before every flush,
+        rotation and close too, so a file holds the signals of its own frames)."""
+        if self.signals is None or not self.signals.pending_rows:
+            return
+        output, hook = self.output, self.on_record
+        for bus, signals, diagnostics in self.signals.take():
+            output.write_signal_rows(bus, signals)
+            self.messages += len(signals)
             for diag in diagnostics:
-                self._call_hook(hook, diag)
+                output.write(diag, diag.t_ns)
+                if hook is not None:
+                    self._call_hook(hook, diag)
+            self.messages += len(diagnostics)
 
     def _call_hook(self, hook: Callable[[object], None], record: object) -> None:
         try:

@@ -67,6 +67,25 @@ class SignalDecoder:
         self.buses: set[str] | None = {wanted} if wanted in bus_names else None
         self.failures: dict[tuple[str, int], int] = {}
         self._plans: dict[tuple[int, bool], _Plan | None] = {}
+        self._pending: dict[str, list[tuple[int, int, bytes, int, int, int]]] = {}
+        self.pending_rows = 0
+
+    def add_rows(self, bus: str, rows: list[tuple[int, int, bytes, int, int, int]]) -> None:
+        """Keep the mapped frames of a batch for :meth:`take` (numpy works per call, so the
+        columns are cheap only over many frames: a chunk's worth, not a 5 ms batch)."""
+        if self.buses is not None and bus not in self.buses:
+            return
+        messages = self._messages
+        mapped = [row for row in rows if (row[1], bool(row[3] & CAN_EXTENDED)) in messages
+                  and not row[3] & (CAN_ERROR_FRAME | CAN_REMOTE)]
+        if mapped:
+            self._pending.setdefault(bus, []).extend(mapped)
+            self.pending_rows += len(mapped)
+
+    def take(self) -> list[tuple[str, list[SignalMessage], list[Diagnostic]]]:
+        """Decode every frame kept by :meth:`add_rows`: (bus, signal messages, diagnostics)."""
+        pending, self._pending, self.pending_rows = self._pending, {}, 0
+        return [(bus, *self.decode_rows(bus, rows)) for bus, rows in pending.items()]
 
     def decode(self, frame: CanFrame) -> tuple[str, dict[str, Any]] | Diagnostic | None:
         """``(message name, signals)``, a Diagnostic the first time an id fails, else None."""
