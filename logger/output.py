@@ -39,6 +39,11 @@ from vehicle.records import CanFrame
 if TYPE_CHECKING:
     from logger.can_source import CanRow
 
+try:  # the compiled per-frame loop of write_can_rows (vehicle/_canwire.c)
+    from vehicle import _canwire
+except ImportError:  # no compiler at install time: the Python loop below, same bytes
+    _canwire = None
+
 #: directory mode without explicit limits
 DEFAULT_ROTATE_BYTES = 256 * 1024 * 1024
 DEFAULT_ROTATE_SECONDS = 600.0
@@ -53,31 +58,31 @@ _MESSAGE_FIXED = 22  # sequence, log time, publish time; then the data (2+4+8+8 
 
 
 class _PackedMessageIndex(MessageIndex):
-    """A chunk's message index of one channel kept as two arrays and written in one piece
-    (mcap's ``MessageIndex.write`` makes two writes per message: 6 % of the logger's CPU)."""
+    """A chunk's message index of one channel kept as packed (log time, offset) pairs and
+    written in one piece (mcap's ``MessageIndex.write`` makes two writes per message: 6 % of
+    the logger's CPU)."""
 
     def __init__(self, previous: MessageIndex | None, channel_id: int) -> None:
         super().__init__(channel_id=channel_id,
                          records=list(previous.records) if previous is not None else [])
-        self.times = array("Q")
-        self.offsets = array("Q")
+        self.pairs = bytearray()  # little-endian u64 pairs
 
     def add(self, times: list[int], base: int, sizes: list[int]) -> None:
-        self.times.extend(times)
-        self.offsets.extend(accumulate(sizes[:-1], initial=base))
+        pairs = array("Q", [0]) * (2 * len(times))
+        pairs[0::2] = array("Q", times)
+        pairs[1::2] = array("Q", accumulate(sizes[:-1], initial=base))
+        if sys.byteorder != "little":
+            pairs.byteswap()
+        self.pairs += pairs.tobytes()
 
     def write(self, stream: Any) -> None:
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4((len(self.records) + len(self.times)) * 16)
+        stream.write4(len(self.records) * 16 + len(self.pairs))
         for timestamp, offset in self.records:
             stream.write8(timestamp)
             stream.write8(offset)
-        pairs = array("Q", [0]) * (2 * len(self.times))
-        pairs[0::2], pairs[1::2] = self.times, self.offsets
-        if sys.byteorder != "little":
-            pairs.byteswap()
-        stream.write(pairs.tobytes())
+        stream.write(bytes(self.pairs))
         stream.finish_record()
 
 
@@ -102,13 +107,33 @@ class _BatchAppender:
                      and hasattr(self._chunk, "record_writer")
                      and hasattr(self._chunk, "message_indices"))
 
+    @property
+    def offset(self) -> int:
+        """Where the next record starts in the open chunk."""
+        return self._chunk.record_writer.count
+
+    def append_packed(self, channel_id: int, records: bytes, pairs: bytes, t_min: int,
+                      t_max: int) -> None:
+        """Records encoded by ``vehicle._canwire`` with their index pairs (offsets from
+        :attr:`offset`)."""
+        entry = self._account(channel_id, len(pairs) // 16, t_min, t_max)
+        entry.pairs += pairs
+        self._chunk.record_writer.write(records)
+        self._maybe_finalize()
+
     def append(self, channel_id: int, records: list[bytes], times: list[int],
                sizes: list[int]) -> None:
         """``records``: the Message records' bytes in order; ``times``: their log times;
         ``sizes``: their sizes in bytes."""
+        entry = self._account(channel_id, len(times), min(times), max(times))
+        entry.add(times, self._chunk.record_writer.count, sizes)
+        self._chunk.record_writer.write(b"".join(records))
+        self._maybe_finalize()
+
+    def _account(self, channel_id: int, n: int, t_min: int, t_max: int
+                 ) -> _PackedMessageIndex:
+        """Statistics and chunk times as ``add_message`` keeps them; the channel's index."""
         chunk, stats = self._chunk, self._stats
-        n = len(times)
-        t_min, t_max = min(times), max(times)
         if stats.message_count == 0:
             stats.message_start_time = t_min
         else:
@@ -124,10 +149,8 @@ class _BatchAppender:
         entry = chunk.message_indices.get(channel_id)
         if not isinstance(entry, _PackedMessageIndex):
             entry = chunk.message_indices[channel_id] = _PackedMessageIndex(entry, channel_id)
-        entry.add(times, chunk.record_writer.count, sizes)
         chunk.num_messages += n
-        chunk.record_writer.write(b"".join(records))
-        self._maybe_finalize()
+        return entry
 
     def append_slow(self, channel_id: int, messages: list[tuple[int, int, bytes]]) -> None:
         add = self._writer.add_message
@@ -291,6 +314,13 @@ class RecordingOutput:
             if channel_id is None:
                 channel_id = self._raw_channels[bus] = self.writer.channel_id(  # type: ignore
                     layout.can_raw_topic(bus), {"bus": bus})
+            if _canwire is not None and self._appender.fast:
+                records_blob, pairs, t_min, t_max = _canwire.encode_can_records(
+                    rows, channel_id, self._appender.offset)
+                self.writer.message_count += len(rows)  # type: ignore[union-attr]
+                self._appender.append_packed(channel_id, records_blob, pairs, t_min, t_max)
+                self._dirty = True
+                return
             parts_cache, make_parts = layout._CAN_PARTS, layout.can_frame_parts
             ts_field, head_pack = layout.source_time_field, _MESSAGE_HEAD
             records: list[bytes] = []

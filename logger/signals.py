@@ -60,10 +60,14 @@ class _Plan:
 
 
 class SignalDecoder:
-    def __init__(self, profile: VehicleProfile, bus_names: list[str]) -> None:
-        db = profile.dbc
+    """``database``: a cantools database instead of the profile's DBC (``profile`` None:
+    every bus)."""
+
+    def __init__(self, profile: VehicleProfile | None, bus_names: list[str], *,
+                 database: Any = None) -> None:
+        db = database if database is not None else profile.dbc  # type: ignore[union-attr]
         self._messages = {(m.frame_id, bool(m.is_extended_frame)): m for m in db.messages}
-        wanted = profile.can.bus if profile.can is not None else None
+        wanted = profile.can.bus if profile is not None and profile.can is not None else None
         self.buses: set[str] | None = {wanted} if wanted in bus_names else None
         self.failures: dict[tuple[str, int], int] = {}
         self._plans: dict[tuple[int, bool], _Plan | None] = {}
