@@ -1,7 +1,8 @@
 """Run every benchmark module (``bench_*.py``) or the ones named, each through its ``main()``.
 
 Results are printed and also written as JSON to ``out/bench/<name>.json`` when a benchmark's
-``main()`` returns a dict, so a report can collect them.
+``main()`` returns a dict, so a report can collect them. ``./dev bench compare [OPTIONS]``
+runs :mod:`benchmarks.compare` (trasse against python-can and FMM, row by row).
 """
 
 from __future__ import annotations
@@ -21,6 +22,12 @@ def available() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["compare"]:  # trasse vs its peers, with its own options (--help)
+        from benchmarks import compare
+
+        compare.main(argv[1:])
+        return 0
     parser = argparse.ArgumentParser(prog="./dev bench", description=__doc__)
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: "
                                                  f"{', '.join(available())})")

@@ -75,10 +75,12 @@ def _collect(stream, lines: list[str]) -> None:
         lines.append(line.rstrip("\n"))
 
 
-def start_trasse(out: Path, tty: str, extra: list[str] | None = None) -> Receiver:
+def start_trasse(out: Path, tty: str, extra: list[str] | None = None,
+                 can_options: str = "") -> Receiver:
     proc = subprocess.Popen(
         [*NICE, PY, "-m", "trasse", "record", "--can",
-         f"udp_multicast:{GROUP},port={PORT},name=bench", "--nmea", f"{tty}:115200",
+         f"udp_multicast:{GROUP},port={PORT},name=bench{can_options}", "--nmea",
+         f"{tty}:115200",
          *PROFILE_ARGS, "-o", str(out),
          "--status-interval", "1", *(extra or [])],
         cwd=REPO, stderr=subprocess.PIPE, text=True)
@@ -157,9 +159,16 @@ def loss(seqs: list[int], sent: int) -> dict[str, int]:
 
 
 def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
-        sample_memory: bool = False) -> dict:
-    """Both (or one) receivers on the same traffic; returns per-receiver numbers."""
+        sample_memory: bool = False, trasse_rcvbuf: int | None = None) -> dict:
+    """Both (or one) receivers on the same traffic; returns per-receiver numbers.
+
+    ``trasse_rcvbuf``: the socket buffer trasse asks for (0: the kernel's default, as
+    can.logger gets; None: trasse's own default)."""
     from logger.bench_traffic import nmea_epoch
+
+    for name in ("trasse.mcap", "can_logger.blf"):
+        (workdir / name).unlink(missing_ok=True)
+    can_options = "" if trasse_rcvbuf is None else f",rcvbuf={trasse_rcvbuf}"
 
     master, slave = os.openpty()
     tty = os.ttyname(slave)
@@ -181,7 +190,8 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
 
     try:
         if "trasse" in receivers:
-            started.append(start_trasse(workdir / "trasse.mcap", tty))
+            started.append(start_trasse(workdir / "trasse.mcap", tty,
+                                        can_options=can_options))
         if "can.logger" in receivers:
             started.append(start_can_logger(workdir / "can_logger.blf"))
         for rec in started:
@@ -265,6 +275,10 @@ def main(argv: list[str] | None = None) -> dict:
                         default=float(env("TRASSE_BENCH_LOGGER_MEMORY_DURATION", "0")),
                         help="seconds of the resident-memory run (0 = skip; 600 on demand)")
     parser.add_argument("--solo", action="store_true", help="also run each receiver alone")
+    parser.add_argument("--equal-buffer", default="10000,20000,30000,40000",
+                        help="rates at which both run with the kernel's default 208 KiB "
+                             "socket buffer, for loss side by side ('' = skip)")
+    parser.add_argument("--equal-duration", type=float, default=20.0)
     parser.add_argument("--no-profile", action="store_true",
                         help="record without a vehicle profile (no /can/<bus>/signals)")
     parser.add_argument("--nice", type=int, default=int(env("TRASSE_BENCH_LOGGER_NICE", "0")),
@@ -289,6 +303,13 @@ def main(argv: list[str] | None = None) -> dict:
             for who in both:
                 results[f"solo_{who}"] = run(args.rate, args.duration, (who,), work)
                 _print_run(f"{who} alone", results[f"solo_{who}"])
+        equal = [float(r) for r in args.equal_buffer.split(",") if r.strip()]
+        if equal:
+            results["equal_buffer"] = []
+            for rate in equal:
+                r = run(rate, args.equal_duration, both, work, trasse_rcvbuf=0)
+                results["equal_buffer"].append(r)
+                _print_run(f"both at the kernel's default socket buffer, {rate:.0f}/s", r)
         ramp = [float(r) for r in args.ramp.split(",") if r.strip()]
         if ramp:
             results["ramp"] = []

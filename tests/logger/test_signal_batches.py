@@ -25,7 +25,7 @@ def _per_frame(db, rows) -> list[tuple[int, dict]]:
             continue
         try:
             values = message.decode_simple(data, decode_choices=False)
-        except Exception:  # noqa: BLE001 - the batch decoder must report these instead
+        except Exception:
             continue
         out.append((t_ns, {"id": arbitration_id, "message": message.name, "signals": values}))
     return out
