@@ -209,16 +209,6 @@ def _is_udp_multicast(bus: can.BusABC) -> bool:
         getattr(bus, "_multicast", None), "timestamp_nanosecond", False)
 
 
-def _kernel_time_ns(ancillary: list[tuple[int, int, bytes]],
-                    unpack: Callable[[bytes], tuple[int, ...]]) -> int:
-    """The SO_TIMESTAMPNS receive time (python-can asks the socket for it), 0 if absent."""
-    for level, kind, data in ancillary:
-        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
-            seconds, nanoseconds = unpack(data)
-            return seconds * 1_000_000_000 + nanoseconds
-    return 0
-
-
 # --------------------------------------------------------------------------- source
 
 
@@ -360,7 +350,9 @@ class CanSource(SourceThread):
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
                         struct.pack("@ll", int(self.recv_timeout_s),
                                     int(self.recv_timeout_s % 1 * 1e6)))
-        recvmsg, unpackb, now_ns = sock.recvmsg, msgpack.unpackb, self.clock.now_ns
+        recvmsg, unpackb = sock.recvmsg, msgpack.unpackb
+        monotonic_ns = time.monotonic_ns
+        to_host = self.clock.anchor_wall_ns - self.clock.anchor_monotonic_ns  # HostClock.now_ns
         # python-can's datagrams are under 300 bytes (64-byte FD payload); a longer one is
         # cut (MSG_TRUNC) and counted as undecodable, as python-can's 4096 would not
         size = min(1024, getattr(getattr(bus, "_multicast", None), "max_buffer", 4096))
@@ -370,29 +362,40 @@ class CanSource(SourceThread):
         k_id, k_data, k_ext, k_dlc = b"arbitration_id", b"data", b"is_extended_id", b"dlc"
         k_fd, k_brs, k_esi = b"is_fd", b"bitrate_switch", b"error_state_indicator"
         k_err, k_rtr = b"is_error_frame", b"is_remote_frame"
+        truncated, no_wait, burst = socket.MSG_TRUNC, socket.MSG_DONTWAIT, self.handoff_rows
 
         def receive(rows: list[CanRow]) -> bool:
-            try:
-                datagram, ancillary, msg_flags, _address = recvmsg(size, anc_size)
-            except (BlockingIOError, TimeoutError, InterruptedError):
-                return False
-            t_ns = now_ns()
-            try:
-                if msg_flags & socket.MSG_TRUNC:
-                    raise ValueError(f"longer than {size} bytes")
-                m = unpackb(datagram, raw=True)
-                flags = (m[k_ext] | m[k_fd] << 1 | m[k_brs] << 2 | m[k_esi] << 3
-                         | m[k_err] << 4 | m[k_rtr] << 5)
-                row = (t_ns, m[k_id], m[k_data], flags, m[k_dlc],
-                       _kernel_time_ns(ancillary, ts_unpack))
-                if type(row[1]) is not int or type(row[2]) is not bytes:
-                    raise TypeError("arbitration_id or data of the wrong type")
-            except Exception as exc:
-                self._undecodable(datagram, exc)
-                return True
-            if flags & CAN_FD and not fd_allowed:
-                return True  # as python-can: FD frames on a classic bus are not delivered
-            rows.append(row)
+            """Wait for a datagram, then take what else is queued (up to a batch) without
+            waiting: one call per burst, not per frame."""
+            append = rows.append
+            wait = 0
+            for _ in range(burst - len(rows)):
+                try:
+                    datagram, ancillary, msg_flags, _address = recvmsg(size, anc_size, wait)
+                except (BlockingIOError, TimeoutError, InterruptedError):
+                    return wait != 0
+                t_ns = monotonic_ns() + to_host
+                wait = no_wait
+                try:
+                    if msg_flags & truncated:
+                        raise ValueError(f"longer than {size} bytes")
+                    m = unpackb(datagram, raw=True)
+                    flags = (m[k_ext] | m[k_fd] << 1 | m[k_brs] << 2 | m[k_esi] << 3
+                             | m[k_err] << 4 | m[k_rtr] << 5)
+                    source_ts = 0
+                    if ancillary:
+                        level, kind, stamp = ancillary[0]
+                        if kind == _SO_TIMESTAMPNS and level == socket.SOL_SOCKET:
+                            seconds, nanoseconds = ts_unpack(stamp)
+                            source_ts = seconds * 1_000_000_000 + nanoseconds
+                    arbitration_id, data = m[k_id], m[k_data]
+                    if type(arbitration_id) is not int or type(data) is not bytes:
+                        raise TypeError("arbitration_id or data of the wrong type")
+                    if flags & CAN_FD and not fd_allowed:
+                        continue  # as python-can: FD frames on a classic bus are not delivered
+                    append((t_ns, arbitration_id, data, flags, m[k_dlc], source_ts))
+                except Exception as exc:
+                    self._undecodable(datagram, exc)
             return True
 
         return receive

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import signal
+import sys
 import threading
 import time
 import uuid
@@ -40,6 +41,7 @@ from vehicle.records import CanFrame, Diagnostic
 _STOP = object()
 _ROTATE = object()
 _BATCH_INTERVAL_S = 0.01  # writer wake-up period: the queue's latency, not a limit
+_SWITCH_INTERVAL_S = 0.0005
 _SIGNAL_ROWS = 2048  # mapped frames kept before their signals are decoded together
 
 
@@ -124,6 +126,12 @@ class Recorder:
     def start(self) -> None:
         """Open the first file and start every source; errors opening the output raise."""
         self._started_mono = time.monotonic()
+        if self.signals is not None:
+            self.signals.prepare()
+        # The receive threads need the GIL back within a fraction of the socket buffer's
+        # time (208 KiB ≈ 5 ms at 40k frames/s); CPython's default 5 ms switch interval
+        # lets the writer hold it that long.
+        sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL_S))
         self.output.open_next(self.clock.now_ns())
         self._queue.put(Diagnostic(self.clock.now_ns(), "logger", "started",
                                    f"recording {self.recording_id} started", {

@@ -74,6 +74,13 @@ class SignalDecoder:
         self._pending: dict[str, list[tuple[int, int, bytes, int, int, int]]] = {}
         self.pending_rows = 0
 
+    def prepare(self) -> None:
+        """Compile every message's column decoder now (each is checked against cantools on
+        68 payloads): done lazily it would hold the writer for tens of milliseconds while
+        recording."""
+        for key in self._messages:
+            self._plan(key)
+
     def add_rows(self, bus: str, rows: list[tuple[int, int, bytes, int, int, int]]) -> None:
         """Keep the mapped frames of a batch for :meth:`take` (numpy works per call, so the
         columns are cheap only over many frames: a chunk's worth, not a 5 ms batch)."""
