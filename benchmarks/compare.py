@@ -103,10 +103,12 @@ class Rows:
                 if vals:
                     s[who] = {"best": pick(vals), "median": statistics.median(vals),
                               "runs": vals}
-            if "trasse" in s and "peer" in s and s["peer"]["median"]:
+            if "trasse" in s and "peer" in s:
                 t, p = s["trasse"]["median"], s["peer"]["median"]
-                # ratio > 1: trasse is better (faster, fewer losses) by that factor
-                s["advantage"] = (p / t if better == "lower" else t / p) if t else None
+                # ratio > 1: trasse is better (faster, fewer losses) by that factor; None
+                # where a zero leaves no ratio (the table then says who is at zero)
+                num, den = (p, t) if better == "lower" else (t, p)
+                s["advantage"] = num / den if den else None
             out[row] = s
         return out
 
@@ -284,8 +286,14 @@ def print_table(summary: dict[str, dict]) -> None:
             else:
                 cells.append("—")
         adv = s.get("advantage")
-        print(f"| {row:52} | {cells[0]:20} | {cells[1]:18} | "
-              f"{(f'{adv:.2f}×' if adv else '—'):9} |")
+        if adv is not None:
+            text = f"{adv:.2f}×"
+        elif "trasse" in s and "peer" in s:
+            text = "both 0" if s["trasse"]["median"] == s["peer"]["median"] else (
+                "trasse 0" if s["trasse"]["median"] == 0 else "peer 0")
+        else:
+            text = "—"
+        print(f"| {row:52} | {cells[0]:20} | {cells[1]:18} | {text:9} |")
     print("advantage: the peer's median over trasse's for lower-is-better rows, trasse's over "
           "the peer's otherwise (> 1: trasse is better)")
 
