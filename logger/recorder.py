@@ -36,7 +36,7 @@ from vehicle.errors import RecordingError, TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.profile import VehicleProfile
 from vehicle.recording import RecordingMetadata
-from vehicle.records import CanFrame, Diagnostic
+from vehicle.records import Diagnostic
 
 _STOP = object()
 _ROTATE = object()
@@ -286,23 +286,12 @@ class Recorder:
         if type(record) is CanBatch:
             self._write_batch(record)
             return
-        t_ns = record.t_ns  # type: ignore[attr-defined]
-        output = self.output
-        output.write(record, t_ns)
+        # NMEA sentences, fixes, diagnostics: one record at a time (CAN comes in batches)
+        self.output.write(record, record.t_ns)  # type: ignore[attr-defined]
         self.messages += 1
         hook = self.on_record
         if hook is not None:
             self._call_hook(hook, record)
-        if self.signals is not None and type(record) is CanFrame:
-            decoded = self.signals.decode(record)
-            if decoded is not None:
-                if isinstance(decoded, Diagnostic):
-                    output.write(decoded, t_ns)
-                    if hook is not None:
-                        self._call_hook(hook, decoded)
-                else:
-                    output.write_signals(record, decoded[0], decoded[1])
-                self.messages += 1
 
     def _write_batch(self, batch: CanBatch) -> None:
         """One bus's frames: raw first, then their signals decoded together, then the
