@@ -58,9 +58,14 @@ def test_hand_encoder_writes_protobufs_bytes():
             (frame.source_ts_ns or 0)
 
 
+def test_the_extension_is_built():
+    """The recorder falls back to the Python loop without it (4× the encoding CPU): a build
+    without a compiler must say so here."""
+    assert output_module._canwire is not None, "vehicle/_canwire.c is not built: pip install -e ."
+
+
 def test_compiled_records_equal_the_python_loop():
-    canwire = pytest.importorskip("vehicle._canwire",
-                                  reason="vehicle/_canwire.c was not built (no compiler?)")
+    canwire = pytest.importorskip("vehicle._canwire")  # not built: the test above fails
     frames = _random_frames(5000, seed=7)
     rows = [_row(f) for f in frames]
     records, pairs, t_min, t_max = canwire.encode_can_records(rows, 3, 1000)
