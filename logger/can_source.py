@@ -1,8 +1,11 @@
 """One CAN bus through python-can: an explicit receive loop that reports what it could not get.
 
 python-can's ``Notifier`` hides failures in a background thread; the logger needs them as
-data. This loop (one thread per bus) calls ``bus.recv`` itself, stamps host time at once,
-and turns every problem into a :class:`~vehicle.records.Diagnostic` on ``/diagnostics``:
+data. This loop (one thread per bus) calls ``bus.recv`` itself (python-can's udp_multicast
+bench bus: its socket, see :meth:`CanSource._udp_receiver`), stamps host time at once and
+appends one tuple per frame to a list that goes to the writer as a :class:`CanBatch` every
+few milliseconds: nothing else happens per frame here. Every problem becomes a
+:class:`~vehicle.records.Diagnostic` on ``/diagnostics``:
 
 * drops: the kernel counters of the socket or interface, where the interface has them
   (``udp_multicast``: the socket's ``drops`` in ``/proc/net/udp``; ``socketcan``: the
