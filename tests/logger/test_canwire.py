@@ -84,12 +84,22 @@ def test_compiled_records_equal_the_python_loop():
         canwire.encode_can_records([(1, 2, "not bytes", 0, 0, 0)], 1, 0)
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_batches_read_back_by_the_stock_reader(tmp_path, monkeypatch, compiled):
-    if compiled:
+@pytest.mark.parametrize("path", ["compiled", "python", "add_message"])
+def test_batches_read_back_by_the_stock_reader(tmp_path, monkeypatch, path):
+    """The three ways a batch is appended (C loop, Python loop, and mcap's own add_message
+    where its writer's internals are not there) write the same readable file."""
+    if path == "compiled":
         pytest.importorskip("vehicle._canwire")
     else:
         monkeypatch.setattr(output_module, "_canwire", None)
+    if path == "add_message":
+        init = output_module._BatchAppender.__init__
+
+        def without_internals(self, writer):
+            init(self, writer)
+            self.fast = False
+
+        monkeypatch.setattr(output_module._BatchAppender, "__init__", without_internals)
     frames = _random_frames(6000, seed=3)
     out = RecordingOutput(tmp_path / "f.mcap", lambda _i: RecordingMetadata(), chunk_size=32768)
     rows = [_row(f) for f in frames]
