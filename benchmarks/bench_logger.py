@@ -125,18 +125,22 @@ def stop(rec: Receiver) -> None:
 # --------------------------------------------------------------------------- reading back
 
 
-def mcap_sequences(path: Path) -> tuple[list[int], int]:
+def mcap_sequences(path: Path) -> tuple[list[int], int, int]:
+    """Sequence numbers of the CAN frames, NMEA sentences, and the drops trasse counted
+    (its ``dropped`` diagnostics: every lost frame should be one of them)."""
     from logger.bench_traffic import frame_sequence
     from vehicle.recording import read_records
-    from vehicle.records import CanFrame, NmeaSentence
+    from vehicle.records import CanFrame, Diagnostic, NmeaSentence
 
-    seqs, nmea = [], 0
+    seqs, nmea, counted = [], 0, 0
     for record in read_records(path):
         if isinstance(record, CanFrame):
             seqs.append(frame_sequence(record.data))
         elif isinstance(record, NmeaSentence):
             nmea += 1
-    return seqs, nmea
+        elif isinstance(record, Diagnostic) and record.kind == "dropped":
+            counted += int(record.detail.get("count", 0))
+    return seqs, nmea, counted
 
 
 def blf_sequences(path: Path) -> list[int]:
@@ -226,8 +230,9 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
     out: dict = {"rate": rate, "duration_s": duration, "sent": sent["frames"],
                  "achieved_rate": round(achieved), "nmea_epochs": epochs[0], "receivers": {}}
     for rec in started:
+        counted = None
         if rec.name.startswith("trasse"):
-            seqs, nmea = mcap_sequences(rec.output)
+            seqs, nmea, counted = mcap_sequences(rec.output)
         else:
             seqs, nmea = blf_sequences(rec.output), None
         cpu = rec.cpu_end - rec.cpu_start
@@ -236,6 +241,8 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
                  "file_mb": round(rec.output.stat().st_size / 2**20, 2)}
         if nmea is not None:
             entry["nmea_sentences"] = nmea
+        if counted is not None:
+            entry["drops_counted"] = counted
         if rec.rss_mb:
             rss = [m for _t, m in rec.rss_mb]
             entry["rss_mb"] = {"first": round(rss[0], 1), "last": round(rss[-1], 1),
@@ -251,6 +258,8 @@ def _print_run(title: str, result: dict) -> None:
           f"{result['nmea_epochs']} NMEA epochs")
     for name, r in result["receivers"].items():
         extra = f", NMEA sentences {r['nmea_sentences']}" if "nmea_sentences" in r else ""
+        if "drops_counted" in r:
+            extra += f", drops counted {r['drops_counted']}"
         mem = f", RSS {r['rss_mb']['first']}→{r['rss_mb']['last']} MB (max " \
               f"{r['rss_mb']['max']})" if "rss_mb" in r else ""
         print(f"    {name:30} lost {r['lost']:6d} dup {r['duplicated']} reordered "

@@ -129,6 +129,9 @@ def record_rows(rows: Rows, work: Path, duration: float) -> None:
         rows.add(f"record: lost at {rate // 1000}k fr/s, 208 KiB buffer", 100 * t["lost"] / sent,
                  100 * p["lost"] / sent, "%", "lower",
                  "both at once on one sender; trasse with signal decoding")
+        rows.add(f"record: trasse's lost frames it counted, {rate // 1000}k fr/s",
+                 100 * t["drops_counted"] / t["lost"] if t["lost"] else 100.0, None, "%",
+                 "higher", "its kernel drop counter as /diagnostics; 100 % = nothing silent")
         if rate == 20_000:
             rows.add("record: CPU per frame at 20k fr/s", t["cpu_us_per_frame"],
                      p["cpu_us_per_frame"], "µs", "lower",
@@ -143,7 +146,8 @@ def soak_row(rows: Rows, work: Path, duration: float) -> None:
     t, p = r["trasse record (MCAP)"], r["python-can can.logger (BLF)"]
     rows.add(f"record: lost at 40k fr/s for {duration:g} s, own buffers", t["lost"], p["lost"],
              "frames", "lower", f"trasse's default 8 MiB buffer, can.logger the kernel's; "
-             f"sent {result['sent']} at {result['achieved_rate']}/s")
+             f"sent {result['sent']} at {result['achieved_rate']}/s; trasse counted "
+             f"{t['drops_counted']} drops")
 
 
 def prepare_files(work: Path) -> dict[str, Path]:
