@@ -156,6 +156,7 @@ def test_kill_9_loses_at_most_the_last_second_and_recover_salvages_the_rest(priv
     rec.proc.send_signal(signal.SIGKILL)
     rec.proc.wait(10)
     sender.wait(30)
+    sent = json.loads(sender.stdout.read())  # type: ignore[union-attr]
 
     fixed = tmp_path / "fixed.mcap"
     report = recover(out, fixed)
@@ -164,7 +165,10 @@ def test_kill_9_loses_at_most_the_last_second_and_recover_salvages_the_rest(priv
     seqs = [frame_sequence(f.data) for f in frames]
     assert seqs == list(range(len(seqs)))  # a gap-free prefix of what was sent
     assert frames[-1].t_ns >= killed_at_ns - 1_000_000_000  # lost at most the last second
-    assert len(seqs) >= 3000 * 2  # about 3 s were sent before the kill
+    # what was sent before the kill (the sender's own start, which a loaded machine delays),
+    # less at most the last second
+    sent_before_kill = (killed_at_ns / 1e9 - sent["t_first"]) * 3000
+    assert sent_before_kill > 3000 and len(seqs) >= sent_before_kill - 3000
     # the CLI says the same
     cli = subprocess.run([PY, "-m", "trasse", "recover", str(out), "-o",
                           str(tmp_path / "fixed2.mcap")], cwd=REPO, capture_output=True,
