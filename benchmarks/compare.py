@@ -18,9 +18,9 @@ measures every row once, trasse and peer back to back in alternating order):
   ASC→BLF (fresh processes, wall time).
 * match: ``trasse match`` of a simulated 600 s town drive as a fresh process, real-time
   factor at 1 Hz and 10 Hz GNSS (no peer).
-* kubicka: GNSS-only matching of the Kubicka tracks: trasse's engine (matching time, map
-  loaded) vs FMM (fastmm; its time includes the network and UBODT build per track, which
-  the table reports separately where FMM's cache would save it). Once per command.
+* kubicka: GNSS-only matching of the Kubicka tracks: trasse's engine vs FMM (fastmm, tuned),
+  matching time only (map loaded; FMM's network and UBODT build are timed apart and given in
+  the note). Once per command.
 
 Each value is reported as best and median over the runs; the load average before and after.
 The JSON (``benchmarks/results/compare-<date>.json`` or ``--out``) holds every run's values;
@@ -242,26 +242,73 @@ def match_rows(rows: Rows, drives: dict[str, tuple[Path, Path, float]]) -> None:
                  "× real time", "higher", "simulated 600 s town drive, 50 Hz wheel pulses")
 
 
-def kubicka_rows(rows: Rows, tracks: int | None) -> None:
-    """trasse's engine vs FMM on the same Kubicka tracks (matching time; FMM's includes its
-    per-track network and UBODT build)."""
+#: FMM as tuned on these tracks (UBODT delta 300 m, 16 candidates within 50 m, GPS error
+#: 50 m, reverse tolerance 20): its best pooled accuracy here
+FMM_TUNED = {"delta_m": 300.0, "max_candidates": 16, "radius_m": 50.0, "gps_error_m": 50.0,
+             "reverse_tolerance": 20.0}
+
+
+def _fmm_track(track, ubodt_dir: Path) -> tuple[float, float, list[int], int]:
+    """(preparation s, matching s, matched arcs, points) of tuned FMM on one track: the
+    network and UBODT (FMM's one-time precomputation, cached per map) timed apart from the
+    matching, as trasse's map load is."""
+    import fastmm
+
+    from matcher.evaluation.peers import _quiet_stdout
+
+    with _quiet_stdout():
+        t0 = time.perf_counter()
+        net = fastmm.Network()
+        for i, (a, b) in enumerate(track.arcs.tolist()):
+            if a != b:
+                net.add_edge(i, source=a, target=b,
+                             geom=[(float(track.node_x[a]), float(track.node_y[a])),
+                                   (float(track.node_x[b]), float(track.node_y[b]))])
+        net.finalize()
+        mm = fastmm.FastMapMatch(net, fastmm.TransitionMode.SHORTEST,
+                                 max_distance_between_candidates=FMM_TUNED["delta_m"],
+                                 cache_dir=str(ubodt_dir))
+        traj = fastmm.Trajectory.from_xyt_tuples(
+            list(zip(track.x.tolist(), track.y.tolist(), track.t_s.tolist(), strict=True)))
+        t1 = time.perf_counter()
+        result = mm.match(traj, max_candidates=FMM_TUNED["max_candidates"],
+                          candidate_search_radius=FMM_TUNED["radius_m"],
+                          gps_error=FMM_TUNED["gps_error_m"],
+                          reverse_tolerance=FMM_TUNED["reverse_tolerance"])
+        t2 = time.perf_counter()
+    arcs: list[int] = []
+    for sub in result.subtrajectories:
+        if sub.error_code == fastmm.MatchErrorCode.SUCCESS:
+            for seg in sub.segments:
+                for edge in seg.edges:
+                    if not arcs or arcs[-1] != edge.edge_id:
+                        arcs.append(int(edge.edge_id))
+    return t1 - t0, t2 - t1, arcs, track.points
+
+
+def kubicka_rows(rows: Rows, tracks: int | None, work: Path) -> None:
+    """trasse's engine vs tuned FMM on the same Kubicka tracks, matching time only (each
+    one's map preparation reported in the note)."""
     from benchmarks.bench_matcher import bench_kubicka
     from matcher.evaluation.kubicka import load_track
-    from matcher.evaluation.peers import run_fastmm
 
     kub = bench_kubicka(tracks)
     names = [r["track"] for r in kub["per_track"]]
-    fixes = seconds = true = wrong = 0.0
+    fixes = prep = seconds = true = wrong = 0.0
     for name in names:
         track = load_track(name, DATA / "kubicka")
-        result = run_fastmm(track)
-        fixes += result.points
-        seconds += result.seconds
-        true += result.accuracy.true_length_m
-        wrong += result.accuracy.added_m + result.accuracy.removed_m
-    note = f"{len(names)} tracks, {int(fixes)} fixes"
-    rows.add("kubicka: GNSS-only fixes/s", kub["fixes_per_s"], fixes / seconds if seconds else
-             None, "fixes/s", "higher", note + "; FMM time includes its UBODT build")
+        p, m, arcs, points = _fmm_track(track, work / "ubodt")
+        accuracy = track.accuracy_of(arcs)
+        fixes += points
+        prep += p
+        seconds += m
+        true += accuracy.true_length_m
+        wrong += accuracy.added_m + accuracy.removed_m
+    tuned = ", ".join(f"{k} {v:g}" for k, v in FMM_TUNED.items())
+    note = (f"{len(names)} tracks, {int(fixes)} fixes; FMM tuned ({tuned}); FMM network + "
+            f"UBODT build {prep:.1f} s in all, not in its fixes/s")
+    rows.add("kubicka: GNSS-only fixes/s, matching only", kub["fixes_per_s"],
+             fixes / seconds if seconds else None, "fixes/s", "higher", note)
     rows.add("kubicka: pooled route accuracy", 100 * kub["weighted_accuracy"],
              100 * (1 - wrong / true) if true else None, "%", "higher", note)
 
@@ -371,7 +418,7 @@ def main(argv: list[str] | None = None) -> dict:
         if "soak" not in skip:
             soak_row(rows, work, 20.0 if args.quick else 60.0)
         if "kubicka" not in skip:
-            kubicka_rows(rows, args.kubicka_tracks or (5 if args.quick else None))
+            kubicka_rows(rows, args.kubicka_tracks or (5 if args.quick else None), work)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     load_after = os.getloadavg()
