@@ -75,10 +75,12 @@ def _collect(stream, lines: list[str]) -> None:
         lines.append(line.rstrip("\n"))
 
 
-def start_trasse(out: Path, tty: str, extra: list[str] | None = None) -> Receiver:
+def start_trasse(out: Path, tty: str, extra: list[str] | None = None,
+                 can_options: str = "") -> Receiver:
     proc = subprocess.Popen(
         [*NICE, PY, "-m", "trasse", "record", "--can",
-         f"udp_multicast:{GROUP},port={PORT},name=bench", "--nmea", f"{tty}:115200",
+         f"udp_multicast:{GROUP},port={PORT},name=bench{can_options}", "--nmea",
+         f"{tty}:115200",
          *PROFILE_ARGS, "-o", str(out), "--force",  # each run of the ramp replaces it
          "--status-interval", "1", *(extra or [])],
         cwd=REPO, stderr=subprocess.PIPE, text=True)
@@ -123,18 +125,22 @@ def stop(rec: Receiver) -> None:
 # --------------------------------------------------------------------------- reading back
 
 
-def mcap_sequences(path: Path) -> tuple[list[int], int]:
+def mcap_sequences(path: Path) -> tuple[list[int], int, int]:
+    """Sequence numbers of the CAN frames, NMEA sentences, and the drops trasse counted
+    (its ``dropped`` diagnostics: every lost frame should be one of them)."""
     from logger.bench_traffic import frame_sequence
     from vehicle.recording import read_records
-    from vehicle.records import CanFrame, NmeaSentence
+    from vehicle.records import CanFrame, Diagnostic, NmeaSentence
 
-    seqs, nmea = [], 0
+    seqs, nmea, counted = [], 0, 0
     for record in read_records(path):
         if isinstance(record, CanFrame):
             seqs.append(frame_sequence(record.data))
         elif isinstance(record, NmeaSentence):
             nmea += 1
-    return seqs, nmea
+        elif isinstance(record, Diagnostic) and record.kind == "dropped":
+            counted += int(record.detail.get("count", 0))
+    return seqs, nmea, counted
 
 
 def blf_sequences(path: Path) -> list[int]:
@@ -157,9 +163,16 @@ def loss(seqs: list[int], sent: int) -> dict[str, int]:
 
 
 def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
-        sample_memory: bool = False) -> dict:
-    """Both (or one) receivers on the same traffic; returns per-receiver numbers."""
+        sample_memory: bool = False, trasse_rcvbuf: int | None = None) -> dict:
+    """Both (or one) receivers on the same traffic; returns per-receiver numbers.
+
+    ``trasse_rcvbuf``: the socket buffer trasse asks for (0: the kernel's default, as
+    can.logger gets; None: trasse's own default)."""
     from logger.bench_traffic import nmea_epoch
+
+    for name in ("trasse.mcap", "can_logger.blf"):
+        (workdir / name).unlink(missing_ok=True)
+    can_options = "" if trasse_rcvbuf is None else f",rcvbuf={trasse_rcvbuf}"
 
     master, slave = os.openpty()
     tty = os.ttyname(slave)
@@ -181,7 +194,8 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
 
     try:
         if "trasse" in receivers:
-            started.append(start_trasse(workdir / "trasse.mcap", tty))
+            started.append(start_trasse(workdir / "trasse.mcap", tty,
+                                        can_options=can_options))
         if "can.logger" in receivers:
             started.append(start_can_logger(workdir / "can_logger.blf"))
         for rec in started:
@@ -216,8 +230,9 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
     out: dict = {"rate": rate, "duration_s": duration, "sent": sent["frames"],
                  "achieved_rate": round(achieved), "nmea_epochs": epochs[0], "receivers": {}}
     for rec in started:
+        counted = None
         if rec.name.startswith("trasse"):
-            seqs, nmea = mcap_sequences(rec.output)
+            seqs, nmea, counted = mcap_sequences(rec.output)
         else:
             seqs, nmea = blf_sequences(rec.output), None
         cpu = rec.cpu_end - rec.cpu_start
@@ -226,6 +241,8 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
                  "file_mb": round(rec.output.stat().st_size / 2**20, 2)}
         if nmea is not None:
             entry["nmea_sentences"] = nmea
+        if counted is not None:
+            entry["drops_counted"] = counted
         if rec.rss_mb:
             rss = [m for _t, m in rec.rss_mb]
             entry["rss_mb"] = {"first": round(rss[0], 1), "last": round(rss[-1], 1),
@@ -241,6 +258,8 @@ def _print_run(title: str, result: dict) -> None:
           f"{result['nmea_epochs']} NMEA epochs")
     for name, r in result["receivers"].items():
         extra = f", NMEA sentences {r['nmea_sentences']}" if "nmea_sentences" in r else ""
+        if "drops_counted" in r:
+            extra += f", drops counted {r['drops_counted']}"
         mem = f", RSS {r['rss_mb']['first']}→{r['rss_mb']['last']} MB (max " \
               f"{r['rss_mb']['max']})" if "rss_mb" in r else ""
         print(f"    {name:30} lost {r['lost']:6d} dup {r['duplicated']} reordered "
@@ -265,6 +284,10 @@ def main(argv: list[str] | None = None) -> dict:
                         default=float(env("TRASSE_BENCH_LOGGER_MEMORY_DURATION", "0")),
                         help="seconds of the resident-memory run (0 = skip; 600 on demand)")
     parser.add_argument("--solo", action="store_true", help="also run each receiver alone")
+    parser.add_argument("--equal-buffer", default="10000,20000,30000,40000",
+                        help="rates at which both run with the kernel's default 208 KiB "
+                             "socket buffer, for loss side by side ('' = skip)")
+    parser.add_argument("--equal-duration", type=float, default=20.0)
     parser.add_argument("--no-profile", action="store_true",
                         help="record without a vehicle profile (no /can/<bus>/signals)")
     parser.add_argument("--nice", type=int, default=int(env("TRASSE_BENCH_LOGGER_NICE", "0")),
@@ -289,6 +312,13 @@ def main(argv: list[str] | None = None) -> dict:
             for who in both:
                 results[f"solo_{who}"] = run(args.rate, args.duration, (who,), work)
                 _print_run(f"{who} alone", results[f"solo_{who}"])
+        equal = [float(r) for r in args.equal_buffer.split(",") if r.strip()]
+        if equal:
+            results["equal_buffer"] = []
+            for rate in equal:
+                r = run(rate, args.equal_duration, both, work, trasse_rcvbuf=0)
+                results["equal_buffer"].append(r)
+                _print_run(f"both at the kernel's default socket buffer, {rate:.0f}/s", r)
         ramp = [float(r) for r in args.ramp.split(",") if r.strip()]
         if ramp:
             results["ramp"] = []

@@ -21,15 +21,28 @@ import json
 import math
 import os
 import struct
+import sys
+from array import array
 from collections.abc import Callable
+from itertools import accumulate
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 
 from vehicle import layout
 from vehicle.errors import RecordingError
 from vehicle.recording import DEFAULT_CHUNK_SIZE, RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame
+
+if TYPE_CHECKING:
+    from logger.can_source import CanRow
+
+try:  # the compiled per-frame loop of write_can_rows (vehicle/_canwire.c)
+    from vehicle import _canwire
+except ImportError:  # no compiler at install time: the Python loop below, same bytes
+    _canwire = None
 
 #: directory mode without explicit limits
 DEFAULT_ROTATE_BYTES = 256 * 1024 * 1024
@@ -40,6 +53,109 @@ _NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 _SIZE_CHECK_EVERY = 64  # records between file size checks
 # layout.encode_json's settings; json.dumps with options builds an encoder per call
 _JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # MCAP Message record: opcode, length, channel,
+_MESSAGE_FIXED = 22  # sequence, log time, publish time; then the data (2+4+8+8 = 22 bytes)
+
+
+class _PackedMessageIndex(MessageIndex):
+    """A chunk's message index of one channel kept as packed (log time, offset) pairs and
+    written in one piece (mcap's ``MessageIndex.write`` makes two writes per message: 6 % of
+    the logger's CPU)."""
+
+    def __init__(self, previous: MessageIndex | None, channel_id: int) -> None:
+        super().__init__(channel_id=channel_id,
+                         records=list(previous.records) if previous is not None else [])
+        self.pairs = bytearray()  # little-endian u64 pairs
+
+    def add(self, times: list[int], base: int, sizes: list[int]) -> None:
+        pairs = array("Q", [0]) * (2 * len(times))
+        pairs[0::2] = array("Q", times)
+        pairs[1::2] = array("Q", accumulate(sizes[:-1], initial=base))
+        if sys.byteorder != "little":
+            pairs.byteswap()
+        self.pairs += pairs.tobytes()
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16 + len(self.pairs))
+        for timestamp, offset in self.records:
+            stream.write8(timestamp)
+            stream.write8(offset)
+        stream.write(bytes(self.pairs))
+        stream.finish_record()
+
+
+class _BatchAppender:
+    """Many messages of one channel into the open chunk of mcap's ``Writer`` at once.
+
+    mcap's ``add_message`` builds a record object and makes five small writes per message,
+    which was a third of the logger's per-frame CPU (``benchmarks/README.md``); the library
+    has no batch form. This appends the records of a batch as one write to the same chunk
+    builder and updates the same message index and statistics, so the file is exactly
+    what ``add_message`` would have written. Without those internals (another mcap
+    version) it falls back to ``add_message``.
+    """
+
+    def __init__(self, writer: Any) -> None:
+        self._writer = writer
+        self._chunk = getattr(writer, "_Writer__chunk_builder", None)
+        self._stats = getattr(writer, "_Writer__statistics", None)
+        self._maybe_finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+        self.fast = (self._chunk is not None and self._stats is not None
+                     and self._maybe_finalize is not None
+                     and hasattr(self._chunk, "record_writer")
+                     and hasattr(self._chunk, "message_indices"))
+
+    @property
+    def offset(self) -> int:
+        """Where the next record starts in the open chunk."""
+        return self._chunk.record_writer.count
+
+    def append_packed(self, channel_id: int, records: bytes, pairs: bytes, t_min: int,
+                      t_max: int) -> None:
+        """Records encoded by ``vehicle._canwire`` with their index pairs (offsets from
+        :attr:`offset`)."""
+        entry = self._account(channel_id, len(pairs) // 16, t_min, t_max)
+        entry.pairs += pairs
+        self._chunk.record_writer.write(records)
+        self._maybe_finalize()
+
+    def append(self, channel_id: int, records: list[bytes], times: list[int],
+               sizes: list[int]) -> None:
+        """``records``: the Message records' bytes in order; ``times``: their log times;
+        ``sizes``: their sizes in bytes."""
+        entry = self._account(channel_id, len(times), min(times), max(times))
+        entry.add(times, self._chunk.record_writer.count, sizes)
+        self._chunk.record_writer.write(b"".join(records))
+        self._maybe_finalize()
+
+    def _account(self, channel_id: int, n: int, t_min: int, t_max: int
+                 ) -> _PackedMessageIndex:
+        """Statistics and chunk times as ``add_message`` keeps them; the channel's index."""
+        chunk, stats = self._chunk, self._stats
+        if stats.message_count == 0:
+            stats.message_start_time = t_min
+        else:
+            stats.message_start_time = min(t_min, stats.message_start_time)
+        stats.message_end_time = max(t_max, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += n
+        stats.message_count += n
+        if chunk.num_messages == 0:
+            chunk.message_start_time = t_min
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, t_min)
+        chunk.message_end_time = max(chunk.message_end_time, t_max)
+        entry = chunk.message_indices.get(channel_id)
+        if not isinstance(entry, _PackedMessageIndex):
+            entry = chunk.message_indices[channel_id] = _PackedMessageIndex(entry, channel_id)
+        chunk.num_messages += n
+        return entry
+
+    def append_slow(self, channel_id: int, messages: list[tuple[int, int, bytes]]) -> None:
+        add = self._writer.add_message
+        for t_ns, publish_ns, data in messages:
+            add(channel_id, log_time=t_ns, data=data, publish_time=publish_ns)
 
 
 class DiskFullError(RecordingError):
@@ -98,6 +214,9 @@ class RecordingOutput:
         self._good_offset = 0  # end of the last complete chunk of the current file
         self._bytes_closed = 0  # bytes of files already finished
         self.closed = False
+        #: called before a file is finished (rotation, close): the recorder writes the
+        #: signals it still holds, so they land in the file of their frames
+        self.before_finish: Callable[[], None] | None = None
 
     # ----------------------------------------------------------------- files
 
@@ -116,6 +235,8 @@ class RecordingOutput:
 
     def open_next(self, start_ns: int) -> Path:
         """Finish the current file (if any) and start the next one at host time ``start_ns``."""
+        if self.writer is not None and self.before_finish is not None:
+            self.before_finish()
         self._finish_current()
         replace = False
         if self.rotating:
@@ -138,6 +259,9 @@ class RecordingOutput:
         self.files.append(path)
         self._can_topics: dict[str, str] = {}  # channels are registered per file
         self._signal_topics: dict[str, str] = {}
+        self._raw_channels: dict[str, int] = {}
+        self._signal_channels: dict[str, int] = {}
+        self._appender = _BatchAppender(self.writer._writer)
         self._file_start_ns = start_ns
         self._good_offset = self._tell()
         self._dirty = False
@@ -156,12 +280,12 @@ class RecordingOutput:
             path = self.target / f"{name.removesuffix(FILE_SUFFIX)}_{n}{FILE_SUFFIX}"
         return path
 
-    def _due(self, t_ns: int) -> bool:
+    def _due(self, t_ns: int, records: int = 1) -> bool:
         if self.rotate_ns is not None and t_ns - self._file_start_ns >= self.rotate_ns:
             return True
         if self.rotate_bytes is None:
             return False
-        self._size_check_countdown -= 1
+        self._size_check_countdown -= records
         if self._size_check_countdown > 0:
             return False
         self._size_check_countdown = _SIZE_CHECK_EVERY  # tell() is a system call
@@ -188,6 +312,88 @@ class RecordingOutput:
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._dirty = True
+
+    def write_can_rows(self, bus: str, rows: list[CanRow]) -> None:
+        """A batch of received frames of one bus to ``/can/<bus>/raw`` (the hot path).
+
+        Per frame only the ``trasse.CanFrame`` bytes (:func:`vehicle.layout.encode_can_fields`
+        inlined: cached head and tail of the frame's shape around the payload) and the
+        Message record's header; the records go into the chunk as one write.
+        """
+        if not rows:
+            return
+        t_first = rows[0][0]
+        if self.writer is None or (self.rotating and self._due(t_first, len(rows))):
+            self.open_next(t_first)
+        try:
+            channel_id = self._raw_channels.get(bus)
+            if channel_id is None:
+                channel_id = self._raw_channels[bus] = self.writer.channel_id(  # type: ignore
+                    layout.can_raw_topic(bus), {"bus": bus})
+            if _canwire is not None and self._appender.fast:
+                records_blob, pairs, t_min, t_max = _canwire.encode_can_records(
+                    rows, channel_id, self._appender.offset)
+                self.writer.message_count += len(rows)  # type: ignore[union-attr]
+                self._appender.append_packed(channel_id, records_blob, pairs, t_min, t_max)
+                self._dirty = True
+                return
+            parts_cache, make_parts = layout._CAN_PARTS, layout.can_frame_parts
+            ts_field, head_pack = layout.source_time_field, _MESSAGE_HEAD
+            records: list[bytes] = []
+            sizes: list[int] = []
+            add, size_of = records.extend, sizes.append
+            for t_ns, arbitration_id, data, flags, dlc, source_ts in rows:
+                parts = parts_cache.get((arbitration_id, flags, dlc, len(data)))
+                if parts is None:
+                    parts = make_parts(arbitration_id, flags, dlc, len(data))
+                head, tail = parts
+                ts = ts_field(source_ts)
+                size = _MESSAGE_FIXED + len(head) + len(data) + len(tail) + len(ts)
+                add((head_pack(5, size, channel_id, 0, t_ns, source_ts or t_ns), head, data,
+                     tail, ts))
+                size_of(9 + size)
+            self._append(channel_id, records, [row[0] for row in rows], sizes)
+        except OSError as exc:
+            raise self._disk_error(exc) from exc
+        self._dirty = True
+
+    def write_signal_rows(self, bus: str, messages: list[tuple[int, int, bytes]]) -> None:
+        """Encoded ``/can/<bus>/signals`` messages ((log time, publish time, JSON bytes)) of
+        one batch, in one append like :meth:`write_can_rows`."""
+        if not messages:
+            return
+        if self.writer is None:
+            self.open_next(messages[0][0])
+        try:
+            channel_id = self._signal_channels.get(bus)
+            if channel_id is None:
+                channel_id = self._signal_channels[bus] = self.writer.channel_id(  # type: ignore
+                    layout.can_signals_topic(bus), {"bus": bus})
+            head_pack = _MESSAGE_HEAD
+            records: list[bytes] = []
+            sizes: list[int] = []
+            add, size_of = records.extend, sizes.append
+            for t_ns, publish_ns, data in messages:
+                size = _MESSAGE_FIXED + len(data)
+                add((head_pack(5, size, channel_id, 0, t_ns, publish_ns), data))
+                size_of(9 + size)
+            self._append(channel_id, records, [m[0] for m in messages], sizes)
+        except OSError as exc:
+            raise self._disk_error(exc) from exc
+        self._dirty = True
+
+    def _append(self, channel_id: int, records: list[bytes], times: list[int],
+                sizes: list[int]) -> None:
+        self.writer.message_count += len(times)  # type: ignore[union-attr]
+        if self._appender.fast:
+            self._appender.append(channel_id, records, times, sizes)
+            return
+        blob, offset, messages = b"".join(records), 0, []  # the slow way: split them again
+        for t_ns, size in zip(times, sizes, strict=True):
+            publish = struct.unpack_from("<Q", blob, offset + 23)[0]
+            messages.append((t_ns, publish, blob[offset + 9 + _MESSAGE_FIXED:offset + size]))
+            offset += size
+        self._appender.append_slow(channel_id, messages)
 
     def write_signals(self, frame: CanFrame, message: str, signals: dict) -> None:
         """``/can/<bus>/signals`` as ``write_can_signals`` writes it, with a reused encoder."""
@@ -221,6 +427,8 @@ class RecordingOutput:
     def close(self) -> None:
         if self.closed:
             return
+        if self.writer is not None and self.before_finish is not None:
+            self.before_finish()
         self.closed = True
         self._finish_current()
 

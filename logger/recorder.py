@@ -4,7 +4,7 @@ Data flows one way: each source thread (:class:`~logger.can_source.CanSource`,
 :class:`~logger.serial_source.SerialSource`) stamps host time and puts records on one
 ``queue.SimpleQueue``; the writer thread takes them in arrival order, writes them through
 :class:`~logger.output.RecordingOutput` (rotation, crash-safe flushing, disk-full handling),
-decodes DBC signals of mapped frames (cantools), and shows every written record to the
+decodes DBC signals of mapped frames (a batch at a time), and shows every written record to the
 ``on_record`` hook (the online matcher). Per source the order is the order of arrival, so
 every bus and port is in the file in order.
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import signal
+import sys
 import threading
 import time
 import uuid
@@ -25,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from logger.can_source import CanSource, parse_can_spec
+from logger.can_source import CanBatch, CanSource, parse_can_spec
 from logger.output import RecordingOutput
 from logger.serial_source import SerialSource, parse_nmea_spec
 from logger.signals import SignalDecoder
@@ -35,11 +36,13 @@ from vehicle.errors import RecordingError, TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.profile import VehicleProfile
 from vehicle.recording import RecordingMetadata
-from vehicle.records import CanFrame, Diagnostic
+from vehicle.records import Diagnostic
 
 _STOP = object()
 _ROTATE = object()
 _BATCH_INTERVAL_S = 0.01  # writer wake-up period: the queue's latency, not a limit
+_SWITCH_INTERVAL_S = 0.0005
+_SIGNAL_ROWS = 2048  # mapped frames kept before their signals are decoded together
 
 
 class Recorder:
@@ -80,13 +83,15 @@ class Recorder:
         self.on_record = on_record
         self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
         sink = self._queue.put
-        self.can_sources = [CanSource(s, self.clock, sink, backlog=self._queue.qsize)
+        self._frames_written = 0
+        self.can_sources = [CanSource(s, self.clock, sink, backlog=self._backlog)
                             for s in can_parsed]
         self.serial_sources = [SerialSource(s, self.clock, sink) for s in nmea_parsed]
         self.output = RecordingOutput(output, self._metadata_for, rotate_bytes=rotate_bytes,
                                       rotate_seconds=rotate_seconds, replace=replace)
         self.signals = (SignalDecoder(profile, [s.name for s in can_parsed])
                         if profile is not None and profile.can is not None else None)
+        self.output.before_finish = self._write_signals
         self.messages = 0
         self.error: str | None = None
         self._started_mono = 0.0
@@ -123,6 +128,12 @@ class Recorder:
     def start(self) -> None:
         """Open the first file and start every source; errors opening the output raise."""
         self._started_mono = time.monotonic()
+        if self.signals is not None:
+            self.signals.prepare()
+        # The receive threads need the GIL back within a fraction of the socket buffer's
+        # time (208 KiB ≈ 5 ms at 40k frames/s); CPython's default 5 ms switch interval
+        # lets the writer hold it that long.
+        sys.setswitchinterval(min(sys.getswitchinterval(), _SWITCH_INTERVAL_S))
         self.output.open_next(self.clock.now_ns())
         self._queue.put(Diagnostic(self.clock.now_ns(), "logger", "started",
                                    f"recording {self.recording_id} started", {
@@ -220,8 +231,12 @@ class Recorder:
             "bytes_written": out.bytes_written,
             "files": [str(p) for p in out.files],
             "messages": self.messages,
-            "backlog": self._queue.qsize(),
+            "backlog": self._backlog(),
         }
+
+    def _backlog(self) -> int:
+        """Frames received but not yet written (the receive threads' back-pressure)."""
+        return sum(s.frames for s in self.can_sources) - self._frames_written
 
     def _summary(self) -> dict[str, Any]:
         return {"buses": {s.name: s.status() for s in self.can_sources},
@@ -257,6 +272,7 @@ class Recorder:
                         self._write(item)
                 now = time.monotonic_ns()
                 if now - last_flush >= interval_ns:
+                    self._write_signals()
                     self.output.flush()
                     last_flush = now
         except (RecordingError, OSError) as exc:
@@ -269,23 +285,46 @@ class Recorder:
             raise
 
     def _write(self, record: object) -> None:
-        t_ns = record.t_ns  # type: ignore[attr-defined]
-        output = self.output
-        output.write(record, t_ns)
+        if type(record) is CanBatch:
+            self._write_batch(record)
+            return
+        # NMEA sentences, fixes, diagnostics: one record at a time (CAN comes in batches)
+        self.output.write(record, record.t_ns)  # type: ignore[attr-defined]
         self.messages += 1
         hook = self.on_record
         if hook is not None:
             self._call_hook(hook, record)
-        if self.signals is not None and type(record) is CanFrame:
-            decoded = self.signals.decode(record)
-            if decoded is not None:
-                if isinstance(decoded, Diagnostic):
-                    output.write(decoded, t_ns)
-                    if hook is not None:
-                        self._call_hook(hook, decoded)
-                else:
-                    output.write_signals(record, decoded[0], decoded[1])
-                self.messages += 1
+
+    def _write_batch(self, batch: CanBatch) -> None:
+        """One bus's frames: raw first, then their signals decoded together, then the
+        diagnostics of frames that did not decode; the hook sees the frames in order."""
+        output, rows = self.output, batch.rows
+        output.write_can_rows(batch.bus, rows)
+        self.messages += len(rows)
+        self._frames_written += len(rows)
+        hook = self.on_record
+        if hook is not None:
+            for frame in batch.frames():
+                self._call_hook(hook, frame)
+        if self.signals is not None:
+            self.signals.add_rows(batch.bus, rows)
+            if self.signals.pending_rows >= _SIGNAL_ROWS:
+                self._write_signals()
+
+    def _write_signals(self) -> None:
+        """Decode and write the signals of the frames written so far (before every flush,
+        rotation and close too, so a file holds the signals of its own frames)."""
+        if self.signals is None or not self.signals.pending_rows:
+            return
+        output, hook = self.output, self.on_record
+        for bus, signals, diagnostics in self.signals.take():
+            output.write_signal_rows(bus, signals)
+            self.messages += len(signals)
+            for diag in diagnostics:
+                output.write(diag, diag.t_ns)
+                if hook is not None:
+                    self._call_hook(hook, diag)
+            self.messages += len(diagnostics)
 
     def _call_hook(self, hook: Callable[[object], None], record: object) -> None:
         try:
