@@ -183,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-offset", type=float, default=15.0,
                     help="metres between the given start and the true one (-1: no start)")
     ap.add_argument("--radius", type=float, default=50.0)
+    ap.add_argument("--fix-mode", default=None, help="EngineConfig.fix_mode (default: its own)")
     args = ap.parse_args(argv)
     scores = []
     print(f"{'drive':36s} {'epochs':>6s} {'decided':>7s} {'road':>6s} {'alongRMS':>8s} "
@@ -190,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     for m in args.maps:
         for seed in args.seeds:
             sc = run_one(OSM / m, args.scenario, seed, args.duration, args.start_offset,
-                         args.radius, {})
+                         args.radius, {} if args.fix_mode is None
+                         else {"fix_mode": args.fix_mode})
             scores.append(sc)
             print(f"{sc.label:36s} {sc.epochs:6d} {sc.decided / max(sc.epochs, 1):7.1%} "
                   f"{sc.correct_road:6.1%} {sc.along_rms:8.2f} {sc.along_median_abs:6.2f} "

@@ -56,7 +56,8 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("along_sigma", "evidence_m", "fit_start", "fitted_s", "last_fit", "link",
+    __slots__ = ("along_sigma", "evidence_m", "fit_start", "fitted_s", "fix_state", "last_fit",
+                 "link",
                  "origin_s", "profile", "profile_rank", "residuals", "route_cache", "s",
                  "sum_r2")
 
@@ -80,6 +81,10 @@ class Alternative:
         #: along-track σ of ``s`` when only dead reckoning and profiles place the car (∞: the
         #: start's capture circle is all that is known)
         self.along_sigma = math.inf
+        #: dead reckoning first with fixes as observations: (x offset, y offset, covariance
+        #: of offset and along-track shift as a 3×3 list) between the fixes and this route
+        #: (the translation of §6.2), None before the first fix
+        self.fix_state = None
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -92,6 +97,7 @@ class Alternative:
         child.last_fit = None  # a new route: its own fit
         child.profile_rank = self.profile_rank
         child.along_sigma = self.along_sigma
+        child.fix_state = self.fix_state  # immutable tuple: shared until the next fix
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

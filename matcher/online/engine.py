@@ -77,11 +77,12 @@ from matcher.online.plane import LinearisedProjection
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.window import SampleWindow
-from vehicle.records import Diagnostic, GnssFix, MatchedPosition
+from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 
-__all__ = ["METHODS", "EngineConfig", "OnlineMatcher"]
+__all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
 
 METHODS = ("auto", "heading", "curvature", "coordinates")
+FIX_MODES = ("gnss", "dr")
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,13 @@ class EngineConfig:
     # own: there are no coordinate residuals to rank them)
     start_max_alternatives: int = 400
     start_profile_fits: int = 400
+    # what an accepted fix does: "gnss" hands the matching over to the fixes (the
+    # coordinate residuals rank the routes, the fix places the car); "dr" keeps the dead
+    # reckoning and profile hypotheses and makes the fix one more observation of each (its
+    # translation offset against the route estimated and removed, §6.2; an along-track
+    # Kalman update and a likelihood for the road decision). Without ``start`` the
+    # candidate start positions are placed around the first accepted fix
+    fix_mode: str = "gnss"
 
 
 #: how far ahead of the vehicle every alternative's route is kept extended
@@ -210,6 +218,21 @@ _DR_LOST_FITS = 5
 _DR_SIGMA_INFLATION = 2.0
 #: the widest circle the candidates are placed afresh in when the best one is lost
 _DR_RELOCALISE_MAX_M = 150.0
+#: fix_mode "dr": the fixes' translation offset against the route (§6.2, translation) is a
+#: Gauss–Markov state per hypothesis with this correlation time (SA: minutes, DGPS: a minute),
+#: prior σ the fix's own for corrected fixes and this for uncorrected GPS (SA on: about 100 m
+#: at 95 %), white noise half the fix's σ
+_FIX_BIAS_TIME_S = 120.0
+_FIX_UNCORRECTED_BIAS_M = 50.0
+_FIX_WHITE_FRACTION = 0.5
+#: fix_mode "dr": a hypothesis whose fix innovation is beyond this many σ is excluded, and one
+#: whose normalised fix residual RMS exceeds the best's by this (relative, floor 1) once it
+#: has been driven ``min_evidence_m``
+_FIX_GATE_SIGMAS = 5.0
+_FIX_EXCLUSION_P = 1.0
+#: fix_mode "dr" without a start: capture circle around the first accepted fix (corrected
+#: fixes: the search radius; uncorrected: this)
+_FIX_START_UNCORRECTED_M = 100.0
 #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
 _FIT_TOLERANCE_M = 0.005
 #: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
@@ -268,6 +291,9 @@ class OnlineMatcher:
         self.config = config or EngineConfig()
         if self.config.method not in METHODS:
             raise ValueError(f"unknown method {self.config.method!r}; choose from {METHODS}")
+        if self.config.fix_mode not in FIX_MODES:
+            raise ValueError(f"unknown fix mode {self.config.fix_mode!r}; choose from "
+                             f"{FIX_MODES}")
         self._plane = LinearisedProjection(net.projection)
         self._geometry = EdgeGeometryCache(net)
         self.gate = GnssGate(self._plane.to_xy, self.config.gate)
@@ -313,6 +339,10 @@ class OnlineMatcher:
         self.relocalisations = 0  # dead reckoning only: times the best route was lost
         self.start_off_map = False
         self._phi_epoch = 0.0  # integrated heading at the previous epoch
+        #: the candidates came from start positions (given, or fix_mode "dr" around the first
+        #: fix) and the capture circle's radius
+        self._dr_started = False
+        self._start_radius = math.inf
         if self.config.start is not None:
             self._place_start(*self.config.start)
 
@@ -322,19 +352,32 @@ class OnlineMatcher:
         x, y = self._plane.to_xy(lon, lat)
         heading = None if cfg.start_heading_deg is None else \
             math.radians(90.0 - cfg.start_heading_deg)
-        self.alternatives = start_alternatives(self.net, x, y, radius_m, heading,
-                                               cfg.start_step_m, cfg.start_max_alternatives)
+        self._place_start_xy(x, y, radius_m, heading)
         if not self.alternatives:
             self.start_off_map = True
             self.diagnostics.append(Diagnostic(0, "matcher", "start_off_map",
                                                f"no road within {radius_m:.0f} m of the start "
                                                f"{lat:.6f},{lon:.6f}: nothing to match from"))
 
+    def _place_start_xy(self, x: float, y: float, radius_m: float,
+                        heading: float | None) -> None:
+        cfg = self.config
+        self.alternatives = start_alternatives(self.net, x, y, radius_m, heading,
+                                               cfg.start_step_m, cfg.start_max_alternatives)
+        self._dr_started = bool(self.alternatives)
+        self._start_radius = radius_m
+
     @property
     def dead_reckoning_only(self) -> bool:
-        """True while the candidates come from the given start and no fix has been accepted:
-        the car is matched by its own sensors and the profiles alone."""
-        return self.config.start is not None and self.gate.accepted == 0
+        """True while the candidates come from start positions and are carried by the car's
+        own sensors and the profiles: until a fix is accepted, or for the whole drive with
+        ``fix_mode`` "dr" (the fixes then one more observation, :meth:`_fix_update`)."""
+        return self._dr_started and (self.gate.accepted == 0 or self.config.fix_mode == "dr")
+
+    @property
+    def _fixes_observed(self) -> bool:
+        """fix_mode "dr" and the hypotheses are carried by dead reckoning."""
+        return self.config.fix_mode == "dr" and self._dr_started
 
     @property
     def _max_scale_error(self) -> float:
@@ -533,6 +576,13 @@ class OnlineMatcher:
     def _init_alternatives(self, g: GatedFix) -> None:
         moving = self._displacement is not None and \
             math.hypot(*self._displacement) >= _MIN_DISPLACEMENT_M
+        if self.config.fix_mode == "dr" and self._has_can and not self._dr_started:
+            # dead reckoning first: start positions around the first fix, as from a start
+            radius = self.config.search_radius_m if _corrected(g) else \
+                _FIX_START_UNCORRECTED_M
+            self._place_start_xy(g.x, g.y, radius, g.heading if moving else None)
+            if self.alternatives:
+                return
         self._place_alternatives(g.x, g.y, g.heading if moving else None)
 
     def _place_alternatives(self, x: float, y: float, heading: float | None,
@@ -607,7 +657,8 @@ class OnlineMatcher:
             lost_gate = max(cfg.lost_gate_m, widen + cfg.lost_gate_m - cfg.hard_gate_m)
         else:
             hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
-        if g is not None and not self._near_any_alternative(g, hard_gate) and \
+        if g is not None and not self._fixes_observed and \
+                not self._near_any_alternative(g, hard_gate) and \
                 self.net.index.query(g.x, g.y, hard_gate).edge.size == 0:
             # off the road network (car park, map border, undetected outlier): no evidence
             # about any route; hold the alternatives instead of re-initialising on it
@@ -631,9 +682,10 @@ class OnlineMatcher:
         self._phi_epoch = self._phi_gyro
         growth = math.hypot(_UNCALIBRATED_SCALE_SIGMA * max(d, 0.0),
                             _CORNER_SIGMA_M_PER_RAD * turned)
+        observed = self._fixes_observed
         for alt in alts:
             alt.evidence_m += d
-            if g is None:  # dead reckoning only: advance, no evidence about the route
+            if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
                 alt.along_sigma = math.hypot(alt.along_sigma, growth)
                 continue
@@ -660,13 +712,17 @@ class OnlineMatcher:
             if not self._has_can and dist <= _GNSS_ONLY_FIT_GATE_M:
                 alt.fitted_s = alt.s
             alt.add_residual(self._s_meas, r2, cfg.window_m)
-        if g is not None:  # a fix this far from a route excludes it at once
+        if observed:
+            if g is not None:
+                alts = self._fix_update(alts, g)
+        elif g is not None:  # a fix this far from a route excludes it at once
             alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
         else:
             alts = self._dead_reckoning_consistent(alts, t_ns, hard_gate)
             if not alts:
                 return []
-        if g is not None and (not alts or min(a.sigma0 for a in alts) > lost_gate):
+        if g is not None and not observed and (
+                not alts or min(a.sigma0 for a in alts) > lost_gate):
             self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
                                                "no route alternative fits the fix: "
                                                "re-initialising the candidate set"))
@@ -749,6 +805,90 @@ class OnlineMatcher:
         self._place_alternatives(x, y, phi, ahead_m=lag)
         return []
 
+    def _fix_update(self, alts: list[Alternative], g: GatedFix) -> list[Alternative]:
+        """fix_mode "dr": the accepted fix as one more observation of every hypothesis.
+
+        Per hypothesis a Kalman filter over (translation offset x, y of the fixes against the
+        route — the slowly varying SA or multipath error, §6.2's translation — and the shift
+        of the along-track position): the innovation is the fix minus the route's point at
+        the fix's epoch, observed as offset + tangent · shift + white noise. The shift moves
+        the hypothesis along its road (and narrows its along-track σ), the normalised
+        innovation is its residual for the road decision (hypotheses beyond
+        ``_FIX_GATE_SIGMAS`` are excluded at once, the others by ``_FIX_EXCLUSION_P``)."""
+        corrected = _corrected(g)
+        bias = g.sigma_m if corrected else max(_FIX_UNCORRECTED_BIAS_M, 4.0 * g.sigma_m)
+        white2 = (_FIX_WHITE_FRACTION * g.sigma_m) ** 2
+        lag = self._lag_m
+        cap = self._start_radius if math.isfinite(self._start_radius) else \
+            self.config.search_radius_m
+        keep: list[tuple[Alternative, float]] = []
+        for a in alts:
+            state = a.fix_state
+            # a change between corrected and uncorrected fixes (a DGPS dropout, its return) is
+            # a new error regime: the offset learnt before says nothing about it
+            if state is None or state[9] != corrected:
+                ox = oy = p01 = p02 = p12 = 0.0
+                p00 = p11 = bias * bias
+            else:
+                ox, oy, p00, p01, p02, p11, p12, _p22, t_last, _c = state
+                dt = max((g.t_ns - t_last) * 1e-9, 0.0)
+                decay = math.exp(-dt / _FIX_BIAS_TIME_S)
+                q = bias * bias * (1.0 - decay * decay)
+                ox, oy = ox * decay, oy * decay
+                p00, p01, p11 = p00 * decay * decay + q, p01 * decay * decay, \
+                    p11 * decay * decay + q
+                p02, p12 = p02 * decay, p12 * decay
+            sig = a.along_sigma if math.isfinite(a.along_sigma) else cap
+            p22 = sig * sig
+            # the profile fits narrow the shift's σ without the filter: keep the cross terms
+            # consistent with it
+            lim = 0.99 * math.sqrt(p22)
+            p02 = max(min(p02, lim * math.sqrt(p00)), -lim * math.sqrt(p00))
+            p12 = max(min(p12, lim * math.sqrt(p11)), -lim * math.sqrt(p11))
+            px, py, h = self._geometry.position(*a.locate(a.s - lag))
+            tx, ty = math.cos(h), math.sin(h)
+            yx, yy = g.x - px - ox, g.y - py - oy
+            # H = [[1, 0, tx], [0, 1, ty]]; HP (2×3) and S = HPHᵀ + R
+            h0 = (p00 + tx * p02, p01 + tx * p12, p02 + tx * p22)
+            h1 = (p01 + ty * p02, p11 + ty * p12, p12 + ty * p22)
+            s00 = h0[0] + tx * h0[2] + white2
+            s01 = h0[1] + ty * h0[2]
+            s11 = h1[1] + ty * h1[2] + white2
+            det = s00 * s11 - s01 * s01
+            if det <= 0.0:
+                keep.append((a, 0.0))
+                continue
+            i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+            d2 = yx * (i00 * yx + i01 * yy) + yy * (i01 * yx + i11 * yy)
+            if d2 > _FIX_GATE_SIGMAS ** 2:
+                continue
+            # K = (HP)ᵀ S⁻¹ (3×2); state += K y; P -= K HP
+            k = [(h0[j] * i00 + h1[j] * i01, h0[j] * i01 + h1[j] * i11) for j in range(3)]
+            dx = [k[j][0] * yx + k[j][1] * yy for j in range(3)]
+            ox, oy = ox + dx[0], oy + dx[1]
+            a.s = min(a.s + dx[2], a.link.end_s)
+            (k0x, k0y), (k1x, k1y), (k2x, k2y) = k
+            p00, p01, p02, p11, p12, p22 = (p00 - (k0x * h0[0] + k0y * h1[0]),
+                                            p01 - (k0x * h0[1] + k0y * h1[1]),
+                                            p02 - (k0x * h0[2] + k0y * h1[2]),
+                                            p11 - (k1x * h0[1] + k1y * h1[1]),
+                                            p12 - (k1x * h0[2] + k1y * h1[2]),
+                                            p22 - (k2x * h0[2] + k2y * h1[2]))
+            a.along_sigma = math.sqrt(max(p22, 1e-4))
+            a.fix_state = (ox, oy, p00, p01, p02, p11, p12, p22, g.t_ns, corrected)
+            a.add_residual(self._s_meas, d2, self.config.window_m)
+            keep.append((a, d2))
+        if not keep:
+            return alts  # no hypothesis fits the fix: it says nothing the gate did not
+        out = [a for a, _d2 in keep]
+        finite = [a.sigma0 for a in out if math.isfinite(a.sigma0)]
+        if not finite:
+            return out
+        best = min(finite)
+        floor = max(best, 1.0)
+        return [a for a in out if a.evidence_m < self.config.min_evidence_m
+                or not math.isfinite(a.sigma0) or (a.sigma0 - best) / floor < _FIX_EXCLUSION_P]
+
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
         current position (then it is certainly near a road)."""
@@ -813,7 +953,7 @@ class OnlineMatcher:
         paths are the same hypothesis from here on; keep the better one."""
         # dead reckoning only there are no coordinate residuals (σ0 = ∞ for all): the
         # profile's σ0 ranks them
-        rank = (lambda a: a.profile_rank) if self.dead_reckoning_only else \
+        rank = (lambda a: (a.profile_rank, a.sigma0)) if self.dead_reckoning_only else \
             (lambda a: a.sigma0)
         best_at: dict[tuple[int, int], Alternative] = {}
         for a in alts:
@@ -923,7 +1063,7 @@ class OnlineMatcher:
                 a.s = (w_p * s_p + w_m * s_m) / (w_p + w_m)
                 a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
             elif not math.isfinite(sig_p) or (
-                    sig_m < sig_p and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
+                    not self._fixes_observed and sig_m < sig_p and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
                 # the fit knows better: re-placed (but a fit that slid to another curve
                 # further off than the dead reckoning can have drifted is no correction)
                 a.s, a.along_sigma = s_m, sig_m
@@ -1185,7 +1325,7 @@ class OnlineMatcher:
         dr_only = self.dead_reckoning_only
         if dr_only:  # no coordinates: the last profile placement, grown since, or the circle
             sigma_along = best.along_sigma if math.isfinite(best.along_sigma) else \
-                cfg.start[2]
+                self._start_radius
             used = "dead_reckoning"
         if method == "coordinates" and self.config.similarity and not dr_only:
             sim = self._similarity_carried(best)
@@ -1281,7 +1421,7 @@ class OnlineMatcher:
         against the drive so far as soon as their routes are long enough."""
         x, y, _h = self._geometry.position(*best.locate(best.s))
         sigma = best.along_sigma if math.isfinite(best.along_sigma) else 0.0
-        radius = min(self.config.start[2] + 3.0 * sigma, _DR_RELOCALISE_MAX_M)
+        radius = min(self._start_radius + 3.0 * sigma, _DR_RELOCALISE_MAX_M)
         fresh = start_alternatives(self.net, x, y, radius, None, self.config.start_step_m,
                                    self.config.start_max_alternatives)
         if not fresh:
@@ -1325,6 +1465,11 @@ class OnlineMatcher:
                     out.append(e)
         return out
 
+
+
+def _corrected(g: GatedFix) -> bool:
+    """A differentially corrected (or RTK) fix: its error is metres, not SA's tens."""
+    return g.fix.quality in (FixQuality.DGPS, FixQuality.RTK_FIXED, FixQuality.RTK_FLOAT)
 
 
 def _compass_deg(heading: float) -> float:
