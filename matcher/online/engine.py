@@ -866,7 +866,8 @@ class OnlineMatcher:
             k = [(h0[j] * i00 + h1[j] * i01, h0[j] * i01 + h1[j] * i11) for j in range(3)]
             dx = [k[j][0] * yx + k[j][1] * yy for j in range(3)]
             ox, oy = ox + dx[0], oy + dx[1]
-            a.s = min(a.s + dx[2], a.link.end_s)
+            # (never before the route's first edge: nothing is known behind it)
+            a.s = max(min(a.s + dx[2], a.link.end_s), a.link_at(-math.inf).start_s)
             (k0x, k0y), (k1x, k1y), (k2x, k2y) = k
             p00, p01, p02, p11, p12, p22 = (p00 - (k0x * h0[0] + k0y * h1[0]),
                                             p01 - (k0x * h0[1] + k0y * h1[1]),
@@ -1063,7 +1064,8 @@ class OnlineMatcher:
                 a.s = (w_p * s_p + w_m * s_m) / (w_p + w_m)
                 a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
             elif not math.isfinite(sig_p) or (
-                    not self._fixes_observed and sig_m < sig_p and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
+                    not self._fixes_observed and sig_m < sig_p
+                    and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
                 # the fit knows better: re-placed (but a fit that slid to another curve
                 # further off than the dead reckoning can have drifted is no correction)
                 a.s, a.along_sigma = s_m, sig_m
@@ -1221,6 +1223,9 @@ class OnlineMatcher:
             heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
             starts = ss[:-1][ok]
             fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), _FINE_STEP_M)
+            if fine.size < 2:
+                alt.route_cache = (alt.s, None, None)
+                return None
             steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
                                     heading.size - 1)]
             fit = uniform_local_cubic(fine[0], _FINE_STEP_M, steps, cfg.half_window_m)
