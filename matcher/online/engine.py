@@ -842,9 +842,13 @@ class OnlineMatcher:
             p22 = sig * sig
             # the profile fits narrow the shift's σ without the filter: keep the cross terms
             # consistent with it
-            lim = 0.99 * math.sqrt(p22)
-            p02 = max(min(p02, lim * math.sqrt(p00)), -lim * math.sqrt(p00))
-            p12 = max(min(p12, lim * math.sqrt(p11)), -lim * math.sqrt(p11))
+            # (and keep the covariance positive through rounding)
+            p00, p11 = max(p00, 1e-4), max(p11, 1e-4)
+            c01 = 0.99 * math.sqrt(p00 * p11)
+            c02, c12 = 0.99 * math.sqrt(p00 * p22), 0.99 * math.sqrt(p11 * p22)
+            p01 = max(min(p01, c01), -c01)
+            p02 = max(min(p02, c02), -c02)
+            p12 = max(min(p12, c12), -c12)
             px, py, h = self._geometry.position(*a.locate(a.s - lag))
             tx, ty = math.cos(h), math.sin(h)
             yx, yy = g.x - px - ox, g.y - py - oy
