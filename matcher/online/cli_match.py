@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from matcher.online.engine import METHODS, EngineConfig
+from matcher.online.engine import FIX_MODES, METHODS, EngineConfig
 from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, write_route
 from matcher.online.pipeline import match_records
 from matcher.online.source import iter_recording, profile_for, recording_span
@@ -47,6 +47,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "matched by its own wheels and gyro against the map, with or "
                              "without GNSS; needed when the recording has no GNSS fixes, "
                              "e.g. --start 48.2095,15.6002,30")
+    parser.add_argument("--fix-mode", choices=FIX_MODES, default="gnss",
+                        help="gnss (default): accepted GNSS fixes drive the matching; dr: the "
+                             "car stays matched by dead reckoning and profiles, each accepted "
+                             "fix one more observation with its slowly varying offset "
+                             "estimated and removed (experimental: measured worse with DGPS "
+                             "and SA, see benchmarks/README.md)")
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 when the output cannot be trusted: the track lies "
                              "outside the map, nothing was matched, most epochs are "
@@ -64,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     net = load_map(args.map)
     profile = profile_for(args.file, args.profile)
     config = EngineConfig(method=args.method, window_m=args.window,
-                          lane_offset_m=args.lane_offset, start=start)
+                          lane_offset_m=args.lane_offset, start=start,
+                          fix_mode=args.fix_mode)
     sinks = []
     if args.output:
         sinks.append(McapSink(args.output, RecordingMetadata(
