@@ -225,41 +225,31 @@ def test_unknown_fix_mode_is_refused(monaco):
 
 
 def test_dgps_as_one_more_observation_of_the_dead_reckoning(monaco, tmp_path):
-    """fix_mode "dr" without a start: the start positions are placed around the first
+    """``--fix-mode dr`` without a start: the start positions are placed around the first
     accepted fix and every later fix is one more observation of each hypothesis. Measured
     on this drive (Monaco, wheels + DGPS, seed 1, 200 s): 76 % decided, 98.8 % of the scored
     epochs on the right road, along-path RMS 1.32 m; the bounds leave room for drift only."""
-    from matcher.online.pipeline import match_records
-    from matcher.online.source import iter_recording, profile_for
     from vehicle.simulator.simulate import simulate, write_mcap
 
     path, net = monaco
     sim = simulate(net, "wheel-dgps", seed=1, duration_s=200.0, map_path=path)
     rec = write_mcap(sim, tmp_path / "drive.mcap")
-    outs = []
-
-    class Collect:
-        def write(self, m):
-            outs.append(m)
-
-        def diagnostic(self, d):
-            pass
-
-        def close(self):
-            pass
-
-    match_records(iter_recording(rec), net, profile_for(rec, None),
-                  EngineConfig(fix_mode="dr"), [Collect()])
-    assert len(outs) >= 150
-    assert all(o.method != "coordinates" for o in outs)  # never handed over to the fixes
-    t = np.array([o.t_ns for o in outs], np.int64)
-    x, y = net.projection.to_xy(np.array([o.lon for o in outs]), np.array([o.lat for o in outs]))
+    out = tmp_path / "m.csv"
+    assert main(["match", str(rec), "--map", str(path), "--fix-mode", "dr", "--csv", str(out),
+                 "--quiet"]) == 0
+    rows = _read_csv(out)
+    assert len(rows) >= 150
+    # never handed over to the fixes: the dead reckoning or a profile placed every output
+    assert all(r["method"] != "coordinates" for r in rows)
+    t = np.array([int(r["t_ns"]) for r in rows], np.int64)
+    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
+                                np.array([float(r["lat"]) for r in rows]))
     truth = _truth(sim, net)
     along, true_way = _along(t, np.column_stack([x, y]), truth)
-    decided = np.array([o.decided for o in outs])
+    decided = np.array([r["decided"] == "1" for r in rows])
     late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
     use = decided & late
-    right = np.array([o.way_id for o in outs])[use] == true_way[use]
+    right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
     a = along[use][np.isfinite(along[use])]
     assert decided.mean() >= 0.7
     assert right.mean() >= 0.97
