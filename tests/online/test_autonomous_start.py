@@ -73,6 +73,21 @@ def _along(t_out, xy_out, truth) -> tuple[np.ndarray, np.ndarray]:
     return along, way[k]
 
 
+def _score(rows, sim, net) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(decided flag of every row; right road and along-path error of the decided rows after
+    the first quarter of the drive) of ``trasse match --csv`` rows against the truth."""
+    t = np.array([int(r["t_ns"]) for r in rows], np.int64)
+    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
+                                np.array([float(r["lat"]) for r in rows]))
+    truth = _truth(sim, net)
+    along, true_way = _along(t, np.column_stack([x, y]), truth)
+    decided = np.array([r["decided"] == "1" for r in rows])
+    late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
+    use = decided & late
+    right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
+    return decided, right, along[use][np.isfinite(along[use])]
+
+
 def _read_csv(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -150,18 +165,9 @@ def test_gyro_wheel_without_gnss_from_a_start_15_m_off(gyro_wheel_drive, monaco,
                  str(out), "--quiet"]) == 0
     rows = _read_csv(out)
     assert len(rows) >= 120  # an epoch every 10 m of the 1.4 km drive, no fix needed
-    t = np.array([int(r["t_ns"]) for r in rows], np.int64)
-    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
-                                np.array([float(r["lat"]) for r in rows]))
-    truth = _truth(sim, net)
-    along, true_way = _along(t, np.column_stack([x, y]), truth)
-    decided = np.array([r["decided"] == "1" for r in rows])
-    late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
-    use = decided & late
+    decided, right, a = _score(rows, sim, net)
     assert decided.mean() >= 0.55
-    right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
     assert right.mean() >= 0.97
-    a = along[use][np.isfinite(along[use])]
     assert np.median(np.abs(a)) <= 1.0
     assert math.sqrt(np.mean(a ** 2)) <= 1.2
     assert "warning" not in capsys.readouterr().err
@@ -241,16 +247,7 @@ def test_dgps_as_one_more_observation_of_the_dead_reckoning(monaco, tmp_path):
     assert len(rows) >= 150
     # never handed over to the fixes: the dead reckoning or a profile placed every output
     assert all(r["method"] != "coordinates" for r in rows)
-    t = np.array([int(r["t_ns"]) for r in rows], np.int64)
-    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
-                                np.array([float(r["lat"]) for r in rows]))
-    truth = _truth(sim, net)
-    along, true_way = _along(t, np.column_stack([x, y]), truth)
-    decided = np.array([r["decided"] == "1" for r in rows])
-    late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
-    use = decided & late
-    right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
-    a = along[use][np.isfinite(along[use])]
+    decided, right, a = _score(rows, sim, net)
     assert decided.mean() >= 0.7
     assert right.mean() >= 0.97
     assert math.sqrt(np.mean(a ** 2)) <= 2.0
