@@ -7,14 +7,17 @@ import sys
 from pathlib import Path
 
 from matcher.online.engine import FIX_MODES, METHODS, EngineConfig
-from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, write_route
-from matcher.online.pipeline import match_records
+from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
+from matcher.online.pipeline import MatchSummary, match_records
 from matcher.online.source import iter_recording, profile_for, recording_span
 from matcher.online.start import parse_start
-from matcher.online.verdict import require_gnss_or_start
+from matcher.online.verdict import NO_START_MESSAGE, require_gnss_or_start
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.recording import RecordingMetadata
+from vehicle.safe_output import check_distinct, check_output
+
+Sink = McapSink | CsvSink | GeoJsonSink | RouteFile
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +60,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="exit 1 when the output cannot be trusted: the track lies "
                              "outside the map, nothing was matched, most epochs are "
                              "undecided, or the start does not fit the drive")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing -o recording, or an MCAP recording where "
+                             "--csv/--geojson/--route-out point (outputs are never an input)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -65,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.file.is_file():
         raise TrasseError(f"{args.file}: no such file")
+    inputs = [p for p in (args.file, args.map, args.profile) if p is not None]
+    _check_outputs(args, inputs)  # refused before the map loads, not after the run
     start = parse_start(args.start) if args.start is not None else None
     require_gnss_or_start(args.file, start)
     net = load_map(args.map)
@@ -72,15 +80,74 @@ def run(args: argparse.Namespace) -> int:
     config = EngineConfig(method=args.method, window_m=args.window,
                           lane_offset_m=args.lane_offset, start=start,
                           fix_mode=args.fix_mode)
-    sinks = []
-    if args.output:
-        sinks.append(McapSink(args.output, RecordingMetadata(
-            source="matcher", extra={"input": str(args.file), "map": str(args.map),
-                                     "method": args.method})))
-    if args.csv:
-        sinks.append(CsvSink(args.csv))
-    if args.geojson:
-        sinks.append(GeoJsonSink(args.geojson))
+    sinks = _open_sinks(args, inputs)
+    try:
+        summary, report = _match(args, net, profile, config, sinks)
+        for sink in sinks:
+            if isinstance(sink, RouteFile):
+                sink.set_route(summary.route)
+            sink.finish()
+    except BaseException as exc:  # a failed or interrupted run: earlier outputs stay as they were
+        raise _abort(sinks, exc) from None
+    for sink in sinks:  # only now does any output appear or replace an earlier one
+        sink.commit()
+    speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
+    print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
+          f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
+          f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
+          f"{speed:.0f}x real time", file=sys.stderr)
+    for warning in summary.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if any(f.damaged for f in report.files):
+        print(f"warning: {report.summary()}", file=sys.stderr)
+        return 1
+    return 1 if args.strict and summary.warnings else 0
+
+
+def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
+    """No output is the recording, the map or the profile, and no two outputs are one file."""
+    named = [(flag, path) for flag, path in (("-o", args.output), ("--csv", args.csv),
+                                             ("--geojson", args.geojson),
+                                             ("--route-out", args.route_out)) if path]
+    check_distinct(named)
+    for flag, path in named:
+        check_output(path, inputs=inputs, replace=flag != "-o" or args.force,
+                     replace_recordings=args.force, what=f"{flag} output")
+
+
+def _open_sinks(args: argparse.Namespace, inputs: list[Path]) -> list[Sink]:
+    """Every requested output, each under its temporary name until :meth:`commit`."""
+    sinks: list[Sink] = []
+    try:
+        if args.output:
+            sinks.append(McapSink(args.output, RecordingMetadata(
+                source="matcher", extra={"input": str(args.file), "map": str(args.map),
+                                         "method": args.method}),
+                inputs=inputs, replace=args.force))
+        for path, sink in ((args.csv, CsvSink), (args.geojson, GeoJsonSink),
+                           (args.route_out, RouteFile)):
+            if path:
+                sinks.append(sink(path, inputs=inputs, replace_recordings=args.force))
+    except BaseException as exc:
+        raise _abort(sinks, exc) from None
+    return sinks
+
+
+def _abort(sinks: list[Sink], exc: BaseException) -> BaseException:
+    """Drop every unfinished output; ``exc`` as the user should see it: a failed write named
+    after the output(s) it may have been (a full disk does not say which file it stopped)."""
+    claims = [(sink, mine) for sink in sinks if (mine := sink.abort(exc)) is not exc]
+    if len(claims) == 1:
+        return claims[0][1]
+    if claims and isinstance(exc, OSError):
+        return TrasseError(f"cannot write {', '.join(str(s.path) for s, _ in claims)}: "
+                           f"{exc.strerror or exc}; no earlier output was changed")
+    return exc
+
+
+def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
+           sinks: list) -> tuple[MatchSummary, ReplayReport]:
+    """Run the engine over the recording into the sinks, with progress on stderr."""
     span = recording_span(args.file)
     progress = None
     if not args.quiet and span is not None:
@@ -93,26 +160,18 @@ def run(args: argparse.Namespace) -> int:
 
     report = ReplayReport()
     try:
-        summary = match_records(iter_recording(args.file, report), net, profile, config, sinks,
-                                progress)
+        try:
+            summary = match_records(iter_recording(args.file, report), net, profile, config,
+                                    sinks, progress)
+        except TrasseError as exc:
+            if str(exc) != NO_START_MESSAGE:
+                raise
+            damage = f" ({report.summary()})" if any(f.damaged for f in report.files) else ""
+            raise TrasseError(f"{args.file}: {exc}{damage}") from None
         for diag in report.diagnostics(span[1] if span is not None else 0):
             for sink in sinks:  # the outputs keep the account of what was skipped
                 sink.diagnostic(diag)
     finally:
-        for sink in sinks:
-            sink.close()
-    if progress is not None:
-        print("", file=sys.stderr)
-    if args.route_out:
-        write_route(args.route_out, summary.route)
-    speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
-    print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
-          f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
-          f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
-          f"{speed:.0f}x real time", file=sys.stderr)
-    for warning in summary.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
-    if any(f.damaged for f in report.files):
-        print(f"warning: {report.summary()}", file=sys.stderr)
-        return 1
-    return 1 if args.strict and summary.warnings else 0
+        if progress is not None:
+            print("", file=sys.stderr)
+    return summary, report
