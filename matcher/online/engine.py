@@ -40,7 +40,11 @@ the car's own sensors give no absolute heading), and epochs come every ``dr_epoc
 travel with no fix at all. Until a fix is accepted (:attr:`OnlineMatcher.dead_reckoning_only`)
 the hypotheses are told apart by the turn test and each one's own profile fit, which also
 places it along its road (a one-dimensional Kalman update of the dead-reckoned arclength);
-the first accepted fix hands over to the GNSS-aided matching above.
+the first accepted fix hands over to the GNSS-aided matching above. With ``fix_mode`` "dr"
+it does not: the hypotheses (from the start, or placed around the first accepted fix) stay
+carried by dead reckoning and profiles, and each accepted fix is one more observation of each
+(:meth:`OnlineMatcher._fix_update`: its translation offset against the route, §6.2, estimated
+and removed; an along-track update; a residual for the road decision).
 """
 
 from __future__ import annotations
