@@ -145,6 +145,7 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
             online_rows.append(row)
             if ser and config == "city":
                 evd[f"online engine ({config})"] = ser
+                series.setdefault("map", {**ser["map"], "title": f"{spec.label}, {config}"})
             _log(f"online {spec.label} {config}: {row.get('epochs')} epochs, correct road "
                  f"{row.get('correct_road_rate')}")
     series["error_vs_distance"] = evd

@@ -13,7 +13,9 @@ Figures (PNG, next to ``report.md``):
   with the 30 % / 50 % exclusion thresholds (§8.4.3);
 - ``sweep_gyro_bias.png`` / ``sweep_wheel_scale.png``: true along-track error vs sensor error
   (like chapter 7, figs. 7-8 to 7-15);
-- ``kubicka_accuracy.png``: route accuracy per Kubicka track, trasse and peers.
+- ``kubicka_accuracy.png``: route accuracy per Kubicka track, trasse and peers;
+- ``map_drive.png``: one drive on its OSM roads: raw fixes, truth, matched positions, with the
+  wrong-road epochs marked.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ __all__ = ["FIGURES", "markdown_table", "write_report"]
 
 FIGURES = ("profiles_heading.png", "profiles_curvature.png", "error_vs_distance.png",
            "p_vs_distance.png", "sweep_gyro_bias.png", "sweep_wheel_scale.png",
-           "kubicka_accuracy.png")
+           "kubicka_accuracy.png", "map_drive.png")
 
 
 def _fmt(v: Any, digits: int = 2) -> str:
@@ -84,6 +86,21 @@ def _empty(path: Path, title: str, why: str) -> None:
     _save(fig, path)
 
 
+def _symlog_metres(ax, linthresh: float = 5.0) -> None:
+    """A symmetric-log axis labelled in plain metres (…, −100, −10, 0, 10, 100, …): matplotlib's
+    default labels the linear part's edge as "10⁰" beside "0", which reads as nonsense."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+
+    ax.set_yscale("symlog", linthresh=linthresh)
+    lo, hi = ax.get_ylim()
+    top = max(abs(lo), abs(hi), linthresh * 2)
+    decades = [10.0 ** k for k in range(1, math.ceil(math.log10(top)) + 1)]
+    ticks = sorted({0.0, *decades, *(-v for v in decades)})
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+
+
 def _plot_profiles(series: dict[str, Any], out: Path) -> None:
     prof = series.get("profiles") or {}
     for kind, unit, scale in (("heading", "heading [°]", 180 / math.pi),
@@ -132,7 +149,7 @@ def _plot_error_vs_distance(series: dict[str, Any], out: Path) -> None:
     axes[1].set_ylabel("along [m]\n(online)")
     axes[2].set_ylabel("cross [m]\n(online)")
     for ax in axes[1:]:
-        ax.set_yscale("symlog", linthresh=5.0)
+        _symlog_metres(ax)
     axes[2].set_xlabel("true distance driven [m]")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -149,20 +166,26 @@ def _plot_p_vs_distance(series: dict[str, Any], out: Path) -> None:
         _empty(path, "p vs distance after a junction", "no junction case in this run")
         return
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    unfittable_label = "wrong branch not fittable (no value)"
     for k, (label, d) in enumerate(curves.items()):
+        dist = np.asarray(d["distance_m"], float)
         p = np.asarray(d["p"], float) * 100
-        p = np.where(np.isposinf(p), 295.0, p)  # wrong branch not fittable: top of the axis
-        ax.plot(d["distance_m"], p, lw=1.0, color=f"C{k % 10}",
-                ls="-" if k < 10 else "--", label=label)
+        none = np.isposinf(p)
+        color, ls = f"C{k % 10}", "-" if k < 10 else "--"
+        ax.plot(dist, np.where(none, np.nan, p), lw=1.0, color=color, ls=ls, label=label)
+        if none.any():  # not a value: marked on the top edge, outside the data
+            ax.plot(dist[none], np.full(int(none.sum()), 1.0), "x", ms=4, color=color,
+                    transform=ax.get_xaxis_transform(), clip_on=False, label=unfittable_label)
+            unfittable_label = "_nolegend_"
     ax.axhline(30, color="k", lw=0.8, ls="--", label="30 % (coordinate methods)")
     ax.axhline(50, color="k", lw=0.8, ls=":", label="50 % (heading image)")
-    ax.set_ylim(-5, 300)
+    ax.set_ylim(bottom=-5)
     ax.set_xlabel("distance after the junction [m]")
-    ax.set_ylabel("p of the wrong branch [%] (295 = not fittable)")
+    ax.set_ylabel("p of the wrong branch [%]")
     ax.set_title("relative accuracy p = (σ_wrong − σ_right)/σ_right after a junction (§8.4.3)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     _save(fig, path)
 
 
@@ -175,11 +198,18 @@ def _plot_sweep(results: dict[str, Any], key: str, xlabel: str, out: Path) -> No
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 4))
     methods = list(dict.fromkeys(r["method"] for r in rows))
+    drawn: dict[tuple, str] = {}
     for k, m in enumerate(methods):
         mine = [r for r in rows if r["method"] == m]
         x = [r["value"] for r in mine]
         y = [abs(r["true_error_m"]) if r["true_error_m"] is not None else np.nan for r in mine]
-        ax.semilogy(x, np.maximum(y, 1e-3), marker="o", color=f"C{k}", label=m)
+        key = tuple(np.round(np.maximum(y, 1e-3), 6))
+        label = m if key not in drawn else f"{m} (same values as {drawn[key]})"
+        drawn.setdefault(key, m)
+        # distinct markers, dashes and a hollow face so lines with the same values stay visible
+        ax.semilogy(x, np.maximum(y, 1e-3), marker="osD^v"[k % 5], ms=9 - 2 * (k % 4),
+                    mfc="none", ls=("-", "--", ":", "-.")[k % 4], lw=2.2 - 0.4 * (k % 4),
+                    color=f"C{k}", label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("|true along-track error| [m]")
     ax.set_title(f"sensitivity to {xlabel} (cf. chapter 7)")
@@ -210,6 +240,49 @@ def _plot_kubicka(results: dict[str, Any], out: Path) -> None:
     ax.set_ylabel("route accuracy 1 − (d₊+d₋)/d₀")
     ax.set_xlabel("Kubicka track")
     ax.legend(fontsize=8, loc="lower left")
+    _save(fig, path)
+
+
+def _plot_map(series: dict[str, Any], out: Path) -> None:
+    """The drive on its roads: the OSM network drawn from the map itself (no tile server), the
+    raw fixes, the truth, and the matched positions with the wrong-road epochs marked."""
+    path = out / "map_drive.png"
+    m = series.get("map")
+    if not m:
+        _empty(path, "map of a drive", "no online drive in this run")
+        return
+    from matplotlib.collections import LineCollection
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 9))
+    ax.add_collection(LineCollection(m["roads"], colors="0.75", linewidths=1.2, zorder=1,
+                                     label="roads (OpenStreetMap)"))
+    fix = np.asarray(m["fix_xy"])
+    if fix.size:
+        ax.plot(fix[:, 0], fix[:, 1], ".", ms=2.5, color="C1", alpha=0.6, zorder=2,
+                label="raw GNSS fixes")
+    truth = np.asarray(m["truth_xy"])
+    ax.plot(truth[:, 0], truth[:, 1], "-", lw=1.0, color="k", zorder=3, label="truth")
+    xy = np.asarray(m["matched_xy"])
+    right = np.asarray(m["right_way"], bool)
+    decided = np.asarray(m["decided"], bool)
+    for mask, style, label in ((right & decided, dict(color="C0", ms=3), "matched, right road"),
+                               (right & ~decided, dict(color="C9", ms=3),
+                                "matched, right road, undecided"),
+                               (~right, dict(color="C3", ms=6, marker="x"),
+                                "matched, WRONG road")):
+        if mask.any():
+            ax.plot(xy[mask, 0], xy[mask, 1], ls="none", marker=style.pop("marker", "o"),
+                    zorder=4, label=f"{label} ({int(mask.sum())})", **style)
+    pad = 50.0
+    ax.set_xlim(np.nanmin(truth[:, 0]) - pad, np.nanmax(truth[:, 0]) + pad)
+    ax.set_ylim(np.nanmin(truth[:, 1]) - pad, np.nanmax(truth[:, 1]) + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title(f"{m.get('title', 'drive')}: matched vs true vs raw on the roads", fontsize=10)
+    ax.legend(fontsize=8, loc="best", framealpha=0.9)
+    ax.grid(alpha=0.2)
     _save(fig, path)
 
 
@@ -403,6 +476,7 @@ def write_report(results: dict[str, Any], series: dict[str, Any], out_dir: str |
     _plot_sweep(results, "gyro_bias", "gyro bias [°/s]", out)
     _plot_sweep(results, "wheel_scale", "wheel scale error [%]", out)
     _plot_kubicka(results, out)
+    _plot_map(series, out)
     meta = results.get("meta") or {}
     lines = ["# trasse evaluation report", "",
              f"Created {meta.get('created_utc', '?')} by `{meta.get('command', 'trasse eval')}` "

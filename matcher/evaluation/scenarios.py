@@ -558,8 +558,29 @@ def online_run(spec: DriveSpec, config: str, method: str = "auto"
                 else None,
                 "methods_used": sorted({m.method for m in out})})
     series = {"s_m": err.s_true_m, "along_m": path.along_m, "cross_m": path.cross_m,
-              "sigma_m": sigma}
+              "sigma_m": sigma,
+              "map": drive_map(d, np.array([m.lat for m in out]), np.array([m.lon for m in out]),
+                               right_way, decided)}
     return row, series
+
+
+def drive_map(d, lat: NDArray[np.float64], lon: NDArray[np.float64], right_way: NDArray[np.bool_],
+              decided: NDArray[np.bool_], margin_m: float = 150.0) -> dict[str, object]:
+    """What the report's map figure draws, in the map's metric plane: the roads near the drive
+    (every edge with a geometry point within ``margin_m`` of the true track's bounding box),
+    the truth, the raw fixes and the matched positions with their right-road flags."""
+    net = d.net
+    mx, my = (np.asarray(v, float) for v in net.projection.to_xy(lon, lat))
+    x0, x1 = np.nanmin(d.truth_x) - margin_m, np.nanmax(d.truth_x) + margin_m
+    y0, y1 = np.nanmin(d.truth_y) - margin_m, np.nanmax(d.truth_y) + margin_m
+    g = net.geometry_xy
+    near = (g[:, 0] >= x0) & (g[:, 0] <= x1) & (g[:, 1] >= y0) & (g[:, 1] <= y1)
+    edges = np.unique(np.searchsorted(net.geometry_start, np.flatnonzero(near), side="right") - 1)
+    return {"roads": [net.edge_geometry(int(e)) for e in edges],
+            "truth_xy": np.column_stack([d.truth_x, d.truth_y]),
+            "fix_xy": np.column_stack([d.fix_x, d.fix_y]),
+            "matched_xy": np.column_stack([mx, my]),
+            "right_way": np.asarray(right_way, bool), "decided": np.asarray(decided, bool)}
 
 
 # keep the coordinate step visible for the report's description

@@ -80,3 +80,41 @@ def test_trasse_eval_quick_on_the_bundled_town(tmp_path: Path, capsys) -> None:
     assert len(results["findings"]) == 9
     assert "real-data sections skipped" in " ".join(results["meta"]["notes"])
     assert "report:" in capsys.readouterr().out
+
+
+def test_symlog_axes_read_in_plain_metres() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from matcher.evaluation.report import _symlog_metres
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1, 2, 3], [-300.0, -2.0, 3.0, 250.0])
+    _symlog_metres(ax)
+    fig.canvas.draw()
+    labels = [t.get_text() for t in ax.get_yticklabels()]
+    plt.close(fig)
+    assert "0" in labels and "100" in labels and "-100" in labels and "10" in labels
+    assert not any("10^" in t or "{" in t or "⁰" in t for t in labels), labels
+
+
+def test_map_figure_of_a_real_online_drive(tmp_path: Path) -> None:
+    from matcher.evaluation.scenarios import DriveSpec, online_run
+    from vehicle.town import write_town
+
+    town = tmp_path / "town.osm"
+    write_town(town)
+    row, ser = online_run(DriveSpec(town, None, 2, 90.0), "city")
+    m = ser["map"]
+    assert len(m["roads"]) > 10 and m["matched_xy"].shape == (row["epochs"], 2)
+    assert m["right_way"].shape == m["decided"].shape == (row["epochs"],)
+    # the matched positions lie on the drawn roads' area, next to the truth
+    gap = np.hypot(*(m["matched_xy"][:, None, :] - m["truth_xy"][None, ::10, :]).T).min(axis=0)
+    assert np.median(gap) < 15.0
+    files = write_report({"meta": {}}, {"map": m}, tmp_path / "report")
+    drawn = next(f for f in files if f.name == "map_drive.png")
+    assert drawn.stat().st_size > 20_000  # roads, truth and matches drawn, not the empty panel
+    empty = write_report({"meta": {}}, {}, tmp_path / "empty")
+    assert next(f for f in empty if f.name == "map_drive.png").stat().st_size < 20_000
