@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "import": ("replay.cli_import", "convert another tool's log into a trasse MCAP recording"),
     "export": ("replay.cli_export", "write a recording as candump, ASC, BLF, GPX or GeoJSON"),
     "match": ("matcher.online.cli_match", "match a recording to the road network (offline; same engine as online)"),
+    "batch": ("fleet.cli_batch", "match many recordings on a Dask cluster (local or remote) into one Parquet dataset"),
     "timeref": ("matcher.online.cli_timeref", "estimate clock offset and scale between a recording's streams"),
     "daemon": ("logger.daemon.cli_daemon", "run the logger (and optionally the matcher) unattended as a service"),
     "status": ("logger.daemon.cli_status", "ask the running daemon what it is doing"),

@@ -67,11 +67,16 @@ def check_output(
     return out
 
 
-def _default_mode() -> int:
-    """The mode a plain ``open()`` would give a new file under the current umask."""
+def _umask() -> int:
+    """The current umask (reading it means setting it: put straight back)."""
     mask = os.umask(0)
     os.umask(mask)
-    return 0o666 & ~mask
+    return mask
+
+
+def _default_mode() -> int:
+    """The mode a plain ``open()`` would give a new file under the current umask."""
+    return 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
@@ -129,3 +134,56 @@ def atomic_open(
     with atomic_path(output, inputs=inputs, replace=replace, what=what, flag=flag,
                      mode=mode) as tmp, open(tmp, file_mode, **open_kwargs) as handle:
         yield handle
+
+
+@contextlib.contextmanager
+def atomic_dir(
+    output: PathLike,
+    *,
+    replace: bool = True,
+    what: str = "output",
+    flag: str = "--force",
+) -> Iterator[Path]:
+    """Yield a temporary directory beside ``output``; rename it onto ``output`` only on success.
+
+    For outputs that are a folder of files (a Parquet partition): readers see the whole folder
+    or none of it. The temporary name starts with a dot, which dataset readers (pyarrow,
+    DuckDB's hive globbing of ``*.parquet``) skip. An existing ``output`` (when ``replace``) is
+    moved aside first and removed after the new one is in place; if that swap fails the old
+    one is put back. On any exception the temporary directory is removed, ``output`` untouched.
+    """
+    import shutil
+
+    out = Path(output)
+    if not replace and (out.exists() or out.is_symlink()):
+        raise UsageError(f"{out}: the {what} exists; pass {flag} to replace it")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
+    except OSError as exc:
+        raise TrasseError(f"{out}: cannot write the {what}: {exc.strerror or exc}") from None
+    try:
+        yield tmp
+        for child in tmp.iterdir():  # the data is on disk before the name points at it
+            if child.is_file():
+                with open(child, "rb") as done:
+                    os.fsync(done.fileno())
+        os.chmod(tmp, 0o777 & ~_umask())
+        aside = None
+        if out.exists() or out.is_symlink():
+            if not replace:
+                raise UsageError(f"{out}: the {what} appeared while writing; pass {flag} to "
+                                 "replace it")
+            aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+            os.replace(out, aside / out.name)
+        try:
+            os.replace(tmp, out)
+        except BaseException:
+            if aside is not None:
+                os.replace(aside / out.name, out)
+            raise
+        if aside is not None:
+            shutil.rmtree(aside, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

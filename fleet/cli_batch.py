@@ -1,0 +1,163 @@
+"""``trasse batch match``: match many recordings on a Dask cluster into one Parquet dataset.
+
+Imports nothing heavy at ``--help`` time: Dask and pyarrow are optional (``trasse[fleet]``),
+and without them the command says how to install them (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from matcher.online.settings import add_engine_arguments, engine_config_from_args
+from vehicle.errors import UsageError
+
+_EPILOG = """\
+examples:
+  trasse batch match fleet/ --map krems.osm.pbf --out results/
+        every *.mcap under fleet/ (names: paths below fleet/), one worker per core
+  trasse batch match 'fleet/2026-05-*/*.mcap' --map krems.osm.pbf --out results/ --workers 2
+  trasse batch match fleet/ --map krems.osm.pbf --out results/ --resume
+        go on after an interruption: drives already complete are skipped
+  dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
+  trasse batch match /shared/fleet --map /shared/map.osm.pbf --out /shared/results \\
+        --scheduler tcp://10.0.0.5:8786 --json
+        a cluster started apart (also dask-jobqueue, dask-kubernetes): the workers need
+        trasse[fleet] and the same paths (a shared file system)
+
+outputs:
+  DIR/positions/drive=NAME/part-0.parquet   matched positions: the columns of
+        `trasse match --csv` at full precision, plus edge_id and heading_deg
+  DIR/drives.parquet   one row per input: drive, path, status (ok/error), error, epochs,
+        decided_fraction, duration_s, distance_m, match_s, trasse_version
+
+reading them:
+  duckdb -c "SELECT drive, count(*) FROM read_parquet('results/positions/*/*.parquet',
+        hive_partitioning = true) GROUP BY drive"
+  python -c "import pandas as pd; print(pd.read_parquet('results/drives.parquet'))"
+
+exit status: 0 every drive matched, 1 some failed (the others are written), 2 bad usage.
+"""
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="batch_command", metavar="ACTION")
+    match = sub.add_parser(
+        "match", help="match every recording to the road network, one Dask task per drive",
+        description="Match many recordings with the engine of `trasse match` (same settings, "
+                    "same positions), one Dask task per drive, on a local or a remote cluster.",
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
+    match.add_argument("inputs", nargs="+", metavar="INPUT",
+                       help="recordings: files, folders (searched for *.mcap below them) or "
+                            "globs; a drive is named by its path below the folder given")
+    match.add_argument("--map", required=True, type=Path, metavar="MAP",
+                       help="road map: .osm, .osm.gz, .osm.pbf or a Kubicka folder (loaded "
+                            "once per worker)")
+    match.add_argument("--out", required=True, type=Path, metavar="DIR",
+                       help="output folder: DIR/positions/ and DIR/drives.parquet")
+    where = match.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="worker processes of the local cluster (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="use a running Dask cluster: tcp://host:8786, or a scheduler file")
+    match.add_argument("--resume", action="store_true",
+                       help="skip drives whose output is complete (same recording, map, "
+                            "profile and settings); match the rest")
+    match.add_argument("--profile", type=Path, default=None, metavar="TOML",
+                       help="vehicle profile for the CAN mapping (default: the copy stored "
+                            "in each recording; none = GNSS only)")
+    add_engine_arguments(match)
+    match.add_argument("--json", action="store_true",
+                       help="print the summary as JSON on stdout")
+    match.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress bar and no summary lines on stderr")
+    parser.set_defaults(_batch_parser=parser)
+
+
+class _Bar:
+    """tqdm on stderr: drives done of the total, failures, and the rate."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.failed = 0
+        self._bar = tqdm(total=total, unit="drive", desc="matching", file=sys.stderr,
+                         disable=not enabled, dynamic_ncols=True, smoothing=0.1)
+        self._bar.set_postfix(failed=0)
+
+    def update(self, row: dict[str, Any]) -> None:
+        if row["status"] != "ok":
+            self.failed += 1
+            self._bar.set_postfix(failed=self.failed, refresh=False)
+        self._bar.update(1)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    if getattr(args, "batch_command", None) is None:
+        args._batch_parser.print_help(sys.stderr)
+        return 2
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be at least 1")
+    from fleet.cluster import require_fleet
+
+    require_fleet()
+    from fleet import batch
+    from fleet.cluster import connect
+    from fleet.inputs import expand_inputs
+
+    jobs = expand_inputs(args.inputs)
+    positions = batch.check_out_dir(args.out, jobs, args.inputs)
+    plan = batch.make_plan(args.map, args.profile, engine_config_from_args(args), positions)
+    skipped: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
+    if args.resume:
+        _todo, skipped, notes = batch.plan_resume(jobs, positions, plan)
+    show = not args.quiet and sys.stderr.isatty()
+    if not args.quiet:
+        where = args.scheduler or (f"a local cluster of {args.workers} workers" if args.workers
+                                   else "a local cluster, one worker per core")
+        print(f"batch: {len(jobs)} drives, {len(skipped)} complete earlier; matching "
+              f"{len(jobs) - len(skipped)} on {where}", file=sys.stderr)
+    try:
+        if len(skipped) < len(jobs):
+            with connect(args.scheduler, args.workers) as client:
+                summary = batch.run_batch(jobs, plan, client, skipped=skipped,
+                                          progress=lambda n: _Bar(n, show))
+        else:
+            summary = batch.run_batch(jobs, plan, None, skipped=skipped)
+    except KeyboardInterrupt:
+        print(f"batch: interrupted; the drives finished so far are in {positions}: rerun "
+              "with --resume to go on", file=sys.stderr)
+        raise
+    summary.notes = notes
+    summary.scheduler = args.scheduler or "local"
+    summary.other_partitions = batch.count_other_partitions(positions, jobs)
+    table = batch.write_table(summary, jobs)
+    if args.json:
+        print(json.dumps(summary.as_dict(), indent=2))
+    if not args.quiet:
+        _report(summary, table)
+    return 1 if summary.failed else 0
+
+
+def _report(summary: Any, table: Path) -> None:
+    """The human summary on stderr: counts, rate, where the outputs are, each failure."""
+    d = summary.as_dict()
+    rate = f", {d['drives_per_min']:.1f} drives/min" if d["drives_per_min"] else ""
+    print(f"batch: {d['drives']} drives: {d['ok']} ok, {d['error']} failed, {d['skipped']} "
+          f"skipped as complete; {d['matched']} matched in {d['wall_s']:.1f} s{rate} on "
+          f"{d['workers']} workers (map loaded {d['map_loads']} times)", file=sys.stderr)
+    print(f"batch: wrote {table} and {d['positions']}/", file=sys.stderr)
+    for note in d["notes"]:
+        print(f"batch: note: {note}", file=sys.stderr)
+    if d["other_partitions"]:
+        print(f"batch: note: {d['other_partitions']} partitions in {d['positions']} belong to "
+              "drives that are not inputs of this run; left as they are", file=sys.stderr)
+    for err in d["errors"]:
+        print(f"batch: failed: {err['drive']}: {err['error']}", file=sys.stderr)
