@@ -24,7 +24,6 @@ T = TypeVar("T")
 
 FLEET_INSTALL_HINT = ("pip install 'trasse[fleet]' (or ./dev in a checkout, which installs "
                       "it into .venv)")
-_CONNECT_TIMEOUT_S = 15
 _WORKER_WAIT_S = 60
 
 
@@ -72,7 +71,12 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
         finally:
             cluster.close()
         return
-    kwargs: dict[str, Any] = {"timeout": _CONNECT_TIMEOUT_S}
+    import dask
+
+    # Dask's own connect timeout (distributed.comm.timeouts.connect, DASK_DISTRIBUTED__COMM__
+    # TIMEOUTS__CONNECT in the environment): the client keeps retrying until it runs out
+    timeout = dask.config.get("distributed.comm.timeouts.connect")
+    kwargs: dict[str, Any] = {"timeout": timeout}
     if Path(scheduler).is_file():
         kwargs["scheduler_file"] = scheduler
     else:
@@ -81,7 +85,7 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
         client = Client(**kwargs)
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler "
-                         f"within {_CONNECT_TIMEOUT_S} s ({type(exc).__name__}: {exc})") from None
+                         f"within {timeout} ({type(exc).__name__}: {exc})") from None
     try:
         try:
             client.wait_for_workers(1, timeout=_WORKER_WAIT_S)
