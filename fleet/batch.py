@@ -50,7 +50,8 @@ class BatchSummary:
     rows: list[dict[str, Any]]
     matched: int = 0
     skipped: int = 0
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # from the first task to the last result, preparation included
+    prepare_s: float = 0.0  # of which: every worker loading the map and checking the paths
     workers: int = 0
     map_loads: int = 0
     worker_processes: int = 0
@@ -81,7 +82,8 @@ class BatchSummary:
             "epochs": sum(r["epochs"] or 0 for r in ok_rows),
             "duration_s": sum(r["duration_s"] or 0.0 for r in ok_rows),
             "distance_m": sum(r["distance_m"] or 0.0 for r in ok_rows),
-            "wall_s": self.wall_s, "drives_per_min": self.drives_per_min,
+            "wall_s": self.wall_s, "prepare_s": self.prepare_s,
+            "drives_per_min": self.drives_per_min,
             "scheduler": self.scheduler, "workers": self.workers,
             "worker_processes": self.worker_processes, "map_loads": self.map_loads,
             "other_partitions": self.other_partitions,
@@ -196,6 +198,7 @@ def run_batch(jobs: Sequence[DriveJob], plan: MatchPlan, client: Any, *,
                               "file system)")
         for info in prepared.values():
             pids[info["pid"]] = info["map_loads"]
+        summary.prepare_s = time.perf_counter() - start
         bar = progress(len(todo)) if progress is not None else None
         try:
             for job, outcome, exc in run_tasks(client, task, todo,

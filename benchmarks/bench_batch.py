@@ -1,0 +1,223 @@
+"""Fleet batch throughput: `trasse batch match` at 1 and 2 workers against a plain
+`trasse match` loop over the same drives, in the same run.
+
+Run: ``.venv/bin/python benchmarks/bench_batch.py`` (or ``./dev bench batch``). Simulates
+``--drives`` ``city`` drives of ``--duration`` seconds (seeds 1…N) on
+``../shared/data/osm/krems.osm.gz`` (the synthetic town when the shared data is absent), then
+times, each as the separate process a user would start:
+
+- ``loop``: ``trasse match DRIVE --map MAP --csv …`` once per drive (a shell loop: one
+  interpreter start and one map load per drive);
+- ``core``: the same matching core in this process, map loaded once, drives one after another
+  (:func:`matcher.online.pipeline.match_records` into the CSV sink): what one drive costs
+  with no overhead at all;
+- ``batch N``: ``trasse batch match FOLDER --workers N --json`` for N = 1, 2: the command's wall
+  time (cluster start and stop included) and the batch's own (``wall_s``: from the first task
+  to the last result).
+
+Each batch runs ``--repeat`` times, alternating 1 and 2 workers; the fastest counts. Reports
+drives per minute (the drives' own time, after the workers loaded the map; that and the
+command's whole time are shown beside it), the scaling efficiency from 1 to 2 workers
+(rate₂ / 2·rate₁), the per-drive overhead of the batch over the core at 1 worker, the matching
+cost per drive-hour, and a scale-on-paper estimate for 10,000 one-hour drives. Every batch's
+positions are checked against the loop's CSV (same rows), so a fast wrong answer cannot pass.
+On this 2-core machine shared with other sessions expect noise; 2 workers cannot scale past
+the cores actually free.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+KREMS = REPO.parent / "shared" / "data" / "osm" / "krems.osm.gz"
+HOUR_S = 3600.0
+PAPER_DRIVES = 10_000
+PAPER_WORKERS = (2, 32, 128, 512)
+
+
+def _trasse(*args: str) -> tuple[float, subprocess.CompletedProcess[str]]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "trasse", *args], capture_output=True,
+                          text=True, env=env, cwd=REPO)
+    return time.perf_counter() - start, done
+
+
+def _make_drives(folder: Path, map_path: Path, n: int, duration: float) -> list[Path]:
+    from matcher.roadmap import load_map
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    net = load_map(map_path)
+    paths = []
+    for seed in range(1, n + 1):
+        path = folder / f"drive{seed:03d}.mcap"
+        write_mcap(simulate(net, "city", seed=seed, duration_s=duration, map_path=map_path),
+                   path)
+        paths.append(path)
+    return paths
+
+
+def _core_loop(paths: list[Path], map_path: Path, out: Path) -> tuple[float, float]:
+    """(seconds for all drives, recorded drive seconds) with the map loaded once."""
+    from matcher.online.engine import EngineConfig
+    from matcher.online.outputs import CsvSink
+    from matcher.online.pipeline import match_records
+    from matcher.online.source import iter_recording, profile_for
+    from matcher.roadmap import load_map
+    from replay.reader import ReplayReport
+
+    net = load_map(map_path)
+    span = 0.0
+    start = time.perf_counter()
+    for path in paths:
+        sink = CsvSink(out / f"{path.stem}.core.csv")
+        try:
+            summary = match_records(iter_recording(path, ReplayReport()), net,
+                                    profile_for(path, None), EngineConfig(), [sink])
+        finally:
+            sink.close()
+        span += summary.span_s
+    return time.perf_counter() - start, span
+
+
+def _check_same(out: Path, csv_dir: Path, paths: list[Path]) -> None:
+    """Every batch drive has the loop's rows (compared as the CSV writer formats them)."""
+    sys.path.insert(0, str(REPO / "tests" / "fleet"))
+    from fleet_helpers import as_csv, positions_by_drive
+
+    positions = positions_by_drive(out)
+    for path in paths:
+        got = as_csv(positions[path.name], out / "check.csv")
+        if got != (csv_dir / f"{path.stem}.csv").read_bytes():
+            raise SystemExit(f"bench_batch: {path.name}: batch positions differ from "
+                             "trasse match's")
+
+
+def _hours(h: float) -> str:
+    return f"{h * 60:.0f} min" if h < 2 else f"{h:.1f} h"
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--drives", type=int, default=8)
+    parser.add_argument("--duration", type=float, default=180.0, metavar="S")
+    parser.add_argument("--map", type=Path, default=None)
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="batch runs per worker count, alternating; the best counts")
+    args = parser.parse_args()
+
+    from vehicle.town import write_town
+
+    with tempfile.TemporaryDirectory(prefix="trasse-bench-batch-") as tmp:
+        tmp_path = Path(tmp)
+        map_path = args.map or (KREMS if KREMS.is_file() else write_town(tmp_path / "town.osm"))
+        drives = tmp_path / "drives"
+        drives.mkdir()
+        t0 = time.perf_counter()
+        paths = _make_drives(drives, map_path, args.drives, args.duration)
+        print(f"simulated {len(paths)} drives of {args.duration:.0f} s on {map_path.name} "
+              f"in {time.perf_counter() - t0:.1f} s", flush=True)
+        csv_dir = tmp_path / "loop"
+        csv_dir.mkdir()
+
+        loop_s = 0.0
+        for path in paths:
+            wall, done = _trasse("match", str(path), "--map", str(map_path), "--csv",
+                                 str(csv_dir / f"{path.stem}.csv"), "--quiet")
+            if done.returncode != 0:
+                raise SystemExit(f"bench_batch: trasse match {path}: {done.stderr.strip()}")
+            loop_s += wall
+        core_s, span_s = _core_loop(paths, map_path, csv_dir)
+
+        batches: dict[int, dict[str, float]] = {}
+        for _repeat in range(args.repeat):  # alternating, best of each: a shared machine
+            for workers in (1, 2):
+                out = tmp_path / f"batch{workers}"
+                wall, done = _trasse("batch", "match", str(drives), "--map", str(map_path),
+                                     "--out", str(out), "--workers", str(workers), "--json",
+                                     "-q")
+                if done.returncode != 0:
+                    raise SystemExit(f"bench_batch: trasse batch ({workers} workers): "
+                                     f"{done.stderr.strip()}")
+                summary = json.loads(done.stdout)
+                _check_same(out, csv_dir, paths)
+                run = {"command_s": wall, "batch_s": summary["wall_s"],
+                       "prepare_s": summary["prepare_s"],
+                       "drives_s": summary["wall_s"] - summary["prepare_s"],
+                       "map_loads": summary["map_loads"]}
+                best = batches.get(workers)
+                if best is None or run["drives_s"] < best["drives_s"]:
+                    batches[workers] = run
+
+    n = len(paths)
+
+    def per_min(seconds: float) -> float:
+        return 60.0 * n / seconds
+
+    # the drives' own throughput: from the first drive task to the last result, after the
+    # workers loaded the map (a fixed cost per worker, not per drive: reported apart)
+    rate1, rate2 = per_min(batches[1]["drives_s"]), per_min(batches[2]["drives_s"])
+    efficiency = rate2 / (2 * rate1)
+    overhead_s = (batches[1]["drives_s"] - core_s) / n
+    core_per_hour_s = core_s / span_s * HOUR_S  # matching one drive-hour, no overhead
+    hour_drive_s = core_per_hour_s + overhead_s  # one one-hour drive as a batch task
+    cpu_h = PAPER_DRIVES * hour_drive_s / HOUR_S
+    # one core per worker (a cluster's workers do not share cores): wall = work / workers;
+    # and, pessimistic, at the efficiency measured here from 1 to 2 workers
+    paper = {w: {"ideal_h": cpu_h / w, "at_measured_efficiency_h": cpu_h / (w * efficiency)}
+             for w in PAPER_WORKERS}
+
+    result = {
+        "drives": n, "drive_s": args.duration, "map": map_path.name,
+        "recorded_s": span_s,
+        "loop_s": loop_s, "loop_per_drive_s": loop_s / n,
+        "core_s": core_s, "core_per_drive_s": core_s / n,
+        "batch": batches,
+        "drives_per_min_loop": per_min(loop_s),
+        "drives_per_min_1": rate1, "drives_per_min_2": rate2,
+        "drives_per_min_1_with_startup": per_min(batches[1]["command_s"]),
+        "drives_per_min_2_with_startup": per_min(batches[2]["command_s"]),
+        "scaling_efficiency": efficiency,
+        "overhead_per_drive_s": overhead_s,
+        "loop_overhead_per_drive_s": (loop_s - core_s) / n,
+        "map_loads": {w: b["map_loads"] for w, b in batches.items()},
+        "core_s_per_drive_hour": core_per_hour_s,
+        "paper_hour_drive_s": hour_drive_s,
+        "paper_cpu_hours": cpu_h,
+        "paper_wall_hours": paper,
+    }
+    print(f"{n} drives × {args.duration:.0f} s on {map_path.name} ({span_s / 60:.0f} min "
+          "recorded), same positions everywhere (checked)")
+    print(f"  trasse match loop  {loop_s:7.1f} s  {per_min(loop_s):6.1f} drives/min  "
+          f"({(loop_s - core_s) / n:.2f} s/drive over the core: interpreter + map load)")
+    print(f"  core, map once     {core_s:7.1f} s  {per_min(core_s):6.1f} drives/min")
+    for w in (1, 2):
+        b = batches[w]
+        print(f"  batch {w} worker{'s' if w > 1 else ' '}   {b['drives_s']:7.1f} s  "
+              f"{per_min(b['drives_s']):6.1f} drives/min  (+ {b['prepare_s']:.1f} s workers "
+              f"loading the map {b['map_loads']}×; command {b['command_s']:.1f} s with cluster "
+              f"start and stop: {per_min(b['command_s']):.1f} drives/min)")
+    print(f"  scaling 1 → 2 workers: {efficiency:.0%} efficiency; batch overhead "
+          f"{overhead_s * 1000:.0f} ms/drive over the core")
+    print(f"  one drive-hour costs {core_per_hour_s:.1f} s of matching; as a task "
+          f"{hour_drive_s:.1f} s")
+    print(f"  on paper, {PAPER_DRIVES:,} one-hour drives: {cpu_h:.1f} worker-hours; wall "
+          "(one core per worker / at the efficiency measured here):")
+    for w, h in paper.items():
+        print(f"    {w:4d} workers  {_hours(h['ideal_h'])} / "
+              f"{_hours(h['at_measured_efficiency_h'])}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
