@@ -2,15 +2,16 @@
 `trasse match` loop over the same drives, in the same run.
 
 Run: ``.venv/bin/python benchmarks/bench_batch.py`` (or ``./dev bench batch``). Simulates
-``--drives`` ``city`` drives of ``--duration`` seconds (seeds 1…N) on
-``../shared/data/osm/krems.osm.gz`` (the synthetic town when the shared data is absent), then
-times, each as the separate process a user would start:
+``--drives`` ``city`` drives of ``--duration`` seconds (seeds 1…N; default 6 × 300 s) on
+``../shared/data/osm/krems.osm.gz`` (the synthetic town when the shared data is absent), each
+also as ``--copies`` − 1 byte copies (default 3 inputs per drive: 18), then times, each as
+the separate process a user would start:
 
 - ``loop``: ``trasse match DRIVE --map MAP --csv …`` once per drive (a shell loop: one
   interpreter start and one map load per drive);
-- ``core``: the same matching core in this process, map loaded once, drives one after another
-  (:func:`matcher.online.pipeline.match_records` into the CSV sink): what one drive costs
-  with no overhead at all;
+- ``core``: the same matching core in one fresh process, map loaded once, drives one after
+  another (:func:`matcher.online.pipeline.match_records` into the CSV sink): what one drive
+  costs with no overhead at all;
 - ``batch N``: ``trasse batch match FOLDER --workers N --json`` for N = 1, 2: the command's wall
   time (cluster start and stop included) and the batch's own (``wall_s``: from the first task
   to the last result).
@@ -53,7 +54,13 @@ def _trasse(*args: str) -> tuple[float, subprocess.CompletedProcess[str]]:
     return time.perf_counter() - start, done
 
 
-def _make_drives(folder: Path, map_path: Path, n: int, duration: float) -> list[Path]:
+def _make_drives(folder: Path, map_path: Path, n: int, duration: float, copies: int
+                 ) -> list[Path]:
+    """``n`` simulated drives (seeds 1…n), each also as ``copies - 1`` byte copies: distinct
+    inputs of the same matching cost, so the batch has enough work without hours of
+    simulation."""
+    import shutil
+
     from matcher.roadmap import load_map
     from vehicle.simulator.simulate import simulate, write_mcap
 
@@ -64,11 +71,17 @@ def _make_drives(folder: Path, map_path: Path, n: int, duration: float) -> list[
         write_mcap(simulate(net, "city", seed=seed, duration_s=duration, map_path=map_path),
                    path)
         paths.append(path)
+        for k in range(1, copies):
+            copy = folder / f"drive{seed:03d}-copy{k}.mcap"
+            shutil.copyfile(path, copy)
+            paths.append(copy)
     return paths
 
 
 def _core_loop(paths: list[Path], map_path: Path, out: Path) -> tuple[float, float]:
-    """(seconds for all drives, recorded drive seconds) with the map loaded once."""
+    """(seconds for all drives, recorded drive seconds) with the map loaded once, in this
+    process: run it in a fresh one (:func:`_core_in_fresh_process`), as the batch's workers
+    are, so neither carries the other's heap."""
     from matcher.online.engine import EngineConfig
     from matcher.online.outputs import CsvSink
     from matcher.online.pipeline import match_records
@@ -90,6 +103,21 @@ def _core_loop(paths: list[Path], map_path: Path, out: Path) -> tuple[float, flo
     return time.perf_counter() - start, span
 
 
+def _core_in_fresh_process(paths: list[Path], map_path: Path, out: Path
+                           ) -> tuple[float, float]:
+    code = ("import json, sys; from pathlib import Path; "
+            "from benchmarks.bench_batch import _core_loop; "
+            "a = json.loads(sys.argv[1]); "
+            "print(json.dumps(_core_loop([Path(p) for p in a[0]], Path(a[1]), Path(a[2]))))")
+    arg = json.dumps([[str(p) for p in paths], str(map_path), str(out)])
+    done = subprocess.run([sys.executable, "-c", code, arg], capture_output=True, text=True,
+                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
+    if done.returncode != 0:
+        raise SystemExit(f"bench_batch: core loop: {done.stderr.strip()}")
+    core_s, span_s = json.loads(done.stdout)
+    return core_s, span_s
+
+
 def _check_same(out: Path, csv_dir: Path, paths: list[Path]) -> None:
     """Every batch drive has the loop's rows (compared as the CSV writer formats them)."""
     sys.path.insert(0, str(REPO / "tests" / "fleet"))
@@ -109,8 +137,11 @@ def _hours(h: float) -> str:
 
 def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--drives", type=int, default=8)
-    parser.add_argument("--duration", type=float, default=180.0, metavar="S")
+    parser.add_argument("--drives", type=int, default=6, help="simulated drives (default 6)")
+    parser.add_argument("--copies", type=int, default=3,
+                        help="inputs per simulated drive (byte copies; default 3)")
+    parser.add_argument("--duration", type=float, default=300.0, metavar="S",
+                        help="seconds per drive (default 300)")
     parser.add_argument("--map", type=Path, default=None)
     parser.add_argument("--repeat", type=int, default=3,
                         help="batch runs per worker count, alternating; the best counts")
@@ -123,10 +154,12 @@ def main() -> dict:
         map_path = args.map or (KREMS if KREMS.is_file() else write_town(tmp_path / "town.osm"))
         drives = tmp_path / "drives"
         drives.mkdir()
+        load_before = os.getloadavg()[0]
         t0 = time.perf_counter()
-        paths = _make_drives(drives, map_path, args.drives, args.duration)
-        print(f"simulated {len(paths)} drives of {args.duration:.0f} s on {map_path.name} "
-              f"in {time.perf_counter() - t0:.1f} s", flush=True)
+        paths = _make_drives(drives, map_path, args.drives, args.duration, args.copies)
+        print(f"simulated {args.drives} drives of {args.duration:.0f} s on {map_path.name} "
+              f"in {time.perf_counter() - t0:.1f} s; {len(paths)} inputs with the copies",
+              flush=True)
         csv_dir = tmp_path / "loop"
         csv_dir.mkdir()
 
@@ -137,7 +170,7 @@ def main() -> dict:
             if done.returncode != 0:
                 raise SystemExit(f"bench_batch: trasse match {path}: {done.stderr.strip()}")
             loop_s += wall
-        core_s, span_s = _core_loop(paths, map_path, csv_dir)
+        core_s, span_s = _core_in_fresh_process(paths, map_path, csv_dir)
 
         batches: dict[int, dict[str, float]] = {}
         for _repeat in range(args.repeat):  # alternating, best of each: a shared machine
@@ -160,6 +193,7 @@ def main() -> dict:
                     batches[workers] = run
 
     n = len(paths)
+    load_after = os.getloadavg()[0]
 
     def per_min(seconds: float) -> float:
         return 60.0 * n / seconds
@@ -178,7 +212,8 @@ def main() -> dict:
              for w in PAPER_WORKERS}
 
     result = {
-        "drives": n, "drive_s": args.duration, "map": map_path.name,
+        "drives": n, "simulated": args.drives, "copies": args.copies,
+        "drive_s": args.duration, "map": map_path.name,
         "recorded_s": span_s,
         "loop_s": loop_s, "loop_per_drive_s": loop_s / n,
         "core_s": core_s, "core_per_drive_s": core_s / n,
@@ -195,6 +230,7 @@ def main() -> dict:
         "paper_hour_drive_s": hour_drive_s,
         "paper_cpu_hours": cpu_h,
         "paper_wall_hours": paper,
+        "cores": os.cpu_count(), "load_average_1min": [load_before, load_after],
     }
     print(f"{n} drives × {args.duration:.0f} s on {map_path.name} ({span_s / 60:.0f} min "
           "recorded), same positions everywhere (checked)")
@@ -208,7 +244,8 @@ def main() -> dict:
               f"loading the map {b['map_loads']}×; command {b['command_s']:.1f} s with cluster "
               f"start and stop: {per_min(b['command_s']):.1f} drives/min)")
     print(f"  scaling 1 → 2 workers: {efficiency:.0%} efficiency; batch overhead "
-          f"{overhead_s * 1000:.0f} ms/drive over the core")
+          f"{overhead_s * 1000:.0f} ms/drive over the core (load average {load_before:.1f} "
+          f"before, {load_after:.1f} after, on {os.cpu_count()} cores)")
     print(f"  one drive-hour costs {core_per_hour_s:.1f} s of matching; as a task "
           f"{hour_drive_s:.1f} s")
     print(f"  on paper, {PAPER_DRIVES:,} one-hour drives: {cpu_h:.1f} worker-hours; wall "

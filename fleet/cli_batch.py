@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -84,8 +85,15 @@ class _Bar:
         from tqdm import tqdm
 
         self.failed = 0
+        try:  # a terminal that reports no size (a bare pseudo-terminal): 80 × 24
+            size = os.get_terminal_size(sys.stderr.fileno())
+        except (OSError, ValueError):
+            size = os.terminal_size((0, 0))
+        sized = size.columns > 0 and size.lines > 0
         self._bar = tqdm(total=total, unit="drive", desc="matching", file=sys.stderr,
-                         disable=not enabled, dynamic_ncols=True, smoothing=0.1)
+                         disable=not enabled, dynamic_ncols=sized,
+                         ncols=None if sized else 80, nrows=None if sized else 24,
+                         smoothing=0.1)
         self._bar.set_postfix(failed=0)
 
     def update(self, row: dict[str, Any]) -> None:

@@ -121,6 +121,8 @@ def prepare_worker(plan: MatchPlan, probe: list[str]) -> dict[str, Any]:
     elif not os.access(positions, os.W_OK):
         problems.append(f"{positions}: the output folder is not writable on this worker")
     if not problems:
+        import matcher.online.pipeline  # noqa: F401  (the first drive should not pay for it)
+
         try:
             worker_map(plan.map_path)
         except TrasseError as exc:

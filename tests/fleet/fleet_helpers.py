@@ -29,6 +29,40 @@ def run_trasse(*args: str, timeout: float = 120, env: dict[str, str] | None = No
                           text=True, timeout=timeout, env=env, cwd=REPO)
 
 
+def run_trasse_on_a_terminal(*args: str, timeout: float = 300
+                             ) -> subprocess.CompletedProcess[str]:
+    """Like :func:`run_trasse`, but stderr is a pseudo-terminal (where the progress bar
+    shows); its text comes back as ``stderr``."""
+    import pty
+    import threading
+
+    master, slave = pty.openpty()
+    chunks: list[bytes] = []
+
+    def drain() -> None:  # keep the pty from filling up while the command runs
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # the slave side closed: the command ended
+                return
+            if not data:
+                return
+            chunks.append(data)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    try:
+        done = subprocess.run([sys.executable, "-m", "trasse", *args], stdout=subprocess.PIPE,
+                              stderr=slave, text=True, timeout=timeout, env=env, cwd=REPO)
+    finally:
+        os.close(slave)
+        reader.join(timeout=10)
+        os.close(master)
+    return subprocess.CompletedProcess(done.args, done.returncode, done.stdout,
+                                       b"".join(chunks).decode("utf-8", "replace"))
+
+
 def positions_by_drive(out: Path) -> dict[str, list[dict]]:
     """The positions dataset read as a stranger would (pyarrow, hive partitioning)."""
     table = ds.dataset(out / "positions", format="parquet", partitioning="hive").to_table()

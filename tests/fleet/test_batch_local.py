@@ -16,6 +16,7 @@ from fleet_helpers import (
     drive_rows,
     positions_by_drive,
     run_trasse,
+    run_trasse_on_a_terminal,
 )
 
 from fleet.store import DRIVE_SCHEMA, POSITION_SCHEMA, partition_dir
@@ -26,8 +27,9 @@ from trasse import __version__
 def first_run(fleet, tmp_path_factory):
     """One batch over the whole fleet folder on two worker processes, as a user runs it."""
     out = tmp_path_factory.mktemp("batch") / "out"
-    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
-                      str(out), "--workers", "2", "--json", timeout=300)
+    done = run_trasse_on_a_terminal("batch", "match", str(fleet.root), "--map",
+                                    str(fleet.map), "--out", str(out), "--workers", "2",
+                                    "--json")
     return out, done
 
 
@@ -63,6 +65,9 @@ def test_local_cluster_matches_like_trasse_match(fleet, first_run, tmp_path):
         assert 20 < row["distance_m"] < 40 * DRIVES[drive][1]  # a car in town, not a jet
         assert row["match_s"] > 0 and row["trasse_version"] == __version__
     assert f"failed: {DAMAGED}: damaged recording" in done.stderr
+    # on a terminal, the progress bar: drives done of the total, failures, the rate
+    assert f"{len(DRIVES) + 1}/{len(DRIVES) + 1}" in done.stderr
+    assert "failed=1" in done.stderr and "drive/s" in done.stderr
 
 
 def test_outputs_have_the_documented_schema(first_run):
@@ -88,6 +93,7 @@ def test_resume_skips_complete_drives(fleet, first_run, tmp_path):
     done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
                       str(out), "--workers", "1", "--resume", "--json", timeout=300)
     assert done.returncode == 1, done.stderr
+    assert "drive/s" not in done.stderr and "\r" not in done.stderr  # no bar off a terminal
     summary = json.loads(done.stdout)
     # b is matched again, the damaged file is tried again, a and sub/c are skipped
     assert (summary["skipped"], summary["matched"]) == (2, 2)

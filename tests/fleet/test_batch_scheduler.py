@@ -71,19 +71,20 @@ def cluster(tmp_path):
              "127.0.0.1", "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
             stderr=open(logs / "worker.log", "w"))  # noqa: SIM115
         procs.append(worker)
-        yield address
+        yield address, sched_file
     finally:
         for proc in reversed(procs):
             _stop(proc)
 
 
 def test_scheduler_started_apart(fleet, cluster, tmp_path):
+    address, sched_file = cluster
     out = tmp_path / "out"
     done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
-                      str(out), "--scheduler", cluster, "--json", timeout=300)
+                      str(out), "--scheduler", address, "--json", timeout=300)
     assert done.returncode == 1, done.stderr
     summary = json.loads(done.stdout)
-    assert summary["scheduler"] == cluster
+    assert summary["scheduler"] == address
     assert (summary["ok"], summary["error"]) == (len(DRIVES), 1)
     assert summary["map_loads"] == summary["worker_processes"] <= 2
     positions = positions_by_drive(out)
@@ -92,6 +93,15 @@ def test_scheduler_started_apart(fleet, cluster, tmp_path):
         assert_same_as_match(fleet, drive, positions[drive], tmp_path)
     rows = drive_rows(out)
     assert rows[DAMAGED]["status"] == "error" and "damaged recording" in rows[DAMAGED]["error"]
+
+    # the scheduler file `dask scheduler --scheduler-file` wrote (Slurm's shared-FS way)
+    one = run_trasse("batch", "match", str(fleet.root / "b.mcap"), "--map", str(fleet.map),
+                     "--out", str(tmp_path / "one"), "--scheduler", str(sched_file), "--json",
+                     timeout=300)
+    assert one.returncode == 0, one.stderr
+    assert json.loads(one.stdout)["ok"] == 1
+    assert_same_as_match(fleet, "b.mcap", positions_by_drive(tmp_path / "one")["b.mcap"],
+                         tmp_path)
 
 
 def test_unreachable_scheduler_is_one_line(fleet, tmp_path):
