@@ -118,6 +118,13 @@ def _core_in_fresh_process(paths: list[Path], map_path: Path, out: Path
     return core_s, span_s
 
 
+def _task_seconds(out: Path) -> float:
+    """Σ match_s over the drive table: the workers' time inside drive tasks."""
+    import pyarrow.parquet as pq
+
+    return float(sum(pq.read_table(out / "drives.parquet").column("match_s").to_pylist()))
+
+
 def _check_same(out: Path, csv_dir: Path, paths: list[Path]) -> None:
     """Every batch drive has the loop's rows (compared as the CSV writer formats them)."""
     sys.path.insert(0, str(REPO / "tests" / "fleet"))
@@ -184,10 +191,13 @@ def main() -> dict:
                                      f"{done.stderr.strip()}")
                 summary = json.loads(done.stdout)
                 _check_same(out, csv_dir, paths)
+                drives_s = summary["wall_s"] - summary["prepare_s"]
                 run = {"command_s": wall, "batch_s": summary["wall_s"],
-                       "prepare_s": summary["prepare_s"],
-                       "drives_s": summary["wall_s"] - summary["prepare_s"],
-                       "map_loads": summary["map_loads"]}
+                       "prepare_s": summary["prepare_s"], "drives_s": drives_s,
+                       "map_loads": summary["map_loads"],
+                       # share of the workers' wall time spent inside a drive task: near 1,
+                       # Dask kept them fed, and slower drives mean a busier CPU
+                       "utilisation": _task_seconds(out) / (workers * drives_s)}
                 best = batches.get(workers)
                 if best is None or run["drives_s"] < best["drives_s"]:
                     batches[workers] = run
@@ -242,7 +252,8 @@ def main() -> dict:
         print(f"  batch {w} worker{'s' if w > 1 else ' '}   {b['drives_s']:7.1f} s  "
               f"{per_min(b['drives_s']):6.1f} drives/min  (+ {b['prepare_s']:.1f} s workers "
               f"loading the map {b['map_loads']}×; command {b['command_s']:.1f} s with cluster "
-              f"start and stop: {per_min(b['command_s']):.1f} drives/min)")
+              f"start and stop: {per_min(b['command_s']):.1f} drives/min; workers "
+              f"{b['utilisation']:.0%} inside drive tasks)")
     print(f"  scaling 1 → 2 workers: {efficiency:.0%} efficiency; batch overhead "
           f"{overhead_s * 1000:.0f} ms/drive over the core (load average {load_before:.1f} "
           f"before, {load_after:.1f} after, on {os.cpu_count()} cores)")
