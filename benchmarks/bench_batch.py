@@ -150,6 +150,8 @@ def main() -> dict:
     parser.add_argument("--duration", type=float, default=300.0, metavar="S",
                         help="seconds per drive (default 300)")
     parser.add_argument("--map", type=Path, default=None)
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="also write the numbers as JSON to FILE")
     parser.add_argument("--repeat", type=int, default=3,
                         help="batch runs per worker count, alternating; the best counts")
     args = parser.parse_args()
@@ -167,6 +169,7 @@ def main() -> dict:
         print(f"simulated {args.drives} drives of {args.duration:.0f} s on {map_path.name} "
               f"in {time.perf_counter() - t0:.1f} s; {len(paths)} inputs with the copies",
               flush=True)
+        input_bytes = sum(p.stat().st_size for p in paths)
         csv_dir = tmp_path / "loop"
         csv_dir.mkdir()
 
@@ -192,7 +195,10 @@ def main() -> dict:
                 summary = json.loads(done.stdout)
                 _check_same(out, csv_dir, paths)
                 drives_s = summary["wall_s"] - summary["prepare_s"]
+                parquet_bytes = sum(f.stat().st_size for f in (out / "positions").rglob("*")
+                                    if f.is_file())
                 run = {"command_s": wall, "batch_s": summary["wall_s"],
+                       "positions_bytes": parquet_bytes,
                        "prepare_s": summary["prepare_s"], "drives_s": drives_s,
                        "map_loads": summary["map_loads"],
                        # share of the workers' wall time spent inside a drive task: near 1,
@@ -240,6 +246,8 @@ def main() -> dict:
         "paper_hour_drive_s": hour_drive_s,
         "paper_cpu_hours": cpu_h,
         "paper_wall_hours": paper,
+        "input_mb_per_drive_hour": input_bytes / 1e6 / (span_s / HOUR_S),
+        "positions_mb_per_drive_hour": batches[1]["positions_bytes"] / 1e6 / (span_s / HOUR_S),
         "cores": os.cpu_count(), "load_average_1min": [load_before, load_after],
     }
     print(f"{n} drives × {args.duration:.0f} s on {map_path.name} ({span_s / 60:.0f} min "
@@ -257,6 +265,8 @@ def main() -> dict:
     print(f"  scaling 1 → 2 workers: {efficiency:.0%} efficiency; batch overhead "
           f"{overhead_s * 1000:.0f} ms/drive over the core (load average {load_before:.1f} "
           f"before, {load_after:.1f} after, on {os.cpu_count()} cores)")
+    print(f"  a drive-hour is {result['input_mb_per_drive_hour']:.1f} MB of recording and "
+          f"{result['positions_mb_per_drive_hour']:.2f} MB of positions")
     print(f"  one drive-hour costs {core_per_hour_s:.1f} s of matching; as a task "
           f"{hour_drive_s:.1f} s")
     print(f"  on paper, {PAPER_DRIVES:,} one-hour drives: {cpu_h:.1f} worker-hours; wall "
@@ -264,6 +274,8 @@ def main() -> dict:
     for w, h in paper.items():
         print(f"    {w:4d} workers  {_hours(h['ideal_h'])} / "
               f"{_hours(h['at_measured_efficiency_h'])}")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
     return result
 
 

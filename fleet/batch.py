@@ -137,18 +137,16 @@ def make_plan(map_path: Path, profile: Path | None, config: EngineConfig, positi
 
 
 def plan_resume(jobs: Sequence[DriveJob], positions: Path, plan: MatchPlan
-                ) -> tuple[list[DriveJob], dict[str, dict[str, Any]], list[str]]:
-    """(drives to match, rows of the drives already complete, notes) for ``--resume``."""
+                ) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """(rows of the drives already complete, notes) for ``--resume``."""
     from fleet.store import completed_drives
 
     done = completed_drives(positions)
-    todo: list[DriveJob] = []
     skipped: dict[str, dict[str, Any]] = {}
     changed = other = 0
     for job in jobs:
         record = done.get(job.drive)
         if record is None:
-            todo.append(job)
             continue
         try:
             same_input = record.get("input") == input_identity(job.path)
@@ -157,7 +155,6 @@ def plan_resume(jobs: Sequence[DriveJob], positions: Path, plan: MatchPlan
         if same_input and record.get("settings") == plan.settings:
             skipped[job.drive] = {**record["row"], "path": job.path}
         else:
-            todo.append(job)
             changed += 1 if same_input else 0
             other += 0 if same_input else 1
     notes = []
@@ -166,7 +163,7 @@ def plan_resume(jobs: Sequence[DriveJob], positions: Path, plan: MatchPlan
                      "matcher options or trasse version) are matched again")
     if other:
         notes.append(f"{other} drives whose recording changed since are matched again")
-    return todo, skipped, notes
+    return skipped, notes
 
 
 def run_batch(jobs: Sequence[DriveJob], plan: MatchPlan, client: Any, *,

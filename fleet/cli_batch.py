@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     skipped: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
     if args.resume:
-        _todo, skipped, notes = batch.plan_resume(jobs, positions, plan)
+        skipped, notes = batch.plan_resume(jobs, positions, plan)
     show = not args.quiet and sys.stderr.isatty()
     if not args.quiet:
         where = args.scheduler or (f"a local cluster of {args.workers} workers" if args.workers

@@ -15,6 +15,7 @@ presence with a matching ``_drive.json`` is what ``--resume`` trusts. Readers sk
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Iterable, Iterator
@@ -116,31 +117,14 @@ class PositionWriter:
         self._writer.close()
 
 
-def write_partition(positions: Path, drive: str, record: dict[str, Any]
-                    ) -> Iterator[Path]:
-    """Context: yields the Parquet path to write in a temporary partition folder; on success
-    writes ``record`` beside it and renames the folder into place (replacing an older one)."""
-    return _PartitionWrite(positions, drive, record)
-
-
-class _PartitionWrite:
-    def __init__(self, positions: Path, drive: str, record: dict[str, Any]) -> None:
-        self._target = partition_dir(positions, drive)
-        self._record = record
-        self._ctx = atomic_dir(self._target, what="partition")
-
-    def __enter__(self) -> Path:
-        self._tmp = self._ctx.__enter__()
-        return self._tmp / PART_FILE
-
-    def __exit__(self, kind, value, tb) -> bool | None:
-        if kind is None:
-            try:
-                (self._tmp / RECORD_FILE).write_text(json.dumps(self._record, sort_keys=True),
-                                                     encoding="utf-8")
-            except BaseException as exc:
-                return self._ctx.__exit__(type(exc), exc, exc.__traceback__)
-        return self._ctx.__exit__(kind, value, tb)
+@contextlib.contextmanager
+def write_partition(positions: Path, drive: str, record: dict[str, Any]) -> Iterator[Path]:
+    """Yield the Parquet path to write in a temporary partition folder; on success write
+    ``record`` beside it and rename the folder into place (replacing an older one). On any
+    exception nothing changes but the temporary folder's removal."""
+    with atomic_dir(partition_dir(positions, drive), what="partition") as tmp:
+        yield tmp / PART_FILE
+        (tmp / RECORD_FILE).write_text(json.dumps(record, sort_keys=True), encoding="utf-8")
 
 
 def read_drive_record(folder: Path) -> dict[str, Any] | None:
