@@ -28,7 +28,7 @@ from fleet.task import (
 )
 from matcher.online.engine import EngineConfig
 from vehicle.errors import TrasseError, UsageError
-from vehicle.safe_output import same_file
+from vehicle.safe_output import check_output, same_file
 
 __all__ = ["BatchSummary", "ProgressBar", "check_out_dir", "make_plan", "plan_resume",
            "run_batch"]
@@ -102,19 +102,17 @@ def check_out_dir(out: Path, jobs: Sequence[DriveJob], inputs: Sequence[str]) ->
         if Path(spec).is_dir() and same_file(out, spec):
             raise UsageError(f"{out}: the output folder is the input folder {spec}; choose "
                              "another --out")
+    # drives.parquet is no input either; this also creates DIR
+    check_output(out / DRIVES_FILE, inputs=[j.path for j in jobs], what="drive table")
     positions = out / POSITIONS_DIR
     for job in jobs:
-        path = Path(job.path)
-        if same_file(path, out / DRIVES_FILE) or same_file(path, out):
-            raise UsageError(f"{out}: the output would overwrite the input {job.path}")
-        if path.is_relative_to(positions.absolute()):
+        if Path(job.path).is_relative_to(positions.absolute()):
             raise UsageError(f"{job.path}: an input inside the output folder {positions}, "
                              "which trasse batch rewrites; move it or choose another --out")
     try:
-        positions.mkdir(parents=True, exist_ok=True)
+        positions.mkdir(exist_ok=True)
     except OSError as exc:
-        raise TrasseError(f"{positions}: cannot create the output folder: "
-                          f"{exc.strerror or exc}") from None
+        raise TrasseError(f"{positions}: cannot create it: {exc.strerror or exc}") from None
     return positions
 
 
