@@ -58,21 +58,24 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
     Single-threaded processes because matching is pure Python holding the GIL: threads would
     queue behind each other, processes run side by side.
     """
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is None:
         n = workers or default_workers()
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        # worker-saturation 1.0: a worker holds only the drive it is matching, never one
+        # queued behind it, so when a drive kills its worker no innocent drive is blamed
+        # (each task on a dying worker counts against allowed-failures)
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         try:
             with Client(cluster) as client:
                 yield client
         finally:
             cluster.close()
         return
-    import dask
-
     # Dask's own connect timeout (distributed.comm.timeouts.connect, DASK_DISTRIBUTED__COMM__
     # TIMEOUTS__CONNECT in the environment): the client keeps retrying until it runs out
     timeout = dask.config.get("distributed.comm.timeouts.connect")

@@ -131,7 +131,9 @@ def test_resume_with_everything_done_starts_no_cluster(fleet, first_run, tmp_pat
 
 def test_dead_worker_is_retried_then_the_drive_fails(fleet, tmp_path):
     """A task that kills its worker: Dask restarts the worker and retries the task until
-    ``allowed-failures`` is spent; that drive gets an error row, the others are matched."""
+    ``allowed-failures`` is spent; that drive gets an error row, the others are matched. The
+    killer comes first, so the other drive is waiting when the worker dies: it must not be
+    blamed (and failed) with it."""
     import cloudpickle
     import dask
     import fleet_helpers
@@ -143,9 +145,10 @@ def test_dead_worker_is_retried_then_the_drive_fails(fleet, tmp_path):
 
     inputs = tmp_path / "in"
     inputs.mkdir()
-    shutil.copy(fleet.root / "b.mcap", inputs / "b.mcap")
+    shutil.copy(fleet.root / "b.mcap", inputs / "later.mcap")
     shutil.copy(fleet.root / "b.mcap", inputs / "kill.mcap")
     jobs = expand_inputs([str(inputs)])
+    assert [j.drive for j in jobs] == ["kill.mcap", "later.mcap"]
     positions = batch.check_out_dir(tmp_path / "out", jobs, [str(inputs)])
     plan = batch.make_plan(fleet.map, None, EngineConfig(), positions)
     cloudpickle.register_pickle_by_value(fleet_helpers)  # the workers cannot import tests/
@@ -153,10 +156,10 @@ def test_dead_worker_is_retried_then_the_drive_fails(fleet, tmp_path):
             connect(None, 1) as client:
         summary = batch.run_batch(jobs, plan, client, task=fleet_helpers.dying_match)
     rows = {r["drive"]: r for r in summary.rows}
-    assert rows["b.mcap"]["status"] == "ok"
+    assert rows["later.mcap"]["status"] == "ok"
     assert rows["kill.mcap"]["status"] == "error"
     assert "died 2 times" in rows["kill.mcap"]["error"]
-    assert sorted(p.name for p in positions.iterdir()) == ["drive=b.mcap"]
+    assert sorted(p.name for p in positions.iterdir()) == ["drive=later.mcap"]
 
 
 def test_help_ends_with_examples():
