@@ -16,6 +16,8 @@ from typing import Any
 from matcher.online.settings import add_engine_arguments, engine_config_from_args
 from vehicle.errors import UsageError
 
+_ERRORS_SHOWN = 20  # failures listed on stderr; all of them are in drives.parquet
+
 _EPILOG = """\
 examples:
   trasse batch match fleet/ --map krems.osm.pbf --out results/
@@ -167,5 +169,8 @@ def _report(summary: Any, table: Path) -> None:
     if d["other_partitions"]:
         print(f"batch: note: {d['other_partitions']} partitions in {d['positions']} belong to "
               "drives that are not inputs of this run; left as they are", file=sys.stderr)
-    for err in d["errors"]:
+    for err in d["errors"][:_ERRORS_SHOWN]:
         print(f"batch: failed: {err['drive']}: {err['error']}", file=sys.stderr)
+    if len(d["errors"]) > _ERRORS_SHOWN:
+        print(f"batch: failed: … and {len(d['errors']) - _ERRORS_SHOWN} more: see the error "
+              f"column of {table}", file=sys.stderr)
