@@ -9,7 +9,8 @@ the separate process a user would start:
 
 - ``loop``: ``trasse match DRIVE --map MAP --csv …`` once per drive (a shell loop: one
   interpreter start and one map load per drive);
-- ``core``: the same matching core in one fresh process, map loaded once, drives one after
+- ``core``: (best of ``--repeat``, run before each pair of batches) the same matching core
+  in one fresh process, map loaded once, drives one after
   another (:func:`matcher.online.pipeline.match_records` into the CSV sink): what one drive
   costs with no overhead at all;
 - ``batch N``: ``trasse batch match FOLDER --workers N --json`` for N = 1, 2: the command's wall
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -180,10 +182,12 @@ def main() -> dict:
             if done.returncode != 0:
                 raise SystemExit(f"bench_batch: trasse match {path}: {done.stderr.strip()}")
             loop_s += wall
-        core_s, span_s = _core_in_fresh_process(paths, map_path, csv_dir)
+        core_s, span_s = math.inf, 0.0
 
         batches: dict[int, dict[str, float]] = {}
         for _repeat in range(args.repeat):  # alternating, best of each: a shared machine
+            once_s, span_s = _core_in_fresh_process(paths, map_path, csv_dir)
+            core_s = min(core_s, once_s)
             for workers in (1, 2):
                 out = tmp_path / f"batch{workers}"
                 wall, done = _trasse("batch", "match", str(drives), "--map", str(map_path),
@@ -220,7 +224,9 @@ def main() -> dict:
     efficiency = rate2 / (2 * rate1)
     overhead_s = (batches[1]["drives_s"] - core_s) / n
     core_per_hour_s = core_s / span_s * HOUR_S  # matching one drive-hour, no overhead
-    hour_drive_s = core_per_hour_s + overhead_s  # one one-hour drive as a batch task
+    # what a drive-hour cost as batch tasks at 1 worker, overhead and all (measured directly;
+    # with 5-minute drives the per-drive overhead weighs 12× more than with one-hour drives)
+    hour_drive_s = batches[1]["drives_s"] / span_s * HOUR_S
     cpu_h = PAPER_DRIVES * hour_drive_s / HOUR_S
     # one core per worker (a cluster's workers do not share cores): wall = work / workers;
     # and, pessimistic, at the efficiency measured here from 1 to 2 workers
@@ -267,8 +273,8 @@ def main() -> dict:
           f"before, {load_after:.1f} after, on {os.cpu_count()} cores)")
     print(f"  a drive-hour is {result['input_mb_per_drive_hour']:.1f} MB of recording and "
           f"{result['positions_mb_per_drive_hour']:.2f} MB of positions")
-    print(f"  one drive-hour costs {core_per_hour_s:.1f} s of matching; as a task "
-          f"{hour_drive_s:.1f} s")
+    print(f"  one drive-hour costs {core_per_hour_s:.1f} s of matching; as batch tasks at 1 "
+          f"worker {hour_drive_s:.1f} s")
     print(f"  on paper, {PAPER_DRIVES:,} one-hour drives: {cpu_h:.1f} worker-hours; wall "
           "(one core per worker / at the efficiency measured here):")
     for w, h in paper.items():
