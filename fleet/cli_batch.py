@@ -19,30 +19,28 @@ from vehicle.errors import UsageError
 _ERRORS_SHOWN = 20  # failures listed on stderr; all of them are in drives.parquet
 
 _EPILOG = """\
-examples:
-  trasse batch match fleet/ --map krems.osm.pbf --out results/
-        every *.mcap under fleet/ (names: paths below fleet/), one worker per core
-  trasse batch match 'fleet/2026-05-*/*.mcap' --map krems.osm.pbf --out results/ --workers 2
-  trasse batch match fleet/ --map krems.osm.pbf --out results/ --resume
-        go on after an interruption: drives already complete are skipped
-  dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
-  trasse batch match /shared/fleet --map /shared/map.osm.pbf --out /shared/results \\
-        --scheduler tcp://10.0.0.5:8786 --json
-        a cluster started apart (also dask-jobqueue, dask-kubernetes): the workers need
-        trasse[fleet] and the same paths (a shared file system)
-
 outputs:
   DIR/positions/drive=NAME/part-0.parquet   matched positions: the columns of
         `trasse match --csv` at full precision, plus edge_id and heading_deg
   DIR/drives.parquet   one row per input: drive, path, status (ok/error), error, epochs,
         decided_fraction, duration_s, distance_m, match_s, trasse_version
 
-reading them:
+exit status: 0 every drive matched, 1 some failed (the others are written), 2 bad usage.
+
+examples:
+  trasse batch match fleet/ --map krems.osm.gz --out results/
+        every *.mcap under fleet/ (names: paths below fleet/), one worker per core
+  trasse batch match 'fleet/2026-05-*/*.mcap' --map krems.osm.gz --out results/ --workers 2
+  trasse batch match fleet/ --map krems.osm.gz --out results/ --resume
+        go on after an interruption: drives already complete are skipped
+  dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
+  trasse batch match /shared/fleet --map /shared/map.osm.pbf --out /shared/results \\
+        --scheduler tcp://10.0.0.5:8786 --json
+        a cluster started apart (also dask-jobqueue, dask-kubernetes): the workers need
+        trasse[fleet] and the same paths (a shared file system)
   duckdb -c "SELECT drive, count(*) FROM read_parquet('results/positions/*/*.parquet',
         hive_partitioning = true) GROUP BY drive"
   python -c "import pandas as pd; print(pd.read_parquet('results/drives.parquet'))"
-
-exit status: 0 every drive matched, 1 some failed (the others are written), 2 bad usage.
 """
 
 

@@ -166,7 +166,8 @@ def test_help_ends_with_examples():
     done = run_trasse("batch", "match", "--help")
     assert done.returncode == 0
     assert "examples:" in done.stdout and "--scheduler tcp://" in done.stdout
-    assert done.stdout.rstrip().endswith("2 bad usage.")
+    assert done.stdout.rstrip().endswith("print(pd.read_parquet('results/drives.parquet'))\"")
+    assert "exit status: 0 every drive matched, 1 some failed" in done.stdout
 
 
 @pytest.mark.parametrize("case", ["out-is-input", "no-input", "collision", "no-map"])
