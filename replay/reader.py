@@ -28,12 +28,15 @@ afterwards what was lost, per file.
 from __future__ import annotations
 
 import bisect
+import errno
 import fnmatch
 import functools
 import io
 import os
+import stat
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter
@@ -44,16 +47,23 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Metadata
 
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle.recording import decode_fix_message, decode_message
-from vehicle.records import CanFrame
+from vehicle.records import CanFrame, Diagnostic
 
 MAGIC = b"\x89MCAP0\r\n"
+#: what a payload decoder raises for a foreign or corrupt message (layout.UndecodablePayload
+#: is a ValueError; KeyError/TypeError from a generated class or a record's constructor)
+_UNDECODABLE = (ValueError, KeyError, TypeError)
+#: layout kinds that decode_message hands back as (topic, obj) without a record type
+_UNCHECKED_BY_DECODE = frozenset({"can_signals", "vehicle_signals", "truth_route"})
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END = 0x07, 0x02, 0x0F
+OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x07, 0x02, 0x0F, 0x0C
+#: what mcap's record classes raise on a garbage record (lengths that lie, text not UTF-8)
+_RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError)
 _RECORD_HEAD = struct.Struct("<BQ")
 # a message record's header and the fixed part of its body: opcode, length, channel id,
 # sequence, log time (publish time follows, then the payload at offset 31)
@@ -83,10 +93,21 @@ class FileReport:
     messages_lost: int = 0  # known losses (counted from indexes); unknown ones only in problems
     bytes_unreadable: int = 0
     problems: list[str] = field(default_factory=list)
+    #: topic -> messages skipped because their payload is not what the layout defines
+    undecodable: Counter[str] = field(default_factory=Counter)
+    first_undecodable: str = ""  # what was wrong with the first of them
 
     @property
     def damaged(self) -> bool:
-        return bool(self.problems)
+        return bool(self.problems) or bool(self.undecodable)
+
+    def skipped_line(self) -> str:
+        """One line: how many undecodable messages were skipped, per topic ("" if none)."""
+        if not self.undecodable:
+            return ""
+        per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(self.undecodable.items()))
+        return (f"{self.path}: skipped {self.undecodable.total()} undecodable messages "
+                f"({per_topic}); the first: {self.first_undecodable}")
 
 
 @dataclass
@@ -103,16 +124,41 @@ class ReplayReport:
     def damaged(self) -> bool:
         return any(f.damaged for f in self.files)
 
+    @property
+    def undecodable(self) -> int:
+        """Messages skipped in all files because their payload was foreign or corrupt."""
+        return sum(f.undecodable.total() for f in self.files)
+
+    def diagnostics(self, t_ns: int) -> list[Diagnostic]:
+        """One ``/diagnostics`` record per damaged file (stamped ``t_ns``, e.g. the last time
+        read), for commands that write a recording: what was skipped stays with the data."""
+        out = []
+        for f in self.files:
+            if not f.damaged:
+                continue
+            message = f.skipped_line() or f"{f.path}: {'; '.join(f.problems[:3])}"
+            out.append(Diagnostic(t_ns, f"input:{Path(f.path).name}", "input_damaged",
+                                  message, {"file": f.path, "messages_read": f.messages,
+                                            "messages_lost": f.messages_lost,
+                                            "chunks_lost": f.chunks_lost,
+                                            "undecodable": dict(f.undecodable),
+                                            "problems": f.problems[:20]}))
+        return out
+
     def summary(self) -> str:
         lines = []
         for f in self.files:
             if not f.damaged:
                 continue
-            lost = f"{f.messages_lost} messages lost" if f.messages_lost else "losses unknown"
-            lines.append(f"{f.path}: played {f.messages} messages; {f.chunks_lost} of "
-                         f"{f.chunks} chunks unreadable, {lost}, "
-                         f"{f.bytes_unreadable} bytes unreadable")
-            lines.extend(f"  {p}" for p in f.problems)
+            if f.problems:
+                lost = (f"{f.messages_lost} messages lost" if f.messages_lost
+                        else "losses unknown")
+                lines.append(f"{f.path}: played {f.messages} messages; {f.chunks_lost} of "
+                             f"{f.chunks} chunks unreadable, {lost}, "
+                             f"{f.bytes_unreadable} bytes unreadable")
+                lines.extend(f"  {p}" for p in f.problems)
+            if f.undecodable:
+                lines.append(f.skipped_line())
         return "\n".join(lines) if lines else "all files read completely"
 
 
@@ -269,11 +315,20 @@ def _decompress(compression: str, data: bytes, size: int, partial: bool) -> byte
 class McapFile:
     """One MCAP file opened for fast, tolerant, time-ordered reading."""
 
-    def __init__(self, path: str | os.PathLike[str], report: FileReport | None = None) -> None:
+    def __init__(self, path: str | os.PathLike[str], report: FileReport | None = None,
+                 use_summary: bool = True) -> None:
+        """``use_summary=False`` walks the records even when the file has a summary (to
+        check a file against what its summary claims)."""
         self.path = Path(path)
         self.report = report if report is not None else FileReport(str(path))
-        self.report.size_bytes = self.path.stat().st_size
+        st = self.path.stat()
+        if not stat.S_ISREG(st.st_mode):  # opening a FIFO would block, a directory fail later
+            raise IsADirectoryError(errno.EISDIR, "is a directory", str(path)) \
+                if stat.S_ISDIR(st.st_mode) else \
+                OSError(errno.EINVAL, "not a regular file", str(path))
+        self.report.size_bytes = st.st_size
         self.channels: dict[int, Channel] = {}
+        self.metadata: dict[str, dict[str, str]] = {}  # by name; only when scanned
         self.chunks: list[_ChunkRef] = []
         self.loose: list[tuple[int, int]] = []  # (offset, length) of messages outside chunks
         self.start_ns: int | None = None
@@ -281,7 +336,7 @@ class McapFile:
         self.channel_counts: dict[int, int] | None = None  # from the statistics, if any
         self._indexes: dict[int, dict[int, np.ndarray]] | bool | None = False
         with open(self.path, "rb") as f:
-            if not self._scan_summary(f):
+            if not (use_summary and self._scan_summary(f)):
                 self._scan_records(f)
         self.report.chunks = len(self.chunks)
 
@@ -343,14 +398,21 @@ class McapFile:
                 start, end, _usize, _crc, _clen = _CHUNK_HEAD.unpack(fixed)
                 self.chunks.append(_ChunkRef(off, 9 + available, start, end,
                                              truncated=available < ln))
-            elif op in (OP_CHANNEL, OP_SCHEMA, OP_MESSAGE):
+            elif op in (OP_CHANNEL, OP_SCHEMA, OP_MESSAGE, OP_METADATA):
                 content = f.read(available)
                 if available == ln:
-                    if op == OP_CHANNEL:
-                        channel = Channel.read(ReadDataStream(io.BytesIO(content)))
-                        self.channels[channel.id] = channel
-                    elif op == OP_MESSAGE:
-                        self.loose.append((off, 9 + ln))
+                    try:
+                        if op == OP_CHANNEL:
+                            channel = Channel.read(ReadDataStream(io.BytesIO(content)))
+                            self.channels[channel.id] = channel
+                        elif op == OP_METADATA:
+                            meta = Metadata.read(ReadDataStream(io.BytesIO(content)))
+                            self.metadata[meta.name] = dict(meta.metadata)
+                        elif op == OP_MESSAGE:
+                            self.loose.append((off, 9 + ln))
+                    except _RECORD_ERRORS:
+                        self._problem(f"unreadable record (opcode {op:#x}) at byte {off}; "
+                                      "skipped")
             elif op in (OP_DATA_END, OP_FOOTER):
                 return
             if available < ln:
@@ -369,6 +431,68 @@ class McapFile:
     def _problem(self, text: str, unreadable: int = 0) -> None:
         self.report.problems.append(text)
         self.report.bytes_unreadable += unreadable
+
+    def _channel(self, body: bytes) -> Channel | None:
+        """Register a channel record found in a chunk; None (reported) if it is garbage."""
+        try:
+            channel = Channel.read(ReadDataStream(io.BytesIO(body)))
+        except _RECORD_ERRORS:
+            self._problem("an unreadable channel record skipped (its messages are skipped as "
+                          "on an unknown channel)")
+            return None
+        self.channels[channel.id] = channel
+        return channel
+
+    def _undecodable(self, topic: str, log_time: int, exc: Exception) -> None:
+        """Skip and count a message whose payload is foreign or corrupt; only the first is
+        described (a file of garbage must not make a report of a million lines)."""
+        report = self.report
+        if not report.undecodable:
+            report.first_undecodable = f"{topic} at log time {log_time}: {exc}"
+        report.undecodable[topic] += 1
+        report.messages_lost += 1
+
+    # -------------------------------------------------------------- counting
+
+    def message_counts(self) -> dict[int, list[int]]:
+        """Channel id -> [messages, first log time, last log time] of every readable message,
+        payloads not decoded (``trasse info --scan``); damage goes to the report."""
+        out: dict[int, list[int]] = {}
+        head = _MESSAGE_RECORD_HEAD.unpack_from
+
+        def count(data: bytes, where: str) -> None:
+            off, n = 0, len(data)
+            while off + 9 <= n:
+                if off + _MESSAGE_RECORD_HEAD.size <= n:
+                    op, ln, cid, _seq, log_time = head(data, off)
+                else:
+                    op, ln = _RECORD_HEAD.unpack_from(data, off)
+                end = off + 9 + ln
+                if end > n:
+                    break
+                if op == OP_MESSAGE and ln >= 22:
+                    c = out.get(cid)
+                    if c is None:
+                        out[cid] = [1, log_time, log_time]
+                    else:
+                        c[0] += 1
+                        c[1] = min(c[1], log_time)
+                        c[2] = max(c[2], log_time)
+                elif op == OP_CHANNEL:
+                    self._channel(data[off + 9:end])
+                off = end
+            if off != n:
+                self._problem(f"{where}: records cut off at byte {off} of {n}")
+
+        with open(self.path, "rb") as f:
+            for off, ln in self.loose:
+                f.seek(off)
+                count(f.read(ln), f"message at byte {off}")
+            for chunk in sorted(self.chunks, key=lambda c: c.offset):
+                data = self._chunk_data(f, chunk)
+                if data is not None:
+                    count(data, f"chunk at byte {chunk.offset}")
+        return out
 
     # -------------------------------------------------------------- decoding
 
@@ -551,9 +675,8 @@ class McapFile:
             try:
                 others.append((int(pos[k]), (t, topic, fn(data[off + 31:off + 9 + ln], t))))
                 decoded += 1
-            except (ValueError, KeyError, TypeError) as exc:
-                self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
-                self.report.messages_lost += 1
+            except _UNDECODABLE as exc:
+                self._undecodable(topic, t, exc)
         can = None
         if can_offs:
             can, fallback = self._can_columns(data, buf, can_at, log_time[:len(can_offs)],
@@ -565,9 +688,8 @@ class McapFile:
                 _kind, topic, bus = kinds[cid]
                 try:
                     frame = decode_can_payload(data[off + 31:off + 9 + ln], t, bus)
-                except (ValueError, KeyError, TypeError) as exc:
-                    self._problem(f"message on {topic} at log time {t} undecodable: {exc}")
-                    self.report.messages_lost += 1
+                except _UNDECODABLE as exc:
+                    self._undecodable(topic, t, exc)
                     continue
                 others.append((int(pos[k]), (t, topic, frame)))
                 decoded += 1
@@ -633,9 +755,9 @@ class McapFile:
                         else:
                             other_append(off)
             elif op == OP_CHANNEL:
-                channel = Channel.read(ReadDataStream(io.BytesIO(data[off + 9:end])))
-                self.channels[channel.id] = channel
-                kinds.pop(channel.id, None)
+                channel = self._channel(data[off + 9:end])
+                if channel is not None:
+                    kinds.pop(channel.id, None)
             off = end
         return len(can_offs) + len(other_offs) - found, off
 
@@ -676,7 +798,8 @@ class McapFile:
             if chunk.expected_messages:
                 self.report.messages_lost += chunk.expected_messages
             self.report.bytes_unreadable += chunk.length
-            self._problem(f"{where} unreadable ({exc}); skipped"
+            why = "cut short" if isinstance(exc, struct.error) else exc
+            self._problem(f"{where} unreadable ({why}); skipped"
                           + (f" {chunk.expected_messages} messages"
                              if chunk.expected_messages else ""))
             return None
@@ -688,7 +811,6 @@ class McapFile:
         head = _RECORD_HEAD.unpack_from
         record_and_message_head = _MESSAGE_RECORD_HEAD.unpack_from  # one call, not two
         append = out.append
-        channels = self.channels
         before = len(out)
         off = 0
         n = len(data)
@@ -710,14 +832,12 @@ class McapFile:
                         topic, fn = dec
                         try:
                             append((log_time, topic, fn(data[body + 22:end], log_time)))
-                        except (ValueError, KeyError, TypeError) as exc:
-                            self._problem(f"message on {topic} at log time {log_time} "
-                                          f"undecodable: {exc}")
-                            self.report.messages_lost += 1
+                        except _UNDECODABLE as exc:
+                            self._undecodable(topic, log_time, exc)
             elif op == OP_CHANNEL:
-                channel = Channel.read(ReadDataStream(io.BytesIO(data[body:end])))
-                channels[channel.id] = channel
-                decoders.pop(channel.id, None)
+                channel = self._channel(data[body:end])
+                if channel is not None:
+                    decoders.pop(channel.id, None)
             off = end
         self.report.messages += len(out) - before
         return off == n
@@ -730,15 +850,26 @@ class McapFile:
         if not wanted(channel.topic):
             return None
         kind = layout.topic_kind(channel.topic)
-        if kind == "can" and channel.message_encoding == "protobuf":
+        encoding = channel.message_encoding
+        if kind == "can" and encoding == "protobuf":
             bus = (channel.metadata or {}).get("bus") or channel.topic.split("/")[2]
             return channel.topic, functools.partial(decode_can_payload, bus=bus)
-        if kind == "fix" and channel.message_encoding == "json":
+        if kind == "fix" and encoding == "json":
             return channel.topic, decode_fix_message
+        if kind != "other" and encoding != ("protobuf" if kind == "can" else "json"):
+            def foreign(data: bytes, t: int, encoding: str = encoding) -> object:
+                raise layout.UndecodablePayload(f"encoding {encoding!r} where the layout "
+                                                "defines another")
+
+            return channel.topic, foreign
+        checked = kind in _UNCHECKED_BY_DECODE
 
         def decode_other(data: bytes, t: int, channel: Channel = channel) -> object:
-            return decode_message(channel, Message(channel_id=channel.id, log_time=t, data=data,
-                                                  publish_time=t, sequence=0))
+            record = decode_message(channel, Message(channel_id=channel.id, log_time=t,
+                                                    data=data, publish_time=t, sequence=0))
+            if checked:  # decoded as (topic, obj): check obj against the layout's schema
+                layout.check_payload(kind, record[1])
+            return record
 
         return channel.topic, decode_other
 
