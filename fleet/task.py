@@ -189,6 +189,16 @@ def match_drive(drive: str, path: str, plan: MatchPlan) -> DriveOutcome:
     return DriveOutcome(row, os.getpid(), _MAP_LOADS)
 
 
+def _raise_if_damaged(report: Any) -> None:
+    if not report.damaged:
+        return
+    detail = "; ".join(line.strip() for line in report.summary().splitlines())
+    if not report.messages:
+        raise TrasseError(f"unreadable recording: {detail}")
+    raise TrasseError(f"damaged recording: {detail}; salvage it with `trasse recover` and "
+                      "match the copy")
+
+
 def _match(drive: str, path: str, plan: MatchPlan) -> dict[str, Any]:
     from fleet.store import PositionWriter, write_partition
     from matcher.online.pipeline import match_records
@@ -212,15 +222,13 @@ def _match(drive: str, path: str, plan: MatchPlan) -> dict[str, Any]:
         try:
             summary = match_records(iter_recording(path, report), net, profile, plan.config,
                                     [sink, track])
+        except TrasseError:
+            _raise_if_damaged(report)  # the cause, where the file is damaged (no fixes read)
+            raise
         finally:
             sink.close()
-        if report.damaged:
-            # trasse match exits 1 here: the positions cannot be trusted as the whole drive
-            detail = "; ".join(line.strip() for line in report.summary().splitlines())
-            if not report.messages:
-                raise TrasseError(f"unreadable recording: {detail}")
-            raise TrasseError(f"damaged recording: {detail}; salvage it with `trasse recover` "
-                              "and match the copy")
+        # trasse match exits 1 here: the positions cannot be trusted as the whole drive
+        _raise_if_damaged(report)
         row.update(
             epochs=summary.epochs,
             decided_fraction=summary.decided / summary.epochs if summary.epochs else None,
