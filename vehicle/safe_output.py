@@ -295,3 +295,57 @@ def atomic_open(output: PathLike, file_mode: str = "w", *, encoding: str | None 
     with atomic_path(output, **options) as tmp, \
             open(tmp, file_mode, encoding=encoding, newline=newline) as handle:
         yield handle
+
+
+@contextlib.contextmanager
+def atomic_dir(
+    output: PathLike,
+    *,
+    replace: bool = True,
+    what: str = "output",
+    flag: str = "--force",
+) -> Iterator[Path]:
+    """Yield a temporary directory beside ``output``; rename it onto ``output`` only on success.
+
+    For outputs that are a folder of files (a Parquet partition): readers see the whole folder
+    or none of it. The temporary name starts with a dot, which dataset readers (pyarrow,
+    DuckDB's hive globbing of ``*.parquet``) skip. An existing ``output`` (when ``replace``) is
+    moved aside first and removed after the new one is in place; if that swap fails the old
+    one is put back. On any exception the temporary directory is removed, ``output`` untouched.
+    """
+    out = Path(output)
+    if not replace and (out.exists() or out.is_symlink()):
+        raise UsageError(f"{out}: the {what} exists; pass {flag} to replace it")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
+    except OSError as exc:
+        raise TrasseError(f"{out}: cannot write the {what}: {exc.strerror or exc}") from None
+    try:
+        yield tmp
+        for child in tmp.iterdir():  # the data is on disk before the name points at it
+            if child.is_file():
+                with open(child, "rb") as done:
+                    os.fsync(done.fileno())
+        _fsync_dir(tmp)
+        file_mode = _default_mode()  # a folder: searchable wherever it is readable
+        os.chmod(tmp, file_mode | (file_mode & 0o444) >> 2)
+        aside = None
+        if out.exists() or out.is_symlink():
+            if not replace:
+                raise UsageError(f"{out}: the {what} appeared while writing; pass {flag} to "
+                                 "replace it")
+            aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+            os.replace(out, aside / out.name)
+        try:
+            os.replace(tmp, out)
+        except BaseException:
+            if aside is not None:
+                os.replace(aside / out.name, out)
+            raise
+        if aside is not None:
+            shutil.rmtree(aside, ignore_errors=True)
+        _fsync_dir(out.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
