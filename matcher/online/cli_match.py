@@ -6,11 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from matcher.online.engine import FIX_MODES, METHODS, EngineConfig
+from matcher.online.engine import EngineConfig
 from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
 from matcher.online.pipeline import MatchSummary, match_records
+from matcher.online.settings import add_engine_arguments, engine_config_from_args
 from matcher.online.source import iter_recording, profile_for, recording_span
-from matcher.online.start import parse_start
 from matcher.online.verdict import NO_START_MESSAGE, require_gnss_or_start
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
@@ -27,16 +27,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", type=Path, default=None,
                         help="vehicle profile TOML for the CAN mapping (default: the copy "
                              "stored in the recording; none = GNSS only)")
-    parser.add_argument("--method", choices=METHODS, default="auto",
-                        help="auto (default): curvature image if the gyro has a bias, heading "
-                             "image otherwise, coordinates while fewer than two curves are in "
-                             "the window; or force one")
-    parser.add_argument("--window", type=float, default=300.0, metavar="M",
-                        help="sliding window length in metres (default 300)")
-    parser.add_argument("--lane-offset", type=float, default=1.75, metavar="M",
-                        help="how far right of a two-way road's centreline the car drives "
-                             "(default 1.75 = half a 3.5 m lane, right-hand traffic; use "
-                             "-1.75 for left-hand traffic, 0 for lane-level maps)")
+    add_engine_arguments(parser)
     parser.add_argument("-o", "--output", type=Path, default=None, metavar="OUT.mcap",
                         help="write /match/position and /diagnostics to this MCAP file")
     parser.add_argument("--csv", type=Path, default=None, metavar="FILE",
@@ -45,17 +36,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="write matched positions as GeoJSON points")
     parser.add_argument("--route-out", type=Path, default=None, metavar="FILE",
                         help="write the matched edge ids in driving order, one per line")
-    parser.add_argument("--start", default=None, metavar="LAT,LON[,RADIUS_M]",
-                        help="where the drive begins (radius default 50 m): the car is then "
-                             "matched by its own wheels and gyro against the map, with or "
-                             "without GNSS; needed when the recording has no GNSS fixes, "
-                             "e.g. --start 48.2095,15.6002,30")
-    parser.add_argument("--fix-mode", choices=FIX_MODES, default="gnss",
-                        help="gnss (default): accepted GNSS fixes drive the matching; dr: the "
-                             "car stays matched by dead reckoning and profiles, each accepted "
-                             "fix one more observation with its slowly varying offset "
-                             "estimated and removed (experimental: measured worse with DGPS "
-                             "and SA, see benchmarks/README.md)")
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 when the output cannot be trusted: the track lies "
                              "outside the map, nothing was matched, most epochs are "
@@ -73,13 +53,10 @@ def run(args: argparse.Namespace) -> int:
         raise TrasseError(f"{args.file}: no such file")
     inputs = [p for p in (args.file, args.map, args.profile) if p is not None]
     _check_outputs(args, inputs)  # refused before the map loads, not after the run
-    start = parse_start(args.start) if args.start is not None else None
-    require_gnss_or_start(args.file, start)
+    config = engine_config_from_args(args)  # a bad --start is exit 2 before any work
+    require_gnss_or_start(args.file, config.start)
     net = load_map(args.map)
     profile = profile_for(args.file, args.profile)
-    config = EngineConfig(method=args.method, window_m=args.window,
-                          lane_offset_m=args.lane_offset, start=start,
-                          fix_mode=args.fix_mode)
     sinks = _open_sinks(args, inputs)
     try:
         summary, report = _match(args, net, profile, config, sinks)

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import argparse
 
-from matcher.online.engine import METHODS, EngineConfig
+from matcher.online.engine import FIX_MODES, METHODS, EngineConfig
+from matcher.online.start import parse_start
 
 __all__ = ["add_engine_arguments", "engine_config_from_args"]
 
 
 def add_engine_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """``--method``, ``--window`` and ``--lane-offset``, defaults as in :class:`EngineConfig`."""
+    """``--method``, ``--window``, ``--lane-offset``, ``--start`` and ``--fix-mode``, defaults
+    as in :class:`EngineConfig`."""
     parser.add_argument("--method", choices=METHODS, default="auto",
                         help="auto (default): curvature image if the gyro has a bias, heading "
                              "image otherwise, coordinates while fewer than two curves are in "
@@ -26,8 +28,22 @@ def add_engine_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGro
                         help="how far right of a two-way road's centreline the car drives "
                              "(default 1.75 = half a 3.5 m lane, right-hand traffic; use "
                              "-1.75 for left-hand traffic, 0 for lane-level maps)")
+    parser.add_argument("--start", default=None, metavar="LAT,LON[,RADIUS_M]",
+                        help="where the drive begins (radius default 50 m): the car is then "
+                             "matched by its own wheels and gyro against the map, with or "
+                             "without GNSS; needed when the recording has no GNSS fixes, "
+                             "e.g. --start 48.2095,15.6002,30")
+    parser.add_argument("--fix-mode", choices=FIX_MODES, default="gnss",
+                        help="gnss (default): accepted GNSS fixes drive the matching; dr: the "
+                             "car stays matched by dead reckoning and profiles, each accepted "
+                             "fix one more observation with its slowly varying offset "
+                             "estimated and removed (experimental: measured worse with DGPS "
+                             "and SA, see benchmarks/README.md)")
 
 
 def engine_config_from_args(args: argparse.Namespace) -> EngineConfig:
-    """The engine configuration the flags of :func:`add_engine_arguments` ask for."""
-    return EngineConfig(method=args.method, window_m=args.window, lane_offset_m=args.lane_offset)
+    """The engine configuration the flags of :func:`add_engine_arguments` ask for (a bad
+    ``--start`` is a :class:`~vehicle.errors.UsageError`)."""
+    start = parse_start(args.start) if args.start is not None else None
+    return EngineConfig(method=args.method, window_m=args.window, lane_offset_m=args.lane_offset,
+                        start=start, fix_mode=args.fix_mode)
