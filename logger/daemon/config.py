@@ -61,6 +61,15 @@ def default_runtime_dir() -> Path:
     return Path(f"/tmp/trasse-{os.getuid()}")
 
 
+def default_state_file(recordings: Path) -> Path:
+    """Where the matcher's last position is kept when the configuration does not say:
+    systemd's ``StateDirectory=`` sets ``$STATE_DIRECTORY`` (/var/lib/trasse); otherwise the
+    recording directory, which the daemon already requires to be its own."""
+    if os.environ.get("STATE_DIRECTORY"):
+        return Path(os.environ["STATE_DIRECTORY"].split(":")[0]) / "matcher-state.json"
+    return recordings / "matcher-state.json"
+
+
 def default_status_socket() -> Path:
     return default_runtime_dir() / "status.sock"
 
@@ -232,6 +241,12 @@ class MatcherConfig:
     lane_offset_m: float = 1.75  # EngineConfig.lane_offset_m, ``trasse match --lane-offset``
     queue_size: int = 2000
     engine: str = "online"  # one of MATCH_ENGINES
+    # EngineConfig.start, ``trasse match --start``: (lat, lon, capture radius m) or None
+    start: tuple[float, float, float] | None = None
+    # the last matched position, kept across restarts (:mod:`.resume`); with no ``start``
+    # the next run begins there when ``resume`` is on
+    state_file: Path | None = None
+    resume: bool = True
 
 
 @dataclass(frozen=True)
@@ -389,6 +404,19 @@ def _parse_listen(table: _Table) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
+def _parse_start(table: _Table) -> tuple[float, float, float] | None:
+    """``start = "LAT,LON[,RADIUS_M]"``, checked by the same code as ``trasse match --start``."""
+    from matcher.online.start import parse_start
+
+    value = table.string("start", "", allow_empty=True)
+    if not value:
+        return None
+    try:
+        return parse_start(value)
+    except UsageError as exc:
+        raise table.err("start", str(exc).removeprefix("--start ")) from None
+
+
 def parse_config(text: str, path: Path) -> DaemonConfig:
     """Validate configuration text; ``path`` names it in errors and anchors relative paths."""
     where = str(path)
@@ -489,7 +517,12 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         lane_offset_m=t.number("lane_offset_m", 1.75, lo=-10.0, hi=10.0),
         queue_size=t.integer("queue_size", 2000, lo=1),
         engine=t.string("engine", "online", MATCH_ENGINES),
+        start=_parse_start(t),
+        state_file=t.path("state_file") or default_state_file(output),
+        resume=t.boolean("resume", True),
     )
+    if matcher.state_file.suffix != ".json":
+        raise t.err("state_file", f"must name a .json file, not {matcher.state_file}")
     t.finish()
 
     t = table("outputs")

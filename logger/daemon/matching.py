@@ -68,7 +68,16 @@ class OnlineEngine:
         t0 = time.perf_counter()
         self.net = load_map(config.map)
         log.info("matcher: map %s loaded in %.1f s", config.map, time.perf_counter() - t0)
-        self.engine_config = engine_config(config)
+        self.resumed = None
+        if config.start is None and config.resume and config.state_file is not None:
+            from logger.daemon.resume import resume_fields
+
+            self.resumed = resume_fields(config.state_file)
+            if self.resumed is not None:
+                lat, lon, radius = self.resumed["start"]
+                log.info("matcher: starting from the last matched position %.6f,%.6f "
+                         "(capture radius %.0f m, %s)", lat, lon, radius, config.state_file)
+        self.engine_config = engine_config(config, self.resumed)
         self.engine = OnlineMatcher(self.net, self.engine_config)
         self.decoder = MeasurementDecoder(profile)
 
@@ -83,13 +92,17 @@ class OnlineEngine:
         return out
 
 
-def engine_config(config: MatcherConfig) -> Any:
+def engine_config(config: MatcherConfig, resumed: dict[str, Any] | None = None) -> Any:
     """The matcher settings ``trasse match`` takes as flags, from ``[matcher]``: the same
-    engine with the same numbers, whether it runs on a file or in the car."""
+    engine with the same numbers, whether it runs on a file or in the car. ``resumed``: the
+    start fields from the last run's position (:func:`logger.daemon.resume.resume_fields`),
+    used only when no ``start`` is configured."""
     from matcher.online.engine import EngineConfig
 
+    start: dict[str, Any] = {"start": config.start} if config.start is not None else (
+        resumed or {})
     return EngineConfig(method=config.method, window_m=config.window_m,
-                        lane_offset_m=config.lane_offset_m)
+                        lane_offset_m=config.lane_offset_m, **start)
 
 
 #: ``[matcher].engine`` → factory; its keys are exactly ``config.MATCH_ENGINES`` (tested)
@@ -115,6 +128,9 @@ class MatcherWorker:
         self.diagnostics = 0
         self.last_error: str | None = None
         self.last_position: MatchedPosition | None = None
+        self.last_decided: MatchedPosition | None = None  # kept across restarts (resume)
+        self.start: tuple[float, float, float] | None = config.start
+        self.resumed = False
         self._thread = threading.Thread(target=self._run, name="matcher", daemon=True)
         self._thread.start()
 
@@ -145,7 +161,11 @@ class MatcherWorker:
     # ---------------------------------------------------------------- worker thread
 
     def _build(self) -> MatcherEngine:
-        return ENGINES[self.config.engine](self.config, self.profile)
+        engine = ENGINES[self.config.engine](self.config, self.profile)
+        resumed = getattr(engine, "resumed", None)
+        if resumed is not None:
+            self.start, self.resumed = resumed["start"], True
+        return engine
 
     def _run(self) -> None:
         pause = 1.0
@@ -185,6 +205,8 @@ class MatcherWorker:
                     if isinstance(out, MatchedPosition):
                         self.matched += 1
                         self.last_position = out
+                        if out.decided:
+                            self.last_decided = out
                     else:
                         self.diagnostics += 1
                     self.on_output(out)
@@ -236,6 +258,8 @@ class MatcherWorker:
             "enabled": True, "state": self.state, "engine": self.config.engine,
             "method": self.config.method, "window_m": self.config.window_m,
             "lane_offset_m": self.config.lane_offset_m,
+            "start": list(self.start) if self.start is not None else None,
+            "resumed": self.resumed,
             "map": str(self.config.map) if self.config.map else None,
             "fed": self.fed, "matched": self.matched, "diagnostics": self.diagnostics,
             "dropped": self.dropped,

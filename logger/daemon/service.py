@@ -47,6 +47,7 @@ from logger.daemon import journal
 from logger.daemon.config import ConfigError, DaemonConfig, load_config, load_trusted_profile
 from logger.daemon.matching import MatcherWorker
 from logger.daemon.outputs import MatchOutputs
+from logger.daemon.resume import StateKeeper
 from logger.daemon.retention import Retention
 from logger.daemon.status_server import StatusServer
 from logger.daemon.systemd import Notifier, watchdog_interval_s
@@ -175,6 +176,7 @@ class Daemon:
         self._matcher: MatcherWorker | None = None
         self._outputs: MatchOutputs | None = None
         self._match_file: MatchFile | None = None
+        self._keeper: StateKeeper | None = None  # the matcher's last position (resume)
         self._trigger: RecordingTrigger | None = None
         self._retention: Retention | None = None
         self._profile: VehicleProfile | None = None
@@ -268,6 +270,7 @@ class Daemon:
             self._match_file.follow(self._current_file)
         else:  # kept over a reload: the companion open now goes on, the next has the profile
             self._match_file.profile = self._profile
+        self._keeper = StateKeeper(c.matcher.state_file, c.matcher.map)
         self._matcher = MatcherWorker(c.matcher, self._profile, self._on_match_output)
 
     def _start_matcher_or_log(self, c: DaemonConfig) -> None:
@@ -286,6 +289,8 @@ class Daemon:
         matcher, self._matcher = self._matcher, None
         if matcher is not None:
             matcher.stop()
+            if self._keeper is not None:  # where the car is now: the next start begins there
+                self._keeper.offer(matcher.last_decided, time.monotonic(), force=True)
         parts = [self._outputs] if keep_match_file else [self._match_file, self._outputs]
         for part in parts:
             if part is not None:
@@ -367,6 +372,8 @@ class Daemon:
                 log.error("retention check failed: %s", exc)
         if self._outputs is not None:
             self._outputs.poll()
+        if self._matcher is not None and self._keeper is not None:
+            self._keeper.offer(self._matcher.last_decided, now)
         if healthy and self._watchdog_s and now >= self._next_ping:
             self._next_ping = now + self._watchdog_s
             self.notifier.watchdog()
@@ -641,6 +648,8 @@ class Daemon:
                 "enabled": False, **({"error": self.matcher_error} if self.matcher_error
                                      else {})},
             "outputs": self._outputs.status() if self._outputs else {},
+            "matcher_state": {"file": str(self._keeper.path), "saves": self._keeper.saves,
+                              "error": self._keeper.last_error} if self._keeper else None,
             "match_file": str(self._match_file.path) if self._match_file and
             self._match_file.path else None,
         }

@@ -14,6 +14,7 @@ import sys
 import time
 import tty
 from collections.abc import Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 
 import can
@@ -52,6 +53,28 @@ def gga(i: int) -> str:
     t = f"{i // 3600 % 24:02d}{i // 60 % 60:02d}{i % 60:02d}.00"
     return str(pynmea2.GGA("GP", "GGA", (t, "4807.03800", "N", "01131.00000", "E", "2", "09",
                                          "0.9", "545.4", "M", "46.9", "M", "1.2", "0042")))
+
+
+def street_fixes(x0: float, epochs: int, step_m: float) -> list[list[str]]:
+    """GGA + RMC per epoch east along Querstraße 1 of the bundled town (y = 0) from x = ``x0``
+    m, ``step_m`` apart, DGPS, UTC 0.05 s apart (so 20 step_m per second)."""
+    from vehicle.town import town_xy_to_lonlat
+
+    t0 = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC).timestamp()
+    out = []
+    for i in range(epochs):
+        lon, lat = town_xy_to_lonlat(x0 + i * step_m, 0.0)
+        t = datetime.fromtimestamp(t0 + i * 0.05, UTC)
+        hms = t.strftime("%H%M%S") + f".{t.microsecond // 10000:02d}"
+        la = f"{int(lat):02d}{(lat - int(lat)) * 60:08.5f}"
+        lo = f"{int(lon):03d}{(lon - int(lon)) * 60:08.5f}"
+        gga = pynmea2.GGA("GP", "GGA", (hms, la, "N", lo, "E", "2", "10", "0.8", "300.0", "M",
+                                        "48.0", "M", "1.0", "0042"))
+        speed_kn = f"{step_m * 20 / 0.514444:.2f}"
+        rmc = pynmea2.RMC("GP", "RMC", (hms, "A", la, "N", lo, "E", speed_kn, "90.0",
+                                        t.strftime("%d%m%y"), "", "", "D"))
+        out.append([str(gga), str(rmc)])
+    return out
 
 
 class Daemon:

@@ -15,13 +15,12 @@ import json
 import socket
 import threading
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import pynmea2
 import pytest
 import serial
-from daemon_harness import Daemon, Pty, port, read_all
+from daemon_harness import Daemon, Pty, port, read_all, street_fixes
 from mcap.reader import make_reader
 
 from vehicle.town import town_xy_to_lonlat, write_town
@@ -33,21 +32,7 @@ STEP_M = 1.5  # per epoch, 20 epochs/s: 30 m/s along Querstraße 1 (y = 0, x 20 
 
 
 def fixes() -> list[list[str]]:
-    """GGA + RMC per epoch along the straight street, DGPS, UTC 0.05 s apart."""
-    t0 = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC).timestamp()
-    out = []
-    for i in range(EPOCHS):
-        lon, lat = town_xy_to_lonlat(20.0 + i * STEP_M, 0.0)
-        t = datetime.fromtimestamp(t0 + i * 0.05, UTC)
-        hms = t.strftime("%H%M%S") + f".{t.microsecond // 10000:02d}"
-        la = f"{int(lat):02d}{(lat - int(lat)) * 60:08.5f}"
-        lo = f"{int(lon):03d}{(lon - int(lon)) * 60:08.5f}"
-        gga = pynmea2.GGA("GP", "GGA", (hms, la, "N", lo, "E", "2", "10", "0.8", "300.0", "M",
-                                        "48.0", "M", "1.0", "0042"))
-        rmc = pynmea2.RMC("GP", "RMC", (hms, "A", la, "N", lo, "E", "58.32", "90.0",
-                                        t.strftime("%d%m%y"), "", "", "D"))
-        out.append([str(gga), str(rmc)])
-    return out
+    return street_fixes(20.0, EPOCHS, STEP_M)
 
 
 def config(tmp: Path, town: Path, engine: str | None = None, method: str = "auto",
