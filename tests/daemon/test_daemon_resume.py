@@ -277,10 +277,11 @@ def _town_xy(net, x: float, y: float) -> tuple[float, float]:
 @pytest.mark.slow
 @pytest.mark.netns
 def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private_netns):
-    """Measured (town, seed 3, 45 s from 1.5 m past the stored position, turning left at
-    x = 300 and right at y = 150): the engine run on the simulation's own timestamps gives
-    24 epochs, 11 decided, those within 1–3.5 m of the true path, on Längsstraße 3 (1007)
-    and Querstraße 2 (1002)."""
+    """Measured (town, seed 3, 45 s from 1.5 m past the stored position, left at x = 300,
+    right at y = 150, left at x = 450): the daemon gave 24 epochs, 10 decided, all on
+    Längsstraße 3 (1007) and Querstraße 2 (1002) of the true path; the engine on the
+    simulation's own timestamps gives 24 and 11. The bounds leave room for timing jitter,
+    not for a start that ignores the stored position."""
     from matcher.roadmap import load_map
     from vehicle.simulator.route import plan_route, route_polyline
     from vehicle.simulator.simulate import simulate
@@ -288,10 +289,12 @@ def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private
     town = write_town(tmp_path / "town.osm")
     _gnss_run(tmp_path, town)
     state = json.loads((tmp_path / "state" / "matcher-state.json").read_text())
+    first_run = set((tmp_path / "rec").glob("*.match.mcap"))
 
     net = load_map(town)
     edges, s0, s1 = plan_route(net, [_town_xy(net, *p) for p in (
-        (END_X + 1.5, 0.0), (300.0, 0.0), (300.0, 150.0), (450.0, 150.0), (450.0, 300.0))])
+        (END_X + 1.5, 0.0), (300.0, 0.0), (300.0, 150.0), (450.0, 150.0), (450.0, 300.0),
+        (300.0, 300.0))])
     sim = simulate(net, "gyro-wheel", seed=3, route=route_polyline(net, edges, s0, s1),
                    map_path=town, duration_s=45.0)
     assert not sim.fixes  # no GNSS at all
@@ -324,7 +327,7 @@ def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private
     assert "starting from the last matched position" in daemon.log()
     m = status["matcher"]
     assert m["errors"] == 0 and m["dropped"] == 0 and m["matched"] >= 15
-    (companion,) = (tmp_path / "rec").glob("*.match.mcap")
+    (companion,) = set((tmp_path / "rec").glob("*.match.mcap")) - first_run
     from vehicle.recording import read_records
 
     decided = [r for r in read_records(companion)
