@@ -139,6 +139,11 @@ def format_status(status: dict[str, Any]) -> list[str]:
         lines.append(f"matcher  {m.get('state')} ({m.get('method')}): {m.get('matched')} "
                      f"matched, {m.get('dropped')} dropped, {m.get('errors')} errors"
                      + (f"; last error: {m['last_error']}" if m.get("last_error") else ""))
+        start = m.get("start")
+        if start:
+            lines.append(f"start    {start[0]:.7f}, {start[1]:.7f} within {start[2]:.0f} m ("
+                         + ("the last matched position" if m.get("resumed") else
+                            "[matcher].start") + ")")
         p = m.get("last_position")
         if p:
             lines.append(f"position {p['lat']:.7f}, {p['lon']:.7f}  way {p.get('way_id')}  "

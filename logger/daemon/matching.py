@@ -79,6 +79,11 @@ class OnlineEngine:
                          "(capture radius %.0f m, %s)", lat, lon, radius, config.state_file)
         self.engine_config = engine_config(config, self.resumed)
         self.engine = OnlineMatcher(self.net, self.engine_config)
+        if self.engine.start_off_map:
+            where = "the last matched position" if self.resumed else "[matcher].start"
+            log.warning("matcher: no road within %.0f m of %s %.6f,%.6f (another map?): "
+                        "nothing to match from until a GNSS fix comes",
+                        self.engine_config.start[2], where, *self.engine_config.start[:2])
         self.decoder = MeasurementDecoder(profile)
 
     def feed(self, record: object) -> list[MatchedPosition | Diagnostic]:

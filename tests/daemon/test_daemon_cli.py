@@ -69,6 +69,7 @@ def test_status_lines_name_every_part():
                     "discarded_idle_files": 2},
         "matcher": {"enabled": True, "state": "running", "method": "auto", "matched": 7,
                     "dropped": 0, "errors": 1, "last_error": "boom",
+                    "start": [48.1, 11.5, 20.0], "resumed": True,
                     "last_position": {"lat": 48.1, "lon": 11.5, "way_id": 9, "s_m": 12.0,
                                       "along_sigma_m": 0.3, "decided": True, "p": 0.0,
                                       "method": "heading"}},
@@ -80,6 +81,7 @@ def test_status_lines_name_every_part():
     assert "DISCONNECTED" in text and "fix DGPS" in text
     assert "moving: ACTIVE" in text
     assert "last error: boom" in text and "48.1000000, 11.5000000  way 9" in text
+    assert "start    48.1000000, 11.5000000 within 20 m (the last matched position)" in text
     assert "WARNING" not in text
     status["daemon"]["supervisor_tick_age_s"] = 40
     assert "WARNING  supervisor loop silent for 40 s" in "\n".join(format_status(status))

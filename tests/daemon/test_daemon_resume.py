@@ -71,7 +71,7 @@ def _position(x: float, decided: bool = True) -> MatchedPosition:
 # ------------------------------------------------------------------ configuration
 
 
-def test_start_key_reaches_the_engine(tmp_path):
+def test_start_key_reaches_the_engine(tmp_path, caplog):
     town = write_town(tmp_path / "town.osm")
     lon, lat = town_xy_to_lonlat(200.0, 0.0)
     config = parse_config(MINIMAL + f"""
@@ -88,6 +88,12 @@ start = "{lat:.7f},{lon:.7f},30"
     resume.save_state(config.matcher.state_file, _position(500.0), town)
     engine = matching.OnlineEngine(config.matcher, load_profile(None))
     assert engine.engine.config.start == config.matcher.start and engine.resumed is None
+    # a start with no road near it: one warning, the engine waits for GNSS
+    far = parse_config(MINIMAL + f'[matcher]\nenabled = true\nmap = "{town}"\n'
+                       'start = "10,10"\n', tmp_path / "d.toml")
+    with caplog.at_level(logging.WARNING, logger="trasse.matcher"):
+        assert matching.OnlineEngine(far.matcher, load_profile(None)).engine.start_off_map
+    assert "no road within 50 m of [matcher].start 10.000000,10.000000" in caplog.text
     # the radius defaults to trasse match's 50 m
     plain = parse_config(MINIMAL + f'[matcher]\nstart = "{lat},{lon}"\n', tmp_path / "d.toml")
     assert plain.matcher.start[2] == 50.0
