@@ -30,6 +30,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="override [log].level")
 
 
+def _check_start_on_map(config, net) -> None:
+    """``--check``: a configured start must lie within its radius of the map's extent (a
+    start typed with LAT and LON swapped, or for another region, matches nothing)."""
+    import numpy as np
+
+    if config.matcher.start is None or not len(net.node_xy):
+        return
+    lat, lon, radius = config.matcher.start
+    x, y = (float(np.ravel(v)[0]) for v in net.projection.to_xy(np.array([lon]),
+                                                                  np.array([lat])))
+    lo, hi = net.node_xy.min(axis=0), net.node_xy.max(axis=0)
+    outside = float(np.hypot(max(lo[0] - x, 0.0, x - hi[0]), max(lo[1] - y, 0.0, y - hi[1])))
+    if outside > radius:
+        raise ConfigError(f"{config.path}: [matcher].start: {lat},{lon} lies {outside:.0f} m "
+                          f"outside the map {config.matcher.map} (radius {radius:.0f} m)")
+
+
 def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level or "info")
     log = logging.getLogger("trasse.daemon")
@@ -50,9 +67,10 @@ def run(args: argparse.Namespace) -> int:
                 from matcher.roadmap import MapError, load_map
 
                 try:  # the map the matcher would load: a garbage map is a config error
-                    load_map(config.matcher.map, build_index=False)
+                    net = load_map(config.matcher.map, build_index=False)
                 except MapError as exc:
                     raise ConfigError(f"{config.path}: [matcher].map: {exc}") from None
+                _check_start_on_map(config, net)
             print(f"{config.path}: OK")
             return 0
         from logger.daemon.service import Daemon

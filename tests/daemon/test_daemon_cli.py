@@ -45,6 +45,28 @@ def test_check_accepts_the_example():
     assert result.stdout.strip().endswith("example.toml: OK")
 
 
+def test_start_is_checked_as_a_config_error(tmp_path):
+    from vehicle.town import town_xy_to_lonlat, write_town
+
+    town = write_town(tmp_path / "town.osm")
+    config = tmp_path / "daemon.toml"
+    base = (f'[recording]\noutput = "rec"\n[sources]\nnmea = ["/dev/ttyUSB0"]\n'
+            f'[matcher]\nenabled = true\nmap = "{town}"\n')
+    config.write_text(base + 'start = "48.78,north"\n')
+    result = trasse("daemon", "--config", str(config))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"{config}: [matcher].start: '48.78,north': LAT, LON and RADIUS_M must be numbers" \
+        in result.stderr
+    lon, lat = town_xy_to_lonlat(300.0, 0.0)
+    config.write_text(base + f'start = "{lon},{lat},30"\n')  # LAT and LON swapped
+    result = trasse("daemon", "--check", "--config", str(config))
+    assert result.returncode == 2 and "[matcher].start: " in result.stderr
+    assert "outside the map" in result.stderr
+    config.write_text(base + f'start = "{lat},{lon},30"\n')
+    result = trasse("daemon", "--check", "--config", str(config))
+    assert result.returncode == 0, result.stderr
+
+
 def test_status_without_daemon(tmp_path):
     result = trasse("status", "--socket", str(tmp_path / "none.sock"))
     assert result.returncode == 1
