@@ -58,8 +58,9 @@ def save_state(path: Path, position: MatchedPosition, map_path: Path | None) -> 
     :class:`TrasseError` or :class:`OSError` (the caller logs it: the recording goes on)."""
     text = json.dumps(state_of(position, map_path), allow_nan=False) + "\n"
     with atomic_path(path, what="matcher state", mode=STATE_MODE) as tmp:
-        # the temporary file atomic_path made (new, ours): opened without following a link
-        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC)
+        # atomic_path's temporary name (in a place of its own): never through a link
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC,
+                     STATE_MODE)
         with open(fd, "w", encoding="utf-8") as f:
             f.write(text)
 
