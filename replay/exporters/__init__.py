@@ -14,6 +14,7 @@ from pathlib import Path
 
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
+from vehicle.safe_output import atomic_path
 
 #: format -> (module, one-line help)
 EXPORTERS: dict[str, tuple[str, str]] = {
@@ -42,11 +43,23 @@ class ExportResult:
 
 
 def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output: str | Path,
-                     topics: Iterable[str] | None = None) -> ExportResult:
-    """Write the recordings ``paths`` as ``fmt`` (see :data:`EXPORTERS`) to ``output``."""
+                     topics: Iterable[str] | None = None, *,
+                     replace_recordings: bool = False) -> ExportResult:
+    """Write the recordings ``paths`` as ``fmt`` (see :data:`EXPORTERS`) to ``output``
+    (an earlier export is replaced, an MCAP recording only with ``replace_recordings``)."""
     if fmt not in EXPORTERS:
         raise TrasseError(f"unknown export format {fmt!r}; known: {', '.join(EXPORTERS)}")
     module = importlib.import_module(EXPORTERS[fmt][0])
     result = ExportResult(fmt, Path(output))
-    module.export(fmt, paths, Path(output), result, list(topics) if topics else None)
+    inputs = [paths] if isinstance(paths, str | Path) else list(paths)
+    # written under a temporary name and renamed when complete: an export that fails (or is
+    # interrupted) leaves an earlier file as it was, and never truncates one of its inputs
+    with atomic_path(output, inputs=inputs, what=f"{fmt} export",
+                     replace_recordings=replace_recordings) as tmp:
+        module.export(fmt, paths, tmp, result, list(topics) if topics else None)
+        if result.written == 0:
+            # nothing to show for the run: never let an empty file replace an earlier export
+            why = f" ({result.report.summary()})" if result.report.damaged else ""
+            names = ", ".join(str(p) for p in inputs)
+            raise TrasseError(f"{names}: nothing to export as {fmt}{why}")
     return result
