@@ -55,6 +55,26 @@ def gga(i: int) -> str:
                                          "0.9", "545.4", "M", "46.9", "M", "1.2", "0042")))
 
 
+def matcher_config(town: Path, sources: str, extra: str = "") -> str:
+    """A daemon configuration recording ``sources`` (a ``[sources]`` line) into ``rec`` with
+    the matcher on ``town``; ``extra`` goes on in the ``[matcher]`` table."""
+    return f"""
+[recording]
+output = "rec"
+flush_interval_s = 0.2
+[sources]
+{sources}
+[retention]
+min_free_bytes = 0
+[status]
+socket = "run/status.sock"
+[matcher]
+enabled = true
+map = "{town}"
+{extra}
+"""
+
+
 def street_fixes(x0: float, epochs: int, step_m: float) -> list[list[str]]:
     """GGA + RMC per epoch east along Querstraße 1 of the bundled town (y = 0) from x = ``x0``
     m, ``step_m`` apart, DGPS, UTC 0.05 s apart (so 20 step_m per second)."""

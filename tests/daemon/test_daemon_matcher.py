@@ -20,7 +20,7 @@ from pathlib import Path
 import pynmea2
 import pytest
 import serial
-from daemon_harness import Daemon, Pty, port, read_all, street_fixes
+from daemon_harness import Daemon, Pty, matcher_config, port, read_all, street_fixes
 from mcap.reader import make_reader
 
 from vehicle.town import town_xy_to_lonlat, write_town
@@ -38,26 +38,13 @@ def fixes() -> list[list[str]]:
 def config(tmp: Path, town: Path, engine: str | None = None, method: str = "auto",
            json_file: str = "match.jsonl") -> str:
     engine_line = f'engine = "{engine}"' if engine else ""
-    return f"""
-[recording]
-output = "rec"
-flush_interval_s = 0.2
-[sources]
-nmea = ["{tmp / 'gps0'}:38400"]
-[retention]
-min_free_bytes = 0
-[status]
-socket = "run/status.sock"
-[matcher]
-enabled = true
-map = "{town}"
-method = "{method}"
+    return matcher_config(town, f'nmea = ["{tmp / "gps0"}:38400"]', f"""method = "{method}"
 {engine_line}
 [outputs]
 nmea_pty = "out/gnss-matched"
 json_socket = "run/match.sock"
 json_file = "{json_file}"
-"""
+""")
 
 
 def test_daemon_matches_live_gnss(tmp_path):

@@ -22,7 +22,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from daemon_harness import Daemon, Pty, port, street_fixes
+from daemon_harness import Daemon, Pty, matcher_config, port, street_fixes
 
 from logger.daemon import matching, resume
 from logger.daemon.config import ConfigError, default_state_file, parse_config
@@ -43,22 +43,7 @@ SECRET = b"the victim's content\n"
 
 
 def _config(tmp: Path, town: Path, sources: str, extra: str = "") -> str:
-    return f"""
-[recording]
-output = "rec"
-flush_interval_s = 0.2
-[sources]
-{sources}
-[retention]
-min_free_bytes = 0
-[status]
-socket = "run/status.sock"
-[matcher]
-enabled = true
-map = "{town}"
-state_file = "state/matcher-state.json"
-{extra}
-"""
+    return matcher_config(town, sources, 'state_file = "state/matcher-state.json"\n' + extra)
 
 
 def _position(x: float, decided: bool = True) -> MatchedPosition:
