@@ -144,6 +144,10 @@ def format_status(status: dict[str, Any]) -> list[str]:
             lines.append(f"start    {start[0]:.7f}, {start[1]:.7f} within {start[2]:.0f} m ("
                          + ("the last matched position" if m.get("resumed") else
                             "[matcher].start") + ")")
+        kept = status.get("matcher_state") or {}
+        if kept.get("error"):
+            lines.append(f"WARNING  last position not kept ({kept['error']}): the next start "
+                         "without GNSS begins from an older one")
         p = m.get("last_position")
         if p:
             lines.append(f"position {p['lat']:.7f}, {p['lon']:.7f}  way {p.get('way_id')}  "

@@ -107,6 +107,9 @@ def test_status_lines_name_every_part():
     assert "WARNING" not in text
     status["daemon"]["supervisor_tick_age_s"] = 40
     assert "WARNING  supervisor loop silent for 40 s" in "\n".join(format_status(status))
+    status["matcher_state"] = {"file": "/s.json", "saves": 0, "error": "/s.json: read-only"}
+    assert ("WARNING  last position not kept (/s.json: read-only)"
+            in "\n".join(format_status(status)))
     status["disk"] |= {"short_bytes": 2_000_000, "protected_files": 3}
     assert ("WARNING  disk 2.0 MB short and nothing left to delete but the current drive "
             "(3 files, kept)") in "\n".join(format_status(status))
