@@ -36,6 +36,8 @@ MATCH_ENGINES = ("online",)
 #: match outputs tell where the car was, so they are owner-only (files 0600, directories 0700)
 DEFAULT_UMASK = 0o077
 LOG_LEVELS = ("debug", "info", "warning", "error")
+#: listen addresses that mean every interface of the machine
+ANY_ADDRESS = ("0.0.0.0", "::")
 
 
 class ConfigError(UsageError):
@@ -255,6 +257,8 @@ class OutputsConfig:
     nmea_talker: str = "GP"
     json_socket: Path | None = None  # Unix socket streaming matched positions as JSON lines
     json_file: Path | None = None  # file the same JSON lines are appended to
+    # Foxglove WebSocket server (host, port) serving the live stream; None: off
+    foxglove: tuple[str, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -404,6 +408,27 @@ def _parse_listen(table: _Table) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
+def _parse_foxglove(table: _Table) -> tuple[str, int] | None:
+    """``foxglove = "[HOST:]PORT"``: where the live view listens (``replay.foxglove_live``
+    parses it as ``trasse replay --to foxglove:...`` does). The protocol has no
+    authentication, so every interface (0.0.0.0, ::) only with ``foxglove_allow_any_address``."""
+    from replay.foxglove_live import parse_address
+
+    value = table.string("foxglove", "", allow_empty=True)
+    allow_any = table.boolean("foxglove_allow_any_address", False)
+    if not value:
+        return None
+    try:
+        address = parse_address(value)
+    except UsageError as exc:
+        raise table.err("foxglove", str(exc).removeprefix("foxglove:")) from None
+    if address.host in ANY_ADDRESS and not allow_any:
+        raise table.err("foxglove", f"{value!r} listens on every interface and the protocol "
+                        "has no authentication: bind 127.0.0.1 (or a trusted interface), or "
+                        "set foxglove_allow_any_address = true")
+    return address.host, address.port
+
+
 def _parse_start(table: _Table) -> tuple[float, float, float] | None:
     """``start = "LAT,LON[,RADIUS_M]"``, checked by the same code as ``trasse match --start``."""
     from matcher.online.start import parse_start
@@ -530,7 +555,8 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
     if len(talker) != 2 or not talker.isalpha() or not talker.isupper():
         raise t.err("nmea_talker", f"must be two capital letters (GP, GN, …), not {talker!r}")
     outputs = OutputsConfig(nmea_pty=t.path("nmea_pty"), nmea_talker=talker,
-                            json_socket=t.path("json_socket"), json_file=t.path("json_file"))
+                            json_socket=t.path("json_socket"), json_file=t.path("json_file"),
+                            foxglove=_parse_foxglove(t))
     t.finish()
     if not matcher.enabled and (outputs.nmea_pty or outputs.json_socket or outputs.json_file):
         key = next(k for k in ("nmea_pty", "json_socket", "json_file") if t.data.get(k))

@@ -45,6 +45,7 @@ from typing import Any
 
 from logger.daemon import journal
 from logger.daemon.config import ConfigError, DaemonConfig, load_config, load_trusted_profile
+from logger.daemon.live_view import LiveView
 from logger.daemon.matching import MatcherWorker
 from logger.daemon.outputs import MatchOutputs
 from logger.daemon.resume import StateKeeper
@@ -176,6 +177,7 @@ class Daemon:
         self._matcher: MatcherWorker | None = None
         self._outputs: MatchOutputs | None = None
         self._match_file: MatchFile | None = None
+        self._live: LiveView | None = None  # [outputs].foxglove
         self._keeper: StateKeeper | None = None  # the matcher's last position (resume)
         self._trigger: RecordingTrigger | None = None
         self._retention: Retention | None = None
@@ -228,6 +230,7 @@ class Daemon:
         self._retention = Retention(c.retention, c.recording.output)
         self._retention.enforce()  # make room before the first byte
         self._status_server = StatusServer(c.status.socket, self.status, c.status.listen)
+        self._start_live_view(c)
         self._start_matcher_or_log(c)
         self._start_recorder(c)
         self.state = "running"
@@ -259,6 +262,22 @@ class Daemon:
         with contextlib.suppress(Exception):
             self._recorder_status = recorder.status()
         self._follow_files(self._recorder_status, final=True)
+
+    def _start_live_view(self, c: DaemonConfig) -> None:
+        """The Foxglove server, when configured; one that cannot start is logged, the
+        recording goes on without it."""
+        if c.outputs.foxglove is None:
+            return
+        try:
+            self._live = LiveView(c.outputs.foxglove)
+        except TrasseError as exc:
+            log.error("Foxglove live view off: %s (recording continues)", exc)
+
+    def _stop_live_view(self) -> None:
+        live, self._live = self._live, None
+        if live is not None:
+            with contextlib.suppress(Exception):
+                live.close()
 
     def _start_matcher(self, c: DaemonConfig) -> None:
         self.matcher_error = None
@@ -317,6 +336,7 @@ class Daemon:
         self.notifier.stopping()
         self._stop_recorder()
         self._stop_matcher()
+        self._stop_live_view()
         self._trimmer.shutdown(wait=True)  # a pre-roll being cut is finished, not abandoned
         if self._status_server is not None:
             self._status_server.close()
@@ -336,6 +356,9 @@ class Daemon:
             matcher = self._matcher
             if matcher is not None:
                 matcher.submit(record)
+            live = self._live
+            if live is not None:
+                live.offer(record)
         except Exception:
             self.hook_errors += 1
             if self.hook_errors == 1:
@@ -350,6 +373,10 @@ class Daemon:
         finally:  # a companion that cannot be written must not silence the outputs
             if self._outputs is not None and isinstance(record, MatchedPosition):
                 self._outputs.publish(record)
+            live = self._live
+            if live is not None:
+                with contextlib.suppress(Exception):  # a bonus: never the matcher's end
+                    live.offer(record)
 
     # ------------------------------------------------------------------ supervisor tick
 
@@ -563,6 +590,9 @@ class Daemon:
         self._profile = profile
         if new.status != old.status:
             self._restart_status_server(old)
+        if new.outputs.foxglove != old.outputs.foxglove:
+            self._stop_live_view()
+            self._start_live_view(new)
         if matcher_changed:
             self._stop_matcher(keep_match_file=new.matcher.enabled and not recorder_changed)
         if recorder_changed:
@@ -648,6 +678,7 @@ class Daemon:
                 "enabled": False, **({"error": self.matcher_error} if self.matcher_error
                                      else {})},
             "outputs": self._outputs.status() if self._outputs else {},
+            "foxglove": self._live.status() if self._live else None,
             "matcher_state": {"file": str(self._keeper.path), "saves": self._keeper.saves,
                               "error": self._keeper.last_error} if self._keeper else None,
             "match_file": str(self._match_file.path) if self._match_file and
