@@ -132,6 +132,10 @@ def format_status(status: dict[str, Any]) -> list[str]:
         lines.append(f"trigger  {trig['mode']}: {'ACTIVE' if trig.get('active') else 'idle'} "
                      f"(last value {trig.get('last_value')}, "
                      f"{trig.get('discarded_idle_files', 0)} idle files discarded)")
+    fox = status.get("foxglove")
+    if fox:
+        lines.append(f"foxglove ws://{fox['listen']}: {fox.get('subscriptions', 0)} "
+                     f"subscriptions, {fox.get('sent', 0)} messages sent")
     m = status.get("matcher", {})
     if not m.get("enabled"):
         lines.append("matcher  off")

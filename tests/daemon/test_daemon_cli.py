@@ -89,6 +89,7 @@ def test_status_lines_name_every_part():
                  "threshold_bytes": 512_000_000, "deleted_files": 4},
         "trigger": {"mode": "moving", "active": True, "last_value": 8.2,
                     "discarded_idle_files": 2},
+        "foxglove": {"listen": "127.0.0.1:8765", "subscriptions": 2, "sent": 40},
         "matcher": {"enabled": True, "state": "running", "method": "auto", "matched": 7,
                     "dropped": 0, "errors": 1, "last_error": "boom",
                     "start": [48.1, 11.5, 20.0], "resumed": True,
@@ -104,6 +105,7 @@ def test_status_lines_name_every_part():
     assert "moving: ACTIVE" in text
     assert "last error: boom" in text and "48.1000000, 11.5000000  way 9" in text
     assert "start    48.1000000, 11.5000000 within 20 m (the last matched position)" in text
+    assert "foxglove ws://127.0.0.1:8765: 2 subscriptions, 40 messages sent" in text
     assert "WARNING" not in text
     status["daemon"]["supervisor_tick_age_s"] = 40
     assert "WARNING  supervisor loop silent for 40 s" in "\n".join(format_status(status))
