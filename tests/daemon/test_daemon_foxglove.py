@@ -51,8 +51,23 @@ def _free_port() -> int:
 
 async def _watch(port_: int, topics: set[str], ready: threading.Event,
                  seen: dict[str, list[bytes]]) -> None:
-    """Subscribe to ``topics`` as they are advertised; collect until each has a message."""
-    names: dict[int, str] = {}
+    """Subscribe to ``topics`` as they are advertised; collect until each has a message.
+
+    A subscription the server answers with an error status (seen under load: a channel
+    advertised a moment before the server can take subscriptions to it) is sent again with a
+    new id, as a client that wants the topic would."""
+    names: dict[int, str] = {}  # subscription id -> topic
+    channels: dict[str, int] = {}  # topic -> channel id
+    next_id = iter(range(1, 1 << 30))
+
+    async def subscribe(wanted: list[str]) -> None:
+        subs = []
+        for topic in wanted:
+            sid = next(next_id)
+            names[sid] = topic
+            subs.append({"id": sid, "channelId": channels[topic]})
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
     async with websockets.connect(f"ws://127.0.0.1:{port_}", subprotocols=SUBPROTOCOLS,
                                   open_timeout=20) as ws:
         ready.set()
@@ -65,14 +80,14 @@ async def _watch(port_: int, topics: set[str], ready: threading.Event,
                         return
                 continue
             msg = json.loads(frame)
-            if msg["op"] != "advertise":
-                continue
-            wanted = [c for c in msg["channels"] if c["topic"] in topics]
-            for c in wanted:
-                names[c["id"]] = c["topic"]
-            if wanted:
-                await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                    {"id": c["id"], "channelId": c["id"]} for c in wanted]}))
+            if msg["op"] == "advertise":
+                wanted = [c["topic"] for c in msg["channels"] if c["topic"] in topics]
+                channels.update({c["topic"]: c["id"] for c in msg["channels"]})
+                if wanted:
+                    await subscribe(wanted)
+            elif msg["op"] == "status" and msg.get("level", 0) >= 2:  # an error
+                await asyncio.sleep(0.2)
+                await subscribe([t for t in channels if t in topics and t not in seen])
 
 
 @pytest.mark.slow
