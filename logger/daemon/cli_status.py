@@ -132,6 +132,10 @@ def format_status(status: dict[str, Any]) -> list[str]:
         lines.append(f"trigger  {trig['mode']}: {'ACTIVE' if trig.get('active') else 'idle'} "
                      f"(last value {trig.get('last_value')}, "
                      f"{trig.get('discarded_idle_files', 0)} idle files discarded)")
+    fox = status.get("foxglove")
+    if fox:
+        lines.append(f"foxglove ws://{fox['listen']}: {fox.get('subscriptions', 0)} "
+                     f"subscriptions, {fox.get('sent', 0)} messages sent")
     m = status.get("matcher", {})
     if not m.get("enabled"):
         lines.append("matcher  off")
@@ -139,6 +143,15 @@ def format_status(status: dict[str, Any]) -> list[str]:
         lines.append(f"matcher  {m.get('state')} ({m.get('method')}): {m.get('matched')} "
                      f"matched, {m.get('dropped')} dropped, {m.get('errors')} errors"
                      + (f"; last error: {m['last_error']}" if m.get("last_error") else ""))
+        start = m.get("start")
+        if start:
+            lines.append(f"start    {start[0]:.7f}, {start[1]:.7f} within {start[2]:.0f} m ("
+                         + ("the last matched position" if m.get("resumed") else
+                            "[matcher].start") + ")")
+        kept = status.get("matcher_state") or {}
+        if kept.get("error"):
+            lines.append(f"WARNING  last position not kept ({kept['error']}): the next start "
+                         "without GNSS begins from an older one")
         p = m.get("last_position")
         if p:
             lines.append(f"position {p['lat']:.7f}, {p['lon']:.7f}  way {p.get('way_id')}  "

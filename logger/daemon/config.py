@@ -37,6 +37,8 @@ MATCH_ENGINES = ("online",)
 #: match outputs tell where the car was, so they are owner-only (files 0600, directories 0700)
 DEFAULT_UMASK = 0o077
 LOG_LEVELS = ("debug", "info", "warning", "error")
+#: listen addresses that mean every interface of the machine
+ANY_ADDRESS = ("0.0.0.0", "::")
 
 
 class ConfigError(UsageError):
@@ -60,6 +62,15 @@ def default_runtime_dir() -> Path:
     if os.geteuid() == 0:
         return SYSTEM_RUNTIME_DIR
     return Path(f"/tmp/trasse-{os.getuid()}")
+
+
+def default_state_file(recordings: Path) -> Path:
+    """Where the matcher's last position is kept when the configuration does not say:
+    systemd's ``StateDirectory=`` sets ``$STATE_DIRECTORY`` (/var/lib/trasse); otherwise the
+    recording directory, which the daemon already requires to be its own."""
+    if os.environ.get("STATE_DIRECTORY"):
+        return Path(os.environ["STATE_DIRECTORY"].split(":")[0]) / "matcher-state.json"
+    return recordings / "matcher-state.json"
 
 
 def default_status_socket() -> Path:
@@ -233,6 +244,12 @@ class MatcherConfig:
     lane_offset_m: float = 1.75  # EngineConfig.lane_offset_m, ``trasse match --lane-offset``
     queue_size: int = 2000
     engine: str = "online"  # one of MATCH_ENGINES
+    # EngineConfig.start, ``trasse match --start``: (lat, lon, capture radius m) or None
+    start: tuple[float, float, float] | None = None
+    # the last matched position, kept across restarts (:mod:`.resume`); with no ``start``
+    # the next run begins there when ``resume`` is on
+    state_file: Path | None = None
+    resume: bool = True
 
 
 @dataclass(frozen=True)
@@ -241,6 +258,8 @@ class OutputsConfig:
     nmea_talker: str = "GP"
     json_socket: Path | None = None  # Unix socket streaming matched positions as JSON lines
     json_file: Path | None = None  # file the same JSON lines are appended to
+    # Foxglove WebSocket server (host, port) serving the live stream; None: off
+    foxglove: tuple[str, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -301,6 +320,40 @@ def _parse_listen(table: Table) -> tuple[str, int] | None:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise table.err("listen", f"must be HOST:PORT (e.g. 127.0.0.1:8765), not {value!r}")
     return host.strip("[]"), int(port)
+
+
+def _parse_foxglove(table: _Table) -> tuple[str, int] | None:
+    """``foxglove = "[HOST:]PORT"``: where the live view listens (``replay.foxglove_live``
+    parses it as ``trasse replay --to foxglove:...`` does). The protocol has no
+    authentication, so every interface (0.0.0.0, ::) only with ``foxglove_allow_any_address``."""
+    from replay.foxglove_live import parse_address
+
+    value = table.string("foxglove", "", allow_empty=True)
+    allow_any = table.boolean("foxglove_allow_any_address", False)
+    if not value:
+        return None
+    try:
+        address = parse_address(value)
+    except UsageError as exc:
+        raise table.err("foxglove", str(exc).removeprefix("foxglove:")) from None
+    if address.host in ANY_ADDRESS and not allow_any:
+        raise table.err("foxglove", f"{value!r} listens on every interface and the protocol "
+                        "has no authentication: bind 127.0.0.1 (or a trusted interface), or "
+                        "set foxglove_allow_any_address = true")
+    return address.host, address.port
+
+
+def _parse_start(table: _Table) -> tuple[float, float, float] | None:
+    """``start = "LAT,LON[,RADIUS_M]"``, checked by the same code as ``trasse match --start``."""
+    from matcher.online.start import parse_start
+
+    value = table.string("start", "", allow_empty=True)
+    if not value:
+        return None
+    try:
+        return parse_start(value)
+    except UsageError as exc:
+        raise table.err("start", str(exc).removeprefix("--start ")) from None
 
 
 def parse_config(text: str, path: Path) -> DaemonConfig:
@@ -403,7 +456,12 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         lane_offset_m=t.number("lane_offset_m", 1.75, lo=-10.0, hi=10.0),
         queue_size=t.integer("queue_size", 2000, lo=1),
         engine=t.string("engine", "online", MATCH_ENGINES),
+        start=_parse_start(t),
+        state_file=t.path("state_file") or default_state_file(output),
+        resume=t.boolean("resume", True),
     )
+    if matcher.state_file.suffix != ".json":
+        raise t.err("state_file", f"must name a .json file, not {matcher.state_file}")
     t.finish()
 
     t = table("outputs")
@@ -411,7 +469,8 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
     if len(talker) != 2 or not talker.isalpha() or not talker.isupper():
         raise t.err("nmea_talker", f"must be two capital letters (GP, GN, …), not {talker!r}")
     outputs = OutputsConfig(nmea_pty=t.path("nmea_pty"), nmea_talker=talker,
-                            json_socket=t.path("json_socket"), json_file=t.path("json_file"))
+                            json_socket=t.path("json_socket"), json_file=t.path("json_file"),
+                            foxglove=_parse_foxglove(t))
     t.finish()
     if not matcher.enabled and (outputs.nmea_pty or outputs.json_socket or outputs.json_file):
         key = next(k for k in ("nmea_pty", "json_socket", "json_file") if t.data.get(k))

@@ -45,8 +45,10 @@ from typing import Any
 
 from logger.daemon import journal
 from logger.daemon.config import ConfigError, DaemonConfig, load_config, load_trusted_profile
+from logger.daemon.live_view import LiveView
 from logger.daemon.matching import MatcherWorker
 from logger.daemon.outputs import MatchOutputs
+from logger.daemon.resume import StateKeeper
 from logger.daemon.retention import Retention
 from logger.daemon.status_server import StatusServer
 from logger.daemon.systemd import Notifier, watchdog_interval_s
@@ -175,6 +177,8 @@ class Daemon:
         self._matcher: MatcherWorker | None = None
         self._outputs: MatchOutputs | None = None
         self._match_file: MatchFile | None = None
+        self._live: LiveView | None = None  # [outputs].foxglove
+        self._keeper: StateKeeper | None = None  # the matcher's last position (resume)
         self._trigger: RecordingTrigger | None = None
         self._retention: Retention | None = None
         self._profile: VehicleProfile | None = None
@@ -226,6 +230,7 @@ class Daemon:
         self._retention = Retention(c.retention, c.recording.output)
         self._retention.enforce()  # make room before the first byte
         self._status_server = StatusServer(c.status.socket, self.status, c.status.listen)
+        self._start_live_view(c)
         self._start_matcher_or_log(c)
         self._start_recorder(c)
         self.state = "running"
@@ -258,6 +263,22 @@ class Daemon:
             self._recorder_status = recorder.status()
         self._follow_files(self._recorder_status, final=True)
 
+    def _start_live_view(self, c: DaemonConfig) -> None:
+        """The Foxglove server, when configured; one that cannot start is logged, the
+        recording goes on without it."""
+        if c.outputs.foxglove is None:
+            return
+        try:
+            self._live = LiveView(c.outputs.foxglove)
+        except TrasseError as exc:
+            log.error("Foxglove live view off: %s (recording continues)", exc)
+
+    def _stop_live_view(self) -> None:
+        live, self._live = self._live, None
+        if live is not None:
+            with contextlib.suppress(Exception):
+                live.close()
+
     def _start_matcher(self, c: DaemonConfig) -> None:
         self.matcher_error = None
         if not c.matcher.enabled:
@@ -268,6 +289,7 @@ class Daemon:
             self._match_file.follow(self._current_file)
         else:  # kept over a reload: the companion open now goes on, the next has the profile
             self._match_file.profile = self._profile
+        self._keeper = StateKeeper(c.matcher.state_file, c.matcher.map)
         self._matcher = MatcherWorker(c.matcher, self._profile, self._on_match_output)
 
     def _start_matcher_or_log(self, c: DaemonConfig) -> None:
@@ -286,6 +308,8 @@ class Daemon:
         matcher, self._matcher = self._matcher, None
         if matcher is not None:
             matcher.stop()
+            if self._keeper is not None:  # where the car is now: the next start begins there
+                self._keeper.offer(matcher.last_decided, time.monotonic(), force=True)
         parts = [self._outputs] if keep_match_file else [self._match_file, self._outputs]
         for part in parts:
             if part is not None:
@@ -312,6 +336,7 @@ class Daemon:
         self.notifier.stopping()
         self._stop_recorder()
         self._stop_matcher()
+        self._stop_live_view()
         self._trimmer.shutdown(wait=True)  # a pre-roll being cut is finished, not abandoned
         if self._status_server is not None:
             self._status_server.close()
@@ -331,6 +356,9 @@ class Daemon:
             matcher = self._matcher
             if matcher is not None:
                 matcher.submit(record)
+            live = self._live
+            if live is not None:
+                live.offer(record)
         except Exception:
             self.hook_errors += 1
             if self.hook_errors == 1:
@@ -345,6 +373,10 @@ class Daemon:
         finally:  # a companion that cannot be written must not silence the outputs
             if self._outputs is not None and isinstance(record, MatchedPosition):
                 self._outputs.publish(record)
+            live = self._live
+            if live is not None:
+                with contextlib.suppress(Exception):  # a bonus: never the matcher's end
+                    live.offer(record)
 
     # ------------------------------------------------------------------ supervisor tick
 
@@ -367,6 +399,8 @@ class Daemon:
                 log.error("retention check failed: %s", exc)
         if self._outputs is not None:
             self._outputs.poll()
+        if self._matcher is not None and self._keeper is not None:
+            self._keeper.offer(self._matcher.last_decided, now)
         if healthy and self._watchdog_s and now >= self._next_ping:
             self._next_ping = now + self._watchdog_s
             self.notifier.watchdog()
@@ -556,6 +590,9 @@ class Daemon:
         self._profile = profile
         if new.status != old.status:
             self._restart_status_server(old)
+        if new.outputs.foxglove != old.outputs.foxglove:
+            self._stop_live_view()
+            self._start_live_view(new)
         if matcher_changed:
             self._stop_matcher(keep_match_file=new.matcher.enabled and not recorder_changed)
         if recorder_changed:
@@ -641,6 +678,9 @@ class Daemon:
                 "enabled": False, **({"error": self.matcher_error} if self.matcher_error
                                      else {})},
             "outputs": self._outputs.status() if self._outputs else {},
+            "foxglove": self._live.status() if self._live else None,
+            "matcher_state": {"file": str(self._keeper.path), "saves": self._keeper.saves,
+                              "error": self._keeper.last_error} if self._keeper else None,
             "match_file": str(self._match_file.path) if self._match_file and
             self._match_file.path else None,
         }

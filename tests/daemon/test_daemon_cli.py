@@ -45,6 +45,28 @@ def test_check_accepts_the_example():
     assert result.stdout.strip().endswith("example.toml: OK")
 
 
+def test_start_is_checked_as_a_config_error(tmp_path):
+    from vehicle.town import town_xy_to_lonlat, write_town
+
+    town = write_town(tmp_path / "town.osm")
+    config = tmp_path / "daemon.toml"
+    base = (f'[recording]\noutput = "rec"\n[sources]\nnmea = ["/dev/ttyUSB0"]\n'
+            f'[matcher]\nenabled = true\nmap = "{town}"\n')
+    config.write_text(base + 'start = "48.78,north"\n')
+    result = trasse("daemon", "--config", str(config))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"{config}: [matcher].start: '48.78,north': LAT, LON and RADIUS_M must be numbers" \
+        in result.stderr
+    lon, lat = town_xy_to_lonlat(300.0, 0.0)
+    config.write_text(base + f'start = "{lon},{lat},30"\n')  # LAT and LON swapped
+    result = trasse("daemon", "--check", "--config", str(config))
+    assert result.returncode == 2 and "[matcher].start: " in result.stderr
+    assert "outside the map" in result.stderr
+    config.write_text(base + f'start = "{lat},{lon},30"\n')
+    result = trasse("daemon", "--check", "--config", str(config))
+    assert result.returncode == 0, result.stderr
+
+
 def test_status_without_daemon(tmp_path):
     result = trasse("status", "--socket", str(tmp_path / "none.sock"))
     assert result.returncode == 1
@@ -67,8 +89,10 @@ def test_status_lines_name_every_part():
                  "threshold_bytes": 512_000_000, "deleted_files": 4},
         "trigger": {"mode": "moving", "active": True, "last_value": 8.2,
                     "discarded_idle_files": 2},
+        "foxglove": {"listen": "127.0.0.1:8765", "subscriptions": 2, "sent": 40},
         "matcher": {"enabled": True, "state": "running", "method": "auto", "matched": 7,
                     "dropped": 0, "errors": 1, "last_error": "boom",
+                    "start": [48.1, 11.5, 20.0], "resumed": True,
                     "last_position": {"lat": 48.1, "lon": 11.5, "way_id": 9, "s_m": 12.0,
                                       "along_sigma_m": 0.3, "decided": True, "p": 0.0,
                                       "method": "heading"}},
@@ -80,9 +104,14 @@ def test_status_lines_name_every_part():
     assert "DISCONNECTED" in text and "fix DGPS" in text
     assert "moving: ACTIVE" in text
     assert "last error: boom" in text and "48.1000000, 11.5000000  way 9" in text
+    assert "start    48.1000000, 11.5000000 within 20 m (the last matched position)" in text
+    assert "foxglove ws://127.0.0.1:8765: 2 subscriptions, 40 messages sent" in text
     assert "WARNING" not in text
     status["daemon"]["supervisor_tick_age_s"] = 40
     assert "WARNING  supervisor loop silent for 40 s" in "\n".join(format_status(status))
+    status["matcher_state"] = {"file": "/s.json", "saves": 0, "error": "/s.json: read-only"}
+    assert ("WARNING  last position not kept (/s.json: read-only)"
+            in "\n".join(format_status(status)))
     status["disk"] |= {"short_bytes": 2_000_000, "protected_files": 3}
     assert ("WARNING  disk 2.0 MB short and nothing left to delete but the current drive "
             "(3 files, kept)") in "\n".join(format_status(status))
