@@ -36,14 +36,15 @@ def _duration(text: str) -> float:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
+        "SIGINT/SIGTERM finish the current file and exit 0; SIGHUP starts a new file "
+        "(directory output).\n"
+        "An existing FILE.mcap is refused unless --force is given. The file is written in\n"
+        "place as it records, so a crash leaves everything flushed (see trasse recover).\n\n"
         "examples:\n"
         "  trasse record --can socketcan:can0 --nmea /dev/ttyUSB0:38400 -o drive.mcap\n"
         "  trasse record --can udp_multicast:239.74.163.2,name=chassis --profile car.toml "
         "-o recordings/\n"
-        "SIGINT/SIGTERM finish the current file and exit 0; SIGHUP starts a new file "
-        "(directory output).\n"
-        "An existing FILE.mcap is refused unless --force is given. The file is written in\n"
-        "place as it records, so a crash leaves everything flushed (see trasse recover)."
+        "  trasse record --nmea /dev/ttyACM0 -o gnss.mcap -q   # no status line\n"
     )
     parser.add_argument("--can", action="append", default=[], metavar="INTERFACE:CHANNEL",
                         help="a python-can bus, INTERFACE:CHANNEL[,key=value...] (repeat for "
@@ -86,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
                         rotate_bytes=args.rotate_size, rotate_seconds=args.rotate_duration,
                         flush_interval_s=args.flush_interval, replace=args.force)
     interactive = sys.stderr.isatty()
+    if args.quiet:
+        args.status_interval = 0
 
     def show(status: dict[str, Any]) -> None:
         line = format_status(status)
@@ -100,8 +103,10 @@ def run(args: argparse.Namespace) -> int:
     if interactive and args.status_interval:
         print(file=sys.stderr)
     files = recorder.output.files
-    print(f"trasse record: {recorder.messages} messages in {len(files)} file"
-          f"{'s' if len(files) != 1 else ''}: {', '.join(map(str, files))}", file=sys.stderr)
+    if not args.quiet:
+        print(f"trasse record: {recorder.messages} messages in {len(files)} file"
+              f"{'s' if len(files) != 1 else ''}: {', '.join(map(str, files))}",
+              file=sys.stderr)
     if recorder.error:
         print(f"trasse record: error: {recorder.error}", file=sys.stderr)
     return code

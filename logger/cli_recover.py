@@ -11,11 +11,16 @@ from vehicle.safe_output import PendingOutput
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = ("A logger killed mid-recording (power loss, kill -9) leaves a file without "
-                     "summary and usually a cut-off last chunk; the output holds every "
-                     "complete chunk, indexed, and the report says what was lost. The output "
-                     "appears only when something was recovered; an existing one is refused "
-                     "unless --force is given.")
+    parser.epilog = (
+        "A logger killed mid-recording (power loss, kill -9) leaves a file without summary\n"
+        "and usually a cut-off last chunk; the output holds every complete chunk, indexed,\n"
+        "and the report says what was lost. The output appears only when something was\n"
+        "recovered; an existing one is refused unless --force is given. Exit status 1 when\n"
+        "nothing could be recovered.\n\n"
+        "examples:\n"
+        "  trasse recover crashed.mcap -o fixed.mcap\n"
+        "  trasse recover crashed.mcap -o fixed.mcap --force   # replace an earlier fixed.mcap\n"
+        "  trasse info fixed.mcap\n")
     parser.add_argument("broken", type=Path, metavar="BROKEN.mcap", help="the damaged file")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="FIXED.mcap",
                         help="where to write the recovered recording (never the input, "
@@ -32,5 +37,6 @@ def run(args: argparse.Namespace) -> int:
         report.output = args.output
         if not report.messages:  # nothing saved: no empty file, an earlier one stays
             pending.discard()
-    print(report.describe(), file=sys.stderr)
+    if not args.quiet or not report.messages:
+        print(report.describe(), file=sys.stderr)
     return 0 if report.messages else 1

@@ -35,8 +35,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="print a machine-readable summary on stdout")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="no progress and no summary on stderr (errors still)")
-    parser.add_argument("-v", "--verbose", action="store_true",
-                        help="also list the decoded messages with their counts")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="also list the decoded messages with their counts (and log at "
+                             "INFO; -vv at DEBUG)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,5 +50,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     if not args.quiet:
-        print(result.summary(verbose=args.verbose), file=sys.stderr)
+        print(result.summary(verbose=bool(args.verbose)), file=sys.stderr)
     return 1 if result.damaged else 0

@@ -9,12 +9,18 @@ from pathlib import Path
 
 from replay.exporters import EXPORTERS, export_recording
 from vehicle.errors import TrasseError
+from vehicle.progress import progress
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.epilog = "formats:\n" + "\n".join(f"  {name:<8} {help_text}"
-                                             for name, (_m, help_text) in EXPORTERS.items())
+    parser.epilog = "formats:\n" + "\n".join(
+        f"  {name:<8} {help_text}" for name, (_m, help_text) in EXPORTERS.items()) + (
+        "\n\nexamples:\n"
+        "  trasse export candump drive.mcap -o drive.log\n"
+        "  trasse export blf rec/*.mcap -o drive.blf --topics '/can/chassis/*'\n"
+        "  trasse export gpx matched.mcap -o matched.gpx\n"
+        "  trasse export geojson drive.mcap -o drive.geojson\n")
     parser.add_argument("format", choices=sorted(EXPORTERS), metavar="FORMAT",
                         help="output format (see below)")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap",
@@ -33,7 +39,10 @@ def run(args: argparse.Namespace) -> int:
     for path in args.files:
         if not path.is_file():
             raise TrasseError(f"{path}: no such file")
-    result = export_recording(args.format, args.files, args.output, args.topics,
-                              replace_recordings=args.force)
-    print(result.summary(), file=sys.stderr)
+    with progress(None, f"export {args.format}", unit="msg", quiet=args.quiet,
+                  unit_scale=True) as bar:
+        result = export_recording(args.format, args.files, args.output, args.topics,
+                                  replace_recordings=args.force, progress=bar)
+    if not args.quiet or result.report.damaged:
+        print(result.summary(), file=sys.stderr)
     return 1 if result.report.damaged else 0

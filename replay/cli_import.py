@@ -8,13 +8,20 @@ from pathlib import Path
 
 from replay.importers import IMPORTERS, ImportOptions, import_log
 from vehicle.errors import TrasseError
+from vehicle.progress import progress
 from vehicle.safe_output import PendingOutput
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.epilog = "formats:\n" + "\n".join(f"  {name:<10} {help_text}"
-                                             for name, (_m, help_text) in IMPORTERS.items())
+    parser.epilog = "formats:\n" + "\n".join(
+        f"  {name:<10} {help_text}" for name, (_m, help_text) in IMPORTERS.items()) + (
+        "\n\nexamples:\n"
+        "  trasse import candump can.log -o can.mcap --bus chassis\n"
+        "  trasse import nmea gnss.nmea -o gnss.mcap --date 2024-05-04\n"
+        "  trasse import gpx ../shared/data/osm/track.gpx -o track.mcap\n"
+        "  trasse import comma2k19 ../shared/data/comma2k19/rav4_2018-08-02_segment40 "
+        "-o rav4.mcap\n")
     parser.add_argument("format", choices=sorted(IMPORTERS), metavar="FORMAT",
                         help="input format (see below)")
     parser.add_argument("source", type=Path, metavar="SOURCE",
@@ -43,12 +50,15 @@ def run(args: argparse.Namespace) -> int:
     inputs = [p for p in (args.source, args.dbc) if p is not None]
     with PendingOutput(args.output, inputs=inputs, replace=args.force,
                        what="recording") as pending:
-        result = import_log(args.format, args.source, pending.path, options)
+        with progress(None, f"import {args.source.name}", unit="rec", quiet=args.quiet,
+                      unit_scale=True) as bar:
+            result = import_log(args.format, args.source, pending.path, options, progress=bar)
         result.output = args.output
         if not any(n for kind, n in result.counts.items() if kind != "diagnostics"):
             pending.discard()  # a recording of nothing is no recording: no stub, none replaced
             print(result.summary(), file=sys.stderr)
             raise TrasseError(f"{args.source}: nothing could be imported as {args.format}; "
                               f"{args.output} was not written")
-    print(result.summary(), file=sys.stderr)
+    if not args.quiet:
+        print(result.summary(), file=sys.stderr)
     return 0

@@ -67,8 +67,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "                         appears when the replay ends (not after Ctrl-C or an error),\n"
         "                         never over an input, over an existing file only with --force\n"
         "  null                   discard (measure speed)\n"
+        "--to stdout prints CAN frames as candump lines and every other message as one JSON\n"
+        "object per line ({\"t_ns\", \"topic\", ...the record's fields}).\n"
         "keys while playing (terminal): space pause/resume, s step, q quit\n"
-        "exit status 1 when part of a file was unreadable (everything readable is played)")
+        "exit status 1 when part of a file was unreadable (everything readable is played)\n\n"
+        "examples:\n"
+        "  trasse replay drive.mcap --max --topics '/can/*'          # candump lines\n"
+        "  trasse replay drive.mcap --max --topics '/gnss/*/fix' | jq .lat\n"
+        "  trasse replay drive.mcap --rate 2 --to can:socketcan:vcan0\n"
+        "  trasse replay drive.mcap --to pty                           # NMEA on a new pty\n"
+        "  trasse replay rec/*.mcap --start 60 --end 120 --max --to mcap:cut.mcap\n")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE",
                         help="MCAP recordings; several files (a rotated set) are merged in "
                              "host-time order")
@@ -109,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     end_ns = parse_time(args.end, span.start_ns) if args.end else None
     rate = None if args.max else args.rate
     show_progress = args.progress if args.progress is not None else (
-        sys.stderr.isatty() and args.to not in ("stdout", "-"))
+        sys.stderr.isatty() and args.to not in ("stdout", "-") and not args.quiet)
     progress = ProgressBar(start_ns if start_ns is not None else span.start_ns,
                            end_ns if end_ns is not None else span.end_ns,
                            rate) if show_progress else None
@@ -139,5 +147,6 @@ def run(args: argparse.Namespace) -> int:
     if progress is not None:
         progress.close()
     sink.close()
-    print(stats.summary(), file=sys.stderr)
+    if not args.quiet or stats.report.damaged:
+        print(stats.summary(), file=sys.stderr)
     return 1 if stats.report.damaged else 0

@@ -454,9 +454,11 @@ class McapFile:
 
     # -------------------------------------------------------------- counting
 
-    def message_counts(self) -> dict[int, list[int]]:
+    def message_counts(self, on_chunk: Callable[[], None] | None = None
+                       ) -> dict[int, list[int]]:
         """Channel id -> [messages, first log time, last log time] of every readable message,
-        payloads not decoded (``trasse info --scan``); damage goes to the report."""
+        payloads not decoded (``trasse info --scan``); damage goes to the report.
+        ``on_chunk()`` is called after each chunk (progress)."""
         out: dict[int, list[int]] = {}
         head = _MESSAGE_RECORD_HEAD.unpack_from
 
@@ -492,6 +494,8 @@ class McapFile:
                 data = self._chunk_data(f, chunk)
                 if data is not None:
                     count(data, f"chunk at byte {chunk.offset}")
+                if on_chunk is not None:
+                    on_chunk()
         return out
 
     # -------------------------------------------------------------- decoding

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -38,6 +39,55 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers that take a command's options: ``parser`` itself, or the parsers of its
+    verbs when it has some (``trasse map info``), recursively."""
+    verbs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not verbs:
+        return [parser]
+    return [leaf for action in verbs for sub in dict.fromkeys(action.choices.values())
+            for leaf in leaf_parsers(sub)]
+
+
+def add_common_flags(parser: argparse.ArgumentParser) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` on every command (its own where it defines them):
+    the one place the command-line convention is applied, so no command can miss it."""
+    for leaf in leaf_parsers(parser):
+        leaf.formatter_class = argparse.RawDescriptionHelpFormatter
+        if "--quiet" not in leaf._option_string_actions:
+            leaf.add_argument("-q", "--quiet", action="store_true",
+                              help="no progress and no informational messages on stderr "
+                                   "(errors still)")
+        if "--verbose" not in leaf._option_string_actions:
+            leaf.add_argument("-v", "--verbose", action="count", default=0,
+                              help="more detail on stderr: -v logs at INFO, -vv at DEBUG")
+
+
+def configure_command(name: str, parser: argparse.ArgumentParser) -> None:
+    """Build subcommand ``name``'s parser: its module's ``configure`` and the common flags."""
+    module = importlib.import_module(COMMANDS[name][0])
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    module.configure(parser)
+    add_common_flags(parser)
+    parser.set_defaults(_run=module.run)
+
+
+def setup_logging(args: argparse.Namespace) -> None:
+    """Logging from the flags: WARNING by default, INFO with ``-v``, DEBUG with ``-vv``,
+    ERROR with ``-q``. The daemon configures its own (journal-aware) logging and gets the
+    level as its ``--log-level`` instead, unless that was given."""
+    verbose = int(getattr(args, "verbose", 0) or 0)
+    quiet = bool(getattr(args, "quiet", False))
+    level = "debug" if verbose >= 2 else "info" if verbose else "error" if quiet else None
+    if hasattr(args, "log_level"):
+        if args.log_level is None and level is not None:
+            args.log_level = level
+        return
+    logging.basicConfig(level=(level or "warning").upper(), stream=sys.stderr,
+                        format=f"trasse {args.command}: %(levelname)s: %(name)s: %(message)s",
+                        force=True)
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trasse",
@@ -50,12 +100,11 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"trasse {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = next((a for a in argv if not a.startswith("-")), None)
-    for name, (module_name, help_text) in COMMANDS.items():
-        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+    for name, (_module, help_text) in COMMANDS.items():
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text,
+                                    formatter_class=argparse.RawDescriptionHelpFormatter)
         if name == wanted:
-            module = importlib.import_module(module_name)
-            module.configure(sub_parser)
-            sub_parser.set_defaults(_run=module.run)
+            configure_command(name, sub_parser)
     return parser
 
 
@@ -66,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    setup_logging(args)
     try:
         return int(args._run(args) or 0)
     except TrasseError as exc:

@@ -23,6 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 from vehicle.errors import TrasseError, UsageError
+from vehicle.progress import progress
 from vehicle.safe_output import atomic_path
 
 DEFAULT_OUT = Path("out") / "demo"
@@ -32,9 +33,25 @@ DEMO_FILES = {MARKER, "town.osm", "drive.mcap", "drive.matched.csv", "bench.mcap
               "matched.mcap", "matched.csv", "matched.geojson", "route.txt", "report"}
 
 
+EXAMPLES = """\
+Each step prints one line on stdout with the time since the start; the live bench drive shows
+a progress bar on a terminal (not with -q). Run it through ./dev demo, which provides the
+private network namespace the bench bus needs.
+
+examples:
+  trasse demo                                        # out/demo, 90 s live drive, report
+  trasse demo --duration 20 --no-report -o /tmp/demo
+  trasse demo --scenario gyro-wheel --seed 4 -o out/demo-gyro
+"""
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EXAMPLES
+    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUT, metavar="DIR",
                         help=f"folder for every file the demo writes (default {DEFAULT_OUT})")
+    parser.add_argument("--out", type=Path, dest="output", default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)  # the old spelling, for scripts
     parser.add_argument("--scenario", default="city",
                         help="simulator scenario for the bench drive (default city: wheel "
                              "pulses, gyro and DGPS, all with cheap-sensor errors)")
@@ -49,7 +66,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-report", action="store_true",
                         help="skip the evaluation report (trasse eval --quick)")
     parser.add_argument("--force", action="store_true",
-                        help="write into an --out folder that holds other files than an "
+                        help="write into an -o folder that holds other files than an "
                              "earlier demo's (its files of the demo's names are replaced)")
 
 
@@ -58,11 +75,13 @@ def _trasse(*args: str) -> list[str]:
 
 
 class _Steps:
-    def __init__(self) -> None:
+    def __init__(self, quiet: bool = False) -> None:
         self.t0 = time.perf_counter()
+        self.quiet = quiet
 
     def say(self, step: str, text: str) -> None:
-        print(f"[{time.perf_counter() - self.t0:6.1f} s] {step:<8} {text}", flush=True)
+        if not self.quiet or step == "done":
+            print(f"[{time.perf_counter() - self.t0:6.1f} s] {step:<8} {text}", flush=True)
 
     def check(self, cmd: list[str], step: str) -> str:
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -113,7 +132,13 @@ def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> 
             raise TrasseError(f"record: exited early:\n{recorder.stderr.read().strip()}")
         steps.say("bench", f"driving {args.duration:g} s live: CAN on {args.can}, NMEA on "
                            f"{port.path}, recorded by `trasse record` (pid {recorder.pid})")
-        stats = run_live(sim.records(), bus=bus, nmea_port=port, rate=1.0)
+        with progress(args.duration, "bench drive", unit="s", quiet=args.quiet) as bar:
+            started = time.perf_counter()
+            stop = bar.follow(lambda: min(time.perf_counter() - started, args.duration))
+            try:
+                stats = run_live(sim.records(), bus=bus, nmea_port=port, rate=1.0)
+            finally:
+                stop()
         time.sleep(1.0)  # the last frames are in flight
     finally:
         recorder.send_signal(signal.SIGINT)
@@ -142,9 +167,9 @@ def run(args: argparse.Namespace) -> int:
     from vehicle.town import write_town
 
     refuse_multicast_off_loopback(args.can.partition(":")[0], f"--can {args.can}")
-    out: Path = args.out
+    out: Path = args.output
     _claim_folder(out, args.force)
-    steps = _Steps()
+    steps = _Steps(args.quiet)
     town = out / "town.osm"
     with atomic_path(town, what="town map") as tmp:
         write_town(tmp)
@@ -169,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.no_report:
         report = out / "report"
-        steps.check(_trasse("eval", "--quick", "--report", str(report)), "report")
+        steps.check(_trasse("eval", "--quick", "-o", str(report)), "report")
         steps.say("report", f"{report / 'report.md'}")
     steps.say("done", f"everything is in {out}{os.sep}")
     return 0
@@ -180,12 +205,12 @@ def _claim_folder(out: Path, force: bool) -> None:
     folder of other files without ``--force``."""
     marker = out / MARKER
     if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: --out must be a folder, and this is a file")
+        raise UsageError(f"{out}: -o/--output must be a folder, and this is a file")
     foreign = out.is_dir() and not marker.exists() and any(
         entry.name not in DEMO_FILES for entry in out.iterdir())  # an earlier demo's are fine
     if foreign and not force:
         raise UsageError(f"{out}: the folder holds files the demo did not write; give an "
-                         "empty or new --out folder, or pass --force to write into it")
+                         "empty or new -o folder, or pass --force to write into it")
     try:
         out.mkdir(parents=True, exist_ok=True)
         marker.write_text("written by `trasse demo`; its files here are replaced on the "

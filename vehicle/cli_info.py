@@ -25,6 +25,7 @@ from mcap.summary import Summary
 from vehicle import layout
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
+from vehicle.progress import progress
 from vehicle.recording import RecordingMetadata
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -159,14 +160,15 @@ def _add(channels: dict[str, dict[str, Any]], topic: str, n: int, start: int, en
     c["end_ns"] = max(c["end_ns"], end)
 
 
-def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str],
-                              RecordingMetadata | None]:
+def _scan(path: Path, quiet: bool = False) -> tuple[dict[str, Any], int, int, int, list[str],
+                                                   RecordingMetadata | None]:
     """Every message counted by walking the records (the tolerant replay reader's walk)."""
     from replay.reader import FileReport, McapFile  # only when the messages must be read
 
     report = FileReport(str(path))
     mf = McapFile(path, report, use_summary=False)
-    counts = mf.message_counts()
+    with progress(len(mf.chunks), f"scan {path.name}", unit="chunk", quiet=quiet) as bar:
+        counts = mf.message_counts(on_chunk=bar.update)
     meta = mf.metadata.get(layout.METADATA_NAME)
     channels: dict[str, dict[str, Any]] = {}
     for cid, (n, first, last) in counts.items():
@@ -183,7 +185,7 @@ def _scan(path: Path) -> tuple[dict[str, Any], int, int, int, list[str],
     return channels, total, start, end, list(report.problems), metadata
 
 
-def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
+def summarise(path: Path, scan: bool = False, quiet: bool = True) -> dict[str, Any]:
     """Channels with message counts and time span, plus the trasse metadata, of one file;
     ``damaged`` says in one line what is wrong, or None."""
     size = check_input_file(path, "recording (MCAP file)")
@@ -199,7 +201,7 @@ def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
         channels, total, start, end = _from_summary(summary)
         source = "summary"
     else:
-        channels, total, start, end, problems, scanned_meta = _scan(path)
+        channels, total, start, end, problems, scanned_meta = _scan(path, quiet)
         source = "scan"
         expected = summary.statistics.message_count if summary and summary.statistics else None
         if expected is not None and expected != total:
@@ -236,7 +238,7 @@ def summarise(path: Path, scan: bool = False) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     status = 0
     for path in args.files:
-        info = summarise(path, scan=args.scan)
+        info = summarise(path, scan=args.scan, quiet=args.quiet)
         if info["damaged"]:
             status = 1
         if args.json:

@@ -9,6 +9,11 @@ from vehicle.profile import BENCH_PROFILE, load_profile
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = (
+        "Exit status 2 when the profile or its DBC is invalid (the message says where).\n\n"
+        "examples:\n"
+        "  trasse profile                                   # the bundled bench profile\n"
+        "  trasse profile vehicle/profiles/toyota_rav4.toml\n")
     parser.add_argument("file", nargs="?", type=Path, default=None,
                         help="profile TOML (default: the bundled bench profile "
                         f"{BENCH_PROFILE.name})")

@@ -13,6 +13,13 @@ from vehicle.errors import TrasseError
 from vehicle.safe_output import atomic_path, check_distinct, check_output
 
 _EPILOG = """\
+An existing -o file is refused unless --force is given; the recording appears only when it
+is complete (a failed or interrupted run leaves an earlier file as it was).
+
+The output is a trasse recording in the logger's layout (raw CAN per the vehicle profile's DBC,
+raw NMEA, the decoded fixes) plus /truth/pose (50 Hz) and /truth/route. The same seed gives
+the same file, byte for byte (the start time is fixed unless --start is given).
+
 examples:
   trasse simulate -o drive.mcap                       # 5 min in the bundled synthetic town
   trasse simulate --scenario wheel-gps --seed 3 --duration 600 -o gps.mcap
@@ -21,13 +28,6 @@ examples:
   trasse simulate --write-town town.osm               # write the synthetic town and stop
   trasse simulate --live --can udp_multicast:239.74.163.2 --nmea-pty --rate 1
                                                       # the bench: what the logger records
-
-An existing -o file is refused unless --force is given; the recording appears only when it
-is complete (a failed or interrupted run leaves an earlier file as it was).
-
-The output is a trasse recording in the logger's layout (raw CAN per the vehicle profile's DBC,
-raw NMEA, the decoded fixes) plus /truth/pose (50 Hz) and /truth/route. The same seed gives
-the same file, byte for byte (the start time is fixed unless --start is given).
 """
 
 

@@ -9,6 +9,8 @@ file, systemd's journal) or with ``-q``, and it appears only once the work has t
 from __future__ import annotations
 
 import sys
+import threading
+from collections.abc import Callable
 from types import TracebackType
 from typing import IO
 
@@ -42,6 +44,7 @@ class Progress:
         stream = sys.stderr if stream is None else stream
         self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
+        self._stop: Callable[[], None] | None = None
         self._n = 0.0
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
@@ -59,7 +62,36 @@ class Progress:
             self._bar.update(position - self._n)
             self._n = position
 
+    def follow(self, position: Callable[[], float], every_s: float = 0.25
+               ) -> Callable[[], None]:
+        """Poll ``position()`` from a background thread and move the bar there, for work
+        that runs inside a library call with no progress hook (a live replay, an import);
+        returns the function that stops the polling (:meth:`close` stops it too)."""
+        if self._bar is None:
+            return lambda: None
+        done = threading.Event()
+
+        def poll() -> None:
+            while not done.wait(every_s):
+                try:
+                    self.advance_to(position())
+                except Exception:  # noqa: BLE001 - a value read mid-update: try again later
+                    continue
+
+        thread = threading.Thread(target=poll, name="progress", daemon=True)
+        thread.start()
+
+        def stop() -> None:
+            done.set()
+            thread.join()
+
+        self._stop = stop
+        return stop
+
     def close(self) -> None:
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            stop()
         if self._bar is not None:
             self._bar.close()
             self._bar = None

@@ -16,12 +16,17 @@ EXIT_CONFIG = 2
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = (
-        "Record the configured CAN buses and NMEA ports continuously into rotating MCAP files, "
-        "with retention, optional triggers and the optional online matcher; answer `trasse "
-        "status` on a local socket. SIGHUP re-reads the configuration and starts a new file; "
-        "SIGTERM stops with every file finalised. See logger/daemon/example.toml for every key "
-        "and logger/daemon/trasse.service for the systemd unit.")
+        "Record the configured CAN buses and NMEA ports continuously into rotating MCAP\n"
+        "files, with retention, optional triggers and the optional online matcher; answer\n"
+        "`trasse status` on a local socket. SIGHUP re-reads the configuration and starts a\n"
+        "new file; SIGTERM stops with every file finalised. See logger/daemon/example.toml\n"
+        "for every key and logger/daemon/trasse.service for the systemd unit.")
+    parser.epilog = (
+        "examples:\n"
+        "  trasse daemon --config /etc/trasse/daemon.toml --check\n"
+        "  trasse daemon -c logger/daemon/example.toml -v        # log at INFO (-vv: DEBUG)\n")
     parser.add_argument("--config", "-c", type=Path, required=True, metavar="FILE.toml",
                         help="daemon configuration (TOML; see logger/daemon/example.toml)")
     parser.add_argument("--check", action="store_true",

@@ -12,12 +12,16 @@ from logger.daemon.status_client import get_status
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = (
-        "Print the running daemon's state: uptime, per-bus frame rates, drops and errors, GNSS "
-        "fix quality (DGPS), the file being written, free disk, trigger, matcher state and its "
-        "last position. Exit code 1 when no daemon answers, or when the socket is served by "
-        "anyone but root or you (checked with SO_PEERCRED). Examples: `trasse status`, "
-        "`trasse status --json --socket /run/trasse/status.sock --timeout 2`.")
+        "Print the running daemon's state: uptime, per-bus frame rates, drops and errors,\n"
+        "GNSS fix quality (DGPS), the file being written, free disk, trigger, matcher state\n"
+        "and its last position. Exit code 1 when no daemon answers, or when the socket is\n"
+        "served by anyone but root or you (checked with SO_PEERCRED).")
+    parser.epilog = (
+        "examples:\n"
+        "  trasse status\n"
+        "  trasse status --json --socket /run/trasse/status.sock --timeout 2\n")
     parser.add_argument("--json", action="store_true",
                         help="print the full status object as JSON (for scripts)")
     parser.add_argument("--socket", type=Path, default=None, metavar="PATH",

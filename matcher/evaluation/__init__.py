@@ -1,6 +1,6 @@
 """Evaluation of the matcher against ground truth, the dissertation's tables and peer matchers.
 
-``trasse eval [--quick] [--json FILE] [--report DIR] [--bench]`` (:mod:`.cli_eval`) runs it all
+``trasse eval [--quick] [-o DIR] [--json | --json-out FILE] [--bench]`` (:mod:`.cli_eval`) runs it all
 and writes ``DIR/report.md`` with its figures. Modules, one job each:
 
 - :mod:`.metrics` — true along/cross-track errors, correct-road rate, exclusion distance after

@@ -1,7 +1,7 @@
 """``trasse eval``: measure matching accuracy against ground truth and peers; write a report.
 
-One command runs everything of issue 9 and writes ``report.md`` with its figures (and, with
-``--json``, the same numbers as JSON): the Table 8-1 matrix on simulated drives with true errors,
+One command runs everything and writes ``report.md`` with its figures (and, with ``--json``
+on stdout or ``--json-out FILE``, the same numbers as JSON): the Table 8-1 matrix on simulated drives with true errors,
 the route decision after junctions, the hard cases, chapter 7's sensor error sweeps, the Kubicka
 benchmark with peer matchers, time referencing on real drives, and (``--bench``) the
 performance benchmarks. Real data comes from ``../shared/data`` beside the repository; without
@@ -34,12 +34,32 @@ QUICK_KUBICKA = ("00000005", "00000046", "00000052")
 FULL_OSM = ("krems.osm.gz", "north-bayreuth.osm.gz", "monaco.osm.gz")
 
 
+EXAMPLES = """\
+Progress goes to stderr as [eval] lines; the report and the findings to stdout (to stderr
+with --json, whose JSON then is all of stdout). --report DIR and --json FILE of earlier
+versions: use -o DIR (--report still works) and --json-out FILE.
+
+examples:
+  trasse eval --quick -o out/eval                     # under 2 minutes
+  trasse eval -o out/eval-full --bench                # everything, with the benchmarks
+  trasse eval --quick --no-peers --json | jq .findings
+  trasse eval --quick --json-out numbers.json
+"""
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EXAMPLES
     parser.add_argument("--quick", action="store_true",
                         help="small matrix (one town drive, 3 Kubicka tracks): under 2 minutes")
-    parser.add_argument("--report", type=Path, default=REPO / "out" / "eval", metavar="DIR",
+    parser.add_argument("-o", "--output", type=Path, default=REPO / "out" / "eval",
+                        metavar="DIR",
                         help="where report.md and the figures go (default: out/eval)")
-    parser.add_argument("--json", type=Path, metavar="FILE",
+    parser.add_argument("--report", type=Path, dest="output", default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)  # the old spelling, for scripts
+    parser.add_argument("--json", action="store_true",
+                        help="print all numbers as one JSON object on stdout")
+    parser.add_argument("--json-out", type=Path, metavar="FILE",
                         help="also write all numbers as JSON to FILE")
     parser.add_argument("--bench", "--with-benchmarks", dest="bench", action="store_true",
                         help="also run the benchmarks (python -m benchmarks) and copy their "
@@ -50,11 +70,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="real data folder (default: ../shared/data beside the repo)")
     parser.add_argument("--seed", type=int, default=1, help="first simulation seed (default 1)")
     parser.add_argument("--force", action="store_true",
-                        help="let --json replace an existing MCAP recording")
+                        help="let --json-out replace an existing MCAP recording")
+
+
+#: set from -q: no [eval] progress lines
+_QUIET = False
 
 
 def _log(msg: str) -> None:
-    print(f"[eval] {msg}", file=sys.stderr, flush=True)
+    if not _QUIET:
+        print(f"[eval] {msg}", file=sys.stderr, flush=True)
 
 
 def _plain(obj: Any) -> Any:
@@ -289,24 +314,24 @@ def _guarded(results: dict[str, Any], name: str, fn, *fn_args) -> None:
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    """The report folder is a folder (made here); --json is none of the report's own files and
-    not a file of the data folder."""
+    """The report folder is a folder (made here); --json-out is none of the report's own
+    files and not a file of the data folder."""
     from matcher.evaluation.report import FIGURES
 
-    out: Path = args.report
+    out: Path = args.output
     if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: --report must be a folder, and this is a file")
+        raise UsageError(f"{out}: -o/--output must be a folder, and this is a file")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise TrasseError(f"{out}: cannot create the report folder: {exc.strerror or exc}"
                           ) from None
-    if args.json:
-        check_output(args.json, inputs=[args.data], what="JSON results",
+    if args.json_out:
+        check_output(args.json_out, inputs=[args.data], what="JSON results",
                      replace_recordings=args.force)
-        check_distinct([("--json", args.json), ("--report", out / "report.md"),
-                        *(("--report", out / f) for f in FIGURES),
-                        ("--report", out / "town.osm")])
+        check_distinct([("--json-out", args.json_out), ("-o", out / "report.md"),
+                        *(("-o", out / f) for f in FIGURES),
+                        ("-o", out / "town.osm")])
 
 
 def run(args: argparse.Namespace) -> int:
@@ -314,8 +339,10 @@ def run(args: argparse.Namespace) -> int:
     from matcher.evaluation.report import write_report
     from vehicle.town import write_town
 
+    global _QUIET
+    _QUIET = bool(args.quiet)
     t0 = time.perf_counter()
-    out: Path = args.report
+    out: Path = args.output
     _check_outputs(args)  # before minutes of work, not after
     (out / "drives").mkdir(exist_ok=True)
     with atomic_path(out / "town.osm", what="town map") as tmp:
@@ -343,12 +370,18 @@ def run(args: argparse.Namespace) -> int:
     results["findings"] = check_findings(results)
     results["meta"]["seconds"] = time.perf_counter() - t0
     files = write_report(_plain(results), series, out)
-    if args.json:
-        with atomic_open(args.json, "w", inputs=[args.data], what="JSON results",
+    if args.json_out:
+        with atomic_open(args.json_out, "w", inputs=[args.data], what="JSON results",
                          replace_recordings=args.force) as f:
             f.write(json.dumps(_plain(results), indent=1))
-    print(f"report: {files[0]}  ({len(files) - 1} figures, {results['meta']['seconds']:.0f} s)")
+    if args.json:
+        print(json.dumps(_plain(results)))
+    if args.quiet and not args.json:
+        return 0
+    text = sys.stderr if args.json else sys.stdout  # stdout is the JSON's alone
+    print(f"report: {files[0]}  ({len(files) - 1} figures, {results['meta']['seconds']:.0f} s)",
+          file=text)
     for f in results["findings"]:
         mark = {True: "yes", False: "NO", None: "n/a"}[f["reproduced"]]
-        print(f"  [{mark:>3}] {f['finding']}: {f['measured']}")
+        print(f"  [{mark:>3}] {f['finding']}: {f['measured']}", file=text)
     return 0

@@ -14,13 +14,28 @@ from matcher.online.start import parse_start
 from matcher.online.verdict import NO_START_MESSAGE, require_gnss_or_start
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
+from vehicle.progress import progress
 from vehicle.recording import RecordingMetadata
 from vehicle.safe_output import check_distinct, check_output
 
 Sink = McapSink | CsvSink | GeoJsonSink | RouteFile
 
 
+EXAMPLES = """\
+The summary line (epochs, fixes, route, wheel scale) goes to stderr; outputs appear only when
+the run succeeded, an earlier file stays otherwise.
+
+examples:
+  trasse match drive.mcap --map town.osm -o matched.mcap
+  trasse match drive.mcap --map ../shared/data/osm/krems.osm.gz --csv m.csv --geojson m.geojson
+  trasse match drive.mcap --map town.osm --route-out route.txt --strict -q
+  trasse match wheels-only.mcap --map town.osm --start 48.2095,15.6002,30 -o m.mcap
+"""
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EXAMPLES
     parser.add_argument("file", type=Path, metavar="FILE.mcap", help="a trasse recording")
     parser.add_argument("--map", required=True, type=Path, metavar="MAP",
                         help="road map: .osm, .osm.gz, .osm.pbf or a Kubicka folder")
@@ -57,7 +72,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true",
                         help="replace an existing -o recording, or an MCAP recording where "
                              "--csv/--geojson/--route-out point (outputs are never an input)")
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress and no summary on stderr (warnings and errors still)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,10 +101,11 @@ def run(args: argparse.Namespace) -> int:
     for sink in sinks:  # only now does any output appear or replace an earlier one
         sink.commit()
     speed = summary.span_s / summary.wall_s if summary.wall_s > 0 else float("inf")
-    print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
-          f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
-          f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
-          f"{speed:.0f}x real time", file=sys.stderr)
+    if not args.quiet:
+        print(f"{args.file}: {summary.epochs} epochs ({summary.decided} decided), "
+              f"{summary.fixes_accepted} fixes accepted, {summary.fixes_rejected} rejected, "
+              f"{len(summary.route)} edges, wheel scale {summary.wheel_scale:.4f}, "
+              f"{speed:.0f}x real time", file=sys.stderr)
     for warning in summary.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if any(f.damaged for f in report.files):
@@ -142,20 +159,19 @@ def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
            sinks: list) -> tuple[MatchSummary, ReplayReport]:
     """Run the engine over the recording into the sinks, with progress on stderr."""
     span = recording_span(args.file)
-    progress = None
-    if not args.quiet and span is not None:
-        t0, t1 = span
+    t0, t1 = span if span is not None else (0, 0)
+    # seconds of the drive matched so far, out of its length
+    bar = progress(round((t1 - t0) / 1e9, 1) if span is not None else None,
+                   f"match {args.file.name}", unit="s", quiet=args.quiet)
 
-        def progress(t_ns: int) -> None:
-            frac = (t_ns - t0) / max(t1 - t0, 1)
-            print(f"\rmatching {args.file.name}: {100 * frac:5.1f} %", end="", file=sys.stderr,
-                  flush=True)
+    def advance(t_ns: int) -> None:
+        bar.advance_to(round((t_ns - t0) / 1e9, 1))
 
     report = ReplayReport()
     try:
         try:
             summary = match_records(iter_recording(args.file, report), net, profile, config,
-                                    sinks, progress)
+                                    sinks, advance if bar.enabled else None)
         except TrasseError as exc:
             if str(exc) != NO_START_MESSAGE:
                 raise
@@ -165,6 +181,5 @@ def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
             for sink in sinks:  # the outputs keep the account of what was skipped
                 sink.diagnostic(diag)
     finally:
-        if progress is not None:
-            print("", file=sys.stderr)
+        bar.close()
     return summary, report

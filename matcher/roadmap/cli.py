@@ -21,10 +21,20 @@ MAP_HELP = ("road map: .osm, .osm.gz, .osm.bz2, .osm.pbf, or a Kubicka folder ho
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = ("`trasse map VERB --help` describes each verb.\n\n"
+                     "examples:\n"
+                     "  trasse map info town.osm\n"
+                     "  trasse map near town.osm 15.60 48.21\n"
+                     "  trasse map profile town.osm --route 12,13,14 -o profile.csv\n")
     verbs = parser.add_subparsers(dest="map_command", metavar="VERB", required=True)
     info = verbs.add_parser(
         "info", help="nodes, edges, length, bounding box and load time of a map",
-        description="Load a road map (and its spatial index) and summarise it.")
+        description="Load a road map (and its spatial index) and summarise it.",
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=(
+            "examples:\n"
+            "  trasse map info ../shared/data/osm/krems.osm.gz\n"
+            "  trasse map info town.osm --json | jq .edges\n"))
     info.add_argument("file", metavar="FILE", help=MAP_HELP)
     info.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     info.add_argument("--ignore-oneway", action="store_true",
@@ -33,9 +43,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     profile = verbs.add_parser(
         "profile", help="heading and curvature profile of a route of edges as CSV",
-        description=("Write arclength, smoothed heading and curvature (local cubic fits in "
-                     "±HALF_WINDOW, ALGORITHMS.md §3) of consecutive edges as CSV. Edge ids are "
-                     "those of `trasse map info`'s network (Kubicka: arc line numbers)."))
+        description=("Write arclength, smoothed heading and curvature (local cubic fits in\n"
+                     "±HALF_WINDOW, Czommer 2000 §3) of consecutive edges as CSV. Edge ids are\n"
+                     "those of `trasse map info`'s network (Kubicka: arc line numbers)."),
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=(
+            "examples:\n"
+            "  trasse map profile town.osm --route 12,13,14 -o profile.csv\n"
+            "  trasse map profile town.osm --route 12,13 --step 0.5 --half-window 20\n"))
     profile.add_argument("file", metavar="FILE", help=MAP_HELP)
     profile.add_argument("--route", required=True, metavar="EDGE_IDS",
                          help="comma-separated consecutive edge ids, e.g. 12928,12926,75974")
@@ -54,9 +68,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     near = verbs.add_parser(
         "near", help="edges near a WGS84 position (to find edge ids for --route)",
-        description=("List the directed edges within RADIUS of a position: edge id, OSM way id "
-                     "(Kubicka: arc line number), distance, compass direction there, length "
-                     "and the edges one may turn onto at its end."))
+        description=("List the directed edges within RADIUS of a position: edge id, OSM way id\n"
+                     "(Kubicka: arc line number), distance, compass direction there, length\n"
+                     "and the edges one may turn onto at its end."),
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=(
+            "examples:\n"
+            "  trasse map near ../shared/data/osm/krems.osm.gz 15.6002 48.4095\n"
+            "  trasse map near town.osm 15.60 48.21 --radius 50\n"))
     near.add_argument("file", metavar="FILE", help=MAP_HELP)
     near.add_argument("lon", type=float, help="longitude in degrees")
     near.add_argument("lat", type=float, help="latitude in degrees")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
+from vehicle.progress import Progress
 from vehicle.safe_output import atomic_path
 
 #: format -> (module, one-line help)
@@ -45,13 +46,17 @@ class ExportResult:
 
 def export_recording(fmt: str, paths: str | Path | Sequence[str | Path], output: str | Path,
                      topics: Iterable[str] | None = None, *,
-                     replace_recordings: bool = False) -> ExportResult:
+                     replace_recordings: bool = False,
+                     progress: Progress | None = None) -> ExportResult:
     """Write the recordings ``paths`` as ``fmt`` (see :data:`EXPORTERS`) to ``output``
-    (an earlier export is replaced, an MCAP recording only with ``replace_recordings``)."""
+    (an earlier export is replaced, an MCAP recording only with ``replace_recordings``);
+    ``progress`` follows the messages read."""
     if fmt not in EXPORTERS:
         raise TrasseError(f"unknown export format {fmt!r}; known: {', '.join(EXPORTERS)}")
     module = importlib.import_module(EXPORTERS[fmt][0])
     result = ExportResult(fmt, Path(output))
+    if progress is not None:
+        progress.follow(lambda: result.report.messages)
     inputs = [paths] if isinstance(paths, str | Path) else list(paths)
     # written under a temporary name and renamed when complete: an export that fails (or is
     # interrupted) leaves an earlier file as it was, and never truncates one of its inputs

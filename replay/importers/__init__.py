@@ -22,6 +22,7 @@ from typing import Any
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
 from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
+from vehicle.progress import Progress
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
 #: format -> (module, one-line help); the CLI lists these
@@ -109,8 +110,10 @@ def _kind(item: object) -> str:
 
 
 def import_log(fmt: str, source: str | Path, output: str | Path,
-               options: ImportOptions | None = None) -> ImportResult:
-    """Convert ``source`` (format ``fmt``, see :data:`IMPORTERS`) into the MCAP ``output``."""
+               options: ImportOptions | None = None, *,
+               progress: Progress | None = None) -> ImportResult:
+    """Convert ``source`` (format ``fmt``, see :data:`IMPORTERS`) into the MCAP ``output``;
+    ``progress`` (a counter) follows the records written."""
     if fmt not in IMPORTERS:
         raise TrasseError(f"unknown import format {fmt!r}; known: {', '.join(IMPORTERS)}")
     source, output = Path(source), Path(output)
@@ -128,6 +131,8 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
     if hasattr(module, "metadata"):
         extra.update(module.metadata(source, options))
     result = ImportResult(fmt, source, output)
+    if progress is not None:
+        progress.follow(lambda: sum(result.counts.values()))
     meta = RecordingMetadata(source=f"import:{fmt}", extra=extra)
     with RecordingWriter(output, meta, flush_interval_s=None) as writer:
         for item in module.read(source, options):

@@ -1,0 +1,132 @@
+"""The one command-line convention, checked on every subcommand's real parser.
+
+Each command in ``trasse.cli.COMMANDS`` is built exactly as ``trasse`` builds it
+(``configure_command``: the module's ``configure`` plus the common flags), then walked: the main
+output is ``-o/--output`` (older spellings only as hidden aliases), ``--json`` is a flag that
+prints to stdout (never takes a file), ``-q/--quiet`` and ``-v/--verbose`` exist, and the help
+ends with an "examples:" block whose lines are ``trasse <command> …`` invocations that the
+parser itself accepts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+
+import pytest
+
+from trasse.cli import COMMANDS, configure_command, leaf_parsers, main
+
+#: commands whose job is to write one main output (file or folder), and the leaf that does
+MAIN_OUTPUT = {"record": "record", "recover": "recover", "decode": "decode",
+               "export": "export", "import": "import", "match": "match",
+               "simulate": "simulate", "eval": "eval", "demo": "demo",
+               "map": "map profile"}
+#: spellings of an output flag that the convention retires (kept hidden for old scripts)
+RETIRED = ("--out", "--report")
+
+
+def _parser(name: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=f"trasse {name}")
+    configure_command(name, parser)
+    return parser
+
+
+def _leaves(name: str) -> list[argparse.ArgumentParser]:
+    return leaf_parsers(_parser(name))
+
+
+def _visible(action: argparse.Action) -> bool:
+    return action.help is not argparse.SUPPRESS
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_quiet_and_verbose_everywhere(name: str) -> None:
+    for leaf in _leaves(name):
+        opts = leaf._option_string_actions
+        assert opts.get("-q") is not None and opts["-q"] is opts.get("--quiet"), leaf.prog
+        assert opts.get("-v") is not None and opts["-v"] is opts.get("--verbose"), leaf.prog
+        assert opts["-q"].nargs == 0 and opts["-v"].nargs == 0, leaf.prog
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_json_is_a_flag_for_stdout(name: str) -> None:
+    for leaf in _leaves(name):
+        action = leaf._option_string_actions.get("--json")
+        if action is not None:  # a file form would be --json-out FILE
+            assert action.nargs == 0, f"{leaf.prog}: --json must not take a value"
+
+
+@pytest.mark.parametrize("name", sorted(MAIN_OUTPUT))
+def test_main_output_is_dash_o(name: str) -> None:
+    leaves = {leaf.prog: leaf for leaf in _leaves(name)}
+    leaf = leaves[f"trasse {MAIN_OUTPUT[name]}"]
+    opts = leaf._option_string_actions
+    assert opts.get("-o") is not None and opts["-o"] is opts.get("--output"), leaf.prog
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_retired_output_spellings_are_hidden_aliases(name: str) -> None:
+    for leaf in _leaves(name):
+        for flag in RETIRED:
+            action = leaf._option_string_actions.get(flag)
+            if action is None:
+                continue
+            assert not _visible(action), f"{leaf.prog}: {flag} should be a hidden alias"
+            assert action.dest == leaf._option_string_actions["--output"].dest
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_help_ends_with_examples_the_parser_accepts(name: str) -> None:
+    for leaf in _leaves(name):
+        epilog = leaf.epilog or ""
+        head, sep, block = epilog.rpartition("examples:\n")
+        assert sep, f"{leaf.prog}: --help has no examples block at its end"
+        lines = [line.strip() for line in block.splitlines() if line.strip()]
+        commands = [line for line in lines if line.startswith(f"{leaf.prog} ")
+                    or line == leaf.prog]
+        assert commands, f"{leaf.prog}: no example starts with '{leaf.prog}'"
+        for line in lines:  # nothing but examples (and their comments) after the heading
+            assert line.startswith(("trasse ", "#")), f"{leaf.prog}: {line!r} in examples"
+        for line in commands:
+            words = shlex.split(line.split("|")[0], comments=True)[len(leaf.prog.split()):]
+            try:
+                leaf.parse_args(words)
+            except SystemExit as exc:  # pragma: no cover - the message is the failure
+                pytest.fail(f"{leaf.prog}: example {line!r} does not parse ({exc})")
+        assert leaf.formatter_class is argparse.RawDescriptionHelpFormatter or issubclass(
+            leaf.formatter_class, argparse.RawDescriptionHelpFormatter)
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_help_prints_the_examples(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """What a user sees: ``trasse CMD --help`` exits 0 and its last lines are examples."""
+    with pytest.raises(SystemExit) as exc:
+        main([name, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out.rstrip()
+    assert "examples:" in text
+    assert text.splitlines()[-1].strip().startswith(("trasse ", "#"))
+
+
+def test_old_output_spellings_still_parse() -> None:
+    args = _parser("eval").parse_args(["--report", "somewhere"])
+    assert str(args.output) == "somewhere"
+    args = _parser("demo").parse_args(["--out", "there"])
+    assert str(args.output) == "there"
+    args = _parser("match").parse_args(["x.mcap", "--map", "m.osm", "--quiet"])
+    assert args.quiet is True
+
+
+def test_verbose_sets_logging(tmp_path) -> None:
+    """-v raises the root logger to INFO, -vv to DEBUG, -q lowers it to ERROR (one place:
+    trasse/cli.py), for a command that runs to completion."""
+    import logging
+
+    from vehicle.town import write_town
+
+    town = write_town(tmp_path / "town.osm")
+    for flags, level in ((["-vv"], logging.DEBUG), (["-v"], logging.INFO),
+                         (["-q"], logging.ERROR), ([], logging.WARNING)):
+        assert main(["map", "info", str(town), "--json", *flags]) == 0
+        assert logging.getLogger().level == level, flags
