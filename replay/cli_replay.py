@@ -57,7 +57,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
         "sinks (--to):\n"
-        "  stdout                 print like candump (default)\n"
+        "  stdout                 CAN as candump -l lines, the rest as JSON lines (default)\n"
         "  can:INTERFACE:CHANNEL[,key=value…][,name=BUS]\n"
         "                         python-can bus, e.g. can:udp_multicast:239.0.0.1; options go\n"
         "                         to can.Bus as in trasse record --can; name= sends one bus\n"
@@ -68,12 +68,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "                         never over an input, over an existing file only with --force\n"
         "  null                   discard (measure speed)\n"
         "--to stdout prints CAN frames as candump lines and every other message as one JSON\n"
-        "object per line ({\"t_ns\", \"topic\", ...the record's fields}).\n"
+        "object per line: {\"topic\", \"t_ns\", \"message\": the payload as recorded}.\n"
         "keys while playing (terminal): space pause/resume, s step, q quit\n"
         "exit status 1 when part of a file was unreadable (everything readable is played)\n\n"
         "examples:\n"
         "  trasse replay drive.mcap --max --topics '/can/*'          # candump lines\n"
-        "  trasse replay drive.mcap --max --topics '/gnss/*/fix' | jq .lat\n"
+        "  trasse replay drive.mcap --max --topics '/gnss/*/fix' | jq .message.latitude\n"
         "  trasse replay drive.mcap --rate 2 --to can:socketcan:vcan0\n"
         "  trasse replay drive.mcap --to pty                           # NMEA on a new pty\n"
         "  trasse replay rec/*.mcap --start 60 --end 120 --max --to mcap:cut.mcap\n")

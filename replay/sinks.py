@@ -6,7 +6,8 @@ False when the record is not for it (a CAN bus ignores NMEA), so the player can 
 ``--to`` specs:
 
 =========================  ===============================================================
-``stdout`` (or ``-``)      human-readable lines, CAN like ``candump -ta``
+``stdout`` (or ``-``)      CAN as candump ``-l`` lines, every other message as one JSON
+                           object per line (``topic``, ``t_ns``, ``message``)
 ``null``                   discard (measure the reader and scheduler alone)
 ``can:INTERFACE:CHANNEL``  a python-can bus, e.g. ``can:udp_multicast:239.0.0.1``,
                            ``can:socketcan:vcan0``, ``can:virtual:bench``; options as for
@@ -24,6 +25,9 @@ a scheme with one line in :data:`SINK_SCHEMES`.
 
 from __future__ import annotations
 
+import base64
+import json
+import math
 import os
 import sys
 from collections.abc import Callable, Iterable
@@ -37,7 +41,14 @@ from vehicle.can_message import frame_to_message
 from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
-from vehicle.records import CanFrame, Diagnostic, GnssFix, MatchedPosition, NmeaSentence
+from vehicle.records import (
+    CanFrame,
+    Diagnostic,
+    GnssFix,
+    MatchedPosition,
+    NmeaSentence,
+    TruthPose,
+)
 from vehicle.safe_output import PendingOutput
 
 
@@ -252,27 +263,6 @@ def _stamp(t_ns: int) -> str:
     return f"({t_ns // 1_000_000_000}.{t_ns % 1_000_000_000 // 1000:06d})"
 
 
-def format_record(topic: str, record: object, t_ns: int | None = None) -> str:
-    """One human-readable line: CAN in candump's ``-l`` syntax, the rest compactly."""
-    if isinstance(record, CanFrame):
-        return f"{_stamp(record.t_ns)} {record.bus} {candump_frame_text(record)}"
-    if isinstance(record, NmeaSentence):
-        return f"{_stamp(record.t_ns)} {record.port} {record.text}"
-    if isinstance(record, GnssFix):
-        return (f"{_stamp(record.t_ns)} fix {record.port} {record.lat:.7f} {record.lon:.7f} "
-                f"{record.quality.name} sats={record.satellites} hdop={record.hdop}")
-    if isinstance(record, MatchedPosition):
-        return (f"{_stamp(record.t_ns)} match {record.lat:.7f} {record.lon:.7f} "
-                f"way={record.way_id} s={record.s_m:.1f} {record.method}")
-    if isinstance(record, Diagnostic):
-        return f"{_stamp(record.t_ns)} diag {record.source} {record.kind}: {record.message}"
-    t_ns = getattr(record, "t_ns", t_ns)
-    prefix = _stamp(t_ns) + " " if isinstance(t_ns, int) else ""
-    if isinstance(record, tuple) and len(record) == 2:
-        return f"{prefix}{record[0]} {record[1]!r}"
-    return f"{prefix}{topic} {record!r}"
-
-
 def candump_frame_text(frame: CanFrame) -> str:
     """``123#DEADBEEF``, ``12345678#``, ``123#R``, ``123##1AABB`` (FD), as candump writes."""
     if frame.is_error_frame:
@@ -292,12 +282,57 @@ def candump_frame_text(frame: CanFrame) -> str:
     return text
 
 
+def json_line(topic: str, record: object, t_ns: int | None = None) -> str:
+    """One JSON object for a non-CAN message: its topic, host time and the payload as the
+    recording stores it (the layout's JSON; bytes of a foreign encoding as base64), so
+    ``jq`` and scripts read replayed GNSS, diagnostics or matches without trasse."""
+    t_ns = getattr(record, "t_ns", t_ns)
+    if isinstance(record, NmeaSentence):
+        message: object = {"port": record.port, "text": record.text}
+    elif isinstance(record, GnssFix):
+        message = layout.fix_to_json(record)
+    elif isinstance(record, MatchedPosition):
+        message = layout.match_to_json(record)
+    elif isinstance(record, Diagnostic):
+        message = layout.diagnostic_to_json(record)
+    elif isinstance(record, TruthPose):
+        message = layout.truth_pose_to_json(record)
+    elif isinstance(record, tuple) and len(record) == 2:
+        topic, message = record
+    else:
+        message = record
+    if isinstance(message, bytes | bytearray | memoryview):
+        message = {"data_base64": base64.b64encode(bytes(message)).decode("ascii")}
+    obj = {"topic": topic, "t_ns": t_ns, "message": message}
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=str)
+    except ValueError:  # NaN or inf somewhere: JSON has null for "no value"
+        return json.dumps(_finite(obj), separators=(",", ":"), default=str)
+
+
+def _finite(obj: object) -> object:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 class StdoutSink:
+    """``--to stdout``: candump ``-l`` lines for CAN frames (``candump -L``/``canplayer``
+    syntax with the bus as interface), one JSON object per line for everything else."""
+
     def __init__(self, stream: IO[str] | None = None) -> None:
         self.stream = stream if stream is not None else sys.stdout
 
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
-        self.stream.write(format_record(topic, record, t_ns) + "\n")
+        if isinstance(record, CanFrame):
+            line = f"{_stamp(record.t_ns)} {record.bus} {candump_frame_text(record)}"
+        else:
+            line = json_line(topic, record, t_ns)
+        self.stream.write(line + "\n")
         return True
 
     def close(self) -> None:

@@ -188,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     matched = out / "matched.mcap"
     summary = steps.check(_trasse("match", str(bench), "--map", str(town), "-o", str(matched),
                                   "--csv", str(csv), "--geojson", str(geojson),
-                                  "--route-out", str(route), "--quiet", "--force"), "match")
+                                  "--route-out", str(route), "--force"), "match")
     steps.say("match", summary.strip().splitlines()[-1] if summary.strip() else str(csv))
     _accuracy(steps, drive, town)
 
@@ -231,8 +231,8 @@ def _accuracy(steps: _Steps, drive: Path, town: Path) -> None:
     from vehicle.records import TruthPose
 
     out = drive.with_suffix(".matched.csv")
-    steps.check(_trasse("match", str(drive), "--map", str(town), "--csv", str(out),
-                        "--quiet"), "match")
+    steps.check(_trasse("match", str(drive), "--map", str(town), "--csv", str(out), "-q"),
+                "match")
     truth = [r for r in read_records(drive) if isinstance(r, TruthPose)]
     with out.open(newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["decided"] in ("1", "True", "true")]

@@ -75,7 +75,7 @@ class Progress:
             while not done.wait(every_s):
                 try:
                     self.advance_to(position())
-                except Exception:  # noqa: BLE001 - a value read mid-update: try again later
+                except Exception:  # a value read mid-update (a dict resized): try again later
                     continue
 
         thread = threading.Thread(target=poll, name="progress", daemon=True)

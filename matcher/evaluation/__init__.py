@@ -1,7 +1,7 @@
 """Evaluation of the matcher against ground truth, the dissertation's tables and peer matchers.
 
-``trasse eval [--quick] [-o DIR] [--json | --json-out FILE] [--bench]`` (:mod:`.cli_eval`) runs it all
-and writes ``DIR/report.md`` with its figures. Modules, one job each:
+``trasse eval [--quick] [-o DIR] [--json | --json-out FILE] [--bench]`` (:mod:`.cli_eval`)
+runs it all and writes ``DIR/report.md`` with its figures. Modules, one job each:
 
 - :mod:`.metrics` — true along/cross-track errors, correct-road rate, exclusion distance after
   junctions, Newson & Krumm route accuracy ``1 − (d₊ + d₋)/d₀`` (the Kubicka measure);

@@ -1,11 +1,12 @@
 """``trasse eval``: measure matching accuracy against ground truth and peers; write a report.
 
 One command runs everything and writes ``report.md`` with its figures (and, with ``--json``
-on stdout or ``--json-out FILE``, the same numbers as JSON): the Table 8-1 matrix on simulated drives with true errors,
-the route decision after junctions, the hard cases, chapter 7's sensor error sweeps, the Kubicka
-benchmark with peer matchers, time referencing on real drives, and (``--bench``) the
-performance benchmarks. Real data comes from ``../shared/data`` beside the repository; without
-it the bundled synthetic town is the only map and the real-data sections say they were skipped.
+on stdout or ``--json-out FILE``, the same numbers as JSON): the Table 8-1 matrix on
+simulated drives with true errors, the route decision after junctions, the hard cases,
+chapter 7's sensor error sweeps, the Kubicka benchmark with peer matchers, time referencing
+on real drives, and (``--bench``) the performance benchmarks. Real data comes from
+``../shared/data`` beside the repository; without it the bundled synthetic town is the only
+map and the real-data sections say they were skipped.
 """
 
 from __future__ import annotations

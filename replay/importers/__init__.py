@@ -21,8 +21,8 @@ from typing import Any
 
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
-from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.progress import Progress
+from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
 #: format -> (module, one-line help); the CLI lists these

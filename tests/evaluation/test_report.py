@@ -59,9 +59,11 @@ def test_report_writes_every_section_and_figure(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_trasse_eval_quick_on_the_bundled_town(tmp_path: Path, capsys) -> None:
     out = tmp_path / "eval"
-    rc = main(["eval", "--quick", "--report", str(out), "--json", str(tmp_path / "r.json"),
-               "--data", str(tmp_path / "no-shared-data")])
+    rc = main(["eval", "--quick", "-o", str(out), "--json-out", str(tmp_path / "r.json"),
+               "--data", str(tmp_path / "no-shared-data"), "--json"])
     assert rc == 0
+    printed = capsys.readouterr()  # --json: stdout is the one JSON object, nothing else
+    assert json.loads(printed.out) == json.loads((tmp_path / "r.json").read_text())
     for name in ("report.md", *FIGURES):
         assert (out / name).is_file(), name
     report = (out / "report.md").read_text()
@@ -79,4 +81,4 @@ def test_trasse_eval_quick_on_the_bundled_town(tmp_path: Path, capsys) -> None:
     assert gw["heading"]["along_rms_m"] < gw["translation"]["along_rms_m"]
     assert len(results["findings"]) == 9
     assert "real-data sections skipped" in " ".join(results["meta"]["notes"])
-    assert "report:" in capsys.readouterr().out
+    assert "report:" in printed.err  # the human lines moved to stderr

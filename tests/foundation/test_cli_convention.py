@@ -80,7 +80,7 @@ def test_retired_output_spellings_are_hidden_aliases(name: str) -> None:
 def test_help_ends_with_examples_the_parser_accepts(name: str) -> None:
     for leaf in _leaves(name):
         epilog = leaf.epilog or ""
-        head, sep, block = epilog.rpartition("examples:\n")
+        _head, sep, block = epilog.rpartition("examples:\n")
         assert sep, f"{leaf.prog}: --help has no examples block at its end"
         lines = [line.strip() for line in block.splitlines() if line.strip()]
         commands = [line for line in lines if line.startswith(f"{leaf.prog} ")

@@ -84,8 +84,8 @@ WRITERS = [
                       "--status-interval", "0"), "car.toml", "rec.mcap", True),
     # eval --quick takes minutes: only its refusals (made before any work) run here; the
     # input is the data folder, so none of the files in it may be the output
-    Writer("eval-json", ("eval", "--quick", "--report", "report", "--data", "data",
-                         "--json", "{out}"), "data/notes.txt", "numbers.json", False,
+    Writer("eval-json", ("eval", "--quick", "-o", "report", "--data", "data",
+                         "--json-out", "{out}"), "data/notes.txt", "numbers.json", False,
            runs=False),
 ]
 RUNS = [w for w in WRITERS if w.runs]

@@ -4,6 +4,7 @@ stdout lines in candump's syntax."""
 from __future__ import annotations
 
 import io
+import json
 import threading
 
 import can
@@ -12,11 +13,11 @@ import serial
 from replay_fixtures import T0, can_frames, drive_records, write_recording
 
 from replay.player import Player
-from replay.sinks import CanBusSink, NmeaStreamSink, StdoutSink, format_record, open_sink
+from replay.sinks import CanBusSink, NmeaStreamSink, StdoutSink, json_line, open_sink
 from trasse.cli import main
 from vehicle.can_message import message_to_frame
 from vehicle.errors import TrasseError
-from vehicle.records import CanFrame, NmeaSentence
+from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
 GROUP = "239.74.163.5"
 
@@ -116,13 +117,46 @@ def test_stdout_lines_are_candump_syntax():
         "(1700000000.000000) chassis 123#R4",
         "(1700000000.000000) chassis 7FF##11122",
     ]
-    assert "$GPGGA" in format_record("/nmea/x/raw", NmeaSentence(T0, "x", "$GPGGA,1*00"))
+    assert json.loads(json_line("/nmea/x/raw", NmeaSentence(T0, "x", "$GPGGA,1*00"))) == {
+        "topic": "/nmea/x/raw", "t_ns": T0, "message": {"port": "x", "text": "$GPGGA,1*00"}}
 
 
 def test_cli_replay_to_stdout(drive, capsys):
     assert main(["replay", str(drive), "--max", "--topics", "/nmea/*"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 3 and all("$GPGGA" in line for line in lines)
+
+
+def test_cli_replay_to_stdout_is_candump_and_json_lines(tmp_path, capsys):
+    """CAN lines read back with python-can's own candump reader; every other line is one JSON
+    object with the topic, host time and the recorded payload (no Python reprs)."""
+    records = drive_records(300)
+    records.append(Diagnostic(T0 + 5, "test", "note", "a diagnostic line"))
+    records.sort(key=lambda r: r.t_ns)
+    path = write_recording(tmp_path / "mixed.mcap", records)
+    assert main(["replay", str(path), "--max"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    can_lines = [line for line in lines if not line.startswith("{")]
+    json_lines = [json.loads(line) for line in lines if line.startswith("{")]
+    assert len(can_lines) == 300 and len(json_lines) == 3 + 3 + 1
+    log = tmp_path / "replayed.log"
+    log.write_text("\n".join(can_lines) + "\n")
+    frames = [r for r in records if isinstance(r, CanFrame)]
+    read = list(can.CanutilsLogReader(log))
+    assert [(m.arbitration_id, bytes(m.data), m.channel) for m in read] == [
+        (f.arbitration_id, f.data, f.bus) for f in frames]
+    assert read[0].timestamp == pytest.approx(frames[0].t_ns / 1e9, abs=1e-6)
+    by_topic = {}
+    for obj in json_lines:
+        assert set(obj) == {"topic", "t_ns", "message"}
+        by_topic.setdefault(obj["topic"], []).append(obj)
+    assert [o["message"]["text"] for o in by_topic["/nmea/ttyUSB0/raw"]] == [
+        r.text for r in records if isinstance(r, NmeaSentence)]
+    fixes = by_topic["/gnss/ttyUSB0/fix"]
+    assert [o["message"]["latitude"] for o in fixes] == pytest.approx(
+        [r.lat for r in records if isinstance(r, GnssFix)])
+    assert fixes[0]["t_ns"] == T0 + 50_001
+    assert by_topic["/diagnostics"][0]["message"]["message"] == "a diagnostic line"
 
 
 def test_bad_sink_specs_are_clear_errors():
