@@ -8,6 +8,7 @@ file, systemd's journal) or with ``-q``, and it appears only once the work has t
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Callable
@@ -16,8 +17,16 @@ from typing import IO
 
 from tqdm import tqdm
 
-#: seconds of work before a bar appears (commands that finish sooner show none)
+#: seconds of work before a bar appears (commands that finish sooner show none); the
+#: environment's TRASSE_PROGRESS_DELAY overrides it (0: at once, e.g. to see a short run's bar)
 DELAY_S = 2.0
+
+
+def _delay_s() -> float:
+    try:
+        return float(os.environ.get("TRASSE_PROGRESS_DELAY", DELAY_S))
+    except ValueError:
+        return DELAY_S
 
 
 def wanted(quiet: bool = False, stream: IO[str] | None = None) -> bool:
@@ -40,7 +49,7 @@ class Progress:
 
     def __init__(self, total: float | None, desc: str, *, unit: str = "it",
                  quiet: bool = False, stream: IO[str] | None = None,
-                 unit_scale: bool = False, delay_s: float = DELAY_S) -> None:
+                 unit_scale: bool = False, delay_s: float | None = None) -> None:
         stream = sys.stderr if stream is None else stream
         self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
@@ -48,7 +57,7 @@ class Progress:
         self._n = 0.0
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
-                             delay=delay_s, unit_scale=unit_scale, dynamic_ncols=True,
+                             delay=_delay_s() if delay_s is None else delay_s, unit_scale=unit_scale, dynamic_ncols=True,
                              mininterval=0.2)
 
     def update(self, n: float = 1) -> None:

@@ -55,3 +55,61 @@ def test_a_pipe_or_file_gets_nothing(tmp_path):
     with open(tmp_path / "log.txt", "w") as f, progress(None, "y", stream=f) as bar:
         bar.update(3)
     assert (tmp_path / "log.txt").read_text() == ""
+
+
+def _run_on_pty(argv: list[str], env: dict[str, str]) -> tuple[int, bytes, bytes]:
+    """Run ``trasse ARGV`` with stderr on a real pseudo-terminal (80 columns): (exit code,
+    what the terminal showed, stdout)."""
+    import subprocess
+    import sys
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "trasse", *argv], stdout=subprocess.PIPE,
+                                stderr=slave, env=env)
+        os.close(slave)
+        shown = b""
+        while True:
+            ready = select.select([master], [], [], 0.2)[0]
+            if ready:
+                try:
+                    chunk = os.read(master, 65536)
+                except OSError:  # the child closed the terminal (EIO on Linux)
+                    break
+                if not chunk:
+                    break
+                shown += chunk
+            elif proc.poll() is not None:
+                break
+        out = proc.stdout.read()
+        return proc.wait(timeout=60), shown, out
+    finally:
+        os.close(master)
+
+
+def test_match_shows_its_bar_on_a_terminal_only(tmp_path):
+    """`trasse match` (the bar replaced its hand-written percentage): a tqdm bar on a
+    terminal, counting seconds of the drive to its length; none with -q; none on a pipe."""
+    import subprocess
+    import sys
+
+    from trasse.cli import main
+    from vehicle.town import write_town
+
+    town = write_town(tmp_path / "town.osm")
+    drive = tmp_path / "drive.mcap"
+    assert main(["simulate", "--map", str(town), "--duration", "30", "-o", str(drive),
+                 "-q"]) == 0
+    env = {**os.environ, "TRASSE_PROGRESS_DELAY": "0"}  # the 2 s delay would hide a short run
+    code, shown, _ = _run_on_pty(["match", str(drive), "--map", str(town)], env)
+    assert code == 0, shown
+    assert b"match drive.mcap" in shown and b"s/" in shown and b"%|" in shown, shown
+    assert b"epochs" in shown  # the summary line after the bar
+    assert b"matching" not in shown  # the old hand-written line is gone
+    code, quiet, _ = _run_on_pty(["match", str(drive), "--map", str(town), "-q"], env)
+    assert code == 0 and quiet == b"", quiet
+    piped = subprocess.run([sys.executable, "-m", "trasse", "match", str(drive), "--map",
+                            str(town)], capture_output=True, env=env, check=True)
+    assert b"%|" not in piped.stderr and b"\r" not in piped.stderr
+    assert b"epochs" in piped.stderr
