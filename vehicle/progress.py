@@ -57,8 +57,8 @@ class Progress:
         self._n = 0.0
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
-                             delay=_delay_s() if delay_s is None else delay_s, unit_scale=unit_scale, dynamic_ncols=True,
-                             mininterval=0.2)
+                             delay=_delay_s() if delay_s is None else delay_s,
+                             unit_scale=unit_scale, dynamic_ncols=True, mininterval=0.2)
 
     def update(self, n: float = 1) -> None:
         if self._bar is not None:
