@@ -11,16 +11,20 @@ from replay.exporters import EXPORTERS, export_recording
 from vehicle.errors import TrasseError
 from vehicle.progress import progress
 
+EXAMPLES = """\
+examples:
+  trasse export candump drive.mcap -o drive.log
+  trasse export blf rec/*.mcap -o drive.blf --topics '/can/chassis/*'
+  trasse export gpx matched.mcap -o matched.gpx
+  trasse export geojson drive.mcap -o drive.geojson
+"""
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.epilog = "formats:\n" + "\n".join(
-        f"  {name:<8} {help_text}" for name, (_m, help_text) in EXPORTERS.items()) + (
-        "\n\nexamples:\n"
-        "  trasse export candump drive.mcap -o drive.log\n"
-        "  trasse export blf rec/*.mcap -o drive.blf --topics '/can/chassis/*'\n"
-        "  trasse export gpx matched.mcap -o matched.gpx\n"
-        "  trasse export geojson drive.mcap -o drive.geojson\n")
+    formats = "\n".join(f"  {name:<8} {help_text}"
+                        for name, (_m, help_text) in EXPORTERS.items())
+    parser.epilog = f"formats:\n{formats}\n\n{EXAMPLES}"
     parser.add_argument("format", choices=sorted(EXPORTERS), metavar="FORMAT",
                         help="output format (see below)")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap",

@@ -11,17 +11,20 @@ from vehicle.errors import TrasseError
 from vehicle.progress import progress
 from vehicle.safe_output import PendingOutput
 
+EXAMPLES = """\
+examples:
+  trasse import candump can.log -o can.mcap --bus chassis
+  trasse import nmea gnss.nmea -o gnss.mcap --date 2024-05-04
+  trasse import gpx ../shared/data/osm/track.gpx -o track.mcap
+  trasse import comma2k19 ../shared/data/comma2k19/rav4_2018-08-02_segment40 -o rav4.mcap
+"""
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.epilog = "formats:\n" + "\n".join(
-        f"  {name:<10} {help_text}" for name, (_m, help_text) in IMPORTERS.items()) + (
-        "\n\nexamples:\n"
-        "  trasse import candump can.log -o can.mcap --bus chassis\n"
-        "  trasse import nmea gnss.nmea -o gnss.mcap --date 2024-05-04\n"
-        "  trasse import gpx ../shared/data/osm/track.gpx -o track.mcap\n"
-        "  trasse import comma2k19 ../shared/data/comma2k19/rav4_2018-08-02_segment40 "
-        "-o rav4.mcap\n")
+    formats = "\n".join(f"  {name:<10} {help_text}"
+                        for name, (_m, help_text) in IMPORTERS.items())
+    parser.epilog = f"formats:\n{formats}\n\n{EXAMPLES}"
     parser.add_argument("format", choices=sorted(IMPORTERS), metavar="FORMAT",
                         help="input format (see below)")
     parser.add_argument("source", type=Path, metavar="SOURCE",

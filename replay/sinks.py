@@ -41,14 +41,7 @@ from vehicle.can_message import frame_to_message
 from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
-from vehicle.records import (
-    CanFrame,
-    Diagnostic,
-    GnssFix,
-    MatchedPosition,
-    NmeaSentence,
-    TruthPose,
-)
+from vehicle.records import CanFrame, Diagnostic, GnssFix, MatchedPosition, NmeaSentence, TruthPose
 from vehicle.safe_output import PendingOutput
 
 
