@@ -54,7 +54,7 @@ class Progress:
         self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
         self._stop: Callable[[], None] | None = None
-        self._n = 0.0
+        self._n: float = 0  # an int while the updates are (tqdm then shows no .0)
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
                              delay=_delay_s() if delay_s is None else delay_s,

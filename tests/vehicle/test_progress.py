@@ -113,3 +113,30 @@ def test_match_shows_its_bar_on_a_terminal_only(tmp_path):
                             str(town)], capture_output=True, env=env, check=True)
     assert b"%|" not in piped.stderr and b"\r" not in piped.stderr
     assert b"epochs" in piped.stderr
+
+
+def test_follow_polls_work_that_has_no_progress_hook():
+    """follow(): a library call without a hook (an import, the live drive) moves the bar
+    from a background thread; close() stops the polling."""
+    import threading
+    import time
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    try:
+        with open(slave, "w", closefd=False) as tty:
+            done = [0]
+            with Progress(None, "import x.log", unit="rec", stream=tty, delay_s=0.0) as bar:
+                bar.follow(lambda: done[0], every_s=0.02)
+                for n in range(1, 6):
+                    done[0] = n * 100
+                    time.sleep(0.1)
+                reached = bar._bar.n
+            assert reached == 500
+            assert not [t for t in threading.enumerate() if t.name == "progress"]
+            tty.flush()
+            shown = _read_all(master)
+            assert b"import x.log" in shown and b"00rec [" in shown, shown  # an int count
+    finally:
+        os.close(master)
+        os.close(slave)
