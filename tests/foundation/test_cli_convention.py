@@ -36,6 +36,24 @@ def _leaves(name: str) -> list[argparse.ArgumentParser]:
     return leaf_parsers(_parser(name))
 
 
+def _example_commands(block: str) -> list[str]:
+    """The commands of an examples block: its least-indented lines (a trailing backslash
+    joins the next line); deeper-indented lines explain the one above."""
+    rows = [line for line in block.splitlines() if line.strip()]
+    base = min((len(r) - len(r.lstrip()) for r in rows), default=0)
+    commands: list[str] = []
+    joining = False
+    for row in rows:
+        if joining:
+            commands[-1] = commands[-1][:-1] + " " + row.strip()
+        elif len(row) - len(row.lstrip()) == base:
+            commands.append(row.strip())
+        else:
+            continue
+        joining = commands[-1].endswith("\\")
+    return commands
+
+
 def _visible(action: argparse.Action) -> bool:
     return action.help is not argparse.SUPPRESS
 
@@ -82,13 +100,11 @@ def test_help_ends_with_examples_the_parser_accepts(name: str) -> None:
         epilog = leaf.epilog or ""
         _head, sep, block = epilog.rpartition("examples:\n")
         assert sep, f"{leaf.prog}: --help has no examples block at its end"
-        lines = [line.strip() for line in block.splitlines() if line.strip()]
-        commands = [line for line in lines if line.startswith(f"{leaf.prog} ")
-                    or line == leaf.prog]
-        assert commands, f"{leaf.prog}: no example starts with '{leaf.prog}'"
-        for line in lines:  # nothing but examples (and their comments) after the heading
-            assert line.startswith(("trasse ", "#")), f"{leaf.prog}: {line!r} in examples"
-        for line in commands:
+        commands = _example_commands(block)
+        ours = [line for line in commands if line == leaf.prog
+                or line.startswith(f"{leaf.prog} ")]
+        assert ours, f"{leaf.prog}: no example starts with '{leaf.prog}'"
+        for line in ours:
             words = shlex.split(line.split("|")[0], comments=True)[len(leaf.prog.split()):]
             try:
                 leaf.parse_args(words)
@@ -105,8 +121,11 @@ def test_help_prints_the_examples(name: str, capsys: pytest.CaptureFixture[str])
         main([name, "--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out.rstrip()
-    assert "examples:" in text
-    assert text.splitlines()[-1].strip().startswith(("trasse ", "#"))
+    _head, sep, block = text.rpartition("\nexamples:\n")
+    assert sep, f"trasse {name} --help: no examples"
+    assert all(line.startswith(" ") for line in block.splitlines() if line.strip()), (
+        f"trasse {name} --help: something other than examples follows them")
+    assert f"  trasse {name}" in block
 
 
 def test_old_output_spellings_still_parse() -> None:
