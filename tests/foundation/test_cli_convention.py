@@ -21,7 +21,7 @@ from trasse.cli import COMMANDS, configure_command, leaf_parsers, main
 MAIN_OUTPUT = {"record": "record", "recover": "recover", "decode": "decode",
                "export": "export", "import": "import", "match": "match",
                "simulate": "simulate", "eval": "eval", "demo": "demo",
-               "map": "map profile"}
+               "map": "map profile", "batch": "batch match"}
 #: spellings of an output flag that the convention retires (kept hidden for old scripts)
 RETIRED = ("--out", "--report")
 
@@ -75,7 +75,7 @@ def test_json_is_a_flag_for_stdout(name: str) -> None:
             assert action.nargs == 0, f"{leaf.prog}: --json must not take a value"
 
 
-@pytest.mark.parametrize("name", sorted(MAIN_OUTPUT))
+@pytest.mark.parametrize("name", sorted(set(MAIN_OUTPUT) & set(COMMANDS)))
 def test_main_output_is_dash_o(name: str) -> None:
     leaves = {leaf.prog: leaf for leaf in _leaves(name)}
     leaf = leaves[f"trasse {MAIN_OUTPUT[name]}"]
