@@ -8,14 +8,25 @@ file, systemd's journal) or with ``-q``, and it appears only once the work has t
 
 from __future__ import annotations
 
+import os
 import sys
+import threading
+from collections.abc import Callable
 from types import TracebackType
 from typing import IO
 
 from tqdm import tqdm
 
-#: seconds of work before a bar appears (commands that finish sooner show none)
+#: seconds of work before a bar appears (commands that finish sooner show none); the
+#: environment's TRASSE_PROGRESS_DELAY overrides it (0: at once, e.g. to see a short run's bar)
 DELAY_S = 2.0
+
+
+def _delay_s() -> float:
+    try:
+        return float(os.environ.get("TRASSE_PROGRESS_DELAY", DELAY_S))
+    except ValueError:
+        return DELAY_S
 
 
 def wanted(quiet: bool = False, stream: IO[str] | None = None) -> bool:
@@ -38,15 +49,16 @@ class Progress:
 
     def __init__(self, total: float | None, desc: str, *, unit: str = "it",
                  quiet: bool = False, stream: IO[str] | None = None,
-                 unit_scale: bool = False, delay_s: float = DELAY_S) -> None:
+                 unit_scale: bool = False, delay_s: float | None = None) -> None:
         stream = sys.stderr if stream is None else stream
         self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
-        self._n = 0.0
+        self._stop: Callable[[], None] | None = None
+        self._n: float = 0  # an int while the updates are (tqdm then shows no .0)
         if self.enabled:
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
-                             delay=delay_s, unit_scale=unit_scale, dynamic_ncols=True,
-                             mininterval=0.2)
+                             delay=_delay_s() if delay_s is None else delay_s,
+                             unit_scale=unit_scale, dynamic_ncols=True, mininterval=0.2)
 
     def update(self, n: float = 1) -> None:
         if self._bar is not None:
@@ -59,7 +71,36 @@ class Progress:
             self._bar.update(position - self._n)
             self._n = position
 
+    def follow(self, position: Callable[[], float], every_s: float = 0.25
+               ) -> Callable[[], None]:
+        """Poll ``position()`` from a background thread and move the bar there, for work
+        that runs inside a library call with no progress hook (a live replay, an import);
+        returns the function that stops the polling (:meth:`close` stops it too)."""
+        if self._bar is None:
+            return lambda: None
+        done = threading.Event()
+
+        def poll() -> None:
+            while not done.wait(every_s):
+                try:
+                    self.advance_to(position())
+                except Exception:  # a value read mid-update (a dict resized): try again later
+                    continue
+
+        thread = threading.Thread(target=poll, name="progress", daemon=True)
+        thread.start()
+
+        def stop() -> None:
+            done.set()
+            thread.join()
+
+        self._stop = stop
+        return stop
+
     def close(self) -> None:
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            stop()
         if self._bar is not None:
             self._bar.close()
             self._bar = None
