@@ -23,7 +23,7 @@ import numpy as np
 from vehicle.can_fastpath import SignalExtractor, compile_extractor
 from vehicle.layout import CAN_ERROR_FRAME, CAN_EXTENDED, CAN_REMOTE
 from vehicle.profile import VehicleProfile
-from vehicle.records import Diagnostic
+from vehicle.records import CanFrame, Diagnostic
 
 #: (log time, publish time, JSON bytes) of one ``/can/<bus>/signals`` message
 SignalMessage = tuple[int, int, bytes]
@@ -97,6 +97,18 @@ class SignalDecoder:
         """Decode every frame kept by :meth:`add_rows`: (bus, signal messages, diagnostics)."""
         pending, self._pending, self.pending_rows = self._pending, {}, 0
         return [(bus, *self.decode_rows(bus, rows)) for bus, rows in pending.items()]
+
+    def decode(self, frame: CanFrame) -> tuple[str, dict[str, Any]] | Diagnostic | None:
+        """One frame through cantools: ``(message name, signals)``, a Diagnostic the first time
+        an id fails, else None. For tools that walk a file frame by frame (``trasse decode``);
+        the recorder decodes in batches (:meth:`decode_rows`)."""
+        if frame.is_error_frame or frame.is_remote:
+            return None
+        message = self._messages.get((frame.arbitration_id, bool(frame.is_extended)))
+        if message is None or (self.buses is not None and frame.bus not in self.buses):
+            return None
+        return self._cantools(message, frame.bus, frame.t_ns, frame.arbitration_id,
+                              bytes(frame.data))
 
     def _cantools(self, message: Any, bus: str, t_ns: int, arbitration_id: int, data: bytes
                   ) -> tuple[str, dict[str, Any]] | Diagnostic | None:

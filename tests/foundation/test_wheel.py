@@ -42,7 +42,7 @@ def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
                  "vehicle/profiles/vw_mqb.toml"):
         assert data in names
     assert {n.split("/")[0] for n in names if not n.startswith("trasse-")} <= {
-        "trasse", "vehicle", "logger", "replay", "matcher"}
+        "trasse", "vehicle", "logger", "replay", "matcher", "dbc", "fleet"}
     dev = [n for n in names if any(d in n for d in DEV_ONLY)]
     assert dev == []
     assert [n for n in names if any(d in n for d in NOT_YET)] == ["logger/bench_traffic.py"]
