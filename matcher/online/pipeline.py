@@ -52,6 +52,10 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     host time.
     """
     sinks = list(sinks)
+    for sink in sinks:  # sinks that draw the map (McapSink's /match/route) need the network
+        attach = getattr(sink, "attach_map", None)
+        if attach is not None:
+            attach(net)
     engine = OnlineMatcher(net, config)
     decoder = MeasurementDecoder(profile, speeds=False)  # the engine ignores them
     summary = MatchSummary()

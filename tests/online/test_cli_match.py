@@ -37,7 +37,8 @@ def test_match_writes_every_output(drive, tmp_path, capsys):
     with open(out_csv, newline="") as f:
         rows = list(csv.reader(f))
     assert tuple(rows[0]) == CSV_COLUMNS
-    assert ",".join(rows[0]) == "t_ns,lat,lon,way_id,s_m,along_sigma_m,method,p,confidence,decided"
+    assert ",".join(rows[0]) == ("t_ns,lat,lon,way_id,s_m,along_sigma_m,method,p,confidence,"
+                                 "decided,edge_id,heading_deg")
     body = rows[1:]
     assert len(body) >= 90
     assert {r[9] for r in body} <= {"0", "1"} and "1" in {r[9] for r in body}
