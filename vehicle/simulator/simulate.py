@@ -4,7 +4,9 @@
 returns a :class:`Simulation` whose records are in the logger's layout: raw CAN frames per the
 vehicle profile and its DBC (:mod:`vehicle.can_mapping`), raw NMEA sentences with host times
 that include the receiver's output latency (:mod:`vehicle.nmea_out`), the fixes the logger's
-own NMEA decoder makes of them, ``/truth/pose`` at 50 Hz and ``/truth/route``.
+own NMEA decoder makes of them, ``/truth/pose`` at 50 Hz and ``/truth/route``. The file
+also holds the CAN frames decoded through the DBC (``/can/<bus>/signals``, wheel speeds and
+yaw rate to plot) and the truth as Foxglove's ``/truth/fix``.
 :func:`write_mcap` writes them with :class:`vehicle.recording.RecordingWriter`.
 
 Determinism: every random draw comes from ``numpy.random.default_rng`` seeded by the seed, all
@@ -24,6 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from vehicle.can_mapping import CanEncoder, CanSample
+from vehicle.foxglove_messages import truth_fix
+from vehicle.layout import TRUTH_FIX_TOPIC
 from vehicle.profile import VehicleProfile, load_profile
 from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, GnssFix, NmeaSentence, TruthPose
@@ -227,11 +231,34 @@ def _decode_fixes(sentences: list[NmeaSentence], port: str) -> list[GnssFix]:
     return sorted(fixes, key=lambda f: f.t_ns)
 
 
+def _signal_decoder(profile: VehicleProfile, frames: list[CanFrame]):
+    """The logger's own DBC decoder (:mod:`logger.signals`), so a simulated file has the
+    ``/can/<bus>/signals`` a recording made with the profile has; None without a DBC."""
+    if profile.can is None or not frames:
+        return None
+    try:
+        from logger.signals import SignalDecoder
+    except ImportError:  # logger not installed: record raw CAN only
+        return None
+    return SignalDecoder(profile, sorted({f.bus for f in frames}))
+
+
 def write_mcap(sim: Simulation, path: str | Path) -> Path:
-    """Write the simulation as a trasse recording (same seed, same bytes)."""
+    """Write the simulation as a trasse recording (same seed, same bytes): beside every
+    record its decoded form where the logger would write one (``/can/<bus>/signals``
+    through the profile's DBC) and Foxglove's ``/truth/fix`` beside ``/truth/pose``."""
     path = Path(path)
+    decoder = _signal_decoder(sim.profile, sim.can_frames)
     with RecordingWriter(path, sim.metadata(), flush_interval_s=None) as writer:
         writer.write_truth_route(sim.start_ns, sim.route.edges, sim.route.ways, sim.map_name)
         for record in sim.records():
             writer.write(record)
+            if isinstance(record, TruthPose):
+                writer.write_json(TRUTH_FIX_TOPIC, truth_fix(record), record.t_ns)
+            elif decoder is not None and isinstance(record, CanFrame):
+                decoded = decoder.decode(record)
+                if isinstance(decoded, tuple):
+                    writer.write_can_signals(record, *decoded)
+                elif decoded is not None:
+                    writer.write_diagnostic(decoded)
     return path
