@@ -21,6 +21,7 @@ from typing import Any
 
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
+from vehicle.profile import VehicleProfile
 from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
@@ -63,6 +64,9 @@ class ImportOptions:
     date: str | None = None  # NMEA: UTC date (YYYY-MM-DD) when the log has none; logs that
     # count from their own start (GENIVI v1, Kubicka): ISO time of that start
     dbc: Path | None = None  # comma2k19: DBC giving frame lengths
+    # CAN logs: decode every frame through this profile's DBC into /can/<bus>/signals (as the
+    # logger does when recording with it) and store the profile in the recording
+    profile: VehicleProfile | None = None
 
 
 @dataclass
@@ -129,12 +133,21 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
         extra.update(module.metadata(source, options))
     result = ImportResult(fmt, source, output)
     meta = RecordingMetadata(source=f"import:{fmt}", extra=extra)
+    decoder = _signal_decoder(options, meta)
     with RecordingWriter(output, meta, flush_interval_s=None) as writer:
         for item in module.read(source, options):
             if isinstance(item, JsonMessage):
                 writer.write_json(item.topic, item.obj, item.t_ns, item.publish_ns)
             else:
                 writer.write(item)
+            if decoder is not None and isinstance(item, CanFrame):
+                decoded = decoder.decode(item)
+                if isinstance(decoded, tuple):
+                    writer.write_can_signals(item, *decoded)
+                    result.counts["CAN signal messages"] += 1
+                elif decoded is not None:
+                    writer.write_diagnostic(decoded)
+                    result.problems.append(decoded.message)
             if isinstance(item, Diagnostic):
                 (result.notes if item.kind in ("import_skipped", "import_note")
                  else result.problems).append(
@@ -155,6 +168,24 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
                 why = (result.notes or ["nothing in it is a record"])[0]
             raise TrasseError(f"{source}: no {fmt} data could be read ({why})")
     return result
+
+
+def _signal_decoder(options: ImportOptions, meta: RecordingMetadata):
+    """The logger's DBC decoder for ``options.profile`` (None without one), the profile
+    recorded in ``meta`` so ``trasse match`` decodes the import with it by default. The log's
+    buses are not known before it is read, so every bus is decoded (as ``logger.signals`` does
+    when no recorded bus has the profile's bus name) unless ``--bus`` names the one."""
+    profile = options.profile
+    if profile is None:
+        return None
+    if profile.can is None:
+        raise TrasseError(f"{profile.path or profile.name}: the profile has no [can] section, "
+                          "so there is no DBC to decode the CAN frames with")
+    from logger.signals import SignalDecoder
+
+    meta.vehicle_profile, meta.vehicle_profile_name = profile.text, profile.name
+    meta.dbc_files = [RecordingMetadata.dbc_entry(profile.can.dbc_path)]
+    return SignalDecoder(profile, [options.bus] if options.bus else [])
 
 
 def anchor_ns(options: ImportOptions) -> int:
