@@ -162,11 +162,13 @@ def build(root: Path, good: Path, town: Path) -> dict[str, Path]:
         out[name] = p
         return p
 
-    put("truncated_half.mcap", data[: len(data) // 2])
+    mid_offset, mid_len = chunks[len(chunks) // 2]
+    # about half: inside the middle chunk (a cut between chunks, in a message index, is
+    # another case, and where len // 2 falls depends on the topics the drive has)
+    put("truncated_half.mcap", data[: mid_offset + mid_len // 2])
     put("truncated_tail.mcap", data[: len(data) - 100])
     put("truncated_header.mcap", data[:20])
     put("magic_only.mcap", data[:8])
-    mid_offset, mid_len = chunks[len(chunks) // 2]
     put("flipped_chunk.mcap", flip_bit(data, mid_offset + mid_len // 2))
     put("flipped_chunk_header.mcap", flip_bit(data, mid_offset + 12, 6))
     put("flipped_summary.mcap", flip_bit(data, len(data) - 60))

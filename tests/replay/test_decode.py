@@ -41,7 +41,9 @@ def test_bench_signals_are_cantools_decodes_and_the_rest_is_copied(sim, tmp_path
     summary = json.loads(capsys.readouterr().out)
     before, after = _raw(sim), _raw(out)
     signals = Counter({k: n for k, n in after.items() if k[0].endswith("/signals")})
-    assert after - signals == before  # every input message, unchanged
+    had = Counter({k: n for k, n in before.items() if k[0].endswith("/signals")})
+    assert after - signals == before - had  # every other input message, unchanged
+    assert signals == had  # the simulator decodes as trasse decode does, byte for byte
     frames = [r for _t, _tp, r in iter_timed(sim, ["/can/*/raw"])]
     db = cantools.database.load_file(str(BENCH.can.dbc_path), strict=False)
     expected = [(f.t_ns, db.get_message_by_frame_id(f.arbitration_id).name,

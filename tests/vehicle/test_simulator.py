@@ -59,8 +59,8 @@ def test_recording_has_the_logger_layout_and_everything_decodes(town, tmp_path):
     with open(path, "rb") as f:  # the stock reader sees the layout
         summary = make_reader(f).get_summary()
     topics = {ch.topic for ch in summary.channels.values()}
-    assert topics == {"/can/chassis/raw", "/nmea/ttyUSB0/raw", "/gnss/ttyUSB0/fix",
-                      "/truth/pose", "/truth/route"}
+    assert topics == {"/can/chassis/raw", "/can/chassis/signals", "/nmea/ttyUSB0/raw",
+                      "/gnss/ttyUSB0/fix", "/truth/pose", "/truth/fix", "/truth/route"}
     meta = read_metadata(path)
     assert meta.source == "simulator" and meta.extra["seed"] == "3"
     assert meta.extra["scenario"] == "tunnel" and meta.vehicle_profile == sim.profile.text
