@@ -29,8 +29,8 @@ from typing import Any
 from logger.can_source import CanBatch, CanSource, parse_can_spec
 from logger.output import RecordingOutput
 from logger.serial_source import SerialSource, parse_nmea_spec
-from logger.signals import SignalDecoder
 from vehicle import layout
+from vehicle.can_signals import SignalDecoder
 from vehicle.clock import HostClock
 from vehicle.errors import RecordingError, TrasseError
 from vehicle.netns import refuse_multicast_off_loopback

@@ -1,5 +1,5 @@
 """Add ``/can/<bus>/signals`` to any recording: every raw CAN frame the profile's DBC knows,
-decoded by cantools exactly as the logger decodes while recording (:mod:`logger.signals`).
+decoded by cantools exactly as the logger decodes while recording (:mod:`vehicle.can_signals`).
 
 The output is a new recording: every message of the input is copied byte for byte (same
 topic, times, channel metadata), each decoded frame's signals follow it on
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from logger.signals import SignalDecoder
 from vehicle import layout
+from vehicle.can_signals import SignalDecoder
 from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile
 from vehicle.progress import progress

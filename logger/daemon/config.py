@@ -322,7 +322,7 @@ def _parse_listen(table: Table) -> tuple[str, int] | None:
     return host.strip("[]"), int(port)
 
 
-def _parse_foxglove(table: _Table) -> tuple[str, int] | None:
+def _parse_foxglove(table: Table) -> tuple[str, int] | None:
     """``foxglove = "[HOST:]PORT"``: where the live view listens (``replay.foxglove_live``
     parses it as ``trasse replay --to foxglove:...`` does). The protocol has no
     authentication, so every interface (0.0.0.0, ::) only with ``foxglove_allow_any_address``."""
@@ -343,7 +343,7 @@ def _parse_foxglove(table: _Table) -> tuple[str, int] | None:
     return address.host, address.port
 
 
-def _parse_start(table: _Table) -> tuple[float, float, float] | None:
+def _parse_start(table: Table) -> tuple[float, float, float] | None:
     """``start = "LAT,LON[,RADIUS_M]"``, checked by the same code as ``trasse match --start``."""
     from matcher.online.start import parse_start
 

@@ -178,7 +178,7 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
 def _signal_decoder(options: ImportOptions, meta: RecordingMetadata):
     """The logger's DBC decoder for ``options.profile`` (None without one), the profile
     recorded in ``meta`` so ``trasse match`` decodes the import with it by default. The log's
-    buses are not known before it is read, so every bus is decoded (as ``logger.signals`` does
+    buses are not known before it is read, so every bus is decoded (as ``vehicle.can_signals`` does
     when no recorded bus has the profile's bus name) unless ``--bus`` names the one."""
     profile = options.profile
     if profile is None:
@@ -186,7 +186,7 @@ def _signal_decoder(options: ImportOptions, meta: RecordingMetadata):
     if profile.can is None:
         raise TrasseError(f"{profile.path or profile.name}: the profile has no [can] section, "
                           "so there is no DBC to decode the CAN frames with")
-    from logger.signals import SignalDecoder
+    from vehicle.can_signals import SignalDecoder
 
     meta.vehicle_profile, meta.vehicle_profile_name = profile.text, profile.name
     meta.dbc_files = [RecordingMetadata.dbc_entry(profile.can.dbc_path)]

@@ -23,7 +23,6 @@ KNOWN = {
     ("replay.sinks", "logger.can_source"),  # to be removed: CAN spec parsing needs one home below
     ("vehicle.cli_info", "replay.reader"),  # to be removed: `trasse info` belongs above replay
     ("vehicle.cli_simulate", "matcher.roadmap"),  # to be removed: the simulator's map loading
-    ("replay.decode", "logger.signals"),  # to be removed: DBC signal decoding belongs below both
 }
 
 

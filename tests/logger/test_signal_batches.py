@@ -9,7 +9,7 @@ import cantools
 import numpy as np
 import pytest
 
-from logger.signals import SignalDecoder
+from vehicle.can_signals import SignalDecoder
 from vehicle.layout import CAN_ERROR_FRAME, CAN_EXTENDED, CAN_REMOTE
 from vehicle.profile import load_profile
 from vehicle.records import Diagnostic

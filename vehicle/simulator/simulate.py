@@ -231,14 +231,12 @@ def _decode_fixes(sentences: list[NmeaSentence], port: str) -> list[GnssFix]:
 
 
 def _signal_decoder(profile: VehicleProfile, frames: list[CanFrame]):
-    """The logger's own DBC decoder (:mod:`logger.signals`), so a simulated file has the
+    """The one DBC signal decoder (:mod:`vehicle.can_signals`), so a simulated file has the
     ``/can/<bus>/signals`` a recording made with the profile has; None without a DBC."""
     if profile.can is None or not frames:
         return None
-    try:
-        from logger.signals import SignalDecoder
-    except ImportError:  # logger not installed: record raw CAN only
-        return None
+    from vehicle.can_signals import SignalDecoder  # numpy column decoders: only when needed
+
     return SignalDecoder(profile, sorted({f.bus for f in frames}))
 
 
