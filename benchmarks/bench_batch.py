@@ -191,7 +191,7 @@ def main() -> dict:
             for workers in (1, 2):
                 out = tmp_path / f"batch{workers}"
                 wall, done = _trasse("batch", "match", str(drives), "--map", str(map_path),
-                                     "--out", str(out), "--workers", str(workers), "--json",
+                                     "-o", str(out), "--workers", str(workers), "--json",
                                      "-q")
                 if done.returncode != 0:
                     raise SystemExit(f"bench_batch: trasse batch ({workers} workers): "

@@ -28,13 +28,13 @@ outputs:
 exit status: 0 every drive matched, 1 some failed (the others are written), 2 bad usage.
 
 examples:
-  trasse batch match fleet/ --map krems.osm.gz --out results/
+  trasse batch match fleet/ --map krems.osm.gz -o results/
         every *.mcap under fleet/ (names: paths below fleet/), one worker per core
-  trasse batch match 'fleet/2026-05-*/*.mcap' --map krems.osm.gz --out results/ --workers 2
-  trasse batch match fleet/ --map krems.osm.gz --out results/ --resume
+  trasse batch match 'fleet/2026-05-*/*.mcap' --map krems.osm.gz -o results/ --workers 2
+  trasse batch match fleet/ --map krems.osm.gz -o results/ --resume
         go on after an interruption: drives already complete are skipped
   dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
-  trasse batch match /shared/fleet --map /shared/map.osm.pbf --out /shared/results \\
+  trasse batch match /shared/fleet --map /shared/map.osm.pbf -o /shared/results \\
         --scheduler tcp://10.0.0.5:8786 --json
         a cluster started apart (also dask-jobqueue, dask-kubernetes): the workers need
         trasse[fleet] and the same paths (a shared file system)
@@ -57,8 +57,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     match.add_argument("--map", required=True, type=Path, metavar="MAP",
                        help="road map: .osm, .osm.gz, .osm.pbf or a Kubicka folder (loaded "
                             "once per worker)")
-    match.add_argument("--out", required=True, type=Path, metavar="DIR",
-                       help="output folder: DIR/positions/ and DIR/drives.parquet")
+    match.add_argument("-o", "--output", dest="out", type=Path, metavar="DIR", default=None,
+                       help="output folder (required): DIR/positions/ and DIR/drives.parquet")
+    match.add_argument("--out", type=Path, dest="out", default=argparse.SUPPRESS,
+                       help=argparse.SUPPRESS)  # the spelling of the first release, for scripts
     where = match.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="worker processes of the local cluster (default: one per core)")
@@ -75,6 +77,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                        help="print the summary as JSON on stdout")
     match.add_argument("-q", "--quiet", action="store_true",
                        help="no progress bar and no summary lines on stderr")
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = _EPILOG[_EPILOG.index("examples:"):]
     parser.set_defaults(_batch_parser=parser)
 
 
@@ -119,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
     from fleet.cluster import connect
     from fleet.inputs import expand_inputs
 
+    if args.out is None:
+        raise UsageError("trasse batch match: -o/--output DIR is required (the output folder)")
     jobs = expand_inputs(args.inputs)
     positions = batch.check_out_dir(args.out, jobs, args.inputs)
     plan = batch.make_plan(args.map, args.profile, engine_config_from_args(args), positions)

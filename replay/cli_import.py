@@ -14,6 +14,7 @@ from vehicle.safe_output import PendingOutput
 EXAMPLES = """\
 examples:
   trasse import candump can.log -o can.mcap --bus chassis
+  trasse import candump can.log -o can.mcap --profile vehicle/profiles/bench.toml
   trasse import nmea gnss.nmea -o gnss.mcap --date 2024-05-04
   trasse import gpx ../shared/data/osm/track.gpx -o track.mcap
   trasse import comma2k19 ../shared/data/comma2k19/rav4_2018-08-02_segment40 -o rav4.mcap
@@ -45,12 +46,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dbc", type=Path,
                         help="comma2k19: DBC whose message lengths restore the DLCs "
                              "(default ../shared/data/dbc/_toyota_2017.dbc when present)")
+    parser.add_argument("--profile", type=Path, metavar="TOML",
+                        help="CAN logs: decode every frame through this vehicle profile's DBC "
+                             "into /can/<bus>/signals, as recording with it does, and store "
+                             "the profile in the recording")
 
 
 def run(args: argparse.Namespace) -> int:
+    from vehicle.profile import load_profile  # ProfileError: one line, exit 2
+
+    profile = load_profile(args.profile) if args.profile is not None else None
     options = ImportOptions(args.format, bus=args.bus, port=args.port, date=args.date,
-                            dbc=args.dbc)
-    inputs = [p for p in (args.source, args.dbc) if p is not None]
+                            dbc=args.dbc, profile=profile)
+    inputs = [p for p in (args.source, args.dbc, args.profile) if p is not None]
     with PendingOutput(args.output, inputs=inputs, replace=args.force,
                        what="recording") as pending:
         with progress(None, f"import {args.source.name}", unit="rec", quiet=args.quiet,

@@ -136,6 +136,7 @@ class MatcherWorker:
         self.last_decided: MatchedPosition | None = None  # kept across restarts (resume)
         self.start: tuple[float, float, float] | None = config.start
         self.resumed = False
+        self.net: Any = None  # the engine's road network once it is loaded (for the outputs)
         self._thread = threading.Thread(target=self._run, name="matcher", daemon=True)
         self._thread.start()
 
@@ -167,6 +168,7 @@ class MatcherWorker:
 
     def _build(self) -> MatcherEngine:
         engine = ENGINES[self.config.engine](self.config, self.profile)
+        self.net = getattr(engine, "net", None)
         resumed = getattr(engine, "resumed", None)
         if resumed is not None:
             self.start, self.resumed = resumed["start"], True

@@ -101,6 +101,8 @@ class MatchFile:
         self._target: Path | None = None  # companion of the recorder's current file
         self.path: Path | None = None  # the file open now, if any
         self.written = 0
+        self.net: Any = None  # the matcher's map: /match/route needs it (None: /match/fix only)
+        self._fox: Any = None  # the Foxglove map topics of the open companion
 
     @staticmethod
     def companion(recording: str | Path) -> Path:
@@ -122,6 +124,10 @@ class MatchFile:
                     return
                 self._open_locked(self._target)
             self._writer.write(record)
+            if isinstance(record, MatchedPosition):  # Foxglove's Map panel shows it
+                if self._fox.net is None and self.net is not None:
+                    self._fox.attach_map(self.net)
+                self._fox.write(record)
             self.written += 1
 
     def _open_locked(self, target: Path) -> None:
@@ -139,16 +145,21 @@ class MatchFile:
         except BaseException:
             self._stream.close()
             raise
+        from matcher.online.outputs import MapTopics
+
+        self._fox = MapTopics(self._writer, self.net)
         self.path = target
 
     def _close_locked(self) -> None:
         try:
+            if self._fox is not None:
+                self._fox.close()  # the whole route, once more, before the file is sealed
             if self._writer is not None:
                 self._writer.close()
         finally:
             if self._stream is not None:
                 self._stream.close()
-            self._writer, self._stream, self.path = None, None, None
+            self._writer, self._stream, self.path, self._fox = None, None, None, None
 
     def close(self) -> None:
         with self._lock:
@@ -369,6 +380,8 @@ class Daemon:
         also to the outputs."""
         try:
             if self._match_file is not None:
+                if self._match_file.net is None and self._matcher is not None:
+                    self._match_file.net = self._matcher.net
                 self._match_file.write(record)
         finally:  # a companion that cannot be written must not silence the outputs
             if self._outputs is not None and isinstance(record, MatchedPosition):

@@ -110,6 +110,9 @@ def test_daemon_matches_live_gnss(tmp_path):
     with open(companion, "rb") as f:
         topics = [c.topic for _s, c, _m in make_reader(f).iter_messages()]
     assert topics.count("/match/position") >= matched
+    # beside it Foxglove's map topics: a LocationFix per epoch, the route on the daemon's map
+    assert topics.count("/match/fix") == topics.count("/match/position")
+    assert topics.count("/match/route") >= 1
     _seqs, texts, _speeds, _files = read_all(tmp_path / "rec")
     assert len(texts) == 2 * EPOCHS  # the recording itself is complete
 

@@ -28,7 +28,7 @@ def first_run(fleet, tmp_path_factory):
     """One batch over the whole fleet folder on two worker processes, as a user runs it."""
     out = tmp_path_factory.mktemp("batch") / "out"
     done = run_trasse_on_a_terminal("batch", "match", str(fleet.root), "--map",
-                                    str(fleet.map), "--out", str(out), "--workers", "2",
+                                    str(fleet.map), "-o", str(out), "--workers", "2",
                                     "--json")
     return out, done
 
@@ -90,7 +90,7 @@ def test_resume_skips_complete_drives(fleet, first_run, tmp_path):
     kept = os.stat(a)
     shutil.rmtree(partition_dir(out / "positions", "b.mcap"))  # as if interrupted before b
 
-    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
+    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "-o",
                       str(out), "--workers", "1", "--resume", "--json", timeout=300)
     assert done.returncode == 1, done.stderr
     assert "drive/s" not in done.stderr and "\r" not in done.stderr  # no bar off a terminal
@@ -108,7 +108,7 @@ def test_resume_skips_complete_drives(fleet, first_run, tmp_path):
 
     # other settings: nothing counts as complete any more
     again = run_trasse("batch", "match", str(fleet.root / "a.mcap"), "--map", str(fleet.map),
-                       "--out", str(out), "--workers", "1", "--resume", "--window", "250",
+                       "-o", str(out), "--workers", "1", "--resume", "--window", "250",
                        "--json", timeout=300)
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
@@ -122,7 +122,7 @@ def test_resume_with_everything_done_starts_no_cluster(fleet, first_run, tmp_pat
     out = tmp_path / "out"
     shutil.copytree(first_run[0], out)
     done = run_trasse("batch", "match", str(fleet.root / "a.mcap"), "--map", str(fleet.map),
-                      "--out", str(out), "--resume", "--json")
+                      "-o", str(out), "--resume", "--json")
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
     assert (summary["drives"], summary["skipped"], summary["workers"]) == (1, 1, 0)
@@ -172,9 +172,9 @@ def test_help_ends_with_examples():
 
 @pytest.mark.parametrize("case", ["out-is-input", "no-input", "collision", "no-map"])
 def test_bad_usage_exits_2(fleet, tmp_path, case):
-    args = [str(fleet.root), "--map", str(fleet.map), "--out", str(tmp_path / "out")]
+    args = [str(fleet.root), "--map", str(fleet.map), "-o", str(tmp_path / "out")]
     if case == "out-is-input":
-        args[args.index("--out") + 1] = str(fleet.root)
+        args[args.index("-o") + 1] = str(fleet.root)
         expect = "is the input folder"
     elif case == "no-input":
         args[0] = str(tmp_path / "absent")

@@ -80,7 +80,7 @@ def cluster(tmp_path):
 def test_scheduler_started_apart(fleet, cluster, tmp_path):
     address, sched_file = cluster
     out = tmp_path / "out"
-    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
+    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "-o",
                       str(out), "--scheduler", address, "--json", timeout=300)
     assert done.returncode == 1, done.stderr
     summary = json.loads(done.stdout)
@@ -96,7 +96,7 @@ def test_scheduler_started_apart(fleet, cluster, tmp_path):
 
     # the scheduler file `dask scheduler --scheduler-file` wrote (Slurm's shared-FS way)
     one = run_trasse("batch", "match", str(fleet.root / "b.mcap"), "--map", str(fleet.map),
-                     "--out", str(tmp_path / "one"), "--scheduler", str(sched_file), "--json",
+                     "-o", str(tmp_path / "one"), "--scheduler", str(sched_file), "--json",
                      timeout=300)
     assert one.returncode == 0, one.stderr
     assert json.loads(one.stdout)["ok"] == 1
@@ -110,7 +110,7 @@ def test_unreachable_scheduler_is_one_line(fleet, tmp_path):
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "--out",
+    done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "-o",
                       str(tmp_path / "out"), "--scheduler", f"tcp://127.0.0.1:{port}",
                       timeout=120, env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"})
     assert done.returncode == 2

@@ -69,3 +69,26 @@ def test_a_profile_without_can_is_refused(tmp_path):
     with pytest.raises(TrasseError, match="no \\[can\\] section"):
         import_log("candump", src, tmp_path / "o.mcap",
                    ImportOptions("candump", profile=replace(profile, can=None)))
+
+
+def test_trasse_import_profile_flag_decodes_signals(tmp_path):
+    import subprocess
+    import sys
+
+    from vehicle.profile import BENCH_PROFILE
+
+    profile = load_profile()
+    src, out = tmp_path / "drive.log", tmp_path / "drive.mcap"
+    expected = _candump(src, cantools.database.load_file(profile.can.dbc_path))
+    proc = subprocess.run([sys.executable, "-m", "trasse", "import", "candump", str(src),
+                           "-o", str(out), "--profile", str(BENCH_PROFILE)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    with open(out, "rb") as f:
+        got = [json.loads(m.data) for _s, _ch, m in make_reader(f).iter_messages(
+            topics=["/can/chassis/signals"])]
+    assert len(got) == len(expected)
+    bad = subprocess.run([sys.executable, "-m", "trasse", "import", "candump", str(src),
+                          "-o", str(tmp_path / "x.mcap"), "--profile", str(tmp_path / "no.toml")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "no.toml" in bad.stderr and "Traceback" not in bad.stderr
