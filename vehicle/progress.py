@@ -56,9 +56,17 @@ class Progress:
         self._stop: Callable[[], None] | None = None
         self._n: float = 0  # an int while the updates are (tqdm then shows no .0)
         if self.enabled:
+            try:  # a terminal that reports no size (a bare pseudo-terminal) gets 80 × 24: tqdm
+                # would otherwise take 0 rows and hide the bar
+                size = os.get_terminal_size(stream.fileno())
+                sized = size.columns > 0 and size.lines > 0
+            except (OSError, ValueError, AttributeError):
+                sized = False
             self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
                              delay=_delay_s() if delay_s is None else delay_s,
-                             unit_scale=unit_scale, dynamic_ncols=True, mininterval=0.2)
+                             unit_scale=unit_scale, dynamic_ncols=sized,
+                             ncols=None if sized else 80, nrows=None if sized else 24,
+                             mininterval=0.2)
 
     def update(self, n: float = 1) -> None:
         if self._bar is not None:
