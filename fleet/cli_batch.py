@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -83,27 +82,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 class _Bar:
-    """tqdm on stderr: drives done of the total, failures, and the rate."""
+    """The shared progress bar (:mod:`vehicle.progress`): drives done of the total, failures,
+    and the rate; shown at once (a batch always outlasts the usual delay) and left on the
+    terminal at the end as the run's record."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
-        from tqdm import tqdm
+    def __init__(self, total: int, quiet: bool) -> None:
+        from vehicle.progress import Progress
 
         self.failed = 0
-        try:  # a terminal that reports no size (a bare pseudo-terminal): 80 × 24
-            size = os.get_terminal_size(sys.stderr.fileno())
-        except (OSError, ValueError):
-            size = os.terminal_size((0, 0))
-        sized = size.columns > 0 and size.lines > 0
-        self._bar = tqdm(total=total, unit="drive", desc="matching", file=sys.stderr,
-                         disable=not enabled, dynamic_ncols=sized,
-                         ncols=None if sized else 80, nrows=None if sized else 24,
-                         smoothing=0.1)
+        self._bar = Progress(total, "matching", unit="drive", quiet=quiet, delay_s=0.0,
+                             leave=True)
         self._bar.set_postfix(failed=0)
 
     def update(self, row: dict[str, Any]) -> None:
         if row["status"] != "ok":
             self.failed += 1
-            self._bar.set_postfix(failed=self.failed, refresh=False)
+            self._bar.set_postfix(failed=self.failed)
         self._bar.update(1)
 
     def close(self) -> None:
@@ -132,7 +126,6 @@ def run(args: argparse.Namespace) -> int:
     notes: list[str] = []
     if args.resume:
         skipped, notes = batch.plan_resume(jobs, positions, plan)
-    show = not args.quiet and sys.stderr.isatty()
     if not args.quiet:
         where = args.scheduler or (f"a local cluster of {args.workers} workers" if args.workers
                                    else "a local cluster, one worker per core")
@@ -142,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         if len(skipped) < len(jobs):
             with connect(args.scheduler, args.workers) as client:
                 summary = batch.run_batch(jobs, plan, client, skipped=skipped,
-                                          progress=lambda n: _Bar(n, show))
+                                          progress=lambda n: _Bar(n, args.quiet))
         else:
             summary = batch.run_batch(jobs, plan, None, skipped=skipped)
     except KeyboardInterrupt:

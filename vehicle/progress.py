@@ -49,7 +49,8 @@ class Progress:
 
     def __init__(self, total: float | None, desc: str, *, unit: str = "it",
                  quiet: bool = False, stream: IO[str] | None = None,
-                 unit_scale: bool = False, delay_s: float | None = None) -> None:
+                 unit_scale: bool = False, delay_s: float | None = None,
+                 leave: bool = False) -> None:
         stream = sys.stderr if stream is None else stream
         self.enabled = wanted(quiet, stream)
         self._bar: tqdm | None = None
@@ -62,7 +63,7 @@ class Progress:
                 sized = size.columns > 0 and size.lines > 0
             except (OSError, ValueError, AttributeError):
                 sized = False
-            self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=False,
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=stream, leave=leave,
                              delay=_delay_s() if delay_s is None else delay_s,
                              unit_scale=unit_scale, dynamic_ncols=sized,
                              ncols=None if sized else 80, nrows=None if sized else 24,
@@ -72,6 +73,11 @@ class Progress:
         if self._bar is not None:
             self._bar.update(n)
             self._n += n
+
+    def set_postfix(self, **values: object) -> None:
+        """Numbers shown after the bar (e.g. ``failed=2``)."""
+        if self._bar is not None:
+            self._bar.set_postfix(values, refresh=False)
 
     def advance_to(self, position: float) -> None:
         """Move the bar to ``position`` (never backwards)."""
