@@ -116,15 +116,20 @@ def run(args: argparse.Namespace) -> int:
 
     from matcher.roadmap import load_map
     from vehicle.profile import load_profile
+    from vehicle.progress import progress
     from vehicle.simulator.simulate import simulate, write_mcap
 
     profile = load_profile(args.profile)
-    with tempfile.TemporaryDirectory(prefix="trasse-town-") as tmp:
+    steps = progress(3 if args.output else 2, f"simulate {args.scenario}", unit="step",
+                     quiet=args.quiet)  # load the map, drive, write the file
+    with tempfile.TemporaryDirectory(prefix="trasse-town-") as tmp, steps:
         map_path = Path(args.map) if args.map else write_town(Path(tmp) / "town.osm")
         net = load_map(map_path)
+        steps.update()
         sim = simulate(net, args.scenario, seed=args.seed, duration_s=args.duration,
                        profile=profile, start_ns=_start_ns(args), gnss_port=args.gnss_port,
                        map_path=map_path)
+        steps.update()
         traj = sim.trajectory
         print(f"simulated {args.scenario!r} seed {args.seed} on {net.name}: "
               f"{traj.t_s[-1]:.1f} s, {traj.travelled_m[-1] / 1000:.2f} km, "
@@ -134,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
             with atomic_path(args.output, inputs=inputs, replace=args.force,
                              what="recording") as tmp:
                 write_mcap(sim, tmp)
+            steps.update()
             print(f"wrote {args.output}")
     if args.live:
         return _run_live(args, sim)

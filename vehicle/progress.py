@@ -74,6 +74,14 @@ class Progress:
             self._bar.update(n)
             self._n += n
 
+    def note(self, message: str) -> None:
+        """A line of text above the bar (tqdm keeps the bar below it), or on stderr as it is
+        when no bar is shown."""
+        if self._bar is not None:
+            self._bar.write(message, file=self._bar.fp)
+        else:
+            print(message, file=sys.stderr, flush=True)
+
     def set_postfix(self, **values: object) -> None:
         """Numbers shown after the bar (e.g. ``failed=2``)."""
         if self._bar is not None:

@@ -76,11 +76,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 #: set from -q: no [eval] progress lines
 _QUIET = False
+_STEPS: Any = None  # the run's progress counter (vehicle.progress), set by run()
 
 
 def _log(msg: str) -> None:
-    if not _QUIET:
+    """One step of the evaluation done: a line on stderr, and the step counter moves."""
+    if _QUIET:
+        return
+    if _STEPS is None:
         print(f"[eval] {msg}", file=sys.stderr, flush=True)
+        return
+    _STEPS.note(f"[eval] {msg}")
+    _STEPS.update()
 
 
 def _plain(obj: Any) -> Any:
@@ -344,10 +351,20 @@ def _check_outputs(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     from matcher.evaluation.findings import check_findings
     from matcher.evaluation.report import write_report
+    from vehicle.progress import progress
     from vehicle.town import write_town
 
-    global _QUIET
+    global _QUIET, _STEPS
     _QUIET = bool(args.quiet)
+    with progress(None, "eval", unit="step", quiet=args.quiet) as steps:
+        _STEPS = steps
+        try:
+            return _run(args, check_findings, write_report, write_town)
+        finally:
+            _STEPS = None
+
+
+def _run(args: argparse.Namespace, check_findings, write_report, write_town) -> int:
     t0 = time.perf_counter()
     out: Path = args.output
     _check_outputs(args)  # before minutes of work, not after

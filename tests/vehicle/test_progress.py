@@ -140,3 +140,26 @@ def test_follow_polls_work_that_has_no_progress_hook():
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_notes_stand_above_the_bar_and_a_sizeless_terminal_still_shows_it(capsys):
+    master, slave = os.openpty()  # no TIOCSWINSZ: the terminal reports 0 × 0
+    try:
+        with open(slave, "w", closefd=False) as tty:
+            with Progress(None, "eval", unit="step", stream=tty, delay_s=0.0,
+                          leave=True) as bar:
+                for k in range(3):
+                    bar.note(f"[eval] step {k}")
+                    bar.update()
+                bar.set_postfix(failed=1)
+            tty.flush()
+            shown = _read_all(master).decode()
+        assert all(f"[eval] step {k}\r\n" in shown for k in range(3))
+        assert "eval: 3step" in shown and "failed=1" in shown
+    finally:
+        os.close(master)
+        os.close(slave)
+    # no terminal: the notes are plain lines on stderr, nothing else
+    with progress(None, "eval", stream=io.StringIO()) as bar:
+        bar.note("[eval] plain")
+    assert capsys.readouterr().err == "[eval] plain\n"
