@@ -257,7 +257,7 @@ def with_gnss_rate(sim, net, rate_hz: float):
     output latency is 20–30 ms (the preset's 80–300 ms is longer than a 10 Hz period, so the
     epochs' sentences would overtake each other on one serial line). CAN and truth are kept.
     """
-    from logger.nmea_decode import decode_sentences
+    from vehicle.nmea_decode import decode_sentences
     from vehicle.nmea_out import epoch_records
     from vehicle.sensors.gnss import GnssModel, simulate_gnss
 
