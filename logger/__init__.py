@@ -3,9 +3,9 @@
 Sources (``can_source``, ``serial_source``) turn frames and bytes into the records of
 :mod:`vehicle.records`; the ``recorder`` writes them through :mod:`vehicle.recording` into
 the files ``output`` manages (one file or a rotating directory, valid even on a full disk);
-``recover`` salvages a crashed recording. ``nmea_framing`` and ``nmea_decode`` are plain
-library code that importers and the simulator use too; ``gpsd_compare`` checks them against
-gpsd, and ``bench_traffic`` makes checkable bench traffic. ``cli_record``/``cli_recover`` are
+``recover`` salvages a crashed recording. The NMEA framing and decoding it uses live in
+:mod:`vehicle` (importers and the simulator share them); ``bench_traffic`` makes checkable
+bench traffic. ``cli_record``/``cli_recover`` are
 ``trasse record`` and ``trasse recover``; ``daemon`` runs the recorder as a service.
 """
 
