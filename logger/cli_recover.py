@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from logger.recover import recover
+from vehicle.progress import progress
 from vehicle.safe_output import PendingOutput
 
 
@@ -33,7 +34,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     with PendingOutput(args.output, inputs=[args.broken], replace=args.force,
                        what="recovered recording") as pending:
-        report = recover(args.broken, pending.path)
+        size = args.broken.stat().st_size if args.broken.is_file() else None
+        with progress(size, f"recover {args.broken.name}", unit="B",
+                      unit_scale=True, quiet=args.quiet) as bar:
+            bar.follow(lambda: pending.path.stat().st_size)  # bytes saved so far
+            report = recover(args.broken, pending.path)
         report.output = args.output
         if not report.messages:  # nothing saved: no empty file, an earlier one stays
             pending.discard()

@@ -139,3 +139,15 @@ def progress(total: float | None, desc: str, *, unit: str = "it", quiet: bool = 
              stream: IO[str] | None = None, unit_scale: bool = False) -> Progress:
     """A :class:`Progress` (the usual way to make one)."""
     return Progress(total, desc, unit=unit, quiet=quiet, stream=stream, unit_scale=unit_scale)
+
+
+def working(desc: str, *, quiet: bool = False) -> Progress:
+    """A counter of the seconds a step without a progress hook has run (loading a map,
+    estimating clocks): after the usual delay the user sees that it is working and for how
+    long. Use as a context manager."""
+    import time
+
+    bar = Progress(None, desc, unit="s", quiet=quiet)
+    start = time.monotonic()
+    bar.follow(lambda: int(time.monotonic() - start))
+    return bar

@@ -17,6 +17,7 @@ from matcher.online.timeref import reference_clocks, yaw_rate_streams
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
+from vehicle.progress import working
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -67,8 +68,9 @@ def run(args: argparse.Namespace) -> int:
     check_input_file(args.file, "recording (MCAP file)")
     profile = profile_for(args.file, args.profile)
     report = ReplayReport()
-    streams = yaw_rate_streams(iter_recording(args.file, report, topics=TIMEREF_TOPICS),
-                               profile)
+    with working(f"timeref {args.file.name}", quiet=args.quiet):
+        streams = yaw_rate_streams(iter_recording(args.file, report, topics=TIMEREF_TOPICS),
+                                   profile)
     warning, lost_inside = _damage(report) if report.damaged else ("", False)
     if warning:
         span = [s.t_s for s in streams if s.t_s.size]
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     if len(streams) < 2:
         raise TrasseError(f"{args.file}: needs two yaw-rate streams (gyro, wheel pulses or GNSS "
                           f"course), found {[s.name for s in streams] or 'none'}")
-    relations = reference_clocks(streams, args.max_offset)
+    with working(f"timeref {args.file.name}: estimating", quiet=args.quiet):
+        relations = reference_clocks(streams, args.max_offset)
     trusted = not lost_inside and all(r.converged for r in relations)
     status = 0 if trusted or not warning else 1
     if args.json:

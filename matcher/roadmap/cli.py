@@ -7,6 +7,7 @@ import csv
 import json
 import sys
 import time
+from pathlib import Path
 from typing import IO
 
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from matcher.roadmap import load_map
 from matcher.roadmap.errors import MapError
 from matcher.roadmap.route_profile import RouteProfile
+from vehicle.progress import working
 from vehicle.safe_output import atomic_open, check_output
 
 MAP_HELP = ("road map: .osm, .osm.gz, .osm.bz2, .osm.pbf, or a Kubicka folder holding "
@@ -89,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_info(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    net = load_map(args.file, respect_oneway=not args.ignore_oneway)
+    with working(f"map {Path(args.file).name}: loading", quiet=args.quiet):
+        net = load_map(args.file, respect_oneway=not args.ignore_oneway)
     summary = net.summary()
     summary["load_s"] = round(time.perf_counter() - t0, 3)
     if args.json:
@@ -108,7 +111,8 @@ def _run_info(args: argparse.Namespace) -> int:
 
 
 def _run_near(args: argparse.Namespace) -> int:
-    net = load_map(args.file)
+    with working(f"map {Path(args.file).name}: loading", quiet=args.quiet):
+        net = load_map(args.file)
     x, y = net.projection.to_xy(args.lon, args.lat)
     hits = net.index.query(x, y, args.radius)
     order = np.argsort(hits.distance, kind="stable")
@@ -130,7 +134,8 @@ def _run_profile(args: argparse.Namespace) -> int:
     if args.output:  # refused before the map loads
         check_output(args.output, inputs=[args.file], what="route profile",
                      replace_recordings=args.force)
-    net = load_map(args.file, respect_oneway=not args.ignore_oneway, build_index=False)
+    with working(f"map {Path(args.file).name}: loading", quiet=args.quiet):
+        net = load_map(args.file, respect_oneway=not args.ignore_oneway, build_index=False)
     bad = [e for e in edge_ids if not 0 <= e < net.num_edges]
     if bad or not edge_ids:
         raise MapError(f"{args.file}: edge ids must be 0..{net.num_edges - 1}, got {bad or 'none'}")
