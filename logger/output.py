@@ -33,6 +33,7 @@ from mcap.records import MessageIndex
 
 from vehicle import layout
 from vehicle.errors import RecordingError
+from vehicle.mcap_walk import MCAP_MAGIC as _MAGIC
 from vehicle.recording import DEFAULT_CHUNK_SIZE, RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame
 
@@ -48,7 +49,6 @@ except ImportError:  # no compiler at install time: the Python loop below, same 
 DEFAULT_ROTATE_BYTES = 256 * 1024 * 1024
 DEFAULT_ROTATE_SECONDS = 600.0
 FILE_SUFFIX = ".mcap"
-_MAGIC = b"\x89MCAP0\r\n"
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 _SIZE_CHECK_EVERY = 64  # records between file size checks
 # layout.encode_json's settings; json.dumps with options builds an encoder per call

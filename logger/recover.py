@@ -30,9 +30,9 @@ from mcap.writer import CompressionType, Writer
 from vehicle import layout
 from vehicle.errors import RecordingError
 from vehicle.input_file import check_input_file
+from vehicle.mcap_walk import MCAP_MAGIC as _MAGIC
 from vehicle.mcap_walk import RECORD_HEAD, count_messages
 
-_MAGIC = b"\x89MCAP0\r\n"
 #: what mcap's record classes raise on garbage (a length field that lies, text not UTF-8)
 _RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError,
                   KeyError, IndexError, TypeError)

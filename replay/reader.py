@@ -51,11 +51,11 @@ from mcap.records import Channel, Message, Metadata
 
 from vehicle import layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
+from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
 from vehicle.mcap_walk import MESSAGE_RECORD_HEAD, RECORD_HEAD, RecordWalk
 from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import CanFrame, Diagnostic
 
-MAGIC = b"\x89MCAP0\r\n"
 #: what a payload decoder raises for a foreign or corrupt message (layout.UndecodablePayload
 #: is a ValueError; KeyError/TypeError from a generated class or a record's constructor)
 _UNDECODABLE = (ValueError, KeyError, TypeError)

@@ -25,10 +25,10 @@ from mcap.summary import Summary
 from vehicle import layout
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
+from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
 from vehicle.progress import progress
 from vehicle.recording import RecordingMetadata
 
-MAGIC = b"\x89MCAP0\r\n"
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, crc
 # opcode, length, message start and end time, uncompressed size, CRC, compression length
 _CHUNK_HEAD = struct.Struct("<BQQQQII")

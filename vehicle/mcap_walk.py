@@ -13,6 +13,9 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 
+#: the 8 bytes an MCAP file begins and ends with (the one definition in trasse)
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 OP_CHANNEL, OP_MESSAGE = 0x04, 0x05
 RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
 MESSAGE_RECORD_HEAD = struct.Struct("<BQHIQ")  # ... and a message's channel, sequence, log time

@@ -32,9 +32,9 @@ from pathlib import Path
 from typing import IO, Any, TypedDict, Unpack
 
 from vehicle.errors import TrasseError, UsageError
+from vehicle.mcap_walk import MCAP_MAGIC
 
 PathLike = str | os.PathLike[str]
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: errors of a write without a file name attached: disk full, quota, size limit, I/O, read-only
 _WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS}
 

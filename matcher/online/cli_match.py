@@ -11,7 +11,7 @@ from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
 from matcher.online.pipeline import MatchSummary, match_records
 from matcher.online.settings import add_engine_arguments, engine_config_from_args
 from matcher.online.source import iter_recording, profile_for, recording_span
-from matcher.online.verdict import NO_START_MESSAGE, require_gnss_or_start
+from matcher.online.verdict import NoStartError, require_gnss_or_start
 from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.progress import progress
@@ -156,9 +156,7 @@ def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
         try:
             summary = match_records(iter_recording(args.file, report), net, profile, config,
                                     sinks, advance if bar.enabled else None)
-        except TrasseError as exc:
-            if str(exc) != NO_START_MESSAGE:
-                raise
+        except NoStartError as exc:
             damage = f" ({report.summary()})" if any(f.damaged for f in report.files) else ""
             raise TrasseError(f"{args.file}: {exc}{damage}") from None
         for diag in report.diagnostics(span[1] if span is not None else 0):

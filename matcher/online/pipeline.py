@@ -14,9 +14,13 @@ from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder, OdometryRun
 from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
-from matcher.online.verdict import NO_START_MESSAGE, match_warnings, warning_diagnostics
+from matcher.online.verdict import (
+    NO_START_MESSAGE,
+    NoStartError,
+    match_warnings,
+    warning_diagnostics,
+)
 from vehicle.can_columns import ColumnBatch
-from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile
 from vehicle.records import Diagnostic, MatchedPosition
 
@@ -68,7 +72,7 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
                                               progress)
     summary.wall_s = time.perf_counter() - start
     if engine.gate.accepted + engine.gate.rejected == 0 and engine.config.start is None:
-        raise TrasseError(NO_START_MESSAGE)
+        raise NoStartError(NO_START_MESSAGE)
     summary.span_s = (last_t - first_t) * 1e-9 if first_t is not None else 0.0
     summary.route = engine.route()
     summary.fixes_accepted = engine.gate.accepted

@@ -13,9 +13,13 @@ from pathlib import Path
 from vehicle.errors import TrasseError
 from vehicle.records import Diagnostic
 
-__all__ = ["NO_START_MESSAGE", "match_warnings", "require_gnss_or_start"]
+__all__ = ["NO_START_MESSAGE", "NoStartError", "match_warnings", "require_gnss_or_start"]
 
 NO_START_MESSAGE = "no GNSS fixes and no --start: give --start LAT,LON[,RADIUS_M]"
+
+
+class NoStartError(TrasseError):
+    """Nothing could place the car: no accepted or rejected fix, and no start given."""
 
 #: more than this share of the accepted fixes off every road: the track is not on this map
 OFF_MAP_SHARE = 0.5
@@ -45,7 +49,7 @@ def require_gnss_or_start(path: str | Path, start: object | None) -> None:
     fixes = sum(counts.get(cid, 0) for cid, ch in summary.channels.items()
                 if ch.topic.startswith("/gnss/") and ch.topic.endswith("/fix"))
     if fixes == 0:
-        raise TrasseError(f"{path}: {NO_START_MESSAGE}")
+        raise NoStartError(f"{path}: {NO_START_MESSAGE}")
 
 
 def match_warnings(*, epochs: int, decided: int, fixes_accepted: int, fixes_seen: int,
