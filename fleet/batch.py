@@ -108,7 +108,7 @@ def check_out_dir(out: Path, jobs: Sequence[DriveJob], inputs: Sequence[str]) ->
     for job in jobs:
         if Path(job.path).is_relative_to(positions.absolute()):
             raise UsageError(f"{job.path}: an input inside the output folder {positions}, "
-                             "which trasse batch rewrites; move it or choose another --out")
+                             "which trasse batch rewrites; move it or choose another -o/--output")
     try:
         positions.mkdir(exist_ok=True)
     except OSError as exc:

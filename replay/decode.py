@@ -186,6 +186,9 @@ def decode_recording(source: str | Path, output: str | Path, profile: VehiclePro
             writer.write_can_signals(frame, name, values)
             result.signals += 1
             result.by_message[name] += 1
+        if result.copied == 0:  # nothing readable: no file, an earlier output stays as it was
+            why = f": {report.error}" if report.error else ""
+            raise TrasseError(f"{source}: no message could be read, nothing to decode{why}")
     result.undecodable = {f"bus {bus} 0x{ident:X}": n
                           for (bus, ident), n in sorted(decoder.failures.items())}
     result.damaged = report.error

@@ -79,6 +79,12 @@ def test_output_discipline(sim, tmp_path, capsys):
     assert main(["decode", str(sim), "--profile", str(bad), "-o", str(out), "--force"]) != 0
     assert out.read_bytes() == b"earlier good output"  # a failed run leaves it as it was
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(bytes(range(256)) * 8)
+    assert main(["decode", str(garbage), "--profile", str(BENCH.path), "-o", str(out),
+                 "--force", "-q"]) == 1  # nothing readable: no stub replaces the earlier file
+    assert out.read_bytes() == b"earlier good output"
+    assert "nothing to decode" in capsys.readouterr().err
     assert main([*args, "-o", str(out), "--force"]) == 0
     assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"
 
