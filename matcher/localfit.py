@@ -1,4 +1,4 @@
-"""Local cubic polynomial fit on a constant arclength grid (ALGORITHMS.md §3, diss. 3.2, 5.1).
+"""Local cubic polynomial fit on a constant arclength grid (diss. 3.4, 5.1).
 
 Every profile the matcher compares (measured curvature or heading, map heading) is a function of
 arclength sampled at a constant step Δs. Czommer turns scattered observations into such a function
@@ -160,7 +160,7 @@ def fit_local_cubic(
     min_points: int = 4,
     min_span: float | None = None,
 ) -> LocalCubicFit:
-    """Fit a cubic to the samples within ±half_window of every grid point (ALGORITHMS.md §3).
+    """Fit a cubic to the samples within ±half_window of every grid point (diss. 5.1).
 
     ``x`` (e.g. arclength of each observation) need not be sorted; samples with non-finite x, y or
     weight, or weight ≤ 0, are ignored. The returned grid is sorted. A grid point is invalid (NaN

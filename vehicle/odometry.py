@@ -1,4 +1,4 @@
-"""Differential odometry from wheel pulse counters (Czommer 2000 §4.1–4.2, ALGORITHMS.md §2–3).
+"""Differential odometry from wheel pulse counters (Czommer 2000 §4.1–4.2, §5.3).
 
 Sign convention everywhere in trasse: headings are mathematical (x east, y north, counter-
 clockwise positive), so Δφ > 0 and κ > 0 in a *left* curve, matching the yaw-rate convention of
@@ -451,7 +451,7 @@ class DifferentialOdometer:
     ``wheel_scale`` multiplies each wheel's nominal metres per pulse (calibrated tyre size; the
     seed's car had 1 % left/right difference). Standstill: no pulse on either wheel for at least
     ``standstill_s`` (inductive sensors give no pulses below ~0.5–1.3 m/s, so a slow roll can
-    look like a stop; ALGORITHMS.md §2).
+    look like a stop; Czommer 2000 §4.1).
     """
 
     def __init__(self, profile: VehicleProfile, *, wheel_scale: dict[str, float] | None = None,
@@ -644,7 +644,7 @@ def odometry_from_travel(travel_left: ArrayLike, travel_right: ArrayLike, half_t
 
 def dead_reckon(ds: ArrayLike, dphi: ArrayLike, x0: float = 0.0, y0: float = 0.0,
                 phi0: float = 0.0, *, exact_chord: bool = True) -> tuple[Array, Array, Array]:
-    """Positions and headings with chord headings (ALGORITHMS.md §3).
+    """Positions and headings with chord headings (Czommer 2000 §5.3).
 
     x_j = x_0 + Σ c_i cos((φ_{i−1}+φ_i)/2), y likewise with sin, φ_i = φ_0 + Σ Δφ. The chord
     of a circular arc points along the mean of its end headings; with ``exact_chord`` its length

@@ -1,8 +1,8 @@
 """Vehicle profiles: geometry, the CAN mapping through a DBC, and the GNSS port (TOML).
 
 A profile says everything the logger and matcher must know about one car or bench: where the
-wheels are (half track width a and wheelbase b of the differential odometer, §4 of the
-dissertation / ALGORITHMS.md §2), how many pulses a metre of road gives, and which DBC message
+wheels are (half track width a and wheelbase b of the differential odometer, §4.2 of the
+dissertation), how many pulses a metre of road gives, and which DBC message
 and signal carry each wheel pulse counter, the yaw rate and its sign. Errors name the file and
 the key (``bench.toml: [geometry].half_track_m: must be > 0``) so a user can fix them at once.
 """

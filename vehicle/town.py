@@ -1,7 +1,7 @@
 """A synthetic town as OSM XML: the bundled demo map with every hard case of the dissertation.
 
 trasse cannot ship third-party map data, yet the demo and the default tests need a network that
-contains what Czommer found hard (ch. 8, ALGORITHMS.md §7): hairpins, a tunnel with a junction
+contains what Czommer found hard (ch. 8, §8.4): hairpins, a tunnel with a junction
 inside it, a dual carriageway whose carriageways are 15 m apart, a slip road leaving at 5°, a
 long straight (1.8 km) without curvature, a dead end with a turning circle for U-turns, and
 ordinary blocks with curved streets and junctions. It is written as OSM XML so that it goes

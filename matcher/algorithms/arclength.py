@@ -1,7 +1,7 @@
 """Profile preparation: time series → heading and curvature as functions of arclength.
 
 Sensors sample in time, the profile matchers need functions of arclength at a constant step Δs
-(ALGORITHMS.md §3; dissertation 5.1, 5.2, 8.2). The steps here are small and composable:
+(dissertation 5.1, 5.2, 8.2). The steps here are small and composable:
 
 1. per-epoch observations: curvature κ = φ̇/v from gyro and speed (dropped when slow),
    κ = Δφ/Δs from the differential odometer, heading by summing heading changes, heading from
@@ -32,7 +32,7 @@ __all__ = [
     "profile_on_grid",
 ]
 
-#: Below this speed κ = φ̇/v is unusable (ALGORITHMS.md §2: ~2.5 km/h).
+#: Below this speed κ = φ̇/v is unusable (dissertation 8.2.5: 2.5 km/h).
 DEFAULT_MIN_SPEED = 2.5 / 3.6
 
 
@@ -61,7 +61,7 @@ def curvature_from_gyro(
 def curvature_from_odometry(
     delta_heading: ArrayLike, delta_s: ArrayLike, min_distance: float = 0.05
 ) -> NDArray[np.float64]:
-    """κ = Δφ/Δs per interval from the differential odometer (ALGORITHMS.md §2, 5.1).
+    """κ = Δφ/Δs per interval from the differential odometer (dissertation 4.2, 5.1).
 
     σ_κ grows as the interval distance shrinks, so intervals shorter than ``min_distance`` [m]
     (standstill, creeping) give NaN rather than a huge, meaningless curvature.

@@ -1,4 +1,4 @@
-"""Route decision between alternative routes (8.4.3; ALGORITHMS.md §6, end).
+"""Route decision between alternative routes (dissertation 8.4.3).
 
 The measured track is fitted to every alternative route with one method; the alternatives are
 then judged by

@@ -1,6 +1,6 @@
 """Heading-image and curvature-image matching by least squares, batch and recursive (6.1.2, 6.1.3).
 
-Model (ALGORITHMS.md §6): measured arclength x_i, map arclength y_i = m_b·x_i − u_b, and
+Model (dissertation 6.1.2): measured arclength x_i, map arclength y_i = m_b·x_i − u_b, and
 
     f1(x_i) + v_i = a·f2(m_b·x_i − u_b) + b
 

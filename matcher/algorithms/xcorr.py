@@ -3,7 +3,7 @@
 The least-squares profile fit needs a start value for the arclength shift u_b; the scales start at
 1. Czommer takes it from the maximum of the cross-correlation of the *curvature* profiles, also
 for the heading image (heading means differ between window lengths, 6.1.1). Both profiles must be
-sampled at the same step Δs (ALGORITHMS.md §3), so the correlation runs on raw arrays.
+sampled at the same step Δs (dissertation ch. 5), so the correlation runs on raw arrays.
 
 The measured window b (m samples) slides along the map profile a (n ≥ m samples). At every
 offset k the score is the correlation coefficient of b with the map window a[k:k+m], i.e. the

@@ -1,5 +1,5 @@
 """Table 8-1 with true errors: one drive, one sensor configuration, one method, matched against
-the true route as a whole (ALGORITHMS.md §6, §7; dissertation 8.4.2).
+the true route as a whole (dissertation ch. 6, 8.4.1–8.4.2).
 
 Czommer's Table 8-1 matches a whole 2.2 km drive against its known route and reports only the
 estimated accuracy: σ0 (coordinate methods) or σ of the arclength shift u (profile methods).

@@ -1,4 +1,4 @@
-"""The dissertation's qualitative findings (ALGORITHMS.md §7), each checked on this run's numbers.
+"""The dissertation's qualitative findings (ch. 8), each checked on this run's numbers.
 
 Every check returns the measured evidence and whether it agrees; where it does not, the note
 says why as far as the run shows it, so the report explains each deviation instead of hiding it.

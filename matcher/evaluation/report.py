@@ -293,7 +293,7 @@ def _section_findings(results: dict[str, Any]) -> list[str]:
     if not rows:
         return []
     table = markdown_table(
-        ["finding (ALGORITHMS.md §7)", "dissertation", "measured here", "reproduced", "note"],
+        ["finding (diss. ch. 8)", "dissertation", "measured here", "reproduced", "note"],
         [[f["finding"], f["dissertation"], f["measured"], f["reproduced"], f.get("note", "")]
          for f in rows])
     return ["## Findings of the dissertation, checked", "", table, ""]

@@ -1,4 +1,4 @@
-"""Time referencing on real drives with a known added delay (issue 9 item 2; ALGORITHMS.md §5).
+"""Time referencing on real drives with a known added delay (dissertation §8.1).
 
 The clock estimator is the online matcher's (:func:`matcher.online.timeref.estimate_clock`):
 yaw rate vs time, matched with the 4-parameter profile fit. Real drives have no clock truth, but

@@ -2,7 +2,7 @@
 
 Data flows one way: :mod:`~matcher.online.source` (recording → records) →
 :mod:`~matcher.online.inputs` (CAN through the vehicle profile → odometry, yaw rate; fixes) →
-:mod:`~matcher.online.gating` (GNSS plausibility, fusion, dead reckoning; ALGORITHMS.md §4) →
+:mod:`~matcher.online.gating` (GNSS plausibility, fusion, dead reckoning; diss. 8.2.3–8.2.4) →
 :mod:`~matcher.online.engine` (route alternatives over a sliding window, profile and coordinate
 matching, route decision; §6) → :mod:`~matcher.online.outputs` (MCAP, CSV, GeoJSON, route).
 :mod:`~matcher.online.timeref` estimates the clock relations between streams (§5).

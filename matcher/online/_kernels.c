@@ -10,8 +10,8 @@
  * double operations in the same order as their Python counterparts (built with
  * -ffp-contract=off: no fused multiply-add may change a bit).
  *
- * 1. The profile fit's Gauss-Newton loop on a uniform reference grid (ALGORITHMS.md §6,
- *    dissertation 6.1.2): matcher/online/profilefit.py, _fit_compiled.
+ * 1. The profile fit's Gauss-Newton loop on a uniform reference grid (dissertation
+ *    6.1.2): matcher/online/profilefit.py, _fit_compiled.
  *
  * gauss_newton(x, f1, g0, step, row_ok, grid, c0, c1, c2, c3, params, free_amplitude,
  *              free_scale, scale_sigma, scale_prior, max_iterations, tolerance, min_points,
@@ -359,7 +359,7 @@ fail:
 
 /*
  * GnssGate.odometry_many's loop (matcher/online/gating.py): the odometer interval's sums and
- * the dead-reckoning step with chord headings (ALGORITHMS.md §3) for rows lo:hi of the lists
+ * the dead-reckoning step with chord headings (dissertation 5.3) for rows lo:hi of the lists
  * ds and dphi; cos and sin are the C library's, as Python's math module calls them.
  *
  * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)

@@ -1,4 +1,4 @@
-"""Route alternatives for the online matcher (ALGORITHMS.md §6.3, "online" paragraph).
+"""Route alternatives for the online matcher (diss. §6.3, "online" paragraph).
 
 An alternative is one possible driven route, stored as a persistent linked list of edges (a
 branch at a junction shares its parent's history in O(1), so hundreds of branchings cost no

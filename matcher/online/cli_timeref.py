@@ -1,4 +1,4 @@
-"""`trasse timeref`: clock offset and scale between the streams of a recording (ALGORITHMS.md §5).
+"""`trasse timeref`: clock offset and scale between the streams of a recording (diss. §8.1).
 
 Every yaw-rate stream (CAN gyro, differential odometer, GNSS course on host and receiver time)
 is related to the first one by the profile fit; ``other`` time = ``reference`` time +

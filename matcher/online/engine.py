@@ -1,4 +1,4 @@
-"""The online map matcher: one engine for the car and for files (issue 8; ALGORITHMS.md §4–§6).
+"""The online map matcher: one engine for the car and for files (dissertation ch. 6, §8.2).
 
 Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while GNSS is out):
 
@@ -270,7 +270,7 @@ _P_NO_RIVAL = 99.0
 #: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
 #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
-#: odometer (ALGORITHMS.md §3–§4: dead reckoning is good to decimetres over ten metres);
+#: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
 #: fixes this close share most of their error (DGPS: τ = 60 s, §2), so matching each adds
 #: little evidence. Five 10 Hz drives: 2 m / 0.5 s 2.36 m RMS, 10 m / 0.9 s 2.27 m, 1.4×
 #: faster; at 1 Hz nothing changes

@@ -1,4 +1,4 @@
-"""GNSS plausibility gating and fusion with the odometer (ALGORITHMS.md §4; dissertation 8.2.3,
+"""GNSS plausibility gating and fusion with the odometer (dissertation 8.2.3,
 8.2.4, 8.4.4.2).
 
 Why gate at all: undetected small GPS outliers make GPS-aided odometry *worse* than odometry
@@ -63,8 +63,8 @@ _COURSE_SIGMA_MPS = 0.2
 def _dead_reckoning_py(ds: Sequence[float], dphi: Sequence[float], lo: int, hi: int,
                        state: tuple[float, float, float, float, float, float], scale: float
                        ) -> tuple[float, float, float, float, float, float]:
-    """The odometer interval's sums and the dead-reckoning steps (ALGORITHMS.md §3, chord
-    headings) over rows lo:hi: (distance, turn, x, y, phi, driven) in and out, as
+    """The odometer interval's sums and the dead-reckoning steps (chord headings,
+    dissertation 5.3) over rows lo:hi: (distance, turn, x, y, phi, driven) in and out, as
     ``_kernels.dead_reckoning`` (its compiled twin, used when built) computes them."""
     distance, turn, x, y, phi, driven = state
     cos, sin = math.cos, math.sin
@@ -117,7 +117,7 @@ def _sinc_half(alpha: float) -> float:
 
 
 class DeadReckoning:
-    """Position and heading integrated from odometry with chord headings (ALGORITHMS.md §3):
+    """Position and heading integrated from odometry with chord headings (dissertation 5.3):
     x_j = x_0 + Σ s_i cos((φ_{i−1}+φ_i)/2), likewise y; bridges GNSS outages."""
 
     __slots__ = ("distance", "phi", "x", "y")
@@ -201,7 +201,7 @@ class GnssGate:
                       ) -> None:
         """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn, the same float
         operations in the same order (bit-identical), with the sums and the dead-reckoning
-        step (ALGORITHMS.md §3, chord headings) in local variables: the engine hands the
+        step (chord headings, dissertation 5.3) in local variables: the engine hands the
         gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix, as
         a row range of its history (no copies)."""
         if hi <= lo:

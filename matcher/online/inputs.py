@@ -2,7 +2,7 @@
 
 The matcher never sees CAN bytes: raw frames are decoded through the vehicle profile and its DBC
 (cantools) into wheel-pulse odometry steps and yaw rates; GNSS fixes arrive already decoded on
-``/gnss/<port>/fix``. Differential odometry follows ALGORITHMS.md §2: rear wheels by the
+``/gnss/<port>/fix``. Differential odometry follows the dissertation's §4.2: rear wheels by the
 linear formulas, front (steered) wheels by the exact ones, written here in curvature form so the
 straight-line limit Δs_L = Δs_R is numerically stable.
 
@@ -177,7 +177,7 @@ def _in_stream_order(pieces: list[tuple[np.ndarray, ...]], index: np.ndarray,
 
 def differential_step(ds_left: float, ds_right: float, half_track_m: float,
                       wheelbase_m: float = 0.0) -> tuple[float, float]:
-    """(Δs, Δφ) of the rear-axle centre from the two wheel distances (ALGORITHMS.md §2).
+    """(Δs, Δφ) of the rear-axle centre from the two wheel distances (diss. §4.2).
 
     ``wheelbase_m`` 0 gives the rear-wheel formulas Δs = (Δs_L+Δs_R)/2, κ = (Δs_R−Δs_L)/(a(Δs_L+
     Δs_R)); > 0 the exact steered-front-wheel geometry R_L,R = √((R_h ∓ a)² + b²). With κ = 1/R_h

@@ -1,4 +1,4 @@
-"""Time referencing between stream clocks by yaw-rate profile matching (ALGORITHMS.md §5, 8.1).
+"""Time referencing between stream clocks by yaw-rate profile matching (dissertation 8.1).
 
 Czommer recorded each sensor on its own computer and recovered the clock relation from the data
 with the profile matcher itself, applied to *yaw rate vs time* (speed is always positive and poor

@@ -2,7 +2,7 @@
 
 ``load_map(path)`` accepts ``.osm``, ``.osm.gz``, ``.osm.bz2``, ``.osm.pbf`` or a Kubicka folder
 and returns a :class:`RoadNetwork` in a local metric plane (x east, y north, metres; headings in
-radians counter-clockwise from east). See ALGORITHMS.md §3 (profiles) and §6.3 (candidates).
+radians counter-clockwise from east). See dissertation §3.4 (profiles) and §6.3 (candidates).
 
 Main entry points: ``net.index.query(x, y, r)`` (edges near a point), ``net.successors(e)``
 (topology with turn restrictions), ``RouteProfile.from_edges(net, edges)`` (heading/curvature

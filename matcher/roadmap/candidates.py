@@ -1,4 +1,4 @@
-"""Candidate routes (diss. §6.3, ALGORITHMS.md §6 "Candidate routes").
+"""Candidate routes (diss. §6.3).
 
 From a raw position, its accuracy and (optionally) a heading: every edge inside the capture
 circle whose direction fits the heading gives start positions every 5 m (L1675). Routes grow

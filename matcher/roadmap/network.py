@@ -2,7 +2,7 @@
 
 This plays the role of the GDF road elements of the dissertation (ch. 3, L430–528): every edge
 runs from a junction to the next junction (or a dead end) and keeps the intermediate shape
-points as its polyline, so the heading step function of a route (§3.4, ALGORITHMS.md §3) comes
+points as its polyline, so the heading step function of a route (diss. §3.4) comes
 from all digitised points while the topology only branches at junctions. Both directions of a
 two-way road are separate directed edges (``reverse_edge`` links them); a one-way road and each
 carriageway of a dual carriageway has one edge per direction of travel.

@@ -1,4 +1,4 @@
-"""Heading and curvature profile of a route from the map (diss. §3.4, ALGORITHMS.md §3 and §6).
+"""Heading and curvature profile of a route from the map (diss. §3.4, ch. 6).
 
 A route's polygon (all node and shape points of its edges) gives the arclength as the sum of the
 polygon sides and the heading as a step function of arclength: the bearing of each side. The

@@ -1,4 +1,4 @@
-"""Local cubic fit (ALGORITHMS.md §3): exact cubics, circle heading/curvature, step smoothing."""
+"""Local cubic fit (diss. §3.4, §5.1): exact cubics, circle heading/curvature, step smoothing."""
 
 from __future__ import annotations
 

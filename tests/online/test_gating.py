@@ -1,4 +1,4 @@
-"""GNSS plausibility gating and fusion (ALGORITHMS.md §4) on hand-made fixes and odometry."""
+"""GNSS plausibility gating and fusion (diss. §8.2.3–8.2.4) on hand-made fixes and odometry."""
 
 from __future__ import annotations
 

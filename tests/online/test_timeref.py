@@ -1,4 +1,4 @@
-"""Time referencing by yaw-rate profile matching (ALGORITHMS.md §5) on real and synthetic data.
+"""Time referencing by yaw-rate profile matching (Czommer 2000 §8.1) on real and synthetic data.
 
 Real streams are read from the raw files with numpy (no importer MCAP files exist yet):
 comma2k19 RAV4 segment 40 (comma.ai, MIT) and the GENIVI Munich drive (Continental via GENIVI,

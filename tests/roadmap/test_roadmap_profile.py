@@ -1,4 +1,4 @@
-"""Route profiles (ALGORITHMS.md §3): arclength as the sum of polygon sides, the heading step
+"""Route profiles (Czommer 2000 §3.4): arclength as the sum of polygon sides, the heading step
 function, and heading/curvature from local cubic fits in ±30 m — exact on straights and circles."""
 
 from __future__ import annotations

@@ -1,1 +1,1 @@
-"""Sensor error models of the dissertation (ch. 4, ALGORITHMS.md §2): wheel pulses, gyro, GNSS."""
+"""Sensor error models of the dissertation (ch. 4): wheel pulses, gyro, GNSS."""

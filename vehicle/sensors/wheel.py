@@ -3,7 +3,7 @@
 l is the error-free wheel travel, A the resolution (pulses per metre), m the scale factor (tyre
 radius, pressure: per wheel, e.g. 1 % left/right difference; slip: a random, time-varying part),
 and c the speed-dependent zero point plus noise. Inductive (variable reluctance) sensors give no
-pulses below a dead-band speed (0.45–1.34 m/s, ALGORITHMS.md §2); Hall sensors measure down to
+pulses below a dead-band speed (0.45–1.34 m/s, diss. §4.1); Hall sensors measure down to
 standstill (``dead_band_mps = 0``).
 
 The ECU counts tooth edges regardless of the direction of rotation and reports the direction

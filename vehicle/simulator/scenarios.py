@@ -1,6 +1,6 @@
 """Scenario presets: the dissertation's five sensor configurations and its hard cases.
 
-Sensor configurations (Czommer 2000 Table 8-1, ALGORITHMS.md §7), each with realistic
+Sensor configurations (Czommer 2000 Table 8-1), each with realistic
 cheap-sensor errors by default (1 % left/right wheel scale difference, gyro bias 0.5 °/s):
 
 * ``odometer``   — differential odometer only (wheel pulses on CAN);
