@@ -1,4 +1,4 @@
-"""Cost per call of the matching algorithms (issue 7), with naive baselines in the same process.
+"""Cost per call of the matching algorithms, with naive baselines in the same process.
 
 Run: ``.venv/bin/python benchmarks/bench_algorithms.py`` (about 10 s). Synthetic data shaped like
 the online window: 500 m of measured profile at Δs = 1 m against a 5 km route profile, 500 m of

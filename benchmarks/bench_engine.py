@@ -1,4 +1,4 @@
-"""Online engine per-measurement cost (issue 8: ≥ 1000× real time): ``feed`` one by one
+"""Online engine per-measurement cost (target: ≥ 1000× real time): ``feed`` one by one
 against ``feed_run`` (the runs between fixes as columns, the file path) on the same decoded
 measurements, same process, alternating runs.
 

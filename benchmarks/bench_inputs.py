@@ -1,4 +1,4 @@
-"""The matcher's input path (issue 8): recording file → measurement stream, before the engine.
+"""The matcher's input path: recording file → measurement stream, before the engine.
 
 Run: ``.venv/bin/python benchmarks/bench_inputs.py`` (about half a minute; ``--duration`` sets
 the drive). Simulates the ``city`` scenario through the bundled town (bench profile: front
@@ -15,7 +15,7 @@ it with the project's writer, and times in the same process, interleaved, best o
 
 and checks that all three give the same measurements. Prints µs per CAN frame all-in, the file →
 measurements wall time and the ratio; the target is ≤ 0.15 s for the 300 s drive (the
-engine's share of the 1000x real-time budget of issue 8 is the rest of 0.3 s). The load
+engine's share of the 1000x real-time budget is the rest of 0.3 s). The load
 average is printed with the numbers: on a shared machine they are noisy.
 """
 

@@ -28,11 +28,11 @@ Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 10 minutes on an id
   resolved = no rival that branched at or behind the car, :func:`resolved_behind`, beside the
   same measure on the engine's ``decided`` flag, which also counts the branches ahead),
   speed of the matcher alone (records read beforehand) and of the whole ``match_records``
-  pipeline from the file, per-epoch time p50/p99; pooled lines PASS/FAIL against issue 8;
+  pipeline from the file, per-epoch time p50/p99; pooled lines PASS/FAIL against the targets;
 * the speed case 50 Hz wheel pulses + 10 Hz GNSS (the simulator's receiver re-run at 10 Hz,
   :func:`benchmarks.matcher_drives.with_gnss_rate`);
 * with ``--memory H``: peak resident memory of a fresh process matching an H-hour drive
-  (Krems) from its file (issue 8: ≤ 300 MB for 3 hours on a city-size map);
+  (Krems) from its file (target: ≤ 300 MB for 3 hours on a city-size map);
 * CAN decoding through the bench profile: µs per frame of ``ProfileDecoder.decode_all`` with
   the fast extractor (``vehicle.can_fastpath``) against cantools for every signal, same process;
 * Kubicka (GNSS only, ``../shared/data/kubicka``): length-weighted route accuracy
@@ -198,7 +198,7 @@ def bench_can_decoding(duration_s: float = 60.0, repeats: int = 5) -> dict:
 
 # --------------------------------------------------------------------------- simulated
 
-#: issue 8's targets on simulated drives and for speed
+#: the matcher's targets on simulated drives and for speed
 TARGET_ALONG_RMS_M = 0.5
 TARGET_CORRECT_ROAD = 0.99
 TARGET_EXCLUSION_M = 75.0
@@ -268,7 +268,7 @@ def run_matcher(records: list, net, profile, config: EngineConfig | None = None
 
 
 def drive_accuracy(d, outs: list, behind: list[bool], net) -> dict:
-    """Issue 8's accuracy measures of one drive's epochs against its ground truth (the same
+    """The accuracy measures of one drive's epochs against its ground truth (the same
     measures as ``matcher.evaluation.scenarios.online_run``; curves counted on the truth)."""
     truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
     t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
@@ -487,7 +487,7 @@ def bench_simulated(cache: DriveCache, n_maps: int, seeds: list[int], duration_s
         rows.append(row)
     real = pooled([r for r in rows if r["case"].map_label != TOWN])
     if real:
-        print_targets("pooled over the real OSM maps, issue 8 targets", real)
+        print_targets("pooled over the real OSM maps, against the targets", real)
     town_rows = [r for r in rows if r["case"].map_label == TOWN]
     town_pool = pooled(town_rows)
     if town_pool:
@@ -736,7 +736,7 @@ def _carriageway_drive(case: DriveCase, cache: DriveCache, edge: int) -> dict:
 
 
 def bench_gnss_10hz(cache: DriveCache, map_name: str, duration_s: float) -> dict:
-    """Issue 8's speed case: 50 Hz wheel pulses and yaw rate with 10 Hz GNSS."""
+    """The speed case: 50 Hz wheel pulses and yaw rate with 10 Hz GNSS."""
     case = DriveCase(map_name.split(".")[0], OSM / map_name, 0, duration_s, gnss_rate_hz=10.0)
     r = simulated_drive(case, cache)
     print(f"Speed, 50 Hz wheel pulses + 10 Hz DGPS ({case.label}):")
@@ -807,7 +807,7 @@ def _match_file_memory(path: str, map_path: str) -> dict:
 
 
 def bench_memory(workdir: Path, map_name: str, hours: float) -> dict:
-    """Issue 8's memory target: a long drive matched from its file in a fresh process."""
+    """The memory target: a long drive matched from its file in a fresh process."""
     fresh = _in_fresh_process
     map_path = str(OSM / map_name)
     path = str(workdir / f"{map_name.split('.')[0]}-{hours:g}h.mcap")
@@ -826,7 +826,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quick", action="store_true",
                         help="one real map, one seed, a 60 s 10 Hz drive, 5 Kubicka tracks")
     parser.add_argument("--memory", type=float, default=0.0, metavar="HOURS",
-                        help="also match a drive this long (issue 8: 3) in a fresh process and "
+                        help="also match a drive this long (target: 3) in a fresh process and "
                              "report its peak resident memory (3 h: about 3 minutes more)")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
@@ -847,7 +847,7 @@ def main(argv: list[str] | None = None) -> dict:
     kub = bench_kubicka(5 if args.quick else None) if (DATA / "kubicka").is_dir() else {}
     rss = psutil.Process().memory_info().rss / 2 ** 20
     print(f"Resident memory of this process after all runs: {rss:.0f} MB"
-          + ("" if memory else f" (issue 8's ≤ {TARGET_RSS_MB:.0f} MB is for a 3-hour drive: "
+          + ("" if memory else f" (the target ≤ {TARGET_RSS_MB:.0f} MB is for a 3-hour drive: "
              f"--memory 3)"))
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
           f"{time.perf_counter() - t0:.0f} s)")

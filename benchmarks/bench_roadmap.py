@@ -1,4 +1,4 @@
-"""Road map layer (issue 6): load + index time, candidate query cost, Kubicka candidate recall.
+"""Road map layer: load + index time, candidate query cost, Kubicka candidate recall.
 
 Run: ``.venv/bin/python benchmarks/bench_roadmap.py`` (about 30 s; ``--quick`` skips the
 Kubicka sweep). Targets: loading and indexing ``andorra.osm.pbf`` ≤ 5 s, a candidate query

@@ -1,4 +1,4 @@
-"""Speed of the simulator and of the odometry it feeds (issue 3).
+"""Speed of the simulator and of the odometry it feeds.
 
 Run: ``.venv/bin/python benchmarks/bench_simulator.py`` (about 30 s). A 300 s city drive on
 the synthetic town: time of each stage and simulated seconds per wall second; CAN encode and

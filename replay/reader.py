@@ -9,7 +9,7 @@ hand-written decoder for the handful of varint fields it has (the generated clas
 fallback for anything unusual). Non-CAN topics go through :func:`vehicle.recording.decode_message`
 so their decoding stays defined in one place.
 
-The matcher's file path (issue 8) needs even less per message: :func:`iter_column_batches`
+The matcher's file path needs even less per message: :func:`iter_column_batches`
 yields the same batches with the CAN frames as numpy columns (:mod:`vehicle.can_columns`),
 found through the chunks' message indexes where they check out against the records, and
 decoded for all frames of a chunk at once.

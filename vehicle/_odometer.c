@@ -8,7 +8,7 @@
  * so their rounding depends on that order (no cumsum); the exact increments need math.hypot,
  * which is not libm's hypot (np.hypot differs from it in the last bit now and then). In Python
  * the two loops cost ~0.5 us per wheel pulse frame, 7-8 ms of the ~0.29 s a 300 s drive takes
- * at 10 Hz GNSS (issue 8: >= 1000x real time). Here: the same IEEE double operations in the
+ * at 10 Hz GNSS (target: >= 1000x real time). Here: the same IEEE double operations in the
  * same order, nothing else: no -ffast-math, and pyproject.toml compiles it with
  * -ffp-contract=off so no product is fused into a sum (the hypot below relies on it). Plain C
  * through the buffer protocol needs neither numpy's headers nor a runtime.

@@ -427,7 +427,7 @@ class ProfileDecoder:
 
     def decode_columns(self, cols: CanColumns) -> tuple[list[DecodedColumns],
                                                        list[tuple[int, UndecodableFrame]]]:
-        """:meth:`decode_all` for many frames at once (the matcher's file path, issue 8).
+        """:meth:`decode_all` for many frames at once (the matcher's file path).
 
         Returns one :class:`DecodedColumns` per quantity and mapped message (rows in the
         columns' order) and the undecodable frames as (row, error), the same errors

@@ -319,7 +319,7 @@ class _GaussNewtonFit:
 def _refit_from(failed, grid, values, route, method: str):
     """Fall back to the online matcher's plain Gauss–Newton (:mod:`matcher.online.profilefit`).
 
-    Adapter (issue 7): :func:`matcher.algorithms.fit_profile` reports "no descent along the
+    Adapter: :func:`matcher.algorithms.fit_profile` reports "no descent along the
     Gauss–Newton step" also when it already sits at the minimum: on error-free simulated drives
     the plain Gauss–Newton converges from the same start to parameters within millimetres of
     where the library stopped. The fallback result says so in its message.

@@ -1,4 +1,4 @@
-"""The online matcher (issue 8): the engine the appliance runs while driving, and on files.
+"""The online matcher: the engine the appliance runs while driving, and on files.
 
 Data flows one way: :mod:`~matcher.online.source` (recording → records) →
 :mod:`~matcher.online.inputs` (CAN through the vehicle profile → odometry, yaw rate; fixes) →

@@ -1,5 +1,5 @@
 /*
- * The online matcher's innermost loops, compiled (issue 8's speed target: 1,000x real
+ * The online matcher's innermost loops, compiled (the speed target: 1,000x real
  * time for 50 Hz wheel pulses and 10 Hz GNSS, where Python's per-operation cost dominates).
  *
  * Why by hand: no library does either loop. numpy costs more per call than these loops do

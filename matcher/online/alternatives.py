@@ -5,7 +5,7 @@ branch at a junction shares its parent's history in O(1), so hundreds of branchi
 copying and an excluded alternative frees only its own tail), the vehicle's current arclength
 along it, and the window of match residuals that the route decision compares (§8.4.3).
 
-Adapter note: ``matcher.roadmap.candidates`` (issue 6) will own candidate growth; this module
+Adapter note: ``matcher.roadmap.candidates`` is meant to own candidate growth; this module
 keeps only what the online engine needs per epoch — extend at junctions ahead, project a point
 onto the route near the expected arclength — over the public :class:`RoadNetwork` API.
 """

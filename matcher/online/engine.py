@@ -267,7 +267,7 @@ _JUNCTION_SIGMAS = 3.0
 _JUNCTION_MIN_M = 5.0
 #: p reported when no rival is left
 _P_NO_RIVAL = 99.0
-#: high-rate GNSS (issue 8: 10 Hz): a fix less than this far (driven metres) and this long
+#: high-rate GNSS (10 Hz): a fix less than this far (driven metres) and this long
 #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
 #: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
@@ -1164,7 +1164,7 @@ class OnlineMatcher:
         return s_now, max(fit.point_error, _SIMILARITY_SIGMA_FLOOR_M)
 
     def _choose_method(self, best: Alternative) -> str:
-        """§6 / issue 8: curvature image when the yaw sensor has a bias, heading image
+        """Dissertation ch. 6: curvature image when the yaw sensor has a bias, heading image
         otherwise, coordinates while the window holds fewer than two curves or no CAN."""
         if not self._has_can or len(self._samples) < 20 or \
                 self._samples.span() < 3 * self.config.half_window_m:

@@ -202,7 +202,7 @@ class GnssGate:
         """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn, the same float
         operations in the same order (bit-identical), with the sums and the dead-reckoning
         step (chord headings, dissertation 5.3) in local variables: the engine hands the
-        gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix, as
+        gate every wheel step (15,000 in a five-minute drive), a few per fix, as
         a row range of its history (no copies)."""
         if hi <= lo:
             return

@@ -1,4 +1,4 @@
-"""The online engine's last seconds of wheel odometry, one row per step (issue 8: per-step cost).
+"""The online engine's last seconds of wheel odometry, one row per step (for the per-step cost).
 
 Two consumers read the same steps: the GNSS gate takes each step's Δs and dead-reckoning Δφ
 once the fix it precedes has come (a fix is checked against the odometry up to its *epoch*,

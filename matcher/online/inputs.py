@@ -1,4 +1,4 @@
-"""Records → measurement streams for the matcher (issue 8, item 1).
+"""Records → measurement streams for the matcher.
 
 The matcher never sees CAN bytes: raw frames are decoded through the vehicle profile and its DBC
 (cantools) into wheel-pulse odometry steps and yaw rates; GNSS fixes arrive already decoded on
@@ -6,11 +6,11 @@ The matcher never sees CAN bytes: raw frames are decoded through the vehicle pro
 linear formulas, front (steered) wheels by the exact ones, written here in curvature form so the
 straight-line limit Δs_L = Δs_R is numerically stable.
 
-Decoding and odometry are issue 3's (``vehicle.can_mapping``, ``vehicle.odometry``); this
+Decoding and odometry live in ``vehicle.can_mapping`` and ``vehicle.odometry``; this
 module only maps their results onto the few measurement types the engine consumes, and nothing
 else in ``matcher.online`` touches CAN. Live records go through :meth:`MeasurementDecoder.decode`
 one at a time; a file's batches through :meth:`MeasurementDecoder.decode_batch`, which gives the
-same stream bit for bit about ten times faster (issue 8: file to measurements in a few µs per
+same stream bit for bit about ten times faster (target: file to measurements in a few µs per
 CAN frame, see ``benchmarks/bench_inputs.py``), or, for the engine's file path, through
 :meth:`MeasurementDecoder.decode_runs`: the same stream with the odometry steps and yaw-rate
 samples between fixes as :class:`OdometryRun` columns instead of one object each.
@@ -84,7 +84,7 @@ class OdometryRun:
     """The odometry steps and yaw-rate samples between two fixes: steps ``lo:hi`` of a
     decoded batch's columns, and the run's last yaw sample (the yaw state it leaves).
 
-    The file path's unit of work for the engine (issue 8: at 10 Hz GNSS a run is five steps
+    The file path's unit of work for the engine (at 10 Hz GNSS a run is five steps
     and five yaw samples; one small object per run instead of one per measurement, and the
     batch's columns shared by its runs)."""
 
@@ -210,7 +210,7 @@ def differential_step(ds_left: float, ds_right: float, half_track_m: float,
 class MeasurementDecoder:
     """Turns records into measurements: CAN frames via the profile, fixes pass through.
 
-    CAN decoding is issue 3's :class:`vehicle.can_mapping.ProfileDecoder` (DBC through
+    CAN decoding is :class:`vehicle.can_mapping.ProfileDecoder` (DBC through
     cantools, checksum and length checks) and the wheel pulses go through its
     :class:`vehicle.odometry.DifferentialOdometer` (counter unwrapping, direction bits, the
     exact front-wheel geometry in its quantisation-safe form). Undecodable frames become
@@ -280,7 +280,7 @@ class MeasurementDecoder:
         """:meth:`decode_batch` for the engine (:meth:`OnlineMatcher.feed_run`): the fixes
         and diagnostics as there, every stretch of odometry steps and yaw-rate samples
         between them as one :class:`OdometryRun` (speed samples left out: the engine
-        ignores them). No object is built per step or sample (issue 8: 30,000 of them in a
+        ignores them). No object is built per step or sample (30,000 of them in a
         five-minute drive at 50 Hz)."""
         if not isinstance(batch, ColumnBatch):
             batch = ColumnBatch.from_records(batch)

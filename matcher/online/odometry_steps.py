@@ -1,4 +1,4 @@
-"""The file path's per-step wheel odometry for the online engine (issue 8: per-step cost).
+"""The file path's per-step wheel odometry for the online engine (for the per-step cost).
 
 ``OnlineMatcher._odometry`` is the live path, one measurement at a time; for a file the engine
 hands whole runs of steps between fixes to :func:`run`, the same float operations in the same

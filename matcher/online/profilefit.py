@@ -1,6 +1,6 @@
 """Thin adapter: the 4-parameter profile fit and cross-correlation start values (diss. §6.1).
 
-The matching library of issue 7 (``matcher.algorithms``) owns these methods; until its API is
+The matching library (``matcher.algorithms``) owns these methods; until its API is
 settled the online matcher calls them through this module only, so swapping in the library is a
 change here and nowhere else. The fit is the dissertation's (6.1):
 

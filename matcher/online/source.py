@@ -1,6 +1,6 @@
 """Where the matcher's records come from: a recording, in host-time order, with its profile.
 
-Records come through the replay engine's reader (``replay.reader.iter_timed``, issue 5, or
+Records come through the replay engine's reader (``replay.reader.iter_timed``, or
 ``iter_column_batches`` for whole batches with CAN as numpy columns):
 time-ordered, tolerant of damage, and restricted to the topics the matcher uses (raw CAN and
 decoded fixes), which skips decoding ground truth and NMEA text.
@@ -39,7 +39,7 @@ TIMEREF_TOPICS = (*MATCHER_TOPICS, "/vehicle/*/signals")
 
 class RecordingStream:
     """The records of one recording in host-time order: an iterator, and :meth:`batches`
-    for consumers that decode whole batches (the matcher's file path, issue 8).
+    for consumers that decode whole batches (the matcher's file path).
 
     Either way is read once; use one or the other (they share the report).
     """

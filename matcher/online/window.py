@@ -1,4 +1,4 @@
-"""The online engine's measured-profile window as numpy arrays (issue 8: per-epoch cost).
+"""The online engine's measured-profile window as numpy arrays (for the per-epoch cost).
 
 Every epoch slices the window (measured heading profile, Helmert similarity, turn test); a
 deque of sample objects costs an ``np.fromiter`` per column per epoch instead. The samples

@@ -1,4 +1,4 @@
-"""OpenStreetMap → RoadNetwork with osmium: XML, .osm.gz, .osm.bz2 and PBF (issue 6 item 1).
+"""OpenStreetMap → RoadNetwork with osmium: XML, .osm.gz, .osm.bz2 and PBF.
 
 One streaming pass (osmium keeps node locations and filters untagged objects in C++; Python
 sees only tagged ways and relations): drivable ``highway=*`` ways, their one-way rules, and

@@ -1,4 +1,4 @@
-"""Which road segments lie within r of a point, and in which direction (issue 6, §6.3 search area).
+"""Which road segments lie within r of a point, and in which direction (diss. §6.3 search area).
 
 A uniform grid over all edge segments, stored as one CSR array in row-major cell order, so the
 cells of one grid row that a query circle touches are one contiguous slice: a query is a couple

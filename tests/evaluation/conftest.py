@@ -1,6 +1,6 @@
 """Shared fixtures: the bundled synthetic town and a kinematic drive along one of its routes.
 
-The kinematic drive is a test stand-in for the simulator (issue 3): it moves exactly along the
+The kinematic drive is a test stand-in for the simulator: it moves exactly along the
 route polygon's smoothed profile, so every error in a test result comes from the sensor errors
 the test adds or from the matcher, and a test can assert a number.
 """

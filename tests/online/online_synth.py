@@ -1,6 +1,6 @@
 """Synthetic drives for the online matcher's tests: exact kinematics → bench CAN + GNSS fixes.
 
-Until the simulator (issue 3) lands, tests build small drives here: a path from a piecewise
+Tests build small drives here, without the simulator: a path from a piecewise
 constant curvature κ(s) (so the yaw rate is finite everywhere), the bench profile's front wheel
 pulses by the exact steered-wheel geometry, yaw rate frames and 10 Hz GNSS fixes, encoded with
 cantools through the bench DBC and written by the real RecordingWriter.

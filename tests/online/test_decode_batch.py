@@ -1,4 +1,4 @@
-"""The matcher's batch input path (issue 8) gives exactly the per-record measurement stream.
+"""The matcher's batch input path gives exactly the per-record measurement stream.
 
 A simulated drive through the synthetic town (bench profile: front-wheel pulses with 10-bit
 counters that wrap every 20 m, reversing into a parking space) is written to a real MCAP file

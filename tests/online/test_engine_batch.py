@@ -1,4 +1,4 @@
-"""``OnlineMatcher.feed_batch`` is ``feed`` one by one, to the last bit (issue 8: engine speed).
+"""``OnlineMatcher.feed_batch`` is ``feed`` one by one, to the last bit (it exists for speed).
 
 Simulated drives through the synthetic town (bench profile, cheap sensors): one through the
 tunnel (a GNSS outage: dead-reckoning epochs between fixes), one reversing into a parking

@@ -1,5 +1,5 @@
 """The file path's runs (``decode_runs`` → ``feed_run``) are the live path, to the last bit
-(issue 8: the per-CAN-sample cost of matching a file).
+(they exist for the per-CAN-sample cost of matching a file).
 
 Simulated drives through the synthetic town are written to real MCAP files: a city drive
 with the receiver at 10 Hz (every run between fixes five wheel steps and five yaw samples,

@@ -113,7 +113,7 @@ def test_same_as_textbook_gauss_newton(case):
 
 def test_the_compiled_loop_is_built():
     """``pip install -e .`` builds it; without it every fit would quietly take the numpy
-    loop, six times slower (issue 8's speed target)."""
+    loop, six times slower (the matcher's ≥ 1000× real-time target)."""
     import matcher.online.profilefit as profilefit
 
     assert profilefit.gauss_newton is not None

@@ -124,7 +124,7 @@ def test_cli_timeref_json_on_a_recording(tmp_path, capsys):
 @pytest.mark.shared
 @pytest.mark.slow
 def test_streams_from_imported_recordings(shared_data, tmp_path, capsys):
-    """The same checks on MCAP files written by the replay importers (issue 5)."""
+    """The same checks on MCAP files written by the replay importers."""
     from matcher.online.source import TIMEREF_TOPICS, iter_recording
     from matcher.online.timeref import yaw_rate_streams
     from replay.importers import import_log

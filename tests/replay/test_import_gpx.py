@@ -1,6 +1,7 @@
 """GPX import (gpxpy): times, elevation, segments and tracks become fixes as NMEA imports write
-them, and GraphHopper's map-matching regression track issue-70 (Apache-2.0 test files, map
-data © OpenStreetMap contributors, ODbL) matches to the streets GraphHopper's own test expects."""
+them, and GraphHopper's map-matching regression track (its test files issue-70.gpx/.osm.gz,
+Apache-2.0, map data © OpenStreetMap contributors, ODbL) matches to the streets GraphHopper's
+own test expects."""
 
 from __future__ import annotations
 

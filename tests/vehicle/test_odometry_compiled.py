@@ -26,7 +26,7 @@ from vehicle.town import write_town
 
 def test_the_compiled_loops_are_built():
     """Without them every front-wheel batch quietly takes the Python loops, ~0.5 µs more per
-    wheel pulse frame (issue 8's speed target: >= 1000x real time)."""
+    wheel pulse frame (the matcher's speed target: >= 1000x real time)."""
     assert odometry.window_sums is not None
     assert odometry.exact_steps is not None
 
