@@ -3,11 +3,10 @@
 Real time means: message with host time ``t`` is released at ``wall0 + (t - t0) / rate``.
 ``time.sleep`` alone overshoots (about 0.1 ms on an idle machine, more under load), so the
 scheduler sleeps until ``spin_s`` before the due time and then spins on ``perf_counter_ns``.
-The spin is kept short (0.1 ms, enough for the overshoot of an idle machine): measured on the
-shared 2-core machine at load 4-5, a 1 ms spin made the process look CPU-bound to the kernel and
-get preempted for whole time slices (p99 6-57 ms), 0.3 ms still cost p99 3.2-3.9 ms, while
-0.1 ms keeps p99 at what sleeping alone gives (about 3 ms there) with a p50 of 0.01 ms instead of
-0.12 ms (benchmarks/bench_replay.py).
+The spin is kept short (0.1 ms, enough for the overshoot of an idle machine): a longer spin makes
+the process look CPU-bound to the kernel, which on a loaded machine then preempts it for whole
+time slices, while 0.1 ms keeps p99 at what sleeping alone gives and p50 far below it (measured
+values: benchmarks/README.md, ``benchmarks/bench_replay.py``).
 
 Pausing shifts the schedule by the time spent paused, so a resumed replay continues where it
 stopped instead of rushing to catch up.
@@ -15,7 +14,7 @@ stopped instead of rushing to catch up.
 On a loaded machine any process is preempted by the CPU-hungry ones (a whole CFS time slice,
 several ms), so p99 ≤ 2 ms needs either an idle machine or ``realtime=True`` (``trasse replay
 --realtime``): the replay thread then runs with ``SCHED_FIFO`` priority 10 while it plays,
-where the system permits (p99 0.01 ms at load 4 in the benchmark); the kernel's RT throttling
+where the system permits (measured: benchmarks/README.md); the kernel's RT throttling
 still leaves other processes 5 % of each second. Off by default: it is a privilege a bench
 replay should ask for, not take.
 """

@@ -178,13 +178,11 @@ _MAX_PROFILE_FITS = 4
 _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
 #: the profile shift moves the position only when its σ is below this (m). A looser fit's
 #: shift is not a Gaussian estimate: the odometer and the map centreline differ by metres
-#: over a window of junction turns (corner cutting), and on the benchmark drives those shifts
-#: erred by 1.4–2.5 m median with tails of tens of metres, while the coordinates' σ (their
-#: residual RMS, cross-track included) overstates their along-track error (about 1 m with
-#: DGPS), so variance weighting let the worse estimate pull. 12 drives at 1 Hz, along RMS:
-#: fused always 2.62 m, never 2.38 m, below 1.5 m σ 2.35 m, below 1.0 m 2.33 m; five 10 Hz
-#: drives 2.27 → 2.16 m at 1.5 m. Not lower: where the car drives the centreline itself
-#: (tests/online/test_engine.py) the profile is sharp and 1.0 m already costs accuracy
+#: over a window of junction turns (corner cutting), while the coordinates' σ (their
+#: residual RMS, cross-track included) overstates their along-track error, so variance
+#: weighting lets the worse estimate pull. Not lower: where the car drives the centreline
+#: itself (tests/online/test_engine.py) the profile is sharp and a tighter bound costs
+#: accuracy. Measured values: benchmarks/README.md
 _PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
 _MAX_ARCLENGTH_SCALE_ERROR = 0.05
@@ -216,9 +214,8 @@ _CORNER_SIGMA_M_PER_RAD = 4.0
 _DR_DECIDED_SIGMA_M = 10.0
 _DR_LOST_FITS = 5
 #: dead reckoning only, the reported along-track σ is the filter's times this: the fits'
-#: σ are those of independent residuals, and on the twelve benchmark drives (gyro + wheels,
-#: start 15 m off) only 29–61 % of the errors of the drives that kept their road lay within
-#: it (68 % if calibrated); the filter itself keeps its own
+#: σ are those of independent residuals, so far fewer true errors lie within them than a σ
+#: promises; the filter itself keeps its own. Measured coverage: benchmarks/README.md
 _DR_SIGMA_INFLATION = 2.0
 #: the widest circle the candidates are placed afresh in when the best one is lost
 _DR_RELOCALISE_MAX_M = 150.0
@@ -244,15 +241,15 @@ _FIT_TOLERANCE_M = 0.005
 #: distance in between
 _PROFILE_REFIT_M = 10.0
 #: floor of the Helmert similarity's along-track σ (m): its point error measures the shape
-#: fit, not the slide along a window with fewer than two curves (point errors of 0.1 m came
-#: with along-track errors of 7 m on the benchmark drives)
+#: fit, not the slide along a window with fewer than two curves (a tiny point error can come
+#: with a large along-track error; measured values: benchmarks/README.md)
 _SIMILARITY_SIGMA_FLOOR_M = 1.0
 #: GNSS only: a fix this close to an alternative's route lay on it (GNSS noise on the right
 #: road); when the candidate set is re-initialised the route kept is cut back to the last
 #: such fix and :meth:`OnlineMatcher.route` bridges from there by the shortest connection,
 #: because past it the alternative may have followed a road the fixes had left (GNSS-only
 #: gates are wide, so a wrong road survives for minutes before the lost gate fires).
-#: Kubicka, 51 tracks: 2 m 98.21 %, 4 m 98.20 %, 8 m 98.13 %, 30 m 98.09 %, none 98.08 %
+#: Route accuracy barely depends on the value; measured values: benchmarks/README.md
 _GNSS_ONLY_FIT_GATE_M = 4.0
 #: accepted fixes before the dead reckoning alone may re-initialise the candidate set
 _DR_RELOCALISE_AFTER_FIXES = 10
@@ -272,8 +269,8 @@ _P_NO_RIVAL = 99.0
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
 #: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
 #: fixes this close share most of their error (DGPS: τ = 60 s, §2), so matching each adds
-#: little evidence. Five 10 Hz drives: 2 m / 0.5 s 2.36 m RMS, 10 m / 0.9 s 2.27 m, 1.4×
-#: faster; at 1 Hz nothing changes
+#: little evidence, and skipping their full epochs saves time without losing accuracy
+#: (measured values: benchmarks/README.md)
 _LIGHT_EPOCH_M = 10.0
 _LIGHT_EPOCH_NS = 900_000_000
 
@@ -1293,8 +1290,8 @@ class OnlineMatcher:
                 # a start that led the fit off the route is no start for the next one (on
                 # a straight window a collapses towards 0 with b taking the heading, and
                 # from there the shift is unconstrained). With GNSS the coordinates carry
-                # the position meanwhile, and there resetting measured worse (1 Hz DGPS,
-                # Krems: along RMS 2.82 → 3.00 m)
+                # the position meanwhile, and there resetting measured worse
+                # (benchmarks/README.md)
                 alt.fit_start = None
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
