@@ -31,8 +31,8 @@ REAL_MAPS = ("krems.osm.gz", "monaco.osm.gz", "north-bayreuth.osm.gz", "andorra.
 SPARE_MAPS = ("bautzen.osm", "berlin-siegessaeule.osm.gz")
 TOWN = "town"
 
-#: a curve: a run of |κ| above this on the ±30 m local cubic of the heading (§3, §6; the same
-#: threshold as the engine's ``_curves``)
+#: a curve: a run of |κ| above this on the ±30 m local cubic of the heading (diss. 5.1,
+#: 8.4.2; the same threshold as the engine's ``_curves``)
 CURVE_MIN_CURVATURE = 1.0 / 300.0
 CURVE_HALF_WINDOW_M = 30.0
 CURVE_STEP_M = 0.5
@@ -46,7 +46,7 @@ def truth_curves(s_m: ArrayLike, heading_rad: ArrayLike, step_m: float = CURVE_S
     """Curves of a driven path as rows (s_start, s_end) in metres of arclength.
 
     The heading (unwrapped radians) over arclength is resampled on a uniform grid and
-    differentiated with the local cubic of §3 (a Savitzky–Golay filter is exactly that on a
+    differentiated with the local cubic of diss. 5.1 (a Savitzky–Golay filter is exactly that on a
     uniform grid); a curve is a run of grid points with |κ| > ``min_curvature``. Standstill
     samples (s not increasing) are dropped first.
     """

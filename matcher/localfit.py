@@ -38,7 +38,7 @@ _MIN_RCOND = 1e-10
 
 def grid_over(x_min: float, x_max: float, step: float) -> NDArray[np.float64]:
     """Grid points k·step covering [x_min, x_max] (multiples of step, so grids from different
-    profiles with the same Δs line up and cross-correlation can work on raw arrays, §3)."""
+    profiles with the same Δs line up and cross-correlation can work on raw arrays, ch. 5)."""
     if not step > 0:
         raise ValueError(f"grid step must be positive, got {step!r}")
     first = np.ceil(x_min / step - 1e-9)

@@ -451,7 +451,7 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
         raise t.err("map", f"not found: {map_path}")
     matcher = MatcherConfig(
         enabled=enabled, map=map_path, method=t.string("method", "auto", MATCH_METHODS),
-        # the profile fit needs 3 × its ±30 m local-fit window of samples (§3)
+        # the profile fit needs 3 × its ±30 m local-fit window of samples (diss. 5.1)
         window_m=t.number("window_m", 300.0, lo=100.0, hi=5000.0),
         lane_offset_m=t.number("lane_offset_m", 1.75, lo=-10.0, hi=10.0),
         queue_size=t.integer("queue_size", 2000, lo=1),

@@ -149,7 +149,7 @@ def profile_on_grid(
     weights: ArrayLike | None = None,
     grid: ArrayLike | None = None,
 ) -> LocalCubicFit:
-    """Per-epoch values over their arclength → local cubic polynomials at every k·step (§3).
+    """Per-epoch values over their arclength → local cubic polynomials at every k·step (5.1).
 
     Use the same step as the map profiles so cross-correlation works on raw arrays (6.1.4). For
     a heading series the returned fit's ``derivatives`` are the curvature; pass curvature series

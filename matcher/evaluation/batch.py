@@ -14,7 +14,7 @@ Sensor configurations (columns of Table 8-1), built from the decoded streams of 
 - ``gyro-wheel``: arclength from the wheels, heading from the integrated yaw rate;
 - ``dgps``: arclength, heading and positions from DGPS fixes only (quality ≥ 2);
 - ``wheel-dgps`` / ``wheel-gps``: arclength from the wheels, heading and positions from the
-  (D)GPS fixes that pass the 0.5 m increment gate against the odometer (§4).
+  (D)GPS fixes that pass the 0.5 m increment gate against the odometer (diss. 8.2.3).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ __all__ = ["CONFIGS", "METHODS", "BatchResult", "Measured", "calibrate_odometer"
 CONFIGS = ("odometer", "gyro-wheel", "dgps", "wheel-dgps", "wheel-gps")
 METHODS = ("translation", "similarity", "affine", "heading", "curvature")
 PROFILE_METHODS = ("heading", "curvature")
-#: §4: reject a fix whose increment differs from the odometer's by more than this.
+#: diss. 8.2.3: reject a fix whose increment differs from the odometer's by more than this.
 GATE_M = 0.5
 COORDINATE_STEP_M = 5.0  # §6.2: equal line elements of 5 m
 XCORR_WINDOW_M = 500.0
@@ -73,12 +73,12 @@ def _wheel_series(d: DriveData) -> tuple[Array, Array, Array]:
 
 
 def _gated_fixes(d: DriveData, corrected: bool) -> tuple[NDArray[np.bool_], float]:
-    """Fix selection and the wheel scale: quality (≥ 2 DGPS, ≥ 1 GPS), then the 0.5 m gate (§4).
+    """Fix selection and the wheel scale: quality (≥ 2 DGPS, ≥ 1 GPS), then the 0.5 m gate (8.2.3).
 
     The increment between consecutive fixes must agree with the odometer distance over the same
     interval within 0.5 m. The wheel scale is first calibrated from the fix increments (median
-    ratio over moving intervals, §4: "calibrate the wheel distance scale from the accepted GPS
-    increments"), else a tyre-scale error of a few per cent would reject every fix.
+    ratio over moving intervals, as the dissertation calibrates it from the accepted GPS
+    increments, 8.2.3), else a tyre-scale error of a few per cent would reject every fix.
     Returns (accepted mask, wheel scale).
     """
     q_ok = d.fix_quality >= (2 if corrected else 1)
@@ -117,7 +117,7 @@ def measured_for(d: DriveData, config: str, curvature_offset: float = 0.0,
             if d.yaw_t_s.size < 10:
                 return None
             dt = np.diff(d.yaw_t_s, prepend=d.yaw_t_s[0])
-            # ZUPT from the wheels (§4): at standstill the gyro integrates only its bias
+            # ZUPT from the wheels (8.2.3): at standstill the gyro integrates only its bias
             speed = np.interp(d.yaw_t_s, t, np.gradient(s, t)) if t.size > 2 else 1.0
             still = np.abs(speed) <= STANDSTILL_MPS
             # the bias is the easiest gyro error to calibrate: its mean reading at standstill

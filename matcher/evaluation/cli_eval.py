@@ -225,7 +225,8 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
 
 
 def _gate_pass(drives: dict[str, Any]) -> dict[str, float | None]:
-    """Share of (D)GPS fixes passing the 0.5 m increment gate (§4: DGPS ≈ 62 %, GPS ≈ 40 %)."""
+    """Share of (D)GPS fixes passing the 0.5 m increment gate (diss. 8.2.3–8.2.4: DGPS ≈ 62 %,
+    GPS ≈ 40 %)."""
     from matcher.evaluation.batch import _gated_fixes
 
     out: dict[str, float | None] = {}

@@ -308,7 +308,7 @@ def _section_matrix(results: dict[str, Any]) -> list[str]:
     out += [m.get("description", ""), ""]
     gate = m.get("gate_pass") or {}
     if any(v is not None for v in gate.values()):
-        out += ["GNSS fixes passing the 0.5 m increment gate (§4): " + ", ".join(
+        out += ["GNSS fixes passing the 0.5 m increment gate (diss. 8.2.3): " + ", ".join(
             f"{k} {100 * v:.0f} %" for k, v in gate.items() if v is not None)
             + " (dissertation, urban: DGPS ≈ 62 %, GPS ≈ 40 %; the simulated receivers are "
             "calibrated to these rates and to 100 m 95 % for SA on, 1–3 m for DGPS).", ""]
@@ -421,7 +421,7 @@ def _section_kubicka(results: dict[str, Any]) -> list[str]:
 
 def _section_timeref(results: dict[str, Any]) -> list[str]:
     rows = results.get("timeref") or []
-    out = ["## Real data: time referencing with a known added delay (§5, 8.1)", ""]
+    out = ["## Real data: time referencing with a known added delay (diss. 8.1)", ""]
     if not rows:
         return [*out, "_Not run._", ""]
     out.append(markdown_table(

@@ -299,7 +299,7 @@ static PyObject *odometry_loop(PyObject *self, PyObject *args)
         int fresh = known && t - yaw_t < 200000000LL;
         double dphi_gyro = fresh ? rate * dt : dphi_wheel;
         if (d == 0.0) {
-            if (fresh && still >= settle_s) { /* ZUPT (§4), see _odometry */
+            if (fresh && still >= settle_s) { /* ZUPT (8.2.3), see _odometry */
                 num += dphi_gyro;
                 den += dt;
                 have_bias = den >= min_still_s;

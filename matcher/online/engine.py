@@ -7,11 +7,11 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
 2. match each alternative over the sliding window — the fix against the route near the
    expected arclength (coordinate residuals, the translation baseline) — and, for the best one,
    the measured heading or curvature profile of the last ``window_m`` metres against the
-   route's profile (4-parameter fit, §6), which fixes the along-track position once the
+   route's profile (4-parameter fit, 6.1.2), which fixes the along-track position once the
    window holds two curves (to decimetres where the car follows the digitised line; a car
    that keeps its lane and rounds corners departs from it by metres at every junction
    turn); between accepted fixes (an outage, or fixes the gate refuses) the
-   GNSS-anchored dead reckoning stands in for them (§4): routes far from it are excluded,
+   GNSS-anchored dead reckoning stands in for them (8.2.4): routes far from it are excluded,
    and when none is near it the candidate set starts afresh around it;
 3. decide (§8.4.3): relative accuracy p = (σ0(i) − σ0(min)) / σ0(min); exclude an alternative
    at p ≥ 50 % (profile methods) or 30 % (coordinate methods) once it has been driven for
@@ -29,7 +29,7 @@ history (one int per driven edge) grows.
 ``method``: ``auto`` = curvature image when the yaw sensor has a bias, heading image otherwise,
 and the coordinate match while the window holds fewer than two curves; ``heading``,
 ``curvature``, ``coordinates`` force one. The gyro bias is measured whenever the wheels stand
-still (ZUPT, §4) and then removed from the heading, so "has a bias" means "has a bias we do not
+still (ZUPT, 8.2.3) and then removed from the heading, so "has a bias" means "has a bias we do not
 know yet": until the first standstill the curvature image runs (its offset b absorbs the bias
 and a left/right wheel scale difference alike).
 Without CAN (GNSS only) the coordinate match is the method.
@@ -93,8 +93,8 @@ FIX_MODES = ("gnss", "dr")
 class EngineConfig:
     method: str = "auto"
     window_m: float = 300.0  # sliding window of measured profile and residuals
-    profile_step_m: float = 1.0  # Δs of measured and map profiles (same grid, §3)
-    half_window_m: float = 30.0  # local cubic fit window (±30 m, §3)
+    profile_step_m: float = 1.0  # Δs of measured and map profiles (same grid, ch. 5)
+    half_window_m: float = 30.0  # local cubic fit window (±30 m, 3.4)
     search_radius_m: float = 40.0  # initial candidates around the first fix
     max_alternatives: int = 30
     coordinate_exclusion_p: float = 0.3  # §8.4.3
@@ -114,13 +114,13 @@ class EngineConfig:
     gate_sigmas: float = 6.0
     lost_gate_m: float = 25.0  # best alternative's σ0 above this: re-initialise from the fix
     dr_epoch_m: float = 10.0  # epoch spacing while GNSS is out (dead-reckoning bridging)
-    min_speed_mps: float = 0.7  # curvature from gyro/speed unusable below (§2: 2.5 km/h)
+    min_speed_mps: float = 0.7  # curvature from gyro/speed unusable below (8.2.5: 2.5 km/h)
     # driven lane right of the digitised centreline on two-way roads (half a 3.5 m lane,
     # right-hand traffic; 0 for maps digitised per lane); one-way roads count as centred
     lane_offset_m: float = 1.75
     similarity: bool = True  # Helmert similarity while fewer than two curves (with CAN)
     u_turns: bool = False  # branch into U-turns at every edge end (not only dead ends)
-    gnss_clock_offset_s: float | None = None  # host − receiver UTC clock (§5); None: auto
+    gnss_clock_offset_s: float | None = None  # host − receiver UTC clock (8.1); None: auto
     gate: GateConfig = field(default_factory=GateConfig)
     # autonomous start (§6.3): (lat, lon, capture radius m) where the drive begins; the
     # candidate start positions lie every ``start_step_m`` on the roads inside the circle and
@@ -168,7 +168,7 @@ _MAX_HEADING_MISMATCH = math.radians(60.0)
 _TURN_SLACKS_M = (0.0, -5.0, 5.0, -10.0, 10.0)
 #: a shorter fix-to-fix displacement has no usable direction
 _MIN_DISPLACEMENT_M = 3.0
-#: fine uniform grid of the profiles (Savitzky–Golay local cubic, §3)
+#: fine uniform grid of the profiles (Savitzky–Golay local cubic, 5.1)
 _FINE_STEP_M = 0.5
 #: the route profile is rebuilt after the vehicle moved this far (its window reaches ahead)
 _ROUTE_CACHE_M = 25.0
@@ -196,7 +196,7 @@ _MAX_PROFILE_JUMP_M = 15.0
 _SIMILARITY_STEP_M = 5.0
 _MIN_SIMILARITY_M = 80.0
 _SIMILARITY_MARGIN_M = 40.0
-#: prior σ of the profile fit's arclength scale m: the odometer after GNSS calibration (§4) and
+#: prior σ of the profile fit's arclength scale m: the odometer after GNSS calibration (8.2.3) and
 #: before it (tyre tolerance)
 _CALIBRATED_SCALE_SIGMA = 0.006
 _UNCALIBRATED_SCALE_SIGMA = 0.02
@@ -268,9 +268,9 @@ _P_NO_RIVAL = 99.0
 #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
 #: after the last full epoch gets a light one, that epoch's result carried forward by the
 #: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
-#: fixes this close share most of their error (DGPS: τ = 60 s, §2), so matching each adds
-#: little evidence, and skipping their full epochs saves time without losing accuracy
-#: (measured values: benchmarks/README.md)
+#: fixes this close share most of their error (DGPS: τ = 60 s in vehicle/sensors/gnss.py), so
+#: matching each adds little evidence, and skipping their full epochs saves time without
+#: losing accuracy (measured values: benchmarks/README.md)
 _LIGHT_EPOCH_M = 10.0
 _LIGHT_EPOCH_NS = 900_000_000
 
@@ -420,7 +420,7 @@ class OnlineMatcher:
         gyro_fresh = self._yaw_t is not None and m.t_ns - self._yaw_t < 200_000_000
         dphi_gyro = self._yaw_rate * m.dt_s if gyro_fresh else m.dphi_rad
         if gyro_fresh and m.ds_m == 0.0 and self._still_s >= _STILL_SETTLE_S:
-            # standstill (§4: ZUPT from the wheels): whatever the gyro reads is its bias.
+            # standstill (8.2.3: ZUPT from the wheels): whatever the gyro reads is its bias.
             # (Not gyro minus wheel Δφ while moving: a 1 % left/right wheel scale difference
             # is a curvature offset of the wheels and would masquerade as a gyro bias.)
             self._bias_num += dphi_gyro
@@ -522,7 +522,7 @@ class OnlineMatcher:
         return end
 
     def fix_epoch_ns(self, fix: GnssFix) -> int:
-        """Host time at which the fix's position was true (§5 time referencing): the
+        """Host time at which the fix's position was true (8.1 time referencing): the
         receiver's UTC stamp moved onto the host clock. With a host clock disciplined to UTC
         (NTP/PPS) the offset is ``config.gnss_clock_offset_s`` (default 0, or what
         ``trasse timeref`` measured); an unsynchronised host falls back to the smallest
@@ -705,7 +705,7 @@ class OnlineMatcher:
             if disp is not None:
                 # the fix-to-fix displacement against the road direction: separates roads
                 # that are close but run differently (increments are good even when
-                # positions are not, §2)
+                # positions are not, 8.2.3)
                 ex = disp[0] - disp_len * math.cos(heading)
                 ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
@@ -776,7 +776,7 @@ class OnlineMatcher:
     def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
                                    gate_m: float) -> list[Alternative]:
         """Between accepted fixes (an outage, or fixes the gate refuses) the GNSS-anchored
-        dead reckoning stands in for them (§4: bridging): a route whose position is further
+        dead reckoning stands in for them (8.2.4: bridging): a route whose position is further
         from it than the dead reckoning can have drifted, or than the hard gate, is not
         where the car is. Without this the coordinate residuals, frozen at the last fix,
         cannot tell the branches passed during the bridge apart. When no route passes, the
@@ -1120,7 +1120,7 @@ class OnlineMatcher:
         return result
 
     def _similarity(self, alt: Alternative) -> tuple[float, float] | None:
-        """Helmert similarity (§6 coordinates, 6.2.2) of the dead-reckoned window onto the
+        """Helmert similarity (6.2.2) of the dead-reckoned window onto the
         alternative's route, slid over all offsets (``matcher.algorithms.coordinates``); the
         current dead-reckoned point, transformed, projected onto the route gives the arclength.
         Returns (route arclength, point error) or None. Used while the window holds fewer than
@@ -1138,7 +1138,7 @@ class OnlineMatcher:
         t = samples.t_s
         phi = phi - bias * (t - t[-1])
         ds = np.diff(sv)
-        mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (§3)
+        mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (5.3)
         xy = np.column_stack((np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
                               np.concatenate(([0.0], np.cumsum(ds * np.sin(mid))))))
         span = sv[-1] - sv[0]
@@ -1191,7 +1191,7 @@ class OnlineMatcher:
         xs = samples.s - self._s_meas
         phi = samples.phi_gyro
         bias = self.yaw_bias_rad_s
-        if bias is not None:  # remove the standstill-estimated bias (§4 ZUPT)
+        if bias is not None:  # remove the standstill-estimated bias (8.2.3 ZUPT)
             t = samples.t_s
             phi = phi - bias * (t - t[-1])
         step = _FINE_STEP_M
@@ -1212,7 +1212,7 @@ class OnlineMatcher:
 
     def _route_profile(self, alt: Alternative) -> LocalCubicFit | None:
         """Smoothed heading of the alternative's route around the window (local cubic fit,
-        §3), cached on the alternative and rebuilt only every few tens of metres."""
+        3.4), cached on the alternative and rebuilt only every few tens of metres."""
         cfg = self.config
         cache = alt.route_cache
         if cache is not None and alt.s - cache[0] < _ROUTE_CACHE_M:
@@ -1250,7 +1250,7 @@ class OnlineMatcher:
 
     def _profile_fit(self, alt: Alternative, method: str,
                      measured: tuple[np.ndarray, np.ndarray]) -> _ProfileResult | None:
-        """4-parameter fit of the measured profile against the alternative's route (§6)."""
+        """4-parameter fit of the measured profile against the alternative's route (6.1.2)."""
         route = self._route_profile(alt)
         if route is None:
             return None
@@ -1310,7 +1310,7 @@ class OnlineMatcher:
                               plausible, fit.converged)
 
     def _curves(self, route: LocalCubicFit, s_now: float) -> int:
-        """Curves in the window behind s_now: runs of |κ| > 1/300 m (§6: ≥ 2 needed).
+        """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).
         The running count of curve starts is made once per route profile (it is asked at
         every epoch, the profile changes every ``_ROUTE_CACHE_M``)."""
         memo = self._curve_memo

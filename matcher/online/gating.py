@@ -25,7 +25,7 @@ __all__ = ["DeadReckoning", "GateConfig", "GatedFix", "GnssGate", "tangent_headi
 
 @dataclass(frozen=True)
 class GateConfig:
-    increment_tolerance_m: float = 0.5  # §4: 0.3 m removes 10 % more fixes for no gain
+    increment_tolerance_m: float = 0.5  # 8.2.3; 0.3 m removes 10 % more fixes for no gain
     adaptive_increment: bool = True  # widen to 3σ of the receiver's increment noise
     increment_memory: int = 30  # fixes over which that noise is estimated
     max_hdop: float = 6.0
@@ -48,7 +48,7 @@ class GateConfig:
     scale_memory_m: float = 5_000.0  # exponential memory of the scale estimate
 
 
-#: heading sources (§4): a chord between fixes shorter than this is no direction (m); its
+#: heading sources (8.2.3): a chord between fixes shorter than this is no direction (m); its
 #: σ is the increment noise over its length (this noise until the noise is measured, and at
 #: least the floor, m); a course over ground below this speed is none (m/s); its σ is
 #: a floor plus the speed noise over the speed (rad, m/s)
@@ -101,7 +101,7 @@ class GatedFix:
 
 
 def tangent_heading(chord: float, alpha: float) -> float:
-    """Tangent direction at the end of an interval from its chord direction (§4, 8.2.4).
+    """Tangent direction at the end of an interval from its chord direction (8.2.3).
 
     On a circular arc that turns by α (counter-clockwise positive, from the wheels' Δφ) the
     tangent at the end point is the chord direction plus α/2 (the printed form with a minus
@@ -227,7 +227,7 @@ class GnssGate:
 
     @property
     def increment_tolerance_m(self) -> float:
-        """The increment test's bound: 0.5 m (§4) for a receiver whose increments are as good
+        """The increment test's bound: 0.5 m (8.2.3) for a receiver whose increments are as good
         as the dissertation's; a noisier one (white position noise of a metre or more) would
         lose nearly every fix at 0.5 m, so the bound widens to three robust σ of the recent
         increment differences — jumps of tens of metres are still caught."""
@@ -259,7 +259,7 @@ class GnssGate:
                 + 0.5 * self.heading_rate_sigma * elapsed * bridged)
 
     def _check_dr(self, fix: GnssFix, x: float, y: float) -> bool:
-        """Continuous plausibility check against the dead reckoning (§4, for integrity)."""
+        """Continuous plausibility check against the dead reckoning (integrity: 8.4.4.2, ch. 9)."""
         off = math.hypot(x - self._dr.x, y - self._dr.y)
         bridged = self._dr.distance
         tol = self.dead_reckoning_tolerance_m(fix.t_ns, 2.0 * self._sigma(fix))
@@ -330,7 +330,7 @@ class GnssGate:
             d_gnss = math.hypot(x - last.x, y - last.y)
             dt = (fix.t_ns - last.t_ns) * 1e-9
             if odo:
-                # increment test (§4) between consecutive fixes, against the chord of the
+                # increment test (8.2.3) between consecutive fixes, against the chord of the
                 # driven arc s·sinc(α/2) (exact on a circle)
                 d_step = math.hypot(x - prev[1], y - prev[2]) if prev is not None else 0.0
                 d_odo = abs(step.distance) * self.wheel_scale * _sinc_half(step.dphi)
@@ -354,7 +354,7 @@ class GnssGate:
                     self._agreeing += 1
                 if not standstill and self._dr_heading_known and not self._check_dr(fix, x, y):
                     # never re-anchor an uncorrected solution against a corrected past: a
-                    # DGPS correction drop-out jumps 45–70 m and stays (§2)
+                    # DGPS correction drop-out jumps 45–70 m and stays (8.4.4.2)
                     downgrade = last.fix.quality.is_corrected and not corrected
                     needed = cfg.reanchor_after_s if self._jump_seen else \
                         cfg.reanchor_after_drift_s
@@ -402,7 +402,7 @@ class GnssGate:
 
     def _heading(self, fix: GnssFix, x: float, y: float, prev: tuple[int, float, float] | None,
                  step: _Interval, standstill: bool) -> float | None:
-        """Fused tangent heading (§4): the dead-reckoned heading, the chord from the previous
+        """Fused tangent heading (8.2.3): the dead-reckoned heading, the chord from the previous
         fix plus α/2 of the wheels' or gyro's turn over that interval, and the receiver's
         course, each weighted by its variance; the last heading while standing.
 
@@ -453,7 +453,7 @@ class GnssGate:
         return self._scale_den > 50.0
 
     def _calibrate(self, d_gnss: float, d_wheel: float) -> None:
-        """Wheel distance scale from accepted GNSS increments (§4), exponential memory."""
+        """Wheel distance scale from accepted GNSS increments (8.2.3), exponential memory."""
         keep = math.exp(-d_wheel / self.config.scale_memory_m)
         self._scale_num = keep * self._scale_num + d_gnss
         self._scale_den = keep * self._scale_den + d_wheel

@@ -2,7 +2,7 @@
 
 Two consumers read the same steps: the GNSS gate takes each step's Δs and dead-reckoning Δφ
 once the fix it precedes has come (a fix is checked against the odometry up to its *epoch*,
-§5 time referencing, not up to its late arrival), and the engine interpolates the measured
+8.1 time referencing, not up to its late arrival), and the engine interpolates the measured
 arclength at a fix's epoch. Both keep a suffix of the step sequence, the gate's never longer
 than the arclength history's, so one set of plain lists with two start indices holds both:
 a step costs four list appends instead of two tuples in two deques, and the gate gets its

@@ -42,7 +42,7 @@ def run_python(t_ns: list[int], ds_m: list[float], dphi_rad: list[float], dt_s: 
         fresh = yaw_t is not None and t - yaw_t < 200_000_000
         dphi_gyro = rate * dt if fresh else dphi_rad[k]
         if d == 0.0:
-            if fresh and still >= settle_s:  # ZUPT (§4), see OnlineMatcher._odometry
+            if fresh and still >= settle_s:  # ZUPT (8.2.3), see OnlineMatcher._odometry
                 num += dphi_gyro
                 den += dt
                 bias = num / den if den >= min_still_s else None

@@ -10,7 +10,7 @@ change here and nowhere else. The fit is the dissertation's (6.1):
 linearised v_i = f2(y0)·da + db + a0·f2'(y0)·x_i·dm − a0·f2'(y0)·du − [f1(x_i) − a0·f2(y0) − b0]
 and iterated; f2 and f2' come from stored local polynomial coefficients (``LocalCubicFit``), never
 from linear interpolation. The abscissa may be arclength (matching) or time (time referencing,
-§5: the same estimator applied to yaw rate vs time).
+8.1: the same estimator applied to yaw rate vs time).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ __all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "unifo
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
                         half_window: float) -> LocalCubicFit:
-    """The local cubic fit of §3 for samples already on a uniform grid s0 + k·step.
+    """The local cubic fit of 5.1 for samples already on a uniform grid s0 + k·step.
 
     On a uniform grid the least-squares cubic over a symmetric window is a fixed convolution
     (Savitzky–Golay), so value and first three derivatives cost O(n) instead of one 4×4 solve
@@ -381,7 +381,7 @@ def correlation_shifts(
     max_shift: float | None = None,
     n_best: int = 3,
 ) -> list[tuple[float, float]]:
-    """Start values for the shift u from the normalised cross-correlation (§6).
+    """Start values for the shift u from the normalised cross-correlation (6.1.1).
 
     Both arrays are sampled on grids of the same ``step`` and start at abscissa 0. Returns up to
     ``n_best`` (shift, correlation) pairs, strongest first, where ``shift`` is u such that

@@ -3,7 +3,7 @@
 Czommer recorded each sensor on its own computer and recovered the clock relation from the data
 with the profile matcher itself, applied to *yaw rate vs time* (speed is always positive and poor
 when slow, so offset and scale separate badly). We do the same for any two yaw-rate streams of a
-recording (CAN gyro, differential odometer, GNSS course): the 4-parameter fit of §6 with time as
+recording (CAN gyro, differential odometer, GNSS course): the 4-parameter fit of 6.1.2 with time as
 the abscissa,
 
     rate_other(t_o) = a·rate_ref(m·(t_o − T0) − u + T0) + b,
@@ -56,7 +56,7 @@ class YawRateStream:
 
 @dataclass(frozen=True)
 class ClockRelation:
-    """``t_other − t0_s = scale·(t_ref − t0_s) + offset_s`` (§5), with σ from the fit."""
+    """``t_other − t0_s = scale·(t_ref − t0_s) + offset_s`` (8.1), with σ from the fit."""
 
     reference: str
     other: str
@@ -93,7 +93,7 @@ def yaw_rate_from_course(t_s: NDArray[np.float64], course_deg: NDArray[np.float6
     """Yaw rate from GNSS courses (compass degrees, clockwise) at the fix times.
 
     Differencing consecutive courses multiplies their noise by 1/Δt, so, as for the profiles
-    (§3), the rate is the derivative of a local cubic fitted to the unwrapped course over a
+    (5.1), the rate is the derivative of a local cubic fitted to the unwrapped course over a
     symmetric base (default ±1 s or three fix intervals): symmetric, so it adds no delay.
     Course is meaningless when slow; fixes below ``min_speed_mps`` are dropped.
     """
@@ -132,7 +132,7 @@ def estimate_clock(reference: YawRateStream, other: YawRateStream, *,
                    max_offset_s: float = 5.0, grid_step_s: float = 0.02,
                    estimate_scale: bool | None = None,
                    prior_offset_s: float = 0.0) -> ClockRelation:
-    """Offset and scale of ``other``'s clock against ``reference``'s (§5).
+    """Offset and scale of ``other``'s clock against ``reference``'s (8.1).
 
     ``estimate_scale`` None: estimate the scale only when the streams overlap by at least
     ``MIN_SCALE_SPAN_S`` (the dissertation found it not significantly ≠ 1 even over long runs;
@@ -285,7 +285,7 @@ def _collect_signals(records: Iterable[object], out: dict[str, list[tuple[float,
 
 def reference_clocks(streams: list[YawRateStream], max_offset_s: float = 5.0
                      ) -> list[ClockRelation]:
-    """Pairwise relations of every stream to the first (§5: pairwise references fix all
+    """Pairwise relations of every stream to the first (8.1: pairwise references fix all
     clocks). A stream on another clock base (GNSS UTC) is first aligned by its median stamp
     difference, which the fit then refines."""
     if len(streams) < 2:

@@ -237,7 +237,7 @@ class RouteHypotheses:
         new position: a GNSS course or the chord of two fixes lags in a bend and cuts corners, so
         near a junction it must fit the road before or after the turn, not the tangent at the
         projected point.
-        If every route would be dropped, the fix is treated as an outlier (GNSS jump, §2): no
+        If every route would be dropped, the fix is treated as an outlier (GNSS jump, diss. 4.5): no
         route is dropped or moved, and the empty list is returned.
         """
         limit = self.gate_m + 3.0 * float(sigma_m)
@@ -406,8 +406,8 @@ def grow_along_track(net: RoadNetwork, x: NDArray[np.float64], y: NDArray[np.flo
     """Offline §6.3: seed at the first position, then extend and gate with each later one.
 
     ``heading`` is the initial heading (None: unknown). Later headings are chords from the
-    latest of the last 10 positions at least ``heading_base_m`` back (§3: heading from positions
-    far enough apart; a 1 s chord at walking pace is GNSS noise), None when there is none.
+    latest of the last 10 positions at least ``heading_base_m`` back (diss. 8.2.1: heading from
+    positions far enough apart; a 1 s chord at walking pace is GNSS noise), None when there is none.
     While no route exists (the drive starts off the road network), each new position tries to
     seed again.
     """

@@ -46,7 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     profile = verbs.add_parser(
         "profile", help="heading and curvature profile of a route of edges as CSV",
         description=("Write arclength, smoothed heading and curvature (local cubic fits in\n"
-                     "±HALF_WINDOW, Czommer 2000 §3) of consecutive edges as CSV. Edge ids are\n"
+                     "±HALF_WINDOW, Czommer 2000 §3.4) of consecutive edges as CSV. Edge ids are\n"
                      "those of `trasse map info`'s network (Kubicka: arc line numbers)."),
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=(
             "examples:\n"

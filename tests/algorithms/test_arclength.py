@@ -1,4 +1,4 @@
-"""Profile preparation (§3, 5.1, 5.2): per-epoch observations and the arclength grid."""
+"""Profile preparation (diss. 5.1, 5.2): per-epoch observations and the arclength grid."""
 
 from __future__ import annotations
 

@@ -66,7 +66,7 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
     the CAN rate."""
     rng = np.random.default_rng(seed)
     # GNSS error: slowly varying (AR(1), τ = 30 s) as real receivers show, plus small white
-    # noise; increments between fixes stay good (§2), positions wander by ``gnss_sigma``
+    # noise; increments between fixes stay good (diss. 8.2.3), positions wander by ``gnss_sigma``
     profile = load_profile()
     db = profile.dbc
     geo = profile.geometry

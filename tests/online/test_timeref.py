@@ -74,7 +74,7 @@ def test_comma2k19_gnss_course_closes_the_triangle(shared_data):
     b = estimate_clock(toyota, gnss)
     c = estimate_clock(imu, gnss.delayed(0.4))
     assert a.converged and b.converged and c.converged
-    # imu→gnss = imu→toyota + toyota→gnss (three pairwise references fix all clocks, §5)
+    # imu→gnss = imu→toyota + toyota→gnss (three pairwise references fix all clocks, diss. 8.1)
     sigma = math.sqrt(a.offset_sigma_s ** 2 + b.offset_sigma_s ** 2 + c.offset_sigma_s ** 2)
     assert c.offset_s - 0.4 == pytest.approx(a.offset_s + b.offset_s, abs=3 * sigma)
     assert abs(c.offset_s - 0.4) < 0.2  # u-blox output latency is well below 0.2 s

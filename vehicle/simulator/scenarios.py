@@ -33,7 +33,7 @@ class Scenario:
     gnss: str | None = "dgps"  # preset of vehicle.sensors.gnss, None: no NMEA
     route: str | None = None  # a feature of the synthetic town, None: a random route
     driver: DriverParams = field(default_factory=DriverParams)
-    host_minus_utc_s: float = 0.0  # the logging host's clock against GNSS time (§5: timeref)
+    host_minus_utc_s: float = 0.0  # the logging host's clock against GNSS time (diss. 8.1: timeref)
     host_drift_ppm: float = 0.0
 
     @property
