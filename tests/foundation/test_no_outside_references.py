@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-PACKAGES = ("vehicle", "logger", "replay", "matcher", "fleet", "trasse", "dbc", "tools", "tests")
+PACKAGES = ("vehicle", "logger", "replay", "matcher", "fleet", "trasse", "dbc", "tools", "tests", "benchmarks")
 
 _WORD = "iss" + "ue"
 #: the seed's English notes, which live beside the repo, not in it
