@@ -24,7 +24,6 @@ import socket
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +31,8 @@ import can
 import msgpack
 
 from logger.source_thread import SourceThread
+from vehicle.can_spec import CanSpec
 from vehicle.clock import HostClock
-from vehicle.errors import TrasseError
 from vehicle.layout import (
     CAN_BRS,
     CAN_ERROR_FRAME,
@@ -44,11 +43,6 @@ from vehicle.layout import (
 )
 from vehicle.records import CanFrame
 
-#: socket receive buffer asked for (bytes): absorbs scheduling hiccups of the writer at
-#: tens of thousands of frames per second; the kernel caps it at net.core.rmem_max unless
-#: the process may force it (CAP_NET_ADMIN).
-DEFAULT_RCVBUF = 8 * 1024 * 1024
-_OWN_KEYS = ("name", "rcvbuf")
 _SO_TIMESTAMPNS = 35  # linux/socket.h; what python-can's udp_multicast socket asks for
 
 # SocketCAN error classes (linux/can/error.h), in the error frame's CAN id
@@ -99,55 +93,6 @@ class CanBatch:
                          bool(flags & CAN_BRS), bool(flags & CAN_ESI),
                          bool(flags & CAN_ERROR_FRAME), bool(flags & CAN_REMOTE), src or None)
                 for t, arb, data, flags, dlc, src in self.rows]
-
-
-def _value(text: str) -> Any:
-    low = text.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    for convert in (lambda s: int(s, 0), float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    return text
-
-
-@dataclass(frozen=True)
-class CanSpec:
-    """``INTERFACE:CHANNEL[,key=value…]``; ``name=`` names the bus, other keys go to can.Bus."""
-
-    text: str
-    interface: str
-    channel: str
-    name: str
-    rcvbuf: int = DEFAULT_RCVBUF
-    kwargs: dict[str, Any] = field(default_factory=dict)
-
-
-def parse_can_spec(text: str) -> CanSpec:
-    """Parse a ``--can`` argument; errors say what is wrong with which argument."""
-    head, _, options = text.partition(",")
-    interface, sep, channel = head.partition(":")
-    if not sep or not interface or not channel:
-        raise TrasseError(f"--can {text!r}: expected INTERFACE:CHANNEL[,key=value...], e.g. "
-                          f"socketcan:can0 or udp_multicast:239.74.163.2")
-    if interface not in can.VALID_INTERFACES:
-        raise TrasseError(f"--can {text!r}: unknown python-can interface {interface!r} "
-                          f"(known: {', '.join(sorted(can.VALID_INTERFACES))})")
-    kwargs: dict[str, Any] = {}
-    for item in filter(None, options.split(",")):
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            raise TrasseError(f"--can {text!r}: option {item!r} is not key=value")
-        kwargs[key.strip()] = _value(value.strip())
-    name = str(kwargs.pop("name", channel))
-    rcvbuf = kwargs.pop("rcvbuf", DEFAULT_RCVBUF)
-    if not isinstance(rcvbuf, int) or rcvbuf < 0:
-        raise TrasseError(f"--can {text!r}: rcvbuf must be a byte count, not {rcvbuf!r}")
-    return CanSpec(text, interface, channel, name, rcvbuf, kwargs)
 
 
 # --------------------------------------------------------------------------- drop counters

@@ -26,11 +26,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from logger.can_source import CanBatch, CanSource, parse_can_spec
+from logger.can_source import CanBatch, CanSource
 from logger.output import RecordingOutput
 from logger.serial_source import SerialSource, parse_nmea_spec
 from vehicle import layout
 from vehicle.can_signals import SignalDecoder
+from vehicle.can_spec import parse_can_spec
 from vehicle.clock import HostClock
 from vehicle.errors import RecordingError, TrasseError
 from vehicle.netns import refuse_multicast_off_loopback

@@ -38,6 +38,7 @@ import can
 
 from vehicle import layout
 from vehicle.can_message import frame_to_message
+from vehicle.can_spec import parse_can_spec
 from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
@@ -333,16 +334,9 @@ class StdoutSink:
 
 
 def _can_sink(rest: str) -> Sink:
-    from logger.can_source import parse_can_spec  # the logger's --can syntax, one parser
-
-    interface, sep, channel = rest.partition(",")[0].partition(":")
-    if not sep or not interface or not channel:
-        raise TrasseError(f"CAN sink must be can:INTERFACE:CHANNEL[,key=value...], got "
-                          f"can:{rest}")
-    spec = parse_can_spec(rest)
-    only_bus = spec.name if any(o.strip().startswith("name=")
-                                for o in rest.split(",")[1:]) else None
-    return CanBusSink.open(spec.interface, spec.channel, only_bus, **spec.kwargs)
+    spec = parse_can_spec(rest, option="--to", scheme="can:")  # the logger's --can syntax
+    return CanBusSink.open(spec.interface, spec.channel, spec.name if spec.named else None,
+                           **spec.kwargs)
 
 
 def _serial_sink(rest: str) -> Sink:

@@ -106,18 +106,19 @@ def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> 
     import can
 
     from matcher.roadmap import load_map
+    from vehicle.can_spec import parse_can_spec
     from vehicle.profile import load_profile
-    from vehicle.simulator.live import PtyPort, parse_can_spec, run_live
+    from vehicle.simulator.live import PtyPort, run_live
     from vehicle.simulator.simulate import simulate
 
     profile = load_profile()
     sim = simulate(load_map(town), args.scenario, seed=args.seed, duration_s=args.duration,
                    profile=profile, start_ns=time.time_ns())
-    interface, channel = parse_can_spec(args.can)
+    spec = parse_can_spec(args.can)
     port = PtyPort()
     try:
-        bus = can.Bus(interface=interface, channel=channel)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        bus = can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
         port.close()
         raise TrasseError(f"--can {args.can}: cannot open the bench bus: {exc} (run through "
                           "./dev demo, which provides a private network namespace)") from None

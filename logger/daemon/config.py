@@ -292,9 +292,9 @@ def _umask(table: Table, key: str, default: int) -> int:
 
 def _spec_errors(key: str, specs: tuple[str, ...], table: Table) -> None:
     """Check specs with the recorder's own parsers, so both accept exactly the same syntax."""
-    from logger.can_source import parse_can_spec
     from logger.serial_source import parse_nmea_spec
     from vehicle import layout
+    from vehicle.can_spec import parse_can_spec
 
     parse = parse_can_spec if key == "can" else parse_nmea_spec
     topics: dict[str, int] = {}

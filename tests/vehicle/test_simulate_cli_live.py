@@ -11,10 +11,9 @@ import serial
 
 from matcher.roadmap import load_map
 from trasse.cli import main
-from vehicle.errors import TrasseError
 from vehicle.recording import read_metadata, read_records
 from vehicle.records import CanFrame, NmeaSentence, TruthPose
-from vehicle.simulator.live import PtyPort, parse_can_spec, run_live
+from vehicle.simulator.live import PtyPort, run_live
 from vehicle.simulator.simulate import simulate
 from vehicle.town import write_town
 
@@ -78,12 +77,6 @@ def test_live_bench_on_a_virtual_bus_and_a_pty(short_sim):
 @pytest.mark.netns
 def test_live_bench_on_udp_multicast(short_sim, private_netns):
     _live_roundtrip(short_sim, "udp_multicast", "239.74.163.21")
-
-
-def test_can_spec_errors_are_clear():
-    assert parse_can_spec("udp_multicast:239.74.163.2") == ("udp_multicast", "239.74.163.2")
-    with pytest.raises(TrasseError, match="INTERFACE:CHANNEL"):
-        parse_can_spec("vcan0")
 
 
 def test_cli_writes_town_and_a_deterministic_recording(tmp_path, capsys):

@@ -3,5 +3,5 @@
 Entry points: :func:`vehicle.simulator.simulate.simulate` (a :class:`Simulation` in memory),
 :func:`vehicle.simulator.simulate.write_mcap` (a trasse recording with ground truth), the
 presets of :mod:`vehicle.simulator.scenarios`, and the live bench of
-:mod:`vehicle.simulator.live`; ``trasse simulate`` (:mod:`vehicle.cli_simulate`) wraps them.
+:mod:`vehicle.simulator.live`; ``trasse simulate`` (:mod:`trasse.cli_simulate`) wraps them.
 """

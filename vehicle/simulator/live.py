@@ -22,15 +22,6 @@ from vehicle.pty_port import RawPty
 from vehicle.records import CanFrame, NmeaSentence
 
 
-def parse_can_spec(spec: str) -> tuple[str, str]:
-    """``interface:channel`` (e.g. ``udp_multicast:239.74.163.2``, ``virtual:bench``)."""
-    interface, sep, channel = spec.partition(":")
-    if not sep or not interface or not channel:
-        raise TrasseError(f"--can {spec!r}: expected INTERFACE:CHANNEL, e.g. "
-                          "udp_multicast:239.74.163.2 or virtual:bench")
-    return interface, channel
-
-
 class PtyPort:
     """A pseudo-terminal whose slave end a logger opens as its GNSS serial port.
 
