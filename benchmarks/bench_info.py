@@ -6,7 +6,7 @@ is written once; then, in this process, the best of 30 runs each of
 
 * the baseline: ``mcap.reader.make_reader(f).get_summary()`` on a freshly opened file (what
   any MCAP tool has to do at least to say what a file holds);
-* :func:`vehicle.cli_info.summarise`: the same summary, its CRC and every chunk index checked
+* :func:`replay.cli_info.summarise`: the same summary, its CRC and every chunk index checked
   against its chunk record, the trasse metadata read, the per-topic table built.
 
 and the ratio of the two; ``--scan`` (every chunk decompressed and counted) for scale.
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from vehicle.cli_info import summarise
+from replay.cli_info import summarise
 from vehicle.recording import RecordingMetadata, RecordingWriter
 from vehicle.records import CanFrame
 

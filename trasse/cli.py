@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("trasse.demo", "run the whole pipeline once on bundled data: simulate, live bench, record, match, report"),
     "record": ("logger.cli_record", "record CAN buses and NMEA serial ports into MCAP"),
     "recover": ("logger.cli_recover", "salvage every complete chunk of a damaged MCAP recording"),
-    "info": ("vehicle.cli_info", "summarise an MCAP recording: channels, counts, time span, metadata"),
+    "info": ("replay.cli_info", "summarise an MCAP recording: channels, counts, time span, metadata"),
     "profile": ("vehicle.cli_profile", "validate a vehicle profile (TOML) and show its CAN mapping"),
     "eval": ("matcher.evaluation.cli_eval", "measure matching accuracy against ground truth and peers; write a report"),
     "replay": ("replay.cli_replay", "play recordings in time order, in real time or faster, into a sink"),
@@ -36,7 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "daemon": ("logger.daemon.cli_daemon", "run the logger (and optionally the matcher) unattended as a service"),
     "status": ("logger.daemon.cli_status", "ask the running daemon what it is doing"),
     "map": ("matcher.roadmap.cli", "inspect road maps: info, route profiles"),
-    "simulate": ("vehicle.cli_simulate", "simulate a drive on a road map with realistic sensor errors and ground truth"),
+    "simulate": ("trasse.cli_simulate", "simulate a drive on a road map with realistic sensor errors and ground truth"),
 }
 
 

@@ -19,11 +19,7 @@ LAYERS = {"vehicle": 0, "logger": 1, "replay": 1, "matcher": 2,
 SIDEWAYS = {frozenset({"logger", "replay"})}
 
 #: upward or sideways imports that exist today (importer -> imported), to be removed
-KNOWN = {
-    ("replay.sinks", "logger.can_source"),  # to be removed: CAN spec parsing needs one home below
-    ("vehicle.cli_info", "replay.reader"),  # to be removed: `trasse info` belongs above replay
-    ("vehicle.cli_simulate", "matcher.roadmap"),  # to be removed: the simulator's map loading
-}
+KNOWN: set[tuple[str, str]] = set()
 
 
 def _layer(module: str) -> tuple[str, int] | None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from mcap.reader import make_reader
 
 from logger.recover import recover
+from replay.cli_info import summarise
 from replay.reader import ReplayReport, iter_column_batches, iter_messages
-from vehicle.cli_info import summarise
 
 
 def test_info_from_the_summary_agrees_with_a_full_scan(hostile):

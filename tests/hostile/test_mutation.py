@@ -22,9 +22,9 @@ from hypothesis import strategies as st
 from logger.recover import recover
 from matcher.online.inputs import MeasurementDecoder
 from matcher.online.source import iter_recording
+from replay.cli_info import summarise
 from replay.reader import ReplayReport, decode_can_payload, iter_column_batches, iter_messages
 from vehicle import layout
-from vehicle.cli_info import summarise
 from vehicle.errors import TrasseError
 from vehicle.profile import load_profile
 from vehicle.recording import decode_fix_message

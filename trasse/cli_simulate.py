@@ -149,17 +149,18 @@ def run(args: argparse.Namespace) -> int:
 def _run_live(args: argparse.Namespace, sim) -> int:
     import can
 
+    from vehicle.can_spec import parse_can_spec
     from vehicle.netns import refuse_multicast_off_loopback
-    from vehicle.simulator.live import PtyPort, SerialPort, parse_can_spec, run_live
+    from vehicle.simulator.live import PtyPort, SerialPort, run_live
 
     bus = port = None
     try:
         if args.can:
-            interface, channel = parse_can_spec(args.can)
-            refuse_multicast_off_loopback(interface, f"--can {args.can}")
+            spec = parse_can_spec(args.can)
+            refuse_multicast_off_loopback(spec.interface, f"--can {args.can}")
             try:
-                bus = can.Bus(interface=interface, channel=channel)
-            except (can.CanError, OSError, ValueError, ImportError) as exc:
+                bus = can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
+            except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
                 raise TrasseError(f"--can {args.can}: cannot open bus: {exc}") from None
         if args.nmea_pty:
             port = PtyPort()
