@@ -6,7 +6,7 @@ Run: ``./dev bench logger`` or, inside a private network namespace,
 Environment variables ``TRASSE_BENCH_LOGGER_DURATION`` / ``…_RATE`` / ``…_MEMORY_DURATION``
 set the same when the benchmark runner calls ``main()``.
 
-Same traffic, same run: a sender process (:mod:`logger.bench_traffic`) puts numbered frames
+Same traffic, same run: a sender process (:mod:`tools.bench_traffic`) puts numbered frames
 on a udp_multicast bus (IPv4 239.x, private namespace only) at ``rate`` per second and this
 process writes 10 Hz NMEA (GGA+RMC, DGPS) into a pseudo-terminal. Two receivers run at once:
 
@@ -128,7 +128,7 @@ def stop(rec: Receiver) -> None:
 def mcap_sequences(path: Path) -> tuple[list[int], int, int]:
     """Sequence numbers of the CAN frames, NMEA sentences, and the drops trasse counted
     (its ``dropped`` diagnostics: every lost frame should be one of them)."""
-    from logger.bench_traffic import frame_sequence
+    from tools.bench_traffic import frame_sequence
     from vehicle.recording import read_records
     from vehicle.records import CanFrame, Diagnostic, NmeaSentence
 
@@ -146,7 +146,7 @@ def mcap_sequences(path: Path) -> tuple[list[int], int, int]:
 def blf_sequences(path: Path) -> list[int]:
     import can
 
-    from logger.bench_traffic import frame_sequence
+    from tools.bench_traffic import frame_sequence
 
     with can.BLFReader(str(path)) as reader:
         return [frame_sequence(bytes(m.data)) for m in reader if len(m.data) == 8]
@@ -168,7 +168,7 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
 
     ``trasse_rcvbuf``: the socket buffer trasse asks for (0: the kernel's default, as
     can.logger gets; None: trasse's own default)."""
-    from logger.bench_traffic import nmea_epoch
+    from tools.bench_traffic import nmea_epoch
 
     for name in ("trasse.mcap", "can_logger.blf"):
         (workdir / name).unlink(missing_ok=True)
@@ -203,7 +203,7 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
         nmea_thread = threading.Thread(target=write_nmea, daemon=True)
         nmea_thread.start()
         sender = subprocess.Popen(
-            [*NICE, PY, "-m", "logger.bench_traffic", "--can", f"udp_multicast:{GROUP},port={PORT}",
+            [*NICE, PY, "-m", "tools.bench_traffic", "--can", f"udp_multicast:{GROUP},port={PORT}",
              "--rate", str(rate), "--duration", str(duration)],
             cwd=REPO, stdout=subprocess.PIPE, text=True)
         t0 = time.monotonic()

@@ -16,10 +16,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-DEV_ONLY = ("tools/", "benchmarks/", "tests/", "gpsd_compare")
-# Still shipped, to be removed: logger/bench_traffic.py leaves for tools/ once the tests and the
-# benchmark that import it from logger/ are free to change.
-NOT_YET = ("bench_traffic",)
+DEV_ONLY = ("tools/", "benchmarks/", "tests/", "gpsd_compare", "bench_traffic")
 
 
 @pytest.mark.slow
@@ -45,4 +42,3 @@ def test_wheel_ships_data_and_no_dev_code(tmp_path: Path) -> None:
         "trasse", "vehicle", "logger", "replay", "matcher", "dbc", "fleet"}
     dev = [n for n in names if any(d in n for d in DEV_ONLY)]
     assert dev == []
-    assert [n for n in names if any(d in n for d in NOT_YET)] == ["logger/bench_traffic.py"]

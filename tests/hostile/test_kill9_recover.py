@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from logger.bench_traffic import frame_sequence
 from logger.recover import recover
+from tools.bench_traffic import frame_sequence
 from vehicle.recording import read_records
 from vehicle.records import CanFrame
 
@@ -52,7 +52,7 @@ def test_kill_9_recover_reports_a_loss_of_at_most_half_a_second(private_netns, t
     reader.start()
     try:
         _wait_recording(rec, lines)
-        sender = subprocess.Popen([PY, "-m", "logger.bench_traffic", "--can", group, "--rate",
+        sender = subprocess.Popen([PY, "-m", "tools.bench_traffic", "--can", group, "--rate",
                                    str(RATE), "--duration", "6"], cwd=REPO,
                                   stdout=subprocess.PIPE, text=True)
         time.sleep(3.5)

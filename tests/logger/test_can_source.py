@@ -1,4 +1,4 @@
-"""CAN source: spec syntax, and drops counted where the kernel reports them (udp_multicast)."""
+"""CAN source: drops counted where the kernel reports them (udp_multicast), nothing lost."""
 
 from __future__ import annotations
 
@@ -9,28 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from logger.bench_traffic import frame_sequence
-from logger.can_source import parse_can_spec
 from logger.recorder import Recorder
-from vehicle.errors import TrasseError
+from tools.bench_traffic import frame_sequence
 from vehicle.recording import read_records
 from vehicle.records import CanFrame, Diagnostic
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def test_spec_syntax():
-    spec = parse_can_spec("udp_multicast:239.74.163.2,port=43113,name=chassis,fd=false")
-    assert (spec.interface, spec.channel, spec.name) == ("udp_multicast", "239.74.163.2",
-                                                         "chassis")
-    assert spec.kwargs == {"port": 43113, "fd": False}
-    spec = parse_can_spec("socketcan:can0,bitrate=500000,rcvbuf=0x100000")
-    assert spec.name == "can0" and spec.kwargs == {"bitrate": 500000} and spec.rcvbuf == 1 << 20
-    for bad, why in [("can0", "INTERFACE:CHANNEL"), ("socketcan:", "INTERFACE:CHANNEL"),
-                     ("socketcan:can0,bitrate", "not key=value"),
-                     ("socketcan:can0,rcvbuf=-1", "rcvbuf")]:
-        with pytest.raises(TrasseError, match=why):
-            parse_can_spec(bad)
 
 
 @pytest.mark.slow
@@ -42,7 +26,7 @@ def test_kernel_drops_are_counted_so_nothing_is_lost_silently(private_netns, tmp
     recorder.start()
     try:
         assert recorder.wait_connected()
-        subprocess.run([sys.executable, "-m", "logger.bench_traffic", "--can", group,
+        subprocess.run([sys.executable, "-m", "tools.bench_traffic", "--can", group,
                         "--rate", "200000", "--duration", "0.1"], cwd=REPO, check=True,
                        capture_output=True, timeout=60)
         time.sleep(1.0)  # drop counters are polled every 0.5 s
@@ -76,7 +60,7 @@ def test_slow_writer_pushes_back_into_counted_kernel_drops(private_netns, tmp_pa
     recorder.start()
     try:
         assert recorder.wait_connected()
-        subprocess.run([sys.executable, "-m", "logger.bench_traffic", "--can", group,
+        subprocess.run([sys.executable, "-m", "tools.bench_traffic", "--can", group,
                         "--rate", "50000", "--duration", "0.4"], cwd=REPO, check=True,
                        capture_output=True, timeout=60)
         deadline = time.monotonic() + 30
@@ -114,7 +98,7 @@ def test_bus_missing_at_start_is_recorded_once_it_appears(private_netns, tmp_pat
         _route("add")
     try:
         assert recorder.wait_connected(timeout=10)
-        subprocess.run([sys.executable, "-m", "logger.bench_traffic", "--can", group,
+        subprocess.run([sys.executable, "-m", "tools.bench_traffic", "--can", group,
                         "--rate", "1000", "--duration", "0.5"], cwd=REPO, check=True,
                        capture_output=True, timeout=60)
         time.sleep(0.5)

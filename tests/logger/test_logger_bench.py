@@ -20,8 +20,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from logger.bench_traffic import expected_frame, frame_sequence, nmea_epoch
 from logger.recover import recover
+from tools.bench_traffic import expected_frame, frame_sequence, nmea_epoch
 from vehicle.recording import read_records
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
 
@@ -64,7 +64,7 @@ class _Recording:
 
 
 def _send(args: list[str], pass_fds: tuple[int, ...] = ()) -> dict:
-    done = subprocess.run([PY, "-m", "logger.bench_traffic", *args], cwd=REPO,
+    done = subprocess.run([PY, "-m", "tools.bench_traffic", *args], cwd=REPO,
                           pass_fds=pass_fds, capture_output=True, text=True, timeout=120,
                           check=True)
     return json.loads(done.stdout)
@@ -149,7 +149,7 @@ def test_kill_9_loses_at_most_the_last_second_and_recover_salvages_the_rest(priv
     group = "udp_multicast:239.74.163.22,port=43122"
     rec = _Recording(["--can", f"{group},name=bench", "-o", str(out)])
     rec.wait_ready()
-    sender = subprocess.Popen([PY, "-m", "logger.bench_traffic", "--can", group, "--rate",
+    sender = subprocess.Popen([PY, "-m", "tools.bench_traffic", "--can", group, "--rate",
                                "3000", "--duration", "6"], cwd=REPO, stdout=subprocess.PIPE)
     time.sleep(3.0)
     killed_at_ns = time.time_ns()

@@ -10,8 +10,8 @@ import time
 import can
 import pytest
 
-from logger.bench_traffic import expected_frame, nmea_epoch
 from logger.status import format_status, parse_duration, parse_size
+from tools.bench_traffic import expected_frame, nmea_epoch
 from trasse.cli import main
 from vehicle import layout
 from vehicle.recording import iter_raw

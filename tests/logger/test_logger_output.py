@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from logger.bench_traffic import nmea_epoch
 from logger.recover import recover
+from tools.bench_traffic import nmea_epoch
 from vehicle.errors import RecordingError
 from vehicle.recording import RecordingWriter, read_records
 from vehicle.records import CanFrame, NmeaSentence

@@ -10,9 +10,9 @@ import can
 import pytest
 from mcap.reader import make_reader
 
-from logger.bench_traffic import expected_frame, frame_sequence
 from logger.output import file_name
 from logger.recorder import Recorder
+from tools.bench_traffic import expected_frame, frame_sequence
 from vehicle.errors import RecordingError, TrasseError
 from vehicle.profile import load_profile
 from vehicle.recording import read_metadata, read_records

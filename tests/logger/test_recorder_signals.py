@@ -14,8 +14,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from logger.bench_traffic import expected_frame, frame_sequence
 from logger.recorder import Recorder
+from tools.bench_traffic import expected_frame, frame_sequence
 from vehicle.profile import load_profile
 
 REPO = Path(__file__).resolve().parents[2]
@@ -30,7 +30,7 @@ def test_udp_multicast_recording_has_exact_signals(private_netns, tmp_path):
     recorder.start()
     try:
         assert recorder.wait_connected()
-        subprocess.run([sys.executable, "-m", "logger.bench_traffic", "--can", group,
+        subprocess.run([sys.executable, "-m", "tools.bench_traffic", "--can", group,
                         "--rate", "5000", "--duration", "1.2"], cwd=REPO, check=True,
                        capture_output=True, timeout=60)
         deadline = time.monotonic() + 20

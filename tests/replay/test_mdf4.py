@@ -134,7 +134,7 @@ def test_commands_start_without_asammdf():
     import subprocess
     import sys
 
-    for first in ("trasse.cli", "logger.bench_traffic", "replay.sinks", "matcher.online.inputs"):
+    for first in ("trasse.cli", "logger.can_source", "replay.sinks", "matcher.online.inputs"):
         code = (f"import sys, {first}, can; "
                 "print(sys.modules.get('asammdf') is not None, 'pandas' in sys.modules); "
                 "from vehicle.mdf_support import mf4; print(mf4().asammdf is not None)")

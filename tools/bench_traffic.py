@@ -1,11 +1,12 @@
 """Bench traffic with a checkable answer: numbered CAN frames and NMEA epochs at given rates.
 
-Used by the logger's end-to-end tests and its benchmark, and useful on a real bench to prove
-that a logger set-up loses nothing: every CAN frame carries its sequence number (bytes 0..3,
-little endian) and every NMEA epoch is a deterministic function of its index, so the
-recording can be checked frame by frame (:func:`expected_frame`, :func:`nmea_epoch`).
+Used by the logger's end-to-end tests and its benchmark (a developer tool, not in the wheel),
+and useful from a source checkout on a real bench to prove that a logger set-up loses
+nothing: every CAN frame carries its sequence number (bytes 0..3, little endian) and every
+NMEA epoch is a deterministic function of its index, so the recording can be checked frame
+by frame (:func:`expected_frame`, :func:`nmea_epoch`).
 
-Run as ``python -m logger.bench_traffic --can udp_multicast:239.74.163.9 --rate 20000
+Run as ``python -m tools.bench_traffic --can udp_multicast:239.74.163.9 --rate 20000
 --duration 60 [--nmea-fd FD | --nmea-port PATH] [--nmea-hz 10]``; prints a JSON summary.
 """
 
@@ -21,7 +22,7 @@ import time
 
 import can
 
-from logger.can_source import parse_can_spec
+from vehicle.can_spec import parse_can_spec
 from vehicle.nmea_out import lat_field, lon_field, sentence
 
 #: ids cycle through the bench DBC's messages and some unmapped ones
