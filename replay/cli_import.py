@@ -45,7 +45,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(e.g. 2011-06-07T10:00:00Z), else they start at the Unix epoch")
     parser.add_argument("--dbc", type=Path,
                         help="comma2k19: DBC whose message lengths restore the DLCs "
-                             "(default ../shared/data/dbc/_toyota_2017.dbc when present)")
+                             "(opendbc's _toyota_2017.dbc; a source checkout defaults to "
+                             "../shared/data/dbc/_toyota_2017.dbc)")
     parser.add_argument("--profile", type=Path, metavar="TOML",
                         help="CAN logs: decode every frame through this vehicle profile's DBC "
                              "into /can/<bus>/signals, as recording with it does, and store "

@@ -1,5 +1,6 @@
 """The Kubicka et al. (2015) map-matching benchmark: real 1 Hz GPS tracks with their own road
-network and a hand-corrected true route (``../shared/data/kubicka``, README there).
+network and a hand-corrected true route (a folder of tracks; every function takes it as
+``root``: ``trasse eval --data DIR`` reads ``DIR/kubicka``).
 
 Files per track ``N`` (tab separated, longitude first): ``N.track`` lon lat t, ``N.nodes`` lon
 lat (id = line number), ``N.arcs`` from to (directed; id = line number), ``N.route`` true arc ids
@@ -24,7 +25,6 @@ from vehicle.errors import TrasseError
 __all__ = [
     "KubickaTrack",
     "TrackResult",
-    "default_root",
     "list_tracks",
     "load_track",
     "run_kubicka",
@@ -32,14 +32,10 @@ __all__ = [
 ]
 
 
-def default_root() -> Path:
-    """``../shared/data/kubicka`` beside the repository (may not exist)."""
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "kubicka"
-
-
-def list_tracks(root: Path | None = None) -> list[str]:
-    """Names of the complete tracks under ``root`` (folders with all four files), sorted."""
-    root = default_root() if root is None else Path(root)
+def list_tracks(root: Path) -> list[str]:
+    """Names of the complete tracks under ``root`` (folders with all four files), sorted;
+    none when ``root`` is not a folder."""
+    root = Path(root)
     if not root.is_dir():
         return []
     names = []
@@ -147,10 +143,9 @@ class TrackResult:
                 **self.accuracy.as_dict()}
 
 
-def load_track(name: str, root: Path | None = None) -> KubickaTrack:
-    """Load track ``name`` (e.g. ``"00000017"``) from ``root`` (default :func:`default_root`)."""
-    root = default_root() if root is None else Path(root)
-    d = root / name
+def load_track(name: str, root: Path) -> KubickaTrack:
+    """Load track ``name`` (e.g. ``"00000017"``) from the folder ``root``."""
+    d = Path(root) / name
     track = _read_table(d / f"{name}.track", 3, float)
     nodes = _read_table(d / f"{name}.nodes", 2, float)
     arcs = _read_table(d / f"{name}.arcs", 2, int).astype(np.int64)
@@ -170,7 +165,7 @@ def load_track(name: str, root: Path | None = None) -> KubickaTrack:
 
 
 def run_kubicka(names: list[str], matchers: dict[str, Callable[[KubickaTrack], object]],
-                root: Path | None = None,
+                root: Path,
                 progress: Callable[[str], None] | None = None) -> dict[str, object]:
     """Run every matcher on every named track; per-track rows and a pooled summary per matcher.
 
@@ -222,7 +217,7 @@ def summarize_kubicka(rows: list[dict[str, object]]) -> dict[str, dict[str, floa
     return out
 
 
-def run_trasse(track: KubickaTrack, root: Path | None = None) -> TrackResult:
+def run_trasse(track: KubickaTrack, root: Path) -> TrackResult:
     """trasse's online matcher on a Kubicka track, GNSS only (no CAN: the coordinate method).
 
     The fixes are fed one by one, as in the car (online: every epoch is output as it comes);
@@ -235,7 +230,7 @@ def run_trasse(track: KubickaTrack, root: Path | None = None) -> TrackResult:
     from matcher.roadmap import load_map
     from vehicle.records import FixQuality, GnssFix
 
-    root = default_root() if root is None else Path(root)
+    root = Path(root)
     t0 = time.perf_counter()
     net = load_map(root / track.name)
     engine = OnlineMatcher(net)

@@ -15,7 +15,9 @@ names are these numbers (``/can/0/raw`` … ``/can/129/raw``).
 
 Payload length: ``data`` is dtype ``S8``, which strips trailing NUL bytes, so the true DLC is
 lost. The importer restores it per (bus, id) as the larger of the longest payload seen for that
-id in the segment and the message length in the DBC (``--dbc``, the Toyota DBC by default), or
+id in the segment and the message length in the DBC (``--dbc``: commaai/opendbc's
+``_toyota_2017.dbc``, which trasse does not redistribute; a source checkout defaults to its
+copy in ``../shared/data/dbc``, and without either the import stops with that said), or
 8 — the classic CAN maximum and what almost all frames of this car carry — for ids the DBC does
 not know. Taking the maximum never cuts a byte that was stored; for DBC messages it gives
 exactly what the ECU sends (the comma data itself confirms the DBC lengths: no stored payload
@@ -32,10 +34,12 @@ import numpy as np
 
 from replay.importers import ImportOptions, JsonMessage, by_time
 from vehicle import layout
-from vehicle.errors import TrasseError
+from vehicle.errors import TrasseError, UsageError
 from vehicle.records import CanFrame, FixQuality, GnssFix
 
-DEFAULT_DBC = Path(__file__).resolve().parents[2].parent / "shared/data/dbc/_toyota_2017.dbc"
+#: a developer default only: opendbc's Toyota DBC in the shared data beside a source checkout
+#: (absent once installed, where :func:`dbc_path` asks for ``--dbc``)
+DEV_DBC = Path(__file__).resolve().parents[2].parent / "shared/data/dbc/_toyota_2017.dbc"
 GNSS_PORT = "ublox"
 
 
@@ -65,11 +69,23 @@ def clock_offset_ns(source: Path) -> int:
     return round(float(np.median(diffs)) / 1000.0) * 1000
 
 
+def dbc_path(options: ImportOptions) -> Path:
+    """The DBC whose message lengths restore the DLCs: ``--dbc``, else the developer default."""
+    dbc = options.dbc or DEV_DBC
+    if not dbc.is_file():
+        if options.dbc is not None:
+            raise UsageError(f"--dbc {dbc}: no such file")
+        raise UsageError("comma2k19: give --dbc FILE (commaai/opendbc's _toyota_2017.dbc, whose "
+                         "message lengths restore the DLCs the segment's S8 payloads lost; "
+                         f"the default {DEV_DBC} exists only beside a source checkout)")
+    return dbc
+
+
 def metadata(source: Path, options: ImportOptions) -> dict[str, str]:
     return {"clock_offset_ns": str(clock_offset_ns(source)),
             "clock": "comma2k19 device monotonic seconds + clock_offset_ns",
             "dlc_rule": "max(longest stored payload per id, DBC length or 8)",
-            "dbc": (options.dbc or DEFAULT_DBC).name}
+            "dbc": dbc_path(options).name}
 
 
 def _frame_lengths(address: np.ndarray, src: np.ndarray, data: np.ndarray,
@@ -134,6 +150,6 @@ def _gyro(folder: Path, offset: int) -> Iterator[JsonMessage]:
 def read(source: Path, options: ImportOptions) -> Iterator[object]:
     folder = _segment(source)
     offset = clock_offset_ns(folder)
-    dbc = options.dbc or (DEFAULT_DBC if DEFAULT_DBC.is_file() else None)
+    dbc = dbc_path(options)
     yield from by_time(_can(folder, offset, dbc), _gnss(folder, offset, options.port or GNSS_PORT),
                        _gyro(folder, offset))

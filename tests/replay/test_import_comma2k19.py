@@ -77,3 +77,21 @@ def test_gnss_fixes_keep_utc_and_anchor_the_clock(imported):
     lag_ms = np.array([(f.t_ns - f.utc_ns) / 1e6 for f in fixes])
     assert abs(np.median(lag_ms)) < 0.01  # anchored on the median UTC difference
     assert np.ptp(lag_ms) < 100  # receive latency jitter, not a clock error
+
+
+def test_without_a_dbc_the_import_says_to_give_one(tmp_path, monkeypatch, capsys):
+    """Installed, the developer default (opendbc's DBC beside a checkout) is absent: exit 2 and
+    a line naming --dbc, and no output file."""
+    from replay.importers import comma2k19
+    from trasse.cli import main
+
+    segment = tmp_path / "segment"
+    (segment / "CAN" / "raw_can").mkdir(parents=True)
+    monkeypatch.setattr(comma2k19, "DEV_DBC", tmp_path / "absent.dbc")
+    out = tmp_path / "out.mcap"
+    assert main(["import", "comma2k19", str(segment), "-o", str(out)]) == 2
+    assert "comma2k19: give --dbc FILE" in capsys.readouterr().err
+    assert main(["import", "comma2k19", str(segment), "--dbc", str(tmp_path / "no.dbc"),
+                 "-o", str(out)]) == 2
+    assert f"--dbc {tmp_path / 'no.dbc'}: no such file" in capsys.readouterr().err
+    assert not out.exists()
