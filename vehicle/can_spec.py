@@ -13,7 +13,7 @@ from typing import Any
 
 import can
 
-from vehicle.errors import TrasseError
+from vehicle.errors import UsageError
 
 #: socket receive buffer asked for (bytes): absorbs scheduling hiccups of the writer at
 #: tens of thousands of frames per second; the kernel caps it at net.core.rmem_max unless
@@ -56,21 +56,21 @@ def parse_can_spec(text: str, *, option: str = "--can", scheme: str = "") -> Can
     head, _, options = text.partition(",")
     interface, sep, channel = head.partition(":")
     if not sep or not interface or not channel:
-        raise TrasseError(f"{arg}: expected {scheme}INTERFACE:CHANNEL[,key=value...], e.g. "
+        raise UsageError(f"{arg}: expected {scheme}INTERFACE:CHANNEL[,key=value...], e.g. "
                           f"{scheme}socketcan:can0, {scheme}udp_multicast:239.74.163.2 or "
                           f"{scheme}virtual:bench")
     if interface not in can.VALID_INTERFACES:
-        raise TrasseError(f"{arg}: unknown python-can interface {interface!r} "
+        raise UsageError(f"{arg}: unknown python-can interface {interface!r} "
                           f"(known: {', '.join(sorted(can.VALID_INTERFACES))})")
     kwargs: dict[str, Any] = {}
     for item in filter(None, options.split(",")):
         key, eq, value = item.partition("=")
         if not eq or not key.strip():
-            raise TrasseError(f"{arg}: option {item!r} is not key=value")
+            raise UsageError(f"{arg}: option {item!r} is not key=value")
         kwargs[key.strip()] = _value(value.strip())
     named = "name" in kwargs
     name = str(kwargs.pop("name", channel))
     rcvbuf = kwargs.pop("rcvbuf", DEFAULT_RCVBUF)
     if isinstance(rcvbuf, bool) or not isinstance(rcvbuf, int) or rcvbuf < 0:
-        raise TrasseError(f"{arg}: rcvbuf must be a byte count, not {rcvbuf!r}")
+        raise UsageError(f"{arg}: rcvbuf must be a byte count, not {rcvbuf!r}")
     return CanSpec(text, interface, channel, name, rcvbuf, kwargs, named)

@@ -61,7 +61,7 @@ def test_record_several_buses_and_ports_until_sigint(tmp_path, capsys):
 def test_cli_errors_are_one_clear_line(tmp_path, capsys):
     assert main(["record", "-o", str(tmp_path / "x.mcap")]) == 1
     assert "nothing to record" in capsys.readouterr().err
-    assert main(["record", "--can", "bogus", "-o", str(tmp_path / "x.mcap")]) == 1
+    assert main(["record", "--can", "bogus", "-o", str(tmp_path / "x.mcap")]) == 2
     assert "expected INTERFACE:CHANNEL" in capsys.readouterr().err
     assert main(["recover", str(tmp_path / "missing.mcap"), "-o", str(tmp_path / "y.mcap")]) == 1
     assert "no such file" in capsys.readouterr().err
