@@ -24,7 +24,7 @@ import struct
 import sys
 from array import array
 from collections.abc import Callable
-from itertools import accumulate
+from itertools import accumulate, pairwise
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -40,10 +40,7 @@ from vehicle.records import CanFrame
 if TYPE_CHECKING:
     from logger.can_source import CanRow
 
-try:  # the compiled per-frame loop of write_can_rows (vehicle/_canwire.c)
-    from vehicle import _canwire
-except ImportError:  # no compiler at install time: the Python loop below, same bytes
-    _canwire = None
+from vehicle import _canwire  # write_can_rows' per-frame loop, compiled (pip install builds it)
 
 #: directory mode without explicit limits
 DEFAULT_ROTATE_BYTES = 256 * 1024 * 1024
@@ -316,9 +313,8 @@ class RecordingOutput:
     def write_can_rows(self, bus: str, rows: list[CanRow]) -> None:
         """A batch of received frames of one bus to ``/can/<bus>/raw`` (the hot path).
 
-        Per frame only the ``trasse.CanFrame`` bytes (:func:`vehicle.layout.encode_can_fields`
-        inlined: cached head and tail of the frame's shape around the payload) and the
-        Message record's header; the records go into the chunk as one write.
+        Per frame only the ``trasse.CanFrame`` bytes and the Message record's header, encoded
+        by ``vehicle/_canwire.c``; the records go into the chunk as one write.
         """
         if not rows:
             return
@@ -330,29 +326,16 @@ class RecordingOutput:
             if channel_id is None:
                 channel_id = self._raw_channels[bus] = self.writer.channel_id(  # type: ignore
                     layout.can_raw_topic(bus), {"bus": bus})
-            if _canwire is not None and self._appender.fast:
-                records_blob, pairs, t_min, t_max = _canwire.encode_can_records(
-                    rows, channel_id, self._appender.offset)
+            fast = self._appender.fast
+            records_blob, pairs, t_min, t_max = _canwire.encode_can_records(
+                rows, channel_id, self._appender.offset if fast else 0)
+            if fast:
                 self.writer.message_count += len(rows)  # type: ignore[union-attr]
                 self._appender.append_packed(channel_id, records_blob, pairs, t_min, t_max)
-                self._dirty = True
-                return
-            parts_cache, make_parts = layout._CAN_PARTS, layout.can_frame_parts
-            ts_field, head_pack = layout.source_time_field, _MESSAGE_HEAD
-            records: list[bytes] = []
-            sizes: list[int] = []
-            add, size_of = records.extend, sizes.append
-            for t_ns, arbitration_id, data, flags, dlc, source_ts in rows:
-                parts = parts_cache.get((arbitration_id, flags, dlc, len(data)))
-                if parts is None:
-                    parts = make_parts(arbitration_id, flags, dlc, len(data))
-                head, tail = parts
-                ts = ts_field(source_ts)
-                size = _MESSAGE_FIXED + len(head) + len(data) + len(tail) + len(ts)
-                add((head_pack(5, size, channel_id, 0, t_ns, source_ts or t_ns), head, data,
-                     tail, ts))
-                size_of(9 + size)
-            self._append(channel_id, records, [row[0] for row in rows], sizes)
+            else:  # mcap's writer without the internals: through add_message
+                starts = struct.unpack(f"<{2 * len(rows)}Q", pairs)[1::2]
+                sizes = [b - a for a, b in pairwise([*starts, len(records_blob)])]
+                self._append(channel_id, [records_blob], [row[0] for row in rows], sizes)
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._dirty = True

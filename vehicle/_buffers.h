@@ -1,7 +1,7 @@
 /*
- * The buffer check shared by the C extensions (vehicle/_odometer.c,
+ * The argument checks shared by the C extensions (vehicle/_odometer.c,
  * matcher/online/_kernels.c): one read-only or writable, C-contiguous float64 buffer of the
- * expected length (-1: any), or a TypeError naming the argument.
+ * expected length (-1: any), or a TypeError naming the argument; a Python number as a double.
  */
 #ifndef TRASSE_BUFFERS_H
 #define TRASSE_BUFFERS_H
@@ -23,6 +23,12 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
         return 0;
     }
     return 1;
+}
+
+static int as_double(PyObject *obj, double *out)
+{
+    *out = PyFloat_AsDouble(obj);
+    return !(*out == -1.0 && PyErr_Occurred());
 }
 
 #endif

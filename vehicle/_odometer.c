@@ -1,33 +1,57 @@
 /*
- * The front-wheel odometer's per-interval loops, compiled: see vehicle/odometry.py,
- * DifferentialOdometer._window_kappas and _exact_steps.
+ * The odometer's arithmetic, compiled: the only implementation of the front-wheel formulas and
+ * of the dead reckoning in trasse (vehicle/odometry.py wraps them; tests/oracles/ holds the
+ * plain-Python statements of the same formulas the tests check these against, bit for bit).
  *
- * Why by hand: both must stay bit-identical to the per-frame DifferentialOdometer.update, and
- * neither is a numpy expression. The trailing window's running sums are updated one interval
- * at a time (add the new increments, drop the oldest while the rest still spans the window),
- * so their rounding depends on that order (no cumsum); the exact increments need math.hypot,
- * which is not libm's hypot (np.hypot differs from it in the last bit now and then). In Python
- * the two loops cost ~0.5 us per wheel pulse frame, 7-8 ms of the ~0.29 s a 300 s drive takes
- * at 10 Hz GNSS (issue 8: >= 1000x real time). Here: the same IEEE double operations in the
- * same order, nothing else: no -ffast-math, and pyproject.toml compiles it with
- * -ffp-contract=off so no product is fused into a sum (the hypot below relies on it). Plain C
- * through the buffer protocol needs neither numpy's headers nor a runtime.
+ * Why by hand: the per-frame odometer and its batch path must give the same floats, and none
+ * of these loops is a numpy expression. The trailing window's running sums are updated one
+ * interval at a time (add the new increments, drop the oldest while the rest still spans the
+ * window), so their rounding depends on that order (no cumsum); the exact increments need
+ * CPython's math.hypot, which is not libm's hypot (np.hypot differs from it in the last bit
+ * now and then); a per-frame caller pays Python's cost per operation, ~0.5 us a frame in the
+ * odometer alone. Here: IEEE double operations in a fixed order, nothing else: no
+ * -ffast-math, and pyproject.toml compiles it with -ffp-contract=off so no product is fused
+ * into a sum (the hypot below relies on it). Plain C through the buffer protocol needs
+ * neither numpy's headers nor a runtime. Arrays are C-contiguous float64 throughout.
+ *
+ * curvature(left, right, a, b) -> kappa
+ * curvatures(left, right, a, b, out) -> None
+ *
+ * The exact steered-front-wheel formulas (Czommer 2000 §4.2, R_L,R = sqrt((R_h -+ a)^2 + b^2))
+ * solved for the curvature kappa = 1/R_h of the rear-axle centre (positive left) from the two
+ * wheels' signed travel: with S = l^2 + r^2 and D = (l - r)(l + r) the larger root of
+ * D R_h^2 - 2 a S R_h + D (a^2 + b^2) = 0, rationalised so it is regular at D = 0:
+ * kappa = -D / (a S + W), W = sqrt(max(a^2 S^2 - D^2 (a^2 + b^2), 0)); 0 when a S + W is 0.
+ * b = 0 gives the rear-wheel formula (r - l) / (a (l + r)).
+ *
+ * exact_step(dl, dr, kappa, a, b) -> (ds, dphi)
+ * exact_steps(dl, dr, kappa, a, b, out_s, out_phi) -> None
+ *
+ * The exact increments of the rear-axle centre for a given curvature (vehicle.odometry
+ * wheel_gains): f_L = hypot(1 - a k, b k), f_R = hypot(1 + a k, b k),
+ * ds = (dl + dr) / (f_L + f_R), dphi = (dr - dl) (f_L + f_R) / (4 a).
  *
  * window_sums(left, right, start, sum_left, sum_right, limit, out_left, out_right)
  *     -> (head, sum_left, sum_right)
  *
- * left, right: the window's increments [start items kept from earlier calls, then the new
- * ones], C-contiguous float64; sum_left/right: the running sums over left/right[:start];
- * out_left/right (writable, one per new item) receive the sums after each new item. An item
- * is dropped from the front while more than one is in the window and
- * |(sum_l - old_l) + sum_r - old_r| >= limit (limit = twice the window length: the same test
- * as |rest| / 2 >= window, both halvings exact). head: the first item still in the window.
+ * left, right: the trailing window's increments [start items kept from earlier calls, then
+ * the new ones]; sum_left/right: the running sums over left/right[:start]; out_left/right
+ * (writable, one per new item) receive the sums after each new item. An item is dropped from
+ * the front while more than one is in the window and |(sum_l - old_l) + sum_r - old_r| >=
+ * limit (limit = twice the window length: the same test as |rest| / 2 >= window, both
+ * halvings exact). head: the first item still in the window.
  *
- * exact_steps(dl, dr, kappa, a, b, out_s, out_phi) -> None
+ * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)
+ *     -> (distance, turn, x, y, phi, driven)
+ * track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi) -> None
  *
- * The exact front-wheel increments of each interval for a given curvature (wheel_gains):
- * f_L = hypot(1 - a k, b k), f_R = hypot(1 + a k, b k), out_s = (dl + dr) / (f_L + f_R),
- * out_phi = (dr - dl) (f_L + f_R) / (4 a); all arrays C-contiguous float64 of one length.
+ * Dead reckoning with chord headings (Czommer 2000 §5.1, §8.2): each interval's chord points
+ * along the mean of its end headings, x += s cos(phi + dphi / 2), y += s sin(phi + dphi / 2),
+ * phi += dphi, with the C library's cos and sin (those Python's math module calls).
+ * dead_reckoning is the GNSS gate's form: rows lo:hi of the lists ds and dphi (the matcher's
+ * history columns), s = ds * scale, with the interval's sums distance += ds, turn += dphi,
+ * driven += |s|. track is the whole-drive form: out_x/y/phi (one longer than chord and dphi)
+ * receive the poses from (x0, y0, phi0) on.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -41,8 +65,8 @@
  * math.hypot(x, y) to the last bit: CPython (3.10 on, Modules/mathmodule.c vector_norm)
  * scales by a power of two so the larger value lies in [0.5, 1), sums the exact squares
  * (the rounding error of each product from fma) and 1.0 with compensation, and corrects the
- * square root by one Newton step in the same extended arithmetic. odometry.py's tests compare
- * this with math.hypot itself, so a CPython that computed it otherwise would be caught.
+ * square root by one Newton step in the same extended arithmetic. The tests compare this with
+ * math.hypot itself, so a CPython that computed it otherwise would be caught.
  */
 static double python_hypot(double x, double y)
 {
@@ -81,6 +105,99 @@ static double python_hypot(double x, double y)
     csum = sum;
     h += (csum - 1.0 + (frac1 + frac2)) / (2.0 * h);
     return h / scale;
+}
+
+/* The front-wheel curvature (see the top). */
+static double front_curvature(double l, double r, double a, double b)
+{
+    const double total = l + r;
+    const double s = l * l + r * r;
+    const double d = (l - r) * total; /* not l*l - r*r: no cancellation near D = 0 */
+    const double radicand = a * a * s * s - d * d * (a * a + b * b);
+    /* a negative radicand (noise in a tight curve) is 0; NaN stays NaN */
+    const double w = sqrt(radicand < 0.0 ? 0.0 : radicand);
+    const double denom = a * s + w;
+    return denom > 0.0 ? -d / denom : 0.0;
+}
+
+/* The exact increments for a given curvature (see the top). */
+static void exact(double dl, double dr, double kappa, double a, double b, double *ds,
+                  double *dphi)
+{
+    const double ak = a * kappa, bk = b * kappa;
+    const double gain = python_hypot(1.0 - ak, bk) + python_hypot(1.0 + ak, bk);
+    *ds = (dl + dr) / gain;
+    *dphi = (dr - dl) * gain / (4.0 * a);
+}
+
+/* One dead-reckoning interval with its chord heading (see the top). */
+static void chord_step(double s, double dphi, double *x, double *y, double *phi)
+{
+    const double mid = *phi + 0.5 * dphi;
+    *x += s * cos(mid);
+    *y += s * sin(mid);
+    *phi += dphi;
+}
+
+static int doubles_of(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want,
+                      const char *name, double *out)
+{
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "%s() takes %zd arguments (%zd given)", name, want, nargs);
+        return 0;
+    }
+    for (Py_ssize_t i = 0; i < want; i++)
+        if (!as_double(args[i], &out[i]))
+            return 0;
+    return 1;
+}
+
+static PyObject *curvature(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double v[4];
+    if (!doubles_of(args, nargs, 4, "curvature", v))
+        return NULL;
+    return PyFloat_FromDouble(front_curvature(v[0], v[1], v[2], v[3]));
+}
+
+static PyObject *curvatures(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oleft, *oright, *oout;
+    double a, b;
+    if (!PyArg_ParseTuple(args, "OOddO", &oleft, &oright, &a, &b, &oout))
+        return NULL;
+    Py_buffer bl, br, bo;
+    Py_buffer *all[] = {&bl, &br, &bo};
+    int got = 0;
+    PyObject *result = NULL;
+    if (!get_doubles(oleft, &bl, -1, 0, "left")) goto done;
+    got++;
+    Py_ssize_t n = bl.len / 8;
+    if (!get_doubles(oright, &br, n, 0, "right")) goto done;
+    got++;
+    if (!get_doubles(oout, &bo, n, 1, "out")) goto done;
+    got++;
+    const double *left = bl.buf, *right = br.buf;
+    double *out = bo.buf;
+    for (Py_ssize_t i = 0; i < n; i++)
+        out[i] = front_curvature(left[i], right[i], a, b);
+    result = Py_NewRef(Py_None);
+done:
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(all[i]);
+    return result;
+}
+
+static PyObject *exact_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double v[5], ds, dphi;
+    if (!doubles_of(args, nargs, 5, "exact_step", v))
+        return NULL;
+    exact(v[0], v[1], v[2], v[3], v[4], &ds, &dphi);
+    return Py_BuildValue("(dd)", ds, dphi);
 }
 
 static PyObject *window_sums(PyObject *self, PyObject *args)
@@ -159,12 +276,73 @@ static PyObject *exact_steps(PyObject *self, PyObject *args)
 
     const double *dl = bdl.buf, *dr = bdr.buf, *kappa = bk.buf;
     double *out_s = bs.buf, *out_phi = bphi.buf;
-    const double four_a = 4.0 * a;
+    for (Py_ssize_t i = 0; i < n; i++)
+        exact(dl[i], dr[i], kappa[i], a, b, &out_s[i], &out_phi[i]);
+    result = Py_NewRef(Py_None);
+done:
+    for (int i = 0; i < got; i++)
+        PyBuffer_Release(all[i]);
+    return result;
+}
+
+static PyObject *dead_reckoning(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *lds, *ldphi;
+    Py_ssize_t lo, hi;
+    double distance, turn, x, y, phi, driven, scale;
+    if (!PyArg_ParseTuple(args, "O!O!nn(dddddd)d", &PyList_Type, &lds, &PyList_Type, &ldphi,
+                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &scale))
+        return NULL;
+    if (lo < 0 || hi > PyList_GET_SIZE(lds) || hi > PyList_GET_SIZE(ldphi)) {
+        PyErr_SetString(PyExc_IndexError, "dead_reckoning: rows lo:hi outside the lists");
+        return NULL;
+    }
+    for (Py_ssize_t k = lo; k < hi; k++) {
+        double d, a;
+        if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldphi, k), &a))
+            return NULL;
+        distance += d;
+        turn += a;
+        const double scaled = d * scale;
+        chord_step(scaled, a, &x, &y, &phi);
+        driven += fabs(scaled);
+    }
+    return Py_BuildValue("(dddddd)", distance, turn, x, y, phi, driven);
+}
+
+static PyObject *track(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ochord, *odphi, *ox, *oy, *ophi;
+    double x, y, phi;
+    if (!PyArg_ParseTuple(args, "OOdddOOO", &ochord, &odphi, &x, &y, &phi, &ox, &oy, &ophi))
+        return NULL;
+    Py_buffer bc, bd, bx, by, bp;
+    Py_buffer *all[] = {&bc, &bd, &bx, &by, &bp};
+    int got = 0;
+    PyObject *result = NULL;
+    if (!get_doubles(ochord, &bc, -1, 0, "chord")) goto done;
+    got++;
+    Py_ssize_t n = bc.len / 8;
+    if (!get_doubles(odphi, &bd, n, 0, "dphi")) goto done;
+    got++;
+    if (!get_doubles(ox, &bx, n + 1, 1, "out_x")) goto done;
+    got++;
+    if (!get_doubles(oy, &by, n + 1, 1, "out_y")) goto done;
+    got++;
+    if (!get_doubles(ophi, &bp, n + 1, 1, "out_phi")) goto done;
+    got++;
+    const double *chord = bc.buf, *dphi = bd.buf;
+    double *out_x = bx.buf, *out_y = by.buf, *out_phi = bp.buf;
+    out_x[0] = x;
+    out_y[0] = y;
+    out_phi[0] = phi;
     for (Py_ssize_t i = 0; i < n; i++) {
-        const double ak = a * kappa[i], bk_ = b * kappa[i];
-        const double gain = python_hypot(1.0 - ak, bk_) + python_hypot(1.0 + ak, bk_);
-        out_s[i] = (dl[i] + dr[i]) / gain;
-        out_phi[i] = (dr[i] - dl[i]) * gain / four_a;
+        chord_step(chord[i], dphi[i], &x, &y, &phi);
+        out_x[i + 1] = x;
+        out_y[i + 1] = y;
+        out_phi[i + 1] = phi;
     }
     result = Py_NewRef(Py_None);
 done:
@@ -174,16 +352,26 @@ done:
 }
 
 static PyMethodDef methods[] = {
-    {"window_sums", window_sums, METH_VARARGS,
-     "The front-wheel odometer's trailing window sums over many intervals (see the source)."},
+    {"curvature", (PyCFunction)(void (*)(void))curvature, METH_FASTCALL,
+     "The exact front-wheel curvature of one interval (see the source)."},
+    {"curvatures", curvatures, METH_VARARGS,
+     "The exact front-wheel curvature of many intervals (see the source)."},
+    {"exact_step", (PyCFunction)(void (*)(void))exact_step, METH_FASTCALL,
+     "The exact front-wheel increments of one interval for a curvature (see the source)."},
     {"exact_steps", exact_steps, METH_VARARGS,
      "The exact front-wheel increments for given curvatures, as math.hypot (see the source)."},
+    {"window_sums", window_sums, METH_VARARGS,
+     "The front-wheel odometer's trailing window sums over many intervals (see the source)."},
+    {"dead_reckoning", dead_reckoning, METH_VARARGS,
+     "The GNSS gate's interval sums and dead-reckoning steps (see the source)."},
+    {"track", track, METH_VARARGS,
+     "Dead-reckoned poses of a whole drive, chord headings (see the source)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_odometer",
-    "The front-wheel odometer's compiled loops (vehicle.odometry).", -1, methods,
+    "The odometer's compiled arithmetic (see vehicle.odometry).", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 

@@ -1,38 +1,65 @@
-"""Differential odometry from wheel pulse counters (Czommer 2000 §4.1–4.2, ALGORITHMS.md §2–3).
+"""Differential odometry from wheel pulse counters (Czommer 2000 §4.1–4.2) and dead reckoning
+(§5.1, §8.2).
 
 Sign convention everywhere in trasse: headings are mathematical (x east, y north, counter-
 clockwise positive), so Δφ > 0 and κ > 0 in a *left* curve, matching the yaw-rate convention of
 :mod:`vehicle.can_mapping`. The dissertation counts Δφ positive to the right (Δs_L > Δs_R); the
 formulas below are its formulas with that one sign flipped.
 
-* :func:`rear_axle_increments` — the literature formulas (L646–656), exact for rear wheels:
-  Δs = (Δs_L+Δs_R)/2, Δφ = (Δs_R−Δs_L)/(2a), κ = (Δs_R−Δs_L)/(a(Δs_L+Δs_R)) and their σ.
-* :func:`front_axle_increments` — the exact formulas for steered front wheels (L672–678),
-  rewritten so they stay stable at Δs_L ≈ Δs_R (see the function). The rear formulas are their
-  linearisation and differ by up to ~3° / 12 % in Δφ in city curves (L690).
+* :func:`axle_step` / :func:`axle_steps` — one interval's (Δs, Δφ, κ) of the rear-axle centre
+  from the two wheels' travel: the literature formulas for rear wheels (L646–656),
+  Δs = (Δs_L+Δs_R)/2, Δφ = (Δs_R−Δs_L)/(2a), κ = (Δs_R−Δs_L)/(a(Δs_L+Δs_R)), and the exact ones
+  for steered front wheels (L672–678) in a form that stays stable at Δs_L ≈ Δs_R. The rear
+  formulas are the front ones' linearisation and differ by up to ~3° / 12 % in Δφ in city
+  curves (L690).
+* :func:`rear_axle_increments`, :func:`front_axle_increments` — the same with their σ.
 * :class:`PulseUnwrapper` — wrapped CAN counters to signed running counts (direction bits).
 * :class:`DifferentialOdometer` — decoded :class:`~vehicle.can_mapping.WheelPulses` to
   :class:`OdometryStep` (per-wheel scale, the profile's axle, standstill detection).
-* :func:`dead_reckon` — coordinates with chord headings, x_j = x_0 + Σ s_i cos((φ_{i−1}+φ_i)/2).
+* :func:`dead_reckon` — coordinates with chord headings, x_j = x_0 + Σ s_i cos((φ_{i−1}+φ_i)/2);
+  :func:`dead_reckoning` the GNSS gate's running form of the same loop.
+
+The front-wheel formulas and the dead reckoning exist once, in C (``vehicle/_odometer.c``: why
+by hand is at its top); this module wraps them. ``tests/oracles/`` states the same arithmetic
+in plain Python, and the tests check the C against it and against worked examples.
 """
 
 from __future__ import annotations
 
 import bisect
-import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vehicle._odometer import (  # built by pip install (pyproject.toml: ext-modules)
+    curvature,
+    curvatures,
+    dead_reckoning,
+    exact_step,
+    exact_steps,
+    track,
+    window_sums,
+)
 from vehicle.can_mapping import FORWARD, REVERSE, WheelPulses
 from vehicle.profile import VehicleProfile
 
-try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from vehicle._odometer import exact_steps, window_sums
-except ImportError:  # a source tree never built: the same loops in Python, +0.5 µs a frame
-    exact_steps = window_sums = None
+__all__ = [
+    "DifferentialOdometer",
+    "Increments",
+    "OdometryStep",
+    "PulseUnwrapper",
+    "axle_step",
+    "axle_steps",
+    "dead_reckon",
+    "dead_reckoning",
+    "front_axle_increments",
+    "odometry_from_travel",
+    "rear_axle_increments",
+    "unwrap_counts",
+    "wheel_gains",
+]
 
 Array = NDArray[np.float64]
 
@@ -49,9 +76,39 @@ class Increments:
     sigma_kappa: Array  # inf where the interval distance is 0
 
 
+def axle_step(ds_left: float, ds_right: float, half_track: float, wheelbase: float = 0.0
+              ) -> tuple[float, float, float]:
+    """(Δs, Δφ, κ) of the rear-axle centre over one interval from the two wheels' signed travel
+    (Czommer 2000 §4.2): ``wheelbase`` 0 for rear wheels (L646–656), the exact steered-front
+    formulas otherwise (L672–678: ``_odometer.c`` has them written out). Reversing runs the
+    same arc backwards: κ keeps its sign, Δs and Δφ change theirs; a still interval is 0."""
+    if wheelbase > 0.0:
+        kappa = curvature(ds_left, ds_right, half_track, wheelbase)
+        ds, dphi = exact_step(ds_left, ds_right, kappa, half_track, wheelbase)
+        return ds, dphi, kappa
+    total = ds_left + ds_right
+    kappa = (ds_right - ds_left) / (half_track * total) if total else 0.0
+    return 0.5 * total, (ds_right - ds_left) / (2.0 * half_track), kappa
+
+
+def axle_steps(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
+               wheelbase: float = 0.0) -> tuple[Array, Array, Array]:
+    """:func:`axle_step` for arrays of intervals, the same floats element by element."""
+    left = np.ascontiguousarray(ds_left, dtype=float)
+    right = np.ascontiguousarray(ds_right, dtype=float)
+    if wheelbase > 0.0:
+        kappa = _curvatures(left, right, half_track, wheelbase)
+        ds, dphi = _exact_steps(left, right, kappa, half_track, wheelbase)
+        return ds, dphi, kappa
+    total = left + right
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(total != 0.0, (right - left) / (half_track * total), 0.0)
+    return 0.5 * total, (right - left) / (2.0 * half_track), kappa
+
+
 def rear_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
                          sigma_wheel: float) -> Increments:
-    """Rear-wheel differential odometer (Czommer 2000 §4.2, L646–656).
+    """Rear-wheel differential odometer (Czommer 2000 §4.2, L646–656) with its σ.
 
     ``sigma_wheel`` (σ_i) is the σ of one wheel's path increment, equal for both wheels and
     uncorrelated; the dissertation takes the resolution (1/A).
@@ -59,11 +116,9 @@ def rear_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: fl
     left = np.asarray(ds_left, dtype=float)
     right = np.asarray(ds_right, dtype=float)
     a = half_track
+    ds, dphi, kappa = axle_steps(left, right, a)
     total = left + right
-    ds = 0.5 * total
-    dphi = (right - left) / (2.0 * a)
     with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = np.where(total != 0.0, (right - left) / (a * total), 0.0)
         sigma_kappa = np.where(total != 0.0,
                                2.0 * np.sqrt(left**2 + right**2) / (a * total**2) * sigma_wheel,
                                np.inf)
@@ -73,43 +128,45 @@ def rear_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: fl
                       sigma_kappa)
 
 
-def _front_core(left: Array, right: Array, a: float, b: float) -> tuple[Array, Array, Array]:
-    """Exact front-wheel formulas on signed wheel increments, stable for Δs_L ≈ Δs_R.
+def _curvatures(left: Array, right: Array, a: float, b: float) -> Array:
+    """κ of the exact front-wheel formulas for arrays (``_odometer.c``'s ``curvatures``)."""
+    out = np.empty(len(left))
+    curvatures(np.ascontiguousarray(left, dtype=float),
+               np.ascontiguousarray(right, dtype=float), a, b, out)
+    return out
 
-    The dissertation's R_h = aS/D ± √(a²S²/D² − (a²+b²)) (S = Δs_L²+Δs_R², D = Δs_L²−Δs_R²,
-    + in right curves) is the larger root of D·R_h² − 2aS·R_h + D(a²+b²) = 0, i.e. the smaller
-    root of the same equation in κ = 1/R_h. Rationalised, both signs of the ± become one
-    expression that is regular at D = 0 (straight line, κ = 0):
 
-        κ_right = D / (aS + W),   W = √(a²S² − D²(a²+b²)),
-        Δs = √(R_h·D/(4a)) = √((aS + W)/(4a)),   Δφ = κ·Δs.
+def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
+                 ) -> tuple[Array, Array]:
+    """The exact front-wheel (Δs, Δφ) for given κ, arrays (``_odometer.c``'s ``exact_steps``:
+    CPython's ``math.hypot``, not ``np.hypot``, which differs in the last bit)."""
+    out_s, out_phi = np.empty(len(dl)), np.empty(len(dl))
+    exact_steps(np.ascontiguousarray(dl, dtype=float), np.ascontiguousarray(dr, dtype=float),
+                np.ascontiguousarray(kappa, dtype=float), a, b, out_s, out_phi)
+    return out_s, out_phi
 
-    Reversing (both increments negative) runs the same arc backwards: κ keeps its sign, Δs and
-    Δφ change theirs. A negative radicand (noise in a tight curve) is clamped to 0.
+
+def front_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
+                          wheelbase: float, sigma_wheel: float) -> Increments:
+    """Steered front-wheel differential odometer (Czommer 2000 §4.2, L672–678) with its σ.
+
+    Δs, Δφ and κ refer to the centre of the rear axle, whose radius is R_h. The σ's come from
+    first-order propagation of σ_i through the exact formulas with a numerical Jacobian (the
+    dissertation plots them instead of writing out the "recht lange Terme", Fig. 4-7/4-8).
     """
-    direction = np.sign(left + right)
-    s = left * left + right * right
-    d = (left - right) * (left + right)  # not left² − right²: no cancellation near D = 0
-    w = np.sqrt(np.maximum(a * a * s * s - d * d * (a * a + b * b), 0.0))
-    denom = a * s + w
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = np.where(denom > 0.0, -d / denom, 0.0)  # minus: positive left
-    ds = direction * np.sqrt(denom / (4.0 * a))
-    return ds, kappa * ds, kappa
-
-
-def _front_core_scalar(left: float, right: float, a: float, b: float
-                       ) -> tuple[float, float, float]:
-    """:func:`_front_core` for one interval in plain floats (the online odometer's hot path)."""
-    total = left + right
-    direction = (total > 0) - (total < 0)
-    s = left * left + right * right
-    d = (left - right) * total
-    w = math.sqrt(max(a * a * s * s - d * d * (a * a + b * b), 0.0))
-    denom = a * s + w
-    kappa = -d / denom if denom > 0.0 else 0.0
-    ds = direction * math.sqrt(denom / (4.0 * a))
-    return ds, kappa * ds, kappa
+    left = np.asarray(ds_left, dtype=float)
+    right = np.asarray(ds_right, dtype=float)
+    ds, dphi, kappa = axle_steps(left, right, half_track, wheelbase)
+    h = 1e-6
+    grads = []
+    for dl, dr in ((h, 0.0), (0.0, h)):
+        plus = axle_steps(left + dl, right + dr, half_track, wheelbase)
+        minus = axle_steps(left - dl, right - dr, half_track, wheelbase)
+        grads.append([(p - m) / (2 * h) for p, m in zip(plus, minus, strict=True)])
+    sig = [np.hypot(grads[0][k], grads[1][k]) * sigma_wheel for k in range(3)]
+    moving = (left != 0.0) | (right != 0.0)
+    sig[2] = np.where(moving & (np.abs(ds) > 1e-9), sig[2], np.inf)
+    return Increments(ds, dphi, kappa, sig[0], sig[1], sig[2])
 
 
 def _provisional_sums(pending: Array, settle_frame: NDArray[np.int64],
@@ -139,85 +196,6 @@ def _provisional_sums(pending: Array, settle_frame: NDArray[np.int64],
             out[r] = 0.0
         lo_frame, value = hi_frame, 0.0
     return out
-
-
-def _front_kappa(left: Array, right: Array, a: float, b: float) -> Array:
-    """κ of :func:`_front_core_scalar` for arrays, operation for operation (bit-identical)."""
-    total = left + right
-    s = left * left + right * right
-    d = (left - right) * total
-    w = np.sqrt(np.maximum(a * a * s * s - d * d * (a * a + b * b), 0.0))
-    denom = a * s + w
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(denom > 0.0, -d / denom, 0.0)
-
-
-def _window_sums_python(left: Array, right: Array, start: int, sum_left: float,
-                        sum_right: float, limit: float, out_left: Array, out_right: Array
-                        ) -> tuple[int, float, float]:
-    """``window_sums`` of ``vehicle/_odometer.c`` (its comment has the contract) in Python:
-    the trailing window's running sums after each new increment ``left/right[start:]``, in
-    :meth:`DifferentialOdometer._window_kappa`'s order. Returns (first item kept, sums)."""
-    lefts, rights = left.tolist(), right.tolist()
-    sl, sr = sum_left, sum_right
-    head = 0
-    sums_l: list[float] = []
-    sums_r: list[float] = []
-    for j in range(start, len(lefts)):
-        sl += lefts[j]
-        sr += rights[j]
-        while head < j:
-            old_l = lefts[head]
-            old_r = rights[head]
-            if abs(sl - old_l + sr - old_r) < limit:
-                break
-            head += 1
-            sl -= old_l
-            sr -= old_r
-        sums_l.append(sl)
-        sums_r.append(sr)
-    out_left[:] = sums_l
-    out_right[:] = sums_r
-    return head, sl, sr
-
-
-def _exact_steps(dl: Array, dr: Array, kappa: Array, a: float, b: float
-                 ) -> tuple[Array, Array]:
-    """:meth:`_FrontSettler._exact` for arrays. ``math.hypot`` (not ``np.hypot``, which
-    differs in the last bit) keeps it bit-identical with the per-frame odometer: computed as
-    CPython does by ``_odometer.c``, else called per interval."""
-    if exact_steps is not None:
-        out_s, out_phi = np.empty(len(dl)), np.empty(len(dl))
-        exact_steps(dl, dr, kappa, a, b, out_s, out_phi)
-        return out_s, out_phi
-    ak, bk = (a * kappa).tolist(), (b * kappa).tolist()
-    f_l = np.fromiter(map(math.hypot, [1.0 - x for x in ak], bk), float, len(ak))
-    f_r = np.fromiter(map(math.hypot, [1.0 + x for x in ak], bk), float, len(ak))
-    gain = f_l + f_r
-    return (dl + dr) / gain, (dr - dl) * gain / (4.0 * a)
-
-
-def front_axle_increments(ds_left: ArrayLike, ds_right: ArrayLike, half_track: float,
-                          wheelbase: float, sigma_wheel: float) -> Increments:
-    """Steered front-wheel differential odometer (Czommer 2000 §4.2, L672–678).
-
-    Δs, Δφ and κ refer to the centre of the rear axle, whose radius is R_h. The σ's come from
-    first-order propagation of σ_i through the exact formulas with a numerical Jacobian (the
-    dissertation plots them instead of writing out the "recht lange Terme", Fig. 4-7/4-8).
-    """
-    left = np.asarray(ds_left, dtype=float)
-    right = np.asarray(ds_right, dtype=float)
-    ds, dphi, kappa = _front_core(left, right, half_track, wheelbase)
-    h = 1e-6
-    grads = []
-    for dl, dr in ((h, 0.0), (0.0, h)):
-        plus = _front_core(left + dl, right + dr, half_track, wheelbase)
-        minus = _front_core(left - dl, right - dr, half_track, wheelbase)
-        grads.append([(p - m) / (2 * h) for p, m in zip(plus, minus, strict=True)])
-    sig = [np.hypot(grads[0][k], grads[1][k]) * sigma_wheel for k in range(3)]
-    moving = (left != 0.0) | (right != 0.0)
-    sig[2] = np.where(moving & (np.abs(ds) > 1e-9), sig[2], np.inf)
-    return Increments(ds, dphi, kappa, sig[0], sig[1], sig[2])
 
 
 # --------------------------------------------------------------------------- counters
@@ -275,18 +253,14 @@ def unwrap_counts(raw: ArrayLike, modulus: int, direction: ArrayLike | None = No
 
 @dataclass(frozen=True, slots=True)
 class OdometryStep:
-    """One interval between two pulse frames, for the rear-axle centre."""
+    """Distance and heading change of the rear-axle centre since the previous wheel frame: the
+    odometer's output and the matcher's input (fields in the order the matcher's column path
+    fills them, ``matcher.online.inputs``)."""
 
     t_ns: int  # host time of the frame that ends the interval
+    ds_m: float  # signed: negative when reversing
+    dphi_rad: float  # positive = left (counter-clockwise)
     dt_s: float
-    ds: float
-    dphi: float
-    kappa: float
-    sigma_ds: float
-    sigma_dphi: float
-    sigma_kappa: float
-    standstill: bool
-    direction: int  # +1 forward, -1 reverse, 0 standstill
 
 
 def wheel_gains(kappa: ArrayLike, half_track: float, wheelbase: float) -> tuple[Array, Array]:
@@ -325,18 +299,12 @@ class _FrontSettler:
         self.prov_s = self.prov_phi = 0.0
         self.total_s = self.total_phi = 0.0
 
-    def _exact(self, dl: float, dr: float, kappa: float) -> tuple[float, float]:
-        f_l = math.hypot(1.0 - self.a * kappa, self.b * kappa)
-        f_r = math.hypot(1.0 + self.a * kappa, self.b * kappa)
-        gain = f_l + f_r
-        return (dl + dr) / gain, (dr - dl) * gain / (4.0 * self.a)
-
     def add(self, dl: float, dr: float, trailing_kappa: float) -> tuple[float, float]:
         """Append one interval; returns (Δs, Δφ) to report for it."""
         self.left.append(self.left[-1] + dl)
         self.right.append(self.right[-1] + dr)
         self.mid.append(self.mid[-1] + 0.5 * abs(dl + dr))
-        step = self._exact(dl, dr, trailing_kappa)
+        step = exact_step(dl, dr, trailing_kappa, self.a, self.b)
         self.provisional.append(step)
         self.prov_s += step[0]
         self.prov_phi += step[1]
@@ -353,9 +321,9 @@ class _FrontSettler:
             hi = i
             while hi < last and mid[hi] < centre + self.half:
                 hi += 1
-            kappa = _front_core_scalar(left[hi] - left[lo], right[hi] - right[lo], self.a,
-                                       self.b)[2]
-            ds, dphi = self._exact(left[i] - left[i - 1], right[i] - right[i - 1], kappa)
+            kappa = curvature(left[hi] - left[lo], right[hi] - right[lo], self.a, self.b)
+            ds, dphi = exact_step(left[i] - left[i - 1], right[i] - right[i - 1], kappa,
+                                  self.a, self.b)
             self.settled_s += ds
             self.settled_phi += dphi
             p_s, p_phi = self.provisional.popleft()
@@ -397,7 +365,7 @@ class _FrontSettler:
         c_done = centre[done]
         lo = np.clip(np.searchsorted(mid, c_done - half, side="right") - 1, 0, i_done - 1)
         hi = np.minimum(np.maximum(reach[done], i_done), settle_at[done])
-        kappa = _front_kappa(left[hi] - left[lo], right[hi] - right[lo], a, b)
+        kappa = _curvatures(left[hi] - left[lo], right[hi] - right[lo], a, b)
         set_s, set_phi = _exact_steps(left[i_done] - left[i_done - 1],
                                       right[i_done] - right[i_done - 1], kappa, a, b)
         # the running sums of add(), in its order (their rounding is path dependent)
@@ -449,9 +417,11 @@ class DifferentialOdometer:
     curvature both forms are identical.
 
     ``wheel_scale`` multiplies each wheel's nominal metres per pulse (calibrated tyre size; the
-    seed's car had 1 % left/right difference). Standstill: no pulse on either wheel for at least
-    ``standstill_s`` (inductive sensors give no pulses below ~0.5–1.3 m/s, so a slow roll can
-    look like a stop; ALGORITHMS.md §2).
+    seed's car had 1 % left/right difference). :attr:`standstill` after a step: no pulse on
+    either wheel for at least ``standstill_s`` (inductive sensors give no pulses below
+    ~0.5–1.3 m/s, so a slow roll can look like a stop; Czommer 2000 §4.1); :attr:`direction`:
+    +1 forward, -1 reverse, 0 standing, from the direction bits. The σ's of the increments
+    are :meth:`increments`'.
     """
 
     def __init__(self, profile: VehicleProfile, *, wheel_scale: dict[str, float] | None = None,
@@ -476,6 +446,8 @@ class DifferentialOdometer:
         self._settler = _FrontSettler(self.a, self.b, curvature_window_m)
         self._last_t: int | None = None
         self._last_motion_t: int | None = None
+        self.standstill = False  # of the last step (see the class)
+        self.direction = 0
 
     def increments(self, ds_left: ArrayLike, ds_right: ArrayLike) -> Increments:
         """The dissertation's per-interval formulas for this profile's axle."""
@@ -496,7 +468,7 @@ class DifferentialOdometer:
             self._window_sum[0] -= old_l
             self._window_sum[1] -= old_r
         sl, sr = self._window_sum
-        return _front_core_scalar(sl, sr, self.a, self.b)[2]
+        return curvature(sl, sr, self.a, self.b)
 
     def update(self, pulses: WheelPulses) -> OdometryStep | None:
         """The step ending at this frame (``None`` for the first frame)."""
@@ -509,20 +481,21 @@ class DifferentialOdometer:
         ds_l = steps.get(self.left_wheel, 0) * self.metres_per_pulse[self.left_wheel]
         ds_r = steps.get(self.right_wheel, 0) * self.metres_per_pulse[self.right_wheel]
         moving = ds_l != 0.0 or ds_r != 0.0
-        sigma_ds, sigma_dphi, sigma_kappa = self._sigmas(ds_l, ds_r)
         if self.front:
             kappa = self._window_kappa(ds_l, ds_r) if moving else 0.0
             ds, dphi = self._settler.add(ds_l, ds_r, kappa)
         else:
-            ds, dphi = 0.5 * (ds_l + ds_r), (ds_r - ds_l) / (2 * self.a)
-            kappa = (ds_r - ds_l) / (self.a * (ds_l + ds_r)) if ds_l + ds_r else 0.0
+            ds, dphi, _kappa = axle_step(ds_l, ds_r, self.a)
         if moving:
             self._last_motion_t = t
-        standstill = not moving and t - (self._last_motion_t or t) >= self.standstill_ns
-        dirs = [pulses.directions.get(w) for w in (self.left_wheel, self.right_wheel)]
-        direction = (REVERSE if REVERSE in dirs else FORWARD if moving else 0)
-        return OdometryStep(t, (t - last_t) * 1e-9, ds, dphi, kappa, sigma_ds, sigma_dphi,
-                            sigma_kappa, standstill, direction)
+        self._moved(moving, t, [pulses.directions.get(w)
+                                for w in (self.left_wheel, self.right_wheel)])
+        return OdometryStep(t, ds, dphi, (t - last_t) * 1e-9)
+
+    def _moved(self, moving: bool, t: int, directions: list[int | None]) -> None:
+        """:attr:`standstill` and :attr:`direction` after the step ending at host time t."""
+        self.standstill = not moving and t - (self._last_motion_t or t) >= self.standstill_ns
+        self.direction = REVERSE if REVERSE in directions else FORWARD if moving else 0
 
     def update_batch(self, t_ns: NDArray[np.int64], counts: dict[str, NDArray[np.int64]],
                      directions: dict[str, NDArray[np.int64]]
@@ -530,8 +503,8 @@ class DifferentialOdometer:
         """:meth:`update` for many frames (the matcher's file path): ``(first, t_ns, dt_s, ds,
         dphi)`` of the steps ending at frames ``first..`` (``first`` 1 when the batch begins
         the drive), bit-identical to calling :meth:`update` frame by frame. The state moves on
-        the same way, so per-frame and batch calls can be mixed; σ's, standstill and
-        direction are not computed (the matcher takes Δs, Δφ and Δt).
+        the same way (:attr:`standstill` and :attr:`direction` those after the last step), so
+        per-frame and batch calls can be mixed.
         """
         n = len(t_ns)
         uw = self.unwrapper
@@ -570,45 +543,28 @@ class DifferentialOdometer:
             kappa[moving] = self._window_kappas(ds_l[moving], ds_r[moving])
             ds, dphi = self._settler.add_batch(ds_l, ds_r, kappa)
         else:
-            ds, dphi = 0.5 * (ds_l + ds_r), (ds_r - ds_l) / (2 * self.a)
+            ds, dphi, _kappa = axle_steps(ds_l, ds_r, self.a)
         self._last_t = int(t[-1])
         if moving.any():
             self._last_motion_t = int(t[np.flatnonzero(moving)[-1]])
+        last_dirs = [directions.get(w) for w in (self.left_wheel, self.right_wheel)]
+        self._moved(bool(moving[-1]), self._last_t,
+                    [None if d is None else int(d[-1]) for d in last_dirs])
         return first, t, dt, ds, dphi
 
     def _window_kappas(self, ds_l: Array, ds_r: Array) -> Array:
         """:meth:`_window_kappa` for many moving intervals: the window's running sums replayed
-        in their order (rounding is path dependent) by ``_odometer.c`` (or
-        :func:`_window_sums_python` where it is not built), κ of each window with numpy."""
+        in their order (rounding is path dependent) and κ of each window, by ``_odometer.c``."""
         kept = len(self._window)
         lefts = np.concatenate([[w[0] for w in self._window], ds_l])
         rights = np.concatenate([[w[1] for w in self._window], ds_r])
         sums_l, sums_r = np.empty(len(ds_l)), np.empty(len(ds_l))
-        replay = window_sums if window_sums is not None else _window_sums_python
         limit = 2.0 * self.window_m  # |rest|/2 < w  <=>  |rest| < 2w: both halvings exact
-        head, sl, sr = replay(lefts, rights, kept, *self._window_sum, limit, sums_l, sums_r)
+        head, sl, sr = window_sums(lefts, rights, kept, *self._window_sum, limit, sums_l,
+                                   sums_r)
         self._window = deque(zip(lefts[head:].tolist(), rights[head:].tolist(), strict=True))
         self._window_sum = [sl, sr]
-        return _front_kappa(sums_l, sums_r, self.a, self.b)
-
-    def _sigmas(self, ds_l: float, ds_r: float) -> tuple[float, float, float]:
-        """σ of Δs, Δφ, κ of one interval (the formulas of :meth:`increments`, in floats)."""
-        sig = self.sigma_wheel
-        a = self.a
-        if not self.front:
-            total = ds_l + ds_r
-            s_k = 2.0 * math.hypot(ds_l, ds_r) / (a * total * total) * sig if total else math.inf
-            return math.sqrt(2.0) / 2.0 * sig, math.sqrt(2.0) / (2.0 * a) * sig, s_k
-        h = 1e-6
-        grads = []
-        for dl, dr in ((h, 0.0), (0.0, h)):
-            plus = _front_core_scalar(ds_l + dl, ds_r + dr, a, self.b)
-            minus = _front_core_scalar(ds_l - dl, ds_r - dr, a, self.b)
-            grads.append([(p - m) / (2 * h) for p, m in zip(plus, minus, strict=True)])
-        out = [math.hypot(grads[0][k], grads[1][k]) * sig for k in range(3)]
-        if (ds_l == 0.0 and ds_r == 0.0) or abs(ds_l + ds_r) < 2e-9:
-            out[2] = math.inf
-        return out[0], out[1], out[2]
+        return _curvatures(sums_l, sums_r, self.a, self.b)
 
 
 def odometry_from_travel(travel_left: ArrayLike, travel_right: ArrayLike, half_track: float,
@@ -633,10 +589,9 @@ def odometry_from_travel(travel_left: ArrayLike, travel_right: ArrayLike, half_t
     hi = np.clip(np.searchsorted(mid, centre + window_m / 2, side="left"), 0, len(mid) - 1)
     hi = np.maximum(hi, np.arange(1, len(mid)))
     lo = np.minimum(lo, np.arange(len(mid) - 1))
-    kappa = _front_core(left[hi] - left[lo], right[hi] - right[lo], half_track, wheelbase)[2]
-    f_l, f_r = wheel_gains(kappa, half_track, wheelbase)
-    gain = f_l + f_r
-    return (dl + dr) / gain, (dr - dl) * gain / (4.0 * half_track), kappa
+    kappa = _curvatures(left[hi] - left[lo], right[hi] - right[lo], half_track, wheelbase)
+    ds, dphi = _exact_steps(dl, dr, kappa, half_track, wheelbase)
+    return ds, dphi, kappa
 
 
 # --------------------------------------------------------------------------- dead reckoning
@@ -644,19 +599,18 @@ def odometry_from_travel(travel_left: ArrayLike, travel_right: ArrayLike, half_t
 
 def dead_reckon(ds: ArrayLike, dphi: ArrayLike, x0: float = 0.0, y0: float = 0.0,
                 phi0: float = 0.0, *, exact_chord: bool = True) -> tuple[Array, Array, Array]:
-    """Positions and headings with chord headings (ALGORITHMS.md §3).
+    """Positions and headings with chord headings (Czommer 2000 §5.1, §8.2).
 
     x_j = x_0 + Σ c_i cos((φ_{i−1}+φ_i)/2), y likewise with sin, φ_i = φ_0 + Σ Δφ. The chord
     of a circular arc points along the mean of its end headings; with ``exact_chord`` its length
     is the arc's chord 2 sin(Δφ/2)/Δφ · s_i (the dissertation uses s_i, which over-estimates by
     Δφ²/24: negligible at 50 Hz, kept optional for comparison). Returns arrays of len(ds)+1
-    starting with the initial pose.
+    starting with the initial pose. The loop is ``_odometer.c``'s ``track``, the one the GNSS
+    gate runs step by step (:func:`dead_reckoning`).
     """
-    ds = np.asarray(ds, dtype=float)
-    dphi = np.asarray(dphi, dtype=float)
-    phi = phi0 + np.concatenate([[0.0], np.cumsum(dphi)])
-    mid = 0.5 * (phi[:-1] + phi[1:])
+    ds = np.ascontiguousarray(ds, dtype=float)
+    dphi = np.ascontiguousarray(dphi, dtype=float)
     chord = ds * np.sinc(dphi / (2.0 * np.pi)) if exact_chord else ds
-    x = x0 + np.concatenate([[0.0], np.cumsum(chord * np.cos(mid))])
-    y = y0 + np.concatenate([[0.0], np.cumsum(chord * np.sin(mid))])
+    x, y, phi = np.empty(len(ds) + 1), np.empty(len(ds) + 1), np.empty(len(ds) + 1)
+    track(np.ascontiguousarray(chord), dphi, float(x0), float(y0), float(phi0), x, y, phi)
     return x, y, phi

@@ -1,14 +1,17 @@
 /*
- * The online matcher's innermost loops, compiled (issue 8's speed target: 1,000x real
- * time for 50 Hz wheel pulses and 10 Hz GNSS, where Python's per-operation cost dominates).
+ * The online matcher's innermost loops, compiled (the speed target: 1,000x real time for
+ * 50 Hz wheel pulses and 10 Hz GNSS, where Python's per-operation cost dominates).
  *
  * Why by hand: no library does either loop. numpy costs more per call than these loops do
  * per sample (a few hundred samples per fit, five steps per odometry run); scipy's
  * least-squares solvers call back into Python every iteration; a JIT (numba) costs 140 MB of
  * resident memory for LLVM, half the embedded box's budget. Plain C on Python objects and
- * the buffer protocol needs neither numpy's headers nor a runtime. Both do the same IEEE
- * double operations in the same order as their Python counterparts (built with
- * -ffp-contract=off: no fused multiply-add may change a bit).
+ * the buffer protocol needs neither numpy's headers nor a runtime. The build is required
+ * (pyproject.toml); both loops are the only implementations trasse runs, and do their IEEE
+ * double operations in a fixed order (built with -ffp-contract=off: no fused multiply-add may
+ * change a bit): the profile fit as matcher/online/profilefit.py's numpy loop does for other
+ * grids (to 1e-9: that one sums pairwise), the odometry run as the live engine's
+ * OnlineMatcher._odometry and tests/oracles/kernels.py (to the bit).
  *
  * 1. The profile fit's Gauss-Newton loop on a uniform reference grid (ALGORITHMS.md §6,
  *    dissertation 6.1.2): matcher/online/profilefit.py, _fit_compiled.
@@ -217,8 +220,8 @@ done:
 /* ----------------------------------------------------------------- 2. odometry run */
 
 /*
- * matcher/online/odometry_steps.py run_python's per-step arithmetic: the same operations in
- * the same order as OnlineMatcher._odometry, the live path:
+ * The file path's per-step odometry (matcher/online/odometry_steps.py run): the same
+ * operations in the same order as OnlineMatcher._odometry, the live path:
  *
  * odometry_loop(t_ns, ds_m, dphi_rad, dt_s, yaw_rate, yaw_t, lo, hi, own_rate, own_t,
  *               scale, offset, half, dr_epoch, s_epoch, epochs, state, settle_s, min_still_s)
@@ -230,12 +233,6 @@ done:
  * (s, t_s, phi_gyro, phi_wheel) tuple per window sample; end is the next step, epoch whether
  * steps[end - 1] made a dead-reckoning epoch.
  */
-static int as_double(PyObject *obj, double *out)
-{
-    *out = PyFloat_AsDouble(obj);
-    return !(*out == -1.0 && PyErr_Occurred());
-}
-
 static PyObject *odometry_loop(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -355,52 +352,11 @@ fail:
     return NULL;
 }
 
-/* ----------------------------------------------------------------- 3. dead reckoning */
-
-/*
- * GnssGate.odometry_many's loop (matcher/online/gating.py): the odometer interval's sums and
- * the dead-reckoning step with chord headings (ALGORITHMS.md §3) for rows lo:hi of the lists
- * ds and dphi; cos and sin are the C library's, as Python's math module calls them.
- *
- * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)
- *   -> (distance, turn, x, y, phi, driven)
- */
-static PyObject *dead_reckoning(PyObject *self, PyObject *args)
-{
-    (void)self;
-    PyObject *lds, *ldphi;
-    Py_ssize_t lo, hi;
-    double distance, turn, x, y, phi, driven, scale;
-    if (!PyArg_ParseTuple(args, "O!O!nn(dddddd)d", &PyList_Type, &lds, &PyList_Type, &ldphi,
-                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &scale))
-        return NULL;
-    if (lo < 0 || hi > PyList_GET_SIZE(lds) || hi > PyList_GET_SIZE(ldphi)) {
-        PyErr_SetString(PyExc_IndexError, "dead_reckoning: rows lo:hi outside the lists");
-        return NULL;
-    }
-    for (Py_ssize_t k = lo; k < hi; k++) {
-        double d, a;
-        if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldphi, k), &a))
-            return NULL;
-        distance += d;
-        turn += a;
-        double scaled = d * scale;
-        double mid = phi + 0.5 * a;
-        x += scaled * cos(mid);
-        y += scaled * sin(mid);
-        phi += a;
-        driven += fabs(scaled);
-    }
-    return Py_BuildValue("(dddddd)", distance, turn, x, y, phi, driven);
-}
-
 static PyMethodDef methods[] = {
     {"gauss_newton", gauss_newton, METH_VARARGS,
      "The profile fit's Gauss-Newton loop on a uniform reference grid (see the source)."},
     {"odometry_loop", odometry_loop, METH_VARARGS,
      "OnlineMatcher._odometry_loop's per-step arithmetic (see the source)."},
-    {"dead_reckoning", dead_reckoning, METH_VARARGS,
-     "GnssGate.odometry_many's sums and dead-reckoning steps (see the source)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from vehicle.odometry import dead_reckoning
 from vehicle.records import Diagnostic, FixQuality, GnssFix
 
 __all__ = ["DeadReckoning", "GateConfig", "GatedFix", "GnssGate", "tangent_heading"]
@@ -60,33 +60,6 @@ _COURSE_SIGMA_RAD = math.radians(1.0)
 _COURSE_SIGMA_MPS = 0.2
 
 
-def _dead_reckoning_py(ds: Sequence[float], dphi: Sequence[float], lo: int, hi: int,
-                       state: tuple[float, float, float, float, float, float], scale: float
-                       ) -> tuple[float, float, float, float, float, float]:
-    """The odometer interval's sums and the dead-reckoning steps (ALGORITHMS.md §3, chord
-    headings) over rows lo:hi: (distance, turn, x, y, phi, driven) in and out, as
-    ``_kernels.dead_reckoning`` (its compiled twin, used when built) computes them."""
-    distance, turn, x, y, phi, driven = state
-    cos, sin = math.cos, math.sin
-    for k in range(lo, hi):
-        d, a = ds[k], dphi[k]
-        distance += d
-        turn += a
-        scaled = d * scale
-        mid = phi + 0.5 * a
-        x += scaled * cos(mid)
-        y += scaled * sin(mid)
-        phi += a
-        driven += abs(scaled)
-    return distance, turn, x, y, phi, driven
-
-
-try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from matcher.online._kernels import dead_reckoning as _dead_reckoning
-except ImportError:  # a source tree never built
-    _dead_reckoning = _dead_reckoning_py
-
-
 @dataclass(frozen=True)
 class GatedFix:
     """A fix that passed the gate, in the map plane, with what the gate learned about it."""
@@ -117,21 +90,15 @@ def _sinc_half(alpha: float) -> float:
 
 
 class DeadReckoning:
-    """Position and heading integrated from odometry with chord headings (ALGORITHMS.md §3):
-    x_j = x_0 + Σ s_i cos((φ_{i−1}+φ_i)/2), likewise y; bridges GNSS outages."""
+    """The gate's dead-reckoned pose and the distance bridged since the last accepted fix;
+    :meth:`GnssGate.odometry_many` moves it on with chord headings
+    (:func:`vehicle.odometry.dead_reckoning`, Czommer 2000 §5.1, §8.2). Bridges GNSS outages."""
 
     __slots__ = ("distance", "phi", "x", "y")
 
     def __init__(self, x: float = 0.0, y: float = 0.0, phi: float = 0.0) -> None:
         self.x, self.y, self.phi = x, y, phi
         self.distance = 0.0
-
-    def step(self, ds: float, dphi: float) -> None:
-        mid = self.phi + 0.5 * dphi
-        self.x += ds * math.cos(mid)
-        self.y += ds * math.sin(mid)
-        self.phi += dphi
-        self.distance += abs(ds)
 
     def reset(self, x: float, y: float, phi: float | None = None) -> None:
         self.x, self.y = x, y
@@ -191,23 +158,18 @@ class GnssGate:
     # ------------------------------------------------------------------ inputs
 
     def odometry(self, ds: float, dphi: float) -> None:
-        self._have_odometry = True
-        self._interval.distance += ds
-        self._interval.dphi += dphi
-        self._interval.steps += 1
-        self._dr.step(ds * self.wheel_scale, dphi)
+        """One odometry step (unscaled wheel distance, heading change)."""
+        self.odometry_many([ds], [dphi], 0, 1)
 
-    def odometry_many(self, ds: Sequence[float], dphi: Sequence[float], lo: int, hi: int
-                      ) -> None:
-        """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn, the same float
-        operations in the same order (bit-identical), with the sums and the dead-reckoning
-        step (ALGORITHMS.md §3, chord headings) in local variables: the engine hands the
-        gate every wheel step (issue 8: 15,000 in a five-minute drive), a few per fix, as
-        a row range of its history (no copies)."""
+    def odometry_many(self, ds: list[float], dphi: list[float], lo: int, hi: int) -> None:
+        """:meth:`odometry` for each (ds, dphi) of rows ``lo:hi`` in turn: the interval's sums
+        and the dead reckoning with chord headings, in one compiled loop. The engine hands the
+        gate every wheel step (15,000 in a five-minute drive), a few per fix, as a row range
+        of its history (no copies)."""
         if hi <= lo:
             return
         interval, dr = self._interval, self._dr
-        distance, turn, x, y, phi, driven = _dead_reckoning(
+        distance, turn, x, y, phi, driven = dead_reckoning(
             ds, dphi, lo, hi, (interval.distance, interval.dphi, dr.x, dr.y, dr.phi,
                                dr.distance), self.wheel_scale)
         self._have_odometry = True

@@ -2,9 +2,9 @@
 
 The matcher never sees CAN bytes: raw frames are decoded through the vehicle profile and its DBC
 (cantools) into wheel-pulse odometry steps and yaw rates; GNSS fixes arrive already decoded on
-``/gnss/<port>/fix``. Differential odometry follows ALGORITHMS.md §2: rear wheels by the
-linear formulas, front (steered) wheels by the exact ones, written here in curvature form so the
-straight-line limit Δs_L = Δs_R is numerically stable.
+``/gnss/<port>/fix``. Differential odometry (Czommer 2000 §4.2: rear wheels by the linear
+formulas, front (steered) wheels by the exact ones) is :mod:`vehicle.odometry`'s, for wheel
+pulses and wheel speeds alike.
 
 Decoding and odometry are issue 3's (``vehicle.can_mapping``, ``vehicle.odometry``); this
 module only maps their results onto the few measurement types the engine consumes, and nothing
@@ -18,7 +18,6 @@ samples between fixes as :class:`OdometryRun` columns instead of one object each
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -35,22 +34,12 @@ from vehicle.can_mapping import (
     WheelSpeeds,
 )
 from vehicle.can_mapping import YawRate as DecodedYaw
-from vehicle.odometry import DifferentialOdometer
+from vehicle.odometry import DifferentialOdometer, OdometryStep, axle_step, axle_steps
 from vehicle.profile import VehicleProfile
 from vehicle.records import CanFrame, Diagnostic, GnssFix
 
 __all__ = ["MeasurementDecoder", "OdometryColumns", "OdometryRun", "OdometryStep", "SpeedSample",
-           "YawRateSample", "differential_step", "split_runs"]
-
-
-@dataclass(frozen=True, slots=True)
-class OdometryStep:
-    """Distance and heading change of the rear-axle centre since the previous wheel frame."""
-
-    t_ns: int
-    ds_m: float  # signed: negative when reversing
-    dphi_rad: float  # positive = left (counter-clockwise)
-    dt_s: float
+           "YawRateSample", "split_runs"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,38 +162,6 @@ def _in_stream_order(pieces: list[tuple[np.ndarray, ...]], index: np.ndarray,
     joined = [np.concatenate(c) for c in zip(*pieces, strict=True)] if len(pieces) > 1 \
         else list(pieces[0])
     return [c[index] for c in joined]
-
-
-def differential_step(ds_left: float, ds_right: float, half_track_m: float,
-                      wheelbase_m: float = 0.0) -> tuple[float, float]:
-    """(Δs, Δφ) of the rear-axle centre from the two wheel distances (ALGORITHMS.md §2).
-
-    ``wheelbase_m`` 0 gives the rear-wheel formulas Δs = (Δs_L+Δs_R)/2, κ = (Δs_R−Δs_L)/(a(Δs_L+
-    Δs_R)); > 0 the exact steered-front-wheel geometry R_L,R = √((R_h ∓ a)² + b²). With κ = 1/R_h
-    (left positive) and q = Δs_R/Δs_L the front relation is the quadratic
-    (1−q²) + 2a(1+q²)κ + (1−q²)(a²+b²)κ² = 0, solved by the cancellation-free root.
-    """
-    total = ds_left + ds_right
-    if total == 0.0:
-        return 0.0, 0.0
-    a, b = half_track_m, wheelbase_m
-    if b <= 0.0:
-        kappa = (ds_right - ds_left) / (a * total)
-        ds = 0.5 * total
-        return ds, kappa * ds
-    # forward or reverse alike: work with magnitudes and restore the sign
-    sign = 1.0 if total > 0 else -1.0
-    left, right = abs(ds_left), abs(ds_right)
-    if left == 0.0 or right == 0.0:  # one wheel still: pivot, fall back to the linearisation
-        kappa = (right - left) / (a * (left + right))
-    else:
-        q2 = (right / left) ** 2
-        big_b = 2.0 * a * (1.0 + q2)
-        disc = big_b * big_b - 4.0 * (1.0 - q2) ** 2 * (a * a + b * b)
-        kappa = 2.0 * (q2 - 1.0) / (big_b + math.sqrt(max(disc, 0.0)))
-    factor = (math.hypot(1.0 - a * kappa, b * kappa) + math.hypot(1.0 + a * kappa, b * kappa))
-    ds = (left + right) / factor
-    return sign * ds, sign * kappa * ds
 
 
 class MeasurementDecoder:
@@ -407,19 +364,8 @@ class MeasurementDecoder:
         sp = v["speeds_mps"]
         axle = "rear" if "rear_left" in sp and "rear_right" in sp else "front"
         left, right = sp[f"{axle}_left"][first:] * dt, sp[f"{axle}_right"][first:] * dt
-        a = geo.half_track_m
-        if axle == "front" and geo.wheelbase_m > 0.0:
-            steps = [differential_step(dl, dr, a, geo.wheelbase_m)
-                     for dl, dr in zip(left.tolist(), right.tolist(), strict=True)]
-            ds = np.array([x[0] for x in steps])
-            dphi = np.array([x[1] for x in steps])
-        else:  # differential_step's rear-wheel branch
-            total = left + right
-            moving = total != 0.0
-            with np.errstate(divide="ignore", invalid="ignore"):
-                kappa = (right - left) / (a * total)
-            ds = np.where(moving, 0.5 * total, 0.0)
-            dphi = np.where(moving, kappa * (0.5 * total), 0.0)
+        b = geo.wheelbase_m if axle == "front" else 0.0
+        ds, dphi, _kappa = axle_steps(left, right, geo.half_track_m, b)
         return OdometryStep, key[first:], (t, ds, dphi, dt)
 
     def _decode_can(self, frame: CanFrame) -> list[object]:
@@ -434,7 +380,7 @@ class MeasurementDecoder:
             if isinstance(v, WheelPulses) and self._odometer is not None:
                 step = self._odometer.update(v)
                 if step is not None:
-                    out.append(OdometryStep(step.t_ns, step.ds, step.dphi, step.dt_s))
+                    out.append(step)
             elif isinstance(v, DecodedYaw):
                 out.append(YawRateSample(v.t_ns, v.rate_rad_s))
             elif isinstance(v, VehicleSpeed) and self.speeds:
@@ -455,6 +401,6 @@ class MeasurementDecoder:
         sp = v.speeds_mps
         axle = "rear" if "rear_left" in sp and "rear_right" in sp else "front"
         b = geo.wheelbase_m if axle == "front" else 0.0
-        ds, dphi = differential_step(sp[f"{axle}_left"] * dt, sp[f"{axle}_right"] * dt,
+        ds, dphi, _kappa = axle_step(sp[f"{axle}_left"] * dt, sp[f"{axle}_right"] * dt,
                                      geo.half_track_m, b)
         return OdometryStep(v.t_ns, ds, dphi, dt)

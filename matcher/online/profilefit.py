@@ -25,10 +25,7 @@ from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
 
-try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
-    from matcher.online._kernels import gauss_newton
-except ImportError:  # a source tree never built: the numpy loop, about six times slower
-    gauss_newton = None
+from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
 
 __all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]
 
@@ -139,7 +136,7 @@ def fit_profile(
     a, b, m, u = float(amplitude), float(offset), float(scale), float(shift)
     free = (not fix_amplitude, True, not fix_scale, True)
     lookup = _ReferenceLookup.of(reference)
-    if lookup.step > 0 and gauss_newton is not None:  # a uniform grid: the engine's case
+    if lookup.step > 0:  # a uniform grid: the engine's case, compiled
         return _fit_compiled(x, f1, lookup, (a, b, m, u), free, scale_sigma, scale_prior,
                              max_iterations, tolerance, min_points)
     which = [i for i in range(4) if free[i]]

@@ -58,14 +58,10 @@ def test_hand_encoder_writes_protobufs_bytes():
             (frame.source_ts_ns or 0)
 
 
-def test_the_extension_is_built():
-    """The recorder falls back to the Python loop without it (4× the encoding CPU): a build
-    without a compiler must say so here."""
-    assert output_module._canwire is not None, "vehicle/_canwire.c is not built: pip install -e ."
+def test_compiled_records_are_protobuf_and_mcap_bytes():
+    """The oracle: protobuf's own encoding of each frame behind the MCAP Message header."""
+    from vehicle import _canwire as canwire
 
-
-def test_compiled_records_equal_the_python_loop():
-    canwire = pytest.importorskip("vehicle._canwire")  # not built: the test above fails
     frames = _random_frames(5000, seed=7)
     rows = [_row(f) for f in frames]
     records, pairs, t_min, t_max = canwire.encode_can_records(rows, 3, 1000)
@@ -84,14 +80,10 @@ def test_compiled_records_equal_the_python_loop():
         canwire.encode_can_records([(1, 2, "not bytes", 0, 0, 0)], 1, 0)
 
 
-@pytest.mark.parametrize("path", ["compiled", "python", "add_message"])
+@pytest.mark.parametrize("path", ["chunk", "add_message"])
 def test_batches_read_back_by_the_stock_reader(tmp_path, monkeypatch, path):
-    """The three ways a batch is appended (C loop, Python loop, and mcap's own add_message
-    where its writer's internals are not there) write the same readable file."""
-    if path == "compiled":
-        pytest.importorskip("vehicle._canwire")
-    else:
-        monkeypatch.setattr(output_module, "_canwire", None)
+    """The two ways a batch is appended (into the open chunk, and through mcap's own
+    add_message where its writer's internals are not there) write the same readable file."""
     if path == "add_message":
         init = output_module._BatchAppender.__init__
 

@@ -93,15 +93,15 @@ def _steps(items) -> list[tuple]:
     return out
 
 
-@pytest.mark.parametrize("loop", ["compiled", "python"])
+@pytest.mark.parametrize("loop", ["compiled", "oracle"])
 @pytest.mark.parametrize("name", ["city_10hz", "tunnel_1hz"])
 def test_runs_are_the_live_path_bit_for_bit(town, drives, name, loop, monkeypatch):
-    """Both per-step loops (``_kernels.odometry_loop`` where built, and its Python twin)."""
-    if loop == "python":
-        monkeypatch.setattr(odometry_steps, "run", odometry_steps.run_python)
-    else:
-        assert odometry_steps.run is not odometry_steps.run_python, \
-            "matcher/online/_kernels.c is not built: pip install -e ."
+    """The per-step loop (``_kernels.odometry_loop``), and its plain-Python statement
+    (``tests/oracles/kernels.py``) in its place: both are the live path, bit for bit."""
+    if loop == "oracle":
+        from oracles.kernels import odometry_loop
+
+        monkeypatch.setattr(odometry_steps, "run", odometry_loop)
     path, profile = drives[name]
     ref_engine, ref_outs = _live(town, path, profile)
     decoder = MeasurementDecoder(profile, speeds=False)

@@ -108,11 +108,14 @@ def test_gate_fuses_heading_on_a_curve():
 
 
 def test_dead_reckoning_with_chord_headings_closes_a_circle():
-    dr = DeadReckoning()
+    gate = GnssGate(to_xy)
+    assert isinstance(gate._dr, DeadReckoning)
     n = 1000
     for _ in range(n):
-        dr.step(2 * math.pi * 20.0 / n, 2 * math.pi / n)
-    assert math.hypot(dr.x, dr.y) < 1e-9 and dr.distance == pytest.approx(2 * math.pi * 20.0)
+        gate.odometry(2 * math.pi * 20.0 / n, 2 * math.pi / n)
+    x, y, phi = gate.dead_reckoned
+    assert math.hypot(x, y) < 1e-9 and phi == pytest.approx(2 * math.pi)
+    assert gate._dr.distance == pytest.approx(2 * math.pi * 20.0)
 
 
 def test_gnss_only_jump_test():
@@ -198,18 +201,12 @@ def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
     assert not any(known[13:])
 
 
-@pytest.mark.parametrize("loop", ["compiled", "python"])
-def test_odometry_many_is_odometry_step_by_step_bit_for_bit(loop, monkeypatch):
+def test_odometry_many_is_odometry_step_by_step_bit_for_bit():
     """The engine's batched form (a row range of its history) leaves the gate exactly as one
-    ``odometry`` call per step: the same interval sums and dead reckoning, to the last bit,
-    through ``_kernels.dead_reckoning`` and through its Python twin."""
-    import matcher.online.gating as gating
+    ``odometry`` call per step: the same interval sums and dead reckoning, to the last bit, and
+    those of the plain-Python oracle (``tests/oracles/odometer.py``)."""
+    from oracles.odometer import dead_reckoning
 
-    if loop == "python":
-        monkeypatch.setattr(gating, "_dead_reckoning", gating._dead_reckoning_py)
-    else:
-        assert gating._dead_reckoning is not gating._dead_reckoning_py, \
-            "matcher/online/_kernels.c is not built: pip install -e ."
     rng = np.random.default_rng(4)
     ds = (rng.normal(0.2, 0.1, 400) * (rng.random(400) > 0.1)).tolist()  # some still steps
     dphi = rng.normal(0.0, 0.01, 400).tolist()
@@ -227,3 +224,6 @@ def test_odometry_many_is_odometry_step_by_step_bit_for_bit(loop, monkeypatch):
     assert (many._interval.distance, many._interval.dphi, many._interval.steps) == \
         (one._interval.distance, one._interval.dphi, one._interval.steps)
     assert many._have_odometry
+    distance, turn, x, y, phi, driven = dead_reckoning(ds, dphi, 0, 400, (0.0,) * 6, 1.0137)
+    assert (x, y, phi, driven) == (*many.dead_reckoned, many._dr.distance)
+    assert (distance, turn) == (many._interval.distance, many._interval.dphi)

@@ -111,14 +111,6 @@ def test_same_as_textbook_gauss_newton(case):
         assert abs(fit.scale - true_scale) < 0.01
 
 
-def test_the_compiled_loop_is_built():
-    """``pip install -e .`` builds it; without it every fit would quietly take the numpy
-    loop, six times slower (issue 8's speed target)."""
-    import matcher.online.profilefit as profilefit
-
-    assert profilefit.gauss_newton is not None
-
-
 def test_no_overlap_and_no_signal_fail_clearly():
     route = uniform_local_cubic(0.0, 0.5, _route_heading(), 30.0)
     x = np.arange(-240.0, 0.0, 1.0)

@@ -54,9 +54,9 @@ def test_regensburg_ticks_are_the_gps_speed_and_turn(shared_data, tmp_path):
     steps = [odometer.update(pulses.update(t, s)) for t, s in ticks]
     assert steps[0] is None  # the first message sets the counters' zero
     step = steps[1]
-    assert step.ds == pytest.approx(fixes[1].speed_mps * 2.0, rel=0.01)  # 4.51 m vs 2.26 m/s
+    assert step.ds_m == pytest.approx(fixes[1].speed_mps * 2.0, rel=0.01)  # 4.51 m vs 2.26 m/s
     course_change = fixes[1].course_deg - fixes[0].course_deg  # clockwise: 209.4° → 270.1°
-    assert math.degrees(step.dphi) == pytest.approx(-course_change, abs=0.5)  # left positive
+    assert math.degrees(step.dphi_rad) == pytest.approx(-course_change, abs=0.5)  # left positive
     assert pulses.totals == {"rear_left": 369, "rear_right": 185}
 
 

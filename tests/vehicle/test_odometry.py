@@ -139,17 +139,21 @@ def test_odometer_from_can_frames_on_a_circle():
                for k in range(n)]
     decoder = ProfileDecoder(profile)
     odo = DifferentialOdometer(profile)
-    steps = [odo.update(decoder.decode(f)) for f in encode_frames(profile, samples)]
-    steps = [s for s in steps if s is not None]
-    ds = np.array([s.ds for s in steps])
-    dphi = np.array([s.dphi for s in steps])
+    steps, standing = [], []
+    for frame in encode_frames(profile, samples):
+        step = odo.update(decoder.decode(frame))
+        if step is not None:
+            steps.append(step)
+            standing.append(odo.standstill)
+    ds = np.array([s.ds_m for s in steps])
+    dphi = np.array([s.dphi_rad for s in steps])
     x, y, phi = dead_reckon(ds, dphi)
     # quantisation (1/A = 2 cm) bounds the heading error to 1 pulse / 2a (0.013 rad) instead of
     # letting it drift: the track stays on the circle
     assert np.max(np.abs(np.hypot(x, y - radius) - radius)) < 0.15
     assert abs(phi[-1] - dphi_step * (n - 1)) < 0.0135
     assert sum(ds) == pytest.approx(speed * 0.02 * (n - 1), rel=2e-3)
-    assert not any(s.standstill for s in steps)
+    assert not any(standing) and odo.direction == FORWARD
 
 
 def test_offline_odometry_is_exact_on_arcs_and_straights():

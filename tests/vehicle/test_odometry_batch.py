@@ -4,8 +4,7 @@ Random but reproducible wheel pulse streams (curves, standstill, reversing, 10-b
 wraps, a jump beyond half the counter range) are fed once frame by frame and once in batches of
 random sizes; Δs, Δφ, Δt and the odometer's state afterwards must be identical. Curvature
 windows from 1 cm (every interval settles at once, the provisional sum resets each frame) to
-5 m cover the settler's bookkeeping. The front wheels' batch loops run compiled
-(``vehicle/_odometer.c``) and, forced, in Python: both must be the per-frame floats.
+5 m cover the settler's bookkeeping.
 """
 
 from __future__ import annotations
@@ -17,7 +16,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import vehicle.odometry as odometry
 from vehicle.can_mapping import FORWARD, REVERSE, STANDSTILL, WheelPulses
 from vehicle.odometry import DifferentialOdometer
 from vehicle.profile import load_profile
@@ -57,26 +55,23 @@ def _state(odo: DifferentialOdometer, from_frame: int) -> tuple:
             _bits(s.prov_s), _bits(s.settled_s))
 
 
-@pytest.mark.parametrize(("axle", "python_loops"), [("front", False), ("front", True),
-                                                    ("rear", False)],
-                         ids=["front", "front-python", "rear"])
+@pytest.mark.parametrize("axle", ["front", "rear"])
 @pytest.mark.parametrize("window_m", [0.01, 1.0, 5.0])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_batches_equal_frames(axle, python_loops, window_m, seed, monkeypatch):
-    if python_loops:  # as in a source tree whose _odometer.c was never built
-        monkeypatch.setattr(odometry, "window_sums", None)
-        monkeypatch.setattr(odometry, "exact_steps", None)
+def test_batches_equal_frames(axle, window_m, seed):
     profile = load_profile()
     if axle == "rear":
         profile = replace(profile, geometry=replace(profile.geometry, instrumented_axle="rear"))
     t, counts, dirs = _stream(seed)
     one = DifferentialOdometer(profile, curvature_window_m=window_m)
-    expected = []
+    expected, states = [], []
     for k in range(len(t)):
         step = one.update(WheelPulses(int(t[k]), None, {w: int(c[k]) for w, c in counts.items()},
                                       {w: int(d[k]) for w, d in dirs.items()}))
         if step is not None:
-            expected.append((step.t_ns, _bits(step.dt_s), _bits(step.ds), _bits(step.dphi)))
+            expected.append((step.t_ns, _bits(step.dt_s), _bits(step.ds_m),
+                             _bits(step.dphi_rad)))
+            states.append((one.standstill, one.direction))
     many = DifferentialOdometer(profile, curvature_window_m=window_m)
     got = []
     rng = np.random.default_rng(seed + 10)
@@ -87,6 +82,8 @@ def test_batches_equal_frames(axle, python_loops, window_m, seed, monkeypatch):
             {w: d[lo:hi] for w, d in dirs.items()})
         got += [(int(a), _bits(b), _bits(c), _bits(d)) for a, b, c, d in
                 zip(ts.tolist(), dt.tolist(), ds.tolist(), dphi.tolist(), strict=True)]
+        if got:  # standstill and direction as after the same step frame by frame
+            assert (many.standstill, many.direction) == states[len(got) - 1]
     assert len(got) == len(expected) == len(t) - 1
     assert got == expected
     reach = max(one._settler.base, many._settler.base)

@@ -280,9 +280,11 @@ def test_reversing_sets_the_direction_bits_and_the_odometer_follows(town):
     assert raw_dirs == {1, 2, 3}  # forward, reverse, standstill
     decoder = ProfileDecoder(sim.profile)
     odometer = DifferentialOdometer(sim.profile)
-    steps = [odometer.update(v) for v in map(decoder.decode, sim.can_frames)
-             if isinstance(v, WheelPulses)][1:]
-    backwards = sum(s.ds for s in steps if s.direction == -1)
+    backwards = 0.0
+    for v in map(decoder.decode, sim.can_frames):
+        if isinstance(v, WheelPulses) and (step := odometer.update(v)) is not None and \
+                odometer.direction == -1:
+            backwards += step.ds_m
     assert backwards == pytest.approx(-12.0, abs=0.1)
     assert all(p.speed_mps >= 0 for p in sim.truth)
     s_m = np.array([p.s_m for p in sim.truth])
@@ -305,8 +307,8 @@ def test_online_odometer_matches_the_offline_one(town):
     right = unwrap_counts([p.counts["front_right"] for p in pulses], 1024) / ppm
     ds, dphi, _ = odometry_from_travel(left, right, profile.geometry.half_track_m,
                                        profile.geometry.wheelbase_m, window_m=1.0)
-    online_phi = np.cumsum([s.dphi for s in steps])
+    online_phi = np.cumsum([s.dphi_rad for s in steps])
     # all but the last half window before the final stop is settled: nearly the same heading
     assert online_phi[-1] == pytest.approx(np.sum(dphi), abs=1e-3)
     assert np.max(np.abs(online_phi - np.cumsum(dphi))) < math.radians(5)  # transient
-    assert sum(s.ds for s in steps) == pytest.approx(ds.sum(), abs=0.01)
+    assert sum(s.ds_m for s in steps) == pytest.approx(ds.sum(), abs=0.01)
