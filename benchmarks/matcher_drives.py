@@ -177,13 +177,13 @@ def offset_start(lat: float, lon: float, seed: int,
     """(lat, lon, radius) of a start position given ``offset_m`` metres (uniform in that range,
     seeded) in a random direction from the true start (lat, lon): what a user types when the
     car has no GNSS."""
-    from matcher.evaluation.metrics import LocalFrame
+    from matcher.roadmap.projection import LocalProjection
 
     rng = np.random.default_rng([seed, 17])
     dist = float(rng.uniform(*offset_m))
     ang = float(rng.uniform(0.0, 2 * np.pi))
-    frame = LocalFrame(lat, lon)
-    la, lo = frame.to_latlon([dist * np.cos(ang)], [dist * np.sin(ang)])
+    frame = LocalProjection(lon, lat)
+    lo, la = frame.to_lonlat([dist * np.cos(ang)], [dist * np.sin(ang)])
     return float(la[0]), float(lo[0]), radius_m
 
 

@@ -3,9 +3,9 @@ network and a hand-corrected true route (``../shared/data/kubicka``, README ther
 
 Files per track ``N`` (tab separated, longitude first): ``N.track`` lon lat t, ``N.nodes`` lon
 lat (id = line number), ``N.arcs`` from to (directed; id = line number), ``N.route`` true arc ids
-in driving order. Everything is projected once into a local metric plane
-(:class:`~matcher.evaluation.metrics.LocalFrame` around the track's first fix) so matchers and
-metrics work in metres.
+in driving order. Everything is projected once into a local metric plane (a
+:class:`~matcher.roadmap.projection.LocalProjection` centred on the track's first fix) so
+matchers and metrics work in metres.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.evaluation.metrics import LocalFrame, RouteAccuracy, route_accuracy
+from matcher.evaluation.metrics import RouteAccuracy, route_accuracy
+from matcher.roadmap.projection import LocalProjection
 from vehicle.errors import TrasseError
 
 __all__ = [
@@ -71,7 +72,7 @@ class KubickaTrack:
     """One benchmark track in a local metric frame (x east, y north, metres)."""
 
     name: str
-    frame: LocalFrame = field(repr=False)
+    frame: LocalProjection = field(repr=False)
     t_s: NDArray[np.float64] = field(repr=False)
     x: NDArray[np.float64] = field(repr=False)
     y: NDArray[np.float64] = field(repr=False)
@@ -163,9 +164,9 @@ def load_track(name: str, root: Path | None = None) -> KubickaTrack:
         raise TrasseError(f"{d / (name + '.arcs')}:{line}: node id out of range")
     if ((route < 0) | (route >= arcs.shape[0])).any():
         raise TrasseError(f"{d / (name + '.route')}: arc id out of range")
-    frame = LocalFrame(track[0, 1], track[0, 0])
-    x, y = frame.to_xy(track[:, 1], track[:, 0])
-    nx, ny = frame.to_xy(nodes[:, 1], nodes[:, 0])
+    frame = LocalProjection(track[0, 0], track[0, 1])
+    x, y = frame.to_xy(track[:, 0], track[:, 1])
+    nx, ny = frame.to_xy(nodes[:, 0], nodes[:, 1])
     return KubickaTrack(name, frame, track[:, 2], x, y, nx, ny, arcs, route)
 
 
@@ -239,7 +240,7 @@ def run_trasse(track: KubickaTrack, root: Path | None = None) -> TrackResult:
     t0 = time.perf_counter()
     net = load_map(root / track.name)
     engine = OnlineMatcher(net)
-    lat, lon = track.frame.to_latlon(track.x, track.y)
+    lon, lat = track.frame.to_lonlat(track.x, track.y)
     outputs = 0
     for t, la, lo in zip(track.t_s.tolist(), lat.tolist(), lon.tolist(), strict=True):
         t_ns = round(t * 1e9)

@@ -26,11 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pyproj import Transformer
+
+from matcher.roadmap.projection import LocalProjection
 
 __all__ = [
     "ErrorSummary",
-    "LocalFrame",
     "PathErrors",
     "RouteAccuracy",
     "TrackErrors",
@@ -42,28 +42,6 @@ __all__ = [
     "summarize",
     "track_errors",
 ]
-
-
-class LocalFrame:
-    """Azimuthal equidistant plane (metres east, north) around a reference point.
-
-    Distances within a few tens of kilometres of the origin are exact to well below a millimetre
-    per 100 m, which is all an error measure at decimetre level needs (pyproj does the geodesy).
-    """
-
-    def __init__(self, lat0: float, lon0: float) -> None:
-        self.lat0, self.lon0 = float(lat0), float(lon0)
-        crs = f"+proj=aeqd +lat_0={self.lat0} +lon_0={self.lon0} +datum=WGS84 +units=m +no_defs"
-        self._fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-        self._inv = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
-
-    def to_xy(self, lat: ArrayLike, lon: ArrayLike) -> tuple[NDArray[np.float64], ...]:
-        x, y = self._fwd.transform(np.asarray(lon, float), np.asarray(lat, float))
-        return np.asarray(x, float), np.asarray(y, float)
-
-    def to_latlon(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], ...]:
-        lon, lat = self._inv.transform(np.asarray(x, float), np.asarray(y, float))
-        return np.asarray(lat, float), np.asarray(lon, float)
 
 
 @dataclass(frozen=True)
@@ -137,15 +115,15 @@ def track_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLi
         raise ValueError("ground truth needs at least two poses")
     order = np.argsort(tt, kind="stable")
     tt = tt[order]
-    frame = LocalFrame(float(np.asarray(truth_lat)[order][0]),
-                       float(np.asarray(truth_lon)[order][0]))
-    tx, ty = frame.to_xy(np.asarray(truth_lat, float)[order], np.asarray(truth_lon, float)[order])
+    frame = LocalProjection(float(np.asarray(truth_lon)[order][0]),
+                            float(np.asarray(truth_lat)[order][0]))
+    tx, ty = frame.to_xy(np.asarray(truth_lon, float)[order], np.asarray(truth_lat, float)[order])
     heading = np.unwrap(np.radians(np.asarray(truth_heading_deg, float)[order]))
     s_truth = (np.asarray(truth_s_m, float)[order] if truth_s_m is not None
                else np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tx), np.diff(ty)))]))
 
     et = np.asarray(est_t_ns, np.int64)
-    ex, ey = frame.to_xy(est_lat, est_lon)
+    ex, ey = frame.to_xy(np.asarray(est_lon, float), np.asarray(est_lat, float))
     px, py = _interp_truth(et, tt, tx), _interp_truth(et, tt, ty)
     h = _interp_truth(et, tt, heading)
     dx, dy = ex - px, ey - py
@@ -210,8 +188,8 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
     tt = tt[order]
     tlat = np.asarray(truth_lat, float)[order]
     tlon = np.asarray(truth_lon, float)[order]
-    frame = LocalFrame(float(tlat[0]), float(tlon[0]))
-    tx, ty = frame.to_xy(tlat, tlon)
+    frame = LocalProjection(float(tlon[0]), float(tlat[0]))
+    tx, ty = frame.to_xy(tlon, tlat)
     seg_dx, seg_dy = np.diff(tx), np.diff(ty)
     seg_len = np.hypot(seg_dx, seg_dy)
     s_truth = np.concatenate([[0.0], np.cumsum(seg_len)])
@@ -226,7 +204,7 @@ def path_errors(truth_t_ns: ArrayLike, truth_lat: ArrayLike, truth_lon: ArrayLik
     uy = np.where(seg_len > 0, seg_dy / np.maximum(seg_len, 1e-12), 0.0)[idx]
 
     et = np.asarray(est_t_ns, np.int64)
-    ex, ey = frame.to_xy(np.asarray(est_lat, float), np.asarray(est_lon, float))
+    ex, ey = frame.to_xy(np.asarray(est_lon, float), np.asarray(est_lat, float))
     ex, ey = np.atleast_1d(ex), np.atleast_1d(ey)
     n = et.size
     s_true = _interp_truth(et, tt, s_truth)

@@ -77,10 +77,10 @@ from matcher.online.inputs import (
     YawRateSample,
     split_runs,
 )
-from matcher.online.plane import LinearisedProjection
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.window import SampleWindow
+from matcher.roadmap.projection import LinearisedProjection
 from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]

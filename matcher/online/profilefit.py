@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
-
 from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
 
 __all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]

@@ -143,13 +143,13 @@ def test_centreline_feet_lie_on_the_true_way_beside_the_position(tmp_path):
 
 def test_a_no_gnss_start_is_given_10_to_20_m_off_the_true_one():
     from benchmarks.matcher_drives import offset_start
-    from matcher.evaluation.metrics import LocalFrame
+    from matcher.roadmap.projection import LocalProjection
 
-    frame = LocalFrame(48.41, 15.6)
+    frame = LocalProjection(15.6, 48.41)
     dist = []
     for seed in range(40):
         lat, lon, radius = offset_start(48.41, 15.6, seed)
-        x, y = frame.to_xy([lat], [lon])
+        x, y = frame.to_xy([lon], [lat])
         dist.append(math.hypot(x[0], y[0]))
         assert radius == 50.0
     assert min(dist) >= 10.0 and max(dist) <= 20.0 and np.ptp(dist) > 5.0

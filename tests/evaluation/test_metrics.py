@@ -8,30 +8,30 @@ import numpy as np
 import pytest
 
 from matcher.evaluation.metrics import (
-    LocalFrame,
     correct_road_rate,
     exclusion_distances,
     route_accuracy,
     summarize,
     track_errors,
 )
+from matcher.roadmap.projection import LocalProjection
 
 LAT0, LON0 = 48.78, 9.18  # Stuttgart
 
 
 def _truth_east(n: int = 101, speed: float = 10.0):
     """Truth driving due east at ``speed`` m/s, 10 Hz, as lat/lon."""
-    frame = LocalFrame(LAT0, LON0)
+    frame = LocalProjection(LON0, LAT0)
     t = np.arange(n) * 100_000_000  # 0.1 s
     x = speed * t / 1e9
-    lat, lon = frame.to_latlon(x, np.zeros(n))
+    lon, lat = frame.to_lonlat(x, np.zeros(n))
     return frame, t, lat, lon, np.full(n, 90.0), x
 
 
 def test_local_frame_round_trip_is_exact_to_a_millimetre() -> None:
-    frame = LocalFrame(LAT0, LON0)
-    lat, lon = frame.to_latlon([0.0, 1000.0, -2500.0], [0.0, 500.0, 3000.0])
-    x, y = frame.to_xy(lat, lon)
+    frame = LocalProjection(LON0, LAT0)
+    lon, lat = frame.to_lonlat([0.0, 1000.0, -2500.0], [0.0, 500.0, 3000.0])
+    x, y = frame.to_xy(lon, lat)
     np.testing.assert_allclose(x, [0.0, 1000.0, -2500.0], atol=1e-3)
     np.testing.assert_allclose(y, [0.0, 500.0, 3000.0], atol=1e-3)
 
@@ -40,7 +40,7 @@ def test_estimate_ahead_and_left_of_truth_gives_positive_along_and_cross() -> No
     frame, t, lat, lon, heading, _x = _truth_east()
     # estimates at t = 5 s: truth at x = 50; estimate 2 m ahead (east) and 1.5 m left (north)
     est_t = np.array([5_000_000_000])
-    elat, elon = frame.to_latlon([52.0], [1.5])
+    elon, elat = frame.to_lonlat([52.0], [1.5])
     err = track_errors(t, lat, lon, heading, est_t, elat, elon)
     assert err.along_m[0] == pytest.approx(2.0, abs=1e-3)
     assert err.cross_m[0] == pytest.approx(1.5, abs=1e-3)
@@ -48,10 +48,10 @@ def test_estimate_ahead_and_left_of_truth_gives_positive_along_and_cross() -> No
 
 
 def test_heading_north_rotates_the_axes() -> None:
-    frame = LocalFrame(LAT0, LON0)
+    frame = LocalProjection(LON0, LAT0)
     t = np.arange(11) * 1_000_000_000
-    lat, lon = frame.to_latlon(np.zeros(11), np.arange(11) * 10.0)
-    est_lat, est_lon = frame.to_latlon([3.0], [47.0])  # 3 m east = right, 3 m behind truth at 50
+    lon, lat = frame.to_lonlat(np.zeros(11), np.arange(11) * 10.0)
+    est_lon, est_lat = frame.to_lonlat([3.0], [47.0])  # 3 m east = right, 3 m behind truth at 50
     err = track_errors(t, lat, lon, np.zeros(11), [5_000_000_000], est_lat, est_lon)
     assert err.along_m[0] == pytest.approx(-3.0, abs=1e-3)
     assert err.cross_m[0] == pytest.approx(-3.0, abs=1e-3)
@@ -59,7 +59,7 @@ def test_heading_north_rotates_the_axes() -> None:
 
 def test_estimates_outside_the_truth_span_are_nan_not_extrapolated() -> None:
     frame, t, lat, lon, heading, _ = _truth_east()
-    elat, elon = frame.to_latlon([0.0], [0.0])
+    elon, elat = frame.to_lonlat([0.0], [0.0])
     err = track_errors(t, lat, lon, heading, [t[-1] + 10**9], elat, elon)
     assert math.isnan(err.along_m[0]) and math.isnan(err.cross_m[0])
 

@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from matcher.evaluation.metrics import LocalFrame, path_errors, sigma_calibration
+from matcher.evaluation.metrics import path_errors, sigma_calibration
+from matcher.roadmap.projection import LocalProjection
 
 LAT0, LON0 = 47.5, 11.0
 HZ = 50  # the simulator's truth rate
@@ -25,8 +26,8 @@ def _drive(xy: np.ndarray, speed: float = 10.0):
     s_v = np.concatenate([[0.0], np.cumsum(seg)])
     s = np.arange(0.0, s_v[-1], speed / HZ)
     x, y = np.interp(s, s_v, xy[:, 0]), np.interp(s, s_v, xy[:, 1])
-    frame = LocalFrame(LAT0, LON0)
-    lat, lon = frame.to_latlon(x, y)
+    frame = LocalProjection(LON0, LAT0)
+    lon, lat = frame.to_lonlat(x, y)
     t = np.round(s / speed * 1e9).astype(np.int64)
     return frame, t, lat, lon, s
 
@@ -37,7 +38,7 @@ def _arc(radius: float, start_deg: float, end_deg: float, n: int = 2000) -> np.n
 
 
 def _at(frame, xy):
-    lat, lon = frame.to_latlon(np.asarray(xy)[:, 0], np.asarray(xy)[:, 1])
+    lon, lat = frame.to_lonlat(np.asarray(xy)[:, 0], np.asarray(xy)[:, 1])
     return lat, lon
 
 
@@ -127,13 +128,13 @@ def test_sigma_calibration_of_a_gaussian_is_68_and_95_percent() -> None:
 
 def test_at_a_standstill_the_direction_of_the_last_motion_counts() -> None:
     # east 100 m, stand 30 s, then back west 100 m on the same line (reversing out)
-    frame = LocalFrame(LAT0, LON0)
+    frame = LocalProjection(LON0, LAT0)
     x = np.concatenate([np.arange(0.0, 100.0, 0.2), np.full(30 * HZ, 100.0),
                         np.arange(100.0, 0.0, -0.2)])
     t = np.arange(x.size) * (10 ** 9 // HZ)
-    lat, lon = frame.to_latlon(x, np.zeros(x.size))
+    lon, lat = frame.to_lonlat(x, np.zeros(x.size))
     stop = 500 + 15 * HZ  # in the middle of the standstill, facing east
-    elat, elon = frame.to_latlon([98.0], [0.0])  # 2 m behind the standing car
+    elon, elat = frame.to_lonlat([98.0], [0.0])  # 2 m behind the standing car
     err = path_errors(t, lat, lon, t[[stop]], elat, elon)
     assert err.along_m[0] == pytest.approx(-2.0, abs=0.01)  # on the way east, not the way back
     assert err.cross_m[0] == pytest.approx(0.0, abs=0.01)

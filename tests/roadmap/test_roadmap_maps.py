@@ -3,13 +3,15 @@ contributors, ODbL) and Kubicka et al. 2015 networks (Zenodo 57731, derived from
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from shapely import LineString, Point
 
 from matcher.roadmap import MapError, load_map
 from matcher.roadmap.kubicka import load_kubicka_track
-from matcher.roadmap.projection import LocalProjection
+from matcher.roadmap.projection import LinearisedProjection, LocalProjection
 
 OSM_FILES = ["andorra.osm.pbf", "bautzen.osm", "monaco.osm.gz", "krems.osm.gz",
              "north-bayreuth.osm.gz", "berlin-siegessaeule.osm.gz", "issue-70.osm.gz",
@@ -139,3 +141,32 @@ def test_positions_vectorised_matches_single_edge_lookup(shared_data):
         assert np.cos(h[k] - ph[0]) == pytest.approx(1.0, abs=1e-9)
     np.testing.assert_allclose(np.column_stack([x[:20], y[:20]]),
                                net.node_xy[net.edge_to[edges[:20]]], atol=1e-6)
+
+
+def test_linearised_projection_is_the_projection_to_a_few_centimetres():
+    """The online engine's scalar form: within its ±0.005° span around the reference point
+    (set by the first call, moved when the vehicle leaves the span) it is the exact
+    transverse Mercator to a few centimetres (5 cm 500 m out: the Jacobian is a forward
+    difference), both ways, in the same (lon, lat) order."""
+    proj = LocalProjection(9.17, 48.78)
+    plane = LinearisedProjection(proj)
+    rng = np.random.default_rng(2)
+    lon0, lat0 = 9.175, 48.782
+    assert plane.to_xy(lon0, lat0) == pytest.approx(proj.to_xy(lon0, lat0), abs=1e-9)
+    for dlon, dlat in rng.uniform(-0.0045, 0.0045, (200, 2)):
+        lon, lat = lon0 + dlon, lat0 + dlat
+        x, y = plane.to_xy(lon, lat)
+        ex, ey = proj.to_xy(lon, lat)
+        assert isinstance(x, float) and math.hypot(x - ex, y - ey) < 0.05
+        back_lon, back_lat = plane.to_lonlat(x, y)
+        assert (back_lon, back_lat) == (pytest.approx(lon, abs=1e-9),
+                                        pytest.approx(lat, abs=1e-9))
+    assert plane._ref[:2] == (lon0, lat0)  # one reference point for all of them
+    # 2 km north: a new reference point, exact again there
+    x, y = plane.to_xy(9.175, 48.80)
+    assert plane._ref[:2] == (9.175, 48.80)
+    assert (x, y) == (pytest.approx(proj.to_xy(9.175, 48.80)[0], abs=1e-6),
+                      pytest.approx(proj.to_xy(9.175, 48.80)[1], abs=1e-6))
+    # an output far from the reference goes through the exact inverse
+    far = plane.to_lonlat(*proj.to_xy(9.30, 48.70))
+    assert far == (pytest.approx(9.30, abs=1e-10), pytest.approx(48.70, abs=1e-10))

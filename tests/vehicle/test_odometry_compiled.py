@@ -15,10 +15,10 @@ import struct
 
 import numpy as np
 import pytest
+from oracles import odometer as oracle
 
 import vehicle.odometry as odometry
 from matcher.online.inputs import MeasurementDecoder, OdometryRun
-from oracles import odometer as oracle
 from matcher.online.source import iter_recording, profile_for
 from matcher.roadmap import load_map
 from vehicle.simulator.simulate import simulate, write_mcap
