@@ -25,6 +25,38 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
     return 1;
 }
 
+static inline void release_arrays(Py_buffer *views, int count)
+{
+    for (int i = 0; i < count; i++)
+        PyBuffer_Release(&views[i]);
+}
+
+/* One argument of get_arrays: the object, its name in errors, whether it is written, and its
+ * length relative to the first array's n (n + extra). */
+typedef struct {
+    PyObject *obj;
+    const char *name;
+    int writable;
+    Py_ssize_t extra;
+} array_arg;
+
+/* The buffers of args[0..count) into views: the first of any length n, each other n + extra.
+ * 1 with all held (release_arrays gives them back), or 0 with none held and the error set. */
+static inline int get_arrays(const array_arg *args, Py_buffer *views, int count)
+{
+    Py_ssize_t n = -1;
+    for (int i = 0; i < count; i++) {
+        if (!get_doubles(args[i].obj, &views[i], i ? n + args[i].extra : -1, args[i].writable,
+                         args[i].name)) {
+            release_arrays(views, i);
+            return 0;
+        }
+        if (i == 0)
+            n = views[0].len / 8;
+    }
+    return 1;
+}
+
 static int as_double(PyObject *obj, double *out)
 {
     *out = PyFloat_AsDouble(obj);

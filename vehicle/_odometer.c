@@ -168,26 +168,16 @@ static PyObject *curvatures(PyObject *self, PyObject *args)
     double a, b;
     if (!PyArg_ParseTuple(args, "OOddO", &oleft, &oright, &a, &b, &oout))
         return NULL;
-    Py_buffer bl, br, bo;
-    Py_buffer *all[] = {&bl, &br, &bo};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(oleft, &bl, -1, 0, "left")) goto done;
-    got++;
-    Py_ssize_t n = bl.len / 8;
-    if (!get_doubles(oright, &br, n, 0, "right")) goto done;
-    got++;
-    if (!get_doubles(oout, &bo, n, 1, "out")) goto done;
-    got++;
-    const double *left = bl.buf, *right = br.buf;
-    double *out = bo.buf;
-    for (Py_ssize_t i = 0; i < n; i++)
+    const array_arg spec[] = {{oleft, "left", 0, 0}, {oright, "right", 0, 0}, {oout, "out", 1, 0}};
+    Py_buffer v[3];
+    if (!get_arrays(spec, v, 3))
+        return NULL;
+    const double *left = v[0].buf, *right = v[1].buf;
+    double *out = v[2].buf;
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++)
         out[i] = front_curvature(left[i], right[i], a, b);
-    result = Py_NewRef(Py_None);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    release_arrays(v, 3);
+    Py_RETURN_NONE;
 }
 
 static PyObject *exact_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -258,31 +248,17 @@ static PyObject *exact_steps(PyObject *self, PyObject *args)
     double a, b;
     if (!PyArg_ParseTuple(args, "OOOddOO", &odl, &odr, &okappa, &a, &b, &oout_s, &oout_phi))
         return NULL;
-    Py_buffer bdl, bdr, bk, bs, bphi;
-    Py_buffer *all[] = {&bdl, &bdr, &bk, &bs, &bphi};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(odl, &bdl, -1, 0, "dl")) goto done;
-    got++;
-    Py_ssize_t n = bdl.len / 8;
-    if (!get_doubles(odr, &bdr, n, 0, "dr")) goto done;
-    got++;
-    if (!get_doubles(okappa, &bk, n, 0, "kappa")) goto done;
-    got++;
-    if (!get_doubles(oout_s, &bs, n, 1, "out_s")) goto done;
-    got++;
-    if (!get_doubles(oout_phi, &bphi, n, 1, "out_phi")) goto done;
-    got++;
-
-    const double *dl = bdl.buf, *dr = bdr.buf, *kappa = bk.buf;
-    double *out_s = bs.buf, *out_phi = bphi.buf;
-    for (Py_ssize_t i = 0; i < n; i++)
+    const array_arg spec[] = {{odl, "dl", 0, 0}, {odr, "dr", 0, 0}, {okappa, "kappa", 0, 0},
+                              {oout_s, "out_s", 1, 0}, {oout_phi, "out_phi", 1, 0}};
+    Py_buffer v[5];
+    if (!get_arrays(spec, v, 5))
+        return NULL;
+    const double *dl = v[0].buf, *dr = v[1].buf, *kappa = v[2].buf;
+    double *out_s = v[3].buf, *out_phi = v[4].buf;
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++)
         exact(dl[i], dr[i], kappa[i], a, b, &out_s[i], &out_phi[i]);
-    result = Py_NewRef(Py_None);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    release_arrays(v, 5);
+    Py_RETURN_NONE;
 }
 
 static PyObject *dead_reckoning(PyObject *self, PyObject *args)
@@ -318,37 +294,24 @@ static PyObject *track(PyObject *self, PyObject *args)
     double x, y, phi;
     if (!PyArg_ParseTuple(args, "OOdddOOO", &ochord, &odphi, &x, &y, &phi, &ox, &oy, &ophi))
         return NULL;
-    Py_buffer bc, bd, bx, by, bp;
-    Py_buffer *all[] = {&bc, &bd, &bx, &by, &bp};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(ochord, &bc, -1, 0, "chord")) goto done;
-    got++;
-    Py_ssize_t n = bc.len / 8;
-    if (!get_doubles(odphi, &bd, n, 0, "dphi")) goto done;
-    got++;
-    if (!get_doubles(ox, &bx, n + 1, 1, "out_x")) goto done;
-    got++;
-    if (!get_doubles(oy, &by, n + 1, 1, "out_y")) goto done;
-    got++;
-    if (!get_doubles(ophi, &bp, n + 1, 1, "out_phi")) goto done;
-    got++;
-    const double *chord = bc.buf, *dphi = bd.buf;
-    double *out_x = bx.buf, *out_y = by.buf, *out_phi = bp.buf;
+    const array_arg spec[] = {{ochord, "chord", 0, 0}, {odphi, "dphi", 0, 0},
+                              {ox, "out_x", 1, 1}, {oy, "out_y", 1, 1}, {ophi, "out_phi", 1, 1}};
+    Py_buffer v[5];
+    if (!get_arrays(spec, v, 5))
+        return NULL;
+    const double *chord = v[0].buf, *dphi = v[1].buf;
+    double *out_x = v[2].buf, *out_y = v[3].buf, *out_phi = v[4].buf;
     out_x[0] = x;
     out_y[0] = y;
     out_phi[0] = phi;
-    for (Py_ssize_t i = 0; i < n; i++) {
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++) {
         chord_step(chord[i], dphi[i], &x, &y, &phi);
         out_x[i + 1] = x;
         out_y[i + 1] = y;
         out_phi[i + 1] = phi;
     }
-    result = Py_NewRef(Py_None);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    release_arrays(v, 5);
+    Py_RETURN_NONE;
 }
 
 static PyMethodDef methods[] = {

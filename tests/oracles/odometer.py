@@ -45,6 +45,13 @@ def window_sums(left: list[float], right: list[float], start: int, sum_left: flo
     return head, sl, sr, out_l, out_r
 
 
+def _chord_step(x: float, y: float, phi: float, s: float, dphi: float
+                ) -> tuple[float, float, float]:
+    """One interval of dead reckoning: the chord along the mean of its end headings."""
+    mid = phi + 0.5 * dphi
+    return x + s * math.cos(mid), y + s * math.sin(mid), phi + dphi
+
+
 def dead_reckoning(ds: list[float], dphi: list[float], lo: int, hi: int,
                    state: tuple[float, float, float, float, float, float], scale: float
                    ) -> tuple[float, float, float, float, float, float]:
@@ -55,10 +62,7 @@ def dead_reckoning(ds: list[float], dphi: list[float], lo: int, hi: int,
         distance += d
         turn += a
         scaled = d * scale
-        mid = phi + 0.5 * a
-        x += scaled * math.cos(mid)
-        y += scaled * math.sin(mid)
-        phi += a
+        x, y, phi = _chord_step(x, y, phi, scaled, a)
         driven += abs(scaled)
     return distance, turn, x, y, phi, driven
 
@@ -68,10 +72,7 @@ def track(chord: list[float], dphi: list[float], x: float, y: float, phi: float
     """The poses of a whole drive from (x, y, phi) on, chord headings."""
     xs, ys, phis = [x], [y], [phi]
     for s, a in zip(chord, dphi, strict=True):
-        mid = phi + 0.5 * a
-        x += s * math.cos(mid)
-        y += s * math.sin(mid)
-        phi += a
+        x, y, phi = _chord_step(x, y, phi, s, a)
         xs.append(x)
         ys.append(y)
         phis.append(phi)
