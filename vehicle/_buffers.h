@@ -1,7 +1,8 @@
 /*
- * The argument checks shared by the C extensions (vehicle/_odometer.c,
- * matcher/online/_kernels.c): one read-only or writable, C-contiguous float64 buffer of the
- * expected length (-1: any), or a TypeError naming the argument; a Python number as a double.
+ * What the C extensions (vehicle/_odometer.c, matcher/online/_kernels.c) share: the argument
+ * checks (one read-only or writable, C-contiguous float64 buffer of the expected length (-1:
+ * any), or a TypeError naming the argument; several at once; a Python number as a double) and
+ * the module definition.
  */
 #ifndef TRASSE_BUFFERS_H
 #define TRASSE_BUFFERS_H
@@ -40,18 +41,18 @@ typedef struct {
     Py_ssize_t extra;
 } array_arg;
 
-/* The buffers of args[0..count) into views: the first of any length n, each other n + extra.
- * 1 with all held (release_arrays gives them back), or 0 with none held and the error set. */
-static inline int get_arrays(const array_arg *args, Py_buffer *views, int count)
+/* The buffers of args[0..count) into views, each of length n + extra; n -1: the first array's
+ * length, whatever it is. 1 with all held (release_arrays gives them back), or 0 with none
+ * held and the error set. */
+static inline int get_arrays(const array_arg *args, Py_buffer *views, int count, Py_ssize_t n)
 {
-    Py_ssize_t n = -1;
     for (int i = 0; i < count; i++) {
-        if (!get_doubles(args[i].obj, &views[i], i ? n + args[i].extra : -1, args[i].writable,
-                         args[i].name)) {
+        if (!get_doubles(args[i].obj, &views[i], n < 0 ? -1 : n + args[i].extra,
+                         args[i].writable, args[i].name)) {
             release_arrays(views, i);
             return 0;
         }
-        if (i == 0)
+        if (n < 0)
             n = views[0].len / 8;
     }
     return 1;
@@ -62,5 +63,12 @@ static int as_double(PyObject *obj, double *out)
     *out = PyFloat_AsDouble(obj);
     return !(*out == -1.0 && PyErr_Occurred());
 }
+
+/* The module NAME (a C identifier, e.g. _odometer) with its docstring and method table. */
+#define TRASSE_MODULE(NAME, DOC, METHODS)                                                     \
+    static struct PyModuleDef NAME##_module = {                                               \
+        PyModuleDef_HEAD_INIT, #NAME, DOC, -1, METHODS, NULL, NULL, NULL, NULL,               \
+    };                                                                                        \
+    PyMODINIT_FUNC PyInit_##NAME(void) { return PyModule_Create(&NAME##_module); }
 
 #endif

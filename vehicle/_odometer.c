@@ -170,7 +170,7 @@ static PyObject *curvatures(PyObject *self, PyObject *args)
         return NULL;
     const array_arg spec[] = {{oleft, "left", 0, 0}, {oright, "right", 0, 0}, {oout, "out", 1, 0}};
     Py_buffer v[3];
-    if (!get_arrays(spec, v, 3))
+    if (!get_arrays(spec, v, 3, -1))
         return NULL;
     const double *left = v[0].buf, *right = v[1].buf;
     double *out = v[2].buf;
@@ -199,26 +199,23 @@ static PyObject *window_sums(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "OOndddOO", &oleft, &oright, &start, &sl, &sr, &limit,
                           &oout_l, &oout_r))
         return NULL;
-    Py_buffer bl, br, bol, bor;
-    Py_buffer *all[] = {&bl, &br, &bol, &bor};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(oleft, &bl, -1, 0, "left")) goto done;
-    got++;
-    Py_ssize_t n = bl.len / 8;
+    const array_arg in[] = {{oleft, "left", 0, 0}, {oright, "right", 0, 0}};
+    const array_arg out[] = {{oout_l, "out_left", 1, 0}, {oout_r, "out_right", 1, 0}};
+    Py_buffer v[4];
+    if (!get_arrays(in, v, 2, -1))
+        return NULL;
+    const Py_ssize_t n = v[0].len / 8;
     if (start < 0 || start > n) {
         PyErr_Format(PyExc_ValueError, "start %zd outside 0..%zd", start, n);
-        goto done;
+        release_arrays(v, 2);
+        return NULL;
     }
-    if (!get_doubles(oright, &br, n, 0, "right")) goto done;
-    got++;
-    if (!get_doubles(oout_l, &bol, n - start, 1, "out_left")) goto done;
-    got++;
-    if (!get_doubles(oout_r, &bor, n - start, 1, "out_right")) goto done;
-    got++;
-
-    const double *left = bl.buf, *right = br.buf;
-    double *out_l = bol.buf, *out_r = bor.buf;
+    if (!get_arrays(out, &v[2], 2, n - start)) {
+        release_arrays(v, 2);
+        return NULL;
+    }
+    const double *left = v[0].buf, *right = v[1].buf;
+    double *out_l = v[2].buf, *out_r = v[3].buf;
     Py_ssize_t head = 0;
     for (Py_ssize_t j = start; j < n; j++) {
         sl += left[j];
@@ -234,11 +231,8 @@ static PyObject *window_sums(PyObject *self, PyObject *args)
         out_l[j - start] = sl;
         out_r[j - start] = sr;
     }
-    result = Py_BuildValue("ndd", head, sl, sr);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    release_arrays(v, 4);
+    return Py_BuildValue("ndd", head, sl, sr);
 }
 
 static PyObject *exact_steps(PyObject *self, PyObject *args)
@@ -251,7 +245,7 @@ static PyObject *exact_steps(PyObject *self, PyObject *args)
     const array_arg spec[] = {{odl, "dl", 0, 0}, {odr, "dr", 0, 0}, {okappa, "kappa", 0, 0},
                               {oout_s, "out_s", 1, 0}, {oout_phi, "out_phi", 1, 0}};
     Py_buffer v[5];
-    if (!get_arrays(spec, v, 5))
+    if (!get_arrays(spec, v, 5, -1))
         return NULL;
     const double *dl = v[0].buf, *dr = v[1].buf, *kappa = v[2].buf;
     double *out_s = v[3].buf, *out_phi = v[4].buf;
@@ -297,7 +291,7 @@ static PyObject *track(PyObject *self, PyObject *args)
     const array_arg spec[] = {{ochord, "chord", 0, 0}, {odphi, "dphi", 0, 0},
                               {ox, "out_x", 1, 1}, {oy, "out_y", 1, 1}, {ophi, "out_phi", 1, 1}};
     Py_buffer v[5];
-    if (!get_arrays(spec, v, 5))
+    if (!get_arrays(spec, v, 5, -1))
         return NULL;
     const double *chord = v[0].buf, *dphi = v[1].buf;
     double *out_x = v[2].buf, *out_y = v[3].buf, *out_phi = v[4].buf;
@@ -314,31 +308,21 @@ static PyObject *track(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-static PyMethodDef methods[] = {
-    {"curvature", (PyCFunction)(void (*)(void))curvature, METH_FASTCALL,
-     "The exact front-wheel curvature of one interval (see the source)."},
-    {"curvatures", curvatures, METH_VARARGS,
-     "The exact front-wheel curvature of many intervals (see the source)."},
-    {"exact_step", (PyCFunction)(void (*)(void))exact_step, METH_FASTCALL,
-     "The exact front-wheel increments of one interval for a curvature (see the source)."},
+#define FAST(fn) (PyCFunction)(void (*)(void))(fn)
+
+static PyMethodDef methods[] = { /* the contracts: the top of this file */
+    {"curvature", FAST(curvature), METH_FASTCALL, "curvature(left, right, a, b) -> kappa"},
+    {"curvatures", curvatures, METH_VARARGS, "curvatures(left, right, a, b, out)"},
+    {"exact_step", FAST(exact_step), METH_FASTCALL,
+     "exact_step(dl, dr, kappa, a, b) -> (ds, dphi)"},
     {"exact_steps", exact_steps, METH_VARARGS,
-     "The exact front-wheel increments for given curvatures, as math.hypot (see the source)."},
-    {"window_sums", window_sums, METH_VARARGS,
-     "The front-wheel odometer's trailing window sums over many intervals (see the source)."},
-    {"dead_reckoning", dead_reckoning, METH_VARARGS,
-     "The GNSS gate's interval sums and dead-reckoning steps (see the source)."},
-    {"track", track, METH_VARARGS,
-     "Dead-reckoned poses of a whole drive, chord headings (see the source)."},
+     "exact_steps(dl, dr, kappa, a, b, out_s, out_phi)"},
+    {"window_sums", window_sums, METH_VARARGS, "window_sums(left, right, start, sum_left, "
+     "sum_right, limit, out_left, out_right) -> (head, sum_left, sum_right)"},
+    {"dead_reckoning", dead_reckoning, METH_VARARGS, "dead_reckoning(ds, dphi, lo, hi, (distance, "
+     "turn, x, y, phi, driven), scale) -> (distance, turn, x, y, phi, driven)"},
+    {"track", track, METH_VARARGS, "track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi)"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_odometer",
-    "The odometer's compiled arithmetic (see vehicle.odometry).", -1, methods,
-    NULL, NULL, NULL, NULL,
-};
-
-PyMODINIT_FUNC PyInit__odometer(void)
-{
-    return PyModule_Create(&module);
-}
+TRASSE_MODULE(_odometer, "The odometer's compiled arithmetic (see vehicle.odometry).", methods)

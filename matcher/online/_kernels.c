@@ -352,21 +352,10 @@ fail:
     return NULL;
 }
 
-static PyMethodDef methods[] = {
-    {"gauss_newton", gauss_newton, METH_VARARGS,
-     "The profile fit's Gauss-Newton loop on a uniform reference grid (see the source)."},
-    {"odometry_loop", odometry_loop, METH_VARARGS,
-     "OnlineMatcher._odometry_loop's per-step arithmetic (see the source)."},
+static PyMethodDef methods[] = { /* the contracts: the top of this file */
+    {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
+    {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_kernels",
-    "The online matcher's compiled inner loops (see the source).", -1, methods,
-    NULL, NULL, NULL, NULL,
-};
-
-PyMODINIT_FUNC PyInit__kernels(void)
-{
-    return PyModule_Create(&module);
-}
+TRASSE_MODULE(_kernels, "The online matcher's compiled inner loops (see the source).", methods)
