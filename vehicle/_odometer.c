@@ -1,33 +1,57 @@
 /*
- * The front-wheel odometer's per-interval loops, compiled: see vehicle/odometry.py,
- * DifferentialOdometer._window_kappas and _exact_steps.
+ * The odometer's arithmetic, compiled: the only implementation of the front-wheel formulas and
+ * of the dead reckoning in trasse (vehicle/odometry.py wraps them; tests/oracles/ holds the
+ * plain-Python statements of the same formulas the tests check these against, bit for bit).
  *
- * Why by hand: both must stay bit-identical to the per-frame DifferentialOdometer.update, and
- * neither is a numpy expression. The trailing window's running sums are updated one interval
- * at a time (add the new increments, drop the oldest while the rest still spans the window),
- * so their rounding depends on that order (no cumsum); the exact increments need math.hypot,
- * which is not libm's hypot (np.hypot differs from it in the last bit now and then). In Python
- * the two loops cost ~0.5 us per wheel pulse frame, 7-8 ms of the ~0.29 s a 300 s drive takes
- * at 10 Hz GNSS (target: >= 1000x real time). Here: the same IEEE double operations in the
- * same order, nothing else: no -ffast-math, and pyproject.toml compiles it with
- * -ffp-contract=off so no product is fused into a sum (the hypot below relies on it). Plain C
- * through the buffer protocol needs neither numpy's headers nor a runtime.
+ * Why by hand: the per-frame odometer and its batch path must give the same floats, and none
+ * of these loops is a numpy expression. The trailing window's running sums are updated one
+ * interval at a time (add the new increments, drop the oldest while the rest still spans the
+ * window), so their rounding depends on that order (no cumsum); the exact increments need
+ * CPython's math.hypot, which is not libm's hypot (np.hypot differs from it in the last bit
+ * now and then); a per-frame caller pays Python's cost per operation, ~0.5 us a frame in the
+ * odometer alone. Here: IEEE double operations in a fixed order, nothing else: no
+ * -ffast-math, and pyproject.toml compiles it with -ffp-contract=off so no product is fused
+ * into a sum (the hypot below relies on it). Plain C through the buffer protocol needs
+ * neither numpy's headers nor a runtime. Arrays are C-contiguous float64 throughout.
+ *
+ * curvature(left, right, a, b) -> kappa
+ * curvatures(left, right, a, b, out) -> None
+ *
+ * The exact steered-front-wheel formulas (Czommer 2000 §4.2, R_L,R = sqrt((R_h -+ a)^2 + b^2))
+ * solved for the curvature kappa = 1/R_h of the rear-axle centre (positive left) from the two
+ * wheels' signed travel: with S = l^2 + r^2 and D = (l - r)(l + r) the larger root of
+ * D R_h^2 - 2 a S R_h + D (a^2 + b^2) = 0, rationalised so it is regular at D = 0:
+ * kappa = -D / (a S + W), W = sqrt(max(a^2 S^2 - D^2 (a^2 + b^2), 0)); 0 when a S + W is 0.
+ * b = 0 gives the rear-wheel formula (r - l) / (a (l + r)).
+ *
+ * exact_step(dl, dr, kappa, a, b) -> (ds, dphi)
+ * exact_steps(dl, dr, kappa, a, b, out_s, out_phi) -> None
+ *
+ * The exact increments of the rear-axle centre for a given curvature (vehicle.odometry
+ * wheel_gains): f_L = hypot(1 - a k, b k), f_R = hypot(1 + a k, b k),
+ * ds = (dl + dr) / (f_L + f_R), dphi = (dr - dl) (f_L + f_R) / (4 a).
  *
  * window_sums(left, right, start, sum_left, sum_right, limit, out_left, out_right)
  *     -> (head, sum_left, sum_right)
  *
- * left, right: the window's increments [start items kept from earlier calls, then the new
- * ones], C-contiguous float64; sum_left/right: the running sums over left/right[:start];
- * out_left/right (writable, one per new item) receive the sums after each new item. An item
- * is dropped from the front while more than one is in the window and
- * |(sum_l - old_l) + sum_r - old_r| >= limit (limit = twice the window length: the same test
- * as |rest| / 2 >= window, both halvings exact). head: the first item still in the window.
+ * left, right: the trailing window's increments [start items kept from earlier calls, then
+ * the new ones]; sum_left/right: the running sums over left/right[:start]; out_left/right
+ * (writable, one per new item) receive the sums after each new item. An item is dropped from
+ * the front while more than one is in the window and |(sum_l - old_l) + sum_r - old_r| >=
+ * limit (limit = twice the window length: the same test as |rest| / 2 >= window, both
+ * halvings exact). head: the first item still in the window.
  *
- * exact_steps(dl, dr, kappa, a, b, out_s, out_phi) -> None
+ * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)
+ *     -> (distance, turn, x, y, phi, driven)
+ * track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi) -> None
  *
- * The exact front-wheel increments of each interval for a given curvature (wheel_gains):
- * f_L = hypot(1 - a k, b k), f_R = hypot(1 + a k, b k), out_s = (dl + dr) / (f_L + f_R),
- * out_phi = (dr - dl) (f_L + f_R) / (4 a); all arrays C-contiguous float64 of one length.
+ * Dead reckoning with chord headings (Czommer 2000 §5.1, §8.2): each interval's chord points
+ * along the mean of its end headings, x += s cos(phi + dphi / 2), y += s sin(phi + dphi / 2),
+ * phi += dphi, with the C library's cos and sin (those Python's math module calls).
+ * dead_reckoning is the GNSS gate's form: rows lo:hi of the lists ds and dphi (the matcher's
+ * history columns), s = ds * scale, with the interval's sums distance += ds, turn += dphi,
+ * driven += |s|. track is the whole-drive form: out_x/y/phi (one longer than chord and dphi)
+ * receive the poses from (x0, y0, phi0) on.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -41,8 +65,8 @@
  * math.hypot(x, y) to the last bit: CPython (3.10 on, Modules/mathmodule.c vector_norm)
  * scales by a power of two so the larger value lies in [0.5, 1), sums the exact squares
  * (the rounding error of each product from fma) and 1.0 with compensation, and corrects the
- * square root by one Newton step in the same extended arithmetic. odometry.py's tests compare
- * this with math.hypot itself, so a CPython that computed it otherwise would be caught.
+ * square root by one Newton step in the same extended arithmetic. The tests compare this with
+ * math.hypot itself, so a CPython that computed it otherwise would be caught.
  */
 static double python_hypot(double x, double y)
 {
@@ -83,6 +107,89 @@ static double python_hypot(double x, double y)
     return h / scale;
 }
 
+/* The front-wheel curvature (see the top). */
+static double front_curvature(double l, double r, double a, double b)
+{
+    const double total = l + r;
+    const double s = l * l + r * r;
+    const double d = (l - r) * total; /* not l*l - r*r: no cancellation near D = 0 */
+    const double radicand = a * a * s * s - d * d * (a * a + b * b);
+    /* a negative radicand (noise in a tight curve) is 0; NaN stays NaN */
+    const double w = sqrt(radicand < 0.0 ? 0.0 : radicand);
+    const double denom = a * s + w;
+    return denom > 0.0 ? -d / denom : 0.0;
+}
+
+/* The exact increments for a given curvature (see the top). */
+static void exact(double dl, double dr, double kappa, double a, double b, double *ds,
+                  double *dphi)
+{
+    const double ak = a * kappa, bk = b * kappa;
+    const double gain = python_hypot(1.0 - ak, bk) + python_hypot(1.0 + ak, bk);
+    *ds = (dl + dr) / gain;
+    *dphi = (dr - dl) * gain / (4.0 * a);
+}
+
+/* One dead-reckoning interval with its chord heading (see the top). */
+static void chord_step(double s, double dphi, double *x, double *y, double *phi)
+{
+    const double mid = *phi + 0.5 * dphi;
+    *x += s * cos(mid);
+    *y += s * sin(mid);
+    *phi += dphi;
+}
+
+static int doubles_of(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want,
+                      const char *name, double *out)
+{
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "%s() takes %zd arguments (%zd given)", name, want, nargs);
+        return 0;
+    }
+    for (Py_ssize_t i = 0; i < want; i++)
+        if (!as_double(args[i], &out[i]))
+            return 0;
+    return 1;
+}
+
+static PyObject *curvature(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double v[4];
+    if (!doubles_of(args, nargs, 4, "curvature", v))
+        return NULL;
+    return PyFloat_FromDouble(front_curvature(v[0], v[1], v[2], v[3]));
+}
+
+static PyObject *curvatures(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oleft, *oright, *oout;
+    double a, b;
+    if (!PyArg_ParseTuple(args, "OOddO", &oleft, &oright, &a, &b, &oout))
+        return NULL;
+    const array_arg spec[] = {{oleft, "left", 0, 0}, {oright, "right", 0, 0}, {oout, "out", 1, 0}};
+    Py_buffer v[3];
+    if (!get_arrays(spec, v, 3, -1))
+        return NULL;
+    const double *left = v[0].buf, *right = v[1].buf;
+    double *out = v[2].buf;
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++)
+        out[i] = front_curvature(left[i], right[i], a, b);
+    release_arrays(v, 3);
+    Py_RETURN_NONE;
+}
+
+static PyObject *exact_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double v[5], ds, dphi;
+    if (!doubles_of(args, nargs, 5, "exact_step", v))
+        return NULL;
+    exact(v[0], v[1], v[2], v[3], v[4], &ds, &dphi);
+    return Py_BuildValue("(dd)", ds, dphi);
+}
+
 static PyObject *window_sums(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -92,26 +199,23 @@ static PyObject *window_sums(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "OOndddOO", &oleft, &oright, &start, &sl, &sr, &limit,
                           &oout_l, &oout_r))
         return NULL;
-    Py_buffer bl, br, bol, bor;
-    Py_buffer *all[] = {&bl, &br, &bol, &bor};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(oleft, &bl, -1, 0, "left")) goto done;
-    got++;
-    Py_ssize_t n = bl.len / 8;
+    const array_arg in[] = {{oleft, "left", 0, 0}, {oright, "right", 0, 0}};
+    const array_arg out[] = {{oout_l, "out_left", 1, 0}, {oout_r, "out_right", 1, 0}};
+    Py_buffer v[4];
+    if (!get_arrays(in, v, 2, -1))
+        return NULL;
+    const Py_ssize_t n = v[0].len / 8;
     if (start < 0 || start > n) {
         PyErr_Format(PyExc_ValueError, "start %zd outside 0..%zd", start, n);
-        goto done;
+        release_arrays(v, 2);
+        return NULL;
     }
-    if (!get_doubles(oright, &br, n, 0, "right")) goto done;
-    got++;
-    if (!get_doubles(oout_l, &bol, n - start, 1, "out_left")) goto done;
-    got++;
-    if (!get_doubles(oout_r, &bor, n - start, 1, "out_right")) goto done;
-    got++;
-
-    const double *left = bl.buf, *right = br.buf;
-    double *out_l = bol.buf, *out_r = bor.buf;
+    if (!get_arrays(out, &v[2], 2, n - start)) {
+        release_arrays(v, 2);
+        return NULL;
+    }
+    const double *left = v[0].buf, *right = v[1].buf;
+    double *out_l = v[2].buf, *out_r = v[3].buf;
     Py_ssize_t head = 0;
     for (Py_ssize_t j = start; j < n; j++) {
         sl += left[j];
@@ -127,11 +231,8 @@ static PyObject *window_sums(PyObject *self, PyObject *args)
         out_l[j - start] = sl;
         out_r[j - start] = sr;
     }
-    result = Py_BuildValue("ndd", head, sl, sr);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    release_arrays(v, 4);
+    return Py_BuildValue("ndd", head, sl, sr);
 }
 
 static PyObject *exact_steps(PyObject *self, PyObject *args)
@@ -141,53 +242,87 @@ static PyObject *exact_steps(PyObject *self, PyObject *args)
     double a, b;
     if (!PyArg_ParseTuple(args, "OOOddOO", &odl, &odr, &okappa, &a, &b, &oout_s, &oout_phi))
         return NULL;
-    Py_buffer bdl, bdr, bk, bs, bphi;
-    Py_buffer *all[] = {&bdl, &bdr, &bk, &bs, &bphi};
-    int got = 0;
-    PyObject *result = NULL;
-    if (!get_doubles(odl, &bdl, -1, 0, "dl")) goto done;
-    got++;
-    Py_ssize_t n = bdl.len / 8;
-    if (!get_doubles(odr, &bdr, n, 0, "dr")) goto done;
-    got++;
-    if (!get_doubles(okappa, &bk, n, 0, "kappa")) goto done;
-    got++;
-    if (!get_doubles(oout_s, &bs, n, 1, "out_s")) goto done;
-    got++;
-    if (!get_doubles(oout_phi, &bphi, n, 1, "out_phi")) goto done;
-    got++;
-
-    const double *dl = bdl.buf, *dr = bdr.buf, *kappa = bk.buf;
-    double *out_s = bs.buf, *out_phi = bphi.buf;
-    const double four_a = 4.0 * a;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        const double ak = a * kappa[i], bk_ = b * kappa[i];
-        const double gain = python_hypot(1.0 - ak, bk_) + python_hypot(1.0 + ak, bk_);
-        out_s[i] = (dl[i] + dr[i]) / gain;
-        out_phi[i] = (dr[i] - dl[i]) * gain / four_a;
-    }
-    result = Py_NewRef(Py_None);
-done:
-    for (int i = 0; i < got; i++)
-        PyBuffer_Release(all[i]);
-    return result;
+    const array_arg spec[] = {{odl, "dl", 0, 0}, {odr, "dr", 0, 0}, {okappa, "kappa", 0, 0},
+                              {oout_s, "out_s", 1, 0}, {oout_phi, "out_phi", 1, 0}};
+    Py_buffer v[5];
+    if (!get_arrays(spec, v, 5, -1))
+        return NULL;
+    const double *dl = v[0].buf, *dr = v[1].buf, *kappa = v[2].buf;
+    double *out_s = v[3].buf, *out_phi = v[4].buf;
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++)
+        exact(dl[i], dr[i], kappa[i], a, b, &out_s[i], &out_phi[i]);
+    release_arrays(v, 5);
+    Py_RETURN_NONE;
 }
 
-static PyMethodDef methods[] = {
-    {"window_sums", window_sums, METH_VARARGS,
-     "The front-wheel odometer's trailing window sums over many intervals (see the source)."},
+static PyObject *dead_reckoning(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *lds, *ldphi;
+    Py_ssize_t lo, hi;
+    double distance, turn, x, y, phi, driven, scale;
+    if (!PyArg_ParseTuple(args, "O!O!nn(dddddd)d", &PyList_Type, &lds, &PyList_Type, &ldphi,
+                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &scale))
+        return NULL;
+    if (lo < 0 || hi > PyList_GET_SIZE(lds) || hi > PyList_GET_SIZE(ldphi)) {
+        PyErr_SetString(PyExc_IndexError, "dead_reckoning: rows lo:hi outside the lists");
+        return NULL;
+    }
+    for (Py_ssize_t k = lo; k < hi; k++) {
+        double d, a;
+        if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldphi, k), &a))
+            return NULL;
+        distance += d;
+        turn += a;
+        const double scaled = d * scale;
+        chord_step(scaled, a, &x, &y, &phi);
+        driven += fabs(scaled);
+    }
+    return Py_BuildValue("(dddddd)", distance, turn, x, y, phi, driven);
+}
+
+static PyObject *track(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ochord, *odphi, *ox, *oy, *ophi;
+    double x, y, phi;
+    if (!PyArg_ParseTuple(args, "OOdddOOO", &ochord, &odphi, &x, &y, &phi, &ox, &oy, &ophi))
+        return NULL;
+    const array_arg spec[] = {{ochord, "chord", 0, 0}, {odphi, "dphi", 0, 0},
+                              {ox, "out_x", 1, 1}, {oy, "out_y", 1, 1}, {ophi, "out_phi", 1, 1}};
+    Py_buffer v[5];
+    if (!get_arrays(spec, v, 5, -1))
+        return NULL;
+    const double *chord = v[0].buf, *dphi = v[1].buf;
+    double *out_x = v[2].buf, *out_y = v[3].buf, *out_phi = v[4].buf;
+    out_x[0] = x;
+    out_y[0] = y;
+    out_phi[0] = phi;
+    for (Py_ssize_t i = 0, n = v[0].len / 8; i < n; i++) {
+        chord_step(chord[i], dphi[i], &x, &y, &phi);
+        out_x[i + 1] = x;
+        out_y[i + 1] = y;
+        out_phi[i + 1] = phi;
+    }
+    release_arrays(v, 5);
+    Py_RETURN_NONE;
+}
+
+#define FAST(fn) (PyCFunction)(void (*)(void))(fn)
+
+static PyMethodDef methods[] = { /* the contracts: the top of this file */
+    {"curvature", FAST(curvature), METH_FASTCALL, "curvature(left, right, a, b) -> kappa"},
+    {"curvatures", curvatures, METH_VARARGS, "curvatures(left, right, a, b, out)"},
+    {"exact_step", FAST(exact_step), METH_FASTCALL,
+     "exact_step(dl, dr, kappa, a, b) -> (ds, dphi)"},
     {"exact_steps", exact_steps, METH_VARARGS,
-     "The exact front-wheel increments for given curvatures, as math.hypot (see the source)."},
+     "exact_steps(dl, dr, kappa, a, b, out_s, out_phi)"},
+    {"window_sums", window_sums, METH_VARARGS, "window_sums(left, right, start, sum_left, "
+     "sum_right, limit, out_left, out_right) -> (head, sum_left, sum_right)"},
+    {"dead_reckoning", dead_reckoning, METH_VARARGS, "dead_reckoning(ds, dphi, lo, hi, (distance, "
+     "turn, x, y, phi, driven), scale) -> (distance, turn, x, y, phi, driven)"},
+    {"track", track, METH_VARARGS, "track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi)"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_odometer",
-    "The front-wheel odometer's compiled loops (vehicle.odometry).", -1, methods,
-    NULL, NULL, NULL, NULL,
-};
-
-PyMODINIT_FUNC PyInit__odometer(void)
-{
-    return PyModule_Create(&module);
-}
+TRASSE_MODULE(_odometer, "The odometer's compiled arithmetic (see vehicle.odometry).", methods)
