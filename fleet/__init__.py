@@ -6,7 +6,8 @@ command matched it. The layers, top down:
 
 - :mod:`fleet.cli_batch` — the command line (imports nothing heavy until it runs);
 - :mod:`fleet.batch` — one batch: which drives to match, the summary, the drive table;
-- :mod:`fleet.cluster` — a Dask client on a local or a remote cluster, tasks in, results out;
+- :mod:`vehicle.dask_cluster` (one layer down, shared with ``trasse eval``) — a Dask client on a
+  local or a remote cluster, tasks in, results out;
 - :mod:`fleet.task` — what runs on a worker: the map loaded once per process, one drive;
 - :mod:`fleet.store` — the output layout: a hive-partitioned Parquet dataset and its table;
 - :mod:`fleet.inputs` — files, folders and globs to named drives.

@@ -171,7 +171,7 @@ def run_batch(jobs: Sequence[DriveJob], plan: MatchPlan, client: Any, *,
     """Match ``jobs`` on ``client``'s cluster; return the summary with one row per job (in
     ``jobs`` order) plus the ``skipped`` rows. Writes the partitions (on the workers), not
     the drive table (:func:`write_table`)."""
-    from fleet.cluster import describe_failure, on_each_worker, run_tasks, worker_count
+    from vehicle.dask_cluster import describe_failure, on_each_worker, run_tasks, worker_count
 
     skipped = dict(skipped or {})
     todo = [j for j in jobs if j.drive not in skipped]
@@ -200,7 +200,8 @@ def run_batch(jobs: Sequence[DriveJob], plan: MatchPlan, client: Any, *,
                                                lambda j: (j.drive, j.path, plan),
                                                name="trasse-match"):
                 if outcome is None:
-                    row = error_row(job.drive, job.path, describe_failure(exc), plan.version)
+                    row = error_row(job.drive, job.path,
+                                    describe_failure(exc, "matching this drive"), plan.version)
                 else:
                     row = outcome.row
                     pids[outcome.worker_pid] = max(pids.get(outcome.worker_pid, 0),

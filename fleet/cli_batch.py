@@ -110,11 +110,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
-    from fleet.cluster import require_fleet
+    from vehicle.dask_cluster import require_dask
 
-    require_fleet()
+    require_dask("trasse batch", also=("pyarrow",))
     from fleet import batch
-    from fleet.cluster import connect
+    from vehicle.dask_cluster import connect
     from fleet.inputs import expand_inputs
 
     if args.out is None:

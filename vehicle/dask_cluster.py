@@ -1,9 +1,13 @@
-"""A Dask client for a batch: an embedded ``LocalCluster``, or a cluster started apart.
+"""A Dask client for many independent tasks: an embedded ``LocalCluster``, or a cluster
+started apart. Both users of a cluster share it: ``trasse batch`` (one drive per task) and
+``trasse eval --workers/--scheduler`` (one scenario drive, sweep value or track per task).
 
 Everything cluster-shaped is Dask's: scheduling, restarting a dead worker (the nanny), and
 rescheduling its tasks until ``distributed.scheduler.allowed-failures`` (default 3) is spent,
 after which the task's future raises ``KilledWorker``. This module only starts or connects,
 hands out tasks, and turns each finished future into (item, result) or (item, exception).
+Dask is the optional extra ``trasse[fleet]``: it is imported inside the functions only, so
+``trasse --help`` and every serial command run without it.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import Any, TypeVar
 from vehicle.errors import TrasseError, UsageError
 
 __all__ = ["FLEET_INSTALL_HINT", "connect", "default_workers", "describe_failure",
-           "require_fleet", "run_tasks", "worker_count"]
+           "on_each_worker", "require_dask", "run_tasks", "worker_count"]
 
 T = TypeVar("T")
 
@@ -27,16 +31,17 @@ FLEET_INSTALL_HINT = ("pip install 'trasse[fleet]' (or ./dev in a checkout, whic
 _WORKER_WAIT_S = 60
 
 
-def require_fleet() -> None:
-    """Raise a usage error naming the install command when Dask or pyarrow is missing."""
+def require_dask(command: str, also: tuple[str, ...] = ()) -> None:
+    """Raise a usage error naming the install command when ``dask.distributed`` (or one of the
+    modules in ``also``, e.g. ``pyarrow``) is missing; ``command`` says who needs them."""
     missing = []
-    for module in ("distributed", "pyarrow"):
+    for module in ("distributed", *also):
         try:
             __import__(module)
         except ImportError:
             missing.append("dask[distributed]" if module == "distributed" else module)
     if missing:
-        raise UsageError(f"trasse batch needs {' and '.join(missing)}, which "
+        raise UsageError(f"{command} needs {' and '.join(missing)}, which "
                          f"{'is' if len(missing) == 1 else 'are'} not installed: "
                          f"{FLEET_INSTALL_HINT}")
 
@@ -148,13 +153,13 @@ def run_tasks(client: Any, fn: Callable[..., T], items: Sequence[Any],
             client.cancel(pending)
 
 
-def describe_failure(exc: BaseException) -> str:
-    """One line for a task that ended without a result."""
+def describe_failure(exc: BaseException, doing: str = "running this task") -> str:
+    """One line for a task that ended without a result (``doing``: what the worker was at)."""
     from distributed import KilledWorker
 
     if isinstance(exc, KilledWorker):
         tries = getattr(exc, "allowed_failures", None)
         times = f"{tries + 1} times" if tries is not None else "on every try"
-        return (f"the worker matching this drive died {times} (out of memory, or killed); "
+        return (f"the worker {doing} died {times} (out of memory, or killed); "
                 "see the worker logs")
     return f"task failed ({type(exc).__name__}: {exc})"
