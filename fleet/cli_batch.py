@@ -114,8 +114,8 @@ def run(args: argparse.Namespace) -> int:
 
     require_dask("trasse batch", also=("pyarrow",))
     from fleet import batch
-    from vehicle.dask_cluster import connect
     from fleet.inputs import expand_inputs
+    from vehicle.dask_cluster import connect
 
     if args.out is None:
         raise UsageError("trasse batch match: -o/--output DIR is required (the output folder)")

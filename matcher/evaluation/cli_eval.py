@@ -21,11 +21,24 @@ import shutil
 import subprocess
 import sys
 import time
+from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from matcher.evaluation.parallel import (
+    Runner,
+    Unit,
+    chunks,
+    gyro_bias_unit,
+    hard_case_unit,
+    kubicka_unit,
+    matrix_unit,
+    online_unit,
+    wheel_scale_unit,
+)
 from vehicle.errors import TrasseError, UsageError
 from vehicle.safe_output import atomic_open, atomic_path, check_distinct, check_output
 
@@ -45,6 +58,15 @@ examples:
   trasse eval -o out/eval-full --bench                # everything, with the benchmarks
   trasse eval --quick --no-peers --json | jq .findings
   trasse eval --quick --json-out numbers.json
+  trasse eval -o out/eval-full --workers 2            # the units on a local Dask cluster
+  dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
+  trasse eval -o /shared/eval --scheduler tcp://10.0.0.5:8786
+        a cluster started apart: the workers need trasse[fleet] and the same paths
+
+--workers/--scheduler: every drive spec, online run, hard case, sweep share and Kubicka
+track is one Dask task (pip install 'trasse[fleet]'); the numbers are the serial run's.
+Without them (or with --workers 0) everything runs in this process, one after the other.
+--bench's benchmarks always run alone, after the cluster is stopped.
 """
 
 
@@ -72,6 +94,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="first simulation seed (default 1)")
     parser.add_argument("--force", action="store_true",
                         help="let --json-out replace an existing MCAP recording")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="run the work on a local Dask cluster of N worker processes "
+                            "(default, or 0: serially in this process)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the work on a running Dask cluster: tcp://host:8786, or a "
+                            "scheduler file")
 
 
 #: set from -q: no [eval] progress lines
@@ -109,22 +138,24 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data: Path,
-               quick: bool, seed: int, out: Path) -> None:
-    from matcher.evaluation.batch import CONFIGS
-    from matcher.evaluation.scenarios import (
-        DriveSpec,
-        hard_cases,
-        junction_p_curves,
-        length_curve,
-        online_run,
-        run_matrix,
-        summarize_matrix,
-        sweep_gyro_bias,
-        sweep_wheel_scale,
-    )
+@dataclass(frozen=True)
+class SimulatedPlan:
+    """What the simulated sections run: drive specs and sweep values (``--quick`` or full)."""
 
-    configs = list(CONFIGS)
+    specs: list[Any]  # DriveSpec; the first is the base of the sweeps and the length curve
+    maps: list[str]
+    online_specs: int  # how many of the specs the online engine runs
+    hard_cases: list[str]
+    junction_limit: int
+    lengths_m: list[float]
+    biases_dps: list[float]
+    scales_pct: list[float]
+    online_configs: tuple[str, ...] = ("wheel-dgps", "wheel-gps", "city")
+
+
+def simulated_plan(town: Path, data: Path, quick: bool, seed: int) -> SimulatedPlan:
+    from matcher.evaluation.scenarios import HARD_CASES, DriveSpec
+
     specs = [DriveSpec(town, None, seed, 150.0)] if quick else \
         [DriveSpec(town, None, seed + k, 240.0) for k in range(3)]
     maps = ["town.osm (bundled synthetic town)"]
@@ -133,8 +164,52 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
             if (data / "osm" / name).is_file():
                 specs.append(DriveSpec(data / "osm" / name, None, seed, 240.0))
                 maps.append(f"{name} (OpenStreetMap)")
-    results["meta"]["maps"] = maps
-    batch, drives = run_matrix(specs, configs, progress=_log, mcap_dir=out / "drives")
+    return SimulatedPlan(
+        specs=specs, maps=maps, online_specs=1 if quick else len(specs),
+        hard_cases=["hairpins", "dual-carriageway", "slip-road", "long-straight"] if quick
+        else list(HARD_CASES),
+        junction_limit=1 if quick else 3,
+        lengths_m=[200.0, 400.0, 800.0, 1600.0] if quick else
+        [200.0, 400.0, 800.0, 1600.0, 2400.0],
+        biases_dps=[0.0, 0.5, 2.0, 5.0] if quick else
+        [0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0],
+        scales_pct=[0.0, 2.0, 5.0] if quick else [0.0, 1.0, 2.0, 5.0, 10.0, 15.0])
+
+
+def _simulated(results: dict[str, Any], series: dict[str, Any], plan: SimulatedPlan,
+               town: Path, seed: int, out: Path, runner: Runner) -> None:
+    """The simulated sections: every drive spec, online run, hard case and sweep share is one
+    unit (:mod:`matcher.evaluation.parallel`), run by ``runner``; assembled in plan order."""
+    from matcher.evaluation.batch import CONFIGS
+    from matcher.evaluation.scenarios import summarize_matrix
+
+    configs = list(CONFIGS)
+    specs = plan.specs
+    base = specs[0]
+    results["meta"]["maps"] = plan.maps
+    shares = runner.workers if runner.parallel else 1  # serial: each sweep in one go
+    units = [Unit(f"matrix {s.label}", matrix_unit,
+                  (s, configs, out / "drives" if i == 0 else None, plan.junction_limit,
+                   plan.lengths_m if i == 0 else None)) for i, s in enumerate(specs)]
+    units += [Unit(f"online {s.label} {c}", online_unit, (s, c))
+              for s in specs[:plan.online_specs] for c in plan.online_configs]
+    units += [Unit(f"hard case {c}", hard_case_unit, (town, seed, c)) for c in plan.hard_cases]
+    units += [Unit(f"gyro bias {v}", gyro_bias_unit, (base, v))
+              for v in chunks(plan.biases_dps, shares)]
+    units += [Unit(f"wheel scale {v}", wheel_scale_unit, (base, v))
+              for v in chunks(plan.scales_pct, shares)]
+    done = iter(runner.run(units))
+    matrix = [next(done) for _ in specs]
+    online = [next(done) for _ in specs[:plan.online_specs] for _ in plan.online_configs]
+    hard = [next(done) for _ in plan.hard_cases]
+    bias_rows = [row for part in chunks(plan.biases_dps, shares) for row in next(done)]
+    scale_rows = [row for part in chunks(plan.scales_pct, shares) for row in next(done)]
+
+    batch = [r for m in matrix for r in m["batch"]]
+    gate = {}
+    for config in ("wheel-dgps", "wheel-gps"):
+        rates = [v for m in matrix for v in m["gate"][config]]
+        gate[config] = float(np.mean(rates)) if rates else None
     results["matrix"] = {
         "description": (
             f"{len(specs)} simulated drive(s) ({', '.join(s.label for s in specs)}); every "
@@ -147,7 +222,7 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
             "calibrated first by a curvature-image fit (as Czommer did, L2189); the gyro bias "
             "by its standstill mean (ZUPT)."),
         "rows": summarize_matrix(batch, configs),
-        "gate_pass": _gate_pass(drives),
+        "gate_pass": gate,
         "all": [r.as_dict() for r in batch]}
     # figures: the profile fits of the first gyro-wheel drive
     first = next((r for r in batch if r.config == "gyro-wheel" and r.success
@@ -166,26 +241,21 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
             evd[f"batch {r.method} (gyro-wheel)"] = {
                 "s_m": r.s_true, "along_m": r.s_map - r.s_true, "sigma_m": None}
     # route decision: junction p curves on the gyro-wheel drives, and the online engine
-    jcases = []
-    for name, d in drives.items():
-        if name.endswith(":gyro-wheel"):
-            jcases += junction_p_curves(d, "gyro-wheel", limit=1 if quick else 3)
-            _log(f"junctions {name}: {len(jcases)} curves so far")
+    jcases = [c for m in matrix for c in m["junctions"]]
     online_rows = []
-    for spec in specs[: 1 if quick else len(specs)]:
-        for config in ("wheel-dgps", "wheel-gps", "city"):
-            row, ser = online_run(spec, config)
-            online_rows.append(row)
-            if ser and config == "city":
-                evd[f"online engine ({config})"] = ser
-                series.setdefault("map", {**ser["map"], "title": f"{spec.label}, {config}"})
-            _log(f"online {spec.label} {config}: {row.get('epochs')} epochs, correct road "
-                 f"{row.get('correct_road_rate')}")
+    pairs = [(s, c) for s in specs[:plan.online_specs] for c in plan.online_configs]
+    for (spec, config), (row, ser) in zip(pairs, online, strict=True):
+        online_rows.append(row)
+        if ser and config == "city":
+            evd[f"online engine ({config})"] = ser
+            series.setdefault("map", {**ser["map"], "title": f"{spec.label}, {config}"})
     series["error_vs_distance"] = evd
-    hard_rows, hard_j, _ = hard_cases(
-        town, seed=seed, cases=["hairpins", "dual-carriageway", "slip-road", "long-straight"]
-        if quick else None, progress=_log)
-    jcases += hard_j
+    hard_rows = [row for rows, _ in hard for row in rows]
+    # Table 8-2's rows (a hard case's variant) after all the cases, as one run lists them
+    turned = "initial heading 10° off"
+    hard_rows = [r for r in hard_rows if r["case"] != turned] + \
+        [r for r in hard_rows if r["case"] == turned]
+    jcases += [c for _, cases in hard for c in cases]
     results["hard_cases"] = hard_rows
     results["decision"] = {
         "description": (
@@ -206,50 +276,31 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
     series["p_vs_distance"] = {
         f"{c.get('case', c['drive'].split(':')[1])} @{c['junction_s_m']:.0f} m {c['method']}": c
         for c in jcases[:15]}
-    base = specs[0]
-    d0 = next(d for n, d in drives.items() if n.endswith(":gyro-wheel"))
-    results["length_curve"] = length_curve(d0, "gyro-wheel",
-                                           [200.0, 400.0, 800.0, 1600.0] if quick else
-                                           [200.0, 400.0, 800.0, 1600.0, 2400.0])
-    biases = [0.0, 0.5, 2.0, 5.0] if quick else [0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0]
-    scales = [0.0, 2.0, 5.0] if quick else [0.0, 1.0, 2.0, 5.0, 10.0, 15.0]
+    results["length_curve"] = matrix[0]["length_curve"]
     results["sweeps"] = {
         "description": (f"Drive {base.label}, gyro-wheel configuration, single-error runs as "
                         "in §7.2 (L1820): the gyro with only a bias (no scale, noise or drift; "
                         "no ZUPT correction: the bias is what the matcher sees), and all four "
                         "wheels with the same scale error (tyre circumference). *true along "
                         "error*: at the end of the drive."),
-        "gyro_bias": sweep_gyro_bias(base, biases),
-        "wheel_scale": sweep_wheel_scale(base, scales)}
+        "gyro_bias": bias_rows,
+        "wheel_scale": scale_rows}
     _log("sweeps done")
 
 
-def _gate_pass(drives: dict[str, Any]) -> dict[str, float | None]:
-    """Share of (D)GPS fixes passing the 0.5 m increment gate (§4: DGPS ≈ 62 %, GPS ≈ 40 %)."""
-    from matcher.evaluation.batch import _gated_fixes
-
-    out: dict[str, float | None] = {}
-    for config, corrected in (("wheel-dgps", True), ("wheel-gps", False)):
-        rates = [float(_gated_fixes(d, corrected)[0].mean()) for name, d in drives.items()
-                 if name.endswith(f":{config}") and d.fix_t_s.size]
-        out[config] = float(np.mean(rates)) if rates else None
-    return out
-
-
-def _real(results: dict[str, Any], data: Path, quick: bool, peers: bool) -> None:
-    from matcher.evaluation.kubicka import list_tracks, run_kubicka, run_trasse
-    from matcher.evaluation.peers import FASTMM_SETTINGS, PEERS, available_peers, run_peer
+def _real(results: dict[str, Any], data: Path, quick: bool, peers: bool,
+          runner: Runner) -> None:
+    from matcher.evaluation.kubicka import list_tracks, summarize_kubicka
+    from matcher.evaluation.peers import FASTMM_SETTINGS, PEERS, available_peers
     root = data / "kubicka"
     names = list_tracks(root)
     if quick:
         names = [n for n in QUICK_KUBICKA if n in names]
     notes = []
     if names:
-        matchers = {"trasse (GNSS only)": lambda tr: run_trasse(tr, root)}
+        installed = list(available_peers()) if peers else []
         if peers:
-            for name in available_peers():
-                matchers[name] = lambda tr, name=name: run_peer(name, tr)
-            missing = sorted(set(PEERS) - set(available_peers()))
+            missing = sorted(set(PEERS) - set(installed))
             if missing:
                 notes.append(f"not installed here (pip install -e .[bench]): {', '.join(missing)}")
         notes.append("FMM proper (cyang-kth/fmm) has no wheel on PyPI (`pip download fmm` "
@@ -265,7 +316,14 @@ def _real(results: dict[str, Any], data: Path, quick: bool, peers: bool) -> None
                      f"tolerance {fmm['reverse_tolerance_m']:.0f} m (with 0 the tracks' jitter "
                      "breaks its paths); trasse the online engine with its defaults. A peer "
                      "that stops early is scored on what it matched.")
-        k = run_kubicka(names, matchers, root, progress=_log)
+        if runner.parallel:
+            notes.append("Run on a Dask cluster (--workers/--scheduler): the matchers of one "
+                         "track run one after the other on one worker, so their times compare; "
+                         "other tracks ran beside them, so absolute times include that load.")
+        rows = runner.run([Unit(f"kubicka {n}", kubicka_unit, (n, root, installed))
+                           for n in names])
+        k: dict[str, Any] = {"tracks": [r for track in rows for r in track]}
+        k["summary"] = summarize_kubicka(k["tracks"])
         caps = {name: info for name, info in PEERS.items()}
         caps["trasse (GNSS only)"] = {"dead_reckoning": "yes (wheels, gyro; not in this "
                                       "GNSS-only benchmark)", "online_output": "yes, every epoch",
@@ -364,10 +422,49 @@ def run(args: argparse.Namespace) -> int:
             _STEPS = None
 
 
+def _wants_cluster(args: argparse.Namespace) -> bool:
+    """Whether the units go to a Dask cluster; a usage error (Dask missing, a negative count)
+    before anything is written."""
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: must be 0 (serial) or more")
+    if not args.workers and args.scheduler is None:
+        return False
+    from vehicle.dask_cluster import require_dask
+
+    require_dask("--workers/--scheduler")
+    return True
+
+
+def _cluster(args: argparse.Namespace, stack: ExitStack) -> Runner:
+    """The runner of the units: serial, or on a Dask cluster connected here (before minutes
+    of work, so a wrong address fails at once; closed by ``stack``)."""
+    if not _wants_cluster(args):
+        return Runner(None, _log)
+    from vehicle.dask_cluster import connect, worker_count
+
+    client = stack.enter_context(connect(args.scheduler, args.workers))
+    n = worker_count(client)
+    _log(f"cluster: {args.scheduler or 'local'}, {n} workers")
+    return Runner(client, _log, workers=n)
+
+
 def _run(args: argparse.Namespace, check_findings, write_report, write_town) -> int:
     t0 = time.perf_counter()
     out: Path = args.output
+    _wants_cluster(args)
     _check_outputs(args)  # before minutes of work, not after
+    with ExitStack() as stack:
+        runner = _cluster(args, stack)
+        results, series = _evaluate(args, out, runner, write_town)
+    if args.bench:
+        _log("benchmarks (python -m benchmarks)")
+        results["benchmarks"] = _benchmarks(out)
+    return _finish(args, results, series, t0, check_findings, write_report)
+
+
+def _evaluate(args: argparse.Namespace, out: Path, runner: Runner, write_town
+              ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every section but the benchmarks: (results, figure series)."""
     (out / "drives").mkdir(exist_ok=True)
     with atomic_path(out / "town.osm", what="town map") as tmp:
         write_town(tmp)
@@ -381,16 +478,24 @@ def _run(args: argparse.Namespace, check_findings, write_report, write_town) -> 
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
                    f"Python {platform.python_version()}",
         "notes": []}}
+    if runner.parallel:
+        results["meta"]["cluster"] = (f"{args.scheduler or 'local Dask cluster'}, "
+                                      f"{runner.workers} workers")
     series: dict[str, Any] = {}
-    _guarded(results, "simulated drives", _simulated, results, series, town, args.data,
-             args.quick, args.seed, out)
+    plan = simulated_plan(town, args.data, args.quick, args.seed)
+    _guarded(results, "simulated drives", _simulated, results, series, plan, town, args.seed,
+             out, runner)
     if args.data.is_dir():
-        _guarded(results, "real data", _real, results, args.data, args.quick, not args.no_peers)
+        _guarded(results, "real data", _real, results, args.data, args.quick, not args.no_peers,
+                 runner)
     else:
         results["meta"]["notes"].append(f"{args.data} absent: real-data sections skipped")
-    if args.bench:
-        _log("benchmarks (python -m benchmarks)")
-        results["benchmarks"] = _benchmarks(out)
+    return results, series
+
+
+def _finish(args: argparse.Namespace, results: dict[str, Any], series: dict[str, Any],
+            t0: float, check_findings, write_report) -> int:
+    out: Path = args.output
     results["findings"] = check_findings(results)
     results["meta"]["seconds"] = time.perf_counter() - t0
     files = write_report(_plain(results), series, out)

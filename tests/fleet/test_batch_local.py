@@ -139,9 +139,9 @@ def test_dead_worker_is_retried_then_the_drive_fails(fleet, tmp_path):
     import fleet_helpers
 
     from fleet import batch
-    from vehicle.dask_cluster import connect
     from fleet.inputs import expand_inputs
     from matcher.online.engine import EngineConfig
+    from vehicle.dask_cluster import connect
 
     inputs = tmp_path / "in"
     inputs.mkdir()

@@ -4,15 +4,7 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
-import pytest
 from fleet_helpers import (
     DAMAGED,
     DRIVES,
@@ -23,62 +15,8 @@ from fleet_helpers import (
 )
 
 
-def _dask_cli() -> list[str]:
-    exe = Path(sys.executable).with_name("dask")
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("dask")
-    if found is None:
-        pytest.skip("the `dask` command is not installed (it comes with trasse[fleet])")
-    return [found]
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
-@pytest.fixture
-def cluster(tmp_path):
-    """A scheduler on a free port of 127.0.0.1 (port 0: the kernel picks one; it is read back
-    from the scheduler file) and one worker process with two single-threaded workers."""
-    dask = _dask_cli()
-    sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    scheduler = subprocess.Popen(
-        [*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-         "--scheduler-file", str(sched_file)], env=env,
-        stdout=subprocess.DEVNULL, stderr=open(logs / "scheduler.log", "w"))  # noqa: SIM115
-    procs = [scheduler]
-    try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() or not sched_file.read_text().strip():
-            if scheduler.poll() is not None or time.monotonic() > deadline:
-                pytest.fail("dask scheduler did not start: "
-                            + (logs / "scheduler.log").read_text()[-2000:])
-            time.sleep(0.2)
-        address = json.loads(sched_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        worker = subprocess.Popen(
-            [*dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--host",
-             "127.0.0.1", "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
-            stderr=open(logs / "worker.log", "w"))  # noqa: SIM115
-        procs.append(worker)
-        yield address, sched_file
-    finally:
-        for proc in reversed(procs):
-            _stop(proc)
-
-
-def test_scheduler_started_apart(fleet, cluster, tmp_path):
-    address, sched_file = cluster
+def test_scheduler_started_apart(fleet, dask_cluster_apart, tmp_path):
+    address, sched_file = dask_cluster_apart
     out = tmp_path / "out"
     done = run_trasse("batch", "match", str(fleet.root), "--map", str(fleet.map), "-o",
                       str(out), "--scheduler", address, "--json", timeout=300)
