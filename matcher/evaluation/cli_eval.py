@@ -53,6 +53,11 @@ Progress goes to stderr as [eval] lines; the report and the findings to stdout (
 with --json, whose JSON then is all of stdout). --report DIR and --json FILE of earlier
 versions: use -o DIR (--report still works) and --json-out FILE.
 
+--workers/--scheduler: every drive spec, online run, hard case, sweep share and Kubicka
+track is one Dask task (pip install 'trasse[fleet]'); the numbers are the serial run's.
+Without them (or with --workers 0) everything runs in this process, one after the other.
+--bench's benchmarks always run alone, after the cluster is stopped.
+
 examples:
   trasse eval --quick -o out/eval                     # under 2 minutes
   trasse eval -o out/eval-full --bench                # everything, with the benchmarks
@@ -62,11 +67,6 @@ examples:
   dask scheduler --host 10.0.0.5 &   dask worker tcp://10.0.0.5:8786 --nthreads 1 &
   trasse eval -o /shared/eval --scheduler tcp://10.0.0.5:8786
         a cluster started apart: the workers need trasse[fleet] and the same paths
-
---workers/--scheduler: every drive spec, online run, hard case, sweep share and Kubicka
-track is one Dask task (pip install 'trasse[fleet]'); the numbers are the serial run's.
-Without them (or with --workers 0) everything runs in this process, one after the other.
---bench's benchmarks always run alone, after the cluster is stopped.
 """
 
 
