@@ -6,9 +6,12 @@ empty folder, so no real-data section: the numbers do not depend on what ``../sh
 holds; ``--with-real`` adds the Kubicka tracks and time referencing). Each run is the command
 a user starts, a separate process, timed from start to exit: the serial run, then
 ``--workers`` N (default 2; cluster start and stop included), ``--repeat`` times alternating,
-the fastest of each counting. Reported: both wall times, the speedup (serial / parallel) and
-the efficiency (speedup / N). The runs' JSON numbers must be equal (all but the timing and
-the machine lines), so a fast wrong answer cannot pass. On this 2-core machine shared with
+the fastest of each counting (the order flips each round). Reported: both wall times, the
+speedup (serial / parallel), the efficiency (speedup / N), and the CPU seconds each run took
+(the command and every process it started: the parallel run's extra CPU is the price of the
+workers, their imports and map loads and the sweep shares' own simulations). The runs' JSON
+numbers must be equal (all but the timing and the machine lines), so a fast wrong answer
+cannot pass. On this 2-core machine shared with
 other sessions expect noise: N workers cannot scale past the cores actually free.
 """
 
@@ -17,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,20 +35,23 @@ sys.path.insert(0, str(REPO))
 _RUN_FIELDS = ("created_utc", "seconds", "machine", "command", "cluster")
 
 
-def _eval(out: Path, data: Path, workers: int) -> tuple[float, dict[str, Any]]:
+def _eval(out: Path, data: Path, workers: int) -> tuple[float, float, dict[str, Any]]:
     args = ["eval", "--quick", "-q", "-o", str(out / "report"), "--data", str(data),
             "--json-out", str(out / "results.json")]
     if workers:
         args += ["--workers", str(workers)]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "trasse", *args], capture_output=True,
                           text=True, env=env, cwd=REPO)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers too: all were waited for
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     if done.returncode != 0:
         raise RuntimeError(f"trasse {' '.join(args)} failed ({done.returncode}): "
                            f"{done.stderr.strip()[-2000:]}")
-    return wall, json.loads((out / "results.json").read_text())
+    return wall, cpu, json.loads((out / "results.json").read_text())
 
 
 def _numbers(results: dict[str, Any]) -> str:
@@ -72,35 +79,41 @@ def main() -> dict:
     args = parser.parse_args()
     load = os.getloadavg()[0]
     walls: dict[str, list[float]] = {"serial": [], "parallel": []}
+    cpus: dict[str, list[float]] = {"serial": [], "parallel": []}
     reference = None
     with tempfile.TemporaryDirectory(prefix="bench-eval-cluster-") as tmp:
         empty = Path(tmp) / "no-data"
         empty.mkdir()
         data = REPO.parent / "shared" / "data" if args.with_real else empty
         for k in range(args.repeat):
-            for label, workers in (("serial", 0), ("parallel", args.workers)):
+            order = [("serial", 0), ("parallel", args.workers)]
+            for label, workers in order if k % 2 == 0 else order[::-1]:
                 out = Path(tmp) / f"{label}-{k}"
                 out.mkdir()
-                wall, results = _eval(out, data, workers)
+                wall, cpu, results = _eval(out, data, workers)
                 walls[label].append(wall)
+                cpus[label].append(cpu)
                 numbers = _numbers(results)
                 if reference is None:
                     reference = numbers
                 elif numbers != reference:
                     raise RuntimeError(f"{label} run {k}: the numbers differ from the first "
                                        "serial run's")
-                print(f"  {label:8s} run {k + 1}: {wall:7.1f} s", flush=True)
+                print(f"  {label:8s} run {k + 1}: {wall:7.1f} s wall, {cpu:7.1f} s CPU "
+                      f"(load {os.getloadavg()[0]:.1f})", flush=True)
     serial, parallel = min(walls["serial"]), min(walls["parallel"])
     speedup = serial / parallel
     result = {"workload": "trasse eval --quick" + (" (with ../shared/data)" if args.with_real
                                                   else " --data EMPTY (simulated only)"),
               "workers": args.workers, "serial_s": serial, "parallel_s": parallel,
               "speedup": speedup, "efficiency": speedup / args.workers,
-              "all_s": walls, "load_before": load, "same_numbers": True,
+              "all_s": walls, "cpu_s": cpus, "load_before": load,
+              "load_after": os.getloadavg()[0], "same_numbers": True,
               "cores": len(os.sched_getaffinity(0))}
     print(f"eval serial {serial:.1f} s, {args.workers} workers {parallel:.1f} s: speedup "
-          f"{speedup:.2f}× (efficiency {speedup / args.workers:.0%}); numbers equal; load "
-          f"before {load:.1f} on {result['cores']} cores")
+          f"{speedup:.2f}× (efficiency {speedup / args.workers:.0%}); CPU serial "
+          f"{min(cpus['serial']):.1f} s, parallel {min(cpus['parallel']):.1f} s; numbers equal; "
+          f"load {load:.1f} → {result['load_after']:.1f} on {result['cores']} cores")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return result
