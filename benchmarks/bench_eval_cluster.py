@@ -11,8 +11,8 @@ speedup (serial / parallel), the efficiency (speedup / N), and the CPU seconds e
 (the command and every process it started: the parallel run's extra CPU is the price of the
 workers, their imports and map loads and the sweep shares' own simulations). The runs' JSON
 numbers must be equal (all but the timing and the machine lines), so a fast wrong answer
-cannot pass. On this 2-core machine shared with
-other sessions expect noise: N workers cannot scale past the cores actually free.
+cannot pass. On this 2-core machine shared with other sessions expect noise: N workers
+cannot scale past the cores actually free.
 """
 
 from __future__ import annotations
