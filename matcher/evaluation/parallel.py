@@ -95,7 +95,8 @@ def chunks(values: Sequence[float], parts: int) -> list[list[float]]:
 def matrix_unit(spec: Any, configs: list[str], mcap_dir: Path | None, junction_limit: int,
                 lengths_m: list[float] | None, *, progress: Progress) -> dict[str, Any]:
     """One spec of the Table 8-1 matrix (every configuration drives the same route), the
-    junction p curves of its gyro-wheel drive, the (D)GPS gate rates, and, given
+    junction p curves of its gyro-wheel drive, the share of (D)GPS fixes passing the 0.5 m
+    increment gate per drive (diss. 8.2.3–8.2.4: DGPS ≈ 62 %, GPS ≈ 40 %), and, given
     ``lengths_m``, the length curve of the gyro-wheel drive."""
     from matcher.evaluation.batch import _gated_fixes
     from matcher.evaluation.scenarios import junction_p_curves, length_curve, run_matrix
