@@ -1,6 +1,6 @@
 """Synthetic drives for the online matcher's tests: exact kinematics → bench CAN + GNSS fixes.
 
-Until the simulator (issue 3) lands, tests build small drives here: a path from a piecewise
+Tests build small drives here, without the simulator: a path from a piecewise
 constant curvature κ(s) (so the yaw rate is finite everywhere), the bench profile's front wheel
 pulses by the exact steered-wheel geometry, yaw rate frames and 10 Hz GNSS fixes, encoded with
 cantools through the bench DBC and written by the real RecordingWriter.
@@ -66,7 +66,7 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
     the CAN rate."""
     rng = np.random.default_rng(seed)
     # GNSS error: slowly varying (AR(1), τ = 30 s) as real receivers show, plus small white
-    # noise; increments between fixes stay good (§2), positions wander by ``gnss_sigma``
+    # noise; increments between fixes stay good (diss. 8.2.3), positions wander by ``gnss_sigma``
     profile = load_profile()
     db = profile.dbc
     geo = profile.geometry

@@ -1,6 +1,6 @@
 """Scenario presets: the dissertation's five sensor configurations and its hard cases.
 
-Sensor configurations (Czommer 2000 Table 8-1, ALGORITHMS.md §7), each with realistic
+Sensor configurations (Czommer 2000 Table 8-1), each with realistic
 cheap-sensor errors by default (1 % left/right wheel scale difference, gyro bias 0.5 °/s):
 
 * ``odometer``   — differential odometer only (wheel pulses on CAN);
@@ -33,7 +33,7 @@ class Scenario:
     gnss: str | None = "dgps"  # preset of vehicle.sensors.gnss, None: no NMEA
     route: str | None = None  # a feature of the synthetic town, None: a random route
     driver: DriverParams = field(default_factory=DriverParams)
-    host_minus_utc_s: float = 0.0  # the logging host's clock against GNSS time (§5: timeref)
+    host_minus_utc_s: float = 0.0  # the logging host's clock against GNSS time (diss. 8.1: timeref)
     host_drift_ppm: float = 0.0
 
     @property
