@@ -110,12 +110,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
-    from fleet.cluster import require_fleet
+    from vehicle.dask_cluster import require_dask
 
-    require_fleet()
+    require_dask("trasse batch", also=("pyarrow",))
     from fleet import batch
-    from fleet.cluster import connect
     from fleet.inputs import expand_inputs
+    from vehicle.dask_cluster import connect
 
     if args.out is None:
         raise UsageError("trasse batch match: -o/--output DIR is required (the output folder)")
