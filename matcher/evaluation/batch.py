@@ -366,3 +366,166 @@ def _match_coordinates(d: DriveData, meas: Measured, method: str) -> BatchResult
                        float(along[np.isfinite(along)][-1]) if np.isfinite(along).any()
                        else float("nan"), _rms(along), _rms(cross), length, -1,
                        "; ".join([res.message, *reasons]), not reasons, s_map, s_true, None)
+
+
+# ------------------------------------------------------------------------------ the one core
+
+#: the engine's methods (:data:`matcher.online.engine.METHODS`): ``auto`` is what
+#: ``trasse match`` runs by default; the others force one image (coordinates: the fix's
+#: translation residual against the route and, on dead reckoning, the Helmert similarity, §6.2)
+ENGINE_METHODS = ("auto", "coordinates", "heading", "curvature")
+#: Table 8-1 row each engine method is compared with (the engine's coordinate match is the
+#: translation residual plus the similarity transform: the similarity row)
+TABLE_ROW = {"coordinates": "similarity", "heading": "heading", "curvature": "curvature"}
+#: configurations without GNSS: the engine starts from a given position (§8.4.1) this far from
+#: the true start, in a capture circle of the default radius
+NO_GNSS = ("odometer", "gyro-wheel")
+START_OFF_M = 15.0
+#: the first quarter of every drive is not scored (the engine is still finding its road)
+SCORE_AFTER = 0.25
+MATRIX_DESCRIPTION = (
+    "Every cell is the online engine of `trasse match` run over the whole simulated drive "
+    "(`--method` as in the row; `--start` {off:.0f} m from the true start where the "
+    "configuration has no GNSS), so the matrix comes from the same core as the route decision "
+    "below. Every configuration drives the same route with the simulator's cheap-sensor errors "
+    "(1 % left/right wheel scale, gyro bias 0.5 °/s, drift, noise; DGPS/GPS-2000 receiver "
+    "models). Medians over drives. Without CAN (dgps) every method runs the coordinate match.")
+
+
+@dataclass(frozen=True)
+class EngineResult:
+    """One (drive, config, method) run of the online engine over the whole drive, as
+    ``trasse match`` runs a file, with its true errors against the simulator's ground truth.
+
+    ``sigma_est_m``: the engine's median estimated along-track σ; ``along_rms_m`` /
+    ``cross_rms_m``: true along-path errors (:func:`~matcher.evaluation.metrics.path_errors`)
+    on decided epochs after the first quarter; ``shift_error_m``: |true along error| of the
+    last such epoch (what Table 8-1's σ(u) of the whole drive predicts).
+    """
+
+    drive: str
+    config: str
+    method: str
+    success: bool
+    epochs: int
+    sigma_est_m: float
+    shift_error_m: float
+    along_rms_m: float
+    cross_rms_m: float
+    within_1_sigma: float
+    within_2_sigma: float
+    correct_road_rate: float
+    decided_rate: float
+    length_m: float
+    route: tuple[int, ...] = ()
+    methods_used: tuple[str, ...] = ()
+    message: str = ""
+    t_ns: NDArray[np.int64] | None = None
+    lat: Array | None = None
+    lon: Array | None = None
+    s_true: Array | None = None
+    along_m: Array | None = None
+    cross_m: Array | None = None
+    sigma_m: Array | None = None
+    decided: NDArray[np.bool_] | None = None
+    right_way: NDArray[np.bool_] | None = None
+    ways: tuple[int | None, ...] = ()
+    fitted: dict | None = None  # no whole-drive profile figure: the engine fits windows
+
+    @property
+    def s_map(self) -> Array | None:
+        """Where the engine put the car, as true driven arclength plus its along error."""
+        return None if self.s_true is None else self.s_true + self.along_m
+
+    def as_dict(self) -> dict[str, object]:
+        return {"drive": self.drive, "config": self.config, "method": self.method,
+                "success": self.success, "epochs": self.epochs,
+                "sigma_est_m": self.sigma_est_m, "shift_error_m": self.shift_error_m,
+                "along_rms_m": self.along_rms_m, "cross_rms_m": self.cross_rms_m,
+                "within_1_sigma": self.within_1_sigma, "within_2_sigma": self.within_2_sigma,
+                "correct_road_rate": self.correct_road_rate, "decided_rate": self.decided_rate,
+                "length_m": self.length_m, "methods_used": list(self.methods_used),
+                "message": self.message}
+
+
+class _Collect:
+    """A :class:`~matcher.online.outputs.MatchSink` that keeps the epochs in memory."""
+
+    def __init__(self) -> None:
+        self.positions: list = []
+
+    def write(self, match) -> None:
+        self.positions.append(match)
+
+    def diagnostic(self, diag) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def start_for(d: DriveData, off_m: float = START_OFF_M) -> tuple[float, float, float]:
+    """(lat, lon, radius) of a start ``off_m`` from the true one (to the north-east), capture
+    circle of the default radius (``trasse match --start``)."""
+    from matcher.online.start import DEFAULT_START_RADIUS_M
+
+    x = float(d.truth_x[0]) + off_m * math.sqrt(0.5)
+    y = float(d.truth_y[0]) + off_m * math.sqrt(0.5)
+    lon, lat = d.net.projection.to_lonlat(x, y)
+    return float(np.asarray(lat)), float(np.asarray(lon)), DEFAULT_START_RADIUS_M
+
+
+def engine_config(d: DriveData, config: str, method: str, **overrides):
+    """The :class:`~matcher.online.engine.EngineConfig` a user would give ``trasse match``
+    for this drive: ``--method``, and ``--start`` where the configuration has no GNSS."""
+    from matcher.online.engine import EngineConfig
+
+    start = start_for(d) if config in NO_GNSS else None
+    return EngineConfig(method=method, start=start, **overrides)
+
+
+def run_engine(d: DriveData, config: str, method: str = "auto", **overrides) -> EngineResult:
+    """The online engine over the whole drive through :func:`matcher.online.pipeline.
+    match_records` (what ``trasse match`` runs), scored against the ground truth."""
+    from matcher.evaluation.metrics import correct_road_rate, path_errors, sigma_calibration
+    from matcher.online.pipeline import match_records
+
+    nan = float("nan")
+    if not d.records:
+        return EngineResult(d.name, config, method, False, 0, nan, nan, nan, nan, nan, nan, nan,
+                            nan, d.length_m, message="drive has no records to match")
+    sink = _Collect()
+    summary = match_records(d.records, d.net, d.profile, engine_config(d, config, method,
+                                                                        **overrides), [sink])
+    out = sink.positions
+    if not out:
+        return EngineResult(d.name, config, method, False, 0, nan, nan, nan, nan, nan, nan, nan,
+                            nan, d.length_m, tuple(summary.route), (),
+                            "; ".join(summary.warnings) or "no epoch matched")
+    t_ns = np.array([m.t_ns for m in out], np.int64)
+    lat = np.array([m.lat for m in out])
+    lon = np.array([m.lon for m in out])
+    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    path = path_errors(truth_t_ns, d.truth_lat, d.truth_lon, t_ns, lat, lon)
+    ways = [m.way_id for m in out]
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
+    right = np.array([w is not None and w == d.truth_way[i] for w, i in zip(ways, idx,
+                                                                            strict=True)])
+    decided = np.array([m.decided for m in out])
+    sigma = np.array([m.along_sigma_m for m in out])
+    late = t_ns >= truth_t_ns[0] + SCORE_AFTER * (truth_t_ns[-1] - truth_t_ns[0])
+    scored = late & decided
+    along = path.along_m[scored]
+    finite = along[np.isfinite(along)]
+    cal = sigma_calibration(path.along_m[scored & right], sigma[scored & right])
+    sig = sigma[scored & np.isfinite(sigma)]
+    return EngineResult(
+        d.name, config, method, True, len(out),
+        float(np.median(sig)) if sig.size else nan,
+        float(abs(finite[-1])) if finite.size else nan,
+        _rms(along), _rms(path.cross_m[scored]),
+        cal["within_1_sigma"] if cal["n"] else nan, cal["within_2_sigma"] if cal["n"] else nan,
+        correct_road_rate(truth_t_ns, d.truth_way, t_ns, ways, near_change_s=1.0),
+        float(decided.mean()), d.length_m, tuple(summary.route),
+        tuple(sorted({m.method for m in out})), "; ".join(summary.warnings), t_ns, lat, lon,
+        path.s_true_m, path.along_m, path.cross_m, sigma, decided, right, tuple(ways))

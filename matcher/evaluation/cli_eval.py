@@ -111,7 +111,7 @@ def _plain(obj: Any) -> Any:
 
 def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data: Path,
                quick: bool, seed: int, out: Path) -> None:
-    from matcher.evaluation.batch import CONFIGS
+    from matcher.evaluation.batch import CONFIGS, MATRIX_DESCRIPTION, START_OFF_M
     from matcher.evaluation.scenarios import (
         DriveSpec,
         hard_cases,
@@ -136,16 +136,8 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], town: Path, data
     results["meta"]["maps"] = maps
     batch, drives = run_matrix(specs, configs, progress=_log, mcap_dir=out / "drives")
     results["matrix"] = {
-        "description": (
-            f"{len(specs)} simulated drive(s) ({', '.join(s.label for s in specs)}); every "
-            "configuration drives the same route with the simulator's cheap-sensor errors "
-            "(1 % left/right wheel scale, gyro bias 0.5 °/s, drift, noise; DGPS/GPS-2000 "
-            "receiver models). Each drive is matched as a whole against its true route "
-            "(as Table 8-1). Medians over drives. *est. σ*: σ0 (coordinates) or σ(u) "
-            "(profiles); *true shift error*: |estimated − true| map arclength at the end; "
-            "along/cross RMS over all samples. The odometer's left/right scale difference is "
-            "calibrated first by a curvature-image fit (as Czommer did, L2189); the gyro bias "
-            "by its standstill mean (ZUPT)."),
+        "description": f"{len(specs)} simulated drive(s) ({', '.join(s.label for s in specs)}). "
+        + MATRIX_DESCRIPTION.format(off=START_OFF_M),
         "rows": summarize_matrix(batch, configs),
         "gate_pass": _gate_pass(drives),
         "all": [r.as_dict() for r in batch]}

@@ -60,6 +60,11 @@ class DriveData:
     truth_lat: Array = field(default_factory=lambda: np.empty(0), repr=False)
     truth_lon: Array = field(default_factory=lambda: np.empty(0), repr=False)
     truth_heading_deg: Array = field(default_factory=lambda: np.empty(0), repr=False)
+    #: the drive's records (CAN, NMEA fixes, truth) and vehicle profile, so the online engine
+    #: can be run over it as ``trasse match`` runs a file (:func:`~matcher.evaluation.batch.
+    #: run_engine`)
+    records: list = field(default_factory=list, repr=False)
+    profile: object = field(default=None, repr=False)
 
     @cached_property
     def route(self) -> RouteProfile:
@@ -117,6 +122,7 @@ def drive_from_records(records, net, profile, route_edges: list[int], name: str,
     from vehicle.errors import TrasseError
     from vehicle.records import GnssFix, TruthPose
 
+    records = list(records)
     decoder = MeasurementDecoder(profile)
     truth: list[TruthPose] = []
     odo, yaw, fixes = [], [], []
@@ -160,7 +166,8 @@ def drive_from_records(records, net, profile, route_edges: list[int], name: str,
         yaw_t_s=secs(yaw), yaw_rate=np.array([y.rate_rad_s for y in yaw], dtype=float),
         fix_t_s=secs(valid), fix_x=np.asarray(fx, float), fix_y=np.asarray(fy, float),
         fix_quality=np.array([int(f.quality) for f in valid], dtype=np.int64), t0_ns=t0,
-        truth_lat=tlat, truth_lon=tlon, truth_heading_deg=heading_deg)
+        truth_lat=tlat, truth_lon=tlon, truth_heading_deg=heading_deg, records=records,
+        profile=profile)
 
 
 def _truth_route_edges(path: Path) -> list[int]:

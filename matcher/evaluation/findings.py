@@ -13,7 +13,9 @@ import numpy as np
 
 __all__ = ["check_findings"]
 
-COORDINATE = ("translation", "similarity", "affine")
+COORDINATE = ("translation", "similarity", "affine", "coordinates")
+#: the coordinate methods the affine finding compares (fixed-route fits of the hard cases)
+AFFINE_ORDER = ("translation", "similarity", "affine")
 PROFILE = ("heading", "curvature")
 
 
@@ -84,8 +86,14 @@ def _few_curves_unreliable(hard: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _affine_best_coordinate(matrix: list[dict[str, Any]]) -> dict[str, Any]:
-    sig = {m: _median([r["sigma_est_m"] for r in matrix if r["method"] == m]) for m in COORDINATE}
+def _affine_best_coordinate(matrix: list[dict[str, Any]], hard: list[dict[str, Any]]
+                            ) -> dict[str, Any]:
+    """From the matrix where it has the three methods, else from the hard cases' whole-drive
+    fits (the matrix runs the engine, whose coordinate match is translation + similarity)."""
+    rows = [(r["method"], r.get("sigma_est_m")) for r in matrix if r["method"] in AFFINE_ORDER]
+    if not rows:
+        rows = [(r["method"], r.get("sigma_m")) for r in hard if r["method"] in AFFINE_ORDER]
+    sig = {m: _median([v for k, v in rows if k == m]) for m in AFFINE_ORDER}
     ok = sig["affine"] <= sig["similarity"] <= sig["translation"]
     return {"finding": "affine best of the coordinate methods",
             "dissertation": "translation > similarity > affine in every column",
@@ -238,7 +246,7 @@ def check_findings(results: dict[str, Any]) -> list[dict[str, Any]]:
         _profiles_beat_coordinates(matrix),
         _improves_with_length(results.get("length_curve") or []),
         _few_curves_unreliable(hard),
-        _affine_best_coordinate(matrix),
+        _affine_best_coordinate(matrix, hard),
         _not_separable(hard, jcases),
         _exclusion_distance(jcases, online),
         _heading_error_hurts_translation(hard),

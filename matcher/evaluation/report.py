@@ -313,15 +313,22 @@ def _section_matrix(results: dict[str, Any]) -> list[str]:
             + " (dissertation, urban: DGPS ≈ 62 %, GPS ≈ 40 %; the simulated receivers are "
             "calibrated to these rates and to 100 m 95 % for SA on, 1–3 m for DGPS).", ""]
     out.append(markdown_table(
-        ["config", "method", "est. σ [m]", "true shift error [m]", "true ≤ 1σ", "true ≤ 2σ",
-         "true along RMS [m]", "true cross RMS [m]", "Table 8-1 [m]", "drives", "fitted",
-         "plausible (§8.4.3)"],
-        [[r["config"], r["method"], r.get("sigma_est_m"), r.get("shift_error_m"),
-          r.get("within_1_sigma"), r.get("within_2_sigma"), r.get("along_rms_m"),
-          r.get("cross_rms_m"), r.get("dissertation_m"), r.get("drives"), r.get("success"),
-          r.get("plausible")] for r in rows]))
-    out += ["", "*true ≤ 1σ / 2σ*: share of the drives whose true shift error lies within the "
-            "estimated σ and within twice it (68 % and 95 % if the σ is honest)."]
+        ["config", "method", "est. σ [m]", "true along-path RMS [m]", "true error at end [m]",
+         "true ≤ 1σ", "true ≤ 2σ", "true cross RMS [m]", "correct road", "decided",
+         "Table 8-1 [m]", "drives", "matched"],
+        [[r["config"], r["method"], r.get("sigma_est_m"), r.get("along_rms_m"),
+          r.get("shift_error_m"), r.get("within_1_sigma"), r.get("within_2_sigma"),
+          r.get("cross_rms_m"),
+          r.get("correct_road_rate"), r.get("decided_rate"),
+          None if r.get("dissertation_m") is None else
+          f"{r['dissertation_m']:.2f} ({r.get('dissertation_row') or r['method']})",
+          r.get("drives"), r.get("success")] for r in rows]))
+    out += ["", "*est. σ*: the engine's own along-track σ (median over the scored epochs); "
+            "*true*: against the simulator's ground truth on decided epochs after the first "
+            "quarter of the drive; *true ≤ 1σ / 2σ*: share of those epochs whose true error "
+            "lies within the estimated σ and within twice it (68 % and 95 % if the σ is "
+            "honest). Table 8-1 gives σ0 (coordinate rows) or σ(u) (profile rows) of one "
+            "whole-drive fit: its row is named beside the number."]
     return [*out, ""]
 
 

@@ -31,22 +31,23 @@ from numpy.typing import NDArray
 from matcher.algorithms.decision import DEFAULT_EXCLUSION_THRESHOLDS
 from matcher.evaluation.batch import (
     COORDINATE_STEP_M,
+    ENGINE_METHODS,
+    TABLE_ROW,
     METHODS,
     PROFILE_METHODS,
     BatchResult,
+    EngineResult,
     Measured,
     _match_coordinates,
     _match_profile,
     calibrate_odometer,
     match_drive,
     measured_for,
+    run_engine,
 )
 from matcher.evaluation.drives import DriveData, drive_from_recording, drive_from_simulation
 from matcher.evaluation.metrics import (
-    correct_road_rate,
     exclusion_distances,
-    path_errors,
-    sigma_calibration,
     track_errors,
 )
 from matcher.roadmap.route_profile import RouteProfile
@@ -155,15 +156,17 @@ def _measured(d: DriveData, config: str) -> Measured | None:
 
 # ------------------------------------------------------------------------------ matrix
 
-def run_matrix(specs: list[DriveSpec], configs: list[str], methods: tuple[str, ...] = METHODS,
-               progress: Progress = None, mcap_dir: Path | None = None
-               ) -> tuple[list[BatchResult], dict[str, DriveData]]:
-    """Every spec × config × method; returns the results and the drives (by label:config).
+def run_matrix(specs: list[DriveSpec], configs: list[str],
+               methods: tuple[str, ...] = ENGINE_METHODS, progress: Progress = None,
+               mcap_dir: Path | None = None) -> tuple[list[EngineResult], dict[str, DriveData]]:
+    """Every spec × config × engine method, each the online engine over the whole drive
+    (:func:`~matcher.evaluation.batch.run_engine`, as ``trasse match`` runs a file); returns
+    the results and the drives (by label:config).
 
     The first configuration of the first spec goes through an MCAP file in ``mcap_dir`` (when
     given) and is read back with the stock reader, so the file path is exercised too.
     """
-    results: list[BatchResult] = []
+    results: list[EngineResult] = []
     drives: dict[str, DriveData] = {}
     for i, spec in enumerate(specs):
         route = None
@@ -173,9 +176,8 @@ def run_matrix(specs: list[DriveSpec], configs: list[str], methods: tuple[str, .
             d, sim = _drive(spec, config, route, via_mcap=via)
             route = sim.route  # every configuration drives the same route
             drives[d.name] = d
-            meas = _measured(d, config)
             for method in methods:
-                results.append(match_drive(d, config, method, meas))
+                results.append(run_engine(d, config, method))
             if progress:
                 ok = [r for r in results[-len(methods):] if r.success]
                 progress(f"matrix {d.name}: {len(ok)}/{len(methods)} methods matched "
@@ -183,35 +185,35 @@ def run_matrix(specs: list[DriveSpec], configs: list[str], methods: tuple[str, .
     return results, drives
 
 
-def summarize_matrix(results: list[BatchResult], configs: list[str],
-                     methods: tuple[str, ...] = METHODS) -> list[dict[str, object]]:
-    """Per (config, method): medians over drives of σ, |shift error|, along and cross RMS, and
-    how honest the estimated σ is: the share of drives whose true shift error is within 1σ and
-    2σ of it (68 % and 95 % for a calibrated σ)."""
+def summarize_matrix(results: list[EngineResult], configs: list[str],
+                     methods: tuple[str, ...] = ENGINE_METHODS) -> list[dict[str, object]]:
+    """Per (config, method): medians over drives of the engine's estimated σ and the true
+    along-path and cross errors, the σ's honesty (share of epochs within 1σ and 2σ: 68 % and
+    95 % when calibrated), correct road and decided epochs, beside Table 8-1's figure."""
     rows = []
     for config in configs:
         for method in methods:
             mine = [r for r in results if r.config == config and r.method == method]
             ok = [r for r in mine if r.success]
 
-            def med(attr: str, absolute: bool = False, ok=ok) -> float | None:
+            def med(attr: str, ok=ok) -> float | None:
                 v = np.array([getattr(r, attr) for r in ok], float)
-                v = np.abs(v) if absolute else v
                 v = v[np.isfinite(v)]
                 return float(np.median(v)) if v.size else None
 
-            err = np.array([abs(r.shift_error_m) for r in ok], float)
-            sig = np.array([r.sigma_est_m for r in ok], float)
-            cal = sigma_calibration(err, sig)
+            row = TABLE_ROW.get(method)
             rows.append({"config": config, "method": method, "drives": len(mine),
                          "success": f"{len(ok)}/{len(mine)}",
-                         "within_1_sigma": cal["within_1_sigma"] if cal["n"] else None,
-                         "within_2_sigma": cal["within_2_sigma"] if cal["n"] else None,
-                         "plausible": f"{sum(r.plausible for r in ok)}/{len(ok)}",
                          "sigma_est_m": med("sigma_est_m"),
-                         "shift_error_m": med("shift_error_m", True),
+                         "shift_error_m": med("shift_error_m"),
                          "along_rms_m": med("along_rms_m"), "cross_rms_m": med("cross_rms_m"),
-                         "dissertation_m": DISSERTATION_TABLE_8_1[method][config]})
+                         "within_1_sigma": med("within_1_sigma"),
+                         "within_2_sigma": med("within_2_sigma"),
+                         "correct_road_rate": med("correct_road_rate"),
+                         "decided_rate": med("decided_rate"),
+                         "methods_used": sorted({m for r in ok for m in r.methods_used}),
+                         "dissertation_row": row,
+                         "dissertation_m": DISSERTATION_TABLE_8_1[row][config] if row else None})
     return rows
 
 
@@ -509,58 +511,38 @@ def length_curve(d: DriveData, config: str, lengths_m: list[float],
 
 def online_run(spec: DriveSpec, config: str, method: str = "auto"
                ) -> tuple[dict[str, object], dict[str, NDArray[np.float64]]]:
-    """The online engine on one simulated drive: true errors, correct road, decisions."""
-    from matcher.online.engine import EngineConfig, OnlineMatcher
-    from matcher.online.inputs import MeasurementDecoder
-
+    """The online engine on one simulated drive (the same run as the matrix's,
+    :func:`~matcher.evaluation.batch.run_engine`): true errors, correct road, decisions, and
+    the distance after each junction until the output stays decided on the right road."""
     sim = simulate_drive(spec, config)
-    net = network(spec.map_path)
-    d = drive_from_simulation(sim, net, f"{spec.label}:{config}")
-    engine = OnlineMatcher(net, EngineConfig(method=method))
-    decoder = MeasurementDecoder(sim.profile)
-    out = []
-    for record in sim.records():
-        for m in decoder.decode(record):
-            out.extend(engine.feed(m))
+    d = drive_from_simulation(sim, network(spec.map_path), f"{spec.label}:{config}")
+    r = run_engine(d, config, method)
     row: dict[str, object] = {"drive": spec.label, "config": config, "method": method,
-                              "epochs": len(out)}
-    if not out:
+                              "epochs": r.epochs}
+    if not r.success:
         return row, {}
-    t_ns = np.array([m.t_ns for m in out])
-    err = track_errors(np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns, d.truth_lat,
-                       d.truth_lon, d.truth_heading_deg, t_ns,
-                       np.array([m.lat for m in out]), np.array([m.lon for m in out]),
-                       truth_s_m=d.truth_s)
     truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
-    ways = [m.way_id for m in out]
-    rate = correct_road_rate(truth_t_ns, d.truth_way, t_ns, ways, near_change_s=1.0)
-    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
-    right_way = np.array([w is not None and w == d.truth_way[i] for w, i in zip(ways, idx,
-                                                                               strict=True)])
-    decided = np.array([m.decided for m in out])
+    err = track_errors(truth_t_ns, d.truth_lat, d.truth_lon, d.truth_heading_deg, r.t_ns,
+                       r.lat, r.lon, truth_s_m=d.truth_s)
     js = [s for s, _r, _w in junctions(d, 0.0, 0.0)]
-    excl = exclusion_distances(err.s_true_m, decided & right_way, sorted(set(js)))
-    sigma = np.array([m.along_sigma_m for m in out])
-    path = path_errors(truth_t_ns, d.truth_lat, d.truth_lon, t_ns,
-                       np.array([m.lat for m in out]), np.array([m.lon for m in out]))
-    late = t_ns >= truth_t_ns[0] + 0.25 * (truth_t_ns[-1] - truth_t_ns[0])
-    scored = late & decided
-    cal = sigma_calibration(path.along_m[scored & right_way], sigma[scored & right_way])
-    row.update({"correct_road_rate": rate, "decided_rate": float(decided.mean()),
-                "along_path_rms_m": path.select(scored).along().rms,
-                "sigma_within_1": cal["within_1_sigma"] if cal["n"] else None,
-                "sigma_within_2": cal["within_2_sigma"] if cal["n"] else None,
+    excl = exclusion_distances(err.s_true_m, r.decided & r.right_way, sorted(set(js)))
+    row.update({"correct_road_rate": r.correct_road_rate, "decided_rate": r.decided_rate,
+                "along_path_rms_m": r.along_rms_m,
+                "sigma_within_1": r.within_1_sigma if math.isfinite(r.within_1_sigma)
+                else None,
+                "sigma_within_2": r.within_2_sigma if math.isfinite(r.within_2_sigma)
+                else None,
                 "along_rms_m": err.along().rms, "cross_rms_m": err.cross().rms,
-                "along_p95_m": err.along().p95_abs, "sigma_median_m": float(np.median(sigma)),
+                "along_p95_m": err.along().p95_abs,
+                "sigma_median_m": float(np.median(r.sigma_m)),
                 "junctions": int(np.size(excl)),
                 "junctions_resolved": int(np.isfinite(excl).sum()),
                 "exclusion_median_m": float(np.nanmedian(excl)) if np.isfinite(excl).any()
                 else None,
-                "methods_used": sorted({m.method for m in out})})
-    series = {"s_m": err.s_true_m, "along_m": path.along_m, "cross_m": path.cross_m,
-              "sigma_m": sigma,
-              "map": drive_map(d, np.array([m.lat for m in out]), np.array([m.lon for m in out]),
-                               right_way, decided)}
+                "methods_used": list(r.methods_used)})
+    series = {"s_m": err.s_true_m, "along_m": r.along_m, "cross_m": r.cross_m,
+              "sigma_m": r.sigma_m,
+              "map": drive_map(d, r.lat, r.lon, r.right_way, r.decided)}
     return row, series
 
 

@@ -5,9 +5,9 @@ branch at a junction shares its parent's history in O(1), so hundreds of branchi
 copying and an excluded alternative frees only its own tail), the vehicle's current arclength
 along it, and the window of match residuals that the route decision compares (§8.4.3).
 
-Adapter note: ``matcher.roadmap.candidates`` (issue 6) will own candidate growth; this module
-keeps only what the online engine needs per epoch — extend at junctions ahead, project a point
-onto the route near the expected arclength — over the public :class:`RoadNetwork` API.
+This is the one home of candidate-route growth (§6.3): :func:`extend_alternatives` branches every
+alternative at each junction ahead (turn restrictions from :meth:`RoadNetwork.successors`); the
+start positions in the capture circle are :func:`matcher.online.start.start_alternatives`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "project_on_links", "route_edges",
-           "shortest_connection"]
+__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
+           "project_on_links", "route_edges", "shortest_connection"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +143,39 @@ class Alternative:
         """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
         link = self.link_at(s)
         return link.edge, min(max(s - link.start_s, 0.0), link.length)
+
+
+def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: bool = False,
+                        cap: int | None = None) -> list[Alternative]:
+    """Branch every alternative whose route ends before ``reach`` metres ahead of it (§6.3,
+    online form: once the current element is known, every branch ahead is an alternative).
+
+    A dead end or the map border leaves the alternative as it is; ``u_turns`` also branches
+    into the reverse edge at every edge end. With ``cap``, branching stops once more than
+    4·cap alternatives exist (dense networks), the rest kept unextended.
+    """
+    out = []
+    todo = list(alts)
+    while todo:
+        alt = todo.pop()
+        if alt.link.end_s >= alt.s + reach:
+            out.append(alt)
+            continue
+        succ = net.successors(alt.link.edge, u_turn=u_turns)
+        if not succ:  # dead end or map border: the alternative stays as it is
+            out.append(alt)
+            continue
+        for e in succ:
+            child = alt.branch(int(e), float(net.edge_length[e]))
+            if len(succ) > 1:
+                # a real junction: evidence about this branch starts when the vehicle
+                # passes the junction, which is still ahead (negative distance)
+                child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
+            todo.append(child)
+        if cap is not None and len(todo) + len(out) > 4 * cap:
+            out.extend(todo)  # bound the branching in dense networks
+            break
+    return out
 
 
 def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

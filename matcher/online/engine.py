@@ -62,6 +62,7 @@ from matcher.online.alternatives import (
     Alternative,
     EdgeGeometryCache,
     RouteLink,
+    extend_alternatives,
     project_on_links,
     route_edges,
     route_polyline,
@@ -620,29 +621,7 @@ class OnlineMatcher:
 
     def _extend(self, alts: list[Alternative], reach: float) -> list[Alternative]:
         """Branch every alternative whose route ends before ``reach`` metres ahead of it."""
-        out = []
-        todo = list(alts)
-        net = self.net
-        while todo:
-            alt = todo.pop()
-            if alt.link.end_s >= alt.s + reach:
-                out.append(alt)
-                continue
-            succ = net.successors(alt.link.edge, u_turn=self.config.u_turns)
-            if not succ:  # dead end or map border: the alternative stays as it is
-                out.append(alt)
-                continue
-            for e in succ:
-                child = alt.branch(int(e), float(net.edge_length[e]))
-                if len(succ) > 1:
-                    # a real junction: evidence about this branch starts when the vehicle
-                    # passes the junction, which is still ahead (negative distance)
-                    child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
-                todo.append(child)
-            if len(todo) + len(out) > 4 * self._cap:
-                out.extend(todo)  # bound the branching in dense networks
-                break
-        return out
+        return extend_alternatives(self.net, alts, reach, self.config.u_turns, self._cap)
 
     def _epoch(self, t_ns: int, g: GatedFix | None) -> list[MatchedPosition]:
         cfg = self.config

@@ -6,20 +6,20 @@ radians counter-clockwise from east). See ALGORITHMS.md §3 (profiles) and §6.3
 
 Main entry points: ``net.index.query(x, y, r)`` (edges near a point), ``net.successors(e)``
 (topology with turn restrictions), ``RouteProfile.from_edges(net, edges)`` (heading/curvature
-profile of a route), ``initial_candidates`` and ``RouteHypotheses`` (candidate routes, §6.3).
+profile of a route). Candidate routes (§6.3) are the matcher's own: ``matcher.online.start``
+(start positions in the capture circle) and ``matcher.online.alternatives`` (growth).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from matcher.roadmap.candidates import RouteHypotheses, grow_along_track, initial_candidates
 from matcher.roadmap.errors import MapError
 from matcher.roadmap.network import RoadNetwork, angle_difference, heading_from_compass
 from matcher.roadmap.route_profile import RouteProfile
 
-__all__ = ["MapError", "RoadNetwork", "RouteHypotheses", "RouteProfile", "angle_difference",
-           "grow_along_track", "heading_from_compass", "initial_candidates", "load_map"]
+__all__ = ["MapError", "RoadNetwork", "RouteProfile", "angle_difference", "heading_from_compass",
+           "load_map"]
 
 _OSM_SUFFIXES = (".osm", ".osm.gz", ".osm.bz2", ".osm.pbf", ".pbf", ".osm.xml")
 
