@@ -1,12 +1,13 @@
 """Road map layer (issue 6): load + index time, candidate query cost, Kubicka candidate recall.
 
-Run: ``.venv/bin/python benchmarks/bench_roadmap.py`` (about 30 s; ``--quick`` skips the
-Kubicka sweep). Targets: loading and indexing ``andorra.osm.pbf`` ≤ 5 s, a candidate query
+Run: ``.venv/bin/python benchmarks/bench_roadmap.py`` (about 20 s; ``--quick`` is accepted and
+changes nothing). Targets: loading and indexing ``andorra.osm.pbf`` ≤ 5 s, a candidate query
 (edges within r of a point, with distance, offset and direction) ≤ 100 µs. Baseline in the same
 process: shapely's STRtree ``dwithin`` query plus distances and offsets (``line_locate_point``;
-no directions), i.e. the library one would otherwise use. The Kubicka sweep grows candidates
-from the first 30 fixes of every track (from the first fix within 30 m of the ground truth's
-first arc) and reports how often the hand-corrected ground-truth route is among them.
+no directions), i.e. the library one would otherwise use. Candidate routes are the matcher's own
+(:mod:`matcher.online.start`, :mod:`matcher.online.alternatives`): their start positions are timed
+here; how often they hold the Kubicka ground truth is the matcher's route accuracy in
+``benchmarks/bench_matcher.py``.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import shapely
 
+from matcher.online.start import start_alternatives
 from matcher.roadmap import load_map
-from matcher.roadmap.candidates import grow_along_track, initial_candidates
-from matcher.roadmap.kubicka import first_fix_near, follows_truth, load_kubicka_track
+from matcher.roadmap.kubicka import load_kubicka_track
 from matcher.roadmap.route_profile import RouteProfile
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
@@ -93,10 +94,10 @@ def bench_query() -> dict[str, float]:
         out[f"shapely_r{radius:.0f}_cpu_us"] = base_cpu * 1e6
     t0 = time.perf_counter()
     for x, y in points[:1000]:
-        initial_candidates(net, x, y, sigma_m=10.0, heading=0.5)
+        start_alternatives(net, x, y, 30.0, heading=0.5)
     per_call = (time.perf_counter() - t0) / 1000
-    print(f"initial_candidates σ=10 m: {per_call * 1e6:.0f} µs/call")
-    out["initial_candidates_us"] = per_call * 1e6
+    print(f"start_alternatives r=30 m: {per_call * 1e6:.0f} µs/call")
+    out["start_alternatives_us"] = per_call * 1e6
     return out
 
 
@@ -115,37 +116,11 @@ def bench_profile() -> dict[str, float]:
     return {"profile_19km_ms": build * 1000, "heading_derivative_ns": best / s.size * 1e9}
 
 
-def kubicka_recall(fixes: int = 30, sigma_m: float = 15.0) -> dict[str, object]:
-    folders = sorted(p for p in (DATA / "kubicka").iterdir() if p.is_dir())
-    found, skipped, lost = 0, [], []
-    t0 = time.perf_counter()
-    for folder in folders:
-        net = load_map(folder)
-        track = load_kubicka_track(folder)
-        x, y = net.projection.to_xy(track.lon, track.lat)
-        k0 = first_fix_near(net, x, y, int(track.route[0]))
-        if k0 < 0:
-            skipped.append(folder.name)
-            continue
-        hyps = grow_along_track(net, x[k0:k0 + fixes], y[k0:k0 + fixes], sigma_m)
-        if any(follows_truth(net, r.travelled_edges(), r.start_offset, track.route)
-               for r in hyps):
-            found += 1
-        else:
-            lost.append(folder.name)
-    tried = len(folders) - len(skipped)
-    print(f"Kubicka: ground truth among candidates after {fixes} fixes in {found}/{tried} tracks "
-          f"({100 * found / tried:.0f} %), {time.perf_counter() - t0:.1f} s for "
-          f"{len(folders)} tracks incl. loading; no fix within 30 m of the truth's first arc: "
-          f"{skipped or 'none'}; lost: {lost}")
-    return {"kubicka_found": found, "kubicka_tried": tried, "kubicka_lost": lost}
-
-
 def main(argv: list[str] | None = None) -> dict[str, object]:
     """Run the benchmarks; ``argv`` only from the command line (the runner passes none)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the Kubicka sweep")
-    args = parser.parse_args(argv or [])
+    parser.add_argument("--quick", action="store_true", help="accepted for the runner; no-op")
+    parser.parse_args(argv or [])
     if not DATA.is_dir():
         raise SystemExit(f"bench_roadmap: {DATA} is absent")
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: timings are "
@@ -154,8 +129,6 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     results.update(bench_load())
     results.update(bench_query())
     results.update(bench_profile())
-    if not args.quick:
-        results.update(kubicka_recall())
     return results
 
 

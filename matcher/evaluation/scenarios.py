@@ -32,9 +32,9 @@ from matcher.algorithms.decision import DEFAULT_EXCLUSION_THRESHOLDS
 from matcher.evaluation.batch import (
     COORDINATE_STEP_M,
     ENGINE_METHODS,
-    TABLE_ROW,
     METHODS,
     PROFILE_METHODS,
+    TABLE_ROW,
     BatchResult,
     EngineResult,
     Measured,

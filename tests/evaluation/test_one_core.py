@@ -62,7 +62,7 @@ def test_batch_column_equals_the_engine_fed_record_by_record(drive) -> None:
 
 
 def test_batch_column_equals_trasse_match_on_the_recording(drive) -> None:
-    config, d, mcap, net = drive
+    config, _d, mcap, net = drive
     from_file = drive_from_recording(mcap, net, config)
     batch = run_engine(from_file, config, "auto")
     sink = Keep()

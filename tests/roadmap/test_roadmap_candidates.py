@@ -5,6 +5,8 @@ extend_alternatives`), each pinned on the hand-made town of ``roadmap_town``."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from roadmap_town import edge_between, node_index, write_town
@@ -89,5 +91,5 @@ def test_bounded_set(shared_data):
     for alt in grown:
         edges = route_edges(alt.link)
         assert net.route_is_connected(edges)
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
+        for a, b in itertools.pairwise(edges):
             assert b in net.successors(a)
