@@ -25,19 +25,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.algorithms import (
-    ProfileFitResult,
-    correlate_profiles,
-    count_curvature_changes,
-    dead_reckoning,
-    fit_profile,
-    heading_from_positions,
-    implausibilities,
-    match_coordinates,
-    profile_on_grid,
-    resample_polyline,
-)
+from matcher.algorithms.coordinates import match_coordinates, resample_polyline
+from matcher.algorithms.decision import implausibilities
 from matcher.evaluation.drives import DriveData
+from matcher.localfit import fit_local_cubic, grid_over
+from matcher.online.profilefit import (
+    correlation_shifts,
+    count_curvature_changes,
+    derivative_reference,
+    fit_profile,
+)
+from vehicle.odometry import dead_reckon
 
 __all__ = ["CONFIGS", "METHODS", "BatchResult", "Measured", "calibrate_odometer", "match_drive",
            "measured_for"]
@@ -49,6 +47,13 @@ PROFILE_METHODS = ("heading", "curvature")
 GATE_M = 0.5
 COORDINATE_STEP_M = 5.0  # §6.2: equal line elements of 5 m
 XCORR_WINDOW_M = 500.0
+#: the profile fit has converged when u moves less than this (the engine's tolerance)
+FIT_TOLERANCE_M = 0.005
+#: |m − 1| beyond this the iteration has run away (no drive is stretched by half): no fit
+RUNAWAY_SCALE = 0.5
+#: prior σ of the arclength scale for window fits (tyre tolerance, as the engine's before
+#: GNSS calibration)
+WINDOW_SCALE_SIGMA = 0.02
 STANDSTILL_MPS = 0.3
 
 Array = NDArray[np.float64]
@@ -97,6 +102,34 @@ def _gated_fixes(d: DriveData, corrected: bool) -> tuple[NDArray[np.bool_], floa
     return ok, scale
 
 
+def heading_from_positions(x: Array, y: Array, s: Array, half_base: float = 10.0) -> Array:
+    """Tangent heading at every position from two points about ±``half_base`` metres away
+    (§3: points roughly symmetric about the epoch, far enough apart, picked by distance, not by
+    count, so acceleration phases stay symmetric): of the last epochs at least ``half_base``
+    behind and the first at least ``half_base`` ahead (and their outer neighbours), the pair
+    most nearly symmetric in distance. Unwrapped; NaN where a side has no such point."""
+    n = s.size
+    out = np.full(n, np.nan)
+    if n < 3:
+        return out
+    behind = np.searchsorted(s, s - half_base, side="right") - 1
+    ahead = np.searchsorted(s, s + half_base, side="left")
+    ok = (behind >= 0) & (ahead < n)
+    i, b, a = np.flatnonzero(ok), behind[ok], ahead[ok]
+    best_b, best_a = b.copy(), a.copy()
+    best_skew = np.abs((s[i] - s[b]) - (s[a] - s[i]))
+    for pb, pa in ((b - 1, a), (b, a + 1), (b - 1, a + 1)):
+        usable = (pb >= 0) & (pa < n)
+        pb_c, pa_c = np.clip(pb, 0, n - 1), np.clip(pa, 0, n - 1)
+        skew = np.abs((s[i] - s[pb_c]) - (s[pa_c] - s[i]))
+        better = usable & (skew < best_skew - 1e-9)
+        best_b = np.where(better, pb_c, best_b)
+        best_a = np.where(better, pa_c, best_a)
+        best_skew = np.where(better, skew, best_skew)
+    out[ok] = np.unwrap(np.arctan2(y[best_a] - y[best_b], x[best_a] - x[best_b]))
+    return out
+
+
 def measured_for(d: DriveData, config: str, curvature_offset: float = 0.0,
                  calibrate_gyro: bool = True) -> Measured | None:
     """The measured series of ``config`` (None when the drive lacks the sensors for it).
@@ -126,8 +159,10 @@ def measured_for(d: DriveData, config: str, curvature_offset: float = 0.0,
             rate = np.where(still, 0.0, d.yaw_rate - bias)
             phi_g = np.cumsum(rate * dt)
             phi = np.interp(t, d.yaw_t_s, phi_g)
-        xy = dead_reckoning(d.odo_ds, phi)[1:]
-        return Measured(config, t, s, phi, xy)
+        # chord headings (§3); phi is the heading after each increment
+        x, y, _ = dead_reckon(d.odo_ds, np.diff(phi, prepend=phi[0]), phi0=float(phi[0]),
+                              exact_chord=False)
+        return Measured(config, t, s, phi, np.column_stack((x, y))[1:])
     if config in ("dgps", "wheel-dgps", "wheel-gps"):
         corrected = config != "wheel-gps"
         scale = 1.0
@@ -148,7 +183,7 @@ def measured_for(d: DriveData, config: str, curvature_offset: float = 0.0,
             s = scale * np.interp(t, wt, ws)
         moving = np.concatenate([[True], np.diff(s) > 0.05])  # standstill: one fix (ZUPT)
         t, s, xy = t[moving], s[moving], xy[moving]
-        heading = heading_from_positions(xy[:, 0], xy[:, 1], half_base=10.0, s=s)
+        heading = heading_from_positions(xy[:, 0], xy[:, 1], s, half_base=10.0)
         return Measured(config, t, s, heading, xy)
     raise ValueError(f"unknown configuration {config!r}; choose from {CONFIGS}")
 
@@ -168,7 +203,7 @@ class BatchResult:
     length_m: float
     curves: int
     message: str = ""
-    plausible: bool = True  # §8.4.3 parameter checks (matcher.algorithms.implausibilities)
+    plausible: bool = True  # §8.4.3 parameter checks (matcher.algorithms.decision)
     # arrays for the figures (measured samples on the map after the fit)
     s_map: Array | None = None
     s_true: Array | None = None
@@ -232,113 +267,91 @@ def match_drive(d: DriveData, config: str, method: str, meas: Measured | None = 
 
 def _match_profile(d: DriveData, meas: Measured, method: str,
                    start_shift: float | None = None) -> BatchResult:
-    """Profile fit of ``meas`` to ``d.route``; start values from the cross-correlation, or
-    ``start_shift`` when the position is already known (online, before a junction, 6.3)."""
+    """Profile fit of ``meas`` to ``d.route`` with the engine's 4-parameter fit
+    (:func:`matcher.online.profilefit.fit_profile`, §6.1); start values from the
+    cross-correlation of the curvature profiles, or ``start_shift`` when the position is
+    already known (online, before a junction, 6.3)."""
     route = d.route
-    heading_fit = profile_on_grid(meas.s, meas.heading, step=route.step_m)
-    grid = heading_fit.grid
+    step = route.step_m
+    grid = grid_over(float(np.nanmin(meas.s)), float(np.nanmax(meas.s)), step)
+    heading_fit = fit_local_cubic(meas.s, meas.heading, grid, half_window=route.half_window_m)
     kappa = heading_fit.derivatives
     length = float(meas.s[-1] - meas.s[0])
-    curves = count_curvature_changes(np.nan_to_num(kappa), route.step_m)
-    # start value from the first ≤ 500 m: over a long drive an arclength scale error of a few
-    # per cent smears the correlation maximum (the fit then estimates the scale, 6.1)
-    # mean-free: the curvature offset b (gyro bias, wheel scale difference) is estimated later
-    peaks, messages = [], []
-    # windows of ≤ 500 m every 250 m and the whole drive: a scale error of a few per cent
-    # smears a long window's maximum, a short window may hold no curve
-    n_win = int(XCORR_WINDOW_M / route.step_m)
+    curves = count_curvature_changes(np.nan_to_num(kappa), step)
+    # start values: windows of ≤ 500 m every 250 m and the whole drive (a scale error of a few
+    # per cent smears a long window's maximum, a short window may hold no curve); mean-free:
+    # the curvature offset b (gyro bias, wheel scale difference) is estimated by the fit
+    peaks: list[tuple[float, float]] = []
+    n_win = int(XCORR_WINDOW_M / step)
     windows = [slice(k, min(kappa.size, k + n_win))
                for k in range(0, max(kappa.size - n_win // 2, 1), n_win // 2)]
     windows.append(slice(0, kappa.size))
     for window in () if start_shift is not None else windows:
-        corr = correlate_profiles(kappa[window], route.curvature, route.step_m,
-                                  float(grid[window.start]), float(route.s[0]), mean_free=True)
-        peaks += corr.peaks[:2]
-        messages.append(corr.message)
-    peaks.sort(key=lambda p: -p.score)
+        origin = float(grid[window.start]) - float(route.s[0])
+        peaks += [(u + origin, rho) for u, rho in
+                  correlation_shifts(kappa[window], route.curvature, step, n_best=2,
+                                     min_overlap=1.0)]
+    peaks.sort(key=lambda p: -p[1])
     starts: list[float] = []
-    for p in peaks:  # distinct candidates, best first
-        if all(abs(p.arclength_shift - u) > 5.0 for u in starts):
-            starts.append(p.arclength_shift)
+    for u, _rho in peaks:  # distinct candidates, best first
+        if all(abs(u - v) > 5.0 for v in starts):
+            starts.append(u)
     starts = starts[:6] if start_shift is None else [start_shift]
     if not starts:
-        return _fail(d, meas.config, method, f"no start value: {messages[-1]}", length, curves)
+        return _fail(d, meas.config, method, "no start value: no correlation maximum", length,
+                     curves)
     if method == "heading":
-        values, mv, md = heading_fit.values, route.heading_at, route.curvature_at
+        values, reference = heading_fit.values, route.fit
     else:
-        values, mv, md = kappa, route.curvature_at, route.curvature_derivative_at
+        values, reference = kappa, derivative_reference(route.fit)
+    ok = np.isfinite(values)
+    if ok.sum() < 10:
+        return _fail(d, meas.config, method, "no measured profile", length, curves)
+    # the abscissa centred on the stretch (numerics: m and u separate), y = m·(x − x_c) − u_c
+    x_c = float(np.mean(grid[ok]))
+    x, f1 = grid[ok] - x_c, values[ok]
+    # a short window after a junction (the position known, ``start_shift``) separates scale
+    # and shift badly: the odometer's scale is known to the tyre tolerance, a prior as the
+    # engine's; a whole drive estimates it freely (the wheel-scale sweep needs that)
+    scale_sigma = WINDOW_SCALE_SIGMA if start_shift is not None else None
     best = None
-    refits = 0
     for start in starts:  # every strong maximum, keep the most accurate fit (6.1.4)
-        fit = fit_profile(grid, values, mv, md, initial_shift=start, image=method)
-        if not fit.success and "no descent" in fit.message:
-            fit = _refit_from(fit, grid, values, route, method)
-            refits += 1
-        if fit.success and (best is None or fit.sigma_shift < best.sigma_shift):
+        b0 = 0.0
+        start_c = start - x_c
+        if method == "heading":  # b enters linearly; start it at the mean difference
+            rv = reference.value(x - start_c)
+            b0 = float(np.nanmean(f1 - rv)) if np.isfinite(rv).any() else 0.0
+        fit = fit_profile(x, f1, reference, shift=start_c, offset=b0, max_iterations=50,
+                          tolerance=FIT_TOLERANCE_M, scale_sigma=scale_sigma)
+        # the residual σ0 ranks the starts (6.1.4); a fit that still moves by millimetres
+        # after 50 steps (the nearest-cubic lookup makes the minimum slightly rough) counts,
+        # its message says so
+        if np.isfinite(fit.sigma[3]) and np.isfinite(fit.sigma0) and \
+                abs(fit.scale - 1.0) <= RUNAWAY_SCALE and (
+                best is None or fit.sigma0 < best.sigma0):
             best = fit
     if best is None:
-        return _fail(d, meas.config, method, "fit did not converge", length, curves)
-    s_map = np.asarray(best.map_arclength(meas.s), float)
+        return _fail(d, meas.config, method, "fit failed at every start value", length,
+                     curves)
+    a, b, m, u_c = best.estimate
+    u = u_c + m * x_c  # back to the uncentred abscissa
+    s_map = m * meas.s - u
     s_true = d.true_s_at(meas.t)
     along = s_map - s_true
     ex = route.xy_at(s_map)
     cross = _cross_errors(d, meas.t, ex[:, 0], ex[:, 1])
-    a, b = best.value_scale, best.value_offset
     fitted = {"s_map": route.s, "map": route.heading if method == "heading" else route.curvature,
-              "s_map_of_measured": np.asarray(best.map_arclength(grid), float),
+              "s_map_of_measured": m * grid - u,
               "measured_fitted": (values - b) / a if a else values,
               "image": method, "offset": b, "scale": a}
-    reasons = implausibilities(best) if isinstance(best, ProfileFitResult) else []
-    return BatchResult(d.name, meas.config, method, True, best.sigma_shift,
+    reasons = implausibilities(best, method, calibrated=False)
+    return BatchResult(d.name, meas.config, method, True, float(best.sigma[3]),
                        float(along[np.isfinite(along)][-1]) if np.isfinite(along).any()
                        else float("nan"), _rms(along), _rms(cross), length, curves,
-                       "; ".join([best.message, *reasons]), not reasons, s_map, s_true, fitted)
-
-
-@dataclass(frozen=True)
-class _GaussNewtonFit:
-    """The online matcher's fit result in the shape :func:`_match_profile` reads."""
-
-    estimate: NDArray[np.float64]
-    sigma_shift: float
-    success: bool
-    message: str
-
-    @property
-    def value_scale(self) -> float:
-        return float(self.estimate[0])
-
-    @property
-    def value_offset(self) -> float:
-        return float(self.estimate[1])
-
-    def map_arclength(self, x):
-        return self.estimate[2] * np.asarray(x, float) - self.estimate[3]
-
-
-def _refit_from(failed, grid, values, route, method: str):
-    """Fall back to the online matcher's plain Gauss–Newton (:mod:`matcher.online.profilefit`).
-
-    Adapter (issue 7): :func:`matcher.algorithms.fit_profile` reports "no descent along the
-    Gauss–Newton step" also when it already sits at the minimum: on error-free simulated drives
-    the plain Gauss–Newton converges from the same start to parameters within millimetres of
-    where the library stopped. The fallback result says so in its message.
-    """
-    from matcher.localfit import fit_local_cubic
-    from matcher.online.profilefit import fit_profile as gauss_newton
-
-    if method == "heading":
-        reference = route.fit
-    else:  # curvature image: a local cubic of the map curvature (value and derivative)
-        reference = fit_local_cubic(route.s, route.curvature, route.s, half_window=5.0)
-    start = failed.estimate
-    fit = gauss_newton(grid, values, reference, shift=float(start[3]) if np.isfinite(start[3])
-                       else 0.0)
-    if not fit.converged:
-        return failed
-    return _GaussNewtonFit(fit.estimate, float(fit.sigma[3]), True,
-                           "library fit stopped (no descent); matcher.online Gauss–Newton "
-                           f"converged in {fit.iterations} iterations")
+                       "; ".join([f"converged in {best.iterations} iterations" if best.converged
+                                  else f"not converged to {FIT_TOLERANCE_M} m in "
+                                       f"{best.iterations} iterations", *reasons]),
+                       not reasons, s_map, s_true, fitted)
 
 
 def _match_coordinates(d: DriveData, meas: Measured, method: str) -> BatchResult:
@@ -361,7 +374,7 @@ def _match_coordinates(d: DriveData, meas: Measured, method: str) -> BatchResult
     along = s_map - s_true
     est = res.transform(m_pts)
     cross = _cross_errors(d, t_j, est[:, 0], est[:, 1])
-    reasons = implausibilities(res)
+    reasons = implausibilities(res, method)
     return BatchResult(d.name, meas.config, method, True, res.sigma0,
                        float(along[np.isfinite(along)][-1]) if np.isfinite(along).any()
                        else float("nan"), _rms(along), _rms(cross), length, -1,

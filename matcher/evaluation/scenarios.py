@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.algorithms.decision import DEFAULT_EXCLUSION_THRESHOLDS
+from matcher.algorithms.decision import DECISION
 from matcher.evaluation.batch import (
     COORDINATE_STEP_M,
     ENGINE_METHODS,
@@ -80,7 +80,7 @@ DISSERTATION_TABLE_8_1: dict[str, dict[str, float]] = {
                   "wheel-gps": 0.52},
 }
 #: exclusion thresholds on p of the route decision (§8.4.3, matcher.algorithms.decision)
-EXCLUSION_P = dict(DEFAULT_EXCLUSION_THRESHOLDS)
+EXCLUSION_P = {m: DECISION.exclusion_p(m) for m in METHODS}
 
 Progress = Callable[[str], None] | None
 

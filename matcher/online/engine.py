@@ -55,7 +55,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from matcher.algorithms.decision import DecisionConfig
+from matcher.algorithms.decision import DECISION
 from matcher.localfit import LocalCubicFit, grid_over
 from matcher.online import odometry_steps
 from matcher.online.alternatives import (
@@ -98,8 +98,8 @@ class EngineConfig:
     half_window_m: float = 30.0  # local cubic fit window (±30 m, §3)
     search_radius_m: float = 40.0  # initial candidates around the first fix
     max_alternatives: int = 30
-    coordinate_exclusion_p: float = 0.3  # §8.4.3
-    profile_exclusion_p: float = 0.5
+    coordinate_exclusion_p: float = DECISION.coordinate_exclusion_p  # §8.4.3
+    profile_exclusion_p: float = DECISION.profile_exclusion_p
     min_evidence_m: float = 40.0  # driven since branching before p may exclude
     sigma_floor_m: float = 1.5  # σ0 below this is noise-limited: p relative to this
     gnss_only_sigma_floor_m: float = 4.0  # the same without odometry (GNSS noise dominates)
@@ -188,10 +188,10 @@ _PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
 #: (tests/online/test_engine.py) the profile is sharp and 1.0 m already costs accuracy
 _PROFILE_POSITION_SIGMA_M = 1.5
 #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
-_MAX_ARCLENGTH_SCALE_ERROR = 0.05
-#: the same without GNSS: the batch decision's bound (one number for both, §8.4.3)
-_MAX_ARCLENGTH_SCALE_ERROR_DR = DecisionConfig().max_arclength_scale_deviation
-_MAX_VALUE_SCALE_ERROR = 0.3
+_MAX_ARCLENGTH_SCALE_ERROR = DECISION.max_arclength_scale_deviation
+#: the same without GNSS
+_MAX_ARCLENGTH_SCALE_ERROR_DR = DECISION.max_arclength_scale_deviation_dr
+_MAX_VALUE_SCALE_ERROR = DECISION.max_value_scale_deviation
 #: a profile position further than this (or than 3σ of both) from the coordinate one is not
 #: trusted at this epoch
 _MAX_PROFILE_JUMP_M = 15.0
@@ -389,8 +389,7 @@ class OnlineMatcher:
         """Arclength-scale bound of the plausibility test: without GNSS the odometer is not
         calibrated and the map's polygon is longer than the path the car rounds through
         junction corners (7 % over a 240 m window with two right-angle turns, measured), so
-        the batch decision's bound (:class:`matcher.algorithms.decision.DecisionConfig`,
-        10 %)."""
+        a wider bound (:class:`matcher.algorithms.decision.DecisionConfig`)."""
         return _MAX_ARCLENGTH_SCALE_ERROR_DR if self.dead_reckoning_only else \
             _MAX_ARCLENGTH_SCALE_ERROR
 
@@ -1135,7 +1134,8 @@ class OnlineMatcher:
         if measured.shape[0] < 8 or route.shape[0] < measured.shape[0]:
             return None
         fit = match_similarity(measured, route, _SIMILARITY_STEP_M)
-        if not fit.success or fit.reflected or abs(fit.scale_x - 1.0) > 0.05:
+        if not fit.success or fit.reflected or \
+                abs(fit.scale_x - 1.0) > DECISION.max_scale_deviation:
             return None
         x_now, y_now = fit.transform(xy[-1:])[0]
         s_now, _d, _h = project_on_links(self._geometry, links, float(x_now), float(y_now),

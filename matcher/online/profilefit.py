@@ -1,8 +1,8 @@
-"""Thin adapter: the 4-parameter profile fit and cross-correlation start values (ALGORITHMS.md §6).
+"""The 4-parameter profile fit, its recursive form, and the cross-correlation start values (§6.1).
 
-The matching library of issue 7 (``matcher.algorithms``) owns these methods; until its API is
-settled the online matcher calls them through this module only, so swapping in the library is a
-change here and nowhere else. The fit is the dissertation's (6.1):
+The one implementation the engine (:mod:`matcher.online.engine`), time referencing
+(:mod:`matcher.online.timeref`) and the evaluation's fixed-route fits
+(:mod:`matcher.evaluation.batch`) all call. The fit is the dissertation's (6.1):
 
     arclength model   y_i = m·x_i − u
     value model       f1(x_i) = a·f2(y_i) + b + n_i
@@ -30,7 +30,8 @@ try:  # built by `pip install -e .` (pyproject.toml: ext-modules)
 except ImportError:  # a source tree never built: the numpy loop, about six times slower
     gauss_newton = None
 
-__all__ = ["ProfileFit", "correlation_shifts", "fit_profile", "overlaps", "uniform_local_cubic"]
+__all__ = ["ProfileFit", "correlation_shifts", "count_curvature_changes", "derivative_reference",
+           "fit_profile", "overlaps", "uniform_local_cubic", "update_profile_fit"]
 
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
@@ -380,30 +381,44 @@ def correlation_shifts(
     step: float,
     max_shift: float | None = None,
     n_best: int = 3,
+    min_overlap: float = 1.0 / 3.0,
 ) -> list[tuple[float, float]]:
-    """Start values for the shift u from the normalised cross-correlation (§6).
+    """Start values for the shift u from the cross-correlation (6.1.1, 6.1.4).
 
     Both arrays are sampled on grids of the same ``step`` and start at abscissa 0. Returns up to
     ``n_best`` (shift, correlation) pairs, strongest first, where ``shift`` is u such that
-    measured(x) ≈ reference(x − u): every strong maximum, so ambiguous stretches are tried at each.
+    measured(x) ≈ reference(x − u): every strong maximum, so ambiguous stretches are tried at
+    each. The score of each lag is the Pearson correlation over the overlapping samples (means
+    removed per lag, so a heading profile summed from another zero correlates as well as a
+    curvature profile); NaN samples (standstill, too slow for a curvature) drop out of every
+    sum. Lags whose overlap is below ``min_overlap`` of the measured samples are not scored
+    (1.0: only lags where the whole measured profile lies on the reference).
     """
-    a = np.nan_to_num(measured - np.nanmean(measured))
-    b = np.nan_to_num(reference - np.nanmean(reference))
-    if a.size < 2 or b.size < 2 or not a.any() or not b.any():
+    a_ok = np.isfinite(measured)
+    b_ok = np.isfinite(reference)
+    if a_ok.sum() < 2 or b_ok.sum() < 2:
         return []
-    corr = correlate(b, a, mode="full", method="auto")
+    a = np.where(a_ok, measured - np.nanmean(measured), 0.0)
+    b = np.where(b_ok, reference - np.nanmean(reference), 0.0)
+    ma, mb = a_ok.astype(float), b_ok.astype(float)
+    if not a.any() or not b.any():
+        return []
+
+    def xc(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        return correlate(u, v, mode="full", method="auto")  # Σ_i u[k + i]·v[i] per lag k
+
+    n = xc(mb, ma)  # samples valid on both sides per lag
+    sab = xc(b, a)
+    sa, saa = xc(mb, a), xc(mb, a * a)
+    sb, sbb = xc(b, ma), xc(b * b, ma)
     lags = np.arange(-(a.size - 1), b.size)  # reference index of measured sample 0
-    # normalise by the energy of the overlapping parts
-    ea = np.concatenate(([0.0], np.cumsum(a * a)))
-    eb = np.concatenate(([0.0], np.cumsum(b * b)))
-    lo_b = np.clip(lags, 0, b.size)
-    hi_b = np.clip(lags + a.size, 0, b.size)
-    lo_a = lo_b - lags
-    hi_a = hi_b - lags
-    energy = np.sqrt((ea[hi_a] - ea[lo_a]) * (eb[hi_b] - eb[lo_b]))
-    overlap = hi_b - lo_b
+    need = max(4.0, min_overlap * float(a_ok.sum()) - 0.5)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rho = np.where((energy > 0) & (overlap >= max(4, a.size // 3)), corr / energy, -1.0)
+        cov = sab - sa * sb / n
+        var = (saa - sa * sa / n) * (sbb - sb * sb / n)
+        rho = np.where((n >= need) & (var > 1e-30 * max(float(np.max(var)), 1e-300)),
+                       cov / np.sqrt(var), -1.0)
+    rho = np.nan_to_num(rho, nan=-1.0)
     if max_shift is not None:
         rho = np.where(np.abs(-lags * step) <= max_shift, rho, -1.0)
     peaks, _ = find_peaks(np.concatenate(([-1.0], rho, [-1.0])))
@@ -412,3 +427,106 @@ def correlation_shifts(
         return []
     best = peaks[np.argsort(rho[peaks])[::-1][:n_best]]
     return [(float(-lags[k] * step), float(rho[k])) for k in best if rho[k] > 0]
+
+
+def derivative_reference(fit: LocalCubicFit) -> LocalCubicFit:
+    """The derivative of every local cubic of ``fit`` as a local cubic of its own: the
+    curvature image's reference from a heading profile, value and slope from the same stored
+    coefficients (§6.1: evaluated from the polynomials, never interpolated)."""
+    c = fit.coeffs
+    coeffs = np.column_stack((c[:, 1], 2.0 * c[:, 2], 3.0 * c[:, 3], np.zeros(len(c))))
+    return LocalCubicFit(fit.grid, coeffs, fit.count, fit.half_window)
+
+
+def count_curvature_changes(curvature: NDArray[np.float64], step: float,
+                            threshold: float = 1.0 / 500.0, min_length: float = 10.0) -> int:
+    """Number of curvature events (curves or S-bends) in a profile (6.1.4: a unique
+    correlation maximum needs at least two).
+
+    An event is a run of at least ``min_length`` metres where |κ| exceeds ``threshold``
+    (default 1/500 m, well below urban curves, above straight-road noise after the ±30 m
+    smoothing) with one sign; hysteresis (leave at half the threshold) keeps noise from
+    splitting a curve. A left curve followed directly by a right curve counts twice.
+    """
+    k = np.nan_to_num(np.asarray(curvature, dtype=float))
+    weak = (np.sign(k) * (np.abs(k) >= 0.5 * threshold)).astype(np.int8)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], weak, [0]))) != 0)
+    starts, stops = edges[:-1], edges[1:]
+    signed = weak[starts] != 0
+    strong_before = np.concatenate(([0], np.cumsum(np.abs(k) >= threshold)))
+    reaches = strong_before[stops] - strong_before[starts] > 0
+    long_enough = (stops - starts) * step >= min_length
+    return int(np.count_nonzero(signed & reaches & long_enough))
+
+
+def update_profile_fit(prior: ProfileFit, x: NDArray[np.float64], f1: NDArray[np.float64],
+                       reference: LocalCubicFit, *, max_iterations: int = 20,
+                       tolerance: float = 1e-3, min_points: int = 4) -> ProfileFit:
+    """The recursive form (6.1.3): one new group of observations (x, f1) updates ``prior``.
+
+    Group-wise adjustment is a Kalman filter with identity dynamics: the prior estimate x̄ with
+    its cofactor matrix Q̄ = Σ̄/σ0² enters as a pseudo-observation, the new group is linearised
+    as in :func:`fit_profile`, and the linearisation is iterated until the update is below
+    ``tolerance``; then the covariance is updated. In information form (the same estimate as
+    K = Q̄ A2ᵀ (Q22 + A2 Q̄ A2ᵀ)⁻¹): N = Q̄⁻¹ + A2ᵀ A2, n = A2ᵀ l2 − Q̄⁻¹ (x − x̄). σ0 is the
+    prior's, updated with the new group's residuals. Unknowns the prior holds fixed (zero
+    variance) stay fixed. A group that cannot be fitted returns the prior with ``converged``
+    False and the reason in the message, so the caller keeps its state.
+    """
+    theta_bar = np.asarray(prior.estimate, dtype=float)
+    cov = np.asarray(prior.covariance, dtype=float)
+    s0 = prior.sigma0
+    if not (np.isfinite(cov).all() and math.isfinite(s0) and s0 > 0):
+        return _kept_prior(prior, False, "prior has no covariance")
+    free = np.diag(cov) > 0
+    q_bar = cov[np.ix_(free, free)] / s0 ** 2
+    try:
+        q_inv = np.linalg.inv(q_bar)
+    except np.linalg.LinAlgError:
+        return _kept_prior(prior, False, "singular prior covariance")
+    x = np.asarray(x, dtype=float)
+    f1 = np.asarray(f1, dtype=float)
+    theta = theta_bar.copy()
+    converged = False
+    v = np.empty(0)
+    iterations = 0
+    normal = q_inv
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
+        a, b, m, u = theta
+        f2, d2 = reference.value_and_derivative(m * x - u)
+        ok = np.isfinite(f2) & np.isfinite(d2) & np.isfinite(f1)
+        if int(ok.sum()) < min_points:
+            return _kept_prior(prior, False, f"only {int(ok.sum())} samples of the group "
+                                              "overlap the reference")
+        design = np.column_stack((f2[ok], np.ones(int(ok.sum())), a * d2[ok] * x[ok],
+                                  -a * d2[ok]))[:, free]
+        v = f1[ok] - (a * f2[ok] + b)
+        normal = q_inv + design.T @ design
+        rhs = design.T @ v - q_inv @ (theta - theta_bar)[free]
+        try:
+            step = np.linalg.solve(normal, rhs)
+        except np.linalg.LinAlgError:
+            return _kept_prior(prior, False, "singular normal matrix")
+        theta[free] += step
+        if not np.isfinite(theta).all():
+            return _kept_prior(prior, False, "diverged")
+        full = np.zeros(4)
+        full[free] = step
+        if abs(full[3]) < tolerance and abs(full[2]) < tolerance * 0.1:
+            converged = True
+            break
+    # σ0 over the prior's degrees of freedom and the new group's residuals
+    dof_prior = max(prior.n - int(free.sum()), 1)
+    d_theta = (theta - theta_bar)[free]
+    vv = float(v @ v) + float(d_theta @ q_inv @ d_theta)
+    sigma0 = math.sqrt((s0 ** 2 * dof_prior + vv) / (dof_prior + v.size))
+    covariance = np.zeros((4, 4))
+    covariance[np.ix_(free, free)] = sigma0 ** 2 * np.linalg.inv(normal)
+    return ProfileFit(theta, covariance, sigma0, converged, iterations, prior.n + v.size,
+                      "" if converged else "no convergence", v)
+
+
+def _kept_prior(fit: ProfileFit, converged: bool, message: str) -> ProfileFit:
+    """``fit`` with its ``converged`` flag and message replaced (a group that failed)."""
+    return ProfileFit(fit.estimate, fit.covariance, fit.sigma0, converged, 0, fit.n, message,
+                      fit.residuals)

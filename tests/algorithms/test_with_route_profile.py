@@ -1,16 +1,12 @@
-"""The algorithms fed by the map layer's route profiles (matcher.roadmap.route_profile)."""
+"""The core's profile fit and coordinate methods fed by the map layer's route profiles
+(:mod:`matcher.roadmap.route_profile`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from matcher.algorithms import (
-    correlate_profiles,
-    decide_route,
-    fit_profile,
-    match_similarity,
-    resample_polyline,
-)
+from matcher.algorithms import match_similarity, resample_polyline
+from matcher.online.profilefit import correlation_shifts, derivative_reference, fit_profile
 from matcher.roadmap.route_profile import RouteProfile
 
 
@@ -32,37 +28,38 @@ def test_curvature_and_heading_image_on_route_profiles() -> None:
     rng = np.random.default_rng(2)
     heading = a * route.heading_at(m * x - u) + b + rng.normal(0, 0.005, x.size)
     kappa = a * route.curvature_at(m * x - u) + 0.0003 + rng.normal(0, 3e-4, x.size)
-    corr = correlate_profiles(kappa, route.curvature, 1.0, 0.0, route.s[0])
-    assert not corr.ambiguous and abs(corr.best.arclength_shift - u) < 25.0
-    fk = fit_profile(x, kappa, route.curvature_at, route.curvature_derivative_at,
-                     initial_shift=corr.best.arclength_shift, image="curvature")
-    fh = fit_profile(x, heading, route.heading_at, route.curvature_at,
-                     initial_shift=corr.best.arclength_shift, image="heading")
+    (u0, _rho), *_ = correlation_shifts(kappa, route.curvature, 1.0, min_overlap=1.0)
+    assert abs(u0 - u) < 25.0
+    fk = fit_profile(x, kappa, derivative_reference(route.fit), shift=u0)
+    fh = fit_profile(x, heading, route.fit, shift=u0)
     for fit in (fk, fh):
         assert fit.converged, fit.message
-        z = (fit.estimate[[0, 2, 3]] - [a, m, u]) / fit.standard_errors[[0, 2, 3]]
+        z = (fit.estimate[[0, 2, 3]] - [a, m, u]) / fit.sigma[[0, 2, 3]]
         assert np.all(np.abs(z) < 3.5), z
-    assert abs(fh.value_offset - b) < 3.5 * fh.standard_errors[1]
+    assert abs(fh.offset - b) < 3.5 * fh.sigma[1]
 
 
-def test_decision_between_two_route_profiles() -> None:
+def test_derivative_reference_is_the_route_curvature() -> None:
+    route = RouteProfile.from_polyline(winding_polyline(1), step_m=1.0)
+    s = np.linspace(50.0, 2000.0, 777)
+    ref = derivative_reference(route.fit)
+    np.testing.assert_allclose(ref.value(s), route.curvature_at(s), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ref.derivative(s), route.curvature_derivative_at(s), atol=1e-12)
+
+
+def test_the_right_route_fits_better_than_a_wrong_one() -> None:
     right = RouteProfile.from_polyline(winding_polyline(1), step_m=1.0)
     wrong = RouteProfile.from_polyline(winding_polyline(7), step_m=1.0)
     x = np.arange(0.0, 900.0, 1.0)
     kappa = right.curvature_at(x + 300.0) + np.random.default_rng(3).normal(0, 3e-4, x.size)
-    fits = {}
+    sigma0 = {}
     for name, route in (("right", right), ("wrong", wrong)):
-        corr = correlate_profiles(kappa, route.curvature, 1.0, 0.0, route.s[0])
-        best = None
-        for peak in corr.peaks[:3]:
-            fit = fit_profile(x, kappa, route.curvature_at, route.curvature_derivative_at,
-                              initial_shift=peak.arclength_shift)
-            if fit.success and (best is None or fit.sigma_shift < best.sigma_shift):
-                best = fit
-        if best is not None:
-            fits[name] = best
-    decision = decide_route(fits)
-    assert decision.state == "decided" and decision.route_id == "right"
+        fits = [fit_profile(x, kappa, derivative_reference(route.fit), shift=u0)
+                for u0, _ in correlation_shifts(kappa, route.curvature, 1.0, min_overlap=1.0)]
+        sigma0[name] = min((f.sigma0 for f in fits if f.converged), default=np.inf)
+    assert sigma0["right"] < 4e-4
+    # p of the wrong route far above the profile threshold (8.4.3: 50 %)
+    assert (sigma0["wrong"] - sigma0["right"]) / sigma0["right"] > 0.5
 
 
 def test_similarity_on_resampled_route_polygon() -> None:
