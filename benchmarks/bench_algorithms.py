@@ -1,4 +1,4 @@
-"""Cost per call of the matching algorithms (issue 7), with naive baselines in the same process.
+"""Cost per call of the matching core's pure functions, with naive baselines in the same process.
 
 Run: ``.venv/bin/python benchmarks/bench_algorithms.py`` (about 10 s). Synthetic data shaped like
 the online window: 500 m of measured profile at Δs = 1 m against a 5 km route profile, 500 m of
@@ -14,17 +14,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from matcher.algorithms import (
-    correlate_profiles,
-    decide_route,
-    fit_profile,
-    match_affine,
-    match_similarity,
-    match_translation,
-    resample_polyline,
-    update_profile_fit,
-)
+from matcher.algorithms import match_affine, match_similarity, match_translation, resample_polyline
 from matcher.localfit import fit_local_cubic, grid_over
+from matcher.online.profilefit import correlation_shifts, fit_profile, update_profile_fit
 
 
 def per_call(fn: Callable[[], object], min_time: float = 0.5) -> float:
@@ -89,24 +81,22 @@ def main() -> None:
     true_start = 1234.0
     x = np.arange(0.0, 500.0, 1.0)
     f1 = 1.03 * route.value(1.01 * x + true_start) + 2e-4 + rng.normal(0, 5e-4, x.size)
-    t_corr = per_call(lambda: correlate_profiles(f1, route.values, 1.0))
-    corr = correlate_profiles(f1, route.values, 1.0)
-    print(f"cross-correlation, 500 m in 5 km ({corr.scores.size} offsets)   {fmt(t_corr)}"
-          f"   best shift {corr.best.arclength_shift:.0f} m, ambiguous={corr.ambiguous}")
-    start = corr.best.arclength_shift
+    t_corr = per_call(lambda: correlation_shifts(f1, route.values, 1.0, min_overlap=1.0))
+    (start, rho), *_ = correlation_shifts(f1, route.values, 1.0, min_overlap=1.0)
+    print(f"cross-correlation, 500 m in 5 km ({route.values.size - x.size + 1} offsets)"
+          f"   {fmt(t_corr)}   best shift {start:.0f} m (ρ {rho:.3f})")
 
     def batch() -> object:
-        return fit_profile(x, f1, route.value, route.derivative, initial_shift=start)
+        return fit_profile(x, f1, route, shift=start)
 
     t_batch = per_call(batch)
     res = batch()
     print(f"profile fit (batch), 500 samples, {res.iterations} iterations   {fmt(t_batch)}"
-          f"   u_b = {res.arclength_shift:.2f} ± {res.sigma_shift:.2f} m")
-    first = fit_profile(x[:400], f1[:400], route.value, route.derivative, initial_shift=start)
+          f"   u = {res.shift:.2f} ± {res.sigma[3]:.2f} m")
+    first = fit_profile(x[:400], f1[:400], route, shift=start)
     for group in (10, 100):
         xs, fs = x[400:400 + group], f1[400:400 + group]
-        t_upd = per_call(lambda xs=xs, fs=fs: update_profile_fit(first, xs, fs, route.value,
-                                                                 route.derivative))
+        t_upd = per_call(lambda xs=xs, fs=fs: update_profile_fit(first, xs, fs, route))
         print(f"profile fit (recursive), one group of {group:3d} samples       {fmt(t_upd)}")
 
     # ---- coordinates: 500 m measured (100 points at 5 m) along a route with ~1000 offsets
@@ -136,13 +126,6 @@ def main() -> None:
     t_aff = per_call(lambda: match_affine(meas, route_pts))
     print(f"affine baseline: lstsq per offset                   {fmt(t_ls)}"
           f"   (vectorised ×{t_ls / t_aff:.0f} faster)")
-
-    alternatives = {f"route{i}": fit_profile(x, f1, route.value, route.derivative,
-                                             initial_shift=start + d)
-                    for i, d in enumerate((0.0, 230.0, -230.0, 460.0, 690.0))}
-    t_dec = per_call(lambda: decide_route(alternatives))
-    print(f"route decision, 5 alternatives                      {fmt(t_dec)}"
-          f"   state {decide_route(alternatives).state}")
 
 
 if __name__ == "__main__":
