@@ -1,12 +1,19 @@
-"""Table 8-1 with true errors: one drive, one sensor configuration, one method, matched against
-the true route as a whole (ALGORITHMS.md §6, §7; dissertation 8.4.2).
+"""Table 8-1 with true errors, from the one matching core (dissertation 8.4.2; §6, §7).
 
-Czommer's Table 8-1 matches a whole 2.2 km drive against its known route and reports only the
-estimated accuracy: σ0 (coordinate methods) or σ of the arclength shift u (profile methods).
-Here the same fit is done with the library of :mod:`matcher.algorithms`, and the *true* error is
-measured against the simulator's ground truth: the estimated map arclength of every measured
-sample minus the true one (along-track), and the distance of the estimated position from the
-true one across the true direction (cross-track).
+Czommer's Table 8-1 matches a whole 2.2 km drive and reports only the estimated accuracy. Here
+two kinds of run, both built on the one core, are scored against the simulator's ground truth:
+
+- :func:`run_engine`: the online engine over the whole drive, exactly as ``trasse match`` runs
+  a file (:func:`matcher.online.pipeline.match_records`; ``--method`` forced per row, ``--start``
+  given where the configuration has no GNSS). This is the matrix of ``trasse eval``: the
+  engine's estimated σ beside the true along-path and cross errors, correct road and decided
+  epochs.
+- :func:`match_drive`: the drive's measurements fitted to *given* routes with one method (the
+  experiments that need a route chosen by the evaluation: the wrong branch after a junction,
+  the parallel road, the hard cases, chapter 7's sweeps, accuracy vs length). They use the
+  engine's own pieces: the 4-parameter fit and start values of :mod:`matcher.online.profilefit`,
+  the coordinate methods of :mod:`matcher.algorithms.coordinates`, the plausibility numbers of
+  :mod:`matcher.algorithms.decision`.
 
 Sensor configurations (columns of Table 8-1), built from the decoded streams of a drive:
 
@@ -37,8 +44,9 @@ from matcher.online.profilefit import (
 )
 from vehicle.odometry import dead_reckon
 
-__all__ = ["CONFIGS", "METHODS", "BatchResult", "Measured", "calibrate_odometer", "match_drive",
-           "measured_for"]
+__all__ = ["CONFIGS", "ENGINE_METHODS", "METHODS", "BatchResult", "EngineResult", "Measured",
+           "MemorySink", "calibrate_odometer", "engine_config", "match_drive", "measured_for",
+           "run_engine", "start_for"]
 
 CONFIGS = ("odometer", "gyro-wheel", "dgps", "wheel-dgps", "wheel-gps")
 METHODS = ("translation", "similarity", "affine", "heading", "curvature")
@@ -461,7 +469,7 @@ class EngineResult:
                 "message": self.message}
 
 
-class _Collect:
+class MemorySink:
     """A :class:`~matcher.online.outputs.MatchSink` that keeps the epochs in memory."""
 
     def __init__(self) -> None:
@@ -507,7 +515,7 @@ def run_engine(d: DriveData, config: str, method: str = "auto", **overrides) -> 
     if not d.records:
         return EngineResult(d.name, config, method, False, 0, nan, nan, nan, nan, nan, nan, nan,
                             nan, d.length_m, message="drive has no records to match")
-    sink = _Collect()
+    sink = MemorySink()
     summary = match_records(d.records, d.net, d.profile, engine_config(d, config, method,
                                                                         **overrides), [sink])
     out = sink.positions

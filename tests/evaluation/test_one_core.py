@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from matcher.evaluation.batch import engine_config, run_engine, start_for
+from matcher.evaluation.batch import MemorySink, engine_config, run_engine, start_for
 from matcher.evaluation.drives import drive_from_recording, drive_from_simulation
 from matcher.online.engine import OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder
@@ -18,20 +18,6 @@ from matcher.online.pipeline import match_records
 from matcher.online.source import iter_recording, profile_for
 from vehicle.simulator.scenarios import get_scenario
 from vehicle.simulator.simulate import simulate, write_mcap
-
-
-class Keep:
-    def __init__(self) -> None:
-        self.positions = []
-
-    def write(self, m) -> None:
-        self.positions.append(m)
-
-    def diagnostic(self, d) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 @pytest.fixture(scope="module", params=["wheel-dgps", "gyro-wheel"])
@@ -65,7 +51,7 @@ def test_batch_column_equals_trasse_match_on_the_recording(drive) -> None:
     config, _d, mcap, net = drive
     from_file = drive_from_recording(mcap, net, config)
     batch = run_engine(from_file, config, "auto")
-    sink = Keep()
+    sink = MemorySink()
     match_records(iter_recording(mcap), net, profile_for(mcap, None),
                   engine_config(from_file, config, "auto"), [sink])
     assert len(sink.positions) == batch.epochs

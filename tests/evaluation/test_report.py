@@ -74,11 +74,17 @@ def test_trasse_eval_quick_on_the_bundled_town(tmp_path: Path, capsys) -> None:
     rows = results["matrix"]["rows"]
     assert {r["config"] for r in rows} == {"odometer", "gyro-wheel", "dgps", "wheel-dgps",
                                            "wheel-gps"}
+    assert {r["method"] for r in rows} == {"auto", "coordinates", "heading", "curvature"}
     gw = {r["method"]: r for r in rows if r["config"] == "gyro-wheel"}
-    # the profile methods locate the car; every reported number is finite
+    # the engine ran every cell; without GNSS the profile images place the car (decided,
+    # with σ and true errors), the coordinate match alone never decides a road
     assert all(gw[m]["success"] == "1/1" for m in gw)
-    assert all(math.isfinite(gw[m]["sigma_est_m"]) for m in gw)
-    assert gw["heading"]["along_rms_m"] < gw["translation"]["along_rms_m"]
+    for m in ("auto", "heading", "curvature"):
+        assert math.isfinite(gw[m]["sigma_est_m"]) and math.isfinite(gw[m]["along_rms_m"])
+        assert gw[m]["decided_rate"] > 0.2
+    assert gw["coordinates"]["decided_rate"] == 0.0
+    wd = {r["method"]: r for r in rows if r["config"] == "wheel-dgps"}
+    assert wd["auto"]["along_rms_m"] < 3.0 and wd["auto"]["correct_road_rate"] > 0.9
     assert len(results["findings"]) == 9
     assert "real-data sections skipped" in " ".join(results["meta"]["notes"])
     assert "report:" in printed.err  # the human lines moved to stderr
