@@ -50,14 +50,13 @@ def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
     length = 2 * half + 1
     if n < length or length < 5 or not np.isfinite(values).all():
         nan = np.full((n, 4), np.nan)
-        return LocalCubicFit(grid, nan, np.zeros(n, np.int64), np.full(n, np.nan), half_window)
+        return LocalCubicFit(grid, nan, np.zeros(n, np.int64), half_window)
     coeffs = np.empty((n, 4))
     # "nearest" padding is cheap; the matcher only uses points a half window inside
     padded = np.concatenate((np.full(half, values[0]), values, np.full(half, values[-1])))
     for k, kernel in enumerate(_savgol_kernels(length, step)):
         coeffs[:, k] = np.convolve(padded, kernel, mode="valid")
-    return LocalCubicFit(grid, coeffs, np.full(n, length, np.int64), np.full(n, np.nan),
-                         half_window)
+    return LocalCubicFit(grid, coeffs, np.full(n, length, np.int64), half_window)
 
 
 @cache

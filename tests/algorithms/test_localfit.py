@@ -140,3 +140,18 @@ def test_standstill_samples_at_few_arclengths_are_singular_not_garbage() -> None
     x4 = np.repeat([0.0, 7.0, 14.0, 20.0], 30)                # four distinct places suffice
     ok = fit_local_cubic(x4, x4**3, np.array([10.0]))
     np.testing.assert_allclose(ok.value(10.0), 1000.0, rtol=1e-9)
+
+
+def test_uniform_fast_path_is_the_same_local_cubic() -> None:
+    """The engine's Savitzky–Golay path (:func:`matcher.online.profilefit.uniform_local_cubic`)
+    is the same least-squares cubic as :func:`fit_local_cubic` a half window from the ends."""
+    from matcher.online.profilefit import uniform_local_cubic
+
+    s = np.arange(0.0, 400.0, 0.5)
+    y = np.sin(s / 37.0) + 0.01 * np.cos(s / 3.0)
+    fast = uniform_local_cubic(0.0, 0.5, y, 30.0)
+    # ±30 m = 60 samples either side; 30.25 keeps the window's edge off a sample
+    slow = fit_local_cubic(s, y, s, half_window=30.25)
+    inner = (s >= 30.0) & (s <= 370.0)
+    np.testing.assert_allclose(fast.coeffs[inner], slow.coeffs[inner], rtol=0, atol=1e-9)
+    assert fast.half_window == 30.0
