@@ -152,6 +152,6 @@ def test_uniform_fast_path_is_the_same_local_cubic() -> None:
     fast = uniform_local_cubic(0.0, 0.5, y, 30.0)
     # ±30 m = 60 samples either side; 30.25 keeps the window's edge off a sample
     slow = fit_local_cubic(s, y, s, half_window=30.25)
-    inner = (s >= 30.0) & (s <= 370.0)
+    inner = (s >= 30.0) & (s <= s[-1] - 30.0)
     np.testing.assert_allclose(fast.coeffs[inner], slow.coeffs[inner], rtol=0, atol=1e-9)
     assert fast.half_window == 30.0
