@@ -1,10 +1,18 @@
 """trasse: in-vehicle logging, replay and map matching (command-line front end)."""
 
-from importlib.metadata import PackageNotFoundError, version
-
 import vehicle  # noqa: F401  (holds asammdf back: vehicle/mdf_support.py)
 
-try:
-    __version__ = version("trasse")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0.0.0+unknown"
+
+def __getattr__(name: str) -> str:
+    """``__version__`` on first use: ``importlib.metadata`` costs more start-up than most
+    commands' own imports, and only ``--version`` and the batch results ask for it."""
+    if name != "__version__":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        value = version("trasse")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        value = "0.0.0+unknown"
+    globals()["__version__"] = value
+    return value

@@ -15,7 +15,6 @@ import os
 import sys
 from collections.abc import Sequence
 
-from trasse import __version__
 from vehicle.errors import TrasseError
 
 #: name -> (module implementing configure/run, one-line help)
@@ -89,6 +88,22 @@ def setup_logging(args: argparse.Namespace) -> None:
                         force=True)
 
 
+class _VersionAction(argparse.Action):
+    """argparse's ``version`` action with the version looked up only when asked for (reading
+    the installed package's metadata is slow start-up for every other command)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="show program's version number and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        import trasse
+
+        print(f"trasse {trasse.__version__}")  # stdout, as argparse's own version action
+        parser.exit()
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trasse",
@@ -98,7 +113,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"trasse {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, (_module, help_text) in COMMANDS.items():

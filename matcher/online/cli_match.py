@@ -5,20 +5,19 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from matcher.online.engine import EngineConfig
-from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
-from matcher.online.pipeline import MatchSummary, match_records
 from matcher.online.settings import add_engine_arguments, engine_config_from_args
-from matcher.online.source import iter_recording, profile_for, recording_span
-from matcher.online.verdict import NoStartError, require_gnss_or_start
-from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
-from vehicle.progress import progress
-from vehicle.recording import RecordingMetadata
-from vehicle.safe_output import check_distinct, check_output
 
-Sink = McapSink | CsvSink | GeoJsonSink | RouteFile
+# ``--help`` builds only the parser: the engine, the sinks and the reader load in run()
+if TYPE_CHECKING:
+    from matcher.online.engine import EngineConfig
+    from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
+    from matcher.online.pipeline import MatchSummary
+    from replay.reader import ReplayReport
+
+    Sink = McapSink | CsvSink | GeoJsonSink | RouteFile
 
 
 EXAMPLES = """\
@@ -63,6 +62,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from matcher.online.outputs import RouteFile
+    from matcher.online.source import profile_for
+    from matcher.online.verdict import require_gnss_or_start
     from matcher.roadmap import load_map  # MapError is a TrasseError: the CLI reports it
 
     if not args.file.is_file():
@@ -100,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
     """No output is the recording, the map or the profile, and no two outputs are one file."""
+    from vehicle.safe_output import check_distinct, check_output
+
     named = [(flag, path) for flag, path in (("-o", args.output), ("--csv", args.csv),
                                              ("--geojson", args.geojson),
                                              ("--route-out", args.route_out)) if path]
@@ -111,6 +115,9 @@ def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
 
 def _open_sinks(args: argparse.Namespace, inputs: list[Path]) -> list[Sink]:
     """Every requested output, each under its temporary name until :meth:`commit`."""
+    from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
+    from vehicle.recording import RecordingMetadata
+
     sinks: list[Sink] = []
     try:
         if args.output:
@@ -142,6 +149,12 @@ def _abort(sinks: list[Sink], exc: BaseException) -> BaseException:
 def _match(args: argparse.Namespace, net, profile, config: EngineConfig,
            sinks: list) -> tuple[MatchSummary, ReplayReport]:
     """Run the engine over the recording into the sinks, with progress on stderr."""
+    from matcher.online.pipeline import match_records
+    from matcher.online.source import iter_recording, recording_span
+    from matcher.online.verdict import NoStartError
+    from replay.reader import ReplayReport
+    from vehicle.progress import progress
+
     span = recording_span(args.file)
     t0, t1 = span if span is not None else (0, 0)
     # seconds of the drive matched so far, out of its length

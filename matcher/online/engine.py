@@ -77,6 +77,7 @@ from matcher.online.inputs import (
     YawRateSample,
     split_runs,
 )
+from matcher.online.modes import FIX_MODES, METHODS
 from matcher.online.plane import LinearisedProjection
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.start import START_STEP_M, start_alternatives
@@ -84,9 +85,6 @@ from matcher.online.window import SampleWindow
 from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
-
-METHODS = ("auto", "heading", "curvature", "coordinates")
-FIX_MODES = ("gnss", "dr")
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,12 @@ from them.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from matcher.online.engine import FIX_MODES, METHODS, EngineConfig
-from matcher.online.start import parse_start
+from matcher.online.modes import FIX_MODES, METHODS
+
+if TYPE_CHECKING:  # the engine (numpy, the fits) loads when a command runs, not for --help
+    from matcher.online.engine import EngineConfig
 
 __all__ = ["add_engine_arguments", "engine_config_from_args"]
 
@@ -44,6 +47,9 @@ def add_engine_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGro
 def engine_config_from_args(args: argparse.Namespace) -> EngineConfig:
     """The engine configuration the flags of :func:`add_engine_arguments` ask for (a bad
     ``--start`` is a :class:`~vehicle.errors.UsageError`)."""
+    from matcher.online.engine import EngineConfig
+    from matcher.online.start import parse_start
+
     start = parse_start(args.start) if args.start is not None else None
     return EngineConfig(method=args.method, window_m=args.window, lane_offset_m=args.lane_offset,
                         start=start, fix_mode=args.fix_mode)
