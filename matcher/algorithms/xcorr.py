@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import correlate, find_peaks
 
 __all__ = ["CorrelationPeak", "CorrelationResult", "correlate_profiles", "count_curvature_changes"]
 
@@ -102,6 +101,8 @@ def correlate_profiles(
     than ``min_separation`` metres are merged. Curvature changes are counted on
     ``measured_curvature`` (default: ``measured``, i.e. the usual curvature-profile call).
     """
+    from scipy.signal import correlate, find_peaks  # here: a second of start-up otherwise
+
     b = np.asarray(measured, dtype=float)
     a = np.asarray(reference, dtype=float)
     curv = b if measured_curvature is None else np.asarray(measured_curvature, dtype=float)

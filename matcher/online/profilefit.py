@@ -21,7 +21,6 @@ from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import correlate, find_peaks, savgol_coeffs
 
 from matcher.localfit import LocalCubicFit
 
@@ -62,9 +61,22 @@ def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
 @cache
 def _savgol_kernels(length: int, step: float) -> tuple[NDArray[np.float64], ...]:
     """Convolution kernels of the cubic's a0..a3 (value, slope, curvature/2, …/6): computed
-    once per window (``savgol_coeffs`` solves a least-squares problem each call)."""
-    return tuple(savgol_coeffs(length, 3, deriv=k, delta=step, use="conv") / fact
-                 for k, fact in enumerate((1.0, 1.0, 2.0, 6.0)))
+    once per window (each is a least-squares problem).
+
+    ``scipy.signal.savgol_coeffs(length, 3, deriv=k, delta=step, use="conv") / k!``, bit for
+    bit (the same LAPACK least squares, gelsd, with its ``rcond``), written out because
+    importing ``scipy.signal`` costs every ``trasse match`` process about a second.
+    """
+    half = length // 2
+    x = np.arange(half, -half - 1, -1.0)  # reversed: kernels for np.convolve
+    vander = x ** np.arange(4.0)[:, None]
+    rcond = np.finfo(float).eps * length
+    kernels = []
+    for k, fact in enumerate((1.0, 1.0, 2.0, 6.0)):
+        rhs = np.zeros(4)
+        rhs[k] = fact / step**k
+        kernels.append(np.linalg.lstsq(vander, rhs, rcond=rcond)[0] / fact)
+    return tuple(kernels)
 
 
 @dataclass(frozen=True)
@@ -387,6 +399,8 @@ def correlation_shifts(
     ``n_best`` (shift, correlation) pairs, strongest first, where ``shift`` is u such that
     measured(x) ≈ reference(x − u): every strong maximum, so ambiguous stretches are tried at each.
     """
+    from scipy.signal import correlate, find_peaks  # here: a second of start-up otherwise
+
     a = np.nan_to_num(measured - np.nanmean(measured))
     b = np.nan_to_num(reference - np.nanmean(reference))
     if a.size < 2 or b.size < 2 or not a.any() or not b.any():
