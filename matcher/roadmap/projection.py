@@ -11,6 +11,7 @@ below 0.1° within 10 km of the centre at mid latitudes (use :meth:`convergence`
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,12 +24,22 @@ class LocalProjection:
     def __init__(self, lon0: float, lat0: float) -> None:
         self.lon0 = float(lon0)
         self.lat0 = float(lat0)
-        self.crs = CRS.from_proj4(
+        tmerc = (f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} +k=1 +x_0=0 "
+                 "+y_0=0 +ellps=WGS84")
+        # the pipelines Transformer.from_crs("EPSG:4326" <-> self.crs, always_xy) resolves to,
+        # given directly: the same results bit for bit, without its ~30 ms database search each
+        self._forward = Transformer.from_pipeline(
+            f"+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad +step {tmerc}")
+        self._inverse = Transformer.from_pipeline(
+            f"+proj=pipeline +step +inv {tmerc} +step +proj=unitconvert +xy_in=rad +xy_out=deg")
+
+    @cached_property
+    def crs(self) -> CRS:
+        """The plane as a pyproj CRS (for export to other tools)."""
+        return CRS.from_proj4(
             f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} +k=1 +x_0=0 +y_0=0 "
             "+ellps=WGS84 +units=m +no_defs"
         )
-        self._forward = Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
-        self._inverse = Transformer.from_crs(self.crs, "EPSG:4326", always_xy=True)
 
     @classmethod
     def for_bbox(cls, min_lon: float, min_lat: float, max_lon: float, max_lat: float
