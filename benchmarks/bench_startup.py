@@ -1,10 +1,13 @@
 """Start-up of the ``trasse`` command: help, time to the first matched epoch, and the
 real-time factor of ``trasse match`` as a fresh process.
 
-Run: ``./dev bench startup`` or ``python -m benchmarks.bench_startup [--runs 3] [--json FILE]``.
+Run: ``./dev bench startup`` or ``python -m benchmarks.bench_startup [--runs 3] [--json FILE]
+[--against ../main/.venv/bin/python]`` (``--against``: another checkout measured in the same
+runs, alternating which goes first, so a change is judged at one load).
 
 Every row is a fresh process, wall time from launch to exit (or to the first epoch), best and
-median of ``--runs`` interleaved runs (each run measures every row once, in order). The
+median of ``--runs`` interleaved runs (each run measures every row once, in order); the help
+rows and the real-time factors also by the child's CPU time, which the load inflates less. The
 baseline is ``python -c pass`` (the interpreter and site-packages, which no trasse change can
 make cheaper), measured in the same runs; each help row also gives its time above it.
 
@@ -23,14 +26,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 #: runs in the fresh process: trasse's own main, with the first emitted epoch and the
@@ -59,26 +63,30 @@ sys.exit(rc)
 """
 
 
-def _wall(cmd: list[str]) -> float:
-    """Wall time of a fresh process (output discarded); raises if it fails."""
+def _run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """(wall, CPU) seconds of a fresh process (output discarded); raises if it fails. CPU is
+    the child's user + system time: what the machine's load does not inflate. It runs in a
+    neutral directory, so each interpreter imports its own checkout's trasse (``-m`` and
+    ``-c`` put the working directory first on the path)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    done = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                          env=env)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode:
         raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-500:]}")
-    return wall
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
-def _driven(args: list[str], work: Path) -> dict[str, float]:
+def _driven(py: str, args: list[str], work: Path) -> dict[str, float]:
     """Seconds from launch to the first epoch and to exit, and the matching wall, of
-    ``trasse ARGS`` run through :data:`_DRIVER`."""
+    ``trasse ARGS`` run by ``py`` through :data:`_DRIVER`."""
     out = work / "driver.json"
     env = {**os.environ, "BENCH_STARTUP_OUT": str(out)}
     t0 = time.time()
-    done = subprocess.run([PY, "-c", _DRIVER, *args], cwd=REPO, env=env,
-                          capture_output=True, text=True)
-    if done.returncode:
-        raise RuntimeError(f"trasse {' '.join(args)} failed: {done.stderr.strip()[-500:]}")
+    _run([py, "-c", _DRIVER, *args], env)
     seen = json.loads(out.read_text())
     return {"first_epoch_s": seen["first"] - t0, "exit_s": seen["exit"] - t0,
             "match_wall_s": seen["match_wall"]}
@@ -89,39 +97,52 @@ def _stats(values: list[float], better: str) -> dict[str, object]:
     return {"best": pick(values), "median": statistics.median(values), "runs": values}
 
 
-def measure(runs: int, work: Path) -> dict[str, dict[str, object]]:
-    """Every row's values over ``runs`` interleaved runs."""
+def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
+             add: Callable[[str, float, str], None]) -> None:
+    """Every row once with interpreter ``py`` (its own checkout's trasse)."""
+    path_1hz, town, _span = drives["1 Hz"]
+    floor, floor_cpu = _run([py, "-c", "pass"])
+    add("python -c pass (baseline), s", floor, "lower")
+    add("python -c 'import numpy', s", _run([py, "-c", "import numpy"])[0], "lower")
+    for label, argv in (("trasse --help", ["--help"]),
+                        ("trasse match --help", ["match", "--help"])):
+        wall, cpu = _run([py, "-m", "trasse", *argv])
+        add(f"{label}, s", wall, "lower")
+        add(f"{label}, CPU s above the baseline", cpu - floor_cpu, "lower")
+    timed = _driven(py, ["match", "--map", str(town), "--quiet", str(path_1hz)], work)
+    add("trasse match: time to first epoch (1 Hz drive), s", timed["first_epoch_s"], "lower")
+    add("trasse match: not matching (start-up, map, exit; 1 Hz drive), s",
+        timed["exit_s"] - timed["match_wall_s"], "lower")
+    for label, (path, _town, drive_span) in drives.items():
+        wall, cpu = _run([py, "-m", "trasse", "match", "--map", str(town), "--quiet",
+                          str(path)])
+        add(f"trasse match, fresh process, {label} GNSS + 50 Hz wheels, × real time",
+            drive_span / wall, "higher")
+        add(f"trasse match, fresh process, {label} GNSS + 50 Hz wheels, × real time by CPU",
+            drive_span / cpu, "higher")
+
+
+def measure(runs: int, work: Path, against: str | None = None
+            ) -> dict[str, dict[str, dict[str, object]]]:
+    """Every row's values over ``runs`` interleaved runs: for this checkout's interpreter
+    and, if given, ``against`` (another checkout's venv python), alternating which goes first."""
     from benchmarks.compare import prepare_drives
 
     drives = prepare_drives(work)
-    path_1hz, town, _span = drives["1 Hz"]
-    rows: dict[str, list[float]] = {}
+    who = {"this": PY} if against is None else {"this": PY, "against": against}
+    rows: dict[str, dict[str, list[float]]] = {name: {} for name in who}
     better: dict[str, str] = {}
-
-    def add(row: str, value: float, how: str = "lower") -> None:
-        rows.setdefault(row, []).append(value)
-        better[row] = how
-
-    trasse = [PY, "-m", "trasse"]
     for run in range(runs):
         print(f"run {run + 1}/{runs} (load {os.getloadavg()[0]:.2f})", flush=True)
-        floor = _wall([PY, "-c", "pass"])
-        add("python -c pass (baseline), s", floor)
-        add("python -c 'import numpy', s", _wall([PY, "-c", "import numpy"]))
-        for label, argv in (("trasse --help", ["--help"]),
-                            ("trasse match --help", ["match", "--help"])):
-            wall = _wall([*trasse, *argv])
-            add(f"{label}, s", wall)
-            add(f"{label}, s above the baseline", wall - floor)
-        timed = _driven(["match", "--map", str(town), "--quiet", str(path_1hz)], work)
-        add("trasse match: time to first epoch (1 Hz drive), s", timed["first_epoch_s"])
-        add("trasse match: not matching (start-up, map, exit; 1 Hz drive), s",
-            timed["exit_s"] - timed["match_wall_s"])
-        for label, (path, _town, drive_span) in drives.items():
-            wall = _wall([*trasse, "match", "--map", str(town), "--quiet", str(path)])
-            add(f"trasse match, fresh process, {label} GNSS + 50 Hz wheels, × real time",
-                drive_span / wall, "higher")
-    return {row: _stats(values, better[row]) for row, values in rows.items()}
+        order = list(who) if run % 2 == 0 else list(reversed(who))
+        for name in order:
+            def add(row: str, value: float, how: str, name: str = name) -> None:
+                rows[name].setdefault(row, []).append(value)
+                better[row] = how
+
+            _one_run(who[name], drives, work, add)
+    return {name: {row: _stats(values, better[row]) for row, values in by_row.items()}
+            for name, by_row in rows.items()}
 
 
 def main(argv: list[str] | None = None) -> dict[str, object]:
@@ -129,23 +150,35 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
                                      description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=int, default=3, help="interleaved runs (default 3)")
+    parser.add_argument("--against", metavar="PYTHON", default=None,
+                        help="also measure another checkout's venv interpreter (e.g. "
+                             "../main/.venv/bin/python), interleaved, and print both")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench_startup_") as tmp:
-        rows = measure(args.runs, Path(tmp))
+        result = measure(args.runs, Path(tmp), args.against)
     load_after = os.getloadavg()
-    width = max(len(r) for r in rows)
-    print(f"\n{'row':<{width}}  {'best':>9}  {'median':>9}")
-    for row, s in rows.items():
-        print(f"{row:<{width}}  {s['best']:9.3f}  {s['median']:9.3f}")
+    this = result["this"]
+    width = max(len(r) for r in this)
+    head = f"{'row':<{width}}  {'best':>8}  {'median':>8}"
+    if "against" in result:
+        head += f"  {'against best':>12}  {'median':>8}"
+    print("\n" + head)
+    for row, s in this.items():
+        line = f"{row:<{width}}  {s['best']:8.3f}  {s['median']:8.3f}"
+        if "against" in result:
+            o = result["against"][row]
+            line += f"  {o['best']:12.3f}  {o['median']:8.3f}"
+        print(line)
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on "
-          f"{os.cpu_count()} CPUs; {args.runs} runs")
-    result = {"rows": rows, "runs": args.runs, "load_before": load_before,
-              "load_after": load_after, "cpus": os.cpu_count()}
+          f"{os.cpu_count()} CPUs; {args.runs} runs"
+          + (f"; against {args.against}" if args.against else ""))
+    out = {"rows": result, "runs": args.runs, "against": args.against,
+           "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count()}
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2))
-    return result
+        args.json.write_text(json.dumps(out, indent=2))
+    return out
 
 
 if __name__ == "__main__":
