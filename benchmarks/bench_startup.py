@@ -36,6 +36,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 PY = sys.executable
+#: the children's environment (:func:`measure` sets where their bytecode goes)
+_ENV: dict[str, str] = dict(os.environ)
 
 #: runs in the fresh process: trasse's own main, with the first emitted epoch and the
 #: matching wall noted (the launch time comes from the parent's clock, so imports count)
@@ -71,7 +73,7 @@ def _run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, floa
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     done = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True,
-                          env=env)
+                          env=env or _ENV)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode:
@@ -84,7 +86,7 @@ def _driven(py: str, args: list[str], work: Path) -> dict[str, float]:
     """Seconds from launch to the first epoch and to exit, and the matching wall, of
     ``trasse ARGS`` run by ``py`` through :data:`_DRIVER`."""
     out = work / "driver.json"
-    env = {**os.environ, "BENCH_STARTUP_OUT": str(out)}
+    env = {**_ENV, "BENCH_STARTUP_OUT": str(out)}
     t0 = time.time()
     _run([py, "-c", _DRIVER, *args], env)
     seen = json.loads(out.read_text())
@@ -122,20 +124,34 @@ def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
             drive_span / cpu, "higher")
 
 
-def measure(runs: int, work: Path, against: str | None = None
+def measure(runs: int, work: Path, against: str | None = None, bytecode: bool = True
             ) -> dict[str, dict[str, dict[str, object]]]:
     """Every row's values over ``runs`` interleaved runs: for this checkout's interpreter
-    and, if given, ``against`` (another checkout's venv python), alternating which goes first."""
+    and, if given, ``against`` (another checkout's venv python), alternating which goes first.
+
+    ``bytecode``: the children keep compiled modules (in a private ``PYTHONPYCACHEPREFIX``
+    under ``work``, warmed by one untimed run each), as an installed trasse has them; without
+    it they inherit the environment (where ``PYTHONDONTWRITEBYTECODE`` is set, every run
+    compiles every trasse module again).
+    """
     from benchmarks.compare import prepare_drives
 
     drives = prepare_drives(work)
     who = {"this": PY} if against is None else {"this": PY, "against": against}
+    if bytecode:
+        _ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+        for name, py in who.items():  # one prefix each: two checkouts share module paths
+            _ENV["PYTHONPYCACHEPREFIX"] = str(work / f"pycache-{name}")
+            _one_run(py, drives, work, lambda *_: None)
     rows: dict[str, dict[str, list[float]]] = {name: {} for name in who}
     better: dict[str, str] = {}
     for run in range(runs):
         print(f"run {run + 1}/{runs} (load {os.getloadavg()[0]:.2f})", flush=True)
         order = list(who) if run % 2 == 0 else list(reversed(who))
         for name in order:
+            if bytecode:
+                _ENV["PYTHONPYCACHEPREFIX"] = str(work / f"pycache-{name}")
+
             def add(row: str, value: float, how: str, name: str = name) -> None:
                 rows[name].setdefault(row, []).append(value)
                 better[row] = how
@@ -153,11 +169,14 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     parser.add_argument("--against", metavar="PYTHON", default=None,
                         help="also measure another checkout's venv interpreter (e.g. "
                              "../main/.venv/bin/python), interleaved, and print both")
+    parser.add_argument("--no-bytecode", action="store_true",
+                        help="children inherit the environment's bytecode setting instead of "
+                             "keeping compiled modules in a private cache")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench_startup_") as tmp:
-        result = measure(args.runs, Path(tmp), args.against)
+        result = measure(args.runs, Path(tmp), args.against, not args.no_bytecode)
     load_after = os.getloadavg()
     this = result["this"]
     width = max(len(r) for r in this)
@@ -173,8 +192,10 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
         print(line)
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on "
           f"{os.cpu_count()} CPUs; {args.runs} runs"
-          + (f"; against {args.against}" if args.against else ""))
+          + (f"; against {args.against}" if args.against else "")
+          + ("; no bytecode kept" if args.no_bytecode else "; bytecode kept"))
     out = {"rows": result, "runs": args.runs, "against": args.against,
+           "bytecode": not args.no_bytecode,
            "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count()}
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
