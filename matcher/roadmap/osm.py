@@ -258,7 +258,10 @@ def _build_network(path, way_ids, way_dirs, refs, coords, restrictions, stats) -
     flat_xy = np.column_stack([x, y])
 
     # compact node index over junction nodes only
-    junction_refs = np.unique(flat_ref[cut])
+    # sorted distinct refs; a sort and a mask, as np.unique without options would import
+    # numpy.ma (tens of ms of every map load) only to ask whether the array is masked
+    junction_refs = np.sort(flat_ref[cut])
+    junction_refs = junction_refs[np.concatenate(([True], junction_refs[1:] != junction_refs[:-1]))]
     node_xy = np.empty((junction_refs.size, 2))
     node_of_pos = np.searchsorted(junction_refs, flat_ref[cut])
     node_xy[node_of_pos] = flat_xy[cut]
