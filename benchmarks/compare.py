@@ -17,7 +17,8 @@ measures every row once, trasse and peer back to back in alternating order):
 * export: ``trasse export candump`` / ``export blf`` vs ``can.logconvert`` BLF→candump and
   ASC→BLF (fresh processes, wall time).
 * match: ``trasse match`` of a simulated 600 s town drive as a fresh process, real-time
-  factor at 1 Hz and 10 Hz GNSS (no peer).
+  factor at 1 Hz and 10 Hz GNSS (no peer), with trasse's bytecode kept as an install has it
+  (start-up alone: ``benchmarks/bench_startup.py``).
 * kubicka: GNSS-only matching of the Kubicka tracks: trasse's engine vs FMM (fastmm, tuned),
   matching time only (map loaded; FMM's network and UBODT build are timed apart and given in
   the note). Once per command.
@@ -52,10 +53,10 @@ RATES = (10_000, 20_000, 30_000, 40_000)
 # --------------------------------------------------------------------------- helpers
 
 
-def _wall(cmd: list[str]) -> float:
+def _wall(cmd: list[str], env: dict[str, str] | None = None) -> float:
     """Wall time of a fresh process (its output discarded); raises if it fails."""
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     if done.returncode:
         raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-500:]}")
@@ -236,8 +237,16 @@ def prepare_drives(work: Path) -> dict[str, tuple[Path, Path, float]]:
 
 
 def match_rows(rows: Rows, drives: dict[str, tuple[Path, Path, float]]) -> None:
+    """``trasse match`` as a user starts it: with trasse's modules compiled once (kept in a
+    private cache beside the drives, warmed by an untimed run), not compiled again in every
+    process as where ``PYTHONDONTWRITEBYTECODE`` is set."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     for label, (path, town, span) in drives.items():
-        wall = _wall(_trasse("match", "--map", str(town), "--quiet", str(path)))
+        env["PYTHONPYCACHEPREFIX"] = str(path.parent / "pycache")
+        cmd = _trasse("match", "--map", str(town), "--quiet", str(path))
+        if not (path.parent / "pycache").is_dir():
+            _wall(cmd, env)
+        wall = _wall(cmd, env)
         rows.add(f"match: fresh-process real-time factor, {label} GNSS", span / wall, None,
                  "× real time", "higher", "simulated 600 s town drive, 50 Hz wheel pulses")
 
