@@ -50,6 +50,7 @@ emit, match_records = pipeline._emit, pipeline.match_records
 def first_emit(outputs, *rest):
     if outputs and "first" not in seen:
         seen["first"] = time.time()
+        seen["first_cpu"] = time.process_time()  # this process's CPU since it started
     return emit(outputs, *rest)
 def timed_match(*args, **kwargs):
     summary = match_records(*args, **kwargs)
@@ -90,8 +91,8 @@ def _driven(py: str, args: list[str], work: Path) -> dict[str, float]:
     t0 = time.time()
     _run([py, "-c", _DRIVER, *args], env)
     seen = json.loads(out.read_text())
-    return {"first_epoch_s": seen["first"] - t0, "exit_s": seen["exit"] - t0,
-            "match_wall_s": seen["match_wall"]}
+    return {"first_epoch_s": seen["first"] - t0, "first_epoch_cpu_s": seen["first_cpu"],
+            "exit_s": seen["exit"] - t0, "match_wall_s": seen["match_wall"]}
 
 
 def _stats(values: list[float], better: str) -> dict[str, object]:
@@ -113,6 +114,7 @@ def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
         add(f"{label}, CPU s above the baseline", cpu - floor_cpu, "lower")
     timed = _driven(py, ["match", "--map", str(town), "--quiet", str(path_1hz)], work)
     add("trasse match: time to first epoch (1 Hz drive), s", timed["first_epoch_s"], "lower")
+    add("trasse match: CPU to first epoch (1 Hz drive), s", timed["first_epoch_cpu_s"], "lower")
     add("trasse match: not matching (start-up, map, exit; 1 Hz drive), s",
         timed["exit_s"] - timed["match_wall_s"], "lower")
     for label, (path, _town, drive_span) in drives.items():
