@@ -75,9 +75,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.epilog = EXAMPLES
     parser.add_argument("--quick", action="store_true",
                         help="small matrix (one town drive, 3 Kubicka tracks): under 2 minutes")
-    parser.add_argument("-o", "--output", type=Path, default=REPO / "out" / "eval",
+    parser.add_argument("-o", "--output", type=Path, default=Path("out") / "eval",
                         metavar="DIR",
-                        help="where report.md and the figures go (default: out/eval)")
+                        help="where report.md and the figures go (default: out/eval in the "
+                             "current directory)")
     parser.add_argument("--report", type=Path, dest="output", default=argparse.SUPPRESS,
                         help=argparse.SUPPRESS)  # the old spelling, for scripts
     parser.add_argument("--json", action="store_true",
@@ -444,6 +445,9 @@ def _run(args: argparse.Namespace, check_findings, write_report, write_town) -> 
     t0 = time.perf_counter()
     out: Path = args.output
     _wants_cluster(args)
+    if args.bench and not (REPO / "benchmarks" / "__main__.py").is_file():
+        raise UsageError("--bench runs the repository's benchmarks/ and needs a source checkout "
+                         f"of trasse (not found beside {REPO / 'matcher'})")
     _check_outputs(args)  # before minutes of work, not after
     with ExitStack() as stack:
         runner = _cluster(args, stack)

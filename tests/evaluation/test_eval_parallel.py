@@ -159,3 +159,16 @@ def test_bad_cluster_options_are_usage_errors(args, expect, tmp_path) -> None:
     done = _trasse("eval", "--quick", "-o", str(tmp_path / "eval"), *args)
     assert done.returncode == 2
     assert expect in done.stderr
+
+
+def test_bench_outside_a_checkout_is_a_usage_error(tmp_path, monkeypatch, capsys) -> None:
+    """An installed trasse has no benchmarks/: ``--bench`` says so before any work."""
+    from matcher.evaluation import cli_eval
+    from trasse.cli import main
+
+    monkeypatch.setattr(cli_eval, "REPO", tmp_path / "site-packages")
+    out = tmp_path / "eval"
+    assert main(["eval", "--quick", "--bench", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--bench runs the repository's benchmarks/" in err[0]
+    assert not out.exists()
