@@ -30,7 +30,6 @@ from __future__ import annotations
 import bisect
 import errno
 import fnmatch
-import functools
 import io
 import os
 import stat
@@ -49,12 +48,12 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata
 
-from vehicle import layout
+from vehicle import _canwire, layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
 from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
-from vehicle.mcap_walk import MESSAGE_RECORD_HEAD, RECORD_HEAD, RecordWalk
+from vehicle.mcap_walk import RECORD_HEAD, RecordWalk
 from vehicle.recording import decode_fix_message, decode_message
-from vehicle.records import CanFrame, Diagnostic
+from vehicle.records import Diagnostic
 
 #: what a payload decoder raises for a foreign or corrupt message (layout.UndecodablePayload
 #: is a ValueError; KeyError/TypeError from a generated class or a record's constructor)
@@ -66,7 +65,6 @@ OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x07, 0x02, 0x0F, 0x0C
 #: what mcap's record classes raise on a garbage record (lengths that lie, text not UTF-8)
 _RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError)
 _RECORD_HEAD = RECORD_HEAD
-_MESSAGE_RECORD_HEAD = MESSAGE_RECORD_HEAD  # payload at offset 9 + MESSAGE_PAYLOAD_AT = 31
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _MAX_RECORD = 1 << 34  # anything larger is garbage, not a record
 
@@ -163,110 +161,10 @@ class ReplayReport:
 
 # --------------------------------------------------------------------------- CAN fast path
 
-class _Unusual(Exception):
-    """The payload has something the fast decoder does not handle; use the generated class."""
-
-
-def _varint(b: bytes, i: int) -> tuple[int, int]:
-    v = 0
-    shift = 0
-    while True:
-        c = b[i]
-        i += 1
-        v |= (c & 0x7F) << shift
-        if c < 0x80:
-            return v, i
-        shift += 7
-        if shift > 63:
-            raise _Unusual
-
-
-def _can_payload_decoder() -> Callable[[bytes, int, str], CanFrame]:
-    """Build :func:`decode_can_payload` with the slot setters of CanFrame in its closure."""
-    setters = {name: CanFrame.__dict__[name].__set__ for name in CanFrame.__slots__}
-    new = object.__new__
-    set_t, set_bus, set_id = setters["t_ns"], setters["bus"], setters["arbitration_id"]
-    set_data, set_ext, set_dlc = setters["data"], setters["is_extended"], setters["dlc"]
-    set_fd, set_brs = setters["is_fd"], setters["bitrate_switch"]
-    set_esi, set_err = setters["error_state_indicator"], setters["is_error_frame"]
-    set_rtr, set_src = setters["is_remote"], setters["source_ts_ns"]
-
-    def decode_can_payload(b: bytes, t_ns: int, bus: str) -> CanFrame:
-        """Decode a ``/can/<bus>/raw`` message exactly as
-        :func:`vehicle.layout.decode_can_frame`.
-
-        The hot path of replay, so written flat: the few varint fields of ``trasse.CanFrame``
-        are read by hand, and the frame is built with its slot setters instead of the frozen
-        dataclass ``__init__``, which alone costs about as much as everything else; the result
-        is equal in every respect to a normally built one. Anything unusual (unknown field,
-        truncated payload) falls back to the generated protobuf class.
-        """
-        try:
-            ident = dlc = src = 0
-            data = b""
-            ext = fd = brs = esi = err = rtr = False
-            i = 0
-            n = len(b)
-            while i < n:
-                tag = b[i]
-                i += 1
-                if tag == 0x22:  # field 4, data (length-delimited)
-                    ln = b[i]
-                    i += 1
-                    if ln >= 0x80:
-                        ln, i = _varint(b, i - 1)
-                    data = b[i:i + ln]
-                    i += ln
-                    if len(data) != ln:
-                        raise _Unusual
-                    continue
-                if tag & 7 or tag > 0x50:
-                    raise _Unusual
-                v = b[i]
-                i += 1
-                if v >= 0x80:
-                    v, i = _varint(b, i - 1)
-                if tag == 0x08:
-                    ident = v
-                elif tag == 0x18:
-                    dlc = v
-                elif tag == 0x50:
-                    src = v
-                elif tag == 0x10:
-                    ext = bool(v)
-                elif tag == 0x28:
-                    fd = bool(v)
-                elif tag == 0x30:
-                    brs = bool(v)
-                elif tag == 0x38:
-                    esi = bool(v)
-                elif tag == 0x40:
-                    err = bool(v)
-                elif tag == 0x48:
-                    rtr = bool(v)
-                else:
-                    raise _Unusual
-        except (_Unusual, IndexError):
-            return layout.decode_can_frame(b, t_ns, bus)
-        frame = new(CanFrame)
-        set_t(frame, t_ns)
-        set_bus(frame, bus)
-        set_id(frame, ident)
-        set_data(frame, data)
-        set_ext(frame, ext)
-        set_dlc(frame, None if dlc == len(data) else dlc)
-        set_fd(frame, fd)
-        set_brs(frame, brs)
-        set_esi(frame, esi)
-        set_err(frame, err)
-        set_rtr(frame, rtr)
-        set_src(frame, src or None)
-        return frame
-
-    return decode_can_payload
-
-
-decode_can_payload = _can_payload_decoder()
+#: the one CanFrame decoder (C, the protobuf class for unusual payloads)
+decode_can_payload = layout.decode_can_frame
+#: the widest time window the C walker takes (log times are u64)
+_U64_MAX = (1 << 64) - 1
 
 
 # --------------------------------------------------------------------------- topic filter
@@ -291,8 +189,7 @@ class _ChunkRef:
     end: int
     expected_messages: int | None = None
     truncated: bool = False
-    index_at: int | None = None  # file offset of its message index records
-    index_length: int = 0
+    channels: frozenset[int] | None = None  # the channels its message index names
 
 
 def _decompress(compression: str, data: bytes, size: int, partial: bool) -> bytes:
@@ -333,7 +230,6 @@ class McapFile:
         self.start_ns: int | None = None
         self.end_ns: int | None = None
         self.channel_counts: dict[int, int] | None = None  # from the statistics, if any
-        self._indexes: dict[int, dict[int, np.ndarray]] | bool | None = False
         with open(self.path, "rb") as f:
             if not (use_summary and self._scan_summary(f)):
                 self._scan_records(f)
@@ -361,8 +257,7 @@ class McapFile:
             self.chunks.append(_ChunkRef(
                 ci.chunk_start_offset, ci.chunk_length, ci.message_start_time,
                 ci.message_end_time, expected,
-                index_at=min(ci.message_index_offsets.values()) if n_index else None,
-                index_length=ci.message_index_length))
+                channels=frozenset(ci.message_index_offsets) if n_index else None))
         if summary.statistics is not None:
             self.channel_counts = dict(summary.statistics.channel_message_counts)
         return True
@@ -497,23 +392,26 @@ class McapFile:
         group of chunks)."""
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if end_ns is None else end_ns
-        decoders: dict[int, tuple[str, Callable[[bytes, int], object]] | None] = {}
+        kinds: dict[int, tuple | None] = {}
         with open(self.path, "rb") as f:
             if self.loose:
                 out: list[Timed] = []
                 for off, ln in self.loose:
                     f.seek(off)
-                    self._parse_records(f.read(ln), decoders, wanted, lo, hi, out)
+                    self._parse_records(f.read(ln), kinds, wanted, lo, hi, out)
                 yield _sorted(out)
-            for group in self._chunk_groups(lo, hi):
+            for group in self._chunk_groups(lo, hi, wanted):
                 out = []
                 for chunk in group:
-                    self._read_chunk(f, chunk, decoders, wanted, lo, hi, out)
+                    self._read_chunk(f, chunk, kinds, wanted, lo, hi, out)
                 if out:
                     yield _sorted(out)
 
-    def _chunk_groups(self, lo: int, hi: int) -> Iterator[list[_ChunkRef]]:
-        """Chunks by start time, those with overlapping time ranges together, within lo..hi."""
+    def _chunk_groups(self, lo: int, hi: int, wanted: Callable[[str], bool] | None = None
+                      ) -> Iterator[list[_ChunkRef]]:
+        """Chunks by start time, those with overlapping time ranges together, within lo..hi
+        (by the summary's chunk indexes, so a window reads only its chunks); with ``wanted``
+        only chunks that hold a wanted topic, as far as their message indexes say."""
         chunks = sorted(self.chunks, key=lambda c: (c.start, c.offset))
         i = 0
         while i < len(chunks):
@@ -526,7 +424,21 @@ class McapFile:
                 i += 1
             if group_end < lo or group[0].start > hi:
                 continue
-            yield group
+            if wanted is not None:
+                group = [c for c in group if self._may_hold(c, wanted)]
+            if group:
+                yield group
+
+    def _may_hold(self, chunk: _ChunkRef, wanted: Callable[[str], bool]) -> bool:
+        """Whether the chunk may hold a wanted message: False only when its index names its
+        channels and none of them (all known) is wanted."""
+        if chunk.channels is None:
+            return True
+        for cid in chunk.channels:
+            channel = self.channels.get(cid)
+            if channel is None or wanted(channel.topic):
+                return True
+        return False
 
     def column_batches(self, wanted: Callable[[str], bool], start_ns: int | None = None,
                        end_ns: int | None = None) -> Iterator[ColumnBatch]:
@@ -544,217 +456,71 @@ class McapFile:
                 batch = self._columns(pieces, kinds, wanted, lo, hi)
                 if batch is not None:
                     yield batch
-            indexes = self._message_indexes(f)
-            for group in self._chunk_groups(lo, hi):
+            for group in self._chunk_groups(lo, hi, wanted):
                 pieces = [(chunk, self._chunk_data(f, chunk)) for chunk in group]
                 batch = self._columns([p for p in pieces if p[1] is not None], kinds, wanted,
-                                      lo, hi, indexes)
+                                      lo, hi)
                 if batch is not None:
                     yield batch
 
-    def _message_indexes(self, f: io.BufferedReader) -> dict[int, dict[int, np.ndarray]] | None:
-        """Per chunk (by offset) and channel: the (log time, offset) pairs of its message
-        index, or None when the file has none to trust: they must account for every message
-        the statistics count, else the records are walked."""
-        if self._indexes is not False:
-            return self._indexes
-        self._indexes = None
-        if not self.report.indexed or self.channel_counts is None or self.loose:
+    def _kind(self, cid: int, wanted) -> tuple | None:
+        """("can", topic, bus) or ("other", topic, decoder) of a channel; None: skip it."""
+        channel = self.channels.get(cid)
+        if channel is None:
+            self._problem(f"messages on unknown channel id {cid} skipped")
             return None
-        out: dict[int, dict[int, np.ndarray]] = {}
-        totals: dict[int, int] = {}
-        try:
-            for chunk in self.chunks:
-                if chunk.index_at is None:
-                    return None
-                f.seek(chunk.index_at)
-                raw = f.read(chunk.index_length)
-                per_channel: dict[int, np.ndarray] = {}
-                off = 0
-                while off < len(raw):
-                    op, ln = _RECORD_HEAD.unpack_from(raw, off)
-                    if op == OP_MESSAGE_INDEX:
-                        cid, size = struct.unpack_from("<HI", raw, off + 9)
-                        if size % 16 or 15 + size > 9 + ln:
-                            return None
-                        entries = np.frombuffer(raw, "<u8", size // 8, off + 15).reshape(-1, 2)
-                        per_channel[cid] = entries
-                        totals[cid] = totals.get(cid, 0) + len(entries)
-                    off += 9 + ln
-                out[chunk.offset] = per_channel
-        except (struct.error, ValueError):
+        if not wanted(channel.topic):
             return None
-        if any(totals.get(cid, 0) != n for cid, n in self.channel_counts.items() if n):
-            return None
-        self._indexes = out
-        return out
+        kind = layout.topic_kind(channel.topic)
+        encoding = channel.message_encoding
+        if kind == "can" and encoding == "protobuf":
+            bus = (channel.metadata or {}).get("bus") or channel.topic.split("/")[2]
+            return "can", channel.topic, str(bus)
+        if kind == "fix" and encoding == "json":
+            return "other", channel.topic, decode_fix_message
+        if kind != "other" and encoding != ("protobuf" if kind == "can" else "json"):
+            def foreign(data: bytes, t: int, encoding: str = encoding) -> object:
+                raise layout.UndecodablePayload(f"encoding {encoding!r} where the layout "
+                                                "defines another")
 
-    def _indexed(self, data: bytes, base: int, stop: int, index: dict[int, np.ndarray],
-                 kinds: dict, wanted, lo: int, hi: int, can_offs: list[int],
-                 other_offs: list[int]) -> int | None:
-        """The wanted messages' offsets from the chunk's message index (checked against the
-        records: opcode, channel, log time, length); None if the index does not fit."""
-        buf = np.frombuffer(data, np.uint8)
-        found = 0
-        for cid, entries in index.items():
-            kind = kinds.get(cid, False)
-            if kind is False:
-                kind = kinds[cid] = self._column_kind(cid, wanted)
-            if kind is None or not len(entries):
-                continue
-            t = entries[:, 0]
-            at = entries[:, 1][(t >= lo) & (t <= hi)].astype(np.int64) + base
-            if len(at) and (at.min() < base or at.max() + _MESSAGE_RECORD_HEAD.size > stop):
-                return None
-            length = _u64_at(buf, at + 1).astype(np.int64)
-            ok = ((buf[at] == OP_MESSAGE) & (buf[at + 9].astype(np.int64)
-                                             | buf[at + 10].astype(np.int64) << 8 == cid)
-                  & (_u64_at(buf, at + 15) == entries[:, 0][(t >= lo) & (t <= hi)])
-                  & (length >= 22) & (at + 9 + length <= stop))
-            if not ok.all():
-                return None
-            (can_offs if kind[0] == "can" else other_offs).extend(at.tolist())
-            found += len(at)
-        return found
+            return "other", channel.topic, foreign
+        checked = kind in _UNCHECKED_BY_DECODE
 
-    def _column_kind(self, cid: int, wanted) -> tuple | None:
-        """("can", topic, bus index) or ("other", topic, decoder) of a channel; None: skip."""
-        dec = self._decoder(cid, wanted)
-        if dec is None:
-            return None
-        topic, fn = dec
-        if isinstance(fn, functools.partial) and fn.func is decode_can_payload:
-            return "can", topic, fn.keywords["bus"]
-        return "other", topic, fn
+        def decode_other(data: bytes, t: int, channel: Channel = channel) -> object:
+            record = decode_message(channel, Message(channel_id=channel.id, log_time=t,
+                                                    data=data, publish_time=t, sequence=0))
+            if checked:  # decoded as (topic, obj): check obj against the layout's schema
+                layout.check_payload(kind, record[1])
+            return record
 
-    def _columns(self, pieces: list[tuple[_ChunkRef | None, bytes]], kinds: dict, wanted,
-                 lo: int, hi: int, indexes: dict[int, dict[int, np.ndarray]] | None = None
-                 ) -> ColumnBatch | None:
-        """Walk the records of the pieces (chunks or loose messages) for the wanted messages'
-        offsets, then decode the CAN ones as columns; None if there is nothing."""
-        data = b"".join(d for _c, d in pieces)
-        can_offs: list[int] = []
-        other_offs: list[int] = []
-        base = 0
-        for chunk, piece in pieces:
-            stop = base + len(piece)
-            index = indexes.get(chunk.offset) if indexes and chunk is not None else None
-            if index is not None:
-                n_can, n_other = len(can_offs), len(other_offs)
-                if self._indexed(data, base, stop, index, kinds, wanted, lo, hi, can_offs,
-                                 other_offs) is not None:
-                    base = stop
-                    continue
-                del can_offs[n_can:], other_offs[n_other:]
-            found, off = self._scan(data, base, stop, kinds, wanted, lo, hi, can_offs,
-                                    other_offs)
-            if chunk is not None and off != stop:
-                self._problem(f"chunk at byte {chunk.offset}: records cut off after "
-                              f"{found} messages")
-            base = stop
-        if not can_offs and not other_offs:
-            return None
-        buf = np.frombuffer(data + bytes(64), np.uint8)
-        can_at = np.array(can_offs, np.int64)
-        other_at = np.array(other_offs, np.int64)
-        every = np.concatenate([can_at, other_at])
-        log_time = _u64_at(buf, every + 15).astype(np.int64)  # after op, length, channel, sequence
-        order = np.lexsort((every, log_time))
-        pos = np.empty(len(every), np.int64)
-        pos[order] = np.arange(len(every))
-        others: list[tuple[int, Timed]] = []
-        decoded = 0
-        for k, off in enumerate(other_offs, start=len(can_offs)):
-            _op, ln, cid, _seq, t = _MESSAGE_RECORD_HEAD.unpack_from(data, off)
-            _kind, topic, fn = kinds[cid]
-            try:
-                others.append((int(pos[k]), (t, topic, fn(data[off + 31:off + 9 + ln], t))))
-                decoded += 1
-            except _UNDECODABLE as exc:
-                self._undecodable(topic, t, exc)
-        can = None
-        if can_offs:
-            can, fallback = self._can_columns(data, buf, can_at, log_time[:len(can_offs)],
-                                              pos[:len(can_offs)], kinds)
-            decoded += len(can)
-            for k in fallback:  # unusual payloads: the record decoder, one by one
-                off = can_offs[k]
-                _op, ln, cid, _seq, t = _MESSAGE_RECORD_HEAD.unpack_from(data, off)
-                _kind, topic, bus = kinds[cid]
-                try:
-                    frame = decode_can_payload(data[off + 31:off + 9 + ln], t, bus)
-                except _UNDECODABLE as exc:
-                    self._undecodable(topic, t, exc)
-                    continue
-                others.append((int(pos[k]), (t, topic, frame)))
-                decoded += 1
-            if not len(can):
-                can = None
-        self.report.messages += decoded
-        if can is None and not others:
-            return None
-        return ColumnBatch(can, others)
+        return "other", channel.topic, decode_other
 
-    def _can_columns(self, data: bytes, buf: np.ndarray, at: np.ndarray, log_time: np.ndarray,
-                     pos: np.ndarray, kinds: dict) -> tuple[CanColumns, list[int]]:
-        """Columns of the CAN messages whose records start at ``at``, and the indexes of the
-        unusual ones (left out of the columns)."""
-        by_time = np.argsort(pos, kind="stable")  # rows in batch order: the decoder's state
-        at, log_time, pos = at[by_time], log_time[by_time], pos[by_time]  # needs time order
-        cid = buf[at + 9].astype(np.int64) | (buf[at + 10].astype(np.int64) << 8)
-        end = at + 9 + _u64_at(buf, at + 1).astype(np.int64)
-        cols, unusual = parse_can_payloads(buf, at + 31, end)
-        cids = sorted(set(cid.tolist()))
-        buses: list[str] = []
-        topics: list[str] = []
-        lut = np.zeros(max(cids) + 1, np.int64)
-        for c in cids:
-            _kind, topic, bus = kinds[c]
-            lut[c] = len(buses)
-            buses.append(bus)
-            topics.append(topic)
-        keep = np.flatnonzero(~unusual)
-        length = cols["length"][keep]
-        start = cols["data_start"][keep]
-        data8 = buf[start[:, None] + np.arange(8)]
-        data8[np.arange(8) >= length[:, None]] = 0
-        columns = CanColumns(buses, topics, lut[cid[keep]], log_time[keep], cols["id"][keep],
-                             cols["flags"][keep], cols["dlc"][keep], length, start, data8,
-                             cols["src"][keep], pos[keep], data)
-        return columns, by_time[np.flatnonzero(unusual)].tolist()
+    def _walk(self, data: bytes, start: int, stop: int, kinds: dict, wanted, lo: int,
+              hi: int) -> tuple[np.ndarray, list[tuple], int]:
+        """The wanted messages of ``data[start:stop]`` (the C walk, ``vehicle/_canwire.c``):
+        rows of (offset, end, channel id, log time, entry), the entries (kinds tuples) and
+        where the walk stopped (short of ``stop`` if the run ends mid-record)."""
+        def resolve(cid: int) -> None:
+            kinds[cid] = self._kind(cid, wanted)
 
-    def _scan(self, data: bytes, off: int, stop: int, kinds: dict, wanted, lo: int, hi: int,
-              can_offs: list[int], other_offs: list[int]) -> tuple[int, int]:
-        """Offsets of the wanted message records in ``data[off:stop]``: (how many, where the
-        walk stopped; short of ``stop`` if the run ends mid-record)."""
-        can_append, other_append = can_offs.append, other_offs.append
-        found = len(can_offs) + len(other_offs)
-        walk = RecordWalk(data, off, stop)
-        for op, off, end, cid, log_time in walk:
-            if op == OP_MESSAGE:
-                if lo <= log_time <= hi:
-                    kind = kinds.get(cid, False)
-                    if kind is False:
-                        kind = kinds[cid] = self._column_kind(cid, wanted)
-                    if kind is not None:
-                        if kind[0] == "can":
-                            can_append(off)
-                        else:
-                            other_append(off)
-            elif op == OP_CHANNEL:
-                channel = self._channel(data[off + 9:end])
-                if channel is not None:
-                    kinds.pop(channel.id, None)
-        off = walk.stopped_at
-        return len(can_offs) + len(other_offs) - found, off
+        def on_channel(body: bytes) -> None:
+            channel = self._channel(body)
+            if channel is not None:
+                kinds.pop(channel.id, None)
 
-    def _read_chunk(self, f: io.BufferedReader, chunk: _ChunkRef, decoders: dict, wanted,
+        rows, entries, stopped, short = _canwire.walk_messages(
+            data, start, stop, max(lo, 0), min(hi, _U64_MAX), kinds, resolve, on_channel)
+        if short:
+            self._problem(f"{short} message records too short for a message header skipped")
+        return np.frombuffer(rows, np.int64).reshape(-1, 5), entries, stopped
+
+    def _read_chunk(self, f: io.BufferedReader, chunk: _ChunkRef, kinds: dict, wanted,
                     lo: int, hi: int, out: list[Timed]) -> None:
         data = self._chunk_data(f, chunk)
         if data is None:
             return
         before = len(out)
-        complete = self._parse_records(data, decoders, wanted, lo, hi, out)
+        complete = self._parse_records(data, kinds, wanted, lo, hi, out)
         if not complete:
             self._problem(f"chunk at byte {chunk.offset}: records cut off after "
                           f"{len(out) - before} messages")
@@ -792,68 +558,89 @@ class McapFile:
             return None
         return data
 
-    def _parse_records(self, data: bytes, decoders: dict, wanted, lo: int, hi: int,
+    def _parse_records(self, data: bytes, kinds: dict, wanted, lo: int, hi: int,
                        out: list[Timed]) -> bool:
         """Append the messages of a run of records; False if the run ends mid-record."""
-        append = out.append
-        before = len(out)
-        walk = RecordWalk(data)
-        for op, off, end, cid, log_time in walk:
-            if op == OP_MESSAGE:
-                if lo <= log_time <= hi:
-                    dec = decoders.get(cid, False)
-                    if dec is False:
-                        dec = decoders[cid] = self._decoder(cid, wanted)
-                    if dec is not None:
-                        topic, fn = dec
-                        try:
-                            append((log_time, topic, fn(data[off + 31:end], log_time)))
-                        except _UNDECODABLE as exc:
-                            self._undecodable(topic, log_time, exc)
-            elif op == OP_CHANNEL:
-                channel = self._channel(data[off + 9:end])
-                if channel is not None:
-                    decoders.pop(channel.id, None)
-        self.report.messages += len(out) - before
-        return walk.complete
+        rows, entries, stopped = self._walk(data, 0, len(data), kinds, wanted, lo, hi)
+        self.report.messages += _canwire.decode_frames(
+            data, rows, entries, layout.decode_can_frame, _UNDECODABLE, self._undecodable, out)
+        return stopped == len(data)
 
-    def _decoder(self, cid: int, wanted) -> tuple[str, Callable[[bytes, int], object]] | None:
-        channel = self.channels.get(cid)
-        if channel is None:
-            self._problem(f"messages on unknown channel id {cid} skipped")
+    def _columns(self, pieces: list[tuple[_ChunkRef | None, bytes]], kinds: dict, wanted,
+                 lo: int, hi: int) -> ColumnBatch | None:
+        """Walk the records of the pieces (chunks or loose messages) for the wanted messages,
+        then decode the CAN ones as columns; None if there is nothing."""
+        data = b"".join(d for _c, d in pieces)
+        parts: list[np.ndarray] = []
+        entries: list[tuple] = []
+        base = 0
+        for chunk, piece in pieces:
+            stop = base + len(piece)
+            rows, got, stopped = self._walk(data, base, stop, kinds, wanted, lo, hi)
+            if chunk is not None and stopped != stop:
+                self._problem(f"chunk at byte {chunk.offset}: records cut off after "
+                              f"{len(rows)} messages")
+            if len(rows):
+                rows = rows.copy()
+                rows[:, 4] += len(entries)
+                parts.append(rows)
+            entries.extend(got)
+            base = stop
+        if not parts:
             return None
-        if not wanted(channel.topic):
+        rows = np.concatenate(parts)
+        is_can = np.array([e[0] == "can" for e in entries], bool)[rows[:, 4]]
+        order = np.lexsort((rows[:, 0], rows[:, 3]))  # by log time, then file order
+        pos = np.empty(len(rows), np.int64)
+        pos[order] = np.arange(len(rows))
+        can = None
+        can_rows = np.flatnonzero(is_can)
+        if len(can_rows):
+            can, unusual = self._can_columns(data, rows[can_rows], pos[can_rows], entries)
+            can_rows = can_rows[unusual]  # decoded one by one, with the other topics
+            if not len(can):
+                can = None
+        others: list[tuple[int, Timed]] = []
+        one_by_one = np.sort(np.concatenate([np.flatnonzero(~is_can), can_rows]))
+        for k in one_by_one.tolist():  # few: the CAN frames went into columns
+            timed: list[Timed] = []
+            if _canwire.decode_frames(data, rows[k:k + 1], entries, layout.decode_can_frame,
+                                      _UNDECODABLE, self._undecodable, timed):
+                others.append((int(pos[k]), timed[0]))
+        self.report.messages += (len(can) if can is not None else 0) + len(others)
+        if can is None and not others:
             return None
-        kind = layout.topic_kind(channel.topic)
-        encoding = channel.message_encoding
-        if kind == "can" and encoding == "protobuf":
-            bus = (channel.metadata or {}).get("bus") or channel.topic.split("/")[2]
-            return channel.topic, functools.partial(decode_can_payload, bus=bus)
-        if kind == "fix" and encoding == "json":
-            return channel.topic, decode_fix_message
-        if kind != "other" and encoding != ("protobuf" if kind == "can" else "json"):
-            def foreign(data: bytes, t: int, encoding: str = encoding) -> object:
-                raise layout.UndecodablePayload(f"encoding {encoding!r} where the layout "
-                                                "defines another")
+        return ColumnBatch(can, others)
 
-            return channel.topic, foreign
-        checked = kind in _UNCHECKED_BY_DECODE
-
-        def decode_other(data: bytes, t: int, channel: Channel = channel) -> object:
-            record = decode_message(channel, Message(channel_id=channel.id, log_time=t,
-                                                    data=data, publish_time=t, sequence=0))
-            if checked:  # decoded as (topic, obj): check obj against the layout's schema
-                layout.check_payload(kind, record[1])
-            return record
-
-        return channel.topic, decode_other
-
-
-def _u64_at(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Little-endian u64 at each (unaligned) offset of ``buf`` (uint8; must extend 7 bytes
-    past the last offset): one gather through a view with a stride of one byte."""
-    every_offset = np.ndarray((len(buf) - 7,), "<u8", buffer=buf, strides=(1,))
-    return every_offset[at]
+    def _can_columns(self, data: bytes, rows: np.ndarray, pos: np.ndarray, entries: list
+                     ) -> tuple[CanColumns, np.ndarray]:
+        """Columns of the CAN messages of ``rows`` (walk rows), and the mask of the unusual
+        ones (left out of the columns)."""
+        by_time = np.argsort(pos, kind="stable")  # rows in batch order
+        rows, pos = rows[by_time], pos[by_time]
+        cols, unusual = parse_can_payloads(data, rows[:, 0] + 31, rows[:, 1])
+        buses: list[str] = []
+        topics: list[str] = []
+        bus_of_entry = np.zeros(len(entries), np.int64)
+        for e, (kind, topic, bus) in enumerate(entries):
+            if kind != "can":
+                continue
+            if bus not in buses:
+                buses.append(bus)
+                topics.append(topic)
+            bus_of_entry[e] = buses.index(bus)
+        keep = np.flatnonzero(~unusual)
+        length = cols["length"][keep]
+        start = cols["data_start"][keep]
+        buf = np.frombuffer(data + bytes(8), np.uint8)
+        data8 = buf[start[:, None] + np.arange(8)]
+        data8[np.arange(8) >= length[:, None]] = 0
+        columns = CanColumns(buses, topics, bus_of_entry[rows[keep, 4]], rows[keep, 3],
+                             cols["id"][keep], cols["flags"][keep], cols["dlc"][keep], length,
+                             start, data8, cols["src"][keep], pos[keep], data)
+        back = np.empty(len(by_time), bool)
+        back[by_time] = unusual
+        return columns, back
 
 
 def _sorted(batch: list[Timed]) -> list[Timed]:

@@ -3,10 +3,10 @@
 Building a :class:`~vehicle.records.CanFrame` per message costs about as much as everything the
 matcher then does with it; reading a file for the matcher therefore keeps the frames of one
 chunk as arrays (:class:`CanColumns`) and decodes the ``trasse.CanFrame`` protobuf of all of them
-at once (:func:`parse_can_payloads`, the hand decoder of :func:`replay.reader.decode_can_payload`
-run on every message in parallel). Nothing here changes what is read: a frame rebuilt from its
-columns (:meth:`CanColumns.frame`) equals the one the record reader makes, and every payload
-the vectorised decoder does not understand goes through the record reader's decoder itself.
+at once (:func:`parse_can_payloads`: the C decoder of :func:`vehicle.layout.decode_can_frame`
+run over every message). Nothing here changes what is read: a frame rebuilt from its columns
+(:meth:`CanColumns.frame`) equals the one the record reader makes, and every payload the
+column decoder calls unusual goes through the record reader's decoder itself.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from vehicle import _canwire
 from vehicle.records import CanFrame
 
 __all__ = ["CanColumns", "ColumnBatch", "parse_can_payloads"]
@@ -24,9 +25,6 @@ __all__ = ["CanColumns", "ColumnBatch", "parse_can_payloads"]
 I64 = NDArray[np.int64]
 #: bit flags of :attr:`CanColumns.flags`
 EXTENDED, FD, BRS, ESI, ERROR_FRAME, REMOTE = 1, 2, 4, 8, 16, 32
-_FLAG_OF_TAG = {0x10: EXTENDED, 0x28: FD, 0x30: BRS, 0x38: ESI, 0x40: ERROR_FRAME,
-                0x48: REMOTE}
-_MAX_FIELDS = 16  # proto3 fields per payload before it counts as unusual (10 distinct + repeats)
 
 
 @dataclass
@@ -111,74 +109,25 @@ def _first8(buf: NDArray[np.uint8], starts: I64, lengths: I64) -> NDArray[np.uin
     return out
 
 
-def _varints(buf: NDArray[np.uint8], p: I64) -> tuple[NDArray[np.uint64], I64]:
-    """Varints starting at ``p``: (values, byte counts); a count of 11 means too long."""
-    value = np.zeros(len(p), np.uint64)
-    size = np.zeros(len(p), np.int64)
-    going = np.ones(len(p), bool)
-    for k in range(10):
-        idx = np.flatnonzero(going)
-        if not len(idx):
-            break
-        b = buf[p[idx] + k]
-        value[idx] |= (b & 0x7F).astype(np.uint64) << np.uint64(7 * k)
-        size[idx] = k + 1
-        going[idx] = b >= 0x80
-    size[going] = 11
-    return value, size
-
-
-def parse_can_payloads(buf: NDArray[np.uint8], start: I64, end: I64
+def parse_can_payloads(buf: bytes | NDArray[np.uint8], start: I64, end: I64
                        ) -> tuple[dict[str, I64], NDArray[np.bool_]]:
-    """Decode ``trasse.CanFrame`` payloads ``buf[start:end]`` all at once.
+    """Decode the ``trasse.CanFrame`` payloads ``buf[start:end]`` all at once, in C (the one
+    decoder, ``vehicle/_canwire.c``; a repeated field: the last wins).
 
-    Field by field as :func:`replay.reader.decode_can_payload` does (a repeated field: the last
-    wins), for every payload in parallel. Returns the columns (``id``, ``dlc``, ``src``,
-    ``flags``, ``data_start``, ``length``) and a mask of *unusual* payloads (unknown field, wire
-    type or truncation) that the caller must decode one by one with the record decoder.
-    ``buf`` must extend at least 16 bytes past the last payload (zero padding).
+    Returns the columns (``id``, ``dlc``, ``src``, ``flags``, ``data_start``, ``length``) and a
+    mask of *unusual* payloads (unknown field, wire type or truncation) that the caller must
+    decode one by one with :func:`vehicle.layout.decode_can_frame`.
     """
+    start = np.ascontiguousarray(start, np.int64)
+    end = np.ascontiguousarray(end, np.int64)
     n = len(start)
     cols = {name: np.zeros(n, np.int64) for name in ("id", "dlc", "data_start", "length")}
     cols["src"] = np.zeros(n, np.uint64)
-    flags = np.zeros(n, np.uint8)
-    unusual = np.zeros(n, bool)
-    pos = start.astype(np.int64, copy=True)
-    for _ in range(_MAX_FIELDS):
-        live = np.flatnonzero((pos < end) & ~unusual)
-        if not len(live):
-            break
-        p = pos[live]
-        tag = buf[p]
-        value, size = _varints(buf, p + 1)
-        after = p + 1 + size
-        # a 10-byte varint may exceed 64 bits (the record decoder keeps Python's big int)
-        bad = (size >= 10) | (after > end[live])
-        is_data = tag == 0x22
-        # a length-delimited data field: the varint is its length
-        data_end = after + value.astype(np.int64)
-        bad |= is_data & ((value > (1 << 40)) | (data_end > end[live]))
-        known = is_data.copy()
-        for t, column in ((0x08, "id"), (0x18, "dlc"), (0x50, "src")):
-            hit = (tag == t) & ~bad
-            known |= tag == t
-            cols[column][live[hit]] = value[hit].astype(cols[column].dtype)
-        for t, flag in _FLAG_OF_TAG.items():
-            hit = (tag == t) & ~bad
-            known |= tag == t
-            rows = live[hit]
-            flags[rows] = np.where(value[hit] != 0, flags[rows] | flag, flags[rows] & (0xFF ^ flag))
-        hit = is_data & ~bad
-        cols["data_start"][live[hit]] = after[hit]
-        cols["length"][live[hit]] = value[hit].astype(np.int64)
-        bad |= ~known
-        unusual[live[bad]] = True
-        pos[live] = np.where(is_data, data_end, after)
-    unusual |= pos < end  # more fields than any sane payload has
-    # values beyond int64 (never written by trasse) go the slow way too
-    unusual |= (cols["id"] < 0) | (cols["dlc"] < 0)
-    cols["flags"] = flags
-    return cols, unusual
+    cols["flags"] = np.zeros(n, np.uint8)
+    unusual = np.zeros(n, np.uint8)
+    _canwire.decode_columns(buf, start, end, cols["id"], cols["dlc"], cols["src"],
+                            cols["flags"], cols["data_start"], cols["length"], unusual)
+    return cols, unusual.view(np.bool_)
 
 
 @dataclass

@@ -31,6 +31,7 @@ from typing import Any
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.message import DecodeError
 
+from vehicle import _canwire  # the CanFrame wire format compiled (a required build)
 from vehicle.records import (
     CanFrame,
     Diagnostic,
@@ -40,6 +41,8 @@ from vehicle.records import (
     NmeaSentence,
     TruthPose,
 )
+
+_canwire.set_frame_type(CanFrame)
 
 PROFILE = "trasse"
 METADATA_NAME = "trasse.recording"
@@ -292,25 +295,26 @@ def encode_can_frame_protobuf(frame: CanFrame) -> bytes:
 
 
 def decode_can_frame(data: bytes, t_ns: int, bus: str) -> CanFrame:
+    """The one ``trasse.CanFrame`` decoder: ``vehicle/_canwire.c`` (the reader's hot loops use
+    the same C code on whole chunks).
+
+    Payloads the C decoder calls unusual (unknown fields, other wire types, truncation: all
+    that proto3 allows and trasse's writer never writes) are parsed by the generated protobuf
+    class and re-serialized without unknown fields, which gives the canonical bytes the C
+    decoder reads; garbage raises :class:`UndecodablePayload`.
+    """
+    frame = _canwire.decode_frame(data, t_ns, bus)
+    if frame is not None:
+        return frame
     try:
         msg = can_frame_message_class().FromString(data)
     except DecodeError as exc:
         raise UndecodablePayload(f"not a {CAN_FRAME_SCHEMA_NAME}: {exc}") from None
-    payload = bytes(msg.data)
-    return CanFrame(
-        t_ns=t_ns,
-        bus=bus,
-        arbitration_id=msg.id,
-        data=payload,
-        is_extended=msg.extended,
-        dlc=None if msg.dlc == len(payload) else msg.dlc,
-        is_fd=msg.fd,
-        bitrate_switch=msg.bitrate_switch,
-        error_state_indicator=msg.error_state_indicator,
-        is_error_frame=msg.error_frame,
-        is_remote=msg.remote,
-        source_ts_ns=msg.source_time_ns or None,
-    )
+    msg.DiscardUnknownFields()
+    frame = _canwire.decode_frame(msg.SerializeToString(), t_ns, bus)
+    if frame is None:  # cannot happen for what the protobuf library writes
+        raise UndecodablePayload(f"not a canonical {CAN_FRAME_SCHEMA_NAME}")
+    return frame
 
 
 # --------------------------------------------------------------------------- JSON schemas

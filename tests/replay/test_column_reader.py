@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from replay_fixtures import T0, can_frames, drive_records, write_recording, write_unchunked
 from test_reader import ODD_FRAMES
 
-from replay.reader import McapFile, ReplayReport, iter_batches, iter_column_batches
+from replay.reader import ReplayReport, iter_batches, iter_column_batches
 from vehicle import layout
 from vehicle.can_columns import parse_can_payloads
 from vehicle.recording import RecordingWriter
@@ -88,13 +88,12 @@ def test_truncated_and_corrupt_files(tmp_path):
     _assert_same(bad)
 
 
-def test_a_message_index_that_does_not_fit_the_records_is_not_trusted(tmp_path):
+def test_a_message_index_that_does_not_fit_the_records_changes_nothing(tmp_path):
+    # the records are walked (in C), the message index is not what the reader goes by
     frames = can_frames(3000)
     path = write_recording(tmp_path / "d.mcap", frames, chunk_size=8192)
-    clean = McapFile(path)
     with open(path, "rb") as f:
         chunk = make_reader(f).get_summary().chunk_indexes[3]
-        assert len(clean._message_indexes(f)) == len(clean.chunks) > 3  # the fast path
     data = bytearray(path.read_bytes())
     entry = min(chunk.message_index_offsets.values()) + 15  # first (log time, offset) pair
     data[entry + 8] ^= 0x01  # the offset now points one byte off
@@ -120,10 +119,7 @@ def test_vectorised_protobuf_decoder_reads_every_field(frame):
     payload = layout.encode_can_frame(frame)
     buf = np.frombuffer(b"\x00" * 3 + payload + bytes(64), np.uint8)
     cols, unusual = parse_can_payloads(buf, np.array([3]), np.array([3 + len(payload)]))
-    if (frame.source_ts_ns or 0) >= 1 << 63:  # a 10-byte varint: left to the record decoder
-        assert unusual[0]
-        return
-    assert not unusual[0]
+    assert not unusual[0]  # also a 10-byte varint (source time at or above 2**63)
     start, length = int(cols["data_start"][0]), int(cols["length"][0])
     assert buf[start:start + length].tobytes() == frame.data
     assert int(cols["id"][0]) == frame.arbitration_id
