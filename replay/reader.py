@@ -2,17 +2,17 @@
 
 Why not :func:`vehicle.recording.read_records`: it goes through mcap's record classes and the
 generated protobuf class for every message (about 60,000 CAN frames/s) and stops at the first
-damaged chunk. Replay must sustain 200,000 messages/s and play *everything* readable, so this
-module walks the MCAP chunks itself (the record framing is simple: opcode u8, length u64,
-body), decompresses each chunk once, and decodes the trasse ``CanFrame`` protobuf with a small
-hand-written decoder for the handful of varint fields it has (the generated class remains the
-fallback for anything unusual). Non-CAN topics go through :func:`vehicle.recording.decode_message`
-so their decoding stays defined in one place.
+damaged chunk. Replay must play *everything* readable, faster than python-can reads BLF, so
+this module decompresses each chunk once (zstandard, lz4) and hands it to the C walk of
+``vehicle/_canwire.c``: it steps through the records by their length prefixes and decodes the
+trasse ``CanFrame`` protobuf of each message into a frame object (:func:`iter_batches`) or into
+numpy columns (:func:`iter_column_batches`, the matcher's file path: no object per frame).
+Payloads it calls unusual go through :func:`vehicle.layout.decode_can_frame` (the protobuf
+class); non-CAN topics through :func:`vehicle.recording.decode_message`, so their decoding
+stays defined in one place.
 
-The matcher's file path (issue 8) needs even less per message: :func:`iter_column_batches`
-yields the same batches with the CAN frames as numpy columns (:mod:`vehicle.can_columns`),
-found through the chunks' message indexes where they check out against the records, and
-decoded for all frames of a chunk at once.
+The summary's chunk indexes say which chunks a time window (``--start/--end``) or a topic
+filter can touch: only those are read.
 
 Order: the chunks of one file are played by their message start time; chunks whose time ranges
 overlap are decoded together and sorted (stable, so equal times keep file order). Files that
@@ -161,8 +161,6 @@ class ReplayReport:
 
 # --------------------------------------------------------------------------- CAN fast path
 
-#: the one CanFrame decoder (C, the protobuf class for unusual payloads)
-decode_can_payload = layout.decode_can_frame
 #: the widest time window the C walker takes (log times are u64)
 _U64_MAX = (1 << 64) - 1
 
@@ -832,6 +830,6 @@ def recording_span(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[st
 
 __all__ = [
     "ColumnBatch", "FileReport", "McapFile", "ReplayReport", "Span", "Timed",
-    "decode_can_payload", "iter_batches", "iter_column_batches", "iter_messages", "iter_timed",
+    "iter_batches", "iter_column_batches", "iter_messages", "iter_timed",
     "recording_span", "topic_matcher",
 ]

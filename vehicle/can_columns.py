@@ -1,4 +1,4 @@
-"""Raw CAN frames of one replay batch as numpy columns: the matcher's file path (issue 8).
+"""Raw CAN frames of one replay batch as numpy columns: the matcher's file path.
 
 Building a :class:`~vehicle.records.CanFrame` per message costs about as much as everything the
 matcher then does with it; reading a file for the matcher therefore keeps the frames of one

@@ -16,13 +16,14 @@ from pathlib import Path
 
 import corpus
 import pytest
+from google.protobuf.message import DecodeError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from logger.recover import recover
 from matcher.online.inputs import MeasurementDecoder
 from matcher.online.source import iter_recording
-from replay.reader import ReplayReport, decode_can_payload, iter_column_batches, iter_messages
+from replay.reader import ReplayReport, iter_column_batches, iter_messages
 from vehicle import layout
 from vehicle.cli_info import summarise
 from vehicle.errors import TrasseError
@@ -152,15 +153,17 @@ _fix_like = st.fixed_dictionaries(
 
 @PAYLOAD_SETTINGS
 @given(payload=st.binary(max_size=64))
-def test_can_payload_decoders_raise_only_undecodable(payload):
+def test_can_payload_decoder_raises_only_undecodable(payload):
     try:
-        fast = decode_can_payload(payload, 1, "c")
+        fast = layout.decode_can_frame(payload, 1, "c")
     except layout.UndecodablePayload:
-        with pytest.raises(layout.UndecodablePayload):
-            layout.decode_can_frame(payload, 1, "c")
+        with pytest.raises(DecodeError):  # the protobuf library refuses it too
+            layout.can_frame_message_class().FromString(payload)
         return
     assert isinstance(fast, CanFrame)
-    assert fast == layout.decode_can_frame(payload, 1, "c")  # the two decoders agree
+    msg = layout.can_frame_message_class().FromString(payload)  # and reads the same fields
+    assert (fast.arbitration_id, fast.data, fast.length, fast.source_ts_ns or 0) == (
+        msg.id, msg.data, msg.dlc, msg.source_time_ns)
 
 
 @PAYLOAD_SETTINGS

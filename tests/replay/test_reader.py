@@ -11,7 +11,6 @@ from replay_fixtures import T0, can_frames, drive_records, write_recording, writ
 
 from replay.reader import (
     ReplayReport,
-    decode_can_payload,
     iter_messages,
     iter_timed,
     recording_span,
@@ -33,15 +32,14 @@ ODD_FRAMES = [
 
 
 @pytest.mark.parametrize("frame", ODD_FRAMES, ids=range(len(ODD_FRAMES)))
-def test_fast_can_decoder_equals_the_layout_decoder(frame):
+def test_can_decoder_reads_back_every_odd_frame(frame):
     payload = layout.encode_can_frame(frame)
-    fast = decode_can_payload(payload, T0, "c")
-    assert fast == layout.decode_can_frame(payload, T0, "c") == frame
+    assert layout.decode_can_frame(payload, T0, "c") == frame
 
 
-def test_fast_can_decoder_falls_back_on_unknown_fields():
+def test_can_decoder_skips_unknown_fields_as_protobuf_does():
     payload = layout.encode_can_frame(ODD_FRAMES[0]) + b"\x58\x01"  # field 11, varint
-    assert decode_can_payload(payload, T0, "c") == layout.decode_can_frame(payload, T0, "c")
+    assert layout.decode_can_frame(payload, T0, "c") == ODD_FRAMES[0]
 
 
 def test_reads_exactly_what_the_foundation_reader_reads(drive):
