@@ -14,10 +14,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter
 
-from replay.reader import ReplayReport, iter_batches
+import numpy as np
+
+from replay.reader import ReplayReport, iter_batches, iter_column_batches
 from replay.scheduler import Controls, Scheduler, ScheduleStats, realtime_priority
 from replay.sinks import McapSink, Sink
 from vehicle import layout
+from vehicle.can_columns import ColumnBatch
 
 
 @dataclass
@@ -94,6 +97,9 @@ class Player:
         controls = self.controls
         send = self.sink.send
         send_batch = getattr(self.sink, "send_batch", None)  # optional, see CallbackSink
+        # optional too (the null sink): whole batches with CAN as columns, no object per frame
+        send_columns = getattr(self.sink, "send_columns", None) if self.rate is None else None
+        read = iter_batches if send_columns is None else iter_column_batches
         per_topic = stats.per_topic
         wait = self.scheduler.wait
         progress = self.progress
@@ -104,8 +110,22 @@ class Player:
             stats.loops += 1
             report = ReplayReport()
             self.scheduler.restart()
-            for batch in iter_batches(self.paths, self.topics, self.start_ns, self.end_ns,
-                                      report):
+            for batch in read(self.paths, self.topics, self.start_ns, self.end_ns, report):
+                if isinstance(batch, ColumnBatch):
+                    if not controls.paused and len(batch):
+                        stats.delivered += send_columns(batch)
+                        stats.messages += len(batch)
+                        first, last = _count_columns(batch, per_topic)
+                        if first_t is None:
+                            first_t = first
+                        last_t = last
+                        if progress is not None and time.perf_counter() - last_progress > 0.2:
+                            progress(last_t, stats.messages, False)
+                            last_progress = time.perf_counter()
+                        if controls.quitting:
+                            break
+                        continue
+                    batch = batch.timed()  # paused: message by message below
                 if self.rate is None and not controls.paused:
                     # the fast path: no timing, no per-message bookkeeping beyond counting
                     if send_batch is not None:
@@ -163,3 +183,16 @@ class Player:
         if progress is not None and last_t is not None:
             progress(last_t, stats.messages, False)
         return stats
+
+
+def _count_columns(batch: ColumnBatch, per_topic: Counter[str]) -> tuple[int, int]:
+    """Count a column batch's messages per topic; its first and last host time."""
+    times = [t for _pos, (t, _topic, _record) in batch.others]
+    per_topic.update(topic for _pos, (_t, topic, _record) in batch.others)
+    can = batch.can
+    if can is not None and len(can):
+        for k, n in enumerate(np.bincount(can.bus, minlength=len(can.topics)).tolist()):
+            if n:
+                per_topic[can.topics[k]] += n
+        times += [int(can.t_ns.min()), int(can.t_ns.max())]
+    return min(times), max(times)

@@ -600,11 +600,17 @@ class McapFile:
                 can = None
         others: list[tuple[int, Timed]] = []
         one_by_one = np.sort(np.concatenate([np.flatnonzero(~is_can), can_rows]))
-        for k in one_by_one.tolist():  # few: the CAN frames went into columns
-            timed: list[Timed] = []
-            if _canwire.decode_frames(data, rows[k:k + 1], entries, layout.decode_can_frame,
-                                      _UNDECODABLE, self._undecodable, timed):
-                others.append((int(pos[k]), timed[0]))
+        if len(one_by_one):  # few: the CAN frames went into columns
+            timed: list[Timed | None] = []
+
+            def skipped(topic: str, t: int, exc: Exception) -> None:
+                self._undecodable(topic, t, exc)
+                timed.append(None)  # keeps one item per row
+
+            _canwire.decode_frames(data, rows[one_by_one], entries, layout.decode_can_frame,
+                                   _UNDECODABLE, skipped, timed)
+            others = [(p, item) for p, item in zip(pos[one_by_one].tolist(), timed, strict=True)
+                      if item is not None]
         self.report.messages += (len(can) if can is not None else 0) + len(others)
         if can is None and not others:
             return None
@@ -627,15 +633,11 @@ class McapFile:
                 buses.append(bus)
                 topics.append(topic)
             bus_of_entry[e] = buses.index(bus)
-        keep = np.flatnonzero(~unusual)
-        length = cols["length"][keep]
-        start = cols["data_start"][keep]
-        buf = np.frombuffer(data + bytes(8), np.uint8)
-        data8 = buf[start[:, None] + np.arange(8)]
-        data8[np.arange(8) >= length[:, None]] = 0
+        keep = np.flatnonzero(~unusual) if unusual.any() else slice(None)
         columns = CanColumns(buses, topics, bus_of_entry[rows[keep, 4]], rows[keep, 3],
-                             cols["id"][keep], cols["flags"][keep], cols["dlc"][keep], length,
-                             start, data8, cols["src"][keep], pos[keep], data)
+                             cols["id"][keep], cols["flags"][keep], cols["dlc"][keep],
+                             cols["length"][keep], cols["data_start"][keep], cols["data8"][keep],
+                             cols["src"][keep], pos[keep], data)
         back = np.empty(len(by_time), bool)
         back[by_time] = unusual
         return columns, back

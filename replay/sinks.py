@@ -30,7 +30,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sized
 from pathlib import Path
 from typing import IO, Protocol
 
@@ -88,6 +88,10 @@ class CallbackSink:
 class NullSink:
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
         return True
+
+    def send_columns(self, batch: Sized) -> int:
+        """A whole batch (CAN as columns, :mod:`vehicle.can_columns`), for the player."""
+        return len(batch)
 
     def close(self) -> None:
         pass

@@ -38,9 +38,10 @@
  *   bus) decodes the CanFrame here (slow(payload, t, bus) for anything unusual), an entry
  *   ("other", topic, fn) calls fn(payload, t). Exceptions of the types undecodable go to
  *   on_undecodable(topic, t, exc) and the message is skipped.
- * decode_columns(data, starts, ends, id, dlc, src, flags, data_start, length, unusual)
+ * decode_columns(data, starts, ends, id, dlc, src, flags, data_start, length, unusual, data8)
  *   the CanFrame fields of the payloads data[starts[k]:ends[k]] (int64 buffers) into the given
- *   writable buffers (int64; src uint64; flags and unusual uint8).
+ *   writable buffers (int64; src uint64; flags and unusual uint8; data8 8 bytes a row: the
+ *   first 8 payload bytes, zero-padded).
  * decode_frame(payload, t_ns, bus) -> CanFrame or None (unusual: let the protobuf class say)
  * set_frame_type(CanFrame) once, before decoding frames.
  *
@@ -582,20 +583,20 @@ static PyObject *decode_frames(PyObject *self, PyObject *args)
 
 static PyObject *decode_columns(PyObject *self, PyObject *args)
 {
-    Py_buffer b[10];
+    Py_buffer b[11];
     memset(b, 0, sizeof b);
-    if (!PyArg_ParseTuple(args, "y*y*y*w*w*w*w*w*w*w*", &b[0], &b[1], &b[2], &b[3], &b[4],
-                          &b[5], &b[6], &b[7], &b[8], &b[9]))
+    if (!PyArg_ParseTuple(args, "y*y*y*w*w*w*w*w*w*w*w*", &b[0], &b[1], &b[2], &b[3], &b[4],
+                          &b[5], &b[6], &b[7], &b[8], &b[9], &b[10]))
         return NULL;
     const unsigned char *buf = b[0].buf;
     const long long *offs = b[1].buf, *ends = b[2].buf;
     Py_ssize_t n = b[1].len / 8;
     long long *id = b[3].buf, *dlc = b[4].buf, *start = b[7].buf, *length = b[8].buf;
     unsigned long long *src = b[5].buf;
-    unsigned char *flags = b[6].buf, *unusual = b[9].buf;
+    unsigned char *flags = b[6].buf, *unusual = b[9].buf, *data8 = b[10].buf;
     int ok = b[2].len == 8 * n && b[3].len == 8 * n && b[4].len == 8 * n &&
              b[5].len == 8 * n && b[6].len == n && b[7].len == 8 * n && b[8].len == 8 * n &&
-             b[9].len == n;
+             b[9].len == n && b[10].len == 8 * n;
     for (Py_ssize_t k = 0; ok && k < n; k++) {
         Py_ssize_t at = (Py_ssize_t)offs[k], end = (Py_ssize_t)ends[k];
         if (at < 0 || at > end || end > b[0].len) {
@@ -610,8 +611,10 @@ static PyObject *decode_columns(PyObject *self, PyObject *args)
         flags[k] = (unsigned char)f.flags;
         start[k] = f.data_at;
         length[k] = f.length;
+        memset(data8 + 8 * k, 0, 8);
+        memcpy(data8 + 8 * k, buf + f.data_at, f.length < 8 ? (size_t)f.length : 8);
     }
-    for (int k = 0; k < 10; k++)
+    for (int k = 0; k < 11; k++)
         PyBuffer_Release(&b[k]);
     if (!ok) {
         PyErr_SetString(PyExc_ValueError, "decode_columns: buffers of unequal rows or "

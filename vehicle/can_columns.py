@@ -114,9 +114,10 @@ def parse_can_payloads(buf: bytes | NDArray[np.uint8], start: I64, end: I64
     """Decode the ``trasse.CanFrame`` payloads ``buf[start:end]`` all at once, in C (the one
     decoder, ``vehicle/_canwire.c``; a repeated field: the last wins).
 
-    Returns the columns (``id``, ``dlc``, ``src``, ``flags``, ``data_start``, ``length``) and a
-    mask of *unusual* payloads (unknown field, wire type or truncation) that the caller must
-    decode one by one with :func:`vehicle.layout.decode_can_frame`.
+    Returns the columns (``id``, ``dlc``, ``src``, ``flags``, ``data_start``, ``length``,
+    ``data8``: the first 8 payload bytes zero-padded, rows × 8) and a mask of *unusual*
+    payloads (unknown field, wire type or truncation) that the caller must decode one by one
+    with :func:`vehicle.layout.decode_can_frame`.
     """
     start = np.ascontiguousarray(start, np.int64)
     end = np.ascontiguousarray(end, np.int64)
@@ -124,9 +125,11 @@ def parse_can_payloads(buf: bytes | NDArray[np.uint8], start: I64, end: I64
     cols = {name: np.zeros(n, np.int64) for name in ("id", "dlc", "data_start", "length")}
     cols["src"] = np.zeros(n, np.uint64)
     cols["flags"] = np.zeros(n, np.uint8)
+    cols["data8"] = np.zeros((n, 8), np.uint8)
     unusual = np.zeros(n, np.uint8)
     _canwire.decode_columns(buf, start, end, cols["id"], cols["dlc"], cols["src"],
-                            cols["flags"], cols["data_start"], cols["length"], unusual)
+                            cols["flags"], cols["data_start"], cols["length"], unusual,
+                            cols["data8"])
     return cols, unusual.view(np.bool_)
 
 

@@ -10,7 +10,7 @@ from replay_fixtures import T0, can_frames, write_recording
 from replay.player import Player
 from replay.reader import iter_messages
 from replay.scheduler import Controls, Scheduler
-from replay.sinks import CallbackSink
+from replay.sinks import CallbackSink, NullSink
 from vehicle.records import CanFrame, GnssFix
 
 
@@ -21,6 +21,21 @@ def test_max_rate_delivers_everything_in_order_to_the_callback(drive):
     assert stats.messages == stats.delivered == len(got) == 306
     assert stats.per_topic["/can/chassis/raw"] == 300
     assert stats.schedule is None
+
+
+def test_the_null_sink_counts_the_columns_as_the_callback_counts_records(drive, tmp_path):
+    # --to null reads CAN as columns (no frame objects): the same account as the record path
+    rotated = [write_recording(tmp_path / f"p{k}.mcap", can_frames(500, t0=T0 + k * 10**9,
+                                                                    bus=f"b{k % 2}"))
+               for k in range(3)]
+    for paths in (drive, rotated):
+        by_record = Player(paths, CallbackSink(lambda r: None), rate=None, loop=True,
+                           max_loops=2).run()
+        by_columns = Player(paths, NullSink(), rate=None, loop=True, max_loops=2).run()
+        assert by_columns.messages == by_columns.delivered == by_record.messages > 0
+        assert by_columns.per_topic == by_record.per_topic
+        assert by_columns.recording_s == by_record.recording_s > 0
+        assert by_columns.loops == 2
 
 
 def test_callback_sink_type_filter(drive):
