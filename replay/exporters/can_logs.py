@@ -13,53 +13,55 @@ reads back to the microsecond.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import can
 
 from replay.exporters import ExportResult
-from replay.reader import iter_timed
+from replay.reader import iter_batches
 from replay.sinks import candump_frame_text
 from vehicle.can_message import frame_to_message
 from vehicle.records import CanFrame
 
 
-def _frames(paths: str | Path | Sequence[str | Path], result: ExportResult,
-            topics: list[str] | None):
-    for _t, _topic, record in iter_timed(paths, topics or ["/can/*/raw"],
-                                         report=result.report):
-        if isinstance(record, CanFrame):
-            yield record
+def _frame_batches(paths: str | Path | Sequence[str | Path], result: ExportResult,
+                   topics: list[str] | None) -> Iterator[list[CanFrame]]:
+    """The CAN frames to export, a chunk at a time (the reader's batches: frames built in C,
+    no generator step per frame)."""
+    for batch in iter_batches(paths, topics or ["/can/*/raw"], report=result.report):
+        yield [record for _t, _topic, record in batch if isinstance(record, CanFrame)]
 
 
 def export(fmt: str, paths: str | Path | Sequence[str | Path], output: Path,
            result: ExportResult, topics: list[str] | None) -> None:
-    buses: dict[str, int] = {}
+    buses: Counter[str] = Counter()
     if fmt == "candump":
         with open(output, "w", encoding="ascii") as f:
-            for frame in _frames(paths, result, topics):
-                t = frame.t_ns // 1000
-                f.write(f"({t // 1_000_000}.{t % 1_000_000:06d}) {frame.bus} "
-                        f"{candump_frame_text(frame)}\n")
-                buses[frame.bus] = buses.get(frame.bus, 0) + 1
-                result.written += 1
+            for frames in _frame_batches(paths, result, topics):
+                f.write("".join(
+                    f"({frame.t_ns // 1_000_000_000}.{frame.t_ns // 1000 % 1_000_000:06d}) "
+                    f"{frame.bus} {candump_frame_text(frame)}\n" for frame in frames))
+                buses.update(frame.bus for frame in frames)
+                result.written += len(frames)
         result.details.extend(f"bus {bus}: {n} frames" for bus, n in sorted(buses.items()))
         return
     channels: dict[str, int] = {}
     writer: can.io.generic.MessageWriter = (
         can.ASCWriter(output) if fmt == "asc" else can.BLFWriter(output))
     try:
-        for frame in _frames(paths, result, topics):
-            if fmt == "asc" and result.written == 0:
-                writer.log_event("trasse export", float(frame.t_ns // 1_000_000_000))
-            channel = channels.get(frame.bus)
-            if channel is None:
-                channel = channels[frame.bus] = _channel_number(frame.bus, channels)
-            writer.on_message_received(
-                frame_to_message(frame, channel=channel, timestamp=frame.t_ns / 1e9))
-            buses[frame.bus] = buses.get(frame.bus, 0) + 1
-            result.written += 1
+        for frames in _frame_batches(paths, result, topics):
+            if fmt == "asc" and result.written == 0 and frames:
+                writer.log_event("trasse export", float(frames[0].t_ns // 1_000_000_000))
+            for frame in frames:
+                channel = channels.get(frame.bus)
+                if channel is None:
+                    channel = channels[frame.bus] = _channel_number(frame.bus, channels)
+                writer.on_message_received(
+                    frame_to_message(frame, channel=channel, timestamp=frame.t_ns / 1e9))
+            buses.update(frame.bus for frame in frames)
+            result.written += len(frames)
     finally:
         writer.stop()
     # python-can numbers channels from 0 in memory and from 1 in the file
