@@ -10,8 +10,10 @@ measures every row once, trasse and peer back to back in alternating order):
   one udp_multicast sender at once, both at the kernel's default 208 KiB socket buffer; CPU
   per frame at 20k frames/s, frames lost at 10/20/30/40k frames/s. Once per command: 40k
   frames/s for 60 s (``--quick``: 20 s) with trasse's own large buffer (its default).
-* read: every message of the comma2k19 RAV4 segment imported (``replay.reader.iter_batches``)
-  vs python-can's ``LogReader`` on the same frames as BLF, in this process.
+* read: every message of the comma2k19 RAV4 segment imported, as records
+  (``replay.reader.iter_batches``: a ``CanFrame`` per frame) and as columns
+  (``iter_column_batches``: CAN as numpy arrays, the matcher's path), vs python-can's
+  ``LogReader`` on the same frames as BLF (a ``can.Message`` per frame), in this process.
 * replay: ``trasse replay --max --to null`` vs a ``can.LogReader`` loop over the BLF, each a
   fresh process (wall time).
 * export: ``trasse export candump`` / ``export blf`` vs ``can.logconvert`` BLF→candump and
@@ -159,11 +161,12 @@ def prepare_files(work: Path) -> dict[str, Path]:
     return files
 
 
-def _read_trasse(path: Path) -> tuple[int, float]:
-    from replay.reader import iter_batches
+def _read_trasse(path: Path, columns: bool = False) -> tuple[int, float]:
+    from replay.reader import iter_batches, iter_column_batches
 
+    read = iter_column_batches if columns else iter_batches
     t0 = time.perf_counter()
-    n = sum(len(batch) for batch in iter_batches(path))
+    n = sum(len(batch) for batch in read(path))
     return n, time.perf_counter() - t0
 
 
@@ -194,6 +197,14 @@ def read_rows(rows: Rows, files: dict[str, Path], first_trasse: bool) -> None:
     rows.add("read: all messages decoded", t, p, "msg/s", "higher",
              f"comma2k19 RAV4 segment: {counts['trasse']} messages (MCAP) vs "
              f"{counts['peer']} frames (BLF), in this process")
+
+    def columns() -> float:
+        n, s = _read_trasse(files["mcap"], columns=True)
+        return n / s
+
+    t, p = _pair(not first_trasse, columns, peer)
+    rows.add("read: all messages, CAN as columns", t, p, "msg/s", "higher",
+             "iter_column_batches (no object per CAN frame) vs the same BLF LogReader")
 
 
 def replay_rows(rows: Rows, files: dict[str, Path], work: Path, first_trasse: bool) -> None:
