@@ -30,6 +30,7 @@ from __future__ import annotations
 import bisect
 import errno
 import fnmatch
+import functools
 import io
 import os
 import stat
@@ -50,8 +51,8 @@ from mcap.records import Channel, Message, Metadata
 
 from vehicle import _canwire, layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
+from vehicle.mcap_walk import CHANNEL, LOG_TIME, RECORD_HEAD, walk_messages
 from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
-from vehicle.mcap_walk import RECORD_HEAD, RecordWalk
 from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import Diagnostic
 
@@ -161,8 +162,6 @@ class ReplayReport:
 
 # --------------------------------------------------------------------------- CAN fast path
 
-#: the widest time window the C walker takes (log times are u64)
-_U64_MAX = (1 << 64) - 1
 
 
 # --------------------------------------------------------------------------- topic filter
@@ -352,23 +351,28 @@ class McapFile:
         payloads not decoded (``trasse info --scan``); damage goes to the report.
         ``on_chunk()`` is called after each chunk (progress)."""
         out: dict[int, list[int]] = {}
+        kinds: dict[int, object] = {}
 
         def count(data: bytes, where: str) -> None:
-            walk = RecordWalk(data)
-            for op, off, end, cid, log_time in walk:
-                if op == OP_MESSAGE and end - off >= 9 + 22:
-                    c = out.get(cid)
-                    if c is None:
-                        out[cid] = [1, log_time, log_time]
-                    else:
-                        c[0] += 1
-                        c[1] = min(c[1], log_time)
-                        c[2] = max(c[2], log_time)
-                elif op == OP_CHANNEL:
-                    self._channel(data[off + 9:end])
-            off, n = walk.stopped_at, len(data)
-            if off != n:
-                self._problem(f"{where}: records cut off at byte {off} of {n}")
+            walk = walk_messages(data, kinds, lambda cid: kinds.__setitem__(cid, cid),
+                                 functools.partial(self._on_channel, kinds))
+            rows = walk.rows
+            for cid in np.unique(rows[:, CHANNEL]).tolist():
+                times = rows[rows[:, CHANNEL] == cid, LOG_TIME].view(np.uint64)
+                c = out.get(cid)
+                lo, hi = int(times.min()), int(times.max())
+                if c is None:
+                    out[cid] = [len(times), lo, hi]
+                else:
+                    c[0] += len(times)
+                    c[1] = min(c[1], lo)
+                    c[2] = max(c[2], hi)
+            if walk.short:
+                self._problem(f"{where}: {walk.short} message records too short for a "
+                              "message header")
+            if walk.stopped_at != len(data):
+                self._problem(f"{where}: records cut off at byte {walk.stopped_at} of "
+                              f"{len(data)}")
 
         with open(self.path, "rb") as f:
             for off, ln in self.loose:
@@ -495,22 +499,25 @@ class McapFile:
 
     def _walk(self, data: bytes, start: int, stop: int, kinds: dict, wanted, lo: int,
               hi: int) -> tuple[np.ndarray, list[tuple], int]:
-        """The wanted messages of ``data[start:stop]`` (the C walk, ``vehicle/_canwire.c``):
+        """The wanted messages of ``data[start:stop]`` (:func:`vehicle.mcap_walk.walk_messages`):
         rows of (offset, end, channel id, log time, entry), the entries (kinds tuples) and
         where the walk stopped (short of ``stop`` if the run ends mid-record)."""
         def resolve(cid: int) -> None:
             kinds[cid] = self._kind(cid, wanted)
 
-        def on_channel(body: bytes) -> None:
-            channel = self._channel(body)
-            if channel is not None:
-                kinds.pop(channel.id, None)
+        walk = walk_messages(data, kinds, resolve, functools.partial(self._on_channel, kinds),
+                             start, stop, lo, hi)
+        if walk.short:
+            self._problem(f"{walk.short} message records too short for a message header "
+                          "skipped")
+        return walk.rows, walk.entries, walk.stopped_at
 
-        rows, entries, stopped, short = _canwire.walk_messages(
-            data, start, stop, max(lo, 0), min(hi, _U64_MAX), kinds, resolve, on_channel)
-        if short:
-            self._problem(f"{short} message records too short for a message header skipped")
-        return np.frombuffer(rows, np.int64).reshape(-1, 5), entries, stopped
+    def _on_channel(self, kinds: dict, body: bytes) -> None:
+        """A channel record inside a chunk: registered, and its messages' kind looked up
+        afresh."""
+        channel = self._channel(body)
+        if channel is not None:
+            kinds.pop(channel.id, None)
 
     def _read_chunk(self, f: io.BufferedReader, chunk: _ChunkRef, kinds: dict, wanted,
                     lo: int, hi: int, out: list[Timed]) -> None:

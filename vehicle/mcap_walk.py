@@ -1,68 +1,65 @@
 """The one walk over a run of MCAP records in memory (a decompressed chunk, a loose message).
 
 Replay's reader (decoding, counting, the column fast path) and recovery's loss count all step
-through records by their length prefixes; they differ only in what they do with each record.
-Written by hand because the ``mcap`` library's ``StreamReader`` builds a Python object for
-every record and stops at the first damaged one, and the reader's fast paths need neither: they
-need the opcode, where the record is, and for a message its channel id and log time, read in
-one ``unpack_from`` (opcode, length, channel id, sequence, log time: 23 bytes).
+through records by their length prefixes (opcode u8, length u64, body); they differ only in
+what they do with the messages. The walk itself is C (``vehicle/_canwire.c``,
+``walk_messages``): the ``mcap`` library's ``StreamReader`` builds a Python object for every
+record and stops at the first damaged one, and a Python loop over the records cost more per
+message than python-can spends reading BLF. It hands back, per wanted message, where it is,
+its channel id and log time, as one int64 array.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicle import _canwire
 
 #: the 8 bytes an MCAP file begins and ends with (the one definition in trasse)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 OP_CHANNEL, OP_MESSAGE = 0x04, 0x05
 RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
-MESSAGE_RECORD_HEAD = struct.Struct("<BQHIQ")  # ... and a message's channel, sequence, log time
-#: where a message's payload starts, from the start of its body: channel id (2), sequence (4),
-#: log time (8), publish time (8)
-MESSAGE_PAYLOAD_AT = 22
+#: where a message's payload starts, from the start of its record: opcode (1), length (8),
+#: channel id (2), sequence (4), log time (8), publish time (8)
+MESSAGE_PAYLOAD_AT = 31
+U64_MAX = (1 << 64) - 1
+#: the columns of :attr:`Walk.rows`
+OFFSET, END, CHANNEL, LOG_TIME, ENTRY = range(5)
 
 
-class RecordWalk:
-    """Records of ``data[start:stop]`` as ``(opcode, offset, end, channel id, log time)``.
+@dataclass
+class Walk:
+    """The wanted messages of a run: ``rows`` (int64, one row per message: record offset,
+    record end, channel id, log time, entry), ``entries`` (the ``kinds`` value each row was
+    read with, by ``rows[:, ENTRY]``), where the walk stopped (short of the run's end if the
+    last record is cut off) and how many message records were too short for their header."""
 
-    ``offset`` is where the record starts (its body at ``offset + 9``), ``end`` where the next
-    one does; channel id and log time mean something only for messages (0 when the record is
-    too short to hold them). The walk stops before a record that runs past ``stop``;
-    afterwards ``stopped_at`` says where (``stop`` when the run ended on a record boundary).
-    """
+    rows: np.ndarray
+    entries: list
+    stopped_at: int
+    short: int
 
-    __slots__ = ("data", "start", "stop", "stopped_at")
 
-    def __init__(self, data: bytes, start: int = 0, stop: int | None = None) -> None:
-        self.data, self.start = data, start
-        self.stop = len(data) if stop is None else stop
-        self.stopped_at = start
-
-    def __iter__(self) -> Iterator[tuple[int, int, int, int, int]]:
-        data, off, stop = self.data, self.start, self.stop
-        head = RECORD_HEAD.unpack_from
-        message_head = MESSAGE_RECORD_HEAD.unpack_from  # one call, not two, on the hot path
-        last_full = stop - MESSAGE_RECORD_HEAD.size
-        while off + 9 <= stop:
-            if off <= last_full:
-                op, ln, cid, _seq, log_time = message_head(data, off)
-            else:
-                (op, ln), cid, log_time = head(data, off), 0, 0
-            end = off + 9 + ln
-            if end > stop:
-                break
-            yield op, off, end, cid, log_time
-            off = end
-        self.stopped_at = off
-
-    @property
-    def complete(self) -> bool:
-        """The run ended on a record boundary (after the walk)."""
-        return self.stopped_at == self.stop
+def walk_messages(data: bytes, kinds: dict[int, object], resolve: Callable[[int], None],
+                  on_channel: Callable[[bytes], None] = lambda body: None, start: int = 0,
+                  stop: int | None = None, lo: int = 0, hi: int = U64_MAX) -> Walk:
+    """The message records of ``data[start:stop]`` with ``lo <= log time <= hi`` whose
+    channel is wanted: ``kinds`` maps channel id -> ``None`` (skip) or anything else (kept
+    in :attr:`Walk.entries`); ``resolve(cid)`` must store an unknown channel's value there.
+    Channel records go to ``on_channel(body)`` as they come (it may change ``kinds``)."""
+    stop = len(data) if stop is None else stop
+    rows, entries, stopped, short = _canwire.walk_messages(
+        data, start, stop, max(lo, 0), min(hi, U64_MAX), kinds, resolve, on_channel)
+    return Walk(np.frombuffer(rows, np.int64).reshape(-1, 5), entries, stopped, short)
 
 
 def count_messages(data: bytes) -> int:
-    """How many complete message records ``data`` holds (as far as its records are intact)."""
-    return sum(op == OP_MESSAGE for op, _o, _e, _c, _t in RecordWalk(data))
+    """How many message records ``data`` holds (as far as its records are intact)."""
+    kinds: dict[int, object] = {}
+    walk = walk_messages(data, kinds, lambda cid: kinds.__setitem__(cid, True))
+    return len(walk.rows) + walk.short
