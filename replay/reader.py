@@ -32,6 +32,7 @@ import errno
 import fnmatch
 import functools
 import io
+import operator
 import os
 import stat
 import struct
@@ -39,6 +40,7 @@ import zlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from itertools import islice
 from operator import itemgetter
 from pathlib import Path
 
@@ -72,6 +74,7 @@ _MAX_RECORD = 1 << 34  # anything larger is garbage, not a record
 #: a timed message as the player sees it: (log_time_ns, topic, record)
 Timed = tuple[int, str, object]
 _RECORD = itemgetter(2)
+_TIME = itemgetter(0)
 
 
 # --------------------------------------------------------------------------- report
@@ -651,10 +654,11 @@ class McapFile:
 
 
 def _sorted(batch: list[Timed]) -> list[Timed]:
-    for k in range(1, len(batch)):
-        if batch[k][0] < batch[k - 1][0]:
-            batch.sort(key=itemgetter(0))
-            break
+    """The batch in time order (stable); the check runs at C speed (``map``), not a Python
+    step per message."""
+    times = list(map(_TIME, batch))
+    if not all(map(operator.le, times, islice(times, 1, None))):
+        batch.sort(key=_TIME)
     return batch
 
 
