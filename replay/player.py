@@ -111,34 +111,28 @@ class Player:
             report = ReplayReport()
             self.scheduler.restart()
             for batch in read(self.paths, self.topics, self.start_ns, self.end_ns, report):
-                if isinstance(batch, ColumnBatch):
-                    if not controls.paused and len(batch):
-                        stats.delivered += send_columns(batch)
-                        stats.messages += len(batch)
-                        first, last = _count_columns(batch, per_topic)
-                        if first_t is None:
-                            first_t = first
-                        last_t = last
-                        if progress is not None and time.perf_counter() - last_progress > 0.2:
-                            progress(last_t, stats.messages, False)
-                            last_progress = time.perf_counter()
-                        if controls.quitting:
-                            break
-                        continue
+                if isinstance(batch, ColumnBatch) and (controls.paused or not len(batch)):
                     batch = batch.timed()  # paused: message by message below
-                if self.rate is None and not controls.paused:
+                if isinstance(batch, ColumnBatch) or (self.rate is None and not controls.paused):
                     # the fast path: no timing, no per-message bookkeeping beyond counting
-                    if send_batch is not None:
-                        stats.delivered += send_batch(batch)
+                    if isinstance(batch, ColumnBatch):
+                        stats.delivered += send_columns(batch)
+                        first, last = _count_columns(batch, per_topic)
+                    elif not batch:
+                        continue
                     else:
-                        for t, topic, record in batch:
-                            if send(topic, record, t):
-                                stats.delivered += 1
+                        if send_batch is not None:
+                            stats.delivered += send_batch(batch)
+                        else:
+                            for t, topic, record in batch:
+                                if send(topic, record, t):
+                                    stats.delivered += 1
+                        per_topic.update(map(itemgetter(1), batch))
+                        first, last = batch[0][0], batch[-1][0]
                     stats.messages += len(batch)
-                    per_topic.update(map(itemgetter(1), batch))
                     if first_t is None:
-                        first_t = batch[0][0]
-                    last_t = batch[-1][0]
+                        first_t = first
+                    last_t = last
                     if progress is not None and time.perf_counter() - last_progress > 0.2:
                         progress(last_t, stats.messages, False)
                         last_progress = time.perf_counter()
