@@ -1,11 +1,11 @@
-"""Route alternatives for the online matcher (ALGORITHMS.md §6.3, "online" paragraph).
+"""Route alternatives for the online matcher (diss. §6.3, "online" paragraph).
 
 An alternative is one possible driven route, stored as a persistent linked list of edges (a
 branch at a junction shares its parent's history in O(1), so hundreds of branchings cost no
 copying and an excluded alternative frees only its own tail), the vehicle's current arclength
 along it, and the window of match residuals that the route decision compares (§8.4.3).
 
-Adapter note: ``matcher.roadmap.candidates`` (issue 6) will own candidate growth; this module
+Adapter note: ``matcher.roadmap.candidates`` is meant to own candidate growth; this module
 keeps only what the online engine needs per epoch — extend at junctions ahead, project a point
 onto the route near the expected arclength — over the public :class:`RoadNetwork` API.
 """

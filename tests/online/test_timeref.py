@@ -1,4 +1,4 @@
-"""Time referencing by yaw-rate profile matching (ALGORITHMS.md §5) on real and synthetic data.
+"""Time referencing by yaw-rate profile matching (Czommer 2000 §8.1) on real and synthetic data.
 
 Real streams are read from the raw files with numpy (no importer MCAP files exist yet):
 comma2k19 RAV4 segment 40 (comma.ai, MIT) and the GENIVI Munich drive (Continental via GENIVI,
@@ -74,7 +74,7 @@ def test_comma2k19_gnss_course_closes_the_triangle(shared_data):
     b = estimate_clock(toyota, gnss)
     c = estimate_clock(imu, gnss.delayed(0.4))
     assert a.converged and b.converged and c.converged
-    # imu→gnss = imu→toyota + toyota→gnss (three pairwise references fix all clocks, §5)
+    # imu→gnss = imu→toyota + toyota→gnss (three pairwise references fix all clocks, diss. 8.1)
     sigma = math.sqrt(a.offset_sigma_s ** 2 + b.offset_sigma_s ** 2 + c.offset_sigma_s ** 2)
     assert c.offset_s - 0.4 == pytest.approx(a.offset_s + b.offset_s, abs=3 * sigma)
     assert abs(c.offset_s - 0.4) < 0.2  # u-blox output latency is well below 0.2 s
@@ -124,7 +124,7 @@ def test_cli_timeref_json_on_a_recording(tmp_path, capsys):
 @pytest.mark.shared
 @pytest.mark.slow
 def test_streams_from_imported_recordings(shared_data, tmp_path, capsys):
-    """The same checks on MCAP files written by the replay importers (issue 5)."""
+    """The same checks on MCAP files written by the replay importers."""
     from matcher.online.source import TIMEREF_TOPICS, iter_recording
     from matcher.online.timeref import yaw_rate_streams
     from replay.importers import import_log
