@@ -49,7 +49,10 @@ def _assert_same(parallel: dict[str, Any], serial: dict[str, Any]) -> None:
     # the same numbers, as the JSON of `trasse eval` writes them
     assert json.dumps(parallel, sort_keys=True) == json.dumps(serial, sort_keys=True)
     matrix = serial["results"]["matrix"]["all"]
-    assert len(matrix) == 2 * 5 * 5 and sum(r["success"] for r in matrix) > 25
+    from matcher.evaluation.batch import CONFIGS, ENGINE_METHODS
+
+    n = 2 * len(CONFIGS) * len(ENGINE_METHODS)  # two drive specs, every cell of the matrix
+    assert len(matrix) == n and sum(r["success"] for r in matrix) > n // 2
     assert [r["value"] for r in serial["results"]["sweeps"]["wheel_scale"]][::5] == [0.0, 5.0]
 
 
