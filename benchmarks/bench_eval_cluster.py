@@ -35,9 +35,10 @@ sys.path.insert(0, str(REPO))
 _RUN_FIELDS = ("created_utc", "seconds", "machine", "command", "cluster")
 
 
-def _eval(out: Path, data: Path, workers: int) -> tuple[float, float, dict[str, Any]]:
-    args = ["eval", "--quick", "-q", "-o", str(out / "report"), "--data", str(data),
-            "--json-out", str(out / "results.json")]
+def _eval(out: Path, data: Path, workers: int,
+          full: bool = False) -> tuple[float, float, dict[str, Any]]:
+    args = ["eval", *([] if full else ["--quick"]), "-q", "-o", str(out / "report"),
+            "--data", str(data), "--json-out", str(out / "results.json")]
     if workers:
         args += ["--workers", str(workers)]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -74,6 +75,9 @@ def main() -> dict:
                         help="runs of each (alternating; the fastest counts; default 1)")
     parser.add_argument("--with-real", action="store_true",
                         help="include ../shared/data (Kubicka --quick tracks, time referencing)")
+    parser.add_argument("--full", action="store_true",
+                        help="the full sweep (trasse eval without --quick: three 240 s town drives "
+                             "(+ OSM drives with --with-real), every sweep value)")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE",
                         help="also write the result as JSON to FILE")
     args = parser.parse_args()
@@ -90,7 +94,7 @@ def main() -> dict:
             for label, workers in order if k % 2 == 0 else order[::-1]:
                 out = Path(tmp) / f"{label}-{k}"
                 out.mkdir()
-                wall, cpu, results = _eval(out, data, workers)
+                wall, cpu, results = _eval(out, data, workers, args.full)
                 walls[label].append(wall)
                 cpus[label].append(cpu)
                 numbers = _numbers(results)
@@ -103,8 +107,9 @@ def main() -> dict:
                       f"(load {os.getloadavg()[0]:.1f})", flush=True)
     serial, parallel = min(walls["serial"]), min(walls["parallel"])
     speedup = serial / parallel
-    result = {"workload": "trasse eval --quick" + (" (with ../shared/data)" if args.with_real
-                                                  else " --data EMPTY (simulated only)"),
+    workload = "trasse eval" + ("" if args.full else " --quick")
+    result = {"workload": workload + (" (with ../shared/data)" if args.with_real
+                                      else " --data EMPTY (simulated only)"),
               "workers": args.workers, "serial_s": serial, "parallel_s": parallel,
               "speedup": speedup, "efficiency": speedup / args.workers,
               "all_s": walls, "cpu_s": cpus, "load_before": load,
