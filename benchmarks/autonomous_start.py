@@ -2,10 +2,11 @@
 
 Quick scoring for the engine's autonomous start until the benchmark's along-path measure is
 shared: simulated drives (``vehicle.simulator``) on the real OSM extracts, matched by
-:func:`matcher.online.pipeline.match_records`; each decided output is projected onto the true
-*driven* path (the ``/truth/pose`` polyline), only onto pieces driven in the direction of travel
-at that moment and within ±100 m of driven arclength. ``along`` = arclength of that foot minus
-the true arclength at the output's time, ``cross`` = distance to the foot. Scored after the
+:func:`matcher.online.pipeline.match_records`; each decided output is scored on the true
+*driven* path by :func:`matcher.evaluation.metrics.path_errors` (the benchmark's along-path
+measure: the foot on the ``/truth/pose`` polyline, same direction of travel, ±100 m of driven
+arclength; ``along`` = arclength of that foot minus the true arclength, ``cross`` = distance
+to the foot). Scored after the
 first quarter of each drive. Correct road: the output's way is the true way at that time.
 
 Usage::
@@ -29,74 +30,11 @@ REPO = Path(__file__).resolve().parent.parent
 OSM = REPO.parent / "shared" / "data" / "osm"
 sys.path.insert(0, str(REPO))
 
-#: along-path measure: only pieces of the driven path within this much driven arclength
-WINDOW_M = 100.0
-
-
-@dataclass
-class Score:
-    label: str
-    epochs: int
-    decided: int
-    scored: int
-    correct_road: float
-    along_rms: float
-    along_median_abs: float
-    cross_rms: float
-    within_1sigma: float
-    within_2sigma: float
-    wall_s: float
-    span_s: float
-
-
-def truth_path(sim, net):
-    """(t_ns, x, y, s driven, way, heading rad) of the /truth/pose records."""
+def truth_track(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t_ns, lat, lon, way) of the /truth/pose records."""
     tr = sim.truth
-    t = np.array([p.t_ns for p in tr], np.int64)
-    lon = np.array([p.lon for p in tr])
-    lat = np.array([p.lat for p in tr])
-    x, y = net.projection.to_xy(lon, lat)
-    xy = np.column_stack([x, y])
-    seg = np.diff(xy, axis=0)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
-    way = np.array([p.way_id for p in tr], np.int64)
-    heading = np.radians(90.0 - np.array([p.heading_deg for p in tr]))
-    return t, xy, s, way, heading
-
-
-def along_path(t_out, x_out, y_out, truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(along, cross, true way) of each output against the driven path (module docstring)."""
-    t, xy, s, way, heading = truth
-    k_true = np.clip(np.searchsorted(t, t_out), 0, t.size - 1)
-    along = np.full(t_out.size, np.nan)
-    cross = np.full(t_out.size, np.nan)
-    a, b = xy[:-1], xy[1:]
-    d = b - a
-    seg_len = np.hypot(d[:, 0], d[:, 1])
-    ok_seg = seg_len > 1e-3
-    for i, k in enumerate(k_true):
-        s_true = s[k]
-        lo = np.searchsorted(s, s_true - WINDOW_M)
-        hi = min(np.searchsorted(s, s_true + WINDOW_M), s.size - 1)
-        idx = np.arange(max(lo - 1, 0), hi)
-        idx = idx[ok_seg[idx]]
-        if idx.size == 0:
-            continue
-        # same direction of travel as the car at that moment
-        seg_dir = np.arctan2(d[idx, 1], d[idx, 0])
-        same = np.abs(np.remainder(seg_dir - heading[k] + math.pi, 2 * math.pi) - math.pi) \
-            < math.radians(90)
-        idx = idx[same]
-        if idx.size == 0:
-            continue
-        p = np.array([x_out[i], y_out[i]])
-        u = np.clip(((p - a[idx]) * d[idx]).sum(axis=1) / seg_len[idx] ** 2, 0.0, 1.0)
-        foot = a[idx] + u[:, None] * d[idx]
-        dist = np.hypot(*(foot - p).T)
-        j = int(np.argmin(dist))
-        along[i] = s[idx[j]] + u[j] * seg_len[idx[j]] - s_true
-        cross[i] = dist[j]
-    return along, cross, way[k_true]
+    return (np.array([p.t_ns for p in tr], np.int64), np.array([p.lat for p in tr]),
+            np.array([p.lon for p in tr]), np.array([p.way_id for p in tr], np.int64))
 
 
 def start_for(sim, net, offset_m: float, rng) -> tuple[float, float]:
@@ -112,6 +50,7 @@ def run_one(map_path: Path, scenario: str, seed: int, duration: float, offset_m:
             radius_m: float, config_kw: dict) -> Score:
     import tempfile
 
+    from matcher.evaluation.metrics import path_errors
     from matcher.evaluation.scenarios import network
     from matcher.online.engine import EngineConfig
     from matcher.online.pipeline import match_records
@@ -120,7 +59,7 @@ def run_one(map_path: Path, scenario: str, seed: int, duration: float, offset_m:
 
     net = network(map_path)
     sim = simulate(net, scenario, seed=seed, duration_s=duration, map_path=map_path)
-    truth = truth_path(sim, net)
+    truth_t, truth_lat, truth_lon, truth_way = truth_track(sim)
     rng = np.random.default_rng(seed + 1000)
     start = None
     if offset_m >= 0:
@@ -152,12 +91,13 @@ def run_one(map_path: Path, scenario: str, seed: int, duration: float, offset_m:
     t_out = np.array([o.t_ns for o in outs], np.int64)
     lon = np.array([o.lon for o in outs])
     lat = np.array([o.lat for o in outs])
-    x, y = net.projection.to_xy(lon, lat)
-    along, cross, true_way = along_path(t_out, np.asarray(x), np.asarray(y), truth)
+    path = path_errors(truth_t, truth_lat, truth_lon, t_out, lat, lon)
+    along, cross = path.along_m, np.abs(path.cross_m)
+    true_way = truth_way[np.clip(np.searchsorted(truth_t, t_out), 0, truth_t.size - 1)]
     decided = np.array([o.decided for o in outs])
     sig = np.array([o.along_sigma_m for o in outs])
     way_out = np.array([o.way_id for o in outs])
-    t_true = truth[0]
+    t_true = truth_t
     late = t_out >= t_true[0] + 0.25 * (t_true[-1] - t_true[0])
     use = late & decided
     good = use & np.isfinite(along)

@@ -2,7 +2,8 @@
 
 Run: ``.venv/bin/python benchmarks/bench_matcher.py`` (about 10 minutes on an idle core;
 ``--quick``: one real map, one seed, 5 Kubicka tracks, about a minute; ``--memory 3`` adds the
-3-hour drive, about 3 minutes more). Reports
+3-hour drive, about 3 minutes more; ``--table --scenario wheel-gps --map krems.osm.gz --seeds
+0``: only the sensor-scenario table, narrowed down, a line per drive). Reports
 
 * the vehicle-autonomous target table, per sensor scenario (``gyro-wheel`` and ``odometer``
   without GNSS, ``wheel-dgps``, ``wheel-gps`` with SA on): 12 drives of 450 s on four OSM
@@ -449,13 +450,15 @@ def print_targets(title: str, p: dict) -> None:
 
 
 def drive_cases(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
-                town: bool, scenario: str = "city") -> list[DriveCase]:
+                town: bool, scenario: str = "city", names: list[str] | None = None
+                ) -> list[DriveCase]:
     """The drives on ``n_maps`` real maps (a map that cannot be simulated is skipped with
-    its reason, the next one taken) and, with ``town``, on the synthetic town; ``scenario``
-    names the simulator scenario of the drives."""
+    its reason, the next one taken; ``names``: these extracts instead of the default list)
+    and, with ``town``, on the synthetic town; ``scenario`` names the simulator scenario of
+    the drives."""
     cases: list[DriveCase] = []
     maps = 0
-    for name in (*REAL_MAPS, *SPARE_MAPS):
+    for name in (names or (*REAL_MAPS, *SPARE_MAPS)):
         if maps == n_maps:
             break
         path = OSM / name
@@ -596,9 +599,24 @@ def scenario_drive(case: DriveCase, cache: DriveCache) -> dict:
     if not SCENARIO_TARGETS.get(case.scenario, {"gnss": True})["gnss"]:
         start = offset_start(float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed)
         config = EngineConfig(start=start)  # type: ignore[call-arg]
-    outs, _epoch_s, _behind, wall = run_matcher(list(iter_recording(path)), net,
-                                                profile_for(path, None), config)
-    return {"case": case, "start": start, "wall_s": wall, **scenario_accuracy(d, outs)}
+    records = list(iter_recording(path))
+    span = (records[-1].t_ns - records[0].t_ns) * 1e-9 if records else 0.0
+    outs, _epoch_s, _behind, wall = run_matcher(records, net, profile_for(path, None), config)
+    return {"case": case, "start": start, "wall_s": wall, "span_s": span,
+            **scenario_accuracy(d, outs)}
+
+
+def print_scenario_drive(r: dict) -> None:
+    """One scenario drive's line: along-path RMS and median |error|, correct road, decided,
+    real-time factor of the matcher."""
+    c: DriveCase = r["case"]
+    a = r["path"][np.isfinite(r["path"])]
+    road = r["road_ok"] / r["road_n"] if r["road_n"] else math.nan
+    med = float(np.median(np.abs(a))) if a.size else math.nan
+    print(f"    {c.scenario:<11} {c.map_label}-seed{c.seed:<3} along RMS {rms(r['path']):7.2f} m "
+          f"(median |e| {med:5.2f}), road {100 * road:6.2f} %, decided "
+          f"{100 * r['decided'] / max(r['epochs'], 1):3.0f} %, "
+          f"{r['span_s'] / max(r['wall_s'], 1e-9):5.0f}x real time", flush=True)
 
 
 def pooled_scenario(rows: list[dict]) -> dict:
@@ -626,11 +644,15 @@ def pooled_scenario(rows: list[dict]) -> dict:
             "within_1_sigma": cal["within_1_sigma"], "within_2_sigma": cal["within_2_sigma"]}
 
 
-def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float
-                    ) -> dict:
+def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
+                    scenarios: list[str] | None = None, maps: list[str] | None = None,
+                    per_drive: bool = False) -> dict:
     """The sensor-scenario table: every base drive with each scenario's sensors (same route),
-    scored with the along-path measure, PASS/FAIL against :data:`SCENARIO_TARGETS`."""
-    base = drive_cases(cache, n_maps, seeds, duration_s, town=False, scenario="wheel-dgps")
+    scored with the along-path measure, PASS/FAIL against :data:`SCENARIO_TARGETS`.
+    ``scenarios`` and ``maps`` (file names in ``OSM``) narrow it down for a quick look;
+    ``per_drive`` prints each drive's line as well."""
+    base = drive_cases(cache, n_maps, seeds, duration_s, town=False, scenario="wheel-dgps",
+                       names=maps)
     if not base:
         print(f"Sensor scenarios: no OSM extract in {OSM} could be driven: not measured")
         return {}
@@ -646,12 +668,18 @@ def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s
             f"{'decided':<20} {'exclusion median':<26} σ calibration")
     print(head)
     for scenario, target in SCENARIO_TARGETS.items():
+        if scenarios is not None and scenario not in scenarios:
+            continue
         if not target["gnss"] and not has_start:
             print(f"  {scenario:<11} {len(base):>6}  {NO_START_SUPPORT}")
             out[scenario] = {"note": NO_START_SUPPORT}
             continue
-        rows = [scenario_drive(DriveCase(c.map_label, c.map_path, c.seed, c.duration_s,
-                                         scenario=scenario), cache) for c in base]
+        rows = []
+        for c in base:
+            rows.append(scenario_drive(DriveCase(c.map_label, c.map_path, c.seed, c.duration_s,
+                                                 scenario=scenario), cache))
+            if per_drive:
+                print_scenario_drive(rows[-1])
         p = pooled_scenario(rows)
         ok_along = p["along_path_rms_m"] <= target["along_rms_m"]
         ok_road = p["correct_road"] >= target["correct_road"]
@@ -828,9 +856,29 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--memory", type=float, default=0.0, metavar="HOURS",
                         help="also match a drive this long (issue 8: 3) in a fresh process and "
                              "report its peak resident memory (3 h: about 3 minutes more)")
+    parser.add_argument("--table", action="store_true",
+                        help="only the sensor-scenario table, with a line per drive (the quick "
+                             "inner loop of tuning; see --scenario, --map, --seeds)")
+    parser.add_argument("--scenario", action="append", choices=list(SCENARIO_TARGETS),
+                        help="with --table: this scenario only (repeat for several)")
+    parser.add_argument("--map", action="append", metavar="FILE",
+                        help=f"with --table: this extract of {OSM} only (repeat for several)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
+                        help="with --table: simulator seeds (default 0 1 2)")
+    parser.add_argument("--duration", type=float, default=SCENARIO_DURATION_S,
+                        help=f"with --table: seconds per drive (default "
+                             f"{SCENARIO_DURATION_S:.0f})")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
     t0 = time.perf_counter()
+    if args.table:
+        with tempfile.TemporaryDirectory(prefix="bench_matcher-") as tmp:
+            maps = args.map or list(REAL_MAPS)
+            scen = bench_scenarios(DriveCache(Path(tmp)), len(maps), args.seeds,
+                                   args.duration, args.scenario, maps, per_drive=True)
+        print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
+              f"{time.perf_counter() - t0:.0f} s)")
+        return {"scenarios": scen}
     decode = bench_can_decoding()
     with tempfile.TemporaryDirectory(prefix="bench_matcher-") as tmp:
         cache = DriveCache(Path(tmp))
