@@ -30,6 +30,22 @@ REPO = Path(__file__).resolve().parent.parent
 OSM = REPO.parent / "shared" / "data" / "osm"
 sys.path.insert(0, str(REPO))
 
+@dataclass
+class Score:
+    label: str
+    epochs: int
+    decided: int
+    scored: int
+    correct_road: float
+    along_rms: float
+    along_median_abs: float
+    cross_rms: float
+    within_1sigma: float
+    within_2sigma: float
+    wall_s: float
+    span_s: float
+
+
 def truth_track(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t_ns, lat, lon, way) of the /truth/pose records."""
     tr = sim.truth

@@ -868,14 +868,21 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--duration", type=float, default=SCENARIO_DURATION_S,
                         help=f"with --table: seconds per drive (default "
                              f"{SCENARIO_DURATION_S:.0f})")
+    parser.add_argument("--cache", type=Path, metavar="DIR",
+                        help="with --table: keep the simulated recordings in DIR and use them "
+                             "again on the next run (same drives, no simulation)")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
     t0 = time.perf_counter()
     if args.table:
         with tempfile.TemporaryDirectory(prefix="bench_matcher-") as tmp:
             maps = args.map or list(REAL_MAPS)
-            scen = bench_scenarios(DriveCache(Path(tmp)), len(maps), args.seeds,
-                                   args.duration, args.scenario, maps, per_drive=True)
+            if args.cache is not None:
+                args.cache.mkdir(parents=True, exist_ok=True)
+            cache = DriveCache(args.cache, keep=True) if args.cache is not None else \
+                DriveCache(Path(tmp))
+            scen = bench_scenarios(cache, len(maps), args.seeds, args.duration, args.scenario,
+                                   maps, per_drive=True)
         print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
               f"{time.perf_counter() - t0:.0f} s)")
         return {"scenarios": scen}

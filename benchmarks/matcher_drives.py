@@ -14,6 +14,7 @@ off the true one (:func:`offset_start`); :func:`dual_carriageways` finds oneway 
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
@@ -291,11 +292,15 @@ class DriveCache:
     drive case; asking again for the same case returns the file already written.
     """
 
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, keep: bool = False) -> None:
         self.workdir = Path(workdir)
+        self.keep = keep
         self._nets: dict[Path, object] = {}
         self._files: dict[DriveCase, Path] = {}
         self._routes: dict[tuple[Path, int, float], object] = {}
+
+    def _route_file(self, case: DriveCase) -> Path:
+        return self.workdir / f"{case.map_label}-seed{case.seed}-{case.duration_s:.0f}s.route"
 
     def town_path(self) -> Path:
         from vehicle.town import write_town
@@ -314,7 +319,18 @@ class DriveCache:
 
     def recording(self, case: DriveCase) -> Path:
         """The drive's MCAP file (simulated and written on first use). Every scenario of one
-        map, seed and duration drives the route of the first one simulated."""
+        map, seed and duration drives the route of the first one simulated. With
+        ``keep``, a file (and its route, pickled beside it) left by an earlier run in the
+        same folder is used again."""
+        target = self.workdir / f"{case.label}.mcap"
+        if case not in self._files and self.keep and target.is_file():
+            self._files[case] = target
+            if case.edges is None:
+                route_file = self._route_file(case)
+                if route_file.is_file():
+                    with route_file.open("rb") as f:
+                        self._routes.setdefault((case.map_path, case.seed, case.duration_s),
+                                                pickle.load(f))
         if case not in self._files:
             from vehicle.simulator.route import route_polyline
             from vehicle.simulator.simulate import simulate, write_mcap
@@ -327,6 +343,9 @@ class DriveCache:
                            route=route, map_path=case.map_path)
             if case.edges is None:
                 self._routes.setdefault(key, sim.route)
+                if self.keep and not self._route_file(case).is_file():
+                    with self._route_file(case).open("wb") as f:
+                        pickle.dump(self._routes[key], f)
             if case.gnss_rate_hz != 1.0:
                 sim = with_gnss_rate(sim, net, case.gnss_rate_hz)
             self._files[case] = write_mcap(sim, self.workdir / f"{case.label}.mcap")
