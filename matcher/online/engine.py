@@ -254,6 +254,18 @@ _SIMILARITY_SIGMA_FLOOR_M = 1.0
 #: gates are wide, so a wrong road survives for minutes before the lost gate fires).
 #: Kubicka, 51 tracks: 2 m 98.21 %, 4 m 98.20 %, 8 m 98.13 %, 30 m 98.09 %, none 98.08 %
 _GNSS_ONLY_FIT_GATE_M = 4.0
+#: uncorrected GNSS with odometry (SA, multipath): the fixes' offset against each route is
+#: estimated with this time constant (SA drifts by about σ·ω = 0.4 m/s per axis, US DoD SPS
+#: Signal Specification 1995: σ ≈ 38 m per axis, correlated over minutes), searched along
+#: the route only this far from the odometer's prediction (the along-track part of the
+#: offset is the estimate's, not the position's), penalised in the residual relative to
+#: this (a weak prior: it only orders routes that fit the drive alike) and implausible
+#: beyond this (SA: 152–156 m at 99.99 %)
+_TRANSLATION_TIME_S = 10.0
+_TRANSLATION_MARGIN_M = 0.5
+_TRANSLATION_PRIOR_M = 38.0
+_TRANSLATION_MAX_M = 160.0
+_TRANSLATION_MAX_JUMP_M = 60.0
 #: accepted fixes before the dead reckoning alone may re-initialise the candidate set
 _DR_RELOCALISE_AFTER_FIXES = 10
 #: the fixes over this distance decide between the profile's best and a rival when they
@@ -687,6 +699,9 @@ class OnlineMatcher:
         growth = math.hypot(_UNCALIBRATED_SCALE_SIGMA * max(d, 0.0),
                             _CORNER_SIGMA_M_PER_RAD * turned)
         observed = self._fixes_observed
+        # uncorrected GNSS with odometry: the fixes' slowly varying offset (SA, multipath) is
+        # estimated per route and removed before they are matched (§6.2, translation)
+        translate = g is not None and not observed and self._has_can and not _corrected(g)
         for alt in alts:
             alt.evidence_m += d
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
@@ -699,12 +714,25 @@ class OnlineMatcher:
             margin = 6.0 if self._has_can else max(15.0, 0.6 * d + 8.0)
             back = 2.0 if self._has_can else 0.0
             centre = alt.s + d - self._lag_m
+            gx, gy = g.x, g.y
+            if translate:
+                margin = back = _TRANSLATION_MARGIN_M
+                gx, gy = self._translated_fix(alt, g, centre)
+            elif g is not None:
+                alt.fix_state = None  # a corrected fix: the uncorrected regime's offset ends
             links = alt.tail_edges(centre - margin - 1.0)
-            s_new, dist, heading = project_on_links(self._geometry, links, g.x, g.y,
+            s_new, dist, heading = project_on_links(self._geometry, links, gx, gy,
                                                     max(centre - margin,
                                                         alt.s - back - self._lag_m),
                                                     centre + margin)
             r2 = dist * dist
+            if translate:
+                r2 += self._update_translation(alt, g, s_new)
+                # the fixes place the car across the road, not along it (the offset's
+                # along-track part is the estimate's): the odometer carries the arclength
+                # until a profile or the similarity places it at a curve
+                alt.along_sigma = math.hypot(min(alt.along_sigma, _TRANSLATION_PRIOR_M),
+                                             growth)
             if disp is not None:
                 # the fix-to-fix displacement against the road direction: separates roads
                 # that are close but run differently (increments are good even when
@@ -796,6 +824,9 @@ class OnlineMatcher:
         keep = []
         for a in alts:
             px, py, _h = self._geometry.position(*a.locate(a.s - lag))
+            if a.fix_state is not None and not self._fixes_observed:
+                # the dead reckoning is anchored on uncorrected fixes: their offset with it
+                px, py = px + a.fix_state[0], py + a.fix_state[1]
             if math.hypot(px - x, py - y) <= limit:
                 keep.append(a)
         if keep:
@@ -897,6 +928,35 @@ class OnlineMatcher:
         floor = max(best, 1.0)
         return [a for a in out if a.evidence_m < self.config.min_evidence_m
                 or not math.isfinite(a.sigma0) or (a.sigma0 - best) / floor < _FIX_EXCLUSION_P]
+
+    def _translated_fix(self, alt: Alternative, g: GatedFix, centre: float
+                        ) -> tuple[float, float]:
+        """The uncorrected fix with the route's estimated offset removed. A route without an
+        estimate yet (the first uncorrected fix on it) takes the fix's whole residual against
+        its predicted position as the offset: one fix says nothing about which road."""
+        if alt.fix_state is None:
+            px, py, _h = self._geometry.position(*alt.locate(centre))
+            alt.fix_state = (g.x - px, g.y - py, g.t_ns)
+        ox, oy, _t = alt.fix_state
+        return g.x - ox, g.y - oy
+
+    def _update_translation(self, alt: Alternative, g: GatedFix, s: float) -> float:
+        """Move the route's offset estimate towards this fix's residual (fix minus the matched
+        point at route arclength s), exponentially over ``_TRANSLATION_TIME_S``: the recursive
+        form of the window's translation. Returns the prior's share of the residual (an
+        offset beyond what SA makes, relative to ``_TRANSLATION_PRIOR_M``); a route that needs
+        more than ``_TRANSLATION_MAX_M`` is implausible (§8.4.3) and gets a residual that
+        excludes it."""
+        ox, oy, t_last = alt.fix_state
+        px, py, _h = self._geometry.position(*alt.locate(s))
+        vx, vy = g.x - px, g.y - py
+        k = 1.0 - math.exp(-max(g.t_ns - t_last, 0) * 1e-9 / _TRANSLATION_TIME_S)
+        ox, oy = ox + k * (vx - ox), oy + k * (vy - oy)
+        alt.fix_state = (ox, oy, g.t_ns)
+        size2 = ox * ox + oy * oy
+        if size2 > _TRANSLATION_MAX_M ** 2:
+            return math.inf
+        return size2 / _TRANSLATION_PRIOR_M ** 2
 
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
@@ -1340,18 +1400,28 @@ class OnlineMatcher:
             sigma_along = best.along_sigma if math.isfinite(best.along_sigma) else \
                 self._start_radius
             used = "dead_reckoning"
+        # uncorrected fixes with their offset removed: along the road the odometer's σ since
+        # the last placement counts, and a profile or the similarity may move the car as
+        # far as that σ says (not only the few metres a fix's own error allows)
+        translated = not dr_only and best.fix_state is not None
+        jump = _MAX_PROFILE_JUMP_M
+        if translated:
+            sigma_along = max(sigma_along, best.along_sigma)
+            jump = _TRANSLATION_MAX_JUMP_M
         if method == "coordinates" and self.config.similarity and not dr_only:
             sim = self._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
-                    _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
+                    jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
                 w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
                 s = (w_s * sim[0] + w_c * best.s) / (w_s + w_c)
                 sigma_along = 1.0 / math.sqrt(w_s + w_c)
                 best.s = s
+                if translated:
+                    best.along_sigma = sigma_along
                 used = "similarity"
         prof = getattr(best, "profile", None)
         if not standing and prof is not None and prof.plausible and abs(prof.s - best.s) < min(
-                _MAX_PROFILE_JUMP_M, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
+                jump, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
             used = f"{method}_image"  # the profile decided the road (p below is its)
             if dr_only:
                 pass  # already placed by its own fit (_place_by_profile)
@@ -1363,6 +1433,8 @@ class OnlineMatcher:
                 s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
                 sigma_along = 1.0 / math.sqrt(w_p + w_c)
                 best.s = s
+                if translated:
+                    best.along_sigma = sigma_along
         edge, offset = best.locate(s)
         x, y, heading = self._geometry.position(edge, offset)
         lon, lat = self._plane.to_lonlat(x, y)
