@@ -60,10 +60,13 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
                 wheel_scale: float = 1.0, gnss_sigma: float = 0.0, gnss_latency_s: float = 0.0,
                 utc_minus_host_s: float = 0.0, gnss_hz: float = 10.0, can: bool = True,
                 seed: int = 1, with_course: bool = True, stand_s: float = 0.0,
-                outage_s: tuple[float, float] | None = None) -> dict:
+                outage_s: tuple[float, float] | None = None,
+                gnss_offset: tuple[float, float] = (0.0, 0.0),
+                quality: FixQuality = FixQuality.DGPS) -> dict:
     """Drive ``p`` at constant ``speed`` after standing ``stand_s`` seconds at its start;
-    no fixes in the ``outage_s`` interval (a tunnel); returns the truth (t, s, x, y, phi) at
-    the CAN rate."""
+    no fixes in the ``outage_s`` interval (a tunnel); every fix ``gnss_offset`` (x, y m) off
+    on top of its wandering error (an SA-era receiver's bias) and of ``quality``; returns the
+    truth (t, s, x, y, phi) at the CAN rate."""
     rng = np.random.default_rng(seed)
     # GNSS error: slowly varying (AR(1), τ = 30 s) as real receivers show, plus small white
     # noise; increments between fixes stay good (§2), positions wander by ``gnss_sigma``
@@ -112,8 +115,8 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
             sf = max(tf - stand_s, 0.0) * speed
             err = rho * err + math.sqrt(1 - rho * rho) * rng.normal(0, gnss_sigma, 2)
             white = rng.normal(0, 0.05 if gnss_sigma else 0.0, 2)
-            xf = float(np.interp(sf, p.s, p.x)) + err[0] + white[0]
-            yf = float(np.interp(sf, p.s, p.y)) + err[1] + white[1]
+            xf = float(np.interp(sf, p.s, p.x)) + err[0] + white[0] + gnss_offset[0]
+            yf = float(np.interp(sf, p.s, p.y)) + err[1] + white[1] + gnss_offset[1]
             if outage_s is not None and outage_s[0] <= tf < outage_s[1]:
                 continue
             lon, lat = to_lonlat(np.array(xf), np.array(yf))
@@ -121,7 +124,7 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
             course = (90.0 - math.degrees(ph)) % 360.0
             host = T0_NS + round((tf + gnss_latency_s) * 1e9)
             utc = T0_NS + round((tf + utc_minus_host_s) * 1e9)
-            w.write_fix(GnssFix(host, "ttyUSB0", float(lat), float(lon), FixQuality.DGPS,
+            w.write_fix(GnssFix(host, "ttyUSB0", float(lat), float(lon), quality,
                                 utc_ns=utc, utc_has_date=True, satellites=9, hdop=0.9,
                                 speed_mps=speed if tf >= stand_s else 0.0,
                                 course_deg=course if with_course and tf >= stand_s else None))
