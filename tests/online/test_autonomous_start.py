@@ -3,7 +3,8 @@ verdict a run ends with (warnings, ``--strict``, the no-GNSS-no-start error).
 
 Drives come from the simulator on a real OSM extract (cheap wheels and gyro, no GNSS) and
 go through ``trasse match`` from their MCAP file; the outputs are scored against the
-simulator's ``/truth/pose`` along the driven path.
+simulator's ``/truth/pose`` along the driven path (the benchmark's measure,
+:func:`matcher.evaluation.metrics.path_errors`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+from matcher.evaluation.metrics import path_errors
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.start import parse_start, resume_start, start_alternatives
 from trasse.cli import main
@@ -45,44 +47,19 @@ def gyro_wheel_drive(monaco, tmp_path_factory):
     return rec, sim, start
 
 
-def _truth(sim, net):
-    tr = sim.truth
-    t = np.array([p.t_ns for p in tr], np.int64)
-    x, y = net.projection.to_xy(np.array([p.lon for p in tr]), np.array([p.lat for p in tr]))
-    xy = np.column_stack([x, y])
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    return t, xy, s, np.array([p.way_id for p in tr])
-
-
-def _along(t_out, xy_out, truth) -> tuple[np.ndarray, np.ndarray]:
-    """Along-path error of each output (foot on the true driven path within ±100 m of the
-    true arclength, minus that arclength) and the true way at its time."""
-    t, xy, s, way = truth
-    k = np.clip(np.searchsorted(t, t_out), 0, t.size - 1)
-    a, d = xy[:-1], np.diff(xy, axis=0)
-    length = np.hypot(d[:, 0], d[:, 1])
-    along = np.full(t_out.size, np.nan)
-    for i, kk in enumerate(k):
-        idx = np.flatnonzero((np.abs(s[:-1] - s[kk]) <= 100.0) & (length > 1e-3))
-        if idx.size == 0:
-            continue
-        u = np.clip(((xy_out[i] - a[idx]) * d[idx]).sum(1) / length[idx] ** 2, 0.0, 1.0)
-        foot = a[idx] + u[:, None] * d[idx]
-        j = int(np.argmin(np.hypot(*(foot - xy_out[i]).T)))
-        along[i] = s[idx[j]] + u[j] * length[idx[j]] - s[kk]
-    return along, way[k]
-
-
 def _score(rows, sim, net) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(decided flag of every row; right road and along-path error of the decided rows after
     the first quarter of the drive) of ``trasse match --csv`` rows against the truth."""
     t = np.array([int(r["t_ns"]) for r in rows], np.int64)
-    x, y = net.projection.to_xy(np.array([float(r["lon"]) for r in rows]),
-                                np.array([float(r["lat"]) for r in rows]))
-    truth = _truth(sim, net)
-    along, true_way = _along(t, np.column_stack([x, y]), truth)
+    tr = sim.truth
+    truth_t = np.array([p.t_ns for p in tr], np.int64)
+    path = path_errors(truth_t, [p.lat for p in tr], [p.lon for p in tr], t,
+                       [float(r["lat"]) for r in rows], [float(r["lon"]) for r in rows])
+    along = path.along_m
+    true_way = np.array([p.way_id for p in tr])[np.clip(np.searchsorted(truth_t, t), 0,
+                                                         truth_t.size - 1)]
     decided = np.array([r["decided"] == "1" for r in rows])
-    late = t >= truth[0][0] + 0.25 * (truth[0][-1] - truth[0][0])
+    late = t >= truth_t[0] + 0.25 * (truth_t[-1] - truth_t[0])
     use = decided & late
     right = np.array([int(r["way_id"]) for r in rows])[use] == true_way[use]
     return decided, right, along[use][np.isfinite(along[use])]
