@@ -1237,7 +1237,9 @@ class OnlineMatcher:
             # dead reckoning only, one curve will do: the hypotheses are placed already (the
             # ambiguity two curves resolve is among them), the scale's prior holds m, and
             # nothing else corrects the odometer's along-track drift
-            need = 1 if self.dead_reckoning_only else 2
+            # (the same with uncorrected fixes whose offset is removed: they do not place
+            # the car along the road either)
+            need = 1 if self.dead_reckoning_only or best.fix_state is not None else 2
             if route is None or self._curves(route, best.s) < need:
                 return "coordinates"
         if forced != "auto":
@@ -1425,7 +1427,7 @@ class OnlineMatcher:
             used = f"{method}_image"  # the profile decided the road (p below is its)
             if dr_only:
                 pass  # already placed by its own fit (_place_by_profile)
-            elif prof.sigma_s < _PROFILE_POSITION_SIGMA_M:
+            elif prof.sigma_s < (sigma_along if translated else _PROFILE_POSITION_SIGMA_M):
                 # the profile shift and the coordinate position are independent estimates
                 # of the same arclength: combine them by their variances
                 w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
