@@ -12,7 +12,10 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    that keeps its lane and rounds corners departs from it by metres at every junction
    turn); between accepted fixes (an outage, or fixes the gate refuses) the
    GNSS-anchored dead reckoning stands in for them (§4): routes far from it are excluded,
-   and when none is near it the candidate set starts afresh around it;
+   and when none is near it the candidate set starts afresh around it. Uncorrected fixes
+   (SA, multipath) with odometry are matched with each route's own estimate of their
+   slowly varying offset removed (§6.2 translation, recursive form), and place the car
+   across the road only: along it the odometer and the profiles do;
 3. decide (§8.4.3): relative accuracy p = (σ0(i) − σ0(min)) / σ0(min); exclude an alternative
    at p ≥ 50 % (profile methods) or 30 % (coordinate methods) once it has been driven for
    ``min_evidence_m``; "undecided" while rivals on other edges survive;
