@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from matcher.online.modes import FIX_MODES, METHODS
 from vehicle.errors import TrasseError, UsageError
 from vehicle.toml_tables import Table
 
@@ -29,7 +30,6 @@ if TYPE_CHECKING:
 
 TRIGGER_MODES = ("always", "moving", "signal")
 SPEED_SOURCES = ("auto", "can", "gnss")
-MATCH_METHODS = ("auto", "heading", "curvature", "coordinates")  # matcher.online.engine.METHODS
 #: the project's own matcher engines, by name (``logger.daemon.matching.ENGINES`` builds them):
 #: a fixed table, so a configuration can never make the daemon import and run other code
 MATCH_ENGINES = ("online",)
@@ -242,6 +242,7 @@ class MatcherConfig:
     method: str = "auto"
     window_m: float = 300.0  # EngineConfig.window_m, ``trasse match --window``
     lane_offset_m: float = 1.75  # EngineConfig.lane_offset_m, ``trasse match --lane-offset``
+    fix_mode: str = "gnss"  # EngineConfig.fix_mode, ``trasse match --fix-mode``
     queue_size: int = 2000
     engine: str = "online"  # one of MATCH_ENGINES
     # EngineConfig.start, ``trasse match --start``: (lat, lon, capture radius m) or None
@@ -450,10 +451,11 @@ def parse_config(text: str, path: Path) -> DaemonConfig:
     if enabled and not map_path.exists():
         raise t.err("map", f"not found: {map_path}")
     matcher = MatcherConfig(
-        enabled=enabled, map=map_path, method=t.string("method", "auto", MATCH_METHODS),
+        enabled=enabled, map=map_path, method=t.string("method", "auto", METHODS),
         # the profile fit needs 3 × its ±30 m local-fit window of samples (diss. 5.1)
         window_m=t.number("window_m", 300.0, lo=100.0, hi=5000.0),
         lane_offset_m=t.number("lane_offset_m", 1.75, lo=-10.0, hi=10.0),
+        fix_mode=t.string("fix_mode", "gnss", FIX_MODES),
         queue_size=t.integer("queue_size", 2000, lo=1),
         engine=t.string("engine", "online", MATCH_ENGINES),
         start=_parse_start(t),

@@ -107,7 +107,7 @@ def engine_config(config: MatcherConfig, resumed: dict[str, Any] | None = None) 
     start: dict[str, Any] = {"start": config.start} if config.start is not None else (
         resumed or {})
     return EngineConfig(method=config.method, window_m=config.window_m,
-                        lane_offset_m=config.lane_offset_m, **start)
+                        lane_offset_m=config.lane_offset_m, fix_mode=config.fix_mode, **start)
 
 
 #: ``[matcher].engine`` → factory; its keys are exactly ``config.MATCH_ENGINES`` (tested)
@@ -264,7 +264,7 @@ class MatcherWorker:
         return {
             "enabled": True, "state": self.state, "engine": self.config.engine,
             "method": self.config.method, "window_m": self.config.window_m,
-            "lane_offset_m": self.config.lane_offset_m,
+            "lane_offset_m": self.config.lane_offset_m, "fix_mode": self.config.fix_mode,
             "start": list(self.start) if self.start is not None else None,
             "resumed": self.resumed,
             "map": str(self.config.map) if self.config.map else None,

@@ -353,14 +353,18 @@ map = "{town}"
 method = "heading"
 window_m = 500
 lane_offset_m = -1.75
+fix_mode = "dr"
 """, tmp_path / "daemon.toml")
     engine = matching.OnlineEngine(config.matcher, load_profile(None))
     assert engine.engine.config.method == "heading"
     assert engine.engine.config.window_m == 500.0
     assert engine.engine.config.lane_offset_m == -1.75  # left-hand traffic
+    assert engine.engine.config.fix_mode == "dr"
     defaults = parse_config(MINIMAL, tmp_path / "daemon.toml").matcher
-    assert (defaults.window_m, defaults.lane_offset_m) == (300.0, 1.75)  # trasse match's
-    for key, value in (("window_m", "10"), ("window_m", '"300"'), ("lane_offset_m", "20")):
+    # trasse match's defaults
+    assert (defaults.window_m, defaults.lane_offset_m, defaults.fix_mode) == (300.0, 1.75, "gnss")
+    for key, value in (("window_m", "10"), ("window_m", '"300"'), ("lane_offset_m", "20"),
+                       ("fix_mode", '"kalman"')):
         with pytest.raises(ConfigError, match=rf"\[matcher\].{key}: must be"):
             parse_config(MINIMAL + f"[matcher]\n{key} = {value}\n", tmp_path / "daemon.toml")
 
