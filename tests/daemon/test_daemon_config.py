@@ -38,7 +38,8 @@ def test_example_config_is_valid_and_documented():
                 "message", "signal", "min", "max", "socket", "listen", "enabled", "map",
                 "method", "queue_size", "engine", "nmea_pty", "nmea_talker", "json_socket",
                 "json_file", "level", "watchdog", "umask", "window_m", "lane_offset_m",
-                "fix_mode", "start", "state_file", "resume", "foxglove", "foxglove_allow_any_address"):
+                "fix_mode", "start", "state_file", "resume", "foxglove",
+                "foxglove_allow_any_address"):
         assert f"\n{key} =" in text or f"\n# {key} =" in text, key
 
 
