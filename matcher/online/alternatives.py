@@ -56,8 +56,8 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("along_sigma", "evidence_m", "fit_start", "fitted_s", "fix_state", "last_fit",
-                 "link",
+    __slots__ = ("along_sigma", "evidence_m", "fit_offset", "fit_start", "fitted_s", "fix_state",
+                 "last_fit", "link",
                  "origin_s", "profile", "profile_rank", "residuals", "route_cache", "s",
                  "sum_r2")
 
@@ -85,6 +85,10 @@ class Alternative:
         #: of offset and along-track shift as a 3×3 list) between the fixes and this route
         #: (the translation of §6.2), None before the first fix
         self.fix_state = None
+        #: uncorrected fixes in the GNSS-led mode: (x offset, y offset, t_ns of the last fix)
+        #: of the fixes against this route (§6.2 translation, recursive form), None while the
+        #: fixes are corrected or none has come
+        self.fit_offset = None
 
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
@@ -98,6 +102,7 @@ class Alternative:
         child.profile_rank = self.profile_rank
         child.along_sigma = self.along_sigma
         child.fix_state = self.fix_state  # immutable tuple: shared until the next fix
+        child.fit_offset = self.fit_offset
         return child
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:

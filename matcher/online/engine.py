@@ -695,7 +695,7 @@ class OnlineMatcher:
                 margin = back = _TRANSLATION_MARGIN_M
                 gx, gy = self._translated_fix(alt, g, centre)
             elif g is not None:
-                alt.fix_state = None  # a corrected fix: the uncorrected regime's offset ends
+                alt.fit_offset = None  # a corrected fix: the uncorrected regime's offset ends
             links = alt.tail_edges(centre - margin - 1.0)
             s_new, dist, heading = project_on_links(self._geometry, links, gx, gy,
                                                     max(centre - margin,
@@ -800,9 +800,9 @@ class OnlineMatcher:
         keep = []
         for a in alts:
             px, py, _h = self._geometry.position(*a.locate(a.s - lag))
-            if a.fix_state is not None and not self._fixes_observed:
+            if a.fit_offset is not None and not self._fixes_observed:
                 # the dead reckoning is anchored on uncorrected fixes: their offset with it
-                px, py = px + a.fix_state[0], py + a.fix_state[1]
+                px, py = px + a.fit_offset[0], py + a.fit_offset[1]
             if math.hypot(px - x, py - y) <= limit:
                 keep.append(a)
         if keep:
@@ -910,10 +910,10 @@ class OnlineMatcher:
         """The uncorrected fix with the route's estimated offset removed. A route without an
         estimate yet (the first uncorrected fix on it) takes the fix's whole residual against
         its predicted position as the offset: one fix says nothing about which road."""
-        if alt.fix_state is None:
+        if alt.fit_offset is None:
             px, py, _h = self._geometry.position(*alt.locate(centre))
-            alt.fix_state = (g.x - px, g.y - py, g.t_ns)
-        ox, oy, _t = alt.fix_state
+            alt.fit_offset = (g.x - px, g.y - py, g.t_ns)
+        ox, oy, _t = alt.fit_offset
         return g.x - ox, g.y - oy
 
     def _update_translation(self, alt: Alternative, g: GatedFix, s: float) -> float:
@@ -923,12 +923,12 @@ class OnlineMatcher:
         offset beyond what SA makes, relative to ``_TRANSLATION_PRIOR_M``); a route that needs
         more than ``_TRANSLATION_MAX_M`` is implausible (§8.4.3) and gets a residual that
         excludes it."""
-        ox, oy, t_last = alt.fix_state
+        ox, oy, t_last = alt.fit_offset
         px, py, _h = self._geometry.position(*alt.locate(s))
         vx, vy = g.x - px, g.y - py
         k = 1.0 - math.exp(-max(g.t_ns - t_last, 0) * 1e-9 / _TRANSLATION_TIME_S)
         ox, oy = ox + k * (vx - ox), oy + k * (vy - oy)
-        alt.fix_state = (ox, oy, g.t_ns)
+        alt.fit_offset = (ox, oy, g.t_ns)
         size2 = ox * ox + oy * oy
         if size2 > _TRANSLATION_MAX_M ** 2:
             return math.inf
@@ -1216,7 +1216,7 @@ class OnlineMatcher:
             # nothing else corrects the odometer's along-track drift
             # (the same with uncorrected fixes whose offset is removed: they do not place
             # the car along the road either)
-            need = 1 if self.dead_reckoning_only or best.fix_state is not None else 2
+            need = 1 if self.dead_reckoning_only or best.fit_offset is not None else 2
             if route is None or self._curves(route, best.s) < need:
                 return "coordinates"
         if forced != "auto":
@@ -1382,7 +1382,7 @@ class OnlineMatcher:
         # uncorrected fixes with their offset removed: along the road the odometer's σ since
         # the last placement counts, and a profile or the similarity may move the car as
         # far as that σ says (not only the few metres a fix's own error allows)
-        translated = not dr_only and best.fix_state is not None
+        translated = not dr_only and best.fit_offset is not None
         jump = _MAX_PROFILE_JUMP_M
         if translated:
             sigma_along = max(sigma_along, best.along_sigma)

@@ -46,7 +46,7 @@ def test_a_30_m_gps_offset_is_absorbed_not_followed(tmp_path):
     rms = float(np.sqrt(np.mean(err[later, 1] ** 2)))
     assert rms <= 3.0, f"along-track RMS {rms:.2f} m"
     # the estimate is the offset (30 m north of the truth), to the wandering error's metres
-    ox, oy, _t = engine.alternatives[0].fix_state
+    ox, oy, _t = engine.alternatives[0].fit_offset
     assert abs(ox) <= 5.0 and abs(oy - 30.0) <= 5.0
 
 
@@ -55,4 +55,4 @@ def test_corrected_fixes_keep_no_offset(tmp_path):
     _net, engine, outs, _truth, _forward = _offset_drive(tmp_path, (0.0, 0.0),
                                                          FixQuality.DGPS)
     assert outs
-    assert all(a.fix_state is None for a in engine.alternatives)
+    assert all(a.fit_offset is None for a in engine.alternatives)
