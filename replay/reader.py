@@ -53,7 +53,15 @@ from mcap.records import Channel, Message, Metadata
 
 from vehicle import _canwire, layout
 from vehicle.can_columns import CanColumns, ColumnBatch, parse_can_payloads
-from vehicle.mcap_walk import CHANNEL, LOG_TIME, RECORD_HEAD, walk_messages
+from vehicle.mcap_walk import (
+    CHANNEL,
+    END,
+    LOG_TIME,
+    MESSAGE_PAYLOAD_AT,
+    OFFSET,
+    RECORD_HEAD,
+    walk_messages,
+)
 from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
 from vehicle.recording import decode_fix_message, decode_message
 from vehicle.records import Diagnostic
@@ -64,7 +72,7 @@ _UNDECODABLE = (ValueError, KeyError, TypeError)
 #: layout kinds that decode_message hands back as (topic, obj) without a record type
 _UNCHECKED_BY_DECODE = frozenset({"can_signals", "vehicle_signals", "truth_route"})
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_FOOTER, OP_DATA_END, OP_METADATA = 0x07, 0x02, 0x0F, 0x0C
+OP_FOOTER, OP_DATA_END, OP_METADATA = 0x02, 0x0F, 0x0C
 #: what mcap's record classes raise on a garbage record (lengths that lie, text not UTF-8)
 _RECORD_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, OverflowError)
 _RECORD_HEAD = RECORD_HEAD
@@ -632,7 +640,8 @@ class McapFile:
         ones (left out of the columns)."""
         by_time = np.argsort(pos, kind="stable")  # rows in batch order
         rows, pos = rows[by_time], pos[by_time]
-        cols, unusual = parse_can_payloads(data, rows[:, 0] + 31, rows[:, 1])
+        cols, unusual = parse_can_payloads(data, rows[:, OFFSET] + MESSAGE_PAYLOAD_AT,
+                                           rows[:, END])
         buses: list[str] = []
         topics: list[str] = []
         bus_of_entry = np.zeros(len(entries), np.int64)

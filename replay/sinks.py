@@ -257,7 +257,8 @@ class McapSink:
         return self._pending.explain(exc)
 
 
-def _stamp(t_ns: int) -> str:
+def candump_stamp(t_ns: int) -> str:
+    """``(seconds.microseconds)``, candump's timestamp of a frame at host time ``t_ns``."""
     return f"({t_ns // 1_000_000_000}.{t_ns % 1_000_000_000 // 1000:06d})"
 
 
@@ -327,7 +328,7 @@ class StdoutSink:
 
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
         if isinstance(record, CanFrame):
-            line = f"{_stamp(record.t_ns)} {record.bus} {candump_frame_text(record)}"
+            line = f"{candump_stamp(record.t_ns)} {record.bus} {candump_frame_text(record)}"
         else:
             line = json_line(topic, record, t_ns)
         self.stream.write(line + "\n")

@@ -8,11 +8,8 @@ def __getattr__(name: str) -> str:
     commands' own imports, and only ``--version`` and the batch results ask for it."""
     if name != "__version__":
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    from importlib.metadata import PackageNotFoundError, version
+    from vehicle.version import software_version
 
-    try:
-        value = version("trasse")
-    except PackageNotFoundError:  # running from a source tree that was never installed
-        value = "0.0.0+unknown"
+    value = software_version()
     globals()["__version__"] = value
     return value

@@ -122,11 +122,12 @@ def parse_can_payloads(buf: bytes | NDArray[np.uint8], start: I64, end: I64
     start = np.ascontiguousarray(start, np.int64)
     end = np.ascontiguousarray(end, np.int64)
     n = len(start)
-    cols = {name: np.zeros(n, np.int64) for name in ("id", "dlc", "data_start", "length")}
-    cols["src"] = np.zeros(n, np.uint64)
-    cols["flags"] = np.zeros(n, np.uint8)
-    cols["data8"] = np.zeros((n, 8), np.uint8)
-    unusual = np.zeros(n, np.uint8)
+    # every row of every column is written by decode_columns (data8 zero-padded there)
+    cols = {name: np.empty(n, np.int64) for name in ("id", "dlc", "data_start", "length")}
+    cols["src"] = np.empty(n, np.uint64)
+    cols["flags"] = np.empty(n, np.uint8)
+    cols["data8"] = np.empty((n, 8), np.uint8)
+    unusual = np.empty(n, np.uint8)
     _canwire.decode_columns(buf, start, end, cols["id"], cols["dlc"], cols["src"],
                             cols["flags"], cols["data_start"], cols["length"], unusual,
                             cols["data8"])

@@ -153,7 +153,7 @@ def run_tasks(client: Any, fn: Callable[..., T], items: Sequence[Any],
             client.cancel(pending)
 
 
-def describe_failure(exc: BaseException, doing: str = "running this task") -> str:
+def describe_failure(exc: BaseException, doing: str) -> str:
     """One line for a task that ended without a result (``doing``: what the worker was at)."""
     from distributed import KilledWorker
 

@@ -22,7 +22,7 @@ from vehicle import _canwire
 #: the 8 bytes an MCAP file begins and ends with (the one definition in trasse)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-OP_CHANNEL, OP_MESSAGE = 0x04, 0x05
+OP_MESSAGE = 0x05
 RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
 #: where a message's payload starts, from the start of its record: opcode (1), length (8),
 #: channel id (2), sequence (4), log time (8), publish time (8)

@@ -612,5 +612,5 @@ def dead_reckon(ds: ArrayLike, dphi: ArrayLike, x0: float = 0.0, y0: float = 0.0
     dphi = np.ascontiguousarray(dphi, dtype=float)
     chord = ds * np.sinc(dphi / (2.0 * np.pi)) if exact_chord else ds
     x, y, phi = np.empty(len(ds) + 1), np.empty(len(ds) + 1), np.empty(len(ds) + 1)
-    track(np.ascontiguousarray(chord), dphi, float(x0), float(y0), float(phi0), x, y, phi)
+    track(chord, dphi, float(x0), float(y0), float(phi0), x, y, phi)
     return x, y, phi

@@ -17,7 +17,6 @@ import struct
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
@@ -38,20 +37,12 @@ from vehicle.records import (
     NmeaSentence,
     TruthPose,
 )
+from vehicle.version import software_version
 
 DEFAULT_CHUNK_SIZE = 1 << 20
 # What the mcap readers raise on damaged or truncated input (struct.error: a record cut short).
 _READ_ERRORS = (McapError, ValueError, OSError, EOFError, AssertionError, struct.error)
 DEFAULT_FLUSH_INTERVAL_S = 0.5
-
-
-def software_version() -> str:
-    """The installed trasse's version, from the package metadata (``trasse --version`` too);
-    read here, not from the ``trasse`` package, which sits above this layer."""
-    try:
-        return version("trasse")
-    except PackageNotFoundError:  # a source tree that was never installed
-        return "0.0.0+unknown"
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:

@@ -36,6 +36,7 @@ from matcher.algorithms.coordinates import match_coordinates, resample_polyline
 from matcher.algorithms.decision import implausibilities
 from matcher.evaluation.drives import DriveData
 from matcher.localfit import fit_local_cubic, grid_over
+from matcher.online.modes import METHODS as ENGINE_METHOD_NAMES
 from matcher.online.profilefit import (
     correlation_shifts,
     count_curvature_changes,
@@ -285,7 +286,7 @@ def _match_profile(d: DriveData, meas: Measured, method: str,
     heading_fit = fit_local_cubic(meas.s, meas.heading, grid, half_window=route.half_window_m)
     kappa = heading_fit.derivatives
     length = float(meas.s[-1] - meas.s[0])
-    curves = count_curvature_changes(np.nan_to_num(kappa), step)
+    curves = count_curvature_changes(kappa, step)
     # start values: windows of ≤ 500 m every 250 m and the whole drive (a scale error of a few
     # per cent smears a long window's maximum, a short window may hold no curve); mean-free:
     # the curvature offset b (gyro bias, wheel scale difference) is estimated by the fit
@@ -395,6 +396,7 @@ def _match_coordinates(d: DriveData, meas: Measured, method: str) -> BatchResult
 #: ``trasse match`` runs by default; the others force one image (coordinates: the fix's
 #: translation residual against the route and, on dead reckoning, the Helmert similarity, §6.2)
 ENGINE_METHODS = ("auto", "coordinates", "heading", "curvature")
+assert set(ENGINE_METHODS) == set(ENGINE_METHOD_NAMES), "one row per engine method"
 #: Table 8-1 row each engine method is compared with (the engine's coordinate match is the
 #: translation residual plus the similarity transform: the similarity row)
 TABLE_ROW = {"coordinates": "similarity", "heading": "heading", "curvature": "curvature"}

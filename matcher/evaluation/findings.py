@@ -11,9 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from matcher.algorithms.decision import COORDINATE_METHODS as COORDINATE
+
 __all__ = ["check_findings"]
 
-COORDINATE = ("translation", "similarity", "affine", "coordinates")
 #: the coordinate methods the affine finding compares (fixed-route fits of the hard cases)
 AFFINE_ORDER = ("translation", "similarity", "affine")
 PROFILE = ("heading", "curvature")

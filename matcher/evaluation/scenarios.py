@@ -297,14 +297,15 @@ def junction_p_curves(d: DriveData, config: str, methods: tuple[str, ...] = METH
         return []
     t_of_s = _time_of_true_s(d)
     cases = []
+    # the whole drive's fit does not depend on the junction: once per method
+    located_by = {m: match_drive(d, config, m, meas) for m in methods if m in PROFILE_METHODS}
     for s_j, right_e, wrong_e in junctions(d, before_m, after_m)[:limit]:
         right = RouteProfile.from_edges(d.net, right_e)
         wrong = RouteProfile.from_edges(d.net, wrong_e)
         dist = np.arange(step_m, after_m + 1e-9, step_m)
         t0 = t_of_s(s_j - before_m)
         for method in methods:
-            located = match_drive(d, config, method, meas) if method in PROFILE_METHODS \
-                else None
+            located = located_by.get(method)
             u0 = None
             if located is not None and located.success and located.s_map is not None:
                 k = int(np.argmin(np.abs(meas.t - t0)))

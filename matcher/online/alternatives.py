@@ -197,31 +197,6 @@ def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], ND
     return np.concatenate(pts), np.concatenate(ss)
 
 
-def project_on_route(px: float, py: float, pts: NDArray[np.float64], ss: NDArray[np.float64],
-                     s_lo: float, s_hi: float) -> tuple[float, float, float]:
-    """Nearest point of the route between arclengths s_lo..s_hi to (px, py):
-    (route arclength, distance, route heading there)."""
-    a = pts[:-1]
-    d = pts[1:] - a
-    s0 = ss[:-1]
-    seg_len = ss[1:] - s0
-    keep = (ss[1:] >= s_lo) & (s0 <= s_hi) & (seg_len > 0)
-    if not keep.any():
-        i = int(np.argmin(np.abs(ss - np.clip(ss, s_lo, s_hi))))
-        return float(ss[i]), float(np.hypot(pts[i, 0] - px, pts[i, 1] - py)), 0.0
-    a, d, s0, seg_len = a[keep], d[keep], s0[keep], seg_len[keep]
-    t = ((px - a[:, 0]) * d[:, 0] + (py - a[:, 1]) * d[:, 1]) / (seg_len * seg_len)
-    t_lo = np.clip((s_lo - s0) / seg_len, 0.0, 1.0)
-    t_hi = np.clip((s_hi - s0) / seg_len, 0.0, 1.0)
-    t = np.minimum(np.maximum(t, t_lo), t_hi)
-    qx = a[:, 0] + t * d[:, 0] - px
-    qy = a[:, 1] + t * d[:, 1] - py
-    dist2 = qx * qx + qy * qy
-    k = int(np.argmin(dist2))
-    return (float(s0[k] + t[k] * seg_len[k]), float(np.sqrt(dist2[k])),
-            float(np.arctan2(d[k, 1], d[k, 0])))
-
-
 def shortest_connection(net, from_edge: int, to_edge: int, max_m: float) -> list[int]:
     """Edges strictly between ``from_edge`` and ``to_edge`` on the shortest legal path
     (Dijkstra over ``successors``, bounded by ``max_m``); [] when none is found in range.

@@ -19,7 +19,7 @@ samples between fixes as :class:`OdometryRun` columns instead of one object each
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -35,7 +35,7 @@ from vehicle.can_mapping import (
 )
 from vehicle.can_mapping import YawRate as DecodedYaw
 from vehicle.odometry import DifferentialOdometer, OdometryStep, axle_step, axle_steps
-from vehicle.profile import VehicleProfile
+from vehicle.profile import Geometry, VehicleProfile
 from vehicle.records import CanFrame, Diagnostic, GnssFix
 
 __all__ = ["MeasurementDecoder", "OdometryColumns", "OdometryRun", "OdometryStep", "SpeedSample",
@@ -362,9 +362,8 @@ class MeasurementDecoder:
         if len(t):
             self._last_speeds_t = int(t[-1])
         sp = v["speeds_mps"]
-        axle = "rear" if "rear_left" in sp and "rear_right" in sp else "front"
+        axle, b = _speed_axle(sp, geo)
         left, right = sp[f"{axle}_left"][first:] * dt, sp[f"{axle}_right"][first:] * dt
-        b = geo.wheelbase_m if axle == "front" else 0.0
         ds, dphi, _kappa = axle_steps(left, right, geo.half_track_m, b)
         return OdometryStep, key[first:], (t, ds, dphi, dt)
 
@@ -399,8 +398,15 @@ class MeasurementDecoder:
             return None
         dt = (v.t_ns - last_t) * 1e-9
         sp = v.speeds_mps
-        axle = "rear" if "rear_left" in sp and "rear_right" in sp else "front"
-        b = geo.wheelbase_m if axle == "front" else 0.0
+        axle, b = _speed_axle(sp, geo)
         ds, dphi, _kappa = axle_step(sp[f"{axle}_left"] * dt, sp[f"{axle}_right"] * dt,
                                      geo.half_track_m, b)
         return OdometryStep(v.t_ns, ds, dphi, dt)
+
+
+def _speed_axle(speeds: Mapping[str, object], geo: Geometry) -> tuple[str, float]:
+    """Which axle's wheel speeds give the odometry (the rear when both rear wheels report: the
+    linear formulas; else the steered front, exact, with the wheelbase) and its wheelbase
+    term."""
+    axle = "rear" if "rear_left" in speeds and "rear_right" in speeds else "front"
+    return axle, geo.wheelbase_m if axle == "front" else 0.0

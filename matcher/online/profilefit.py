@@ -486,13 +486,13 @@ def update_profile_fit(prior: ProfileFit, x: NDArray[np.float64], f1: NDArray[np
     cov = np.asarray(prior.covariance, dtype=float)
     s0 = prior.sigma0
     if not (np.isfinite(cov).all() and math.isfinite(s0) and s0 > 0):
-        return _kept_prior(prior, False, "prior has no covariance")
+        return _kept_prior(prior, "prior has no covariance")
     free = np.diag(cov) > 0
     q_bar = cov[np.ix_(free, free)] / s0 ** 2
     try:
         q_inv = np.linalg.inv(q_bar)
     except np.linalg.LinAlgError:
-        return _kept_prior(prior, False, "singular prior covariance")
+        return _kept_prior(prior, "singular prior covariance")
     x = np.asarray(x, dtype=float)
     f1 = np.asarray(f1, dtype=float)
     theta = theta_bar.copy()
@@ -505,8 +505,8 @@ def update_profile_fit(prior: ProfileFit, x: NDArray[np.float64], f1: NDArray[np
         f2, d2 = reference.value_and_derivative(m * x - u)
         ok = np.isfinite(f2) & np.isfinite(d2) & np.isfinite(f1)
         if int(ok.sum()) < min_points:
-            return _kept_prior(prior, False, f"only {int(ok.sum())} samples of the group "
-                                              "overlap the reference")
+            return _kept_prior(prior, f"only {int(ok.sum())} samples of the group "
+                                      "overlap the reference")
         design = np.column_stack((f2[ok], np.ones(int(ok.sum())), a * d2[ok] * x[ok],
                                   -a * d2[ok]))[:, free]
         v = f1[ok] - (a * f2[ok] + b)
@@ -515,10 +515,10 @@ def update_profile_fit(prior: ProfileFit, x: NDArray[np.float64], f1: NDArray[np
         try:
             step = np.linalg.solve(normal, rhs)
         except np.linalg.LinAlgError:
-            return _kept_prior(prior, False, "singular normal matrix")
+            return _kept_prior(prior, "singular normal matrix")
         theta[free] += step
         if not np.isfinite(theta).all():
-            return _kept_prior(prior, False, "diverged")
+            return _kept_prior(prior, "diverged")
         full = np.zeros(4)
         full[free] = step
         if abs(full[3]) < tolerance and abs(full[2]) < tolerance * 0.1:
@@ -535,7 +535,7 @@ def update_profile_fit(prior: ProfileFit, x: NDArray[np.float64], f1: NDArray[np
                       "" if converged else "no convergence", v)
 
 
-def _kept_prior(fit: ProfileFit, converged: bool, message: str) -> ProfileFit:
-    """``fit`` with its ``converged`` flag and message replaced (a group that failed)."""
-    return ProfileFit(fit.estimate, fit.covariance, fit.sigma0, converged, 0, fit.n, message,
+def _kept_prior(fit: ProfileFit, message: str) -> ProfileFit:
+    """``fit`` kept as it was, not converged, with the reason (a group that failed)."""
+    return ProfileFit(fit.estimate, fit.covariance, fit.sigma0, False, 0, fit.n, message,
                       fit.residuals)

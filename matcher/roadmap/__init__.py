@@ -15,10 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from matcher.roadmap.errors import MapError
-from matcher.roadmap.network import RoadNetwork, angle_difference, heading_from_compass
+from matcher.roadmap.network import RoadNetwork, heading_from_compass
 from matcher.roadmap.route_profile import RouteProfile
 
-__all__ = ["MapError", "RoadNetwork", "RouteProfile", "angle_difference", "heading_from_compass",
+__all__ = ["MapError", "RoadNetwork", "RouteProfile", "heading_from_compass",
            "load_map"]
 
 _OSM_SUFFIXES = (".osm", ".osm.gz", ".osm.bz2", ".osm.pbf", ".pbf", ".osm.xml")

@@ -37,11 +37,6 @@ def heading_from_compass(course_deg: ArrayLike) -> NDArray[np.float64] | float:
     return float(out) if np.ndim(out) == 0 else out
 
 
-def angle_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Signed difference a − b wrapped to [−π, π)."""
-    return (np.asarray(a, dtype=float) - np.asarray(b, dtype=float) + np.pi) % (2 * np.pi) - np.pi
-
-
 @dataclass(frozen=True)
 class TurnRestrictions:
     """Edge-level turn restrictions (from OSM ``type=restriction`` relations, GDF relations §3.1).

@@ -28,8 +28,8 @@ class LocalProjection:
     def __init__(self, lon0: float, lat0: float) -> None:
         self.lon0 = float(lon0)
         self.lat0 = float(lat0)
-        tmerc = (f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} +k=1 +x_0=0 "
-                 "+y_0=0 +ellps=WGS84")
+        self._tmerc = tmerc = (f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} "
+                               "+k=1 +x_0=0 +y_0=0 +ellps=WGS84")
         # the pipelines Transformer.from_crs("EPSG:4326" <-> self.crs, always_xy) resolves to,
         # given directly: the same results bit for bit, without its ~30 ms database search each
         self._forward = Transformer.from_pipeline(
@@ -40,10 +40,7 @@ class LocalProjection:
     @cached_property
     def crs(self) -> CRS:
         """The plane as a pyproj CRS (for export to other tools)."""
-        return CRS.from_proj4(
-            f"+proj=tmerc +lat_0={self.lat0:.9f} +lon_0={self.lon0:.9f} +k=1 +x_0=0 +y_0=0 "
-            "+ellps=WGS84 +units=m +no_defs"
-        )
+        return CRS.from_proj4(self._tmerc + " +units=m +no_defs")
 
     @classmethod
     def for_bbox(cls, min_lon: float, min_lat: float, max_lon: float, max_lat: float

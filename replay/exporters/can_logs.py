@@ -21,7 +21,7 @@ import can
 
 from replay.exporters import ExportResult
 from replay.reader import iter_batches
-from replay.sinks import candump_frame_text
+from replay.sinks import candump_frame_text, candump_stamp
 from vehicle.can_message import frame_to_message
 from vehicle.records import CanFrame
 
@@ -41,8 +41,8 @@ def export(fmt: str, paths: str | Path | Sequence[str | Path], output: Path,
         with open(output, "w", encoding="ascii") as f:
             for frames in _frame_batches(paths, result, topics):
                 f.write("".join(
-                    f"({frame.t_ns // 1_000_000_000}.{frame.t_ns // 1000 % 1_000_000:06d}) "
-                    f"{frame.bus} {candump_frame_text(frame)}\n" for frame in frames))
+                    f"{candump_stamp(frame.t_ns)} {frame.bus} {candump_frame_text(frame)}\n"
+                    for frame in frames))
                 buses.update(frame.bus for frame in frames)
                 result.written += len(frames)
         result.details.extend(f"bus {bus}: {n} frames" for bus, n in sorted(buses.items()))

@@ -89,13 +89,11 @@ def metadata(source: Path, options: ImportOptions) -> dict[str, str]:
 
 
 def _frame_lengths(address: np.ndarray, src: np.ndarray, data: np.ndarray,
-                   dbc: Path | None) -> dict[tuple[int, int], int]:
-    nominal: dict[int, int] = {}
-    if dbc is not None and dbc.is_file():
-        import cantools
+                   dbc: Path) -> dict[tuple[int, int], int]:
+    import cantools
 
-        db = cantools.database.load_file(dbc, strict=False)
-        nominal = {m.frame_id: m.length for m in db.messages}
+    db = cantools.database.load_file(dbc, strict=False)
+    nominal = {m.frame_id: m.length for m in db.messages}
     lengths: dict[tuple[int, int], int] = {}
     stored = np.char.str_len(data) if data.dtype.kind == "S" else np.array([len(x) for x in data])
     keys = src.astype(np.int64) << 32 | address.astype(np.int64)
@@ -106,7 +104,7 @@ def _frame_lengths(address: np.ndarray, src: np.ndarray, data: np.ndarray,
     return lengths
 
 
-def _can(folder: Path, offset: int, dbc: Path | None) -> Iterator[CanFrame]:
+def _can(folder: Path, offset: int, dbc: Path) -> Iterator[CanFrame]:
     raw = folder / "CAN" / "raw_can"
     t = _load(raw, "t")
     address = _load(raw, "address")
