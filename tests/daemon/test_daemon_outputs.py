@@ -6,7 +6,7 @@ import json
 import os
 import socket
 import stat
-import time
+import threading
 
 import pynmea2
 import serial
@@ -81,10 +81,13 @@ def test_nobody_reading_never_blocks(tmp_path):
     try:
         stalled = socket.socket(socket.AF_UNIX)
         stalled.connect(str(tmp_path / "r" / "m.sock"))  # connects, never reads
-        t0 = time.perf_counter()
-        for i in range(20_000):
-            outputs.publish(_match(i))
-        assert time.perf_counter() - t0 < 20  # ~100 µs each; blocking would hang forever
+        # Blocking would hang forever, so the loop runs in a thread that must finish; the
+        # limit is a hang detector, generous enough for a loaded machine (speed is benchmarked).
+        publisher = threading.Thread(
+            target=lambda: [outputs.publish(_match(i)) for i in range(20_000)], daemon=True)
+        publisher.start()
+        publisher.join(timeout=300)
+        assert not publisher.is_alive(), "publish blocked on a reader that never reads"
         status = outputs.status()
         assert status["nmea_pty"]["backlog_flushes"] > 0
         assert status["json_socket"]["disconnected_slow"] == 1
