@@ -111,7 +111,7 @@ def test_notify_never_blocks_when_nobody_reads(tmp_path):
     notifier = Notifier(address)
     t0 = time.perf_counter()
     sent = [notifier.watchdog() for _ in range(500)]
-    assert time.perf_counter() - t0 < 2
+    assert time.perf_counter() - t0 < 10  # blocking would hang: generous under load
     assert sent[0] is True and sent[-1] is False  # dropped, not stuck
     systemd.close()
 

@@ -158,7 +158,7 @@ def test_matcher_overload_drops_instead_of_blocking(bench, test_engines):
         t0 = time.perf_counter()
         for i in range(1000):
             worker.submit(_fix(i, 48.0))
-        assert time.perf_counter() - t0 < 0.5  # never waits for the matcher
+        assert time.perf_counter() - t0 < 5  # waiting would take 1000 × 50 ms = 50 s
         assert worker.dropped >= 900
     finally:
         worker.stop(timeout_s=1)
