@@ -124,7 +124,8 @@ class Alternative:
     @property
     def sigma0(self) -> float:
         n = len(self.residuals)
-        return float(np.sqrt(max(self.sum_r2, 0.0) / n)) if n else float("inf")
+        # (math.sqrt: the same correctly rounded root as numpy's, without its per-call cost)
+        return math.sqrt(max(self.sum_r2, 0.0) / n) if n else math.inf
 
     def tail_edges(self, s_from: float) -> list[RouteLink]:
         """Links of the route that reach beyond ``s_from``, in driving order."""
@@ -239,6 +240,8 @@ class EdgeGeometryCache:
         self.net = net
         self.max_edges = max_edges
         self._cache: dict[int, tuple[list[float], list[float], list[float]]] = {}
+        self._segments: dict[int, list[tuple[float, float, float, float, float, float,
+                                             float, float]]] = {}
 
     def get(self, e: int) -> tuple[list[float], list[float], list[float]]:
         hit = self._cache.get(e)
@@ -248,6 +251,24 @@ class EdgeGeometryCache:
             g = self.net.edge_geometry(e)
             hit = (g[:, 0].tolist(), g[:, 1].tolist(), self.net.edge_point_offsets(e).tolist())
             self._cache[e] = hit
+        return hit
+
+    def segments(self, e: int) -> list[tuple[float, float, float, float, float, float, float,
+                                             float]]:
+        """Edge e's sides of positive length as (offset at start, length, length², x, y, dx,
+        dy, heading): what a projection needs, computed once per edge."""
+        hit = self._segments.get(e)
+        if hit is None:
+            if len(self._segments) >= self.max_edges:
+                self._segments.clear()
+            xs, ys, oo = self.get(e)
+            hit = []
+            for k in range(len(oo) - 1):
+                seg = oo[k + 1] - oo[k]
+                if seg > 0:
+                    dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
+                    hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
+            self._segments[e] = hit
         return hit
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
@@ -267,28 +288,33 @@ def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float
                      s_lo: float, s_hi: float) -> tuple[float, float, float]:
     """Nearest point to (px, py) of the route between arclengths s_lo..s_hi:
     (route arclength, distance, route heading there)."""
-    best = (math.inf, 0.0, 0.0, 0.0)  # (d², s, heading, unused)
+    best_d2, best_s, best_h = math.inf, 0.0, 0.0
     for link in links:
-        if link.end_s < s_lo or link.start_s > s_hi:
-            continue
-        xs, ys, oo = cache.get(link.edge)
         base = link.start_s
-        for k in range(len(oo) - 1):
-            s0 = base + oo[k]
-            seg = oo[k + 1] - oo[k]
-            if seg <= 0 or s0 + seg < s_lo or s0 > s_hi:
+        if base + link.length < s_lo or base > s_hi:
+            continue
+        for o0, seg, seg2, ax, ay, dx, dy, heading in cache.segments(link.edge):
+            s0 = base + o0
+            if s0 + seg < s_lo or s0 > s_hi:
                 continue
-            ax, ay = xs[k], ys[k]
-            dx, dy = xs[k + 1] - ax, ys[k + 1] - ay
-            t = ((px - ax) * dx + (py - ay) * dy) / (seg * seg)
-            t = min(max(t, (s_lo - s0) / seg, 0.0), (s_hi - s0) / seg, 1.0)
+            t = ((px - ax) * dx + (py - ay) * dy) / seg2
+            lo = (s_lo - s0) / seg
+            hi = (s_hi - s0) / seg
+            if t < lo:
+                t = lo
+            if t < 0.0:
+                t = 0.0
+            if t > hi:
+                t = hi
+            if t > 1.0:
+                t = 1.0
             qx, qy = ax + t * dx - px, ay + t * dy - py
             d2 = qx * qx + qy * qy
-            if d2 < best[0]:
-                best = (d2, s0 + t * seg, math.atan2(dy, dx), 0.0)
-    if best[0] == math.inf:  # nothing in range: the nearest end of the known route
+            if d2 < best_d2:
+                best_d2, best_s, best_h = d2, s0 + t * seg, heading
+    if best_d2 == math.inf:  # nothing in range: the nearest end of the known route
         link = links[-1] if links[-1].start_s <= s_lo else links[0]
         s = min(max(s_lo, link.start_s), link.end_s)
         x, y, h = cache.position(link.edge, s - link.start_s)
         return s, math.hypot(x - px, y - py), h
-    return best[1], math.sqrt(best[0]), best[2]
+    return best_s, math.sqrt(best_d2), best_h
