@@ -1027,8 +1027,8 @@ class OnlineMatcher:
         else:
             threshold, evidence = cfg.gnss_only_exclusion_p, cfg.gnss_only_min_evidence_m
         # alternatives without residuals yet (σ0 = ∞) have no evidence against them
-        keep = [a for a in alts if a.evidence_m < evidence or not math.isfinite(a.sigma0)
-                or (a.sigma0 - best) / sigma_min < threshold]
+        keep = [a for a in alts if a.evidence_m < evidence
+                or not (s0 := a.sigma0) < math.inf or (s0 - best) / sigma_min < threshold]
         return keep[: self._cap]
 
     def _profile_decide(self, alts: list[Alternative], method: str) -> list[Alternative]:
@@ -1387,7 +1387,8 @@ class OnlineMatcher:
         if translated:
             sigma_along = max(sigma_along, best.along_sigma)
             jump = _TRANSLATION_MAX_JUMP_M
-        if method == "coordinates" and self.config.similarity and not dr_only:
+        if method == "coordinates" and self.config.similarity and not dr_only and \
+                self._has_can:  # (the similarity fits the dead-reckoned track: CAN only)
             sim = self._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
                     jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
