@@ -22,8 +22,9 @@ measures every row once, trasse and peer back to back in alternating order):
   factor at 1 Hz and 10 Hz GNSS (no peer), with trasse's bytecode kept as an install has it
   (start-up alone: ``benchmarks/bench_startup.py``).
 * kubicka: GNSS-only matching of the Kubicka tracks: trasse's engine vs FMM (fastmm, tuned),
-  matching time only (map loaded; FMM's network and UBODT build are timed apart and given in
-  the note). Once per command.
+  through the evaluation's runners and scoring, matching time only (trasse's map load and
+  index, FMM's network and UBODT build are timed apart and given in the note). Once per
+  command.
 
 Each value is reported as best and median over the runs; the load average before and after.
 The JSON (``benchmarks/results/compare-<date>.json`` or ``--out``) holds every run's values;
@@ -262,75 +263,37 @@ def match_rows(rows: Rows, drives: dict[str, tuple[Path, Path, float]]) -> None:
                  "× real time", "higher", "simulated 600 s town drive, 50 Hz wheel pulses")
 
 
-#: FMM as tuned on these tracks (UBODT delta 300 m, 16 candidates within 50 m, GPS error
-#: 50 m, reverse tolerance 20): its best pooled accuracy here
-FMM_TUNED = {"delta_m": 300.0, "max_candidates": 16, "radius_m": 50.0, "gps_error_m": 50.0,
-             "reverse_tolerance": 20.0}
-
-
-def _fmm_track(track, ubodt_dir: Path) -> tuple[float, float, list[int], int]:
-    """(preparation s, matching s, matched arcs, points) of tuned FMM on one track: the
-    network and UBODT (FMM's one-time precomputation, cached per map) timed apart from the
-    matching, as trasse's map load is."""
-    import fastmm
-
-    from matcher.evaluation.peers import _quiet_stdout
-
-    with _quiet_stdout():
-        t0 = time.perf_counter()
-        net = fastmm.Network()
-        for i, (a, b) in enumerate(track.arcs.tolist()):
-            if a != b:
-                net.add_edge(i, source=a, target=b,
-                             geom=[(float(track.node_x[a]), float(track.node_y[a])),
-                                   (float(track.node_x[b]), float(track.node_y[b]))])
-        net.finalize()
-        mm = fastmm.FastMapMatch(net, fastmm.TransitionMode.SHORTEST,
-                                 max_distance_between_candidates=FMM_TUNED["delta_m"],
-                                 cache_dir=str(ubodt_dir))
-        traj = fastmm.Trajectory.from_xyt_tuples(
-            list(zip(track.x.tolist(), track.y.tolist(), track.t_s.tolist(), strict=True)))
-        t1 = time.perf_counter()
-        result = mm.match(traj, max_candidates=FMM_TUNED["max_candidates"],
-                          candidate_search_radius=FMM_TUNED["radius_m"],
-                          gps_error=FMM_TUNED["gps_error_m"],
-                          reverse_tolerance=FMM_TUNED["reverse_tolerance"])
-        t2 = time.perf_counter()
-    arcs: list[int] = []
-    for sub in result.subtrajectories:
-        if sub.error_code == fastmm.MatchErrorCode.SUCCESS:
-            for seg in sub.segments:
-                for edge in seg.edges:
-                    if not arcs or arcs[-1] != edge.edge_id:
-                        arcs.append(int(edge.edge_id))
-    return t1 - t0, t2 - t1, arcs, track.points
-
-
 def kubicka_rows(rows: Rows, tracks: int | None, work: Path) -> None:
-    """trasse's engine vs tuned FMM on the same Kubicka tracks, matching time only (each
-    one's map preparation reported in the note)."""
-    from benchmarks.bench_matcher import bench_kubicka
-    from matcher.evaluation.kubicka import load_track
+    """trasse's engine vs tuned FMM on the same Kubicka tracks through the evaluation's runners
+    and scoring (:mod:`matcher.evaluation.kubicka`, :func:`matcher.evaluation.peers.run_fastmm`
+    with :data:`~matcher.evaluation.peers.FASTMM_SETTINGS`), back to back per track in
+    alternating order, matching time only: each one's one-time preparation (trasse's map
+    load and index, FMM's network and UBODT) is given in the note."""
+    from matcher.evaluation.kubicka import list_tracks, load_track, run_trasse, summarize_kubicka
+    from matcher.evaluation.peers import FASTMM_SETTINGS, run_fastmm
 
-    kub = bench_kubicka(tracks)
-    names = [r["track"] for r in kub["per_track"]]
-    fixes = prep = seconds = true = wrong = 0.0
-    for name in names:
-        track = load_track(name, DATA / "kubicka")
-        p, m, arcs, points = _fmm_track(track, work / "ubodt")
-        accuracy = track.accuracy_of(arcs)
-        fixes += points
-        prep += p
-        seconds += m
-        true += accuracy.true_length_m
-        wrong += accuracy.added_m + accuracy.removed_m
-    tuned = ", ".join(f"{k} {v:g}" for k, v in FMM_TUNED.items())
-    note = (f"{len(names)} tracks, {int(fixes)} fixes; FMM tuned ({tuned}); FMM network + "
-            f"UBODT build {prep:.1f} s in all, not in its fixes/s")
-    rows.add("kubicka: GNSS-only fixes/s, matching only", kub["fixes_per_s"],
-             fixes / seconds if seconds else None, "fixes/s", "higher", note)
-    rows.add("kubicka: pooled route accuracy", 100 * kub["weighted_accuracy"],
-             100 * (1 - wrong / true) if true else None, "%", "higher", note)
+    root = DATA / "kubicka"
+    names = list_tracks(root)[:tracks]
+    cache = work / "ubodt"
+    cache.mkdir(exist_ok=True)
+    runners: list[tuple[str, Callable]] = [
+        ("trasse", lambda tr: run_trasse(tr, root)),
+        ("FMM", lambda tr: run_fastmm(tr, cache_dir=cache))]
+    out: list[dict] = []
+    for i, name in enumerate(names):
+        track = load_track(name, root)
+        for label, run in runners[::-1] if i % 2 else runners:
+            out.append({**run(track).as_dict(), "matcher": label})
+    s = summarize_kubicka(out)
+    me, fmm = s["trasse"], s["FMM"]
+    tuned = ", ".join(f"{k} {v:g}" for k, v in FASTMM_SETTINGS.items())
+    note = (f"{len(names)} tracks, {me['points']} fixes; FMM tuned ({tuned}); one-time "
+            f"preparation, not in the fixes/s: trasse map load + index {me['prepare_s']:.1f} s, "
+            f"FMM network + UBODT {fmm['prepare_s']:.1f} s in all")
+    rows.add("kubicka: GNSS-only fixes/s, matching only", me["match_points_per_s"],
+             fmm["match_points_per_s"], "fixes/s", "higher", note)
+    rows.add("kubicka: pooled route accuracy", 100 * me["pooled_accuracy"],
+             100 * fmm["pooled_accuracy"], "%", "higher", note)
 
 
 # --------------------------------------------------------------------------- output

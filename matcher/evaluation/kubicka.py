@@ -12,16 +12,13 @@ matchers and metrics work in metres.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
 from matcher.evaluation.metrics import RouteAccuracy, route_accuracy
-from matcher.roadmap.projection import LocalProjection
-from vehicle.errors import TrasseError
+from matcher.roadmap.kubicka import KubickaTrack, load_kubicka_track
 
 __all__ = [
     "KubickaTrack",
@@ -30,6 +27,7 @@ __all__ = [
     "load_track",
     "run_kubicka",
     "summarize_kubicka",
+    "track_accuracy",
 ]
 
 
@@ -46,84 +44,18 @@ def list_tracks(root: Path) -> list[str]:
     return names
 
 
-def _read_table(path: Path, columns: int, dtype: type) -> NDArray:
-    """Whitespace table with a fixed column count; errors name the file and line."""
-    rows = []
-    with path.open() as f:
-        for lineno, line in enumerate(f, 1):
-            parts = line.split()
-            if not parts:
-                continue
-            if len(parts) < columns:
-                raise TrasseError(f"{path}:{lineno}: expected {columns} columns, got {line!r}")
-            try:
-                rows.append([dtype(p) for p in parts[:columns]])
-            except ValueError as exc:
-                raise TrasseError(f"{path}:{lineno}: {exc}") from None
-    return np.array(rows, dtype=dtype).reshape(-1, columns)
-
-
-@dataclass(frozen=True)
-class KubickaTrack:
-    """One benchmark track in a local metric frame (x east, y north, metres)."""
-
-    name: str
-    frame: LocalProjection = field(repr=False)
-    t_s: NDArray[np.float64] = field(repr=False)
-    x: NDArray[np.float64] = field(repr=False)
-    y: NDArray[np.float64] = field(repr=False)
-    node_x: NDArray[np.float64] = field(repr=False)
-    node_y: NDArray[np.float64] = field(repr=False)
-    arcs: NDArray[np.int64] = field(repr=False)  # (n, 2) from, to node ids
-    route: NDArray[np.int64] = field(repr=False)  # true arc ids in driving order
-
-    @cached_property
-    def arc_length_m(self) -> NDArray[np.float64]:
-        a, b = self.arcs[:, 0], self.arcs[:, 1]
-        return np.hypot(self.node_x[b] - self.node_x[a], self.node_y[b] - self.node_y[a])
-
-    @cached_property
-    def arc_key(self) -> dict[tuple[int, int], int]:
-        """(from, to) → first arc id with these end nodes (duplicate arcs collapse onto it)."""
-        keys: dict[tuple[int, int], int] = {}
-        for i, (a, b) in enumerate(self.arcs.tolist()):
-            keys.setdefault((a, b), i)
-        return keys
-
-    def canonical(self, arc_ids: list[int] | NDArray[np.int64]) -> list[int]:
-        """Arc ids with duplicates (same end nodes) replaced by the first such arc, so a match on
-        a duplicate of a true arc counts as correct."""
-        return [self.arc_key[(int(self.arcs[a, 0]), int(self.arcs[a, 1]))] for a in arc_ids]
-
-    def arcs_from_nodes(self, nodes: list[int]) -> list[int]:
-        """Arc ids along a node path (consecutive duplicates dropped; unknown hops skipped)."""
-        out = []
-        prev = None
-        for n in nodes:
-            if prev is not None and n != prev:
-                arc = self.arc_key.get((prev, n))
-                if arc is not None:
-                    out.append(arc)
-            prev = n
-        return out
-
-    @property
-    def points(self) -> int:
-        return int(self.t_s.size)
-
-    @property
-    def route_length_m(self) -> float:
-        return float(self.arc_length_m[self.route].sum())
-
-    def accuracy_of(self, matched_arcs: list[int]) -> RouteAccuracy:
-        """Route accuracy of a matched arc sequence against the true route."""
-        lengths = dict(enumerate(self.arc_length_m.tolist()))
-        return route_accuracy(self.canonical(self.route), self.canonical(matched_arcs), lengths)
+def track_accuracy(track: KubickaTrack, matched_arcs: list[int]) -> RouteAccuracy:
+    """Route accuracy of a matched arc sequence against the track's true route, duplicate arcs
+    (same end nodes) merged (:meth:`KubickaTrack.canonical`)."""
+    lengths = dict(enumerate(track.arc_length_m.tolist()))
+    return route_accuracy(track.canonical(track.route), track.canonical(matched_arcs), lengths)
 
 
 @dataclass(frozen=True)
 class TrackResult:
-    """One matcher on one track: the accuracy of its matched arcs and the time it took."""
+    """One matcher on one track: the accuracy of its matched arcs and the time it took, in all
+    (``seconds``) and of that the one-time preparation of its map structures (``prepare_s``:
+    map load and index, FMM's UBODT), which a daemon or a batch worker does once per map."""
 
     matcher: str
     track: str
@@ -132,37 +64,29 @@ class TrackResult:
     accuracy: RouteAccuracy
     matched_points: int
     note: str = ""
+    prepare_s: float = 0.0
 
     @property
     def points_per_s(self) -> float:
         return self.points / self.seconds if self.seconds > 0 else float("nan")
 
+    @property
+    def match_s(self) -> float:
+        """Matching time alone (without the preparation)."""
+        return self.seconds - self.prepare_s
+
     def as_dict(self) -> dict[str, object]:
         return {"matcher": self.matcher, "track": self.track, "points": self.points,
                 "seconds": self.seconds, "points_per_s": self.points_per_s,
+                "prepare_s": self.prepare_s, "match_s": self.match_s,
                 "matched_points": self.matched_points, "note": self.note,
                 **self.accuracy.as_dict()}
 
 
 def load_track(name: str, root: Path) -> KubickaTrack:
-    """Load track ``name`` (e.g. ``"00000017"``) from the folder ``root``."""
-    d = Path(root) / name
-    track = _read_table(d / f"{name}.track", 3, float)
-    nodes = _read_table(d / f"{name}.nodes", 2, float)
-    arcs = _read_table(d / f"{name}.arcs", 2, int).astype(np.int64)
-    route = _read_table(d / f"{name}.route", 1, int).astype(np.int64).ravel()
-    if track.shape[0] < 2:
-        raise TrasseError(f"{d / (name + '.track')}: fewer than two fixes")
-    bad = (arcs < 0) | (arcs >= nodes.shape[0])
-    if bad.any():
-        line = int(np.flatnonzero(bad.any(axis=1))[0]) + 1
-        raise TrasseError(f"{d / (name + '.arcs')}:{line}: node id out of range")
-    if ((route < 0) | (route >= arcs.shape[0])).any():
-        raise TrasseError(f"{d / (name + '.route')}: arc id out of range")
-    frame = LocalProjection(track[0, 0], track[0, 1])
-    x, y = frame.to_xy(track[:, 0], track[:, 1])
-    nx, ny = frame.to_xy(nodes[:, 0], nodes[:, 1])
-    return KubickaTrack(name, frame, track[:, 2], x, y, nx, ny, arcs, route)
+    """Load track ``name`` (e.g. ``"00000017"``) from the folder ``root``
+    (:func:`matcher.roadmap.kubicka.load_kubicka_track`)."""
+    return load_kubicka_track(Path(root) / name)
 
 
 def run_kubicka(names: list[str], matchers: dict[str, Callable[[KubickaTrack], object]],
@@ -197,7 +121,8 @@ def run_kubicka(names: list[str], matchers: dict[str, Callable[[KubickaTrack], o
 
 def summarize_kubicka(rows: list[dict[str, object]]) -> dict[str, dict[str, float]]:
     """Per matcher: route accuracy pooled over all tracks (length-weighted, as the published
-    98.7 %), the mean and the worst per-track accuracy, and points per second overall."""
+    98.7 %), the mean and the worst per-track accuracy, and points per second overall and of
+    the matching alone (``match_points_per_s``, the preparation in ``prepare_s``)."""
     out: dict[str, dict[str, float]] = {}
     for label in dict.fromkeys(str(r["matcher"]) for r in rows):
         mine = [r for r in rows if r["matcher"] == label]
@@ -207,6 +132,8 @@ def summarize_kubicka(rows: list[dict[str, object]]) -> dict[str, dict[str, floa
                                sum(float(r["correct_m"]) for r in mine))
         acc = np.array([float(r["accuracy"]) for r in mine])
         seconds = sum(float(r["seconds"]) for r in mine)
+        # (rows from before the preparation was timed apart count as all matching)
+        match_s = sum(float(r.get("match_s", r["seconds"])) for r in mine)
         points = sum(int(r["points"]) for r in mine)  # type: ignore[call-overload]
         out[label] = {"tracks": len(mine), "points": points, "seconds": seconds,
                       "pooled_accuracy": pooled.accuracy,
@@ -214,7 +141,9 @@ def summarize_kubicka(rows: list[dict[str, object]]) -> dict[str, dict[str, floa
                       "mean_accuracy": float(acc.mean()), "median_accuracy": float(np.median(acc)),
                       "worst_accuracy": float(acc.min()),
                       "tracks_above_95": int((acc >= 0.95).sum()),
-                      "points_per_s": points / seconds if seconds > 0 else float("nan")}
+                      "points_per_s": points / seconds if seconds > 0 else float("nan"),
+                      "prepare_s": seconds - match_s, "match_s": match_s,
+                      "match_points_per_s": points / match_s if match_s > 0 else float("nan")}
     return out
 
 
@@ -223,7 +152,10 @@ def run_trasse(track: KubickaTrack, root: Path) -> TrackResult:
 
     The fixes are fed one by one, as in the car (online: every epoch is output as it comes);
     the matched route is the engine's final edge history. Kubicka arc ids are the edge ids of
-    :func:`matcher.roadmap.kubicka.load_kubicka`. Time includes loading and indexing the map.
+    :func:`matcher.roadmap.kubicka.load_kubicka`. The time includes loading and indexing the
+    map, which is also reported apart (``prepare_s``: once per map in a daemon or a worker);
+    the fixes are made from the track's columns before the clock starts (in the car they
+    arrive as records).
     """
     import time
 
@@ -231,18 +163,19 @@ def run_trasse(track: KubickaTrack, root: Path) -> TrackResult:
     from matcher.roadmap import load_map
     from vehicle.records import FixQuality, GnssFix
 
-    root = Path(root)
+    fixes = [GnssFix(t_ns=(t_ns := round(t * 1e9)), port="kubicka", lat=la, lon=lo,
+                     quality=FixQuality.GPS, utc_ns=t_ns, satellites=8, hdop=1.0, mode=3)
+             for t, la, lo in zip(track.t.tolist(), track.lat.tolist(), track.lon.tolist(),
+                                  strict=True)]
     t0 = time.perf_counter()
-    net = load_map(root / track.name)
+    net = load_map(Path(root) / track.name)
+    net.index  # noqa: B018 (built here, not at the first fix)
+    t1 = time.perf_counter()
     engine = OnlineMatcher(net)
-    lon, lat = track.frame.to_lonlat(track.x, track.y)
     outputs = 0
-    for t, la, lo in zip(track.t_s.tolist(), lat.tolist(), lon.tolist(), strict=True):
-        t_ns = round(t * 1e9)
-        fix = GnssFix(t_ns=t_ns, port="kubicka", lat=la, lon=lo, quality=FixQuality.GPS,
-                      utc_ns=t_ns, satellites=8, hdop=1.0, mode=3)
+    for fix in fixes:
         outputs += len(engine.feed(fix))
     arcs = engine.route()
     seconds = time.perf_counter() - t0
     return TrackResult("trasse (GNSS only)", track.name, track.points, seconds,
-                       track.accuracy_of(arcs), outputs)
+                       track_accuracy(track, arcs), outputs, prepare_s=t1 - t0)

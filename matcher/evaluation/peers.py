@@ -27,7 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from matcher.evaluation.kubicka import KubickaTrack, TrackResult
+from matcher.evaluation.kubicka import TrackResult, track_accuracy
+from matcher.roadmap.kubicka import KubickaTrack
 
 __all__ = ["FASTMM_SETTINGS", "PEERS", "available_peers", "run_fastmm", "run_leuven",
            "run_peer"]
@@ -51,7 +52,7 @@ def run_leuven(track: KubickaTrack, obs_noise_m: float = 15.0,
                max_dist_m: float = 100.0) -> TrackResult:
     """leuvenmapmatching's DistanceMatcher with settings from its documentation's examples,
     GPS noise set for 1 Hz consumer GPS. Time includes building the map and r-tree (done per
-    track, as a user would)."""
+    track, as a user would; reported apart as ``prepare_s``)."""
     from leuvenmapmatching.map.inmem import InMemMap
     from leuvenmapmatching.matcher.distance import DistanceMatcher
 
@@ -72,6 +73,7 @@ def run_leuven(track: KubickaTrack, obs_noise_m: float = 15.0,
                               non_emitting_states=True, non_emitting_length_factor=0.75,
                               max_lattice_width=5)
     path = list(zip(track.y.tolist(), track.x.tolist(), strict=True))
+    t1 = time.perf_counter()
     _states, last_idx = matcher.match(path)
     note = ""
     if last_idx < len(path) - 1:
@@ -83,7 +85,7 @@ def run_leuven(track: KubickaTrack, obs_noise_m: float = 15.0,
     seconds = time.perf_counter() - t0
     arcs = track.arcs_from_nodes(nodes)
     return TrackResult("leuvenmapmatching", track.name, track.points, seconds,
-                      track.accuracy_of(arcs), last_idx + 1, note)
+                      track_accuracy(track, arcs), last_idx + 1, note, prepare_s=t1 - t0)
 
 
 @contextlib.contextmanager
@@ -120,8 +122,8 @@ def run_fastmm(track: KubickaTrack, gps_error_m: float = FASTMM_SETTINGS["gps_er
                reverse_tolerance_m: float = FASTMM_SETTINGS["reverse_tolerance_m"],
                cache_dir: Path | None = None) -> TrackResult:
     """fastmm (FMM) in its SHORTEST mode with :data:`FASTMM_SETTINGS`; time includes building
-    the network and the UBODT (FMM's precomputation), which its cache would save on a second
-    run."""
+    the network and the UBODT (FMM's precomputation, also reported apart as ``prepare_s``),
+    which its cache (``cache_dir``) would save on a second run."""
     import fastmm
 
     with _quiet_stdout():
@@ -146,7 +148,8 @@ def _run_fastmm(fastmm, track: KubickaTrack, gps_error_m: float, radius_m: float
                                  max_distance_between_candidates=delta_m,
                                  cache_dir=str(cache_dir or tmp))
         traj = fastmm.Trajectory.from_xyt_tuples(
-            list(zip(track.x.tolist(), track.y.tolist(), track.t_s.tolist(), strict=True)))
+            list(zip(track.x.tolist(), track.y.tolist(), track.t.tolist(), strict=True)))
+        t1 = time.perf_counter()
         result = mm.match(traj, max_candidates=max_candidates,
                           candidate_search_radius=radius_m, gps_error=gps_error_m,
                           reverse_tolerance=reverse_tolerance_m)
@@ -165,7 +168,7 @@ def _run_fastmm(fastmm, track: KubickaTrack, gps_error_m: float, radius_m: float
                     arcs.append(int(edge.edge_id))
     note = f"{failed} points unmatched" if failed else ""
     return TrackResult("fastmm (FMM)", track.name, track.points, seconds,
-                      track.accuracy_of(arcs), matched, note)
+                      track_accuracy(track, arcs), matched, note, prepare_s=t1 - t0)
 
 
 def run_peer(name: str, track: KubickaTrack) -> TrackResult:

@@ -9,7 +9,8 @@ line number; the reverse edge is the arc with swapped ends, if the file has one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +61,10 @@ def read_table(path: Path, columns: int, dtype=float) -> NDArray:
     return np.array(rows, dtype=dtype).reshape(-1, columns)
 
 
-def load_kubicka(folder: str | Path) -> RoadNetwork:
-    """Load ``N.nodes``/``N.arcs`` of a Kubicka folder into a :class:`RoadNetwork`."""
-    files = kubicka_files(folder)
+def _network_tables(files: dict[str, Path]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """(node lon lat (n, 2), arcs from to (m, 2)) of a Kubicka folder, checked."""
     lonlat = read_table(files["nodes"], 2)
-    arcs = read_table(files["arcs"], 2, dtype=int)
+    arcs = read_table(files["arcs"], 2, dtype=int).astype(np.int64)
     if lonlat.shape[0] == 0 or arcs.shape[0] == 0:
         raise MapError(f"{files['nodes'].parent}: empty network")
     bad_ll = np.flatnonzero((np.abs(lonlat[:, 0]) > 180) | (np.abs(lonlat[:, 1]) > 90))
@@ -75,6 +75,13 @@ def load_kubicka(folder: str | Path) -> RoadNetwork:
     if bad.size:
         raise MapError(f"{files['arcs']}:{bad[0] + 1}: node id out of range 0..{lonlat.shape[0]-1}"
                        f": {arcs[bad[0]].tolist()}")
+    return lonlat, arcs
+
+
+def load_kubicka(folder: str | Path) -> RoadNetwork:
+    """Load ``N.nodes``/``N.arcs`` of a Kubicka folder into a :class:`RoadNetwork`."""
+    files = kubicka_files(folder)
+    lonlat, arcs = _network_tables(files)
     projection = LocalProjection.for_bbox(*lonlat.min(axis=0), *lonlat.max(axis=0))
     x, y = projection.to_xy(lonlat[:, 0], lonlat[:, 1])
     node_xy = np.column_stack([x, y])
@@ -93,23 +100,105 @@ def load_kubicka(folder: str | Path) -> RoadNetwork:
 
 @dataclass(frozen=True)
 class KubickaTrack:
-    """A benchmark GPS track (lon, lat, t seconds) and its ground-truth route (arc ids)."""
+    """One benchmark track: its GPS fixes (lon, lat, t seconds), its own network's nodes and
+    directed arcs (ids = line numbers, as the :class:`RoadNetwork` of :func:`load_kubicka`
+    numbers its edges) and the ground-truth route (arc ids in driving order; empty without a
+    ``N.route``). The metric views (``x``, ``y``, ``node_x``, ``node_y``) are in a local plane
+    centred on the first fix (``frame``), for matchers and metrics that work in metres."""
 
-    lon: NDArray[np.float64]
-    lat: NDArray[np.float64]
-    t: NDArray[np.float64]
-    route: NDArray[np.int64]
+    name: str
+    lon: NDArray[np.float64] = field(repr=False)
+    lat: NDArray[np.float64] = field(repr=False)
+    t: NDArray[np.float64] = field(repr=False)
+    route: NDArray[np.int64] = field(repr=False)
+    node_lonlat: NDArray[np.float64] = field(repr=False)  # (n, 2) lon lat
+    arcs: NDArray[np.int64] = field(repr=False)  # (m, 2) from, to node ids
+
+    @cached_property
+    def frame(self) -> LocalProjection:
+        return LocalProjection(float(self.lon[0]), float(self.lat[0]))
+
+    @cached_property
+    def _xy(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.frame.to_xy(self.lon, self.lat)
+
+    @cached_property
+    def _node_xy(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.frame.to_xy(self.node_lonlat[:, 0], self.node_lonlat[:, 1])
+
+    @property
+    def x(self) -> NDArray[np.float64]:
+        return self._xy[0]
+
+    @property
+    def y(self) -> NDArray[np.float64]:
+        return self._xy[1]
+
+    @property
+    def node_x(self) -> NDArray[np.float64]:
+        return self._node_xy[0]
+
+    @property
+    def node_y(self) -> NDArray[np.float64]:
+        return self._node_xy[1]
+
+    @property
+    def points(self) -> int:
+        return int(self.t.size)
+
+    @cached_property
+    def arc_length_m(self) -> NDArray[np.float64]:
+        a, b = self.arcs[:, 0], self.arcs[:, 1]
+        return np.hypot(self.node_x[b] - self.node_x[a], self.node_y[b] - self.node_y[a])
+
+    @property
+    def route_length_m(self) -> float:
+        return float(self.arc_length_m[self.route].sum())
+
+    @cached_property
+    def arc_key(self) -> dict[tuple[int, int], int]:
+        """(from, to) → first arc id with these end nodes (duplicate arcs collapse onto it)."""
+        keys: dict[tuple[int, int], int] = {}
+        for i, (a, b) in enumerate(self.arcs.tolist()):
+            keys.setdefault((a, b), i)
+        return keys
+
+    def canonical(self, arc_ids: list[int] | NDArray[np.int64]) -> list[int]:
+        """Arc ids with duplicates (same end nodes) replaced by the first such arc, so a match on
+        a duplicate of a true arc counts as correct."""
+        return [self.arc_key[(int(self.arcs[a, 0]), int(self.arcs[a, 1]))] for a in arc_ids]
+
+    def arcs_from_nodes(self, nodes: list[int]) -> list[int]:
+        """Arc ids along a node path (consecutive duplicates dropped; unknown hops skipped)."""
+        out = []
+        prev = None
+        for n in nodes:
+            if prev is not None and n != prev:
+                arc = self.arc_key.get((prev, n))
+                if arc is not None:
+                    out.append(arc)
+            prev = n
+        return out
 
 
 def load_kubicka_track(folder: str | Path) -> KubickaTrack:
-    """Read ``N.track`` and ``N.route`` (the route may be absent: then it is empty)."""
+    """Read ``N.track``, ``N.nodes``, ``N.arcs`` and ``N.route`` (the route may be absent:
+    then it is empty); errors name the file and line."""
     files = kubicka_files(folder)
     if not files["track"].is_file():
         raise MapError(f"{files['track']}: no such track file")
     track = read_table(files["track"], 3)
-    route = (read_table(files["route"], 1, dtype=int)[:, 0] if files["route"].is_file()
-             else np.empty(0, dtype=np.int64))
-    return KubickaTrack(track[:, 0], track[:, 1], track[:, 2], route.astype(np.int64))
+    if track.shape[0] < 2:
+        raise MapError(f"{files['track']}: fewer than two fixes")
+    lonlat, arcs = _network_tables(files)
+    route = (read_table(files["route"], 1, dtype=int)[:, 0].astype(np.int64)
+             if files["route"].is_file() else np.empty(0, dtype=np.int64))
+    bad = np.flatnonzero((route < 0) | (route >= arcs.shape[0]))
+    if bad.size:
+        raise MapError(f"{files['route']}:{bad[0] + 1}: arc id {route[bad[0]]} out of range "
+                       f"0..{arcs.shape[0] - 1}")
+    return KubickaTrack(files["nodes"].name[: -len(".nodes")], track[:, 0], track[:, 1],
+                        track[:, 2], route, lonlat, arcs)
 
 
 def first_fix_near(net: RoadNetwork, x: NDArray[np.float64], y: NDArray[np.float64],

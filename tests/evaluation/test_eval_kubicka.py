@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from matcher.evaluation.kubicka import list_tracks, load_track
+from matcher.evaluation.kubicka import list_tracks, load_track, track_accuracy
 from matcher.evaluation.peers import run_fastmm, run_leuven
 from vehicle.errors import TrasseError
 
@@ -35,9 +35,9 @@ def test_lists_all_51_tracks_and_loads_stuttgart(kubicka: Path) -> None:
 
 def test_true_route_scores_one_and_a_shortened_route_scores_less(kubicka: Path) -> None:
     tr = load_track("00000005", kubicka)
-    assert tr.accuracy_of(list(tr.route)).accuracy == 1.0
+    assert track_accuracy(tr, list(tr.route)).accuracy == 1.0
     half = list(tr.route[: tr.route.size // 2])
-    r = tr.accuracy_of(half)
+    r = track_accuracy(tr, half)
     assert r.added_m == 0.0
     assert r.accuracy == pytest.approx(1 - r.removed_m / tr.route_length_m)
     assert 0.2 < r.accuracy < 0.8
