@@ -63,3 +63,20 @@ def test_peer_matches_a_highway_track_almost_perfectly(kubicka: Path, runner, mo
     result = runner(tr)
     assert result.accuracy.accuracy > 0.99
     assert result.points == 1045 and result.points_per_s > 10
+
+
+def test_trasse_runner_reports_its_map_preparation_apart(kubicka: Path) -> None:
+    """The map load and index (once per map in a daemon or worker) are timed apart from the
+    matching, and the summary's matching-only speed leaves them out."""
+    from matcher.evaluation.kubicka import run_trasse, summarize_kubicka
+
+    tr = load_track("00000005", kubicka)
+    result = run_trasse(tr, kubicka)
+    assert result.accuracy.accuracy > 0.99
+    assert 0.0 < result.prepare_s < result.seconds
+    assert result.match_s == pytest.approx(result.seconds - result.prepare_s)
+    row = result.as_dict()
+    s = summarize_kubicka([row])["trasse (GNSS only)"]
+    assert s["match_points_per_s"] == pytest.approx(1045 / result.match_s)
+    assert s["match_points_per_s"] > s["points_per_s"]
+    assert s["prepare_s"] == pytest.approx(result.prepare_s)

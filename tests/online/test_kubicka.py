@@ -39,3 +39,43 @@ def test_kubicka_route_through_the_cli(shared_data, tmp_path, track):
     net = load_map(folder)
     assert net.route_is_connected(got)
     assert route_accuracy(net, tr.route.tolist(), got) >= 0.98
+
+
+@pytest.mark.shared
+def test_projection_on_a_true_route_agrees_with_shapely(shared_data):
+    """The engine's per-fix projection (per-edge sides computed once) finds the nearest point
+    of the route, its arclength and the side's heading, as shapely does on the same polyline,
+    for the track's own fixes (restricted to the whole route: no arclength window)."""
+    import math
+
+    import numpy as np
+    from shapely import LineString, Point
+
+    from matcher.online.alternatives import EdgeGeometryCache, RouteLink, project_on_links
+    from matcher.roadmap.projection import LinearisedProjection
+
+    folder = shared_data / "kubicka" / "00000005"
+    net = load_map(folder)
+    route = load_kubicka_track(folder).route[:80].tolist()
+    links, s = [], 0.0
+    for e in route:
+        links.append(RouteLink(e, s, float(net.edge_length[e]), links[-1] if links else None))
+        s += float(net.edge_length[e])
+    pts = np.concatenate([net.edge_geometry(e)[: -1] for e in route]
+                         + [net.edge_geometry(route[-1])[-1:]])
+    line = LineString(pts)
+    plane = LinearisedProjection(net.projection)
+    tr = load_kubicka_track(folder)
+    cache = EdgeGeometryCache(net)
+    checked = 0
+    for lon, lat in zip(tr.lon[:300], tr.lat[:300], strict=True):
+        x, y = plane.to_xy(float(lon), float(lat))
+        got_s, got_d, got_h = project_on_links(cache, links, x, y, -math.inf, math.inf)
+        p = Point(x, y)
+        assert got_d == pytest.approx(line.distance(p), abs=1e-6)
+        assert got_s == pytest.approx(line.project(p), abs=1e-3)
+        k = int(np.searchsorted(np.cumsum(net.edge_length[route]), got_s - 1e-9))
+        gx, gy = net.edge_geometry(route[min(k, len(route) - 1)])[[0, -1]].T
+        assert math.cos(got_h - math.atan2(gy[1] - gy[0], gx[1] - gx[0])) > 0.999
+        checked += 1
+    assert checked == 300

@@ -170,3 +170,35 @@ def test_linearised_projection_is_the_projection_to_a_few_centimetres():
     # an output far from the reference goes through the exact inverse
     far = plane.to_lonlat(*proj.to_xy(9.30, 48.70))
     assert far == (pytest.approx(9.30, abs=1e-10), pytest.approx(48.70, abs=1e-10))
+
+
+def test_kubicka_track_is_the_network_it_came_with(shared_data):
+    """One track type for the loader and the evaluation: its arcs are the network's edges (same
+    ids, lengths to the projection's rounding) and its fixes project into both planes alike."""
+    folder = shared_data / "kubicka" / "00000005"
+    net = load_map(folder)
+    track = load_kubicka_track(folder)
+    assert track.name == "00000005" and track.points == 1045
+    np.testing.assert_array_equal(track.arcs[:, 0], net.edge_from)
+    np.testing.assert_array_equal(track.arcs[:, 1], net.edge_to)
+    np.testing.assert_allclose(track.arc_length_m, net.edge_length, rtol=2e-3, atol=0.05)
+    assert track.x[0] == pytest.approx(0.0, abs=1e-6) and track.y[0] == pytest.approx(0.0,
+                                                                                         abs=1e-6)
+    assert track.route_length_m == pytest.approx(float(net.edge_length[track.route].sum()),
+                                                 rel=2e-3)
+
+
+def test_kubicka_track_route_out_of_range_is_named(tmp_path):
+    folder = tmp_path / "00000098"
+    folder.mkdir()
+    (folder / "00000098.nodes").write_text("9.0\t48.0\n9.001\t48.0\n")
+    (folder / "00000098.arcs").write_text("0\t1\n1\t0\n")
+    (folder / "00000098.track").write_text("9.0\t48.0\t0\n9.001\t48.0\t1\n")
+    (folder / "00000098.route").write_text("0\n1\n7\n")
+    with pytest.raises(MapError, match=r"00000098\.route:3: arc id 7 out of range 0\.\.1"):
+        load_kubicka_track(folder)
+    (folder / "00000098.route").write_text("0\n1\n")
+    assert load_kubicka_track(folder).route.tolist() == [0, 1]
+    (folder / "00000098.track").write_text("9.0\t48.0\t0\n")
+    with pytest.raises(MapError, match=r"00000098\.track: fewer than two fixes"):
+        load_kubicka_track(folder)
