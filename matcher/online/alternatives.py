@@ -56,10 +56,9 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("along_sigma", "evidence_m", "fit_offset", "fit_start", "fitted_s", "fix_state",
-                 "last_fit", "link",
-                 "origin_s", "profile", "profile_rank", "residuals", "route_cache", "s",
-                 "sum_r2")
+    __slots__ = ("_sum_r2", "along_sigma", "evidence_m", "fit_offset", "fit_start", "fitted_s",
+                 "fix_state", "last_fit", "link", "origin_s", "profile", "profile_rank",
+                 "residuals", "route_cache", "s", "sigma0")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -69,6 +68,9 @@ class Alternative:
         # past it the route may be one the fixes had already left
         self.fitted_s = s
         self.residuals: deque[tuple[float, float]] = deque()  # (measured arclength, r²)
+        #: RMS of the residual window (∞ without any): read a dozen times per epoch and
+        #: alternative, so kept up to date where the window changes instead of computed
+        self.sigma0 = math.inf
         self.sum_r2 = 0.0
         self.evidence_m = 0.0  # measured distance since this alternative branched off
         self.profile = None  # the engine's latest profile-fit result for this alternative
@@ -93,7 +95,8 @@ class Alternative:
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
         child.residuals = self.residuals.copy()
-        child.sum_r2 = self.sum_r2
+        child._sum_r2 = self._sum_r2
+        child.sigma0 = self.sigma0
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
         child.fitted_s = self.fitted_s
@@ -105,11 +108,25 @@ class Alternative:
         child.fit_offset = self.fit_offset
         return child
 
+    @property
+    def sum_r2(self) -> float:
+        """Σ r² over the residual window."""
+        return self._sum_r2
+
+    @sum_r2.setter
+    def sum_r2(self, value: float) -> None:
+        self._sum_r2 = value
+        n = len(self.residuals)
+        # (math.sqrt: the same correctly rounded root as numpy's, without its per-call cost)
+        self.sigma0 = math.sqrt(max(value, 0.0) / n) if n else math.inf
+
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:
-        self.residuals.append((s_measured, r2))
-        self.sum_r2 += r2
-        while self.residuals and self.residuals[0][0] < s_measured - window_m:
-            self.sum_r2 -= self.residuals.popleft()[1]
+        residuals = self.residuals
+        residuals.append((s_measured, r2))
+        total = self._sum_r2 + r2
+        while residuals and residuals[0][0] < s_measured - window_m:
+            total -= residuals.popleft()[1]
+        self.sum_r2 = total
 
     def recent_rms(self, s_from: float) -> float:
         """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
@@ -120,12 +137,6 @@ class Alternative:
             total += r2
             n += 1
         return math.sqrt(total / n) if n else math.inf
-
-    @property
-    def sigma0(self) -> float:
-        n = len(self.residuals)
-        # (math.sqrt: the same correctly rounded root as numpy's, without its per-call cost)
-        return math.sqrt(max(self.sum_r2, 0.0) / n) if n else math.inf
 
     def tail_edges(self, s_from: float) -> list[RouteLink]:
         """Links of the route that reach beyond ``s_from``, in driving order."""
