@@ -113,34 +113,11 @@ class KubickaTrack:
     route: NDArray[np.int64] = field(repr=False)
     node_lonlat: NDArray[np.float64] = field(repr=False)  # (n, 2) lon lat
     arcs: NDArray[np.int64] = field(repr=False)  # (m, 2) from, to node ids
-
-    @cached_property
-    def frame(self) -> LocalProjection:
-        return LocalProjection(float(self.lon[0]), float(self.lat[0]))
-
-    @cached_property
-    def _xy(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self.frame.to_xy(self.lon, self.lat)
-
-    @cached_property
-    def _node_xy(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self.frame.to_xy(self.node_lonlat[:, 0], self.node_lonlat[:, 1])
-
-    @property
-    def x(self) -> NDArray[np.float64]:
-        return self._xy[0]
-
-    @property
-    def y(self) -> NDArray[np.float64]:
-        return self._xy[1]
-
-    @property
-    def node_x(self) -> NDArray[np.float64]:
-        return self._node_xy[0]
-
-    @property
-    def node_y(self) -> NDArray[np.float64]:
-        return self._node_xy[1]
+    frame: LocalProjection = field(repr=False)
+    x: NDArray[np.float64] = field(repr=False)  # fixes and nodes in the frame, metres
+    y: NDArray[np.float64] = field(repr=False)
+    node_x: NDArray[np.float64] = field(repr=False)
+    node_y: NDArray[np.float64] = field(repr=False)
 
     @property
     def points(self) -> int:
@@ -197,8 +174,11 @@ def load_kubicka_track(folder: str | Path) -> KubickaTrack:
     if bad.size:
         raise MapError(f"{files['route']}:{bad[0] + 1}: arc id {route[bad[0]]} out of range "
                        f"0..{arcs.shape[0] - 1}")
+    frame = LocalProjection(float(track[0, 0]), float(track[0, 1]))
+    x, y = frame.to_xy(track[:, 0], track[:, 1])
+    node_x, node_y = frame.to_xy(lonlat[:, 0], lonlat[:, 1])
     return KubickaTrack(files["nodes"].name[: -len(".nodes")], track[:, 0], track[:, 1],
-                        track[:, 2], route, lonlat, arcs)
+                        track[:, 2], route, lonlat, arcs, frame, x, y, node_x, node_y)
 
 
 def first_fix_near(net: RoadNetwork, x: NDArray[np.float64], y: NDArray[np.float64],

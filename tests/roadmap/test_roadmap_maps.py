@@ -191,10 +191,11 @@ def test_kubicka_track_is_the_network_it_came_with(shared_data):
 def test_kubicka_track_route_out_of_range_is_named(tmp_path):
     folder = tmp_path / "00000098"
     folder.mkdir()
-    (folder / "00000098.nodes").write_text("9.0\t48.0\n9.001\t48.0\n")
-    (folder / "00000098.arcs").write_text("0\t1\n1\t0\n")
-    (folder / "00000098.track").write_text("9.0\t48.0\t0\n9.001\t48.0\t1\n")
-    (folder / "00000098.route").write_text("0\n1\n7\n")
+    tables = {"nodes": [(9.0, 48.0), (9.001, 48.0)], "arcs": [(0, 1), (1, 0)],
+              "track": [(9.0, 48.0, 0), (9.001, 48.0, 1)], "route": [(0,), (1,), (7,)]}
+    for kind, rows in tables.items():
+        (folder / f"00000098.{kind}").write_text("".join("\t".join(map(str, r)) + "\n"
+                                                         for r in rows))
     with pytest.raises(MapError, match=r"00000098\.route:3: arc id 7 out of range 0\.\.1"):
         load_kubicka_track(folder)
     (folder / "00000098.route").write_text("0\n1\n")
