@@ -59,11 +59,11 @@ def _numbers(results: dict[str, Any]) -> str:
     meta = {k: v for k, v in results["meta"].items() if k not in _RUN_FIELDS}
     kubicka = results.get("kubicka")
     if kubicka:  # per-track times are measurements too
-        kubicka = {**kubicka, "tracks": [{k: v for k, v in r.items()
-                                          if k not in ("seconds", "points_per_s")}
+        from matcher.evaluation.kubicka import TIME_FIELDS
+
+        kubicka = {**kubicka, "tracks": [{k: v for k, v in r.items() if k not in TIME_FIELDS}
                                          for r in kubicka["tracks"]],
-                   "summary": {m: {k: v for k, v in s.items()
-                                   if k not in ("seconds", "points_per_s")}
+                   "summary": {m: {k: v for k, v in s.items() if k not in TIME_FIELDS}
                                for m, s in kubicka["summary"].items()}}
     return json.dumps({**results, "meta": meta, "kubicka": kubicka}, sort_keys=True)
 

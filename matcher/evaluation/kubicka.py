@@ -21,6 +21,7 @@ from matcher.evaluation.metrics import RouteAccuracy, route_accuracy
 from matcher.roadmap.kubicka import KubickaTrack, load_kubicka_track
 
 __all__ = [
+    "TIME_FIELDS",
     "KubickaTrack",
     "TrackResult",
     "list_tracks",
@@ -29,6 +30,11 @@ __all__ = [
     "summarize_kubicka",
     "track_accuracy",
 ]
+
+
+#: the keys of a track row and of a summary that are times (measurements, not results: they
+#: differ from run to run and between a serial and a parallel evaluation)
+TIME_FIELDS = ("seconds", "points_per_s", "prepare_s", "match_s", "match_points_per_s")
 
 
 def list_tracks(root: Path) -> list[str]:
