@@ -56,10 +56,9 @@ def route_edges(link: RouteLink | None, origin_s: float = float("-inf")) -> list
 class Alternative:
     """One hypothesis: route (tail link), current arclength, residual window."""
 
-    __slots__ = ("along_sigma", "evidence_m", "fit_offset", "fit_start", "fitted_s", "fix_state",
-                 "last_fit", "link",
-                 "origin_s", "profile", "profile_rank", "residuals", "route_cache", "s",
-                 "sum_r2")
+    __slots__ = ("_sum_r2", "along_sigma", "evidence_m", "fit_offset", "fit_start", "fitted_s",
+                 "fix_state", "last_fit", "link", "origin_s", "profile", "profile_rank",
+                 "residuals", "route_cache", "s", "sigma0")
 
     def __init__(self, link: RouteLink, s: float) -> None:
         self.link = link
@@ -69,6 +68,9 @@ class Alternative:
         # past it the route may be one the fixes had already left
         self.fitted_s = s
         self.residuals: deque[tuple[float, float]] = deque()  # (measured arclength, r²)
+        #: RMS of the residual window (∞ without any): read a dozen times per epoch and
+        #: alternative, so kept up to date where the window changes instead of computed
+        self.sigma0 = math.inf
         self.sum_r2 = 0.0
         self.evidence_m = 0.0  # measured distance since this alternative branched off
         self.profile = None  # the engine's latest profile-fit result for this alternative
@@ -93,7 +95,8 @@ class Alternative:
     def branch(self, edge: int, length: float) -> Alternative:
         child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
         child.residuals = self.residuals.copy()
-        child.sum_r2 = self.sum_r2
+        child._sum_r2 = self._sum_r2
+        child.sigma0 = self.sigma0
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
         child.fitted_s = self.fitted_s
@@ -105,11 +108,25 @@ class Alternative:
         child.fit_offset = self.fit_offset
         return child
 
+    @property
+    def sum_r2(self) -> float:
+        """Σ r² over the residual window."""
+        return self._sum_r2
+
+    @sum_r2.setter
+    def sum_r2(self, value: float) -> None:
+        self._sum_r2 = value
+        n = len(self.residuals)
+        # (math.sqrt: the same correctly rounded root as numpy's, without its per-call cost)
+        self.sigma0 = math.sqrt(max(value, 0.0) / n) if n else math.inf
+
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:
-        self.residuals.append((s_measured, r2))
-        self.sum_r2 += r2
-        while self.residuals and self.residuals[0][0] < s_measured - window_m:
-            self.sum_r2 -= self.residuals.popleft()[1]
+        residuals = self.residuals
+        residuals.append((s_measured, r2))
+        total = self._sum_r2 + r2
+        while residuals and residuals[0][0] < s_measured - window_m:
+            total -= residuals.popleft()[1]
+        self.sum_r2 = total
 
     def recent_rms(self, s_from: float) -> float:
         """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
@@ -120,11 +137,6 @@ class Alternative:
             total += r2
             n += 1
         return math.sqrt(total / n) if n else math.inf
-
-    @property
-    def sigma0(self) -> float:
-        n = len(self.residuals)
-        return float(np.sqrt(max(self.sum_r2, 0.0) / n)) if n else float("inf")
 
     def tail_edges(self, s_from: float) -> list[RouteLink]:
         """Links of the route that reach beyond ``s_from``, in driving order."""
@@ -239,6 +251,8 @@ class EdgeGeometryCache:
         self.net = net
         self.max_edges = max_edges
         self._cache: dict[int, tuple[list[float], list[float], list[float]]] = {}
+        self._segments: dict[int, list[tuple[float, float, float, float, float, float,
+                                             float, float]]] = {}
 
     def get(self, e: int) -> tuple[list[float], list[float], list[float]]:
         hit = self._cache.get(e)
@@ -248,6 +262,24 @@ class EdgeGeometryCache:
             g = self.net.edge_geometry(e)
             hit = (g[:, 0].tolist(), g[:, 1].tolist(), self.net.edge_point_offsets(e).tolist())
             self._cache[e] = hit
+        return hit
+
+    def segments(self, e: int) -> list[tuple[float, float, float, float, float, float, float,
+                                             float]]:
+        """Edge e's sides of positive length as (offset at start, length, length², x, y, dx,
+        dy, heading): what a projection needs, computed once per edge."""
+        hit = self._segments.get(e)
+        if hit is None:
+            if len(self._segments) >= self.max_edges:
+                self._segments.clear()
+            xs, ys, oo = self.get(e)
+            hit = []
+            for k in range(len(oo) - 1):
+                seg = oo[k + 1] - oo[k]
+                if seg > 0:
+                    dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
+                    hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
+            self._segments[e] = hit
         return hit
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
@@ -267,28 +299,33 @@ def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float
                      s_lo: float, s_hi: float) -> tuple[float, float, float]:
     """Nearest point to (px, py) of the route between arclengths s_lo..s_hi:
     (route arclength, distance, route heading there)."""
-    best = (math.inf, 0.0, 0.0, 0.0)  # (d², s, heading, unused)
+    best_d2, best_s, best_h = math.inf, 0.0, 0.0
     for link in links:
-        if link.end_s < s_lo or link.start_s > s_hi:
-            continue
-        xs, ys, oo = cache.get(link.edge)
         base = link.start_s
-        for k in range(len(oo) - 1):
-            s0 = base + oo[k]
-            seg = oo[k + 1] - oo[k]
-            if seg <= 0 or s0 + seg < s_lo or s0 > s_hi:
+        if base + link.length < s_lo or base > s_hi:
+            continue
+        for o0, seg, seg2, ax, ay, dx, dy, heading in cache.segments(link.edge):
+            s0 = base + o0
+            if s0 + seg < s_lo or s0 > s_hi:
                 continue
-            ax, ay = xs[k], ys[k]
-            dx, dy = xs[k + 1] - ax, ys[k + 1] - ay
-            t = ((px - ax) * dx + (py - ay) * dy) / (seg * seg)
-            t = min(max(t, (s_lo - s0) / seg, 0.0), (s_hi - s0) / seg, 1.0)
+            t = ((px - ax) * dx + (py - ay) * dy) / seg2
+            lo = (s_lo - s0) / seg
+            hi = (s_hi - s0) / seg
+            if t < lo:
+                t = lo
+            if t < 0.0:
+                t = 0.0
+            if t > hi:
+                t = hi
+            if t > 1.0:
+                t = 1.0
             qx, qy = ax + t * dx - px, ay + t * dy - py
             d2 = qx * qx + qy * qy
-            if d2 < best[0]:
-                best = (d2, s0 + t * seg, math.atan2(dy, dx), 0.0)
-    if best[0] == math.inf:  # nothing in range: the nearest end of the known route
+            if d2 < best_d2:
+                best_d2, best_s, best_h = d2, s0 + t * seg, heading
+    if best_d2 == math.inf:  # nothing in range: the nearest end of the known route
         link = links[-1] if links[-1].start_s <= s_lo else links[0]
         s = min(max(s_lo, link.start_s), link.end_s)
         x, y, h = cache.position(link.edge, s - link.start_s)
         return s, math.hypot(x - px, y - py), h
-    return best[1], math.sqrt(best[0]), best[2]
+    return best_s, math.sqrt(best_d2), best_h

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from matcher.evaluation.kubicka import list_tracks, load_track
+from matcher.evaluation.kubicka import list_tracks, load_track, track_accuracy
 from matcher.evaluation.peers import run_fastmm, run_leuven
 from vehicle.errors import TrasseError
 
@@ -35,9 +35,9 @@ def test_lists_all_51_tracks_and_loads_stuttgart(kubicka: Path) -> None:
 
 def test_true_route_scores_one_and_a_shortened_route_scores_less(kubicka: Path) -> None:
     tr = load_track("00000005", kubicka)
-    assert tr.accuracy_of(list(tr.route)).accuracy == 1.0
+    assert track_accuracy(tr, list(tr.route)).accuracy == 1.0
     half = list(tr.route[: tr.route.size // 2])
-    r = tr.accuracy_of(half)
+    r = track_accuracy(tr, half)
     assert r.added_m == 0.0
     assert r.accuracy == pytest.approx(1 - r.removed_m / tr.route_length_m)
     assert 0.2 < r.accuracy < 0.8
@@ -63,3 +63,20 @@ def test_peer_matches_a_highway_track_almost_perfectly(kubicka: Path, runner, mo
     result = runner(tr)
     assert result.accuracy.accuracy > 0.99
     assert result.points == 1045 and result.points_per_s > 10
+
+
+def test_trasse_runner_reports_its_map_preparation_apart(kubicka: Path) -> None:
+    """The map load and index (once per map in a daemon or worker) are timed apart from the
+    matching, and the summary's matching-only speed leaves them out."""
+    from matcher.evaluation.kubicka import run_trasse, summarize_kubicka
+
+    tr = load_track("00000005", kubicka)
+    result = run_trasse(tr, kubicka)
+    assert result.accuracy.accuracy > 0.99
+    assert 0.0 < result.prepare_s < result.seconds
+    assert result.match_s == pytest.approx(result.seconds - result.prepare_s)
+    row = result.as_dict()
+    s = summarize_kubicka([row])["trasse (GNSS only)"]
+    assert s["match_points_per_s"] == pytest.approx(1045 / result.match_s)
+    assert s["match_points_per_s"] > s["points_per_s"]
+    assert s["prepare_s"] == pytest.approx(result.prepare_s)
