@@ -31,8 +31,9 @@ import can
 import msgpack
 
 from logger.source_thread import SourceThread
-from vehicle.can_spec import CanSpec
+from vehicle.can_spec import CanSpec, open_bus
 from vehicle.clock import HostClock
+from vehicle.errors import TrasseError
 from vehicle.layout import (
     CAN_BRS,
     CAN_ERROR_FRAME,
@@ -215,16 +216,16 @@ class CanSource(SourceThread):
         self.state = "stopped"
 
     def _open(self) -> can.BusABC | None:
-        spec = self.spec
         try:
-            bus = can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            bus = open_bus(self.spec)
+        except TrasseError as exc:
             self.state = "unavailable"
             if not self._reported_unavailable:
                 self._reported_unavailable = True
                 self._lost_at_ns = self._lost_at_ns or self.clock.now_ns()
-                self._diag("unavailable", f"cannot open {spec.interface}:{spec.channel}: {exc}; "
-                           f"retrying every {self.retry_s:g} s", error=str(exc))
+                cause = exc.__cause__ or exc
+                self._diag("unavailable", f"{exc}; retrying every {self.retry_s:g} s",
+                           error=str(cause))
             return None
         self.connected = True
         self.state = "active"

@@ -8,6 +8,7 @@ receiving socket's buffer; every other key goes to ``can.Bus`` as a keyword argu
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,3 +75,20 @@ def parse_can_spec(text: str, *, option: str = "--can", scheme: str = "") -> Can
     if isinstance(rcvbuf, bool) or not isinstance(rcvbuf, int) or rcvbuf < 0:
         raise UsageError(f"{arg}: rcvbuf must be a byte count, not {rcvbuf!r}")
     return CanSpec(text, interface, channel, name, rcvbuf, kwargs, named)
+
+
+#: what python-can's ``can.Bus`` raises for a bus that cannot be opened: its own errors, a
+#: system error, a bad value, a missing backend, and a value of the wrong type
+#: (``udp_multicast``: ``port=1.5`` is a ``TypeError``, ``hop_limit=x`` a ``struct.error``)
+BUS_OPEN_ERRORS = (can.CanError, OSError, ValueError, ImportError, TypeError, struct.error)
+
+
+def open_bus(spec: CanSpec) -> can.BusABC:
+    """``can.Bus`` for ``spec``; any failure to open it is one :class:`TrasseError` line."""
+    from vehicle.errors import TrasseError
+
+    try:
+        return can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
+    except BUS_OPEN_ERRORS as exc:
+        raise TrasseError(f"cannot open CAN bus {spec.interface}:{spec.channel}: "
+                          f"{exc}") from exc

@@ -108,3 +108,25 @@ def test_bus_missing_at_start_is_recorded_once_it_appears(private_netns, tmp_pat
     kinds = [d.kind for d in records if isinstance(d, Diagnostic) and d.source == "can:late"]
     assert kinds == ["unavailable", "reconnected"]
     assert len([r for r in records if isinstance(r, CanFrame)]) == 500
+
+
+@pytest.mark.parametrize("option", ["port=1.5", "hop_limit=x"])
+def test_bus_option_of_the_wrong_type_is_a_diagnostic_not_a_dead_thread(private_netns,
+                                                                        tmp_path, option):
+    """python-can raises TypeError / struct.error for these; the bus is reported unavailable
+    (once, on /diagnostics) and the other sources keep recording."""
+    out = tmp_path / "typo.mcap"
+    recorder = Recorder([f"udp_multicast:239.74.163.26,{option},name=typo",
+                         "virtual:trasse-typo-ok,name=ok"], [], out)
+    recorder.start()
+    try:
+        assert recorder.wait_connected(timeout=0.5) is False
+        time.sleep(0.5)
+        buses = recorder.status()["buses"]
+        assert buses["typo"]["state"] == "unavailable"
+        assert buses["ok"]["state"] == "active"
+    finally:
+        recorder.stop()
+    diags = [d for d in read_records(out) if isinstance(d, Diagnostic) and d.source == "can:typo"]
+    assert [d.kind for d in diags] == ["unavailable"]
+    assert "cannot open CAN bus udp_multicast:239.74.163.26" in diags[0].message
