@@ -172,6 +172,7 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
 
     for name in ("trasse.mcap", "can_logger.blf"):
         (workdir / name).unlink(missing_ok=True)
+    load_before = os.getloadavg()
     can_options = "" if trasse_rcvbuf is None else f",rcvbuf={trasse_rcvbuf}"
 
     master, slave = os.openpty()
@@ -228,7 +229,10 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
         os.close(master)
     achieved = sent["frames"] / max(1e-9, sent["t_last"] - sent["t_first"])
     out: dict = {"rate": rate, "duration_s": duration, "sent": sent["frames"],
-                 "achieved_rate": round(achieved), "nmea_epochs": epochs[0], "receivers": {}}
+                 "achieved_rate": round(achieved), "nmea_epochs": epochs[0],
+                 "sender_behind_max": sent.get("behind_max"),
+                 "sender_cpu_s": sent.get("sender_cpu_s"),
+                 "load_before": load_before, "load_after": os.getloadavg(), "receivers": {}}
     for rec in started:
         counted = None
         if rec.name.startswith("trasse"):
@@ -253,9 +257,11 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
 
 
 def _print_run(title: str, result: dict) -> None:
+    load = "/".join(f"{x:.2f}" for x in result["load_before"][:1] + result["load_after"][:1])
     print(f"  {title}: {result['sent']} frames sent at {result['achieved_rate']}/s "
-          f"(asked {result['rate']:.0f}/s) for {result['duration_s']:g} s, "
-          f"{result['nmea_epochs']} NMEA epochs")
+          f"(asked {result['rate']:.0f}/s, sender at most {result['sender_behind_max']} "
+          f"frames behind, {result['sender_cpu_s']} s CPU) for {result['duration_s']:g} s, "
+          f"{result['nmea_epochs']} NMEA epochs; load {load} (before/after)")
     for name, r in result["receivers"].items():
         extra = f", NMEA sentences {r['nmea_sentences']}" if "nmea_sentences" in r else ""
         if "drops_counted" in r:
@@ -268,6 +274,23 @@ def _print_run(title: str, result: dict) -> None:
         if "rss_mb" in r and result["duration_s"] > 120:
             print("      RSS MB every 30 s: " + " ".join(f"{m:g}" for _t, m in
                                                        r["rss_mb"]["series"]))
+
+
+def target_run(rate: float, duration: float, work: Path) -> dict:
+    """The logger's target: trasse alone (its default 8 MiB socket buffer, bench DBC signals,
+    10 Hz NMEA) at ``rate`` for ``duration`` s; every lost frame must also be a counted drop."""
+    result = run(rate, duration, ("trasse",), work)
+    _print_run(f"target: trasse alone, {rate:.0f}/s for {duration:g} s", result)
+    r = result["receivers"]["trasse record (MCAP)"]
+    print(f"  target {rate / 1000:g}k fr/s for {duration:g} s: sent at "
+          f"{result['achieved_rate']}/s, lost {r['lost']} of {result['sent']} "
+          f"({r['drops_counted']} counted), CPU {r['cpu_us_per_frame']} µs/frame")
+    return result
+
+
+def _target(text: str) -> tuple[float, float]:
+    rate, _, seconds = text.partition("x")
+    return float(rate), float(seconds or 60)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -288,6 +311,11 @@ def main(argv: list[str] | None = None) -> dict:
                         help="rates at which both run with the kernel's default 208 KiB "
                              "socket buffer, for loss side by side ('' = skip)")
     parser.add_argument("--equal-duration", type=float, default=20.0)
+    parser.add_argument("--target", default="40000x60",
+                        help="RATExSECONDS: trasse alone at its own default buffer, signals "
+                             "on, for the zero-loss target ('' = skip)")
+    parser.add_argument("--only-target", action="store_true",
+                        help="run nothing but the --target run")
     parser.add_argument("--no-profile", action="store_true",
                         help="record without a vehicle profile (no /can/<bus>/signals)")
     parser.add_argument("--nice", type=int, default=int(env("TRASSE_BENCH_LOGGER_NICE", "0")),
@@ -305,6 +333,10 @@ def main(argv: list[str] | None = None) -> dict:
     results: dict = {"load_before": os.getloadavg()}
     work = Path(tempfile.mkdtemp(prefix="bench_logger_"))
     try:
+        if args.only_target:
+            results["target"] = target_run(*_target(args.target), work)
+            results["load_after"] = os.getloadavg()
+            return results
         both = ("trasse", "can.logger")
         results["sustained"] = run(args.rate, args.duration, both, work, sample_memory=True)
         _print_run("sustained, both at once", results["sustained"])
@@ -345,6 +377,8 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"  CPU per frame: trasse {a} µs (MCAP + signals + NMEA), can.logger {b} µs "
                   f"(BLF); ratio {a / b:.2f}; single-core ceilings ≈ {1e6 / a:,.0f} and "
                   f"{1e6 / b:,.0f} frames/s")
+        if args.target:
+            results["target"] = target_run(*_target(args.target), work)
         if args.memory_duration:
             results["memory"] = run(args.rate, args.memory_duration, ("trasse",), work,
                                     sample_memory=True)

@@ -9,7 +9,8 @@ measures every row once, trasse and peer back to back in alternating order):
 * record: ``trasse record`` (bench DBC: signals decoded) and ``python -m can.logger`` to BLF on
   one udp_multicast sender at once, both at the kernel's default 208 KiB socket buffer; CPU
   per frame at 20k frames/s, frames lost at 10/20/30/40k frames/s. Once per command: 40k
-  frames/s for 60 s (``--quick``: 20 s) with trasse's own large buffer (its default).
+  frames/s for 60 s (``--quick``: 20 s) with trasse's own large buffer (its default), both
+  at once and then each alone (the logger's zero-loss target).
 * read: every message of the comma2k19 RAV4 segment imported, as records
   (``replay.reader.iter_batches``: a ``CanFrame`` per frame) and as columns
   (``iter_column_batches``: CAN as numpy arrays, the matcher's path), vs python-can's
@@ -151,6 +152,15 @@ def soak_row(rows: Rows, work: Path, duration: float) -> None:
              "frames", "lower", f"trasse's default 8 MiB buffer, can.logger the kernel's; "
              f"sent {result['sent']} at {result['achieved_rate']}/s; trasse counted "
              f"{t['drops_counted']} drops")
+    # the logger's target: each alone, at its own default buffer, trasse decoding signals
+    alone = {who: bench_logger.run(40_000, duration, (who,), work)
+             for who in ("trasse", "can.logger")}
+    t = alone["trasse"]["receivers"]["trasse record (MCAP)"]
+    p = alone["can.logger"]["receivers"]["python-can can.logger (BLF)"]
+    rows.add(f"record: lost at 40k fr/s for {duration:g} s, each alone", t["lost"], p["lost"],
+             "frames", "lower", f"sent at {alone['trasse']['achieved_rate']}/s and "
+             f"{alone['can.logger']['achieved_rate']}/s; trasse counted {t['drops_counted']} "
+             f"drops; load {alone['trasse']['load_before'][0]:.2f} before trasse's run")
 
 
 def prepare_files(work: Path) -> dict[str, Path]:
