@@ -203,10 +203,13 @@ def run(rate: float, duration: float, receivers: tuple[str, ...], workdir: Path,
             rec.cpu_start = rec.cpu()
         nmea_thread = threading.Thread(target=write_nmea, daemon=True)
         nmea_thread.start()
+        # The sender stands in for the bus, which costs a real logger nothing: its own
+        # session, so with Linux's autogroup scheduling it does not take its CPU from the
+        # receivers' share (they stay in this one, side by side).
         sender = subprocess.Popen(
             [*NICE, PY, "-m", "tools.bench_traffic", "--can", f"udp_multicast:{GROUP},port={PORT}",
              "--rate", str(rate), "--duration", str(duration)],
-            cwd=REPO, stdout=subprocess.PIPE, text=True)
+            cwd=REPO, stdout=subprocess.PIPE, text=True, start_new_session=True)
         t0 = time.monotonic()
         while sender.poll() is None:
             time.sleep(1.0)
