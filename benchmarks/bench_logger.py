@@ -2,7 +2,8 @@
 
 Run: ``./dev bench logger`` or, inside a private network namespace,
 ``.venv/bin/python -m benchmarks.bench_logger [--duration 60] [--rate 20000]
-[--ramp 20000,40000,60000 --ramp-duration 10] [--memory-duration 600] [--solo]``.
+[--ramp 20000,40000,60000 --ramp-duration 10] [--memory-duration 600] [--solo]
+[--target 40000x60] [--only-target]``.
 Environment variables ``TRASSE_BENCH_LOGGER_DURATION`` / ``…_RATE`` / ``…_MEMORY_DURATION``
 set the same when the benchmark runner calls ``main()``.
 
@@ -19,7 +20,9 @@ Afterwards both files are read back and every sequence number checked: lost, dup
 reordered. CPU per frame is the process's user+system CPU time over the frames it wrote.
 ``--solo`` repeats each receiver alone (the 2-core machine is shared, so together they compete
 with each other and with the sender). The ramp runs short bursts at rising rates to find the
-highest rate each sustains with zero loss; its ceiling is also bounded by the sender.
+highest rate each sustains with zero loss; its ceiling is also bounded by the sender. The
+target run is trasse alone at 40k frames/s for 60 s with its own defaults (the logger's
+zero-loss target); every run prints the load before and after it.
 """
 
 from __future__ import annotations
