@@ -19,6 +19,7 @@ import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
+from logger.can_source import _grow_receive_buffer
 from tools.bench_traffic import (
     DATAGRAM_SIZE,
     FRAME_IDS,
@@ -59,7 +60,7 @@ def test_python_can_bus_receives_exactly_the_sent_frames(private_netns, via_bus)
     with can.Bus(interface="udp_multicast", channel=GROUP, port=PORT) as bus:
         # a buffer for the whole burst: this test is about decoding, not about keeping up
         with socket.socket(fileno=os.dup(bus.fileno())) as sock:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 2**20)
+            assert _grow_receive_buffer(sock, 32 * 2**20) >= 4 * 2**20
         sender = subprocess.Popen(
             [sys.executable, "-m", "tools.bench_traffic", "--can",
              f"udp_multicast:{GROUP},port={PORT}", "--rate", "10000", "--duration",
