@@ -21,13 +21,14 @@ Sensor configurations (columns of Table 8-1), built from the decoded streams of 
 - ``gyro-wheel``: arclength from the wheels, heading from the integrated yaw rate;
 - ``dgps``: arclength, heading and positions from DGPS fixes only (quality ≥ 2);
 - ``wheel-dgps`` / ``wheel-gps``: arclength from the wheels, heading and positions from the
-  (D)GPS fixes that pass the 0.5 m increment gate against the odometer (diss. 8.2.3).
+  (D)GPS fixes that pass the GNSS gate of ``trasse match`` (:class:`matcher.online.gating.
+  GnssGate`) with the dissertation's 0.5 m increment bound (8.2.3), :func:`gate_fixes`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +37,7 @@ from matcher.algorithms.coordinates import match_coordinates, resample_polyline
 from matcher.algorithms.decision import implausibilities
 from matcher.evaluation.drives import DriveData
 from matcher.localfit import fit_local_cubic, grid_over
+from matcher.online.gating import GateConfig
 from matcher.online.modes import METHODS as ENGINE_METHOD_NAMES
 from matcher.online.profilefit import (
     correlation_shifts,
@@ -43,17 +45,16 @@ from matcher.online.profilefit import (
     derivative_reference,
     fit_profile,
 )
+from matcher.roadmap.projection import LinearisedProjection
 from vehicle.odometry import dead_reckon
 
-__all__ = ["CONFIGS", "ENGINE_METHODS", "METHODS", "BatchResult", "EngineResult", "Measured",
-           "MemorySink", "calibrate_odometer", "engine_config", "match_drive", "measured_for",
-           "run_engine", "start_for"]
+__all__ = ["CONFIGS", "ENGINE_METHODS", "METHODS", "SEED_GATE", "BatchResult", "EngineResult",
+           "GateOutcome", "Measured", "MemorySink", "calibrate_odometer", "engine_config",
+           "gate_fixes", "match_drive", "measured_for", "run_engine", "start_for"]
 
 CONFIGS = ("odometer", "gyro-wheel", "dgps", "wheel-dgps", "wheel-gps")
 METHODS = ("translation", "similarity", "affine", "heading", "curvature")
 PROFILE_METHODS = ("heading", "curvature")
-#: diss. 8.2.3: reject a fix whose increment differs from the odometer's by more than this.
-GATE_M = 0.5
 COORDINATE_STEP_M = 5.0  # §6.2: equal line elements of 5 m
 XCORR_WINDOW_M = 500.0
 #: the profile fit has converged when u moves less than this (the engine's tolerance)
@@ -86,29 +87,95 @@ def _wheel_series(d: DriveData) -> tuple[Array, Array, Array]:
     return t, s, np.cumsum(d.odo_dphi)
 
 
-def _gated_fixes(d: DriveData, corrected: bool) -> tuple[NDArray[np.bool_], float]:
-    """Fix selection and the wheel scale: quality (≥ 2 DGPS, ≥ 1 GPS), then the 0.5 m gate (8.2.3).
+#: gate diagnostics that come before the increment test (the receiver's own quality fields)
+_RECEIVER_CHECKS = frozenset({"gnss_invalid", "gnss_satellites", "gnss_hdop",
+                              "gnss_correction_age", "gnss_no_correction"})
 
-    The increment between consecutive fixes must agree with the odometer distance over the same
-    interval within 0.5 m. The wheel scale is first calibrated from the fix increments (median
-    ratio over moving intervals, as the dissertation calibrates it from the accepted GPS
-    increments, 8.2.3), else a tyre-scale error of a few per cent would reject every fix.
-    Returns (accepted mask, wheel scale).
-    """
-    q_ok = d.fix_quality >= (2 if corrected else 1)
-    if d.odo_t_s.size < 2 or d.fix_t_s.size < 2:
-        return q_ok, 1.0
-    t, s, _ = _wheel_series(d)
-    s_fix = np.interp(d.fix_t_s, t, s)
-    inc = np.hypot(np.diff(d.fix_x), np.diff(d.fix_y))
-    wheel = np.diff(s_fix)
-    pair_ok = q_ok[1:] & q_ok[:-1]
-    moving = pair_ok & (wheel > 2.0)
-    scale = float(np.median(inc[moving] / wheel[moving])) if moving.sum() >= 5 else 1.0
-    agree = np.abs(inc - scale * wheel) <= GATE_M
-    ok = q_ok.copy()
-    ok[1:] &= agree & pair_ok
-    return ok, scale
+
+@dataclass(frozen=True)
+class GateOutcome:
+    """What the GNSS gate made of a drive's fixes (:func:`gate_fixes`), per valid fix (the
+    ``DriveData.fix_*`` arrays): ``rejected_by`` the kind of the gate's diagnostic, "" when
+    the fix was accepted."""
+
+    rejected_by: tuple[str, ...]
+    wheel_scale: float  # the gate's wheel scale at the end, from the accepted increments
+
+    @property
+    def accepted(self) -> NDArray[np.bool_]:
+        return np.array([not r for r in self.rejected_by], bool)
+
+    @property
+    def pass_rate(self) -> float:
+        """Share of the fixes the gate accepted (every test: receiver, increment, dead
+        reckoning)."""
+        return float(self.accepted.mean()) if self.rejected_by else float("nan")
+
+    @property
+    def increment_pass_rate(self) -> float:
+        """Share of the fixes that passed the receiver checks and the increment test: the
+        dissertation's measure (8.2.3: 40 % of the urban GPS epochs, 8.2.4: 62 % of the
+        DGPS fixes), whatever the dead-reckoning check then says."""
+        if not self.rejected_by:
+            return float("nan")
+        failed = _RECEIVER_CHECKS | {"gnss_increment"}
+        return float(np.mean([r not in failed for r in self.rejected_by]))
+
+    def counts(self) -> dict[str, int]:
+        """Rejected fixes by the gate's reason."""
+        out: dict[str, int] = {}
+        for r in self.rejected_by:
+            if r:
+                out[r] = out.get(r, 0) + 1
+        return out
+
+
+#: the dissertation's gate (8.2.3): the 0.5 m increment bound as printed, not widened to the
+#: receiver's measured noise as ``trasse match``'s default gate does
+SEED_GATE = GateConfig(adaptive_increment=False)
+
+
+def gate_fixes(d: DriveData, corrected: bool, config: GateConfig = SEED_GATE) -> GateOutcome:
+    """The drive's fixes through the one GNSS gate (:class:`matcher.online.gating.GnssGate`),
+    fed as the engine feeds it: the wheel steps up to each fix's epoch (the engine's own
+    time referencing, :meth:`~matcher.online.engine.OnlineMatcher.fix_epoch_ns`, 8.1), then
+    the fix. ``corrected``: only DGPS fixes pass (``require_correction``). The heading change
+    is the wheels' (the configurations gated here have no gyro)."""
+    from matcher.online.engine import OnlineMatcher
+    from matcher.online.gating import GnssGate
+
+    gate = GnssGate(LinearisedProjection(d.net.projection).to_xy,
+                    replace(config, require_correction=corrected), source="evaluation")
+    clock = OnlineMatcher(d.net)  # only its fix epochs: one rule for the GNSS clock
+    odo_t_ns = np.round(d.odo_t_s * 1e9).astype(np.int64) + d.t0_ns
+    ds, dphi = d.odo_ds.tolist(), d.odo_dphi.tolist()
+    fed = 0
+    rejected_by: list[str] = []
+    for fix in _fix_records(d):
+        if odo_t_ns.size:
+            end = int(np.searchsorted(odo_t_ns, clock.fix_epoch_ns(fix), side="right"))
+            if end > fed:
+                gate.odometry_many(ds, dphi, fed, end)
+                fed = end
+        accepted = gate.fix(fix) is not None
+        kinds = [g.kind for g in gate.drain_diagnostics() if g.kind != "gnss_reanchor"]
+        if math.isfinite(fix.lat) and math.isfinite(fix.lon):  # as the fix_* arrays
+            rejected_by.append("" if accepted else (kinds[0] if kinds else "rejected"))
+    return GateOutcome(tuple(rejected_by), gate.wheel_scale)
+
+
+def _fix_records(d: DriveData) -> list:
+    """The drive's decoded fixes; for a drive built from arrays alone (the tests' kinematic
+    drives) fixes made from its ``fix_*`` arrays, with no receiver fields to check."""
+    if d.gnss_fixes or not d.fix_t_s.size:
+        return d.gnss_fixes
+    from vehicle.records import FixQuality, GnssFix
+
+    lon, lat = d.net.projection.to_lonlat(d.fix_x, d.fix_y)
+    return [GnssFix(d.t0_ns + round(t * 1e9), "gnss", float(la), float(lo), FixQuality(int(q)))
+            for t, la, lo, q in zip(d.fix_t_s.tolist(), np.atleast_1d(lat).tolist(),
+                                    np.atleast_1d(lon).tolist(), d.fix_quality.tolist(),
+                                    strict=True)]
 
 
 def heading_from_positions(x: Array, y: Array, s: Array, half_base: float = 10.0) -> Array:
@@ -180,7 +247,8 @@ def measured_for(d: DriveData, config: str, curvature_offset: float = 0.0,
         else:
             if d.odo_t_s.size < 10:
                 return None
-            sel, scale = _gated_fixes(d, corrected)
+            gated = gate_fixes(d, corrected)
+            sel, scale = gated.accepted, gated.wheel_scale
         if sel.sum() < 10:
             return None
         t = d.fix_t_s[sel]
@@ -424,6 +492,13 @@ class EngineResult:
     ``cross_rms_m``: true along-path errors (:func:`~matcher.evaluation.metrics.path_errors`)
     on decided epochs after the first quarter; ``shift_error_m``: |true along error| of the
     last such epoch (what Table 8-1's σ(u) of the whole drive predicts).
+
+    How honest ``along_sigma_m`` is (:func:`~matcher.evaluation.metrics.sigma_calibration`):
+    ``within_1_sigma`` / ``within_2_sigma`` over the same decided epochs (on whatever road:
+    a decided epoch on the wrong road is the σ's worst failure, not one to leave out), and
+    ``*_all`` over every epoch after the first quarter, decided or not (a drive without GNSS
+    may decide little, and its σ must be honest all the same); ``sigma_n`` / ``sigma_n_all``
+    count those epochs, so drives pool by epochs.
     """
 
     drive: str
@@ -454,6 +529,10 @@ class EngineResult:
     right_way: NDArray[np.bool_] | None = None
     ways: tuple[int | None, ...] = ()
     fitted: dict | None = None  # no whole-drive profile figure: the engine fits windows
+    sigma_n: int = 0
+    within_1_sigma_all: float = float("nan")
+    within_2_sigma_all: float = float("nan")
+    sigma_n_all: int = 0
 
     @property
     def s_map(self) -> Array | None:
@@ -466,6 +545,8 @@ class EngineResult:
                 "sigma_est_m": self.sigma_est_m, "shift_error_m": self.shift_error_m,
                 "along_rms_m": self.along_rms_m, "cross_rms_m": self.cross_rms_m,
                 "within_1_sigma": self.within_1_sigma, "within_2_sigma": self.within_2_sigma,
+                "sigma_n": self.sigma_n, "within_1_sigma_all": self.within_1_sigma_all,
+                "within_2_sigma_all": self.within_2_sigma_all, "sigma_n_all": self.sigma_n_all,
                 "correct_road_rate": self.correct_road_rate, "decided_rate": self.decided_rate,
                 "length_m": self.length_m, "methods_used": list(self.methods_used),
                 "message": self.message}
@@ -540,7 +621,8 @@ def run_engine(d: DriveData, config: str, method: str = "auto", **overrides) -> 
     scored = late & decided
     along = path.along_m[scored]
     finite = along[np.isfinite(along)]
-    cal = sigma_calibration(path.along_m[scored & right], sigma[scored & right])
+    cal = sigma_calibration(path.along_m[scored], sigma[scored])
+    cal_all = sigma_calibration(path.along_m[late], sigma[late])
     sig = sigma[scored & np.isfinite(sigma)]
     return EngineResult(
         d.name, config, method, True, len(out),
@@ -551,4 +633,6 @@ def run_engine(d: DriveData, config: str, method: str = "auto", **overrides) -> 
         correct_road_rate(truth_t_ns, d.truth_way, t_ns, ways, near_change_s=1.0),
         float(decided.mean()), d.length_m, tuple(summary.route),
         tuple(sorted({m.method for m in out})), "; ".join(summary.warnings), t_ns, lat, lon,
-        path.s_true_m, path.along_m, path.cross_m, sigma, decided, right, tuple(ways))
+        path.s_true_m, path.along_m, path.cross_m, sigma, decided, right, tuple(ways),
+        sigma_n=cal["n"], within_1_sigma_all=cal_all["within_1_sigma"],
+        within_2_sigma_all=cal_all["within_2_sigma"], sigma_n_all=cal_all["n"])

@@ -207,10 +207,11 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], plan: SimulatedP
     scale_rows = [row for part in chunks(plan.scales_pct, shares) for row in next(done)]
 
     batch = [r for m in matrix for r in m["batch"]]
-    gate = {}
+    gate: dict[str, dict[str, float] | None] = {}
     for config in ("wheel-dgps", "wheel-gps"):
         rates = [v for m in matrix for v in m["gate"][config]]
-        gate[config] = float(np.mean(rates)) if rates else None
+        gate[config] = {k: float(np.mean([r[k] for r in rates])) for k in rates[0]} \
+            if rates else None
     results["matrix"] = {
         "description": f"{len(specs)} simulated drive(s) ({', '.join(s.label for s in specs)}). "
         + MATRIX_DESCRIPTION.format(off=START_OFF_M),

@@ -65,6 +65,10 @@ class DriveData:
     #: run_engine`)
     records: list = field(default_factory=list, repr=False)
     profile: object = field(default=None, repr=False)
+    #: every decoded :class:`~vehicle.records.GnssFix` in arrival order, invalid ones included
+    #: (the ``fix_*`` arrays hold the valid ones): what the GNSS gate is fed
+    #: (:func:`~matcher.evaluation.batch.gate_fixes`)
+    gnss_fixes: list = field(default_factory=list, repr=False)
 
     @cached_property
     def route(self) -> RouteProfile:
@@ -167,7 +171,7 @@ def drive_from_records(records, net, profile, route_edges: list[int], name: str,
         fix_t_s=secs(valid), fix_x=np.asarray(fx, float), fix_y=np.asarray(fy, float),
         fix_quality=np.array([int(f.quality) for f in valid], dtype=np.int64), t0_ns=t0,
         truth_lat=tlat, truth_lon=tlon, truth_heading_deg=heading_deg, records=records,
-        profile=profile)
+        profile=profile, gnss_fixes=fixes)
 
 
 def _truth_route_edges(path: Path) -> list[int]:

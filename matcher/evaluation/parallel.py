@@ -95,18 +95,27 @@ def chunks(values: Sequence[float], parts: int) -> list[list[float]]:
 def matrix_unit(spec: Any, configs: list[str], mcap_dir: Path | None, junction_limit: int,
                 lengths_m: list[float] | None, *, progress: Progress) -> dict[str, Any]:
     """One spec of the Table 8-1 matrix (every configuration drives the same route), the
-    junction p curves of its gyro-wheel drive, the share of (D)GPS fixes passing the 0.5 m
-    increment gate per drive (diss. 8.2.3–8.2.4: DGPS ≈ 62 %, GPS ≈ 40 %), and, given
+    junction p curves of its gyro-wheel drive, the share of (D)GPS fixes passing the one GNSS
+    gate per drive (its 0.5 m increment test, diss. 8.2.3–8.2.4: DGPS ≈ 62 %, GPS ≈ 40 %), and,
+    given
     ``lengths_m``, the length curve of the gyro-wheel drive."""
-    from matcher.evaluation.batch import _gated_fixes
+    from matcher.evaluation.batch import gate_fixes
     from matcher.evaluation.scenarios import junction_p_curves, length_curve, run_matrix
+    from matcher.online.gating import GateConfig
 
     batch, drives = run_matrix([spec], configs, progress=progress, mcap_dir=mcap_dir)
-    gate: dict[str, list[float]] = {}
+    # per drive, through the one gate (matcher.online.gating): the share passing its 0.5 m
+    # increment test, the share it accepts at 0.5 m, the share trasse match's gate accepts
+    gate: dict[str, list[dict[str, float]]] = {}
     for config, corrected in (("wheel-dgps", True), ("wheel-gps", False)):
-        gate[config] = [float(_gated_fixes(d, corrected)[0].mean())
-                        for name, d in drives.items()
-                        if name.endswith(f":{config}") and d.fix_t_s.size]
+        gate[config] = []
+        for name, d in drives.items():
+            if name.endswith(f":{config}") and d.fix_t_s.size:
+                seed = gate_fixes(d, corrected)
+                match = gate_fixes(d, corrected, GateConfig())
+                gate[config].append({"increment": seed.increment_pass_rate,
+                                     "accepted": seed.pass_rate,
+                                     "accepted_match": match.pass_rate})
     jcases: list[dict[str, Any]] = []
     curve = None
     for name, d in drives.items():

@@ -306,18 +306,27 @@ def _section_matrix(results: dict[str, Any]) -> list[str]:
     if not rows:
         return [*out, "_Not run._", ""]
     out += [m.get("description", ""), ""]
-    gate = m.get("gate_pass") or {}
-    if any(v is not None for v in gate.values()):
-        out += ["GNSS fixes passing the 0.5 m increment gate (diss. 8.2.3): " + ", ".join(
-            f"{k} {100 * v:.0f} %" for k, v in gate.items() if v is not None)
-            + " (dissertation, urban: DGPS ≈ 62 %, GPS ≈ 40 %; the simulated receivers are "
-            "calibrated to these rates and to 100 m 95 % for SA on, 1–3 m for DGPS).", ""]
+    gate = {k: v for k, v in (m.get("gate_pass") or {}).items() if v}
+    if gate:
+        out += ["GNSS fixes through the gate of `trasse match` (mean over drives): "
+                + "; ".join(f"{k}: {100 * v['increment']:.0f} % pass its 0.5 m increment "
+                            f"test, {100 * v['accepted']:.0f} % are accepted with the bound at "
+                            f"0.5 m, {100 * v['accepted_match']:.0f} % with its default bound"
+                            for k, v in gate.items())
+                + ". Dissertation, urban (8.2.3, 8.2.4): DGPS ≈ 62 %, GPS ≈ 40 % pass the "
+                "increment test; the simulated receivers are calibrated to these rates and to "
+                "100 m 95 % for SA on, 1–3 m for DGPS. Accepted fixes must also agree with the "
+                "dead reckoning; the default bound widens to 3σ of the receiver's own "
+                "increment noise.", ""]
     out.append(markdown_table(
         ["config", "method", "est. σ [m]", "true along-path RMS [m]", "true error at end [m]",
-         "true ≤ 1σ", "true ≤ 2σ", "true cross RMS [m]", "correct road", "decided",
-         "Table 8-1 [m]", "drives", "matched"],
+         "true ≤ 1σ / 2σ (decided)", "true ≤ 1σ / 2σ (all epochs)", "true cross RMS [m]",
+         "correct road", "decided", "Table 8-1 [m]", "drives", "matched"],
         [[r["config"], r["method"], r.get("sigma_est_m"), r.get("along_rms_m"),
-          r.get("shift_error_m"), r.get("within_1_sigma"), r.get("within_2_sigma"),
+          r.get("shift_error_m"),
+          _coverage(r.get("within_1_sigma"), r.get("within_2_sigma"), r.get("sigma_epochs")),
+          _coverage(r.get("within_1_sigma_all"), r.get("within_2_sigma_all"),
+                    r.get("sigma_epochs_all")),
           r.get("cross_rms_m"),
           r.get("correct_road_rate"), r.get("decided_rate"),
           None if r.get("dissertation_m") is None else
@@ -325,11 +334,20 @@ def _section_matrix(results: dict[str, Any]) -> list[str]:
           r.get("drives"), r.get("success")] for r in rows]))
     out += ["", "*est. σ*: the engine's own along-track σ (median over the scored epochs); "
             "*true*: against the simulator's ground truth on decided epochs after the first "
-            "quarter of the drive; *true ≤ 1σ / 2σ*: share of those epochs whose true error "
-            "lies within the estimated σ and within twice it (68 % and 95 % if the σ is "
-            "honest). Table 8-1 gives σ0 (coordinate rows) or σ(u) (profile rows) of one "
-            "whole-drive fit: its row is named beside the number."]
+            "quarter of the drive; *true ≤ 1σ / 2σ*: share of epochs whose true along-path "
+            "error lies within the estimated σ and within twice it (60–75 % and 93–97 % if "
+            "the σ is honest; 68 % / 95 % for a Gaussian), pooled over the drives' epochs (n "
+            "in brackets): on the decided epochs (whatever their road), and on every epoch "
+            "after the first quarter, decided or not. Table 8-1 gives σ0 (coordinate rows) or "
+            "σ(u) (profile rows) of one whole-drive fit: its row is named beside the number."]
     return [*out, ""]
+
+
+def _coverage(one: Any, two: Any, n: Any) -> str | None:
+    """"62 % / 88 % (n 412)": the σ's honesty in one cell; None (—) without epochs."""
+    if one is None or two is None or not n:
+        return None
+    return f"{100 * float(one):.0f} % / {100 * float(two):.0f} % (n {int(n)})"
 
 
 def _section_decision(results: dict[str, Any]) -> list[str]:
@@ -342,16 +360,19 @@ def _section_decision(results: dict[str, Any]) -> list[str]:
         out.append(markdown_table(
             ["drive", "config", "epochs", "correct road", "decided", "along-path RMS [m]",
              "along RMS (heading) [m]", "cross RMS [m]", "median est. σ [m]", "true ≤ 1σ",
-             "true ≤ 2σ", "exclusion after junction: median [m]", "junctions resolved"],
+             "true ≤ 2σ", "true ≤ 1σ (all)", "true ≤ 2σ (all)",
+             "exclusion after junction: median [m]", "junctions resolved"],
             [[r["drive"], r["config"], r["epochs"], r["correct_road_rate"], r["decided_rate"],
               r.get("along_path_rms_m"), r["along_rms_m"], r["cross_rms_m"],
               r["sigma_median_m"], r.get("sigma_within_1"), r.get("sigma_within_2"),
+              r.get("sigma_within_1_all"), r.get("sigma_within_2_all"),
               r["exclusion_median_m"], r["junctions_resolved"]] for r in d["online"]]))
         out += ["", "*along-path*: the output projected onto the true driven path (same "
                 "direction, ±100 m of arclength), decided epochs after the first quarter of the "
                 "drive; *heading*: along the true heading at the same instant, all epochs. "
-                "*true ≤ 1σ / 2σ*: share of decided epochs on the right road whose along-path "
-                "error lies within along_sigma_m and twice it (68 % / 95 % if honest).", ""]
+                "*true ≤ 1σ / 2σ*: share of the decided epochs after the first quarter whose "
+                "along-path error lies within along_sigma_m and twice it (68 % / 95 % if "
+                "honest); *(all)*: the same over every epoch after the first quarter.", ""]
     if d.get("junctions"):
         out.append(markdown_table(
             ["junction case", "method", "threshold p", "excluded after [m]", "dissertation [m]"],

@@ -188,8 +188,9 @@ def run_matrix(specs: list[DriveSpec], configs: list[str],
 def summarize_matrix(results: list[EngineResult], configs: list[str],
                      methods: tuple[str, ...] = ENGINE_METHODS) -> list[dict[str, object]]:
     """Per (config, method): medians over drives of the engine's estimated σ and the true
-    along-path and cross errors, the σ's honesty (share of epochs within 1σ and 2σ: 68 % and
-    95 % when calibrated), correct road and decided epochs, beside Table 8-1's figure."""
+    along-path and cross errors, correct road and decided epochs, beside Table 8-1's figure;
+    and the σ's honesty (share of epochs within 1σ and 2σ: 68 % and 95 % when calibrated),
+    pooled over the drives' epochs, on the decided epochs and on all of them."""
     rows = []
     for config in configs:
         for method in methods:
@@ -201,14 +202,25 @@ def summarize_matrix(results: list[EngineResult], configs: list[str],
                 v = v[np.isfinite(v)]
                 return float(np.median(v)) if v.size else None
 
+            def pooled(share: str, count: str, ok=ok) -> float | None:
+                n = np.array([getattr(r, count) for r in ok], float)
+                v = np.array([getattr(r, share) for r in ok], float)
+                keep = (n > 0) & np.isfinite(v)
+                return float(np.sum(v[keep] * n[keep]) / np.sum(n[keep])) if keep.any() \
+                    else None
+
             row = TABLE_ROW.get(method)
             rows.append({"config": config, "method": method, "drives": len(mine),
                          "success": f"{len(ok)}/{len(mine)}",
                          "sigma_est_m": med("sigma_est_m"),
                          "shift_error_m": med("shift_error_m"),
                          "along_rms_m": med("along_rms_m"), "cross_rms_m": med("cross_rms_m"),
-                         "within_1_sigma": med("within_1_sigma"),
-                         "within_2_sigma": med("within_2_sigma"),
+                         "within_1_sigma": pooled("within_1_sigma", "sigma_n"),
+                         "within_2_sigma": pooled("within_2_sigma", "sigma_n"),
+                         "sigma_epochs": int(sum(r.sigma_n for r in ok)),
+                         "within_1_sigma_all": pooled("within_1_sigma_all", "sigma_n_all"),
+                         "within_2_sigma_all": pooled("within_2_sigma_all", "sigma_n_all"),
+                         "sigma_epochs_all": int(sum(r.sigma_n_all for r in ok)),
                          "correct_road_rate": med("correct_road_rate"),
                          "decided_rate": med("decided_rate"),
                          "methods_used": sorted({m for r in ok for m in r.methods_used}),
@@ -533,6 +545,10 @@ def online_run(spec: DriveSpec, config: str, method: str = "auto"
                 else None,
                 "sigma_within_2": r.within_2_sigma if math.isfinite(r.within_2_sigma)
                 else None,
+                "sigma_within_1_all": r.within_1_sigma_all
+                if math.isfinite(r.within_1_sigma_all) else None,
+                "sigma_within_2_all": r.within_2_sigma_all
+                if math.isfinite(r.within_2_sigma_all) else None,
                 "along_rms_m": err.along().rms, "cross_rms_m": err.cross().rms,
                 "along_p95_m": err.along().p95_abs,
                 "sigma_median_m": float(np.median(r.sigma_m)),
