@@ -62,6 +62,9 @@ def match_warnings(*, epochs: int, decided: int, fixes_accepted: int, fixes_seen
     elif fixes_accepted and off_road > OFF_MAP_SHARE * fixes_accepted:
         out.append(f"the track lies outside the map: {off_road} of {fixes_accepted} accepted "
                    "fixes were far from every road")
+    elif fixes_accepted and epochs == 0:  # no accepted fix had a road near enough to start
+        out.append(f"the track lies outside the map: none of the {fixes_accepted} accepted "
+                   "fixes lies near a road")
     if epochs == 0:
         why = "no fix was accepted" if fixes_seen and not fixes_accepted else \
             "no epoch placed the car on a road"
