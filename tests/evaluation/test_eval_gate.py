@@ -70,3 +70,18 @@ def test_gated_measurements_are_the_fixes_the_gate_accepts(town) -> None:
                        strict=True))
     assert meas.xy.shape[0] >= 10
     assert all((x, y) in accepted for x, y in meas.xy.tolist())
+
+
+def test_simulated_receivers_pass_the_increment_test_as_in_the_dissertation(town) -> None:
+    """Pooled over nine town drives of 4 minutes with the cheap wheels: GPS with SA near 40 %,
+    DGPS near 62 % (the simulated receivers' calibration, vehicle/sensors/gnss.py). One drive
+    says little: its share depends on its few correction drop-outs and SA's slow dither
+    (DGPS 55–92 %, GPS 30–50 % per drive)."""
+    rates: dict[str, list[tuple[float, int]]] = {"wheel-gps": [], "wheel-dgps": []}
+    for seed in range(1, 10):
+        for config in rates:
+            o = gate_fixes(_drive(town, config, seed, 240.0), corrected=config == "wheel-dgps")
+            rates[config].append((o.increment_pass_rate, len(o.rejected_by)))
+    pooled = {c: sum(r * n for r, n in v) / sum(n for _r, n in v) for c, v in rates.items()}
+    assert 0.33 <= pooled["wheel-gps"] <= 0.45, pooled
+    assert 0.53 <= pooled["wheel-dgps"] <= 0.68, pooled

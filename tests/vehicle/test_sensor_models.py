@@ -136,9 +136,10 @@ def test_gnss_epochs_follow_the_receiver_clock():
 # ------------------------------------------------------------------ GNSS model calibration
 # Statistics of the receiver presets over long seeded runs on a city-like trajectory (stops,
 # 5–14 m/s, turning): the published figures the presets are calibrated against (sources in
-# vehicle/sensors/gnss.py). The 0.5 m increment gate is the dissertation's (8.2.3): the fix
-# increment against the distance driven between the two fixes' host times, here the true
-# distance (perfect wheels; the evaluation's drives add cheap wheels and tunnels).
+# vehicle/sensors/gnss.py). The 0.5 m increment test is the one gate of the matcher
+# (matcher.online.gating.GnssGate with the dissertation's bound, 8.2.3), fed with the true
+# distance and turn between the fixes' epochs (perfect wheels; the evaluation's drives add
+# cheap wheels and tunnels: tests/evaluation/test_eval_gate.py).
 
 
 def _city_trajectory(hours: float, seed: int, dt: float = 0.02):
@@ -168,13 +169,36 @@ def _receiver_run(preset: str, hours: float, seed: int):
     error = np.array([e.error_m for e in epochs])
     ex = np.array([e.x for e in epochs]) - np.interp([e.utc_ns for e in epochs],
                                                     start + t * 1e9, x)
-    host_s = np.array([(e.host_ns - start) / 1e9 for e in epochs])
-    fx, fy = np.array([e.x for e in epochs])[good], np.array([e.y for e in epochs])[good]
-    increment = np.hypot(np.diff(fx), np.diff(fy))
-    driven = np.diff(np.interp(host_s[good], t, s))
-    passed = 1 + int(np.sum(np.abs(increment - driven) <= 0.5))  # the first fix has no pair
     return {"valid": valid, "good": good, "error": error[good], "error_x": ex,
-            "gate_pass": passed / valid.sum()}
+            "gate_pass": _increment_pass_rate(epochs, t, s, theta, start, model.dgps)}
+
+
+def _increment_pass_rate(epochs, t, s, theta, start: int, corrected: bool) -> float:
+    """Share of the valid fixes that pass the gate's receiver checks and its 0.5 m increment
+    test (the trajectory's plane is the gate's: x as "lon", y as "lat")."""
+    from matcher.online.gating import GateConfig, GnssGate
+    from vehicle.records import GnssFix
+
+    gate = GnssGate(lambda lon, lat: (lon, lat),
+                    GateConfig(adaptive_increment=False, require_correction=corrected))
+    step_t = start + np.round(t[1:] * 1e9).astype(np.int64)
+    ds, dphi = np.diff(s).tolist(), np.diff(theta).tolist()
+    failed = {"gnss_invalid", "gnss_satellites", "gnss_hdop", "gnss_correction_age",
+              "gnss_no_correction", "gnss_increment"}
+    fed = passed = valid = 0
+    for e in epochs:
+        end = int(np.searchsorted(step_t, e.utc_ns, side="right"))  # up to the fix's epoch
+        gate.odometry_many(ds, dphi, fed, end)
+        fed = end
+        gate.fix(GnssFix(e.host_ns, "gnss", e.y, e.x, e.quality, utc_ns=e.utc_ns,
+                         utc_has_date=True, satellites=e.satellites, hdop=e.hdop,
+                         correction_age_s=e.correction_age_s, speed_mps=e.speed_mps,
+                         course_deg=e.course_deg))
+        kinds = {d.kind for d in gate.drain_diagnostics()}
+        if e.valid:
+            valid += 1
+            passed += not kinds & failed
+    return passed / valid
 
 
 def _autocorrelation(v: np.ndarray, lag: int) -> float:
@@ -208,14 +232,14 @@ def test_gps_with_sa_is_correlated_over_minutes_with_good_increments(sa_run):
     assert _autocorrelation(ex, 900) <= 0.3
     # the dissertation's urban gate rate is 40 % (8.2.3); its drives also had the wheels' own
     # errors, so a perfect odometer passes a few per cent more or less
-    assert 0.30 <= sa_run["gate_pass"] <= 0.45
+    assert 0.32 <= sa_run["gate_pass"] <= 0.45
 
 
 def test_dgps_is_1_to_3_m_and_passes_the_gate_as_the_dissertation_found(dgps_run):
     err = dgps_run["error"]  # corrected fixes only (quality 2)
     assert 0.8 <= np.median(err) <= 1.8
     assert 2.0 <= np.percentile(err, 95) <= 3.0
-    assert 0.55 <= dgps_run["gate_pass"] <= 0.80  # 62 % in the city (8.2.4)
+    assert 0.55 <= dgps_run["gate_pass"] <= 0.70  # 62 % in the city (8.2.4)
     assert dgps_run["valid"].mean() >= 0.95
 
 

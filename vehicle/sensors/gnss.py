@@ -20,7 +20,8 @@ Calibrated against published behaviour (the numbers each preset meets are assert
   (radio shadow, tunnels) the receiver falls back to GPS and the position jumps by 45–70 m.
   HDOP and the "correction received" flag do not catch all of this: multipath outliers of
   8–25 m keep quality 2 and a normal HDOP. With the wheels as control, 62 % of the urban DGPS
-  fixes were usable (8.2.4); the model's 0.5 m increment gate pass rate matches that.
+  fixes were usable (8.2.4); the share of the model's fixes passing the matcher's 0.5 m
+  increment test (``matcher.online.gating.GnssGate``) matches that.
 * **Modern multi-constellation GNSS** (``modern``): ~1–2 m, rare multipath jumps, no fix in
   tunnels.
 
@@ -82,9 +83,11 @@ class GnssModel:
 
 
 #: white receiver noise per axis at HDOP 1.5 (m): the knob that sets the increment gate rates
-#: (GPS ≈ 40 %, 8.2.3; DGPS ≈ 62 %, 8.2.4); the positions' 95 % figures hardly depend on it
-GPS2000_NOISE_M = 0.55
-DGPS_NOISE_M = 0.2
+#: (GPS ≈ 40 %, 8.2.3; DGPS ≈ 62 %, 8.2.4), measured through the matcher's own gate
+#: (``GnssGate``, bound 0.5 m) over long runs and over the evaluation's drives with cheap
+#: wheels; the positions' 95 % figures hardly depend on it. Tuning log: benchmarks/README.md
+GPS2000_NOISE_M = 0.60
+DGPS_NOISE_M = 0.33
 
 _PRESETS = {
     "perfect": GnssModel("perfect", sats=(12, 12), latency_s=(0.1, 0.1), reacquire_s=(0, 0),
