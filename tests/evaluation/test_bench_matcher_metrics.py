@@ -109,9 +109,9 @@ def test_resolved_behind_follows_from_decided_and_ignores_branches_ahead(town):
     from vehicle.simulator.simulate import simulate
 
     path, net = town
-    # a drive with epochs whose only rivals lie ahead (seed 1 has none since the receiver
-    # models were calibrated)
-    sim = simulate(net, "city", seed=3, duration_s=120.0, map_path=path)
+    # a drive with epochs whose only rivals lie ahead (seed 6: 15 of them with the receiver
+    # models as calibrated now; which seeds have any changes with every calibration)
+    sim = simulate(net, "city", seed=6, duration_s=120.0, map_path=path)
     outs, epoch_s, behind, wall = run_matcher(list(sim.records()), net, sim.profile)
     decided = np.array([m.decided for m in outs])
     behind = np.array(behind)
