@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from logger.output import is_directory_target
-from logger.recorder import Recorder
 from logger.status import format_status, parse_duration, parse_size
 from vehicle.errors import TrasseError, UsageError
-from vehicle.profile import VehicleProfile, load_profile
-from vehicle.safe_output import check_output
+
+if TYPE_CHECKING:
+    from vehicle.profile import VehicleProfile
 
 
 def _size(text: str) -> int:
@@ -76,6 +75,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: python-can, pyserial and mcap cost `trasse record --help` 0.3 s
+    from logger.recorder import Recorder
+    from vehicle.profile import load_profile
+
     if not args.can and not args.nmea:
         raise TrasseError("nothing to record: give at least one --can or --nmea source")
     profile = load_profile(args.profile) if args.profile else None
@@ -115,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
 def _check_target(target: Path, profile: VehicleProfile | None, force: bool) -> None:
     """One file: never an input (profile, DBC), an existing one only with ``--force``. A
     directory: made now, so a bad path is one line before any bus is opened."""
+    from logger.output import is_directory_target
+    from vehicle.safe_output import check_output
+
     if not is_directory_target(target):
         inputs = [profile.path] if profile is not None and profile.path else []
         if profile is not None and profile.can is not None:

@@ -6,8 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from logger.recover import recover
-from vehicle.progress import progress
 from vehicle.safe_output import PendingOutput
 
 
@@ -32,6 +30,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logger.recover import recover  # mcap and protobuf: not for --help
+    from vehicle.progress import progress
+
     with PendingOutput(args.output, inputs=[args.broken], replace=args.force,
                        what="recovered recording") as pending:
         size = args.broken.stat().st_size if args.broken.is_file() else None

@@ -7,9 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from replay.exporters import EXPORTERS, export_recording
+from replay.exporters import EXPORTERS
 from vehicle.errors import TrasseError
-from vehicle.progress import progress
 
 EXAMPLES = """\
 examples:
@@ -40,6 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.exporters import export_recording
+    from vehicle.progress import progress
+
     for path in args.files:
         if not path.is_file():
             raise TrasseError(f"{path}: no such file")

@@ -6,10 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from replay.importers import IMPORTERS, ImportOptions, import_log
+from replay.importers import IMPORTERS
 from vehicle.errors import TrasseError
-from vehicle.progress import progress
-from vehicle.safe_output import PendingOutput
 
 EXAMPLES = """\
 examples:
@@ -54,7 +52,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.importers import ImportOptions, import_log
     from vehicle.profile import load_profile  # ProfileError: one line, exit 2
+    from vehicle.progress import progress
+    from vehicle.safe_output import PendingOutput
 
     profile = load_profile(args.profile) if args.profile is not None else None
     options = ImportOptions(args.format, bus=args.bus, port=args.port, date=args.date,

@@ -16,29 +16,34 @@ import struct
 import sys
 import zlib
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader, make_reader
-from mcap.summary import Summary
-
-from vehicle import layout
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
 from vehicle.mcap_walk import MCAP_MAGIC as MAGIC
-from vehicle.progress import progress
-from vehicle.recording import RecordingMetadata
+
+if TYPE_CHECKING:  # mcap and the recording layout load with the first file, not for --help
+    from mcap.reader import SeekingReader
+    from mcap.summary import Summary
+
+    from vehicle.recording import RecordingMetadata
 
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, crc
 # opcode, length, message start and end time, uncompressed size, CRC, compression length
 _CHUNK_HEAD = struct.Struct("<BQQQQII")
-#: what mcap's summary parser raises on damage (struct.error: a record cut short); none of
-#: their texts reaches the user, who learns that the summary is damaged and what was done
 #: a closed file whose writer chose not to write a summary: read in full, but not damage
 NO_SUMMARY = "the writer wrote no summary section"
 NO_STATISTICS = "the summary has no statistics"
-_SUMMARY_ERRORS = (McapError, ValueError, struct.error, EOFError, AssertionError, KeyError,
-                   IndexError, UnicodeDecodeError, OSError)
+
+
+def _summary_errors() -> tuple[type[Exception], ...]:
+    """What mcap's summary parser raises on damage (struct.error: a record cut short); none
+    of their texts reaches the user, who learns that the summary is damaged and what was done.
+    A function, so that ``except`` names mcap's error only when one is being handled."""
+    from mcap.exceptions import McapError
+
+    return (McapError, ValueError, struct.error, EOFError, AssertionError, KeyError,
+            IndexError, UnicodeDecodeError, OSError)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +65,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def read_summary(f: IO[bytes], size: int) -> tuple[SeekingReader | None, str | None]:
     """A reader whose summary is checked, or (None, why the summary cannot be used)."""
+    from mcap.reader import make_reader
+
     tail = _FOOTER.size + len(MAGIC)
     if size < len(MAGIC) + tail:
         return None, "no summary (the file is too short to have a footer)"
@@ -82,7 +89,7 @@ def read_summary(f: IO[bytes], size: int) -> tuple[SeekingReader | None, str | N
         f.seek(0)
         reader = make_reader(f)
         summary = reader.get_summary()
-    except _SUMMARY_ERRORS:
+    except _summary_errors():
         return None, "the summary section is unreadable (damaged)"
     if summary is None:
         return None, NO_SUMMARY
@@ -117,6 +124,9 @@ def _chunk_matches(f: IO[bytes], ci: Any) -> bool:
 
 
 def _metadata(reader: SeekingReader | None) -> RecordingMetadata | None:
+    from vehicle import layout
+    from vehicle.recording import RecordingMetadata
+
     summary = reader.get_summary() if reader is not None else None
     if summary is None or not summary.metadata_indexes:
         return None
@@ -124,7 +134,7 @@ def _metadata(reader: SeekingReader | None) -> RecordingMetadata | None:
         for record in reader.iter_metadata():
             if record.name == layout.METADATA_NAME:
                 return RecordingMetadata.from_mcap(record.metadata)
-    except (*_SUMMARY_ERRORS, TypeError):
+    except (*_summary_errors(), TypeError):
         return None
     return None
 
@@ -164,6 +174,9 @@ def _scan(path: Path, quiet: bool = False) -> tuple[dict[str, Any], int, int, in
                                                    RecordingMetadata | None]:
     """Every message counted by walking the records (the tolerant replay reader's walk)."""
     from replay.reader import FileReport, McapFile  # only when the messages must be read
+    from vehicle import layout
+    from vehicle.progress import progress
+    from vehicle.recording import RecordingMetadata
 
     report = FileReport(str(path))
     mf = McapFile(path, report, use_summary=False)

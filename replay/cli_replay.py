@@ -7,15 +7,12 @@ import argparse
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from replay.console import KeyboardControls, ProgressBar
-from replay.player import Player
-from replay.reader import recording_span
-from replay.scheduler import Controls
-from replay.sinks import McapSink, open_sink
 from vehicle.errors import TrasseError
-from vehicle.recording import RecordingMetadata, read_metadata
-from vehicle.safe_output import check_output
+
+if TYPE_CHECKING:  # the reader, sinks and python-can load when a replay runs, not for --help
+    from replay.sinks import McapSink
 
 
 def parse_time(text: str, recording_start_ns: int | None) -> int:
@@ -46,6 +43,10 @@ def parse_time(text: str, recording_start_ns: int | None) -> int:
 def _mcap_sink(target: str, inputs: list[Path], force: bool = False) -> McapSink:
     """A recording that keeps the input's metadata (vehicle profile, DBCs) and says where it
     came from; never one of the inputs, an existing file only with ``--force``."""
+    from replay.sinks import McapSink
+    from vehicle.recording import RecordingMetadata, read_metadata
+    from vehicle.safe_output import check_output
+
     out = Path(target)
     check_output(out, inputs=inputs, replace=force, what="recording")
     meta = read_metadata(inputs[0]) or RecordingMetadata()
@@ -107,6 +108,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from replay.console import KeyboardControls, ProgressBar
+    from replay.player import Player
+    from replay.reader import recording_span
+    from replay.scheduler import Controls
+    from replay.sinks import McapSink, open_sink
+
     for path in args.files:
         if not path.is_file():
             raise TrasseError(f"{path}: no such file")

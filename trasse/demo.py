@@ -23,7 +23,6 @@ from collections import Counter
 from pathlib import Path
 
 from vehicle.errors import TrasseError, UsageError
-from vehicle.progress import progress
 from vehicle.safe_output import atomic_path
 
 DEFAULT_OUT = Path("out") / "demo"
@@ -108,6 +107,7 @@ def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> 
     from matcher.roadmap import load_map
     from vehicle.can_spec import parse_can_spec
     from vehicle.profile import load_profile
+    from vehicle.progress import progress  # tqdm: not for --help
     from vehicle.simulator.live import PtyPort, run_live
     from vehicle.simulator.simulate import simulate
 

@@ -14,10 +14,12 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from vehicle import _canwire
+
+if TYPE_CHECKING:  # numpy loads with the first walk: MCAP_MAGIC is wanted by --help paths
+    import numpy as np
 
 #: the 8 bytes an MCAP file begins and ends with (the one definition in trasse)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -52,6 +54,8 @@ def walk_messages(data: bytes, kinds: dict[int, object], resolve: Callable[[int]
     channel is wanted: ``kinds`` maps channel id -> ``None`` (skip) or anything else (kept
     in :attr:`Walk.entries`); ``resolve(cid)`` must store an unknown channel's value there.
     Channel records go to ``on_channel(body)`` as they come (it may change ``kinds``)."""
+    import numpy as np
+
     stop = len(data) if stop is None else stop
     rows, entries, stopped, short = _canwire.walk_messages(
         data, start, stop, max(lo, 0), min(hi, U64_MAX), kinds, resolve, on_channel)

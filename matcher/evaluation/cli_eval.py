@@ -26,8 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from matcher.evaluation.parallel import (
     Runner,
     Unit,
@@ -122,6 +120,8 @@ def _log(msg: str) -> None:
 
 def _plain(obj: Any) -> Any:
     """JSON-safe copy: numpy → Python, NaN/inf → None, arrays dropped into lists."""
+    import numpy as np  # here, not at the top: `trasse eval --help` needs no numpy
+
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -181,6 +181,8 @@ def _simulated(results: dict[str, Any], series: dict[str, Any], plan: SimulatedP
                town: Path, seed: int, out: Path, runner: Runner) -> None:
     """The simulated sections: every drive spec, online run, hard case and sweep share is one
     unit (:mod:`matcher.evaluation.parallel`), run by ``runner``; assembled in plan order."""
+    import numpy as np
+
     from matcher.evaluation.batch import CONFIGS, MATRIX_DESCRIPTION, START_OFF_M
     from matcher.evaluation.scenarios import summarize_matrix
 

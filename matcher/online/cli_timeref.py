@@ -11,13 +11,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from matcher.online.source import TIMEREF_TOPICS, iter_recording, profile_for
-from matcher.online.timeref import reference_clocks, yaw_rate_streams
-from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
-from vehicle.progress import working
+
+if TYPE_CHECKING:  # the reader and the fits (numpy, scipy, mcap) load when it runs
+    from replay.reader import ReplayReport
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -65,6 +65,11 @@ def _damage(report: ReplayReport) -> tuple[str, bool]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from matcher.online.source import TIMEREF_TOPICS, iter_recording, profile_for
+    from matcher.online.timeref import reference_clocks, yaw_rate_streams
+    from replay.reader import ReplayReport
+    from vehicle.progress import working
+
     check_input_file(args.file, "recording (MCAP file)")
     profile = profile_for(args.file, args.profile)
     report = ReplayReport()

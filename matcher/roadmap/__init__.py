@@ -13,13 +13,32 @@ profile of a route). Candidate routes (§6.3) are the matcher's own: ``matcher.o
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from matcher.roadmap.errors import MapError
-from matcher.roadmap.network import RoadNetwork, heading_from_compass
-from matcher.roadmap.route_profile import RouteProfile
+
+if TYPE_CHECKING:
+    from matcher.roadmap.network import RoadNetwork, heading_from_compass
+    from matcher.roadmap.route_profile import RouteProfile
 
 __all__ = ["MapError", "RoadNetwork", "RouteProfile", "heading_from_compass",
            "load_map"]
+
+#: loaded on first use (numpy and pyproj: 0.25 s), so that importing ``MapError`` or a
+#: command's parser does not load the network
+_LAZY = {"RoadNetwork": "matcher.roadmap.network",
+         "heading_from_compass": "matcher.roadmap.network",
+         "RouteProfile": "matcher.roadmap.route_profile"}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
 
 _OSM_SUFFIXES = (".osm", ".osm.gz", ".osm.bz2", ".osm.pbf", ".pbf", ".osm.xml")
 

@@ -8,15 +8,13 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-import numpy as np
-
-from matcher.roadmap import load_map
 from matcher.roadmap.errors import MapError
-from matcher.roadmap.route_profile import RouteProfile
-from vehicle.progress import working
 from vehicle.safe_output import atomic_open, check_output
+
+if TYPE_CHECKING:  # the map code (numpy, pyproj) loads with a map, not for --help
+    from matcher.roadmap.route_profile import RouteProfile
 
 MAP_HELP = ("road map: .osm, .osm.gz, .osm.bz2, .osm.pbf, or a Kubicka folder holding "
             "N.nodes and N.arcs")
@@ -90,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_info(args: argparse.Namespace) -> int:
+    from matcher.roadmap import load_map
+    from vehicle.progress import working
+
     t0 = time.perf_counter()
     with working(f"map {Path(args.file).name}: loading", quiet=args.quiet):
         net = load_map(args.file, respect_oneway=not args.ignore_oneway)
@@ -111,6 +112,11 @@ def _run_info(args: argparse.Namespace) -> int:
 
 
 def _run_near(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from matcher.roadmap import load_map
+    from vehicle.progress import working
+
     with working(f"map {Path(args.file).name}: loading", quiet=args.quiet):
         net = load_map(args.file)
     x, y = net.projection.to_xy(args.lon, args.lat)
@@ -127,6 +133,10 @@ def _run_near(args: argparse.Namespace) -> int:
 
 
 def _run_profile(args: argparse.Namespace) -> int:
+    from matcher.roadmap import load_map
+    from matcher.roadmap.route_profile import RouteProfile
+    from vehicle.progress import working
+
     try:
         edge_ids = [int(tok) for tok in args.route.replace(" ", "").split(",") if tok]
     except ValueError as exc:

@@ -11,11 +11,14 @@ import importlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from replay.reader import ReplayReport
 from vehicle.errors import TrasseError
-from vehicle.progress import Progress
 from vehicle.safe_output import atomic_path
+
+if TYPE_CHECKING:  # the reader (numpy, mcap) loads with an export, not for --help
+    from replay.reader import ReplayReport
+    from vehicle.progress import Progress
 
 #: format -> (module, one-line help)
 EXPORTERS: dict[str, tuple[str, str]] = {
@@ -28,13 +31,19 @@ EXPORTERS: dict[str, tuple[str, str]] = {
 }
 
 
+def _no_damage() -> ReplayReport:
+    from replay.reader import ReplayReport
+
+    return ReplayReport()
+
+
 @dataclass
 class ExportResult:
     fmt: str
     output: Path
     written: int = 0
     details: list[str] = field(default_factory=list)  # e.g. "track /gnss/x/fix: 579 points"
-    report: ReplayReport = field(default_factory=ReplayReport)
+    report: ReplayReport = field(default_factory=_no_damage)
 
     def summary(self) -> str:
         lines = [f"exported {self.written} items to {self.output} ({self.fmt})"]

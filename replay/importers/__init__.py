@@ -17,14 +17,16 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vehicle.errors import TrasseError
 from vehicle.input_file import check_input_file
-from vehicle.profile import VehicleProfile
-from vehicle.progress import Progress
-from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
 from vehicle.records import CanFrame, Diagnostic, GnssFix, NmeaSentence
+
+if TYPE_CHECKING:  # the writer (mcap) loads with an import, not for `trasse import --help`
+    from vehicle.profile import VehicleProfile
+    from vehicle.progress import Progress
+    from vehicle.recording import RecordingMetadata
 
 #: format -> (module, one-line help); the CLI lists these
 IMPORTERS: dict[str, tuple[str, str]] = {
@@ -118,6 +120,8 @@ def import_log(fmt: str, source: str | Path, output: str | Path,
                progress: Progress | None = None) -> ImportResult:
     """Convert ``source`` (format ``fmt``, see :data:`IMPORTERS`) into the MCAP ``output``;
     ``progress`` (a counter) follows the records written."""
+    from vehicle.recording import RecordingMetadata, RecordingWriter, sha256_file
+
     if fmt not in IMPORTERS:
         raise TrasseError(f"unknown import format {fmt!r}; known: {', '.join(IMPORTERS)}")
     source, output = Path(source), Path(output)
@@ -187,6 +191,7 @@ def _signal_decoder(options: ImportOptions, meta: RecordingMetadata):
         raise TrasseError(f"{profile.path or profile.name}: the profile has no [can] section, "
                           "so there is no DBC to decode the CAN frames with")
     from vehicle.can_signals import SignalDecoder
+    from vehicle.recording import RecordingMetadata
 
     meta.vehicle_profile, meta.vehicle_profile_name = profile.text, profile.name
     meta.dbc_files = [RecordingMetadata.dbc_entry(profile.can.dbc_path)]

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import NDArray
-from scipy.signal import lfilter
-
-from vehicle.can_mapping import FORWARD, REVERSE, STANDSTILL
 from vehicle.profile import WHEELS
+
+if TYPE_CHECKING:  # loaded by pulse_counts: the model alone (the scenario table) needs none
+    import numpy as np
+    from numpy.typing import NDArray
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,11 @@ def pulse_counts(travel_m: dict[str, NDArray[np.float64]], dt_s: float,
     (counts, directions) with counts monotonic (edges only add up) and directions +1 forward,
     −1 reverse, 0 standstill.
     """
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from vehicle.can_mapping import FORWARD, REVERSE, STANDSTILL
+
     counts: dict[str, NDArray[np.int64]] = {}
     directions: dict[str, NDArray[np.int64]] = {}
     c0 = rng.uniform(0.0, 1.0, len(WHEELS))  # where on a tooth each wheel starts

@@ -26,36 +26,11 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from vehicle.odometry import wheel_gains
+from vehicle.simulator.driver import DriverParams
 from vehicle.simulator.route import RoutePolyline, WayInfo
 
 Array = NDArray[np.float64]
 DT_S = 0.02  # simulation step = CAN cycle (50 Hz)
-
-
-@dataclass(frozen=True)
-class DriverParams:
-    """How the simulated driver drives (defaults: calm city driving)."""
-
-    lane_width_m: float = 3.5
-    a_lat_max: float = 2.2  # m/s², lateral acceleration the driver accepts in curves
-    a_acc: float = 1.6  # m/s² (0 → 50 km/h in ~9 s)
-    a_dec: float = 2.5
-    speed_factor: float = 0.95  # of the speed limit
-    max_speed_kmh: float = 130.0
-    stop_probability: float = 0.3  # at a junction where the route turns
-    straight_stop_probability: float = 0.08  # at a junction passed straight (traffic lights)
-    stop_duration_s: tuple[float, float] = (2.0, 9.0)
-    wander_m: float = 0.15  # σ of the lateral wander within the lane
-    wander_length_m: float = 60.0
-    lane_change_every_m: float = 350.0  # mean distance between lane changes (multi-lane)
-    lookahead_s: float = 0.8  # pure pursuit lookahead time
-    min_lookahead_m: float = 4.0
-    kappa_max: float = 0.19  # 1/m, rear-axle turning radius ≥ 5.3 m
-    kappa_rate: float = 0.15  # 1/m per s: steering speed (road wheels ~20 °/s)
-    u_turn_radius_m: float = 6.0
-    start_standstill_s: float = 3.0  # the car waits before it starts and after it stops
-    reverse_at_end_m: float = 0.0  # back up this far after the final stop (parking)
-    reverse_speed_mps: float = 1.2
 
 
 @dataclass

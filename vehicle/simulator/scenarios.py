@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from vehicle.sensors.wheel import WheelSensorModel
-from vehicle.simulator.drive import DriverParams
+from vehicle.simulator.driver import DriverParams
 
 
 @dataclass(frozen=True)
