@@ -11,7 +11,8 @@ rows and the real-time factors also by the child's CPU time, which the load infl
 baseline is ``python -c pass`` (the interpreter and site-packages, which no trasse change can
 make cheaper), measured in the same runs; each help row also gives its time above it.
 
-* ``trasse --help``, ``trasse match --help``;
+* ``trasse --help`` and every command's ``trasse COMMAND --help`` (:data:`trasse.cli.COMMANDS`;
+  each should cost little more than the baseline: parsers only, no numpy);
 * ``import numpy``: what a command that computes anything pays at least;
 * time to first epoch: ``trasse match`` of the 1 Hz drive until the engine emits its first
   matched position (imports, map load, profile and DBC, first batch, first fit), taken by a
@@ -35,7 +36,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from trasse.cli import COMMANDS
+
 PY = sys.executable
+#: (row label, argv) of every help row: the top level's, then each command's
+HELPS = [("trasse --help", ["--help"])] + [(f"trasse {name} --help", [name, "--help"])
+                                          for name in COMMANDS]
 #: the children's environment (:func:`measure` sets where their bytecode goes)
 _ENV: dict[str, str] = dict(os.environ)
 
@@ -107,8 +113,7 @@ def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
     floor, floor_cpu = _run([py, "-c", "pass"])
     add("python -c pass (baseline), s", floor, "lower")
     add("python -c 'import numpy', s", _run([py, "-c", "import numpy"])[0], "lower")
-    for label, argv in (("trasse --help", ["--help"]),
-                        ("trasse match --help", ["match", "--help"])):
+    for label, argv in HELPS:
         wall, cpu = _run([py, "-m", "trasse", *argv])
         add(f"{label}, s", wall, "lower")
         add(f"{label}, CPU s above the baseline", cpu - floor_cpu, "lower")

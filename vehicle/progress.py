@@ -13,9 +13,10 @@ import sys
 import threading
 from collections.abc import Callable
 from types import TracebackType
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-from tqdm import tqdm
+if TYPE_CHECKING:  # tqdm loads with the first bar shown: a pipe, a log or -q never needs it
+    from tqdm import tqdm
 
 #: seconds of work before a bar appears (commands that finish sooner show none); the
 #: environment's TRASSE_PROGRESS_DELAY overrides it (0: at once, e.g. to see a short run's bar)
@@ -57,6 +58,8 @@ class Progress:
         self._stop: Callable[[], None] | None = None
         self._n: float = 0  # an int while the updates are (tqdm then shows no .0)
         if self.enabled:
+            from tqdm import tqdm
+
             try:  # a terminal that reports no size (a bare pseudo-terminal) gets 80 × 24: tqdm
                 # would otherwise take 0 rows and hide the bar
                 size = os.get_terminal_size(stream.fileno())

@@ -33,7 +33,9 @@ try:
     code = trasse.cli.main(sys.argv[1:])
 except SystemExit as exc:
     code = exc.code
-new = {m.partition(".")[0] for m in set(sys.modules) - before if sys.modules.get(m) is not None}
+# (a stand-in that loads its module on first use is not a load: vehicle/cantools_support.py)
+new = {m.partition(".")[0] for m in set(sys.modules) - before if sys.modules.get(m) is not None
+       and type(sys.modules[m]).__module__ != "vehicle.cantools_support"}
 print(json.dumps({
     "code": code,
     "loaded": [m for m in heavy if sys.modules.get(m) is not None],
@@ -116,3 +118,25 @@ def test_version_is_read_only_when_asked_for() -> None:
 
     assert code == 0 and out.startswith(f"trasse {__version__}\n")
     assert loaded == ["importlib.metadata"]
+
+
+_DBC_PROBE = """\
+import json, sys
+from vehicle.profile import load_profile
+db = load_profile().dbc  # the bench profile's DBC, through cantools
+after_dbc = "can" in sys.modules
+from cantools.tester import Tester  # the stand-in gives way to the real tester
+import cantools
+print(json.dumps({"messages": len(db.messages), "can_after_dbc": after_dbc,
+                  "can_after_tester": "can" in sys.modules,
+                  "tester": Tester.__module__, "same": cantools.tester.Tester is Tester}))
+"""
+
+
+def test_reading_a_dbc_leaves_python_can_unloaded_until_the_tester_is_used() -> None:
+    done = subprocess.run([sys.executable, "-c", _DBC_PROBE], capture_output=True, text=True,
+                          check=True)
+    result = json.loads(done.stdout)
+    assert result["messages"] > 0 and result["can_after_dbc"] is False
+    assert result["can_after_tester"] is True and result["tester"] == "cantools.tester"
+    assert result["same"] is True
