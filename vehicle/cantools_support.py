@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib
 import sys
 from types import ModuleType
-from typing import Any
 
 _TESTER = "cantools.tester"
 
@@ -22,7 +21,7 @@ _TESTER = "cantools.tester"
 class _DeferredTester(ModuleType):
     """``cantools.tester`` until first use: then the real module, in its place everywhere."""
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> object:  # no typing import: every command loads this
         if sys.modules.get(_TESTER) is self:
             del sys.modules[_TESTER]
         real = importlib.import_module(_TESTER)

@@ -62,7 +62,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from matcher.online.outputs import RouteFile
     from matcher.online.source import profile_for
     from matcher.online.verdict import require_gnss_or_start
     from matcher.roadmap import load_map  # MapError is a TrasseError: the CLI reports it
@@ -78,10 +77,13 @@ def run(args: argparse.Namespace) -> int:
     sinks = _open_sinks(args, inputs)
     try:
         summary, report = _match(args, net, profile, config, sinks)
-        for sink in sinks:
-            if isinstance(sink, RouteFile):
-                sink.set_route(summary.route)
-            sink.finish()
+        if sinks:  # (the sinks' module is loaded only when there are some)
+            from matcher.online.outputs import RouteFile
+
+            for sink in sinks:
+                if isinstance(sink, RouteFile):
+                    sink.set_route(summary.route)
+                sink.finish()
     except BaseException as exc:  # a failed or interrupted run: earlier outputs stay as they were
         raise _abort(sinks, exc) from None
     for sink in sinks:  # only now does any output appear or replace an earlier one
@@ -115,6 +117,8 @@ def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
 
 def _open_sinks(args: argparse.Namespace, inputs: list[Path]) -> list[Sink]:
     """Every requested output, each under its temporary name until :meth:`commit`."""
+    if not (args.output or args.csv or args.geojson or args.route_out):
+        return []  # the sinks' module (MCAP writer, Foxglove schemas) is not needed
     from matcher.online.outputs import CsvSink, GeoJsonSink, McapSink, RouteFile
     from vehicle.recording import RecordingMetadata
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder, OdometryRun
-from matcher.online.outputs import MatchSink
 from matcher.online.source import RecordingStream
 from matcher.online.verdict import (
     NO_START_MESSAGE,
@@ -23,6 +23,9 @@ from matcher.online.verdict import (
 from vehicle.can_columns import ColumnBatch
 from vehicle.profile import VehicleProfile
 from vehicle.records import Diagnostic, MatchedPosition
+
+if TYPE_CHECKING:  # the sinks' module (MCAP writer, Foxglove schemas) loads only with a sink
+    from matcher.online.outputs import MatchSink
 
 __all__ = ["MatchSummary", "match_records"]
 
