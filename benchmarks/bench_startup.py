@@ -16,7 +16,9 @@ make cheaper), measured in the same runs; each help row also gives its time abov
 * ``import numpy``: what a command that computes anything pays at least;
 * time to first epoch: ``trasse match`` of the 1 Hz drive until the engine emits its first
   matched position (imports, map load, profile and DBC, first batch, first fit), taken by a
-  driver that runs ``trasse.cli.main`` in the fresh process and notes that moment;
+  driver that runs ``trasse.cli.main`` in the fresh process and notes that moment, with the
+  CPU split into the imports (the interpreter, the reader and the engine, imported by the
+  driver first), the map load, the profile with its DBC, and the rest;
 * ``trasse match`` of a simulated 600 s town drive (50 Hz wheel pulses, 1 Hz and 10 Hz GNSS,
   :func:`benchmarks.compare.prepare_drives`): span / wall, and the share of the wall that is
   not matching (the engine's own timing of :func:`matcher.online.pipeline.match_records`).
@@ -50,8 +52,21 @@ _ENV: dict[str, str] = dict(os.environ)
 _DRIVER = """\
 import json, os, sys, time
 import matcher.online.pipeline as pipeline
+import matcher.online.source as source
+import matcher.roadmap as roadmap
 import trasse.cli
-seen = {}
+seen = {"imports_cpu": time.process_time()}  # the interpreter, the reader and the engine
+def timed(module, name, key):  # CPU inside module.name (looked up when the command calls it)
+    inner = getattr(module, name)
+    def wrapper(*args, **kwargs):
+        t = time.process_time()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            seen[key] = seen.get(key, 0.0) + time.process_time() - t
+    setattr(module, name, wrapper)
+timed(roadmap, "load_map", "map_cpu")  # osmium, the map, its spatial index
+timed(source, "profile_for", "profile_cpu")  # the vehicle profile and its DBC (cantools)
 emit, match_records = pipeline._emit, pipeline.match_records
 def first_emit(outputs, *rest):
     if outputs and "first" not in seen:
@@ -98,7 +113,9 @@ def _driven(py: str, args: list[str], work: Path) -> dict[str, float]:
     _run([py, "-c", _DRIVER, *args], env)
     seen = json.loads(out.read_text())
     return {"first_epoch_s": seen["first"] - t0, "first_epoch_cpu_s": seen["first_cpu"],
-            "exit_s": seen["exit"] - t0, "match_wall_s": seen["match_wall"]}
+            "exit_s": seen["exit"] - t0, "match_wall_s": seen["match_wall"],
+            "imports_cpu_s": seen["imports_cpu"], "map_cpu_s": seen.get("map_cpu", 0.0),
+            "profile_cpu_s": seen.get("profile_cpu", 0.0)}
 
 
 def _stats(values: list[float], better: str) -> dict[str, object]:
@@ -120,6 +137,13 @@ def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
     timed = _driven(py, ["match", "--map", str(town), "--quiet", str(path_1hz)], work)
     add("trasse match: time to first epoch (1 Hz drive), s", timed["first_epoch_s"], "lower")
     add("trasse match: CPU to first epoch (1 Hz drive), s", timed["first_epoch_cpu_s"], "lower")
+    parts = {"interpreter and imports (reader, engine)": timed["imports_cpu_s"],
+             "map load (osmium, index)": timed["map_cpu_s"],
+             "profile and DBC (cantools)": timed["profile_cpu_s"]}
+    for part, cpu in parts.items():
+        add(f"  of it {part}, CPU s", cpu, "lower")
+    add("  of it the rest (run set-up, reading, first batches and fit), CPU s",
+        timed["first_epoch_cpu_s"] - sum(parts.values()), "lower")
     add("trasse match: not matching (start-up, map, exit; 1 Hz drive), s",
         timed["exit_s"] - timed["match_wall_s"], "lower")
     for label, (path, _town, drive_span) in drives.items():

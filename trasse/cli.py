@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -76,6 +75,8 @@ def setup_logging(args: argparse.Namespace) -> None:
     """Logging from the flags: WARNING by default, INFO with ``-v``, DEBUG with ``-vv``,
     ERROR with ``-q``. The daemon configures its own (journal-aware) logging and gets the
     level as its ``--log-level`` instead, unless that was given."""
+    import logging  # here: it (and traceback, tokenize) costs --help and usage errors ~5 ms
+
     verbose = int(getattr(args, "verbose", 0) or 0)
     quiet = bool(getattr(args, "quiet", False))
     level = "debug" if verbose >= 2 else "info" if verbose else "error" if quiet else None
