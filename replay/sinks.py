@@ -38,7 +38,7 @@ import can
 
 from vehicle import layout
 from vehicle.can_message import frame_to_message
-from vehicle.can_spec import parse_can_spec
+from vehicle.can_spec import CanSpec, open_bus, parse_can_spec
 from vehicle.errors import TrasseError
 from vehicle.netns import refuse_multicast_off_loopback
 from vehicle.recording import RecordingMetadata, RecordingWriter
@@ -110,14 +110,10 @@ class CanBusSink:
         self.errors = 0
 
     @classmethod
-    def open(cls, interface: str, channel: str, only_bus: str | None = None,
-             **kwargs: object) -> CanBusSink:
-        refuse_multicast_off_loopback(interface, f"--to can:{interface}:{channel}")
-        try:
-            return cls(can.Bus(interface=interface, channel=channel, **kwargs),
-                       only_bus=only_bus)
-        except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
-            raise TrasseError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+    def open(cls, spec: CanSpec) -> CanBusSink:
+        """The bus of ``spec`` (only its recorded bus's frames if ``name=`` was given)."""
+        refuse_multicast_off_loopback(spec.interface, f"--to can:{spec.text}")
+        return cls(open_bus(spec), only_bus=spec.name if spec.named else None)
 
     def send(self, topic: str, record: object, t_ns: int | None = None) -> bool:
         if not isinstance(record, CanFrame):
@@ -340,8 +336,7 @@ class StdoutSink:
 
 def _can_sink(rest: str) -> Sink:
     spec = parse_can_spec(rest, option="--to", scheme="can:")  # the logger's --can syntax
-    return CanBusSink.open(spec.interface, spec.channel, spec.name if spec.named else None,
-                           **spec.kwargs)
+    return CanBusSink.open(spec)
 
 
 def _serial_sink(rest: str) -> Sink:

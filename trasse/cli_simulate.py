@@ -147,9 +147,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_live(args: argparse.Namespace, sim) -> int:
-    import can
 
-    from vehicle.can_spec import parse_can_spec
+    from vehicle.can_spec import open_bus, parse_can_spec
     from vehicle.netns import refuse_multicast_off_loopback
     from vehicle.simulator.live import PtyPort, SerialPort, run_live
 
@@ -158,10 +157,7 @@ def _run_live(args: argparse.Namespace, sim) -> int:
         if args.can:
             spec = parse_can_spec(args.can)
             refuse_multicast_off_loopback(spec.interface, f"--can {args.can}")
-            try:
-                bus = can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
-            except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
-                raise TrasseError(f"--can {args.can}: cannot open bus: {exc}") from None
+            bus = open_bus(spec)
         if args.nmea_pty:
             port = PtyPort()
             print(f"NMEA on {port.path}", flush=True)

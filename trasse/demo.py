@@ -102,10 +102,9 @@ def _count_recorded(path: Path) -> Counter[str]:
 
 def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> None:
     """Drive the simulated car live and record it with a separate `trasse record`."""
-    import can
 
     from matcher.roadmap import load_map
-    from vehicle.can_spec import parse_can_spec
+    from vehicle.can_spec import open_bus, parse_can_spec
     from vehicle.profile import load_profile
     from vehicle.progress import progress  # tqdm: not for --help
     from vehicle.simulator.live import PtyPort, run_live
@@ -117,11 +116,11 @@ def _bench(args: argparse.Namespace, steps: _Steps, town: Path, bench: Path) -> 
     spec = parse_can_spec(args.can)
     port = PtyPort()
     try:
-        bus = can.Bus(interface=spec.interface, channel=spec.channel, **spec.kwargs)
-    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+        bus = open_bus(spec)
+    except TrasseError as exc:
         port.close()
-        raise TrasseError(f"--can {args.can}: cannot open the bench bus: {exc} (run through "
-                          "./dev demo, which provides a private network namespace)") from None
+        raise TrasseError(f"--can {args.can}: {exc} (run through ./dev demo, which provides "
+                          "a private network namespace)") from None
     recorder = subprocess.Popen(
         _trasse("record", "--can", f"{args.can},name=chassis", "--nmea",
                 f"{port.path}:{profile.gnss.baud}", "--profile", str(profile.path),
