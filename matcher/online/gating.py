@@ -13,7 +13,7 @@ find it in ``/diagnostics``.
 from __future__ import annotations
 
 import math
-import statistics
+from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -147,7 +147,9 @@ class GnssGate:
         #: σ of the heading rate fed with the odometry (rad/s): the owner lowers it once the
         #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
         self.heading_rate_sigma = math.radians(0.5)
-        self._increment_noise: deque[float] = deque(maxlen=self.config.increment_memory)
+        self._increment_noise: deque[float] = deque()
+        # the same differences kept sorted, so their median is an index (see _increment_sigma)
+        self._increment_sorted: list[float] = []
         self._increment_sigma_cache: float | None = None  # see _increment_sigma
         self._last_accepted: GatedFix | None = None
         self._dr = DeadReckoning()
@@ -198,12 +200,31 @@ class GnssGate:
             return cfg.increment_tolerance_m
         return max(cfg.increment_tolerance_m, 3.0 * self._increment_sigma())
 
+    def _add_increment_noise(self, difference: float) -> None:
+        """One more increment difference into the last ``increment_memory`` (a FIFO, and the
+        same values sorted: at 10 Hz a median by sorting 30 values per fix cost as much as the
+        rest of the gate's test)."""
+        noise, ordered = self._increment_noise, self._increment_sorted
+        if self.config.increment_memory <= 0:
+            return
+        if len(noise) >= self.config.increment_memory:
+            del ordered[bisect_left(ordered, noise.popleft())]
+        noise.append(difference)
+        insort(ordered, difference)
+        self._increment_sigma_cache = None
+
     def _increment_sigma(self) -> float:
         """Robust σ (1.4826 × median) of the recent increment differences |Δp| − odometer:
         the increment test's bound, the chord headings' σ and the wheel-scale debiasing all
-        use it, up to three times a fix, so it is computed once per new difference."""
+        use it, up to three times a fix, so it is computed once per new difference. The
+        median as :func:`statistics.median` forms it (the middle value, or the mean of the two
+        middle ones as (a + b) / 2)."""
         if self._increment_sigma_cache is None:
-            self._increment_sigma_cache = 1.4826 * statistics.median(self._increment_noise)
+            ordered = self._increment_sorted
+            n = len(ordered)
+            i = n // 2
+            median = ordered[i] if n % 2 == 1 else (ordered[i - 1] + ordered[i]) / 2
+            self._increment_sigma_cache = 1.4826 * median
         return self._increment_sigma_cache
 
     def dead_reckoning_tolerance_m(self, t_ns: int, floor_m: float | None = None) -> float:
@@ -297,8 +318,7 @@ class GnssGate:
                 d_step = math.hypot(x - prev[1], y - prev[2]) if prev is not None else 0.0
                 d_odo = abs(step.distance) * self.wheel_scale * _sinc_half(step.dphi)
                 if prev is not None and not standstill:
-                    self._increment_noise.append(abs(d_step - d_odo))
-                    self._increment_sigma_cache = None
+                    self._add_increment_noise(abs(d_step - d_odo))
                 if prev is not None and not standstill and \
                         abs(d_step - d_odo) > self.increment_tolerance_m:
                     self._jump_seen = True
@@ -434,6 +454,10 @@ class GnssGate:
 
     @staticmethod
     def _sigma(fix: GnssFix) -> float:
-        uere = {FixQuality.DGPS: 1.5, FixQuality.RTK_FIXED: 0.05, FixQuality.RTK_FLOAT: 0.5,
-                FixQuality.PPS: 1.5}.get(fix.quality, 5.0)
+        uere = _UERE_M.get(fix.quality, 5.0)
         return uere * (fix.hdop if fix.hdop is not None and fix.hdop > 0 else 1.5)
+
+
+#: user equivalent range error by fix quality (m); 5 m for any other
+_UERE_M = {FixQuality.DGPS: 1.5, FixQuality.RTK_FIXED: 0.05, FixQuality.RTK_FLOAT: 0.5,
+           FixQuality.PPS: 1.5}
