@@ -28,6 +28,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from matcher.online._kernels import local_cubic_eval  # built by pip install (pyproject.toml)
+
 __all__ = ["LocalCubicFit", "fit_local_cubic", "grid_over"]
 
 #: Bound on padded-matrix elements per chunk (≈ 8 MB per float64 work array).
@@ -125,14 +127,35 @@ class LocalCubicFit:
             rows[outside] = np.nan
         return rows, s_arr - g[j], scalar
 
+    def _evaluate(self, s: ArrayLike, which: int) -> NDArray[np.float64] | float | None:
+        """Value (0), first (1) or second (2) derivative at s on a uniform grid, compiled
+        (``_kernels.local_cubic_eval``: the numpy expressions below in C, to the bit; the
+        engine asks a few hundred arclengths per fit, where numpy's dozen calls cost ten
+        times the arithmetic); None for a grid that is not uniform or empty."""
+        step = self._uniform_step
+        if step <= 0:
+            return None
+        s_arr = np.asarray(s, dtype=float)
+        flat = np.ascontiguousarray(s_arr.reshape(-1))
+        out = np.empty(flat.size)
+        local_cubic_eval(np.ascontiguousarray(self.coeffs), np.ascontiguousarray(self.grid),
+                         step, flat, out, which)
+        return float(out[0]) if s_arr.ndim == 0 else out.reshape(s_arr.shape)
+
     def value(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """y(s) from the nearest grid point's polynomial (vectorised; NaN outside the grid)."""
+        fast = self._evaluate(s, 0)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = ((c[:, 3] * d + c[:, 2]) * d + c[:, 1]) * d + c[:, 0]
         return float(out[0]) if scalar else out
 
     def derivative(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """dy/ds at s from the nearest grid point's polynomial."""
+        fast = self._evaluate(s, 1)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = (3.0 * c[:, 3] * d + 2.0 * c[:, 2]) * d + c[:, 1]
         return float(out[0]) if scalar else out
@@ -146,6 +169,9 @@ class LocalCubicFit:
 
     def second_derivative(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """d²y/ds² at s from the nearest grid point's polynomial."""
+        fast = self._evaluate(s, 2)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = 6.0 * c[:, 3] * d + 2.0 * c[:, 2]
         return float(out[0]) if scalar else out

@@ -352,9 +352,82 @@ fail:
     return NULL;
 }
 
+/* --------------------------------------------------------- 3. local cubic evaluation */
+
+/*
+ * A local cubic fit on a uniform grid evaluated at many arclengths (dissertation 6.1: from
+ * the stored coefficients of the nearest grid point): matcher/localfit.py,
+ * LocalCubicFit.value / derivative / second_derivative.
+ *
+ * local_cubic_eval(coeffs, grid, step, s, out, which) -> None
+ *
+ * coeffs (n x 4, row-major), grid (n), s and out (m) C-contiguous float64; which 0: value,
+ * 1: first, 2: second derivative. Per s: j = rint((s - grid[0]) / step), NaN outside
+ * 0..n-1 (and for NaN s), else the polynomial of row j at d = s - grid[j] in Horner form,
+ * the operations of localfit.py's numpy expressions in their order (tests/oracles/kernels.py
+ * holds those expressions; the tests compare to the bit).
+ */
+
+static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oc, *ogrid, *os, *oout;
+    double step;
+    int which;
+    if (!PyArg_ParseTuple(args, "OOdOOi", &oc, &ogrid, &step, &os, &oout, &which))
+        return NULL;
+    if (which < 0 || which > 2 || !(step > 0)) {
+        PyErr_SetString(PyExc_ValueError, "which: 0, 1 or 2; step: positive");
+        return NULL;
+    }
+    Py_buffer views[4];
+    array_arg grid_arg[1] = {{ogrid, "grid", 0, 0}};
+    if (!get_arrays(grid_arg, views, 1, -1))
+        return NULL;
+    Py_ssize_t n = views[0].len / 8;
+    array_arg rest[3] = {{oc, "coeffs", 0, 0}, {os, "s", 0, 0}, {oout, "out", 1, 0}};
+    if (!get_doubles(rest[0].obj, &views[1], 4 * n, 0, "coeffs")) {
+        release_arrays(views, 1);
+        return NULL;
+    }
+    if (!get_arrays(rest + 1, views + 2, 2, -1)) {
+        release_arrays(views, 2);
+        return NULL;
+    }
+    if (views[3].len != views[2].len) {
+        release_arrays(views, 4);
+        PyErr_SetString(PyExc_TypeError, "out: as long as s");
+        return NULL;
+    }
+    const double *grid = views[0].buf, *c = views[1].buf, *s = views[2].buf;
+    double *out = views[3].buf;
+    const Py_ssize_t m = views[2].len / 8;
+    const double g0 = n ? grid[0] : 0.0, top = (double)(n - 1);
+    for (Py_ssize_t k = 0; k < m; k++) {
+        double pos = rint((s[k] - g0) / step);
+        if (!(pos >= 0 && pos <= top)) { /* outside, or NaN */
+            out[k] = NAN;
+            continue;
+        }
+        Py_ssize_t j = (Py_ssize_t)pos;
+        const double *r = c + 4 * j;
+        double d = s[k] - grid[j];
+        if (which == 0)
+            out[k] = ((r[3] * d + r[2]) * d + r[1]) * d + r[0];
+        else if (which == 1)
+            out[k] = (3.0 * r[3] * d + 2.0 * r[2]) * d + r[1];
+        else
+            out[k] = 6.0 * r[3] * d + 2.0 * r[2];
+    }
+    release_arrays(views, 4);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
+    {"local_cubic_eval", local_cubic_eval, METH_VARARGS,
+     "A uniform local cubic fit at many arclengths."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -6,8 +6,10 @@ runs in the daemon on live records.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 from matcher.online.engine import EngineConfig, OnlineMatcher
@@ -64,12 +66,13 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     decoder = MeasurementDecoder(profile, speeds=False)  # the engine ignores them
     summary = MatchSummary()
     start = time.perf_counter()
-    if isinstance(records, RecordingStream):
-        first_t, last_t, n_diag = _match_batches(records.batches(), engine, decoder, summary,
-                                                 sinks, progress)
-    else:
-        first_t, last_t, n_diag = _match_each(records, engine, decoder, summary, sinks,
-                                              progress)
+    with _long_lived_objects_frozen():
+        if isinstance(records, RecordingStream):
+            first_t, last_t, n_diag = _match_batches(records.batches(), engine, decoder,
+                                                     summary, sinks, progress)
+        else:
+            first_t, last_t, n_diag = _match_each(records, engine, decoder, summary, sinks,
+                                                  progress)
     summary.wall_s = time.perf_counter() - start
     if engine.gate.accepted + engine.gate.rejected == 0 and engine.config.start is None:
         raise NoStartError(NO_START_MESSAGE)
@@ -89,6 +92,26 @@ def match_records(records: Iterable[object], net, profile: VehicleProfile | None
     if summary.warnings:
         summary.diagnostics += _drain(warning_diagnostics(last_t or 0, summary.warnings), sinks)
     return summary
+
+
+@contextlib.contextmanager
+def _long_lived_objects_frozen() -> Iterator[None]:
+    """Everything alive when the match starts (modules, the map, the DBC) moved out of the
+    cyclic garbage collector's sight for the run (:func:`gc.freeze`), and back afterwards.
+
+    The engine allocates a few hundred thousand short-lived objects per 10 minutes of
+    driving, so the collector's oldest generation runs now and then, and each of those runs
+    would walk the few hundred thousand objects of the imports and the map again: 6–10 % of a
+    fresh ``trasse match`` process's CPU time (measured). Left alone when a caller froze
+    objects already (its freeze is its own to undo)."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _match_batches(batches: Iterable[ColumnBatch], engine: OnlineMatcher,

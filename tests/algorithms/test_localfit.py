@@ -155,3 +155,29 @@ def test_uniform_fast_path_is_the_same_local_cubic() -> None:
     inner = (s >= 30.0) & (s <= s[-1] - 30.0)
     np.testing.assert_allclose(fast.coeffs[inner], slow.coeffs[inner], rtol=0, atol=1e-9)
     assert fast.half_window == 30.0
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_compiled_evaluation_equals_the_numpy_expressions_to_the_bit(which) -> None:
+    """``LocalCubicFit.value/derivative/second_derivative`` on a uniform grid run in C
+    (``_kernels.local_cubic_eval``); the oracle is the numpy path they replaced: the same
+    nearest row, NaN outside the grid and for NaN, the same Horner operations."""
+    from oracles.kernels import local_cubic_eval as numpy_twin
+
+    from matcher.online.profilefit import uniform_local_cubic
+
+    rng = np.random.default_rng(7)
+    values = np.cumsum(rng.normal(size=900)) * 0.01
+    fit = uniform_local_cubic(-451.5, 0.5, values, 30.0)
+    assert fit._uniform_step > 0
+    g = fit.grid
+    s = np.concatenate([rng.uniform(g[0] - 3.0, g[-1] + 3.0, 5000),
+                        g, g + 0.25, g - 0.25, [np.nan, np.inf, -np.inf, g[0] - 0.25,
+                                                g[-1] + 0.25, g[-1] + 0.2500001]])
+    got = {0: fit.value, 1: fit.derivative, 2: fit.second_derivative}[which](s)
+    want = numpy_twin(fit.coeffs, g, fit._uniform_step, s, which)
+    assert got.tobytes() == want.tobytes()
+    assert np.isnan(got[-6:-3]).all() and np.isfinite(got[:5000][
+        (s[:5000] > g[0]) & (s[:5000] < g[-1])]).all()
+    scalar = {0: fit.value, 1: fit.derivative, 2: fit.second_derivative}[which](float(s[3]))
+    assert isinstance(scalar, float) and scalar == want[3]

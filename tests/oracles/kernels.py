@@ -59,3 +59,25 @@ def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
             break
     return end, epoch, (s_meas, phi_gyro, phi_wheel, still, num, den, nxt), dphi_drs, \
         s_after, samples
+
+
+def local_cubic_eval(coeffs, grid, step: float, s, which: int):
+    """``_kernels.local_cubic_eval`` as the numpy expressions it replaces in
+    ``matcher.localfit.LocalCubicFit`` (nearest grid point by index on a uniform grid, NaN
+    outside it, the polynomial or a derivative of its row in Horner form)."""
+    import numpy as np
+
+    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+    g = np.asarray(grid, dtype=float)
+    c = np.asarray(coeffs, dtype=float).reshape(g.size, 4)
+    pos = np.rint((s_arr - g[0]) / step)
+    outside = ~((pos >= 0) & (pos <= g.size - 1))  # also catches NaN
+    j = np.where(outside, 0, pos).astype(np.intp)
+    rows = c[j].copy()
+    rows[outside] = np.nan
+    d = s_arr - g[j]
+    if which == 0:
+        return ((rows[:, 3] * d + rows[:, 2]) * d + rows[:, 1]) * d + rows[:, 0]
+    if which == 1:
+        return (3.0 * rows[:, 3] * d + 2.0 * rows[:, 2]) * d + rows[:, 1]
+    return 6.0 * rows[:, 3] * d + 2.0 * rows[:, 2]
