@@ -88,13 +88,20 @@ class LocalCubicFit:
 
     @cached_property
     def _uniform_step(self) -> float:
-        """Grid step when the grid is uniform (the normal case: one index, no search), else 0."""
+        """Grid step when the grid is uniform (the normal case: one index, no search), else 0.
+
+        The mean of the steps as ``np.diff(g).mean()`` forms it (the same subtraction, the
+        same pairwise sum, one division), without their Python wrappers: the engine builds
+        a few fits per epoch and this check was a third of their cost."""
         g = self.grid
         if g.size < 2:
             return 0.0
-        d = np.diff(g)
-        step = float(d.mean())
-        return step if step > 0 and np.all(np.abs(d - step) <= 1e-9 * max(step, 1.0)) else 0.0
+        d = g[1:] - g[:-1]
+        step = float(np.add.reduce(d)) / d.size
+        if not step > 0:
+            return 0.0
+        worst = float(np.maximum.reduce(np.abs(d - step)))  # NaN if any step is
+        return step if worst <= 1e-9 * max(step, 1.0) else 0.0
 
     def _nearest(self, s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
         """Coefficient rows of the nearest grid point and centred arguments; NaN rows outside the

@@ -281,7 +281,7 @@ class GnssGate:
         self._step.dphi += interval.dphi
         self._step.steps += interval.steps
         interval = self._since
-        if fix.quality == FixQuality.INVALID or (fix.mode is not None and fix.mode < 2) or \
+        if fix.quality == _INVALID or (fix.mode is not None and fix.mode < 2) or \
                 not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
             self._reject(fix, "gnss_invalid", "receiver reports no fix")
             return None
@@ -294,7 +294,7 @@ class GnssGate:
         if fix.hdop is not None and fix.hdop > cfg.max_hdop:
             self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}", hdop=fix.hdop)
             return None
-        corrected = fix.quality.is_corrected
+        corrected = fix.quality in _CORRECTED
         if corrected and fix.correction_age_s is not None and \
                 fix.correction_age_s > cfg.max_correction_age_s:
             self._reject(fix, "gnss_correction_age", f"correction {fix.correction_age_s:.0f} s "
@@ -337,7 +337,7 @@ class GnssGate:
                 if not standstill and self._dr_heading_known and not self._check_dr(fix, x, y):
                     # never re-anchor an uncorrected solution against a corrected past: a
                     # DGPS correction drop-out jumps 45–70 m and stays (8.4.4.2)
-                    downgrade = last.fix.quality.is_corrected and not corrected
+                    downgrade = last.fix.quality in _CORRECTED and not corrected
                     needed = cfg.reanchor_after_s if self._jump_seen else \
                         cfg.reanchor_after_drift_s
                     agreed_s = 0.0 if not self._agreeing else \
@@ -458,6 +458,10 @@ class GnssGate:
         return uere * (fix.hdop if fix.hdop is not None and fix.hdop > 0 else 1.5)
 
 
+#: FixQuality.is_corrected and INVALID as constants: an enum member looked up through its
+#: class costs more than the rest of a fix's receiver checks (measured at 10 Hz)
+_CORRECTED = frozenset(q for q in FixQuality if q.is_corrected)
+_INVALID = FixQuality.INVALID
 #: user equivalent range error by fix quality (m); 5 m for any other
 _UERE_M = {FixQuality.DGPS: 1.5, FixQuality.RTK_FIXED: 0.05, FixQuality.RTK_FLOAT: 0.5,
            FixQuality.PPS: 1.5}

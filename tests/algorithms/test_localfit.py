@@ -181,3 +181,22 @@ def test_compiled_evaluation_equals_the_numpy_expressions_to_the_bit(which) -> N
         (s[:5000] > g[0]) & (s[:5000] < g[-1])]).all()
     scalar = {0: fit.value, 1: fit.derivative, 2: fit.second_derivative}[which](float(s[3]))
     assert isinstance(scalar, float) and scalar == want[3]
+
+
+def test_uniform_step_is_the_mean_of_the_steps_as_numpy_forms_it() -> None:
+    """The uniform-grid check (written without numpy's wrappers) gives ``np.diff(g).mean()``
+    to the bit where every step is within 1e-9 of it, and 0 for other grids."""
+    from matcher.localfit import LocalCubicFit
+
+    rng = np.random.default_rng(3)
+    grids = [s0 + step * np.arange(n) for s0, step, n in
+             ((-451.5, 0.5, 900), (123456.7, 1.0, 301), (0.1, 0.1, 7), (-3.0, 2.0, 2))]
+    grids += [np.sort(rng.uniform(0, 100, 50)), np.array([0.0, 1.0, np.nan, 3.0]),
+              np.arange(10.0)[::-1].copy(), np.array([5.0])]
+    for g in grids:
+        d = np.diff(g)
+        want = float(d.mean()) if g.size > 1 else 0.0
+        if not (want > 0 and np.all(np.abs(d - want) <= 1e-9 * max(want, 1.0))):
+            want = 0.0
+        fit = LocalCubicFit(g, np.zeros((g.size, 4)), np.zeros(g.size, np.int64), 30.0)
+        assert fit._uniform_step == want
