@@ -100,10 +100,10 @@ def _long_lived_objects_frozen() -> Iterator[None]:
     cyclic garbage collector's sight for the run (:func:`gc.freeze`), and back afterwards.
 
     The engine allocates a few hundred thousand short-lived objects per 10 minutes of
-    driving, so the collector's oldest generation runs now and then, and each of those runs
-    would walk the few hundred thousand objects of the imports and the map again: 6–10 % of a
-    fresh ``trasse match`` process's CPU time (measured). Left alone when a caller froze
-    objects already (its freeze is its own to undo)."""
+    driving, so the collector's older generations run now and then, and each of those runs
+    would walk the objects of the imports and the map again (a fresh ``trasse match`` of a
+    600 s drive: 35 → 28 ms of collection at 1 Hz GNSS, 51 → 41 ms at 10 Hz). Left alone when
+    a caller froze objects already (its freeze is its own to undo)."""
     if gc.get_freeze_count():
         yield
         return
