@@ -227,3 +227,20 @@ def test_odometry_many_is_odometry_step_by_step_bit_for_bit():
     distance, turn, x, y, phi, driven = dead_reckoning(ds, dphi, 0, 400, (0.0,) * 6, 1.0137)
     assert (x, y, phi, driven) == (*many.dead_reckoned, many._dr.distance)
     assert (distance, turn) == (many._interval.distance, many._interval.dphi)
+
+
+@pytest.mark.parametrize("memory", [1, 2, 7, 30])
+def test_increment_sigma_is_the_median_of_the_last_differences(memory) -> None:
+    """The increment noise's robust σ, kept from a sorted copy of the last ``memory``
+    differences, equals 1.4826 × ``statistics.median`` of them after every new one (ties,
+    repeats and evictions of equal values included)."""
+    import statistics
+
+    gate = GnssGate(to_xy, GateConfig(increment_memory=memory))
+    rng = np.random.default_rng(memory)
+    values = np.round(np.abs(rng.normal(0.0, 0.4, 400)), 2).tolist()  # many ties
+    for k, v in enumerate(values):
+        gate._add_increment_noise(v)
+        window = values[max(0, k + 1 - memory):k + 1]
+        assert gate._increment_sigma() == 1.4826 * statistics.median(window)
+        assert list(gate._increment_noise) == window
