@@ -28,6 +28,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from matcher.online._kernels import local_cubic_eval  # built by pip install (pyproject.toml)
+
 __all__ = ["LocalCubicFit", "fit_local_cubic", "grid_over"]
 
 #: Bound on padded-matrix elements per chunk (≈ 8 MB per float64 work array).
@@ -86,13 +88,20 @@ class LocalCubicFit:
 
     @cached_property
     def _uniform_step(self) -> float:
-        """Grid step when the grid is uniform (the normal case: one index, no search), else 0."""
+        """Grid step when the grid is uniform (the normal case: one index, no search), else 0.
+
+        The mean of the steps as ``np.diff(g).mean()`` forms it (the same subtraction, the
+        same pairwise sum, one division), without their Python wrappers: the engine builds
+        a few fits per epoch and this check was a third of their cost."""
         g = self.grid
         if g.size < 2:
             return 0.0
-        d = np.diff(g)
-        step = float(d.mean())
-        return step if step > 0 and np.all(np.abs(d - step) <= 1e-9 * max(step, 1.0)) else 0.0
+        d = g[1:] - g[:-1]
+        step = float(np.add.reduce(d)) / d.size
+        if not step > 0:
+            return 0.0
+        worst = float(np.maximum.reduce(np.abs(d - step)))  # NaN if any step is
+        return step if worst <= 1e-9 * max(step, 1.0) else 0.0
 
     def _nearest(self, s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
         """Coefficient rows of the nearest grid point and centred arguments; NaN rows outside the
@@ -125,14 +134,35 @@ class LocalCubicFit:
             rows[outside] = np.nan
         return rows, s_arr - g[j], scalar
 
+    def _evaluate(self, s: ArrayLike, which: int) -> NDArray[np.float64] | float | None:
+        """Value (0), first (1) or second (2) derivative at s on a uniform grid, compiled
+        (``_kernels.local_cubic_eval``: the numpy expressions below in C, to the bit; the
+        engine asks a few hundred arclengths per fit, where numpy's dozen calls cost ten
+        times the arithmetic); None for a grid that is not uniform or empty."""
+        step = self._uniform_step
+        if step <= 0:
+            return None
+        s_arr = np.asarray(s, dtype=float)
+        flat = np.ascontiguousarray(s_arr.reshape(-1))
+        out = np.empty(flat.size)
+        local_cubic_eval(np.ascontiguousarray(self.coeffs), np.ascontiguousarray(self.grid),
+                         step, flat, out, which)
+        return float(out[0]) if s_arr.ndim == 0 else out.reshape(s_arr.shape)
+
     def value(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """y(s) from the nearest grid point's polynomial (vectorised; NaN outside the grid)."""
+        fast = self._evaluate(s, 0)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = ((c[:, 3] * d + c[:, 2]) * d + c[:, 1]) * d + c[:, 0]
         return float(out[0]) if scalar else out
 
     def derivative(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """dy/ds at s from the nearest grid point's polynomial."""
+        fast = self._evaluate(s, 1)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = (3.0 * c[:, 3] * d + 2.0 * c[:, 2]) * d + c[:, 1]
         return float(out[0]) if scalar else out
@@ -146,6 +176,9 @@ class LocalCubicFit:
 
     def second_derivative(self, s: ArrayLike) -> NDArray[np.float64] | float:
         """d²y/ds² at s from the nearest grid point's polynomial."""
+        fast = self._evaluate(s, 2)
+        if fast is not None:
+            return fast
         c, d, scalar = self._nearest(s)
         out = 6.0 * c[:, 3] * d + 2.0 * c[:, 2]
         return float(out[0]) if scalar else out
