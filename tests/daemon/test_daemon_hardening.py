@@ -245,10 +245,14 @@ def test_full_disk_never_deletes_the_file_it_just_sealed(tmp_path):
         assert {p.name for p in view.iterdir()} == {old.name, Path(first).name}
         i = 0
         deadline = time.monotonic() + 60
+        # a receiver's UART does not wait for a reader: once the daemon's restarted recorder
+        # reads no more, sentences are lost rather than the test blocked on a full pty
+        os.set_blocking(gps.master, False)
         while daemon.status()["daemon"]["recorder_restarts"] == 0:  # until the disk is full
             assert time.monotonic() < deadline, daemon.log()
             for _ in range(50):
-                gps.write(gga(i) + " " + "x" * 60)
+                with contextlib.suppress(BlockingIOError):
+                    gps.write(gga(i) + " " + "x" * 60)
                 i += 1
             time.sleep(0.05)
         time.sleep(2.0)  # ten retention passes after the sealing
