@@ -142,6 +142,14 @@ class EngineConfig:
     # Kalman update and a likelihood for the road decision). Without ``start`` the
     # candidate start positions are placed around the first accepted fix
     fix_mode: str = "gnss"
+    # dead reckoning only, the global test of the profile fit (§8.4.3: the a-posteriori σ0
+    # against what the measured profile can give): the road counts as known only while the
+    # best hypothesis's last σ0 is below this, heading image (rad) and curvature image
+    # (rad/m). Parallel or look-alike roads pass the relative test (p) when every surviving
+    # hypothesis lies on them, but fit several times worse than the right road does
+    # (measured: benchmarks/README.md)
+    dr_decided_sigma0_heading: float = 0.060
+    dr_decided_sigma0_curvature: float = 0.010
 
 
 #: how far ahead of the vehicle every alternative's route is kept extended
@@ -1458,7 +1466,9 @@ class OnlineMatcher:
                  t_ns: int) -> bool:
         """Dead reckoning only: does the best hypothesis still fit the drive? Its profile
         must be plausible whenever one is matched and its position must have been placed by
-        a fit to within ``_DR_DECIDED_SIGMA_M``; ``_DR_LOST_FITS`` implausible fits in a row
+        a fit to within ``_DR_DECIDED_SIGMA_M`` and its last fit must pass the global test
+        (σ0 below ``dr_decided_sigma0_heading`` / ``_curvature``, §8.4.3: with no rival left
+        the relative p cannot tell a look-alike road); ``_DR_LOST_FITS`` implausible fits in a row
         mean no road near the start fits the drive (counted in ``lost_epochs``)."""
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
@@ -1476,7 +1486,9 @@ class OnlineMatcher:
                     f"{self._dr_bad_fits} epochs ({self.lost_epochs} epochs so far): the start "
                     "position is wrong or the map is missing the road"))
             return False
-        return best.along_sigma <= _DR_DECIDED_SIGMA_M
+        limit = self.config.dr_decided_sigma0_curvature if method == "curvature" else \
+            self.config.dr_decided_sigma0_heading
+        return best.along_sigma <= _DR_DECIDED_SIGMA_M and best.profile_rank <= limit
 
     def _relocalise_dead_reckoning(self, best: Alternative, t_ns: int) -> None:
         """Dead reckoning only, the best hypothesis lost (its profile no longer fits): new

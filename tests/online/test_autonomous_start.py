@@ -228,3 +228,30 @@ def test_dgps_as_one_more_observation_of_the_dead_reckoning(monaco, tmp_path):
     assert decided.mean() >= 0.7
     assert right.mean() >= 0.97
     assert math.sqrt(np.mean(a ** 2)) <= 2.0
+
+
+def test_a_look_alike_road_is_not_decided_without_gnss(shared_data, tmp_path):
+    """The global test of the profile fit (§8.4.3, ``EngineConfig.dr_decided_sigma0_*``):
+    on this drive (Andorra, gyro + wheels, no GNSS, seed 0, 200 s, the benchmark's start
+    10–20 m off) the only surviving hypotheses follow a look-alike road in the hairpins for
+    a while; the relative test has no rival left to compare with and the old engine called
+    them decided: 60 % of its scored epochs on the right road, along-path RMS 28.9 m. With
+    the fit's σ0 tested against what the right road gives: 100 %, 3.1 m (27 % decided)."""
+    from benchmarks.matcher_drives import offset_start
+    from matcher.roadmap import load_map
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    path = shared_data / "osm" / "andorra.osm.pbf"
+    net = load_map(path)
+    sim = simulate(net, "gyro-wheel", seed=0, duration_s=200.0, map_path=path)
+    rec = write_mcap(sim, tmp_path / "drive.mcap")
+    lat, lon, radius = offset_start(sim.truth[0].lat, sim.truth[0].lon, 0)
+    out = tmp_path / "m.csv"
+    assert main(["match", str(rec), "--map", str(path), "--start", f"{lat},{lon},{radius}",
+                 "--csv", str(out), "--quiet"]) == 0
+    rows = _read_csv(out)
+    decided, right, a = _score(rows, sim, net)
+    assert decided.mean() >= 0.15  # not silenced altogether
+    assert right.size >= 20
+    assert right.mean() >= 0.99
+    assert math.sqrt(np.mean(a ** 2)) <= 4.0
