@@ -21,7 +21,7 @@ Per epoch (an accepted GNSS fix, or every ``dr_epoch_m`` of dead reckoning while
    ``min_evidence_m``; "undecided" while rivals on other edges survive;
 4. emit one :class:`MatchedPosition`.
 
-At high GNSS rates a fix within ``_LIGHT_EPOCH_M`` (10 m, 0.9 s of fix epochs) of the last full
+At high GNSS rates a fix within ``light_epoch_m`` (10 m, 0.9 s of fix epochs) of the last full
 epoch gets a light epoch instead: gated as every fix, then that epoch's result carried forward
 by the odometer (one output per fix all the same); at 1 Hz every fix gets a full epoch.
 
@@ -84,6 +84,7 @@ from matcher.online.inputs import (
 from matcher.online.modes import FIX_MODES, METHODS
 from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.start import START_STEP_M, start_alternatives
+from matcher.online.tuning import EngineTuning
 from matcher.online.window import SampleWindow
 from matcher.roadmap.projection import LinearisedProjection
 from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
@@ -150,151 +151,9 @@ class EngineConfig:
     # (measured: benchmarks/README.md)
     dr_decided_sigma0_heading: float = 0.060
     dr_decided_sigma0_curvature: float = 0.010
-
-
-#: how far ahead of the vehicle every alternative's route is kept extended
-_LOOKAHEAD_M = 25.0 + 30.0
-#: longest detour searched to reconnect the route across a re-initialisation
-_BRIDGE_MAX_M = 400.0
-#: standstill needed before the gyro reading counts as bias (the car may still rock)
-_STILL_SETTLE_S = 0.5
-#: standstill time needed for a bias estimate
-_MIN_STILL_S = 2.0
-#: odometry kept back for the gate: longer than any receiver output latency
-_GATE_QUEUE_NS = 1_500_000_000
-#: |host − UTC| below this: the host clock is taken as disciplined to UTC
-_SYNCED_CLOCK_NS = 1_000_000_000
-#: base and tolerance of the turn-consistency test between gyro and route
-_TURN_BASE_M = 40.0
-_MAX_TURN_MISMATCH = math.radians(60.0)
-#: the same without GNSS: the turn test is then the only absolute check against a wrong
-#: branch (no dead reckoning anchored on fixes), and a 90° junction turn against a straight
-#: branch must fail it within the base (the gyro's error over 40 m is a few degrees)
-_MAX_TURN_MISMATCH_DR = math.radians(45.0)
-_MAX_HEADING_MISMATCH = math.radians(60.0)
-#: where along the route the turn test looks, around the alternative's position: in a
-#: hairpin the polygon turns 180° within metres where the car, cutting the corner, has
-#: turned 90°, so a position a few metres off must not fail the test
-_TURN_SLACKS_M = (0.0, -5.0, 5.0, -10.0, 10.0)
-#: a shorter fix-to-fix displacement has no usable direction
-_MIN_DISPLACEMENT_M = 3.0
-#: fine uniform grid of the profiles (Savitzky–Golay local cubic, 5.1)
-_FINE_STEP_M = 0.5
-#: the route profile is rebuilt after the vehicle moved this far (its window reaches ahead)
-_ROUTE_CACHE_M = 25.0
-#: at most this many alternatives get a profile fit per epoch (the best on coordinates)
-_MAX_PROFILE_FITS = 4
-#: noise floor of the profile σ0 (rad, rad/m): p is relative to at least this
-_PROFILE_SIGMA_FLOOR = {"heading": 0.005, "curvature": 0.0005}
-#: the profile shift moves the position only when its σ is below this (m). A looser fit's
-#: shift is not a Gaussian estimate: the odometer and the map centreline differ by metres
-#: over a window of junction turns (corner cutting), while the coordinates' σ (their
-#: residual RMS, cross-track included) overstates their along-track error, so variance
-#: weighting lets the worse estimate pull. Not lower: where the car drives the centreline
-#: itself (tests/online/test_engine.py) the profile is sharp and a tighter bound costs
-#: accuracy. Measured values: benchmarks/README.md
-_PROFILE_POSITION_SIGMA_M = 1.5
-#: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
-_MAX_ARCLENGTH_SCALE_ERROR = DECISION.max_arclength_scale_deviation
-#: the same without GNSS
-_MAX_ARCLENGTH_SCALE_ERROR_DR = DECISION.max_arclength_scale_deviation_dr
-_MAX_VALUE_SCALE_ERROR = DECISION.max_value_scale_deviation
-#: a profile position further than this (or than 3σ of both) from the coordinate one is not
-#: trusted at this epoch
-_MAX_PROFILE_JUMP_M = 15.0
-#: similarity transform (6.2.2): equal line elements, least window, route margin either side
-_SIMILARITY_STEP_M = 5.0
-_MIN_SIMILARITY_M = 80.0
-_SIMILARITY_MARGIN_M = 40.0
-#: prior σ of the profile fit's arclength scale m: the odometer after GNSS calibration (8.2.3) and
-#: before it (tyre tolerance)
-_CALIBRATED_SCALE_SIGMA = 0.006
-_UNCALIBRATED_SCALE_SIGMA = 0.02
-#: heading-rate σ of the dead reckoning the gate checks fixes against: gyro bias unknown
-#: (automotive 0.5 °/s) and measured at standstill (its drift)
-_UNKNOWN_BIAS_RATE_SIGMA = math.radians(0.5)
-_KNOWN_BIAS_RATE_SIGMA = math.radians(0.05)
-#: along-track σ a turn adds to the dead-reckoned arclength (m per rad turned): the car
-#: rounds a junction corner of radius R (8–20 m in town) 0.43·R shorter than the map's polygon
-#: turns it, 3–9 m per right angle
-_CORNER_SIGMA_M_PER_RAD = 4.0
-#: dead reckoning only: the road counts as known while the best hypothesis's along-track σ
-#: is below this (it was placed by a profile fit), and this many profile epochs in a row
-#: without a plausible fit mean it is lost
-_DR_DECIDED_SIGMA_M = 10.0
-_DR_LOST_FITS = 5
-#: dead reckoning only, the reported along-track σ is the filter's times this: the fits'
-#: σ are those of independent residuals, so far fewer true errors lie within them than a σ
-#: promises; the filter itself keeps its own. Measured coverage: benchmarks/README.md
-_DR_SIGMA_INFLATION = 2.0
-#: the widest circle the candidates are placed afresh in when the best one is lost
-_DR_RELOCALISE_MAX_M = 150.0
-#: fix_mode "dr": the fixes' translation offset against the route (§6.2, translation) is a
-#: Gauss–Markov state per hypothesis with this correlation time (SA: minutes, DGPS: a minute),
-#: prior σ the fix's own for corrected fixes and this for uncorrected GPS (SA on: about 100 m
-#: at 95 %), white noise half the fix's σ
-_FIX_BIAS_TIME_S = 120.0
-_FIX_UNCORRECTED_BIAS_M = 50.0
-_FIX_WHITE_FRACTION = 0.5
-#: fix_mode "dr": a hypothesis whose fix innovation is beyond this many σ is excluded, and one
-#: whose normalised fix residual RMS exceeds the best's by this (relative, floor 1) once it
-#: has been driven ``min_evidence_m``
-_FIX_GATE_SIGMAS = 5.0
-_FIX_EXCLUSION_P = 1.0
-#: fix_mode "dr" without a start: capture circle around the first accepted fix (corrected
-#: fixes: the search radius; uncorrected: this)
-_FIX_START_UNCORRECTED_M = 100.0
-#: the profile fit has converged when the shift moves less than this (and m a tenth of it)
-_FIT_TOLERANCE_M = 0.005
-#: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
-#: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
-#: distance in between
-_PROFILE_REFIT_M = 10.0
-#: floor of the Helmert similarity's along-track σ (m): its point error measures the shape
-#: fit, not the slide along a window with fewer than two curves (a tiny point error can come
-#: with a large along-track error; measured values: benchmarks/README.md)
-_SIMILARITY_SIGMA_FLOOR_M = 1.0
-#: GNSS only: a fix this close to an alternative's route lay on it (GNSS noise on the right
-#: road); when the candidate set is re-initialised the route kept is cut back to the last
-#: such fix and :meth:`OnlineMatcher.route` bridges from there by the shortest connection,
-#: because past it the alternative may have followed a road the fixes had left (GNSS-only
-#: gates are wide, so a wrong road survives for minutes before the lost gate fires).
-#: Route accuracy barely depends on the value; measured values: benchmarks/README.md
-_GNSS_ONLY_FIT_GATE_M = 4.0
-#: uncorrected GNSS with odometry (SA, multipath): the fixes' offset against each route is
-#: estimated with this time constant (SA drifts by about σ·ω = 0.4 m/s per axis, US DoD SPS
-#: Signal Specification 1995: σ ≈ 38 m per axis, correlated over minutes), searched along
-#: the route only this far from the odometer's prediction (the along-track part of the
-#: offset is the estimate's, not the position's), penalised in the residual relative to
-#: this (a weak prior: it only orders routes that fit the drive alike) and implausible
-#: beyond this (SA: 152–156 m at 99.99 %)
-_TRANSLATION_TIME_S = 10.0
-_TRANSLATION_MARGIN_M = 0.5
-_TRANSLATION_PRIOR_M = 38.0
-_TRANSLATION_MAX_M = 160.0
-_TRANSLATION_MAX_JUMP_M = 60.0
-#: accepted fixes before the dead reckoning alone may re-initialise the candidate set
-_DR_RELOCALISE_AFTER_FIXES = 10
-#: the fixes over this distance decide between the profile's best and a rival when they
-#: fit the rival this many times better, and by more than these metres RMS
-_RECENT_M = 20.0
-_RECENT_RATIO = 1.5
-_RECENT_MIN_M = 2.0
-#: an output this close past a branching junction (σ multiples, and at least metres) is not
-#: decided: which road the car is on depends on which side of the junction it is
-_JUNCTION_SIGMAS = 3.0
-_JUNCTION_MIN_M = 5.0
-#: p reported when no rival is left
-_P_NO_RIVAL = 99.0
-#: high-rate GNSS (10 Hz): a fix less than this far (driven metres) and this long
-#: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
-#: after the last full epoch gets a light one, that epoch's result carried forward by the
-#: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
-#: fixes this close share most of their error (DGPS: τ = 60 s in vehicle/sensors/gnss.py), so
-#: matching each adds little evidence, and skipping their full epochs saves time without
-#: losing accuracy (measured values: benchmarks/README.md)
-_LIGHT_EPOCH_M = 10.0
-_LIGHT_EPOCH_NS = 900_000_000
+    # the method's internal numbers (measured, or from the dissertation): not
+    # user settings, but one place to vary them for a benchmark or a test
+    tuning: EngineTuning = field(default_factory=EngineTuning)
 
 
 @dataclass(frozen=True)
@@ -312,6 +171,7 @@ class OnlineMatcher:
     def __init__(self, net, config: EngineConfig | None = None) -> None:
         self.net = net
         self.config = config or EngineConfig()
+        self._tuning = self.config.tuning  # read on every epoch
         if self.config.method not in METHODS:
             raise ValueError(f"unknown method {self.config.method!r}; choose from {METHODS}")
         if self.config.fix_mode not in FIX_MODES:
@@ -408,8 +268,8 @@ class OnlineMatcher:
         calibrated and the map's polygon is longer than the path the car rounds through
         junction corners (7 % over a 240 m window with two right-angle turns, measured), so
         a wider bound (:class:`matcher.algorithms.decision.DecisionConfig`)."""
-        return _MAX_ARCLENGTH_SCALE_ERROR_DR if self.dead_reckoning_only else \
-            _MAX_ARCLENGTH_SCALE_ERROR
+        return self._tuning.max_arclength_scale_error_dr if self.dead_reckoning_only else \
+            self._tuning.max_arclength_scale_error
 
     @property
     def _cap(self) -> int:
@@ -433,14 +293,15 @@ class OnlineMatcher:
     @property
     def yaw_bias_rad_s(self) -> float | None:
         """Gyro bias from its mean reading at standstill (None until 2 s of standstill)."""
-        return self._bias_num / self._bias_den if self._bias_den >= _MIN_STILL_S else None
+        return self._bias_num / self._bias_den if self._bias_den >= self._tuning.min_still_s \
+            else None
 
     def _odometry(self, m: OdometryStep) -> list[MatchedPosition]:
         self._has_can = True
         ds = m.ds_m * self.gate.wheel_scale
         gyro_fresh = self._yaw_t is not None and m.t_ns - self._yaw_t < 200_000_000
         dphi_gyro = self._yaw_rate * m.dt_s if gyro_fresh else m.dphi_rad
-        if gyro_fresh and m.ds_m == 0.0 and self._still_s >= _STILL_SETTLE_S:
+        if gyro_fresh and m.ds_m == 0.0 and self._still_s >= self._tuning.still_settle_s:
             # standstill (8.2.3: ZUPT from the wheels): whatever the gyro reads is its bias.
             # (Not gyro minus wheel Δφ while moving: a 1 % left/right wheel scale difference
             # is a curvature offset of the wheels and would masquerade as a gyro bias.)
@@ -464,7 +325,7 @@ class OnlineMatcher:
         # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
         # not up to its late arrival), or once it is older than any receiver latency
         self._history.append(m.t_ns, m.ds_m, dphi_dr, self._s_meas)
-        self._history.age(self.gate, m.t_ns - _GATE_QUEUE_NS)
+        self._history.age(self.gate, m.t_ns - self._tuning.gate_queue_ns)
         if self._s_meas >= self._next_sample_s:
             self._samples.append(self._s_meas, m.t_ns * 1e-9, self._phi_gyro, self._phi_wheel)
             self._next_sample_s = self._s_meas + 0.5 * self.config.profile_step_m
@@ -528,14 +389,15 @@ class OnlineMatcher:
             lo, hi, self._yaw_rate, self._yaw_t, self.gate.wheel_scale, offset,
             0.5 * cfg.profile_step_m, cfg.dr_epoch_m, self._s_epoch, bool(self.alternatives),
             (self._s_meas, self._phi_gyro, self._phi_wheel, self._still_s, self._bias_num,
-             self._bias_den, self._next_sample_s), _STILL_SETTLE_S, _MIN_STILL_S)
+             self._bias_den, self._next_sample_s), self._tuning.still_settle_s,
+            self._tuning.min_still_s)
         self._has_can = True
         (self._s_meas, self._phi_gyro, self._phi_wheel, self._still_s, self._bias_num,
          self._bias_den, self._next_sample_s) = state
         t_ns, ds_m = steps.t_ns, steps.ds_m
         t = t_ns[end - 1]
         self._history.extend(t_ns[lo:end], ds_m[lo:end], dphi_drs, s_after)
-        self._history.age(self.gate, t - _GATE_QUEUE_NS)
+        self._history.age(self.gate, t - self._tuning.gate_queue_ns)
         if samples:
             self._samples.extend_rows(samples, samples[-1][0] - cfg.window_m)
         if epoch:
@@ -555,10 +417,10 @@ class OnlineMatcher:
                                                                           delay)
         offset = self.config.gnss_clock_offset_s
         if offset is None:
-            offset = 0.0 if abs(self._min_delay_ns) < _SYNCED_CLOCK_NS else \
+            offset = 0.0 if abs(self._min_delay_ns) < self._tuning.synced_clock_ns else \
                 self._min_delay_ns * 1e-9
         epoch = fix.utc_ns + round(offset * 1e9)
-        return min(max(epoch, fix.t_ns - _GATE_QUEUE_NS), fix.t_ns)
+        return min(max(epoch, fix.t_ns - self._tuning.gate_queue_ns), fix.t_ns)
 
     def _flush_gate_queue(self, until_ns: int) -> None:
         """Hand the gate the odometry up to ``until_ns`` (to within one 20 ms CAN frame)."""
@@ -573,8 +435,8 @@ class OnlineMatcher:
         self._flush_gate_queue(epoch)
         self._lag_m = self._s_meas - self._s_at(epoch) if self._has_can else 0.0
         # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
-        self.gate.heading_rate_sigma = _UNKNOWN_BIAS_RATE_SIGMA if \
-            self.yaw_bias_rad_s is None else _KNOWN_BIAS_RATE_SIGMA
+        self.gate.heading_rate_sigma = self._tuning.unknown_bias_rate_sigma if \
+            self.yaw_bias_rad_s is None else self._tuning.known_bias_rate_sigma
         gated = self.gate.fix(fix)
         if self.gate.diagnostics:
             self.diagnostics.extend(self.gate.drain_diagnostics())
@@ -597,11 +459,11 @@ class OnlineMatcher:
 
     def _init_alternatives(self, g: GatedFix) -> None:
         moving = self._displacement is not None and \
-            math.hypot(*self._displacement) >= _MIN_DISPLACEMENT_M
+            math.hypot(*self._displacement) >= self._tuning.min_displacement_m
         if self.config.fix_mode == "dr" and self._has_can and not self._dr_started:
             # dead reckoning first: start positions around the first fix, as from a start
             radius = self.config.search_radius_m if _corrected(g) else \
-                _FIX_START_UNCORRECTED_M
+                self._tuning.fix_start_uncorrected_m
             self._place_start_xy(g.x, g.y, radius, g.heading if moving else None)
             if self.alternatives:
                 return
@@ -612,7 +474,7 @@ class OnlineMatcher:
         """A fresh candidate set on the roads around (x, y), pointing within 75° of
         ``heading`` when it is known, ``ahead_m`` further along than (x, y); the best
         alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
-        fitting fix, ``_GNSS_ONLY_FIT_GATE_M``)."""
+        fitting fix, ``gnss_only_fit_gate_m``)."""
         cfg = self.config
         hits = self.net.index.query(x, y, cfg.search_radius_m)
         if hits.edge.size == 0:
@@ -670,18 +532,18 @@ class OnlineMatcher:
                                                    f"fix {hard_gate:.0f} m or more from "
                                                    "every road: not matched"))
             return []
-        alts = self._extend(self.alternatives, max(d, 0.0) + _LOOKAHEAD_M)
+        alts = self._extend(self.alternatives, max(d, 0.0) + self._tuning.lookahead_m)
         disp = self._displacement if g is not None else None
         disp_len = math.hypot(*disp) if disp is not None else 0.0
-        if disp_len < _MIN_DISPLACEMENT_M:
+        if disp_len < self._tuning.min_displacement_m:
             disp = None
         # the dead-reckoned arclength's error since the last epoch: the odometer's scale, and
         # the corners the car rounds where the map's polygon turns sharply (a 90° turn of
         # radius R is 0.43·R shorter than the corner it cuts)
         turned = abs(self._phi_gyro - self._phi_epoch)
         self._phi_epoch = self._phi_gyro
-        growth = math.hypot(_UNCALIBRATED_SCALE_SIGMA * max(d, 0.0),
-                            _CORNER_SIGMA_M_PER_RAD * turned)
+        growth = math.hypot(self._tuning.uncalibrated_scale_sigma * max(d, 0.0),
+                            self._tuning.corner_sigma_m_per_rad * turned)
         observed = self._fixes_observed
         # uncorrected GNSS with odometry: the fixes' slowly varying offset (SA, multipath) is
         # estimated per route and removed before they are matched (§6.2, translation)
@@ -700,7 +562,7 @@ class OnlineMatcher:
             centre = alt.s + d - self._lag_m
             gx, gy = g.x, g.y
             if translate:
-                margin = back = _TRANSLATION_MARGIN_M
+                margin = back = self._tuning.translation_margin_m
                 gx, gy = self._translated_fix(alt, g, centre)
             elif g is not None:
                 alt.fit_offset = None  # a corrected fix: the uncorrected regime's offset ends
@@ -715,7 +577,7 @@ class OnlineMatcher:
                 # the fixes place the car across the road, not along it (the offset's
                 # along-track part is the estimate's): the odometer carries the arclength
                 # until a profile or the similarity places it at a curve
-                alt.along_sigma = math.hypot(min(alt.along_sigma, _TRANSLATION_PRIOR_M),
+                alt.along_sigma = math.hypot(min(alt.along_sigma, self._tuning.translation_prior_m),
                                              growth)
             if disp is not None:
                 # the fix-to-fix displacement against the road direction: separates roads
@@ -725,7 +587,7 @@ class OnlineMatcher:
                 ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
             alt.s = s_new + self._lag_m  # the fix is where the car was at its epoch
-            if not self._has_can and dist <= _GNSS_ONLY_FIT_GATE_M:
+            if not self._has_can and dist <= self._tuning.gnss_only_fit_gate_m:
                 alt.fitted_s = alt.s
             alt.add_residual(self._s_meas, r2, cfg.window_m)
         if observed:
@@ -761,13 +623,13 @@ class OnlineMatcher:
 
     def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
         """The last full epoch carried forward by the odometer, or None when this fix needs a
-        full one (``_LIGHT_EPOCH_M``): every alternative advanced by the driven distance,
+        full one (``light_epoch_m``): every alternative advanced by the driven distance,
         the output moved along the best route, its verdict (σ, p, decided) kept. Never
         across an edge end (the rivals and the junction test depend on the edge)."""
         full = self._full_epoch
         if full is None or not self._has_can or \
-                self._fix_epoch_ns - full[0] >= _LIGHT_EPOCH_NS or \
-                self._s_meas - full[1] >= _LIGHT_EPOCH_M:
+                self._fix_epoch_ns - full[0] >= self._tuning.light_epoch_ns or \
+                self._s_meas - full[1] >= self._tuning.light_epoch_m:
             return None
         last = full[2]
         d = self._s_meas - self._s_epoch
@@ -815,7 +677,7 @@ class OnlineMatcher:
                 keep.append(a)
         if keep:
             return keep
-        if gate.accepted < _DR_RELOCALISE_AFTER_FIXES:
+        if gate.accepted < self._tuning.dr_relocalise_after_fixes:
             return alts  # a dead reckoning anchored on a handful of fixes is no evidence
         # no route is where the dead reckoning is: start afresh there, as on a fix
         self.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
@@ -833,10 +695,10 @@ class OnlineMatcher:
         the fix's epoch, observed as offset + tangent · shift + white noise. The shift moves
         the hypothesis along its road (and narrows its along-track σ), the normalised
         innovation is its residual for the road decision (hypotheses beyond
-        ``_FIX_GATE_SIGMAS`` are excluded at once, the others by ``_FIX_EXCLUSION_P``)."""
+        ``fix_gate_sigmas`` are excluded at once, the others by ``fix_exclusion_p``)."""
         corrected = _corrected(g)
-        bias = g.sigma_m if corrected else max(_FIX_UNCORRECTED_BIAS_M, 4.0 * g.sigma_m)
-        white2 = (_FIX_WHITE_FRACTION * g.sigma_m) ** 2
+        bias = g.sigma_m if corrected else max(self._tuning.fix_uncorrected_bias_m, 4.0 * g.sigma_m)
+        white2 = (self._tuning.fix_white_fraction * g.sigma_m) ** 2
         lag = self._lag_m
         cap = self._start_radius if math.isfinite(self._start_radius) else \
             self.config.search_radius_m
@@ -851,7 +713,7 @@ class OnlineMatcher:
             else:
                 ox, oy, p00, p01, p02, p11, p12, _p22, t_last, _c = state
                 dt = max((g.t_ns - t_last) * 1e-9, 0.0)
-                decay = math.exp(-dt / _FIX_BIAS_TIME_S)
+                decay = math.exp(-dt / self._tuning.fix_bias_time_s)
                 q = bias * bias * (1.0 - decay * decay)
                 ox, oy = ox * decay, oy * decay
                 p00, p01, p11 = p00 * decay * decay + q, p01 * decay * decay, \
@@ -883,7 +745,7 @@ class OnlineMatcher:
                 continue
             i00, i01, i11 = s11 / det, -s01 / det, s00 / det
             d2 = yx * (i00 * yx + i01 * yy) + yy * (i01 * yx + i11 * yy)
-            if d2 > _FIX_GATE_SIGMAS ** 2:
+            if d2 > self._tuning.fix_gate_sigmas ** 2:
                 continue
             # K = (HP)ᵀ S⁻¹ (3×2); state += K y; P -= K HP
             k = [(h0[j] * i00 + h1[j] * i01, h0[j] * i01 + h1[j] * i11) for j in range(3)]
@@ -911,7 +773,8 @@ class OnlineMatcher:
         best = min(finite)
         floor = max(best, 1.0)
         return [a for a in out if a.evidence_m < self.config.min_evidence_m
-                or not math.isfinite(a.sigma0) or (a.sigma0 - best) / floor < _FIX_EXCLUSION_P]
+                or not math.isfinite(a.sigma0)
+                or (a.sigma0 - best) / floor < self._tuning.fix_exclusion_p]
 
     def _translated_fix(self, alt: Alternative, g: GatedFix, centre: float
                         ) -> tuple[float, float]:
@@ -926,21 +789,21 @@ class OnlineMatcher:
 
     def _update_translation(self, alt: Alternative, g: GatedFix, s: float) -> float:
         """Move the route's offset estimate towards this fix's residual (fix minus the matched
-        point at route arclength s), exponentially over ``_TRANSLATION_TIME_S``: the recursive
+        point at route arclength s), exponentially over ``translation_time_s``: the recursive
         form of the window's translation. Returns the prior's share of the residual (an
-        offset beyond what SA makes, relative to ``_TRANSLATION_PRIOR_M``); a route that needs
-        more than ``_TRANSLATION_MAX_M`` is implausible (§8.4.3) and gets a residual that
+        offset beyond what SA makes, relative to ``translation_prior_m``); a route that needs
+        more than ``translation_max_m`` is implausible (§8.4.3) and gets a residual that
         excludes it."""
         ox, oy, t_last = alt.fit_offset
         px, py, _h = self._geometry.position(*alt.locate(s))
         vx, vy = g.x - px, g.y - py
-        k = 1.0 - math.exp(-max(g.t_ns - t_last, 0) * 1e-9 / _TRANSLATION_TIME_S)
+        k = 1.0 - math.exp(-max(g.t_ns - t_last, 0) * 1e-9 / self._tuning.translation_time_s)
         ox, oy = ox + k * (vx - ox), oy + k * (vy - oy)
         alt.fit_offset = (ox, oy, g.t_ns)
         size2 = ox * ox + oy * oy
-        if size2 > _TRANSLATION_MAX_M ** 2:
+        if size2 > self._tuning.translation_max_m ** 2:
             return math.inf
-        return size2 / _TRANSLATION_PRIOR_M ** 2
+        return size2 / self._tuning.translation_prior_m ** 2
 
     def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
         """Cheap pre-test for the off-road check: the fix is near the best alternative's
@@ -951,15 +814,16 @@ class OnlineMatcher:
 
     def _turn_consistent(self, alts: list[Alternative]) -> list[Alternative]:
         """Drop alternatives whose road turned differently from the vehicle over the last
-        ``_TURN_BASE_M`` (gyro heading change vs the route's): a cheap plausibility test that
+        ``turn_base_m`` (gyro heading change vs the route's): a cheap plausibility test that
         works between fixes, e.g. against a U-turn branch at a dead end or the reverse lane."""
         samples = self._samples
         if not self._has_can or (len(alts) < 2 and not self.dead_reckoning_only) or \
-                len(samples) < 2 or samples.span() < _TURN_BASE_M:
+                len(samples) < 2 or samples.span() < self._tuning.turn_base_m:
             return alts
         sv = samples.s
         # the last sample at least the base behind (the first one if none is)
-        k = max(int(np.searchsorted(sv, self._s_meas - _TURN_BASE_M, side="right")) - 1, 0)
+        k = max(int(np.searchsorted(sv, self._s_meas - self._tuning.turn_base_m, side="right")) - 1,
+                0)
         phi, t = samples.phi_gyro, samples.t_s
         bias = self.yaw_bias_rad_s or 0.0
         turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
@@ -984,7 +848,7 @@ class OnlineMatcher:
                          dr_heading: float | None) -> bool:
         """:meth:`_turns_like` at the alternative's position or a few metres off it."""
         return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
-                   for slack in _TURN_SLACKS_M)
+                   for slack in self._tuning.turn_slacks_m)
 
     def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
                     dr_heading: float | None) -> bool:
@@ -997,8 +861,9 @@ class OnlineMatcher:
         # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
         # lane turns like the right one but points the other way
         wrong_way = dr_heading is not None and abs(
-            math.remainder(h1 - dr_heading, math.tau)) > _MAX_HEADING_MISMATCH
-        limit = _MAX_TURN_MISMATCH_DR if self.dead_reckoning_only else _MAX_TURN_MISMATCH
+            math.remainder(h1 - dr_heading, math.tau)) > self._tuning.max_heading_mismatch
+        limit = self._tuning.max_turn_mismatch_dr if self.dead_reckoning_only \
+            else self._tuning.max_turn_mismatch
         return abs(miss) <= limit and not wrong_way
 
     def _merge(self, alts: list[Alternative]) -> list[Alternative]:
@@ -1058,7 +923,8 @@ class OnlineMatcher:
         for a in survivors:
             groups.setdefault(id(a.link_at(a.s)), []).append(a)
         ordered = list(groups.values())
-        budget = cfg.start_profile_fits if self.dead_reckoning_only else _MAX_PROFILE_FITS
+        budget = cfg.start_profile_fits if self.dead_reckoning_only \
+            else self._tuning.max_profile_fits
         cand = [a for group in ordered[:budget] for a in group]
         # a branch not fitted yet has no verdict against it: it waits for its turn
         waiting = [a for group in ordered[budget:] for a in group
@@ -1088,7 +954,7 @@ class OnlineMatcher:
         if self.dead_reckoning_only:
             self._place_by_profile(fitted)
         fitted.sort(key=lambda a: a.profile.sigma0)
-        floor = _PROFILE_SIGMA_FLOOR[method]
+        floor = self._tuning.profile_sigma_floor[method]
         s_min = max(fitted[0].profile.sigma0, floor)
         keep = [a for a in fitted
                 if a.evidence_m < evidence
@@ -1117,32 +983,33 @@ class OnlineMatcher:
                 a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
             elif not math.isfinite(sig_p) or (
                     not self._fixes_observed and sig_m < sig_p
-                    and abs(s_m - s_p) <= max(_MAX_PROFILE_JUMP_M, 3.0 * sig_p)):
+                    and abs(s_m - s_p) <= max(self._tuning.max_profile_jump_m, 3.0 * sig_p)):
                 # the fit knows better: re-placed (but a fit that slid to another curve
                 # further off than the dead reckoning can have drifted is no correction)
                 a.s, a.along_sigma = s_m, sig_m
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
-        """Put first an alternative whose fixes over the last ``_RECENT_M`` fit far better
+        """Put first an alternative whose fixes over the last ``recent_m`` fit far better
         than the profile's best. Just past a junction the branches share their window and
         the profile still sees only the shared part (it ends a half window behind the car),
         while the latest fixes already tell the branches apart."""
         if len(alts) < 2:
             return alts
-        recent = [a.recent_rms(self._s_meas - _RECENT_M) for a in alts]
+        recent = [a.recent_rms(self._s_meas - self._tuning.recent_m) for a in alts]
         k = int(np.argmin(recent))
-        if k and recent[k] * _RECENT_RATIO < recent[0] and recent[0] - recent[k] > _RECENT_MIN_M:
+        if k and recent[k] * self._tuning.recent_ratio < recent[0] \
+                and recent[0] - recent[k] > self._tuning.recent_min_m:
             alts.insert(0, alts.pop(k))
         return alts
 
     def _fit_or_carry(self, alt: Alternative, method: str,
                       measured: list[tuple[np.ndarray, np.ndarray] | None]) -> None:
         """Set ``alt.profile``: its last fit carried forward when the window moved by less
-        than ``_PROFILE_REFIT_M`` since (high-rate GNSS), else a new fit against the
+        than ``profile_refit_m`` since (high-rate GNSS), else a new fit against the
         measured profile (made once per epoch into ``measured``)."""
         recent = alt.last_fit
         if recent is not None and recent[0] == method and \
-                self._s_meas - recent[1] < _PROFILE_REFIT_M:
+                self._s_meas - recent[1] < self._tuning.profile_refit_m:
             alt.profile = replace(recent[2], s=recent[2].s + self._s_meas - recent[1])
             return
         if not measured:
@@ -1154,11 +1021,11 @@ class OnlineMatcher:
     # ------------------------------------------------------------------ profile match
 
     def _similarity_carried(self, alt: Alternative) -> tuple[float, float] | None:
-        """:meth:`_similarity`, recomputed only after the vehicle moved ``_PROFILE_REFIT_M``
+        """:meth:`_similarity`, recomputed only after the vehicle moved ``profile_refit_m``
         on the same alternative and carried forward by the driven distance in between."""
         cached = self._similarity_cache
         if cached is not None and cached[0] is alt and \
-                self._s_meas - cached[1] < _PROFILE_REFIT_M:
+                self._s_meas - cached[1] < self._tuning.profile_refit_m:
             result = cached[2]
             return None if result is None else (result[0] + self._s_meas - cached[1],
                                                 result[1])
@@ -1175,7 +1042,7 @@ class OnlineMatcher:
         from matcher.algorithms.coordinates import match_similarity, resample_polyline
 
         samples = self._samples
-        if not self._has_can or len(samples) < 20 or samples.span() < _MIN_SIMILARITY_M:
+        if not self._has_can or len(samples) < 20 or samples.span() < self._tuning.min_similarity_m:
             return None
         sv = samples.s
         phi = samples.phi_gyro
@@ -1189,24 +1056,26 @@ class OnlineMatcher:
         xy = np.column_stack((np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
                               np.concatenate(([0.0], np.cumsum(ds * np.sin(mid))))))
         span = sv[-1] - sv[0]
-        links = alt.tail_edges(alt.s - span - _SIMILARITY_MARGIN_M)
+        links = alt.tail_edges(alt.s - span - self._tuning.similarity_margin_m)
         pts, ss = route_polyline(self.net, links)
-        lo, hi = alt.s - span - _SIMILARITY_MARGIN_M, alt.s + _SIMILARITY_MARGIN_M
+        lo, hi = alt.s - span - self._tuning.similarity_margin_m, \
+            alt.s + self._tuning.similarity_margin_m
         keep = (ss >= lo) & (ss <= hi)
         if keep.sum() < 2:
             return None
-        route = resample_polyline(pts[keep], _SIMILARITY_STEP_M)
-        measured = resample_polyline(xy, _SIMILARITY_STEP_M)
+        route = resample_polyline(pts[keep], self._tuning.similarity_step_m)
+        measured = resample_polyline(xy, self._tuning.similarity_step_m)
         if measured.shape[0] < 8 or route.shape[0] < measured.shape[0]:
             return None
-        fit = match_similarity(measured, route, _SIMILARITY_STEP_M)
+        fit = match_similarity(measured, route, self._tuning.similarity_step_m)
         if not fit.success or fit.reflected or \
                 abs(fit.scale_x - 1.0) > DECISION.max_scale_deviation:
             return None
         x_now, y_now = fit.transform(xy[-1:])[0]
         s_now, _d, _h = project_on_links(self._geometry, links, float(x_now), float(y_now),
-                                         alt.s - _MAX_PROFILE_JUMP_M, alt.s + _MAX_PROFILE_JUMP_M)
-        return s_now, max(fit.point_error, _SIMILARITY_SIGMA_FLOOR_M)
+                                         alt.s - self._tuning.max_profile_jump_m,
+                                         alt.s + self._tuning.max_profile_jump_m)
+        return s_now, max(fit.point_error, self._tuning.similarity_sigma_floor_m)
 
     def _choose_method(self, best: Alternative) -> str:
         """Dissertation ch. 6: curvature image when the yaw sensor has a bias, heading image
@@ -1244,7 +1113,7 @@ class OnlineMatcher:
         if bias is not None:  # remove the standstill-estimated bias (8.2.3 ZUPT)
             t = samples.t_s
             phi = phi - bias * (t - t[-1])
-        step = _FINE_STEP_M
+        step = self._tuning.fine_step_m
         fine = np.arange(xs[0], xs[-1], step)
         if fine.size < 10:
             return None
@@ -1265,10 +1134,10 @@ class OnlineMatcher:
         3.4), cached on the alternative and rebuilt only every few tens of metres."""
         cfg = self.config
         cache = alt.route_cache
-        if cache is not None and alt.s - cache[0] < _ROUTE_CACHE_M:
+        if cache is not None and alt.s - cache[0] < self._tuning.route_cache_m:
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
-        s_hi = alt.s + _ROUTE_CACHE_M
+        s_hi = alt.s + self._tuning.route_cache_m
         links = alt.tail_edges(s_lo)
         pts, ss = route_polyline(self.net, links)
         fit = None
@@ -1277,13 +1146,13 @@ class OnlineMatcher:
             ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
             heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
             starts = ss[:-1][ok]
-            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), _FINE_STEP_M)
+            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), self._tuning.fine_step_m)
             if fine.size < 2:
                 alt.route_cache = (alt.s, None, None)
                 return None
             steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
                                     heading.size - 1)]
-            fit = uniform_local_cubic(fine[0], _FINE_STEP_M, steps, cfg.half_window_m)
+            fit = uniform_local_cubic(fine[0], self._tuning.fine_step_m, steps, cfg.half_window_m)
             if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
                 fit = None
         alt.route_cache = (alt.s, fit, None)
@@ -1292,8 +1161,8 @@ class OnlineMatcher:
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
         cache = alt.route_cache
         if cache[2] is None:
-            curv = uniform_local_cubic(route.grid[0], _FINE_STEP_M, route.coeffs[:, 1],
-                                       4 * _FINE_STEP_M)
+            curv = uniform_local_cubic(route.grid[0], self._tuning.fine_step_m, route.coeffs[:, 1],
+                                       4 * self._tuning.fine_step_m)
             alt.route_cache = (cache[0], cache[1], curv)
             return curv
         return cache[2]
@@ -1313,7 +1182,7 @@ class OnlineMatcher:
         # window a collapses towards 0 with b taking the heading, and from there the shift
         # is unconstrained)
         warm = start is not None and start[0] == method and (
-            not dr_only or abs(start[1] - 1.0) <= _MAX_VALUE_SCALE_ERROR)
+            not dr_only or abs(start[1] - 1.0) <= self._tuning.max_value_scale_error)
         if method == "curvature":
             ref = self._route_curvature(alt, route)
             b0 = 0.0
@@ -1328,13 +1197,13 @@ class OnlineMatcher:
                 if not np.isfinite(rv).any():
                     return None
                 b0 = float(np.nanmean(f1 - rv))
-        scale_sigma = _CALIBRATED_SCALE_SIGMA if self.gate.scale_calibrated else \
-            _UNCALIBRATED_SCALE_SIGMA
+        scale_sigma = self._tuning.calibrated_scale_sigma if self.gate.scale_calibrated else \
+            self._tuning.uncalibrated_scale_sigma
         a0, m0 = 1.0, 1.0
         if warm:
             _method, a0, b0, m0 = start
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
-                          scale_sigma=scale_sigma, tolerance=_FIT_TOLERANCE_M)
+                          scale_sigma=scale_sigma, tolerance=self._tuning.fit_tolerance_m)
         if fit.n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
@@ -1352,7 +1221,8 @@ class OnlineMatcher:
         sig_a, sig_m = float(fit.sigma[0]), float(fit.sigma[2])
         plausible = (fit.converged
                      and abs(fit.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
-                     and abs(fit.amplitude - 1.0) <= _MAX_VALUE_SCALE_ERROR + 3.0 * sig_a)
+                     and abs(fit.amplitude - 1.0) <= self._tuning.max_value_scale_error + 3.0
+                     * sig_a)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * self.config.half_window_m / self.config.profile_step_m)
@@ -1362,7 +1232,7 @@ class OnlineMatcher:
     def _curves(self, route: LocalCubicFit, s_now: float) -> int:
         """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).
         The running count of curve starts is made once per route profile (it is asked at
-        every epoch, the profile changes every ``_ROUTE_CACHE_M``)."""
+        every epoch, the profile changes every ``route_cache_m``)."""
         memo = self._curve_memo
         if memo is None or memo[0] is not route:
             k = np.abs(np.nan_to_num(route.coeffs[:, 1])) > 1.0 / 300.0
@@ -1391,10 +1261,10 @@ class OnlineMatcher:
         # the last placement counts, and a profile or the similarity may move the car as
         # far as that σ says (not only the few metres a fix's own error allows)
         translated = not dr_only and best.fit_offset is not None
-        jump = _MAX_PROFILE_JUMP_M
+        jump = self._tuning.max_profile_jump_m
         if translated:
             sigma_along = max(sigma_along, best.along_sigma)
-            jump = _TRANSLATION_MAX_JUMP_M
+            jump = self._tuning.translation_max_jump_m
         if method == "coordinates" and self.config.similarity and not dr_only and \
                 self._has_can:  # (the similarity fits the dead-reckoned track: CAN only)
             sim = self._similarity_carried(best)
@@ -1413,7 +1283,8 @@ class OnlineMatcher:
             used = f"{method}_image"  # the profile decided the road (p below is its)
             if dr_only:
                 pass  # already placed by its own fit (_place_by_profile)
-            elif prof.sigma_s < (sigma_along if translated else _PROFILE_POSITION_SIGMA_M):
+            elif prof.sigma_s \
+                    < (sigma_along if translated else self._tuning.profile_position_sigma_m):
                 # the profile shift and the coordinate position are independent estimates
                 # of the same arclength: combine them by their variances
                 w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
@@ -1435,16 +1306,16 @@ class OnlineMatcher:
                 cfg.gnss_only_exclusion_p
             ps = [(a.sigma0 - best.sigma0) / sigma_min for a in rivals]
         else:
-            sigma_min = max(prof.sigma0, _PROFILE_SIGMA_FLOOR[method])
+            sigma_min = max(prof.sigma0, self._tuning.profile_sigma_floor[method])
             threshold = cfg.profile_exclusion_p
             ps = [(a.profile.sigma0 - prof.sigma0) / sigma_min for a in rivals
                   if getattr(a, "profile", None) is not None]
         ps = [v for v in ps if math.isfinite(v)]  # rivals without residuals yet say nothing
-        p = float(min(min(ps, default=_P_NO_RIVAL), _P_NO_RIVAL))
+        p = float(min(min(ps, default=self._tuning.p_no_rival), self._tuning.p_no_rival))
         if dr_only and used.endswith("_image"):
             # a rival whose own profile fits far worse (p at the exclusion threshold) or not
             # plausibly is no doubt about the road, only not old enough to be excluded
-            floor = _PROFILE_SIGMA_FLOOR[method]
+            floor = self._tuning.profile_sigma_floor[method]
             rivals = [a for a in rivals if a.profile is None or (
                 a.profile.plausible and (a.profile.sigma0 - prof.sigma0)
                 / max(prof.sigma0, floor) < threshold)]
@@ -1456,7 +1327,8 @@ class OnlineMatcher:
         return MatchedPosition(
             t_ns=t_ns, lat=float(lat), lon=float(lon),
             way_id=int(self.net.edge_way_id[edge]), s_m=float(s),
-            along_sigma_m=float(sigma_along * _DR_SIGMA_INFLATION if dr_only else sigma_along),
+            along_sigma_m=float(sigma_along * self._tuning.dr_sigma_inflation if dr_only
+                                else sigma_along),
             method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
             heading_deg=_compass_deg(heading),
@@ -1467,18 +1339,19 @@ class OnlineMatcher:
                  t_ns: int) -> bool:
         """Dead reckoning only: does the best hypothesis still fit the drive? Its profile
         must be plausible whenever one is matched and its position must have been placed by
-        a fit to within ``_DR_DECIDED_SIGMA_M`` and its last fit must pass the global test
+        a fit to within ``dr_decided_sigma_m`` and its last fit must pass the global test
         (σ0 below ``dr_decided_sigma0_heading`` / ``_curvature``, §8.4.3: with no rival left
-        the relative p cannot tell a look-alike road); ``_DR_LOST_FITS`` implausible fits in a row
+        the relative p cannot tell a look-alike road); ``dr_lost_fits`` implausible fits in a row
         mean no road near the start fits the drive (counted in ``lost_epochs``)."""
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
                 self._dr_bad_fits = 0
             else:
                 self._dr_bad_fits += 1
-        if self._dr_bad_fits >= _DR_LOST_FITS:
+        if self._dr_bad_fits >= self._tuning.dr_lost_fits:
             self.lost_epochs += 1
-            if (self._dr_bad_fits - _DR_LOST_FITS) % (4 * _DR_LOST_FITS) == 0:
+            if (self._dr_bad_fits - self._tuning.dr_lost_fits) % (4 * self._tuning.dr_lost_fits) \
+                    == 0:
                 self._relocalise_dead_reckoning(best, t_ns)
             if self.lost_epochs == 1 or self.lost_epochs % 100 == 0:
                 self.diagnostics.append(Diagnostic(
@@ -1489,7 +1362,7 @@ class OnlineMatcher:
             return False
         limit = self.config.dr_decided_sigma0_curvature if method == "curvature" else \
             self.config.dr_decided_sigma0_heading
-        return best.along_sigma <= _DR_DECIDED_SIGMA_M and best.profile_rank <= limit
+        return best.along_sigma <= self._tuning.dr_decided_sigma_m and best.profile_rank <= limit
 
     def _relocalise_dead_reckoning(self, best: Alternative, t_ns: int) -> None:
         """Dead reckoning only, the best hypothesis lost (its profile no longer fits): new
@@ -1498,7 +1371,7 @@ class OnlineMatcher:
         against the drive so far as soon as their routes are long enough."""
         x, y, _h = self._geometry.position(*best.locate(best.s))
         sigma = best.along_sigma if math.isfinite(best.along_sigma) else 0.0
-        radius = min(self._start_radius + 3.0 * sigma, _DR_RELOCALISE_MAX_M)
+        radius = min(self._start_radius + 3.0 * sigma, self._tuning.dr_relocalise_max_m)
         fresh = start_alternatives(self.net, x, y, radius, None, self.config.start_step_m,
                                    self.config.start_max_alternatives)
         if not fresh:
@@ -1517,7 +1390,7 @@ class OnlineMatcher:
         """Within the along-track uncertainty past a junction where the route could have
         branched, the road itself is in doubt (the car may not have reached the junction
         yet), whatever the alternatives say."""
-        if offset >= max(_JUNCTION_SIGMAS * sigma_along, _JUNCTION_MIN_M):
+        if offset >= max(self._tuning.junction_sigmas * sigma_along, self._tuning.junction_min_m):
             return False
         parent = alt.link_at(s).parent
         return parent is not None and len(self.net.successors(parent.edge,
@@ -1536,12 +1409,12 @@ class OnlineMatcher:
             if out and piece and int(self.net.edge_to[out[-1]]) != int(
                     self.net.edge_from[piece[0]]):
                 # a re-initialisation broke the chain: bridge by the shortest connection
-                out.extend(shortest_connection(self.net, out[-1], piece[0], _BRIDGE_MAX_M))
+                out.extend(shortest_connection(self.net, out[-1], piece[0],
+                                               self._tuning.bridge_max_m))
             for e in piece:
                 if not out or out[-1] != e:
                     out.append(e)
         return out
-
 
 
 def _corrected(g: GatedFix) -> bool:

@@ -46,18 +46,22 @@ class GateConfig:
     reanchor_after_drift_s: float = 4.0
     scale_min_increment_m: float = 2.0  # calibrate the wheel scale only on real motion
     scale_memory_m: float = 5_000.0  # exponential memory of the scale estimate
-
-
-#: heading sources (8.2.3): a chord between fixes shorter than this is no direction (m); its
-#: σ is the increment noise over its length (this noise until the noise is measured, and at
-#: least the floor, m); a course over ground below this speed is none (m/s); its σ is
-#: a floor plus the speed noise over the speed (rad, m/s)
-_MIN_CHORD_M = 1.0
-_DEFAULT_CHORD_NOISE_M = 0.5
-_MIN_CHORD_NOISE_M = 0.05
-_MIN_COURSE_SPEED_MPS = 3.0
-_COURSE_SIGMA_RAD = math.radians(1.0)
-_COURSE_SIGMA_MPS = 0.2
+    # user equivalent range error by fix quality (m), times the HDOP for a fix's σ (8.2.3)
+    uere_dgps_m: float = 1.5
+    uere_rtk_fixed_m: float = 0.05
+    uere_rtk_float_m: float = 0.5
+    uere_pps_m: float = 1.5
+    uere_other_m: float = 5.0  # uncorrected GPS and any other quality
+    #: heading sources (8.2.3): a chord between fixes shorter than this is no direction (m); its
+    #: σ is the increment noise over its length (this noise until the noise is measured, and at
+    #: least the floor, m); a course over ground below this speed is none (m/s); its σ is
+    #: a floor plus the speed noise over the speed (rad, m/s)
+    min_chord_m: float = 1.0
+    default_chord_noise_m: float = 0.5
+    min_chord_noise_m: float = 0.05
+    min_course_speed_mps: float = 3.0
+    course_sigma_rad: float = math.radians(1.0)
+    course_sigma_mps: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -156,6 +160,13 @@ class GnssGate:
         self._scale_num = 0.0
         self._scale_den = 0.0
         self._still: list[tuple[float, float]] = []
+        c = self.config
+        self._uere_m = {FixQuality.DGPS: c.uere_dgps_m, FixQuality.RTK_FIXED: c.uere_rtk_fixed_m,
+                        FixQuality.RTK_FLOAT: c.uere_rtk_float_m, FixQuality.PPS: c.uere_pps_m}
+        #: FixQuality.is_corrected and INVALID held here: an enum member looked up through its
+        #: class costs more than the rest of a fix's receiver checks (measured at 10 Hz)
+        self._corrected = frozenset(q for q in FixQuality if q.is_corrected)
+        self._invalid = FixQuality.INVALID
 
     # ------------------------------------------------------------------ inputs
 
@@ -281,7 +292,7 @@ class GnssGate:
         self._step.dphi += interval.dphi
         self._step.steps += interval.steps
         interval = self._since
-        if fix.quality == _INVALID or (fix.mode is not None and fix.mode < 2) or \
+        if fix.quality == self._invalid or (fix.mode is not None and fix.mode < 2) or \
                 not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
             self._reject(fix, "gnss_invalid", "receiver reports no fix")
             return None
@@ -294,7 +305,7 @@ class GnssGate:
         if fix.hdop is not None and fix.hdop > cfg.max_hdop:
             self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}", hdop=fix.hdop)
             return None
-        corrected = fix.quality in _CORRECTED
+        corrected = fix.quality in self._corrected
         if corrected and fix.correction_age_s is not None and \
                 fix.correction_age_s > cfg.max_correction_age_s:
             self._reject(fix, "gnss_correction_age", f"correction {fix.correction_age_s:.0f} s "
@@ -337,7 +348,7 @@ class GnssGate:
                 if not standstill and self._dr_heading_known and not self._check_dr(fix, x, y):
                     # never re-anchor an uncorrected solution against a corrected past: a
                     # DGPS correction drop-out jumps 45–70 m and stays (8.4.4.2)
-                    downgrade = last.fix.quality in _CORRECTED and not corrected
+                    downgrade = last.fix.quality in self._corrected and not corrected
                     needed = cfg.reanchor_after_s if self._jump_seen else \
                         cfg.reanchor_after_drift_s
                     agreed_s = 0.0 if not self._agreeing else \
@@ -397,23 +408,23 @@ class GnssGate:
             return None if last is None else last.heading
         measured: list[tuple[float, float]] = []  # (heading, σ) in rad
         chord_noise = self._increment_sigma() if len(self._increment_noise) >= 3 else \
-            _DEFAULT_CHORD_NOISE_M
-        chord_noise = max(chord_noise, _MIN_CHORD_NOISE_M)
+            self.config.default_chord_noise_m
+        chord_noise = max(chord_noise, self.config.min_chord_noise_m)
         if prev is not None and step.steps > 0:
             dx, dy = x - prev[1], y - prev[2]
             chord = math.hypot(dx, dy)
-            if chord >= _MIN_CHORD_M:
+            if chord >= self.config.min_chord_m:
                 measured.append((tangent_heading(math.atan2(dy, dx), step.dphi),
                                  chord_noise / chord))
         elif last is not None and prev is not None and prev[0] == last.t_ns:
             dx, dy = x - last.x, y - last.y
             chord = math.hypot(dx, dy)
-            if chord >= _MIN_CHORD_M:
+            if chord >= self.config.min_chord_m:
                 measured.append((math.atan2(dy, dx), chord_noise / chord))
         speed = fix.speed_mps or 0.0
-        if fix.course_deg is not None and speed > _MIN_COURSE_SPEED_MPS:
+        if fix.course_deg is not None and speed > self.config.min_course_speed_mps:
             measured.append((math.radians(90.0 - fix.course_deg),
-                             _COURSE_SIGMA_RAD + _COURSE_SIGMA_MPS / speed))
+                             self.config.course_sigma_rad + self.config.course_sigma_mps / speed))
         if not measured:
             return None
         if self._dr_heading_known and last is not None:
@@ -452,16 +463,7 @@ class GnssGate:
         sigma = self._increment_sigma()
         return math.sqrt(max(norm * norm - sigma * sigma, 0.0))
 
-    @staticmethod
-    def _sigma(fix: GnssFix) -> float:
-        uere = _UERE_M.get(fix.quality, 5.0)
+    def _sigma(self, fix: GnssFix) -> float:
+        uere = self._uere_m.get(fix.quality, self.config.uere_other_m)
         return uere * (fix.hdop if fix.hdop is not None and fix.hdop > 0 else 1.5)
 
-
-#: FixQuality.is_corrected and INVALID as constants: an enum member looked up through its
-#: class costs more than the rest of a fix's receiver checks (measured at 10 Hz)
-_CORRECTED = frozenset(q for q in FixQuality if q.is_corrected)
-_INVALID = FixQuality.INVALID
-#: user equivalent range error by fix quality (m); 5 m for any other
-_UERE_M = {FixQuality.DGPS: 1.5, FixQuality.RTK_FIXED: 0.05, FixQuality.RTK_FLOAT: 0.5,
-           FixQuality.PPS: 1.5}

@@ -28,9 +28,10 @@ def test_one_set_of_numbers_with_the_engine() -> None:
     cfg = engine.EngineConfig()
     assert cfg.coordinate_exclusion_p == DECISION.coordinate_exclusion_p
     assert cfg.profile_exclusion_p == DECISION.profile_exclusion_p
-    assert engine._MAX_ARCLENGTH_SCALE_ERROR == DECISION.max_arclength_scale_deviation == 0.05
-    assert DECISION.max_arclength_scale_deviation_dr == engine._MAX_ARCLENGTH_SCALE_ERROR_DR
-    assert engine._MAX_VALUE_SCALE_ERROR == DECISION.max_value_scale_deviation == 0.30
+    tuning = cfg.tuning
+    assert tuning.max_arclength_scale_error == DECISION.max_arclength_scale_deviation == 0.05
+    assert DECISION.max_arclength_scale_deviation_dr == tuning.max_arclength_scale_error_dr
+    assert tuning.max_value_scale_error == DECISION.max_value_scale_deviation == 0.30
 
 
 def _fit(a: float, m: float) -> ProfileFit:

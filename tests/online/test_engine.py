@@ -374,11 +374,14 @@ def test_standing_still_the_profile_is_not_fused_again(tmp_path):
 
 
 def test_a_loose_profile_decides_the_road_but_does_not_move_the_position(tmp_path):
-    """A profile fit with σ above ``_PROFILE_POSITION_SIGMA_M`` still labels the epoch and
+    """A profile fit with σ above ``profile_position_sigma_m`` still labels the epoch and
     gives p (it decided the road), but the position stays the coordinates' one: such shifts
     err by metres where the car cuts corners the map polygon does not."""
     from matcher.online.alternatives import Alternative, RouteLink
-    from matcher.online.engine import _PROFILE_POSITION_SIGMA_M, _ProfileResult
+    from matcher.online.engine import _ProfileResult
+    from matcher.online.tuning import EngineTuning
+
+    position_sigma = EngineTuning().profile_position_sigma_m
 
     _main, forward = branch_scenario(tmp_path / "map")
     net = load_map(tmp_path / "map")
@@ -386,12 +389,12 @@ def test_a_loose_profile_decides_the_road_but_does_not_move_the_position(tmp_pat
     edge = forward[0][0]
     alt = Alternative(RouteLink(edge, 0.0, float(net.edge_length[edge]), None), 20.0)
     alt.add_residual(0.0, 1.0, 300.0)  # coordinates: σ 1 m
-    alt.profile = _ProfileResult(s=22.0, sigma_s=_PROFILE_POSITION_SIGMA_M * 1.01,
+    alt.profile = _ProfileResult(s=22.0, sigma_s=position_sigma * 1.01,
                                  sigma0=0.01, plausible=True, converged=True)
     loose = engine._output(T0_NS, [alt], "heading")
     assert loose.method == "heading_image" and loose.s_m == pytest.approx(20.0)
     assert loose.along_sigma_m == pytest.approx(1.0)
-    alt.profile = _ProfileResult(s=22.0, sigma_s=_PROFILE_POSITION_SIGMA_M * 0.99,
+    alt.profile = _ProfileResult(s=22.0, sigma_s=position_sigma * 0.99,
                                  sigma0=0.01, plausible=True, converged=True)
     sharp = engine._output(T0_NS, [alt], "heading")
     assert 20.5 < sharp.s_m < 22.0 and sharp.along_sigma_m < 1.0

@@ -1,0 +1,170 @@
+"""The online matcher's internal numbers (dissertation ch. 6, §8.2, §8.4).
+
+Why these are apart from :class:`matcher.online.engine.EngineConfig`'s user settings: the
+settings say what the user has (a method, a start, lane side, window, gates a user may widen
+for a poor receiver); these are the method's own constants, each either taken from the
+dissertation (the section is cited with it) or measured on the benchmark drives (the runs
+and their numbers: benchmarks/README.md). A user has no reason to change one; a benchmark
+or a test that studies one does, through ``EngineConfig(tuning=EngineTuning(...))``, and
+then every part of the engine sees the same value. The defaults are the measured ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from matcher.algorithms.decision import DECISION
+
+__all__ = ["EngineTuning"]
+
+
+@dataclass(frozen=True)
+class EngineTuning:
+    """The engine's internal numbers; the defaults are the measured ones (see the
+    module docstring)."""
+
+    #: how far ahead of the vehicle every alternative's route is kept extended
+    lookahead_m: float = 25.0 + 30.0
+    #: longest detour searched to reconnect the route across a re-initialisation
+    bridge_max_m: float = 400.0
+    #: standstill needed before the gyro reading counts as bias (the car may still rock)
+    still_settle_s: float = 0.5
+    #: standstill time needed for a bias estimate
+    min_still_s: float = 2.0
+    #: odometry kept back for the gate: longer than any receiver output latency
+    gate_queue_ns: int = 1_500_000_000
+    #: |host − UTC| below this: the host clock is taken as disciplined to UTC
+    synced_clock_ns: int = 1_000_000_000
+    #: base and tolerance of the turn-consistency test between gyro and route
+    turn_base_m: float = 40.0
+    max_turn_mismatch: float = math.radians(60.0)
+    #: the same without GNSS: the turn test is then the only absolute check against a wrong
+    #: branch (no dead reckoning anchored on fixes), and a 90° junction turn against a straight
+    #: branch must fail it within the base (the gyro's error over 40 m is a few degrees)
+    max_turn_mismatch_dr: float = math.radians(45.0)
+    max_heading_mismatch: float = math.radians(60.0)
+    #: where along the route the turn test looks, around the alternative's position: in a
+    #: hairpin the polygon turns 180° within metres where the car, cutting the corner, has
+    #: turned 90°, so a position a few metres off must not fail the test
+    turn_slacks_m: tuple[float, ...] = (0.0, -5.0, 5.0, -10.0, 10.0)
+    #: a shorter fix-to-fix displacement has no usable direction
+    min_displacement_m: float = 3.0
+    #: fine uniform grid of the profiles (Savitzky–Golay local cubic, 5.1)
+    fine_step_m: float = 0.5
+    #: the route profile is rebuilt after the vehicle moved this far (its window reaches ahead)
+    route_cache_m: float = 25.0
+    #: at most this many alternatives get a profile fit per epoch (the best on coordinates)
+    max_profile_fits: int = 4
+    #: noise floor of the profile σ0 (rad, rad/m): p is relative to at least this
+    profile_sigma_floor: dict[str, float] = field(
+        default_factory=lambda: {"heading": 0.005, "curvature": 0.0005}, hash=False)
+    #: the profile shift moves the position only when its σ is below this (m). A looser fit's
+    #: shift is not a Gaussian estimate: the odometer and the map centreline differ by metres
+    #: over a window of junction turns (corner cutting), while the coordinates' σ (their
+    #: residual RMS, cross-track included) overstates their along-track error, so variance
+    #: weighting lets the worse estimate pull. Not lower: where the car drives the centreline
+    #: itself (tests/online/test_engine.py) the profile is sharp and a tighter bound costs
+    #: accuracy. Measured values: benchmarks/README.md
+    profile_position_sigma_m: float = 1.5
+    #: parameter plausibility (§8.4.3: right route 2.3 % off in arclength scale, wrong 23.5 %)
+    max_arclength_scale_error: float = DECISION.max_arclength_scale_deviation
+    #: the same without GNSS
+    max_arclength_scale_error_dr: float = DECISION.max_arclength_scale_deviation_dr
+    max_value_scale_error: float = DECISION.max_value_scale_deviation
+    #: a profile position further than this (or than 3σ of both) from the coordinate one is not
+    #: trusted at this epoch
+    max_profile_jump_m: float = 15.0
+    #: similarity transform (6.2.2): equal line elements, least window, route margin either side
+    similarity_step_m: float = 5.0
+    min_similarity_m: float = 80.0
+    similarity_margin_m: float = 40.0
+    #: prior σ of the profile fit's arclength scale m: the odometer after GNSS calibration (8.2.3)
+    #: and before it (tyre tolerance)
+    calibrated_scale_sigma: float = 0.006
+    uncalibrated_scale_sigma: float = 0.02
+    #: heading-rate σ of the dead reckoning the gate checks fixes against: gyro bias unknown
+    #: (automotive 0.5 °/s) and measured at standstill (its drift)
+    unknown_bias_rate_sigma: float = math.radians(0.5)
+    known_bias_rate_sigma: float = math.radians(0.05)
+    #: along-track σ a turn adds to the dead-reckoned arclength (m per rad turned): the car
+    #: rounds a junction corner of radius R (8–20 m in town) 0.43·R shorter than the map's polygon
+    #: turns it, 3–9 m per right angle
+    corner_sigma_m_per_rad: float = 4.0
+    #: dead reckoning only: the road counts as known while the best hypothesis's along-track σ
+    #: is below this (it was placed by a profile fit), and this many profile epochs in a row
+    #: without a plausible fit mean it is lost
+    dr_decided_sigma_m: float = 10.0
+    dr_lost_fits: int = 5
+    #: dead reckoning only, the reported along-track σ is the filter's times this: the fits'
+    #: σ are those of independent residuals, so far fewer true errors lie within them than a σ
+    #: promises; the filter itself keeps its own. Measured coverage: benchmarks/README.md
+    dr_sigma_inflation: float = 2.0
+    #: the widest circle the candidates are placed afresh in when the best one is lost
+    dr_relocalise_max_m: float = 150.0
+    #: fix_mode "dr": the fixes' translation offset against the route (§6.2, translation) is a
+    #: Gauss–Markov state per hypothesis with this correlation time (SA: minutes, DGPS: a minute),
+    #: prior σ the fix's own for corrected fixes and this for uncorrected GPS (SA on: about 100 m
+    #: at 95 %), white noise half the fix's σ
+    fix_bias_time_s: float = 120.0
+    fix_uncorrected_bias_m: float = 50.0
+    fix_white_fraction: float = 0.5
+    #: fix_mode "dr": a hypothesis whose fix innovation is beyond this many σ is excluded, and one
+    #: whose normalised fix residual RMS exceeds the best's by this (relative, floor 1) once it
+    #: has been driven ``min_evidence_m``
+    fix_gate_sigmas: float = 5.0
+    fix_exclusion_p: float = 1.0
+    #: fix_mode "dr" without a start: capture circle around the first accepted fix (corrected
+    #: fixes: the search radius; uncorrected: this)
+    fix_start_uncorrected_m: float = 100.0
+    #: the profile fit has converged when the shift moves less than this (and m a tenth of it)
+    fit_tolerance_m: float = 0.005
+    #: an alternative's profile is refitted after the vehicle moved this far (a thirtieth of the
+    #: window; 10 Hz GNSS: every tenth fix at 36 km/h), and carried forward by the driven
+    #: distance in between
+    profile_refit_m: float = 10.0
+    #: floor of the Helmert similarity's along-track σ (m): its point error measures the shape
+    #: fit, not the slide along a window with fewer than two curves (a tiny point error can come
+    #: with a large along-track error; measured values: benchmarks/README.md)
+    similarity_sigma_floor_m: float = 1.0
+    #: GNSS only: a fix this close to an alternative's route lay on it (GNSS noise on the right
+    #: road); when the candidate set is re-initialised the route kept is cut back to the last
+    #: such fix and :meth:`OnlineMatcher.route` bridges from there by the shortest connection,
+    #: because past it the alternative may have followed a road the fixes had left (GNSS-only
+    #: gates are wide, so a wrong road survives for minutes before the lost gate fires).
+    #: Route accuracy barely depends on the value; measured values: benchmarks/README.md
+    gnss_only_fit_gate_m: float = 4.0
+    #: uncorrected GNSS with odometry (SA, multipath): the fixes' offset against each route is
+    #: estimated with this time constant (SA drifts by about σ·ω = 0.4 m/s per axis, US DoD SPS
+    #: Signal Specification 1995: σ ≈ 38 m per axis, correlated over minutes), searched along
+    #: the route only this far from the odometer's prediction (the along-track part of the
+    #: offset is the estimate's, not the position's), penalised in the residual relative to
+    #: this (a weak prior: it only orders routes that fit the drive alike) and implausible
+    #: beyond this (SA: 152–156 m at 99.99 %)
+    translation_time_s: float = 10.0
+    translation_margin_m: float = 0.5
+    translation_prior_m: float = 38.0
+    translation_max_m: float = 160.0
+    translation_max_jump_m: float = 60.0
+    #: accepted fixes before the dead reckoning alone may re-initialise the candidate set
+    dr_relocalise_after_fixes: int = 10
+    #: the fixes over this distance decide between the profile's best and a rival when they
+    #: fit the rival this many times better, and by more than these metres RMS
+    recent_m: float = 20.0
+    recent_ratio: float = 1.5
+    recent_min_m: float = 2.0
+    #: an output this close past a branching junction (σ multiples, and at least metres) is not
+    #: decided: which road the car is on depends on which side of the junction it is
+    junction_sigmas: float = 3.0
+    junction_min_m: float = 5.0
+    #: p reported when no rival is left
+    p_no_rival: float = 99.0
+    #: high-rate GNSS (10 Hz): a fix less than this far (driven metres) and this long
+    #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
+    #: after the last full epoch gets a light one, that epoch's result carried forward by the
+    #: odometer (diss. §5.3, §8.2: dead reckoning is good to decimetres over ten metres);
+    #: fixes this close share most of their error (DGPS: τ = 60 s in vehicle/sensors/gnss.py), so
+    #: matching each adds little evidence, and skipping their full epochs saves time without
+    #: losing accuracy (measured values: benchmarks/README.md)
+    light_epoch_m: float = 10.0
+    light_epoch_ns: int = 900_000_000
