@@ -143,14 +143,6 @@ class EngineConfig:
     # Kalman update and a likelihood for the road decision). Without ``start`` the
     # candidate start positions are placed around the first accepted fix
     fix_mode: str = "gnss"
-    # dead reckoning only, the global test of the profile fit (§8.4.3: the a-posteriori σ0
-    # against what the measured profile can give): the road counts as known only while the
-    # best hypothesis's last σ0 is below this, heading image (rad) and curvature image
-    # (rad/m). Parallel or look-alike roads pass the relative test (p) when every surviving
-    # hypothesis lies on them, but fit several times worse than the right road does
-    # (measured: benchmarks/README.md)
-    dr_decided_sigma0_heading: float = 0.060
-    dr_decided_sigma0_curvature: float = 0.010
     # the method's internal numbers (measured, or from the dissertation): not
     # user settings, but one place to vary them for a benchmark or a test
     tuning: EngineTuning = field(default_factory=EngineTuning)
@@ -1360,8 +1352,8 @@ class OnlineMatcher:
                     f"{self._dr_bad_fits} epochs ({self.lost_epochs} epochs so far): the start "
                     "position is wrong or the map is missing the road"))
             return False
-        limit = self.config.dr_decided_sigma0_curvature if method == "curvature" else \
-            self.config.dr_decided_sigma0_heading
+        limit = self._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
+            self._tuning.dr_decided_sigma0_heading
         return best.along_sigma <= self._tuning.dr_decided_sigma_m and best.profile_rank <= limit
 
     def _relocalise_dead_reckoning(self, best: Alternative, t_ns: int) -> None:

@@ -96,6 +96,14 @@ class EngineTuning:
     #: without a plausible fit mean it is lost
     dr_decided_sigma_m: float = 10.0
     dr_lost_fits: int = 5
+    #: dead reckoning only, the global test of the profile fit (§8.4.3: the a-posteriori σ0
+    #: against what the measured profile can give): the road counts as known only while the
+    #: best hypothesis's last σ0 is below this, heading image (rad) and curvature image
+    #: (rad/m). Parallel or look-alike roads pass the relative test (p) when every surviving
+    #: hypothesis lies on them, but fit several times worse than the right road does
+    #: (measured: benchmarks/README.md)
+    dr_decided_sigma0_heading: float = 0.060
+    dr_decided_sigma0_curvature: float = 0.010
     #: dead reckoning only, the reported along-track σ is the filter's times this: the fits'
     #: σ are those of independent residuals, so far fewer true errors lie within them than a σ
     #: promises; the filter itself keeps its own. Measured coverage: benchmarks/README.md

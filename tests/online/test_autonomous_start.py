@@ -231,7 +231,7 @@ def test_dgps_as_one_more_observation_of_the_dead_reckoning(monaco, tmp_path):
 
 
 def test_a_look_alike_road_is_not_decided_without_gnss(shared_data, tmp_path):
-    """The global test of the profile fit (§8.4.3, ``EngineConfig.dr_decided_sigma0_*``):
+    """The global test of the profile fit (§8.4.3, ``EngineTuning.dr_decided_sigma0_*``):
     on this drive (Andorra, gyro + wheels, no GNSS, seed 0, 200 s, the benchmark's start
     10–20 m off) the only surviving hypotheses follow a look-alike road in the hairpins for
     a while; the relative test has no rival left to compare with and the old engine called
