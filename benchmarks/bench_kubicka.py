@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true", help="run the matching in cProfile")
     parser.add_argument("--worst", type=int, default=12, help="rows of the worst-track table")
     args = parser.parse_args(argv)
+    if args.tracks is not None and args.tracks < 1:
+        parser.error(f"--tracks {args.tracks}: must be at least 1")
     if not DATA.is_dir():
         print(f"{DATA}: no Kubicka data", file=sys.stderr)
         return 1

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vehicle.errors import TrasseError
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -77,11 +79,20 @@ def main() -> int:
     args = parser.parse_args()
     if not args.long and not args.drives:
         parser.error("give --long and/or --drives")
-    if args.long:
-        long_runs()
-    if args.drives:
-        drives([Path(p) for p in args.drives.split(",")],
-               [int(s) for s in args.seeds.split(",")], args.duration)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        parser.error(f"--seeds {args.seeds!r}: expected integers separated by commas")
+    if args.duration <= 0:
+        parser.error(f"--duration {args.duration}: must be > 0")
+    try:
+        if args.long:
+            long_runs()
+        if args.drives:
+            drives([Path(p) for p in args.drives.split(",")], seeds, args.duration)
+    except TrasseError as exc:  # a missing or broken map: one line, not a traceback
+        print(f"gnss_calibration: {exc}", file=sys.stderr)
+        return exc.exit_code
     return 0
 
 
