@@ -822,16 +822,24 @@ def _write_long_drive(map_path: str, hours: float, out: str) -> float:
 
 def _match_file_memory(path: str, map_path: str) -> dict:
     """(In a fresh process.) The pipeline on the file: resident memory with the map loaded,
-    and the process's peak."""
-    import resource
-
+    and the process's peak. The peak is the address space's high-water mark (``VmHWM``), not
+    ``getrusage``'s ``ru_maxrss``: Linux carries that across the spawn's exec, so it would
+    report the parent's resident size at the fork when the parent ran other benchmarks first."""
     net = load_map(map_path)
     loaded = psutil.Process().memory_info().rss / 2 ** 20
     t0 = time.perf_counter()
     summary = match_records(iter_recording(path), net, profile_for(path, None))
     return {"map_loaded_mb": loaded, "wall_s": time.perf_counter() - t0,
-            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            "span_s": summary.span_s, "epochs": summary.epochs}
+            "peak_mb": _high_water_mb(), "span_s": summary.span_s, "epochs": summary.epochs}
+
+
+def _high_water_mb() -> float:
+    """This process's peak resident memory (``VmHWM`` of /proc/self/status), MB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError("/proc/self/status has no VmHWM line")
 
 
 def bench_memory(workdir: Path, map_name: str, hours: float) -> dict:
