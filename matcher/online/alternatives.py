@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import weakref
 from collections import deque
 from dataclasses import dataclass
 
@@ -93,13 +94,20 @@ class Alternative:
         self.fit_offset = None
 
     def branch(self, edge: int, length: float) -> Alternative:
-        child = Alternative(RouteLink(edge, self.link.end_s, length, self.link), self.s)
+        # every slot set once, without __init__'s defaults that would be overwritten (a
+        # branch is made at every edge end ahead of every alternative)
+        link = self.link
+        child = _new_alternative(Alternative)
+        child.link = RouteLink(edge, link.start_s + link.length, length, link)
+        child.s = self.s
         child.residuals = self.residuals.copy()
         child._sum_r2 = self._sum_r2
         child.sigma0 = self.sigma0
         child.evidence_m = self.evidence_m
         child.origin_s = self.origin_s
         child.fitted_s = self.fitted_s
+        child.profile = None
+        child.route_cache = None
         child.fit_start = self.fit_start
         child.last_fit = None  # a new route: its own fit
         child.profile_rank = self.profile_rank
@@ -126,7 +134,9 @@ class Alternative:
         total = self._sum_r2 + r2
         while residuals and residuals[0][0] < s_measured - window_m:
             total -= residuals.popleft()[1]
-        self.sum_r2 = total
+        # the sum_r2 setter, inlined (once per alternative and fix)
+        self._sum_r2 = total
+        self.sigma0 = math.sqrt(max(total, 0.0) / len(residuals)) if residuals else math.inf
 
     def recent_rms(self, s_from: float) -> float:
         """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
@@ -158,8 +168,13 @@ class Alternative:
 
     def locate(self, s: float) -> tuple[int, float]:
         """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
-        link = self.link_at(s)
+        link = self.link  # link_at, inlined: a few calls per alternative and epoch
+        while link.parent is not None and link.start_s > s:
+            link = link.parent
         return link.edge, min(max(s - link.start_s, 0.0), link.length)
+
+
+_new_alternative = object.__new__
 
 
 def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: bool = False,
@@ -173,17 +188,19 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
     """
     out = []
     todo = list(alts)
+    lengths = _edge_lengths(net)
     while todo:
         alt = todo.pop()
-        if alt.link.end_s >= alt.s + reach:
+        link = alt.link
+        if link.start_s + link.length >= alt.s + reach:
             out.append(alt)
             continue
-        succ = net.successors(alt.link.edge, u_turn=u_turns)
+        succ = net.successors(link.edge, u_turn=u_turns)
         if not succ:  # dead end or map border: the alternative stays as it is
             out.append(alt)
             continue
         for e in succ:
-            child = alt.branch(int(e), float(net.edge_length[e]))
+            child = alt.branch(int(e), lengths[e])
             if len(succ) > 1:
                 # a real junction: evidence about this branch starts when the vehicle
                 # passes the junction, which is still ahead (negative distance)
@@ -193,6 +210,18 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
             out.extend(todo)  # bound the branching in dense networks
             break
     return out
+
+
+_LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _edge_lengths(net) -> list[float]:
+    """``net.edge_length`` as a list of Python floats, made once per network: indexing the
+    numpy array and converting costs more than the rest of a branch."""
+    lengths = _LENGTHS.get(net)
+    if lengths is None or len(lengths) != len(net.edge_length):
+        lengths = _LENGTHS[net] = net.edge_length.tolist()
+    return lengths
 
 
 def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -284,7 +313,8 @@ class EdgeGeometryCache:
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
         """(x, y, heading) at ``offset`` along edge e (clipped)."""
-        xs, ys, oo = self.get(e)
+        hit = self._cache.get(e)
+        xs, ys, oo = hit if hit is not None else self.get(e)
         offset = min(max(offset, 0.0), oo[-1])
         k = 0
         while k < len(oo) - 2 and oo[k + 1] < offset:
@@ -300,11 +330,15 @@ def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float
     """Nearest point to (px, py) of the route between arclengths s_lo..s_hi:
     (route arclength, distance, route heading there)."""
     best_d2, best_s, best_h = math.inf, 0.0, 0.0
+    known = cache._segments
     for link in links:
         base = link.start_s
         if base + link.length < s_lo or base > s_hi:
             continue
-        for o0, seg, seg2, ax, ay, dx, dy, heading in cache.segments(link.edge):
+        segments = known.get(link.edge)
+        if segments is None:
+            segments = cache.segments(link.edge)
+        for o0, seg, seg2, ax, ay, dx, dy, heading in segments:
             s0 = base + o0
             if s0 + seg < s_lo or s0 > s_hi:
                 continue

@@ -16,6 +16,7 @@ import math
 from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from vehicle.odometry import dead_reckoning
 from vehicle.records import Diagnostic, FixQuality, GnssFix
@@ -64,9 +65,10 @@ class GateConfig:
     course_sigma_mps: float = 0.2
 
 
-@dataclass(frozen=True)
-class GatedFix:
-    """A fix that passed the gate, in the map plane, with what the gate learned about it."""
+class GatedFix(NamedTuple):
+    """A fix that passed the gate, in the map plane, with what the gate learned about it.
+    (Immutable; a named tuple, not a frozen dataclass: made for every accepted fix, and a
+    frozen dataclass's ``__init__`` costs four times as much.)"""
 
     t_ns: int
     x: float
@@ -283,14 +285,16 @@ class GnssGate:
     def fix(self, fix: GnssFix) -> GatedFix | None:
         """Verdict on one fix: the gated fix, or None (and a diagnostic) when rejected."""
         cfg = self.config
-        interval, self._interval = self._interval, _Interval()
-        # odometry since the last *accepted* fix: an outlier must not poison the next test
-        self._since.distance += interval.distance
-        self._since.dphi += interval.dphi
-        self._since.steps += interval.steps
-        self._step.distance += interval.distance
-        self._step.dphi += interval.dphi
-        self._step.steps += interval.steps
+        if self._have_odometry:
+            interval, self._interval = self._interval, _Interval()
+            # odometry since the last *accepted* fix: an outlier must not poison the next test
+            self._since.distance += interval.distance
+            self._since.dphi += interval.dphi
+            self._since.steps += interval.steps
+            self._step.distance += interval.distance
+            self._step.dphi += interval.dphi
+            self._step.steps += interval.steps
+        # (GNSS only every interval stays zero: nothing to add up, no fresh ones to make)
         interval = self._since
         if fix.quality == self._invalid or (fix.mode is not None and fix.mode < 2) or \
                 not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
@@ -319,7 +323,9 @@ class GnssGate:
         odo = self._have_odometry and interval.steps > 0
         standstill = odo and abs(interval.distance) < cfg.standstill_distance_m
         prev, step = self._prev_fix, self._step
-        self._prev_fix, self._step = (fix.t_ns, x, y), _Interval()
+        self._prev_fix = (fix.t_ns, x, y)
+        if self._have_odometry:
+            self._step = _Interval()
         if last is not None and fix.t_ns > last.t_ns:
             d_gnss = math.hypot(x - last.x, y - last.y)
             dt = (fix.t_ns - last.t_ns) * 1e-9
@@ -386,7 +392,8 @@ class GnssGate:
         self._consecutive = True
         self._agreeing = 0
         self._jump_seen = False
-        self._since = _Interval()
+        if self._have_odometry:
+            self._since = _Interval()
         self._last_accepted = gated
         self._dr.reset(x, y, heading)
         self._dr_heading_known |= heading is not None
