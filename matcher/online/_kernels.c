@@ -423,11 +423,127 @@ static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------- 4. projection onto a route's links */
+
+/*
+ * The nearest point of a route's consecutive edges to a fix, between two route arclengths:
+ * matcher/online/alternatives.py, project_on_links (run for every alternative at every fix;
+ * Python's per-operation cost there was a tenth of a GNSS-only epoch).
+ *
+ * project_links(segments, links, px, py, s_lo, s_hi) -> (s, distance, heading) | None
+ *
+ * segments: dict edge -> list of (offset, length, length^2, x, y, dx, dy, heading) tuples
+ * (EdgeGeometryCache.segments); links: sequence of objects with edge, start_s and length
+ * (RouteLink). None when an edge's segments are not in the dict yet or no segment lies in
+ * s_lo..s_hi: the caller's Python loop then does it (and fills the dict). The operations are
+ * the Python loop's, in its order (to the bit: tests/online/test_kubicka.py).
+ */
+
+static PyObject *str_edge, *str_start_s, *str_length;
+
+static int attr_double(PyObject *obj, PyObject *name, double *out)
+{
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (!v)
+        return 0;
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return !(*out == -1.0 && PyErr_Occurred());
+}
+
+static PyObject *project_links(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *known, *olinks;
+    double px, py, s_lo, s_hi;
+    if (!PyArg_ParseTuple(args, "O!Odddd", &PyDict_Type, &known, &olinks, &px, &py, &s_lo,
+                          &s_hi))
+        return NULL;
+    if (!str_edge && !((str_edge = PyUnicode_InternFromString("edge"))
+                       && (str_start_s = PyUnicode_InternFromString("start_s"))
+                       && (str_length = PyUnicode_InternFromString("length"))))
+        return NULL;
+    PyObject *links = PySequence_Fast(olinks, "links: a sequence");
+    if (!links)
+        return NULL;
+    double best_d2 = INFINITY, best_s = 0.0, best_h = 0.0;
+    const Py_ssize_t n = PySequence_Fast_GET_SIZE(links);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *link = PySequence_Fast_GET_ITEM(links, i);
+        double base, length;
+        if (!attr_double(link, str_start_s, &base) || !attr_double(link, str_length, &length))
+            goto fail;
+        if (base + length < s_lo || base > s_hi)
+            continue;
+        PyObject *edge = PyObject_GetAttr(link, str_edge);
+        if (!edge)
+            goto fail;
+        PyObject *segs = PyDict_GetItemWithError(known, edge); /* borrowed */
+        Py_DECREF(edge);
+        if (!segs) {
+            if (PyErr_Occurred())
+                goto fail;
+            Py_DECREF(links);
+            Py_RETURN_NONE; /* not cached yet: the Python loop */
+        }
+        if (!PyList_Check(segs)) {
+            PyErr_SetString(PyExc_TypeError, "segments: a list of tuples per edge");
+            goto fail;
+        }
+        const Py_ssize_t m = PyList_GET_SIZE(segs);
+        for (Py_ssize_t k = 0; k < m; k++) {
+            PyObject *row = PyList_GET_ITEM(segs, k);
+            if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 8) {
+                PyErr_SetString(PyExc_TypeError, "segments: 8-tuples");
+                goto fail;
+            }
+            double v[8];
+            for (int q = 0; q < 8; q++) {
+                v[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(row, q));
+                if (v[q] == -1.0 && PyErr_Occurred())
+                    goto fail;
+            }
+            const double o0 = v[0], seg = v[1], seg2 = v[2], ax = v[3], ay = v[4], dx = v[5],
+                         dy = v[6], heading = v[7];
+            const double s0 = base + o0;
+            if (s0 + seg < s_lo || s0 > s_hi)
+                continue;
+            double t = ((px - ax) * dx + (py - ay) * dy) / seg2;
+            const double lo = (s_lo - s0) / seg;
+            const double hi = (s_hi - s0) / seg;
+            if (t < lo)
+                t = lo;
+            if (t < 0.0)
+                t = 0.0;
+            if (t > hi)
+                t = hi;
+            if (t > 1.0)
+                t = 1.0;
+            const double qx = ax + t * dx - px, qy = ay + t * dy - py;
+            const double d2 = qx * qx + qy * qy;
+            if (d2 < best_d2) {
+                best_d2 = d2;
+                best_s = s0 + t * seg;
+                best_h = heading;
+            }
+        }
+    }
+    Py_DECREF(links);
+    if (best_d2 == INFINITY)
+        Py_RETURN_NONE; /* nothing in range: the Python loop's fallback */
+    return Py_BuildValue("(ddd)", best_s, sqrt(best_d2), best_h);
+fail:
+    Py_DECREF(links);
+    return NULL;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
     {"local_cubic_eval", local_cubic_eval, METH_VARARGS,
      "A uniform local cubic fit at many arclengths."},
+    {"project_links", project_links, METH_VARARGS,
+     "The nearest point of a route's links to a fix, in a range of arclength."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from matcher.online._kernels import project_links  # built by pip install (pyproject.toml)
+
 __all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
            "project_on_links", "route_edges", "shortest_connection"]
 
@@ -328,7 +330,17 @@ class EdgeGeometryCache:
 def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float, py: float,
                      s_lo: float, s_hi: float) -> tuple[float, float, float]:
     """Nearest point to (px, py) of the route between arclengths s_lo..s_hi:
-    (route arclength, distance, route heading there)."""
+    (route arclength, distance, route heading there). Compiled (``_kernels.project_links``,
+    the loop of :func:`project_on_links_py` to the bit); that loop runs where the kernel
+    declines (an edge's segments not cached yet, nothing in range)."""
+    hit = project_links(cache._segments, links, px, py, s_lo, s_hi)
+    return hit if hit is not None else project_on_links_py(cache, links, px, py, s_lo, s_hi)
+
+
+def project_on_links_py(cache: EdgeGeometryCache, links: list[RouteLink], px: float,
+                        py: float, s_lo: float, s_hi: float) -> tuple[float, float, float]:
+    """:func:`project_on_links` in Python: the reference of the compiled loop, and what
+    runs when it declines."""
     best_d2, best_s, best_h = math.inf, 0.0, 0.0
     known = cache._segments
     for link in links:

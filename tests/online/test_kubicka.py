@@ -79,3 +79,47 @@ def test_projection_on_a_true_route_agrees_with_shapely(shared_data):
         assert math.cos(got_h - math.atan2(gy[1] - gy[0], gx[1] - gx[0])) > 0.999
         checked += 1
     assert checked == 300
+
+
+@pytest.mark.shared
+def test_compiled_projection_is_the_python_loop_to_the_bit(shared_data):
+    """``project_on_links`` runs the compiled loop (``_kernels.project_links``); on a real
+    route, for fixes on and off it and arclength windows that cut edges, start before the
+    route or lie beyond it, it returns exactly the Python loop's numbers (no tolerance)."""
+    import math
+    import random
+
+    from matcher.online._kernels import project_links
+
+    from matcher.online.alternatives import (
+        EdgeGeometryCache,
+        RouteLink,
+        project_on_links,
+        project_on_links_py,
+    )
+
+    folder = shared_data / "kubicka" / "00000017"
+    net = load_map(folder)
+    route = load_kubicka_track(folder).route[:60].tolist()
+    links, s = [], 0.0
+    for e in route:
+        links.append(RouteLink(e, s, float(net.edge_length[e]), links[-1] if links else None))
+        s += float(net.edge_length[e])
+    cache = EdgeGeometryCache(net)
+    rng = random.Random(7)
+    x0, y0 = (float(v) for v in net.edge_geometry(route[0])[0])
+    assert project_links(cache._segments, links, x0, y0, 0.0, 10.0) is None  # not cached yet
+    compiled = 0
+    for _ in range(2000):
+        k = rng.randrange(len(links))
+        part = links[max(k - 3, 0):k + 1]
+        lo = part[0].start_s + rng.uniform(-30.0, 60.0) if rng.random() < 0.9 else \
+            rng.uniform(-50.0, s + 20.0)
+        hi = lo + rng.choice([0.0, 5.0, 40.0, math.inf])
+        if rng.random() < 0.1:
+            lo = -math.inf
+        x, y = x0 + rng.uniform(-800, 800), y0 + rng.uniform(-800, 800)
+        want = project_on_links_py(cache, part, x, y, lo, hi)
+        compiled += project_links(cache._segments, part, x, y, lo, hi) is not None
+        assert project_on_links(cache, part, x, y, lo, hi) == want
+    assert compiled > 1000  # the compiled loop, not the fallback, answered most
