@@ -617,7 +617,89 @@ class OnlineMatcher:
         """The last full epoch carried forward by the odometer, or None when this fix needs a
         full one (``light_epoch_m``): every alternative advanced by the driven distance,
         the output moved along the best route, its verdict (σ, p, decided) kept. Never
-        across an edge end (the rivals and the junction test depend on the edge)."""
+        across an edge end (the rivals and the junction test depend on the edge).
+
+        GNSS only (``gnss_only_light_epoch``), the fix near the single alternative and its
+        route ahead without a branch: the full epoch's own numbers by a short path (the
+        coordinate method of §8.4.3 with no rival: projection, residual window, output),
+        with every test that could lead elsewhere (hard and lost gate, branching, off the
+        road) made before anything changes, so that on any of them the full epoch runs
+        from the same state."""
+        if not self._has_can:
+            tuning, alts = self._tuning, self.alternatives
+            if not tuning.gnss_only_light_epoch or self._dr_started or len(alts) != 1 or \
+                    self._last_xy is None:
+                return None
+            cfg = self.config
+            gx, gy = self._last_xy
+            hard_gate = cfg.gnss_only_hard_gate_m
+            best = alts[0]  # (_near_any_alternative's test, on the fix's plane position)
+            bx, by, _h = self._geometry.position(*best.locate(best.s))
+            if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
+                return None  # perhaps off the road: the full epoch decides
+            d = self._s_meas - self._s_epoch
+            grown = self._extend(alts, max(d, 0.0) + tuning.lookahead_m)
+            if len(grown) != 1:
+                return None  # a junction ahead: rivals
+            alt = grown[0]
+            disp = self._displacement
+            disp_len = math.hypot(*disp) if disp is not None else 0.0
+            if disp_len < tuning.min_displacement_m:
+                disp = None
+            margin = max(15.0, 0.6 * d + 8.0)
+            lag = self._lag_m
+            centre = alt.s + d - lag
+            s_new, dist, heading = project_on_links(
+                self._geometry, alt.tail_edges(centre - margin - 1.0), gx, gy,
+                max(centre - margin, alt.s - lag), centre + margin)
+            r2 = dist * dist
+            if disp is not None:
+                ex = disp[0] - disp_len * math.cos(heading)
+                ey = disp[1] - disp_len * math.sin(heading)
+                r2 += cfg.displacement_weight * (ex * ex + ey * ey)
+            if r2 > hard_gate ** 2:
+                return None  # the fix excludes the route: the full epoch re-initialises
+            # the residual window's σ0 after this residual (Alternative.add_residual's sums)
+            residuals, s_meas = alt.residuals, self._s_meas
+            total, n, k = alt.sum_r2 + r2, len(residuals) + 1, 0
+            while k < n - 1 and residuals[k][0] < s_meas - cfg.window_m:
+                total -= residuals[k][1]
+                k += 1
+            if math.sqrt(max(total, 0.0) / (n - k)) > cfg.gnss_only_lost_gate_m:
+                return None
+            # the epoch, as the full one changes the state
+            self._full_epoch = None
+            self._s_epoch = s_meas
+            self.epochs += 1
+            self._phi_epoch = self._phi_gyro
+            alt.evidence_m += d
+            alt.fit_offset = None
+            alt.s = s_new + lag
+            if dist <= tuning.gnss_only_fit_gate_m:
+                alt.fitted_s = alt.s
+            alt.add_residual(s_meas, r2, cfg.window_m)
+            alt.profile = None
+            self.alternatives = [alt]
+            net = self.net
+            self._on_two_way = bool(net.edge_reverse[alt.link.edge] >= 0)
+            # the output of the coordinate method with no rival (_output)
+            s = alt.s
+            sigma_along = max(alt.sigma0, 0.1) if math.isfinite(alt.sigma0) else \
+                cfg.search_radius_m
+            edge, offset = alt.locate(s)
+            x, y, heading = self._geometry.position(edge, offset)
+            lon, lat = self._plane.to_lonlat(x, y)
+            p = float(tuning.p_no_rival)
+            threshold = cfg.gnss_only_exclusion_p
+            decided = not self._just_past_junction(alt, s, offset, sigma_along)
+            confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
+                1.0, max(p, 0.0) / threshold)
+            out = MatchedPosition(t_ns, float(lat), float(lon), int(net.edge_way_id[edge]),
+                                  float(s), float(sigma_along), "coordinates", p,
+                                  float(confidence), decided, int(edge), _compass_deg(heading),
+                                  1)
+            self._full_epoch = (self._fix_epoch_ns, s_meas, out)
+            return out
         full = self._full_epoch
         if full is None or not self._has_can or \
                 self._fix_epoch_ns - full[0] >= self._tuning.light_epoch_ns or \

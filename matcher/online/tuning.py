@@ -176,3 +176,7 @@ class EngineTuning:
     #: losing accuracy (measured values: benchmarks/README.md)
     light_epoch_m: float = 10.0
     light_epoch_ns: int = 900_000_000
+    #: GNSS only, one alternative and one route ahead: the epoch in its short form (the same
+    #: numbers as the full one, without its branches for odometry, profiles and rivals);
+    #: off, every fix gets the full epoch (the tests compare the two, to the bit)
+    gnss_only_light_epoch: bool = True
