@@ -215,14 +215,19 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
 
 
 _LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: (weak reference to the network in use, its lengths): looked up first
+_last_lengths: list = [lambda: None, None]
 
 
 def _edge_lengths(net) -> list[float]:
     """``net.edge_length`` as a list of Python floats, made once per network: indexing the
     numpy array and converting costs more than the rest of a branch."""
+    if _last_lengths[0]() is net:
+        return _last_lengths[1]
     lengths = _LENGTHS.get(net)
-    if lengths is None or len(lengths) != len(net.edge_length):
+    if lengths is None:
         lengths = _LENGTHS[net] = net.edge_length.tolist()
+    _last_lengths[0], _last_lengths[1] = weakref.ref(net), lengths
     return lengths
 
 

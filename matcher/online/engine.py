@@ -638,10 +638,15 @@ class OnlineMatcher:
             if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
                 return None  # perhaps off the road: the full epoch decides
             d = self._s_meas - self._s_epoch
-            grown = self._extend(alts, max(d, 0.0) + tuning.lookahead_m)
-            if len(grown) != 1:
-                return None  # a junction ahead: rivals
-            alt = grown[0]
+            reach = max(d, 0.0) + tuning.lookahead_m
+            link = best.link
+            if link.start_s + link.length >= best.s + reach:
+                alt = best  # (what _extend leaves as it is)
+            else:
+                grown = self._extend(alts, reach)
+                if len(grown) != 1:
+                    return None  # a junction ahead: rivals
+                alt = grown[0]
             disp = self._displacement
             disp_len = math.hypot(*disp) if disp is not None else 0.0
             if disp_len < tuning.min_displacement_m:

@@ -284,48 +284,28 @@ class GnssGate:
 
     def fix(self, fix: GnssFix) -> GatedFix | None:
         """Verdict on one fix: the gated fix, or None (and a diagnostic) when rejected."""
+        if not self._have_odometry:
+            return self._fix_gnss_only(fix)
         cfg = self.config
-        if self._have_odometry:
-            interval, self._interval = self._interval, _Interval()
-            # odometry since the last *accepted* fix: an outlier must not poison the next test
-            self._since.distance += interval.distance
-            self._since.dphi += interval.dphi
-            self._since.steps += interval.steps
-            self._step.distance += interval.distance
-            self._step.dphi += interval.dphi
-            self._step.steps += interval.steps
-        # (GNSS only every interval stays zero: nothing to add up, no fresh ones to make)
+        interval, self._interval = self._interval, _Interval()
+        # odometry since the last *accepted* fix: an outlier must not poison the next test
+        self._since.distance += interval.distance
+        self._since.dphi += interval.dphi
+        self._since.steps += interval.steps
+        self._step.distance += interval.distance
+        self._step.dphi += interval.dphi
+        self._step.steps += interval.steps
         interval = self._since
-        if fix.quality == self._invalid or (fix.mode is not None and fix.mode < 2) or \
-                not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
-            self._reject(fix, "gnss_invalid", "receiver reports no fix")
+        checked = self._receiver_checks(fix)
+        if checked is None:
             return None
-        x, y = self.to_xy(fix.lon, fix.lat)
-        x, y = float(x), float(y)
-        if fix.satellites is not None and fix.satellites < cfg.min_satellites:
-            self._reject(fix, "gnss_satellites", f"{fix.satellites} satellites < "
-                         f"{cfg.min_satellites}", satellites=fix.satellites)
-            return None
-        if fix.hdop is not None and fix.hdop > cfg.max_hdop:
-            self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}", hdop=fix.hdop)
-            return None
-        corrected = fix.quality in self._corrected
-        if corrected and fix.correction_age_s is not None and \
-                fix.correction_age_s > cfg.max_correction_age_s:
-            self._reject(fix, "gnss_correction_age", f"correction {fix.correction_age_s:.0f} s "
-                         f"old", correction_age_s=fix.correction_age_s)
-            return None
-        if cfg.require_correction and not corrected:
-            self._reject(fix, "gnss_no_correction", "no DGPS correction received")
-            return None
+        x, y, corrected = checked
 
         last = self._last_accepted
         odo = self._have_odometry and interval.steps > 0
         standstill = odo and abs(interval.distance) < cfg.standstill_distance_m
         prev, step = self._prev_fix, self._step
-        self._prev_fix = (fix.t_ns, x, y)
-        if self._have_odometry:
-            self._step = _Interval()
+        self._prev_fix, self._step = (fix.t_ns, x, y), _Interval()
         if last is not None and fix.t_ns > last.t_ns:
             d_gnss = math.hypot(x - last.x, y - last.y)
             dt = (fix.t_ns - last.t_ns) * 1e-9
@@ -369,17 +349,8 @@ class GnssGate:
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
                     self._calibrate(self._debiased_increment(d_step),
                                     abs(step.distance) * _sinc_half(step.dphi))
-            else:
-                if d_gnss / dt > cfg.max_speed_mps:
-                    self._reject(fix, "gnss_jump", f"jump of {d_gnss:.0f} m in {dt:.1f} s",
-                                 gnss_m=d_gnss, dt_s=dt)
-                    return None
-                if fix.speed_mps is not None:
-                    expect = fix.speed_mps * dt
-                    if abs(d_gnss - expect) > max(cfg.gnss_only_increment_m, 0.5 * expect):
-                        self._reject(fix, "gnss_increment", f"increment {d_gnss:.1f} m vs "
-                                     f"Doppler {expect:.1f} m", gnss_m=d_gnss, doppler_m=expect)
-                        return None
+            elif not self._jump_test(fix, d_gnss, dt):
+                return None
         heading = self._heading(fix, x, y, prev, step, standstill)
         if standstill:
             self._still.append((x, y))
@@ -392,8 +363,84 @@ class GnssGate:
         self._consecutive = True
         self._agreeing = 0
         self._jump_seen = False
-        if self._have_odometry:
-            self._since = _Interval()
+        self._since = _Interval()
+        self._last_accepted = gated
+        self._dr.reset(x, y, heading)
+        self._dr_heading_known |= heading is not None
+        self.accepted += 1
+        return gated
+
+    def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:
+        """The receiver's own verdicts (no fix, satellites, HDOP, correction age, DGPS
+        required): (x, y, corrected) in the map plane, or None with the rejection recorded."""
+        cfg = self.config
+        if fix.quality == self._invalid or (fix.mode is not None and fix.mode < 2) or \
+                not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
+            self._reject(fix, "gnss_invalid", "receiver reports no fix")
+            return None
+        x, y = self.to_xy(fix.lon, fix.lat)
+        if fix.satellites is not None and fix.satellites < cfg.min_satellites:
+            self._reject(fix, "gnss_satellites", f"{fix.satellites} satellites < "
+                         f"{cfg.min_satellites}", satellites=fix.satellites)
+            return None
+        if fix.hdop is not None and fix.hdop > cfg.max_hdop:
+            self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}", hdop=fix.hdop)
+            return None
+        corrected = fix.quality in self._corrected
+        if corrected and fix.correction_age_s is not None and \
+                fix.correction_age_s > cfg.max_correction_age_s:
+            self._reject(fix, "gnss_correction_age", f"correction {fix.correction_age_s:.0f} s "
+                         f"old", correction_age_s=fix.correction_age_s)
+            return None
+        if cfg.require_correction and not corrected:
+            self._reject(fix, "gnss_no_correction", "no DGPS correction received")
+            return None
+        return float(x), float(y), corrected
+
+    def _jump_test(self, fix: GnssFix, d_gnss: float, dt: float) -> bool:
+        """Without odometry over the interval: the implied speed, and the increment against
+        the receiver's Doppler speed × Δt when it gives one; False with the rejection
+        recorded."""
+        cfg = self.config
+        if d_gnss / dt > cfg.max_speed_mps:
+            self._reject(fix, "gnss_jump", f"jump of {d_gnss:.0f} m in {dt:.1f} s",
+                         gnss_m=d_gnss, dt_s=dt)
+            return False
+        if fix.speed_mps is not None:
+            expect = fix.speed_mps * dt
+            if abs(d_gnss - expect) > max(cfg.gnss_only_increment_m, 0.5 * expect):
+                self._reject(fix, "gnss_increment", f"increment {d_gnss:.1f} m vs "
+                             f"Doppler {expect:.1f} m", gnss_m=d_gnss, doppler_m=expect)
+                return False
+        return True
+
+    def _fix_gnss_only(self, fix: GnssFix) -> GatedFix | None:
+        """:meth:`fix` before any odometry came (GNSS only): the same tests and numbers, in a
+        short path (every odometry interval is zero, there is no increment noise, no standstill
+        and no dead-reckoning check; this runs for every fix of a GNSS-only drive)."""
+        cfg = self.config
+        checked = self._receiver_checks(fix)
+        if checked is None:
+            return None
+        x, y, _corrected = checked
+        hdop = fix.hdop
+        last = self._last_accepted
+        t_ns = fix.t_ns
+        prev = self._prev_fix
+        self._prev_fix = (t_ns, x, y)
+        if last is not None and t_ns > last.t_ns:
+            d_gnss = math.hypot(x - last.x, y - last.y)
+            if not self._jump_test(fix, d_gnss, (t_ns - last.t_ns) * 1e-9):
+                return None
+        heading = self._heading(fix, x, y, prev, self._step, False)
+        if self._still:
+            self._still.clear()
+        uere = self._uere_m.get(fix.quality, cfg.uere_other_m)  # _sigma
+        gated = GatedFix(t_ns, x, y, fix, False, heading,
+                         uere * (hdop if hdop is not None and hdop > 0 else 1.5))
+        self._consecutive = True
+        self._agreeing = 0
+        self._jump_seen = False
         self._last_accepted = gated
         self._dr.reset(x, y, heading)
         self._dr_heading_known |= heading is not None
