@@ -1,7 +1,8 @@
 """Kubicka GNSS-only matching, the engine alone: speed with the map preparation apart, the
 profile, and which tracks lose length where.
 
-Run: ``.venv/bin/python benchmarks/bench_kubicka.py [--tracks N] [--profile] [--worst 12]``.
+Run: ``.venv/bin/python benchmarks/bench_kubicka.py [--tracks N] [--profile] [--worst 12]
+[--baseline]``.
 Every track's map is read and indexed first (the one-time preparation, reported apart), the
 fixes made into records, then fed to a fresh :class:`OnlineMatcher` per track; fixes/s are
 given in CPU time (``time.process_time``, which a loaded machine disturbs far less than wall
@@ -19,13 +20,15 @@ import cProfile
 import pstats
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from matcher.evaluation.metrics import route_accuracy  # noqa: E402
-from matcher.online.engine import OnlineMatcher  # noqa: E402
+from matcher.online.engine import EngineConfig, OnlineMatcher  # noqa: E402
+from matcher.online.tuning import EngineTuning  # noqa: E402
 from matcher.roadmap import load_map  # noqa: E402
 from matcher.roadmap.kubicka import load_kubicka_track  # noqa: E402
 from vehicle.records import FixQuality, GnssFix  # noqa: E402
@@ -49,14 +52,27 @@ def prepare(limit: int | None) -> tuple[list[tuple], float]:
     return jobs, spent
 
 
-def match_all(jobs: list[tuple]) -> list[dict]:
+def match_all(jobs: list[tuple], baseline: bool = False) -> list[dict]:
+    """One row per track. ``baseline``: each track is matched a second time right after, with
+    the GNSS-only light epoch off (``EngineTuning.gnss_only_light_epoch``: every fix a full
+    epoch), its CPU seconds in ``base_cpu_s`` and its route checked to be the same."""
     rows = []
+    full = EngineConfig(tuning=replace(EngineTuning(), gnss_only_light_epoch=False))
     for name, net, track, fixes in jobs:
         engine = OnlineMatcher(net)
         cpu, wall = time.process_time(), time.perf_counter()
         for fix in fixes:
             engine.feed(fix)
         cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        base_cpu = None
+        if baseline:
+            ref = OnlineMatcher(net, full)
+            base_cpu = time.process_time()
+            for fix in fixes:
+                ref.feed(fix)
+            base_cpu = time.process_time() - base_cpu
+            if ref.route() != engine.route():
+                raise SystemExit(f"{name}: the light epoch changed the route")
         got, truth = engine.route(), track.route.tolist()
         length = net.edge_length
         acc = route_accuracy(truth, got, dict(enumerate(length.tolist())))
@@ -69,17 +85,23 @@ def match_all(jobs: list[tuple]) -> list[dict]:
             "missed_end": float(length[truth[hit[-1] + 1:]].sum()) if hit else 0.0,
             "added_start": float(length[got[:ghit[0]]].sum()) if ghit else acc.added_m,
             "added_end": float(length[got[ghit[-1] + 1:]].sum()) if ghit else 0.0,
-            "reinit": sum(1 for d in engine.diagnostics if d.kind == "relocalise")})
+            "reinit": sum(1 for d in engine.diagnostics if d.kind == "relocalise"),
+            "base_cpu_s": base_cpu})
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="example: bench_kubicka.py --tracks 10 --profile")
+                                     epilog="examples: bench_kubicka.py --tracks 10 --profile; "
+                                            "bench_kubicka.py --baseline --worst 0")
     parser.add_argument("--tracks", type=int, help="only the first N tracks (default all)")
     parser.add_argument("--profile", action="store_true", help="run the matching in cProfile")
     parser.add_argument("--worst", type=int, default=12, help="rows of the worst-track table")
+    parser.add_argument("--baseline", action="store_true",
+                        help="also match each track with the GNSS-only light epoch off, in "
+                             "the same process right after (same route required), and print "
+                             "the CPU ratio")
     args = parser.parse_args(argv)
     if args.tracks is not None and args.tracks < 1:
         parser.error(f"--tracks {args.tracks}: must be at least 1")
@@ -90,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     profiler = cProfile.Profile() if args.profile else None
     if profiler:
         profiler.enable()
-    rows = match_all(jobs)
+    rows = match_all(jobs, args.baseline)
     if profiler:
         profiler.disable()
         pstats.Stats(profiler).sort_stats("tottime").print_stats(20)
@@ -102,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{fixes / sum(r['wall_s'] for r in rows):,.0f} fixes/s wall; pooled "
           f"{100 * (1 - wrong_m / true_m):.3f} % ({true_m / 1000:.1f} km true, "
           f"{wrong_m:.0f} m wrong)")
+    if args.baseline:
+        base = sum(r["base_cpu_s"] for r in rows)
+        print(f"light epoch off (same process, interleaved per track): "
+              f"{fixes / base:,.0f} fixes/s CPU; on/off speed ratio "
+              f"{base / sum(r['cpu_s'] for r in rows):.2f}, routes identical")
     print("missed before the first / after the last matched true arc: "
           f"{sum(r['missed_start'] for r in rows):.0f} / {sum(r['missed_end'] for r in rows):.0f}"
           " m; added before / after: "

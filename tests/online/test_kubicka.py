@@ -123,3 +123,36 @@ def test_compiled_projection_is_the_python_loop_to_the_bit(shared_data):
         compiled += project_links(cache._segments, part, x, y, lo, hi) is not None
         assert project_on_links(cache, part, x, y, lo, hi) == want
     assert compiled > 1000  # the compiled loop, not the fallback, answered most
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("track", ["00000033", "00000008", "00000015"])
+def test_gnss_only_light_epoch_is_the_full_epoch_to_the_bit(shared_data, track):
+    """The GNSS-only light epoch (one alternative, no branch ahead) gives exactly the outputs,
+    diagnostics and route of the full epoch for every fix: on real tracks with
+    re-initialisations (00000033, 00000008) and a long one with a stop (00000015), and it
+    takes some of the fixes (else it would test nothing)."""
+    from dataclasses import replace
+
+    from matcher.online.engine import EngineConfig, OnlineMatcher
+    from matcher.online.tuning import EngineTuning
+
+    folder = shared_data / "kubicka" / track
+    net = load_map(folder)
+    tr = load_kubicka_track(folder)
+    fixes = [GnssFix(round(t * 1e9), "gps", float(lat), float(lon), FixQuality.GPS)
+             for lon, lat, t in zip(tr.lon, tr.lat, tr.t, strict=True)]
+    full = OnlineMatcher(net, EngineConfig(tuning=replace(EngineTuning(),
+                                                          gnss_only_light_epoch=False)))
+    light = OnlineMatcher(net)
+    assert light.config.tuning.gnss_only_light_epoch
+    full_epochs = []
+    epoch = light._epoch
+    light._epoch = lambda t_ns, g: full_epochs.append(t_ns) or epoch(t_ns, g)  # counted
+    for fix in fixes:
+        assert light.feed(fix) == full.feed(fix)
+    assert [(d.t_ns, d.kind) for d in light.diagnostics] == \
+        [(d.t_ns, d.kind) for d in full.diagnostics]
+    assert light.route() == full.route()
+    assert light.epochs == full.epochs
+    assert light.epochs - len(full_epochs) > 100  # the short path ran
