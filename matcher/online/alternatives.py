@@ -190,14 +190,16 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
     """
     out = []
     todo = list(alts)
-    lengths = _edge_lengths(net)
+    lengths, successors = _edge_lengths(net), _successors(net, u_turns)
     while todo:
         alt = todo.pop()
         link = alt.link
         if link.start_s + link.length >= alt.s + reach:
             out.append(alt)
             continue
-        succ = net.successors(link.edge, u_turn=u_turns)
+        succ = successors.get(link.edge)
+        if succ is None:
+            succ = successors[link.edge] = net.successors(link.edge, u_turn=u_turns)
         if not succ:  # dead end or map border: the alternative stays as it is
             out.append(alt)
             continue
@@ -215,20 +217,31 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
 
 
 _LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-#: (weak reference to the network in use, its lengths): looked up first
-_last_lengths: list = [lambda: None, None]
+#: (weak reference to the network in use, its lengths, its successors without and with
+#: U-turns): looked up first
+_last_net: list = [lambda: None, None, None, None]
+
+
+def _use_net(net) -> list:
+    """The network's entry of :data:`_last_net` (made once per network: the lengths as a
+    list of Python floats, indexing the numpy array and converting costs more than the rest
+    of a branch; successors by edge id, without the network's own key building per call)."""
+    if _last_net[0]() is not net:
+        per_net = _LENGTHS.get(net)
+        if per_net is None:
+            per_net = _LENGTHS[net] = (net.edge_length.tolist(), {}, {})
+        _last_net[:] = [weakref.ref(net), *per_net]
+    return _last_net
 
 
 def _edge_lengths(net) -> list[float]:
-    """``net.edge_length`` as a list of Python floats, made once per network: indexing the
-    numpy array and converting costs more than the rest of a branch."""
-    if _last_lengths[0]() is net:
-        return _last_lengths[1]
-    lengths = _LENGTHS.get(net)
-    if lengths is None:
-        lengths = _LENGTHS[net] = net.edge_length.tolist()
-    _last_lengths[0], _last_lengths[1] = weakref.ref(net), lengths
-    return lengths
+    """``net.edge_length`` as a list of Python floats (:func:`_use_net`)."""
+    return _use_net(net)[1]
+
+
+def _successors(net, u_turns: bool) -> dict:
+    """edge id → ``net.successors(edge, u_turn=u_turns)``, filled as edges are reached."""
+    return _use_net(net)[3 if u_turns else 2]
 
 
 def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
