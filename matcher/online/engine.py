@@ -627,7 +627,7 @@ class OnlineMatcher:
         from the same state."""
         if not self._has_can:
             tuning, alts = self._tuning, self.alternatives
-            if not tuning.gnss_only_light_epoch or self._dr_started or len(alts) != 1 or \
+            if not self._tuning.gnss_only_light_epoch or self._dr_started or len(alts) != 1 or \
                     self._last_xy is None:
                 return None
             cfg = self.config
