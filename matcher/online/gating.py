@@ -418,12 +418,9 @@ class GnssGate:
         """:meth:`fix` before any odometry came (GNSS only): the same tests and numbers, in a
         short path (every odometry interval is zero, there is no increment noise, no standstill
         and no dead-reckoning check; this runs for every fix of a GNSS-only drive)."""
-        cfg = self.config
-        checked = self._receiver_checks(fix)
-        if checked is None:
+        if (checked := self._receiver_checks(fix)) is None:
             return None
-        x, y, _corrected = checked
-        hdop = fix.hdop
+        cfg, hdop, (x, y, _corrected) = self.config, fix.hdop, checked
         last = self._last_accepted
         t_ns = fix.t_ns
         prev = self._prev_fix

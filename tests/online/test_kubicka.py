@@ -23,6 +23,17 @@ def route_accuracy(net, truth: list[int], got: list[int]) -> float:
     return 1.0 - (added + missed) / sum(float(length[e]) for e in t)
 
 
+def _route_links(net, route: list[int]) -> list:
+    """The engine's linked route (RouteLink per edge, arclength from 0) along ``route``."""
+    from matcher.online.alternatives import RouteLink
+
+    links, s = [], 0.0
+    for e in route:
+        links.append(RouteLink(e, s, float(net.edge_length[e]), links[-1] if links else None))
+        s += float(net.edge_length[e])
+    return links
+
+
 @pytest.mark.shared
 @pytest.mark.parametrize("track", ["00000017", "00000003", "00000022"])
 def test_kubicka_route_through_the_cli(shared_data, tmp_path, track):
@@ -51,16 +62,13 @@ def test_projection_on_a_true_route_agrees_with_shapely(shared_data):
     import numpy as np
     from shapely import LineString, Point
 
-    from matcher.online.alternatives import EdgeGeometryCache, RouteLink, project_on_links
+    from matcher.online.alternatives import EdgeGeometryCache, project_on_links
     from matcher.roadmap.projection import LinearisedProjection
 
     folder = shared_data / "kubicka" / "00000005"
     net = load_map(folder)
     route = load_kubicka_track(folder).route[:80].tolist()
-    links, s = [], 0.0
-    for e in route:
-        links.append(RouteLink(e, s, float(net.edge_length[e]), links[-1] if links else None))
-        s += float(net.edge_length[e])
+    links = _route_links(net, route)
     pts = np.concatenate([net.edge_geometry(e)[: -1] for e in route]
                          + [net.edge_geometry(route[-1])[-1:]])
     line = LineString(pts)
@@ -93,21 +101,17 @@ def test_compiled_projection_is_the_python_loop_to_the_bit(shared_data):
 
     from matcher.online.alternatives import (
         EdgeGeometryCache,
-        RouteLink,
         project_on_links,
         project_on_links_py,
     )
 
     folder = shared_data / "kubicka" / "00000017"
     net = load_map(folder)
-    route = load_kubicka_track(folder).route[:60].tolist()
-    links, s = [], 0.0
-    for e in route:
-        links.append(RouteLink(e, s, float(net.edge_length[e]), links[-1] if links else None))
-        s += float(net.edge_length[e])
+    links = _route_links(net, load_kubicka_track(folder).route[:60].tolist())
+    s = links[-1].end_s
     cache = EdgeGeometryCache(net)
     rng = random.Random(7)
-    x0, y0 = (float(v) for v in net.edge_geometry(route[0])[0])
+    x0, y0 = (float(v) for v in net.edge_geometry(links[0].edge)[0])
     assert project_links(cache._segments, links, x0, y0, 0.0, 10.0) is None  # not cached yet
     compiled = 0
     for _ in range(2000):
