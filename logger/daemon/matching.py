@@ -69,22 +69,64 @@ class OnlineEngine:
         self.net = load_map(config.map)
         log.info("matcher: map %s loaded in %.1f s", config.map, time.perf_counter() - t0)
         self.resumed = None
+        #: the stored edge the start was placed on (None: the capture circle), and why the
+        #: stored edge was not used when there was one
+        self.resumed_edge: int | None = None
+        self.resume_fallback: str | None = None
+        state = None
         if config.start is None and config.resume and config.state_file is not None:
-            from logger.daemon.resume import resume_fields
+            from logger.daemon.resume import load_state, resume_fields_of
 
-            self.resumed = resume_fields(config.state_file)
+            state = load_state(config.state_file)
+            self.resumed = resume_fields_of(state) if state is not None else None
             if self.resumed is not None:
                 lat, lon, radius = self.resumed["start"]
                 log.info("matcher: starting from the last matched position %.6f,%.6f "
                          "(capture radius %.0f m, %s)", lat, lon, radius, config.state_file)
         self.engine_config = engine_config(config, self.resumed)
         self.engine = OnlineMatcher(self.net, self.engine_config)
+        if state is not None and self.resumed is not None:
+            self._start_on_stored_edge(state)
         if self.engine.start_off_map:
             where = "the last matched position" if self.resumed else "[matcher].start"
             log.warning("matcher: no road within %.0f m of %s %.6f,%.6f (another map?): "
                         "nothing to match from until a GNSS fix comes",
                         self.engine_config.start[2], where, *self.engine_config.start[:2])
         self.decoder = MeasurementDecoder(profile)
+
+    def _start_on_stored_edge(self, state: dict[str, Any]) -> None:
+        """Replace the capture circle's start positions by the stored edge's: the car is
+        parked where the last drive left it. When that edge is not in this map (or no longer
+        where the position is: the map changed) the circle stays, with a warning in the log
+        and a ``resume_edge_unusable`` diagnostic."""
+        import math
+
+        from matcher.online.start import edge_start_alternatives
+
+        edge = state.get("edge_id")
+        if isinstance(edge, bool) or not isinstance(edge, int):
+            return  # no edge stored (an older state file): the circle, as before
+        way = state.get("way_id")
+        heading_deg = state.get("heading_deg")
+        heading = None if heading_deg is None else math.radians(90.0 - heading_deg)
+        x, y = self.net.projection.to_xy(state["lon"], state["lat"])
+        alternatives, why = edge_start_alternatives(
+            self.net, float(x), float(y), edge, heading,
+            way if isinstance(way, int) and not isinstance(way, bool) else None)
+        if alternatives:
+            self.engine.alternatives = alternatives
+            self.resumed_edge = edge
+            log.info("matcher: starting on the stored edge %d (%s)", edge, ", ".join(
+                f"edge {a.link.edge} at {a.s:.1f} m" for a in alternatives))
+            return
+        radius = self.engine_config.start[2]
+        self.resume_fallback = f"stored edge {edge} not used: {why}"
+        message = (f"{self.resume_fallback} (another map?); starting from every road within "
+                   f"{radius:.0f} m of the last matched position")
+        log.warning("matcher: %s", message)
+        self.engine.diagnostics.append(Diagnostic(
+            0, "matcher", "resume_edge_unusable", message,
+            {"edge_id": edge, "way_id": way, "radius_m": radius}))
 
     def feed(self, record: object) -> list[MatchedPosition | Diagnostic]:
         out: list[MatchedPosition | Diagnostic] = []
@@ -136,6 +178,8 @@ class MatcherWorker:
         self.last_decided: MatchedPosition | None = None  # kept across restarts (resume)
         self.start: tuple[float, float, float] | None = config.start
         self.resumed = False
+        self.resumed_edge: int | None = None  # the start was placed on the stored edge
+        self.resume_fallback: str | None = None  # why the stored edge was not used
         self.net: Any = None  # the engine's road network once it is loaded (for the outputs)
         self._thread = threading.Thread(target=self._run, name="matcher", daemon=True)
         self._thread.start()
@@ -172,6 +216,8 @@ class MatcherWorker:
         resumed = getattr(engine, "resumed", None)
         if resumed is not None:
             self.start, self.resumed = resumed["start"], True
+        self.resumed_edge = getattr(engine, "resumed_edge", None)
+        self.resume_fallback = getattr(engine, "resume_fallback", None)
         return engine
 
     def _run(self) -> None:
@@ -266,7 +312,8 @@ class MatcherWorker:
             "method": self.config.method, "window_m": self.config.window_m,
             "lane_offset_m": self.config.lane_offset_m, "fix_mode": self.config.fix_mode,
             "start": list(self.start) if self.start is not None else None,
-            "resumed": self.resumed,
+            "resumed": self.resumed, "resumed_edge": self.resumed_edge,
+            "resume_fallback": self.resume_fallback,
             "map": str(self.config.map) if self.config.map else None,
             "fed": self.fed, "matched": self.matched, "diagnostics": self.diagnostics,
             "dropped": self.dropped,

@@ -6,7 +6,9 @@ matched position (the road was known) with its heading, edge, along-track σ and
 small JSON file, written when the daemon stops and, so that a power cut keeps a recent one,
 at most every :data:`SAVE_INTERVAL_S` while it matches. At the next start without a
 configured ``[matcher].start`` the matcher starts from it
-(:func:`matcher.online.start.resume_start`).
+(:func:`matcher.online.start.resume_start`): on the stored edge when that edge is still in the
+map beside the stored position (:func:`matcher.online.start.edge_start_alternatives`), else
+from every road of the capture circle, with a warning saying why.
 
 The file is written atomically (:func:`vehicle.safe_output.atomic_path`: a new temporary
 file, renamed over the old one, so a planted symlink is replaced, never followed) and
@@ -107,6 +109,11 @@ def load_state(path: Path) -> dict[str, Any] | None:
         _number(state, "heading_deg", -360.0, 360.0, optional=True)
         _number(state, "along_sigma_m", 0.0, 1e6, optional=True)
         _number(state, "t_ns", 0, 2**63)
+        for key in ("edge_id", "way_id"):  # ids: whole numbers or absent
+            value = state.get(key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 0):
+                raise ValueError(f"{key} is {value!r}")
     except (OSError, ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
         log.warning("matcher state %s ignored: %s", path, exc)
         return None
@@ -116,11 +123,14 @@ def load_state(path: Path) -> dict[str, Any] | None:
 def resume_fields(path: Path) -> dict[str, Any] | None:
     """The :class:`~matcher.online.engine.EngineConfig` fields that start the matcher from
     the state kept in ``path``; None when there is none to trust."""
+    state = load_state(path)
+    return None if state is None else resume_fields_of(state)
+
+
+def resume_fields_of(state: dict[str, Any]) -> dict[str, Any]:
+    """:func:`resume_fields` of a state already loaded (:func:`load_state`)."""
     from matcher.online.start import resume_start
 
-    state = load_state(path)
-    if state is None:
-        return None
     return resume_start(state["lat"], state["lon"], state.get("heading_deg"),
                         state.get("along_sigma_m"))
 

@@ -17,8 +17,8 @@ import numpy as np
 from matcher.online.alternatives import Alternative, RouteLink
 from vehicle.errors import UsageError
 
-__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "parse_start", "resume_start",
-           "start_alternatives"]
+__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives", "parse_start",
+           "resume_start", "start_alternatives"]
 
 #: capture circle when none is given: a position remembered from the last drive or typed in
 #: from a map is good to a few tens of metres
@@ -103,3 +103,60 @@ def resume_start(lat: float, lon: float, heading_deg: float | None,
     radius = min(max(3.0 * sigma, RESUME_MIN_RADIUS_M), DEFAULT_START_RADIUS_M * 4)
     return {"start": (float(lat), float(lon), radius),
             "start_heading_deg": None if heading_deg is None else float(heading_deg)}
+
+
+#: a remembered position lies this close to its remembered edge on the map it was matched on
+#: (the lane offset of the output and the matcher's cross-track spread are a metre or two)
+RESUME_EDGE_TOLERANCE_M = 5.0
+
+
+def _fits(a: float, b: float, tolerance: float = START_HEADING_TOLERANCE) -> bool:
+    return abs(math.remainder(a - b, math.tau)) <= tolerance
+
+
+def edge_start_alternatives(net, x: float, y: float, edge: int, heading: float | None = None,
+                            way_id: int | None = None,
+                            tolerance_m: float = RESUME_EDGE_TOLERANCE_M
+                            ) -> tuple[list[Alternative], str]:
+    """The start on a remembered edge: (start positions, "") or ([], why not).
+
+    A car parked where the matcher last placed it is still on that edge, so the start is the
+    foot of (x, y) on ``edge`` rather than every road of the capture circle (§6.3 with the
+    start element known). The edge's reverse direction is a start too only when ``heading``
+    (radians, counter-clockwise from east) fits it or is unknown; when the heading fits
+    neither direction and the foot is within ``tolerance_m`` of an end, the edges leaving that
+    node in the heading's direction are the starts. The edge must exist in ``net``, belong to
+    ``way_id`` when one is given (the map may have been rebuilt with other ids) and pass within
+    ``tolerance_m`` of (x, y); otherwise the reason is returned and the caller falls back to
+    the circle.
+    """
+    if not 0 <= edge < net.num_edges:
+        return [], f"edge {edge} is not in the map (it has {net.num_edges} edges)"
+    if way_id is not None and int(net.edge_way_id[edge]) != way_id:
+        return [], (f"edge {edge} is on way {int(net.edge_way_id[edge])} in this map, not on "
+                    f"way {way_id}")
+    hits = net.index.query(x, y, tolerance_m)
+    row = np.flatnonzero(hits.edge == edge)
+    if not row.size:
+        return [], f"the position lies more than {tolerance_m:.0f} m from edge {edge}"
+    offset = float(hits.offset[row[0]])
+    edge_heading = float(hits.heading[row[0]])
+    length = float(net.edge_length[edge])
+    reverse = int(net.edge_reverse[edge])
+    starts: list[tuple[int, float]] = []
+    if heading is None or _fits(heading, edge_heading):
+        starts.append((edge, offset))
+    if reverse >= 0 and (heading is None or _fits(heading, edge_heading + math.pi)):
+        starts.append((reverse, max(float(net.edge_length[reverse]) - offset, 0.0)))
+    if not starts and heading is not None:
+        nodes = [int(net.edge_to[edge])] if length - offset <= tolerance_m else []
+        nodes += [int(net.edge_from[edge])] if offset <= tolerance_m else []
+        for node in nodes:
+            for e in net.out_edges(node).tolist():
+                if _fits(heading, float(net.position(int(e), 0.0)[2][0])):
+                    starts.append((int(e), 0.0))
+    if not starts:
+        compass = (90.0 - math.degrees(heading or 0.0)) % 360.0
+        return [], f"the heading {compass:.0f}° fits neither direction of edge {edge}"
+    return [Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None), s)
+            for e, s in starts], ""

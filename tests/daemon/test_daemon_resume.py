@@ -28,7 +28,7 @@ from logger.daemon import matching, resume
 from logger.daemon.config import ConfigError, default_state_file, parse_config
 from vehicle.can_message import frame_to_message
 from vehicle.profile import load_profile
-from vehicle.records import MatchedPosition
+from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 from vehicle.town import town_xy_to_lonlat, write_town
 
 MINIMAL = """
@@ -183,6 +183,85 @@ def test_keeper_saves_decided_positions_at_most_every_interval(tmp_path):
     bad = resume.StateKeeper(tmp_path / "s.json" / "x.json", None)
     bad.offer(first, 0.0)
     assert bad.saves == 0 and bad.last_error
+
+
+# ------------------------------------------------------------------ the stored edge
+
+
+def _stored_engine(tmp: Path, town: Path, caplog, **fields) -> matching.OnlineEngine:
+    """The daemon's engine after a stop at ``END_X`` east on Querstraße 1, with the state's
+    ``fields`` replaced (the stored edge as the town map numbers it, unless given)."""
+    from matcher.roadmap import load_map
+
+    net = load_map(town)
+    edge = _querstrasse_east_edge(net)
+    position = dataclasses.replace(_position(END_X), edge_id=edge, way_id=1001)
+    config = parse_config(MINIMAL + f'[matcher]\nenabled = true\nmap = "{town}"\n'
+                          'state_file = "state/matcher-state.json"\n', tmp / "daemon.toml")
+    resume.save_state(config.matcher.state_file, position, town)
+    if fields:
+        path = config.matcher.state_file
+        path.write_text(json.dumps(json.loads(path.read_text()) | fields))
+    with caplog.at_level(logging.INFO, logger="trasse.matcher"):
+        return matching.OnlineEngine(config.matcher, load_profile(None))
+
+
+def _querstrasse_east_edge(net) -> int:
+    """The town's edge east along Querstraße 1 (y = 0) through ``END_X``."""
+    x, y = _town_xy(net, END_X, 0.0)
+    hits = net.index.query(x, y, 1.0)
+    (edge,) = [int(e) for e, h in zip(hits.edge, hits.heading, strict=True) if abs(h) < 0.1]
+    return edge
+
+
+def test_the_start_is_the_stored_edge_when_it_is_in_the_map(tmp_path, caplog):
+    town = write_town(tmp_path / "town.osm")
+    engine = _stored_engine(tmp_path, town, caplog)
+    edge = _querstrasse_east_edge(engine.net)
+    # one start position: the stored edge at the foot of the stored position (the capture
+    # circle of 20 m would have held both directions of Querstraße 1 every 5 m, and the
+    # heading filter keeps a dozen)
+    assert [(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives] == \
+        [(edge, round(END_X - 150.0, 1))]  # the edge starts at the junction x = 150
+    assert engine.resumed_edge == edge and engine.resume_fallback is None
+    assert f"starting on the stored edge {edge}" in caplog.text
+    # heading unknown: both directions of the stored road, at the same place
+    engine = _stored_engine(tmp_path, town, caplog, heading_deg=None)
+    starts = {(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives}
+    reverse = int(engine.net.edge_reverse[edge])
+    assert starts == {(edge, 120.5), (reverse, 29.5)}
+    # heading west: the reverse direction only
+    engine = _stored_engine(tmp_path, town, caplog, heading_deg=270.0)
+    assert [(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives] == \
+        [(reverse, 29.5)]
+
+
+@pytest.mark.parametrize(("fields", "why"), [
+    ({"edge_id": 5000}, "stored edge 5000 not used: edge 5000 is not in the map (it has 88 "
+                        "edges)"),
+    ({"way_id": 4242}, "is on way 1001 in this map, not on way 4242"),
+    ({"lat": None}, "the position lies more than 5 m from edge"),
+    ({"heading_deg": 0.0}, "the heading 0° fits neither direction of edge"),
+])
+def test_a_stored_edge_the_map_does_not_have_falls_back_to_the_circle(tmp_path, caplog,
+                                                                        fields, why):
+    town = write_town(tmp_path / "town.osm")
+    if fields.get("lat", 0) is None:  # 8 m north of Querstraße 1: another map's geometry
+        lon, lat = town_xy_to_lonlat(END_X, 8.0)
+        fields = {"lat": lat, "lon": lon}
+    engine = _stored_engine(tmp_path, town, caplog, **fields)
+    assert engine.resumed_edge is None and why in engine.resume_fallback
+    # every road of the capture circle, as without a stored edge (a heading that fits no
+    # road there leaves none: the engine then waits for GNSS, as the daemon says)
+    circle = engine.engine.alternatives
+    assert len(circle) > 1 or "heading" in why
+    assert "starting from every road within 20 m of the last matched position" in caplog.text
+    assert why in caplog.text
+    # and in /diagnostics with the first output
+    lon, lat = town_xy_to_lonlat(END_X, 0.0)
+    out = engine.feed(GnssFix(1, "nmea:gps0", lat, lon, FixQuality.DGPS))
+    (diag,) = [d for d in out if isinstance(d, Diagnostic) and d.kind == "resume_edge_unusable"]
+    assert why in diag.message and diag.source == "matcher"
 
 
 # ------------------------------------------------------------------ the daemon
