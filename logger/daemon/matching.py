@@ -112,7 +112,8 @@ class OnlineEngine:
         x, y = self.net.projection.to_xy(state["lon"], state["lat"])
         alternatives, why = edge_start_alternatives(
             self.net, float(x), float(y), edge, heading,
-            way if isinstance(way, int) and not isinstance(way, bool) else None)
+            way if isinstance(way, int) and not isinstance(way, bool) else None,
+            state.get("along_sigma_m"))
         if alternatives:
             self.engine.alternatives = alternatives
             self.resumed_edge = edge

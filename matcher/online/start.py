@@ -115,7 +115,7 @@ def _fits(a: float, b: float, tolerance: float = START_HEADING_TOLERANCE) -> boo
 
 
 def edge_start_alternatives(net, x: float, y: float, edge: int, heading: float | None = None,
-                            way_id: int | None = None,
+                            way_id: int | None = None, along_sigma_m: float | None = None,
                             tolerance_m: float = RESUME_EDGE_TOLERANCE_M
                             ) -> tuple[list[Alternative], str]:
     """The start on a remembered edge: (start positions, "") or ([], why not).
@@ -129,6 +129,12 @@ def edge_start_alternatives(net, x: float, y: float, edge: int, heading: float |
     ``way_id`` when one is given (the map may have been rebuilt with other ids) and pass within
     ``tolerance_m`` of (x, y); otherwise the reason is returned and the caller falls back to
     the circle.
+
+    With ``along_sigma_m`` (the along-track σ the position was stored with) the starts carry
+    what the last drive knew: the position to that σ (growing with the distance driven, as
+    any dead-reckoned one) and a road that passed the global test of §8.4.3 (the position
+    was stored only when decided), so the road counts as known until a junction makes it
+    doubtful again; without it they are placed as the circle's, to be confirmed by a fit.
     """
     if not 0 <= edge < net.num_edges:
         return [], f"edge {edge} is not in the map (it has {net.num_edges} edges)"
@@ -158,5 +164,9 @@ def edge_start_alternatives(net, x: float, y: float, edge: int, heading: float |
     if not starts:
         compass = (90.0 - math.degrees(heading or 0.0)) % 360.0
         return [], f"the heading {compass:.0f}° fits neither direction of edge {edge}"
-    return [Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None), s)
-            for e, s in starts], ""
+    out = [Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None), s) for e, s in starts]
+    if along_sigma_m is not None and math.isfinite(along_sigma_m):
+        for a in out:
+            a.along_sigma = float(along_sigma_m)
+            a.profile_rank = 0.0  # the stored fit passed the global test: no doubt carried
+    return out, ""

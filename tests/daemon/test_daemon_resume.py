@@ -348,10 +348,12 @@ def _town_xy(net, x: float, y: float) -> tuple[float, float]:
 @pytest.mark.netns
 def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private_netns):
     """Measured (town, seed 3, 45 s from 1.5 m past the stored position, left at x = 300,
-    right at y = 150, left at x = 450): the daemon gave 24 epochs, 10 decided, all on
-    Längsstraße 3 (1007) and Querstraße 2 (1002) of the true path; the engine on the
-    simulation's own timestamps gives 24 and 11. The bounds leave room for timing jitter,
-    not for a start that ignores the stored position."""
+    right at y = 150, left at x = 450): the daemon gave 24 epochs, 20 decided, the first two
+    on the stored edge of Querstraße 1 (1001), the rest on Längsstraße 3 (1007) and
+    Querstraße 2 (1002) of the true path; the engine on the simulation's own timestamps gives
+    24 and 19. Started from the capture circle instead (no stored edge), it gave 10 decided
+    (11 on the simulation's timestamps), the first one past the junction. The bounds leave
+    room for timing jitter, not for a start that ignores the stored edge."""
     from matcher.roadmap import load_map
     from vehicle.simulator.route import plan_route, route_polyline
     from vehicle.simulator.simulate import simulate
@@ -395,20 +397,65 @@ def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private
         sender.shutdown()
         daemon.close()
     assert "starting from the last matched position" in daemon.log()
+    assert f"starting on the stored edge {state['edge_id']}" in daemon.log()
+    assert status["matcher"]["resumed_edge"] == state["edge_id"]
+    assert status["matcher"]["resume_fallback"] is None
     m = status["matcher"]
     assert m["errors"] == 0 and m["dropped"] == 0 and m["matched"] >= 15
     (companion,) = set((tmp_path / "rec").glob("*.match.mcap")) - first_run
     from vehicle.recording import read_records
 
-    decided = [r for r in read_records(companion)
-               if isinstance(r, MatchedPosition) and r.decided]
-    assert len(decided) >= 8, daemon.log()
+    positions = [r for r in read_records(companion) if isinstance(r, MatchedPosition)]
+    decided = [r for r in positions if r.decided]
+    assert len(decided) >= 14, [(r.edge_id, r.decided) for r in positions]
     xy = np.column_stack(net.projection.to_xy(np.array([r.lon for r in decided]),
                                               np.array([r.lat for r in decided])))
     off_path = np.min(np.hypot(xy[:, None, 0] - truth[None, :, 0],
                                xy[:, None, 1] - truth[None, :, 1]), axis=1)
     assert np.all(off_path < 8.0), off_path  # on the driven path, not elsewhere in the town
     assert {r.way_id for r in decided} <= {p.way_id for p in sim.truth}
+    # the first epoch is decided, on the stored edge (the car left the garage along it)
+    assert positions[0].decided and positions[0].edge_id == state["edge_id"], \
+        [(r.edge_id, r.decided) for r in positions]
     # and where the stored position said: the first decided epochs lie near it
     sx, sy = net.projection.to_xy(np.array([state["lon"]]), np.array([state["lat"]]))
     assert math.hypot(xy[0, 0] - float(sx[0]), xy[0, 1] - float(sy[0])) < 250.0
+
+
+@pytest.mark.slow
+def test_a_stored_edge_gone_from_the_map_falls_back_to_the_circle_and_says_so(tmp_path):
+    """The map was rebuilt: the stored edge id is not in it. The daemon starts from every
+    road of the capture circle, says why in its log, its status and ``/diagnostics``."""
+    from vehicle.recording import read_records
+
+    town = write_town(tmp_path / "town.osm")
+    (tmp_path / "state").mkdir(mode=0o700)
+    path = tmp_path / "state" / "matcher-state.json"
+    resume.save_state(path, dataclasses.replace(_position(END_X), edge_id=5000), town)
+    gps = Pty(tmp_path / "gps0")
+    daemon = Daemon(tmp_path, _config(tmp_path, town, f'nmea = ["{tmp_path / "gps0"}:38400"]'))
+    try:
+        daemon.wait_note("READY=1")
+        status = daemon.wait("port and matcher ready", lambda s: port(s).get("connected")
+                             and s["matcher"]["state"] == "running")
+        assert status["matcher"]["resumed"] is True
+        assert status["matcher"]["resumed_edge"] is None
+        why = "stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges)"
+        assert status["matcher"]["resume_fallback"] == why
+        epochs = street_fixes(END_X, 20, 1.5)
+        for epoch in epochs:
+            for sentence in epoch:
+                gps.write(sentence)
+            time.sleep(0.05)
+        daemon.wait("matched", lambda s: s["matcher"]["queued"] == 0
+                    and s["matcher"]["matched"] >= 5)
+        assert daemon.terminate() == 0, daemon.log()
+    finally:
+        daemon.close()
+        gps.unplug()
+    assert f"{why} (another map?); starting from every road within 20 m" in daemon.log()
+    assert "Traceback" not in daemon.log()
+    (companion,) = (tmp_path / "rec").glob("*.match.mcap")
+    diagnostics = [r for r in read_records(companion)
+                   if isinstance(r, Diagnostic) and r.kind == "resume_edge_unusable"]
+    assert len(diagnostics) == 1 and why in diagnostics[0].message
