@@ -47,6 +47,7 @@ Simulated recordings are cached in a temporary directory for the run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import sys
@@ -67,13 +68,14 @@ from benchmarks.matcher_drives import (  # noqa: E402
     TOWN,
     DriveCache,
     DriveCase,
+    carriageway_scores,
     centreline_feet,
     curves_in_window,
-    dual_carriageways,
+    dual_carriageway_case,
     exclusion_median,
     longest_wrong_stretch,
     offset_start,
-    route_through,
+    separated,
     truth_curves,
 )
 from matcher.evaluation.drives import drive_from_recording  # noqa: E402
@@ -540,8 +542,6 @@ SCENARIO_DURATION_S = 450.0
 
 def engine_has_start() -> bool:
     """Whether ``EngineConfig`` takes a start position (``start=(lat, lon, radius_m)``)."""
-    import dataclasses
-
     return any(f.name == "start" for f in dataclasses.fields(EngineConfig))
 
 
@@ -717,20 +717,18 @@ def bench_dual_carriageway(cache: DriveCache, maps: tuple[str, ...], duration_s:
     rows = []
     for name in maps:
         net = cache.network(OSM / name)
-        pairs = dual_carriageways(net)
-        if not pairs:
+        found = dual_carriageway_case(net, OSM / name, "gyro-wheel", duration_s=duration_s)
+        if found is None:
             print(f"  {name}: no dual carriageway found")
             continue
-        edge, length, gap = pairs[0]
-        edges = route_through(net, edge)
+        first, edge, length, gap = found
         for scenario in ("gyro-wheel", "wheel-dgps"):
+            case = dataclasses.replace(first, scenario=scenario)
             if scenario == "gyro-wheel" and not engine_has_start():
                 print(f"  {name} edge {edge}: {scenario} {NO_START_SUPPORT}")
                 continue
-            case = DriveCase(name.split(".")[0], OSM / name, 0, duration_s, scenario=scenario,
-                             edges=edges)
-            r = _carriageway_drive(case, cache, edge)
-            ok = r["on_carriageway"] > 0 and r["decided_share"] >= 0.8 and r["wrong"] == 0
+            r = carriageway_drive(case, cache, edge)
+            ok = separated(r)
             print(f"  {name} way {int(net.edge_way_id[edge])} ({length:.0f} m, carriageways "
                   f"{gap:.1f} m apart), {scenario}: {r['on_carriageway']} epochs on it, "
                   f"{100 * r['decided_share']:.0f} % decided, {r['wrong']} decided on another "
@@ -742,25 +740,18 @@ def bench_dual_carriageway(cache: DriveCache, maps: tuple[str, ...], duration_s:
     return rows
 
 
-def _carriageway_drive(case: DriveCase, cache: DriveCache, edge: int) -> dict:
+def carriageway_drive(case: DriveCase, cache: DriveCache, edge: int) -> dict:
+    """Match the drive ``case`` (from a start given 10–20 m off when it has no GNSS) and score
+    its epochs on ``edge``'s way (:func:`benchmarks.matcher_drives.carriageway_scores`)."""
     net = cache.network(case.map_path)
     path = cache.recording(case)
     d = drive_from_recording(path, net, case.label)
     config = EngineConfig()
-    if case.scenario == "gyro-wheel":
+    if case.scenario in ("gyro-wheel", "odometer"):
         config = EngineConfig(start=offset_start(  # type: ignore[call-arg]
             float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed))
     outs, *_ = run_matcher(list(iter_recording(path)), net, profile_for(path, None), config)
-    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
-    way = int(net.edge_way_id[edge])
-    t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
-    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
-    on = np.asarray(d.truth_way)[idx] == way if outs else np.zeros(0, bool)
-    decided = np.array([m.decided for m in outs], dtype=bool)
-    wrong = sum(1 for m, k, o in zip(outs, decided, on, strict=True)
-                if o and k and m.way_id != way)
-    return {"on_carriageway": int(on.sum()),
-            "decided_share": float(decided[on].mean()) if on.any() else 0.0, "wrong": wrong}
+    return carriageway_scores(net, d, outs, int(net.edge_way_id[edge]))
 
 
 def bench_gnss_10hz(cache: DriveCache, map_name: str, duration_s: float) -> dict:

@@ -9,7 +9,8 @@ exclusion distance after junctions is pooled with unresolved junctions counted a
 OSM extracts in ``../shared/data/osm`` and are written once per run as MCAP files
 (:class:`DriveCache`), so every stage reads what the logger would have written. Every scenario
 of one map and seed drives the same route. Drives without GNSS get a start position 10–20 m
-off the true one (:func:`offset_start`); :func:`dual_carriageways` finds oneway pairs in a map.
+off the true one (:func:`offset_start`); :func:`dual_carriageways` finds oneway pairs in a map,
+:func:`dual_carriageway_case` drives one and :func:`carriageway_scores` scores the drive.
 """
 
 from __future__ import annotations
@@ -216,6 +217,46 @@ def dual_carriageways(net, gap_m: tuple[float, float] = (10.0, 20.0), min_length
         if g.size and np.isfinite(g).mean() >= 0.8:
             out.append((int(e), length, float(np.median(g[np.isfinite(g)]))))
     return sorted(out, key=lambda r: -r[1])
+
+
+def dual_carriageway_case(net, map_path: Path, scenario: str, seed: int = 0,
+                          duration_s: float = 240.0) -> tuple[DriveCase, int, float, float] | None:
+    """The benchmark's dual-carriageway drive on one map: the longest oneway pair of
+    :func:`dual_carriageways` driven through (:func:`route_through`) in ``scenario``; (case,
+    the carriageway's edge, its length m, the carriageways' gap m), None when the map has no
+    pair."""
+    pairs = dual_carriageways(net)
+    if not pairs:
+        return None
+    edge, length, gap = pairs[0]
+    case = DriveCase(map_path.name.split(".")[0], map_path, seed, duration_s, scenario=scenario,
+                     edges=route_through(net, edge))
+    return case, edge, length, gap
+
+
+def carriageway_scores(net, d, outs: list, way: int) -> dict:
+    """How the epochs of drive ``d`` (:func:`matcher.evaluation.drives.drive_from_recording`)
+    while the car is truly on ``way`` were matched: how many there are, the share decided,
+    how many of the decided ones are on another way (``wrong``) and the share of the decided
+    ones on ``way`` (1 when none was decided)."""
+    truth_t_ns = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    t_ns = np.array([m.t_ns for m in outs], dtype=np.int64)
+    idx = np.clip(np.searchsorted(truth_t_ns, t_ns, side="right") - 1, 0, truth_t_ns.size - 1)
+    on = np.asarray(d.truth_way)[idx] == way if outs else np.zeros(0, bool)
+    decided = np.array([m.decided for m in outs], dtype=bool)
+    wrong = sum(1 for m, k, o in zip(outs, decided, on, strict=True)
+                if o and k and m.way_id != way)
+    n_decided = int((decided & on).sum())
+    return {"on_carriageway": int(on.sum()),
+            "decided_share": float(decided[on].mean()) if on.any() else 0.0, "wrong": wrong,
+            "decided_right": 1.0 - wrong / n_decided if n_decided else 1.0}
+
+
+def separated(scores: dict) -> bool:
+    """The dual-carriageway target: the car was on the carriageway, at least 80 % of those
+    epochs are decided and none of them on another way."""
+    return scores["on_carriageway"] > 0 and scores["decided_share"] >= 0.8 \
+        and scores["wrong"] == 0
 
 
 def route_through(net, edge: int, before_m: float = 400.0, after_m: float = 400.0
