@@ -140,6 +140,10 @@ def test_state_round_trip_is_owner_only_and_atomic(tmp_path):
     b'{"format": "trasse-matcher-state", "version": 1, "lat": "48", "lon": 2, "t_ns": 1}',
     b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
     b'"heading_deg": NaN}',
+    b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
+    b'"edge_id": "7"}',
+    b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
+    b'"way_id": -3}',
     b"{" + b" " * 20000 + b"}",
 ])
 def test_damaged_or_foreign_state_is_ignored_with_a_warning(tmp_path, caplog, content):
@@ -224,6 +228,9 @@ def test_the_start_is_the_stored_edge_when_it_is_in_the_map(tmp_path, caplog):
     assert [(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives] == \
         [(edge, round(END_X - 150.0, 1))]  # the edge starts at the junction x = 150
     assert engine.resumed_edge == edge and engine.resume_fallback is None
+    # it starts with what the last drive knew: the stored along-track σ, a road not in doubt
+    (start,) = engine.engine.alternatives
+    assert start.along_sigma == 1.2 and start.profile_rank == 0.0
     assert f"starting on the stored edge {edge}" in caplog.text
     # heading unknown: both directions of the stored road, at the same place
     engine = _stored_engine(tmp_path, town, caplog, heading_deg=None)
