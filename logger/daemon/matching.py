@@ -86,7 +86,7 @@ class OnlineEngine:
         self.engine_config = engine_config(config, self.resumed)
         self.engine = OnlineMatcher(self.net, self.engine_config)
         if state is not None and self.resumed is not None:
-            self._start_on_stored_edge(state)
+            self._start_on_stored_edge(state, config.map)
         if self.engine.start_off_map:
             where = "the last matched position" if self.resumed else "[matcher].start"
             log.warning("matcher: no road within %.0f m of %s %.6f,%.6f (another map?): "
@@ -94,7 +94,7 @@ class OnlineEngine:
                         self.engine_config.start[2], where, *self.engine_config.start[:2])
         self.decoder = MeasurementDecoder(profile)
 
-    def _start_on_stored_edge(self, state: dict[str, Any]) -> None:
+    def _start_on_stored_edge(self, state: dict[str, Any], map_path: Any) -> None:
         """Replace the capture circle's start positions by the stored edge's: the car is
         parked where the last drive left it. When that edge is not in this map (or no longer
         where the position is: the map changed) the circle stays, with a warning in the log
@@ -122,7 +122,10 @@ class OnlineEngine:
             return
         radius = self.engine_config.start[2]
         self.resume_fallback = f"stored edge {edge} not used: {why}"
-        message = (f"{self.resume_fallback} (another map?); starting from every road within "
+        stored_map = state.get("map")
+        where = f"it was matched on {stored_map}" if isinstance(stored_map, str) \
+            and stored_map != str(map_path) else "another map?"
+        message = (f"{self.resume_fallback} ({where}); starting from every road within "
                    f"{radius:.0f} m of the last matched position")
         log.warning("matcher: %s", message)
         self.engine.diagnostics.append(Diagnostic(

@@ -271,6 +271,14 @@ def test_a_stored_edge_the_map_does_not_have_falls_back_to_the_circle(tmp_path, 
     assert why in diag.message and diag.source == "matcher"
 
 
+def test_the_fallback_names_the_map_the_state_was_matched_on(tmp_path, caplog):
+    town = write_town(tmp_path / "town.osm")
+    engine = _stored_engine(tmp_path, town, caplog, edge_id=5000, map="/maps/old-town.osm")
+    assert engine.resumed_edge is None and len(engine.engine.alternatives) > 1
+    assert ("stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges) (it was "
+            "matched on /maps/old-town.osm); starting from every road within 20 m") in caplog.text
+
+
 # ------------------------------------------------------------------ the daemon
 
 
