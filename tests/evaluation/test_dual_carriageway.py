@@ -40,11 +40,15 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("scenario", [
     pytest.param("gyro-wheel", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured on this branch: the Krems motorway (way 46762523, carriageways 12.4 m "
-        "apart) from a start given 10-20 m off, 432 epochs on it, 22 % decided, none on "
-        "another way (north Bayreuth: 245, 4 %, none): never wrong but mostly undecided, "
-        "the engine's dead-reckoning decision (not in this test's files) keeps the opposite "
-        "carriageway's look-alike hypotheses alive on the long straights"))),
+        "measured on this branch (Krems motorway, way 46762523, carriageways 12.4 m apart, "
+        "start given 10-20 m off): 432 epochs on it, 22 % decided, none on another way. "
+        "Without GNSS the start has no absolute heading, so the capture circle holds the "
+        "opposite carriageway (way 99033293) driven its own way too; on the 5 km straight no "
+        "curve tells them apart, its hypothesis survives beside 8 on the driven carriageway "
+        "and no profile fit places the car along the road (along sigma unknown) until the "
+        "first curve, epoch 336 of 432. North Bayreuth: 245 epochs, 4 % decided, none wrong "
+        "(rivals on other roads of the circle survive to epoch 231). The decision is the "
+        "engine's (matcher/online/engine.py), not this test's files"))),
     "wheel-dgps",
 ])
 def test_the_benchmarks_dual_carriageway_is_separated(tmp_path, scenario):
