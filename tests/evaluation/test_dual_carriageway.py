@@ -129,10 +129,10 @@ SEEDS = (0, 1, 2)
         "measured on this branch, seeds 0-2: 140 of 144 decided epochs on the side road "
         "(97.2 %; per drive 62/64, 36/37, 42/43). Each wrong epoch is at a DGPS correction "
         "drop-out, where the simulated fixes step 30-70 m (uncorrected GPS): the engine "
-        "restarts its candidates around the uncorrected fix (seed 0: along sigma 40 m) and "
-        "decides "
-        "the first epoch at once on the main road 15 m away with a single alternative "
-        "(method coordinates, p 99); the decision is the engine's (matcher/online/engine.py), "
+        "places the car on the main road 15 m away and decides it at once (method "
+        "coordinates, p 99; seed 0: one alternative left, along sigma 40 m, for the last two "
+        "epochs; seeds 1, 2: one epoch, then the side road again, undecided); the decision "
+        "is the engine's (matcher/online/engine.py), "
         "not this test's files"))),
 ])
 def test_two_way_roads_15_m_apart_are_told_apart_with_dgps(tmp_path, driven):
