@@ -149,9 +149,14 @@ def format_status(status: dict[str, Any]) -> list[str]:
                      + (f"; last error: {m['last_error']}" if m.get("last_error") else ""))
         start = m.get("start")
         if start:
+            edge = m.get("resumed_edge")
             lines.append(f"start    {start[0]:.7f}, {start[1]:.7f} within {start[2]:.0f} m ("
                          + ("the last matched position" if m.get("resumed") else
-                            "[matcher].start") + ")")
+                            "[matcher].start")
+                         + (f", on its stored edge {edge}" if edge is not None else "") + ")")
+        if m.get("resume_fallback"):
+            lines.append(f"WARNING  {m['resume_fallback']}: started from every road of the "
+                         "capture circle")
         kept = status.get("matcher_state") or {}
         if kept.get("error"):
             lines.append(f"WARNING  last position not kept ({kept['error']}): the next start "

@@ -279,6 +279,23 @@ def test_the_fallback_names_the_map_the_state_was_matched_on(tmp_path, caplog):
             "matched on /maps/old-town.osm); starting from every road within 20 m") in caplog.text
 
 
+def test_status_says_whether_the_start_is_on_the_stored_edge():
+    from logger.daemon.cli_status import format_status
+
+    matcher = {"enabled": True, "state": "running", "method": "auto", "matched": 3,
+               "dropped": 0, "errors": 0, "start": [48.1, 11.5, 20.0], "resumed": True,
+               "resumed_edge": 7, "resume_fallback": None}
+    text = "\n".join(format_status({"matcher": matcher}))
+    assert "within 20 m (the last matched position, on its stored edge 7)" in text
+    assert "WARNING" not in text
+    matcher |= {"resumed_edge": None, "resume_fallback": "stored edge 5000 not used: edge "
+                "5000 is not in the map (it has 88 edges)"}
+    text = "\n".join(format_status({"matcher": matcher}))
+    assert "within 20 m (the last matched position)" in text
+    assert ("WARNING  stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges): "
+            "started from every road of the capture circle") in text
+
+
 # ------------------------------------------------------------------ the daemon
 
 
