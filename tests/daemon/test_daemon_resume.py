@@ -28,7 +28,7 @@ from logger.daemon import matching, resume
 from logger.daemon.config import ConfigError, default_state_file, parse_config
 from vehicle.can_message import frame_to_message
 from vehicle.profile import load_profile
-from vehicle.records import MatchedPosition
+from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 from vehicle.town import town_xy_to_lonlat, write_town
 
 MINIMAL = """
@@ -140,6 +140,10 @@ def test_state_round_trip_is_owner_only_and_atomic(tmp_path):
     b'{"format": "trasse-matcher-state", "version": 1, "lat": "48", "lon": 2, "t_ns": 1}',
     b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
     b'"heading_deg": NaN}',
+    b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
+    b'"edge_id": "7"}',
+    b'{"format": "trasse-matcher-state", "version": 1, "lat": 48, "lon": 9, "t_ns": 1, '
+    b'"way_id": -3}',
     b"{" + b" " * 20000 + b"}",
 ])
 def test_damaged_or_foreign_state_is_ignored_with_a_warning(tmp_path, caplog, content):
@@ -183,6 +187,113 @@ def test_keeper_saves_decided_positions_at_most_every_interval(tmp_path):
     bad = resume.StateKeeper(tmp_path / "s.json" / "x.json", None)
     bad.offer(first, 0.0)
     assert bad.saves == 0 and bad.last_error
+
+
+# ------------------------------------------------------------------ the stored edge
+
+
+def _stored_engine(tmp: Path, town: Path, caplog, **fields) -> matching.OnlineEngine:
+    """The daemon's engine after a stop at ``END_X`` east on Querstraße 1, with the state's
+    ``fields`` replaced (the stored edge as the town map numbers it, unless given)."""
+    from matcher.roadmap import load_map
+
+    net = load_map(town)
+    edge = _querstrasse_east_edge(net)
+    position = dataclasses.replace(_position(END_X), edge_id=edge, way_id=1001)
+    config = parse_config(MINIMAL + f'[matcher]\nenabled = true\nmap = "{town}"\n'
+                          'state_file = "state/matcher-state.json"\n', tmp / "daemon.toml")
+    resume.save_state(config.matcher.state_file, position, town)
+    if fields:
+        path = config.matcher.state_file
+        path.write_text(json.dumps(json.loads(path.read_text()) | fields))
+    with caplog.at_level(logging.INFO, logger="trasse.matcher"):
+        return matching.OnlineEngine(config.matcher, load_profile(None))
+
+
+def _querstrasse_east_edge(net) -> int:
+    """The town's edge east along Querstraße 1 (y = 0) through ``END_X``."""
+    x, y = _town_xy(net, END_X, 0.0)
+    hits = net.index.query(x, y, 1.0)
+    (edge,) = [int(e) for e, h in zip(hits.edge, hits.heading, strict=True) if abs(h) < 0.1]
+    return edge
+
+
+def test_the_start_is_the_stored_edge_when_it_is_in_the_map(tmp_path, caplog):
+    town = write_town(tmp_path / "town.osm")
+    engine = _stored_engine(tmp_path, town, caplog)
+    edge = _querstrasse_east_edge(engine.net)
+    # one start position: the stored edge at the foot of the stored position (the capture
+    # circle of 20 m would have held both directions of Querstraße 1 every 5 m, and the
+    # heading filter keeps a dozen)
+    assert [(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives] == \
+        [(edge, round(END_X - 150.0, 1))]  # the edge starts at the junction x = 150
+    assert engine.resumed_edge == edge and engine.resume_fallback is None
+    # it starts with what the last drive knew: the stored along-track σ, a road not in doubt
+    (start,) = engine.engine.alternatives
+    assert start.along_sigma == 1.2 and start.profile_rank == 0.0
+    assert f"starting on the stored edge {edge}" in caplog.text
+    # heading unknown: both directions of the stored road, at the same place
+    engine = _stored_engine(tmp_path, town, caplog, heading_deg=None)
+    starts = {(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives}
+    reverse = int(engine.net.edge_reverse[edge])
+    assert starts == {(edge, 120.5), (reverse, 29.5)}
+    # heading west: the reverse direction only
+    engine = _stored_engine(tmp_path, town, caplog, heading_deg=270.0)
+    assert [(a.link.edge, round(a.s, 1)) for a in engine.engine.alternatives] == \
+        [(reverse, 29.5)]
+
+
+@pytest.mark.parametrize(("fields", "why"), [
+    ({"edge_id": 5000}, "stored edge 5000 not used: edge 5000 is not in the map (it has 88 "
+                        "edges)"),
+    ({"way_id": 4242}, "is on way 1001 in this map, not on way 4242"),
+    ({"lat": None}, "the position lies more than 5 m from edge"),
+    ({"heading_deg": 0.0}, "the heading 0° fits neither direction of edge"),
+])
+def test_a_stored_edge_the_map_does_not_have_falls_back_to_the_circle(tmp_path, caplog,
+                                                                        fields, why):
+    town = write_town(tmp_path / "town.osm")
+    if fields.get("lat", 0) is None:  # 8 m north of Querstraße 1: another map's geometry
+        lon, lat = town_xy_to_lonlat(END_X, 8.0)
+        fields = {"lat": lat, "lon": lon}
+    engine = _stored_engine(tmp_path, town, caplog, **fields)
+    assert engine.resumed_edge is None and why in engine.resume_fallback
+    # every road of the capture circle, as without a stored edge (a heading that fits no
+    # road there leaves none: the engine then waits for GNSS, as the daemon says)
+    circle = engine.engine.alternatives
+    assert len(circle) > 1 or "heading" in why
+    assert "starting from every road within 20 m of the last matched position" in caplog.text
+    assert why in caplog.text
+    # and in /diagnostics with the first output
+    lon, lat = town_xy_to_lonlat(END_X, 0.0)
+    out = engine.feed(GnssFix(1, "nmea:gps0", lat, lon, FixQuality.DGPS))
+    (diag,) = [d for d in out if isinstance(d, Diagnostic) and d.kind == "resume_edge_unusable"]
+    assert why in diag.message and diag.source == "matcher"
+
+
+def test_the_fallback_names_the_map_the_state_was_matched_on(tmp_path, caplog):
+    town = write_town(tmp_path / "town.osm")
+    engine = _stored_engine(tmp_path, town, caplog, edge_id=5000, map="/maps/old-town.osm")
+    assert engine.resumed_edge is None and len(engine.engine.alternatives) > 1
+    assert ("stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges) (it was "
+            "matched on /maps/old-town.osm); starting from every road within 20 m") in caplog.text
+
+
+def test_status_says_whether_the_start_is_on_the_stored_edge():
+    from logger.daemon.cli_status import format_status
+
+    matcher = {"enabled": True, "state": "running", "method": "auto", "matched": 3,
+               "dropped": 0, "errors": 0, "start": [48.1, 11.5, 20.0], "resumed": True,
+               "resumed_edge": 7, "resume_fallback": None}
+    text = "\n".join(format_status({"matcher": matcher}))
+    assert "within 20 m (the last matched position, on its stored edge 7)" in text
+    assert "WARNING" not in text
+    matcher |= {"resumed_edge": None, "resume_fallback": "stored edge 5000 not used: edge "
+                "5000 is not in the map (it has 88 edges)"}
+    text = "\n".join(format_status({"matcher": matcher}))
+    assert "within 20 m (the last matched position)" in text
+    assert ("WARNING  stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges): "
+            "started from every road of the capture circle") in text
 
 
 # ------------------------------------------------------------------ the daemon
@@ -269,10 +380,12 @@ def _town_xy(net, x: float, y: float) -> tuple[float, float]:
 @pytest.mark.netns
 def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private_netns):
     """Measured (town, seed 3, 45 s from 1.5 m past the stored position, left at x = 300,
-    right at y = 150, left at x = 450): the daemon gave 24 epochs, 10 decided, all on
-    Längsstraße 3 (1007) and Querstraße 2 (1002) of the true path; the engine on the
-    simulation's own timestamps gives 24 and 11. The bounds leave room for timing jitter,
-    not for a start that ignores the stored position."""
+    right at y = 150, left at x = 450): the daemon gave 24 epochs, 20 decided, the first two
+    on the stored edge of Querstraße 1 (1001), the rest on Längsstraße 3 (1007) and
+    Querstraße 2 (1002) of the true path; the engine on the simulation's own timestamps gives
+    24 and 19. Started from the capture circle instead (no stored edge), it gave 10 decided
+    (11 on the simulation's timestamps), the first one past the junction. The bounds leave
+    room for timing jitter, not for a start that ignores the stored edge."""
     from matcher.roadmap import load_map
     from vehicle.simulator.route import plan_route, route_polyline
     from vehicle.simulator.simulate import simulate
@@ -316,20 +429,65 @@ def test_next_run_without_gnss_starts_from_the_stored_position(tmp_path, private
         sender.shutdown()
         daemon.close()
     assert "starting from the last matched position" in daemon.log()
+    assert f"starting on the stored edge {state['edge_id']}" in daemon.log()
+    assert status["matcher"]["resumed_edge"] == state["edge_id"]
+    assert status["matcher"]["resume_fallback"] is None
     m = status["matcher"]
     assert m["errors"] == 0 and m["dropped"] == 0 and m["matched"] >= 15
     (companion,) = set((tmp_path / "rec").glob("*.match.mcap")) - first_run
     from vehicle.recording import read_records
 
-    decided = [r for r in read_records(companion)
-               if isinstance(r, MatchedPosition) and r.decided]
-    assert len(decided) >= 8, daemon.log()
+    positions = [r for r in read_records(companion) if isinstance(r, MatchedPosition)]
+    decided = [r for r in positions if r.decided]
+    assert len(decided) >= 14, [(r.edge_id, r.decided) for r in positions]
     xy = np.column_stack(net.projection.to_xy(np.array([r.lon for r in decided]),
                                               np.array([r.lat for r in decided])))
     off_path = np.min(np.hypot(xy[:, None, 0] - truth[None, :, 0],
                                xy[:, None, 1] - truth[None, :, 1]), axis=1)
     assert np.all(off_path < 8.0), off_path  # on the driven path, not elsewhere in the town
     assert {r.way_id for r in decided} <= {p.way_id for p in sim.truth}
+    # the first epoch is decided, on the stored edge (the car left the garage along it)
+    assert positions[0].decided and positions[0].edge_id == state["edge_id"], \
+        [(r.edge_id, r.decided) for r in positions]
     # and where the stored position said: the first decided epochs lie near it
     sx, sy = net.projection.to_xy(np.array([state["lon"]]), np.array([state["lat"]]))
     assert math.hypot(xy[0, 0] - float(sx[0]), xy[0, 1] - float(sy[0])) < 250.0
+
+
+@pytest.mark.slow
+def test_a_stored_edge_gone_from_the_map_falls_back_to_the_circle_and_says_so(tmp_path):
+    """The map was rebuilt: the stored edge id is not in it. The daemon starts from every
+    road of the capture circle, says why in its log, its status and ``/diagnostics``."""
+    from vehicle.recording import read_records
+
+    town = write_town(tmp_path / "town.osm")
+    (tmp_path / "state").mkdir(mode=0o700)
+    path = tmp_path / "state" / "matcher-state.json"
+    resume.save_state(path, dataclasses.replace(_position(END_X), edge_id=5000), town)
+    gps = Pty(tmp_path / "gps0")
+    daemon = Daemon(tmp_path, _config(tmp_path, town, f'nmea = ["{tmp_path / "gps0"}:38400"]'))
+    try:
+        daemon.wait_note("READY=1")
+        status = daemon.wait("port and matcher ready", lambda s: port(s).get("connected")
+                             and s["matcher"]["state"] == "running")
+        assert status["matcher"]["resumed"] is True
+        assert status["matcher"]["resumed_edge"] is None
+        why = "stored edge 5000 not used: edge 5000 is not in the map (it has 88 edges)"
+        assert status["matcher"]["resume_fallback"] == why
+        epochs = street_fixes(END_X, 20, 1.5)
+        for epoch in epochs:
+            for sentence in epoch:
+                gps.write(sentence)
+            time.sleep(0.05)
+        daemon.wait("matched", lambda s: s["matcher"]["queued"] == 0
+                    and s["matcher"]["matched"] >= 5)
+        assert daemon.terminate() == 0, daemon.log()
+    finally:
+        daemon.close()
+        gps.unplug()
+    assert f"{why} (another map?); starting from every road within 20 m" in daemon.log()
+    assert "Traceback" not in daemon.log()
+    (companion,) = (tmp_path / "rec").glob("*.match.mcap")
+    diagnostics = [r for r in read_records(companion)
+                   if isinstance(r, Diagnostic) and r.kind == "resume_edge_unusable"]
+    assert len(diagnostics) == 1 and why in diagnostics[0].message
