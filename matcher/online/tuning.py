@@ -176,3 +176,13 @@ class EngineTuning:
     #: losing accuracy (measured values: benchmarks/README.md)
     light_epoch_m: float = 10.0
     light_epoch_ns: int = 900_000_000
+    #: the map profile is the driven path (§6.1): junction corners rounded on an arc of this
+    #: radius (m, on the centreline's side of the lane) until the car has driven the corner
+    #: and its gyro and odometer have measured what it saved on the polygon; the measurement
+    #: needs this far (m) of straight side either side of the corner and a turn of at least
+    #: this much, and a saving beyond this (m, either sign) is no measurement (measured
+    #: values: benchmarks/README.md)
+    corner_radius_m: float = 0.0
+    corner_measure_leg_m: float = 50.0
+    corner_measure_min_deflection: float = math.radians(30.0)
+    corner_saving_max_m: float = 10.0
