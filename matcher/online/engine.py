@@ -1129,16 +1129,17 @@ class OnlineMatcher:
         tens of metres and as the car leaves a corner or has driven far enough past it to
         measure it.
 
-        The route polygon's corners are rounded as the car drives them
+        The route polygon's corners are driven as the car drives them
         (:func:`matcher.roadmap.route_profile.driven_path`, §6.1): each corner the window has
         driven through shortened by what its own gyro and odometer measured the car to save
         on the polygon (:func:`~matcher.roadmap.route_profile.corner_saving_from_turn`), the
-        others by the driver's habit there or rounded with ``corner_radius_m``. The profile's
-        abscissa is the distance driven, set equal to the route's arclength at the
-        alternative's position: behind it every corner is shorter by what the car's cut saves, so the measured profile (odometer arclength) and the map's
-        agree through the turns and the fitted position is the route arclength where the car
-        is. (The lane offset is taken out on the measured side, where the odometer's lane
-        arclength is mapped onto the centreline's.)"""
+        others by the driver's habit in the window or rounded with ``corner_radius_m``. The
+        profile's abscissa is the distance driven, set equal to the route's arclength at the
+        alternative's position: behind it every corner is shorter by what the car saved, so
+        the measured profile (odometer arclength) and the map's agree through the turns and
+        the fitted position is the route arclength where the car is. (The lane offset is
+        taken out on the measured side, where the odometer's lane arclength is mapped onto
+        the centreline's.)"""
         cfg = self.config
         tun = self._tuning
         cache = alt.route_cache
