@@ -1160,7 +1160,8 @@ class OnlineMatcher:
                 phi = phi - bias * (samples.t_s - samples.t_s[-1])
             measured, pending = measured_corner_savings(
                 path, alt.s, samples.s, phi, self._s_meas, tun.corner_measure_leg_m,
-                tun.corner_measure_min_deflection, tun.corner_saving_max_m)
+                tun.corner_measure_min_deflection, tun.corner_saving_max_m,
+                tun.corner_detrend_m if self._yaw_t is None else 0.0)
             if measured:
                 path = driven_path(pts, ss, tun.corner_radius_m,
                                    savings=lambda first, last: measured.get((first, last)))

@@ -186,3 +186,8 @@ class EngineTuning:
     corner_measure_leg_m: float = 50.0
     corner_measure_min_deflection: float = math.radians(30.0)
     corner_saving_max_m: float = 10.0
+    #: heading from the wheels only (no yaw-rate sensor): the drift both straight sides share
+    #: over their first and last metres is removed before the corner is measured (a
+    #: left/right wheel scale error is a curvature offset; with a gyro the estimate's noise
+    #: costs more than the drift it removes)
+    corner_detrend_m: float = 30.0

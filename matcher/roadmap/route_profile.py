@@ -397,7 +397,8 @@ def _driven_length(p, s_all, bearing, corner, t_in, t_out, ad: float) -> float:
 
 
 def corner_saving_from_turn(meas_s: ArrayLike, meas_phi: ArrayLike, bearing_in: float,
-                            bearing_out: float, excess_m: float = 0.0) -> float | None:
+                            bearing_out: float, excess_m: float = 0.0,
+                            detrend_m: float = 0.0) -> float | None:
     """What the measured turn saved on the map polygon (m; negative where the car swung
     wide and drove further), or None when the turn does not fit (diss. §6.1: the odometer
     and gyro measure the driven corner, so its cut need not be guessed).
@@ -411,7 +412,8 @@ def corner_saving_from_turn(meas_s: ArrayLike, meas_phi: ArrayLike, bearing_in: 
     the two sides, D = a·u_in + b·u_out: the car drove L where the way through the sides'
     intersection is a + b, and the polygon ``excess_m`` less than that (0 for a corner on one
     vertex). For a circular arc of radius R on one vertex the saving is
-    R·(2·tan(|Δψ|/2) − |Δψ|).
+    R·(2·tan(|Δψ|/2) − |Δψ|). With ``detrend_m`` the heading's slope common to the first and
+    last ``detrend_m`` metres (the straight sides) is removed first.
     """
     s = np.asarray(meas_s, float)
     phi = np.asarray(meas_phi, float)
@@ -419,6 +421,14 @@ def corner_saving_from_turn(meas_s: ArrayLike, meas_phi: ArrayLike, bearing_in: 
     ad = abs(dpsi)
     if s.size < 10 or ad < np.radians(20.0) or ad > MAX_ROUNDED_DEFLECTION:
         return None
+    if detrend_m > 0:
+        # a heading drift linear in arclength (a differential odometer's left/right scale
+        # error is a curvature offset) is the slope both straight sides share
+        legs = [s <= s[0] + detrend_m, s >= s[-1] - detrend_m]
+        if all(k.sum() >= 5 for k in legs):
+            x = np.concatenate([s[k] - s[k].mean() for k in legs])
+            y = np.concatenate([phi[k] - phi[k].mean() for k in legs])
+            phi = phi - (float(x @ y) / float(x @ x)) * (s - s[0])
     ends = 3.0
     phi_a = float(np.mean(phi[s <= s[0] + ends]))
     phi_b = float(np.mean(phi[s >= s[-1] - ends]))
@@ -437,7 +447,8 @@ def corner_saving_from_turn(meas_s: ArrayLike, meas_phi: ArrayLike, bearing_in: 
 
 def measured_corner_savings(path: DrivenPath, s_now: float, meas_s: ArrayLike,
                             meas_phi: ArrayLike, meas_now: float, leg_m: float,
-                            min_deflection: float, max_saving_m: float
+                            min_deflection: float, max_saving_m: float,
+                            detrend_m: float = 0.0
                             ) -> tuple[dict[tuple[float, float], float], list[float]]:
     """What the car saved at the corners of ``path`` it has driven through
     (:func:`corner_saving_from_turn`), keyed by the corner's (first, last) vertex arclength,
@@ -446,11 +457,12 @@ def measured_corner_savings(path: DrivenPath, s_now: float, meas_s: ArrayLike,
     The car is at route arclength ``s_now`` and odometer arclength ``meas_now``; ``meas_s``,
     ``meas_phi`` are its odometer arclength and heading behind. A corner turning at least
     ``min_deflection`` is measured from ``leg_m`` before its arc to ``leg_m`` after it, where
-    no other corner of 3° or more lies; a saving beyond ±``max_saving_m`` is no measurement.
-    The corners not measured (yet) get the driver's habit, as far as the window shows it: the
-    mean saving per radian of the measured corners turning the same way (a car keeping its
-    lane cuts the corners on its lane's side and swings wide on the other), times their own
-    deflection; with none measured they keep the radius model.
+    no other corner of 3° or more lies; a saving beyond ±``max_saving_m`` is no measurement
+    (``detrend_m``: see :func:`corner_saving_from_turn`). The corners not measured (yet) get
+    the driver's habit, as far as the window shows it: the mean saving per radian of the
+    measured corners turning the same way (a car keeping its lane cuts the corners on its
+    lane's side and swings wide on the other), times their own deflection; with none
+    measured they keep the radius model.
     """
     out: dict[tuple[float, float], float] = {}
     pending: list[float] = []
@@ -478,7 +490,7 @@ def measured_corner_savings(path: DrivenPath, s_now: float, meas_s: ArrayLike,
         sel = (sv >= m_a) & (sv <= m_b)
         saving = corner_saving_from_turn(sv[sel], phi[sel], float(path.corner_bearing_in[k]),
                                          float(path.corner_bearing_out[k]),
-                                         float(path.corner_excess[k]))
+                                         float(path.corner_excess[k]), detrend_m)
         if saving is not None and abs(saving) <= max_saving_m:
             out[(float(path.corner_first[k]), float(path.corner_last[k]))] = saving
     keys = [(float(path.corner_first[k]), float(path.corner_last[k])) for k in range(big.size)]
