@@ -19,6 +19,11 @@ Headings are unwrapped along the route (continuous, no ±2π jumps) and measured
 counter-clockwise from east, so curvature is positive in left bends. Polygon arclength is the
 chord length, a slight underestimate of the true arc (≤ 1 % at the 15° GDF side rule, L500);
 the matcher's arclength scale absorbs it.
+
+:func:`driven_path` is the same polygon as the car drives it (§6.1: the map profile must be
+the driven one): its corners rounded, or shortened by what the car's own gyro and odometer
+measured it to save there (:func:`corner_saving_from_turn`), with the heading as a function
+of the distance driven; the online engine compares the measured profile with that.
 """
 
 from __future__ import annotations
@@ -265,7 +270,7 @@ class DrivenPath:
     corner_radius: NDArray[np.float64]
     corner_saving: NDArray[np.float64]
     #: centreline s of the first and last polygon vertex of each corner, and its outer sides'
-    #: bearings (for measuring the turn, :func:`corner_radius_from_turn`)
+    #: bearings (for measuring the turn, :func:`corner_saving_from_turn`)
     corner_first: NDArray[np.float64]
     corner_last: NDArray[np.float64]
     corner_bearing_in: NDArray[np.float64]
@@ -286,11 +291,10 @@ def driven_path(pts: ArrayLike, ss: ArrayLike, radius_m, *, savings=None,
                 max_deflection: float = MAX_ROUNDED_DEFLECTION) -> DrivenPath:
     """The :class:`DrivenPath` of a route polygon ``pts`` (k, 2) with arclength ``ss`` (k,).
 
-    ``radius_m``: the car's turn radius, a number or a function ``(s_vertex, deflection) → R``
-    (a measured radius for the corners the car has driven, a default for the others); it is
-    the radius on the centreline's side of the lane (what the centreline-mapped odometer
-    measures). Where an arc would not fit between its neighbours the corners are merged
-    (same turning sense, together at most ``max_deflection``) or their radii shrunk to fit.
+    ``radius_m``: the car's turn radius, a number or a function ``(s_vertex, deflection) → R``,
+    on the centreline's side of the lane (what the centreline-mapped odometer measures).
+    Where an arc would not fit between its neighbours the corners are merged (same turning
+    sense, together at most ``max_deflection``) or their radii shrunk to fit.
     ``savings``: a function ``(s_first, s_last) → metres or None`` giving what the car
     measurably saved on the polygon at the corner with those first and last vertices
     (:func:`corner_saving_from_turn`; negative where it swung wide): that corner is then
