@@ -1141,45 +1141,44 @@ class OnlineMatcher:
         taken out on the measured side, where the odometer's lane arclength is mapped onto
         the centreline's.)"""
         cfg = self.config
-        tun = self._tuning
         cache = alt.route_cache
-        if cache is not None and alt.s - cache[0] < tun.route_cache_m:
+        if cache is not None and alt.s - cache[0] < self._tuning.route_cache_m:
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
-        s_hi = alt.s + tun.route_cache_m
+        s_hi = alt.s + self._tuning.route_cache_m
         links = alt.tail_edges(s_lo)
         pts, ss = route_polyline(self.net, links)
         fit = None
         expires = alt.s
         if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
-            path = driven_path(pts, ss, tun.corner_radius_m)
+            path = driven_path(pts, ss, self._tuning.corner_radius_m)
             samples = self._samples
             phi = samples.phi_gyro
             bias = self.yaw_bias_rad_s
             if bias is not None and len(samples):  # the standstill bias, as in the profile
                 phi = phi - bias * (samples.t_s - samples.t_s[-1])
             measured, pending = measured_corner_savings(
-                path, alt.s, samples.s, phi, self._s_meas, tun.corner_measure_leg_m,
-                tun.corner_measure_min_deflection, tun.corner_saving_max_m,
-                tun.corner_detrend_m if self._yaw_t is None else 0.0)
+                path, alt.s, samples.s, phi, self._s_meas, self._tuning.corner_measure_leg_m,
+                self._tuning.corner_measure_min_deflection, self._tuning.corner_saving_max_m,
+                self._tuning.corner_detrend_m if self._yaw_t is None else 0.0)
             if measured:
-                path = driven_path(pts, ss, tun.corner_radius_m,
+                path = driven_path(pts, ss, self._tuning.corner_radius_m,
                                    savings=lambda first, last: measured.get((first, last)))
             # rebuild once the car leaves the corner it is in or before, and once a corner
             # behind becomes measurable: until then the abscissa is off by that corner's cut
-            cuts = path.corner_out[(path.corner_out > alt.s) & (path.corner_saving > 0.1)]
+            cuts = path.corner_out[(path.corner_out > alt.s) & (np.abs(path.corner_saving) > 0.1)]
             events = [float(e) for e in cuts] + pending
             if events:
-                expires = min(alt.s, min(events) - tun.route_cache_m)
+                expires = min(alt.s, min(events) - self._tuning.route_cache_m)
             anchor = alt.s - float(path.driven_at(alt.s))
             lo = float(path.driven_at(max(s_lo, ss[0]))) + anchor
             hi = float(path.driven_at(min(s_hi, ss[-1]))) + anchor
-            fine = np.arange(lo, hi, tun.fine_step_m)
+            fine = np.arange(lo, hi, self._tuning.fine_step_m)
             if fine.size < 2:
                 alt.route_cache = (expires, None, None)
                 return None
             heading = path.heading_at_driven(fine - anchor)
-            fit = uniform_local_cubic(fine[0], tun.fine_step_m, heading, cfg.half_window_m)
+            fit = uniform_local_cubic(fine[0], self._tuning.fine_step_m, heading, cfg.half_window_m)
             if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
                 fit = None
         alt.route_cache = (expires, fit, None)
