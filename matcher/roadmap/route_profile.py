@@ -432,7 +432,9 @@ def corner_saving_from_turn(meas_s: ArrayLike, meas_phi: ArrayLike, bearing_in: 
         if all(k.sum() >= 5 for k in legs):
             x = np.concatenate([s[k] - s[k].mean() for k in legs])
             y = np.concatenate([phi[k] - phi[k].mean() for k in legs])
-            phi = phi - (float(x @ y) / float(x @ x)) * (s - s[0])
+            # (sums, not a BLAS dot: its result depends on the threads and the alignment, and
+            # the matcher's output must not depend on the process it runs in)
+            phi = phi - (float(np.sum(x * y)) / float(np.sum(x * x))) * (s - s[0])
     ends = 3.0
     phi_a = float(np.mean(phi[s <= s[0] + ends]))
     phi_b = float(np.mean(phi[s >= s[-1] - ends]))
