@@ -223,6 +223,7 @@ class OnlineMatcher:
         #: fix) and the capture circle's radius
         self._dr_started = False
         self._start_radius = math.inf
+        self._relocalised_at_m = -math.inf  # measured arclength at the last relocalisation
         if self.config.start is not None:
             self._place_start(*self.config.start)
 
@@ -931,6 +932,11 @@ class OnlineMatcher:
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
         measured: list[tuple[np.ndarray, np.ndarray] | None] = []  # made on first need
+        # dead reckoning only: the distance since the last relocalisation while it is under
+        # ``dr_fresh_m`` (the candidates it placed have at most that much evidence), else 0
+        since = self._s_meas - self._relocalised_at_m
+        fresh_m = since + 1e-6 if self.dead_reckoning_only and \
+            since < self._tuning.dr_fresh_m else 0.0
         for group in ordered[:budget]:
             head = group[0]
             self._fit_or_carry(head, method, measured)
@@ -940,6 +946,11 @@ class OnlineMatcher:
                         head.fit_start
                 if a.profile is not None:
                     a.profile_rank = a.profile.sigma0
+                    if fresh_m > 0.0 and a.evidence_m <= fresh_m:
+                        # placed afresh when the best was lost: behind the hypotheses held
+                        # so far until its own fit is better by the exclusion margin (a
+                        # straight window fits a start position anywhere on a straight)
+                        a.profile_rank *= 1.0 + cfg.profile_exclusion_p
                 if a.profile is not None and a.profile.plausible:
                     fitted.append(a)
                 elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
@@ -950,12 +961,12 @@ class OnlineMatcher:
             return cand + waiting
         if self.dead_reckoning_only:
             self._place_by_profile(fitted)
-        fitted.sort(key=lambda a: a.profile.sigma0)
+        fitted.sort(key=lambda a: a.profile_rank)
         floor = self._tuning.profile_sigma_floor[method]
-        s_min = max(fitted[0].profile.sigma0, floor)
+        s_min = max(fitted[0].profile_rank, floor)
         keep = [a for a in fitted
                 if a.evidence_m < evidence
-                or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
+                or (a.profile_rank - fitted[0].profile_rank) / s_min
                 < cfg.profile_exclusion_p]
         return self._recent_fit_first(keep + unfitted + waiting)
 
@@ -1398,6 +1409,7 @@ class OnlineMatcher:
         if not fresh:
             return
         self.relocalisations += 1
+        self._relocalised_at_m = self._s_meas
         # the hypotheses held so far stay (an implausible run on the right road, through
         # corners the car rounds, must not cost it its position); the fresh ones join them
         self.alternatives = (self.alternatives + fresh)[: self.config.start_max_alternatives]

@@ -185,3 +185,6 @@ class EngineTuning:
     #: dead reckoning only: the profile fit's position is carried from the end of the
     #: window's last curve to the car by the odometer's scale, not by the fit's arclength scale
     dr_anchor_last_curve: bool = True
+    #: dead reckoning only: for this far after a relocalisation the candidates it placed rank
+    #: behind the held hypotheses unless their profile σ0 is better by the exclusion margin
+    dr_fresh_m: float = 300.0

@@ -255,3 +255,32 @@ def test_a_look_alike_road_is_not_decided_without_gnss(shared_data, tmp_path):
     assert right.size >= 20
     assert right.mean() >= 0.99
     assert math.sqrt(np.mean(a ** 2)) <= 4.0
+
+
+def test_the_position_holds_through_turns_without_gnss(shared_data, tmp_path):
+    """The profile fit's position carried from the window's last curve by the odometer, not
+    by the fit's arclength scale m (``EngineTuning.dr_anchor_last_curve``): on this drive
+    (Krems, gyro + wheels, no GNSS, seed 2, 200 s, start 15 m off) the window's m is 5–10 %
+    above 1 through the junction corners the car rounds, and the old engine carried the
+    position to the car with it, (m − 1)·30 m ahead at every fit, until the right road's
+    hypothesis sat 15 m ahead of the car, failed its fits and the candidates were placed
+    afresh: along-path RMS 18.3 m, worst 59 m on the decided epochs. Now 2.1 m, worst 6.6 m."""
+    from matcher.roadmap import load_map
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    path = shared_data / "osm" / "krems.osm.gz"
+    net = load_map(path)
+    sim = simulate(net, "gyro-wheel", seed=2, duration_s=200.0, map_path=path)
+    rec = write_mcap(sim, tmp_path / "drive.mcap")
+    t0 = sim.truth[0]
+    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
+    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)  # 15 m off the true start
+    out = tmp_path / "m.csv"
+    assert main(["match", str(rec), "--map", str(path), "--start",
+                 f"{float(np.ravel(lat)[0])},{float(np.ravel(lon)[0])},50", "--csv", str(out),
+                 "--quiet"]) == 0
+    _decided, right, a = _score(_read_csv(out), sim, net)
+    assert a.size >= 20
+    assert right.mean() >= 0.99
+    assert math.sqrt(np.mean(a ** 2)) <= 4.0
+    assert np.abs(a).max() <= 10.0
