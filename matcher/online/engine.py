@@ -82,12 +82,7 @@ from matcher.online.inputs import (
     split_runs,
 )
 from matcher.online.modes import FIX_MODES, METHODS
-from matcher.online.profilefit import (
-    fit_profile,
-    overlaps,
-    refit_from_starts,
-    uniform_local_cubic,
-)
+from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
 from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.tuning import EngineTuning
 from matcher.online.window import SampleWindow
@@ -1224,16 +1219,6 @@ class OnlineMatcher:
                         + 3.0 * sig_a)
 
         tun = self._tuning
-        if dr_only and fit.n >= 30 and not plausible_fit(fit) and \
-                math.isfinite(alt.along_sigma):
-            # a placed hypothesis whose fit fails from where the dead reckoning put it may
-            # sit metres off a curve (the odometer drifts, the car rounds corners): the
-            # fit started afresh at shifts within its along-track uncertainty
-            reach = min(tun.refit_sigmas * alt.along_sigma, tun.refit_max_m)
-            k = np.arange(1, int(reach // tun.refit_step_m) + 1) * tun.refit_step_m
-            starts = alt.s + np.concatenate((-k, k))
-            fit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
-                                    tun.fit_tolerance_m, plausible_fit) or fit
         if fit.n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
