@@ -82,7 +82,12 @@ from matcher.online.inputs import (
     split_runs,
 )
 from matcher.online.modes import FIX_MODES, METHODS
-from matcher.online.profilefit import fit_profile, overlaps, uniform_local_cubic
+from matcher.online.profilefit import (
+    fit_profile,
+    last_curve_end,
+    overlaps,
+    uniform_local_cubic,
+)
 from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.tuning import EngineTuning
 from matcher.online.window import SampleWindow
@@ -1207,18 +1212,6 @@ class OnlineMatcher:
             _method, a0, b0, m0 = start
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=self._tuning.fit_tolerance_m)
-
-        def plausible_fit(f) -> bool:
-            # implausible only where the parameter is determined well enough to say so: on
-            # a window with little heading change a and m are loose, and their scatter is no
-            # evidence against the route
-            sig_a, sig_m = float(f.sigma[0]), float(f.sigma[2])
-            return bool(f.converged and f.n >= 30
-                        and abs(f.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
-                        and abs(f.amplitude - 1.0) <= self._tuning.max_value_scale_error
-                        + 3.0 * sig_a)
-
-        tun = self._tuning
         if fit.n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
@@ -1230,18 +1223,25 @@ class OnlineMatcher:
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
-        plausible = plausible_fit(fit)
+        # implausible only where the parameter is determined well enough to say so: on a
+        # window with little heading change a and m are loose, and their scatter is no
+        # evidence against the route
+        sig_a, sig_m = float(fit.sigma[0]), float(fit.sigma[2])
+        plausible = (fit.converged
+                     and abs(fit.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
+                     and abs(fit.amplitude - 1.0) <= self._tuning.max_value_scale_error + 3.0
+                     * sig_a)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * self.config.half_window_m / self.config.profile_step_m)
         s_now = -fit.shift
-        if dr_only and tun.dr_anchor_last_curve:
+        if dr_only and self._tuning.dr_anchor_last_curve:
             # the window's m is the map-to-odometer scale over its curves, where the car
             # rounds the corners the polygon turns sharply (map arclength 5–10 % longer);
             # carried over the straight from the window's last curve to the car it would
             # push the position ahead by (m − 1)·that distance at every fit. From the end
             # of the last curve (y = m·x − u there) the odometer's own scale carries it
-            anchor = _last_curve_end(x, f1, method == "curvature")
+            anchor = last_curve_end(x, f1, method == "curvature")
             s_now += (fit.scale - 1.0) * anchor
         return _ProfileResult(s_now, float(fit.sigma[3]) * inflation, fit.sigma0,
                               plausible, fit.converged)
@@ -1450,10 +1450,3 @@ def _edges_up_to(alt: Alternative, s: float) -> list[int]:
     current position: not the branches looked ahead)."""
     return route_edges(alt.link_at(s), alt.origin_s)
 
-
-def _last_curve_end(x: np.ndarray, f1: np.ndarray, curvature: bool) -> float:
-    """x of the last grid point of the measured profile inside a curve (|κ| > 1/300 m, the
-    curve criterion of 8.4.2), or the window's end when none is."""
-    kappa = f1 if curvature else np.gradient(f1, x)
-    inside = np.flatnonzero(np.abs(kappa) > 1.0 / 300.0)
-    return float(x[inside[-1]]) if inside.size else float(x[-1])

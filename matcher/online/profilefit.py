@@ -26,7 +26,8 @@ from matcher.localfit import LocalCubicFit
 from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
 
 __all__ = ["ProfileFit", "correlation_shifts", "count_curvature_changes", "derivative_reference",
-           "fit_profile", "overlaps", "uniform_local_cubic", "update_profile_fit"]
+           "fit_profile", "last_curve_end", "overlaps", "uniform_local_cubic",
+           "update_profile_fit"]
 
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
@@ -539,3 +540,13 @@ def _kept_prior(fit: ProfileFit, message: str) -> ProfileFit:
     """``fit`` kept as it was, not converged, with the reason (a group that failed)."""
     return ProfileFit(fit.estimate, fit.covariance, fit.sigma0, False, 0, fit.n, message,
                       fit.residuals)
+
+
+def last_curve_end(x: NDArray[np.float64], f1: NDArray[np.float64], curvature: bool) -> float:
+    """x of the last grid point of a measured profile (heading, or curvature with
+    ``curvature``) that lies inside a curve (|κ| > 1/300 m, the curve criterion of 8.4.2), or
+    the profile's end when none does: where the fit's arclength model last saw the road bend.
+    """
+    kappa = f1 if curvature else np.gradient(f1, x)
+    inside = np.flatnonzero(np.abs(kappa) > 1.0 / 300.0)
+    return float(x[inside[-1]]) if inside.size else float(x[-1])

@@ -132,3 +132,17 @@ def test_overlaps_is_any_finite_value():
             expected = bool(np.isfinite(reference.value(y)).any())
             assert overlaps(reference, y) is expected, (lo, expected)
     assert overlaps(holes, np.array([851.0])) and not overlaps(holes, np.array([849.0]))
+
+
+def test_last_curve_end_is_where_the_measured_profile_last_bends():
+    """A heading profile that turns 90° over x ∈ [−200, −150] m and is straight after: the
+    fit's arclength model is anchored at the curve's end, −150 m, not at the window's end;
+    a straight profile has no curve and keeps the end."""
+    from matcher.online.profilefit import last_curve_end
+
+    x = np.arange(-270.0, -29.0, 1.0)
+    heading = np.interp(x, [-200.0, -150.0], [0.0, np.pi / 2])
+    assert last_curve_end(x, heading, curvature=False) == pytest.approx(-151.0, abs=1.0)
+    assert last_curve_end(x, np.gradient(heading, x), curvature=True) == pytest.approx(
+        -151.0, abs=1.0)
+    assert last_curve_end(x, np.zeros_like(x), curvature=False) == x[-1]
