@@ -86,6 +86,7 @@ from matcher.online.profilefit import (
     fit_profile,
     last_curve_end,
     overlaps,
+    refit_from_starts,
     uniform_local_cubic,
 )
 from matcher.online.start import START_STEP_M, start_alternatives
@@ -223,7 +224,6 @@ class OnlineMatcher:
         #: fix) and the capture circle's radius
         self._dr_started = False
         self._start_radius = math.inf
-        self._relocalised_at_m = -math.inf  # measured arclength at the last relocalisation
         if self.config.start is not None:
             self._place_start(*self.config.start)
 
@@ -932,11 +932,6 @@ class OnlineMatcher:
         fitted: list[Alternative] = []
         unfitted: list[Alternative] = []
         measured: list[tuple[np.ndarray, np.ndarray] | None] = []  # made on first need
-        # dead reckoning only: the distance since the last relocalisation while it is under
-        # ``dr_fresh_m`` (the candidates it placed have at most that much evidence), else 0
-        since = self._s_meas - self._relocalised_at_m
-        fresh_m = since + 1e-6 if self.dead_reckoning_only and \
-            since < self._tuning.dr_fresh_m else 0.0
         for group in ordered[:budget]:
             head = group[0]
             self._fit_or_carry(head, method, measured)
@@ -946,11 +941,6 @@ class OnlineMatcher:
                         head.fit_start
                 if a.profile is not None:
                     a.profile_rank = a.profile.sigma0
-                    if fresh_m > 0.0 and a.evidence_m <= fresh_m:
-                        # placed afresh when the best was lost: behind the hypotheses held
-                        # so far until its own fit is better by the exclusion margin (a
-                        # straight window fits a start position anywhere on a straight)
-                        a.profile_rank *= 1.0 + cfg.profile_exclusion_p
                 if a.profile is not None and a.profile.plausible:
                     fitted.append(a)
                 elif a.profile is None or not a.profile.converged or a.evidence_m < evidence:
@@ -961,12 +951,12 @@ class OnlineMatcher:
             return cand + waiting
         if self.dead_reckoning_only:
             self._place_by_profile(fitted)
-        fitted.sort(key=lambda a: a.profile_rank)
+        fitted.sort(key=lambda a: a.profile.sigma0)
         floor = self._tuning.profile_sigma_floor[method]
-        s_min = max(fitted[0].profile_rank, floor)
+        s_min = max(fitted[0].profile.sigma0, floor)
         keep = [a for a in fitted
                 if a.evidence_m < evidence
-                or (a.profile_rank - fitted[0].profile_rank) / s_min
+                or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
         return self._recent_fit_first(keep + unfitted + waiting)
 
@@ -1212,6 +1202,28 @@ class OnlineMatcher:
             _method, a0, b0, m0 = start
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=self._tuning.fit_tolerance_m)
+
+        def plausible_fit(f) -> bool:
+            # implausible only where the parameter is determined well enough to say so: on
+            # a window with little heading change a and m are loose, and their scatter is no
+            # evidence against the route
+            sig_a, sig_m = float(f.sigma[0]), float(f.sigma[2])
+            return bool(f.converged and f.n >= 30
+                        and abs(f.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
+                        and abs(f.amplitude - 1.0) <= self._tuning.max_value_scale_error
+                        + 3.0 * sig_a)
+
+        tun = self._tuning
+        if dr_only and fit.n >= 30 and not plausible_fit(fit) and \
+                math.isfinite(alt.along_sigma):
+            # a placed hypothesis whose fit fails from where the dead reckoning put it may
+            # sit metres off a curve (the odometer drifts, the car rounds corners): the
+            # fit started afresh at shifts within its along-track uncertainty
+            reach = min(tun.refit_sigmas * alt.along_sigma, tun.refit_max_m)
+            k = np.arange(1, int(reach // tun.refit_step_m) + 1) * tun.refit_step_m
+            starts = alt.s + np.concatenate((-k, k))
+            fit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
+                                    tun.fit_tolerance_m, plausible_fit) or fit
         if fit.n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
@@ -1223,19 +1235,12 @@ class OnlineMatcher:
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
-        # implausible only where the parameter is determined well enough to say so: on a
-        # window with little heading change a and m are loose, and their scatter is no
-        # evidence against the route
-        sig_a, sig_m = float(fit.sigma[0]), float(fit.sigma[2])
-        plausible = (fit.converged
-                     and abs(fit.scale - 1.0) <= self._max_scale_error + 3.0 * sig_m
-                     and abs(fit.amplitude - 1.0) <= self._tuning.max_value_scale_error + 3.0
-                     * sig_a)
+        plausible = plausible_fit(fit)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * self.config.half_window_m / self.config.profile_step_m)
         s_now = -fit.shift
-        if dr_only and self._tuning.dr_anchor_last_curve:
+        if dr_only and tun.dr_anchor_last_curve:
             # the window's m is the map-to-odometer scale over its curves, where the car
             # rounds the corners the polygon turns sharply (map arclength 5–10 % longer);
             # carried over the straight from the window's last curve to the car it would
@@ -1394,7 +1399,6 @@ class OnlineMatcher:
         if not fresh:
             return
         self.relocalisations += 1
-        self._relocalised_at_m = self._s_meas
         # the hypotheses held so far stay (an implausible run on the right road, through
         # corners the car rounds, must not cost it its position); the fresh ones join them
         self.alternatives = (self.alternatives + fresh)[: self.config.start_max_alternatives]

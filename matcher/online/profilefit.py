@@ -16,6 +16,7 @@ from linear interpolation. The abscissa may be arclength (matching) or time (tim
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -26,8 +27,8 @@ from matcher.localfit import LocalCubicFit
 from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
 
 __all__ = ["ProfileFit", "correlation_shifts", "count_curvature_changes", "derivative_reference",
-           "fit_profile", "last_curve_end", "overlaps", "uniform_local_cubic",
-           "update_profile_fit"]
+           "fit_profile", "last_curve_end", "overlaps", "refit_from_starts",
+           "uniform_local_cubic", "update_profile_fit"]
 
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
@@ -540,6 +541,32 @@ def _kept_prior(fit: ProfileFit, message: str) -> ProfileFit:
     """``fit`` kept as it was, not converged, with the reason (a group that failed)."""
     return ProfileFit(fit.estimate, fit.covariance, fit.sigma0, False, 0, fit.n, message,
                       fit.residuals)
+
+
+def refit_from_starts(x: NDArray[np.float64], f1: NDArray[np.float64],
+                      reference: LocalCubicFit, starts: NDArray[np.float64], curvature: bool,
+                      scale_sigma: float | None, tolerance: float,
+                      accept: Callable[[ProfileFit], bool]) -> ProfileFit | None:
+    """The 4-parameter fit (6.1.2) from cold starts (a = m = 1) at each route arclength in
+    ``starts`` (the vehicle's position on the route; x is relative to it): the accepted fit
+    of least σ0, or None. The dissertation starts u from the cross-correlation maximum
+    (6.1.2); where a hypothesis is already placed to within metres, a few starts around it
+    are enough and cheaper than the correlation over the whole route. b starts at 0 in the
+    curvature image, at the mean heading difference in the heading image."""
+    best: ProfileFit | None = None
+    for s0 in starts.tolist():
+        if curvature:
+            b0 = 0.0
+        else:
+            rv = reference.value(s0 + x)
+            if not np.isfinite(rv).any():
+                continue
+            b0 = float(np.nanmean(f1 - rv))
+        fit = fit_profile(x, f1, reference, shift=-s0, offset=b0, scale_sigma=scale_sigma,
+                          tolerance=tolerance)
+        if accept(fit) and (best is None or fit.sigma0 < best.sigma0):
+            best = fit
+    return best
 
 
 def last_curve_end(x: NDArray[np.float64], f1: NDArray[np.float64], curvature: bool) -> float:

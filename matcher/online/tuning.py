@@ -176,9 +176,12 @@ class EngineTuning:
     #: losing accuracy (measured values: benchmarks/README.md)
     light_epoch_m: float = 10.0
     light_epoch_ns: int = 900_000_000
+    #: dead reckoning only: a placed hypothesis whose profile fit fails is fitted afresh from
+    #: starts this far apart along the road, within this many of its along-track σ and at
+    #: most this far (its odometer drift and the corners it rounded since the last fit)
+    refit_step_m: float = 5.0
+    refit_sigmas: float = 2.0
+    refit_max_m: float = 30.0
     #: dead reckoning only: the profile fit's position is carried from the end of the
     #: window's last curve to the car by the odometer's scale, not by the fit's arclength scale
     dr_anchor_last_curve: bool = True
-    #: dead reckoning only: for this far after a relocalisation the candidates it placed rank
-    #: behind the held hypotheses unless their profile σ0 is better by the exclusion margin
-    dr_fresh_m: float = 300.0

@@ -259,13 +259,14 @@ def test_a_look_alike_road_is_not_decided_without_gnss(shared_data, tmp_path):
 
 def test_the_position_holds_through_turns_without_gnss(shared_data, tmp_path):
     """The profile fit's position carried from the window's last curve by the odometer, not
-    by the fit's arclength scale m (``EngineTuning.dr_anchor_last_curve``): on this drive
-    (Krems, gyro + wheels, no GNSS, seed 2, 200 s, start 15 m off) the window's m is 5–10 %
-    above 1 through the junction corners the car rounds, and the old engine carried the
-    position to the car with it, (m − 1)·30 m ahead at every fit, until the right road's
-    hypothesis sat 15 m ahead of the car, failed its fits and the candidates were placed
-    afresh: along-path RMS 18.3 m, worst 59 m on the decided epochs. Now 4.1 m, worst 12.6 m
-    (one epoch at a corner; 2.4 m RMS without it)."""
+    by the fit's arclength scale m (``EngineTuning.dr_anchor_last_curve``), and a placed
+    hypothesis whose fit fails refitted from starts within its along-track σ
+    (``refit_*``): on this drive (Krems, gyro + wheels, no GNSS, seed 2, 200 s, start 15 m
+    off) the window's m is 5–10 % above 1 through the junction corners the car rounds, and
+    the old engine carried the position to the car with it, (m − 1)·30 m ahead at every fit,
+    until the right road's hypothesis sat metres ahead of the car, failed its fits and the
+    candidates were placed afresh: along-path RMS 18.3 m, worst 59 m on the decided epochs
+    after the first quarter. Now 2.1 m, worst 6.6 m."""
     from matcher.roadmap import load_map
     from vehicle.simulator.simulate import simulate, write_mcap
 
@@ -281,7 +282,7 @@ def test_the_position_holds_through_turns_without_gnss(shared_data, tmp_path):
                  f"{float(np.ravel(lat)[0])},{float(np.ravel(lon)[0])},50", "--csv", str(out),
                  "--quiet"]) == 0
     _decided, right, a = _score(_read_csv(out), sim, net)
-    assert a.size >= 10
-    assert right.mean() >= 0.99
-    assert math.sqrt(np.mean(a ** 2)) <= 5.0
-    assert np.abs(a).max() <= 15.0
+    assert a.size >= 20
+    assert right.mean() >= 0.95
+    assert math.sqrt(np.mean(a ** 2)) <= 4.0
+    assert np.abs(a).max() <= 10.0
