@@ -1213,17 +1213,17 @@ class OnlineMatcher:
                         and abs(f.amplitude - 1.0) <= self._tuning.max_value_scale_error
                         + 3.0 * sig_a)
 
-        tun = self._tuning
         if dr_only and fit.n >= 30 and not plausible_fit(fit) and \
                 math.isfinite(alt.along_sigma):
             # a placed hypothesis whose fit fails from where the dead reckoning put it may
             # sit metres off a curve (the odometer drifts, the car rounds corners): the
             # fit started afresh at shifts within its along-track uncertainty
-            reach = min(tun.refit_sigmas * alt.along_sigma, tun.refit_max_m)
-            k = np.arange(1, int(reach // tun.refit_step_m) + 1) * tun.refit_step_m
+            reach = min(self._tuning.refit_sigmas * alt.along_sigma, self._tuning.refit_max_m)
+            step = self._tuning.refit_step_m
+            k = np.arange(1, int(reach // step) + 1) * step
             starts = alt.s + np.concatenate((-k, k))
             fit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
-                                    tun.fit_tolerance_m, plausible_fit) or fit
+                                    self._tuning.fit_tolerance_m, plausible_fit) or fit
         if fit.n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
@@ -1240,7 +1240,7 @@ class OnlineMatcher:
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * self.config.half_window_m / self.config.profile_step_m)
         s_now = -fit.shift
-        if dr_only and tun.dr_anchor_last_curve:
+        if dr_only and self._tuning.dr_anchor_last_curve:
             # the window's m is the map-to-odometer scale over its curves, where the car
             # rounds the corners the polygon turns sharply (map arclength 5–10 % longer);
             # carried over the straight from the window's last curve to the car it would
