@@ -28,8 +28,9 @@ from pathlib import Path
 from typing import Any
 
 import can
-import msgpack
+from can.interfaces.udp_multicast.utils import unpack_message
 
+from logger import _udprecv  # the udp_multicast receive loop, compiled (pip install builds it)
 from logger.source_thread import SourceThread
 from vehicle.can_spec import CanSpec, open_bus
 from vehicle.clock import HostClock
@@ -44,7 +45,7 @@ from vehicle.layout import (
 )
 from vehicle.records import CanFrame
 
-_SO_TIMESTAMPNS = 35  # linux/socket.h; what python-can's udp_multicast socket asks for
+_RECV_BATCH = 64  # datagrams per recvmmsg call
 
 # SocketCAN error classes (linux/can/error.h), in the error frame's CAN id
 CAN_ERR_TX_TIMEOUT = 0x001
@@ -158,6 +159,16 @@ def _is_udp_multicast(bus: can.BusABC) -> bool:
         getattr(bus, "_multicast", None), "timestamp_nanosecond", False)
 
 
+def _row(msg: can.Message, t_ns: int, source_ts_ns: int) -> CanRow:
+    """The row of a python-can message received at host time ``t_ns``."""
+    flags = ((CAN_EXTENDED if msg.is_extended_id else 0) | (CAN_FD if msg.is_fd else 0)
+             | (CAN_BRS if msg.bitrate_switch else 0)
+             | (CAN_ESI if msg.error_state_indicator else 0)
+             | (CAN_ERROR_FRAME if msg.is_error_frame else 0)
+             | (CAN_REMOTE if msg.is_remote_frame else 0))
+    return (t_ns, msg.arbitration_id, bytes(msg.data), flags, msg.dlc, source_ts_ns)
+
+
 # --------------------------------------------------------------------------- source
 
 
@@ -185,8 +196,11 @@ class CanSource(SourceThread):
         self.errors = 0
         self.drops = 0
         self.undecodable = 0
+        self.fallback_decoded = 0  # datagrams the compiled decoder left to python-can
+        self.fd_skipped = 0
         self.handoff_s = 0.005  # a batch at least this often: the writer's latency
         self.handoff_rows = 256
+        self.coalesce_s = 0.001
         self.frames_per_s = 0.0
         self.state = "connecting"
         self.rcvbuf: int | None = None
@@ -196,7 +210,9 @@ class CanSource(SourceThread):
     def status(self) -> dict[str, Any]:
         return {"spec": self.spec.text, "frames": self.frames,
                 "frames_per_s": round(self.frames_per_s, 1), "errors": self.errors,
-                "drops": self.drops, "state": self.state, "connected": self.connected}
+                "drops": self.drops, "undecodable": self.undecodable,
+                "fallback_decoded": self.fallback_decoded, "fd_skipped": self.fd_skipped,
+                "state": self.state, "connected": self.connected}
 
     # ----------------------------------------------------------------- loop
 
@@ -274,80 +290,87 @@ class CanSource(SourceThread):
             if msg is None:
                 return False
             t_ns = now_ns()
-            flags = ((CAN_EXTENDED if msg.is_extended_id else 0) | (CAN_FD if msg.is_fd else 0)
-                     | (CAN_BRS if msg.bitrate_switch else 0)
-                     | (CAN_ESI if msg.error_state_indicator else 0)
-                     | (CAN_ERROR_FRAME if msg.is_error_frame else 0)
-                     | (CAN_REMOTE if msg.is_remote_frame else 0))
-            rows.append((t_ns, msg.arbitration_id, bytes(msg.data), flags, msg.dlc,
-                         round(msg.timestamp * 1e9) if msg.timestamp else 0))
+            rows.append(_row(msg, t_ns, round(msg.timestamp * 1e9) if msg.timestamp else 0))
             return True
 
         return receive
 
     def _udp_receiver(self, bus: can.BusABC, sock: socket.socket
                       ) -> Callable[[list[CanRow]], bool]:
-        """python-can's udp_multicast datagrams read from its socket directly.
+        """python-can's udp_multicast datagrams read from its socket directly, in batches.
 
         ``bus.recv`` waits in ``select``, then builds a validated :class:`can.Message` from
-        keyword arguments: 9.8 µs a frame here against 5.4 µs for ``recvmsg`` plus msgpack
-        (``benchmarks/README.md``); python-can has no cheaper receive. The datagram format is
-        python-can's own (:func:`can.interfaces.udp_multicast.utils.pack_message`, decoded by
-        msgpack as it does); the wait is the socket's kernel timeout, not ``select``.
+        keyword arguments, one system call and one object a frame; python-can has no cheaper
+        receive. ``logger/_udprecv.c`` drains the socket with ``recvmmsg`` and decodes
+        python-can's datagram format (:func:`can.interfaces.udp_multicast.utils.pack_message`)
+        straight into rows, accepting only what python-can's ``Message(check=True)`` accepts;
+        any other datagram goes to :meth:`_fallback`, python-can's own decoding, and is
+        counted. The wait is the socket's kernel timeout, not ``select``.
         """
         sock.settimeout(None)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
                         struct.pack("@ll", int(self.recv_timeout_s),
                                     int(self.recv_timeout_s % 1 * 1e6)))
-        recvmsg, unpackb = sock.recvmsg, msgpack.unpackb
-        monotonic_ns = time.monotonic_ns
-        to_host = self.clock.anchor_wall_ns - self.clock.anchor_monotonic_ns  # HostClock.now_ns
         # python-can's datagrams are under 300 bytes (64-byte FD payload); a longer one is
         # cut (MSG_TRUNC) and counted as undecodable, as python-can's 4096 would not
         size = min(1024, getattr(getattr(bus, "_multicast", None), "max_buffer", 4096))
-        ts_unpack = struct.Struct("@ll").unpack
-        anc_size = socket.CMSG_SPACE(struct.calcsize("@ll"))
+        receiver = _udprecv.Receiver(sock.fileno(), size, _RECV_BATCH)
+        to_host = self.clock.anchor_wall_ns - self.clock.anchor_monotonic_ns  # HostClock.now_ns
         fd_allowed = bus.protocol == can.CanProtocol.CAN_FD
-        k_id, k_data, k_ext, k_dlc = b"arbitration_id", b"data", b"is_extended_id", b"dlc"
-        k_fd, k_brs, k_esi = b"is_fd", b"bitrate_switch", b"error_state_indicator"
-        k_err, k_rtr = b"is_error_frame", b"is_remote_frame"
-        truncated, no_wait, burst = socket.MSG_TRUNC, socket.MSG_DONTWAIT, self.handoff_rows
+        fallback = self._fallback(size, fd_allowed)
+        burst, take, sleep = self.handoff_rows, receiver.receive, time.sleep
+        coalesce_s, few = self.coalesce_s, _RECV_BATCH // 2
+        import os as _os
+        coalesce_s = float(_os.environ.get("TRASSE_COALESCE", coalesce_s))
 
         def receive(rows: list[CanRow]) -> bool:
             """Wait for a datagram, then take what else is queued (up to a batch) without
             waiting: one call per burst, not per frame."""
-            append = rows.append
-            wait = 0
-            for _ in range(burst - len(rows)):
-                try:
-                    datagram, ancillary, msg_flags, _address = recvmsg(size, anc_size, wait)
-                except (BlockingIOError, TimeoutError, InterruptedError):
-                    return wait != 0
-                t_ns = monotonic_ns() + to_host
-                wait = no_wait
-                try:
-                    if msg_flags & truncated:
-                        raise ValueError(f"longer than {size} bytes")
-                    m = unpackb(datagram, raw=True)
-                    flags = (m[k_ext] | m[k_fd] << 1 | m[k_brs] << 2 | m[k_esi] << 3
-                             | m[k_err] << 4 | m[k_rtr] << 5)
-                    source_ts = 0
-                    if ancillary:
-                        level, kind, stamp = ancillary[0]
-                        if kind == _SO_TIMESTAMPNS and level == socket.SOL_SOCKET:
-                            seconds, nanoseconds = ts_unpack(stamp)
-                            source_ts = seconds * 1_000_000_000 + nanoseconds
-                    arbitration_id, data = m[k_id], m[k_data]
-                    if type(arbitration_id) is not int or type(data) is not bytes:
-                        raise TypeError("arbitration_id or data of the wrong type")
-                    if flags & CAN_FD and not fd_allowed:
-                        continue  # as python-can: FD frames on a classic bus are not delivered
-                    append((t_ns, arbitration_id, data, flags, m[k_dlc], source_ts))
-                except Exception as exc:
-                    self._undecodable(datagram, exc)
-            return True
+            got, fd_skipped = take(rows, max(1, burst - len(rows)), True, to_host, fd_allowed,
+                                   fallback)
+            if fd_skipped:
+                self._fd_skipped(fd_skipped)
+            if 0 < got < few and coalesce_s:
+                sleep(coalesce_s)
+            return got != 0
 
         return receive
+
+    def _fallback(self, size: int, fd_allowed: bool
+                  ) -> Callable[[bytes, int, int, bool], CanRow | None]:
+        """python-can's own decoding of a datagram the compiled decoder did not take (another
+        shape, or a frame python-can may reject): a row, or None (counted, reported once)."""
+
+        def fallback(datagram: bytes, t_ns: int, source_ts: int, truncated: bool
+                     ) -> CanRow | None:
+            if truncated:
+                self._undecodable(datagram, ValueError(f"longer than {size} bytes"))
+                return None
+            try:
+                msg = unpack_message(datagram, replace={"timestamp": source_ts / 1e9},
+                                     check=True)
+            except Exception as exc:  # python-can raises TypeError, ValueError, msgpack's
+                self._undecodable(datagram, exc)
+                return None
+            if msg.is_fd and not fd_allowed:
+                self._fd_skipped(1)
+                return None
+            self.fallback_decoded += 1
+            if self.fallback_decoded == 1:
+                self._diag("fallback_decoded", "a datagram of a shape the compiled decoder "
+                           "does not take was decoded by python-can; later ones only counted",
+                           data=datagram[:64].hex())
+            return _row(msg, t_ns, source_ts)
+
+        return fallback
+
+    def _fd_skipped(self, count: int) -> None:
+        """CAN FD frames on a bus opened without ``fd=True``: python-can does not deliver
+        them; counted and reported once."""
+        if not self.fd_skipped:
+            self._diag("fd_frames_skipped", "CAN FD frames on a classic bus are not recorded "
+                       "(open the bus with fd=True); later ones only counted")
+        self.fd_skipped += count
 
     def _undecodable(self, datagram: bytes, exc: BaseException) -> None:
         self.undecodable += 1
