@@ -137,10 +137,9 @@ def record_rows(rows: Rows, work: Path, duration: float) -> None:
         rows.add(f"record: trasse's lost frames it counted, {rate // 1000}k fr/s",
                  100 * t["drops_counted"] / t["lost"] if t["lost"] else 100.0, None, "%",
                  "higher", "its kernel drop counter as /diagnostics; 100 % = nothing silent")
-        if rate == 20_000:
-            rows.add("record: CPU per frame at 20k fr/s", t["cpu_us_per_frame"],
-                     p["cpu_us_per_frame"], "µs", "lower",
-                     "user+system CPU / frames written; trasse with signals and 10 Hz NMEA")
+        rows.add(f"record: CPU per frame at {rate // 1000}k fr/s", t["cpu_us_per_frame"],
+                 p["cpu_us_per_frame"], "µs", "lower",
+                 "user+system CPU / frames written; trasse with signals and 10 Hz NMEA")
 
 
 def soak_row(rows: Rows, work: Path, duration: float) -> None:

@@ -28,8 +28,8 @@
  * Receiver.receive(rows, limit, wait, to_host_ns, fd_allowed, fallback) -> (received, fd_skipped)
  *   appends up to `limit` rows (t_ns, arbitration_id, data, flags, dlc, source_ts_ns) to the
  *   list rows (flags: the bits of vehicle.layout: extended 1, fd 2, brs 4, esi 8, error 16,
- *   remote 32); t_ns = CLOCK_MONOTONIC + to_host_ns when the batch was received (the host
- *   clock of vehicle/clock.py). wait: block for the first datagram (the socket's SO_RCVTIMEO
+ *   remote 32); t_ns = CLOCK_MONOTONIC + to_host_ns as each datagram is taken (the host
+ *   clock of vehicle/clock.py), strictly increasing. wait: block for the first datagram (the socket's SO_RCVTIMEO
  *   bounds it), then take what is queued without waiting. received: datagrams taken (0: the
  *   wait timed out). fd_skipped: FD frames dropped because the bus is classic, as python-can
  *   does. fallback(datagram, t_ns, source_ts_ns, truncated) returns a row tuple or None
@@ -50,6 +50,7 @@ typedef struct {
     PyObject_HEAD
     int fd;
     Py_ssize_t size, vlen;
+    long long last_t; /* the last row's host time: each row's is later */
     unsigned char *data;    /* vlen * size */
     unsigned char *control; /* vlen * CONTROL */
     struct mmsghdr *msgs;
@@ -387,13 +388,18 @@ static PyObject *Receiver_receive(Receiver *self, PyObject *args)
             errno = saved;
             return PyErr_SetFromErrno(PyExc_OSError);
         }
-        struct timespec now;
-        clock_gettime(CLOCK_MONOTONIC, &now);
-        PyObject *t = PyLong_FromLongLong((long long)now.tv_sec * 1000000000ll + now.tv_nsec +
-                                          to_host);
-        if (t == NULL)
-            return NULL;
         for (int k = 0; k < got; k++) {
+            /* host time as each datagram is taken, as the Python loop stamped it after each
+               recvmsg; one nanosecond apart at least, so no two frames share a log time */
+            struct timespec now;
+            clock_gettime(CLOCK_MONOTONIC, &now);
+            long long t_ns = (long long)now.tv_sec * 1000000000ll + now.tv_nsec + to_host;
+            if (t_ns <= self->last_t)
+                t_ns = self->last_t + 1;
+            self->last_t = t_ns;
+            PyObject *t = PyLong_FromLongLong(t_ns);
+            if (t == NULL)
+                return NULL;
             struct msghdr *h = &self->msgs[k].msg_hdr;
             const unsigned char *buf = self->iov[k].iov_base;
             size_t n = self->msgs[k].msg_len;
@@ -404,6 +410,7 @@ static PyObject *Receiver_receive(Receiver *self, PyObject *args)
             if (!truncated && decode_datagram(buf, n, &f)) {
                 if ((f.flags & 2) && !fd_allowed) {
                     fd_skipped++;
+                    Py_DECREF(t);
                     continue;
                 }
                 row = make_row(t, &f, src);
@@ -419,17 +426,17 @@ static PyObject *Receiver_receive(Receiver *self, PyObject *args)
                 Py_DECREF(datagram);
                 if (row == Py_None) {
                     Py_DECREF(row);
+                    Py_DECREF(t);
                     continue;
                 }
             }
+            Py_DECREF(t);
             if (row == NULL || PyList_Append(rows, row) < 0) {
                 Py_XDECREF(row);
-                Py_DECREF(t);
                 return NULL;
             }
             Py_DECREF(row);
         }
-        Py_DECREF(t);
         received += got;
         if ((unsigned int)got < vlen)
             break; /* the queue is empty */

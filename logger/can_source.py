@@ -200,7 +200,7 @@ class CanSource(SourceThread):
         self.fd_skipped = 0
         self.handoff_s = 0.005  # a batch at least this often: the writer's latency
         self.handoff_rows = 256
-        self.coalesce_s = 0.001
+        self.coalesce_s = 0.001  # udp_multicast: pause after a short batch (see _udp_receiver)
         self.frames_per_s = 0.0
         self.state = "connecting"
         self.rcvbuf: int | None = None
@@ -320,8 +320,6 @@ class CanSource(SourceThread):
         fallback = self._fallback(size, fd_allowed)
         burst, take, sleep = self.handoff_rows, receiver.receive, time.sleep
         coalesce_s, few = self.coalesce_s, _RECV_BATCH // 2
-        import os as _os
-        coalesce_s = float(_os.environ.get("TRASSE_COALESCE", coalesce_s))
 
         def receive(rows: list[CanRow]) -> bool:
             """Wait for a datagram, then take what else is queued (up to a batch) without
@@ -331,6 +329,9 @@ class CanSource(SourceThread):
             if fd_skipped:
                 self._fd_skipped(fd_skipped)
             if 0 < got < few and coalesce_s:
+                # a short batch: let a few more datagrams queue before the next wake-up (one
+                # per datagram costs more CPU than decoding it); the kernel stamps each
+                # (source_ts_ns) and the default buffer holds several milliseconds of them
                 sleep(coalesce_s)
             return got != 0
 
