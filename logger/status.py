@@ -31,6 +31,10 @@ def _bus_text(name: str, bus: dict[str, Any]) -> str:
         text += f" DROPS {bus['drops']}"
     if bus.get("errors"):
         text += f" err {bus['errors']}"
+    if bus.get("undecodable"):
+        text += f" UNDECODABLE {bus['undecodable']}"
+    if bus.get("fd_skipped"):
+        text += f" FD-SKIPPED {bus['fd_skipped']}"
     state = bus.get("state")
     if state and state != "active":
         text += f" {state.upper()}"

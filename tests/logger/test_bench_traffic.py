@@ -46,9 +46,12 @@ def _send(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60)
 
 
-def _receive_all(bus: can.BusABC, quiet_s: float = 1.0) -> list[can.Message]:
+def _receive_all(bus: can.BusABC, quiet_s: float = 1.0, first_s: float = 30.0
+                 ) -> list[can.Message]:
+    """Every frame until the bus is quiet for ``quiet_s``; the sender's start (importing
+    numpy and python-can) may take longer than that on a loaded machine."""
     got: list[can.Message] = []
-    while (msg := bus.recv(quiet_s)) is not None:
+    while (msg := bus.recv(quiet_s if got else first_s)) is not None:
         got.append(msg)
     return got
 

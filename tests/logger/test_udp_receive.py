@@ -19,6 +19,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from logger import _udprecv
 from logger.recorder import Recorder
+from logger.status import format_status
 from vehicle.layout import CAN_BRS, CAN_ERROR_FRAME, CAN_ESI, CAN_EXTENDED, CAN_FD, CAN_REMOTE
 from vehicle.recording import read_records
 from vehicle.records import Diagnostic
@@ -114,6 +115,7 @@ def test_every_kind_of_frame_arrives_field_by_field(private_netns, tmp_path):
     status = recorder.status()["buses"]["udp"]
     assert (status["fallback_decoded"], status["undecodable"], status["drops"]) == (1, 1, 0)
     assert status["frames"] == len(expected) and status["errors"] == 1
+    assert "UNDECODABLE 1" in format_status(recorder.status())
     diagnostics = [r for r in read_records(tmp_path / "udp.mcap") if isinstance(r, Diagnostic)]
     kinds = [d.kind for d in diagnostics]
     assert kinds.count("fallback_decoded") == 1 and kinds.count("undecodable_datagram") == 1
@@ -140,6 +142,7 @@ def test_fd_frames_on_a_classic_bus_are_counted_not_recorded(private_netns, tmp_
     assert [(pb.id, bytes(pb.data)) for _t, _p, pb in frames] == [
         (m.arbitration_id, bytes(m.data)) for m in classic]
     assert recorder.status()["buses"]["udp"]["fd_skipped"] == len(SENT) - len(classic)
+    assert f"FD-SKIPPED {len(SENT) - len(classic)}" in format_status(recorder.status())
     kinds = [r.kind for r in read_records(tmp_path / "udp.mcap") if isinstance(r, Diagnostic)]
     assert kinds.count("fd_frames_skipped") == 1
 
