@@ -188,6 +188,9 @@ def test_the_c_decoder_takes_only_what_python_can_accepts_and_agrees(fields, dat
     ours = _udprecv.decode(datagram)
     if ours is not None:
         assert ours == _python_can(datagram)
+    elif mutation == "none" and not (isinstance(fields["channel"], str)
+                                     and not fields["channel"].isascii()):
+        assert _python_can(datagram) is None  # pack_message's shape: only a rejected frame
 
 
 def test_python_cans_own_datagrams_all_take_the_c_path():
