@@ -18,8 +18,8 @@
  *   spec, as python-can's receiver does not use it either), dlc (uint), data (bin).
  * A datagram accepted here also passes python-can's Message(check=True) (can/message.py,
  * Message._check): id below 2^11 (2^29 extended), dlc at most 8 (64 FD) and equal to the
- * payload length unless remote, remote frames without data and neither error nor FD, no BRS
- * or ESI without FD. Anything else (another shape, a missing/repeated/unknown key, a value of
+ * payload length unless remote, remote frames neither error nor FD (their data dropped, as
+ * Message.__init__ does), no BRS or ESI without FD. Anything else (another shape, a missing/repeated/unknown key, a value of
  * another type, a truncated datagram, a message python-can would reject) is handed to the
  * fallback callable, which decodes it with python-can itself and counts it; nothing is
  * dropped here without the caller seeing it.
@@ -264,7 +264,9 @@ static int decode_datagram(const unsigned char *buf, size_t n, frame *f)
         return 0;
     if (f->dlc > (fd ? 64u : 8u))
         return 0;
-    if (rtr ? f->length != 0 : f->dlc != f->length)
+    if (rtr)
+        f->length = 0; /* python-can's Message drops a remote frame's data */
+    else if (f->dlc != f->length)
         return 0;
     if (!fd && (brs || esi))
         return 0;

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -151,7 +152,13 @@ def test_kill_9_loses_at_most_the_last_second_and_recover_salvages_the_rest(priv
     rec.wait_ready()
     sender = subprocess.Popen([PY, "-m", "tools.bench_traffic", "--can", group, "--rate",
                                "3000", "--duration", "6"], cwd=REPO, stdout=subprocess.PIPE)
-    time.sleep(3.0)
+    # kill well into the traffic: the sender's own start (importing numpy and python-can)
+    # takes seconds on a loaded machine, so first wait for a status line with a rate
+    deadline = time.monotonic() + 30
+    while not any(re.search(r"bench [1-9]\d* fr/s", line) for line in rec.lines[-3:]):
+        assert time.monotonic() < deadline, "\n".join(rec.lines)
+        time.sleep(0.05)
+    time.sleep(1.5)
     killed_at_ns = time.time_ns()
     rec.proc.send_signal(signal.SIGKILL)
     rec.proc.wait(10)
