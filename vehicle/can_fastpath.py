@@ -17,8 +17,11 @@ ints where cantools keeps the value an int), so values and their types are ident
 
 Anything this module does not support (multiplexed or container messages, float signals,
 signals outside the payload) makes :func:`compile_extractor` return ``None`` and the caller
-keeps using cantools. Every compiled extractor is checked against cantools on a set of
-payloads before it is used, so a DBC quirk cannot silently change decoded values.
+keeps using cantools. Every compiled signal is checked against cantools on a set of payloads
+before it is used, so a DBC quirk cannot silently change decoded values.
+:func:`message_fields` is that compiled and checked form of a whole message, plain numbers
+that :mod:`vehicle.dbc_tables` keeps on disk, so a DBC is compiled (and cantools imported)
+once, not in every process; :meth:`SignalExtractor.of` builds an extractor from them.
 """
 
 from __future__ import annotations
@@ -30,11 +33,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SignalExtractor", "compile_extractor"]
+__all__ = ["FieldSpec", "SignalExtractor", "compile_extractor", "message_fields"]
 
 _SELF_CHECK_PAYLOADS = 64  # random payloads compared against cantools per compiled message
 # one signal: (name, shift, mask, sign bit or 0 when unsigned, scale, offset)
 _Field = tuple[str, int, int, int, Any, Any]
+#: one compiled and checked signal: (big endian?, its field, the column form agrees too?)
+FieldSpec = tuple[bool, _Field, bool]
 
 
 class SignalExtractor:
@@ -53,6 +58,26 @@ class SignalExtractor:
         self._big = tuple(big)
         # the column form needs the payload in one u64 and raw values that fit an int64
         self.vectorised = length <= 8 and all(f[2] < 1 << 62 for f in (*little, *big))
+
+    @classmethod
+    def of(cls, length: int, fields: dict[str, FieldSpec] | None, names: Iterable[str]
+           ) -> SignalExtractor | None:
+        """The extractor of ``names`` from a message's :func:`message_fields`, or ``None``
+        when one of them is not there (the message or the signal is cantools' to decode)."""
+        if fields is None:
+            return None
+        little: list[_Field] = []
+        big: list[_Field] = []
+        columns_agree = True
+        for name in dict.fromkeys(names):
+            spec = fields.get(name)
+            if spec is None:
+                return None
+            (big if spec[0] else little).append(spec[1])
+            columns_agree = columns_agree and spec[2]
+        extractor = cls(length, little, big)
+        extractor.vectorised = extractor.vectorised and columns_agree
+        return extractor
 
     def columns(self, data8: NDArray[np.uint8]) -> dict[str, NDArray[np.float64]]:
         """The signals of many payloads at once: ``data8`` is (frames, 8) bytes, each row a
@@ -140,39 +165,49 @@ def _same(a: Any, b: Any) -> bool:
     return type(a) is type(b) and a == b
 
 
+def message_fields(message: Any) -> dict[str, FieldSpec] | None:
+    """Every signal of ``message`` (a cantools Message) that this module decodes exactly as
+    cantools does on the self-check payloads: name → (big endian?, field, column form agrees
+    too?). ``None`` for a message it does not decode (multiplexed, container, empty, or one
+    cantools cannot decode either); a signal it does not support is left out."""
+    if message.is_multiplexed() or message.is_container or message.length < 1:
+        return None
+    specs = {s.name: spec for s in message.signals
+             if (spec := _field(s, message.length)) is not None}
+    payloads = _payloads(message.length)
+    try:  # cantools cannot decode it either: let cantools report such frames
+        references = [message.decode(data, decode_choices=False, scaling=True)
+                      for data in payloads]
+    except Exception:
+        return None
+    extractor = SignalExtractor.of(message.length, {n: (*spec, True) for n, spec in
+                                                    specs.items()}, specs)
+    assert extractor is not None
+    good = set(specs)
+    for data, reference in zip(payloads, references, strict=True):
+        got = extractor(data)
+        good -= {n for n in good if not _same(got[n], reference.get(n))}
+    # the column form (payload in one u64, raw values that fit an int64) must agree with the
+    # checked scalar one
+    columns_good = {n for n in good if specs[n][1][2] < 1 << 62} if message.length <= 8 \
+        else set()
+    if columns_good:
+        rows = np.zeros((len(payloads), 8), np.uint8)
+        for k, data in enumerate(payloads):
+            rows[k, :len(data)] = np.frombuffer(data, np.uint8)
+        columns = SignalExtractor.of(message.length, {n: (*specs[n], True) for n in
+                                                      columns_good}, columns_good)
+        assert columns is not None
+        values = columns.columns(rows)
+        for k, data in enumerate(payloads):
+            got = extractor(data)
+            columns_good -= {n for n in columns_good if float(got[n]) != values[n][k]}
+    return {name: (big, field, name in columns_good) for name, (big, field) in specs.items()
+            if name in good}
+
+
 def compile_extractor(message: Any, names: Iterable[str]) -> SignalExtractor | None:
     """An extractor of ``names`` from ``message`` (a cantools Message), or ``None`` to use
     cantools (unsupported message or signal, or a disagreement with cantools on the
     self-check payloads)."""
-    if message.is_multiplexed() or message.is_container or message.length < 1:
-        return None
-    by_name = {s.name: s for s in message.signals}
-    little: list[_Field] = []
-    big: list[_Field] = []
-    for name in dict.fromkeys(names):
-        signal = by_name.get(name)
-        spec = _field(signal, message.length) if signal is not None else None
-        if spec is None:
-            return None
-        (big if spec[0] else little).append(spec[1])
-    extractor = SignalExtractor(message.length, little, big)
-    payloads = _payloads(message.length)
-    for data in payloads:
-        try:
-            reference = message.decode(data, decode_choices=False, scaling=True)
-        except Exception:  # cantools cannot decode it either: let cantools report such frames
-            return None
-        got = extractor(data)
-        if any(not _same(got[n], reference.get(n)) for n in got):
-            return None
-    if extractor.vectorised:  # the column form must agree with the checked scalar one
-        rows = np.zeros((len(payloads), 8), np.uint8)
-        for k, data in enumerate(payloads):
-            rows[k, :len(data)] = np.frombuffer(data, np.uint8)
-        columns = extractor.columns(rows)
-        for k, data in enumerate(payloads):
-            got = extractor(data)
-            if any(float(got[n]) != columns[n][k] for n in got):
-                extractor.vectorised = False
-                break
-    return extractor
+    return SignalExtractor.of(message.length, message_fields(message), names)

@@ -2,7 +2,9 @@
 
 The vehicle profile (:mod:`vehicle.profile`) names the DBC message and signal of every
 quantity; cantools does the bit packing (decoding reads the mapped signals through
-:mod:`vehicle.can_fastpath`, compiled from and checked against cantools' signal definitions).
+:mod:`vehicle.can_fastpath`, compiled from and checked against cantools' signal definitions
+once per DBC and kept by :mod:`vehicle.dbc_tables`, so decoding loads cantools only for what
+the fast path does not decode).
 This module adds only what a DBC cannot say:
 
 * units and sign conventions of the profile (yaw rate positive = left turn, ISO 8855; speed
@@ -32,14 +34,14 @@ from vehicle.can_columns import ERROR_FRAME as ERROR_FLAG
 from vehicle.can_columns import EXTENDED as EXTENDED_FLAG
 from vehicle.can_columns import REMOTE as REMOTE_FLAG
 from vehicle.can_columns import CanColumns
-from vehicle.can_fastpath import SignalExtractor, compile_extractor
+from vehicle.can_fastpath import SignalExtractor
+from vehicle.dbc_tables import MessageTable, has_xor_checksum
 from vehicle.errors import TrasseError
 from vehicle.profile import VehicleProfile
 from vehicle.records import CanFrame, Diagnostic
 
 FORWARD, STANDSTILL, REVERSE = 1, 0, -1  # normalised wheel directions
 DEFAULT_BUS = "can0"
-_XOR_CHECKSUM_COMMENT = "xor of bytes 1..7"
 
 
 # --------------------------------------------------------------------------- decoded values
@@ -134,12 +136,6 @@ def xor_checksum(data: bytes) -> int:
     return value & 0xFF
 
 
-def _has_xor_checksum(message: Any) -> bool:
-    comment = (message.comment or "").lower()
-    names = {s.name for s in message.signals}
-    return "CHECKSUM" in names and _XOR_CHECKSUM_COMMENT in comment
-
-
 def _direction_codes(profile: VehicleProfile) -> dict[int, int]:
     m = profile.can.wheel_pulses
     return {m.direction_forward: FORWARD, m.direction_reverse: REVERSE}
@@ -173,7 +169,7 @@ class _MessageCodec:
         self.has_counter = "COUNTER" in self.names
         self.counter_modulus = 1 << next(
             (s.length for s in message.signals if s.name == "COUNTER"), 4)
-        self.xor_checksum = _has_xor_checksum(message)
+        self.xor_checksum = has_xor_checksum(message)
         checksum = next((s for s in message.signals if s.name == "CHECKSUM"), None)
         self._checksum_in_byte0 = (checksum is not None and checksum.start == 0
                                    and checksum.length == 8
@@ -309,6 +305,27 @@ def encode_frames(profile: VehicleProfile, samples: Iterable[CanSample], *,
 # --------------------------------------------------------------------------- decoding
 
 
+class _DecodedMessage:
+    """One mapped message for decoding: its compiled table, and cantools' Message only when
+    something must go through cantools (a message or signal the fast path does not decode,
+    or ``use_cantools``), so a DBC whose tables are cached never imports cantools."""
+
+    __slots__ = ("_message", "_profile", "has_counter", "name", "xor_checksum")
+
+    def __init__(self, table: MessageTable, profile: VehicleProfile) -> None:
+        self.name = table.name
+        self.has_counter = table.has_counter
+        self.xor_checksum = table.xor_checksum
+        self._profile = profile
+        self._message: Any = None
+
+    @property
+    def message(self) -> Any:  # cantools.database.can.Message
+        if self._message is None:
+            self._message = self._profile.dbc.get_message_by_name(self.name)
+        return self._message
+
+
 class ProfileDecoder:
     """Decode raw frames into SI values through the profile's mapping and its DBC.
 
@@ -329,15 +346,15 @@ class ProfileDecoder:
         self.profile = profile
         self.bus = bus
         can = profile.can
-        db = profile.dbc
-        by_id: dict[tuple[int, bool], tuple[str, _MessageCodec]] = {}
+        db = profile.dbc_tables
+        by_id: dict[tuple[int, bool], tuple[str, MessageTable]] = {}
         for kind, mapping in (("pulses", can.wheel_pulses), ("speeds", can.wheel_speeds),
                               ("yaw", can.yaw_rate), ("speed", can.vehicle_speed)):
             if mapping is None:
                 continue
             message = db.get_message_by_name(mapping.message)
-            key = (message.frame_id, bool(message.is_extended_frame))
-            by_id.setdefault(key, (kind, _MessageCodec(message)))
+            key = (message.frame_id, message.is_extended)
+            by_id.setdefault(key, (kind, message))
             if by_id[key][0] != kind:
                 # one message carrying two quantities (e.g. speed in the pulse frame)
                 by_id[key] = (by_id[key][0] + "+" + kind, by_id[key][1])
@@ -359,22 +376,22 @@ class ProfileDecoder:
         convert_columns = {"pulses": self._pulses_columns, "speeds": self._wheel_speeds_columns,
                            "yaw": self._yaw_columns, "speed": self._speed_columns}
         self._columns_by_id: dict[tuple[int, bool], tuple[Any, ...]] = {}
-        # per mapped id: (converters, codec, message name, DBC length, XOR checksum?, fast
+        # per mapped id: (converters, message, its name, DBC length, XOR checksum?, fast
         # extractor of the signals the mapping reads or None for cantools)
-        self._by_id: dict[tuple[int, bool], tuple[tuple[Any, ...], _MessageCodec, str, int,
+        self._by_id: dict[tuple[int, bool], tuple[tuple[Any, ...], _DecodedMessage, str, int,
                                                  bool, SignalExtractor | None]] = {}
-        for key, (kinds, codec) in by_id.items():
+        for key, (kinds, table) in by_id.items():
             kind_list = kinds.split("+")
             names = [n for kind in kind_list for n in self._signal_names(kind)]
-            if codec.has_counter:
+            if table.has_counter:
                 names.append("COUNTER")
-            msg = codec.message
-            self._by_id[key] = (tuple(convert[k] for k in kind_list), codec, msg.name,
-                                msg.length, codec.xor_checksum,
-                                None if use_cantools else compile_extractor(msg, names))
+            codec = _DecodedMessage(table, profile)
+            self._by_id[key] = (tuple(convert[k] for k in kind_list), codec, table.name,
+                                table.length, table.xor_checksum,
+                                None if use_cantools else table.extractor(names))
             self._columns_by_id[key] = (tuple((k, convert_columns[k]) for k in kind_list),
-                                        codec, msg.name, msg.length, codec.xor_checksum,
-                                        self._by_id[key][5])
+                                        codec, table.name, table.length,
+                                        table.xor_checksum, self._by_id[key][5])
 
     def _signal_names(self, kind: str) -> list[str]:
         """The DBC signals the mapping of ``kind`` reads (see the converters below)."""
@@ -470,7 +487,7 @@ class ProfileDecoder:
         return decoded, errors
 
     def _cantools_columns(self, cols: CanColumns, rows: np.ndarray, bad: np.ndarray,
-                          codec: _MessageCodec) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                          codec: _DecodedMessage) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         good, values = [], []
         for k in np.flatnonzero(~bad):
             try:

@@ -116,6 +116,16 @@ class VehicleProfile:
             raise ProfileError(f"{self._where}: has no [can] section")
         return cantools.database.load_file(str(self.can.dbc_path), strict=False)
 
+    @cached_property
+    def dbc_tables(self):  # -> vehicle.dbc_tables.DbcTables
+        """The DBC compiled for decoding (:mod:`vehicle.dbc_tables`: through cantools once,
+        then from a cache keyed by the file's content, without cantools)."""
+        from vehicle.dbc_tables import load_dbc_tables
+
+        if self.can is None:
+            raise ProfileError(f"{self._where}: has no [can] section")
+        return load_dbc_tables(self.can.dbc_path)
+
     @property
     def _where(self) -> str:
         return str(self.path) if self.path else self.name
@@ -125,7 +135,7 @@ class VehicleProfile:
         if self.can is None:
             return
         try:
-            db = self.dbc
+            db = self.dbc_tables
         except ProfileError:
             raise
         except Exception as exc:  # cantools raises many types for broken files
@@ -155,7 +165,7 @@ class VehicleProfile:
             except KeyError:
                 raise ProfileError(f"{self._where}: {key}: message {message!r} is not in "
                                    f"{c.dbc_path.name}") from None
-            if signal not in {s.name for s in msg.signals}:
+            if signal not in msg.signal_names:
                 raise ProfileError(f"{self._where}: {key}: signal {signal!r} is not in message "
                                    f"{message!r} of {c.dbc_path.name}")
 
