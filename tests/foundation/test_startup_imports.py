@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import subprocess
 import sys
 
@@ -140,3 +142,35 @@ def test_reading_a_dbc_leaves_python_can_unloaded_until_the_tester_is_used() -> 
     assert result["messages"] > 0 and result["can_after_dbc"] is False
     assert result["can_after_tester"] is True and result["tester"] == "cantools.tester"
     assert result["same"] is True
+
+
+_MATCH_PROBE = """\
+import json, sys
+import trasse.cli
+code = trasse.cli.main(sys.argv[1:])
+print(json.dumps({"code": code, "loaded": [m for m in ("cantools", "can", "pyproj", "scipy")
+                                           if m in sys.modules]}))
+"""
+
+
+def test_match_on_a_compiled_dbc_imports_neither_cantools_nor_pyproj(tmp_path) -> None:
+    """``trasse match`` of a recording with CAN: cantools only to compile its DBC, once (the
+    tables are kept in the cache, :mod:`vehicle.dbc_tables`); the local plane without pyproj."""
+    env = {**os.environ, "TRASSE_CACHE_DIR": str(tmp_path / "cache")}
+    rec, town = tmp_path / "drive.mcap", tmp_path / "town.osm"
+    subprocess.run([sys.executable, "-m", "trasse", "simulate", "--duration", "20", "-q",
+                    "-o", str(rec), "--write-town", str(town)], env=env, check=True,
+                   capture_output=True)
+    shutil.rmtree(tmp_path / "cache")  # simulate compiled it too: start cold
+
+    def match() -> dict:
+        done = subprocess.run([sys.executable, "-c", _MATCH_PROBE, "match", str(rec), "--map",
+                               str(town), "-q", "--csv", str(tmp_path / "m.csv")], env=env,
+                              capture_output=True, text=True, check=True)
+        return json.loads(done.stdout.splitlines()[-1])
+
+    assert match() == {"code": 0, "loaded": ["cantools"]}  # compiles the DBC, not python-can
+    assert len(list((tmp_path / "cache" / "dbc").glob("*.json"))) == 1
+    first = (tmp_path / "m.csv").read_text()
+    assert match() == {"code": 0, "loaded": []}
+    assert (tmp_path / "m.csv").read_text() == first and first.count("\n") > 15
