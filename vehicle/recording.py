@@ -25,7 +25,6 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from vehicle import layout
 from vehicle.errors import RecordingError, UsageError
@@ -141,6 +140,10 @@ class RecordingWriter:
             self.path = None
             self._stream = target
             self._owns_stream = False
+        # (here, not at the top: mcap.writer imports importlib.metadata, ~20 ms that every
+        # reader of recordings, ``trasse match`` among them, would pay without writing)
+        from mcap.writer import CompressionType, Writer
+
         self._writer = Writer(
             self._stream,
             chunk_size=chunk_size,
