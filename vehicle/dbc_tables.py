@@ -95,11 +95,14 @@ def load_dbc_tables(path: str | Path, *, strict: bool = False) -> DbcTables:
     as :attr:`vehicle.profile.VehicleProfile.dbc` loads it) and stored there. Raises what
     cantools raises for a DBC it cannot load, OSError if the DBC cannot be read."""
     sha256 = _sha256(path)
-    cached = cache_dir() / f"{sha256}-{'strict-' if strict else ''}v{FORMAT}.json"
-    tables = _read(cached, sha256, strict)
+    try:
+        cached: Path | None = cache_dir() / f"{sha256}-{'strict-' if strict else ''}v{FORMAT}.json"
+    except RuntimeError:  # no home directory to keep a cache in (a service user): compile
+        cached = None
+    tables = _read(cached, sha256, strict) if cached is not None else None
     if tables is None:
         tables = _compile(path, sha256, strict)
-        if _sha256(path) == sha256:  # not edited while cantools read it
+        if cached is not None and _sha256(path) == sha256:  # not edited while cantools read it
             _write(cached, tables, strict, path)
     return tables
 
