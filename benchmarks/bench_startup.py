@@ -66,7 +66,7 @@ def timed(module, name, key):  # CPU inside module.name (looked up when the comm
             seen[key] = seen.get(key, 0.0) + time.process_time() - t
     setattr(module, name, wrapper)
 timed(roadmap, "load_map", "map_cpu")  # osmium, the map, its spatial index
-timed(source, "profile_for", "profile_cpu")  # the vehicle profile and its DBC (cantools)
+timed(source, "profile_for", "profile_cpu")  # the vehicle profile and its DBC's tables
 emit, match_records = pipeline._emit, pipeline.match_records
 def first_emit(outputs, *rest):
     if outputs and "first" not in seen:
@@ -139,7 +139,7 @@ def _one_run(py: str, drives: dict[str, tuple[Path, Path, float]], work: Path,
     add("trasse match: CPU to first epoch (1 Hz drive), s", timed["first_epoch_cpu_s"], "lower")
     parts = {"interpreter and imports (reader, engine)": timed["imports_cpu_s"],
              "map load (osmium, index)": timed["map_cpu_s"],
-             "profile and DBC (cantools)": timed["profile_cpu_s"]}
+             "profile and DBC (compiled tables)": timed["profile_cpu_s"]}
     for part, cpu in parts.items():
         add(f"  of it {part}, CPU s", cpu, "lower")
     add("  of it the rest (run set-up, reading, first batches and fit), CPU s",
@@ -163,11 +163,14 @@ def measure(runs: int, work: Path, against: str | None = None, bytecode: bool = 
     ``bytecode``: the children keep compiled modules (in a private ``PYTHONPYCACHEPREFIX``
     under ``work``, warmed by one untimed run each), as an installed trasse has them; without
     it they inherit the environment (where ``PYTHONDONTWRITEBYTECODE`` is set, every run
-    compiles every trasse module again).
+    compiles every trasse module again). Compiled DBC tables (:mod:`vehicle.dbc_tables`) go
+    to a private cache under ``work`` too, filled by the untimed run (or the first timed one
+    without ``bytecode``), so the user's cache neither helps nor changes.
     """
     from benchmarks.compare import prepare_drives
 
     drives = prepare_drives(work)
+    _ENV["TRASSE_CACHE_DIR"] = str(work / "cache")
     who = {"this": PY} if against is None else {"this": PY, "against": against}
     if bytecode:
         _ENV.pop("PYTHONDONTWRITEBYTECODE", None)
