@@ -317,8 +317,8 @@ static PyObject *odometry_loop(PyObject *self, PyObject *args)
         Py_DECREF(item);
         double ds = d * scale;
         if (offset != 0.0 && (ds > 0.01 || ds < -0.01)) { /* NaN offset counts, as in Python */
-            double f = 1.0 - offset * (dphi_dr / ds);
-            ds *= f < 0.5 ? 0.5 : f > 1.5 ? 1.5 : f;
+            double f = 1.0 + offset * (dphi_dr / ds);
+            ds /= f < 0.5 ? 0.5 : f > 1.5 ? 1.5 : f;
         }
         s_meas += fabs(ds);
         item = PyFloat_FromDouble(s_meas);

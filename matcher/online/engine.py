@@ -93,7 +93,6 @@ from matcher.online.start import START_STEP_M, start_alternatives
 from matcher.online.tuning import EngineTuning
 from matcher.online.window import SampleWindow
 from matcher.roadmap.projection import LinearisedProjection
-from matcher.roadmap.route_profile import driven_path, measured_corner_savings
 from vehicle.records import Diagnostic, FixQuality, GnssFix, MatchedPosition
 
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
@@ -315,12 +314,11 @@ class OnlineMatcher:
         bias = self.yaw_bias_rad_s
         dphi_dr = dphi_gyro - bias * m.dt_s if bias is not None and gyro_fresh else dphi_gyro
         # the wheels measure the driven lane, the map its road's centreline: a lane offset o
-        # (right of the centreline positive) makes the centreline o·Δφ longer than the lane
-        # in a left turn and shorter in a right one (the parallel curve: Δs = o·Δheading,
-        # exact for any curvature; metres per junction turn in town)
+        # (right of the centreline positive) makes the lane o·κ longer per metre in a left
+        # turn and shorter in a right one (metres per junction turn in town)
         offset = self.config.lane_offset_m if self._on_two_way else 0.0
         if offset and abs(ds) > 0.01:
-            ds *= min(max(1.0 - offset * (dphi_dr / ds), 0.5), 1.5)
+            ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
         self._s_meas += abs(ds)
         # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
         # not up to its late arrival), or once it is older than any receiver latency
@@ -1217,22 +1215,8 @@ class OnlineMatcher:
         return grid, np.asarray(f1)
 
     def _route_profile(self, alt: Alternative) -> LocalCubicFit | None:
-        """Smoothed heading of the path the car drives along the alternative's route around
-        the window (local cubic fit, 3.4), cached on the alternative and rebuilt every few
-        tens of metres and as the car leaves a corner or has driven far enough past it to
-        measure it.
-
-        The route polygon's corners are driven as the car drives them
-        (:func:`matcher.roadmap.route_profile.driven_path`, §6.1): each corner the window has
-        driven through shortened by what its own gyro and odometer measured the car to save
-        on the polygon (:func:`~matcher.roadmap.route_profile.corner_saving_from_turn`), the
-        others by the driver's habit in the window or rounded with ``corner_radius_m``. The
-        profile's abscissa is the distance driven, set equal to the route's arclength at the
-        alternative's position: behind it every corner is shorter by what the car saved, so
-        the measured profile (odometer arclength) and the map's agree through the turns and
-        the fitted position is the route arclength where the car is. (The lane offset is
-        taken out on the measured side, where the odometer's lane arclength is mapped onto
-        the centreline's.)"""
+        """Smoothed heading of the alternative's route around the window (local cubic fit,
+        3.4), cached on the alternative and rebuilt only every few tens of metres."""
         cfg = self.config
         cache = alt.route_cache
         if cache is not None and alt.s - cache[0] < self._tuning.route_cache_m:
@@ -1242,39 +1226,21 @@ class OnlineMatcher:
         links = alt.tail_edges(s_lo)
         pts, ss = route_polyline(self.net, links)
         fit = None
-        expires = alt.s
         if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
-            path = driven_path(pts, ss, self._tuning.corner_radius_m)
-            samples = self._samples
-            phi = samples.phi_gyro
-            bias = self.yaw_bias_rad_s
-            if bias is not None and len(samples):  # the standstill bias, as in the profile
-                phi = phi - bias * (samples.t_s - samples.t_s[-1])
-            measured, pending = measured_corner_savings(
-                path, alt.s, samples.s, phi, self._s_meas, self._tuning.corner_measure_leg_m,
-                self._tuning.corner_measure_min_deflection, self._tuning.corner_saving_max_m,
-                self._tuning.corner_detrend_m if self._yaw_t is None else 0.0)
-            if measured:
-                path = driven_path(pts, ss, self._tuning.corner_radius_m,
-                                   savings=lambda first, last: measured.get((first, last)))
-            # rebuild once the car leaves the corner it is in or before, and once a corner
-            # behind becomes measurable: until then the abscissa is off by that corner's cut
-            cuts = path.corner_out[(path.corner_out > alt.s) & (np.abs(path.corner_saving) > 0.1)]
-            events = [float(e) for e in cuts] + pending
-            if events:
-                expires = min(alt.s, min(events) - self._tuning.route_cache_m)
-            anchor = alt.s - float(path.driven_at(alt.s))
-            lo = float(path.driven_at(max(s_lo, ss[0]))) + anchor
-            hi = float(path.driven_at(min(s_hi, ss[-1]))) + anchor
-            fine = np.arange(lo, hi, self._tuning.fine_step_m)
+            seg = np.diff(pts, axis=0)
+            ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
+            heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
+            starts = ss[:-1][ok]
+            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), self._tuning.fine_step_m)
             if fine.size < 2:
-                alt.route_cache = (expires, None, None)
+                alt.route_cache = (alt.s, None, None)
                 return None
-            heading = path.heading_at_driven(fine - anchor)
-            fit = uniform_local_cubic(fine[0], self._tuning.fine_step_m, heading, cfg.half_window_m)
+            steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
+                                    heading.size - 1)]
+            fit = uniform_local_cubic(fine[0], self._tuning.fine_step_m, steps, cfg.half_window_m)
             if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
                 fit = None
-        alt.route_cache = (expires, fit, None)
+        alt.route_cache = (alt.s, fit, None)
         return fit
 
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:

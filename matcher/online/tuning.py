@@ -180,21 +180,6 @@ class EngineTuning:
     #: numbers as the full one, without its branches for odometry, profiles and rivals);
     #: off, every fix gets the full epoch (the tests compare the two, to the bit)
     gnss_only_light_epoch: bool = True
-    #: the map profile is the driven path (§6.1): junction corners rounded on an arc of this
-    #: radius (m, on the centreline's side of the lane) until the car has driven the corner
-    #: and its gyro and odometer have measured what it saved on the polygon; the measurement
-    #: needs this far (m) of straight side either side of the corner and a turn of at least
-    #: this much, and a saving beyond this (m, either sign) is no measurement (measured
-    #: values: benchmarks/README.md)
-    corner_radius_m: float = 0.0
-    corner_measure_leg_m: float = 50.0
-    corner_measure_min_deflection: float = math.radians(30.0)
-    corner_saving_max_m: float = 10.0
-    #: heading from the wheels only (no yaw-rate sensor): the drift both straight sides share
-    #: over their first and last metres is removed before the corner is measured (a
-    #: left/right wheel scale error is a curvature offset; with a gyro the estimate's noise
-    #: costs more than the drift it removes)
-    corner_detrend_m: float = 30.0
     #: dead reckoning only: a placed hypothesis whose profile fit fails is fitted afresh from
     #: starts this far apart along the road, within this many of its along-track σ and at
     #: most this far (its odometer drift and the corners it rounded since the last fit)

@@ -47,8 +47,8 @@ def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
         ds = d * scale
         if offset and (ds > 0.01 or ds < -0.01):  # abs(ds) > 0.01 without the call
             # min(max(f, 0.5), 1.5) without the two calls (the same for every f, NaN too)
-            f = 1.0 - offset * (dphi_dr / ds)
-            ds *= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
+            f = 1.0 + offset * (dphi_dr / ds)
+            ds /= 0.5 if f < 0.5 else 1.5 if f > 1.5 else f
         s_meas += abs(ds)
         append_s(s_meas)
         if s_meas >= nxt:
