@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import savgol_filter
 
+from vehicle.safe_output import atomic_open, atomic_path
+
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO.parent / "shared" / "data"
 OSM = DATA / "osm"
@@ -385,9 +387,13 @@ class DriveCache:
             if case.edges is None:
                 self._routes.setdefault(key, sim.route)
                 if self.keep and not self._route_file(case).is_file():
-                    with self._route_file(case).open("wb") as f:
+                    with atomic_open(self._route_file(case), "wb", replace=True) as f:
                         pickle.dump(self._routes[key], f)
             if case.gnss_rate_hz != 1.0:
                 sim = with_gnss_rate(sim, net, case.gnss_rate_hz)
-            self._files[case] = write_mcap(sim, self.workdir / f"{case.label}.mcap")
+            # under a temporary name until complete: a run killed while writing leaves no
+            # broken recording for the next run's --cache to pick up
+            with atomic_path(target, replace=True, replace_recordings=True) as tmp:
+                write_mcap(sim, tmp)
+            self._files[case] = target
         return self._files[case]
