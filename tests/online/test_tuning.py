@@ -12,8 +12,14 @@ from pathlib import Path
 
 import pytest
 
+import matcher.online.config as config_module
+import matcher.online.decision as decision_module
+import matcher.online.emit as emit_module
 import matcher.online.engine as engine_module
+import matcher.online.fitting as fitting_module
 import matcher.online.gating as gating_module
+import matcher.online.hypotheses as hypotheses_module
+import matcher.online.state as state_module
 import matcher.online.tuning as tuning_module
 from matcher.evaluation.drives import drive_from_simulation
 from matcher.online.engine import EngineConfig, OnlineMatcher
@@ -27,6 +33,9 @@ from vehicle.simulator.simulate import simulate
 from vehicle.town import write_town
 
 _UPPER = re.compile(r"^_[A-Z][A-Z0-9_]*$")
+#: the engine's modules: the façade, its config, and the parts it is made of
+ENGINE_MODULES = [engine_module, config_module, state_module, fitting_module, decision_module,
+                  hypotheses_module, emit_module]
 
 
 def _numeric(value: ast.expr) -> bool:
@@ -38,7 +47,8 @@ def _numeric(value: ast.expr) -> bool:
                for n in ast.walk(value))
 
 
-@pytest.mark.parametrize("module", [engine_module, gating_module], ids=["engine", "gating"])
+@pytest.mark.parametrize("module", [*ENGINE_MODULES, gating_module],
+                         ids=lambda m: m.__name__.rpartition(".")[2])
 def test_no_module_level_tunables(module) -> None:
     tree = ast.parse(Path(module.__file__).read_text())
     found = []
@@ -55,12 +65,13 @@ def test_no_module_level_tunables(module) -> None:
 
 def test_every_tuning_field_is_documented_and_used() -> None:
     """Each field has a ``#:`` comment (its own, or its group's just above), and the engine
-    reads each one: no dead numbers."""
-    source = Path(engine_module.__file__).read_text()
+    reads each one: no dead numbers. (The parts read the shared state as ``st``, the state's
+    own code as ``self``.)"""
+    source = "\n".join(Path(m.__file__).read_text() for m in ENGINE_MODULES)
     tuning_lines = Path(tuning_module.__file__).read_text().splitlines()
     names = [f.name for f in dataclasses.fields(EngineTuning)]
     assert len(names) >= 50
-    unused = [n for n in names if f"self._tuning.{n}" not in source]
+    unused = [n for n in names if not re.search(rf"\b(self|st)\._tuning\.{n}\b", source)]
     assert not unused, f"EngineTuning fields the engine never reads: {unused}"
     for n in names:
         k = next(i for i, ln in enumerate(tuning_lines) if ln.strip().startswith(f"{n}:"))

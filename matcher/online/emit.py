@@ -1,0 +1,233 @@
+"""The engine's output: one :class:`~vehicle.records.MatchedPosition` per epoch (§8.4.3).
+
+The best alternative's position (combined with the profile's or the similarity's placement
+by their variances), its along-track σ, the method used, p, the confidence and whether the
+road is decided; at high GNSS rates the last full epoch carried forward by the odometer.
+"""
+
+from __future__ import annotations
+
+import math
+
+from matcher.online.alternatives import Alternative, project_on_links
+from matcher.online.state import Part
+from vehicle.records import MatchedPosition
+
+
+class Emit(Part):
+    """One MatchedPosition per epoch."""
+
+    def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
+        """The last full epoch carried forward by the odometer, or None when this fix needs a
+        full one (``light_epoch_m``): every alternative advanced by the driven distance,
+        the output moved along the best route, its verdict (σ, p, decided) kept. Never
+        across an edge end (the rivals and the junction test depend on the edge).
+
+        GNSS only (``gnss_only_light_epoch``), the fix near the single alternative and its
+        route ahead without a branch: the full epoch's own numbers by a short path (the
+        coordinate method of §8.4.3 with no rival: projection, residual window, output),
+        with every test that could lead elsewhere (hard and lost gate, branching, off the
+        road) made before anything changes, so that on any of them the full epoch runs
+        from the same state."""
+        st = self.state
+        if not st._has_can:
+            tuning, alts = st._tuning, st.alternatives
+            if not st._tuning.gnss_only_light_epoch or st._dr_started or len(alts) != 1 or \
+                    st._last_xy is None:
+                return None
+            cfg = st.config
+            gx, gy = st._last_xy
+            hard_gate = cfg.gnss_only_hard_gate_m
+            best = alts[0]  # (_near_any_alternative's test, on the fix's plane position)
+            bx, by, _h = st._geometry.position(*best.locate(best.s))
+            if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
+                return None  # perhaps off the road: the full epoch decides
+            d = st._s_meas - st._s_epoch
+            reach = max(d, 0.0) + tuning.lookahead_m
+            link = best.link
+            if link.start_s + link.length >= best.s + reach:
+                alt = best  # (what _extend leaves as it is)
+            else:
+                grown = self.hyp._extend(alts, reach)
+                if len(grown) != 1:
+                    return None  # a junction ahead: rivals
+                alt = grown[0]
+            disp = st._displacement
+            disp_len = math.hypot(*disp) if disp is not None else 0.0
+            if disp_len < tuning.min_displacement_m:
+                disp = None
+            margin = max(15.0, 0.6 * d + 8.0)
+            lag = st._lag_m
+            centre = alt.s + d - lag
+            s_new, dist, heading = project_on_links(
+                st._geometry, alt.tail_edges(centre - margin - 1.0), gx, gy,
+                max(centre - margin, alt.s - lag), centre + margin)
+            r2 = dist * dist
+            if disp is not None:
+                ex = disp[0] - disp_len * math.cos(heading)
+                ey = disp[1] - disp_len * math.sin(heading)
+                r2 += cfg.displacement_weight * (ex * ex + ey * ey)
+            if r2 > hard_gate ** 2:
+                return None  # the fix excludes the route: the full epoch re-initialises
+            # the residual window's σ0 after this residual (Alternative.add_residual's sums)
+            residuals, s_meas = alt.residuals, st._s_meas
+            total, n, k = alt.sum_r2 + r2, len(residuals) + 1, 0
+            while k < n - 1 and residuals[k][0] < s_meas - cfg.window_m:
+                total -= residuals[k][1]
+                k += 1
+            if math.sqrt(max(total, 0.0) / (n - k)) > cfg.gnss_only_lost_gate_m:
+                return None
+            # the epoch, as the full one changes the state
+            st._full_epoch = None
+            st._s_epoch = s_meas
+            st.epochs += 1
+            st._phi_epoch = st._phi_gyro
+            alt.evidence_m += d
+            alt.fit_offset = None
+            alt.s = s_new + lag
+            if dist <= tuning.gnss_only_fit_gate_m:
+                alt.fitted_s = alt.s
+            alt.add_residual(s_meas, r2, cfg.window_m)
+            alt.profile = None
+            st.alternatives = [alt]
+            net = st.net
+            st._on_two_way = bool(net.edge_reverse[alt.link.edge] >= 0)
+            # the output of the coordinate method with no rival (_output)
+            s = alt.s
+            sigma_along = max(alt.sigma0, 0.1) if math.isfinite(alt.sigma0) else \
+                cfg.search_radius_m
+            edge, offset = alt.locate(s)
+            x, y, heading = st._geometry.position(edge, offset)
+            lon, lat = st._plane.to_lonlat(x, y)
+            p = float(tuning.p_no_rival)
+            threshold = cfg.gnss_only_exclusion_p
+            decided = not self.decide._just_past_junction(alt, s, offset, sigma_along)
+            confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
+                1.0, max(p, 0.0) / threshold)
+            out = MatchedPosition(t_ns, float(lat), float(lon), int(net.edge_way_id[edge]),
+                                  float(s), float(sigma_along), "coordinates", p,
+                                  float(confidence), decided, int(edge), _compass_deg(heading),
+                                  1)
+            st._full_epoch = (st._fix_epoch_ns, s_meas, out)
+            return out
+        full = st._full_epoch
+        if full is None or not st._has_can or \
+                st._fix_epoch_ns - full[0] >= st._tuning.light_epoch_ns or \
+                st._s_meas - full[1] >= st._tuning.light_epoch_m:
+            return None
+        last = full[2]
+        d = st._s_meas - st._s_epoch
+        best = st.alternatives[0]
+        edge, offset = best.locate(best.s + d)
+        if edge != last.edge_id or best.s + d > best.link.end_s:
+            return None
+        st._s_epoch = st._s_meas
+        st.epochs += 1
+        for alt in st.alternatives:
+            alt.evidence_m += d
+            alt.s = min(alt.s + d, alt.link.end_s)
+        x, y, heading = st._geometry.position(edge, offset)
+        lon, lat = st._plane.to_lonlat(x, y)
+        # (dataclasses.replace would cost twice this: most fixes at 10 Hz come here)
+        return MatchedPosition(t_ns, float(lat), float(lon), last.way_id, float(best.s),
+                               last.along_sigma_m, last.method, last.p, last.confidence,
+                               last.decided, last.edge_id, _compass_deg(heading),
+                               last.alternatives)
+
+    def _output(self, t_ns: int, alts: list[Alternative], method: str,
+                standing: bool = False) -> MatchedPosition:
+        st = self.state
+        cfg = st.config
+        best = alts[0]
+        s = best.s
+        # no residual yet (fresh start, dead reckoning only): σ unknown → the search radius
+        sigma_along = max(best.sigma0, 0.1) if math.isfinite(best.sigma0) else \
+            cfg.search_radius_m
+        used = "coordinates"
+        dr_only = st.dead_reckoning_only
+        if dr_only:  # no coordinates: the last profile placement, grown since, or the circle
+            sigma_along = best.along_sigma if math.isfinite(best.along_sigma) else \
+                st._start_radius
+            used = "dead_reckoning"
+        # uncorrected fixes with their offset removed: along the road the odometer's σ since
+        # the last placement counts, and a profile or the similarity may move the car as
+        # far as that σ says (not only the few metres a fix's own error allows)
+        translated = not dr_only and best.fit_offset is not None
+        jump = st._tuning.max_profile_jump_m
+        if translated:
+            sigma_along = max(sigma_along, best.along_sigma)
+            jump = st._tuning.translation_max_jump_m
+        if method == "coordinates" and st.config.similarity and not dr_only and \
+                st._has_can:  # (the similarity fits the dead-reckoned track: CAN only)
+            sim = self.fit._similarity_carried(best)
+            if sim is not None and abs(sim[0] - best.s) < min(
+                    jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
+                w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
+                s = (w_s * sim[0] + w_c * best.s) / (w_s + w_c)
+                sigma_along = 1.0 / math.sqrt(w_s + w_c)
+                best.s = s
+                if translated:
+                    best.along_sigma = sigma_along
+                used = "similarity"
+        prof = getattr(best, "profile", None)
+        if not standing and prof is not None and prof.plausible and abs(prof.s - best.s) < min(
+                jump, 3.0 * math.hypot(prof.sigma_s, sigma_along) + 1.0):
+            used = f"{method}_image"  # the profile decided the road (p below is its)
+            if dr_only:
+                pass  # already placed by its own fit (_place_by_profile)
+            elif prof.sigma_s \
+                    < (sigma_along if translated else st._tuning.profile_position_sigma_m):
+                # the profile shift and the coordinate position are independent estimates
+                # of the same arclength: combine them by their variances
+                w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
+                w_c = 1.0 / max(sigma_along, 0.01) ** 2
+                s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
+                sigma_along = 1.0 / math.sqrt(w_p + w_c)
+                best.s = s
+                if translated:
+                    best.along_sigma = sigma_along
+        edge, offset = best.locate(s)
+        x, y, heading = st._geometry.position(edge, offset)
+        lon, lat = st._plane.to_lonlat(x, y)
+        # a rival is an alternative somewhere else *now*: branches that share this edge and
+        # differ only in the junctions looked ahead are one position, not a doubt about it
+        rivals = [a for a in alts[1:] if a.locate(a.s)[0] != edge]
+        if used in ("coordinates", "similarity", "dead_reckoning"):
+            sigma_min = max(best.sigma0, st._sigma_floor)
+            threshold = cfg.coordinate_exclusion_p if st._has_can else \
+                cfg.gnss_only_exclusion_p
+            ps = [(a.sigma0 - best.sigma0) / sigma_min for a in rivals]
+        else:
+            sigma_min = max(prof.sigma0, st._tuning.profile_sigma_floor[method])
+            threshold = cfg.profile_exclusion_p
+            ps = [(a.profile.sigma0 - prof.sigma0) / sigma_min for a in rivals
+                  if getattr(a, "profile", None) is not None]
+        ps = [v for v in ps if math.isfinite(v)]  # rivals without residuals yet say nothing
+        p = float(min(min(ps, default=st._tuning.p_no_rival), st._tuning.p_no_rival))
+        if dr_only and used.endswith("_image"):
+            # a rival whose own profile fits far worse (p at the exclusion threshold) or not
+            # plausibly is no doubt about the road, only not old enough to be excluded
+            floor = st._tuning.profile_sigma_floor[method]
+            rivals = [a for a in rivals if a.profile is None or (
+                a.profile.plausible and (a.profile.sigma0 - prof.sigma0)
+                / max(prof.sigma0, floor) < threshold)]
+        decided = not rivals and not self.decide._just_past_junction(best, s, offset, sigma_along)
+        if dr_only:
+            decided = decided and self.decide._dr_fits(best, method, prof, t_ns)
+        confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
+            1.0, max(p, 0.0) / threshold)
+        return MatchedPosition(
+            t_ns=t_ns, lat=float(lat), lon=float(lon),
+            way_id=int(st.net.edge_way_id[edge]), s_m=float(s),
+            along_sigma_m=float(sigma_along * st._tuning.dr_sigma_inflation if dr_only
+                                else sigma_along),
+            method=used, p=p,
+            confidence=float(confidence), decided=decided, edge_id=int(edge),
+            heading_deg=_compass_deg(heading),
+            alternatives=len(alts),
+        )
+
+
+def _compass_deg(heading: float) -> float:
+    """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
+    return float((90.0 - math.degrees(heading)) % 360.0)

@@ -1,0 +1,316 @@
+"""The engine's fits: the measured and the route profile, the profile fit, the coordinate methods.
+
+The profile on the arclength grid (local cubic, §3.4), the 4-parameter fit of the measured
+heading or curvature profile against each alternative's route (6.1.2), the curve count that
+says whether the window can place the car (8.4.2); the coordinate methods of §6.2: the
+Helmert similarity of the dead-reckoned window, and the translation that removes an
+uncorrected fix's slowly varying offset (recursive form).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from matcher.algorithms.decision import DECISION
+from matcher.localfit import LocalCubicFit, grid_over
+from matcher.online.alternatives import Alternative, project_on_links, route_polyline
+from matcher.online.gating import GatedFix
+from matcher.online.profilefit import (
+    fit_profile,
+    last_curve_end,
+    overlaps,
+    refit_from_starts,
+    uniform_local_cubic,
+)
+from matcher.online.state import Part
+
+
+@dataclass(frozen=True)
+class _ProfileResult:
+    s: float  # route arclength of the vehicle now
+    sigma_s: float
+    sigma0: float
+    plausible: bool
+    converged: bool  # an unconverged fit says nothing about the route
+
+
+class Fitting(Part):
+    """Profile and coordinate fits of the measured track against an alternative."""
+
+    def _translated_fix(self, alt: Alternative, g: GatedFix, centre: float
+                        ) -> tuple[float, float]:
+        """The uncorrected fix with the route's estimated offset removed. A route without an
+        estimate yet (the first uncorrected fix on it) takes the fix's whole residual against
+        its predicted position as the offset: one fix says nothing about which road."""
+        st = self.state
+        if alt.fit_offset is None:
+            px, py, _h = st._geometry.position(*alt.locate(centre))
+            alt.fit_offset = (g.x - px, g.y - py, g.t_ns)
+        ox, oy, _t = alt.fit_offset
+        return g.x - ox, g.y - oy
+
+    def _update_translation(self, alt: Alternative, g: GatedFix, s: float) -> float:
+        """Move the route's offset estimate towards this fix's residual (fix minus the matched
+        point at route arclength s), exponentially over ``translation_time_s``: the recursive
+        form of the window's translation. Returns the prior's share of the residual (an
+        offset beyond what SA makes, relative to ``translation_prior_m``); a route that needs
+        more than ``translation_max_m`` is implausible (§8.4.3) and gets a residual that
+        excludes it."""
+        st = self.state
+        ox, oy, t_last = alt.fit_offset
+        px, py, _h = st._geometry.position(*alt.locate(s))
+        vx, vy = g.x - px, g.y - py
+        k = 1.0 - math.exp(-max(g.t_ns - t_last, 0) * 1e-9 / st._tuning.translation_time_s)
+        ox, oy = ox + k * (vx - ox), oy + k * (vy - oy)
+        alt.fit_offset = (ox, oy, g.t_ns)
+        size2 = ox * ox + oy * oy
+        if size2 > st._tuning.translation_max_m ** 2:
+            return math.inf
+        return size2 / st._tuning.translation_prior_m ** 2
+
+    def _fit_or_carry(self, alt: Alternative, method: str,
+                      measured: list[tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Set ``alt.profile``: its last fit carried forward when the window moved by less
+        than ``profile_refit_m`` since (high-rate GNSS), else a new fit against the
+        measured profile (made once per epoch into ``measured``)."""
+        st = self.state
+        recent = alt.last_fit
+        if recent is not None and recent[0] == method and \
+                st._s_meas - recent[1] < st._tuning.profile_refit_m:
+            alt.profile = replace(recent[2], s=recent[2].s + st._s_meas - recent[1])
+            return
+        if not measured:
+            measured.append(self._measured_profile(method))
+        alt.profile = self._profile_fit(alt, method, measured[0]) \
+            if measured[0] is not None else None
+        alt.last_fit = (method, st._s_meas, alt.profile) if alt.profile is not None else None
+
+    def _similarity_carried(self, alt: Alternative) -> tuple[float, float] | None:
+        """:meth:`_similarity`, recomputed only after the vehicle moved ``profile_refit_m``
+        on the same alternative and carried forward by the driven distance in between."""
+        st = self.state
+        cached = st._similarity_cache
+        if cached is not None and cached[0] is alt and \
+                st._s_meas - cached[1] < st._tuning.profile_refit_m:
+            result = cached[2]
+            return None if result is None else (result[0] + st._s_meas - cached[1],
+                                                result[1])
+        result = self._similarity(alt)
+        st._similarity_cache = (alt, st._s_meas, result)
+        return result
+
+    def _similarity(self, alt: Alternative) -> tuple[float, float] | None:
+        """Helmert similarity (6.2.2) of the dead-reckoned window onto the
+        alternative's route, slid over all offsets (``matcher.algorithms.coordinates``); the
+        current dead-reckoned point, transformed, projected onto the route gives the arclength.
+        Returns (route arclength, point error) or None. Used while the window holds fewer than
+        two curves, where the profile images are not unique."""
+        st = self.state
+        from matcher.algorithms.coordinates import match_similarity, resample_polyline
+
+        samples = st._samples
+        if not st._has_can or len(samples) < 20 or samples.span() < st._tuning.min_similarity_m:
+            return None
+        sv = samples.s
+        phi = samples.phi_gyro
+        bias = st.yaw_bias_rad_s
+        if bias is None:  # an unknown gyro bias bends the dead-reckoned track: no Helmert
+            return None
+        t = samples.t_s
+        phi = phi - bias * (t - t[-1])
+        ds = np.diff(sv)
+        mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (5.3)
+        xy = np.column_stack((np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
+                              np.concatenate(([0.0], np.cumsum(ds * np.sin(mid))))))
+        span = sv[-1] - sv[0]
+        links = alt.tail_edges(alt.s - span - st._tuning.similarity_margin_m)
+        pts, ss = route_polyline(st.net, links)
+        lo, hi = alt.s - span - st._tuning.similarity_margin_m, \
+            alt.s + st._tuning.similarity_margin_m
+        keep = (ss >= lo) & (ss <= hi)
+        if keep.sum() < 2:
+            return None
+        route = resample_polyline(pts[keep], st._tuning.similarity_step_m)
+        measured = resample_polyline(xy, st._tuning.similarity_step_m)
+        if measured.shape[0] < 8 or route.shape[0] < measured.shape[0]:
+            return None
+        fit = match_similarity(measured, route, st._tuning.similarity_step_m)
+        if not fit.success or fit.reflected or \
+                abs(fit.scale_x - 1.0) > DECISION.max_scale_deviation:
+            return None
+        x_now, y_now = fit.transform(xy[-1:])[0]
+        s_now, _d, _h = project_on_links(st._geometry, links, float(x_now), float(y_now),
+                                         alt.s - st._tuning.max_profile_jump_m,
+                                         alt.s + st._tuning.max_profile_jump_m)
+        return s_now, max(fit.point_error, st._tuning.similarity_sigma_floor_m)
+
+    def _measured_profile(self, method: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """(x, f1): the measured heading (or curvature) over the window at the fit grid, x
+        relative to the current position, interior points only (two-sided windows)."""
+        st = self.state
+        cfg = st.config
+        samples = st._samples
+        xs = samples.s - st._s_meas
+        phi = samples.phi_gyro
+        bias = st.yaw_bias_rad_s
+        if bias is not None:  # remove the standstill-estimated bias (8.2.3 ZUPT)
+            t = samples.t_s
+            phi = phi - bias * (t - t[-1])
+        step = st._tuning.fine_step_m
+        fine = np.arange(xs[0], xs[-1], step)
+        if fine.size < 10:
+            return None
+        fit = uniform_local_cubic(fine[0], step, np.interp(fine, xs, phi), cfg.half_window_m)
+        hw = cfg.half_window_m
+        # only grid points with a two-sided window: at the current position the measured
+        # profile is one-sided (the road ahead is not driven yet) while the map's is not, and
+        # that mismatch biases the shift; the arclength model y = m·x − u carries the fitted
+        # shift to x = 0 instead
+        grid = grid_over(fine[0] + hw, -hw, cfg.profile_step_m)
+        if grid.size < 30:
+            return None
+        f1 = fit.derivative(grid) if method == "curvature" else fit.value(grid)
+        return grid, np.asarray(f1)
+
+    def _route_profile(self, alt: Alternative) -> LocalCubicFit | None:
+        """Smoothed heading of the alternative's route around the window (local cubic fit,
+        3.4), cached on the alternative and rebuilt only every few tens of metres."""
+        st = self.state
+        cfg = st.config
+        cache = alt.route_cache
+        if cache is not None and alt.s - cache[0] < st._tuning.route_cache_m:
+            return cache[1]
+        s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
+        s_hi = alt.s + st._tuning.route_cache_m
+        links = alt.tail_edges(s_lo)
+        pts, ss = route_polyline(st.net, links)
+        fit = None
+        if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
+            seg = np.diff(pts, axis=0)
+            ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
+            heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
+            starts = ss[:-1][ok]
+            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), st._tuning.fine_step_m)
+            if fine.size < 2:
+                alt.route_cache = (alt.s, None, None)
+                return None
+            steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
+                                    heading.size - 1)]
+            fit = uniform_local_cubic(fine[0], st._tuning.fine_step_m, steps, cfg.half_window_m)
+            if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
+                fit = None
+        alt.route_cache = (alt.s, fit, None)
+        return fit
+
+    def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
+        st = self.state
+        cache = alt.route_cache
+        if cache[2] is None:
+            curv = uniform_local_cubic(route.grid[0], st._tuning.fine_step_m, route.coeffs[:, 1],
+                                       4 * st._tuning.fine_step_m)
+            alt.route_cache = (cache[0], cache[1], curv)
+            return curv
+        return cache[2]
+
+    def _profile_fit(self, alt: Alternative, method: str,
+                     measured: tuple[np.ndarray, np.ndarray]) -> _ProfileResult | None:
+        """4-parameter fit of the measured profile against the alternative's route (6.1.2)."""
+        st = self.state
+        route = self._route_profile(alt)
+        if route is None:
+            return None
+        x, f1 = measured
+        # start where this alternative's previous fit ended (the window moved by one epoch):
+        # two or three iterations instead of eight
+        start = alt.fit_start
+        dr_only = st.dead_reckoning_only
+        # (dead reckoning only, an amplitude far from 1 is no start to keep: on a straight
+        # window a collapses towards 0 with b taking the heading, and from there the shift
+        # is unconstrained)
+        warm = start is not None and start[0] == method and (
+            not dr_only or abs(start[1] - 1.0) <= st._tuning.max_value_scale_error)
+        if method == "curvature":
+            ref = self._route_curvature(alt, route)
+            b0 = 0.0
+        else:
+            ref = route
+            if warm:  # the start is known: only whether the window meets the route at all
+                if not overlaps(ref, alt.s + x):
+                    return None
+                b0 = 0.0
+            else:
+                rv = ref.value(alt.s + x)
+                if not np.isfinite(rv).any():
+                    return None
+                b0 = float(np.nanmean(f1 - rv))
+        scale_sigma = st._tuning.calibrated_scale_sigma if st.gate.scale_calibrated else \
+            st._tuning.uncalibrated_scale_sigma
+        a0, m0 = 1.0, 1.0
+        if warm:
+            _method, a0, b0, m0 = start
+        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
+                          scale_sigma=scale_sigma, tolerance=st._tuning.fit_tolerance_m)
+
+        def plausible_fit(f) -> bool:
+            # implausible only where the parameter is determined well enough to say so: on
+            # a window with little heading change a and m are loose, and their scatter is no
+            # evidence against the route
+            sig_a, sig_m = float(f.sigma[0]), float(f.sigma[2])
+            return bool(f.converged and f.n >= 30
+                        and abs(f.scale - 1.0) <= st._max_scale_error + 3.0 * sig_m
+                        and abs(f.amplitude - 1.0) <= st._tuning.max_value_scale_error
+                        + 3.0 * sig_a)
+
+        if dr_only and fit.n >= 30 and not plausible_fit(fit) and \
+                math.isfinite(alt.along_sigma):
+            # a placed hypothesis whose fit fails from where the dead reckoning put it may
+            # sit metres off a curve (the odometer drifts, the car rounds corners): the
+            # fit started afresh at shifts within its along-track uncertainty
+            reach = min(st._tuning.refit_sigmas * alt.along_sigma, st._tuning.refit_max_m)
+            step = st._tuning.refit_step_m
+            k = np.arange(1, int(reach // step) + 1) * step
+            starts = alt.s + np.concatenate((-k, k))
+            fit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
+                                    st._tuning.fit_tolerance_m, plausible_fit) or fit
+        if fit.n < 30:
+            if dr_only:
+                # a start that led the fit off the route is no start for the next one (on
+                # a straight window a collapses towards 0 with b taking the heading, and
+                # from there the shift is unconstrained). With GNSS the coordinates carry
+                # the position meanwhile, and there resetting measured worse
+                # (benchmarks/README.md)
+                alt.fit_start = None
+            return None
+        alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
+            else None
+        plausible = plausible_fit(fit)
+        # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
+        # correlated: inflate σ by √(samples per window) to keep it honest
+        inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
+        s_now = -fit.shift
+        if dr_only and st._tuning.dr_anchor_last_curve:
+            # the window's m is the map-to-odometer scale over its curves, where the car
+            # rounds the corners the polygon turns sharply (map arclength 5–10 % longer);
+            # carried over the straight from the window's last curve to the car it would
+            # push the position ahead by (m − 1)·that distance at every fit. From the end
+            # of the last curve (y = m·x − u there) the odometer's own scale carries it
+            anchor = last_curve_end(x, f1, method == "curvature")
+            s_now += (fit.scale - 1.0) * anchor
+        return _ProfileResult(s_now, float(fit.sigma[3]) * inflation, fit.sigma0,
+                              plausible, fit.converged)
+
+    def _curves(self, route: LocalCubicFit, s_now: float) -> int:
+        """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).
+        The running count of curve starts is made once per route profile (it is asked at
+        every epoch, the profile changes every ``route_cache_m``)."""
+        st = self.state
+        memo = st._curve_memo
+        if memo is None or memo[0] is not route:
+            k = np.abs(np.nan_to_num(route.coeffs[:, 1])) > 1.0 / 300.0
+            starts = np.concatenate((k[:1], k[1:] & ~k[:-1]))
+            memo = st._curve_memo = (route, np.cumsum(starts))
+        i = int(np.searchsorted(route.grid, s_now, side="right"))
+        return int(memo[1][i - 1]) if i else 0

@@ -1,0 +1,364 @@
+"""The engine's hypotheses: the route alternatives, placed, extended, tested and merged.
+
+Candidate start positions (§6.3) at a given start or around the first fix, candidates
+around a fix, branching at every junction ahead (§6.3 online form), the bridging test
+against the GNSS-anchored dead reckoning (8.2.4), the turn test, one hypothesis per position,
+the fix as one more observation of each (fix_mode "dr"), placement by each one's own profile
+fit, and relocalisation when the best no longer fits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from matcher.online.alternatives import Alternative, RouteLink, extend_alternatives, route_edges
+from matcher.online.gating import GatedFix
+from matcher.online.start import start_alternatives
+from matcher.online.state import Part
+from vehicle.records import Diagnostic, FixQuality
+
+
+class Hypotheses(Part):
+    """The route alternatives: placed, extended, tested, merged, relocalised."""
+
+    def _place_start(self, lat: float, lon: float, radius_m: float) -> None:
+        """The candidate start positions of §6.3 around (lat, lon)."""
+        st = self.state
+        cfg = st.config
+        x, y = st._plane.to_xy(lon, lat)
+        heading = None if cfg.start_heading_deg is None else \
+            math.radians(90.0 - cfg.start_heading_deg)
+        self._place_start_xy(x, y, radius_m, heading)
+        if not st.alternatives:
+            st.start_off_map = True
+            st.diagnostics.append(Diagnostic(0, "matcher", "start_off_map",
+                                             f"no road within {radius_m:.0f} m of the start "
+                                             f"{lat:.6f},{lon:.6f}: nothing to match from"))
+
+    def _place_start_xy(self, x: float, y: float, radius_m: float,
+                        heading: float | None) -> None:
+        st = self.state
+        cfg = st.config
+        st.alternatives = start_alternatives(st.net, x, y, radius_m, heading,
+                                             cfg.start_step_m, cfg.start_max_alternatives)
+        st._dr_started = bool(st.alternatives)
+        st._start_radius = radius_m
+
+    def _init_alternatives(self, g: GatedFix) -> None:
+        st = self.state
+        moving = st._displacement is not None and \
+            math.hypot(*st._displacement) >= st._tuning.min_displacement_m
+        if st.config.fix_mode == "dr" and st._has_can and not st._dr_started:
+            # dead reckoning first: start positions around the first fix, as from a start
+            radius = st.config.search_radius_m if _corrected(g) else \
+                st._tuning.fix_start_uncorrected_m
+            self._place_start_xy(g.x, g.y, radius, g.heading if moving else None)
+            if st.alternatives:
+                return
+        self._place_alternatives(g.x, g.y, g.heading if moving else None)
+
+    def _place_alternatives(self, x: float, y: float, heading: float | None,
+                            ahead_m: float = 0.0) -> None:
+        """A fresh candidate set on the roads around (x, y), pointing within 75° of
+        ``heading`` when it is known, ``ahead_m`` further along than (x, y); the best
+        alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
+        fitting fix, ``gnss_only_fit_gate_m``)."""
+        st = self.state
+        cfg = st.config
+        hits = st.net.index.query(x, y, cfg.search_radius_m)
+        if hits.edge.size == 0:
+            hits = st.net.index.query(x, y, 3 * cfg.search_radius_m)
+        order = np.argsort(hits.distance)
+        alts = []
+        for k in order[: cfg.max_alternatives]:
+            e = int(hits.edge[k])
+            if heading is not None:
+                dh = abs(math.remainder(float(hits.heading[k]) - heading, math.tau))
+                if dh > math.radians(75):
+                    continue
+            length = float(st.net.edge_length[e])
+            alt = Alternative(RouteLink(e, 0.0, length, None),
+                              min(float(hits.offset[k]) + ahead_m, length))
+            alts.append(alt)
+        if st.alternatives:
+            best = min(st.alternatives, key=lambda a: a.sigma0)
+            # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
+            st._finished_routes.append(
+                _edges_up_to(best, best.s if st._has_can else best.fitted_s))
+        st.alternatives = alts
+
+    def _extend(self, alts: list[Alternative], reach: float) -> list[Alternative]:
+        """Branch every alternative whose route ends before ``reach`` metres ahead of it."""
+        st = self.state
+        return extend_alternatives(st.net, alts, reach, st.config.u_turns, st._cap)
+
+    def _dead_reckoning_consistent(self, alts: list[Alternative], t_ns: int,
+                                   gate_m: float) -> list[Alternative]:
+        """Between accepted fixes (an outage, or fixes the gate refuses) the GNSS-anchored
+        dead reckoning stands in for them (8.2.4: bridging): a route whose position is further
+        from it than the dead reckoning can have drifted, or than the hard gate, is not
+        where the car is. Without this the coordinate residuals, frozen at the last fix,
+        cannot tell the branches passed during the bridge apart. When no route passes, the
+        candidate set starts afresh around the dead-reckoned position (and the epoch has
+        no output)."""
+        st = self.state
+        gate = st.gate
+        if not gate.heading_known:
+            return alts
+        x, y, phi = gate.dead_reckoned
+        # the gate's dead reckoning runs the queue's length behind the wheels
+        queued = st._history.first_queued_t(t_ns)
+        lag = st._s_meas - self.predict._s_at(queued)
+        limit = max(gate_m, gate.dead_reckoning_tolerance_m(queued))
+        keep = []
+        for a in alts:
+            px, py, _h = st._geometry.position(*a.locate(a.s - lag))
+            if a.fit_offset is not None and not st._fixes_observed:
+                # the dead reckoning is anchored on uncorrected fixes: their offset with it
+                px, py = px + a.fit_offset[0], py + a.fit_offset[1]
+            if math.hypot(px - x, py - y) <= limit:
+                keep.append(a)
+        if keep:
+            return keep
+        if gate.accepted < st._tuning.dr_relocalise_after_fixes:
+            return alts  # a dead reckoning anchored on a handful of fixes is no evidence
+        # no route is where the dead reckoning is: start afresh there, as on a fix
+        st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                         "no route alternative near the dead-reckoned "
+                                         "position: re-initialising the candidate set"))
+        self._place_alternatives(x, y, phi, ahead_m=lag)
+        return []
+
+    def _fix_update(self, alts: list[Alternative], g: GatedFix) -> list[Alternative]:
+        """fix_mode "dr": the accepted fix as one more observation of every hypothesis.
+
+        Per hypothesis a Kalman filter over (translation offset x, y of the fixes against the
+        route — the slowly varying SA or multipath error, §6.2's translation — and the shift
+        of the along-track position): the innovation is the fix minus the route's point at
+        the fix's epoch, observed as offset + tangent · shift + white noise. The shift moves
+        the hypothesis along its road (and narrows its along-track σ), the normalised
+        innovation is its residual for the road decision (hypotheses beyond
+        ``fix_gate_sigmas`` are excluded at once, the others by ``fix_exclusion_p``)."""
+        st = self.state
+        corrected = _corrected(g)
+        bias = g.sigma_m if corrected else max(st._tuning.fix_uncorrected_bias_m, 4.0 * g.sigma_m)
+        white2 = (st._tuning.fix_white_fraction * g.sigma_m) ** 2
+        lag = st._lag_m
+        cap = st._start_radius if math.isfinite(st._start_radius) else \
+            st.config.search_radius_m
+        keep: list[tuple[Alternative, float]] = []
+        for a in alts:
+            state = a.fix_state
+            # a change between corrected and uncorrected fixes (a DGPS dropout, its return) is
+            # a new error regime: the offset learnt before says nothing about it
+            if state is None or state[9] != corrected:
+                ox = oy = p01 = p02 = p12 = 0.0
+                p00 = p11 = bias * bias
+            else:
+                ox, oy, p00, p01, p02, p11, p12, _p22, t_last, _c = state
+                dt = max((g.t_ns - t_last) * 1e-9, 0.0)
+                decay = math.exp(-dt / st._tuning.fix_bias_time_s)
+                q = bias * bias * (1.0 - decay * decay)
+                ox, oy = ox * decay, oy * decay
+                p00, p01, p11 = p00 * decay * decay + q, p01 * decay * decay, \
+                    p11 * decay * decay + q
+                p02, p12 = p02 * decay, p12 * decay
+            sig = a.along_sigma if math.isfinite(a.along_sigma) else cap
+            p22 = sig * sig
+            # the profile fits narrow the shift's σ without the filter: keep the cross terms
+            # consistent with it
+            # (and keep the covariance positive through rounding)
+            p00, p11 = max(p00, 1e-4), max(p11, 1e-4)
+            c01 = 0.99 * math.sqrt(p00 * p11)
+            c02, c12 = 0.99 * math.sqrt(p00 * p22), 0.99 * math.sqrt(p11 * p22)
+            p01 = max(min(p01, c01), -c01)
+            p02 = max(min(p02, c02), -c02)
+            p12 = max(min(p12, c12), -c12)
+            px, py, h = st._geometry.position(*a.locate(a.s - lag))
+            tx, ty = math.cos(h), math.sin(h)
+            yx, yy = g.x - px - ox, g.y - py - oy
+            # H = [[1, 0, tx], [0, 1, ty]]; HP (2×3) and S = HPHᵀ + R
+            h0 = (p00 + tx * p02, p01 + tx * p12, p02 + tx * p22)
+            h1 = (p01 + ty * p02, p11 + ty * p12, p12 + ty * p22)
+            s00 = h0[0] + tx * h0[2] + white2
+            s01 = h0[1] + ty * h0[2]
+            s11 = h1[1] + ty * h1[2] + white2
+            det = s00 * s11 - s01 * s01
+            if det <= 0.0:
+                keep.append((a, 0.0))
+                continue
+            i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+            d2 = yx * (i00 * yx + i01 * yy) + yy * (i01 * yx + i11 * yy)
+            if d2 > st._tuning.fix_gate_sigmas ** 2:
+                continue
+            # K = (HP)ᵀ S⁻¹ (3×2); state += K y; P -= K HP
+            k = [(h0[j] * i00 + h1[j] * i01, h0[j] * i01 + h1[j] * i11) for j in range(3)]
+            dx = [k[j][0] * yx + k[j][1] * yy for j in range(3)]
+            ox, oy = ox + dx[0], oy + dx[1]
+            # (never before the route's first edge: nothing is known behind it)
+            a.s = max(min(a.s + dx[2], a.link.end_s), a.link_at(-math.inf).start_s)
+            (k0x, k0y), (k1x, k1y), (k2x, k2y) = k
+            p00, p01, p02, p11, p12, p22 = (p00 - (k0x * h0[0] + k0y * h1[0]),
+                                            p01 - (k0x * h0[1] + k0y * h1[1]),
+                                            p02 - (k0x * h0[2] + k0y * h1[2]),
+                                            p11 - (k1x * h0[1] + k1y * h1[1]),
+                                            p12 - (k1x * h0[2] + k1y * h1[2]),
+                                            p22 - (k2x * h0[2] + k2y * h1[2]))
+            a.along_sigma = math.sqrt(max(p22, 1e-4))
+            a.fix_state = (ox, oy, p00, p01, p02, p11, p12, p22, g.t_ns, corrected)
+            a.add_residual(st._s_meas, d2, st.config.window_m)
+            keep.append((a, d2))
+        if not keep:
+            return alts  # no hypothesis fits the fix: it says nothing the gate did not
+        out = [a for a, _d2 in keep]
+        finite = [a.sigma0 for a in out if math.isfinite(a.sigma0)]
+        if not finite:
+            return out
+        best = min(finite)
+        floor = max(best, 1.0)
+        return [a for a in out if a.evidence_m < st.config.min_evidence_m
+                or not math.isfinite(a.sigma0)
+                or (a.sigma0 - best) / floor < st._tuning.fix_exclusion_p]
+
+    def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
+        """Cheap pre-test for the off-road check: the fix is near the best alternative's
+        current position (then it is certainly near a road)."""
+        st = self.state
+        best = st.alternatives[0]
+        x, y, _h = st._geometry.position(*best.locate(best.s))
+        return math.hypot(g.x - x, g.y - y) < 0.5 * radius
+
+    def _turn_consistent(self, alts: list[Alternative]) -> list[Alternative]:
+        """Drop alternatives whose road turned differently from the vehicle over the last
+        ``turn_base_m`` (gyro heading change vs the route's): a cheap plausibility test that
+        works between fixes, e.g. against a U-turn branch at a dead end or the reverse lane."""
+        st = self.state
+        samples = st._samples
+        if not st._has_can or (len(alts) < 2 and not st.dead_reckoning_only) or \
+                len(samples) < 2 or samples.span() < st._tuning.turn_base_m:
+            return alts
+        sv = samples.s
+        # the last sample at least the base behind (the first one if none is)
+        k = max(int(np.searchsorted(sv, st._s_meas - st._tuning.turn_base_m, side="right")) - 1,
+                0)
+        phi, t = samples.phi_gyro, samples.t_s
+        bias = st.yaw_bias_rad_s or 0.0
+        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
+        base = st._s_meas - float(sv[k])
+        dr_heading = st.gate.dead_reckoned[2] if st.gate.heading_known else None
+        keep = []
+        if st.dead_reckoning_only:
+            # every route is known behind the car from where it was placed (a branch's from
+            # its parent's): test each once it has been driven for the base, not only once
+            # it has been driven for the base since its last junction (in a town that is
+            # hardly ever), since nothing else prunes the start positions' branches
+            for a in alts:
+                if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
+                    keep.append(a)
+        else:
+            for a in alts:
+                if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
+                    keep.append(a)
+        return keep or alts
+
+    def _turns_like_near(self, alt: Alternative, base: float, turned: float,
+                         dr_heading: float | None) -> bool:
+        """:meth:`_turns_like` at the alternative's position or a few metres off it."""
+        st = self.state
+        return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
+                   for slack in st._tuning.turn_slacks_m)
+
+    def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
+                    dr_heading: float | None) -> bool:
+        """The route at arclength s turned by ``turned`` (rad) over the last ``base`` metres,
+        as the vehicle did, and points the way the dead reckoning does."""
+        st = self.state
+        h1 = st._geometry.position(*alt.locate(s))[2]
+        h0 = st._geometry.position(*alt.locate(s - base))[2]
+        # the route's turn, unwrapped by the measured one (turns above 180° are rare)
+        miss = math.remainder((h1 - h0) - turned, math.tau)
+        # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
+        # lane turns like the right one but points the other way
+        wrong_way = dr_heading is not None and abs(
+            math.remainder(h1 - dr_heading, math.tau)) > st._tuning.max_heading_mismatch
+        limit = st._tuning.max_turn_mismatch_dr if st.dead_reckoning_only \
+            else st._tuning.max_turn_mismatch
+        return abs(miss) <= limit and not wrong_way
+
+    def _merge(self, alts: list[Alternative]) -> list[Alternative]:
+        """One alternative per position: routes reaching the same edge and offset by different
+        paths are the same hypothesis from here on; keep the better one."""
+        st = self.state
+        # dead reckoning only there are no coordinate residuals (σ0 = ∞ for all): the
+        # profile's σ0 ranks them
+        rank = (lambda a: (a.profile_rank, a.sigma0)) if st.dead_reckoning_only else \
+            (lambda a: a.sigma0)
+        best_at: dict[tuple[int, int], Alternative] = {}
+        for a in alts:
+            key = (a.link.edge, round(a.s - a.link.start_s))
+            other = best_at.get(key)
+            if other is None or rank(a) < rank(other):
+                best_at[key] = a
+        return sorted(best_at.values(), key=rank)
+
+    def _place_by_profile(self, alts: list[Alternative]) -> None:
+        """Dead reckoning only: each hypothesis's own profile fit places the car along its
+        route (the arclength shift u of §6.1 is the position on the road); there is no
+        coordinate estimate to weigh it against. However far the fit moved it: its σ0 is that
+        of the position it converged to, so a hypothesis left behind would keep the σ0 of a
+        place it is not at (the start positions 5 m apart converge to the same curves, and
+        :meth:`_merge` then keeps one of them)."""
+        st = self.state
+        for a in alts:
+            prof = a.profile
+            if not prof.converged or not a.link_at(prof.s).start_s <= prof.s <= a.link.end_s:
+                continue
+            s_m, sig_m = prof.s, max(prof.sigma_s, 0.05)
+            s_p, sig_p = a.s, a.along_sigma
+            if math.isfinite(sig_p) and abs(s_m - s_p) <= 3.0 * math.hypot(sig_p, sig_m):
+                # the dead-reckoned position and the fit's agree: combine by their variances
+                # (one-dimensional Kalman update of the along-track position)
+                w_p, w_m = 1.0 / sig_p ** 2, 1.0 / sig_m ** 2
+                a.s = (w_p * s_p + w_m * s_m) / (w_p + w_m)
+                a.along_sigma = 1.0 / math.sqrt(w_p + w_m)
+            elif not math.isfinite(sig_p) or (
+                    not st._fixes_observed and sig_m < sig_p
+                    and abs(s_m - s_p) <= max(st._tuning.max_profile_jump_m, 3.0 * sig_p)):
+                # the fit knows better: re-placed (but a fit that slid to another curve
+                # further off than the dead reckoning can have drifted is no correction)
+                a.s, a.along_sigma = s_m, sig_m
+
+    def _relocalise_dead_reckoning(self, best: Alternative, t_ns: int) -> None:
+        """Dead reckoning only, the best hypothesis lost (its profile no longer fits): new
+        candidates (§6.3) around where it puts the car, the circle widened by its along-track
+        σ, in every direction; the measured profile window is kept, so they are tested
+        against the drive so far as soon as their routes are long enough."""
+        st = self.state
+        x, y, _h = st._geometry.position(*best.locate(best.s))
+        sigma = best.along_sigma if math.isfinite(best.along_sigma) else 0.0
+        radius = min(st._start_radius + 3.0 * sigma, st._tuning.dr_relocalise_max_m)
+        fresh = start_alternatives(st.net, x, y, radius, None, st.config.start_step_m,
+                                   st.config.start_max_alternatives)
+        if not fresh:
+            return
+        st.relocalisations += 1
+        # the hypotheses held so far stay (an implausible run on the right road, through
+        # corners the car rounds, must not cost it its position); the fresh ones join them
+        st.alternatives = (st.alternatives + fresh)[: st.config.start_max_alternatives]
+        st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                         "dead reckoning only: the best route no longer fits "
+                                         "the measured profile; candidates placed afresh "
+                                         f"within {radius:.0f} m"))
+
+
+def _corrected(g: GatedFix) -> bool:
+    """A differentially corrected (or RTK) fix: its error is metres, not SA's tens."""
+    return g.fix.quality in (FixQuality.DGPS, FixQuality.RTK_FIXED, FixQuality.RTK_FLOAT)
+
+
+def _edges_up_to(alt: Alternative, s: float) -> list[int]:
+    """The alternative's edges from where it was placed up to route arclength s (its
+    current position: not the branches looked ahead)."""
+    return route_edges(alt.link_at(s), alt.origin_s)
