@@ -26,10 +26,7 @@ import math
 import re
 from dataclasses import asdict
 from functools import cache
-from typing import Any
-
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from google.protobuf.message import DecodeError
+from typing import TYPE_CHECKING, Any
 
 from vehicle import _canwire  # the CanFrame wire format compiled (a required build)
 from vehicle.records import (
@@ -41,6 +38,9 @@ from vehicle.records import (
     NmeaSentence,
     TruthPose,
 )
+
+if TYPE_CHECKING:
+    from google.protobuf import descriptor_pb2
 
 _canwire.set_frame_type(CanFrame)
 
@@ -148,22 +148,28 @@ def topic_kind(topic: str) -> str:
 # --------------------------------------------------------------------------- raw CAN (protobuf)
 
 CAN_FRAME_SCHEMA_NAME = "trasse.CanFrame"
+#: protobuf's FieldDescriptorProto.Type numbers (descriptor.proto), spelled out so that reading
+#: a recording does not import the protobuf library (its import is ~25 ms of every start-up;
+#: only the schema's writer and unusual payloads need it)
+_TYPE_UINT64, _TYPE_BOOL, _TYPE_BYTES, _TYPE_UINT32 = 4, 8, 12, 13
 _CAN_FIELDS = (
     # name, number, type
-    ("id", 1, descriptor_pb2.FieldDescriptorProto.TYPE_UINT32),
-    ("extended", 2, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("dlc", 3, descriptor_pb2.FieldDescriptorProto.TYPE_UINT32),
-    ("data", 4, descriptor_pb2.FieldDescriptorProto.TYPE_BYTES),
-    ("fd", 5, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("bitrate_switch", 6, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("error_state_indicator", 7, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("error_frame", 8, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("remote", 9, descriptor_pb2.FieldDescriptorProto.TYPE_BOOL),
-    ("source_time_ns", 10, descriptor_pb2.FieldDescriptorProto.TYPE_UINT64),
+    ("id", 1, _TYPE_UINT32),
+    ("extended", 2, _TYPE_BOOL),
+    ("dlc", 3, _TYPE_UINT32),
+    ("data", 4, _TYPE_BYTES),
+    ("fd", 5, _TYPE_BOOL),
+    ("bitrate_switch", 6, _TYPE_BOOL),
+    ("error_state_indicator", 7, _TYPE_BOOL),
+    ("error_frame", 8, _TYPE_BOOL),
+    ("remote", 9, _TYPE_BOOL),
+    ("source_time_ns", 10, _TYPE_UINT64),
 )
 
 
 def _can_file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    from google.protobuf import descriptor_pb2
+
     # Built in code rather than from a .proto so no protoc step is needed at install time.
     fdp = descriptor_pb2.FileDescriptorProto(
         name="trasse/can_frame.proto", package="trasse", syntax="proto3"
@@ -182,11 +188,15 @@ def _can_file_descriptor() -> descriptor_pb2.FileDescriptorProto:
 @cache
 def can_frame_schema_data() -> bytes:
     """The serialized ``FileDescriptorSet`` stored as the raw CAN channel's schema."""
+    from google.protobuf import descriptor_pb2
+
     return descriptor_pb2.FileDescriptorSet(file=[_can_file_descriptor()]).SerializeToString()
 
 
 @cache
 def can_frame_message_class() -> type:
+    from google.protobuf import descriptor_pool, message_factory
+
     pool = descriptor_pool.DescriptorPool()
     pool.Add(_can_file_descriptor())
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(CAN_FRAME_SCHEMA_NAME))
@@ -306,6 +316,8 @@ def decode_can_frame(data: bytes, t_ns: int, bus: str) -> CanFrame:
     frame = _canwire.decode_frame(data, t_ns, bus)
     if frame is not None:
         return frame
+    from google.protobuf.message import DecodeError
+
     try:
         msg = can_frame_message_class().FromString(data)
     except DecodeError as exc:
