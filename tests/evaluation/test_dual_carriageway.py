@@ -40,7 +40,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("scenario", [
     pytest.param("gyro-wheel", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured on this branch (Krems motorway, way 46762523, carriageways 12.4 m apart, "
+        "measured (Krems motorway, way 46762523, carriageways 12.4 m apart, "
         "start given 10-20 m off): 432 epochs on it, 22 % decided, none on another way. "
         "Without GNSS the start has no absolute heading, so the capture circle holds the "
         "opposite carriageway (way 99033293) driven its own way too; on the 5 km straight no "
@@ -126,7 +126,7 @@ SEEDS = (0, 1, 2)
 @pytest.mark.parametrize("driven", [
     MAIN,
     pytest.param(SIDE, marks=pytest.mark.xfail(strict=True, reason=(
-        "measured on this branch, seeds 0-2: 140 of 144 decided epochs on the side road "
+        "measured, seeds 0-2: 140 of 144 decided epochs on the side road "
         "(97.2 %; per drive 62/64, 36/37, 42/43). Each wrong epoch is at a DGPS correction "
         "drop-out, where the simulated fixes step 30-70 m (uncorrected GPS): the engine "
         "places the car on the main road 15 m away and decides it at once (method "
