@@ -99,16 +99,16 @@ class OnlineEngine:
         parked where the last drive left it. When that edge is not in this map (or no longer
         where the position is: the map changed) the circle stays, with a warning in the log
         and a ``resume_edge_unusable`` diagnostic."""
-        import math
 
         from matcher.online.start import edge_start_alternatives
+        from matcher.roadmap.network import heading_from_compass
 
         edge = state.get("edge_id")
         if isinstance(edge, bool) or not isinstance(edge, int):
             return  # no edge stored (an older state file): the circle, as before
         way = state.get("way_id")
         heading_deg = state.get("heading_deg")
-        heading = None if heading_deg is None else math.radians(90.0 - heading_deg)
+        heading = None if heading_deg is None else heading_from_compass(heading_deg)
         x, y = self.net.projection.to_xy(state["lon"], state["lat"])
         alternatives, why = edge_start_alternatives(
             self.net, float(x), float(y), edge, heading,
