@@ -41,16 +41,19 @@
  * limit (limit = twice the window length: the same test as |rest| / 2 >= window, both
  * halvings exact). head: the first item still in the window.
  *
- * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven), scale)
- *     -> (distance, turn, x, y, phi, driven)
+ * dead_reckoning(ds, dphi, lo, hi, (distance, turn, x, y, phi, driven, raw_turn, wheel),
+ *                scale, turn_per_m) -> (distance, turn, x, y, phi, driven, raw_turn, wheel)
  * track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi) -> None
  *
  * Dead reckoning with chord headings (Czommer 2000 §5.1, §8.2): each interval's chord points
  * along the mean of its end headings, x += s cos(phi + dphi / 2), y += s sin(phi + dphi / 2),
  * phi += dphi, with the C library's cos and sin (those Python's math module calls).
  * dead_reckoning is the GNSS gate's form: rows lo:hi of the lists ds and dphi (the matcher's
- * history columns), s = ds * scale, with the interval's sums distance += ds, turn += dphi,
- * driven += |s|. track is the whole-drive form: out_x/y/phi (one longer than chord and dphi)
+ * history columns), s = ds * scale, each dphi less turn_per_m * |ds| (the odometry's heading
+ * drift per metre: a left/right wheel scale difference), with the interval's sums
+ * distance += ds, turn += that dphi, driven += |s|, and the uncorrected ones the drift is
+ * learnt from, raw_turn += dphi, wheel += |ds| (step by step, so that the sums do not depend
+ * on how the rows are split into calls). track is the whole-drive form: out_x/y/phi (one longer than chord and dphi)
  * receive the poses from (x0, y0, phi0) on.
  */
 #define PY_SSIZE_T_CLEAN
@@ -260,9 +263,10 @@ static PyObject *dead_reckoning(PyObject *self, PyObject *args)
     (void)self;
     PyObject *lds, *ldphi;
     Py_ssize_t lo, hi;
-    double distance, turn, x, y, phi, driven, scale;
-    if (!PyArg_ParseTuple(args, "O!O!nn(dddddd)d", &PyList_Type, &lds, &PyList_Type, &ldphi,
-                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &scale))
+    double distance, turn, x, y, phi, driven, raw_turn, wheel, scale, turn_per_m;
+    if (!PyArg_ParseTuple(args, "O!O!nn(dddddddd)dd", &PyList_Type, &lds, &PyList_Type, &ldphi,
+                          &lo, &hi, &distance, &turn, &x, &y, &phi, &driven, &raw_turn, &wheel,
+                          &scale, &turn_per_m))
         return NULL;
     if (lo < 0 || hi > PyList_GET_SIZE(lds) || hi > PyList_GET_SIZE(ldphi)) {
         PyErr_SetString(PyExc_IndexError, "dead_reckoning: rows lo:hi outside the lists");
@@ -272,13 +276,17 @@ static PyObject *dead_reckoning(PyObject *self, PyObject *args)
         double d, a;
         if (!as_double(PyList_GET_ITEM(lds, k), &d) || !as_double(PyList_GET_ITEM(ldphi, k), &a))
             return NULL;
+        raw_turn += a;
+        wheel += fabs(d);
+        if (turn_per_m != 0.0)
+            a -= turn_per_m * fabs(d);
         distance += d;
         turn += a;
         const double scaled = d * scale;
         chord_step(scaled, a, &x, &y, &phi);
         driven += fabs(scaled);
     }
-    return Py_BuildValue("(dddddd)", distance, turn, x, y, phi, driven);
+    return Py_BuildValue("(dddddddd)", distance, turn, x, y, phi, driven, raw_turn, wheel);
 }
 
 static PyObject *track(PyObject *self, PyObject *args)
@@ -320,7 +328,7 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"window_sums", window_sums, METH_VARARGS, "window_sums(left, right, start, sum_left, "
      "sum_right, limit, out_left, out_right) -> (head, sum_left, sum_right)"},
     {"dead_reckoning", dead_reckoning, METH_VARARGS, "dead_reckoning(ds, dphi, lo, hi, (distance, "
-     "turn, x, y, phi, driven), scale) -> (distance, turn, x, y, phi, driven)"},
+     "turn, x, y, phi, driven, raw_turn, wheel), scale, turn_per_m) -> the same eight"},
     {"track", track, METH_VARARGS, "track(chord, dphi, x0, y0, phi0, out_x, out_y, out_phi)"},
     {NULL, NULL, 0, NULL},
 };

@@ -223,6 +223,9 @@ class OnlineMatcher:
         # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
         st.gate.heading_rate_sigma = st._tuning.unknown_bias_rate_sigma if \
             st.yaw_bias_rad_s is None else st._tuning.known_bias_rate_sigma
+        # the heading's drift per metre is the wheels' (a left/right scale difference); a
+        # gyro's bias is per second and measured at standstill
+        st.gate.learn_drift = st._yaw_t is None
         gated = st.gate.fix(fix)
         if st.gate.diagnostics:
             st.diagnostics.extend(st.gate.drain_diagnostics())

@@ -18,6 +18,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from matcher.online.turn_drift import TurnDrift
 from vehicle.odometry import dead_reckoning
 from vehicle.records import Diagnostic, FixQuality, GnssFix
 
@@ -63,6 +64,16 @@ class GateConfig:
     min_course_speed_mps: float = 3.0
     course_sigma_rad: float = math.radians(1.0)
     course_sigma_mps: float = 0.2
+    #: the odometry heading's drift per metre (:class:`~matcher.online.turn_drift.TurnDrift`):
+    #: prior σ (rad/m: a 1.5 % left/right wheel scale difference on a 1.5 m track), random
+    #: walks of the initial heading (rad²/m: a gyro's or the wheels' 1 % scale error in every
+    #: turn) and of the drift ((rad/m)²/m: tyre pressure and wear), the gate on a heading's
+    #: innovation (σ multiples), and the fixes' heading σ above which it is no evidence (rad)
+    drift_prior_per_m: float = 0.01
+    drift_d0_walk: float = 1e-5
+    drift_walk: float = 1e-10
+    drift_gate_sigmas: float = 4.0
+    drift_max_heading_sigma: float = 0.1
 
 
 class GatedFix(NamedTuple):
@@ -163,6 +174,15 @@ class GnssGate:
         self._scale_den = 0.0
         self._still: list[tuple[float, float]] = []
         c = self.config
+        #: the odometry heading's drift per metre, taken out of every step (see TurnDrift),
+        #: and the uncorrected cumulative odometry heading and wheel distance it is fitted on;
+        #: learnt while the heading comes from the wheels: the owner clears ``learn_drift``
+        #: when it is a gyro's (whose bias is per second, not per metre: measured at
+        #: standstill instead)
+        self.drift = TurnDrift(c.drift_prior_per_m)
+        self.learn_drift = True
+        self._odo_phi = 0.0
+        self._odo_s = 0.0
         self._uere_m = {FixQuality.DGPS: c.uere_dgps_m, FixQuality.RTK_FIXED: c.uere_rtk_fixed_m,
                         FixQuality.RTK_FLOAT: c.uere_rtk_float_m, FixQuality.PPS: c.uere_pps_m}
         #: FixQuality.is_corrected and INVALID held here: an enum member looked up through its
@@ -184,9 +204,10 @@ class GnssGate:
         if hi <= lo:
             return
         interval, dr = self._interval, self._dr
-        distance, turn, x, y, phi, driven = dead_reckoning(
+        distance, turn, x, y, phi, driven, self._odo_phi, self._odo_s = dead_reckoning(
             ds, dphi, lo, hi, (interval.distance, interval.dphi, dr.x, dr.y, dr.phi,
-                               dr.distance), self.wheel_scale)
+                               dr.distance, self._odo_phi, self._odo_s), self.wheel_scale,
+            self.drift.per_m if self.learn_drift else 0.0)
         self._have_odometry = True
         interval.distance, interval.dphi = distance, turn
         interval.steps += hi - lo
@@ -478,6 +499,9 @@ class GnssGate:
                              self.config.course_sigma_rad + self.config.course_sigma_mps / speed))
         if not measured:
             return None
+        if self.learn_drift and prev is not None and last is not None and \
+                prev[0] == last.t_ns:
+            self._learn_drift(measured)
         if self._dr_heading_known and last is not None:
             elapsed = (fix.t_ns - last.t_ns) * 1e-9
             heading = self._dr.phi
@@ -490,6 +514,19 @@ class GnssGate:
             sigma = sigma * sig / math.hypot(sigma, sig)
         self._heading_sigma = sigma
         return math.remainder(heading, math.tau)
+
+    def _learn_drift(self, measured: list[tuple[float, float]]) -> None:
+        """The fixes' own heading (chord from the last accepted fix, course; variance
+        weighted) as one observation of the odometry heading's drift."""
+        heading, sigma = measured[0]
+        for h, sig in measured[1:]:
+            gain = sigma * sigma / (sigma * sigma + sig * sig)
+            heading += gain * math.remainder(h - heading, math.tau)
+            sigma = sigma * sig / math.hypot(sigma, sig)
+        cfg = self.config
+        if sigma <= cfg.drift_max_heading_sigma:
+            self.drift.update(self._odo_phi, self._odo_s, heading, sigma, cfg.drift_d0_walk,
+                              cfg.drift_walk, cfg.drift_gate_sigmas)
 
     @property
     def scale_calibrated(self) -> bool:

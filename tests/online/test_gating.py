@@ -179,11 +179,13 @@ def test_dead_reckoning_tolerance_grows_with_unknown_heading_rate():
     """A gyro bias nobody knows yet turns the dead reckoning away from the road while the
     gate bridges a multipath episode; the tolerance grows with ½·ε·t·d, so once the fixes
     are good again they are taken back, while with a known bias (ε small) the same drifted
-    dead reckoning keeps rejecting them (until re-anchoring, disabled here)."""
+    dead reckoning keeps rejecting them (until re-anchoring, disabled here, as is learning
+    the drift from the fixes, which would take the bias out)."""
     bias = math.radians(2.0)  # rad/s of heading drift in the odometry
 
     def run(rate_sigma: float) -> list[bool]:
-        gate = GnssGate(to_xy, GateConfig(reanchor_after_s=1e3, reanchor_after_drift_s=1e3))
+        gate = GnssGate(to_xy, GateConfig(reanchor_after_s=1e3, reanchor_after_drift_s=1e3,
+                                          drift_prior_per_m=0.0, drift_walk=0.0))
         gate.heading_rate_sigma = rate_sigma
         accepted = []
         for k in range(40):
@@ -224,9 +226,23 @@ def test_odometry_many_is_odometry_step_by_step_bit_for_bit():
     assert (many._interval.distance, many._interval.dphi, many._interval.steps) == \
         (one._interval.distance, one._interval.dphi, one._interval.steps)
     assert many._have_odometry
-    distance, turn, x, y, phi, driven = dead_reckoning(ds, dphi, 0, 400, (0.0,) * 6, 1.0137)
+    distance, turn, x, y, phi, driven, raw_turn, wheel = dead_reckoning(
+        ds, dphi, 0, 400, (0.0,) * 8, 1.0137, 0.0)
     assert (x, y, phi, driven) == (*many.dead_reckoned, many._dr.distance)
     assert (distance, turn) == (many._interval.distance, many._interval.dphi)
+    assert (raw_turn, wheel) == (many._odo_phi, many._odo_s) == (one._odo_phi, one._odo_s)
+    # with a drift taken out: the same step by step, and the raw sums are the uncorrected ones
+    one.drift.per_m = many.drift.per_m = 0.003
+    for d, a in zip(ds, dphi, strict=True):
+        one.odometry(d, a)
+    for lo, hi in ((0, 100), (100, 400)):
+        many.odometry_many(ds, dphi, lo, hi)
+    assert many.dead_reckoned == one.dead_reckoned
+    assert (many._odo_phi, many._odo_s) == (one._odo_phi, one._odo_s)
+    ref = dead_reckoning(ds, dphi, 0, 400, (distance, turn, x, y, phi, driven, raw_turn, wheel),
+                         1.0137, 0.003)
+    assert ref[2:5] == many.dead_reckoned and ref[6:] == (many._odo_phi, many._odo_s)
+    assert ref[6] == pytest.approx(2 * raw_turn) and ref[1] < 2 * turn
 
 
 @pytest.mark.parametrize("memory", [1, 2, 7, 30])
@@ -244,3 +260,56 @@ def test_increment_sigma_is_the_median_of_the_last_differences(memory) -> None:
         window = values[max(0, k + 1 - memory):k + 1]
         assert gate._increment_sigma() == 1.4826 * statistics.median(window)
         assert list(gate._increment_noise) == window
+
+
+def _winding_drive(gate: GnssGate, drift_per_m: float, outage: range, seconds: int = 90,
+                   seed: int = 5) -> tuple[list[float], float]:
+    """12 m/s on a road that winds (heading ±40°, period 30 s), odometry at 50 Hz whose
+    heading drifts ``drift_per_m`` per metre (a left/right wheel scale difference), DGPS-like
+    fixes at 1 Hz (0.3 m noise) except in ``outage``: the dead-reckoning error at each fix
+    and at the end of the outage."""
+    rng = np.random.default_rng(seed)
+    speed, dt = 12.0, 0.02
+    x = y = 0.0
+    errors, gap_error = [], math.nan
+    for k in range(seconds):
+        for j in range(50):
+            t = k + j * dt
+            phi0 = math.radians(40.0) * math.sin(2 * math.pi * t / 30.0)
+            phi1 = math.radians(40.0) * math.sin(2 * math.pi * (t + dt) / 30.0)
+            mid = 0.5 * (phi0 + phi1)
+            x, y = x + speed * dt * math.cos(mid), y + speed * dt * math.sin(mid)
+            gate.odometry(speed * dt, phi1 - phi0 + drift_per_m * speed * dt)
+        dr_x, dr_y, _ = gate.dead_reckoned
+        if k + 1 == outage.stop:
+            gap_error = math.hypot(dr_x - x, dr_y - y)
+        if k + 1 in outage:
+            continue
+        errors.append(math.hypot(dr_x - x, dr_y - y))
+        noise = rng.normal(0.0, 0.3, 2)
+        gate.fix(fix_at(k + 1, x + noise[0], y + noise[1]))
+    return errors, gap_error
+
+
+def test_the_odometry_heading_drift_is_learnt_from_the_fixes_and_bridges_an_outage():
+    """A 1 % left/right wheel scale difference on a 1.6 m track turns the wheels' heading by
+    0.36°/m. Learnt from the fixes' chord headings over the first minute (TurnDrift), it is
+    taken out of the dead reckoning: a 15 s outage at 12 m/s ends a few metres off, where the
+    uncorrected dead reckoning (prior σ 0, no walk: nothing learnt) is tens of metres off."""
+    drift = 0.01 / 1.6
+    learnt = GnssGate(to_xy)
+    _, gap_learnt = _winding_drive(learnt, drift, range(60, 75))
+    assert learnt.drift.per_m == pytest.approx(drift, rel=0.05)
+    assert learnt.drift.sigma_per_m < 0.05 * drift
+    fixed = GnssGate(to_xy, GateConfig(drift_prior_per_m=0.0, drift_walk=0.0))
+    _, gap_fixed = _winding_drive(fixed, drift, range(60, 75))
+    assert fixed.drift.per_m == 0.0
+    assert gap_learnt < 5.0
+    assert gap_fixed > 30.0
+
+
+def test_no_drift_is_learnt_where_the_odometry_has_none():
+    """The same winding road with an exact odometer: the drift stays within a few σ of 0."""
+    gate = GnssGate(to_xy)
+    _winding_drive(gate, 0.0, range(0))
+    assert abs(gate.drift.per_m) < 3 * gate.drift.sigma_per_m + 1e-5

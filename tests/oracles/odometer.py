@@ -53,18 +53,24 @@ def _chord_step(x: float, y: float, phi: float, s: float, dphi: float
 
 
 def dead_reckoning(ds: list[float], dphi: list[float], lo: int, hi: int,
-                   state: tuple[float, float, float, float, float, float], scale: float
-                   ) -> tuple[float, float, float, float, float, float]:
-    """The GNSS gate's sums and dead-reckoning steps with chord headings (§5.1, §8.2)."""
-    distance, turn, x, y, phi, driven = state
+                   state: tuple[float, ...], scale: float, turn_per_m: float
+                   ) -> tuple[float, ...]:
+    """The GNSS gate's sums and dead-reckoning steps with chord headings (§5.1, §8.2), each
+    heading change less the drift ``turn_per_m`` per metre of wheel distance; the uncorrected
+    turn and the wheel distance summed beside them."""
+    distance, turn, x, y, phi, driven, raw_turn, wheel = state
     for k in range(lo, hi):
         d, a = ds[k], dphi[k]
+        raw_turn += a
+        wheel += abs(d)
+        if turn_per_m != 0.0:
+            a -= turn_per_m * abs(d)
         distance += d
         turn += a
         scaled = d * scale
         x, y, phi = _chord_step(x, y, phi, scaled, a)
         driven += abs(scaled)
-    return distance, turn, x, y, phi, driven
+    return distance, turn, x, y, phi, driven, raw_turn, wheel
 
 
 def track(chord: list[float], dphi: list[float], x: float, y: float, phi: float

@@ -141,7 +141,7 @@ def test_wrong_arrays_fail_clearly():
     with pytest.raises(TypeError, match="curvature"):
         compiled.curvature(1.0, 2.0, 3.0)
     with pytest.raises(IndexError, match="rows lo:hi"):
-        compiled.dead_reckoning([1.0], [0.0], 0, 2, (0.0,) * 6, 1.0)
+        compiled.dead_reckoning([1.0], [0.0], 0, 2, (0.0,) * 8, 1.0, 0.0)
 
 
 def _intervals(seed: int, n: int = 20_000) -> tuple[list[float], list[float]]:
@@ -201,10 +201,11 @@ def test_dead_reckoning_is_the_oracle():
     rng = np.random.default_rng(6)
     ds = (rng.normal(0.2, 0.1, 3000) * (rng.random(3000) > 0.1)).tolist()
     dphi = rng.normal(0.0, 0.02, 3000).tolist()
-    state = (1.5, -0.25, 100.0, -40.0, 2.0, 7.0)
-    for lo, hi, scale in ((0, 3000, 1.0137), (17, 1234, 0.99), (5, 5, 1.0)):
-        got = odometry.dead_reckoning(ds, dphi, lo, hi, state, scale)
-        assert got == oracle.dead_reckoning(ds, dphi, lo, hi, state, scale)
+    state = (1.5, -0.25, 100.0, -40.0, 2.0, 7.0, 0.5, 30.0)
+    for lo, hi, scale, per_m in ((0, 3000, 1.0137, 0.0), (17, 1234, 0.99, 0.004),
+                                 (5, 5, 1.0, 0.01), (0, 3000, 1.0, -0.006)):
+        got = odometry.dead_reckoning(ds, dphi, lo, hi, state, scale, per_m)
+        assert got == oracle.dead_reckoning(ds, dphi, lo, hi, state, scale, per_m)
     x, y, phi = odometry.dead_reckon(ds, dphi, 3.0, 4.0, 0.5, exact_chord=False)
     ex, ey, ephi = oracle.track(ds, dphi, 3.0, 4.0, 0.5)
     assert (x.tolist(), y.tolist(), phi.tolist()) == (ex, ey, ephi)
@@ -246,10 +247,11 @@ def test_dead_reckoned_circle_worked_example():
     # the gate's form takes the arc for the chord (the dissertation's): each side Δφ²/24 too
     # long, so the polygon still closes but on a circle that much larger; it is dead_reckon
     # without the chord correction, to the bit
-    distance, turn, gx, gy, gphi, driven = odometry.dead_reckoning(
-        (radius * dphi).tolist(), dphi.tolist(), 0, n, (0.0,) * 6, 1.0)
+    distance, turn, gx, gy, gphi, driven, raw_turn, wheel = odometry.dead_reckoning(
+        (radius * dphi).tolist(), dphi.tolist(), 0, n, (0.0,) * 8, 1.0, 0.0)
     x2, y2, phi2 = odometry.dead_reckon(radius * dphi, dphi, exact_chord=False)
     assert (gx, gy, gphi) == (x2[-1], y2[-1], phi2[-1]) and gphi == turn
     assert math.hypot(gx, gy) < 1e-9
     assert y2.max() == pytest.approx(2 * radius * (1 + (2 * math.pi / n) ** 2 / 24), rel=1e-9)
-    assert distance == driven == pytest.approx(2 * math.pi * radius)
+    assert distance == driven == wheel == pytest.approx(2 * math.pi * radius)
+    assert raw_turn == turn
