@@ -231,7 +231,15 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
             return []
-        st._displacement = None if st._last_xy is None else (
+        previous = st._last_fix
+        st._last_fix = gated
+        # the fix-to-fix displacement; with odometry, one across a change of correction (a
+        # DGPS drop-out jumps 45–70 m and stays, 8.4.4.2) says nothing about the road's
+        # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
+        # correct road without it, benchmarks/README.md)
+        st._displacement = None if st._last_xy is None or (
+            st._has_can and previous is not None and
+            _corrected(gated) != _corrected(previous)) else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         if not st._has_can and st._last_xy is not None:
             # GNSS only: the measured arclength is the sum of accepted increments
@@ -262,9 +270,18 @@ class OnlineMatcher:
             lost_gate = max(cfg.lost_gate_m, widen + cfg.lost_gate_m - cfg.hard_gate_m)
         else:
             hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
+        # uncorrected GNSS with odometry: the fixes' slowly varying offset (SA, multipath) is
+        # estimated per route and removed before they are matched (§6.2, translation)
+        translate = g is not None and not st._fixes_observed and st._has_can and \
+            not _corrected(g)
+        # where the fix says the car is: an uncorrected one less the best route's offset
+        # (SA puts it 50–100 m from every road, 8.2.3)
+        offset = self.hyp._anchor_offset() if translate else None
+        gx0, gy0 = (g.x - offset[0], g.y - offset[1]) if offset is not None else \
+            (g.x, g.y) if g is not None else (0.0, 0.0)
         if g is not None and not st._fixes_observed and \
-                not self.hyp._near_any_alternative(g, hard_gate) and \
-                st.net.index.query(g.x, g.y, hard_gate).edge.size == 0:
+                not self.hyp._near_any_alternative(g, hard_gate, gx0, gy0) and \
+                st.net.index.query(gx0, gy0, hard_gate).edge.size == 0:
             # off the road network (car park, map border, undetected outlier): no evidence
             # about any route; hold the alternatives instead of re-initialising on it
             st._s_epoch -= d
@@ -288,9 +305,6 @@ class OnlineMatcher:
         growth = math.hypot(st._tuning.uncalibrated_scale_sigma * max(d, 0.0),
                             st._tuning.corner_sigma_m_per_rad * turned)
         observed = st._fixes_observed
-        # uncorrected GNSS with odometry: the fixes' slowly varying offset (SA, multipath) is
-        # estimated per route and removed before they are matched (§6.2, translation)
-        translate = g is not None and not observed and st._has_can and not _corrected(g)
         for alt in alts:
             alt.evidence_m += d
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
@@ -348,7 +362,11 @@ class OnlineMatcher:
                                              "no route alternative fits the fix: "
                                              "re-initialising the candidate set"))
             # keep the history of the best pre-epoch alternative, start afresh at the fix
-            self.hyp._init_alternatives(g)
+            # (an uncorrected one less the offset learnt so far)
+            if offset is not None:
+                self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
+            else:
+                self.hyp._init_alternatives(g)
             return []
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:

@@ -154,7 +154,8 @@ class GnssGate:
         self._have_odometry = False
         self._since = _Interval()  # odometry since the last accepted fix
         self._step = _Interval()  # odometry since the previous valid fix
-        self._prev_fix: tuple[int, float, float] | None = None
+        #: the previous fix that passed the receiver checks: time, x, y, corrected
+        self._prev_fix: tuple[int, float, float, bool] | None = None
         self._consecutive = False  # no fix rejected since the last accepted one
         self._agreeing = 0  # consecutive fixes passing the increment test …
         self._agreeing_since: int | None = None  # … since this fix time (ns)
@@ -212,6 +213,11 @@ class GnssGate:
         interval.distance, interval.dphi = distance, turn
         interval.steps += hi - lo
         dr.x, dr.y, dr.phi, dr.distance = x, y, phi, driven
+
+    @property
+    def last_accepted(self) -> GatedFix | None:
+        """The last fix the gate accepted: the dead reckoning's anchor."""
+        return self._last_accepted
 
     @property
     def heading_known(self) -> bool:
@@ -326,7 +332,7 @@ class GnssGate:
         odo = self._have_odometry and interval.steps > 0
         standstill = odo and abs(interval.distance) < cfg.standstill_distance_m
         prev, step = self._prev_fix, self._step
-        self._prev_fix, self._step = (fix.t_ns, x, y), _Interval()
+        self._prev_fix, self._step = (fix.t_ns, x, y, corrected), _Interval()
         if last is not None and fix.t_ns > last.t_ns:
             d_gnss = math.hypot(x - last.x, y - last.y)
             dt = (fix.t_ns - last.t_ns) * 1e-9
@@ -352,7 +358,19 @@ class GnssGate:
                     if not self._agreeing:
                         self._agreeing_since = fix.t_ns
                     self._agreeing += 1
-                if not standstill and self._dr_heading_known and not self._check_dr(fix, x, y):
+                # corrected fixes again after uncorrected ones the dead reckoning had to
+                # take (a long DGPS drop-out, 8.4.4.2): two in a row with a good increment
+                # are better than a dead reckoning anchored on an SA-era solution
+                upgrade = corrected and prev is not None and prev[3] and \
+                    last.fix.quality not in self._corrected
+                if upgrade and not standstill and self._dr_heading_known and \
+                        math.hypot(x - self._dr.x, y - self._dr.y) > \
+                        self.dead_reckoning_tolerance_m(fix.t_ns, 2.0 * self._sigma(fix)):
+                    self.diagnostics.append(Diagnostic(
+                        fix.t_ns, self.source, "gnss_reanchor", "corrected fixes again after "
+                        "uncorrected ones: re-anchored on them", {"port": fix.port}))
+                if not standstill and self._dr_heading_known and not upgrade and \
+                        not self._check_dr(fix, x, y):
                     # never re-anchor an uncorrected solution against a corrected past: a
                     # DGPS correction drop-out jumps 45–70 m and stays (8.4.4.2)
                     downgrade = last.fix.quality in self._corrected and not corrected
@@ -441,11 +459,11 @@ class GnssGate:
         and no dead-reckoning check; this runs for every fix of a GNSS-only drive)."""
         if (checked := self._receiver_checks(fix)) is None:
             return None
-        cfg, hdop, (x, y, _corrected) = self.config, fix.hdop, checked
+        cfg, hdop, (x, y, corrected) = self.config, fix.hdop, checked
         last = self._last_accepted
         t_ns = fix.t_ns
         prev = self._prev_fix
-        self._prev_fix = (t_ns, x, y)
+        self._prev_fix = (t_ns, x, y, corrected)
         if last is not None and t_ns > last.t_ns:
             d_gnss = math.hypot(x - last.x, y - last.y)
             if not self._jump_test(fix, d_gnss, (t_ns - last.t_ns) * 1e-9):

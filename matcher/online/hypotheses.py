@@ -60,9 +60,11 @@ class Hypotheses(Part):
         self._place_alternatives(g.x, g.y, g.heading if moving else None)
 
     def _place_alternatives(self, x: float, y: float, heading: float | None,
-                            ahead_m: float = 0.0) -> None:
+                            ahead_m: float = 0.0,
+                            offset: tuple[float, float, int] | None = None) -> None:
         """A fresh candidate set on the roads around (x, y), pointing within 75° of
-        ``heading`` when it is known, ``ahead_m`` further along than (x, y); the best
+        ``heading`` when it is known, ``ahead_m`` further along than (x, y), each with the
+        uncorrected fixes' ``offset`` when one was learnt (§6.2 translation); the best
         alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
         fitting fix, ``gnss_only_fit_gate_m``)."""
         st = self.state
@@ -81,6 +83,7 @@ class Hypotheses(Part):
             length = float(st.net.edge_length[e])
             alt = Alternative(RouteLink(e, 0.0, length, None),
                               min(float(hits.offset[k]) + ahead_m, length))
+            alt.fit_offset = offset
             alts.append(alt)
         if st.alternatives:
             best = min(st.alternatives, key=lambda a: a.sigma0)
@@ -124,12 +127,27 @@ class Hypotheses(Part):
             return keep
         if gate.accepted < st._tuning.dr_relocalise_after_fixes:
             return alts  # a dead reckoning anchored on a handful of fixes is no evidence
-        # no route is where the dead reckoning is: start afresh there, as on a fix
+        # no route is where the dead reckoning is: start afresh there, as on a fix (anchored
+        # on uncorrected fixes: less their offset, which the new routes keep)
         st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
                                          "no route alternative near the dead-reckoned "
                                          "position: re-initialising the candidate set"))
-        self._place_alternatives(x, y, phi, ahead_m=lag)
+        offset = self._anchor_offset()
+        if offset is not None:
+            x, y = x - offset[0], y - offset[1]
+        self._place_alternatives(x, y, phi, ahead_m=lag, offset=offset)
         return []
+
+    def _anchor_offset(self) -> tuple[float, float, int] | None:
+        """The offset of the uncorrected fixes the gate's dead reckoning is anchored on, as
+        the best route estimated it (§6.2 translation); None when the last accepted fix was
+        corrected, the fixes are observations (fix_mode "dr"), or nothing was learnt."""
+        st = self.state
+        last = st.gate.last_accepted
+        if not st.alternatives or st._fixes_observed or last is None or \
+                _corrected(last) or not st._has_can:
+            return None
+        return st.alternatives[0].fit_offset
 
     def _fix_update(self, alts: list[Alternative], g: GatedFix) -> list[Alternative]:
         """fix_mode "dr": the accepted fix as one more observation of every hypothesis.
@@ -222,13 +240,17 @@ class Hypotheses(Part):
                 or not math.isfinite(a.sigma0)
                 or (a.sigma0 - best) / floor < st._tuning.fix_exclusion_p]
 
-    def _near_any_alternative(self, g: GatedFix, radius: float) -> bool:
-        """Cheap pre-test for the off-road check: the fix is near the best alternative's
-        current position (then it is certainly near a road)."""
+    def _near_any_alternative(self, g: GatedFix, radius: float, gx: float | None = None,
+                              gy: float | None = None) -> bool:
+        """Cheap pre-test for the off-road check: the fix (or, given, where it puts the car:
+        an uncorrected one less its offset) is near the best alternative's current position
+        (then it is certainly near a road)."""
         st = self.state
         best = st.alternatives[0]
         x, y, _h = st._geometry.position(*best.locate(best.s))
-        return math.hypot(g.x - x, g.y - y) < 0.5 * radius
+        if gx is None or gy is None:
+            gx, gy = g.x, g.y
+        return math.hypot(gx - x, gy - y) < 0.5 * radius
 
     def _turn_consistent(self, alts: list[Alternative]) -> list[Alternative]:
         """Drop alternatives whose road turned differently from the vehicle over the last

@@ -26,7 +26,7 @@ from matcher.localfit import LocalCubicFit
 from matcher.online import odometry_steps
 from matcher.online.alternatives import Alternative, EdgeGeometryCache
 from matcher.online.config import EngineConfig
-from matcher.online.gating import GnssGate
+from matcher.online.gating import GatedFix, GnssGate
 from matcher.online.history import OdometryHistory
 from matcher.online.inputs import OdometryColumns, OdometryRun, OdometryStep
 from matcher.online.modes import FIX_MODES, METHODS
@@ -86,6 +86,7 @@ class EngineState:
         self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
             = None
         self._last_t: int | None = None
+        self._last_fix: GatedFix | None = None  # the last accepted fix
         #: the last full epoch with a fix: its fix's epoch (fix_epoch_ns), s, output
         self._full_epoch: tuple[int, float, MatchedPosition] | None = None
         self._fix_epoch_ns = 0  # the current fix's epoch, for _full_epoch

@@ -123,24 +123,15 @@ def _eastward_edges(net, ways: tuple[int, ...]) -> tuple[int, ...]:
 SEEDS = (0, 1, 2)
 
 
-@pytest.mark.parametrize("driven", [
-    MAIN,
-    pytest.param(SIDE, marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, seeds 0-2: 140 of 144 decided epochs on the side road "
-        "(97.2 %; per drive 62/64, 36/37, 42/43). Each wrong epoch is at a DGPS correction "
-        "drop-out, where the simulated fixes step 30-70 m (uncorrected GPS): the engine "
-        "places the car on the main road 15 m away and decides it at once (method "
-        "coordinates, p 99; seed 0: one alternative left, along sigma 40 m, for the last two "
-        "epochs; seeds 1, 2: one epoch, then the side road again, undecided); the decision "
-        "is the engine's (matcher/online/engine.py), "
-        "not this test's files"))),
-])
+@pytest.mark.parametrize("driven", [MAIN, SIDE])
 def test_two_way_roads_15_m_apart_are_told_apart_with_dgps(tmp_path, driven):
     """Both roads are two-way, so every direction is legal on both: only the fixes (DGPS,
     1–3 m, with the simulator's correction drop-outs) and the 15 m between the roads separate
     them. Pooled over three drives east along ``driven``, at least 99 % of the epochs decided
-    while the car is on it name it. Measured on this branch, seeds 0-2: main road 203 of 203
-    (61, 66 and 76 per drive, 87-95 % of its epochs decided)."""
+    while the car is on it name it. Measured, seeds 0-2: side road 206 of 206 decided epochs
+    right (70, 68, 68 of 77, 75, 76 on it), main road none wrong either. (The side road's
+    wrong epochs at DGPS correction drop-outs went when the gate re-anchored on the first
+    corrected fixes after the uncorrected ones.)"""
     osm = _two_way_pair_osm(tmp_path / "pair.osm")
     cache = DriveCache(tmp_path)
     net = cache.network(osm)

@@ -313,3 +313,27 @@ def test_no_drift_is_learnt_where_the_odometry_has_none():
     gate = GnssGate(to_xy)
     _winding_drive(gate, 0.0, range(0))
     assert abs(gate.drift.per_m) < 3 * gate.drift.sigma_per_m + 1e-5
+
+
+def test_corrected_fixes_again_reanchor_a_dead_reckoning_that_took_uncorrected_ones():
+    """A long DGPS drop-out (8.4.4.2): the uncorrected fixes are 50 m off; the gate refuses
+    them until its dead reckoning could have drifted that far, then takes them. When the
+    corrections come back, the first corrected fix jumps (increment test) and the second,
+    with a good increment from the first, is taken at once: a corrected solution beats a
+    dead reckoning anchored on an uncorrected one (before, it waited 9 s)."""
+    gate = GnssGate(to_xy)
+    verdicts = []
+    for k in range(70):
+        if k:
+            for _ in range(10):
+                gate.odometry(1.0, 0.0)
+        uncorrected = 10 <= k < 50
+        quality = FixQuality.GPS if uncorrected else FixQuality.DGPS
+        verdicts.append(gate.fix(fix_at(k, 10.0 * k, 50.0 if uncorrected else 0.0,
+                                        quality=quality)))
+    assert verdicts[10] is None and any(v is not None for v in verdicts[11:50])
+    assert verdicts[50] is None
+    assert verdicts[51] is not None and verdicts[51].y == pytest.approx(0.0, abs=1e-6)
+    assert all(v is not None for v in verdicts[51:])
+    assert any(d.kind == "gnss_reanchor" and "corrected fixes again" in d.message
+               for d in gate.diagnostics)
