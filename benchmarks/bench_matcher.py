@@ -911,4 +911,9 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    result = main()
+    if not any(result.get(k) for k in ("scenarios", "simulated", "kubicka")):
+        # a benchmark that measured nothing must not look like one that passed
+        print(f"bench_matcher: nothing measured (no drivable OSM extract in {OSM}: see "
+              "above)", file=sys.stderr)
+        sys.exit(1)

@@ -10,7 +10,9 @@ are computed once with cantools and stored as JSON under the user's cache direct
 table is never read; the DBC itself is never written, nor anything beside it.
 
 A cache file that cannot be read, does not parse, or is not the table of that DBC (damage, a
-partial copy, another version's format) is ignored and rebuilt; a cache directory that cannot
+partial copy, another version's format, or compiled by another installation of cantools:
+its package file's size and modification time are in the header, since asking the package
+metadata for cantools' version costs 90 ms) is ignored and rebuilt; a cache directory that cannot
 be written only costs the next process the compilation again. Nothing here is an error a user
 sees except a DBC that cantools cannot load. No library keeps such tables: cantools' own cache
 (``CANTOOLS_CACHE_DIR``, through diskcache) stores its pickled Database, and unpickling that
@@ -111,6 +113,20 @@ def _sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _cantools_stamp() -> str:
+    """Which cantools installation compiles the tables, without importing it (0.1 ms): its
+    package file's size and modification time; an upgraded or reinstalled cantools has
+    another, and its tables are compiled again."""
+    from importlib.util import find_spec
+
+    try:
+        spec = find_spec("cantools")
+        st = os.stat(spec.origin) if spec is not None and spec.origin else None
+    except (ImportError, OSError, ValueError):
+        st = None
+    return "absent" if st is None else f"{st.st_size}-{st.st_mtime_ns}"
+
+
 def _compile(path: str | Path, sha256: str, strict: bool) -> DbcTables:
     import cantools
 
@@ -134,6 +150,7 @@ def _encode(tables: DbcTables, strict: bool, source: str | Path) -> bytes:
                          for n, (big, field, columns) in m.fields.items()}}
                        for m in tables.messages], separators=(",", ":")).encode()
     header = json.dumps({"format": FORMAT, "dbc_sha256": tables.sha256, "strict": strict,
+                         "cantools": _cantools_stamp(),
                          "body_sha256": hashlib.sha256(body).hexdigest(),
                          "compiled_from": str(source)}).encode()
     return header + b"\n" + body
@@ -145,7 +162,7 @@ def _read(cached: Path, sha256: str, strict: bool) -> DbcTables | None:
         header, _newline, body = cached.read_bytes().partition(b"\n")
         head = json.loads(header)
         if (head["format"] != FORMAT or head["dbc_sha256"] != sha256
-                or head["strict"] != strict
+                or head["strict"] != strict or head["cantools"] != _cantools_stamp()
                 or head["body_sha256"] != hashlib.sha256(body).hexdigest()):
             return None
         messages = []

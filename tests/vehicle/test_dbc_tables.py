@@ -112,6 +112,25 @@ def test_an_edited_dbc_is_compiled_again(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bench.dbc", "cache"]
 
 
+def test_tables_from_another_cantools_installation_are_compiled_again(monkeypatch):
+    """An upgraded (or reinstalled) cantools has another package file: the tables it
+    compiled before are not read, but compiled again and stored over the old ones."""
+    dbc = DBC_DIR / "trasse_bench.dbc"
+    load_dbc_tables(dbc)
+    (cached,) = _cached_files()
+    stamp = json.loads(cached.read_bytes().partition(b"\n")[0])["cantools"]
+    assert stamp == dbc_tables._cantools_stamp() != "absent"
+    compiled = []
+    real = dbc_tables._compile
+    monkeypatch.setattr(dbc_tables, "_compile", lambda *a: compiled.append(a) or real(*a))
+    load_dbc_tables(dbc)
+    assert not compiled  # the same installation: a hit
+    monkeypatch.setattr(dbc_tables, "_cantools_stamp", lambda: "3648-1")
+    tables = load_dbc_tables(dbc)
+    assert len(compiled) == 1 and tables.get_message_by_name("YAW_RATE").fields
+    assert json.loads(cached.read_bytes().partition(b"\n")[0])["cantools"] == "3648-1"
+
+
 @pytest.mark.parametrize("damage", ["empty", "truncated", "not json", "digit flipped",
                                     "other format", "other dbc", "bad field"])
 def test_a_damaged_cache_file_is_ignored_and_rebuilt(damage):
