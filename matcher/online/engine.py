@@ -233,6 +233,8 @@ class OnlineMatcher:
             return []
         previous = st._last_fix
         st._last_fix = gated
+        st._downgraded = previous is not None and _corrected(previous) and \
+            not _corrected(gated)
         # the fix-to-fix displacement; with odometry, one across a change of correction (a
         # DGPS drop-out jumps 45–70 m and stays, 8.4.4.2) says nothing about the road's
         # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
@@ -279,8 +281,11 @@ class OnlineMatcher:
         offset = self.hyp._anchor_offset() if translate else None
         gx0, gy0 = (g.x - offset[0], g.y - offset[1]) if offset is not None else \
             (g.x, g.y) if g is not None else (0.0, 0.0)
+        # (the first uncorrected one after corrected ones: its offset is not known yet, up
+        # to SA's 150 m, so being far from every road says nothing)
         if g is not None and not st._fixes_observed and \
-                not self.hyp._near_any_alternative(g, hard_gate, gx0, gy0) and \
+                not (translate and offset is None and st._downgraded) \
+                and not self.hyp._near_any_alternative(g, hard_gate, gx0, gy0) and \
                 st.net.index.query(gx0, gy0, hard_gate).edge.size == 0:
             # off the road network (car park, map border, undetected outlier): no evidence
             # about any route; hold the alternatives instead of re-initialising on it

@@ -87,6 +87,7 @@ class EngineState:
             = None
         self._last_t: int | None = None
         self._last_fix: GatedFix | None = None  # the last accepted fix
+        self._downgraded = False  # it is uncorrected, the one before it was corrected
         #: the last full epoch with a fix: its fix's epoch (fix_epoch_ns), s, output
         self._full_epoch: tuple[int, float, MatchedPosition] | None = None
         self._fix_epoch_ns = 0  # the current fix's epoch, for _full_epoch
