@@ -82,6 +82,13 @@ if TYPE_CHECKING:
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
 
 
+def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
+    """The same output at another time."""
+    return MatchedPosition(t_ns, out.lat, out.lon, out.way_id, out.s_m, out.along_sigma_m,
+                           out.method, out.p, out.confidence, out.decided, out.edge_id,
+                           out.heading_deg, out.alternatives)
+
+
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
 _OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)
@@ -231,6 +238,16 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
             return []
+        if not st._has_can and st._last_xy is not None and st._full_epoch is not None \
+                and math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1]) \
+                < st._tuning.gnss_only_still_m:
+            # GNSS only, no odometry to tell a standing car: a fix this close to the last
+            # one matched is the receiver's jitter, not travel; matched, it would ratchet
+            # the routes forward (they never go back) and fill the residual window with one
+            # place. The last full epoch stands, at this fix's time
+            last = st._full_epoch[2]
+            st.epochs += 1
+            return [_at(last, fix.t_ns)]
         st._displacement = None if st._last_xy is None else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         if not st._has_can and st._last_xy is not None:

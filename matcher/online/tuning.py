@@ -189,3 +189,6 @@ class EngineTuning:
     #: dead reckoning only: the profile fit's position is carried from the end of the
     #: window's last curve to the car by the odometer's scale, not by the fit's arclength scale
     dr_anchor_last_curve: bool = True
+    #: GNSS only: a fix closer than this to the last fix matched is held (the receiver's
+    #: jitter while the car stands; without odometry nothing else tells a standing car)
+    gnss_only_still_m: float = 3.0
