@@ -63,6 +63,9 @@ class Emit(Part):
                 st._geometry, alt.tail_edges(centre - margin - 1.0), gx, gy,
                 max(centre - margin, alt.s - lag), centre + margin)
             r2 = dist * dist
+            if tuning.gnss_only_transition_weight:  # (the full epoch's transition term)
+                dt = s_new - alt.s - d
+                r2 += tuning.gnss_only_transition_weight * dt * dt
             if disp is not None:
                 ex = disp[0] - disp_len * math.cos(heading)
                 ey = disp[1] - disp_len * math.sin(heading)

@@ -332,6 +332,13 @@ class OnlineMatcher:
                                                         alt.s - back - st._lag_m),
                                                     centre + margin)
             r2 = dist * dist
+            if not st._has_can and st._tuning.gnss_only_transition_weight:
+                # the route's advance against the fix-to-fix distance (the transition of
+                # FMM, Yang & Gidófalvi 2018: route length vs great-circle distance between
+                # fixes): a route that must detour, or stands while the fixes move, is not
+                # the one driven
+                dt = s_new - alt.s - d
+                r2 += st._tuning.gnss_only_transition_weight * dt * dt
             if translate:
                 r2 += self.fit._update_translation(alt, g, s_new)
                 # the fixes place the car across the road, not along it (the offset's

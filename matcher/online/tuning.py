@@ -192,3 +192,6 @@ class EngineTuning:
     #: GNSS only: a fix closer than this to the last fix matched is held (the receiver's
     #: jitter while the car stands; without odometry nothing else tells a standing car)
     gnss_only_still_m: float = 3.0
+    #: GNSS only: weight of the squared difference between a route's advance and the
+    #: fix-to-fix distance in its residual (FMM's transition, Yang & Gidófalvi 2018)
+    gnss_only_transition_weight: float = 0.3
