@@ -1,0 +1,89 @@
+"""GNSS-only matching of a standing car and the route's advance against the fixes: a
+hand-made Kubicka-format map read by the real map loader, and real tracks of the Kubicka et
+al. 2015 benchmark (IEEE IV 2015, Zenodo 57731; road networks from OpenStreetMap, ODbL)
+scored by length-weighted route accuracy as ``benchmarks/bench_kubicka.py`` scores them."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from online_synth import T0_NS, to_lonlat, write_network
+
+from matcher.evaluation.metrics import route_accuracy
+from matcher.online.engine import EngineConfig, OnlineMatcher
+from matcher.online.tuning import EngineTuning
+from matcher.roadmap import load_map
+from matcher.roadmap.kubicka import load_kubicka_track
+from vehicle.records import FixQuality, GnssFix
+
+
+def _fix(k: int, x: float, y: float) -> GnssFix:
+    lon, lat = to_lonlat(np.array(x), np.array(y))
+    return GnssFix(T0_NS + k * 1_000_000_000, "gps", float(lat), float(lon), FixQuality.GPS)
+
+
+def _config(**tuning) -> EngineConfig:
+    return EngineConfig(tuning=replace(EngineTuning(), **tuning))
+
+
+def _stand(tmp_path, config: EngineConfig):
+    """Drive 150 m east on a straight road at 10 m/s, then stand 5 m beside it for 300 s
+    with the receiver's jitter (σ 0.6 m a coordinate): (engine, outputs while standing,
+    residuals of the best alternative before standing)."""
+    write_network(tmp_path / "map", [np.array([[0.0, 0.0], [400.0, 0.0]])])
+    engine = OnlineMatcher(load_map(tmp_path / "map"), config)
+    k = 0
+    for x in np.arange(0.0, 151.0, 10.0):
+        engine.feed(_fix(k, float(x), 0.0))
+        k += 1
+    before = len(engine.alternatives[0].residuals)
+    rng = np.random.default_rng(7)
+    standing = []
+    for dx, dy in rng.normal(0.0, 0.6, size=(300, 2)):
+        standing.extend(engine.feed(_fix(k, 150.0 + dx, 5.0 + dy)))
+        k += 1
+    return engine, standing, before
+
+
+def test_a_standing_car_is_held(tmp_path):
+    """Fixes within ``gnss_only_still_m`` of the last one matched are the receiver's jitter:
+    one output each, the last full epoch's place, and no residual added (without the hold
+    each of them is matched: the route creeps forward with every fix that projects ahead,
+    since a route never goes back, and the window fills with one place)."""
+    engine, standing, before = _stand(tmp_path, EngineConfig())
+    assert len(standing) == 300
+    assert len({round(o.s_m, 6) for o in standing}) == 1
+    # (the first fix beside the road is 5 m from the last one driven: matched)
+    assert len(engine.alternatives[0].residuals) == before + 1
+
+    engine, standing, before = _stand(tmp_path, _config(gnss_only_still_m=0.0))
+    assert max(o.s_m for o in standing) - min(o.s_m for o in standing) > 1.0
+    assert len(engine.alternatives[0].residuals) > before + 250
+
+
+def _accuracy(folder, config: EngineConfig) -> float:
+    tr = load_kubicka_track(folder)
+    net = load_map(folder)
+    engine = OnlineMatcher(net, config)
+    for lon, lat, t in zip(tr.lon, tr.lat, tr.t, strict=True):
+        engine.feed(GnssFix(round(t * 1e9), "kubicka", float(lat), float(lon), FixQuality.GPS))
+    return route_accuracy(tr.route.tolist(), engine.route(),
+                          dict(enumerate(net.edge_length.tolist()))).accuracy
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("track", "at_least", "without"), [
+    # the car stands for minutes at places beside the road: matched, its jitter carried the
+    # routes onto the wrong side of a block (measured: 0.861 and 0.893 without the hold)
+    ("00000061", 0.90, {"gnss_only_still_m": 0.0}),
+    ("00000075", 0.93, {"gnss_only_still_m": 0.0}),
+    # a wrong road whose route has to detour while the fixes go straight on (0.938 without
+    # the transition term)
+    ("00000026", 0.95, {"gnss_only_transition_weight": 0.0}),
+])
+def test_kubicka_tracks_matched_better(shared_data, track, at_least, without):
+    folder = shared_data / "kubicka" / track
+    assert _accuracy(folder, EngineConfig()) >= at_least
+    assert _accuracy(folder, _config(**without)) < at_least
