@@ -21,8 +21,11 @@ from vehicle.records import Diagnostic
 class Decision(Part):
     """The method, and which alternatives survive (§8.4.3)."""
 
-    def _coordinate_decide(self, alts: list[Alternative]) -> list[Alternative]:
-        """Exclude by relative accuracy of the coordinate residuals, p ≥ 30 % (§8.4.3)."""
+    def _coordinate_decide(self, alts: list[Alternative],
+                           bury: bool = True) -> list[Alternative]:
+        """Exclude by relative accuracy of the coordinate residuals, p ≥ 30 % (§8.4.3).
+        GNSS only, the excluded ones are remembered (``bury``) for a revival when the
+        route kept is lost (:meth:`Hypotheses._revive`)."""
         st = self.state
         cfg = st.config
         for a in alts:
@@ -38,6 +41,10 @@ class Decision(Part):
         # alternatives without residuals yet (σ0 = ∞) have no evidence against them
         keep = [a for a in alts if a.evidence_m < evidence
                 or not (s0 := a.sigma0) < math.inf or (s0 - best) / sigma_min < threshold]
+        if bury and len(keep) < len(alts) and not st._has_can and \
+                st._tuning.gnss_only_revive_m > 0.0:
+            kept = set(map(id, keep))
+            self.hyp._bury(keep, [a for a in alts if id(a) not in kept])
         return keep[: st._cap]
 
     def _profile_decide(self, alts: list[Alternative], method: str) -> list[Alternative]:

@@ -256,6 +256,8 @@ class OnlineMatcher:
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns
         st._fix_epoch_ns = epoch
+        if not st._has_can:
+            self.hyp._remember_fix(gated)
         light = self.emit._light_epoch(fix.t_ns)
         if light is not None:
             return [light]
@@ -308,17 +310,18 @@ class OnlineMatcher:
         # uncorrected GNSS with odometry: the fixes' slowly varying offset (SA, multipath) is
         # estimated per route and removed before they are matched (§6.2, translation)
         translate = g is not None and not observed and st._has_can and not _corrected(g)
+        gnss_only = not st._has_can and g is not None and not observed
         for alt in alts:
             alt.evidence_m += d
+            if gnss_only:
+                self.hyp._match_gnss_only(alt, g.x, g.y, d, disp, disp_len, st._s_meas)
+                continue
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
                 alt.along_sigma = math.hypot(alt.along_sigma, growth)
                 continue
-            # odometry predicts the arclength to decimetres; GNSS increments do not (chords,
-            # noise, slow crawling), so without CAN search generously ahead but never back:
-            # a car does not reverse, and letting s creep back makes it stall at a turn
-            margin = 6.0 if st._has_can else max(15.0, 0.6 * d + 8.0)
-            back = 2.0 if st._has_can else 0.0
+            # odometry predicts the arclength to decimetres (GNSS only: _match_gnss_only)
+            margin, back = 6.0, 2.0
             centre = alt.s + d - st._lag_m
             gx, gy = g.x, g.y
             if translate:
@@ -332,13 +335,6 @@ class OnlineMatcher:
                                                         alt.s - back - st._lag_m),
                                                     centre + margin)
             r2 = dist * dist
-            if not st._has_can and st._tuning.gnss_only_transition_weight:
-                # the route's advance against the fix-to-fix distance (the transition of
-                # FMM, Yang & Gidófalvi 2018: route length vs great-circle distance between
-                # fixes): a route that must detour, or stands while the fixes move, is not
-                # the one driven
-                dt = s_new - alt.s - d
-                r2 += st._tuning.gnss_only_transition_weight * dt * dt
             if translate:
                 r2 += self.fit._update_translation(alt, g, s_new)
                 # the fixes place the car across the road, not along it (the offset's
@@ -354,8 +350,6 @@ class OnlineMatcher:
                 ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
             alt.s = s_new + st._lag_m  # the fix is where the car was at its epoch
-            if not st._has_can and dist <= st._tuning.gnss_only_fit_gate_m:
-                alt.fitted_s = alt.s
             alt.add_residual(st._s_meas, r2, cfg.window_m)
         if observed:
             if g is not None:
@@ -368,12 +362,19 @@ class OnlineMatcher:
                 return []
         if g is not None and not observed and (
                 not alts or min(a.sigma0 for a in alts) > lost_gate):
-            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
-                                             "no route alternative fits the fix: "
-                                             "re-initialising the candidate set"))
-            # keep the history of the best pre-epoch alternative, start afresh at the fix
-            self.hyp._init_alternatives(g)
-            return []
+            # GNSS only: a rival excluded over the last few hundred metres may be the road
+            # driven, the fixes biased towards the lost one until here
+            alts = self.hyp._revive(hard_gate, lost_gate) if gnss_only else []
+            if not alts:
+                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                                 "no route alternative fits the fix: "
+                                                 "re-initialising the candidate set"))
+                # keep the history of the best pre-epoch alternative, start afresh at the fix
+                self.hyp._init_alternatives(g)
+                return []
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                             "no route alternative fits the fix: a rival "
+                                             "excluded before fits it, and replaces them"))
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:
             return []

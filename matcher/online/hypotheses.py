@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from matcher.online.alternatives import Alternative, RouteLink, extend_alternatives, route_edges
+from matcher.online.alternatives import (Alternative, RouteLink, extend_alternatives,
+                                         project_on_links, route_edges)
 from matcher.online.gating import GatedFix
 from matcher.online.start import start_alternatives
 from matcher.online.state import Part
@@ -82,12 +83,121 @@ class Hypotheses(Part):
             alt = Alternative(RouteLink(e, 0.0, length, None),
                               min(float(hits.offset[k]) + ahead_m, length))
             alts.append(alt)
+        st._excluded.clear()  # rivals of the routes given up: not to be revived
         if st.alternatives:
             best = min(st.alternatives, key=lambda a: a.sigma0)
             # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
             st._finished_routes.append(
                 _edges_up_to(best, best.s if st._has_can else best.fitted_s))
         st.alternatives = alts
+
+    def _match_gnss_only(self, alt: Alternative, gx: float, gy: float, d: float,
+                         disp: tuple[float, float] | None, disp_len: float,
+                         s_meas: float) -> None:
+        """GNSS only: the fix (gx, gy) against the alternative's route, ``d`` metres of fix
+        increments after the last one, as one more residual of its window (§8.4.3, the
+        coordinate method). The fix increments do not predict the arclength as odometry
+        does (chords, noise, slow crawling), so the fix is searched generously ahead, but
+        never back: a car does not reverse, and letting s creep back makes it stall at a
+        turn."""
+        st = self.state
+        tuning = st._tuning
+        margin = max(15.0, 0.6 * d + 8.0)
+        centre = alt.s + d
+        alt.fit_offset = None
+        s_new, dist, heading = project_on_links(st._geometry,
+                                                alt.tail_edges(centre - margin - 1.0), gx, gy,
+                                                max(centre - margin, alt.s), centre + margin)
+        r2 = dist * dist
+        if tuning.gnss_only_transition_weight:
+            # the route's advance against the fix-to-fix distance (the transition of FMM,
+            # Yang & Gidófalvi 2018: route length vs great-circle distance between fixes):
+            # a route that must detour, or stands while the fixes move, is not the one driven
+            dt = s_new - alt.s - d
+            r2 += tuning.gnss_only_transition_weight * dt * dt
+        if disp is not None:
+            # the fix-to-fix displacement against the road direction: separates roads that
+            # are close but run differently (increments are good even when positions are
+            # not, 8.2.3)
+            ex = disp[0] - disp_len * math.cos(heading)
+            ey = disp[1] - disp_len * math.sin(heading)
+            r2 += st.config.displacement_weight * (ex * ex + ey * ey)
+        alt.s = s_new
+        if dist <= tuning.gnss_only_fit_gate_m:
+            alt.fitted_s = s_new
+        alt.add_residual(s_meas, r2, st.config.window_m)
+
+    def _remember_fix(self, g: GatedFix) -> None:
+        """GNSS only: the matched fix into the window of recent fixes (what a revived
+        alternative is carried through, :meth:`_revive`), trimmed to
+        ``gnss_only_revive_m``, and the exclusions older than the window forgotten."""
+        st = self.state
+        st._fix_count += 1
+        disp = st._displacement
+        if disp is not None and math.hypot(*disp) < st._tuning.min_displacement_m:
+            disp = None
+        fixes, excluded = st._recent_fixes, st._excluded
+        fixes.append((st._fix_count, st._s_meas, g.x, g.y, disp))
+        oldest = st._s_meas - st._tuning.gnss_only_revive_m
+        while fixes[0][1] < oldest:
+            fixes.popleft()
+        while excluded and excluded[0][0] < fixes[0][0]:
+            excluded.popleft()
+
+    def _bury(self, kept: list[Alternative], out: list[Alternative]) -> None:
+        """GNSS only: alternatives the relative accuracy excluded (``out``) that put the car
+        on another edge than every one kept, remembered with the fix of their exclusion."""
+        st = self.state
+        on = {a.locate(a.s)[0] for a in kept}
+        excluded = st._excluded
+        for a in out:
+            if a.locate(a.s)[0] not in on:
+                excluded.append((st._fix_count, a))
+        while len(excluded) > st._tuning.gnss_only_revive_max:
+            excluded.popleft()
+
+    def _revive(self, hard_gate: float, lost_gate: float) -> list[Alternative]:
+        """GNSS only, no alternative fits the fix any more: the rivals excluded over the
+        window of recent fixes, each carried from its exclusion through the fixes since by
+        the same residuals, gates and decision as the epoch's (one matching core), the
+        survivors when one of them fits the latest fix ([] when none does). The fixes can lean
+        towards a parallel road for hundreds of metres (multipath, a biased receiver); where
+        that road then leads away from them, the one driven is the rival whose route fits on.
+        A revived alternative carries its own history, so the route reported behind the car
+        is revised back to where the two parted."""
+        st = self.state
+        excluded = list(st._excluded)
+        st._excluded.clear()
+        if not excluded:
+            return []
+        reach_ahead = st._tuning.lookahead_m
+        fixes = st._recent_fixes
+        alts: list[Alternative] = []
+        k, prev_s = 0, None
+        for count, s_meas, x, y, disp in fixes:
+            if count <= excluded[0][0]:
+                prev_s = s_meas
+                continue
+            while k < len(excluded) and excluded[k][0] < count:
+                alts.append(excluded[k][1])
+                k += 1
+            d = s_meas - prev_s
+            prev_s = s_meas
+            alts = self._extend(alts, max(d, 0.0) + reach_ahead)
+            disp_len = math.hypot(*disp) if disp is not None else 0.0
+            for alt in alts:
+                alt.evidence_m += d
+                self._match_gnss_only(alt, x, y, d, disp, disp_len, s_meas)
+            alts = [a for a in alts if a.residuals[-1][1] <= hard_gate ** 2]
+            if alts:
+                alts = self.decide._coordinate_decide(self._merge(alts), bury=False)
+        # revived only where it fits the latest fixes as the right road does (its window
+        # still holds the stretch where the fixes leant towards the other road)
+        if not alts or alts[0].sigma0 > lost_gate or alts[0].recent_rms(
+                st._s_meas - st.config.gnss_only_min_evidence_m) > \
+                st._tuning.gnss_only_revive_fit_m:
+            return []
+        return alts
 
     def _extend(self, alts: list[Alternative], reach: float) -> list[Alternative]:
         """Branch every alternative whose route ends before ``reach`` metres ahead of it."""

@@ -18,6 +18,7 @@ dead-reckoning epoch every ``dr_epoch_m`` of travel.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -104,6 +105,15 @@ class EngineState:
         #: fix) and the capture circle's radius
         self._dr_started = False
         self._start_radius = math.inf
+        #: GNSS only: the fixes matched over the last ``gnss_only_revive_m`` (count, measured
+        #: arclength, x, y, displacement or None) and the alternatives the relative accuracy
+        #: excluded meanwhile (count of the fix at their exclusion, alternative): when the
+        #: best route is lost, the excluded rivals are carried through the fixes since and
+        #: revived if one fits (Hypotheses._revive)
+        self._recent_fixes: deque[tuple[int, float, float, float, tuple[float, float] | None]] \
+            = deque()
+        self._excluded: deque[tuple[int, Alternative]] = deque()
+        self._fix_count = 0
 
     @property
     def dead_reckoning_only(self) -> bool:

@@ -195,3 +195,14 @@ class EngineTuning:
     #: GNSS only: weight of the squared difference between a route's advance and the
     #: fix-to-fix distance in its residual (FMM's transition, Yang & Gidófalvi 2018)
     gnss_only_transition_weight: float = 0.3
+    #: GNSS only: when no route fits the fix any more, the alternatives excluded by the
+    #: relative accuracy over this many metres before are carried through the fixes since
+    #: (the same residuals and decision) and, if one fits, revived instead of starting
+    #: afresh: the fixes can be biased towards a parallel road for hundreds of metres, and
+    #: the road driven is the one whose route still fits where that road ends; at most this
+    #: many are kept
+    gnss_only_revive_m: float = 600.0
+    gnss_only_revive_max: int = 32
+    #: GNSS only: a rival is revived only when its residual RMS over the last
+    #: ``gnss_only_min_evidence_m`` is at most this (the right road's fixes fit it to metres)
+    gnss_only_revive_fit_m: float = 8.0
