@@ -13,8 +13,13 @@ import math
 
 import numpy as np
 
-from matcher.online.alternatives import (Alternative, RouteLink, extend_alternatives,
-                                         project_on_links, route_edges)
+from matcher.online.alternatives import (
+    Alternative,
+    RouteLink,
+    extend_alternatives,
+    project_on_links,
+    route_edges,
+)
 from matcher.online.gating import GatedFix
 from matcher.online.start import start_alternatives
 from matcher.online.state import Part
