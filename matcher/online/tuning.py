@@ -201,7 +201,7 @@ class EngineTuning:
     #: afresh: the fixes can be biased towards a parallel road for hundreds of metres, and
     #: the road driven is the one whose route still fits where that road ends; at most this
     #: many are kept
-    gnss_only_revive_m: float = 600.0
+    gnss_only_revive_m: float = 1000.0
     gnss_only_revive_max: int = 32
     #: GNSS only: a rival is revived only when its residual RMS over the last
     #: ``gnss_only_min_evidence_m`` is at most this (the right road's fixes fit it to metres)
