@@ -80,18 +80,6 @@ class Emit(Part):
                 k += 1
             if math.sqrt(max(total, 0.0) / (n - k)) > cfg.gnss_only_lost_gate_m:
                 return None
-            doubt = tuning.gnss_only_revive_doubt_m
-            if doubt and st._excluded:
-                # the full epoch's test for reviving a rival (Alternative.recent_rms with
-                # this residual)
-                s_from, total, n = s_meas - cfg.gnss_only_min_evidence_m, r2, 1
-                for s_m, rr in reversed(residuals):
-                    if s_m < s_from:
-                        break
-                    total += rr
-                    n += 1
-                if math.sqrt(total / n) > doubt:
-                    return None
             # the epoch, as the full one changes the state
             st._full_epoch = None
             st._s_epoch = s_meas
