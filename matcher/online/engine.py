@@ -375,18 +375,6 @@ class OnlineMatcher:
             st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
                                              "no route alternative fits the fix: a rival "
                                              "excluded before fits it, and replaces them"))
-        elif gnss_only and st._excluded and st._tuning.gnss_only_revive_doubt_m and min(
-                alts, key=attrgetter("sigma0")).recent_rms(
-                    st._s_meas - cfg.gnss_only_min_evidence_m) > \
-                st._tuning.gnss_only_revive_doubt_m:
-            # GNSS only, the fixes leave the best route without any gate firing yet: the
-            # rivals excluded before, carried to here, join if one fits them
-            revived = self.hyp._revive(hard_gate, lost_gate)
-            if revived:
-                alts = revived + alts
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
-                                                 "the fixes leave the best route: a rival "
-                                                 "excluded before fits them, and joins"))
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:
             return []

@@ -206,7 +206,3 @@ class EngineTuning:
     #: GNSS only: a rival is revived only when its residual RMS over the last
     #: ``gnss_only_min_evidence_m`` is at most this (the right road's fixes fit it to metres)
     gnss_only_revive_fit_m: float = 8.0
-    #: GNSS only: the excluded rivals are also carried to the fix (and join the
-    #: alternatives if one fits) when the best route's residual RMS over the last
-    #: ``gnss_only_min_evidence_m`` exceeds this, before any gate fires (0: only when lost)
-    gnss_only_revive_doubt_m: float = 30.0
