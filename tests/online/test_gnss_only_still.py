@@ -82,8 +82,46 @@ def _accuracy(folder, config: EngineConfig) -> float:
     # a wrong road whose route has to detour while the fixes go straight on (0.938 without
     # the transition term)
     ("00000026", 0.95, {"gnss_only_transition_weight": 0.0}),
+    # the fixes lean 30–40 m towards a parallel road for 300 m (1.5 km wrong without the
+    # revival)
+    ("00000016", 0.97, {"gnss_only_revive_m": 0.0}),
 ])
 def test_kubicka_tracks_matched_better(shared_data, track, at_least, without):
     folder = shared_data / "kubicka" / track
     assert _accuracy(folder, EngineConfig()) >= at_least
     assert _accuracy(folder, _config(**without)) < at_least
+
+
+def _dense(*corners: tuple[float, float], step: float = 5.0) -> np.ndarray:
+    """A polyline through the corners with a vertex every ``step`` metres or less."""
+    out = [np.array(corners[0], dtype=float)[None]]
+    for a, b in zip(corners[:-1], corners[1:], strict=True):
+        a, b = np.array(a, dtype=float), np.array(b, dtype=float)
+        n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1)
+        out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    return np.concatenate(out)
+
+
+def test_a_rival_excluded_on_biased_fixes_is_revived(tmp_path):
+    """Road A runs east; B leaves it at x = 100 m, runs beside it 30 m north and turns away
+    north at x = 600 m. The fixes lean 25 m north between x = 150 and 600 m (5 m from B),
+    then follow A again: A is excluded while they lean, B is lost where it turns away, and
+    A, carried from its exclusion through the fixes since, fits them and is revived, its
+    own history with it: the route reported is A all the way, not B and a bridge back."""
+    a1, a2 = _dense((0.0, 0.0), (100.0, 0.0)), _dense((100.0, 0.0), (1000.0, 0.0))
+    b = _dense((100.0, 0.0), (130.0, 30.0), (600.0, 30.0), (600.0, 300.0))
+    forward = write_network(tmp_path / "map", [a1, a2, b])
+    net = load_map(tmp_path / "map")
+
+    def run(config: EngineConfig) -> tuple[OnlineMatcher, list[int]]:
+        engine = OnlineMatcher(net, config)
+        for k, x in enumerate(np.arange(0.0, 1001.0, 10.0)):
+            engine.feed(_fix(k, float(x), 25.0 if 150.0 <= x <= 600.0 else 0.0))
+        return engine, engine.route()
+
+    engine, route = run(EngineConfig())
+    assert any(d.kind == "revived" for d in engine.diagnostics)
+    assert not set(route) & set(forward[2])  # nothing of B
+    assert set(forward[0]) | set(forward[1]) <= set(route)  # all of A
+    _engine, route = run(_config(gnss_only_revive_m=0.0))
+    assert set(route) & set(forward[2])  # without: B, up to where the fixes left it
