@@ -5,6 +5,7 @@ scored by length-weighted route accuracy as ``benchmarks/bench_kubicka.py`` scor
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -95,7 +96,7 @@ def test_kubicka_tracks_matched_better(shared_data, track, at_least, without):
 def _dense(*corners: tuple[float, float], step: float = 5.0) -> np.ndarray:
     """A polyline through the corners with a vertex every ``step`` metres or less."""
     out = [np.array(corners[0], dtype=float)[None]]
-    for a, b in zip(corners[:-1], corners[1:], strict=True):
+    for a, b in itertools.pairwise(corners):
         a, b = np.array(a, dtype=float), np.array(b, dtype=float)
         n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1)
         out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
