@@ -106,7 +106,6 @@ class Hypotheses(Part):
         never back: a car does not reverse, and letting s creep back makes it stall at a
         turn."""
         st = self.state
-        tuning = st._tuning
         margin = max(15.0, 0.6 * d + 8.0)
         centre = alt.s + d
         alt.fit_offset = None
@@ -114,12 +113,13 @@ class Hypotheses(Part):
                                                 alt.tail_edges(centre - margin - 1.0), gx, gy,
                                                 max(centre - margin, alt.s), centre + margin)
         r2 = dist * dist
-        if tuning.gnss_only_transition_weight:
+        weight = st._tuning.gnss_only_transition_weight
+        if weight:
             # the route's advance against the fix-to-fix distance (the transition of FMM,
             # Yang & Gidófalvi 2018: route length vs great-circle distance between fixes):
             # a route that must detour, or stands while the fixes move, is not the one driven
             dt = s_new - alt.s - d
-            r2 += tuning.gnss_only_transition_weight * dt * dt
+            r2 += weight * dt * dt
         if disp is not None:
             # the fix-to-fix displacement against the road direction: separates roads that
             # are close but run differently (increments are good even when positions are
@@ -128,7 +128,7 @@ class Hypotheses(Part):
             ey = disp[1] - disp_len * math.sin(heading)
             r2 += st.config.displacement_weight * (ex * ex + ey * ey)
         alt.s = s_new
-        if dist <= tuning.gnss_only_fit_gate_m:
+        if dist <= st._tuning.gnss_only_fit_gate_m:
             alt.fitted_s = s_new
         alt.add_residual(s_meas, r2, st.config.window_m)
 
