@@ -10,7 +10,8 @@ time) and wall time. Scored as ``benchmarks/bench_matcher.py`` scores Kubicka: l
 route accuracy 1 − (added + missed) / true length, arcs as multisets. ``--profile`` runs the
 matching under cProfile and prints the functions by own time; the worst tracks' table splits
 the missed and added length into the stretches before the first and after the last matched
-true arc (tracks that begin or end off the true road) and the rest.
+true arc (tracks that begin or end off the true road) and the rest, and counts the fresh
+candidate sets (re-inits) and the excluded rivals revived instead (revivals).
 """
 
 from __future__ import annotations
@@ -86,6 +87,7 @@ def match_all(jobs: list[tuple], baseline: bool = False) -> list[dict]:
             "added_start": float(length[got[:ghit[0]]].sum()) if ghit else acc.added_m,
             "added_end": float(length[got[ghit[-1] + 1:]].sum()) if ghit else 0.0,
             "reinit": sum(1 for d in engine.diagnostics if d.kind == "relocalise"),
+            "revived": sum(1 for d in engine.diagnostics if d.kind == "revived"),
             "base_cpu_s": base_cpu})
     return rows
 
@@ -134,14 +136,14 @@ def main(argv: list[str] | None = None) -> int:
           " m; added before / after: "
           f"{sum(r['added_start'] for r in rows):.0f} / {sum(r['added_end'] for r in rows):.0f} m")
     print("| track | fixes | true km | accuracy | added m | missed m | missed at start / end m "
-          "| added at start / end m | re-inits |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| added at start / end m | re-inits | revivals |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: r["acc"].accuracy)[:args.worst]:
         a = r["acc"]
         print(f"| {r['track']} | {r['fixes']} | {a.true_length_m / 1000:.1f} | "
               f"{100 * a.accuracy:.2f} % | {a.added_m:.0f} | {a.removed_m:.0f} | "
               f"{r['missed_start']:.0f} / {r['missed_end']:.0f} | {r['added_start']:.0f} / "
-              f"{r['added_end']:.0f} | {r['reinit']} |")
+              f"{r['added_end']:.0f} | {r['reinit']} | {r['revived']} |")
     return 0
 
 
