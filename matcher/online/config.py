@@ -30,7 +30,9 @@ class EngineConfig:
     gnss_only_sigma_floor_m: float = 4.0  # the same without odometry (GNSS noise dominates)
     gnss_only_exclusion_p: float = 1.0  # biased GNSS fits a wrong road for a while: be patient
     gnss_only_min_evidence_m: float = 60.0
-    gnss_only_hard_gate_m: float = 100.0  # urban-canyon GNSS wanders tens of metres
+    # urban-canyon GNSS wanders tens of metres (Kubicka, 51 tracks, pooled: 100 m 98.59 %,
+    # 80 m 98.63 %, 70 m 98.73 %, 60 m 98.64 %, 50 m 98.70 %, 40 m 98.57 %)
+    gnss_only_hard_gate_m: float = 70.0
     gnss_only_lost_gate_m: float = 120.0
     displacement_weight: float = 0.5  # weight of the fix-to-fix displacement residual
     # a fix this far from the route excludes the alternative, and if every alternative is

@@ -398,6 +398,17 @@ class OnlineMatcher:
             pieces.append(_edges_up_to(st.alternatives[0], st.alternatives[0].s))
         out: list[int] = []
         for piece in pieces:
+            if out and piece and not st._has_can:
+                # GNSS only, the fresh candidate set began on an edge the route before it had
+                # driven already (placed behind where the lost one had got to): the route
+                # drives it once, not a second time after a loop back round to it
+                back, k = 0.0, len(out) - 1
+                while k >= 0 and back <= st._tuning.bridge_max_m:
+                    if out[k] == piece[0]:
+                        del out[k:]
+                        break
+                    back += float(st.net.edge_length[out[k]])
+                    k -= 1
             if out and piece and int(st.net.edge_to[out[-1]]) != int(
                     st.net.edge_from[piece[0]]):
                 # a re-initialisation broke the chain: bridge by the shortest connection

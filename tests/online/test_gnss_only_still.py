@@ -77,9 +77,10 @@ def _accuracy(folder, config: EngineConfig) -> float:
 @pytest.mark.shared
 @pytest.mark.parametrize(("track", "at_least", "without"), [
     # the car stands for minutes at places beside the road: matched, its jitter carried the
-    # routes onto the wrong side of a block (measured: 0.861 and 0.893 without the hold)
-    ("00000061", 0.90, {"gnss_only_still_m": 0.0}),
-    ("00000075", 0.93, {"gnss_only_still_m": 0.0}),
+    # routes onto the wrong side of a block (measured: 0.937 and 0.953 with the hold, 0.920 and
+    # 0.930 without)
+    ("00000061", 0.93, {"gnss_only_still_m": 0.0}),
+    ("00000075", 0.94, {"gnss_only_still_m": 0.0}),
     # a wrong road whose route has to detour while the fixes go straight on (0.938 without
     # the transition term)
     ("00000026", 0.95, {"gnss_only_transition_weight": 0.0}),
@@ -126,3 +127,21 @@ def test_a_rival_excluded_on_biased_fixes_is_revived(tmp_path):
     assert set(forward[0]) | set(forward[1]) <= set(route)  # all of A
     _engine, route = run(_config(gnss_only_revive_m=0.0))
     assert set(route) & set(forward[2])  # without: B, up to where the fixes left it
+
+
+def test_a_fresh_candidate_set_behind_the_route_is_not_a_loop(tmp_path):
+    """GNSS only, the candidate set started afresh on an edge the route before it had driven
+    already (placed around the fix, behind where the lost alternative had got to): the
+    reported route drives that edge once. Bridged by the shortest connection instead, it
+    went on to the end and once round the block back to it."""
+    from matcher.online.alternatives import Alternative, RouteLink
+
+    square = _dense((0.0, 0.0), (100.0, 0.0), (100.0, 100.0), (0.0, 100.0), (0.0, 0.0))
+    east = write_network(tmp_path / "map", [square])[0]
+    net = load_map(tmp_path / "map")
+    engine = OnlineMatcher(net)
+    engine.state._finished_routes.append(east[:10])  # the lost route: the first 100 m
+    e = east[6]  # the fresh set's best: 40 m behind its end
+    engine.state.alternatives = [Alternative(RouteLink(e, 0.0, float(net.edge_length[e]),
+                                                      None), 5.0)]
+    assert engine.route() == east[:7]
