@@ -82,6 +82,13 @@ if TYPE_CHECKING:
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
 
 
+def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
+    """The same output at another time."""
+    return MatchedPosition(t_ns, out.lat, out.lon, out.way_id, out.s_m, out.along_sigma_m,
+                           out.method, out.p, out.confidence, out.decided, out.edge_id,
+                           out.heading_deg, out.alternatives)
+
+
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
 _OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)
@@ -231,6 +238,16 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
             return []
+        if not st._has_can and st._last_xy is not None and st._full_epoch is not None \
+                and math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1]) \
+                < st._tuning.gnss_only_still_m:
+            # GNSS only, no odometry to tell a standing car: a fix this close to the last
+            # one matched is the receiver's jitter, not travel; matched, it would ratchet
+            # the routes forward (they never go back) and fill the residual window with one
+            # place. The last full epoch stands, at this fix's time
+            last = st._full_epoch[2]
+            st.epochs += 1
+            return [_at(last, fix.t_ns)]
         previous = st._last_fix
         st._last_fix = gated
         st._downgraded = previous is not None and _corrected(previous) and \
@@ -249,6 +266,8 @@ class OnlineMatcher:
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns
         st._fix_epoch_ns = epoch
+        if not st._has_can:
+            self.hyp._remember_fix(gated)
         light = self.emit._light_epoch(fix.t_ns)
         if light is not None:
             return [light]
@@ -310,17 +329,18 @@ class OnlineMatcher:
         growth = math.hypot(st._tuning.uncalibrated_scale_sigma * max(d, 0.0),
                             st._tuning.corner_sigma_m_per_rad * turned)
         observed = st._fixes_observed
+        gnss_only = not st._has_can and g is not None and not observed
         for alt in alts:
             alt.evidence_m += d
+            if gnss_only:
+                self.hyp._match_gnss_only(alt, g.x, g.y, d, disp, disp_len, st._s_meas)
+                continue
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
                 alt.along_sigma = math.hypot(alt.along_sigma, growth)
                 continue
-            # odometry predicts the arclength to decimetres; GNSS increments do not (chords,
-            # noise, slow crawling), so without CAN search generously ahead but never back:
-            # a car does not reverse, and letting s creep back makes it stall at a turn
-            margin = 6.0 if st._has_can else max(15.0, 0.6 * d + 8.0)
-            back = 2.0 if st._has_can else 0.0
+            # odometry predicts the arclength to decimetres (GNSS only: _match_gnss_only)
+            margin, back = 6.0, 2.0
             centre = alt.s + d - st._lag_m
             gx, gy = g.x, g.y
             if translate:
@@ -349,8 +369,6 @@ class OnlineMatcher:
                 ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
             alt.s = s_new + st._lag_m  # the fix is where the car was at its epoch
-            if not st._has_can and dist <= st._tuning.gnss_only_fit_gate_m:
-                alt.fitted_s = alt.s
             alt.add_residual(st._s_meas, r2, cfg.window_m)
         if observed:
             if g is not None:
@@ -363,16 +381,23 @@ class OnlineMatcher:
                 return []
         if g is not None and not observed and (
                 not alts or min(a.sigma0 for a in alts) > lost_gate):
-            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
-                                             "no route alternative fits the fix: "
-                                             "re-initialising the candidate set"))
-            # keep the history of the best pre-epoch alternative, start afresh at the fix
-            # (an uncorrected one less the offset learnt so far)
-            if offset is not None:
-                self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
-            else:
-                self.hyp._init_alternatives(g)
-            return []
+            # GNSS only: a rival excluded over the last few hundred metres may be the road
+            # driven, the fixes biased towards the lost one until here
+            alts = self.hyp._revive(hard_gate, lost_gate) if gnss_only else []
+            if not alts:
+                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                                 "no route alternative fits the fix: "
+                                                 "re-initialising the candidate set"))
+                # keep the history of the best pre-epoch alternative, start afresh at the fix
+                # (an uncorrected one less the offset learnt so far)
+                if offset is not None:
+                    self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
+                else:
+                    self.hyp._init_alternatives(g)
+                return []
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                             "no route alternative fits the fix: a rival "
+                                             "excluded before fits it, and replaces them"))
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:
             return []
@@ -396,6 +421,17 @@ class OnlineMatcher:
             pieces.append(_edges_up_to(st.alternatives[0], st.alternatives[0].s))
         out: list[int] = []
         for piece in pieces:
+            if out and piece and not st._has_can:
+                # GNSS only, the fresh candidate set began on an edge the route before it had
+                # driven already (placed behind where the lost one had got to): the route
+                # drives it once, not a second time after a loop back round to it
+                back, k = 0.0, len(out) - 1
+                while k >= 0 and back <= st._tuning.bridge_max_m:
+                    if out[k] == piece[0]:
+                        del out[k:]
+                        break
+                    back += float(st.net.edge_length[out[k]])
+                    k -= 1
             if out and piece and int(st.net.edge_to[out[-1]]) != int(
                     st.net.edge_from[piece[0]]):
                 # a re-initialisation broke the chain: bridge by the shortest connection
