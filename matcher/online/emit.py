@@ -214,7 +214,9 @@ class Emit(Part):
             rivals = [a for a in rivals if a.profile is None or (
                 a.profile.plausible and (a.profile.sigma0 - prof.sigma0)
                 / max(prof.sigma0, floor) < threshold)]
-        decided = not rivals and not self.decide._just_past_junction(best, s, offset, sigma_along)
+        # a route placed afresh with no residual yet (σ unknown) is no known road either
+        decided = not rivals and math.isfinite(sigma_along) and \
+            not self.decide._just_past_junction(best, s, offset, sigma_along)
         if dr_only:
             decided = decided and self.decide._dr_fits(best, method, prof, t_ns)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(

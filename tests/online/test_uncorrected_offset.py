@@ -43,3 +43,5 @@ def test_sa_fixes_off_every_road_are_matched_less_their_offset(bayreuth, seed, t
     # before: 66–110 fixes a drive refused as off the road, outputs stalled for 16–42 s
     assert kinds["off_road"] <= 5, kinds
     assert len(outs) > 250 and np.diff(t_s).max() < 12.0
+    # a route placed afresh, no residual yet, is no known road: never decided with σ unknown
+    assert all(np.isfinite(o.along_sigma_m) for o in outs if o.decided)
