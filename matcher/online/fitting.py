@@ -35,6 +35,12 @@ class _ProfileResult:
     sigma0: float
     plausible: bool
     converged: bool  # an unconverged fit says nothing about the route
+    #: the fit's value offset b and its σ (§6.1: the curvature image's b is the heading's
+    #: drift per metre left in the measured profile), and the measured arclength it was
+    #: made at (a fit carried forward keeps it)
+    offset: float = math.nan
+    offset_sigma: float = math.nan
+    at_s: float = math.nan
 
 
 class Fitting(Part):
@@ -115,12 +121,10 @@ class Fitting(Part):
         if not st._has_can or len(samples) < 20 or samples.span() < st._tuning.min_similarity_m:
             return None
         sv = samples.s
-        phi = samples.phi_gyro
-        bias = st.yaw_bias_rad_s
-        if bias is None:  # an unknown gyro bias bends the dead-reckoned track: no Helmert
+        if st.yaw_bias_rad_s is None and not st.heading_drift_per_m:
+            # an unknown gyro bias (or wheel drift) bends the dead-reckoned track: no Helmert
             return None
-        t = samples.t_s
-        phi = phi - bias * (t - t[-1])
+        phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
         ds = np.diff(sv)
         mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (5.3)
         xy = np.column_stack((np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
@@ -154,11 +158,8 @@ class Fitting(Part):
         cfg = st.config
         samples = st._samples
         xs = samples.s - st._s_meas
-        phi = samples.phi_gyro
-        bias = st.yaw_bias_rad_s
-        if bias is not None:  # remove the standstill-estimated bias (8.2.3 ZUPT)
-            t = samples.t_s
-            phi = phi - bias * (t - t[-1])
+        # the standstill-estimated bias (8.2.3 ZUPT) and the learnt wheel drift removed
+        phi = st.corrected_heading(samples.phi_gyro, samples.s, samples.t_s)
         step = st._tuning.fine_step_m
         fine = np.arange(xs[0], xs[-1], step)
         if fine.size < 10:
@@ -300,7 +301,8 @@ class Fitting(Part):
             anchor = last_curve_end(x, f1, method == "curvature")
             s_now += (fit.scale - 1.0) * anchor
         return _ProfileResult(s_now, float(fit.sigma[3]) * inflation, fit.sigma0,
-                              plausible, fit.converged)
+                              plausible, fit.converged, fit.offset,
+                              float(fit.sigma[1]) * inflation, st._s_meas)
 
     def _curves(self, route: LocalCubicFit, s_now: float) -> int:
         """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).

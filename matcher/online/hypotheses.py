@@ -245,8 +245,10 @@ class Hypotheses(Part):
                 0)
         phi, t = samples.phi_gyro, samples.t_s
         bias = st.yaw_bias_rad_s or 0.0
-        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
         base = st._s_meas - float(sv[k])
+        # the gyro bias per second and the wheels' learnt drift per metre taken out
+        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k])
+                       - st.heading_drift_per_m * (sv[-1] - sv[k]))
         dr_heading = st.gate.dead_reckoned[2] if st.gate.heading_known else None
         keep = []
         if st.dead_reckoning_only:

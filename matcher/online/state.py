@@ -138,6 +138,33 @@ class EngineState:
             else None
 
     @property
+    def heading_drift_per_m(self) -> float:
+        """Dead reckoning only, the heading's learnt drift per metre, taken out of the
+        window's heading (:meth:`corrected_heading`): the wheels' (no gyro; a left/right wheel
+        scale difference turns their heading on every metre, straight roads included), in
+        the gate's one estimate of it (:class:`~matcher.online.turn_drift.TurnDrift`: from the
+        fixes' headings, and here from the profile fits' curvature offset b, §6.1) once
+        known to ``dr_drift_known_sigma``, else 0. (With GNSS the curvature image's b absorbs
+        it as before.)"""
+        drift = self.gate.drift
+        if self._yaw_t is not None or not self.dead_reckoning_only or not drift.samples or \
+                drift.sigma_per_m > self._tuning.dr_drift_known_sigma:
+            return 0.0
+        return drift.per_m
+
+    def corrected_heading(self, phi: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The window's integrated heading ``phi`` (at measured arclength ``s``, host time
+        ``t``) with its known errors removed relative to the last sample: the gyro bias
+        measured at standstill (8.2.3 ZUPT) per second, the wheels' learnt drift per metre."""
+        bias = self.yaw_bias_rad_s
+        if bias is not None:
+            phi = phi - bias * (t - t[-1])
+        drift = self.heading_drift_per_m
+        if drift:
+            phi = phi - drift * (s - s[-1])
+        return phi
+
+    @property
     def _sigma_floor(self) -> float:
         cfg = self.config
         return cfg.sigma_floor_m if self._has_can else cfg.gnss_only_sigma_floor_m

@@ -189,3 +189,8 @@ class EngineTuning:
     #: dead reckoning only: the profile fit's position is carried from the end of the
     #: window's last curve to the car by the odometer's scale, not by the fit's arclength scale
     dr_anchor_last_curve: bool = True
+    #: dead reckoning only, the wheels' heading drift per metre (a left/right wheel scale
+    #: difference), learnt from the curvature image's offset b (§6.1) of decided fits into the
+    #: gate's estimate (its prior, walk and gate), is taken out of the heading the turn test,
+    #: the measured profile and the similarity see once known to this σ (rad/m)
+    dr_drift_known_sigma: float = 0.002

@@ -13,6 +13,10 @@ initial heading and β the drift per metre of wheel distance. A two-state Kalman
 (random walk on both: a gyro's scale error moves D0 at every turn, tyre pressure moves β
 slowly) estimates β; the gate takes it out of every odometry step.
 
+Without GNSS there are no fixes' headings; the profile fit's curvature image is then the
+observation (:meth:`TurnDrift.observe`): its offset b (§6.1, f1(x) = a·f2(m·x − u) + b, the
+measured curvature against the route's) is the odometry heading's drift per metre directly.
+
 No library does this two-parameter recursive line fit on the circle; it is a dozen lines.
 """
 
@@ -76,5 +80,30 @@ class TurnDrift:
         self._p00 = p00 - k0 * ph0
         self._p01 = p01 - k0 * ph1
         self._p11 = p11 - k1 * ph1
+        self.samples += 1
+        return True
+
+    def observe(self, per_m: float, sigma: float, odo_s: float, drift_walk: float,
+                gate_sigmas: float) -> bool:
+        """One direct observation ``per_m`` (σ ``sigma``, rad/m) of the drift itself (the
+        curvature image's offset b, §6.1) after ``odo_s`` metres of wheel distance; the
+        random walk and the gate as in :meth:`update`. True when it was taken."""
+        ds = max(odo_s - self._s, 0.0)
+        self._s = odo_s
+        p00 = self._p00
+        p01 = self._p01
+        p11 = self._p11 + drift_walk * ds
+        nu = per_m - self.per_m
+        s = p11 + sigma * sigma
+        if nu * nu > gate_sigmas * gate_sigmas * s:
+            self._p00, self._p01, self._p11 = p00, p01, p11
+            return False
+        # H = [0, 1]: K = P·Hᵀ / s
+        k0, k1 = p01 / s, p11 / s
+        self._d0 += k0 * nu
+        self.per_m += k1 * nu
+        self._p00 = p00 - k0 * p01
+        self._p01 = p01 - k0 * p11
+        self._p11 = p11 - k1 * p11
         self.samples += 1
         return True
