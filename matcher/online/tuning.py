@@ -194,3 +194,6 @@ class EngineTuning:
     #: gate's estimate (its prior, walk and gate), is taken out of the heading the turn test,
     #: the measured profile and the similarity see once known to this σ (rad/m)
     dr_drift_known_sigma: float = 0.002
+    #: dead reckoning only, the turn test passes a route whose turn at the slacks around the
+    #: position lies on both sides of the measured one (the car inside a junction turn)
+    dr_turn_between_slacks: bool = True
