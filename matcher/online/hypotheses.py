@@ -269,32 +269,8 @@ class Hypotheses(Part):
                          dr_heading: float | None) -> bool:
         """:meth:`_turns_like` at the alternative's position or a few metres off it."""
         st = self.state
-        if st.dead_reckoning_only and st._tuning.dr_turn_between_slacks:
-            return self._turns_between(alt, base, turned)
         return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
                    for slack in st._tuning.turn_slacks_m)
-
-    def _turns_between(self, alt: Alternative, base: float, turned: float) -> bool:
-        """Dead reckoning only: the route's turn over the base, at the slacks around the
-        alternative's position, equals the measured one to within the tolerance, or lies on
-        both sides of it. In a junction turn the car is somewhere between the polygon's
-        turn before the corner and after it (it rounds a hairpin's 170° over metres where the
-        polygon turns at a point), so a position within the slacks turned by what the car has
-        turned so far."""
-        st = self.state
-        limit = st._tuning.max_turn_mismatch_dr
-        geometry = st._geometry
-        lo = hi = None
-        for slack in st._tuning.turn_slacks_m:
-            s = alt.s + slack
-            h1 = geometry.position(*alt.locate(s))[2]
-            h0 = geometry.position(*alt.locate(s - base))[2]
-            miss = math.remainder((h1 - h0) - turned, math.tau)
-            if abs(miss) <= limit:
-                return True
-            lo = miss if lo is None else min(lo, miss)
-            hi = miss if hi is None else max(hi, miss)
-        return lo is not None and lo < 0.0 < hi
 
     def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
                     dr_heading: float | None) -> bool:
