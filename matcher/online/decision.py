@@ -137,14 +137,8 @@ class Decision(Part):
         if forced != "auto":
             return forced
         # a bias measured at standstill is removed from the heading; one that is not known
-        # (no standstill yet) may be there: the curvature image absorbs it (b). The same for
-        # the wheels' drift per metre, once learnt from the curvature image to
-        # ``dr_drift_heading_sigma``
-        if st.yaw_bias_rad_s is not None:
-            return "heading"
-        drift = st.gate.drift
-        return "heading" if st.heading_drift_per_m and \
-            drift.sigma_per_m <= st._tuning.dr_drift_heading_sigma else "curvature"
+        # (no standstill yet) may be there: the curvature image absorbs it (b)
+        return "curvature" if st.yaw_bias_rad_s is None else "heading"
 
     def _dr_fits(self, best: Alternative, method: str, prof: _ProfileResult | None,
                  t_ns: int) -> bool:

@@ -255,10 +255,23 @@ class Hypotheses(Part):
             # every route is known behind the car from where it was placed (a branch's from
             # its parent's): test each once it has been driven for the base, not only once
             # it has been driven for the base since its last junction (in a town that is
-            # hardly ever), since nothing else prunes the start positions' branches
+            # hardly ever), since nothing else prunes the start positions' branches. A
+            # route is dropped only after ``dr_turn_strikes`` failed tests in a row: inside
+            # a junction turn the car has turned part of what the polygon turns at a point
+            # (a hairpin's 170° over metres), and one epoch later it has turned the rest
+            strikes = st._tuning.dr_turn_strikes
+            misses = st._turn_misses
+            now: dict[int, tuple[Alternative, int]] = {}
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
+                    continue
+                held = misses.get(id(a))
+                n = held[1] + 1 if held is not None and held[0] is a else 1
+                if n < strikes:
+                    now[id(a)] = (a, n)
+                    keep.append(a)
+            st._turn_misses = now
         else:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):

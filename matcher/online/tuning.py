@@ -194,7 +194,5 @@ class EngineTuning:
     #: gate's estimate (its prior, walk and gate), is taken out of the heading the turn test,
     #: the measured profile and the similarity see once known to this σ (rad/m)
     dr_drift_known_sigma: float = 0.002
-    #: dead reckoning only, the heading image matches once the wheels' drift is known to this
-    #: σ (rad/m: a twentieth of a degree of phantom turn in a 40 m turn test); until then the
-    #: curvature image (whose offset b it is learnt from)
-    dr_drift_heading_sigma: float = 0.0003
+    #: dead reckoning only, a route is dropped after this many failed turn tests in a row
+    dr_turn_strikes: int = 2
