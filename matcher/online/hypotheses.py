@@ -256,10 +256,13 @@ class Hypotheses(Part):
             # its parent's): test each once it has been driven for the base, not only once
             # it has been driven for the base since its last junction (in a town that is
             # hardly ever), since nothing else prunes the start positions' branches. A
-            # route is dropped only after ``dr_turn_strikes`` failed tests in a row: inside
-            # a junction turn the car has turned part of what the polygon turns at a point
-            # (a hairpin's 170° over metres), and one epoch later it has turned the rest
+            # route placed by its profile fit is dropped only after ``dr_turn_strikes`` failed
+            # tests in a row: inside a junction turn the car has turned part of what the
+            # polygon turns at a point (a hairpin's 170° over metres), and one epoch later
+            # it has turned the rest (the start positions not placed yet go at once: they
+            # are many, and nothing else prunes them)
             strikes = st._tuning.dr_turn_strikes
+            placed = st._tuning.dr_decided_sigma_m
             misses = st._turn_misses
             now: dict[int, tuple[Alternative, int]] = {}
             for a in alts:
@@ -268,7 +271,7 @@ class Hypotheses(Part):
                     continue
                 held = misses.get(id(a))
                 n = held[1] + 1 if held is not None and held[0] is a else 1
-                if n < strikes:
+                if n < strikes and a.along_sigma <= placed and self._in_turn(a):
                     now[id(a)] = (a, n)
                     keep.append(a)
             st._turn_misses = now
@@ -277,6 +280,15 @@ class Hypotheses(Part):
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                     keep.append(a)
         return keep or alts
+
+    def _in_turn(self, alt: Alternative) -> bool:
+        """The route turns by more than the turn test's tolerance within the slacks around
+        the alternative's position: the car may be inside that turn."""
+        st = self.state
+        slacks = st._tuning.turn_slacks_m
+        h0 = st._geometry.position(*alt.locate(alt.s + min(slacks)))[2]
+        h1 = st._geometry.position(*alt.locate(alt.s + max(slacks)))[2]
+        return abs(math.remainder(h1 - h0, math.tau)) > st._tuning.max_turn_mismatch_dr
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
                          dr_heading: float | None) -> bool:
