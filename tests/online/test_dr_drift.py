@@ -116,9 +116,11 @@ def krems(shared_data):
 def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     """Krems, differential odometer only, from a start 15 m off: the drift learnt from the
     decided fits' curvature offset b is within 10 % of the drive's true one (0.4°/m, a
-    quarter turn every 240 m), known to a tenth of it; with it taken out the road is kept.
-    Without it (never taken out) the turn test sees 15° of phantom turn in every 40 m and
-    the same drive loses the road."""
+    quarter turn every 240 m), known to a twentieth of it; with it taken out the road is
+    kept. Without it (never taken out, the turn test dropping a route at its first failure:
+    the engine before) the turn test sees 15° of phantom turn in every 40 m and the same
+    drive loses the road; the drift alone (one-strike turn test in both) makes the
+    difference."""
     map_path, net = krems
     rec, records, truth, start = _odometer_drive(net, map_path, tmp_path, seed=1,
                                                  duration_s=300.0)
@@ -128,12 +130,16 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     assert abs(true) > 0.005
     assert drift.samples > 10
     assert drift.per_m == pytest.approx(true, rel=0.1)
-    assert drift.sigma_per_m < 0.1 * abs(true)
+    assert drift.sigma_per_m < 0.05 * abs(true)
     rms, road, decided = _scored(outs, truth)
-    # (measured: 6.9 m, 100 %, 69 %)
+    # (measured: 6.8 m, 100 %, 76 %)
     assert road >= 0.97 and decided >= 0.5 and rms <= 8.0, (rms, road, decided)
+    one_strike = EngineTuning(dr_turn_strikes=1)
+    _learnt, learnt_outs = _match(net, rec, records, start, one_strike)
+    l_rms, l_road, l_decided = _scored(learnt_outs, truth)
+    assert l_road >= 0.97 and l_decided >= 0.5 and l_rms <= 8.0, (l_rms, l_road, l_decided)
     _plain, plain_outs = _match(net, rec, records, start,
-                                EngineTuning(dr_drift_known_sigma=0.0))
+                                EngineTuning(dr_turn_strikes=1, dr_drift_known_sigma=0.0))
     p_rms, p_road, p_decided = _scored(plain_outs, truth)
-    # (measured: 73 % correct road, 6 % decided)
-    assert p_road < 0.9 or p_decided < 0.5 * decided, (p_rms, p_road, p_decided)
+    # (measured: no decided epoch on the right road after the first quarter, 4 % decided)
+    assert p_road < 0.5 and p_decided < 0.2, (p_rms, p_road, p_decided)
