@@ -170,7 +170,7 @@ class Decision(Part):
             st._tuning.dr_decided_sigma0_heading
         decided = best.along_sigma <= st._tuning.dr_decided_sigma_m and \
             best.profile_rank <= limit
-        if decided and method == "curvature" and not st._tuning.dr_drift_learn_undecided:
+        if decided and method == "curvature":
             self._learn_drift(prof)
         return decided
 
@@ -181,9 +181,7 @@ class Decision(Part):
         (a left/right wheel scale difference). Only a fit made at this epoch (a
         carried one's b is relative to the drift of its own epoch)."""
         st = self.state
-        # (the curvature image is the method whenever the heading has no gyro: unless forced)
-        if st._yaw_t is not None or st.config.method == "heading" or prof is None or \
-                not prof.plausible or \
+        if st._yaw_t is not None or prof is None or not prof.plausible or \
                 not prof.converged or prof.at_s != st._s_meas or \
                 not math.isfinite(prof.offset_sigma) or prof.offset_sigma <= 0.0:
             return

@@ -338,10 +338,6 @@ class Hypotheses(Part):
         place it is not at (the start positions 5 m apart converge to the same curves, and
         :meth:`_merge` then keeps one of them)."""
         st = self.state
-        if st._tuning.dr_drift_learn_undecided and alts:
-            # the best plausible fit's curvature offset is the drift whatever the road
-            # (most of any window is straight): learnt before the road is known
-            self.decide._learn_drift(min(alts, key=lambda a: a.profile.sigma0).profile)
         for a in alts:
             prof = a.profile
             if not prof.converged or not a.link_at(prof.s).start_s <= prof.s <= a.link.end_s:

@@ -196,6 +196,3 @@ class EngineTuning:
     dr_drift_known_sigma: float = 0.002
     #: dead reckoning only, a route is dropped after this many failed turn tests in a row
     dr_turn_strikes: int = 2
-    #: dead reckoning only, the drift is learnt from the best plausible fit at every epoch,
-    #: not only from decided ones
-    dr_drift_learn_undecided: bool = True
