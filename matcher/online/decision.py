@@ -181,7 +181,9 @@ class Decision(Part):
         (a left/right wheel scale difference). Only a fit made at this epoch (a
         carried one's b is relative to the drift of its own epoch)."""
         st = self.state
-        if st._yaw_t is not None or prof is None or not prof.plausible or \
+        # (the curvature image is the method whenever the heading has no gyro: unless forced)
+        if st._yaw_t is not None or st.config.method == "heading" or prof is None or \
+                not prof.plausible or \
                 not prof.converged or prof.at_s != st._s_meas or \
                 not math.isfinite(prof.offset_sigma) or prof.offset_sigma <= 0.0:
             return
