@@ -21,8 +21,8 @@ from matcher.online.turn_drift import TurnDrift
 
 def test_observe_converges_on_the_drift_and_gates_an_outlier():
     """Offsets b scattered 1 mrad/m about a drift of −6.6 mrad/m: the estimate comes within
-    a few σ of it, its σ shrinks as 1/√n (no random walk), and a b far off (a fit on a wrong road) is not
-    taken."""
+    a few σ of it, its σ shrinks as 1/√n (no random walk), and a b far off (a fit on a wrong
+    road) is not taken."""
     rng = np.random.default_rng(3)
     drift = TurnDrift(0.01)
     truth = -0.0066
