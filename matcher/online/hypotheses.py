@@ -256,30 +256,43 @@ class Hypotheses(Part):
             # its parent's): test each once it has been driven for the base, not only once
             # it has been driven for the base since its last junction (in a town that is
             # hardly ever), since nothing else prunes the start positions' branches. A
-            # route placed by its profile fit is dropped only after ``dr_turn_strikes`` failed
-            # tests in a row: inside a junction turn the car has turned part of what the
+            # route placed by its profile fit that fails inside a polygon turn is held aside
+            # for one epoch (no rival to the others, not fitted, not output) and tested
+            # again there: inside a junction turn the car has turned part of what the
             # polygon turns at a point (a hairpin's 170° over metres), and one epoch later
             # it has turned the rest (the start positions not placed yet go at once: they
             # are many, and nothing else prunes them)
-            strikes = st._tuning.dr_turn_strikes
+            held = self._revive_held()
             placed = st._tuning.dr_decided_sigma_m
-            misses = st._turn_misses
-            now: dict[int, tuple[Alternative, int]] = {}
+            aside: list[tuple[Alternative, float]] = []
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
-                    continue
-                held = misses.get(id(a))
-                n = held[1] + 1 if held is not None and held[0] is a else 1
-                if n < strikes and a.along_sigma <= placed and self._in_turn(a):
-                    now[id(a)] = (a, n)
-                    keep.append(a)
-            st._turn_misses = now
+                elif st._tuning.dr_turn_hold and a.along_sigma <= placed and \
+                        self._in_turn(a):
+                    aside.append((a, st._s_meas))
+            keep.extend(a for a in held if self._turns_like_near(a, base, turned, None))
+            st._turn_held = aside
         else:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                     keep.append(a)
         return keep or alts
+
+    def _revive_held(self) -> list[Alternative]:
+        """The routes held aside at the last epoch, advanced by the distance driven since
+        (and branched at the junctions they reached) as every other route was."""
+        st = self.state
+        out: list[Alternative] = []
+        for a, s_meas in st._turn_held:
+            d = max(st._s_meas - s_meas, 0.0)
+            s = a.s + d
+            for b in self._extend([a], d + st._tuning.lookahead_m):
+                b.s = min(s, b.link.end_s)
+                b.evidence_m += d
+                out.append(b)
+        st._turn_held = []
+        return out
 
     def _in_turn(self, alt: Alternative) -> bool:
         """The route turns by more than the turn test's tolerance within the slacks around

@@ -104,9 +104,9 @@ class EngineState:
         #: fix) and the capture circle's radius
         self._dr_started = False
         self._start_radius = math.inf
-        #: dead reckoning only, the routes that failed the turn test at the last epoch and
-        #: how often in a row (by id; the route held, so that its id is not reused)
-        self._turn_misses: dict[int, tuple[Alternative, int]] = {}
+        #: dead reckoning only, the routes held aside by the turn test at the last epoch and
+        #: the measured arclength then (tested again at the next)
+        self._turn_held: list[tuple[Alternative, float]] = []
 
     @property
     def dead_reckoning_only(self) -> bool:
