@@ -117,9 +117,9 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     """Krems, differential odometer only, from a start 15 m off: the drift learnt from the
     decided fits' curvature offset b is within 10 % of the drive's true one (0.4°/m, a
     quarter turn every 240 m), known to a twentieth of it; with it taken out the road is
-    kept. Without it (never taken out, the turn test dropping a route at its first failure:
+    kept. Without it (never taken out, the turn test dropping every route at its first failure:
     the engine before) the turn test sees 15° of phantom turn in every 40 m and the same
-    drive loses the road; the drift alone (one-strike turn test in both) makes the
+    drive loses the road; the drift alone (no route held aside in both) makes the
     difference."""
     map_path, net = krems
     rec, records, truth, start = _odometer_drive(net, map_path, tmp_path, seed=1,
@@ -134,12 +134,45 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     rms, road, decided = _scored(outs, truth)
     # (measured: 6.8 m, 100 %, 76 %)
     assert road >= 0.97 and decided >= 0.5 and rms <= 8.0, (rms, road, decided)
-    one_strike = EngineTuning(dr_turn_strikes=1)
-    _learnt, learnt_outs = _match(net, rec, records, start, one_strike)
+    once = EngineTuning(dr_turn_hold=False)
+    _learnt, learnt_outs = _match(net, rec, records, start, once)
     l_rms, l_road, l_decided = _scored(learnt_outs, truth)
     assert l_road >= 0.97 and l_decided >= 0.5 and l_rms <= 8.0, (l_rms, l_road, l_decided)
     _plain, plain_outs = _match(net, rec, records, start,
-                                EngineTuning(dr_turn_strikes=1, dr_drift_known_sigma=0.0))
+                                EngineTuning(dr_turn_hold=False, dr_drift_known_sigma=0.0))
     p_rms, p_road, p_decided = _scored(plain_outs, truth)
     # (measured: no decided epoch on the right road after the first quarter, 4 % decided)
     assert p_road < 0.5 and p_decided < 0.2, (p_rms, p_road, p_decided)
+
+
+def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_path):
+    """Andorra, gyro and wheels (the benchmark's seed-2 route), from a start 13 m off: 36 s
+    in, just past a junction, the car has turned 42° over the turn test's 40 m where the
+    right road's polygon turns 90° at the junction, and the test dropped the right road
+    (the drive then stayed lost: 7 % decided). Held aside for one epoch and tested again,
+    it passes and the road is kept (measured: 50 % decided, all on the right road,
+    3.5 m RMS)."""
+    from matcher.roadmap import load_map
+    from matcher.roadmap.projection import LocalProjection
+    from matcher.online.source import iter_recording
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    map_path = shared_data / "osm" / "andorra.osm.pbf"
+    net = load_map(map_path)
+    route = simulate(net, "wheel-dgps", seed=2, duration_s=450.0, map_path=map_path).route
+    sim = simulate(net, "gyro-wheel", seed=2, duration_s=150.0, route=route,
+                   map_path=map_path)
+    rec = write_mcap(sim, tmp_path / "gyro-wheel.mcap")
+    # the benchmark's start for seed 2: 10–20 m off in a seeded direction
+    rng = np.random.default_rng([2, 17])
+    dist, ang = float(rng.uniform(10.0, 20.0)), float(rng.uniform(0.0, 2 * np.pi))
+    lon, lat = LocalProjection(sim.truth[0].lon, sim.truth[0].lat).to_lonlat(
+        [dist * np.cos(ang)], [dist * np.sin(ang)])
+    start = (float(lat[0]), float(lon[0]), 50.0)
+    records = list(iter_recording(rec))
+    _engine, outs = _match(net, rec, records, start)
+    rms, road, decided = _scored(outs, sim.truth)
+    assert decided >= 0.35 and road >= 0.97 and rms <= 5.0, (rms, road, decided)
+    _once, once_outs = _match(net, rec, records, start, EngineTuning(dr_turn_hold=False))
+    o_rms, o_road, o_decided = _scored(once_outs, sim.truth)
+    assert o_decided < 0.2, (o_rms, o_road, o_decided)
