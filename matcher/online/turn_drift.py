@@ -53,11 +53,7 @@ class TurnDrift:
         ``d0_walk`` and ``drift_walk`` are the random walks of D0 (rad²/m) and β
         ((rad/m)²/m); an innovation beyond ``gate_sigmas`` σ (a bad chord) is not taken.
         True when it was taken."""
-        ds = max(odo_s - self._s, 0.0)
-        self._s = odo_s
-        p00 = self._p00 + d0_walk * ds
-        p01 = self._p01
-        p11 = self._p11 + drift_walk * ds
+        p00, p01, p11 = self._predict(odo_s, d0_walk, drift_walk)
         # observation: odo_phi − heading = D0 + β·S (H = [1, S]), innovation on the circle
         h1 = odo_s
         predicted = self._d0 + self.per_m * h1
@@ -70,7 +66,32 @@ class TurnDrift:
         nu = math.remainder(odo_phi - heading - predicted, math.tau)
         ph0 = p00 + p01 * h1  # P·Hᵀ
         ph1 = p01 + p11 * h1
-        s = ph0 + ph1 * h1 + sigma * sigma
+        return self._correct(nu, ph0, ph1, ph0 + ph1 * h1 + sigma * sigma, (p00, p01, p11),
+                             gate_sigmas)
+
+    def observe(self, per_m: float, sigma: float, odo_s: float, drift_walk: float,
+                gate_sigmas: float) -> bool:
+        """One direct observation ``per_m`` (σ ``sigma``, rad/m) of the drift itself (the
+        curvature image's offset b, §6.1) after ``odo_s`` metres of wheel distance; the
+        random walk and the gate as in :meth:`update`. True when it was taken."""
+        p00, p01, p11 = self._predict(odo_s, 0.0, drift_walk)
+        # H = [0, 1]: P·Hᵀ = (p01, p11)
+        return self._correct(per_m - self.per_m, p01, p11, p11 + sigma * sigma,
+                             (p00, p01, p11), gate_sigmas)
+
+    def _predict(self, odo_s: float, d0_walk: float, drift_walk: float
+                 ) -> tuple[float, float, float]:
+        """The covariance carried to wheel distance ``odo_s`` by the random walks."""
+        ds = max(odo_s - self._s, 0.0)
+        self._s = odo_s
+        return self._p00 + d0_walk * ds, self._p01, self._p11 + drift_walk * ds
+
+    def _correct(self, nu: float, ph0: float, ph1: float, s: float,
+                 predicted: tuple[float, float, float], gate_sigmas: float) -> bool:
+        """The Kalman correction by innovation ``nu`` (variance ``s``, P·Hᵀ = (ph0, ph1)) of
+        the ``predicted`` covariance, unless the gate refuses it (then the prediction
+        stands)."""
+        p00, p01, p11 = predicted
         if nu * nu > gate_sigmas * gate_sigmas * s:
             self._p00, self._p01, self._p11 = p00, p01, p11
             return False
@@ -80,30 +101,5 @@ class TurnDrift:
         self._p00 = p00 - k0 * ph0
         self._p01 = p01 - k0 * ph1
         self._p11 = p11 - k1 * ph1
-        self.samples += 1
-        return True
-
-    def observe(self, per_m: float, sigma: float, odo_s: float, drift_walk: float,
-                gate_sigmas: float) -> bool:
-        """One direct observation ``per_m`` (σ ``sigma``, rad/m) of the drift itself (the
-        curvature image's offset b, §6.1) after ``odo_s`` metres of wheel distance; the
-        random walk and the gate as in :meth:`update`. True when it was taken."""
-        ds = max(odo_s - self._s, 0.0)
-        self._s = odo_s
-        p00 = self._p00
-        p01 = self._p01
-        p11 = self._p11 + drift_walk * ds
-        nu = per_m - self.per_m
-        s = p11 + sigma * sigma
-        if nu * nu > gate_sigmas * gate_sigmas * s:
-            self._p00, self._p01, self._p11 = p00, p01, p11
-            return False
-        # H = [0, 1]: K = P·Hᵀ / s
-        k0, k1 = p01 / s, p11 / s
-        self._d0 += k0 * nu
-        self.per_m += k1 * nu
-        self._p00 = p00 - k0 * p01
-        self._p01 = p01 - k0 * p11
-        self._p11 = p11 - k1 * p11
         self.samples += 1
         return True
