@@ -264,12 +264,14 @@ class Hypotheses(Part):
             # are many, and nothing else prunes them)
             held = self._revive_held()
             placed = st._tuning.dr_decided_sigma_m
+            fits = st._tuning.dr_decided_sigma0_heading if st.yaw_bias_rad_s is not None \
+                else st._tuning.dr_decided_sigma0_curvature
             aside: list[tuple[Alternative, float]] = []
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
                 elif st._tuning.dr_turn_hold and a.along_sigma <= placed and \
-                        self._in_turn(a):
+                        a.profile_rank <= fits and self._in_turn(a):
                     aside.append((a, st._s_meas))
             keep.extend(a for a in held if self._turns_like_near(a, base, turned, None))
             st._turn_held = aside
