@@ -256,12 +256,13 @@ class Hypotheses(Part):
             # its parent's): test each once it has been driven for the base, not only once
             # it has been driven for the base since its last junction (in a town that is
             # hardly ever), since nothing else prunes the start positions' branches. A
-            # route placed by its profile fit that fails inside a polygon turn is held aside
-            # for one epoch (no rival to the others, not fitted, not output) and tested
-            # again there: inside a junction turn the car has turned part of what the
-            # polygon turns at a point (a hairpin's 170° over metres), and one epoch later
-            # it has turned the rest (the start positions not placed yet go at once: they
-            # are many, and nothing else prunes them)
+            # route placed by its profile fit, whose fit passes the global test (§8.4.3),
+            # that fails inside a polygon turn is held aside for one epoch (no rival to the
+            # others, not fitted, not output) and tested again there: inside a junction
+            # turn the car has turned part of what the polygon turns at a point (a
+            # hairpin's 170° over metres), and one epoch later it has turned the rest (the
+            # start positions not placed yet go at once: they are many, and nothing else
+            # prunes them)
             held = self._revive_held()
             placed = st._tuning.dr_decided_sigma_m
             fits = st._tuning.dr_decided_sigma0_heading if st.yaw_bias_rad_s is not None \

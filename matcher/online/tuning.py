@@ -194,6 +194,7 @@ class EngineTuning:
     #: gate's estimate (its prior, walk and gate), is taken out of the heading the turn test,
     #: the measured profile and the similarity see once known to this σ (rad/m)
     dr_drift_known_sigma: float = 0.002
-    #: dead reckoning only, a route placed by its profile fit that fails the turn test inside
-    #: a polygon turn is held aside for one epoch and tested again (else dropped at once)
+    #: dead reckoning only, a route placed by its profile fit (and passing its global test)
+    #: that fails the turn test inside a polygon turn is held aside for one epoch and tested
+    #: again (else dropped at once)
     dr_turn_hold: bool = True

@@ -151,10 +151,10 @@ def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_
     right road's polygon turns 90° at the junction, and the test dropped the right road
     (the drive then stayed lost: 7 % decided). Held aside for one epoch and tested again,
     it passes and the road is kept (measured: 50 % decided, all on the right road,
-    3.5 m RMS)."""
+    3.5 m RMS). Only a placed route whose fit passes the global test is held."""
+    from matcher.online.source import iter_recording
     from matcher.roadmap import load_map
     from matcher.roadmap.projection import LocalProjection
-    from matcher.online.source import iter_recording
     from vehicle.simulator.simulate import simulate, write_mcap
 
     map_path = shared_data / "osm" / "andorra.osm.pbf"
