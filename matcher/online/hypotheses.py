@@ -382,23 +382,66 @@ class Hypotheses(Part):
                 0)
         phi, t = samples.phi_gyro, samples.t_s
         bias = st.yaw_bias_rad_s or 0.0
-        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k]))
         base = st._s_meas - float(sv[k])
+        # the gyro bias per second and the wheels' learnt drift per metre taken out
+        turned = float((phi[-1] - phi[k]) - bias * (t[-1] - t[k])
+                       - st.heading_drift_per_m * (sv[-1] - sv[k]))
         dr_heading = st.gate.dead_reckoned[2] if st.gate.heading_known else None
         keep = []
         if st.dead_reckoning_only:
             # every route is known behind the car from where it was placed (a branch's from
             # its parent's): test each once it has been driven for the base, not only once
             # it has been driven for the base since its last junction (in a town that is
-            # hardly ever), since nothing else prunes the start positions' branches
+            # hardly ever), since nothing else prunes the start positions' branches. A
+            # route placed by its profile fit, whose fit passes the global test (§8.4.3),
+            # that fails inside a polygon turn is held aside for one epoch (no rival to the
+            # others, not fitted, not output) and tested again there: inside a junction
+            # turn the car has turned part of what the polygon turns at a point (a
+            # hairpin's 170° over metres), and one epoch later it has turned the rest (the
+            # start positions not placed yet go at once: they are many, and nothing else
+            # prunes them)
+            held = self._revive_held()
+            placed = st._tuning.dr_decided_sigma_m
+            fits = st._tuning.dr_decided_sigma0_heading if st.yaw_bias_rad_s is not None \
+                else st._tuning.dr_decided_sigma0_curvature
+            aside: list[tuple[Alternative, float]] = []
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
+                elif st._tuning.dr_turn_hold and a.along_sigma <= placed and \
+                        a.profile_rank <= fits and self._in_turn(a):
+                    aside.append((a, st._s_meas))
+            keep.extend(a for a in held if self._turns_like_near(a, base, turned, None))
+            st._turn_held = aside
         else:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                     keep.append(a)
         return keep or alts
+
+    def _revive_held(self) -> list[Alternative]:
+        """The routes held aside at the last epoch, advanced by the distance driven since
+        (and branched at the junctions they reached) as every other route was."""
+        st = self.state
+        out: list[Alternative] = []
+        for a, s_meas in st._turn_held:
+            d = max(st._s_meas - s_meas, 0.0)
+            s = a.s + d
+            for b in self._extend([a], d + st._tuning.lookahead_m):
+                b.s = min(s, b.link.end_s)
+                b.evidence_m += d
+                out.append(b)
+        st._turn_held = []
+        return out
+
+    def _in_turn(self, alt: Alternative) -> bool:
+        """The route turns by more than the turn test's tolerance within the slacks around
+        the alternative's position: the car may be inside that turn."""
+        st = self.state
+        slacks = st._tuning.turn_slacks_m
+        h0 = st._geometry.position(*alt.locate(alt.s + min(slacks)))[2]
+        h1 = st._geometry.position(*alt.locate(alt.s + max(slacks)))[2]
+        return abs(math.remainder(h1 - h0, math.tau)) > st._tuning.max_turn_mismatch_dr
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
                          dr_heading: float | None) -> bool:

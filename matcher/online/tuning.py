@@ -206,3 +206,12 @@ class EngineTuning:
     #: GNSS only: a rival is revived only when its residual RMS over the last
     #: ``gnss_only_min_evidence_m`` is at most this (the right road's fixes fit it to metres)
     gnss_only_revive_fit_m: float = 8.0
+    #: dead reckoning only, the wheels' heading drift per metre (a left/right wheel scale
+    #: difference), learnt from the curvature image's offset b (§6.1) of decided fits into the
+    #: gate's estimate (its prior, walk and gate), is taken out of the heading the turn test,
+    #: the measured profile and the similarity see once known to this σ (rad/m)
+    dr_drift_known_sigma: float = 0.002
+    #: dead reckoning only, a route placed by its profile fit (and passing its global test)
+    #: that fails the turn test inside a polygon turn is held aside for one epoch and tested
+    #: again (else dropped at once)
+    dr_turn_hold: bool = True
