@@ -100,6 +100,17 @@ def tangent_heading(chord: float, alpha: float) -> float:
     return chord + 0.5 * alpha
 
 
+def _fuse_headings(heading: float, sigma: float, measured: list[tuple[float, float]]
+                   ) -> tuple[float, float]:
+    """``heading`` (σ ``sigma``) updated by each (heading, σ) of ``measured`` in turn,
+    variance-weighted on the circle (rad): the fused heading and its σ."""
+    for h, sig in measured:
+        gain = sigma * sigma / (sigma * sigma + sig * sig)
+        heading += gain * math.remainder(h - heading, math.tau)
+        sigma = sigma * sig / math.hypot(sigma, sig)
+    return heading, sigma
+
+
 def _sinc_half(alpha: float) -> float:
     """Chord/arc ratio of an arc turning by α: sin(α/2)/(α/2)."""
     half = 0.5 * alpha
@@ -526,21 +537,14 @@ class GnssGate:
             sigma = self._heading_sigma + self.heading_rate_sigma * elapsed
         else:
             heading, sigma = measured.pop(0)
-        for h, sig in measured:  # sequential variance-weighted update on the circle
-            gain = sigma * sigma / (sigma * sigma + sig * sig)
-            heading += gain * math.remainder(h - heading, math.tau)
-            sigma = sigma * sig / math.hypot(sigma, sig)
+        heading, sigma = _fuse_headings(heading, sigma, measured)
         self._heading_sigma = sigma
         return math.remainder(heading, math.tau)
 
     def _learn_drift(self, measured: list[tuple[float, float]]) -> None:
         """The fixes' own heading (chord from the last accepted fix, course; variance
         weighted) as one observation of the odometry heading's drift."""
-        heading, sigma = measured[0]
-        for h, sig in measured[1:]:
-            gain = sigma * sigma / (sigma * sigma + sig * sig)
-            heading += gain * math.remainder(h - heading, math.tau)
-            sigma = sigma * sig / math.hypot(sigma, sig)
+        heading, sigma = _fuse_headings(*measured[0], measured[1:])
         cfg = self.config
         if sigma <= cfg.drift_max_heading_sigma:
             self.drift.update(self._odo_phi, self._odo_s, heading, sigma, cfg.drift_d0_walk,
