@@ -296,7 +296,7 @@ class OnlineMatcher:
         translate = g is not None and not st._fixes_observed and st._has_can and \
             not _corrected(g)
         # where the fix says the car is: an uncorrected one less the best route's offset
-        # (SA puts it 50–100 m from every road, 8.2.3)
+        # (SA puts it tens of metres from every road, ch. 4)
         offset = self.hyp._anchor_offset() if translate else None
         gx0, gy0 = (g.x - offset[0], g.y - offset[1]) if offset is not None else \
             (g.x, g.y) if g is not None else (0.0, 0.0)
