@@ -35,7 +35,7 @@ class Decision(Part):
             return alts[: st._cap]  # nothing measured yet: nothing to exclude
         sigma_min = max(best, st._sigma_floor)
         if st._has_can:
-            threshold, evidence = cfg.coordinate_exclusion_p, cfg.min_evidence_m
+            threshold, evidence = cfg.coordinate_exclusion_p, st._min_evidence_m
         else:
             threshold, evidence = cfg.gnss_only_exclusion_p, cfg.gnss_only_min_evidence_m
         # alternatives without residuals yet (σ0 = ∞) have no evidence against them
@@ -54,7 +54,7 @@ class Decision(Part):
         cfg = st.config
         # the measured profile ends a half window behind the car (two-sided smoothing), so a
         # branch's own evidence in it starts that much later than on the coordinates
-        evidence = cfg.min_evidence_m + cfg.half_window_m
+        evidence = st._min_evidence_m + cfg.half_window_m
         # alternatives hopeless on coordinates are not worth a profile fit; of the others,
         # fit those whose route (or the route they branched from) matched best last time:
         # routes that share their fixes, behind a junction or while the fixes are refused,

@@ -33,7 +33,7 @@ from matcher.online.inputs import OdometryColumns, OdometryRun, OdometryStep
 from matcher.online.modes import FIX_MODES, METHODS
 from matcher.online.window import SampleWindow
 from matcher.roadmap.projection import LinearisedProjection
-from vehicle.records import Diagnostic, MatchedPosition
+from vehicle.records import Diagnostic, FixQuality, MatchedPosition
 
 if TYPE_CHECKING:
     from matcher.online.decision import Decision
@@ -41,6 +41,9 @@ if TYPE_CHECKING:
     from matcher.online.engine import OnlineMatcher
     from matcher.online.fitting import Fitting
     from matcher.online.hypotheses import Hypotheses
+
+#: differentially corrected (or RTK) fix qualities: errors of metres, not SA's tens
+_CORRECTED = frozenset(q for q in FixQuality if q.is_corrected)
 
 
 class EngineState:
@@ -178,6 +181,18 @@ class EngineState:
         if drift:
             phi = phi - drift * (s - s[-1])
         return phi
+
+    @property
+    def _min_evidence_m(self) -> float:
+        """Driven since branching before the relative accuracy may exclude a route: with
+        corrected fixes (DGPS, 1–3 m) a wrong branch's residuals grow within metres of
+        parting, so less than with uncorrected ones or none (measured values:
+        benchmarks/README.md)."""
+        last = self._last_fix
+        if self._has_can and last is not None and not self._fixes_observed and \
+                last.fix.quality in _CORRECTED:
+            return self._tuning.corrected_min_evidence_m
+        return self.config.min_evidence_m
 
     @property
     def _sigma_floor(self) -> float:

@@ -215,3 +215,6 @@ class EngineTuning:
     #: that fails the turn test inside a polygon turn is held aside for one epoch and tested
     #: again (else dropped at once)
     dr_turn_hold: bool = True
+    #: with CAN and corrected fixes (DGPS, RTK), the distance driven since branching before
+    #: the relative accuracy may exclude a route (``EngineConfig.min_evidence_m`` otherwise)
+    corrected_min_evidence_m: float = 15.0
