@@ -15,6 +15,7 @@ from __future__ import annotations
 import heapq
 import math
 import weakref
+from bisect import bisect_left
 from collections import deque
 from dataclasses import dataclass
 
@@ -302,6 +303,7 @@ class EdgeGeometryCache:
         self._cache: dict[int, tuple[list[float], list[float], list[float]]] = {}
         self._segments: dict[int, list[tuple[float, float, float, float, float, float,
                                              float, float]]] = {}
+        self._headings: dict[int, tuple[list[float], list[float]]] = {}
 
     def get(self, e: int) -> tuple[list[float], list[float], list[float]]:
         hit = self._cache.get(e)
@@ -330,6 +332,22 @@ class EdgeGeometryCache:
                     hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
             self._segments[e] = hit
         return hit
+
+    def heading(self, e: int, offset: float) -> float:
+        """``position(e, offset)[2]`` to the bit, from the edge's side headings computed once
+        and a bisection: the turn test asks only the direction, at several offsets per
+        alternative and epoch, for the hundreds of start positions of a start without GNSS."""
+        hit = self._headings.get(e)
+        if hit is None:
+            if len(self._headings) >= self.max_edges:
+                self._headings.clear()
+            xs, ys, oo = self.get(e)
+            hit = (oo, [math.atan2(ys[k + 1] - ys[k], xs[k + 1] - xs[k])
+                        for k in range(len(oo) - 1)])
+            self._headings[e] = hit
+        oo, headings = hit
+        # the side position() walks to: the first k with oo[k + 1] >= offset, at most the last
+        return headings[bisect_left(oo, min(max(offset, 0.0), oo[-1]), 1, len(oo) - 1) - 1]
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
         """(x, y, heading) at ``offset`` along edge e (clipped)."""

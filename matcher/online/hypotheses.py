@@ -439,8 +439,8 @@ class Hypotheses(Part):
         the alternative's position: the car may be inside that turn."""
         st = self.state
         slacks = st._tuning.turn_slacks_m
-        h0 = st._geometry.position(*alt.locate(alt.s + min(slacks)))[2]
-        h1 = st._geometry.position(*alt.locate(alt.s + max(slacks)))[2]
+        h0 = st._geometry.heading(*alt.locate(alt.s + min(slacks)))
+        h1 = st._geometry.heading(*alt.locate(alt.s + max(slacks)))
         return abs(math.remainder(h1 - h0, math.tau)) > st._tuning.max_turn_mismatch_dr
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
@@ -455,8 +455,9 @@ class Hypotheses(Part):
         """The route at arclength s turned by ``turned`` (rad) over the last ``base`` metres,
         as the vehicle did, and points the way the dead reckoning does."""
         st = self.state
-        h1 = st._geometry.position(*alt.locate(s))[2]
-        h0 = st._geometry.position(*alt.locate(s - base))[2]
+        heading = st._geometry.heading
+        h1 = heading(*alt.locate(s))
+        h0 = heading(*alt.locate(s - base))
         # the route's turn, unwrapped by the measured one (turns above 180° are rare)
         miss = math.remainder((h1 - h0) - turned, math.tau)
         # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
