@@ -255,11 +255,12 @@ class Fitting(Part):
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=st._tuning.fit_tolerance_m)
 
-        def plausible_fit(f) -> bool:
+        def plausible_fit(f, sig=None) -> bool:
             # implausible only where the parameter is determined well enough to say so: on
             # a window with little heading change a and m are loose, and their scatter is no
             # evidence against the route
-            sig_a, sig_m = float(f.sigma[0]), float(f.sigma[2])
+            sig = f.sigma if sig is None else sig
+            sig_a, sig_m = float(sig[0]), float(sig[2])
             return bool(f.converged and f.n >= 30
                         and abs(f.scale - 1.0) <= st._max_scale_error + 3.0 * sig_m
                         and abs(f.amplitude - 1.0) <= st._tuning.max_value_scale_error
@@ -287,7 +288,8 @@ class Fitting(Part):
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
-        plausible = plausible_fit(fit)
+        sigma = fit.sigma  # (a property: a diagonal and a square root per call)
+        plausible = plausible_fit(fit, sigma)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
@@ -298,11 +300,22 @@ class Fitting(Part):
             # carried over the straight from the window's last curve to the car it would
             # push the position ahead by (m − 1)·that distance at every fit. From the end
             # of the last curve (y = m·x − u there) the odometer's own scale carries it
-            anchor = last_curve_end(x, f1, method == "curvature")
-            s_now += (fit.scale - 1.0) * anchor
-        return _ProfileResult(s_now, float(fit.sigma[3]) * inflation, fit.sigma0,
+            s_now += (fit.scale - 1.0) * self._last_curve_end(measured, method)
+        return _ProfileResult(s_now, float(sigma[3]) * inflation, fit.sigma0,
                               plausible, fit.converged, fit.offset,
-                              float(fit.sigma[1]) * inflation, st._s_meas)
+                              float(sigma[1]) * inflation, st._s_meas)
+
+    def _last_curve_end(self, measured: tuple[np.ndarray, np.ndarray], method: str) -> float:
+        """:func:`last_curve_end` of the epoch's measured profile, made once for all the
+        alternatives fitted against it (it depends on the measured profile only; a start
+        without GNSS fits hundreds). The memo holds the profile itself, so the identity test
+        cannot meet a later profile at a recycled address."""
+        memo = getattr(self, "_curve_end_memo", None)
+        if memo is None or memo[0] is not measured or memo[1] != method:
+            x, f1 = measured
+            memo = self._curve_end_memo = (measured, method,
+                                           last_curve_end(x, f1, method == "curvature"))
+        return memo[2]
 
     def _curves(self, route: LocalCubicFit, s_now: float) -> int:
         """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).
