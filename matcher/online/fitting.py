@@ -16,7 +16,12 @@ import numpy as np
 
 from matcher.algorithms.decision import DECISION
 from matcher.localfit import LocalCubicFit, grid_over
-from matcher.online.alternatives import Alternative, project_on_links, route_polyline
+from matcher.online.alternatives import (
+    Alternative,
+    RouteLink,
+    project_on_links,
+    route_polyline,
+)
 from matcher.online.gating import GatedFix
 from matcher.online.profilefit import (
     fit_profile,
@@ -186,14 +191,9 @@ class Fitting(Part):
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
         s_hi = alt.s + st._tuning.route_cache_m
-        links = alt.tail_edges(s_lo)
-        pts, ss = route_polyline(st.net, links)
+        ss, heading, starts = self._route_headings(alt.tail_edges(s_lo))
         fit = None
         if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
-            seg = np.diff(pts, axis=0)
-            ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
-            heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
-            starts = ss[:-1][ok]
             fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), st._tuning.fine_step_m)
             if fine.size < 2:
                 alt.route_cache = (alt.s, None, None)
@@ -205,6 +205,31 @@ class Fitting(Part):
                 fit = None
         alt.route_cache = (alt.s, fit, None)
         return fit
+
+    def _route_headings(self, links: list[RouteLink]
+                        ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(arclength of each point, unwrapped side headings, arclength where each side
+        starts) of a route's links, sides shorter than 1 µm left out (headings None when
+        the route is too short for a profile). Made once per epoch for each chain of links:
+        the start positions of a start without GNSS are many routes over the same edges,
+        and those rebuilding their profile in the same epoch often share the chain (the
+        arrays depend on edges and arclengths only, so the shared ones are the same bits)."""
+        st = self.state
+        key = tuple((link.edge, link.start_s) for link in links)
+        memo = getattr(self, "_headings_memo", None)
+        if memo is None or memo[0] != st._s_meas:
+            memo = self._headings_memo = (st._s_meas, {})
+        hit = memo[1].get(key)
+        if hit is None:
+            pts, ss = route_polyline(st.net, links)
+            heading = starts = None
+            if ss.size >= 2 and ss[-1] - ss[0] >= 2 * st.config.half_window_m:
+                seg = np.diff(pts, axis=0)
+                ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
+                heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
+                starts = ss[:-1][ok]
+            hit = memo[1][key] = (ss, heading, starts)
+        return hit
 
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
         st = self.state
