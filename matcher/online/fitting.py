@@ -210,16 +210,17 @@ class Fitting(Part):
                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(arclength of each point, unwrapped side headings, arclength where each side
         starts) of a route's links, sides shorter than 1 µm left out (headings None when
-        the route is too short for a profile). Made once per epoch for each chain of links:
-        the start positions of a start without GNSS are many routes over the same edges,
-        and those rebuilding their profile in the same epoch often share the chain (the
-        arrays depend on edges and arclengths only, so the shared ones are the same bits)."""
+        the route is too short for a profile). Made once for each chain of links, kept
+        for the next few hundred chains: the start positions of a start without GNSS are
+        many routes over the same edges, and those rebuilding their profile at one epoch or
+        a few apart often share the chain (the arrays depend on edges and arclengths only,
+        so the shared ones are the same bits)."""
         st = self.state
         key = tuple((link.edge, link.start_s) for link in links)
         memo = getattr(self, "_headings_memo", None)
-        if memo is None or memo[0] != st._s_meas:
-            memo = self._headings_memo = (st._s_meas, {})
-        hit = memo[1].get(key)
+        if memo is None or len(memo) >= 512:
+            memo = self._headings_memo = {}
+        hit = memo.get(key)
         if hit is None:
             pts, ss = route_polyline(st.net, links)
             heading = starts = None
@@ -228,7 +229,7 @@ class Fitting(Part):
                 ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
                 heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
                 starts = ss[:-1][ok]
-            hit = memo[1][key] = (ss, heading, starts)
+            hit = memo[key] = (ss, heading, starts)
         return hit
 
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
