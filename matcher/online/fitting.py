@@ -16,7 +16,12 @@ import numpy as np
 
 from matcher.algorithms.decision import DECISION
 from matcher.localfit import LocalCubicFit, grid_over
-from matcher.online.alternatives import Alternative, project_on_links, route_polyline
+from matcher.online.alternatives import (
+    Alternative,
+    RouteLink,
+    project_on_links,
+    route_polyline,
+)
 from matcher.online.gating import GatedFix
 from matcher.online.profilefit import (
     fit_profile,
@@ -186,14 +191,9 @@ class Fitting(Part):
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
         s_hi = alt.s + st._tuning.route_cache_m
-        links = alt.tail_edges(s_lo)
-        pts, ss = route_polyline(st.net, links)
+        ss, heading, starts = self._route_headings(alt.tail_edges(s_lo))
         fit = None
         if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
-            seg = np.diff(pts, axis=0)
-            ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
-            heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
-            starts = ss[:-1][ok]
             fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), st._tuning.fine_step_m)
             if fine.size < 2:
                 alt.route_cache = (alt.s, None, None)
@@ -205,6 +205,32 @@ class Fitting(Part):
                 fit = None
         alt.route_cache = (alt.s, fit, None)
         return fit
+
+    def _route_headings(self, links: list[RouteLink]
+                        ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(arclength of each point, unwrapped side headings, arclength where each side
+        starts) of a route's links, sides shorter than 1 µm left out (headings None when
+        the route is too short for a profile). Made once for each chain of links, kept
+        for the next few hundred chains: the start positions of a start without GNSS are
+        many routes over the same edges, and those rebuilding their profile at one epoch or
+        a few apart often share the chain (the arrays depend on edges and arclengths only,
+        so the shared ones are the same bits)."""
+        st = self.state
+        key = tuple((link.edge, link.start_s) for link in links)
+        memo = getattr(self, "_headings_memo", None)
+        if memo is None or len(memo) >= 512:
+            memo = self._headings_memo = {}
+        hit = memo.get(key)
+        if hit is None:
+            pts, ss = route_polyline(st.net, links)
+            heading = starts = None
+            if ss.size >= 2 and ss[-1] - ss[0] >= 2 * st.config.half_window_m:
+                seg = np.diff(pts, axis=0)
+                ok = np.hypot(seg[:, 0], seg[:, 1]) > 1e-6
+                heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
+                starts = ss[:-1][ok]
+            hit = memo[key] = (ss, heading, starts)
+        return hit
 
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
         st = self.state
@@ -255,11 +281,12 @@ class Fitting(Part):
         fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
                           scale_sigma=scale_sigma, tolerance=st._tuning.fit_tolerance_m)
 
-        def plausible_fit(f) -> bool:
+        def plausible_fit(f, sig=None) -> bool:
             # implausible only where the parameter is determined well enough to say so: on
             # a window with little heading change a and m are loose, and their scatter is no
             # evidence against the route
-            sig_a, sig_m = float(f.sigma[0]), float(f.sigma[2])
+            sig = f.sigma if sig is None else sig
+            sig_a, sig_m = float(sig[0]), float(sig[2])
             return bool(f.converged and f.n >= 30
                         and abs(f.scale - 1.0) <= st._max_scale_error + 3.0 * sig_m
                         and abs(f.amplitude - 1.0) <= st._tuning.max_value_scale_error
@@ -287,7 +314,8 @@ class Fitting(Part):
             return None
         alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
             else None
-        plausible = plausible_fit(fit)
+        sigma = fit.sigma  # (a property: a diagonal and a square root per call)
+        plausible = plausible_fit(fit, sigma)
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
@@ -298,11 +326,22 @@ class Fitting(Part):
             # carried over the straight from the window's last curve to the car it would
             # push the position ahead by (m − 1)·that distance at every fit. From the end
             # of the last curve (y = m·x − u there) the odometer's own scale carries it
-            anchor = last_curve_end(x, f1, method == "curvature")
-            s_now += (fit.scale - 1.0) * anchor
-        return _ProfileResult(s_now, float(fit.sigma[3]) * inflation, fit.sigma0,
+            s_now += (fit.scale - 1.0) * self._last_curve_end(measured, method)
+        return _ProfileResult(s_now, float(sigma[3]) * inflation, fit.sigma0,
                               plausible, fit.converged, fit.offset,
-                              float(fit.sigma[1]) * inflation, st._s_meas)
+                              float(sigma[1]) * inflation, st._s_meas)
+
+    def _last_curve_end(self, measured: tuple[np.ndarray, np.ndarray], method: str) -> float:
+        """:func:`last_curve_end` of the epoch's measured profile, made once for all the
+        alternatives fitted against it (it depends on the measured profile only; a start
+        without GNSS fits hundreds). The memo holds the profile itself, so the identity test
+        cannot meet a later profile at a recycled address."""
+        memo = getattr(self, "_curve_end_memo", None)
+        if memo is None or memo[0] is not measured or memo[1] != method:
+            x, f1 = measured
+            memo = self._curve_end_memo = (measured, method,
+                                           last_curve_end(x, f1, method == "curvature"))
+        return memo[2]
 
     def _curves(self, route: LocalCubicFit, s_now: float) -> int:
         """Curves in the window behind s_now: runs of |κ| > 1/300 m (8.4.2: ≥ 2 needed).

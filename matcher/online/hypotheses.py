@@ -439,24 +439,52 @@ class Hypotheses(Part):
         the alternative's position: the car may be inside that turn."""
         st = self.state
         slacks = st._tuning.turn_slacks_m
-        h0 = st._geometry.position(*alt.locate(alt.s + min(slacks)))[2]
-        h1 = st._geometry.position(*alt.locate(alt.s + max(slacks)))[2]
+        h0 = st._geometry.heading(*alt.locate(alt.s + min(slacks)))
+        h1 = st._geometry.heading(*alt.locate(alt.s + max(slacks)))
         return abs(math.remainder(h1 - h0, math.tau)) > st._tuning.max_turn_mismatch_dr
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
                          dr_heading: float | None) -> bool:
-        """:meth:`_turns_like` at the alternative's position or a few metres off it."""
+        """:meth:`_turns_like` at the alternative's position or a few metres off it.
+
+        The same tests, bit for bit, written out in one loop: a start without GNSS asks it
+        for hundreds of start positions at each of the first profile epochs, where the
+        calls, and the walks back along the route from its end for both ends of the base,
+        were most of an epoch's time (the walk for the far end goes on from the near
+        end's link)."""
         st = self.state
-        return any(self._turns_like(alt, alt.s + slack, base, turned, dr_heading)
-                   for slack in st._tuning.turn_slacks_m)
+        tuning = st._tuning
+        limit = tuning.max_turn_mismatch_dr if st.dead_reckoning_only \
+            else tuning.max_turn_mismatch
+        heading = st._geometry.heading
+        remainder, tau = math.remainder, math.tau
+        tail = alt.link
+        for slack in tuning.turn_slacks_m:
+            s = alt.s + slack
+            link = tail  # Alternative.locate(s)
+            while link.parent is not None and link.start_s > s:
+                link = link.parent
+            h1 = heading(link.edge, min(max(s - link.start_s, 0.0), link.length))
+            s0 = s - base
+            if s0 > s:  # (a base below zero: locate from the route's end again)
+                link = tail
+            while link.parent is not None and link.start_s > s0:
+                link = link.parent
+            h0 = heading(link.edge, min(max(s0 - link.start_s, 0.0), link.length))
+            if abs(remainder((h1 - h0) - turned, tau)) <= limit and (
+                    dr_heading is None or abs(remainder(h1 - dr_heading, tau))
+                    <= tuning.max_heading_mismatch):
+                return True
+        return False
 
     def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
                     dr_heading: float | None) -> bool:
         """The route at arclength s turned by ``turned`` (rad) over the last ``base`` metres,
         as the vehicle did, and points the way the dead reckoning does."""
         st = self.state
-        h1 = st._geometry.position(*alt.locate(s))[2]
-        h0 = st._geometry.position(*alt.locate(s - base))[2]
+        heading = st._geometry.heading
+        h1 = heading(*alt.locate(s))
+        h0 = heading(*alt.locate(s - base))
         # the route's turn, unwrapped by the measured one (turns above 180° are rare)
         miss = math.remainder((h1 - h0) - turned, math.tau)
         # and the absolute direction against the GNSS-anchored dead reckoning: the reverse
