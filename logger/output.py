@@ -9,7 +9,10 @@ sorts files by start time; a sequence number breaks ties and shows the order of 
 
 Disk full (``ENOSPC``/``EDQUOT``): the current file is cut back to the end of its last
 complete chunk and closed with a data-end record and footer, so it stays a valid MCAP file
-readable by every stock tool; then :class:`DiskFullError` tells the recorder to stop.
+readable by every stock tool; then :class:`DiskFullError` tells the recorder to stop. When even
+the 50-byte footer does not fit (the last chunk ended on a block boundary of a completely full
+file system), the file is cut back one more complete chunk at a time, down to the end of its
+header, and the error says how many bytes and chunks were given up.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ DEFAULT_ROTATE_SECONDS = 600.0
 FILE_SUFFIX = ".mcap"
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 _SIZE_CHECK_EVERY = 64  # records between file size checks
+_CHUNK_ENDS_KEPT = 8  # complete chunk ends a footer may fall back to when the last has no room
 # layout.encode_json's settings; json.dumps with options builds an encoder per call
 _JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # MCAP Message record: opcode, length, channel,
@@ -209,6 +213,9 @@ class RecordingOutput:
         self.writer: RecordingWriter | None = None
         self._file_start_ns = 0
         self._good_offset = 0  # end of the last complete chunk of the current file
+        #: (offset, messages before it) of the last few complete chunk ends, oldest first (the
+        #: header's end while it is among them); the last is ``_good_offset``
+        self._chunk_ends: list[tuple[int, int]] = []
         self._bytes_closed = 0  # bytes of files already finished
         self.closed = False
         #: called before a file is finished (rotation, close): the recorder writes the
@@ -261,6 +268,7 @@ class RecordingOutput:
         self._appender = _BatchAppender(self.writer._writer)
         self._file_start_ns = start_ns
         self._good_offset = self._tell()
+        self._chunk_ends = [(self._good_offset, 0)]
         self._dirty = False
         self._size_check_countdown = _SIZE_CHECK_EVERY
         return path
@@ -405,6 +413,9 @@ class RecordingOutput:
         except OSError as exc:
             raise self._disk_error(exc) from exc
         self._good_offset = self._tell()
+        if self._good_offset != self._chunk_ends[-1][0]:
+            self._chunk_ends.append((self._good_offset, self.writer.message_count))
+            del self._chunk_ends[:-_CHUNK_ENDS_KEPT]
         self._dirty = False
 
     def close(self) -> None:
@@ -441,10 +452,20 @@ class RecordingOutput:
         path = self.files[-1]
         writer, self.writer = self.writer, None
         self.closed = True
-        valid = _seal_after_failure(writer, path, self._good_offset)
-        state = (f"the file was cut back to its last complete chunk ({self._good_offset} "
-                 f"bytes) and closed as a valid MCAP file" if valid else
-                 f"the file could not be closed properly; run `trasse recover {path}`")
+        ends = [offset for offset, _ in self._chunk_ends]
+        sealed_at = _seal_after_failure(writer, path, ends)
+        if sealed_at is None:
+            state = f"the file could not be closed properly; run `trasse recover {path}`"
+        elif sealed_at >= self._good_offset:
+            state = (f"the file was cut back to its last complete chunk ({sealed_at} bytes) "
+                     f"and closed as a valid MCAP file")
+        else:
+            kept = max(n for offset, n in self._chunk_ends if offset <= sealed_at)
+            lost = self._chunk_ends[-1][1] - kept
+            state = (f"its footer did not fit after the last complete chunk, so the file was "
+                     f"cut back further to {sealed_at} bytes, giving up {lost} messages of "
+                     f"complete chunks ({self._good_offset - sealed_at} bytes), keeping {kept} "
+                     f"messages, and closed as a valid MCAP file")
         if exc.errno in _NO_SPACE:
             return DiskFullError(f"{path}: disk full ({exc.strerror}): recording stopped; "
                                  f"{state}")
@@ -452,30 +473,46 @@ class RecordingOutput:
                               f"stopped; {state}")
 
 
-def _seal_after_failure(writer: RecordingWriter | None, path: Path, good_offset: int) -> bool:
-    """Truncate ``path`` to ``good_offset`` and append DataEnd + Footer + magic.
+def _seal_after_failure(writer: RecordingWriter | None, path: Path, ends: list[int]
+                        ) -> int | None:
+    """Close ``path`` as a valid MCAP file: truncate it to the last of ``ends`` (complete
+    chunk ends, oldest first) and append DataEnd + Footer + magic; the offset it was cut to,
+    or None when no footer could be written.
 
     Written by hand because mcap's Writer cannot finish a file after a failed write (its
     chunk state is half-updated). A footer without summary is valid MCAP: readers then scan
     the data section, which holds only complete chunks. Truncating first frees the bytes of
-    the partial chunk, so the 50-byte tail fits even on a full disk (it also fits in the
-    last, partly used file-system block in nearly every case).
+    the partial chunk, so the 50-byte tail nearly always fits; when it does not (the last
+    chunk ended on a block boundary and the file system is full, nothing to cut), each earlier
+    end is tried in turn: cutting a complete chunk frees its blocks or leaves room in its
+    block. Short writes are completed and retried from the next earlier end, so no candidate
+    leaves a half-written tail.
     """
     stream = getattr(writer, "_stream", None)
     if stream is not None:
         # the buffered tail that failed to write is exactly what is cut off below
         with contextlib.suppress(OSError):
             stream.close()
+    tail = (struct.pack("<BQI", Opcode.DATA_END, 4, 0)
+            + struct.pack("<BQQQI", Opcode.FOOTER, 20, 0, 0, 0) + _MAGIC)
     try:
-        with open(path, "r+b") as f:
-            good_offset = min(good_offset, os.fstat(f.fileno()).st_size)
-            f.truncate(good_offset)
-            f.seek(good_offset)
-            data_end = struct.pack("<BQI", Opcode.DATA_END, 4, 0)
-            footer = struct.pack("<BQQQI", Opcode.FOOTER, 20, 0, 0, 0)
-            f.write(data_end + footer + _MAGIC)
-            f.flush()
-            os.fsync(f.fileno())
-        return True
+        fd = os.open(path, os.O_RDWR)
     except OSError:
-        return False
+        return None
+    try:
+        size = os.fstat(fd).st_size
+        for end in reversed(ends):
+            end = min(end, size)
+            try:
+                os.ftruncate(fd, end)
+                size, written = end, 0
+                while written < len(tail):  # a short write near a full block: the rest
+                    written += os.pwrite(fd, tail[written:], end + written)
+                os.fsync(fd)
+                return end
+            except OSError as exc:
+                if exc.errno not in _NO_SPACE:
+                    return None
+        return None
+    finally:
+        os.close(fd)
