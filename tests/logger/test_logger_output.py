@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -205,3 +206,39 @@ def test_non_finite_float_signals_are_written_as_null(tmp_path):
     out.close()
     (signals,) = [r for r in read_records(tmp_path / "nan.mcap") if isinstance(r, tuple)]
     assert signals[1]["signals"] == {"a": None, "b": 1.5, "c": None}
+
+
+@pytest.mark.skipif(not _mount_namespaces_work(),
+                    reason="needs mount namespaces (unshare -m) for a small tmpfs")
+def test_disk_full_with_no_room_for_the_footer_gives_up_the_last_chunk(tmp_path):
+    """The last complete chunk ends on a page boundary of a full tmpfs: nothing to cut and no
+    room for the 50-byte footer, so the file is cut back to the chunk before and stays valid
+    (on tmpfs that one step always makes room: cutting a chunk of 50 bytes or more that ends
+    on a boundary frees a page or leaves the room in the chunk before's page)."""
+    small = tmp_path / "small"
+    small.mkdir()
+    sealed = tmp_path / "sealed.mcap"
+    helper = Path(__file__).with_name("seal_on_full_disk.py")
+    script = 'mount -t tmpfs -o size=64k tmpfs "$0" && exec "$1" "$2" "$0" "$3"'
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.run(["unshare", "-m", "sh", "-c", script, str(small), sys.executable,
+                           str(helper), str(sealed)],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.splitlines()[-1])
+    groups, ends = result["groups"], result["ends"]
+    page = os.sysconf("SC_PAGE_SIZE")
+    assert ends[-1] % page == 0  # arranged: the last chunk ends on a page boundary
+    with open(sealed, "rb") as f:  # the stock reader, scanning the chunks (no summary)
+        kept = [json.loads(m.data)["i"] for _s, _c, m in make_reader(f).iter_messages()]
+    expected = [*groups[0], *groups[1]]
+    assert kept == expected  # exactly the messages of the chunks kept
+    cut = ends[-2]
+    assert sealed.stat().st_size == cut + 50  # cut back, then DataEnd + Footer + magic
+    message = result["message"]
+    lost = len(groups[2])
+    assert "\n" not in message and "disk full" in message
+    assert (f"cut back further to {cut} bytes, giving up {lost} messages of complete chunks "
+            f"({ends[-1] - cut} bytes), keeping {len(expected)} messages, and closed as a "
+            f"valid MCAP file") in message
