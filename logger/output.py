@@ -453,8 +453,12 @@ class RecordingOutput:
         writer, self.writer = self.writer, None
         self.closed = True
         ends = [offset for offset, _ in self._chunk_ends]
-        sealed_at = _seal_after_failure(writer, path, ends)
-        if sealed_at is None:
+        sealed_at, size = _seal_after_failure(writer, path, ends)
+        if sealed_at is None and size is not None and size < self._good_offset:
+            state = (f"no footer fit even after cutting it back to {size} bytes (complete "
+                     f"chunks of {self._good_offset - size} bytes given up); run "
+                     f"`trasse recover {path}`")
+        elif sealed_at is None:
             state = f"the file could not be closed properly; run `trasse recover {path}`"
         elif sealed_at >= self._good_offset:
             state = (f"the file was cut back to its last complete chunk ({sealed_at} bytes) "
@@ -474,10 +478,10 @@ class RecordingOutput:
 
 
 def _seal_after_failure(writer: RecordingWriter | None, path: Path, ends: list[int]
-                        ) -> int | None:
+                        ) -> tuple[int | None, int | None]:
     """Close ``path`` as a valid MCAP file: truncate it to the last of ``ends`` (complete
-    chunk ends, oldest first) and append DataEnd + Footer + magic; the offset it was cut to,
-    or None when no footer could be written.
+    chunk ends, oldest first) and append DataEnd + Footer + magic. Returns the offset it was
+    cut to (None: no footer could be written) and where the file was last cut (None: never).
 
     Written by hand because mcap's Writer cannot finish a file after a failed write (its
     chunk state is half-updated). A footer without summary is valid MCAP: readers then scan
@@ -498,21 +502,26 @@ def _seal_after_failure(writer: RecordingWriter | None, path: Path, ends: list[i
     try:
         fd = os.open(path, os.O_RDWR)
     except OSError:
-        return None
+        return None, None
+    cut: int | None = None
     try:
         size = os.fstat(fd).st_size
         for end in reversed(ends):
             end = min(end, size)
             try:
                 os.ftruncate(fd, end)
-                size, written = end, 0
+                size = cut = end
+                written = 0
                 while written < len(tail):  # a short write near a full block: the rest
                     written += os.pwrite(fd, tail[written:], end + written)
                 os.fsync(fd)
-                return end
+                return end, cut
             except OSError as exc:
                 if exc.errno not in _NO_SPACE:
-                    return None
-        return None
+                    break
+        if cut is not None:  # no half-written tail for `trasse recover` to skip
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, cut)
+        return None, cut
     finally:
         os.close(fd)
