@@ -11,8 +11,9 @@ Disk full (``ENOSPC``/``EDQUOT``): the current file is cut back to the end of it
 complete chunk and closed with a data-end record and footer, so it stays a valid MCAP file
 readable by every stock tool; then :class:`DiskFullError` tells the recorder to stop. When even
 the 50-byte footer does not fit (the last chunk ended on a block boundary of a completely full
-file system), the file is cut back one more complete chunk at a time, down to the end of its
-header, and the error says how many bytes and chunks were given up.
+file system), the file is cut back one more flushed chunk at a time (the last few, down to the
+end of its header in a short file), and the error says how many messages and bytes were given
+up and how many kept.
 """
 
 from __future__ import annotations
@@ -489,8 +490,8 @@ def _seal_after_failure(writer: RecordingWriter | None, path: Path, ends: list[i
     the partial chunk, so the 50-byte tail nearly always fits; when it does not (the last
     chunk ended on a block boundary and the file system is full, nothing to cut), each earlier
     end is tried in turn: cutting a complete chunk frees its blocks or leaves room in its
-    block. Short writes are completed and retried from the next earlier end, so no candidate
-    leaves a half-written tail.
+    block. A short write is completed; a failed one is retried from the next earlier end, and
+    when none is left the file is cut back to the last one tried (no half-written tail).
     """
     stream = getattr(writer, "_stream", None)
     if stream is not None:
