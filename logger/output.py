@@ -11,9 +11,8 @@ Disk full (``ENOSPC``/``EDQUOT``): the current file is cut back to the end of it
 complete chunk and closed with a data-end record and footer, so it stays a valid MCAP file
 readable by every stock tool; then :class:`DiskFullError` tells the recorder to stop. When even
 the 50-byte footer does not fit (the last chunk ended on a block boundary of a completely full
-file system), the file is cut back one more flushed chunk at a time (the last few, down to the
-end of its header in a short file), and the error says how many messages and bytes were given
-up and how many kept.
+file system), the file is cut back by one more flushed chunk (never more: the chunks are the
+data), and the error says how many messages and bytes were given up and how many kept.
 """
 
 from __future__ import annotations
@@ -52,7 +51,11 @@ DEFAULT_ROTATE_SECONDS = 600.0
 FILE_SUFFIX = ".mcap"
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 _SIZE_CHECK_EVERY = 64  # records between file size checks
-_CHUNK_ENDS_KEPT = 8  # complete chunk ends a footer may fall back to when the last has no room
+#: complete chunk ends a footer may fall back to when the last has no room: the last and the
+#: one before it, so that at most one complete chunk is ever given up (cutting one frees its
+#: blocks or leaves room in its block; where even that does not help, `trasse recover` can
+#: still read the chunks kept, rather than a seal cutting more of them for nothing)
+_CHUNK_ENDS_KEPT = 2
 # layout.encode_json's settings; json.dumps with options builds an encoder per call
 _JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack  # MCAP Message record: opcode, length, channel,
