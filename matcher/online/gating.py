@@ -22,7 +22,11 @@ from matcher.online.turn_drift import TurnDrift
 from vehicle.odometry import dead_reckoning
 from vehicle.records import Diagnostic, FixQuality, GnssFix
 
-__all__ = ["DeadReckoning", "GateConfig", "GatedFix", "GnssGate", "tangent_heading"]
+__all__ = ["CORRECTED", "DeadReckoning", "GateConfig", "GatedFix", "GnssGate",
+           "tangent_heading"]
+
+#: the differentially corrected (or RTK, PPS) fix qualities: errors of metres, not SA's tens
+CORRECTED = frozenset(q for q in FixQuality if q.is_corrected)
 
 
 @dataclass(frozen=True)
@@ -199,7 +203,7 @@ class GnssGate:
                         FixQuality.RTK_FLOAT: c.uere_rtk_float_m, FixQuality.PPS: c.uere_pps_m}
         #: FixQuality.is_corrected and INVALID held here: an enum member looked up through its
         #: class costs more than the rest of a fix's receiver checks (measured at 10 Hz)
-        self._corrected = frozenset(q for q in FixQuality if q.is_corrected)
+        self._corrected = CORRECTED
         self._invalid = FixQuality.INVALID
 
     # ------------------------------------------------------------------ inputs

@@ -20,10 +20,10 @@ from matcher.online.alternatives import (
     project_on_links,
     route_edges,
 )
-from matcher.online.gating import GatedFix
+from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.start import start_alternatives
 from matcher.online.state import Part
-from vehicle.records import Diagnostic, FixQuality
+from vehicle.records import Diagnostic
 
 
 class Hypotheses(Part):
@@ -562,8 +562,9 @@ class Hypotheses(Part):
 
 
 def _corrected(g: GatedFix) -> bool:
-    """A differentially corrected (or RTK) fix: its error is metres, not SA's tens."""
-    return g.fix.quality in (FixQuality.DGPS, FixQuality.RTK_FIXED, FixQuality.RTK_FLOAT)
+    """A differentially corrected (or RTK, PPS) fix: its error is metres, not SA's tens
+    (``FixQuality.is_corrected``, as the gate counts it)."""
+    return g.fix.quality in CORRECTED
 
 
 def _edges_up_to(alt: Alternative, s: float) -> list[int]:

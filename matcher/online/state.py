@@ -27,13 +27,13 @@ from matcher.localfit import LocalCubicFit
 from matcher.online import odometry_steps
 from matcher.online.alternatives import Alternative, EdgeGeometryCache
 from matcher.online.config import EngineConfig
-from matcher.online.gating import GatedFix, GnssGate
+from matcher.online.gating import CORRECTED, GatedFix, GnssGate
 from matcher.online.history import OdometryHistory
 from matcher.online.inputs import OdometryColumns, OdometryRun, OdometryStep
 from matcher.online.modes import FIX_MODES, METHODS
 from matcher.online.window import SampleWindow
 from matcher.roadmap.projection import LinearisedProjection
-from vehicle.records import Diagnostic, FixQuality, MatchedPosition
+from vehicle.records import Diagnostic, MatchedPosition
 
 if TYPE_CHECKING:
     from matcher.online.decision import Decision
@@ -41,9 +41,6 @@ if TYPE_CHECKING:
     from matcher.online.engine import OnlineMatcher
     from matcher.online.fitting import Fitting
     from matcher.online.hypotheses import Hypotheses
-
-#: differentially corrected (or RTK) fix qualities: errors of metres, not SA's tens
-_CORRECTED = frozenset(q for q in FixQuality if q.is_corrected)
 
 
 class EngineState:
@@ -190,7 +187,7 @@ class EngineState:
         benchmarks/README.md)."""
         last = self._last_fix
         if self._has_can and last is not None and not self._fixes_observed and \
-                last.fix.quality in _CORRECTED:
+                last.fix.quality in CORRECTED:
             return self._tuning.corrected_min_evidence_m
         return self.config.min_evidence_m
 
