@@ -196,7 +196,8 @@ class Decision(Part):
             return
         gate = st.gate
         gate.drift.observe(st.heading_drift_per_m + prof.offset, prof.offset_sigma,
-                           gate._odo_s, gate.config.drift_walk, gate.config.drift_gate_sigmas)
+                           gate.wheel_distance, gate.config.drift_walk,
+                           gate.config.drift_gate_sigmas)
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

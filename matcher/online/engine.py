@@ -233,6 +233,7 @@ class OnlineMatcher:
         # the heading's drift per metre is the wheels' (a left/right scale difference); a
         # gyro's bias is per second and measured at standstill
         st.gate.learn_drift = st._yaw_t is None
+        previous = st.gate.last_accepted
         gated = st.gate.fix(fix)
         if st.gate.diagnostics:
             st.diagnostics.extend(st.gate.drain_diagnostics())
@@ -248,8 +249,6 @@ class OnlineMatcher:
             last = st._full_epoch[2]
             st.epochs += 1
             return [_at(last, fix.t_ns)]
-        previous = st._last_fix
-        st._last_fix = gated
         st._downgraded = previous is not None and _corrected(previous) and \
             not _corrected(gated)
         # the fix-to-fix displacement; with odometry, one across a change of correction (a
@@ -304,7 +303,7 @@ class OnlineMatcher:
         # to SA's 150 m, so being far from every road says nothing)
         if g is not None and not st._fixes_observed and \
                 not (translate and offset is None and st._downgraded) \
-                and not self.hyp._near_any_alternative(g, hard_gate, gx0, gy0) and \
+                and not self.hyp._near_any_alternative(gx0, gy0, hard_gate) and \
                 st.net.index.query(gx0, gy0, hard_gate).edge.size == 0:
             # off the road network (car park, map border, undetected outlier): no evidence
             # about any route; hold the alternatives instead of re-initialising on it

@@ -230,6 +230,11 @@ class GnssGate:
         dr.x, dr.y, dr.phi, dr.distance = x, y, phi, driven
 
     @property
+    def wheel_distance(self) -> float:
+        """Unscaled wheel distance (|ds| summed) of all odometry so far: the drift's abscissa."""
+        return self._odo_s
+
+    @property
     def last_accepted(self) -> GatedFix | None:
         """The last fix the gate accepted: the dead reckoning's anchor."""
         return self._last_accepted

@@ -355,16 +355,13 @@ class Hypotheses(Part):
                 or not math.isfinite(a.sigma0)
                 or (a.sigma0 - best) / floor < st._tuning.fix_exclusion_p]
 
-    def _near_any_alternative(self, g: GatedFix, radius: float, gx: float | None = None,
-                              gy: float | None = None) -> bool:
-        """Cheap pre-test for the off-road check: the fix (or, given, where it puts the car:
-        an uncorrected one less its offset) is near the best alternative's current position
-        (then it is certainly near a road)."""
+    def _near_any_alternative(self, gx: float, gy: float, radius: float) -> bool:
+        """Cheap pre-test for the off-road check: where the fix puts the car (an uncorrected
+        one less its offset) is near the best alternative's current position (then it is
+        certainly near a road)."""
         st = self.state
         best = st.alternatives[0]
         x, y, _h = st._geometry.position(*best.locate(best.s))
-        if gx is None or gy is None:
-            gx, gy = g.x, g.y
         return math.hypot(gx - x, gy - y) < 0.5 * radius
 
     def _turn_consistent(self, alts: list[Alternative]) -> list[Alternative]:

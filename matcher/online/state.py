@@ -27,7 +27,7 @@ from matcher.localfit import LocalCubicFit
 from matcher.online import odometry_steps
 from matcher.online.alternatives import Alternative, EdgeGeometryCache
 from matcher.online.config import EngineConfig
-from matcher.online.gating import CORRECTED, GatedFix, GnssGate
+from matcher.online.gating import CORRECTED, GnssGate
 from matcher.online.history import OdometryHistory
 from matcher.online.inputs import OdometryColumns, OdometryRun, OdometryStep
 from matcher.online.modes import FIX_MODES, METHODS
@@ -87,7 +87,6 @@ class EngineState:
         self._similarity_cache: tuple[Alternative, float, tuple[float, float] | None] | None \
             = None
         self._last_t: int | None = None
-        self._last_fix: GatedFix | None = None  # the last accepted fix
         self._downgraded = False  # it is uncorrected, the one before it was corrected
         #: the last full epoch with a fix: its fix's epoch (fix_epoch_ns), s, output
         self._full_epoch: tuple[int, float, MatchedPosition] | None = None
@@ -185,7 +184,7 @@ class EngineState:
         corrected fixes (DGPS, 1–3 m) a wrong branch's residuals grow within metres of
         parting, so less than with uncorrected ones or none (measured values:
         benchmarks/README.md)."""
-        last = self._last_fix
+        last = self.gate.last_accepted
         if self._has_can and last is not None and not self._fixes_observed and \
                 last.fix.quality in CORRECTED:
             return self._tuning.corrected_min_evidence_m

@@ -60,7 +60,6 @@ class TurnDrift:
         if self.samples == 0:
             self._d0 = odo_phi - heading - self.per_m * h1
             self._p00, self._p01, self._p11 = sigma * sigma + p11 * h1 * h1, -p11 * h1, p11
-            self._p00 = max(self._p00, sigma * sigma)
             self.samples = 1
             return True
         nu = math.remainder(odo_phi - heading - predicted, math.tau)
