@@ -95,9 +95,62 @@ class Hypotheses(Part):
         if st.alternatives:
             best = min(st.alternatives, key=lambda a: a.sigma0)
             # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
-            st._finished_routes.append(
-                _edges_up_to(best, best.s if st._has_can else best.fitted_s))
+            piece = _edges_up_to(best, best.s if st._has_can else best.fitted_s)
+            st._finished_routes.append(piece)
+            if not st._has_can and piece and st._tuning.gnss_only_bridge_m > 0.0:
+                alts = self._bridged(piece, alts, best.s - best.fitted_s)
         st.alternatives = alts
+
+    def _bridged(self, piece: list[int], alts: list[Alternative],
+                 ran_on: float) -> list[Alternative]:
+        """GNSS only, a fresh candidate set after the route ``piece``: each candidate's route
+        begins with the shortest legal way from the piece's end to its edge, U-turns
+        included at ``gnss_only_u_turn_cost_m`` (:meth:`RoadNetwork.paths_from`), so the
+        route reported goes on from the piece through the stretch the fixes no longer fitted.
+        The candidate set is started afresh because the fixes left every route; on two-way
+        roads that is mostly a car turning back on the road (the routes never go back: a
+        fix behind them is not matched), and the way back lies on the reverse edges the
+        shortest connection without a U-turn cannot reach. Candidates on an edge the piece
+        drove over its last ``bridge_max_m`` are left alone (:meth:`OnlineMatcher.route`
+        joins the route there)."""
+        st = self.state
+        net, tuning = st.net, st._tuning
+        lengths = net.edge_length
+        recent: set[int] = set()
+        back = 0.0
+        for e in (e for p in reversed(st._finished_routes) for e in reversed(p)):
+            recent.add(e)
+            back += float(lengths[e])
+            if back > tuning.bridge_max_m:
+                break
+        targets = {a.link.edge for a in alts} - recent
+        if not targets:
+            return alts
+        # (a route that turned back with the car stops where the fixes turned: they are
+        # never searched behind it. One that ran on past its last fitting fix had left the
+        # fixes on another road, and turning back on it is no explanation)
+        if ran_on > tuning.gnss_only_u_turn_run_m:
+            return alts
+        paths = net.paths_from(piece[-1], targets, tuning.gnss_only_bridge_m,
+                               tuning.gnss_only_u_turn_cost_m)
+        reverse = net.edge_reverse
+        for a in alts:
+            path = paths.get(a.link.edge)
+            if not path or not any(int(reverse[e]) == f for e, f in
+                                   zip([piece[-1], *path], [*path, a.link.edge],
+                                       strict=True)):
+                continue  # (no U-turn: route() bridges it as before)
+            start = first = -float(lengths[path].sum())
+            parent = None
+            for e in path:
+                length = float(lengths[e])
+                parent = RouteLink(e, start, length, parent)
+                start += length
+            a.link = RouteLink(a.link.edge, 0.0, a.link.length, parent)
+            # (the route reported from the first bridge edge on: route_edges keeps the edges
+            # that end after origin_s + 1 m)
+            a.origin_s = first - 1.0
+        return alts
 
     def _match_gnss_only(self, alt: Alternative, gx: float, gy: float, d: float,
                          disp: tuple[float, float] | None, disp_len: float,

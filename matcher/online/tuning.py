@@ -218,3 +218,12 @@ class EngineTuning:
     #: with CAN and corrected fixes (DGPS, RTK), the distance driven since branching before
     #: the relative accuracy may exclude a route (``EngineConfig.min_evidence_m`` otherwise)
     corrected_min_evidence_m: float = 15.0
+    #: GNSS only, a fresh candidate set: each candidate's route begins with the shortest
+    #: way from the route given up, at most this long (driven metres; 0: no such bridge,
+    #: :meth:`OnlineMatcher.route` bridges without U-turns), a U-turn costing this much
+    #: more (measured values: benchmarks/README.md)
+    gnss_only_bridge_m: float = 600.0
+    gnss_only_u_turn_cost_m: float = 100.0
+    #: GNSS only: the bridge may turn back only where the route given up had run on at
+    #: most this far past its last fitting fix (``gnss_only_fit_gate_m``)
+    gnss_only_u_turn_run_m: float = 20.0

@@ -19,6 +19,7 @@ Conventions used throughout ``matcher.roadmap``:
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -233,6 +234,42 @@ class RoadNetwork:
         """Edges from which one may drive onto e (restrictions and U-turn rule as successors)."""
         return [int(p) for p in self.in_edges(int(self.edge_from[e]))
                 if int(e) in self.successors(int(p))]
+
+    def paths_from(self, e: int, targets: Iterable[int], max_m: float,
+                   u_turn_cost_m: float) -> dict[int, list[int]]:
+        """The shortest legal paths from the end of edge e to the start of each target edge:
+        target → the edges strictly between (absent when none is found within ``max_m`` of
+        driven length; a target that follows e directly gets []). A U-turn onto the reverse
+        edge is allowed anywhere, at ``u_turn_cost_m`` on top of the length, so it is taken
+        only where the way round is that much longer (a car turns on the road where the
+        fixes show it coming back, not at random). Dijkstra over :meth:`successors`, written
+        out as :func:`~matcher.online.alternatives.shortest_connection` is: it runs a few
+        times per drive on a few hundred edges, over this layer's own turn rules."""
+        wanted = {int(t) for t in targets}
+        found: dict[int, list[int]] = {}
+        best: dict[int, float] = {int(e): 0.0}
+        parent: dict[int, int] = {}
+        heap = [(0.0, int(e))]
+        while heap and len(found) < len(wanted):
+            dist, cur = heapq.heappop(heap)
+            if dist > best.get(cur, math.inf):
+                continue
+            if cur in wanted and cur != e and cur not in found:
+                path, k = [], cur
+                while k != e:
+                    k = parent[k]
+                    path.append(k)
+                found[cur] = path[-2::-1]  # (without e itself)
+            rev = int(self.edge_reverse[cur])
+            for nxt in self.successors(cur, u_turn=True):
+                nd = dist + (u_turn_cost_m if nxt == rev else 0.0)
+                if nxt not in wanted or nxt == e:
+                    nd += float(self.edge_length[nxt])  # (a target counts from its start)
+                if nd <= max_m and nd < best.get(nxt, math.inf):
+                    best[nxt] = nd
+                    parent[nxt] = cur
+                    heapq.heappush(heap, (nd, nxt))
+        return found
 
     def route_is_connected(self, edge_ids: Sequence[int]) -> bool:
         """True when every edge starts where the previous one ended."""
