@@ -98,21 +98,30 @@ class Hypotheses(Part):
             piece = _edges_up_to(best, best.s if st._has_can else best.fitted_s)
             st._finished_routes.append(piece)
             if not st._has_can and piece and st._tuning.gnss_only_bridge_m > 0.0:
-                alts = self._bridged(piece, alts, best.s - best.fitted_s)
+                alts = self._bridged(best, piece, alts)
         st.alternatives = alts
 
-    def _bridged(self, piece: list[int], alts: list[Alternative],
-                 ran_on: float) -> list[Alternative]:
-        """GNSS only, a fresh candidate set after the route ``piece``: each candidate's route
-        begins with the shortest legal way from the piece's end to its edge, U-turns
-        included at ``gnss_only_u_turn_cost_m`` (:meth:`RoadNetwork.paths_from`), so the
-        route reported goes on from the piece through the stretch the fixes no longer fitted.
-        The candidate set is started afresh because the fixes left every route; on two-way
-        roads that is mostly a car turning back on the road (the routes never go back: a
-        fix behind them is not matched), and the way back lies on the reverse edges the
-        shortest connection without a U-turn cannot reach. Candidates on an edge the piece
-        drove over its last ``bridge_max_m`` are left alone (:meth:`OnlineMatcher.route`
-        joins the route there)."""
+    def _bridged(self, lost: Alternative, piece: list[int],
+                 alts: list[Alternative]) -> list[Alternative]:
+        """GNSS only, a fresh candidate set after the route ``piece`` of the ``lost`` best
+        alternative: a candidate's route begins with the shortest legal way from the piece's
+        end to its edge (:meth:`RoadNetwork.paths_from`), so the route reported goes on from
+        the piece through the stretch the fixes no longer fitted, where that way is one of:
+
+        - a way back with a U-turn (at ``gnss_only_u_turn_cost_m``): on two-way roads the
+          candidate set is mostly started afresh because the car turned back on the road
+          (the routes never go back: a fix behind them is not matched), and the reverse
+          edges are what the shortest connection without a U-turn cannot reach. Only where
+          the lost route had run on at most ``gnss_only_u_turn_run_m`` past its last fitting
+          fix: a route that turned back with the car stops where the fixes turned, one
+          that ran on had left the fixes on another road;
+        - a way on at most ``gnss_only_bridge_detour`` times the straight line from the
+          lost route's last fitting fix to the candidate (a gap in the fixes: the car drove
+          the road between, not a loop).
+
+        Candidates on an edge the route drove over its last ``bridge_max_m`` are left alone
+        (:meth:`OnlineMatcher.route` joins the route there), and so are the others (it
+        bridges them by the shortest connection without a U-turn, as far as ``bridge_max_m``)."""
         st = self.state
         net, tuning = st.net, st._tuning
         lengths = net.edge_length
@@ -126,20 +135,25 @@ class Hypotheses(Part):
         targets = {a.link.edge for a in alts} - recent
         if not targets:
             return alts
-        # (a route that turned back with the car stops where the fixes turned: they are
-        # never searched behind it. One that ran on past its last fitting fix had left the
-        # fixes on another road, and turning back on it is no explanation)
-        if ran_on > tuning.gnss_only_u_turn_run_m:
-            return alts
+        u_turns = lost.s - lost.fitted_s <= tuning.gnss_only_u_turn_run_m
         paths = net.paths_from(piece[-1], targets, tuning.gnss_only_bridge_m,
-                               tuning.gnss_only_u_turn_cost_m)
+                               tuning.gnss_only_u_turn_cost_m if u_turns else math.inf)
         reverse = net.edge_reverse
+        geometry = st._geometry
+        link = lost.link_at(lost.fitted_s)
+        left = link.end_s - lost.fitted_s  # of the piece's last edge
+        x0, y0, _h = geometry.position(*lost.locate(lost.fitted_s))
         for a in alts:
             path = paths.get(a.link.edge)
-            if not path or not any(int(reverse[e]) == f for e, f in
-                                   zip([piece[-1], *path], [*path, a.link.edge],
-                                       strict=True)):
-                continue  # (no U-turn: route() bridges it as before)
+            if not path:
+                continue
+            turned = any(int(reverse[e]) == f for e, f in
+                         zip([piece[-1], *path], [*path, a.link.edge], strict=True))
+            if not turned:
+                x, y, _h = geometry.position(*a.locate(a.s))
+                driven = left + float(lengths[path].sum()) + a.s
+                if driven > tuning.gnss_only_bridge_detour * math.hypot(x - x0, y - y0):
+                    continue
             start = first = -float(lengths[path].sum())
             parent = None
             for e in path:

@@ -227,3 +227,6 @@ class EngineTuning:
     #: GNSS only: the bridge may turn back only where the route given up had run on at
     #: most this far past its last fitting fix (``gnss_only_fit_gate_m``)
     gnss_only_u_turn_run_m: float = 20.0
+    #: GNSS only: the bridge may go on without a U-turn where it is at most this many times
+    #: the straight line it spans
+    gnss_only_bridge_detour: float = 1.5
