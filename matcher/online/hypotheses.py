@@ -95,13 +95,27 @@ class Hypotheses(Part):
         if st.alternatives:
             best = min(st.alternatives, key=lambda a: a.sigma0)
             # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
-            piece = _edges_up_to(best, best.s if st._has_can else best.fitted_s)
+            cut = best.s if st._has_can else self._fitted_end(best)
+            piece = _edges_up_to(best, cut)
             st._finished_routes.append(piece)
             if not st._has_can and piece and st._tuning.gnss_only_bridge_m > 0.0:
-                alts = self._bridged(best, piece, alts)
+                alts = self._bridged(best, cut, piece, alts)
         st.alternatives = alts
 
-    def _bridged(self, lost: Alternative, piece: list[int],
+    def _fitted_end(self, alt: Alternative) -> float:
+        """GNSS only, where the alternative's route is cut when it is given up: its last
+        fitting fix (``fitted_s``), or the end of the edge before when that fix lay within
+        ``gnss_only_fitted_entry_m`` of its edge's start (a junction's fixes lie on every
+        road that leaves it: that is no evidence the car took this one)."""
+        s = alt.fitted_s
+        link = alt.link_at(s)
+        if link.parent is not None and s - link.start_s < \
+                self.state._tuning.gnss_only_fitted_entry_m and \
+                link.parent.end_s > alt.origin_s + 1.0:
+            return link.start_s - 1e-6
+        return s
+
+    def _bridged(self, lost: Alternative, cut: float, piece: list[int],
                  alts: list[Alternative]) -> list[Alternative]:
         """GNSS only, a fresh candidate set after the route ``piece`` of the ``lost`` best
         alternative: a candidate's route begins with the shortest legal way from the piece's
@@ -135,14 +149,13 @@ class Hypotheses(Part):
         targets = {a.link.edge for a in alts} - recent
         if not targets:
             return alts
-        u_turns = lost.s - lost.fitted_s <= tuning.gnss_only_u_turn_run_m
+        u_turns = lost.s - cut <= tuning.gnss_only_u_turn_run_m
         paths = net.paths_from(piece[-1], targets, tuning.gnss_only_bridge_m,
                                tuning.gnss_only_u_turn_cost_m if u_turns else math.inf)
         reverse = net.edge_reverse
         geometry = st._geometry
-        link = lost.link_at(lost.fitted_s)
-        left = link.end_s - lost.fitted_s  # of the piece's last edge
-        x0, y0, _h = geometry.position(*lost.locate(lost.fitted_s))
+        left = max(lost.link_at(cut).end_s - cut, 0.0)  # of the piece's last edge
+        x0, y0, _h = geometry.position(*lost.locate(cut))
         for a in alts:
             path = paths.get(a.link.edge)
             if not path:

@@ -230,3 +230,6 @@ class EngineTuning:
     #: GNSS only: the bridge may go on without a U-turn where it is at most this many times
     #: the straight line it spans
     gnss_only_bridge_detour: float = 1.5
+    #: GNSS only: a route given up is cut back to the edge before its last fitting fix's
+    #: when that fix lay within this of its edge's start
+    gnss_only_fitted_entry_m: float = 20.0
