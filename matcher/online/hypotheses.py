@@ -97,6 +97,13 @@ class Hypotheses(Part):
             # GNSS only: up to its last fitting fix (past it, a road the fixes had left)
             cut = best.s if st._has_can else self._fitted_end(best)
             piece = _edges_up_to(best, cut)
+            if not st._has_can and not st._finished_routes and len(piece) == 1 and \
+                    st._tuning.gnss_only_drop_first_edge:
+                # the first candidate set given up before its best left the edge it was
+                # placed on: placed by the first fixes alone, without a heading (a standing
+                # car, a car park between two roads fits either), it is no evidence of a road
+                # driven, and bridging on from it adds the way round from a road not driven
+                piece = []
             st._finished_routes.append(piece)
             if not st._has_can and piece and st._tuning.gnss_only_bridge_m > 0.0:
                 alts = self._bridged(best, cut, piece, alts)
@@ -123,12 +130,9 @@ class Hypotheses(Part):
         the piece through the stretch the fixes no longer fitted, where that way is one of:
 
         - a way back with a U-turn (at ``gnss_only_u_turn_cost_m``): on two-way roads the
-          candidate set is mostly started afresh because the car turned back on the road
+          candidate set is often started afresh because the car turned back on the road
           (the routes never go back: a fix behind them is not matched), and the reverse
-          edges are what the shortest connection without a U-turn cannot reach. Only where
-          the lost route had run on at most ``gnss_only_u_turn_run_m`` past its last fitting
-          fix: a route that turned back with the car stops where the fixes turned, one
-          that ran on had left the fixes on another road;
+          edges are what the shortest connection without a U-turn cannot reach;
         - a way on at most ``gnss_only_bridge_detour`` times the straight line from the
           lost route's last fitting fix to the candidate (a gap in the fixes: the car drove
           the road between, not a loop).
@@ -149,9 +153,8 @@ class Hypotheses(Part):
         targets = {a.link.edge for a in alts} - recent
         if not targets:
             return alts
-        u_turns = lost.s - cut <= tuning.gnss_only_u_turn_run_m
         paths = net.paths_from(piece[-1], targets, tuning.gnss_only_bridge_m,
-                               tuning.gnss_only_u_turn_cost_m if u_turns else math.inf)
+                               tuning.gnss_only_u_turn_cost_m)
         reverse = net.edge_reverse
         geometry = st._geometry
         left = max(lost.link_at(cut).end_s - cut, 0.0)  # of the piece's last edge

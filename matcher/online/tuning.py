@@ -223,13 +223,13 @@ class EngineTuning:
     #: :meth:`OnlineMatcher.route` bridges without U-turns), a U-turn costing this much
     #: more (measured values: benchmarks/README.md)
     gnss_only_bridge_m: float = 600.0
-    gnss_only_u_turn_cost_m: float = 100.0
-    #: GNSS only: the bridge may turn back only where the route given up had run on at
-    #: most this far past its last fitting fix (``gnss_only_fit_gate_m``)
-    gnss_only_u_turn_run_m: float = 20.0
+    gnss_only_u_turn_cost_m: float = 50.0
     #: GNSS only: the bridge may go on without a U-turn where it is at most this many times
     #: the straight line it spans
     gnss_only_bridge_detour: float = 1.5
     #: GNSS only: a route given up is cut back to the edge before its last fitting fix's
     #: when that fix lay within this of its edge's start
     gnss_only_fitted_entry_m: float = 20.0
+    #: GNSS only: the first candidate set's route is not reported when it is given up
+    #: before its best left the edge it was placed on (placed by the first fixes alone)
+    gnss_only_drop_first_edge: bool = True
