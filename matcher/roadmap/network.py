@@ -240,16 +240,17 @@ class RoadNetwork:
         """The shortest legal paths from the end of edge e to the start of each target edge:
         target → the edges strictly between (absent when none is found within ``max_m`` of
         driven length; a target that follows e directly gets []). A U-turn onto the reverse
-        edge is allowed anywhere, at ``u_turn_cost_m`` on top of the length, so it is taken
-        only where the way round is that much longer (a car turns on the road where the
-        fixes show it coming back, not at random). Dijkstra over :meth:`successors`, written
-        out as :func:`~matcher.online.alternatives.shortest_connection` is: it runs a few
-        times per drive on a few hundred edges, over this layer's own turn rules."""
+        edge is allowed anywhere, at ``u_turn_cost_m`` on top of the length (∞: only at a
+        dead end, as :meth:`successors` allows it), so it is taken only where the way round
+        is that much longer. Dijkstra over :meth:`successors`, written out as
+        :func:`~matcher.online.alternatives.shortest_connection` is: it runs a few times per
+        drive on a few hundred edges, over this layer's own turn rules."""
+        e = int(e)
         wanted = {int(t) for t in targets}
         found: dict[int, list[int]] = {}
-        best: dict[int, float] = {int(e): 0.0}
+        best: dict[int, float] = {e: 0.0}
         parent: dict[int, int] = {}
-        heap = [(0.0, int(e))]
+        heap = [(0.0, e)]
         while heap and len(found) < len(wanted):
             dist, cur = heapq.heappop(heap)
             if dist > best.get(cur, math.inf):
@@ -261,8 +262,11 @@ class RoadNetwork:
                     path.append(k)
                 found[cur] = path[-2::-1]  # (without e itself)
             rev = int(self.edge_reverse[cur])
-            for nxt in self.successors(cur, u_turn=True):
-                nd = dist + (u_turn_cost_m if nxt == rev else 0.0)
+            onward = self.successors(cur, u_turn=True)
+            # (at a dead end the U-turn is the way on: no extra cost)
+            turn = u_turn_cost_m if len(onward) > 1 else 0.0
+            for nxt in onward:
+                nd = dist + (turn if nxt == rev else 0.0)
                 if nxt not in wanted or nxt == e:
                     nd += float(self.edge_length[nxt])  # (a target counts from its start)
                 if nd <= max_m and nd < best.get(nxt, math.inf):
