@@ -114,10 +114,11 @@ class Hypotheses(Part):
         fitting fix (``fitted_s``), or the end of the edge before when that fix lay within
         ``gnss_only_fitted_entry_m`` of its edge's start (a junction's fixes lie on every
         road that leaves it: that is no evidence the car took this one)."""
+        st = self.state
         s = alt.fitted_s
         link = alt.link_at(s)
         if link.parent is not None and s - link.start_s < \
-                self.state._tuning.gnss_only_fitted_entry_m and \
+                st._tuning.gnss_only_fitted_entry_m and \
                 link.parent.end_s > alt.origin_s + 1.0:
             return link.start_s - 1e-6
         return s
@@ -141,20 +142,20 @@ class Hypotheses(Part):
         (:meth:`OnlineMatcher.route` joins the route there), and so are the others (it
         bridges them by the shortest connection without a U-turn, as far as ``bridge_max_m``)."""
         st = self.state
-        net, tuning = st.net, st._tuning
+        net = st.net
         lengths = net.edge_length
         recent: set[int] = set()
         back = 0.0
         for e in (e for p in reversed(st._finished_routes) for e in reversed(p)):
             recent.add(e)
             back += float(lengths[e])
-            if back > tuning.bridge_max_m:
+            if back > st._tuning.bridge_max_m:
                 break
         targets = {a.link.edge for a in alts} - recent
         if not targets:
             return alts
-        paths = net.paths_from(piece[-1], targets, tuning.gnss_only_bridge_m,
-                               tuning.gnss_only_u_turn_cost_m)
+        paths = net.paths_from(piece[-1], targets, st._tuning.gnss_only_bridge_m,
+                               st._tuning.gnss_only_u_turn_cost_m)
         reverse = net.edge_reverse
         geometry = st._geometry
         left = max(lost.link_at(cut).end_s - cut, 0.0)  # of the piece's last edge
@@ -168,7 +169,7 @@ class Hypotheses(Part):
             if not turned:
                 x, y, _h = geometry.position(*a.locate(a.s))
                 driven = left + float(lengths[path].sum()) + a.s
-                if driven > tuning.gnss_only_bridge_detour * math.hypot(x - x0, y - y0):
+                if driven > st._tuning.gnss_only_bridge_detour * math.hypot(x - x0, y - y0):
                     continue
             start = first = -float(lengths[path].sum())
             parent = None

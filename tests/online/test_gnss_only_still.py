@@ -77,13 +77,13 @@ def _accuracy(folder, config: EngineConfig) -> float:
 @pytest.mark.shared
 @pytest.mark.parametrize(("track", "at_least", "without"), [
     # the car stands for minutes at places beside the road: matched, its jitter carried the
-    # routes onto the wrong side of a block (measured: 0.937 and 0.953 with the hold, 0.920 and
-    # 0.930 without)
-    ("00000061", 0.93, {"gnss_only_still_m": 0.0}),
-    ("00000075", 0.94, {"gnss_only_still_m": 0.0}),
-    # a wrong road whose route has to detour while the fixes go straight on (0.938 without
-    # the transition term)
-    ("00000026", 0.95, {"gnss_only_transition_weight": 0.0}),
+    # routes onto the wrong side of a block (measured: 0.960 and 0.965 with the hold, 0.943
+    # and 0.943 without)
+    ("00000061", 0.95, {"gnss_only_still_m": 0.0}),
+    ("00000075", 0.955, {"gnss_only_still_m": 0.0}),
+    # a wrong road whose route has to detour while the fixes go straight on (0.995, 0.975
+    # without the transition term)
+    ("00000026", 0.985, {"gnss_only_transition_weight": 0.0}),
     # the fixes lean 30–40 m towards a parallel road for 300 m (1.5 km wrong without the
     # revival)
     ("00000016", 0.97, {"gnss_only_revive_m": 0.0}),
@@ -125,8 +125,11 @@ def test_a_rival_excluded_on_biased_fixes_is_revived(tmp_path):
     assert any(d.kind == "revived" for d in engine.diagnostics)
     assert not set(route) & set(forward[2])  # nothing of B
     assert set(forward[0]) | set(forward[1]) <= set(route)  # all of A
-    _engine, route = run(_config(gnss_only_revive_m=0.0))
-    assert set(route) & set(forward[2])  # without: B, up to where the fixes left it
+    # without: B, up to where the fixes left it (its first arc: they lie 5 m from B, beyond
+    # the fit gate); the cut before a branch whose only fitting fix lay near its start
+    # (``gnss_only_fitted_entry_m``) drops that arc too
+    _engine, route = run(_config(gnss_only_revive_m=0.0, gnss_only_fitted_entry_m=0.0))
+    assert set(route) & set(forward[2])
 
 
 def test_a_fresh_candidate_set_behind_the_route_is_not_a_loop(tmp_path):
