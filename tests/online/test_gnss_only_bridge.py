@@ -1,9 +1,7 @@
 """GNSS only, the route across a fresh candidate set: the way from the route given up to the
 new one, a U-turn on the road included (:meth:`RoadNetwork.paths_from`,
-``Hypotheses._bridged``). A hand-made Kubicka-format map read by the real map loader, and real
-tracks of the Kubicka et al. 2015 benchmark (IEEE IV 2015, Zenodo 57731; road networks from
-OpenStreetMap, ODbL) scored by length-weighted route accuracy as
-``benchmarks/bench_kubicka.py`` scores them."""
+``Hypotheses._bridged``), on a hand-made Kubicka-format map read by the real map loader. (The
+real Kubicka tracks it changes: ``test_gnss_only_still.test_kubicka_tracks_matched_better``.)"""
 
 from __future__ import annotations
 
@@ -11,14 +9,12 @@ import math
 from dataclasses import replace
 
 import numpy as np
-import pytest
 from online_synth import T0_NS, to_lonlat, write_network
 
 from matcher.evaluation.metrics import route_accuracy
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.tuning import EngineTuning
 from matcher.roadmap import load_map
-from matcher.roadmap.kubicka import load_kubicka_track
 from vehicle.records import FixQuality, GnssFix
 
 
@@ -80,31 +76,3 @@ def test_a_car_turning_back_on_the_road_drives_the_way_back(tmp_path):
     assert accuracy >= 0.97, accuracy
     _engine, without = run(_config(gnss_only_bridge_m=0.0))
     assert without < accuracy - 0.05, without
-
-
-def _accuracy(folder, config: EngineConfig) -> float:
-    tr = load_kubicka_track(folder)
-    net = load_map(folder)
-    engine = OnlineMatcher(net, config)
-    for lon, lat, t in zip(tr.lon, tr.lat, tr.t, strict=True):
-        engine.feed(GnssFix(round(t * 1e9), "kubicka", float(lat), float(lon), FixQuality.GPS))
-    return route_accuracy(tr.route.tolist(), engine.route(),
-                          dict(enumerate(net.edge_length.tolist()))).accuracy
-
-
-@pytest.mark.shared
-@pytest.mark.parametrize(("track", "at_least", "without"), [
-    # the car turns back on the road (measured: 1.000 with the bridge, 0.979 without)
-    ("00000067", 0.99, {"gnss_only_bridge_m": 0.0}),
-    # 150 s without fixes, 430 m on: the way between is 1.4 times the straight line and
-    # longer than the shortest connection's reach (0.993, 0.948 without)
-    ("00000070", 0.98, {"gnss_only_bridge_detour": 0.0}),
-    # fixes that lay on a branch's first metres at a junction (0.987, 0.968 without)
-    ("00000095", 0.98, {"gnss_only_fitted_entry_m": 0.0}),
-    # a start on the wrong edge, and the way on from it (0.961, 0.907 without)
-    ("00000061", 0.95, {"gnss_only_drop_first_edge": False}),
-])
-def test_kubicka_tracks_bridged_better(shared_data, track, at_least, without):
-    folder = shared_data / "kubicka" / track
-    assert _accuracy(folder, EngineConfig()) >= at_least
-    assert _accuracy(folder, _config(**without)) < at_least

@@ -87,6 +87,16 @@ def _accuracy(folder, config: EngineConfig) -> float:
     # the fixes lean 30–40 m towards a parallel road for 300 m (1.5 km wrong without the
     # revival)
     ("00000016", 0.97, {"gnss_only_revive_m": 0.0}),
+    # the route across a fresh candidate set (tests/online/test_gnss_only_bridge.py): the car
+    # turns back on the road (1.000 with the bridge, 0.979 without); 150 s without fixes,
+    # 430 m on, the way between 1.4 times the straight line and beyond the shortest
+    # connection's reach (0.993, 0.948 without); fixes that lay on a branch's first metres at
+    # a junction (0.987, 0.968 without the cut); a start on a wrong edge and the way on from
+    # it (0.961, 0.907 while reported)
+    ("00000067", 0.99, {"gnss_only_bridge_m": 0.0}),
+    ("00000070", 0.98, {"gnss_only_bridge_detour": 0.0}),
+    ("00000095", 0.98, {"gnss_only_fitted_entry_m": 0.0}),
+    ("00000061", 0.95, {"gnss_only_drop_first_edge": False}),
 ])
 def test_kubicka_tracks_matched_better(shared_data, track, at_least, without):
     folder = shared_data / "kubicka" / track
