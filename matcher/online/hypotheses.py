@@ -4,7 +4,9 @@ Candidate start positions (§6.3) at a given start or around the first fix, cand
 around a fix, branching at every junction ahead (§6.3 online form), the bridging test
 against the GNSS-anchored dead reckoning (8.2.4), the turn test, one hypothesis per position,
 the fix as one more observation of each (fix_mode "dr"), placement by each one's own profile
-fit, and relocalisation when the best no longer fits.
+fit, and relocalisation when the best no longer fits (GNSS only, the fresh candidates' routes
+then begin with the way the car drove from the route given up: a U-turn on the road, a gap in
+the fixes).
 """
 
 from __future__ import annotations
@@ -72,7 +74,8 @@ class Hypotheses(Part):
         ``heading`` when it is known, ``ahead_m`` further along than (x, y), each with the
         uncorrected fixes' ``offset`` when one was learnt (§6.2 translation); the best
         alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
-        fitting fix, ``gnss_only_fit_gate_m``)."""
+        fitting fix, ``gnss_only_fit_gate_m``, :meth:`_fitted_end`; the fresh candidates'
+        routes begin with the way on from it, :meth:`_bridged`)."""
         st = self.state
         cfg = st.config
         hits = st.net.index.query(x, y, cfg.search_radius_m)
