@@ -177,27 +177,9 @@ class Decision(Part):
             st._tuning.dr_decided_sigma0_heading
         decided = best.along_sigma <= st._tuning.dr_decided_sigma_m and \
             best.profile_rank <= limit
-        if decided and method == "curvature":
-            self._learn_drift(prof)
+        if decided:
+            st.calibration.learn(st, prof, method)
         return decided
-
-    def _learn_drift(self, prof: _ProfileResult | None) -> None:
-        """Dead reckoning only, the road known: the best hypothesis's curvature image
-        offset b (§6.1, f1 = a·f2 + b) is the drift per metre left in the measured heading;
-        plus the drift already taken out of it, one observation of the wheels' drift
-        (a left/right wheel scale difference). Only a fit made at this epoch (a
-        carried one's b is relative to the drift of its own epoch)."""
-        st = self.state
-        # (the curvature image is the method whenever the heading has no gyro: unless forced)
-        if st._yaw_t is not None or st.config.method == "heading" or prof is None or \
-                not prof.plausible or \
-                not prof.converged or prof.at_s != st._s_meas or \
-                not math.isfinite(prof.offset_sigma) or prof.offset_sigma <= 0.0:
-            return
-        gate = st.gate
-        gate.drift.observe(st.heading_drift_per_m + prof.offset, prof.offset_sigma,
-                           gate.wheel_distance, gate.config.drift_walk,
-                           gate.config.drift_gate_sigmas)
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -46,6 +46,10 @@ class _ProfileResult:
     offset: float = math.nan
     offset_sigma: float = math.nan
     at_s: float = math.nan
+    #: the fit's arclength scale m and its σ (uninflated, the prior's included): the
+    #: odometer's scale error left in the measured arclength (matcher.online.calibration)
+    scale: float = math.nan
+    scale_sigma: float = math.nan
 
 
 class Fitting(Part):
@@ -329,7 +333,8 @@ class Fitting(Part):
             s_now += (fit.scale - 1.0) * self._last_curve_end(measured, method)
         return _ProfileResult(s_now, float(sigma[3]) * inflation, fit.sigma0,
                               plausible, fit.converged, fit.offset,
-                              float(sigma[1]) * inflation, st._s_meas)
+                              float(sigma[1]) * inflation, st._s_meas, fit.scale,
+                              float(sigma[2]))
 
     def _last_curve_end(self, measured: tuple[np.ndarray, np.ndarray], method: str) -> float:
         """:func:`last_curve_end` of the epoch's measured profile, made once for all the

@@ -26,6 +26,7 @@ import numpy as np
 from matcher.localfit import LocalCubicFit
 from matcher.online import odometry_steps
 from matcher.online.alternatives import Alternative, EdgeGeometryCache
+from matcher.online.calibration import Calibration
 from matcher.online.config import EngineConfig
 from matcher.online.gating import CORRECTED, GnssGate
 from matcher.online.history import OdometryHistory
@@ -59,6 +60,8 @@ class EngineState:
         self._plane = LinearisedProjection(net.projection)
         self._geometry = EdgeGeometryCache(net)
         self.gate = GnssGate(self._plane.to_xy, self.config.gate)
+        #: the odometer scale and gyro bias learnt from the decided fits
+        self.calibration = Calibration(self)
         self.alternatives: list[Alternative] = []
         self.diagnostics: list[Diagnostic] = []
         self._finished_routes: list[list[int]] = []  # routes before a re-initialisation

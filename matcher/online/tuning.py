@@ -218,3 +218,30 @@ class EngineTuning:
     #: with CAN and corrected fixes (DGPS, RTK), the distance driven since branching before
     #: the relative accuracy may exclude a route (``EngineConfig.min_evidence_m`` otherwise)
     corrected_min_evidence_m: float = 15.0
+    #: online calibration from the decided fits without GNSS (matcher.online.calibration):
+    #: on/off; the odometer scale's prior σ (tyre size and pressure: a few percent), the σ of
+    #: one window's m (prior taken out) above which it is no evidence, the estimate's σ from
+    #: which it is applied to the wheel distance, the largest scale error applied, its
+    #: random walk per metre (tyre pressure and wear); the innovation gate (σ multiples, both)
+    calib_enabled: bool = True
+    calib_scale_prior: float = 0.03
+    calib_scale_max_sigma: float = 0.05
+    calib_scale_known_sigma: float = 0.015
+    calib_scale_max_error: float = 0.06
+    calib_scale_walk: float = 1e-9
+    calib_gate_sigmas: float = 2.5
+    #: the σ floor of one window's m (measured: 3 % scatter about the drive's scale), and the
+    #: window speed below which it is none (town turns: the corners the car rounds)
+    calib_scale_sigma_floor: float = 0.03
+    calib_scale_min_speed: float = 6.0
+    #: the images whose m calibrates the scale: the curvature image's (the heading image's
+    #: drifted towards 1 over the benchmark's gyro drives and cost accuracy, measured)
+    calib_scale_methods: tuple[str, ...] = ("curvature",)
+    #: the gyro bias from the curvature image's b (b·v̄: rad/s): its prior σ (an automotive
+    #: gyro's unknown bias, 0.5 °/s), its σ from which it counts as known (then the heading
+    #: image runs), its random walk per second (0.1 °/s per √h), the window speed below which
+    #: a window is no evidence (stop-and-go: the bias makes heading steps, not an offset)
+    calib_bias_prior_rad_s: float = math.radians(1.0)
+    calib_bias_known_sigma: float = math.radians(0.05)
+    calib_bias_walk: float = math.radians(0.1) ** 2 / 3600.0
+    calib_bias_min_speed: float = 3.0

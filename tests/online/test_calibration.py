@@ -1,0 +1,136 @@
+"""Without GNSS: the odometer scale and the gyro bias calibrated online from the decided
+profile fits (§6.1: the arclength scale m and the curvature image's offset b).
+
+The drives come from the simulator on real OSM extracts: one whose wheels all read 2 % long
+(the sensor model's per-wheel scale), one whose car never stands still (no standstill
+measures the gyro bias). The truth they are scored against is the simulator's own: the true
+driven distance over the wheels' distance, and the gyro's integrated heading less the true
+heading change over the drive's time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from matcher.online.calibration import ScalarEstimate
+from matcher.online.engine import EngineConfig, OnlineMatcher
+from matcher.online.tuning import EngineTuning
+
+
+def test_scalar_estimate_converges_and_gates_an_outlier():
+    """Observations scattered 0.02 about 0.97 from a prior 1 ± 0.03: the estimate comes
+    within 3σ of the truth, its σ shrinks as 1/√n, and a wild one is refused."""
+    rng = np.random.default_rng(5)
+    est = ScalarEstimate(1.0, 0.03)
+    for k in range(200):
+        assert est.observe(0.97 + rng.normal(0.0, 0.02), 0.02, 10.0 * k, 0.0, 3.0) or k < 3
+    assert est.value == pytest.approx(0.97, abs=3 * est.sigma)
+    assert est.sigma == pytest.approx(0.02 / math.sqrt(est.samples), rel=0.1)
+    before = est.value
+    assert not est.observe(1.3, 0.02, 2000.0, 0.0, 3.0)
+    assert est.value == before
+
+
+def _drive(net, map_path, tmp_path, scenario, seed: int, duration_s: float):
+    """A simulated drive's file, records, truth and a start 15 m off the true one."""
+    from matcher.online.source import iter_recording
+    from vehicle.simulator.simulate import simulate, write_mcap
+
+    sim = simulate(net, scenario, seed=seed, duration_s=duration_s, map_path=map_path)
+    rec = write_mcap(sim, tmp_path / f"{scenario.name}-{seed}.mcap")
+    t0 = sim.truth[0]
+    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
+    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)
+    start = (float(np.ravel(lat)[0]), float(np.ravel(lon)[0]), 50.0)
+    return rec, list(iter_recording(rec)), sim.truth, start
+
+
+def _match(net, rec, records, start, tuning: EngineTuning | None = None
+           ) -> tuple[OnlineMatcher, list, float]:
+    """The engine after the drive, its outputs, and the wheels' raw distance."""
+    from matcher.online.inputs import MeasurementDecoder, OdometryStep
+    from matcher.online.source import profile_for
+
+    engine = OnlineMatcher(net, EngineConfig(start=start, tuning=tuning or EngineTuning()))
+    decoder = MeasurementDecoder(profile_for(rec, None))
+    outs = []
+    wheels = 0.0
+    for record in records:
+        for m in decoder.decode(record):
+            if isinstance(m, OdometryStep):
+                wheels += abs(m.ds_m)
+            outs.extend(engine.feed(m))
+    return engine, outs, wheels
+
+
+@pytest.fixture(scope="module")
+def andorra(shared_data):
+    from matcher.roadmap import load_map
+
+    path = shared_data / "osm" / "andorra.osm.pbf"
+    return path, load_map(path)
+
+
+def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_path):
+    """Andorra, differential odometer only, every wheel reading 2 % long, from a start 15 m
+    off: the scale learnt from the decided fits' m (its prior taken out) comes to within
+    0.8 % of the drive's true scale (true distance over wheel distance, 0.97: the 2 % plus
+    the simulator's own 1 % between the wheels' and the route's arclength) and is applied
+    to the wheel distance; the road is kept. Without the calibration the wheel distance
+    keeps its nominal scale, 3 % off (the engine before)."""
+    from vehicle.simulator.scenarios import get_scenario
+
+    map_path, net = andorra
+    base = get_scenario("odometer")
+    long = replace(base, wheels=replace(base.wheels, scale={
+        w: 1.02 * v for w, v in base.wheels.scale.items()}))
+    rec, records, truth, start = _drive(net, map_path, tmp_path, long, seed=1,
+                                        duration_s=450.0)
+    engine, outs, wheels = _match(net, rec, records, start)
+    true_scale = (truth[-1].s_m - truth[0].s_m) / wheels
+    assert true_scale == pytest.approx(0.97, abs=0.01)
+    calib = engine.state.calibration
+    assert calib.scale.samples > 20
+    # (measured: 0.9712 ± 0.008 against a true 0.9700)
+    assert calib.scale.value == pytest.approx(true_scale, abs=0.008), \
+        (calib.scale.value, calib.scale.sigma, true_scale)
+    assert engine.gate.wheel_scale == calib.scale.value
+    assert np.mean([o.decided for o in outs]) >= 0.5
+    plain, _outs, _w = _match(net, rec, records, start, EngineTuning(calib_enabled=False))
+    assert plain.gate.wheel_scale == 1.0
+
+
+def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(andorra,
+                                                                           tmp_path):
+    """Andorra, gyro and wheels, a car that never stands still (no start wait, no stops):
+    no standstill measures the gyro's 0.5 °/s bias, and the curvature image's offset b of
+    the decided fits, times the window's speed, estimates it to within 0.15 °/s of the
+    drive's true mean bias, within 3σ. A standstill would take precedence: none here, so
+    the engine's own bias is the fits' once known to 0.05 °/s, and unknown before."""
+    from vehicle.simulator.driver import DriverParams
+    from vehicle.simulator.scenarios import get_scenario
+
+    map_path, net = andorra
+    moving = replace(get_scenario("gyro-wheel"), driver=DriverParams(
+        start_standstill_s=0.0, stop_probability=0.0, straight_stop_probability=0.0))
+    rec, records, truth, start = _drive(net, map_path, tmp_path, moving, seed=1,
+                                        duration_s=300.0)
+    engine, outs, _wheels = _match(net, rec, records, start)
+    st = engine.state
+    heading = np.unwrap(np.radians(90.0 - np.array([p.heading_deg for p in truth])))
+    true_bias = (st._phi_gyro - (heading[-1] - heading[0])) / (
+        (truth[-1].t_ns - truth[0].t_ns) * 1e-9)
+    assert math.degrees(true_bias) == pytest.approx(0.5, abs=0.1)
+    assert st._bias_den < st._tuning.min_still_s  # no standstill measured it
+    bias = st.calibration.bias
+    assert bias.samples > 20
+    # (measured: 0.42 ± 0.09 °/s against a true 0.54 °/s)
+    assert abs(bias.value - true_bias) <= min(math.radians(0.15), 3 * bias.sigma), \
+        (math.degrees(bias.value), math.degrees(bias.sigma), math.degrees(true_bias))
+    known = bias.sigma <= st._tuning.calib_bias_known_sigma
+    assert (st.yaw_bias_rad_s is not None) == known
+    assert np.mean([o.decided for o in outs]) >= 0.5
