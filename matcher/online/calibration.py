@@ -83,9 +83,9 @@ class Calibration:
     fed from here without GNSS."""
 
     def __init__(self, state: EngineState) -> None:
-        tuning = self._tuning = state._tuning
-        self.scale = ScalarEstimate(1.0, tuning.calib_scale_prior)
-        self.bias = ScalarEstimate(0.0, tuning.calib_bias_prior_rad_s)
+        self._tuning = state._tuning
+        self.scale = ScalarEstimate(1.0, self._tuning.calib_scale_prior)
+        self.bias = ScalarEstimate(0.0, self._tuning.calib_bias_prior_rad_s)
         self._scale_at: float | None = None  # measured arclength of the last scale taken
         self._bias_at: float | None = None  # ... and of the last bias taken
         #: the fits' bias as it stands in the standstill sums (Σ Δφ, Σ Δt; see :meth:`_apply`)
@@ -137,19 +137,18 @@ class Calibration:
         """A gyro's heading whose bias no standstill has measured: b·v̄ is the bias per
         second left in the window's heading (v̄ its distance over its time), plus the bias
         already taken out of it."""
-        tuning = st._tuning
         if st._yaw_t is None or self._stood(st) or \
                 not math.isfinite(prof.offset_sigma) or prof.offset_sigma <= 0.0:
             return
         speed = self._window_speed(st)
-        if speed < tuning.calib_bias_min_speed:
+        if speed < st._tuning.calib_bias_min_speed:
             return  # slow and stop-and-go windows: their heading has steps, not an offset
         applied = st.yaw_bias_rad_s or 0.0
         overlap = self._overlap(st, self._bias_at)
         if self.bias.observe(applied + prof.offset * speed,
                              prof.offset_sigma * speed * math.sqrt(overlap),
                              float(st._samples.t_s[-1]),
-                             tuning.calib_bias_walk, tuning.calib_gate_sigmas):
+                             st._tuning.calib_bias_walk, st._tuning.calib_gate_sigmas):
             self._bias_at = st._s_meas
         self._apply_bias(st)
 
@@ -190,33 +189,32 @@ class Calibration:
         distance (the gate's ``wheel_scale``, which every step's distance is multiplied by)
         once known to ``calib_scale_known_sigma``, unless accepted GNSS increments have
         calibrated it (§8.2.3: they measure it directly)."""
-        tuning = st._tuning
         gate = st.gate
         if gate.scale_calibrated or not math.isfinite(prof.scale_sigma) or \
                 prof.scale_sigma <= 0.0:
             return
-        prior = tuning.calibrated_scale_sigma if gate.scale_calibrated else \
-            tuning.uncalibrated_scale_sigma
+        prior = st._tuning.calibrated_scale_sigma if gate.scale_calibrated else \
+            st._tuning.uncalibrated_scale_sigma
         info = 1.0 / prof.scale_sigma ** 2 - 1.0 / prior ** 2
         if info <= 0.0:
             return  # the window says nothing about m beyond its prior
         m = (prof.scale / prof.scale_sigma ** 2 - 1.0 / prior ** 2) / info
         sigma = math.sqrt(1.0 / info)
-        if sigma > tuning.calib_scale_max_sigma or \
+        if sigma > st._tuning.calib_scale_max_sigma or \
                 abs(m - 1.0) > st._max_scale_error or \
-                self._window_speed(st) < tuning.calib_scale_min_speed:
+                self._window_speed(st) < st._tuning.calib_scale_min_speed:
             return  # a loose or implausible m (§8.4.3), or a slow (turning) window
         # neighbouring fit residuals are correlated over the smoothing window, as for b
         # (and the window's m scatters by its corners, lane and map: the floor)
         inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
-        sigma = max(sigma * inflation, tuning.calib_scale_sigma_floor)
+        sigma = max(sigma * inflation, st._tuning.calib_scale_sigma_floor)
         overlap = self._overlap(st, self._scale_at)
         applied = gate.wheel_scale
         if self.scale.observe(applied * m, applied * sigma * math.sqrt(overlap),
-                              gate.wheel_distance, tuning.calib_scale_walk,
-                              tuning.calib_gate_sigmas):
+                              gate.wheel_distance, st._tuning.calib_scale_walk,
+                              st._tuning.calib_gate_sigmas):
             self._scale_at = st._s_meas
-        if self.scale_known and abs(self.scale.value - 1.0) <= tuning.calib_scale_max_error:
+        if self.scale_known and abs(self.scale.value - 1.0) <= st._tuning.calib_scale_max_error:
             gate.wheel_scale = self.scale.value
 
     @staticmethod

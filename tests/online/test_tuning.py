@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+import matcher.online.calibration as calibration_module
 import matcher.online.config as config_module
 import matcher.online.decision as decision_module
 import matcher.online.emit as emit_module
@@ -35,7 +36,7 @@ from vehicle.town import write_town
 _UPPER = re.compile(r"^_[A-Z][A-Z0-9_]*$")
 #: the engine's modules: the façade, its config, and the parts it is made of
 ENGINE_MODULES = [engine_module, config_module, state_module, fitting_module, decision_module,
-                  hypotheses_module, emit_module]
+                  hypotheses_module, emit_module, calibration_module]
 
 
 def _numeric(value: ast.expr) -> bool:
