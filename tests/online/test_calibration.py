@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from benchmarks.matcher_drives import offset_start
 from matcher.online.calibration import ScalarEstimate
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.tuning import EngineTuning
@@ -36,16 +37,14 @@ def test_scalar_estimate_converges_and_gates_an_outlier():
 
 
 def _drive(net, map_path, tmp_path, scenario, seed: int, duration_s: float):
-    """A simulated drive's file, records, truth and a start 15 m off the true one."""
+    """A simulated drive's file, records, truth and the benchmark's start for its seed
+    (10–20 m off the true one, radius 50 m)."""
     from matcher.online.source import iter_recording
     from vehicle.simulator.simulate import simulate, write_mcap
 
     sim = simulate(net, scenario, seed=seed, duration_s=duration_s, map_path=map_path)
     rec = write_mcap(sim, tmp_path / f"{scenario.name}-{seed}.mcap")
-    t0 = sim.truth[0]
-    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
-    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)
-    start = (float(np.ravel(lat)[0]), float(np.ravel(lon)[0]), 50.0)
+    start = offset_start(sim.truth[0].lat, sim.truth[0].lon, seed)
     return rec, list(iter_recording(rec)), sim.truth, start
 
 
@@ -76,13 +75,13 @@ def andorra(shared_data):
 
 
 def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_path):
-    """Andorra, differential odometer only, every wheel reading 2 % long, from a start 15 m
-    off: the scale learnt from the decided fits' m (its prior taken out) comes to within
-    1.5 % and 2σ of the drive's true scale (true route distance over wheel distance, 0.97:
-    the 2 % plus the simulator's own 1 % between the wheels' travel and the route's
-    arclength), less than half the nominal scale's error, and is applied to the wheel
-    distance; the road is kept. Without the calibration the wheel distance keeps its
-    nominal scale, 2.7 % off (the engine before)."""
+    """Andorra, differential odometer only, every wheel reading 2 % long, from the
+    benchmark's start (10–20 m off): the scale learnt from the decided fits' m (its prior
+    taken out) comes to within 1.5 % and 2σ of the drive's true scale (true route distance
+    over wheel distance, 0.97: the 2 % plus the simulator's own 1 % between the wheels'
+    travel and the route's arclength), less than half the nominal scale's error, and is
+    applied to the wheel distance; the road is kept. Without the calibration the wheel
+    distance keeps its nominal scale, 2.7 % off (the engine before)."""
     from vehicle.simulator.scenarios import get_scenario
 
     map_path, net = andorra
@@ -96,7 +95,7 @@ def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_p
     assert true_scale == pytest.approx(0.97, abs=0.01)
     calib = engine.state.calibration
     assert calib.scale.samples > 20
-    # (measured: 0.9614 ± 0.008 against a true 0.9727: 1.1 % off, from 2.7 % uncalibrated)
+    # (measured: 0.9638 ± 0.008 against a true 0.9727: 0.9 % off, from 2.7 % uncalibrated)
     error = abs(calib.scale.value - true_scale)
     assert error <= min(0.015, 2.0 * calib.scale.sigma) and \
         error < 0.5 * abs(1.0 - true_scale), (calib.scale.value, calib.scale.sigma, true_scale)
@@ -108,11 +107,12 @@ def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_p
 
 def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(andorra,
                                                                            tmp_path):
-    """Andorra, gyro and wheels, a car that never stands still (no start wait, no stops):
-    no standstill measures the gyro's 0.5 °/s bias, and the curvature image's offset b of
-    the decided fits, times the window's speed, estimates it to within 0.15 °/s of the
-    drive's true mean bias, within 3σ. A standstill would take precedence: none here, so
-    the engine's own bias is the fits' once known to 0.05 °/s, and unknown before."""
+    """Andorra, gyro and wheels, a car that never stands still (no start wait, no stops),
+    from the benchmark's start: no standstill measures the gyro's 0.5 °/s bias, and the
+    curvature image's offset b of the decided fits, times the window's speed, estimates it
+    to within 0.15 °/s of the drive's true mean bias, within 3σ. A standstill would take
+    precedence: none here, so the engine's own bias is the fits' once known to 0.05 °/s,
+    and unknown before."""
     from vehicle.simulator.driver import DriverParams
     from vehicle.simulator.scenarios import get_scenario
 
