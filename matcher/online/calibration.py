@@ -193,8 +193,7 @@ class Calibration:
         if gate.scale_calibrated or not math.isfinite(prof.scale_sigma) or \
                 prof.scale_sigma <= 0.0:
             return
-        prior = st._tuning.calibrated_scale_sigma if gate.scale_calibrated else \
-            st._tuning.uncalibrated_scale_sigma
+        prior = st._tuning.uncalibrated_scale_sigma  # the fit's prior on m (no GNSS scale)
         info = 1.0 / prof.scale_sigma ** 2 - 1.0 / prior ** 2
         if info <= 0.0:
             return  # the window says nothing about m beyond its prior

@@ -150,7 +150,9 @@ class EngineState:
 
     @property
     def yaw_bias_rad_s(self) -> float | None:
-        """Gyro bias from its mean reading at standstill (None until 2 s of standstill)."""
+        """Gyro bias from its mean reading at standstill (None until 2 s of standstill), or
+        the decided fits' once known (:mod:`matcher.online.calibration`: it enters these
+        sums until standstill alone has measured the bias)."""
         return self._bias_num / self._bias_den if self._bias_den >= self._tuning.min_still_s \
             else None
 
