@@ -172,7 +172,8 @@ class Calibration:
         (:attr:`EngineState.yaw_bias_rad_s`, removed from the heading by the dead reckoning,
         the profile, the turn test and the similarity alike) is then known, and a later
         standstill combines with it until it has measured the bias alone."""
-        if self.bias.samples == 0 or self.bias.sigma > st._tuning.calib_bias_known_sigma:
+        if self.bias.samples == 0 or self.bias.sigma > st._tuning.calib_bias_known_sigma or \
+                self._stood(st):
             return
         den = st._tuning.min_still_s
         num = self.bias.value * den

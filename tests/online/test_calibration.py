@@ -136,3 +136,32 @@ def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(ando
     known = bias.sigma <= st._tuning.calib_bias_known_sigma
     assert (st.yaw_bias_rad_s is not None) == known
     assert np.mean([o.decided for o in outs]) >= 0.5
+
+
+def test_a_standstill_combines_with_the_fits_bias_and_then_replaces_it(andorra):
+    """The fits' bias, once known, is the engine's bias (entered as ``min_still_s`` seconds
+    of standstill at its value); one second of standstill combines with it (weighted by
+    time), and once standstill alone reaches ``min_still_s`` its bias is the one left."""
+    from matcher.online.state import EngineState
+
+    _path, net = andorra
+    st = EngineState(net, EngineConfig())
+    calib = st.calibration
+    assert st.yaw_bias_rad_s is None
+    fits, still = math.radians(0.45), math.radians(0.55)
+    for k in range(400):
+        calib.bias.observe(fits, math.radians(0.5), float(k), 0.0, 3.0)
+    assert calib.bias.sigma <= st._tuning.calib_bias_known_sigma
+    calib._apply_bias(st)
+    assert st.yaw_bias_rad_s == pytest.approx(calib.bias.value)
+    w = st._tuning.min_still_s
+    st._bias_num += still * 1.0  # one second of standstill (what Prediction adds)
+    st._bias_den += 1.0
+    calib._take_back_if_stood(st)
+    assert st.yaw_bias_rad_s == pytest.approx((calib.bias.value * w + still) / (w + 1.0))
+    st._bias_num += still * w  # standstill alone has now measured it
+    st._bias_den += w
+    calib._take_back_if_stood(st)
+    assert st.yaw_bias_rad_s == pytest.approx(still)
+    calib._apply_bias(st)  # (a later fit does not bring it back)
+    assert st.yaw_bias_rad_s == pytest.approx(still)
