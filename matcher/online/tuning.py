@@ -226,7 +226,7 @@ class EngineTuning:
     calib_enabled: bool = True
     calib_scale_prior: float = 0.03
     calib_scale_max_sigma: float = 0.05
-    calib_scale_known_sigma: float = 0.015
+    calib_scale_known_sigma: float = 0.025
     calib_scale_max_error: float = 0.06
     calib_scale_walk: float = 1e-9
     calib_gate_sigmas: float = 2.5

@@ -95,7 +95,7 @@ def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_p
     assert true_scale == pytest.approx(0.97, abs=0.01)
     calib = engine.state.calibration
     assert calib.scale.samples > 20
-    # (measured: 0.9638 ± 0.008 against a true 0.9727: 0.9 % off, from 2.7 % uncalibrated)
+    # (measured: 0.9608 ± 0.008 against a true 0.9727: 1.2 % off, from 2.7 % uncalibrated)
     error = abs(calib.scale.value - true_scale)
     assert error <= min(0.015, 2.0 * calib.scale.sigma) and \
         error < 0.5 * abs(1.0 - true_scale), (calib.scale.value, calib.scale.sigma, true_scale)
