@@ -134,12 +134,14 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     rms, road, decided = _scored(outs, truth)
     # (measured: 6.8 m, 100 %, 76 %)
     assert road >= 0.97 and decided >= 0.5 and rms <= 8.0, (rms, road, decided)
-    once = EngineTuning(dr_turn_hold=False)
+    # (both ablations without the odometer scale calibration: the drift alone differs)
+    once = EngineTuning(dr_turn_hold=False, calib_enabled=False)
     _learnt, learnt_outs = _match(net, rec, records, start, once)
     l_rms, l_road, l_decided = _scored(learnt_outs, truth)
     assert l_road >= 0.97 and l_decided >= 0.5 and l_rms <= 8.0, (l_rms, l_road, l_decided)
     _plain, plain_outs = _match(net, rec, records, start,
-                                EngineTuning(dr_turn_hold=False, dr_drift_known_sigma=0.0))
+                                EngineTuning(dr_turn_hold=False, dr_drift_known_sigma=0.0,
+                                             calib_enabled=False))
     p_rms, p_road, p_decided = _scored(plain_outs, truth)
     # (measured: no decided epoch on the right road after the first quarter, 4 % decided)
     assert p_road < 0.5 and p_decided < 0.2, (p_rms, p_road, p_decided)
