@@ -537,6 +537,501 @@ fail:
     return NULL;
 }
 
+/* ---------------------------------- 5. GNSS-only matching of the route alternatives */
+
+/*
+ * GNSS only, the fix against each route alternative as one more residual of its window
+ * (dissertation §8.4.3, the coordinate method): matcher/online/alternatives.py,
+ * match_gnss_only (every alternative at every full epoch, the single one at a light epoch;
+ * in Python this loop was a third of a GNSS-only drive's matching time). The operations are
+ * those of tests/oracles/gnss_match.py, in its order (to the bit: tests/online/
+ * test_gnss_match_oracle.py).
+ *
+ * gnss_match(segments, points, alts, start, fix, evidence, hard2, lost) -> int | (int, edge)
+ *
+ * segments: EdgeGeometryCache._segments (see 4.); points: EdgeGeometryCache._cache, dict
+ * edge -> (xs, ys, offsets) lists; alts: a list of Alternative; fix: the tuple (gx, gy, d,
+ * disp or None, disp_len, s_meas, window_m, transition_weight, displacement_weight,
+ * fit_gate_m). Each alternative from ``start`` on: the route between max(s + d - margin, s)
+ * and s + d + margin (margin = max(15, 0.6 d + 8)) projected on, r² = distance² +
+ * transition_weight (s_new - s - d)² + displacement_weight |disp - disp_len (cos, sin)
+ * heading|², then evidence_m += d (when ``evidence`` is true), fit_offset = None, s = s_new, fitted_s = s_new where
+ * distance <= fit_gate_m, and (s_meas, r²) into the residual window (Alternative.add_residual).
+ * With hard2 finite (one alternative, the light epoch): nothing changes and the result is -1
+ * when r² > hard2 or the window's σ0 after it would exceed ``lost``. The result is the number
+ * of alternatives done (len(alts)), or (index, edge) where an edge's geometry is not cached:
+ * the caller caches it and calls again from that index (nothing of that one has changed).
+ */
+
+static PyObject *str_s, *str_link, *str_parent, *str_fit_offset, *str_fitted_s,
+    *str_residuals, *str_sum_r2, *str_sigma0, *str_evidence_m, *str_append, *str_popleft,
+    *math_hypot;
+
+static int gnss_names(void)
+{
+    if (str_s)
+        return 1;
+    if (!str_edge && !((str_edge = PyUnicode_InternFromString("edge"))
+                       && (str_start_s = PyUnicode_InternFromString("start_s"))
+                       && (str_length = PyUnicode_InternFromString("length"))))
+        return 0;
+    PyObject *math = PyImport_ImportModule("math");
+    if (!math)
+        return 0;
+    math_hypot = PyObject_GetAttrString(math, "hypot");
+    Py_DECREF(math);
+    if (!math_hypot)
+        return 0;
+    return (str_link = PyUnicode_InternFromString("link"))
+        && (str_parent = PyUnicode_InternFromString("parent"))
+        && (str_fit_offset = PyUnicode_InternFromString("fit_offset"))
+        && (str_fitted_s = PyUnicode_InternFromString("fitted_s"))
+        && (str_residuals = PyUnicode_InternFromString("residuals"))
+        && (str_sum_r2 = PyUnicode_InternFromString("_sum_r2"))
+        && (str_sigma0 = PyUnicode_InternFromString("sigma0"))
+        && (str_evidence_m = PyUnicode_InternFromString("evidence_m"))
+        && (str_append = PyUnicode_InternFromString("append"))
+        && (str_popleft = PyUnicode_InternFromString("popleft"))
+        && (str_s = PyUnicode_InternFromString("s"));
+}
+
+static int set_double(PyObject *obj, PyObject *name, double value)
+{
+    PyObject *v = PyFloat_FromDouble(value);
+    if (!v)
+        return 0;
+    const int rc = PyObject_SetAttr(obj, name, v);
+    Py_DECREF(v);
+    return rc == 0;
+}
+
+/* Python's math.hypot (its own correctly rounded algorithm, not libm's), to the bit. */
+static int py_hypot(double a, double b, double *out)
+{
+    PyObject *pa = PyFloat_FromDouble(a), *pb = PyFloat_FromDouble(b);
+    PyObject *r = NULL;
+    if (pa && pb) {
+        PyObject *argv[2] = {pa, pb};
+        r = PyObject_Vectorcall(math_hypot, argv, 2, NULL);
+    }
+    Py_XDECREF(pa);
+    Py_XDECREF(pb);
+    if (!r)
+        return 0;
+    *out = PyFloat_AsDouble(r);
+    Py_DECREF(r);
+    return 1;
+}
+
+static int list_double(PyObject *list, Py_ssize_t k, double *out)
+{
+    *out = PyFloat_AsDouble(PyList_GET_ITEM(list, k));
+    return !(*out == -1.0 && PyErr_Occurred());
+}
+
+/* EdgeGeometryCache.position from its (xs, ys, offsets) lists: 1, 0 on an error. */
+static int edge_position(PyObject *pts, double offset, double *x, double *y, double *h)
+{
+    if (!PyTuple_Check(pts) || PyTuple_GET_SIZE(pts) != 3) {
+        PyErr_SetString(PyExc_TypeError, "points: (xs, ys, offsets) per edge");
+        return 0;
+    }
+    PyObject *xs = PyTuple_GET_ITEM(pts, 0), *ys = PyTuple_GET_ITEM(pts, 1),
+             *oo = PyTuple_GET_ITEM(pts, 2);
+    if (!PyList_Check(xs) || !PyList_Check(ys) || !PyList_Check(oo) ||
+        PyList_GET_SIZE(oo) < 2 || PyList_GET_SIZE(xs) != PyList_GET_SIZE(oo) ||
+        PyList_GET_SIZE(ys) != PyList_GET_SIZE(oo)) {
+        PyErr_SetString(PyExc_TypeError, "points: lists of at least two points");
+        return 0;
+    }
+    const Py_ssize_t n = PyList_GET_SIZE(oo);
+    double last, a, b, x0, x1, y0, y1;
+    if (!list_double(oo, n - 1, &last))
+        return 0;
+    if (0.0 > offset) /* min(max(offset, 0.0), last) */
+        offset = 0.0;
+    if (last < offset)
+        offset = last;
+    Py_ssize_t k = 0;
+    for (;;) {
+        if (!list_double(oo, k + 1, &b))
+            return 0;
+        if (!(k < n - 2 && b < offset))
+            break;
+        k++;
+    }
+    if (!list_double(oo, k, &a) || !list_double(xs, k, &x0) || !list_double(xs, k + 1, &x1)
+        || !list_double(ys, k, &y0) || !list_double(ys, k + 1, &y1))
+        return 0;
+    const double length = b - a;
+    const double t = length > 0 ? (offset - a) / length : 0.0;
+    const double dx = x1 - x0, dy = y1 - y0;
+    *x = x0 + t * dx;
+    *y = y0 + t * dy;
+    *h = atan2(dy, dx);
+    return 1;
+}
+
+typedef struct {
+    double gx, gy, d, dispx, dispy, disp_len, s_meas, window, weight, dweight, fit_gate;
+    int has_disp;
+} GnssFixArgs;
+
+typedef struct {
+    PyObject *edge; /* a new reference */
+    double start_s, length;
+} LinkRow;
+
+enum { MATCH_ERROR = 0, MATCH_OK = 1, MATCH_MISSING = 2 };
+
+/*
+ * The projection of one alternative (Alternative.tail_edges, then project_on_links with its
+ * fallback): s_new, distance, heading; MATCH_MISSING with *missing (a new reference) when an
+ * edge's geometry is not cached.
+ */
+static int gnss_project(PyObject *segs_known, PyObject *pts_known, PyObject *alt,
+                        const GnssFixArgs *f, double alt_s, double *s_new, double *dist,
+                        double *heading, PyObject **missing)
+{
+    const double m0 = 0.6 * f->d + 8.0;
+    const double margin = m0 > 15.0 ? m0 : 15.0; /* max(15.0, 0.6 * d + 8.0) */
+    const double centre = alt_s + f->d;
+    const double s_from = centre - margin - 1.0;
+    double s_lo = centre - margin;
+    if (alt_s > s_lo) /* max(centre - margin, alt.s) */
+        s_lo = alt_s;
+    const double s_hi = centre + margin;
+    LinkRow stack[64], *rows = stack;
+    Py_ssize_t n = 0, cap = 64;
+    int status = MATCH_ERROR;
+    PyObject *link = PyObject_GetAttr(alt, str_link);
+    if (!link)
+        return MATCH_ERROR;
+    while (link != Py_None) { /* tail_edges(centre - margin - 1.0), last link first */
+        if (n == cap) {
+            LinkRow *grown = PyMem_Malloc(2 * cap * sizeof(LinkRow));
+            if (!grown) {
+                PyErr_NoMemory();
+                Py_DECREF(link);
+                goto done;
+            }
+            memcpy(grown, rows, n * sizeof(LinkRow));
+            if (rows != stack)
+                PyMem_Free(rows);
+            rows = grown;
+            cap *= 2;
+        }
+        LinkRow *row = &rows[n];
+        if (!attr_double(link, str_start_s, &row->start_s)
+            || !attr_double(link, str_length, &row->length)
+            || !(row->edge = PyObject_GetAttr(link, str_edge))) {
+            Py_DECREF(link);
+            goto done;
+        }
+        n++;
+        if (row->start_s <= s_from) {
+            Py_DECREF(link);
+            break;
+        }
+        PyObject *parent = PyObject_GetAttr(link, str_parent);
+        Py_DECREF(link);
+        if (!parent)
+            goto done;
+        link = parent;
+    }
+    if (link == Py_None)
+        Py_DECREF(link);
+    if (n == 0) {
+        PyErr_SetString(PyExc_ValueError, "an alternative without a link");
+        goto done;
+    }
+    double best_d2 = INFINITY, best_s = 0.0, best_h = 0.0;
+    for (Py_ssize_t i = n - 1; i >= 0; i--) { /* driving order */
+        const double base = rows[i].start_s;
+        if (base + rows[i].length < s_lo || base > s_hi)
+            continue;
+        PyObject *segs = PyDict_GetItemWithError(segs_known, rows[i].edge); /* borrowed */
+        if (!segs) {
+            if (PyErr_Occurred())
+                goto done;
+            Py_INCREF(rows[i].edge);
+            *missing = rows[i].edge;
+            status = MATCH_MISSING;
+            goto done;
+        }
+        if (!PyList_Check(segs)) {
+            PyErr_SetString(PyExc_TypeError, "segments: a list of tuples per edge");
+            goto done;
+        }
+        const Py_ssize_t m = PyList_GET_SIZE(segs);
+        for (Py_ssize_t k = 0; k < m; k++) {
+            PyObject *row = PyList_GET_ITEM(segs, k);
+            if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 8) {
+                PyErr_SetString(PyExc_TypeError, "segments: 8-tuples");
+                goto done;
+            }
+            double v[8];
+            for (int q = 0; q < 8; q++) {
+                v[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(row, q));
+                if (v[q] == -1.0 && PyErr_Occurred())
+                    goto done;
+            }
+            const double o0 = v[0], seg = v[1], seg2 = v[2], ax = v[3], ay = v[4], dx = v[5],
+                         dy = v[6], h = v[7];
+            const double s0 = base + o0;
+            if (s0 + seg < s_lo || s0 > s_hi)
+                continue;
+            double t = ((f->gx - ax) * dx + (f->gy - ay) * dy) / seg2;
+            const double lo = (s_lo - s0) / seg;
+            const double hi = (s_hi - s0) / seg;
+            if (t < lo)
+                t = lo;
+            if (t < 0.0)
+                t = 0.0;
+            if (t > hi)
+                t = hi;
+            if (t > 1.0)
+                t = 1.0;
+            const double qx = ax + t * dx - f->gx, qy = ay + t * dy - f->gy;
+            const double d2 = qx * qx + qy * qy;
+            if (d2 < best_d2) {
+                best_d2 = d2;
+                best_s = s0 + t * seg;
+                best_h = h;
+            }
+        }
+    }
+    if (best_d2 == INFINITY) { /* nothing in range: the nearest end of the known route */
+        const LinkRow *use = rows[0].start_s <= s_lo ? &rows[0] : &rows[n - 1];
+        double s = use->start_s > s_lo ? use->start_s : s_lo;
+        const double end_s = use->start_s + use->length;
+        if (end_s < s)
+            s = end_s;
+        PyObject *pts = PyDict_GetItemWithError(pts_known, use->edge); /* borrowed */
+        if (!pts) {
+            if (PyErr_Occurred())
+                goto done;
+            Py_INCREF(use->edge);
+            *missing = use->edge;
+            status = MATCH_MISSING;
+            goto done;
+        }
+        double x, y, h;
+        if (!edge_position(pts, s - use->start_s, &x, &y, &h) ||
+            !py_hypot(x - f->gx, y - f->gy, dist))
+            goto done;
+        *s_new = s;
+        *heading = h;
+    } else {
+        *s_new = best_s;
+        *dist = sqrt(best_d2);
+        *heading = best_h;
+    }
+    status = MATCH_OK;
+done:
+    for (Py_ssize_t i = 0; i < n; i++)
+        Py_DECREF(rows[i].edge);
+    if (rows != stack)
+        PyMem_Free(rows);
+    return status;
+}
+
+/* (s_meas, r2) into the residual window (Alternative.add_residual). */
+static int add_residual(PyObject *alt, double s_meas, double r2, double window)
+{
+    double total;
+    PyObject *res = PyObject_GetAttr(alt, str_residuals);
+    if (!res)
+        return 0;
+    PyObject *item = Py_BuildValue("(dd)", s_meas, r2);
+    PyObject *rc = item ? PyObject_CallMethodOneArg(res, str_append, item) : NULL;
+    Py_XDECREF(item);
+    if (!rc || !attr_double(alt, str_sum_r2, &total))
+        goto fail;
+    Py_DECREF(rc);
+    total += r2;
+    const double limit = s_meas - window;
+    Py_ssize_t n;
+    for (;;) {
+        if ((n = PyObject_Size(res)) < 0)
+            goto fail;
+        if (n == 0)
+            break;
+        PyObject *first = PySequence_GetItem(res, 0);
+        if (!first)
+            goto fail;
+        if (!PyTuple_Check(first) || PyTuple_GET_SIZE(first) != 2) {
+            Py_DECREF(first);
+            PyErr_SetString(PyExc_TypeError, "residuals: (s, r2) pairs");
+            goto fail;
+        }
+        const double s0 = PyFloat_AsDouble(PyTuple_GET_ITEM(first, 0));
+        Py_DECREF(first);
+        if (s0 == -1.0 && PyErr_Occurred())
+            goto fail;
+        if (!(s0 < limit))
+            break;
+        PyObject *old = PyObject_CallMethodNoArgs(res, str_popleft);
+        if (!old)
+            goto fail;
+        const double r0 = PyTuple_Check(old) && PyTuple_GET_SIZE(old) == 2 ?
+            PyFloat_AsDouble(PyTuple_GET_ITEM(old, 1)) : -1.0;
+        const int bad = !PyTuple_Check(old) || PyTuple_GET_SIZE(old) != 2;
+        Py_DECREF(old);
+        if (bad) {
+            PyErr_SetString(PyExc_TypeError, "residuals: (s, r2) pairs");
+            goto fail;
+        }
+        if (r0 == -1.0 && PyErr_Occurred())
+            goto fail;
+        total -= r0;
+    }
+    Py_DECREF(res);
+    return set_double(alt, str_sum_r2, total) &&
+        set_double(alt, str_sigma0, n ? sqrt((0.0 > total ? 0.0 : total) / (double)n)
+                                      : INFINITY);
+fail:
+    Py_DECREF(res);
+    return 0;
+}
+
+/* σ0 of the window after (s_meas, r2) would come in: the light epoch's lost-gate test. */
+static int sigma0_after(PyObject *alt, double s_meas, double r2, double window, double *out)
+{
+    double total;
+    if (!attr_double(alt, str_sum_r2, &total))
+        return 0;
+    total += r2;
+    PyObject *res = PyObject_GetAttr(alt, str_residuals);
+    if (!res)
+        return 0;
+    const Py_ssize_t size = PyObject_Size(res);
+    if (size < 0) {
+        Py_DECREF(res);
+        return 0;
+    }
+    const Py_ssize_t n = size + 1;
+    Py_ssize_t k = 0;
+    const double limit = s_meas - window;
+    while (k < n - 1) {
+        PyObject *item = PySequence_GetItem(res, k);
+        if (!item || !PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 2) {
+            if (item) {
+                Py_DECREF(item);
+                PyErr_SetString(PyExc_TypeError, "residuals: (s, r2) pairs");
+            }
+            Py_DECREF(res);
+            return 0;
+        }
+        const double s0 = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 0));
+        const double r0 = PyFloat_AsDouble(PyTuple_GET_ITEM(item, 1));
+        Py_DECREF(item);
+        if (PyErr_Occurred()) {
+            Py_DECREF(res);
+            return 0;
+        }
+        if (!(s0 < limit))
+            break;
+        total -= r0;
+        k++;
+    }
+    Py_DECREF(res);
+    *out = sqrt((0.0 > total ? 0.0 : total) / (double)(n - k));
+    return 1;
+}
+
+static int fix_args(PyObject *tuple, GnssFixArgs *f)
+{
+    if (!PyTuple_Check(tuple) || PyTuple_GET_SIZE(tuple) != 10) {
+        PyErr_SetString(PyExc_TypeError, "fix: a 10-tuple");
+        return 0;
+    }
+    double *slots[10] = {&f->gx, &f->gy, &f->d, NULL, &f->disp_len, &f->s_meas, &f->window,
+                         &f->weight, &f->dweight, &f->fit_gate};
+    for (int q = 0; q < 10; q++) {
+        if (!slots[q])
+            continue;
+        *slots[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(tuple, q));
+        if (*slots[q] == -1.0 && PyErr_Occurred())
+            return 0;
+    }
+    PyObject *disp = PyTuple_GET_ITEM(tuple, 3);
+    f->has_disp = disp != Py_None;
+    if (f->has_disp) {
+        if (!PyTuple_Check(disp) || PyTuple_GET_SIZE(disp) != 2) {
+            PyErr_SetString(PyExc_TypeError, "fix: disp a pair or None");
+            return 0;
+        }
+        f->dispx = PyFloat_AsDouble(PyTuple_GET_ITEM(disp, 0));
+        f->dispy = PyFloat_AsDouble(PyTuple_GET_ITEM(disp, 1));
+        if (PyErr_Occurred())
+            return 0;
+    }
+    return 1;
+}
+
+static PyObject *gnss_match(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8 || !PyDict_Check(args[0]) || !PyDict_Check(args[1]) ||
+        !PyList_Check(args[2])) {
+        PyErr_SetString(PyExc_TypeError, "gnss_match(segments: dict, points: dict, alts: "
+                        "list, start, fix, evidence, hard2, lost)");
+        return NULL;
+    }
+    GnssFixArgs f;
+    const Py_ssize_t start = PyLong_AsSsize_t(args[3]);
+    const int evidence_too = PyObject_IsTrue(args[5]);
+    const double hard2 = PyFloat_AsDouble(args[6]), lost = PyFloat_AsDouble(args[7]);
+    if (evidence_too < 0 || PyErr_Occurred() || !fix_args(args[4], &f) || !gnss_names())
+        return NULL;
+    PyObject *alts = args[2];
+    const int tentative = !isinf(hard2) || !isinf(lost);
+    Py_ssize_t i = start < 0 ? 0 : start;
+    for (; i < PyList_GET_SIZE(alts); i++) {
+        PyObject *alt = PyList_GET_ITEM(alts, i);
+        PyObject *missing = NULL;
+        double alt_s, s_new, dist, heading, evidence;
+        if (!attr_double(alt, str_s, &alt_s))
+            return NULL;
+        const int st = gnss_project(args[0], args[1], alt, &f, alt_s, &s_new, &dist,
+                                    &heading, &missing);
+        if (st == MATCH_ERROR)
+            return NULL;
+        if (st == MATCH_MISSING) {
+            PyObject *out = Py_BuildValue("(nN)", i, missing);
+            return out;
+        }
+        double r2 = dist * dist;
+        if (f.weight != 0.0) {
+            const double dt = s_new - alt_s - f.d;
+            r2 += f.weight * dt * dt;
+        }
+        if (f.has_disp) {
+            const double ex = f.dispx - f.disp_len * cos(heading);
+            const double ey = f.dispy - f.disp_len * sin(heading);
+            r2 += f.dweight * (ex * ex + ey * ey);
+        }
+        if (tentative) {
+            double sigma;
+            if (r2 > hard2)
+                return PyLong_FromLong(-1);
+            if (!sigma0_after(alt, f.s_meas, r2, f.window, &sigma))
+                return NULL;
+            if (sigma > lost)
+                return PyLong_FromLong(-1);
+        }
+        if ((evidence_too && (!attr_double(alt, str_evidence_m, &evidence) ||
+                              !set_double(alt, str_evidence_m, evidence + f.d))) ||
+            PyObject_SetAttr(alt, str_fit_offset, Py_None) < 0 ||
+            !set_double(alt, str_s, s_new) ||
+            (dist <= f.fit_gate && !set_double(alt, str_fitted_s, s_new)) ||
+            !add_residual(alt, f.s_meas, r2, f.window))
+            return NULL;
+    }
+    return PyLong_FromSsize_t(i);
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -544,6 +1039,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "A uniform local cubic fit at many arclengths."},
     {"project_links", project_links, METH_VARARGS,
      "The nearest point of a route's links to a fix, in a range of arclength."},
+    {"gnss_match", (PyCFunction)(void (*)(void))gnss_match, METH_FASTCALL,
+     "GNSS only: a fix against route alternatives, one more residual each."},
     {NULL, NULL, 0, NULL},
 };
 

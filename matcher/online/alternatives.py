@@ -22,10 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.online._kernels import project_links  # built by pip install (pyproject.toml)
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import gnss_match, project_links
 
 __all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
-           "project_on_links", "route_edges", "shortest_connection"]
+           "match_gnss_only", "project_on_links", "route_edges", "shortest_connection"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -371,6 +372,36 @@ def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float
     declines (an edge's segments not cached yet, nothing in range)."""
     hit = project_links(cache._segments, links, px, py, s_lo, s_hi)
     return hit if hit is not None else project_on_links_py(cache, links, px, py, s_lo, s_hi)
+
+
+def match_gnss_only(cache: EdgeGeometryCache, alts: list[Alternative], fix: tuple,
+                    evidence: bool, hard2: float = math.inf, lost: float = math.inf) -> bool:
+    """GNSS only: the fix against each alternative's route as one more residual of its window
+    (§8.4.3, the coordinate method), in place. ``fix`` = (gx, gy, d, displacement or None, its
+    length, measured arclength, window_m, transition weight, displacement weight, fit gate):
+    the fix (gx, gy) ``d`` metres of fix increments after the last one. The increments do not
+    predict the arclength as odometry does (chords, noise, slow crawling), so the fix is
+    searched generously ahead (max(15, 0.6 d + 8) m), but never back: a car does not reverse,
+    and letting s creep back makes it stall at a turn. r² is the distance², plus the route's
+    advance against the fix-to-fix distance (the transition of FMM, Yang & Gidófalvi 2018:
+    a route that must detour, or stands while the fixes move, is not the one driven), plus the
+    displacement against the road direction (separates roads that are close but run
+    differently; increments are good even when positions are not, 8.2.3). ``evidence``: the
+    driven distance counts as evidence too. With ``hard2``/``lost`` (one alternative, the
+    light epoch): nothing changes, and the result is False, where the residual exceeds hard2
+    or the window's σ0 after it ``lost``.
+
+    Compiled (``_kernels.gnss_match``; its Python form is tests/oracles/gnss_match.py); an
+    edge whose geometry is not cached yet is cached here and the kernel resumes there."""
+    start = 0
+    while True:
+        done = gnss_match(cache._segments, cache._cache, alts, start, fix, evidence, hard2,
+                          lost)
+        if type(done) is int:
+            return done >= 0
+        start, edge = done
+        cache.segments(edge)
+        cache.get(edge)
 
 
 def project_on_links_py(cache: EdgeGeometryCache, links: list[RouteLink], px: float,

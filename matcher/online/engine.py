@@ -63,7 +63,7 @@ from collections.abc import Sequence
 from operator import attrgetter
 from typing import TYPE_CHECKING
 
-from matcher.online.alternatives import project_on_links, shortest_connection
+from matcher.online.alternatives import match_gnss_only, project_on_links, shortest_connection
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
 from matcher.online.emit import Emit
@@ -329,11 +329,14 @@ class OnlineMatcher:
                             st._tuning.corner_sigma_m_per_rad * turned)
         observed = st._fixes_observed
         gnss_only = not st._has_can and g is not None and not observed
-        for alt in alts:
+        if gnss_only:
+            tuning = st._tuning
+            match_gnss_only(st._geometry, alts, (
+                g.x, g.y, d, disp, disp_len, st._s_meas, cfg.window_m,
+                tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                tuning.gnss_only_fit_gate_m), True)
+        for alt in alts if not gnss_only else ():
             alt.evidence_m += d
-            if gnss_only:
-                self.hyp._match_gnss_only(alt, g.x, g.y, d, disp, disp_len, st._s_meas)
-                continue
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
                 alt.along_sigma = math.hypot(alt.along_sigma, growth)

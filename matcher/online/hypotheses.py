@@ -17,6 +17,7 @@ from matcher.online.alternatives import (
     Alternative,
     RouteLink,
     extend_alternatives,
+    match_gnss_only,
     project_on_links,
     route_edges,
 )
@@ -103,37 +104,13 @@ class Hypotheses(Part):
                          disp: tuple[float, float] | None, disp_len: float,
                          s_meas: float) -> None:
         """GNSS only: the fix (gx, gy) against the alternative's route, ``d`` metres of fix
-        increments after the last one, as one more residual of its window (§8.4.3, the
-        coordinate method). The fix increments do not predict the arclength as odometry
-        does (chords, noise, slow crawling), so the fix is searched generously ahead, but
-        never back: a car does not reverse, and letting s creep back makes it stall at a
-        turn."""
+        increments after the last one, as one more residual of its window
+        (:func:`~matcher.online.alternatives.match_gnss_only`, §8.4.3)."""
         st = self.state
-        margin = max(15.0, 0.6 * d + 8.0)
-        centre = alt.s + d
-        alt.fit_offset = None
-        s_new, dist, heading = project_on_links(st._geometry,
-                                                alt.tail_edges(centre - margin - 1.0), gx, gy,
-                                                max(centre - margin, alt.s), centre + margin)
-        r2 = dist * dist
-        weight = st._tuning.gnss_only_transition_weight
-        if weight:
-            # the route's advance against the fix-to-fix distance (the transition of FMM,
-            # Yang & Gidófalvi 2018: route length vs great-circle distance between fixes):
-            # a route that must detour, or stands while the fixes move, is not the one driven
-            dt = s_new - alt.s - d
-            r2 += weight * dt * dt
-        if disp is not None:
-            # the fix-to-fix displacement against the road direction: separates roads that
-            # are close but run differently (increments are good even when positions are
-            # not, 8.2.3)
-            ex = disp[0] - disp_len * math.cos(heading)
-            ey = disp[1] - disp_len * math.sin(heading)
-            r2 += st.config.displacement_weight * (ex * ex + ey * ey)
-        alt.s = s_new
-        if dist <= st._tuning.gnss_only_fit_gate_m:
-            alt.fitted_s = s_new
-        alt.add_residual(s_meas, r2, st.config.window_m)
+        cfg, tuning = st.config, st._tuning
+        match_gnss_only(st._geometry, [alt], (
+            gx, gy, d, disp, disp_len, s_meas, cfg.window_m, tuning.gnss_only_transition_weight,
+            cfg.displacement_weight, tuning.gnss_only_fit_gate_m), False)
 
     def _remember_fix(self, g: GatedFix) -> None:
         """GNSS only: the matched fix into the window of recent fixes (what a revived
