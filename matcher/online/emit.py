@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.alternatives import Alternative, project_on_links
+from matcher.online.alternatives import Alternative, match_gnss_only, project_on_links
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -56,41 +56,20 @@ class Emit(Part):
             disp_len = math.hypot(*disp) if disp is not None else 0.0
             if disp_len < tuning.min_displacement_m:
                 disp = None
-            margin = max(15.0, 0.6 * d + 8.0)
-            lag = st._lag_m
-            centre = alt.s + d - lag
-            s_new, dist, heading = project_on_links(
-                st._geometry, alt.tail_edges(centre - margin - 1.0), gx, gy,
-                max(centre - margin, alt.s - lag), centre + margin)
-            r2 = dist * dist
-            if tuning.gnss_only_transition_weight:  # (the full epoch's transition term)
-                dt = s_new - alt.s - d
-                r2 += tuning.gnss_only_transition_weight * dt * dt
-            if disp is not None:
-                ex = disp[0] - disp_len * math.cos(heading)
-                ey = disp[1] - disp_len * math.sin(heading)
-                r2 += cfg.displacement_weight * (ex * ex + ey * ey)
-            if r2 > hard_gate ** 2:
-                return None  # the fix excludes the route: the full epoch re-initialises
-            # the residual window's σ0 after this residual (Alternative.add_residual's sums)
-            residuals, s_meas = alt.residuals, st._s_meas
-            total, n, k = alt.sum_r2 + r2, len(residuals) + 1, 0
-            while k < n - 1 and residuals[k][0] < s_meas - cfg.window_m:
-                total -= residuals[k][1]
-                k += 1
-            if math.sqrt(max(total, 0.0) / (n - k)) > cfg.gnss_only_lost_gate_m:
-                return None
+            # the full epoch's match (no lag without odometry) with its hard and lost gates,
+            # changing nothing when either fails
+            s_meas = st._s_meas
+            if not match_gnss_only(st._geometry, [alt], (
+                    gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
+                    tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                    tuning.gnss_only_fit_gate_m), True, hard_gate ** 2,
+                    cfg.gnss_only_lost_gate_m):
+                return None  # the fix excludes the route, or lost it: the full epoch decides
             # the epoch, as the full one changes the state
             st._full_epoch = None
             st._s_epoch = s_meas
             st.epochs += 1
             st._phi_epoch = st._phi_gyro
-            alt.evidence_m += d
-            alt.fit_offset = None
-            alt.s = s_new + lag
-            if dist <= tuning.gnss_only_fit_gate_m:
-                alt.fitted_s = alt.s
-            alt.add_residual(s_meas, r2, cfg.window_m)
             alt.profile = None
             st.alternatives = [alt]
             net = st.net
