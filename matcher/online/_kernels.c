@@ -1032,6 +1032,680 @@ static PyObject *gnss_match(PyObject *self, PyObject *const *args, Py_ssize_t na
     return PyLong_FromSsize_t(i);
 }
 
+/* -------------------------------------- 6. the GNSS gate's receiver checks and heading */
+
+/*
+ * The GNSS gate's per-fix work (dissertation 8.2.3): matcher/online/gating.py, GnssGate
+ * (every fix of every drive; in Python the gate was a quarter of a GNSS-only drive's matching
+ * time). The operations are those of tests/oracles/gnss_gate.py, in its order (to the bit:
+ * tests/online/test_gnss_gate_oracle.py). Rejections are reported as a code and numbers,
+ * the caller words the diagnostic.
+ *
+ * gate_receiver_checks(gate, fix, params) -> (x, y, corrected) | int
+ *     the receiver's own verdicts and the plane position: GnssGate._receiver_checks; the int
+ *     is the failed check (1 no fix, 2 satellites, 3 HDOP, 4 correction age, 5 no correction).
+ * gate_heading(gate, fix, x, y, prev, steps, dphi, standstill, params) -> float | None
+ *     the fused tangent heading: GnssGate._heading (prev: the previous fix's (t_ns, x, y,
+ *     corrected) or None; steps and dphi: the odometry interval since it), its σ into
+ *     gate._heading_sigma, the drift learnt from the fixes' own heading (gate.drift.update).
+ * gate_gnss_only(gate, fix, params) -> GatedFix | (code, a, b)
+ *     GnssGate._fix_gnss_only, a fix before any odometry: the checks above, the jump test
+ *     (code 6: distance, Δt), the Doppler increment test (code 7: distance, expected), the
+ *     heading, and the gate's state for an accepted fix.
+ *
+ * params: GnssGate._kernel_params (the configuration's numbers, GatedFix, and
+ * LinearisedProjection.to_xy: a gate projecting with one is projected here, any other to_xy
+ * is called).
+ */
+
+enum {
+    P_MIN_SAT, P_MAX_HDOP, P_MAX_AGE, P_REQUIRE, P_MAX_SPEED, P_INCREMENT, P_CHORD_NOISE,
+    P_MIN_CHORD_NOISE, P_MIN_CHORD, P_MIN_COURSE_SPEED, P_COURSE_SIGMA, P_COURSE_SIGMA_MPS,
+    P_UERE_OTHER, P_DRIFT_MAX_SIGMA, P_D0_WALK, P_DRIFT_WALK, P_DRIFT_GATE, P_GATED,
+    P_LINEAR_TO_XY, P_COUNT
+};
+
+static PyObject *g_quality, *g_mode, *g_lat, *g_lon, *g_satellites, *g_hdop,
+    *g_correction_age_s, *g_speed_mps, *g_course_deg, *g_t_ns, *g_invalid, *g_corrected,
+    *g_to_xy, *g_ref, *g_jac, *g_span, *g_prev_fix, *g_last_accepted, *g_still,
+    *g_increment_noise, *g_increment_sigma, *g_learn_drift, *g_drift, *g_update, *g_odo_phi,
+    *g_odo_s, *g_dr_heading_known, *g_dr, *g_phi, *g_heading_sigma, *g_heading_rate_sigma,
+    *g_uere_m, *g_consecutive, *g_agreeing, *g_jump_seen, *g_accepted, *g_x, *g_y,
+    *g_distance, *g_two, *g_zero;
+
+static int gate_names(void)
+{
+    if (g_zero)
+        return 1;
+    if (!gnss_names())
+        return 0;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    return NAME(g_quality, "quality") && NAME(g_mode, "mode") && NAME(g_lat, "lat")
+        && NAME(g_lon, "lon") && NAME(g_satellites, "satellites") && NAME(g_hdop, "hdop")
+        && NAME(g_correction_age_s, "correction_age_s") && NAME(g_speed_mps, "speed_mps")
+        && NAME(g_course_deg, "course_deg") && NAME(g_t_ns, "t_ns")
+        && NAME(g_invalid, "_invalid") && NAME(g_corrected, "_corrected")
+        && NAME(g_to_xy, "to_xy") && NAME(g_ref, "_ref") && NAME(g_jac, "_jac")
+        && NAME(g_span, "span") && NAME(g_prev_fix, "_prev_fix")
+        && NAME(g_last_accepted, "_last_accepted") && NAME(g_still, "_still")
+        && NAME(g_increment_noise, "_increment_noise")
+        && NAME(g_increment_sigma, "_increment_sigma") && NAME(g_learn_drift, "learn_drift")
+        && NAME(g_drift, "drift") && NAME(g_update, "update") && NAME(g_odo_phi, "_odo_phi")
+        && NAME(g_odo_s, "_odo_s") && NAME(g_dr_heading_known, "_dr_heading_known")
+        && NAME(g_dr, "_dr") && NAME(g_phi, "phi") && NAME(g_heading_sigma, "_heading_sigma")
+        && NAME(g_heading_rate_sigma, "heading_rate_sigma") && NAME(g_uere_m, "_uere_m")
+        && NAME(g_consecutive, "_consecutive") && NAME(g_agreeing, "_agreeing")
+        && NAME(g_jump_seen, "_jump_seen") && NAME(g_accepted, "accepted")
+        && NAME(g_x, "x") && NAME(g_y, "y") && NAME(g_distance, "distance")
+        && (g_two = PyLong_FromLong(2)) != NULL && (g_zero = PyLong_FromLong(0)) != NULL;
+#undef NAME
+}
+
+/* params[i] as a double */
+static int param(PyObject *params, int i, double *out)
+{
+    *out = PyFloat_AsDouble(PyTuple_GET_ITEM(params, i));
+    return !(*out == -1.0 && PyErr_Occurred());
+}
+
+/* `getattr(obj, name) is not None` and, when so, the value as a double (-1: error) */
+static int optional_double(PyObject *obj, PyObject *name, double *out)
+{
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (!v)
+        return -1;
+    if (v == Py_None) {
+        Py_DECREF(v);
+        return 0;
+    }
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 1;
+}
+
+/* `getattr(obj, name) <op> other` for an optional attribute: 0 when None (-1: error) */
+static int optional_compare(PyObject *obj, PyObject *name, PyObject *other, int op)
+{
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (!v)
+        return -1;
+    int r = v == Py_None ? 0 : PyObject_RichCompareBool(v, other, op);
+    Py_DECREF(v);
+    return r;
+}
+
+static int tuple_double(PyObject *t, Py_ssize_t i, double *out)
+{
+    *out = PyFloat_AsDouble(PyTuple_GET_ITEM(t, i));
+    return !(*out == -1.0 && PyErr_Occurred());
+}
+
+/* LinearisedProjection.to_xy, or the gate's to_xy called: 1, 0 on an error */
+static int plane_xy(PyObject *gate, PyObject *lon, PyObject *lat, PyObject *params,
+                    double *x, double *y)
+{
+    PyObject *to_xy = PyObject_GetAttr(gate, g_to_xy);
+    if (!to_xy)
+        return 0;
+    PyObject *plane = NULL;
+    if (PyMethod_Check(to_xy) && PyMethod_GET_FUNCTION(to_xy) ==
+        PyTuple_GET_ITEM(params, P_LINEAR_TO_XY))
+        plane = PyMethod_GET_SELF(to_xy);
+    if (plane) {
+        double dlon = PyFloat_AsDouble(lon), dlat = PyFloat_AsDouble(lat), span;
+        if (PyErr_Occurred() || !attr_double(plane, g_span, &span))
+            goto fail;
+        PyObject *ref = PyObject_GetAttr(plane, g_ref);
+        if (!ref)
+            goto fail;
+        int fresh = ref != Py_None && PyTuple_Check(ref) && PyTuple_GET_SIZE(ref) == 4;
+        double r[4] = {0, 0, 0, 0};
+        for (int q = 0; fresh && q < 4; q++)
+            if (!tuple_double(ref, q, &r[q])) {
+                Py_DECREF(ref);
+                goto fail;
+            }
+        Py_DECREF(ref);
+        if (fresh && !(fabs(dlon - r[0]) > span) && !(fabs(dlat - r[1]) > span)) {
+            PyObject *jac = PyObject_GetAttr(plane, g_jac);
+            double j[4];
+            if (!jac)
+                goto fail;
+            if (!PyTuple_Check(jac) || PyTuple_GET_SIZE(jac) != 4) {
+                Py_DECREF(jac);
+                PyErr_SetString(PyExc_TypeError, "LinearisedProjection._jac: a 4-tuple");
+                goto fail;
+            }
+            for (int q = 0; q < 4; q++)
+                if (!tuple_double(jac, q, &j[q])) {
+                    Py_DECREF(jac);
+                    goto fail;
+                }
+            Py_DECREF(jac);
+            const double dl = dlon - r[0], dp = dlat - r[1];
+            *x = r[2] + j[0] * dl + j[1] * dp;
+            *y = r[3] + j[2] * dl + j[3] * dp;
+            Py_DECREF(to_xy);
+            return 1;
+        }
+    }
+    /* a new reference point, or another projection: the Python call */
+    PyObject *argv[2] = {lon, lat};
+    PyObject *xy = PyObject_Vectorcall(to_xy, argv, 2, NULL);
+    Py_DECREF(to_xy);
+    if (!xy)
+        return 0;
+    PyObject *seq = PySequence_Fast(xy, "to_xy: an (x, y) pair");
+    Py_DECREF(xy);
+    if (!seq)
+        return 0;
+    int ok = PySequence_Fast_GET_SIZE(seq) == 2;
+    if (ok) {
+        *x = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, 0));
+        *y = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, 1));
+        ok = !PyErr_Occurred();
+    } else {
+        PyErr_SetString(PyExc_TypeError, "to_xy: an (x, y) pair");
+    }
+    Py_DECREF(seq);
+    return ok;
+fail:
+    Py_DECREF(to_xy);
+    return 0;
+}
+
+/* GnssGate._receiver_checks: 0 passed (x, y, *corrected set), a check's code, -1 error */
+static int receiver_checks(PyObject *gate, PyObject *fix, PyObject *params, double *x,
+                           double *y, int *corrected)
+{
+    PyObject *quality = PyObject_GetAttr(fix, g_quality);
+    if (!quality)
+        return -1;
+    int code = -1;
+    PyObject *invalid = PyObject_GetAttr(gate, g_invalid), *lat = NULL, *lon = NULL;
+    if (!invalid)
+        goto done;
+    int bad = PyObject_RichCompareBool(quality, invalid, Py_EQ);
+    Py_DECREF(invalid);
+    if (bad < 0)
+        goto done;
+    if (!bad && (bad = optional_compare(fix, g_mode, g_two, Py_LT)) < 0)
+        goto done;
+    if (!(lat = PyObject_GetAttr(fix, g_lat)) || !(lon = PyObject_GetAttr(fix, g_lon)))
+        goto done;
+    if (!bad) {
+        const double dlat = PyFloat_AsDouble(lat), dlon = PyFloat_AsDouble(lon);
+        if (PyErr_Occurred())
+            goto done;
+        bad = !(isfinite(dlat) && isfinite(dlon));
+    }
+    if (bad) {
+        code = 1;
+        goto done;
+    }
+    if (!plane_xy(gate, lon, lat, params, x, y))
+        goto done;
+    if ((bad = optional_compare(fix, g_satellites, PyTuple_GET_ITEM(params, P_MIN_SAT),
+                                Py_LT)) != 0) {
+        code = bad < 0 ? -1 : 2;
+        goto done;
+    }
+    if ((bad = optional_compare(fix, g_hdop, PyTuple_GET_ITEM(params, P_MAX_HDOP),
+                                Py_GT)) != 0) {
+        code = bad < 0 ? -1 : 3;
+        goto done;
+    }
+    PyObject *corrected_set = PyObject_GetAttr(gate, g_corrected);
+    if (!corrected_set)
+        goto done;
+    *corrected = PySequence_Contains(corrected_set, quality);
+    Py_DECREF(corrected_set);
+    if (*corrected < 0)
+        goto done;
+    if (*corrected && (bad = optional_compare(fix, g_correction_age_s,
+                                              PyTuple_GET_ITEM(params, P_MAX_AGE),
+                                              Py_GT)) != 0) {
+        code = bad < 0 ? -1 : 4;
+        goto done;
+    }
+    const int require = PyObject_IsTrue(PyTuple_GET_ITEM(params, P_REQUIRE));
+    if (require < 0)
+        goto done;
+    code = require && !*corrected ? 5 : 0;
+done:
+    Py_DECREF(quality);
+    Py_XDECREF(lat);
+    Py_XDECREF(lon);
+    return code;
+}
+
+static int check_params(PyObject *params)
+{
+    if (!PyTuple_Check(params) || PyTuple_GET_SIZE(params) != P_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "params: GnssGate._kernel_params");
+        return 0;
+    }
+    return gate_names();
+}
+
+static PyObject *gate_receiver_checks(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "gate_receiver_checks(gate, fix, params)");
+        return NULL;
+    }
+    if (!check_params(args[2]))
+        return NULL;
+    double x, y;
+    int corrected = 0;
+    const int code = receiver_checks(args[0], args[1], args[2], &x, &y, &corrected);
+    if (code < 0)
+        return NULL;
+    if (code)
+        return PyLong_FromLong(code);
+    return Py_BuildValue("(ddO)", x, y, corrected ? Py_True : Py_False);
+}
+
+/* _fuse_headings: (heading, sigma) updated by each measured (h, sig) from index `from` on */
+static int fuse(double *heading, double *sigma, const double mh[2], const double ms[2],
+                int from, int n)
+{
+    for (int i = from; i < n; i++) {
+        const double gain = *sigma * *sigma / (*sigma * *sigma + ms[i] * ms[i]);
+        *heading += gain * remainder(mh[i] - *heading, 2.0 * M_PI);
+        double norm;
+        if (!py_hypot(*sigma, ms[i], &norm))
+            return 0;
+        *sigma = *sigma * ms[i] / norm;
+    }
+    return 1;
+}
+
+/* GnssGate._heading: 1 with *known set (0: None), 0 on an error */
+static int gate_heading_c(PyObject *gate, PyObject *fix, double x, double y, PyObject *prev,
+                          Py_ssize_t steps, double dphi, int standstill, PyObject *params,
+                          double *heading_out, int *known)
+{
+    PyObject *last = PyObject_GetAttr(gate, g_last_accepted);
+    if (!last)
+        return 0;
+    int ok = 0;
+    *known = 0;
+    if (last != Py_None && (!PyTuple_Check(last) || PyTuple_GET_SIZE(last) != 7)) {
+        PyErr_SetString(PyExc_TypeError, "_last_accepted: a GatedFix");
+        goto done;
+    }
+    if (standstill) { /* the last heading */
+        if (last != Py_None) {
+            PyObject *h = PyTuple_GET_ITEM(last, 5);
+            if (h != Py_None) {
+                *heading_out = PyFloat_AsDouble(h);
+                if (*heading_out == -1.0 && PyErr_Occurred())
+                    goto done;
+                *known = 1;
+            }
+        }
+        ok = 1;
+        goto done;
+    }
+    double mh[2], ms[2];
+    int n = 0;
+    double chord_noise, min_noise, min_chord;
+    PyObject *noise = PyObject_GetAttr(gate, g_increment_noise);
+    if (!noise)
+        goto done;
+    const Py_ssize_t n_noise = PyObject_Size(noise);
+    Py_DECREF(noise);
+    if (n_noise < 0)
+        goto done;
+    if (n_noise >= 3) {
+        PyObject *v = PyObject_CallMethodNoArgs(gate, g_increment_sigma);
+        if (!v)
+            goto done;
+        chord_noise = PyFloat_AsDouble(v);
+        Py_DECREF(v);
+        if (chord_noise == -1.0 && PyErr_Occurred())
+            goto done;
+    } else if (!param(params, P_CHORD_NOISE, &chord_noise)) {
+        goto done;
+    }
+    if (!param(params, P_MIN_CHORD_NOISE, &min_noise) || !param(params, P_MIN_CHORD, &min_chord))
+        goto done;
+    if (min_noise > chord_noise)
+        chord_noise = min_noise;
+    long long prev_t = 0, last_t = 0;
+    if (prev != Py_None) {
+        if (!PyTuple_Check(prev) || PyTuple_GET_SIZE(prev) < 3) {
+            PyErr_SetString(PyExc_TypeError, "prev: (t_ns, x, y, ...)");
+            goto done;
+        }
+        prev_t = PyLong_AsLongLong(PyTuple_GET_ITEM(prev, 0));
+        if (prev_t == -1 && PyErr_Occurred())
+            goto done;
+    }
+    if (last != Py_None) {
+        last_t = PyLong_AsLongLong(PyTuple_GET_ITEM(last, 0));
+        if (last_t == -1 && PyErr_Occurred())
+            goto done;
+    }
+    const int from_last = last != Py_None && prev != Py_None && prev_t == last_t;
+    if (prev != Py_None && steps > 0) {
+        double px, py;
+        if (!tuple_double(prev, 1, &px) || !tuple_double(prev, 2, &py))
+            goto done;
+        const double dx = x - px, dy = y - py;
+        double chord;
+        if (!py_hypot(dx, dy, &chord))
+            goto done;
+        if (chord >= min_chord) { /* tangent_heading: the chord plus half the turn */
+            mh[n] = atan2(dy, dx) + 0.5 * dphi;
+            ms[n++] = chord_noise / chord;
+        }
+    } else if (from_last) {
+        double lx, ly;
+        if (!tuple_double(last, 1, &lx) || !tuple_double(last, 2, &ly))
+            goto done;
+        const double dx = x - lx, dy = y - ly;
+        double chord;
+        if (!py_hypot(dx, dy, &chord))
+            goto done;
+        if (chord >= min_chord) {
+            mh[n] = atan2(dy, dx);
+            ms[n++] = chord_noise / chord;
+        }
+    }
+    double speed = 0.0, course = 0.0, min_speed;
+    int has_speed, has_course;
+    if ((has_speed = optional_double(fix, g_speed_mps, &speed)) < 0 ||
+        (has_course = optional_double(fix, g_course_deg, &course)) < 0 ||
+        !param(params, P_MIN_COURSE_SPEED, &min_speed))
+        goto done;
+    if (!has_speed) /* fix.speed_mps or 0.0 */
+        speed = 0.0;
+    if (has_course && speed > min_speed) {
+        double c_sigma, c_mps;
+        if (!param(params, P_COURSE_SIGMA, &c_sigma) || !param(params, P_COURSE_SIGMA_MPS, &c_mps))
+            goto done;
+        mh[n] = (90.0 - course) * (M_PI / 180.0); /* math.radians */
+        ms[n++] = c_sigma + c_mps / speed;
+    }
+    if (!n) {
+        ok = 1;
+        goto done;
+    }
+    PyObject *learn_obj = PyObject_GetAttr(gate, g_learn_drift);
+    if (!learn_obj)
+        goto done;
+    const int learn = PyObject_IsTrue(learn_obj);
+    Py_DECREF(learn_obj);
+    if (learn < 0)
+        goto done;
+    if (learn && from_last) { /* _learn_drift: the fixes' own heading, variance weighted */
+        double h = mh[0], sg = ms[0], max_sigma;
+        if (!fuse(&h, &sg, mh, ms, 1, n) || !param(params, P_DRIFT_MAX_SIGMA, &max_sigma))
+            goto done;
+        if (sg <= max_sigma) {
+            PyObject *drift = PyObject_GetAttr(gate, g_drift);
+            if (!drift)
+                goto done;
+            PyObject *argv[8] = {drift, PyObject_GetAttr(gate, g_odo_phi),
+                                 PyObject_GetAttr(gate, g_odo_s), PyFloat_FromDouble(h),
+                                 PyFloat_FromDouble(sg), PyTuple_GET_ITEM(params, P_D0_WALK),
+                                 PyTuple_GET_ITEM(params, P_DRIFT_WALK),
+                                 PyTuple_GET_ITEM(params, P_DRIFT_GATE)};
+            PyObject *r = NULL;
+            if (argv[1] && argv[2] && argv[3] && argv[4])
+                r = PyObject_VectorcallMethod(g_update, argv, 8, NULL);
+            for (int q = 1; q < 5; q++)
+                Py_XDECREF(argv[q]);
+            Py_DECREF(drift);
+            if (!r)
+                goto done;
+            Py_DECREF(r);
+        }
+    }
+    double heading, sigma;
+    int first = 0;
+    PyObject *known_obj = PyObject_GetAttr(gate, g_dr_heading_known);
+    if (!known_obj)
+        goto done;
+    const int dr_known = PyObject_IsTrue(known_obj);
+    Py_DECREF(known_obj);
+    if (dr_known < 0)
+        goto done;
+    if (dr_known && last != Py_None) {
+        long long t_ns = 0;
+        PyObject *t = PyObject_GetAttr(fix, g_t_ns);
+        if (!t)
+            goto done;
+        t_ns = PyLong_AsLongLong(t);
+        Py_DECREF(t);
+        if (t_ns == -1 && PyErr_Occurred())
+            goto done;
+        const double elapsed = (double)(t_ns - last_t) * 1e-9;
+        double rate;
+        PyObject *dr = PyObject_GetAttr(gate, g_dr);
+        if (!dr)
+            goto done;
+        const int got = attr_double(dr, g_phi, &heading);
+        Py_DECREF(dr);
+        if (!got || !attr_double(gate, g_heading_sigma, &sigma) ||
+            !attr_double(gate, g_heading_rate_sigma, &rate))
+            goto done;
+        sigma = sigma + rate * elapsed;
+    } else {
+        heading = mh[0];
+        sigma = ms[0];
+        first = 1;
+    }
+    if (!fuse(&heading, &sigma, mh, ms, first, n) || !set_double(gate, g_heading_sigma, sigma))
+        goto done;
+    *heading_out = remainder(heading, 2.0 * M_PI);
+    *known = 1;
+    ok = 1;
+done:
+    Py_DECREF(last);
+    return ok;
+}
+
+static PyObject *gate_heading(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "gate_heading(gate, fix, x, y, prev, steps, dphi, "
+                        "standstill, params)");
+        return NULL;
+    }
+    const double x = PyFloat_AsDouble(args[2]), y = PyFloat_AsDouble(args[3]);
+    const Py_ssize_t steps = PyLong_AsSsize_t(args[5]);
+    const double dphi = PyFloat_AsDouble(args[6]);
+    const int standstill = PyObject_IsTrue(args[7]);
+    if (PyErr_Occurred() || standstill < 0 || !check_params(args[8]))
+        return NULL;
+    double heading;
+    int known;
+    if (!gate_heading_c(args[0], args[1], x, y, args[4], steps, dphi, standstill, args[8],
+                        &heading, &known))
+        return NULL;
+    if (!known)
+        Py_RETURN_NONE;
+    return PyFloat_FromDouble(heading);
+}
+
+static PyObject *gate_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "gate_gnss_only(gate, fix, params)");
+        return NULL;
+    }
+    PyObject *gate = args[0], *fix = args[1], *params = args[2];
+    if (!check_params(params))
+        return NULL;
+    double x, y;
+    int corrected = 0;
+    const int code = receiver_checks(gate, fix, params, &x, &y, &corrected);
+    if (code < 0)
+        return NULL;
+    if (code)
+        return Py_BuildValue("(idd)", code, 0.0, 0.0);
+    PyObject *t = PyObject_GetAttr(fix, g_t_ns);
+    if (!t)
+        return NULL;
+    PyObject *out = NULL, *last = NULL, *prev = NULL, *gated = NULL;
+    const long long t_ns = PyLong_AsLongLong(t);
+    if (t_ns == -1 && PyErr_Occurred())
+        goto done;
+    if (!(last = PyObject_GetAttr(gate, g_last_accepted)) ||
+        !(prev = PyObject_GetAttr(gate, g_prev_fix)))
+        goto done;
+    {
+        PyObject *now = Py_BuildValue("(OddO)", t, x, y, corrected ? Py_True : Py_False);
+        if (!now)
+            goto done;
+        const int rc = PyObject_SetAttr(gate, g_prev_fix, now);
+        Py_DECREF(now);
+        if (rc < 0)
+            goto done;
+    }
+    if (last != Py_None) {
+        if (!PyTuple_Check(last) || PyTuple_GET_SIZE(last) != 7) {
+            PyErr_SetString(PyExc_TypeError, "_last_accepted: a GatedFix");
+            goto done;
+        }
+        const long long last_t = PyLong_AsLongLong(PyTuple_GET_ITEM(last, 0));
+        double lx, ly;
+        if ((last_t == -1 && PyErr_Occurred()) || !tuple_double(last, 1, &lx) ||
+            !tuple_double(last, 2, &ly))
+            goto done;
+        if (t_ns > last_t) { /* _jump_test */
+            double d_gnss, max_speed, increment, speed;
+            const double dt = (double)(t_ns - last_t) * 1e-9;
+            if (!py_hypot(x - lx, y - ly, &d_gnss) || !param(params, P_MAX_SPEED, &max_speed))
+                goto done;
+            if (d_gnss / dt > max_speed) {
+                out = Py_BuildValue("(idd)", 6, d_gnss, dt);
+                goto done;
+            }
+            const int has_speed = optional_double(fix, g_speed_mps, &speed);
+            if (has_speed < 0 || !param(params, P_INCREMENT, &increment))
+                goto done;
+            if (has_speed) {
+                const double expect = speed * dt;
+                const double half = 0.5 * expect;
+                if (fabs(d_gnss - expect) > (half > increment ? half : increment)) {
+                    out = Py_BuildValue("(idd)", 7, d_gnss, expect);
+                    goto done;
+                }
+            }
+        }
+    }
+    double heading;
+    int known;
+    if (!gate_heading_c(gate, fix, x, y, prev, 0, 0.0, 0, params, &heading, &known))
+        goto done;
+    {
+        PyObject *still = PyObject_GetAttr(gate, g_still);
+        if (!still)
+            goto done;
+        const int rc = PyList_Check(still) && PyList_GET_SIZE(still) ?
+            PyList_SetSlice(still, 0, PyList_GET_SIZE(still), NULL) : 0;
+        Py_DECREF(still);
+        if (rc < 0)
+            goto done;
+    }
+    double uere, hdop;
+    {
+        PyObject *table = PyObject_GetAttr(gate, g_uere_m), *quality = NULL;
+        if (!table)
+            goto done;
+        PyObject *hit = NULL;
+        if ((quality = PyObject_GetAttr(fix, g_quality)) != NULL) {
+            hit = PyDict_Check(table) ? PyDict_GetItemWithError(table, quality) : NULL;
+            Py_DECREF(quality);
+        }
+        int got = 0;
+        if (hit) {
+            uere = PyFloat_AsDouble(hit);
+            got = !(uere == -1.0 && PyErr_Occurred());
+        } else if (!PyErr_Occurred()) {
+            got = param(params, P_UERE_OTHER, &uere);
+        }
+        Py_DECREF(table);
+        if (!got)
+            goto done;
+    }
+    const int has_hdop = optional_double(fix, g_hdop, &hdop);
+    if (has_hdop < 0)
+        goto done;
+    const double sigma_m = uere * (has_hdop && hdop > 0 ? hdop : 1.5);
+    PyTypeObject *gated_type = (PyTypeObject *)PyTuple_GET_ITEM(params, P_GATED);
+    if (!PyType_Check(gated_type) || !PyType_IsSubtype(gated_type, &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError, "params: GatedFix, a tuple type");
+        goto done;
+    }
+    if (!(gated = gated_type->tp_alloc(gated_type, 7)))
+        goto done;
+    {
+        PyObject *items[7] = {t, PyFloat_FromDouble(x), PyFloat_FromDouble(y), fix, Py_False,
+                              known ? PyFloat_FromDouble(heading) : Py_None,
+                              PyFloat_FromDouble(sigma_m)};
+        Py_INCREF(t);
+        Py_INCREF(fix);
+        Py_INCREF(Py_False);
+        if (!known)
+            Py_INCREF(Py_None);
+        for (int q = 0; q < 7; q++) {
+            if (!items[q]) {
+                for (int r = 0; r < 7; r++)
+                    Py_XDECREF(items[r]);
+                goto done;
+            }
+        }
+        for (int q = 0; q < 7; q++)
+            PyTuple_SET_ITEM(gated, q, items[q]);
+    }
+    PyObject *dr = PyObject_GetAttr(gate, g_dr);
+    if (!dr)
+        goto done;
+    long accepted;
+    {
+        PyObject *count = PyObject_GetAttr(gate, g_accepted);
+        if (!count) {
+            Py_DECREF(dr);
+            goto done;
+        }
+        accepted = PyLong_AsLong(count);
+        Py_DECREF(count);
+    }
+    PyObject *one_more = accepted == -1 && PyErr_Occurred() ? NULL :
+        PyLong_FromLong(accepted + 1);
+    const int ok = one_more &&
+        PyObject_SetAttr(gate, g_consecutive, Py_True) == 0 &&
+        PyObject_SetAttr(gate, g_agreeing, g_zero) == 0 &&
+        PyObject_SetAttr(gate, g_jump_seen, Py_False) == 0 &&
+        PyObject_SetAttr(gate, g_last_accepted, gated) == 0 &&
+        PyObject_SetAttr(dr, g_x, PyTuple_GET_ITEM(gated, 1)) == 0 && /* DeadReckoning.reset */
+        PyObject_SetAttr(dr, g_y, PyTuple_GET_ITEM(gated, 2)) == 0 &&
+        (!known || PyObject_SetAttr(dr, g_phi, PyTuple_GET_ITEM(gated, 5)) == 0) &&
+        set_double(dr, g_distance, 0.0) &&
+        (!known || PyObject_SetAttr(gate, g_dr_heading_known, Py_True) == 0) &&
+        PyObject_SetAttr(gate, g_accepted, one_more) == 0;
+    Py_XDECREF(one_more);
+    Py_DECREF(dr);
+    if (ok) {
+        out = gated;
+        gated = NULL;
+    }
+done:
+    Py_DECREF(t);
+    Py_XDECREF(last);
+    Py_XDECREF(prev);
+    Py_XDECREF(gated);
+    return out;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -1041,6 +1715,12 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The nearest point of a route's links to a fix, in a range of arclength."},
     {"gnss_match", (PyCFunction)(void (*)(void))gnss_match, METH_FASTCALL,
      "GNSS only: a fix against route alternatives, one more residual each."},
+    {"gate_receiver_checks", (PyCFunction)(void (*)(void))gate_receiver_checks, METH_FASTCALL,
+     "The GNSS gate: the receiver's own verdicts and the plane position."},
+    {"gate_heading", (PyCFunction)(void (*)(void))gate_heading, METH_FASTCALL,
+     "The GNSS gate: the fused tangent heading."},
+    {"gate_gnss_only", (PyCFunction)(void (*)(void))gate_gnss_only, METH_FASTCALL,
+     "The GNSS gate: a fix before any odometry."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.alternatives import Alternative, match_gnss_only, project_on_links
+from matcher.online.alternatives import Alternative, match_gnss_only
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 

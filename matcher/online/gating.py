@@ -18,7 +18,10 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import gate_gnss_only, gate_heading, gate_receiver_checks
 from matcher.online.turn_drift import TurnDrift
+from matcher.roadmap.projection import LinearisedProjection
 from vehicle.odometry import dead_reckoning
 from vehicle.records import Diagnostic, FixQuality, GnssFix
 
@@ -102,17 +105,6 @@ def tangent_heading(chord: float, alpha: float) -> float:
     sign uses clockwise angles).
     """
     return chord + 0.5 * alpha
-
-
-def _fuse_headings(heading: float, sigma: float, measured: list[tuple[float, float]]
-                   ) -> tuple[float, float]:
-    """``heading`` (σ ``sigma``) updated by each (heading, σ) of ``measured`` in turn,
-    variance-weighted on the circle (rad): the fused heading and its σ."""
-    for h, sig in measured:
-        gain = sigma * sigma / (sigma * sigma + sig * sig)
-        heading += gain * math.remainder(h - heading, math.tau)
-        sigma = sigma * sig / math.hypot(sigma, sig)
-    return heading, sigma
 
 
 def _sinc_half(alpha: float) -> float:
@@ -205,6 +197,8 @@ class GnssGate:
         #: class costs more than the rest of a fix's receiver checks (measured at 10 Hz)
         self._corrected = CORRECTED
         self._invalid = FixQuality.INVALID
+        self._params_of: GateConfig | None = None  # see _kernel_params
+        self._params: tuple = ()
 
     # ------------------------------------------------------------------ inputs
 
@@ -429,135 +423,102 @@ class GnssGate:
         self.accepted += 1
         return gated
 
+    def _kernel_params(self) -> tuple:
+        """The configuration's numbers as the compiled gate reads them (``_kernels.c``,
+        section 6), made again only when the configuration is replaced."""
+        c = self.config
+        if self._params_of is not c:
+            self._params = (
+                c.min_satellites, c.max_hdop, c.max_correction_age_s, c.require_correction,
+                c.max_speed_mps, c.gnss_only_increment_m, c.default_chord_noise_m,
+                c.min_chord_noise_m, c.min_chord_m, c.min_course_speed_mps, c.course_sigma_rad,
+                c.course_sigma_mps, c.uere_other_m, c.drift_max_heading_sigma, c.drift_d0_walk,
+                c.drift_walk, c.drift_gate_sigmas, GatedFix, LinearisedProjection.to_xy)
+            self._params_of = c
+        return self._params
+
     def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:
         """The receiver's own verdicts (no fix, satellites, HDOP, correction age, DGPS
-        required): (x, y, corrected) in the map plane, or None with the rejection recorded."""
-        cfg = self.config
-        if fix.quality == self._invalid or (fix.mode is not None and fix.mode < 2) or \
-                not (math.isfinite(fix.lat) and math.isfinite(fix.lon)):
-            self._reject(fix, "gnss_invalid", "receiver reports no fix")
+        required): (x, y, corrected) in the map plane, or None with the rejection recorded.
+        Compiled (``_kernels.gate_receiver_checks``)."""
+        got = gate_receiver_checks(self, fix, self._kernel_params())
+        if type(got) is int:
+            self._receiver_rejected(fix, got)
             return None
-        x, y = self.to_xy(fix.lon, fix.lat)
-        if fix.satellites is not None and fix.satellites < cfg.min_satellites:
+        return got
+
+    def _receiver_rejected(self, fix: GnssFix, code: int) -> None:
+        """The diagnostic of a failed receiver check (the compiled checks' code)."""
+        cfg = self.config
+        if code == 1:
+            self._reject(fix, "gnss_invalid", "receiver reports no fix")
+        elif code == 2:
             self._reject(fix, "gnss_satellites", f"{fix.satellites} satellites < "
                          f"{cfg.min_satellites}", satellites=fix.satellites)
-            return None
-        if fix.hdop is not None and fix.hdop > cfg.max_hdop:
-            self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}", hdop=fix.hdop)
-            return None
-        corrected = fix.quality in self._corrected
-        if corrected and fix.correction_age_s is not None and \
-                fix.correction_age_s > cfg.max_correction_age_s:
+        elif code == 3:
+            self._reject(fix, "gnss_hdop", f"HDOP {fix.hdop:.1f} > {cfg.max_hdop}",
+                         hdop=fix.hdop)
+        elif code == 4:
             self._reject(fix, "gnss_correction_age", f"correction {fix.correction_age_s:.0f} s "
                          f"old", correction_age_s=fix.correction_age_s)
-            return None
-        if cfg.require_correction and not corrected:
+        else:
             self._reject(fix, "gnss_no_correction", "no DGPS correction received")
-            return None
-        return float(x), float(y), corrected
 
     def _jump_test(self, fix: GnssFix, d_gnss: float, dt: float) -> bool:
         """Without odometry over the interval: the implied speed, and the increment against
         the receiver's Doppler speed × Δt when it gives one; False with the rejection
-        recorded."""
+        recorded. (The same tests for a fix before any odometry: ``_kernels.gate_gnss_only``.)"""
         cfg = self.config
         if d_gnss / dt > cfg.max_speed_mps:
-            self._reject(fix, "gnss_jump", f"jump of {d_gnss:.0f} m in {dt:.1f} s",
-                         gnss_m=d_gnss, dt_s=dt)
+            self._jump_rejected(fix, 6, d_gnss, dt)
             return False
         if fix.speed_mps is not None:
             expect = fix.speed_mps * dt
             if abs(d_gnss - expect) > max(cfg.gnss_only_increment_m, 0.5 * expect):
-                self._reject(fix, "gnss_increment", f"increment {d_gnss:.1f} m vs "
-                             f"Doppler {expect:.1f} m", gnss_m=d_gnss, doppler_m=expect)
+                self._jump_rejected(fix, 7, d_gnss, expect)
                 return False
         return True
+
+    def _jump_rejected(self, fix: GnssFix, code: int, d_gnss: float, value: float) -> None:
+        """The diagnostic of a failed jump (code 6, ``value`` the Δt) or Doppler increment
+        test (code 7, ``value`` the expected increment)."""
+        if code == 6:
+            self._reject(fix, "gnss_jump", f"jump of {d_gnss:.0f} m in {value:.1f} s",
+                         gnss_m=d_gnss, dt_s=value)
+        else:
+            self._reject(fix, "gnss_increment", f"increment {d_gnss:.1f} m vs "
+                         f"Doppler {value:.1f} m", gnss_m=d_gnss, doppler_m=value)
 
     def _fix_gnss_only(self, fix: GnssFix) -> GatedFix | None:
         """:meth:`fix` before any odometry came (GNSS only): the same tests and numbers, in a
         short path (every odometry interval is zero, there is no increment noise, no standstill
-        and no dead-reckoning check; this runs for every fix of a GNSS-only drive)."""
-        if (checked := self._receiver_checks(fix)) is None:
-            return None
-        cfg, hdop, (x, y, corrected) = self.config, fix.hdop, checked
-        last = self._last_accepted
-        t_ns = fix.t_ns
-        prev = self._prev_fix
-        self._prev_fix = (t_ns, x, y, corrected)
-        if last is not None and t_ns > last.t_ns:
-            d_gnss = math.hypot(x - last.x, y - last.y)
-            if not self._jump_test(fix, d_gnss, (t_ns - last.t_ns) * 1e-9):
-                return None
-        heading = self._heading(fix, x, y, prev, self._step, False)
-        if self._still:
-            self._still.clear()
-        uere = self._uere_m.get(fix.quality, cfg.uere_other_m)  # _sigma
-        gated = GatedFix(t_ns, x, y, fix, False, heading,
-                         uere * (hdop if hdop is not None and hdop > 0 else 1.5))
-        self._consecutive = True
-        self._agreeing = 0
-        self._jump_seen = False
-        self._last_accepted = gated
-        self._dr.reset(x, y, heading)
-        self._dr_heading_known |= heading is not None
-        self.accepted += 1
-        return gated
+        and no dead-reckoning check; this runs for every fix of a GNSS-only drive). Compiled
+        (``_kernels.gate_gnss_only``: the receiver checks, the jump test, the heading)."""
+        got = gate_gnss_only(self, fix, self._kernel_params())
+        if type(got) is GatedFix:
+            return got
+        code, d_gnss, value = got
+        if code < 6:
+            self._receiver_rejected(fix, code)
+        else:
+            self._jump_rejected(fix, code, d_gnss, value)
+        return None
 
     def _heading(self, fix: GnssFix, x: float, y: float, prev: tuple[int, float, float] | None,
                  step: _Interval, standstill: bool) -> float | None:
         """Fused tangent heading (8.2.3): the dead-reckoned heading, the chord from the previous
         fix plus α/2 of the wheels' or gyro's turn over that interval, and the receiver's
-        course, each weighted by its variance; the last heading while standing.
+        course, each weighted by its variance; the last heading while standing. With
+        ``learn_drift``, the fixes' own heading (chord from the last accepted fix, course;
+        variance weighted) is one observation of the odometry heading's drift. Compiled
+        (``_kernels.gate_heading``).
 
         Weighting, not picking the first usable one, because at a high fix rate the chord is
         a few decimetres, as long as the position noise, and points anywhere (its error is
         about noise/length), while the gyro-propagated heading drifts only by the heading-rate
         error since the last fix."""
-        last = self._last_accepted
-        if standstill:
-            return None if last is None else last.heading
-        measured: list[tuple[float, float]] = []  # (heading, σ) in rad
-        chord_noise = self._increment_sigma() if len(self._increment_noise) >= 3 else \
-            self.config.default_chord_noise_m
-        chord_noise = max(chord_noise, self.config.min_chord_noise_m)
-        if prev is not None and step.steps > 0:
-            dx, dy = x - prev[1], y - prev[2]
-            chord = math.hypot(dx, dy)
-            if chord >= self.config.min_chord_m:
-                measured.append((tangent_heading(math.atan2(dy, dx), step.dphi),
-                                 chord_noise / chord))
-        elif last is not None and prev is not None and prev[0] == last.t_ns:
-            dx, dy = x - last.x, y - last.y
-            chord = math.hypot(dx, dy)
-            if chord >= self.config.min_chord_m:
-                measured.append((math.atan2(dy, dx), chord_noise / chord))
-        speed = fix.speed_mps or 0.0
-        if fix.course_deg is not None and speed > self.config.min_course_speed_mps:
-            measured.append((math.radians(90.0 - fix.course_deg),
-                             self.config.course_sigma_rad + self.config.course_sigma_mps / speed))
-        if not measured:
-            return None
-        if self.learn_drift and prev is not None and last is not None and \
-                prev[0] == last.t_ns:
-            self._learn_drift(measured)
-        if self._dr_heading_known and last is not None:
-            elapsed = (fix.t_ns - last.t_ns) * 1e-9
-            heading = self._dr.phi
-            sigma = self._heading_sigma + self.heading_rate_sigma * elapsed
-        else:
-            heading, sigma = measured.pop(0)
-        heading, sigma = _fuse_headings(heading, sigma, measured)
-        self._heading_sigma = sigma
-        return math.remainder(heading, math.tau)
-
-    def _learn_drift(self, measured: list[tuple[float, float]]) -> None:
-        """The fixes' own heading (chord from the last accepted fix, course; variance
-        weighted) as one observation of the odometry heading's drift."""
-        heading, sigma = _fuse_headings(*measured[0], measured[1:])
-        cfg = self.config
-        if sigma <= cfg.drift_max_heading_sigma:
-            self.drift.update(self._odo_phi, self._odo_s, heading, sigma, cfg.drift_d0_walk,
-                              cfg.drift_walk, cfg.drift_gate_sigmas)
+        return gate_heading(self, fix, x, y, prev, step.steps, step.dphi, standstill,
+                            self._kernel_params())
 
     @property
     def scale_calibrated(self) -> bool:

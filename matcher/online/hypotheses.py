@@ -18,7 +18,6 @@ from matcher.online.alternatives import (
     RouteLink,
     extend_alternatives,
     match_gnss_only,
-    project_on_links,
     route_edges,
 )
 from matcher.online.gating import CORRECTED, GatedFix
