@@ -1706,6 +1706,255 @@ done:
     return out;
 }
 
+/* ------------------------------------ 7. growing and locating the route alternatives */
+
+/*
+ * matcher/online/alternatives.py: extend_alternatives (every epoch; the loop, not the
+ * branching, was its cost) and the route position of an alternative (Alternative.locate,
+ * then EdgeGeometryCache.position: the output and the light epoch of every fix). The
+ * operations are those of tests/oracles/alternatives.py, in its order (to the bit:
+ * tests/online/test_alternatives_oracle.py).
+ *
+ * extend(alts, reach, lengths, successors, net, u_turns, cap) -> list
+ *     every alternative whose route ends before ``reach`` metres ahead of it branched
+ *     (alt.branch) into each successor edge (successors: dict edge -> list of edges, filled
+ *     from net.successors(edge, u_turn=u_turns)); a branch at a real junction has
+ *     evidence_m = min(parent's, s - link end); cap None or an int (4 cap alternatives at
+ *     most, the rest kept unextended).
+ * route_position(points, alt, s) -> (edge, offset, x, y, heading) | edge
+ *     where arclength s of the alternative's route is (clipped to the known route), on the
+ *     map plane: the edge alone when its points are not cached (points: see 5.).
+ * located_edges(alts) -> list
+ *     the edge each alternative is on at its own arclength.
+ */
+
+static PyObject *str_branch, *str_successors, *str_u_turn;
+
+static int extend_names(void)
+{
+    if (str_u_turn)
+        return 1;
+    return gnss_names() && (str_branch = PyUnicode_InternFromString("branch"))
+        && (str_successors = PyUnicode_InternFromString("successors"))
+        && (str_u_turn = PyUnicode_InternFromString("u_turn"));
+}
+
+static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7 || !PyList_Check(args[0]) || !PyDict_Check(args[3])) {
+        PyErr_SetString(PyExc_TypeError, "extend(alts: list, reach, lengths, successors: "
+                        "dict, net, u_turns, cap)");
+        return NULL;
+    }
+    const double reach = PyFloat_AsDouble(args[1]);
+    if ((reach == -1.0 && PyErr_Occurred()) || !extend_names())
+        return NULL;
+    PyObject *lengths = args[2], *known = args[3], *net = args[4], *u_turns = args[5];
+    Py_ssize_t cap = -1;
+    if (args[6] != Py_None && (cap = PyLong_AsSsize_t(args[6])) == -1 && PyErr_Occurred())
+        return NULL;
+    PyObject *out = PyList_New(0);
+    PyObject *todo = PyList_GetSlice(args[0], 0, PyList_GET_SIZE(args[0]));
+    if (!out || !todo)
+        goto fail;
+    while (PyList_GET_SIZE(todo)) {
+        const Py_ssize_t last = PyList_GET_SIZE(todo) - 1;
+        PyObject *alt = PyList_GET_ITEM(todo, last);
+        Py_INCREF(alt);
+        if (PyList_SetSlice(todo, last, last + 1, NULL) < 0) { /* todo.pop() */
+            Py_DECREF(alt);
+            goto fail;
+        }
+        double start, length, s;
+        PyObject *link = PyObject_GetAttr(alt, str_link), *edge = NULL;
+        int ok = link && attr_double(link, str_start_s, &start) &&
+            attr_double(link, str_length, &length) && attr_double(alt, str_s, &s) &&
+            (edge = PyObject_GetAttr(link, str_edge)) != NULL;
+        Py_XDECREF(link);
+        if (!ok) {
+            Py_XDECREF(edge);
+            Py_DECREF(alt);
+            goto fail;
+        }
+        if (start + length >= s + reach) {
+            Py_DECREF(edge);
+            ok = PyList_Append(out, alt) == 0;
+            Py_DECREF(alt);
+            if (!ok)
+                goto fail;
+            continue;
+        }
+        PyObject *succ = PyDict_GetItemWithError(known, edge); /* borrowed */
+        if (succ) {
+            Py_INCREF(succ);
+        } else if (!PyErr_Occurred()) {
+            PyObject *kw = PyTuple_Pack(1, str_u_turn);
+            PyObject *argv[3] = {net, edge, u_turns};
+            succ = kw ? PyObject_VectorcallMethod(str_successors, argv, 2, kw) : NULL;
+            Py_XDECREF(kw);
+            if (succ && PyDict_SetItem(known, edge, succ) < 0)
+                Py_CLEAR(succ);
+        }
+        Py_DECREF(edge);
+        if (!succ) {
+            Py_DECREF(alt);
+            goto fail;
+        }
+        PyObject *seq = PySequence_Fast(succ, "successors: a sequence");
+        Py_DECREF(succ);
+        if (!seq) {
+            Py_DECREF(alt);
+            goto fail;
+        }
+        const Py_ssize_t m = PySequence_Fast_GET_SIZE(seq);
+        if (m == 0) { /* dead end or map border: the alternative stays as it is */
+            Py_DECREF(seq);
+            ok = PyList_Append(out, alt) == 0;
+            Py_DECREF(alt);
+            if (!ok)
+                goto fail;
+            continue;
+        }
+        double evidence = 0.0;
+        if (m > 1 && !attr_double(alt, str_evidence_m, &evidence)) {
+            Py_DECREF(seq);
+            Py_DECREF(alt);
+            goto fail;
+        }
+        for (Py_ssize_t i = 0; i < m && ok; i++) {
+            PyObject *e = PySequence_Fast_GET_ITEM(seq, i);
+            PyObject *e_int = PyNumber_Long(e);
+            PyObject *len_e = e_int ? PyObject_GetItem(lengths, e) : NULL;
+            PyObject *child = NULL;
+            if (len_e) {
+                PyObject *argv[3] = {alt, e_int, len_e};
+                child = PyObject_VectorcallMethod(str_branch, argv, 3, NULL);
+            }
+            Py_XDECREF(e_int);
+            Py_XDECREF(len_e);
+            /* a real junction: evidence about this branch starts when the vehicle passes
+               the junction, which is still ahead (negative distance) */
+            const double ahead = s - (start + length);
+            ok = child && (m == 1 || set_double(child, str_evidence_m,
+                                                ahead < evidence ? ahead : evidence)) &&
+                PyList_Append(todo, child) == 0;
+            Py_XDECREF(child);
+        }
+        Py_DECREF(seq);
+        Py_DECREF(alt);
+        if (!ok)
+            goto fail;
+        if (cap >= 0 && PyList_GET_SIZE(todo) + PyList_GET_SIZE(out) > 4 * cap) {
+            /* bound the branching in dense networks */
+            if (PyList_SetSlice(out, PyList_GET_SIZE(out), PyList_GET_SIZE(out), todo) < 0)
+                goto fail;
+            break;
+        }
+    }
+    Py_DECREF(todo);
+    return out;
+fail:
+    Py_XDECREF(out);
+    Py_XDECREF(todo);
+    return NULL;
+}
+
+/* Alternative.locate: the link holding s (a new reference) and the offset on it */
+static PyObject *locate_link(PyObject *alt, double s, double *offset)
+{
+    PyObject *link = PyObject_GetAttr(alt, str_link);
+    double start, length;
+    while (link) {
+        PyObject *parent = PyObject_GetAttr(link, str_parent);
+        if (!parent || !attr_double(link, str_start_s, &start)) {
+            Py_XDECREF(parent);
+            Py_DECREF(link);
+            return NULL;
+        }
+        if (parent == Py_None || !(start > s)) {
+            Py_DECREF(parent);
+            break;
+        }
+        Py_DECREF(link);
+        link = parent;
+    }
+    if (!link)
+        return NULL;
+    if (!attr_double(link, str_length, &length)) {
+        Py_DECREF(link);
+        return NULL;
+    }
+    double v = s - start;
+    if (0.0 > v) /* min(max(s - start, 0.0), length) */
+        v = 0.0;
+    if (length < v)
+        v = length;
+    *offset = v;
+    return link;
+}
+
+static PyObject *route_position(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyDict_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "route_position(points: dict, alt, s)");
+        return NULL;
+    }
+    const double s = PyFloat_AsDouble(args[2]);
+    if ((s == -1.0 && PyErr_Occurred()) || !extend_names())
+        return NULL;
+    double offset, x, y, h;
+    PyObject *link = locate_link(args[1], s, &offset);
+    if (!link)
+        return NULL;
+    PyObject *edge = PyObject_GetAttr(link, str_edge);
+    Py_DECREF(link);
+    if (!edge)
+        return NULL;
+    PyObject *pts = PyDict_GetItemWithError(args[0], edge); /* borrowed */
+    if (!pts) {
+        if (PyErr_Occurred()) {
+            Py_DECREF(edge);
+            return NULL;
+        }
+        return edge;
+    }
+    if (!edge_position(pts, offset, &x, &y, &h)) {
+        Py_DECREF(edge);
+        return NULL;
+    }
+    return Py_BuildValue("(Ndddd)", edge, offset, x, y, h);
+}
+
+static PyObject *located_edges(PyObject *self, PyObject *alts)
+{
+    (void)self;
+    if (!PyList_Check(alts)) {
+        PyErr_SetString(PyExc_TypeError, "located_edges(alts: list)");
+        return NULL;
+    }
+    if (!extend_names())
+        return NULL;
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    PyObject *out = PyList_New(n);
+    if (!out)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *alt = PyList_GET_ITEM(alts, i);
+        double s, offset;
+        PyObject *link = attr_double(alt, str_s, &s) ? locate_link(alt, s, &offset) : NULL;
+        PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+        Py_XDECREF(link);
+        if (!edge) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, edge);
+    }
+    return out;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -1721,6 +1970,11 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS gate: the fused tangent heading."},
     {"gate_gnss_only", (PyCFunction)(void (*)(void))gate_gnss_only, METH_FASTCALL,
      "The GNSS gate: a fix before any odometry."},
+    {"extend", (PyCFunction)(void (*)(void))extend, METH_FASTCALL,
+     "Branch every route alternative at the junctions ahead."},
+    {"route_position", (PyCFunction)(void (*)(void))route_position, METH_FASTCALL,
+     "Where an arclength of an alternative's route is, on the map plane."},
+    {"located_edges", located_edges, METH_O, "The edge each alternative is on."},
     {NULL, NULL, 0, NULL},
 };
 

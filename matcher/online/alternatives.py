@@ -23,10 +23,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 # built by pip install (pyproject.toml)
-from matcher.online._kernels import gnss_match, project_links
+from matcher.online._kernels import extend as _extend
+from matcher.online._kernels import gnss_match, located_edges, project_links
+from matcher.online._kernels import route_position as _route_position
 
 __all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
-           "match_gnss_only", "project_on_links", "route_edges", "shortest_connection"]
+           "located_edges", "match_gnss_only", "project_on_links", "route_edges",
+           "shortest_connection"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,34 +191,13 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
 
     A dead end or the map border leaves the alternative as it is; ``u_turns`` also branches
     into the reverse edge at every edge end. With ``cap``, branching stops once more than
-    4·cap alternatives exist (dense networks), the rest kept unextended.
-    """
-    out = []
-    todo = list(alts)
-    lengths, successors = _edge_lengths(net), _successors(net, u_turns)
-    while todo:
-        alt = todo.pop()
-        link = alt.link
-        if link.start_s + link.length >= alt.s + reach:
-            out.append(alt)
-            continue
-        succ = successors.get(link.edge)
-        if succ is None:
-            succ = successors[link.edge] = net.successors(link.edge, u_turn=u_turns)
-        if not succ:  # dead end or map border: the alternative stays as it is
-            out.append(alt)
-            continue
-        for e in succ:
-            child = alt.branch(int(e), lengths[e])
-            if len(succ) > 1:
-                # a real junction: evidence about this branch starts when the vehicle
-                # passes the junction, which is still ahead (negative distance)
-                child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
-            todo.append(child)
-        if cap is not None and len(todo) + len(out) > 4 * cap:
-            out.extend(todo)  # bound the branching in dense networks
-            break
-    return out
+    4·cap alternatives exist (dense networks), the rest kept unextended. A branch at a real
+    junction counts its evidence from the junction, still ahead (negative distance).
+    Compiled (``_kernels.extend``, the alternatives taken from the end of the list, as a
+    stack; its Python form is tests/oracles/alternatives.py), branching by
+    :meth:`Alternative.branch`."""
+    return _extend(alts if type(alts) is list else list(alts), reach, _edge_lengths(net),
+                   _successors(net, u_turns), net, u_turns, cap)
 
 
 _LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -349,6 +331,17 @@ class EdgeGeometryCache:
         oo, headings = hit
         # the side position() walks to: the first k with oo[k + 1] >= offset, at most the last
         return headings[bisect_left(oo, min(max(offset, 0.0), oo[-1]), 1, len(oo) - 1) - 1]
+
+    def route_position(self, alt: Alternative, s: float
+                       ) -> tuple[int, float, float, float, float]:
+        """(edge, offset, x, y, heading) at arclength s of the alternative's route:
+        ``alt.locate(s)`` and :meth:`position` there, to the bit, in one compiled call
+        (``_kernels.route_position``; the output and the light epoch of every fix)."""
+        got = _route_position(self._cache, alt, s)
+        if type(got) is int:  # the edge's points not cached yet
+            self.get(got)
+            got = _route_position(self._cache, alt, s)
+        return got
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
         """(x, y, heading) at ``offset`` along edge e (clipped)."""

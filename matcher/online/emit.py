@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.alternatives import Alternative, match_gnss_only
+from matcher.online.alternatives import Alternative, located_edges, match_gnss_only
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -39,7 +39,8 @@ class Emit(Part):
             gx, gy = st._last_xy
             hard_gate = cfg.gnss_only_hard_gate_m
             best = alts[0]  # (_near_any_alternative's test, on the fix's plane position)
-            bx, by, _h = st._geometry.position(*best.locate(best.s))
+            geometry = st._geometry
+            _e, _o, bx, by, _h = geometry.route_position(best, best.s)
             if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
                 return None  # perhaps off the road: the full epoch decides
             d = st._s_meas - st._s_epoch
@@ -59,7 +60,7 @@ class Emit(Part):
             # the full epoch's match (no lag without odometry) with its hard and lost gates,
             # changing nothing when either fails
             s_meas = st._s_meas
-            if not match_gnss_only(st._geometry, [alt], (
+            if not match_gnss_only(geometry, [alt], (
                     gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
                     tuning.gnss_only_transition_weight, cfg.displacement_weight,
                     tuning.gnss_only_fit_gate_m), True, hard_gate ** 2,
@@ -78,8 +79,7 @@ class Emit(Part):
             s = alt.s
             sigma_along = max(alt.sigma0, 0.1) if math.isfinite(alt.sigma0) else \
                 cfg.search_radius_m
-            edge, offset = alt.locate(s)
-            x, y, heading = st._geometry.position(edge, offset)
+            edge, offset, x, y, heading = geometry.route_position(alt, s)
             lon, lat = st._plane.to_lonlat(x, y)
             p = float(tuning.p_no_rival)
             threshold = cfg.gnss_only_exclusion_p
@@ -168,12 +168,12 @@ class Emit(Part):
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
-        edge, offset = best.locate(s)
-        x, y, heading = st._geometry.position(edge, offset)
+        edge, offset, x, y, heading = st._geometry.route_position(best, s)
         lon, lat = st._plane.to_lonlat(x, y)
         # a rival is an alternative somewhere else *now*: branches that share this edge and
         # differ only in the junctions looked ahead are one position, not a doubt about it
-        rivals = [a for a in alts[1:] if a.locate(a.s)[0] != edge]
+        rivals = [a for a, e in zip(alts[1:], located_edges(alts[1:]), strict=True)
+                  if e != edge] if len(alts) > 1 else []
         if used in ("coordinates", "similarity", "dead_reckoning"):
             sigma_min = max(best.sigma0, st._sigma_floor)
             threshold = cfg.coordinate_exclusion_p if st._has_can else \

@@ -1,0 +1,72 @@
+"""The compiled growth and location of route alternatives (``_kernels.extend``,
+``route_position``, ``located_edges`` behind :mod:`matcher.online.alternatives`) against
+their Python forms (tests/oracles/alternatives.py), bit for bit, on a real road network:
+branching with and without U-turns and a cap, over several epochs, and positions before,
+on and beyond each route."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from matcher.online.alternatives import (
+    Alternative,
+    EdgeGeometryCache,
+    RouteLink,
+    extend_alternatives,
+    located_edges,
+    route_edges,
+)
+from matcher.roadmap import load_map
+from tests.oracles import alternatives as oracle
+
+
+def shape(alts: list[Alternative]) -> list[tuple]:
+    return [(route_edges(a.link), a.link.start_s, a.link.length, a.s, a.evidence_m,
+             list(a.residuals), a.sigma0) for a in alts]
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("u_turns", "cap"), [(False, None), (True, 4), (False, 12)])
+def test_compiled_extend_is_the_python_one_to_the_bit(shared_data, u_turns, cap):
+    net = load_map(shared_data / "kubicka" / "00000033")
+    rng = random.Random(11)
+    grown = 0
+    for edge in rng.sample(range(len(net.edge_length)), 25):
+        length = float(net.edge_length[edge])
+
+        def start(e: int = edge, length: float = length) -> list[Alternative]:
+            alt = Alternative(RouteLink(e, 0.0, length, None), 0.3 * length)
+            alt.evidence_m = 35.0
+            alt.add_residual(0.0, 4.0, 300.0)
+            return [alt]
+
+        c_alts, py_alts = start(), start()
+        for _ in range(4):
+            reach = rng.choice([5.0, 55.0, 150.0])
+            c_alts = extend_alternatives(net, c_alts, reach, u_turns, cap)
+            py_alts = oracle.extend_alternatives(net, py_alts, reach, u_turns, cap)
+            assert shape(c_alts) == shape(py_alts)
+            grown += len(c_alts) > 1
+            step = rng.uniform(0.0, 60.0)
+            for a in c_alts + py_alts:
+                a.s += step
+    assert grown > 20
+
+
+@pytest.mark.shared
+def test_compiled_route_position_is_the_python_one_to_the_bit(shared_data):
+    net = load_map(shared_data / "kubicka" / "00000033")
+    rng = random.Random(12)
+    cache, py_cache = EdgeGeometryCache(net), EdgeGeometryCache(net)
+    alts = [Alternative(RouteLink(e, 0.0, float(net.edge_length[e]), None), 0.0)
+            for e in rng.sample(range(len(net.edge_length)), 30)]
+    alts = extend_alternatives(net, alts, 400.0)
+    assert len(alts) > 30
+    for a in alts:
+        end = a.link.end_s
+        for s in (-10.0, 0.0, rng.uniform(0.0, end), end, end + 25.0):
+            assert cache.route_position(a, s) == oracle.route_position(py_cache, a, s)
+        a.s = rng.uniform(-5.0, end + 5.0)
+    assert located_edges(alts) == [a.locate(a.s)[0] for a in alts]

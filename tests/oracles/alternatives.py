@@ -1,0 +1,56 @@
+"""Route-alternative growth and location in plain Python, as ``matcher/online/alternatives.py``
+had them before ``matcher/online/_kernels.c`` (section 7) took them over: the oracle
+``tests/online/test_alternatives_oracle.py`` checks the C against, bit for bit."""
+
+from __future__ import annotations
+
+from matcher.online.alternatives import (
+    Alternative,
+    EdgeGeometryCache,
+    _edge_lengths,
+    _successors,
+)
+
+
+def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: bool = False,
+                        cap: int | None = None) -> list[Alternative]:
+    """Branch every alternative whose route ends before ``reach`` metres ahead of it (§6.3,
+    online form: once the current element is known, every branch ahead is an alternative).
+
+    A dead end or the map border leaves the alternative as it is; ``u_turns`` also branches
+    into the reverse edge at every edge end. With ``cap``, branching stops once more than
+    4·cap alternatives exist (dense networks), the rest kept unextended.
+    """
+    out = []
+    todo = list(alts)
+    lengths, successors = _edge_lengths(net), _successors(net, u_turns)
+    while todo:
+        alt = todo.pop()
+        link = alt.link
+        if link.start_s + link.length >= alt.s + reach:
+            out.append(alt)
+            continue
+        succ = successors.get(link.edge)
+        if succ is None:
+            succ = successors[link.edge] = net.successors(link.edge, u_turn=u_turns)
+        if not succ:  # dead end or map border: the alternative stays as it is
+            out.append(alt)
+            continue
+        for e in succ:
+            child = alt.branch(int(e), lengths[e])
+            if len(succ) > 1:
+                # a real junction: evidence about this branch starts when the vehicle
+                # passes the junction, which is still ahead (negative distance)
+                child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
+            todo.append(child)
+        if cap is not None and len(todo) + len(out) > 4 * cap:
+            out.extend(todo)  # bound the branching in dense networks
+            break
+    return out
+
+
+def route_position(cache: EdgeGeometryCache, alt: Alternative, s: float
+                   ) -> tuple[int, float, float, float, float]:
+    """(edge, offset, x, y, heading) at arclength s of the alternative's route."""
+    edge, offset = alt.locate(s)
+    return (edge, offset, *cache.position(edge, offset))
