@@ -970,6 +970,49 @@ static int fix_args(PyObject *tuple, GnssFixArgs *f)
     return 1;
 }
 
+enum { ONE_ERROR = -1, ONE_OK = 0, ONE_DECLINED = 1, ONE_MISSING = 2 };
+
+/* One alternative of gnss_match (*missing: a new reference, with ONE_MISSING). */
+static int match_one(PyObject *segs, PyObject *pts, PyObject *alt, const GnssFixArgs *f,
+                     int evidence_too, double hard2, double lost, PyObject **missing)
+{
+    double alt_s, s_new, dist, heading, evidence;
+    if (!attr_double(alt, str_s, &alt_s))
+        return ONE_ERROR;
+    const int st = gnss_project(segs, pts, alt, f, alt_s, &s_new, &dist, &heading, missing);
+    if (st == MATCH_ERROR)
+        return ONE_ERROR;
+    if (st == MATCH_MISSING)
+        return ONE_MISSING;
+    double r2 = dist * dist;
+    if (f->weight != 0.0) {
+        const double dt = s_new - alt_s - f->d;
+        r2 += f->weight * dt * dt;
+    }
+    if (f->has_disp) {
+        const double ex = f->dispx - f->disp_len * cos(heading);
+        const double ey = f->dispy - f->disp_len * sin(heading);
+        r2 += f->dweight * (ex * ex + ey * ey);
+    }
+    if (!isinf(hard2) || !isinf(lost)) { /* tentative: the light epoch's gates */
+        double sigma;
+        if (r2 > hard2)
+            return ONE_DECLINED;
+        if (!sigma0_after(alt, f->s_meas, r2, f->window, &sigma))
+            return ONE_ERROR;
+        if (sigma > lost)
+            return ONE_DECLINED;
+    }
+    if ((evidence_too && (!attr_double(alt, str_evidence_m, &evidence) ||
+                          !set_double(alt, str_evidence_m, evidence + f->d))) ||
+        PyObject_SetAttr(alt, str_fit_offset, Py_None) < 0 ||
+        !set_double(alt, str_s, s_new) ||
+        (dist <= f->fit_gate && !set_double(alt, str_fitted_s, s_new)) ||
+        !add_residual(alt, f->s_meas, r2, f->window))
+        return ONE_ERROR;
+    return ONE_OK;
+}
+
 static PyObject *gnss_match(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -986,48 +1029,17 @@ static PyObject *gnss_match(PyObject *self, PyObject *const *args, Py_ssize_t na
     if (evidence_too < 0 || PyErr_Occurred() || !fix_args(args[4], &f) || !gnss_names())
         return NULL;
     PyObject *alts = args[2];
-    const int tentative = !isinf(hard2) || !isinf(lost);
     Py_ssize_t i = start < 0 ? 0 : start;
     for (; i < PyList_GET_SIZE(alts); i++) {
-        PyObject *alt = PyList_GET_ITEM(alts, i);
         PyObject *missing = NULL;
-        double alt_s, s_new, dist, heading, evidence;
-        if (!attr_double(alt, str_s, &alt_s))
+        const int st = match_one(args[0], args[1], PyList_GET_ITEM(alts, i), &f,
+                                 evidence_too, hard2, lost, &missing);
+        if (st == ONE_ERROR)
             return NULL;
-        const int st = gnss_project(args[0], args[1], alt, &f, alt_s, &s_new, &dist,
-                                    &heading, &missing);
-        if (st == MATCH_ERROR)
-            return NULL;
-        if (st == MATCH_MISSING) {
-            PyObject *out = Py_BuildValue("(nN)", i, missing);
-            return out;
-        }
-        double r2 = dist * dist;
-        if (f.weight != 0.0) {
-            const double dt = s_new - alt_s - f.d;
-            r2 += f.weight * dt * dt;
-        }
-        if (f.has_disp) {
-            const double ex = f.dispx - f.disp_len * cos(heading);
-            const double ey = f.dispy - f.disp_len * sin(heading);
-            r2 += f.dweight * (ex * ex + ey * ey);
-        }
-        if (tentative) {
-            double sigma;
-            if (r2 > hard2)
-                return PyLong_FromLong(-1);
-            if (!sigma0_after(alt, f.s_meas, r2, f.window, &sigma))
-                return NULL;
-            if (sigma > lost)
-                return PyLong_FromLong(-1);
-        }
-        if ((evidence_too && (!attr_double(alt, str_evidence_m, &evidence) ||
-                              !set_double(alt, str_evidence_m, evidence + f.d))) ||
-            PyObject_SetAttr(alt, str_fit_offset, Py_None) < 0 ||
-            !set_double(alt, str_s, s_new) ||
-            (dist <= f.fit_gate && !set_double(alt, str_fitted_s, s_new)) ||
-            !add_residual(alt, f.s_meas, r2, f.window))
-            return NULL;
+        if (st == ONE_MISSING)
+            return Py_BuildValue("(nN)", i, missing);
+        if (st == ONE_DECLINED)
+            return PyLong_FromLong(-1);
     }
     return PyLong_FromSsize_t(i);
 }
@@ -1071,7 +1083,7 @@ static PyObject *g_quality, *g_mode, *g_lat, *g_lon, *g_satellites, *g_hdop,
     *g_increment_noise, *g_increment_sigma, *g_learn_drift, *g_drift, *g_update, *g_odo_phi,
     *g_odo_s, *g_dr_heading_known, *g_dr, *g_phi, *g_heading_sigma, *g_heading_rate_sigma,
     *g_uere_m, *g_consecutive, *g_agreeing, *g_jump_seen, *g_accepted, *g_x, *g_y,
-    *g_distance, *g_two, *g_zero;
+    *g_distance, *g_two, *g_zero, *g_one;
 
 static int gate_names(void)
 {
@@ -1097,7 +1109,8 @@ static int gate_names(void)
         && NAME(g_consecutive, "_consecutive") && NAME(g_agreeing, "_agreeing")
         && NAME(g_jump_seen, "_jump_seen") && NAME(g_accepted, "accepted")
         && NAME(g_x, "x") && NAME(g_y, "y") && NAME(g_distance, "distance")
-        && (g_two = PyLong_FromLong(2)) != NULL && (g_zero = PyLong_FromLong(0)) != NULL;
+        && (g_two = PyLong_FromLong(2)) != NULL && (g_one = PyLong_FromLong(1)) != NULL
+        && (g_zero = PyLong_FromLong(0)) != NULL;
 #undef NAME
 }
 
@@ -1955,6 +1968,487 @@ static PyObject *located_edges(PyObject *self, PyObject *alts)
     return out;
 }
 
+/* ------------------------------------------------ 8. the GNSS-only light epoch */
+
+/*
+ * matcher/online/emit.py, Emit._light_epoch without odometry: the fix near the single
+ * alternative and its route ahead without a branch, the full epoch's numbers by a short path
+ * (the coordinate method of §8.4.3 with no rival): the match of 5. with its hard and lost
+ * gates, the epoch's state, the output. Every test that could lead elsewhere (near the
+ * route, a junction ahead, the gates) is made before anything changes: None then, and the
+ * full epoch runs from the same state. The operations are those of
+ * tests/oracles/light_epoch.py, in its order (to the bit: tests/online/
+ * test_light_epoch_oracle.py).
+ *
+ * light_gnss_only(state, t_ns, params) -> MatchedPosition | None
+ *     state: the EngineState (one alternative, a last fix); params: Emit._light_params.
+ * output_gnss_only(t_ns, alts, params) -> MatchedPosition
+ *     Emit._output for the coordinate method without odometry (alts: best first, neither
+ *     translated nor placed by a profile).
+ */
+
+enum {
+    L_HARD, L_HARD2, L_LOOKAHEAD, L_MIN_DISP, L_WINDOW, L_WEIGHT, L_DWEIGHT, L_FIT_GATE,
+    L_LOST, L_SEARCH_RADIUS, L_P, L_THRESHOLD, L_U_TURNS, L_CAP, L_NET, L_LENGTHS,
+    L_SUCCESSORS, L_GEOMETRY, L_PLANE, L_JUNCTION, L_MATCHED, L_METHOD, L_REVERSE, L_WAY,
+    L_SIGMA_FLOOR, L_COUNT
+};
+
+static PyObject *l_alternatives, *l_last_xy, *l_s_meas, *l_s_epoch, *l_displacement,
+    *l_full_epoch, *l_epochs, *l_phi_epoch, *l_phi_gyro, *l_on_two_way, *l_fix_epoch_ns,
+    *l_profile, *l_segments, *l_cache, *l_get, *l_inv, *l_to_lonlat;
+
+static int light_names(void)
+{
+    if (l_to_lonlat)
+        return 1;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    return gate_names() && extend_names() && NAME(l_alternatives, "alternatives")
+        && NAME(l_last_xy, "_last_xy") && NAME(l_s_meas, "_s_meas")
+        && NAME(l_s_epoch, "_s_epoch") && NAME(l_displacement, "_displacement")
+        && NAME(l_full_epoch, "_full_epoch") && NAME(l_epochs, "epochs")
+        && NAME(l_phi_epoch, "_phi_epoch") && NAME(l_phi_gyro, "_phi_gyro")
+        && NAME(l_on_two_way, "_on_two_way") && NAME(l_fix_epoch_ns, "_fix_epoch_ns")
+        && NAME(l_profile, "profile") && NAME(l_segments, "_segments")
+        && NAME(l_cache, "_cache") && NAME(l_get, "get") && NAME(l_inv, "_inv")
+        && NAME(l_to_lonlat, "to_lonlat");
+#undef NAME
+}
+
+/* EdgeGeometryCache.route_position: (edge, offset, x, y, heading) as a new tuple */
+static PyObject *geometry_route_position(PyObject *geometry, PyObject *alt, double s)
+{
+    for (int attempt = 0; attempt < 3; attempt++) {
+        PyObject *points = PyObject_GetAttr(geometry, l_cache);
+        if (!points)
+            return NULL;
+        PyObject *ps = PyFloat_FromDouble(s);
+        PyObject *argv[3] = {points, alt, ps};
+        PyObject *got = ps ? route_position(NULL, argv, 3) : NULL;
+        Py_DECREF(points);
+        Py_XDECREF(ps);
+        if (!got || PyTuple_Check(got))
+            return got;
+        PyObject *filled = PyObject_CallMethodOneArg(geometry, l_get, got); /* cache.get */
+        Py_DECREF(got);
+        if (!filled)
+            return NULL;
+        Py_DECREF(filled);
+    }
+    PyErr_SetString(PyExc_RuntimeError, "route_position: the edge cache keeps no points");
+    return NULL;
+}
+
+/* LinearisedProjection.to_lonlat */
+static int plane_lonlat(PyObject *plane, double x, double y, double *lon, double *lat)
+{
+    PyObject *ref = PyObject_GetAttr(plane, g_ref);
+    if (!ref)
+        return 0;
+    if (ref != Py_None && PyTuple_Check(ref) && PyTuple_GET_SIZE(ref) == 4) {
+        double r[4], inv[4], span;
+        PyObject *iv = PyObject_GetAttr(plane, l_inv);
+        int ok = iv && PyTuple_Check(iv) && PyTuple_GET_SIZE(iv) == 4 &&
+            attr_double(plane, g_span, &span);
+        for (int q = 0; ok && q < 4; q++)
+            ok = tuple_double(ref, q, &r[q]) && tuple_double(iv, q, &inv[q]);
+        Py_XDECREF(iv);
+        if (!ok) {
+            Py_DECREF(ref);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "LinearisedProjection: _ref, _inv 4-tuples");
+            return 0;
+        }
+        const double dx = x - r[2], dy = y - r[3];
+        const double lo = r[0] + inv[0] * dx + inv[1] * dy, la = r[1] + inv[2] * dx + inv[3] * dy;
+        if (fabs(lo - r[0]) <= span && fabs(la - r[1]) <= span) {
+            Py_DECREF(ref);
+            *lon = lo;
+            *lat = la;
+            return 1;
+        }
+    }
+    Py_DECREF(ref);
+    PyObject *px = PyFloat_FromDouble(x), *py = PyFloat_FromDouble(y), *got = NULL;
+    if (px && py) {
+        PyObject *argv[3] = {plane, px, py};
+        got = PyObject_VectorcallMethod(l_to_lonlat, argv, 3, NULL);
+    }
+    Py_XDECREF(px);
+    Py_XDECREF(py);
+    if (!got)
+        return 0;
+    int ok = PyTuple_Check(got) && PyTuple_GET_SIZE(got) == 2 && tuple_double(got, 0, lon) &&
+        tuple_double(got, 1, lat);
+    if (!ok && !PyErr_Occurred())
+        PyErr_SetString(PyExc_TypeError, "to_lonlat: a (lon, lat) tuple");
+    Py_DECREF(got);
+    return ok;
+}
+
+static int state_double(PyObject *st, PyObject *name, double *out)
+{
+    return attr_double(st, name, out);
+}
+
+/*
+ * Emit._output for the coordinate method without odometry, the best alternative neither
+ * translated nor placed by a profile: its position, σ along the road, p against the rivals
+ * somewhere else now, decided, confidence. ``light``: the light epoch's form (one
+ * alternative, decided unless just past a junction).
+ */
+static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *params, int light)
+{
+#define P(i) PyTuple_GET_ITEM(params, i)
+    double search_radius, p_none, threshold, floor;
+    if (!param(params, L_SEARCH_RADIUS, &search_radius) || !param(params, L_P, &p_none) ||
+        !param(params, L_THRESHOLD, &threshold) || !param(params, L_SIGMA_FLOOR, &floor))
+        return NULL;
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    PyObject *best = PyList_GET_ITEM(alts, 0), *pos = NULL, *out = NULL, *located = NULL;
+    double s, sigma0, offset, x, y, heading, lon, lat;
+    if (!attr_double(best, str_s, &s) || !attr_double(best, str_sigma0, &sigma0))
+        return NULL;
+    /* no residual yet (fresh start): σ unknown, the search radius */
+    const double sigma_along = isfinite(sigma0) ? (0.1 > sigma0 ? 0.1 : sigma0)
+                                                : search_radius;
+    if (!(pos = geometry_route_position(P(L_GEOMETRY), best, s)) ||
+        !tuple_double(pos, 1, &offset) || !tuple_double(pos, 2, &x) ||
+        !tuple_double(pos, 3, &y) || !tuple_double(pos, 4, &heading))
+        goto done;
+    PyObject *edge = PyTuple_GET_ITEM(pos, 0);
+    if (!plane_lonlat(P(L_PLANE), x, y, &lon, &lat))
+        goto done;
+    /* a rival is an alternative somewhere else *now*: branches that share this edge and
+       differ only in the junctions looked ahead are one position, not a doubt about it */
+    int rivals = 0;
+    double p = p_none;
+    if (n > 1) {
+        PyObject *rest = PyList_GetSlice(alts, 1, n);
+        located = rest ? located_edges(NULL, rest) : NULL;
+        if (!located) {
+            Py_XDECREF(rest);
+            goto done;
+        }
+        const double sigma_min = floor > sigma0 ? floor : sigma0; /* max(σ0, floor) */
+        int have = 0;
+        double low = 0.0;
+        for (Py_ssize_t i = 0; i < n - 1; i++) {
+            const int same = PyObject_RichCompareBool(PyList_GET_ITEM(located, i), edge,
+                                                      Py_EQ);
+            if (same < 0) {
+                Py_DECREF(rest);
+                goto done;
+            }
+            if (same)
+                continue;
+            rivals++;
+            double other;
+            if (!attr_double(PyList_GET_ITEM(rest, i), str_sigma0, &other)) {
+                Py_DECREF(rest);
+                goto done;
+            }
+            const double v = (other - sigma0) / sigma_min;
+            if (!isfinite(v)) /* rivals without residuals yet say nothing */
+                continue;
+            if (!have || v < low)
+                low = v;
+            have = 1;
+        }
+        Py_DECREF(rest);
+        if (have) /* min(min(ps, default=p_no_rival), p_no_rival) */
+            p = p_none < low ? p_none : low;
+    }
+    int decided = 0;
+    if (light || (!rivals && isfinite(sigma_along))) {
+        PyObject *ps = PyFloat_FromDouble(s), *po = PyFloat_FromDouble(offset),
+                 *pg = PyFloat_FromDouble(sigma_along), *r = NULL;
+        if (ps && po && pg) {
+            PyObject *argv[4] = {best, ps, po, pg};
+            r = PyObject_Vectorcall(P(L_JUNCTION), argv, 4, NULL);
+        }
+        Py_XDECREF(ps);
+        Py_XDECREF(po);
+        Py_XDECREF(pg);
+        if (!r)
+            goto done;
+        const int past = PyObject_IsTrue(r);
+        Py_DECREF(r);
+        if (past < 0)
+            goto done;
+        decided = !past;
+    }
+    double confidence;
+    if (decided) {
+        const double v = 0.5 + 0.5 * p / threshold;
+        confidence = v < 1.0 ? v : 1.0;
+    } else {
+        const double v = (0.0 > p ? 0.0 : p) / threshold;
+        confidence = 0.5 * (v < 1.0 ? v : 1.0);
+    }
+    double compass = fmod(90.0 - heading * (180.0 / M_PI), 360.0); /* _compass_deg */
+    if (compass) {
+        if (compass < 0)
+            compass += 360.0;
+    } else {
+        compass = 0.0;
+    }
+    {
+        PyObject *way_item = PyObject_GetItem(P(L_WAY), edge);
+        PyObject *way = way_item ? PyNumber_Long(way_item) : NULL;
+        Py_XDECREF(way_item);
+        PyObject *edge_int = way ? PyNumber_Long(edge) : NULL;
+        PyObject *items[13] = {t_ns, PyFloat_FromDouble(lat), PyFloat_FromDouble(lon), way,
+                               PyFloat_FromDouble(s), PyFloat_FromDouble(sigma_along),
+                               P(L_METHOD), PyFloat_FromDouble(p),
+                               PyFloat_FromDouble(confidence), decided ? Py_True : Py_False,
+                               edge_int, PyFloat_FromDouble(compass), PyLong_FromSsize_t(n)};
+        int ok = 1;
+        for (int q = 0; q < 13; q++)
+            ok = ok && items[q] != NULL;
+        out = ok ? PyObject_Vectorcall(P(L_MATCHED), items, 13, NULL) : NULL;
+        const int own[] = {1, 2, 3, 4, 5, 7, 8, 10, 11, 12};
+        for (unsigned q = 0; q < sizeof own / sizeof own[0]; q++)
+            Py_XDECREF(items[own[q]]);
+    }
+done:
+#undef P
+    Py_XDECREF(pos);
+    Py_XDECREF(located);
+    return out;
+}
+
+static PyObject *output_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyList_Check(args[1]) || PyList_GET_SIZE(args[1]) < 1 ||
+        !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != L_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "output_gnss_only(t_ns, alts: list, params)");
+        return NULL;
+    }
+    if (!light_names())
+        return NULL;
+    return coordinate_output(args[0], args[1], args[2], 0);
+}
+
+static PyObject *light_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != L_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "light_gnss_only(state, t_ns, params)");
+        return NULL;
+    }
+    if (!light_names())
+        return NULL;
+    PyObject *st = args[0], *t_ns = args[1], *params = args[2];
+#define P(i) PyTuple_GET_ITEM(params, i)
+    double hard, hard2, lookahead, min_disp, lost, search_radius, p, threshold;
+    GnssFixArgs f;
+    if (!param(params, L_HARD, &hard) || !param(params, L_HARD2, &hard2) ||
+        !param(params, L_LOOKAHEAD, &lookahead) || !param(params, L_MIN_DISP, &min_disp) ||
+        !param(params, L_WINDOW, &f.window) || !param(params, L_WEIGHT, &f.weight) ||
+        !param(params, L_DWEIGHT, &f.dweight) || !param(params, L_FIT_GATE, &f.fit_gate) ||
+        !param(params, L_LOST, &lost) || !param(params, L_SEARCH_RADIUS, &search_radius) ||
+        !param(params, L_P, &p) || !param(params, L_THRESHOLD, &threshold))
+        return NULL;
+    PyObject *geometry = P(L_GEOMETRY);
+    PyObject *out = NULL, *alts = NULL, *best = NULL, *alt = NULL, *pos = NULL,
+             *grown = NULL, *s_meas_obj = NULL;
+    if (!(alts = PyObject_GetAttr(st, l_alternatives)))
+        return NULL;
+    if (!PyList_Check(alts) || PyList_GET_SIZE(alts) != 1) {
+        PyErr_SetString(PyExc_ValueError, "light_gnss_only: one alternative");
+        goto done;
+    }
+    best = PyList_GET_ITEM(alts, 0);
+    Py_INCREF(best);
+    {
+        PyObject *xy = PyObject_GetAttr(st, l_last_xy);
+        if (!xy)
+            goto done;
+        const int ok = PyTuple_Check(xy) && PyTuple_GET_SIZE(xy) == 2 &&
+            tuple_double(xy, 0, &f.gx) && tuple_double(xy, 1, &f.gy);
+        Py_DECREF(xy);
+        if (!ok) {
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "_last_xy: an (x, y) pair");
+            goto done;
+        }
+    }
+    double best_s, bx, by, near;
+    if (!attr_double(best, str_s, &best_s) ||
+        !(pos = geometry_route_position(geometry, best, best_s)) ||
+        !tuple_double(pos, 2, &bx) || !tuple_double(pos, 3, &by))
+        goto done;
+    Py_CLEAR(pos);
+    /* (_near_any_alternative's test, on the fix's plane position) */
+    if (!py_hypot(f.gx - bx, f.gy - by, &near))
+        goto done;
+    if (!(near < 0.5 * hard)) { /* perhaps off the road: the full epoch decides */
+        out = Py_None;
+        Py_INCREF(out);
+        goto done;
+    }
+    double s_epoch, start, length;
+    if (!(s_meas_obj = PyObject_GetAttr(st, l_s_meas)) ||
+        !state_double(st, l_s_epoch, &s_epoch))
+        goto done;
+    f.s_meas = PyFloat_AsDouble(s_meas_obj);
+    if (f.s_meas == -1.0 && PyErr_Occurred())
+        goto done;
+    f.d = f.s_meas - s_epoch;
+    const double reach = (0.0 > f.d ? 0.0 : f.d) + lookahead;
+    {
+        PyObject *link = PyObject_GetAttr(best, str_link);
+        const int ok = link && attr_double(link, str_start_s, &start) &&
+            attr_double(link, str_length, &length);
+        Py_XDECREF(link);
+        if (!ok)
+            goto done;
+    }
+    if (start + length >= best_s + reach) {
+        alt = best; /* (what extend leaves as it is) */
+        Py_INCREF(alt);
+    } else {
+        PyObject *preach = PyFloat_FromDouble(reach);
+        if (!preach)
+            goto done;
+        PyObject *argv[7] = {alts, preach, P(L_LENGTHS), P(L_SUCCESSORS), P(L_NET),
+                             P(L_U_TURNS), P(L_CAP)};
+        grown = extend(NULL, argv, 7);
+        Py_DECREF(preach);
+        if (!grown)
+            goto done;
+        if (PyList_GET_SIZE(grown) != 1) { /* a junction ahead: rivals */
+            out = Py_None;
+            Py_INCREF(out);
+            goto done;
+        }
+        alt = PyList_GET_ITEM(grown, 0);
+        Py_INCREF(alt);
+    }
+    {
+        PyObject *disp = PyObject_GetAttr(st, l_displacement);
+        if (!disp)
+            goto done;
+        f.has_disp = disp != Py_None;
+        f.disp_len = 0.0;
+        int ok = 1;
+        if (f.has_disp) {
+            ok = PyTuple_Check(disp) && PyTuple_GET_SIZE(disp) == 2 &&
+                tuple_double(disp, 0, &f.dispx) && tuple_double(disp, 1, &f.dispy) &&
+                py_hypot(f.dispx, f.dispy, &f.disp_len);
+            if (!ok && !PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
+        }
+        Py_DECREF(disp);
+        if (!ok)
+            goto done;
+        if (f.disp_len < min_disp)
+            f.has_disp = 0;
+    }
+    /* the full epoch's match (no lag without odometry) with its hard and lost gates,
+       changing nothing when either fails */
+    for (int attempt = 0;; attempt++) {
+        PyObject *segs = PyObject_GetAttr(geometry, l_segments);
+        PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
+        PyObject *missing = NULL;
+        int st_one = ONE_ERROR;
+        if (pts && PyDict_Check(segs) && PyDict_Check(pts))
+            st_one = match_one(segs, pts, alt, &f, 1, hard2, lost, &missing);
+        else if (pts)
+            PyErr_SetString(PyExc_TypeError, "EdgeGeometryCache: dict caches");
+        Py_XDECREF(segs);
+        Py_XDECREF(pts);
+        if (st_one == ONE_ERROR)
+            goto done;
+        if (st_one == ONE_DECLINED) { /* the fix excludes the route, or lost it */
+            out = Py_None;
+            Py_INCREF(out);
+            goto done;
+        }
+        if (st_one == ONE_OK)
+            break;
+        PyObject *a1 = PyObject_CallMethod(geometry, "segments", "O", missing);
+        PyObject *a2 = a1 ? PyObject_CallMethodOneArg(geometry, l_get, missing) : NULL;
+        Py_DECREF(missing);
+        Py_XDECREF(a1);
+        if (!a2)
+            goto done;
+        Py_DECREF(a2);
+        if (attempt > 3) {
+            PyErr_SetString(PyExc_RuntimeError, "gnss_match: the edge cache keeps nothing");
+            goto done;
+        }
+    }
+    /* the epoch, as the full one changes the state */
+    {
+        PyObject *epochs = PyObject_GetAttr(st, l_epochs);
+        PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
+        Py_XDECREF(epochs);
+        PyObject *phi = more ? PyObject_GetAttr(st, l_phi_gyro) : NULL;
+        PyObject *now = phi ? PyList_New(1) : NULL;
+        if (now) {
+            Py_INCREF(alt);
+            PyList_SET_ITEM(now, 0, alt);
+        }
+        const int ok = now && PyObject_SetAttr(st, l_full_epoch, Py_None) == 0 &&
+            PyObject_SetAttr(st, l_s_epoch, s_meas_obj) == 0 &&
+            PyObject_SetAttr(st, l_epochs, more) == 0 &&
+            PyObject_SetAttr(st, l_phi_epoch, phi) == 0 &&
+            PyObject_SetAttr(alt, l_profile, Py_None) == 0 &&
+            PyObject_SetAttr(st, l_alternatives, now) == 0;
+        Py_XDECREF(more);
+        Py_XDECREF(phi);
+        Py_XDECREF(now);
+        if (!ok)
+            goto done;
+    }
+    {
+        PyObject *link = PyObject_GetAttr(alt, str_link);
+        PyObject *link_edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+        Py_XDECREF(link);
+        PyObject *rev = link_edge ? PyObject_GetItem(P(L_REVERSE), link_edge) : NULL;
+        Py_XDECREF(link_edge);
+        int two_way = rev ? PyObject_RichCompareBool(rev, g_zero, Py_GE) : -1;
+        Py_XDECREF(rev);
+        if (two_way < 0 || PyObject_SetAttr(st, l_on_two_way,
+                                            two_way ? Py_True : Py_False) < 0)
+            goto done;
+    }
+    /* the output of the coordinate method with no rival (Emit._output) */
+    {
+        PyObject *one = PyList_New(1);
+        if (!one)
+            goto done;
+        Py_INCREF(alt);
+        PyList_SET_ITEM(one, 0, alt);
+        PyObject *matched = coordinate_output(t_ns, one, params, 1);
+        Py_DECREF(one);
+        if (!matched)
+            goto done;
+        PyObject *epoch_ns = PyObject_GetAttr(st, l_fix_epoch_ns);
+        PyObject *full = epoch_ns ? PyTuple_Pack(3, epoch_ns, s_meas_obj, matched) : NULL;
+        Py_XDECREF(epoch_ns);
+        if (!full || PyObject_SetAttr(st, l_full_epoch, full) < 0) {
+            Py_XDECREF(full);
+            Py_DECREF(matched);
+            goto done;
+        }
+        Py_DECREF(full);
+        out = matched;
+    }
+done:
+#undef P
+    Py_XDECREF(alts);
+    Py_XDECREF(best);
+    Py_XDECREF(alt);
+    Py_XDECREF(pos);
+    Py_XDECREF(grown);
+    Py_XDECREF(s_meas_obj);
+    return out;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -1975,6 +2469,10 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"route_position", (PyCFunction)(void (*)(void))route_position, METH_FASTCALL,
      "Where an arclength of an alternative's route is, on the map plane."},
     {"located_edges", located_edges, METH_O, "The edge each alternative is on."},
+    {"light_gnss_only", (PyCFunction)(void (*)(void))light_gnss_only, METH_FASTCALL,
+     "The GNSS-only light epoch."},
+    {"output_gnss_only", (PyCFunction)(void (*)(void))output_gnss_only, METH_FASTCALL,
+     "The GNSS-only output of the coordinate method."},
     {NULL, NULL, 0, NULL},
 };
 

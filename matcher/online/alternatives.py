@@ -27,9 +27,9 @@ from matcher.online._kernels import extend as _extend
 from matcher.online._kernels import gnss_match, located_edges, project_links
 from matcher.online._kernels import route_position as _route_position
 
-__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
-           "located_edges", "match_gnss_only", "project_on_links", "route_edges",
-           "shortest_connection"]
+__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "edge_lengths",
+           "extend_alternatives", "located_edges", "match_gnss_only", "project_on_links", "route_edges",
+           "shortest_connection", "successors"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,8 +196,8 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
     Compiled (``_kernels.extend``, the alternatives taken from the end of the list, as a
     stack; its Python form is tests/oracles/alternatives.py), branching by
     :meth:`Alternative.branch`."""
-    return _extend(alts if type(alts) is list else list(alts), reach, _edge_lengths(net),
-                   _successors(net, u_turns), net, u_turns, cap)
+    return _extend(alts if type(alts) is list else list(alts), reach, edge_lengths(net),
+                   successors(net, u_turns), net, u_turns, cap)
 
 
 _LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -218,12 +218,12 @@ def _use_net(net) -> list:
     return _last_net
 
 
-def _edge_lengths(net) -> list[float]:
+def edge_lengths(net) -> list[float]:
     """``net.edge_length`` as a list of Python floats (:func:`_use_net`)."""
     return _use_net(net)[1]
 
 
-def _successors(net, u_turns: bool) -> dict:
+def successors(net, u_turns: bool) -> dict:
     """edge id → ``net.successors(edge, u_turn=u_turns)``, filled as edges are reached."""
     return _use_net(net)[3 if u_turns else 2]
 

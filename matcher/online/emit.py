@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.alternatives import Alternative, located_edges, match_gnss_only
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import light_gnss_only, output_gnss_only
+from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -31,67 +33,10 @@ class Emit(Part):
         from the same state."""
         st = self.state
         if not st._has_can:
-            tuning, alts = st._tuning, st.alternatives
-            if not st._tuning.gnss_only_light_epoch or st._dr_started or len(alts) != 1 or \
-                    st._last_xy is None:
+            if not st._tuning.gnss_only_light_epoch or st._dr_started or \
+                    len(st.alternatives) != 1 or st._last_xy is None:
                 return None
-            cfg = st.config
-            gx, gy = st._last_xy
-            hard_gate = cfg.gnss_only_hard_gate_m
-            best = alts[0]  # (_near_any_alternative's test, on the fix's plane position)
-            geometry = st._geometry
-            _e, _o, bx, by, _h = geometry.route_position(best, best.s)
-            if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
-                return None  # perhaps off the road: the full epoch decides
-            d = st._s_meas - st._s_epoch
-            reach = max(d, 0.0) + tuning.lookahead_m
-            link = best.link
-            if link.start_s + link.length >= best.s + reach:
-                alt = best  # (what _extend leaves as it is)
-            else:
-                grown = self.hyp._extend(alts, reach)
-                if len(grown) != 1:
-                    return None  # a junction ahead: rivals
-                alt = grown[0]
-            disp = st._displacement
-            disp_len = math.hypot(*disp) if disp is not None else 0.0
-            if disp_len < tuning.min_displacement_m:
-                disp = None
-            # the full epoch's match (no lag without odometry) with its hard and lost gates,
-            # changing nothing when either fails
-            s_meas = st._s_meas
-            if not match_gnss_only(geometry, [alt], (
-                    gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
-                    tuning.gnss_only_transition_weight, cfg.displacement_weight,
-                    tuning.gnss_only_fit_gate_m), True, hard_gate ** 2,
-                    cfg.gnss_only_lost_gate_m):
-                return None  # the fix excludes the route, or lost it: the full epoch decides
-            # the epoch, as the full one changes the state
-            st._full_epoch = None
-            st._s_epoch = s_meas
-            st.epochs += 1
-            st._phi_epoch = st._phi_gyro
-            alt.profile = None
-            st.alternatives = [alt]
-            net = st.net
-            st._on_two_way = bool(net.edge_reverse[alt.link.edge] >= 0)
-            # the output of the coordinate method with no rival (_output)
-            s = alt.s
-            sigma_along = max(alt.sigma0, 0.1) if math.isfinite(alt.sigma0) else \
-                cfg.search_radius_m
-            edge, offset, x, y, heading = geometry.route_position(alt, s)
-            lon, lat = st._plane.to_lonlat(x, y)
-            p = float(tuning.p_no_rival)
-            threshold = cfg.gnss_only_exclusion_p
-            decided = not self.decide._just_past_junction(alt, s, offset, sigma_along)
-            confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
-                1.0, max(p, 0.0) / threshold)
-            out = MatchedPosition(t_ns, float(lat), float(lon), int(net.edge_way_id[edge]),
-                                  float(s), float(sigma_along), "coordinates", p,
-                                  float(confidence), decided, int(edge), _compass_deg(heading),
-                                  1)
-            st._full_epoch = (st._fix_epoch_ns, s_meas, out)
-            return out
+            return light_gnss_only(st, t_ns, self._light_params())
         full = st._full_epoch
         if full is None or not st._has_can or \
                 st._fix_epoch_ns - full[0] >= st._tuning.light_epoch_ns or \
@@ -116,11 +61,36 @@ class Emit(Part):
                                last.decided, last.edge_id, _compass_deg(heading),
                                last.alternatives)
 
+    def _light_params(self) -> tuple:
+        """What the compiled GNSS-only light epoch reads besides the state (the
+        configuration's numbers, the network's lookups and the parts it calls), made again
+        only when the configuration or the network is replaced."""
+        st = self.state
+        key = (st.config, st.net)
+        if getattr(self, "_light_key", None) != key:
+            cfg, tuning, net = st.config, st._tuning, st.net
+            hard = cfg.gnss_only_hard_gate_m
+            self._light = (
+                hard, hard ** 2, tuning.lookahead_m, tuning.min_displacement_m, cfg.window_m,
+                tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                tuning.gnss_only_fit_gate_m, cfg.gnss_only_lost_gate_m, cfg.search_radius_m,
+                float(tuning.p_no_rival), cfg.gnss_only_exclusion_p, cfg.u_turns,
+                cfg.max_alternatives, net, edge_lengths(net), successors(net, cfg.u_turns),
+                st._geometry, st._plane, self.decide._just_past_junction, MatchedPosition,
+                "coordinates", net.edge_reverse, net.edge_way_id, cfg.gnss_only_sigma_floor_m)
+            self._light_key = key
+        return self._light
+
     def _output(self, t_ns: int, alts: list[Alternative], method: str,
                 standing: bool = False) -> MatchedPosition:
         st = self.state
-        cfg = st.config
         best = alts[0]
+        if method == "coordinates" and not st._has_can and best.fit_offset is None and \
+                best.profile is None and not st.dead_reckoning_only:
+            # GNSS only, the coordinate method (every full epoch of a GNSS-only drive):
+            # compiled, the same numbers as below
+            return output_gnss_only(t_ns, alts, self._light_params())
+        cfg = st.config
         s = best.s
         # no residual yet (fresh start, dead reckoning only): σ unknown → the search radius
         sigma_along = max(best.sigma0, 0.1) if math.isfinite(best.sigma0) else \

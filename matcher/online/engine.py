@@ -162,6 +162,8 @@ class OnlineMatcher:
 
     def feed(self, m: object) -> list[MatchedPosition]:
         st = self.state
+        if type(m) is GnssFix:  # (most measurements of a GNSS-only drive)
+            return self._fix(m) if st._has_can else self._fix_gnss_only(m)
         if isinstance(m, OdometryStep):
             return self.predict._odometry(m)
         if isinstance(m, YawRateSample):
@@ -222,11 +224,57 @@ class OnlineMatcher:
         epoch = fix.utc_ns + round(offset * 1e9)
         return min(max(epoch, fix.t_ns - st._tuning.gate_queue_ns), fix.t_ns)
 
+    def _fix_gnss_only(self, fix: GnssFix) -> list[MatchedPosition]:
+        """:meth:`_fix` while no odometry has come (GNSS only): the same steps, without the
+        gate queue (empty: only odometry fills it), the lag (none) and the tests on a change
+        of correction (odometry only); every fix of a GNSS-only drive comes here."""
+        st = self.state
+        gate, tuning = st.gate, st._tuning
+        st._lag_m = 0.0
+        gate.heading_rate_sigma = tuning.unknown_bias_rate_sigma if \
+            st.yaw_bias_rad_s is None else tuning.known_bias_rate_sigma
+        gate.learn_drift = st._yaw_t is None
+        previous = gate.last_accepted
+        gated = gate.fix(fix)
+        if gate.diagnostics:
+            st.diagnostics.extend(gate.drain_diagnostics())
+        if gated is None:
+            return []
+        x, y = gated.x, gated.y
+        last_xy = st._last_xy
+        if last_xy is None:
+            st._displacement = None
+        else:
+            dx, dy = x - last_xy[0], y - last_xy[1]
+            step = math.hypot(dx, dy)
+            full = st._full_epoch
+            if full is not None and step < tuning.gnss_only_still_m:
+                # no odometry to tell a standing car: a fix this close to the last one
+                # matched is the receiver's jitter, not travel; matched, it would ratchet
+                # the routes forward (they never go back) and fill the residual window with
+                # one place. The last full epoch stands, at this fix's time
+                st.epochs += 1
+                return [_at(full[2], fix.t_ns)]
+            st._displacement = (dx, dy)
+            st._s_meas += step  # the measured arclength: the sum of accepted increments
+        st._downgraded = previous is not None and _corrected(previous) and \
+            not _corrected(gated)
+        st._last_xy = (x, y)
+        st._last_t = gated.t_ns
+        st._fix_epoch_ns = t_ns = fix.t_ns
+        self.hyp._remember_fix(gated)
+        light = self.emit._light_epoch(t_ns)
+        if light is not None:
+            return [light]
+        return self._epoch(t_ns, gated)
+
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         st = self.state
-        epoch = self.fix_epoch_ns(fix) if st._has_can else fix.t_ns
+        if not st._has_can:
+            return self._fix_gnss_only(fix)
+        epoch = self.fix_epoch_ns(fix)
         self.predict._flush_gate_queue(epoch)
-        st._lag_m = st._s_meas - self.predict._s_at(epoch) if st._has_can else 0.0
+        st._lag_m = st._s_meas - self.predict._s_at(epoch)
         # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
         st.gate.heading_rate_sigma = st._tuning.unknown_bias_rate_sigma if \
             st.yaw_bias_rad_s is None else st._tuning.known_bias_rate_sigma
@@ -239,16 +287,6 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
             return []
-        if not st._has_can and st._last_xy is not None and st._full_epoch is not None \
-                and math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1]) \
-                < st._tuning.gnss_only_still_m:
-            # GNSS only, no odometry to tell a standing car: a fix this close to the last
-            # one matched is the receiver's jitter, not travel; matched, it would ratchet
-            # the routes forward (they never go back) and fill the residual window with one
-            # place. The last full epoch stands, at this fix's time
-            last = st._full_epoch[2]
-            st.epochs += 1
-            return [_at(last, fix.t_ns)]
         st._downgraded = previous is not None and _corrected(previous) and \
             not _corrected(gated)
         # the fix-to-fix displacement; with odometry, one across a change of correction (a
@@ -256,17 +294,11 @@ class OnlineMatcher:
         # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
         # correct road without it, benchmarks/README.md)
         st._displacement = None if st._last_xy is None or (
-            st._has_can and previous is not None and
-            _corrected(gated) != _corrected(previous)) else (
+            previous is not None and _corrected(gated) != _corrected(previous)) else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
-        if not st._has_can and st._last_xy is not None:
-            # GNSS only: the measured arclength is the sum of accepted increments
-            st._s_meas += math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns
         st._fix_epoch_ns = epoch
-        if not st._has_can:
-            self.hyp._remember_fix(gated)
         light = self.emit._light_epoch(fix.t_ns)
         if light is not None:
             return [light]

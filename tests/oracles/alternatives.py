@@ -7,8 +7,8 @@ from __future__ import annotations
 from matcher.online.alternatives import (
     Alternative,
     EdgeGeometryCache,
-    _edge_lengths,
-    _successors,
+    edge_lengths,
+    successors,
 )
 
 
@@ -23,16 +23,16 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
     """
     out = []
     todo = list(alts)
-    lengths, successors = _edge_lengths(net), _successors(net, u_turns)
+    lengths, succ_of = edge_lengths(net), successors(net, u_turns)
     while todo:
         alt = todo.pop()
         link = alt.link
         if link.start_s + link.length >= alt.s + reach:
             out.append(alt)
             continue
-        succ = successors.get(link.edge)
+        succ = succ_of.get(link.edge)
         if succ is None:
-            succ = successors[link.edge] = net.successors(link.edge, u_turn=u_turns)
+            succ = succ_of[link.edge] = net.successors(link.edge, u_turn=u_turns)
         if not succ:  # dead end or map border: the alternative stays as it is
             out.append(alt)
             continue
