@@ -2449,6 +2449,383 @@ done:
     return out;
 }
 
+/* ------------------------------------------------ 9. a GNSS-only fix, end to end */
+
+/*
+ * matcher/online/engine.py, OnlineMatcher._fix_gnss_only (every fix of a GNSS-only drive):
+ * the gate (6.), a fix too close to the last one matched (the receiver's jitter: the last
+ * full epoch stands, at this fix's time), the measured arclength and displacement, the
+ * window of recent fixes (Hypotheses._remember_fix), and the light epoch (8.). The
+ * operations are those of tests/oracles/gnss_fix.py, in its order (to the bit:
+ * tests/online/test_gnss_fix_oracle.py).
+ *
+ * fix_gnss_only(state, fix, params) -> [MatchedPosition] | GatedFix | (code, a, b)
+ *     the output of a still fix or a light epoch; the gated fix when it needs a full epoch;
+ *     a rejection (as gate_gnss_only's) for the caller to word. params: the engine's
+ *     (gate params, light params, unknown and known gyro-bias rate σ, still_m,
+ *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on).
+ * remember_fix(state, gated, min_displacement_m, gnss_only_revive_m) -> None
+ *     Hypotheses._remember_fix.
+ */
+
+enum {
+    F_GATE, F_LIGHT, F_UNKNOWN_RATE, F_KNOWN_RATE, F_STILL, F_MIN_DISP, F_REVIVE,
+    F_CORRECTED, F_LIGHT_ON, F_COUNT
+};
+
+static PyObject *f_lag_m, *f_yaw_bias, *f_yaw_t, *f_gate, *f_have_odometry, *f_fix,
+    *f_downgraded, *f_last_t, *f_fix_count, *f_recent_fixes, *f_excluded, *f_dr_started,
+    *f_matched_fields[13];
+
+static int fix_names(void)
+{
+    if (f_matched_fields[12])
+        return 1;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    if (!(light_names() && NAME(f_lag_m, "_lag_m") && NAME(f_yaw_bias, "yaw_bias_rad_s")
+          && NAME(f_yaw_t, "_yaw_t") && NAME(f_gate, "gate")
+          && NAME(f_have_odometry, "_have_odometry") && NAME(f_fix, "fix")
+          && NAME(f_downgraded, "_downgraded") && NAME(f_last_t, "_last_t")
+          && NAME(f_fix_count, "_fix_count") && NAME(f_recent_fixes, "_recent_fixes")
+          && NAME(f_excluded, "_excluded") && NAME(f_dr_started, "_dr_started")))
+        return 0;
+    static const char *fields[13] = {"t_ns", "lat", "lon", "way_id", "s_m", "along_sigma_m",
+                                     "method", "p", "confidence", "decided", "edge_id",
+                                     "heading_deg", "alternatives"};
+    for (int q = 0; q < 13; q++)
+        if (!NAME(f_matched_fields[q], fields[q]))
+            return 0;
+    return 1;
+#undef NAME
+}
+
+/* the first item of a deque's first tuple item k (borrowed semantics: *out a new ref) */
+static int deque_head(PyObject *dq, Py_ssize_t k, PyObject **out)
+{
+    *out = NULL;
+    const Py_ssize_t n = PyObject_Size(dq);
+    if (n < 0)
+        return 0;
+    if (n == 0)
+        return 1;
+    PyObject *first = PySequence_GetItem(dq, 0);
+    if (!first)
+        return 0;
+    if (!PyTuple_Check(first) || PyTuple_GET_SIZE(first) <= k) {
+        Py_DECREF(first);
+        PyErr_SetString(PyExc_TypeError, "a deque of tuples");
+        return 0;
+    }
+    *out = PyTuple_GET_ITEM(first, k);
+    Py_INCREF(*out);
+    Py_DECREF(first);
+    return 1;
+}
+
+static int remember(PyObject *st, PyObject *gated, double min_disp, double revive_m)
+{
+    PyObject *count = PyObject_GetAttr(st, f_fix_count), *next = NULL, *disp = NULL,
+             *fixes = NULL, *excluded = NULL, *s_meas = NULL, *item = NULL;
+    int ok = 0;
+    if (!count || !(next = PyNumber_Add(count, g_one)) ||
+        PyObject_SetAttr(st, f_fix_count, next) < 0 ||
+        !(disp = PyObject_GetAttr(st, l_displacement)))
+        goto done;
+    if (disp != Py_None) {
+        double dx, dy, len;
+        if (!PyTuple_Check(disp) || PyTuple_GET_SIZE(disp) != 2) {
+            PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
+            goto done;
+        }
+        if (!tuple_double(disp, 0, &dx) || !tuple_double(disp, 1, &dy) ||
+            !py_hypot(dx, dy, &len))
+            goto done;
+        if (len < min_disp) {
+            Py_DECREF(disp);
+            disp = Py_None;
+            Py_INCREF(disp);
+        }
+    }
+    if (!(fixes = PyObject_GetAttr(st, f_recent_fixes)) ||
+        !(excluded = PyObject_GetAttr(st, f_excluded)) ||
+        !(s_meas = PyObject_GetAttr(st, l_s_meas)))
+        goto done;
+    if (!(item = PyTuple_Pack(5, next, s_meas, PyTuple_GET_ITEM(gated, 1),
+                              PyTuple_GET_ITEM(gated, 2), disp)))
+        goto done;
+    PyObject *r = PyObject_CallMethodOneArg(fixes, str_append, item);
+    if (!r)
+        goto done;
+    Py_DECREF(r);
+    const double oldest = PyFloat_AsDouble(s_meas) - revive_m;
+    if (oldest == -1.0 && PyErr_Occurred())
+        goto done;
+    for (;;) {
+        PyObject *head;
+        if (!deque_head(fixes, 1, &head))
+            goto done;
+        if (!head)
+            break;
+        const double v = PyFloat_AsDouble(head);
+        Py_DECREF(head);
+        if (v == -1.0 && PyErr_Occurred())
+            goto done;
+        if (!(v < oldest))
+            break;
+        if (!(r = PyObject_CallMethodNoArgs(fixes, str_popleft)))
+            goto done;
+        Py_DECREF(r);
+    }
+    for (;;) {
+        PyObject *first_fix, *first_excluded;
+        if (!deque_head(excluded, 0, &first_excluded))
+            goto done;
+        if (!first_excluded)
+            break;
+        if (!deque_head(fixes, 0, &first_fix)) {
+            Py_DECREF(first_excluded);
+            goto done;
+        }
+        const int older = first_fix ? PyObject_RichCompareBool(first_excluded, first_fix,
+                                                               Py_LT) : 0;
+        Py_DECREF(first_excluded);
+        Py_XDECREF(first_fix);
+        if (older < 0)
+            goto done;
+        if (!older)
+            break;
+        if (!(r = PyObject_CallMethodNoArgs(excluded, str_popleft)))
+            goto done;
+        Py_DECREF(r);
+    }
+    ok = 1;
+done:
+    Py_XDECREF(count);
+    Py_XDECREF(next);
+    Py_XDECREF(disp);
+    Py_XDECREF(fixes);
+    Py_XDECREF(excluded);
+    Py_XDECREF(s_meas);
+    Py_XDECREF(item);
+    return ok;
+}
+
+static PyObject *remember_fix(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4 || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 7) {
+        PyErr_SetString(PyExc_TypeError, "remember_fix(state, gated: GatedFix, "
+                        "min_displacement_m, revive_m)");
+        return NULL;
+    }
+    const double min_disp = PyFloat_AsDouble(args[2]), revive = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred() || !fix_names() || !remember(args[0], args[1], min_disp, revive))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* `quality in CORRECTED` of a GatedFix's receiver fix */
+static int gated_corrected(PyObject *gated, PyObject *corrected)
+{
+    PyObject *quality = PyObject_GetAttr(PyTuple_GET_ITEM(gated, 3), g_quality);
+    if (!quality)
+        return -1;
+    const int r = PySequence_Contains(corrected, quality);
+    Py_DECREF(quality);
+    return r;
+}
+
+static PyObject *fix_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != F_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "fix_gnss_only(state, fix, params)");
+        return NULL;
+    }
+    if (!fix_names())
+        return NULL;
+    PyObject *st = args[0], *fix = args[1], *params = args[2];
+#define P(i) PyTuple_GET_ITEM(params, i)
+    double still_m, min_disp, revive_m;
+    if (!param(params, F_STILL, &still_m) || !param(params, F_MIN_DISP, &min_disp) ||
+        !param(params, F_REVIVE, &revive_m))
+        return NULL;
+    PyObject *gate = NULL, *out = NULL, *previous = NULL, *gated = NULL, *last_xy = NULL,
+             *full = NULL, *t = NULL;
+    if (!(gate = PyObject_GetAttr(st, f_gate)) || !set_double(st, f_lag_m, 0.0))
+        goto done;
+    {
+        PyObject *bias = PyObject_GetAttr(st, f_yaw_bias);
+        if (!bias)
+            goto done;
+        PyObject *rate = bias == Py_None ? P(F_UNKNOWN_RATE) : P(F_KNOWN_RATE);
+        Py_DECREF(bias);
+        PyObject *yaw_t = PyObject_GetAttr(st, f_yaw_t);
+        if (!yaw_t)
+            goto done;
+        PyObject *learn = yaw_t == Py_None ? Py_True : Py_False;
+        Py_DECREF(yaw_t);
+        if (PyObject_SetAttr(gate, g_heading_rate_sigma, rate) < 0 ||
+            PyObject_SetAttr(gate, g_learn_drift, learn) < 0)
+            goto done;
+    }
+    if (!(previous = PyObject_GetAttr(gate, g_last_accepted)))
+        goto done;
+    {
+        PyObject *odo = PyObject_GetAttr(gate, f_have_odometry);
+        if (!odo)
+            goto done;
+        const int have = PyObject_IsTrue(odo);
+        Py_DECREF(odo);
+        if (have < 0)
+            goto done;
+        if (have) { /* (the engine never gets here without odometry of its own) */
+            gated = PyObject_CallMethodOneArg(gate, f_fix, fix);
+            if (gated == Py_None) {
+                Py_DECREF(gated);
+                gated = NULL;
+                out = PyList_New(0);
+                goto done;
+            }
+        } else {
+            PyObject *argv[3] = {gate, fix, P(F_GATE)};
+            gated = gate_gnss_only(NULL, argv, 3);
+        }
+        if (!gated)
+            goto done;
+        if (Py_TYPE(gated) != (PyTypeObject *)PyTuple_GET_ITEM(P(F_GATE), P_GATED)) {
+            out = gated; /* a rejection's code: the caller words it */
+            gated = NULL;
+            goto done;
+        }
+    }
+    double x, y;
+    if (!tuple_double(gated, 1, &x) || !tuple_double(gated, 2, &y) ||
+        !(last_xy = PyObject_GetAttr(st, l_last_xy)))
+        goto done;
+    if (last_xy == Py_None) {
+        if (PyObject_SetAttr(st, l_displacement, Py_None) < 0)
+            goto done;
+    } else {
+        double lx, ly, step, s_meas;
+        if (!PyTuple_Check(last_xy) || PyTuple_GET_SIZE(last_xy) != 2) {
+            PyErr_SetString(PyExc_TypeError, "_last_xy: an (x, y) pair");
+            goto done;
+        }
+        if (!tuple_double(last_xy, 0, &lx) || !tuple_double(last_xy, 1, &ly))
+            goto done;
+        const double dx = x - lx, dy = y - ly;
+        if (!py_hypot(dx, dy, &step) || !(full = PyObject_GetAttr(st, l_full_epoch)))
+            goto done;
+        if (full != Py_None && step < still_m) {
+            /* the receiver's jitter, not travel: the last full epoch stands, at this
+               fix's time */
+            PyObject *epochs = PyObject_GetAttr(st, l_epochs);
+            PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
+            Py_XDECREF(epochs);
+            if (!more || PyObject_SetAttr(st, l_epochs, more) < 0) {
+                Py_XDECREF(more);
+                goto done;
+            }
+            Py_DECREF(more);
+            if (!PyTuple_Check(full) || PyTuple_GET_SIZE(full) != 3) {
+                PyErr_SetString(PyExc_TypeError, "_full_epoch: a 3-tuple");
+                goto done;
+            }
+            PyObject *last = PyTuple_GET_ITEM(full, 2), *items[13] = {NULL};
+            int ok = (items[0] = PyObject_GetAttr(fix, g_t_ns)) != NULL;
+            for (int q = 1; ok && q < 13; q++)
+                ok = (items[q] = PyObject_GetAttr(last, f_matched_fields[q])) != NULL;
+            PyObject *moved = ok ? PyObject_Vectorcall(
+                PyTuple_GET_ITEM(P(F_LIGHT), L_MATCHED), items, 13, NULL) : NULL;
+            for (int q = 0; q < 13; q++)
+                Py_XDECREF(items[q]);
+            if (!moved)
+                goto done;
+            out = PyList_New(1);
+            if (!out) {
+                Py_DECREF(moved);
+                goto done;
+            }
+            PyList_SET_ITEM(out, 0, moved);
+            goto done;
+        }
+        PyObject *disp = Py_BuildValue("(dd)", dx, dy);
+        const int ok = disp && PyObject_SetAttr(st, l_displacement, disp) == 0 &&
+            attr_double(st, l_s_meas, &s_meas) && set_double(st, l_s_meas, s_meas + step);
+        Py_XDECREF(disp);
+        if (!ok)
+            goto done;
+    }
+    {
+        int downgraded = 0;
+        if (previous != Py_None) {
+            if (!PyTuple_Check(previous) || PyTuple_GET_SIZE(previous) != 7) {
+                PyErr_SetString(PyExc_TypeError, "last_accepted: a GatedFix");
+                goto done;
+            }
+            const int was = gated_corrected(previous, P(F_CORRECTED));
+            if (was < 0)
+                goto done;
+            if (was) {
+                const int is = gated_corrected(gated, P(F_CORRECTED));
+                if (is < 0)
+                    goto done;
+                downgraded = !is;
+            }
+        }
+        PyObject *xy = PyTuple_Pack(2, PyTuple_GET_ITEM(gated, 1), PyTuple_GET_ITEM(gated, 2));
+        const int ok = xy && PyObject_SetAttr(st, f_downgraded,
+                                              downgraded ? Py_True : Py_False) == 0 &&
+            PyObject_SetAttr(st, l_last_xy, xy) == 0 &&
+            PyObject_SetAttr(st, f_last_t, PyTuple_GET_ITEM(gated, 0)) == 0 &&
+            (t = PyObject_GetAttr(fix, g_t_ns)) != NULL &&
+            PyObject_SetAttr(st, l_fix_epoch_ns, t) == 0 &&
+            remember(st, gated, min_disp, revive_m);
+        Py_XDECREF(xy);
+        if (!ok)
+            goto done;
+    }
+    { /* the light epoch, where it applies (Emit._light_epoch) */
+        const int on = PyObject_IsTrue(P(F_LIGHT_ON));
+        PyObject *started = on > 0 ? PyObject_GetAttr(st, f_dr_started) : NULL;
+        const int dr = started ? PyObject_IsTrue(started) : -1;
+        Py_XDECREF(started);
+        PyObject *alts = on > 0 && dr == 0 ? PyObject_GetAttr(st, l_alternatives) : NULL;
+        if (on < 0 || (on && dr < 0) || (on && !dr && !alts))
+            goto done;
+        const int single = alts && PyList_Check(alts) && PyList_GET_SIZE(alts) == 1;
+        Py_XDECREF(alts);
+        if (single) {
+            PyObject *argv[3] = {st, t, P(F_LIGHT)};
+            PyObject *light = light_gnss_only(NULL, argv, 3);
+            if (!light)
+                goto done;
+            if (light != Py_None) {
+                out = PyList_New(1);
+                if (!out) {
+                    Py_DECREF(light);
+                    goto done;
+                }
+                PyList_SET_ITEM(out, 0, light);
+                goto done;
+            }
+            Py_DECREF(light);
+        }
+    }
+    out = gated; /* a full epoch */
+    gated = NULL;
+done:
+#undef P
+    Py_XDECREF(gate);
+    Py_XDECREF(previous);
+    Py_XDECREF(gated);
+    Py_XDECREF(last_xy);
+    Py_XDECREF(full);
+    Py_XDECREF(t);
+    return out;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -2473,6 +2850,10 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS-only light epoch."},
     {"output_gnss_only", (PyCFunction)(void (*)(void))output_gnss_only, METH_FASTCALL,
      "The GNSS-only output of the coordinate method."},
+    {"remember_fix", (PyCFunction)(void (*)(void))remember_fix, METH_FASTCALL,
+     "GNSS only: the matched fix into the window of recent fixes."},
+    {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
+     "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -28,8 +28,8 @@ from matcher.online._kernels import gnss_match, located_edges, project_links
 from matcher.online._kernels import route_position as _route_position
 
 __all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "edge_lengths",
-           "extend_alternatives", "located_edges", "match_gnss_only", "project_on_links", "route_edges",
-           "shortest_connection", "successors"]
+           "extend_alternatives", "located_edges", "match_gnss_only", "project_on_links",
+           "route_edges", "shortest_connection", "successors"]
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 # built by pip install (pyproject.toml)
-from matcher.online._kernels import light_gnss_only, output_gnss_only
+from matcher.online._kernels import output_gnss_only
 from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
@@ -25,18 +25,15 @@ class Emit(Part):
         the output moved along the best route, its verdict (σ, p, decided) kept. Never
         across an edge end (the rivals and the junction test depend on the edge).
 
-        GNSS only (``gnss_only_light_epoch``), the fix near the single alternative and its
-        route ahead without a branch: the full epoch's own numbers by a short path (the
-        coordinate method of §8.4.3 with no rival: projection, residual window, output),
-        with every test that could lead elsewhere (hard and lost gate, branching, off the
-        road) made before anything changes, so that on any of them the full epoch runs
-        from the same state."""
+        With odometry only: GNSS only (``gnss_only_light_epoch``), the light epoch is the
+        compiled ``_kernels.light_gnss_only``, run by the engine's GNSS-only fix
+        (``_kernels.fix_gnss_only``): the fix near the single alternative and its route ahead
+        without a branch, the full epoch's own numbers by a short path (the coordinate
+        method of §8.4.3 with no rival: projection, residual window, output), with every
+        test that could lead elsewhere (hard and lost gate, branching, off the road) made
+        before anything changes, so that on any of them the full epoch runs from the same
+        state."""
         st = self.state
-        if not st._has_can:
-            if not st._tuning.gnss_only_light_epoch or st._dr_started or \
-                    len(st.alternatives) != 1 or st._last_xy is None:
-                return None
-            return light_gnss_only(st, t_ns, self._light_params())
         full = st._full_epoch
         if full is None or not st._has_can or \
                 st._fix_epoch_ns - full[0] >= st._tuning.light_epoch_ns or \
@@ -90,7 +87,14 @@ class Emit(Part):
             # GNSS only, the coordinate method (every full epoch of a GNSS-only drive):
             # compiled, the same numbers as below
             return output_gnss_only(t_ns, alts, self._light_params())
+        return self._output_general(t_ns, alts, method, standing)
+
+    def _output_general(self, t_ns: int, alts: list[Alternative], method: str,
+                        standing: bool) -> MatchedPosition:
+        """:meth:`_output` for every method, with and without odometry."""
+        st = self.state
         cfg = st.config
+        best = alts[0]
         s = best.s
         # no residual yet (fresh start, dead reckoning only): σ unknown → the search radius
         sigma_along = max(best.sigma0, 0.1) if math.isfinite(best.sigma0) else \

@@ -63,13 +63,15 @@ from collections.abc import Sequence
 from operator import attrgetter
 from typing import TYPE_CHECKING
 
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import fix_gnss_only
 from matcher.online.alternatives import match_gnss_only, project_on_links, shortest_connection
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
 from matcher.online.emit import Emit
 from matcher.online.fitting import Fitting
 from matcher.online.fitting import _ProfileResult as _ProfileResult
-from matcher.online.gating import GatedFix
+from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.hypotheses import Hypotheses, _corrected, _edges_up_to
 from matcher.online.inputs import OdometryRun, OdometryStep, SpeedSample, YawRateSample, split_runs
 from matcher.online.modes import FIX_MODES, METHODS
@@ -225,48 +227,43 @@ class OnlineMatcher:
         return min(max(epoch, fix.t_ns - st._tuning.gate_queue_ns), fix.t_ns)
 
     def _fix_gnss_only(self, fix: GnssFix) -> list[MatchedPosition]:
-        """:meth:`_fix` while no odometry has come (GNSS only): the same steps, without the
-        gate queue (empty: only odometry fills it), the lag (none) and the tests on a change
-        of correction (odometry only); every fix of a GNSS-only drive comes here."""
+        """:meth:`_fix` while no odometry has come (GNSS only; every fix of a GNSS-only
+        drive): the same steps, without the gate queue (empty: only odometry fills it), the
+        lag (none) and the tests on a change of correction (odometry only). Compiled
+        (``_kernels.fix_gnss_only``): the gate; a fix this close to the last one matched is
+        the receiver's jitter, not travel (no odometry tells a standing car; matched, it
+        would ratchet the routes forward, which never go back, and fill the residual window
+        with one place): the last full epoch stands, at this fix's time; the measured
+        arclength is the sum of accepted increments; the window of recent fixes a revived
+        alternative is carried through (:meth:`Hypotheses._revive`, trimmed to
+        ``gnss_only_revive_m``, and the exclusions older than it forgotten); the light
+        epoch. What it leaves: the full epoch, and the wording of a rejection."""
         st = self.state
-        gate, tuning = st.gate, st._tuning
-        st._lag_m = 0.0
-        gate.heading_rate_sigma = tuning.unknown_bias_rate_sigma if \
-            st.yaw_bias_rad_s is None else tuning.known_bias_rate_sigma
-        gate.learn_drift = st._yaw_t is None
-        previous = gate.last_accepted
-        gated = gate.fix(fix)
-        if gate.diagnostics:
-            st.diagnostics.extend(gate.drain_diagnostics())
-        if gated is None:
-            return []
-        x, y = gated.x, gated.y
-        last_xy = st._last_xy
-        if last_xy is None:
-            st._displacement = None
-        else:
-            dx, dy = x - last_xy[0], y - last_xy[1]
-            step = math.hypot(dx, dy)
-            full = st._full_epoch
-            if full is not None and step < tuning.gnss_only_still_m:
-                # no odometry to tell a standing car: a fix this close to the last one
-                # matched is the receiver's jitter, not travel; matched, it would ratchet
-                # the routes forward (they never go back) and fill the residual window with
-                # one place. The last full epoch stands, at this fix's time
-                st.epochs += 1
-                return [_at(full[2], fix.t_ns)]
-            st._displacement = (dx, dy)
-            st._s_meas += step  # the measured arclength: the sum of accepted increments
-        st._downgraded = previous is not None and _corrected(previous) and \
-            not _corrected(gated)
-        st._last_xy = (x, y)
-        st._last_t = gated.t_ns
-        st._fix_epoch_ns = t_ns = fix.t_ns
-        self.hyp._remember_fix(gated)
-        light = self.emit._light_epoch(t_ns)
-        if light is not None:
-            return [light]
-        return self._epoch(t_ns, gated)
+        got = fix_gnss_only(st, fix, self._gnss_params())
+        kind = type(got)
+        if kind is not list and kind is not GatedFix:
+            st.gate._rejected(fix, *got)
+        if st.gate.diagnostics:
+            st.diagnostics.extend(st.gate.drain_diagnostics())
+        if kind is list:
+            return got
+        return self._epoch(fix.t_ns, got) if kind is GatedFix else []
+
+    def _gnss_params(self) -> tuple:
+        """What the compiled GNSS-only fix reads besides the state: the gate's and the light
+        epoch's parameters and the tunings of the steps between, made again only when the
+        configuration or the network is replaced."""
+        st = self.state
+        key = (st.config, st.net, st.gate.config)
+        cached = vars(self).get("_gnss")
+        if cached is None or cached[0] != key:
+            tuning = st._tuning
+            cached = (key, (st.gate._kernel_params(), self.emit._light_params(),
+                            tuning.unknown_bias_rate_sigma, tuning.known_bias_rate_sigma,
+                            tuning.gnss_only_still_m, tuning.min_displacement_m,
+                            tuning.gnss_only_revive_m, CORRECTED, tuning.gnss_only_light_epoch))
+            object.__setattr__(self, "_gnss", cached)
+        return cached[1]
 
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         st = self.state

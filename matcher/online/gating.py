@@ -497,12 +497,16 @@ class GnssGate:
         got = gate_gnss_only(self, fix, self._kernel_params())
         if type(got) is GatedFix:
             return got
-        code, d_gnss, value = got
+        self._rejected(fix, *got)
+        return None
+
+    def _rejected(self, fix: GnssFix, code: int, d_gnss: float, value: float) -> None:
+        """The diagnostic of a fix the compiled GNSS-only step refused: its code (1–5 the
+        receiver checks, 6–7 the jump tests) and numbers."""
         if code < 6:
             self._receiver_rejected(fix, code)
         else:
             self._jump_rejected(fix, code, d_gnss, value)
-        return None
 
     def _heading(self, fix: GnssFix, x: float, y: float, prev: tuple[int, float, float] | None,
                  step: _Interval, standstill: bool) -> float | None:

@@ -111,23 +111,6 @@ class Hypotheses(Part):
             gx, gy, d, disp, disp_len, s_meas, cfg.window_m, tuning.gnss_only_transition_weight,
             cfg.displacement_weight, tuning.gnss_only_fit_gate_m), False)
 
-    def _remember_fix(self, g: GatedFix) -> None:
-        """GNSS only: the matched fix into the window of recent fixes (what a revived
-        alternative is carried through, :meth:`_revive`), trimmed to
-        ``gnss_only_revive_m``, and the exclusions older than the window forgotten."""
-        st = self.state
-        st._fix_count += 1
-        disp = st._displacement
-        if disp is not None and math.hypot(*disp) < st._tuning.min_displacement_m:
-            disp = None
-        fixes, excluded = st._recent_fixes, st._excluded
-        fixes.append((st._fix_count, st._s_meas, g.x, g.y, disp))
-        oldest = st._s_meas - st._tuning.gnss_only_revive_m
-        while fixes[0][1] < oldest:
-            fixes.popleft()
-        while excluded and excluded[0][0] < fixes[0][0]:
-            excluded.popleft()
-
     def _bury(self, kept: list[Alternative], out: list[Alternative]) -> None:
         """GNSS only: alternatives the relative accuracy excluded (``out``) that put the car
         on another edge than every one kept, remembered with the fix of their exclusion."""
