@@ -65,13 +65,13 @@ class Emit(Part):
         st = self.state
         key = (st.config, st.net)
         if getattr(self, "_light_key", None) != key:
-            cfg, tuning, net = st.config, st._tuning, st.net
+            cfg, net = st.config, st.net
             hard = cfg.gnss_only_hard_gate_m
             self._light = (
-                hard, hard ** 2, tuning.lookahead_m, tuning.min_displacement_m, cfg.window_m,
-                tuning.gnss_only_transition_weight, cfg.displacement_weight,
-                tuning.gnss_only_fit_gate_m, cfg.gnss_only_lost_gate_m, cfg.search_radius_m,
-                float(tuning.p_no_rival), cfg.gnss_only_exclusion_p, cfg.u_turns,
+                hard, hard ** 2, st._tuning.lookahead_m, st._tuning.min_displacement_m,
+                cfg.window_m, st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                st._tuning.gnss_only_fit_gate_m, cfg.gnss_only_lost_gate_m, cfg.search_radius_m,
+                float(st._tuning.p_no_rival), cfg.gnss_only_exclusion_p, cfg.u_turns,
                 cfg.max_alternatives, net, edge_lengths(net), successors(net, cfg.u_turns),
                 st._geometry, st._plane, self.decide._just_past_junction, MatchedPosition,
                 "coordinates", net.edge_reverse, net.edge_way_id, cfg.gnss_only_sigma_floor_m)

@@ -257,11 +257,11 @@ class OnlineMatcher:
         key = (st.config, st.net, st.gate.config)
         cached = vars(self).get("_gnss")
         if cached is None or cached[0] != key:
-            tuning = st._tuning
             cached = (key, (st.gate._kernel_params(), self.emit._light_params(),
-                            tuning.unknown_bias_rate_sigma, tuning.known_bias_rate_sigma,
-                            tuning.gnss_only_still_m, tuning.min_displacement_m,
-                            tuning.gnss_only_revive_m, CORRECTED, tuning.gnss_only_light_epoch))
+                            st._tuning.unknown_bias_rate_sigma,
+                            st._tuning.known_bias_rate_sigma, st._tuning.gnss_only_still_m,
+                            st._tuning.min_displacement_m, st._tuning.gnss_only_revive_m,
+                            CORRECTED, st._tuning.gnss_only_light_epoch))
             object.__setattr__(self, "_gnss", cached)
         return cached[1]
 
@@ -359,11 +359,10 @@ class OnlineMatcher:
         observed = st._fixes_observed
         gnss_only = not st._has_can and g is not None and not observed
         if gnss_only:
-            tuning = st._tuning
             match_gnss_only(st._geometry, alts, (
                 g.x, g.y, d, disp, disp_len, st._s_meas, cfg.window_m,
-                tuning.gnss_only_transition_weight, cfg.displacement_weight,
-                tuning.gnss_only_fit_gate_m), True)
+                st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                st._tuning.gnss_only_fit_gate_m), True)
         for alt in alts if not gnss_only else ():
             alt.evidence_m += d
             if g is None or observed:  # dead reckoning: advance, no evidence about the route

@@ -106,10 +106,11 @@ class Hypotheses(Part):
         increments after the last one, as one more residual of its window
         (:func:`~matcher.online.alternatives.match_gnss_only`, §8.4.3)."""
         st = self.state
-        cfg, tuning = st.config, st._tuning
+        cfg = st.config
         match_gnss_only(st._geometry, [alt], (
-            gx, gy, d, disp, disp_len, s_meas, cfg.window_m, tuning.gnss_only_transition_weight,
-            cfg.displacement_weight, tuning.gnss_only_fit_gate_m), False)
+            gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
+            st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+            st._tuning.gnss_only_fit_gate_m), False)
 
     def _bury(self, kept: list[Alternative], out: list[Alternative]) -> None:
         """GNSS only: alternatives the relative accuracy excluded (``out``) that put the car
