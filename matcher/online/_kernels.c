@@ -2015,6 +2015,40 @@ static int light_names(void)
 #undef NAME
 }
 
+static PyObject *m_fields[13];
+
+/*
+ * A MatchedPosition (a frozen slots dataclass) of its 13 field values in order: allocated
+ * and filled as its generated __init__ fills it (object.__setattr__ per field, which the
+ * frozen class's own __setattr__ refuses), without running that Python __init__ (the output
+ * of every fix).
+ */
+static PyObject *new_matched(PyObject *cls, PyObject *const items[13])
+{
+    if (!m_fields[12]) {
+        static const char *names[13] = {"t_ns", "lat", "lon", "way_id", "s_m",
+                                        "along_sigma_m", "method", "p", "confidence",
+                                        "decided", "edge_id", "heading_deg", "alternatives"};
+        for (int q = 0; q < 13; q++)
+            if (!(m_fields[q] = PyUnicode_InternFromString(names[q])))
+                return NULL;
+    }
+    PyTypeObject *type = (PyTypeObject *)cls;
+    if (!PyType_Check(cls)) {
+        PyErr_SetString(PyExc_TypeError, "MatchedPosition: a class");
+        return NULL;
+    }
+    PyObject *obj = type->tp_alloc(type, 0);
+    if (!obj)
+        return NULL;
+    for (int q = 0; q < 13; q++)
+        if (PyObject_GenericSetAttr(obj, m_fields[q], items[q]) < 0) {
+            Py_DECREF(obj);
+            return NULL;
+        }
+    return obj;
+}
+
 /* EdgeGeometryCache.route_position: (edge, offset, x, y, heading) as a new tuple */
 static PyObject *geometry_route_position(PyObject *geometry, PyObject *alt, double s)
 {
@@ -2206,7 +2240,7 @@ static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *par
         int ok = 1;
         for (int q = 0; q < 13; q++)
             ok = ok && items[q] != NULL;
-        out = ok ? PyObject_Vectorcall(P(L_MATCHED), items, 13, NULL) : NULL;
+        out = ok ? new_matched(P(L_MATCHED), items) : NULL;
         const int own[] = {1, 2, 3, 4, 5, 7, 8, 10, 11, 12};
         for (unsigned q = 0; q < sizeof own / sizeof own[0]; q++)
             Py_XDECREF(items[own[q]]);
@@ -2736,8 +2770,8 @@ static PyObject *fix_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t
             int ok = (items[0] = PyObject_GetAttr(fix, g_t_ns)) != NULL;
             for (int q = 1; ok && q < 13; q++)
                 ok = (items[q] = PyObject_GetAttr(last, f_matched_fields[q])) != NULL;
-            PyObject *moved = ok ? PyObject_Vectorcall(
-                PyTuple_GET_ITEM(P(F_LIGHT), L_MATCHED), items, 13, NULL) : NULL;
+            PyObject *moved = ok ? new_matched(PyTuple_GET_ITEM(P(F_LIGHT), L_MATCHED), items)
+                                 : NULL;
             for (int q = 0; q < 13; q++)
                 Py_XDECREF(items[q]);
             if (!moved)
@@ -2826,6 +2860,61 @@ done:
     return out;
 }
 
+/* ------------------------------------------------------ 10. an edge's sides */
+
+/*
+ * matcher/online/alternatives.py, EdgeGeometryCache.segments: an edge's sides of positive
+ * length as (offset at start, length, length², x, y, dx, dy, heading), what a projection
+ * needs (5. and 4.), made once per edge an engine reaches (a tenth of a GNSS-only drive's
+ * matching time in Python: each track reaches a few hundred edges for the first time).
+ * The operations are those of tests/oracles/alternatives.py, in its order.
+ *
+ * edge_sides(xs, ys, offsets) -> list of 8-tuples
+ */
+
+static PyObject *edge_sides(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyList_Check(args[0]) || !PyList_Check(args[1]) ||
+        !PyList_Check(args[2]) || PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[2]) ||
+        PyList_GET_SIZE(args[1]) != PyList_GET_SIZE(args[2])) {
+        PyErr_SetString(PyExc_TypeError, "edge_sides(xs, ys, offsets): lists of one length");
+        return NULL;
+    }
+    PyObject *xs = args[0], *ys = args[1], *oo = args[2];
+    const Py_ssize_t n = PyList_GET_SIZE(oo);
+    PyObject *out = PyList_New(0);
+    if (!out)
+        return NULL;
+    double o0 = 0.0, x0 = 0.0, y0 = 0.0;
+    if (n && (!list_double(oo, 0, &o0) || !list_double(xs, 0, &x0) || !list_double(ys, 0, &y0)))
+        goto fail;
+    for (Py_ssize_t k = 0; k + 1 < n; k++) {
+        double o1, x1, y1;
+        if (!list_double(oo, k + 1, &o1) || !list_double(xs, k + 1, &x1) ||
+            !list_double(ys, k + 1, &y1))
+            goto fail;
+        const double seg = o1 - o0;
+        if (seg > 0) {
+            const double dx = x1 - x0, dy = y1 - y0;
+            PyObject *row = Py_BuildValue("(dddddddd)", o0, seg, seg * seg, x0, y0, dx, dy,
+                                          atan2(dy, dx));
+            if (!row || PyList_Append(out, row) < 0) {
+                Py_XDECREF(row);
+                goto fail;
+            }
+            Py_DECREF(row);
+        }
+        o0 = o1;
+        x0 = x1;
+        y0 = y1;
+    }
+    return out;
+fail:
+    Py_DECREF(out);
+    return NULL;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -2852,6 +2941,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS-only output of the coordinate method."},
     {"remember_fix", (PyCFunction)(void (*)(void))remember_fix, METH_FASTCALL,
      "GNSS only: the matched fix into the window of recent fixes."},
+    {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,
+     "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
      "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
     {NULL, NULL, 0, NULL},

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from matcher.online._kernels import edge_sides, gnss_match, located_edges, project_links
+
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import extend as _extend
-from matcher.online._kernels import gnss_match, located_edges, project_links
 from matcher.online._kernels import route_position as _route_position
 
 __all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "edge_lengths",
@@ -306,14 +307,7 @@ class EdgeGeometryCache:
         if hit is None:
             if len(self._segments) >= self.max_edges:
                 self._segments.clear()
-            xs, ys, oo = self.get(e)
-            hit = []
-            for k in range(len(oo) - 1):
-                seg = oo[k + 1] - oo[k]
-                if seg > 0:
-                    dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
-                    hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
-            self._segments[e] = hit
+            hit = self._segments[e] = edge_sides(*self.get(e))  # compiled
         return hit
 
     def heading(self, e: int, offset: float) -> float:

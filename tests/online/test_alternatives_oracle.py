@@ -70,3 +70,21 @@ def test_compiled_route_position_is_the_python_one_to_the_bit(shared_data):
             assert cache.route_position(a, s) == oracle.route_position(py_cache, a, s)
         a.s = rng.uniform(-5.0, end + 5.0)
     assert located_edges(alts) == [a.locate(a.s)[0] for a in alts]
+
+
+@pytest.mark.shared
+def test_compiled_edge_sides_are_the_python_ones_to_the_bit(shared_data):
+    net = load_map(shared_data / "kubicka" / "00000033")
+    cache = EdgeGeometryCache(net)
+    for e in range(0, len(net.edge_length), 7):
+        assert cache.segments(e) == oracle.edge_sides(*cache.get(e))
+    assert oracle.edge_sides([0.0, 1.0, 1.0, 4.0], [0.0, 0.0, 0.0, 4.0],
+                             [0.0, 1.0, 1.0, 6.0]) == cache_sides([0.0, 1.0, 1.0, 4.0],
+                                                                  [0.0, 0.0, 0.0, 4.0],
+                                                                  [0.0, 1.0, 1.0, 6.0])
+
+
+def cache_sides(xs, ys, oo):
+    from matcher.online._kernels import edge_sides
+
+    return edge_sides(xs, ys, oo)

@@ -4,6 +4,8 @@ had them before ``matcher/online/_kernels.c`` (section 7) took them over: the or
 
 from __future__ import annotations
 
+import math
+
 from matcher.online.alternatives import (
     Alternative,
     EdgeGeometryCache,
@@ -54,3 +56,14 @@ def route_position(cache: EdgeGeometryCache, alt: Alternative, s: float
     """(edge, offset, x, y, heading) at arclength s of the alternative's route."""
     edge, offset = alt.locate(s)
     return (edge, offset, *cache.position(edge, offset))
+
+
+def edge_sides(xs: list[float], ys: list[float], oo: list[float]) -> list[tuple]:
+    """EdgeGeometryCache.segments of an edge's (xs, ys, offsets)."""
+    hit = []
+    for k in range(len(oo) - 1):
+        seg = oo[k + 1] - oo[k]
+        if seg > 0:
+            dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
+            hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
+    return hit
