@@ -247,7 +247,82 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if kind is list:
             return got
-        return self._epoch(fix.t_ns, got) if kind is GatedFix else []
+        if kind is not GatedFix:
+            return []
+        return self._epoch(fix.t_ns, got) if st._fixes_observed else \
+            self._epoch_gnss_only(fix.t_ns, got)
+
+    def _epoch_gnss_only(self, t_ns: int, g: GatedFix) -> list[MatchedPosition]:
+        """:meth:`_epoch` for an accepted fix without odometry (the fixes not mere
+        observations of dead-reckoned hypotheses): every alternative's route extended, the
+        fix matched against each (``alternatives.match_gnss_only``), the hard gate, the
+        lost gate (a rival excluded over the last few hundred metres may be the road driven,
+        the fixes biased towards the lost one until here: revived, else a fresh candidate
+        set), one per position, the decision, the output."""
+        st = self.state
+        cfg = st.config
+        st._full_epoch = None
+        if not st.alternatives:
+            self.hyp._init_alternatives(g)
+            st._s_epoch = st._s_meas
+            if not st.alternatives:
+                return []
+        d = st._s_meas - st._s_epoch
+        st._s_epoch = s_meas = st._s_meas
+        st.epochs += 1
+        hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
+        gx, gy = g.x, g.y
+        if not self.hyp._near_any_alternative(gx, gy, hard_gate) and \
+                st.net.index.query(gx, gy, hard_gate).edge.size == 0:
+            return self._off_road(t_ns, d, hard_gate)
+        alts = self.hyp._extend(st.alternatives, max(d, 0.0) + st._tuning.lookahead_m)
+        disp = st._displacement
+        disp_len = math.hypot(*disp) if disp is not None else 0.0
+        if disp_len < st._tuning.min_displacement_m:
+            disp = None
+        st._phi_epoch = st._phi_gyro
+        match_gnss_only(st._geometry, alts, (
+            gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
+            st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+            st._tuning.gnss_only_fit_gate_m), True)
+        hard2 = hard_gate ** 2  # a fix this far from a route excludes it at once
+        alts = [a for a in alts if a.residuals[-1][1] <= hard2]
+        if not alts or min([a.sigma0 for a in alts]) > lost_gate:
+            alts = self.hyp._revive(hard_gate, lost_gate)
+            if not alts:
+                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                                 "no route alternative fits the fix: "
+                                                 "re-initialising the candidate set"))
+                self.hyp._init_alternatives(g)
+                return []
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                             "no route alternative fits the fix: a rival "
+                                             "excluded before fits it, and replaces them"))
+        alts = self.hyp._merge(self.hyp._turn_consistent(alts))
+        if not alts:
+            return []
+        method = self.decide._choose_method(alts[0])
+        alts = self.decide._profile_decide(alts, method) if method in (
+            "heading", "curvature") else self.decide._coordinate_decide(alts)
+        st.alternatives = alts
+        st._on_two_way = bool(st.net.edge_reverse[alts[0].link.edge] >= 0)
+        out = self.emit._output(t_ns, alts, method, standing=g.standstill)
+        st._full_epoch = (st._fix_epoch_ns, st._s_meas, out)
+        return [out]
+
+    def _off_road(self, t_ns: int, d: float, hard_gate: float) -> list[MatchedPosition]:
+        """An accepted fix off the road network (car park, map border, undetected outlier):
+        no evidence about any route; the alternatives held instead of re-initialised on it,
+        the epoch undone."""
+        st = self.state
+        st._s_epoch -= d
+        st.epochs -= 1
+        st.off_road_fixes += 1
+        if len(st.diagnostics) < 100_000:
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "off_road",
+                                             f"fix {hard_gate:.0f} m or more from "
+                                             "every road: not matched"))
+        return []
 
     def _gnss_params(self) -> tuple:
         """What the compiled GNSS-only fix reads besides the state: the gate's and the light
@@ -334,16 +409,7 @@ class OnlineMatcher:
                 not (translate and offset is None and st._downgraded) \
                 and not self.hyp._near_any_alternative(gx0, gy0, hard_gate) and \
                 st.net.index.query(gx0, gy0, hard_gate).edge.size == 0:
-            # off the road network (car park, map border, undetected outlier): no evidence
-            # about any route; hold the alternatives instead of re-initialising on it
-            st._s_epoch -= d
-            st.epochs -= 1
-            st.off_road_fixes += 1
-            if len(st.diagnostics) < 100_000:
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "off_road",
-                                                 f"fix {hard_gate:.0f} m or more from "
-                                                 "every road: not matched"))
-            return []
+            return self._off_road(t_ns, d, hard_gate)
         alts = self.hyp._extend(st.alternatives, max(d, 0.0) + st._tuning.lookahead_m)
         disp = st._displacement if g is not None else None
         disp_len = math.hypot(*disp) if disp is not None else 0.0
@@ -357,13 +423,7 @@ class OnlineMatcher:
         growth = math.hypot(st._tuning.uncalibrated_scale_sigma * max(d, 0.0),
                             st._tuning.corner_sigma_m_per_rad * turned)
         observed = st._fixes_observed
-        gnss_only = not st._has_can and g is not None and not observed
-        if gnss_only:
-            match_gnss_only(st._geometry, alts, (
-                g.x, g.y, d, disp, disp_len, st._s_meas, cfg.window_m,
-                st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
-                st._tuning.gnss_only_fit_gate_m), True)
-        for alt in alts if not gnss_only else ():
+        for alt in alts:  # (an accepted fix without odometry: _epoch_gnss_only)
             alt.evidence_m += d
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
@@ -411,23 +471,16 @@ class OnlineMatcher:
                 return []
         if g is not None and not observed and (
                 not alts or min(a.sigma0 for a in alts) > lost_gate):
-            # GNSS only: a rival excluded over the last few hundred metres may be the road
-            # driven, the fixes biased towards the lost one until here
-            alts = self.hyp._revive(hard_gate, lost_gate) if gnss_only else []
-            if not alts:
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
-                                                 "no route alternative fits the fix: "
-                                                 "re-initialising the candidate set"))
-                # keep the history of the best pre-epoch alternative, start afresh at the fix
-                # (an uncorrected one less the offset learnt so far)
-                if offset is not None:
-                    self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
-                else:
-                    self.hyp._init_alternatives(g)
-                return []
-            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
-                                             "no route alternative fits the fix: a rival "
-                                             "excluded before fits it, and replaces them"))
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                             "no route alternative fits the fix: "
+                                             "re-initialising the candidate set"))
+            # keep the history of the best pre-epoch alternative, start afresh at the fix
+            # (an uncorrected one less the offset learnt so far)
+            if offset is not None:
+                self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
+            else:
+                self.hyp._init_alternatives(g)
+            return []
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:
             return []

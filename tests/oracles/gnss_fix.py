@@ -54,7 +54,8 @@ def fix_gnss_only(engine: OnlineMatcher, fix: GnssFix) -> list[MatchedPosition]:
     light = light_epoch(engine, t_ns)
     if light is not None:
         return [light]
-    return engine._epoch(t_ns, gated)
+    return engine._epoch(t_ns, gated) if st._fixes_observed else \
+        engine._epoch_gnss_only(t_ns, gated)
 
 
 def remember_fix(engine: OnlineMatcher, g: GatedFix) -> None:
