@@ -63,8 +63,8 @@ class Emit(Part):
         configuration's numbers, the network's lookups and the parts it calls), made again
         only when the configuration or the network is replaced."""
         st = self.state
-        key = (st.config, st.net)
-        if getattr(self, "_light_key", None) != key:
+        key = getattr(self, "_light_key", None)
+        if key is None or key[0] is not st.config or key[1] is not st.net:
             cfg, net = st.config, st.net
             hard = cfg.gnss_only_hard_gate_m
             self._light = (
@@ -75,7 +75,7 @@ class Emit(Part):
                 cfg.max_alternatives, net, edge_lengths(net), successors(net, cfg.u_turns),
                 st._geometry, st._plane, self.decide._just_past_junction, MatchedPosition,
                 "coordinates", net.edge_reverse, net.edge_way_id, cfg.gnss_only_sigma_floor_m)
-            self._light_key = key
+            self._light_key = (st.config, st.net)
         return self._light
 
     def _output(self, t_ns: int, alts: list[Alternative], method: str,

@@ -92,7 +92,7 @@ def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
 
 
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
-_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit"})
+_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit", "_gnss"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)
 _MOVED = {
     "_choose_method": "decide", "_coordinate_decide": "decide", "_curves": "fit",
@@ -131,6 +131,7 @@ class OnlineMatcher:
     def __init__(self, net, config: EngineConfig | None = None) -> None:
         st = EngineState(net, config)
         self.state = st
+        self._gnss: tuple | None = None  # see _gnss_params
         self.predict = Prediction(st)
         self.fit = Fitting(st)
         self.decide = Decision(st)
@@ -239,7 +240,11 @@ class OnlineMatcher:
         ``gnss_only_revive_m``, and the exclusions older than it forgotten); the light
         epoch. What it leaves: the full epoch, and the wording of a rejection."""
         st = self.state
-        got = fix_gnss_only(st, fix, self._gnss_params())
+        known = self._gnss
+        if known is None or known[0] is not st.config or known[1] is not st.net or \
+                known[2] is not st.gate.config:
+            known = self._gnss_params()
+        got = fix_gnss_only(st, fix, known[3])
         kind = type(got)
         if kind is not list and kind is not GatedFix:
             st.gate._rejected(fix, *got)
@@ -325,20 +330,16 @@ class OnlineMatcher:
         return []
 
     def _gnss_params(self) -> tuple:
-        """What the compiled GNSS-only fix reads besides the state: the gate's and the light
-        epoch's parameters and the tunings of the steps between, made again only when the
-        configuration or the network is replaced."""
+        """(config, network, gate config, what the compiled GNSS-only fix reads besides the
+        state: the gate's and the light epoch's parameters and the tunings of the steps
+        between), made again only when the configuration or the network is replaced."""
         st = self.state
-        key = (st.config, st.net, st.gate.config)
-        cached = vars(self).get("_gnss")
-        if cached is None or cached[0] != key:
-            cached = (key, (st.gate._kernel_params(), self.emit._light_params(),
-                            st._tuning.unknown_bias_rate_sigma,
-                            st._tuning.known_bias_rate_sigma, st._tuning.gnss_only_still_m,
-                            st._tuning.min_displacement_m, st._tuning.gnss_only_revive_m,
-                            CORRECTED, st._tuning.gnss_only_light_epoch))
-            object.__setattr__(self, "_gnss", cached)
-        return cached[1]
+        self._gnss = (st.config, st.net, st.gate.config, (
+            st.gate._kernel_params(), self.emit._light_params(),
+            st._tuning.unknown_bias_rate_sigma, st._tuning.known_bias_rate_sigma,
+            st._tuning.gnss_only_still_m, st._tuning.min_displacement_m,
+            st._tuning.gnss_only_revive_m, CORRECTED, st._tuning.gnss_only_light_epoch))
+        return self._gnss
 
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         st = self.state
