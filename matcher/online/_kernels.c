@@ -2073,6 +2073,30 @@ static PyObject *geometry_route_position(PyObject *geometry, PyObject *alt, doub
     return NULL;
 }
 
+/*
+ * An edge's sides and points into the geometry cache (EdgeGeometryCache.segments, get) for
+ * gnss_match's kernel to resume (consumes ``missing``); 0 on an error, or when the same edge
+ * is missing twice in a row (a cache that keeps nothing).
+ */
+static int fill_edge(PyObject *geometry, PyObject *missing, long *last_missing)
+{
+    const long edge = PyLong_AsLong(missing);
+    PyObject *a1 = edge == -1 && PyErr_Occurred() ? NULL :
+        PyObject_CallMethod(geometry, "segments", "O", missing);
+    PyObject *a2 = a1 ? PyObject_CallMethodOneArg(geometry, l_get, missing) : NULL;
+    Py_DECREF(missing);
+    Py_XDECREF(a1);
+    if (!a2)
+        return 0;
+    Py_DECREF(a2);
+    if (edge == *last_missing) {
+        PyErr_SetString(PyExc_RuntimeError, "gnss_match: the edge cache keeps nothing");
+        return 0;
+    }
+    *last_missing = edge;
+    return 1;
+}
+
 /* LinearisedProjection.to_lonlat */
 static int plane_lonlat(PyObject *plane, double x, double y, double *lon, double *lat)
 {
@@ -2383,7 +2407,8 @@ static PyObject *light_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     }
     /* the full epoch's match (no lag without odometry) with its hard and lost gates,
        changing nothing when either fails */
-    for (int attempt = 0;; attempt++) {
+    long last_missing = -1;
+    for (;;) {
         PyObject *segs = PyObject_GetAttr(geometry, l_segments);
         PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
         PyObject *missing = NULL;
@@ -2403,17 +2428,8 @@ static PyObject *light_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         }
         if (st_one == ONE_OK)
             break;
-        PyObject *a1 = PyObject_CallMethod(geometry, "segments", "O", missing);
-        PyObject *a2 = a1 ? PyObject_CallMethodOneArg(geometry, l_get, missing) : NULL;
-        Py_DECREF(missing);
-        Py_XDECREF(a1);
-        if (!a2)
+        if (!fill_edge(geometry, missing, &last_missing))
             goto done;
-        Py_DECREF(a2);
-        if (attempt > 3) {
-            PyErr_SetString(PyExc_RuntimeError, "gnss_match: the edge cache keeps nothing");
-            goto done;
-        }
     }
     /* the epoch, as the full one changes the state */
     {
@@ -2860,6 +2876,329 @@ done:
     return out;
 }
 
+/* ----------------------------------------------- 11. the GNSS-only full epoch */
+
+/*
+ * matcher/online/engine.py, OnlineMatcher._epoch_gnss_only: an accepted fix without
+ * odometry that needs a full epoch: the routes extended (7.), the fix matched against each
+ * (5.), the hard gate, the lost gate (revival or a fresh candidate set: the caller, code
+ * "lost"), one per position, the decision and the output, by the parts' own methods
+ * (Hypotheses, Decision, Emit: the calls of tests/oracles/gnss_fix.py, in its order).
+ *
+ * epoch_gnss_only(state, parts, t_ns, g, params, resume) -> [MatchedPosition] | [] | tuple
+ *     parts: (engine, hyp, decide, emit); params: the engine's (see fix_gnss_only);
+ *     ("off_road", d, hard_gate) and ("lost", alts, hard, lost) are left to the caller;
+ *     resume: None, or the revived alternatives to go on with (from one per position).
+ */
+
+static PyObject *e_init, *e_near, *e_index, *e_query, *e_size, *e_merge, *e_turn,
+    *e_choose, *e_coordinate, *e_profile_decide, *e_output, *e_standing, *e_off_road,
+    *e_lost, *e_cap;
+
+static int epoch_names(void)
+{
+    if (e_cap)
+        return 1;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    return fix_names() && NAME(e_init, "_init_alternatives")
+        && NAME(e_near, "_near_any_alternative") && NAME(e_index, "index")
+        && NAME(e_query, "query") && NAME(e_size, "size") && NAME(e_merge, "_merge")
+        && NAME(e_turn, "_turn_consistent") && NAME(e_choose, "_choose_method")
+        && NAME(e_coordinate, "_coordinate_decide")
+        && NAME(e_profile_decide, "_profile_decide") && NAME(e_output, "_output")
+        && NAME(e_standing, "standing") && NAME(e_off_road, "off_road")
+        && NAME(e_lost, "lost") && NAME(e_cap, "_cap");
+#undef NAME
+}
+
+static int list_truth(PyObject *obj)
+{
+    const Py_ssize_t n = PyObject_Size(obj);
+    return n < 0 ? -1 : n > 0;
+}
+
+static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 6 || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 4 ||
+        !PyTuple_Check(args[3]) || PyTuple_GET_SIZE(args[3]) != 7 ||
+        !PyTuple_Check(args[4]) || PyTuple_GET_SIZE(args[4]) != F_COUNT ||
+        (args[5] != Py_None && !PyList_Check(args[5]))) {
+        PyErr_SetString(PyExc_TypeError, "epoch_gnss_only(state, parts, t_ns, g, params, "
+                        "resume)");
+        return NULL;
+    }
+    if (!epoch_names())
+        return NULL;
+    PyObject *st = args[0], *hyp = PyTuple_GET_ITEM(args[1], 1),
+             *decide = PyTuple_GET_ITEM(args[1], 2), *emit = PyTuple_GET_ITEM(args[1], 3),
+             *t_ns = args[2], *g = args[3], *light = PyTuple_GET_ITEM(args[4], F_LIGHT);
+#define P(i) PyTuple_GET_ITEM(light, i)
+    double hard, hard2, lost, lookahead, min_disp, s_epoch;
+    GnssFixArgs f;
+    if (!param(light, L_HARD, &hard) || !param(light, L_HARD2, &hard2) ||
+        !param(light, L_LOST, &lost) || !param(light, L_LOOKAHEAD, &lookahead) ||
+        !param(light, L_MIN_DISP, &min_disp) || !param(light, L_WINDOW, &f.window) ||
+        !param(light, L_WEIGHT, &f.weight) || !param(light, L_DWEIGHT, &f.dweight) ||
+        !param(light, L_FIT_GATE, &f.fit_gate) || !tuple_double(g, 1, &f.gx) ||
+        !tuple_double(g, 2, &f.gy))
+        return NULL;
+    PyObject *out = NULL, *alts = NULL, *s_meas_obj = NULL, *kept = NULL, *method = NULL,
+             *tmp = NULL;
+    if (args[5] != Py_None) { /* the revived alternatives: on from one per position */
+        kept = args[5];
+        Py_INCREF(kept);
+        goto merge;
+    }
+    if (PyObject_SetAttr(st, l_full_epoch, Py_None) < 0 ||
+        !(alts = PyObject_GetAttr(st, l_alternatives)))
+        goto done;
+    int any = list_truth(alts);
+    if (any < 0)
+        goto done;
+    if (!any) {
+        Py_CLEAR(alts);
+        if (!(tmp = PyObject_CallMethodOneArg(hyp, e_init, g)))
+            goto done;
+        Py_CLEAR(tmp);
+        if (!(tmp = PyObject_GetAttr(st, l_s_meas)) ||
+            PyObject_SetAttr(st, l_s_epoch, tmp) < 0)
+            goto done;
+        Py_CLEAR(tmp);
+        if (!(alts = PyObject_GetAttr(st, l_alternatives)) || (any = list_truth(alts)) < 0)
+            goto done;
+        if (!any) {
+            out = PyList_New(0);
+            goto done;
+        }
+    }
+    if (!(s_meas_obj = PyObject_GetAttr(st, l_s_meas)) ||
+        !attr_double(st, l_s_epoch, &s_epoch))
+        goto done;
+    f.s_meas = PyFloat_AsDouble(s_meas_obj);
+    if (f.s_meas == -1.0 && PyErr_Occurred())
+        goto done;
+    f.d = f.s_meas - s_epoch;
+    {
+        PyObject *epochs = PyObject_GetAttr(st, l_epochs);
+        PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
+        Py_XDECREF(epochs);
+        const int ok = more && PyObject_SetAttr(st, l_s_epoch, s_meas_obj) == 0 &&
+            PyObject_SetAttr(st, l_epochs, more) == 0;
+        Py_XDECREF(more);
+        if (!ok)
+            goto done;
+    }
+    { /* off the road network: the caller holds the alternatives */
+        PyObject *near = PyObject_CallMethod(hyp, "_near_any_alternative", "ddO", f.gx, f.gy,
+                                             P(L_HARD));
+        if (!near)
+            goto done;
+        const int is_near = PyObject_IsTrue(near);
+        Py_DECREF(near);
+        if (is_near < 0)
+            goto done;
+        if (!is_near) {
+            PyObject *net = P(L_NET), *index = PyObject_GetAttr(net, e_index);
+            PyObject *hits = index ? PyObject_CallMethod(index, "query", "ddO", f.gx, f.gy,
+                                                         P(L_HARD)) : NULL;
+            Py_XDECREF(index);
+            PyObject *edge = hits ? PyObject_GetAttr(hits, str_edge) : NULL;
+            Py_XDECREF(hits);
+            PyObject *size = edge ? PyObject_GetAttr(edge, e_size) : NULL;
+            Py_XDECREF(edge);
+            if (!size)
+                goto done;
+            const int none = PyObject_RichCompareBool(size, g_zero, Py_EQ);
+            Py_DECREF(size);
+            if (none < 0)
+                goto done;
+            if (none) {
+                out = Py_BuildValue("(OdO)", e_off_road, f.d, P(L_HARD));
+                goto done;
+            }
+        }
+    }
+    {
+        PyObject *preach = PyFloat_FromDouble((0.0 > f.d ? 0.0 : f.d) + lookahead);
+        PyObject *cap = preach ? PyObject_GetAttr(st, e_cap) : NULL;
+        if (cap) {
+            PyObject *argv[7] = {alts, preach, P(L_LENGTHS), P(L_SUCCESSORS), P(L_NET),
+                                 P(L_U_TURNS), cap};
+            tmp = extend(NULL, argv, 7);
+        }
+        Py_XDECREF(preach);
+        Py_XDECREF(cap);
+        if (!tmp)
+            goto done;
+        Py_SETREF(alts, tmp);
+        tmp = NULL;
+    }
+    {
+        PyObject *disp = PyObject_GetAttr(st, l_displacement);
+        if (!disp)
+            goto done;
+        f.has_disp = disp != Py_None;
+        f.disp_len = 0.0;
+        int ok = 1;
+        if (f.has_disp) {
+            ok = PyTuple_Check(disp) && PyTuple_GET_SIZE(disp) == 2 &&
+                tuple_double(disp, 0, &f.dispx) && tuple_double(disp, 1, &f.dispy) &&
+                py_hypot(f.dispx, f.dispy, &f.disp_len);
+            if (!ok && !PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
+        }
+        Py_DECREF(disp);
+        if (!ok)
+            goto done;
+        if (f.disp_len < min_disp)
+            f.has_disp = 0;
+        PyObject *phi = PyObject_GetAttr(st, l_phi_gyro);
+        ok = phi && PyObject_SetAttr(st, l_phi_epoch, phi) == 0;
+        Py_XDECREF(phi);
+        if (!ok)
+            goto done;
+    }
+    /* the fix against every alternative; a fix this far from a route excludes it at once */
+    if (!(kept = PyList_New(0)))
+        goto done;
+    double low = INFINITY;
+    int have_low = 0;
+    for (Py_ssize_t i = 0; i < PyList_GET_SIZE(alts); i++) {
+        PyObject *alt = PyList_GET_ITEM(alts, i);
+        long last_missing = -1;
+        for (;;) {
+            PyObject *geometry = P(L_GEOMETRY);
+            PyObject *segs = PyObject_GetAttr(geometry, l_segments);
+            PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
+            PyObject *missing = NULL;
+            int st_one = ONE_ERROR;
+            if (pts && PyDict_Check(segs) && PyDict_Check(pts))
+                st_one = match_one(segs, pts, alt, &f, 1, INFINITY, INFINITY, &missing);
+            else if (pts)
+                PyErr_SetString(PyExc_TypeError, "EdgeGeometryCache: dict caches");
+            Py_XDECREF(segs);
+            Py_XDECREF(pts);
+            if (st_one == ONE_ERROR)
+                goto done;
+            if (st_one == ONE_OK)
+                break;
+            if (!fill_edge(geometry, missing, &last_missing))
+                goto done;
+        }
+    }
+    for (Py_ssize_t i = 0; i < PyList_GET_SIZE(alts); i++) {
+        PyObject *alt = PyList_GET_ITEM(alts, i), *last;
+        PyObject *res = PyObject_GetAttr(alt, str_residuals);
+        if (!res)
+            goto done;
+        const Py_ssize_t n = PyObject_Size(res);
+        last = n > 0 ? PySequence_GetItem(res, n - 1) : NULL;
+        Py_DECREF(res);
+        double r2, sigma0;
+        if (!last || !PyTuple_Check(last) || PyTuple_GET_SIZE(last) != 2 ||
+            !tuple_double(last, 1, &r2)) {
+            Py_XDECREF(last);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "residuals: (s, r2) pairs");
+            goto done;
+        }
+        Py_DECREF(last);
+        if (!(r2 <= hard2))
+            continue;
+        if (PyList_Append(kept, alt) < 0 || !attr_double(alt, str_sigma0, &sigma0))
+            goto done;
+        if (!have_low || sigma0 < low) /* min([a.sigma0 for a in alts]) */
+            low = sigma0;
+        have_low = 1;
+    }
+    if (!PyList_GET_SIZE(kept) || low > lost) { /* revival or a fresh candidate set */
+        out = Py_BuildValue("(OOOO)", e_lost, kept, P(L_HARD), P(L_LOST));
+        goto done;
+    }
+merge:
+    {
+        PyObject *turned = PyObject_CallMethodOneArg(hyp, e_turn, kept);
+        PyObject *merged = turned ? PyObject_CallMethodOneArg(hyp, e_merge, turned) : NULL;
+        Py_XDECREF(turned);
+        if (!merged)
+            goto done;
+        Py_SETREF(kept, merged);
+        const int some = list_truth(kept);
+        if (some < 0)
+            goto done;
+        if (!some) {
+            out = PyList_New(0);
+            goto done;
+        }
+    }
+    if (!PyList_Check(kept)) {
+        PyErr_SetString(PyExc_TypeError, "_merge: a list");
+        goto done;
+    }
+    if (!(method = PyObject_CallMethodOneArg(decide, e_choose, PyList_GET_ITEM(kept, 0))))
+        goto done;
+    {
+        const int profile = PyUnicode_Check(method) &&
+            (PyUnicode_CompareWithASCIIString(method, "heading") == 0 ||
+             PyUnicode_CompareWithASCIIString(method, "curvature") == 0);
+        PyObject *decided = profile ?
+            PyObject_CallMethodObjArgs(decide, e_profile_decide, kept, method, NULL) :
+            PyObject_CallMethodOneArg(decide, e_coordinate, kept);
+        if (!decided)
+            goto done;
+        Py_SETREF(kept, decided);
+    }
+    if (!PyList_Check(kept) || !PyList_GET_SIZE(kept)) {
+        PyErr_SetString(PyExc_TypeError, "the decision: a non-empty list");
+        goto done;
+    }
+    if (PyObject_SetAttr(st, l_alternatives, kept) < 0)
+        goto done;
+    {
+        PyObject *link = PyObject_GetAttr(PyList_GET_ITEM(kept, 0), str_link);
+        PyObject *link_edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+        Py_XDECREF(link);
+        PyObject *rev = link_edge ? PyObject_GetItem(P(L_REVERSE), link_edge) : NULL;
+        Py_XDECREF(link_edge);
+        int two_way = rev ? PyObject_RichCompareBool(rev, g_zero, Py_GE) : -1;
+        Py_XDECREF(rev);
+        if (two_way < 0 || PyObject_SetAttr(st, l_on_two_way,
+                                            two_way ? Py_True : Py_False) < 0)
+            goto done;
+    }
+    {
+        PyObject *standing = PyTuple_GET_ITEM(g, 4);
+        PyObject *kw = PyTuple_Pack(1, e_standing);
+        PyObject *argv[5] = {emit, t_ns, kept, method, standing};
+        PyObject *matched = kw ? PyObject_VectorcallMethod(e_output, argv, 4, kw) : NULL;
+        Py_XDECREF(kw);
+        if (!matched)
+            goto done;
+        PyObject *epoch_ns = PyObject_GetAttr(st, l_fix_epoch_ns);
+        PyObject *now = epoch_ns ? PyObject_GetAttr(st, l_s_meas) : NULL;
+        PyObject *full = now ? PyTuple_Pack(3, epoch_ns, now, matched) : NULL;
+        Py_XDECREF(epoch_ns);
+        Py_XDECREF(now);
+        if (!full || PyObject_SetAttr(st, l_full_epoch, full) < 0 ||
+            !(out = PyList_New(1))) {
+            Py_XDECREF(full);
+            Py_DECREF(matched);
+            goto done;
+        }
+        Py_DECREF(full);
+        PyList_SET_ITEM(out, 0, matched);
+    }
+done:
+#undef P
+    Py_XDECREF(alts);
+    Py_XDECREF(s_meas_obj);
+    Py_XDECREF(kept);
+    Py_XDECREF(method);
+    Py_XDECREF(tmp);
+    return out;
+}
+
 /* ------------------------------------------------------ 10. an edge's sides */
 
 /*
@@ -2941,6 +3280,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS-only output of the coordinate method."},
     {"remember_fix", (PyCFunction)(void (*)(void))remember_fix, METH_FASTCALL,
      "GNSS only: the matched fix into the window of recent fixes."},
+    {"epoch_gnss_only", (PyCFunction)(void (*)(void))epoch_gnss_only, METH_FASTCALL,
+     "The GNSS-only full epoch."},
     {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,

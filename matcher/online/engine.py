@@ -64,8 +64,8 @@ from operator import attrgetter
 from typing import TYPE_CHECKING
 
 # built by pip install (pyproject.toml)
-from matcher.online._kernels import fix_gnss_only
-from matcher.online.alternatives import match_gnss_only, project_on_links, shortest_connection
+from matcher.online._kernels import epoch_gnss_only, fix_gnss_only
+from matcher.online.alternatives import project_on_links, shortest_connection
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
 from matcher.online.emit import Emit
@@ -92,7 +92,7 @@ def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
 
 
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
-_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit", "_gnss"})
+_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit", "_gnss", "_parts"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)
 _MOVED = {
     "_choose_method": "decide", "_coordinate_decide": "decide", "_curves": "fit",
@@ -139,6 +139,7 @@ class OnlineMatcher:
         self.emit = Emit(st)
         for part in (self.predict, self.fit, self.decide, self.hyp, self.emit):
             part.wire(self)
+        self._parts = (self, self.hyp, self.decide, self.emit)  # (the compiled epoch's)
         if st.config.start is not None:
             self.hyp._place_start(*st.config.start)
 
@@ -261,59 +262,28 @@ class OnlineMatcher:
         """:meth:`_epoch` for an accepted fix without odometry (the fixes not mere
         observations of dead-reckoned hypotheses): every alternative's route extended, the
         fix matched against each (``alternatives.match_gnss_only``), the hard gate, the
-        lost gate (a rival excluded over the last few hundred metres may be the road driven,
-        the fixes biased towards the lost one until here: revived, else a fresh candidate
-        set), one per position, the decision, the output."""
+        lost gate, one per position, the decision, the output; compiled
+        (``_kernels.epoch_gnss_only``, by the parts' own methods). Left here: a fix off the
+        road network, and a lost gate: a rival excluded over the last few hundred metres
+        may be the road driven, the fixes biased towards the lost one until here (revived),
+        else a fresh candidate set."""
         st = self.state
-        cfg = st.config
-        st._full_epoch = None
-        if not st.alternatives:
-            self.hyp._init_alternatives(g)
-            st._s_epoch = st._s_meas
-            if not st.alternatives:
-                return []
-        d = st._s_meas - st._s_epoch
-        st._s_epoch = s_meas = st._s_meas
-        st.epochs += 1
-        hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
-        gx, gy = g.x, g.y
-        if not self.hyp._near_any_alternative(gx, gy, hard_gate) and \
-                st.net.index.query(gx, gy, hard_gate).edge.size == 0:
-            return self._off_road(t_ns, d, hard_gate)
-        alts = self.hyp._extend(st.alternatives, max(d, 0.0) + st._tuning.lookahead_m)
-        disp = st._displacement
-        disp_len = math.hypot(*disp) if disp is not None else 0.0
-        if disp_len < st._tuning.min_displacement_m:
-            disp = None
-        st._phi_epoch = st._phi_gyro
-        match_gnss_only(st._geometry, alts, (
-            gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
-            st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
-            st._tuning.gnss_only_fit_gate_m), True)
-        hard2 = hard_gate ** 2  # a fix this far from a route excludes it at once
-        alts = [a for a in alts if a.residuals[-1][1] <= hard2]
-        if not alts or min([a.sigma0 for a in alts]) > lost_gate:
-            alts = self.hyp._revive(hard_gate, lost_gate)
-            if not alts:
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
-                                                 "no route alternative fits the fix: "
-                                                 "re-initialising the candidate set"))
-                self.hyp._init_alternatives(g)
-                return []
-            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
-                                             "no route alternative fits the fix: a rival "
-                                             "excluded before fits it, and replaces them"))
-        alts = self.hyp._merge(self.hyp._turn_consistent(alts))
+        got = epoch_gnss_only(st, self._parts, t_ns, g, self._gnss[3], None)
+        if type(got) is list:
+            return got
+        if got[0] == "off_road":
+            return self._off_road(t_ns, got[1], got[2])
+        alts = self.hyp._revive(got[2], got[3])
         if not alts:
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                             "no route alternative fits the fix: "
+                                             "re-initialising the candidate set"))
+            self.hyp._init_alternatives(g)
             return []
-        method = self.decide._choose_method(alts[0])
-        alts = self.decide._profile_decide(alts, method) if method in (
-            "heading", "curvature") else self.decide._coordinate_decide(alts)
-        st.alternatives = alts
-        st._on_two_way = bool(st.net.edge_reverse[alts[0].link.edge] >= 0)
-        out = self.emit._output(t_ns, alts, method, standing=g.standstill)
-        st._full_epoch = (st._fix_epoch_ns, st._s_meas, out)
-        return [out]
+        st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                         "no route alternative fits the fix: a rival "
+                                         "excluded before fits it, and replaces them"))
+        return epoch_gnss_only(st, self._parts, t_ns, g, self._gnss[3], alts)
 
     def _off_road(self, t_ns: int, d: float, hard_gate: float) -> list[MatchedPosition]:
         """An accepted fix off the road network (car park, map border, undetected outlier):

@@ -2,7 +2,7 @@
 coordinate output, the match, route growth and position) against the same engine run on
 the Python forms of all of them (tests/oracles/gnss_fix.py and the oracles it uses), bit for
 bit: every output, the route, every diagnostic and the epoch count, on real Kubicka tracks
-(re-initialisations, revivals, a stop) and on one made hostile (receiver rejections, a jump,
+(re-initialisations, a revival in 00000016, fixes off the road in 00000081, a stop) and on one made hostile (receiver rejections, a jump,
 a standing car's jitter, repeated times)."""
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import random
 import pytest
 
 import matcher.online.emit as emit_module
-import matcher.online.engine as engine_module
 import matcher.online.hypotheses as hypotheses_module
 from matcher.online.alternatives import EdgeGeometryCache
 from matcher.online.emit import Emit
@@ -36,7 +35,6 @@ def python_forms(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every compiled GNSS-only step replaced by its Python form."""
     monkeypatch.setattr(OnlineMatcher, "_fix_gnss_only",
                         lambda self, fix: gnss_fix.fix_gnss_only(self, fix))
-    monkeypatch.setattr(engine_module, "match_gnss_only", gnss_match.match_gnss_only)
     monkeypatch.setattr(hypotheses_module, "match_gnss_only", gnss_match.match_gnss_only)
     monkeypatch.setattr(hypotheses_module, "extend_alternatives",
                         alt_oracle.extend_alternatives)
@@ -71,7 +69,8 @@ def hostile(fixes: list[GnssFix], seed: int) -> list[GnssFix]:
 
 @pytest.mark.shared
 @pytest.mark.parametrize(("track", "seed"), [("00000033", None), ("00000008", None),
-                                             ("00000015", None), ("00000017", 5),
+                                             ("00000015", None), ("00000016", None),
+                                             ("00000081", None), ("00000017", 5),
                                              ("00000022", 6)])
 def test_compiled_gnss_only_engine_is_the_python_one_to_the_bit(shared_data, monkeypatch,
                                                                  track, seed):

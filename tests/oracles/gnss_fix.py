@@ -15,7 +15,7 @@ from matcher.online.gating import GatedFix
 from matcher.online.hypotheses import _corrected
 from tests.oracles import alternatives as alt_oracle
 from tests.oracles import gnss_gate, gnss_match
-from vehicle.records import GnssFix, MatchedPosition
+from vehicle.records import Diagnostic, GnssFix, MatchedPosition
 
 
 def fix_gnss_only(engine: OnlineMatcher, fix: GnssFix) -> list[MatchedPosition]:
@@ -55,11 +55,11 @@ def fix_gnss_only(engine: OnlineMatcher, fix: GnssFix) -> list[MatchedPosition]:
     if light is not None:
         return [light]
     return engine._epoch(t_ns, gated) if st._fixes_observed else \
-        engine._epoch_gnss_only(t_ns, gated)
+        epoch_gnss_only(engine, t_ns, gated)
 
 
 def remember_fix(engine: OnlineMatcher, g: GatedFix) -> None:
-    """Hypotheses._remember_fix."""
+    """The window of recent fixes (Hypotheses._remember_fix before it was compiled)."""
     st = engine.state
     st._fix_count += 1
     disp = st._displacement
@@ -132,3 +132,63 @@ def light_epoch(engine: OnlineMatcher, t_ns: int) -> MatchedPosition | None:
                           float((90.0 - math.degrees(heading)) % 360.0), 1)
     st._full_epoch = (st._fix_epoch_ns, s_meas, out)
     return out
+
+
+def epoch_gnss_only(engine: OnlineMatcher, t_ns: int, g: GatedFix) -> list[MatchedPosition]:
+    """:meth:`_epoch` for an accepted fix without odometry (the fixes not mere
+    observations of dead-reckoned hypotheses): every alternative's route extended, the
+    fix matched against each (``alternatives.match_gnss_only``), the hard gate, the
+    lost gate (a rival excluded over the last few hundred metres may be the road driven,
+    the fixes biased towards the lost one until here: revived, else a fresh candidate
+    set), one per position, the decision, the output."""
+    st = engine.state
+    cfg = st.config
+    st._full_epoch = None
+    if not st.alternatives:
+        engine.hyp._init_alternatives(g)
+        st._s_epoch = st._s_meas
+        if not st.alternatives:
+            return []
+    d = st._s_meas - st._s_epoch
+    st._s_epoch = s_meas = st._s_meas
+    st.epochs += 1
+    hard_gate, lost_gate = cfg.gnss_only_hard_gate_m, cfg.gnss_only_lost_gate_m
+    gx, gy = g.x, g.y
+    if not engine.hyp._near_any_alternative(gx, gy, hard_gate) and \
+            st.net.index.query(gx, gy, hard_gate).edge.size == 0:
+        return engine._off_road(t_ns, d, hard_gate)
+    alts = alt_oracle.extend_alternatives(
+        st.net, st.alternatives, max(d, 0.0) + st._tuning.lookahead_m, cfg.u_turns, st._cap)
+    disp = st._displacement
+    disp_len = math.hypot(*disp) if disp is not None else 0.0
+    if disp_len < st._tuning.min_displacement_m:
+        disp = None
+    st._phi_epoch = st._phi_gyro
+    gnss_match.match_gnss_only(st._geometry, alts, (
+        gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
+        st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+        st._tuning.gnss_only_fit_gate_m), True)
+    hard2 = hard_gate ** 2  # a fix this far from a route excludes it at once
+    alts = [a for a in alts if a.residuals[-1][1] <= hard2]
+    if not alts or min([a.sigma0 for a in alts]) > lost_gate:
+        alts = engine.hyp._revive(hard_gate, lost_gate)
+        if not alts:
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                             "no route alternative fits the fix: "
+                                             "re-initialising the candidate set"))
+            engine.hyp._init_alternatives(g)
+            return []
+        st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                         "no route alternative fits the fix: a rival "
+                                         "excluded before fits it, and replaces them"))
+    alts = engine.hyp._merge(engine.hyp._turn_consistent(alts))
+    if not alts:
+        return []
+    method = engine.decide._choose_method(alts[0])
+    alts = engine.decide._profile_decide(alts, method) if method in (
+        "heading", "curvature") else engine.decide._coordinate_decide(alts)
+    st.alternatives = alts
+    st._on_two_way = bool(st.net.edge_reverse[alts[0].link.edge] >= 0)
+    out = engine.emit._output(t_ns, alts, method, standing=g.standstill)
+    st._full_epoch = (st._fix_epoch_ns, st._s_meas, out)
+    return [out]
