@@ -1,9 +1,10 @@
-"""The compiled GNSS-only engine (``_kernels.fix_gnss_only``, the light epoch, the
-coordinate output, the match, route growth and position) against the same engine run on
-the Python forms of all of them (tests/oracles/gnss_fix.py and the oracles it uses), bit for
-bit: every output, the route, every diagnostic and the epoch count, on real Kubicka tracks
-(re-initialisations, a revival in 00000016, fixes off the road in 00000081, a stop) and on one made hostile (receiver rejections, a jump,
-a standing car's jitter, repeated times)."""
+"""The compiled GNSS-only engine (``_kernels.fix_gnss_only``, ``epoch_gnss_only``, the light
+epoch, the coordinate output, the match, route growth and position) against the same engine
+run on the Python forms of all of them (tests/oracles/gnss_fix.py and the oracles it uses),
+bit for bit: every output, the route, every diagnostic and the epoch count, on real Kubicka
+tracks (re-initialisations, a revival in 00000016, fixes off the road in 00000081, a stop)
+and on ones made hostile (receiver rejections, a jump, a standing car's jitter, repeated
+times)."""
 
 from __future__ import annotations
 
