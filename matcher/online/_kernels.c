@@ -2876,6 +2876,24 @@ done:
     return out;
 }
 
+/*
+ * edge_point(points, offset) -> (x, y, heading): EdgeGeometryCache.position on an edge's
+ * (xs, ys, offsets), the offset clipped to the edge (section 5's edge_position).
+ */
+static PyObject *edge_point(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "edge_point(points, offset)");
+        return NULL;
+    }
+    const double offset = PyFloat_AsDouble(args[1]);
+    double x, y, h;
+    if ((offset == -1.0 && PyErr_Occurred()) || !edge_position(args[0], offset, &x, &y, &h))
+        return NULL;
+    return Py_BuildValue("(ddd)", x, y, h);
+}
+
 /* ----------------------------------------------- 11. the GNSS-only full epoch */
 
 /*
@@ -3280,6 +3298,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS-only output of the coordinate method."},
     {"remember_fix", (PyCFunction)(void (*)(void))remember_fix, METH_FASTCALL,
      "GNSS only: the matched fix into the window of recent fixes."},
+    {"edge_point", (PyCFunction)(void (*)(void))edge_point, METH_FASTCALL,
+     "A point and heading of an edge at an offset."},
     {"epoch_gnss_only", (PyCFunction)(void (*)(void))epoch_gnss_only, METH_FASTCALL,
      "The GNSS-only full epoch."},
     {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,

@@ -22,7 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.online._kernels import edge_sides, gnss_match, located_edges, project_links
+from matcher.online._kernels import (
+    edge_point,
+    edge_sides,
+    gnss_match,
+    located_edges,
+    project_links,
+)
 
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import extend as _extend
@@ -294,8 +300,8 @@ class EdgeGeometryCache:
         if hit is None:
             if len(self._cache) >= self.max_edges:
                 self._cache.clear()
-            g = self.net.edge_geometry(e)
-            hit = (g[:, 0].tolist(), g[:, 1].tolist(), self.net.edge_point_offsets(e).tolist())
+            xs, ys = self.net.edge_geometry(e).T.tolist()
+            hit = (xs, ys, self.net.edge_point_offsets(e).tolist())
             self._cache[e] = hit
         return hit
 
@@ -338,17 +344,10 @@ class EdgeGeometryCache:
         return got
 
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
-        """(x, y, heading) at ``offset`` along edge e (clipped)."""
+        """(x, y, heading) at ``offset`` along edge e (clipped); compiled
+        (``_kernels.edge_point``)."""
         hit = self._cache.get(e)
-        xs, ys, oo = hit if hit is not None else self.get(e)
-        offset = min(max(offset, 0.0), oo[-1])
-        k = 0
-        while k < len(oo) - 2 and oo[k + 1] < offset:
-            k += 1
-        length = oo[k + 1] - oo[k]
-        t = (offset - oo[k]) / length if length > 0 else 0.0
-        dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
-        return xs[k] + t * dx, ys[k] + t * dy, math.atan2(dy, dx)
+        return edge_point(hit if hit is not None else self.get(e), offset)
 
 
 def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float, py: float,

@@ -88,3 +88,15 @@ def cache_sides(xs, ys, oo):
     from matcher.online._kernels import edge_sides
 
     return edge_sides(xs, ys, oo)
+
+
+@pytest.mark.shared
+def test_compiled_edge_position_is_the_python_one_to_the_bit(shared_data):
+    """Offsets before, on and past each edge, at its points and between them."""
+    net = load_map(shared_data / "kubicka" / "00000033")
+    cache = EdgeGeometryCache(net)
+    rng = random.Random(13)
+    for e in range(0, len(net.edge_length), 5):
+        oo = cache.get(e)[2]
+        for offset in (-3.0, 0.0, *oo, rng.uniform(0.0, oo[-1]), oo[-1] + 2.0):
+            assert cache.position(e, offset) == oracle.position(cache, e, offset)

@@ -45,6 +45,10 @@ def python_forms(monkeypatch: pytest.MonkeyPatch) -> None:
                         lambda alts: [a.locate(a.s)[0] for a in alts])
     monkeypatch.setattr(EdgeGeometryCache, "route_position",
                         lambda self, alt, s: alt_oracle.route_position(self, alt, s))
+    monkeypatch.setattr(EdgeGeometryCache, "position",
+                        lambda self, e, offset: alt_oracle.position(self, e, offset))
+    monkeypatch.setattr(EdgeGeometryCache, "segments", lambda self, e: self._segments.get(
+        e) or self._segments.setdefault(e, alt_oracle.edge_sides(*self.get(e))))
 
 
 def hostile(fixes: list[GnssFix], seed: int) -> list[GnssFix]:

@@ -55,7 +55,20 @@ def route_position(cache: EdgeGeometryCache, alt: Alternative, s: float
                    ) -> tuple[int, float, float, float, float]:
     """(edge, offset, x, y, heading) at arclength s of the alternative's route."""
     edge, offset = alt.locate(s)
-    return (edge, offset, *cache.position(edge, offset))
+    return (edge, offset, *position(cache, edge, offset))
+
+
+def position(cache: EdgeGeometryCache, e: int, offset: float) -> tuple[float, float, float]:
+    """EdgeGeometryCache.position: (x, y, heading) at ``offset`` along edge e (clipped)."""
+    xs, ys, oo = cache.get(e)
+    offset = min(max(offset, 0.0), oo[-1])
+    k = 0
+    while k < len(oo) - 2 and oo[k + 1] < offset:
+        k += 1
+    length = oo[k + 1] - oo[k]
+    t = (offset - oo[k]) / length if length > 0 else 0.0
+    dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
+    return xs[k] + t * dx, ys[k] + t * dy, math.atan2(dy, dx)
 
 
 def edge_sides(xs: list[float], ys: list[float], oo: list[float]) -> list[tuple]:
