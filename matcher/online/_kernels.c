@@ -1060,6 +1060,13 @@ static PyObject *gnss_match(PyObject *self, PyObject *const *args, Py_ssize_t na
  *     the fused tangent heading: GnssGate._heading (prev: the previous fix's (t_ns, x, y,
  *     corrected) or None; steps and dphi: the odometry interval since it), its σ into
  *     gate._heading_sigma, the drift learnt from the fixes' own heading (gate.drift.update).
+ * gate_jump_test(fix, distance, dt, params) -> None | (code, a, b)
+ *     without odometry over the interval: the implied speed (code 6: distance, Δt) and the
+ *     increment against the receiver's Doppler speed × Δt (code 7: distance, expected):
+ *     GnssGate._jump_test.
+ * compass_deg(heading) -> float
+ *     a map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg),
+ *     Python's float % to the bit: emit._compass_deg.
  * gate_gnss_only(gate, fix, params) -> GatedFix | (code, a, b)
  *     GnssGate._fix_gnss_only, a fix before any odometry: the checks above, the jump test
  *     (code 6: distance, Δt), the Doppler increment test (code 7: distance, expected), the
@@ -1546,6 +1553,61 @@ static PyObject *gate_heading(PyObject *self, PyObject *const *args, Py_ssize_t 
     return PyFloat_FromDouble(heading);
 }
 
+/* GnssGate._jump_test: None, or the rejection (6, distance, Δt) | (7, distance, expected) */
+static PyObject *jump_test(PyObject *fix, double d_gnss, double dt, PyObject *params)
+{
+    double max_speed, increment, speed;
+    if (!param(params, P_MAX_SPEED, &max_speed))
+        return NULL;
+    if (d_gnss / dt > max_speed) /* the implied speed */
+        return Py_BuildValue("(idd)", 6, d_gnss, dt);
+    const int has_speed = optional_double(fix, g_speed_mps, &speed);
+    if (has_speed < 0 || !param(params, P_INCREMENT, &increment))
+        return NULL;
+    if (has_speed) { /* the increment against the receiver's Doppler speed × Δt */
+        const double expect = speed * dt;
+        const double half = 0.5 * expect;
+        if (fabs(d_gnss - expect) > (half > increment ? half : increment))
+            return Py_BuildValue("(idd)", 7, d_gnss, expect);
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *gate_jump_test(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "gate_jump_test(fix, d_gnss, dt, params)");
+        return NULL;
+    }
+    const double d_gnss = PyFloat_AsDouble(args[1]), dt = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred() || !check_params(args[3]))
+        return NULL;
+    return jump_test(args[0], d_gnss, dt, args[3]);
+}
+
+/* compass_deg(heading) -> float: emit._compass_deg, (90° - heading in degrees) mod 360 */
+static double compass(double heading)
+{
+    double v = fmod(90.0 - heading * (180.0 / M_PI), 360.0); /* Python's float % */
+    if (v) {
+        if (v < 0)
+            v += 360.0;
+    } else {
+        v = 0.0;
+    }
+    return v;
+}
+
+static PyObject *compass_deg(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    const double h = PyFloat_AsDouble(arg);
+    if (h == -1.0 && PyErr_Occurred())
+        return NULL;
+    return PyFloat_FromDouble(compass(h));
+}
+
 static PyObject *gate_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -1592,26 +1654,14 @@ static PyObject *gate_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_
         if ((last_t == -1 && PyErr_Occurred()) || !tuple_double(last, 1, &lx) ||
             !tuple_double(last, 2, &ly))
             goto done;
-        if (t_ns > last_t) { /* _jump_test */
-            double d_gnss, max_speed, increment, speed;
-            const double dt = (double)(t_ns - last_t) * 1e-9;
-            if (!py_hypot(x - lx, y - ly, &d_gnss) || !param(params, P_MAX_SPEED, &max_speed))
+        if (t_ns > last_t) {
+            double d_gnss;
+            if (!py_hypot(x - lx, y - ly, &d_gnss) ||
+                !(out = jump_test(fix, d_gnss, (double)(t_ns - last_t) * 1e-9, params)))
                 goto done;
-            if (d_gnss / dt > max_speed) {
-                out = Py_BuildValue("(idd)", 6, d_gnss, dt);
+            if (out != Py_None)
                 goto done;
-            }
-            const int has_speed = optional_double(fix, g_speed_mps, &speed);
-            if (has_speed < 0 || !param(params, P_INCREMENT, &increment))
-                goto done;
-            if (has_speed) {
-                const double expect = speed * dt;
-                const double half = 0.5 * expect;
-                if (fabs(d_gnss - expect) > (half > increment ? half : increment)) {
-                    out = Py_BuildValue("(idd)", 7, d_gnss, expect);
-                    goto done;
-                }
-            }
+            Py_CLEAR(out);
         }
     }
     double heading;
@@ -1739,6 +1789,8 @@ done:
  *     map plane: the edge alone when its points are not cached (points: see 5.).
  * located_edges(alts) -> list
  *     the edge each alternative is on at its own arclength.
+ * alt_locate(alt, s) -> (edge, offset), alt_add_residual(alt, s_measured, r2, window_m)
+ *     Alternative.locate and Alternative.add_residual (one home for both: 5. uses them).
  */
 
 static PyObject *str_branch, *str_successors, *str_u_turn;
@@ -1938,6 +1990,39 @@ static PyObject *route_position(PyObject *self, PyObject *const *args, Py_ssize_
         return NULL;
     }
     return Py_BuildValue("(Ndddd)", edge, offset, x, y, h);
+}
+
+/* alt_locate(alt, s) -> (edge, offset): Alternative.locate */
+static PyObject *alt_locate(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "alt_locate(alt, s)");
+        return NULL;
+    }
+    const double s = PyFloat_AsDouble(args[1]);
+    double offset;
+    if ((s == -1.0 && PyErr_Occurred()) || !extend_names())
+        return NULL;
+    PyObject *link = locate_link(args[0], s, &offset);
+    PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+    Py_XDECREF(link);
+    return edge ? Py_BuildValue("(Nd)", edge, offset) : NULL;
+}
+
+/* alt_add_residual(alt, s_measured, r2, window_m): Alternative.add_residual (5.) */
+static PyObject *alt_add_residual(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "alt_add_residual(alt, s_measured, r2, window_m)");
+        return NULL;
+    }
+    const double s = PyFloat_AsDouble(args[1]), r2 = PyFloat_AsDouble(args[2]),
+                 window = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred() || !gnss_names() || !add_residual(args[0], s, r2, window))
+        return NULL;
+    Py_RETURN_NONE;
 }
 
 static PyObject *located_edges(PyObject *self, PyObject *alts)
@@ -2244,13 +2329,7 @@ static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *par
         const double v = (0.0 > p ? 0.0 : p) / threshold;
         confidence = 0.5 * (v < 1.0 ? v : 1.0);
     }
-    double compass = fmod(90.0 - heading * (180.0 / M_PI), 360.0); /* _compass_deg */
-    if (compass) {
-        if (compass < 0)
-            compass += 360.0;
-    } else {
-        compass = 0.0;
-    }
+    const double bearing = compass(heading); /* _compass_deg */
     {
         PyObject *way_item = PyObject_GetItem(P(L_WAY), edge);
         PyObject *way = way_item ? PyNumber_Long(way_item) : NULL;
@@ -2260,7 +2339,7 @@ static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *par
                                PyFloat_FromDouble(s), PyFloat_FromDouble(sigma_along),
                                P(L_METHOD), PyFloat_FromDouble(p),
                                PyFloat_FromDouble(confidence), decided ? Py_True : Py_False,
-                               edge_int, PyFloat_FromDouble(compass), PyLong_FromSsize_t(n)};
+                               edge_int, PyFloat_FromDouble(bearing), PyLong_FromSsize_t(n)};
         int ok = 1;
         for (int q = 0; q < 13; q++)
             ok = ok && items[q] != NULL;
@@ -3285,6 +3364,13 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "The GNSS gate: the receiver's own verdicts and the plane position."},
     {"gate_heading", (PyCFunction)(void (*)(void))gate_heading, METH_FASTCALL,
      "The GNSS gate: the fused tangent heading."},
+    {"gate_jump_test", (PyCFunction)(void (*)(void))gate_jump_test, METH_FASTCALL,
+     "The GNSS gate: the jump and Doppler increment tests."},
+    {"compass_deg", compass_deg, METH_O, "A map-plane heading as a compass bearing."},
+    {"alt_locate", (PyCFunction)(void (*)(void))alt_locate, METH_FASTCALL,
+     "Where an arclength of an alternative's route is: edge and offset."},
+    {"alt_add_residual", (PyCFunction)(void (*)(void))alt_add_residual, METH_FASTCALL,
+     "One more residual into an alternative's window."},
     {"gate_gnss_only", (PyCFunction)(void (*)(void))gate_gnss_only, METH_FASTCALL,
      "The GNSS gate: a fix before any odometry."},
     {"extend", (PyCFunction)(void (*)(void))extend, METH_FASTCALL,

@@ -23,6 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from matcher.online._kernels import (
+    alt_add_residual,
+    alt_locate,
     edge_point,
     edge_sides,
     gnss_match,
@@ -143,14 +145,10 @@ class Alternative:
         self.sigma0 = math.sqrt(max(value, 0.0) / n) if n else math.inf
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:
-        residuals = self.residuals
-        residuals.append((s_measured, r2))
-        total = self._sum_r2 + r2
-        while residuals and residuals[0][0] < s_measured - window_m:
-            total -= residuals.popleft()[1]
-        # the sum_r2 setter, inlined (once per alternative and fix)
-        self._sum_r2 = total
-        self.sigma0 = math.sqrt(max(total, 0.0) / len(residuals)) if residuals else math.inf
+        """(s_measured, r²) into the window, those measured more than ``window_m`` before
+        it out, Σ r² and σ0 kept (compiled: ``_kernels.alt_add_residual``, the form every
+        GNSS-only match uses)."""
+        alt_add_residual(self, s_measured, r2, window_m)
 
     def recent_rms(self, s_from: float) -> float:
         """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
@@ -181,11 +179,9 @@ class Alternative:
         return link
 
     def locate(self, s: float) -> tuple[int, float]:
-        """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
-        link = self.link  # link_at, inlined: a few calls per alternative and epoch
-        while link.parent is not None and link.start_s > s:
-            link = link.parent
-        return link.edge, min(max(s - link.start_s, 0.0), link.length)
+        """(edge, offset on the edge) of route arclength s (clipped to the known route);
+        compiled (``_kernels.alt_locate``: a few calls per alternative and epoch)."""
+        return alt_locate(self, s)
 
 
 _new_alternative = object.__new__

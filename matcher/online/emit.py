@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 # built by pip install (pyproject.toml)
-from matcher.online._kernels import output_gnss_only
+from matcher.online._kernels import compass_deg, output_gnss_only
 from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
@@ -186,6 +186,5 @@ class Emit(Part):
         )
 
 
-def _compass_deg(heading: float) -> float:
-    """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
-    return float((90.0 - math.degrees(heading)) % 360.0)
+#: map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg), compiled
+_compass_deg = compass_deg

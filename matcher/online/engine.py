@@ -84,13 +84,6 @@ if TYPE_CHECKING:
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
 
 
-def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
-    """The same output at another time."""
-    return MatchedPosition(t_ns, out.lat, out.lon, out.way_id, out.s_m, out.along_sigma_m,
-                           out.method, out.p, out.confidence, out.decided, out.edge_id,
-                           out.heading_deg, out.alternatives)
-
-
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
 _OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit", "_gnss", "_parts"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)

@@ -19,7 +19,12 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 # built by pip install (pyproject.toml)
-from matcher.online._kernels import gate_gnss_only, gate_heading, gate_receiver_checks
+from matcher.online._kernels import (
+    gate_gnss_only,
+    gate_heading,
+    gate_jump_test,
+    gate_receiver_checks,
+)
 from matcher.online.turn_drift import TurnDrift
 from matcher.roadmap.projection import LinearisedProjection
 from vehicle.odometry import dead_reckoning
@@ -467,17 +472,13 @@ class GnssGate:
     def _jump_test(self, fix: GnssFix, d_gnss: float, dt: float) -> bool:
         """Without odometry over the interval: the implied speed, and the increment against
         the receiver's Doppler speed × Δt when it gives one; False with the rejection
-        recorded. (The same tests for a fix before any odometry: ``_kernels.gate_gnss_only``.)"""
-        cfg = self.config
-        if d_gnss / dt > cfg.max_speed_mps:
-            self._jump_rejected(fix, 6, d_gnss, dt)
-            return False
-        if fix.speed_mps is not None:
-            expect = fix.speed_mps * dt
-            if abs(d_gnss - expect) > max(cfg.gnss_only_increment_m, 0.5 * expect):
-                self._jump_rejected(fix, 7, d_gnss, expect)
-                return False
-        return True
+        recorded. Compiled (``_kernels.gate_jump_test``, the test of every fix before any
+        odometry too)."""
+        got = gate_jump_test(fix, d_gnss, dt, self._kernel_params())
+        if got is None:
+            return True
+        self._jump_rejected(fix, *got)
+        return False
 
     def _jump_rejected(self, fix: GnssFix, code: int, d_gnss: float, value: float) -> None:
         """The diagnostic of a failed jump (code 6, ``value`` the Δt) or Doppler increment

@@ -15,7 +15,7 @@ import pytest
 
 import matcher.online.emit as emit_module
 import matcher.online.hypotheses as hypotheses_module
-from matcher.online.alternatives import EdgeGeometryCache
+from matcher.online.alternatives import Alternative, EdgeGeometryCache
 from matcher.online.emit import Emit
 from matcher.online.engine import OnlineMatcher
 from matcher.roadmap import load_map
@@ -45,6 +45,10 @@ def python_forms(monkeypatch: pytest.MonkeyPatch) -> None:
                         lambda alts: [a.locate(a.s)[0] for a in alts])
     monkeypatch.setattr(EdgeGeometryCache, "route_position",
                         lambda self, alt, s: alt_oracle.route_position(self, alt, s))
+    monkeypatch.setattr(Alternative, "locate", alt_oracle.locate)
+    monkeypatch.setattr(Alternative, "add_residual", gnss_match.add_residual)
+    monkeypatch.setattr(emit_module, "_compass_deg",
+                        lambda heading: float((90.0 - math.degrees(heading)) % 360.0))
     monkeypatch.setattr(EdgeGeometryCache, "position",
                         lambda self, e, offset: alt_oracle.position(self, e, offset))
     monkeypatch.setattr(EdgeGeometryCache, "segments", lambda self, e: self._segments.get(

@@ -54,8 +54,16 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
 def route_position(cache: EdgeGeometryCache, alt: Alternative, s: float
                    ) -> tuple[int, float, float, float, float]:
     """(edge, offset, x, y, heading) at arclength s of the alternative's route."""
-    edge, offset = alt.locate(s)
+    edge, offset = locate(alt, s)
     return (edge, offset, *position(cache, edge, offset))
+
+
+def locate(alt: Alternative, s: float) -> tuple[int, float]:
+    """Alternative.locate: (edge, offset on the edge) of route arclength s (clipped)."""
+    link = alt.link
+    while link.parent is not None and link.start_s > s:
+        link = link.parent
+    return link.edge, min(max(s - link.start_s, 0.0), link.length)
 
 
 def position(cache: EdgeGeometryCache, e: int, offset: float) -> tuple[float, float, float]:

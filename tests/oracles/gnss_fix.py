@@ -10,12 +10,19 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.engine import OnlineMatcher, _at
+from matcher.online.engine import OnlineMatcher
 from matcher.online.gating import GatedFix
 from matcher.online.hypotheses import _corrected
 from tests.oracles import alternatives as alt_oracle
 from tests.oracles import gnss_gate, gnss_match
 from vehicle.records import Diagnostic, GnssFix, MatchedPosition
+
+
+def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
+    """The same output at another time."""
+    return MatchedPosition(t_ns, out.lat, out.lon, out.way_id, out.s_m, out.along_sigma_m,
+                           out.method, out.p, out.confidence, out.decided, out.edge_id,
+                           out.heading_deg, out.alternatives)
 
 
 def fix_gnss_only(engine: OnlineMatcher, fix: GnssFix) -> list[MatchedPosition]:

@@ -45,5 +45,16 @@ def match_gnss_only(cache: EdgeGeometryCache, alts: list[Alternative], fix: tupl
         alt.s = s_new
         if dist <= fit_gate:
             alt.fitted_s = s_new
-        alt.add_residual(s_meas, r2, window_m)
+        add_residual(alt, s_meas, r2, window_m)
     return True
+
+
+def add_residual(alt: Alternative, s_measured: float, r2: float, window_m: float) -> None:
+    """Alternative.add_residual: (s_measured, r²) into the window, Σ r² and σ0 kept."""
+    residuals = alt.residuals
+    residuals.append((s_measured, r2))
+    total = alt._sum_r2 + r2
+    while residuals and residuals[0][0] < s_measured - window_m:
+        total -= residuals.popleft()[1]
+    alt._sum_r2 = total
+    alt.sigma0 = math.sqrt(max(total, 0.0) / len(residuals)) if residuals else math.inf
