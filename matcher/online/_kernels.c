@@ -451,6 +451,58 @@ static int attr_double(PyObject *obj, PyObject *name, double *out)
     return !(*out == -1.0 && PyErr_Occurred());
 }
 
+/*
+ * One link's sides (a list of the 8-tuples above, its route arclength at ``base``) against
+ * the point, within s_lo..s_hi: the nearest so far in *best_d2, *best_s, *best_h (the
+ * Python loop's operations, in its order). 0 on an error.
+ */
+static int project_sides(PyObject *segs, double base, double px, double py, double s_lo,
+                         double s_hi, double *best_d2, double *best_s, double *best_h)
+{
+    if (!PyList_Check(segs)) {
+        PyErr_SetString(PyExc_TypeError, "segments: a list of tuples per edge");
+        return 0;
+    }
+    const Py_ssize_t m = PyList_GET_SIZE(segs);
+    for (Py_ssize_t k = 0; k < m; k++) {
+        PyObject *row = PyList_GET_ITEM(segs, k);
+        if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 8) {
+            PyErr_SetString(PyExc_TypeError, "segments: 8-tuples");
+            return 0;
+        }
+        double v[8];
+        for (int q = 0; q < 8; q++) {
+            v[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(row, q));
+            if (v[q] == -1.0 && PyErr_Occurred())
+                return 0;
+        }
+        const double o0 = v[0], seg = v[1], seg2 = v[2], ax = v[3], ay = v[4], dx = v[5],
+                     dy = v[6], heading = v[7];
+        const double s0 = base + o0;
+        if (s0 + seg < s_lo || s0 > s_hi)
+            continue;
+        double t = ((px - ax) * dx + (py - ay) * dy) / seg2;
+        const double lo = (s_lo - s0) / seg;
+        const double hi = (s_hi - s0) / seg;
+        if (t < lo)
+            t = lo;
+        if (t < 0.0)
+            t = 0.0;
+        if (t > hi)
+            t = hi;
+        if (t > 1.0)
+            t = 1.0;
+        const double qx = ax + t * dx - px, qy = ay + t * dy - py;
+        const double d2 = qx * qx + qy * qy;
+        if (d2 < *best_d2) {
+            *best_d2 = d2;
+            *best_s = s0 + t * seg;
+            *best_h = heading;
+        }
+    }
+    return 1;
+}
+
 static PyObject *project_links(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -486,47 +538,8 @@ static PyObject *project_links(PyObject *self, PyObject *args)
             Py_DECREF(links);
             Py_RETURN_NONE; /* not cached yet: the Python loop */
         }
-        if (!PyList_Check(segs)) {
-            PyErr_SetString(PyExc_TypeError, "segments: a list of tuples per edge");
+        if (!project_sides(segs, base, px, py, s_lo, s_hi, &best_d2, &best_s, &best_h))
             goto fail;
-        }
-        const Py_ssize_t m = PyList_GET_SIZE(segs);
-        for (Py_ssize_t k = 0; k < m; k++) {
-            PyObject *row = PyList_GET_ITEM(segs, k);
-            if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 8) {
-                PyErr_SetString(PyExc_TypeError, "segments: 8-tuples");
-                goto fail;
-            }
-            double v[8];
-            for (int q = 0; q < 8; q++) {
-                v[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(row, q));
-                if (v[q] == -1.0 && PyErr_Occurred())
-                    goto fail;
-            }
-            const double o0 = v[0], seg = v[1], seg2 = v[2], ax = v[3], ay = v[4], dx = v[5],
-                         dy = v[6], heading = v[7];
-            const double s0 = base + o0;
-            if (s0 + seg < s_lo || s0 > s_hi)
-                continue;
-            double t = ((px - ax) * dx + (py - ay) * dy) / seg2;
-            const double lo = (s_lo - s0) / seg;
-            const double hi = (s_hi - s0) / seg;
-            if (t < lo)
-                t = lo;
-            if (t < 0.0)
-                t = 0.0;
-            if (t > hi)
-                t = hi;
-            if (t > 1.0)
-                t = 1.0;
-            const double qx = ax + t * dx - px, qy = ay + t * dy - py;
-            const double d2 = qx * qx + qy * qy;
-            if (d2 < best_d2) {
-                best_d2 = d2;
-                best_s = s0 + t * seg;
-                best_h = heading;
-            }
-        }
     }
     Py_DECREF(links);
     if (best_d2 == INFINITY)
@@ -759,47 +772,8 @@ static int gnss_project(PyObject *segs_known, PyObject *pts_known, PyObject *alt
             status = MATCH_MISSING;
             goto done;
         }
-        if (!PyList_Check(segs)) {
-            PyErr_SetString(PyExc_TypeError, "segments: a list of tuples per edge");
+        if (!project_sides(segs, base, f->gx, f->gy, s_lo, s_hi, &best_d2, &best_s, &best_h))
             goto done;
-        }
-        const Py_ssize_t m = PyList_GET_SIZE(segs);
-        for (Py_ssize_t k = 0; k < m; k++) {
-            PyObject *row = PyList_GET_ITEM(segs, k);
-            if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 8) {
-                PyErr_SetString(PyExc_TypeError, "segments: 8-tuples");
-                goto done;
-            }
-            double v[8];
-            for (int q = 0; q < 8; q++) {
-                v[q] = PyFloat_AsDouble(PyTuple_GET_ITEM(row, q));
-                if (v[q] == -1.0 && PyErr_Occurred())
-                    goto done;
-            }
-            const double o0 = v[0], seg = v[1], seg2 = v[2], ax = v[3], ay = v[4], dx = v[5],
-                         dy = v[6], h = v[7];
-            const double s0 = base + o0;
-            if (s0 + seg < s_lo || s0 > s_hi)
-                continue;
-            double t = ((f->gx - ax) * dx + (f->gy - ay) * dy) / seg2;
-            const double lo = (s_lo - s0) / seg;
-            const double hi = (s_hi - s0) / seg;
-            if (t < lo)
-                t = lo;
-            if (t < 0.0)
-                t = 0.0;
-            if (t > hi)
-                t = hi;
-            if (t > 1.0)
-                t = 1.0;
-            const double qx = ax + t * dx - f->gx, qy = ay + t * dy - f->gy;
-            const double d2 = qx * qx + qy * qy;
-            if (d2 < best_d2) {
-                best_d2 = d2;
-                best_s = s0 + t * seg;
-                best_h = h;
-            }
-        }
     }
     if (best_d2 == INFINITY) { /* nothing in range: the nearest end of the known route */
         const LinkRow *use = rows[0].start_s <= s_lo ? &rows[0] : &rows[n - 1];
@@ -2182,6 +2156,76 @@ static int fill_edge(PyObject *geometry, PyObject *missing, long *last_missing)
     return 1;
 }
 
+/* match_one of one alternative, caching the edges its kernel asks for: an ONE_ status */
+static int match_cached(PyObject *geometry, PyObject *alt, const GnssFixArgs *f,
+                        int evidence_too, double hard2, double lost)
+{
+    long last_missing = -1;
+    for (;;) {
+        PyObject *segs = PyObject_GetAttr(geometry, l_segments);
+        PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
+        PyObject *missing = NULL;
+        int st = ONE_ERROR;
+        if (pts && PyDict_Check(segs) && PyDict_Check(pts))
+            st = match_one(segs, pts, alt, f, evidence_too, hard2, lost, &missing);
+        else if (pts)
+            PyErr_SetString(PyExc_TypeError, "EdgeGeometryCache: dict caches");
+        Py_XDECREF(segs);
+        Py_XDECREF(pts);
+        if (st != ONE_MISSING)
+            return st;
+        if (!fill_edge(geometry, missing, &last_missing))
+            return ONE_ERROR;
+    }
+}
+
+/* The state's fix-to-fix displacement into f (none below min_disp m); 0 on an error. */
+static int read_displacement(PyObject *st, GnssFixArgs *f, double min_disp)
+{
+    PyObject *disp = PyObject_GetAttr(st, l_displacement);
+    if (!disp)
+        return 0;
+    f->has_disp = disp != Py_None;
+    f->disp_len = 0.0;
+    int ok = 1;
+    if (f->has_disp) {
+        ok = PyTuple_Check(disp) && PyTuple_GET_SIZE(disp) == 2 &&
+            tuple_double(disp, 0, &f->dispx) && tuple_double(disp, 1, &f->dispy) &&
+            py_hypot(f->dispx, f->dispy, &f->disp_len);
+        if (!ok && !PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
+    }
+    Py_DECREF(disp);
+    if (ok && f->disp_len < min_disp)
+        f->has_disp = 0;
+    return ok;
+}
+
+/* st._on_two_way: the alternative's current road has both directions */
+static int set_two_way(PyObject *st, PyObject *alt, PyObject *reverse)
+{
+    PyObject *link = PyObject_GetAttr(alt, str_link);
+    PyObject *link_edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+    Py_XDECREF(link);
+    PyObject *rev = link_edge ? PyObject_GetItem(reverse, link_edge) : NULL;
+    Py_XDECREF(link_edge);
+    const int two_way = rev ? PyObject_RichCompareBool(rev, g_zero, Py_GE) : -1;
+    Py_XDECREF(rev);
+    return two_way >= 0 &&
+        PyObject_SetAttr(st, l_on_two_way, two_way ? Py_True : Py_False) == 0;
+}
+
+/* st.epochs += 1 */
+static int bump_epochs(PyObject *st)
+{
+    PyObject *epochs = PyObject_GetAttr(st, l_epochs);
+    PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
+    Py_XDECREF(epochs);
+    const int ok = more && PyObject_SetAttr(st, l_epochs, more) == 0;
+    Py_XDECREF(more);
+    return ok;
+}
+
 /* LinearisedProjection.to_lonlat */
 static int plane_lonlat(PyObject *plane, double x, double y, double *lon, double *lat)
 {
@@ -2464,85 +2508,36 @@ static PyObject *light_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         alt = PyList_GET_ITEM(grown, 0);
         Py_INCREF(alt);
     }
-    {
-        PyObject *disp = PyObject_GetAttr(st, l_displacement);
-        if (!disp)
-            goto done;
-        f.has_disp = disp != Py_None;
-        f.disp_len = 0.0;
-        int ok = 1;
-        if (f.has_disp) {
-            ok = PyTuple_Check(disp) && PyTuple_GET_SIZE(disp) == 2 &&
-                tuple_double(disp, 0, &f.dispx) && tuple_double(disp, 1, &f.dispy) &&
-                py_hypot(f.dispx, f.dispy, &f.disp_len);
-            if (!ok && !PyErr_Occurred())
-                PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
-        }
-        Py_DECREF(disp);
-        if (!ok)
-            goto done;
-        if (f.disp_len < min_disp)
-            f.has_disp = 0;
-    }
+    if (!read_displacement(st, &f, min_disp))
+        goto done;
     /* the full epoch's match (no lag without odometry) with its hard and lost gates,
        changing nothing when either fails */
-    long last_missing = -1;
-    for (;;) {
-        PyObject *segs = PyObject_GetAttr(geometry, l_segments);
-        PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
-        PyObject *missing = NULL;
-        int st_one = ONE_ERROR;
-        if (pts && PyDict_Check(segs) && PyDict_Check(pts))
-            st_one = match_one(segs, pts, alt, &f, 1, hard2, lost, &missing);
-        else if (pts)
-            PyErr_SetString(PyExc_TypeError, "EdgeGeometryCache: dict caches");
-        Py_XDECREF(segs);
-        Py_XDECREF(pts);
-        if (st_one == ONE_ERROR)
+    {
+        const int matched = match_cached(geometry, alt, &f, 1, hard2, lost);
+        if (matched == ONE_ERROR)
             goto done;
-        if (st_one == ONE_DECLINED) { /* the fix excludes the route, or lost it */
+        if (matched == ONE_DECLINED) { /* the fix excludes the route, or lost it */
             out = Py_None;
             Py_INCREF(out);
             goto done;
         }
-        if (st_one == ONE_OK)
-            break;
-        if (!fill_edge(geometry, missing, &last_missing))
-            goto done;
     }
     /* the epoch, as the full one changes the state */
     {
-        PyObject *epochs = PyObject_GetAttr(st, l_epochs);
-        PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
-        Py_XDECREF(epochs);
-        PyObject *phi = more ? PyObject_GetAttr(st, l_phi_gyro) : NULL;
+        PyObject *phi = PyObject_GetAttr(st, l_phi_gyro);
         PyObject *now = phi ? PyList_New(1) : NULL;
         if (now) {
             Py_INCREF(alt);
             PyList_SET_ITEM(now, 0, alt);
         }
         const int ok = now && PyObject_SetAttr(st, l_full_epoch, Py_None) == 0 &&
-            PyObject_SetAttr(st, l_s_epoch, s_meas_obj) == 0 &&
-            PyObject_SetAttr(st, l_epochs, more) == 0 &&
+            PyObject_SetAttr(st, l_s_epoch, s_meas_obj) == 0 && bump_epochs(st) &&
             PyObject_SetAttr(st, l_phi_epoch, phi) == 0 &&
             PyObject_SetAttr(alt, l_profile, Py_None) == 0 &&
             PyObject_SetAttr(st, l_alternatives, now) == 0;
-        Py_XDECREF(more);
         Py_XDECREF(phi);
         Py_XDECREF(now);
-        if (!ok)
-            goto done;
-    }
-    {
-        PyObject *link = PyObject_GetAttr(alt, str_link);
-        PyObject *link_edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
-        Py_XDECREF(link);
-        PyObject *rev = link_edge ? PyObject_GetItem(P(L_REVERSE), link_edge) : NULL;
-        Py_XDECREF(link_edge);
-        int two_way = rev ? PyObject_RichCompareBool(rev, g_zero, Py_GE) : -1;
-        Py_XDECREF(rev);
-        if (two_way < 0 || PyObject_SetAttr(st, l_on_two_way,
-                                            two_way ? Py_True : Py_False) < 0)
+        if (!ok || !set_two_way(st, alt, P(L_REVERSE)))
             goto done;
     }
     /* the output of the coordinate method with no rival (Emit._output) */
@@ -2849,14 +2844,8 @@ static PyObject *fix_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t
         if (full != Py_None && step < still_m) {
             /* the receiver's jitter, not travel: the last full epoch stands, at this
                fix's time */
-            PyObject *epochs = PyObject_GetAttr(st, l_epochs);
-            PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
-            Py_XDECREF(epochs);
-            if (!more || PyObject_SetAttr(st, l_epochs, more) < 0) {
-                Py_XDECREF(more);
+            if (!bump_epochs(st))
                 goto done;
-            }
-            Py_DECREF(more);
             if (!PyTuple_Check(full) || PyTuple_GET_SIZE(full) != 3) {
                 PyErr_SetString(PyExc_TypeError, "_full_epoch: a 3-tuple");
                 goto done;
@@ -3076,16 +3065,8 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     if (f.s_meas == -1.0 && PyErr_Occurred())
         goto done;
     f.d = f.s_meas - s_epoch;
-    {
-        PyObject *epochs = PyObject_GetAttr(st, l_epochs);
-        PyObject *more = epochs ? PyNumber_Add(epochs, g_one) : NULL;
-        Py_XDECREF(epochs);
-        const int ok = more && PyObject_SetAttr(st, l_s_epoch, s_meas_obj) == 0 &&
-            PyObject_SetAttr(st, l_epochs, more) == 0;
-        Py_XDECREF(more);
-        if (!ok)
-            goto done;
-    }
+    if (PyObject_SetAttr(st, l_s_epoch, s_meas_obj) < 0 || !bump_epochs(st))
+        goto done;
     { /* off the road network: the caller holds the alternatives */
         PyObject *near = PyObject_CallMethod(hyp, "_near_any_alternative", "ddO", f.gx, f.gy,
                                              P(L_HARD));
@@ -3132,26 +3113,10 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         tmp = NULL;
     }
     {
-        PyObject *disp = PyObject_GetAttr(st, l_displacement);
-        if (!disp)
+        if (!read_displacement(st, &f, min_disp))
             goto done;
-        f.has_disp = disp != Py_None;
-        f.disp_len = 0.0;
-        int ok = 1;
-        if (f.has_disp) {
-            ok = PyTuple_Check(disp) && PyTuple_GET_SIZE(disp) == 2 &&
-                tuple_double(disp, 0, &f.dispx) && tuple_double(disp, 1, &f.dispy) &&
-                py_hypot(f.dispx, f.dispy, &f.disp_len);
-            if (!ok && !PyErr_Occurred())
-                PyErr_SetString(PyExc_TypeError, "_displacement: a pair or None");
-        }
-        Py_DECREF(disp);
-        if (!ok)
-            goto done;
-        if (f.disp_len < min_disp)
-            f.has_disp = 0;
         PyObject *phi = PyObject_GetAttr(st, l_phi_gyro);
-        ok = phi && PyObject_SetAttr(st, l_phi_epoch, phi) == 0;
+        const int ok = phi && PyObject_SetAttr(st, l_phi_epoch, phi) == 0;
         Py_XDECREF(phi);
         if (!ok)
             goto done;
@@ -3161,29 +3126,10 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         goto done;
     double low = INFINITY;
     int have_low = 0;
-    for (Py_ssize_t i = 0; i < PyList_GET_SIZE(alts); i++) {
-        PyObject *alt = PyList_GET_ITEM(alts, i);
-        long last_missing = -1;
-        for (;;) {
-            PyObject *geometry = P(L_GEOMETRY);
-            PyObject *segs = PyObject_GetAttr(geometry, l_segments);
-            PyObject *pts = segs ? PyObject_GetAttr(geometry, l_cache) : NULL;
-            PyObject *missing = NULL;
-            int st_one = ONE_ERROR;
-            if (pts && PyDict_Check(segs) && PyDict_Check(pts))
-                st_one = match_one(segs, pts, alt, &f, 1, INFINITY, INFINITY, &missing);
-            else if (pts)
-                PyErr_SetString(PyExc_TypeError, "EdgeGeometryCache: dict caches");
-            Py_XDECREF(segs);
-            Py_XDECREF(pts);
-            if (st_one == ONE_ERROR)
-                goto done;
-            if (st_one == ONE_OK)
-                break;
-            if (!fill_edge(geometry, missing, &last_missing))
-                goto done;
-        }
-    }
+    for (Py_ssize_t i = 0; i < PyList_GET_SIZE(alts); i++)
+        if (match_cached(P(L_GEOMETRY), PyList_GET_ITEM(alts, i), &f, 1, INFINITY, INFINITY)
+            == ONE_ERROR)
+            goto done;
     for (Py_ssize_t i = 0; i < PyList_GET_SIZE(alts); i++) {
         PyObject *alt = PyList_GET_ITEM(alts, i), *last;
         PyObject *res = PyObject_GetAttr(alt, str_residuals);
@@ -3252,18 +3198,8 @@ merge:
     }
     if (PyObject_SetAttr(st, l_alternatives, kept) < 0)
         goto done;
-    {
-        PyObject *link = PyObject_GetAttr(PyList_GET_ITEM(kept, 0), str_link);
-        PyObject *link_edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
-        Py_XDECREF(link);
-        PyObject *rev = link_edge ? PyObject_GetItem(P(L_REVERSE), link_edge) : NULL;
-        Py_XDECREF(link_edge);
-        int two_way = rev ? PyObject_RichCompareBool(rev, g_zero, Py_GE) : -1;
-        Py_XDECREF(rev);
-        if (two_way < 0 || PyObject_SetAttr(st, l_on_two_way,
-                                            two_way ? Py_True : Py_False) < 0)
-            goto done;
-    }
+    if (!set_two_way(st, PyList_GET_ITEM(kept, 0), P(L_REVERSE)))
+        goto done;
     {
         PyObject *standing = PyTuple_GET_ITEM(g, 4);
         PyObject *kw = PyTuple_Pack(1, e_standing);
