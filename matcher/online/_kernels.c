@@ -2039,7 +2039,7 @@ static PyObject *located_edges(PyObject *self, PyObject *alts)
  * tests/oracles/light_epoch.py, in its order (to the bit: tests/online/
  * test_light_epoch_oracle.py).
  *
- * light_gnss_only(state, t_ns, params) -> MatchedPosition | None
+ * light_gnss_only(state, t_ns, params) -> MatchedPosition | None (called by 9.)
  *     state: the EngineState (one alternative, a last fix); params: Emit._light_params.
  * output_gnss_only(t_ns, alts, params) -> MatchedPosition
  *     Emit._output for the coordinate method without odometry (alts: best first, neither
@@ -2588,8 +2588,7 @@ done:
  *     a rejection (as gate_gnss_only's) for the caller to word. params: the engine's
  *     (gate params, light params, unknown and known gyro-bias rate σ, still_m,
  *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on).
- * remember_fix(state, gated, min_displacement_m, gnss_only_revive_m) -> None
- *     Hypotheses._remember_fix.
+ * (The window of recent fixes: remember(), what Hypotheses._remember_fix was.)
  */
 
 enum {
@@ -2732,20 +2731,6 @@ done:
     Py_XDECREF(s_meas);
     Py_XDECREF(item);
     return ok;
-}
-
-static PyObject *remember_fix(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    (void)self;
-    if (nargs != 4 || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 7) {
-        PyErr_SetString(PyExc_TypeError, "remember_fix(state, gated: GatedFix, "
-                        "min_displacement_m, revive_m)");
-        return NULL;
-    }
-    const double min_disp = PyFloat_AsDouble(args[2]), revive = PyFloat_AsDouble(args[3]);
-    if (PyErr_Occurred() || !fix_names() || !remember(args[0], args[1], min_disp, revive))
-        return NULL;
-    Py_RETURN_NONE;
 }
 
 /* `quality in CORRECTED` of a GatedFix's receiver fix */
@@ -3314,12 +3299,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"route_position", (PyCFunction)(void (*)(void))route_position, METH_FASTCALL,
      "Where an arclength of an alternative's route is, on the map plane."},
     {"located_edges", located_edges, METH_O, "The edge each alternative is on."},
-    {"light_gnss_only", (PyCFunction)(void (*)(void))light_gnss_only, METH_FASTCALL,
-     "The GNSS-only light epoch."},
     {"output_gnss_only", (PyCFunction)(void (*)(void))output_gnss_only, METH_FASTCALL,
      "The GNSS-only output of the coordinate method."},
-    {"remember_fix", (PyCFunction)(void (*)(void))remember_fix, METH_FASTCALL,
-     "GNSS only: the matched fix into the window of recent fixes."},
     {"edge_point", (PyCFunction)(void (*)(void))edge_point, METH_FASTCALL,
      "A point and heading of an edge at an offset."},
     {"epoch_gnss_only", (PyCFunction)(void (*)(void))epoch_gnss_only, METH_FASTCALL,

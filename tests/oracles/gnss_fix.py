@@ -1,9 +1,10 @@
 """The GNSS-only fix path of the online engine in plain Python, as ``matcher/online/engine.py``,
-``hypotheses.py`` and ``emit.py`` had it before ``matcher/online/_kernels.c`` (sections 8 and
-9: ``fix_gnss_only``, ``light_gnss_only``) took it over: the gate (the Python form of
-tests/oracles/gnss_gate.py), a still fix, the arclength and displacement, the window of recent
-fixes, the light epoch. The oracle ``tests/online/test_gnss_fix_oracle.py`` runs an engine
-with it (and the other oracles) against the compiled engine, bit for bit. Functions of an
+``hypotheses.py`` and ``emit.py`` had it before ``matcher/online/_kernels.c`` (sections 8, 9
+and 11: ``light_gnss_only``, ``fix_gnss_only``, ``epoch_gnss_only``) took it over: the gate
+(the Python form of tests/oracles/gnss_gate.py), a still fix, the arclength and displacement,
+the window of recent fixes, the light epoch, the full epoch. The oracle
+``tests/online/test_gnss_fix_oracle.py`` runs an engine with it (and the other oracles)
+against the compiled engine, bit for bit. Functions of an
 :class:`~matcher.online.engine.OnlineMatcher`."""
 
 from __future__ import annotations
