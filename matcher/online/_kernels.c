@@ -1754,7 +1754,7 @@ done:
  *
  * extend(alts, reach, lengths, successors, net, u_turns, cap) -> list
  *     every alternative whose route ends before ``reach`` metres ahead of it branched
- *     (alt.branch) into each successor edge (successors: dict edge -> list of edges, filled
+ *     (alt_branch) into each successor edge (successors: dict edge -> list of edges, filled
  *     from net.successors(edge, u_turn=u_turns)); a branch at a real junction has
  *     evidence_m = min(parent's, s - link end); cap None or an int (4 cap alternatives at
  *     most, the rest kept unextended).
@@ -1763,19 +1763,99 @@ done:
  *     map plane: the edge alone when its points are not cached (points: see 5.).
  * located_edges(alts) -> list
  *     the edge each alternative is on at its own arclength.
+ * alt_branch(alt, edge, length) -> Alternative: Alternative.branch.
  * alt_locate(alt, s) -> (edge, offset), alt_add_residual(alt, s_measured, r2, window_m)
  *     Alternative.locate and Alternative.add_residual (one home for both: 5. uses them).
  */
 
-static PyObject *str_branch, *str_successors, *str_u_turn;
+static PyObject *str_successors, *str_u_turn;
 
 static int extend_names(void)
 {
     if (str_u_turn)
         return 1;
-    return gnss_names() && (str_branch = PyUnicode_InternFromString("branch"))
-        && (str_successors = PyUnicode_InternFromString("successors"))
+    return gnss_names() && (str_successors = PyUnicode_InternFromString("successors"))
         && (str_u_turn = PyUnicode_InternFromString("u_turn"));
+}
+
+static PyObject *b_slots[17], *b_copy;
+
+/*
+ * Alternative.branch: a child onto edge ``edge`` (``length`` m) after the alternative's
+ * current link, the parent's history shared (a persistent linked list: one new RouteLink),
+ * its residual window copied, every other slot the parent's or reset for a new route
+ * (profile, route_cache, last_fit). Both objects are made as their classes make them
+ * (object.__new__ and object.__setattr__ per slot: RouteLink is a frozen slots dataclass).
+ */
+static PyObject *branch_alt(PyObject *alt, PyObject *edge, PyObject *length)
+{
+    if (!b_copy) {
+        static const char *names[17] = {"s", "_sum_r2", "sigma0", "evidence_m", "origin_s",
+                                        "fitted_s", "fit_start", "profile_rank",
+                                        "along_sigma", "fix_state", "fit_offset", "profile",
+                                        "route_cache", "last_fit", "residuals", "link",
+                                        "parent"};
+        for (int q = 0; q < 17; q++)
+            if (!(b_slots[q] = PyUnicode_InternFromString(names[q])))
+                return NULL;
+        if (!(b_copy = PyUnicode_InternFromString("copy")))
+            return NULL;
+    }
+    PyObject *link = PyObject_GetAttr(alt, str_link), *child = NULL, *new_link = NULL,
+             *start = NULL, *residuals = NULL, *copied = NULL;
+    double s0, len0;
+    if (!link || !attr_double(link, str_start_s, &s0) || !attr_double(link, str_length, &len0))
+        goto fail;
+    PyTypeObject *link_type = Py_TYPE(link), *alt_type = Py_TYPE(alt);
+    if (!(new_link = link_type->tp_alloc(link_type, 0)) ||
+        !(start = PyFloat_FromDouble(s0 + len0)) ||
+        PyObject_GenericSetAttr(new_link, str_edge, edge) < 0 ||
+        PyObject_GenericSetAttr(new_link, str_start_s, start) < 0 ||
+        PyObject_GenericSetAttr(new_link, str_length, length) < 0 ||
+        PyObject_GenericSetAttr(new_link, b_slots[16], link) < 0)
+        goto fail;
+    if (!(child = alt_type->tp_alloc(alt_type, 0)) ||
+        PyObject_GenericSetAttr(child, b_slots[15], new_link) < 0 ||
+        !(residuals = PyObject_GetAttr(alt, b_slots[14])) ||
+        !(copied = PyObject_CallMethodNoArgs(residuals, b_copy)) ||
+        PyObject_GenericSetAttr(child, b_slots[14], copied) < 0)
+        goto fail;
+    for (int q = 0; q < 11; q++) { /* the parent's */
+        PyObject *v = PyObject_GetAttr(alt, b_slots[q]);
+        const int rc = v ? PyObject_GenericSetAttr(child, b_slots[q], v) : -1;
+        Py_XDECREF(v);
+        if (rc < 0)
+            goto fail;
+    }
+    for (int q = 11; q < 14; q++) /* a new route: its own profile, route cache and fit */
+        if (PyObject_GenericSetAttr(child, b_slots[q], Py_None) < 0)
+            goto fail;
+    Py_DECREF(link);
+    Py_DECREF(new_link);
+    Py_DECREF(start);
+    Py_DECREF(residuals);
+    Py_DECREF(copied);
+    return child;
+fail:
+    Py_XDECREF(link);
+    Py_XDECREF(child);
+    Py_XDECREF(new_link);
+    Py_XDECREF(start);
+    Py_XDECREF(residuals);
+    Py_XDECREF(copied);
+    return NULL;
+}
+
+static PyObject *alt_branch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "alt_branch(alt, edge, length)");
+        return NULL;
+    }
+    if (!extend_names())
+        return NULL;
+    return branch_alt(args[0], args[1], args[2]);
 }
 
 static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1865,11 +1945,7 @@ static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             PyObject *e = PySequence_Fast_GET_ITEM(seq, i);
             PyObject *e_int = PyNumber_Long(e);
             PyObject *len_e = e_int ? PyObject_GetItem(lengths, e) : NULL;
-            PyObject *child = NULL;
-            if (len_e) {
-                PyObject *argv[3] = {alt, e_int, len_e};
-                child = PyObject_VectorcallMethod(str_branch, argv, 3, NULL);
-            }
+            PyObject *child = len_e ? branch_alt(alt, e_int, len_e) : NULL;
             Py_XDECREF(e_int);
             Py_XDECREF(len_e);
             /* a real junction: evidence about this branch starts when the vehicle passes
@@ -3294,6 +3370,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "One more residual into an alternative's window."},
     {"gate_gnss_only", (PyCFunction)(void (*)(void))gate_gnss_only, METH_FASTCALL,
      "The GNSS gate: a fix before any odometry."},
+    {"alt_branch", (PyCFunction)(void (*)(void))alt_branch, METH_FASTCALL,
+     "A route alternative branched onto the next edge."},
     {"extend", (PyCFunction)(void (*)(void))extend, METH_FASTCALL,
      "Branch every route alternative at the junctions ahead."},
     {"route_position", (PyCFunction)(void (*)(void))route_position, METH_FASTCALL,

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from matcher.online._kernels import (
     alt_add_residual,
+    alt_branch,
     alt_locate,
     edge_point,
     edge_sides,
@@ -110,27 +111,11 @@ class Alternative:
         self.fit_offset = None
 
     def branch(self, edge: int, length: float) -> Alternative:
-        # every slot set once, without __init__'s defaults that would be overwritten (a
-        # branch is made at every edge end ahead of every alternative)
-        link = self.link
-        child = _new_alternative(Alternative)
-        child.link = RouteLink(edge, link.start_s + link.length, length, link)
-        child.s = self.s
-        child.residuals = self.residuals.copy()
-        child._sum_r2 = self._sum_r2
-        child.sigma0 = self.sigma0
-        child.evidence_m = self.evidence_m
-        child.origin_s = self.origin_s
-        child.fitted_s = self.fitted_s
-        child.profile = None
-        child.route_cache = None
-        child.fit_start = self.fit_start
-        child.last_fit = None  # a new route: its own fit
-        child.profile_rank = self.profile_rank
-        child.along_sigma = self.along_sigma
-        child.fix_state = self.fix_state  # immutable tuple: shared until the next fix
-        child.fit_offset = self.fit_offset
-        return child
+        """A child onto ``edge`` (``length`` m) after the current link: the history shared
+        (one new link), the residual window copied, the profile, route cache and last fit
+        reset for the new route, every other slot the parent's (a branch is made at every
+        edge end ahead of every alternative: compiled, ``_kernels.alt_branch``)."""
+        return alt_branch(self, edge, length)
 
     @property
     def sum_r2(self) -> float:
@@ -182,9 +167,6 @@ class Alternative:
         """(edge, offset on the edge) of route arclength s (clipped to the known route);
         compiled (``_kernels.alt_locate``: a few calls per alternative and epoch)."""
         return alt_locate(self, s)
-
-
-_new_alternative = object.__new__
 
 
 def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: bool = False,

@@ -100,3 +100,22 @@ def test_compiled_edge_position_is_the_python_one_to_the_bit(shared_data):
         oo = cache.get(e)[2]
         for offset in (-3.0, 0.0, *oo, rng.uniform(0.0, oo[-1]), oo[-1] + 2.0):
             assert cache.position(e, offset) == oracle.position(cache, e, offset)
+
+
+def test_compiled_branch_is_the_python_one_to_the_bit():
+    """Every slot of a branch, the new link and the shared history."""
+    parent = Alternative(RouteLink(3, 10.0, 25.5, RouteLink(1, 0.0, 10.0, None)), 31.25)
+    parent.add_residual(0.0, 2.0, 300.0)
+    parent.add_residual(5.0, 3.5, 300.0)
+    parent.evidence_m, parent.fitted_s, parent.profile_rank = 17.0, 30.0, 1.5
+    parent.fix_state, parent.fit_offset, parent.fit_start = (1.0, 2.0), (0.5, 0.25, 7), (9,)
+    parent.profile, parent.route_cache, parent.last_fit = object(), object(), object()
+    got, want = parent.branch(8, 42.0), oracle.branch(parent, 8, 42.0)
+    for name in Alternative.__slots__:
+        if name == "residuals":
+            assert list(got.residuals) == list(want.residuals)
+            assert got.residuals is not parent.residuals
+        elif name == "link":
+            assert got.link == want.link and got.link.parent is parent.link
+        else:
+            assert getattr(got, name) == getattr(want, name), name

@@ -9,6 +9,7 @@ import math
 from matcher.online.alternatives import (
     Alternative,
     EdgeGeometryCache,
+    RouteLink,
     edge_lengths,
     successors,
 )
@@ -39,7 +40,7 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
             out.append(alt)
             continue
         for e in succ:
-            child = alt.branch(int(e), lengths[e])
+            child = branch(alt, int(e), lengths[e])
             if len(succ) > 1:
                 # a real junction: evidence about this branch starts when the vehicle
                 # passes the junction, which is still ahead (negative distance)
@@ -88,3 +89,28 @@ def edge_sides(xs: list[float], ys: list[float], oo: list[float]) -> list[tuple]
             dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
             hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
     return hit
+
+
+def branch(parent: Alternative, edge: int, length: float) -> Alternative:
+    """Alternative.branch."""
+    # every slot set once, without __init__'s defaults that would be overwritten (a
+    # branch is made at every edge end ahead of every alternative)
+    link = parent.link
+    child = object.__new__(Alternative)
+    child.link = RouteLink(edge, link.start_s + link.length, length, link)
+    child.s = parent.s
+    child.residuals = parent.residuals.copy()
+    child._sum_r2 = parent._sum_r2
+    child.sigma0 = parent.sigma0
+    child.evidence_m = parent.evidence_m
+    child.origin_s = parent.origin_s
+    child.fitted_s = parent.fitted_s
+    child.profile = None
+    child.route_cache = None
+    child.fit_start = parent.fit_start
+    child.last_fit = None  # a new route: its own fit
+    child.profile_rank = parent.profile_rank
+    child.along_sigma = parent.along_sigma
+    child.fix_state = parent.fix_state  # immutable tuple: shared until the next fix
+    child.fit_offset = parent.fit_offset
+    return child
