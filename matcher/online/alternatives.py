@@ -22,10 +22,24 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from matcher.online._kernels import project_links  # built by pip install (pyproject.toml)
+from matcher.online._kernels import (
+    alt_add_residual,
+    alt_branch,
+    alt_locate,
+    edge_point,
+    edge_sides,
+    gnss_match,
+    located_edges,
+    project_links,
+)
 
-__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "extend_alternatives",
-           "project_on_links", "route_edges", "shortest_connection"]
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import extend as _extend
+from matcher.online._kernels import route_position as _route_position
+
+__all__ = ["Alternative", "EdgeGeometryCache", "RouteLink", "edge_lengths",
+           "extend_alternatives", "located_edges", "match_gnss_only", "project_on_links",
+           "route_edges", "shortest_connection", "successors"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,27 +111,11 @@ class Alternative:
         self.fit_offset = None
 
     def branch(self, edge: int, length: float) -> Alternative:
-        # every slot set once, without __init__'s defaults that would be overwritten (a
-        # branch is made at every edge end ahead of every alternative)
-        link = self.link
-        child = _new_alternative(Alternative)
-        child.link = RouteLink(edge, link.start_s + link.length, length, link)
-        child.s = self.s
-        child.residuals = self.residuals.copy()
-        child._sum_r2 = self._sum_r2
-        child.sigma0 = self.sigma0
-        child.evidence_m = self.evidence_m
-        child.origin_s = self.origin_s
-        child.fitted_s = self.fitted_s
-        child.profile = None
-        child.route_cache = None
-        child.fit_start = self.fit_start
-        child.last_fit = None  # a new route: its own fit
-        child.profile_rank = self.profile_rank
-        child.along_sigma = self.along_sigma
-        child.fix_state = self.fix_state  # immutable tuple: shared until the next fix
-        child.fit_offset = self.fit_offset
-        return child
+        """A child onto ``edge`` (``length`` m) after the current link: the history shared
+        (one new link), the residual window copied, the profile, route cache and last fit
+        reset for the new route, every other slot the parent's (a branch is made at every
+        edge end ahead of every alternative: compiled, ``_kernels.alt_branch``)."""
+        return alt_branch(self, edge, length)
 
     @property
     def sum_r2(self) -> float:
@@ -132,14 +130,10 @@ class Alternative:
         self.sigma0 = math.sqrt(max(value, 0.0) / n) if n else math.inf
 
     def add_residual(self, s_measured: float, r2: float, window_m: float) -> None:
-        residuals = self.residuals
-        residuals.append((s_measured, r2))
-        total = self._sum_r2 + r2
-        while residuals and residuals[0][0] < s_measured - window_m:
-            total -= residuals.popleft()[1]
-        # the sum_r2 setter, inlined (once per alternative and fix)
-        self._sum_r2 = total
-        self.sigma0 = math.sqrt(max(total, 0.0) / len(residuals)) if residuals else math.inf
+        """(s_measured, r²) into the window, those measured more than ``window_m`` before
+        it out, Σ r² and σ0 kept (compiled: ``_kernels.alt_add_residual``, the form every
+        GNSS-only match uses)."""
+        alt_add_residual(self, s_measured, r2, window_m)
 
     def recent_rms(self, s_from: float) -> float:
         """RMS of the residuals measured at or after ``s_from`` (∞ without any)."""
@@ -170,14 +164,9 @@ class Alternative:
         return link
 
     def locate(self, s: float) -> tuple[int, float]:
-        """(edge, offset on the edge) of route arclength s (clipped to the known route)."""
-        link = self.link  # link_at, inlined: a few calls per alternative and epoch
-        while link.parent is not None and link.start_s > s:
-            link = link.parent
-        return link.edge, min(max(s - link.start_s, 0.0), link.length)
-
-
-_new_alternative = object.__new__
+        """(edge, offset on the edge) of route arclength s (clipped to the known route);
+        compiled (``_kernels.alt_locate``: a few calls per alternative and epoch)."""
+        return alt_locate(self, s)
 
 
 def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: bool = False,
@@ -187,34 +176,13 @@ def extend_alternatives(net, alts: list[Alternative], reach: float, u_turns: boo
 
     A dead end or the map border leaves the alternative as it is; ``u_turns`` also branches
     into the reverse edge at every edge end. With ``cap``, branching stops once more than
-    4·cap alternatives exist (dense networks), the rest kept unextended.
-    """
-    out = []
-    todo = list(alts)
-    lengths, successors = _edge_lengths(net), _successors(net, u_turns)
-    while todo:
-        alt = todo.pop()
-        link = alt.link
-        if link.start_s + link.length >= alt.s + reach:
-            out.append(alt)
-            continue
-        succ = successors.get(link.edge)
-        if succ is None:
-            succ = successors[link.edge] = net.successors(link.edge, u_turn=u_turns)
-        if not succ:  # dead end or map border: the alternative stays as it is
-            out.append(alt)
-            continue
-        for e in succ:
-            child = alt.branch(int(e), lengths[e])
-            if len(succ) > 1:
-                # a real junction: evidence about this branch starts when the vehicle
-                # passes the junction, which is still ahead (negative distance)
-                child.evidence_m = min(alt.evidence_m, alt.s - alt.link.end_s)
-            todo.append(child)
-        if cap is not None and len(todo) + len(out) > 4 * cap:
-            out.extend(todo)  # bound the branching in dense networks
-            break
-    return out
+    4·cap alternatives exist (dense networks), the rest kept unextended. A branch at a real
+    junction counts its evidence from the junction, still ahead (negative distance).
+    Compiled (``_kernels.extend``, the alternatives taken from the end of the list, as a
+    stack; its Python form is tests/oracles/alternatives.py), branching by
+    :meth:`Alternative.branch`."""
+    return _extend(alts if type(alts) is list else list(alts), reach, edge_lengths(net),
+                   successors(net, u_turns), net, u_turns, cap)
 
 
 _LENGTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -235,12 +203,12 @@ def _use_net(net) -> list:
     return _last_net
 
 
-def _edge_lengths(net) -> list[float]:
+def edge_lengths(net) -> list[float]:
     """``net.edge_length`` as a list of Python floats (:func:`_use_net`)."""
     return _use_net(net)[1]
 
 
-def _successors(net, u_turns: bool) -> dict:
+def successors(net, u_turns: bool) -> dict:
     """edge id → ``net.successors(edge, u_turn=u_turns)``, filled as edges are reached."""
     return _use_net(net)[3 if u_turns else 2]
 
@@ -310,8 +278,8 @@ class EdgeGeometryCache:
         if hit is None:
             if len(self._cache) >= self.max_edges:
                 self._cache.clear()
-            g = self.net.edge_geometry(e)
-            hit = (g[:, 0].tolist(), g[:, 1].tolist(), self.net.edge_point_offsets(e).tolist())
+            xs, ys = self.net.edge_geometry(e).T.tolist()
+            hit = (xs, ys, self.net.edge_point_offsets(e).tolist())
             self._cache[e] = hit
         return hit
 
@@ -323,14 +291,7 @@ class EdgeGeometryCache:
         if hit is None:
             if len(self._segments) >= self.max_edges:
                 self._segments.clear()
-            xs, ys, oo = self.get(e)
-            hit = []
-            for k in range(len(oo) - 1):
-                seg = oo[k + 1] - oo[k]
-                if seg > 0:
-                    dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
-                    hit.append((oo[k], seg, seg * seg, xs[k], ys[k], dx, dy, math.atan2(dy, dx)))
-            self._segments[e] = hit
+            hit = self._segments[e] = edge_sides(*self.get(e))  # compiled
         return hit
 
     def heading(self, e: int, offset: float) -> float:
@@ -349,18 +310,22 @@ class EdgeGeometryCache:
         # the side position() walks to: the first k with oo[k + 1] >= offset, at most the last
         return headings[bisect_left(oo, min(max(offset, 0.0), oo[-1]), 1, len(oo) - 1) - 1]
 
+    def route_position(self, alt: Alternative, s: float
+                       ) -> tuple[int, float, float, float, float]:
+        """(edge, offset, x, y, heading) at arclength s of the alternative's route:
+        ``alt.locate(s)`` and :meth:`position` there, to the bit, in one compiled call
+        (``_kernels.route_position``; the output and the light epoch of every fix)."""
+        got = _route_position(self._cache, alt, s)
+        if type(got) is int:  # the edge's points not cached yet
+            self.get(got)
+            got = _route_position(self._cache, alt, s)
+        return got
+
     def position(self, e: int, offset: float) -> tuple[float, float, float]:
-        """(x, y, heading) at ``offset`` along edge e (clipped)."""
+        """(x, y, heading) at ``offset`` along edge e (clipped); compiled
+        (``_kernels.edge_point``)."""
         hit = self._cache.get(e)
-        xs, ys, oo = hit if hit is not None else self.get(e)
-        offset = min(max(offset, 0.0), oo[-1])
-        k = 0
-        while k < len(oo) - 2 and oo[k + 1] < offset:
-            k += 1
-        length = oo[k + 1] - oo[k]
-        t = (offset - oo[k]) / length if length > 0 else 0.0
-        dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
-        return xs[k] + t * dx, ys[k] + t * dy, math.atan2(dy, dx)
+        return edge_point(hit if hit is not None else self.get(e), offset)
 
 
 def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float, py: float,
@@ -371,6 +336,36 @@ def project_on_links(cache: EdgeGeometryCache, links: list[RouteLink], px: float
     declines (an edge's segments not cached yet, nothing in range)."""
     hit = project_links(cache._segments, links, px, py, s_lo, s_hi)
     return hit if hit is not None else project_on_links_py(cache, links, px, py, s_lo, s_hi)
+
+
+def match_gnss_only(cache: EdgeGeometryCache, alts: list[Alternative], fix: tuple,
+                    evidence: bool, hard2: float = math.inf, lost: float = math.inf) -> bool:
+    """GNSS only: the fix against each alternative's route as one more residual of its window
+    (§8.4.3, the coordinate method), in place. ``fix`` = (gx, gy, d, displacement or None, its
+    length, measured arclength, window_m, transition weight, displacement weight, fit gate):
+    the fix (gx, gy) ``d`` metres of fix increments after the last one. The increments do not
+    predict the arclength as odometry does (chords, noise, slow crawling), so the fix is
+    searched generously ahead (max(15, 0.6 d + 8) m), but never back: a car does not reverse,
+    and letting s creep back makes it stall at a turn. r² is the distance², plus the route's
+    advance against the fix-to-fix distance (the transition of FMM, Yang & Gidófalvi 2018:
+    a route that must detour, or stands while the fixes move, is not the one driven), plus the
+    displacement against the road direction (separates roads that are close but run
+    differently; increments are good even when positions are not, 8.2.3). ``evidence``: the
+    driven distance counts as evidence too. With ``hard2``/``lost`` (one alternative, the
+    light epoch): nothing changes, and the result is False, where the residual exceeds hard2
+    or the window's σ0 after it ``lost``.
+
+    Compiled (``_kernels.gnss_match``; its Python form is tests/oracles/gnss_match.py); an
+    edge whose geometry is not cached yet is cached here and the kernel resumes there."""
+    start = 0
+    while True:
+        done = gnss_match(cache._segments, cache._cache, alts, start, fix, evidence, hard2,
+                          lost)
+        if type(done) is int:
+            return done >= 0
+        start, edge = done
+        cache.segments(edge)
+        cache.get(edge)
 
 
 def project_on_links_py(cache: EdgeGeometryCache, links: list[RouteLink], px: float,

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 
-from matcher.online.alternatives import Alternative, project_on_links
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import compass_deg, output_gnss_only
+from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -23,96 +25,15 @@ class Emit(Part):
         the output moved along the best route, its verdict (σ, p, decided) kept. Never
         across an edge end (the rivals and the junction test depend on the edge).
 
-        GNSS only (``gnss_only_light_epoch``), the fix near the single alternative and its
-        route ahead without a branch: the full epoch's own numbers by a short path (the
-        coordinate method of §8.4.3 with no rival: projection, residual window, output),
-        with every test that could lead elsewhere (hard and lost gate, branching, off the
-        road) made before anything changes, so that on any of them the full epoch runs
-        from the same state."""
+        With odometry only: GNSS only (``gnss_only_light_epoch``), the light epoch is the
+        compiled ``_kernels.light_gnss_only``, run by the engine's GNSS-only fix
+        (``_kernels.fix_gnss_only``): the fix near the single alternative and its route ahead
+        without a branch, the full epoch's own numbers by a short path (the coordinate
+        method of §8.4.3 with no rival: projection, residual window, output), with every
+        test that could lead elsewhere (hard and lost gate, branching, off the road) made
+        before anything changes, so that on any of them the full epoch runs from the same
+        state."""
         st = self.state
-        if not st._has_can:
-            tuning, alts = st._tuning, st.alternatives
-            if not st._tuning.gnss_only_light_epoch or st._dr_started or len(alts) != 1 or \
-                    st._last_xy is None:
-                return None
-            cfg = st.config
-            gx, gy = st._last_xy
-            hard_gate = cfg.gnss_only_hard_gate_m
-            best = alts[0]  # (_near_any_alternative's test, on the fix's plane position)
-            bx, by, _h = st._geometry.position(*best.locate(best.s))
-            if not math.hypot(gx - bx, gy - by) < 0.5 * hard_gate:
-                return None  # perhaps off the road: the full epoch decides
-            d = st._s_meas - st._s_epoch
-            reach = max(d, 0.0) + tuning.lookahead_m
-            link = best.link
-            if link.start_s + link.length >= best.s + reach:
-                alt = best  # (what _extend leaves as it is)
-            else:
-                grown = self.hyp._extend(alts, reach)
-                if len(grown) != 1:
-                    return None  # a junction ahead: rivals
-                alt = grown[0]
-            disp = st._displacement
-            disp_len = math.hypot(*disp) if disp is not None else 0.0
-            if disp_len < tuning.min_displacement_m:
-                disp = None
-            margin = max(15.0, 0.6 * d + 8.0)
-            lag = st._lag_m
-            centre = alt.s + d - lag
-            s_new, dist, heading = project_on_links(
-                st._geometry, alt.tail_edges(centre - margin - 1.0), gx, gy,
-                max(centre - margin, alt.s - lag), centre + margin)
-            r2 = dist * dist
-            if tuning.gnss_only_transition_weight:  # (the full epoch's transition term)
-                dt = s_new - alt.s - d
-                r2 += tuning.gnss_only_transition_weight * dt * dt
-            if disp is not None:
-                ex = disp[0] - disp_len * math.cos(heading)
-                ey = disp[1] - disp_len * math.sin(heading)
-                r2 += cfg.displacement_weight * (ex * ex + ey * ey)
-            if r2 > hard_gate ** 2:
-                return None  # the fix excludes the route: the full epoch re-initialises
-            # the residual window's σ0 after this residual (Alternative.add_residual's sums)
-            residuals, s_meas = alt.residuals, st._s_meas
-            total, n, k = alt.sum_r2 + r2, len(residuals) + 1, 0
-            while k < n - 1 and residuals[k][0] < s_meas - cfg.window_m:
-                total -= residuals[k][1]
-                k += 1
-            if math.sqrt(max(total, 0.0) / (n - k)) > cfg.gnss_only_lost_gate_m:
-                return None
-            # the epoch, as the full one changes the state
-            st._full_epoch = None
-            st._s_epoch = s_meas
-            st.epochs += 1
-            st._phi_epoch = st._phi_gyro
-            alt.evidence_m += d
-            alt.fit_offset = None
-            alt.s = s_new + lag
-            if dist <= tuning.gnss_only_fit_gate_m:
-                alt.fitted_s = alt.s
-            alt.add_residual(s_meas, r2, cfg.window_m)
-            alt.profile = None
-            st.alternatives = [alt]
-            net = st.net
-            st._on_two_way = bool(net.edge_reverse[alt.link.edge] >= 0)
-            # the output of the coordinate method with no rival (_output)
-            s = alt.s
-            sigma_along = max(alt.sigma0, 0.1) if math.isfinite(alt.sigma0) else \
-                cfg.search_radius_m
-            edge, offset = alt.locate(s)
-            x, y, heading = st._geometry.position(edge, offset)
-            lon, lat = st._plane.to_lonlat(x, y)
-            p = float(tuning.p_no_rival)
-            threshold = cfg.gnss_only_exclusion_p
-            decided = not self.decide._just_past_junction(alt, s, offset, sigma_along)
-            confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
-                1.0, max(p, 0.0) / threshold)
-            out = MatchedPosition(t_ns, float(lat), float(lon), int(net.edge_way_id[edge]),
-                                  float(s), float(sigma_along), "coordinates", p,
-                                  float(confidence), decided, int(edge), _compass_deg(heading),
-                                  1)
-            st._full_epoch = (st._fix_epoch_ns, s_meas, out)
-            return out
         full = st._full_epoch
         if full is None or not st._has_can or \
                 st._fix_epoch_ns - full[0] >= st._tuning.light_epoch_ns or \
@@ -137,8 +58,40 @@ class Emit(Part):
                                last.decided, last.edge_id, _compass_deg(heading),
                                last.alternatives)
 
+    def _light_params(self) -> tuple:
+        """What the compiled GNSS-only light epoch reads besides the state (the
+        configuration's numbers, the network's lookups and the parts it calls), made again
+        only when the configuration or the network is replaced."""
+        st = self.state
+        key = getattr(self, "_light_key", None)
+        if key is None or key[0] is not st.config or key[1] is not st.net:
+            cfg, net = st.config, st.net
+            hard = cfg.gnss_only_hard_gate_m
+            self._light = (
+                hard, hard ** 2, st._tuning.lookahead_m, st._tuning.min_displacement_m,
+                cfg.window_m, st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+                st._tuning.gnss_only_fit_gate_m, cfg.gnss_only_lost_gate_m, cfg.search_radius_m,
+                float(st._tuning.p_no_rival), cfg.gnss_only_exclusion_p, cfg.u_turns,
+                cfg.max_alternatives, net, edge_lengths(net), successors(net, cfg.u_turns),
+                st._geometry, st._plane, self.decide._just_past_junction, MatchedPosition,
+                "coordinates", net.edge_reverse, net.edge_way_id, cfg.gnss_only_sigma_floor_m)
+            self._light_key = (st.config, st.net)
+        return self._light
+
     def _output(self, t_ns: int, alts: list[Alternative], method: str,
                 standing: bool = False) -> MatchedPosition:
+        st = self.state
+        best = alts[0]
+        if method == "coordinates" and not st._has_can and best.fit_offset is None and \
+                best.profile is None and not st.dead_reckoning_only:
+            # GNSS only, the coordinate method (every full epoch of a GNSS-only drive):
+            # compiled, the same numbers as below
+            return output_gnss_only(t_ns, alts, self._light_params())
+        return self._output_general(t_ns, alts, method, standing)
+
+    def _output_general(self, t_ns: int, alts: list[Alternative], method: str,
+                        standing: bool) -> MatchedPosition:
+        """:meth:`_output` for every method, with and without odometry."""
         st = self.state
         cfg = st.config
         best = alts[0]
@@ -189,12 +142,12 @@ class Emit(Part):
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
-        edge, offset = best.locate(s)
-        x, y, heading = st._geometry.position(edge, offset)
+        edge, offset, x, y, heading = st._geometry.route_position(best, s)
         lon, lat = st._plane.to_lonlat(x, y)
         # a rival is an alternative somewhere else *now*: branches that share this edge and
         # differ only in the junctions looked ahead are one position, not a doubt about it
-        rivals = [a for a in alts[1:] if a.locate(a.s)[0] != edge]
+        rivals = [a for a, e in zip(alts[1:], located_edges(alts[1:]), strict=True)
+                  if e != edge] if len(alts) > 1 else []
         if used in ("coordinates", "similarity", "dead_reckoning"):
             sigma_min = max(best.sigma0, st._sigma_floor)
             threshold = cfg.coordinate_exclusion_p if st._has_can else \
@@ -233,6 +186,5 @@ class Emit(Part):
         )
 
 
-def _compass_deg(heading: float) -> float:
-    """Map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg)."""
-    return float((90.0 - math.degrees(heading)) % 360.0)
+#: map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg), compiled
+_compass_deg = compass_deg

@@ -63,13 +63,15 @@ from collections.abc import Sequence
 from operator import attrgetter
 from typing import TYPE_CHECKING
 
+# built by pip install (pyproject.toml)
+from matcher.online._kernels import epoch_gnss_only, fix_gnss_only
 from matcher.online.alternatives import project_on_links, shortest_connection
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
 from matcher.online.emit import Emit
 from matcher.online.fitting import Fitting
 from matcher.online.fitting import _ProfileResult as _ProfileResult
-from matcher.online.gating import GatedFix
+from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.hypotheses import Hypotheses, _corrected, _edges_up_to
 from matcher.online.inputs import OdometryRun, OdometryStep, SpeedSample, YawRateSample, split_runs
 from matcher.online.modes import FIX_MODES, METHODS
@@ -82,15 +84,8 @@ if TYPE_CHECKING:
 __all__ = ["FIX_MODES", "METHODS", "EngineConfig", "OnlineMatcher"]
 
 
-def _at(out: MatchedPosition, t_ns: int) -> MatchedPosition:
-    """The same output at another time."""
-    return MatchedPosition(t_ns, out.lat, out.lon, out.way_id, out.s_m, out.along_sigma_m,
-                           out.method, out.p, out.confidence, out.decided, out.edge_id,
-                           out.heading_deg, out.alternatives)
-
-
 #: the engine's own attributes (its state and parts); any other name set on it is the state's
-_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit"})
+_OWN = frozenset({"state", "predict", "fit", "decide", "hyp", "emit", "_gnss", "_parts"})
 #: where each method of the one-class engine lives now (:meth:`OnlineMatcher.__getattr__`)
 _MOVED = {
     "_choose_method": "decide", "_coordinate_decide": "decide", "_curves": "fit",
@@ -129,6 +124,7 @@ class OnlineMatcher:
     def __init__(self, net, config: EngineConfig | None = None) -> None:
         st = EngineState(net, config)
         self.state = st
+        self._gnss: tuple | None = None  # see _gnss_params
         self.predict = Prediction(st)
         self.fit = Fitting(st)
         self.decide = Decision(st)
@@ -136,6 +132,7 @@ class OnlineMatcher:
         self.emit = Emit(st)
         for part in (self.predict, self.fit, self.decide, self.hyp, self.emit):
             part.wire(self)
+        self._parts = (self, self.hyp, self.decide, self.emit)  # (the compiled epoch's)
         if st.config.start is not None:
             self.hyp._place_start(*st.config.start)
 
@@ -162,6 +159,8 @@ class OnlineMatcher:
 
     def feed(self, m: object) -> list[MatchedPosition]:
         st = self.state
+        if type(m) is GnssFix:  # (most measurements of a GNSS-only drive)
+            return self._fix(m) if st._has_can else self._fix_gnss_only(m)
         if isinstance(m, OdometryStep):
             return self.predict._odometry(m)
         if isinstance(m, YawRateSample):
@@ -222,11 +221,96 @@ class OnlineMatcher:
         epoch = fix.utc_ns + round(offset * 1e9)
         return min(max(epoch, fix.t_ns - st._tuning.gate_queue_ns), fix.t_ns)
 
+    def _fix_gnss_only(self, fix: GnssFix) -> list[MatchedPosition]:
+        """:meth:`_fix` while no odometry has come (GNSS only; every fix of a GNSS-only
+        drive): the same steps, without the gate queue (empty: only odometry fills it), the
+        lag (none) and the tests on a change of correction (odometry only). Compiled
+        (``_kernels.fix_gnss_only``): the gate; a fix this close to the last one matched is
+        the receiver's jitter, not travel (no odometry tells a standing car; matched, it
+        would ratchet the routes forward, which never go back, and fill the residual window
+        with one place): the last full epoch stands, at this fix's time; the measured
+        arclength is the sum of accepted increments; the window of recent fixes a revived
+        alternative is carried through (:meth:`Hypotheses._revive`, trimmed to
+        ``gnss_only_revive_m``, and the exclusions older than it forgotten); the light
+        epoch. What it leaves: the full epoch, and the wording of a rejection."""
+        st = self.state
+        known = self._gnss
+        if known is None or known[0] is not st.config or known[1] is not st.net or \
+                known[2] is not st.gate.config:
+            known = self._gnss_params()
+        got = fix_gnss_only(st, fix, known[3])
+        kind = type(got)
+        if kind is not list and kind is not GatedFix:
+            st.gate._rejected(fix, *got)
+        if st.gate.diagnostics:
+            st.diagnostics.extend(st.gate.drain_diagnostics())
+        if kind is list:
+            return got
+        if kind is not GatedFix:
+            return []
+        return self._epoch(fix.t_ns, got) if st._fixes_observed else \
+            self._epoch_gnss_only(fix.t_ns, got)
+
+    def _epoch_gnss_only(self, t_ns: int, g: GatedFix) -> list[MatchedPosition]:
+        """:meth:`_epoch` for an accepted fix without odometry (the fixes not mere
+        observations of dead-reckoned hypotheses): every alternative's route extended, the
+        fix matched against each (``alternatives.match_gnss_only``), the hard gate, the
+        lost gate, one per position, the decision, the output; compiled
+        (``_kernels.epoch_gnss_only``, by the parts' own methods). Left here: a fix off the
+        road network, and a lost gate: a rival excluded over the last few hundred metres
+        may be the road driven, the fixes biased towards the lost one until here (revived),
+        else a fresh candidate set."""
+        st = self.state
+        got = epoch_gnss_only(st, self._parts, t_ns, g, self._gnss[3], None)
+        if type(got) is list:
+            return got
+        if got[0] == "off_road":
+            return self._off_road(t_ns, got[1], got[2])
+        alts = self.hyp._revive(got[2], got[3])
+        if not alts:
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                             "no route alternative fits the fix: "
+                                             "re-initialising the candidate set"))
+            self.hyp._init_alternatives(g)
+            return []
+        st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
+                                         "no route alternative fits the fix: a rival "
+                                         "excluded before fits it, and replaces them"))
+        return epoch_gnss_only(st, self._parts, t_ns, g, self._gnss[3], alts)
+
+    def _off_road(self, t_ns: int, d: float, hard_gate: float) -> list[MatchedPosition]:
+        """An accepted fix off the road network (car park, map border, undetected outlier):
+        no evidence about any route; the alternatives held instead of re-initialised on it,
+        the epoch undone."""
+        st = self.state
+        st._s_epoch -= d
+        st.epochs -= 1
+        st.off_road_fixes += 1
+        if len(st.diagnostics) < 100_000:
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "off_road",
+                                             f"fix {hard_gate:.0f} m or more from "
+                                             "every road: not matched"))
+        return []
+
+    def _gnss_params(self) -> tuple:
+        """(config, network, gate config, what the compiled GNSS-only fix reads besides the
+        state: the gate's and the light epoch's parameters and the tunings of the steps
+        between), made again only when the configuration or the network is replaced."""
+        st = self.state
+        self._gnss = (st.config, st.net, st.gate.config, (
+            st.gate._kernel_params(), self.emit._light_params(),
+            st._tuning.unknown_bias_rate_sigma, st._tuning.known_bias_rate_sigma,
+            st._tuning.gnss_only_still_m, st._tuning.min_displacement_m,
+            st._tuning.gnss_only_revive_m, CORRECTED, st._tuning.gnss_only_light_epoch))
+        return self._gnss
+
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
         st = self.state
-        epoch = self.fix_epoch_ns(fix) if st._has_can else fix.t_ns
+        if not st._has_can:
+            return self._fix_gnss_only(fix)
+        epoch = self.fix_epoch_ns(fix)
         self.predict._flush_gate_queue(epoch)
-        st._lag_m = st._s_meas - self.predict._s_at(epoch) if st._has_can else 0.0
+        st._lag_m = st._s_meas - self.predict._s_at(epoch)
         # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
         st.gate.heading_rate_sigma = st._tuning.unknown_bias_rate_sigma if \
             st.yaw_bias_rad_s is None else st._tuning.known_bias_rate_sigma
@@ -239,16 +323,6 @@ class OnlineMatcher:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
             return []
-        if not st._has_can and st._last_xy is not None and st._full_epoch is not None \
-                and math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1]) \
-                < st._tuning.gnss_only_still_m:
-            # GNSS only, no odometry to tell a standing car: a fix this close to the last
-            # one matched is the receiver's jitter, not travel; matched, it would ratchet
-            # the routes forward (they never go back) and fill the residual window with one
-            # place. The last full epoch stands, at this fix's time
-            last = st._full_epoch[2]
-            st.epochs += 1
-            return [_at(last, fix.t_ns)]
         st._downgraded = previous is not None and _corrected(previous) and \
             not _corrected(gated)
         # the fix-to-fix displacement; with odometry, one across a change of correction (a
@@ -256,17 +330,11 @@ class OnlineMatcher:
         # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
         # correct road without it, benchmarks/README.md)
         st._displacement = None if st._last_xy is None or (
-            st._has_can and previous is not None and
-            _corrected(gated) != _corrected(previous)) else (
+            previous is not None and _corrected(gated) != _corrected(previous)) else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
-        if not st._has_can and st._last_xy is not None:
-            # GNSS only: the measured arclength is the sum of accepted increments
-            st._s_meas += math.hypot(gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns
         st._fix_epoch_ns = epoch
-        if not st._has_can:
-            self.hyp._remember_fix(gated)
         light = self.emit._light_epoch(fix.t_ns)
         if light is not None:
             return [light]
@@ -305,16 +373,7 @@ class OnlineMatcher:
                 not (translate and offset is None and st._downgraded) \
                 and not self.hyp._near_any_alternative(gx0, gy0, hard_gate) and \
                 st.net.index.query(gx0, gy0, hard_gate).edge.size == 0:
-            # off the road network (car park, map border, undetected outlier): no evidence
-            # about any route; hold the alternatives instead of re-initialising on it
-            st._s_epoch -= d
-            st.epochs -= 1
-            st.off_road_fixes += 1
-            if len(st.diagnostics) < 100_000:
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "off_road",
-                                                 f"fix {hard_gate:.0f} m or more from "
-                                                 "every road: not matched"))
-            return []
+            return self._off_road(t_ns, d, hard_gate)
         alts = self.hyp._extend(st.alternatives, max(d, 0.0) + st._tuning.lookahead_m)
         disp = st._displacement if g is not None else None
         disp_len = math.hypot(*disp) if disp is not None else 0.0
@@ -328,12 +387,8 @@ class OnlineMatcher:
         growth = math.hypot(st._tuning.uncalibrated_scale_sigma * max(d, 0.0),
                             st._tuning.corner_sigma_m_per_rad * turned)
         observed = st._fixes_observed
-        gnss_only = not st._has_can and g is not None and not observed
-        for alt in alts:
+        for alt in alts:  # (an accepted fix without odometry: _epoch_gnss_only)
             alt.evidence_m += d
-            if gnss_only:
-                self.hyp._match_gnss_only(alt, g.x, g.y, d, disp, disp_len, st._s_meas)
-                continue
             if g is None or observed:  # dead reckoning: advance, no evidence about the route
                 alt.s = min(alt.s + d, alt.link.end_s)
                 alt.along_sigma = math.hypot(alt.along_sigma, growth)
@@ -380,23 +435,16 @@ class OnlineMatcher:
                 return []
         if g is not None and not observed and (
                 not alts or min(a.sigma0 for a in alts) > lost_gate):
-            # GNSS only: a rival excluded over the last few hundred metres may be the road
-            # driven, the fixes biased towards the lost one until here
-            alts = self.hyp._revive(hard_gate, lost_gate) if gnss_only else []
-            if not alts:
-                st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
-                                                 "no route alternative fits the fix: "
-                                                 "re-initialising the candidate set"))
-                # keep the history of the best pre-epoch alternative, start afresh at the fix
-                # (an uncorrected one less the offset learnt so far)
-                if offset is not None:
-                    self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
-                else:
-                    self.hyp._init_alternatives(g)
-                return []
-            st.diagnostics.append(Diagnostic(t_ns, "matcher", "revived",
-                                             "no route alternative fits the fix: a rival "
-                                             "excluded before fits it, and replaces them"))
+            st.diagnostics.append(Diagnostic(t_ns, "matcher", "relocalise",
+                                             "no route alternative fits the fix: "
+                                             "re-initialising the candidate set"))
+            # keep the history of the best pre-epoch alternative, start afresh at the fix
+            # (an uncorrected one less the offset learnt so far)
+            if offset is not None:
+                self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
+            else:
+                self.hyp._init_alternatives(g)
+            return []
         alts = self.hyp._merge(self.hyp._turn_consistent(alts))
         if not alts:
             return []

@@ -19,7 +19,7 @@ from matcher.online.alternatives import (
     Alternative,
     RouteLink,
     extend_alternatives,
-    project_on_links,
+    match_gnss_only,
     route_edges,
 )
 from matcher.online.gating import CORRECTED, GatedFix
@@ -190,54 +190,14 @@ class Hypotheses(Part):
                          disp: tuple[float, float] | None, disp_len: float,
                          s_meas: float) -> None:
         """GNSS only: the fix (gx, gy) against the alternative's route, ``d`` metres of fix
-        increments after the last one, as one more residual of its window (§8.4.3, the
-        coordinate method). The fix increments do not predict the arclength as odometry
-        does (chords, noise, slow crawling), so the fix is searched generously ahead, but
-        never back: a car does not reverse, and letting s creep back makes it stall at a
-        turn."""
+        increments after the last one, as one more residual of its window
+        (:func:`~matcher.online.alternatives.match_gnss_only`, §8.4.3)."""
         st = self.state
-        margin = max(15.0, 0.6 * d + 8.0)
-        centre = alt.s + d
-        alt.fit_offset = None
-        s_new, dist, heading = project_on_links(st._geometry,
-                                                alt.tail_edges(centre - margin - 1.0), gx, gy,
-                                                max(centre - margin, alt.s), centre + margin)
-        r2 = dist * dist
-        weight = st._tuning.gnss_only_transition_weight
-        if weight:
-            # the route's advance against the fix-to-fix distance (the transition of FMM,
-            # Yang & Gidófalvi 2018: route length vs great-circle distance between fixes):
-            # a route that must detour, or stands while the fixes move, is not the one driven
-            dt = s_new - alt.s - d
-            r2 += weight * dt * dt
-        if disp is not None:
-            # the fix-to-fix displacement against the road direction: separates roads that
-            # are close but run differently (increments are good even when positions are
-            # not, 8.2.3)
-            ex = disp[0] - disp_len * math.cos(heading)
-            ey = disp[1] - disp_len * math.sin(heading)
-            r2 += st.config.displacement_weight * (ex * ex + ey * ey)
-        alt.s = s_new
-        if dist <= st._tuning.gnss_only_fit_gate_m:
-            alt.fitted_s = s_new
-        alt.add_residual(s_meas, r2, st.config.window_m)
-
-    def _remember_fix(self, g: GatedFix) -> None:
-        """GNSS only: the matched fix into the window of recent fixes (what a revived
-        alternative is carried through, :meth:`_revive`), trimmed to
-        ``gnss_only_revive_m``, and the exclusions older than the window forgotten."""
-        st = self.state
-        st._fix_count += 1
-        disp = st._displacement
-        if disp is not None and math.hypot(*disp) < st._tuning.min_displacement_m:
-            disp = None
-        fixes, excluded = st._recent_fixes, st._excluded
-        fixes.append((st._fix_count, st._s_meas, g.x, g.y, disp))
-        oldest = st._s_meas - st._tuning.gnss_only_revive_m
-        while fixes[0][1] < oldest:
-            fixes.popleft()
-        while excluded and excluded[0][0] < fixes[0][0]:
-            excluded.popleft()
+        cfg = st.config
+        match_gnss_only(st._geometry, [alt], (
+            gx, gy, d, disp, disp_len, s_meas, cfg.window_m,
+            st._tuning.gnss_only_transition_weight, cfg.displacement_weight,
+            st._tuning.gnss_only_fit_gate_m), False)
 
     def _bury(self, kept: list[Alternative], out: list[Alternative]) -> None:
         """GNSS only: alternatives the relative accuracy excluded (``out``) that put the car
