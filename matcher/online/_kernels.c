@@ -2672,7 +2672,7 @@ enum {
     F_CORRECTED, F_LIGHT_ON, F_COUNT
 };
 
-static PyObject *f_lag_m, *f_yaw_bias, *f_yaw_t, *f_gate, *f_have_odometry, *f_fix,
+static PyObject *f_lag_m, *f_yaw_bias, *f_gate, *f_have_odometry, *f_fix,
     *f_downgraded, *f_last_t, *f_fix_count, *f_recent_fixes, *f_excluded, *f_dr_started,
     *f_matched_fields[13];
 
@@ -2682,7 +2682,7 @@ static int fix_names(void)
         return 1;
 #define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
     if (!(light_names() && NAME(f_lag_m, "_lag_m") && NAME(f_yaw_bias, "yaw_bias_rad_s")
-          && NAME(f_yaw_t, "_yaw_t") && NAME(f_gate, "gate")
+          && NAME(f_gate, "gate")
           && NAME(f_have_odometry, "_have_odometry") && NAME(f_fix, "fix")
           && NAME(f_downgraded, "_downgraded") && NAME(f_last_t, "_last_t")
           && NAME(f_fix_count, "_fix_count") && NAME(f_recent_fixes, "_recent_fixes")
@@ -2845,13 +2845,9 @@ static PyObject *fix_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t
             goto done;
         PyObject *rate = bias == Py_None ? P(F_UNKNOWN_RATE) : P(F_KNOWN_RATE);
         Py_DECREF(bias);
-        PyObject *yaw_t = PyObject_GetAttr(st, f_yaw_t);
-        if (!yaw_t)
-            goto done;
-        PyObject *learn = yaw_t == Py_None ? Py_True : Py_False;
-        Py_DECREF(yaw_t);
+        /* no odometry yet: no odometry heading whose drift the fixes' headings measure */
         if (PyObject_SetAttr(gate, g_heading_rate_sigma, rate) < 0 ||
-            PyObject_SetAttr(gate, g_learn_drift, learn) < 0)
+            PyObject_SetAttr(gate, g_learn_drift, Py_False) < 0)
             goto done;
     }
     if (!(previous = PyObject_GetAttr(gate, g_last_accepted)))

@@ -33,7 +33,7 @@ def fix_gnss_only(engine: OnlineMatcher, fix: GnssFix) -> list[MatchedPosition]:
     st._lag_m = 0.0
     gate.heading_rate_sigma = tuning.unknown_bias_rate_sigma if \
         st.yaw_bias_rad_s is None else tuning.known_bias_rate_sigma
-    gate.learn_drift = st._yaw_t is None
+    gate.learn_drift = False  # no odometry heading yet
     previous = gate.last_accepted
     gated = gnss_gate.fix_gnss_only(gate, fix)
     if gate.diagnostics:
