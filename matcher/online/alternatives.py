@@ -12,7 +12,6 @@ start positions in the capture circle are :func:`matcher.online.start.start_alte
 
 from __future__ import annotations
 
-import heapq
 import math
 import weakref
 from bisect import bisect_left
@@ -229,32 +228,9 @@ def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], ND
 
 def shortest_connection(net, from_edge: int, to_edge: int, max_m: float) -> list[int]:
     """Edges strictly between ``from_edge`` and ``to_edge`` on the shortest legal path
-    (Dijkstra over ``successors``, bounded by ``max_m``); [] when none is found in range.
-    Written out because it runs rarely, on a few hundred edges, over the map layer's own
-    successor rules (turn restrictions), which a generic graph library would not know."""
-    if to_edge in net.successors(from_edge):
-        return []
-    best: dict[int, float] = {from_edge: 0.0}
-    parent: dict[int, int] = {}
-    heap = [(0.0, from_edge)]
-    while heap:
-        dist, e = heapq.heappop(heap)
-        if dist > best.get(e, float("inf")) or dist > max_m:
-            continue
-        for nxt in net.successors(e):
-            nxt = int(nxt)
-            if nxt == to_edge:
-                path = []
-                while e != from_edge:
-                    path.append(e)
-                    e = parent[e]
-                return path[::-1]
-            nd = dist + float(net.edge_length[nxt])
-            if nd < best.get(nxt, float("inf")):
-                best[nxt] = nd
-                parent[nxt] = e
-                heapq.heappush(heap, (nd, nxt))
-    return []
+    without a U-turn on the road (:meth:`RoadNetwork.paths_from`, bounded by ``max_m``);
+    [] when none is found in range."""
+    return net.paths_from(from_edge, (to_edge,), max_m, math.inf).get(int(to_edge), [])
 
 
 class EdgeGeometryCache:

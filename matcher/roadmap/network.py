@@ -242,9 +242,9 @@ class RoadNetwork:
         driven length; a target that follows e directly gets []). A U-turn onto the reverse
         edge is allowed anywhere, at ``u_turn_cost_m`` on top of the length (∞: only at a
         dead end, as :meth:`successors` allows it), so it is taken only where the way round
-        is that much longer. Dijkstra over :meth:`successors`, written out as
-        :func:`~matcher.online.alternatives.shortest_connection` is: it runs a few times per
-        drive on a few hundred edges, over this layer's own turn rules."""
+        is that much longer. Dijkstra over :meth:`successors`, written out because it runs
+        rarely, on a few hundred edges, over this layer's own turn rules (which a generic
+        graph library would not know)."""
         e = int(e)
         wanted = {int(t) for t in targets}
         found: dict[int, list[int]] = {}
