@@ -33,8 +33,9 @@ history (one int per driven edge) grows.
 and the coordinate match while the window holds fewer than two curves; ``heading``,
 ``curvature``, ``coordinates`` force one. The gyro bias is measured whenever the wheels stand
 still (ZUPT, 8.2.3) and then removed from the heading, so "has a bias" means "has a bias we do not
-know yet": until the first standstill the curvature image runs (its offset b absorbs the bias
-and a left/right wheel scale difference alike).
+know yet": until the first standstill, or until the decided curvature fits' offsets b have
+measured it (b·v, :mod:`matcher.online.calibration`), the curvature image runs (its offset b
+absorbs the bias and a left/right wheel scale difference alike).
 Without CAN (GNSS only) the coordinate match is the method.
 
 Autonomous start (``EngineConfig.start``, §6.3): the candidate set is placed at construction,
