@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from matcher.online.alternatives import Alternative
+from matcher.online.alternatives import Alternative, RouteLink
 from matcher.online.fitting import _ProfileResult
 from matcher.online.state import Part
 from vehicle.records import Diagnostic
@@ -104,7 +104,133 @@ class Decision(Part):
                 if a.evidence_m < evidence
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
-        return self._recent_fit_first(keep + unfitted + waiting)
+        out = keep + unfitted + waiting
+        if st.dead_reckoning_only:
+            out = self._branch_test(out)
+        return self._recent_fit_first(out)
+
+    def _branch_test(self, alts: list[Alternative]) -> list[Alternative]:
+        """Dead reckoning only: exclude a route that parted from the best one at a junction
+        behind the car once the raw measured heading since the branch point fits it worse
+        by ``branch_exclusion_llr`` (log-likelihood ratio, the heading's errors σ
+        ``branch_heading_sigma`` correlated over ``branch_correlation_m``), or the best
+        itself the same way round. The relative test p (§8.4.3) compares whole-window
+        profile fits that end a half window behind the car and can slide back onto the
+        shared stretch, so a wrong branch survives it for a hundred metres; the heading the
+        car has kept since the junction tells the branches apart as soon as it has turned
+        (or not), with the offset taken from the stretch both routes share."""
+        st = self.state
+        if len(alts) < 2 or len(st._samples) < 20:
+            return alts
+        tuning = st._tuning
+        limit = tuning.dr_decided_sigma0_curvature if st.yaw_bias_rad_s is None else \
+            tuning.dr_decided_sigma0_heading
+        if not (alts[0].along_sigma <= tuning.dr_decided_sigma_m
+                and alts[0].profile_rank <= limit):
+            return alts  # the best is not placed, or fails the global test: no evidence
+        samples = st._samples
+        sv = samples.s
+        phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
+        out = list(alts)
+        for _ in range(3):  # the best itself may lose: then the next one is tested
+            best = out[0]
+            if not best.along_sigma <= tuning.dr_decided_sigma_m:
+                return out
+            gone = self._branch_losers(best, out[1:], sv, phi)
+            if gone is None:
+                return out
+            kept = [a for a in out if id(a) not in gone]
+            if not kept:
+                return out
+            out = kept
+            if out[0] is best:
+                return out
+        return out
+
+    def _branch_losers(self, best: Alternative, rivals: list[Alternative], sv: np.ndarray,
+                       phi: np.ndarray) -> set[int] | None:
+        """The ids of the alternatives :meth:`_branch_test` excludes against ``best`` (the
+        best's own id when a rival wins), None when none."""
+        st = self.state
+        tuning = st._tuning
+        sigma = tuning.branch_heading_sigma
+        s_meas = st._s_meas
+        lo_s = best.s - tuning.branch_max_m - tuning.branch_offset_m
+        chain: dict[int, RouteLink] = {}
+        link = best.link
+        while link is not None and link.end_s >= lo_s:
+            chain[id(link)] = link
+            link = link.parent
+        best_h = self._route_heading_at(best)
+        gone: set[int] = set()
+        scale = 1.0 / (2.0 * sigma * sigma * tuning.branch_correlation_m)
+        for a in rivals[: tuning.branch_max_rivals]:
+            # the branch point: the end of the last link the two routes share; a rival
+            # from elsewhere (another start position) is compared over the last
+            # ``branch_recent_m``, each route with its own offset
+            link, child = a.link, None
+            while link is not None and id(link) not in chain:
+                link, child = (link.parent if link.start_s >= lo_s else None), link
+            if link is not None and (child is None or link is best.link):
+                continue  # the same route up to the car (branches ahead only)
+            if link is None:
+                past = tuning.branch_recent_m
+            else:
+                past = min(a.s, best.s) - child.start_s
+                if past <= 0.0 or past > tuning.branch_max_m:
+                    continue
+            post = sv >= s_meas - past
+            pre = (sv >= s_meas - past - tuning.branch_offset_m) & ~post
+            if pre.sum() < 10 or post.sum() < 2:
+                continue
+            x = sv[post]
+            w = np.diff(x, append=s_meas)
+            i_best = self._heading_misfit_sum(best, best_h, sv, phi, pre, post, w)
+            i_riv = self._heading_misfit_sum(a, self._route_heading_at(a), sv, phi, pre,
+                                             post, w)
+            llr = (i_riv - i_best) * scale
+            limit = (tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
+            if llr >= tuning.branch_exclusion_llr and i_best <= limit:
+                gone.add(id(a))
+            elif link is not None and -llr >= tuning.branch_exclusion_llr and \
+                    i_riv <= limit:
+                return {id(best)}  # (a branch of the best's own route only)
+        return gone or None
+
+    def _heading_misfit_sum(self, alt: Alternative, route_h, sv: np.ndarray, phi: np.ndarray,
+                            pre: np.ndarray, post: np.ndarray, w: np.ndarray) -> float:
+        """Σ Δs·(measured − route heading)² over the samples ``post`` on the alternative's
+        route, the heading offset taken out as measured over the samples ``pre``."""
+        s_meas = self.state._s_meas
+        d = phi[pre] - route_h(alt.s - (s_meas - sv[pre]))
+        b = float(np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d))))
+        e = self._heading_misfit(phi[post] - b, route_h, alt.s - (s_meas - sv[post]))
+        return float(np.sum(w * e * e))
+
+    def _heading_misfit(self, heading: np.ndarray, route_h, s: np.ndarray) -> np.ndarray:
+        """|measured − route heading| at route arclengths s, the least over the slacks
+        ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point)."""
+        best = None
+        for slack in self.state._tuning.branch_slacks_m:
+            e = np.abs(np.remainder(heading - route_h(s + slack) + np.pi, 2 * np.pi) - np.pi)
+            best = e if best is None else np.minimum(best, e)
+        return best
+
+    def _route_heading_at(self, alt: Alternative):
+        """The heading of the alternative's route polygon as a function of route arclength
+        (the side the arclength lies on; before and after the route its first and last)."""
+        st = self.state
+        links = alt.tail_edges(alt.s - st._tuning.branch_max_m
+                               - 2.0 * st._tuning.branch_offset_m)
+        _ss, heading, starts = self.fit._route_headings(links)
+        if heading is None or heading.size == 0:
+            return lambda s: np.full(np.shape(s), np.nan)
+
+        def at(s: np.ndarray) -> np.ndarray:
+            k = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, heading.size - 1)
+            return heading[k]
+
+        return at
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
         """Put first an alternative whose fixes over the last ``recent_m`` fit far better

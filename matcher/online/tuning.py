@@ -218,3 +218,26 @@ class EngineTuning:
     #: with CAN and corrected fixes (DGPS, RTK), the distance driven since branching before
     #: the relative accuracy may exclude a route (``EngineConfig.min_evidence_m`` otherwise)
     corrected_min_evidence_m: float = 15.0
+    #: dead reckoning only, the branch test (§8.4.3, parameter plausibility at the branch
+    #: turn): a route that parted from the best one at a junction behind the car is compared
+    #: with it on the raw measured heading since the branch point, where the smoothed profile
+    #: (it ends a half window behind the car) has not arrived yet. The heading's σ about the
+    #: right road (lane changes, the corner the car rounds, the map's polygon) in rad, the
+    #: distance over which its errors are correlated (m), the log-likelihood ratio that
+    #: excludes, the stretch before the branch point that gives the heading offset (m), the
+    #: longest stretch after it that is tested (beyond, the profile has it), the slacks along
+    #: the route that absorb a rounded corner (m), and a best whose own RMS exceeds this many
+    #: σ excludes nothing (then neither road fits and the test is no evidence)
+    branch_heading_sigma: float = 0.10
+    branch_correlation_m: float = 5.0
+    branch_exclusion_llr: float = 12.0
+    branch_offset_m: float = 30.0
+    branch_max_m: float = 120.0
+    branch_slacks_m: tuple[float, ...] = (0.0, -5.0, 5.0)
+    branch_best_max_sigmas: float = 2.0
+    #: a rival from elsewhere (no junction shared with the best route within
+    #: ``branch_max_m``) is compared with it over this last stretch (m)
+    branch_recent_m: float = 60.0
+    #: at most this many rivals (the best first) get the branch test per epoch (a start
+    #: without GNSS holds hundreds of positions, and the profile sorts them out)
+    branch_max_rivals: int = 40
