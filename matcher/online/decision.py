@@ -105,7 +105,7 @@ class Decision(Part):
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
         out = keep + unfitted + waiting
-        if st.dead_reckoning_only:
+        if st.dead_reckoning_only and method == "heading":
             out = self._branch_test(out)
         return self._recent_fit_first(out)
 
@@ -118,15 +118,15 @@ class Decision(Part):
         profile fits that end a half window behind the car and can slide back onto the
         shared stretch, so a wrong branch survives it for a hundred metres; the heading the
         car has kept since the junction tells the branches apart as soon as it has turned
-        (or not), with the offset taken from the stretch both routes share."""
+        (or not), with the offset taken from the stretch both routes share. The heading
+        image only: there the gyro's bias is known; the wheels' heading (the curvature
+        image's) drifts by tenths of a radian over the stretch tested."""
         st = self.state
         if len(alts) < 2 or len(st._samples) < 20:
             return alts
         tuning = st._tuning
-        limit = tuning.dr_decided_sigma0_curvature if st.yaw_bias_rad_s is None else \
-            tuning.dr_decided_sigma0_heading
         if not (alts[0].along_sigma <= tuning.dr_decided_sigma_m
-                and alts[0].profile_rank <= limit):
+                and alts[0].profile_rank <= tuning.dr_decided_sigma0_heading):
             return alts  # the best is not placed, or fails the global test: no evidence
         samples = st._samples
         sv = samples.s
@@ -177,7 +177,7 @@ class Decision(Part):
                 past = tuning.branch_recent_m
             else:
                 past = min(a.s, best.s) - child.start_s
-                if past <= 0.0 or past > tuning.branch_max_m:
+                if not tuning.branch_min_m <= past <= tuning.branch_max_m:
                     continue
             post = sv >= s_meas - past
             pre = (sv >= s_meas - past - tuning.branch_offset_m) & ~post

@@ -233,7 +233,7 @@ class EngineTuning:
     branch_exclusion_llr: float = 12.0
     branch_offset_m: float = 30.0
     branch_max_m: float = 120.0
-    branch_slacks_m: tuple[float, ...] = (0.0, -5.0, 5.0)
+    branch_slacks_m: tuple[float, ...] = (0.0, -5.0, 5.0, -10.0, 10.0)
     branch_best_max_sigmas: float = 2.0
     #: a rival from elsewhere (no junction shared with the best route within
     #: ``branch_max_m``) is compared with it over this last stretch (m)
@@ -241,3 +241,6 @@ class EngineTuning:
     #: at most this many rivals (the best first) get the branch test per epoch (a start
     #: without GNSS holds hundreds of positions, and the profile sorts them out)
     branch_max_rivals: int = 40
+    #: the branch test waits until both routes are this far past the branch point: inside
+    #: the junction the car is still turning, metres off where the polygon turns
+    branch_min_m: float = 15.0
