@@ -125,11 +125,10 @@ class Decision(Part):
         st = self.state
         if len(alts) < 2 or len(st._samples) < 20:
             return alts
-        tuning = st._tuning
-        limit = tuning.dr_decided_sigma0_curvature if method == "curvature" else \
-            tuning.dr_decided_sigma0_heading
+        limit = st._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
+            st._tuning.dr_decided_sigma0_heading
         best = alts[0]
-        if not (best.along_sigma <= tuning.dr_decided_sigma_m and best.profile_rank <= limit):
+        if not (best.along_sigma <= st._tuning.dr_decided_sigma_m and best.profile_rank <= limit):
             return alts  # the best is not placed, or fails the global test: no evidence
         samples = st._samples
         sv = samples.s
@@ -142,7 +141,7 @@ class Decision(Part):
         out = list(alts)
         for _ in range(3):  # the best itself may lose: then the next one is tested
             best = out[0]
-            if not best.along_sigma <= tuning.dr_decided_sigma_m:
+            if not best.along_sigma <= st._tuning.dr_decided_sigma_m:
                 return out
             gone = self._branch_losers(best, out[1:], sv, phi, method == "heading")
             if gone is None:
@@ -162,10 +161,9 @@ class Decision(Part):
         junction shared within the stretch) only with ``elsewhere``: the curvature image's
         drift is the best route's estimate, no evidence about another road's heading."""
         st = self.state
-        tuning = st._tuning
-        sigma = tuning.branch_heading_sigma
+        sigma = st._tuning.branch_heading_sigma
         s_meas = st._s_meas
-        lo_s = best.s - tuning.branch_max_m - tuning.branch_offset_m
+        lo_s = best.s - st._tuning.branch_max_m - st._tuning.branch_offset_m
         chain: dict[int, RouteLink] = {}
         link = best.link
         while link is not None and link.end_s >= lo_s:
@@ -173,8 +171,8 @@ class Decision(Part):
             link = link.parent
         best_h = self._route_heading_at(best)
         gone: set[int] = set()
-        scale = 1.0 / (2.0 * sigma * sigma * tuning.branch_correlation_m)
-        for a in rivals[: tuning.branch_max_rivals]:
+        scale = 1.0 / (2.0 * sigma * sigma * st._tuning.branch_correlation_m)
+        for a in rivals[: st._tuning.branch_max_rivals]:
             # the branch point: the end of the last link the two routes share; a rival
             # from elsewhere (another start position) is compared over the last
             # ``branch_recent_m``, each route with its own offset
@@ -186,13 +184,13 @@ class Decision(Part):
             if link is None:
                 if not elsewhere:
                     continue
-                past = tuning.branch_recent_m
+                past = st._tuning.branch_recent_m
             else:
                 past = min(a.s, best.s) - child.start_s
-                if not tuning.branch_min_m <= past <= tuning.branch_max_m:
+                if not st._tuning.branch_min_m <= past <= st._tuning.branch_max_m:
                     continue
             post = sv >= s_meas - past
-            pre = (sv >= s_meas - past - tuning.branch_offset_m) & ~post
+            pre = (sv >= s_meas - past - st._tuning.branch_offset_m) & ~post
             if pre.sum() < 10 or post.sum() < 2:
                 continue
             x = sv[post]
@@ -201,10 +199,10 @@ class Decision(Part):
             i_riv = self._heading_misfit_sum(a, self._route_heading_at(a), sv, phi, pre,
                                              post, w)
             llr = (i_riv - i_best) * scale
-            limit = (tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
-            if llr >= tuning.branch_exclusion_llr and i_best <= limit:
+            limit = (st._tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
+            if llr >= st._tuning.branch_exclusion_llr and i_best <= limit:
                 gone.add(id(a))
-            elif link is not None and -llr >= tuning.branch_exclusion_llr and \
+            elif link is not None and -llr >= st._tuning.branch_exclusion_llr and \
                     i_riv <= limit:
                 return {id(best)}  # (a branch of the best's own route only)
         return gone or None
@@ -222,8 +220,9 @@ class Decision(Part):
     def _heading_misfit(self, heading: np.ndarray, route_h, s: np.ndarray) -> np.ndarray:
         """|measured − route heading| at route arclengths s, the least over the slacks
         ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point)."""
+        st = self.state
         best = None
-        for slack in self.state._tuning.branch_slacks_m:
+        for slack in st._tuning.branch_slacks_m:
             e = np.abs(np.remainder(heading - route_h(s + slack) + np.pi, 2 * np.pi) - np.pi)
             best = e if best is None else np.minimum(best, e)
         return best
