@@ -105,11 +105,11 @@ class Decision(Part):
                 or (a.profile.sigma0 - fitted[0].profile.sigma0) / s_min
                 < cfg.profile_exclusion_p]
         out = keep + unfitted + waiting
-        if st.dead_reckoning_only:
-            out = self._branch_test(out, method)
+        if st.dead_reckoning_only and method == "heading":
+            out = self._branch_test(out)
         return self._recent_fit_first(out)
 
-    def _branch_test(self, alts: list[Alternative], method: str) -> list[Alternative]:
+    def _branch_test(self, alts: list[Alternative]) -> list[Alternative]:
         """Dead reckoning only: exclude a route that parted from the best one at a junction
         behind the car once the raw measured heading since the branch point fits it worse
         by ``branch_exclusion_llr`` (log-likelihood ratio, the heading's errors σ
@@ -118,32 +118,26 @@ class Decision(Part):
         profile fits that end a half window behind the car and can slide back onto the
         shared stretch, so a wrong branch survives it for a hundred metres; the heading the
         car has kept since the junction tells the branches apart as soon as it has turned
-        (or not), with the offset taken from the stretch both routes share. With the
-        curvature image (the wheels' heading, no gyro) the heading drifts by tenths of a
-        radian over the stretch tested: the best fit's curvature offset b (§6.1, the drift
-        per metre left in the heading) is taken out of it first."""
+        (or not), with the offset taken from the stretch both routes share. The heading
+        image only (the gyro's bias known): the wheels' heading of the curvature image
+        drifts by tenths of a radian over the stretch, and with the best fit's curvature
+        offset b taken out of it the test measured worse (benchmarks/README.md)."""
         st = self.state
         if len(alts) < 2 or len(st._samples) < 20:
             return alts
-        limit = st._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
-            st._tuning.dr_decided_sigma0_heading
         best = alts[0]
-        if not (best.along_sigma <= st._tuning.dr_decided_sigma_m and best.profile_rank <= limit):
+        if not (best.along_sigma <= st._tuning.dr_decided_sigma_m
+                and best.profile_rank <= st._tuning.dr_decided_sigma0_heading):
             return alts  # the best is not placed, or fails the global test: no evidence
         samples = st._samples
         sv = samples.s
         phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
-        if method == "curvature":
-            prof = best.profile
-            if prof is None or not prof.plausible or not math.isfinite(prof.offset):
-                return alts
-            phi = phi - prof.offset * (sv - st._s_meas)
         out = list(alts)
         for _ in range(3):  # the best itself may lose: then the next one is tested
             best = out[0]
             if not best.along_sigma <= st._tuning.dr_decided_sigma_m:
                 return out
-            gone = self._branch_losers(best, out[1:], sv, phi, method == "heading")
+            gone = self._branch_losers(best, out[1:], sv, phi)
             if gone is None:
                 return out
             kept = [a for a in out if id(a) not in gone]
@@ -155,11 +149,9 @@ class Decision(Part):
         return out
 
     def _branch_losers(self, best: Alternative, rivals: list[Alternative], sv: np.ndarray,
-                       phi: np.ndarray, elsewhere: bool) -> set[int] | None:
+                       phi: np.ndarray) -> set[int] | None:
         """The ids of the alternatives :meth:`_branch_test` excludes against ``best`` (the
-        best's own id when a rival wins), None when none. Rivals from elsewhere (no
-        junction shared within the stretch) only with ``elsewhere``: the curvature image's
-        drift is the best route's estimate, no evidence about another road's heading."""
+        best's own id when a rival wins), None when none."""
         st = self.state
         sigma = st._tuning.branch_heading_sigma
         s_meas = st._s_meas
@@ -182,8 +174,6 @@ class Decision(Part):
             if link is not None and (child is None or link is best.link):
                 continue  # the same route up to the car (branches ahead only)
             if link is None:
-                if not elsewhere:
-                    continue
                 past = st._tuning.branch_recent_m
             else:
                 past = min(a.s, best.s) - child.start_s
