@@ -197,6 +197,27 @@ class Decision(Part):
                 return {id(best)}  # (a branch of the best's own route only)
         return gone or None
 
+    def _near_rms(self, alt: Alternative) -> float:
+        """RMS (rad) of the raw measured heading about the alternative's route over the last
+        ``branch_recent_m``, its offset taken from the ``branch_offset_m`` before (∞ when the
+        window is too short)."""
+        st = self.state
+        samples = st._samples
+        if len(samples) < 20:
+            return math.inf
+        sv = samples.s
+        phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
+        past = st._tuning.branch_recent_m
+        post = sv >= st._s_meas - past
+        pre = (sv >= st._s_meas - past - st._tuning.branch_offset_m) & ~post
+        if pre.sum() < 10 or post.sum() < 2:
+            return math.inf
+        w = np.diff(sv[post], append=st._s_meas)
+        total = self._heading_misfit_sum(alt, self._route_heading_at(alt), sv, phi, pre, post,
+                                         w)
+        return math.sqrt(total / max(float(w.sum()), 1e-9)) if math.isfinite(total) \
+            else math.inf
+
     def _heading_misfit_sum(self, alt: Alternative, route_h, sv: np.ndarray, phi: np.ndarray,
                             pre: np.ndarray, post: np.ndarray, w: np.ndarray) -> float:
         """Σ Δs·(measured − route heading)² over the samples ``post`` on the alternative's
@@ -302,8 +323,13 @@ class Decision(Part):
             return False
         limit = st._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
             st._tuning.dr_decided_sigma0_heading
-        decided = best.along_sigma <= st._tuning.dr_decided_sigma_m and \
-            best.profile_rank <= limit
+        placed = best.along_sigma <= st._tuning.dr_decided_sigma_m
+        decided = placed and best.profile_rank <= limit
+        if placed and not decided and method == "heading" and \
+                best.profile_rank <= st._tuning.dr_decided_sigma0_heading_near:
+            # the window's σ0 a little high (corners far behind the car, rounded unlike
+            # the polygon), but the raw heading over the last stretch fits the road closely
+            decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided and method == "curvature":
             self._learn_drift(prof)
         return decided

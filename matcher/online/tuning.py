@@ -244,3 +244,8 @@ class EngineTuning:
     #: the branch test waits until both routes are this far past the branch point: inside
     #: the junction the car is still turning, metres off where the polygon turns
     branch_min_m: float = 15.0
+    #: dead reckoning only, heading image: the global test also passes a best whose σ0 is
+    #: at most this (rad) when the raw heading over the last ``branch_recent_m`` fits its
+    #: route to this RMS (rad): the window's σ0 then comes from corners far behind the car
+    dr_decided_sigma0_heading_near: float = 0.10
+    dr_near_heading_rms: float = 0.035
