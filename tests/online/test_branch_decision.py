@@ -87,3 +87,20 @@ def test_engine_config_carries_the_branch_tunables():
     t = EngineConfig().tuning
     assert t.branch_min_m < t.branch_max_m
     assert t.branch_exclusion_llr > 0.0 and t.branch_heading_sigma > 0.0
+
+
+def test_the_heading_near_the_car_passes_a_best_the_window_fits_loosely(krems_drive,
+                                                                         monkeypatch):
+    """The global test's second door: a best whose window σ0 is between 0.06 and 0.10 rad
+    (corners far behind the car) counts as known when the raw heading over the last 60 m
+    fits its road to 0.035 rad. Shut (RMS bound 0), the same drive decides fewer epochs;
+    open, what it adds is on the right road."""
+    cache, case, _js = krems_drive
+    on = _scored(cache, case, monkeypatch)
+    shut = _scored(cache, case, monkeypatch,
+                   dataclasses.replace(EngineTuning(), dr_near_heading_rms=0.0))
+    # (measured: 269 decided epochs, 268 on the right road; shut 264 and 263)
+    gained = on["decided"] - shut["decided"]
+    assert gained >= 3
+    assert on["road_ok"] - shut["road_ok"] == gained
+    assert on["road_ok"] / on["road_n"] >= 0.995
