@@ -230,13 +230,14 @@ class Decision(Part):
 
     def _heading_misfit(self, heading: np.ndarray, route_h, s: np.ndarray) -> np.ndarray:
         """|measured − route heading| at route arclengths s, the least over the slacks
-        ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point)."""
+        ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point): one
+        lookup for all slacks (numpy's per-call cost is most of it on a few hundred
+        samples)."""
         st = self.state
-        best = None
-        for slack in st._tuning.branch_slacks_m:
-            e = np.abs(np.remainder(heading - route_h(s + slack) + np.pi, 2 * np.pi) - np.pi)
-            best = e if best is None else np.minimum(best, e)
-        return best
+        slacks = np.asarray(st._tuning.branch_slacks_m, dtype=float)
+        h = route_h((s[None, :] + slacks[:, None]).ravel()).reshape(slacks.size, s.size)
+        e = np.abs(np.remainder(heading[None, :] - h + np.pi, 2 * np.pi) - np.pi)
+        return e.min(axis=0)
 
     def _route_heading_at(self, alt: Alternative):
         """The heading of the alternative's route polygon as a function of route arclength
