@@ -260,3 +260,34 @@ class EngineTuning:
     calib_bias_known_sigma: float = math.radians(0.05)
     calib_bias_walk: float = math.radians(0.1) ** 2 / 3600.0
     calib_bias_min_speed: float = 3.0
+    #: dead reckoning only, the branch test (§8.4.3, parameter plausibility at the branch
+    #: turn): a route that parted from the best one at a junction behind the car is compared
+    #: with it on the raw measured heading since the branch point, where the smoothed profile
+    #: (it ends a half window behind the car) has not arrived yet. The heading's σ about the
+    #: right road (lane changes, the corner the car rounds, the map's polygon) in rad, the
+    #: distance over which its errors are correlated (m), the log-likelihood ratio that
+    #: excludes, the stretch before the branch point that gives the heading offset (m), the
+    #: longest stretch after it that is tested (beyond, the profile has it), the slacks along
+    #: the route that absorb a rounded corner (m), and a best whose own RMS exceeds this many
+    #: σ excludes nothing (then neither road fits and the test is no evidence)
+    branch_heading_sigma: float = 0.10
+    branch_correlation_m: float = 5.0
+    branch_exclusion_llr: float = 12.0
+    branch_offset_m: float = 30.0
+    branch_max_m: float = 120.0
+    branch_slacks_m: tuple[float, ...] = (0.0, -5.0, 5.0, -10.0, 10.0)
+    branch_best_max_sigmas: float = 2.0
+    #: a rival from elsewhere (no junction shared with the best route within
+    #: ``branch_max_m``) is compared with it over this last stretch (m)
+    branch_recent_m: float = 60.0
+    #: at most this many rivals (the best first) get the branch test per epoch (a start
+    #: without GNSS holds hundreds of positions, and the profile sorts them out)
+    branch_max_rivals: int = 40
+    #: the branch test waits until both routes are this far past the branch point: inside
+    #: the junction the car is still turning, metres off where the polygon turns
+    branch_min_m: float = 15.0
+    #: dead reckoning only, heading image: the global test also passes a best whose σ0 is
+    #: at most this (rad) when the raw heading over the last ``branch_recent_m`` fits its
+    #: route to this RMS (rad): the window's σ0 then comes from corners far behind the car
+    dr_decided_sigma0_heading_near: float = 0.10
+    dr_near_heading_rms: float = 0.035
