@@ -224,7 +224,8 @@ done:
  * operations in the same order as OnlineMatcher._odometry, the live path:
  *
  * odometry_loop(t_ns, ds_m, dphi_rad, dt_s, yaw_rate, yaw_t, lo, hi, own_rate, own_t,
- *               scale, offset, half, dr_epoch, s_epoch, epochs, state, settle_s, min_still_s)
+ *               scale, offset, half, dr_epoch, s_epoch, epochs, state, settle_s, min_still_s,
+ *               max_still_rate)
  *   -> (end, epoch, state, dphi_drs, s_after, samples)
  *
  * The columns are lists (t_ns, yaw_t: int or None; the others float, yaw_rate None where
@@ -238,15 +239,15 @@ static PyObject *odometry_loop(PyObject *self, PyObject *args)
     (void)self;
     PyObject *lt, *lds, *ldphi, *ldt, *lrate, *lyawt, *oown_rate, *oown_t;
     Py_ssize_t lo, hi;
-    double scale, offset, half, dr_epoch, s_epoch, settle_s, min_still_s;
+    double scale, offset, half, dr_epoch, s_epoch, settle_s, min_still_s, max_still_rate;
     int epochs;
     double s_meas, phi_gyro, phi_wheel, still, num, den, nxt;
-    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!nnOOdddddp(ddddddd)dd", &PyList_Type, &lt,
+    if (!PyArg_ParseTuple(args, "O!O!O!O!O!O!nnOOdddddp(ddddddd)ddd", &PyList_Type, &lt,
                           &PyList_Type, &lds, &PyList_Type, &ldphi, &PyList_Type, &ldt,
                           &PyList_Type, &lrate, &PyList_Type, &lyawt, &lo, &hi, &oown_rate,
                           &oown_t, &scale, &offset, &half, &dr_epoch, &s_epoch, &epochs,
                           &s_meas, &phi_gyro, &phi_wheel, &still, &num, &den, &nxt,
-                          &settle_s, &min_still_s))
+                          &settle_s, &min_still_s, &max_still_rate))
         return NULL;
     Py_ssize_t size = PyList_GET_SIZE(lt);
     if (lo < 0 || hi > size || lo > hi || PyList_GET_SIZE(lds) < hi ||
@@ -295,7 +296,7 @@ static PyObject *odometry_loop(PyObject *self, PyObject *args)
         }
         int fresh = known && t - yaw_t < 200000000LL;
         double dphi_gyro = fresh ? rate * dt : dphi_wheel;
-        if (d == 0.0) {
+        if (d == 0.0 && !(fresh && fabs(rate) > max_still_rate)) {
             if (fresh && still >= settle_s) { /* ZUPT (8.2.3), see _odometry */
                 num += dphi_gyro;
                 den += dt;

@@ -32,6 +32,10 @@ class EngineTuning:
     still_settle_s: float = 0.5
     #: standstill time needed for a bias estimate
     min_still_s: float = 2.0
+    #: a yaw rate above this with no wheel pulse is a car creeping through a turn below the
+    #: pulse wheels' resolution, not a standing car's bias (automotive yaw-rate sensors'
+    #: bias is within ±1 °/s; the seed's 0.5 °/s): no ZUPT sample, the settle time restarts
+    still_max_yaw_rate: float = 0.035
     #: odometry kept back for the gate: longer than any receiver output latency
     gate_queue_ns: int = 1_500_000_000
     #: |host − UTC| below this: the host clock is taken as disciplined to UTC

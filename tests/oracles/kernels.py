@@ -9,7 +9,7 @@ def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
                   lo: int, hi: int, own_rate: float | None, own_t: int | None, scale: float,
                   offset: float, half: float, dr_epoch: float, s_epoch: float, epochs: bool,
                   state: tuple[float, float, float, float, float, float, float],
-                  settle_s: float, min_still_s: float):
+                  settle_s: float, min_still_s: float, max_still_rate: float):
     """The per-step arithmetic of ``OnlineMatcher._odometry`` over steps lo..hi, on local
     variables, up to and including the first step that makes a dead-reckoning epoch:
     (end, epoch, state, dphi_drs, s_after, samples) as ``_kernels.c`` documents. ``state`` =
@@ -32,7 +32,7 @@ def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
             rate = rates[k]
         fresh = yaw_t is not None and t - yaw_t < 200_000_000
         dphi_gyro = rate * dt if fresh else dphi_rad[k]
-        if d == 0.0:
+        if d == 0.0 and not (fresh and abs(rate) > max_still_rate):
             if fresh and still >= settle_s:  # ZUPT (§4), see OnlineMatcher._odometry
                 num += dphi_gyro
                 den += dt
