@@ -163,6 +163,7 @@ class Decision(Part):
             link = link.parent
         best_h = self._route_heading_at(best)
         gone: set[int] = set()
+        best_at: dict[float, float] = {}
         scale = 1.0 / (2.0 * sigma * sigma * st._tuning.branch_correlation_m)
         for a in rivals[: st._tuning.branch_max_rivals]:
             # the branch point: the end of the last link the two routes share; a rival
@@ -185,7 +186,10 @@ class Decision(Part):
                 continue
             x = sv[post]
             w = np.diff(x, append=s_meas)
-            i_best = self._heading_misfit_sum(best, best_h, sv, phi, pre, post, w)
+            i_best = best_at.get(past)  # (the same for every rival compared over ``past``)
+            if i_best is None:
+                i_best = best_at[past] = self._heading_misfit_sum(best, best_h, sv, phi, pre,
+                                                                  post, w)
             i_riv = self._heading_misfit_sum(a, self._route_heading_at(a), sv, phi, pre,
                                              post, w)
             llr = (i_riv - i_best) * scale
