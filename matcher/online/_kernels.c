@@ -296,8 +296,10 @@ static PyObject *odometry_loop(PyObject *self, PyObject *args)
         }
         int fresh = known && t - yaw_t < 200000000LL;
         double dphi_gyro = fresh ? rate * dt : dphi_wheel;
-        if (d == 0.0 && !(fresh && fabs(rate) > max_still_rate)) {
-            if (fresh && still >= settle_s) { /* ZUPT (8.2.3), see _odometry */
+        if (d == 0.0) {
+            if (fresh && still >= settle_s
+                && (den <= 0.0 || fabs(dphi_gyro - num / den * dt) <= max_still_rate * dt)) {
+                /* ZUPT (8.2.3), see _odometry */
                 num += dphi_gyro;
                 den += dt;
                 have_bias = den >= min_still_s;

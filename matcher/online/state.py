@@ -231,15 +231,15 @@ class Prediction(Part):
         ds = m.ds_m * st.gate.wheel_scale
         gyro_fresh = st._yaw_t is not None and m.t_ns - st._yaw_t < 200_000_000
         dphi_gyro = st._yaw_rate * m.dt_s if gyro_fresh else m.dphi_rad
-        still = m.ds_m == 0.0 and not (
-            gyro_fresh and abs(st._yaw_rate) > st._tuning.still_max_yaw_rate)
-        if gyro_fresh and still and st._still_s >= st._tuning.still_settle_s:
+        if gyro_fresh and m.ds_m == 0.0 and st._still_s >= st._tuning.still_settle_s and (
+                st._bias_den <= 0.0 or abs(dphi_gyro - st._bias_num / st._bias_den * m.dt_s)
+                <= st._tuning.still_max_yaw_rate * m.dt_s):
             # standstill (8.2.3: ZUPT from the wheels): whatever the gyro reads is its bias.
             # (Not gyro minus wheel Δφ while moving: a 1 % left/right wheel scale difference
             # is a curvature offset of the wheels and would masquerade as a gyro bias.)
             st._bias_num += dphi_gyro
             st._bias_den += m.dt_s
-        st._still_s = st._still_s + m.dt_s if still else 0.0
+        st._still_s = st._still_s + m.dt_s if m.ds_m == 0.0 else 0.0
         st._phi_gyro += dphi_gyro
         st._phi_wheel += m.dphi_rad
         # dead reckoning for the gate with the gyro bias removed once it is known (a 0.5 °/s

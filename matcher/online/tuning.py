@@ -32,9 +32,9 @@ class EngineTuning:
     still_settle_s: float = 0.5
     #: standstill time needed for a bias estimate
     min_still_s: float = 2.0
-    #: a yaw rate above this with no wheel pulse is a car creeping through a turn below the
-    #: pulse wheels' resolution, not a standing car's bias (automotive yaw-rate sensors'
-    #: bias is within ±1 °/s; the seed's 0.5 °/s): no ZUPT sample, the settle time restarts
+    #: a standstill's yaw rate this far from the bias measured so far (rad/s) is a car
+    #: creeping through a turn below the pulse wheels' resolution, not its bias: no ZUPT
+    #: sample (a standing gyro's noise is a tenth of this; its bias may be any size)
     still_max_yaw_rate: float = 0.035
     #: odometry kept back for the gate: longer than any receiver output latency
     gate_queue_ns: int = 1_500_000_000

@@ -54,9 +54,9 @@ def test_a_creeping_turn_without_pulses_is_not_the_bias(net, path):
     assert engine.yaw_bias_rad_s == pytest.approx(BIAS, abs=math.radians(0.01))
 
 
-def test_a_standing_cars_gyro_within_the_bound_is_all_bias(net):
-    """A reading within ``still_max_yaw_rate`` at standstill counts, however it got there
-    (the bound is on the rate, not on a change of it)."""
+def test_a_reading_near_the_bias_so_far_is_all_bias(net):
+    """A reading within ``still_max_yaw_rate`` of the bias measured so far counts: the test is
+    on the deviation, not on the rate."""
     engine = OnlineMatcher(net)
     engine.feed_batch(_measurements(math.radians(1.0)))
     # one standstill of 9 s (the middle 3 s read 1 °/s more): every sample after the
@@ -64,3 +64,19 @@ def test_a_standing_cars_gyro_within_the_bound_is_all_bias(net):
     counted = 9.0 - engine.state._tuning.still_settle_s
     expected = (BIAS * counted + math.radians(1.0) * 3.0) / counted
     assert engine.yaw_bias_rad_s == pytest.approx(expected, rel=0.02)
+
+
+@pytest.mark.parametrize("path", ["live", "file"])
+def test_a_large_bias_is_learnt_and_a_creep_still_refused(net, path):
+    """A gyro whose bias is far beyond any automotive spec (16 °/s, an uncompensated
+    vibrating-structure sensor) is learnt all the same, and a creep off it is refused."""
+    big = math.radians(16.0)
+    ms = [YawRateSample(m.t_ns, m.rate_rad_s + big - BIAS) if type(m) is YawRateSample
+          else m for m in _measurements(math.radians(-8.0))]
+    engine = OnlineMatcher(net)
+    if path == "live":
+        for m in ms:
+            engine.feed(m)
+    else:
+        engine.feed_batch(ms)
+    assert engine.yaw_bias_rad_s == pytest.approx(big, abs=math.radians(0.01))

@@ -32,8 +32,10 @@ def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
             rate = rates[k]
         fresh = yaw_t is not None and t - yaw_t < 200_000_000
         dphi_gyro = rate * dt if fresh else dphi_rad[k]
-        if d == 0.0 and not (fresh and abs(rate) > max_still_rate):
-            if fresh and still >= settle_s:  # ZUPT (§4), see OnlineMatcher._odometry
+        if d == 0.0:
+            # ZUPT (§4), see OnlineMatcher._odometry
+            if fresh and still >= settle_s and (
+                    den <= 0.0 or abs(dphi_gyro - num / den * dt) <= max_still_rate * dt):
                 num += dphi_gyro
                 den += dt
                 bias = num / den if den >= min_still_s else None
