@@ -34,6 +34,17 @@ def _measurements(creep_rate: float) -> list[object]:
     return out
 
 
+def _fed(net, ms: list[object], path: str) -> OnlineMatcher:
+    """An engine fed ``ms`` one by one (the live path) or as runs (the file path)."""
+    engine = OnlineMatcher(net)
+    if path == "live":
+        for m in ms:
+            engine.feed(m)
+    else:
+        engine.feed_batch(ms)
+    return engine
+
+
 @pytest.fixture(scope="module")
 def net(tmp_path_factory):
     folder = tmp_path_factory.mktemp("map")
@@ -43,13 +54,7 @@ def net(tmp_path_factory):
 
 @pytest.mark.parametrize("path", ["live", "file"])
 def test_a_creeping_turn_without_pulses_is_not_the_bias(net, path):
-    engine = OnlineMatcher(net)
-    ms = _measurements(math.radians(8.0))
-    if path == "live":
-        for m in ms:
-            engine.feed(m)
-    else:
-        engine.feed_batch(ms)
+    engine = _fed(net, _measurements(math.radians(8.0)), path)
     # both standing spells, each less its settle time: the bias itself
     assert engine.yaw_bias_rad_s == pytest.approx(BIAS, abs=math.radians(0.01))
 
@@ -57,8 +62,7 @@ def test_a_creeping_turn_without_pulses_is_not_the_bias(net, path):
 def test_a_reading_near_the_bias_so_far_is_all_bias(net):
     """A reading within ``still_max_yaw_rate`` of the bias measured so far counts: the test is
     on the deviation, not on the rate."""
-    engine = OnlineMatcher(net)
-    engine.feed_batch(_measurements(math.radians(1.0)))
+    engine = _fed(net, _measurements(math.radians(1.0)), "file")
     # one standstill of 9 s (the middle 3 s read 1 °/s more): every sample after the
     # settle time
     counted = 9.0 - engine.state._tuning.still_settle_s
@@ -73,10 +77,5 @@ def test_a_large_bias_is_learnt_and_a_creep_still_refused(net, path):
     big = math.radians(16.0)
     ms = [YawRateSample(m.t_ns, m.rate_rad_s + big - BIAS) if type(m) is YawRateSample
           else m for m in _measurements(math.radians(-8.0))]
-    engine = OnlineMatcher(net)
-    if path == "live":
-        for m in ms:
-            engine.feed(m)
-    else:
-        engine.feed_batch(ms)
+    engine = _fed(net, ms, path)
     assert engine.yaw_bias_rad_s == pytest.approx(big, abs=math.radians(0.01))
