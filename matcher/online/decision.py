@@ -154,7 +154,6 @@ class Decision(Part):
         best's own id when a rival wins), None when none."""
         st = self.state
         sigma = st._tuning.branch_heading_sigma
-        s_meas = st._s_meas
         lo_s = best.s - st._tuning.branch_max_m - st._tuning.branch_offset_m
         chain: dict[int, RouteLink] = {}
         link = best.link
@@ -180,12 +179,10 @@ class Decision(Part):
                 past = min(a.s, best.s) - child.start_s
                 if not st._tuning.branch_min_m <= past <= st._tuning.branch_max_m:
                     continue
-            post = sv >= s_meas - past
-            pre = (sv >= s_meas - past - st._tuning.branch_offset_m) & ~post
-            if pre.sum() < 10 or post.sum() < 2:
+            stretch = self._stretch(sv, past)
+            if stretch is None:
                 continue
-            x = sv[post]
-            w = np.diff(x, append=s_meas)
+            pre, post, w = stretch
             i_best = best_at.get(past)  # (the same for every rival compared over ``past``)
             if i_best is None:
                 i_best = best_at[past] = self._heading_misfit_sum(best, best_h, sv, phi, pre,
@@ -211,16 +208,26 @@ class Decision(Part):
             return math.inf
         sv = samples.s
         phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
-        past = st._tuning.branch_recent_m
-        post = sv >= st._s_meas - past
-        pre = (sv >= st._s_meas - past - st._tuning.branch_offset_m) & ~post
-        if pre.sum() < 10 or post.sum() < 2:
+        stretch = self._stretch(sv, st._tuning.branch_recent_m)
+        if stretch is None:
             return math.inf
-        w = np.diff(sv[post], append=st._s_meas)
+        pre, post, w = stretch
         total = self._heading_misfit_sum(alt, self._route_heading_at(alt), sv, phi, pre, post,
                                          w)
         return math.sqrt(total / max(float(w.sum()), 1e-9)) if math.isfinite(total) \
             else math.inf
+
+    def _stretch(self, sv: np.ndarray, past: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The window samples of the last ``past`` metres (``post``, with their Δs weights
+        ``w``) and of the ``branch_offset_m`` before them (``pre``, where the heading offset
+        is taken); None when either is too short to tell."""
+        st = self.state
+        post = sv >= st._s_meas - past
+        pre = (sv >= st._s_meas - past - st._tuning.branch_offset_m) & ~post
+        if pre.sum() < 10 or post.sum() < 2:
+            return None
+        return pre, post, np.diff(sv[post], append=st._s_meas)
 
     def _heading_misfit_sum(self, alt: Alternative, route_h, sv: np.ndarray, phi: np.ndarray,
                             pre: np.ndarray, post: np.ndarray, w: np.ndarray) -> float:
