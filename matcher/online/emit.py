@@ -12,6 +12,7 @@ import math
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import compass_deg, output_gnss_only
 from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
+from matcher.online.gnss_offset import place_along
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -118,9 +119,15 @@ class Emit(Part):
             sim = self.fit._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
                     jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
-                w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
-                s = (w_s * sim[0] + w_c * best.s) / (w_s + w_c)
-                sigma_along = 1.0 / math.sqrt(w_s + w_c)
+                placed = place_along(st, best, sim[0], max(sim[1], 0.05), max(sigma_along, 0.05)) \
+                    if translated else None
+                if placed is not None:  # the offset's along-track part placed with the car
+                    s, sigma_along = placed
+                    sigma_along = max(sigma_along, 0.05)
+                else:
+                    w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
+                    s = (w_s * sim[0] + w_c * best.s) / (w_s + w_c)
+                    sigma_along = 1.0 / math.sqrt(w_s + w_c)
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
@@ -135,10 +142,16 @@ class Emit(Part):
                     < (sigma_along if translated else st._tuning.profile_position_sigma_m):
                 # the profile shift and the coordinate position are independent estimates
                 # of the same arclength: combine them by their variances
-                w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
-                w_c = 1.0 / max(sigma_along, 0.01) ** 2
-                s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
-                sigma_along = 1.0 / math.sqrt(w_p + w_c)
+                placed = place_along(st, best, prof.s, max(prof.sigma_s, 0.01),
+                                     max(sigma_along, 0.01)) if translated else None
+                if placed is not None:  # the offset's along-track part placed with the car
+                    s, sigma_along = placed
+                    sigma_along = max(sigma_along, 0.01)
+                else:
+                    w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
+                    w_c = 1.0 / max(sigma_along, 0.01) ** 2
+                    s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
+                    sigma_along = 1.0 / math.sqrt(w_p + w_c)
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along

@@ -72,6 +72,7 @@ from matcher.online.decision import Decision
 from matcher.online.emit import Emit
 from matcher.online.fitting import Fitting
 from matcher.online.fitting import _ProfileResult as _ProfileResult
+from matcher.online import gnss_offset
 from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.hypotheses import Hypotheses, _corrected, _edges_up_to
 from matcher.online.inputs import OdometryRun, OdometryStep, SpeedSample, YawRateSample, split_runs
@@ -319,7 +320,10 @@ class OnlineMatcher:
         # gyro's bias is per second and measured at standstill
         st.gate.learn_drift = st._yaw_t is None
         previous = st.gate.last_accepted
+        steps = st.gate.offset_steps
         gated = st.gate.fix(fix)
+        if st.gate.offset_steps != steps and st._tuning.offset_filter:
+            gnss_offset.widen(st.alternatives, st._tuning.offset_step_m)
         if st.gate.diagnostics:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
@@ -400,6 +404,8 @@ class OnlineMatcher:
             gx, gy = g.x, g.y
             if translate:
                 margin = back = st._tuning.translation_margin_m
+                if st._tuning.offset_filter:
+                    gnss_offset.route_prior(st, alt, g, centre, growth)
                 gx, gy = self.fit._translated_fix(alt, g, centre)
             elif g is not None:
                 alt.fit_offset = None  # a corrected fix: the uncorrected regime's offset ends
@@ -409,7 +415,15 @@ class OnlineMatcher:
                                                         alt.s - back - st._lag_m),
                                                     centre + margin)
             r2 = dist * dist
-            if translate:
+            if translate and st._tuning.offset_filter:
+                # along the road the fix is an observation of the offset and of the route's
+                # along-track error together once a placement coupled them (then a turn
+                # keeps them apart): the arclength is the filter's
+                s_filter = gnss_offset.route_update(st, alt, g, centre)
+                if s_filter is not None:
+                    s_new = s_filter
+                r2 += self.fit._update_translation(alt, g, s_new)
+            elif translate:
                 r2 += self.fit._update_translation(alt, g, s_new)
                 # the fixes place the car across the road, not along it (the offset's
                 # along-track part is the estimate's): the odometer carries the arclength

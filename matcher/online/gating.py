@@ -160,6 +160,9 @@ class GnssGate:
     diagnostics: list[Diagnostic] = field(default_factory=list)
     accepted: int = 0
     rejected: int = 0
+    #: re-anchorings on fixes that jumped and kept good increments since (a parallel offset
+    #: at a constellation change, 8.2.3): the offset learnt before it is stale
+    offset_steps: int = 0
 
     def __post_init__(self) -> None:
         self._interval = _Interval()
@@ -404,6 +407,8 @@ class GnssGate:
                         f"fixes over {agreed_s:.1f} s disagree with dead reckoning: "
                         "re-anchored on GNSS", {"port": fix.port}))
                     self.rejected -= 1  # counted by _check_dr, but accepted after all
+                    if self._jump_seen:  # the solution jumped and stayed: a new offset
+                        self.offset_steps += 1
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
                     self._calibrate(self._debiased_increment(d_step),
                                     abs(step.distance) * _sinc_half(step.dphi))

@@ -295,3 +295,21 @@ class EngineTuning:
     #: route to this RMS (rad): the window's σ0 then comes from corners far behind the car
     dr_decided_sigma0_heading_near: float = 0.10
     dr_near_heading_rms: float = 0.035
+    #: uncorrected GNSS with odometry: the fixes' offset is estimated per route together with
+    #: the route's along-track error (:mod:`matcher.online.gnss_offset`; §6.2 translation, a
+    #: turn or a profile placement separates the two) instead of by ``translation_time_s``;
+    #: the offset's rate σ and its correlation time (SA: σ 38 m per axis, ω = 1/100 s, so
+    #: σ·ω ≈ 0.38 m/s, US DoD SPS Signal Specification 1995), the white part of a fix against
+    #: the route (receiver noise, the car's place in its lane, the centreline; m per axis),
+    #: the innovation (σ multiples) beyond which a parallel offset jumped in, and that jump's σ
+    #: per axis (constellation changes ≤ 40 m, 8.2.3)
+    offset_filter: bool = True
+    offset_rate_sigma_mps: float = 0.38
+    offset_rate_time_s: float = 100.0
+    offset_white_m: float = 1.5
+    offset_gate_sigmas: float = 5.0
+    offset_step_m: float = 25.0
+    #: the along-track σ (m) up to which a fix's along-track residual is shared between the
+    #: offset and the position (beyond, the road's direction where the car really is may
+    #: differ from the estimate's, :func:`matcher.online.gnss_offset.route_prior`)
+    offset_coupled_m: float = 5.0
