@@ -224,9 +224,21 @@ def route_update(st, alt, g, centre: float) -> float | None:
         wider = predict(state, state.t_ns, float(state.cov[_E, _E]), tun.offset_rate_sigma_mps,
                         tun.offset_rate_time_s, step_var=tun.offset_step_m ** 2)
         new, e, var, _d2 = observe_fix(wider, g.x - px, g.y - py, (tx, ty), white)
-    alt.fix_state = new
     if not new.coupled:
+        alt.fix_state = new
         return None
+    # the fixes' along-track evidence is capped at ``offset_fix_floor_m``: their errors
+    # against the route (the lane kept, corners rounded, SA's unmodelled turns) are
+    # correlated over many fixes, which the filter's white noise does not know, and a
+    # profile fit (σ of a metre or two) must still be able to place the car
+    floor = min(tun.offset_fix_floor_m ** 2, float(state.cov[_E, _E]))
+    if var < floor:
+        cov = new.cov.copy()
+        scale = math.sqrt(floor / var)
+        cov[_E, :] *= scale
+        cov[:, _E] *= scale
+        new, var = new.with_cov(cov), floor
+    alt.fix_state = new
     alt.along_sigma = math.sqrt(var)
     return min(max(centre + e, alt.link_at(-math.inf).start_s), alt.link.end_s - st._lag_m)
 

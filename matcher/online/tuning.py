@@ -313,3 +313,6 @@ class EngineTuning:
     #: offset and the position (beyond, the road's direction where the car really is may
     #: differ from the estimate's, :func:`matcher.online.gnss_offset.route_prior`)
     offset_coupled_m: float = 5.0
+    #: the along-track σ (m) below which the fixes alone do not narrow the position (their
+    #: errors against the route are correlated over many fixes; a profile fit narrows it)
+    offset_fix_floor_m: float = 3.0
