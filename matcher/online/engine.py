@@ -64,6 +64,8 @@ from collections.abc import Sequence
 from operator import attrgetter
 from typing import TYPE_CHECKING
 
+from matcher.online import gnss_offset
+
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import epoch_gnss_only, fix_gnss_only
 from matcher.online.alternatives import project_on_links, shortest_connection
@@ -72,7 +74,6 @@ from matcher.online.decision import Decision
 from matcher.online.emit import Emit
 from matcher.online.fitting import Fitting
 from matcher.online.fitting import _ProfileResult as _ProfileResult
-from matcher.online import gnss_offset
 from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.hypotheses import Hypotheses, _corrected, _edges_up_to
 from matcher.online.inputs import OdometryRun, OdometryStep, SpeedSample, YawRateSample, split_runs

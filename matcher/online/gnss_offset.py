@@ -27,6 +27,7 @@ share it until their next fix; it is the 3-tuple (x, y, t_ns) the engine's other
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 __all__ = ["OffsetState", "initial", "observe_along", "observe_fix", "predict"]

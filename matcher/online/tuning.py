@@ -303,7 +303,7 @@ class EngineTuning:
     #: the route (receiver noise, the car's place in its lane, the centreline; m per axis),
     #: the innovation (σ multiples) beyond which a parallel offset jumped in, and that jump's σ
     #: per axis (constellation changes ≤ 40 m, 8.2.3)
-    offset_filter: bool = True
+    offset_filter: bool = False
     offset_rate_sigma_mps: float = 0.38
     offset_rate_time_s: float = 100.0
     offset_white_m: float = 1.5
