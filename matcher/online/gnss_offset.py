@@ -32,8 +32,10 @@ import numpy as np
 
 __all__ = ["OffsetState", "initial", "observe_along", "observe_fix", "predict"]
 
-#: state indices: offset x, y; its rate x, y; the along-track error of the arclength
-_E = 4
+#: the state's components in order: offset x, y; its rate x, y; the along-track error of the
+#: arclength (whose index is the one the code names)
+_COMPONENTS = ("x", "y", "vx", "vy", "e")
+_E = _COMPONENTS.index("e")
 
 
 class OffsetState(tuple):
@@ -194,18 +196,17 @@ def route_prior(st, alt, g, centre: float, growth: float) -> None:
     and the engine's own translation places the car, until a profile fit or the similarity
     places it (:func:`place_along`), which takes the placement's shift out of the offset and
     couples them again."""
-    tun = st._tuning
-    along = math.hypot(min(alt.along_sigma, tun.translation_prior_m), growth)
+    along = math.hypot(min(alt.along_sigma, st._tuning.translation_prior_m), growth)
     alt.along_sigma = along
     state = alt.fix_state
     if alt.fit_offset is None or type(state) is not OffsetState:
         px, py, tx, ty = _car_point(st, alt, centre)
         state = initial(g.x - px, g.y - py, g.t_ns, (tx, ty), along * along,
-                        tun.offset_white_m ** 2, tun.offset_rate_sigma_mps)
+                        st._tuning.offset_white_m ** 2, st._tuning.offset_rate_sigma_mps)
     else:
-        state = predict(state, g.t_ns, along * along, tun.offset_rate_sigma_mps,
-                        tun.offset_rate_time_s)
-    if state.coupled and along > tun.offset_coupled_m:
+        state = predict(state, g.t_ns, along * along, st._tuning.offset_rate_sigma_mps,
+                        st._tuning.offset_rate_time_s)
+    if state.coupled and along > st._tuning.offset_coupled_m:
         state = state.decoupled()
     alt.fix_state = state
 
@@ -216,14 +217,14 @@ def route_update(st, alt, g, centre: float) -> float | None:
     fix's epoch after it, or None when decoupled (the engine's match stands). An innovation
     beyond ``offset_gate_sigmas`` is a parallel offset the gate let through (a
     constellation change, 8.2.3): the offset's σ widens by ``offset_step_m`` first."""
-    tun = st._tuning
     state = alt.fix_state
     px, py, tx, ty = _car_point(st, alt, centre)
-    white = tun.offset_white_m ** 2
+    white = st._tuning.offset_white_m ** 2
     new, e, var, d2 = observe_fix(state, g.x - px, g.y - py, (tx, ty), white)
-    if d2 > tun.offset_gate_sigmas ** 2:
+    if d2 > st._tuning.offset_gate_sigmas ** 2:
+        tun = st._tuning
         wider = predict(state, state.t_ns, float(state.cov[_E, _E]), tun.offset_rate_sigma_mps,
-                        tun.offset_rate_time_s, step_var=tun.offset_step_m ** 2)
+                        tun.offset_rate_time_s, step_var=st._tuning.offset_step_m ** 2)
         new, e, var, _d2 = observe_fix(wider, g.x - px, g.y - py, (tx, ty), white)
     if not new.coupled:
         alt.fix_state = new
@@ -232,7 +233,7 @@ def route_update(st, alt, g, centre: float) -> float | None:
     # against the route (the lane kept, corners rounded, SA's unmodelled turns) are
     # correlated over many fixes, which the filter's white noise does not know, and a
     # profile fit (σ of a metre or two) must still be able to place the car
-    floor = min(tun.offset_fix_floor_m ** 2, float(state.cov[_E, _E]))
+    floor = min(st._tuning.offset_fix_floor_m ** 2, float(state.cov[_E, _E]))
     if var < floor:
         cov = new.cov.copy()
         scale = math.sqrt(floor / var)

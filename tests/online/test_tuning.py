@@ -19,6 +19,7 @@ import matcher.online.emit as emit_module
 import matcher.online.engine as engine_module
 import matcher.online.fitting as fitting_module
 import matcher.online.gating as gating_module
+import matcher.online.gnss_offset as gnss_offset_module
 import matcher.online.hypotheses as hypotheses_module
 import matcher.online.state as state_module
 import matcher.online.tuning as tuning_module
@@ -36,7 +37,7 @@ from vehicle.town import write_town
 _UPPER = re.compile(r"^_[A-Z][A-Z0-9_]*$")
 #: the engine's modules: the façade, its config, and the parts it is made of
 ENGINE_MODULES = [engine_module, config_module, state_module, fitting_module, decision_module,
-                  hypotheses_module, emit_module, calibration_module]
+                  hypotheses_module, emit_module, calibration_module, gnss_offset_module]
 
 
 def _numeric(value: ast.expr) -> bool:
