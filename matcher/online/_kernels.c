@@ -2666,13 +2666,14 @@ done:
  *     the output of a still fix or a light epoch; the gated fix when it needs a full epoch;
  *     a rejection (as gate_gnss_only's) for the caller to word. params: the engine's
  *     (gate params, light params, unknown and known gyro-bias rate σ, still_m,
- *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on).
+ *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on,
+ *     gnss_only_min_evidence_m, gnss_only_revive_max: the full epoch's, 11.).
  * (The window of recent fixes: remember(), what Hypotheses._remember_fix was.)
  */
 
 enum {
     F_GATE, F_LIGHT, F_UNKNOWN_RATE, F_KNOWN_RATE, F_STILL, F_MIN_DISP, F_REVIVE,
-    F_CORRECTED, F_LIGHT_ON, F_COUNT
+    F_CORRECTED, F_LIGHT_ON, F_EVIDENCE, F_REVIVE_MAX, F_COUNT
 };
 
 static PyObject *f_lag_m, *f_yaw_bias, *f_gate, *f_have_odometry, *f_fix,
@@ -3028,11 +3029,13 @@ static PyObject *edge_point(PyObject *self, PyObject *const *args, Py_ssize_t na
  * matcher/online/engine.py, OnlineMatcher._epoch_gnss_only: an accepted fix without
  * odometry that needs a full epoch: the routes extended (7.), the fix matched against each
  * (5.), the hard gate, the lost gate (revival or a fresh candidate set: the caller, code
- * "lost"), one per position, the decision and the output, by the parts' own methods
- * (Hypotheses, Decision, Emit: the calls of tests/oracles/gnss_fix.py, in its order).
+ * "lost"), one per position, the decision and the output (the calls of
+ * tests/oracles/gnss_fix.py, in its order): compiled where no start position was placed
+ * (below: the off-road pre-test, merge_fast, decide_fast, the output of 8.), by the parts'
+ * own methods otherwise (Hypotheses, Decision, Emit).
  *
  * epoch_gnss_only(state, parts, t_ns, g, params, resume) -> [MatchedPosition] | [] | tuple
- *     parts: (engine, hyp, decide, emit); params: the engine's (see fix_gnss_only);
+ *     parts: (engine, hyp, decide, emit); params: the engine's (see fix_gnss_only, 9.);
  *     ("off_road", d, hard_gate) and ("lost", alts, hard, lost) are left to the caller;
  *     resume: None, or the revived alternatives to go on with (from one per position).
  */
@@ -3063,6 +3066,386 @@ static int list_truth(PyObject *obj)
     return n < 0 ? -1 : n > 0;
 }
 
+/*
+ * The full epoch's steps after the gates without a call back into Python (every full epoch
+ * of a GNSS-only drive): the off-road pre-test (Hypotheses._near_any_alternative) and, where
+ * it fails, the spatial index's answer (EdgeIndex.query: is any road within the hard gate),
+ * the turn test (none without odometry), one alternative per position (Hypotheses._merge),
+ * the method (coordinates: no odometry), the decision (Decision._coordinate_decide, with
+ * Hypotheses._bury) and the output (Emit._output: the coordinate form of 8.). They apply
+ * while no odometry has come and no start position was placed (then the dead reckoning
+ * flags the Python forms test are all false) and every σ0 is a float and not NaN, every
+ * edge an int and every offset finite; otherwise (FAST_DECLINED) the parts' own methods
+ * run, which are the oracles (tests/online/test_gnss_epoch_oracle.py). The operations are
+ * theirs, in their order.
+ */
+
+enum { FAST_ERROR = -1, FAST_OK = 0, FAST_DECLINED = 1 };
+
+static PyObject *x_has_can, *x_cell_m, *x_origin, *x_nx, *x_ny, *x_cell_start, *x_cell_segs,
+    *x_seg;
+
+static int fast_names(void)
+{
+    if (x_seg)
+        return 1;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    return fix_names() && NAME(x_has_can, "_has_can") && NAME(x_cell_m, "cell_m")
+        && NAME(x_origin, "origin") && NAME(x_nx, "nx") && NAME(x_ny, "ny")
+        && NAME(x_cell_start, "_cell_start") && NAME(x_cell_segs, "_cell_segs")
+        && NAME(x_seg, "_seg");
+#undef NAME
+}
+
+/* numpy's floor_divide of two doubles (npy_divmod's quotient: Python's float // too) */
+static double floor_div(double a, double b)
+{
+    const double mod = fmod(a, b);
+    double div = (a - mod) / b;
+    if (mod && ((b < 0) != (mod < 0)))
+        div -= 1.0;
+    if (!div)
+        return copysign(0.0, a / b);
+    double whole = floor(div);
+    if (div - whole > 0.5)
+        whole += 1.0;
+    return whole;
+}
+
+/* A C-contiguous buffer of 8-byte items of the kind ('d' float64, 'i' int64): 1, 0 when not
+   (no error set: the caller declines), -1 on an error. */
+static int get_column(PyObject *obj, PyObject *name, Py_buffer *view, char kind)
+{
+    PyObject *arr = PyObject_GetAttr(obj, name);
+    if (!arr)
+        return -1;
+    const int rc = PyObject_GetBuffer(arr, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT);
+    Py_DECREF(arr);
+    if (rc < 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    const char *fmt = view->format ? view->format : "B";
+    if (*fmt == '<' || *fmt == '=' || *fmt == '@')
+        fmt++;
+    const int ok = view->itemsize == 8 && fmt[1] == '\0' &&
+        (kind == 'd' ? *fmt == 'd' : (*fmt == 'l' || *fmt == 'q'));
+    if (!ok)
+        PyBuffer_Release(view);
+    return ok;
+}
+
+/*
+ * EdgeIndex.query(x, y, radius).edge.size != 0 (the cells the query reads, each segment's
+ * squared distance as its numpy operations compute it): 1 or 0, FAST_DECLINED as 2 (an
+ * index of another layout, or a cell range Python's int() would refuse), -1 on an error.
+ */
+static int index_has_road(PyObject *index, double x, double y, double radius)
+{
+    double cell, ox, oy;
+    Py_ssize_t nx, ny;
+    PyObject *v;
+    if (!attr_double(index, x_cell_m, &cell))
+        return -1;
+    if (!(v = PyObject_GetAttr(index, x_nx)))
+        return -1;
+    nx = PyLong_AsSsize_t(v);
+    Py_DECREF(v);
+    if (!(v = PyObject_GetAttr(index, x_ny)))
+        return -1;
+    ny = PyLong_AsSsize_t(v);
+    Py_DECREF(v);
+    if ((nx == -1 || ny == -1) && PyErr_Occurred())
+        return -1;
+    Py_buffer origin, starts, segs, rows;
+    int got = get_column(index, x_origin, &origin, 'd');
+    if (got <= 0)
+        return got < 0 ? -1 : 2;
+    if (origin.len != 16) {
+        PyBuffer_Release(&origin);
+        return 2;
+    }
+    ox = ((const double *)origin.buf)[0];
+    oy = ((const double *)origin.buf)[1];
+    PyBuffer_Release(&origin);
+    const double fx0 = floor_div(x - radius - ox, cell), fx1 = floor_div(x + radius - ox, cell),
+                 fy0 = floor_div(y - radius - oy, cell), fy1 = floor_div(y + radius - oy, cell);
+    const double big = 4e15;
+    if (!(fabs(fx0) < big && fabs(fx1) < big && fabs(fy0) < big && fabs(fy1) < big))
+        return 2;
+    long long ix0 = (long long)fx0, ix1 = (long long)fx1, iy0 = (long long)fy0,
+              iy1 = (long long)fy1;
+    if (ix0 < 0)
+        ix0 = 0;
+    if (ix1 > nx - 1)
+        ix1 = nx - 1;
+    if (iy0 < 0)
+        iy0 = 0;
+    if (iy1 > ny - 1)
+        iy1 = ny - 1;
+    if (ix0 > ix1 || iy0 > iy1)
+        return 0;
+    if ((got = get_column(index, x_cell_start, &starts, 'i')) <= 0)
+        return got < 0 ? -1 : 2;
+    if ((got = get_column(index, x_cell_segs, &segs, 'i')) <= 0) {
+        PyBuffer_Release(&starts);
+        return got < 0 ? -1 : 2;
+    }
+    if ((got = get_column(index, x_seg, &rows, 'd')) <= 0) {
+        PyBuffer_Release(&starts);
+        PyBuffer_Release(&segs);
+        return got < 0 ? -1 : 2;
+    }
+    const long long *cs = starts.buf, *cell_segs = segs.buf;
+    const double *seg = rows.buf, r2 = radius * radius;
+    const Py_ssize_t n_starts = starts.len / 8, n_segs = segs.len / 8, n_rows = rows.len / 64;
+    int found = 0, bad = rows.len % 64 != 0 || n_starts != (Py_ssize_t)nx * ny + 1;
+    for (long long r = iy0 * nx; !found && !bad && r <= iy1 * nx; r += nx) {
+        const long long lo = cs[r + ix0], hi = cs[r + ix1 + 1];
+        if (lo < 0 || hi > n_segs) {
+            bad = 1;
+            break;
+        }
+        for (long long k = lo; k < hi; k++) {
+            const long long q = cell_segs[k];
+            if (q < 0 || q >= n_rows) {
+                bad = 1;
+                break;
+            }
+            const double *s = seg + 8 * q;
+            double rx = x - s[0], ry = y - s[1];
+            const double dx = s[2], dy = s[3];
+            double t = (rx * dx + ry * dy) * s[4];
+            if (t < 0.0) /* np.maximum(t, 0), np.minimum(t, 1) (NaN stays NaN) */
+                t = 0.0;
+            if (t > 1.0)
+                t = 1.0;
+            rx -= t * dx;
+            ry -= t * dy;
+            if (rx * rx + ry * ry <= r2) {
+                found = 1;
+                break;
+            }
+        }
+    }
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&segs);
+    PyBuffer_Release(&rows);
+    return bad ? 2 : found;
+}
+
+/* Hypotheses._near_any_alternative(gx, gy, radius) of the alternatives' first: 1, 0, -1 */
+static int near_best(PyObject *geometry, PyObject *best, double gx, double gy, double radius)
+{
+    double s, x, y, d;
+    PyObject *pos = attr_double(best, str_s, &s) ? geometry_route_position(geometry, best, s)
+                                                : NULL;
+    const int ok = pos && tuple_double(pos, 2, &x) && tuple_double(pos, 3, &y) &&
+        py_hypot(gx - x, gy - y, &d);
+    Py_XDECREF(pos);
+    return ok ? d < 0.5 * radius : -1;
+}
+
+typedef struct {
+    PyObject *alt; /* borrowed (from the list merged) */
+    long long edge;
+    double offset, rank;
+} MergeRow;
+
+/* Hypotheses._merge, σ0 the rank (not dead reckoning only): *out a new list */
+static int merge_fast(PyObject *alts, PyObject **out)
+{
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    MergeRow stack[128], *rows = n <= 128 ? stack : PyMem_Malloc(n * sizeof(MergeRow));
+    if (!rows) {
+        PyErr_NoMemory();
+        return FAST_ERROR;
+    }
+    int status = FAST_ERROR;
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i), *link = PyObject_GetAttr(a, str_link);
+        PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL, *sig = NULL;
+        double start, s;
+        const int ok = edge && attr_double(link, str_start_s, &start) &&
+            attr_double(a, str_s, &s) && (sig = PyObject_GetAttr(a, str_sigma0)) != NULL;
+        Py_XDECREF(link);
+        if (!ok) {
+            Py_XDECREF(edge);
+            goto done;
+        }
+        int overflow = 0;
+        const long long e = PyLong_CheckExact(edge) ?
+            PyLong_AsLongLongAndOverflow(edge, &overflow) : 0;
+        const int exact = PyLong_CheckExact(edge) && !overflow && PyFloat_CheckExact(sig);
+        const double rank = exact ? PyFloat_AS_DOUBLE(sig) : 0.0, v = s - start;
+        Py_DECREF(edge);
+        Py_DECREF(sig);
+        if (e == -1 && PyErr_Occurred())
+            goto done;
+        if (!exact || isnan(rank) || !isfinite(v)) {
+            status = FAST_DECLINED;
+            goto done;
+        }
+        const double key = nearbyint(v); /* round(): half to even, as the FPU's default */
+        Py_ssize_t j = 0;
+        while (j < m && !(rows[j].edge == e && rows[j].offset == key))
+            j++;
+        if (j == m) {
+            rows[m].alt = a;
+            rows[m].edge = e;
+            rows[m].offset = key;
+            rows[m].rank = rank;
+            m++;
+        } else if (rank < rows[j].rank) { /* the better one, the first of equals */
+            rows[j].alt = a;
+            rows[j].rank = rank;
+        }
+    }
+    for (Py_ssize_t i = 1; i < m; i++) { /* sorted(..., key=σ0): stable */
+        const MergeRow r = rows[i];
+        Py_ssize_t j = i;
+        while (j > 0 && r.rank < rows[j - 1].rank) {
+            rows[j] = rows[j - 1];
+            j--;
+        }
+        rows[j] = r;
+    }
+    if (!(*out = PyList_New(m)))
+        goto done;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        Py_INCREF(rows[i].alt);
+        PyList_SET_ITEM(*out, i, rows[i].alt);
+    }
+    status = FAST_OK;
+done:
+    if (rows != stack)
+        PyMem_Free(rows);
+    return status;
+}
+
+/* Hypotheses._bury(keep, the rest of alts): rivals on another edge than every one kept */
+static int bury_fast(PyObject *st, PyObject *keep, PyObject *alts, Py_ssize_t most)
+{
+    PyObject *edges = located_edges(NULL, keep), *on = edges ? PySet_New(edges) : NULL;
+    PyObject *excluded = on ? PyObject_GetAttr(st, f_excluded) : NULL;
+    PyObject *count = excluded ? PyObject_GetAttr(st, f_fix_count) : NULL;
+    int ok = count != NULL;
+    const Py_ssize_t n = PyList_GET_SIZE(alts), k = PyList_GET_SIZE(keep);
+    for (Py_ssize_t i = 0; ok && i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i);
+        int kept = 0;
+        for (Py_ssize_t j = 0; j < k && !kept; j++)
+            kept = PyList_GET_ITEM(keep, j) == a;
+        if (kept)
+            continue;
+        double s, offset;
+        PyObject *link = attr_double(a, str_s, &s) ? locate_link(a, s, &offset) : NULL;
+        PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+        Py_XDECREF(link);
+        const int there = edge ? PySet_Contains(on, edge) : -1;
+        Py_XDECREF(edge);
+        if (there < 0) {
+            ok = 0;
+        } else if (!there) {
+            PyObject *item = PyTuple_Pack(2, count, a);
+            PyObject *r = item ? PyObject_CallMethodOneArg(excluded, str_append, item) : NULL;
+            Py_XDECREF(item);
+            ok = r != NULL;
+            Py_XDECREF(r);
+        }
+    }
+    while (ok) {
+        const Py_ssize_t size = PyObject_Size(excluded);
+        if (size < 0) {
+            ok = 0;
+        } else if (size > most) {
+            PyObject *r = PyObject_CallMethodNoArgs(excluded, str_popleft);
+            ok = r != NULL;
+            Py_XDECREF(r);
+        } else {
+            break;
+        }
+    }
+    Py_XDECREF(edges);
+    Py_XDECREF(on);
+    Py_XDECREF(excluded);
+    Py_XDECREF(count);
+    return ok;
+}
+
+/* Decision._coordinate_decide without odometry, bury on (the merged, σ0-sorted list):
+   *out a new list */
+static int decide_fast(PyObject *st, PyObject *alts, PyObject *light, PyObject *params,
+                       PyObject **out)
+{
+    double best, sig_floor, threshold, evidence, revive_m;
+    Py_ssize_t cap, most;
+    PyObject *pcap = PyTuple_GET_ITEM(light, L_CAP), *pmost = PyTuple_GET_ITEM(params, F_REVIVE_MAX);
+    if (!param(light, L_SIGMA_FLOOR, &sig_floor) || !param(light, L_THRESHOLD, &threshold) ||
+        !param(params, F_EVIDENCE, &evidence) || !param(params, F_REVIVE, &revive_m) ||
+        ((cap = PyLong_AsSsize_t(pcap)) == -1 && PyErr_Occurred()) ||
+        ((most = PyLong_AsSsize_t(pmost)) == -1 && PyErr_Occurred()) ||
+        !attr_double(PyList_GET_ITEM(alts, 0), str_sigma0, &best))
+        return FAST_ERROR;
+    const double sigma_min = sig_floor > best ? sig_floor : best; /* max(best, floor) */
+    if (isfinite(best) && !(sigma_min != 0.0))
+        return FAST_DECLINED; /* (what Python's division would refuse) */
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (PyObject_SetAttr(PyList_GET_ITEM(alts, i), l_profile, Py_None) < 0)
+            return FAST_ERROR;
+    if (cap < 0)
+        cap = 0;
+    if (!isfinite(best)) { /* nothing measured yet: nothing to exclude */
+        *out = PyList_GetSlice(alts, 0, cap);
+        return *out ? FAST_OK : FAST_ERROR;
+    }
+    PyObject *keep = PyList_New(0);
+    if (!keep)
+        return FAST_ERROR;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i);
+        double ev, s0;
+        if (!attr_double(a, str_evidence_m, &ev) || !attr_double(a, str_sigma0, &s0)) {
+            Py_DECREF(keep);
+            return FAST_ERROR;
+        }
+        /* alternatives without residuals yet (σ0 = ∞) have no evidence against them */
+        if ((ev < evidence || !(s0 < INFINITY) || (s0 - best) / sigma_min < threshold) &&
+            PyList_Append(keep, a) < 0) {
+            Py_DECREF(keep);
+            return FAST_ERROR;
+        }
+    }
+    if (PyList_GET_SIZE(keep) < n && revive_m > 0.0 && !bury_fast(st, keep, alts, most)) {
+        Py_DECREF(keep);
+        return FAST_ERROR;
+    }
+    *out = PyList_GetSlice(keep, 0, cap);
+    Py_DECREF(keep);
+    return *out ? FAST_OK : FAST_ERROR;
+}
+
+/* 1 when the state is the one the compiled steps apply to (no odometry, no start
+   positions placed), 0 when not, -1 on an error */
+static int plain_gnss_only(PyObject *st)
+{
+    PyObject *can = PyObject_GetAttr(st, x_has_can);
+    if (!can)
+        return -1;
+    const int has_can = PyObject_IsTrue(can);
+    Py_DECREF(can);
+    if (has_can)
+        return has_can < 0 ? -1 : 0;
+    PyObject *started = PyObject_GetAttr(st, f_dr_started);
+    if (!started)
+        return -1;
+    const int dr = PyObject_IsTrue(started);
+    Py_DECREF(started);
+    return dr < 0 ? -1 : !dr;
+}
+
 static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -3074,11 +3457,14 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
                         "resume)");
         return NULL;
     }
-    if (!epoch_names())
+    if (!epoch_names() || !fast_names())
         return NULL;
     PyObject *st = args[0], *hyp = PyTuple_GET_ITEM(args[1], 1),
              *decide = PyTuple_GET_ITEM(args[1], 2), *emit = PyTuple_GET_ITEM(args[1], 3),
              *t_ns = args[2], *g = args[3], *light = PyTuple_GET_ITEM(args[4], F_LIGHT);
+    const int plain = plain_gnss_only(st); /* the compiled steps apply (see above) */
+    if (plain < 0)
+        return NULL;
 #define P(i) PyTuple_GET_ITEM(light, i)
     double hard, hard2, lost, lookahead, min_disp, s_epoch;
     GnssFixArgs f;
@@ -3091,6 +3477,7 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         return NULL;
     PyObject *out = NULL, *alts = NULL, *s_meas_obj = NULL, *kept = NULL, *method = NULL,
              *tmp = NULL;
+    int compiled = 0; /* the decision was the compiled one (see above) */
     if (args[5] != Py_None) { /* the revived alternatives: on from one per position */
         kept = args[5];
         Py_INCREF(kept);
@@ -3128,27 +3515,34 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     if (PyObject_SetAttr(st, l_s_epoch, s_meas_obj) < 0 || !bump_epochs(st))
         goto done;
     { /* off the road network: the caller holds the alternatives */
-        PyObject *near = PyObject_CallMethod(hyp, "_near_any_alternative", "ddO", f.gx, f.gy,
-                                             P(L_HARD));
-        if (!near)
+        const int is_near = PyList_Check(alts) ?
+            near_best(P(L_GEOMETRY), PyList_GET_ITEM(alts, 0), f.gx, f.gy, hard) : -2;
+        PyObject *near = is_near == -2 ? PyObject_CallMethod(hyp, "_near_any_alternative",
+                                                            "ddO", f.gx, f.gy, P(L_HARD))
+                                       : NULL;
+        const int near_py = near ? PyObject_IsTrue(near) : -1;
+        Py_XDECREF(near);
+        if (is_near == -1 || (is_near == -2 && near_py < 0))
             goto done;
-        const int is_near = PyObject_IsTrue(near);
-        Py_DECREF(near);
-        if (is_near < 0)
-            goto done;
-        if (!is_near) {
+        if (!(is_near == -2 ? near_py : is_near)) {
             PyObject *net = P(L_NET), *index = PyObject_GetAttr(net, e_index);
-            PyObject *hits = index ? PyObject_CallMethod(index, "query", "ddO", f.gx, f.gy,
-                                                         P(L_HARD)) : NULL;
+            int none = -1;
+            const int road = index ? index_has_road(index, f.gx, f.gy, hard) : -1;
+            if (road == 0 || road == 1) {
+                none = !road;
+            } else if (road == 2) { /* the index's own query */
+                PyObject *hits = PyObject_CallMethod(index, "query", "ddO", f.gx, f.gy,
+                                                     P(L_HARD));
+                PyObject *edge = hits ? PyObject_GetAttr(hits, str_edge) : NULL;
+                Py_XDECREF(hits);
+                PyObject *size = edge ? PyObject_GetAttr(edge, e_size) : NULL;
+                Py_XDECREF(edge);
+                if (size) {
+                    none = PyObject_RichCompareBool(size, g_zero, Py_EQ);
+                    Py_DECREF(size);
+                }
+            }
             Py_XDECREF(index);
-            PyObject *edge = hits ? PyObject_GetAttr(hits, str_edge) : NULL;
-            Py_XDECREF(hits);
-            PyObject *size = edge ? PyObject_GetAttr(edge, e_size) : NULL;
-            Py_XDECREF(edge);
-            if (!size)
-                goto done;
-            const int none = PyObject_RichCompareBool(size, g_zero, Py_EQ);
-            Py_DECREF(size);
             if (none < 0)
                 goto done;
             if (none) {
@@ -3159,7 +3553,9 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     }
     {
         PyObject *preach = PyFloat_FromDouble((0.0 > f.d ? 0.0 : f.d) + lookahead);
-        PyObject *cap = preach ? PyObject_GetAttr(st, e_cap) : NULL;
+        /* (st._cap: max_alternatives unless dead reckoning only) */
+        PyObject *cap = !preach ? NULL : plain ? Py_NewRef(P(L_CAP))
+                                               : PyObject_GetAttr(st, e_cap);
         if (cap) {
             PyObject *argv[7] = {alts, preach, P(L_LENGTHS), P(L_SUCCESSORS), P(L_NET),
                                  P(L_U_TURNS), cap};
@@ -3220,6 +3616,22 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         goto done;
     }
 merge:
+    if (plain) { /* the compiled steps (see above), where they apply */
+        PyObject *merged = NULL, *decided = NULL;
+        int fast = !PyList_GET_SIZE(kept) ? FAST_DECLINED : merge_fast(kept, &merged);
+        if (fast == FAST_OK) { /* (declined: nothing has changed, the Python forms run) */
+            fast = decide_fast(st, merged, light, args[4], &decided);
+            Py_DECREF(merged);
+        }
+        if (fast == FAST_ERROR)
+            goto done;
+        if (fast == FAST_OK) {
+            Py_SETREF(kept, decided);
+            method = Py_NewRef(P(L_METHOD)); /* "coordinates" */
+            compiled = 1;
+            goto decided;
+        }
+    }
     {
         PyObject *turned = PyObject_CallMethodOneArg(hyp, e_turn, kept);
         PyObject *merged = turned ? PyObject_CallMethodOneArg(hyp, e_merge, turned) : NULL;
@@ -3252,6 +3664,7 @@ merge:
             goto done;
         Py_SETREF(kept, decided);
     }
+decided:
     if (!PyList_Check(kept) || !PyList_GET_SIZE(kept)) {
         PyErr_SetString(PyExc_TypeError, "the decision: a non-empty list");
         goto done;
@@ -3261,11 +3674,23 @@ merge:
     if (!set_two_way(st, PyList_GET_ITEM(kept, 0), P(L_REVERSE)))
         goto done;
     {
-        PyObject *standing = PyTuple_GET_ITEM(g, 4);
-        PyObject *kw = PyTuple_Pack(1, e_standing);
-        PyObject *argv[5] = {emit, t_ns, kept, method, standing};
-        PyObject *matched = kw ? PyObject_VectorcallMethod(e_output, argv, 4, kw) : NULL;
-        Py_XDECREF(kw);
+        PyObject *matched = NULL;
+        if (compiled) { /* Emit._output's coordinate form, where it applies */
+            PyObject *offset = PyObject_GetAttr(PyList_GET_ITEM(kept, 0), str_fit_offset);
+            if (!offset)
+                goto done;
+            compiled = offset == Py_None; /* (the decision has reset every profile) */
+            Py_DECREF(offset);
+        }
+        if (compiled) {
+            matched = coordinate_output(t_ns, kept, light, 0);
+        } else {
+            PyObject *standing = PyTuple_GET_ITEM(g, 4);
+            PyObject *kw = PyTuple_Pack(1, e_standing);
+            PyObject *argv[5] = {emit, t_ns, kept, method, standing};
+            matched = kw ? PyObject_VectorcallMethod(e_output, argv, 4, kw) : NULL;
+            Py_XDECREF(kw);
+        }
         if (!matched)
             goto done;
         PyObject *epoch_ns = PyObject_GetAttr(st, l_fix_epoch_ns);
@@ -3290,6 +3715,73 @@ done:
     Py_XDECREF(method);
     Py_XDECREF(tmp);
     return out;
+}
+
+/*
+ * The compiled steps of the full epoch one by one (their oracle test calls them on
+ * constructed alternatives and places; the epoch above calls the C functions):
+ * merge_gnss_only(alts) -> list | None, decide_gnss_only(state, alts, params) -> list | None
+ * (None: declined, nothing changed), index_has_road(index, x, y, radius) -> bool | None.
+ */
+static PyObject *fast_result(int status, PyObject *got)
+{
+    if (status == FAST_ERROR)
+        return NULL;
+    if (status == FAST_DECLINED)
+        Py_RETURN_NONE;
+    return got;
+}
+
+static PyObject *merge_gnss_only(PyObject *self, PyObject *alts)
+{
+    (void)self;
+    if (!PyList_Check(alts) || !fast_names()) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "merge_gnss_only(alts: list)");
+        return NULL;
+    }
+    PyObject *got = NULL;
+    const int status = merge_fast(alts, &got);
+    return fast_result(status, got);
+}
+
+static PyObject *decide_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyList_Check(args[1]) || !PyList_GET_SIZE(args[1]) ||
+        !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != F_COUNT ||
+        !PyTuple_Check(PyTuple_GET_ITEM(args[2], F_LIGHT)) ||
+        PyTuple_GET_SIZE(PyTuple_GET_ITEM(args[2], F_LIGHT)) != L_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "decide_gnss_only(state, alts: non-empty list, "
+                        "params)");
+        return NULL;
+    }
+    if (!fast_names())
+        return NULL;
+    PyObject *got = NULL;
+    const int status = decide_fast(args[0], args[1], PyTuple_GET_ITEM(args[2], F_LIGHT),
+                                   args[2], &got);
+    return fast_result(status, got);
+}
+
+static PyObject *index_road(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double x, y, radius;
+    if (nargs != 4 || !as_double(args[1], &x) || !as_double(args[2], &y) ||
+        !as_double(args[3], &radius)) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "index_has_road(index, x, y, radius)");
+        return NULL;
+    }
+    if (!fast_names())
+        return NULL;
+    const int got = index_has_road(args[0], x, y, radius);
+    if (got < 0)
+        return NULL;
+    if (got == 2)
+        Py_RETURN_NONE;
+    return PyBool_FromLong(got);
 }
 
 /* ------------------------------------------------------ 10. an edge's sides */
@@ -3382,6 +3874,12 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "A point and heading of an edge at an offset."},
     {"epoch_gnss_only", (PyCFunction)(void (*)(void))epoch_gnss_only, METH_FASTCALL,
      "The GNSS-only full epoch."},
+    {"merge_gnss_only", merge_gnss_only, METH_O,
+     "GNSS only: one route alternative per position (None: the Python form's to do)."},
+    {"decide_gnss_only", (PyCFunction)(void (*)(void))decide_gnss_only, METH_FASTCALL,
+     "GNSS only: the coordinate decision (None: the Python form's to do)."},
+    {"index_has_road", (PyCFunction)(void (*)(void))index_road, METH_FASTCALL,
+     "Whether a spatial index holds a road within a radius (None: the query's to say)."},
     {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,

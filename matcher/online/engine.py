@@ -257,10 +257,11 @@ class OnlineMatcher:
         observations of dead-reckoned hypotheses): every alternative's route extended, the
         fix matched against each (``alternatives.match_gnss_only``), the hard gate, the
         lost gate, one per position, the decision, the output; compiled
-        (``_kernels.epoch_gnss_only``, by the parts' own methods). Left here: a fix off the
-        road network, and a lost gate: a rival excluded over the last few hundred metres
-        may be the road driven, the fixes biased towards the lost one until here (revived),
-        else a fresh candidate set."""
+        (``_kernels.epoch_gnss_only``: the off-road pre-test, one per position, the
+        coordinate decision and its output too, the parts' own methods where a start
+        position was placed). Left here: a fix off the road network, and a lost gate: a
+        rival excluded over the last few hundred metres may be the road driven, the fixes
+        biased towards the lost one until here (revived), else a fresh candidate set."""
         st = self.state
         got = epoch_gnss_only(st, self._parts, t_ns, g, self._gnss[3], None)
         if type(got) is list:
@@ -296,13 +297,15 @@ class OnlineMatcher:
     def _gnss_params(self) -> tuple:
         """(config, network, gate config, what the compiled GNSS-only fix reads besides the
         state: the gate's and the light epoch's parameters and the tunings of the steps
-        between), made again only when the configuration or the network is replaced."""
+        between, and the full epoch's decision's), made again only when the configuration or
+        the network is replaced."""
         st = self.state
         self._gnss = (st.config, st.net, st.gate.config, (
             st.gate._kernel_params(), self.emit._light_params(),
             st._tuning.unknown_bias_rate_sigma, st._tuning.known_bias_rate_sigma,
             st._tuning.gnss_only_still_m, st._tuning.min_displacement_m,
-            st._tuning.gnss_only_revive_m, CORRECTED, st._tuning.gnss_only_light_epoch))
+            st._tuning.gnss_only_revive_m, CORRECTED, st._tuning.gnss_only_light_epoch,
+            st.config.gnss_only_min_evidence_m, st._tuning.gnss_only_revive_max))
         return self._gnss
 
     def _fix(self, fix: GnssFix) -> list[MatchedPosition]:
