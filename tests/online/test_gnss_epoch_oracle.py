@@ -15,8 +15,8 @@ import random
 
 import numpy as np
 import pytest
-
 from matcher.online._kernels import decide_gnss_only, index_has_road, merge_gnss_only
+
 from matcher.online.alternatives import Alternative, RouteLink
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
