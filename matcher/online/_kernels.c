@@ -1861,6 +1861,8 @@ static PyObject *alt_branch(PyObject *self, PyObject *const *args, Py_ssize_t na
     return branch_alt(args[0], args[1], args[2]);
 }
 
+static PyObject *net_successors(PyObject *net, PyObject *edge, PyObject *u_turns);
+
 static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -1911,10 +1913,7 @@ static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         if (succ) {
             Py_INCREF(succ);
         } else if (!PyErr_Occurred()) {
-            PyObject *kw = PyTuple_Pack(1, str_u_turn);
-            PyObject *argv[3] = {net, edge, u_turns};
-            succ = kw ? PyObject_VectorcallMethod(str_successors, argv, 2, kw) : NULL;
-            Py_XDECREF(kw);
+            succ = net_successors(net, edge, u_turns); /* (12.) */
             if (succ && PyDict_SetItem(known, edge, succ) < 0)
                 Py_CLEAR(succ);
         }
@@ -3114,14 +3113,9 @@ static double floor_div(double a, double b)
 
 /* A C-contiguous buffer of 8-byte items of the kind ('d' float64, 'i' int64): 1, 0 when not
    (no error set: the caller declines), -1 on an error. */
-static int get_column(PyObject *obj, PyObject *name, Py_buffer *view, char kind)
+static int get_column_obj(PyObject *arr, Py_buffer *view, char kind)
 {
-    PyObject *arr = PyObject_GetAttr(obj, name);
-    if (!arr)
-        return -1;
-    const int rc = PyObject_GetBuffer(arr, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT);
-    Py_DECREF(arr);
-    if (rc < 0) {
+    if (PyObject_GetBuffer(arr, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
         PyErr_Clear();
         return 0;
     }
@@ -3133,6 +3127,17 @@ static int get_column(PyObject *obj, PyObject *name, Py_buffer *view, char kind)
     if (!ok)
         PyBuffer_Release(view);
     return ok;
+}
+
+/* get_column_obj of the object's attribute ``name`` */
+static int get_column(PyObject *obj, PyObject *name, Py_buffer *view, char kind)
+{
+    PyObject *arr = PyObject_GetAttr(obj, name);
+    if (!arr)
+        return -1;
+    const int rc = get_column_obj(arr, view, kind);
+    Py_DECREF(arr);
+    return rc;
 }
 
 /*
@@ -3839,6 +3844,287 @@ fail:
     return NULL;
 }
 
+/* ----------------------------- 12. an edge's points and successors, on first touch */
+
+
+/*
+ * matcher/online/alternatives.py, EdgeGeometryCache.get: an edge's polyline and the arclength
+ * of each of its points as lists of Python floats (what the projections and positions of 4.,
+ * 5., 7. and 8. read), straight from the network's arrays: the edge's first touch (a few
+ * hundred per track), where the numpy slices, the transpose and three tolist calls cost
+ * more than the rest of it. The values are the arrays' own (RoadNetwork.edge_geometry and
+ * edge_point_offsets of the edge, tolist()).
+ *
+ * edge_points(geometry_xy, geometry_start, point_s, e) -> (xs, ys, offsets) | None
+ *     geometry_xy (n, 2) float64, geometry_start int64, point_s float64, all C-contiguous;
+ *     None where e is not an int in range or an array is of another layout (the numpy form
+ *     then runs).
+ */
+
+static PyObject *edge_points(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "edge_points(geometry_xy, geometry_start, point_s, e)");
+        return NULL;
+    }
+    if (!PyLong_CheckExact(args[3]))
+        Py_RETURN_NONE;
+    int overflow = 0;
+    const long long e = PyLong_AsLongLongAndOverflow(args[3], &overflow);
+    if (e == -1 && PyErr_Occurred())
+        return NULL;
+    Py_buffer xy, starts, offsets;
+    int got = get_column_obj(args[0], &xy, 'd');
+    if (got <= 0)
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    if ((got = get_column_obj(args[1], &starts, 'i')) <= 0) {
+        PyBuffer_Release(&xy);
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    }
+    if ((got = get_column_obj(args[2], &offsets, 'd')) <= 0) {
+        PyBuffer_Release(&xy);
+        PyBuffer_Release(&starts);
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    }
+    PyObject *out = NULL;
+    const Py_ssize_t n_edges = starts.len / 8 - 1, n_pts = offsets.len / 8;
+    const long long *gs = starts.buf;
+    const double *pts = xy.buf, *oo = offsets.buf;
+    if (overflow || e < 0 || e >= n_edges || xy.len != 16 * n_pts || gs[e] < 0 ||
+        gs[e + 1] < gs[e] || gs[e + 1] > n_pts) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    const Py_ssize_t lo = gs[e], k = gs[e + 1] - gs[e];
+    PyObject *xs = PyList_New(k), *ys = PyList_New(k), *os = PyList_New(k);
+    int ok = xs && ys && os;
+    for (Py_ssize_t i = 0; ok && i < k; i++) {
+        PyObject *a = PyFloat_FromDouble(pts[2 * (lo + i)]),
+                 *b = PyFloat_FromDouble(pts[2 * (lo + i) + 1]),
+                 *c = PyFloat_FromDouble(oo[lo + i]);
+        ok = a && b && c;
+        if (!ok) {
+            Py_XDECREF(a);
+            Py_XDECREF(b);
+            Py_XDECREF(c);
+            break;
+        }
+        PyList_SET_ITEM(xs, i, a);
+        PyList_SET_ITEM(ys, i, b);
+        PyList_SET_ITEM(os, i, c);
+    }
+    if (ok)
+        out = PyTuple_Pack(3, xs, ys, os);
+    Py_XDECREF(xs);
+    Py_XDECREF(ys);
+    Py_XDECREF(os);
+done:
+    PyBuffer_Release(&xy);
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&offsets);
+    return out;
+}
+
+/*
+ * RoadNetwork.successors(e, u_turn) (matcher/roadmap/network.py), the edges one may drive
+ * onto at the end of edge e, on its first call for an edge (extend, 7.: a few hundred per
+ * track, where the Python form's numpy scalar reads were a tenth of the matching): its
+ * memo (net._successor_cache) read and filled as it does, the out edges of e's end node in
+ * the order of the network's out-edge table, the reverse edge left out unless a U-turn is
+ * wanted (asked for, a dead end, or only it allowed) and allowed, the turn restrictions as
+ * TurnRestrictions.allows tests them. Where the network's arrays are of another layout, or
+ * its restrictions not a set and a dict, the Python method runs (net_successors: a new
+ * reference, NULL on an error). Its oracle: tests/online/test_gnss_epoch_oracle.py, every
+ * edge of Kubicka and OSM maps, with and without U-turns.
+ */
+
+static PyObject *s_reverse, *s_to, *s_out_start, *s_out_edges, *s_restrictions, *s_banned,
+    *s_only, *s_cache, *s_kw;
+
+/* TurnRestrictions.allows(f, t): 1, 0, -1 on an error */
+static int restriction_allows(PyObject *banned, PyObject *only, long long f, long long t)
+{
+    if (banned) {
+        PyObject *key = Py_BuildValue("(LL)", f, t);
+        const int in = key ? PySequence_Contains(banned, key) : -1;
+        Py_XDECREF(key);
+        if (in)
+            return in < 0 ? -1 : 0;
+    }
+    if (!only)
+        return 1;
+    PyObject *pf = PyLong_FromLongLong(f);
+    PyObject *allowed = pf ? PyDict_GetItemWithError(only, pf) : NULL; /* borrowed */
+    Py_XDECREF(pf);
+    if (!allowed)
+        return PyErr_Occurred() ? -1 : 1;
+    if (allowed == Py_None) /* (.get(...) is None: no only-restriction) */
+        return 1;
+    PyObject *pt = PyLong_FromLongLong(t);
+    const int in = pt ? PySequence_Contains(allowed, pt) : -1;
+    Py_XDECREF(pt);
+    return in;
+}
+
+/* the successors computed from the arrays: a new list, Py_None (declined), NULL (error) */
+static PyObject *successors_c(PyObject *net, long long e, int u_turn)
+{
+    PyObject *restr = PyObject_GetAttr(net, s_restrictions);
+    PyObject *banned = restr ? PyObject_GetAttr(restr, s_banned) : NULL;
+    PyObject *only = banned ? PyObject_GetAttr(restr, s_only) : NULL, *out = NULL;
+    Py_XDECREF(restr);
+    if (!only) {
+        Py_XDECREF(banned);
+        return NULL;
+    }
+    Py_buffer b[4];
+    int held = 0, got = 1;
+    PyObject *const names[4] = {s_reverse, s_to, s_out_start, s_out_edges};
+    const int any_banned = PyObject_IsTrue(banned), any_only = PyObject_IsTrue(only);
+    if (any_banned < 0 || any_only < 0)
+        goto done;
+    if (!PyAnySet_Check(banned) || (any_only && !PyDict_Check(only))) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    for (; held < 4; held++)
+        if ((got = get_column(net, names[held], &b[held], 'i')) <= 0)
+            break;
+    if (got <= 0) {
+        out = got < 0 ? NULL : Py_NewRef(Py_None);
+        goto done;
+    }
+    const long long *reverse = b[0].buf, *to = b[1].buf, *starts = b[2].buf,
+                    *outs = b[3].buf;
+    const Py_ssize_t n_edges = b[0].len / 8, n_nodes = b[2].len / 8 - 1,
+                     n_outs = b[3].len / 8;
+    if (e < 0 || e >= n_edges || b[1].len / 8 != n_edges || to[e] < 0 || to[e] >= n_nodes ||
+        starts[to[e]] < 0 || starts[to[e] + 1] > n_outs || starts[to[e]] > starts[to[e] + 1]) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    const long long rev = reverse[e], lo = starts[to[e]], hi = starts[to[e] + 1];
+    PyObject *bset = any_banned ? banned : NULL, *odict = any_only ? only : NULL;
+    if (!(out = PyList_New(0)))
+        goto done;
+    int onward = 0, has_rev = 0;
+    for (long long k = lo; k < hi; k++) {
+        const long long o = outs[k];
+        if (o == rev) {
+            has_rev = 1;
+            continue;
+        }
+        onward = 1;
+        const int ok = restriction_allows(bset, odict, e, o);
+        PyObject *po = ok > 0 ? PyLong_FromLongLong(o) : NULL;
+        if (ok < 0 || (ok > 0 && (!po || PyList_Append(out, po) < 0))) {
+            Py_XDECREF(po);
+            Py_CLEAR(out);
+            goto done;
+        }
+        Py_XDECREF(po);
+    }
+    if (has_rev) {
+        int wanted = u_turn || !onward;
+        if (!wanted && odict) { /* only_u_turn: the reverse edge in e's only-set */
+            PyObject *pe = PyLong_FromLongLong(e);
+            PyObject *allowed = pe ? PyDict_GetItemWithError(odict, pe) : NULL;
+            Py_XDECREF(pe);
+            if (!allowed && PyErr_Occurred()) {
+                Py_CLEAR(out);
+                goto done;
+            }
+            if (allowed && allowed != Py_None) {
+                PyObject *pr = PyLong_FromLongLong(rev);
+                wanted = pr ? PySequence_Contains(allowed, pr) : -1;
+                Py_XDECREF(pr);
+                if (wanted < 0) {
+                    Py_CLEAR(out);
+                    goto done;
+                }
+            }
+        }
+        const int ok = wanted ? restriction_allows(bset, odict, e, rev) : 0;
+        PyObject *pr = ok > 0 ? PyLong_FromLongLong(rev) : NULL;
+        if (ok < 0 || (ok > 0 && (!pr || PyList_Append(out, pr) < 0))) {
+            Py_XDECREF(pr);
+            Py_CLEAR(out);
+            goto done;
+        }
+        Py_XDECREF(pr);
+    }
+done:
+    for (int q = 0; q < held; q++)
+        PyBuffer_Release(&b[q]);
+    Py_DECREF(banned);
+    Py_DECREF(only);
+    return out;
+}
+
+/* net.successors(edge, u_turn=u_turns): a new reference, NULL on an error */
+static PyObject *net_successors(PyObject *net, PyObject *edge, PyObject *u_turns)
+{
+    if (!s_kw) {
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+        if (!(NAME(s_reverse, "edge_reverse") && NAME(s_to, "edge_to")
+              && NAME(s_out_start, "_out_start") && NAME(s_out_edges, "_out_edges")
+              && NAME(s_restrictions, "restrictions") && NAME(s_banned, "banned")
+              && NAME(s_only, "only") && NAME(s_cache, "_successor_cache")
+              && (s_kw = Py_BuildValue("(s)", "u_turn")) != NULL))
+            return NULL;
+#undef NAME
+    }
+    const int u = PyObject_IsTrue(u_turns);
+    if (u < 0)
+        return NULL;
+    PyObject *memo = PyLong_CheckExact(edge) ? PyObject_GetAttr(net, s_cache) : NULL;
+    if (!memo || !PyDict_Check(memo)) {
+        Py_XDECREF(memo);
+        PyErr_Clear();
+        goto python;
+    }
+    int overflow = 0;
+    const long long e = PyLong_AsLongLongAndOverflow(edge, &overflow);
+    PyObject *key = overflow || (e == -1 && PyErr_Occurred()) ? NULL :
+        Py_BuildValue("(LO)", e, u ? Py_True : Py_False);
+    if (!key) {
+        Py_DECREF(memo);
+        if (PyErr_Occurred())
+            return NULL;
+        goto python;
+    }
+    PyObject *got = PyDict_GetItemWithError(memo, key); /* borrowed */
+    if ((got && got != Py_None) || PyErr_Occurred()) { /* the memo's (`is not None`) */
+        Py_XINCREF(got);
+        Py_DECREF(key);
+        Py_DECREF(memo);
+        return PyErr_Occurred() ? NULL : got;
+    }
+    PyObject *made = successors_c(net, e, u);
+    if (made && made != Py_None && PyDict_SetItem(memo, key, made) < 0)
+        Py_CLEAR(made);
+    Py_DECREF(key);
+    Py_DECREF(memo);
+    if (made != Py_None)
+        return made;
+    Py_DECREF(made);
+python:;
+    PyObject *argv[3] = {net, edge, u_turns};
+    return PyObject_VectorcallMethod(str_successors, argv, 2, s_kw);
+}
+
+/* net_successors(net, edge, u_turn) -> list: RoadNetwork.successors (its oracle test's) */
+static PyObject *net_successors_py(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "net_successors(net, edge, u_turn)");
+        return NULL;
+    }
+    return extend_names() ? net_successors(args[0], args[1], args[2]) : NULL;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -3880,6 +4166,10 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "GNSS only: the coordinate decision (None: the Python form's to do)."},
     {"index_has_road", (PyCFunction)(void (*)(void))index_road, METH_FASTCALL,
      "Whether a spatial index holds a road within a radius (None: the query's to say)."},
+    {"net_successors", (PyCFunction)(void (*)(void))net_successors_py, METH_FASTCALL,
+     "RoadNetwork.successors, compiled where the network's layout allows."},
+    {"edge_points", (PyCFunction)(void (*)(void))edge_points, METH_FASTCALL,
+     "An edge's points and their arclengths as lists."},
     {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,

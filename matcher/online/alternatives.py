@@ -26,6 +26,7 @@ from matcher.online._kernels import (
     alt_branch,
     alt_locate,
     edge_point,
+    edge_points,
     edge_sides,
     gnss_match,
     located_edges,
@@ -248,14 +249,21 @@ class EdgeGeometryCache:
         self._segments: dict[int, list[tuple[float, float, float, float, float, float,
                                              float, float]]] = {}
         self._headings: dict[int, tuple[list[float], list[float]]] = {}
+        # (the arrays edge_geometry and edge_point_offsets slice, for the compiled get)
+        self._arrays = (net.geometry_xy, net.geometry_start, net._point_s)
 
     def get(self, e: int) -> tuple[list[float], list[float], list[float]]:
+        """Edge e's (xs, ys, point offsets) as lists (compiled, ``_kernels.edge_points``,
+        from the arrays :meth:`RoadNetwork.edge_geometry` and ``edge_point_offsets`` slice;
+        the numpy form below where it declines)."""
         hit = self._cache.get(e)
         if hit is None:
             if len(self._cache) >= self.max_edges:
                 self._cache.clear()
-            xs, ys = self.net.edge_geometry(e).T.tolist()
-            hit = (xs, ys, self.net.edge_point_offsets(e).tolist())
+            hit = edge_points(*self._arrays, e)
+            if hit is None:
+                xs, ys = self.net.edge_geometry(e).T.tolist()
+                hit = (xs, ys, self.net.edge_point_offsets(e).tolist())
             self._cache[e] = hit
         return hit
 

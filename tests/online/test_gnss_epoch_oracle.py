@@ -6,7 +6,9 @@ constructed alternatives (ties of σ0 and of rounded offsets, rivals never match
 the cap, rivals buried on the edges kept or not, a full exclusion window, the cases the
 compiled steps decline), on places all over a Kubicka map (at its grid's cell borders too),
 and on real tracks, where the compiled epoch must not call back into those methods (and with
-a start position placed, where it must, with the same outputs as the Python engine)."""
+a start position placed, where it must, with the same outputs as the Python engine). Also
+an edge's first touch: its successors (``net_successors`` against RoadNetwork.successors) and
+its points (``edge_points`` against the network's arrays)."""
 
 from __future__ import annotations
 
@@ -15,9 +17,15 @@ import random
 
 import numpy as np
 import pytest
-from matcher.online._kernels import decide_gnss_only, index_has_road, merge_gnss_only
+from matcher.online._kernels import (
+    decide_gnss_only,
+    edge_points,
+    index_has_road,
+    merge_gnss_only,
+    net_successors,
+)
 
-from matcher.online.alternatives import Alternative, RouteLink
+from matcher.online.alternatives import Alternative, EdgeGeometryCache, RouteLink
 from matcher.online.config import EngineConfig
 from matcher.online.decision import Decision
 from matcher.online.emit import Emit
@@ -223,3 +231,35 @@ def test_a_placed_start_runs_the_python_forms_alike(shared_data, monkeypatch):
     python = run_with(load_map(folder))
     assert compiled == python
     assert len(compiled[0]) > 0.5 * len(fixes)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("where", ["kubicka/00000033", "osm/krems.osm.gz",
+                                   "osm/north-bayreuth.osm.gz"])
+def test_successors_are_the_networks(shared_data, where):
+    """``_kernels.net_successors`` (extend's, on an edge's first touch) against
+    RoadNetwork.successors on every edge, with and without U-turns, on maps with turn
+    restrictions (banned turns and only-turns: Krems, north Bayreuth) and without; its memo
+    filled as the method fills it."""
+    net, ref = load_map(shared_data / where), load_map(shared_data / where)
+    for u_turn in (False, True):
+        for e in range(net.num_edges):
+            got = net_successors(net, e, u_turn)
+            assert got == ref.successors(e, u_turn=u_turn)
+            assert all(type(v) is int for v in got)
+            assert net_successors(net, e, u_turn) is net._successor_cache[(e, u_turn)]
+    assert where.startswith("kubicka") or (ref.restrictions.banned and ref.restrictions.only)
+
+
+@pytest.mark.shared
+def test_edge_points_are_the_arrays(net):
+    cache = EdgeGeometryCache(net)
+    for e in range(net.num_edges):
+        xs, ys = net.edge_geometry(e).T.tolist()
+        got = cache.get(e)
+        assert got == (xs, ys, net.edge_point_offsets(e).tolist())
+        assert all(type(v) is float for part in got for v in part)
+    arrays = (net.geometry_xy, net.geometry_start, net._point_s)
+    for e in (np.int64(3), -1, net.num_edges, 1.0):
+        assert edge_points(*arrays, e) is None
+    assert cache.get(np.int64(3)) == cache.get(3)  # (the numpy form where it declines)
