@@ -2357,6 +2357,44 @@ static int state_double(PyObject *st, PyObject *name, double *out)
 }
 
 /*
+ * Decision._just_past_junction's first test, without the call (every output with no rival):
+ * 1 where the offset on the edge is beyond max(junction_sigmas σ, junction_min_m) of the
+ * decision's tuning, so not just past a junction; 0 where the method must be asked (nearer,
+ * or ``fn`` not the bound method of a part with a state and its tuning); -1 on an error.
+ */
+static PyObject *j_state, *j_tuning, *j_sigmas, *j_min;
+
+static int past_junction_pretest(PyObject *fn, double offset, double sigma_along)
+{
+    if (!j_min && !((j_state = PyUnicode_InternFromString("state"))
+                    && (j_tuning = PyUnicode_InternFromString("_tuning"))
+                    && (j_sigmas = PyUnicode_InternFromString("junction_sigmas"))
+                    && (j_min = PyUnicode_InternFromString("junction_min_m"))))
+        return -1;
+    if (!PyMethod_Check(fn))
+        return 0;
+    PyObject *state = PyObject_GetAttr(PyMethod_GET_SELF(fn), j_state);
+    PyObject *tuning = state ? PyObject_GetAttr(state, j_tuning) : NULL;
+    Py_XDECREF(state);
+    PyObject *ps = tuning ? PyObject_GetAttr(tuning, j_sigmas) : NULL;
+    PyObject *pm = ps ? PyObject_GetAttr(tuning, j_min) : NULL;
+    Py_XDECREF(tuning);
+    const int floats = ps && pm && PyFloat_CheckExact(ps) && PyFloat_CheckExact(pm);
+    const double sigmas = floats ? PyFloat_AS_DOUBLE(ps) : 0.0,
+                 least = floats ? PyFloat_AS_DOUBLE(pm) : 0.0;
+    Py_XDECREF(ps);
+    Py_XDECREF(pm);
+    if (!floats) {
+        if (!PyErr_Occurred())
+            return 0;
+        PyErr_Clear(); /* (the method's own reads then fail, or do not) */
+        return 0;
+    }
+    const double a = sigmas * sigma_along; /* max(junction_sigmas * σ, junction_min_m) */
+    return offset >= (least > a ? least : a);
+}
+
+/*
  * Emit._output for the coordinate method without odometry, the best alternative neither
  * translated nor placed by a profile: its position, σ along the road, p against the rivals
  * somewhere else now, decided, confidence. ``light``: the light epoch's form (one
@@ -2426,6 +2464,12 @@ static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *par
     }
     int decided = 0;
     if (light || (!rivals && isfinite(sigma_along))) {
+        const int far = past_junction_pretest(P(L_JUNCTION), offset, sigma_along);
+        if (far < 0)
+            goto done;
+        decided = far;
+    }
+    if (!decided && (light || (!rivals && isfinite(sigma_along)))) {
         PyObject *ps = PyFloat_FromDouble(s), *po = PyFloat_FromDouble(offset),
                  *pg = PyFloat_FromDouble(sigma_along), *r = NULL;
         if (ps && po && pg) {
