@@ -1861,6 +1861,8 @@ static PyObject *alt_branch(PyObject *self, PyObject *const *args, Py_ssize_t na
     return branch_alt(args[0], args[1], args[2]);
 }
 
+static PyObject *net_successors(PyObject *net, PyObject *edge, PyObject *u_turns);
+
 static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -1911,10 +1913,7 @@ static PyObject *extend(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         if (succ) {
             Py_INCREF(succ);
         } else if (!PyErr_Occurred()) {
-            PyObject *kw = PyTuple_Pack(1, str_u_turn);
-            PyObject *argv[3] = {net, edge, u_turns};
-            succ = kw ? PyObject_VectorcallMethod(str_successors, argv, 2, kw) : NULL;
-            Py_XDECREF(kw);
+            succ = net_successors(net, edge, u_turns); /* (12.) */
             if (succ && PyDict_SetItem(known, edge, succ) < 0)
                 Py_CLEAR(succ);
         }
@@ -2358,6 +2357,44 @@ static int state_double(PyObject *st, PyObject *name, double *out)
 }
 
 /*
+ * Decision._just_past_junction's first test, without the call (every output with no rival):
+ * 1 where the offset on the edge is beyond max(junction_sigmas σ, junction_min_m) of the
+ * decision's tuning, so not just past a junction; 0 where the method must be asked (nearer,
+ * or ``fn`` not the bound method of a part with a state and its tuning); -1 on an error.
+ */
+static PyObject *j_state, *j_tuning, *j_sigmas, *j_min;
+
+static int past_junction_pretest(PyObject *fn, double offset, double sigma_along)
+{
+    if (!j_min && !((j_state = PyUnicode_InternFromString("state"))
+                    && (j_tuning = PyUnicode_InternFromString("_tuning"))
+                    && (j_sigmas = PyUnicode_InternFromString("junction_sigmas"))
+                    && (j_min = PyUnicode_InternFromString("junction_min_m"))))
+        return -1;
+    if (!PyMethod_Check(fn))
+        return 0;
+    PyObject *state = PyObject_GetAttr(PyMethod_GET_SELF(fn), j_state);
+    PyObject *tuning = state ? PyObject_GetAttr(state, j_tuning) : NULL;
+    Py_XDECREF(state);
+    PyObject *ps = tuning ? PyObject_GetAttr(tuning, j_sigmas) : NULL;
+    PyObject *pm = ps ? PyObject_GetAttr(tuning, j_min) : NULL;
+    Py_XDECREF(tuning);
+    const int floats = ps && pm && PyFloat_CheckExact(ps) && PyFloat_CheckExact(pm);
+    const double sigmas = floats ? PyFloat_AS_DOUBLE(ps) : 0.0,
+                 least = floats ? PyFloat_AS_DOUBLE(pm) : 0.0;
+    Py_XDECREF(ps);
+    Py_XDECREF(pm);
+    if (!floats) {
+        if (!PyErr_Occurred())
+            return 0;
+        PyErr_Clear(); /* (the method's own reads then fail, or do not) */
+        return 0;
+    }
+    const double a = sigmas * sigma_along; /* max(junction_sigmas * σ, junction_min_m) */
+    return offset >= (least > a ? least : a);
+}
+
+/*
  * Emit._output for the coordinate method without odometry, the best alternative neither
  * translated nor placed by a profile: its position, σ along the road, p against the rivals
  * somewhere else now, decided, confidence. ``light``: the light epoch's form (one
@@ -2427,6 +2464,12 @@ static PyObject *coordinate_output(PyObject *t_ns, PyObject *alts, PyObject *par
     }
     int decided = 0;
     if (light || (!rivals && isfinite(sigma_along))) {
+        const int far = past_junction_pretest(P(L_JUNCTION), offset, sigma_along);
+        if (far < 0)
+            goto done;
+        decided = far;
+    }
+    if (!decided && (light || (!rivals && isfinite(sigma_along)))) {
         PyObject *ps = PyFloat_FromDouble(s), *po = PyFloat_FromDouble(offset),
                  *pg = PyFloat_FromDouble(sigma_along), *r = NULL;
         if (ps && po && pg) {
@@ -2666,13 +2709,14 @@ done:
  *     the output of a still fix or a light epoch; the gated fix when it needs a full epoch;
  *     a rejection (as gate_gnss_only's) for the caller to word. params: the engine's
  *     (gate params, light params, unknown and known gyro-bias rate σ, still_m,
- *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on).
+ *     min_displacement_m, gnss_only_revive_m, CORRECTED, light epoch on,
+ *     gnss_only_min_evidence_m, gnss_only_revive_max: the full epoch's, 11.).
  * (The window of recent fixes: remember(), what Hypotheses._remember_fix was.)
  */
 
 enum {
     F_GATE, F_LIGHT, F_UNKNOWN_RATE, F_KNOWN_RATE, F_STILL, F_MIN_DISP, F_REVIVE,
-    F_CORRECTED, F_LIGHT_ON, F_COUNT
+    F_CORRECTED, F_LIGHT_ON, F_EVIDENCE, F_REVIVE_MAX, F_COUNT
 };
 
 static PyObject *f_lag_m, *f_yaw_bias, *f_gate, *f_have_odometry, *f_fix,
@@ -3028,11 +3072,13 @@ static PyObject *edge_point(PyObject *self, PyObject *const *args, Py_ssize_t na
  * matcher/online/engine.py, OnlineMatcher._epoch_gnss_only: an accepted fix without
  * odometry that needs a full epoch: the routes extended (7.), the fix matched against each
  * (5.), the hard gate, the lost gate (revival or a fresh candidate set: the caller, code
- * "lost"), one per position, the decision and the output, by the parts' own methods
- * (Hypotheses, Decision, Emit: the calls of tests/oracles/gnss_fix.py, in its order).
+ * "lost"), one per position, the decision and the output (the calls of
+ * tests/oracles/gnss_fix.py, in its order): compiled where no start position was placed
+ * (below: the off-road pre-test, merge_fast, decide_fast, the output of 8.), by the parts'
+ * own methods otherwise (Hypotheses, Decision, Emit).
  *
  * epoch_gnss_only(state, parts, t_ns, g, params, resume) -> [MatchedPosition] | [] | tuple
- *     parts: (engine, hyp, decide, emit); params: the engine's (see fix_gnss_only);
+ *     parts: (engine, hyp, decide, emit); params: the engine's (see fix_gnss_only, 9.);
  *     ("off_road", d, hard_gate) and ("lost", alts, hard, lost) are left to the caller;
  *     resume: None, or the revived alternatives to go on with (from one per position).
  */
@@ -3063,6 +3109,392 @@ static int list_truth(PyObject *obj)
     return n < 0 ? -1 : n > 0;
 }
 
+/*
+ * The full epoch's steps after the gates without a call back into Python (every full epoch
+ * of a GNSS-only drive): the off-road pre-test (Hypotheses._near_any_alternative) and, where
+ * it fails, the spatial index's answer (EdgeIndex.query: is any road within the hard gate),
+ * the turn test (none without odometry), one alternative per position (Hypotheses._merge),
+ * the method (coordinates: no odometry), the decision (Decision._coordinate_decide, with
+ * Hypotheses._bury) and the output (Emit._output: the coordinate form of 8.). They apply
+ * while no odometry has come and no start position was placed (then the dead reckoning
+ * flags the Python forms test are all false) and every σ0 is a float and not NaN, every
+ * edge an int and every offset finite; otherwise (FAST_DECLINED) the parts' own methods
+ * run, which are the oracles (tests/online/test_gnss_epoch_oracle.py). The operations are
+ * theirs, in their order.
+ */
+
+enum { FAST_ERROR = -1, FAST_OK = 0, FAST_DECLINED = 1 };
+
+static PyObject *x_has_can, *x_cell_m, *x_origin, *x_nx, *x_ny, *x_cell_start, *x_cell_segs,
+    *x_seg;
+
+static int fast_names(void)
+{
+    if (x_seg)
+        return 1;
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+    return fix_names() && NAME(x_has_can, "_has_can") && NAME(x_cell_m, "cell_m")
+        && NAME(x_origin, "origin") && NAME(x_nx, "nx") && NAME(x_ny, "ny")
+        && NAME(x_cell_start, "_cell_start") && NAME(x_cell_segs, "_cell_segs")
+        && NAME(x_seg, "_seg");
+#undef NAME
+}
+
+/* numpy's floor_divide of two doubles (npy_divmod's quotient: Python's float // too) */
+static double floor_div(double a, double b)
+{
+    const double mod = fmod(a, b);
+    double div = (a - mod) / b;
+    if (mod && ((b < 0) != (mod < 0)))
+        div -= 1.0;
+    if (!div)
+        return copysign(0.0, a / b);
+    double whole = floor(div);
+    if (div - whole > 0.5)
+        whole += 1.0;
+    return whole;
+}
+
+/* A C-contiguous buffer of 8-byte items of the kind ('d' float64, 'i' int64): 1, 0 when not
+   (no error set: the caller declines), -1 on an error. */
+static int get_column_obj(PyObject *arr, Py_buffer *view, char kind)
+{
+    if (PyObject_GetBuffer(arr, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    const char *fmt = view->format ? view->format : "B";
+    if (*fmt == '<' || *fmt == '=' || *fmt == '@')
+        fmt++;
+    const int ok = view->itemsize == 8 && fmt[1] == '\0' &&
+        (kind == 'd' ? *fmt == 'd' : (*fmt == 'l' || *fmt == 'q'));
+    if (!ok)
+        PyBuffer_Release(view);
+    return ok;
+}
+
+/* get_column_obj of the object's attribute ``name`` */
+static int get_column(PyObject *obj, PyObject *name, Py_buffer *view, char kind)
+{
+    PyObject *arr = PyObject_GetAttr(obj, name);
+    if (!arr)
+        return -1;
+    const int rc = get_column_obj(arr, view, kind);
+    Py_DECREF(arr);
+    return rc;
+}
+
+/*
+ * EdgeIndex.query(x, y, radius).edge.size != 0 (the cells the query reads, each segment's
+ * squared distance as its numpy operations compute it): 1 or 0, FAST_DECLINED as 2 (an
+ * index of another layout, or a cell range Python's int() would refuse), -1 on an error.
+ */
+static int index_has_road(PyObject *index, double x, double y, double radius)
+{
+    double cell, ox, oy;
+    Py_ssize_t nx, ny;
+    PyObject *v;
+    if (!attr_double(index, x_cell_m, &cell))
+        return -1;
+    if (!(v = PyObject_GetAttr(index, x_nx)))
+        return -1;
+    nx = PyLong_AsSsize_t(v);
+    Py_DECREF(v);
+    if (!(v = PyObject_GetAttr(index, x_ny)))
+        return -1;
+    ny = PyLong_AsSsize_t(v);
+    Py_DECREF(v);
+    if ((nx == -1 || ny == -1) && PyErr_Occurred())
+        return -1;
+    Py_buffer origin, starts, segs, rows;
+    int got = get_column(index, x_origin, &origin, 'd');
+    if (got <= 0)
+        return got < 0 ? -1 : 2;
+    if (origin.len != 16) {
+        PyBuffer_Release(&origin);
+        return 2;
+    }
+    ox = ((const double *)origin.buf)[0];
+    oy = ((const double *)origin.buf)[1];
+    PyBuffer_Release(&origin);
+    const double fx0 = floor_div(x - radius - ox, cell), fx1 = floor_div(x + radius - ox, cell),
+                 fy0 = floor_div(y - radius - oy, cell), fy1 = floor_div(y + radius - oy, cell);
+    const double big = 4e15;
+    if (!(fabs(fx0) < big && fabs(fx1) < big && fabs(fy0) < big && fabs(fy1) < big))
+        return 2;
+    long long ix0 = (long long)fx0, ix1 = (long long)fx1, iy0 = (long long)fy0,
+              iy1 = (long long)fy1;
+    if (ix0 < 0)
+        ix0 = 0;
+    if (ix1 > nx - 1)
+        ix1 = nx - 1;
+    if (iy0 < 0)
+        iy0 = 0;
+    if (iy1 > ny - 1)
+        iy1 = ny - 1;
+    if (ix0 > ix1 || iy0 > iy1)
+        return 0;
+    if ((got = get_column(index, x_cell_start, &starts, 'i')) <= 0)
+        return got < 0 ? -1 : 2;
+    if ((got = get_column(index, x_cell_segs, &segs, 'i')) <= 0) {
+        PyBuffer_Release(&starts);
+        return got < 0 ? -1 : 2;
+    }
+    if ((got = get_column(index, x_seg, &rows, 'd')) <= 0) {
+        PyBuffer_Release(&starts);
+        PyBuffer_Release(&segs);
+        return got < 0 ? -1 : 2;
+    }
+    const long long *cs = starts.buf, *cell_segs = segs.buf;
+    const double *seg = rows.buf, r2 = radius * radius;
+    const Py_ssize_t n_starts = starts.len / 8, n_segs = segs.len / 8, n_rows = rows.len / 64;
+    int found = 0, bad = rows.len % 64 != 0 || n_starts != (Py_ssize_t)nx * ny + 1;
+    for (long long r = iy0 * nx; !found && !bad && r <= iy1 * nx; r += nx) {
+        const long long lo = cs[r + ix0], hi = cs[r + ix1 + 1];
+        if (lo < 0 || hi > n_segs) {
+            bad = 1;
+            break;
+        }
+        for (long long k = lo; k < hi; k++) {
+            const long long q = cell_segs[k];
+            if (q < 0 || q >= n_rows) {
+                bad = 1;
+                break;
+            }
+            const double *s = seg + 8 * q;
+            double rx = x - s[0], ry = y - s[1];
+            const double dx = s[2], dy = s[3];
+            double t = (rx * dx + ry * dy) * s[4];
+            if (t < 0.0) /* np.maximum(t, 0), np.minimum(t, 1) (NaN stays NaN) */
+                t = 0.0;
+            if (t > 1.0)
+                t = 1.0;
+            rx -= t * dx;
+            ry -= t * dy;
+            if (rx * rx + ry * ry <= r2) {
+                found = 1;
+                break;
+            }
+        }
+    }
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&segs);
+    PyBuffer_Release(&rows);
+    return bad ? 2 : found;
+}
+
+/* Hypotheses._near_any_alternative(gx, gy, radius) of the alternatives' first: 1, 0, -1 */
+static int near_best(PyObject *geometry, PyObject *best, double gx, double gy, double radius)
+{
+    double s, x, y, d;
+    PyObject *pos = attr_double(best, str_s, &s) ? geometry_route_position(geometry, best, s)
+                                                : NULL;
+    const int ok = pos && tuple_double(pos, 2, &x) && tuple_double(pos, 3, &y) &&
+        py_hypot(gx - x, gy - y, &d);
+    Py_XDECREF(pos);
+    return ok ? d < 0.5 * radius : -1;
+}
+
+typedef struct {
+    PyObject *alt; /* borrowed (from the list merged) */
+    long long edge;
+    double offset, rank;
+} MergeRow;
+
+/* Hypotheses._merge, σ0 the rank (not dead reckoning only): *out a new list */
+static int merge_fast(PyObject *alts, PyObject **out)
+{
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    MergeRow stack[128], *rows = n <= 128 ? stack : PyMem_Malloc(n * sizeof(MergeRow));
+    if (!rows) {
+        PyErr_NoMemory();
+        return FAST_ERROR;
+    }
+    int status = FAST_ERROR;
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i), *link = PyObject_GetAttr(a, str_link);
+        PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL, *sig = NULL;
+        double start, s;
+        const int ok = edge && attr_double(link, str_start_s, &start) &&
+            attr_double(a, str_s, &s) && (sig = PyObject_GetAttr(a, str_sigma0)) != NULL;
+        Py_XDECREF(link);
+        if (!ok) {
+            Py_XDECREF(edge);
+            goto done;
+        }
+        int overflow = 0;
+        const long long e = PyLong_CheckExact(edge) ?
+            PyLong_AsLongLongAndOverflow(edge, &overflow) : 0;
+        const int exact = PyLong_CheckExact(edge) && !overflow && PyFloat_CheckExact(sig);
+        const double rank = exact ? PyFloat_AS_DOUBLE(sig) : 0.0, v = s - start;
+        Py_DECREF(edge);
+        Py_DECREF(sig);
+        if (e == -1 && PyErr_Occurred())
+            goto done;
+        if (!exact || isnan(rank) || !isfinite(v)) {
+            status = FAST_DECLINED;
+            goto done;
+        }
+        const double key = nearbyint(v); /* round(): half to even, as the FPU's default */
+        Py_ssize_t j = 0;
+        while (j < m && !(rows[j].edge == e && rows[j].offset == key))
+            j++;
+        if (j == m) {
+            rows[m].alt = a;
+            rows[m].edge = e;
+            rows[m].offset = key;
+            rows[m].rank = rank;
+            m++;
+        } else if (rank < rows[j].rank) { /* the better one, the first of equals */
+            rows[j].alt = a;
+            rows[j].rank = rank;
+        }
+    }
+    for (Py_ssize_t i = 1; i < m; i++) { /* sorted(..., key=σ0): stable */
+        const MergeRow r = rows[i];
+        Py_ssize_t j = i;
+        while (j > 0 && r.rank < rows[j - 1].rank) {
+            rows[j] = rows[j - 1];
+            j--;
+        }
+        rows[j] = r;
+    }
+    if (!(*out = PyList_New(m)))
+        goto done;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        Py_INCREF(rows[i].alt);
+        PyList_SET_ITEM(*out, i, rows[i].alt);
+    }
+    status = FAST_OK;
+done:
+    if (rows != stack)
+        PyMem_Free(rows);
+    return status;
+}
+
+/* Hypotheses._bury(keep, the rest of alts): rivals on another edge than every one kept */
+static int bury_fast(PyObject *st, PyObject *keep, PyObject *alts, Py_ssize_t most)
+{
+    PyObject *edges = located_edges(NULL, keep), *on = edges ? PySet_New(edges) : NULL;
+    PyObject *excluded = on ? PyObject_GetAttr(st, f_excluded) : NULL;
+    PyObject *count = excluded ? PyObject_GetAttr(st, f_fix_count) : NULL;
+    int ok = count != NULL;
+    const Py_ssize_t n = PyList_GET_SIZE(alts), k = PyList_GET_SIZE(keep);
+    for (Py_ssize_t i = 0; ok && i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i);
+        int kept = 0;
+        for (Py_ssize_t j = 0; j < k && !kept; j++)
+            kept = PyList_GET_ITEM(keep, j) == a;
+        if (kept)
+            continue;
+        double s, offset;
+        PyObject *link = attr_double(a, str_s, &s) ? locate_link(a, s, &offset) : NULL;
+        PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+        Py_XDECREF(link);
+        const int there = edge ? PySet_Contains(on, edge) : -1;
+        Py_XDECREF(edge);
+        if (there < 0) {
+            ok = 0;
+        } else if (!there) {
+            PyObject *item = PyTuple_Pack(2, count, a);
+            PyObject *r = item ? PyObject_CallMethodOneArg(excluded, str_append, item) : NULL;
+            Py_XDECREF(item);
+            ok = r != NULL;
+            Py_XDECREF(r);
+        }
+    }
+    while (ok) {
+        const Py_ssize_t size = PyObject_Size(excluded);
+        if (size < 0) {
+            ok = 0;
+        } else if (size > most) {
+            PyObject *r = PyObject_CallMethodNoArgs(excluded, str_popleft);
+            ok = r != NULL;
+            Py_XDECREF(r);
+        } else {
+            break;
+        }
+    }
+    Py_XDECREF(edges);
+    Py_XDECREF(on);
+    Py_XDECREF(excluded);
+    Py_XDECREF(count);
+    return ok;
+}
+
+/* Decision._coordinate_decide without odometry, bury on (the merged, σ0-sorted list):
+   *out a new list */
+static int decide_fast(PyObject *st, PyObject *alts, PyObject *light, PyObject *params,
+                       PyObject **out)
+{
+    double best, sig_floor, threshold, evidence, revive_m;
+    Py_ssize_t cap, most;
+    PyObject *pcap = PyTuple_GET_ITEM(light, L_CAP), *pmost = PyTuple_GET_ITEM(params, F_REVIVE_MAX);
+    if (!param(light, L_SIGMA_FLOOR, &sig_floor) || !param(light, L_THRESHOLD, &threshold) ||
+        !param(params, F_EVIDENCE, &evidence) || !param(params, F_REVIVE, &revive_m) ||
+        ((cap = PyLong_AsSsize_t(pcap)) == -1 && PyErr_Occurred()) ||
+        ((most = PyLong_AsSsize_t(pmost)) == -1 && PyErr_Occurred()) ||
+        !attr_double(PyList_GET_ITEM(alts, 0), str_sigma0, &best))
+        return FAST_ERROR;
+    const double sigma_min = sig_floor > best ? sig_floor : best; /* max(best, floor) */
+    if (isfinite(best) && !(sigma_min != 0.0))
+        return FAST_DECLINED; /* (what Python's division would refuse) */
+    const Py_ssize_t n = PyList_GET_SIZE(alts);
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (PyObject_SetAttr(PyList_GET_ITEM(alts, i), l_profile, Py_None) < 0)
+            return FAST_ERROR;
+    if (cap < 0)
+        cap = 0;
+    if (!isfinite(best)) { /* nothing measured yet: nothing to exclude */
+        *out = PyList_GetSlice(alts, 0, cap);
+        return *out ? FAST_OK : FAST_ERROR;
+    }
+    PyObject *keep = PyList_New(0);
+    if (!keep)
+        return FAST_ERROR;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *a = PyList_GET_ITEM(alts, i);
+        double ev, s0;
+        if (!attr_double(a, str_evidence_m, &ev) || !attr_double(a, str_sigma0, &s0)) {
+            Py_DECREF(keep);
+            return FAST_ERROR;
+        }
+        /* alternatives without residuals yet (σ0 = ∞) have no evidence against them */
+        if ((ev < evidence || !(s0 < INFINITY) || (s0 - best) / sigma_min < threshold) &&
+            PyList_Append(keep, a) < 0) {
+            Py_DECREF(keep);
+            return FAST_ERROR;
+        }
+    }
+    if (PyList_GET_SIZE(keep) < n && revive_m > 0.0 && !bury_fast(st, keep, alts, most)) {
+        Py_DECREF(keep);
+        return FAST_ERROR;
+    }
+    *out = PyList_GetSlice(keep, 0, cap);
+    Py_DECREF(keep);
+    return *out ? FAST_OK : FAST_ERROR;
+}
+
+/* 1 when the state is the one the compiled steps apply to (no odometry, no start
+   positions placed), 0 when not, -1 on an error */
+static int plain_gnss_only(PyObject *st)
+{
+    PyObject *can = PyObject_GetAttr(st, x_has_can);
+    if (!can)
+        return -1;
+    const int has_can = PyObject_IsTrue(can);
+    Py_DECREF(can);
+    if (has_can)
+        return has_can < 0 ? -1 : 0;
+    PyObject *started = PyObject_GetAttr(st, f_dr_started);
+    if (!started)
+        return -1;
+    const int dr = PyObject_IsTrue(started);
+    Py_DECREF(started);
+    return dr < 0 ? -1 : !dr;
+}
+
 static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -3074,11 +3506,14 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
                         "resume)");
         return NULL;
     }
-    if (!epoch_names())
+    if (!epoch_names() || !fast_names())
         return NULL;
     PyObject *st = args[0], *hyp = PyTuple_GET_ITEM(args[1], 1),
              *decide = PyTuple_GET_ITEM(args[1], 2), *emit = PyTuple_GET_ITEM(args[1], 3),
              *t_ns = args[2], *g = args[3], *light = PyTuple_GET_ITEM(args[4], F_LIGHT);
+    const int plain = plain_gnss_only(st); /* the compiled steps apply (see above) */
+    if (plain < 0)
+        return NULL;
 #define P(i) PyTuple_GET_ITEM(light, i)
     double hard, hard2, lost, lookahead, min_disp, s_epoch;
     GnssFixArgs f;
@@ -3091,6 +3526,7 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         return NULL;
     PyObject *out = NULL, *alts = NULL, *s_meas_obj = NULL, *kept = NULL, *method = NULL,
              *tmp = NULL;
+    int compiled = 0; /* the decision was the compiled one (see above) */
     if (args[5] != Py_None) { /* the revived alternatives: on from one per position */
         kept = args[5];
         Py_INCREF(kept);
@@ -3128,27 +3564,34 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     if (PyObject_SetAttr(st, l_s_epoch, s_meas_obj) < 0 || !bump_epochs(st))
         goto done;
     { /* off the road network: the caller holds the alternatives */
-        PyObject *near = PyObject_CallMethod(hyp, "_near_any_alternative", "ddO", f.gx, f.gy,
-                                             P(L_HARD));
-        if (!near)
+        const int is_near = PyList_Check(alts) ?
+            near_best(P(L_GEOMETRY), PyList_GET_ITEM(alts, 0), f.gx, f.gy, hard) : -2;
+        PyObject *near = is_near == -2 ? PyObject_CallMethod(hyp, "_near_any_alternative",
+                                                            "ddO", f.gx, f.gy, P(L_HARD))
+                                       : NULL;
+        const int near_py = near ? PyObject_IsTrue(near) : -1;
+        Py_XDECREF(near);
+        if (is_near == -1 || (is_near == -2 && near_py < 0))
             goto done;
-        const int is_near = PyObject_IsTrue(near);
-        Py_DECREF(near);
-        if (is_near < 0)
-            goto done;
-        if (!is_near) {
+        if (!(is_near == -2 ? near_py : is_near)) {
             PyObject *net = P(L_NET), *index = PyObject_GetAttr(net, e_index);
-            PyObject *hits = index ? PyObject_CallMethod(index, "query", "ddO", f.gx, f.gy,
-                                                         P(L_HARD)) : NULL;
+            int none = -1;
+            const int road = index ? index_has_road(index, f.gx, f.gy, hard) : -1;
+            if (road == 0 || road == 1) {
+                none = !road;
+            } else if (road == 2) { /* the index's own query */
+                PyObject *hits = PyObject_CallMethod(index, "query", "ddO", f.gx, f.gy,
+                                                     P(L_HARD));
+                PyObject *edge = hits ? PyObject_GetAttr(hits, str_edge) : NULL;
+                Py_XDECREF(hits);
+                PyObject *size = edge ? PyObject_GetAttr(edge, e_size) : NULL;
+                Py_XDECREF(edge);
+                if (size) {
+                    none = PyObject_RichCompareBool(size, g_zero, Py_EQ);
+                    Py_DECREF(size);
+                }
+            }
             Py_XDECREF(index);
-            PyObject *edge = hits ? PyObject_GetAttr(hits, str_edge) : NULL;
-            Py_XDECREF(hits);
-            PyObject *size = edge ? PyObject_GetAttr(edge, e_size) : NULL;
-            Py_XDECREF(edge);
-            if (!size)
-                goto done;
-            const int none = PyObject_RichCompareBool(size, g_zero, Py_EQ);
-            Py_DECREF(size);
             if (none < 0)
                 goto done;
             if (none) {
@@ -3159,7 +3602,9 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
     }
     {
         PyObject *preach = PyFloat_FromDouble((0.0 > f.d ? 0.0 : f.d) + lookahead);
-        PyObject *cap = preach ? PyObject_GetAttr(st, e_cap) : NULL;
+        /* (st._cap: max_alternatives unless dead reckoning only) */
+        PyObject *cap = !preach ? NULL : plain ? Py_NewRef(P(L_CAP))
+                                               : PyObject_GetAttr(st, e_cap);
         if (cap) {
             PyObject *argv[7] = {alts, preach, P(L_LENGTHS), P(L_SUCCESSORS), P(L_NET),
                                  P(L_U_TURNS), cap};
@@ -3220,6 +3665,22 @@ static PyObject *epoch_gnss_only(PyObject *self, PyObject *const *args, Py_ssize
         goto done;
     }
 merge:
+    if (plain) { /* the compiled steps (see above), where they apply */
+        PyObject *merged = NULL, *decided = NULL;
+        int fast = !PyList_GET_SIZE(kept) ? FAST_DECLINED : merge_fast(kept, &merged);
+        if (fast == FAST_OK) { /* (declined: nothing has changed, the Python forms run) */
+            fast = decide_fast(st, merged, light, args[4], &decided);
+            Py_DECREF(merged);
+        }
+        if (fast == FAST_ERROR)
+            goto done;
+        if (fast == FAST_OK) {
+            Py_SETREF(kept, decided);
+            method = Py_NewRef(P(L_METHOD)); /* "coordinates" */
+            compiled = 1;
+            goto decided;
+        }
+    }
     {
         PyObject *turned = PyObject_CallMethodOneArg(hyp, e_turn, kept);
         PyObject *merged = turned ? PyObject_CallMethodOneArg(hyp, e_merge, turned) : NULL;
@@ -3252,6 +3713,7 @@ merge:
             goto done;
         Py_SETREF(kept, decided);
     }
+decided:
     if (!PyList_Check(kept) || !PyList_GET_SIZE(kept)) {
         PyErr_SetString(PyExc_TypeError, "the decision: a non-empty list");
         goto done;
@@ -3261,11 +3723,23 @@ merge:
     if (!set_two_way(st, PyList_GET_ITEM(kept, 0), P(L_REVERSE)))
         goto done;
     {
-        PyObject *standing = PyTuple_GET_ITEM(g, 4);
-        PyObject *kw = PyTuple_Pack(1, e_standing);
-        PyObject *argv[5] = {emit, t_ns, kept, method, standing};
-        PyObject *matched = kw ? PyObject_VectorcallMethod(e_output, argv, 4, kw) : NULL;
-        Py_XDECREF(kw);
+        PyObject *matched = NULL;
+        if (compiled) { /* Emit._output's coordinate form, where it applies */
+            PyObject *offset = PyObject_GetAttr(PyList_GET_ITEM(kept, 0), str_fit_offset);
+            if (!offset)
+                goto done;
+            compiled = offset == Py_None; /* (the decision has reset every profile) */
+            Py_DECREF(offset);
+        }
+        if (compiled) {
+            matched = coordinate_output(t_ns, kept, light, 0);
+        } else {
+            PyObject *standing = PyTuple_GET_ITEM(g, 4);
+            PyObject *kw = PyTuple_Pack(1, e_standing);
+            PyObject *argv[5] = {emit, t_ns, kept, method, standing};
+            matched = kw ? PyObject_VectorcallMethod(e_output, argv, 4, kw) : NULL;
+            Py_XDECREF(kw);
+        }
         if (!matched)
             goto done;
         PyObject *epoch_ns = PyObject_GetAttr(st, l_fix_epoch_ns);
@@ -3290,6 +3764,73 @@ done:
     Py_XDECREF(method);
     Py_XDECREF(tmp);
     return out;
+}
+
+/*
+ * The compiled steps of the full epoch one by one (their oracle test calls them on
+ * constructed alternatives and places; the epoch above calls the C functions):
+ * merge_gnss_only(alts) -> list | None, decide_gnss_only(state, alts, params) -> list | None
+ * (None: declined, nothing changed), index_has_road(index, x, y, radius) -> bool | None.
+ */
+static PyObject *fast_result(int status, PyObject *got)
+{
+    if (status == FAST_ERROR)
+        return NULL;
+    if (status == FAST_DECLINED)
+        Py_RETURN_NONE;
+    return got;
+}
+
+static PyObject *merge_gnss_only(PyObject *self, PyObject *alts)
+{
+    (void)self;
+    if (!PyList_Check(alts) || !fast_names()) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "merge_gnss_only(alts: list)");
+        return NULL;
+    }
+    PyObject *got = NULL;
+    const int status = merge_fast(alts, &got);
+    return fast_result(status, got);
+}
+
+static PyObject *decide_gnss_only(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyList_Check(args[1]) || !PyList_GET_SIZE(args[1]) ||
+        !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != F_COUNT ||
+        !PyTuple_Check(PyTuple_GET_ITEM(args[2], F_LIGHT)) ||
+        PyTuple_GET_SIZE(PyTuple_GET_ITEM(args[2], F_LIGHT)) != L_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "decide_gnss_only(state, alts: non-empty list, "
+                        "params)");
+        return NULL;
+    }
+    if (!fast_names())
+        return NULL;
+    PyObject *got = NULL;
+    const int status = decide_fast(args[0], args[1], PyTuple_GET_ITEM(args[2], F_LIGHT),
+                                   args[2], &got);
+    return fast_result(status, got);
+}
+
+static PyObject *index_road(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    double x, y, radius;
+    if (nargs != 4 || !as_double(args[1], &x) || !as_double(args[2], &y) ||
+        !as_double(args[3], &radius)) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "index_has_road(index, x, y, radius)");
+        return NULL;
+    }
+    if (!fast_names())
+        return NULL;
+    const int got = index_has_road(args[0], x, y, radius);
+    if (got < 0)
+        return NULL;
+    if (got == 2)
+        Py_RETURN_NONE;
+    return PyBool_FromLong(got);
 }
 
 /* ------------------------------------------------------ 10. an edge's sides */
@@ -3347,6 +3888,287 @@ fail:
     return NULL;
 }
 
+/* ----------------------------- 12. an edge's points and successors, on first touch */
+
+
+/*
+ * matcher/online/alternatives.py, EdgeGeometryCache.get: an edge's polyline and the arclength
+ * of each of its points as lists of Python floats (what the projections and positions of 4.,
+ * 5., 7. and 8. read), straight from the network's arrays: the edge's first touch (a few
+ * hundred per track), where the numpy slices, the transpose and three tolist calls cost
+ * more than the rest of it. The values are the arrays' own (RoadNetwork.edge_geometry and
+ * edge_point_offsets of the edge, tolist()).
+ *
+ * edge_points(geometry_xy, geometry_start, point_s, e) -> (xs, ys, offsets) | None
+ *     geometry_xy (n, 2) float64, geometry_start int64, point_s float64, all C-contiguous;
+ *     None where e is not an int in range or an array is of another layout (the numpy form
+ *     then runs).
+ */
+
+static PyObject *edge_points(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "edge_points(geometry_xy, geometry_start, point_s, e)");
+        return NULL;
+    }
+    if (!PyLong_CheckExact(args[3]))
+        Py_RETURN_NONE;
+    int overflow = 0;
+    const long long e = PyLong_AsLongLongAndOverflow(args[3], &overflow);
+    if (e == -1 && PyErr_Occurred())
+        return NULL;
+    Py_buffer xy, starts, offsets;
+    int got = get_column_obj(args[0], &xy, 'd');
+    if (got <= 0)
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    if ((got = get_column_obj(args[1], &starts, 'i')) <= 0) {
+        PyBuffer_Release(&xy);
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    }
+    if ((got = get_column_obj(args[2], &offsets, 'd')) <= 0) {
+        PyBuffer_Release(&xy);
+        PyBuffer_Release(&starts);
+        return got < 0 ? NULL : Py_NewRef(Py_None);
+    }
+    PyObject *out = NULL;
+    const Py_ssize_t n_edges = starts.len / 8 - 1, n_pts = offsets.len / 8;
+    const long long *gs = starts.buf;
+    const double *pts = xy.buf, *oo = offsets.buf;
+    if (overflow || e < 0 || e >= n_edges || xy.len != 16 * n_pts || gs[e] < 0 ||
+        gs[e + 1] < gs[e] || gs[e + 1] > n_pts) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    const Py_ssize_t lo = gs[e], k = gs[e + 1] - gs[e];
+    PyObject *xs = PyList_New(k), *ys = PyList_New(k), *os = PyList_New(k);
+    int ok = xs && ys && os;
+    for (Py_ssize_t i = 0; ok && i < k; i++) {
+        PyObject *a = PyFloat_FromDouble(pts[2 * (lo + i)]),
+                 *b = PyFloat_FromDouble(pts[2 * (lo + i) + 1]),
+                 *c = PyFloat_FromDouble(oo[lo + i]);
+        ok = a && b && c;
+        if (!ok) {
+            Py_XDECREF(a);
+            Py_XDECREF(b);
+            Py_XDECREF(c);
+            break;
+        }
+        PyList_SET_ITEM(xs, i, a);
+        PyList_SET_ITEM(ys, i, b);
+        PyList_SET_ITEM(os, i, c);
+    }
+    if (ok)
+        out = PyTuple_Pack(3, xs, ys, os);
+    Py_XDECREF(xs);
+    Py_XDECREF(ys);
+    Py_XDECREF(os);
+done:
+    PyBuffer_Release(&xy);
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&offsets);
+    return out;
+}
+
+/*
+ * RoadNetwork.successors(e, u_turn) (matcher/roadmap/network.py), the edges one may drive
+ * onto at the end of edge e, on its first call for an edge (extend, 7.: a few hundred per
+ * track, where the Python form's numpy scalar reads were a tenth of the matching): its
+ * memo (net._successor_cache) read and filled as it does, the out edges of e's end node in
+ * the order of the network's out-edge table, the reverse edge left out unless a U-turn is
+ * wanted (asked for, a dead end, or only it allowed) and allowed, the turn restrictions as
+ * TurnRestrictions.allows tests them. Where the network's arrays are of another layout, or
+ * its restrictions not a set and a dict, the Python method runs (net_successors: a new
+ * reference, NULL on an error). Its oracle: tests/online/test_gnss_epoch_oracle.py, every
+ * edge of Kubicka and OSM maps, with and without U-turns.
+ */
+
+static PyObject *s_reverse, *s_to, *s_out_start, *s_out_edges, *s_restrictions, *s_banned,
+    *s_only, *s_cache, *s_kw;
+
+/* TurnRestrictions.allows(f, t): 1, 0, -1 on an error */
+static int restriction_allows(PyObject *banned, PyObject *only, long long f, long long t)
+{
+    if (banned) {
+        PyObject *key = Py_BuildValue("(LL)", f, t);
+        const int in = key ? PySequence_Contains(banned, key) : -1;
+        Py_XDECREF(key);
+        if (in)
+            return in < 0 ? -1 : 0;
+    }
+    if (!only)
+        return 1;
+    PyObject *pf = PyLong_FromLongLong(f);
+    PyObject *allowed = pf ? PyDict_GetItemWithError(only, pf) : NULL; /* borrowed */
+    Py_XDECREF(pf);
+    if (!allowed)
+        return PyErr_Occurred() ? -1 : 1;
+    if (allowed == Py_None) /* (.get(...) is None: no only-restriction) */
+        return 1;
+    PyObject *pt = PyLong_FromLongLong(t);
+    const int in = pt ? PySequence_Contains(allowed, pt) : -1;
+    Py_XDECREF(pt);
+    return in;
+}
+
+/* the successors computed from the arrays: a new list, Py_None (declined), NULL (error) */
+static PyObject *successors_c(PyObject *net, long long e, int u_turn)
+{
+    PyObject *restr = PyObject_GetAttr(net, s_restrictions);
+    PyObject *banned = restr ? PyObject_GetAttr(restr, s_banned) : NULL;
+    PyObject *only = banned ? PyObject_GetAttr(restr, s_only) : NULL, *out = NULL;
+    Py_XDECREF(restr);
+    if (!only) {
+        Py_XDECREF(banned);
+        return NULL;
+    }
+    Py_buffer b[4];
+    int held = 0, got = 1;
+    PyObject *const names[4] = {s_reverse, s_to, s_out_start, s_out_edges};
+    const int any_banned = PyObject_IsTrue(banned), any_only = PyObject_IsTrue(only);
+    if (any_banned < 0 || any_only < 0)
+        goto done;
+    if (!PyAnySet_Check(banned) || (any_only && !PyDict_Check(only))) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    for (; held < 4; held++)
+        if ((got = get_column(net, names[held], &b[held], 'i')) <= 0)
+            break;
+    if (got <= 0) {
+        out = got < 0 ? NULL : Py_NewRef(Py_None);
+        goto done;
+    }
+    const long long *reverse = b[0].buf, *to = b[1].buf, *starts = b[2].buf,
+                    *outs = b[3].buf;
+    const Py_ssize_t n_edges = b[0].len / 8, n_nodes = b[2].len / 8 - 1,
+                     n_outs = b[3].len / 8;
+    if (e < 0 || e >= n_edges || b[1].len / 8 != n_edges || to[e] < 0 || to[e] >= n_nodes ||
+        starts[to[e]] < 0 || starts[to[e] + 1] > n_outs || starts[to[e]] > starts[to[e] + 1]) {
+        out = Py_NewRef(Py_None);
+        goto done;
+    }
+    const long long rev = reverse[e], lo = starts[to[e]], hi = starts[to[e] + 1];
+    PyObject *bset = any_banned ? banned : NULL, *odict = any_only ? only : NULL;
+    if (!(out = PyList_New(0)))
+        goto done;
+    int onward = 0, has_rev = 0;
+    for (long long k = lo; k < hi; k++) {
+        const long long o = outs[k];
+        if (o == rev) {
+            has_rev = 1;
+            continue;
+        }
+        onward = 1;
+        const int ok = restriction_allows(bset, odict, e, o);
+        PyObject *po = ok > 0 ? PyLong_FromLongLong(o) : NULL;
+        if (ok < 0 || (ok > 0 && (!po || PyList_Append(out, po) < 0))) {
+            Py_XDECREF(po);
+            Py_CLEAR(out);
+            goto done;
+        }
+        Py_XDECREF(po);
+    }
+    if (has_rev) {
+        int wanted = u_turn || !onward;
+        if (!wanted && odict) { /* only_u_turn: the reverse edge in e's only-set */
+            PyObject *pe = PyLong_FromLongLong(e);
+            PyObject *allowed = pe ? PyDict_GetItemWithError(odict, pe) : NULL;
+            Py_XDECREF(pe);
+            if (!allowed && PyErr_Occurred()) {
+                Py_CLEAR(out);
+                goto done;
+            }
+            if (allowed && allowed != Py_None) {
+                PyObject *pr = PyLong_FromLongLong(rev);
+                wanted = pr ? PySequence_Contains(allowed, pr) : -1;
+                Py_XDECREF(pr);
+                if (wanted < 0) {
+                    Py_CLEAR(out);
+                    goto done;
+                }
+            }
+        }
+        const int ok = wanted ? restriction_allows(bset, odict, e, rev) : 0;
+        PyObject *pr = ok > 0 ? PyLong_FromLongLong(rev) : NULL;
+        if (ok < 0 || (ok > 0 && (!pr || PyList_Append(out, pr) < 0))) {
+            Py_XDECREF(pr);
+            Py_CLEAR(out);
+            goto done;
+        }
+        Py_XDECREF(pr);
+    }
+done:
+    for (int q = 0; q < held; q++)
+        PyBuffer_Release(&b[q]);
+    Py_DECREF(banned);
+    Py_DECREF(only);
+    return out;
+}
+
+/* net.successors(edge, u_turn=u_turns): a new reference, NULL on an error */
+static PyObject *net_successors(PyObject *net, PyObject *edge, PyObject *u_turns)
+{
+    if (!s_kw) {
+#define NAME(var, text) ((var = PyUnicode_InternFromString(text)) != NULL)
+        if (!(NAME(s_reverse, "edge_reverse") && NAME(s_to, "edge_to")
+              && NAME(s_out_start, "_out_start") && NAME(s_out_edges, "_out_edges")
+              && NAME(s_restrictions, "restrictions") && NAME(s_banned, "banned")
+              && NAME(s_only, "only") && NAME(s_cache, "_successor_cache")
+              && (s_kw = Py_BuildValue("(s)", "u_turn")) != NULL))
+            return NULL;
+#undef NAME
+    }
+    const int u = PyObject_IsTrue(u_turns);
+    if (u < 0)
+        return NULL;
+    PyObject *memo = PyLong_CheckExact(edge) ? PyObject_GetAttr(net, s_cache) : NULL;
+    if (!memo || !PyDict_Check(memo)) {
+        Py_XDECREF(memo);
+        PyErr_Clear();
+        goto python;
+    }
+    int overflow = 0;
+    const long long e = PyLong_AsLongLongAndOverflow(edge, &overflow);
+    PyObject *key = overflow || (e == -1 && PyErr_Occurred()) ? NULL :
+        Py_BuildValue("(LO)", e, u ? Py_True : Py_False);
+    if (!key) {
+        Py_DECREF(memo);
+        if (PyErr_Occurred())
+            return NULL;
+        goto python;
+    }
+    PyObject *got = PyDict_GetItemWithError(memo, key); /* borrowed */
+    if ((got && got != Py_None) || PyErr_Occurred()) { /* the memo's (`is not None`) */
+        Py_XINCREF(got);
+        Py_DECREF(key);
+        Py_DECREF(memo);
+        return PyErr_Occurred() ? NULL : got;
+    }
+    PyObject *made = successors_c(net, e, u);
+    if (made && made != Py_None && PyDict_SetItem(memo, key, made) < 0)
+        Py_CLEAR(made);
+    Py_DECREF(key);
+    Py_DECREF(memo);
+    if (made != Py_None)
+        return made;
+    Py_DECREF(made);
+python:;
+    PyObject *argv[3] = {net, edge, u_turns};
+    return PyObject_VectorcallMethod(str_successors, argv, 2, s_kw);
+}
+
+/* net_successors(net, edge, u_turn) -> list: RoadNetwork.successors (its oracle test's) */
+static PyObject *net_successors_py(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "net_successors(net, edge, u_turn)");
+        return NULL;
+    }
+    return extend_names() ? net_successors(args[0], args[1], args[2]) : NULL;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -3382,6 +4204,16 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "A point and heading of an edge at an offset."},
     {"epoch_gnss_only", (PyCFunction)(void (*)(void))epoch_gnss_only, METH_FASTCALL,
      "The GNSS-only full epoch."},
+    {"merge_gnss_only", merge_gnss_only, METH_O,
+     "GNSS only: one route alternative per position (None: the Python form's to do)."},
+    {"decide_gnss_only", (PyCFunction)(void (*)(void))decide_gnss_only, METH_FASTCALL,
+     "GNSS only: the coordinate decision (None: the Python form's to do)."},
+    {"index_has_road", (PyCFunction)(void (*)(void))index_road, METH_FASTCALL,
+     "Whether a spatial index holds a road within a radius (None: the query's to say)."},
+    {"net_successors", (PyCFunction)(void (*)(void))net_successors_py, METH_FASTCALL,
+     "RoadNetwork.successors, compiled where the network's layout allows."},
+    {"edge_points", (PyCFunction)(void (*)(void))edge_points, METH_FASTCALL,
+     "An edge's points and their arclengths as lists."},
     {"edge_sides", (PyCFunction)(void (*)(void))edge_sides, METH_FASTCALL,
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
