@@ -73,6 +73,25 @@ static void solve(double low[4][4], double rhs[4], int k)
     }
 }
 
+/* 2^52: from there on every double is an integer */
+#define TWO52 4503599627370496.0
+
+/* *j = nearbyint(v) when that lies in 0..last (as ``pos >= 0 && pos <= last`` tests the
+ * rounded value), else 0 (also for NaN). Without the library call, to the bit: for
+ * 0 <= v < 2^52, v + 2^52 rounds v to the nearest integer, half to even (2^52 is even),
+ * and subtracting 2^52 is exact; a v in [-0.5, 0) rounds to -0, row 0; from 2^52 on v is
+ * an integer already. (The compiler may not fold (v + c) - c: no -ffast-math.) */
+static inline int nearest_row(double v, double last, Py_ssize_t *j)
+{
+    if (!(v >= -0.5))
+        return 0;
+    double pos = v < 0.0 ? 0.0 : v < TWO52 ? (v + TWO52) - TWO52 : v;
+    if (!(pos <= last))
+        return 0;
+    *j = (Py_ssize_t)pos;
+    return 1;
+}
+
 static PyObject *gauss_newton(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -134,29 +153,80 @@ static PyObject *gauss_newton(PyObject *self, PyObject *args)
         memset(rhs, 0, sizeof rhs);
         vv = 0.0;
         used = 0;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            double y = m * x[i] - u;
-            double pos = nearbyint((y - g0) / step); /* round half to even, as np.rint */
-            if (!(pos >= 0 && pos <= (double)last)) /* also NaN */
-                continue;
-            Py_ssize_t j = (Py_ssize_t)pos;
-            if (!row_ok[j] || !isfinite(f1[i]))
-                continue;
-            double d = y - grid[j];
-            double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
-            double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
-            col[0] = f2;
-            col[1] = 1.0;
-            col[2] = a * d2 * x[i];
-            col[3] = -a * d2;
-            double v = f1[i] - (a * f2 + b);
-            residuals[used++] = v;
-            vv += v * v;
-            for (int p = 0; p < k; p++) {
-                double cp = col[which[p]];
-                rhs[p] += cp * v;
-                for (int q = 0; q <= p; q++)
-                    normal[p][q] += cp * col[which[q]];
+        if (k == 4) {
+            /* all four free (the engine's fits): the loop below with its sums in
+             * registers, each sum taking the same terms in the same order */
+            double n00 = 0.0, n10 = 0.0, n11 = 0.0, n20 = 0.0, n21 = 0.0, n22 = 0.0;
+            double n30 = 0.0, n31 = 0.0, n32 = 0.0, n33 = 0.0;
+            double r0 = 0.0, r1 = 0.0, r2 = 0.0, r3 = 0.0, sv = 0.0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                double y = m * x[i] - u;
+                Py_ssize_t j;
+                if (!nearest_row((y - g0) / step, (double)last, &j))
+                    continue;
+                if (!row_ok[j] || !isfinite(f1[i]))
+                    continue;
+                double d = y - grid[j];
+                double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
+                double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
+                double k0 = f2, k1 = 1.0, k2 = a * d2 * x[i], k3 = -a * d2;
+                double v = f1[i] - (a * f2 + b);
+                residuals[used++] = v;
+                sv += v * v;
+                r0 += k0 * v;
+                n00 += k0 * k0;
+                r1 += k1 * v;
+                n10 += k1 * k0;
+                n11 += k1 * k1;
+                r2 += k2 * v;
+                n20 += k2 * k0;
+                n21 += k2 * k1;
+                n22 += k2 * k2;
+                r3 += k3 * v;
+                n30 += k3 * k0;
+                n31 += k3 * k1;
+                n32 += k3 * k2;
+                n33 += k3 * k3;
+            }
+            vv = sv;
+            rhs[0] = r0;
+            rhs[1] = r1;
+            rhs[2] = r2;
+            rhs[3] = r3;
+            normal[0][0] = n00;
+            normal[1][0] = n10;
+            normal[1][1] = n11;
+            normal[2][0] = n20;
+            normal[2][1] = n21;
+            normal[2][2] = n22;
+            normal[3][0] = n30;
+            normal[3][1] = n31;
+            normal[3][2] = n32;
+            normal[3][3] = n33;
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++) {
+                double y = m * x[i] - u;
+                Py_ssize_t j;
+                if (!nearest_row((y - g0) / step, (double)last, &j))
+                    continue;
+                if (!row_ok[j] || !isfinite(f1[i]))
+                    continue;
+                double d = y - grid[j];
+                double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
+                double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
+                col[0] = f2;
+                col[1] = 1.0;
+                col[2] = a * d2 * x[i];
+                col[3] = -a * d2;
+                double v = f1[i] - (a * f2 + b);
+                residuals[used++] = v;
+                vv += v * v;
+                for (int p = 0; p < k; p++) {
+                    double cp = col[which[p]];
+                    rhs[p] += cp * v;
+                    for (int q = 0; q <= p; q++)
+                        normal[p][q] += cp * col[which[q]];
+                }
             }
         }
         if (used < min_points) {

@@ -24,10 +24,14 @@ from matcher.online.alternatives import (
 )
 from matcher.online.gating import GatedFix
 from matcher.online.profilefit import (
+    UniformCubicPrefixes,
     fit_profile,
+    fit_summary,
     last_curve_end,
+    nanmean,
     overlaps,
     refit_from_starts,
+    summary_of,
     uniform_local_cubic,
 )
 from matcher.online.state import Part
@@ -187,7 +191,10 @@ class Fitting(Part):
 
     def _route_profile(self, alt: Alternative) -> LocalCubicFit | None:
         """Smoothed heading of the alternative's route around the window (local cubic fit,
-        3.4), cached on the alternative and rebuilt only every few tens of metres."""
+        3.4), cached on the alternative and rebuilt only every few tens of metres. A route
+        whose profile begins at its chain's first point (a start position a few hundred
+        metres from where its route begins) takes it as a prefix of the chain's
+        (:class:`UniformCubicPrefixes`: the same bits, a few rows made of its own)."""
         st = self.state
         cfg = st.config
         cache = alt.route_cache
@@ -195,20 +202,46 @@ class Fitting(Part):
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
         s_hi = alt.s + st._tuning.route_cache_m
-        ss, heading, starts = self._route_headings(alt.tail_edges(s_lo))
-        fit = None
-        if ss.size >= 2 and ss[-1] - ss[0] >= 2 * cfg.half_window_m:
-            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), st._tuning.fine_step_m)
+        key, (ss, heading, starts) = self._route_headings_keyed(alt.tail_edges(s_lo))
+        fit = chain = None
+        if heading is not None:  # (long enough for a profile)
+            step = st._tuning.fine_step_m
+            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), step)
             if fine.size < 2:
-                alt.route_cache = (alt.s, None, None)
+                alt.route_cache = (alt.s, None, None, None)
                 return None
+            if s_lo <= ss[0]:
+                chain = self._chain_profile(key, ss, heading, starts)
+                fit = chain[0].prefix(fine.size)
+            else:
+                steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
+                                        heading.size - 1)]
+                fit = uniform_local_cubic(fine[0], step, steps, cfg.half_window_m)
+            if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
+                fit = chain = None
+        alt.route_cache = (alt.s, fit, None, chain)
+        return fit
+
+    def _chain_profile(self, key: tuple, ss: np.ndarray, heading: np.ndarray,
+                       starts: np.ndarray) -> list:
+        """[the route profile of a whole chain of links from its first point, its slope
+        smoothed for the curvature image (made on first need, :meth:`_route_curvature`)]:
+        their prefixes are the profiles of the routes over the chain
+        (:meth:`_route_profile`). Kept for the next few hundred chains, as
+        :meth:`_route_headings` keeps their headings."""
+        memo = getattr(self, "_chain_memo", None)
+        if memo is None or len(memo) >= 256:
+            memo = self._chain_memo = {}
+        hit = memo.get(key)
+        if hit is None:
+            st = self.state
+            step = st._tuning.fine_step_m
+            fine = np.arange(ss[0], ss[-1], step)
             steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
                                     heading.size - 1)]
-            fit = uniform_local_cubic(fine[0], st._tuning.fine_step_m, steps, cfg.half_window_m)
-            if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
-                fit = None
-        alt.route_cache = (alt.s, fit, None)
-        return fit
+            hit = memo[key] = [UniformCubicPrefixes(fine[0], step, steps,
+                                                    st.config.half_window_m), None]
+        return hit
 
     def _route_headings(self, links: list[RouteLink]
                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -219,6 +252,10 @@ class Fitting(Part):
         many routes over the same edges, and those rebuilding their profile at one epoch or
         a few apart often share the chain (the arrays depend on edges and arclengths only,
         so the shared ones are the same bits)."""
+        return self._route_headings_keyed(links)[1]
+
+    def _route_headings_keyed(self, links: list[RouteLink]) -> tuple[tuple, tuple]:
+        """:meth:`_route_headings` with the chain's key (its links' edges and starts)."""
         st = self.state
         key = tuple((link.edge, link.start_s) for link in links)
         memo = getattr(self, "_headings_memo", None)
@@ -234,15 +271,27 @@ class Fitting(Part):
                 heading = np.unwrap(np.arctan2(seg[ok, 1], seg[ok, 0]))
                 starts = ss[:-1][ok]
             hit = memo[key] = (ss, heading, starts)
-        return hit
+        return key, hit
 
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
+        """The curvature image's reference: the route profile's slope smoothed again
+        (±4 fine steps); for a prefix of a chain's profile, a prefix of the chain's slope
+        smoothed (the route's slope is the chain's up to a half window before its end)."""
         st = self.state
         cache = alt.route_cache
         if cache[2] is None:
-            curv = uniform_local_cubic(route.grid[0], st._tuning.fine_step_m, route.coeffs[:, 1],
-                                       4 * st._tuning.fine_step_m)
-            alt.route_cache = (cache[0], cache[1], curv)
+            chain = cache[3]
+            step = st._tuning.fine_step_m
+            if chain is None:
+                curv = uniform_local_cubic(route.grid[0], step, route.coeffs[:, 1], 4 * step)
+            else:
+                whole = chain[0]
+                if chain[1] is None:
+                    chain[1] = UniformCubicPrefixes(whole.grid[0], step, whole.coeffs[:, 1],
+                                                    4 * step)
+                n = route.grid.size
+                curv = chain[1].prefix(n, route.coeffs[:, 1], n - whole.half)
+            alt.route_cache = (cache[0], cache[1], curv, chain)
             return curv
         return cache[2]
 
@@ -276,28 +325,30 @@ class Fitting(Part):
                 rv = ref.value(alt.s + x)
                 if not np.isfinite(rv).any():
                     return None
-                b0 = float(np.nanmean(f1 - rv))
+                b0 = nanmean(f1 - rv)
         scale_sigma = st._tuning.calibrated_scale_sigma if st.gate.scale_calibrated else \
             st._tuning.uncalibrated_scale_sigma
         a0, m0 = 1.0, 1.0
         if warm:
             _method, a0, b0, m0 = start
-        fit = fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0, scale=m0,
-                          scale_sigma=scale_sigma, tolerance=st._tuning.fit_tolerance_m)
+        tolerance = st._tuning.fit_tolerance_m
+        # (converged, n, a, b, m, u, σ0, σa, σb, σm, σu)
+        fit = fit_summary(x, f1, ref, -alt.s, b0, a0, m0, scale_sigma, tolerance)
+        if fit is None:  # a reference off a uniform grid
+            fit = summary_of(fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0,
+                                         scale=m0, scale_sigma=scale_sigma,
+                                         tolerance=tolerance))
+        max_scale, max_value = st._max_scale_error, st._tuning.max_value_scale_error
 
-        def plausible_fit(f, sig=None) -> bool:
+        def plausible(f: tuple) -> bool:
             # implausible only where the parameter is determined well enough to say so: on
             # a window with little heading change a and m are loose, and their scatter is no
             # evidence against the route
-            sig = f.sigma if sig is None else sig
-            sig_a, sig_m = float(sig[0]), float(sig[2])
-            return bool(f.converged and f.n >= 30
-                        and abs(f.scale - 1.0) <= st._max_scale_error + 3.0 * sig_m
-                        and abs(f.amplitude - 1.0) <= st._tuning.max_value_scale_error
-                        + 3.0 * sig_a)
+            return bool(f[0] and f[1] >= 30 and abs(f[4] - 1.0) <= max_scale + 3.0 * f[9]
+                        and abs(f[2] - 1.0) <= max_value + 3.0 * f[7])
 
-        if dr_only and fit.n >= 30 and not plausible_fit(fit) and \
-                math.isfinite(alt.along_sigma):
+        if dr_only and fit[1] >= 30 and math.isfinite(alt.along_sigma) and \
+                not plausible(fit):
             # a placed hypothesis whose fit fails from where the dead reckoning put it may
             # sit metres off a curve (the odometer drifts, the car rounds corners): the
             # fit started afresh at shifts within its along-track uncertainty
@@ -305,9 +356,12 @@ class Fitting(Part):
             step = st._tuning.refit_step_m
             k = np.arange(1, int(reach // step) + 1) * step
             starts = alt.s + np.concatenate((-k, k))
-            fit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
-                                    st._tuning.fit_tolerance_m, plausible_fit) or fit
-        if fit.n < 30:
+            refit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
+                                      tolerance, lambda f: plausible(summary_of(f)))
+            if refit is not None:
+                fit = summary_of(refit)
+        converged, n, amplitude, offset, scale, shift, sigma0, _sa, sig_b, sig_m, sig_u = fit
+        if n < 30:
             if dr_only:
                 # a start that led the fit off the route is no start for the next one (on
                 # a straight window a collapses towards 0 with b taking the heading, and
@@ -316,25 +370,20 @@ class Fitting(Part):
                 # (benchmarks/README.md)
                 alt.fit_start = None
             return None
-        alt.fit_start = (method, fit.amplitude, fit.offset, fit.scale) if fit.converged \
-            else None
-        sigma = fit.sigma  # (a property: a diagonal and a square root per call)
-        plausible = plausible_fit(fit, sigma)
+        alt.fit_start = (method, amplitude, offset, scale) if converged else None
         # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
         # correlated: inflate σ by √(samples per window) to keep it honest
         inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
-        s_now = -fit.shift
+        s_now = -shift
         if dr_only and st._tuning.dr_anchor_last_curve:
             # the window's m is the map-to-odometer scale over its curves, where the car
             # rounds the corners the polygon turns sharply (map arclength 5–10 % longer);
             # carried over the straight from the window's last curve to the car it would
             # push the position ahead by (m − 1)·that distance at every fit. From the end
             # of the last curve (y = m·x − u there) the odometer's own scale carries it
-            s_now += (fit.scale - 1.0) * self._last_curve_end(measured, method)
-        return _ProfileResult(s_now, float(sigma[3]) * inflation, fit.sigma0,
-                              plausible, fit.converged, fit.offset,
-                              float(sigma[1]) * inflation, st._s_meas, fit.scale,
-                              float(sigma[2]))
+            s_now += (scale - 1.0) * self._last_curve_end(measured, method)
+        return _ProfileResult(s_now, sig_u * inflation, sigma0, plausible(fit), converged,
+                              offset, sig_b * inflation, st._s_meas, scale, sig_m)
 
     def _last_curve_end(self, measured: tuple[np.ndarray, np.ndarray], method: str) -> float:
         """:func:`last_curve_end` of the epoch's measured profile, made once for all the

@@ -26,9 +26,10 @@ from numpy.typing import NDArray
 from matcher.localfit import LocalCubicFit
 from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
 
-__all__ = ["ProfileFit", "correlation_shifts", "count_curvature_changes", "derivative_reference",
-           "fit_profile", "last_curve_end", "overlaps", "refit_from_starts",
-           "uniform_local_cubic", "update_profile_fit"]
+__all__ = ["ProfileFit", "UniformCubicPrefixes", "correlation_shifts", "count_curvature_changes",
+           "derivative_reference", "fit_profile", "fit_summary", "last_curve_end", "nanmean",
+           "overlaps", "refit_from_starts", "summary_of", "uniform_local_cubic",
+           "update_profile_fit"]
 
 
 def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
@@ -54,6 +55,62 @@ def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
     for k, kernel in enumerate(_savgol_kernels(length, step)):
         coeffs[:, k] = np.convolve(padded, kernel, mode="valid")
     return LocalCubicFit(grid, coeffs, np.full(n, length, np.int64), half_window)
+
+
+class UniformCubicPrefixes:
+    """:func:`uniform_local_cubic` of the prefixes of one sample sequence, bit for bit, each
+    made from the whole sequence's fit and a few rows of its own.
+
+    The start positions of a start without GNSS are many routes over the same chain of
+    edges, each with its route profile up to a few metres ahead of it: prefixes of one
+    sequence of side headings. Row i of the fit is the convolution of the padded samples
+    i − half … i + half (the same dot product of the same numbers, whatever array they lie
+    in), so a prefix's rows more than a half window before its last agreed sample are the
+    whole sequence's; only the last rows, where the prefix's own end padding enters, are
+    convolved again (a half window's worth instead of the whole route's).
+    """
+
+    __slots__ = ("coeffs", "grid", "half", "half_window", "length", "s0", "step", "usable",
+                 "values")
+
+    def __init__(self, s0: float, step: float, values: NDArray[np.float64],
+                 half_window: float) -> None:
+        self.s0, self.step, self.values, self.half_window = s0, step, values, half_window
+        self.half = round(half_window / step)
+        self.length = 2 * self.half + 1
+        bad = np.flatnonzero(~np.isfinite(values))
+        #: the longest finite prefix: the whole fit is made over it
+        self.usable = int(bad[0]) if bad.size else values.size
+        self.grid = s0 + step * np.arange(values.size)
+        self.coeffs = None
+        if self.usable >= self.length >= 5:
+            self.coeffs = uniform_local_cubic(s0, step, values[:self.usable],
+                                              half_window).coeffs
+
+    def prefix(self, n: int, own: NDArray[np.float64] | None = None,
+               agree: int | None = None) -> LocalCubicFit:
+        """``uniform_local_cubic(s0, step, own, half_window)`` for ``own`` of length n whose
+        first ``agree`` samples are this sequence's (default: ``own`` is ``values[:n]``)."""
+        if own is None:
+            own, agree = self.values[:n], n
+        half, length = self.half, self.length
+        agree = min(agree, self.usable)
+        cut = agree - half  # rows before it are the whole fit's
+        if self.coeffs is None or n < length or cut <= 0 or n > self.grid.size or \
+                (agree < n and not np.isfinite(own[agree:]).all()):
+            return uniform_local_cubic(self.s0, self.step, own, self.half_window)
+        coeffs = np.empty((n, 4))
+        coeffs[:cut] = self.coeffs[:cut]
+        # the padded samples the rows from ``cut`` on see (as uniform_local_cubic pads)
+        lead = max(half - cut, 0)
+        parts = [own[max(cut - half, 0):], np.full(half, own[-1])]
+        if lead:
+            parts.insert(0, np.full(lead, own[0]))
+        seg = np.concatenate(parts)
+        for k, kernel in enumerate(_savgol_kernels(length, self.step)):
+            coeffs[cut:, k] = np.convolve(seg, kernel, mode="valid")
+        return LocalCubicFit(self.grid[:n], coeffs, np.full(n, length, np.int64),
+                             self.half_window)
 
 
 @cache
@@ -250,8 +307,50 @@ def _fit_compiled(x: NDArray[np.float64], f1: NDArray[np.float64], lookup: _Refe
                       "" if converged else "no convergence", residuals[:used])
 
 
-#: recently used lookups by id of their reference (see _ReferenceLookup.of)
-_LOOKUPS: dict[int, _ReferenceLookup] = {}
+#: :func:`fit_summary`'s residuals, written and never read (so one array serves every
+#: caller), made longer when a longer profile comes
+_SCRATCH: list[NDArray[np.float64]] = [np.empty(0)]
+
+
+def fit_summary(x: NDArray[np.float64], f1: NDArray[np.float64], reference: LocalCubicFit,
+                shift: float, offset: float, amplitude: float, scale: float,
+                scale_sigma: float, tolerance: float) -> tuple | None:
+    """:func:`fit_profile` with all four parameters free and the default iterations, on a
+    reference with a uniform grid, as (converged, n, a, b, m, u, σ0, σa, σb, σm, σu): its
+    numbers to the bit (the same compiled loop from the same start; σ from N⁻¹ as
+    :attr:`ProfileFit.sigma` takes it), without the result object, the covariance and the
+    residuals kept, which the engine does not read (it fits every hypothesis at every epoch,
+    hundreds at a start without GNSS). None for any other grid: then call fit_profile."""
+    lookup = _ReferenceLookup.of(reference)
+    if not lookup.step > 0:
+        return None
+    n = x.size
+    residuals = _SCRATCH[0]
+    if residuals.size < n:
+        residuals = _SCRATCH[0] = np.empty(n)
+    params = np.array((amplitude, offset, scale, shift), dtype=float)
+    inverse = np.empty((4, 4))
+    status, _it, converged, vv, used = gauss_newton(
+        np.ascontiguousarray(x), np.ascontiguousarray(f1), lookup.g0, lookup.step,
+        lookup.row_ok, lookup.grid, lookup.c0, lookup.c1, lookup.c2, lookup.c3, params,
+        True, True, float(scale_sigma), 1.0, 20, tolerance, 8, inverse, residuals[:n])
+    a, b, m, u = params.tolist()
+    if status:  # as _failed: no covariance
+        nan = math.nan
+        return False, used, a, b, m, u, nan, nan, nan, nan, nan
+    sigma0 = math.sqrt(vv / max(used - 4, 1))
+    s2 = sigma0 ** 2
+    q = inverse.tolist()
+    sqrt = math.sqrt
+    # (max(v, 0.0) is np.maximum(v, 0.0) for every v, NaN and −0 too)
+    return (converged, used, a, b, m, u, sigma0, sqrt(max(s2 * q[0][0], 0.0)),
+            sqrt(max(s2 * q[1][1], 0.0)), sqrt(max(s2 * q[2][2], 0.0)),
+            sqrt(max(s2 * q[3][3], 0.0)))
+
+
+def summary_of(fit: ProfileFit) -> tuple:
+    """A :class:`ProfileFit` as :func:`fit_summary` gives it."""
+    return (fit.converged, fit.n, *fit.estimate.tolist(), fit.sigma0, *fit.sigma.tolist())
 
 
 def _pairs(k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], list[list[int]]]:
@@ -336,9 +435,6 @@ def _solve(low: list[list[float]], rhs: list[float]) -> list[float]:
     return out
 
 
-_MAX_LOOKUPS = 16
-
-
 class _ReferenceLookup:
     """What the compiled fit needs of a reference on a uniform grid, made once per reference
     rather than once per fit: the grid origin and step, the coefficient columns as contiguous
@@ -346,7 +442,6 @@ class _ReferenceLookup:
     and which rows are usable (finite coefficients)."""
 
     def __init__(self, reference: LocalCubicFit) -> None:
-        self.reference = reference
         g = reference.grid
         # the uniform-grid fast path of LocalCubicFit._nearest; any other grid goes through it
         self.step = reference._uniform_step if g.size else 0.0
@@ -361,15 +456,13 @@ class _ReferenceLookup:
 
     @classmethod
     def of(cls, reference: LocalCubicFit) -> _ReferenceLookup:
-        """The lookup of ``reference``, kept for the few most recent references: the engine
-        refits against an alternative's cached route profile for several epochs."""
-        key = id(reference)
-        hit = _LOOKUPS.pop(key, None)
-        if hit is None or hit.reference is not reference:
-            hit = cls(reference)
-        _LOOKUPS[key] = hit  # most recent last; the held reference keeps its id unique
-        if len(_LOOKUPS) > _MAX_LOOKUPS:
-            del _LOOKUPS[next(iter(_LOOKUPS))]
+        """The lookup of ``reference``, kept with it (in its ``__dict__``, as its cached
+        properties are): the engine refits against each alternative's cached route profile
+        for several epochs, and at a start without GNSS hundreds of alternatives in turn."""
+        own = reference.__dict__
+        hit = own.get("_fit_lookup")
+        if hit is None:
+            hit = own["_fit_lookup"] = cls(reference)
         return hit
 
 
@@ -561,12 +654,23 @@ def refit_from_starts(x: NDArray[np.float64], f1: NDArray[np.float64],
             rv = reference.value(s0 + x)
             if not np.isfinite(rv).any():
                 continue
-            b0 = float(np.nanmean(f1 - rv))
+            b0 = nanmean(f1 - rv)
         fit = fit_profile(x, f1, reference, shift=-s0, offset=b0, scale_sigma=scale_sigma,
                           tolerance=tolerance)
         if accept(fit) and (best is None or fit.sigma0 < best.sigma0):
             best = fit
     return best
+
+
+def nanmean(values: NDArray[np.float64]) -> float:
+    """``float(np.nanmean(values))`` of a 1-D float array, to the bit (the same zero-filled
+    copy, the same pairwise sum, the same division; NaN for no finite value, without the
+    warning), at a third of its cost: the fit's start offset b of every start position."""
+    nan = np.isnan(values)
+    count = values.size - int(np.count_nonzero(nan))
+    if not count:
+        return math.nan
+    return float(np.add.reduce(np.where(nan, 0.0, values))) / count
 
 
 def last_curve_end(x: NDArray[np.float64], f1: NDArray[np.float64], curvature: bool) -> float:

@@ -1,7 +1,10 @@
-"""``matcher/online/_kernels.c``'s ``odometry_loop`` in plain Python: the oracle its tests
-check it against (``tests/online/test_feed_run.py``, ``test_oracles.py``)."""
+"""``matcher/online/_kernels.c``'s ``odometry_loop``, ``local_cubic_eval`` and
+``gauss_newton`` in plain Python: the oracles their tests check them against
+(``tests/online/test_feed_run.py``, ``test_oracles.py``, ``test_fit_fast_paths.py``)."""
 
 from __future__ import annotations
+
+import math
 
 
 def odometry_loop(t_ns: list[int], ds_m: list[float], dphi_rad: list[float],
@@ -83,3 +86,116 @@ def local_cubic_eval(coeffs, grid, step: float, s, which: int):
     if which == 1:
         return (3.0 * rows[:, 3] * d + 2.0 * rows[:, 2]) * d + rows[:, 1]
     return 6.0 * rows[:, 3] * d + 2.0 * rows[:, 2]
+
+
+def gauss_newton(x, f1, g0: float, step: float, row_ok, grid, c0, c1, c2, c3, params,
+                 free_amplitude: bool, free_scale: bool, scale_sigma: float,
+                 scale_prior: float, max_iterations: int, tolerance: float, min_points: int,
+                 inverse, residuals):
+    """``_kernels.gauss_newton`` (section 1) in plain Python, a sample at a time in the C
+    loop's order: the grid row by round half to even (``round``, as ``nearbyint``), the
+    normal equations summed per sample, the Cholesky factor and the substitutions as the C
+    writes them. Updates ``params``, ``inverse`` and ``residuals`` in place and returns
+    (status, iterations, converged, vv, used)."""
+    n = len(x)
+    last = len(row_ok) - 1
+    free = (bool(free_amplitude), True, bool(free_scale), True)
+    which = [i for i in range(4) if free[i]]
+    k = len(which)
+    k_scale = 2 if free_amplitude else 1
+    a, b, m, u = (float(p) for p in params)
+    vv = w2 = 0.0
+    used = 0
+    converged, status = False, 0
+    normal = [[0.0] * 4 for _ in range(4)]
+    it = 0
+    for it in range(1, max_iterations + 1):
+        normal = [[0.0] * 4 for _ in range(4)]
+        rhs = [0.0] * 4
+        vv, used = 0.0, 0
+        for i in range(n):
+            y = m * x[i] - u
+            v_pos = (y - g0) / step
+            if not math.isfinite(v_pos):
+                continue
+            pos = float(round(v_pos))
+            if not (pos >= 0 and pos <= last):
+                continue
+            j = int(pos)
+            if not row_ok[j] or not math.isfinite(f1[i]):
+                continue
+            d = y - grid[j]
+            f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j]
+            d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j]
+            col = (f2, 1.0, a * d2 * x[i], -a * d2)
+            v = f1[i] - (a * f2 + b)
+            residuals[used] = v
+            used += 1
+            vv += v * v
+            for p in range(k):
+                cp = col[which[p]]
+                rhs[p] += cp * v
+                for q in range(p + 1):
+                    normal[p][q] += cp * col[which[q]]
+        if used < min_points:
+            status = 1
+            break
+        if free_scale and not math.isnan(scale_sigma):
+            if it <= 2:
+                s0 = vv / (used - 4 if used - 4 > 1 else 1)
+                w2 = (s0 if s0 > 1e-12 else 1e-12) / (scale_sigma * scale_sigma)
+            normal[k_scale][k_scale] += w2
+            rhs[k_scale] += w2 * (scale_prior - m)
+        if not _cholesky(normal, k):
+            status = 2
+            break
+        _solve(normal, rhs, k)
+        delta = [0.0] * 4
+        for p in range(k):
+            delta[which[p]] = rhs[p]
+        a, b, m, u = a + delta[0], b + delta[1], m + delta[2], u + delta[3]
+        params[:] = (a, b, m, u)
+        if not all(math.isfinite(t) for t in (a, b, m, u)):
+            status = 3
+            break
+        if abs(delta[3]) < tolerance and abs(delta[2]) < tolerance * 0.1:
+            converged = True
+            break
+    if status == 0:
+        inverse[:] = 0.0
+        flat = inverse.reshape(-1)
+        for c in range(k):
+            unit = [0.0] * 4
+            unit[c] = 1.0
+            _solve(normal, unit, k)
+            for r in range(k):
+                flat[4 * which[r] + which[c]] = unit[r]
+    return status, it, converged, vv, used
+
+
+def _cholesky(a: list[list[float]], k: int) -> bool:
+    for i in range(k):
+        for j in range(i + 1):
+            acc = a[i][j]
+            for q in range(j):
+                acc -= a[i][q] * a[j][q]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                a[i][i] = math.sqrt(acc)
+            else:
+                a[i][j] = acc / a[j][j]
+    return True
+
+
+def _solve(low: list[list[float]], rhs: list[float], k: int) -> None:
+    for i in range(k):
+        acc = rhs[i]
+        for q in range(i):
+            acc -= low[i][q] * rhs[q]
+        rhs[i] = acc / low[i][i]
+    for i in range(k - 1, -1, -1):
+        acc = rhs[i]
+        for q in range(i + 1, k):
+            acc -= low[q][i] * rhs[q]
+        rhs[i] = acc / low[i][i]
