@@ -8,7 +8,7 @@ data is absent; ``--gnss-hz 10`` with the receiver at 10 Hz; ``--scenario gyro-w
 monaco.osm.gz`` a drive without GNSS, started from a position 10–20 m off the true one as the
 matcher benchmark does; ``--recording FILE --map MAP`` matches a recording instead). Reports
 engine seconds (min and median of ``--repeat`` runs), the ratio, times real time, and the
-epoch time p50/p99 (one-by-one: the ``feed`` call that produced the epoch; batched: the
+epoch time mean/p50/p99 (one-by-one: the ``feed`` call that produced the epoch; batched: the
 ``feed`` or ``feed_run`` call per fix-to-fix run, shared by the epochs it produced), in wall
 time and in the thread's CPU time (``time.thread_time``: what a shared machine's preemption
 leaves out). The outputs of both paths are compared field by field as a check. Expect noise
@@ -128,6 +128,7 @@ def main(argv: list[str] | None = None) -> dict:
     times: dict[str, list[float]] = {"feed": [], "feed_run": []}
     p99: dict[str, list[float]] = {"feed": [], "feed_run": []}
     p50: dict[str, list[float]] = {"feed": [], "feed_run": []}
+    mean: dict[str, list[float]] = {"feed": [], "feed_run": []}
     cpu99: dict[str, list[float]] = {"feed": [], "feed_run": []}
     cpu_max: dict[str, list[float]] = {"feed": [], "feed_run": []}
     outs = {}
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
             wall, epochs, cpu, outs[name] = run()
             times[name].append(wall)
             p50[name].append(float(np.percentile(epochs, 50)))
+            mean[name].append(float(np.mean(epochs)))
             p99[name].append(float(np.percentile(epochs, 99)))
             cpu99[name].append(float(np.percentile(cpu, 99)))
             cpu_max[name].append(max(cpu))
@@ -147,12 +149,13 @@ def main(argv: list[str] | None = None) -> dict:
     for name in times:
         best, median = min(times[name]), statistics.median(times[name])
         print(f"  {name:10s} engine {best:.3f} s (median {median:.3f}), "
-              f"{span_s / best:.0f}x real time, epoch p50 {min(p50[name]) * 1e3:.2f} ms "
-              f"p99 {min(p99[name]) * 1e3:.2f} ms; CPU p99 "
+              f"{span_s / best:.0f}x real time, epoch mean {min(mean[name]) * 1e3:.2f} ms "
+              f"p50 {min(p50[name]) * 1e3:.2f} ms p99 {min(p99[name]) * 1e3:.2f} ms; CPU p99 "
               f"{statistics.median(cpu99[name]) * 1e3:.2f} ms, max "
               f"{statistics.median(cpu_max[name]) * 1e3:.2f} ms (medians over the runs)")
         result[name] = {"engine_s": best, "median_s": median, "realtime_x": span_s / best,
                         "epoch_p99_ms": min(p99[name]) * 1e3,
+                        "epoch_mean_ms": min(mean[name]) * 1e3,
                         "epoch_cpu_p99_ms": statistics.median(cpu99[name]) * 1e3}
     ratio = min(times["feed"]) / min(times["feed_run"])
     print(f"  feed / feed_run: {ratio:.2f}")
