@@ -477,12 +477,11 @@ static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
     const Py_ssize_t m = views[2].len / 8;
     const double g0 = n ? grid[0] : 0.0, top = (double)(n - 1);
     for (Py_ssize_t k = 0; k < m; k++) {
-        double pos = rint((s[k] - g0) / step);
-        if (!(pos >= 0 && pos <= top)) { /* outside, or NaN */
+        Py_ssize_t j;
+        if (!nearest_row((s[k] - g0) / step, top, &j)) { /* outside, or NaN */
             out[k] = NAN;
             continue;
         }
-        Py_ssize_t j = (Py_ssize_t)pos;
         const double *r = c + 4 * j;
         double d = s[k] - grid[j];
         if (which == 0)
@@ -494,6 +493,46 @@ static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
     }
     release_arrays(views, 4);
     Py_RETURN_NONE;
+}
+
+/*
+ * Whether a profile meets a uniform local cubic fit anywhere: matcher/online/profilefit.py,
+ * meets (the engine asks it of every hypothesis before its warm-started fit).
+ *
+ * profile_meets(x, shift, g0, step, row_ok) -> bool
+ *
+ * True when for some x[i] the nearest grid row of y = shift + x[i], j = rint((y - g0) /
+ * step), lies in 0..len(row_ok)-1 with row_ok[j] set: overlaps(reference, shift + x) of
+ * profilefit.py, its numpy expressions a sample at a time.
+ */
+
+static PyObject *profile_meets(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ox, *orow;
+    double shift, g0, step;
+    if (!PyArg_ParseTuple(args, "OdddO", &ox, &shift, &g0, &step, &orow))
+        return NULL;
+    Py_buffer bx, brow;
+    if (!get_doubles(ox, &bx, -1, 0, "x"))
+        return NULL;
+    if (PyObject_GetBuffer(orow, &brow, PyBUF_C_CONTIGUOUS) < 0) {
+        PyBuffer_Release(&bx);
+        return NULL;
+    }
+    const double *x = bx.buf;
+    const unsigned char *row_ok = brow.buf;
+    const Py_ssize_t n = bx.len / 8;
+    const double last = (double)(brow.len - 1);
+    int hit = 0;
+    for (Py_ssize_t i = 0; i < n && !hit; i++) {
+        Py_ssize_t j;
+        if (nearest_row((shift + x[i] - g0) / step, last, &j) && row_ok[j])
+            hit = 1;
+    }
+    PyBuffer_Release(&brow);
+    PyBuffer_Release(&bx);
+    return PyBool_FromLong(hit);
 }
 
 /* ------------------------------------------------- 4. projection onto a route's links */
@@ -3422,6 +3461,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
     {"local_cubic_eval", local_cubic_eval, METH_VARARGS,
      "A uniform local cubic fit at many arclengths."},
+    {"profile_meets", profile_meets, METH_VARARGS,
+     "Whether a profile meets a uniform local cubic fit anywhere."},
     {"project_links", project_links, METH_VARARGS,
      "The nearest point of a route's links to a fix, in a range of arclength."},
     {"gnss_match", (PyCFunction)(void (*)(void))gnss_match, METH_FASTCALL,

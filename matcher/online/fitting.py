@@ -28,8 +28,8 @@ from matcher.online.profilefit import (
     fit_profile,
     fit_summary,
     last_curve_end,
+    meets,
     nanmean,
-    overlaps,
     refit_from_starts,
     summary_of,
     uniform_local_cubic,
@@ -318,7 +318,7 @@ class Fitting(Part):
         else:
             ref = route
             if warm:  # the start is known: only whether the window meets the route at all
-                if not overlaps(ref, alt.s + x):
+                if not meets(ref, x, alt.s):
                     return None
                 b0 = 0.0
             else:

@@ -24,11 +24,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from matcher.localfit import LocalCubicFit
-from matcher.online._kernels import gauss_newton  # built by pip install (pyproject.toml)
+from matcher.online._kernels import (  # built by pip install (pyproject.toml)
+    gauss_newton,
+    profile_meets,
+)
 
 __all__ = ["ProfileFit", "UniformCubicPrefixes", "correlation_shifts", "count_curvature_changes",
-           "derivative_reference", "fit_profile", "fit_summary", "last_curve_end", "nanmean",
-           "overlaps", "refit_from_starts", "summary_of", "uniform_local_cubic",
+           "derivative_reference", "fit_profile", "fit_summary", "last_curve_end", "meets",
+           "nanmean", "overlaps", "refit_from_starts", "summary_of", "uniform_local_cubic",
            "update_profile_fit"]
 
 
@@ -475,6 +478,17 @@ def overlaps(reference: LocalCubicFit, y: NDArray[np.float64]) -> bool:
     pos = np.rint((np.asarray(y, dtype=float) - lookup.g0) / lookup.step)
     inside = (pos >= 0) & (pos <= lookup.last)
     return bool(lookup.row_ok[np.where(inside, pos, 0).astype(np.intp)][inside].any())
+
+
+def meets(reference: LocalCubicFit, x: NDArray[np.float64], shift: float) -> bool:
+    """``overlaps(reference, shift + x)``, on a uniform grid a sample at a time in one
+    compiled call (``_kernels.profile_meets``: the engine asks it of every hypothesis at
+    every epoch, where the dozen numpy calls cost more than the test)."""
+    lookup = _ReferenceLookup.of(reference)
+    if lookup.step <= 0:
+        return overlaps(reference, shift + np.asarray(x, dtype=float))
+    return profile_meets(np.ascontiguousarray(x, dtype=float), float(shift), lookup.g0,
+                         lookup.step, lookup.row_ok)
 
 
 def correlation_shifts(
