@@ -1,9 +1,10 @@
 """The profile fit's shortcuts give the very bits of the code they replace: the compiled
 Gauss-Newton loop against its plain-Python oracle (a sample at a time, in the C's order),
-the prefixes of a chain's route profile against the local cubic fit of each prefix, and,
-at every route profile the engine makes on real Monaco drives without GNSS (started 15 m
-off, heading and curvature image), the profile and its curvature reference against the
-engine's former code (``tests/oracles/route_profile.py``)."""
+the compiled overlap test against its numpy form, the prefixes of a chain's route profile
+against the local cubic fit of each prefix, and, at every route profile the engine makes on
+real Monaco drives without GNSS (started 15 m off, heading and curvature image), the profile
+and its curvature reference against the engine's former code
+(``tests/oracles/route_profile.py``), and every fit's summary against ``fit_profile``'s."""
 
 from __future__ import annotations
 
@@ -15,7 +16,14 @@ import pytest
 from matcher.online import _kernels
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder
-from matcher.online.profilefit import UniformCubicPrefixes, uniform_local_cubic
+from matcher.online.profilefit import (
+    UniformCubicPrefixes,
+    fit_profile,
+    meets,
+    overlaps,
+    summary_of,
+    uniform_local_cubic,
+)
 from matcher.online.source import iter_recording, profile_for
 from tests.oracles import kernels as kernel_oracle
 from tests.oracles import route_profile as profile_oracle
@@ -112,6 +120,24 @@ def test_prefixes_are_the_local_cubic_of_each_prefix(seed):
             assert _same_bits(got.grid, want.grid), (n, agree)
 
 
+def test_meets_is_overlaps_of_the_shifted_profile():
+    from dataclasses import replace
+
+    rng = np.random.default_rng(3)
+    route = _reference(rng)
+    holes = replace(route, coeffs=route.coeffs.copy())
+    holes.coeffs[100:700] = np.nan
+    x = np.arange(-280.0, -30.0, 1.0)
+    seen = set()
+    for reference in (route, holes):
+        for shift in np.concatenate((rng.uniform(-100.0, 800.0, 300),
+                                     [-0.25 + 30.0, 280.0 + 449.75, 280.0 + 449.5])):
+            want = overlaps(reference, shift + x)
+            assert meets(reference, x, float(shift)) is want, shift
+            seen.add(want)
+    assert seen == {True, False}
+
+
 def _measurements(recording):
     decoder = MeasurementDecoder(profile_for(recording, None))
     out = []
@@ -129,7 +155,9 @@ def monaco(shared_data):
 
 
 @pytest.mark.parametrize("scenario", ["gyro-wheel", "odometer"])
-def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenario):
+def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenario,
+                                                       monkeypatch):
+    from matcher.online import fitting
     from vehicle.simulator.simulate import simulate, write_mcap
 
     path, net = monaco
@@ -168,10 +196,25 @@ def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenari
             counts["curvature prefixes"] += alt.route_cache[3] is not None
         return got
 
+    fast_summary = fitting.fit_summary
+
+    def summary(x, f1, reference, shift, offset, amplitude, scale, scale_sigma, tolerance):
+        got = fast_summary(x, f1, reference, shift, offset, amplitude, scale, scale_sigma,
+                           tolerance)
+        want = summary_of(fit_profile(x, f1, reference, shift=shift, offset=offset,
+                                      amplitude=amplitude, scale=scale,
+                                      scale_sigma=scale_sigma, tolerance=tolerance))
+        assert _same_bits(got, want)
+        counts["fits"] += 1
+        return got
+
+    counts["fits"] = 0
+    monkeypatch.setattr(fitting, "fit_summary", summary)
     fit._route_profile, fit._route_curvature = profile, curvature
     epochs = sum(len(engine.feed(m)) for m in _measurements(rec))
     assert epochs > 50
     # both paths compared, the chains' prefixes many times
     assert counts["prefixes"] > 100 and counts["profiles"] > counts["prefixes"], counts
+    assert counts["fits"] > 1000, counts
     if scenario == "odometer":  # no gyro: the curvature image
         assert counts["curvature prefixes"] > 100, counts
