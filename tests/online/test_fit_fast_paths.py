@@ -111,7 +111,7 @@ def test_prefixes_are_the_local_cubic_of_each_prefix(seed):
         assert _same_bits(got.grid, want.grid) and _same_bits(got.coeffs, want.coeffs), n
         assert _same_bits(got.count, want.count) and got.half_window == want.half_window
         # a sequence that agrees with the chain's up to a point and then goes its own way
-        for agree in (0, 1, 5, n // 2, n):
+        for agree in sorted({0, 1, min(5, n), n // 2, n}):
             own = values[:n].copy()
             own[agree:] += rng.normal(0.0, 0.1, n - agree)
             got = chain.prefix(n, own, agree)
