@@ -214,8 +214,7 @@ class Fitting(Part):
                 chain = self._chain_profile(key, ss, heading, starts)
                 fit = chain[0].prefix(fine.size)
             else:
-                steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
-                                        heading.size - 1)]
+                steps = heading[_side_index(starts, fine)]
                 fit = uniform_local_cubic(fine[0], step, steps, cfg.half_window_m)
             if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
                 fit = chain = None
@@ -237,8 +236,7 @@ class Fitting(Part):
             st = self.state
             step = st._tuning.fine_step_m
             fine = np.arange(ss[0], ss[-1], step)
-            steps = heading[np.clip(np.searchsorted(starts, fine, side="right") - 1, 0,
-                                    heading.size - 1)]
+            steps = heading[_side_index(starts, fine)]
             hit = memo[key] = [UniformCubicPrefixes(fine[0], step, steps,
                                                     st.config.half_window_m), None]
         return hit
@@ -276,20 +274,23 @@ class Fitting(Part):
     def _route_curvature(self, alt: Alternative, route: LocalCubicFit) -> LocalCubicFit:
         """The curvature image's reference: the route profile's slope smoothed again
         (±4 fine steps); for a prefix of a chain's profile, a prefix of the chain's slope
-        smoothed (the route's slope is the chain's up to a half window before its end)."""
+        smoothed (the route's slope is the chain's shared fit's up to a half window before
+        the route's end)."""
         st = self.state
         cache = alt.route_cache
         if cache[2] is None:
             chain = cache[3]
             step = st._tuning.fine_step_m
-            if chain is None:
+            whole = None if chain is None else chain[0]
+            if whole is None or whole.coeffs is None:
                 curv = uniform_local_cubic(route.grid[0], step, route.coeffs[:, 1], 4 * step)
             else:
-                whole = chain[0]
-                if chain[1] is None:
-                    chain[1] = UniformCubicPrefixes(whole.grid[0], step, whole.coeffs[:, 1],
-                                                    4 * step)
                 n = route.grid.size
+                if chain[1] is None or chain[1].grid.size < n:
+                    # the slopes of the shared fit's rows every longer prefix has too
+                    rows = whole.coeffs.shape[0] - whole.half
+                    chain[1] = UniformCubicPrefixes(whole.grid[0], step,
+                                                    whole.coeffs[:rows, 1], 4 * step)
                 curv = chain[1].prefix(n, route.coeffs[:, 1], n - whole.half)
             alt.route_cache = (cache[0], cache[1], curv, chain)
             return curv
@@ -409,3 +410,11 @@ class Fitting(Part):
             memo = st._curve_memo = (route, np.cumsum(starts))
         i = int(np.searchsorted(route.grid, s_now, side="right"))
         return int(memo[1][i - 1]) if i else 0
+
+
+def _side_index(starts: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Index of the route side each arclength s lies on (the first and last beyond the
+    ends): ``np.clip(np.searchsorted(starts, s, side="right") - 1, 0, starts.size - 1)``,
+    the same integers without np.clip's per-call cost."""
+    return np.minimum(np.maximum(np.searchsorted(starts, s, side="right") - 1, 0),
+                      starts.size - 1)

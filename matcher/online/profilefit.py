@@ -62,19 +62,24 @@ def uniform_local_cubic(s0: float, step: float, values: NDArray[np.float64],
 
 class UniformCubicPrefixes:
     """:func:`uniform_local_cubic` of the prefixes of one sample sequence, bit for bit, each
-    made from the whole sequence's fit and a few rows of its own.
+    made from one fit of the sequence's start and a few rows of its own.
 
     The start positions of a start without GNSS are many routes over the same chain of
     edges, each with its route profile up to a few metres ahead of it: prefixes of one
     sequence of side headings. Row i of the fit is the convolution of the padded samples
     i − half … i + half (the same dot product of the same numbers, whatever array they lie
-    in), so a prefix's rows more than a half window before its last agreed sample are the
-    whole sequence's; only the last rows, where the prefix's own end padding enters, are
-    convolved again (a half window's worth instead of the whole route's).
+    in), so a prefix's rows more than a half window before its last agreed sample are those
+    of the fit of any longer prefix; only its last rows, where its own end padding enters,
+    are convolved again (a half window's worth instead of the whole route's). The shared fit
+    is made as far as the prefixes asked for reach, and made again further when a longer one
+    is asked for (each row a convolution: the sequence's far end may never be needed).
     """
 
     __slots__ = ("coeffs", "grid", "half", "half_window", "length", "s0", "step", "usable",
                  "values")
+
+    #: samples the shared fit is made beyond the prefix that asked for it
+    MARGIN = 100
 
     def __init__(self, s0: float, step: float, values: NDArray[np.float64],
                  half_window: float) -> None:
@@ -82,13 +87,23 @@ class UniformCubicPrefixes:
         self.half = round(half_window / step)
         self.length = 2 * self.half + 1
         bad = np.flatnonzero(~np.isfinite(values))
-        #: the longest finite prefix: the whole fit is made over it
+        #: the longest finite prefix: the shared fit is made inside it
         self.usable = int(bad[0]) if bad.size else values.size
         self.grid = s0 + step * np.arange(values.size)
-        self.coeffs = None
-        if self.usable >= self.length >= 5:
-            self.coeffs = uniform_local_cubic(s0, step, values[:self.usable],
-                                              half_window).coeffs
+        #: the fit of values[:len(coeffs)] (None until asked for)
+        self.coeffs: NDArray[np.float64] | None = None
+
+    def _shared(self, agree: int) -> NDArray[np.float64] | None:
+        """The shared fit, made far enough for rows up to ``agree`` − half (None when the
+        finite samples are fewer than a window)."""
+        coeffs = self.coeffs
+        if coeffs is None or coeffs.shape[0] < min(agree, self.usable):
+            size = min(agree + self.MARGIN, self.usable)
+            if not size >= self.length >= 5:
+                return None
+            coeffs = self.coeffs = uniform_local_cubic(self.s0, self.step, self.values[:size],
+                                                       self.half_window).coeffs
+        return coeffs
 
     def prefix(self, n: int, own: NDArray[np.float64] | None = None,
                agree: int | None = None) -> LocalCubicFit:
@@ -98,12 +113,15 @@ class UniformCubicPrefixes:
             own, agree = self.values[:n], n
         half, length = self.half, self.length
         agree = min(agree, self.usable)
-        cut = agree - half  # rows before it are the whole fit's
-        if self.coeffs is None or n < length or cut <= 0 or n > self.grid.size or \
-                (agree < n and not np.isfinite(own[agree:]).all()):
+        cut = agree - half  # rows before it are the shared fit's
+        shared = None
+        if n >= length and cut > 0 and n <= self.grid.size and \
+                (agree == n or np.isfinite(own[agree:]).all()):
+            shared = self._shared(agree)
+        if shared is None:
             return uniform_local_cubic(self.s0, self.step, own, self.half_window)
         coeffs = np.empty((n, 4))
-        coeffs[:cut] = self.coeffs[:cut]
+        coeffs[:cut] = shared[:cut]
         # the padded samples the rows from ``cut`` on see (as uniform_local_cubic pads)
         lead = max(half - cut, 0)
         parts = [own[max(cut - half, 0):], np.full(half, own[-1])]

@@ -105,7 +105,8 @@ def test_prefixes_are_the_local_cubic_of_each_prefix(seed):
     if seed == 4:
         values[650] = np.nan  # the whole fit is made over the finite prefix
     chain = UniformCubicPrefixes(12.25, step, values, hw)
-    for n in (2, 8, 100, 120, 121, 122, 200, 333, 649, 650, 651, 699, 700):
+    # (asked in both orders: the shared fit is made as far as asked, and again further)
+    for n in (2, 8, 100, 120, 121, 122, 200, 333, 649, 650, 651, 699, 700, 400, 150, 122):
         got = chain.prefix(n)
         want = uniform_local_cubic(12.25, step, values[:n], hw)
         assert _same_bits(got.grid, want.grid) and _same_bits(got.coeffs, want.coeffs), n
