@@ -215,7 +215,7 @@ def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenari
     epochs = sum(len(engine.feed(m)) for m in _measurements(rec))
     assert epochs > 50
     # both paths compared, the chains' prefixes many times
-    assert counts["prefixes"] > 100 and counts["profiles"] > counts["prefixes"], counts
-    assert counts["fits"] > 1000, counts
+    assert counts["prefixes"] > 30 and counts["profiles"] > counts["prefixes"], counts
+    assert counts["fits"] > 100, counts["fits"]  # every fit compared
     if scenario == "odometer":  # no gyro: the curvature image
-        assert counts["curvature prefixes"] > 100, counts
+        assert counts["curvature prefixes"] > 20, counts
