@@ -14,8 +14,6 @@ import numpy as np
 import pytest
 
 from matcher.online import _kernels
-from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.inputs import MeasurementDecoder
 from matcher.online.profilefit import (
     UniformCubicPrefixes,
     fit_profile,
@@ -24,10 +22,9 @@ from matcher.online.profilefit import (
     summary_of,
     uniform_local_cubic,
 )
-from matcher.online.source import iter_recording, profile_for
+from tests.online.monaco_start import MAP, started_drive
 from tests.oracles import kernels as kernel_oracle
 from tests.oracles import route_profile as profile_oracle
-from vehicle.records import Diagnostic
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -139,19 +136,11 @@ def test_meets_is_overlaps_of_the_shifted_profile():
     assert seen == {True, False}
 
 
-def _measurements(recording):
-    decoder = MeasurementDecoder(profile_for(recording, None))
-    out = []
-    for batch in iter_recording(recording).batches():
-        out.extend(m for m in decoder.decode_batch(batch) if type(m) is not Diagnostic)
-    return out
-
-
 @pytest.fixture(scope="module")
 def monaco(shared_data):
     from matcher.roadmap import load_map
 
-    path = shared_data / "osm" / "monaco.osm.gz"
+    path = shared_data / "osm" / MAP
     return path, load_map(path)
 
 
@@ -159,16 +148,8 @@ def monaco(shared_data):
 def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenario,
                                                        monkeypatch):
     from matcher.online import fitting
-    from vehicle.simulator.simulate import simulate, write_mcap
 
-    path, net = monaco
-    sim = simulate(net, scenario, seed=1, duration_s=120.0, map_path=path)
-    rec = write_mcap(sim, tmp_path / "drive.mcap")
-    t0 = sim.truth[0]
-    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
-    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)  # 15 m off the true start
-    engine = OnlineMatcher(net, EngineConfig(start=(float(np.ravel(lat)[0]),
-                                                    float(np.ravel(lon)[0]), 50.0)))
+    engine, drive = started_drive(*monaco, tmp_path, scenario)
     fit = engine.fit
     fast_profile, fast_curvature = fit._route_profile, fit._route_curvature
     counts = {"profiles": 0, "prefixes": 0, "curvatures": 0, "curvature prefixes": 0}
@@ -212,7 +193,7 @@ def test_route_profiles_are_the_former_code_on_a_drive(monaco, tmp_path, scenari
     counts["fits"] = 0
     monkeypatch.setattr(fitting, "fit_summary", summary)
     fit._route_profile, fit._route_curvature = profile, curvature
-    epochs = sum(len(engine.feed(m)) for m in _measurements(rec))
+    epochs = sum(len(engine.feed(m)) for m in drive)
     assert epochs > 50
     # both paths compared, the chains' prefixes many times
     assert counts["prefixes"] > 30 and counts["profiles"] > counts["prefixes"], counts

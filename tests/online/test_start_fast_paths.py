@@ -8,17 +8,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from matcher.online.alternatives import EdgeGeometryCache
-from matcher.online.engine import EngineConfig, OnlineMatcher
-from matcher.online.inputs import MeasurementDecoder
 from matcher.online.profilefit import last_curve_end
-from matcher.online.source import iter_recording, profile_for
-from vehicle.records import Diagnostic
-
-MAP = "monaco.osm.gz"
+from tests.online.monaco_start import MAP, started_drive
 
 
 @pytest.fixture(scope="module")
@@ -45,25 +39,8 @@ def test_cached_heading_is_position_heading_bit_for_bit(monaco):
     assert checked > 1000
 
 
-def _measurements(recording):
-    decoder = MeasurementDecoder(profile_for(recording, None))
-    out = []
-    for batch in iter_recording(recording).batches():
-        out.extend(m for m in decoder.decode_batch(batch) if type(m) is not Diagnostic)
-    return out
-
-
 def test_fast_paths_equal_their_references_on_a_drive_without_gnss(monaco, tmp_path):
-    from vehicle.simulator.simulate import simulate, write_mcap
-
-    path, net = monaco
-    sim = simulate(net, "gyro-wheel", seed=1, duration_s=120.0, map_path=path)
-    rec = write_mcap(sim, tmp_path / "drive.mcap")
-    t0 = sim.truth[0]
-    x, y = net.projection.to_xy(np.array([t0.lon]), np.array([t0.lat]))
-    lon, lat = net.projection.to_lonlat(x + 12.0, y - 9.0)  # 15 m off the true start
-    engine = OnlineMatcher(net, EngineConfig(start=(float(np.ravel(lat)[0]),
-                                                    float(np.ravel(lon)[0]), 50.0)))
+    engine, drive = started_drive(*monaco, tmp_path)
     hyp, fit = engine.hyp, engine.fit
     outcomes: list[bool] = []
     fast_turn, fast_headings, fast_curve_end = (hyp._turns_like_near, fit._route_headings,
@@ -98,7 +75,7 @@ def test_fast_paths_equal_their_references_on_a_drive_without_gnss(monaco, tmp_p
         return got
 
     hyp._turns_like_near, fit._route_headings, fit._last_curve_end = turn, headings, curve_end
-    epochs = sum(len(engine.feed(m)) for m in _measurements(rec))
+    epochs = sum(len(engine.feed(m)) for m in drive)
     assert epochs > 50
     # both verdicts of the turn test were compared, and routes did share a chain's headings
     assert len(outcomes) > 500 and any(outcomes) and not all(outcomes)
