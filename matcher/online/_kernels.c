@@ -92,6 +92,30 @@ static inline int nearest_row(double v, double last, Py_ssize_t *j)
     return 1;
 }
 
+/* A uniform reference as the fit reads it: origin, step, last row, usable rows, grid and the
+ * cubics' coefficients. */
+typedef struct {
+    double g0, step, last;
+    const unsigned char *row_ok;
+    const double *grid, *c0, *c1, *c2, *c3;
+} reference;
+
+/* The reference's value *f2 and slope *d2 at y (the nearest row's cubic in Horner form);
+ * 0 when the sample drops out: off the grid, a row without a polynomial, or f1 not finite. */
+static inline int reference_at(const reference *r, double y, double f1, double *f2,
+                               double *d2)
+{
+    Py_ssize_t j;
+    if (!nearest_row((y - r->g0) / r->step, r->last, &j))
+        return 0;
+    if (!r->row_ok[j] || !isfinite(f1))
+        return 0;
+    double d = y - r->grid[j];
+    *f2 = ((r->c3[j] * d + r->c2[j]) * d + r->c1[j]) * d + r->c0[j];
+    *d2 = (3.0 * r->c3[j] * d + 2.0 * r->c2[j]) * d + r->c1[j];
+    return 1;
+}
+
 static PyObject *gauss_newton(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -148,6 +172,7 @@ static PyObject *gauss_newton(PyObject *self, PyObject *args)
     double vv = 0.0, w2 = 0.0;
     Py_ssize_t used = 0;
     int converged = 0, it = 0, status = OK;
+    const reference ref = {g0, step, (double)last, row_ok, grid, c0, c1, c2, c3};
     for (it = 1; it <= max_iterations; it++) {
         memset(normal, 0, sizeof normal);
         memset(rhs, 0, sizeof rhs);
@@ -160,15 +185,9 @@ static PyObject *gauss_newton(PyObject *self, PyObject *args)
             double n30 = 0.0, n31 = 0.0, n32 = 0.0, n33 = 0.0;
             double r0 = 0.0, r1 = 0.0, r2 = 0.0, r3 = 0.0, sv = 0.0;
             for (Py_ssize_t i = 0; i < n; i++) {
-                double y = m * x[i] - u;
-                Py_ssize_t j;
-                if (!nearest_row((y - g0) / step, (double)last, &j))
+                double y = m * x[i] - u, f2, d2;
+                if (!reference_at(&ref, y, f1[i], &f2, &d2))
                     continue;
-                if (!row_ok[j] || !isfinite(f1[i]))
-                    continue;
-                double d = y - grid[j];
-                double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
-                double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
                 double k0 = f2, k1 = 1.0, k2 = a * d2 * x[i], k3 = -a * d2;
                 double v = f1[i] - (a * f2 + b);
                 residuals[used++] = v;
@@ -205,15 +224,9 @@ static PyObject *gauss_newton(PyObject *self, PyObject *args)
             normal[3][3] = n33;
         } else {
             for (Py_ssize_t i = 0; i < n; i++) {
-                double y = m * x[i] - u;
-                Py_ssize_t j;
-                if (!nearest_row((y - g0) / step, (double)last, &j))
+                double y = m * x[i] - u, f2, d2;
+                if (!reference_at(&ref, y, f1[i], &f2, &d2))
                     continue;
-                if (!row_ok[j] || !isfinite(f1[i]))
-                    continue;
-                double d = y - grid[j];
-                double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
-                double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
                 col[0] = f2;
                 col[1] = 1.0;
                 col[2] = a * d2 * x[i];
