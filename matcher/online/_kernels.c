@@ -73,6 +73,49 @@ static void solve(double low[4][4], double rhs[4], int k)
     }
 }
 
+/* 2^52: from there on every double is an integer */
+#define TWO52 4503599627370496.0
+
+/* *j = nearbyint(v) when that lies in 0..last (as ``pos >= 0 && pos <= last`` tests the
+ * rounded value), else 0 (also for NaN). Without the library call, to the bit: for
+ * 0 <= v < 2^52, v + 2^52 rounds v to the nearest integer, half to even (2^52 is even),
+ * and subtracting 2^52 is exact; a v in [-0.5, 0) rounds to -0, row 0; from 2^52 on v is
+ * an integer already. (The compiler may not fold (v + c) - c: no -ffast-math.) */
+static inline int nearest_row(double v, double last, Py_ssize_t *j)
+{
+    if (!(v >= -0.5))
+        return 0;
+    double pos = v < 0.0 ? 0.0 : v < TWO52 ? (v + TWO52) - TWO52 : v;
+    if (!(pos <= last))
+        return 0;
+    *j = (Py_ssize_t)pos;
+    return 1;
+}
+
+/* A uniform reference as the fit reads it: origin, step, last row, usable rows, grid and the
+ * cubics' coefficients. */
+typedef struct {
+    double g0, step, last;
+    const unsigned char *row_ok;
+    const double *grid, *c0, *c1, *c2, *c3;
+} reference;
+
+/* The reference's value *f2 and slope *d2 at y (the nearest row's cubic in Horner form);
+ * 0 when the sample drops out: off the grid, a row without a polynomial, or f1 not finite. */
+static inline int reference_at(const reference *r, double y, double f1, double *f2,
+                               double *d2)
+{
+    Py_ssize_t j;
+    if (!nearest_row((y - r->g0) / r->step, r->last, &j))
+        return 0;
+    if (!r->row_ok[j] || !isfinite(f1))
+        return 0;
+    double d = y - r->grid[j];
+    *f2 = ((r->c3[j] * d + r->c2[j]) * d + r->c1[j]) * d + r->c0[j];
+    *d2 = (3.0 * r->c3[j] * d + 2.0 * r->c2[j]) * d + r->c1[j];
+    return 1;
+}
+
 static PyObject *gauss_newton(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -129,34 +172,74 @@ static PyObject *gauss_newton(PyObject *self, PyObject *args)
     double vv = 0.0, w2 = 0.0;
     Py_ssize_t used = 0;
     int converged = 0, it = 0, status = OK;
+    const reference ref = {g0, step, (double)last, row_ok, grid, c0, c1, c2, c3};
     for (it = 1; it <= max_iterations; it++) {
         memset(normal, 0, sizeof normal);
         memset(rhs, 0, sizeof rhs);
         vv = 0.0;
         used = 0;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            double y = m * x[i] - u;
-            double pos = nearbyint((y - g0) / step); /* round half to even, as np.rint */
-            if (!(pos >= 0 && pos <= (double)last)) /* also NaN */
-                continue;
-            Py_ssize_t j = (Py_ssize_t)pos;
-            if (!row_ok[j] || !isfinite(f1[i]))
-                continue;
-            double d = y - grid[j];
-            double f2 = ((c3[j] * d + c2[j]) * d + c1[j]) * d + c0[j];
-            double d2 = (3.0 * c3[j] * d + 2.0 * c2[j]) * d + c1[j];
-            col[0] = f2;
-            col[1] = 1.0;
-            col[2] = a * d2 * x[i];
-            col[3] = -a * d2;
-            double v = f1[i] - (a * f2 + b);
-            residuals[used++] = v;
-            vv += v * v;
-            for (int p = 0; p < k; p++) {
-                double cp = col[which[p]];
-                rhs[p] += cp * v;
-                for (int q = 0; q <= p; q++)
-                    normal[p][q] += cp * col[which[q]];
+        if (k == 4) {
+            /* all four free (the engine's fits): the loop below with its sums in
+             * registers, each sum taking the same terms in the same order */
+            double n00 = 0.0, n10 = 0.0, n11 = 0.0, n20 = 0.0, n21 = 0.0, n22 = 0.0;
+            double n30 = 0.0, n31 = 0.0, n32 = 0.0, n33 = 0.0;
+            double r0 = 0.0, r1 = 0.0, r2 = 0.0, r3 = 0.0, sv = 0.0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                double y = m * x[i] - u, f2, d2;
+                if (!reference_at(&ref, y, f1[i], &f2, &d2))
+                    continue;
+                double k0 = f2, k1 = 1.0, k2 = a * d2 * x[i], k3 = -a * d2;
+                double v = f1[i] - (a * f2 + b);
+                residuals[used++] = v;
+                sv += v * v;
+                r0 += k0 * v;
+                n00 += k0 * k0;
+                r1 += k1 * v;
+                n10 += k1 * k0;
+                n11 += k1 * k1;
+                r2 += k2 * v;
+                n20 += k2 * k0;
+                n21 += k2 * k1;
+                n22 += k2 * k2;
+                r3 += k3 * v;
+                n30 += k3 * k0;
+                n31 += k3 * k1;
+                n32 += k3 * k2;
+                n33 += k3 * k3;
+            }
+            vv = sv;
+            rhs[0] = r0;
+            rhs[1] = r1;
+            rhs[2] = r2;
+            rhs[3] = r3;
+            normal[0][0] = n00;
+            normal[1][0] = n10;
+            normal[1][1] = n11;
+            normal[2][0] = n20;
+            normal[2][1] = n21;
+            normal[2][2] = n22;
+            normal[3][0] = n30;
+            normal[3][1] = n31;
+            normal[3][2] = n32;
+            normal[3][3] = n33;
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++) {
+                double y = m * x[i] - u, f2, d2;
+                if (!reference_at(&ref, y, f1[i], &f2, &d2))
+                    continue;
+                col[0] = f2;
+                col[1] = 1.0;
+                col[2] = a * d2 * x[i];
+                col[3] = -a * d2;
+                double v = f1[i] - (a * f2 + b);
+                residuals[used++] = v;
+                vv += v * v;
+                for (int p = 0; p < k; p++) {
+                    double cp = col[which[p]];
+                    rhs[p] += cp * v;
+                    for (int q = 0; q <= p; q++)
+                        normal[p][q] += cp * col[which[q]];
+                }
             }
         }
         if (used < min_points) {
@@ -407,12 +490,11 @@ static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
     const Py_ssize_t m = views[2].len / 8;
     const double g0 = n ? grid[0] : 0.0, top = (double)(n - 1);
     for (Py_ssize_t k = 0; k < m; k++) {
-        double pos = rint((s[k] - g0) / step);
-        if (!(pos >= 0 && pos <= top)) { /* outside, or NaN */
+        Py_ssize_t j;
+        if (!nearest_row((s[k] - g0) / step, top, &j)) { /* outside, or NaN */
             out[k] = NAN;
             continue;
         }
-        Py_ssize_t j = (Py_ssize_t)pos;
         const double *r = c + 4 * j;
         double d = s[k] - grid[j];
         if (which == 0)
@@ -424,6 +506,46 @@ static PyObject *local_cubic_eval(PyObject *self, PyObject *args)
     }
     release_arrays(views, 4);
     Py_RETURN_NONE;
+}
+
+/*
+ * Whether a profile meets a uniform local cubic fit anywhere: matcher/online/profilefit.py,
+ * meets (the engine asks it of every hypothesis before its warm-started fit).
+ *
+ * profile_meets(x, shift, g0, step, row_ok) -> bool
+ *
+ * True when for some x[i] the nearest grid row of y = shift + x[i], j = rint((y - g0) /
+ * step), lies in 0..len(row_ok)-1 with row_ok[j] set: overlaps(reference, shift + x) of
+ * profilefit.py, its numpy expressions a sample at a time.
+ */
+
+static PyObject *profile_meets(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ox, *orow;
+    double shift, g0, step;
+    if (!PyArg_ParseTuple(args, "OdddO", &ox, &shift, &g0, &step, &orow))
+        return NULL;
+    Py_buffer bx, brow;
+    if (!get_doubles(ox, &bx, -1, 0, "x"))
+        return NULL;
+    if (PyObject_GetBuffer(orow, &brow, PyBUF_C_CONTIGUOUS) < 0) {
+        PyBuffer_Release(&bx);
+        return NULL;
+    }
+    const double *x = bx.buf;
+    const unsigned char *row_ok = brow.buf;
+    const Py_ssize_t n = bx.len / 8;
+    const double last = (double)(brow.len - 1);
+    int hit = 0;
+    for (Py_ssize_t i = 0; i < n && !hit; i++) {
+        Py_ssize_t j;
+        if (nearest_row((shift + x[i] - g0) / step, last, &j) && row_ok[j])
+            hit = 1;
+    }
+    PyBuffer_Release(&brow);
+    PyBuffer_Release(&bx);
+    return PyBool_FromLong(hit);
 }
 
 /* ------------------------------------------------- 4. projection onto a route's links */
@@ -4174,6 +4296,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
     {"local_cubic_eval", local_cubic_eval, METH_VARARGS,
      "A uniform local cubic fit at many arclengths."},
+    {"profile_meets", profile_meets, METH_VARARGS,
+     "Whether a profile meets a uniform local cubic fit anywhere."},
     {"project_links", project_links, METH_VARARGS,
      "The nearest point of a route's links to a fix, in a range of arclength."},
     {"gnss_match", (PyCFunction)(void (*)(void))gnss_match, METH_FASTCALL,
