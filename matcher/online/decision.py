@@ -344,7 +344,33 @@ class Decision(Part):
             decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided:
             st.calibration.learn(st, prof, method)
+        elif placed and self._still_known(best, method):
+            decided = True  # (no calibration from a fit that failed the test itself)
+        self._known = (st.epochs, best.link_at(best.s)) if decided else None
         return decided
+
+    def _still_known(self, best: Alternative, method: str) -> bool:
+        """Dead reckoning only: the road known at the last epoch stays known while the best
+        hypothesis goes on along the same route, alone (no rival: the caller asks only
+        then), and its σ0 stays below ``dr_kept_sigma0_heading`` / ``_curvature``. The
+        global test (§8.4.3) is there to catch a set of hypotheses that no longer holds the
+        right road; a best that passed it and has kept its route since has only taken a
+        corner far back in the window that the car rounds unlike the map's polygon, which
+        raises σ0 for a window's length without saying anything about the road."""
+        st = self.state
+        known = getattr(self, "_known", None)
+        if known is None or known[0] != st.epochs - 1:
+            return False  # an epoch in between was undecided: the road must be found again
+        limit = st._tuning.dr_kept_sigma0_curvature if method == "curvature" else \
+            st._tuning.dr_kept_sigma0_heading
+        if not best.profile_rank <= limit:
+            return False
+        link: RouteLink | None = best.link_at(best.s)
+        while link is not None and link.end_s >= known[1].start_s:
+            if link is known[1]:
+                return True  # the route the road was known on, continued
+            link = link.parent
+        return False
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -295,3 +295,9 @@ class EngineTuning:
     #: route to this RMS (rad): the window's σ0 then comes from corners far behind the car
     dr_decided_sigma0_heading_near: float = 0.10
     dr_near_heading_rms: float = 0.035
+    #: dead reckoning only: a road known at the last epoch stays known while the best goes
+    #: on along its route with no rival and its σ0 is at most this, heading image (rad) and
+    #: curvature image (rad/m) (a corner far back in the window raises σ0 for a window's
+    #: length, measured: benchmarks/README.md)
+    dr_kept_sigma0_heading: float = 0.10
+    dr_kept_sigma0_curvature: float = 0.015

@@ -43,12 +43,18 @@ def krems_drive(shared_data, tmp_path_factory):
     return cache, case, js
 
 
-def _scored(cache, case, monkeypatch, tuning: EngineTuning | None = None) -> dict:
+@pytest.fixture(scope="module")
+def krems_matched(krems_drive) -> dict:
+    """The drive matched once with the engine's own numbers, scored by the benchmark (the
+    tests that read the default run share it: a matching is most of a test's time)."""
+    cache, case, _js = krems_drive
+    return bench.scenario_drive(case, cache)
+
+
+def _scored(cache, case, monkeypatch, tuning: EngineTuning) -> dict:
     """The benchmark's scenario drive, with the engine's numbers ``tuning``."""
-    if tuning is not None:
-        real = bench.EngineConfig
-        monkeypatch.setattr(bench, "EngineConfig",
-                            lambda **kw: real(tuning=tuning, **kw))
+    real = bench.EngineConfig
+    monkeypatch.setattr(bench, "EngineConfig", lambda **kw: real(tuning=tuning, **kw))
     return bench.scenario_drive(case, cache)
 
 
@@ -57,9 +63,9 @@ def _at(js: np.ndarray, excl: np.ndarray, s: float) -> float:
     return float(excl[int(np.argmin(np.abs(js - s)))])
 
 
-def test_wrong_branch_excluded_soon_after_the_junction(krems_drive, monkeypatch):
-    cache, case, js = krems_drive
-    r = _scored(cache, case, monkeypatch)
+def test_wrong_branch_excluded_soon_after_the_junction(krems_drive, krems_matched):
+    _cache, _case, js = krems_drive
+    r = krems_matched
     excl = r["excl"]
     # the two junctions 1462 m and 1481 m into the drive: a side street whose profile fit
     # stayed within p < 50 % of the right road's survived both (the epochs stayed undecided
@@ -90,13 +96,14 @@ def test_engine_config_carries_the_branch_tunables():
 
 
 def test_the_heading_near_the_car_passes_a_best_the_window_fits_loosely(krems_drive,
+                                                                         krems_matched,
                                                                          monkeypatch):
     """The global test's second door: a best whose window σ0 is between 0.06 and 0.10 rad
     (corners far behind the car) counts as known when the raw heading over the last 60 m
     fits its road to 0.035 rad. Shut (RMS bound 0), the same drive decides fewer epochs;
     open, what it adds is on the right road."""
     cache, case, _js = krems_drive
-    on = _scored(cache, case, monkeypatch)
+    on = krems_matched
     shut = _scored(cache, case, monkeypatch,
                    dataclasses.replace(EngineTuning(), dr_near_heading_rms=0.0))
     # (measured: 269 decided epochs, 268 on the right road; shut 264 and 263)
