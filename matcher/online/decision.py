@@ -316,11 +316,16 @@ class Decision(Part):
         the relative p cannot tell a look-alike road); ``dr_lost_fits`` implausible fits in a row
         mean no road near the start fits the drive (counted in ``lost_epochs``)."""
         st = self.state
+        limit = st._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
+            st._tuning.dr_decided_sigma0_heading
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
                 st._dr_bad_fits = 0
-            else:
+            elif prof is None or prof.converged or not prof.sigma0 <= limit or \
+                    not st._tuning.dr_unconverged_neutral:
                 st._dr_bad_fits += 1
+            # (else a fit that did not converge, on a window with no curve to place the car
+            # by, yet fits the road as the global test asks: no evidence either way)
         if st._dr_bad_fits >= st._tuning.dr_lost_fits:
             st.lost_epochs += 1
             if (st._dr_bad_fits - st._tuning.dr_lost_fits) % (4 * st._tuning.dr_lost_fits) \
@@ -333,8 +338,6 @@ class Decision(Part):
                     f"{st._dr_bad_fits} epochs ({st.lost_epochs} epochs so far): the start "
                     "position is wrong or the map is missing the road"))
             return False
-        limit = st._tuning.dr_decided_sigma0_curvature if method == "curvature" else \
-            st._tuning.dr_decided_sigma0_heading
         placed = best.along_sigma <= st._tuning.dr_decided_sigma_m
         decided = placed and best.profile_rank <= limit
         if placed and not decided and method == "heading" and \
