@@ -322,10 +322,13 @@ class Decision(Part):
             if prof is not None and prof.plausible:
                 st._dr_bad_fits = 0
             elif prof is None or prof.converged or not prof.sigma0 <= limit or \
-                    not st._tuning.dr_unconverged_neutral:
+                    method != "heading" or not st._tuning.dr_unconverged_neutral:
                 st._dr_bad_fits += 1
-            # (else a fit that did not converge, on a window with no curve to place the car
-            # by, yet fits the road as the global test asks: no evidence either way)
+            # (else, the heading image, a fit that did not converge on a window with no
+            # curve to place the car by, yet fits the road as the global test asks: no
+            # evidence either way. The wheels' curvature image keeps counting it: their
+            # drifting heading fits a wrong start's road as closely, and the lost rule is
+            # what finds the road again there, measured: benchmarks/README.md)
         if st._dr_bad_fits >= st._tuning.dr_lost_fits:
             st.lost_epochs += 1
             if (st._dr_bad_fits - st._tuning.dr_lost_fits) % (4 * st._tuning.dr_lost_fits) \
@@ -347,33 +350,7 @@ class Decision(Part):
             decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided:
             st.calibration.learn(st, prof, method)
-        elif placed and self._still_known(best, method):
-            decided = True  # (no calibration from a fit that failed the test itself)
-        self._known = (st.epochs, best.link_at(best.s)) if decided else None
         return decided
-
-    def _still_known(self, best: Alternative, method: str) -> bool:
-        """Dead reckoning only: the road known at the last epoch stays known while the best
-        hypothesis goes on along the same route, alone (no rival: the caller asks only
-        then), and its σ0 stays below ``dr_kept_sigma0_heading`` / ``_curvature``. The
-        global test (§8.4.3) is there to catch a set of hypotheses that no longer holds the
-        right road; a best that passed it and has kept its route since has only taken a
-        corner far back in the window that the car rounds unlike the map's polygon, which
-        raises σ0 for a window's length without saying anything about the road."""
-        st = self.state
-        known = getattr(self, "_known", None)
-        if known is None or known[0] != st.epochs - 1:
-            return False  # an epoch in between was undecided: the road must be found again
-        limit = st._tuning.dr_kept_sigma0_curvature if method == "curvature" else \
-            st._tuning.dr_kept_sigma0_heading
-        if not best.profile_rank <= limit:
-            return False
-        link: RouteLink | None = best.link_at(best.s)
-        while link is not None and link.end_s >= known[1].start_s:
-            if link is known[1]:
-                return True  # the route the road was known on, continued
-            link = link.parent
-        return False
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

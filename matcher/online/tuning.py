@@ -295,13 +295,8 @@ class EngineTuning:
     #: route to this RMS (rad): the window's σ0 then comes from corners far behind the car
     dr_decided_sigma0_heading_near: float = 0.10
     dr_near_heading_rms: float = 0.035
-    #: dead reckoning only: a road known at the last epoch stays known while the best goes
-    #: on along its route with no rival and its σ0 is at most this, heading image (rad) and
-    #: curvature image (rad/m) (a corner far back in the window raises σ0 for a window's
-    #: length, measured: benchmarks/README.md)
-    dr_kept_sigma0_heading: float = 0.0
-    dr_kept_sigma0_curvature: float = 0.0
-    #: dead reckoning only: a profile fit of the best that did not converge but whose σ0
-    #: passes the global test counts neither for nor against it in the lost-road rule
-    #: (``dr_lost_fits``): on a straight the shift is free and the fit need not converge
+    #: dead reckoning only, heading image: a profile fit of the best that did not converge
+    #: but whose σ0 passes the global test counts neither for nor against it in the
+    #: lost-road rule (``dr_lost_fits``): on a straight the shift is free and the fit need
+    #: not converge
     dr_unconverged_neutral: bool = True
