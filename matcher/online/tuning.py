@@ -316,3 +316,8 @@ class EngineTuning:
     #: the along-track σ (m) below which the fixes alone do not narrow the position (their
     #: errors against the route are correlated over many fixes; a profile fit narrows it)
     offset_fix_floor_m: float = 3.0
+    #: dead reckoning only, heading image: a profile fit of the best that did not converge
+    #: but whose σ0 passes the global test counts neither for nor against it in the
+    #: lost-road rule (``dr_lost_fits``): on a straight the shift is free and the fit need
+    #: not converge
+    dr_unconverged_neutral: bool = True
