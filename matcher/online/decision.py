@@ -163,6 +163,8 @@ class Decision(Part):
         best_h = self._route_heading_at(best)
         gone: set[int] = set()
         best_at: dict[float, float] = {}
+        # the window's samples of each stretch, sliced once for every rival compared over it
+        stretches: dict[float, tuple | None] = {}
         scale = 1.0 / (2.0 * sigma * sigma * st._tuning.branch_correlation_m)
         for a in rivals[: st._tuning.branch_max_rivals]:
             # the branch point: the end of the last link the two routes share; a rival
@@ -179,16 +181,18 @@ class Decision(Part):
                 past = min(a.s, best.s) - child.start_s
                 if not st._tuning.branch_min_m <= past <= st._tuning.branch_max_m:
                     continue
-            stretch = self._stretch(sv, past)
-            if stretch is None:
+            if past in stretches:
+                sliced = stretches[past]
+            else:
+                stretch = self._stretch(sv, past)
+                sliced = stretches[past] = None if stretch is None else \
+                    self._sliced(sv, phi, *stretch)
+            if sliced is None:
                 continue
-            pre, post, w = stretch
             i_best = best_at.get(past)  # (the same for every rival compared over ``past``)
             if i_best is None:
-                i_best = best_at[past] = self._heading_misfit_sum(best, best_h, sv, phi, pre,
-                                                                  post, w)
-            i_riv = self._heading_misfit_sum(a, self._route_heading_at(a), sv, phi, pre,
-                                             post, w)
+                i_best = best_at[past] = self._misfit_of_sliced(best, best_h, *sliced)
+            i_riv = self._misfit_of_sliced(a, self._route_heading_at(a), *sliced)
             llr = (i_riv - i_best) * scale
             limit = (st._tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
             if llr >= st._tuning.branch_exclusion_llr and i_best <= limit:
@@ -233,22 +237,45 @@ class Decision(Part):
                             pre: np.ndarray, post: np.ndarray, w: np.ndarray) -> float:
         """Σ Δs·(measured − route heading)² over the samples ``post`` on the alternative's
         route, the heading offset taken out as measured over the samples ``pre``."""
+        return self._misfit_of_sliced(alt, route_h, *self._sliced(sv, phi, pre, post, w))
+
+    def _sliced(self, sv: np.ndarray, phi: np.ndarray, pre: np.ndarray, post: np.ndarray,
+                w: np.ndarray) -> tuple[np.ndarray, ...]:
+        """A stretch's samples as :meth:`_misfit_of_sliced` reads them: the measured heading
+        and the distance behind the car of the samples ``pre`` and ``post``, and the weights."""
         s_meas = self.state._s_meas
-        d = phi[pre] - route_h(alt.s - (s_meas - sv[pre]))
-        b = float(np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d))))
-        e = self._heading_misfit(phi[post] - b, route_h, alt.s - (s_meas - sv[post]))
-        return float(np.sum(w * e * e))
+        return phi[pre], s_meas - sv[pre], phi[post], s_meas - sv[post], w
+
+    def _misfit_of_sliced(self, alt: Alternative, route_h, phi_pre: np.ndarray,
+                          back_pre: np.ndarray, phi_post: np.ndarray, back_post: np.ndarray,
+                          w: np.ndarray) -> float:
+        """:meth:`_heading_misfit_sum` of a stretch already sliced (:meth:`_sliced`): the
+        branch test compares dozens of rivals over the same stretch."""
+        # (np.add.reduce(x) / n is np.mean(x) and np.add.reduce np.sum, to the bit, without
+        # their wrappers' cost on a few hundred samples)
+        d = phi_pre - route_h(alt.s - back_pre)
+        add = np.add.reduce
+        b = float(np.arctan2(add(np.sin(d)) / d.size, add(np.cos(d)) / d.size))
+        e = self._heading_misfit(phi_post - b, route_h, alt.s - back_post)
+        return float(add(w * e * e))
 
     def _heading_misfit(self, heading: np.ndarray, route_h, s: np.ndarray) -> np.ndarray:
         """|measured − route heading| at route arclengths s, the least over the slacks
         ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point): one
         lookup for all slacks (numpy's per-call cost is most of it on a few hundred
         samples)."""
-        st = self.state
-        slacks = np.asarray(st._tuning.branch_slacks_m, dtype=float)
+        slacks = self._slacks()
         h = route_h((s[None, :] + slacks[:, None]).ravel()).reshape(slacks.size, s.size)
         e = np.abs(np.remainder(heading[None, :] - h + np.pi, 2 * np.pi) - np.pi)
         return e.min(axis=0)
+
+    def _slacks(self) -> np.ndarray:
+        """``branch_slacks_m`` as an array, made again only when the tuning is replaced."""
+        given = self.state._tuning.branch_slacks_m
+        memo = getattr(self, "_slacks_memo", None)
+        if memo is None or memo[0] is not given:
+            memo = self._slacks_memo = (given, np.asarray(given, dtype=float))
+        return memo[1]
 
     def _route_heading_at(self, alt: Alternative):
         """The heading of the alternative's route polygon as a function of route arclength
@@ -260,8 +287,13 @@ class Decision(Part):
         if heading is None or heading.size == 0:
             return lambda s: np.full(np.shape(s), np.nan)
 
+        last = heading.size - 1
+
         def at(s: np.ndarray) -> np.ndarray:
-            k = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, heading.size - 1)
+            # (np.clip's bounds without its wrapper)
+            k = starts.searchsorted(s, side="right") - 1
+            np.maximum(k, 0, out=k)
+            np.minimum(k, last, out=k)
             return heading[k]
 
         return at
