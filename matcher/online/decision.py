@@ -271,7 +271,8 @@ class Decision(Part):
 
     def _slacks(self) -> np.ndarray:
         """``branch_slacks_m`` as an array, made again only when the tuning is replaced."""
-        given = self.state._tuning.branch_slacks_m
+        st = self.state
+        given = st._tuning.branch_slacks_m
         memo = getattr(self, "_slacks_memo", None)
         if memo is None or memo[0] is not given:
             memo = self._slacks_memo = (given, np.asarray(given, dtype=float))
