@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import savgol_filter
 
+from vehicle.errors import UsageError
 from vehicle.safe_output import atomic_open, atomic_path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -364,8 +365,13 @@ class DriveCache:
         """The drive's MCAP file (simulated and written on first use). Every scenario of one
         map, seed and duration drives the route of the first one simulated. With
         ``keep``, a file (and its route, pickled beside it) left by an earlier run in the
-        same folder is used again."""
+        same folder is used again; without it, a recording already there is refused, never
+        overwritten (simulated afresh it may not be the same drive: a scenario simulated
+        first in a folder drives a route of its own)."""
         target = self.workdir / f"{case.label}.mcap"
+        if case not in self._files and not self.keep and target.exists():
+            raise UsageError(f"{target}: a recording is there already; a drive cache "
+                             "without keep=True never overwrites one (keep=True reuses it)")
         if case not in self._files and self.keep and target.is_file():
             self._files[case] = target
             if case.edges is None:
@@ -393,7 +399,8 @@ class DriveCache:
                 sim = with_gnss_rate(sim, net, case.gnss_rate_hz)
             # under a temporary name until complete: a run killed while writing leaves no
             # broken recording for the next run's --cache to pick up
-            with atomic_path(target, replace=True, replace_recordings=True) as tmp:
+            with atomic_path(target, replace=False, replace_recordings=False,
+                             what="simulated drive") as tmp:
                 write_mcap(sim, tmp)
             self._files[case] = target
         return self._files[case]

@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 
 from benchmarks.matcher_drives import (
+    DriveCache,
+    DriveCase,
     curves_in_window,
     exclusion_median,
     longest_wrong_stretch,
     truth_curves,
     with_gnss_rate,
 )
+from vehicle.errors import UsageError
 
 
 def _path(parts: list[tuple[float, float]], step: float = 0.2) -> tuple[np.ndarray, ...]:
@@ -212,3 +215,14 @@ def test_the_scenario_table_says_when_the_engine_takes_no_start(tmp_path, monkey
         assert p["drives"] == 1 and p["along_n"] > 0 and math.isfinite(p["along_path_rms_m"])
         assert set(p["pass"]) == {"along", "road", "decided", "exclusion"}
     assert "PASS" in text or "FAIL" in text
+
+
+def test_a_drive_cache_without_keep_never_overwrites_a_recording(tmp_path):
+    """Without ``keep`` the cache simulates every drive afresh; a recording already in its
+    folder (an earlier run's, perhaps of another route) is refused, byte for byte untouched."""
+    case = DriveCase("town", tmp_path / "town.osm", 0, 30.0, scenario="gyro-wheel")
+    target = tmp_path / f"{case.label}.mcap"
+    target.write_bytes(b"an earlier run's drive")
+    with pytest.raises(UsageError, match="never overwrites"):
+        DriveCache(tmp_path).recording(case)
+    assert target.read_bytes() == b"an earlier run's drive"
