@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from matcher.online.alternatives import Alternative, RouteLink
-from matcher.online.fitting import _ProfileResult
+from matcher.online.fitting import _ProfileResult, _side_index
 from matcher.online.state import Part
 from vehicle.records import Diagnostic
 
@@ -216,8 +216,8 @@ class Decision(Part):
         if stretch is None:
             return math.inf
         pre, post, w = stretch
-        total = self._heading_misfit_sum(alt, self._route_heading_at(alt), sv, phi, pre, post,
-                                         w)
+        total = self._misfit_of_sliced(alt, self._route_heading_at(alt),
+                                       *self._sliced(sv, phi, pre, post, w))
         return math.sqrt(total / max(float(w.sum()), 1e-9)) if math.isfinite(total) \
             else math.inf
 
@@ -233,12 +233,6 @@ class Decision(Part):
             return None
         return pre, post, np.diff(sv[post], append=st._s_meas)
 
-    def _heading_misfit_sum(self, alt: Alternative, route_h, sv: np.ndarray, phi: np.ndarray,
-                            pre: np.ndarray, post: np.ndarray, w: np.ndarray) -> float:
-        """Σ Δs·(measured − route heading)² over the samples ``post`` on the alternative's
-        route, the heading offset taken out as measured over the samples ``pre``."""
-        return self._misfit_of_sliced(alt, route_h, *self._sliced(sv, phi, pre, post, w))
-
     def _sliced(self, sv: np.ndarray, phi: np.ndarray, pre: np.ndarray, post: np.ndarray,
                 w: np.ndarray) -> tuple[np.ndarray, ...]:
         """A stretch's samples as :meth:`_misfit_of_sliced` reads them: the measured heading
@@ -249,8 +243,10 @@ class Decision(Part):
     def _misfit_of_sliced(self, alt: Alternative, route_h, phi_pre: np.ndarray,
                           back_pre: np.ndarray, phi_post: np.ndarray, back_post: np.ndarray,
                           w: np.ndarray) -> float:
-        """:meth:`_heading_misfit_sum` of a stretch already sliced (:meth:`_sliced`): the
-        branch test compares dozens of rivals over the same stretch."""
+        """Σ Δs·(measured − route heading)² over a stretch's samples after the branch point
+        (already sliced, :meth:`_sliced`: the branch test compares dozens of rivals over the
+        same stretch) on the alternative's route, the heading offset taken out as measured
+        over the samples before it."""
         # (np.add.reduce(x) / n is np.mean(x) and np.add.reduce np.sum, to the bit, without
         # their wrappers' cost on a few hundred samples)
         d = phi_pre - route_h(alt.s - back_pre)
@@ -288,14 +284,8 @@ class Decision(Part):
         if heading is None or heading.size == 0:
             return lambda s: np.full(np.shape(s), np.nan)
 
-        last = heading.size - 1
-
         def at(s: np.ndarray) -> np.ndarray:
-            # (np.clip's bounds without its wrapper)
-            k = starts.searchsorted(s, side="right") - 1
-            np.maximum(k, 0, out=k)
-            np.minimum(k, last, out=k)
-            return heading[k]
+            return heading[_side_index(starts, s)]
 
         return at
 

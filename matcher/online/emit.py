@@ -12,7 +12,7 @@ import math
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import compass_deg, output_gnss_only
 from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
-from matcher.online.gnss_offset import place_along
+from matcher.online.gnss_offset import inverse_variance, place_along
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
 
@@ -90,6 +90,18 @@ class Emit(Part):
             return output_gnss_only(t_ns, alts, self._light_params())
         return self._output_general(t_ns, alts, method, standing)
 
+    def _placed(self, best: Alternative, s: float, sigma: float, sigma_along: float,
+                floor: float, translated: bool) -> tuple[float, float]:
+        """A placement along the road (similarity or profile: arclength s, σ ``sigma``) and
+        the coordinate position combined (both σ at least ``floor``): through the route's
+        offset state where it has one (uncorrected fixes, the offset's along-track part
+        placed with the car), else by their variances."""
+        sigma, sigma_along = max(sigma, floor), max(sigma_along, floor)
+        placed = place_along(self.state, best, s, sigma, sigma_along) if translated else None
+        if placed is not None:
+            return placed[0], max(placed[1], floor)
+        return inverse_variance(s, sigma, best.s, sigma_along)
+
     def _output_general(self, t_ns: int, alts: list[Alternative], method: str,
                         standing: bool) -> MatchedPosition:
         """:meth:`_output` for every method, with and without odometry."""
@@ -119,15 +131,8 @@ class Emit(Part):
             sim = self.fit._similarity_carried(best)
             if sim is not None and abs(sim[0] - best.s) < min(
                     jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
-                placed = place_along(st, best, sim[0], max(sim[1], 0.05), max(sigma_along, 0.05)) \
-                    if translated else None
-                if placed is not None:  # the offset's along-track part placed with the car
-                    s, sigma_along = placed
-                    sigma_along = max(sigma_along, 0.05)
-                else:
-                    w_s, w_c = 1.0 / max(sim[1], 0.05) ** 2, 1.0 / max(sigma_along, 0.05) ** 2
-                    s = (w_s * sim[0] + w_c * best.s) / (w_s + w_c)
-                    sigma_along = 1.0 / math.sqrt(w_s + w_c)
+                s, sigma_along = self._placed(best, sim[0], sim[1], sigma_along, 0.05,
+                                              translated)
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
@@ -142,16 +147,8 @@ class Emit(Part):
                     < (sigma_along if translated else st._tuning.profile_position_sigma_m):
                 # the profile shift and the coordinate position are independent estimates
                 # of the same arclength: combine them by their variances
-                placed = place_along(st, best, prof.s, max(prof.sigma_s, 0.01),
-                                     max(sigma_along, 0.01)) if translated else None
-                if placed is not None:  # the offset's along-track part placed with the car
-                    s, sigma_along = placed
-                    sigma_along = max(sigma_along, 0.01)
-                else:
-                    w_p = 1.0 / max(prof.sigma_s, 0.01) ** 2
-                    w_c = 1.0 / max(sigma_along, 0.01) ** 2
-                    s = (w_p * prof.s + w_c * best.s) / (w_p + w_c)
-                    sigma_along = 1.0 / math.sqrt(w_p + w_c)
+                s, sigma_along = self._placed(best, prof.s, prof.sigma_s, sigma_along, 0.01,
+                                              translated)
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along

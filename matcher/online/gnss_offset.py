@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-__all__ = ["OffsetState", "initial", "observe_along", "observe_fix", "predict"]
+__all__ = ["OffsetState", "initial", "inverse_variance", "observe_along", "observe_fix", "predict"]
 
 #: the state's components in order: offset x, y; its rate x, y; the along-track error of the
 #: arclength (whose index is the one the code names)
@@ -245,6 +245,14 @@ def route_update(st, alt, g, centre: float) -> float | None:
     return min(max(centre + e, alt.link_at(-math.inf).start_s), alt.link.end_s - st._lag_m)
 
 
+def inverse_variance(a: float, sigma_a: float, b: float, sigma_b: float
+                     ) -> tuple[float, float]:
+    """Two independent estimates of one arclength combined by their variances: the value
+    and its σ."""
+    w_a, w_b = 1.0 / sigma_a ** 2, 1.0 / sigma_b ** 2
+    return (w_a * a + w_b * b) / (w_a + w_b), 1.0 / math.sqrt(w_a + w_b)
+
+
 def place_along(st, alt, s: float, sigma: float, prior_sigma: float
                 ) -> tuple[float, float] | None:
     """A placement of the alternative along its road (profile fit, similarity: arclength
@@ -262,9 +270,7 @@ def place_along(st, alt, s: float, sigma: float, prior_sigma: float
         new, e, var = observe_along(state, s - alt.s, sigma * sigma)
         alt.fix_state = new
         return alt.s + e, math.sqrt(var)
-    w_p, w_c = 1.0 / sigma ** 2, 1.0 / prior_sigma ** 2
-    s_new = (w_p * s + w_c * alt.s) / (w_p + w_c)
-    sigma_new = 1.0 / math.sqrt(w_p + w_c)
+    s_new, sigma_new = inverse_variance(s, sigma, alt.s, prior_sigma)
     _px, _py, tx, ty = _car_point(st, alt, alt.s)
     shift = s_new - alt.s
     cov = state.cov.copy()
