@@ -415,6 +415,9 @@ class Fitting(Part):
 def _side_index(starts: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Index of the route side each arclength s lies on (the first and last beyond the
     ends): ``np.clip(np.searchsorted(starts, s, side="right") - 1, 0, starts.size - 1)``,
-    the same integers without np.clip's per-call cost."""
-    return np.minimum(np.maximum(np.searchsorted(starts, s, side="right") - 1, 0),
-                      starts.size - 1)
+    the same integers without np.clip's per-call cost (bounded in place: the branch test
+    asks it of dozens of routes an epoch)."""
+    k = np.searchsorted(starts, s, side="right") - 1
+    np.maximum(k, 0, out=k)
+    np.minimum(k, starts.size - 1, out=k)
+    return k
