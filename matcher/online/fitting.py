@@ -22,6 +22,7 @@ from matcher.online.alternatives import (
     project_on_links,
     route_polyline,
 )
+from matcher.online.corners import lane_mitres, square_corners
 from matcher.online.gating import GatedFix
 from matcher.online.profilefit import (
     UniformCubicPrefixes,
@@ -174,6 +175,12 @@ class Fitting(Part):
         # the standstill-estimated bias (8.2.3 ZUPT) and the learnt wheel drift removed
         phi = st.corrected_heading(samples.phi_gyro, samples.s, samples.t_s)
         step = st._tuning.fine_step_m
+        tun = st._tuning
+        if tun.square_corners:
+            # the junction corners drawn as the map draws them (matcher.online.corners)
+            xs, phi, _n = square_corners(xs, phi, step, tun.corner_straight_kappa,
+                                         tun.corner_min_leg_m, tun.corner_leg_fit_m,
+                                         tun.corner_min_turn, tun.corner_max_turn_m)
         fine = np.arange(xs[0], xs[-1], step)
         if fine.size < 10:
             return None
@@ -194,7 +201,9 @@ class Fitting(Part):
         3.4), cached on the alternative and rebuilt only every few tens of metres. A route
         whose profile begins at its chain's first point (a start position a few hundred
         metres from where its route begins) takes it as a prefix of the chain's
-        (:class:`UniformCubicPrefixes`: the same bits, a few rows made of its own)."""
+        (:class:`UniformCubicPrefixes`: the same bits, a few rows made of its own). Its
+        grid is the lane's arclength (:meth:`_lane_arclength`; :meth:`_lane_s` and
+        :meth:`_map_s` convert)."""
         st = self.state
         cfg = st.config
         cache = alt.route_cache
@@ -202,24 +211,62 @@ class Fitting(Part):
             return cache[1]
         s_lo = alt.s - cfg.window_m - 2 * cfg.half_window_m
         s_hi = alt.s + st._tuning.route_cache_m
-        key, (ss, heading, starts) = self._route_headings_keyed(alt.tail_edges(s_lo))
-        fit = chain = None
+        links = alt.tail_edges(s_lo)
+        key, (ss, heading, starts) = self._route_headings_keyed(links)
+        fit = chain = lane = None
         if heading is not None:  # (long enough for a profile)
+            if st._tuning.lane_arclength and st.config.lane_offset_m:
+                lane = self._lane_arclength(key, links, heading, starts)
+            lane_starts = starts if lane is None else lane[1]
             step = st._tuning.fine_step_m
-            fine = np.arange(max(s_lo, ss[0]), min(s_hi, ss[-1]), step)
+            lo = _lane_of(lane, max(s_lo, ss[0]))
+            hi = _lane_of(lane, min(s_hi, ss[-1]))
+            fine = np.arange(lo, hi, step)
             if fine.size < 2:
-                alt.route_cache = (alt.s, None, None, None)
+                alt.route_cache = (alt.s, None, None, None, None)
                 return None
             if s_lo <= ss[0]:
-                chain = self._chain_profile(key, ss, heading, starts)
+                chain = self._chain_profile(key, ss, heading, lane_starts)
                 fit = chain[0].prefix(fine.size)
             else:
-                steps = heading[_side_index(starts, fine)]
+                steps = heading[_side_index(lane_starts, fine)]
                 fit = uniform_local_cubic(fine[0], step, steps, cfg.half_window_m)
             if not np.isfinite(fit.coeffs[:, 0]).all():  # route shorter than one window
                 fit = chain = None
-        alt.route_cache = (alt.s, fit, None, chain)
+        alt.route_cache = (alt.s, fit, None, chain, lane)
         return fit
+
+    def _lane_arclength(self, key: tuple, links: list[RouteLink], heading: np.ndarray,
+                        starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(map arclength, lane arclength) where each side of the chain starts: the
+        arclength of the line ``lane_offset_m`` right of a two-way road's centreline (the
+        lane the car keeps; a one-way road's centreline itself), equal at the chain's first
+        point. At a vertex turning θ (left +) between sides offset d1 and d2 the lane's
+        polygon is (d1 + d2)·tan(θ/2) longer than the centreline's (the mitre of the two
+        offset lines): metres at every junction turn, which the measured profile's squared
+        corners (:mod:`matcher.online.corners`) keep and the map's centreline would not.
+        Kept per chain, as the chain's headings are."""
+        memo = getattr(self, "_lane_memo", None)
+        if memo is None or len(memo) >= 512:
+            memo = self._lane_memo = {}
+        hit = memo.get(key)
+        if hit is None:
+            st = self.state
+            if heading.size < 2:
+                hit = (starts, starts)
+            else:
+                offset = st.config.lane_offset_m
+                link_start = np.array([link.start_s for link in links])
+                edges = np.array([link.edge for link in links])
+                side_link = _side_index(link_start, starts)
+                d = np.where(st.net.edge_reverse[edges[side_link]] >= 0, offset, 0.0)
+                mitre = lane_mitres(heading, d, st._tuning.corner_max_mitre_turn)
+                # (a short side inside a turn shrinks to nothing on the lane: the offset
+                # polygon would run backwards there, the lane's skips it)
+                lane = np.maximum.accumulate(starts + np.concatenate(([0.0], np.cumsum(mitre))))
+                hit = (starts, lane)
+            memo[key] = hit
+        return hit
 
     def _chain_profile(self, key: tuple, ss: np.ndarray, heading: np.ndarray,
                        starts: np.ndarray) -> list:
@@ -292,7 +339,7 @@ class Fitting(Part):
                     chain[1] = UniformCubicPrefixes(whole.grid[0], step,
                                                     whole.coeffs[:rows, 1], 4 * step)
                 curv = chain[1].prefix(n, route.coeffs[:, 1], n - whole.half)
-            alt.route_cache = (cache[0], cache[1], curv, chain)
+            alt.route_cache = (cache[0], cache[1], curv, chain, cache[4])
             return curv
         return cache[2]
 
@@ -304,6 +351,8 @@ class Fitting(Part):
         if route is None:
             return None
         x, f1 = measured
+        lane = alt.route_cache[4]
+        s_alt = _lane_of(lane, alt.s)  # the route's grid is the lane's arclength
         # start where this alternative's previous fit ended (the window moved by one epoch):
         # two or three iterations instead of eight
         start = alt.fit_start
@@ -319,11 +368,11 @@ class Fitting(Part):
         else:
             ref = route
             if warm:  # the start is known: only whether the window meets the route at all
-                if not meets(ref, x, alt.s):
+                if not meets(ref, x, s_alt):
                     return None
                 b0 = 0.0
             else:
-                rv = ref.value(alt.s + x)
+                rv = ref.value(s_alt + x)
                 if not np.isfinite(rv).any():
                     return None
                 b0 = nanmean(f1 - rv)
@@ -334,9 +383,9 @@ class Fitting(Part):
             _method, a0, b0, m0 = start
         tolerance = st._tuning.fit_tolerance_m
         # (converged, n, a, b, m, u, σ0, σa, σb, σm, σu)
-        fit = fit_summary(x, f1, ref, -alt.s, b0, a0, m0, scale_sigma, tolerance)
+        fit = fit_summary(x, f1, ref, -s_alt, b0, a0, m0, scale_sigma, tolerance)
         if fit is None:  # a reference off a uniform grid
-            fit = summary_of(fit_profile(x, f1, ref, shift=-alt.s, offset=b0, amplitude=a0,
+            fit = summary_of(fit_profile(x, f1, ref, shift=-s_alt, offset=b0, amplitude=a0,
                                          scale=m0, scale_sigma=scale_sigma,
                                          tolerance=tolerance))
         max_scale, max_value = st._max_scale_error, st._tuning.max_value_scale_error
@@ -356,7 +405,7 @@ class Fitting(Part):
             reach = min(st._tuning.refit_sigmas * alt.along_sigma, st._tuning.refit_max_m)
             step = st._tuning.refit_step_m
             k = np.arange(1, int(reach // step) + 1) * step
-            starts = alt.s + np.concatenate((-k, k))
+            starts = s_alt + np.concatenate((-k, k))
             refit = refit_from_starts(x, f1, ref, starts, method == "curvature", scale_sigma,
                                       tolerance, lambda f: plausible(summary_of(f)))
             if refit is not None:
@@ -383,6 +432,7 @@ class Fitting(Part):
             # push the position ahead by (m − 1)·that distance at every fit. From the end
             # of the last curve (y = m·x − u there) the odometer's own scale carries it
             s_now += (scale - 1.0) * self._last_curve_end(measured, method)
+        s_now = _map_of(lane, s_now)
         return _ProfileResult(s_now, sig_u * inflation, sigma0, plausible(fit), converged,
                               offset, sig_b * inflation, st._s_meas, scale, sig_m)
 
@@ -421,3 +471,24 @@ def _side_index(starts: np.ndarray, s: np.ndarray) -> np.ndarray:
     np.maximum(k, 0, out=k)
     np.minimum(k, starts.size - 1, out=k)
     return k
+
+
+def _lane_of(lane: tuple[np.ndarray, np.ndarray] | None, s: float) -> float:
+    """The lane arclength of route arclength s (:meth:`Fitting._lane_arclength`)."""
+    if lane is None:
+        return s
+    starts, lane_starts = lane
+    k = int(np.searchsorted(starts, s, side="right")) - 1
+    k = min(max(k, 0), starts.size - 1)
+    return s + float(lane_starts[k] - starts[k])
+
+
+def _map_of(lane: tuple[np.ndarray, np.ndarray] | None, sigma: float) -> float:
+    """The route arclength of lane arclength σ (the inverse of :func:`_lane_of`)."""
+    if lane is None:
+        return sigma
+    starts, lane_starts = lane
+    k = int(np.searchsorted(lane_starts, sigma, side="right")) - 1
+    k = min(max(k, 0), starts.size - 1)
+    return sigma - float(lane_starts[k] - starts[k])
+

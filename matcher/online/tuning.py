@@ -56,6 +56,23 @@ class EngineTuning:
     min_displacement_m: float = 3.0
     #: fine uniform grid of the profiles (Savitzky–Golay local cubic, 5.1)
     fine_step_m: float = 0.5
+    #: the measured window's junction corners squared to the map's kind of vertex before the
+    #: heading images are fitted (matcher.online.corners): a leg is a run of at least
+    #: ``corner_min_leg_m`` with |κ| below ``corner_straight_kappa`` (1/m; town turns have
+    #: R 5–20 m, road curves R ≥ 100 m); a corner turns ``corner_min_turn`` (rad) or more
+    #: within ``corner_max_turn_m``; each leg's line from its ``corner_leg_fit_m`` beside it
+    square_corners: bool = False
+    corner_straight_kappa: float = 1.0 / 40.0
+    corner_min_leg_m: float = 6.0
+    corner_leg_fit_m: float = 10.0
+    corner_min_turn: float = math.radians(25.0)
+    corner_max_turn_m: float = 40.0
+    #: the route profile's grid is the lane's arclength (fitting._lane_arclength): the
+    #: mitre of the lane ``lane_offset_m`` right of a two-way road's centreline
+    lane_arclength: bool = False
+    #: a vertex turning more than this is a U-turn (the car turns in a bulb, not round the
+    #: lane's mitre): no lane arclength added there
+    corner_max_mitre_turn: float = math.radians(150.0)
     #: the route profile is rebuilt after the vehicle moved this far (its window reaches ahead)
     route_cache_m: float = 25.0
     #: at most this many alternatives get a profile fit per epoch (the best on coordinates)
