@@ -175,12 +175,12 @@ class Fitting(Part):
         # the standstill-estimated bias (8.2.3 ZUPT) and the learnt wheel drift removed
         phi = st.corrected_heading(samples.phi_gyro, samples.s, samples.t_s)
         step = st._tuning.fine_step_m
-        tun = st._tuning
-        if tun.square_corners:
+        if st._tuning.square_corners:
             # the junction corners drawn as the map draws them (matcher.online.corners)
-            xs, phi, _n = square_corners(xs, phi, step, tun.corner_straight_kappa,
-                                         tun.corner_min_leg_m, tun.corner_leg_fit_m,
-                                         tun.corner_min_turn, tun.corner_max_turn_m)
+            xs, phi, _n = square_corners(
+                xs, phi, step, st._tuning.corner_straight_kappa, st._tuning.corner_min_leg_m,
+                st._tuning.corner_leg_fit_m, st._tuning.corner_min_turn,
+                st._tuning.corner_max_turn_m)
         fine = np.arange(xs[0], xs[-1], step)
         if fine.size < 10:
             return None
