@@ -22,6 +22,7 @@ from matcher.evaluation.drives import drive_from_simulation
 from matcher.evaluation.metrics import path_errors
 from matcher.online.engine import OnlineMatcher
 from matcher.online.inputs import MeasurementDecoder
+from matcher.online.tuning import EngineTuning
 from vehicle.simulator.scenarios import get_scenario
 from vehicle.simulator.simulate import simulate
 
@@ -32,15 +33,25 @@ TURN_RAD = math.radians(45.0)
 
 
 @pytest.fixture(scope="module")
-def corner_drive(town):
-    """The blocks route with every sensor, matched by the engine fed record by record; per
-    epoch: decided, in a turn, the along-path error; and per turn of the route the driven
-    arclength against the map's over the same ±20 m of map arclength."""
+def blocks_drive(town):
+    """The blocks route with every sensor (the simulated drive)."""
     path, net = town
     scenario = dataclasses.replace(get_scenario("city"), route="blocks")
     sim = simulate(net, scenario, seed=0, map_path=path)
-    d = drive_from_simulation(sim, net, "city")
-    engine = OnlineMatcher(net, engine_config(d, "city", "auto"))
+    return drive_from_simulation(sim, net, "city")
+
+
+@pytest.fixture(scope="module")
+def corner_drive(blocks_drive):
+    """The blocks route matched by the engine fed record by record; per epoch: decided, in a
+    turn, the along-path error; and per turn of the route the driven arclength against the
+    map's over the same ±20 m of map arclength."""
+    return _matched(blocks_drive, EngineTuning())
+
+
+def _matched(d, tuning: EngineTuning):
+    net = d.net
+    engine = OnlineMatcher(net, engine_config(d, "city", "auto", tuning=tuning))
     decoder = MeasurementDecoder(d.profile)
     outs = [o for r in d.records for m in decoder.decode(r) for o in engine.feed(m)]
     truth_t = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
@@ -69,13 +80,13 @@ def corner_drive(town):
             continue
         t_in, t_out = np.interp([s_v - 20.0, s_v + 20.0], s_map, d.truth_t_s[moving])
         cut.append(40.0 - float(np.diff(np.interp([t_in, t_out], d.truth_t_s, driven))[0]))
-    return err.along_m[in_turn], np.array(cut), int(decided.sum()), len(outs)
+    return err.along_m[in_turn], np.array(cut), int(decided.sum()), len(outs), err.along_m
 
 
 def test_the_car_cuts_the_corners_the_map_does_not(corner_drive):
     """The drive is what the test is about: through each turn the car drives a different
     arclength than the centreline's 40 m (the inside lane and the rounded corner)."""
-    _along, cut, _decided, _n = corner_drive
+    _along, cut, _decided, _n, _all = corner_drive
     assert cut.size >= 4, "the blocks route turns at junctions and in curved streets"
     # the outside of a left turn is metres longer than the centreline, the inside of a
     # right turn shorter (measured: −5.4 to +2.2 m per turn)
@@ -85,7 +96,7 @@ def test_the_car_cuts_the_corners_the_map_does_not(corner_drive):
 def test_along_path_error_in_the_turns_stays_near_a_metre(corner_drive):
     """What the matcher gives today at the curves (a guard: the corner must not cost the
     metres a centreline-only profile would)."""
-    along, _cut, decided, n = corner_drive
+    along, _cut, decided, n, _all = corner_drive
     assert decided / n > 0.7
     assert along.size >= 10
     assert float(np.median(np.abs(along))) < 1.0
@@ -98,5 +109,18 @@ def test_along_path_error_in_the_turns_stays_near_a_metre(corner_drive):
                    "the coordinates'): the map profile is the centreline, not the path driven; "
                    "remove this mark when it holds")
 def test_along_path_error_at_the_curve_is_decimetres(corner_drive):
-    along, _cut, _decided, _n = corner_drive
+    along, _cut, _decided, _n, _all = corner_drive
     assert math.sqrt(float(np.mean(along ** 2))) <= 0.3
+
+
+def test_the_corner_options_match_the_drive_as_well(blocks_drive):
+    """The measured corners squared and the route on the lane's arclength (options, off by
+    default: not better on the benchmark table) still match the drive: a guard that they
+    work, and that they change what the fit sees (not the same outputs)."""
+    along, _cut, decided, n, every = _matched(
+        blocks_drive, EngineTuning(square_corners=True, lane_arclength=True))
+    *_, base = _matched(blocks_drive, EngineTuning())
+    assert decided / n > 0.7
+    assert along.size >= 10
+    assert float(np.median(np.abs(along))) < 1.0
+    assert every.size != base.size or not np.array_equal(every, base, equal_nan=True)
