@@ -201,9 +201,9 @@ class Fitting(Part):
         3.4), cached on the alternative and rebuilt only every few tens of metres. A route
         whose profile begins at its chain's first point (a start position a few hundred
         metres from where its route begins) takes it as a prefix of the chain's
-        (:class:`UniformCubicPrefixes`: the same bits, a few rows made of its own). Its
-        grid is the lane's arclength (:meth:`_lane_arclength`; :meth:`_lane_s` and
-        :meth:`_map_s` convert)."""
+        (:class:`UniformCubicPrefixes`: the same bits, a few rows made of its own). With
+        ``lane_arclength`` its grid is the lane's arclength (:meth:`_lane_arclength`;
+        :func:`_lane_of` and :func:`_map_of` convert)."""
         st = self.state
         cfg = st.config
         cache = alt.route_cache
