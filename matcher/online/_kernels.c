@@ -4291,6 +4291,166 @@ static PyObject *net_successors_py(PyObject *self, PyObject *const *args, Py_ssi
     return extend_names() ? net_successors(args[0], args[1], args[2]) : NULL;
 }
 
+/* -------------------------------------------- 13. the branch test's heading misfit */
+
+/*
+ * The raw measured heading's misfit to a route over a stretch behind the car:
+ * matcher/online/decision.py, Decision._misfit_of_sliced (the branch test of a start without
+ * GNSS asks it of dozens of rivals an epoch, where a dozen numpy calls on a hundred samples
+ * each cost more than the arithmetic). Its numpy form: tests/oracles/branch.py.
+ *
+ * branch_misfit(heading, starts, s, phi_pre, back_pre, phi_post, back_post, w, slacks, atan2)
+ *     -> float
+ *
+ * heading[k] is the route's side k's heading and starts[k] the route arclength where it
+ * starts; the route heading at q is heading[clip(searchsorted(starts, q, "right") - 1)]. The
+ * offset b = atan2(Σ sin d / n, Σ cos d / n), d = phi_pre - the route heading at s -
+ * back_pre, atan2 the callable given (numpy's, as the numpy form calls it: its vector atan2
+ * is not libm's to the bit); the misfit Σ (w·e)·e after, e the least over the slacks of
+ * |((phi_post - b) - h) + π mod 2π - π|, h the route heading at (s - back_post) + slack. The
+ * sums are np.add.reduce's (0.0 plus numpy's pairwise sum), sin and cos libm's (numpy's
+ * float64 loops on this build), mod numpy's remainder (fmod, moved to the divisor's sign),
+ * the least numpy's minimum (NaN wins): the numpy form's bits.
+ */
+
+/* np.add.reduce of a contiguous float64 array: numpy's pairwise sum, from 0.0 */
+static double pairwise_sum(const double *a, Py_ssize_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        Py_ssize_t i;
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    Py_ssize_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* np.remainder(a, b) for float64: fmod moved to the divisor's sign (npy_divmod) */
+static inline double np_remainder(double a, double b)
+{
+    double mod = fmod(a, b);
+    if (!b)
+        return mod;
+    if (mod) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    }
+    else
+        mod = copysign(0.0, b);
+    return mod;
+}
+
+/* heading[clip(searchsorted(starts, q, side="right") - 1, 0, n - 1)] */
+static inline double side_heading(const double *heading, const double *starts, Py_ssize_t n,
+                                  double q)
+{
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        const Py_ssize_t mid = lo + ((hi - lo) >> 1);
+        if (q < starts[mid])
+            hi = mid;
+        else
+            lo = mid + 1;
+    }
+    return heading[lo > 0 ? lo - 1 : 0];
+}
+
+static PyObject *branch_misfit(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "branch_misfit(heading, starts, s, phi_pre, back_pre, "
+                                         "phi_post, back_post, w, slacks, atan2)");
+        return NULL;
+    }
+    double s;
+    if (!as_double(args[2], &s))
+        return NULL;
+    Py_buffer v[8];
+    array_arg route[2] = {{args[0], "heading", 0, 0}, {args[1], "starts", 0, 0}};
+    array_arg pre[2] = {{args[3], "phi_pre", 0, 0}, {args[4], "back_pre", 0, 0}};
+    array_arg post[3] = {{args[5], "phi_post", 0, 0}, {args[6], "back_post", 0, 0},
+                         {args[7], "w", 0, 0}};
+    array_arg slack[1] = {{args[8], "slacks", 0, 0}};
+    if (!get_arrays(route, v, 2, -1))
+        return NULL;
+    if (!get_arrays(pre, v + 2, 2, -1)) {
+        release_arrays(v, 2);
+        return NULL;
+    }
+    if (!get_arrays(post, v + 4, 3, -1)) {
+        release_arrays(v, 4);
+        return NULL;
+    }
+    if (!get_arrays(slack, v + 7, 1, -1)) {
+        release_arrays(v, 7);
+        return NULL;
+    }
+    const Py_ssize_t n = v[0].len / 8, n_pre = v[2].len / 8, n_post = v[4].len / 8,
+                     n_slack = v[7].len / 8;
+    if (n == 0 || n_pre == 0 || n_slack == 0) {
+        release_arrays(v, 8);
+        PyErr_SetString(PyExc_ValueError, "branch_misfit: an empty route, stretch or slacks");
+        return NULL;
+    }
+    const double *heading = v[0].buf, *starts = v[1].buf, *phi_pre = v[2].buf,
+                 *back_pre = v[3].buf, *phi_post = v[4].buf, *back_post = v[5].buf,
+                 *w = v[6].buf, *slacks = v[7].buf;
+    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * n_pre + n_post + 1));
+    if (!work) {
+        release_arrays(v, 8);
+        return PyErr_NoMemory();
+    }
+    double *sines = work, *cosines = work + n_pre, *terms = work + 2 * n_pre;
+    for (Py_ssize_t i = 0; i < n_pre; i++) {
+        const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i]);
+        sines[i] = sin(d);
+        cosines[i] = cos(d);
+    }
+    const double size = (double)n_pre;
+    PyObject *b_obj = PyObject_CallFunction(args[9], "dd", (0.0 + pairwise_sum(sines, n_pre))
+                                            / size, (0.0 + pairwise_sum(cosines, n_pre)) / size);
+    double b;
+    if (!b_obj || !as_double(b_obj, &b)) {
+        Py_XDECREF(b_obj);
+        PyMem_Free(work);
+        release_arrays(v, 8);
+        return NULL;
+    }
+    Py_DECREF(b_obj);
+    const double two_pi = 2 * M_PI;
+    for (Py_ssize_t i = 0; i < n_post; i++) {
+        const double measured = phi_post[i] - b, at = s - back_post[i];
+        double least = 0.0;
+        for (Py_ssize_t k = 0; k < n_slack; k++) {
+            const double h = side_heading(heading, starts, n, at + slacks[k]);
+            const double e = fabs(np_remainder((measured - h) + M_PI, two_pi) - M_PI);
+            if (k == 0 || !(least <= e || isnan(least)))
+                least = e;
+        }
+        terms[i] = (w[i] * least) * least;
+    }
+    const double total = 0.0 + pairwise_sum(terms, n_post);
+    PyMem_Free(work);
+    release_arrays(v, 8);
+    return PyFloat_FromDouble(total);
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -4342,6 +4502,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
      "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
+    {"branch_misfit", (PyCFunction)(void (*)(void))branch_misfit, METH_FASTCALL,
+     "The branch test: the measured heading's misfit to a route over a stretch."},
     {NULL, NULL, 0, NULL},
 };
 

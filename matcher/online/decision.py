@@ -12,8 +12,9 @@ import math
 
 import numpy as np
 
+from matcher.online._kernels import branch_misfit
 from matcher.online.alternatives import Alternative, RouteLink
-from matcher.online.fitting import _ProfileResult, _side_index
+from matcher.online.fitting import _ProfileResult
 from matcher.online.state import Part
 from vehicle.records import Diagnostic
 
@@ -160,7 +161,7 @@ class Decision(Part):
         while link is not None and link.end_s >= lo_s:
             chain[id(link)] = link
             link = link.parent
-        best_h = self._route_heading_at(best)
+        best_h = self._route_sides(best)
         gone: set[int] = set()
         best_at: dict[float, float] = {}
         # the window's samples of each stretch, sliced once for every rival compared over it
@@ -192,7 +193,7 @@ class Decision(Part):
             i_best = best_at.get(past)  # (the same for every rival compared over ``past``)
             if i_best is None:
                 i_best = best_at[past] = self._misfit_of_sliced(best, best_h, *sliced)
-            i_riv = self._misfit_of_sliced(a, self._route_heading_at(a), *sliced)
+            i_riv = self._misfit_of_sliced(a, self._route_sides(a), *sliced)
             llr = (i_riv - i_best) * scale
             limit = (st._tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
             if llr >= st._tuning.branch_exclusion_llr and i_best <= limit:
@@ -216,7 +217,7 @@ class Decision(Part):
         if stretch is None:
             return math.inf
         pre, post, w = stretch
-        total = self._misfit_of_sliced(alt, self._route_heading_at(alt),
+        total = self._misfit_of_sliced(alt, self._route_sides(alt),
                                        *self._sliced(sv, phi, pre, post, w))
         return math.sqrt(total / max(float(w.sum()), 1e-9)) if math.isfinite(total) \
             else math.inf
@@ -240,30 +241,22 @@ class Decision(Part):
         s_meas = self.state._s_meas
         return phi[pre], s_meas - sv[pre], phi[post], s_meas - sv[post], w
 
-    def _misfit_of_sliced(self, alt: Alternative, route_h, phi_pre: np.ndarray,
+    def _misfit_of_sliced(self, alt: Alternative,
+                          route: tuple[np.ndarray, np.ndarray] | None, phi_pre: np.ndarray,
                           back_pre: np.ndarray, phi_post: np.ndarray, back_post: np.ndarray,
                           w: np.ndarray) -> float:
         """Σ Δs·(measured − route heading)² over a stretch's samples after the branch point
         (already sliced, :meth:`_sliced`: the branch test compares dozens of rivals over the
-        same stretch) on the alternative's route, the heading offset taken out as measured
-        over the samples before it."""
-        # (np.add.reduce(x) / n is np.mean(x) and np.add.reduce np.sum, to the bit, without
-        # their wrappers' cost on a few hundred samples)
-        d = phi_pre - route_h(alt.s - back_pre)
-        add = np.add.reduce
-        b = float(np.arctan2(add(np.sin(d)) / d.size, add(np.cos(d)) / d.size))
-        e = self._heading_misfit(phi_post - b, route_h, alt.s - back_post)
-        return float(add(w * e * e))
-
-    def _heading_misfit(self, heading: np.ndarray, route_h, s: np.ndarray) -> np.ndarray:
-        """|measured − route heading| at route arclengths s, the least over the slacks
-        ``branch_slacks_m`` (the car rounds the corner the polygon turns at a point): one
-        lookup for all slacks (numpy's per-call cost is most of it on a few hundred
-        samples)."""
-        slacks = self._slacks()
-        h = route_h((s[None, :] + slacks[:, None]).ravel()).reshape(slacks.size, s.size)
-        e = np.abs(np.remainder(heading[None, :] - h + np.pi, 2 * np.pi) - np.pi)
-        return e.min(axis=0)
+        same stretch) on the alternative's route (its sides, :meth:`_route_sides`; NaN
+        without), the heading offset taken out as measured over the samples before it, the
+        route heading the least off over the slacks ``branch_slacks_m`` (the car rounds the
+        corner the polygon turns at a point). Compiled (``_kernels.branch_misfit``: a dozen
+        numpy calls on a hundred samples cost more than the sums; its numpy form is
+        tests/oracles/branch.py), with numpy's atan2 for the offset as that form has it."""
+        if route is None:
+            return math.nan
+        return branch_misfit(route[0], route[1], alt.s, phi_pre, back_pre, phi_post,
+                             back_post, w, self._slacks(), np.arctan2)
 
     def _slacks(self) -> np.ndarray:
         """``branch_slacks_m`` as an array, made again only when the tuning is replaced."""
@@ -274,20 +267,18 @@ class Decision(Part):
             memo = self._slacks_memo = (given, np.asarray(given, dtype=float))
         return memo[1]
 
-    def _route_heading_at(self, alt: Alternative):
-        """The heading of the alternative's route polygon as a function of route arclength
-        (the side the arclength lies on; before and after the route its first and last)."""
+    def _route_sides(self, alt: Alternative) -> tuple[np.ndarray, np.ndarray] | None:
+        """(heading of each side, route arclength where it starts) of the alternative's route
+        polygon over the stretches the branch test reads (the route heading at arclength s:
+        the side s lies on, before and after the route its first and last); None when the
+        route is too short for a profile."""
         st = self.state
         links = alt.tail_edges(alt.s - st._tuning.branch_max_m
                                - 2.0 * st._tuning.branch_offset_m)
         _ss, heading, starts = self.fit._route_headings(links)
         if heading is None or heading.size == 0:
-            return lambda s: np.full(np.shape(s), np.nan)
-
-        def at(s: np.ndarray) -> np.ndarray:
-            return heading[_side_index(starts, s)]
-
-        return at
+            return None
+        return heading, starts
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
         """Put first an alternative whose fixes over the last ``recent_m`` fit far better
