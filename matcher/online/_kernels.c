@@ -4340,9 +4340,12 @@ static double pairwise_sum(const double *a, Py_ssize_t n)
     return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
 }
 
-/* np.remainder(a, b) for float64: fmod moved to the divisor's sign (npy_divmod) */
+/* np.remainder(a, b) for float64, b > 0: fmod moved to the divisor's sign (npy_divmod);
+ * fmod is exact, so |a| < b needs no call (a, a + b below zero, +0.0 for either zero) */
 static inline double np_remainder(double a, double b)
 {
+    if (a < b && a > -b)
+        return a > 0 ? a : a < 0 ? a + b : 0.0;
     double mod = fmod(a, b);
     if (!b)
         return mod;
@@ -4355,18 +4358,29 @@ static inline double np_remainder(double a, double b)
     return mod;
 }
 
-/* heading[clip(searchsorted(starts, q, side="right") - 1, 0, n - 1)] */
+/* heading[clip(searchsorted(starts, q, side="right") - 1, 0, n - 1)], starts sorted (as
+ * searchsorted needs): *at is searchsorted's index, walked there from the last one (the
+ * samples of a stretch come in order, so a step or two each; -1: searched) */
 static inline double side_heading(const double *heading, const double *starts, Py_ssize_t n,
-                                  double q)
+                                  double q, Py_ssize_t *at)
 {
-    Py_ssize_t lo = 0, hi = n;
-    while (lo < hi) {
-        const Py_ssize_t mid = lo + ((hi - lo) >> 1);
-        if (q < starts[mid])
-            hi = mid;
-        else
-            lo = mid + 1;
+    Py_ssize_t lo = *at;
+    if (lo < 0) { /* the first: searched */
+        Py_ssize_t hi = n;
+        lo = 0;
+        while (lo < hi) {
+            const Py_ssize_t mid = lo + ((hi - lo) >> 1);
+            if (q < starts[mid])
+                hi = mid;
+            else
+                lo = mid + 1;
+        }
     }
+    while (lo < n && !(q < starts[lo]))
+        lo++;
+    while (lo > 0 && q < starts[lo - 1])
+        lo--;
+    *at = lo;
     return heading[lo > 0 ? lo - 1 : 0];
 }
 
@@ -4411,14 +4425,16 @@ static PyObject *branch_misfit(PyObject *self, PyObject *const *args, Py_ssize_t
     const double *heading = v[0].buf, *starts = v[1].buf, *phi_pre = v[2].buf,
                  *back_pre = v[3].buf, *phi_post = v[4].buf, *back_post = v[5].buf,
                  *w = v[6].buf, *slacks = v[7].buf;
-    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * n_pre + n_post + 1));
+    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * n_pre + n_post) +
+                                sizeof(Py_ssize_t) * (size_t)n_slack);
     if (!work) {
         release_arrays(v, 8);
         return PyErr_NoMemory();
     }
     double *sines = work, *cosines = work + n_pre, *terms = work + 2 * n_pre;
+    Py_ssize_t at = -1;
     for (Py_ssize_t i = 0; i < n_pre; i++) {
-        const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i]);
+        const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i], &at);
         sines[i] = sin(d);
         cosines[i] = cos(d);
     }
@@ -4434,11 +4450,14 @@ static PyObject *branch_misfit(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     Py_DECREF(b_obj);
     const double two_pi = 2 * M_PI;
+    Py_ssize_t *ats = (Py_ssize_t *)(terms + n_post); /* each slack's side index */
+    for (Py_ssize_t k = 0; k < n_slack; k++)
+        ats[k] = at;
     for (Py_ssize_t i = 0; i < n_post; i++) {
-        const double measured = phi_post[i] - b, at = s - back_post[i];
+        const double measured = phi_post[i] - b, q = s - back_post[i];
         double least = 0.0;
         for (Py_ssize_t k = 0; k < n_slack; k++) {
-            const double h = side_heading(heading, starts, n, at + slacks[k]);
+            const double h = side_heading(heading, starts, n, q + slacks[k], &ats[k]);
             const double e = fabs(np_remainder((measured - h) + M_PI, two_pi) - M_PI);
             if (k == 0 || !(least <= e || isnan(least)))
                 least = e;
@@ -4449,6 +4468,174 @@ static PyObject *branch_misfit(PyObject *self, PyObject *const *args, Py_ssize_t
     PyMem_Free(work);
     release_arrays(v, 8);
     return PyFloat_FromDouble(total);
+}
+
+/* ------------------------------------------ 14. the turn test near an alternative */
+
+/*
+ * matcher/online/hypotheses.py, Hypotheses._turns_like_near through
+ * EdgeGeometryCache.turns_like: whether the alternative's route turned by ``turned`` (rad)
+ * over the last ``base`` metres, within ``limit``, at its position or a slack off it (and,
+ * with a dead-reckoned heading, points its way within ``max_mismatch``). A start without GNSS
+ * asks it of hundreds of start positions at each of its first epochs. Its Python form: that
+ * method's loop, kept as tests/oracles/turns.py (to the bit: tests/online/test_turn_oracle.py).
+ *
+ * turns_like(headings, alt, base, turned, dr_heading, slacks, limit, max_mismatch)
+ *     -> bool | edge
+ *
+ * headings: dict edge -> (offsets, side headings) lists (EdgeGeometryCache._headings);
+ * dr_heading a float or None; slacks a tuple of floats. An edge (int) when its headings are
+ * not in the dict (the caller fills it and asks again). An infinite turn raises ValueError
+ * as math.remainder does (a NaN one fails the test, as there); malformed headings raise.
+ */
+
+/* EdgeGeometryCache.heading from an edge's (offsets, headings) lists of floats into *h: 1,
+ * 0 with an error set where they are not that */
+static int side_of_edge(PyObject *hit, double offset, double *h)
+{
+    PyObject *oo, *hs;
+    if (!PyTuple_Check(hit) || PyTuple_GET_SIZE(hit) != 2 ||
+        !PyList_Check(oo = PyTuple_GET_ITEM(hit, 0)) ||
+        !PyList_Check(hs = PyTuple_GET_ITEM(hit, 1)) || PyList_GET_SIZE(oo) < 2 ||
+        PyList_GET_SIZE(hs) < PyList_GET_SIZE(oo) - 1) {
+        PyErr_SetString(PyExc_TypeError, "headings: (offsets, side headings) lists per edge, "
+                                         "at least two offsets");
+        return 0;
+    }
+    const Py_ssize_t n = PyList_GET_SIZE(oo);
+    double last;
+    if (!list_double(oo, n - 1, &last))
+        return 0;
+    if (0.0 > offset) /* min(max(offset, 0.0), oo[-1]) */
+        offset = 0.0;
+    if (last < offset)
+        offset = last;
+    Py_ssize_t lo = 1, hi = n - 1; /* bisect_left(oo, offset, 1, len(oo) - 1) */
+    while (lo < hi) {
+        const Py_ssize_t mid = (lo + hi) / 2;
+        double v;
+        if (!list_double(oo, mid, &v))
+            return 0;
+        if (v < offset)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return list_double(hs, lo - 1, h);
+}
+
+/* math.remainder(x, y) for finite y > 0: C's remainder (both the exact IEEE remainder),
+ * with math's ValueError for an infinite x; 0 with it set */
+static inline int py_remainder(double x, double y, double *out)
+{
+    if (isinf(x)) {
+        PyErr_SetString(PyExc_ValueError, "math domain error");
+        return 0;
+    }
+    *out = remainder(x, y);
+    return 1;
+}
+
+/* The link of the route holding s from ``link`` back (Alternative.link_at's walk, borrowed
+ * references: the route holds them), and the offset on it; NULL on an error. */
+static PyObject *walk_back(PyObject *link, double s, double *offset, PyObject **edge)
+{
+    double start, length;
+    for (;;) {
+        PyObject *parent = PyObject_GetAttr(link, str_parent);
+        if (!parent || !attr_double(link, str_start_s, &start)) {
+            Py_XDECREF(parent);
+            return NULL;
+        }
+        Py_DECREF(parent); /* (link holds it) */
+        if (parent == Py_None || !(start > s))
+            break;
+        link = parent;
+    }
+    if (!attr_double(link, str_length, &length))
+        return NULL;
+    double v = s - start;
+    if (0.0 > v) /* min(max(s - start, 0.0), length) */
+        v = 0.0;
+    if (length < v)
+        v = length;
+    *offset = v;
+    *edge = PyObject_GetAttr(link, str_edge);
+    if (!*edge)
+        return NULL;
+    Py_DECREF(*edge); /* (link holds it) */
+    return link;
+}
+
+static PyObject *turns_like(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8 || !PyDict_Check(args[0]) || !PyTuple_Check(args[5])) {
+        PyErr_SetString(PyExc_TypeError, "turns_like(headings: dict, alt, base, turned, "
+                                         "dr_heading, slacks: tuple, limit, max_mismatch)");
+        return NULL;
+    }
+    double base, turned, dr = 0.0, limit, mismatch, s_alt;
+    const int has_dr = args[4] != Py_None;
+    if (!as_double(args[2], &base) || !as_double(args[3], &turned) ||
+        (has_dr && !as_double(args[4], &dr)) || !as_double(args[6], &limit) ||
+        !as_double(args[7], &mismatch) || !gnss_names() ||
+        !attr_double(args[1], str_s, &s_alt))
+        return NULL;
+    PyObject *tail = PyObject_GetAttr(args[1], str_link);
+    if (!tail)
+        return NULL;
+    const double tau = 2 * M_PI;
+    PyObject *result = Py_False;
+    for (Py_ssize_t k = 0; k < PyTuple_GET_SIZE(args[5]); k++) {
+        double slack, off1, off0, h1, h0;
+        if (!as_double(PyTuple_GET_ITEM(args[5], k), &slack))
+            goto fail;
+        const double s = s_alt + slack, s0 = s - base;
+        PyObject *edge;
+        PyObject *link = walk_back(tail, s, &off1, &edge);
+        if (!link)
+            goto fail;
+        PyObject *hit = PyDict_GetItemWithError(args[0], edge); /* borrowed */
+        if (!hit)
+            goto missing;
+        if (!side_of_edge(hit, off1, &h1))
+            goto fail;
+        if (s0 > s) /* (a base below zero: located from the route's end again) */
+            link = tail;
+        link = walk_back(link, s0, &off0, &edge);
+        if (!link)
+            goto fail;
+        hit = PyDict_GetItemWithError(args[0], edge);
+        if (!hit)
+            goto missing;
+        if (!side_of_edge(hit, off0, &h0))
+            goto fail;
+        double miss, wrong;
+        if (!py_remainder((h1 - h0) - turned, tau, &miss))
+            goto fail;
+        if (!(fabs(miss) <= limit))
+            continue;
+        if (has_dr && !py_remainder(h1 - dr, tau, &wrong))
+            goto fail;
+        if (!has_dr || fabs(wrong) <= mismatch) {
+            result = Py_True;
+            break;
+        }
+        continue;
+    missing:
+        if (PyErr_Occurred())
+            goto fail;
+        Py_INCREF(edge);
+        Py_DECREF(tail);
+        return edge;
+    }
+    Py_DECREF(tail);
+    Py_INCREF(result);
+    return result;
+fail:
+    Py_DECREF(tail);
+    return NULL;
 }
 
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
@@ -4504,6 +4691,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
     {"branch_misfit", (PyCFunction)(void (*)(void))branch_misfit, METH_FASTCALL,
      "The branch test: the measured heading's misfit to a route over a stretch."},
+    {"turns_like", (PyCFunction)(void (*)(void))turns_like, METH_FASTCALL,
+     "The turn test: whether a route turned as the car did, near an alternative."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -31,6 +31,7 @@ from matcher.online._kernels import (
     gnss_match,
     located_edges,
     project_links,
+    turns_like,
 )
 
 # built by pip install (pyproject.toml)
@@ -293,6 +294,23 @@ class EdgeGeometryCache:
         oo, headings = hit
         # the side position() walks to: the first k with oo[k + 1] >= offset, at most the last
         return headings[bisect_left(oo, min(max(offset, 0.0), oo[-1]), 1, len(oo) - 1) - 1]
+
+    def turns_like(self, alt: Alternative, base: float, turned: float,
+                   dr_heading: float | None, slacks: tuple[float, ...], limit: float,
+                   max_mismatch: float) -> bool:
+        """Whether the alternative's route turned by ``turned`` (rad, within ``limit``) over
+        the last ``base`` metres at its position or a slack off it, pointing within
+        ``max_mismatch`` of ``dr_heading`` when that is given: the turn test's loop
+        (:meth:`Hypotheses._turns_like_near`) compiled (``_kernels.turns_like``, from the
+        edges' side headings :meth:`heading` caches, filled here where one is missing; its
+        Python form is tests/oracles/turns.py)."""
+        slacks = slacks if type(slacks) is tuple else tuple(slacks)
+        while True:
+            got = turns_like(self._headings, alt, base, turned, dr_heading, slacks, limit,
+                             max_mismatch)
+            if type(got) is not int:
+                return got
+            self.heading(got, 0.0)  # (caches the edge's headings)
 
     def route_position(self, alt: Alternative, s: float
                        ) -> tuple[int, float, float, float, float]:

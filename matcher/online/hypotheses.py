@@ -489,37 +489,20 @@ class Hypotheses(Part):
 
     def _turns_like_near(self, alt: Alternative, base: float, turned: float,
                          dr_heading: float | None) -> bool:
-        """:meth:`_turns_like` at the alternative's position or a few metres off it.
+        """:meth:`_turns_like` at the alternative's position or a few metres off it
+        (``turn_slacks_m``).
 
-        The same tests, bit for bit, written out in one loop: a start without GNSS asks it
-        for hundreds of start positions at each of the first profile epochs, where the
-        calls, and the walks back along the route from its end for both ends of the base,
-        were most of an epoch's time (the walk for the far end goes on from the near
-        end's link)."""
+        The same tests, bit for bit, in one compiled loop (``_kernels.turns_like`` through
+        :meth:`EdgeGeometryCache.turns_like`; its Python form is tests/oracles/turns.py): a
+        start without GNSS asks it for hundreds of start positions at each of the first
+        profile epochs, where the calls, and the walks back along the route for both ends
+        of the base, were most of an epoch's time."""
         st = self.state
         tuning = st._tuning
         limit = tuning.max_turn_mismatch_dr if st.dead_reckoning_only \
             else tuning.max_turn_mismatch
-        heading = st._geometry.heading
-        remainder, tau = math.remainder, math.tau
-        tail = alt.link
-        for slack in tuning.turn_slacks_m:
-            s = alt.s + slack
-            link = tail  # Alternative.locate(s)
-            while link.parent is not None and link.start_s > s:
-                link = link.parent
-            h1 = heading(link.edge, min(max(s - link.start_s, 0.0), link.length))
-            s0 = s - base
-            if s0 > s:  # (a base below zero: locate from the route's end again)
-                link = tail
-            while link.parent is not None and link.start_s > s0:
-                link = link.parent
-            h0 = heading(link.edge, min(max(s0 - link.start_s, 0.0), link.length))
-            if abs(remainder((h1 - h0) - turned, tau)) <= limit and (
-                    dr_heading is None or abs(remainder(h1 - dr_heading, tau))
-                    <= tuning.max_heading_mismatch):
-                return True
-        return False
+        return st._geometry.turns_like(alt, base, turned, dr_heading, tuning.turn_slacks_m,
+                                       limit, tuning.max_heading_mismatch)
 
     def _turns_like(self, alt: Alternative, s: float, base: float, turned: float,
                     dr_heading: float | None) -> bool:
