@@ -4294,23 +4294,25 @@ static PyObject *net_successors_py(PyObject *self, PyObject *const *args, Py_ssi
 /* -------------------------------------------- 13. the branch test's heading misfit */
 
 /*
- * The raw measured heading's misfit to a route over a stretch behind the car:
- * matcher/online/decision.py, Decision._misfit_of_sliced (the branch test of a start without
+ * The raw measured heading's misfit to routes over a stretch behind the car:
+ * matcher/online/decision.py, Decision._misfits_of_sliced (the branch test of a start without
  * GNSS asks it of dozens of rivals an epoch, where a dozen numpy calls on a hundred samples
  * each cost more than the arithmetic). Its numpy form: tests/oracles/branch.py.
  *
- * branch_misfit(heading, starts, s, phi_pre, back_pre, phi_post, back_post, w, slacks, atan2)
- *     -> float
+ * branch_misfits(routes, s, phi_pre, back_pre, phi_post, back_post, w, slacks, atan2)
+ *     -> list of floats
  *
- * heading[k] is the route's side k's heading and starts[k] the route arclength where it
- * starts; the route heading at q is heading[clip(searchsorted(starts, q, "right") - 1)]. The
- * offset b = atan2(Σ sin d / n, Σ cos d / n), d = phi_pre - the route heading at s -
- * back_pre, atan2 the callable given (numpy's, as the numpy form calls it: its vector atan2
- * is not libm's to the bit); the misfit Σ (w·e)·e after, e the least over the slacks of
- * |((phi_post - b) - h) + π mod 2π - π|, h the route heading at (s - back_post) + slack. The
- * sums are np.add.reduce's (0.0 plus numpy's pairwise sum), sin and cos libm's (numpy's
- * float64 loops on this build), mod numpy's remainder (fmod, moved to the divisor's sign),
- * the least numpy's minimum (NaN wins): the numpy form's bits.
+ * One misfit per route over the same stretch (the rivals compared over it and the best):
+ * routes[j] = (heading, starts), heading[k] the route's side k's heading and starts[k] the
+ * route arclength where it starts; the route heading at q is heading[clip(searchsorted(starts,
+ * q, "right") - 1)]; s[j] the alternative's arclength. The offset b = atan2(Σ sin d / n, Σ cos
+ * d / n), d = phi_pre - the route heading at s - back_pre, atan2 the callable given (numpy's,
+ * called once on the lists of all routes' means: the numpy form's, whose vector atan2 is not
+ * libm's to the bit, and elementwise the same as on one); the misfit Σ (w·e)·e after, e the
+ * least over the slacks of |((phi_post - b) - h) + π mod 2π - π|, h the route heading at (s -
+ * back_post) + slack. The sums are np.add.reduce's (0.0 plus numpy's pairwise sum), sin and
+ * cos libm's (numpy's float64 loops on this build), mod numpy's remainder (fmod, moved to the
+ * divisor's sign), the least numpy's minimum (NaN wins): the numpy form's bits.
  */
 
 /* np.add.reduce of a contiguous float64 array: numpy's pairwise sum, from 0.0 */
@@ -4384,90 +4386,144 @@ static inline double side_heading(const double *heading, const double *starts, P
     return heading[lo > 0 ? lo - 1 : 0];
 }
 
-static PyObject *branch_misfit(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* A route's (heading, starts) arrays (a 2-tuple of float64 buffers) into v[0..1]: 1 with both
+ * held, 0 with an error set */
+static int route_sides(PyObject *route, Py_buffer v[2])
+{
+    if (!PyTuple_Check(route) || PyTuple_GET_SIZE(route) != 2) {
+        PyErr_SetString(PyExc_TypeError, "routes: (heading, starts) arrays each");
+        return 0;
+    }
+    array_arg arg[2] = {{PyTuple_GET_ITEM(route, 0), "heading", 0, 0},
+                        {PyTuple_GET_ITEM(route, 1), "starts", 0, 0}};
+    if (!get_arrays(arg, v, 2, -1))
+        return 0;
+    if (v[0].len == 0) {
+        release_arrays(v, 2);
+        PyErr_SetString(PyExc_ValueError, "branch_misfits: a route without sides");
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *branch_misfits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "branch_misfit(heading, starts, s, phi_pre, back_pre, "
-                                         "phi_post, back_post, w, slacks, atan2)");
+    if (nargs != 9 || !PyList_Check(args[0]) || !PyList_Check(args[1]) ||
+        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "branch_misfits(routes: list, s: list as long, phi_pre, "
+                                         "back_pre, phi_post, back_post, w, slacks, atan2)");
         return NULL;
     }
-    double s;
-    if (!as_double(args[2], &s))
+    const Py_ssize_t count = PyList_GET_SIZE(args[0]);
+    Py_buffer v[6], r[2];
+    array_arg pre[2] = {{args[2], "phi_pre", 0, 0}, {args[3], "back_pre", 0, 0}};
+    array_arg post[3] = {{args[4], "phi_post", 0, 0}, {args[5], "back_post", 0, 0},
+                         {args[6], "w", 0, 0}};
+    array_arg slack[1] = {{args[7], "slacks", 0, 0}};
+    if (!get_arrays(pre, v, 2, -1))
         return NULL;
-    Py_buffer v[8];
-    array_arg route[2] = {{args[0], "heading", 0, 0}, {args[1], "starts", 0, 0}};
-    array_arg pre[2] = {{args[3], "phi_pre", 0, 0}, {args[4], "back_pre", 0, 0}};
-    array_arg post[3] = {{args[5], "phi_post", 0, 0}, {args[6], "back_post", 0, 0},
-                         {args[7], "w", 0, 0}};
-    array_arg slack[1] = {{args[8], "slacks", 0, 0}};
-    if (!get_arrays(route, v, 2, -1))
-        return NULL;
-    if (!get_arrays(pre, v + 2, 2, -1)) {
+    if (!get_arrays(post, v + 2, 3, -1)) {
         release_arrays(v, 2);
         return NULL;
     }
-    if (!get_arrays(post, v + 4, 3, -1)) {
-        release_arrays(v, 4);
+    if (!get_arrays(slack, v + 5, 1, -1)) {
+        release_arrays(v, 5);
         return NULL;
     }
-    if (!get_arrays(slack, v + 7, 1, -1)) {
-        release_arrays(v, 7);
+    const Py_ssize_t n_pre = v[0].len / 8, n_post = v[2].len / 8, n_slack = v[5].len / 8;
+    if (n_pre == 0 || n_slack == 0) {
+        release_arrays(v, 6);
+        PyErr_SetString(PyExc_ValueError, "branch_misfits: an empty stretch or slacks");
         return NULL;
     }
-    const Py_ssize_t n = v[0].len / 8, n_pre = v[2].len / 8, n_post = v[4].len / 8,
-                     n_slack = v[7].len / 8;
-    if (n == 0 || n_pre == 0 || n_slack == 0) {
-        release_arrays(v, 8);
-        PyErr_SetString(PyExc_ValueError, "branch_misfit: an empty route, stretch or slacks");
-        return NULL;
+    const double *phi_pre = v[0].buf, *back_pre = v[1].buf, *phi_post = v[2].buf,
+                 *back_post = v[3].buf, *w = v[4].buf, *slacks = v[5].buf;
+    /* per route: s, its first side index; then the samples' sines, cosines, terms; the
+     * slacks' side indices */
+    double *work = PyMem_Malloc(sizeof(double) * (size_t)(count + 2 * n_pre + n_post) +
+                                sizeof(Py_ssize_t) * (size_t)(count + n_slack));
+    PyObject *ys = PyList_New(count), *xs = PyList_New(count), *bs = NULL, *out = NULL;
+    Py_buffer vb = {0};
+    int have_b = 0;
+    if (!work || !ys || !xs) {
+        if (!work)
+            PyErr_NoMemory();
+        goto done;
     }
-    const double *heading = v[0].buf, *starts = v[1].buf, *phi_pre = v[2].buf,
-                 *back_pre = v[3].buf, *phi_post = v[4].buf, *back_post = v[5].buf,
-                 *w = v[6].buf, *slacks = v[7].buf;
-    double *work = PyMem_Malloc(sizeof(double) * (size_t)(2 * n_pre + n_post) +
-                                sizeof(Py_ssize_t) * (size_t)n_slack);
-    if (!work) {
-        release_arrays(v, 8);
-        return PyErr_NoMemory();
-    }
-    double *sines = work, *cosines = work + n_pre, *terms = work + 2 * n_pre;
-    Py_ssize_t at = -1;
-    for (Py_ssize_t i = 0; i < n_pre; i++) {
-        const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i], &at);
-        sines[i] = sin(d);
-        cosines[i] = cos(d);
-    }
+    double *ss = work, *sines = work + count, *cosines = sines + n_pre,
+           *terms = cosines + n_pre;
+    Py_ssize_t *firsts = (Py_ssize_t *)(terms + n_post), *ats = firsts + count;
     const double size = (double)n_pre;
-    PyObject *b_obj = PyObject_CallFunction(args[9], "dd", (0.0 + pairwise_sum(sines, n_pre))
-                                            / size, (0.0 + pairwise_sum(cosines, n_pre)) / size);
-    double b;
-    if (!b_obj || !as_double(b_obj, &b)) {
-        Py_XDECREF(b_obj);
-        PyMem_Free(work);
-        release_arrays(v, 8);
-        return NULL;
-    }
-    Py_DECREF(b_obj);
-    const double two_pi = 2 * M_PI;
-    Py_ssize_t *ats = (Py_ssize_t *)(terms + n_post); /* each slack's side index */
-    for (Py_ssize_t k = 0; k < n_slack; k++)
-        ats[k] = at;
-    for (Py_ssize_t i = 0; i < n_post; i++) {
-        const double measured = phi_post[i] - b, q = s - back_post[i];
-        double least = 0.0;
-        for (Py_ssize_t k = 0; k < n_slack; k++) {
-            const double h = side_heading(heading, starts, n, q + slacks[k], &ats[k]);
-            const double e = fabs(np_remainder((measured - h) + M_PI, two_pi) - M_PI);
-            if (k == 0 || !(least <= e || isnan(least)))
-                least = e;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        if (!as_double(PyList_GET_ITEM(args[1], j), &ss[j]) ||
+            !route_sides(PyList_GET_ITEM(args[0], j), r))
+            goto done;
+        const double *heading = r[0].buf, *starts = r[1].buf, s = ss[j];
+        const Py_ssize_t n = r[0].len / 8;
+        Py_ssize_t at = -1;
+        for (Py_ssize_t i = 0; i < n_pre; i++) {
+            const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i], &at);
+            sines[i] = sin(d);
+            cosines[i] = cos(d);
         }
-        terms[i] = (w[i] * least) * least;
+        firsts[j] = at;
+        release_arrays(r, 2);
+        PyObject *y = PyFloat_FromDouble((0.0 + pairwise_sum(sines, n_pre)) / size);
+        PyObject *x = y ? PyFloat_FromDouble((0.0 + pairwise_sum(cosines, n_pre)) / size) : NULL;
+        if (!x) {
+            Py_XDECREF(y);
+            goto done;
+        }
+        PyList_SET_ITEM(ys, j, y);
+        PyList_SET_ITEM(xs, j, x);
     }
-    const double total = 0.0 + pairwise_sum(terms, n_post);
+    bs = PyObject_CallFunctionObjArgs(args[8], ys, xs, NULL);
+    if (!bs || !get_doubles(bs, &vb, count, 0, "atan2's result"))
+        goto done;
+    have_b = 1;
+    const double *b = vb.buf;
+    out = PyList_New(count);
+    if (!out)
+        goto done;
+    const double two_pi = 2 * M_PI;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        if (!route_sides(PyList_GET_ITEM(args[0], j), r)) {
+            Py_CLEAR(out);
+            goto done;
+        }
+        const double *heading = r[0].buf, *starts = r[1].buf, s = ss[j];
+        const Py_ssize_t n = r[0].len / 8;
+        for (Py_ssize_t k = 0; k < n_slack; k++)
+            ats[k] = firsts[j];
+        for (Py_ssize_t i = 0; i < n_post; i++) {
+            const double measured = phi_post[i] - b[j], q = s - back_post[i];
+            double least = 0.0;
+            for (Py_ssize_t k = 0; k < n_slack; k++) {
+                const double h = side_heading(heading, starts, n, q + slacks[k], &ats[k]);
+                const double e = fabs(np_remainder((measured - h) + M_PI, two_pi) - M_PI);
+                if (k == 0 || !(least <= e || isnan(least)))
+                    least = e;
+            }
+            terms[i] = (w[i] * least) * least;
+        }
+        release_arrays(r, 2);
+        PyObject *total = PyFloat_FromDouble(0.0 + pairwise_sum(terms, n_post));
+        if (!total) {
+            Py_CLEAR(out);
+            goto done;
+        }
+        PyList_SET_ITEM(out, j, total);
+    }
+done:
+    if (have_b)
+        PyBuffer_Release(&vb);
+    Py_XDECREF(bs);
+    Py_XDECREF(ys);
+    Py_XDECREF(xs);
     PyMem_Free(work);
-    release_arrays(v, 8);
-    return PyFloat_FromDouble(total);
+    release_arrays(v, 6);
+    return out;
 }
 
 /* ------------------------------------------ 14. the turn test near an alternative */
@@ -4689,8 +4745,8 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
      "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
-    {"branch_misfit", (PyCFunction)(void (*)(void))branch_misfit, METH_FASTCALL,
-     "The branch test: the measured heading's misfit to a route over a stretch."},
+    {"branch_misfits", (PyCFunction)(void (*)(void))branch_misfits, METH_FASTCALL,
+     "The branch test: the measured heading's misfit to routes over a stretch."},
     {"turns_like", (PyCFunction)(void (*)(void))turns_like, METH_FASTCALL,
      "The turn test: whether a route turned as the car did, near an alternative."},
     {NULL, NULL, 0, NULL},

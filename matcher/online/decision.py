@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from matcher.online._kernels import branch_misfit
+from matcher.online._kernels import branch_misfits
 from matcher.online.alternatives import Alternative, RouteLink
 from matcher.online.fitting import _ProfileResult
 from matcher.online.state import Part
@@ -154,52 +154,54 @@ class Decision(Part):
         """The ids of the alternatives :meth:`_branch_test` excludes against ``best`` (the
         best's own id when a rival wins), None when none."""
         st = self.state
-        sigma = st._tuning.branch_heading_sigma
-        lo_s = best.s - st._tuning.branch_max_m - st._tuning.branch_offset_m
+        tuning = st._tuning
+        sigma = tuning.branch_heading_sigma
+        lo_s = best.s - tuning.branch_max_m - tuning.branch_offset_m
         chain: dict[int, RouteLink] = {}
         link = best.link
         while link is not None and link.end_s >= lo_s:
             chain[id(link)] = link
             link = link.parent
-        best_h = self._route_sides(best)
-        gone: set[int] = set()
-        best_at: dict[float, float] = {}
-        # the window's samples of each stretch, sliced once for every rival compared over it
-        stretches: dict[float, tuple | None] = {}
-        scale = 1.0 / (2.0 * sigma * sigma * st._tuning.branch_correlation_m)
-        for a in rivals[: st._tuning.branch_max_rivals]:
-            # the branch point: the end of the last link the two routes share; a rival
-            # from elsewhere (another start position) is compared over the last
-            # ``branch_recent_m``, each route with its own offset
+        # each rival with the stretch it is compared over: the branch point is the end of
+        # the last link the two routes share; a rival from elsewhere (another start
+        # position) is compared over the last ``branch_recent_m``, each route with its own
+        # offset
+        compared: list[tuple[Alternative, bool, float]] = []
+        over: dict[float, list[Alternative]] = {}
+        for a in rivals[: tuning.branch_max_rivals]:
             link, child = a.link, None
             while link is not None and id(link) not in chain:
                 link, child = (link.parent if link.start_s >= lo_s else None), link
             if link is not None and (child is None or link is best.link):
                 continue  # the same route up to the car (branches ahead only)
             if link is None:
-                past = st._tuning.branch_recent_m
+                past = tuning.branch_recent_m
             else:
                 past = min(a.s, best.s) - child.start_s
-                if not st._tuning.branch_min_m <= past <= st._tuning.branch_max_m:
+                if not tuning.branch_min_m <= past <= tuning.branch_max_m:
                     continue
-            if past in stretches:
-                sliced = stretches[past]
-            else:
-                stretch = self._stretch(sv, past)
-                sliced = stretches[past] = None if stretch is None else \
-                    self._sliced(sv, phi, *stretch)
-            if sliced is None:
-                continue
-            i_best = best_at.get(past)  # (the same for every rival compared over ``past``)
-            if i_best is None:
-                i_best = best_at[past] = self._misfit_of_sliced(best, best_h, *sliced)
-            i_riv = self._misfit_of_sliced(a, self._route_sides(a), *sliced)
+            compared.append((a, link is not None, past))
+            over.setdefault(past, [best]).append(a)
+        # the misfits over each stretch, its samples sliced once, the best's and its rivals'
+        # in one call
+        misfits: dict[float, dict[int, float]] = {}
+        for past, alts in over.items():
+            stretch = self._stretch(sv, past)
+            if stretch is not None:
+                values = self._misfits_of_sliced(alts, *self._sliced(sv, phi, *stretch))
+                misfits[past] = {id(a): v for a, v in zip(alts, values, strict=True)}
+        scale = 1.0 / (2.0 * sigma * sigma * tuning.branch_correlation_m)
+        gone: set[int] = set()
+        for a, own, past in compared:
+            of = misfits.get(past)
+            if of is None:
+                continue  # too short a stretch to tell
+            i_best, i_riv = of[id(best)], of[id(a)]
             llr = (i_riv - i_best) * scale
-            limit = (st._tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
-            if llr >= st._tuning.branch_exclusion_llr and i_best <= limit:
+            limit = (tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
+            if llr >= tuning.branch_exclusion_llr and i_best <= limit:
                 gone.add(id(a))
-            elif link is not None and -llr >= st._tuning.branch_exclusion_llr and \
-                    i_riv <= limit:
+            elif own and -llr >= tuning.branch_exclusion_llr and i_riv <= limit:
                 return {id(best)}  # (a branch of the best's own route only)
         return gone or None
 
@@ -217,8 +219,7 @@ class Decision(Part):
         if stretch is None:
             return math.inf
         pre, post, w = stretch
-        total = self._misfit_of_sliced(alt, self._route_sides(alt),
-                                       *self._sliced(sv, phi, pre, post, w))
+        total = self._misfits_of_sliced([alt], *self._sliced(sv, phi, pre, post, w))[0]
         return math.sqrt(total / max(float(w.sum()), 1e-9)) if math.isfinite(total) \
             else math.inf
 
@@ -236,27 +237,33 @@ class Decision(Part):
 
     def _sliced(self, sv: np.ndarray, phi: np.ndarray, pre: np.ndarray, post: np.ndarray,
                 w: np.ndarray) -> tuple[np.ndarray, ...]:
-        """A stretch's samples as :meth:`_misfit_of_sliced` reads them: the measured heading
+        """A stretch's samples as :meth:`_misfits_of_sliced` reads them: the measured heading
         and the distance behind the car of the samples ``pre`` and ``post``, and the weights."""
         s_meas = self.state._s_meas
         return phi[pre], s_meas - sv[pre], phi[post], s_meas - sv[post], w
 
-    def _misfit_of_sliced(self, alt: Alternative,
-                          route: tuple[np.ndarray, np.ndarray] | None, phi_pre: np.ndarray,
-                          back_pre: np.ndarray, phi_post: np.ndarray, back_post: np.ndarray,
-                          w: np.ndarray) -> float:
+    def _misfits_of_sliced(self, alts: list[Alternative], phi_pre: np.ndarray,
+                           back_pre: np.ndarray, phi_post: np.ndarray, back_post: np.ndarray,
+                           w: np.ndarray) -> list[float]:
         """Σ Δs·(measured − route heading)² over a stretch's samples after the branch point
         (already sliced, :meth:`_sliced`: the branch test compares dozens of rivals over the
-        same stretch) on the alternative's route (its sides, :meth:`_route_sides`; NaN
+        same stretch) on each alternative's route (its sides, :meth:`_route_sides`; NaN
         without), the heading offset taken out as measured over the samples before it, the
         route heading the least off over the slacks ``branch_slacks_m`` (the car rounds the
-        corner the polygon turns at a point). Compiled (``_kernels.branch_misfit``: a dozen
-        numpy calls on a hundred samples cost more than the sums; its numpy form is
-        tests/oracles/branch.py), with numpy's atan2 for the offset as that form has it."""
-        if route is None:
-            return math.nan
-        return branch_misfit(route[0], route[1], alt.s, phi_pre, back_pre, phi_post,
-                             back_post, w, self._slacks(), np.arctan2)
+        corner the polygon turns at a point). Compiled (``_kernels.branch_misfits``, all
+        the routes in one call: a dozen numpy calls per route on a hundred samples cost more
+        than the sums; its numpy form is tests/oracles/branch.py), with numpy's atan2 for
+        the offsets as that form has it."""
+        routes = [self._route_sides(a) for a in alts]
+        known = [k for k, r in enumerate(routes) if r is not None]
+        out = [math.nan] * len(alts)
+        if known:
+            got = branch_misfits([routes[k] for k in known], [alts[k].s for k in known],
+                                 phi_pre, back_pre, phi_post, back_post, w, self._slacks(),
+                                 np.arctan2)
+            for k, v in zip(known, got, strict=True):
+                out[k] = v
+        return out
 
     def _slacks(self) -> np.ndarray:
         """``branch_slacks_m`` as an array, made again only when the tuning is replaced."""
@@ -271,14 +278,26 @@ class Decision(Part):
         """(heading of each side, route arclength where it starts) of the alternative's route
         polygon over the stretches the branch test reads (the route heading at arclength s:
         the side s lies on, before and after the route its first and last); None when the
-        route is too short for a profile."""
+        route is too short for a profile. Kept per chain of links (its last and first link:
+        the links are immutable, so the two name the chain), as the fit's
+        :meth:`Fitting._route_headings` keeps them per chain's edges and starts, without
+        building that key for each of the dozens of rivals an epoch."""
         st = self.state
-        links = alt.tail_edges(alt.s - st._tuning.branch_max_m
-                               - 2.0 * st._tuning.branch_offset_m)
-        _ss, heading, starts = self.fit._route_headings(links)
-        if heading is None or heading.size == 0:
-            return None
-        return heading, starts
+        s_from = alt.s - st._tuning.branch_max_m - 2.0 * st._tuning.branch_offset_m
+        tail = first = alt.link
+        while first.parent is not None and first.start_s > s_from:  # (tail_edges' first)
+            first = first.parent
+        memo = getattr(self, "_sides_memo", None)
+        if memo is None or len(memo) >= 1024:
+            memo = self._sides_memo = {}
+        key = (id(tail), id(first))
+        hit = memo.get(key)
+        if hit is not None and hit[0] is tail and hit[1] is first:
+            return hit[2]
+        _ss, heading, starts = self.fit._route_headings(alt.tail_edges(s_from))
+        sides = None if heading is None or heading.size == 0 else (heading, starts)
+        memo[key] = (tail, first, sides)  # (holding the links: their ids stay theirs)
+        return sides
 
     def _recent_fit_first(self, alts: list[Alternative]) -> list[Alternative]:
         """Put first an alternative whose fixes over the last ``recent_m`` fit far better
