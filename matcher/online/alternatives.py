@@ -215,17 +215,21 @@ def successors(net, u_turns: bool) -> dict:
 
 
 def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(points (k, 2), route arclength of each point) of consecutive links."""
-    pts = []
-    ss = []
-    for i, link in enumerate(links):
-        g = net.edge_geometry(link.edge)
-        o = net.edge_point_offsets(link.edge)
-        if i:
-            g, o = g[1:], o[1:]
-        pts.append(g)
-        ss.append(link.start_s + o)
-    return np.concatenate(pts), np.concatenate(ss)
+    """(points (k, 2), route arclength of each point) of consecutive links (each link's
+    first point left out after the first link: it is the one before's last). Gathered from
+    the network's point arrays in one indexing for all links (the slices of
+    :meth:`RoadNetwork.edge_geometry` and ``edge_point_offsets`` a link at a time cost
+    most of a route profile's making, for the dozens of routes a start without GNSS grows
+    an epoch): the same points, and the same sums link start + point offset."""
+    k = len(links)
+    edges = np.fromiter((link.edge for link in links), dtype=np.intp, count=k)
+    starts = np.fromiter((link.start_s for link in links), dtype=np.float64, count=k)
+    first, end = net.geometry_start[edges], net.geometry_start[edges + 1]
+    first[1:] += 1
+    counts = end - first
+    before = np.cumsum(counts) - counts  # where each link's points begin in the output
+    idx = np.arange(int(before[-1] + counts[-1])) + np.repeat(first - before, counts)
+    return net.geometry_xy[idx], np.repeat(starts, counts) + net._point_s[idx]
 
 
 def shortest_connection(net, from_edge: int, to_edge: int, max_m: float) -> list[int]:

@@ -17,6 +17,7 @@ from matcher.online.alternatives import (
     extend_alternatives,
     located_edges,
     route_edges,
+    route_polyline,
 )
 from matcher.roadmap import load_map
 from tests.oracles import alternatives as oracle
@@ -119,3 +120,23 @@ def test_compiled_branch_is_the_python_one_to_the_bit():
             assert got.link == want.link and got.link.parent is parent.link
         else:
             assert getattr(got, name) == getattr(want, name), name
+
+
+@pytest.mark.shared
+def test_route_polyline_is_the_link_by_link_one_to_the_bit(shared_data):
+    """Chains of one to fourteen links (starts below and above zero), points and sums."""
+    net = load_map(shared_data / "kubicka" / "00000033")
+    rng = random.Random(14)
+    lengths = net.edge_length
+    for _ in range(500):
+        link, s = None, rng.uniform(-300.0, 300.0)
+        links = []
+        for _ in range(rng.randint(1, 14)):
+            e = rng.randrange(len(lengths))
+            link = RouteLink(e, s, float(lengths[e]), link)
+            links.append(link)
+            s += float(lengths[e])
+        (pts, ss), (want_pts, want_ss) = route_polyline(net, links), \
+            oracle.route_polyline(net, links)
+        assert pts.shape == want_pts.shape and pts.tobytes() == want_pts.tobytes()
+        assert ss.shape == want_ss.shape and ss.tobytes() == want_ss.tobytes()

@@ -114,3 +114,21 @@ def branch(parent: Alternative, edge: int, length: float) -> Alternative:
     child.fix_state = parent.fix_state  # immutable tuple: shared until the next fix
     child.fit_offset = parent.fit_offset
     return child
+
+
+def route_polyline(net, links: list[RouteLink]):
+    """(points (k, 2), route arclength of each point) of consecutive links, a link's slices
+    of the network's arrays at a time: ``alternatives.route_polyline`` before it gathered
+    them in one indexing."""
+    import numpy as np
+
+    pts = []
+    ss = []
+    for i, link in enumerate(links):
+        g = net.edge_geometry(link.edge)
+        o = net.edge_point_offsets(link.edge)
+        if i:
+            g, o = g[1:], o[1:]
+        pts.append(g)
+        ss.append(link.start_s + o)
+    return np.concatenate(pts), np.concatenate(ss)
