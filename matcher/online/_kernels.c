@@ -4592,35 +4592,14 @@ static inline int py_remainder(double x, double y, double *out)
     return 1;
 }
 
-/* The link of the route holding s from ``link`` back (Alternative.link_at's walk, borrowed
- * references: the route holds them), and the offset on it; NULL on an error. */
-static PyObject *walk_back(PyObject *link, double s, double *offset, PyObject **edge)
+/* The edge (a new reference) and offset of route arclength s of the alternative
+ * (Alternative.locate: locate_link of 7.); NULL on an error */
+static PyObject *located_edge(PyObject *alt, double s, double *offset)
 {
-    double start, length;
-    for (;;) {
-        PyObject *parent = PyObject_GetAttr(link, str_parent);
-        if (!parent || !attr_double(link, str_start_s, &start)) {
-            Py_XDECREF(parent);
-            return NULL;
-        }
-        Py_DECREF(parent); /* (link holds it) */
-        if (parent == Py_None || !(start > s))
-            break;
-        link = parent;
-    }
-    if (!attr_double(link, str_length, &length))
-        return NULL;
-    double v = s - start;
-    if (0.0 > v) /* min(max(s - start, 0.0), length) */
-        v = 0.0;
-    if (length < v)
-        v = length;
-    *offset = v;
-    *edge = PyObject_GetAttr(link, str_edge);
-    if (!*edge)
-        return NULL;
-    Py_DECREF(*edge); /* (link holds it) */
-    return link;
+    PyObject *link = locate_link(alt, s, offset);
+    PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+    Py_XDECREF(link);
+    return edge;
 }
 
 static PyObject *turns_like(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -4638,60 +4617,49 @@ static PyObject *turns_like(PyObject *self, PyObject *const *args, Py_ssize_t na
         !as_double(args[7], &mismatch) || !gnss_names() ||
         !attr_double(args[1], str_s, &s_alt))
         return NULL;
-    PyObject *tail = PyObject_GetAttr(args[1], str_link);
-    if (!tail)
-        return NULL;
     const double tau = 2 * M_PI;
-    PyObject *result = Py_False;
+    PyObject *result = Py_False, *edge = NULL;
     for (Py_ssize_t k = 0; k < PyTuple_GET_SIZE(args[5]); k++) {
         double slack, off1, off0, h1, h0;
         if (!as_double(PyTuple_GET_ITEM(args[5], k), &slack))
-            goto fail;
-        const double s = s_alt + slack, s0 = s - base;
-        PyObject *edge;
-        PyObject *link = walk_back(tail, s, &off1, &edge);
-        if (!link)
-            goto fail;
+            return NULL;
+        const double s = s_alt + slack;
+        if (!(edge = located_edge(args[1], s, &off1)))
+            return NULL;
         PyObject *hit = PyDict_GetItemWithError(args[0], edge); /* borrowed */
         if (!hit)
             goto missing;
+        Py_CLEAR(edge);
         if (!side_of_edge(hit, off1, &h1))
-            goto fail;
-        if (s0 > s) /* (a base below zero: located from the route's end again) */
-            link = tail;
-        link = walk_back(link, s0, &off0, &edge);
-        if (!link)
-            goto fail;
-        hit = PyDict_GetItemWithError(args[0], edge);
-        if (!hit)
+            return NULL;
+        /* (the far end of the base: the Python form walks on from the near end's link, a
+         * link the walk from the route's end passes, or from the end again) */
+        if (!(edge = located_edge(args[1], s - base, &off0)))
+            return NULL;
+        if (!(hit = PyDict_GetItemWithError(args[0], edge)))
             goto missing;
+        Py_CLEAR(edge);
         if (!side_of_edge(hit, off0, &h0))
-            goto fail;
+            return NULL;
         double miss, wrong;
         if (!py_remainder((h1 - h0) - turned, tau, &miss))
-            goto fail;
+            return NULL;
         if (!(fabs(miss) <= limit))
             continue;
         if (has_dr && !py_remainder(h1 - dr, tau, &wrong))
-            goto fail;
+            return NULL;
         if (!has_dr || fabs(wrong) <= mismatch) {
             result = Py_True;
             break;
         }
-        continue;
-    missing:
-        if (PyErr_Occurred())
-            goto fail;
-        Py_INCREF(edge);
-        Py_DECREF(tail);
-        return edge;
     }
-    Py_DECREF(tail);
-    Py_INCREF(result);
-    return result;
-fail:
-    Py_DECREF(tail);
-    return NULL;
+    return Py_NewRef(result);
+missing:
+    if (PyErr_Occurred()) {
+        Py_DECREF(edge);
+        return NULL;
+    }
+    return edge;
 }
 
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
