@@ -154,9 +154,8 @@ class Decision(Part):
         """The ids of the alternatives :meth:`_branch_test` excludes against ``best`` (the
         best's own id when a rival wins), None when none."""
         st = self.state
-        tuning = st._tuning
-        sigma = tuning.branch_heading_sigma
-        lo_s = best.s - tuning.branch_max_m - tuning.branch_offset_m
+        sigma = st._tuning.branch_heading_sigma
+        lo_s = best.s - st._tuning.branch_max_m - st._tuning.branch_offset_m
         chain: dict[int, RouteLink] = {}
         link = best.link
         while link is not None and link.end_s >= lo_s:
@@ -168,17 +167,17 @@ class Decision(Part):
         # offset
         compared: list[tuple[Alternative, bool, float]] = []
         over: dict[float, list[Alternative]] = {}
-        for a in rivals[: tuning.branch_max_rivals]:
+        for a in rivals[: st._tuning.branch_max_rivals]:
             link, child = a.link, None
             while link is not None and id(link) not in chain:
                 link, child = (link.parent if link.start_s >= lo_s else None), link
             if link is not None and (child is None or link is best.link):
                 continue  # the same route up to the car (branches ahead only)
             if link is None:
-                past = tuning.branch_recent_m
+                past = st._tuning.branch_recent_m
             else:
                 past = min(a.s, best.s) - child.start_s
-                if not tuning.branch_min_m <= past <= tuning.branch_max_m:
+                if not st._tuning.branch_min_m <= past <= st._tuning.branch_max_m:
                     continue
             compared.append((a, link is not None, past))
             over.setdefault(past, [best]).append(a)
@@ -190,7 +189,7 @@ class Decision(Part):
             if stretch is not None:
                 values = self._misfits_of_sliced(alts, *self._sliced(sv, phi, *stretch))
                 misfits[past] = {id(a): v for a, v in zip(alts, values, strict=True)}
-        scale = 1.0 / (2.0 * sigma * sigma * tuning.branch_correlation_m)
+        scale = 1.0 / (2.0 * sigma * sigma * st._tuning.branch_correlation_m)
         gone: set[int] = set()
         for a, own, past in compared:
             of = misfits.get(past)
@@ -198,10 +197,10 @@ class Decision(Part):
                 continue  # too short a stretch to tell
             i_best, i_riv = of[id(best)], of[id(a)]
             llr = (i_riv - i_best) * scale
-            limit = (tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
-            if llr >= tuning.branch_exclusion_llr and i_best <= limit:
+            limit = (st._tuning.branch_best_max_sigmas * sigma) ** 2 * max(past, 1.0)
+            if llr >= st._tuning.branch_exclusion_llr and i_best <= limit:
                 gone.add(id(a))
-            elif own and -llr >= tuning.branch_exclusion_llr and i_riv <= limit:
+            elif own and -llr >= st._tuning.branch_exclusion_llr and i_riv <= limit:
                 return {id(best)}  # (a branch of the best's own route only)
         return gone or None
 
