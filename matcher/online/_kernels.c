@@ -4291,6 +4291,377 @@ static PyObject *net_successors_py(PyObject *self, PyObject *const *args, Py_ssi
     return extend_names() ? net_successors(args[0], args[1], args[2]) : NULL;
 }
 
+/* -------------------------------------------- 13. the branch test's heading misfit */
+
+/*
+ * The raw measured heading's misfit to routes over a stretch behind the car:
+ * matcher/online/decision.py, Decision._misfits_of_sliced (the branch test of a start without
+ * GNSS asks it of dozens of rivals an epoch, where a dozen numpy calls on a hundred samples
+ * each cost more than the arithmetic). Its numpy form: tests/oracles/branch.py.
+ *
+ * branch_misfits(routes, s, phi_pre, back_pre, phi_post, back_post, w, slacks, atan2)
+ *     -> list of floats
+ *
+ * One misfit per route over the same stretch (the rivals compared over it and the best):
+ * routes[j] = (heading, starts), heading[k] the route's side k's heading and starts[k] the
+ * route arclength where it starts; the route heading at q is heading[clip(searchsorted(starts,
+ * q, "right") - 1)]; s[j] the alternative's arclength. The offset b = atan2(Σ sin d / n, Σ cos
+ * d / n), d = phi_pre - the route heading at s - back_pre, atan2 the callable given (numpy's,
+ * called once on the lists of all routes' means: the numpy form's, whose vector atan2 is not
+ * libm's to the bit, and elementwise the same as on one); the misfit Σ (w·e)·e after, e the
+ * least over the slacks of |((phi_post - b) - h) + π mod 2π - π|, h the route heading at (s -
+ * back_post) + slack. The sums are np.add.reduce's (0.0 plus numpy's pairwise sum), sin and
+ * cos libm's (numpy's float64 loops on this build), mod numpy's remainder (fmod, moved to the
+ * divisor's sign), the least numpy's minimum (NaN wins): the numpy form's bits.
+ */
+
+/* np.add.reduce of a contiguous float64 array: numpy's pairwise sum, from 0.0 */
+static double pairwise_sum(const double *a, Py_ssize_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        Py_ssize_t i;
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    Py_ssize_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* np.remainder(a, b) for float64, b > 0: fmod moved to the divisor's sign (npy_divmod);
+ * fmod is exact, so |a| < b needs no call (a, a + b below zero, +0.0 for either zero) */
+static inline double np_remainder(double a, double b)
+{
+    if (a < b && a > -b)
+        return a > 0 ? a : a < 0 ? a + b : 0.0;
+    double mod = fmod(a, b);
+    if (!b)
+        return mod;
+    if (mod) {
+        if ((b < 0) != (mod < 0))
+            mod += b;
+    }
+    else
+        mod = copysign(0.0, b);
+    return mod;
+}
+
+/* heading[clip(searchsorted(starts, q, side="right") - 1, 0, n - 1)], starts sorted (as
+ * searchsorted needs): *at is searchsorted's index, walked there from the last one (the
+ * samples of a stretch come in order, so a step or two each; -1: searched) */
+static inline double side_heading(const double *heading, const double *starts, Py_ssize_t n,
+                                  double q, Py_ssize_t *at)
+{
+    Py_ssize_t lo = *at;
+    if (lo < 0) { /* the first: searched */
+        Py_ssize_t hi = n;
+        lo = 0;
+        while (lo < hi) {
+            const Py_ssize_t mid = lo + ((hi - lo) >> 1);
+            if (q < starts[mid])
+                hi = mid;
+            else
+                lo = mid + 1;
+        }
+    }
+    while (lo < n && !(q < starts[lo]))
+        lo++;
+    while (lo > 0 && q < starts[lo - 1])
+        lo--;
+    *at = lo;
+    return heading[lo > 0 ? lo - 1 : 0];
+}
+
+/* A route's (heading, starts) arrays (a 2-tuple of float64 buffers) into v[0..1]: 1 with both
+ * held, 0 with an error set */
+static int route_sides(PyObject *route, Py_buffer v[2])
+{
+    if (!PyTuple_Check(route) || PyTuple_GET_SIZE(route) != 2) {
+        PyErr_SetString(PyExc_TypeError, "routes: (heading, starts) arrays each");
+        return 0;
+    }
+    array_arg arg[2] = {{PyTuple_GET_ITEM(route, 0), "heading", 0, 0},
+                        {PyTuple_GET_ITEM(route, 1), "starts", 0, 0}};
+    if (!get_arrays(arg, v, 2, -1))
+        return 0;
+    if (v[0].len == 0) {
+        release_arrays(v, 2);
+        PyErr_SetString(PyExc_ValueError, "branch_misfits: a route without sides");
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *branch_misfits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9 || !PyList_Check(args[0]) || !PyList_Check(args[1]) ||
+        PyList_GET_SIZE(args[0]) != PyList_GET_SIZE(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "branch_misfits(routes: list, s: list as long, phi_pre, "
+                                         "back_pre, phi_post, back_post, w, slacks, atan2)");
+        return NULL;
+    }
+    const Py_ssize_t count = PyList_GET_SIZE(args[0]);
+    Py_buffer v[6], r[2];
+    array_arg pre[2] = {{args[2], "phi_pre", 0, 0}, {args[3], "back_pre", 0, 0}};
+    array_arg post[3] = {{args[4], "phi_post", 0, 0}, {args[5], "back_post", 0, 0},
+                         {args[6], "w", 0, 0}};
+    array_arg slack[1] = {{args[7], "slacks", 0, 0}};
+    if (!get_arrays(pre, v, 2, -1))
+        return NULL;
+    if (!get_arrays(post, v + 2, 3, -1)) {
+        release_arrays(v, 2);
+        return NULL;
+    }
+    if (!get_arrays(slack, v + 5, 1, -1)) {
+        release_arrays(v, 5);
+        return NULL;
+    }
+    const Py_ssize_t n_pre = v[0].len / 8, n_post = v[2].len / 8, n_slack = v[5].len / 8;
+    if (n_pre == 0 || n_slack == 0) {
+        release_arrays(v, 6);
+        PyErr_SetString(PyExc_ValueError, "branch_misfits: an empty stretch or slacks");
+        return NULL;
+    }
+    const double *phi_pre = v[0].buf, *back_pre = v[1].buf, *phi_post = v[2].buf,
+                 *back_post = v[3].buf, *w = v[4].buf, *slacks = v[5].buf;
+    /* per route: s, its first side index; then the samples' sines, cosines, terms; the
+     * slacks' side indices */
+    double *work = PyMem_Malloc(sizeof(double) * (size_t)(count + 2 * n_pre + n_post) +
+                                sizeof(Py_ssize_t) * (size_t)(count + n_slack));
+    PyObject *ys = PyList_New(count), *xs = PyList_New(count), *bs = NULL, *out = NULL;
+    Py_buffer vb = {0};
+    int have_b = 0;
+    if (!work || !ys || !xs) {
+        if (!work)
+            PyErr_NoMemory();
+        goto done;
+    }
+    double *ss = work, *sines = work + count, *cosines = sines + n_pre,
+           *terms = cosines + n_pre;
+    Py_ssize_t *firsts = (Py_ssize_t *)(terms + n_post), *ats = firsts + count;
+    const double size = (double)n_pre;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        if (!as_double(PyList_GET_ITEM(args[1], j), &ss[j]) ||
+            !route_sides(PyList_GET_ITEM(args[0], j), r))
+            goto done;
+        const double *heading = r[0].buf, *starts = r[1].buf, s = ss[j];
+        const Py_ssize_t n = r[0].len / 8;
+        Py_ssize_t at = -1;
+        for (Py_ssize_t i = 0; i < n_pre; i++) {
+            const double d = phi_pre[i] - side_heading(heading, starts, n, s - back_pre[i], &at);
+            sines[i] = sin(d);
+            cosines[i] = cos(d);
+        }
+        firsts[j] = at;
+        release_arrays(r, 2);
+        PyObject *y = PyFloat_FromDouble((0.0 + pairwise_sum(sines, n_pre)) / size);
+        PyObject *x = y ? PyFloat_FromDouble((0.0 + pairwise_sum(cosines, n_pre)) / size) : NULL;
+        if (!x) {
+            Py_XDECREF(y);
+            goto done;
+        }
+        PyList_SET_ITEM(ys, j, y);
+        PyList_SET_ITEM(xs, j, x);
+    }
+    bs = PyObject_CallFunctionObjArgs(args[8], ys, xs, NULL);
+    if (!bs || !get_doubles(bs, &vb, count, 0, "atan2's result"))
+        goto done;
+    have_b = 1;
+    const double *b = vb.buf;
+    out = PyList_New(count);
+    if (!out)
+        goto done;
+    const double two_pi = 2 * M_PI;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        if (!route_sides(PyList_GET_ITEM(args[0], j), r)) {
+            Py_CLEAR(out);
+            goto done;
+        }
+        const double *heading = r[0].buf, *starts = r[1].buf, s = ss[j];
+        const Py_ssize_t n = r[0].len / 8;
+        for (Py_ssize_t k = 0; k < n_slack; k++)
+            ats[k] = firsts[j];
+        for (Py_ssize_t i = 0; i < n_post; i++) {
+            const double measured = phi_post[i] - b[j], q = s - back_post[i];
+            double least = 0.0;
+            for (Py_ssize_t k = 0; k < n_slack; k++) {
+                const double h = side_heading(heading, starts, n, q + slacks[k], &ats[k]);
+                const double e = fabs(np_remainder((measured - h) + M_PI, two_pi) - M_PI);
+                if (k == 0 || !(least <= e || isnan(least)))
+                    least = e;
+            }
+            terms[i] = (w[i] * least) * least;
+        }
+        release_arrays(r, 2);
+        PyObject *total = PyFloat_FromDouble(0.0 + pairwise_sum(terms, n_post));
+        if (!total) {
+            Py_CLEAR(out);
+            goto done;
+        }
+        PyList_SET_ITEM(out, j, total);
+    }
+done:
+    if (have_b)
+        PyBuffer_Release(&vb);
+    Py_XDECREF(bs);
+    Py_XDECREF(ys);
+    Py_XDECREF(xs);
+    PyMem_Free(work);
+    release_arrays(v, 6);
+    return out;
+}
+
+/* ------------------------------------------ 14. the turn test near an alternative */
+
+/*
+ * matcher/online/hypotheses.py, Hypotheses._turns_like_near through
+ * EdgeGeometryCache.turns_like: whether the alternative's route turned by ``turned`` (rad)
+ * over the last ``base`` metres, within ``limit``, at its position or a slack off it (and,
+ * with a dead-reckoned heading, points its way within ``max_mismatch``). A start without GNSS
+ * asks it of hundreds of start positions at each of its first epochs. Its Python form: that
+ * method's loop, kept as tests/oracles/turns.py (to the bit: tests/online/test_turn_oracle.py).
+ *
+ * turns_like(headings, alt, base, turned, dr_heading, slacks, limit, max_mismatch)
+ *     -> bool | edge
+ *
+ * headings: dict edge -> (offsets, side headings) lists (EdgeGeometryCache._headings);
+ * dr_heading a float or None; slacks a tuple of floats. An edge (int) when its headings are
+ * not in the dict (the caller fills it and asks again). An infinite turn raises ValueError
+ * as math.remainder does (a NaN one fails the test, as there); malformed headings raise.
+ */
+
+/* EdgeGeometryCache.heading from an edge's (offsets, headings) lists of floats into *h: 1,
+ * 0 with an error set where they are not that */
+static int side_of_edge(PyObject *hit, double offset, double *h)
+{
+    PyObject *oo, *hs;
+    if (!PyTuple_Check(hit) || PyTuple_GET_SIZE(hit) != 2 ||
+        !PyList_Check(oo = PyTuple_GET_ITEM(hit, 0)) ||
+        !PyList_Check(hs = PyTuple_GET_ITEM(hit, 1)) || PyList_GET_SIZE(oo) < 2 ||
+        PyList_GET_SIZE(hs) < PyList_GET_SIZE(oo) - 1) {
+        PyErr_SetString(PyExc_TypeError, "headings: (offsets, side headings) lists per edge, "
+                                         "at least two offsets");
+        return 0;
+    }
+    const Py_ssize_t n = PyList_GET_SIZE(oo);
+    double last;
+    if (!list_double(oo, n - 1, &last))
+        return 0;
+    if (0.0 > offset) /* min(max(offset, 0.0), oo[-1]) */
+        offset = 0.0;
+    if (last < offset)
+        offset = last;
+    Py_ssize_t lo = 1, hi = n - 1; /* bisect_left(oo, offset, 1, len(oo) - 1) */
+    while (lo < hi) {
+        const Py_ssize_t mid = (lo + hi) / 2;
+        double v;
+        if (!list_double(oo, mid, &v))
+            return 0;
+        if (v < offset)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return list_double(hs, lo - 1, h);
+}
+
+/* math.remainder(x, y) for finite y > 0: C's remainder (both the exact IEEE remainder),
+ * with math's ValueError for an infinite x; 0 with it set */
+static inline int py_remainder(double x, double y, double *out)
+{
+    if (isinf(x)) {
+        PyErr_SetString(PyExc_ValueError, "math domain error");
+        return 0;
+    }
+    *out = remainder(x, y);
+    return 1;
+}
+
+/* The edge (a new reference) and offset of route arclength s of the alternative
+ * (Alternative.locate: locate_link of 7.); NULL on an error */
+static PyObject *located_edge(PyObject *alt, double s, double *offset)
+{
+    PyObject *link = locate_link(alt, s, offset);
+    PyObject *edge = link ? PyObject_GetAttr(link, str_edge) : NULL;
+    Py_XDECREF(link);
+    return edge;
+}
+
+static PyObject *turns_like(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8 || !PyDict_Check(args[0]) || !PyTuple_Check(args[5])) {
+        PyErr_SetString(PyExc_TypeError, "turns_like(headings: dict, alt, base, turned, "
+                                         "dr_heading, slacks: tuple, limit, max_mismatch)");
+        return NULL;
+    }
+    double base, turned, dr = 0.0, limit, mismatch, s_alt;
+    const int has_dr = args[4] != Py_None;
+    if (!as_double(args[2], &base) || !as_double(args[3], &turned) ||
+        (has_dr && !as_double(args[4], &dr)) || !as_double(args[6], &limit) ||
+        !as_double(args[7], &mismatch) || !gnss_names() ||
+        !attr_double(args[1], str_s, &s_alt))
+        return NULL;
+    const double tau = 2 * M_PI;
+    PyObject *result = Py_False, *edge = NULL;
+    for (Py_ssize_t k = 0; k < PyTuple_GET_SIZE(args[5]); k++) {
+        double slack, off1, off0, h1, h0;
+        if (!as_double(PyTuple_GET_ITEM(args[5], k), &slack))
+            return NULL;
+        const double s = s_alt + slack;
+        if (!(edge = located_edge(args[1], s, &off1)))
+            return NULL;
+        PyObject *hit = PyDict_GetItemWithError(args[0], edge); /* borrowed */
+        if (!hit)
+            goto missing;
+        Py_CLEAR(edge);
+        if (!side_of_edge(hit, off1, &h1))
+            return NULL;
+        /* (the far end of the base: the Python form walks on from the near end's link, a
+         * link the walk from the route's end passes, or from the end again) */
+        if (!(edge = located_edge(args[1], s - base, &off0)))
+            return NULL;
+        if (!(hit = PyDict_GetItemWithError(args[0], edge)))
+            goto missing;
+        Py_CLEAR(edge);
+        if (!side_of_edge(hit, off0, &h0))
+            return NULL;
+        double miss, wrong;
+        if (!py_remainder((h1 - h0) - turned, tau, &miss))
+            return NULL;
+        if (!(fabs(miss) <= limit))
+            continue;
+        if (has_dr && !py_remainder(h1 - dr, tau, &wrong))
+            return NULL;
+        if (!has_dr || fabs(wrong) <= mismatch) {
+            result = Py_True;
+            break;
+        }
+    }
+    return Py_NewRef(result);
+missing:
+    if (PyErr_Occurred()) {
+        Py_DECREF(edge);
+        return NULL;
+    }
+    return edge;
+}
+
 static PyMethodDef methods[] = { /* the contracts: the top of this file */
     {"gauss_newton", gauss_newton, METH_VARARGS, "The profile fit's Gauss-Newton loop."},
     {"odometry_loop", odometry_loop, METH_VARARGS, "The file path's per-step odometry."},
@@ -4342,6 +4713,10 @@ static PyMethodDef methods[] = { /* the contracts: the top of this file */
      "An edge's sides of positive length, as the projections need them."},
     {"fix_gnss_only", (PyCFunction)(void (*)(void))fix_gnss_only, METH_FASTCALL,
      "A GNSS-only fix, end to end (gate, still fix, light epoch)."},
+    {"branch_misfits", (PyCFunction)(void (*)(void))branch_misfits, METH_FASTCALL,
+     "The branch test: the measured heading's misfit to routes over a stretch."},
+    {"turns_like", (PyCFunction)(void (*)(void))turns_like, METH_FASTCALL,
+     "The turn test: whether a route turned as the car did, near an alternative."},
     {NULL, NULL, 0, NULL},
 };
 

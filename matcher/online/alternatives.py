@@ -31,6 +31,7 @@ from matcher.online._kernels import (
     gnss_match,
     located_edges,
     project_links,
+    turns_like,
 )
 
 # built by pip install (pyproject.toml)
@@ -214,17 +215,21 @@ def successors(net, u_turns: bool) -> dict:
 
 
 def route_polyline(net, links: list[RouteLink]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(points (k, 2), route arclength of each point) of consecutive links."""
-    pts = []
-    ss = []
-    for i, link in enumerate(links):
-        g = net.edge_geometry(link.edge)
-        o = net.edge_point_offsets(link.edge)
-        if i:
-            g, o = g[1:], o[1:]
-        pts.append(g)
-        ss.append(link.start_s + o)
-    return np.concatenate(pts), np.concatenate(ss)
+    """(points (k, 2), route arclength of each point) of consecutive links (each link's
+    first point left out after the first link: it is the one before's last). Gathered from
+    the network's point arrays in one indexing for all links (the slices of
+    :meth:`RoadNetwork.edge_geometry` and ``edge_point_offsets`` a link at a time cost
+    most of a route profile's making, for the dozens of routes a start without GNSS grows
+    an epoch): the same points, and the same sums link start + point offset."""
+    k = len(links)
+    edges = np.fromiter((link.edge for link in links), dtype=np.intp, count=k)
+    starts = np.fromiter((link.start_s for link in links), dtype=np.float64, count=k)
+    first, end = net.geometry_start[edges], net.geometry_start[edges + 1]
+    first[1:] += 1
+    counts = end - first
+    before = np.cumsum(counts) - counts  # where each link's points begin in the output
+    idx = np.arange(int(before[-1] + counts[-1])) + np.repeat(first - before, counts)
+    return net.geometry_xy[idx], np.repeat(starts, counts) + net._point_s[idx]
 
 
 def shortest_connection(net, from_edge: int, to_edge: int, max_m: float) -> list[int]:
@@ -293,6 +298,23 @@ class EdgeGeometryCache:
         oo, headings = hit
         # the side position() walks to: the first k with oo[k + 1] >= offset, at most the last
         return headings[bisect_left(oo, min(max(offset, 0.0), oo[-1]), 1, len(oo) - 1) - 1]
+
+    def turns_like(self, alt: Alternative, base: float, turned: float,
+                   dr_heading: float | None, slacks: tuple[float, ...], limit: float,
+                   max_mismatch: float) -> bool:
+        """Whether the alternative's route turned by ``turned`` (rad, within ``limit``) over
+        the last ``base`` metres at its position or a slack off it, pointing within
+        ``max_mismatch`` of ``dr_heading`` when that is given: the turn test's loop
+        (:meth:`Hypotheses._turns_like_near`) compiled (``_kernels.turns_like``, from the
+        edges' side headings :meth:`heading` caches, filled here where one is missing; its
+        Python form is tests/oracles/turns.py)."""
+        slacks = slacks if type(slacks) is tuple else tuple(slacks)
+        while True:
+            got = turns_like(self._headings, alt, base, turned, dr_heading, slacks, limit,
+                             max_mismatch)
+            if type(got) is not int:
+                return got
+            self.heading(got, 0.0)  # (caches the edge's headings)
 
     def route_position(self, alt: Alternative, s: float
                        ) -> tuple[int, float, float, float, float]:
