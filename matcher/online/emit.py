@@ -12,6 +12,7 @@ import math
 # built by pip install (pyproject.toml)
 from matcher.online._kernels import compass_deg, output_gnss_only
 from matcher.online.alternatives import Alternative, edge_lengths, located_edges, successors
+from matcher.online.gating import CORRECTED, GatedFix
 from matcher.online.gnss_offset import inverse_variance, place_along
 from matcher.online.state import Part
 from vehicle.records import MatchedPosition
@@ -19,6 +20,10 @@ from vehicle.records import MatchedPosition
 
 class Emit(Part):
     """One MatchedPosition per epoch."""
+
+    #: the last accepted fix and the measured arclength and heading at the first output
+    #: after it (:meth:`_reported_sigma` grows the σ from there)
+    _fix_anchor: tuple[GatedFix, float, float] | None = None
 
     def _light_epoch(self, t_ns: int) -> MatchedPosition | None:
         """The last full epoch carried forward by the odometer, or None when this fix needs a
@@ -187,13 +192,52 @@ class Emit(Part):
         return MatchedPosition(
             t_ns=t_ns, lat=float(lat), lon=float(lon),
             way_id=int(st.net.edge_way_id[edge]), s_m=float(s),
-            along_sigma_m=float(sigma_along * st._tuning.dr_sigma_inflation if dr_only
-                                else sigma_along),
+            along_sigma_m=float(self._reported_sigma(best, used, sigma_along, translated)),
             method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
             heading_deg=_compass_deg(heading),
             alternatives=len(alts),
         )
+
+    def _reported_sigma(self, best: Alternative, used: str, sigma_along: float,
+                        translated: bool) -> float:
+        """The along-track σ the output reports, from what makes the error rather than the
+        σ the placements were weighed with (which this leaves alone, so the positions do
+        not move):
+
+        * dead reckoning only: the filter's σ times ``dr_sigma_inflation``;
+        * corrected fixes (DGPS, RTK): the fix's own along-track σ
+          (``corrected_along_uere_share`` of the gate's UERE for its quality);
+        * uncorrected fixes with their offset removed, the coordinate method: the fixes'
+          residual RMS about the route (the offset's error and their noise) and the
+          odometer's along-track σ since the car was last placed are separate errors, so
+          they add in quadrature (the engine weighs by the larger); placed by a profile or
+          the similarity, the engine's σ;
+
+        with GNSS, grown since the last accepted fix by the odometer's scale and the
+        corners turned (the growth every alternative gets per epoch): drop-outs and fixes
+        the gate refused leave the car dead-reckoned, however good the fix before was."""
+        st = self.state
+        tun = st._tuning
+        if st.dead_reckoning_only:
+            return sigma_along * tun.dr_sigma_inflation
+        last = st.gate.last_accepted
+        if last is None:
+            return sigma_along
+        anchor = self._fix_anchor
+        if anchor is None or anchor[0] is not last:  # the first output since this fix
+            anchor = self._fix_anchor = (last, st._s_meas, st._phi_gyro)
+        if last.fix.quality in CORRECTED:
+            hdop = last.fix.hdop
+            uere = last.sigma_m / (hdop if hdop is not None and hdop > 0 else 1.5)
+            base = tun.corrected_along_uere_share * uere
+        elif translated and used == "coordinates":
+            base = math.hypot(best.sigma0, best.along_sigma)
+        else:
+            base = sigma_along
+        gap = math.hypot(tun.uncalibrated_scale_sigma * max(st._s_meas - anchor[1], 0.0),
+                         tun.corner_sigma_m_per_rad * abs(st._phi_gyro - anchor[2]))
+        return math.hypot(base, gap)
 
 
 #: map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg), compiled

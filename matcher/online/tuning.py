@@ -321,3 +321,16 @@ class EngineTuning:
     #: lost-road rule (``dr_lost_fits``): on a straight the shift is free and the fit need
     #: not converge
     dr_unconverged_neutral: bool = True
+    #: the along-track σ reported with GNSS (``MatchedPosition.along_sigma_m``; the σ the
+    #: engine weighs its placements with is its own), corrected fixes: this share of the
+    #: gate's UERE for the fix's quality (``GateConfig.uere_*``: the horizontal σ at HDOP 1,
+    #: DGPS 1.5 m). The matched position takes each fix's along-track error (one axis of
+    #: the horizontal; 1/√2 in theory), and the corrections' residual is common to the fixes
+    #: for a minute (SAPOS over RDS, 8.2.4), so neither averaging the recent fixes nor HDOP
+    #: narrows it, and a profile placement with them does not either (its σ is that of
+    #: independent residuals). Measured on the benchmark's DGPS drives: |e| 0.6 m median
+    #: in every engine-σ bin from 0.5 to 3 m and at every HDOP, 0.95 m at 68 %; beyond it
+    #: the distance since the last accepted fix (drop-outs) grows it by the odometer's and
+    #: the corners' σ (``uncalibrated_scale_sigma``, ``corner_sigma_m_per_rad``, as every
+    #: alternative's own). Measured coverage: benchmarks/README.md
+    corrected_along_uere_share: float = 2.0 / 3.0
