@@ -127,6 +127,7 @@ class Emit(Part):
         # the last placement counts, and a profile or the similarity may move the car as
         # far as that σ says (not only the few metres a fix's own error allows)
         translated = not dr_only and best.fit_offset is not None
+        placed = False  # by the similarity or a profile at this epoch
         jump = st._tuning.max_profile_jump_m
         if translated:
             sigma_along = max(sigma_along, best.along_sigma)
@@ -138,6 +139,7 @@ class Emit(Part):
                     jump, 3.0 * math.hypot(sim[1], sigma_along) + 1.0):
                 s, sigma_along = self._placed(best, sim[0], sim[1], sigma_along, 0.05,
                                               translated)
+                placed = True
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
@@ -154,6 +156,7 @@ class Emit(Part):
                 # of the same arclength: combine them by their variances
                 s, sigma_along = self._placed(best, prof.s, prof.sigma_s, sigma_along, 0.01,
                                               translated)
+                placed = True
                 best.s = s
                 if translated:
                     best.along_sigma = sigma_along
@@ -192,15 +195,16 @@ class Emit(Part):
         return MatchedPosition(
             t_ns=t_ns, lat=float(lat), lon=float(lon),
             way_id=int(st.net.edge_way_id[edge]), s_m=float(s),
-            along_sigma_m=float(self._reported_sigma(best, used, sigma_along, translated)),
+            along_sigma_m=float(self._reported_sigma(best, sigma_along,
+                                                      translated and not placed)),
             method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
             heading_deg=_compass_deg(heading),
             alternatives=len(alts),
         )
 
-    def _reported_sigma(self, best: Alternative, used: str, sigma_along: float,
-                        translated: bool) -> float:
+    def _reported_sigma(self, best: Alternative, sigma_along: float, unplaced: bool
+                        ) -> float:
         """The along-track σ the output reports, from what makes the error rather than the
         σ the placements were weighed with (which this leaves alone, so the positions do
         not move):
@@ -208,15 +212,15 @@ class Emit(Part):
         * dead reckoning only: the filter's σ times ``dr_sigma_inflation``;
         * corrected fixes (DGPS, RTK): the fix's own along-track σ
           (``corrected_along_uere_share`` of the gate's UERE for its quality);
-        * uncorrected fixes with their offset removed, the coordinate method: the fixes'
-          residual RMS about the route (the offset's error and their noise) and the
-          odometer's along-track σ since the car was last placed are separate errors, so
-          they add in quadrature (the engine weighs by the larger); placed by a profile or
-          the similarity, the engine's σ;
-
-        with GNSS, grown since the last accepted fix by the odometer's scale and the
-        corners turned (the growth every alternative gets per epoch): drop-outs and fixes
-        the gate refused leave the car dead-reckoned, however good the fix before was."""
+          grown since the last accepted fix by the odometer's scale and the corners turned
+          (the growth every alternative gets per epoch): drop-outs and fixes the gate
+          refused leave the car dead-reckoned, however good the fix before was;
+        * uncorrected fixes with their offset removed (``unplaced``: neither a profile nor
+          the similarity placed the car at this epoch): the fixes' residual RMS about the
+          route (the offset's error, their noise) and the odometer's along-track σ since the
+          car was last placed are separate errors, so they add in quadrature (the engine
+          weighs by the larger); placed, the engine's σ. Both grow by themselves while no
+          fix is accepted (the alternative's own σ does)."""
         st = self.state
         tun = st._tuning
         if st.dead_reckoning_only:
@@ -230,14 +234,12 @@ class Emit(Part):
         if last.fix.quality in CORRECTED:
             hdop = last.fix.hdop
             uere = last.sigma_m / (hdop if hdop is not None and hdop > 0 else 1.5)
-            base = tun.corrected_along_uere_share * uere
-        elif translated and used == "coordinates":
-            base = math.hypot(best.sigma0, best.along_sigma)
-        else:
-            base = sigma_along
-        gap = math.hypot(tun.uncalibrated_scale_sigma * max(st._s_meas - anchor[1], 0.0),
-                         tun.corner_sigma_m_per_rad * abs(st._phi_gyro - anchor[2]))
-        return math.hypot(base, gap)
+            gap = math.hypot(tun.uncalibrated_scale_sigma * max(st._s_meas - anchor[1], 0.0),
+                             tun.corner_sigma_m_per_rad * abs(st._phi_gyro - anchor[2]))
+            return math.hypot(tun.corrected_along_uere_share * uere, gap)
+        if unplaced:
+            return math.hypot(best.sigma0, best.along_sigma)
+        return sigma_along
 
 
 #: map-plane heading (rad, counter-clockwise from east) as a compass bearing (deg), compiled
