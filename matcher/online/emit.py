@@ -222,9 +222,8 @@ class Emit(Part):
           weighs by the larger); placed, the engine's σ. Both grow by themselves while no
           fix is accepted (the alternative's own σ does)."""
         st = self.state
-        tun = st._tuning
         if st.dead_reckoning_only:
-            return sigma_along * tun.dr_sigma_inflation
+            return sigma_along * st._tuning.dr_sigma_inflation
         last = st.gate.last_accepted
         if last is None:
             return sigma_along
@@ -234,9 +233,10 @@ class Emit(Part):
         if last.fix.quality in CORRECTED:
             hdop = last.fix.hdop
             uere = last.sigma_m / (hdop if hdop is not None and hdop > 0 else 1.5)
+            tun = st._tuning
             gap = math.hypot(tun.uncalibrated_scale_sigma * max(st._s_meas - anchor[1], 0.0),
                              tun.corner_sigma_m_per_rad * abs(st._phi_gyro - anchor[2]))
-            return math.hypot(tun.corrected_along_uere_share * uere, gap)
+            return math.hypot(st._tuning.corrected_along_uere_share * uere, gap)
         if unplaced:
             return math.hypot(best.sigma0, best.along_sigma)
         return sigma_along
