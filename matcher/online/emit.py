@@ -207,7 +207,7 @@ class Emit(Part):
                         ) -> float:
         """The along-track σ the output reports, from what makes the error rather than the
         σ the placements were weighed with (which this leaves alone, so the positions do
-        not move):
+        not move); GNSS only, that σ (as the compiled GNSS-only output reports it):
 
         * dead reckoning only: the filter's σ times ``dr_sigma_inflation``;
         * corrected fixes (DGPS, RTK): the fix's own along-track σ
@@ -225,7 +225,7 @@ class Emit(Part):
         if st.dead_reckoning_only:
             return sigma_along * st._tuning.dr_sigma_inflation
         last = st.gate.last_accepted
-        if last is None:
+        if last is None or not st._has_can:  # (GNSS only: the compiled output's σ, the same)
             return sigma_along
         anchor = self._fix_anchor
         if anchor is None or anchor[0] is not last:  # the first output since this fix
