@@ -588,21 +588,60 @@ def scenario_accuracy(d, outs: list) -> dict:
             "z_path": path.along_m[keep], "sigma": sigma[keep]}
 
 
-def scenario_drive(case: DriveCase, cache: DriveCache) -> dict:
+#: ``--start auto``: the map-start search of each map, built once (:func:`map_start_config`)
+_MAP_SEARCHES: dict[int, object] = {}
+
+
+def map_start_config(path: Path, net, d) -> tuple[EngineConfig | None, dict]:
+    """``--start auto``: the start found on the whole map from the drive's dead reckoning
+    (:func:`matcher.online.map_start.find_map_start`, as ``trasse match --start auto``), and
+    how it went: error to the true start (m), metres read, search seconds (the map's raster
+    and poses built once per map, timed apart as ``build_s``). None: ambiguous, no output."""
+    from matcher.online.inputs import MeasurementDecoder
+    from matcher.online.map_start import MapStartSearch, find_map_start
+
+    build = 0.0
+    if id(net) not in _MAP_SEARCHES:
+        t0 = time.perf_counter()
+        _MAP_SEARCHES[id(net)] = MapStartSearch(net)
+        build = time.perf_counter() - t0
+    decoder = MeasurementDecoder(profile_for(path, None), speeds=False)
+    t0 = time.perf_counter()
+    found, _why = find_map_start((decoder.decode_runs(b) for b in iter_recording(path).batches()),
+                                 net, search=_MAP_SEARCHES[id(net)])
+    info = {"build_s": build, "search_s": time.perf_counter() - t0, "found": found is not None,
+            "metres": found.metres if found else math.nan, "error_m": math.nan}
+    if found is None:
+        return None, info
+    info["error_m"] = math.hypot(found.x - float(d.truth_x[0]), found.y - float(d.truth_y[0]))
+    return EngineConfig(start=(found.lat, found.lon, found.radius_m),  # type: ignore[call-arg]
+                        start_heading_deg=found.heading_deg), info
+
+
+def scenario_drive(case: DriveCase, cache: DriveCache, start_mode: str = "given") -> dict:
     """Simulate (cached), decode and match one scenario drive; a drive without GNSS gets its
-    start 10–20 m off the true one (``EngineConfig.start``)."""
+    start 10–20 m off the true one (``EngineConfig.start``), or with ``start_mode`` "auto"
+    the start found on the map (:func:`map_start_config`; no output when it is ambiguous)."""
     net = cache.network(case.map_path)
     path = cache.recording(case)
     d = drive_from_recording(path, net, case.label)
-    config = EngineConfig()
+    config: EngineConfig | None = EngineConfig()
     start = None
+    auto: dict = {}
     if not SCENARIO_TARGETS.get(case.scenario, {"gnss": True})["gnss"]:
-        start = offset_start(float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed)
-        config = EngineConfig(start=start)  # type: ignore[call-arg]
+        if start_mode == "auto":
+            config, auto = map_start_config(path, net, d)
+            start = config.start if config is not None else None
+        else:
+            start = offset_start(float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed)
+            config = EngineConfig(start=start)  # type: ignore[call-arg]
     records = list(iter_recording(path))
     span = (records[-1].t_ns - records[0].t_ns) * 1e-9 if records else 0.0
-    outs, _epoch_s, _behind, wall = run_matcher(records, net, profile_for(path, None), config)
-    return {"case": case, "start": start, "wall_s": wall, "span_s": span,
+    outs, wall = [], 0.0
+    if config is not None:
+        outs, _epoch_s, _behind, wall = run_matcher(records, net, profile_for(path, None),
+                                                    config)
+    return {"case": case, "start": start, "wall_s": wall, "span_s": span, "auto": auto,
             **scenario_accuracy(d, outs)}
 
 
@@ -616,7 +655,18 @@ def print_scenario_drive(r: dict) -> None:
     print(f"    {c.scenario:<11} {c.map_label}-seed{c.seed:<3} along RMS {rms(r['path']):7.2f} m "
           f"(median |e| {med:5.2f}), road {100 * road:6.2f} %, decided "
           f"{100 * r['decided'] / max(r['epochs'], 1):3.0f} %, "
-          f"{r['span_s'] / max(r['wall_s'], 1e-9):5.0f}x real time", flush=True)
+          f"{r['span_s'] / max(r['wall_s'], 1e-9):5.0f}x real time"
+          + _auto_text(r.get("auto") or {}), flush=True)
+
+
+def _auto_text(a: dict) -> str:
+    """``--start auto``: how the start search went on this drive."""
+    if not a:
+        return ""
+    where = (f"found {a['error_m']:.1f} m from the true start after {a['metres']:.0f} m"
+             if a["found"] else "ambiguous (no start, no output)")
+    return f"; start {where}, search {a['search_s']:.1f} s" + (
+        f" (+{a['build_s']:.1f} s map raster)" if a["build_s"] else "")
 
 
 def pooled_scenario(rows: list[dict]) -> dict:
@@ -646,7 +696,7 @@ def pooled_scenario(rows: list[dict]) -> dict:
 
 def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s: float,
                     scenarios: list[str] | None = None, maps: list[str] | None = None,
-                    per_drive: bool = False) -> dict:
+                    per_drive: bool = False, start_mode: str = "given") -> dict:
     """The sensor-scenario table: every base drive with each scenario's sensors (same route),
     scored with the along-path measure, PASS/FAIL against :data:`SCENARIO_TARGETS`.
     ``scenarios`` and ``maps`` (file names in ``OSM``) narrow it down for a quick look;
@@ -677,7 +727,7 @@ def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s
         rows = []
         for c in base:
             rows.append(scenario_drive(DriveCase(c.map_label, c.map_path, c.seed, c.duration_s,
-                                                 scenario=scenario), cache))
+                                                 scenario=scenario), cache, start_mode))
             if per_drive:
                 print_scenario_drive(rows[-1])
         p = pooled_scenario(rows)
@@ -702,6 +752,16 @@ def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s
               f"worst along-path RMS: "
               + ", ".join(f"{r['case'].map_label}-seed{r['case'].seed} "
                           f"{rms(r['path']):.2f} m" for r in worst[:3]))
+        autos = [r["auto"] for r in rows if r.get("auto")]
+        if autos:
+            found = [a for a in autos if a["found"]]
+            near = sum(1 for a in found if a["error_m"] <= 50.0)
+            print(f"  {'':<11} {'':>6}  --start auto: {len(found)} of {len(autos)} starts found, "
+                  f"{near} within 50 m of the true one; metres read median "
+                  f"{np.median([a['metres'] for a in found]) if found else math.nan:.0f}; "
+                  f"search median {np.median([a['search_s'] for a in autos]):.1f} s, max "
+                  f"{max(a['search_s'] for a in autos):.1f} s")
+            p |= {"auto_found": len(found), "auto_within_50m": near, "auto_drives": len(autos)}
         out[scenario] = p | {"pass": {"along": ok_along, "road": ok_road, "decided": ok_dec,
                                       "exclusion": ok_excl}}
     return out
@@ -870,6 +930,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache", type=Path, metavar="DIR",
                         help="with --table: keep the simulated recordings in DIR and use them "
                              "again on the next run (same drives, no simulation)")
+    parser.add_argument("--start", choices=("given", "auto"), default="given",
+                        help="with --table, the no-GNSS drives' start: given 10–20 m off the "
+                             "true one (default), or auto: found on the whole map from the "
+                             "drive's dead reckoning (trasse match --start auto)")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
     t0 = time.perf_counter()
@@ -881,7 +945,7 @@ def main(argv: list[str] | None = None) -> dict:
             cache = DriveCache(args.cache, keep=True) if args.cache is not None else \
                 DriveCache(Path(tmp))
             scen = bench_scenarios(cache, len(maps), args.seeds, args.duration, args.scenario,
-                                   maps, per_drive=True)
+                                   maps, per_drive=True, start_mode=args.start)
         print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())}; "
               f"{time.perf_counter() - t0:.0f} s)")
         return {"scenarios": scen}

@@ -352,9 +352,15 @@ def _parse_start(table: Table) -> tuple[float, float, float] | None:
     if not value:
         return None
     try:
-        return parse_start(value)
+        start = parse_start(value)
     except UsageError as exc:
         raise table.err("start", str(exc).removeprefix("--start ")) from None
+    if isinstance(start, str):  # "auto": found by reading the drive ahead, a file's pass
+        raise table.err("start", f"{value!r}: the daemon matches as the car drives and cannot "
+                        "read the drive's first metres ahead; give LAT,LON[,RADIUS_M] (or "
+                        "none: the last matched position), or run trasse match --start auto "
+                        "on the recording")
+    return start
 
 
 def parse_config(text: str, path: Path) -> DaemonConfig:

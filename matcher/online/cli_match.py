@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from matcher.online.settings import add_engine_arguments, engine_config_from_args
+from matcher.online.settings import add_engine_arguments, engine_config_from_args, wants_map_start
 from vehicle.errors import TrasseError
 
 # ``--help`` builds only the parser: the engine, the sinks and the reader load in run()
@@ -29,6 +29,11 @@ examples:
   trasse match drive.mcap --map ../shared/data/osm/krems.osm.gz --csv m.csv --geojson m.geojson
   trasse match drive.mcap --map town.osm --route-out route.txt --strict -q
   trasse match wheels-only.mcap --map town.osm --start 48.2095,15.6002,30 -o m.mcap
+  trasse match wheels-only.mcap --map town.osm --start auto -o m.mcap
+
+--start auto reads the recording twice: first its dead reckoning until the start is unique on
+the map (300 to 1500 m of driving; a straight road fits everywhere and is exit 1), then the
+whole drive is matched from the start found (printed on stderr).
 """
 
 
@@ -70,10 +75,15 @@ def run(args: argparse.Namespace) -> int:
         raise TrasseError(f"{args.file}: no such file")
     inputs = [p for p in (args.file, args.map, args.profile) if p is not None]
     _check_outputs(args, inputs)  # refused before the map loads, not after the run
-    config = engine_config_from_args(args)  # a bad --start is exit 2 before any work
-    require_gnss_or_start(args.file, config.start)
+    # a bad --start is exit 2 before any work
+    config = engine_config_from_args(args, auto_start=True)
+    auto = wants_map_start(args)
+    if not auto:
+        require_gnss_or_start(args.file, config.start)
     net = load_map(args.map)
     profile = profile_for(args.file, args.profile)
+    if auto:
+        config = _start_on_map(args, net, profile, config)
     sinks = _open_sinks(args, inputs)
     try:
         summary, report = _match(args, net, profile, config, sinks)
@@ -100,6 +110,35 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {report.summary()}", file=sys.stderr)
         return 1
     return 1 if args.strict and summary.warnings else 0
+
+
+def _start_on_map(args: argparse.Namespace, net, profile, config: EngineConfig
+                  ) -> EngineConfig:
+    """``--start auto``: a pass over the recording's first metres of dead reckoning finds
+    the start on the whole map (:mod:`matcher.online.map_start`); the one-line "no GNSS and
+    no start" error, with the reason, when the search cannot decide."""
+    import dataclasses
+
+    from matcher.online.inputs import MeasurementDecoder
+    from matcher.online.map_start import find_map_start
+    from matcher.online.source import iter_recording
+    from matcher.online.verdict import NO_START_MESSAGE, NoStartError
+    from replay.reader import ReplayReport
+
+    decoder = MeasurementDecoder(profile, speeds=False)
+    if not decoder.has_can:
+        raise NoStartError(f"{args.file}: {NO_START_MESSAGE} (--start auto needs the wheels: "
+                           "the recording has no vehicle profile to decode its CAN frames)")
+    if not args.quiet:
+        print(f"{args.file}: finding the start on the map ({args.map.name})", file=sys.stderr)
+    stream = iter_recording(args.file, ReplayReport())  # damage is reported by the match
+    found, why = find_map_start((decoder.decode_runs(b) for b in stream.batches()), net)
+    if found is None:
+        raise NoStartError(f"{args.file}: {NO_START_MESSAGE} (--start auto: {why})")
+    if not args.quiet:
+        print(f"{args.file}: {found.describe()}", file=sys.stderr)
+    return dataclasses.replace(config, start=(found.lat, found.lon, found.radius_m),
+                               start_heading_deg=found.heading_deg)
 
 
 def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:

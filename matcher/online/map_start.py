@@ -29,12 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AUTO_START", "MapStart", "MapStartSearch", "RoadRaster", "TrackReader",
+__all__ = ["MapStart", "MapStartSettings", "MapStartSearch", "RoadRaster", "TrackReader",
            "find_map_start"]
-
-#: the ``--start`` value (and daemon ``start`` key) that asks for this search
-AUTO_START = "auto"
-
 
 @dataclass(frozen=True)
 class MapStartSettings:
@@ -54,12 +50,13 @@ class MapStartSettings:
     cap_m: float = 20.0
     #: heading offsets (degrees) tried at every pose
     headings_deg: tuple[float, ...] = (-6.0, -3.0, 0.0, 3.0, 6.0)
-    #: the coarse pass: the track's first ``coarse_m`` at every pose with these heading
-    #: drifts (degrees per 100 m around the expected one); its ``coarse_keep`` best go on
-    coarse_m: float = 200.0
+    #: the coarse pass: the whole track (with a gyro) or its first ``coarse_m`` (wheels only,
+    #: whose drift is searched) at every pose with these heading drifts (degrees per 100 m
+    #: around the expected one); its ``coarse_keep`` best go on
+    coarse_m: float = 400.0
     coarse_drifts_gyro: tuple[float, ...] = (0.0,)
     coarse_drifts_wheels: tuple[float, ...] = (-8.0, -4.0, 0.0, 4.0, 8.0)
-    coarse_keep: int = 2000
+    coarse_keep: int = 3000
     #: the fine pass: the whole track with these drifts; its ``keep`` best are refined
     fine_drifts_gyro: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0, 2.0)
     fine_drifts_wheels: tuple[float, ...] = tuple(float(d) for d in range(-10, 11))
@@ -294,7 +291,7 @@ class MapStartSearch:
         fine = [centre + d * per100 for d in (cfg.fine_drifts_gyro if gyro
                                                 else cfg.fine_drifts_wheels)]
         idx = np.arange(self.px.size)
-        best = self._best(s, phi, idx, coarse, heads, cfg.coarse_m)[0]
+        best = self._best(s, phi, idx, coarse, heads, math.inf if gyro else cfg.coarse_m)[0]
         idx = np.argsort(best, kind="stable")[:cfg.coarse_keep]
         score, dh, dk = self._best(s, phi, idx, fine, heads, math.inf)
         order = np.argsort(score, kind="stable")[:cfg.keep]

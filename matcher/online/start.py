@@ -17,7 +17,7 @@ import numpy as np
 from matcher.online.alternatives import Alternative, RouteLink
 from vehicle.errors import UsageError
 
-__all__ = ["DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives", "parse_start",
+__all__ = ["AUTO_START", "DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives", "parse_start",
            "resume_start", "start_alternatives"]
 
 #: capture circle when none is given: a position remembered from the last drive or typed in
@@ -30,11 +30,19 @@ START_STEP_M = 5.0
 START_HEADING_TOLERANCE = math.radians(75.0)
 
 
-def parse_start(text: str) -> tuple[float, float, float]:
-    """``LAT,LON[,RADIUS_M]`` → (lat, lon, radius); a :class:`UsageError` names what is wrong."""
+#: the start value that asks for the start to be found on the whole map
+#: (:mod:`matcher.online.map_start`)
+AUTO_START = "auto"
+
+
+def parse_start(text: str) -> tuple[float, float, float] | str:
+    """``LAT,LON[,RADIUS_M]`` → (lat, lon, radius), or ``auto`` → :data:`AUTO_START` (find
+    the start on the map); a :class:`UsageError` names what is wrong."""
+    if text.strip().lower() == AUTO_START:
+        return AUTO_START
     parts = [p.strip() for p in text.split(",")]
     if len(parts) not in (2, 3):
-        raise UsageError(f"--start {text!r}: expected LAT,LON or LAT,LON,RADIUS_M")
+        raise UsageError(f"--start {text!r}: expected LAT,LON, LAT,LON,RADIUS_M or auto")
     try:
         values = [float(p) for p in parts]
     except ValueError:
