@@ -29,8 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MapStart", "MapStartSettings", "MapStartSearch", "RoadRaster", "TrackReader",
-           "find_map_start"]
+__all__ = [
+    "MapStart",
+    "MapStartSearch",
+    "MapStartSettings",
+    "RoadRaster",
+    "TrackReader",
+    "find_map_start",
+]
 
 @dataclass(frozen=True)
 class MapStartSettings:
@@ -114,15 +120,15 @@ class RoadRaster:
         hi = xy.max(axis=0) + cap_m
         area = float(np.prod(hi - lo))
         cell = max(cell_m, math.sqrt(area / max_cells))
-        shape = (int(math.ceil((hi[1] - lo[1]) / cell)) + 1,
-                 int(math.ceil((hi[0] - lo[0]) / cell)) + 1)
+        shape = (math.ceil((hi[1] - lo[1]) / cell) + 1,
+                 math.ceil((hi[0] - lo[0]) / cell) + 1)
         self.origin, self.cell, self.cap = lo, cell, cap_m
         road = np.zeros(shape, dtype=bool)
         px, py = _road_points(net, 0.5 * cell)
         road[((py - lo[1]) / cell).astype(np.int64), ((px - lo[0]) / cell).astype(np.int64)] = True
         self.scale = cap_m / 255.0
         out = np.empty(shape, dtype=np.uint8)
-        margin = int(math.ceil(cap_m / cell)) + 1
+        margin = math.ceil(cap_m / cell) + 1
         for r0 in range(0, shape[0], tile):
             for c0 in range(0, shape[1], tile):
                 r1, c1 = min(r0 + tile, shape[0]), min(c0 + tile, shape[1])

@@ -17,8 +17,8 @@ import numpy as np
 from matcher.online.alternatives import Alternative, RouteLink
 from vehicle.errors import UsageError
 
-__all__ = ["AUTO_START", "DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives", "parse_start",
-           "resume_start", "start_alternatives"]
+__all__ = ["AUTO_START", "DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives",
+           "parse_start", "resume_start", "start_alternatives"]
 
 #: capture circle when none is given: a position remembered from the last drive or typed in
 #: from a map is good to a few tens of metres
