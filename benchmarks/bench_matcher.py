@@ -713,6 +713,9 @@ def bench_scenarios(cache: DriveCache, n_maps: int, seeds: list[int], duration_s
           f"0.5 °/s); no-GNSS drives start from a given position 10–20 m off the true one "
           f"(radius 50 m). Along-path error: decided epochs after the first quarter of each "
           f"drive (heading projection of the same epochs in brackets).")
+    if start_mode == "auto":
+        print("  --start auto: the no-GNSS drives' start is found on the whole map instead "
+              "(matcher.online.map_start, radius 50 m, heading known)")
     out: dict[str, dict] = {}
     head = (f"  {'scenario':<11} {'drives':>6}  {'along-path RMS':<30} {'correct road':<24} "
             f"{'decided':<20} {'exclusion median':<26} σ calibration")
