@@ -22,7 +22,10 @@ if TYPE_CHECKING:
 
 EXAMPLES = """\
 The summary line (epochs, fixes, route, wheel scale) goes to stderr; outputs appear only when
-the run succeeded, an earlier file stays otherwise.
+the run succeeded, an earlier file stays otherwise. --start auto reads the recording twice:
+first its dead reckoning until the start is unique on the map (300 to 1500 m of driving; a
+straight road fits everywhere and is exit 1), then the whole drive from the start found
+(printed on stderr).
 
 examples:
   trasse match drive.mcap --map town.osm -o matched.mcap
@@ -30,10 +33,6 @@ examples:
   trasse match drive.mcap --map town.osm --route-out route.txt --strict -q
   trasse match wheels-only.mcap --map town.osm --start 48.2095,15.6002,30 -o m.mcap
   trasse match wheels-only.mcap --map town.osm --start auto -o m.mcap
-
---start auto reads the recording twice: first its dead reckoning until the start is unique on
-the map (300 to 1500 m of driving; a straight road fits everywhere and is exit 1), then the
-whole drive is matched from the start found (printed on stderr).
 """
 
 
