@@ -58,14 +58,19 @@ class MapStartSettings:
     headings_deg: tuple[float, ...] = (-6.0, -3.0, 0.0, 3.0, 6.0)
     #: the coarse pass: the whole track (with a gyro) or its first ``coarse_m`` (wheels only,
     #: whose drift is searched) at every pose with these heading drifts (degrees per 100 m
-    #: around the expected one); its ``coarse_keep`` best go on
-    coarse_m: float = 400.0
+    #: around the expected one); its ``coarse_keep`` best (wheels only: at least
+    #: ``coarse_keep_share`` of all poses) go on
+    coarse_m: float = 150.0
     coarse_drifts_gyro: tuple[float, ...] = (0.0,)
-    coarse_drifts_wheels: tuple[float, ...] = (-8.0, -4.0, 0.0, 4.0, 8.0)
+    coarse_drifts_wheels: tuple[float, ...] = tuple(float(d) for d in range(-10, 11, 2))
     coarse_keep: int = 3000
-    #: the fine pass: the whole track with these drifts; its ``keep`` best are refined
+    coarse_keep_share: float = 0.04
+    #: the fine pass: the whole track with these drifts around each pose's coarse one; its
+    #: ``keep`` best are refined
     fine_drifts_gyro: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0, 2.0)
-    fine_drifts_wheels: tuple[float, ...] = tuple(float(d) for d in range(-10, 11))
+    fine_drifts_wheels: tuple[float, ...] = (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5)
+    #: and these heading offsets (degrees) around each one's coarse offset
+    fine_headings_deg: tuple[float, ...] = (-1.5, -0.75, 0.0, 0.75, 1.5)
     keep: int = 60
     #: unique: the best pose's mean distance at most ``accept_m``, and every pose further than
     #: ``rival_distance_m`` from it scores at least ``ratio`` times as badly
@@ -284,22 +289,36 @@ class MapStartSearch:
         """((x, y, heading) of the unique best pose or None, its score, the best rival's),
         for the dead-reckoned heading ``phi`` over arclength ``s`` (:meth:`TrackReader.heading`).
 
-        Coarse to fine: every pose with the track's first ``coarse_m`` and a few heading
-        offsets and drifts; the ``coarse_keep`` best with the whole track and a finer drift
-        grid around the straights' drift (:func:`straight_drift`; around 0 with a gyro,
-        whose bias the standstill removed); the ``keep`` best refined locally."""
+        Coarse to fine: every pose with a few heading offsets and drifts around the expected
+        one (the straights' drift, :func:`straight_drift`, with the wheels only; 0 with a
+        gyro, whose bias the standstill removed), the whole track with a gyro, its first
+        ``coarse_m`` with the wheels only (their drift is large and searched); the
+        ``coarse_keep`` best (wheels: at least ``coarse_keep_share`` of all) with the whole
+        track and finer drift and heading grids around each one's coarse ones; the ``keep`` best
+        refined locally."""
         cfg = self.settings
         centre = 0.0 if gyro else straight_drift(s, phi)
         per100 = math.radians(1.0) / 100.0
         heads = np.radians(cfg.headings_deg)
         coarse = [centre + d * per100 for d in (cfg.coarse_drifts_gyro if gyro
                                                   else cfg.coarse_drifts_wheels)]
-        fine = [centre + d * per100 for d in (cfg.fine_drifts_gyro if gyro
-                                                else cfg.fine_drifts_wheels)]
+        fine = np.array(cfg.fine_drifts_gyro if gyro else cfg.fine_drifts_wheels) * per100
         idx = np.arange(self.px.size)
-        best = self._best(s, phi, idx, coarse, heads, math.inf if gyro else cfg.coarse_m)[0]
-        idx = np.argsort(best, kind="stable")[:cfg.coarse_keep]
-        score, dh, dk = self._best(s, phi, idx, fine, heads, math.inf)
+        best, coarse_h, coarse_k = self._best(s, phi, idx, coarse, heads,
+                                              math.inf if gyro else cfg.coarse_m)
+        # (wheels only, the coarse pass saw only the track's start: more poses tie there)
+        keep = cfg.coarse_keep if gyro else max(cfg.coarse_keep,
+                                                int(cfg.coarse_keep_share * idx.size))
+        idx = np.argsort(best, kind="stable")[:keep]
+        # the whole track, with the drift and heading refined around each pose's coarse ones
+        score = np.full(idx.size, np.inf, dtype=np.float32)
+        dh, dk = np.zeros(idx.size), np.zeros(idx.size)
+        fine_heads = np.radians(cfg.fine_headings_deg)
+        pairs = np.stack([coarse_k[idx], coarse_h[idx]], axis=1)
+        for k0, h0 in np.unique(pairs, axis=0):
+            group = np.flatnonzero((pairs[:, 0] == k0) & (pairs[:, 1] == h0))
+            score[group], dh[group], dk[group] = self._best(
+                s, phi, idx[group], list(k0 + fine), h0 + fine_heads, math.inf)
         order = np.argsort(score, kind="stable")[:cfg.keep]
         refined = [self._refine(s, phi, self.px[idx[k]], self.py[idx[k]],
                                 self.ph[idx[k]] + dh[k], dk[k]) for k in order]
