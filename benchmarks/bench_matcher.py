@@ -637,7 +637,7 @@ def scenario_drive(case: DriveCase, cache: DriveCache, start_mode: str = "given"
             config = EngineConfig(start=start)  # type: ignore[call-arg]
     records = list(iter_recording(path))
     span = (records[-1].t_ns - records[0].t_ns) * 1e-9 if records else 0.0
-    outs, wall = [], 0.0
+    outs, wall = [], math.nan  # no start found: nothing matched, no speed to report
     if config is not None:
         outs, _epoch_s, _behind, wall = run_matcher(records, net, profile_for(path, None),
                                                     config)

@@ -77,8 +77,9 @@ def test_only_a_command_that_finds_the_start_takes_auto():
 
 
 def test_the_start_is_found_and_the_drive_matched_from_it(monaco_drive, tmp_path, capsys):
-    """Measured on this drive: found 2.5 m from the true start after 300 m of dead
-    reckoning; then 74 % of the epochs decided, all but a few on the right road."""
+    """Measured on this drive: found 2.8 m from the true start after 500 m of dead
+    reckoning; then 110 of the 138 epochs decided. The bounds leave room for floating-point
+    drift, not for a regression."""
     rec, sim, path, net = monaco_drive
     out = tmp_path / "m.csv"
     assert main(["match", str(rec), "--map", str(path), "--start", "auto", "--csv",
