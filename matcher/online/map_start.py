@@ -91,7 +91,7 @@ class MapStart:
     lat: float
     lon: float
     radius_m: float
-    metres: float  # dead reckoning read to find it
+    metres: float  # the try (every step_m of dead reckoning) that found it
     score_m: float  # the best pose's mean (truncated) distance to the roads
     rival_m: float  # the best pose further than rival_distance_m
     wall_s: float
@@ -394,23 +394,30 @@ def find_map_start(batches: Iterable[Iterable[object]], net,
     score = rival = math.nan
     for batch in batches:
         reader.feed(batch)
-        while reader.metres >= next_try:
-            s_m, phi = reader.heading()
-            pose, score, rival = search.search(s_m, phi, reader.has_gyro)
-            if pose is not None:
-                x, y, h = pose
-                lon, lat = net.projection.to_lonlat(np.array([x]), np.array([y]))
-                return MapStart(x, y, h, float(np.asarray(lat).ravel()[0]),
-                                float(np.asarray(lon).ravel()[0]), cfg.radius_m,
-                                next_try, score, rival, time.perf_counter() - t0), ""
+        if reader.metres < next_try:
+            continue
+        s_m, phi = reader.heading()
+        pose, score, rival = search.search(s_m, phi, reader.has_gyro)
+        if pose is not None:
+            x, y, h = pose
+            lon, lat = net.projection.to_lonlat(np.array([x]), np.array([y]))
+            return MapStart(x, y, h, float(np.asarray(lat).ravel()[0]),
+                            float(np.asarray(lon).ravel()[0]), cfg.radius_m,
+                            next_try, score, rival, time.perf_counter() - t0), ""
+        # the next try once ``step_m`` more than now is read (a batch may hold several steps)
+        while next_try <= reader.metres:
             next_try += cfg.step_m
-            if next_try > cfg.max_m:
-                return None, _why(reader.metres, score, rival)
-    return None, _why(reader.metres, score, rival)
+        if next_try > cfg.max_m:
+            break
+    return None, _why(reader.metres, score, rival, cfg)
 
 
-def _why(metres: float, score: float, rival: float) -> str:
+def _why(metres: float, score: float, rival: float, cfg: MapStartSettings) -> str:
     if math.isnan(score):
         return f"only {metres:.0f} m of dead reckoning in the drive: too little to find it"
+    if score > cfg.accept_m:
+        return (f"the first {metres:.0f} m of dead reckoning fit no place on the map (best "
+                f"mean distance to the roads {score:.1f} m, more than {cfg.accept_m:.0f} m)")
     return (f"the first {metres:.0f} m of dead reckoning fit the map at more than one place "
-            f"(best mean distance {score:.1f} m, a pose more than 50 m away {rival:.1f} m)")
+            f"(best mean distance {score:.1f} m, a pose more than {cfg.rival_distance_m:.0f} m "
+            f"away {rival:.1f} m)")
