@@ -475,20 +475,16 @@ def _side_index(starts: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 def _lane_of(lane: tuple[np.ndarray, np.ndarray] | None, s: float) -> float:
     """The lane arclength of route arclength s (:meth:`Fitting._lane_arclength`)."""
-    if lane is None:
-        return s
-    starts, lane_starts = lane
-    k = int(np.searchsorted(starts, s, side="right")) - 1
-    k = min(max(k, 0), starts.size - 1)
-    return s + float(lane_starts[k] - starts[k])
+    return s if lane is None else _across(s, lane[0], lane[1])
 
 
 def _map_of(lane: tuple[np.ndarray, np.ndarray] | None, sigma: float) -> float:
     """The route arclength of lane arclength σ (the inverse of :func:`_lane_of`)."""
-    if lane is None:
-        return sigma
-    starts, lane_starts = lane
-    k = int(np.searchsorted(lane_starts, sigma, side="right")) - 1
-    k = min(max(k, 0), starts.size - 1)
-    return sigma - float(lane_starts[k] - starts[k])
+    return sigma if lane is None else _across(sigma, lane[1], lane[0])
 
+
+def _across(s: float, here: np.ndarray, there: np.ndarray) -> float:
+    """s on the side it lies on by ``here`` (the sides' starts), moved to where that side
+    starts by ``there``: between vertices both arclengths run alike."""
+    k = min(max(int(np.searchsorted(here, s, side="right")) - 1, 0), here.size - 1)
+    return s + float(there[k] - here[k])
