@@ -131,7 +131,10 @@ def _start_on_map(args: argparse.Namespace, net, profile, config: EngineConfig
     if not args.quiet:
         print(f"{args.file}: finding the start on the map ({args.map.name})", file=sys.stderr)
     stream = iter_recording(args.file, ReplayReport())  # damage is reported by the match
-    found, why = find_map_start((decoder.decode_runs(b) for b in stream.batches()), net)
+    found, why = find_map_start(
+        (decoder.decode_runs(b) for b in stream.batches()), net,
+        progress=None if args.quiet else lambda line: print(f"{args.file}: {line}",
+                                                            file=sys.stderr))
     if found is None:
         raise NoStartError(f"{args.file}: {NO_START_MESSAGE} (--start auto: {why})")
     if not args.quiet:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -383,9 +383,13 @@ class MapStartSearch:
 
 def find_map_start(batches: Iterable[Iterable[object]], net,
                    settings: MapStartSettings | None = None,
-                   search: MapStartSearch | None = None) -> tuple[MapStart | None, str]:
+                   search: MapStartSearch | None = None,
+                   progress: Callable[[str], None] | None = None
+                   ) -> tuple[MapStart | None, str]:
     """Read measurement batches (each an iterable of decoded measurements) until the start
-    is unique on the map, or ``max_m`` of dead reckoning; (start, "") or (None, why not)."""
+    is unique on the map, or ``max_m`` of dead reckoning; (start, "") or (None, why not).
+    ``progress`` hears each try that did not decide (an ambiguous search reads up to
+    ``max_m`` and may take a minute on a large map)."""
     t0 = time.perf_counter()
     cfg = settings or (search.settings if search is not None else MapStartSettings())
     search = search or MapStartSearch(net, cfg)
@@ -404,6 +408,9 @@ def find_map_start(batches: Iterable[Iterable[object]], net,
             return MapStart(x, y, h, float(np.asarray(lat).ravel()[0]),
                             float(np.asarray(lon).ravel()[0]), cfg.radius_m,
                             next_try, score, rival, time.perf_counter() - t0), ""
+        if progress is not None:
+            progress(f"{reader.metres:.0f} m read: {_why(reader.metres, score, rival, cfg)}; "
+                     "reading on")
         # the next try once ``step_m`` more than now is read (a batch may hold several steps)
         while next_try <= reader.metres:
             next_try += cfg.step_m

@@ -129,6 +129,17 @@ def test_a_straight_drive_is_ambiguous_and_keeps_the_error(straight_drive, capsy
     assert "fit the map at more than one place" in err[0]
 
 
+def test_an_ambiguous_search_says_how_far_it_read(straight_drive, capsys):
+    """Without --quiet each try that did not decide is one line on stderr (the search may
+    take a minute), the error still the last line."""
+    rec, town = straight_drive
+    assert main(["match", str(rec), "--map", str(town), "--start", "auto"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    tries = [line for line in err if line.endswith("; reading on")]
+    assert tries and all(line.startswith(f"{rec}: ") and " m read: " in line for line in tries)
+    assert err[-1].startswith(f"trasse match: error: {rec}: {NO_START} (--start auto: ")
+
+
 def test_the_track_is_the_engines_dead_reckoning(straight_drive):
     """Along the straight the dead-reckoned track runs straight ahead: the engine's
     odometry with the gyro bias from the initial standstill removed (within 2 % sideways)."""
