@@ -92,6 +92,18 @@ class CoordinateMatch:
         return p @ lin.T + shift
 
 
+def dead_reckoned_track(s: NDArray[np.float64], phi: NDArray[np.float64]
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(x, y) of a measured track from its arclength s and heading phi (rad, left +), from
+    (0, 0): each step of the odometer along the chord heading, the mean of the headings at
+    its ends (5.3). The coordinate methods fit it to a route; the corners and the start
+    search lay it out the same way."""
+    ds = np.diff(s)
+    mid = 0.5 * (phi[1:] + phi[:-1])
+    return (np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
+            np.concatenate(([0.0], np.cumsum(ds * np.sin(mid)))))
+
+
 def resample_polyline(xy: ArrayLike, step: float = 5.0) -> NDArray[np.float64]:
     """Points at arclength 0, step, 2·step, … along a polyline (k, 2), by linear interpolation
     between the vertices (6.2: equal line elements). Repeated vertices are harmless."""

@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from matcher.algorithms.coordinates import dead_reckoned_track
+
 __all__ = ["lane_mitres", "square_corners"]
 
 
@@ -58,8 +60,7 @@ def square_corners(xs: NDArray[np.float64], phi: NDArray[np.float64], step: floa
             if (b - a) * step >= min_leg_m]
     if len(runs) < 2:
         return xs, phi, 0
-    x_dr = np.concatenate(([0.0], np.cumsum(step * np.cos(0.5 * (h[1:] + h[:-1])))))
-    y_dr = np.concatenate(([0.0], np.cumsum(step * np.sin(0.5 * (h[1:] + h[:-1])))))
+    x_dr, y_dr = dead_reckoned_track(u, h)
     n_fit = max(2, round(leg_fit_m / step))
     knots_u: list[NDArray[np.float64]] = []
     knots_h: list[NDArray[np.float64]] = []

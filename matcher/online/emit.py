@@ -231,8 +231,7 @@ class Emit(Part):
         if anchor is None or anchor[0] is not last:  # the first output since this fix
             anchor = self._fix_anchor = (last, st._s_meas, st._phi_gyro)
         if last.fix.quality in CORRECTED:
-            hdop = last.fix.hdop  # (the gate's σ is UERE × HDOP, 1.5 for a missing HDOP)
-            uere = last.sigma_m / (hdop if hdop is not None and hdop > 0 else 1.5)
+            uere = st.gate.uere(last.fix)
             tun = st._tuning
             gap = math.hypot(tun.uncalibrated_scale_sigma * max(st._s_meas - anchor[1], 0.0),
                              tun.corner_sigma_m_per_rad * abs(st._phi_gyro - anchor[2]))

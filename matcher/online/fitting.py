@@ -129,7 +129,11 @@ class Fitting(Part):
         Returns (route arclength, point error) or None. Used while the window holds fewer than
         two curves, where the profile images are not unique."""
         st = self.state
-        from matcher.algorithms.coordinates import match_similarity, resample_polyline
+        from matcher.algorithms.coordinates import (
+            dead_reckoned_track,
+            match_similarity,
+            resample_polyline,
+        )
 
         samples = st._samples
         if not st._has_can or len(samples) < 20 or samples.span() < st._tuning.min_similarity_m:
@@ -139,10 +143,7 @@ class Fitting(Part):
             # an unknown gyro bias (or wheel drift) bends the dead-reckoned track: no Helmert
             return None
         phi = st.corrected_heading(samples.phi_gyro, sv, samples.t_s)
-        ds = np.diff(sv)
-        mid = 0.5 * (phi[1:] + phi[:-1])  # chord headings (5.3)
-        xy = np.column_stack((np.concatenate(([0.0], np.cumsum(ds * np.cos(mid)))),
-                              np.concatenate(([0.0], np.cumsum(ds * np.sin(mid))))))
+        xy = np.column_stack(dead_reckoned_track(sv, phi))
         span = sv[-1] - sv[0]
         links = alt.tail_edges(alt.s - span - st._tuning.similarity_margin_m)
         pts, ss = route_polyline(st.net, links)
@@ -252,19 +253,16 @@ class Fitting(Part):
         hit = memo.get(key)
         if hit is None:
             st = self.state
-            if heading.size < 2:
-                hit = (starts, starts)
-            else:
-                offset = st.config.lane_offset_m
-                link_start = np.array([link.start_s for link in links])
-                edges = np.array([link.edge for link in links])
-                side_link = _side_index(link_start, starts)
-                d = np.where(st.net.edge_reverse[edges[side_link]] >= 0, offset, 0.0)
-                mitre = lane_mitres(heading, d, st._tuning.corner_max_mitre_turn)
-                # (a short side inside a turn shrinks to nothing on the lane: the offset
-                # polygon would run backwards there, the lane's skips it)
-                lane = np.maximum.accumulate(starts + np.concatenate(([0.0], np.cumsum(mitre))))
-                hit = (starts, lane)
+            link_start = np.array([link.start_s for link in links])
+            edges = np.array([link.edge for link in links])
+            side_link = _side_index(link_start, starts)
+            d = np.where(st.net.edge_reverse[edges[side_link]] >= 0, st.config.lane_offset_m,
+                         0.0)
+            mitre = lane_mitres(heading, d, st._tuning.corner_max_mitre_turn)
+            # (a short side inside a turn shrinks to nothing on the lane: the offset polygon
+            # would run backwards there, the lane's skips it)
+            hit = (starts,
+                   np.maximum.accumulate(starts + np.concatenate(([0.0], np.cumsum(mitre)))))
             memo[key] = hit
         return hit
 

@@ -553,7 +553,10 @@ class GnssGate:
         sigma = self._increment_sigma()
         return math.sqrt(max(norm * norm - sigma * sigma, 0.0))
 
+    def uere(self, fix: GnssFix) -> float:
+        """The fix's UERE (m, the horizontal σ at HDOP 1) for its quality."""
+        return self._uere_m.get(fix.quality, self.config.uere_other_m)
+
     def _sigma(self, fix: GnssFix) -> float:
-        uere = self._uere_m.get(fix.quality, self.config.uere_other_m)
-        return uere * (fix.hdop if fix.hdop is not None and fix.hdop > 0 else 1.5)
+        return self.uere(fix) * (fix.hdop if fix.hdop is not None and fix.hdop > 0 else 1.5)
 

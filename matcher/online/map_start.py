@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from matcher.algorithms.coordinates import dead_reckoned_track
+
 __all__ = [
     "MapStart",
     "MapStartSearch",
@@ -239,11 +241,7 @@ def layout(s: NDArray[np.float64], phi: NDArray[np.float64], step_m: float,
     """(u, v): the dead-reckoned track every ``step_m`` metres up to ``upto_m``, in the car's
     frame at the start (u ahead, v to the left), with a heading drift of ``drift`` rad per
     metre taken out."""
-    ph = phi - drift * s
-    ds = np.diff(s)
-    mid = 0.5 * (ph[1:] + ph[:-1])
-    u = np.concatenate([[0.0], np.cumsum(ds * np.cos(mid))])
-    v = np.concatenate([[0.0], np.cumsum(ds * np.sin(mid))])
+    u, v = dead_reckoned_track(s, phi - drift * s)
     grid = np.arange(0.0, min(s[-1], upto_m) + 1e-9, step_m)
     return np.interp(grid, s, u), np.interp(grid, s, v)
 

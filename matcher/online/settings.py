@@ -69,4 +69,6 @@ def engine_config_from_args(args: argparse.Namespace, auto_start: bool = False
 
 def wants_map_start(args: argparse.Namespace) -> bool:
     """Whether ``--start auto`` asks for the start to be found on the map."""
-    return args.start is not None and args.start.strip().lower() == "auto"
+    from matcher.online.start import is_auto_start
+
+    return args.start is not None and is_auto_start(args.start)

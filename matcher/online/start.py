@@ -18,7 +18,7 @@ from matcher.online.alternatives import Alternative, RouteLink
 from vehicle.errors import UsageError
 
 __all__ = ["AUTO_START", "DEFAULT_START_RADIUS_M", "START_STEP_M", "edge_start_alternatives",
-           "parse_start", "resume_start", "start_alternatives"]
+           "is_auto_start", "parse_start", "resume_start", "start_alternatives"]
 
 #: capture circle when none is given: a position remembered from the last drive or typed in
 #: from a map is good to a few tens of metres
@@ -35,10 +35,15 @@ START_HEADING_TOLERANCE = math.radians(75.0)
 AUTO_START = "auto"
 
 
+def is_auto_start(text: str) -> bool:
+    """Whether a start value asks for the start to be found on the map."""
+    return text.strip().lower() == AUTO_START
+
+
 def parse_start(text: str) -> tuple[float, float, float] | str:
     """``LAT,LON[,RADIUS_M]`` → (lat, lon, radius), or ``auto`` → :data:`AUTO_START` (find
     the start on the map); a :class:`UsageError` names what is wrong."""
-    if text.strip().lower() == AUTO_START:
+    if is_auto_start(text):
         return AUTO_START
     parts = [p.strip() for p in text.split(",")]
     if len(parts) not in (2, 3):

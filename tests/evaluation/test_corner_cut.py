@@ -113,13 +113,13 @@ def test_along_path_error_at_the_curve_is_decimetres(corner_drive):
     assert math.sqrt(float(np.mean(along ** 2))) <= 0.3
 
 
-def test_the_corner_options_match_the_drive_as_well(blocks_drive):
+def test_the_corner_options_match_the_drive_as_well(blocks_drive, corner_drive):
     """The measured corners squared and the route on the lane's arclength (options, off by
     default: not better on the benchmark table) still match the drive: a guard that they
     work, and that they change what the fit sees (not the same outputs)."""
     along, _cut, decided, n, every = _matched(
         blocks_drive, EngineTuning(square_corners=True, lane_arclength=True))
-    *_, base = _matched(blocks_drive, EngineTuning())
+    *_, base = corner_drive
     assert decided / n > 0.7
     assert along.size >= 10
     assert float(np.median(np.abs(along))) < 1.0
