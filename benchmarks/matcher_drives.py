@@ -386,6 +386,11 @@ class DriveCache:
 
             net = self.network(case.map_path)
             key = (case.map_path, case.seed, case.duration_s)
+            route_file = self._route_file(case)
+            if case.edges is None and self.keep and key not in self._routes \
+                    and route_file.is_file():  # the route of an earlier run, driven afresh
+                with route_file.open("rb") as f:
+                    self._routes[key] = pickle.load(f)
             route = (route_polyline(net, list(case.edges)) if case.edges is not None
                      else self._routes.get(key))
             sim = simulate(net, case.scenario, seed=case.seed, duration_s=case.duration_s,

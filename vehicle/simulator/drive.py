@@ -147,12 +147,62 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
         if n > 10 else target
 
 
+def round_corners(xy: Array, s: Array, sigma_m: float) -> Array:
+    """The lane line with its corners rounded the way a driver takes them.
+
+    A driver steers into a junction turn before the corner and out of it after, on a curve
+    whose curvature rises and falls smoothly, never reaching the polygon's vertex; a curve
+    that lasts (a roundabout, a bend drawn with many vertices) is followed, not cut. A
+    Gaussian average of the positions along the line (σ = ``sigma_m`` of arclength) rounds a
+    corner so: it keeps straight legs where they are (a symmetric average of a line is the
+    line), so nothing drifts from corner to corner, and cuts a 90° corner by about 0.56σ (the
+    inside of a circular arc of radius ≈ 1.4σ). A lasting curve of radius r it would shrink
+    by σ²/2r (1.6 m of a roundabout's 8 m), so the average is that wide only where the turn
+    is a corner: where most of the heading change over ±10 m happens within ±2 m (a vertex);
+    elsewhere σ falls to 1 m (the polygon's kinks smoothed, the curve kept). The ends are
+    padded by point reflection so that the average keeps them in place. Without this the
+    pure-pursuit driver aimed at the bare vertex and, with its steering-rate limit, swung
+    metres wide of it and looped at short edges. Turns sharper than about 140° still ask for
+    more than the car's lock: it swings wide there, as a car does at such a junction.
+    """
+    from scipy.ndimage import maximum_filter1d
+
+    if sigma_m <= 0 or len(xy) < 3:
+        return xy
+    step = max(float(np.median(np.diff(s))), 1e-6)
+    heading = _headings(xy, smooth_m=0)
+    idx = np.arange(len(xy))
+
+    def turned(reach_m: float) -> Array:
+        k = max(round(reach_m / step), 1)
+        return np.abs(heading[np.minimum(idx + k, len(xy) - 1)] - heading[np.maximum(idx - k, 0)])
+
+    near, wide = turned(2.0), turned(10.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corner = np.where(wide > math.radians(20.0),
+                          np.clip((near / wide - 0.3) / 0.4, 0.0, 1.0), 1.0)
+    corner = maximum_filter1d(corner, size=2 * round(10.0 / step) + 1)
+    sigmas = np.maximum(1.0, np.round(sigma_m * corner / 0.5) * 0.5)
+    out = np.empty_like(xy)
+    for sig in np.unique(sigmas):  # one convolution per width (steps of 0.5 m)
+        half = min(math.ceil(3.0 * sig / step), len(xy) - 2)
+        u = np.arange(-half, half + 1) * step
+        kernel = np.exp(-0.5 * (u / sig) ** 2)
+        kernel /= kernel.sum()
+        padded = np.vstack([2 * xy[0] - xy[half:0:-1], xy, 2 * xy[-1] - xy[-2:-half - 2:-1]])
+        rows = sigmas == sig
+        for k in (0, 1):
+            out[rows, k] = np.convolve(padded[:, k], kernel, mode="valid")[rows]
+    return out
+
+
 def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
                       ) -> TargetPath:
     """Offset the centreline by the lane offsets; insert a turning bulb at every U-turn."""
     heading = _headings(route.xy)
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])
-    xy = route.xy + offsets[:, None] * normal
+    xy = round_corners(route.xy + offsets[:, None] * normal, route.s,
+                       params.corner_smoothing_m)
     keep = np.ones(len(xy), dtype=bool)
     inserts: list[tuple[int, Array, Array]] = []
     r = params.u_turn_radius_m

@@ -23,10 +23,11 @@ class DriverParams:
     wander_m: float = 0.15  # σ of the lateral wander within the lane
     wander_length_m: float = 60.0
     lane_change_every_m: float = 350.0  # mean distance between lane changes (multi-lane)
+    corner_smoothing_m: float = 5.0  # σ of the corner rounding (a 90° turn cut by ≈ 2.8 m)
     lookahead_s: float = 0.8  # pure pursuit lookahead time
     min_lookahead_m: float = 4.0
     kappa_max: float = 0.19  # 1/m, rear-axle turning radius ≥ 5.3 m
-    kappa_rate: float = 0.15  # 1/m per s: steering speed (road wheels ~20 °/s)
+    kappa_rate: float = 0.3  # 1/m per s: steering speed (road wheels ~45 °/s, hand over hand)
     u_turn_radius_m: float = 6.0
     start_standstill_s: float = 3.0  # the car waits before it starts and after it stops
     reverse_at_end_m: float = 0.0  # back up this far after the final stop (parking)
