@@ -61,7 +61,7 @@ def test_the_evaluation_gates_every_fix_as_trasse_match_does(town, config, corre
 
 
 def test_gated_measurements_are_the_fixes_the_gate_accepts(town) -> None:
-    d = _drive(town, "wheel-gps", seed=2)
+    d = _drive(town, "wheel-gps", seed=1)  # (seed 2: 7 fixes of 146 accepted, too few to say)
     outcome = gate_fixes(d, corrected=False)
     meas = measured_for(d, "wheel-gps")
     assert meas is not None
