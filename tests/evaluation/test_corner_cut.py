@@ -89,7 +89,7 @@ def test_the_car_cuts_the_corners_the_map_does_not(corner_drive):
     _along, cut, _decided, _n, _all = corner_drive
     assert cut.size >= 4, "the blocks route turns at junctions and in curved streets"
     # the outside of a left turn is metres longer than the centreline, the inside of a
-    # right turn shorter (measured: −5.4 to +2.2 m per turn)
+    # right turn shorter, and the rounded corner shortens both (measured: 0.7 to 6.4 m per turn)
     assert np.sum(np.abs(cut) > 2.0) >= 4, f"map minus driven arclength per turn: {cut}"
 
 

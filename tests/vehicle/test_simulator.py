@@ -243,6 +243,48 @@ def test_u_turn_in_the_turning_circle(town):
     assert np.median(first) < -1.0 and np.median(last) < -1.0
 
 
+def test_the_driver_rounds_junction_corners_inside_its_lane(town):
+    """The blocks route's 90° junction turns are driven as a driver drives them: inside the
+    corner of the lane line (2–3.5 m from its vertex: :func:`drive.round_corners`), never
+    swinging out of it (within 0.8 m of the rounded line it steers along over the whole
+    drive; the pure pursuit of the bare vertex swung 3–9 m wide and looped at short edges)."""
+    from shapely.geometry import LineString, Point
+
+    from vehicle.simulator import drive as D
+    from vehicle.simulator.route import read_way_tags
+
+    scenario = replace(get_scenario("city"), route="blocks")
+    sim = simulate(town, scenario, seed=0)
+    traj, route, params = sim.trajectory, sim.route, scenario.driver
+    # the driver's own lane line (drive.drive draws its lane offsets first from this rng)
+    rng = np.random.default_rng([0, 0x7A55E])
+    offsets = D.lane_offsets(route, read_way_tags(town.source),
+                             [town.reverse_edge(e) >= 0 for e in route.edges], params, rng)
+    rounded = LineString(D.build_target_path(route, offsets, params).xy)
+    vertex_line = D.build_target_path(route, offsets, replace(params, corner_smoothing_m=0.0)).xy
+    off_line = np.array([rounded.distance(Point(x, y))
+                         for x, y in zip(traj.x[::5], traj.y[::5], strict=True)])
+    assert np.max(off_line) < 0.8, np.percentile(off_line, [50, 99, 100])
+    g = np.gradient(route.xy, axis=0)
+    heading = np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
+    grid = np.arange(20.0, route.s[-1] - 20.0, 1.0)
+    turning = np.abs(np.interp(grid + 10, route.s, heading) -
+                     np.interp(grid - 10, route.s, heading)) > math.radians(60)
+    runs = np.flatnonzero(np.diff(np.r_[0, turning.astype(int), 0]))
+    passes = []
+    for a, b in zip(runs[::2], runs[1::2], strict=True):
+        s_v = 0.5 * (grid[a] + grid[b - 1])
+        vertex = vertex_line[int(np.searchsorted(route.s, s_v))]
+        h_in, h_out = np.interp([s_v - 10.0, s_v + 10.0], route.s, heading)
+        inward = np.array([math.cos(h_out) - math.cos(h_in), math.sin(h_out) - math.sin(h_in)])
+        near = np.hypot(traj.x - vertex[0], traj.y - vertex[1])
+        k = int(np.argmin(near))
+        side = float(np.dot([traj.x[k] - vertex[0], traj.y[k] - vertex[1]], inward))
+        passes.append((round(float(near[k]), 2), side > 0))
+    assert len(passes) >= 6, "the blocks route turns at junctions"
+    assert all(2.0 < d < 3.5 and inside for d, inside in passes), passes
+
+
 @pytest.mark.shared
 @pytest.mark.parametrize("name", ["krems.osm.gz", "bautzen.osm"])
 def test_simulates_on_real_osm_extracts(shared_data, name):
