@@ -94,6 +94,13 @@ class Decision(Part):
                     # no verdict from the profile (too short, no convergence, or a young
                     # branch): the coordinates, which it passed, decide alone
                     unfitted.append(a)
+        if st.dead_reckoning_only and st._tuning.best_fit_no_implausible:
+            best_plausible = min((a.profile.sigma0 for a in fitted), default=math.inf)
+            for a in cand:
+                prof = a.profile
+                if prof is not None and not prof.plausible and prof.converged and \
+                        a.evidence_m >= evidence and prof.sigma0 < best_plausible:
+                    unfitted.append(a)
         if not fitted:
             return cand + waiting
         if st.dead_reckoning_only:
