@@ -449,34 +449,63 @@ class Hypotheses(Part):
             fits = st._tuning.dr_decided_sigma0_heading if st.yaw_bias_rad_s is not None \
                 else st._tuning.dr_decided_sigma0_curvature
             aside: list[tuple[Alternative, float]] = []
+            first: dict[int, float] = {}
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
                 elif st._tuning.dr_turn_hold and a.along_sigma <= placed and \
                         a.profile_rank <= fits and self._in_turn(a):
                     aside.append((a, st._s_meas))
-            keep.extend(a for a in held if self._turns_like_near(a, base, turned, None))
+                    first[id(a)] = st._s_meas
+            # a held route that fails again while the car is still turning (a turning bulb,
+            # a roundabout, the swing of a U-turn at a dead end: tens of metres of turn the
+            # polygon makes at a point or two) is held again, up to ``dr_turn_hold_m`` since
+            # it was first held: the turns compare only once the car is out of its turn
+            turning = st._tuning.dr_turn_hold_m > 0.0 and \
+                abs(self._recent_turn(st._tuning.dr_turning_base_m)) > \
+                st._tuning.dr_turning_rad
+            for a, since in held:
+                if self._turns_like_near(a, base, turned, None):
+                    keep.append(a)
+                elif turning and st._s_meas - since < st._tuning.dr_turn_hold_m:
+                    aside.append((a, st._s_meas))
+                    first[id(a)] = since
             st._turn_held = aside
+            self._held_since = first
         else:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
                     keep.append(a)
         return keep or alts
 
-    def _revive_held(self) -> list[Alternative]:
+    def _revive_held(self) -> list[tuple[Alternative, float]]:
         """The routes held aside at the last epoch, advanced by the distance driven since
-        (and branched at the junctions they reached) as every other route was."""
+        (and branched at the junctions they reached) as every other route was, each with
+        the measured arclength where it was first held."""
         st = self.state
-        out: list[Alternative] = []
+        since = getattr(self, "_held_since", {})
+        out: list[tuple[Alternative, float]] = []
         for a, s_meas in st._turn_held:
             d = max(st._s_meas - s_meas, 0.0)
             s = a.s + d
             for b in self._extend([a], d + st._tuning.lookahead_m):
                 b.s = min(s, b.link.end_s)
                 b.evidence_m += d
-                out.append(b)
+                out.append((b, since.get(id(a), s_meas)))
         st._turn_held = []
         return out
+
+    def _recent_turn(self, base: float) -> float:
+        """The vehicle's heading change (rad) over the last ``base`` metres driven, the
+        gyro bias and the wheels' learnt drift taken out."""
+        st = self.state
+        samples = st._samples
+        sv = samples.s
+        k = max(int(np.searchsorted(sv, st._s_meas - base, side="right")) - 1, 0)
+        phi, t = samples.phi_gyro, samples.t_s
+        bias = st.yaw_bias_rad_s or 0.0
+        return float((phi[-1] - phi[k]) - bias * (t[-1] - t[k])
+                     - st.heading_drift_per_m * (sv[-1] - sv[k]))
 
     def _in_turn(self, alt: Alternative) -> bool:
         """The route turns by more than the turn test's tolerance within the slacks around

@@ -358,3 +358,10 @@ class EngineTuning:
     #: dead reckoning only: an implausible fit that fits better than every plausible one is
     #: no verdict against its route (kept like an unfitted one) rather than excluded
     best_fit_no_implausible: bool = True
+    #: dead reckoning only, a route held aside by the turn test (``dr_turn_hold``) that fails
+    #: again while the vehicle still turns by more than ``dr_turning_rad`` over the last
+    #: ``dr_turning_base_m`` is held again, up to this many metres since first held (0: one
+    #: epoch only)
+    dr_turn_hold_m: float = 60.0
+    dr_turning_base_m: float = 10.0
+    dr_turning_rad: float = math.radians(20.0)
