@@ -99,7 +99,8 @@ class Decision(Part):
             for a in cand:
                 prof = a.profile
                 if prof is not None and not prof.plausible and prof.converged and \
-                        a.evidence_m >= evidence and prof.sigma0 < best_plausible:
+                        (prof.scale_plausible or not st._tuning.best_fit_value_scale_only) \
+                        and a.evidence_m >= evidence and prof.sigma0 < best_plausible:
                     unfitted.append(a)
         if not fitted:
             return cand + waiting

@@ -55,6 +55,9 @@ class _ProfileResult:
     #: odometer's scale error left in the measured arclength (matcher.online.calibration)
     scale: float = math.nan
     scale_sigma: float = math.nan
+    #: the arclength scale m alone is plausible (§8.4.3: on a wrong route it is off by
+    #: tens of per cent; the value scale a, with the offset b free, is looser)
+    scale_plausible: bool = True
 
 
 class Fitting(Part):
@@ -392,12 +395,14 @@ class Fitting(Part):
         inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
         k_sig = 3.0 * inflation if st._tuning.plausibility_inflated else 3.0
 
+        def scale_plausible(f: tuple) -> bool:
+            return bool(f[0] and f[1] >= 30 and abs(f[4] - 1.0) <= max_scale + k_sig * f[9])
+
         def plausible(f: tuple) -> bool:
             # implausible only where the parameter is determined well enough to say so: on
             # a window with little heading change a and m are loose, and their scatter is no
             # evidence against the route
-            return bool(f[0] and f[1] >= 30 and abs(f[4] - 1.0) <= max_scale + k_sig * f[9]
-                        and abs(f[2] - 1.0) <= max_value + k_sig * f[7])
+            return scale_plausible(f) and abs(f[2] - 1.0) <= max_value + k_sig * f[7]
 
         if dr_only and fit[1] >= 30 and math.isfinite(alt.along_sigma) and \
                 not plausible(fit):
@@ -433,7 +438,8 @@ class Fitting(Part):
             s_now += (scale - 1.0) * self._last_curve_end(measured, method)
         s_now = _map_of(lane, s_now)
         return _ProfileResult(s_now, sig_u * inflation, sigma0, plausible(fit), converged,
-                              offset, sig_b * inflation, st._s_meas, scale, sig_m)
+                              offset, sig_b * inflation, st._s_meas, scale, sig_m,
+                              scale_plausible(fit))
 
     def _last_curve_end(self, measured: tuple[np.ndarray, np.ndarray], method: str) -> float:
         """:func:`last_curve_end` of the epoch's measured profile, made once for all the

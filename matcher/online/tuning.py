@@ -365,3 +365,6 @@ class EngineTuning:
     dr_turn_hold_m: float = 60.0
     dr_turning_base_m: float = 10.0
     dr_turning_rad: float = math.radians(20.0)
+    #: ``best_fit_no_implausible`` only where the value scale a alone is implausible (an
+    #: implausible arclength scale m still excludes)
+    best_fit_value_scale_only: bool = True
