@@ -94,14 +94,8 @@ class Decision(Part):
                     # no verdict from the profile (too short, no convergence, or a young
                     # branch): the coordinates, which it passed, decide alone
                     unfitted.append(a)
-        if st.dead_reckoning_only and st._tuning.best_fit_no_implausible:
-            best_plausible = min((a.profile.sigma0 for a in fitted), default=math.inf)
-            for a in cand:
-                prof = a.profile
-                if prof is not None and not prof.plausible and prof.converged and \
-                        (prof.scale_plausible or not st._tuning.best_fit_value_scale_only) \
-                        and a.evidence_m >= evidence and prof.sigma0 < best_plausible:
-                    unfitted.append(a)
+        if st.dead_reckoning_only:
+            unfitted.extend(self._implausible_but_best(cand, fitted, evidence))
         if not fitted:
             return cand + waiting
         if st.dead_reckoning_only:
@@ -117,6 +111,29 @@ class Decision(Part):
         if st.dead_reckoning_only and method == "heading":
             out = self._branch_test(out)
         return self._recent_fit_first(out)
+
+    def _implausible_but_best(self, cand: list[Alternative], fitted: list[Alternative],
+                              evidence: float) -> list[Alternative]:
+        """Dead reckoning only: the alternatives of ``cand`` old enough for a verdict whose
+        converged fit fits better (smaller σ0) than every plausible one in ``fitted`` and is
+        implausible in its value scale a alone. §8.4.3 judges parameters that are well
+        determined; a of the curvature image is not on a short start window or round a
+        lasting curve, where the curvature is nearly constant and a trades against the
+        offset b (the wheels' heading drift, unknown at the start), and the polygon's vertex
+        spikes, absent from the measured profile, pull it towards 0 (Monaco seed 0, 105 m
+        after the start: a = 0.35 ± 0.035 on the road 3 m from the truth, the best σ0 of
+        all). Such a fit is no verdict against its road: it is kept like an unfitted one,
+        not excluded. An implausible arclength scale m (wrong route 23.5 % off, right
+        2.3 %) still excludes."""
+        st = self.state
+        if not st._tuning.best_fit_no_implausible:
+            return []
+        best = min((a.profile.sigma0 for a in fitted), default=math.inf)
+        value_only = st._tuning.best_fit_value_scale_only
+        return [a for a in cand
+                if (prof := a.profile) is not None and not prof.plausible and prof.converged
+                and (prof.scale_plausible or not value_only)
+                and a.evidence_m >= evidence and prof.sigma0 < best]
 
     def _branch_test(self, alts: list[Alternative]) -> list[Alternative]:
         """Dead reckoning only: exclude a route that parted from the best one at a junction
