@@ -378,6 +378,9 @@ class Decision(Part):
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
                 st._dr_bad_fits = 0
+            elif prof is not None and prof.converged and prof.scale_plausible and \
+                    prof.sigma0 <= limit and st._tuning.dr_value_scale_neutral:
+                pass  # only a is implausible (:meth:`_implausible_but_best`): no evidence
             elif prof is None or prof.converged or not prof.sigma0 <= limit or \
                     method != "heading" or not st._tuning.dr_unconverged_neutral:
                 st._dr_bad_fits += 1

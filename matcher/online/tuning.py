@@ -368,3 +368,7 @@ class EngineTuning:
     #: ``best_fit_no_implausible`` only where the value scale a alone is implausible (an
     #: implausible arclength scale m still excludes)
     best_fit_value_scale_only: bool = True
+    #: dead reckoning only, a converged fit of the best whose value scale a alone is
+    #: implausible and whose σ0 passes the global test counts neither for nor against it in
+    #: the lost-road rule (``dr_lost_fits``)
+    dr_value_scale_neutral: bool = True
