@@ -94,7 +94,7 @@ class Decision(Part):
                     # no verdict from the profile (too short, no convergence, or a young
                     # branch): the coordinates, which it passed, decide alone
                     unfitted.append(a)
-        if st.dead_reckoning_only:
+        if st.dead_reckoning_only and method == "curvature":
             unfitted.extend(self._implausible_but_best(cand, fitted, evidence))
         if not fitted:
             return cand + waiting
@@ -124,7 +124,8 @@ class Decision(Part):
         after the start: a = 0.35 ± 0.035 on the road 3 m from the truth, the best σ0 of
         all). Such a fit is no verdict against its road: it is kept like an unfitted one,
         not excluded. An implausible arclength scale m (wrong route 23.5 % off, right
-        2.3 %) still excludes."""
+        2.3 %) still excludes, and so does the heading image's a (right 4 %, wrong
+        200–500 %): the curvature image only (the caller's)."""
         st = self.state
         if not st._tuning.best_fit_no_implausible:
             return []
@@ -378,8 +379,9 @@ class Decision(Part):
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
                 st._dr_bad_fits = 0
-            elif prof is not None and prof.converged and prof.scale_plausible and \
-                    prof.sigma0 <= limit and st._tuning.dr_value_scale_neutral:
+            elif method == "curvature" and prof is not None and prof.converged and \
+                    prof.scale_plausible and prof.sigma0 <= limit and \
+                    st._tuning.dr_value_scale_neutral:
                 pass  # only a is implausible (:meth:`_implausible_but_best`): no evidence
             elif prof is None or prof.converged or not prof.sigma0 <= limit or \
                     method != "heading" or not st._tuning.dr_unconverged_neutral:

@@ -355,8 +355,9 @@ class EngineTuning:
     #: smoothing window): neighbouring residuals are correlated), so that only parameters
     #: determined well enough to say so exclude a route (§8.4.3)
     plausibility_inflated: bool = False
-    #: dead reckoning only: an implausible fit that fits better than every plausible one is
-    #: no verdict against its route (kept like an unfitted one) rather than excluded
+    #: dead reckoning only, curvature image: an implausible fit that fits better than every
+    #: plausible one is no verdict against its route (kept like an unfitted one) rather
+    #: than excluded
     best_fit_no_implausible: bool = True
     #: dead reckoning only, a route held aside by the turn test (``dr_turn_hold``) that fails
     #: again while the vehicle still turns by more than ``dr_turning_rad`` over the last
@@ -368,7 +369,7 @@ class EngineTuning:
     #: ``best_fit_no_implausible`` only where the value scale a alone is implausible (an
     #: implausible arclength scale m still excludes)
     best_fit_value_scale_only: bool = True
-    #: dead reckoning only, a converged fit of the best whose value scale a alone is
-    #: implausible and whose σ0 passes the global test counts neither for nor against it in
-    #: the lost-road rule (``dr_lost_fits``)
+    #: dead reckoning only, curvature image: a converged fit of the best whose value scale a
+    #: alone is implausible and whose σ0 passes the global test counts neither for nor
+    #: against it in the lost-road rule (``dr_lost_fits``)
     dr_value_scale_neutral: bool = True

@@ -4,7 +4,9 @@
   alone is implausible is no verdict against its road (:meth:`Decision._implausible_but_best`):
   on a short start window a of the curvature image trades against the unknown offset b
   (Monaco seed 0: a = 0.35 on the road 3 m from the truth, the best σ0 of all, had dropped
-  it). An implausible arclength scale m still excludes.
+  it). An implausible arclength scale m still excludes. In the lost-road rule such a fit
+  of the best counts neither for nor against it (Krems seed 0 on a highway had relocalised
+  its right road after five of them).
 * A route held aside by the turn test is held again while the car still turns (a turning
   bulb, the swing of a U-turn at a dead end), up to ``dr_turn_hold_m`` since first held
   (:meth:`Hypotheses._turn_consistent`).
@@ -137,3 +139,24 @@ def test_a_held_route_goes_once_held_long_enough_or_the_turn_ended(monaco_net):
     st._s_meas = float(sk)
     assert abs(engine.hyp._recent_turn(10.0)) < 1e-9 and not math.isnan(st._s_meas)
     assert not _held_again(engine, since=st._s_meas - 20.0)
+
+
+def _bad_after(engine: OnlineMatcher, method: str, prof: _ProfileResult) -> int:
+    """The lost-road rule's count of failed fits after one more fit of the best."""
+    engine.state._dr_bad_fits = 2
+    best = engine.alternatives[0]
+    best.along_sigma, best.profile_rank = 1.0, math.inf
+    engine.decide._dr_fits(best, method, prof, 0)
+    return engine.state._dr_bad_fits
+
+
+def test_a_curvature_fit_implausible_in_a_alone_is_neutral_in_the_lost_rule(monaco_net):
+    engine = _engine(monaco_net)
+    limit = engine.state._tuning.dr_decided_sigma0_curvature
+    assert _bad_after(engine, "curvature", _fit(0.5 * limit, False)) == 2
+    # an implausible m, a σ0 failing the global test, the heading image's a: they count
+    assert _bad_after(engine, "curvature", _fit(0.5 * limit, False, False)) == 3
+    assert _bad_after(engine, "curvature", _fit(2.0 * limit, False)) == 3
+    assert _bad_after(engine, "heading", _fit(0.001, False)) == 3
+    engine = _engine(monaco_net, dr_value_scale_neutral=False)
+    assert _bad_after(engine, "curvature", _fit(0.5 * limit, False)) == 3
