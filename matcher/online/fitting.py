@@ -390,19 +390,15 @@ class Fitting(Part):
                                          scale=m0, scale_sigma=scale_sigma,
                                          tolerance=tolerance))
         max_scale, max_value = st._max_scale_error, st._tuning.max_value_scale_error
-        # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
-        # correlated: inflate σ by √(samples per window) to keep it honest
-        inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
-        k_sig = 3.0 * inflation if st._tuning.plausibility_inflated else 3.0
 
         def scale_plausible(f: tuple) -> bool:
-            return bool(f[0] and f[1] >= 30 and abs(f[4] - 1.0) <= max_scale + k_sig * f[9])
+            return bool(f[0] and f[1] >= 30 and abs(f[4] - 1.0) <= max_scale + 3.0 * f[9])
 
         def plausible(f: tuple) -> bool:
             # implausible only where the parameter is determined well enough to say so: on
             # a window with little heading change a and m are loose, and their scatter is no
             # evidence against the route
-            return scale_plausible(f) and abs(f[2] - 1.0) <= max_value + k_sig * f[7]
+            return scale_plausible(f) and abs(f[2] - 1.0) <= max_value + 3.0 * f[7]
 
         if dr_only and fit[1] >= 30 and math.isfinite(alt.along_sigma) and \
                 not plausible(fit):
@@ -428,6 +424,9 @@ class Fitting(Part):
                 alt.fit_start = None
             return None
         alt.fit_start = (method, amplitude, offset, scale) if converged else None
+        # the fit grid is finer than the ±30 m smoothing, so neighbouring residuals are
+        # correlated: inflate σ by √(samples per window) to keep it honest
+        inflation = math.sqrt(2 * st.config.half_window_m / st.config.profile_step_m)
         s_now = -shift
         if dr_only and st._tuning.dr_anchor_last_curve:
             # the window's m is the map-to-odometer scale over its curves, where the car

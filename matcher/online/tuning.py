@@ -351,10 +351,6 @@ class EngineTuning:
     #: the corners' σ (``uncalibrated_scale_sigma``, ``corner_sigma_m_per_rad``, as every
     #: alternative's own). Measured coverage: benchmarks/README.md
     corrected_along_uere_share: float = 2.0 / 3.0
-    #: the plausibility test's σ of a and m inflated like the shift's (√(samples per
-    #: smoothing window): neighbouring residuals are correlated), so that only parameters
-    #: determined well enough to say so exclude a route (§8.4.3)
-    plausibility_inflated: bool = False
     #: dead reckoning only, curvature image: an implausible fit that fits better than every
     #: plausible one is no verdict against its route (kept like an unfitted one) rather
     #: than excluded
