@@ -94,6 +94,8 @@ class Decision(Part):
                     # no verdict from the profile (too short, no convergence, or a young
                     # branch): the coordinates, which it passed, decide alone
                     unfitted.append(a)
+        if st.dead_reckoning_only and method == "curvature":
+            unfitted.extend(self._implausible_but_best(cand, fitted, evidence))
         if not fitted:
             return cand + waiting
         if st.dead_reckoning_only:
@@ -109,6 +111,30 @@ class Decision(Part):
         if st.dead_reckoning_only and method == "heading":
             out = self._branch_test(out)
         return self._recent_fit_first(out)
+
+    def _implausible_but_best(self, cand: list[Alternative], fitted: list[Alternative],
+                              evidence: float) -> list[Alternative]:
+        """Dead reckoning only: the alternatives of ``cand`` old enough for a verdict whose
+        converged fit fits better (smaller σ0) than every plausible one in ``fitted`` and is
+        implausible in its value scale a alone. §8.4.3 judges parameters that are well
+        determined; a of the curvature image is not on a short start window or round a
+        lasting curve, where the curvature is nearly constant and a trades against the
+        offset b (the wheels' heading drift, unknown at the start), and the polygon's vertex
+        spikes, absent from the measured profile, pull it towards 0 (Monaco seed 0, 105 m
+        after the start: a = 0.35 ± 0.035 on the road 3 m from the truth, the best σ0 of
+        all). Such a fit is no verdict against its road: it is kept like an unfitted one,
+        not excluded. An implausible arclength scale m (wrong route 23.5 % off, right
+        2.3 %) still excludes, and so does the heading image's a (right 4 %, wrong
+        200–500 %): the curvature image only (the caller's)."""
+        st = self.state
+        if not st._tuning.best_fit_no_implausible:
+            return []
+        best = min((a.profile.sigma0 for a in fitted), default=math.inf)
+        value_only = st._tuning.best_fit_value_scale_only
+        return [a for a in cand
+                if (prof := a.profile) is not None and not prof.plausible and prof.converged
+                and (prof.scale_plausible or not value_only)
+                and a.evidence_m >= evidence and prof.sigma0 < best]
 
     def _branch_test(self, alts: list[Alternative]) -> list[Alternative]:
         """Dead reckoning only: exclude a route that parted from the best one at a junction
@@ -353,6 +379,10 @@ class Decision(Part):
         if method in ("heading", "curvature"):
             if prof is not None and prof.plausible:
                 st._dr_bad_fits = 0
+            elif method == "curvature" and prof is not None and prof.converged and \
+                    prof.scale_plausible and prof.sigma0 <= limit and \
+                    st._tuning.dr_value_scale_neutral:
+                pass  # only a is implausible (:meth:`_implausible_but_best`): no evidence
             elif prof is None or prof.converged or not prof.sigma0 <= limit or \
                     method != "heading" or not st._tuning.dr_unconverged_neutral:
                 st._dr_bad_fits += 1

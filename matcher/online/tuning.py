@@ -351,3 +351,21 @@ class EngineTuning:
     #: the corners' σ (``uncalibrated_scale_sigma``, ``corner_sigma_m_per_rad``, as every
     #: alternative's own). Measured coverage: benchmarks/README.md
     corrected_along_uere_share: float = 2.0 / 3.0
+    #: dead reckoning only, curvature image: an implausible fit that fits better than every
+    #: plausible one is no verdict against its route (kept like an unfitted one) rather
+    #: than excluded
+    best_fit_no_implausible: bool = True
+    #: dead reckoning only, a route held aside by the turn test (``dr_turn_hold``) that fails
+    #: again while the vehicle still turns by more than ``dr_turning_rad`` over the last
+    #: ``dr_turning_base_m`` is held again, up to this many metres since first held (0: one
+    #: epoch only)
+    dr_turn_hold_m: float = 60.0
+    dr_turning_base_m: float = 10.0
+    dr_turning_rad: float = math.radians(20.0)
+    #: ``best_fit_no_implausible`` only where the value scale a alone is implausible (an
+    #: implausible arclength scale m still excludes)
+    best_fit_value_scale_only: bool = True
+    #: dead reckoning only, curvature image: a converged fit of the best whose value scale a
+    #: alone is implausible and whose σ0 passes the global test counts neither for nor
+    #: against it in the lost-road rule (``dr_lost_fits``)
+    dr_value_scale_neutral: bool = True
