@@ -326,8 +326,17 @@ class OnlineMatcher:
         previous = st.gate.last_accepted
         steps = st.gate.offset_steps
         gated = st.gate.fix(fix)
-        if st.gate.offset_steps != steps and st._tuning.offset_filter:
-            gnss_offset.widen(st.alternatives, st._tuning.offset_step_m)
+        if st.gate.offset_steps != steps:
+            if st._tuning.offset_filter:
+                gnss_offset.widen(st.alternatives, st._tuning.offset_step_m)
+            elif st._tuning.offset_step_shift:
+                # a constellation change moved every fix by the same vector (8.2.3): each
+                # route's translation moves with it, the car stays where the odometer has it
+                dx, dy = st.gate.offset_step_xy
+                for alt in st.alternatives:
+                    if alt.fit_offset is not None:
+                        ox, oy, t = alt.fit_offset
+                        alt.fit_offset = (ox + dx, oy + dy, t)
         if st.gate.diagnostics:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
@@ -338,8 +347,10 @@ class OnlineMatcher:
         # DGPS drop-out jumps 45–70 m and stays, 8.4.4.2) says nothing about the road's
         # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
         # correct road without it, benchmarks/README.md)
+        # (nor one across a re-anchoring on fixes that jumped: their offset moved between)
         st._displacement = None if st._last_xy is None or (
-            previous is not None and _corrected(gated) != _corrected(previous)) else (
+            previous is not None and _corrected(gated) != _corrected(previous)) or (
+            st.gate.offset_steps != steps and st._tuning.offset_step_shift) else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns

@@ -163,6 +163,9 @@ class GnssGate:
     #: re-anchorings on fixes that jumped and kept good increments since (a parallel offset
     #: at a constellation change, 8.2.3): the offset learnt before it is stale
     offset_steps: int = 0
+    #: the last such step (m, map plane): how far the fixes' parallel offset moved, the
+    #: jumped fix less the dead reckoning from the fix accepted just before it
+    offset_step_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         self._interval = _Interval()
@@ -177,6 +180,8 @@ class GnssGate:
         self._dr_heading_known = False  # no DR check before the first fused heading
         self._heading_sigma = math.pi  # σ of the fused heading at the last accepted fix
         self._jump_seen = False  # a jump was rejected since the last accepted fix
+        #: the first such jump: its fix less the dead-reckoned position then (m)
+        self._jump_xy = (0.0, 0.0)
         #: σ of the heading rate fed with the odometry (rad/s): the owner lowers it once the
         #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
         self.heading_rate_sigma = math.radians(0.5)
@@ -367,6 +372,8 @@ class GnssGate:
                     self._add_increment_noise(abs(d_step - d_odo))
                 if prev is not None and not standstill and \
                         abs(d_step - d_odo) > self.increment_tolerance_m:
+                    if not self._jump_seen:  # the jump, against a dead reckoning 1 s old
+                        self._jump_xy = (x - self._dr.x, y - self._dr.y)
                     self._jump_seen = True
                     self._reject(fix, "gnss_increment", f"increment {d_step:.2f} m vs odometer "
                                  f"{d_odo:.2f} m", gnss_m=d_step, odometer_m=d_odo)
@@ -409,6 +416,7 @@ class GnssGate:
                     self.rejected -= 1  # counted by _check_dr, but accepted after all
                     if self._jump_seen:  # the solution jumped and stayed: a new offset
                         self.offset_steps += 1
+                        self.offset_step_xy = self._jump_xy
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
                     self._calibrate(self._debiased_increment(d_step),
                                     abs(step.distance) * _sinc_half(step.dphi))

@@ -351,3 +351,7 @@ class EngineTuning:
     #: the corners' σ (``uncalibrated_scale_sigma``, ``corner_sigma_m_per_rad``, as every
     #: alternative's own). Measured coverage: benchmarks/README.md
     corrected_along_uere_share: float = 2.0 / 3.0
+    #: uncorrected fixes with odometry: when the gate re-anchors on fixes that jumped and
+    #: kept good increments since (a constellation change, 8.2.3), every route's translation
+    #: offset is moved by the same step (the fixes moved, not the car)
+    offset_step_shift: bool = True
