@@ -76,6 +76,12 @@ class GateConfig:
     min_course_speed_mps: float = 3.0
     course_sigma_rad: float = math.radians(1.0)
     course_sigma_mps: float = 0.2
+    #: the course's speed term for an uncorrected fix (m/s): SA dithers the satellite clocks,
+    #: and the Doppler velocity with them, about three times a corrected receiver's speed
+    #: noise (0.3 m/s against 0.1 m/s); with the corrected term the heading the wheels'
+    #: drift is learnt from claimed half its error, and the drift filter locked on a wrong
+    #: value within the first hundred metres
+    course_sigma_mps_uncorrected: float = 0.6
     #: the odometry heading's drift per metre (:class:`~matcher.online.turn_drift.TurnDrift`):
     #: prior σ (rad/m: a 1.5 % left/right wheel scale difference on a 1.5 m track), random
     #: walks of the initial heading (rad²/m: a gyro's or the wheels' 1 % scale error in every
@@ -453,6 +459,10 @@ class GnssGate:
                 c.course_sigma_mps, c.uere_other_m, c.drift_max_heading_sigma, c.drift_d0_walk,
                 c.drift_walk, c.drift_gate_sigmas, GatedFix, LinearisedProjection.to_xy)
             self._params_of = c
+            # the same for an uncorrected fix's heading (its course's noise, see GateConfig)
+            i = 11  # course_sigma_mps
+            self._uncorrected_params = self._params[:i] + (c.course_sigma_mps_uncorrected,) + \
+                self._params[i + 1:]
         return self._params
 
     def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:
@@ -535,8 +545,10 @@ class GnssGate:
         a few decimetres, as long as the position noise, and points anywhere (its error is
         about noise/length), while the gyro-propagated heading drifts only by the heading-rate
         error since the last fix."""
-        return gate_heading(self, fix, x, y, prev, step.steps, step.dphi, standstill,
-                            self._kernel_params())
+        params = self._kernel_params()
+        if fix.quality not in self._corrected:
+            params = self._uncorrected_params
+        return gate_heading(self, fix, x, y, prev, step.steps, step.dphi, standstill, params)
 
     @property
     def scale_calibrated(self) -> bool:
