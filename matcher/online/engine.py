@@ -317,8 +317,10 @@ class OnlineMatcher:
         epoch = self.fix_epoch_ns(fix)
         self.predict._flush_gate_queue(epoch)
         st._lag_m = st._s_meas - self.predict._s_at(epoch)
-        # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
-        st.gate.heading_rate_sigma = st._tuning.unknown_bias_rate_sigma if \
+        # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet,
+        # or, without a gyro, on the wheels' heading once their drift is taken out
+        st.gate.heading_rate_sigma = st._tuning.wheel_heading_rate_sigma if \
+            st._yaw_t is None else st._tuning.unknown_bias_rate_sigma if \
             st.yaw_bias_rad_s is None else st._tuning.known_bias_rate_sigma
         # the heading's drift per metre is the wheels' (a left/right scale difference); a
         # gyro's bias is per second and measured at standstill

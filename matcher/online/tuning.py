@@ -355,3 +355,8 @@ class EngineTuning:
     #: kept good increments since (a constellation change, 8.2.3), every route's translation
     #: offset is moved by the same step (the fixes moved, not the car)
     offset_step_shift: bool = True
+    #: without a gyro (the heading is the wheels'), the heading-rate σ of the gate's dead
+    #: reckoning tolerance (rad/s): after the learnt drift per metre is taken out, the wheels'
+    #: heading still turns away by about 1°/s through Monaco's hairpins (a DGPS drop-out:
+    #: 16° in 17 s, benchmarks/README.md), twice a gyro's unknown bias
+    wheel_heading_rate_sigma: float = math.radians(1.0)
