@@ -218,6 +218,7 @@ class GnssGate:
         self._invalid = FixQuality.INVALID
         self._params_of: GateConfig | None = None  # see _kernel_params
         self._params: tuple = ()
+        self._uncorrected_params: tuple = ()  # the same for an uncorrected fix's heading
 
     # ------------------------------------------------------------------ inputs
 

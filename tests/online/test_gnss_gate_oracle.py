@@ -28,7 +28,8 @@ def plain_xy(lon: float, lat: float) -> tuple[float, float]:
 
 def gate_state(gate: GnssGate) -> dict:
     state = {k: v for k, v in vars(gate).items()
-             if k not in ("to_xy", "diagnostics", "_params", "_params_of", "drift", "_dr",
+             if k not in ("to_xy", "diagnostics", "_params", "_params_of",
+                          "_uncorrected_params", "drift", "_dr",
                           "_increment_noise")}
     state["diagnostics"] = [(d.t_ns, d.kind, d.message, d.detail) for d in gate.diagnostics]
     drift = gate.drift

@@ -83,7 +83,7 @@ def fix_gnss_only(gate: GnssGate, fix: GnssFix) -> GatedFix | None:
         d_gnss = math.hypot(x - last.x, y - last.y)
         if not jump_test(gate, fix, d_gnss, (t_ns - last.t_ns) * 1e-9):
             return None
-    heading = fused_heading(gate, fix, x, y, prev, gate._step, False)
+    heading = fused_heading(gate, fix, x, y, prev, gate._step, False, odometry=False)
     if gate._still:
         gate._still.clear()
     uere = gate._uere_m.get(fix.quality, cfg.uere_other_m)  # _sigma
@@ -101,10 +101,11 @@ def fix_gnss_only(gate: GnssGate, fix: GnssFix) -> GatedFix | None:
 
 def fused_heading(gate: GnssGate, fix: GnssFix, x: float, y: float,
                   prev: tuple[int, float, float] | None,
-             step: _Interval, standstill: bool) -> float | None:
+             step: _Interval, standstill: bool, odometry: bool = True) -> float | None:
     """Fused tangent heading (8.2.3): the dead-reckoned heading, the chord from the previous
     fix plus α/2 of the wheels' or gyro's turn over that interval, and the receiver's
-    course, each weighted by its variance; the last heading while standing.
+    course, each weighted by its variance; the last heading while standing. With odometry
+    an uncorrected fix's course has SA's Doppler noise (GNSS only: the corrected one's).
 
     Weighting, not picking the first usable one, because at a high fix rate the chord is
     a few decimetres, as long as the position noise, and points anywhere (its error is
@@ -130,8 +131,11 @@ def fused_heading(gate: GnssGate, fix: GnssFix, x: float, y: float,
             measured.append((math.atan2(dy, dx), chord_noise / chord))
     speed = fix.speed_mps or 0.0
     if fix.course_deg is not None and speed > gate.config.min_course_speed_mps:
+        corrected = fix.quality.is_corrected or not odometry
+        per_mps = gate.config.course_sigma_mps if corrected else \
+            gate.config.course_sigma_mps_uncorrected  # SA's Doppler noise
         measured.append((math.radians(90.0 - fix.course_deg),
-                         gate.config.course_sigma_rad + gate.config.course_sigma_mps / speed))
+                         gate.config.course_sigma_rad + per_mps / speed))
     if not measured:
         return None
     if gate.learn_drift and prev is not None and last is not None and \
