@@ -1,0 +1,108 @@
+"""Uncorrected (SA) fixes with wheel odometry: a constellation change's step is the jump
+itself and moves every route's offset; an SA fix's course weighs as much as SA's Doppler
+noise allows."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from matcher.online.engine import EngineConfig, OnlineMatcher
+from matcher.online.gating import GateConfig, GnssGate
+from matcher.online.inputs import MeasurementDecoder
+from matcher.online.source import iter_recording
+from matcher.online.tuning import EngineTuning
+from matcher.roadmap import load_map
+from vehicle.records import FixQuality, GnssFix
+from vehicle.simulator.scenarios import get_scenario
+from vehicle.simulator.simulate import simulate, write_mcap
+
+M_PER_DEG = 111_320.0
+LAT0 = 48.0
+
+
+def to_xy(lon, lat):
+    return ((lon - 9.0) * M_PER_DEG * math.cos(math.radians(LAT0)), (lat - LAT0) * M_PER_DEG)
+
+
+def sa_fix(t_s: float, x: float, y: float, **kw) -> GnssFix:
+    lon = 9.0 + x / (M_PER_DEG * math.cos(math.radians(LAT0)))
+    lat = LAT0 + y / M_PER_DEG
+    args = {"quality": FixQuality.GPS, "satellites": 7, "hdop": 1.2} | kw
+    return GnssFix(round(t_s * 1e9), "gps", lat, lon, **args)
+
+
+def test_the_offset_step_is_the_jump_not_the_drift_of_the_bridge():
+    """SA fixes 30 m off jump by (25, −15) m and stay: the gate bridges on its dead
+    reckoning, whose wheel heading turns away by 1°/s meanwhile, then re-anchors. The step
+    it reports is the jump (measured against a dead reckoning 1 s old), not the re-anchoring
+    fix less the bridged dead reckoning (several metres further off)."""
+    gate = GnssGate(to_xy, GateConfig(drift_prior_per_m=1e-9))  # no drift learnt
+    x, offset = 0.0, np.array([30.0, 10.0])
+    bridged_error = math.nan
+    for k in range(40):
+        if k:
+            for _ in range(10):  # 10 m/s east; the wheels turn away while the gate bridges
+                gate.odometry(1.0, math.radians(0.1) if k > 10 else 0.0)
+                x += 1.0
+        if k == 10:
+            offset = offset + (25.0, -15.0)
+        dr = np.array(gate.dead_reckoned[:2])
+        gate.fix(sa_fix(k, x + offset[0], offset[1]))
+        if gate.offset_steps:
+            bridged_error = math.hypot(*(np.array([x, 0.0]) + offset - dr - (25.0, -15.0)))
+            break
+    assert gate.offset_steps == 1
+    assert gate.offset_step_xy == pytest.approx((25.0, -15.0), abs=1.0)
+    assert bridged_error > 3.0  # what the step would have been off by, taken at the end
+
+
+def test_an_uncorrected_course_weighs_less_in_the_fused_heading():
+    """The same chord (due east) and course (10° off it) at 8 m/s: the fused heading of a DGPS
+    fix leans towards the course, an SA fix's less (its Doppler has SA's clock dither)."""
+    headings = {}
+    for quality in (FixQuality.DGPS, FixQuality.GPS):
+        gate = GnssGate(to_xy)
+        for k in range(3):
+            if k:
+                for _ in range(10):
+                    gate.odometry(0.8, 0.0)
+            gated = gate.fix(sa_fix(k, 8.0 * k, 0.0, quality=quality, speed_mps=8.0,
+                                    course_deg=80.0))
+        headings[quality] = math.degrees(gated.heading)
+    assert 0.0 < headings[FixQuality.GPS] < headings[FixQuality.DGPS] < 10.0
+    assert headings[FixQuality.DGPS] - headings[FixQuality.GPS] > 1.0
+
+
+@pytest.fixture(scope="module")
+def monaco(shared_data) -> tuple[Path, object]:
+    path = shared_data / "osm" / "monaco.osm.gz"
+    if not path.is_file():
+        pytest.skip(f"real map not available: {path} is absent")
+    return path, load_map(path)
+
+
+@pytest.mark.parametrize("shift", [True, False])
+def test_a_constellation_change_moves_every_routes_offset(monaco, shift, tmp_path):
+    """A simulated SA drive through Monaco whose fixes jump twice (constellation changes, the
+    gate re-anchors on them after 10 s): with each route's offset moved by the step the
+    matching goes on where the odometer has the car; without (the old route offsets, and a
+    fix-to-fix displacement across the jump) every route fails the re-anchoring fix and the
+    candidate set is placed afresh around it, tens of metres off."""
+    path, net = monaco
+    sim = simulate(net, get_scenario("wheel-gps"), seed=0, duration_s=300.0, map_path=path)
+    recording = write_mcap(sim, tmp_path / "sa.mcap")
+    engine = OnlineMatcher(net, EngineConfig(tuning=EngineTuning(offset_step_shift=shift)))
+    decoder = MeasurementDecoder(sim.profile, speeds=False)
+    for r in iter_recording(recording):
+        for m in decoder.decode(r):
+            engine.feed(m)
+    d = engine.diagnostics
+    steps = [x.t_ns for x in d if x.kind == "gnss_reanchor" and "consistent" in x.message]
+    relocalised = sum(any(y.kind == "relocalise" and 0 <= y.t_ns - t < 2e9 for y in d)
+                      for t in steps)
+    assert engine.state.gate.offset_steps == len(steps) == 2
+    assert relocalised == (0 if shift else 1)
