@@ -462,8 +462,8 @@ class GnssGate:
             self._params_of = c
             # the same for an uncorrected fix's heading (its course's noise, see GateConfig)
             i = 11  # course_sigma_mps
-            self._uncorrected_params = self._params[:i] + (c.course_sigma_mps_uncorrected,) + \
-                self._params[i + 1:]
+            self._uncorrected_params = (*self._params[:i], c.course_sigma_mps_uncorrected,
+                                        *self._params[i + 1:])
         return self._params
 
     def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:

@@ -49,7 +49,7 @@ def test_the_offset_step_is_the_jump_not_the_drift_of_the_bridge():
                 gate.odometry(1.0, math.radians(0.1) if k > 10 else 0.0)
                 x += 1.0
         if k == 10:
-            offset = offset + (25.0, -15.0)
+            offset = offset + np.array([25.0, -15.0])
         dr = np.array(gate.dead_reckoned[:2])
         gate.fix(sa_fix(k, x + offset[0], offset[1]))
         if gate.offset_steps:
