@@ -472,7 +472,9 @@ class OnlineMatcher:
                                              "re-initialising the candidate set"))
             # keep the history of the best pre-epoch alternative, start afresh at the fix
             # (an uncorrected one less the offset learnt so far)
-            if offset is not None:
+            if offset is not None and st._tuning.relocalise_offset_unknown:
+                self._relocalise_both(g, gx0, gy0, offset)
+            elif offset is not None:
                 self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
             else:
                 self.hyp._init_alternatives(g)
@@ -490,6 +492,23 @@ class OnlineMatcher:
         out = self.emit._output(t_ns, alts, method, standing=g is not None and g.standstill)
         st._full_epoch = (st._fix_epoch_ns, st._s_meas, out) if g is not None else None
         return [out]
+
+    def _relocalise_both(self, g: GatedFix, gx: float, gy: float,
+                         offset: tuple[float, float, int]) -> None:
+        """An uncorrected fix no route fits: either the car is elsewhere and the offset
+        learnt holds (the roads around the fix less it), or the offset, the estimate of the
+        very route that has just failed, is wrong (the roads around the fix itself, each
+        learning its own offset from the next fix on). Both sets are candidates; the fixes
+        and profiles that follow decide between them (§6.2: the translation is estimated
+        with the route, not before it)."""
+        st = self.state
+        saved, kept = st.alternatives, len(st._finished_routes)
+        self.hyp._place_alternatives(g.x, g.y, g.heading, offset=None)
+        fresh = st.alternatives
+        del st._finished_routes[kept:]  # the route given up is kept once, below
+        st.alternatives = saved
+        self.hyp._place_alternatives(gx, gy, g.heading, offset=offset)
+        st.alternatives = st.alternatives + fresh
 
     def route(self) -> list[int]:
         """Matched edge ids in driving order (best alternative; earlier pieces before any

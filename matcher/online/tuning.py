@@ -360,3 +360,7 @@ class EngineTuning:
     #: heading still turns away by about 1°/s through Monaco's hairpins (a DGPS drop-out:
     #: 16° in 17 s, benchmarks/README.md), twice a gyro's unknown bias
     wheel_heading_rate_sigma: float = math.radians(1.0)
+    #: uncorrected fixes with odometry, no route fits the fix: the candidate set afresh both
+    #: around the fix less the best route's offset and around the fix itself with the offset
+    #: unknown (that route's offset is suspect once it failed), not the first alone
+    relocalise_offset_unknown: bool = True
