@@ -1,6 +1,6 @@
 """Uncorrected (SA) fixes with wheel odometry: a constellation change's step is the jump
 itself and moves every route's offset; an SA fix's course weighs as much as SA's Doppler
-noise allows."""
+noise allows; a relocalisation does not only trust the offset of the route that failed."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from matcher.evaluation.drives import drive_from_recording
+from matcher.evaluation.metrics import path_errors
 from matcher.online.engine import EngineConfig, OnlineMatcher
 from matcher.online.gating import GateConfig, GnssGate
 from matcher.online.inputs import MeasurementDecoder
@@ -106,3 +108,38 @@ def test_a_constellation_change_moves_every_routes_offset(monaco, shift, tmp_pat
                       for t in steps)
     assert engine.state.gate.offset_steps == len(steps) == 2
     assert relocalised == (0 if shift else 1)
+
+
+@pytest.fixture(scope="module")
+def krems(shared_data) -> tuple[Path, object]:
+    path = shared_data / "osm" / "krems.osm.gz"
+    if not path.is_file():
+        pytest.skip(f"real map not available: {path} is absent")
+    return path, load_map(path)
+
+
+@pytest.mark.parametrize("both", [True, False])
+def test_a_relocalisation_does_not_only_trust_the_failed_routes_offset(krems, both, tmp_path):
+    """A simulated SA drive on Krems's long straight roads: the first fixes place the car
+    with an offset 45–70 m wrong along the road, and when no route fits a later fix, placing
+    the routes afresh around the fix less that same offset repeats the error. With the roads
+    around the fix itself (offset unknown) among the candidates too, the decided outputs
+    after the first quarter are within a few metres along the road (measured: 4.1 m RMS
+    against 14.7 m)."""
+    path, net = krems
+    sim = simulate(net, get_scenario("wheel-gps"), seed=0, duration_s=300.0, map_path=path)
+    recording = write_mcap(sim, tmp_path / "sa.mcap")
+    d = drive_from_recording(recording, net, "krems")
+    engine = OnlineMatcher(net, EngineConfig(
+        tuning=EngineTuning(relocalise_offset_unknown=both)))
+    decoder = MeasurementDecoder(sim.profile, speeds=False)
+    outs = [o for r in iter_recording(recording) for m in decoder.decode(r)
+            for o in engine.feed(m)]
+    truth_t = np.round(d.truth_t_s * 1e9).astype(np.int64) + d.t0_ns
+    t = np.array([o.t_ns for o in outs])
+    errors = path_errors(truth_t, d.truth_lat, d.truth_lon, t, np.array([o.lat for o in outs]),
+                         np.array([o.lon for o in outs]))
+    late = np.array([o.decided for o in outs]) & (t > t[0] + 75e9)
+    along = errors.along_m[late]
+    rms = float(np.sqrt(np.mean(along[np.isfinite(along)] ** 2)))
+    assert (rms < 8.0) if both else (rms > 10.0), rms
