@@ -143,9 +143,11 @@ def gate_fixes(d: DriveData, corrected: bool, config: GateConfig = SEED_GATE) ->
     is the wheels' (the configurations gated here have no gyro)."""
     from matcher.online.engine import OnlineMatcher
     from matcher.online.gating import GnssGate
+    from matcher.online.tuning import EngineTuning
 
     gate = GnssGate(LinearisedProjection(d.net.projection).to_xy,
                     replace(config, require_correction=corrected), source="evaluation")
+    gate.heading_rate_sigma = EngineTuning().wheel_heading_rate_sigma  # as the engine's
     clock = OnlineMatcher(d.net)  # only its fix epochs: one rule for the GNSS clock
     odo_t_ns = np.round(d.odo_t_s * 1e9).astype(np.int64) + d.t0_ns
     ds, dphi = d.odo_ds.tolist(), d.odo_dphi.tolist()
