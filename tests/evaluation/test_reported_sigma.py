@@ -32,10 +32,11 @@ def _drive(town, scenario: str, seed: int, duration_s: float = 240.0):
 
 def _match(d, tuning: EngineTuning | None = None, outage: tuple[float, float] | None = None):
     """The engine over the drive's records (fixes inside ``outage`` dropped), every output
-    with the distance driven since the last accepted fix."""
+    with the distance driven since the last accepted fix (and, in ``_match.corrected``,
+    whether that fix was a corrected one)."""
     engine = OnlineMatcher(d.net, EngineConfig(tuning=tuning or EngineTuning()))
     decoder = MeasurementDecoder(d.profile)
-    out, since = [], []
+    out, since, corrected = [], [], []
     t0 = d.records[0].t_ns
     last, s_last = None, 0.0
     for record in d.records:
@@ -50,6 +51,8 @@ def _match(d, tuning: EngineTuning | None = None, outage: tuple[float, float] | 
             for o in produced:
                 out.append(o)
                 since.append(st._s_meas - s_last)
+                corrected.append(last is not None and last.fix.quality.is_corrected)
+    _match.corrected = np.array(corrected)
     return out, np.array(since)
 
 
@@ -73,10 +76,11 @@ def test_a_corrected_fix_reports_its_own_along_track_sigma(dgps) -> None:
     out, since = _match(dgps)
     # at a fix's own epoch nothing has been dead-reckoned since it: σ is the DGPS fix's
     # along-track σ, 2/3 of the gate's UERE (1.5 m at HDOP 1), whatever the HDOP or the
-    # placements' own σ
+    # placements' own σ (an SA fix the gate took in the correction drop-out: its own σ)
     share = EngineTuning().corrected_along_uere_share * GateConfig().uere_dgps_m
-    at_fix = np.array([m.along_sigma_m for m, d in zip(out, since, strict=True) if d == 0.0
-                       and m.method != "dead_reckoning"])
+    at_fix = np.array([m.along_sigma_m for m, d, c in zip(out, since, _match.corrected,
+                                                          strict=True)
+                       if d == 0.0 and c and m.method != "dead_reckoning"])
     assert at_fix.size > 100
     assert np.median(at_fix) == pytest.approx(share, rel=1e-6)
     assert np.all(at_fix >= share - 1e-9)
