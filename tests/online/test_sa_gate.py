@@ -18,23 +18,22 @@ from matcher.online.inputs import MeasurementDecoder
 from matcher.online.source import iter_recording
 from matcher.online.tuning import EngineTuning
 from matcher.roadmap import load_map
+from tests.online.test_gating import fix_at, to_xy
 from vehicle.records import FixQuality, GnssFix
 from vehicle.simulator.scenarios import get_scenario
 from vehicle.simulator.simulate import simulate, write_mcap
 
-M_PER_DEG = 111_320.0
-LAT0 = 48.0
-
-
-def to_xy(lon, lat):
-    return ((lon - 9.0) * M_PER_DEG * math.cos(math.radians(LAT0)), (lat - LAT0) * M_PER_DEG)
-
 
 def sa_fix(t_s: float, x: float, y: float, **kw) -> GnssFix:
-    lon = 9.0 + x / (M_PER_DEG * math.cos(math.radians(LAT0)))
-    lat = LAT0 + y / M_PER_DEG
-    args = {"quality": FixQuality.GPS, "satellites": 7, "hdop": 1.2} | kw
-    return GnssFix(round(t_s * 1e9), "gps", lat, lon, **args)
+    """An uncorrected fix (SA on) at (x, y) of the plane of ``to_xy``."""
+    return fix_at(t_s, x, y, **({"quality": FixQuality.GPS, "satellites": 7, "hdop": 1.2} | kw))
+
+
+def _real_map(shared_data: Path, name: str) -> tuple[Path, object]:
+    path = shared_data / "osm" / f"{name}.osm.gz"
+    if not path.is_file():
+        pytest.skip(f"real map not available: {path} is absent")
+    return path, load_map(path)
 
 
 def test_the_offset_step_is_the_jump_not_the_drift_of_the_bridge():
@@ -81,10 +80,7 @@ def test_an_uncorrected_course_weighs_less_in_the_fused_heading():
 
 @pytest.fixture(scope="module")
 def monaco(shared_data) -> tuple[Path, object]:
-    path = shared_data / "osm" / "monaco.osm.gz"
-    if not path.is_file():
-        pytest.skip(f"real map not available: {path} is absent")
-    return path, load_map(path)
+    return _real_map(shared_data, "monaco")
 
 
 @pytest.mark.parametrize("shift", [True, False])
@@ -112,10 +108,7 @@ def test_a_constellation_change_moves_every_routes_offset(monaco, shift, tmp_pat
 
 @pytest.fixture(scope="module")
 def krems(shared_data) -> tuple[Path, object]:
-    path = shared_data / "osm" / "krems.osm.gz"
-    if not path.is_file():
-        pytest.skip(f"real map not available: {path} is absent")
-    return path, load_map(path)
+    return _real_map(shared_data, "krems")
 
 
 @pytest.mark.parametrize("both", [True, False])
