@@ -317,8 +317,10 @@ class OnlineMatcher:
         epoch = self.fix_epoch_ns(fix)
         self.predict._flush_gate_queue(epoch)
         st._lag_m = st._s_meas - self.predict._s_at(epoch)
-        # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet
-        st.gate.heading_rate_sigma = st._tuning.unknown_bias_rate_sigma if \
+        # the gate's dead-reckoning tolerance depends on whether the gyro bias is known yet,
+        # or, without a gyro, on the wheels' heading once their drift is taken out
+        st.gate.heading_rate_sigma = st._tuning.wheel_heading_rate_sigma if \
+            st._yaw_t is None else st._tuning.unknown_bias_rate_sigma if \
             st.yaw_bias_rad_s is None else st._tuning.known_bias_rate_sigma
         # the heading's drift per metre is the wheels' (a left/right scale difference); a
         # gyro's bias is per second and measured at standstill
@@ -326,8 +328,17 @@ class OnlineMatcher:
         previous = st.gate.last_accepted
         steps = st.gate.offset_steps
         gated = st.gate.fix(fix)
-        if st.gate.offset_steps != steps and st._tuning.offset_filter:
-            gnss_offset.widen(st.alternatives, st._tuning.offset_step_m)
+        if st.gate.offset_steps != steps:
+            if st._tuning.offset_filter:
+                gnss_offset.widen(st.alternatives, st._tuning.offset_step_m)
+            elif st._tuning.offset_step_shift:
+                # a constellation change moved every fix by the same vector (8.2.3): each
+                # route's translation moves with it, the car stays where the odometer has it
+                dx, dy = st.gate.offset_step_xy
+                for alt in st.alternatives:
+                    if alt.fit_offset is not None:
+                        ox, oy, t = alt.fit_offset
+                        alt.fit_offset = (ox + dx, oy + dy, t)
         if st.gate.diagnostics:
             st.diagnostics.extend(st.gate.drain_diagnostics())
         if gated is None:
@@ -338,8 +349,10 @@ class OnlineMatcher:
         # DGPS drop-out jumps 45–70 m and stays, 8.4.4.2) says nothing about the road's
         # direction. (One across a gap of refused fixes is kept: measured, SA drives lose
         # correct road without it, benchmarks/README.md)
+        # (nor one across a re-anchoring on fixes that jumped: their offset moved between)
         st._displacement = None if st._last_xy is None or (
-            previous is not None and _corrected(gated) != _corrected(previous)) else (
+            previous is not None and _corrected(gated) != _corrected(previous)) or (
+            st.gate.offset_steps != steps and st._tuning.offset_step_shift) else (
             gated.x - st._last_xy[0], gated.y - st._last_xy[1])
         st._last_xy = (gated.x, gated.y)
         st._last_t = gated.t_ns
@@ -459,7 +472,9 @@ class OnlineMatcher:
                                              "re-initialising the candidate set"))
             # keep the history of the best pre-epoch alternative, start afresh at the fix
             # (an uncorrected one less the offset learnt so far)
-            if offset is not None:
+            if offset is not None and st._tuning.relocalise_offset_unknown:
+                self._relocalise_both(g, gx0, gy0, offset)
+            elif offset is not None:
                 self.hyp._place_alternatives(gx0, gy0, g.heading, offset=offset)
             else:
                 self.hyp._init_alternatives(g)
@@ -477,6 +492,23 @@ class OnlineMatcher:
         out = self.emit._output(t_ns, alts, method, standing=g is not None and g.standstill)
         st._full_epoch = (st._fix_epoch_ns, st._s_meas, out) if g is not None else None
         return [out]
+
+    def _relocalise_both(self, g: GatedFix, gx: float, gy: float,
+                         offset: tuple[float, float, int]) -> None:
+        """An uncorrected fix no route fits: either the car is elsewhere and the offset
+        learnt holds (the roads around the fix less it), or the offset, the estimate of the
+        very route that has just failed, is wrong (the roads around the fix itself, each
+        learning its own offset from the next fix on). Both sets are candidates; the fixes
+        and profiles that follow decide between them (§6.2: the translation is estimated
+        with the route, not before it)."""
+        st = self.state
+        saved, kept = st.alternatives, len(st._finished_routes)
+        self.hyp._place_alternatives(g.x, g.y, g.heading, offset=None)
+        fresh = st.alternatives
+        del st._finished_routes[kept:]  # the route given up is kept once, below
+        st.alternatives = saved
+        self.hyp._place_alternatives(gx, gy, g.heading, offset=offset)
+        st.alternatives = st.alternatives + fresh
 
     def route(self) -> list[int]:
         """Matched edge ids in driving order (best alternative; earlier pieces before any

@@ -76,6 +76,12 @@ class GateConfig:
     min_course_speed_mps: float = 3.0
     course_sigma_rad: float = math.radians(1.0)
     course_sigma_mps: float = 0.2
+    #: the course's speed term for an uncorrected fix (m/s): SA dithers the satellite clocks,
+    #: and the Doppler velocity with them, about three times a corrected receiver's speed
+    #: noise (0.3 m/s against 0.1 m/s); with the corrected term the heading the wheels'
+    #: drift is learnt from claimed half its error, and the drift filter locked on a wrong
+    #: value within the first hundred metres
+    course_sigma_mps_uncorrected: float = 0.6
     #: the odometry heading's drift per metre (:class:`~matcher.online.turn_drift.TurnDrift`):
     #: prior σ (rad/m: a 1.5 % left/right wheel scale difference on a 1.5 m track), random
     #: walks of the initial heading (rad²/m: a gyro's or the wheels' 1 % scale error in every
@@ -163,6 +169,9 @@ class GnssGate:
     #: re-anchorings on fixes that jumped and kept good increments since (a parallel offset
     #: at a constellation change, 8.2.3): the offset learnt before it is stale
     offset_steps: int = 0
+    #: the last such step (m, map plane): how far the fixes' parallel offset moved, the
+    #: jumped fix less the dead reckoning from the fix accepted just before it
+    offset_step_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         self._interval = _Interval()
@@ -177,6 +186,8 @@ class GnssGate:
         self._dr_heading_known = False  # no DR check before the first fused heading
         self._heading_sigma = math.pi  # σ of the fused heading at the last accepted fix
         self._jump_seen = False  # a jump was rejected since the last accepted fix
+        #: the first such jump: its fix less the dead-reckoned position then (m)
+        self._jump_xy = (0.0, 0.0)
         #: σ of the heading rate fed with the odometry (rad/s): the owner lowers it once the
         #: gyro bias is known (default: an automotive gyro's 0.5 °/s unknown bias)
         self.heading_rate_sigma = math.radians(0.5)
@@ -207,6 +218,7 @@ class GnssGate:
         self._invalid = FixQuality.INVALID
         self._params_of: GateConfig | None = None  # see _kernel_params
         self._params: tuple = ()
+        self._uncorrected_params: tuple = ()  # the same for an uncorrected fix's heading
 
     # ------------------------------------------------------------------ inputs
 
@@ -367,6 +379,8 @@ class GnssGate:
                     self._add_increment_noise(abs(d_step - d_odo))
                 if prev is not None and not standstill and \
                         abs(d_step - d_odo) > self.increment_tolerance_m:
+                    if not self._jump_seen:  # the jump, against a dead reckoning 1 s old
+                        self._jump_xy = (x - self._dr.x, y - self._dr.y)
                     self._jump_seen = True
                     self._reject(fix, "gnss_increment", f"increment {d_step:.2f} m vs odometer "
                                  f"{d_odo:.2f} m", gnss_m=d_step, odometer_m=d_odo)
@@ -409,6 +423,7 @@ class GnssGate:
                     self.rejected -= 1  # counted by _check_dr, but accepted after all
                     if self._jump_seen:  # the solution jumped and stayed: a new offset
                         self.offset_steps += 1
+                        self.offset_step_xy = self._jump_xy
                 if d_odo >= cfg.scale_min_increment_m and self._consecutive:
                     self._calibrate(self._debiased_increment(d_step),
                                     abs(step.distance) * _sinc_half(step.dphi))
@@ -445,6 +460,10 @@ class GnssGate:
                 c.course_sigma_mps, c.uere_other_m, c.drift_max_heading_sigma, c.drift_d0_walk,
                 c.drift_walk, c.drift_gate_sigmas, GatedFix, LinearisedProjection.to_xy)
             self._params_of = c
+            # the same for an uncorrected fix's heading (its course's noise, see GateConfig)
+            i = 11  # course_sigma_mps
+            self._uncorrected_params = (*self._params[:i], c.course_sigma_mps_uncorrected,
+                                        *self._params[i + 1:])
         return self._params
 
     def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:
@@ -527,8 +546,10 @@ class GnssGate:
         a few decimetres, as long as the position noise, and points anywhere (its error is
         about noise/length), while the gyro-propagated heading drifts only by the heading-rate
         error since the last fix."""
-        return gate_heading(self, fix, x, y, prev, step.steps, step.dphi, standstill,
-                            self._kernel_params())
+        params = self._kernel_params()
+        if fix.quality not in self._corrected:
+            params = self._uncorrected_params
+        return gate_heading(self, fix, x, y, prev, step.steps, step.dphi, standstill, params)
 
     @property
     def scale_calibrated(self) -> bool:

@@ -369,3 +369,16 @@ class EngineTuning:
     #: alone is implausible and whose σ0 passes the global test counts neither for nor
     #: against it in the lost-road rule (``dr_lost_fits``)
     dr_value_scale_neutral: bool = True
+    #: uncorrected fixes with odometry: when the gate re-anchors on fixes that jumped and
+    #: kept good increments since (a constellation change, 8.2.3), every route's translation
+    #: offset is moved by the same step (the fixes moved, not the car)
+    offset_step_shift: bool = True
+    #: without a gyro (the heading is the wheels'), the heading-rate σ of the gate's dead
+    #: reckoning tolerance (rad/s): after the learnt drift per metre is taken out, the wheels'
+    #: heading still turns away by about 1°/s through Monaco's hairpins (a DGPS drop-out:
+    #: 16° in 17 s, benchmarks/README.md), twice a gyro's unknown bias
+    wheel_heading_rate_sigma: float = math.radians(1.0)
+    #: uncorrected fixes with odometry, no route fits the fix: the candidate set afresh both
+    #: around the fix less the best route's offset and around the fix itself with the offset
+    #: unknown (that route's offset is suspect once it failed), not the first alone
+    relocalise_offset_unknown: bool = True
