@@ -104,7 +104,7 @@ def test_along_path_error_in_the_turns_stays_near_a_metre(corner_drive):
 
 
 @pytest.mark.xfail(strict=True, reason="not met yet: measured on this drive, the along-path "
-                   "error at the turns is 1.5 m RMS, 0.58 m median (25 epochs; most turns "
+                   "error at the turns is 1.0 m RMS, 0.94 m median (24 epochs; most turns "
                    "output by the coordinates, the heading image only where its σ is below "
                    "the coordinates'): the map profile is the centreline, not the path driven; "
                    "remove this mark when it holds")
