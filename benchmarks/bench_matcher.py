@@ -92,6 +92,7 @@ from matcher.online.engine import EngineConfig, OnlineMatcher  # noqa: E402
 from matcher.online.inputs import MeasurementDecoder  # noqa: E402
 from matcher.online.pipeline import match_records  # noqa: E402
 from matcher.online.source import iter_recording, profile_for  # noqa: E402
+from matcher.online.tuning import EngineTuning  # noqa: E402
 from matcher.roadmap import load_map  # noqa: E402
 from matcher.roadmap.kubicka import load_kubicka_track  # noqa: E402
 from vehicle.records import FixQuality, GnssFix  # noqa: E402
@@ -618,6 +619,33 @@ def map_start_config(path: Path, net, d) -> tuple[EngineConfig | None, dict]:
                         start_heading_deg=found.heading_deg), info
 
 
+#: the engine tuning every scenario drive runs with (``--tune KEY=VALUE`` replaces fields)
+TUNING = EngineTuning()
+
+
+def tuning_overrides(pairs: list[str]) -> EngineTuning:
+    """``KEY=VALUE`` pairs as an :class:`EngineTuning` (values as Python literals, ``true`` and
+    ``false`` too): what a table is measured with besides the defaults, said on the command
+    line rather than in a patched copy of the engine. An unknown key or a bad value is a
+    ``ValueError`` naming it."""
+    import ast
+
+    fields = {f.name for f in dataclasses.fields(EngineTuning)}
+    values: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--tune {pair!r}: not KEY=VALUE with KEY an EngineTuning field "
+                             f"(matcher/online/tuning.py)")
+        word = {"true": "True", "false": "False"}.get(text.strip().lower(), text)
+        try:
+            values[key] = ast.literal_eval(word)
+        except (ValueError, SyntaxError):
+            raise ValueError(f"--tune {pair!r}: {text!r} is not a number, a boolean or a "
+                             "tuple") from None
+    return dataclasses.replace(EngineTuning(), **values)
+
+
 def scenario_drive(case: DriveCase, cache: DriveCache, start_mode: str = "given") -> dict:
     """Simulate (cached), decode and match one scenario drive; a drive without GNSS gets its
     start 10–20 m off the true one (``EngineConfig.start``), or with ``start_mode`` "auto"
@@ -625,16 +653,18 @@ def scenario_drive(case: DriveCase, cache: DriveCache, start_mode: str = "given"
     net = cache.network(case.map_path)
     path = cache.recording(case)
     d = drive_from_recording(path, net, case.label)
-    config: EngineConfig | None = EngineConfig()
+    config: EngineConfig | None = EngineConfig(tuning=TUNING)
     start = None
     auto: dict = {}
     if not SCENARIO_TARGETS.get(case.scenario, {"gnss": True})["gnss"]:
         if start_mode == "auto":
             config, auto = map_start_config(path, net, d)
+            if config is not None:
+                config = dataclasses.replace(config, tuning=TUNING)
             start = config.start if config is not None else None
         else:
             start = offset_start(float(d.truth_lat[0]), float(d.truth_lon[0]), case.seed)
-            config = EngineConfig(start=start)  # type: ignore[call-arg]
+            config = EngineConfig(start=start, tuning=TUNING)  # type: ignore[call-arg]
     records = list(iter_recording(path))
     span = (records[-1].t_ns - records[0].t_ns) * 1e-9 if records else 0.0
     outs, wall = [], math.nan  # no start found: nothing matched, no speed to report
@@ -937,7 +967,17 @@ def main(argv: list[str] | None = None) -> dict:
                         help="with --table, the no-GNSS drives' start: given 10–20 m off the "
                              "true one (default), or auto: found on the whole map from the "
                              "drive's dead reckoning (trasse match --start auto)")
+    parser.add_argument("--tune", action="append", default=[], metavar="KEY=VALUE",
+                        help="with --table: match with this EngineTuning field replaced "
+                             "(repeat for several), e.g. --tune calib_enabled=false")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
+    global TUNING
+    try:
+        TUNING = tuning_overrides(args.tune)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.tune:
+        print(f"(tuning: {', '.join(args.tune)})")
     print(f"(machine load: {', '.join(f'{x:.1f}' for x in psutil.getloadavg())})")
     t0 = time.perf_counter()
     if args.table:

@@ -226,3 +226,21 @@ def test_a_drive_cache_without_keep_never_overwrites_a_recording(tmp_path):
     with pytest.raises(UsageError, match="never overwrites"):
         DriveCache(tmp_path).recording(case)
     assert target.read_bytes() == b"an earlier run's drive"
+
+
+def test_tune_pairs_replace_engine_tuning_fields():
+    """``bench_matcher --tune KEY=VALUE``: the table's engine tuning with those fields
+    replaced (booleans, numbers, tuples), the rest the defaults; a key that is no field, or a
+    value that is no literal, is refused naming it."""
+    import benchmarks.bench_matcher as bench
+    from matcher.online.tuning import EngineTuning
+
+    t = bench.tuning_overrides(["calib_enabled=false", "refit_max_m=12.5",
+                                "branch_slacks_m=(0.0, 5.0)"])
+    assert (t.calib_enabled, t.refit_max_m, t.branch_slacks_m) == (False, 12.5, (0.0, 5.0))
+    assert t.dr_turn_hold_m == EngineTuning().dr_turn_hold_m
+    assert bench.tuning_overrides([]) == EngineTuning()
+    with pytest.raises(ValueError, match="no_such_field"):
+        bench.tuning_overrides(["no_such_field=1"])
+    with pytest.raises(ValueError, match="maybe"):
+        bench.tuning_overrides(["calib_enabled=maybe"])
