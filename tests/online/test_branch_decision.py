@@ -52,9 +52,9 @@ def krems_matched(krems_drive) -> dict:
 
 
 def _scored(cache, case, monkeypatch, tuning: EngineTuning) -> dict:
-    """The benchmark's scenario drive, with the engine's numbers ``tuning``."""
-    real = bench.EngineConfig
-    monkeypatch.setattr(bench, "EngineConfig", lambda **kw: real(tuning=tuning, **kw))
+    """The benchmark's scenario drive, with the engine's numbers ``tuning`` (as its
+    ``--tune`` sets them)."""
+    monkeypatch.setattr(bench, "TUNING", tuning)
     return bench.scenario_drive(case, cache)
 
 
