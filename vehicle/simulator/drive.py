@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import maximum_filter1d
 from scipy.signal import lfilter
 
 from vehicle.odometry import wheel_gains
@@ -165,8 +166,6 @@ def round_corners(xy: Array, s: Array, sigma_m: float) -> Array:
     metres wide of it and looped at short edges. Turns sharper than about 140° still ask for
     more than the car's lock: it swings wide there, as a car does at such a junction.
     """
-    from scipy.ndimage import maximum_filter1d
-
     if sigma_m <= 0 or len(xy) < 3:
         return xy
     step = max(float(np.median(np.diff(s))), 1e-6)
