@@ -453,18 +453,21 @@ class GnssGate:
         section 6), made again only when the configuration is replaced."""
         c = self.config
         if self._params_of is not c:
-            self._params = (
-                c.min_satellites, c.max_hdop, c.max_correction_age_s, c.require_correction,
+            self._params = self._params_with(c, c.course_sigma_mps)
+            # the same for an uncorrected fix's heading (its course's noise, see GateConfig)
+            self._uncorrected_params = self._params_with(c, c.course_sigma_mps_uncorrected)
+            self._params_of = c
+        return self._params
+
+    @staticmethod
+    def _params_with(c: GateConfig, course_sigma_mps: float) -> tuple:
+        """The compiled gate's parameter tuple, in ``_kernels.c``'s order, with the course's
+        noise ``course_sigma_mps`` (corrected and uncorrected fixes differ only there)."""
+        return (c.min_satellites, c.max_hdop, c.max_correction_age_s, c.require_correction,
                 c.max_speed_mps, c.gnss_only_increment_m, c.default_chord_noise_m,
                 c.min_chord_noise_m, c.min_chord_m, c.min_course_speed_mps, c.course_sigma_rad,
-                c.course_sigma_mps, c.uere_other_m, c.drift_max_heading_sigma, c.drift_d0_walk,
+                course_sigma_mps, c.uere_other_m, c.drift_max_heading_sigma, c.drift_d0_walk,
                 c.drift_walk, c.drift_gate_sigmas, GatedFix, LinearisedProjection.to_xy)
-            self._params_of = c
-            # the same for an uncorrected fix's heading (its course's noise, see GateConfig)
-            i = 11  # course_sigma_mps
-            self._uncorrected_params = (*self._params[:i], c.course_sigma_mps_uncorrected,
-                                        *self._params[i + 1:])
-        return self._params
 
     def _receiver_checks(self, fix: GnssFix) -> tuple[float, float, bool] | None:
         """The receiver's own verdicts (no fix, satellites, HDOP, correction age, DGPS

@@ -448,15 +448,13 @@ class Hypotheses(Part):
             placed = st._tuning.dr_decided_sigma_m
             fits = st._tuning.dr_decided_sigma0_heading if st.yaw_bias_rad_s is not None \
                 else st._tuning.dr_decided_sigma0_curvature
-            aside: list[tuple[Alternative, float]] = []
-            first: dict[int, float] = {}
+            aside: list[tuple[Alternative, float, float]] = []
             for a in alts:
                 if a.s - a.origin_s < base or self._turns_like_near(a, base, turned, None):
                     keep.append(a)
                 elif st._tuning.dr_turn_hold and a.along_sigma <= placed and \
                         a.profile_rank <= fits and self._in_turn(a):
-                    aside.append((a, st._s_meas))
-                    first[id(a)] = st._s_meas
+                    aside.append((a, st._s_meas, st._s_meas))
             # a held route that fails again while the car is still turning (a turning bulb,
             # a roundabout, the swing of a U-turn at a dead end: tens of metres of turn the
             # polygon makes at a point or two) is held again, up to ``dr_turn_hold_m`` since
@@ -468,10 +466,8 @@ class Hypotheses(Part):
                 if self._turns_like_near(a, base, turned, None):
                     keep.append(a)
                 elif turning and st._s_meas - since < st._tuning.dr_turn_hold_m:
-                    aside.append((a, st._s_meas))
-                    first[id(a)] = since
+                    aside.append((a, st._s_meas, since))
             st._turn_held = aside
-            self._held_since = first
         else:
             for a in alts:
                 if a.evidence_m < base or self._turns_like_near(a, base, turned, dr_heading):
@@ -483,15 +479,14 @@ class Hypotheses(Part):
         (and branched at the junctions they reached) as every other route was, each with
         the measured arclength where it was first held."""
         st = self.state
-        since = getattr(self, "_held_since", {})
         out: list[tuple[Alternative, float]] = []
-        for a, s_meas in st._turn_held:
+        for a, s_meas, since in st._turn_held:
             d = max(st._s_meas - s_meas, 0.0)
             s = a.s + d
             for b in self._extend([a], d + st._tuning.lookahead_m):
                 b.s = min(s, b.link.end_s)
                 b.evidence_m += d
-                out.append((b, since.get(id(a), s_meas)))
+                out.append((b, since))
         st._turn_held = []
         return out
 

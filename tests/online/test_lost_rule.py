@@ -151,12 +151,11 @@ def _held_again(engine: OnlineMatcher, since: float) -> bool:
     k = int(np.searchsorted(st._samples.s, st._s_meas - base, side="right")) - 1
     turned = float(st._samples.phi_gyro[-1] - st._samples.phi_gyro[k])
     assert not hyp._turns_like_near(held, base, turned, None)  # it fails the turn test
-    st._turn_held = [(held, st._s_meas)]
-    hyp._held_since = {id(held): since}
+    st._turn_held = [(held, st._s_meas, since)]
     hyp._turn_consistent(engine.alternatives[1:])
-    assert all(a is not held for a, _s in st._turn_held)  # (the test ran: revived anew)
+    assert all(a is not held for a, _s, _first in st._turn_held)  # (the test ran: revived)
     # (a route held afresh at this epoch is first held now, not at ``since``)
-    return any(hyp._held_since[id(a)] == since for a, _s in st._turn_held)
+    return any(first == since for _a, _s, first in st._turn_held)
 
 
 def test_a_held_route_is_held_again_while_the_car_still_turns(monaco_net):
