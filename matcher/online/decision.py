@@ -412,7 +412,9 @@ class Decision(Part):
             decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided:
             st.calibration.learn(st, prof, method)
-        return decided
+        # (the calibration learns from a route that fits, the verdict waits until it has
+        # been driven: one just placed has been compared over metres)
+        return decided and best.s - best.origin_s >= st._tuning.dr_decided_min_driven_m
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -382,3 +382,8 @@ class EngineTuning:
     #: around the fix less the best route's offset and around the fix itself with the offset
     #: unknown (that route's offset is suspect once it failed), not the first alone
     relocalise_offset_unknown: bool = True
+    #: dead reckoning only: the road counts as known only once the best route has been driven
+    #: this far since it was placed (a start or relocalisation candidate's, a branch's from its
+    #: parent's): a route placed afresh is fitted against the stretch of its own route behind
+    #: the car only, metres at first, and short stretches of town look alike
+    dr_decided_min_driven_m: float = 150.0
