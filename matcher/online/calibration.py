@@ -34,7 +34,8 @@ import math
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from matcher.online.fitting import _ProfileResult
+    from matcher.online.alternatives import Alternative
+    from matcher.online.fitting import Fitting, _ProfileResult
     from matcher.online.state import EngineState
 
 __all__ = ["Calibration", "ScalarEstimate"]
@@ -88,6 +89,7 @@ class Calibration:
         self.bias = ScalarEstimate(0.0, self._tuning.calib_bias_prior_rad_s)
         self._scale_at: float | None = None  # measured arclength of the last scale taken
         self._bias_at: float | None = None  # ... and of the last bias taken
+        self._fit_at: float | None = None  # ... and of the last calibration fit made
         #: the fits' bias as it stands in the standstill sums (Σ Δφ, Σ Δt; see :meth:`_apply`)
         self._injected = (0.0, 0.0)
 
@@ -97,23 +99,44 @@ class Calibration:
         return self.scale.samples > 0 and \
             self.scale.sigma <= self._tuning.calib_scale_known_sigma
 
-    def learn(self, st: EngineState, prof: _ProfileResult | None, method: str) -> None:
+    def learn(self, st: EngineState, prof: _ProfileResult | None, method: str,
+              best: Alternative | None = None, fitting: Fitting | None = None) -> None:
         """Dead reckoning only, the road known: the best hypothesis's fit ``prof`` (made by
         ``method``) as one observation of each calibration. Only a fit made at this epoch,
         converged and plausible (a carried one belongs to the calibration of its own
-        epoch)."""
-        on = self._tuning.calib_enabled
+        epoch).
+
+        With ``calib_square_corners`` (and ``best``, ``fitting`` given) the observation is
+        the fit of ``best`` on the window with its junction corners squared to the map's
+        centreline polygon instead (:meth:`Fitting.calibration_fit`): on the driven
+        arclength the car's rounded corners (shorter than the polygon) and its lane's
+        mitres (right turns shorter, left longer) enter m with the odometer's scale, and b
+        with the heading's drift. Made once every ``calib_fit_every_m`` of travel (the
+        observations of one window are correlated anyway, :meth:`_overlap`)."""
+        tun = self._tuning
+        on = tun.calib_enabled
         if on:
             self._take_back_if_stood(st)
         if prof is None or not prof.plausible or not prof.converged or \
                 prof.at_s != st._s_meas:
             return
+        calib = prof
+        if tun.calib_square_corners and best is not None and fitting is not None:
+            if self._fit_at is not None and st._s_meas - self._fit_at < tun.calib_fit_every_m:
+                calib = None
+            else:
+                self._fit_at = st._s_meas
+                calib = fitting.calibration_fit(best, method)
+                if calib is None or not calib.plausible or not calib.converged:
+                    calib = None
         if method == "curvature":
-            self._learn_drift(st, prof)
-            if on:
-                self._learn_bias(st, prof)
-        if on and method in self._tuning.calib_scale_methods:
-            self._learn_scale(st, prof)
+            drift = calib if tun.calib_square_drift else prof
+            if drift is not None:
+                self._learn_drift(st, drift)
+            if on and calib is not None:
+                self._learn_bias(st, calib)
+        if on and calib is not None and method in tun.calib_scale_methods:
+            self._learn_scale(st, calib)
 
     # ------------------------------------------------------------------ the heading's drift
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +35,8 @@ __all__ = ["lane_mitres", "square_corners"]
 
 def square_corners(xs: NDArray[np.float64], phi: NDArray[np.float64], step: float,
                    straight_kappa: float, min_leg_m: float, leg_fit_m: float,
-                   min_turn_rad: float, max_turn_m: float
+                   min_turn_rad: float, max_turn_m: float,
+                   lane: Callable[[float], tuple[float, float]] | None = None
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """Knots (x', φ) of the window's heading with its squarable corners squared, x' the
     polygon's arclength (0 at the last sample, as ``xs``), and the number squared.
@@ -43,7 +45,14 @@ def square_corners(xs: NDArray[np.float64], phi: NDArray[np.float64], step: floa
     ``step`` the uniform resampling step. A leg is a run of at least ``min_leg_m`` whose
     curvature (over ±2 m) stays below ``straight_kappa``; a corner is the bend between two
     legs turning at least ``min_turn_rad`` within ``max_turn_m``; each leg's line is the
-    mean point and heading of its last (first) ``leg_fit_m`` next to the corner."""
+    mean point and heading of its last (first) ``leg_fit_m`` next to the corner.
+
+    The legs' polygon is the lane's (the car keeps its lane), whose vertex lies
+    d·tan(θ/2) further along each leg than the centreline's (:func:`lane_mitres`). With
+    ``lane`` (the offsets (d1, d2) of the entry and exit legs right of the centreline, m,
+    given the corner's measured arclength x ≤ 0) each leg is cut back to the centreline's
+    vertex: the polygon is then the map's centreline, right turns no shorter and left
+    turns no longer than the map draws them."""
     # the uniform samples end at the car (x' = 0 there, as x)
     u = xs[-1] - step * np.arange(int((xs[-1] - xs[0]) / step), -1, -1)
     if u.size < 16:
@@ -86,6 +95,12 @@ def square_corners(xs: NDArray[np.float64], phi: NDArray[np.float64], step: floa
         driven = ub - ua
         if not (alpha > 0.0 and beta > 0.0 and alpha + beta < driven + max_turn_m):
             continue  # the legs do not meet ahead of one and behind the other
+        if lane is not None:
+            d1, d2 = lane(ua + alpha - u[-1])
+            mitre = math.tan(0.5 * turn)
+            alpha, beta = alpha - d1 * mitre, beta - d2 * mitre
+            if alpha <= 0.0 or beta <= 0.0:
+                continue  # a leg shorter than the mitre: no centreline vertex to draw
         i_a = int(np.searchsorted(u, ua))
         i_b = int(np.searchsorted(u, ub, side="right"))
         knots_u.append(u[done:i_a] + shift)

@@ -411,7 +411,7 @@ class Decision(Part):
             # the polygon), but the raw heading over the last stretch fits the road closely
             decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided:
-            st.calibration.learn(st, prof, method)
+            st.calibration.learn(st, prof, method, best, self.fit)
         return decided
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,

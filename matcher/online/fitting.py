@@ -10,6 +10,7 @@ uncorrected fix's slowly varying offset (recursive form).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -169,7 +170,33 @@ class Fitting(Part):
                                          alt.s + st._tuning.max_profile_jump_m)
         return s_now, max(fit.point_error, st._tuning.similarity_sigma_floor_m)
 
-    def _measured_profile(self, method: str) -> tuple[np.ndarray, np.ndarray] | None:
+    def calibration_fit(self, alt: Alternative, method: str) -> _ProfileResult | None:
+        """The profile fit of ``alt`` on the window with its junction corners squared to the
+        map's centreline polygon (lane mitres included, :func:`square_corners`), for the
+        calibration only (matcher.online.calibration): the engine's own fit, on the driven
+        arclength, has m and b biased by the corners the car rounds. The alternative's
+        start for its next fit is left as it was."""
+        st = self.state
+        net, d = st.net, st.config.lane_offset_m
+
+        def lane(x: float) -> tuple[float, float]:
+            s = alt.s + x  # (the corner's route arclength, to the metres the fit places it)
+            return tuple(d if net.edge_reverse[alt.link_at(s + ds).edge] >= 0 else 0.0
+                         for ds in (-5.0, 5.0))
+
+        measured = self._measured_profile(method, square=True,
+                                          lane=lane if d else None)
+        if measured is None:
+            return None
+        start = alt.fit_start  # (warm from the engine's fit: the same basin, fewer steps)
+        try:
+            return self._profile_fit(alt, method, measured)
+        finally:
+            alt.fit_start = start
+
+    def _measured_profile(self, method: str, square: bool | None = None,
+                          lane: Callable[[float], tuple[float, float]] | None = None
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
         """(x, f1): the measured heading (or curvature) over the window at the fit grid, x
         relative to the current position, interior points only (two-sided windows)."""
         st = self.state
@@ -179,12 +206,12 @@ class Fitting(Part):
         # the standstill-estimated bias (8.2.3 ZUPT) and the learnt wheel drift removed
         phi = st.corrected_heading(samples.phi_gyro, samples.s, samples.t_s)
         step = st._tuning.fine_step_m
-        if st._tuning.square_corners:
+        if st._tuning.square_corners if square is None else square:
             # the junction corners drawn as the map draws them (matcher.online.corners)
             xs, phi, _n = square_corners(
                 xs, phi, step, st._tuning.corner_straight_kappa, st._tuning.corner_min_leg_m,
                 st._tuning.corner_leg_fit_m, st._tuning.corner_min_turn,
-                st._tuning.corner_max_turn_m)
+                st._tuning.corner_max_turn_m, lane)
         fine = np.arange(xs[0], xs[-1], step)
         if fine.size < 10:
             return None

@@ -382,3 +382,14 @@ class EngineTuning:
     #: around the fix less the best route's offset and around the fix itself with the offset
     #: unknown (that route's offset is suspect once it failed), not the first alone
     relocalise_offset_unknown: bool = True
+    #: without GNSS, the calibration's observations (odometer scale from m, gyro bias from
+    #: b) from a second fit of the best route on the window with its junction corners
+    #: squared to the map's centreline polygon, lane mitres included
+    #: (matcher.online.calibration, Fitting.calibration_fit): on the driven arclength the
+    #: rounded corners and the lane bias m by percents (measured: benchmarks/README.md,
+    #: branch calib). One such fit every ``calib_fit_every_m`` of travel (a half window:
+    #: the epoch's time stays within budget); ``calib_square_drift``: the wheels' heading
+    #: drift per metre from it too (else from the engine's own fit, every epoch)
+    calib_square_corners: bool = True
+    calib_fit_every_m: float = 150.0
+    calib_square_drift: bool = False
