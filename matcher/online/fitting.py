@@ -184,8 +184,8 @@ class Fitting(Part):
             return tuple(d if net.edge_reverse[alt.link_at(s + ds).edge] >= 0 else 0.0
                          for ds in (-5.0, 5.0))
 
-        measured = self._measured_profile(method, square=True,
-                                          lane=lane if d else None)
+        measured = self._measured_profile(
+            method, square=True, lane=lane if d and st._tuning.calib_lane_mitres else None)
         if measured is None:
             return None
         start = alt.fit_start  # (warm from the engine's fit: the same basin, fewer steps)

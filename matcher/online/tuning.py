@@ -393,3 +393,7 @@ class EngineTuning:
     calib_square_corners: bool = True
     calib_fit_every_m: float = 150.0
     calib_square_drift: bool = False
+    #: the squared corners cut back from the lane's polygon to the centreline's
+    #: (corners.square_corners' ``lane``): off, as the measured arclength is the
+    #: centreline's already (Prediction divides each step by 1 + o·κ, the lane's mitre)
+    calib_lane_mitres: bool = False

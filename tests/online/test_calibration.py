@@ -37,15 +37,16 @@ def test_scalar_estimate_converges_and_gates_an_outlier():
 
 
 def _drive(net, map_path, tmp_path, scenario, seed: int, duration_s: float):
-    """A simulated drive's file, records, truth and the benchmark's start for its seed
-    (10–20 m off the true one, radius 50 m)."""
+    """A simulated drive's file, records, truth, the benchmark's start for its seed
+    (10–20 m off the true one, radius 50 m) and the path length the car drove."""
     from matcher.online.source import iter_recording
     from vehicle.simulator.simulate import simulate, write_mcap
 
     sim = simulate(net, scenario, seed=seed, duration_s=duration_s, map_path=map_path)
     rec = write_mcap(sim, tmp_path / f"{scenario.name}-{seed}.mcap")
     start = offset_start(sim.truth[0].lat, sim.truth[0].lon, seed)
-    return rec, list(iter_recording(rec)), sim.truth, start
+    return rec, list(iter_recording(rec)), sim.truth, start, \
+        float(sim.trajectory.travelled_m[-1])
 
 
 def _match(net, rec, records, start, tuning: EngineTuning | None = None
@@ -74,47 +75,52 @@ def andorra(shared_data):
     return path, load_map(path)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met on the realistic driver's drive (session 14): the scale learnt from the "
-    "fits' m is 0.992 against a true 0.970: the car now rounds the junction corners the "
-    "map draws sharply, the map's arclength is longer than the path driven, and m takes "
-    "that up with the odometer's scale (the corner model is not in m yet); remove this "
-    "mark when it holds"))
 def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_path):
     """Andorra, differential odometer only, every wheel reading 2 % long, from the
     benchmark's start (10–20 m off): the scale learnt from the decided fits' m (its prior
-    taken out) comes to within 1.5 % and 2σ of the drive's true scale (true route distance
-    over wheel distance, 0.97: the 2 % plus the simulator's own 1 % between the wheels'
-    travel and the route's arclength), less than half the nominal scale's error, and is
-    applied to the wheel distance; the road is kept. Without the calibration the wheel
-    distance keeps its nominal scale, 2.7 % off (the engine before)."""
+    taken out) comes to within 0.15 % and 2σ of the odometer's true scale (the path the car
+    drove over the wheel distance, 0.981: the 2 % long wheels), less than a tenth of the
+    nominal scale's error, and is applied to the wheel distance; the road is kept. The
+    route's arclength over the wheel distance is 0.992: the car rounds the junction corners
+    the map's polygon turns sharply, 1 % of this drive, which the fit's m takes up with the
+    odometer's scale on the driven arclength. Squared to the polygon
+    (``calib_square_corners``) m is the odometer's: without, the scale learnt is 0.983,
+    0.25 % off. Without the calibration the wheel distance keeps its nominal scale, 2 %
+    off (the engine before)."""
     from vehicle.simulator.scenarios import get_scenario
 
     map_path, net = andorra
     base = get_scenario("odometer")
     long = replace(base, wheels=replace(base.wheels, scale={
         w: 1.02 * v for w, v in base.wheels.scale.items()}))
-    rec, records, truth, start = _drive(net, map_path, tmp_path, long, seed=1,
-                                        duration_s=450.0)
+    rec, records, truth, start, driven = _drive(net, map_path, tmp_path, long, seed=1,
+                                                duration_s=450.0)
     engine, outs, wheels = _match(net, rec, records, start)
-    true_scale = (truth[-1].s_m - truth[0].s_m) / wheels
-    assert true_scale == pytest.approx(0.97, abs=0.01)
+    true_scale = driven / wheels
+    assert true_scale == pytest.approx(1.0 / 1.02, abs=0.002)
+    assert (truth[-1].s_m - truth[0].s_m) / wheels == pytest.approx(0.992, abs=0.003)
     calib = engine.state.calibration
     assert calib.scale.samples > 20
-    # (measured: 0.9608 ± 0.008 against a true 0.9727: 1.2 % off, from 2.7 % uncalibrated)
+    # (measured: 0.9806 ± 0.008 against a true 0.9809; corners left as driven: 0.9834)
     error = abs(calib.scale.value - true_scale)
-    assert error <= min(0.015, 2.0 * calib.scale.sigma) and \
-        error < 0.5 * abs(1.0 - true_scale), (calib.scale.value, calib.scale.sigma, true_scale)
+    assert error <= min(0.0015, 2.0 * calib.scale.sigma) and \
+        error < 0.1 * abs(1.0 - true_scale), (calib.scale.value, calib.scale.sigma, true_scale)
     assert engine.gate.wheel_scale == calib.scale.value
     assert np.mean([o.decided for o in outs]) >= 0.5
+    rounded, _outs, _w = _match(net, rec, records, start,
+                                EngineTuning(calib_square_corners=False))
+    assert abs(rounded.state.calibration.scale.value - true_scale) > 2.0 * error
     plain, _outs, _w = _match(net, rec, records, start, EngineTuning(calib_enabled=False))
     assert plain.gate.wheel_scale == 1.0
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "not met on the realistic driver's drive (session 14): the bias learnt from the "
-    "curvature image's offset b is −0.61 °/s against a true +0.56 °/s (b takes up the "
-    "rounded corners' curvature the map does not have); remove this mark when it holds"))
+    "not met on the realistic driver's drive (session 15, branch calib): the bias learnt "
+    "from the curvature image's offset b is −0.54 ± 0.46 °/s against a true +0.56 °/s "
+    "(corners squared; as driven −0.39 ± 0.35). Not the corners: the drive decides 26 % "
+    "of its epochs and at 3 of the 5 straight decided epochs the road's heading is 16°, "
+    "71°, 160° off the true one (a wrong place), so the 8 windows' b (σ 2–3 °/s each) "
+    "come from wrong roads; remove this mark when it holds"))
 def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(andorra,
                                                                            tmp_path):
     """Andorra, gyro and wheels, a car that never stands still (no start wait, no stops),
@@ -129,8 +135,8 @@ def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(ando
     map_path, net = andorra
     moving = replace(get_scenario("gyro-wheel"), driver=DriverParams(
         start_standstill_s=0.0, stop_probability=0.0, straight_stop_probability=0.0))
-    rec, records, truth, start = _drive(net, map_path, tmp_path, moving, seed=1,
-                                        duration_s=300.0)
+    rec, records, truth, start, _driven = _drive(net, map_path, tmp_path, moving, seed=1,
+                                                 duration_s=300.0)
     engine, outs, _wheels = _match(net, rec, records, start)
     st = engine.state
     heading = np.unwrap(np.radians(90.0 - np.array([p.heading_deg for p in truth])))
