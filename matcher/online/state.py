@@ -252,7 +252,12 @@ class Prediction(Part):
         # turn and shorter in a right one (metres per junction turn in town)
         offset = st.config.lane_offset_m if st._on_two_way else 0.0
         if offset and abs(ds) > 0.01:
-            ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
+            turn = dphi_dr
+            if not gyro_fresh and st._tuning.lane_step_without_drift:
+                # (the wheels' heading less their learnt drift per metre: a 1 % left/right
+                # wheel scale turns it 0.4°/m, o·κ 1 % of every step on a straight)
+                turn -= st.heading_drift_per_m * abs(ds)
+            ds /= min(max(1.0 + offset * (turn / ds), 0.5), 1.5)
         st._s_meas += abs(ds)
         # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
         # not up to its late arrival), or once it is older than any receiver latency

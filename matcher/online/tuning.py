@@ -397,3 +397,8 @@ class EngineTuning:
     #: (corners.square_corners' ``lane``): off, as the measured arclength is the
     #: centreline's already (Prediction divides each step by 1 + o·κ, the lane's mitre)
     calib_lane_mitres: bool = False
+    #: without a gyro, the lane's step conversion (Prediction: ds / (1 + o·κ)) takes κ from
+    #: the wheels' heading less their learnt drift per metre (TurnDrift): a 1 % left/right
+    #: wheel scale drifts it 0.37°/m, o·κ a 1.1 % scale error of the measured arclength
+    #: on every straight of a two-way road, which the odometer scale from m then learns
+    lane_step_without_drift: bool = True
