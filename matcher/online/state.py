@@ -118,9 +118,10 @@ class EngineState:
             = deque()
         self._excluded: deque[tuple[int, Alternative]] = deque()
         self._fix_count = 0
-        #: dead reckoning only, the routes held aside by the turn test at the last epoch and
-        #: the measured arclength then (tested again at the next)
-        self._turn_held: list[tuple[Alternative, float]] = []
+        #: dead reckoning only, the routes held aside by the turn test at the last epoch, each
+        #: with the measured arclength then (tested again at the next) and where it was first
+        #: held (held again while the car turns, up to ``dr_turn_hold_m`` from there)
+        self._turn_held: list[tuple[Alternative, float, float]] = []
 
     @property
     def dead_reckoning_only(self) -> bool:
@@ -252,12 +253,7 @@ class Prediction(Part):
         # turn and shorter in a right one (metres per junction turn in town)
         offset = st.config.lane_offset_m if st._on_two_way else 0.0
         if offset and abs(ds) > 0.01:
-            turn = dphi_dr
-            if not gyro_fresh and st._tuning.lane_step_without_drift:
-                # (the wheels' heading less their learnt drift per metre: a 1 % left/right
-                # wheel scale turns it 0.4°/m, o·κ 1 % of every step on a straight)
-                turn -= st.heading_drift_per_m * abs(ds)
-            ds /= min(max(1.0 + offset * (turn / ds), 0.5), 1.5)
+            ds /= min(max(1.0 + offset * (dphi_dr / ds), 0.5), 1.5)
         st._s_meas += abs(ds)
         # the gate takes the step when the fix it precedes comes (up to that fix's *epoch*,
         # not up to its late arrival), or once it is older than any receiver latency

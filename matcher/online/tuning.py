@@ -394,11 +394,8 @@ class EngineTuning:
     calib_fit_every_m: float = 150.0
     calib_square_drift: bool = False
     #: the squared corners cut back from the lane's polygon to the centreline's
-    #: (corners.square_corners' ``lane``): off, as the measured arclength is the
-    #: centreline's already (Prediction divides each step by 1 + o·κ, the lane's mitre)
-    calib_lane_mitres: bool = False
-    #: without a gyro, the lane's step conversion (Prediction: ds / (1 + o·κ)) takes κ from
-    #: the wheels' heading less their learnt drift per metre (TurnDrift): a 1 % left/right
-    #: wheel scale drifts it 0.37°/m, o·κ a 1.1 % scale error of the measured arclength
-    #: on every straight of a two-way road, which the odometer scale from m then learns
-    lane_step_without_drift: bool = True
+    #: (corners.square_corners' ``lane``). In principle the measured arclength is the
+    #: centreline's already (Prediction divides each step by 1 + o·κ), but without a gyro
+    #: that κ carries the wheels' drift (0.4°/m for a 1 % left/right scale): measured
+    #: better on (benchmarks/README.md, branch calib)
+    calib_lane_mitres: bool = True
