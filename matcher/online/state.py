@@ -118,10 +118,9 @@ class EngineState:
             = deque()
         self._excluded: deque[tuple[int, Alternative]] = deque()
         self._fix_count = 0
-        #: dead reckoning only, the routes held aside by the turn test at the last epoch, each
-        #: with the measured arclength then (tested again at the next) and where it was first
-        #: held (held again while the car turns, up to ``dr_turn_hold_m`` from there)
-        self._turn_held: list[tuple[Alternative, float, float]] = []
+        #: dead reckoning only, the routes held aside by the turn test at the last epoch and
+        #: the measured arclength then (tested again at the next)
+        self._turn_held: list[tuple[Alternative, float]] = []
 
     @property
     def dead_reckoning_only(self) -> bool:
