@@ -101,7 +101,7 @@ def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_p
     assert (truth[-1].s_m - truth[0].s_m) / wheels == pytest.approx(0.992, abs=0.003)
     calib = engine.state.calibration
     assert calib.scale.samples > 20
-    # (measured: 0.9806 ± 0.008 against a true 0.9809; corners left as driven: 0.9834)
+    # (measured: 0.9800 ± 0.008 against a true 0.9809; corners left as driven: 0.9834)
     error = abs(calib.scale.value - true_scale)
     assert error <= min(0.0015, 2.0 * calib.scale.sigma) and \
         error < 0.1 * abs(1.0 - true_scale), (calib.scale.value, calib.scale.sigma, true_scale)
@@ -116,11 +116,12 @@ def test_an_odometer_two_percent_long_is_calibrated_from_the_fits(andorra, tmp_p
 
 @pytest.mark.xfail(strict=True, reason=(
     "not met on the realistic driver's drive (session 15, branch calib): the bias learnt "
-    "from the curvature image's offset b is −0.54 ± 0.46 °/s against a true +0.56 °/s "
+    "from the curvature image's offset b is −0.57 ± 0.45 °/s against a true +0.56 °/s "
     "(corners squared; as driven −0.39 ± 0.35). Not the corners: the drive decides 26 % "
     "of its epochs and at 3 of the 5 straight decided epochs the road's heading is 16°, "
-    "71°, 160° off the true one (a wrong place), so the 8 windows' b (σ 2–3 °/s each) "
-    "come from wrong roads; remove this mark when it holds"))
+    "71°, 160° off the true one (a wrong place), so the 9 windows' b (σ 2–3 °/s each) "
+    "come from wrong roads, and the first (a half-full window, σ 0.6 °/s) outweighs them; "
+    "remove this mark when it holds"))
 def test_a_gyro_bias_without_standstill_is_learnt_from_the_curvature_offset(andorra,
                                                                            tmp_path):
     """Andorra, gyro and wheels, a car that never stands still (no start wait, no stops),
