@@ -130,9 +130,7 @@ class Calibration:
                 if calib is None or not calib.plausible or not calib.converged:
                     calib = None
         if method == "curvature":
-            drift = calib if tun.calib_square_drift else prof
-            if drift is not None:
-                self._learn_drift(st, drift)
+            self._learn_drift(st, prof)
             if on and calib is not None:
                 self._learn_bias(st, calib)
         if on and calib is not None and method in tun.calib_scale_methods:

@@ -388,11 +388,10 @@ class EngineTuning:
     #: (matcher.online.calibration, Fitting.calibration_fit): on the driven arclength the
     #: rounded corners and the lane bias m by percents (measured: benchmarks/README.md,
     #: branch calib). One such fit every ``calib_fit_every_m`` of travel (a half window:
-    #: the epoch's time stays within budget); ``calib_square_drift``: the wheels' heading
-    #: drift per metre from it too (else from the engine's own fit, every epoch)
+    #: the epoch's time stays within budget; the wheels' drift per metre is still the
+    #: engine's own fit's, every epoch)
     calib_square_corners: bool = True
     calib_fit_every_m: float = 150.0
-    calib_square_drift: bool = False
     #: the squared corners cut back from the lane's polygon to the centreline's
     #: (corners.square_corners' ``lane``). In principle the measured arclength is the
     #: centreline's already (Prediction divides each step by 1 + o·κ), but without a gyro
