@@ -25,6 +25,13 @@ thirty. The fit's m carries its prior (1 ± ``scale_sigma``, :func:`fit_profile`
 taken out again (its information subtracted from the fit's) so the estimate does not pull
 itself towards the scale it already applies.
 
+The car rounds the junction corners the map's polygon turns sharply, so on the driven
+arclength the map is metres longer through every turn (and the lane's mitre makes right turns
+shorter, left ones longer): the engine's fit takes that up in m and b. The observations are
+therefore taken from a second fit of the best route on the window with its corners squared to
+the map's centreline polygon (:func:`~matcher.online.corners.square_corners`,
+``calib_square_corners``), once every ``calib_fit_every_m`` of travel.
+
 No library does these few scalar recursions; they are a dozen lines each.
 """
 
