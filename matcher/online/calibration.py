@@ -120,16 +120,16 @@ class Calibration:
         mitres (right turns shorter, left longer) enter m with the odometer's scale, and b
         with the heading's drift. Made once every ``calib_fit_every_m`` of travel (the
         observations of one window are correlated anyway, :meth:`_overlap`)."""
-        tun = self._tuning
-        on = tun.calib_enabled
+        on = self._tuning.calib_enabled
         if on:
             self._take_back_if_stood(st)
         if prof is None or not prof.plausible or not prof.converged or \
                 prof.at_s != st._s_meas:
             return
         calib = prof
-        if tun.calib_square_corners and best is not None and fitting is not None:
-            if self._fit_at is not None and st._s_meas - self._fit_at < tun.calib_fit_every_m:
+        if self._tuning.calib_square_corners and best is not None and fitting is not None:
+            if self._fit_at is not None and \
+                    st._s_meas - self._fit_at < self._tuning.calib_fit_every_m:
                 calib = None
             else:
                 self._fit_at = st._s_meas
@@ -140,7 +140,7 @@ class Calibration:
             self._learn_drift(st, prof)
             if on and calib is not None:
                 self._learn_bias(st, calib)
-        if on and calib is not None and method in tun.calib_scale_methods:
+        if on and calib is not None and method in self._tuning.calib_scale_methods:
             self._learn_scale(st, calib)
 
     # ------------------------------------------------------------------ the heading's drift
