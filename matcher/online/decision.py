@@ -411,7 +411,7 @@ class Decision(Part):
             # the polygon), but the raw heading over the last stretch fits the road closely
             decided = self._near_rms(best) <= st._tuning.dr_near_heading_rms
         if decided:
-            st.calibration.learn(st, prof, method)
+            st.calibration.learn(st, prof, method, best, self.fit)
         # (the calibration learns from a route that fits, the verdict waits until it has
         # been driven: one just placed has been compared over metres)
         return decided and best.s - best.origin_s >= st._tuning.dr_decided_min_driven_m

@@ -387,3 +387,19 @@ class EngineTuning:
     #: parent's): a route placed afresh is fitted against the stretch of its own route behind
     #: the car only, metres at first, and short stretches of town look alike
     dr_decided_min_driven_m: float = 150.0
+    #: without GNSS, the calibration's observations (odometer scale from m, gyro bias from
+    #: b) from a second fit of the best route on the window with its junction corners
+    #: squared to the map's centreline polygon, lane mitres included
+    #: (matcher.online.calibration, Fitting.calibration_fit): on the driven arclength the
+    #: rounded corners and the lane bias m by percents (measured: benchmarks/README.md,
+    #: branch calib). One such fit every ``calib_fit_every_m`` of travel (a half window:
+    #: the epoch's time stays within budget; the wheels' drift per metre is still the
+    #: engine's own fit's, every epoch)
+    calib_square_corners: bool = True
+    calib_fit_every_m: float = 150.0
+    #: the squared corners cut back from the lane's polygon to the centreline's
+    #: (corners.square_corners' ``lane``). In principle the measured arclength is the
+    #: centreline's already (Prediction divides each step by 1 + o·κ), but without a gyro
+    #: that κ carries the wheels' drift (0.4°/m for a 1 % left/right scale): measured
+    #: better on (benchmarks/README.md, branch calib)
+    calib_lane_mitres: bool = True
