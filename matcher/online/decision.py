@@ -413,8 +413,10 @@ class Decision(Part):
         if decided:
             st.calibration.learn(st, prof, method, best, self.fit)
         # (the calibration learns from a route that fits, the verdict waits until it has
-        # been driven: one just placed has been compared over metres)
-        return decided and best.s - best.origin_s >= st._tuning.dr_decided_min_driven_m
+        # been driven: one a relocalisation just placed has been compared over metres; a
+        # route that came through it, or a resumed start's, has been driven before)
+        return decided and (not st.relocalisations or
+                            best.s - best.origin_s >= st._tuning.dr_decided_min_driven_m)
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -382,10 +382,11 @@ class EngineTuning:
     #: around the fix less the best route's offset and around the fix itself with the offset
     #: unknown (that route's offset is suspect once it failed), not the first alone
     relocalise_offset_unknown: bool = True
-    #: dead reckoning only: the road counts as known only once the best route has been driven
-    #: this far since it was placed (a start or relocalisation candidate's, a branch's from its
-    #: parent's): a route placed afresh is fitted against the stretch of its own route behind
-    #: the car only, metres at first, and short stretches of town look alike
+    #: dead reckoning only, after a relocalisation: the road counts as known only once the
+    #: best route has been driven this far since it was placed (a branch's from its parent's
+    #: placement): a candidate placed by the relocalisation is fitted against the stretch of
+    #: its own route behind the car only, metres at first, and short stretches of town look
+    #: alike (the start's candidates grow with the drive's window and are not held back)
     dr_decided_min_driven_m: float = 150.0
     #: without GNSS, the calibration's observations (odometer scale from m, gyro bias from
     #: b) from a second fit of the best route on the window with its junction corners

@@ -1,6 +1,6 @@
-"""Dead reckoning only, a route placed afresh is not a known road until it has been driven.
+"""Dead reckoning only, a route a relocalisation placed is not a known road until driven.
 
-A start or relocalisation candidate is fitted against the stretch of its own route behind the
+A relocalisation's candidate is fitted against the stretch of its own route behind the
 car only, metres at first; short stretches of town look alike, and a relocalisation had called
 a wrong road decided 10 m after placing it (Monaco seed 2, north Bayreuth seed 2 of the
 sensor-scenario table: 100 m off for a dozen epochs). ``dr_decided_min_driven_m``
@@ -25,10 +25,11 @@ def monaco_net(shared_data):
     return load_map(shared_data / "osm" / "monaco.osm.gz")
 
 
-def _decided_after(net, driven_m: float) -> bool:
+def _decided_after(net, driven_m: float, relocalised: int = 1) -> bool:
     x, y = float(net.node_xy[100, 0]), float(net.node_xy[100, 1])
     lon, lat = (float(np.ravel(v)[0]) for v in net.projection.to_lonlat(x, y))
     engine = OnlineMatcher(net, EngineConfig(start=(lat, lon, 30.0)))
+    engine.state.relocalisations = relocalised
     best = engine.alternatives[0]
     best.along_sigma, best.profile_rank = 1.0, 0.0  # placed by a fit that fits closely
     best.s = best.origin_s + driven_m
@@ -42,3 +43,5 @@ def test_a_route_placed_afresh_is_decided_only_once_driven(monaco_net):
     assert not _decided_after(monaco_net, 10.0)
     assert not _decided_after(monaco_net, need - 1.0)
     assert _decided_after(monaco_net, need + 1.0)
+    # the start's own candidates (and a resumed start's) are not held back
+    assert _decided_after(monaco_net, 10.0, relocalised=0)
