@@ -354,3 +354,71 @@ def test_online_odometer_matches_the_offline_one(town):
     assert online_phi[-1] == pytest.approx(np.sum(dphi), abs=1e-3)
     assert np.max(np.abs(online_phi - np.cumsum(dphi))) < math.radians(5)  # transient
     assert sum(s.ds_m for s in steps) == pytest.approx(ds.sum(), abs=0.01)
+
+
+def _ring_route(net, ring_way: int, entry_way: int, laps: float):
+    """Edges from the ``entry_way`` edge into the ring ``ring_way`` round it for ``laps``
+    (whole edges) and out at the first exit after that."""
+    way = np.asarray(net.edge_way_id)
+    entry = next(e for e in np.flatnonzero(way == entry_way)
+                 if any(way[f] == ring_way for f in net.successors(int(e))))
+    edges = [int(entry)]
+    ring_edges = np.flatnonzero(way == ring_way)
+    circumference = float(np.sum(np.asarray(net.edge_length)[ring_edges]))
+    driven = 0.0
+    while True:
+        nxt = list(net.successors(edges[-1]))
+        on_ring = [f for f in nxt if way[f] == ring_way]
+        off_ring = [f for f in nxt if way[f] != ring_way and net.reverse_edge(edges[-1]) != f]
+        if driven >= laps * circumference and off_ring and way[edges[-1]] == ring_way:
+            return [*edges, int(off_ring[0])], circumference
+        edges.append(int(on_ring[0]))
+        driven += float(net.edge_length[edges[-1]])
+
+
+@pytest.mark.shared
+def test_the_driver_keeps_a_small_roundabouts_ring(shared_data):
+    """Andorra's roundabout at Carrer de la Constitució (one-way ring, r 8.6 m, 54 m; the
+    benchmark's drive andorra seed 0 goes round it): the car drives the ring's lane, not a
+    circle inside or outside it. Before: the junction corners' rounding (σ 5 m over ±10 m)
+    reached onto the ring after the entry and drew the lane line 1.5 m inside there (σ²/2r),
+    and the entry road's right lane (−1.75 m) was blended over 20 m into the ring, so the
+    car drove 1.2 m inside, then up to 1 m outside. Only the driver's wander (σ 0.15 m) may
+    move it off the ring's line; the entry and exit curves may stay rounded (the ring's first
+    and last 5 m)."""
+    from vehicle.simulator import drive as D
+    from vehicle.simulator.driver import DriverParams
+    from vehicle.simulator.route import read_way_tags, route_polyline
+
+    path = shared_data / "osm" / "andorra.osm.pbf"
+    net = load_map(path)
+    ring_way = 24914563
+    edges, circumference = _ring_route(net, ring_way=ring_way, entry_way=24914526, laps=1.2)
+    route = route_polyline(net, edges)
+    way_info = read_way_tags(path)
+    traj = D.drive(net, route, way_info, load_profile().geometry, seed=0)
+    # the driver's own lane offsets (drive.drive draws them first from this rng)
+    offsets = D.lane_offsets(route, way_info, [net.reverse_edge(e) >= 0 for e in route.edges],
+                             DriverParams(), np.random.default_rng([0, 0x7A55E]))
+    ring = np.asarray(route.ways)[route.edge_index] == ring_way
+    s_in, s_out = route.s[ring][0], route.s[ring][-1]
+    xy = route.xy[ring]
+    a = np.column_stack([2 * xy, np.ones(len(xy))])
+    cx, cy, c = np.linalg.lstsq(a, (xy**2).sum(axis=1), rcond=None)[0]
+    r_map = math.sqrt(c + cx * cx + cy * cy)
+    assert 8.3 < r_map < 8.9 and 50.0 < circumference < 58.0
+    assert s_out - s_in > 1.1 * circumference
+    inner = (traj.route_s > s_in + 5.0) & (traj.route_s < s_out - 5.0)
+    off = np.interp(traj.route_s[inner], route.s, offsets)  # left + = inwards on the ring
+    lane = D.lane_offsets(route, way_info, [net.reverse_edge(e) >= 0 for e in route.edges],
+                          DriverParams(wander_m=0.0), np.random.default_rng([0, 0x7A55E]))
+    lane = np.interp(traj.route_s[inner], route.s, lane)  # the lane without the wander
+    assert np.max(np.abs(lane)) < 0.3, np.max(np.abs(lane))  # main: the entry lane's −0.9 m
+    r_car = np.hypot(traj.x[inner] - cx, traj.y[inner] - cy)
+    beside = r_car - (r_map - off)  # the car's distance outside its lane line on the ring
+    assert abs(np.median(beside)) < 0.15, np.median(beside)  # −0.10: the polygon's chords
+    # the pursuit's overshoot just after the entry curve: 0.55 m (main: 1.2 m inside there)
+    assert np.min(beside) > -0.6, np.min(beside)
+    on = (traj.route_s >= s_in) & (traj.route_s <= s_out)
+    driven = float(np.abs(traj.ds[on]).sum())
+    assert driven / (s_out - s_in) == pytest.approx(1.0, abs=0.02), (driven, s_out - s_in)

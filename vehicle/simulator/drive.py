@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import maximum_filter1d
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 from scipy.signal import lfilter
 
 from vehicle.odometry import wheel_gains
@@ -119,7 +119,10 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
 
     Two-way roads: the centre of the right-hand lane (−w/2). One-way roads with n lanes: the
     right-most lane, with lane changes every ~``lane_change_every_m``. Smoothed so that lane
-    changes and transitions take ~40 m, plus the driver's wander.
+    changes and transitions take ~40 m, plus the driver's wander. On a one-way lasting curve
+    tighter than ``ring_radius_m`` (a roundabout's ring, a slip road's curve) they take ~8 m:
+    the 40 m transition from a two-way road's right lane (−w/2) to a ring's lane (0) kept
+    the car 0.5–1 m outside a 54 m ring for 20 m after its entry and before its exit.
     """
     n = len(route.s)
     w = params.lane_width_m
@@ -139,7 +142,13 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
         lane = min(lane, lanes - 1)
         target[i] = (-(lanes - 1) / 2 + lane) * w
     step = max(float(route.s[1] - route.s[0]), 1e-6) if n > 1 else 1.0
-    target = _smooth(target, int(20.0 / step))
+    smooth = _smooth(target, int(20.0 / step))
+    # on a small ring the lane is the ring's own: a car enters its circulating lane on the
+    # entry curve and leaves it on the exit curve, it does not drift out over 20 m of ring
+    ring = (_lasting_radius(route.xy, step) < params.ring_radius_m) & \
+        ~np.asarray(reverse_exists, dtype=bool)[route.edge_index]
+    w = np.clip(_smooth(ring.astype(float), int(4.0 / step)), 0.0, 1.0)
+    target = (1.0 - w) * smooth + w * _smooth(target, int(4.0 / step))
     # smoothed so the wander is a gentle weave, not curvature noise
     half = int(params.wander_length_m / 4 / step)
     wander = _smooth(_gauss_markov(n + 2 * half, params.wander_m, params.wander_length_m / step,
@@ -148,7 +157,44 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
         if n > 10 else target
 
 
-def round_corners(xy: Array, s: Array, sigma_m: float) -> Array:
+def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float = 10.0
+                    ) -> Array:
+    """Radius of the curve the line keeps turning on at *both* sides of each point (inf on
+    a straight or where one side is straight): from the smaller of the absolute turns of its
+    segments from ``gap_m`` to ``reach_m`` before and after the point. A junction corner
+    between straight legs has one straight side at every point (the gap skips the few metres
+    over which a lane offset's normal turns round the vertex); a roundabout's ring a few
+    metres past its entry turns at both sides (the kink and the ring behind, the ring ahead)."""
+    n = len(xy)
+    if n < 3:
+        return np.full(n, np.inf)
+    d = np.diff(xy, axis=0)
+    seg_turn = np.abs(np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0]))))  # at points 1..n-2
+    cum = np.concatenate([[0.0], np.cumsum(seg_turn)])  # cum[j]: turn between seg 0 and seg j
+    k = max(round(reach_m / step), 2)
+    g = min(max(round(gap_m / step), 0), k - 1)
+    i = np.arange(n)
+    # point i lies between segment i-1 (behind) and segment i (ahead)
+    ahead = cum[np.clip(i + k, 0, n - 2)] - cum[np.clip(i + g, 0, n - 2)]
+    behind = cum[np.clip(i - 1 - g, 0, n - 2)] - cum[np.clip(i - 1 - k, 0, n - 2)]
+    turn = np.minimum(ahead, behind)
+    with np.errstate(divide="ignore"):
+        return np.where(turn > 1e-9, (k - g) * step / np.maximum(turn, 1e-12), np.inf)
+
+
+def _lasting_turn_sigma(xy: Array, step: float, max_shrink_m: float) -> Array:
+    """The widest average at each point that moves a lasting curve through it
+    (:func:`_lasting_radius` r) by at most ``max_shrink_m``: a Gaussian average shrinks a
+    circle of radius r by σ²/2r, so σ = √(2·r·max_shrink_m)."""
+    limit = np.sqrt(2.0 * _lasting_radius(xy, step) * max_shrink_m)
+    # σ changes gradually (a minimum then a mean over ±3 m keep it below each point's limit)
+    half = max(round(3.0 / step), 1)
+    limit = minimum_filter1d(np.minimum(limit, 1e3), size=2 * half + 1, mode="nearest")
+    return _smooth(limit, half)
+
+
+def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = math.inf
+                  ) -> Array:
     """The lane line with its corners rounded the way a driver takes them.
 
     A driver steers into a junction turn before the corner and out of it after, on a curve
@@ -165,6 +211,12 @@ def round_corners(xy: Array, s: Array, sigma_m: float) -> Array:
     pure-pursuit driver aimed at the bare vertex and, with its steering-rate limit, swung
     metres wide of it and looped at short edges. Turns sharper than about 140° still ask for
     more than the car's lock: it swings wide there, as a car does at such a junction.
+
+    The corner's width reaches ±10 m beyond it; where that is a lasting curve (the ring of a
+    small roundabout behind its entry and before its exit), σ is held to what shrinks the
+    curve by at most ``max_shrink_m`` (:func:`_lasting_turn_sigma`), so the car keeps the
+    ring's lane there (σ 5 m drew an 8.6 m ring 1.5 m inside for 15 m after each entry and
+    before each exit), while the junction corners between straight legs stay as rounded.
     """
     if sigma_m <= 0 or len(xy) < 3:
         return xy
@@ -181,7 +233,11 @@ def round_corners(xy: Array, s: Array, sigma_m: float) -> Array:
         corner = np.where(wide > math.radians(20.0),
                           np.clip((near / wide - 0.3) / 0.4, 0.0, 1.0), 1.0)
     corner = maximum_filter1d(corner, size=2 * round(10.0 / step) + 1)
-    sigmas = np.maximum(1.0, np.round(sigma_m * corner / 0.5) * 0.5)
+    sigmas = np.round(sigma_m * corner / 0.5) * 0.5
+    if math.isfinite(max_shrink_m):
+        sigmas = np.minimum(sigmas, np.floor(_lasting_turn_sigma(xy, step, max_shrink_m) / 0.25)
+                            * 0.25)
+    sigmas = np.maximum(1.0, sigmas)
     out = np.empty_like(xy)
     for sig in np.unique(sigmas):  # one convolution per width (steps of 0.5 m)
         half = min(math.ceil(3.0 * sig / step), len(xy) - 2)
@@ -201,7 +257,7 @@ def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
     heading = _headings(route.xy)
     normal = np.column_stack([-np.sin(heading), np.cos(heading)])
     xy = round_corners(route.xy + offsets[:, None] * normal, route.s,
-                       params.corner_smoothing_m)
+                       params.corner_smoothing_m, params.lasting_curve_shrink_m)
     keep = np.ones(len(xy), dtype=bool)
     inserts: list[tuple[int, Array, Array]] = []
     r = params.u_turn_radius_m

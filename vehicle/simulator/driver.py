@@ -32,3 +32,9 @@ class DriverParams:
     start_standstill_s: float = 3.0  # the car waits before it starts and after it stops
     reverse_at_end_m: float = 0.0  # back up this far after the final stop (parking)
     reverse_speed_mps: float = 1.2
+    #: a junction corner's rounding reaching onto a lasting curve (a small roundabout's ring)
+    #: moves it inwards by at most this (σ ≤ √(2 r ·this)); a car keeps the ring's lane
+    lasting_curve_shrink_m: float = 0.2
+    #: a one-way lasting curve tighter than this is a ring (a roundabout, a slip road's curve):
+    #: its lane, not a two-way road's right lane 20 m before or after it, is where the car is
+    ring_radius_m: float = 30.0
