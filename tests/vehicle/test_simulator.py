@@ -422,3 +422,37 @@ def test_the_driver_keeps_a_small_roundabouts_ring(shared_data):
     on = (traj.route_s >= s_in) & (traj.route_s <= s_out)
     driven = float(np.abs(traj.ds[on]).sum())
     assert driven / (s_out - s_in) == pytest.approx(1.0, abs=0.02), (driven, s_out - s_in)
+
+
+@pytest.mark.shared
+def test_the_u_turn_bulb_follows_a_bent_dead_end_stub(shared_data):
+    """North Bayreuth's dead end of way 27826831 (144 m, bent 15° some 15 m before its end;
+    the benchmark's drive north-bayreuth seed 2 turns there twice): the car swings out to the
+    right and turns round the designed bulb (a circle of ``u_turn_radius_m`` 6 m, its far
+    side 2r − w ≈ 10.3 m right of the centreline), never to the left of the road. The bulb
+    was built on the straight line of the stub's last 8 m, off the bent road before it, and
+    the car, steering at the jump, looped 5 m to the left of the centreline there."""
+    from shapely.geometry import LineString
+
+    from vehicle.simulator.drive import drive
+    from vehicle.simulator.driver import DriverParams
+    from vehicle.simulator.route import read_way_tags, route_polyline
+
+    path = shared_data / "osm" / "north-bayreuth.osm.gz"
+    net = load_map(path)
+    way = np.asarray(net.edge_way_id)
+    stub = next(int(e) for e in np.flatnonzero(way == 27826831)
+                if list(net.successors(int(e))) == [net.reverse_edge(int(e))])
+    route = route_polyline(net, [stub, net.reverse_edge(stub)])
+    assert len(route.u_turn_at) == 1
+    s_u = route.u_turn_at[0]
+    traj = drive(net, route, read_way_tags(path), load_profile().geometry, seed=2)
+    params = DriverParams()
+    turned = np.unwrap(traj.theta)
+    assert abs(turned[-1] - turned[0]) == pytest.approx(math.pi, abs=0.3)
+    near = np.abs(traj.route_s - s_u) < 40.0
+    assert LineString(np.column_stack([traj.x[near], traj.y[near]])).is_simple  # no loop
+    approach = (traj.route_s > s_u - 30.0) & (traj.route_s < s_u - 4.0)
+    assert np.max(traj.lateral_m[approach]) < -1.0, np.max(traj.lateral_m[approach])  # main +5.2
+    reach = 2 * params.u_turn_radius_m - params.lane_width_m / 2
+    assert np.min(traj.lateral_m[near]) > -reach - 0.5, np.min(traj.lateral_m[near])

@@ -18,6 +18,7 @@ step. Differences, each for a reason:
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -253,11 +254,32 @@ def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = mat
 
 def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
                       ) -> TargetPath:
-    """Offset the centreline by the lane offsets; insert a turning bulb at every U-turn."""
-    heading = _headings(route.xy)
-    normal = np.column_stack([-np.sin(heading), np.cos(heading)])
-    xy = round_corners(route.xy + offsets[:, None] * normal, route.s,
-                       params.corner_smoothing_m, params.lasting_curve_shrink_m)
+    """Offset the centreline by the lane offsets; insert a turning bulb at every U-turn.
+
+    The lane line is offset and rounded piece by piece between the U-turns (an average
+    across the reversal would draw both legs of a dead-end stub towards each other). The
+    bulb follows the stub's own line: over the 25 m before it the car swings out to the
+    right along the road's normals, then turns left round a circle of ``u_turn_radius_m``
+    set on the road 4 m before the dead end (reaching 2 m beyond it) into its lane back.
+    A bulb built on the straight line of the stub's last metres (the earlier one) left
+    the road where a short or bent stub turned within the approach, and the car, steering
+    at the jump, looped up to 10 m beside the road (Monaco 2, north Bayreuth 2).
+    """
+    n = len(route.s)
+    cuts = sorted({int(np.searchsorted(route.s, s_u)) for s_u in route.u_turn_at}
+                  & set(range(1, n - 1)))
+    bounds = [0, *cuts, n - 1]
+    xy = np.empty_like(route.xy)
+    normal = np.empty_like(route.xy)
+    for a, b in itertools.pairwise(bounds):
+        lo = a + 1 if a > 0 else 0  # the U-turn's node belongs to the piece that reaches it
+        piece = slice(a, b + 1)
+        heading = _headings(route.xy[piece])
+        nrm_p = np.column_stack([-np.sin(heading), np.cos(heading)])
+        line = round_corners(route.xy[piece] + offsets[piece, None] * nrm_p, route.s[piece],
+                             params.corner_smoothing_m, params.lasting_curve_shrink_m)
+        xy[lo:b + 1] = line[lo - a:]
+        normal[lo:b + 1] = nrm_p[lo - a:]
     keep = np.ones(len(xy), dtype=bool)
     inserts: list[tuple[int, Array, Array]] = []
     r = params.u_turn_radius_m
@@ -267,20 +289,18 @@ def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
             continue
         delta = r - 2.0  # the bulb reaches 2 m beyond the dead end node
         approach = 25.0
-        t = np.array([math.cos(heading[max(i_u - 8, 0)]), math.sin(heading[max(i_u - 8, 0)])])
-        nrm = np.array([-t[1], t[0]])
-        end = route.xy[i_u]
+        i_d = min(max(int(np.searchsorted(route.s, s_u - delta)), 0), i_u)
+        nrm = normal[i_d]
+        t = np.array([nrm[1], -nrm[0]])  # the stub's direction where the circle is set
         w = -float(np.mean(offsets[max(i_u - 30, 0):max(i_u - 10, 1)]))  # > 0: right of centre
         swing_to = w - 2 * r
         ramp = (route.s >= s_u - approach - delta) & (route.s < s_u - delta)
         u = (route.s[ramp] - (s_u - approach - delta)) / approach
         smooth = u * u * (3 - 2 * u)
-        lat = -w + (swing_to + w) * smooth
-        base = end + np.outer(route.s[ramp] - s_u, t)
-        xy[ramp] = base + lat[:, None] * nrm
+        xy[ramp] += ((swing_to - offsets[ramp]) * smooth)[:, None] * normal[ramp]
         drop = (route.s >= s_u - delta) & (route.s < s_u + delta)
         keep &= ~drop
-        centre = end - delta * t + (w - r) * nrm
+        centre = route.xy[i_d] + (w - r) * nrm
         # a left turn around the centre: from lateral w − 2r (heading +t) to lateral w (−t)
         angles = np.linspace(0.0, math.pi, max(8, int(math.pi * r / 0.8)))
         arc = centre + r * (np.outer(np.sin(angles), t) - np.outer(np.cos(angles), nrm))
