@@ -148,8 +148,8 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
     # entry curve and leaves it on the exit curve, it does not drift out over 20 m of ring
     ring = (_lasting_radius(route.xy, step) < params.ring_radius_m) & \
         ~np.asarray(reverse_exists, dtype=bool)[route.edge_index]
-    w = np.clip(_smooth(ring.astype(float), int(4.0 / step)), 0.0, 1.0)
-    target = (1.0 - w) * smooth + w * _smooth(target, int(4.0 / step))
+    on_ring = np.clip(_smooth(ring.astype(float), int(4.0 / step)), 0.0, 1.0)
+    target = (1.0 - on_ring) * smooth + on_ring * _smooth(target, int(4.0 / step))
     # smoothed so the wander is a gentle weave, not curvature noise
     half = int(params.wander_length_m / 4 / step)
     wander = _smooth(_gauss_markov(n + 2 * half, params.wander_m, params.wander_length_m / step,
