@@ -146,8 +146,7 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
     smooth = _smooth(target, int(20.0 / step))
     # on a small ring the lane is the ring's own: a car enters its circulating lane on the
     # entry curve and leaves it on the exit curve, it does not drift out over 20 m of ring
-    ring = (_lasting_radius(route.xy, step) < params.ring_radius_m) & \
-        ~np.asarray(reverse_exists, dtype=bool)[route.edge_index]
+    ring = ring_points(route, reverse_exists, params)
     on_ring = np.clip(_smooth(ring.astype(float), int(4.0 / step)), 0.0, 1.0)
     target = (1.0 - on_ring) * smooth + on_ring * _smooth(target, int(4.0 / step))
     # smoothed so the wander is a gentle weave, not curvature noise
@@ -158,44 +157,65 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
         if n > 10 else target
 
 
-def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float = 10.0
-                    ) -> Array:
-    """Radius of the curve the line keeps turning on at *both* sides of each point (inf on
-    a straight or where one side is straight): from the smaller of the absolute turns of its
-    segments from ``gap_m`` to ``reach_m`` before and after the point. A junction corner
-    between straight legs has one straight side at every point (the gap skips the few metres
-    over which a lane offset's normal turns round the vertex); a roundabout's ring a few
-    metres past its entry turns at both sides (the kink and the ring behind, the ring ahead)."""
+def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float = 10.0,
+                    same_way: bool = True) -> Array:
+    """Radius of the curve the line keeps turning on, the same way, at *both* sides of each
+    point (inf on a straight or where one side is straight): from the smaller of its
+    segments' left turns, or of their right turns, from ``gap_m`` to ``reach_m`` before and
+    after the point. A junction corner between straight legs has one straight side at every
+    point (the gap skips the few metres over which a lane offset's normal turns round the
+    vertex), and so has each corner of a zig-zag through a short edge (its turns opposite);
+    a roundabout's ring a few metres past its entry turns left at both sides (the ring behind,
+    besides the entry's kink to the right, and the ring ahead). Without ``same_way`` the
+    turns count whichever way (the entry's kink too: the ring is found from its first metres,
+    and so is a zig-zag)."""
     n = len(xy)
     if n < 3:
         return np.full(n, np.inf)
     d = np.diff(xy, axis=0)
-    seg_turn = np.abs(np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0]))))  # at points 1..n-2
-    cum = np.concatenate([[0.0], np.cumsum(seg_turn)])  # cum[j]: turn between seg 0 and seg j
+    seg_turn = np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0])))  # at points 1..n-2, left +
     k = max(round(reach_m / step), 2)
     g = min(max(round(gap_m / step), 0), k - 1)
     i = np.arange(n)
-    # point i lies between segment i-1 (behind) and segment i (ahead)
-    ahead = cum[np.clip(i + k, 0, n - 2)] - cum[np.clip(i + g, 0, n - 2)]
-    behind = cum[np.clip(i - 1 - g, 0, n - 2)] - cum[np.clip(i - 1 - k, 0, n - 2)]
-    turn = np.minimum(ahead, behind)
+    turn = np.zeros(n)
+    sides = (np.maximum(seg_turn, 0.0), np.maximum(-seg_turn, 0.0)) if same_way else \
+        (np.abs(seg_turn),)
+    for side in sides:
+        cum = np.concatenate([[0.0], np.cumsum(side)])  # cum[j]: between segment 0 and j
+        # point i lies between segment i-1 (behind) and segment i (ahead)
+        ahead = cum[np.clip(i + k, 0, n - 2)] - cum[np.clip(i + g, 0, n - 2)]
+        behind = cum[np.clip(i - 1 - g, 0, n - 2)] - cum[np.clip(i - 1 - k, 0, n - 2)]
+        turn = np.maximum(turn, np.minimum(ahead, behind))
     with np.errstate(divide="ignore"):
         return np.where(turn > 1e-9, (k - g) * step / np.maximum(turn, 1e-12), np.inf)
 
 
-def _lasting_turn_sigma(xy: Array, step: float, max_shrink_m: float) -> Array:
-    """The widest average at each point that moves a lasting curve through it
-    (:func:`_lasting_radius` r) by at most ``max_shrink_m``: a Gaussian average shrinks a
-    circle of radius r by σ²/2r, so σ = √(2·r·max_shrink_m)."""
-    limit = np.sqrt(2.0 * _lasting_radius(xy, step) * max_shrink_m)
+def _lasting_turn_sigma(xy: Array, step: float, max_shrink_m: float, widest_m: float,
+                        keep: Array) -> Array:
+    """The widest average (at most ``widest_m``) at each point that moves a lasting curve
+    through it (:func:`_lasting_radius` r, where ``keep``) by at most ``max_shrink_m``: a
+    Gaussian average shrinks a circle of radius r by σ²/2r, so σ = √(2·r·max_shrink_m)."""
+    radius = _lasting_radius(xy, step, same_way=False)
+    limit = np.where(keep, np.minimum(np.sqrt(2.0 * radius * max_shrink_m), widest_m), widest_m)
     # σ changes gradually (a minimum then a mean over ±3 m keep it below each point's limit)
     half = max(round(3.0 / step), 1)
-    limit = minimum_filter1d(np.minimum(limit, 1e3), size=2 * half + 1, mode="nearest")
-    return _smooth(limit, half)
+    return _smooth(minimum_filter1d(limit, size=2 * half + 1, mode="nearest"), half)
 
 
-def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = math.inf
-                  ) -> Array:
+def ring_points(route: RoutePolyline, reverse_exists: list[bool], params: DriverParams
+                ) -> NDArray[np.bool_]:
+    """Route points on a one-way lasting curve tighter than ``params.ring_radius_m`` (a
+    roundabout's ring, a slip road's loop; :func:`_lasting_radius` of the centreline, the
+    entry's kink counted so that the ring is found from its first metres)."""
+    if len(route.s) < 3:
+        return np.zeros(len(route.s), dtype=bool)
+    step = max(float(route.s[1] - route.s[0]), 1e-6)
+    return (_lasting_radius(route.xy, step, same_way=False) < params.ring_radius_m) & \
+        ~np.asarray(reverse_exists, dtype=bool)[route.edge_index]
+
+
+def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = math.inf,
+                  centreline: Array | None = None, keep: Array | None = None) -> Array:
     """The lane line with its corners rounded the way a driver takes them.
 
     A driver steers into a junction turn before the corner and out of it after, on a curve
@@ -213,11 +233,14 @@ def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = mat
     metres wide of it and looped at short edges. Turns sharper than about 140° still ask for
     more than the car's lock: it swings wide there, as a car does at such a junction.
 
-    The corner's width reaches ±10 m beyond it; where that is a lasting curve (the ring of a
-    small roundabout behind its entry and before its exit), σ is held to what shrinks the
-    curve by at most ``max_shrink_m`` (:func:`_lasting_turn_sigma`), so the car keeps the
-    ring's lane there (σ 5 m drew an 8.6 m ring 1.5 m inside for 15 m after each entry and
-    before each exit), while the junction corners between straight legs stay as rounded.
+    The corner's width reaches ±10 m beyond it; where that is a lasting curve to keep (the
+    points ``keep``: a small roundabout's ring behind its entry and before its exit,
+    :func:`ring_points`), σ is held to what shrinks the curve by at most ``max_shrink_m``
+    (:func:`_lasting_turn_sigma`), so the car keeps the ring's lane there (σ 5 m drew an
+    8.6 m ring 1.5 m inside for 15 m after each entry and before each exit); every other
+    corner is rounded as before. The curve is measured on ``centreline`` (the road's
+    polygon at the same points) if given: a lane line offset inside a sharp corner folds
+    back on itself, and its folds read as turns.
     """
     if sigma_m <= 0 or len(xy) < 3:
         return xy
@@ -235,9 +258,10 @@ def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = mat
                           np.clip((near / wide - 0.3) / 0.4, 0.0, 1.0), 1.0)
     corner = maximum_filter1d(corner, size=2 * round(10.0 / step) + 1)
     sigmas = np.round(sigma_m * corner / 0.5) * 0.5
-    if math.isfinite(max_shrink_m):
-        sigmas = np.minimum(sigmas, np.floor(_lasting_turn_sigma(xy, step, max_shrink_m) / 0.25)
-                            * 0.25)
+    if math.isfinite(max_shrink_m) and keep is not None and keep.any():
+        line = xy if centreline is None else centreline
+        sigmas = np.minimum(sigmas, np.floor(_lasting_turn_sigma(line, step, max_shrink_m,
+                                                                 sigma_m, keep) / 0.25) * 0.25)
     sigmas = np.maximum(1.0, sigmas)
     out = np.empty_like(xy)
     for sig in np.unique(sigmas):  # one convolution per width (steps of 0.5 m)
@@ -252,8 +276,8 @@ def round_corners(xy: Array, s: Array, sigma_m: float, max_shrink_m: float = mat
     return out
 
 
-def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
-                      ) -> TargetPath:
+def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams,
+                      ring: NDArray[np.bool_] | None = None) -> TargetPath:
     """Offset the centreline by the lane offsets; insert a turning bulb at every U-turn.
 
     The lane line is offset and rounded piece by piece between the U-turns (an average
@@ -263,7 +287,8 @@ def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
     set on the road 4 m before the dead end (reaching 2 m beyond it) into its lane back.
     A bulb built on the straight line of the stub's last metres (the earlier one) left
     the road where a short or bent stub turned within the approach, and the car, steering
-    at the jump, looped up to 10 m beside the road (Monaco 2, north Bayreuth 2).
+    at the jump, looped up to 10 m beside the road (Monaco 2, north Bayreuth 2). ``ring``
+    (:func:`ring_points`) marks the lasting curves whose radius the corner rounding keeps.
     """
     n = len(route.s)
     cuts = sorted({int(np.searchsorted(route.s, s_u)) for s_u in route.u_turn_at}
@@ -277,7 +302,9 @@ def build_target_path(route: RoutePolyline, offsets: Array, params: DriverParams
         heading = _headings(route.xy[piece])
         nrm_p = np.column_stack([-np.sin(heading), np.cos(heading)])
         line = round_corners(route.xy[piece] + offsets[piece, None] * nrm_p, route.s[piece],
-                             params.corner_smoothing_m, params.lasting_curve_shrink_m)
+                             params.corner_smoothing_m, params.lasting_curve_shrink_m,
+                             centreline=route.xy[piece],
+                             keep=None if ring is None else ring[piece])
         xy[lo:b + 1] = line[lo - a:]
         normal[lo:b + 1] = nrm_p[lo - a:]
     keep = np.ones(len(xy), dtype=bool)
@@ -397,7 +424,7 @@ def drive(net, route: RoutePolyline, way_info: dict[int, WayInfo], geometry, *,
     rng = np.random.default_rng([seed, 0x7A55E])
     reverse_exists = [net.reverse_edge(e) >= 0 for e in route.edges]
     offsets = lane_offsets(route, way_info, reverse_exists, params, rng)
-    path = build_target_path(route, offsets, params)
+    path = build_target_path(route, offsets, params, ring_points(route, reverse_exists, params))
     stops_sigma = choose_stops(net, route, path, params, rng)
     v_prof = speed_profile(path, route, way_info, stops_sigma, params)
     dwell = {s: float(rng.uniform(*params.stop_duration_s)) for s in stops_sigma}
