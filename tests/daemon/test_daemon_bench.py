@@ -191,7 +191,9 @@ def test_moving_trigger_keeps_only_the_drive(tmp_path, private_netns):
         speed_frames(0.0, 1.5)  # parked
         assert daemon.status()["trigger"]["active"] is False
         speed_frames(10.0, 2.0)  # driving
-        assert daemon.status()["trigger"]["active"] is True
+        # (waited for, not read at once: on a loaded machine the daemon may still be
+        # working through the last frames when they have all been sent)
+        daemon.wait("trigger active", lambda s: s["trigger"]["active"] is True, timeout=5.0)
         speed_frames(0.0, 2.0)  # parked again: lapses after hold_s
         daemon.wait("trigger lapsed", lambda s: not s["trigger"]["active"])
         assert daemon.terminate() == 0, daemon.log()
