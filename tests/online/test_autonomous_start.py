@@ -261,12 +261,6 @@ def test_a_look_alike_road_is_not_decided_without_gnss(shared_data, tmp_path):
     assert math.sqrt(np.mean(a ** 2)) <= 4.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "on the merged main the start candidates are placed through the numpy projection, "
-    "which differs from pyproj by nanometres, and this drive then decides only 7 epochs "
-    "after the first quarter (the branch that passed it used pyproj): the outcome is "
-    "not robust to a perturbation that small, which is the finding; remove the mark "
-    "when it holds"))
 def test_the_position_holds_through_turns_without_gnss(shared_data, tmp_path):
     """The profile fit's position carried from the window's last curve by the odometer, not
     by the fit's arclength scale m (``EngineTuning.dr_anchor_last_curve``), and a placed

@@ -150,9 +150,6 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     assert p_road < 0.5 and p_decided < 0.2, (p_rms, p_road, p_decided)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met on the realistic driver's drive (session 14): 96.8 % right road (≥ 97 % "
-    "asserted; along-path RMS 1.98 m, 65 % decided); remove this mark when it holds"))
 def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_path):
     """Andorra, gyro and wheels (the benchmark's seed-2 route), from a start 13 m off: 36 s
     in, just past a junction, the car has turned 42° over the turn test's 40 m where the
