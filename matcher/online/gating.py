@@ -172,6 +172,12 @@ class GnssGate:
     #: the last such step (m, map plane): how far the fixes' parallel offset moved, the
     #: jumped fix less the dead reckoning from the fix accepted just before it
     offset_step_xy: tuple[float, float] = (0.0, 0.0)
+    #: the wheel distance (scaled, m) the dead reckoning bridged from the accepted fix before
+    #: the last accepted one to it: the odometer's length of the fix-to-fix displacement,
+    #: which across an outage or a run of refused fixes spans a stretch of road whose chord,
+    #: not its direction at the end, the displacement is to be compared with (8.2.3: the
+    #: increments are good even when the positions are not)
+    bridged_m: float = 0.0
 
     def __post_init__(self) -> None:
         self._interval = _Interval()
@@ -443,6 +449,7 @@ class GnssGate:
         self._jump_seen = False
         self._since = _Interval()
         self._last_accepted = gated
+        self.bridged_m = self._dr.distance
         self._dr.reset(x, y, heading)
         self._dr_heading_known |= heading is not None
         self.accepted += 1

@@ -404,3 +404,12 @@ class EngineTuning:
     #: that κ carries the wheels' drift (0.4°/m for a 1 % left/right scale): measured
     #: better on (benchmarks/README.md, branch calib)
     calib_lane_mitres: bool = True
+    #: uncorrected or corrected fixes with odometry: a fix-to-fix displacement whose fixes are
+    #: more than this far apart by the odometer (m; ``GnssGate.bridged_m``: an outage, refused
+    #: fixes between) is compared with the route's own chord over that stretch, not with the
+    #: road's direction at the fix times its length: through a bend or a hairpin the chord of
+    #: 100–200 m of road points tens of degrees away from the road's end, and the
+    #: displacement residual alone excluded the road held through the gap (Monaco 1 at 365 s,
+    #: Krems 1 at 347 s of set B, ``wheel-gps``; benchmarks/README.md, branch sagps). Below
+    #: it, at 1 Hz and more, the two agree to centimetres
+    displacement_chord_m: float = 30.0
