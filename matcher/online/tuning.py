@@ -169,9 +169,14 @@ class EngineTuning:
     #: the route only this far from the odometer's prediction (the along-track part of the
     #: offset is the estimate's, not the position's), penalised in the residual relative to
     #: this (a weak prior: it only orders routes that fit the drive alike) and implausible
-    #: beyond this (SA: 152–156 m at 99.99 %)
+    #: beyond this (SA: 152–156 m at 99.99 %). The search along is none: any margin lets
+    #: the car follow the offset's along-track drift the exponential estimate lags behind
+    #: (SA drifts 0.4–0.7 m/s, the estimate lags it by rate × 10 s, and a 0.5 m margin at
+    #: 1 Hz moved the car 0.5 m/s with it: Krems 0 of set B 20–55 m off along for minutes);
+    #: along the road the odometer carries the car until a profile or the similarity places
+    #: it (measured: benchmarks/README.md, branch sagps)
     translation_time_s: float = 10.0
-    translation_margin_m: float = 0.5
+    translation_margin_m: float = 0.0
     translation_prior_m: float = 38.0
     translation_max_m: float = 160.0
     translation_max_jump_m: float = 60.0
