@@ -5,8 +5,9 @@ fix times its length. Against the direction it points 90° off on the one road t
 its residual alone excluded the road held through the outage: the candidate set was placed
 afresh around the SA-biased fix, onto another road.
 
-A single road (200 m, a 180° hairpin of radius 40 m, 200 m), cheap wheels and gyro, 1 Hz
-uncorrected fixes 15 m north of the truth (across the first straight), none for 16 s through the hairpin.
+A single road (300 m, a 180° hairpin of radius 40 m, 200 m), exact wheels and gyro, 1 Hz
+uncorrected fixes 15 m north of the truth (across the first straight), none for 16 s
+through the hairpin (the dead reckoning bridges it; only the displacement is tested).
 """
 
 from __future__ import annotations
