@@ -56,9 +56,9 @@ def test_the_sa_drive_reports_its_sigma_beside_the_true_errors(matched) -> None:
         assert 0.0 <= r.within_1_sigma_all <= r.within_2_sigma_all <= 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet: on 2 of these 4 drives the engine follows "
-                   "the SA fixes onto another road (cross RMS ~50 m, correct road 53 % and "
-                   "74 %); remove this mark when it holds")
+@pytest.mark.xfail(strict=True, reason="not met yet: the cross bound holds on all four drives "
+                   "(1.6-4.0 m, branch sagps: the first fix after an outage keeps its road), "
+                   "correct road on seed 2 does not (88 %); remove this mark when it holds")
 def test_the_matched_positions_do_not_follow_the_sa_fixes(matched) -> None:
     for r in matched:
         # across the road the matcher is on its lane; the fixes are where SA put them
