@@ -106,8 +106,10 @@ def _offset_drive(tmp_path, offset, tuning=None):
 def test_an_along_track_offset_is_removed_after_the_bends(tmp_path):
     """Every fix 35 m off along the first road (east): the candidates are placed around the
     biased fix, 35 m ahead. With the filter the bends separate offset and place, and past
-    the last 150 m the car is where it drives; without it (the default, the per-route translation)
-    the along-track error left by the first placement is not taken out by then."""
+    the last 150 m the car is where it drives. Without it (the default, the per-route
+    translation) the same holds since the fixes no longer move the car along its road
+    (``translation_margin_m`` 0, branch sagps: after 250 m 4.8 m RMS; with 0.5 m per fix
+    11.9 m, and the filter's 7.9 m, now 4.8 m); the filter is no worse."""
     rms = {}
     for on in (False, True):
         net, engine, outs, truth = _offset_drive(tmp_path / str(on), (35.0, 0.0),
@@ -121,4 +123,5 @@ def test_an_along_track_offset_is_removed_after_the_bends(tmp_path):
             ox, oy, _t = engine.alternatives[0].fix_state
             assert abs(ox - 35.0) <= 5.0 and abs(oy) <= 5.0
     assert rms[True, "end"] <= 3.0, rms
-    assert rms[True] < 0.75 * rms[False], rms
+    assert rms[False, "end"] <= 3.0 and rms[False] <= 6.0, rms
+    assert rms[True] <= 1.05 * rms[False], rms
