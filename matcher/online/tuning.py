@@ -169,9 +169,14 @@ class EngineTuning:
     #: the route only this far from the odometer's prediction (the along-track part of the
     #: offset is the estimate's, not the position's), penalised in the residual relative to
     #: this (a weak prior: it only orders routes that fit the drive alike) and implausible
-    #: beyond this (SA: 152–156 m at 99.99 %)
+    #: beyond this (SA: 152–156 m at 99.99 %). The search along is none: any margin lets
+    #: the car follow the offset's along-track drift the exponential estimate lags behind
+    #: (SA drifts 0.4–0.7 m/s, the estimate lags it by rate × 10 s, and a 0.5 m margin at
+    #: 1 Hz moved the car 0.5 m/s with it: Krems 0 of set B 20–55 m off along for minutes);
+    #: along the road the odometer carries the car until a profile or the similarity places
+    #: it (measured: benchmarks/README.md, branch sagps)
     translation_time_s: float = 10.0
-    translation_margin_m: float = 0.5
+    translation_margin_m: float = 0.0
     translation_prior_m: float = 38.0
     translation_max_m: float = 160.0
     translation_max_jump_m: float = 60.0
@@ -404,3 +409,12 @@ class EngineTuning:
     #: that κ carries the wheels' drift (0.4°/m for a 1 % left/right scale): measured
     #: better on (benchmarks/README.md, branch calib)
     calib_lane_mitres: bool = True
+    #: uncorrected or corrected fixes with odometry: a fix-to-fix displacement whose fixes are
+    #: more than this far apart by the odometer (m; ``GnssGate.bridged_m``: an outage, refused
+    #: fixes between) is compared with the route's own chord over that stretch, not with the
+    #: road's direction at the fix times its length: through a bend or a hairpin the chord of
+    #: 100–200 m of road points tens of degrees away from the road's end, and the
+    #: displacement residual alone excluded the road held through the gap (Monaco 1 at 365 s,
+    #: Krems 1 at 347 s of set B, ``wheel-gps``; benchmarks/README.md, branch sagps). Below
+    #: it, at 1 Hz and more, the two agree to centimetres
+    displacement_chord_m: float = 30.0
