@@ -71,24 +71,29 @@ class Hypotheses(Part):
                             ahead_m: float = 0.0,
                             offset: tuple[float, float, int] | None = None) -> None:
         """A fresh candidate set on the roads around (x, y), pointing within 75° of
-        ``heading`` when it is known, ``ahead_m`` further along than (x, y), each with the
-        uncorrected fixes' ``offset`` when one was learnt (§6.2 translation); the best
-        alternative's route so far is kept for :meth:`route` (GNSS only: up to its last
-        fitting fix, ``gnss_only_fit_gate_m``, :meth:`_fitted_end`; the fresh candidates'
-        routes begin with the way on from it, :meth:`_bridged`)."""
+        ``heading`` when it is known (all of them when none does), ``ahead_m`` further
+        along than (x, y), each with the uncorrected fixes' ``offset`` when one was learnt
+        (§6.2 translation); the best alternative's route so far is kept for :meth:`route`
+        (GNSS only: up to its last fitting fix, ``gnss_only_fit_gate_m``,
+        :meth:`_fitted_end`; the fresh candidates' routes begin with the way on from it,
+        :meth:`_bridged`)."""
         st = self.state
         cfg = st.config
         hits = st.net.index.query(x, y, cfg.search_radius_m)
         if hits.edge.size == 0:
             hits = st.net.index.query(x, y, 3 * cfg.search_radius_m)
-        order = np.argsort(hits.distance)
+        order = np.argsort(hits.distance)[: cfg.max_alternatives]
+        if heading is not None:
+            fits = np.array([abs(math.remainder(float(hits.heading[k]) - heading, math.tau))
+                             <= math.radians(75) for k in order], dtype=bool)
+            # no road near points the car's way: the car is turning across them (a U-turn
+            # at a dead end, placed mid-turn), every road near is where it may be (with
+            # none the epochs went without output until the next accepted fix)
+            if fits.any():
+                order = order[fits]
         alts = []
-        for k in order[: cfg.max_alternatives]:
+        for k in order:
             e = int(hits.edge[k])
-            if heading is not None:
-                dh = abs(math.remainder(float(hits.heading[k]) - heading, math.tau))
-                if dh > math.radians(75):
-                    continue
             length = float(st.net.edge_length[e])
             alt = Alternative(RouteLink(e, 0.0, length, None),
                               min(float(hits.offset[k]) + ahead_m, length))

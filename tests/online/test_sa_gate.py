@@ -103,7 +103,9 @@ def test_a_constellation_change_moves_every_routes_offset(monaco, shift, tmp_pat
     relocalised = sum(any(y.kind == "relocalise" and 0 <= y.t_ns - t < 2e9 for y in d)
                       for t in steps)
     assert engine.state.gate.offset_steps == len(steps) == 2
-    assert relocalised == (0 if shift else 1)
+    # (without the shift one of the two jumps relocalised on the old driver's drive, both
+    # on the driver that keeps its lane at dead-end U-turns: session 16)
+    assert relocalised == 0 if shift else relocalised >= 1
 
 
 @pytest.fixture(scope="module")
