@@ -488,7 +488,9 @@ class OnlineMatcher:
         else:
             alts = self.decide._coordinate_decide(alts)
         st.alternatives = alts
-        st._on_two_way = bool(st.net.edge_reverse[alts[0].link.edge] >= 0)
+        # (the road the car is on now: the route's tail link lies ``lookahead_m`` ahead,
+        # on a small roundabout already past its exit)
+        st._on_two_way = bool(st.net.edge_reverse[alts[0].link_at(alts[0].s).edge] >= 0)
         out = self.emit._output(t_ns, alts, method, standing=g is not None and g.standstill)
         st._full_epoch = (st._fix_epoch_ns, st._s_meas, out) if g is not None else None
         return [out]
