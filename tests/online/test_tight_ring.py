@@ -28,7 +28,8 @@ SEED, ROUTE_S, DRIVE_S = 0, 450.0, 125.0
 
 @pytest.fixture(scope="module")
 def ring_drive(shared_data, tmp_path_factory):
-    """(truth poses, matched outputs) of the drive from a start 15 m off the true one (radius 50 m), gyro and wheels, no GNSS."""
+    """(truth poses, matched outputs) of the drive from a start 15 m off the true one
+    (radius 50 m), gyro and wheels, no GNSS."""
     from matcher.roadmap import load_map
     from vehicle.simulator.scenarios import get_scenario
     from vehicle.simulator.simulate import route_for, simulate, write_mcap
