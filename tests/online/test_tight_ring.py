@@ -21,6 +21,8 @@ from matcher.online.inputs import MeasurementDecoder
 from matcher.online.source import iter_recording, profile_for
 from vehicle.records import Diagnostic
 
+pytestmark = pytest.mark.shared
+
 RING_WAY = 24914563
 #: the benchmark's andorra drive of seed 0 (its route for 450 s), cut after the ring
 SEED, ROUTE_S, DRIVE_S = 0, 450.0, 125.0
