@@ -415,8 +415,9 @@ class Decision(Part):
         # (the calibration learns from a route that fits, the verdict waits until it has
         # been driven: one a relocalisation just placed has been compared over metres; a
         # route that came through it, or a resumed start's, has been driven before)
-        return decided and (not st.relocalisations or
-                            best.s - best.origin_s >= st._tuning.dr_decided_min_driven_m)
+        need = st._tuning.dr_decided_min_driven_m * (
+            st.relocalisations if st._tuning.dr_decided_driven_per_relocalisation else 1)
+        return decided and (not st.relocalisations or best.s - best.origin_s >= need)
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -418,3 +418,10 @@ class EngineTuning:
     #: Krems 1 at 347 s of set B, ``wheel-gps``; benchmarks/README.md, branch sagps). Below
     #: it, at 1 Hz and more, the two agree to centimetres
     displacement_chord_m: float = 30.0
+    #: dead reckoning only: ``dr_decided_min_driven_m`` counts once per relocalisation so far
+    #: (the n-th relocalisation's road is decided once driven n × that far): a car that has
+    #: lost its road again and again is in a network whose look-alike streets have fitted
+    #: before (set C Monaco 4, gyro-wheel: relocalisations 4–6 placed roads 100 m and more
+    #: off whose heading profiles fitted to σ0 0.02–0.05 rad and were decided 350–660 m
+    #: after placing; benchmarks/README.md, "Decided once driven n times")
+    dr_decided_driven_per_relocalisation: bool = True

@@ -45,3 +45,13 @@ def test_a_route_placed_afresh_is_decided_only_once_driven(monaco_net):
     assert _decided_after(monaco_net, need + 1.0)
     # the start's own candidates (and a resumed start's) are not held back
     assert _decided_after(monaco_net, 10.0, relocalised=0)
+
+
+def test_the_distance_grows_with_each_relocalisation(monaco_net):
+    """The n-th relocalisation's road waits n × ``dr_decided_min_driven_m``
+    (``dr_decided_driven_per_relocalisation``): look-alike streets that fitted a lost car
+    once are likely to fit it again."""
+    need = OnlineMatcher(monaco_net, EngineConfig()).state._tuning.dr_decided_min_driven_m
+    assert _decided_after(monaco_net, need + 1.0, relocalised=1)
+    assert not _decided_after(monaco_net, 3 * need - 1.0, relocalised=3)
+    assert _decided_after(monaco_net, 3 * need + 1.0, relocalised=3)
