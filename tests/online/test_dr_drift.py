@@ -150,13 +150,9 @@ def test_the_drift_is_learnt_and_the_road_kept_without_gnss(krems, tmp_path):
     assert p_road < 0.5 and p_decided < 0.2, (p_rms, p_road, p_decided)
 
 
-def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_path):
-    """Andorra, gyro and wheels (the benchmark's seed-2 route), from a start 13 m off: 36 s
-    in, just past a junction, the car has turned 42° over the turn test's 40 m where the
-    right road's polygon turns 90° at the junction, and the test dropped the right road
-    (the drive then stayed lost: 7 % decided). Held aside for one epoch and tested again,
-    it passes and the road is kept (measured: 50 % decided, all on the right road,
-    3.5 m RMS). Only a placed route whose fit passes the global test is held."""
+def _andorra_seed2(shared_data, tmp_path):
+    """The benchmark's Andorra seed-2 route driven 150 s with gyro and wheels, its records,
+    the map and the benchmark's start for seed 2 (10–20 m off in a seeded direction)."""
     from matcher.online.source import iter_recording
     from matcher.roadmap import load_map
     from matcher.roadmap.projection import LocalProjection
@@ -168,16 +164,35 @@ def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_
     sim = simulate(net, "gyro-wheel", seed=2, duration_s=150.0, route=route,
                    map_path=map_path)
     rec = write_mcap(sim, tmp_path / "gyro-wheel.mcap")
-    # the benchmark's start for seed 2: 10–20 m off in a seeded direction
     rng = np.random.default_rng([2, 17])
     dist, ang = float(rng.uniform(10.0, 20.0)), float(rng.uniform(0.0, 2 * np.pi))
     lon, lat = LocalProjection(sim.truth[0].lon, sim.truth[0].lat).to_lonlat(
         [dist * np.cos(ang)], [dist * np.sin(ang)])
-    start = (float(lat[0]), float(lon[0]), 50.0)
-    records = list(iter_recording(rec))
+    return net, rec, list(iter_recording(rec)), (float(lat[0]), float(lon[0]), 50.0), sim
+
+
+def test_a_placed_route_inside_a_junction_turn_is_tested_again(shared_data, tmp_path):
+    """Andorra, gyro and wheels (the benchmark's seed-2 route), from a start 13 m off: 36 s
+    in, just past a junction, the car has turned 42° over the turn test's 40 m where the
+    right road's polygon turns 90° at the junction, and the test dropped the right road
+    (the drive then stayed lost: 7 % decided). Held aside for one epoch and tested again,
+    it passes and the road is kept (measured: 50 % decided, all on the right road,
+    3.5 m RMS). Only a placed route whose fit passes the global test is held."""
+    net, rec, records, start, sim = _andorra_seed2(shared_data, tmp_path)
     _engine, outs = _match(net, rec, records, start)
     rms, road, decided = _scored(outs, sim.truth)
     assert decided >= 0.35 and road >= 0.97 and rms <= 5.0, (rms, road, decided)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the drive no longer shows what the hold is for (session 16, the odometer's lane "
+    "correction from the road the car is on): without the turn hold it keeps its road too, "
+    "1.93 m RMS, 98.1 % right road, 53 % decided (< 20 % asserted); remove this mark when a "
+    "drive shows it again"))
+def test_without_the_turn_hold_the_drive_is_lost(shared_data, tmp_path):
+    """The counterpart of the test above: ``dr_turn_hold`` off, the right road is dropped at
+    the junction and the drive stays lost."""
+    net, rec, records, start, sim = _andorra_seed2(shared_data, tmp_path)
     _once, once_outs = _match(net, rec, records, start, EngineTuning(dr_turn_hold=False))
     o_rms, o_road, o_decided = _scored(once_outs, sim.truth)
     assert o_decided < 0.2, (o_rms, o_road, o_decided)
