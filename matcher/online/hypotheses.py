@@ -71,10 +71,10 @@ class Hypotheses(Part):
                             ahead_m: float = 0.0,
                             offset: tuple[float, float, int] | None = None) -> None:
         """A fresh candidate set on the roads around (x, y), pointing within 75° of
-        ``heading`` when it is known (all of them when none does), ``ahead_m`` further
-        along than (x, y), each with the uncorrected fixes' ``offset`` when one was learnt
-        (§6.2 translation); the best alternative's route so far is kept for :meth:`route`
-        (GNSS only: up to its last fitting fix, ``gnss_only_fit_gate_m``,
+        ``heading`` when it is known (with odometry: all of them when none does),
+        ``ahead_m`` further along than (x, y), each with the uncorrected fixes' ``offset``
+        when one was learnt (§6.2 translation); the best alternative's route so far is kept
+        for :meth:`route` (GNSS only: up to its last fitting fix, ``gnss_only_fit_gate_m``,
         :meth:`_fitted_end`; the fresh candidates' routes begin with the way on from it,
         :meth:`_bridged`)."""
         st = self.state
@@ -86,10 +86,12 @@ class Hypotheses(Part):
         if heading is not None:
             fits = np.array([abs(math.remainder(float(hits.heading[k]) - heading, math.tau))
                              <= math.radians(75) for k in order], dtype=bool)
-            # no road near points the car's way: the car is turning across them (a U-turn
-            # at a dead end, placed mid-turn), every road near is where it may be (with
-            # none the epochs went without output until the next accepted fix)
-            if fits.any():
+            # no road near points the car's way: with odometry the car is turning across
+            # them (a U-turn at a dead end, placed mid-turn in an outage), every road near is
+            # where it may be (with none the epochs went without output until the next
+            # accepted fix). GNSS only, the next fix is a second away and places it better
+            # (taking every road there measured worse on Kubicka: 99.05 against 99.10 %)
+            if fits.any() or not st._has_can:
                 order = order[fits]
         alts = []
         for k in order:
