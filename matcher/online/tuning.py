@@ -421,7 +421,6 @@ class EngineTuning:
     #: dead reckoning only: ``dr_decided_min_driven_m`` counts once per relocalisation so far
     #: (the n-th relocalisation's road is decided once driven n × that far): a car that has
     #: lost its road again and again is in a network whose look-alike streets have fitted
-    #: before (set C Monaco 4, gyro-wheel: relocalisations 4–6 placed roads 100 m and more
-    #: off whose heading profiles fitted to σ0 0.02–0.05 rad and were decided 350–660 m
-    #: after placing; benchmarks/README.md, "Decided once driven n times")
+    #: its profile before, and each relocalisation is one more chance for one of them to
+    #: fit again (measured: benchmarks/README.md, "Session 16 (lead)")
     dr_decided_driven_per_relocalisation: bool = True
