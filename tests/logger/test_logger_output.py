@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -129,12 +130,18 @@ def test_disk_full_stops_with_a_clear_error_and_a_valid_file(tmp_path):
         connected.wait(30)
         os.set_blocking(master, False)
         i, pending = 0, b""
+        # slowly for the first half second (a few kB, several 0.1 s flushes), then as fast as
+        # the pty takes it: fed at full speed from the start, the 128 kB could fill before the
+        # first flush, whose chunk the full disk then gives up (a loaded CI run kept no NMEA)
+        slow_until = time.monotonic() + 0.5
         while not stop.is_set():
             if not pending:
                 epoch = nmea_epoch(i)
                 pending = "".join(s + "\r\n" for s in epoch).encode()
                 sent.extend(epoch)
                 i += 1
+                if time.monotonic() < slow_until:
+                    stop.wait(0.01)
             try:
                 pending = pending[os.write(master, pending):]  # writes may be partial
             except BlockingIOError:
