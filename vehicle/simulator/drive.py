@@ -115,7 +115,8 @@ class TargetPath:
 
 
 def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exists: list[bool],
-                 params: DriverParams, rng: np.random.Generator) -> Array:
+                 params: DriverParams, rng: np.random.Generator,
+                 ring: NDArray[np.bool_] | None = None) -> Array:
     """Signed lateral offset (left +) of the intended lane at each route point.
 
     Two-way roads: the centre of the right-hand lane (−w/2). One-way roads with n lanes: the
@@ -124,6 +125,7 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
     tighter than ``ring_radius_m`` (a roundabout's ring, a slip road's curve) they take ~8 m:
     the 40 m transition from a two-way road's right lane (−w/2) to a ring's lane (0) kept
     the car 0.5–1 m outside a 54 m ring for 20 m after its entry and before its exit.
+    ``ring``: :func:`ring_points` of the route, if the caller has it already.
     """
     n = len(route.s)
     w = params.lane_width_m
@@ -146,7 +148,8 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
     smooth = _smooth(target, int(20.0 / step))
     # on a small ring the lane is the ring's own: a car enters its circulating lane on the
     # entry curve and leaves it on the exit curve, it does not drift out over 20 m of ring
-    ring = ring_points(route, reverse_exists, params)
+    if ring is None:
+        ring = ring_points(route, reverse_exists, params)
     on_ring = np.clip(_smooth(ring.astype(float), int(4.0 / step)), 0.0, 1.0)
     target = (1.0 - on_ring) * smooth + on_ring * _smooth(target, int(4.0 / step))
     # smoothed so the wander is a gentle weave, not curvature noise
@@ -157,18 +160,15 @@ def lane_offsets(route: RoutePolyline, way_info: dict[int, WayInfo], reverse_exi
         if n > 10 else target
 
 
-def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float = 10.0,
-                    same_way: bool = True) -> Array:
-    """Radius of the curve the line keeps turning on, the same way, at *both* sides of each
-    point (inf on a straight or where one side is straight): from the smaller of its
-    segments' left turns, or of their right turns, from ``gap_m`` to ``reach_m`` before and
-    after the point. A junction corner between straight legs has one straight side at every
-    point (the gap skips the few metres over which a lane offset's normal turns round the
-    vertex), and so has each corner of a zig-zag through a short edge (its turns opposite);
-    a roundabout's ring a few metres past its entry turns left at both sides (the ring behind,
-    besides the entry's kink to the right, and the ring ahead). Without ``same_way`` the
-    turns count whichever way (the entry's kink too: the ring is found from its first metres,
-    and so is a zig-zag)."""
+def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float = 10.0
+                    ) -> Array:
+    """Radius of the curve the line keeps turning on at *both* sides of each point (inf on a
+    straight or where one side is straight): from the smaller of its segments' turns
+    (whichever way) from ``gap_m`` to ``reach_m`` before and after the point. A junction
+    corner between straight legs has one straight side at every point (the gap skips the few
+    metres over which a lane offset's normal turns round the vertex); a roundabout's ring a
+    few metres past its entry turns at both sides (the ring behind, the entry's kink counted
+    too, so the ring is found from its first metres, and the ring ahead)."""
     n = len(xy)
     if n < 3:
         return np.full(n, np.inf)
@@ -177,15 +177,11 @@ def _lasting_radius(xy: Array, step: float, gap_m: float = 4.0, reach_m: float =
     k = max(round(reach_m / step), 2)
     g = min(max(round(gap_m / step), 0), k - 1)
     i = np.arange(n)
-    turn = np.zeros(n)
-    sides = (np.maximum(seg_turn, 0.0), np.maximum(-seg_turn, 0.0)) if same_way else \
-        (np.abs(seg_turn),)
-    for side in sides:
-        cum = np.concatenate([[0.0], np.cumsum(side)])  # cum[j]: between segment 0 and j
-        # point i lies between segment i-1 (behind) and segment i (ahead)
-        ahead = cum[np.clip(i + k, 0, n - 2)] - cum[np.clip(i + g, 0, n - 2)]
-        behind = cum[np.clip(i - 1 - g, 0, n - 2)] - cum[np.clip(i - 1 - k, 0, n - 2)]
-        turn = np.maximum(turn, np.minimum(ahead, behind))
+    cum = np.concatenate([[0.0], np.cumsum(np.abs(seg_turn))])  # between segment 0 and j
+    # point i lies between segment i-1 (behind) and segment i (ahead)
+    ahead = cum[np.clip(i + k, 0, n - 2)] - cum[np.clip(i + g, 0, n - 2)]
+    behind = cum[np.clip(i - 1 - g, 0, n - 2)] - cum[np.clip(i - 1 - k, 0, n - 2)]
+    turn = np.maximum(0.0, np.minimum(ahead, behind))
     with np.errstate(divide="ignore"):
         return np.where(turn > 1e-9, (k - g) * step / np.maximum(turn, 1e-12), np.inf)
 
@@ -195,7 +191,7 @@ def _lasting_turn_sigma(xy: Array, step: float, max_shrink_m: float, widest_m: f
     """The widest average (at most ``widest_m``) at each point that moves a lasting curve
     through it (:func:`_lasting_radius` r, where ``keep``) by at most ``max_shrink_m``: a
     Gaussian average shrinks a circle of radius r by σ²/2r, so σ = √(2·r·max_shrink_m)."""
-    radius = _lasting_radius(xy, step, same_way=False)
+    radius = _lasting_radius(xy, step)
     limit = np.where(keep, np.minimum(np.sqrt(2.0 * radius * max_shrink_m), widest_m), widest_m)
     # σ changes gradually (a minimum then a mean over ±3 m keep it below each point's limit)
     half = max(round(3.0 / step), 1)
@@ -210,7 +206,7 @@ def ring_points(route: RoutePolyline, reverse_exists: list[bool], params: Driver
     if len(route.s) < 3:
         return np.zeros(len(route.s), dtype=bool)
     step = max(float(route.s[1] - route.s[0]), 1e-6)
-    return (_lasting_radius(route.xy, step, same_way=False) < params.ring_radius_m) & \
+    return (_lasting_radius(route.xy, step) < params.ring_radius_m) & \
         ~np.asarray(reverse_exists, dtype=bool)[route.edge_index]
 
 
@@ -423,8 +419,9 @@ def drive(net, route: RoutePolyline, way_info: dict[int, WayInfo], geometry, *,
     params = params or DriverParams()
     rng = np.random.default_rng([seed, 0x7A55E])
     reverse_exists = [net.reverse_edge(e) >= 0 for e in route.edges]
-    offsets = lane_offsets(route, way_info, reverse_exists, params, rng)
-    path = build_target_path(route, offsets, params, ring_points(route, reverse_exists, params))
+    ring = ring_points(route, reverse_exists, params)
+    offsets = lane_offsets(route, way_info, reverse_exists, params, rng, ring)
+    path = build_target_path(route, offsets, params, ring)
     stops_sigma = choose_stops(net, route, path, params, rng)
     v_prof = speed_profile(path, route, way_info, stops_sigma, params)
     dwell = {s: float(rng.uniform(*params.stop_duration_s)) for s in stops_sigma}
