@@ -451,15 +451,16 @@ class OnlineMatcher:
                 # the fix-to-fix displacement against the road direction: separates roads
                 # that are close but run differently (increments are good even when
                 # positions are not, 8.2.3)
-                ex = disp[0] - disp_len * math.cos(heading)
-                ey = disp[1] - disp_len * math.sin(heading)
                 # (across a gap of fixes: against the route's chord over the bridged road)
-                back = s_new - st.gate.bridged_m
+                s_from = s_new - st.gate.bridged_m
                 if st.gate.bridged_m > st._tuning.displacement_chord_m and \
-                        back >= alt.link_at(-math.inf).start_s:
-                    bx, by, _hb = st._geometry.position(*alt.locate(back))
+                        s_from >= alt.link_at(-math.inf).start_s:
+                    bx, by, _hb = st._geometry.position(*alt.locate(s_from))
                     px, py, _hp = st._geometry.position(*alt.locate(s_new))
                     ex, ey = disp[0] - (px - bx), disp[1] - (py - by)
+                else:
+                    ex = disp[0] - disp_len * math.cos(heading)
+                    ey = disp[1] - disp_len * math.sin(heading)
                 r2 += cfg.displacement_weight * (ex * ex + ey * ey)
             alt.s = s_new + st._lag_m  # the fix is where the car was at its epoch
             alt.add_residual(st._s_meas, r2, cfg.window_m)
