@@ -15,6 +15,7 @@ import numpy as np
 from matcher.online._kernels import branch_misfits
 from matcher.online.alternatives import Alternative, RouteLink
 from matcher.online.fitting import _ProfileResult
+from matcher.online.gating import CORRECTED
 from matcher.online.state import Part
 from vehicle.records import Diagnostic
 
@@ -418,6 +419,20 @@ class Decision(Part):
         need = st._tuning.dr_decided_min_driven_m * (
             st.relocalisations if st._tuning.dr_decided_driven_per_relocalisation else 1)
         return decided and (not st.relocalisations or best.s - best.origin_s >= need)
+
+    def _agrees_with_fix(self, best: Alternative) -> bool:
+        """With odometry and corrected fixes: is the best route's residual to the last
+        accepted fix (the fix's r², as its window counts it) within
+        ``decided_fix_residual_sigmas`` of that fix's σ? A corrected fix this far off says
+        the route is not where the car is (a look-alike road, a branch held after a turn),
+        so the position is not decided until a fix agrees again."""
+        st = self.state
+        last = st.gate.last_accepted
+        if last is None or not st._has_can or st._fixes_observed or not best.residuals or \
+                last.fix.quality not in CORRECTED:
+            return True
+        bound = st._tuning.decided_fix_residual_sigmas * last.sigma_m
+        return best.residuals[-1][1] <= bound * bound
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

@@ -190,6 +190,8 @@ class Emit(Part):
             not self.decide._just_past_junction(best, s, offset, sigma_along)
         if dr_only:
             decided = decided and self.decide._dr_fits(best, method, prof, t_ns)
+        else:
+            decided = decided and self.decide._agrees_with_fix(best)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(

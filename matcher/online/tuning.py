@@ -193,6 +193,13 @@ class EngineTuning:
     junction_min_m: float = 5.0
     #: p reported when no rival is left
     p_no_rival: float = 99.0
+    #: with corrected fixes (DGPS, RTK, PPS) a position is decided only while the best
+    #: route's residual to the last accepted fix is within this many of that fix's σ
+    #: (``GatedFix.sigma_m``; ∞: off). A fix of metres' error that lies several σ from the
+    #: route says the route is not where the car is, whatever its rivals say (the 3σ bound
+    #: of the gate, 8.2.3). Not for uncorrected fixes: there the residual is against the
+    #: offset estimate, whose lag it measures (benchmarks/README.md, "Session 17")
+    decided_fix_residual_sigmas: float = 3.0
     #: high-rate GNSS (10 Hz): a fix less than this far (driven metres) and this long
     #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
     #: after the last full epoch gets a light one, that epoch's result carried forward by the

@@ -62,10 +62,12 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
                 seed: int = 1, with_course: bool = True, stand_s: float = 0.0,
                 outage_s: tuple[float, float] | None = None,
                 gnss_offset: tuple[float, float] = (0.0, 0.0),
+                offset_s: tuple[float, float] | None = None,
                 quality: FixQuality = FixQuality.DGPS) -> dict:
     """Drive ``p`` at constant ``speed`` after standing ``stand_s`` seconds at its start;
     no fixes in the ``outage_s`` interval (a tunnel); every fix ``gnss_offset`` (x, y m) off
-    on top of its wandering error (an SA-era receiver's bias) and of ``quality``; returns the
+    on top of its wandering error (an SA-era receiver's bias; only in the ``offset_s``
+    interval if one is given: multipath) and of ``quality``; returns the
     truth (t, s, x, y, phi) at the CAN rate."""
     rng = np.random.default_rng(seed)
     # GNSS error: slowly varying (AR(1), τ = 30 s) as real receivers show, plus small white
@@ -115,8 +117,9 @@ def write_drive(path: Path, p: Path2D, *, speed: float = 10.0, gyro_bias_dps: fl
             sf = max(tf - stand_s, 0.0) * speed
             err = rho * err + math.sqrt(1 - rho * rho) * rng.normal(0, gnss_sigma, 2)
             white = rng.normal(0, 0.05 if gnss_sigma else 0.0, 2)
-            xf = float(np.interp(sf, p.s, p.x)) + err[0] + white[0] + gnss_offset[0]
-            yf = float(np.interp(sf, p.s, p.y)) + err[1] + white[1] + gnss_offset[1]
+            off = gnss_offset if offset_s is None or offset_s[0] <= tf < offset_s[1] else (0, 0)
+            xf = float(np.interp(sf, p.s, p.x)) + err[0] + white[0] + off[0]
+            yf = float(np.interp(sf, p.s, p.y)) + err[1] + white[1] + off[1]
             if outage_s is not None and outage_s[0] <= tf < outage_s[1]:
                 continue
             lon, lat = to_lonlat(np.array(xf), np.array(yf))
