@@ -15,7 +15,9 @@ off the true one (:func:`offset_start`); :func:`dual_carriageways` finds oneway 
 
 from __future__ import annotations
 
+import fcntl
 import pickle
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
@@ -368,6 +370,15 @@ class DriveCache:
         same folder is used again; without it, a recording already there is refused, never
         overwritten (simulated afresh it may not be the same drive: a scenario simulated
         first in a folder drives a route of its own)."""
+        if case in self._files:
+            return self._files[case]
+        # two benchmark runs on one --cache folder (two scenarios at once) simulate the same
+        # base drives: the second waits for the first's file and takes it, and both drive
+        # the same route (one lock per map, seed and duration, as the route file is)
+        with _locked(self._route_file(case).with_suffix(".lock")):
+            return self._recording(case)
+
+    def _recording(self, case: DriveCase) -> Path:
         target = self.workdir / f"{case.label}.mcap"
         if case not in self._files and not self.keep and target.exists():
             raise UsageError(f"{target}: a recording is there already; a drive cache "
@@ -409,3 +420,15 @@ class DriveCache:
                 write_mcap(sim, tmp)
             self._files[case] = target
         return self._files[case]
+
+
+@contextmanager
+def _locked(path: Path):
+    """An exclusive advisory lock on ``path`` (created if missing) for the block: fcntl, as
+    no library in the stack offers a file lock, and a benchmark cache is local."""
+    with path.open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)

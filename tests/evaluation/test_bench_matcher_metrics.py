@@ -244,3 +244,30 @@ def test_tune_pairs_replace_engine_tuning_fields():
         bench.tuning_overrides(["no_such_field=1"])
     with pytest.raises(ValueError, match="maybe"):
         bench.tuning_overrides(["calib_enabled=maybe"])
+
+
+def test_two_runs_simulating_one_drive_into_one_cache_folder_share_its_file(town, tmp_path):
+    """Two benchmark runs started at once on one ``--cache`` folder (two scenarios' tables)
+    both simulate the base drive: the second waits for the first's file and takes it. Without
+    the lock the second found the first's file there when it came to write its own, refused
+    to replace it, and skipped the map ("no OSM extract could be driven")."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path, _net = town
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    code = ("import sys; from pathlib import Path; "
+            "from benchmarks.matcher_drives import DriveCache, DriveCase; "
+            "c = DriveCache(Path(sys.argv[1]), keep=True); "
+            "print(c.recording(DriveCase('town', Path(sys.argv[2]), 3, 40.0, "
+            "scenario='wheel-dgps')).stat().st_size)")
+    repo = Path(__file__).resolve().parents[2]
+    runs = [subprocess.Popen([sys.executable, "-c", code, str(cache), str(path)], cwd=repo,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for _ in range(2)]
+    outs = [run.communicate(timeout=300) for run in runs]
+    assert [run.returncode for run in runs] == [0, 0], [err[-300:] for _out, err in outs]
+    assert outs[0][0] == outs[1][0] and int(outs[0][0]) > 10_000
+    assert len(list(cache.glob("*.mcap"))) == 1
