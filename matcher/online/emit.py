@@ -192,13 +192,15 @@ class Emit(Part):
             decided = decided and self.decide._dr_fits(best, method, prof, t_ns)
         else:
             decided = decided and self.decide._agrees_with_fix(best)
+        reported = self._reported_sigma(best, sigma_along, translated and not placed)
+        # a position known only to tens of metres along its road does not know the road
+        decided = decided and reported <= st._tuning.decided_max_sigma_m
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(
             t_ns=t_ns, lat=float(lat), lon=float(lon),
             way_id=int(st.net.edge_way_id[edge]), s_m=float(s),
-            along_sigma_m=float(self._reported_sigma(best, sigma_along,
-                                                      translated and not placed)),
+            along_sigma_m=float(reported),
             method=used, p=p,
             confidence=float(confidence), decided=decided, edge_id=int(edge),
             heading_deg=_compass_deg(heading),

@@ -200,6 +200,11 @@ class EngineTuning:
     #: of the gate, 8.2.3). Not for uncorrected fixes: there the residual is against the
     #: offset estimate, whose lag it measures (benchmarks/README.md, "Session 17")
     decided_fix_residual_sigmas: float = 3.0
+    #: a position whose reported along-track σ is above this is not decided: with the fixes
+    #: 40 m wrong (SA's offset not yet estimated against the route) the one route left may be
+    #: a parallel street (without GNSS ``dr_decided_sigma_m`` bounds it tighter; measured:
+    #: benchmarks/README.md, "Session 17")
+    decided_max_sigma_m: float = 20.0
     #: high-rate GNSS (10 Hz): a fix less than this far (driven metres) and this long
     #: (between fix epochs, on the receiver's clock: arrival latency varies by a few hundred ms)
     #: after the last full epoch gets a light one, that epoch's result carried forward by the
