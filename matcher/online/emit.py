@@ -193,8 +193,9 @@ class Emit(Part):
         else:
             decided = decided and self.decide._agrees_with_fix(best)
         reported = self._reported_sigma(best, sigma_along, translated and not placed)
-        # a position known only to tens of metres along its road does not know the road
-        decided = decided and reported <= st._tuning.decided_max_sigma_m
+        # with odometry, a position known only to tens of metres along its road does not
+        # know the road (GNSS only: the compiled output's verdict, ``_kernels``)
+        decided = decided and (not st._has_can or reported <= st._tuning.decided_max_sigma_m)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(

@@ -200,7 +200,8 @@ class EngineTuning:
     #: of the gate, 8.2.3). Not for uncorrected fixes: there the residual is against the
     #: offset estimate, whose lag it measures (benchmarks/README.md, "Session 17")
     decided_fix_residual_sigmas: float = 3.0
-    #: a position whose reported along-track σ is above this is not decided: with the fixes
+    #: with odometry, a position whose reported along-track σ is above this is not decided
+    #: (GNSS only the compiled output's own rule: Kubicka identical either way): with the fixes
     #: 40 m wrong (SA's offset not yet estimated against the route) the one route left may be
     #: a parallel street (without GNSS ``dr_decided_sigma_m`` bounds it tighter; measured:
     #: benchmarks/README.md, "Session 17")

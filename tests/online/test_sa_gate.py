@@ -125,8 +125,11 @@ def test_a_relocalisation_does_not_only_trust_the_failed_routes_offset(krems, bo
     sim = simulate(net, get_scenario("wheel-gps"), seed=0, duration_s=300.0, map_path=path)
     recording = write_mcap(sim, tmp_path / "sa.mcap")
     d = drive_from_recording(recording, net, "krems")
+    # (without the change the σ bound leaves most of the misplaced epochs undecided, which
+    # would hide what this measures: off for the counterfactual)
+    unbounded = {} if both else {"decided_max_sigma_m": math.inf}
     engine = OnlineMatcher(net, EngineConfig(
-        tuning=EngineTuning(relocalise_offset_unknown=both)))
+        tuning=EngineTuning(relocalise_offset_unknown=both, **unbounded)))
     decoder = MeasurementDecoder(sim.profile, speeds=False)
     outs = [o for r in iter_recording(recording) for m in decoder.decode(r)
             for o in engine.feed(m)]
