@@ -432,7 +432,22 @@ class Decision(Part):
                 last.fix.quality not in CORRECTED:
             return True
         bound = st._tuning.decided_fix_residual_sigmas * last.sigma_m
-        return best.residuals[-1][1] <= bound * bound
+        r2 = best.residuals[-1][1]
+        if r2 <= bound * bound:
+            st._disagreeing_fix = None
+            return True
+        if st._disagreeing_fix is None and len(st.diagnostics) < 100_000:
+            # said once per stretch of disagreeing fixes, so the undecided epochs have a reason
+            st.diagnostics.append(Diagnostic(
+                last.fix.t_ns, "matcher", "fix_disagrees",
+                f"the accepted {last.fix.quality.name} fix's residual against the matched "
+                f"route is {math.sqrt(r2):.1f} m (its position, and its displacement against "
+                f"the road's; bound {bound:.1f} m = "
+                f"{st._tuning.decided_fix_residual_sigmas:g}σ of the fix): positions not "
+                "decided until a fix agrees again",
+                {"port": last.fix.port}))
+        st._disagreeing_fix = last
+        return False
 
     def _just_past_junction(self, alt: Alternative, s: float, offset: float,
                             sigma_along: float) -> bool:

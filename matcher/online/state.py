@@ -103,6 +103,9 @@ class EngineState:
         #: no road within its radius: the run's verdict (matcher.online.verdict) needs both
         self.off_road_fixes = 0
         self.relocalisations = 0  # dead reckoning only: times the best route was lost
+        #: the last accepted corrected fix that lay too far from the best route (its
+        #: ``fix_disagrees`` diagnostic said so once), None while the fixes agree
+        self._disagreeing_fix: object | None = None
         self.start_off_map = False
         self._phi_epoch = 0.0  # integrated heading at the previous epoch
         #: the candidates came from start positions (given, or fix_mode "dr" around the first

@@ -53,6 +53,9 @@ def test_the_position_is_not_decided_while_corrected_fixes_lie_off_the_route(tmp
     assert (doubt & ~decided).sum() >= 5
     assert decided[(t > 10.0) & (t < WINDOW_S[0])].all()
     assert decided[t > WINDOW_S[1] + 10.0].all()
+    # the reason is on /diagnostics, once for the stretch
+    said = [d for d in engine.diagnostics if d.kind == "fix_disagrees"]
+    assert len(said) == 1 and "against the matched route" in said[0].message, said
 
 
 def test_without_the_bound_the_off_route_fixes_leave_it_decided(tmp_path):
