@@ -420,15 +420,26 @@ class Decision(Part):
             st.relocalisations if st._tuning.dr_decided_driven_per_relocalisation else 1)
         return decided and (not st.relocalisations or best.s - best.origin_s >= need)
 
+    def _fixes_trust(self, best: Alternative, reported_sigma: float) -> bool:
+        """With odometry and fixes leading: may the best route's position be called decided?
+        Not while the last corrected fix disagrees (:meth:`_agrees_with_fix`), nor when its
+        reported along-track σ is above ``decided_max_sigma_m``: known only to tens of metres
+        along its road, it does not know the road. (GNSS only: the compiled output's
+        verdict, ``_kernels``; without fixes: :meth:`_dr_fits`.)"""
+        if not self.state._has_can:
+            return True
+        return self._agrees_with_fix(best) and \
+            reported_sigma <= self.state._tuning.decided_max_sigma_m
+
     def _agrees_with_fix(self, best: Alternative) -> bool:
-        """With odometry and corrected fixes: is the best route's residual to the last
-        accepted fix (the fix's r², as its window counts it) within
-        ``decided_fix_residual_sigmas`` of that fix's σ? A corrected fix this far off says
-        the route is not where the car is (a look-alike road, a branch held after a turn),
-        so the position is not decided until a fix agrees again."""
+        """Is the best route's residual to the last accepted corrected fix (the fix's r², as
+        its window counts it) within ``decided_fix_residual_sigmas`` of that fix's σ? A
+        corrected fix this far off says the route is not where the car is (a look-alike road,
+        a branch held after a turn), so the position is not decided until a fix agrees again
+        (said once per stretch on /diagnostics)."""
         st = self.state
         last = st.gate.last_accepted
-        if last is None or not st._has_can or st._fixes_observed or not best.residuals or \
+        if last is None or st._fixes_observed or not best.residuals or \
                 last.fix.quality not in CORRECTED:
             return True
         bound = st._tuning.decided_fix_residual_sigmas * last.sigma_m

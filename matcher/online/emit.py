@@ -188,14 +188,11 @@ class Emit(Part):
         # a route placed afresh with no residual yet (σ unknown) is no known road either
         decided = not rivals and math.isfinite(sigma_along) and \
             not self.decide._just_past_junction(best, s, offset, sigma_along)
+        reported = self._reported_sigma(best, sigma_along, translated and not placed)
         if dr_only:
             decided = decided and self.decide._dr_fits(best, method, prof, t_ns)
         else:
-            decided = decided and self.decide._agrees_with_fix(best)
-        reported = self._reported_sigma(best, sigma_along, translated and not placed)
-        # with odometry, a position known only to tens of metres along its road does not
-        # know the road (GNSS only: the compiled output's verdict, ``_kernels``)
-        decided = decided and (not st._has_can or reported <= st._tuning.decided_max_sigma_m)
+            decided = decided and self.decide._fixes_trust(best, reported)
         confidence = min(1.0, 0.5 + 0.5 * p / threshold) if decided else 0.5 * min(
             1.0, max(p, 0.0) / threshold)
         return MatchedPosition(

@@ -28,7 +28,7 @@ from matcher.online import odometry_steps
 from matcher.online.alternatives import Alternative, EdgeGeometryCache
 from matcher.online.calibration import Calibration
 from matcher.online.config import EngineConfig
-from matcher.online.gating import CORRECTED, GnssGate
+from matcher.online.gating import CORRECTED, GatedFix, GnssGate
 from matcher.online.history import OdometryHistory
 from matcher.online.inputs import OdometryColumns, OdometryRun, OdometryStep
 from matcher.online.modes import FIX_MODES, METHODS
@@ -105,7 +105,7 @@ class EngineState:
         self.relocalisations = 0  # dead reckoning only: times the best route was lost
         #: the last accepted corrected fix that lay too far from the best route (its
         #: ``fix_disagrees`` diagnostic said so once), None while the fixes agree
-        self._disagreeing_fix: object | None = None
+        self._disagreeing_fix: GatedFix | None = None
         self.start_off_map = False
         self._phi_epoch = 0.0  # integrated heading at the previous epoch
         #: the candidates came from start positions (given, or fix_mode "dr" around the first
