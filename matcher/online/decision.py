@@ -426,10 +426,10 @@ class Decision(Part):
         reported along-track σ is above ``decided_max_sigma_m``: known only to tens of metres
         along its road, it does not know the road. (GNSS only: the compiled output's
         verdict, ``_kernels``; without fixes: :meth:`_dr_fits`.)"""
-        if not self.state._has_can:
+        st = self.state
+        if not st._has_can:
             return True
-        return self._agrees_with_fix(best) and \
-            reported_sigma <= self.state._tuning.decided_max_sigma_m
+        return self._agrees_with_fix(best) and reported_sigma <= st._tuning.decided_max_sigma_m
 
     def _agrees_with_fix(self, best: Alternative) -> bool:
         """Is the best route's residual to the last accepted corrected fix (the fix's r², as
